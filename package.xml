@@ -1,0 +1,45 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>braitenberg_ros</name>
+  <version>0.1.0</version>
+  <description>
+    Braitenberg vehicle 3a with noisy sensors on ROS 2 Jazzy: a simulator node, a
+    controller node implementing the connection function F(s), an MCAP recorder,
+    batch ensemble engines and an offline analysis against the drift-diffusion
+    moment equations (Rano, Khamassi, Wong-Lin), with the paper's errors corrected.
+  </description>
+  <maintainer email="braitenberg-ros@example.org">braitenberg_ros developers</maintainer>
+  <license>Apache-2.0</license>
+
+  <buildtool_depend>ament_python</buildtool_depend>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>nav_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-mcap</exec_depend>
+
+  <test_depend>ament_copyright</test_depend>
+  <test_depend>ament_flake8</test_depend>
+  <test_depend>ament_pep257</test_depend>
+  <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-rosbags</test_depend>
+  <test_depend>python3-mcap-ros2-support</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,67 @@
+"""ament_python build of braitenberg_ros, installable by pip and by colcon.
+
+ROS executables live in ``<prefix>/lib/braitenberg_ros/<name>`` (where ``ros2 run``
+looks for them).  Wheel builds ignore setup.cfg's ``[install]`` section, so instead of
+``install_scripts`` we ship tiny wrapper scripts through ``data_files``: both
+``pip install`` and ``colcon build`` then put them where ros2run resolves them.
+"""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "braitenberg_ros"
+EXECUTABLES = ["simulator", "controller", "recorder"]
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "test.*"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config", sorted(glob("config/*.yaml"))),
+        (f"lib/{PACKAGE}", [f"scripts/{name}" for name in EXECUTABLES]),
+    ],
+    python_requires=">=3.11",
+    install_requires=[
+        "setuptools",
+        "numpy>=1.26",
+        "scipy>=1.11",
+        "PyYAML>=6.0",
+        "matplotlib>=3.8",
+        "mcap>=1.2",
+        "tqdm>=4.66",
+    ],
+    extras_require={
+        # ROS 2 Jazzy from PyPI.  Users with a distribution install of Jazzy
+        # (apt, source) leave this out and use colcon: they already have rclpy.
+        "ros": [
+            "ros-jazzy-rclpy[fastrtps]",
+            "ros-jazzy-common-interfaces",
+        ],
+        "test": [
+            "pytest>=7",
+            "pytest-timeout",
+            "rosbags>=0.10",
+            "mcap-ros2-support>=0.5",
+            "colcon-common-extensions",
+        ],
+    },
+    zip_safe=True,
+    maintainer="braitenberg_ros developers",
+    maintainer_email="braitenberg-ros@example.org",
+    description=(
+        "Braitenberg vehicle 3a with noisy sensors on ROS 2 Jazzy: simulator, "
+        "controller, MCAP recorder and drift-diffusion moment analysis."
+    ),
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "braitenberg = braitenberg_ros.cli:main",
+            "braitenberg-simulator = braitenberg_ros.nodes.simulator:main",
+            "braitenberg-controller = braitenberg_ros.nodes.controller:main",
+            "braitenberg-recorder = braitenberg_ros.nodes.recorder:main",
+        ],
+    },
+)
