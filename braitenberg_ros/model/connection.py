@@ -1,0 +1,92 @@
+"""Connection functions F(s): sensor reading -> wheel speed (m/s).
+
+Vehicle 3a has ipsilateral, *decreasing* connections (F' < 0): each wheel slows
+down as its own sensor reads more stimulus, so the vehicle turns towards
+increasing S and stops where F(S) = 0.  All methods are vectorised.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = ["Connection", "Linear", "Exponential"]
+
+FloatArray = NDArray[np.float64]
+
+
+@runtime_checkable
+class Connection(Protocol):
+    """A decreasing map F from a (noisy) reading to a wheel speed in m/s."""
+
+    def F(self, s: ArrayLike) -> FloatArray:
+        """Wheel speed F(s) in m/s."""
+        ...
+
+    def dF(self, s: ArrayLike) -> FloatArray:
+        """F'(s) in m/s per unit stimulus."""
+        ...
+
+    def d2F(self, s: ArrayLike) -> FloatArray:
+        """F''(s)."""
+        ...
+
+
+@dataclass(frozen=True)
+class Linear:
+    """F(s) = a0 - a1 s, the paper's linear connection (a1 > 0 for vehicle 3a).
+
+    Parameters
+    ----------
+    a0 : float
+        Speed at zero stimulus in m/s.
+    a1 : float
+        Slope in m/s per unit stimulus; must be > 0 so that F is decreasing.
+    """
+
+    a0: float
+    a1: float
+
+    def F(self, s: ArrayLike) -> FloatArray:
+        return self.a0 - self.a1 * np.asarray(s, dtype=float)
+
+    def dF(self, s: ArrayLike) -> FloatArray:
+        return np.full(np.shape(s), -float(self.a1))
+
+    def d2F(self, s: ArrayLike) -> FloatArray:
+        return np.zeros(np.shape(s))
+
+
+@dataclass(frozen=True)
+class Exponential:
+    """F(s) = a0 exp(-s / scale), a nonlinear decreasing connection.
+
+    Parameters
+    ----------
+    a0 : float
+        Speed at zero stimulus in m/s (> 0).
+    scale : float
+        Stimulus scale (> 0); F' = -F/scale, F'' = F/scale^2.
+
+    Notes
+    -----
+    With raw noisy readings (the *sensor model*), E[F(S + sigma xi / sqrt(h))] =
+    F(S) exp(sigma^2 / (2 h scale^2)) exactly: a speed bias that grows without
+    limit as h -> 0 (model-notes, "Discretisation").  The *SDE model* linearises
+    the noise through F' and has no such bias.
+    """
+
+    a0: float
+    scale: float = 1.0
+
+    def F(self, s: ArrayLike) -> FloatArray:
+        return self.a0 * np.exp(-np.asarray(s, dtype=float) / self.scale)
+
+    def dF(self, s: ArrayLike) -> FloatArray:
+        return -self.F(s) / self.scale
+
+    def d2F(self, s: ArrayLike) -> FloatArray:
+        return self.F(s) / self.scale**2

@@ -1,0 +1,169 @@
+"""Stimulus fields S(x, y) with analytic gradient and Hessian.
+
+All methods are vectorised: ``x`` and ``y`` are arrays of the same shape (or
+scalars) in metres, in the world (``odom``) frame of REP-103.  The stimulus is
+dimensionless intensity (think illuminance in arbitrary units).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol, Sequence, runtime_checkable
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = ["Stimulus", "Constant", "LinearGradient", "Gaussian", "Sum"]
+
+FloatArray = NDArray[np.float64]
+
+
+@runtime_checkable
+class Stimulus(Protocol):
+    """A scalar field S: R^2 -> R with first and second derivatives."""
+
+    def value(self, x: ArrayLike, y: ArrayLike) -> FloatArray:
+        """S(x, y)."""
+        ...
+
+    def gradient(self, x: ArrayLike, y: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """(dS/dx, dS/dy) in 1/m."""
+        ...
+
+    def hessian(
+        self, x: ArrayLike, y: ArrayLike
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(S_xx, S_xy, S_yy) in 1/m^2."""
+        ...
+
+
+@dataclass(frozen=True)
+class Constant:
+    """Uniform stimulus S(x) = s0 (the paper's constant-stimulus case, grad S = 0).
+
+    Parameters
+    ----------
+    level : float
+        The constant level s0 (scenario key ``value``).
+    """
+
+    level: float
+
+    def value(self, x: ArrayLike, y: ArrayLike) -> FloatArray:
+        return np.full(np.broadcast(np.asarray(x), np.asarray(y)).shape, float(self.level))
+
+    def gradient(self, x: ArrayLike, y: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        z = np.zeros(np.broadcast(np.asarray(x), np.asarray(y)).shape)
+        return z, z.copy()
+
+    def hessian(
+        self, x: ArrayLike, y: ArrayLike
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        z = np.zeros(np.broadcast(np.asarray(x), np.asarray(y)).shape)
+        return z, z.copy(), z.copy()
+
+
+@dataclass(frozen=True)
+class LinearGradient:
+    """Constant-gradient stimulus S(x) = offset + g . x (paper Section III-B).
+
+    Parameters
+    ----------
+    slope : (float, float)
+        The gradient g = grad S in 1/m (scenario key ``gradient``).  Its direction is psi = atan2(g_y, g_x).
+    offset : float
+        S at the origin.
+    """
+
+    slope: tuple[float, float]
+    offset: float = 0.0
+
+    @property
+    def magnitude(self) -> float:
+        """|grad S| in 1/m."""
+        return float(np.hypot(*self.slope))
+
+    @property
+    def direction(self) -> float:
+        """psi, the direction of grad S in rad."""
+        return float(np.arctan2(self.slope[1], self.slope[0]))
+
+    def value(self, x: ArrayLike, y: ArrayLike) -> FloatArray:
+        gx, gy = self.slope
+        return self.offset + gx * np.asarray(x, dtype=float) + gy * np.asarray(y, dtype=float)
+
+    def gradient(self, x: ArrayLike, y: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        shape = np.broadcast(np.asarray(x), np.asarray(y)).shape
+        return np.full(shape, float(self.slope[0])), np.full(shape, float(self.slope[1]))
+
+    def hessian(
+        self, x: ArrayLike, y: ArrayLike
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        z = np.zeros(np.broadcast(np.asarray(x), np.asarray(y)).shape)
+        return z, z.copy(), z.copy()
+
+
+@dataclass(frozen=True)
+class Gaussian:
+    """Gaussian source S(x) = A exp(-|x - c|^2 / (2 L^2)) (the paper's point source).
+
+    Parameters
+    ----------
+    amplitude : float
+        A, the stimulus at the source (> 0).
+    center : (float, float)
+        c, the source position in m.
+    length : float
+        L, the length scale in m (> 0).
+
+    Notes
+    -----
+    grad S = -S (x - c) / L^2 and Hess S = S [(x - c)(x - c)^T / L^4 - I / L^2].
+    """
+
+    amplitude: float
+    center: tuple[float, float]
+    length: float
+
+    def _parts(self, x: ArrayLike, y: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+        dx = np.asarray(x, dtype=float) - self.center[0]
+        dy = np.asarray(y, dtype=float) - self.center[1]
+        s = self.amplitude * np.exp(-(dx * dx + dy * dy) / (2.0 * self.length**2))
+        return dx, dy, s
+
+    def value(self, x: ArrayLike, y: ArrayLike) -> FloatArray:
+        return self._parts(x, y)[2]
+
+    def gradient(self, x: ArrayLike, y: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        dx, dy, s = self._parts(x, y)
+        k = -s / self.length**2
+        return k * dx, k * dy
+
+    def hessian(
+        self, x: ArrayLike, y: ArrayLike
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        dx, dy, s = self._parts(x, y)
+        l2 = self.length**2
+        l4 = l2 * l2
+        return s * (dx * dx / l4 - 1.0 / l2), s * dx * dy / l4, s * (dy * dy / l4 - 1.0 / l2)
+
+
+@dataclass(frozen=True)
+class Sum:
+    """Superposition of stimuli, S = sum_k S_k (derivatives add)."""
+
+    parts: Sequence[Stimulus] = field(default_factory=tuple)
+
+    def value(self, x: ArrayLike, y: ArrayLike) -> FloatArray:
+        zero = np.zeros(np.broadcast(np.asarray(x), np.asarray(y)).shape)
+        return sum((p.value(x, y) for p in self.parts), zero)
+
+    def gradient(self, x: ArrayLike, y: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        gs = [p.gradient(x, y) for p in self.parts]
+        return sum(g[0] for g in gs), sum(g[1] for g in gs)  # type: ignore[return-value]
+
+    def hessian(
+        self, x: ArrayLike, y: ArrayLike
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        hs = [p.hessian(x, y) for p in self.parts]
+        return (sum(h[0] for h in hs), sum(h[1] for h in hs), sum(h[2] for h in hs))  # type: ignore[return-value]
