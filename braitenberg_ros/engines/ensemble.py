@@ -1,0 +1,262 @@
+"""Vectorised Euler--Maruyama ensembles of vehicle 3a (SDE model and sensor model).
+
+Paths are simulated in fixed-size batches (a batch axis, as in diffrax); each batch
+draws the noise of its paths from their own streams (:func:`braitenberg_ros.model.rng.stream`,
+``(seed, i)`` alone determines path ``i``), steps all of them together with the model's
+vectorised step function and reduces its trajectory to :class:`EnsembleStats`
+immediately, so memory does not grow with the number of paths.  Batches run on a
+process pool (``workers``); they are merged in batch order, so the result does not
+depend on the number of workers.
+
+Which model a result uses is part of the result (``model``):
+
+* ``"sde"`` -- Euler--Maruyama of eq. (6), corrected (:func:`~braitenberg_ros.model.sde_step`);
+* ``"sensor"`` -- raw noisy readings at the true sensor positions through F, twist held
+  for the step (:func:`~braitenberg_ros.model.sensor_step`); exactly what the lockstep
+  ROS loop computes, path i = episode i.
+
+Both converge to the Ito solution with strong order 1/2 and weak order 1 (for the
+sensor model only when it coincides with the SDE: linear F; see model-notes).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import multiprocessing as mp
+import os
+import sys
+import threading
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..model.dynamics import sde_step, sensor_step
+from ..model.rng import stream
+from ..model.scenario import Scenario
+from .stats import EnsembleStats
+
+__all__ = ["MODELS", "EnsembleResult", "simulate_ensemble", "time_grid", "draw_noise"]
+
+MODELS = ("sde", "sensor")
+_STEPS = {"sde": sde_step, "sensor": sensor_step}
+
+
+@dataclass
+class EnsembleResult:
+    """Statistics of an ensemble on its time grid.
+
+    Attributes
+    ----------
+    scenario : Scenario
+    model : {"sde", "sensor"}
+    seed : int
+    t : ndarray (T,)
+        Time since the start of the episode, s.
+    stats : EnsembleStats
+        n, mean (T, 3), covariance (T, 3, 3), circular sums.
+    paths : ndarray (k, T, 3) or None
+        The first ``keep_paths`` paths (x [m], y [m], theta [rad], unwrapped).
+    """
+
+    scenario: Scenario
+    model: str
+    seed: int
+    t: NDArray[np.float64]
+    stats: EnsembleStats
+    paths: NDArray[np.float64] | None = None
+
+    @property
+    def n(self) -> int:
+        """Number of paths."""
+        return self.stats.n
+
+    @property
+    def mean(self) -> NDArray[np.float64]:
+        """Mean of (x, y, theta), (T, 3)."""
+        return self.stats.mean
+
+    @property
+    def cov(self) -> NDArray[np.float64]:
+        """Sample covariance of (x, y, theta), (T, 3, 3)."""
+        return self.stats.cov
+
+    @property
+    def circ_m1(self) -> NDArray[np.complex128]:
+        """E e^{i theta}, (T,)."""
+        return self.stats.circ_m1
+
+    @property
+    def circ_m2(self) -> NDArray[np.complex128]:
+        """E e^{2 i theta}, (T,)."""
+        return self.stats.circ_m2
+
+
+def time_grid(scenario: Scenario, record_every: int = 1) -> NDArray[np.int64]:
+    """Step indices recorded: 0, r, 2r, ... and always the last step n_steps."""
+    if record_every < 1:
+        raise ValueError(f"record_every = {record_every!r}: must be an integer >= 1")
+    idx = np.arange(0, scenario.n_steps + 1, record_every)
+    if idx[-1] != scenario.n_steps:
+        idx = np.append(idx, scenario.n_steps)
+    return idx
+
+
+def draw_noise(seed: int, start: int, stop: int, n_steps: int) -> NDArray[np.float64]:
+    """Standard normals of paths ``start..stop-1``, shape (n_steps, 2, B); [:, 0] right, [:, 1] left."""
+    xi = np.empty((n_steps, 2, stop - start))
+    for j, i in enumerate(range(start, stop)):
+        xi[:, :, j] = stream(seed, i).standard_normal((n_steps, 2))
+    return xi
+
+
+#: Steps per noise block: the block's normals (2 * B * K doubles) stay in cache.
+NOISE_BLOCK = 50
+
+
+def _run_batch(
+    scenario: Scenario,
+    model: str,
+    seed: int,
+    start: int,
+    stop: int,
+    grid: NDArray[np.int64],
+    keep: int,
+) -> tuple[EnsembleStats, NDArray[np.float64] | None]:
+    """Simulate paths start..stop-1; return their statistics and the kept trajectories.
+
+    Each path's generator draws its normals block by block (K steps at a time, in the
+    order right, left per step -- the same numbers as one draw per step), and the
+    states at the grid times of a block are reduced to statistics right away, so the
+    working set is O(B K) whatever the duration.
+    """
+    step = _STEPS[model]
+    stim, conn, noise, veh, h = (
+        scenario.stimulus, scenario.connection, scenario.noise, scenario.vehicle, scenario.step
+    )
+    n = stop - start
+    n_steps = scenario.n_steps
+    gens = [stream(seed, i) for i in range(start, stop)]
+    K = NOISE_BLOCK
+    raw = np.empty((n, K, 2))
+    xi = np.empty((K, 2, n))
+    rec = np.empty((K + 1, 3, n))
+    stats = EnsembleStats.empty(len(grid))
+    stats.n = n
+    n_keep = max(0, min(keep, stop) - start)
+    kept = np.empty((n_keep, len(grid), 3)) if n_keep else None
+    x0, y0, th0 = scenario.initial_pose
+    x, y, th = np.full(n, x0), np.full(n, y0), np.full(n, th0)
+    g = 0  # next grid row to record
+    for k0 in range(0, n_steps + 1, K):
+        kk = min(K, n_steps - k0)  # steps taken in this block
+        for j, gen in enumerate(gens):
+            gen.standard_normal(out=raw[j, :kk])
+        xi[:kk] = raw[:, :kk].transpose(1, 2, 0)
+        g0 = g
+        for k in range(k0, k0 + kk + 1):
+            if g < len(grid) and k == grid[g]:
+                r = rec[g - g0]
+                r[0], r[1], r[2] = x, y, th
+                g += 1
+            if k < k0 + kk:
+                x, y, th = step(stim, conn, noise, veh, h, x, y, th, xi[k - k0, 0], xi[k - k0, 1])
+        if g > g0:
+            stats.fill_rows(slice(g0, g), rec[: g - g0])
+            if kept is not None:
+                kept[:, g0:g] = rec[: g - g0, :, :n_keep].transpose(2, 0, 1)
+        # the state after the block is re-recorded as the first row of the next block
+        # only if it is on the grid; it was stepped past otherwise.
+        if k0 + kk >= n_steps:
+            break
+    return stats, kept
+
+
+def _pool_context() -> mp.context.BaseContext:
+    """``fork`` where it is safe (Linux, no other threads: starts in ms), else ``spawn``."""
+    if sys.platform.startswith("linux") and threading.active_count() == 1:
+        return mp.get_context("fork")
+    return mp.get_context("spawn")
+
+
+def simulate_ensemble(
+    scenario: Scenario,
+    n_paths: int,
+    model: str = "sde",
+    seed: int | None = None,
+    *,
+    record_every: int = 1,
+    keep_paths: int = 0,
+    workers: int | None = None,
+    batch_size: int = 2048,
+    progress: Callable[[int], None] | None = None,
+) -> EnsembleResult:
+    """Simulate ``n_paths`` paths of the scenario and return their statistics.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Stimulus, connection, noise, vehicle, initial pose, step h [s], duration [s].
+    n_paths : int
+        Number of paths (>= 1).
+    model : {"sde", "sensor"}
+        Eq. (6) corrected, or the sensor model (see module docstring).
+    seed : int, optional
+        Root seed; default ``scenario.seed``.  Path i uses ``stream(seed, i)``.
+    record_every : int
+        Record every r-th step (and the last).
+    keep_paths : int
+        Return the first ``keep_paths`` trajectories too (for plots and tests).
+    workers : int, optional
+        Processes; default: the CPUs available, at most the number of batches.
+        ``1`` runs in this process.  The result does not depend on it.
+    batch_size : int
+        Paths per batch (memory per worker ~ 8 * batch_size * (2 n_steps + 3 T) bytes).
+    progress : callable, optional
+        Called with the number of paths each time a batch finishes.
+
+    Returns
+    -------
+    EnsembleResult
+    """
+    if model not in MODELS:
+        raise ValueError(f"model = {model!r}: must be one of {', '.join(MODELS)}")
+    if int(n_paths) < 1:
+        raise ValueError(f"n_paths = {n_paths!r}: must be >= 1")
+    if batch_size < 1:
+        raise ValueError(f"batch_size = {batch_size!r}: must be >= 1")
+    n_paths = int(n_paths)
+    seed = scenario.seed if seed is None else int(seed)
+    grid = time_grid(scenario, record_every)
+    keep = max(0, min(int(keep_paths), n_paths))
+    bounds = [(a, min(a + batch_size, n_paths)) for a in range(0, n_paths, batch_size)]
+    if workers is None:
+        workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    workers = max(1, min(int(workers), len(bounds)))
+
+    total = EnsembleStats.empty(len(grid))
+    kept: list[NDArray[np.float64]] = []
+
+    def absorb(res: tuple[EnsembleStats, NDArray[np.float64] | None], count: int) -> None:
+        nonlocal total
+        total = total.merge(res[0])
+        if res[1] is not None:
+            kept.append(res[1])
+        if progress is not None:
+            progress(count)
+
+    args = [(scenario, model, seed, a, b, grid, keep) for a, b in bounds]
+    if workers == 1:
+        for a_ in args:
+            absorb(_run_batch(*a_), a_[4] - a_[3])
+    else:
+        ctx = _pool_context()
+        with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            futures = [pool.submit(_run_batch, *a_) for a_ in args]
+            for a_, fut in zip(args, futures):  # merge in batch order: deterministic
+                absorb(fut.result(), a_[4] - a_[3])
+
+    paths = np.concatenate(kept) if kept else None
+    t = grid * scenario.step
+    return EnsembleResult(scenario, model, seed, t, total, paths)
