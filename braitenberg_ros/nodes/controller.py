@@ -1,0 +1,211 @@
+"""The controller node: vehicle 3a's ipsilateral, decreasing connections.
+
+Subscribes ``sensors/left`` and ``sensors/right`` (sensor_msgs/msg/Illuminance), pairs the
+readings by ``header.stamp`` and publishes on ``cmd_vel`` (geometry_msgs/msg/Twist)::
+
+    v_r = F(s_r),  v_l = F(s_l),
+    v = (v_r + v_l) / 2  [m/s],   omega = (v_r - v_l) / d  [rad/s]
+
+(:func:`braitenberg_ros.model.dynamics.wheel_twist`).  F is the scenario's connection:
+``connection.type`` is read-only; its coefficients (``connection.a0``, ``connection.a1``,
+``connection.scale``) may change at run time, and a change that would make F non-decreasing
+(F' >= 0, e.g. ``a1 <= 0``) is rejected with a reason.
+
+Robustness: a pair with a non-finite reading produces no command (throttled warning,
+counter ``non_finite``).  A reading whose partner has not arrived within ``pair_timeout``
+[s] (checked by a steady-clock timer) is dropped, counted in ``unpaired_dropped`` and
+reported in the log.  The controller needs no clock of its own; it answers every complete
+pair, whatever its stamp.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from typing import Any, Mapping
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import Twist
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from sensor_msgs.msg import Illuminance
+
+from ..model.dynamics import wheel_twist
+from ..model.scenario import Scenario, ScenarioError
+from .executors import executor_from_env
+from .params import ScenarioParameters
+from .qos import CMD_VEL_QOS, SENSOR_QOS
+
+__all__ = ["ControllerNode", "check_decreasing", "main"]
+
+_NS = 1_000_000_000
+#: Stimulus levels at which F' < 0 is checked (the schema's ranges already imply it for
+#: the built-in connections; this guards any connection type added later).
+_PROBE = np.linspace(-10.0, 10.0, 81)
+
+
+def check_decreasing(scenario: Scenario, runtime: Mapping[str, Any] | None = None) -> str | None:
+    """Reason why the scenario's F is not decreasing (vehicle 3a needs F' < 0), or None."""
+    conn = scenario.connection
+    dF = np.asarray(conn.dF(_PROBE), dtype=float)
+    bad = ~(dF < 0.0)
+    if bad.any():
+        s = float(_PROBE[np.argmax(bad)])
+        return (
+            f"connection {conn!r} is not decreasing: F'({s:g}) = {float(dF[np.argmax(bad)]):g}"
+            " >= 0; vehicle 3a needs F' < 0 (e.g. linear a1 > 0)"
+        )
+    return None
+
+
+class ControllerNode(Node):
+    """Vehicle 3a controller: pairs sensor readings by stamp and publishes the twist.
+
+    Parameters
+    ----------
+    node_name : str
+        Default ``controller``.
+    **kwargs
+        Passed to :class:`rclpy.node.Node` (``context``, ``namespace``,
+        ``parameter_overrides``, ...).
+
+    Attributes
+    ----------
+    commands : int
+        Twists published.
+    unpaired_dropped : int
+        Readings dropped because their partner did not arrive within ``pair_timeout``.
+    non_finite : int
+        Pairs with a non-finite reading (no command sent).
+    """
+
+    def __init__(self, node_name: str = "controller", **kwargs: Any) -> None:
+        super().__init__(node_name, **kwargs)
+        self._p = ScenarioParameters(
+            self, ("pair_timeout",), check=check_decreasing, on_change=self._on_params
+        )
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.commands = 0
+        self.unpaired_dropped = 0
+        self.non_finite = 0
+        # stamp [ns] -> (reading, steady arrival time [ns]) of readings awaiting a partner
+        self._left: dict[int, tuple[float, int]] = {}
+        self._right: dict[int, tuple[float, int]] = {}
+        self._twist = Twist()
+        self._pub = self.create_publisher(Twist, "cmd_vel", CMD_VEL_QOS)
+        self._sub_l = self.create_subscription(
+            Illuminance, "sensors/left", self._on_left, SENSOR_QOS
+        )
+        self._sub_r = self.create_subscription(
+            Illuminance, "sensors/right", self._on_right, SENSOR_QOS
+        )
+        self._sweeper = None
+        self._load(self._p.scenario, self._p.runtime)
+        self.get_logger().info(
+            f"controller: F = {self._connection!r}, wheelbase {self._vehicle.wheelbase:g} m"
+        )
+
+    def _load(self, scenario: Scenario, runtime: Mapping[str, Any]) -> None:
+        self._connection = scenario.connection
+        self._vehicle = scenario.vehicle
+        self._pair_timeout_ns = round(float(runtime["pair_timeout"]) * _NS)
+        if self._sweeper is not None:
+            self.destroy_timer(self._sweeper)
+        self._sweeper = self.create_timer(
+            min(0.1, 0.5 * float(runtime["pair_timeout"])), self._sweep, clock=self._steady
+        )
+
+    def _on_params(self, scenario: Scenario, runtime: Mapping[str, Any], changed: set[str]) -> None:
+        self._load(scenario, runtime)
+        if any(k.startswith("connection.") for k in changed):
+            self.get_logger().info(f"F is now {self._connection!r}")
+
+    @property
+    def scenario(self) -> Scenario:
+        """The controller's current scenario (F may have changed at run time)."""
+        return self._p.scenario
+
+    # ---- pairing -------------------------------------------------------------------
+    def _on_left(self, msg: Illuminance) -> None:
+        stamp = msg.header.stamp.sec * _NS + msg.header.stamp.nanosec
+        other = self._right.pop(stamp, None)
+        if other is None:
+            self._left[stamp] = (msg.illuminance, time.monotonic_ns())
+        else:
+            self._command(other[0], msg.illuminance, stamp)
+
+    def _on_right(self, msg: Illuminance) -> None:
+        stamp = msg.header.stamp.sec * _NS + msg.header.stamp.nanosec
+        other = self._left.pop(stamp, None)
+        if other is None:
+            self._right[stamp] = (msg.illuminance, time.monotonic_ns())
+        else:
+            self._command(msg.illuminance, other[0], stamp)
+
+    def _command(self, s_r: float, s_l: float, stamp: int) -> None:
+        if not (math.isfinite(s_r) and math.isfinite(s_l)):
+            self.non_finite += 1
+            self.get_logger().warning(
+                f"non-finite reading at t = {stamp / _NS:.9f} s (right {s_r!r}, left {s_l!r}):"
+                f" no command ({self.non_finite} so far)",
+                throttle_duration_sec=1.0,
+            )
+            return
+        v, omega = wheel_twist(
+            self._connection, self._vehicle, np.float64(s_r), np.float64(s_l)
+        )
+        self._twist.linear.x = float(v)
+        self._twist.angular.z = float(omega)
+        self.commands += 1
+        self._pub.publish(self._twist)
+
+    def _sweep(self) -> None:
+        """Drop readings that waited longer than pair_timeout for their partner."""
+        if not (self._left or self._right):
+            return
+        limit = time.monotonic_ns() - self._pair_timeout_ns
+        dropped = []
+        for side, pending in (("left", self._left), ("right", self._right)):
+            for stamp in [s for s, (_, t) in pending.items() if t < limit]:
+                del pending[stamp]
+                dropped.append(f"{side}@{stamp / _NS:.9f}s")
+        if dropped:
+            self.unpaired_dropped += len(dropped)
+            self.get_logger().warning(
+                f"dropped {len(dropped)} unpaired reading(s) after pair_timeout = "
+                f"{self._pair_timeout_ns / _NS:g} s: {', '.join(dropped[:5])}"
+                f"{' ...' if len(dropped) > 5 else ''} ({self.unpaired_dropped} so far)",
+                throttle_duration_sec=1.0,
+            )
+
+
+def main(args: list[str] | None = None) -> int:
+    """``ros2 run braitenberg_ros controller --ros-args --params-file SCENARIO``.
+
+    Returns 0 on a clean stop (Ctrl-C / SIGINT), 1 if the parameters are invalid.
+    """
+    rclpy.init(args=args)
+    node = None
+    status = 0
+    try:
+        node = ControllerNode()
+        executor = executor_from_env()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ScenarioError as exc:
+        rclpy.logging.get_logger("controller").fatal(str(exc))
+        status = 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return status
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,39 @@
+"""Executor choice for the nodes: rclpy's EventsExecutor or SingleThreadedExecutor.
+
+``rclpy.experimental.EventsExecutor`` runs the wait/dispatch loop in C++ and is several
+times faster for the lockstep ping-pong (see ``benchmarks/bench_lockstep.py``), but it is
+experimental in Jazzy, so ``"single"`` (:class:`rclpy.executors.SingleThreadedExecutor`)
+stays selectable everywhere.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Literal
+
+from rclpy.context import Context
+from rclpy.executors import Executor, SingleThreadedExecutor
+
+__all__ = ["ExecutorKind", "EXECUTOR_KINDS", "make_executor", "executor_from_env"]
+
+ExecutorKind = Literal["events", "single"]
+EXECUTOR_KINDS: tuple[str, ...] = ("events", "single")
+
+#: Environment variable that selects the executor of the stand-alone executables.
+ENV_VAR = "BRAITENBERG_EXECUTOR"
+
+
+def make_executor(kind: str, context: Context | None = None) -> Executor:
+    """Build an executor of ``kind`` (``"events"`` or ``"single"``) on ``context``."""
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor(context=context)
+    if kind == "single":
+        return SingleThreadedExecutor(context=context)
+    raise ValueError(f"executor must be one of {', '.join(EXECUTOR_KINDS)}; got {kind!r}")
+
+
+def executor_from_env(context: Context | None = None, default: str = "single") -> Executor:
+    """The executor named by ``$BRAITENBERG_EXECUTOR`` (default ``single``) on ``context``."""
+    return make_executor(os.environ.get(ENV_VAR, default) or default, context)

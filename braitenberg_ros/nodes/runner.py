@@ -1,0 +1,284 @@
+"""Run N lockstep episodes with simulator + controller (+ extra nodes) in one process.
+
+No launch system is needed: the nodes are composed on ONE executor in this process::
+
+    from braitenberg_ros.model import load_scenario
+    from braitenberg_ros.nodes.runner import run
+
+    res = run(load_scenario("config/fig2a_additive.yaml"), episodes=10, seed=7)
+    res.final_poses            # (10, 3): x [m], y [m], theta [rad] (unwrapped)
+    res.steps_per_second
+
+Episode ``i`` of the run uses the noise stream ``stream(seed, i)`` and therefore equals
+path ``i`` of ``simulate_ensemble(scenario, n, model="sensor", seed=seed)`` to round-off
+(randomness contract, design.md), provided no lockstep timeout happened
+(``RunResult.lockstep_timeouts == 0``).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Iterable, Union
+
+import numpy as np
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+
+from ..model.scenario import Scenario
+from .controller import ControllerNode
+from .executors import make_executor
+from .params import scenario_overrides
+from .simulator import EpisodeEnd, SimulatorNode
+
+__all__ = ["run", "RunResult", "EpisodeResult", "ProgressCallback", "NodeFactory",
+           "DEFAULT_EXECUTOR"]
+
+#: Executor used by :func:`run` unless told otherwise (see benchmarks/bench_lockstep.py).
+DEFAULT_EXECUTOR = "events"
+
+#: ``progress(steps_done, steps_total)``; called at most ~10 times a second and at every
+#: episode end, from the executor thread.
+ProgressCallback = Callable[[int, int], None]
+
+#: An extra node, or a factory ``factory(context) -> Node`` building one on the run's context.
+NodeFactory = Union[Node, Callable[[Context], Node]]
+
+
+@dataclass(frozen=True)
+class EpisodeResult:
+    """One completed episode of a run.
+
+    Attributes
+    ----------
+    index : int
+        Episode index (noise stream ``stream(seed, index)``).
+    steps : int
+        Steps integrated (= scenario.n_steps).
+    final_pose : tuple of float
+        (x [m], y [m], theta [rad], unwrapped) at the end.
+    t_start : float
+        Sim time of the episode start [s] (monotonic across episodes).
+    wall_time : float
+        Wall-clock duration [s].
+    steps_per_second : float
+        steps / wall_time.
+    lockstep_timeouts, refused_commands : int
+        Non-zero means the episode is not reproducible.
+    path : ndarray or None
+        (steps + 1, 3) poses (x, y, theta) at t_start + k h, if ``keep_paths``.
+    """
+
+    index: int
+    steps: int
+    final_pose: tuple[float, float, float]
+    t_start: float
+    wall_time: float
+    steps_per_second: float
+    lockstep_timeouts: int
+    refused_commands: int
+    path: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """Result of :func:`run`.
+
+    Attributes
+    ----------
+    scenario : Scenario
+        The scenario run (with the seed used).
+    seed : int
+        Root seed.
+    executor : str
+        ``"events"`` or ``"single"``.
+    episodes : tuple of EpisodeResult
+        Completed episodes in order.
+    requested : int
+        Episodes asked for.
+    wall_time : float
+        Wall-clock time of the whole run [s], start-up included.
+    interrupted : bool
+        True if Ctrl-C (or a context shutdown) stopped the run early.
+    """
+
+    scenario: Scenario
+    seed: int
+    executor: str
+    episodes: tuple[EpisodeResult, ...]
+    requested: int
+    wall_time: float
+    interrupted: bool = False
+    timed_out: bool = False
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def steps(self) -> int:
+        """Steps integrated in completed episodes."""
+        return sum(e.steps for e in self.episodes)
+
+    @property
+    def steps_per_second(self) -> float:
+        """Lockstep throughput over the completed episodes [steps/s]."""
+        wall = sum(e.wall_time for e in self.episodes)
+        return self.steps / wall if wall > 0 else float("nan")
+
+    @property
+    def final_poses(self) -> np.ndarray:
+        """(n_episodes, 3) final (x, y, theta)."""
+        return np.array([e.final_pose for e in self.episodes], dtype=float).reshape(-1, 3)
+
+    @property
+    def paths(self) -> np.ndarray:
+        """(n_episodes, n_steps + 1, 3) poses; requires ``keep_paths=True``."""
+        if any(e.path is None for e in self.episodes):
+            raise ValueError("paths were not kept: call run(..., keep_paths=True)")
+        return np.stack([e.path for e in self.episodes]) if self.episodes else np.empty((0, 0, 3))
+
+    @property
+    def lockstep_timeouts(self) -> int:
+        """Total lockstep timeouts (0 for a reproducible run)."""
+        return sum(e.lockstep_timeouts for e in self.episodes)
+
+
+def run(
+    scenario: Scenario,
+    episodes: int,
+    seed: int | None = None,
+    *,
+    executor: str = DEFAULT_EXECUTOR,
+    progress: ProgressCallback | None = None,
+    extra_nodes: Iterable[NodeFactory] = (),
+    context: Context | None = None,
+    keep_paths: bool = False,
+    namespace: str = "",
+    domain_id: int | None = None,
+    timeout: float | None = None,
+) -> RunResult:
+    """Run ``episodes`` lockstep episodes of ``scenario`` in this process.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        What to simulate; its runtime keys (e.g. ``lockstep_timeout``) apply, except that
+        ``mode`` is forced to ``lockstep`` and ``episodes`` to the argument.
+    episodes : int
+        Number of episodes (>= 1); episode i uses ``stream(seed, i)``.
+    seed : int, optional
+        Root seed; default the scenario's.
+    executor : {"events", "single"}
+        ``rclpy.experimental.EventsExecutor`` (default: several times faster) or
+        ``SingleThreadedExecutor`` (the fallback).
+    progress : callable, optional
+        ``progress(steps_done, steps_total)``.  For tqdm::
+
+            bar = tqdm(total=episodes * scenario.n_steps, unit="step")
+            run(..., progress=lambda done, total: bar.update(done - bar.n))
+
+    extra_nodes : iterable
+        Nodes to spin on the same executor (e.g. the recorder): a ``Node`` already built on
+        ``context``, or a factory ``f(context) -> Node``.  Nodes built by factories are
+        destroyed by ``run``; nodes passed in are left to the caller.  They are added before
+        the simulator starts, so a recorder sees the first episode message.
+    context : rclpy.context.Context, optional
+        An initialised context to run on; default a private one, initialised here (with
+        ``domain_id``) and shut down at the end.
+    keep_paths : bool
+        Keep every episode's (n_steps + 1, 3) poses in the result.
+    namespace : str
+        ROS namespace of the simulator and controller (keeps concurrent runs on one
+        domain apart).
+    domain_id : int, optional
+        ROS domain of the private context (default: ``$ROS_DOMAIN_ID`` / 0).
+    timeout : float, optional
+        Give up after this many wall-clock seconds (``timed_out`` is then True).
+
+    Returns
+    -------
+    RunResult
+        Completed episodes (all of them unless interrupted or timed out).
+
+    Notes
+    -----
+    Ctrl-C (KeyboardInterrupt, or rclpy's shutdown of the context on SIGINT) stops the
+    run cleanly: the nodes are destroyed, the private context is shut down, and the
+    episodes completed so far are returned with ``interrupted=True``.
+    """
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes!r}")
+    if seed is not None:
+        scenario = scenario.replace(seed=int(seed))
+    own_context = context is None
+    if own_context:
+        context = Context()
+        rclpy.init(context=context, domain_id=domain_id)
+    wall0 = time.perf_counter()
+    done: list[EpisodeResult] = []
+    total = episodes * scenario.n_steps
+    built: list[Node] = []
+    ex = None
+    interrupted = timed_out = False
+    try:
+        ex = make_executor(executor, context)
+        for item in extra_nodes:
+            node = item if isinstance(item, Node) else item(context)
+            if not isinstance(item, Node):
+                built.append(node)
+            ex.add_node(node)
+        overrides = scenario_overrides(scenario, mode="lockstep", episodes=int(episodes))
+        ns = namespace or None
+        ctrl = ControllerNode(context=context, namespace=ns, parameter_overrides=overrides)
+        built.append(ctrl)
+        sim = SimulatorNode(
+            context=context, namespace=ns, parameter_overrides=overrides,
+            record_paths=keep_paths,
+        )
+        built.append(sim)
+
+        def on_end(end: EpisodeEnd) -> None:
+            if end.aborted:
+                return
+            done.append(
+                EpisodeResult(
+                    index=end.index, steps=end.steps, final_pose=end.final_pose,
+                    t_start=end.t_start, wall_time=end.wall_time,
+                    steps_per_second=end.steps / end.wall_time if end.wall_time > 0 else 0.0,
+                    lockstep_timeouts=end.lockstep_timeouts,
+                    refused_commands=end.refused_commands, path=end.path,
+                )
+            )
+            if progress is not None:
+                progress(len(done) * scenario.n_steps, total)
+
+        sim.add_episode_callback(on_end)
+        if progress is not None:
+            sim.create_timer(
+                0.1, lambda: progress(len(done) * scenario.n_steps + sim.step_in_episode, total),
+                clock=sim._steady,
+            )
+        ex.add_node(ctrl)
+        ex.add_node(sim)
+        ex.spin_until_future_complete(sim.finished, timeout_sec=timeout)
+        timed_out = not sim.finished.done()
+        if timed_out:
+            sim.get_logger().error(
+                f"run timed out after {timeout} s with {len(done)}/{episodes} episodes"
+            )
+    except (KeyboardInterrupt, ExternalShutdownException):
+        interrupted = True
+    finally:
+        if ex is not None:
+            for node in built:
+                ex.remove_node(node)
+            ex.shutdown()
+        for node in built:
+            node.destroy_node()
+        if own_context:
+            rclpy.try_shutdown(context=context)
+    return RunResult(
+        scenario=scenario, seed=scenario.seed, executor=executor, episodes=tuple(done),
+        requested=episodes, wall_time=time.perf_counter() - wall0,
+        interrupted=interrupted, timed_out=timed_out and not interrupted,
+    )
