@@ -28,7 +28,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from braitenberg_ros.bags import BagWriter, get_message_definition, get_type_hash  # noqa: E402
 
 TYPE = "nav_msgs/msg/Odometry"
-COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+COMPRESSION = {
+    "zstd": CompressionType.ZSTD,
+    "lz4": CompressionType.LZ4,
+    "none": CompressionType.NONE,
+}
 
 
 def payloads(k: int) -> list[bytes]:
@@ -54,7 +58,10 @@ def bench_raw(path: Path, data: list[bytes], n: int, compression: str, chunk: in
         w.start(profile="ros2", library="bench")
         sid = w.register_schema(TYPE, "ros2msg", get_message_definition(TYPE).encode())
         cid = w.register_channel(
-            "/odom", "cdr", sid, {"offered_qos_profiles": "", "topic_type_hash": get_type_hash(TYPE)}
+            "/odom",
+            "cdr",
+            sid,
+            {"offered_qos_profiles": "[]\n", "topic_type_hash": get_type_hash(TYPE)},
         )
         k = len(data)
         for i in range(n):
@@ -77,7 +84,9 @@ def bench_bag(path: Path, data: list[bytes], n: int, compression: str, chunk: in
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("-n", type=int, default=200_000, help="messages per writer (default 200000)")
     ap.add_argument("--compression", choices=sorted(COMPRESSION), default="zstd")
     ap.add_argument("--chunk-size", type=int, default=1024 * 1024)

@@ -392,14 +392,17 @@ def test_metadata_yaml_has_every_field_and_no_anchors(bag_dir: Path) -> None:
 
 def test_channel_metadata_matches_metadata_yaml(bag_dir: Path) -> None:
     info = load_metadata(bag_dir)
-    by_name = {t["topic_metadata"]["name"]: t["topic_metadata"] for t in info["topics_with_message_count"]}
+    by_name = {
+        t["topic_metadata"]["name"]: t["topic_metadata"] for t in info["topics_with_message_count"]
+    }
     with open(bag_dir / "run1_0.mcap", "rb") as f:
         summary = make_reader(f).get_summary()
     assert len(summary.channels) == len(TOPICS)
     for channel in summary.channels.values():
         tm = by_name[channel.topic]
         assert isinstance(channel.metadata["offered_qos_profiles"], str)
-        assert yaml.safe_load(channel.metadata["offered_qos_profiles"]) == tm["offered_qos_profiles"]
+        qos = yaml.safe_load(channel.metadata["offered_qos_profiles"])
+        assert qos == tm["offered_qos_profiles"]
         assert channel.metadata["topic_type_hash"] == tm["type_description_hash"]
         assert summary.schemas[channel.schema_id].name == tm["type"]
 
@@ -471,7 +474,8 @@ def test_compressions_read_back(tmp_path: Path, compression: str) -> None:
     write_bag(path, compression=compression, chunk_size=4096)
     with open(path / f"c_{compression}_0.mcap", "rb") as f:
         chunks = make_reader(f).get_summary().chunk_indexes
-    assert chunks and {c.compression for c in chunks} == {"" if compression == "none" else compression}
+    expected = "" if compression == "none" else compression
+    assert chunks and {c.compression for c in chunks} == {expected}
     got = read_with_rosbags(path)
     assert {t: len(v) for t, v in got.items()} == COUNTS
     with open(path / f"c_{compression}_0.mcap", "rb") as f:

@@ -57,6 +57,29 @@ def test_finish_chunk_writes_a_complete_chunk() -> None:
     assert sum(isinstance(r, Message) for r in records) == 10
 
 
+def test_private_fallback_of_old_mcap_releases_still_works() -> None:
+    """``finish_chunk`` falls back to the private ``Writer.__finalize_chunk`` (mcap < 1.6)."""
+    import types
+
+    buf = io.BytesIO()
+    writer = Writer(buf, chunk_size=1 << 40)
+    writer.start(profile="ros2")
+    sid = writer.register_schema("std_msgs/msg/String", "ros2msg", b"string data")
+    cid = writer.register_channel("/s", "cdr", sid)
+    for i in range(4):
+        writer.add_message(cid, i, b"\x00\x01\x00\x00\x02\x00\x00\x00a\x00", i)
+    # An object without a public flush(): only the private method is reachable.
+    legacy = types.SimpleNamespace(_Writer__finalize_chunk=writer._Writer__finalize_chunk)
+    finish_chunk(legacy, buf)  # type: ignore[arg-type]
+    n = 0
+    try:
+        for record in StreamReader(io.BytesIO(buf.getvalue())).records:
+            n += isinstance(record, Message)
+    except McapError:
+        pass
+    assert n == 4
+
+
 def _bag(path: Path, **kwargs) -> tuple[BagWriter, int]:
     bag = BagWriter(path, chunk_size=1 << 30, **kwargs)
     return bag, bag.add_topic("/s", "std_msgs/msg/String")

@@ -54,7 +54,8 @@ def test_rclpy_profile_to_rosbag2_dict() -> None:
 
 def test_plain_values_and_round_trip() -> None:
     d = qos_to_dict({"history": 1, "depth": 3, "reliability": "RELIABLE", "durability": 2})
-    assert (d["history"], d["reliability"], d["durability"]) == ("keep_last", "reliable", "volatile")
+    policies = (d["history"], d["reliability"], d["durability"])
+    assert policies == ("keep_last", "reliable", "volatile")
     assert d["deadline"] == INFINITE_DURATION  # missing: unknown/infinite defaults
     assert qos_to_dict(d) == d
     assert duration_to_dict(1_500_000_000) == {"sec": 1, "nsec": 500_000_000}

@@ -80,8 +80,9 @@ def _run_child(bag: Path) -> tuple[int, int]:
         timeout=120,
     )
     assert proc.returncode == -signal.SIGKILL, proc.stderr
-    flushed = [int(line.split()[1]) for line in proc.stdout.splitlines() if line.startswith("FLUSHED")]
-    total = [int(line.split()[1]) for line in proc.stdout.splitlines() if line.startswith("TOTAL")]
+    lines = [line.split() for line in proc.stdout.splitlines()]
+    flushed = [int(w[1]) for w in lines if w and w[0] == "FLUSHED"]
+    total = [int(w[1]) for w in lines if w and w[0] == "TOTAL"]
     assert len(flushed) == 5 and len(total) == 1, proc.stdout
     return flushed[-1], total[0]
 
@@ -183,7 +184,8 @@ def test_open_bag_errors(tmp_path: Path) -> None:
 
     empty = tmp_path / "emptydir"
     empty.mkdir()
-    with pytest.raises(BagMetadataMissingError, match="has no metadata.yaml; a bag directory needs"):
+    needs = "has no metadata.yaml; a bag directory needs"
+    with pytest.raises(BagMetadataMissingError, match=needs):
         open_bag(empty)
 
     from std_msgs.msg import String

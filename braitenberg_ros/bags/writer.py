@@ -106,7 +106,7 @@ def finish_chunk(writer: Writer, stream: IO[bytes]) -> None:
     flush = getattr(writer, "flush", None)
     if flush is not None:
         flush()
-    else:  # pragma: no cover - mcap < 1.6
+    else:  # mcap < 1.6 (exercised by test_bags_flush with a flush-less stand-in)
         writer._Writer__finalize_chunk()  # type: ignore[attr-defined]  # private API
         stream.flush()
 
