@@ -530,3 +530,15 @@ def test_write_message_convenience(tmp_path: Path) -> None:
     assert [values_of("/cmd_vel", m) for m in got["/cmd_vel"]] == [
         expected_values("/cmd_vel", i) for i in range(5)
     ]
+
+
+def test_update_custom_data_reaches_metadata(tmp_path: Path) -> None:
+    with BagWriter(tmp_path / "cd", custom_data={"seed": "7"}) as bag:
+        bag.add_topic("/cmd_vel", "geometry_msgs/msg/Twist")
+        bag.write_message("/cmd_vel", make_msg("/cmd_vel", 0), T0)
+        bag.update_custom_data({"episodes": "1"})
+        with pytest.raises(ValueError, match="episodes"):
+            bag.update_custom_data({"episodes": 1})  # type: ignore[dict-item]
+    assert open_bag(tmp_path / "cd").custom_data == {"seed": "7", "episodes": "1"}
+    with AnyReader([tmp_path / "cd"]) as reader:
+        assert len(list(reader.messages())) == 1

@@ -301,6 +301,26 @@ class BagWriter:
         """A copy of the bag's ``custom_data``."""
         return dict(self._custom_data)
 
+    def update_custom_data(self, values: Mapping[str, str]) -> None:
+        """Add or replace ``custom_data`` entries (e.g. an episode count known at the end).
+
+        The new values go into metadata.yaml and into the ``rosbag2`` record written when
+        the current file closes; a file already opened keeps the values of its opening
+        record, which is what :func:`recover_bag` sees if the writer dies.
+
+        Parameters
+        ----------
+        values : mapping of str to str
+            Entries to merge.
+
+        Raises
+        ------
+        ValueError
+            If a key or value is not a ``str``.
+        """
+        self._check_open()
+        self._custom_data.update(_check_custom_data(values))
+
     def add_topic(
         self,
         name: str,
