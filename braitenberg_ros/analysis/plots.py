@@ -1,0 +1,176 @@
+"""PNG figures in the spirit of the paper's Figs. 2-4, readable without the paper.
+
+* ``trajectories.png`` (Fig. 2): individual paths over the stimulus, their mean and
+  the noiseless path.
+* ``moments.png`` (Fig. 3): each mean and covariance entry over time, Monte Carlo
+  (with a +-2 SE band for the means) against the moment equations (13)-(14), corrected.
+* ``heading.png`` (Fig. 4): heading over time with 3-sigma bands (Monte Carlo, moment
+  equations; for a constant gradient also eq. 17 and the exact von Mises law) and, for a
+  constant gradient, the histogram of the stationary wrapped heading against the von
+  Mises density.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..theory import GradientTheory, MomentSolution, wrap_angle
+
+if TYPE_CHECKING:
+    from .report import Ensemble
+
+__all__ = ["write_plots"]
+
+_MAX_PATHS_DRAWN = 60
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def write_plots(
+    ens: "Ensemble", sol: MomentSolution, noiseless: NDArray[np.float64], out_dir: Path
+) -> list[str]:
+    """Write the figures; return their file names."""
+    plt = _pyplot()
+    files = [
+        _trajectories(plt, ens, sol, noiseless, out_dir),
+        _moments(plt, ens, sol, out_dir),
+        _heading(plt, ens, sol, out_dir),
+    ]
+    return [f for f in files if f]
+
+
+def _trajectories(plt, ens, sol, noiseless, out_dir: Path) -> str:
+    fig, ax = plt.subplots(figsize=(7, 6))
+    pts = [noiseless[:, :2], ens.stats.mean[:, :2]]
+    if ens.paths is not None:
+        pts.append(ens.paths[:_MAX_PATHS_DRAWN, :, :2].reshape(-1, 2))
+    allp = np.concatenate(pts)
+    lo, hi = np.nanmin(allp, axis=0), np.nanmax(allp, axis=0)
+    pad = 0.1 * np.maximum(hi - lo, 1.0)
+    gx = np.linspace(lo[0] - pad[0], hi[0] + pad[0], 200)
+    gy = np.linspace(lo[1] - pad[1], hi[1] + pad[1], 200)
+    X, Y = np.meshgrid(gx, gy)
+    S = ens.scenario.stimulus.value(X, Y)
+    cs = ax.contourf(X, Y, S, levels=20, cmap="Greys", alpha=0.5)
+    fig.colorbar(cs, ax=ax, label="stimulus S")
+    if ens.paths is not None:
+        for p in ens.paths[:_MAX_PATHS_DRAWN]:
+            ax.plot(p[:, 0], p[:, 1], lw=0.6, alpha=0.5, color="tab:blue")
+    ax.plot(ens.stats.mean[:, 0], ens.stats.mean[:, 1], color="tab:red", lw=2.2,
+            label=f"mean of {ens.stats.n} noisy paths")
+    ax.plot(sol.mean[:, 0], sol.mean[:, 1], color="tab:green", lw=1.6, ls="-.",
+            label="moment equations (mean)")
+    ax.plot(noiseless[:, 0], noiseless[:, 1], color="k", lw=1.6, ls="--", label="noiseless")
+    x0, y0, _ = ens.scenario.initial_pose
+    ax.plot([x0], [y0], "o", color="k", label="start")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_title(f"Vehicle 3a trajectories ({ens.model} model, seed {ens.seed})")
+    ax.legend(loc="best", fontsize=8)
+    name = "trajectories.png"
+    fig.tight_layout()
+    fig.savefig(out_dir / name, dpi=110)
+    plt.close(fig)
+    return name
+
+
+def _moments(plt, ens, sol, out_dir: Path) -> str:
+    t, st = ens.t, ens.stats
+    labels = ["x [m]", "y [m]", "θ [rad]"]
+    fig, axes = plt.subplots(3, 3, figsize=(12, 9), sharex=True)
+    se = np.sqrt(np.maximum(np.diagonal(st.cov, axis1=1, axis2=2), 0) / max(st.n, 1))
+    for i in range(3):
+        ax = axes[0, i]
+        ax.fill_between(t, st.mean[:, i] - 2 * se[:, i], st.mean[:, i] + 2 * se[:, i],
+                        color="tab:blue", alpha=0.3, label="Monte Carlo ± 2 SE")
+        ax.plot(t, st.mean[:, i], color="tab:blue", lw=1)
+        ax.plot(sol.t, sol.mean[:, i], color="tab:red", ls="--", label="moment equations")
+        ax.set_title(f"mean {labels[i]}")
+    pairs = [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)]
+    for k, (a, b) in enumerate(pairs):
+        ax = axes[1 + k // 3, k % 3]
+        ax.plot(t, st.cov[:, a, b], color="tab:blue", label="Monte Carlo")
+        ax.plot(sol.t, sol.cov[:, a, b], color="tab:red", ls="--", label="moment equations")
+        n = "xyθ"
+        ax.set_title(f"cov({n[a]}, {n[b]})")
+    for ax in axes[-1]:
+        ax.set_xlabel("t since episode start [s]")
+    axes[0, 0].legend(fontsize=8)
+    axes[1, 0].legend(fontsize=8)
+    fig.suptitle(f"Ensemble moments: {st.n} paths ({ens.model} model) vs the corrected "
+                 "moment equations (13)-(14)")
+    fig.tight_layout()
+    name = "moments.png"
+    fig.savefig(out_dir / name, dpi=100)
+    plt.close(fig)
+    return name
+
+
+def _heading(plt, ens, sol, out_dir: Path) -> str:
+    t, st = ens.t, ens.stats
+    try:
+        gt: GradientTheory | None = GradientTheory.from_scenario(ens.scenario)
+    except ValueError:
+        gt = None
+    ncols = 2 if gt is not None and ens.paths is not None else 1
+    fig, axes = plt.subplots(1, ncols, figsize=(6.5 * ncols, 4.8), squeeze=False)
+    ax = axes[0, 0]
+    psi = gt.psi if gt is not None else 0.0
+    if ens.paths is not None:
+        for p in ens.paths[:_MAX_PATHS_DRAWN]:
+            ax.plot(t, p[:, 2] - psi, lw=0.5, alpha=0.4, color="tab:blue")
+    m = st.mean[:, 2] - psi
+    sd = np.sqrt(np.maximum(st.cov[:, 2, 2], 0))
+    ax.plot(t, m, color="tab:blue", lw=2, label="Monte Carlo mean")
+    ax.plot(t, m + 3 * sd, color="tab:blue", lw=1, ls=":", label="Monte Carlo ± 3σ")
+    ax.plot(t, m - 3 * sd, color="tab:blue", lw=1, ls=":")
+    sdm = np.sqrt(np.maximum(sol.cov[:, 2, 2], 0))
+    ax.plot(sol.t, sol.mean[:, 2] - psi + 3 * sdm, color="tab:red", ls="--",
+            label="moment equations ± 3σ")
+    ax.plot(sol.t, sol.mean[:, 2] - psi - 3 * sdm, color="tab:red", ls="--")
+    if gt is not None:
+        s17 = 3 * np.sqrt(gt.eq17_variance)
+        svm = 3 * np.sqrt(gt.von_mises_wrapped_variance)
+        ax.axhline(s17, color="tab:orange", ls="-.", label="± 3σ, eq. (17)")
+        ax.axhline(-s17, color="tab:orange", ls="-.")
+        ax.axhline(svm, color="tab:green", ls="-", lw=1.2, label="± 3σ, exact von Mises")
+        ax.axhline(-svm, color="tab:green", ls="-", lw=1.2)
+        ax.set_ylabel("θ − ψ [rad] (unwrapped; ψ = direction of ∇S)")
+    else:
+        ax.set_ylabel("θ [rad] (unwrapped)")
+    ax.set_xlabel("t since episode start [s]")
+    ax.set_title("Heading over time")
+    ax.legend(fontsize=7, loc="best")
+    if ncols == 2 and gt is not None:
+        ax2 = axes[0, 1]
+        late = t >= max(3 * gt.time_constant, 2 * t[-1] / 3)
+        phi = wrap_angle(ens.paths[:, late, 2] - psi).ravel()
+        ax2.hist(phi, bins=60, range=(-np.pi, np.pi), density=True, color="tab:blue",
+                 alpha=0.6, label=f"wrapped heading, t ≥ {t[late][0]:.1f} s")
+        grid = np.linspace(-np.pi, np.pi, 400)
+        ax2.plot(grid, gt.von_mises_pdf(grid), color="tab:green", lw=2,
+                 label=f"von Mises, κ = {gt.kappa:.3g}")
+        var17 = gt.eq17_variance
+        ax2.plot(grid, np.exp(-grid**2 / (2 * var17)) / np.sqrt(2 * np.pi * var17),
+                 color="tab:orange", ls="-.", label="normal, variance eq. (17)")
+        ax2.set_xlabel("φ = θ − ψ wrapped to (−π, π] [rad]")
+        ax2.set_ylabel("density")
+        ax2.set_title("Stationary heading")
+        ax2.legend(fontsize=7)
+    fig.tight_layout()
+    name = "heading.png"
+    fig.savefig(out_dir / name, dpi=100)
+    plt.close(fig)
+    return name
