@@ -1,0 +1,99 @@
+"""Shared ROS isolation fixtures (rclpy test style: fresh context per test, no sleeps).
+
+* ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` for the whole session, set before any
+  context is initialised, so test traffic never leaves this machine.
+* ``ros_domain`` -- a domain id unique to the test: derived from the pid and a per-session
+  counter, drawn from the ranges 0..101 and 215..232 (the ones whose DDS ports are safe).
+* ``ros_context`` -- ``rclpy.context.Context()`` initialised on that domain, shut down in
+  teardown whatever happens.
+* ``spin_until`` -- ``spin_until(executor, predicate, timeout) -> bool``: spin until the
+  predicate holds or a monotonic deadline passes.
+* ``ros_env`` -- environment for child processes (same domain, localhost discovery).
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import time
+from pathlib import Path
+from typing import Callable, Iterator
+
+import pytest
+
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.pop("ROS_STATIC_PEERS", None)
+
+import rclpy  # noqa: E402  (after the environment is set)
+from rclpy.context import Context  # noqa: E402
+from rclpy.executors import Executor  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+CONFIG = REPO / "config"
+
+_DOMAINS = tuple(range(0, 102)) + tuple(range(215, 233))
+_counter = itertools.count()
+
+
+def _next_domain() -> int:
+    return _DOMAINS[(os.getpid() * 7 + next(_counter)) % len(_DOMAINS)]
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _localhost_discovery() -> Iterator[None]:
+    """Keep every test's DDS traffic on this host (already set at import)."""
+    assert os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    yield
+
+
+@pytest.fixture
+def ros_domain() -> int:
+    """A ROS domain id for this test only."""
+    return _next_domain()
+
+
+@pytest.fixture
+def ros_context(ros_domain: int) -> Iterator[Context]:
+    """A fresh, initialised rclpy context on the test's domain; shut down afterwards."""
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=ros_domain)
+    try:
+        yield ctx
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+@pytest.fixture
+def ros_env(ros_domain: int) -> dict[str, str]:
+    """Environment for child ROS processes on the test's domain."""
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(ros_domain)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["PYTHONUNBUFFERED"] = "1"
+    env["RCUTILS_LOGGING_BUFFERED_STREAM"] = "0"
+    return env
+
+
+def _spin_until(
+    executor: Executor, predicate: Callable[[], bool], timeout: float, step: float = 0.05
+) -> bool:
+    """Spin ``executor`` until ``predicate()`` is true or ``timeout`` seconds passed."""
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        remaining = deadline - time.monotonic()
+        if remaining <= 0:
+            return predicate()
+        executor.spin_once(timeout_sec=min(step, remaining))
+    return True
+
+
+@pytest.fixture
+def spin_until() -> Callable[..., bool]:
+    """The ``spin_until(executor, predicate, timeout)`` helper."""
+    return _spin_until
+
+
+@pytest.fixture
+def config_dir() -> Path:
+    """The repository's config/ directory."""
+    return CONFIG

@@ -1,0 +1,157 @@
+"""Lockstep simulator + controller: the randomness contract, odom, episodes, reset.
+
+Episode i of a lockstep ROS run must equal path i of the batch sensor model
+(``simulate_ensemble(..., model="sensor")``) for the same scenario and seed to 1e-9.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from nav_msgs.msg import Odometry
+from std_srvs.srv import Trigger
+
+from braitenberg_ros.engines import simulate_ensemble
+from braitenberg_ros.model import load_scenario
+from braitenberg_ros.nodes.controller import ControllerNode
+from braitenberg_ros.nodes.executors import make_executor
+from braitenberg_ros.nodes.params import scenario_overrides
+from braitenberg_ros.nodes.qos import EPISODE_QOS, ODOM_QOS
+from braitenberg_ros.nodes.runner import run
+from braitenberg_ros.nodes.simulator import SimulatorNode
+
+pytestmark = pytest.mark.timeout(120)
+
+N_EPISODES = 5
+
+
+def _batch_paths(scenario, n):
+    return simulate_ensemble(scenario, n, model="sensor", keep_paths=n, workers=1).paths
+
+
+@pytest.mark.parametrize(
+    "config, executor",
+    [("fig3_moments.yaml", "events"), ("fig3_moments.yaml", "single"),
+     ("fig4a_gradient_up.yaml", "events")],
+)
+def test_lockstep_run_equals_batch_sensor_model(config_dir, ros_domain, config, executor):
+    scn = load_scenario(config_dir / config, {"duration": 2.0})
+    res = run(scn, N_EPISODES, executor=executor, keep_paths=True, domain_id=ros_domain,
+              timeout=60.0)
+    assert not res.timed_out and not res.interrupted
+    assert [e.index for e in res.episodes] == list(range(N_EPISODES))
+    assert res.lockstep_timeouts == 0
+    assert all(e.steps == scn.n_steps for e in res.episodes)
+    batch = _batch_paths(scn, N_EPISODES)
+    assert res.paths.shape == batch.shape == (N_EPISODES, scn.n_steps + 1, 3)
+    np.testing.assert_allclose(res.paths, batch, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(res.final_poses, batch[:, -1], rtol=0, atol=1e-9)
+    # the noise matters: different episodes differ
+    assert np.ptp(res.final_poses[:, 0]) > 1e-3
+    print(f"{config} [{executor}]: {res.steps_per_second:.0f} steps/s")
+
+
+def test_seed_argument_overrides_scenario_seed(config_dir, ros_domain):
+    scn = load_scenario(config_dir / "fig4a_gradient_up.yaml", {"duration": 0.5})
+    res = run(scn, 2, seed=123, keep_paths=True, domain_id=ros_domain, timeout=30.0)
+    assert res.seed == 123
+    batch = simulate_ensemble(scn, 2, model="sensor", seed=123, keep_paths=2, workers=1).paths
+    np.testing.assert_allclose(res.paths, batch, rtol=0, atol=1e-9)
+
+
+def test_odom_and_episode_messages(config_dir, ros_context, spin_until):
+    """Observed from a separate node: odom poses match the batch paths, stamps are monotonic,
+    and a late subscriber still gets every (latched) episode start."""
+    scn = load_scenario(config_dir / "fig3_moments.yaml", {"duration": 0.5})
+    n_ep = 3
+    overrides = scenario_overrides(scn, mode="lockstep", episodes=n_ep)
+    ex = make_executor("single", ros_context)
+    nodes = []
+    try:
+        probe = rclpy_node(ros_context, "probe")
+        nodes.append(probe)
+        odom: list[Odometry] = []
+        probe.create_subscription(Odometry, "odom", odom.append, ODOM_QOS)
+        ctrl = ControllerNode(context=ros_context, parameter_overrides=overrides)
+        sim = SimulatorNode(context=ros_context, parameter_overrides=overrides)
+        nodes += [ctrl, sim]
+        for n in nodes:
+            ex.add_node(n)
+        # wait for the probe to be matched before the first episode so no odom is missed
+        assert spin_until(ex, lambda: sim.finished.done(), 30.0)
+        assert spin_until(ex, lambda: len(odom) >= n_ep * (scn.n_steps + 1), 10.0)
+        assert len(odom) == n_ep * (scn.n_steps + 1)
+
+        late = rclpy_node(ros_context, "late")
+        nodes.append(late)
+        episodes: list[DiagnosticArray] = []
+        late.create_subscription(DiagnosticArray, "episode", episodes.append, EPISODE_QOS)
+        ex.add_node(late)
+        assert spin_until(ex, lambda: len(episodes) >= n_ep, 10.0)
+    finally:
+        for n in nodes:
+            ex.remove_node(n)
+            n.destroy_node()
+        ex.shutdown()
+
+    batch = _batch_paths(scn, n_ep)
+    m = scn.n_steps + 1
+    for i in range(n_ep):
+        got = odom[i * m:(i + 1) * m]
+        xy = np.array([[o.pose.pose.position.x, o.pose.pose.position.y] for o in got])
+        yaw = np.array([2.0 * math.atan2(o.pose.pose.orientation.z, o.pose.pose.orientation.w)
+                        for o in got])
+        np.testing.assert_allclose(xy, batch[i, :, :2], rtol=0, atol=1e-9)
+        dyaw = np.angle(np.exp(1j * (yaw - batch[i, :, 2])))
+        assert np.max(np.abs(dyaw)) < 1e-9
+        assert all(o.header.frame_id == "odom" and o.child_frame_id == "base_link" for o in got)
+    stamps = np.array([o.header.stamp.sec + 1e-9 * o.header.stamp.nanosec for o in odom])
+    assert np.all(np.diff(stamps) >= 0), "sim time is monotonic across episodes"
+    assert stamps[-1] == pytest.approx(n_ep * scn.duration)
+    kv = [{v.key: v.value for v in e.status[0].values} for e in episodes]
+    assert [int(k["episode"]) for k in kv] == list(range(n_ep))
+    assert all(int(k["seed"]) == scn.seed and int(k["n_steps"]) == scn.n_steps for k in kv)
+    assert [float(k["t_start"]) for k in kv] == pytest.approx([i * scn.duration for i in range(n_ep)])
+    assert float(kv[0]["x0"]) == scn.initial_pose[0]
+    assert episodes[1].header.stamp.sec + 1e-9 * episodes[1].header.stamp.nanosec == \
+        pytest.approx(scn.duration)
+
+
+def rclpy_node(context, name):
+    from rclpy.node import Node
+
+    return Node(name, context=context)
+
+
+def test_reset_service_starts_next_episode(config_dir, ros_context, spin_until):
+    scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 50.0})
+    overrides = scenario_overrides(scn, mode="lockstep", episodes=0)
+    ex = make_executor("single", ros_context)
+    ctrl = ControllerNode(context=ros_context, parameter_overrides=overrides)
+    sim = SimulatorNode(context=ros_context, parameter_overrides=overrides)
+    client_node = rclpy_node(ros_context, "client")
+    ends = []
+    sim.add_episode_callback(ends.append)
+    nodes = [ctrl, sim, client_node]
+    try:
+        for n in nodes:
+            ex.add_node(n)
+        cli = client_node.create_client(Trigger, "simulator/reset")
+        assert spin_until(ex, lambda: sim.steps > 20 and cli.service_is_ready(), 20.0)
+        fut = cli.call_async(Trigger.Request())
+        assert spin_until(ex, fut.done, 10.0)
+        assert fut.result().success, fut.result().message
+        assert spin_until(ex, lambda: sim.episode_index == 1, 10.0)
+        assert ends and ends[0].aborted and ends[0].index == 0
+        assert sim.episodes_done == 0
+        assert sim.lockstep_timeouts == 0
+        # the new episode restarted from the initial pose with stream(seed, 1)
+        assert sim.step_in_episode < 1000
+    finally:
+        for n in nodes:
+            ex.remove_node(n)
+            n.destroy_node()
+        ex.shutdown()
