@@ -30,7 +30,7 @@ setup(
         "scipy>=1.11",
         "PyYAML>=6.0",
         "matplotlib>=3.8",
-        "mcap>=1.2",
+        "mcap>=1.6",
         "tqdm>=4.66",
     ],
     extras_require={

@@ -74,6 +74,7 @@ class Param:
     length: int | None = None
     choices: tuple[str, ...] | None = None
     read_only: bool = True
+    why: str = ""
 
     def allowed(self) -> str:
         """Human-readable statement of the allowed values."""
@@ -96,7 +97,8 @@ class Param:
         """Return ``value`` converted to this key's kind, or raise :class:`ScenarioError`."""
 
         def fail(why: str = "") -> ScenarioError:
-            extra = f" ({why})" if why else ""
+            reason = "; ".join(r for r in (why, self.why) if r)
+            extra = f" ({reason})" if reason else ""
             return ScenarioError(
                 f"{where}: key '{self.key}' = {value!r}: must be {self.allowed()}{extra}"
             )
@@ -165,22 +167,25 @@ TYPED_SECTIONS: dict[str, dict[str, tuple[Param, ...]]] = {
                 "a1", "float", 1.0,
                 "F(s) = a0 - a1 s: slope; > 0 so that F is decreasing (vehicle 3a)",
                 "m/s per stimulus unit", low=0.0, low_open=True, read_only=False,
+                why="F must be decreasing for vehicle 3a",
             ),
         ),
         "exponential": (
             _p(
                 "a0", "float", 1.0, "F(s) = a0 exp(-s/scale): speed at zero stimulus; > 0",
                 "m/s", low=0.0, low_open=True, read_only=False,
+                why="F must be decreasing for vehicle 3a",
             ),
             _p(
                 "scale", "float", 1.0, "F(s) = a0 exp(-s/scale): stimulus scale; > 0",
-                low=0.0, low_open=True, read_only=False,
+                low=0.0, low_open=True, read_only=False, why="F must be decreasing for vehicle 3a",
             ),
         ),
     },
     "noise": {
         "additive": (
-            _p("sigma0", "float", 0.1, "noise intensity sigma0", "stimulus*sqrt(s)", low=0.0),
+            _p("sigma0", "float", 0.1, "noise intensity sigma0", "stimulus*sqrt(s)", low=0.0,
+               why="a noise intensity cannot be negative"),
         ),
         "vanishing": (
             _p("sigma0", "float", 0.1, "sigma(s) = sigma0 max(0, 1 - s/s_zero)",
