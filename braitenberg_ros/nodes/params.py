@@ -45,7 +45,6 @@ from rclpy.parameter import Parameter
 
 from ..model.scenario import (
     RUNTIME_PARAMS,
-    TYPED_SECTIONS,
     Param,
     Scenario,
     ScenarioError,
@@ -207,9 +206,9 @@ class ScenarioParameters:
             k: v for k, v in given.items()
             if not (k in _NODE_BUILTINS - {"use_sim_time"} or k.startswith(_FOREIGN_PREFIXES))
         }
-        for section, kinds in TYPED_SECTIONS.items():  # defaults for missing section types
-            flat.setdefault(f"{section}.type", next(iter(kinds)))
-        # Validates everything at once: unknown keys, types, ranges, duration = n h.
+        # Validates everything at once, exactly as load_scenario does for the CLI (so a file
+        # is valid for the nodes iff it is for `braitenberg simulate`): section types
+        # present, unknown keys, types, ranges, duration = n h.
         self.scenario: Scenario = Scenario.from_flat(flat, self._where)
         self._schema: dict[str, Param] = {p.key: p for p in params_for_types(self.scenario.types)}
         self.runtime: dict[str, Any] = {
