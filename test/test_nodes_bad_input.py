@@ -191,6 +191,8 @@ def test_bad_scenario_file_fails_at_startup(tmp_path, ros_env, exe):
     bad.write_text(
         "/**:\n  ros__parameters:\n"
         "    stimulus: {type: gaussian, amplitude: 1.0, center: [0, 0], length: 2, colour: red}\n"
+        "    connection: {type: linear, a0: 1.0, a1: 1.0}\n"
+        "    noise: {type: additive, sigma0: 0.1}\n"
         "    step: 0.01\n    duration: 1.0\n"
     )
     proc = subprocess.run(

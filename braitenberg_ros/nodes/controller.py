@@ -84,6 +84,7 @@ class ControllerNode(Node):
 
     def __init__(self, node_name: str = "controller", **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
+        self._alive = True
         self._p = ScenarioParameters(
             self, ("pair_timeout",), check=check_decreasing, on_change=self._on_params
         )
@@ -123,6 +124,11 @@ class ControllerNode(Node):
         if any(k.startswith("connection.") for k in changed):
             self.get_logger().info(f"F is now {self._connection!r}")
 
+    def destroy_node(self) -> None:
+        """Destroy the node; callbacks still queued by an executor become no-ops."""
+        self._alive = False
+        super().destroy_node()
+
     @property
     def scenario(self) -> Scenario:
         """The controller's current scenario (F may have changed at run time)."""
@@ -130,6 +136,8 @@ class ControllerNode(Node):
 
     # ---- pairing -------------------------------------------------------------------
     def _on_left(self, msg: Illuminance) -> None:
+        if not self._alive:  # EventsExecutor may still deliver after destroy
+            return
         stamp = msg.header.stamp.sec * _NS + msg.header.stamp.nanosec
         other = self._right.pop(stamp, None)
         if other is None:
@@ -138,6 +146,8 @@ class ControllerNode(Node):
             self._command(other[0], msg.illuminance, stamp)
 
     def _on_right(self, msg: Illuminance) -> None:
+        if not self._alive:  # EventsExecutor may still deliver after destroy
+            return
         stamp = msg.header.stamp.sec * _NS + msg.header.stamp.nanosec
         other = self._left.pop(stamp, None)
         if other is None:
@@ -164,6 +174,8 @@ class ControllerNode(Node):
 
     def _sweep(self) -> None:
         """Drop readings that waited longer than pair_timeout for their partner."""
+        if not self._alive:  # EventsExecutor may still deliver after destroy
+            return
         if not (self._left or self._right):
             return
         limit = time.monotonic_ns() - self._pair_timeout_ns

@@ -9,6 +9,7 @@ stays selectable everywhere.
 from __future__ import annotations
 
 import os
+import sys
 from typing import Literal
 
 from rclpy.context import Context
@@ -28,6 +29,18 @@ def make_executor(kind: str, context: Context | None = None) -> Executor:
     if kind == "events":
         from rclpy.experimental import EventsExecutor
 
+        # EventsExecutor() calls faulthandler.enable(), which needs sys.stderr.fileno();
+        # under a stderr replacement without a file descriptor (pytest's capsys, some
+        # progress-bar wrappers) that raises io.UnsupportedOperation.  Point it at the
+        # process's real stderr for the call.
+        try:
+            sys.stderr.fileno()
+        except (AttributeError, OSError, ValueError):
+            saved, sys.stderr = sys.stderr, sys.__stderr__
+            try:
+                return EventsExecutor(context=context)
+            finally:
+                sys.stderr = saved
         return EventsExecutor(context=context)
     if kind == "single":
         return SingleThreadedExecutor(context=context)

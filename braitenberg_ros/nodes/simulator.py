@@ -157,6 +157,7 @@ class SimulatorNode(Node):
         self, node_name: str = "simulator", *, record_paths: bool = False, **kwargs: Any
     ) -> None:
         super().__init__(node_name, **kwargs)
+        self._alive = True
         self._p = ScenarioParameters(
             self,
             ("mode", "lockstep_timeout", "command_timeout", "max_linear_speed",
@@ -257,6 +258,11 @@ class SimulatorNode(Node):
         """Call ``callback(EpisodeEnd)`` whenever an episode ends (from the executor)."""
         self._episode_callbacks.append(callback)
 
+    def destroy_node(self) -> None:
+        """Destroy the node; callbacks still queued by an executor become no-ops."""
+        self._alive = False
+        super().destroy_node()
+
     @property
     def scenario(self) -> Scenario:
         """The scenario being simulated."""
@@ -274,6 +280,8 @@ class SimulatorNode(Node):
 
     # ---- episodes ------------------------------------------------------------------
     def _try_start(self) -> None:
+        if not self._alive:  # EventsExecutor may still deliver after destroy
+            return
         if (
             self._pub_r.get_subscription_count() > 0
             and self._pub_l.get_subscription_count() > 0
@@ -452,6 +460,8 @@ class SimulatorNode(Node):
         self._advance(*self._cmd)
 
     def _on_cmd(self, msg: Twist) -> None:
+        if not self._alive:  # EventsExecutor may still deliver after destroy
+            return
         v = msg.linear.x
         w = msg.angular.z
         if not (math.isfinite(v) and math.isfinite(w) and abs(v) <= self._max_v
@@ -472,6 +482,8 @@ class SimulatorNode(Node):
             self._lockstep_answer()
 
     def _check_timeout(self) -> None:
+        if not self._alive:  # EventsExecutor may still deliver after destroy
+            return
         if self._awaiting and time.monotonic_ns() - self._sent_ns > self._lockstep_timeout * _NS:
             self.lockstep_timeouts += 1
             self.get_logger().warning(
@@ -484,6 +496,8 @@ class SimulatorNode(Node):
 
     def _tick(self) -> None:
         """Realtime: one step per steady-timer tick, command held, watchdog."""
+        if not self._alive:  # EventsExecutor may still deliver after destroy
+            return
         now = time.monotonic_ns()
         if self._last_tick_ns is not None:
             self.tick_periods.append((now - self._last_tick_ns) / _NS)
