@@ -1,0 +1,84 @@
+"""Simulator and controller as two processes, started the way ``ros2 run`` resolves them.
+
+``<prefix>/lib/braitenberg_ros/{simulator,controller}`` with ``--ros-args --params-file``;
+observed from the test's own node (the latched ``episode`` topic); SIGINT to the process
+group stops them with exit code 0; losing the controller only makes the simulator warn.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+from pathlib import Path
+
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+
+from braitenberg_ros.nodes.executors import make_executor
+from braitenberg_ros.nodes.qos import EPISODE_QOS
+
+pytestmark = pytest.mark.timeout(90)
+
+REPO = Path(__file__).resolve().parents[1]
+EXE = REPO / ".venv" / "lib" / "braitenberg_ros"
+
+
+def _start(name: str, env: dict[str, str], *ros_args: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [str(EXE / name), "--ros-args", "--params-file", str(REPO / "config/fig2a_additive.yaml"),
+         *ros_args],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        start_new_session=True,
+    )
+
+
+def _stop(proc: subprocess.Popen, timeout: float = 10.0) -> tuple[int, str]:
+    """SIGINT to the process group, SIGKILL on timeout; (returncode, stderr)."""
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGINT)
+    try:
+        _, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        _, err = proc.communicate()
+    return proc.returncode, err
+
+
+def test_two_processes_episode_then_controller_loss(ros_context, ros_env, spin_until):
+    args = ("-p", "duration:=1.0", "-p", "episodes:=0", "-p", "lockstep_timeout:=0.2")
+    sim = _start("simulator", ros_env, *args)
+    ctrl = _start("controller", ros_env, *args)
+    probe = Node("probe", context=ros_context)
+    episodes: list[DiagnosticArray] = []
+    probe.create_subscription(DiagnosticArray, "episode", episodes.append, EPISODE_QOS)
+    ex = make_executor("single", ros_context)
+    ex.add_node(probe)
+    try:
+        # episode 1 starting means episode 0 (100 steps) completed across the processes
+        assert spin_until(ex, lambda: len(episodes) >= 2, 45.0), (
+            f"episodes seen: {len(episodes)}; sim alive: {sim.poll() is None}"
+        )
+        idx = [int({v.key: v.value for v in e.status[0].values}["episode"]) for e in episodes]
+        assert idx[:2] == [0, 1]
+
+        rc_ctrl, err_ctrl = _stop(ctrl)
+        assert rc_ctrl == 0, err_ctrl
+        # the simulator keeps running: lockstep timeouts step with the last command, so
+        # episodes keep starting (100 steps x 0.2 s = 20 s per episode: just check it lives)
+        n = len(episodes)
+        spin_until(ex, lambda: sim.poll() is not None, 1.5)
+        assert sim.poll() is None, "simulator died after losing its controller"
+        rc_sim, err_sim = _stop(sim)
+        assert rc_sim == 0, err_sim
+        assert "no cmd_vel within lockstep_timeout" in err_sim, err_sim
+        assert "Traceback" not in err_sim
+        assert n >= 2
+    finally:
+        for p in (sim, ctrl):
+            if p.poll() is None:
+                _stop(p)
+        ex.remove_node(probe)
+        probe.destroy_node()
+        ex.shutdown()
