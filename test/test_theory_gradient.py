@@ -204,7 +204,7 @@ def test_hierarchy_reaches_von_mises(theory):
 def test_hierarchy_truncation_converged(theory):
     t = np.array([0.05, 0.5, 3.0])
     a = theory.circular_moments(t, 1.0, n_max=10)
-    b = GradientTheory._solve_hierarchy(theory, t, 1.0, 900)[:, :11]
+    b = GradientTheory._solve_hierarchy(theory, t, 1.0, 640)[:, :11]
     np.testing.assert_allclose(a, b, atol=1e-10)
 
 

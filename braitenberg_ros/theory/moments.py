@@ -11,7 +11,8 @@ with drift ``f = (F cos th, F sin th, -(delta/d) F'(S) q)``, ``q = grad S . e_p`
          [ D-/2 sin th,  D+/2 sin th],
          [ D-/d,        -D+/d       ]].
 
-Expanding f to second order about the mean mu and dropping third and higher central
+Expanding f about the mean mu (to second order in the mean equation, to first order in
+the covariance equation), evaluating G at the mean and dropping third and higher central
 moments (the closure) gives
 
     mu_dot_i  = f_i(mu) + 1/2 tr(H_i(mu) Sigma),                 i = x, y, theta   (9), (13)
@@ -25,6 +26,12 @@ sooner), and the noise matrix uses the corrected D1 = F' sigma (the printed delt
 of eq. 5 dropped).  mu and Sigma are integrated *together*, as one ODE system of
 dimension 3 + 9.  The closure is an approximation: for nonlinear drift it drifts away
 from the true moments over time, and that divergence is real, not sampling error.
+
+Measured on Fig. 3 (Gaussian source, sigma0 = 0.1, 4000 Monte Carlo paths of the SDE
+model, test_theory_moments.py): the mean stays inside the 4 SE band up to at least 2 s;
+the covariance is inside it up to ~1 s and leaves it by 1.5-2 s (cov_xy, cov_yy,
+cov_ytheta; ~15 SE by 3 s).  The relative closure error grows like sigma0^2.  With the
+factor 1 (as printed) or 0 instead of 1/2 the mean is > 6 SE off already at 1 s.
 
 Units: x, y in m, theta in rad, t in s; Sigma in m^2, m rad, rad^2.
 """
