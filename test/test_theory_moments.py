@@ -202,19 +202,17 @@ N_PATHS = 4000
 PAIRS = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]
 
 
-@pytest.fixture(scope="module")
-def fig3_mc():
-    """4000 seeded sde_step paths of Fig. 3 at h = 0.0025 (and a coupled 2h run)."""
-    sc = load_scenario(CONFIG / "fig3_moments.yaml").replace(step=0.0025, duration=3.0)
-    rng = np.random.default_rng(31)
+def _mc(sc, n, seed, t_rec):
+    """n seeded sde_step paths at the scenario's h and a coupled run at 2h (same noise)."""
+    rng = np.random.default_rng(seed)
     h = sc.step
     args = (sc.stimulus, sc.connection, sc.noise, sc.vehicle)
-    a = [np.full(N_PATHS, v) for v in sc.initial_pose]
+    a = [np.full(n, v) for v in sc.initial_pose]
     b = [v.copy() for v in a]
-    steps = {int(round(t / h)): t for t in T_REC}
+    steps = {int(round(t / h)): t for t in t_rec}
     out_a, out_b, prev = {}, {}, None
     for i in range(1, max(steps) + 1):
-        xi = rng.standard_normal((2, N_PATHS))
+        xi = rng.standard_normal((2, n))
         a = sde_step(*args, h, *a, xi[0], xi[1])
         if i % 2 == 0:
             zz = (xi + prev) / np.sqrt(2.0)
@@ -223,7 +221,14 @@ def fig3_mc():
         if i in steps:
             out_a[steps[i]] = np.stack(a)
             out_b[steps[i]] = np.stack(b)
-    return sc, out_a, out_b
+    return out_a, out_b
+
+
+@pytest.fixture(scope="module")
+def fig3_mc():
+    """4000 seeded sde_step paths of Fig. 3 at h = 0.0025 (and a coupled 2h run)."""
+    sc = load_scenario(CONFIG / "fig3_moments.yaml").replace(step=0.0025, duration=3.0)
+    return (sc, *_mc(sc, N_PATHS, 31, T_REC))
 
 
 def _z_scores(X, Y, mean, cov):
@@ -285,3 +290,20 @@ def test_trace_factor_one_half_is_required(fig3_mc, factor):
                     rtol=1e-9, atol=1e-12)
     zm, _ = _z_scores(A[1.0], B[1.0], sol.y[:3, 0], sol.y[3:, 0].reshape(3, 3))
     assert zm.max() > 6, zm
+
+
+def test_closure_error_shrinks_with_the_noise():
+    # the closure neglects O(Sigma^2) terms: its *relative* error in the covariance grows
+    # like sigma0^2 (measured ratio ~3.5 per doubling of sigma0).  Compare sigma0 = 0.05
+    # and 0.2 at t = 2 s (factor 16 in sigma0^2): require a factor > 4.
+    rel = []
+    for sigma0, seed in ((0.05, 5), (0.2, 6)):
+        sc = load_scenario(CONFIG / "fig3_moments.yaml").replace(
+            step=0.0025, duration=2.0, **{"noise.sigma0": sigma0})
+        A, _ = _mc(sc, N_PATHS, seed, (2.0,))
+        ms = moment_equations(sc, [2.0])
+        C = np.cov(A[2.0])
+        scale = np.sqrt(np.outer(np.diag(C), np.diag(C)))
+        rel.append(np.max(np.abs(C - ms.cov[0]) / scale))
+    assert rel[1] > 0.3  # sigma0 = 0.2: the closure is off by > 30 % (of sd_i sd_j)
+    assert rel[1] > 4 * rel[0], rel
