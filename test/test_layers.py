@@ -1,0 +1,76 @@
+"""Layers import only downward (design.md): checked on the source, module by module."""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+PKG = Path(__file__).resolve().parents[1] / "braitenberg_ros"
+
+#: layer -> the package-internal layers it may import (besides itself)
+ALLOWED = {
+    "model": set(),
+    "engines": {"model"},
+    "theory": {"model"},
+    "bags": set(),
+    "nodes": {"model", "bags", "engines"},
+    "analysis": {"model", "engines", "theory", "bags"},
+    "cli": {"model", "engines", "theory", "bags", "nodes", "analysis"},
+}
+NO_RCLPY = {"model", "engines", "theory", "analysis"}
+
+
+def _imports(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    rel = path.relative_to(PKG.parent).with_suffix("").parts
+    names: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = list(rel[: len(rel) - node.level])
+                mod = ".".join(base + ([node.module] if node.module else []))
+                names.add(mod)
+                if not node.module:
+                    names.update(f"{mod}.{a.name}" for a in node.names)
+            elif node.module:
+                names.add(node.module)
+    return names
+
+
+def _layer(path: Path) -> str:
+    parts = path.relative_to(PKG).parts
+    return parts[0] if len(parts) > 1 else path.stem
+
+
+FILES = [p for p in sorted(PKG.rglob("*.py")) if _layer(p) in ALLOWED]
+
+
+@pytest.mark.parametrize("path", FILES, ids=[str(p.relative_to(PKG)) for p in FILES])
+def test_imports_point_down(path: Path) -> None:
+    layer = _layer(path)
+    for name in _imports(path):
+        if name.split(".")[0] == "rclpy" or name.split(".")[0].endswith("_msgs"):
+            assert layer not in NO_RCLPY, f"{path.name} ({layer}) imports {name}"
+        parts = name.split(".")
+        if parts[0] == "braitenberg_ros" and len(parts) > 1 and parts[1] in ALLOWED:
+            target = parts[1]
+            assert target == layer or target in ALLOWED[layer], (
+                f"{path.relative_to(PKG)} ({layer}) imports {name} ({target})"
+            )
+
+
+def test_model_engines_theory_analysis_import_without_rclpy() -> None:
+    code = (
+        "import sys, braitenberg_ros.model, braitenberg_ros.engines, braitenberg_ros.theory, "
+        "braitenberg_ros.analysis; "
+        "bad = [m for m in sys.modules if m == 'rclpy' or m.startswith('braitenberg_ros.nodes')]; "
+        "sys.exit(', '.join(bad) or 0)"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
