@@ -115,6 +115,22 @@ def sensor_step(
     return integrate_pose(x, y, theta, v, omega, h)
 
 
+def _midpoint_terms(
+    stimulus: Stimulus, connection: Connection, x: FloatArray, y: FloatArray, theta: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """cos th, sin th, S, q = grad S . e_p and F'(S) at the midpoint."""
+    c = np.cos(theta)
+    s = np.sin(theta)
+    S = stimulus.value(x, y)
+    gx, gy = stimulus.gradient(x, y)
+    return c, s, S, -gx * s + gy * c, connection.dF(S)
+
+
+def _turn_rate(vehicle: Vehicle, Fp: FloatArray, q: FloatArray) -> FloatArray:
+    """Drift turn rate of eq. (6): -(delta/d) F'(S) q [rad/s]."""
+    return -(vehicle.sensor_separation / vehicle.wheelbase) * Fp * q
+
+
 def sde_coefficients(
     stimulus: Stimulus,
     connection: Connection,
@@ -135,17 +151,11 @@ def sde_coefficients(
     Dm, Dp : arrays
         D- = D1 - D2 and D+ = D1 + D2 (D1 = F' sigma, D2 = (delta/2) q (F'' sigma + F' sigma')).
     """
-    d, delta = vehicle.wheelbase, vehicle.sensor_separation
-    c = np.cos(theta)
-    s = np.sin(theta)
-    S = stimulus.value(x, y)
-    gx, gy = stimulus.gradient(x, y)
-    q = -gx * s + gy * c
-    Fp = connection.dF(S)
+    c, s, S, q, Fp = _midpoint_terms(stimulus, connection, x, y, theta)
     sig = noise.sigma(S)
     D1 = Fp * sig
-    D2 = (0.5 * delta) * q * (connection.d2F(S) * sig + Fp * noise.dsigma(S))
-    return connection.F(S), -(delta / d) * Fp * q, c, s, D1 - D2, D1 + D2
+    D2 = (0.5 * vehicle.sensor_separation) * q * (connection.d2F(S) * sig + Fp * noise.dsigma(S))
+    return connection.F(S), _turn_rate(vehicle, Fp, q), c, s, D1 - D2, D1 + D2
 
 
 def sde_step(
@@ -174,12 +184,9 @@ def sde_drift(
 ) -> FloatArray:
     """Drift f(x, y, th) = (F cos th, F sin th, -(delta/d) F' q) of eq. (6); ``state`` (3, ...)."""
     x, y, th = state
-    c, s = np.cos(th), np.sin(th)
-    S = stimulus.value(x, y)
-    gx, gy = stimulus.gradient(x, y)
-    q = -gx * s + gy * c
+    c, s, S, q, Fp = _midpoint_terms(stimulus, connection, x, y, th)
     F = connection.F(S)
-    w = -(vehicle.sensor_separation / vehicle.wheelbase) * connection.dF(S) * q
+    w = _turn_rate(vehicle, Fp, q)
     return np.stack([F * c, F * s, w])
 
 
