@@ -28,6 +28,7 @@ setup(
         "setuptools",
         "numpy>=1.26",
         "scipy>=1.11",
+        "numba>=0.60",
         "PyYAML>=6.0",
         "matplotlib>=3.8",
         "mcap>=1.6",

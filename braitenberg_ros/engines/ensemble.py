@@ -22,6 +22,8 @@ sensor model only when it coincides with the SDE: linear F; see model-notes).
 from __future__ import annotations
 
 import concurrent.futures as cf
+import logging
+import math
 import multiprocessing as mp
 import os
 import sys
@@ -35,12 +37,15 @@ from numpy.typing import NDArray
 from ..model.dynamics import sde_step, sensor_step
 from ..model.rng import stream
 from ..model.scenario import Scenario
+from . import kernels
 from .stats import EnsembleStats
 
-__all__ = ["MODELS", "EnsembleResult", "simulate_ensemble", "time_grid", "draw_noise"]
+__all__ = ["MODELS", "BACKENDS", "EnsembleResult", "simulate_ensemble", "time_grid", "draw_noise"]
 
 MODELS = ("sde", "sensor")
+BACKENDS = ("numba", "numpy")
 _STEPS = {"sde": sde_step, "sensor": sensor_step}
+_log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -58,6 +63,8 @@ class EnsembleResult:
         n, mean (T, 3), covariance (T, 3, 3), circular sums.
     paths : ndarray (k, T, 3) or None
         The first ``keep_paths`` paths (x [m], y [m], theta [rad], unwrapped).
+    backend : {"numba", "numpy"}
+        Which implementation computed it (the numbers agree to round-off).
     """
 
     scenario: Scenario
@@ -66,6 +73,7 @@ class EnsembleResult:
     t: NDArray[np.float64]
     stats: EnsembleStats
     paths: NDArray[np.float64] | None = None
+    backend: str = "numpy"
 
     @property
     def n(self) -> int:
@@ -173,6 +181,127 @@ def _run_batch(
     return stats, kept
 
 
+#: Working-set budget of one numba batch (noise block + recorded rows), bytes.
+KERNEL_BLOCK_BYTES = 32 * 2**20
+
+
+def _block_steps(n_paths: int, n_steps: int, record_every: int) -> int:
+    """Steps per block of the numba backend: as many as fit in :data:`KERNEL_BLOCK_BYTES`.
+
+    Per path and step the block holds 2 normals (16 B) and, every ``record_every`` steps,
+    one recorded row of 5 doubles (40 B).  Fewer, longer blocks mean fewer generator
+    calls per path (each costs ~1-3 us of Python overhead).
+    """
+    per_step = 16.0 + 40.0 / record_every
+    k = int(KERNEL_BLOCK_BYTES // (max(n_paths, 1) * per_step))
+    return max(NOISE_BLOCK, min(k, max(n_steps, 1)))
+
+
+def _run_batch_numba(
+    scenario: Scenario,
+    model: str,
+    seed: int,
+    start: int,
+    stop: int,
+    grid: NDArray[np.int64],
+    keep: int,
+) -> tuple[EnsembleStats, NDArray[np.float64] | None]:
+    """:func:`_run_batch` with the fused kernels of :mod:`.kernels` (same noise, same result).
+
+    Each path's normals come from ``stream(seed, i)`` exactly as in the numpy backend
+    (block by block, right then left per step), so path i depends on (seed, i) alone;
+    the kernel steps every path through the block, records the grid rows with
+    cos/sin theta, and :func:`.kernels.block_stats` reduces them (two-pass per row).
+    """
+    p = kernels.kernel_params(scenario.stimulus, scenario.connection, scenario.noise,
+                              scenario.vehicle)
+    h = scenario.step
+    n = stop - start
+    n_steps = scenario.n_steps
+    rec_every = int(grid[1] - grid[0]) if len(grid) > 1 else 1
+    K = _block_steps(n, n_steps, rec_every)
+    gens = [stream(seed, i) for i in range(start, stop)]
+    blocks = []
+    for k0 in range(0, max(n_steps, 1), K):
+        kk = min(K, n_steps - k0)
+        hi = k0 + kk + 1 if k0 + kk >= n_steps else k0 + kk  # the last block records its end
+        lo_i, hi_i = np.searchsorted(grid, [k0, hi])
+        blocks.append((k0, kk, int(lo_i), int(hi_i)))
+    r_cap = max(b[3] - b[2] for b in blocks)
+    raw = np.empty((n, min(K, max(n_steps, 1)), 2))
+    rec = np.empty((n, max(r_cap, 1), 5))
+    state = np.empty((3, n))
+    state[0], state[1], state[2] = scenario.initial_pose
+    stats = EnsembleStats.empty(len(grid))
+    stats.n = n
+    n_keep = max(0, min(keep, stop) - start)
+    kept = np.empty((n_keep, len(grid), 3)) if n_keep else None
+    for k0, kk, g0, g1 in blocks:
+        if kk:
+            for j, gen in enumerate(gens):
+                gen.standard_normal(out=raw[j, :kk])
+        rec_at = grid[g0:g1] - k0
+        kernels.run_block(model, p, h, state, raw, kk, rec_at, rec)
+        if g1 > g0:
+            m, m2, c1, c2 = kernels.block_stats(rec, g1 - g0)
+            stats.mean[g0:g1], stats.m2[g0:g1], stats.c1[g0:g1], stats.c2[g0:g1] = m, m2, c1, c2
+            if kept is not None:
+                kept[:, g0:g1] = rec[:n_keep, : g1 - g0, :3]
+    return stats, kept
+
+
+def _warm_up(model: str) -> None:
+    """Compile (or load from the cache) the kernels in this process, before forking workers."""
+    s = np.zeros((3, 1))
+    p = kernels.KernelParams(np.zeros(1, np.int64), np.zeros((1, 4)), 0, np.ones(2), 0,
+                             np.zeros(2), 1.0, 1.0)
+    rec = np.empty((1, 2, 5))
+    kernels.run_block(model, p, 0.1, s, np.zeros((1, 1, 2)), 1, np.arange(2), rec)
+    kernels.block_stats(rec, 2)
+
+
+def _resolve_backend(backend: str | None, scenario: Scenario) -> str:
+    """``None``: numba when importable and the scenario's types are supported, else numpy."""
+    if backend is not None and backend not in BACKENDS:
+        raise ValueError(f"backend = {backend!r}: must be one of {', '.join(BACKENDS)}")
+    if backend == "numpy":
+        return "numpy"
+    if not kernels.HAVE_NUMBA:
+        if backend == "numba":
+            raise ImportError("backend = 'numba' but numba is not importable")
+        _log.debug("numba not importable: simulate_ensemble uses the numpy backend")
+        return "numpy"
+    try:
+        kernels.kernel_params(scenario.stimulus, scenario.connection, scenario.noise,
+                              scenario.vehicle)
+    except TypeError as exc:
+        if backend == "numba":
+            raise
+        _log.debug("numba kernels do not support this scenario (%s): numpy backend", exc)
+        return "numpy"
+    return "numba"
+
+
+def _batch_bounds(n_paths: int, batch_size: int | None) -> list[tuple[int, int]]:
+    """Path ranges of the batches; independent of the number of workers.
+
+    An explicit ``batch_size`` gives fixed-size batches.  ``None`` splits into
+    ceil(n / 2048) nearly equal batches, rounded up to a multiple of 4 when there is
+    more than one, so that 1, 2 or 4 workers finish together.
+    """
+    if batch_size is not None:
+        return [(a, min(a + batch_size, n_paths)) for a in range(0, n_paths, batch_size)]
+    nb = math.ceil(n_paths / DEFAULT_BATCH)
+    if nb > 1:
+        nb = 4 * math.ceil(nb / 4)
+    nb = min(nb, n_paths)
+    return [(i * n_paths // nb, (i + 1) * n_paths // nb) for i in range(nb)]
+
+
+#: Target paths per batch when ``batch_size`` is not given.
+DEFAULT_BATCH = 2048
+
+
 def _pool_context() -> mp.context.BaseContext:
     """``fork`` where it is safe (Linux, no other threads: starts in ms), else ``spawn``."""
     if sys.platform.startswith("linux") and threading.active_count() == 1:
@@ -189,8 +318,9 @@ def simulate_ensemble(
     record_every: int = 1,
     keep_paths: int = 0,
     workers: int | None = None,
-    batch_size: int = 2048,
+    batch_size: int | None = None,
     progress: Callable[[int], None] | None = None,
+    backend: str | None = None,
 ) -> EnsembleResult:
     """Simulate ``n_paths`` paths of the scenario and return their statistics.
 
@@ -211,10 +341,18 @@ def simulate_ensemble(
     workers : int, optional
         Processes; default: the CPUs available, at most the number of batches.
         ``1`` runs in this process.  The result does not depend on it.
-    batch_size : int
-        Paths per batch (memory per worker ~ 8 * batch_size * (2 n_steps + 3 T) bytes).
+    batch_size : int, optional
+        Paths per batch.  Default: ceil(n_paths / 2048) nearly equal batches, a multiple
+        of 4 of them when more than one (so that the workers finish together).  Memory per
+        worker is O(batch_size * block) either way; the batches, not the workers, fix
+        the round-off of the merged statistics.
     progress : callable, optional
         Called with the number of paths each time a batch finishes.
+    backend : {"numba", "numpy"}, optional
+        ``"numba"``: fused compiled kernels (:mod:`.kernels`); ``"numpy"``: the model's
+        vectorised step functions.  Both draw the same noise per path and agree to
+        round-off.  Default: numba when importable and the scenario's types are
+        supported, numpy otherwise (logged at debug level).
 
     Returns
     -------
@@ -224,13 +362,15 @@ def simulate_ensemble(
         raise ValueError(f"model = {model!r}: must be one of {', '.join(MODELS)}")
     if int(n_paths) < 1:
         raise ValueError(f"n_paths = {n_paths!r}: must be >= 1")
-    if batch_size < 1:
+    if batch_size is not None and batch_size < 1:
         raise ValueError(f"batch_size = {batch_size!r}: must be >= 1")
     n_paths = int(n_paths)
     seed = scenario.seed if seed is None else int(seed)
     grid = time_grid(scenario, record_every)
     keep = max(0, min(int(keep_paths), n_paths))
-    bounds = [(a, min(a + batch_size, n_paths)) for a in range(0, n_paths, batch_size)]
+    bounds = _batch_bounds(n_paths, batch_size)
+    backend = _resolve_backend(backend, scenario)
+    run = _run_batch_numba if backend == "numba" else _run_batch
     if workers is None:
         workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
     workers = max(1, min(int(workers), len(bounds)))
@@ -247,16 +387,18 @@ def simulate_ensemble(
             progress(count)
 
     args = [(scenario, model, seed, a, b, grid, keep) for a, b in bounds]
+    if backend == "numba":
+        _warm_up(model)  # compiled once here; forked workers inherit it
     if workers == 1:
         for a_ in args:
-            absorb(_run_batch(*a_), a_[4] - a_[3])
+            absorb(run(*a_), a_[4] - a_[3])
     else:
         ctx = _pool_context()
         with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            futures = [pool.submit(_run_batch, *a_) for a_ in args]
+            futures = [pool.submit(run, *a_) for a_ in args]
             for a_, fut in zip(args, futures):  # merge in batch order: deterministic
                 absorb(fut.result(), a_[4] - a_[3])
 
     paths = np.concatenate(kept) if kept else None
     t = grid * scenario.step
-    return EnsembleResult(scenario, model, seed, t, total, paths)
+    return EnsembleResult(scenario, model, seed, t, total, paths, backend)

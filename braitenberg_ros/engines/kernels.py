@@ -1,0 +1,385 @@
+"""Fused numba kernels for the batch engine: K Euler--Maruyama steps of B paths at once.
+
+The numpy step functions of :mod:`braitenberg_ros.model.dynamics` are the reference
+(the ROS nodes use them); the kernels here evaluate the *same formulas in the same
+order* per path, without temporaries, and record the grid states together with
+cos(theta) and sin(theta) (already computed for the step) so that the per-time
+statistics need no more trigonometry.
+
+* SDE model, eq. (6) corrected (Ito), with dW_k = sqrt(h) xi_k::
+
+      a = D- xi_r sqrt(h),  b = D+ xi_l sqrt(h),  u = F(S) h + (a + b)/2
+      x' = x + u cos th,  y' = y + u sin th,  th' = th + w h + (a - b)/d
+      w = -(delta/d) F'(S) q,  q = grad S . e_p,  D-+ = F' sigma -+ (delta/2) q (F'' sigma + F' sigma')
+
+  all at the midpoint x (m), th (rad); h in s.
+* sensor model: readings s_k = S(x_k) + sigma(S(x_k)) xi_k / sqrt(h) at the sensors
+  x -/+ (delta/2) e_p, wheel speeds F(s_k) (m/s), twist v = (v_r + v_l)/2,
+  omega = (v_r - v_l)/d held for the step: x' = x + v cos th h, ..., th' = th + omega h.
+
+Model objects are translated to plain parameters (:class:`KernelParams`: type codes
+and float arrays) by :func:`kernel_params`; supported are the stimuli
+:class:`~braitenberg_ros.model.stimulus.Constant`, ``LinearGradient``, ``Gaussian``
+and ``Sum`` of these, the connections ``Linear`` and ``Exponential`` and the noise
+laws ``Additive`` and ``Vanishing``.
+
+The noise is *not* drawn here: the engine draws each path's normals from its own
+stream (the reproducibility contract) and passes them in, shape (B, K, 2), [..., 0]
+right and [..., 1] left.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..model.connection import Connection, Exponential, Linear
+from ..model.noise import Additive, NoiseLaw, Vanishing
+from ..model.stimulus import Constant, Gaussian, LinearGradient, Stimulus, Sum
+from ..model.vehicle import Vehicle
+
+try:  # numba is optional at import time: the engine falls back to numpy without it
+    import numba as _nb
+
+    HAVE_NUMBA = True
+except ImportError:  # pragma: no cover - exercised only without numba
+    _nb = None
+    HAVE_NUMBA = False
+
+__all__ = ["HAVE_NUMBA", "KernelParams", "kernel_params", "run_block", "block_stats"]
+
+# type codes
+STIM_CONSTANT, STIM_LINEAR, STIM_GAUSSIAN = 0, 1, 2
+CONN_LINEAR, CONN_EXPONENTIAL = 0, 1
+NOISE_ADDITIVE, NOISE_VANISHING = 0, 1
+MODEL_CODES = {"sde": 0, "sensor": 1}
+
+
+@dataclass(frozen=True)
+class KernelParams:
+    """A scenario's model as plain numbers for the kernels.
+
+    Attributes
+    ----------
+    stim_kind : int64 array (P,)
+        Type code of each stimulus part (0 constant, 1 linear, 2 Gaussian); S = sum of parts.
+    stim_par : float64 array (P, 4)
+        Constant: (level, -, -, -); linear: (g_x [1/m], g_y [1/m], offset, -);
+        Gaussian: (A, c_x [m], c_y [m], L [m]).
+    conn_kind : int
+        0 linear F = a0 - a1 s; 1 exponential F = a0 exp(-s / scale).
+    conn_par : float64 array (2,)
+        (a0 [m/s], a1 [m/s per stimulus]) or (a0 [m/s], scale).
+    noise_kind : int
+        0 additive sigma = sigma0; 1 vanishing sigma = sigma0 max(0, 1 - s / s_zero).
+    noise_par : float64 array (2,)
+        (sigma0, -) or (sigma0, s_zero); sigma in stimulus * sqrt(s).
+    wheelbase, sensor_separation : float
+        d and delta in m.
+    """
+
+    stim_kind: NDArray[np.int64]
+    stim_par: NDArray[np.float64]
+    conn_kind: int
+    conn_par: NDArray[np.float64]
+    noise_kind: int
+    noise_par: NDArray[np.float64]
+    wheelbase: float
+    sensor_separation: float
+
+
+def _stim_parts(stim: Stimulus) -> list[tuple[int, tuple[float, float, float, float]]]:
+    if isinstance(stim, Sum):
+        out: list[tuple[int, tuple[float, float, float, float]]] = []
+        for p in stim.parts:
+            out += _stim_parts(p)
+        return out
+    if isinstance(stim, Constant):
+        return [(STIM_CONSTANT, (float(stim.level), 0.0, 0.0, 0.0))]
+    if isinstance(stim, LinearGradient):
+        gx, gy = stim.slope
+        return [(STIM_LINEAR, (float(gx), float(gy), float(stim.offset), 0.0))]
+    if isinstance(stim, Gaussian):
+        cx, cy = stim.center
+        return [(STIM_GAUSSIAN, (float(stim.amplitude), float(cx), float(cy), float(stim.length)))]
+    raise TypeError(f"stimulus {stim!r}: the numba kernels support Constant, LinearGradient, "
+                    "Gaussian and Sum of these")
+
+
+def kernel_params(
+    stimulus: Stimulus, connection: Connection, noise: NoiseLaw, vehicle: Vehicle
+) -> KernelParams:
+    """Translate model objects to :class:`KernelParams`; ``TypeError`` for unsupported types.
+
+    A nested ``Sum`` is flattened (the kernels add the parts left to right, as ``Sum`` does).
+    An empty ``Sum`` is S = 0, represented as one constant part of level 0.
+    """
+    parts = _stim_parts(stimulus) or [(STIM_CONSTANT, (0.0, 0.0, 0.0, 0.0))]
+    kind = np.array([k for k, _ in parts], dtype=np.int64)
+    par = np.array([p for _, p in parts], dtype=np.float64).reshape(len(parts), 4)
+    if isinstance(connection, Linear):
+        ck, cp = CONN_LINEAR, (connection.a0, connection.a1)
+    elif isinstance(connection, Exponential):
+        ck, cp = CONN_EXPONENTIAL, (connection.a0, connection.scale)
+    else:
+        raise TypeError(f"connection {connection!r}: the numba kernels support Linear and Exponential")
+    if isinstance(noise, Additive):
+        nk, npar = NOISE_ADDITIVE, (noise.sigma0, 0.0)
+    elif isinstance(noise, Vanishing):
+        nk, npar = NOISE_VANISHING, (noise.sigma0, noise.s_zero)
+    else:
+        raise TypeError(f"noise {noise!r}: the numba kernels support Additive and Vanishing")
+    return KernelParams(kind, par, ck, np.array(cp, dtype=np.float64), nk,
+                        np.array(npar, dtype=np.float64), float(vehicle.wheelbase),
+                        float(vehicle.sensor_separation))
+
+
+# ---- the kernels ----------------------------------------------------------------------
+# Written once as plain Python; compiled with numba when it is available.  Arithmetic is
+# in the order of the numpy reference so that the two backends agree to round-off.
+
+
+def _stim_value(kind, par, x, y):  # type: ignore[no-untyped-def]
+    s = 0.0
+    for p in range(kind.shape[0]):
+        k = kind[p]
+        if k == 0:
+            s += par[p, 0]
+        elif k == 1:
+            s += par[p, 2] + par[p, 0] * x + par[p, 1] * y
+        else:
+            dx = x - par[p, 1]
+            dy = y - par[p, 2]
+            s += par[p, 0] * math.exp(-(dx * dx + dy * dy) / (2.0 * par[p, 3] ** 2))
+    return s
+
+
+def _stim_value_grad(kind, par, x, y):  # type: ignore[no-untyped-def]
+    s = 0.0
+    gx = 0.0
+    gy = 0.0
+    for p in range(kind.shape[0]):
+        k = kind[p]
+        if k == 0:
+            s += par[p, 0]
+        elif k == 1:
+            s += par[p, 2] + par[p, 0] * x + par[p, 1] * y
+            gx += par[p, 0]
+            gy += par[p, 1]
+        else:
+            dx = x - par[p, 1]
+            dy = y - par[p, 2]
+            l2 = par[p, 3] ** 2
+            v = par[p, 0] * math.exp(-(dx * dx + dy * dy) / (2.0 * l2))
+            s += v
+            kk = -v / l2
+            gx += kk * dx
+            gy += kk * dy
+    return s, gx, gy
+
+
+def _conn(kind, par, s):  # type: ignore[no-untyped-def]
+    """(F, F', F'') at s."""
+    if kind == 0:
+        return par[0] - par[1] * s, -par[1], 0.0
+    f = par[0] * math.exp(-s / par[1])
+    return f, -f / par[1], f / par[1] ** 2
+
+
+def _conn_F(kind, par, s):  # type: ignore[no-untyped-def]
+    if kind == 0:
+        return par[0] - par[1] * s
+    return par[0] * math.exp(-s / par[1])
+
+
+def _sigma(kind, par, s):  # type: ignore[no-untyped-def]
+    """(sigma, sigma') at s."""
+    if kind == 0:
+        return par[0], 0.0
+    sig = par[0] * max(0.0, 1.0 - s / par[1])
+    return sig, (-par[0] / par[1]) if s < par[1] else 0.0
+
+
+def _run_block(model, stim_kind, stim_par, conn_kind, conn_par, noise_kind, noise_par,
+               d, delta, h, state, xi, kk, rec_at, rec):  # type: ignore[no-untyped-def]
+    n = state.shape[1]
+    n_rec = rec_at.shape[0]
+    rh = math.sqrt(h)
+    inv = 1.0 / math.sqrt(h)
+    half = 0.5 * delta
+    w_fac = -(delta / d)
+    for j in range(n):
+        x = state[0, j]
+        y = state[1, j]
+        th = state[2, j]
+        g = 0
+        for k in range(kk):
+            c = math.cos(th)
+            s = math.sin(th)
+            if g < n_rec and rec_at[g] == k:
+                rec[j, g, 0] = x
+                rec[j, g, 1] = y
+                rec[j, g, 2] = th
+                rec[j, g, 3] = c
+                rec[j, g, 4] = s
+                g += 1
+            xr_ = xi[j, k, 0]
+            xl_ = xi[j, k, 1]
+            if model == 0:
+                S, gx, gy = _stim_value_grad(stim_kind, stim_par, x, y)
+                q = -gx * s + gy * c
+                F, Fp, Fpp = _conn(conn_kind, conn_par, S)
+                sig, dsig = _sigma(noise_kind, noise_par, S)
+                D1 = Fp * sig
+                D2 = half * q * (Fpp * sig + Fp * dsig)
+                w = w_fac * Fp * q
+                a = (D1 - D2) * xr_ * rh
+                b = (D1 + D2) * xl_ * rh
+                along = F * h + 0.5 * (a + b)
+                x = x + along * c
+                y = y + along * s
+                th = th + w * h + (a - b) / d
+            else:
+                ox = -half * s
+                oy = half * c
+                sr = _stim_value(stim_kind, stim_par, x - ox, y - oy)
+                sl = _stim_value(stim_kind, stim_par, x + ox, y + oy)
+                sig_r, _ = _sigma(noise_kind, noise_par, sr)
+                sig_l, _ = _sigma(noise_kind, noise_par, sl)
+                vr = _conn_F(conn_kind, conn_par, sr + sig_r * inv * xr_)
+                vl = _conn_F(conn_kind, conn_par, sl + sig_l * inv * xl_)
+                v = 0.5 * (vr + vl)
+                om = (vr - vl) / d
+                x = x + v * c * h
+                y = y + v * s * h
+                th = th + om * h
+        if g < n_rec and rec_at[g] == kk:
+            rec[j, g, 0] = x
+            rec[j, g, 1] = y
+            rec[j, g, 2] = th
+            rec[j, g, 3] = math.cos(th)
+            rec[j, g, 4] = math.sin(th)
+        state[0, j] = x
+        state[1, j] = y
+        state[2, j] = th
+
+
+def _block_stats(rec, n_rows, mean, m2, c1, c2):  # type: ignore[no-untyped-def]
+    n = rec.shape[0]
+    acc = np.zeros((n_rows, 12))
+    for j in range(n):  # pass 1: sums, path-major (the layout of rec)
+        for r in range(n_rows):
+            for i in range(3):
+                acc[r, i] += rec[j, r, i]
+    for r in range(n_rows):
+        for i in range(3):
+            mean[r, i] = acc[r, i] / n
+        acc[r, 0] = 0.0  # reused for sum cos sin below
+    for j in range(n):  # pass 2: centred scatter and circular sums
+        for r in range(n_rows):
+            a = rec[j, r, 0] - mean[r, 0]
+            b = rec[j, r, 1] - mean[r, 1]
+            t = rec[j, r, 2] - mean[r, 2]
+            c = rec[j, r, 3]
+            s = rec[j, r, 4]
+            acc[r, 3] += a * a
+            acc[r, 4] += a * b
+            acc[r, 5] += a * t
+            acc[r, 6] += b * b
+            acc[r, 7] += b * t
+            acc[r, 8] += t * t
+            acc[r, 9] += c
+            acc[r, 10] += s
+            acc[r, 11] += c * c - s * s
+            acc[r, 0] += c * s
+    for r in range(n_rows):
+        m2[r, 0, 0] = acc[r, 3]
+        m2[r, 0, 1] = m2[r, 1, 0] = acc[r, 4]
+        m2[r, 0, 2] = m2[r, 2, 0] = acc[r, 5]
+        m2[r, 1, 1] = acc[r, 6]
+        m2[r, 1, 2] = m2[r, 2, 1] = acc[r, 7]
+        m2[r, 2, 2] = acc[r, 8]
+        c1[r, 0] = acc[r, 9]
+        c1[r, 1] = acc[r, 10]
+        c2[r, 0] = acc[r, 11]
+        c2[r, 1] = 2.0 * acc[r, 0]
+
+
+if HAVE_NUMBA:
+    _jit = _nb.njit(cache=True, nogil=True, fastmath=False, error_model="numpy")
+    _stim_value = _jit(_stim_value)
+    _stim_value_grad = _jit(_stim_value_grad)
+    _conn = _jit(_conn)
+    _conn_F = _jit(_conn_F)
+    _sigma = _jit(_sigma)
+    _run_block_jit = _jit(_run_block)
+    _block_stats_jit = _jit(_block_stats)
+else:  # pragma: no cover
+    _run_block_jit = _run_block
+    _block_stats_jit = _block_stats
+
+
+def run_block(
+    model: str,
+    p: KernelParams,
+    h: float,
+    state: NDArray[np.float64],
+    xi: NDArray[np.float64],
+    kk: int,
+    rec_at: NDArray[np.int64],
+    rec: NDArray[np.float64],
+) -> None:
+    """Advance B paths by ``kk`` steps in place and record the grid states.
+
+    Parameters
+    ----------
+    model : {"sde", "sensor"}
+    p : KernelParams
+    h : float
+        Step in s.
+    state : float64 array (3, B)
+        (x [m], y [m], theta [rad]) at the start of the block; overwritten with the state
+        after ``kk`` steps.
+    xi : float64 array (B, >= kk, 2)
+        Standard normals, [j, k, 0] right and [j, k, 1] left sensor of path j at step k.
+    kk : int
+        Steps to take.
+    rec_at : int64 array (R,)
+        Increasing local step indices in 0..kk whose states are recorded.
+    rec : float64 array (B, >= R, 5)
+        Filled with (x, y, theta, cos theta, sin theta) at those steps.
+    """
+    _run_block_jit(MODEL_CODES[model], p.stim_kind, p.stim_par, p.conn_kind, p.conn_par,
+                   p.noise_kind, p.noise_par, p.wheelbase, p.sensor_separation, float(h),
+                   state, xi, int(kk), rec_at, rec)
+
+
+def block_stats(
+    rec: NDArray[np.float64], n_rows: int
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.complex128], NDArray[np.complex128]]:
+    """Per-time statistics of recorded rows (two-pass: mean, then centred scatter).
+
+    Parameters
+    ----------
+    rec : float64 array (B, >= n_rows, 5)
+        (x, y, theta, cos theta, sin theta) of B paths per row.
+    n_rows : int
+
+    Returns
+    -------
+    mean : (n_rows, 3)
+        Mean of (x, y, theta).
+    m2 : (n_rows, 3, 3)
+        Centred scatter sum_p (s_p - mean)(s_p - mean)^T.
+    c1, c2 : complex (n_rows,)
+        sum_p e^{i theta_p} and sum_p e^{2 i theta_p} (the latter as cos^2 - sin^2 + 2i cos sin).
+    """
+    mean = np.empty((n_rows, 3))
+    m2 = np.empty((n_rows, 3, 3))
+    c1 = np.empty((n_rows, 2))
+    c2 = np.empty((n_rows, 2))
+    _block_stats_jit(rec, n_rows, mean, m2, c1, c2)
+    return mean, m2, c1.view(np.complex128)[:, 0], c2.view(np.complex128)[:, 0]

@@ -1,0 +1,175 @@
+"""The numba backend of the batch engine against the numpy reference.
+
+Both backends draw the same normals per path (``stream(seed, i)``), so they must agree
+path by path to round-off for every stimulus x connection x noise type and both models;
+the kernel statistics must equal numpy statistics of the kept paths; and the
+reproducibility contract (path i depends only on (seed, i)) must hold on the numba
+backend too.  The kernels are compiled once (one signature for all types).
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from braitenberg_ros.engines import simulate_ensemble
+from braitenberg_ros.engines import kernels
+from braitenberg_ros.engines.stats import EnsembleStats
+from braitenberg_ros.model import load_scenario, sde_step, sensor_step
+from braitenberg_ros.model.stimulus import Gaussian, LinearGradient, Constant, Sum
+
+pytestmark = pytest.mark.skipif(not kernels.HAVE_NUMBA, reason="numba not importable")
+
+ROOT = Path(__file__).resolve().parents[1]
+FIG3 = load_scenario(ROOT / "config" / "fig3_moments.yaml")
+
+STIMULI = {
+    "constant": {"stimulus.type": "constant", "stimulus.value": 0.4},
+    "linear": {"stimulus.type": "linear", "stimulus.gradient": [0.3, -0.2],
+               "stimulus.offset": 0.1},
+    "gaussian": {"stimulus.type": "gaussian", "stimulus.amplitude": 1.0,
+                 "stimulus.center": [0.0, 0.0], "stimulus.length": 2.0},
+}
+CONNECTIONS = {
+    "linear": {"connection.type": "linear", "connection.a0": 1.0, "connection.a1": 1.0},
+    "exponential": {"connection.type": "exponential", "connection.a0": 1.0,
+                    "connection.scale": 1.5},
+}
+NOISES = {
+    "additive": {"noise.type": "additive", "noise.sigma0": 0.05},
+    "vanishing": {"noise.type": "vanishing", "noise.sigma0": 0.05, "noise.s_zero": 0.9},
+}
+
+
+def scenario(stim: str, conn: str, noise: str, duration: float = 1.5):
+    return FIG3.replace(**STIMULI[stim], **CONNECTIONS[conn], **NOISES[noise],
+                        duration=duration, initial_pose=[-1.0, -0.5, 1.0])
+
+
+@pytest.mark.parametrize("model", ["sde", "sensor"])
+@pytest.mark.parametrize("stim,conn,noise",
+                         list(itertools.product(STIMULI, CONNECTIONS, NOISES)))
+def test_numba_equals_numpy_for_every_type(model: str, stim: str, conn: str, noise: str) -> None:
+    s = scenario(stim, conn, noise)
+    kw = dict(keep_paths=37, workers=1, batch_size=23, record_every=3)
+    a = simulate_ensemble(s, 37, model, backend="numpy", **kw)
+    b = simulate_ensemble(s, 37, model, backend="numba", **kw)
+    assert (a.backend, b.backend) == ("numpy", "numba")
+    np.testing.assert_array_equal(a.t, b.t)
+    assert np.abs(a.paths[:, -1] - a.paths[:, 0]).max() > 1e-3  # the paths moved
+    np.testing.assert_allclose(b.paths, a.paths, rtol=0, atol=1e-12)
+    scale = 1.0 + np.abs(a.mean).max()
+    np.testing.assert_allclose(b.mean, a.mean, rtol=0, atol=1e-13 * scale)
+    np.testing.assert_allclose(b.stats.m2, a.stats.m2, rtol=0, atol=1e-11 * (1 + a.stats.m2.max()))
+    np.testing.assert_allclose(b.circ_m1, a.circ_m1, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(b.circ_m2, a.circ_m2, rtol=0, atol=1e-13)
+
+
+@pytest.mark.parametrize("model,step", [("sde", sde_step), ("sensor", sensor_step)])
+def test_kernel_step_matches_the_reference_for_a_sum_of_stimuli(model, step) -> None:
+    """Sum is not a scenario type, so check the kernel against the step function directly."""
+    stim = Sum((Gaussian(1.0, (0.5, -0.3), 1.2), LinearGradient((0.1, 0.2), 0.05),
+                Constant(0.1), Gaussian(0.4, (-1.0, 1.0), 0.7)))
+    s = FIG3.replace(**CONNECTIONS["exponential"], **NOISES["vanishing"])
+    conn, noise, veh, h = s.connection, s.noise, s.vehicle, 0.01
+    p = kernels.kernel_params(stim, conn, noise, veh)
+    rng = np.random.default_rng(4)
+    n, kk = 50, 40
+    x, y, th = rng.uniform(-2, 2, (3, n))
+    xi = rng.standard_normal((n, kk, 2))
+    state = np.stack([x, y, th])
+    rec = np.empty((n, kk + 1, 5))
+    kernels.run_block(model, p, h, state, xi, kk, np.arange(kk + 1), rec)
+    for k in range(kk):
+        np.testing.assert_allclose(rec[:, k, :3].T, [x, y, th], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(rec[:, k, 3], np.cos(th), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(rec[:, k, 4], np.sin(th), rtol=0, atol=1e-15)
+        x, y, th = step(stim, conn, noise, veh, h, x, y, th, xi[:, k, 0], xi[:, k, 1])
+    np.testing.assert_allclose(rec[:, kk, :3].T, [x, y, th], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(state, [x, y, th], rtol=0, atol=1e-12)
+
+
+def test_kernel_statistics_equal_numpy_statistics_on_kept_paths() -> None:
+    s = FIG3.replace(duration=1.0)
+    res = simulate_ensemble(s, 500, "sde", keep_paths=500, workers=1, batch_size=64,
+                            backend="numba")
+    p = res.paths  # (n, T, 3)
+    np.testing.assert_allclose(res.mean, p.mean(axis=0), rtol=0, atol=1e-12)
+    cov = np.einsum("ptj,ptk->tjk", p - p.mean(0), p - p.mean(0)) / (len(p) - 1)
+    np.testing.assert_allclose(res.cov, cov, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(res.circ_m1, np.exp(1j * p[:, :, 2]).mean(0), atol=1e-12)
+    np.testing.assert_allclose(res.circ_m2, np.exp(2j * p[:, :, 2]).mean(0), atol=1e-12)
+
+
+def test_block_stats_are_stable_far_from_the_origin() -> None:
+    rng = np.random.default_rng(0)
+    traj = 1e8 + rng.standard_normal((1000, 5, 3))  # (B, rows, xyz)
+    rec = np.concatenate([traj, np.cos(traj[:, :, 2:]), np.sin(traj[:, :, 2:])], axis=2)
+    mean, m2, c1, c2 = kernels.block_stats(rec, 5)
+    ref = EnsembleStats.from_paths(traj.transpose(1, 2, 0))
+    np.testing.assert_allclose(m2 / 999, ref.cov, rtol=1e-9, atol=0)
+    np.testing.assert_allclose(mean, ref.mean, rtol=1e-15, atol=0)
+    np.testing.assert_allclose(c1, ref.c1, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(c2, ref.c2, rtol=0, atol=1e-10)
+
+
+def test_numba_paths_depend_only_on_seed_and_index() -> None:
+    s = FIG3.replace(duration=0.5)
+    a = simulate_ensemble(s, 40, "sensor", keep_paths=40, workers=1, batch_size=7,
+                          backend="numba")
+    b = simulate_ensemble(s, 25, "sensor", keep_paths=25, workers=2, batch_size=25,
+                          backend="numba")
+    c = simulate_ensemble(s, 40, "sensor", keep_paths=40, workers=2, backend="numba")
+    np.testing.assert_array_equal(a.paths[:25], b.paths)
+    np.testing.assert_array_equal(a.paths, c.paths)
+
+
+def test_numba_result_is_independent_of_worker_count() -> None:
+    s = FIG3.replace(duration=0.5)
+    a = simulate_ensemble(s, 3000, "sde", workers=1, backend="numba")  # default batches
+    b = simulate_ensemble(s, 3000, "sde", workers=2, backend="numba")
+    np.testing.assert_array_equal(a.mean, b.mean)
+    np.testing.assert_array_equal(a.cov, b.cov)
+    np.testing.assert_array_equal(a.circ_m2, b.circ_m2)
+
+
+def test_long_runs_cross_several_noise_blocks(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Blocks of 50 steps with record_every = 7 (grid rows straddle block ends)."""
+    from braitenberg_ros.engines import ensemble
+
+    monkeypatch.setattr(ensemble, "KERNEL_BLOCK_BYTES", 1)
+    s = FIG3.replace(duration=2.0)
+    kw = dict(keep_paths=9, workers=1, record_every=7)
+    a = simulate_ensemble(s, 9, "sde", backend="numpy", **kw)
+    b = simulate_ensemble(s, 9, "sde", backend="numba", **kw)
+    assert b.t[-1] == pytest.approx(2.0) and len(b.t) == len(a.t)
+    np.testing.assert_allclose(b.paths, a.paths, rtol=0, atol=1e-12)
+
+
+def test_default_backend_and_bad_backend(caplog: pytest.LogCaptureFixture) -> None:
+    s = FIG3.replace(duration=0.1)
+    assert simulate_ensemble(s, 3, workers=1).backend == "numba"
+    with pytest.raises(ValueError, match="backend = 'jax'"):
+        simulate_ensemble(s, 3, workers=1, backend="jax")
+    with caplog.at_level(logging.DEBUG):
+        from braitenberg_ros.engines import ensemble
+        orig = kernels.HAVE_NUMBA
+        try:
+            kernels.HAVE_NUMBA = False
+            assert simulate_ensemble(s, 3, workers=1).backend == "numpy"
+        finally:
+            kernels.HAVE_NUMBA = orig
+    assert any("numpy backend" in r.message for r in caplog.records if r.name == ensemble.__name__)
+
+
+def test_unsupported_types_are_rejected_explicitly() -> None:
+    class Odd:
+        def value(self, x, y):  # pragma: no cover
+            return x
+
+    with pytest.raises(TypeError, match="numba kernels support"):
+        kernels.kernel_params(Odd(), FIG3.connection, FIG3.noise, FIG3.vehicle)
