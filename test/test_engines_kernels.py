@@ -82,15 +82,22 @@ def test_kernel_step_matches_the_reference_for_a_sum_of_stimuli(model, step) -> 
     x, y, th = rng.uniform(-2, 2, (3, n))
     xi = rng.standard_normal((n, kk, 2))
     state = np.stack([x, y, th])
-    rec = np.empty((n, kk + 1, 5))
-    kernels.run_block(model, p, h, state, xi, kk, np.arange(kk + 1), rec)
+    T = kk + 1
+    ref, acc, kept = np.zeros((T, 3)), np.zeros((T, 13)), np.empty((n, T, 3))
+    kernels.run_block(model, p, h, state, xi, kk, np.arange(T), 0, ref, acc, kept)
+    traj = [np.stack([x, y, th])]
     for k in range(kk):
-        np.testing.assert_allclose(rec[:, k, :3].T, [x, y, th], rtol=0, atol=1e-12)
-        np.testing.assert_allclose(rec[:, k, 3], np.cos(th), rtol=0, atol=1e-15)
-        np.testing.assert_allclose(rec[:, k, 4], np.sin(th), rtol=0, atol=1e-15)
         x, y, th = step(stim, conn, noise, veh, h, x, y, th, xi[:, k, 0], xi[:, k, 1])
-    np.testing.assert_allclose(rec[:, kk, :3].T, [x, y, th], rtol=0, atol=1e-12)
-    np.testing.assert_allclose(state, [x, y, th], rtol=0, atol=1e-12)
+        traj.append(np.stack([x, y, th]))
+    traj = np.array(traj)  # (T, 3, n)
+    np.testing.assert_allclose(kept, traj.transpose(2, 0, 1), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(state, traj[-1], rtol=0, atol=1e-12)
+    mean, m2, c1, c2 = kernels.block_stats(n, ref, acc)
+    st = EnsembleStats.from_paths(traj)
+    np.testing.assert_allclose(mean, st.mean, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(m2, st.m2, rtol=0, atol=1e-11)
+    np.testing.assert_allclose(c1, st.c1, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(c2, st.c2, rtol=0, atol=1e-12)
 
 
 def test_kernel_statistics_equal_numpy_statistics_on_kept_paths() -> None:
@@ -105,16 +112,22 @@ def test_kernel_statistics_equal_numpy_statistics_on_kept_paths() -> None:
     np.testing.assert_allclose(res.circ_m2, np.exp(2j * p[:, :, 2]).mean(0), atol=1e-12)
 
 
-def test_block_stats_are_stable_far_from_the_origin() -> None:
-    rng = np.random.default_rng(0)
-    traj = 1e8 + rng.standard_normal((1000, 5, 3))  # (B, rows, xyz)
-    rec = np.concatenate([traj, np.cos(traj[:, :, 2:]), np.sin(traj[:, :, 2:])], axis=2)
-    mean, m2, c1, c2 = kernels.block_stats(rec, 5)
-    ref = EnsembleStats.from_paths(traj.transpose(1, 2, 0))
-    np.testing.assert_allclose(m2 / 999, ref.cov, rtol=1e-9, atol=0)
-    np.testing.assert_allclose(mean, ref.mean, rtol=1e-15, atol=0)
-    np.testing.assert_allclose(c1, ref.c1, rtol=0, atol=1e-10)
-    np.testing.assert_allclose(c2, ref.c2, rtol=0, atol=1e-10)
+def test_kernel_statistics_are_stable_far_from_the_origin() -> None:
+    """Shifted sums: no sum-of-squares cancellation at |x| = 1e6 with a spread of ~0.1 m."""
+    s = FIG3.replace(**{"stimulus.type": "constant", "stimulus.value": 0.4,
+                        "noise.sigma0": 0.5, "duration": 2.0,
+                        "initial_pose": [1e6, -1e6, 0.3]})
+    res = simulate_ensemble(s, 400, "sde", keep_paths=400, workers=1, batch_size=400,
+                            backend="numba")
+    p = res.paths
+    ref = EnsembleStats.from_paths(p.transpose(1, 2, 0))
+    assert res.cov[-1, 0, 0] > 1e-3
+    # data are quantised at 1e6 * eps ~ 1e-10; a naive sum of squares would be off by ~1e-4
+    # (one batch here: across batches the Chan merge of rounded means adds ~1e-12)
+    np.testing.assert_allclose(res.cov, ref.cov, rtol=0, atol=1e-12)
+    exact_mean = p[0] + (p - p[0]).mean(axis=0)  # numpy's own mean at 1e6 is off by ~1e-9
+    np.testing.assert_allclose(res.mean, exact_mean, rtol=0, atol=2.5e-10)
+    np.testing.assert_allclose(res.circ_m2, ref.c2 / 400, rtol=0, atol=1e-13)
 
 
 def test_numba_paths_depend_only_on_seed_and_index() -> None:

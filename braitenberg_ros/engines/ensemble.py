@@ -181,19 +181,17 @@ def _run_batch(
     return stats, kept
 
 
-#: Working-set budget of one numba batch (noise block + recorded rows), bytes.
+#: Size of one noise block of a numba batch (2 normals per path and step), bytes.
 KERNEL_BLOCK_BYTES = 32 * 2**20
 
 
-def _block_steps(n_paths: int, n_steps: int, record_every: int) -> int:
-    """Steps per block of the numba backend: as many as fit in :data:`KERNEL_BLOCK_BYTES`.
+def _block_steps(n_paths: int, n_steps: int) -> int:
+    """Steps per noise block of the numba backend: as many as fit in :data:`KERNEL_BLOCK_BYTES`.
 
-    Per path and step the block holds 2 normals (16 B) and, every ``record_every`` steps,
-    one recorded row of 5 doubles (40 B).  Fewer, longer blocks mean fewer generator
-    calls per path (each costs ~1-3 us of Python overhead).
+    Per path and step the block holds 2 normals (16 B).  Fewer, longer blocks mean
+    fewer generator calls per path (each costs ~1-3 us of Python overhead).
     """
-    per_step = 16.0 + 40.0 / record_every
-    k = int(KERNEL_BLOCK_BYTES // (max(n_paths, 1) * per_step))
+    k = int(KERNEL_BLOCK_BYTES // (max(n_paths, 1) * 16))
     return max(NOISE_BLOCK, min(k, max(n_steps, 1)))
 
 
@@ -210,44 +208,35 @@ def _run_batch_numba(
 
     Each path's normals come from ``stream(seed, i)`` exactly as in the numpy backend
     (block by block, right then left per step), so path i depends on (seed, i) alone;
-    the kernel steps every path through the block, records the grid rows with
-    cos/sin theta, and :func:`.kernels.block_stats` reduces them (two-pass per row).
+    the kernel steps every path through the block and accumulates the grid states into
+    shifted sums (:func:`.kernels.block_stats`), so nothing of size (paths x times) is
+    stored except the kept paths.
     """
     p = kernels.kernel_params(scenario.stimulus, scenario.connection, scenario.noise,
                               scenario.vehicle)
     h = scenario.step
     n = stop - start
     n_steps = scenario.n_steps
-    rec_every = int(grid[1] - grid[0]) if len(grid) > 1 else 1
-    K = _block_steps(n, n_steps, rec_every)
+    K = _block_steps(n, n_steps)
     gens = [stream(seed, i) for i in range(start, stop)]
-    blocks = []
+    raw = np.empty((n, min(K, max(n_steps, 1)), 2))
+    state = np.empty((3, n))
+    state[0], state[1], state[2] = scenario.initial_pose
+    T = len(grid)
+    ref = np.zeros((T, 3))
+    acc = np.zeros((T, 13))
+    n_keep = max(0, min(keep, stop) - start)
+    kept = np.empty((n_keep, T, 3))
     for k0 in range(0, max(n_steps, 1), K):
         kk = min(K, n_steps - k0)
         hi = k0 + kk + 1 if k0 + kk >= n_steps else k0 + kk  # the last block records its end
-        lo_i, hi_i = np.searchsorted(grid, [k0, hi])
-        blocks.append((k0, kk, int(lo_i), int(hi_i)))
-    r_cap = max(b[3] - b[2] for b in blocks)
-    raw = np.empty((n, min(K, max(n_steps, 1)), 2))
-    rec = np.empty((n, max(r_cap, 1), 5))
-    state = np.empty((3, n))
-    state[0], state[1], state[2] = scenario.initial_pose
-    stats = EnsembleStats.empty(len(grid))
-    stats.n = n
-    n_keep = max(0, min(keep, stop) - start)
-    kept = np.empty((n_keep, len(grid), 3)) if n_keep else None
-    for k0, kk, g0, g1 in blocks:
+        g0, g1 = (int(v) for v in np.searchsorted(grid, [k0, hi]))
         if kk:
             for j, gen in enumerate(gens):
                 gen.standard_normal(out=raw[j, :kk])
-        rec_at = grid[g0:g1] - k0
-        kernels.run_block(model, p, h, state, raw, kk, rec_at, rec)
-        if g1 > g0:
-            m, m2, c1, c2 = kernels.block_stats(rec, g1 - g0)
-            stats.mean[g0:g1], stats.m2[g0:g1], stats.c1[g0:g1], stats.c2[g0:g1] = m, m2, c1, c2
-            if kept is not None:
-                kept[:, g0:g1] = rec[:n_keep, : g1 - g0, :3]
-    return stats, kept
+        kernels.run_block(model, p, h, state, raw, kk, grid[g0:g1] - k0, g0, ref, acc, kept)
+    mean, m2, c1, c2 = kernels.block_stats(n, ref, acc)
+    return EnsembleStats(n, mean, m2, c1, c2), (kept if n_keep else None)
 
 
 def _warm_up(model: str) -> None:
@@ -255,9 +244,8 @@ def _warm_up(model: str) -> None:
     s = np.zeros((3, 1))
     p = kernels.KernelParams(np.zeros(1, np.int64), np.zeros((1, 4)), 0, np.ones(2), 0,
                              np.zeros(2), 1.0, 1.0)
-    rec = np.empty((1, 2, 5))
-    kernels.run_block(model, p, 0.1, s, np.zeros((1, 1, 2)), 1, np.arange(2), rec)
-    kernels.block_stats(rec, 2)
+    kernels.run_block(model, p, 0.1, s, np.zeros((1, 1, 2)), 1, np.arange(2), 0,
+                      np.zeros((2, 3)), np.zeros((2, 13)), np.empty((0, 2, 3)))
 
 
 def _resolve_backend(backend: str | None, scenario: Scenario) -> str:

@@ -203,8 +203,36 @@ def _sigma(kind, par, s):  # type: ignore[no-untyped-def]
     return sig, (-par[0] / par[1]) if s < par[1] else 0.0
 
 
+def _record(j, row, x, y, th, c, s, ref, acc, kept):  # type: ignore[no-untyped-def]
+    """Accumulate one grid state of path j into row ``row`` (shifted sums, see block_stats)."""
+    if j == 0:
+        ref[row, 0] = x
+        ref[row, 1] = y
+        ref[row, 2] = th
+    a = x - ref[row, 0]
+    b = y - ref[row, 1]
+    t = th - ref[row, 2]
+    acc[row, 0] += a
+    acc[row, 1] += b
+    acc[row, 2] += t
+    acc[row, 3] += a * a
+    acc[row, 4] += a * b
+    acc[row, 5] += a * t
+    acc[row, 6] += b * b
+    acc[row, 7] += b * t
+    acc[row, 8] += t * t
+    acc[row, 9] += c
+    acc[row, 10] += s
+    acc[row, 11] += c * c - s * s
+    acc[row, 12] += c * s
+    if j < kept.shape[0]:
+        kept[j, row, 0] = x
+        kept[j, row, 1] = y
+        kept[j, row, 2] = th
+
+
 def _run_block(model, stim_kind, stim_par, conn_kind, conn_par, noise_kind, noise_par,
-               d, delta, h, state, xi, kk, rec_at, rec):  # type: ignore[no-untyped-def]
+               d, delta, h, state, xi, kk, rec_at, row0, ref, acc, kept):  # type: ignore[no-untyped-def]
     n = state.shape[1]
     n_rec = rec_at.shape[0]
     rh = math.sqrt(h)
@@ -220,11 +248,7 @@ def _run_block(model, stim_kind, stim_par, conn_kind, conn_par, noise_kind, nois
             c = math.cos(th)
             s = math.sin(th)
             if g < n_rec and rec_at[g] == k:
-                rec[j, g, 0] = x
-                rec[j, g, 1] = y
-                rec[j, g, 2] = th
-                rec[j, g, 3] = c
-                rec[j, g, 4] = s
+                _record(j, row0 + g, x, y, th, c, s, ref, acc, kept)
                 g += 1
             xr_ = xi[j, k, 0]
             xl_ = xi[j, k, 1]
@@ -257,55 +281,10 @@ def _run_block(model, stim_kind, stim_par, conn_kind, conn_par, noise_kind, nois
                 y = y + v * s * h
                 th = th + om * h
         if g < n_rec and rec_at[g] == kk:
-            rec[j, g, 0] = x
-            rec[j, g, 1] = y
-            rec[j, g, 2] = th
-            rec[j, g, 3] = math.cos(th)
-            rec[j, g, 4] = math.sin(th)
+            _record(j, row0 + g, x, y, th, math.cos(th), math.sin(th), ref, acc, kept)
         state[0, j] = x
         state[1, j] = y
         state[2, j] = th
-
-
-def _block_stats(rec, n_rows, mean, m2, c1, c2):  # type: ignore[no-untyped-def]
-    n = rec.shape[0]
-    acc = np.zeros((n_rows, 12))
-    for j in range(n):  # pass 1: sums, path-major (the layout of rec)
-        for r in range(n_rows):
-            for i in range(3):
-                acc[r, i] += rec[j, r, i]
-    for r in range(n_rows):
-        for i in range(3):
-            mean[r, i] = acc[r, i] / n
-        acc[r, 0] = 0.0  # reused for sum cos sin below
-    for j in range(n):  # pass 2: centred scatter and circular sums
-        for r in range(n_rows):
-            a = rec[j, r, 0] - mean[r, 0]
-            b = rec[j, r, 1] - mean[r, 1]
-            t = rec[j, r, 2] - mean[r, 2]
-            c = rec[j, r, 3]
-            s = rec[j, r, 4]
-            acc[r, 3] += a * a
-            acc[r, 4] += a * b
-            acc[r, 5] += a * t
-            acc[r, 6] += b * b
-            acc[r, 7] += b * t
-            acc[r, 8] += t * t
-            acc[r, 9] += c
-            acc[r, 10] += s
-            acc[r, 11] += c * c - s * s
-            acc[r, 0] += c * s
-    for r in range(n_rows):
-        m2[r, 0, 0] = acc[r, 3]
-        m2[r, 0, 1] = m2[r, 1, 0] = acc[r, 4]
-        m2[r, 0, 2] = m2[r, 2, 0] = acc[r, 5]
-        m2[r, 1, 1] = acc[r, 6]
-        m2[r, 1, 2] = m2[r, 2, 1] = acc[r, 7]
-        m2[r, 2, 2] = acc[r, 8]
-        c1[r, 0] = acc[r, 9]
-        c1[r, 1] = acc[r, 10]
-        c2[r, 0] = acc[r, 11]
-        c2[r, 1] = 2.0 * acc[r, 0]
 
 
 if HAVE_NUMBA:
@@ -315,11 +294,10 @@ if HAVE_NUMBA:
     _conn = _jit(_conn)
     _conn_F = _jit(_conn_F)
     _sigma = _jit(_sigma)
+    _record = _jit(_record)
     _run_block_jit = _jit(_run_block)
-    _block_stats_jit = _jit(_block_stats)
 else:  # pragma: no cover
     _run_block_jit = _run_block
-    _block_stats_jit = _block_stats
 
 
 def run_block(
@@ -330,9 +308,12 @@ def run_block(
     xi: NDArray[np.float64],
     kk: int,
     rec_at: NDArray[np.int64],
-    rec: NDArray[np.float64],
+    row0: int,
+    ref: NDArray[np.float64],
+    acc: NDArray[np.float64],
+    kept: NDArray[np.float64],
 ) -> None:
-    """Advance B paths by ``kk`` steps in place and record the grid states.
+    """Advance B paths by ``kk`` steps in place and accumulate their grid states.
 
     Parameters
     ----------
@@ -348,38 +329,57 @@ def run_block(
     kk : int
         Steps to take.
     rec_at : int64 array (R,)
-        Increasing local step indices in 0..kk whose states are recorded.
-    rec : float64 array (B, >= R, 5)
-        Filled with (x, y, theta, cos theta, sin theta) at those steps.
+        Increasing local step indices in 0..kk whose states go to grid rows row0, row0 + 1, ...
+    row0 : int
+        Grid row of ``rec_at[0]``.
+    ref, acc : float64 arrays (T, 3) and (T, 13)
+        Shift and shifted sums of each grid row, updated in place (:func:`block_stats`);
+        ``acc`` must start at zero, ``ref`` is set by path 0 of the batch.
+    kept : float64 array (k, T, 3)
+        The grid states of paths 0..k-1 of the batch (k may be 0).
     """
     _run_block_jit(MODEL_CODES[model], p.stim_kind, p.stim_par, p.conn_kind, p.conn_par,
                    p.noise_kind, p.noise_par, p.wheelbase, p.sensor_separation, float(h),
-                   state, xi, int(kk), rec_at, rec)
+                   state, xi, int(kk), rec_at, int(row0), ref, acc, kept)
 
 
 def block_stats(
-    rec: NDArray[np.float64], n_rows: int
+    n: int, ref: NDArray[np.float64], acc: NDArray[np.float64]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.complex128], NDArray[np.complex128]]:
-    """Per-time statistics of recorded rows (two-pass: mean, then centred scatter).
+    """Statistics of a batch of ``n`` paths from the kernel's shifted sums.
+
+    With r the state of the batch's first path at that time (a shift close to the
+    data, so that no sum-of-squares cancellation occurs), d_p = s_p - r,
+    S1 = sum_p d_p and S2 = sum_p d_p d_p^T::
+
+        mean = r + S1 / n,   M2 = S2 - S1 S1^T / n,
+
+    the shifted-data two-moment formula (exact algebra; error O(eps) relative to the
+    spread, not to |mean|).  Batches are then combined with Chan's update.
 
     Parameters
     ----------
-    rec : float64 array (B, >= n_rows, 5)
-        (x, y, theta, cos theta, sin theta) of B paths per row.
-    n_rows : int
+    n : int
+        Paths in the batch.
+    ref : (T, 3)
+    acc : (T, 13)
+        Columns: S1 (3), S2 upper triangle (xx, xy, xt, yy, yt, tt), sum cos theta,
+        sum sin theta, sum (cos^2 - sin^2), sum cos sin.
 
     Returns
     -------
-    mean : (n_rows, 3)
-        Mean of (x, y, theta).
-    m2 : (n_rows, 3, 3)
+    mean : (T, 3)
+        Mean of (x [m], y [m], theta [rad]).
+    m2 : (T, 3, 3)
         Centred scatter sum_p (s_p - mean)(s_p - mean)^T.
-    c1, c2 : complex (n_rows,)
-        sum_p e^{i theta_p} and sum_p e^{2 i theta_p} (the latter as cos^2 - sin^2 + 2i cos sin).
+    c1, c2 : complex (T,)
+        sum_p e^{i theta_p} and sum_p e^{2 i theta_p}.
     """
-    mean = np.empty((n_rows, 3))
-    m2 = np.empty((n_rows, 3, 3))
-    c1 = np.empty((n_rows, 2))
-    c2 = np.empty((n_rows, 2))
-    _block_stats_jit(rec, n_rows, mean, m2, c1, c2)
-    return mean, m2, c1.view(np.complex128)[:, 0], c2.view(np.complex128)[:, 0]
+    s1 = acc[:, :3]
+    iu = np.triu_indices(3)
+    s2 = np.empty((len(acc), 3, 3))
+    s2[:, iu[0], iu[1]] = acc[:, 3:9]
+    s2[:, iu[1], iu[0]] = acc[:, 3:9]
+    mean = ref + s1 / n
+    m2 = s2 - np.einsum("ti,tj->tij", s1, s1) / n
+    return mean, m2, acc[:, 9] + 1j * acc[:, 10], acc[:, 11] + 2j * acc[:, 12]
