@@ -186,3 +186,20 @@ def test_unsupported_types_are_rejected_explicitly() -> None:
 
     with pytest.raises(TypeError, match="numba kernels support"):
         kernels.kernel_params(Odd(), FIG3.connection, FIG3.noise, FIG3.vehicle)
+
+
+@pytest.mark.parametrize("seed", [0, 3, 2**31 + 1, 2**32 + 5, 2**100 + 7, 2**130 + 11])
+def test_bulk_stream_states_equal_stream(seed: int) -> None:
+    from braitenberg_ros.engines.streams import BatchStreams, pcg64_states
+    from braitenberg_ros.model import stream
+
+    idx = [0, 1, 2, 17, 65535, 2**31, 2**32 - 1]
+    for i, (st, inc) in zip(idx, pcg64_states(seed, idx)):
+        ref = stream(seed, i).bit_generator.state["state"]
+        assert (st, inc) == (ref["state"], ref["inc"]), (seed, i)
+    b = BatchStreams(seed, 5, 9)
+    out = np.empty((4, 13, 2))
+    for j in range(4):
+        b.fill(j, out[j, :6])
+        b.fill(j, out[j, 6:], last=True)
+        np.testing.assert_array_equal(out[j], stream(seed, 5 + j).standard_normal((13, 2)))

@@ -39,6 +39,7 @@ from ..model.rng import stream
 from ..model.scenario import Scenario
 from . import kernels
 from .stats import EnsembleStats
+from .streams import BatchStreams
 
 __all__ = ["MODELS", "BACKENDS", "EnsembleResult", "simulate_ensemble", "time_grid", "draw_noise"]
 
@@ -206,8 +207,9 @@ def _run_batch_numba(
 ) -> tuple[EnsembleStats, NDArray[np.float64] | None]:
     """:func:`_run_batch` with the fused kernels of :mod:`.kernels` (same noise, same result).
 
-    Each path's normals come from ``stream(seed, i)`` exactly as in the numpy backend
-    (block by block, right then left per step), so path i depends on (seed, i) alone;
+    Each path's normals are those of ``stream(seed, i)``, as in the numpy backend
+    (block by block, right then left per step; the generator states are computed in bulk
+    by :class:`.streams.BatchStreams`, bit-identical), so path i depends on (seed, i) alone;
     the kernel steps every path through the block and accumulates the grid states into
     shifted sums (:func:`.kernels.block_stats`), so nothing of size (paths x times) is
     stored except the kept paths.
@@ -218,7 +220,7 @@ def _run_batch_numba(
     n = stop - start
     n_steps = scenario.n_steps
     K = _block_steps(n, n_steps)
-    gens = [stream(seed, i) for i in range(start, stop)]
+    gens = BatchStreams(seed, start, stop)  # = stream(seed, i), i in start..stop-1
     raw = np.empty((n, min(K, max(n_steps, 1)), 2))
     state = np.empty((3, n))
     state[0], state[1], state[2] = scenario.initial_pose
@@ -232,8 +234,9 @@ def _run_batch_numba(
         hi = k0 + kk + 1 if k0 + kk >= n_steps else k0 + kk  # the last block records its end
         g0, g1 = (int(v) for v in np.searchsorted(grid, [k0, hi]))
         if kk:
-            for j, gen in enumerate(gens):
-                gen.standard_normal(out=raw[j, :kk])
+            last = k0 + kk >= n_steps
+            for j in range(n):
+                gens.fill(j, raw[j, :kk], last)
         kernels.run_block(model, p, h, state, raw, kk, grid[g0:g1] - k0, g0, ref, acc, kept)
     mean, m2, c1, c2 = kernels.block_stats(n, ref, acc)
     return EnsembleStats(n, mean, m2, c1, c2), (kept if n_keep else None)
