@@ -134,6 +134,200 @@ def build_parser() -> argparse.ArgumentParser:
 _EXTRA_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = []
 
 
+# ---- run ----------------------------------------------------------------------------
+def _expected_counts(res, ns: str) -> dict[str, int]:
+    """Messages the simulator and controller published in the completed run."""
+    n_ep = len(res.episodes)
+    steps = sum(e.steps for e in res.episodes)
+    return {
+        f"{ns}/odom": steps + n_ep, "/clock": steps + n_ep, f"{ns}/episode": n_ep,
+        f"{ns}/sensors/left": steps, f"{ns}/sensors/right": steps, f"{ns}/cmd_vel": steps,
+    }
+
+
+#: run(timeout=None) never returns with rclpy's EventsExecutor (its
+#: spin_until_future_complete without a timeout does not see the future complete), so a
+#: finite but practically unlimited timeout is passed [s].
+_NO_TIMEOUT = 1e7
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """Lockstep episodes with simulator, controller and recorder in one process -> a bag."""
+    import signal
+
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.signals import SignalHandlerOptions
+
+    from .bags import BagError
+    from .nodes.params import scenario_overrides
+    from .nodes.recorder import RecorderError, RecorderNode
+    from .nodes.runner import DEFAULT_EXECUTOR, run
+
+    overrides = {"seed": args.seed} if args.seed is not None else None
+    scenario = _load(args.scenario, overrides)
+    out = Path(args.out)
+    if out.exists() or out.is_symlink():
+        raise CLIError(f"--out {out}: already exists; a bag is never overwritten (choose a new name)")
+    if args.episodes < 1:
+        raise CLIError(f"--episodes {args.episodes}: must be >= 1")
+    ns = "/" + args.namespace.strip("/") if args.namespace.strip("/") else ""
+    ctx = Context()
+    # rclpy's SIGINT handler shuts the context down, which ends the run's spin at once.
+    rclpy.init(context=ctx, domain_id=args.domain_id,
+               signal_handler_options=SignalHandlerOptions.SIGINT)
+    total = args.episodes * scenario.n_steps
+    update, close_bar = _progress(total, "steps", "step")
+    shown = [0]
+
+    def progress(done: int, _total: int) -> None:
+        update(done - shown[0])
+        shown[0] = done
+
+    rec = None
+    try:
+        try:
+            rec = RecorderNode(
+                output=out, context=ctx, namespace=ns or None,
+                parameter_overrides=scenario_overrides(scenario),
+                compression=args.compression, flush_interval=args.flush_interval,
+                custom_data={"command": "braitenberg run", "episodes_requested": str(args.episodes),
+                             "scenario_file_path": str(args.scenario)},
+            )
+        except (RecorderError, BagError) as exc:
+            raise CLIError(str(exc)) from None
+        log.info("running %d lockstep episodes of %s (seed %d, %d steps of %g s) -> %s",
+                 args.episodes, args.scenario, scenario.seed, scenario.n_steps, scenario.step, out)
+        res = run(scenario, args.episodes, context=ctx, extra_nodes=[rec],
+                  executor=args.executor or DEFAULT_EXECUTOR, progress=progress,
+                  namespace=args.namespace, timeout=_NO_TIMEOUT)
+        # Finish the bag even if Ctrl-C is pressed again now.
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        try:
+            expected = _expected_counts(res, ns)
+            if ctx.ok():
+                # run() returns right after the last publish: take what is still queued.
+                complete = rec.drain(None if res.interrupted else expected, timeout=5.0)
+                if not complete:
+                    log.warning("the recorder did not receive everything published")
+            counts = rec.close({
+                "episodes": str(len(res.episodes)), "interrupted": str(res.interrupted).lower(),
+                "lockstep_timeouts": str(res.lockstep_timeouts),
+                "steps_per_second": f"{res.steps_per_second:.1f}",
+            })
+        finally:
+            signal.signal(signal.SIGINT, previous)
+    finally:
+        close_bar()
+        if rec is not None:
+            rec.close()
+            rec.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    lost = {k: n - counts.get(k, 0) for k, n in expected.items() if counts.get(k, 0) < n}
+    log.info("wrote %s: %d episode(s), %.0f steps/s; %s", out, len(res.episodes),
+             res.steps_per_second, ", ".join(f"{k} {v}" for k, v in counts.items()))
+    if lost and not res.interrupted:
+        log.warning("messages published but not recorded: %s", lost)
+    if res.lockstep_timeouts:
+        log.warning("%d lockstep timeouts: the run is not reproducible", res.lockstep_timeouts)
+    if res.interrupted:
+        log.warning("interrupted after %d of %d episodes; the bag is finished", len(res.episodes),
+                    args.episodes)
+        return 130
+    return 0
+
+
+def _add_run(sub: argparse._SubParsersAction) -> None:
+    s = sub.add_parser(
+        "run", help="simulator + controller + recorder in one process -> a bag",
+        description="Run N lockstep episodes of the ROS 2 nodes (simulator, controller) in one "
+        "process and record every topic into a rosbag2-compatible MCAP bag. Episode i equals "
+        "path i of 'simulate --model sensor' with the same seed. Ctrl-C stops the run and "
+        "finishes the bag.",
+    )
+    s.add_argument("scenario", help="scenario file (a ROS 2 parameters YAML file, see config/)")
+    s.add_argument("--episodes", type=int, required=True, help="number of episodes (>= 1)")
+    s.add_argument("--seed", type=int, help="root seed (default: the scenario's seed)")
+    s.add_argument("--out", required=True, help="bag directory to create (must not exist)")
+    s.add_argument("--executor", choices=("events", "single"), default=None,
+                   help="rclpy executor (default: the runner's, EventsExecutor)")
+    s.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd",
+                   help="MCAP chunk compression (default zstd)")
+    s.add_argument("--flush-interval", type=float, default=1.0, metavar="S",
+                   help="finish a chunk once it is S seconds old (bounds a crash's loss; default 1)")
+    s.add_argument("--namespace", default="", help="ROS namespace of the nodes (default none)")
+    s.add_argument("--domain-id", type=int, default=None,
+                   help="ROS domain id (default $ROS_DOMAIN_ID or 0)")
+    s.set_defaults(func=cmd_run)
+
+
+# ---- analyze ----------------------------------------------------------------------
+def cmd_analyze(args: argparse.Namespace) -> int:
+    """A recorded bag -> moments.csv, theory.csv, summary.json, plots."""
+    from .analysis import write_report
+    from .analysis.bag import load_bag_ensemble
+    from .bags import BagError
+    from .model import ScenarioError
+
+    out = Path(args.out)
+    _check_out_dir(out, args.force)
+    scenario = _load(args.scenario) if args.scenario else None
+    try:
+        ens = load_bag_ensemble(args.bag, scenario=scenario, namespace=args.namespace)
+    except (BagError, ScenarioError) as exc:
+        raise CLIError(str(exc)) from None
+    log.info("%s: %d episode(s) of %d steps of %g s", args.bag, ens.stats.n,
+             ens.scenario.n_steps, ens.scenario.step)
+    summary = write_report(ens, out, plots=not args.no_plots)
+    log.info("wrote %s: %s", out, ", ".join(summary["files"]))
+    return 0
+
+
+def _add_analyze(sub: argparse._SubParsersAction) -> None:
+    s = sub.add_parser(
+        "analyze", help="recorded bag -> moments.csv, theory.csv, summary.json, plots",
+        description="Split a recorded bag (topics odom and episode) into episodes, put them on "
+        "the common time grid (t since each episode's start, theta unwrapped) and compare their "
+        "moments with the theory, as 'simulate' does.",
+    )
+    s.add_argument("bag", help="bag directory (from 'braitenberg run', the recorder or "
+                   "'ros2 bag record -s mcap')")
+    s.add_argument("--out", required=True, help="output directory")
+    s.add_argument("--scenario", help="scenario file (default: the one stored in the bag)")
+    s.add_argument("--namespace", default="", help="namespace of the recorded topics")
+    s.add_argument("--no-plots", action="store_true", help="write the tables only")
+    s.add_argument("--force", action="store_true",
+                   help="write into a non-empty output directory, replacing report files")
+    s.set_defaults(func=cmd_analyze)
+
+
+# ---- recover ----------------------------------------------------------------------
+def cmd_recover(args: argparse.Namespace) -> int:
+    """Rewrite the readable part of a bag whose writer died into a clean bag."""
+    from .bags import BagError, recover_bag
+
+    try:
+        report = recover_bag(args.broken, args.out)
+    except BagError as exc:
+        raise CLIError(str(exc)) from None
+    log.info("%s", report.summary())
+    return 0
+
+
+def _add_recover(sub: argparse._SubParsersAction) -> None:
+    s = sub.add_parser(
+        "recover", help="rebuild a clean bag from one whose writer died",
+        description="Read every complete chunk of a bag left without summary, footer or "
+        "metadata.yaml (e.g. after SIGKILL) and write it into a new, clean bag.",
+    )
+    s.add_argument("broken", help="the damaged bag directory or .mcap file")
+    s.add_argument("--out", required=True, help="new bag directory (must not exist)")
+    s.set_defaults(func=cmd_recover)
+
+
+_EXTRA_COMMANDS.extend([_add_run, _add_analyze, _add_recover])
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``braitenberg`` console script."""
     parser = build_parser()

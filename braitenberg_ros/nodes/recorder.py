@@ -531,8 +531,13 @@ class RecorderNode(Node):
             ex.remove_node(self)
             ex.shutdown()
 
-    def close(self) -> dict[str, int]:
+    def close(self, custom_data: Mapping[str, str] | None = None) -> dict[str, int]:
         """Finish the bag (summary, footer, metadata.yaml); return the counts per topic.
+
+        Parameters
+        ----------
+        custom_data : mapping of str to str, optional
+            Entries added to the bag's custom_data (e.g. run statistics).
 
         Idempotent; messages arriving afterwards are ignored.
         """
@@ -541,7 +546,7 @@ class RecorderNode(Node):
             for timer in self._timers:
                 timer.cancel()
             try:
-                writer.update_custom_data({"message_counts": ",".join(
+                writer.update_custom_data({**(custom_data or {}), "message_counts": ",".join(
                     f"{k}={v}" for k, v in self.counts.items())})
             finally:
                 writer.close()
