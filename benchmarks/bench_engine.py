@@ -1,35 +1,43 @@
 """Benchmark of the batch engines on the Fig. 3 scenario (run on demand, not a test).
 
-Compares, in one run on this machine:
+Compares, in one run on this machine, in path-steps per second:
 
-* the raw rate of drawing standard normals (2 per path-step): the limit;
+* the raw rate of drawing standard normals (2 per path-step, PCG64, one core): the limit
+  for anything that draws its own noise;
 * a plain numpy baseline: one loop over steps, ``standard_normal`` for all paths each
-  step from one generator (no per-path streams), the same vectorised step function;
-* ``simulate_ensemble`` (per-path streams, the reproducibility contract kept, all cores),
+  step from one generator (no per-path streams), the model's vectorised step function;
+* ``simulate_ensemble`` (per-path streams, the reproducibility contract kept) with the
+  ``numpy`` and the ``numba`` backend, 1 worker and all cores,
 
-for both models, in path-steps per second, and the peak memory of a 1 000 000-path
-run in a child process (``--million``).
+for both models, each the median of ``--repeat`` runs, with ratios to the baseline of
+the same run; and (``--million``) the wall time and peak RSS of a 1 000 000-path run of
+Fig. 3 (SDE model, numba backend, record_every=10) in a child process: main process and
+largest worker.
 
-    .venv/bin/python benchmarks/bench_engine.py [--paths 15000] [--million]
+    .venv/bin/python benchmarks/bench_engine.py [--paths 15000] [--repeat 3] [--million]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
+import statistics
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
-from braitenberg_ros.engines import simulate_ensemble
-from braitenberg_ros.engines.ensemble import _STEPS
-from braitenberg_ros.model import load_scenario
-
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # the checkout, not an installed copy
+
+import numpy as np  # noqa: E402
+
+from braitenberg_ros.engines import simulate_ensemble  # noqa: E402
+from braitenberg_ros.engines.ensemble import _STEPS  # noqa: E402
+from braitenberg_ros.model import load_scenario  # noqa: E402
+
 SCENARIO = ROOT / "config" / "fig3_moments.yaml"
 
 
@@ -50,23 +58,39 @@ def baseline(scenario, n_paths: int, model: str) -> float:
     return time.perf_counter() - t0
 
 
-def normals_rate(n: int) -> float:
+def normals_seconds(n: int) -> float:
+    """Seconds to draw n standard normals (PCG64, one call, one core)."""
     rng = np.random.default_rng(0)
+    out = np.empty(n)
     t0 = time.perf_counter()
-    rng.standard_normal(n)
-    return n / (time.perf_counter() - t0)
+    rng.standard_normal(out=out)
+    return time.perf_counter() - t0
+
+
+def timed(fn, *a, **kw) -> float:
+    t0 = time.perf_counter()
+    fn(*a, **kw)
+    return time.perf_counter() - t0
+
+
+def median_of(repeat: int, fn, *a, **kw) -> float:
+    return statistics.median(timed(fn, *a, **kw) if fn is not baseline else fn(*a, **kw)
+                             for _ in range(repeat))
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--paths", type=int, default=15000)
+    ap.add_argument("--repeat", type=int, default=3, help="runs per figure (median)")
     ap.add_argument("--million", action="store_true", help="also measure peak RSS of 1e6 paths")
+    ap.add_argument("--skip-numpy-engine", action="store_true",
+                    help="do not time the (slow) numpy backend of the engine")
     ap.add_argument("--child-million", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     scenario = load_scenario(SCENARIO)
     if args.child_million:
         t0 = time.perf_counter()
-        simulate_ensemble(scenario, 1_000_000, "sde", record_every=10)
+        simulate_ensemble(scenario, 1_000_000, "sde", record_every=10, backend="numba")
         dt = time.perf_counter() - t0
         self_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
         child_kb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
@@ -75,24 +99,35 @@ def main() -> None:
         return
     n, steps = args.paths, scenario.n_steps
     ps = n * steps
-    print(f"scenario {SCENARIO.name}: {n} paths x {steps} steps = {ps:.3g} path-steps")
-    rate_normals = normals_rate(2 * ps) / 2
-    print(f"raw normal draws (2 per path-step): {rate_normals / 1e6:8.2f} M path-steps/s  (limit)")
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    print(f"scenario {SCENARIO.name}: {n} paths x {steps} steps = {ps:.3g} path-steps; "
+          f"{cores} cores; median of {args.repeat}; load average {os.getloadavg()[0]:.2f}")
+    simulate_ensemble(scenario, 4, "sde", workers=1, backend="numba")  # compile / load cache
+    tn = statistics.median(normals_seconds(2 * ps) for _ in range(args.repeat))
+    print(f"raw normal draws (2 per path-step): {ps / tn / 1e6:7.2f} M path-steps/s per core, "
+          f"{cores * ps / tn / 1e6:7.2f} on {cores} cores  (the limit)")
+    rows = []
     for model in ("sde", "sensor"):
-        tb = baseline(scenario, n, model)
-        t0 = time.perf_counter()
-        simulate_ensemble(scenario, n, model)
-        te = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        simulate_ensemble(scenario, n, model, workers=1)
-        t1 = time.perf_counter() - t0
-        print(f"{model:6s} baseline {ps / tb / 1e6:6.2f} M/s | engine 1 worker {ps / t1 / 1e6:6.2f} M/s "
-              f"({tb / t1:4.2f}x) | engine all cores {ps / te / 1e6:6.2f} M/s ({tb / te:4.2f}x baseline)")
+        tb = median_of(args.repeat, baseline, scenario, n, model)
+        res = {"baseline": tb}
+        for backend in ("numpy", "numba"):
+            if backend == "numpy" and args.skip_numpy_engine:
+                continue
+            for w in (1, cores):
+                res[f"{backend} {w}w"] = median_of(args.repeat, simulate_ensemble, scenario, n,
+                                                   model, workers=w, backend=backend)
+        rows.append((model, res))
+        line = f"{model:6s} baseline {ps / tb / 1e6:6.2f} M/s"
+        for k, t in res.items():
+            if k != "baseline":
+                line += f" | {k} {ps / t / 1e6:6.2f} M/s ({tb / t:4.2f}x)"
+        print(line, flush=True)
     if args.million:
         out = subprocess.run([sys.executable, __file__, "--child-million"], capture_output=True,
                              text=True, check=True)
         r = json.loads(out.stdout)
-        print(f"1e6 paths (sde, record_every=10): {r['seconds']:.1f} s, peak RSS main "
+        print(f"1e6 paths (sde, numba, record_every=10, all cores): {r['seconds']:.1f} s "
+              f"({1e6 * steps / r['seconds'] / 1e6:.1f} M path-steps/s), peak RSS main "
               f"{r['peak_rss_main_mb']:.0f} MB, largest worker {r['peak_rss_worker_mb']:.0f} MB")
 
 

@@ -81,7 +81,7 @@ def test_kernel_step_matches_the_reference_for_a_sum_of_stimuli(model, step) -> 
     n, kk = 50, 40
     x, y, th = rng.uniform(-2, 2, (3, n))
     xi = rng.standard_normal((n, kk, 2))
-    state = np.stack([x, y, th])
+    state = np.stack([x, y, th]).T.copy()
     T = kk + 1
     ref, acc, kept = np.zeros((T, 3)), np.zeros((T, 13)), np.empty((n, T, 3))
     kernels.run_block(model, p, h, state, xi, kk, np.arange(T), 0, ref, acc, kept)
@@ -91,7 +91,7 @@ def test_kernel_step_matches_the_reference_for_a_sum_of_stimuli(model, step) -> 
         traj.append(np.stack([x, y, th]))
     traj = np.array(traj)  # (T, 3, n)
     np.testing.assert_allclose(kept, traj.transpose(2, 0, 1), rtol=0, atol=1e-12)
-    np.testing.assert_allclose(state, traj[-1], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(state.T, traj[-1], rtol=0, atol=1e-12)
     mean, m2, c1, c2 = kernels.block_stats(n, ref, acc)
     st = EnsembleStats.from_paths(traj)
     np.testing.assert_allclose(mean, st.mean, rtol=0, atol=1e-12)
@@ -151,10 +151,11 @@ def test_numba_result_is_independent_of_worker_count() -> None:
 
 
 def test_long_runs_cross_several_noise_blocks(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Blocks of 50 steps with record_every = 7 (grid rows straddle block ends)."""
+    """Blocks of 50 steps, chunks of 4 paths, record_every = 7 (rows straddle block ends)."""
     from braitenberg_ros.engines import ensemble
 
-    monkeypatch.setattr(ensemble, "KERNEL_BLOCK_BYTES", 1)
+    monkeypatch.setattr(ensemble, "KERNEL_MAX_BLOCK", 50)
+    monkeypatch.setattr(ensemble, "KERNEL_CHUNK_BYTES", 16 * 50 * 4)  # chunks of 4 paths
     s = FIG3.replace(duration=2.0)
     kw = dict(keep_paths=9, workers=1, record_every=7)
     a = simulate_ensemble(s, 9, "sde", backend="numpy", **kw)

@@ -182,18 +182,22 @@ def _run_batch(
     return stats, kept
 
 
-#: Size of one noise block of a numba batch (2 normals per path and step), bytes.
-KERNEL_BLOCK_BYTES = 32 * 2**20
+#: Noise buffer of one chunk of paths (2 normals per path and step), bytes: it stays in
+#: the L2 cache between the generator writing it and the kernel reading it.
+KERNEL_CHUNK_BYTES = 2**20
+#: At most this many steps per noise block (bounds the chunk for long runs).
+KERNEL_MAX_BLOCK = 8192
 
 
-def _block_steps(n_paths: int, n_steps: int) -> int:
-    """Steps per noise block of the numba backend: as many as fit in :data:`KERNEL_BLOCK_BYTES`.
+def _chunking(n_paths: int, n_steps: int) -> tuple[int, int]:
+    """(steps per block K, paths per chunk C) of the numba backend.
 
-    Per path and step the block holds 2 normals (16 B).  Fewer, longer blocks mean
-    fewer generator calls per path (each costs ~1-3 us of Python overhead).
+    Each path's generator is called once per block (~4 us of Python each: long blocks),
+    and a chunk's normals (16 C K bytes) should fit in :data:`KERNEL_CHUNK_BYTES`.
     """
-    k = int(KERNEL_BLOCK_BYTES // (max(n_paths, 1) * 16))
-    return max(NOISE_BLOCK, min(k, max(n_steps, 1)))
+    K = max(1, min(n_steps, KERNEL_MAX_BLOCK))
+    C = max(1, min(n_paths, KERNEL_CHUNK_BYTES // (16 * K)))
+    return K, C
 
 
 def _run_batch_numba(
@@ -209,9 +213,10 @@ def _run_batch_numba(
 
     Each path's normals are those of ``stream(seed, i)``, as in the numpy backend
     (block by block, right then left per step; the generator states are computed in bulk
-    by :class:`.streams.BatchStreams`, bit-identical), so path i depends on (seed, i) alone;
-    the kernel steps every path through the block and accumulates the grid states into
-    shifted sums (:func:`.kernels.block_stats`), so nothing of size (paths x times) is
+    by :class:`.streams.BatchStreams`, bit-identical), so path i depends on (seed, i) alone.
+    Per time block, chunks of C paths draw their normals into a cache-sized buffer and
+    the kernel steps them through the block, adding each grid state into the batch's
+    shifted sums (:func:`.kernels.block_stats`); nothing of size (paths x times) is
     stored except the kept paths.
     """
     p = kernels.kernel_params(scenario.stimulus, scenario.connection, scenario.noise,
@@ -219,11 +224,11 @@ def _run_batch_numba(
     h = scenario.step
     n = stop - start
     n_steps = scenario.n_steps
-    K = _block_steps(n, n_steps)
+    K, C = _chunking(n, n_steps)
     gens = BatchStreams(seed, start, stop)  # = stream(seed, i), i in start..stop-1
-    raw = np.empty((n, min(K, max(n_steps, 1)), 2))
-    state = np.empty((3, n))
-    state[0], state[1], state[2] = scenario.initial_pose
+    raw = np.empty((C, K, 2))
+    state = np.empty((n, 3))
+    state[:] = scenario.initial_pose
     T = len(grid)
     ref = np.zeros((T, 3))
     acc = np.zeros((T, 13))
@@ -233,18 +238,22 @@ def _run_batch_numba(
         kk = min(K, n_steps - k0)
         hi = k0 + kk + 1 if k0 + kk >= n_steps else k0 + kk  # the last block records its end
         g0, g1 = (int(v) for v in np.searchsorted(grid, [k0, hi]))
-        if kk:
-            last = k0 + kk >= n_steps
-            for j in range(n):
-                gens.fill(j, raw[j, :kk], last)
-        kernels.run_block(model, p, h, state, raw, kk, grid[g0:g1] - k0, g0, ref, acc, kept)
+        rec_at = grid[g0:g1] - k0
+        last = k0 + kk >= n_steps
+        for a in range(0, n, C):
+            b = min(a + C, n)
+            if kk:
+                for j in range(a, b):
+                    gens.fill(j, raw[j - a, :kk], last)
+            kernels.run_block(model, p, h, state[a:b], raw[: b - a], kk, rec_at, g0, ref, acc,
+                              kept[a : min(b, n_keep)], a == 0)
     mean, m2, c1, c2 = kernels.block_stats(n, ref, acc)
     return EnsembleStats(n, mean, m2, c1, c2), (kept if n_keep else None)
 
 
 def _warm_up(model: str) -> None:
     """Compile (or load from the cache) the kernels in this process, before forking workers."""
-    s = np.zeros((3, 1))
+    s = np.zeros((1, 3))
     p = kernels.KernelParams(np.zeros(1, np.int64), np.zeros((1, 4)), 0, np.ones(2), 0,
                              np.zeros(2), 1.0, 1.0)
     kernels.run_block(model, p, 0.1, s, np.zeros((1, 1, 2)), 1, np.arange(2), 0,

@@ -203,9 +203,9 @@ def _sigma(kind, par, s):  # type: ignore[no-untyped-def]
     return sig, (-par[0] / par[1]) if s < par[1] else 0.0
 
 
-def _record(j, row, x, y, th, c, s, ref, acc, kept):  # type: ignore[no-untyped-def]
+def _record(j, row, x, y, th, c, s, ref, acc, kept, first):  # type: ignore[no-untyped-def]
     """Accumulate one grid state of path j into row ``row`` (shifted sums, see block_stats)."""
-    if j == 0:
+    if first and j == 0:
         ref[row, 0] = x
         ref[row, 1] = y
         ref[row, 2] = th
@@ -232,23 +232,23 @@ def _record(j, row, x, y, th, c, s, ref, acc, kept):  # type: ignore[no-untyped-
 
 
 def _run_block(model, stim_kind, stim_par, conn_kind, conn_par, noise_kind, noise_par,
-               d, delta, h, state, xi, kk, rec_at, row0, ref, acc, kept):  # type: ignore[no-untyped-def]
-    n = state.shape[1]
+               d, delta, h, state, xi, kk, rec_at, row0, ref, acc, kept, first):  # type: ignore[no-untyped-def]
+    n = state.shape[0]
     n_rec = rec_at.shape[0]
     rh = math.sqrt(h)
     inv = 1.0 / math.sqrt(h)
     half = 0.5 * delta
     w_fac = -(delta / d)
     for j in range(n):
-        x = state[0, j]
-        y = state[1, j]
-        th = state[2, j]
+        x = state[j, 0]
+        y = state[j, 1]
+        th = state[j, 2]
         g = 0
         for k in range(kk):
             c = math.cos(th)
             s = math.sin(th)
             if g < n_rec and rec_at[g] == k:
-                _record(j, row0 + g, x, y, th, c, s, ref, acc, kept)
+                _record(j, row0 + g, x, y, th, c, s, ref, acc, kept, first)
                 g += 1
             xr_ = xi[j, k, 0]
             xl_ = xi[j, k, 1]
@@ -281,20 +281,24 @@ def _run_block(model, stim_kind, stim_par, conn_kind, conn_par, noise_kind, nois
                 y = y + v * s * h
                 th = th + om * h
         if g < n_rec and rec_at[g] == kk:
-            _record(j, row0 + g, x, y, th, math.cos(th), math.sin(th), ref, acc, kept)
-        state[0, j] = x
-        state[1, j] = y
-        state[2, j] = th
+            _record(j, row0 + g, x, y, th, math.cos(th), math.sin(th), ref, acc, kept,
+                    first)
+        state[j, 0] = x
+        state[j, 1] = y
+        state[j, 2] = th
 
 
 if HAVE_NUMBA:
     _jit = _nb.njit(cache=True, nogil=True, fastmath=False, error_model="numpy")
-    _stim_value = _jit(_stim_value)
-    _stim_value_grad = _jit(_stim_value_grad)
-    _conn = _jit(_conn)
-    _conn_F = _jit(_conn_F)
-    _sigma = _jit(_sigma)
-    _record = _jit(_record)
+    # helpers inlined at the numba IR level: no calls and no array refcounting per step
+    _inl = _nb.njit(cache=True, nogil=True, fastmath=False, error_model="numpy",
+                    inline="always")
+    _stim_value = _inl(_stim_value)
+    _stim_value_grad = _inl(_stim_value_grad)
+    _conn = _inl(_conn)
+    _conn_F = _inl(_conn_F)
+    _sigma = _inl(_sigma)
+    _record = _inl(_record)
     _run_block_jit = _jit(_run_block)
 else:  # pragma: no cover
     _run_block_jit = _run_block
@@ -312,6 +316,7 @@ def run_block(
     ref: NDArray[np.float64],
     acc: NDArray[np.float64],
     kept: NDArray[np.float64],
+    first: bool = True,
 ) -> None:
     """Advance B paths by ``kk`` steps in place and accumulate their grid states.
 
@@ -321,7 +326,7 @@ def run_block(
     p : KernelParams
     h : float
         Step in s.
-    state : float64 array (3, B)
+    state : float64 array (B, 3)
         (x [m], y [m], theta [rad]) at the start of the block; overwritten with the state
         after ``kk`` steps.
     xi : float64 array (B, >= kk, 2)
@@ -334,13 +339,16 @@ def run_block(
         Grid row of ``rec_at[0]``.
     ref, acc : float64 arrays (T, 3) and (T, 13)
         Shift and shifted sums of each grid row, updated in place (:func:`block_stats`);
-        ``acc`` must start at zero, ``ref`` is set by path 0 of the batch.
+        ``acc`` must start at zero, ``ref`` is set by path 0 when ``first``.
     kept : float64 array (k, T, 3)
-        The grid states of paths 0..k-1 of the batch (k may be 0).
+        The grid states of paths 0..k-1 of these B paths (k may be 0).
+    first : bool
+        These B paths begin the batch (their path 0 sets ``ref``).  A batch may be
+        passed in chunks of paths with the same ``ref`` and ``acc``.
     """
     _run_block_jit(MODEL_CODES[model], p.stim_kind, p.stim_par, p.conn_kind, p.conn_par,
                    p.noise_kind, p.noise_par, p.wheelbase, p.sensor_separation, float(h),
-                   state, xi, int(kk), rec_at, int(row0), ref, acc, kept)
+                   state, xi, int(kk), rec_at, int(row0), ref, acc, kept, bool(first))
 
 
 def block_stats(
