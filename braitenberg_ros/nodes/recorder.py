@@ -550,7 +550,10 @@ class RecorderNode(Node):
                     f"{k}={v}" for k, v in self.counts.items())})
             finally:
                 writer.close()
-            self.get_logger().info(
+            # after a signal the context is shut down: log without the /rosout publisher
+            logger = (self.get_logger() if self.context.ok()
+                      else rclpy.logging.get_logger(self.get_name()))
+            logger.info(
                 f"closed {self.output}: " + ", ".join(f"{k} {v}" for k, v in self.counts.items())
             )
         return self.counts

@@ -1,0 +1,263 @@
+"""The recorder: zero-loss lockstep bags read by rosbags and mcap-ros2, signals, SIGKILL.
+
+Real rclpy, real files, third-party readers; the recorder runs in-process (on the runner's
+executor) or as the installed executable.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from rclpy.node import Node
+from rosbags.highlevel import AnyReader
+
+from braitenberg_ros.bags import BagExistsError, open_bag, recover_bag
+from braitenberg_ros.model import load_scenario
+from braitenberg_ros.nodes.controller import ControllerNode
+from braitenberg_ros.nodes.executors import make_executor
+from braitenberg_ros.nodes.params import scenario_overrides
+from braitenberg_ros.nodes.recorder import DEFAULT_TOPICS, RecorderNode
+from braitenberg_ros.nodes.runner import run
+from braitenberg_ros.nodes.simulator import SimulatorNode
+
+pytestmark = pytest.mark.timeout(120)
+
+REPO = Path(__file__).resolve().parents[1]
+EXE = REPO / ".venv" / "lib" / "braitenberg_ros" / "recorder"
+TOPICS = ["/sensors/left", "/sensors/right", "/cmd_vel", "/odom", "/episode", "/clock"]
+
+
+def published(n_episodes: int, n_steps: int) -> dict[str, int]:
+    """What simulator + controller publish in a completed lockstep run."""
+    steps = n_episodes * n_steps
+    return {"/sensors/left": steps, "/sensors/right": steps, "/cmd_vel": steps,
+            "/odom": steps + n_episodes, "/clock": steps + n_episodes, "/episode": n_episodes}
+
+
+def record_run(ctx, out: Path, scenario, episodes: int, **kw):
+    """A lockstep run with the recorder in-process; returns (RunResult, counts)."""
+    rec = RecorderNode(output=out, context=ctx, parameter_overrides=scenario_overrides(scenario),
+                       **kw)
+    try:
+        assert rec.ready()
+        res = run(scenario, episodes, context=ctx, extra_nodes=[rec], keep_paths=True,
+                  timeout=60.0)
+        assert not res.timed_out and res.lockstep_timeouts == 0
+        assert rec.drain(published(episodes, scenario.n_steps), timeout=10.0), rec.counts
+        counts = rec.close()
+    finally:
+        rec.destroy_node()
+    return res, counts
+
+
+def test_lockstep_bag_zero_loss_and_third_party_readers(config_dir, ros_context, tmp_path):
+    scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 1.0})
+    bag_dir = tmp_path / "run"
+    res, counts = record_run(ros_context, bag_dir, scn, 3)
+    want = published(3, scn.n_steps)
+    assert counts == want
+    bag = open_bag(bag_dir)
+    assert bag.message_counts == want
+    assert (bag_dir / "metadata.yaml").is_file()
+    assert bag.custom_data["seed"] == str(scn.seed)
+    assert "stimulus" in bag.custom_data["scenario"]
+    assert bag.custom_data["package_version"]
+
+    # rosbags: every message deserialises, counts per topic agree
+    got: dict[str, int] = {}
+    with AnyReader([bag_dir]) as reader:
+        for conn, _t, raw in reader.messages():
+            msg = reader.deserialize(raw, conn.msgtype)
+            got[conn.topic] = got.get(conn.topic, 0) + 1
+            if conn.topic == "/odom":
+                assert msg.header.frame_id == "odom" and msg.child_frame_id == "base_link"
+    assert got == want
+
+    # mcap + mcap-ros2: decode everything from the schemas stored in the file
+    got = {}
+    with open(bag_dir / "run_0.mcap", "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _s, channel, _m, decoded in reader.iter_decoded_messages():
+            got[channel.topic] = got.get(channel.topic, 0) + 1
+            if channel.topic == "/episode":
+                keys = {kv.key for kv in decoded.status[0].values}
+                assert {"episode", "seed", "step", "n_steps"} <= keys
+    assert got == want
+
+    # publish_time = header stamp (sim time) for stamped topics
+    stamps = [pub for t, _l, pub, _d in bag.messages(["/odom"])]
+    assert stamps[0] == 0 and stamps[-1] == round(3 * scn.duration * 1e9)
+
+
+def test_split_and_compression(config_dir, ros_context, tmp_path):
+    scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 1.0})
+    bag_dir = tmp_path / "split"
+    _res, counts = record_run(ros_context, bag_dir, scn, 2, compression="lz4",
+                              max_bag_size=20_000)
+    bag = open_bag(bag_dir)
+    assert len(bag.files) > 1
+    assert bag.message_counts == counts == published(2, scn.n_steps)
+    with AnyReader([bag_dir]) as reader:
+        assert sum(1 for _ in reader.messages()) == sum(counts.values())
+
+
+def test_existing_output_is_refused_and_untouched(ros_context, tmp_path, ros_env):
+    out = tmp_path / "exists"
+    out.mkdir()
+    (out / "keep.txt").write_text("mine")
+    with pytest.raises(BagExistsError, match="already exists"):
+        RecorderNode(output=out, context=ros_context)
+    assert sorted(p.name for p in out.iterdir()) == ["keep.txt"]
+    proc = subprocess.run([str(EXE), "--ros-args", "-p", f"output:={out}"], env=ros_env,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 1
+    assert "already exists" in proc.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["keep.txt"]
+    assert (out / "keep.txt").read_text() == "mine"
+
+
+def test_missing_output_and_bad_compression_are_clear(ros_context, tmp_path):
+    with pytest.raises(ValueError, match="'output' is required"):
+        RecorderNode(context=ros_context)
+    with pytest.raises(ValueError, match="'compression'"):
+        RecorderNode(output=tmp_path / "b", context=ros_context, compression="gzip")
+    assert not (tmp_path / "b").exists()
+
+
+def test_unknown_keys_in_params_do_not_crash(ros_context, tmp_path, config_dir):
+    scn = load_scenario(config_dir / "fig2a_additive.yaml")
+    from rclpy.parameter import Parameter
+
+    overrides = scenario_overrides(scn) + [Parameter("stimulus.bogus", value=1.0),
+                                           Parameter("something_else", value="x")]
+    rec = RecorderNode(output=tmp_path / "b", context=ros_context, parameter_overrides=overrides,
+                       scenario_file=config_dir / "fig2a_additive.yaml")
+    try:
+        counts = rec.close()
+    finally:
+        rec.destroy_node()
+    assert set(counts) == set(TOPICS)
+    custom = open_bag(tmp_path / "b").custom_data
+    assert "scenario_file" in custom and "gaussian" in custom["scenario_file"]
+    assert custom["scenario"]  # from the file, since the parameters were not a valid scenario
+
+
+# ---- the recorder as a process ------------------------------------------------------
+def _start_recorder(out: Path, env: dict, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [str(EXE), "--ros-args", "-p", f"output:={out}", *extra],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        start_new_session=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+
+
+def _wait_recorder_visible(ex, probe: Node, spin_until, timeout: float = 30.0) -> bool:
+    def visible() -> bool:
+        return all(
+            any(i.node_name == "recorder" for i in probe.get_subscriptions_info_by_topic(t))
+            for t in TOPICS
+        )
+    return spin_until(ex, visible, timeout)
+
+
+class _Lockstep:
+    """Simulator + controller in this process; the controller is added only once the
+    simulator sees the recorder's subscriptions, so nothing is published before."""
+
+    def __init__(self, ctx, scn, episodes: int) -> None:
+        overrides = scenario_overrides(scn, mode="lockstep", episodes=episodes)
+        self.ex = make_executor("single", ctx)
+        self.probe = Node("probe", context=ctx)
+        self.sim = SimulatorNode(context=ctx, parameter_overrides=overrides)
+        self.ctx, self.overrides = ctx, overrides
+        self.nodes = [self.probe, self.sim]
+        for n in self.nodes:
+            self.ex.add_node(n)
+
+    def start(self, spin_until) -> None:
+        assert spin_until(self.ex, lambda: all(
+            self.sim.count_subscribers(t) >= 1 for t in TOPICS if t != "/cmd_vel"), 30.0)
+        ctrl = ControllerNode(context=self.ctx, parameter_overrides=self.overrides)
+        self.nodes.append(ctrl)
+        self.ex.add_node(ctrl)
+
+    @property
+    def odom_published(self) -> int:
+        return self.sim.steps + self.sim.episode_index + 1
+
+    def close(self) -> None:
+        for n in self.nodes:
+            self.ex.remove_node(n)
+            n.destroy_node()
+        self.ex.shutdown()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_signal_finishes_the_bag(sig, config_dir, ros_context, ros_env, tmp_path, spin_until):
+    scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 0.5})
+    out = tmp_path / "sig"
+    proc = _start_recorder(out, ros_env)
+    ls = _Lockstep(ros_context, scn, 2)
+    try:
+        assert _wait_recorder_visible(ls.ex, ls.probe, spin_until), "recorder never appeared"
+        ls.start(spin_until)
+        assert spin_until(ls.ex, lambda: ls.sim.finished.done(), 60.0)
+        pub = published(2, scn.n_steps)
+    finally:
+        ls.close()
+    proc.send_signal(sig)
+    output, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 0, output
+    assert (out / "metadata.yaml").is_file()
+    bag = open_bag(out)
+    with AnyReader([out]) as reader:
+        n = {c.topic: 0 for c in reader.connections}
+        for conn, _t, raw in reader.messages():
+            reader.deserialize(raw, conn.msgtype)
+            n[conn.topic] += 1
+    assert n == {k: v for k, v in bag.message_counts.items()}
+    assert 0 < n["/odom"] <= pub["/odom"]
+    assert n["/episode"] == 2
+
+
+def test_sigkill_then_recover_loses_at_most_the_flush_interval(
+    config_dir, ros_context, ros_env, tmp_path, spin_until
+):
+    flush = 0.2
+    scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 100.0})
+    out = tmp_path / "killed"
+    proc = _start_recorder(out, ros_env, "-p", f"flush_interval:={flush}")
+    ls = _Lockstep(ros_context, scn, 1)
+    samples: list[tuple[float, int]] = []
+    try:
+        assert _wait_recorder_visible(ls.ex, ls.probe, spin_until), "recorder never appeared"
+        ls.start(spin_until)
+
+        def sample() -> bool:
+            samples.append((time.monotonic(), ls.odom_published))
+            return samples[-1][0] - samples[0][0] > 2.0 and ls.sim.steps > 500
+        assert spin_until(ls.ex, sample, 60.0, step=0.01)
+        t_kill = time.monotonic()
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate(timeout=30)
+    finally:
+        ls.close()
+    assert not (out / "metadata.yaml").exists()
+    report = recover_bag(out, tmp_path / "recovered")
+    assert report.truncated
+    # published up to (kill - 2 flush intervals) must all be in complete chunks
+    safe = max(n for t, n in samples if t <= t_kill - 2 * flush)
+    got = report.messages_per_topic.get("/odom", 0)
+    assert got >= safe, (got, safe, samples[-1])
+    assert got <= samples[-1][1]
+    with AnyReader([tmp_path / "recovered"]) as reader:
+        odom = sum(1 for c, _t, _r in reader.messages() if c.topic == "/odom")
+    assert odom == got
