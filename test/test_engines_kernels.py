@@ -69,8 +69,9 @@ def test_numba_equals_numpy_for_every_type(model: str, stim: str, conn: str, noi
     np.testing.assert_allclose(b.circ_m2, a.circ_m2, rtol=0, atol=1e-13)
 
 
+@pytest.mark.parametrize("vectorised", [True, False])
 @pytest.mark.parametrize("model,step", [("sde", sde_step), ("sensor", sensor_step)])
-def test_kernel_step_matches_the_reference_for_a_sum_of_stimuli(model, step) -> None:
+def test_kernel_step_matches_the_reference_for_a_sum_of_stimuli(model, step, vectorised) -> None:
     """Sum is not a scenario type, so check the kernel against the step function directly."""
     stim = Sum((Gaussian(1.0, (0.5, -0.3), 1.2), LinearGradient((0.1, 0.2), 0.05),
                 Constant(0.1), Gaussian(0.4, (-1.0, 1.0), 0.7)))
@@ -84,7 +85,8 @@ def test_kernel_step_matches_the_reference_for_a_sum_of_stimuli(model, step) -> 
     state = np.stack([x, y, th]).T.copy()
     T = kk + 1
     ref, acc, kept = np.zeros((T, 3)), np.zeros((T, 13)), np.empty((n, T, 3))
-    kernels.run_block(model, p, h, state, xi, kk, np.arange(T), 0, ref, acc, kept)
+    kernels.run_block(model, p, h, state, xi, kk, np.arange(T), 0, ref, acc, kept,
+                      vectorised=vectorised)
     traj = [np.stack([x, y, th])]
     for k in range(kk):
         x, y, th = step(stim, conn, noise, veh, h, x, y, th, xi[:, k, 0], xi[:, k, 1])
@@ -204,3 +206,28 @@ def test_bulk_stream_states_equal_stream(seed: int) -> None:
         b.fill(j, out[j, :6])
         b.fill(j, out[j, 6:], last=True)
         np.testing.assert_array_equal(out[j], stream(seed, 5 + j).standard_normal((13, 2)))
+
+
+def test_polynomial_exp_and_sincos_are_within_an_ulp_or_two_of_libm() -> None:
+    import numba
+
+    @numba.njit
+    def ev(a, e, s, c):  # pragma: no cover - compiled
+        for i in range(a.shape[0]):
+            e[i] = kernels._vexp(a[i])
+            s[i], c[i] = kernels._vsincos(a[i])
+
+    rng = np.random.default_rng(2)
+    a = np.concatenate([rng.uniform(-40, 40, 200000), rng.uniform(-745, 709, 20000),
+                        rng.uniform(-1e4, 1e4, 20000), [0.0, -0.0, 1e-300, -750.0, 710.0,
+                                                        np.pi / 4, np.pi / 2, 3 * np.pi]])
+    e, s, c = np.empty_like(a), np.empty_like(a), np.empty_like(a)
+    ev(a, e, s, c)
+    with np.errstate(over="ignore"):
+        ref = np.exp(a)
+    normal = (ref > 1e-300) & np.isfinite(ref)
+    assert np.all(np.abs(e[normal] - ref[normal]) <= 2 * np.spacing(ref[normal]))
+    np.testing.assert_array_equal(e[~normal & (ref > 1e-300)], ref[~normal & (ref > 1e-300)])
+    np.testing.assert_allclose(e[ref <= 1e-300], ref[ref <= 1e-300], rtol=1e-12, atol=0)
+    np.testing.assert_allclose(s, np.sin(a), rtol=0, atol=3e-16)
+    np.testing.assert_allclose(c, np.cos(a), rtol=0, atol=3e-16)

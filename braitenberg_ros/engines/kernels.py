@@ -317,6 +317,7 @@ def run_block(
     acc: NDArray[np.float64],
     kept: NDArray[np.float64],
     first: bool = True,
+    vectorised: bool = True,
 ) -> None:
     """Advance B paths by ``kk`` steps in place and accumulate their grid states.
 
@@ -345,8 +346,13 @@ def run_block(
     first : bool
         These B paths begin the batch (their path 0 sets ``ref``).  A batch may be
         passed in chunks of paths with the same ``ref`` and ``acc``.
+    vectorised : bool
+        True (default): step by step over the chunk with SIMD loops and the polynomial
+        exp/sincos of this module (~4x faster); False: path by path with libm's scalar
+        functions.  The two agree to a few ulp per step.
     """
-    _run_block_jit(MODEL_CODES[model], p.stim_kind, p.stim_par, p.conn_kind, p.conn_par,
+    fn = _run_block_vec_jit if vectorised else _run_block_jit
+    fn(MODEL_CODES[model], p.stim_kind, p.stim_par, p.conn_kind, p.conn_par,
                    p.noise_kind, p.noise_par, p.wheelbase, p.sensor_separation, float(h),
                    state, xi, int(kk), rec_at, int(row0), ref, acc, kept, bool(first))
 
@@ -391,3 +397,307 @@ def block_stats(
     mean = ref + s1 / n
     m2 = s2 - np.einsum("ti,tj->tij", s1, s1) / n
     return mean, m2, acc[:, 9] + 1j * acc[:, 10], acc[:, 11] + 2j * acc[:, 12]
+
+
+# ---- vectorised kernel ------------------------------------------------------------------
+# The scalar kernel above is bound by libm's scalar sincos/exp (~32 ns per path-step),
+# which numpy beats with its AVX-512 SIMD versions.  This one runs a chunk of paths
+# step by step with branch-free inner loops over the paths that LLVM vectorises, using
+# the polynomial exp and sincos below (<= ~1 ulp from libm for the arguments met here).
+
+_LN2_HI = 6.93147180369123816490e-01  # fdlibm: ln 2 split so that n * LN2_HI is exact
+_LN2_LO = 1.90821492927058770002e-10
+_INV_LN2 = 1.44269504088896338700e00
+_PIO2_1 = 1.57079632673412561417e00  # fdlibm: pi/2 in three parts (33 + 33 + 53 bits)
+_PIO2_2 = 6.07710050630396597660e-11
+_PIO2_3 = 2.02226624871116645580e-21
+_PIO2_3T = 8.47842766036889956997e-32
+_TWO_OVER_PI = 6.36619772367581382433e-01
+_INV_FACT = [1.0 / math.factorial(k) for k in range(20)]
+(_F2, _F3, _F4, _F5, _F6, _F7, _F8, _F9, _F10, _F11, _F12, _F13, _F14, _F15, _F16,
+ _F17) = _INV_FACT[2:18]
+
+
+def _i2f(i):  # type: ignore[no-untyped-def]  # replaced by a bitcast intrinsic under numba
+    return float(np.array([i], dtype=np.int64).view(np.float64)[0])
+
+
+def _vexp(x):  # type: ignore[no-untyped-def]
+    """exp(x): x = n ln2 + r, |r| <= ln2/2, Taylor to r^13 (truncation < 1e-17), times 2^n."""
+    x = min(max(x, -1400.0), 1400.0)
+    n = math.floor(x * _INV_LN2 + 0.5)
+    fn = float(n)
+    r = (x - fn * _LN2_HI) - fn * _LN2_LO
+    p = _F13
+    p = p * r + _F12
+    p = p * r + _F11
+    p = p * r + _F10
+    p = p * r + _F9
+    p = p * r + _F8
+    p = p * r + _F7
+    p = p * r + _F6
+    p = p * r + _F5
+    p = p * r + _F4
+    p = p * r + _F3
+    p = p * r + _F2
+    p = p * r + 1.0
+    p = p * r + 1.0
+    h1 = n >> 1
+    h2 = n - h1
+    return p * _i2f((h1 + 1023) << 52) * _i2f((h2 + 1023) << 52)
+
+
+def _vsincos(t):  # type: ignore[no-untyped-def]
+    """(sin t, cos t): t = n pi/2 + r (Cody-Waite, 3 parts), |r| <= pi/4, Taylor polynomials."""
+    n = math.floor(t * _TWO_OVER_PI + 0.5)
+    fn = float(n)
+    r = ((t - fn * _PIO2_1) - fn * _PIO2_2) - fn * (_PIO2_3 + _PIO2_3T)
+    z = r * r
+    ps = _F17
+    ps = ps * z - _F15
+    ps = ps * z + _F13
+    ps = ps * z - _F11
+    ps = ps * z + _F9
+    ps = ps * z - _F7
+    ps = ps * z + _F5
+    ps = ps * z - _F3
+    sn = r + r * z * ps
+    pc = _F16
+    pc = pc * z - _F14
+    pc = pc * z + _F12
+    pc = pc * z - _F10
+    pc = pc * z + _F8
+    pc = pc * z - _F6
+    pc = pc * z + _F4
+    cs = 1.0 - 0.5 * z + z * z * pc
+    q = n & 3
+    swap = (q & 1) == 1
+    ss = 1.0 - 2.0 * float((q >> 1) & 1)
+    sc = 1.0 - 2.0 * float(((q + 1) >> 1) & 1)
+    s_out = ss * (cs if swap else sn)
+    c_out = sc * (sn if swap else cs)
+    return s_out, c_out
+
+
+def _v_stim(kind, par, x, y, S, gx, gy, grad):  # type: ignore[no-untyped-def]
+    """S (and grad S if ``grad``) at the points (x, y); loops over paths inside each part."""
+    n = x.shape[0]
+    for j in range(n):
+        S[j] = 0.0
+    if grad:
+        for j in range(n):
+            gx[j] = 0.0
+            gy[j] = 0.0
+    for p in range(kind.shape[0]):
+        k = kind[p]
+        if k == 0:
+            lvl = par[p, 0]
+            for j in range(n):
+                S[j] += lvl
+        elif k == 1:
+            a, b, off = par[p, 0], par[p, 1], par[p, 2]
+            for j in range(n):
+                S[j] += off + a * x[j] + b * y[j]
+            if grad:
+                for j in range(n):
+                    gx[j] += a
+                    gy[j] += b
+        else:
+            A, cx, cy = par[p, 0], par[p, 1], par[p, 2]
+            l2 = par[p, 3] ** 2
+            den = 2.0 * l2
+            if grad:
+                for j in range(n):
+                    dx = x[j] - cx
+                    dy = y[j] - cy
+                    v = A * _vexp(-(dx * dx + dy * dy) / den)
+                    S[j] += v
+                    kk = -v / l2
+                    gx[j] += kk * dx
+                    gy[j] += kk * dy
+            else:
+                for j in range(n):
+                    dx = x[j] - cx
+                    dy = y[j] - cy
+                    S[j] += A * _vexp(-(dx * dx + dy * dy) / den)
+
+
+def _v_record(row, x, y, th, c, s, ref, acc, kept, first):  # type: ignore[no-untyped-def]
+    n = x.shape[0]
+    if first:
+        ref[row, 0] = x[0]
+        ref[row, 1] = y[0]
+        ref[row, 2] = th[0]
+    r0, r1, r2 = ref[row, 0], ref[row, 1], ref[row, 2]
+    s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = s8 = s9 = s10 = s11 = s12 = 0.0
+    for j in range(n):
+        a = x[j] - r0
+        b = y[j] - r1
+        t = th[j] - r2
+        s0 += a
+        s1 += b
+        s2 += t
+        s3 += a * a
+        s4 += a * b
+        s5 += a * t
+        s6 += b * b
+        s7 += b * t
+        s8 += t * t
+        s9 += c[j]
+        s10 += s[j]
+        s11 += c[j] * c[j] - s[j] * s[j]
+        s12 += c[j] * s[j]
+    acc[row, 0] += s0
+    acc[row, 1] += s1
+    acc[row, 2] += s2
+    acc[row, 3] += s3
+    acc[row, 4] += s4
+    acc[row, 5] += s5
+    acc[row, 6] += s6
+    acc[row, 7] += s7
+    acc[row, 8] += s8
+    acc[row, 9] += s9
+    acc[row, 10] += s10
+    acc[row, 11] += s11
+    acc[row, 12] += s12
+    for j in range(kept.shape[0]):
+        kept[j, row, 0] = x[j]
+        kept[j, row, 1] = y[j]
+        kept[j, row, 2] = th[j]
+
+
+def _run_block_vec(model, stim_kind, stim_par, conn_kind, conn_par, noise_kind, noise_par,
+                   d, delta, h, state, xi, kk, rec_at, row0, ref, acc, kept, first):  # type: ignore[no-untyped-def]
+    n = state.shape[0]
+    n_rec = rec_at.shape[0]
+    rh = math.sqrt(h)
+    inv = 1.0 / math.sqrt(h)
+    half = 0.5 * delta
+    w_fac = -(delta / d)
+    a0, a1 = conn_par[0], conn_par[1]
+    sg0, sz = noise_par[0], noise_par[1]
+    x = state[:, 0].copy()
+    y = state[:, 1].copy()
+    th = state[:, 2].copy()
+    c = np.empty(n)
+    s = np.empty(n)
+    S = np.empty(n)
+    gx = np.empty(n)
+    gy = np.empty(n)
+    S2 = np.empty(n)
+    px = np.empty(n)
+    py = np.empty(n)
+    qx = np.empty(n)
+    qy = np.empty(n)
+    F = np.empty(n)
+    Fp = np.empty(n)
+    Fpp = np.empty(n)
+    sig = np.empty(n)
+    dsig = np.empty(n)
+    g = 0
+    for k in range(kk + 1):
+        for j in range(n):
+            sn, cs = _vsincos(th[j])
+            s[j] = sn
+            c[j] = cs
+        if g < n_rec and rec_at[g] == k:
+            _v_record(row0 + g, x, y, th, c, s, ref, acc, kept, first)
+            g += 1
+        if k == kk:
+            break
+        if model == 0:
+            _v_stim(stim_kind, stim_par, x, y, S, gx, gy, True)
+            if conn_kind == 0:
+                for j in range(n):
+                    F[j] = a0 - a1 * S[j]
+                    Fp[j] = -a1
+                    Fpp[j] = 0.0
+            else:
+                for j in range(n):
+                    f = a0 * _vexp(-S[j] / a1)
+                    F[j] = f
+                    Fp[j] = -f / a1
+                    Fpp[j] = f / a1 ** 2
+            if noise_kind == 0:
+                for j in range(n):
+                    sig[j] = sg0
+                    dsig[j] = 0.0
+            else:
+                for j in range(n):
+                    sig[j] = sg0 * max(0.0, 1.0 - S[j] / sz)
+                    dsig[j] = (-sg0 / sz) if S[j] < sz else 0.0
+            for j in range(n):
+                q = -gx[j] * s[j] + gy[j] * c[j]
+                D1 = Fp[j] * sig[j]
+                D2 = half * q * (Fpp[j] * sig[j] + Fp[j] * dsig[j])
+                w = w_fac * Fp[j] * q
+                a = (D1 - D2) * xi[j, k, 0] * rh
+                b = (D1 + D2) * xi[j, k, 1] * rh
+                along = F[j] * h + 0.5 * (a + b)
+                x[j] = x[j] + along * c[j]
+                y[j] = y[j] + along * s[j]
+                th[j] = th[j] + w * h + (a - b) / d
+        else:
+            for j in range(n):
+                ox = -half * s[j]
+                oy = half * c[j]
+                px[j] = x[j] - ox
+                py[j] = y[j] - oy
+                qx[j] = x[j] + ox
+                qy[j] = y[j] + oy
+            _v_stim(stim_kind, stim_par, px, py, S, gx, gy, False)
+            _v_stim(stim_kind, stim_par, qx, qy, S2, gx, gy, False)
+            if noise_kind == 0:
+                for j in range(n):
+                    sig[j] = sg0
+                    dsig[j] = sg0
+            else:
+                for j in range(n):
+                    sig[j] = sg0 * max(0.0, 1.0 - S[j] / sz)
+                    dsig[j] = sg0 * max(0.0, 1.0 - S2[j] / sz)
+            for j in range(n):  # readings
+                S[j] = S[j] + sig[j] * inv * xi[j, k, 0]
+                S2[j] = S2[j] + dsig[j] * inv * xi[j, k, 1]
+            if conn_kind == 0:
+                for j in range(n):
+                    F[j] = a0 - a1 * S[j]
+                    Fp[j] = a0 - a1 * S2[j]
+            else:
+                for j in range(n):
+                    F[j] = a0 * _vexp(-S[j] / a1)
+                    Fp[j] = a0 * _vexp(-S2[j] / a1)
+            for j in range(n):
+                v = 0.5 * (F[j] + Fp[j])
+                om = (F[j] - Fp[j]) / d
+                x[j] = x[j] + v * c[j] * h
+                y[j] = y[j] + v * s[j] * h
+                th[j] = th[j] + om * h
+    for j in range(n):
+        state[j, 0] = x[j]
+        state[j, 1] = y[j]
+        state[j, 2] = th[j]
+
+
+if HAVE_NUMBA:
+    from llvmlite import ir as _ir
+    from numba.core import types as _types
+    from numba.extending import intrinsic as _intrinsic
+
+    @_intrinsic
+    def _i2f_intr(typingctx, i):  # type: ignore[no-untyped-def]
+        """Reinterpret the bits of an int64 as a float64."""
+        sig = _types.float64(_types.int64)
+
+        def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+            return builder.bitcast(args[0], _ir.DoubleType())
+
+        return sig, codegen
+
+    _i2f = _i2f_intr
+    _vexp = _inl(_vexp)
+    _vsincos = _inl(_vsincos)
+    _v_stim = _inl(_v_stim)
+    _v_record = _jit(_v_record)  # once per recorded step: a call is cheap
+    _run_block_vec_jit = _jit(_run_block_vec)
+else:  # pragma: no cover
+    _run_block_vec_jit = _run_block_vec
