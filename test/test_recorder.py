@@ -183,8 +183,11 @@ class _Lockstep:
             self.ex.add_node(n)
 
     def start(self, spin_until) -> None:
-        assert spin_until(self.ex, lambda: all(
-            self.sim.count_subscribers(t) >= 1 for t in TOPICS if t != "/cmd_vel"), 30.0)
+        # matched (not merely visible in the graph): the simulator's own publishers
+        pubs = [self.sim._pub_r, self.sim._pub_l, self.sim._pub_odom, self.sim._pub_clock,
+                self.sim._pub_episode]
+        assert spin_until(self.ex, lambda: all(p.get_subscription_count() >= 1 for p in pubs),
+                          30.0)
         ctrl = ControllerNode(context=self.ctx, parameter_overrides=self.overrides)
         self.nodes.append(ctrl)
         self.ex.add_node(ctrl)
@@ -225,7 +228,8 @@ def test_signal_finishes_the_bag(sig, config_dir, ros_context, ros_env, tmp_path
             n[conn.topic] += 1
     assert n == {k: v for k, v in bag.message_counts.items()}
     assert 0 < n["/odom"] <= pub["/odom"]
-    assert n["/episode"] == 2
+    # no sync with the other process: the last messages may still be in flight at the signal
+    assert 1 <= n["/episode"] <= 2
 
 
 def test_sigkill_then_recover_loses_at_most_the_flush_interval(
