@@ -67,15 +67,24 @@ def normals_seconds(n: int) -> float:
     return time.perf_counter() - t0
 
 
-def timed(fn, *a, **kw) -> float:
-    t0 = time.perf_counter()
-    fn(*a, **kw)
-    return time.perf_counter() - t0
+def _cpu() -> float:
+    """CPU seconds of this process and its reaped children (the pool's workers)."""
+    c = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + c.ru_utime + c.ru_stime
 
 
-def median_of(repeat: int, fn, *a, **kw) -> float:
-    return statistics.median(timed(fn, *a, **kw) if fn is not baseline else fn(*a, **kw)
-                             for _ in range(repeat))
+def timed(fn, *a, **kw) -> tuple[float, float]:
+    """(wall, cpu) seconds of one call; for :func:`baseline` wall is its own loop time."""
+    c0, t0 = _cpu(), time.perf_counter()
+    out = fn(*a, **kw)
+    wall, cpu = time.perf_counter() - t0, _cpu() - c0
+    return (out, cpu) if fn is baseline else (wall, cpu)
+
+
+def median_of(repeat: int, fn, *a, **kw) -> tuple[float, float]:
+    """Median wall and median CPU seconds of ``repeat`` calls."""
+    runs = [timed(fn, *a, **kw) for _ in range(repeat)]
+    return statistics.median(r[0] for r in runs), statistics.median(r[1] for r in runs)
 
 
 def main() -> None:
@@ -117,11 +126,14 @@ def main() -> None:
                 res[f"{backend} {w}w"] = median_of(args.repeat, simulate_ensemble, scenario, n,
                                                    model, workers=w, backend=backend)
         rows.append((model, res))
-        line = f"{model:6s} baseline {ps / tb / 1e6:6.2f} M/s"
-        for k, t in res.items():
+        tb_w, tb_c = tb
+        print(f"{model:6s} baseline          {ps / tb_w / 1e6:6.2f} M path-steps/s wall, "
+              f"{1e9 * tb_c / ps:6.1f} CPU-ns/path-step", flush=True)
+        for k, (tw, tc) in res.items():
             if k != "baseline":
-                line += f" | {k} {ps / t / 1e6:6.2f} M/s ({tb / t:4.2f}x)"
-        print(line, flush=True)
+                print(f"{model:6s} engine {k:10s} {ps / tw / 1e6:6.2f} M path-steps/s wall "
+                      f"({tb_w / tw:4.2f}x baseline), {1e9 * tc / ps:6.1f} CPU-ns/path-step "
+                      f"({tb_c / tc:4.2f}x less CPU)", flush=True)
     if args.million:
         out = subprocess.run([sys.executable, __file__, "--child-million"], capture_output=True,
                              text=True, check=True)

@@ -1,12 +1,18 @@
 """Vectorised Euler--Maruyama ensembles of vehicle 3a (SDE model and sensor model).
 
-Paths are simulated in fixed-size batches (a batch axis, as in diffrax); each batch
-draws the noise of its paths from their own streams (:func:`braitenberg_ros.model.rng.stream`,
-``(seed, i)`` alone determines path ``i``), steps all of them together with the model's
-vectorised step function and reduces its trajectory to :class:`EnsembleStats`
-immediately, so memory does not grow with the number of paths.  Batches run on a
-process pool (``workers``); they are merged in batch order, so the result does not
-depend on the number of workers.
+Paths are simulated in batches (a batch axis, as in diffrax); each batch draws the
+noise of its paths from their own streams (:func:`braitenberg_ros.model.rng.stream`,
+``(seed, i)`` alone determines path ``i``), steps all of them together and reduces its
+trajectory to :class:`EnsembleStats` as it goes, so memory does not grow with the
+number of paths.  Batches run on a process pool (``workers``); they are merged in
+batch order (Chan's update), so the result does not depend on the number of workers.
+
+Two backends compute the same thing (``backend``): ``"numba"`` (default when
+importable) -- fused SIMD kernels (:mod:`.kernels`) that step chunks of paths and
+accumulate the per-time statistics in the kernel, with the per-path generator states
+computed in bulk (:mod:`.streams`, bit-identical to ``stream(seed, i)``); and
+``"numpy"`` -- the model's vectorised step functions, the reference.  They draw the
+same normals and agree path by path to ~1e-14 (round-off of exp/sin/cos).
 
 Which model a result uses is part of the result (``model``):
 

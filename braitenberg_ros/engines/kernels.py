@@ -2,9 +2,13 @@
 
 The numpy step functions of :mod:`braitenberg_ros.model.dynamics` are the reference
 (the ROS nodes use them); the kernels here evaluate the *same formulas in the same
-order* per path, without temporaries, and record the grid states together with
-cos(theta) and sin(theta) (already computed for the step) so that the per-time
-statistics need no more trigonometry.
+order* per path, without temporaries, and add each grid state (with cos theta and
+sin theta, already computed for the step) into per-time shifted sums
+(:func:`block_stats`), so no trajectory is stored except the kept paths.
+
+Two kernels: the default steps a chunk of paths one step at a time with branch-free
+loops over the paths (SIMD) and the polynomial :func:`_vexp` / :func:`_vsincos`
+(within 1 ulp / 2.2e-16 of libm); ``vectorised=False`` runs path by path with libm.
 
 * SDE model, eq. (6) corrected (Ito), with dW_k = sqrt(h) xi_k::
 
