@@ -58,13 +58,18 @@ def baseline(scenario, n_paths: int, model: str) -> float:
     return time.perf_counter() - t0
 
 
-def normals_seconds(n: int) -> float:
-    """Seconds to draw n standard normals (PCG64, one call, one core)."""
+def normals_seconds(n: int, chunk: int = 2**16) -> float:
+    """Seconds to draw n standard normals (PCG64, one core) into a reused, warm buffer.
+
+    (One call into a fresh n-sized array would mostly time page faults.)
+    """
     rng = np.random.default_rng(0)
-    out = np.empty(n)
-    t0 = time.perf_counter()
+    out = np.empty(chunk)
     rng.standard_normal(out=out)
-    return time.perf_counter() - t0
+    t0 = time.perf_counter()
+    for _ in range(n // chunk):
+        rng.standard_normal(out=out)
+    return (time.perf_counter() - t0) * n / (n // chunk * chunk)
 
 
 def _cpu() -> float:

@@ -43,7 +43,6 @@ from numpy.typing import NDArray
 from ..model.dynamics import sde_step, sensor_step
 from ..model.rng import stream
 from ..model.scenario import Scenario
-from . import kernels
 from .stats import EnsembleStats
 from .streams import BatchStreams
 
@@ -53,6 +52,13 @@ MODELS = ("sde", "sensor")
 BACKENDS = ("numba", "numpy")
 _STEPS = {"sde": sde_step, "sensor": sensor_step}
 _log = logging.getLogger(__name__)
+
+
+def _kernels():  # type: ignore[no-untyped-def]
+    """The :mod:`.kernels` module, imported on first use (importing numba costs ~0.2 s)."""
+    from . import kernels
+
+    return kernels
 
 
 @dataclass
@@ -225,6 +231,7 @@ def _run_batch_numba(
     shifted sums (:func:`.kernels.block_stats`); nothing of size (paths x times) is
     stored except the kept paths.
     """
+    kernels = _kernels()
     p = kernels.kernel_params(scenario.stimulus, scenario.connection, scenario.noise,
                               scenario.vehicle)
     h = scenario.step
@@ -259,6 +266,7 @@ def _run_batch_numba(
 
 def _warm_up(model: str) -> None:
     """Compile (or load from the cache) the kernels in this process, before forking workers."""
+    kernels = _kernels()
     s = np.zeros((1, 3))
     p = kernels.KernelParams(np.zeros(1, np.int64), np.zeros((1, 4)), 0, np.ones(2), 0,
                              np.zeros(2), 1.0, 1.0)
@@ -272,6 +280,7 @@ def _resolve_backend(backend: str | None, scenario: Scenario) -> str:
         raise ValueError(f"backend = {backend!r}: must be one of {', '.join(BACKENDS)}")
     if backend == "numpy":
         return "numpy"
+    kernels = _kernels()
     if not kernels.HAVE_NUMBA:
         if backend == "numba":
             raise ImportError("backend = 'numba' but numba is not importable")
