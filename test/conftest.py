@@ -24,9 +24,11 @@ import pytest
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.pop("ROS_STATIC_PEERS", None)
 
-import rclpy  # noqa: E402  (after the environment is set)
-from rclpy.context import Context  # noqa: E402
-from rclpy.executors import Executor  # noqa: E402
+from typing import TYPE_CHECKING  # noqa: E402
+
+if TYPE_CHECKING:  # rclpy is imported by the ROS fixtures only: pure tests run without it
+    from rclpy.context import Context
+    from rclpy.executors import Executor
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "config"
@@ -53,8 +55,11 @@ def ros_domain() -> int:
 
 
 @pytest.fixture
-def ros_context(ros_domain: int) -> Iterator[Context]:
+def ros_context(ros_domain: int) -> Iterator["Context"]:
     """A fresh, initialised rclpy context on the test's domain; shut down afterwards."""
+    import rclpy
+    from rclpy.context import Context
+
     ctx = Context()
     rclpy.init(context=ctx, domain_id=ros_domain)
     try:
@@ -75,7 +80,7 @@ def ros_env(ros_domain: int) -> dict[str, str]:
 
 
 def _spin_until(
-    executor: Executor, predicate: Callable[[], bool], timeout: float, step: float = 0.05
+    executor: "Executor", predicate: Callable[[], bool], timeout: float, step: float = 0.05
 ) -> bool:
     """Spin ``executor`` until ``predicate()`` is true or ``timeout`` seconds passed."""
     deadline = time.monotonic() + timeout
