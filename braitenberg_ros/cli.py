@@ -135,22 +135,6 @@ _EXTRA_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = []
 
 
 # ---- run ----------------------------------------------------------------------------
-def _expected_counts(res, ns: str) -> dict[str, int]:
-    """Messages the simulator and controller published in the completed run."""
-    n_ep = len(res.episodes)
-    steps = sum(e.steps for e in res.episodes)
-    return {
-        f"{ns}/odom": steps + n_ep, "/clock": steps + n_ep, f"{ns}/episode": n_ep,
-        f"{ns}/sensors/left": steps, f"{ns}/sensors/right": steps, f"{ns}/cmd_vel": steps,
-    }
-
-
-#: run(timeout=None) never returns with rclpy's EventsExecutor (its
-#: spin_until_future_complete without a timeout does not see the future complete), so a
-#: finite but practically unlimited timeout is passed [s].
-_NO_TIMEOUT = 1e7
-
-
 def cmd_run(args: argparse.Namespace) -> int:
     """Lockstep episodes with simulator, controller and recorder in one process -> a bag."""
     import signal
@@ -198,18 +182,13 @@ def cmd_run(args: argparse.Namespace) -> int:
             raise CLIError(str(exc)) from None
         log.info("running %d lockstep episodes of %s (seed %d, %d steps of %g s) -> %s",
                  args.episodes, args.scenario, scenario.seed, scenario.n_steps, scenario.step, out)
+        # run() returns once the recorder has taken everything published (res.drained).
         res = run(scenario, args.episodes, context=ctx, extra_nodes=[rec],
                   executor=args.executor or DEFAULT_EXECUTOR, progress=progress,
-                  namespace=args.namespace, timeout=_NO_TIMEOUT)
+                  namespace=args.namespace)
         # Finish the bag even if Ctrl-C is pressed again now.
         previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
         try:
-            expected = _expected_counts(res, ns)
-            if ctx.ok():
-                # run() returns right after the last publish: take what is still queued.
-                complete = rec.drain(None if res.interrupted else expected, timeout=5.0)
-                if not complete:
-                    log.warning("the recorder did not receive everything published")
             counts = rec.close({
                 "episodes": str(len(res.episodes)), "interrupted": str(res.interrupted).lower(),
                 "lockstep_timeouts": str(res.lockstep_timeouts),
@@ -223,7 +202,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             rec.close()
             rec.destroy_node()
         rclpy.try_shutdown(context=ctx)
-    lost = {k: n - counts.get(k, 0) for k, n in expected.items() if counts.get(k, 0) < n}
+    lost = {k: n - counts.get(k, 0) for k, n in res.published.items() if counts.get(k, 0) < n}
     log.info("wrote %s: %d episode(s), %.0f steps/s; %s", out, len(res.episodes),
              res.steps_per_second, ", ".join(f"{k} {v}" for k, v in counts.items()))
     if lost and not res.interrupted:

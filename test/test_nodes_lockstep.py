@@ -54,6 +54,18 @@ def test_lockstep_run_equals_batch_sensor_model(config_dir, ros_domain, config, 
     print(f"{config} [{executor}]: {res.steps_per_second:.0f} steps/s")
 
 
+@pytest.mark.timeout(30, method="thread")
+@pytest.mark.parametrize("executor", ["events", "single"])
+def test_run_without_timeout_returns(config_dir, ros_domain, executor):
+    """timeout=None means no limit, not 'never return' (rclpy 7.1's EventsExecutor
+    dispatches no timers when spun without a timeout)."""
+    scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 0.5})
+    res = run(scn, 2, executor=executor, domain_id=ros_domain, timeout=None)
+    assert not res.timed_out and not res.interrupted
+    assert [e.index for e in res.episodes] == [0, 1]
+    assert res.published["/odom"] == 2 * (scn.n_steps + 1)
+
+
 def test_seed_argument_overrides_scenario_seed(config_dir, ros_domain):
     scn = load_scenario(config_dir / "fig4a_gradient_up.yaml", {"duration": 0.5})
     res = run(scn, 2, seed=123, keep_paths=True, domain_id=ros_domain, timeout=30.0)

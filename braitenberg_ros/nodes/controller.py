@@ -26,16 +26,14 @@ import time
 from typing import Any, Mapping
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import Twist
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import Illuminance
 
 from ..model.dynamics import wheel_twist
 from ..model.scenario import Scenario, ScenarioError
-from .executors import executor_from_env
+from ._main import spin_node
 from .params import ScenarioParameters
 from .qos import CMD_VEL_QOS, SENSOR_QOS
 
@@ -134,6 +132,11 @@ class ControllerNode(Node):
         """The controller's current scenario (F may have changed at run time)."""
         return self._p.scenario
 
+    @property
+    def published(self) -> dict[str, int]:
+        """Messages published so far, per fully qualified topic name."""
+        return {self._pub.topic_name: self.commands}
+
     # ---- pairing -------------------------------------------------------------------
     def _on_left(self, msg: Illuminance) -> None:
         if not self._alive:  # EventsExecutor may still deliver after destroy
@@ -197,26 +200,10 @@ class ControllerNode(Node):
 def main(args: list[str] | None = None) -> int:
     """``ros2 run braitenberg_ros controller --ros-args --params-file SCENARIO``.
 
-    Returns 0 on a clean stop (Ctrl-C / SIGINT), 1 if the parameters are invalid.
+    Returns 0 on a clean stop (SIGINT / SIGTERM), 1 if the parameters are invalid.
     """
-    rclpy.init(args=args)
-    node = None
-    status = 0
-    try:
-        node = ControllerNode()
-        executor = executor_from_env()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ScenarioError as exc:
-        rclpy.logging.get_logger("controller").fatal(str(exc))
-        status = 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return status
+    return spin_node(ControllerNode, args, name="controller", errors=(ScenarioError,))
+
 
 
 if __name__ == "__main__":

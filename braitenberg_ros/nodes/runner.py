@@ -13,6 +13,11 @@ Episode ``i`` of the run uses the noise stream ``stream(seed, i)`` and therefore
 path ``i`` of ``simulate_ensemble(scenario, n, model="sensor", seed=seed)`` to round-off
 (randomness contract, design.md), provided no lockstep timeout happened
 (``RunResult.lockstep_timeouts == 0``).
+
+End of a run: once the simulator has published the last odom, ``run`` keeps spinning
+until every extra node that offers ``received_all(published) -> bool`` (the recorder
+does) says it has taken everything published (``RunResult.published``), bounded by
+``drain_timeout``; only then are the nodes torn down.
 """
 
 from __future__ import annotations
@@ -25,9 +30,11 @@ import numpy as np
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 
 from ..model.scenario import Scenario
+from ._main import spin_until
 from .controller import ControllerNode
 from .executors import make_executor
 from .params import scenario_overrides
@@ -102,6 +109,13 @@ class RunResult:
         Wall-clock time of the whole run [s], start-up included.
     interrupted : bool
         True if Ctrl-C (or a context shutdown) stopped the run early.
+    timed_out : bool
+        True if ``timeout`` ended the run early.
+    published : dict of str to int
+        Messages the simulator and controller published, per fully qualified topic.
+    drained : bool
+        Whether every extra node with ``received_all`` reported it had taken everything
+        published before the nodes were torn down (True if there is none).
     """
 
     scenario: Scenario
@@ -113,6 +127,8 @@ class RunResult:
     interrupted: bool = False
     timed_out: bool = False
     extra: dict = field(default_factory=dict)
+    published: dict = field(default_factory=dict)
+    drained: bool = True
 
     @property
     def steps(self) -> int:
@@ -156,6 +172,7 @@ def run(
     namespace: str = "",
     domain_id: int | None = None,
     timeout: float | None = None,
+    drain_timeout: float = 10.0,
 ) -> RunResult:
     """Run ``episodes`` lockstep episodes of ``scenario`` in this process.
 
@@ -181,7 +198,8 @@ def run(
         Nodes to spin on the same executor (e.g. the recorder): a ``Node`` already built on
         ``context``, or a factory ``f(context) -> Node``.  Nodes built by factories are
         destroyed by ``run``; nodes passed in are left to the caller.  They are added before
-        the simulator starts, so a recorder sees the first episode message.
+        the simulator starts, so a recorder sees the first episode message.  A node with a
+        ``received_all(published)`` method is spun until it returns True at the end.
     context : rclpy.context.Context, optional
         An initialised context to run on; default a private one, initialised here (with
         ``domain_id``) and shut down at the end.
@@ -193,7 +211,11 @@ def run(
     domain_id : int, optional
         ROS domain of the private context (default: ``$ROS_DOMAIN_ID`` / 0).
     timeout : float, optional
-        Give up after this many wall-clock seconds (``timed_out`` is then True).
+        Give up after this many wall-clock seconds (``timed_out`` is then True); None: no
+        limit.
+    drain_timeout : float
+        At most this long [s] for the extra nodes to take the last messages (see
+        ``RunResult.drained``).
 
     Returns
     -------
@@ -218,15 +240,23 @@ def run(
     done: list[EpisodeResult] = []
     total = episodes * scenario.n_steps
     built: list[Node] = []
+    extras: list[Node] = []
+    drainers: list[Node] = []
+    published: dict[str, int] = {}
     ex = None
     interrupted = timed_out = False
+    drained = True
+    deadline = None if timeout is None else time.monotonic() + timeout
+    sim = ctrl = None
     try:
         ex = make_executor(executor, context)
         for item in extra_nodes:
             node = item if isinstance(item, Node) else item(context)
             if not isinstance(item, Node):
                 built.append(node)
+            extras.append(node)
             ex.add_node(node)
+        drainers = [n for n in extras if callable(getattr(n, "received_all", None))]
         overrides = scenario_overrides(scenario, mode="lockstep", episodes=int(episodes))
         ns = namespace or None
         ctrl = ControllerNode(context=context, namespace=ns, parameter_overrides=overrides)
@@ -260,15 +290,36 @@ def run(
             )
         ex.add_node(ctrl)
         ex.add_node(sim)
-        ex.spin_until_future_complete(sim.finished, timeout_sec=timeout)
-        timed_out = not sim.finished.done()
-        if timed_out:
+        # Bounded slices, never timeout_sec=None: see _main (EventsExecutor, rclpy 7.1).
+        spin_until(ex, sim.finished, deadline, context=context)
+        if not context.ok():
+            interrupted = True
+        elif not sim.finished.done():
+            timed_out = True
             sim.get_logger().error(
                 f"run timed out after {timeout} s with {len(done)}/{episodes} episodes"
             )
+        published = {**sim.published, **ctrl.published}
+        if drainers and not interrupted:
+            drained = spin_until(
+                ex, lambda: all(n.received_all(published) for n in drainers),
+                time.monotonic() + drain_timeout, context=context,
+            )
+            if not drained:
+                sim.get_logger().warning(
+                    f"extra nodes did not receive everything published within "
+                    f"{drain_timeout:g} s"
+                )
     except (KeyboardInterrupt, ExternalShutdownException):
         interrupted = True
+    except _rclpy.RCLError:
+        # a shutdown racing the executor's wait-set construction: an interruption
+        if context.ok():
+            raise
+        interrupted = True
     finally:
+        if sim is not None and ctrl is not None:
+            published = {**sim.published, **ctrl.published}
         if ex is not None:
             for node in built:
                 ex.remove_node(node)
@@ -281,4 +332,5 @@ def run(
         scenario=scenario, seed=scenario.seed, executor=executor, episodes=tuple(done),
         requested=episodes, wall_time=time.perf_counter() - wall0,
         interrupted=interrupted, timed_out=timed_out and not interrupted,
+        published=published, drained=drained and not (interrupted and drainers),
     )

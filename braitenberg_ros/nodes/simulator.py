@@ -59,12 +59,10 @@ from dataclasses import dataclass
 from typing import Any, Callable, Mapping
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -74,7 +72,7 @@ from std_srvs.srv import Trigger
 from ..model.dynamics import integrate_pose, sensor_readings
 from ..model.rng import stream
 from ..model.scenario import Scenario, ScenarioError
-from .executors import executor_from_env
+from ._main import spin_node
 from .params import ScenarioParameters
 from .qos import CLOCK_QOS, CMD_VEL_QOS, EPISODE_QOS, ODOM_QOS, SENSOR_QOS
 
@@ -177,6 +175,7 @@ class SimulatorNode(Node):
         self.watchdog_stops = 0
         self.finished: Future = Future()
         self.tick_periods: collections.deque[float] = collections.deque(maxlen=100_000)
+        self._n_pairs = self._n_poses = self._n_episodes = 0  # messages published
         self._episode_callbacks: list[Callable[[EpisodeEnd], None]] = []
 
         # state
@@ -274,6 +273,15 @@ class SimulatorNode(Node):
         return float(self._x), float(self._y), float(self._th)
 
     @property
+    def published(self) -> dict[str, int]:
+        """Messages published so far, per fully qualified topic name."""
+        return {
+            self._pub_r.topic_name: self._n_pairs, self._pub_l.topic_name: self._n_pairs,
+            self._pub_odom.topic_name: self._n_poses, self._pub_clock.topic_name: self._n_poses,
+            self._pub_episode.topic_name: self._n_episodes,
+        }
+
+    @property
     def step_in_episode(self) -> int:
         """Steps integrated in the current episode."""
         return self._k
@@ -332,6 +340,7 @@ class SimulatorNode(Node):
             )
         ]
         self._pub_episode.publish(msg)
+        self._n_episodes += 1
 
     def _end_episode(self, aborted: bool = False) -> None:
         path = None
@@ -411,6 +420,7 @@ class SimulatorNode(Node):
         pose.orientation.w = math.cos(half)
         o.twist.twist.linear.x, o.twist.twist.angular.z = self._applied
         self._pub_odom.publish(o)
+        self._n_poses += 1
 
     def _publish_sensors(self) -> None:
         """Sample the sensors at t_k and publish the pair (right first, same stamp)."""
@@ -431,6 +441,7 @@ class SimulatorNode(Node):
         self._sent_ns = time.monotonic_ns()
         self._pub_r.publish(r)
         self._pub_l.publish(left)
+        self._n_pairs += 1
 
     # ---- stepping ------------------------------------------------------------------
     def _advance(self, v: np.float64, omega: np.float64) -> None:
@@ -533,27 +544,11 @@ class SimulatorNode(Node):
 def main(args: list[str] | None = None) -> int:
     """``ros2 run braitenberg_ros simulator --ros-args --params-file SCENARIO``.
 
-    Returns 0 on a clean stop (Ctrl-C / SIGINT), 1 if the scenario is invalid (the error,
+    Returns 0 on a clean stop (SIGINT / SIGTERM), 1 if the scenario is invalid (the error,
     naming the key, is logged on stderr).
     """
-    rclpy.init(args=args)
-    node = None
-    status = 0
-    try:
-        node = SimulatorNode()
-        executor = executor_from_env()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ScenarioError as exc:
-        rclpy.logging.get_logger("simulator").fatal(str(exc))
-        status = 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return status
+    return spin_node(SimulatorNode, args, name="simulator", errors=(ScenarioError,))
+
 
 
 if __name__ == "__main__":

@@ -1,0 +1,129 @@
+"""The ``main()`` shared by the node executables (demo_nodes_py style) and bounded spinning.
+
+``spin_node(factory, args, name=..., errors=...)`` does ``rclpy.init`` -> build the node ->
+spin until shutdown -> ``destroy_node`` + ``rclpy.try_shutdown``, and turns the outcome into
+an exit status: 0 after SIGINT/SIGTERM (rclpy's handlers for both are installed and shut the
+context down), 1 if building the node raised one of ``errors`` (logged as a FATAL line
+naming the problem).
+
+:func:`spin_forever` and :func:`spin_until` never hand ``timeout_sec=None`` to an executor:
+rclpy 7.1's ``EventsExecutor`` (``rclpy.experimental``) dispatches no timer callbacks in
+``spin()``, ``spin_once()`` or ``spin_until_future_complete()`` *without* a timeout (its
+asio loop then only runs with a deadline), so a simulator gated by a timer would never
+start and ``spin_until_future_complete(f)`` would never return.  Spinning in bounded
+slices works the same with both executors and also notices a context shut down from
+elsewhere.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Callable, Sequence
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import Executor, ExternalShutdownException
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
+
+from .executors import executor_from_env
+
+__all__ = ["spin_node", "spin_forever", "spin_until", "SPIN_SLICE"]
+
+#: Longest single executor call while spinning without an end [s].
+SPIN_SLICE = 0.5
+
+
+def spin_until(
+    executor: Executor,
+    done: Future | Callable[[], bool],
+    deadline: float | None = None,
+    *,
+    context: Context | None = None,
+    slice_sec: float = SPIN_SLICE,
+) -> bool:
+    """Spin ``executor`` until ``done`` (a future or a predicate) or the monotonic ``deadline``.
+
+    Returns whether ``done`` holds.  Stops early (returning False) when ``context`` is no
+    longer ok.  A predicate is re-checked after every executor call; a future ends the
+    executor call as soon as it completes.
+    """
+    if isinstance(done, Future):
+        fut, check = done, done.done
+    else:
+        fut, check = Future(), done  # never completes: only bounds each call
+    while not check():
+        if context is not None and not context.ok():
+            return False
+        step = slice_sec
+        if deadline is not None:
+            step = min(step, deadline - time.monotonic())
+            if step <= 0:
+                return check()
+        if fut is done:
+            executor.spin_until_future_complete(fut, timeout_sec=step)
+        else:
+            executor.spin_once(timeout_sec=min(step, 0.01))
+    return True
+
+
+def spin_forever(executor: Executor, context: Context) -> None:
+    """Spin until ``context`` is shut down (a signal, or another thread)."""
+    forever = Future()
+    while context.ok():
+        executor.spin_until_future_complete(forever, timeout_sec=SPIN_SLICE)
+
+
+def spin_node(
+    factory: Callable[[], Node],
+    args: Sequence[str] | None,
+    *,
+    name: str,
+    errors: tuple[type[BaseException], ...],
+) -> int:
+    """Run the node built by ``factory()`` until SIGINT/SIGTERM; return the exit status.
+
+    Parameters
+    ----------
+    factory : callable
+        Builds the node on the default context (after ``rclpy.init``).
+    args : sequence of str or None
+        Command-line arguments for ``rclpy.init`` (``--ros-args ...``); None: ``sys.argv``.
+    name : str
+        Logger name for the FATAL line of a bad input.
+    errors : tuple of exception types
+        What ``factory`` raises for bad input (exit status 1).
+
+    Returns
+    -------
+    int
+        0 after a clean stop (SIGINT, SIGTERM, context shut down), 1 after bad input.
+        ``destroy_node`` runs in every case, so the recorder finishes its bag.
+    """
+    # SIGINT and SIGTERM both shut the context down (rclpy's handlers), ending the spin.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.ALL)
+    context = rclpy.get_default_context()
+    node = None
+    status = 0
+    try:
+        node = factory()
+        executor = executor_from_env(context)
+        executor.add_node(node)
+        spin_forever(executor, context)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except errors as exc:
+        rclpy.logging.get_logger(name).fatal(str(exc))
+        status = 1
+    except _rclpy.RCLError:
+        # A signal that shuts the context down while the executor builds its wait set
+        # surfaces as "context is not valid": that is a clean stop, anything else is not.
+        if context.ok():
+            raise
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return status
