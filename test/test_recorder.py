@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rclpy.node import Node
@@ -23,6 +24,7 @@ from braitenberg_ros.model import load_scenario
 from braitenberg_ros.nodes.controller import ControllerNode
 from braitenberg_ros.nodes.executors import make_executor
 from braitenberg_ros.nodes.params import scenario_overrides
+from braitenberg_ros.nodes.qos import STATUS_QOS
 from braitenberg_ros.nodes.recorder import DEFAULT_TOPICS, RecorderNode
 from braitenberg_ros.nodes.runner import run
 from braitenberg_ros.nodes.simulator import SimulatorNode
@@ -50,7 +52,9 @@ def record_run(ctx, out: Path, scenario, episodes: int, **kw):
         res = run(scenario, episodes, context=ctx, extra_nodes=[rec], keep_paths=True,
                   timeout=60.0)
         assert not res.timed_out and res.lockstep_timeouts == 0
-        assert rec.drain(published(episodes, scenario.n_steps), timeout=10.0), rec.counts
+        # run() itself waits until the recorder has taken everything published
+        assert res.published == published(episodes, scenario.n_steps)
+        assert res.drained and rec.received_all(res.published), rec.counts
         counts = rec.close()
     finally:
         rec.destroy_node()
@@ -159,42 +163,49 @@ def _start_recorder(out: Path, env: dict, *extra: str) -> subprocess.Popen:
     )
 
 
-def _wait_recorder_visible(ex, probe: Node, spin_until, timeout: float = 30.0) -> bool:
-    def visible() -> bool:
-        return all(
-            any(i.node_name == "recorder" for i in probe.get_subscriptions_info_by_topic(t))
-            for t in TOPICS
-        )
-    return spin_until(ex, visible, timeout)
-
-
 class _Lockstep:
-    """Simulator + controller in this process; the controller is added only once the
-    simulator sees the recorder's subscriptions, so nothing is published before."""
+    """Simulator + controller in this process, recorded by the recorder process.
+
+    Both nodes exist from the start (so discovery can proceed), but the simulator joins
+    the executor, which lets its start gate fire, only once discovery is complete on BOTH
+    sides: the recorder's latched ``/recorder/ready`` reports each of its subscriptions
+    matched with a publisher, and each of our publishers on a recorded topic is matched
+    with every subscription visible in the graph.  (Our side alone is not enough: a
+    recorder that does not know our writer yet drops its first samples.)
+    """
 
     def __init__(self, ctx, scn, episodes: int) -> None:
         overrides = scenario_overrides(scn, mode="lockstep", episodes=episodes)
         self.ex = make_executor("single", ctx)
         self.probe = Node("probe", context=ctx)
+        self.recorder_matched: dict[str, int] = {}
+        self.probe.create_subscription(DiagnosticArray, "/recorder/ready", self._on_ready,
+                                       STATUS_QOS)
         self.sim = SimulatorNode(context=ctx, parameter_overrides=overrides)
-        self.ctx, self.overrides = ctx, overrides
-        self.nodes = [self.probe, self.sim]
-        for n in self.nodes:
+        self.ctrl = ControllerNode(context=ctx, parameter_overrides=overrides)
+        self.nodes = [self.probe, self.ctrl, self.sim]
+        for n in (self.probe, self.ctrl):
             self.ex.add_node(n)
 
+    def _on_ready(self, msg: DiagnosticArray) -> None:
+        self.recorder_matched = {kv.key: int(kv.value) for kv in msg.status[0].values}
+
+    def _matched(self) -> bool:
+        if not all(self.recorder_matched.get(t, 0) >= 1 for t in TOPICS):
+            return False
+        ours = [p for n in (self.sim, self.ctrl) for p in n.publishers if p.topic_name in TOPICS]
+        assert {p.topic_name for p in ours} == set(TOPICS)
+        return all(p.get_subscription_count() >= max(1, self.probe.count_subscribers(p.topic_name))
+                   for p in ours)
+
     def start(self, spin_until) -> None:
-        # matched (not merely visible in the graph): the simulator's own publishers
-        pubs = [self.sim._pub_r, self.sim._pub_l, self.sim._pub_odom, self.sim._pub_clock,
-                self.sim._pub_episode]
-        assert spin_until(self.ex, lambda: all(p.get_subscription_count() >= 1 for p in pubs),
-                          30.0)
-        ctrl = ControllerNode(context=self.ctx, parameter_overrides=self.overrides)
-        self.nodes.append(ctrl)
-        self.ex.add_node(ctrl)
+        assert spin_until(self.ex, self._matched, 30.0), (
+            f"recorder reports {self.recorder_matched}")
+        self.ex.add_node(self.sim)
 
     @property
     def odom_published(self) -> int:
-        return self.sim.steps + self.sim.episode_index + 1
+        return self.sim.published["/odom"]
 
     def close(self) -> None:
         for n in self.nodes:
@@ -210,7 +221,6 @@ def test_signal_finishes_the_bag(sig, config_dir, ros_context, ros_env, tmp_path
     proc = _start_recorder(out, ros_env)
     ls = _Lockstep(ros_context, scn, 2)
     try:
-        assert _wait_recorder_visible(ls.ex, ls.probe, spin_until), "recorder never appeared"
         ls.start(spin_until)
         assert spin_until(ls.ex, lambda: ls.sim.finished.done(), 60.0)
         pub = published(2, scn.n_steps)
@@ -228,6 +238,10 @@ def test_signal_finishes_the_bag(sig, config_dir, ros_context, ros_env, tmp_path
             n[conn.topic] += 1
     assert n == {k: v for k, v in bag.message_counts.items()}
     assert 0 < n["/odom"] <= pub["/odom"]
+    # matched both ways before the first publish: the run is recorded from its first message
+    for topic in ("/odom", "/sensors/left", "/sensors/right"):
+        assert next(bag.messages([topic]))[2] == 0, topic
+    assert n["/cmd_vel"] >= n["/sensors/left"] - 1 > 0
     # no sync with the other process: the last messages may still be in flight at the signal
     assert 1 <= n["/episode"] <= 2
 
@@ -242,7 +256,6 @@ def test_sigkill_then_recover_loses_at_most_the_flush_interval(
     ls = _Lockstep(ros_context, scn, 1)
     samples: list[tuple[float, int]] = []
     try:
-        assert _wait_recorder_visible(ls.ex, ls.probe, spin_until), "recorder never appeared"
         ls.start(spin_until)
 
         def sample() -> bool:

@@ -10,6 +10,8 @@
 * ``EPISODE_QOS`` -- reliable + transient local ("latched") with depth 100, so a recorder
   that joins late still receives the start message of every recent episode.
 * ``ODOM_QOS`` -- reliable, keep last 100 (a recorder must not miss poses).
+* ``STATUS_QOS`` -- reliable + transient local, keep last 1: a node's latest status (the
+  recorder's ``~/ready``), delivered to whoever subscribes, however late.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from rclpy.qos import (
     ReliabilityPolicy,
 )
 
-__all__ = ["SENSOR_QOS", "CMD_VEL_QOS", "ODOM_QOS", "CLOCK_QOS", "EPISODE_QOS"]
+__all__ = ["SENSOR_QOS", "CMD_VEL_QOS", "ODOM_QOS", "CLOCK_QOS", "EPISODE_QOS", "STATUS_QOS"]
 
 #: sensors/left, sensors/right (sensor_msgs/msg/Illuminance).
 SENSOR_QOS = QoSProfile(
@@ -59,6 +61,14 @@ CLOCK_QOS = QoSProfile(
 EPISODE_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=100,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+#: ~/ready of the recorder (diagnostic_msgs/msg/DiagnosticArray): latched, latest only.
+STATUS_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )

@@ -32,11 +32,22 @@ Durability
     both are installed and shut the context down, which ends the spin; ``main`` then
     closes the bag.
 
+Readiness (``~/ready``, diagnostic_msgs/msg/DiagnosticArray, latched)
+    A publisher seeing the recorder as matched does not mean that the recorder's
+    subscription has matched that publisher yet (DDS discovery completes each side on its
+    own; a reliable, volatile reader ignores samples from a writer it does not know yet).
+    So the recorder reports its *own* side: one status whose key/values are every recorded
+    topic and the number of publishers its subscription is matched with
+    (``Subscription.get_publisher_count()``), re-published (latched) whenever a count
+    changes (checked every :data:`READY_PERIOD`).  Whoever starts publishers waits until
+    the counts cover them (and its own publishers see the recorder) before publishing.
+
 In-process use (e.g. with :func:`braitenberg_ros.nodes.runner.run`)::
 
     rec = RecorderNode(output="runs/bag1", context=ctx, parameter_overrides=overrides)
     assert rec.ready()            # contract topics are subscribed at construction
-    run(scenario, 10, context=ctx, extra_nodes=[rec])
+    res = run(scenario, 10, context=ctx, extra_nodes=[rec])
+    assert res.drained            # run() spun until rec.received_all(res.published)
     counts = rec.close()          # {"/odom": 10010, ...}; the bag is finished
 """
 
@@ -51,6 +62,7 @@ from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (
     FloatingPointRange,
     IntegerRange,
@@ -58,11 +70,10 @@ from rcl_interfaces.msg import (
     ParameterType,
 )
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 
 from .. import __version__
@@ -75,11 +86,12 @@ from ..model.scenario import (
     ScenarioError,
     load_scenario,
 )
-from .executors import executor_from_env
+from ._main import spin_node
 from .params import _given_overrides
-from .qos import CLOCK_QOS, CMD_VEL_QOS, EPISODE_QOS, ODOM_QOS, SENSOR_QOS
+from .qos import CLOCK_QOS, CMD_VEL_QOS, EPISODE_QOS, ODOM_QOS, SENSOR_QOS, STATUS_QOS
 
-__all__ = ["RecorderNode", "RecorderError", "DEFAULT_TOPICS", "CONTRACT_TOPICS", "main"]
+__all__ = ["RecorderNode", "RecorderError", "DEFAULT_TOPICS", "CONTRACT_TOPICS", "READY_TOPIC",
+           "main"]
 
 #: Topics recorded by default (relative names resolve in the recorder's namespace).
 DEFAULT_TOPICS: tuple[str, ...] = (
@@ -101,6 +113,10 @@ CONTRACT_TOPICS: dict[str, tuple[str, QoSProfile]] = {
 SUBSCRIPTION_DEPTH = 1000
 #: Period of the graph check for topics that appear (or change QoS) later [s].
 DISCOVERY_PERIOD = 0.1
+#: The recorder's readiness report (private name: ``/<namespace>/<node name>/ready``).
+READY_TOPIC = "~/ready"
+#: Period of the check of the subscriptions' matched-publisher counts [s].
+READY_PERIOD = 0.02
 
 _COMPRESSIONS = ("zstd", "lz4", "none")
 _INT64_MAX = 2**63 - 1
@@ -303,9 +319,15 @@ class RecorderNode(Node):
             if t.name in known:
                 type_name, qos = known[t.name]
                 self._subscribe(t, type_name, _contract_qos(qos))
+        self._pub_ready = self.create_publisher(DiagnosticArray, READY_TOPIC, STATUS_QOS)
+        self._reported: dict[str, int] | None = None
         self._discover()
+        self._report_matched()
         self._timers.append(
             self.create_timer(DISCOVERY_PERIOD, self._discover, clock=self._steady)
+        )
+        self._timers.append(
+            self.create_timer(READY_PERIOD, self._report_matched, clock=self._steady)
         )
         fi = float(p["flush_interval"])
         self._timers.append(
@@ -453,6 +475,24 @@ class RecorderNode(Node):
             if t.handle is None and t.sub is not None:
                 self._add_to_bag(t)
 
+    def _report_matched(self) -> None:
+        """Publish the matched-publisher counts on ``~/ready`` when they changed."""
+        matched = self.matched_publishers()
+        if matched == self._reported:
+            return
+        self._reported = matched
+        name = self.get_fully_qualified_name()
+        ok = all(n > 0 for n in matched.values())
+        msg = DiagnosticArray()
+        msg.header.stamp = self._steady.now().to_msg()
+        msg.status = [DiagnosticStatus(
+            level=DiagnosticStatus.OK if ok else DiagnosticStatus.WARN,
+            name=f"{name}: ready", hardware_id=name,
+            message="every topic matched" if ok else "waiting for publishers",
+            values=[KeyValue(key=k, value=str(v)) for k, v in matched.items()],
+        )]
+        self._pub_ready.publish(msg)
+
     def _flush(self) -> None:
         if self._writer is not None and not self._writer.closed:
             self._writer.flush_if_due()
@@ -484,15 +524,31 @@ class RecorderNode(Node):
                 return False
         return True
 
+    def matched_publishers(self) -> dict[str, int]:
+        """Per topic, the publishers this recorder's subscription is matched with.
+
+        The recorder's own side of discovery, also reported on ``~/ready``.
+        """
+        return {name: t.sub.get_publisher_count() if t.sub is not None else 0
+                for name, t in self._topics.items()}
+
+    def received_all(self, published: Mapping[str, int]) -> bool:
+        """Whether every recorded topic in ``published`` (name -> count) has been written.
+
+        The end-of-run protocol of :func:`~braitenberg_ros.nodes.runner.run`, which spins
+        until this holds (bounded) before it tears the nodes down.
+        """
+        counts = self.counts
+        return all(counts[k] >= n for k, n in published.items() if k in counts)
+
     def drain(
         self, expected: Mapping[str, int] | None = None, *, timeout: float = 2.0,
         idle: float = 0.2,
     ) -> bool:
         """Take the messages still queued for the recorder after its executor stopped.
 
-        :func:`~braitenberg_ros.nodes.runner.run` returns as soon as the simulator has
-        *published* the last odom of the run, before the recorder has taken it; call this
-        afterwards (the node must not be on a spinning executor).
+        :func:`~braitenberg_ros.nodes.runner.run` already waits for :meth:`received_all`;
+        this is for other set-ups (the node must not be on a spinning executor).
 
         Parameters
         ----------
@@ -567,29 +623,13 @@ class RecorderNode(Node):
 def main(args: list[str] | None = None) -> int:
     """``ros2 run braitenberg_ros recorder --ros-args -p output:=BAG [...]``.
 
-    Returns 0 after a clean stop (SIGINT or SIGTERM: the bag is finished), 1 for bad
-    parameters or an existing output (logged on stderr, nothing touched).
+    Returns 0 after a clean stop (SIGINT or SIGTERM: rclpy's handlers shut the context
+    down, the spin ends and ``destroy_node`` finishes the bag), 1 for bad parameters or an
+    existing output (logged on stderr, nothing touched).
     """
-    # SIGINT and SIGTERM both shut the context down (rclpy's handlers), ending the spin.
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.ALL)
-    node = None
-    status = 0
-    try:
-        node = RecorderNode()
-        executor = executor_from_env()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (RecorderError, BagError, ScenarioError) as exc:
-        rclpy.logging.get_logger("recorder").fatal(str(exc))
-        status = 1
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return status
+    return spin_node(RecorderNode, args, name="recorder",
+                     errors=(RecorderError, BagError, ScenarioError))
+
 
 
 if __name__ == "__main__":
