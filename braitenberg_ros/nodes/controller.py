@@ -33,6 +33,7 @@ from sensor_msgs.msg import Illuminance
 
 from ..model.dynamics import wheel_twist
 from ..model.scenario import Scenario, ScenarioError
+from ._cdr import CdrTemplate
 from ._main import spin_node
 from .params import ScenarioParameters
 from .qos import CMD_VEL_QOS, SENSOR_QOS
@@ -93,7 +94,9 @@ class ControllerNode(Node):
         # stamp [ns] -> (reading, steady arrival time [ns]) of readings awaiting a partner
         self._left: dict[int, tuple[float, int]] = {}
         self._right: dict[int, tuple[float, int]] = {}
-        self._twist = Twist()
+        # serialised once; only v and omega are rewritten per command (see _cdr)
+        self._cdr = CdrTemplate(Twist(), {"v": ("linear.x", "d"), "w": ("angular.z", "d")})
+        self._set_v, self._set_w = self._cdr.setter("v"), self._cdr.setter("w")
         self._pub = self.create_publisher(Twist, "cmd_vel", CMD_VEL_QOS)
         self._sub_l = self.create_subscription(
             Illuminance, "sensors/left", self._on_left, SENSOR_QOS
@@ -170,10 +173,10 @@ class ControllerNode(Node):
         v, omega = wheel_twist(
             self._connection, self._vehicle, np.float64(s_r), np.float64(s_l)
         )
-        self._twist.linear.x = float(v)
-        self._twist.angular.z = float(omega)
+        self._set_v(v)
+        self._set_w(omega)
         self.commands += 1
-        self._pub.publish(self._twist)
+        self._pub.publish(self._cdr.data())
 
     def _sweep(self) -> None:
         """Drop readings that waited longer than pair_timeout for their partner."""

@@ -67,11 +67,13 @@ from rclpy.node import Node
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Illuminance
+from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
 from ..model.dynamics import integrate_pose, sensor_readings
 from ..model.rng import stream
 from ..model.scenario import Scenario, ScenarioError
+from ._cdr import CdrTemplate
 from ._main import spin_node
 from .params import ScenarioParameters
 from .qos import CLOCK_QOS, CMD_VEL_QOS, EPISODE_QOS, ODOM_QOS, SENSOR_QOS
@@ -200,15 +202,27 @@ class SimulatorNode(Node):
         self._last_tick_ns: int | None = None
         self._moving = False
 
-        # messages reused for every publish (rclpy serialises at publish time)
-        self._msg_r = Illuminance()
-        self._msg_r.header.frame_id = "right_sensor"
-        self._msg_l = Illuminance()
-        self._msg_l.header.frame_id = "left_sensor"
-        self._odom = Odometry()
-        self._odom.header.frame_id = "odom"
-        self._odom.child_frame_id = "base_link"
-        self._clock_msg = ClockMsg()
+        # Per-step messages are serialised once and only their changing fields rewritten
+        # (publishing bytes skips rclpy's per-call conversion of the whole message).
+        stamp = {"sec": ("header.stamp.sec", "i"), "nsec": ("header.stamp.nanosec", "I")}
+        sensor = {**stamp, "s": ("illuminance", "d"), "var": ("variance", "d")}
+        odom = Odometry()
+        odom.header.frame_id = "odom"
+        odom.child_frame_id = "base_link"
+        self._cdr_r = CdrTemplate(Illuminance(header=Header(frame_id="right_sensor")), sensor)
+        self._cdr_l = CdrTemplate(Illuminance(header=Header(frame_id="left_sensor")), sensor)
+        self._cdr_odom = CdrTemplate(odom, {
+            **stamp, "x": ("pose.pose.position.x", "d"), "y": ("pose.pose.position.y", "d"),
+            "qz": ("pose.pose.orientation.z", "d"), "qw": ("pose.pose.orientation.w", "d"),
+            "v": ("twist.twist.linear.x", "d"), "w": ("twist.twist.angular.z", "d"),
+        })
+        self._cdr_clock = CdrTemplate(
+            ClockMsg(), {"sec": ("clock.sec", "i"), "nsec": ("clock.nanosec", "I")})
+        self._stamp_setters = [t.setter(f) for t in (self._cdr_clock, self._cdr_odom)
+                               for f in ("sec", "nsec")]
+        self._set_r = [self._cdr_r.setter(f) for f in ("sec", "nsec", "s", "var")]
+        self._set_l = [self._cdr_l.setter(f) for f in ("sec", "nsec", "s", "var")]
+        self._set_pose = [self._cdr_odom.setter(f) for f in ("x", "y", "qz", "qw", "v", "w")]
 
         self._pub_r = self.create_publisher(Illuminance, "sensors/right", SENSOR_QOS)
         self._pub_l = self.create_publisher(Illuminance, "sensors/left", SENSOR_QOS)
@@ -315,9 +329,7 @@ class SimulatorNode(Node):
             self._path = np.empty((self._n_steps + 1, 3))
             self._path[0] = (x0, y0, th0)
         self._publish_episode()
-        self._publish_clock(self._t0_ns)
-        self._publish_odom(self._t0_ns)
-        self._publish_sensors()
+        self._publish_pose(self._t0_ns)
 
     def _publish_episode(self) -> None:
         msg = DiagnosticArray()
@@ -401,46 +413,50 @@ class SimulatorNode(Node):
         return response
 
     # ---- publishing ----------------------------------------------------------------
-    def _publish_clock(self, t_ns: int) -> None:
+    def _publish_pose(self, t_ns: int) -> None:
+        """Publish /clock and odom at t_k, then (unless the episode is over) the sensors."""
         sec, nsec = divmod(t_ns, _NS)
-        self._clock_msg.clock.sec = sec
-        self._clock_msg.clock.nanosec = nsec
-        self._pub_clock.publish(self._clock_msg)
-
-    def _publish_odom(self, t_ns: int) -> None:
-        o = self._odom
-        sec, nsec = divmod(t_ns, _NS)
-        o.header.stamp.sec = sec
-        o.header.stamp.nanosec = nsec
-        pose = o.pose.pose
-        pose.position.x = float(self._x)
-        pose.position.y = float(self._y)
+        set_csec, set_cnsec, set_osec, set_onsec = self._stamp_setters
+        set_csec(sec)
+        set_cnsec(nsec)
+        set_osec(sec)
+        set_onsec(nsec)
+        self._pub_clock.publish(self._cdr_clock.data())
+        set_x, set_y, set_qz, set_qw, set_v, set_w = self._set_pose
+        set_x(self._x)
+        set_y(self._y)
         half = 0.5 * float(self._th)
-        pose.orientation.z = math.sin(half)
-        pose.orientation.w = math.cos(half)
-        o.twist.twist.linear.x, o.twist.twist.angular.z = self._applied
-        self._pub_odom.publish(o)
+        set_qz(math.sin(half))
+        set_qw(math.cos(half))
+        v, w = self._applied
+        set_v(v)
+        set_w(w)
+        self._pub_odom.publish(self._cdr_odom.data())
         self._n_poses += 1
+        if self._k < self._n_steps:
+            self._publish_sensors(sec, nsec)
 
-    def _publish_sensors(self) -> None:
+    def _publish_sensors(self, sec: int, nsec: int) -> None:
         """Sample the sensors at t_k and publish the pair (right first, same stamp)."""
         xi = self._rng.standard_normal(2)  # order (right, left): randomness contract
         s_r, s_l, var_r, var_l = sensor_readings(
             self._stimulus, self._noise, self._vehicle, self._h,
             self._x, self._y, self._th, xi[0], xi[1],
         )
-        sec, nsec = divmod(self._t0_ns + self._k * self._h_ns, _NS)
-        r, left = self._msg_r, self._msg_l
-        r.header.stamp.sec = left.header.stamp.sec = sec
-        r.header.stamp.nanosec = left.header.stamp.nanosec = nsec
-        r.illuminance = float(s_r)
-        r.variance = float(var_r)
-        left.illuminance = float(s_l)
-        left.variance = float(var_l)
+        set_sec, set_nsec, set_s, set_var = self._set_r
+        set_sec(sec)
+        set_nsec(nsec)
+        set_s(s_r)
+        set_var(var_r)
+        set_sec, set_nsec, set_s, set_var = self._set_l
+        set_sec(sec)
+        set_nsec(nsec)
+        set_s(s_l)
+        set_var(var_l)
         self._awaiting = True
         self._sent_ns = time.monotonic_ns()
-        self._pub_r.publish(r)
-        self._pub_l.publish(left)
+        self._pub_r.publish(self._cdr_r.data())
+        self._pub_l.publish(self._cdr_l.data())
         self._n_pairs += 1
 
     # ---- stepping ------------------------------------------------------------------
@@ -454,13 +470,9 @@ class SimulatorNode(Node):
         self.steps += 1
         if self._path is not None:
             self._path[self._k] = (self._x, self._y, self._th)
-        t_ns = self._t0_ns + self._k * self._h_ns
-        self._publish_clock(t_ns)
-        self._publish_odom(t_ns)
+        self._publish_pose(self._t0_ns + self._k * self._h_ns)
         if self._k >= self._n_steps:
             self._end_episode()
-        else:
-            self._publish_sensors()
 
     def _lockstep_answer(self) -> None:
         self._awaiting = False
