@@ -142,24 +142,23 @@ class ControllerNode(Node):
 
     # ---- pairing -------------------------------------------------------------------
     def _on_left(self, msg: Illuminance) -> None:
-        if not self._alive:  # EventsExecutor may still deliver after destroy
-            return
-        stamp = msg.header.stamp.sec * _NS + msg.header.stamp.nanosec
-        other = self._right.pop(stamp, None)
-        if other is None:
-            self._left[stamp] = (msg.illuminance, time.monotonic_ns())
-        else:
-            self._command(other[0], msg.illuminance, stamp)
+        self._on_reading(msg, self._left, self._right, right=False)
 
     def _on_right(self, msg: Illuminance) -> None:
+        self._on_reading(msg, self._right, self._left, right=True)
+
+    def _on_reading(self, msg: Illuminance, mine: dict, others: dict, *, right: bool) -> None:
+        """Keep a reading until its partner (same stamp) arrives, then command."""
         if not self._alive:  # EventsExecutor may still deliver after destroy
             return
         stamp = msg.header.stamp.sec * _NS + msg.header.stamp.nanosec
-        other = self._left.pop(stamp, None)
+        other = others.pop(stamp, None)
         if other is None:
-            self._right[stamp] = (msg.illuminance, time.monotonic_ns())
-        else:
+            mine[stamp] = (msg.illuminance, time.monotonic_ns())
+        elif right:
             self._command(msg.illuminance, other[0], stamp)
+        else:
+            self._command(other[0], msg.illuminance, stamp)
 
     def _command(self, s_r: float, s_l: float, stamp: int) -> None:
         if not (math.isfinite(s_r) and math.isfinite(s_l)):
