@@ -192,14 +192,16 @@ def nodes_two_processes(executor: str, steps: int, domain: int) -> float:
 
 
 def _pong_main() -> None:
+    from braitenberg_ros.nodes._main import spin_forever
     from braitenberg_ros.nodes.executors import executor_from_env
 
     rclpy.init()
-    node = Pong(rclpy.get_default_context())
-    ex = executor_from_env()
+    ctx = rclpy.get_default_context()
+    node = Pong(ctx)
+    ex = executor_from_env(ctx)
     ex.add_node(node)
     try:
-        ex.spin()
+        spin_forever(ex, ctx)  # EventsExecutor.spin() without a timeout runs no callbacks
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
         pass
     finally:
