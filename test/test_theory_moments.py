@@ -158,7 +158,10 @@ def test_noise_matrix_matches_sde_step():
 @pytest.mark.parametrize("name", ["fig3_moments.yaml", "fig4b_gradient_down.yaml",
                                   "fig2b_vanishing.yaml"])
 def test_noiseless_limit_is_the_noiseless_trajectory(name):
+    # fig4b starts on the unstable (down-gradient) heading: any solver's error grows like
+    # e^{k t} (k = 0.5 1/s), so the comparison is well-conditioned only over its first 10 s
     sc = load_scenario(CONFIG / name).replace(**{"noise.sigma0": 0.0})
+    sc = sc.replace(duration=min(sc.duration, 10.0))
     t = np.linspace(0.0, sc.duration, 51)
     ms = moment_equations(sc, t)
     assert ms.success and ms.t.shape == (51,) and ms.mean.shape == (51, 3)
