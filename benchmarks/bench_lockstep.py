@@ -93,10 +93,17 @@ class Pong(Node):
         self.create_subscription(Illuminance, "bench/left", self.on_l, SENSOR_QOS)
 
     def on_r(self, msg: Illuminance) -> None:
-        self.pending[msg.header.stamp.nanosec] = msg.illuminance
+        self._pair(msg)
 
     def on_l(self, msg: Illuminance) -> None:
-        if self.pending.pop(msg.header.stamp.nanosec, None) is not None:
+        self._pair(msg)
+
+    def _pair(self, msg: Illuminance) -> None:
+        # the two topics are separate DDS writers: across processes either may arrive first
+        stamp = msg.header.stamp.nanosec
+        if self.pending.pop(stamp, None) is None:
+            self.pending[stamp] = msg.illuminance
+        else:
             self.t.linear.x = msg.illuminance
             self.pub.publish(self.t)
 

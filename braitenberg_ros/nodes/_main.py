@@ -73,7 +73,14 @@ def spin_forever(executor: Executor, context: Context) -> None:
     """Spin until ``context`` is shut down (a signal, or another thread)."""
     forever = Future()
     while context.ok():
-        executor.spin_until_future_complete(forever, timeout_sec=SPIN_SLICE)
+        try:
+            executor.spin_until_future_complete(forever, timeout_sec=SPIN_SLICE)
+        except RuntimeError:
+            # EventsExecutor can raise from its binding ("Unable to convert call argument")
+            # when a signal shuts the context down mid-call: a clean stop, not an error.
+            if context.ok():
+                raise
+            return
 
 
 def spin_node(
