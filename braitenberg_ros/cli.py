@@ -5,9 +5,9 @@ Examples
 ::
 
     braitenberg simulate config/fig3_moments.yaml --paths 15000 --out out/fig3
-    braitenberg run config/fig2a_additive.yaml --episodes 50 --out out/run.bag
-    braitenberg analyze out/run.bag --out out/analysis
-    braitenberg recover out/broken.bag --out out/recovered.bag
+    braitenberg run config/fig2a_additive.yaml --episodes 50 --out out/run1
+    braitenberg analyze out/run1 --out out/analysis
+    braitenberg recover out/broken --out out/recovered
 
 Errors in the input (a bad scenario, an existing output, a damaged bag) end the command
 with exit status 2 and a message naming the problem; nothing already written is touched.

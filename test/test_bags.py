@@ -542,3 +542,13 @@ def test_update_custom_data_reaches_metadata(tmp_path: Path) -> None:
     assert open_bag(tmp_path / "cd").custom_data == {"seed": "7", "episodes": "1"}
     with AnyReader([tmp_path / "cd"]) as reader:
         assert len(list(reader.messages())) == 1
+
+
+def test_a_dot_bag_directory_name_is_warned_about(tmp_path, caplog):
+    """rosbags' AnyReader takes any path ending in .bag for a ROS 1 bag file."""
+    import logging
+
+    with caplog.at_level(logging.WARNING, logger="braitenberg_ros.bags.writer"):
+        with BagWriter(tmp_path / "run.bag"):
+            pass
+    assert "ROS 1" in caplog.text and "run.bag" in caplog.text

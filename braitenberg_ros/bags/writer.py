@@ -235,6 +235,12 @@ class BagWriter:
         self.name = self.path.name
         if not self.name:
             raise ValueError(f"bag path {str(path)!r} has no final component to name the bag")
+        if self.path.suffix == ".bag":
+            _log.warning(
+                "bag directory %s ends in '.bag', the ROS 1 bag-file suffix: rosbags' AnyReader "
+                "then tries to read it as a ROS 1 bag and fails; prefer a name without it",
+                self.path,
+            )
         if self.path.exists() or self.path.is_symlink():
             raise BagExistsError(
                 f"bag output {self.path} already exists; refusing to overwrite it "
