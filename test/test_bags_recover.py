@@ -91,6 +91,16 @@ def _notes(n_odom: int) -> int:
     return sum(1 for i in range(n_odom) if i % 10 == 0)
 
 
+def _write_order(n: int) -> list[str]:
+    """Topics in the order the child writes them."""
+    order: list[str] = []
+    for i in range(n):
+        order.append("/odom")
+        if i % 10 == 0:
+            order.append("/note")
+    return order
+
+
 @pytest.mark.slow
 def test_sigkilled_writer_is_recovered(tmp_path: Path) -> None:
     broken = tmp_path / "crashed"
@@ -118,8 +128,13 @@ def test_sigkilled_writer_is_recovered(tmp_path: Path) -> None:
     assert report.truncated
     n_odom = report.messages_per_topic["/odom"]
     assert flushed <= n_odom <= total
-    assert report.messages_per_topic["/note"] == _notes(n_odom)
-    assert report.total_messages == n_odom + _notes(n_odom)
+    # what survives is a prefix of the write order (odom i, then its note when i % 10 == 0):
+    # a chunk may close between an odom message and its note
+    assert report.total_messages == sum(report.messages_per_topic.values())
+    prefix = _write_order(total)[: report.total_messages]
+    assert report.messages_per_topic == {t: prefix.count(t) for t in ("/odom", "/note")}
+    n_notes = report.messages_per_topic["/note"]
+    assert n_notes in (_notes(n_odom), _notes(n_odom) - 1)
     assert report.total_bytes > 0
     assert report.custom_data == {"seed": "7", "scenario": "crash"}
 
@@ -137,7 +152,7 @@ def test_sigkilled_writer_is_recovered(tmp_path: Path) -> None:
     assert bag.qos("/odom")[0]["depth"] == 10
     assert bag.type_hash("/odom").startswith("RIHS01_")
     last = list(bag.messages(["/note"]))[-1]
-    assert deserialize("std_msgs/msg/String", last[3]).data == f"n{(n_odom - 1) // 10 * 10}"
+    assert deserialize("std_msgs/msg/String", last[3]).data == f"n{(n_notes - 1) * 10}"
 
     # Recovery never overwrites.
     with pytest.raises(BagExistsError, match="recovered"):
