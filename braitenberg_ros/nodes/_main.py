@@ -62,11 +62,25 @@ def spin_until(
             step = min(step, deadline - time.monotonic())
             if step <= 0:
                 return check()
-        if fut is done:
-            executor.spin_until_future_complete(fut, timeout_sec=step)
-        else:
-            executor.spin_once(timeout_sec=min(step, 0.01))
+        try:
+            if fut is done:
+                executor.spin_until_future_complete(fut, timeout_sec=step)
+            else:
+                executor.spin_once(timeout_sec=min(step, 0.01))
+        except RuntimeError:
+            if not _stopped_by_shutdown(context):
+                raise
+            return False
     return True
+
+
+def _stopped_by_shutdown(context: Context | None) -> bool:
+    """Whether a RuntimeError from an executor call is a shutdown, not a fault.
+
+    EventsExecutor's binding raises "Unable to convert call argument" when a signal shuts
+    the context down mid-call; with the context gone that is a clean stop.
+    """
+    return context is not None and not context.ok()
 
 
 def spin_forever(executor: Executor, context: Context) -> None:
@@ -76,9 +90,7 @@ def spin_forever(executor: Executor, context: Context) -> None:
         try:
             executor.spin_until_future_complete(forever, timeout_sec=SPIN_SLICE)
         except RuntimeError:
-            # EventsExecutor can raise from its binding ("Unable to convert call argument")
-            # when a signal shuts the context down mid-call: a clean stop, not an error.
-            if context.ok():
+            if not _stopped_by_shutdown(context):
                 raise
             return
 
