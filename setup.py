@@ -47,6 +47,7 @@ setup(
             "rosbags>=0.10",
             "mcap-ros2-support>=0.5",
             "colcon-common-extensions",
+            "ruff",
         ],
     },
     zip_safe=True,

@@ -62,7 +62,7 @@ def _load(path: str, overrides: dict | None = None):
 # ---- simulate -----------------------------------------------------------------------
 def cmd_simulate(args: argparse.Namespace) -> int:
     """Batch ensemble without ROS, then the report."""
-    from .analysis import Ensemble, write_report
+    from .analysis import write_report
     from .engines import simulate_ensemble
 
     overrides = {"seed": args.seed} if args.seed is not None else None
@@ -83,8 +83,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         )
     finally:
         close()
-    ens = Ensemble(scenario, res.model, res.seed, res.t, res.stats, res.paths, "simulate")
-    summary = write_report(ens, out, plots=not args.no_plots)
+    summary = write_report(res, out, plots=not args.no_plots)
     log.info("wrote %s: %s", out, ", ".join(summary["files"]))
     return 0
 

@@ -404,7 +404,7 @@ def load_bag_ensemble(
     for a in range(0, traj.shape[2], _BATCH):
         stats = stats.merge(EnsembleStats.from_paths(np.ascontiguousarray(traj[:, :, a:a + _BATCH])))
     kept = eps.paths if keep_paths is None else eps.paths[:keep_paths]
-    return Ensemble(eps.scenario, "ros", eps.seed, eps.t, stats, kept, str(Path(bag_path)))
+    return Ensemble(eps.scenario, "ros", eps.seed, eps.t, stats, kept, source=str(Path(bag_path)))
 
 
 # BagError is re-exported for callers that catch analysis errors in one place.

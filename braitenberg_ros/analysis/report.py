@@ -20,7 +20,6 @@ import csv
 import json
 import logging
 import math
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -28,8 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .. import __version__
-from ..engines import EnsembleStats, noiseless_trajectory
-from ..model import Scenario
+from ..engines import EnsembleResult, EnsembleStats, noiseless_trajectory
 from ..theory import GradientTheory, moment_equations, scalar_results, wrap_angle
 
 __all__ = ["MOMENT_COLUMNS", "Ensemble", "write_report", "write_moments_csv", "read_moments_csv"]
@@ -44,32 +42,9 @@ MOMENT_COLUMNS = (
 _PAIRS = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
 
 
-@dataclass
-class Ensemble:
-    """An ensemble reduced to statistics, plus what the plots need.
-
-    Attributes
-    ----------
-    scenario : Scenario
-    model : str
-        ``"sde"``, ``"sensor"`` or ``"ros"`` (recorded lockstep episodes = sensor model).
-    seed : int
-    t : ndarray (T,)
-        Time since the episode start, s.
-    stats : EnsembleStats
-    paths : ndarray (k, T, 3) or None
-        Some individual paths (x, y, unwrapped theta) for the plots.
-    source : str
-        Where it came from (``simulate`` or the bag path).
-    """
-
-    scenario: Scenario
-    model: str
-    seed: int
-    t: NDArray[np.float64]
-    stats: EnsembleStats
-    paths: NDArray[np.float64] | None = None
-    source: str = "simulate"
+#: What the report takes: an ensemble reduced to statistics, plus some paths for the plots
+#: (from the batch engine, or read from a bag with ``source`` = the bag's path).
+Ensemble = EnsembleResult
 
 
 def write_moments_csv(

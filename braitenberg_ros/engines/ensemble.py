@@ -68,7 +68,9 @@ class EnsembleResult:
     Attributes
     ----------
     scenario : Scenario
-    model : {"sde", "sensor"}
+    model : {"sde", "sensor", "ros"}
+        The model the paths follow (``"ros"``: recorded lockstep episodes, which are
+        sensor-model paths).
     seed : int
     t : ndarray (T,)
         Time since the start of the episode, s.
@@ -78,6 +80,8 @@ class EnsembleResult:
         The first ``keep_paths`` paths (x [m], y [m], theta [rad], unwrapped).
     backend : {"numba", "numpy"}
         Which implementation computed it (the numbers agree to round-off).
+    source : str
+        Where it came from: ``"simulate"``, or the path of the bag it was read from.
     """
 
     scenario: Scenario
@@ -87,6 +91,7 @@ class EnsembleResult:
     stats: EnsembleStats
     paths: NDArray[np.float64] | None = None
     backend: str = "numpy"
+    source: str = "simulate"
 
     @property
     def n(self) -> int:
