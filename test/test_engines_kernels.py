@@ -69,9 +69,8 @@ def test_numba_equals_numpy_for_every_type(model: str, stim: str, conn: str, noi
     np.testing.assert_allclose(b.circ_m2, a.circ_m2, rtol=0, atol=1e-13)
 
 
-@pytest.mark.parametrize("vectorised", [True, False])
 @pytest.mark.parametrize("model,step", [("sde", sde_step), ("sensor", sensor_step)])
-def test_kernel_step_matches_the_reference_for_a_sum_of_stimuli(model, step, vectorised) -> None:
+def test_kernel_step_matches_the_reference_for_a_sum_of_stimuli(model, step) -> None:
     """Sum is not a scenario type, so check the kernel against the step function directly."""
     stim = Sum((Gaussian(1.0, (0.5, -0.3), 1.2), LinearGradient((0.1, 0.2), 0.05),
                 Constant(0.1), Gaussian(0.4, (-1.0, 1.0), 0.7)))
@@ -85,8 +84,7 @@ def test_kernel_step_matches_the_reference_for_a_sum_of_stimuli(model, step, vec
     state = np.stack([x, y, th]).T.copy()
     T = kk + 1
     ref, acc, kept = np.zeros((T, 3)), np.zeros((T, 13)), np.empty((n, T, 3))
-    kernels.run_block(model, p, h, state, xi, kk, np.arange(T), 0, ref, acc, kept,
-                      vectorised=vectorised)
+    kernels.run_block(model, p, h, state, xi, kk, np.arange(T), 0, ref, acc, kept)
     traj = [np.stack([x, y, th])]
     for k in range(kk):
         x, y, th = step(stim, conn, noise, veh, h, x, y, th, xi[:, k, 0], xi[:, k, 1])

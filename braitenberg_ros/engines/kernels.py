@@ -6,9 +6,10 @@ order* per path, without temporaries, and add each grid state (with cos theta an
 sin theta, already computed for the step) into per-time shifted sums
 (:func:`block_stats`), so no trajectory is stored except the kept paths.
 
-Two kernels: the default steps a chunk of paths one step at a time with branch-free
-loops over the paths (SIMD) and the polynomial :func:`_vexp` / :func:`_vsincos`
-(within 1 ulp / 2.2e-16 of libm); ``vectorised=False`` runs path by path with libm.
+The kernel steps a chunk of paths one step at a time with branch-free loops over the
+paths (SIMD) and the polynomial :func:`_vexp` / :func:`_vsincos` (within 1 ulp /
+2.2e-16 of libm; libm's scalar sincos/exp, which numba calls otherwise, cost ~32 ns per
+path-step and do not vectorise).  The numpy backend is the reference it is tested against.
 
 * SDE model, eq. (6) corrected (Ito), with dW_k = sqrt(h) xi_k::
 
@@ -146,166 +147,11 @@ def kernel_params(
 # in the order of the numpy reference so that the two backends agree to round-off.
 
 
-def _stim_value(kind, par, x, y):  # type: ignore[no-untyped-def]
-    s = 0.0
-    for p in range(kind.shape[0]):
-        k = kind[p]
-        if k == 0:
-            s += par[p, 0]
-        elif k == 1:
-            s += par[p, 2] + par[p, 0] * x + par[p, 1] * y
-        else:
-            dx = x - par[p, 1]
-            dy = y - par[p, 2]
-            s += par[p, 0] * math.exp(-(dx * dx + dy * dy) / (2.0 * par[p, 3] ** 2))
-    return s
-
-
-def _stim_value_grad(kind, par, x, y):  # type: ignore[no-untyped-def]
-    s = 0.0
-    gx = 0.0
-    gy = 0.0
-    for p in range(kind.shape[0]):
-        k = kind[p]
-        if k == 0:
-            s += par[p, 0]
-        elif k == 1:
-            s += par[p, 2] + par[p, 0] * x + par[p, 1] * y
-            gx += par[p, 0]
-            gy += par[p, 1]
-        else:
-            dx = x - par[p, 1]
-            dy = y - par[p, 2]
-            l2 = par[p, 3] ** 2
-            v = par[p, 0] * math.exp(-(dx * dx + dy * dy) / (2.0 * l2))
-            s += v
-            kk = -v / l2
-            gx += kk * dx
-            gy += kk * dy
-    return s, gx, gy
-
-
-def _conn(kind, par, s):  # type: ignore[no-untyped-def]
-    """(F, F', F'') at s."""
-    if kind == 0:
-        return par[0] - par[1] * s, -par[1], 0.0
-    f = par[0] * math.exp(-s / par[1])
-    return f, -f / par[1], f / par[1] ** 2
-
-
-def _conn_F(kind, par, s):  # type: ignore[no-untyped-def]
-    if kind == 0:
-        return par[0] - par[1] * s
-    return par[0] * math.exp(-s / par[1])
-
-
-def _sigma(kind, par, s):  # type: ignore[no-untyped-def]
-    """(sigma, sigma') at s."""
-    if kind == 0:
-        return par[0], 0.0
-    sig = par[0] * max(0.0, 1.0 - s / par[1])
-    return sig, (-par[0] / par[1]) if s < par[1] else 0.0
-
-
-def _record(j, row, x, y, th, c, s, ref, acc, kept, first):  # type: ignore[no-untyped-def]
-    """Accumulate one grid state of path j into row ``row`` (shifted sums, see block_stats)."""
-    if first and j == 0:
-        ref[row, 0] = x
-        ref[row, 1] = y
-        ref[row, 2] = th
-    a = x - ref[row, 0]
-    b = y - ref[row, 1]
-    t = th - ref[row, 2]
-    acc[row, 0] += a
-    acc[row, 1] += b
-    acc[row, 2] += t
-    acc[row, 3] += a * a
-    acc[row, 4] += a * b
-    acc[row, 5] += a * t
-    acc[row, 6] += b * b
-    acc[row, 7] += b * t
-    acc[row, 8] += t * t
-    acc[row, 9] += c
-    acc[row, 10] += s
-    acc[row, 11] += c * c - s * s
-    acc[row, 12] += c * s
-    if j < kept.shape[0]:
-        kept[j, row, 0] = x
-        kept[j, row, 1] = y
-        kept[j, row, 2] = th
-
-
-def _run_block(model, stim_kind, stim_par, conn_kind, conn_par, noise_kind, noise_par,
-               d, delta, h, state, xi, kk, rec_at, row0, ref, acc, kept, first):  # type: ignore[no-untyped-def]
-    n = state.shape[0]
-    n_rec = rec_at.shape[0]
-    rh = math.sqrt(h)
-    inv = 1.0 / math.sqrt(h)
-    half = 0.5 * delta
-    w_fac = -(delta / d)
-    for j in range(n):
-        x = state[j, 0]
-        y = state[j, 1]
-        th = state[j, 2]
-        g = 0
-        for k in range(kk):
-            c = math.cos(th)
-            s = math.sin(th)
-            if g < n_rec and rec_at[g] == k:
-                _record(j, row0 + g, x, y, th, c, s, ref, acc, kept, first)
-                g += 1
-            xr_ = xi[j, k, 0]
-            xl_ = xi[j, k, 1]
-            if model == 0:
-                S, gx, gy = _stim_value_grad(stim_kind, stim_par, x, y)
-                q = -gx * s + gy * c
-                F, Fp, Fpp = _conn(conn_kind, conn_par, S)
-                sig, dsig = _sigma(noise_kind, noise_par, S)
-                D1 = Fp * sig
-                D2 = half * q * (Fpp * sig + Fp * dsig)
-                w = w_fac * Fp * q
-                a = (D1 - D2) * xr_ * rh
-                b = (D1 + D2) * xl_ * rh
-                along = F * h + 0.5 * (a + b)
-                x = x + along * c
-                y = y + along * s
-                th = th + w * h + (a - b) / d
-            else:
-                ox = -half * s
-                oy = half * c
-                sr = _stim_value(stim_kind, stim_par, x - ox, y - oy)
-                sl = _stim_value(stim_kind, stim_par, x + ox, y + oy)
-                sig_r, _ = _sigma(noise_kind, noise_par, sr)
-                sig_l, _ = _sigma(noise_kind, noise_par, sl)
-                vr = _conn_F(conn_kind, conn_par, sr + sig_r * inv * xr_)
-                vl = _conn_F(conn_kind, conn_par, sl + sig_l * inv * xl_)
-                v = 0.5 * (vr + vl)
-                om = (vr - vl) / d
-                x = x + v * c * h
-                y = y + v * s * h
-                th = th + om * h
-        if g < n_rec and rec_at[g] == kk:
-            _record(j, row0 + g, x, y, th, math.cos(th), math.sin(th), ref, acc, kept,
-                    first)
-        state[j, 0] = x
-        state[j, 1] = y
-        state[j, 2] = th
-
-
 if HAVE_NUMBA:
     _jit = _nb.njit(cache=True, nogil=True, fastmath=False, error_model="numpy")
     # helpers inlined at the numba IR level: no calls and no array refcounting per step
     _inl = _nb.njit(cache=True, nogil=True, fastmath=False, error_model="numpy",
                     inline="always")
-    _stim_value = _inl(_stim_value)
-    _stim_value_grad = _inl(_stim_value_grad)
-    _conn = _inl(_conn)
-    _conn_F = _inl(_conn_F)
-    _sigma = _inl(_sigma)
-    _record = _inl(_record)
-    _run_block_jit = _jit(_run_block)
-else:  # pragma: no cover
-    _run_block_jit = _run_block
 
 
 def run_block(
@@ -321,7 +167,6 @@ def run_block(
     acc: NDArray[np.float64],
     kept: NDArray[np.float64],
     first: bool = True,
-    vectorised: bool = True,
 ) -> None:
     """Advance B paths by ``kk`` steps in place and accumulate their grid states.
 
@@ -350,13 +195,8 @@ def run_block(
     first : bool
         These B paths begin the batch (their path 0 sets ``ref``).  A batch may be
         passed in chunks of paths with the same ``ref`` and ``acc``.
-    vectorised : bool
-        True (default): step by step over the chunk with SIMD loops and the polynomial
-        exp/sincos of this module (~4x faster); False: path by path with libm's scalar
-        functions.  The two agree to a few ulp per step.
     """
-    fn = _run_block_vec_jit if vectorised else _run_block_jit
-    fn(MODEL_CODES[model], p.stim_kind, p.stim_par, p.conn_kind, p.conn_par,
+    _run_block_vec_jit(MODEL_CODES[model], p.stim_kind, p.stim_par, p.conn_kind, p.conn_par,
                    p.noise_kind, p.noise_par, p.wheelbase, p.sensor_separation, float(h),
                    state, xi, int(kk), rec_at, int(row0), ref, acc, kept, bool(first))
 
@@ -403,11 +243,10 @@ def block_stats(
     return mean, m2, acc[:, 9] + 1j * acc[:, 10], acc[:, 11] + 2j * acc[:, 12]
 
 
-# ---- vectorised kernel ------------------------------------------------------------------
-# The scalar kernel above is bound by libm's scalar sincos/exp (~32 ns per path-step),
-# which numpy beats with its AVX-512 SIMD versions.  This one runs a chunk of paths
-# step by step with branch-free inner loops over the paths that LLVM vectorises, using
-# the polynomial exp and sincos below (<= ~1 ulp from libm for the arguments met here).
+# ---- the kernel -------------------------------------------------------------------------
+# Runs a chunk of paths step by step with branch-free inner loops over the paths that LLVM
+# vectorises, using the polynomial exp and sincos below (<= ~1 ulp from libm for the
+# arguments met here).  Arithmetic follows the numpy reference's order.
 
 _LN2_HI = 6.93147180369123816490e-01  # fdlibm: ln 2 split so that n * LN2_HI is exact
 _LN2_LO = 1.90821492927058770002e-10

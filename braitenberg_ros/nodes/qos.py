@@ -25,29 +25,24 @@ from rclpy.qos import (
 
 __all__ = ["SENSOR_QOS", "CMD_VEL_QOS", "ODOM_QOS", "CLOCK_QOS", "EPISODE_QOS", "STATUS_QOS"]
 
+def _reliable(depth: int = 100) -> QoSProfile:
+    """Reliable, volatile, keep-last ``depth``: lossless for the lockstep ping-pong."""
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.VOLATILE,
+    )
+
+
 #: sensors/left, sensors/right (sensor_msgs/msg/Illuminance).
-SENSOR_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=100,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)
+SENSOR_QOS = _reliable()
 
 #: cmd_vel (geometry_msgs/msg/Twist).
-CMD_VEL_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=100,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)
+CMD_VEL_QOS = _reliable()
 
 #: odom (nav_msgs/msg/Odometry).
-ODOM_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=100,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)
+ODOM_QOS = _reliable()
 
 #: /clock (rosgraph_msgs/msg/Clock): ROS's clock profile.
 CLOCK_QOS = QoSProfile(
