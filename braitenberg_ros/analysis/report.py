@@ -81,18 +81,18 @@ def _closure_departure(
     n = stats.n
     if n < 2:
         return {}
-    se = np.sqrt(np.maximum(np.diagonal(stats.cov, axis1=1, axis2=2), 0.0) / n)
-    dev = np.abs(stats.mean - th_mean)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        zs = np.where(se > 0, dev / se, np.where(dev > 1e-12, np.inf, 0.0))
-    out: dict[str, Any] = {"threshold_standard_errors": z, "max_mean_z": float(np.nanmax(zs))}
+    var_mc = np.maximum(np.diagonal(stats.cov, axis1=1, axis2=2), 0.0)
+    # Round-off scale of the data: at t = 0 every path is at the same pose and the
+    # "spread" is rounding noise (~1e-16), which must not count as a departure.
+    tiny = 1e-9 * (1.0 + np.abs(stats.mean))
+    se = np.maximum(np.sqrt(var_mc / n), tiny)
+    zs = np.abs(stats.mean - th_mean) / se
+    out: dict[str, Any] = {"threshold_standard_errors": z, "max_mean_z": float(np.max(zs))}
     bad = np.nonzero((zs > z).any(axis=1))[0]
     out["departure_time"] = float(t[bad[0]]) if len(bad) else None
-    var_mc = np.diagonal(stats.cov, axis1=1, axis2=2)
     var_th = np.diagonal(th_cov, axis1=1, axis2=2)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        rel = np.where(var_mc > 0, np.abs(var_th - var_mc) / var_mc, 0.0)
-    out["max_relative_variance_error"] = [float(v) for v in np.nanmax(rel, axis=0)]
+    rel = np.abs(var_th - var_mc) / np.maximum(var_mc, tiny)
+    out["max_relative_variance_error"] = [float(v) for v in np.max(rel, axis=0)]
     return out
 
 
@@ -147,6 +147,10 @@ def write_report(ens: Ensemble, out_dir: Path, *, plots: bool = True) -> dict[st
         "step": scn.step,
         "duration": float(ens.t[-1]),
         "scenario": scn.to_params(runtime=False),
+        # the moment equations and exact results describe the SDE model (eq. 6 corrected);
+        # sensor-model and recorded ("ros") paths differ from it at O(delta^2) unless F is
+        # linear, the noise additive and the stimulus linear
+        "theory_model": "sde",
         "theory": scalar_results(scn),
         "monte_carlo": _monte_carlo_scalars(ens),
         "moment_closure": (
