@@ -18,6 +18,12 @@ __all__ = ["Stimulus", "Constant", "LinearGradient", "Gaussian", "Sum"]
 FloatArray = NDArray[np.float64]
 
 
+def _zeros(x: ArrayLike, y: ArrayLike, k: int) -> tuple[FloatArray, ...]:
+    """``k`` independent zero arrays of the broadcast shape of x and y (vanishing derivatives)."""
+    shape = np.broadcast(np.asarray(x), np.asarray(y)).shape
+    return tuple(np.zeros(shape) for _ in range(k))
+
+
 @runtime_checkable
 class Stimulus(Protocol):
     """A scalar field S: R^2 -> R with first and second derivatives."""
@@ -53,14 +59,12 @@ class Constant:
         return np.full(np.broadcast(np.asarray(x), np.asarray(y)).shape, float(self.level))
 
     def gradient(self, x: ArrayLike, y: ArrayLike) -> tuple[FloatArray, FloatArray]:
-        z = np.zeros(np.broadcast(np.asarray(x), np.asarray(y)).shape)
-        return z, z.copy()
+        return _zeros(x, y, 2)  # type: ignore[return-value]
 
     def hessian(
         self, x: ArrayLike, y: ArrayLike
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        z = np.zeros(np.broadcast(np.asarray(x), np.asarray(y)).shape)
-        return z, z.copy(), z.copy()
+        return _zeros(x, y, 3)  # type: ignore[return-value]
 
 
 @dataclass(frozen=True)
@@ -70,7 +74,8 @@ class LinearGradient:
     Parameters
     ----------
     slope : (float, float)
-        The gradient g = grad S in 1/m (scenario key ``gradient``).  Its direction is psi = atan2(g_y, g_x).
+        The gradient g = grad S in 1/m (scenario key ``gradient``).  Its direction is
+        psi = atan2(g_y, g_x).
     offset : float
         S at the origin.
     """
@@ -99,8 +104,7 @@ class LinearGradient:
     def hessian(
         self, x: ArrayLike, y: ArrayLike
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        z = np.zeros(np.broadcast(np.asarray(x), np.asarray(y)).shape)
-        return z, z.copy(), z.copy()
+        return _zeros(x, y, 3)  # type: ignore[return-value]
 
 
 @dataclass(frozen=True)
