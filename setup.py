@@ -48,6 +48,7 @@ setup(
             "mcap-ros2-support>=0.5",
             "colcon-common-extensions",
             "ruff",
+            "ros-jazzy-domain-coordinator",
         ],
     },
     zip_safe=True,

@@ -2,8 +2,10 @@
 
 * ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` for the whole session, set before any
   context is initialised, so test traffic never leaves this machine.
-* ``ros_domain`` -- a domain id unique to the test: derived from the pid and a per-session
-  counter, drawn from the ranges 0..101 and 215..232 (the ones whose DDS ports are safe).
+* ``ros_domain`` -- a domain id reserved for the test alone, across every process on this
+  machine: ``domain_coordinator.domain_id()`` (ros-jazzy-domain-coordinator, what ROS 2's own
+  tests use) holds a lock port for it until the test ends, so concurrent test runs never
+  share a domain.
 * ``ros_context`` -- ``rclpy.context.Context()`` initialised on that domain, shut down in
   teardown whatever happens.
 * ``spin_until`` -- ``spin_until(executor, predicate, timeout) -> bool``: spin until the
@@ -33,13 +35,6 @@ if TYPE_CHECKING:  # rclpy is imported by the ROS fixtures only: pure tests run 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "config"
 
-_DOMAINS = tuple(range(0, 102)) + tuple(range(215, 233))
-_counter = itertools.count()
-
-
-def _next_domain() -> int:
-    return _DOMAINS[(os.getpid() * 7 + next(_counter)) % len(_DOMAINS)]
-
 
 @pytest.fixture(scope="session", autouse=True)
 def _localhost_discovery() -> Iterator[None]:
@@ -48,10 +43,27 @@ def _localhost_discovery() -> Iterator[None]:
     yield
 
 
+class _Selector:
+    """domain_coordinator selector: 1..100, starting at a pid-dependent offset."""
+
+    def __init__(self) -> None:
+        self._value = os.getpid() * 7 + next(_counter)
+
+    def __call__(self) -> int:
+        self._value += 1
+        return self._value % 100 + 1
+
+
+_counter = itertools.count()
+
+
 @pytest.fixture
-def ros_domain() -> int:
-    """A ROS domain id for this test only."""
-    return _next_domain()
+def ros_domain() -> Iterator[int]:
+    """A ROS domain id reserved for this test only (held until the test ends)."""
+    import domain_coordinator
+
+    with domain_coordinator.domain_id(_Selector()) as domain:
+        yield domain
 
 
 @pytest.fixture

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 
@@ -70,12 +69,12 @@ def test_plain_values_and_round_trip() -> None:
 
 @pytest.mark.ros
 def test_endpoint_info_from_the_graph_is_recorded(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, ros_domain: int
 ) -> None:
     """QoS read from get_publishers_info_by_topic() goes to the bag and rosbags accepts it."""
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=100 + os.getpid() % 100)
+    rclpy.init(context=ctx, domain_id=ros_domain)
     try:
         node = rclpy.create_node("bag_qos_probe", context=ctx)
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
