@@ -26,6 +26,7 @@ from braitenberg_ros.bags import (
     get_type_hash,
     open_bag,
 )
+from braitenberg_ros.bags.metadata import BAG_METADATA_FIELDS
 
 pytest.importorskip("rclpy")
 
@@ -241,7 +242,7 @@ def test_open_bag_messages_and_deserialize(tmp_path: Path) -> None:
     bag = open_bag(bag_dir)
     assert bag.topics == TOPICS
     assert bag.message_counts == COUNTS
-    assert bag.custom_data == {"seed": "7", "scenario": "fig2a.yaml"}
+    assert bag.custom_data == {"seed": "7", "scenario": "fig2a.yaml", "log_time_clock": "system"}
     assert bag.start_time_ns == T0
     times = [t for _topic, t, _p, _d in bag.messages()]
     assert times == sorted(times)
@@ -355,7 +356,8 @@ def test_metadata_yaml_has_every_field_and_no_anchors(bag_dir: Path) -> None:
     assert info["compression_format"] == "" and info["compression_mode"] == ""
     assert info["ros_distro"] == "jazzy"
     assert info["relative_file_paths"] == ["run1_0.mcap"]
-    assert info["custom_data"] == {"seed": "7", "scenario": "fig2a.yaml"}
+    assert info["custom_data"] == {"seed": "7", "scenario": "fig2a.yaml",
+                                   "log_time_clock": "system"}
     (f,) = info["files"]
     assert set(f) == {"path", "starting_time", "duration", "message_count"}
     assert f["message_count"] == sum(COUNTS.values())
@@ -412,11 +414,12 @@ def test_rosbag2_metadata_records_are_complete_documents(bag_dir: Path) -> None:
         records = [r for r in make_reader(f).iter_metadata() if r.name == "rosbag2"]
     assert len(records) == 2  # at open and at close
     docs = [yaml.safe_load(r.metadata["serialized_metadata"]) for r in records]
-    for doc in docs:
-        assert REQUIRED <= set(doc["rosbag2_bagfile_information"])
+    for doc in docs:  # the BARE BagMetadata map, as rosbag2's MCAP plugin decodes it
+        assert "rosbag2_bagfile_information" not in doc
+        assert list(doc) == list(BAG_METADATA_FIELDS)
         assert "&id" not in records[0].metadata["serialized_metadata"]
-    assert docs[0]["rosbag2_bagfile_information"]["message_count"] == 0
-    assert docs[1]["rosbag2_bagfile_information"] == load_metadata(bag_dir)
+    assert docs[0]["message_count"] == 0
+    assert docs[1] == load_metadata(bag_dir)
 
 
 def test_empty_bag_is_valid(tmp_path: Path) -> None:
@@ -539,7 +542,8 @@ def test_update_custom_data_reaches_metadata(tmp_path: Path) -> None:
         bag.update_custom_data({"episodes": "1"})
         with pytest.raises(ValueError, match="episodes"):
             bag.update_custom_data({"episodes": 1})  # type: ignore[dict-item]
-    assert open_bag(tmp_path / "cd").custom_data == {"seed": "7", "episodes": "1"}
+    assert open_bag(tmp_path / "cd").custom_data == {"seed": "7", "episodes": "1",
+                                                     "log_time_clock": "system"}
     with AnyReader([tmp_path / "cd"]) as reader:
         assert len(list(reader.messages())) == 1
 

@@ -1,8 +1,8 @@
 """Chunk flushing: what a reader sees on disk while the writer is still open.
 
-``BagWriter`` relies on ``mcap.writer.Writer.flush()`` (or, for old mcap releases, the
-private ``__finalize_chunk``) through ``writer.finish_chunk``.  These tests fail if that
-stops producing complete chunks on disk.
+``BagWriter`` relies on ``mcap.writer.Writer.flush()`` (mcap >= 1.6) through
+``storage_mcap.McapStorage.finish_chunk``.  These tests fail if that stops producing
+complete chunks on disk.
 """
 
 from __future__ import annotations
@@ -18,7 +18,6 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import Writer
 
 from braitenberg_ros.bags import BagWriter
-from braitenberg_ros.bags.writer import finish_chunk
 
 pytest.importorskip("rclpy")
 
@@ -47,7 +46,7 @@ def test_finish_chunk_writes_a_complete_chunk() -> None:
     for i in range(10):
         writer.add_message(cid, i, b"\x00\x01\x00\x00\x02\x00\x00\x00a\x00", i)
     assert len(buf.getvalue()) < 100  # nothing but the header so far
-    finish_chunk(writer, buf)
+    writer.flush()
     records = []
     try:
         for record in StreamReader(io.BytesIO(buf.getvalue())).records:
@@ -55,29 +54,6 @@ def test_finish_chunk_writes_a_complete_chunk() -> None:
     except McapError:
         pass
     assert sum(isinstance(r, Message) for r in records) == 10
-
-
-def test_private_fallback_of_old_mcap_releases_still_works() -> None:
-    """``finish_chunk`` falls back to the private ``Writer.__finalize_chunk`` (mcap < 1.6)."""
-    import types
-
-    buf = io.BytesIO()
-    writer = Writer(buf, chunk_size=1 << 40)
-    writer.start(profile="ros2")
-    sid = writer.register_schema("std_msgs/msg/String", "ros2msg", b"string data")
-    cid = writer.register_channel("/s", "cdr", sid)
-    for i in range(4):
-        writer.add_message(cid, i, b"\x00\x01\x00\x00\x02\x00\x00\x00a\x00", i)
-    # An object without a public flush(): only the private method is reachable.
-    legacy = types.SimpleNamespace(_Writer__finalize_chunk=writer._Writer__finalize_chunk)
-    finish_chunk(legacy, buf)  # type: ignore[arg-type]
-    n = 0
-    try:
-        for record in StreamReader(io.BytesIO(buf.getvalue())).records:
-            n += isinstance(record, Message)
-    except McapError:
-        pass
-    assert n == 4
 
 
 def _bag(path: Path, **kwargs) -> tuple[BagWriter, int]:

@@ -136,7 +136,7 @@ def test_sigkilled_writer_is_recovered(tmp_path: Path) -> None:
     n_notes = report.messages_per_topic["/note"]
     assert n_notes in (_notes(n_odom), _notes(n_odom) - 1)
     assert report.total_bytes > 0
-    assert report.custom_data == {"seed": "7", "scenario": "crash"}
+    assert report.custom_data == {"seed": "7", "scenario": "crash", "log_time_clock": "system"}
 
     # rosbags reads the recovered bag; values are the first n_odom messages in order.
     with AnyReader([out]) as reader:
@@ -148,7 +148,7 @@ def test_sigkilled_writer_is_recovered(tmp_path: Path) -> None:
         assert {c.topic: c.msgcount for c in reader.connections} == report.messages_per_topic
     assert xs == [float(i) for i in range(n_odom)]
     bag = open_bag(out)
-    assert bag.custom_data == {"seed": "7", "scenario": "crash"}
+    assert bag.custom_data == {"seed": "7", "scenario": "crash", "log_time_clock": "system"}
     assert bag.qos("/odom")[0]["depth"] == 10
     assert bag.type_hash("/odom").startswith("RIHS01_")
     last = list(bag.messages(["/note"]))[-1]
@@ -183,7 +183,7 @@ def test_recover_cut_file_and_single_file(tmp_path: Path) -> None:
         for _, _, _, cdr in open_bag(tmp_path / "fixed").messages()
     ]
     assert xs == [float(i) for i in range(report.total_messages)]
-    assert report.custom_data == {"k": "v"}
+    assert report.custom_data == {"k": "v", "log_time_clock": "system"}
 
     # A complete bag whose metadata.yaml was lost is recovered in full.
     shutil.copytree(good, tmp_path / "nometa")

@@ -17,7 +17,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Illuminance
 from std_msgs.msg import Header
 
-from braitenberg_ros.nodes._cdr import CdrTemplate
+from braitenberg_ros.bags.cdr import CdrTemplate
 
 STAMP = {"sec": ("header.stamp.sec", "i"), "nsec": ("header.stamp.nanosec", "I")}
 

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Layer 4: rosbag2-compatible MCAP bags (writing, reading, recovery).
 
 Bags written here read like those of ``ros2 bag record -s mcap`` (Jazzy) in rosbags,
@@ -18,13 +19,16 @@ Typical use::
         ...
 """
 
+from .cdr import CdrError
 from .errors import (
+    BagDamagedError,
     BagError,
     BagExistsError,
     BagFormatError,
     BagMetadataMissingError,
     BagNotFoundError,
     BagTruncatedError,
+    BagWriteError,
     MessageTypeNotFoundError,
 )
 from .msgdefs import (
@@ -35,18 +39,25 @@ from .msgdefs import (
 )
 from .qos import qos_profiles_to_list, qos_to_dict
 from .reader import Bag, deserialize, open_bag
+from .metadata import S_TO_NS
 from .recover import RecoveryReport, recover_bag
+from .scan import Damage
 from .writer import BagWriter, TopicInfo
 
 __all__ = [
+    "S_TO_NS",
     "Bag",
+    "BagDamagedError",
     "BagError",
     "BagExistsError",
     "BagFormatError",
     "BagMetadataMissingError",
     "BagNotFoundError",
     "BagTruncatedError",
+    "BagWriteError",
     "BagWriter",
+    "CdrError",
+    "Damage",
     "MessageTypeNotFoundError",
     "RecoveryReport",
     "TopicInfo",

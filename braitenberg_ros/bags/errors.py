@@ -1,4 +1,5 @@
-"""Exceptions raised by the bags layer.
+# SPDX-License-Identifier: Apache-2.0
+"""The exceptions of the bags layer.
 
 Every error derives from :class:`BagError` so callers can catch the whole family at
 once; several also derive from the matching built-in exception (``FileExistsError``,
@@ -15,6 +16,8 @@ __all__ = [
     "BagTruncatedError",
     "BagFormatError",
     "MessageTypeNotFoundError",
+    "BagDamagedError",
+    "BagWriteError",
 ]
 
 
@@ -44,3 +47,11 @@ class BagFormatError(BagError):
 
 class MessageTypeNotFoundError(BagError, LookupError):
     """A message type's ``.msg`` definition or type hash cannot be found."""
+
+
+class BagDamagedError(BagFormatError):
+    """A record of a bag failed its CRC or could not be decoded: the data is not trusted."""
+
+
+class BagWriteError(BagError, OSError):
+    """Writing a bag file failed (full disk, quota, file size limit); names the file."""

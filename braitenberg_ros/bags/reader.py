@@ -1,44 +1,59 @@
-"""Read rosbag2 MCAP bags: a bag directory (with ``metadata.yaml``) or one ``.mcap`` file.
+# SPDX-License-Identifier: Apache-2.0
+"""Read rosbag2 MCAP bags (a bag directory or one ``.mcap`` file), trusting only CRC-checked data.
 
-The fast path hands out the CDR bytes without deserialising them; :func:`deserialize`
-turns them into rclpy message objects when a consumer wants those.
+Messages come from :func:`.scan.scan_mcap`: every chunk's CRC and the data-section CRC
+are checked, and damaged data is never handed out.  By default damage raises
+:class:`BagDamagedError` naming the file, the chunk and the topics it held;
+``on_damage="skip"`` leaves the damaged chunks out and records them in
+:attr:`Bag.damage`.  The fast path hands out the CDR bytes without deserialising them
+(:mod:`.cdr` reads the contract types; :func:`deserialize` uses rclpy for the others).
 """
 
 from __future__ import annotations
 
 import functools
-import heapq
 import importlib
-import itertools
 import logging
 import os
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
-from mcap.exceptions import McapError
 from mcap.reader import make_reader
+from mcap.records import Message as McapMessage
+from mcap.records import Metadata
 
-from . import _yaml
 from .errors import (
+    BagDamagedError,
     BagError,
     BagFormatError,
     BagMetadataMissingError,
     BagNotFoundError,
     BagTruncatedError,
 )
+from .metadata import (
+    METADATA_FILE,
+    METADATA_RECORD_KEY,
+    METADATA_RECORD_NAME,
+    WRAPPER_KEY,
+    FileEntry,
+    TopicEntry,
+    build_info,
+    parse_qos_string,
+    parse_record,
+    read_metadata_yaml,
+)
 from .msgdefs import normalize_type_name
 from .qos import INT64_MAX
-from .writer import METADATA_RECORD_KEY, METADATA_RECORD_NAME, ROS_DISTRO, ROSBAG2_VERSION
+from .scan import MCAP_MAGIC, Damage, FileScan, scan_mcap
 
-__all__ = ["Bag", "open_bag", "deserialize", "Message"]
+__all__ = ["Bag", "Message", "deserialize", "open_bag"]
 
 _log = logging.getLogger(__name__)
 
 #: What :meth:`Bag.messages` yields: ``(topic, log_time_ns, publish_time_ns, cdr_bytes)``.
 Message = tuple[str, int, int, bytes]
-
-_MCAP_MAGIC = b"\x89MCAP0\r\n"
+_ON_DAMAGE = ("raise", "skip")
 
 
 def _truncated(path: Path, bag: Path | None, detail: str) -> BagTruncatedError:
@@ -57,116 +72,55 @@ def _load_summary(path: Path, bag: Path | None) -> Any:
         size = path.stat().st_size
         with open(path, "rb") as f:
             head = f.read(8)
-            if head != _MCAP_MAGIC:
+            if head != MCAP_MAGIC:
                 raise BagFormatError(f"{path} is not an MCAP file (bad magic {head!r})")
             if size < 16:
                 raise _truncated(path, bag, f"only {size} bytes")
             f.seek(-8, os.SEEK_END)
-            if f.read(8) != _MCAP_MAGIC:
+            if f.read(8) != MCAP_MAGIC:
                 raise _truncated(path, bag, "no closing magic")
             f.seek(0)
             summary = make_reader(f).get_summary()
     except BagError:
         raise
-    except (McapError, OSError, ValueError, EOFError) as exc:
-        raise _truncated(path, bag, f"{type(exc).__name__}: {exc}") from exc
-    except Exception as exc:  # struct.error and friends from a corrupt footer
-        raise _truncated(path, bag, f"{type(exc).__name__}: {exc}") from exc
+    except Exception as exc:  # noqa: BLE001 - McapError, struct.error ... from a bad footer
+        raise _truncated(path, bag, f"{type(exc).__name__}: {exc}") from None
     if summary is None:
         raise _truncated(path, bag, "no summary section")
     return summary
 
 
 def _rosbag2_record(path: Path) -> dict[str, Any] | None:
-    """Parse the last ``rosbag2`` metadata record of a (complete) MCAP file, if any."""
+    """The bare map of the last ``rosbag2`` metadata record of a complete file, if any."""
     found: str | None = None
     with open(path, "rb") as f:
         for record in make_reader(f).iter_metadata():
             if record.name == METADATA_RECORD_NAME and METADATA_RECORD_KEY in record.metadata:
                 found = record.metadata[METADATA_RECORD_KEY]
-    if found is None:
-        return None
-    try:
-        doc = _yaml.load(found)
-    except Exception as exc:  # yaml.YAMLError
-        raise BagFormatError(
-            f"{path}: the '{METADATA_RECORD_NAME}' metadata record is not valid YAML: {exc}"
-        ) from exc
-    if not isinstance(doc, dict) or "rosbag2_bagfile_information" not in doc:
-        raise BagFormatError(
-            f"{path}: the '{METADATA_RECORD_NAME}' record lacks 'rosbag2_bagfile_information'"
-        )
-    return doc
+    return None if found is None else parse_record(found, f"{path}: '{METADATA_RECORD_NAME}' record")
 
 
-def _parse_qos_string(text: str, where: str) -> list[dict[str, Any]]:
-    if not text:
-        return []
-    try:
-        value = _yaml.load(text)
-    except Exception as exc:
-        raise BagFormatError(f"{where}: offered_qos_profiles is not valid YAML: {exc}") from exc
-    if value is None:
-        return []
-    if not isinstance(value, list):
-        raise BagFormatError(f"{where}: offered_qos_profiles is not a list: {value!r}")
-    return value
-
-
-def _metadata_from_summary(path: Path, summary: Any) -> dict[str, Any]:
-    """Build rosbag2-style metadata for one MCAP file from its own summary."""
+def _info_from_summary(path: Path, summary: Any) -> dict[str, Any]:
+    """Bare rosbag2 metadata for one MCAP file, from its own summary and ``rosbag2`` record."""
     stats = summary.statistics
     counts = dict(stats.channel_message_counts) if stats is not None else {}
     topics = []
     for cid, channel in sorted(summary.channels.items()):
         schema = summary.schemas.get(channel.schema_id)
-        topics.append(
-            {
-                "topic_metadata": {
-                    "name": channel.topic,
-                    "type": schema.name if schema is not None else "",
-                    "serialization_format": channel.message_encoding,
-                    "offered_qos_profiles": _parse_qos_string(
-                        channel.metadata.get("offered_qos_profiles", ""),
-                        f"{path} channel {channel.topic!r}",
-                    ),
-                    "type_description_hash": channel.metadata.get("topic_type_hash", ""),
-                },
-                "message_count": counts.get(cid, 0),
-            }
-        )
+        topics.append(TopicEntry(
+            channel.topic, schema.name if schema is not None else "",
+            parse_qos_string(channel.metadata.get("offered_qos_profiles", ""),
+                             f"{path} channel {channel.topic!r}"),
+            channel.metadata.get("topic_type_hash", ""), counts.get(cid, 0)))
     count = stats.message_count if stats is not None else sum(counts.values())
     start = stats.message_start_time if (stats is not None and count) else INT64_MAX
-    duration = stats.message_end_time - stats.message_start_time if (stats and count) else 0
-    file_info = {
-        "path": path.name,
-        "starting_time": {"nanoseconds_since_epoch": start},
-        "duration": {"nanoseconds": duration},
-        "message_count": count,
-    }
-    custom: dict[str, str] = {}
-    distro = ROS_DISTRO
+    end = stats.message_end_time if (stats is not None and count) else -1
     record = _rosbag2_record(path)
-    if record is not None:
-        info = record["rosbag2_bagfile_information"]
-        custom = dict(info.get("custom_data") or {})
-        distro = info.get("ros_distro", distro)
-    return {
-        "rosbag2_bagfile_information": {
-            "version": ROSBAG2_VERSION,
-            "storage_identifier": "mcap",
-            "duration": {"nanoseconds": duration},
-            "starting_time": {"nanoseconds_since_epoch": start},
-            "message_count": count,
-            "topics_with_message_count": topics,
-            "compression_format": "",
-            "compression_mode": "",
-            "relative_file_paths": [path.name],
-            "files": [file_info],
-            "custom_data": custom,
-            "ros_distro": distro,
-        }
-    }
+    custom = dict((record or {}).get("custom_data") or {})
+    info = build_info(topics, [FileEntry(path.name, start, end, count)], custom)
+    if record is not None and "ros_distro" in record:
+        info["ros_distro"] = record["ros_distro"]
+    return info
 
 
 class Bag:
@@ -178,28 +132,31 @@ class Bag:
         The bag directory, or the single ``.mcap`` file given to :func:`open_bag`.
     files : list of pathlib.Path
         Storage files, in order.
-    metadata : dict
-        Parsed ``metadata.yaml`` (for a single file: built from the file's summary, in
-        the same form).
+    info : dict
+        The bare metadata map (``metadata.yaml``'s ``rosbag2_bagfile_information``; for a
+        single file built from its summary in the same form).
+    damage : list of Damage
+        Damaged parts met by :meth:`messages` with ``on_damage="skip"``.
     """
 
-    def __init__(self, path: Path, files: list[Path], metadata: dict[str, Any]) -> None:
+    def __init__(self, path: Path, files: list[Path], info: dict[str, Any],
+                 summaries: list[Any]) -> None:
         self.path = path
         self.files = files
-        self.metadata = metadata
+        self.info = info
+        self.damage: list[Damage] = []
+        self._summaries = summaries
         try:
-            info = metadata["rosbag2_bagfile_information"]
             self._topics = {
                 t["topic_metadata"]["name"]: t for t in info["topics_with_message_count"]
             }
-            self._info = info
         except (KeyError, TypeError) as exc:
-            raise BagFormatError(f"{path}: invalid bag metadata, missing key {exc}") from exc
+            raise BagFormatError(f"{path}: invalid bag metadata, missing key {exc}") from None
 
     @property
-    def info(self) -> dict[str, Any]:
-        """``metadata["rosbag2_bagfile_information"]``."""
-        return self._info
+    def metadata(self) -> dict[str, Any]:
+        """The metadata as metadata.yaml holds it (under ``rosbag2_bagfile_information``)."""
+        return {WRAPPER_KEY: self.info}
 
     @property
     def topics(self) -> dict[str, str]:
@@ -214,22 +171,25 @@ class Bag:
     @property
     def message_count(self) -> int:
         """Total number of messages."""
-        return int(self._info["message_count"])
+        return int(self.info["message_count"])
 
     @property
     def custom_data(self) -> dict[str, str]:
         """The bag's ``custom_data`` (seed, scenario, parameters ...); ``{}`` if none."""
-        return dict(self._info.get("custom_data") or {})
+        custom = self.info.get("custom_data") or {}
+        if not isinstance(custom, dict):
+            raise BagFormatError(f"{self.path}: custom_data is not a mapping")
+        return {str(k): str(v) for k, v in custom.items()}
 
     @property
     def start_time_ns(self) -> int:
         """Log time of the first message (``2**63 - 1`` for an empty bag)."""
-        return int(self._info["starting_time"]["nanoseconds_since_epoch"])
+        return int(self.info["starting_time"]["nanoseconds_since_epoch"])
 
     @property
     def duration_ns(self) -> int:
         """Last minus first log time."""
-        return int(self._info["duration"]["nanoseconds"])
+        return int(self.info["duration"]["nanoseconds"])
 
     @property
     def end_time_ns(self) -> int:
@@ -242,7 +202,7 @@ class Bag:
             value = self._topics[topic]["topic_metadata"].get("offered_qos_profiles", [])
         except KeyError:
             raise BagError(f"topic {topic!r} is not in bag {self.path}") from None
-        return _parse_qos_string(value, str(self.path)) if isinstance(value, str) else value
+        return parse_qos_string(value, str(self.path)) if isinstance(value, str) else value
 
     def type_hash(self, topic: str) -> str:
         """``RIHS01_...`` type hash recorded for ``topic`` (may be empty)."""
@@ -251,40 +211,51 @@ class Bag:
         except KeyError:
             raise BagError(f"topic {topic!r} is not in bag {self.path}") from None
 
-    def messages(self, topics: Iterable[str] | str | None = None) -> Iterator[Message]:
-        """Yield ``(topic, log_time_ns, publish_time_ns, cdr_bytes)`` in log-time order.
+    def messages(
+        self,
+        topics: Iterable[str] | str | None = None,
+        *,
+        on_damage: str = "raise",
+        log_time_order: bool = True,
+    ) -> Iterator[Message]:
+        """Yield ``(topic, log_time_ns, publish_time_ns, cdr_bytes)`` of CRC-checked data.
 
         Parameters
         ----------
         topics : iterable of str or str, optional
             Only these topics (default: all).  Unknown names raise.
-
-        Yields
-        ------
-        tuple
-            ``(topic, log_time_ns, publish_time_ns, cdr_bytes)``; across split files in
-            log-time order too.
+        on_damage : {"raise", "skip"}
+            What a damaged chunk or data section does: raise :class:`BagDamagedError`, or
+            leave it out with a warning and append it to :attr:`damage`.
+        log_time_order : bool
+            Sort by log time (stably; across split files too); ``False``: file order, which
+            is the order in which each topic's messages were received.
 
         Raises
         ------
         BagError
             For a topic not in the bag.
+        BagDamagedError
+            With ``on_damage="raise"``, at the first damage (naming file, chunk, topics).
         """
-        wanted: list[str] | None = None
+        if on_damage not in _ON_DAMAGE:
+            raise ValueError(f"on_damage must be one of {_ON_DAMAGE}, got {on_damage!r}")
+        wanted: set[str] | None = None
         if topics is not None:
-            wanted = [topics] if isinstance(topics, str) else list(topics)
-            unknown = [t for t in wanted if t not in self._topics]
+            wanted = {topics} if isinstance(topics, str) else set(topics)
+            unknown = sorted(wanted - set(self._topics))
             if unknown:
                 raise BagError(
                     f"topics {unknown} are not in bag {self.path}; it has {sorted(self._topics)}"
                 )
-        iters = [self._file_messages(p, wanted) for p in self.files]
-        if len(iters) == 1:
-            yield from iters[0]
-        elif self._files_disjoint_in_time():
-            yield from itertools.chain.from_iterable(iters)
-        else:
-            yield from heapq.merge(*iters, key=lambda m: m[1])
+        if not log_time_order:
+            for i in range(len(self.files)):
+                yield from self._file_messages(i, wanted, on_damage)
+            return
+        got = [m for i in range(len(self.files)) for m in self._file_messages(i, wanted, on_damage)]
+        if any(got[k][1] > got[k + 1][1] for k in range(len(got) - 1)):
+            got.sort(key=lambda m: m[1])
+        yield from got
 
     def __iter__(self) -> Iterator[Message]:
         return self.messages()
@@ -301,32 +272,32 @@ class Bag:
     def __repr__(self) -> str:
         return f"Bag({str(self.path)!r}, {self.message_count} messages, {len(self.files)} file(s))"
 
-    # ------------------------------------------------------------------ internals
-
-    def _files_disjoint_in_time(self) -> bool:
-        files = self._info.get("files") or []
-        if len(files) != len(self.files):
-            return False
-        last_end = -1
-        for f in files:
-            if not f.get("message_count"):
+    def _file_messages(self, i: int, wanted: set[str] | None, on_damage: str) -> Iterator[Message]:
+        path = self.files[i]
+        summary = self._summaries[i]
+        scan = FileScan(path)
+        topic_of: dict[int, str] = {}
+        for item in scan_mcap(path, scan, summary.channels if summary is not None else None):
+            if isinstance(item, McapMessage):
+                topic = topic_of.get(item.channel_id)
+                if topic is None:
+                    ch = scan.channels.get(item.channel_id)
+                    if ch is None:
+                        continue
+                    topic = topic_of[item.channel_id] = ch.topic
+                if wanted is None or topic in wanted:
+                    yield topic, item.log_time, item.publish_time, item.data
+            elif isinstance(item, Damage):
+                if on_damage == "raise":
+                    raise BagDamagedError(
+                        f"{item.describe()}. Its data is not used: analyse the rest with "
+                        "--skip-damaged, or rebuild a bag of the intact chunks with "
+                        f"`braitenberg recover {self.path} --out BAG`"
+                    )
+                _log.warning("%s; left out", item.describe())
+                self.damage.append(item)
+            elif isinstance(item, Metadata):
                 continue
-            start = int(f["starting_time"]["nanoseconds_since_epoch"])
-            if start < last_end:
-                return False
-            last_end = start + int(f["duration"]["nanoseconds"])
-        return True
-
-    def _file_messages(self, path: Path, topics: list[str] | None) -> Iterator[Message]:
-        with open(path, "rb") as f:
-            reader = make_reader(f)
-            try:
-                for _schema, channel, message in reader.iter_messages(
-                    topics=topics, log_time_order=True
-                ):
-                    yield channel.topic, message.log_time, message.publish_time, message.data
-            except McapError as exc:
-                raise BagFormatError(f"{path}: cannot read messages: {exc}") from exc
 
 
 def open_bag(path: str | os.PathLike[str]) -> Bag:
@@ -340,7 +311,8 @@ def open_bag(path: str | os.PathLike[str]) -> Bag:
     Returns
     -------
     Bag
-        Metadata is read and every file's summary is checked at once.
+        Metadata is read and every file's summary is checked at once (CRCs are checked
+        when the messages are read).
 
     Raises
     ------
@@ -362,10 +334,9 @@ def open_bag(path: str | os.PathLike[str]) -> Bag:
                 f"{p} is a file but not an .mcap file; pass a bag directory or a .mcap file"
             )
         summary = _load_summary(p, None)
-        return Bag(p, [p], _metadata_from_summary(p, summary))
+        return Bag(p, [p], _info_from_summary(p, summary), [summary])
 
-    meta_path = p / "metadata.yaml"
-    if not meta_path.is_file():
+    if not (p / METADATA_FILE).is_file():
         mcaps = sorted(x.name for x in p.glob("*.mcap"))
         hint = (
             f" It holds {mcaps}: read one alone with open_bag('{p / mcaps[0]}'), or, if its "
@@ -377,30 +348,12 @@ def open_bag(path: str | os.PathLike[str]) -> Bag:
             f"{p} has no metadata.yaml; a bag directory needs one (the writer writes it "
             f"last, when the bag is closed).{hint}"
         )
-    try:
-        metadata = _yaml.load(meta_path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise BagFormatError(f"cannot read {meta_path}: {exc}") from exc
-    except Exception as exc:  # yaml.YAMLError
-        raise BagFormatError(f"{meta_path} is not valid YAML: {exc}") from exc
-    if not isinstance(metadata, dict) or "rosbag2_bagfile_information" not in metadata:
-        raise BagFormatError(f"{meta_path} has no 'rosbag2_bagfile_information' mapping")
-    info = metadata["rosbag2_bagfile_information"]
-    for key in ("relative_file_paths", "topics_with_message_count", "message_count"):
-        if key not in info:
-            raise BagFormatError(f"{meta_path}: key 'rosbag2_bagfile_information.{key}' missing")
-    if info.get("storage_identifier") != "mcap":
-        raise BagFormatError(
-            f"{meta_path}: storage_identifier is {info.get('storage_identifier')!r}; "
-            "only 'mcap' bags are supported"
-        )
+    info = read_metadata_yaml(p)
     files = [p / Path(rel).name for rel in info["relative_file_paths"]]
     missing = [str(f) for f in files if not f.is_file()]
     if missing:
-        raise BagNotFoundError(f"{meta_path} lists files that do not exist: {missing}")
-    for f in files:
-        _load_summary(f, p)
-    return Bag(p, files, metadata)
+        raise BagNotFoundError(f"{p / METADATA_FILE} lists files that do not exist: {missing}")
+    return Bag(p, files, info, [_load_summary(f, p) for f in files])
 
 
 @functools.cache

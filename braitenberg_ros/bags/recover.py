@@ -1,9 +1,11 @@
-"""Recover the readable part of a bag whose writer died (SIGKILL, power loss, full disk).
+# SPDX-License-Identifier: Apache-2.0
+"""Rewrite every intact chunk of a broken bag (writer died, disk full, bits flipped) into a new bag.
 
-Such a bag has MCAP files without summary or footer, and usually no ``metadata.yaml``.
-Every complete chunk is still there: :func:`recover_bag` reads each file sequentially with
-mcap's non-seeking ``StreamReader`` up to the damage and rewrites schemas, channels (with
-their QoS and type hash) and messages into a fresh, clean bag with :class:`BagWriter`.
+Such a bag has MCAP files without summary or footer, perhaps no ``metadata.yaml``, and
+perhaps damaged chunks.  :func:`recover_bag` walks each file with :func:`.scan.scan_mcap`,
+which checks every chunk's CRC and steps over damage to the next valid chunk, and rewrites
+the schemas, channels (with their QoS and type hash) and messages of the intact chunks into
+a fresh, clean bag with :class:`BagWriter`.  Data whose CRC failed is never rewritten.
 """
 
 from __future__ import annotations
@@ -15,13 +17,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from mcap.records import Channel, Footer, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Channel, Message, Metadata, Schema
 
-from . import _yaml
 from .errors import BagExistsError, BagFormatError, BagNotFoundError
-from .reader import _parse_qos_string
-from .writer import METADATA_RECORD_KEY, METADATA_RECORD_NAME, BagWriter
+from .metadata import METADATA_RECORD_KEY, METADATA_RECORD_NAME, parse_qos_string, parse_record
+from .scan import Damage, FileScan, scan_mcap
+from .writer import BagWriter
 
 __all__ = ["RecoveryReport", "recover_bag"]
 
@@ -54,6 +55,8 @@ class RecoveryReport:
         For each damaged file, what stopped the reading.
     skipped_messages : int
         Messages that could not be kept (channel without schema or unknown channel).
+    damage : list of Damage
+        Damaged parts left out (chunks whose CRC failed, broken framing).
     custom_data : dict of str to str
         ``custom_data`` carried over from the last readable ``rosbag2`` metadata record.
     """
@@ -67,6 +70,7 @@ class RecoveryReport:
     truncated: bool = False
     damaged_files: dict[Path, str] = field(default_factory=dict)
     skipped_messages: int = 0
+    damage: list[Damage] = field(default_factory=list)
     custom_data: dict[str, str] = field(default_factory=dict)
 
     def summary(self) -> str:
@@ -78,6 +82,9 @@ class RecoveryReport:
             f"{len(self.files)} {state} file(s) of {self.source} into {self.output}"
             f" [{topics or 'no topics'}]"
         )
+        if self.damage:
+            text += (f"; left out {len(self.damage)} damaged part(s): "
+                     + "; ".join(d.describe() for d in self.damage))
         if self.skipped_messages:
             text += f"; skipped {self.skipped_messages} messages without a usable channel"
         return text
@@ -100,10 +107,11 @@ def _custom_data_from(record: Metadata, path: Path) -> dict[str, str] | None:
     if not text:
         return None
     try:
-        doc = _yaml.load(text)
-        custom = doc["rosbag2_bagfile_information"].get("custom_data") or {}
-    except Exception as exc:  # a damaged record: keep the previous one
-        _log.warning("%s: unreadable '%s' metadata record skipped: %s", path, record.name, exc)
+        custom = parse_record(text, f"{path}: '{record.name}' record").get("custom_data") or {}
+        if not isinstance(custom, dict):
+            raise BagFormatError(f"{path}: custom_data of the '{record.name}' record is not a map")
+    except BagFormatError as exc:  # a damaged record: keep the previous one
+        _log.warning("unreadable metadata record skipped: %s", exc)
         return None
     return {str(k): str(v) for k, v in custom.items()}
 
@@ -152,7 +160,7 @@ def recover_bag(
     # writer can be created with it; messages are then streamed without holding them.
     custom: dict[str, str] = {}
     for path in files:
-        for record in _records_until_damage(path, None):
+        for record in scan_mcap(path, FileScan(path)):
             if isinstance(record, Metadata) and record.name == METADATA_RECORD_NAME:
                 found = _custom_data_from(record, path)
                 if found is not None:
@@ -162,10 +170,10 @@ def recover_bag(
     with BagWriter(out, compression=compression, custom_data=custom) as writer:
         handles: dict[str, int] = {}
         for path in files:
-            schemas: dict[int, Schema] = {}
+            scan = FileScan(path)
             channels: dict[int, int | None] = {}  # channel id -> writer handle
             names: dict[int, str] = {}
-            for record in _records_until_damage(path, report):
+            for record in scan_mcap(path, scan):
                 if isinstance(record, Message):
                     handle = channels.get(record.channel_id)
                     if handle is None:
@@ -176,13 +184,20 @@ def recover_bag(
                     report.messages_per_topic[topic] = report.messages_per_topic.get(topic, 0) + 1
                     report.total_messages += 1
                     report.total_bytes += len(record.data)
-                elif isinstance(record, Schema):
-                    schemas[record.id] = record
-                elif isinstance(record, Channel):
-                    if record.id in channels:
-                        continue
+                elif isinstance(record, Channel) and record.id not in channels:
                     names[record.id] = record.topic
-                    channels[record.id] = _channel_handle(writer, handles, record, schemas, path)
+                    channels[record.id] = _channel_handle(writer, handles, record, scan.schemas,
+                                                          path)
+                elif isinstance(record, Damage):
+                    report.damage.append(record)
+                    _log.warning("%s; left out of the recovered bag", record.describe())
+            if not scan.complete:
+                report.truncated = True
+                report.damaged_files[path] = (scan.damage[-1].reason if scan.damage
+                                              else "ended before its footer")
+            elif scan.damage:
+                report.truncated = True
+                report.damaged_files[path] = scan.damage[0].reason
     _log.info("%s", report.summary())
     return report
 
@@ -208,7 +223,7 @@ def _channel_handle(
         )
         return None
     try:
-        qos = _parse_qos_string(
+        qos = parse_qos_string(
             channel.metadata.get("offered_qos_profiles", ""), f"{path} channel {channel.topic!r}"
         )
     except BagFormatError as exc:
@@ -223,21 +238,3 @@ def _channel_handle(
     )
     handles[channel.topic] = handle
     return handle
-
-
-def _records_until_damage(path: Path, report: RecoveryReport | None) -> Any:
-    """Yield the records of one MCAP file until its footer or the first damage."""
-    complete = False
-    reason = ""
-    try:
-        with open(path, "rb") as f:
-            for record in StreamReader(f, skip_magic=False).records:
-                if isinstance(record, Footer):
-                    complete = True
-                yield record
-    except Exception as exc:  # EndOfFile, a cut chunk (zstd/lz4/struct errors), bad magic
-        reason = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
-    if report is not None and not complete:
-        report.truncated = True
-        report.damaged_files[path] = reason or "ended before its footer"
-        _log.warning("%s is damaged or truncated (%s); kept everything before that", path, reason)

@@ -1,22 +1,22 @@
-"""Write rosbag2-compatible MCAP bags (what ``ros2 bag record -s mcap`` writes on Jazzy).
+# SPDX-License-Identifier: Apache-2.0
+"""Write a rosbag2-compatible MCAP bag: its topics, file splitting, flush policy and custom_data.
 
 A bag is a directory ``<name>/`` holding ``<name>_0.mcap`` (``_1``, ... when split) and
-``metadata.yaml`` (written last, atomically, on :meth:`BagWriter.close`).  See
-``rosbag2-mcap.md`` for the recipe followed here; the points that matter most:
+``metadata.yaml`` (written last, atomically, on :meth:`BagWriter.close`), as
+``ros2 bag record -s mcap`` writes it on Jazzy.  One file's MCAP records are written by
+:mod:`.storage_mcap`; the metadata (``metadata.yaml`` and the bare ``rosbag2`` record) is
+built by :mod:`.metadata`.  See ``rosbag2-mcap.md`` for the recipe followed.
 
-* MCAP profile ``ros2``; one ``ros2msg`` schema per type (:mod:`.msgdefs`); channels with
-  ``cdr`` encoding and metadata ``offered_qos_profiles`` (a YAML *string*) and
-  ``topic_type_hash``; messages with ``sequence`` 0.
-* A metadata record ``rosbag2`` / ``serialized_metadata`` holding the bag metadata YAML,
-  written when each file is opened and again when it is closed.
-* ``metadata.yaml`` (version 9) and the channel metadata are generated from the same
-  values: rosbags silently yields zero messages for a channel that does not match.
+Which clock stamps ``log_time`` is stated in custom_data (key ``log_time_clock``:
+``sim`` = the ``/clock`` time at receipt, as ``ros2 bag record --use-sim-time`` does, or
+``system`` = the receive wall-clock time).
 
 Crash safety: the writer finishes the open chunk (and flushes the file) whenever it is
-older than ``flush_interval_s`` at a write, when it reaches ``chunk_size``, and on
-:meth:`BagWriter.flush`.  A writer killed with SIGKILL therefore leaves a file whose
-complete chunks hold every message written up to about ``flush_interval_s`` before its
-last write; :func:`braitenberg_ros.bags.recover_bag` turns such a file into a clean bag.
+older than ``flush_interval_s`` at a write or at :meth:`BagWriter.flush_if_due`, when it
+reaches ``chunk_size``, and on :meth:`BagWriter.flush`.  A writer killed with SIGKILL
+therefore loses at most the messages of the last ``flush_interval_s`` (plus the interval
+between two ``flush_if_due`` calls while idle); :func:`braitenberg_ros.bags.recover_bag`
+turns the file into a clean bag.
 """
 
 from __future__ import annotations
@@ -25,49 +25,30 @@ import logging
 import os
 import time
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any
-
-from mcap.writer import CompressionType, IndexType, Writer
+from typing import Any
 
 from .. import __version__ as _package_version
-from . import _yaml
-from .errors import BagError, BagExistsError
+from .errors import BagError, BagExistsError, BagWriteError
+from .metadata import (
+    COMPRESSIONS,
+    CUSTOM_KEY_CLOCK,
+    LOG_TIME_CLOCKS,
+    FileEntry,
+    TopicEntry,
+    build_info,
+    check_custom_data,
+    qos_yaml,
+    write_metadata_yaml,
+)
 from .msgdefs import get_message_definition, get_type_hash, normalize_type_name
 from .qos import INT64_MAX, qos_profiles_to_list
+from .storage_mcap import McapStorage
 
-__all__ = [
-    "BagWriter",
-    "TopicInfo",
-    "ROSBAG2_VERSION",
-    "ROS_DISTRO",
-    "METADATA_RECORD_NAME",
-    "METADATA_RECORD_KEY",
-    "bag_file_name",
-]
+__all__ = ["BagWriter", "TopicInfo", "bag_file_name"]
 
 _log = logging.getLogger(__name__)
-
-#: rosbag2 metadata version written (Jazzy).
-ROSBAG2_VERSION = 9
-#: Value of ``ros_distro`` in metadata.yaml.
-ROS_DISTRO = "jazzy"
-#: Name and key of the MCAP metadata record holding the serialized bag metadata.
-METADATA_RECORD_NAME = "rosbag2"
-METADATA_RECORD_KEY = "serialized_metadata"
-
-_COMPRESSION = {
-    "zstd": CompressionType.ZSTD,
-    "lz4": CompressionType.LZ4,
-    "none": CompressionType.NONE,
-}
-# Size of an MCAP Message record besides its data: opcode 1 + length 8 + channel 2 +
-# sequence 4 + log_time 8 + publish_time 8.
-_MESSAGE_OVERHEAD = 31
-# The mcap Writer's own size trigger is disabled: this module finalizes chunks itself so
-# that it always knows how much is pending (for the size bound and the split check).
-_NEVER = 2**62
 
 
 def bag_file_name(bag_name: str, index: int) -> str:
@@ -88,29 +69,6 @@ def bag_file_name(bag_name: str, index: int) -> str:
     return f"{bag_name}_{index}.mcap"
 
 
-def finish_chunk(writer: Writer, stream: IO[bytes]) -> None:
-    """Write the chunk in progress of an mcap ``Writer`` as a complete chunk and flush.
-
-    ``mcap.writer.Writer.flush()`` (public in mcap 1.6) does exactly this.  Older
-    releases only have the private, name-mangled ``Writer.__finalize_chunk``; it is used
-    as a fallback here and nowhere else.  ``test_bags_flush.py`` fails if neither works
-    (the file on disk must then hold every message written so far in complete chunks).
-
-    Parameters
-    ----------
-    writer : mcap.writer.Writer
-        A started writer.
-    stream : file object
-        The binary stream the writer writes to (flushed as well).
-    """
-    flush = getattr(writer, "flush", None)
-    if flush is not None:
-        flush()
-    else:  # mcap < 1.6 (exercised by test_bags_flush with a flush-less stand-in)
-        writer._Writer__finalize_chunk()  # type: ignore[attr-defined]  # private API
-        stream.flush()
-
-
 @dataclass(slots=True)
 class TopicInfo:
     """A topic of a bag being written, with its running statistics.
@@ -129,10 +87,10 @@ class TopicInfo:
         The ``ros2msg`` schema text.
     handle : int
         The id returned by :meth:`BagWriter.add_topic` (also the MCAP channel id).
+    qos_yaml : str
+        The channel metadata copy of ``offered_qos_profiles``.
     message_count : int
         Messages written so far.
-    first_log_time_ns, last_log_time_ns : int
-        Smallest and largest log time written (``INT64_MAX`` and ``-1`` before any).
     """
 
     name: str
@@ -143,25 +101,11 @@ class TopicInfo:
     handle: int
     qos_yaml: str = ""
     message_count: int = 0
-    first_log_time_ns: int = INT64_MAX
-    last_log_time_ns: int = -1
 
-
-@dataclass(slots=True)
-class _FileStats:
-    path: str
-    message_count: int = 0
-    start_ns: int = INT64_MAX
-    end_ns: int = -1
-    size_bytes: int = 0
-
-
-@dataclass(slots=True)
-class _OpenFile:
-    stats: _FileStats
-    stream: IO[bytes]
-    writer: Writer
-    schema_ids: dict[str, int] = field(default_factory=dict)
+    def entry(self) -> TopicEntry:
+        """This topic's ``topics_with_message_count`` entry."""
+        return TopicEntry(self.name, self.type, self.offered_qos_profiles, self.type_hash,
+                          self.message_count)
 
 
 class BagWriter:
@@ -190,6 +134,9 @@ class BagWriter:
         after the first message of the current file.
     custom_data : mapping of str to str, optional
         ``custom_data`` of metadata.yaml (seed, scenario, parameters ...).
+    clock : {"system", "sim"}, optional
+        Which clock the caller's ``log_time_ns`` values come from; stored in custom_data
+        under ``log_time_clock`` (``sim``: the ``/clock`` time at receipt).
     fsync : bool, optional
         Also ``os.fsync`` the file after each finished chunk (survives power loss, slower).
 
@@ -216,11 +163,12 @@ class BagWriter:
         max_bag_duration: float | None = None,
         custom_data: Mapping[str, str] | None = None,
         fsync: bool = False,
+        clock: str = "system",
     ) -> None:
-        if compression not in _COMPRESSION:
-            raise ValueError(
-                f"compression must be one of {sorted(_COMPRESSION)}, got {compression!r}"
-            )
+        if compression not in COMPRESSIONS:
+            raise ValueError(f"compression must be one of {list(COMPRESSIONS)}, got {compression!r}")
+        if clock not in LOG_TIME_CLOCKS:
+            raise ValueError(f"clock must be one of {list(LOG_TIME_CLOCKS)}, got {clock!r}")
         if not isinstance(chunk_size, int) or chunk_size <= 0:
             raise ValueError(f"chunk_size must be a positive integer, got {chunk_size!r}")
         if flush_interval_s is not None and not flush_interval_s >= 0:
@@ -229,7 +177,8 @@ class BagWriter:
             raise ValueError(f"max_bag_size must be a positive integer, got {max_bag_size!r}")
         if max_bag_duration is not None and not max_bag_duration > 0:
             raise ValueError(f"max_bag_duration must be > 0 seconds, got {max_bag_duration!r}")
-        self._custom_data = _check_custom_data(custom_data)
+        self._custom_data = check_custom_data(custom_data)
+        self._custom_data.setdefault(CUSTOM_KEY_CLOCK, clock)
 
         self.path = Path(path)
         self.name = self.path.name
@@ -255,7 +204,7 @@ class BagWriter:
             ) from None
 
         self.compression = compression
-        self._compression_type = _COMPRESSION[compression]
+        self.clock = self._custom_data[CUSTOM_KEY_CLOCK]
         self._chunk_size = min(chunk_size, max_bag_size) if max_bag_size else chunk_size
         self._flush_interval_ns = (
             None if flush_interval_s is None else int(flush_interval_s * 1e9)
@@ -269,12 +218,11 @@ class BagWriter:
 
         self._topics: list[TopicInfo] = []
         self._lookup: dict[str | int, TopicInfo] = {}
-        self._files: list[_FileStats] = []
-        self._file: _OpenFile | None = None
+        self._done: list[FileEntry] = []  # closed files
+        self._file: McapStorage | None = None
         self._closed = False
         self._message_count = 0
         # Hot-path state.
-        self._pending_bytes = 0
         self._chunk_deadline: int | None = None
         self._roll_pending = False
         self._open_next_file()
@@ -300,7 +248,8 @@ class BagWriter:
     @property
     def file_paths(self) -> list[Path]:
         """Storage files created so far, in order."""
-        return [self.path / f.path for f in self._files]
+        paths = [self.path / f.path for f in self._done]
+        return [*paths, self._file.path] if self._file is not None else paths
 
     @property
     def custom_data(self) -> dict[str, str]:
@@ -325,7 +274,7 @@ class BagWriter:
             If a key or value is not a ``str``.
         """
         self._check_open()
-        self._custom_data.update(_check_custom_data(values))
+        self._custom_data.update(check_custom_data(values))
 
     def add_topic(
         self,
@@ -387,7 +336,7 @@ class BagWriter:
             type_hash=type_hash,
             definition=message_definition,
             handle=len(self._topics) + 1,
-            qos_yaml=_qos_yaml(qos_list),
+            qos_yaml=qos_yaml(qos_list),
         )
         assert self._file is not None
         channel_id = self._register(self._file, topic)
@@ -431,38 +380,20 @@ class BagWriter:
         f = self._file
         if f is None:
             raise BagError(f"bag {self.path} is closed; cannot write to {t.name!r}")
-        stats = f.stats
         if self._roll_pending or (
             self._max_duration_ns is not None
-            and stats.message_count
-            and log_time_ns - stats.start_ns >= self._max_duration_ns
+            and f.message_count
+            and log_time_ns - f.start_ns >= self._max_duration_ns
         ):
             self._roll()
             f = self._file
             assert f is not None
-            stats = f.stats
-        f.writer.add_message(
-            t.handle,
-            log_time_ns,
-            data,
-            log_time_ns if publish_time_ns is None else publish_time_ns,
-            0,
-        )
-        # Statistics.
+        f.write(t.handle, data, log_time_ns,
+                log_time_ns if publish_time_ns is None else publish_time_ns)
         t.message_count += 1
-        if log_time_ns < t.first_log_time_ns:
-            t.first_log_time_ns = log_time_ns
-        if log_time_ns > t.last_log_time_ns:
-            t.last_log_time_ns = log_time_ns
-        stats.message_count += 1
-        if log_time_ns < stats.start_ns:
-            stats.start_ns = log_time_ns
-        if log_time_ns > stats.end_ns:
-            stats.end_ns = log_time_ns
         self._message_count += 1
         # Chunk bounds: size, then age.
-        self._pending_bytes += len(data) + _MESSAGE_OVERHEAD
-        if self._pending_bytes >= self._chunk_size:
+        if f.pending_bytes >= self._chunk_size:
             self._finish_chunk()
         elif self._flush_interval_ns is not None:
             now = time.monotonic_ns()
@@ -542,56 +473,23 @@ class BagWriter:
             "closed bag %s: %d messages in %d file(s)",
             self.path,
             self._message_count,
-            len(self._files),
+            len(self._done),
         )
 
     def metadata(self) -> dict[str, Any]:
-        """Return the bag metadata (the content of metadata.yaml) for the current state.
+        """Return the bare bag metadata map (version 9) for the current state.
 
         Returns
         -------
         dict
-            ``{"rosbag2_bagfile_information": {...}}`` with every rosbag2 v9 field.
+            Every rosbag2 BagMetadata field (:data:`.metadata.BAG_METADATA_FIELDS`);
+            metadata.yaml holds it under ``rosbag2_bagfile_information``.
         """
-        topics = [
-            {
-                "topic_metadata": {
-                    "name": t.name,
-                    "type": t.type,
-                    "serialization_format": "cdr",
-                    "offered_qos_profiles": [dict(q) for q in t.offered_qos_profiles],
-                    "type_description_hash": t.type_hash,
-                },
-                "message_count": t.message_count,
-            }
-            for t in self._topics
-        ]
-        files = [
-            {
-                "path": f.path,
-                "starting_time": {"nanoseconds_since_epoch": f.start_ns},
-                "duration": {"nanoseconds": _duration(f.start_ns, f.end_ns)},
-                "message_count": f.message_count,
-            }
-            for f in self._files
-        ]
-        start_ns = min((f.start_ns for f in self._files), default=INT64_MAX)
-        end_ns = max((f.end_ns for f in self._files), default=-1)
-        info = {
-            "version": ROSBAG2_VERSION,
-            "storage_identifier": "mcap",
-            "duration": {"nanoseconds": _duration(start_ns, end_ns)},
-            "starting_time": {"nanoseconds_since_epoch": start_ns},
-            "message_count": self._message_count,
-            "topics_with_message_count": topics,
-            "compression_format": "",
-            "compression_mode": "",
-            "relative_file_paths": [f.path for f in self._files],
-            "files": files,
-            "custom_data": dict(self._custom_data),
-            "ros_distro": ROS_DISTRO,
-        }
-        return {"rosbag2_bagfile_information": info}
+        files = list(self._done)
+        if self._file is not None:
+            f = self._file
+            files.append(FileEntry(f.path.name, f.start_ns, f.end_ns, f.message_count))
+        return build_info([t.entry() for t in self._topics], files, self._custom_data)
 
     def __enter__(self) -> BagWriter:
         return self
@@ -620,66 +518,25 @@ class BagWriter:
         f = self._file
         if f is None:
             return
-        finish_chunk(f.writer, f.stream)
-        if self._fsync:
-            os.fsync(f.stream.fileno())
-        self._pending_bytes = 0
+        f.finish_chunk()
         self._chunk_deadline = None
-        if self._max_bag_size is not None:
-            f.stats.size_bytes = f.stream.tell()
-            if f.stats.size_bytes >= self._max_bag_size and f.stats.message_count:
-                self._roll_pending = True
+        if self._max_bag_size is not None and f.size() >= self._max_bag_size and f.message_count:
+            self._roll_pending = True
 
-    def _register(self, f: _OpenFile, topic: TopicInfo) -> int:
-        schema_id = f.schema_ids.get(topic.type)
-        if schema_id is None:
-            schema_id = f.writer.register_schema(
-                name=topic.type, encoding="ros2msg", data=topic.definition.encode("utf-8")
-            )
-            f.schema_ids[topic.type] = schema_id
-        return f.writer.register_channel(
-            topic=topic.name,
-            message_encoding="cdr",
-            schema_id=schema_id,
-            metadata={
-                "offered_qos_profiles": topic.qos_yaml,
-                "topic_type_hash": topic.type_hash,
-            },
-        )
-
-    def _add_metadata_record(self, f: _OpenFile) -> None:
-        f.writer.add_metadata(
-            METADATA_RECORD_NAME, {METADATA_RECORD_KEY: _yaml.dump(self.metadata())}
-        )
+    def _register(self, f: McapStorage, topic: TopicInfo) -> int:
+        return f.register(topic.name, topic.type, topic.definition, {
+            "offered_qos_profiles": topic.qos_yaml,
+            "topic_type_hash": topic.type_hash,
+        })
 
     def _open_next_file(self) -> None:
-        index = len(self._files)
-        rel = bag_file_name(self.name, index)
-        full = self.path / rel
-        try:
-            stream: IO[bytes] = open(full, "xb")  # noqa: SIM115 - closed in _close_file
-        except FileExistsError:
-            raise BagExistsError(f"bag file {full} already exists; refusing to overwrite it")
-        writer = Writer(
-            stream,
-            chunk_size=_NEVER,
-            compression=self._compression_type,
-            index_types=IndexType.ALL,
-            repeat_channels=True,
-            repeat_schemas=True,
-            use_chunking=True,
-            use_statistics=True,
-            use_summary_offsets=True,
-        )
-        writer.start(profile="ros2", library=self._library)
-        f = _OpenFile(stats=_FileStats(path=rel), stream=stream, writer=writer)
-        self._files.append(f.stats)
+        full = self.path / bag_file_name(self.name, len(self._done))
+        self._file = None
+        info = self.metadata()
+        f = McapStorage.open(full, self.compression, self._library, info, self._fsync)
         self._file = f
-        self._add_metadata_record(f)
         for topic in self._topics:
             self._register(f, topic)
-        stream.flush()
-        self._pending_bytes = 0
         self._chunk_deadline = None
         self._roll_pending = False
 
@@ -687,61 +544,17 @@ class BagWriter:
         f = self._file
         if f is None:
             return
+        info = self.metadata()
         self._file = None
-        try:
-            self._add_metadata_record(f)
-            f.writer.finish()
-            f.stream.flush()
-            if self._fsync:
-                os.fsync(f.stream.fileno())
-            f.stats.size_bytes = f.stream.tell()
-        finally:
-            f.stream.close()
+        self._done.append(FileEntry(f.path.name, f.start_ns, f.end_ns, f.message_count))
+        f.close(info)
 
     def _roll(self) -> None:
         old = self._file
         self._close_file()
         self._open_next_file()
-        _log.info(
-            "bag %s: split after %s, now writing %s",
-            self.path,
-            old.stats.path if old else "?",
-            self._files[-1].path,
-        )
+        _log.info("bag %s: split after %s, now writing %s", self.path,
+                  old.path.name if old else "?", self.file_paths[-1].name)
 
     def _write_metadata_yaml(self) -> None:
-        text = _yaml.dump(self.metadata())
-        final = self.path / "metadata.yaml"
-        tmp = self.path / ".metadata.yaml.tmp"
-        with open(tmp, "w", encoding="utf-8") as out:
-            out.write(text)
-            out.flush()
-            os.fsync(out.fileno())
-        os.replace(tmp, final)
-
-
-def _duration(start_ns: int, end_ns: int) -> int:
-    return end_ns - start_ns if end_ns >= start_ns else 0
-
-
-def _qos_yaml(qos_list: list[dict[str, Any]]) -> str:
-    # The channel's copy of the list; metadata.yaml holds the same list as YAML data.
-    return _yaml.dump(qos_list)
-
-
-def _check_custom_data(custom_data: Mapping[str, str] | None) -> dict[str, str]:
-    if custom_data is None:
-        return {}
-    if not isinstance(custom_data, Mapping):
-        raise ValueError(
-            f"custom_data must be a mapping of str to str, got {type(custom_data).__name__}"
-        )
-    out: dict[str, str] = {}
-    for key, value in custom_data.items():
-        if not isinstance(key, str) or not isinstance(value, str):
-            raise ValueError(
-                f"custom_data must map str to str; key {key!r} has value {value!r} "
-                f"({type(value).__name__}); convert it with str() or json.dumps()"
-            )
-        out[key] = value
-    return out
+        write_metadata_yaml(self.path, self.metadata())

@@ -33,7 +33,7 @@ from sensor_msgs.msg import Illuminance
 
 from ..model.dynamics import wheel_twist
 from ..model.scenario import Scenario, ScenarioError
-from ._cdr import CdrTemplate
+from ..bags.cdr import CdrTemplate
 from ._main import spin_node
 from .params import ScenarioParameters
 from .qos import CMD_VEL_QOS, SENSOR_QOS

@@ -54,7 +54,6 @@ In-process use (e.g. with :func:`braitenberg_ros.nodes.runner.run`)::
 from __future__ import annotations
 
 import importlib
-import struct
 import sys
 import time
 from dataclasses import dataclass
@@ -78,6 +77,7 @@ from rclpy.subscription import Subscription
 
 from .. import __version__
 from ..bags import BagError, BagExistsError, BagWriter
+from ..bags.cdr import header_stamp_ns as _header_stamp_ns
 from ..model.scenario import (
     RUNTIME_PARAMS,
     SCENARIO_PARAMS,
@@ -154,15 +154,6 @@ def _has_header(msg_class: type) -> bool:
     fields = msg_class.get_fields_and_field_types()
     first = next(iter(fields.items()), (None, None))
     return first[1] == "std_msgs/Header"
-
-
-def _header_stamp_ns(data: bytes) -> int | None:
-    """``header.stamp`` [ns] of a CDR message whose first field is a std_msgs/Header."""
-    if len(data) < 12:
-        return None
-    fmt = "<iI" if data[1] & 1 else ">iI"  # encapsulation 0x0001 = CDR little endian
-    sec, nsec = struct.unpack_from(fmt, data, 4)
-    return sec * _NS + nsec
 
 
 def adapt_qos(offered: Sequence[QoSProfile], depth: int = SUBSCRIPTION_DEPTH) -> QoSProfile:

@@ -73,7 +73,7 @@ from std_srvs.srv import Trigger
 from ..model.dynamics import integrate_pose, sensor_readings
 from ..model.rng import stream
 from ..model.scenario import Scenario, ScenarioError
-from ._cdr import CdrTemplate
+from ..bags.cdr import CdrTemplate
 from ._main import spin_node
 from .params import ScenarioParameters
 from .qos import CLOCK_QOS, CMD_VEL_QOS, EPISODE_QOS, ODOM_QOS, SENSOR_QOS

@@ -1,0 +1,351 @@
+# SPDX-License-Identifier: Apache-2.0
+"""All byte-level CDR knowledge of the package: publish templates, header stamps, the readers.
+
+CDR as used by ROS 2 (OMG XCDR1 "plain CDR", and XCDR2 plain): a 4-byte encapsulation
+header (``00 01`` = little endian, ``00 00`` = big endian; ``00 06``/``00 07`` = XCDR2),
+then the fields in order, each aligned to its own size relative to the body (byte 4),
+at most 8 in XCDR1 and 4 in XCDR2.  A string is a uint32 length (counting the NUL
+terminator), the bytes and the NUL; a sequence is a uint32 count, then its elements.
+
+What is here, and who uses it:
+
+* :class:`CdrTemplate`: the nodes' publish fast path (simulator, controller);
+* :func:`header_stamp_ns`: the recorder's read of ``header.stamp`` (sim-time log times);
+* :func:`parse_odometry` and :func:`parse_diagnostic_array`: the analysis reads
+  ``nav_msgs/msg/Odometry`` and ``diagnostic_msgs/msg/DiagnosticArray`` without rclpy.
+
+Malformed bytes raise :class:`CdrError` naming the field and the offset, never an
+``IndexError`` or ``struct.error``.
+"""
+
+from __future__ import annotations
+
+import copy
+import functools
+import struct
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import BagFormatError
+from .metadata import S_TO_NS
+
+__all__ = [
+    "CdrError",
+    "CdrTemplate",
+    "DiagnosticStatus",
+    "header_stamp_ns",
+    "parse_diagnostic_array",
+    "parse_odometry",
+]
+
+
+class CdrError(BagFormatError):
+    """Serialized bytes that are not a valid message of the expected type."""
+
+
+# ----------------------------------------------------------------- publishing fast path
+
+#: struct codes of the supported field kinds and a marker value with no zero byte.
+_MARKERS = {
+    "d": struct.unpack("<d", bytes(range(0x41, 0x49)))[0],
+    "i": 0x41424344,
+    "I": 0x41424344,
+}
+
+
+def _set_path(msg: Any, path: str, value: Any) -> None:
+    *parents, leaf = path.split(".")
+    for name in parents:
+        msg = getattr(msg, name)
+    setattr(msg, leaf, value)
+
+
+class CdrTemplate:
+    """A serialised ``template`` message whose ``fields`` can be rewritten in place.
+
+    Why not the library: rclpy's ``Publisher.publish(msg)`` converts the whole Python
+    message to its C struct on every call; for an Odometry (two 36-double covariances and
+    five nested messages) that was measured at 27 us per publish, against 8.5 us for
+    ``publish(bytes)`` of a patched template.  The simulator changes only a handful of
+    fixed-size fields per step (stamp, pose, twist), so the template is serialised once, the
+    byte offset of each named field is found by serialising a copy with a marker value in
+    it, and new values are written straight into the buffer.
+
+    It checks itself: at construction all fields are patched with their markers and the
+    bytes must deserialise to the template with the same values set, else ``ValueError``
+    (bytes are not compared: rclpy leaves alignment padding uninitialised).  Fields before which a string could change length are not supported:
+    the template's strings (frame ids) are fixed when it is built.
+
+    Parameters
+    ----------
+    template : rosidl message
+        Everything that does not change per publish (frame ids, covariances, ...).
+    fields : mapping of str to (str, str)
+        Name -> (attribute path such as ``"header.stamp.sec"``, struct code ``"d"``,
+        ``"i"`` (int32) or ``"I"`` (uint32)).
+
+    Examples
+    --------
+    >>> t = CdrTemplate(Clock(), {"sec": ("clock.sec", "i"), "nsec": ("clock.nanosec", "I")})
+    >>> set_sec, set_nsec = t.setter("sec"), t.setter("nsec")
+    >>> set_sec(3); set_nsec(500)
+    >>> publisher.publish(t.data())
+    """
+
+    def __init__(self, template: Any, fields: Mapping[str, tuple[str, str]]) -> None:
+        # lazy: the readers need no rclpy
+        from rclpy.serialization import deserialize_message, serialize_message
+
+        base = serialize_message(template)
+        order = "<" if base[1] & 1 else ">"  # encapsulation 0x0001: CDR little endian
+        self._buf = bytearray(base)
+        self._struct: dict[str, struct.Struct] = {}
+        self.offsets: dict[str, int] = {}
+        everything = copy.deepcopy(template)
+        for name, (path, code) in fields.items():
+            marker = _MARKERS[code]
+            probe = copy.deepcopy(template)
+            _set_path(probe, path, marker)
+            _set_path(everything, path, marker)
+            data = serialize_message(probe)
+            packed = struct.pack(order + code, marker)
+            at = data.find(packed)
+            if len(data) != len(base) or at < 0 or data.find(packed, at + 1) >= 0:
+                raise ValueError(f"cannot locate field {path!r} in the serialised template")
+            self.offsets[name] = at
+            self._struct[name] = struct.Struct(order + code)
+        check = bytearray(base)
+        for name, (_path, code) in fields.items():
+            self._struct[name].pack_into(check, self.offsets[name], _MARKERS[code])
+        if deserialize_message(bytes(check), type(template)) != everything:
+            raise ValueError(f"CDR template self-check failed for fields {list(fields)}")
+
+    def set(self, name: str, value: float | int) -> None:
+        """Write ``value`` into field ``name``."""
+        self._struct[name].pack_into(self._buf, self.offsets[name], value)
+
+    def setter(self, name: str) -> Callable[[float | int], None]:
+        """A one-argument function writing field ``name`` (for hot loops)."""
+        return functools.partial(self._struct[name].pack_into, self._buf, self.offsets[name])
+
+    def data(self) -> bytes:
+        """The serialised message as it stands (for ``Publisher.publish``)."""
+        return bytes(self._buf)
+
+
+# ----------------------------------------------------------------- reading
+
+
+def header_stamp_ns(data: bytes) -> int | None:
+    """``header.stamp`` [ns] of a CDR message whose first field is a std_msgs/Header.
+
+    Returns
+    -------
+    int or None
+        ``sec * 1e9 + nanosec``; ``None`` if the bytes are too short to hold a stamp.
+    """
+    if len(data) < 12:
+        return None
+    fmt = "<iI" if data[1] & 1 else ">iI"
+    sec, nsec = struct.unpack_from(fmt, data, 4)
+    return int(sec) * S_TO_NS + int(nsec)
+
+
+class _Cursor:
+    """Sequential CDR reader over one message (bounds-checked, alignment-aware)."""
+
+    def __init__(self, data: bytes, what: str) -> None:
+        if len(data) < 4:
+            raise CdrError(f"{what}: {len(data)} bytes, too short for a CDR encapsulation header")
+        kind = data[1]
+        if data[0] != 0 or kind not in (0x00, 0x01, 0x06, 0x07):
+            raise CdrError(f"{what}: unsupported CDR encapsulation {data[:2].hex()}")
+        self.data, self.what = data, what
+        self.end = "<" if kind & 1 else ">"
+        self.max_align = 4 if kind >= 0x06 else 8
+        self.pos = 4
+
+    def _take(self, size: int, align: int, field: str) -> int:
+        a = min(align, self.max_align)
+        body = self.pos - 4
+        at = self.pos + (-body) % a
+        if at + size > len(self.data):
+            raise CdrError(f"{self.what}: field {field} at byte {at} runs past the end "
+                           f"({len(self.data)} bytes)")
+        self.pos = at + size
+        return at
+
+    def unpack(self, code: str, field: str) -> tuple[Any, ...]:
+        s = struct.Struct(self.end + code)
+        at = self._take(s.size, struct.calcsize(self.end + code[0]), field)
+        return s.unpack_from(self.data, at)
+
+    def string(self, field: str) -> str:
+        (n,) = self.unpack("I", field)
+        if n == 0:
+            return ""
+        at = self._take(n, 1, field)
+        raw = self.data[at:at + n]
+        if raw[-1] != 0:
+            raise CdrError(f"{self.what}: string {field} at byte {at} is not NUL-terminated")
+        try:
+            return raw[:-1].decode("utf-8")
+        except UnicodeDecodeError:
+            raise CdrError(f"{self.what}: string {field} at byte {at} is not UTF-8") from None
+
+    def count(self, field: str, min_size: int) -> int:
+        (n,) = self.unpack("I", field)
+        if n * min_size > len(self.data) - self.pos:
+            raise CdrError(f"{self.what}: sequence {field} claims {n} elements, more than "
+                           "the message can hold")
+        return int(n)
+
+
+def _odometry_one(data: bytes, what: str) -> tuple[int, tuple[float, ...]]:
+    """Stamp [ns] and (x, y, qx, qy, qz, qw) of one Odometry, read field by field."""
+    c = _Cursor(data, what)
+    sec, nsec = c.unpack("iI", "header.stamp")
+    c.string("header.frame_id")
+    c.string("child_frame_id")
+    x, y, _z, qx, qy, qz, qw = c.unpack("7d", "pose.pose")
+    return int(sec) * S_TO_NS + int(nsec), (x, y, qx, qy, qz, qw)
+
+
+def _odometry_group(datas: Sequence[bytes]) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """Vectorised read of Odometry messages of one length and one layout (checked)."""
+    first = datas[0]
+    n, length = len(datas), len(first)
+    c = _Cursor(first, "odometry")
+    c.unpack("iI", "header.stamp")
+    f1 = c.pos
+    c.string("header.frame_id")
+    f2 = c.pos
+    c.string("child_frame_id")
+    at_pose = c._take(56, 8, "pose.pose")
+    raw = b"".join(datas)
+    end = c.end
+
+    def col(dtype: str, offset: int) -> NDArray[Any]:
+        return np.ndarray((n,), np.dtype(end + dtype), raw, offset, (length,))
+
+    same = (col("u2", 0) == np.frombuffer(first[:2], np.dtype(end + "u2"))[0]).all() and (
+        (col("u4", f1) == col("u4", f1)[0]).all() and (col("u4", f2) == col("u4", f2)[0]).all()
+    )
+    if not same:  # frame-id lengths vary: read one by one
+        got = [_odometry_one(d, f"odometry message of {length} bytes") for d in datas]
+        return (np.array([g[0] for g in got], np.int64),
+                np.array([g[1] for g in got], np.float64).reshape(n, 6))
+    stamps = col("i4", 4).astype(np.int64) * S_TO_NS + col("u4", 8).astype(np.int64)
+    vals = np.empty((n, 6))
+    for j, k in enumerate((0, 1, 3, 4, 5, 6)):  # x, y, (z skipped), qx, qy, qz, qw
+        vals[:, j] = col("f8", at_pose + 8 * k)
+    return stamps, vals
+
+
+def parse_odometry(datas: Sequence[bytes]) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """Header stamps and planar poses of serialized nav_msgs/msg/Odometry messages.
+
+    Messages are grouped by length and encapsulation; each group is read at once with
+    strided numpy views at the offsets found in its first message (valid when the
+    frame-id lengths agree, which is checked); otherwise message by message.
+
+    theta is the yaw of the quaternion, atan2(2 (w z + x y), 1 - 2 (y^2 + z^2)).
+
+    Parameters
+    ----------
+    datas : sequence of bytes
+        CDR bytes, in topic order.
+
+    Returns
+    -------
+    stamps : ndarray of int64, shape (M,)
+        ``header.stamp`` [ns].
+    poses : ndarray, shape (M, 3)
+        x [m], y [m], yaw [rad] in (-pi, pi] (not unwrapped; NaN stays NaN).
+
+    Raises
+    ------
+    CdrError
+        For bytes that are not an Odometry (naming the message's index in ``datas``).
+    """
+    m = len(datas)
+    stamps = np.empty(m, np.int64)
+    vals = np.empty((m, 6))
+    if m:
+        keys = np.fromiter((len(d) * 256 + (d[1] if len(d) > 1 else 0) for d in datas),
+                           np.int64, m)
+        for key in np.unique(keys):
+            idx = np.nonzero(keys == key)[0]
+            group = [datas[i] for i in idx] if len(idx) < m else list(datas)
+            try:
+                stamps[idx], vals[idx] = _odometry_group(group)
+            except CdrError as exc:
+                bad = next(i for i in idx if _fails(datas[i]))
+                raise CdrError(f"odometry message {bad}: {exc}") from None
+    x, y, qx, qy, qz, qw = vals.T
+    yaw = np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    return stamps, np.stack([x, y, yaw], axis=1)
+
+
+def _fails(data: bytes) -> bool:
+    try:
+        _odometry_one(data, "odometry")
+    except CdrError:
+        return True
+    return False
+
+
+@dataclass(frozen=True, slots=True)
+class DiagnosticStatus:
+    """One diagnostic_msgs/msg/DiagnosticStatus: level, name, message, hardware id, values."""
+
+    level: int
+    name: str
+    message: str
+    hardware_id: str
+    values: dict[str, str]
+
+
+def parse_diagnostic_array(data: bytes, what: str = "diagnostic array") -> tuple[
+    int, list[DiagnosticStatus]
+]:
+    """Read a serialized diagnostic_msgs/msg/DiagnosticArray.
+
+    Parameters
+    ----------
+    data : bytes
+        CDR bytes.
+    what : str
+        Names the message in errors.
+
+    Returns
+    -------
+    stamp_ns : int
+        ``header.stamp`` [ns].
+    statuses : list of DiagnosticStatus
+        In order; a repeated key keeps its first value.
+
+    Raises
+    ------
+    CdrError
+        For bytes that are not a DiagnosticArray.
+    """
+    c = _Cursor(data, what)
+    sec, nsec = c.unpack("iI", "header.stamp")
+    c.string("header.frame_id")
+    out = []
+    for i in range(c.count("status", 17)):
+        (level,) = c.unpack("B", f"status[{i}].level")
+        name = c.string(f"status[{i}].name")
+        message = c.string(f"status[{i}].message")
+        hardware_id = c.string(f"status[{i}].hardware_id")
+        values: dict[str, str] = {}
+        for j in range(c.count(f"status[{i}].values", 8)):
+            key = c.string(f"status[{i}].values[{j}].key")
+            values.setdefault(key, c.string(f"status[{i}].values[{j}].value"))
+        out.append(DiagnosticStatus(int(level), name, message, hardware_id, values))
+    return int(sec) * S_TO_NS + int(nsec), out
