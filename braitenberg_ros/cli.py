@@ -251,7 +251,8 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     _check_out_dir(out, args.force)
     scenario = _load(args.scenario) if args.scenario else None
     try:
-        ens = load_bag_ensemble(args.bag, scenario=scenario, namespace=args.namespace)
+        ens = load_bag_ensemble(args.bag, scenario=scenario, namespace=args.namespace,
+                                skip_damaged=args.skip_damaged)
     except (BagError, ScenarioError) as exc:
         raise CLIError(str(exc)) from None
     log.info("%s: %d episode(s) of %d steps of %g s", args.bag, ens.stats.n,
@@ -276,6 +277,9 @@ def _add_analyze(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--no-plots", action="store_true", help="write the tables only")
     s.add_argument("--force", action="store_true",
                    help="write into a non-empty output directory, replacing report files")
+    s.add_argument("--skip-damaged", action="store_true",
+                   help="analyse a bag with damaged chunks (CRC failed) without them and the "
+                   "episodes they held, with a warning (default: refuse it, exit 2)")
     s.set_defaults(func=cmd_analyze)
 
 

@@ -19,6 +19,7 @@ Typical use::
         ...
 """
 
+from ._yaml import UntrustedYamlError, load_untrusted
 from .cdr import CdrError
 from .errors import (
     BagDamagedError,
@@ -61,11 +62,13 @@ __all__ = [
     "MessageTypeNotFoundError",
     "RecoveryReport",
     "TopicInfo",
+    "UntrustedYamlError",
     "deserialize",
     "ensure_ament_prefix_path",
     "get_message_definition",
     "get_msg_text",
     "get_type_hash",
+    "load_untrusted",
     "open_bag",
     "qos_profiles_to_list",
     "qos_to_dict",

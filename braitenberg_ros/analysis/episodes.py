@@ -1,0 +1,191 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Delimit a bag's episodes by their index and step count, and name every one left out.
+
+Contract (design.md): episode ``i`` has one start message (index ``i``, stamp t0_i) and
+n + 1 odometry messages stamped t0_i + k h, k = 0..n.  Sim time runs on across episodes,
+so the last odom of episode i and the first of episode i + 1 share the stamp t0_{i+1};
+they are told apart by their order on the odom topic (the order received, which for one
+reliable publisher is the order published), never by log time.
+
+The rule, applied to every stamp s: the episodes whose grid contains s *claim* it, and s
+must carry exactly as many odoms as it has claims; they are handed out in topic order.
+Where a boundary stamp carries one odom for two claims, the odom goes to the starting
+episode if it is that episode's initial pose (x0, y0, theta0) and to the ending one
+otherwise; the other episode is incomplete.  So a missing last odom of episode 7 never
+makes episode 7 end at episode 8's start pose.  An episode is kept only if each of its
+n + 1 stamps gave it exactly one odom and all its poses are finite.  Every episode left
+out is named with its reason; odoms that no episode claims (a missing start message) are
+counted, never silently used or lost.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["EpisodeStart", "Split", "split_episodes"]
+
+
+@dataclass(frozen=True)
+class EpisodeStart:
+    """One episode start message: index, stamp t0 [ns] and its key/values."""
+
+    index: int
+    t0_ns: int
+    values: dict[str, str]
+
+
+@dataclass
+class Split:
+    """The outcome of :func:`split_episodes`.
+
+    Attributes
+    ----------
+    kept : list of (EpisodeStart, ndarray of int)
+        Complete episodes in index order with the topic-order rows of their n + 1 odoms.
+    dropped : dict of int to str
+        Episode index -> why it is left out.
+    unclaimed : int
+        Odom messages that belong to no episode start message.
+    missing_indices : list of int
+        Indices absent between the first and the last episode message.
+    """
+
+    kept: list[tuple[EpisodeStart, NDArray[np.int64]]] = field(default_factory=list)
+    dropped: dict[int, str] = field(default_factory=dict)
+    unclaimed: int = 0
+    missing_indices: list[int] = field(default_factory=list)
+
+    def describe(self) -> str:
+        """What was left out, as one sentence ("" if nothing)."""
+        parts = []
+        if self.dropped:
+            total = len(self.dropped) + len(self.kept)
+            named = "; ".join(f"{i} ({why})" for i, why in sorted(self.dropped.items()))
+            parts.append(f"left out {len(self.dropped)} of {total} episode(s): {named}")
+        if self.missing_indices:
+            parts.append(f"no start message for episode(s) {_ranges(self.missing_indices)}")
+        if self.unclaimed:
+            parts.append(f"{self.unclaimed} odom message(s) belong to no episode start "
+                         "message and are not used")
+        return "; ".join(parts)
+
+
+def _ranges(values: list[int]) -> str:
+    out, start = [], values[0]
+    for a, b in zip(values, [*values[1:], None], strict=True):
+        if b != a + 1:
+            out.append(f"{start}" if start == a else f"{start}-{a}")
+            start = b if b is not None else start
+    return ", ".join(out)
+
+
+def _is_start_pose(pose: NDArray[np.float64], start: tuple[float, float, float]) -> bool:
+    dth = math.remainder(float(pose[2]) - start[2], 2.0 * math.pi)
+    return bool(pose[0] == start[0] and pose[1] == start[1] and abs(dth) <= 1e-9)
+
+
+def split_episodes(
+    starts: list[EpisodeStart],
+    stamps: NDArray[np.int64],
+    poses: NDArray[np.float64],
+    h_ns: int,
+    n: int,
+    initial: dict[int, tuple[float, float, float]],
+    conflicting: set[int] | None = None,
+) -> Split:
+    """Assign odometry messages to episodes by index and step count (see the module).
+
+    Parameters
+    ----------
+    starts : list of EpisodeStart
+        One per index (conflicting duplicates already removed and listed in ``conflicting``).
+    stamps : ndarray of int64, shape (M,)
+        Odom header stamps [ns], in topic order.
+    poses : ndarray, shape (M, 3)
+        x [m], y [m], yaw [rad] of each odom.
+    h_ns : int
+        Step [ns].
+    n : int
+        Steps per episode.
+    initial : dict of int to (float, float, float)
+        Episode index -> its initial pose (x0 [m], y0 [m], theta0 [rad]).
+    conflicting : set of int, optional
+        Indices whose start messages disagree (left out as duplicated).
+
+    Returns
+    -------
+    Split
+    """
+    out = Split()
+    for i in sorted(conflicting or ()):
+        out.dropped[i] = "duplicated: start messages that disagree"
+    eps = sorted(starts, key=lambda e: e.index)
+    valid: list[EpisodeStart] = []
+    for e in eps:
+        if valid and e.t0_ns < valid[-1].t0_ns:
+            out.dropped[e.index] = f"starts before episode {valid[-1].index}"
+        else:
+            valid.append(e)
+    if eps:
+        present = {e.index for e in eps} | set(out.dropped)
+        out.missing_indices = [i for i in range(eps[0].index, eps[-1].index) if i not in present]
+    # Claims: stamp -> episodes (in index order) whose grid holds it.
+    claims: dict[int, list[int]] = {}
+    steps: dict[int, int] = {}
+    for j, e in enumerate(valid):
+        end = e.t0_ns + n * h_ns
+        if j + 1 < len(valid) and valid[j + 1].t0_ns < end:
+            k = (valid[j + 1].t0_ns - e.t0_ns) // h_ns
+            out.dropped.setdefault(e.index, f"cut short after {k} of {n} steps (a reset or a "
+                                   "new episode started)")
+        else:
+            k = n
+        steps[e.index] = k
+        for s in range(k + 1):
+            claims.setdefault(e.t0_ns + s * h_ns, []).append(j)
+    positions: dict[int, list[int]] = {}
+    for p, s in enumerate(stamps.tolist()):
+        positions.setdefault(s, []).append(p)
+    out.unclaimed = sum(len(v) for s, v in positions.items() if s not in claims)
+    rows = {j: np.full(n + 1, -1, np.int64) for j in range(len(valid))}
+    bad: dict[int, str] = {}
+    for s, cl in claims.items():
+        got = positions.get(s, [])
+        if len(got) == len(cl):
+            pairs = list(zip(cl, got, strict=True))
+        elif len(cl) == 2 and len(got) == 1:
+            a, b = cl
+            if _is_start_pose(poses[got[0]], initial[valid[b].index]):
+                pairs = [(b, got[0])]
+                bad.setdefault(a, f"no odom for step {(s - valid[a].t0_ns) // h_ns} (its last)")
+            else:
+                pairs = [(a, got[0])]
+                bad.setdefault(b, "no odom for step 0 (its start)")
+        else:
+            what = "no" if len(got) < len(cl) else f"{len(got)} (duplicated)"
+            for j in cl:
+                bad.setdefault(j, f"{what} odom for step {(s - valid[j].t0_ns) // h_ns}"
+                               if len(cl) == 1 else
+                               f"{len(got)} odom(s) where {len(cl)} are due at t = {s} ns")
+            continue
+        for j, p in pairs:
+            rows[j][(s - valid[j].t0_ns) // h_ns] = p
+    for j, e in enumerate(valid):
+        if e.index in out.dropped:
+            continue
+        if j in bad:
+            out.dropped[e.index] = f"incomplete: {bad[j]}"
+            continue
+        r = rows[j]
+        if (r < 0).any():
+            out.dropped[e.index] = "incomplete odometry"
+        elif not np.isfinite(poses[r]).all():
+            k = int(np.nonzero(~np.isfinite(poses[r]).all(axis=1))[0][0])
+            out.dropped[e.index] = f"non-finite pose at step {k}"
+        else:
+            out.kept.append((e, r))
+    return out
