@@ -49,6 +49,7 @@ setup(
             "colcon-common-extensions",
             "ruff",
             "ros-jazzy-domain-coordinator",
+            "hypothesis>=6",
         ],
     },
     zip_safe=True,

@@ -181,7 +181,7 @@ class _Cursor:
 
     def unpack(self, code: str, field: str) -> tuple[Any, ...]:
         s = struct.Struct(self.end + code)
-        at = self._take(s.size, struct.calcsize(self.end + code[0]), field)
+        at = self._take(s.size, struct.calcsize(self.end + code.lstrip("0123456789")[0]), field)
         return s.unpack_from(self.data, at)
 
     def string(self, field: str) -> str:
