@@ -83,6 +83,37 @@ def _ranges(values: list[int]) -> str:
     return ", ".join(out)
 
 
+_PLACEHOLDER = "__placeholder__"
+_NOWHERE = (math.nan, math.nan, math.nan)
+
+
+def _with_placeholders(
+    valid: list[EpisodeStart], stamps: NDArray[np.int64], h_ns: int, n: int, out: Split
+) -> list[EpisodeStart]:
+    """Stand-ins for start messages that are missing where the sim-time grid says where.
+
+    Between episodes a and b with indices a < m < b and t0_b - t0_a = (b - a) n h, episode m
+    started at t0_a + (m - a) n h; likewise one episode after the last if odoms follow it.
+    A stand-in claims its odoms (so its neighbours stay complete) and is never kept.
+    """
+    span = n * h_ns
+    out_list: list[EpisodeStart] = []
+    for a, b in zip(valid, [*valid[1:], None], strict=True):
+        out_list.append(a)
+        if b is not None and b.index - a.index > 1 and b.t0_ns - a.t0_ns == (b.index - a.index) * span:
+            for m in range(a.index + 1, b.index):
+                if m in out.missing_indices:
+                    out_list.append(EpisodeStart(m, a.t0_ns + (m - a.index) * span,
+                                                 {_PLACEHOLDER: "1"}))
+                    out.dropped[m] = "no start message; its odometry is not used"
+    if valid and stamps.size and int(stamps.max()) > valid[-1].t0_ns + span:
+        last = valid[-1]
+        out_list.append(EpisodeStart(last.index + 1, last.t0_ns + span, {_PLACEHOLDER: "1"}))
+        out.dropped[last.index + 1] = "no start message; its odometry is not used"
+        out.missing_indices.append(last.index + 1)
+    return out_list
+
+
 def _is_start_pose(pose: NDArray[np.float64], start: tuple[float, float, float]) -> bool:
     dth = math.remainder(float(pose[2]) - start[2], 2.0 * math.pi)
     return bool(pose[0] == start[0] and pose[1] == start[1] and abs(dth) <= 1e-9)
@@ -133,6 +164,7 @@ def split_episodes(
     if eps:
         present = {e.index for e in eps} | set(out.dropped)
         out.missing_indices = [i for i in range(eps[0].index, eps[-1].index) if i not in present]
+    valid = _with_placeholders(valid, stamps, h_ns, n, out)
     # Claims: stamp -> episodes (in index order) whose grid holds it.
     claims: dict[int, list[int]] = {}
     steps: dict[int, int] = {}
@@ -159,7 +191,7 @@ def split_episodes(
             pairs = list(zip(cl, got, strict=True))
         elif len(cl) == 2 and len(got) == 1:
             a, b = cl
-            if _is_start_pose(poses[got[0]], initial[valid[b].index]):
+            if _is_start_pose(poses[got[0]], initial.get(valid[b].index, _NOWHERE)):
                 pairs = [(b, got[0])]
                 bad.setdefault(a, f"no odom for step {(s - valid[a].t0_ns) // h_ns} (its last)")
             else:
@@ -175,7 +207,7 @@ def split_episodes(
         for j, p in pairs:
             rows[j][(s - valid[j].t0_ns) // h_ns] = p
     for j, e in enumerate(valid):
-        if e.index in out.dropped:
+        if e.index in out.dropped or e.values.get(_PLACEHOLDER):
             continue
         if j in bad:
             out.dropped[e.index] = f"incomplete: {bad[j]}"

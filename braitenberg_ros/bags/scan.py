@@ -267,9 +267,9 @@ def scan_mcap(
                 yield record
             elif isinstance(record, Metadata | Message):
                 yield record
-            elif isinstance(record, DataEnd) and record.data_section_crc:
-                actual = zlib.crc32(buf[:at])
-                if actual != record.data_section_crc:
+            elif isinstance(record, DataEnd) and record.data_section_crc and not scan.damage:
+                # (damage already found explains a mismatch: not reported twice)
+                if zlib.crc32(buf[:at]) != record.data_section_crc:
                     scan.damage.append(Damage(
                         path, at, "the data section (outside the chunks: metadata records, "
                         "message indexes)", "data-section CRC mismatch"))
