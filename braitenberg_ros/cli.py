@@ -257,7 +257,10 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         raise CLIError(str(exc)) from None
     log.info("%s: %d episode(s) of %d steps of %g s", args.bag, ens.stats.n,
              ens.scenario.n_steps, ens.scenario.step)
-    summary = write_report(ens, out, plots=not args.no_plots)
+    try:
+        summary = write_report(ens, out, plots=not args.no_plots)
+    except OSError as exc:
+        raise CLIError(f"cannot write the report into {out}: {exc.strerror or exc}") from None
     log.info("wrote %s: %s", out, ", ".join(summary["files"]))
     return 0
 
@@ -290,7 +293,7 @@ def cmd_recover(args: argparse.Namespace) -> int:
 
     try:
         report = recover_bag(args.broken, args.out)
-    except BagError as exc:
+    except (BagError, OSError) as exc:
         raise CLIError(str(exc)) from None
     log.info("%s", report.summary())
     return 0

@@ -13,6 +13,7 @@ from __future__ import annotations
 import logging
 import os
 import re
+import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -167,39 +168,54 @@ def recover_bag(
                     custom = found
     report.custom_data = custom
 
-    with BagWriter(out, compression=compression, custom_data=custom) as writer:
-        handles: dict[str, int] = {}
-        for path in files:
-            scan = FileScan(path)
-            channels: dict[int, int | None] = {}  # channel id -> writer handle
-            names: dict[int, str] = {}
-            for record in scan_mcap(path, scan):
-                if isinstance(record, Message):
-                    handle = channels.get(record.channel_id)
-                    if handle is None:
-                        report.skipped_messages += 1
-                        continue
-                    writer.write(handle, record.data, record.log_time, record.publish_time)
-                    topic = names[record.channel_id]
-                    report.messages_per_topic[topic] = report.messages_per_topic.get(topic, 0) + 1
-                    report.total_messages += 1
-                    report.total_bytes += len(record.data)
-                elif isinstance(record, Channel) and record.id not in channels:
-                    names[record.id] = record.topic
-                    channels[record.id] = _channel_handle(writer, handles, record, scan.schemas,
-                                                          path)
-                elif isinstance(record, Damage):
-                    report.damage.append(record)
-                    _log.warning("%s; left out of the recovered bag", record.describe())
-            if not scan.complete:
-                report.truncated = True
-                report.damaged_files[path] = (scan.damage[-1].reason if scan.damage
-                                              else "ended before its footer")
-            elif scan.damage:
-                report.truncated = True
-                report.damaged_files[path] = scan.damage[0].reason
+    writer: BagWriter | None = None
+    try:
+        writer = BagWriter(out, compression=compression, custom_data=custom)
+        _copy_intact(files, writer, report)
+        writer.close()
+    except BaseException as exc:
+        # A failed recovery (full disk ...) leaves nothing behind: the input is intact
+        # and the retry must not be refused by a half-written output.  (An output that
+        # appeared meanwhile is someone else's: left alone.)
+        if writer is not None or not isinstance(exc, BagExistsError):
+            shutil.rmtree(out, ignore_errors=True)
+        raise
     _log.info("%s", report.summary())
     return report
+
+
+def _copy_intact(files: list[Path], writer: BagWriter, report: RecoveryReport) -> None:
+    """Write the records of every intact chunk of ``files`` into ``writer``."""
+    handles: dict[str, int] = {}
+    for path in files:
+        scan = FileScan(path)
+        channels: dict[int, int | None] = {}  # channel id -> writer handle
+        names: dict[int, str] = {}
+        for record in scan_mcap(path, scan):
+            if isinstance(record, Message):
+                handle = channels.get(record.channel_id)
+                if handle is None:
+                    report.skipped_messages += 1
+                    continue
+                writer.write(handle, record.data, record.log_time, record.publish_time)
+                topic = names[record.channel_id]
+                report.messages_per_topic[topic] = report.messages_per_topic.get(topic, 0) + 1
+                report.total_messages += 1
+                report.total_bytes += len(record.data)
+            elif isinstance(record, Channel) and record.id not in channels:
+                names[record.id] = record.topic
+                channels[record.id] = _channel_handle(writer, handles, record, scan.schemas,
+                                                      path)
+            elif isinstance(record, Damage):
+                report.damage.append(record)
+                _log.warning("%s; left out of the recovered bag", record.describe())
+        if not scan.complete:
+            report.truncated = True
+            report.damaged_files[path] = (scan.damage[-1].reason if scan.damage
+                                          else "ended before its footer")
+        elif scan.damage:
+            report.truncated = True
+            report.damaged_files[path] = scan.damage[0].reason
 
 
 def _channel_handle(
