@@ -10,12 +10,15 @@ reliable publisher is the order published), never by log time.
 The rule, applied to every stamp s: the episodes whose grid contains s *claim* it, and s
 must carry exactly as many odoms as it has claims; they are handed out in topic order.
 Where a boundary stamp carries one odom for two claims, the odom goes to the starting
-episode if it is that episode's initial pose (x0, y0, theta0) and to the ending one
+episode if it is at that episode's initial position (x0, y0) and to the ending one
 otherwise; the other episode is incomplete.  So a missing last odom of episode 7 never
-makes episode 7 end at episode 8's start pose.  An episode is kept only if each of its
-n + 1 stamps gave it exactly one odom and all its poses are finite.  Every episode left
-out is named with its reason; odoms that no episode claims (a missing start message) are
-counted, never silently used or lost.
+makes episode 7 end at episode 8's start pose; two odoms at a boundary received in the
+other order are recognised the same way.  An episode is kept only if each of its n + 1
+stamps gave it exactly one odom, its first is at its initial position and all its poses
+are finite.  Every episode left out is named with its reason.  A missing start message
+between two present ones (or after the last) is stood in for where the sim-time grid
+places it, so its odoms are claimed but never used; odoms that still belong to no
+episode are counted, never silently used or lost.
 """
 
 from __future__ import annotations
@@ -115,8 +118,12 @@ def _with_placeholders(
 
 
 def _is_start_pose(pose: NDArray[np.float64], start: tuple[float, float, float]) -> bool:
-    dth = math.remainder(float(pose[2]) - start[2], 2.0 * math.pi)
-    return bool(pose[0] == start[0] and pose[1] == start[1] and abs(dth) <= 1e-9)
+    """Whether a pose is at the initial position (x0, y0), exactly as published.
+
+    The heading is not compared: a foreign bag's theta0 may differ from the one its start
+    message states by turns, and the position alone tells a start from an end.
+    """
+    return bool(pose[0] == start[0] and pose[1] == start[1])
 
 
 def split_episodes(
@@ -187,7 +194,11 @@ def split_episodes(
     bad: dict[int, str] = {}
     for s, cl in claims.items():
         got = positions.get(s, [])
-        if len(got) == len(cl):
+        if len(got) == len(cl) == 2 and not _is_start_pose(
+            poses[got[1]], initial.get(valid[cl[1]].index, _NOWHERE)
+        ) and _is_start_pose(poses[got[0]], initial.get(valid[cl[1]].index, _NOWHERE)):
+            pairs = [(cl[0], got[1]), (cl[1], got[0])]  # received in the other order
+        elif len(got) == len(cl):
             pairs = list(zip(cl, got, strict=True))
         elif len(cl) == 2 and len(got) == 1:
             a, b = cl
@@ -218,6 +229,8 @@ def split_episodes(
         elif not np.isfinite(poses[r]).all():
             k = int(np.nonzero(~np.isfinite(poses[r]).all(axis=1))[0][0])
             out.dropped[e.index] = f"non-finite pose at step {k}"
+        elif not _is_start_pose(poses[r[0]], initial.get(e.index, _NOWHERE)):
+            out.dropped[e.index] = "its first odom is not the initial pose"
         else:
             out.kept.append((e, r))
     return out

@@ -93,10 +93,13 @@ def _load_summary(path: Path, bag: Path | None) -> Any:
 def _rosbag2_record(path: Path) -> dict[str, Any] | None:
     """The bare map of the last ``rosbag2`` metadata record of a complete file, if any."""
     found: str | None = None
-    with open(path, "rb") as f:
-        for record in make_reader(f).iter_metadata():
-            if record.name == METADATA_RECORD_NAME and METADATA_RECORD_KEY in record.metadata:
-                found = record.metadata[METADATA_RECORD_KEY]
+    try:
+        with open(path, "rb") as f:
+            for record in make_reader(f).iter_metadata():
+                if record.name == METADATA_RECORD_NAME and METADATA_RECORD_KEY in record.metadata:
+                    found = record.metadata[METADATA_RECORD_KEY]
+    except Exception as exc:  # noqa: BLE001 - a damaged record or index: bad UTF-8, lengths
+        raise BagDamagedError(f"{path}: cannot read its metadata records: {exc}") from None
     return None if found is None else parse_record(found, f"{path}: '{METADATA_RECORD_NAME}' record")
 
 
@@ -353,7 +356,32 @@ def open_bag(path: str | os.PathLike[str]) -> Bag:
     missing = [str(f) for f in files if not f.is_file()]
     if missing:
         raise BagNotFoundError(f"{p / METADATA_FILE} lists files that do not exist: {missing}")
-    return Bag(p, files, info, [_load_summary(f, p) for f in files])
+    summaries = [_load_summary(f, p) for f in files]
+    _check_against_record(p, info, files)
+    return Bag(p, files, info, summaries)
+
+
+def _check_against_record(bag: Path, info: dict[str, Any], files: list[Path]) -> None:
+    """metadata.yaml has no checksum: its custom_data must equal the last file's record's.
+
+    The closing ``rosbag2`` record (covered by the data-section CRC) is written from the
+    same values as metadata.yaml, so a difference means one of them was altered.
+    """
+    if not files:
+        return
+    try:
+        record = _rosbag2_record(files[-1])
+    except BagFormatError:
+        return  # an unreadable record is reported when the file is scanned
+    if record is None or "custom_data" not in record:
+        return
+    ours, theirs = info.get("custom_data") or {}, record.get("custom_data") or {}
+    if ours != theirs:
+        keys = sorted(k for k in set(ours) | set(theirs) if ours.get(k) != theirs.get(k))
+        raise BagDamagedError(
+            f"{bag / METADATA_FILE}: custom_data differs from the '{METADATA_RECORD_NAME}' "
+            f"record in {files[-1]} (keys {keys}); one of them was altered, so neither is trusted"
+        )
 
 
 @functools.cache

@@ -10,7 +10,8 @@ top-level records in order instead:
   decompression fails is reported as :class:`Damage`, named by its ordinal, byte offset,
   log-time range and the topics it held (from the Message Index records that follow it,
   or the channels of the summary), and its records are never yielded;
-* the data-section CRC of the DataEnd record is checked against the bytes before it;
+* the data-section CRC of the DataEnd record is checked against the bytes before it, and
+  the Footer's summary CRC against the summary section;
 * when a record's framing is broken (unknown opcode, a length running past the end),
   the scan searches forward for the next record that proves itself valid: a Chunk whose
   fields are consistent and whose CRC matches, or a ``rosbag2`` Metadata record that
@@ -172,6 +173,16 @@ def _resync(buf: mmap.mmap, start: int, size: int) -> int:
     return size
 
 
+def _check_summary(buf: mmap.mmap, footer_at: int, path: Path) -> Damage | None:
+    """Check the Footer's summary CRC (summary section + footer fields before the CRC)."""
+    start, _offsets, crc = struct.unpack_from("<QQI", buf, footer_at + 9)
+    if crc == 0 or start == 0:
+        return None
+    if start > footer_at or zlib.crc32(buf[start:footer_at + 9 + 16]) != crc:
+        return Damage(path, start, "the summary section", "summary CRC mismatch")
+    return None
+
+
 def scan_mcap(
     path: Path, scan: FileScan, known_channels: Mapping[int, Channel] | None = None
 ) -> Iterator[Schema | Channel | Message | Metadata | Damage]:
@@ -213,6 +224,13 @@ def scan_mcap(
             end = at + 9 + length
             if opcode == _FOOTER and bytes(buf[size - 8:]) == MCAP_MAGIC and end == size - 8:
                 scan.complete = True
+                if pending is not None:
+                    yield pending
+                    pending = None
+                damage = _check_summary(buf, at, path)
+                if damage is not None:
+                    scan.damage.append(damage)
+                    yield damage
                 break
             if length < 0 or end > size or not 0x01 <= opcode <= 0x0F:
                 if pending is not None:
