@@ -43,7 +43,8 @@ def odom(sec: int, nsec: int, x: float, y: float, th: float, frame="odom",
         header=Header(stamp=Time(sec=sec, nanosec=nsec), frame_id=frame),
         child_frame_id=child,
         pose=PoseWC(pose=Pose(position=Point(x=x, y=y, z=0.5),
-                              orientation=Quat(x=0.0, y=0.0, z=math.sin(th / 2), w=math.cos(th / 2))),
+                              orientation=Quat(x=0.0, y=0.0, z=math.sin(th / 2),
+                                               w=math.cos(th / 2))),
                     covariance=np.arange(36, dtype=np.float64)),
         twist=TwistWC(twist=Twist(linear=v0, angular=v0), covariance=np.zeros(36)),
     )
@@ -102,7 +103,8 @@ def test_diagnostic_array_equals_rosbags():
         header=Header(stamp=Time(sec=7, nanosec=9), frame_id="f"),
         status=[
             DiagStatus(level=b"\x01"[0], name="sim: episode", message="m", hardware_id="hw",
-                       values=[KeyValue(key="episode", value="3"), KeyValue(key="seed", value="7")]),
+                       values=[KeyValue(key="episode", value="3"),
+                               KeyValue(key="seed", value="7")]),
             DiagStatus(level=0, name="x", message="", hardware_id="", values=[]),
         ],
     )
@@ -126,6 +128,6 @@ def test_malformed_bytes_give_named_errors():
     huge = diag[:-4] + b"\xff\xff\xff\x7f"  # a status count no message can hold
     with pytest.raises(CdrError, match="status"):
         parse_diagnostic_array(huge, "episode message 0")
-    with pytest.raises(CdrError, match="header.frame_id"):
+    with pytest.raises(CdrError, match=r"header\.frame_id"):
         parse_diagnostic_array(diag[:12] + b"\xff\xff\0\0")
     assert header_stamp_ns(b"\0\1\0\0") is None

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from bagkit import chunks, contract_messages, flip, write_messages
-from mcap.reader import make_reader
 from conftest import CONFIG
+from mcap.reader import make_reader
 from test_analysis_bag import _odom
 
 from braitenberg_ros.analysis.bag import load_bag_ensemble, read_bag_episodes
@@ -130,7 +130,7 @@ def test_episodes_are_delimited_by_index_and_step_count(run, tmp_path, caplog):
         # the first odom of episode 4 is missing
         "first": ([m for i, m in enumerate(good) if i != odoms[4 * n1]], {4: "step 0"}),
         # a duplicated odom inside episode 1
-        "dup": (good[:odoms[n1 + 5]] + [good[odoms[n1 + 5]]] + good[odoms[n1 + 5]:],
+        "dup": ([*good[:odoms[n1 + 5]], good[odoms[n1 + 5]], *good[odoms[n1 + 5]:]],
                 {1: "duplicated"}),
         # a NaN pose in episode 5
         "nan": ([m if i != odoms[5 * n1 + 7] else
@@ -178,7 +178,7 @@ def test_hostile_content_gives_exit_2_with_a_named_message(run, tmp_path, caplog
     assert code == 2 and "episode message" in text
     # a corrupt zstd frame in a chunk
     bag = _bag(tmp_path, run, name="zstd", chunk_size=8192)
-    off, length, _s, _e = chunks(bag / "zstd_0.mcap")[1]
+    off, _length, _s, _e = chunks(bag / "zstd_0.mcap")[1]
     data = bytearray((bag / "zstd_0.mcap").read_bytes())
     head = off + 9 + 8 * 3 + 4 + 4 + 4 + 8  # the compressed records begin here
     data[head:head + 4] = b"\0\0\0\0"  # zstd magic destroyed

@@ -31,7 +31,9 @@ from braitenberg_ros.model import ScenarioError, load_scenario
 
 pytestmark = pytest.mark.timeout(600)
 N_EP = 4
-FUZZ = settings(max_examples=int(os.environ.get("BRAITENBERG_FUZZ_EXAMPLES", "12")), deadline=None, derandomize=True, database=None,
+#: Examples per test: 12 in the suite (about 30 s); BRAITENBERG_FUZZ_EXAMPLES for a longer run.
+EXAMPLES = int(os.environ.get("BRAITENBERG_FUZZ_EXAMPLES", "12"))
+FUZZ = settings(max_examples=EXAMPLES, deadline=None, derandomize=True, database=None,
                 suppress_health_check=[HealthCheck.function_scoped_fixture,
                                        HealthCheck.too_slow])
 
@@ -61,7 +63,7 @@ def dirs(tmp_path) -> _Dirs:
 
 
 def _check(bag: Path, out: Path, caplog, *extra: str) -> None:
-    """The contract: exit 0 with the undamaged episodes (a warned subset), or exit 2."""
+    """Check the contract: exit 0 with the undamaged episodes (a warned subset), or exit 2."""
     caplog.clear()
     with caplog.at_level(logging.WARNING):
         code = cli_main(["analyze", str(bag), "--out", str(out), "--no-plots", *extra])

@@ -36,9 +36,11 @@ def _layout(path: Path) -> dict:
         "records": len(records),
         "record_keys": [list(d) for d in docs],
         "record_value_keys": [sorted(r.metadata) for r in records],
-        "channel": {(c.message_encoding, tuple(sorted(c.metadata))) for c in summary.channels.values()},
+        "channel": {(c.message_encoding, tuple(sorted(c.metadata)))
+                    for c in summary.channels.values()},
         "schema_encoding": {s.encoding for s in summary.schemas.values()},
-        "topic_keys": {tuple(t["topic_metadata"]) for d in docs for t in d["topics_with_message_count"]},
+        "topic_keys": {tuple(t["topic_metadata"])
+                       for d in docs for t in d["topics_with_message_count"]},
     }
 
 

@@ -60,7 +60,7 @@ _BATCH = 2048
 
 
 def scenario_from_custom_data(custom: dict[str, str], where: str) -> Scenario | None:
-    """The scenario stored by the recorder in custom_data (``scenario`` or ``scenario_file``)."""
+    """Return the scenario the recorder stored in custom_data (``scenario``/``scenario_file``)."""
     for key in ("scenario", "scenario_file"):
         text = custom.get(key)
         if not text:
@@ -166,7 +166,8 @@ def _float(e: EpisodeStart, key: str, default: float, where: str) -> float:
     try:
         value = float(text)
     except ValueError:
-        raise BagFormatError(f"{where}: episode {e.index} has {key} = {text!r}, not a number") from None
+        raise BagFormatError(
+            f"{where}: episode {e.index} has {key} = {text!r}, not a number") from None
     if not math.isfinite(value):
         raise BagFormatError(f"{where}: episode {e.index} has {key} = {text!r}, not finite")
     return value
@@ -238,7 +239,8 @@ def read_bag_episodes(
         try:
             seed = int(seeds.pop())  # type: ignore[arg-type]
         except ValueError:
-            raise BagFormatError(f"bag {bag.path}: episode messages hold a non-integer seed") from None
+            raise BagFormatError(
+                f"bag {bag.path}: episode messages hold a non-integer seed") from None
     try:
         stamps, poses = parse_odometry(msgs[odom_topic])
     except CdrError as exc:
@@ -271,7 +273,7 @@ def load_bag_ensemble(
     keep_paths: int | None = None,
     skip_damaged: bool = False,
 ) -> Ensemble:
-    """A recorded lockstep run as an :class:`Ensemble` (model ``"ros"``) for the report.
+    """Return a recorded lockstep run as an :class:`Ensemble` (model ``"ros"``) for the report.
 
     Parameters
     ----------
@@ -302,6 +304,7 @@ def load_bag_ensemble(
     traj = eps.paths.transpose(1, 2, 0)  # (T, 3, B)
     stats = EnsembleStats.empty(len(eps.t))
     for a in range(0, traj.shape[2], _BATCH):
-        stats = stats.merge(EnsembleStats.from_paths(np.ascontiguousarray(traj[:, :, a:a + _BATCH])))
+        batch = np.ascontiguousarray(traj[:, :, a:a + _BATCH])
+        stats = stats.merge(EnsembleStats.from_paths(batch))
     kept = eps.paths if keep_paths is None else eps.paths[:keep_paths]
     return Ensemble(eps.scenario, "ros", eps.seed, eps.t, stats, kept, source=str(Path(bag_path)))

@@ -63,7 +63,7 @@ class Split:
     missing_indices: list[int] = field(default_factory=list)
 
     def describe(self) -> str:
-        """What was left out, as one sentence ("" if nothing)."""
+        """Say what was left out, in one sentence ("" if nothing)."""
         parts = []
         if self.dropped:
             total = len(self.dropped) + len(self.kept)
@@ -103,7 +103,8 @@ def _with_placeholders(
     out_list: list[EpisodeStart] = []
     for a, b in zip(valid, [*valid[1:], None], strict=True):
         out_list.append(a)
-        if b is not None and b.index - a.index > 1 and b.t0_ns - a.t0_ns == (b.index - a.index) * span:
+        gap = 0 if b is None else b.index - a.index
+        if b is not None and gap > 1 and b.t0_ns - a.t0_ns == gap * span:
             for m in range(a.index + 1, b.index):
                 if m in out.missing_indices:
                     out_list.append(EpisodeStart(m, a.t0_ns + (m - a.index) * span,

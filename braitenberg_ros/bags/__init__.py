@@ -32,6 +32,7 @@ from .errors import (
     BagWriteError,
     MessageTypeNotFoundError,
 )
+from .metadata import S_TO_NS
 from .msgdefs import (
     ensure_ament_prefix_path,
     get_message_definition,
@@ -40,10 +41,10 @@ from .msgdefs import (
 )
 from .qos import qos_profiles_to_list, qos_to_dict
 from .reader import Bag, deserialize, open_bag
-from .metadata import S_TO_NS
 from .recover import RecoveryReport, recover_bag
 from .scan import Damage
-from .writer import BagWriter, TopicInfo
+from .topics import TopicInfo
+from .writer import BagWriter
 
 __all__ = [
     "S_TO_NS",

@@ -24,7 +24,7 @@ MAX_DEPTH = 64
 class NoAliasSafeDumper(yaml.SafeDumper):
     """A ``SafeDumper`` that writes repeated objects out in full instead of aliasing them."""
 
-    def ignore_aliases(self, data: Any) -> bool:  # noqa: D102 - see class docstring
+    def ignore_aliases(self, data: Any) -> bool:
         return True
 
 
@@ -65,7 +65,7 @@ def load(text: str) -> Any:
         The parsed data.
     """
     loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
-    return yaml.load(text, Loader=loader)  # noqa: S506 - a safe loader
+    return yaml.load(text, Loader=loader)
 
 
 class UntrustedYamlError(ValueError):
@@ -79,7 +79,7 @@ class _GuardedLoader(yaml.SafeLoader):
         super().__init__(stream)
         self._depth = 0
 
-    def compose_node(self, parent: Any, index: Any) -> Any:  # noqa: D102 - see class
+    def compose_node(self, parent: Any, index: Any) -> Any:
         if self.check_event(yaml.AliasEvent):
             event = self.peek_event()
             raise yaml.composer.ComposerError(
@@ -89,7 +89,8 @@ class _GuardedLoader(yaml.SafeLoader):
         try:
             if self._depth > MAX_DEPTH:
                 raise yaml.composer.ComposerError(
-                    None, None, f"nested deeper than {MAX_DEPTH} levels", self.peek_event().start_mark
+                    None, None, f"nested deeper than {MAX_DEPTH} levels",
+                    self.peek_event().start_mark,
                 )
             return super().compose_node(parent, index)
         finally:
@@ -121,7 +122,7 @@ def load_untrusted(text: str, where: str) -> Any:
             f"{where}: {len(text)} characters of YAML, more than the {MAX_YAML_BYTES} accepted"
         )
     try:
-        return yaml.load(text, Loader=_GuardedLoader)  # noqa: S506 - a guarded SafeLoader
+        return yaml.load(text, Loader=_GuardedLoader)
     except yaml.YAMLError as exc:
         reason = " ".join(str(exc).split())
         raise UntrustedYamlError(f"{where}: not accepted as YAML: {reason}") from None

@@ -77,7 +77,8 @@ class CdrTemplate:
 
     It checks itself: at construction all fields are patched with their markers and the
     bytes must deserialise to the template with the same values set, else ``ValueError``
-    (bytes are not compared: rclpy leaves alignment padding uninitialised).  Fields before which a string could change length are not supported:
+    (bytes are not compared: rclpy leaves alignment padding uninitialised).  Fields before
+    which a string could change length are not supported:
     the template's strings (frame ids) are fixed when it is built.
 
     Parameters
@@ -129,11 +130,11 @@ class CdrTemplate:
         self._struct[name].pack_into(self._buf, self.offsets[name], value)
 
     def setter(self, name: str) -> Callable[[float | int], None]:
-        """A one-argument function writing field ``name`` (for hot loops)."""
+        """Return a one-argument function writing field ``name`` (for hot loops)."""
         return functools.partial(self._struct[name].pack_into, self._buf, self.offsets[name])
 
     def data(self) -> bytes:
-        """The serialised message as it stands (for ``Publisher.publish``)."""
+        """Return the serialised message as it stands (for ``Publisher.publish``)."""
         return bytes(self._buf)
 
 

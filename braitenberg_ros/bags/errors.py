@@ -9,15 +9,15 @@ once; several also derive from the matching built-in exception (``FileExistsErro
 from __future__ import annotations
 
 __all__ = [
+    "BagDamagedError",
     "BagError",
     "BagExistsError",
-    "BagNotFoundError",
-    "BagMetadataMissingError",
-    "BagTruncatedError",
     "BagFormatError",
-    "MessageTypeNotFoundError",
-    "BagDamagedError",
+    "BagMetadataMissingError",
+    "BagNotFoundError",
+    "BagTruncatedError",
     "BagWriteError",
+    "MessageTypeNotFoundError",
 ]
 
 

@@ -171,7 +171,7 @@ def build_info(
 
 
 def record_text(info: Mapping[str, Any]) -> str:
-    """The ``serialized_metadata`` value of the MCAP ``rosbag2`` record: the bare map as YAML."""
+    """Return the ``serialized_metadata`` value of the ``rosbag2`` record: the bare map as YAML."""
     return _yaml.dump(dict(info))
 
 
@@ -198,7 +198,7 @@ def parse_record(text: str, where: str) -> dict[str, Any]:
 
 
 def qos_yaml(qos_list: Sequence[Mapping[str, Any]]) -> str:
-    """The channel metadata value ``offered_qos_profiles``: the list as a YAML string."""
+    """Return the channel metadata value ``offered_qos_profiles``: the list as a YAML string."""
     return _yaml.dump([dict(q) for q in qos_list])
 
 
@@ -283,9 +283,35 @@ def read_metadata_yaml(bag_dir: Path) -> dict[str, Any]:
         isinstance(p, str) for p in info["relative_file_paths"]
     ):
         raise BagFormatError(f"{path}: '{WRAPPER_KEY}.relative_file_paths' is not a list of str")
-    if not isinstance(info["topics_with_message_count"], list):
-        raise BagFormatError(f"{path}: '{WRAPPER_KEY}.topics_with_message_count' is not a list")
+    _check_shapes(info, f"{path}: '{WRAPPER_KEY}")
     return info
+
+
+def _check_shapes(info: dict[str, Any], where: str) -> None:
+    """Check the types of the fields a reader uses (a damaged file must not crash it)."""
+
+    def need(ok: bool, key: str, what: str) -> None:
+        if not ok:
+            raise BagFormatError(f"{where}.{key}' is not {what}")
+
+    topics = info["topics_with_message_count"]
+    need(isinstance(topics, list), "topics_with_message_count", "a list")
+    for i, t in enumerate(topics):
+        key = f"topics_with_message_count[{i}]"
+        need(isinstance(t, dict) and isinstance(t.get("topic_metadata"), dict), key,
+             "a mapping with a 'topic_metadata' mapping")
+        tm = t["topic_metadata"]
+        for field in ("name", "type"):
+            need(isinstance(tm.get(field), str), f"{key}.topic_metadata.{field}", "a string")
+        need(type(t.get("message_count")) is int, f"{key}.message_count", "an integer")
+    need(type(info["message_count"]) is int, "message_count", "an integer")
+    for key, sub in (("starting_time", "nanoseconds_since_epoch"), ("duration", "nanoseconds")):
+        value = info.get(key, {sub: 0})
+        need(isinstance(value, dict) and type(value.get(sub)) is int, f"{key}.{sub}",
+             "an integer")
+    custom = info.get("custom_data") or {}
+    need(isinstance(custom, dict) and all(isinstance(k, str) for k in custom), "custom_data",
+         "a mapping with string keys")
 
 
 def write_metadata_yaml(bag_dir: Path, info: Mapping[str, Any]) -> None:

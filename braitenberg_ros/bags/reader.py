@@ -83,7 +83,7 @@ def _load_summary(path: Path, bag: Path | None) -> Any:
             summary = make_reader(f).get_summary()
     except BagError:
         raise
-    except Exception as exc:  # noqa: BLE001 - McapError, struct.error ... from a bad footer
+    except Exception as exc:
         raise _truncated(path, bag, f"{type(exc).__name__}: {exc}") from None
     if summary is None:
         raise _truncated(path, bag, "no summary section")
@@ -91,16 +91,18 @@ def _load_summary(path: Path, bag: Path | None) -> Any:
 
 
 def _rosbag2_record(path: Path) -> dict[str, Any] | None:
-    """The bare map of the last ``rosbag2`` metadata record of a complete file, if any."""
+    """Return the bare map of the last ``rosbag2`` record of a complete file, if any."""
     found: str | None = None
     try:
         with open(path, "rb") as f:
             for record in make_reader(f).iter_metadata():
                 if record.name == METADATA_RECORD_NAME and METADATA_RECORD_KEY in record.metadata:
                     found = record.metadata[METADATA_RECORD_KEY]
-    except Exception as exc:  # noqa: BLE001 - a damaged record or index: bad UTF-8, lengths
+    except Exception as exc:
         raise BagDamagedError(f"{path}: cannot read its metadata records: {exc}") from None
-    return None if found is None else parse_record(found, f"{path}: '{METADATA_RECORD_NAME}' record")
+    if found is None:
+        return None
+    return parse_record(found, f"{path}: '{METADATA_RECORD_NAME}' record")
 
 
 def _info_from_summary(path: Path, summary: Any) -> dict[str, Any]:

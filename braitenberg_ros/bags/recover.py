@@ -16,7 +16,6 @@ import re
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 from mcap.records import Channel, Message, Metadata, Schema
 

@@ -147,7 +147,7 @@ def _plausible_metadata(buf: mmap.mmap, at: int, size: int) -> bool:
 
 
 def _resync(buf: mmap.mmap, start: int, size: int) -> int:
-    """The offset of the next record that proves valid after ``start``, or ``size``."""
+    """Return the offset of the next record that proves valid after ``start``, or ``size``."""
     at = start
     while at < size:
         nxt = [p for p in (buf.find(b"\x06", at, size), buf.find(b"\x0c", at, size)) if p >= 0]
@@ -159,7 +159,7 @@ def _resync(buf: mmap.mmap, start: int, size: int) -> int:
                 content = bytes(buf[at + 9:at + 9 + _u64(buf, at + 1)])
                 _chunk_records(_read(_CHUNK, content))  # type: ignore[arg-type]
                 return at
-            except Exception:  # noqa: BLE001 - any failure: not a real chunk here
+            except Exception:
                 pass
         elif _plausible_metadata(buf, at, size):
             try:
@@ -167,7 +167,7 @@ def _resync(buf: mmap.mmap, start: int, size: int) -> int:
                 rec = _read(_METADATA, content)
                 if isinstance(rec, Metadata) and rec.name == "rosbag2":
                     return at
-            except Exception:  # noqa: BLE001
+            except Exception:
                 pass
         at += 1
     return size
@@ -248,7 +248,7 @@ def scan_mcap(
                 pending = None
             try:
                 record = _read(opcode, bytes(buf[at + 9:end]))
-            except Exception as exc:  # noqa: BLE001 - a malformed record of any kind
+            except Exception as exc:
                 record = None
                 if opcode == _CHUNK:
                     scan.chunks += 1
@@ -259,7 +259,7 @@ def scan_mcap(
                 scan.chunks += 1
                 try:
                     inner = _chunk_records(record)
-                except Exception as exc:  # noqa: BLE001 - CRC, zstd/lz4 errors
+                except Exception as exc:
                     pending = Damage(path, at, f"chunk {scan.chunks} (bytes {at}-{end})",
                                      f"{type(exc).__name__}: {exc}",
                                      start_ns=record.message_start_time,

@@ -82,9 +82,10 @@ class McapStorage:
             If the file cannot be written.
         """
         try:
-            stream: IO[bytes] = open(path, "xb")  # noqa: SIM115 - closed in close()
+            stream: IO[bytes] = open(path, "xb")
         except FileExistsError:
-            raise BagExistsError(f"bag file {path} already exists; refusing to overwrite it") from None
+            raise BagExistsError(
+                f"bag file {path} already exists; refusing to overwrite it") from None
         except OSError as exc:
             raise BagWriteError(f"cannot create {path}: {exc.strerror or exc}") from None
         writer = Writer(
@@ -112,7 +113,8 @@ class McapStorage:
         try:
             yield
         except OSError as exc:
-            raise BagWriteError(f"cannot write {self.path} ({what}): {exc.strerror or exc}") from None
+            raise BagWriteError(
+                f"cannot write {self.path} ({what}): {exc.strerror or exc}") from None
 
     def register(self, name: str, type_name: str, definition: str, metadata: dict[str, str]) -> int:
         """Register topic ``name`` (and its type's schema once); return the channel id."""

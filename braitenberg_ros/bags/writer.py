@@ -25,26 +25,22 @@ import logging
 import os
 import time
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from .. import __version__ as _package_version
-from .errors import BagError, BagExistsError, BagWriteError
+from .errors import BagError, BagExistsError
 from .metadata import (
     COMPRESSIONS,
     CUSTOM_KEY_CLOCK,
     LOG_TIME_CLOCKS,
     FileEntry,
-    TopicEntry,
     build_info,
     check_custom_data,
-    qos_yaml,
     write_metadata_yaml,
 )
-from .msgdefs import get_message_definition, get_type_hash, normalize_type_name
-from .qos import INT64_MAX, qos_profiles_to_list
 from .storage_mcap import McapStorage
+from .topics import TopicInfo, make_topic
 
 __all__ = ["BagWriter", "TopicInfo", "bag_file_name"]
 
@@ -52,60 +48,8 @@ _log = logging.getLogger(__name__)
 
 
 def bag_file_name(bag_name: str, index: int) -> str:
-    """Return the name of the ``index``-th storage file of bag ``bag_name``.
-
-    Parameters
-    ----------
-    bag_name : str
-        The bag directory's name.
-    index : int
-        0 for the first file.
-
-    Returns
-    -------
-    str
-        ``<bag_name>_<index>.mcap`` (the only pattern ``ros2 bag reindex`` recognises).
-    """
+    """``<bag_name>_<index>.mcap``: the only pattern ``ros2 bag reindex`` recognises."""
     return f"{bag_name}_{index}.mcap"
-
-
-@dataclass(slots=True)
-class TopicInfo:
-    """A topic of a bag being written, with its running statistics.
-
-    Attributes
-    ----------
-    name : str
-        Fully qualified topic name (``/odom``).
-    type : str
-        ``pkg/msg/Type``.
-    offered_qos_profiles : list of dict
-        rosbag2 form (see :mod:`.qos`); written identically to channel and metadata.yaml.
-    type_hash : str
-        ``RIHS01_...`` (may be empty when unknown, e.g. in a recovered bag).
-    definition : str
-        The ``ros2msg`` schema text.
-    handle : int
-        The id returned by :meth:`BagWriter.add_topic` (also the MCAP channel id).
-    qos_yaml : str
-        The channel metadata copy of ``offered_qos_profiles``.
-    message_count : int
-        Messages written so far.
-    """
-
-    name: str
-    type: str
-    offered_qos_profiles: list[dict[str, Any]]
-    type_hash: str
-    definition: str
-    handle: int
-    qos_yaml: str = ""
-    message_count: int = 0
-
-    def entry(self) -> TopicEntry:
-        """This topic's ``topics_with_message_count`` entry."""
-        return TopicEntry(self.name, self.type, self.offered_qos_profiles, self.type_hash,
-                          self.message_count)
 
 
 class BagWriter:
@@ -150,69 +94,27 @@ class BagWriter:
     Notes
     -----
     Not thread-safe: call it from one thread (e.g. the executor thread of a recorder).
+    Writing errors (full disk ...) raise :class:`BagWriteError` naming the file.
     """
 
-    def __init__(
-        self,
-        path: str | os.PathLike[str],
-        *,
-        compression: str = "zstd",
-        chunk_size: int = 1024 * 1024,
-        flush_interval_s: float | None = 1.0,
-        max_bag_size: int | None = None,
-        max_bag_duration: float | None = None,
-        custom_data: Mapping[str, str] | None = None,
-        fsync: bool = False,
-        clock: str = "system",
-    ) -> None:
-        if compression not in COMPRESSIONS:
-            raise ValueError(f"compression must be one of {list(COMPRESSIONS)}, got {compression!r}")
-        if clock not in LOG_TIME_CLOCKS:
-            raise ValueError(f"clock must be one of {list(LOG_TIME_CLOCKS)}, got {clock!r}")
-        if not isinstance(chunk_size, int) or chunk_size <= 0:
-            raise ValueError(f"chunk_size must be a positive integer, got {chunk_size!r}")
-        if flush_interval_s is not None and not flush_interval_s >= 0:
-            raise ValueError(f"flush_interval_s must be >= 0 or None, got {flush_interval_s!r}")
-        if max_bag_size is not None and (not isinstance(max_bag_size, int) or max_bag_size <= 0):
-            raise ValueError(f"max_bag_size must be a positive integer, got {max_bag_size!r}")
-        if max_bag_duration is not None and not max_bag_duration > 0:
-            raise ValueError(f"max_bag_duration must be > 0 seconds, got {max_bag_duration!r}")
+    def __init__(self, path: str | os.PathLike[str], *, compression: str = "zstd",
+                 chunk_size: int = 1024 * 1024, flush_interval_s: float | None = 1.0,
+                 max_bag_size: int | None = None, max_bag_duration: float | None = None,
+                 custom_data: Mapping[str, str] | None = None, fsync: bool = False,
+                 clock: str = "system") -> None:
+        _check_options(compression, clock, chunk_size, flush_interval_s, max_bag_size,
+                       max_bag_duration)
         self._custom_data = check_custom_data(custom_data)
         self._custom_data.setdefault(CUSTOM_KEY_CLOCK, clock)
 
-        self.path = Path(path)
+        self.path = _create_bag_dir(Path(path))
         self.name = self.path.name
-        if not self.name:
-            raise ValueError(f"bag path {str(path)!r} has no final component to name the bag")
-        if self.path.suffix == ".bag":
-            _log.warning(
-                "bag directory %s ends in '.bag', the ROS 1 bag-file suffix: rosbags' AnyReader "
-                "then tries to read it as a ROS 1 bag and fails; prefer a name without it",
-                self.path,
-            )
-        if self.path.exists() or self.path.is_symlink():
-            raise BagExistsError(
-                f"bag output {self.path} already exists; refusing to overwrite it "
-                "(choose a new directory name)"
-            )
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        try:
-            self.path.mkdir()
-        except FileExistsError:
-            raise BagExistsError(
-                f"bag output {self.path} already exists; refusing to overwrite it"
-            ) from None
-
         self.compression = compression
         self.clock = self._custom_data[CUSTOM_KEY_CLOCK]
         self._chunk_size = min(chunk_size, max_bag_size) if max_bag_size else chunk_size
-        self._flush_interval_ns = (
-            None if flush_interval_s is None else int(flush_interval_s * 1e9)
-        )
+        self._flush_interval_ns = None if flush_interval_s is None else int(flush_interval_s * 1e9)
         self._max_bag_size = max_bag_size
-        self._max_duration_ns = (
-            None if max_bag_duration is None else int(max_bag_duration * 1e9)
-        )
+        self._max_duration_ns = None if max_bag_duration is None else int(max_bag_duration * 1e9)
         self._fsync = fsync
         self._library = f"braitenberg_ros/{_package_version}"
 
@@ -257,56 +159,31 @@ class BagWriter:
         return dict(self._custom_data)
 
     def update_custom_data(self, values: Mapping[str, str]) -> None:
-        """Add or replace ``custom_data`` entries (e.g. an episode count known at the end).
+        """Add or replace ``custom_data`` entries (str -> str; else ``ValueError``).
 
-        The new values go into metadata.yaml and into the ``rosbag2`` record written when
-        the current file closes; a file already opened keeps the values of its opening
-        record, which is what :func:`recover_bag` sees if the writer dies.
-
-        Parameters
-        ----------
-        values : mapping of str to str
-            Entries to merge.
-
-        Raises
-        ------
-        ValueError
-            If a key or value is not a ``str``.
+        They reach metadata.yaml and the ``rosbag2`` record written when the current file
+        closes; an opened file's opening record (what recovery sees) keeps the old values.
         """
         self._check_open()
         self._custom_data.update(check_custom_data(values))
 
-    def add_topic(
-        self,
-        name: str,
-        type_name: str,
-        offered_qos_profiles: Iterable[Any] | None = None,
-        type_hash: str | None = None,
-        *,
-        message_definition: str | None = None,
-    ) -> int:
-        """Declare a topic; returns the handle to pass to :meth:`write`.
+    def add_topic(self, name: str, type_name: str,
+                  offered_qos_profiles: Iterable[Any] | None = None,
+                  type_hash: str | None = None, *, message_definition: str | None = None) -> int:
+        """Declare a topic; returns the handle (the MCAP channel id) for :meth:`write`.
 
         Parameters
         ----------
         name : str
-            Fully qualified topic name, e.g. ``/odom`` (as rosbag2 records it).
+            Fully qualified topic name, e.g. ``/odom``.
         type_name : str
             ``pkg/msg/Type`` (``pkg/Type`` is accepted and normalised).
         offered_qos_profiles : iterable, optional
-            The publishers' QoS: rclpy ``QoSProfile``/``TopicEndpointInfo`` objects or
-            rosbag2-style dicts (see :func:`.qos.qos_profiles_to_list`).  Default: none.
+            rclpy ``QoSProfile``/``TopicEndpointInfo`` objects or rosbag2-style dicts.
         type_hash : str, optional
             ``RIHS01_...``; looked up from the installed ``<Type>.json`` when ``None``.
-            Pass ``""`` to record none.
         message_definition : str, optional
-            The ``ros2msg`` schema text; built from the installed ``.msg`` files when
-            ``None`` (recovery passes the one found in the broken bag).
-
-        Returns
-        -------
-        int
-            The topic handle (the MCAP channel id).
+            The ``ros2msg`` schema text; built from the installed ``.msg`` files when ``None``.
 
         Raises
         ------
@@ -316,28 +193,10 @@ class BagWriter:
             If the type's definition or hash cannot be found.
         """
         self._check_open()
-        if not isinstance(name, str) or not name.startswith("/") or len(name) < 2:
-            raise BagError(
-                f"topic name must be fully qualified (start with '/', e.g. '/odom'), got {name!r}"
-            )
         if name in self._lookup:
             raise BagError(f"topic {name!r} was already added to bag {self.path}")
-        package, type_ = normalize_type_name(type_name)
-        canonical = f"{package}/msg/{type_}"
-        if message_definition is None:
-            message_definition = get_message_definition(canonical)
-        if type_hash is None:
-            type_hash = get_type_hash(canonical)
-        qos_list = qos_profiles_to_list(offered_qos_profiles)
-        topic = TopicInfo(
-            name=name,
-            type=canonical,
-            offered_qos_profiles=qos_list,
-            type_hash=type_hash,
-            definition=message_definition,
-            handle=len(self._topics) + 1,
-            qos_yaml=qos_yaml(qos_list),
-        )
+        topic = make_topic(name, type_name, offered_qos_profiles, type_hash, message_definition,
+                           len(self._topics) + 1)
         assert self._file is not None
         channel_id = self._register(self._file, topic)
         if channel_id != topic.handle:  # pragma: no cover - mcap numbers channels 1, 2, ...
@@ -345,33 +204,15 @@ class BagWriter:
         self._topics.append(topic)
         self._lookup[name] = topic
         self._lookup[topic.handle] = topic
-        _log.debug("bag %s: topic %s [%s]", self.path, name, canonical)
+        _log.debug("bag %s: topic %s [%s]", self.path, name, topic.type)
         return topic.handle
 
-    def write(
-        self,
-        topic: str | int,
-        data: bytes,
-        log_time_ns: int,
-        publish_time_ns: int | None = None,
-    ) -> None:
-        """Append one serialized (CDR) message.
+    def write(self, topic: str | int, data: bytes, log_time_ns: int,
+              publish_time_ns: int | None = None) -> None:
+        """Append one serialized (CDR) message, exactly as received.
 
-        Parameters
-        ----------
-        topic : str or int
-            Topic name or the handle returned by :meth:`add_topic`.
-        data : bytes
-            The CDR bytes exactly as received (e.g. from a ``raw=True`` subscription).
-        log_time_ns : int
-            Receive time [ns].
-        publish_time_ns : int, optional
-            Source (publish) time [ns]; defaults to ``log_time_ns``.
-
-        Raises
-        ------
-        BagError
-            For an unknown topic or a closed writer.
+        ``topic`` is a name or a handle; times in ns (``publish_time_ns`` defaults to
+        ``log_time_ns``).  Raises :class:`BagError` for an unknown topic or a closed writer.
         """
         try:
             t = self._lookup[topic]
@@ -403,26 +244,9 @@ class BagWriter:
             if now >= deadline:
                 self._finish_chunk()
 
-    def write_message(
-        self,
-        topic: str | int,
-        msg: Any,
-        log_time_ns: int | None = None,
-        publish_time_ns: int | None = None,
-    ) -> None:
-        """Serialize an rclpy message with ``rclpy.serialization`` and write it.
-
-        Parameters
-        ----------
-        topic : str or int
-            Topic name or handle.
-        msg : rclpy message instance
-            Must be of the topic's type.
-        log_time_ns : int, optional
-            Defaults to the wall clock now (``time.time_ns()``).
-        publish_time_ns : int, optional
-            Defaults to ``log_time_ns``.
-        """
+    def write_message(self, topic: str | int, msg: Any, log_time_ns: int | None = None,
+                      publish_time_ns: int | None = None) -> None:
+        """Serialise an rclpy message and write it (``log_time_ns`` defaults to now)."""
         from rclpy.serialization import serialize_message  # lazy: keep rclpy optional
 
         if log_time_ns is None:
@@ -439,15 +263,9 @@ class BagWriter:
         self._finish_chunk()
 
     def flush_if_due(self) -> bool:
-        """Finish the open chunk if it is older than ``flush_interval_s``.
+        """Finish the open chunk if older than ``flush_interval_s`` (call it from a timer).
 
-        Call it from a timer when the input may stall, so that idle time does not
-        keep written messages in memory.
-
-        Returns
-        -------
-        bool
-            Whether a chunk was finished.
+        Returns whether a chunk was finished.
         """
         if self._file is None or self._chunk_deadline is None:
             return False
@@ -457,11 +275,7 @@ class BagWriter:
         return False
 
     def close(self) -> None:
-        """Finish the current file (summary, footer) and write ``metadata.yaml`` last.
-
-        Idempotent.  ``metadata.yaml`` is written to a temporary file and renamed, so a
-        reader never sees a partial one.
-        """
+        """Finish the file (summary, footer), then write metadata.yaml atomically; idempotent."""
         if self._closed:
             return
         self._closed = True
@@ -469,22 +283,11 @@ class BagWriter:
             self._close_file()
         finally:
             self._write_metadata_yaml()
-        _log.info(
-            "closed bag %s: %d messages in %d file(s)",
-            self.path,
-            self._message_count,
-            len(self._done),
-        )
+        _log.info("closed bag %s: %d messages in %d file(s)", self.path, self._message_count,
+                  len(self._done))
 
     def metadata(self) -> dict[str, Any]:
-        """Return the bare bag metadata map (version 9) for the current state.
-
-        Returns
-        -------
-        dict
-            Every rosbag2 BagMetadata field (:data:`.metadata.BAG_METADATA_FIELDS`);
-            metadata.yaml holds it under ``rosbag2_bagfile_information``.
-        """
+        """Return the bare BagMetadata map (every version-9 field) for the current state."""
         files = list(self._done)
         if self._file is not None:
             f = self._file
@@ -524,10 +327,7 @@ class BagWriter:
             self._roll_pending = True
 
     def _register(self, f: McapStorage, topic: TopicInfo) -> int:
-        return f.register(topic.name, topic.type, topic.definition, {
-            "offered_qos_profiles": topic.qos_yaml,
-            "topic_type_hash": topic.type_hash,
-        })
+        return f.register(topic.name, topic.type, topic.definition, topic.channel_metadata())
 
     def _open_next_file(self) -> None:
         full = self.path / bag_file_name(self.name, len(self._done))
@@ -558,3 +358,39 @@ class BagWriter:
 
     def _write_metadata_yaml(self) -> None:
         write_metadata_yaml(self.path, self.metadata())
+
+
+def _check_options(compression: str, clock: str, chunk_size: int, flush_interval_s: float | None,
+                   max_bag_size: int | None, max_bag_duration: float | None) -> None:
+    if compression not in COMPRESSIONS:
+        raise ValueError(f"compression must be one of {list(COMPRESSIONS)}, got {compression!r}")
+    if clock not in LOG_TIME_CLOCKS:
+        raise ValueError(f"clock must be one of {list(LOG_TIME_CLOCKS)}, got {clock!r}")
+    if not isinstance(chunk_size, int) or chunk_size <= 0:
+        raise ValueError(f"chunk_size must be a positive integer, got {chunk_size!r}")
+    if flush_interval_s is not None and not flush_interval_s >= 0:
+        raise ValueError(f"flush_interval_s must be >= 0 or None, got {flush_interval_s!r}")
+    if max_bag_size is not None and (not isinstance(max_bag_size, int) or max_bag_size <= 0):
+        raise ValueError(f"max_bag_size must be a positive integer, got {max_bag_size!r}")
+    if max_bag_duration is not None and not max_bag_duration > 0:
+        raise ValueError(f"max_bag_duration must be > 0 seconds, got {max_bag_duration!r}")
+
+
+def _create_bag_dir(path: Path) -> Path:
+    """Create the bag directory (and missing parents); never reuse an existing one."""
+    if not path.name:
+        raise ValueError(f"bag path {str(path)!r} has no final component to name the bag")
+    if path.suffix == ".bag":
+        _log.warning("bag directory %s ends in '.bag', the ROS 1 bag-file suffix: rosbags' "
+                     "AnyReader then tries to read it as a ROS 1 bag and fails; prefer a name "
+                     "without it", path)
+    if path.exists() or path.is_symlink():
+        raise BagExistsError(f"bag output {path} already exists; refusing to overwrite it "
+                             "(choose a new directory name)")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        path.mkdir()
+    except FileExistsError:
+        raise BagExistsError(
+            f"bag output {path} already exists; refusing to overwrite it") from None
+    return path
