@@ -37,6 +37,8 @@ class TopicInfo:
         The channel metadata copy of ``offered_qos_profiles``.
     message_count : int
         Messages written so far.
+    flush_before : bool
+        Whether a message of this topic starts a new chunk (see ``BagWriter``).
     """
 
     name: str
@@ -47,6 +49,7 @@ class TopicInfo:
     handle: int
     qos_yaml: str = ""
     message_count: int = 0
+    flush_before: bool = False
 
     def entry(self) -> TopicEntry:
         """Return the topic's ``topics_with_message_count`` entry."""

@@ -13,7 +13,8 @@ Which clock stamps ``log_time`` is stated in custom_data (key ``log_time_clock``
 
 Crash safety: the writer finishes the open chunk (and flushes the file) whenever it is
 older than ``flush_interval_s`` at a write or at :meth:`BagWriter.flush_if_due`, when it
-reaches ``chunk_size``, and on :meth:`BagWriter.flush`.  A writer killed with SIGKILL
+reaches ``chunk_size``, before a message of a ``flush_before`` topic, and on
+:meth:`BagWriter.flush`.  A writer killed with SIGKILL
 therefore loses at most the messages of the last ``flush_interval_s`` (plus the interval
 between two ``flush_if_due`` calls while idle); :func:`braitenberg_ros.bags.recover_bag`
 turns the file into a clean bag.
@@ -81,6 +82,10 @@ class BagWriter:
     clock : {"system", "sim"}, optional
         Which clock the caller's ``log_time_ns`` values come from; stored in custom_data
         under ``log_time_clock`` (``sim``: the ``/clock`` time at receipt).
+    flush_before : iterable of str, optional
+        Topics whose messages start a new chunk: the open one is finished (and flushed)
+        first.  A recorder passes its episode topic, so that a crash loses data of the
+        episode in progress only.
     fsync : bool, optional
         Also ``os.fsync`` the file after each finished chunk (survives power loss, slower).
 
@@ -101,9 +106,10 @@ class BagWriter:
                  chunk_size: int = 1024 * 1024, flush_interval_s: float | None = 1.0,
                  max_bag_size: int | None = None, max_bag_duration: float | None = None,
                  custom_data: Mapping[str, str] | None = None, fsync: bool = False,
-                 clock: str = "system") -> None:
+                 clock: str = "system", flush_before: Iterable[str] = ()) -> None:
         _check_options(compression, clock, chunk_size, flush_interval_s, max_bag_size,
                        max_bag_duration)
+        self._flush_before = set(flush_before)
         self._custom_data = check_custom_data(custom_data)
         self._custom_data.setdefault(CUSTOM_KEY_CLOCK, clock)
 
@@ -204,6 +210,7 @@ class BagWriter:
         self._topics.append(topic)
         self._lookup[name] = topic
         self._lookup[topic.handle] = topic
+        topic.flush_before = name in self._flush_before
         _log.debug("bag %s: topic %s [%s]", self.path, name, topic.type)
         return topic.handle
 
@@ -221,6 +228,8 @@ class BagWriter:
         f = self._file
         if f is None:
             raise BagError(f"bag {self.path} is closed; cannot write to {t.name!r}")
+        if t.flush_before and f.pending_bytes:
+            self._finish_chunk()
         if self._roll_pending or (
             self._max_duration_ns is not None
             and f.message_count
@@ -254,11 +263,7 @@ class BagWriter:
         self.write(topic, serialize_message(msg), log_time_ns, publish_time_ns)
 
     def flush(self) -> None:
-        """Finish the open chunk (if it holds messages) and flush the file to the OS.
-
-        After this returns, every message written so far survives a SIGKILL of the
-        process (and, with ``fsync=True``, a power loss).
-        """
+        """Finish the open chunk and flush the file: all written so far survives a SIGKILL."""
         self._check_open()
         self._finish_chunk()
 
@@ -294,28 +299,24 @@ class BagWriter:
             files.append(FileEntry(f.path.name, f.start_ns, f.end_ns, f.message_count))
         return build_info([t.entry() for t in self._topics], files, self._custom_data)
 
-    def __enter__(self) -> BagWriter:
+    def __enter__(self) -> BagWriter:  # noqa: D105
         return self
 
-    def __exit__(self, *exc: object) -> None:
+    def __exit__(self, *exc: object) -> None:  # noqa: D105
         self.close()
 
     def __repr__(self) -> str:
         state = "closed" if self._closed else "open"
         return f"BagWriter({str(self.path)!r}, {state}, {self._message_count} messages)"
 
-    # ------------------------------------------------------------------ internals
-
+    # internals
     def _check_open(self) -> None:
         if self._file is None:
             raise BagError(f"bag {self.path} is closed")
 
     def _unknown_topic(self, topic: object) -> BagError:
-        known = [t.name for t in self._topics]
-        return BagError(
-            f"topic {topic!r} was not added to bag {self.path} (call add_topic first); "
-            f"known topics: {known}"
-        )
+        return BagError(f"topic {topic!r} was not added to bag {self.path} (call add_topic "
+                        f"first); known topics: {[t.name for t in self._topics]}")
 
     def _finish_chunk(self) -> None:
         f = self._file
