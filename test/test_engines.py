@@ -16,8 +16,16 @@ import pytest
 from braitenberg_ros.engines import draw_noise, noiseless_trajectory, simulate_ensemble
 from braitenberg_ros.engines.stats import EnsembleStats
 from braitenberg_ros.model import (
-    Exponential, Linear, LinearGradient, load_scenario, sde_step, sensor_readings, sensor_step,
-    stream, wheel_twist,
+    Exponential,
+    Linear,
+    LinearGradient,
+    Model,
+    load_scenario,
+    sde_step,
+    sensor_readings,
+    sensor_step,
+    stream,
+    wheel_twist,
 )
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -59,9 +67,9 @@ def test_engine_equals_a_plain_per_step_loop_over_the_model() -> None:
         x, y, th = (np.array([v]) for v in s.initial_pose)
         for _ in range(s.n_steps):
             xi_r, xi_l = rng.standard_normal(2)
-            sr, sl, _, _ = sensor_readings(s.stimulus, s.noise, s.vehicle, s.step, x, y, th,
-                                           np.array([xi_r]), np.array([xi_l]))
-            v, w = wheel_twist(s.connection, s.vehicle, sr, sl)
+            (sr, sl), _ = sensor_readings(s.model, s.step, (x, y, th),
+                                          (np.array([xi_r]), np.array([xi_l])))
+            v, w = wheel_twist(s.model, (sr, sl))
             x, y, th = x + v * np.cos(th) * s.step, y + v * np.sin(th) * s.step, th + w * s.step
         np.testing.assert_allclose(res.paths[i, -1], [x[0], y[0], th[0]], rtol=0, atol=1e-12)
 
@@ -171,7 +179,7 @@ def test_weak_order_one_on_the_exact_constant_stimulus_mean() -> None:
 def test_strong_order_one_half() -> None:
     """E|X_h(T) - X_ref(T)| ~ h^{1/2}: coarse EM against fine EM on the same Brownian paths."""
     s = FIG3.replace(**{"noise.sigma0": 0.8, "duration": 1.0})
-    stim, conn, noise, veh = s.stimulus, s.connection, s.noise, s.vehicle
+    mdl = s.model
     n, T, fine = 2000, 1.0, 2**10
     rng = np.random.default_rng(1)
     dW = rng.standard_normal((fine, 2, n)) * math.sqrt(T / fine)
@@ -179,11 +187,10 @@ def test_strong_order_one_half() -> None:
     def solve(m: int) -> np.ndarray:
         h = T / m
         W = dW.reshape(m, fine // m, 2, n).sum(axis=1)
-        x, y, th = (np.full(n, v) for v in s.initial_pose)
+        state = np.stack([np.full(n, v) for v in s.initial_pose])
         for k in range(m):
-            x, y, th = sde_step(stim, conn, noise, veh, h, x, y, th, W[k, 0] / math.sqrt(h),
-                                W[k, 1] / math.sqrt(h))
-        return np.stack([x, y, th])
+            state = sde_step(mdl, h, state, W[k] / math.sqrt(h))
+        return state
 
     ref = solve(fine)
     ms = (8, 16, 32, 64)
@@ -238,9 +245,10 @@ def test_linear_gradient_step_functions_agree_directly() -> None:
     stim = LinearGradient((0.4, 0.1), 0.2)
     conn, s = Linear(1.0, 0.7), FIG4A
     rng = np.random.default_rng(3)
-    x, y, th, xr, xl = rng.standard_normal((5, 100))
-    a = sensor_step(stim, conn, s.noise, s.vehicle, 0.01, x, y, th, xr, xl)
-    b = sde_step(stim, conn, s.noise, s.vehicle, 0.01, x, y, th, xr, xl)
+    z = rng.standard_normal((5, 100))
+    mdl = Model(stim, conn, s.noise, s.vehicle)
+    a = sensor_step(mdl, 0.01, z[:3], z[3:])
+    b = sde_step(mdl, 0.01, z[:3], z[3:])
     np.testing.assert_allclose(a, b, atol=1e-13)
 
 

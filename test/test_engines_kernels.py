@@ -19,7 +19,7 @@ import pytest
 from braitenberg_ros.engines import simulate_ensemble
 from braitenberg_ros.engines import kernels
 from braitenberg_ros.engines.stats import EnsembleStats
-from braitenberg_ros.model import load_scenario, sde_step, sensor_step
+from braitenberg_ros.model import Model, load_scenario, sde_step, sensor_step
 from braitenberg_ros.model.stimulus import Gaussian, LinearGradient, Constant, Sum
 
 pytestmark = pytest.mark.skipif(not kernels.HAVE_NUMBA, reason="numba not importable")
@@ -76,7 +76,8 @@ def test_kernel_step_matches_the_reference_for_a_sum_of_stimuli(model, step) -> 
                 Constant(0.1), Gaussian(0.4, (-1.0, 1.0), 0.7)))
     s = FIG3.replace(**CONNECTIONS["exponential"], **NOISES["vanishing"])
     conn, noise, veh, h = s.connection, s.noise, s.vehicle, 0.01
-    p = kernels.kernel_params(stim, conn, noise, veh)
+    mdl = Model(stim, conn, noise, veh)
+    p = kernels.kernel_params(mdl)
     rng = np.random.default_rng(4)
     n, kk = 50, 40
     x, y, th = rng.uniform(-2, 2, (3, n))
@@ -87,7 +88,7 @@ def test_kernel_step_matches_the_reference_for_a_sum_of_stimuli(model, step) -> 
     kernels.run_block(model, p, h, state, xi, kk, np.arange(T), 0, ref, acc, kept)
     traj = [np.stack([x, y, th])]
     for k in range(kk):
-        x, y, th = step(stim, conn, noise, veh, h, x, y, th, xi[:, k, 0], xi[:, k, 1])
+        x, y, th = step(mdl, h, (x, y, th), xi[:, k].T)
         traj.append(np.stack([x, y, th]))
     traj = np.array(traj)  # (T, 3, n)
     np.testing.assert_allclose(kept, traj.transpose(2, 0, 1), rtol=0, atol=1e-12)
@@ -186,7 +187,7 @@ def test_unsupported_types_are_rejected_explicitly() -> None:
             return x
 
     with pytest.raises(TypeError, match="numba kernels support"):
-        kernels.kernel_params(Odd(), FIG3.connection, FIG3.noise, FIG3.vehicle)
+        kernels.kernel_params(Model(Odd(), FIG3.connection, FIG3.noise, FIG3.vehicle))
 
 
 @pytest.mark.parametrize("seed", [0, 3, 2**31 + 1, 2**32 + 5, 2**100 + 7, 2**130 + 11])

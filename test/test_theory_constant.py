@@ -1,9 +1,10 @@
 """Constant stimulus: exact heading variance, mean and covariance vs seeded Monte Carlo.
 
-The Monte Carlo runs the real SDE model step (``sde_step``) in a seeded numpy loop.  In a
-constant stimulus theta is a Brownian motion with constant coefficients, so Euler-Maruyama
-is exact for theta (tolerance 4 SE only); for the position the Euler step bias is
-estimated by a coupled run at step 2h with the same noise.
+The Monte Carlo runs the real SDE model (``simulate_ensemble`` with injected noise, through
+the coupled-run helper :mod:`coupled_mc`).  In a constant stimulus theta is a Brownian motion
+with constant coefficients, so Euler-Maruyama is exact for theta (tolerance 4 SE only);
+for the position the Euler step bias is estimated by a coupled run at step 2h with the same
+noise.
 """
 
 from __future__ import annotations
@@ -12,8 +13,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from coupled_mc import coupled_samples
 
-from braitenberg_ros.model import load_scenario, sde_step
+from braitenberg_ros.model import load_scenario
 from braitenberg_ros.theory import ConstantTheory, moment_equations, scalar_results
 from braitenberg_ros.theory.constant import _e1, _e2, _e3, _e4
 
@@ -26,30 +28,6 @@ def _constant(**kw):
             "duration": 5.0}
     flat.update(kw)
     return base.replace(**flat)
-
-
-def _coupled_sde(sc, n, seed, t_rec):
-    """sde_step ensembles at h and 2h (same Brownian increments); samples (3, n) per time."""
-    rng = np.random.default_rng(seed)
-    h = sc.step
-    args = (sc.stimulus, sc.connection, sc.noise, sc.vehicle)
-    x0, y0, th0 = sc.initial_pose
-    a = [np.full(n, x0), np.full(n, y0), np.full(n, th0)]
-    b = [v.copy() for v in a]
-    steps = {int(round(t / h)): t for t in t_rec}
-    out_a, out_b = {}, {}
-    prev = None
-    for i in range(1, max(steps) + 1):
-        xi = rng.standard_normal((2, n))
-        a = sde_step(*args, h, *a, xi[0], xi[1])
-        if i % 2 == 0:
-            z = (xi + prev) / np.sqrt(2.0)
-            b = sde_step(*args, 2 * h, *b, z[0], z[1])
-        prev = xi
-        if i in steps:
-            out_a[steps[i]] = np.stack(a)
-            out_b[steps[i]] = np.stack(b)
-    return out_a, out_b
 
 
 def test_rejects_non_constant_stimulus():
@@ -110,7 +88,7 @@ def test_against_monte_carlo(kind):
     ct = ConstantTheory.from_scenario(sc)
     t_rec = [0.5, 2.0, 5.0]
     n = 20000
-    a, b = _coupled_sde(sc, n, seed=99, t_rec=t_rec)
+    a, b = coupled_samples(sc, n, seed=99, t_rec=t_rec)
     mean = ct.mean(t_rec)
     cov = ct.covariance(t_rec)
     assert ct.diffusion * 5.0 > 0.5  # the heading decorrelates: a real test of e^{-D t}

@@ -82,7 +82,7 @@ def test_coefficients_from_first_principles(fig4a, theory):
     from braitenberg_ros.model import sde_drift
 
     th = np.linspace(-3, 3, 13)
-    f = sde_drift(fig4a.stimulus, fig4a.connection, fig4a.vehicle,
+    f = sde_drift(fig4a.model,
                   np.stack([np.zeros_like(th), np.zeros_like(th), th]))
     np.testing.assert_allclose(f[2], -theory.k * np.sin(th - theory.psi), atol=1e-14)
 

@@ -17,13 +17,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from coupled_mc import coupled_samples
 from scipy.integrate import solve_ivp
 
 from braitenberg_ros.model import (
+    Additive,
     Exponential,
     Gaussian,
     Linear,
     LinearGradient,
+    Model,
     Vehicle,
     load_scenario,
     sde_drift,
@@ -53,8 +56,13 @@ def _states(n=6, seed=0):
                             rng.uniform(-np.pi, np.pi, n)])
 
 
+def _m(stim, conn):
+    """The model of (stim, conn) on VEH; the drift does not depend on the noise law."""
+    return Model(stim, conn, Additive(0.0), VEH)
+
+
 def _f(stim, conn, z):
-    return sde_drift(stim, conn, VEH, np.asarray(z, dtype=float))
+    return sde_drift(_m(stim, conn), np.asarray(z, dtype=float))
 
 
 def _richardson_jacobian(stim, conn, z, h=1e-3):
@@ -90,7 +98,7 @@ def _richardson_hessian(stim, conn, z, h=1e-2):
 def test_jacobian_against_richardson_fd(case):
     stim, conn = CASES[case]
     for z in _states():
-        J = drift_jacobian(stim, conn, VEH, z)
+        J = drift_jacobian(_m(stim, conn), z)
         ref = _richardson_jacobian(stim, conn, z)
         np.testing.assert_allclose(J, ref, rtol=1e-8, atol=1e-9)
 
@@ -99,7 +107,7 @@ def test_jacobian_against_richardson_fd(case):
 def test_hessian_against_richardson_fd(case):
     stim, conn = CASES[case]
     for z in _states(seed=1):
-        H = drift_hessian(stim, conn, VEH, z)
+        H = drift_hessian(_m(stim, conn), z)
         ref = _richardson_hessian(stim, conn, z)
         np.testing.assert_allclose(H, ref, rtol=1e-6, atol=1e-7)
         np.testing.assert_allclose(H, H.transpose(0, 2, 1), atol=0)
@@ -122,16 +130,16 @@ def test_hessian_linear_gradient_by_hand():
         H[1, 1, 2] = H[1, 2, 1] = -a1 * gy * cs
         H[1, 2, 2] = -F * sn
         H[2, 2, 2] = r * a1 * (gx * sn - gy * cs)
-        np.testing.assert_allclose(drift_hessian(stim, conn, VEH, (x, y, th)), H, atol=1e-9)
+        np.testing.assert_allclose(drift_hessian(_m(stim, conn), (x, y, th)), H, atol=1e-9)
         J = np.array([[-a1 * gx * cs, -a1 * gy * cs, -F * sn],
                       [-a1 * gx * sn, -a1 * gy * sn, F * cs],
                       [0.0, 0.0, r * a1 * (-gx * cs - gy * sn)]])
-        np.testing.assert_allclose(drift_jacobian(stim, conn, VEH, (x, y, th)), J, atol=1e-14)
+        np.testing.assert_allclose(drift_jacobian(_m(stim, conn), (x, y, th)), J, atol=1e-14)
 
 
 def test_noise_matrix_linear_additive():
     sc = load_scenario(CONFIG / "fig4a_gradient_up.yaml")  # D- = D+ = -a1 sigma0
-    G = noise_matrix(sc.stimulus, sc.connection, sc.noise, sc.vehicle, (0.3, -0.2, 0.7))
+    G = noise_matrix(sc.model, (0.3, -0.2, 0.7))
     D1 = -1.0 * 0.1
     c, s = np.cos(0.7), np.sin(0.7)
     np.testing.assert_allclose(G, [[D1 / 2 * c, D1 / 2 * c], [D1 / 2 * s, D1 / 2 * s],
@@ -142,16 +150,15 @@ def test_noise_matrix_linear_additive():
 
 def test_noise_matrix_matches_sde_step():
     sc = load_scenario(CONFIG / "fig2b_vanishing.yaml")  # state-dependent noise: D- != D+
-    args = (sc.stimulus, sc.connection, sc.noise, sc.vehicle)
     rng = np.random.default_rng(3)
     h = 0.01
     for z in _states(seed=4):
         z = z * 0.3  # inside the region where sigma > 0
-        G = noise_matrix(*args, z)
-        f = drift(sc.stimulus, sc.connection, sc.vehicle, z)
+        G = noise_matrix(sc.model, z)
+        f = drift(sc.model, z)
         for _ in range(3):
             xi = rng.standard_normal(2)
-            step = np.array(sde_step(*args, h, *z, xi[0], xi[1]), dtype=float)
+            step = np.array(sde_step(sc.model, h, z, xi), dtype=float)
             np.testing.assert_allclose(step, z + f * h + G @ xi * np.sqrt(h), atol=1e-14)
 
 
@@ -166,7 +173,7 @@ def test_noiseless_limit_is_the_noiseless_trajectory(name):
     ms = moment_equations(sc, t)
     assert ms.success and ms.t.shape == (51,) and ms.mean.shape == (51, 3)
     assert ms.cov.shape == (51, 3, 3)
-    ref = solve_ivp(lambda _t, z: sde_drift(sc.stimulus, sc.connection, sc.vehicle, z),
+    ref = solve_ivp(lambda _t, z: sde_drift(sc.model, z),
                     (0, sc.duration), np.array(sc.initial_pose), method="DOP853",
                     t_eval=t, rtol=1e-11, atol=1e-12).y.T
     np.testing.assert_allclose(ms.mean, ref, atol=1e-7)
@@ -205,33 +212,11 @@ N_PATHS = 4000
 PAIRS = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]
 
 
-def _mc(sc, n, seed, t_rec):
-    """n seeded sde_step paths at the scenario's h and a coupled run at 2h (same noise)."""
-    rng = np.random.default_rng(seed)
-    h = sc.step
-    args = (sc.stimulus, sc.connection, sc.noise, sc.vehicle)
-    a = [np.full(n, v) for v in sc.initial_pose]
-    b = [v.copy() for v in a]
-    steps = {int(round(t / h)): t for t in t_rec}
-    out_a, out_b, prev = {}, {}, None
-    for i in range(1, max(steps) + 1):
-        xi = rng.standard_normal((2, n))
-        a = sde_step(*args, h, *a, xi[0], xi[1])
-        if i % 2 == 0:
-            zz = (xi + prev) / np.sqrt(2.0)
-            b = sde_step(*args, 2 * h, *b, zz[0], zz[1])
-        prev = xi
-        if i in steps:
-            out_a[steps[i]] = np.stack(a)
-            out_b[steps[i]] = np.stack(b)
-    return out_a, out_b
-
-
 @pytest.fixture(scope="module")
 def fig3_mc():
-    """4000 seeded sde_step paths of Fig. 3 at h = 0.0025 (and a coupled 2h run)."""
+    """4000 seeded SDE-model paths of Fig. 3 at h = 0.0025 (and a coupled 2h run)."""
     sc = load_scenario(CONFIG / "fig3_moments.yaml").replace(step=0.0025, duration=3.0)
-    return (sc, *_mc(sc, N_PATHS, 31, T_REC))
+    return (sc, *coupled_samples(sc, N_PATHS, 31, T_REC))
 
 
 def _z_scores(X, Y, mean, cov):
@@ -279,14 +264,14 @@ def test_trace_factor_one_half_is_required(fig3_mc, factor):
     # (factor 0) or the 1/2 (factor 1) both leave the Monte Carlo band by t = 1 s, where
     # the corrected equations (factor 1/2) are inside it (test above).
     sc, A, B = fig3_mc
-    st, cn, nz, vh = sc.stimulus, sc.connection, sc.noise, sc.vehicle
+    mdl = sc.model
 
     def rhs(_t, z):
         mu, S = z[:3], z[3:].reshape(3, 3)
-        J = drift_jacobian(st, cn, vh, mu)
-        H = drift_hessian(st, cn, vh, mu)
-        G = noise_matrix(st, cn, nz, vh, mu)
-        mu_dot = drift(st, cn, vh, mu) + factor * np.einsum("ijk,jk->i", H, S)
+        J = drift_jacobian(mdl, mu)
+        H = drift_hessian(mdl, mu)
+        G = noise_matrix(mdl, mu)
+        mu_dot = drift(mdl, mu) + factor * np.einsum("ijk,jk->i", H, S)
         return np.concatenate([mu_dot, (J @ S + S @ J.T + G @ G.T).ravel()])
 
     sol = solve_ivp(rhs, (0, 1.0), np.r_[sc.initial_pose, np.zeros(9)], t_eval=[1.0],
@@ -303,7 +288,7 @@ def test_closure_error_shrinks_with_the_noise():
     for sigma0, seed in ((0.05, 5), (0.2, 6)):
         sc = load_scenario(CONFIG / "fig3_moments.yaml").replace(
             step=0.0025, duration=2.0, **{"noise.sigma0": sigma0})
-        A, _ = _mc(sc, N_PATHS, seed, (2.0,))
+        A, _ = coupled_samples(sc, N_PATHS, seed, (2.0,))
         ms = moment_equations(sc, [2.0])
         C = np.cov(A[2.0])
         scale = np.sqrt(np.outer(np.diag(C), np.diag(C)))

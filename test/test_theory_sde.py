@@ -1,8 +1,8 @@
 """Constant-gradient theory against Monte Carlo of the *full* SDE model (Fig. 4a, 4b).
 
 The heading theory (von Mises, circular-moment hierarchy) is derived from the decoupled
-heading equation; here it is checked against the real 3-d SDE model: a seeded numpy
-loop over ``braitenberg_ros.model.sde_step`` (Fig. 4a) and the engine
+heading equation; here it is checked against the real 3-d SDE model: coupled runs at h and 2h
+of the engine's numpy backend (:mod:`coupled_mc`, Fig. 4a) and the engine
 ``simulate_ensemble(..., model="sde")`` (Fig. 4b).
 """
 
@@ -12,8 +12,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from coupled_mc import coupled_samples
 
-from braitenberg_ros.model import load_scenario, sde_step
+from braitenberg_ros.model import load_scenario
 from braitenberg_ros.theory import GradientTheory, wrap_angle
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
@@ -21,26 +22,13 @@ CONFIG = Path(__file__).resolve().parents[1] / "config"
 
 @pytest.fixture(scope="module")
 def fig4a_mc():
-    """40 000 sde_step paths of Fig. 4a (h = 0.01) and a coupled run at 2h; wrapped phi."""
+    """40 000 SDE-model paths of Fig. 4a (h = 0.01) and a coupled run at 2h; wrapped phi."""
     sc = load_scenario(CONFIG / "fig4a_gradient_up.yaml")
     th = GradientTheory.from_scenario(sc)
-    n, h = 40000, sc.step
-    rng = np.random.default_rng(4)
-    args = (sc.stimulus, sc.connection, sc.noise, sc.vehicle)
-    a = [np.full(n, v) for v in sc.initial_pose]
-    b = [v.copy() for v in a]
-    rec = {int(round(t / h)): t for t in (1.0, 2.0, 6.0, 7.0, 8.0, 9.0, 10.0)}
-    out_a, out_b, prev = {}, {}, None
-    for i in range(1, sc.n_steps + 1):
-        xi = rng.standard_normal((2, n))
-        a = sde_step(*args, h, *a, xi[0], xi[1])
-        if i % 2 == 0:
-            z = (xi + prev) / np.sqrt(2.0)
-            b = sde_step(*args, 2 * h, *b, z[0], z[1])
-        prev = xi
-        if i in rec:
-            out_a[rec[i]] = wrap_angle(a[2] - th.psi)
-            out_b[rec[i]] = wrap_angle(b[2] - th.psi)
+    times = (1.0, 2.0, 6.0, 7.0, 8.0, 9.0, 10.0)
+    a, b = coupled_samples(sc, 40000, 4, times)
+    out_a = {t: wrap_angle(a[t][2] - th.psi) for t in times}
+    out_b = {t: wrap_angle(b[t][2] - th.psi) for t in times}
     return sc, th, out_a, out_b
 
 

@@ -7,6 +7,7 @@ from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
 
 from ..model.dynamics import sde_drift, sensor_drift
+from ..model.enums import ModelKind
 from ..model.scenario import Scenario
 
 __all__ = ["noiseless_trajectory"]
@@ -42,15 +43,15 @@ def noiseless_trajectory(
     states : ndarray (T, 3)
         (x [m], y [m], theta [rad]).
     """
-    drift = {"sde": sde_drift, "sensor": sensor_drift}.get(model)
+    drift = {ModelKind.SDE: sde_drift, ModelKind.SENSOR: sensor_drift}.get(model)  # type: ignore[call-overload]
     if drift is None:
         raise ValueError(f"model = {model!r}: must be 'sde' or 'sensor'")
-    stim, conn, veh = scenario.stimulus, scenario.connection, scenario.vehicle
+    mdl = scenario.model
     if t_eval is None:
         t_eval = np.arange(scenario.n_steps + 1) * scenario.step
     t_eval = np.asarray(t_eval, dtype=float)
     sol = solve_ivp(
-        lambda _t, s: drift(stim, conn, veh, s),
+        lambda _t, s: drift(mdl, s),
         (0.0, float(t_eval[-1])),
         np.array(scenario.initial_pose, dtype=float),
         method="RK45",

@@ -41,6 +41,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..model.dynamics import sde_step, sensor_step
+from ..model.enums import Backend, ModelKind
 from ..model.rng import stream
 from ..model.scenario import Scenario
 from .stats import EnsembleStats
@@ -48,9 +49,9 @@ from .streams import BatchStreams
 
 __all__ = ["MODELS", "BACKENDS", "EnsembleResult", "simulate_ensemble", "time_grid", "draw_noise"]
 
-MODELS = ("sde", "sensor")
-BACKENDS = ("numba", "numpy")
-_STEPS = {"sde": sde_step, "sensor": sensor_step}
+MODELS = tuple(ModelKind)
+BACKENDS = tuple(Backend)
+_STEPS = {ModelKind.SDE: sde_step, ModelKind.SENSOR: sensor_step}
 _log = logging.getLogger(__name__)
 
 
@@ -149,21 +150,22 @@ def _run_batch(
     stop: int,
     grid: NDArray[np.int64],
     keep: int,
+    noise: NDArray[np.float64] | None = None,
 ) -> tuple[EnsembleStats, NDArray[np.float64] | None]:
     """Simulate paths start..stop-1; return their statistics and the kept trajectories.
+
+    ``noise`` (n_steps, 2, n_paths), when given, replaces the streams (columns start..stop-1).
 
     Each path's generator draws its normals block by block (K steps at a time, in the
     order right, left per step -- the same numbers as one draw per step), and the
     states at the grid times of a block are reduced to statistics right away, so the
     working set is O(B K) whatever the duration.
     """
-    step = _STEPS[model]
-    stim, conn, noise, veh, h = (
-        scenario.stimulus, scenario.connection, scenario.noise, scenario.vehicle, scenario.step
-    )
+    step = _STEPS[ModelKind(model)]
+    mdl, h = scenario.model, scenario.step
     n = stop - start
     n_steps = scenario.n_steps
-    gens = [stream(seed, i) for i in range(start, stop)]
+    gens = [stream(seed, i) for i in range(start, stop)] if noise is None else []
     K = NOISE_BLOCK
     raw = np.empty((n, K, 2))
     xi = np.empty((K, 2, n))
@@ -172,22 +174,24 @@ def _run_batch(
     stats.n = n
     n_keep = max(0, min(keep, stop) - start)
     kept = np.empty((n_keep, len(grid), 3)) if n_keep else None
-    x0, y0, th0 = scenario.initial_pose
-    x, y, th = np.full(n, x0), np.full(n, y0), np.full(n, th0)
+    state = np.empty((3, n))
+    state[:] = np.asarray(scenario.initial_pose)[:, None]
     g = 0  # next grid row to record
     for k0 in range(0, n_steps + 1, K):
         kk = min(K, n_steps - k0)  # steps taken in this block
-        for j, gen in enumerate(gens):
-            gen.standard_normal(out=raw[j, :kk])
-        xi[:kk] = raw[:, :kk].transpose(1, 2, 0)
+        if noise is None:
+            for j, gen in enumerate(gens):
+                gen.standard_normal(out=raw[j, :kk])
+            xi[:kk] = raw[:, :kk].transpose(1, 2, 0)
+        else:
+            xi[:kk] = noise[k0 : k0 + kk, :, start:stop]
         g0 = g
         for k in range(k0, k0 + kk + 1):
             if g < len(grid) and k == grid[g]:
-                r = rec[g - g0]
-                r[0], r[1], r[2] = x, y, th
+                rec[g - g0] = state
                 g += 1
             if k < k0 + kk:
-                x, y, th = step(stim, conn, noise, veh, h, x, y, th, xi[k - k0, 0], xi[k - k0, 1])
+                state = step(mdl, h, state, xi[k - k0])
         if g > g0:
             stats.fill_rows(slice(g0, g), rec[: g - g0])
             if kept is not None:
@@ -237,8 +241,7 @@ def _run_batch_numba(
     stored except the kept paths.
     """
     kernels = _kernels()
-    p = kernels.kernel_params(scenario.stimulus, scenario.connection, scenario.noise,
-                              scenario.vehicle)
+    p = kernels.kernel_params(scenario.model)
     h = scenario.step
     n = stop - start
     n_steps = scenario.n_steps
@@ -292,8 +295,7 @@ def _resolve_backend(backend: str | None, scenario: Scenario) -> str:
         _log.debug("numba not importable: simulate_ensemble uses the numpy backend")
         return "numpy"
     try:
-        kernels.kernel_params(scenario.stimulus, scenario.connection, scenario.noise,
-                              scenario.vehicle)
+        kernels.kernel_params(scenario.model)
     except TypeError as exc:
         if backend == "numba":
             raise
@@ -341,6 +343,7 @@ def simulate_ensemble(
     batch_size: int | None = None,
     progress: Callable[[int], None] | None = None,
     backend: str | None = None,
+    noise: NDArray[np.float64] | None = None,
 ) -> EnsembleResult:
     """Simulate ``n_paths`` paths of the scenario and return their statistics.
 
@@ -373,6 +376,12 @@ def simulate_ensemble(
         vectorised step functions.  Both draw the same noise per path and agree to
         round-off.  Default: numba when importable and the scenario's types are
         supported, numpy otherwise (logged at debug level).
+    noise : array (n_steps, 2, n_paths), optional
+        Injected standard normals instead of the streams: ``noise[k, 0, i]`` (right) and
+        ``noise[k, 1, i]`` (left) drive step k of path i -- the layout of :func:`draw_noise`,
+        so ``noise=draw_noise(seed, 0, n_paths, n_steps)`` reproduces the default.  For
+        coupled runs (e.g. the same Brownian increments at step 2h).  Runs the numpy
+        backend in this process.
 
     Returns
     -------
@@ -380,6 +389,7 @@ def simulate_ensemble(
     """
     if model not in MODELS:
         raise ValueError(f"model = {model!r}: must be one of {', '.join(MODELS)}")
+    model = ModelKind(model)
     if int(n_paths) < 1:
         raise ValueError(f"n_paths = {n_paths!r}: must be >= 1")
     if batch_size is not None and batch_size < 1:
@@ -389,7 +399,17 @@ def simulate_ensemble(
     grid = time_grid(scenario, record_every)
     keep = max(0, min(int(keep_paths), n_paths))
     bounds = _batch_bounds(n_paths, batch_size)
-    backend = _resolve_backend(backend, scenario)
+    if noise is not None:
+        noise = np.asarray(noise, dtype=float)
+        want = (scenario.n_steps, 2, n_paths)
+        if noise.shape != want:
+            raise ValueError(
+                f"noise has shape {noise.shape}: must be (n_steps, 2, n_paths) = {want}"
+            )
+        if backend not in (None, Backend.NUMPY):
+            raise ValueError(f"backend = {backend!r}: injected noise runs the numpy backend")
+        backend, workers = Backend.NUMPY, 1
+    backend = Backend(_resolve_backend(backend, scenario))
     run = _run_batch_numba if backend == "numba" else _run_batch
     if workers is None:
         workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
@@ -407,6 +427,8 @@ def simulate_ensemble(
             progress(count)
 
     args = [(scenario, model, seed, a, b, grid, keep) for a, b in bounds]
+    if noise is not None:
+        args = [(*a_, noise) for a_ in args]
     if backend == "numba":
         _warm_up(model)  # compiled once here; forked workers inherit it
     if workers == 1:

@@ -41,10 +41,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ..model.connection import Connection, Exponential, Linear
-from ..model.noise import Additive, NoiseLaw, Vanishing
+from ..model.connection import Exponential, Linear
+from ..model.noise import Additive, Vanishing
 from ..model.stimulus import Constant, Gaussian, LinearGradient, Stimulus, Sum
-from ..model.vehicle import Vehicle
+from ..model.value import Model
 
 try:  # numba is optional at import time: the engine falls back to numpy without it
     import numba as _nb
@@ -114,14 +114,17 @@ def _stim_parts(stim: Stimulus) -> list[tuple[int, tuple[float, float, float, fl
                     "Gaussian and Sum of these")
 
 
-def kernel_params(
-    stimulus: Stimulus, connection: Connection, noise: NoiseLaw, vehicle: Vehicle
-) -> KernelParams:
-    """Translate model objects to :class:`KernelParams`; ``TypeError`` for unsupported types.
+def kernel_params(model: Model) -> KernelParams:
+    """Translate a :class:`~braitenberg_ros.model.value.Model` to :class:`KernelParams`.
+
+    ``TypeError`` for unsupported types.
 
     A nested ``Sum`` is flattened (the kernels add the parts left to right, as ``Sum`` does).
     An empty ``Sum`` is S = 0, represented as one constant part of level 0.
     """
+    stimulus, connection, noise, vehicle = (
+        model.stimulus, model.connection, model.noise, model.vehicle
+    )
     parts = _stim_parts(stimulus) or [(STIM_CONSTANT, (0.0, 0.0, 0.0, 0.0))]
     kind = np.array([k for k, _ in parts], dtype=np.int64)
     par = np.array([p for _, p in parts], dtype=np.float64).reshape(len(parts), 4)

@@ -14,16 +14,18 @@ from .dynamics import (
     sensor_step,
     wheel_twist,
 )
+from .enums import Backend, Mode, ModelKind
 from .noise import Additive, NoiseLaw, Vanishing
 from .rng import seed_sequence, stream
 from .scenario import Param, Scenario, ScenarioError, load_scenario
 from .stimulus import Constant, Gaussian, LinearGradient, Stimulus, Sum
+from .value import Model
 from .vehicle import Vehicle
 
 __all__ = [
-    "Additive", "Connection", "Constant", "Exponential", "Gaussian", "Linear",
-    "LinearGradient", "NoiseLaw", "Param", "Scenario", "ScenarioError", "Stimulus", "Sum",
-    "Vanishing", "Vehicle", "integrate_pose", "load_scenario", "sde_coefficients",
-    "sde_drift", "sde_step", "sensor_drift", "sensor_readings", "sensor_step", "seed_sequence",
-    "stream", "wheel_twist",
+    "Additive", "Backend", "Connection", "Constant", "Exponential", "Gaussian", "Linear",
+    "LinearGradient", "Mode", "Model", "ModelKind", "NoiseLaw", "Param", "Scenario",
+    "ScenarioError", "Stimulus", "Sum", "Vanishing", "Vehicle", "integrate_pose",
+    "load_scenario", "sde_coefficients", "sde_drift", "sde_step", "sensor_drift",
+    "sensor_readings", "sensor_step", "seed_sequence", "stream", "wheel_twist",
 ]

@@ -1,5 +1,10 @@
 """One Euler--Maruyama step of the two models of vehicle 3a (vectorised over paths).
 
+Every function takes the :class:`~braitenberg_ros.model.value.Model` first.  A *state* is
+an array of shape (3, ...) holding x [m], y [m], theta [rad] (theta unwrapped); a *noise*
+sample is an array of shape (2, ...) of standard normals in the order (right, left), the
+order of the randomness contract (:mod:`.rng`).  The trailing axes are the paths.
+
 Two different models (model-notes, "Discretisation"):
 
 * **sensor model** -- what a real robot (and the ROS loop) computes: each sensor at
@@ -7,8 +12,11 @@ Two different models (model-notes, "Discretisation"):
   intensity sigma sampled at step h), each wheel runs at ``F(reading)``
   (ipsilateral), and the body twist ``v = (v_r + v_l)/2, omega = (v_r - v_l)/d`` is
   held for the step.  :func:`sensor_readings`, :func:`wheel_twist` and
-  :func:`integrate_pose` are the three stages, shared verbatim by the batch engine
-  and the ROS nodes (simulator: readings and pose; controller: twist).
+  :func:`integrate_pose` are the three stages; the ROS nodes call them (simulator:
+  readings and pose; controller: twist), and so does the *numpy* backend of the batch
+  engine through :func:`sensor_step`.  The numba backend re-implements the same
+  arithmetic in fused kernels (``engines/kernels.py``), tested against these functions
+  to 1e-12; it does not call them.
 * **SDE model** -- eq. (6) of the paper, corrected (Ito)::
 
       dx  = F cos th dt + 1/2 (D- dW_r + D+ dW_l) cos th
@@ -27,120 +35,116 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-from .connection import Connection
-from .noise import NoiseLaw
-from .stimulus import Stimulus
-from .vehicle import Vehicle
+from .value import Model
 
 __all__ = [
-    "sensor_readings",
-    "wheel_twist",
     "integrate_pose",
-    "sensor_step",
     "sde_coefficients",
-    "sde_step",
     "sde_drift",
+    "sde_step",
     "sensor_drift",
+    "sensor_readings",
+    "sensor_step",
+    "wheel_twist",
 ]
 
 FloatArray = NDArray[np.float64]
 
 
 def sensor_readings(
-    stimulus: Stimulus,
-    noise: NoiseLaw,
-    vehicle: Vehicle,
-    h: float,
-    x: FloatArray,
-    y: FloatArray,
-    theta: FloatArray,
-    xi_r: FloatArray,
-    xi_l: FloatArray,
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    model: Model, h: float, state: ArrayLike, noise: ArrayLike
+) -> tuple[FloatArray, FloatArray]:
     """Noisy readings of the right and left sensors, held for one step.
 
     s_k = S(x_k) + sigma(S(x_k)) xi_k / sqrt(h), k in {r, l}, with the sensors at
-    x -/+ (delta/2) e_p.
+    x -/+ (delta/2) e_p (model-notes, "Discretisation").
+
+    Parameters
+    ----------
+    model : Model
+    h : float
+        Step in s (> 0).
+    state : array (3, ...)
+        x [m], y [m], theta [rad].
+    noise : array (2, ...)
+        Standard normals (xi_r, xi_l).
 
     Returns
     -------
-    s_r, s_l : arrays
-        The readings.
-    var_r, var_l : arrays
+    readings : array (2, ...)
+        (s_r, s_l), stimulus units.
+    variances : array (2, ...)
         Their per-sample noise variances sigma(S_k)^2 / h.
     """
-    xr, yr, xl, yl = vehicle.sensor_positions(x, y, theta)
-    sr = stimulus.value(xr, yr)
-    sl = stimulus.value(xl, yl)
+    x, y, theta = state
+    xi_r, xi_l = noise
+    xr, yr, xl, yl = model.vehicle.sensor_positions(x, y, theta)
+    sr = model.stimulus.value(xr, yr)
+    sl = model.stimulus.value(xl, yl)
     inv = 1.0 / math.sqrt(h)
-    sig_r = noise.sigma(sr)
-    sig_l = noise.sigma(sl)
-    return sr + sig_r * inv * xi_r, sl + sig_l * inv * xi_l, sig_r * sig_r / h, sig_l * sig_l / h
+    sig_r = model.noise.sigma(sr)
+    sig_l = model.noise.sigma(sl)
+    return (
+        np.stack([sr + sig_r * inv * xi_r, sl + sig_l * inv * xi_l]),
+        np.stack([sig_r * sig_r / h, sig_l * sig_l / h]),
+    )
 
 
-def wheel_twist(
-    connection: Connection, vehicle: Vehicle, s_r: FloatArray, s_l: FloatArray
-) -> tuple[FloatArray, FloatArray]:
-    """Vehicle 3a controller: v_r = F(s_r), v_l = F(s_l) -> (v [m/s], omega [rad/s])."""
-    return vehicle.twist(connection.F(s_r), connection.F(s_l))
+def wheel_twist(model: Model, readings: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """Vehicle 3a controller: v_r = F(s_r), v_l = F(s_l) -> (v [m/s], omega [rad/s]).
+
+    ``readings`` is (s_r, s_l), shape (2, ...); v = (v_r + v_l)/2, omega = (v_r - v_l)/d.
+    """
+    s_r, s_l = readings
+    return model.vehicle.twist(model.connection.F(s_r), model.connection.F(s_l))
 
 
 def integrate_pose(
-    x: FloatArray, y: FloatArray, theta: FloatArray, v: FloatArray, omega: FloatArray, h: float
-) -> tuple[FloatArray, FloatArray, FloatArray]:
+    h: float, state: ArrayLike, v: ArrayLike, omega: ArrayLike
+) -> FloatArray:
     """Euler step of the unicycle with the twist held: x += v cos th h, ..., th += omega h.
 
-    theta is *not* wrapped, so it stays continuous (unwrapped) along a path.
+    ``state`` (3, ...) is x [m], y [m], theta [rad]; v in m/s, omega in rad/s, h in s.
+    Returns the new state (3, ...).  theta is *not* wrapped, so it stays continuous
+    (unwrapped) along a path.
     """
-    return x + v * np.cos(theta) * h, y + v * np.sin(theta) * h, theta + omega * h
+    x, y, theta = state
+    return np.stack([x + v * np.cos(theta) * h, y + v * np.sin(theta) * h, theta + omega * h])
 
 
-def sensor_step(
-    stimulus: Stimulus,
-    connection: Connection,
-    noise: NoiseLaw,
-    vehicle: Vehicle,
-    h: float,
-    x: FloatArray,
-    y: FloatArray,
-    theta: FloatArray,
-    xi_r: FloatArray,
-    xi_l: FloatArray,
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """One step of the sensor model: readings -> F -> twist -> Euler pose update."""
-    s_r, s_l, _, _ = sensor_readings(stimulus, noise, vehicle, h, x, y, theta, xi_r, xi_l)
-    v, omega = wheel_twist(connection, vehicle, s_r, s_l)
-    return integrate_pose(x, y, theta, v, omega, h)
+def sensor_step(model: Model, h: float, state: ArrayLike, noise: ArrayLike) -> FloatArray:
+    """One step of the sensor model: readings -> F -> twist -> Euler pose update.
+
+    ``state`` (3, ...), ``noise`` (2, ...) standard normals (right, left); returns the new
+    state (3, ...).
+    """
+    readings, _ = sensor_readings(model, h, state, noise)
+    v, omega = wheel_twist(model, readings)
+    return integrate_pose(h, state, v, omega)
 
 
 def _midpoint_terms(
-    stimulus: Stimulus, connection: Connection, x: FloatArray, y: FloatArray, theta: FloatArray
+    model: Model, x: FloatArray, y: FloatArray, theta: FloatArray
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
-    """cos th, sin th, S, q = grad S . e_p and F'(S) at the midpoint."""
+    """Return cos th, sin th, S, q = grad S . e_p and F'(S) at the midpoint."""
     c = np.cos(theta)
     s = np.sin(theta)
-    S = stimulus.value(x, y)
-    gx, gy = stimulus.gradient(x, y)
-    return c, s, S, -gx * s + gy * c, connection.dF(S)
+    S = model.stimulus.value(x, y)
+    gx, gy = model.stimulus.gradient(x, y)
+    return c, s, S, -gx * s + gy * c, model.connection.dF(S)
 
 
-def _turn_rate(vehicle: Vehicle, Fp: FloatArray, q: FloatArray) -> FloatArray:
+def _turn_rate(model: Model, Fp: FloatArray, q: FloatArray) -> FloatArray:
     """Drift turn rate of eq. (6): -(delta/d) F'(S) q [rad/s]."""
-    return -(vehicle.sensor_separation / vehicle.wheelbase) * Fp * q
+    return -(model.vehicle.sensor_separation / model.vehicle.wheelbase) * Fp * q
 
 
 def sde_coefficients(
-    stimulus: Stimulus,
-    connection: Connection,
-    noise: NoiseLaw,
-    vehicle: Vehicle,
-    x: FloatArray,
-    y: FloatArray,
-    theta: FloatArray,
+    model: Model, state: ArrayLike
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
-    """Drift speed and noise coefficients of eq. (6), corrected.
+    """Drift speed and noise coefficients of eq. (6), corrected, at ``state`` (3, ...).
 
     Returns
     -------
@@ -151,50 +155,46 @@ def sde_coefficients(
     Dm, Dp : arrays
         D- = D1 - D2 and D+ = D1 + D2 (D1 = F' sigma, D2 = (delta/2) q (F'' sigma + F' sigma')).
     """
-    c, s, S, q, Fp = _midpoint_terms(stimulus, connection, x, y, theta)
-    sig = noise.sigma(S)
+    x, y, theta = state
+    c, s, S, q, Fp = _midpoint_terms(model, x, y, theta)
+    sig = model.noise.sigma(S)
     D1 = Fp * sig
-    D2 = (0.5 * vehicle.sensor_separation) * q * (connection.d2F(S) * sig + Fp * noise.dsigma(S))
-    return connection.F(S), _turn_rate(vehicle, Fp, q), c, s, D1 - D2, D1 + D2
+    D2 = (0.5 * model.vehicle.sensor_separation) * q * (
+        model.connection.d2F(S) * sig + Fp * model.noise.dsigma(S)
+    )
+    return model.connection.F(S), _turn_rate(model, Fp, q), c, s, D1 - D2, D1 + D2
 
 
-def sde_step(
-    stimulus: Stimulus,
-    connection: Connection,
-    noise: NoiseLaw,
-    vehicle: Vehicle,
-    h: float,
-    x: FloatArray,
-    y: FloatArray,
-    theta: FloatArray,
-    xi_r: FloatArray,
-    xi_l: FloatArray,
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """One Euler--Maruyama step of eq. (6), corrected, with dW_k = sqrt(h) xi_k."""
-    F, w, c, s, Dm, Dp = sde_coefficients(stimulus, connection, noise, vehicle, x, y, theta)
+def sde_step(model: Model, h: float, state: ArrayLike, noise: ArrayLike) -> FloatArray:
+    """One Euler--Maruyama step of eq. (6), corrected, with dW_k = sqrt(h) xi_k.
+
+    ``state`` (3, ...), ``noise`` (2, ...) standard normals (right, left); returns the new
+    state (3, ...).
+    """
+    x, y, theta = state
+    xi_r, xi_l = noise
+    F, w, c, s, Dm, Dp = sde_coefficients(model, state)
     rh = math.sqrt(h)
     a = Dm * xi_r * rh
     b = Dp * xi_l * rh
     along = F * h + 0.5 * (a + b)
-    return x + along * c, y + along * s, theta + w * h + (a - b) / vehicle.wheelbase
+    d = model.vehicle.wheelbase
+    return np.stack([x + along * c, y + along * s, theta + w * h + (a - b) / d])
 
 
-def sde_drift(
-    stimulus: Stimulus, connection: Connection, vehicle: Vehicle, state: FloatArray
-) -> FloatArray:
+def sde_drift(model: Model, state: ArrayLike) -> FloatArray:
     """Drift f(x, y, th) = (F cos th, F sin th, -(delta/d) F' q) of eq. (6); ``state`` (3, ...)."""
     x, y, th = state
-    c, s, S, q, Fp = _midpoint_terms(stimulus, connection, x, y, th)
-    F = connection.F(S)
-    w = _turn_rate(vehicle, Fp, q)
+    c, s, S, q, Fp = _midpoint_terms(model, x, y, th)
+    F = model.connection.F(S)
+    w = _turn_rate(model, Fp, q)
     return np.stack([F * c, F * s, w])
 
 
-def sensor_drift(
-    stimulus: Stimulus, connection: Connection, vehicle: Vehicle, state: FloatArray
-) -> FloatArray:
+def sensor_drift(model: Model, state: ArrayLike) -> FloatArray:
     """Noiseless sensor-model velocity: v = (F(S_r) + F(S_l))/2, omega = (F(S_r) - F(S_l))/d."""
     x, y, th = state
-    xr, yr, xl, yl = vehicle.sensor_positions(x, y, th)
-    v, w = vehicle.twist(connection.F(stimulus.value(xr, yr)), connection.F(stimulus.value(xl, yl)))
+    xr, yr, xl, yl = model.vehicle.sensor_positions(x, y, th)
+    F = model.connection.F
+    v, w = model.vehicle.twist(F(model.stimulus.value(xr, yr)), F(model.stimulus.value(xl, yl)))
     return np.stack([v * np.cos(th), v * np.sin(th), w])

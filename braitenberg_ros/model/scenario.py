@@ -35,6 +35,7 @@ import yaml
 from .connection import Connection, Exponential, Linear
 from .noise import Additive, NoiseLaw, Vanishing
 from .stimulus import Constant, Gaussian, LinearGradient, Stimulus
+from .value import Model
 from .vehicle import Vehicle
 
 __all__ = [
@@ -390,6 +391,11 @@ class Scenario:
     def vehicle(self) -> Vehicle:
         """Wheelbase and sensor separation."""
         return Vehicle(self.params["vehicle.wheelbase"], self.params["vehicle.sensor_separation"])
+
+    @property
+    def model(self) -> Model:
+        """The frozen :class:`~braitenberg_ros.model.value.Model` the dynamics take."""
+        return Model(self.stimulus, self.connection, self.noise, self.vehicle)
 
     @property
     def initial_pose(self) -> tuple[float, float, float]:

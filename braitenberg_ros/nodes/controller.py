@@ -111,8 +111,9 @@ class ControllerNode(Node):
         )
 
     def _load(self, scenario: Scenario, runtime: Mapping[str, Any]) -> None:
-        self._connection = scenario.connection
-        self._vehicle = scenario.vehicle
+        self._model = scenario.model
+        self._connection = self._model.connection
+        self._vehicle = self._model.vehicle
         self._pair_timeout_ns = round(float(runtime["pair_timeout"]) * _NS)
         if self._sweeper is not None:
             self.destroy_timer(self._sweeper)
@@ -169,9 +170,7 @@ class ControllerNode(Node):
                 throttle_duration_sec=1.0,
             )
             return
-        v, omega = wheel_twist(
-            self._connection, self._vehicle, np.float64(s_r), np.float64(s_l)
-        )
+        v, omega = wheel_twist(self._model, (np.float64(s_r), np.float64(s_l)))
         self._set_v(v)
         self._set_w(omega)
         self.commands += 1

@@ -250,9 +250,7 @@ class SimulatorNode(Node):
     # ---- configuration -------------------------------------------------------------
     def _load(self, scenario: Scenario, runtime: Mapping[str, Any]) -> None:
         self._scenario = scenario
-        self._stimulus = scenario.stimulus
-        self._noise = scenario.noise
-        self._vehicle = scenario.vehicle
+        self._model = scenario.model
         self._h = scenario.step
         self._h_ns = round(scenario.step * _NS)
         self._n_steps = scenario.n_steps
@@ -439,9 +437,8 @@ class SimulatorNode(Node):
     def _publish_sensors(self, sec: int, nsec: int) -> None:
         """Sample the sensors at t_k and publish the pair (right first, same stamp)."""
         xi = self._rng.standard_normal(2)  # order (right, left): randomness contract
-        s_r, s_l, var_r, var_l = sensor_readings(
-            self._stimulus, self._noise, self._vehicle, self._h,
-            self._x, self._y, self._th, xi[0], xi[1],
+        (s_r, s_l), (var_r, var_l) = sensor_readings(
+            self._model, self._h, (self._x, self._y, self._th), xi
         )
         set_sec, set_nsec, set_s, set_var = self._set_r
         set_sec(sec)
@@ -463,7 +460,7 @@ class SimulatorNode(Node):
     def _advance(self, v: np.float64, omega: np.float64) -> None:
         """Integrate step k with (v, omega) held, publish t_{k+1}, go on."""
         self._x, self._y, self._th = integrate_pose(
-            self._x, self._y, self._th, v, omega, self._h
+            self._h, (self._x, self._y, self._th), v, omega
         )
         self._applied = (float(v), float(omega))
         self._k += 1

@@ -44,11 +44,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.integrate import solve_ivp
 
-from braitenberg_ros.model import Scenario, sde_coefficients, sde_drift
-from braitenberg_ros.model.connection import Connection
-from braitenberg_ros.model.noise import NoiseLaw
-from braitenberg_ros.model.stimulus import Stimulus
-from braitenberg_ros.model.vehicle import Vehicle
+from braitenberg_ros.model import Model, Scenario, sde_coefficients, sde_drift
 
 __all__ = [
     "MomentSolution",
@@ -63,17 +59,12 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 
 
-def drift(
-    stimulus: Stimulus, connection: Connection, vehicle: Vehicle, mu: ArrayLike
-) -> FloatArray:
+def drift(model: Model, mu: ArrayLike) -> FloatArray:
     """The drift f(mu) of the SDE model, shape (3,) (a thin wrapper of ``sde_drift``)."""
-    return np.asarray(sde_drift(stimulus, connection, vehicle, np.asarray(mu, dtype=float)),
-                      dtype=float)
+    return np.asarray(sde_drift(model, np.asarray(mu, dtype=float)), dtype=float)
 
 
-def drift_jacobian(
-    stimulus: Stimulus, connection: Connection, vehicle: Vehicle, mu: ArrayLike
-) -> FloatArray:
+def drift_jacobian(model: Model, mu: ArrayLike) -> FloatArray:
     """Analytic Jacobian J = df/dX of the SDE-model drift at one state, shape (3, 3).
 
     With c = cos th, s = sin th, S_x, S_y the gradient, S_xx, S_xy, S_yy the Hessian of the
@@ -88,6 +79,7 @@ def drift_jacobian(
 
     Units: rows (m/s, m/s, rad/s), columns (m, m, rad).
     """
+    stimulus, connection, vehicle = model.stimulus, model.connection, model.vehicle
     x, y, th = (float(v) for v in np.asarray(mu, dtype=float))
     c, s = np.cos(th), np.sin(th)
     S = float(stimulus.value(x, y))
@@ -118,9 +110,7 @@ def _fd_steps(mu: FloatArray) -> FloatArray:
     return np.cbrt(np.finfo(float).eps) * np.maximum(1.0, np.abs(mu))
 
 
-def drift_hessian(
-    stimulus: Stimulus, connection: Connection, vehicle: Vehicle, mu: ArrayLike
-) -> FloatArray:
+def drift_hessian(model: Model, mu: ArrayLike) -> FloatArray:
     """Hessians H_i = d^2 f_i / dX^2 of the drift at one state, shape (3, 3, 3) as H[i, j, k].
 
     Computed by central differences of the analytic :func:`drift_jacobian` (step
@@ -134,15 +124,13 @@ def drift_hessian(
     for k in range(3):
         e = np.zeros(3)
         e[k] = steps[k]
-        jp = drift_jacobian(stimulus, connection, vehicle, mu + e)
-        jm = drift_jacobian(stimulus, connection, vehicle, mu - e)
+        jp = drift_jacobian(model, mu + e)
+        jm = drift_jacobian(model, mu - e)
         H[:, :, k] = (jp - jm) / (2.0 * steps[k])
     return 0.5 * (H + H.transpose(0, 2, 1))
 
 
-def noise_matrix(
-    stimulus: Stimulus, connection: Connection, noise: NoiseLaw, vehicle: Vehicle, mu: ArrayLike
-) -> FloatArray:
+def noise_matrix(model: Model, mu: ArrayLike) -> FloatArray:
     """The 3x2 noise matrix G(mu) of the corrected eq. (6): columns for dW_r and dW_l.
 
     ``G[:, 0] = (D-/2 cos th, D-/2 sin th, D-/d)``, ``G[:, 1] = (D+/2 cos th, D+/2 sin th,
@@ -150,20 +138,13 @@ def noise_matrix(
     (the same signs as :func:`~braitenberg_ros.model.sde_step`).
     """
     x, y, th = (float(v) for v in np.asarray(mu, dtype=float))
-    _, _, c, s, Dm, Dp = sde_coefficients(stimulus, connection, noise, vehicle, x, y, th)
+    _, _, c, s, Dm, Dp = sde_coefficients(model, (x, y, th))
     c, s, Dm, Dp = float(c), float(s), float(Dm), float(Dp)
-    d = vehicle.wheelbase
+    d = model.vehicle.wheelbase
     return np.array([[0.5 * Dm * c, 0.5 * Dp * c], [0.5 * Dm * s, 0.5 * Dp * s], [Dm / d, -Dp / d]])
 
 
-def moment_rhs(
-    stimulus: Stimulus,
-    connection: Connection,
-    noise: NoiseLaw,
-    vehicle: Vehicle,
-    mu: ArrayLike,
-    cov: ArrayLike,
-) -> tuple[FloatArray, FloatArray]:
+def moment_rhs(model: Model, mu: ArrayLike, cov: ArrayLike) -> tuple[FloatArray, FloatArray]:
     """Right-hand side of the corrected moment equations (9), (13), (14).
 
     Returns
@@ -175,10 +156,10 @@ def moment_rhs(
     """
     mu = np.asarray(mu, dtype=float)
     cov = np.asarray(cov, dtype=float)
-    f = drift(stimulus, connection, vehicle, mu)
-    J = drift_jacobian(stimulus, connection, vehicle, mu)
-    H = drift_hessian(stimulus, connection, vehicle, mu)
-    G = noise_matrix(stimulus, connection, noise, vehicle, mu)
+    f = drift(model, mu)
+    J = drift_jacobian(model, mu)
+    H = drift_hessian(model, mu)
+    G = noise_matrix(model, mu)
     mu_dot = f + 0.5 * np.einsum("ijk,jk->i", H, cov)
     JS = J @ cov
     return mu_dot, JS + JS.T + G @ G.T
@@ -258,8 +239,7 @@ def moment_equations(
         raise ValueError("t_eval must be a non-empty 1-d array of times")
     if np.any(np.diff(t_eval) < 0) or t_eval[0] < 0:
         raise ValueError("t_eval must be increasing and >= 0")
-    stim, conn, noise, veh = (scenario.stimulus, scenario.connection, scenario.noise,
-                              scenario.vehicle)
+    model = scenario.model
     mu0 = np.asarray(scenario.initial_pose, dtype=float)
     S0 = np.zeros((3, 3)) if cov0 is None else np.asarray(cov0, dtype=float).reshape(3, 3)
 
@@ -267,7 +247,7 @@ def moment_equations(
         mu = z[:3]
         cov = z[3:].reshape(3, 3)
         cov = 0.5 * (cov + cov.T)
-        mu_dot, cov_dot = moment_rhs(stim, conn, noise, veh, mu, cov)
+        mu_dot, cov_dot = moment_rhs(model, mu, cov)
         return np.concatenate([mu_dot, cov_dot.ravel()])
 
     z0 = np.concatenate([mu0, S0.ravel()])
