@@ -38,6 +38,7 @@
   <test_depend>ament_pep257</test_depend>
   <test_depend>domain_coordinator</test_depend>
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
   <test_depend>python3-rosbags</test_depend>
   <test_depend>python3-mcap-ros2-support</test_depend>
 

@@ -44,6 +44,7 @@ setup(
         "test": [
             "pytest>=7",
             "pytest-timeout",
+            "hypothesis>=6.100",
             "rosbags>=0.10",
             "mcap-ros2-support>=0.5",
             "colcon-common-extensions",

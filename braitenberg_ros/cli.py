@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 from pathlib import Path
 from typing import Callable, Sequence
@@ -40,14 +41,70 @@ def _progress(total: int, desc: str, unit: str) -> tuple[Callable[[int], None], 
     return bar.update, bar.close
 
 
-def _check_out_dir(out: Path, force: bool) -> None:
-    if out.exists() and not out.is_dir():
-        raise CLIError(f"--out {out}: exists and is not a directory")
-    if out.is_dir() and any(out.iterdir()) and not force:
-        raise CLIError(
-            f"--out {out}: directory exists and is not empty; choose another or pass --force "
-            "to replace the report files in it"
-        )
+def _check_out_dir(out: Path, force: bool, *, new: bool = False) -> None:
+    """Refuse an ``--out`` that cannot be written, before any work (exit 2, named).
+
+    ``new``: the path must not exist (a bag is never overwritten); else it may be an empty
+    directory, or a non-empty one with ``force``.  The nearest existing ancestor must be a
+    directory in which a file can be created (probed with a temporary file, so read-only
+    file systems and permissions count, also for root).
+    """
+    import errno
+    import tempfile
+
+    if "\0" in str(out):
+        raise CLIError(f"--out {str(out)!r}: not a valid path")
+    try:
+        exists = out.exists() or out.is_symlink()
+        if new and exists:
+            raise CLIError(f"--out {out}: already exists; a bag is never overwritten "
+                           "(choose a new name)")
+        if exists and not out.is_dir():
+            raise CLIError(f"--out {out}: exists and is not a directory")
+        if exists and any(out.iterdir()) and not force:
+            raise CLIError(
+                f"--out {out}: directory exists and is not empty; choose another or pass "
+                "--force to replace the report files in it"
+            )
+        base = out.absolute()
+        while not base.exists():
+            base = base.parent
+        if not base.is_dir():
+            raise CLIError(f"--out {out}: {base} is not a directory")
+        with tempfile.TemporaryFile(dir=base, prefix=".braitenberg-probe-"):
+            pass
+    except OSError as exc:
+        why = os.strerror(exc.errno) if exc.errno else str(exc)
+        if exc.errno == errno.ENAMETOOLONG:
+            why = "file name too long"
+        raise CLIError(f"--out {out}: cannot write there ({why})") from None
+
+
+def _int_option(low: int, high: int | None = None) -> Callable[[str], int]:
+    """Build an argparse ``type``: an integer in [low, high] (else exit 2 naming the range)."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text, 10)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if value < low or (high is not None and value > high):
+            bound = f"between {low} and {high}" if high is not None else f">= {low}"
+            raise argparse.ArgumentTypeError(f"{value} is out of range: must be {bound}")
+        return value
+
+    return parse
+
+
+def _seed_option() -> Callable[[str], int]:
+    """Build the ``--seed`` type of every subcommand: the schema's range (int64, >= 0)."""
+
+    def parse(text: str) -> int:
+        from .model.schema import SEED_MAX  # imported on use: --help stays fast
+
+        return _int_option(0, SEED_MAX)(text)
+
+    return parse
 
 
 def _load(path: str, overrides: dict | None = None):
@@ -64,15 +121,22 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     """Batch ensemble without ROS, then the report."""
     from .analysis import write_report
     from .engines import simulate_ensemble
+    from .engines.budget import check_memory, ensemble_bytes
 
     overrides = {"seed": args.seed} if args.seed is not None else None
     scenario = _load(args.scenario, overrides)
     out = Path(args.out)
     _check_out_dir(out, args.force)
-    if args.paths < 1:
-        raise CLIError(f"--paths {args.paths}: must be >= 1")
-    if args.record_every < 1:
-        raise CLIError(f"--record-every {args.record_every}: must be >= 1")
+    workers = args.workers or (os.cpu_count() or 1)
+    try:
+        check_memory(
+            ensemble_bytes(scenario.n_steps, args.paths, args.record_every,
+                           min(args.keep_paths, args.paths), workers),
+            f"--paths {args.paths} --record-every {args.record_every} --keep-paths "
+            f"{args.keep_paths} with {scenario.n_steps} steps",
+        )
+    except MemoryError as exc:
+        raise CLIError(str(exc)) from None
     log.info("simulating %d paths of %s (%s model, seed %d, %d steps of %g s)", args.paths,
              args.scenario, args.model, scenario.seed, scenario.n_steps, scenario.step)
     update, close = _progress(args.paths, "paths", "path")
@@ -83,7 +147,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         )
     finally:
         close()
-    summary = write_report(res, out, plots=not args.no_plots)
+    try:
+        summary = write_report(res, out, plots=not args.no_plots)
+    except OSError as exc:
+        raise CLIError(f"--out {out}: cannot write the report: {exc}") from None
     log.info("wrote %s: %s", out, ", ".join(summary["files"]))
     return 0
 
@@ -108,17 +175,18 @@ def build_parser() -> argparse.ArgumentParser:
         "results. Path i depends only on (seed, i).",
     )
     s.add_argument("scenario", help="scenario file (a ROS 2 parameters YAML file, see config/)")
-    s.add_argument("--paths", type=int, required=True, help="number of paths (>= 1)")
+    s.add_argument("--paths", type=_int_option(1), required=True, help="number of paths (>= 1)")
     s.add_argument("--model", choices=("sde", "sensor"), default="sde",
                    help="sde: eq. (6) corrected (default); sensor: raw noisy readings at the "
                    "true sensor positions through F, as the ROS loop computes")
-    s.add_argument("--seed", type=int, help="root seed (default: the scenario's seed)")
+    s.add_argument("--seed", type=_seed_option(),
+                   help="root seed, 0 to 2**63 - 1 (default: the scenario's seed)")
     s.add_argument("--out", required=True, help="output directory")
-    s.add_argument("--record-every", type=int, default=1, metavar="R",
+    s.add_argument("--record-every", type=_int_option(1), default=1, metavar="R",
                    help="record the moments every R steps (default 1)")
-    s.add_argument("--keep-paths", type=int, default=500, metavar="K",
+    s.add_argument("--keep-paths", type=_int_option(0), default=500, metavar="K",
                    help="keep K individual paths for the plots and histogram (default 500)")
-    s.add_argument("--workers", type=int, default=None,
+    s.add_argument("--workers", type=_int_option(1, 1024), default=None,
                    help="worker processes (default: all CPUs); results do not depend on it")
     s.add_argument("--no-plots", action="store_true", help="write the tables only")
     s.add_argument("--force", action="store_true",
@@ -225,7 +293,8 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
     )
     s.add_argument("scenario", help="scenario file (a ROS 2 parameters YAML file, see config/)")
     s.add_argument("--episodes", type=int, required=True, help="number of episodes (>= 1)")
-    s.add_argument("--seed", type=int, help="root seed (default: the scenario's seed)")
+    s.add_argument("--seed", type=_seed_option(),
+                   help="root seed, 0 to 2**63 - 1 (default: the scenario's seed)")
     s.add_argument("--out", required=True, help="bag directory to create (must not exist)")
     s.add_argument("--executor", choices=("events", "single"), default=None,
                    help="rclpy executor (default: the runner's, EventsExecutor)")

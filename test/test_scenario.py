@@ -98,16 +98,16 @@ ERRORS = [
     (dict(BASE, colour="red"), "colour", "unknown key"),
     (with_("stimulus", "radius", 1.0), "stimulus.radius", "unknown key"),
     (with_("stimulus", "amplitude", "big"), "stimulus.amplitude", "must be a number"),
-    (with_("stimulus", "length", -2.0), "stimulus.length", "> 0"),
-    (with_("stimulus", "length", 0.0), "stimulus.length", "> 0"),
+    (with_("stimulus", "length", -2.0), "stimulus.length", ">= 1e-06"),
+    (with_("stimulus", "length", 0.0), "stimulus.length", ">= 1e-06"),
     (with_("stimulus", "center", [0.0]), "stimulus.center", "a list of 2 numbers"),
     (with_("stimulus", "type", "laser"), "stimulus.type", "one of 'constant', 'linear', 'gaussian'"),
     (with_("connection", "a1", -1.0), "connection.a1", "> 0"),
     (with_("connection", "a1", 0.0), "connection.a1", "F must be decreasing"),
     (with_("noise", "sigma0", -0.1), "noise.sigma0", ">= 0"),
     (with_("noise", "sigma0", float("nan")), "noise.sigma0", "not finite"),
-    (with_("vehicle", "wheelbase", 0.0), "vehicle.wheelbase", "> 0"),
-    (dict(BASE, step=0.0), "step", "> 0"),
+    (with_("vehicle", "wheelbase", 0.0), "vehicle.wheelbase", ">= 0.001"),
+    (dict(BASE, step=0.0), "step", ">= 1e-06"),
     (dict(BASE, step=2.0), "step", "<= 1"),
     (dict(BASE, seed=-1), "seed", ">= 0"),
     (dict(BASE, seed=1.5), "seed", "an integer"),
@@ -166,7 +166,7 @@ def test_missing_file_is_a_clear_error(tmp_path: Path) -> None:
 def test_yaml_is_loaded_safely(tmp_path: Path) -> None:
     p = tmp_path / "evil.yaml"
     p.write_text("/**:\n  ros__parameters: !!python/object/apply:os.system ['true']\n")
-    with pytest.raises(ScenarioError, match="not valid YAML"):
+    with pytest.raises(ScenarioError, match=r"evil\.yaml: line 2: YAML tag .*python.* is refused"):
         load_scenario(p)
 
 

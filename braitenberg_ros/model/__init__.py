@@ -17,15 +17,18 @@ from .dynamics import (
 from .enums import Backend, Mode, ModelKind
 from .noise import Additive, NoiseLaw, Vanishing
 from .rng import seed_sequence, stream
-from .scenario import Param, Scenario, ScenarioError, load_scenario
+from .limits import SpeedCheck, check_speed_limits, speed_check
+from .scenario import DEFAULT_NODE, Param, Scenario, ScenarioError, load_scenario
 from .stimulus import Constant, Gaussian, LinearGradient, Stimulus, Sum
 from .value import Model
 from .vehicle import Vehicle
+from .yaml_io import load_untrusted
 
 __all__ = [
-    "Additive", "Backend", "Connection", "Constant", "Exponential", "Gaussian", "Linear",
-    "LinearGradient", "Mode", "Model", "ModelKind", "NoiseLaw", "Param", "Scenario",
-    "ScenarioError", "Stimulus", "Sum", "Vanishing", "Vehicle", "integrate_pose",
-    "load_scenario", "sde_coefficients", "sde_drift", "sde_step", "sensor_drift",
-    "sensor_readings", "sensor_step", "seed_sequence", "stream", "wheel_twist",
+    "DEFAULT_NODE", "Additive", "Backend", "Connection", "Constant", "Exponential",
+    "Gaussian", "Linear", "LinearGradient", "Mode", "Model", "ModelKind", "NoiseLaw", "Param",
+    "Scenario", "ScenarioError", "SpeedCheck", "Stimulus", "Sum", "Vanishing", "Vehicle",
+    "check_speed_limits", "integrate_pose", "load_scenario", "load_untrusted",
+    "sde_coefficients", "sde_drift", "sde_step", "sensor_drift", "sensor_readings",
+    "sensor_step", "seed_sequence", "speed_check", "stream", "wheel_twist",
 ]

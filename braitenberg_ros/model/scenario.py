@@ -1,4 +1,5 @@
-"""Scenario files: one schema shared by the CLI, the engines and the ROS nodes.
+# SPDX-License-Identifier: Apache-2.0
+"""The Scenario value: a validated scenario, parsed from a parameters file in one place.
 
 A scenario is a ROS 2 parameters file that applies to every node (design.md)::
 
@@ -13,274 +14,58 @@ A scenario is a ROS 2 parameters file that applies to every node (design.md)::
         duration: 10.0    # [s] per episode
         seed: 7
 
-ROS flattens nested maps into dotted parameter names (``stimulus.amplitude``), so
-the schema is a table of dotted keys (:data:`SCENARIO_PARAMS`, :data:`RUNTIME_PARAMS`)
-with kind, default, range, unit and description; the nodes declare their ROS
-parameters from the same table.  Runtime keys configure the nodes (lockstep or
-real time, timeouts, ...) and are accepted, but not used, by the batch engines.
+The keys, their bounds and reasons are the schema's (:mod:`.schema`); the text is read as
+untrusted YAML with rcl's scalar rules (:mod:`.yaml_io`); a node takes the sections that
+match its name, as rcl does (:mod:`.params_file`).  The batch engines take the simulator's
+view (:data:`DEFAULT_NODE`).  Runtime keys configure the nodes (lockstep or real time,
+timeouts, ...) and are accepted, but not used, by the batch engines.
 
-Every problem is a :class:`ScenarioError` that names the file, the key, the value
-and what is allowed.
+Every problem is a :class:`ScenarioError` that names the file, the key, the value and what
+is allowed.
 """
 
 from __future__ import annotations
 
-import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any
 
 import yaml
 
 from .connection import Connection, Exponential, Linear
+from .errors import ScenarioError
 from .noise import Additive, NoiseLaw, Vanishing
+from .params_file import flatten, nest, node_parameters
+from .schema import (
+    MAX_STEPS,
+    RUNTIME_PARAMS,
+    SCENARIO_PARAMS,
+    SECTION_ORDER,
+    TYPED_SECTIONS,
+    Param,
+    params_for_types,
+    suggest,
+)
 from .stimulus import Constant, Gaussian, LinearGradient, Stimulus
 from .value import Model
 from .vehicle import Vehicle
+from .yaml_io import MAX_BYTES, decode_utf8, load_untrusted
 
 __all__ = [
+    "DEFAULT_NODE",
+    "RUNTIME_PARAMS",
+    "SCENARIO_PARAMS",
+    "TYPED_SECTIONS",
     "Param",
     "Scenario",
     "ScenarioError",
-    "SCENARIO_PARAMS",
-    "RUNTIME_PARAMS",
-    "TYPED_SECTIONS",
     "load_scenario",
     "params_for_types",
 ]
 
-
-class ScenarioError(ValueError):
-    """A scenario that cannot be used; the message names file, key, value and what is allowed."""
-
-
-@dataclass(frozen=True)
-class Param:
-    """One scenario key: its kind, default, allowed range, unit and meaning.
-
-    ``kind`` is one of ``float``, ``int``, ``str``, ``bool``, ``float_list``.
-    ``low``/``high`` bound numeric values (``low_open``/``high_open`` make the bound
-    strict); ``length`` fixes a list's length; ``choices`` lists allowed strings.
-    """
-
-    key: str
-    kind: str
-    default: Any
-    description: str
-    unit: str = ""
-    low: float | None = None
-    high: float | None = None
-    low_open: bool = False
-    high_open: bool = False
-    length: int | None = None
-    choices: tuple[str, ...] | None = None
-    read_only: bool = True
-    why: str = ""
-
-    def allowed(self) -> str:
-        """Human-readable statement of the allowed values."""
-        if self.choices is not None:
-            return "one of " + ", ".join(repr(c) for c in self.choices)
-        parts = []
-        if self.kind == "float_list":
-            parts.append(f"a list of {self.length} numbers")
-        elif self.kind in ("float", "int"):
-            parts.append("an integer" if self.kind == "int" else "a number")
-        else:
-            parts.append({"str": "a string", "bool": "true or false"}[self.kind])
-        if self.low is not None:
-            parts.append(f"{'>' if self.low_open else '>='} {self.low:g}")
-        if self.high is not None:
-            parts.append(f"{'<' if self.high_open else '<='} {self.high:g}")
-        return " ".join(parts)
-
-    def check(self, value: Any, where: str) -> Any:
-        """Return ``value`` converted to this key's kind, or raise :class:`ScenarioError`."""
-
-        def fail(why: str = "") -> ScenarioError:
-            reason = "; ".join(r for r in (why, self.why) if r)
-            extra = f" ({reason})" if reason else ""
-            return ScenarioError(
-                f"{where}: key '{self.key}' = {value!r}: must be {self.allowed()}{extra}"
-            )
-
-        if self.kind == "float_list":
-            if not isinstance(value, (list, tuple)) or len(value) != self.length:
-                raise fail()
-            out = []
-            for item in value:
-                if isinstance(item, bool) or not isinstance(item, (int, float)):
-                    raise fail()
-                if not math.isfinite(float(item)):
-                    raise fail("not finite")
-                out.append(float(item))
-            return out
-        if self.kind == "str":
-            if not isinstance(value, str):
-                raise fail()
-            if self.choices is not None and value not in self.choices:
-                raise fail()
-            return value
-        if self.kind == "bool":
-            if not isinstance(value, bool):
-                raise fail()
-            return value
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise fail()
-        if self.kind == "int":
-            if isinstance(value, float):
-                if not value.is_integer():
-                    raise fail()
-                value = int(value)
-        else:
-            value = float(value)
-            if not math.isfinite(value):
-                raise fail("not finite")
-        if self.low is not None and (value < self.low or (self.low_open and value == self.low)):
-            raise fail()
-        if self.high is not None and (value > self.high or (self.high_open and value == self.high)):
-            raise fail()
-        return value
-
-
-def _p(key: str, kind: str, default: Any, description: str, unit: str = "", **kw: Any) -> Param:
-    return Param(key, kind, default, description, unit, **kw)
-
-
-#: Type-dependent sections: section -> type -> parameters of that type (keys relative).
-TYPED_SECTIONS: dict[str, dict[str, tuple[Param, ...]]] = {
-    "stimulus": {
-        "constant": (_p("value", "float", 1.0, "uniform stimulus level s0"),),
-        "linear": (
-            _p("gradient", "float_list", [1.0, 0.0], "constant gradient grad S", "1/m", length=2),
-            _p("offset", "float", 0.0, "stimulus at the origin"),
-        ),
-        "gaussian": (
-            _p("amplitude", "float", 1.0, "stimulus A at the source", low=0.0, low_open=True),
-            _p("center", "float_list", [0.0, 0.0], "source position", "m", length=2),
-            _p("length", "float", 2.0, "length scale L", "m", low=0.0, low_open=True),
-        ),
-    },
-    "connection": {
-        "linear": (
-            _p("a0", "float", 1.0, "F(s) = a0 - a1 s: speed at zero stimulus", "m/s"),
-            _p(
-                "a1", "float", 1.0,
-                "F(s) = a0 - a1 s: slope; > 0 so that F is decreasing (vehicle 3a)",
-                "m/s per stimulus unit", low=0.0, low_open=True, read_only=False,
-                why="F must be decreasing for vehicle 3a",
-            ),
-        ),
-        "exponential": (
-            _p(
-                "a0", "float", 1.0, "F(s) = a0 exp(-s/scale): speed at zero stimulus; > 0",
-                "m/s", low=0.0, low_open=True, read_only=False,
-                why="F must be decreasing for vehicle 3a",
-            ),
-            _p(
-                "scale", "float", 1.0, "F(s) = a0 exp(-s/scale): stimulus scale; > 0",
-                low=0.0, low_open=True, read_only=False, why="F must be decreasing for vehicle 3a",
-            ),
-        ),
-    },
-    "noise": {
-        "additive": (
-            _p("sigma0", "float", 0.1, "noise intensity sigma0", "stimulus*sqrt(s)", low=0.0,
-               why="a noise intensity cannot be negative"),
-        ),
-        "vanishing": (
-            _p("sigma0", "float", 0.1, "sigma(s) = sigma0 max(0, 1 - s/s_zero)",
-               "stimulus*sqrt(s)", low=0.0),
-            _p("s_zero", "float", 1.0, "stimulus level where the noise vanishes",
-               low=0.0, low_open=True),
-        ),
-    },
-}
-
-# The linear connection's a0 may change at run time too (the controller allows it).
-TYPED_SECTIONS["connection"]["linear"] = (
-    Param(**{**TYPED_SECTIONS["connection"]["linear"][0].__dict__, "read_only": False}),
-    TYPED_SECTIONS["connection"]["linear"][1],
-)
-
-#: Untyped scenario keys (dotted).
-SCENARIO_PARAMS: tuple[Param, ...] = (
-    _p("vehicle.wheelbase", "float", 0.5, "wheelbase d (distance between the wheels)", "m",
-       low=0.0, low_open=True),
-    _p("vehicle.sensor_separation", "float", 0.5, "sensor separation delta", "m",
-       low=0.0, low_open=True),
-    _p("initial_pose", "float_list", [0.0, 0.0, 0.0],
-       "initial pose [x, y, theta] in the odom frame", "m, m, rad", length=3),
-    _p("step", "float", 0.01, "integration / sensor sampling step h", "s",
-       low=0.0, high=1.0, low_open=True),
-    _p("duration", "float", 10.0, "duration of one episode", "s", low=0.0, low_open=True),
-    _p("seed", "int", 0, "root seed: SeedSequence(seed) spawns one stream per episode/path",
-       low=0.0),
-)
-
-#: Keys that configure the ROS nodes; accepted in scenario files, ignored by the engines.
-RUNTIME_PARAMS: tuple[Param, ...] = (
-    _p("mode", "str", "lockstep", "lockstep: step k waits for the command answering "
-       "sensors k; realtime: wall-clock timer at 1/h", choices=("lockstep", "realtime")),
-    _p("lockstep_timeout", "float", 1.0, "lockstep: wait this long for a command before "
-       "stepping with the last one (warning)", "s", low=0.0, low_open=True),
-    _p("command_timeout", "float", 0.5, "realtime watchdog: a command older than this "
-       "stops the vehicle", "s", low=0.0, low_open=True, read_only=False),
-    _p("max_linear_speed", "float", 100.0, "|cmd_vel.linear.x| above this is refused",
-       "m/s", low=0.0, low_open=True, read_only=False),
-    _p("max_angular_speed", "float", 1000.0, "|cmd_vel.angular.z| above this is refused",
-       "rad/s", low=0.0, low_open=True, read_only=False),
-    _p("pair_timeout", "float", 0.5, "controller: a reading without its partner is "
-       "dropped after this long", "s", low=0.0, low_open=True, read_only=False),
-    _p("episodes", "int", 1, "episodes to run (0 = until stopped)", low=0.0),
-    _p("use_sim_time", "bool", False, "ROS: take time from /clock"),
-)
-
-_SECTION_ORDER = ("stimulus", "connection", "noise")
-
-
-def params_for_types(types: Mapping[str, str]) -> tuple[Param, ...]:
-    """All scenario parameters (dotted keys) for the given section types.
-
-    Parameters
-    ----------
-    types : mapping
-        Section -> type, e.g. ``{"stimulus": "gaussian", "connection": "linear",
-        "noise": "additive"}``.
-    """
-    out: list[Param] = []
-    for section in _SECTION_ORDER:
-        kinds = TYPED_SECTIONS[section]
-        out.append(
-            Param(f"{section}.type", "str", next(iter(kinds)), f"{section} type",
-                  choices=tuple(kinds))
-        )
-        for p in kinds[types[section]]:
-            out.append(Param(**{**p.__dict__, "key": f"{section}.{p.key}"}))
-    out.extend(SCENARIO_PARAMS)
-    return tuple(out)
-
-
-def _flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    flat: dict[str, Any] = {}
-    for key, value in tree.items():
-        name = f"{prefix}{key}"
-        if isinstance(value, Mapping):
-            flat.update(_flatten(value, name + "."))
-        else:
-            flat[name] = value
-    return flat
-
-
-def _nest(flat: Mapping[str, Any]) -> dict[str, Any]:
-    tree: dict[str, Any] = {}
-    for key, value in flat.items():
-        node = tree
-        *heads, last = key.split(".")
-        for h in heads:
-            node = node.setdefault(h, {})
-        node[last] = value
-    return tree
+#: The node whose view of a parameters file the batch engines take: the simulator's.
+DEFAULT_NODE = "/simulator"
 
 
 @dataclass(frozen=True)
@@ -299,11 +84,11 @@ class Scenario:
 
     # ---- construction -------------------------------------------------------------
     @classmethod
-    def from_flat(cls, flat: Mapping[str, Any], source: str = "<scenario>") -> "Scenario":
+    def from_flat(cls, flat: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
         """Validate dotted parameters (``{"stimulus.type": "gaussian", ...}``)."""
         flat = dict(flat)
         types: dict[str, str] = {}
-        for section in _SECTION_ORDER:
+        for section in SECTION_ORDER:
             key = f"{section}.type"
             choices = tuple(TYPED_SECTIONS[section])
             if key not in flat:
@@ -322,7 +107,7 @@ class Scenario:
             elif key in runtime_schema:
                 runtime[key] = runtime_schema[key].check(value, source)
             else:
-                raise ScenarioError(f"{source}: unknown key '{key}'; {_suggest(key, types)}")
+                raise ScenarioError(f"{source}: unknown key '{key}'; {suggest(key, types)}")
         for key, p in schema.items():
             params.setdefault(key, p.default)
         scn = cls(params=params, runtime=runtime, source=source)
@@ -330,16 +115,40 @@ class Scenario:
         return scn
 
     @classmethod
-    def from_params(cls, tree: Mapping[str, Any], source: str = "<scenario>") -> "Scenario":
+    def from_params(cls, tree: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
         """Validate a nested mapping, e.g. a file's ``ros__parameters`` block."""
         if not isinstance(tree, Mapping):
             raise ScenarioError(f"{source}: ros__parameters must be a mapping, got {tree!r}")
-        return cls.from_flat(_flatten(tree), source)
+        return cls.from_flat(flatten(tree), source)
 
-    def replace(self, **flat: Any) -> "Scenario":
-        """A copy with some dotted keys changed (``replace(**{"noise.sigma0": 0.0})``)."""
+    @classmethod
+    def from_yaml_text(
+        cls,
+        text: str,
+        source: str = "<scenario>",
+        *,
+        node: str = DEFAULT_NODE,
+        overrides: Mapping[str, Any] | None = None,
+    ) -> Scenario:
+        """Validate a parameters file's text as node ``node`` reads it (rcl's rules).
+
+        The one parser of scenario text: files (:func:`load_scenario`) and a bag's stored
+        scenario (custom_data) both come here.  The text is untrusted
+        (:func:`~braitenberg_ros.model.yaml_io.load_untrusted`: no aliases, bounded size
+        and depth), scalars are typed as rcl types them, and the node takes ``/**`` and
+        the other sections that match its fully qualified name, in file order
+        (:mod:`.params_file`).  ``overrides`` (dotted keys) go on top.
+        """
+        doc = load_untrusted(text, source)
+        flat = node_parameters(doc, node, source)
+        if overrides:
+            flat.update(overrides)
+        return cls.from_flat(flat, source)
+
+    def replace(self, **flat: Any) -> Scenario:
+        """Return a copy with some dotted keys changed (``replace(**{"noise.sigma0": 0.0})``)."""
         merged = {**self.params, **self.runtime, **flat}
-        for section in _SECTION_ORDER:  # drop keys of a replaced section type
+        for section in SECTION_ORDER:  # drop keys of a replaced section type
             t = merged[f"{section}.type"]
             allowed = {f"{section}.{p.key}" for p in TYPED_SECTIONS[section].get(t, ())}
             for k in [k for k in merged if k.startswith(section + ".") and k != f"{section}.type"]:
@@ -350,6 +159,12 @@ class Scenario:
     def _check_consistency(self) -> None:
         h, T = self.step, self.duration
         n = round(T / h)
+        if n > MAX_STEPS:
+            raise ScenarioError(
+                f"{self.source}: keys 'duration' = {T!r} and 'step' = {h!r}: {n} steps; at "
+                f"most {MAX_STEPS} per episode (one path of (x, y, theta) alone would take "
+                f"{24 * (n + 1) / 1e9:.3g} GB)"
+            )
         if n < 1 or abs(n * h - T) > 1e-9 * max(T, 1.0):
             raise ScenarioError(
                 f"{self.source}: key 'duration' = {T!r}: must be a whole number of steps "
@@ -405,7 +220,7 @@ class Scenario:
 
     @property
     def step(self) -> float:
-        """h in s."""
+        """Step h in s."""
         return float(self.params["step"])
 
     @property
@@ -416,7 +231,7 @@ class Scenario:
     @property
     def n_steps(self) -> int:
         """Number of steps T/h."""
-        return int(round(self.duration / self.step))
+        return round(self.duration / self.step)
 
     @property
     def seed(self) -> int:
@@ -426,80 +241,57 @@ class Scenario:
     @property
     def types(self) -> dict[str, str]:
         """Section -> type."""
-        return {s: self.params[f"{s}.type"] for s in _SECTION_ORDER}
+        return {s: self.params[f"{s}.type"] for s in SECTION_ORDER}
 
     # ---- output -------------------------------------------------------------------
     def to_params(self, runtime: bool = True) -> dict[str, Any]:
         """Nested ``ros__parameters`` mapping (JSON/YAML-ready)."""
         flat = {**self.params, **(self.runtime if runtime else {})}
-        return _nest({k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in flat.items()})
+        return nest({k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in flat.items()})
 
     def to_yaml(self, runtime: bool = True) -> str:
-        """A scenario file that loads back to an equal scenario."""
+        """Return a scenario file (``/**`` section) that loads back to an equal scenario."""
         return yaml.safe_dump(
             {"/**": {"ros__parameters": self.to_params(runtime)}}, sort_keys=False,
             default_flow_style=None,
         )
 
 
-def _suggest(key: str, types: Mapping[str, str]) -> str:
-    section = key.split(".")[0]
-    if section in TYPED_SECTIONS and section in types:
-        allowed = [f"{section}.{p.key}" for p in TYPED_SECTIONS[section][types[section]]]
-        return f"{section} type {types[section]!r} takes: " + ", ".join(
-            [f"{section}.type", *allowed]
-        )
-    names = [p.key for p in SCENARIO_PARAMS + RUNTIME_PARAMS] + [
-        f"{s}.type" for s in _SECTION_ORDER
-    ]
-    return "allowed keys: " + ", ".join(sorted(names))
-
-
-def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) -> Scenario:
-    """Load and validate a scenario (ROS 2 parameters) file.
+def load_scenario(
+    path: str | Path,
+    overrides: Mapping[str, Any] | None = None,
+    *,
+    node: str = DEFAULT_NODE,
+) -> Scenario:
+    """Load and validate a scenario (ROS 2 parameters) file as node ``node`` reads it.
 
     Parameters
     ----------
     path : str or Path
-        A YAML file ``{'/**': {'ros__parameters': {...}}}`` (loaded with ``safe_load``).
-        A file with node-specific sections is accepted: ``/**`` first, then each
-        other section's parameters on top, in file order.
+        A YAML file ``{'/**': {'ros__parameters': {...}}}``, UTF-8, at most 1 MiB.
     overrides : mapping, optional
         Dotted keys applied on top (e.g. ``{"seed": 3}`` from the command line).
+    node : str
+        Fully qualified node name whose sections apply (rcl's rules: ``/**``, ``/*``,
+        ``/ns/node``, ``node`` = ``/node``, in file order).  Default: the simulator, whose
+        paths the batch engines reproduce.
 
     Raises
     ------
     ScenarioError
-        On unreadable YAML, a wrong layout, an unknown key or a bad value.
+        On an unreadable, non-UTF-8, oversize or recursive file, invalid YAML, a wrong
+        layout, an unknown key or a bad value; the message names the file.
     """
     path = Path(path)
     where = str(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        with path.open("rb") as f:
+            data = f.read(MAX_BYTES + 1)
     except OSError as exc:
         raise ScenarioError(f"{where}: cannot read scenario file: {exc.strerror or exc}") from exc
-    try:
-        doc = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ScenarioError(f"{where}: not valid YAML: {exc}") from exc
-    if not isinstance(doc, Mapping) or not doc:
-        raise ScenarioError(
-            f"{where}: a scenario is a ROS 2 parameters file: "
-            "{'/**': {'ros__parameters': {...}}}"
-        )
-    flat: dict[str, Any] = {}
-    sections: Iterable[str] = sorted(doc, key=lambda k: k != "/**")
-    for node in sections:
-        body = doc[node]
-        if not isinstance(body, Mapping) or "ros__parameters" not in body:
-            raise ScenarioError(f"{where}: section '{node}' must hold 'ros__parameters'")
-        extra = set(body) - {"ros__parameters"}
-        if extra:
-            raise ScenarioError(f"{where}: section '{node}': unknown key(s) {sorted(extra)}")
-        params = body["ros__parameters"]
-        if not isinstance(params, Mapping):
-            raise ScenarioError(f"{where}: '{node}.ros__parameters' must be a mapping")
-        flat.update(_flatten(params))
-    if overrides:
-        flat.update(overrides)
-    return Scenario.from_flat(flat, where)
+    except ValueError as exc:  # e.g. an embedded NUL in the path
+        raise ScenarioError(f"{where!r}: cannot read scenario file: {exc}") from exc
+    if len(data) > MAX_BYTES:
+        raise ScenarioError(f"{where}: over {MAX_BYTES} bytes: not a scenario file")
+    return Scenario.from_yaml_text(decode_utf8(data, where), where, node=node,
+                                   overrides=overrides)
