@@ -87,6 +87,8 @@ class Param:
         if self.low is not None:
             parts.append(f"{'>' if self.low_open else '>='} {self.low:g}")
         if self.high is not None:
+            if self.low is not None:
+                parts.append("and")
             parts.append(f"{'<' if self.high_open else '<='} {self.high:g}")
         return " ".join(parts)
 
