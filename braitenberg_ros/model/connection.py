@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Connection functions F(s): sensor reading -> wheel speed (m/s).
 
 Vehicle 3a has ipsilateral, *decreasing* connections (F' < 0): each wheel slows
@@ -13,7 +14,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["Connection", "Linear", "Exponential"]
+__all__ = ["Connection", "Exponential", "Linear"]
 
 FloatArray = NDArray[np.float64]
 
@@ -51,12 +52,15 @@ class Linear:
     a1: float
 
     def F(self, s: ArrayLike) -> FloatArray:
+        """F(s) = a0 - a1 s [m/s]."""
         return self.a0 - self.a1 * np.asarray(s, dtype=float)
 
     def dF(self, s: ArrayLike) -> FloatArray:
+        """F'(s) = -a1."""
         return np.full(np.shape(s), -float(self.a1))
 
     def d2F(self, s: ArrayLike) -> FloatArray:
+        """F''(s) = 0."""
         return np.zeros(np.shape(s))
 
 
@@ -83,10 +87,13 @@ class Exponential:
     scale: float = 1.0
 
     def F(self, s: ArrayLike) -> FloatArray:
+        """F(s) = a0 exp(-s/scale) [m/s]."""
         return self.a0 * np.exp(-np.asarray(s, dtype=float) / self.scale)
 
     def dF(self, s: ArrayLike) -> FloatArray:
+        """F'(s) = -F(s)/scale."""
         return -self.F(s) / self.scale
 
     def d2F(self, s: ArrayLike) -> FloatArray:
+        """F''(s) = F(s)/scale^2."""
         return self.F(s) / self.scale**2

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """One Euler--Maruyama step of the two models of vehicle 3a (vectorised over paths).
 
 Every function takes the :class:`~braitenberg_ros.model.value.Model` first.  A *state* is

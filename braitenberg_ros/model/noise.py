@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Sensor noise laws sigma(s): intensity of the white noise on each sensor.
 
 A sensor reading is S + sigma(S) * (white noise); sampled and held for a step h,
@@ -13,7 +14,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["NoiseLaw", "Additive", "Vanishing"]
+__all__ = ["Additive", "NoiseLaw", "Vanishing"]
 
 FloatArray = NDArray[np.float64]
 
@@ -27,7 +28,7 @@ class NoiseLaw(Protocol):
         ...
 
     def dsigma(self, s: ArrayLike) -> FloatArray:
-        """d sigma / ds."""
+        """Return d sigma / ds."""
         ...
 
 
@@ -44,9 +45,11 @@ class Additive:
     sigma0: float
 
     def sigma(self, s: ArrayLike) -> FloatArray:
+        """sigma(s) = sigma0."""
         return np.full(np.shape(s), float(self.sigma0))
 
     def dsigma(self, s: ArrayLike) -> FloatArray:
+        """sigma'(s) = 0."""
         return np.zeros(np.shape(s))
 
 
@@ -69,9 +72,11 @@ class Vanishing:
     s_zero: float
 
     def sigma(self, s: ArrayLike) -> FloatArray:
+        """sigma(s) = sigma0 max(0, 1 - s/s_zero)."""
         s = np.asarray(s, dtype=float)
         return self.sigma0 * np.maximum(0.0, 1.0 - s / self.s_zero)
 
     def dsigma(self, s: ArrayLike) -> FloatArray:
+        """sigma'(s) = -sigma0/s_zero below s_zero, else 0."""
         s = np.asarray(s, dtype=float)
         return np.where(s < self.s_zero, -self.sigma0 / self.s_zero, 0.0)

@@ -20,6 +20,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from typing import Any
 
+from .enums import Mode
 from .errors import ScenarioError
 
 __all__ = [
@@ -232,7 +233,7 @@ SCENARIO_PARAMS: tuple[Param, ...] = (
 #: Keys that configure the ROS nodes; accepted in scenario files, ignored by the engines.
 RUNTIME_PARAMS: tuple[Param, ...] = (
     _p("mode", "str", "lockstep", "lockstep: step k waits for the command answering "
-       "sensors k; realtime: wall-clock timer at 1/h", choices=("lockstep", "realtime")),
+       "sensors k; realtime: wall-clock timer at 1/h", choices=tuple(m.value for m in Mode)),
     _p("lockstep_timeout", "float", 1.0, "lockstep: wait this long for a command before "
        "stepping with the last one (warning)", "s", low=1e-3, high=1e6, why=_TIMEOUT),
     _p("command_timeout", "float", 0.5, "realtime watchdog: a command older than this "
