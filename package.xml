@@ -41,7 +41,6 @@
   <test_depend>python3-hypothesis</test_depend>
   <test_depend>python3-rosbags</test_depend>
   <test_depend>python3-mcap-ros2-support</test_depend>
-  <test_depend>python3-hypothesis</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

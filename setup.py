@@ -50,7 +50,6 @@ setup(
             "colcon-common-extensions",
             "ruff",
             "ros-jazzy-domain-coordinator",
-            "hypothesis>=6",
         ],
     },
     zip_safe=True,

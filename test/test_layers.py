@@ -16,7 +16,7 @@ ALLOWED = {
     "model": set(),
     "engines": {"model"},
     "theory": {"model"},
-    "bags": set(),
+    "bags": {"model"},  # bags: model.yaml_io, the one untrusted-YAML reader
     "nodes": {"model", "bags", "engines"},
     "analysis": {"model", "engines", "theory", "bags"},
     "cli": {"model", "engines", "theory", "bags", "nodes", "analysis"},

@@ -29,12 +29,11 @@ import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ..bags import S_TO_NS, Bag, BagFormatError, UntrustedYamlError, load_untrusted, open_bag
+from ..bags import S_TO_NS, Bag, BagFormatError, open_bag
 from ..bags.cdr import CdrError, parse_diagnostic_array, parse_odometry
 from ..engines import EnsembleStats
 from ..model import Scenario
@@ -60,26 +59,15 @@ _BATCH = 2048
 
 
 def scenario_from_custom_data(custom: dict[str, str], where: str) -> Scenario | None:
-    """Return the scenario the recorder stored in custom_data (``scenario``/``scenario_file``)."""
+    """Return the scenario the recorder stored in custom_data (``scenario``/``scenario_file``).
+
+    The text is untrusted (it came with the bag): it is read by the one scenario parser,
+    :meth:`Scenario.from_yaml_text` (aliases refused, size and depth bounded, rcl's rules).
+    """
     for key in ("scenario", "scenario_file"):
         text = custom.get(key)
-        if not text:
-            continue
-        source = f"{where} custom_data '{key}'"
-        try:
-            doc = load_untrusted(text, source)
-        except UntrustedYamlError as exc:
-            raise ScenarioError(str(exc)) from None
-        if not isinstance(doc, dict):
-            raise ScenarioError(f"{source}: not a ROS 2 parameters file")
-        tree: dict[str, Any] = {}
-        for section in ["/**", *[k for k in doc if k != "/**"]]:
-            block = doc.get(section)
-            if isinstance(block, dict) and isinstance(block.get("ros__parameters"), dict):
-                tree.update(block["ros__parameters"])
-        if not tree:
-            raise ScenarioError(f"{source}: no '/**: ros__parameters' section")
-        return Scenario.from_params(tree, source)
+        if text:
+            return Scenario.from_yaml_text(text, f"{where} custom_data '{key}'")
     return None
 
 

@@ -12,13 +12,15 @@ from typing import Any
 
 import yaml
 
-__all__ = ["MAX_DEPTH", "MAX_YAML_BYTES", "NoAliasSafeDumper", "UntrustedYamlError", "dump", "load",
+from ..model.yaml_io import load_untrusted as _model_load_untrusted
+
+__all__ = ["MAX_DEPTH", "MAX_YAML_BYTES", "NoAliasSafeDumper", "UntrustedYamlError", "dump",
            "load_untrusted"]
 
 #: Largest YAML text read from a bag (metadata.yaml, a record, custom_data) [bytes].
 MAX_YAML_BYTES = 4 * 1024 * 1024
 #: Deepest nesting of collections accepted in such text.
-MAX_DEPTH = 64
+MAX_DEPTH = 32
 
 
 class NoAliasSafeDumper(yaml.SafeDumper):
@@ -51,80 +53,21 @@ def dump(data: Any) -> str:
     )
 
 
-def load(text: str) -> Any:
-    """Parse YAML with ``yaml.safe_load`` (libyaml's C loader when available).
-
-    Parameters
-    ----------
-    text : str
-        A YAML document.
-
-    Returns
-    -------
-    Any
-        The parsed data.
-    """
-    loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
-    return yaml.load(text, Loader=loader)
-
-
 class UntrustedYamlError(ValueError):
     """YAML from a bag that is refused: too large, too deep, with aliases, or not YAML."""
-
-
-class _GuardedLoader(yaml.SafeLoader):
-    """A ``SafeLoader`` that refuses aliases (no alias bomb) and bounds the nesting depth."""
-
-    def __init__(self, stream: str) -> None:
-        super().__init__(stream)
-        self._depth = 0
-
-    def compose_node(self, parent: Any, index: Any) -> Any:
-        if self.check_event(yaml.AliasEvent):
-            event = self.peek_event()
-            raise yaml.composer.ComposerError(
-                None, None, "aliases are not accepted here (*alias)", event.start_mark
-            )
-        self._depth += 1
-        try:
-            if self._depth > MAX_DEPTH:
-                raise yaml.composer.ComposerError(
-                    None, None, f"nested deeper than {MAX_DEPTH} levels",
-                    self.peek_event().start_mark,
-                )
-            return super().compose_node(parent, index)
-        finally:
-            self._depth -= 1
 
 
 def load_untrusted(text: str, where: str) -> Any:
     """Parse YAML that came with a bag: size-bounded, alias-free, depth-bounded, safe types only.
 
-    Parameters
-    ----------
-    text : str
-        The document.
-    where : str
-        What it is (file, record, key), for the error message.
-
-    Returns
-    -------
-    Any
-        The parsed data.
+    The package's one untrusted-YAML reader (:func:`braitenberg_ros.model.load_untrusted`)
+    with PyYAML's scalar typing (metadata.yaml and the ``rosbag2`` record are not rcl
+    parameter files) and a bound of :data:`MAX_YAML_BYTES`.
 
     Raises
     ------
     UntrustedYamlError
-        Naming ``where`` and the reason (size, alias, depth, syntax).
+        Naming ``where`` and the reason (size, alias, depth, tag, syntax).
     """
-    if len(text) > MAX_YAML_BYTES:
-        raise UntrustedYamlError(
-            f"{where}: {len(text)} characters of YAML, more than the {MAX_YAML_BYTES} accepted"
-        )
-    try:
-        return yaml.load(text, Loader=_GuardedLoader)
-    except yaml.YAMLError as exc:
-        reason = " ".join(str(exc).split())
-        raise UntrustedYamlError(f"{where}: not accepted as YAML: {reason}") from None
-    except RecursionError:
-        raise UntrustedYamlError(f"{where}: YAML nested too deeply") from None
+    return _model_load_untrusted(text, where, scalars="yaml", max_bytes=MAX_YAML_BYTES,
+                                 max_depth=MAX_DEPTH, error=UntrustedYamlError)
