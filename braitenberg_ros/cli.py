@@ -364,6 +364,9 @@ def cmd_recover(args: argparse.Namespace) -> int:
         report = recover_bag(args.broken, args.out)
     except (BagError, OSError) as exc:
         raise CLIError(str(exc)) from None
+    if report.damage:
+        log.warning("left out %d damaged part(s) of %s (named above); the recovered bag holds "
+                    "only CRC-checked data", len(report.damage), args.broken)
     log.info("%s", report.summary())
     return 0
 

@@ -330,20 +330,9 @@ def test_type_hash_and_unknown_type() -> None:
 # ----------------------------------------------------------------------- metadata
 
 
-REQUIRED = {
-    "version",
-    "storage_identifier",
-    "duration",
-    "starting_time",
-    "message_count",
-    "topics_with_message_count",
-    "compression_format",
-    "compression_mode",
-    "relative_file_paths",
-    "files",
-    "custom_data",
-    "ros_distro",
-}
+#: rosbag2 v9 BagMetadata fields (checked against a bag rosbag2 wrote in
+#: test_bags_rosbag2_layout.py).
+REQUIRED = set(BAG_METADATA_FIELDS)
 
 
 def test_metadata_yaml_has_every_field_and_no_anchors(bag_dir: Path) -> None:

@@ -24,12 +24,12 @@ from typing import Any
 
 from . import _yaml
 from .errors import BagFormatError, BagWriteError
-from .qos import INT64_MAX
 
 __all__ = [
     "BAG_METADATA_FIELDS",
     "COMPRESSIONS",
     "CUSTOM_KEY_CLOCK",
+    "INT64_MAX",
     "LOG_TIME_CLOCKS",
     "METADATA_FILE",
     "METADATA_RECORD_KEY",
@@ -51,6 +51,8 @@ __all__ = [
     "write_metadata_yaml",
 ]
 
+#: Largest signed 64-bit integer: RMW_DURATION_INFINITE [ns], rosbag2's "no time yet".
+INT64_MAX = 2**63 - 1
 #: Nanoseconds per second (the bags and the analysis; nodes use rclpy.constants.S_TO_NS).
 S_TO_NS = 1_000_000_000
 #: rosbag2 metadata version written (Jazzy).

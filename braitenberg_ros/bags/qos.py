@@ -22,18 +22,18 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping
 from typing import Any
 
+from .metadata import INT64_MAX, S_TO_NS
+
 __all__ = [
     "INFINITE_DURATION",
     "INT64_MAX",
     "QOS_KEYS",
-    "duration_to_dict",
-    "qos_to_dict",
-    "qos_profiles_to_list",
     "default_qos_dict",
+    "duration_to_dict",
+    "qos_profiles_to_list",
+    "qos_to_dict",
 ]
 
-#: Largest signed 64-bit integer: RMW_DURATION_INFINITE in nanoseconds.
-INT64_MAX = 2**63 - 1
 
 #: rosbag2's spelling of an infinite duration.
 INFINITE_DURATION: dict[str, int] = {"sec": 9223372036, "nsec": 854775807}
@@ -108,7 +108,7 @@ def duration_to_dict(value: Any, *, key: str = "duration") -> dict[str, int]:
     """
     if isinstance(value, Mapping):
         try:
-            ns = int(value["sec"]) * 1_000_000_000 + int(value["nsec"])
+            ns = int(value["sec"]) * S_TO_NS + int(value["nsec"])
         except (KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"QoS {key}: expected {{sec, nsec}}, got {value!r}") from exc
     elif isinstance(value, bool):
@@ -118,14 +118,14 @@ def duration_to_dict(value: Any, *, key: str = "duration") -> dict[str, int]:
     elif hasattr(value, "nanoseconds"):
         ns = int(value.nanoseconds)
     elif hasattr(value, "sec") and hasattr(value, "nsec"):
-        ns = int(value.sec) * 1_000_000_000 + int(value.nsec)
+        ns = int(value.sec) * S_TO_NS + int(value.nsec)
     else:
         raise ValueError(f"QoS {key}: cannot convert {value!r} to a duration")
     if ns < 0:
         raise ValueError(f"QoS {key}: negative duration {value!r}")
     if ns >= INT64_MAX:
         return dict(INFINITE_DURATION)
-    sec, nsec = divmod(ns, 1_000_000_000)
+    sec, nsec = divmod(ns, S_TO_NS)
     return {"sec": sec, "nsec": nsec}
 
 
