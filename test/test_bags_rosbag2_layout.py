@@ -77,3 +77,18 @@ def test_the_clock_stamping_log_time_is_stated(tmp_path):
     with pytest.raises(ValueError, match="clock must be one of"):
         BagWriter(tmp_path / "bad", clock="wall")
     assert not (tmp_path / "bad").exists()
+
+
+@pytest.mark.skipif(not REFERENCE.is_file(), reason="rosbag2 reference bag not available")
+def test_rosbag2s_own_bag_is_read_and_its_crcless_chunk_is_said(caplog):
+    """rosbag2's writer leaves chunk CRCs out (0): read, and said to be unverifiable."""
+    import logging
+
+    from braitenberg_ros.bags import open_bag
+
+    with open(REFERENCE, "rb") as f:
+        want = [(c.topic, m.log_time, m.data) for _s, c, m in make_reader(f).iter_messages()]
+    with caplog.at_level(logging.WARNING):
+        got = [(t, lt, d) for t, lt, _p, d in open_bag(REFERENCE).messages()]
+    assert got == want and len(got) > 0
+    assert "carry no CRC" in caplog.text

@@ -303,6 +303,10 @@ class Bag:
                 self.damage.append(item)
             elif isinstance(item, Metadata):
                 continue
+        if scan.unverified:
+            _log.warning("%s: %d of %d chunk(s) carry no CRC (their writer computed none), so "
+                         "their data cannot be checked for damage", path, scan.unverified,
+                         scan.chunks)
 
 
 def open_bag(path: str | os.PathLike[str]) -> Bag:

@@ -6,10 +6,12 @@ record, and the indexed one needs an intact summary.  :func:`scan_mcap` reads th
 top-level records in order instead:
 
 * each Chunk is decompressed and its ``uncompressed_crc`` checked (``mcap``'s
-  ``breakup_chunk(validate_crc=True)``); a chunk without a CRC (0) or whose CRC or
-  decompression fails is reported as :class:`Damage`, named by its ordinal, byte offset,
+  ``breakup_chunk(validate_crc=True)``); a chunk whose CRC or decompression fails is
+  reported as :class:`Damage`, named by its ordinal, byte offset,
   log-time range and the topics it held (from the Message Index records that follow it,
-  or the channels of the summary), and its records are never yielded;
+  or the channels of the summary), and its records are never yielded.  A CRC of 0 means
+  "not computed" (rosbag2's own MCAP writer leaves it out): such chunks are used and
+  counted in :attr:`FileScan.unverified`, since nothing can check them;
 * the data-section CRC of the DataEnd record is checked against the bytes before it, and
   the Footer's summary CRC against the summary section;
 * when a record's framing is broken (unknown opcode, a length running past the end),
@@ -83,6 +85,7 @@ class FileScan:
     schemas: dict[int, Schema] = field(default_factory=dict)
     damage: list[Damage] = field(default_factory=list)
     chunks: int = 0
+    unverified: int = 0
     complete: bool = False
 
 
@@ -112,8 +115,6 @@ def _read(opcode: int, content: bytes) -> object:
 
 
 def _chunk_records(chunk: Chunk) -> list[object]:
-    if chunk.uncompressed_crc == 0:
-        raise ValueError("chunk has no CRC, so its data cannot be verified")
     if chunk.compression not in _COMPRESSIONS or chunk.uncompressed_size > _LARGEST_CHUNK:
         raise ValueError(f"implausible chunk header (compression {chunk.compression!r}, "
                          f"{chunk.uncompressed_size} bytes)")
@@ -154,7 +155,7 @@ def _resync(buf: mmap.mmap, start: int, size: int) -> int:
         if not nxt:
             return size
         at = min(nxt)
-        if _plausible_chunk(buf, at, size):
+        if _plausible_chunk(buf, at, size):  # a CRC'd chunk only: a CRC-less one proves nothing
             try:
                 content = bytes(buf[at + 9:at + 9 + _u64(buf, at + 1)])
                 _chunk_records(_read(_CHUNK, content))  # type: ignore[arg-type]
@@ -257,6 +258,7 @@ def scan_mcap(
                     scan.damage.append(pending)
             if isinstance(record, Chunk):
                 scan.chunks += 1
+                scan.unverified += record.uncompressed_crc == 0
                 try:
                     inner = _chunk_records(record)
                 except Exception as exc:
