@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Crash safety: a writer killed with SIGKILL, then recovery into a clean bag; reader errors."""
 
 from __future__ import annotations

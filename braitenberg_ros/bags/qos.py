@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """QoS profiles in rosbag2's YAML form (metadata version 9, Jazzy).
 
 rosbag2 stores the QoS profiles offered by a topic's publishers as a list of mappings::

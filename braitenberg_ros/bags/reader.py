@@ -19,7 +19,6 @@ from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
-from mcap.reader import make_reader
 from mcap.records import Message as McapMessage
 from mcap.records import Metadata
 
@@ -29,23 +28,16 @@ from .errors import (
     BagFormatError,
     BagMetadataMissingError,
     BagNotFoundError,
-    BagTruncatedError,
 )
 from .metadata import (
     METADATA_FILE,
-    METADATA_RECORD_KEY,
-    METADATA_RECORD_NAME,
     WRAPPER_KEY,
-    FileEntry,
-    TopicEntry,
-    build_info,
     parse_qos_string,
-    parse_record,
     read_metadata_yaml,
 )
 from .msgdefs import normalize_type_name
-from .qos import INT64_MAX
-from .scan import MCAP_MAGIC, Damage, FileScan, scan_mcap
+from .scan import Damage, FileScan, scan_mcap
+from .summary import check_against_record, info_from_summary, load_summary
 
 __all__ = ["Bag", "Message", "deserialize", "open_bag"]
 
@@ -54,78 +46,6 @@ _log = logging.getLogger(__name__)
 #: What :meth:`Bag.messages` yields: ``(topic, log_time_ns, publish_time_ns, cdr_bytes)``.
 Message = tuple[str, int, int, bytes]
 _ON_DAMAGE = ("raise", "skip")
-
-
-def _truncated(path: Path, bag: Path | None, detail: str) -> BagTruncatedError:
-    target = bag if bag is not None else path
-    return BagTruncatedError(
-        f"{path} is damaged or truncated ({detail}): it has no complete MCAP summary/footer, "
-        "which is what a writer that died before closing leaves behind. Recover the "
-        f"readable part into a new bag with `braitenberg recover {target} --out BAG` "
-        "(or braitenberg_ros.bags.recover_bag)."
-    )
-
-
-def _load_summary(path: Path, bag: Path | None) -> Any:
-    """Return the MCAP summary of ``path``; raise :class:`BagTruncatedError` if absent."""
-    try:
-        size = path.stat().st_size
-        with open(path, "rb") as f:
-            head = f.read(8)
-            if head != MCAP_MAGIC:
-                raise BagFormatError(f"{path} is not an MCAP file (bad magic {head!r})")
-            if size < 16:
-                raise _truncated(path, bag, f"only {size} bytes")
-            f.seek(-8, os.SEEK_END)
-            if f.read(8) != MCAP_MAGIC:
-                raise _truncated(path, bag, "no closing magic")
-            f.seek(0)
-            summary = make_reader(f).get_summary()
-    except BagError:
-        raise
-    except Exception as exc:
-        raise _truncated(path, bag, f"{type(exc).__name__}: {exc}") from None
-    if summary is None:
-        raise _truncated(path, bag, "no summary section")
-    return summary
-
-
-def _rosbag2_record(path: Path) -> dict[str, Any] | None:
-    """Return the bare map of the last ``rosbag2`` record of a complete file, if any."""
-    found: str | None = None
-    try:
-        with open(path, "rb") as f:
-            for record in make_reader(f).iter_metadata():
-                if record.name == METADATA_RECORD_NAME and METADATA_RECORD_KEY in record.metadata:
-                    found = record.metadata[METADATA_RECORD_KEY]
-    except Exception as exc:
-        raise BagDamagedError(f"{path}: cannot read its metadata records: {exc}") from None
-    if found is None:
-        return None
-    return parse_record(found, f"{path}: '{METADATA_RECORD_NAME}' record")
-
-
-def _info_from_summary(path: Path, summary: Any) -> dict[str, Any]:
-    """Bare rosbag2 metadata for one MCAP file, from its own summary and ``rosbag2`` record."""
-    stats = summary.statistics
-    counts = dict(stats.channel_message_counts) if stats is not None else {}
-    topics = []
-    for cid, channel in sorted(summary.channels.items()):
-        schema = summary.schemas.get(channel.schema_id)
-        topics.append(TopicEntry(
-            channel.topic, schema.name if schema is not None else "",
-            parse_qos_string(channel.metadata.get("offered_qos_profiles", ""),
-                             f"{path} channel {channel.topic!r}"),
-            channel.metadata.get("topic_type_hash", ""), counts.get(cid, 0)))
-    count = stats.message_count if stats is not None else sum(counts.values())
-    start = stats.message_start_time if (stats is not None and count) else INT64_MAX
-    end = stats.message_end_time if (stats is not None and count) else -1
-    record = _rosbag2_record(path)
-    custom = dict((record or {}).get("custom_data") or {})
-    info = build_info(topics, [FileEntry(path.name, start, end, count)], custom)
-    if record is not None and "ros_distro" in record:
-        info["ros_distro"] = record["ros_distro"]
-    return info
 
 
 class Bag:
@@ -262,19 +182,19 @@ class Bag:
             got.sort(key=lambda m: m[1])
         yield from got
 
-    def __iter__(self) -> Iterator[Message]:
+    def __iter__(self) -> Iterator[Message]:  # noqa: D105
         return self.messages()
 
-    def __len__(self) -> int:
+    def __len__(self) -> int:  # noqa: D105
         return self.message_count
 
-    def __enter__(self) -> Bag:
+    def __enter__(self) -> Bag:  # noqa: D105
         return self
 
-    def __exit__(self, *exc: object) -> None:
+    def __exit__(self, *exc: object) -> None:  # noqa: D105
         return None
 
-    def __repr__(self) -> str:
+    def __repr__(self) -> str:  # noqa: D105
         return f"Bag({str(self.path)!r}, {self.message_count} messages, {len(self.files)} file(s))"
 
     def _file_messages(self, i: int, wanted: set[str] | None, on_damage: str) -> Iterator[Message]:
@@ -282,12 +202,15 @@ class Bag:
         summary = self._summaries[i]
         scan = FileScan(path)
         topic_of: dict[int, str] = {}
-        for item in scan_mcap(path, scan, summary.channels if summary is not None else None):
+        known = summary.channels if summary is not None else {}
+        orphans = 0
+        for item in scan_mcap(path, scan, known):
             if isinstance(item, McapMessage):
                 topic = topic_of.get(item.channel_id)
                 if topic is None:
-                    ch = scan.channels.get(item.channel_id)
-                    if ch is None:
+                    ch = scan.channels.get(item.channel_id) or known.get(item.channel_id)
+                    if ch is None:  # its Channel record was in damaged data
+                        orphans += 1
                         continue
                     topic = topic_of[item.channel_id] = ch.topic
                 if wanted is None or topic in wanted:
@@ -303,6 +226,9 @@ class Bag:
                 self.damage.append(item)
             elif isinstance(item, Metadata):
                 continue
+        if orphans:
+            _log.warning("%s: %d message(s) on channels whose definition was lost to damage are "
+                         "left out", path, orphans)
         if scan.unverified:
             _log.warning("%s: %d of %d chunk(s) carry no CRC (their writer computed none), so "
                          "their data cannot be checked for damage", path, scan.unverified,
@@ -342,8 +268,8 @@ def open_bag(path: str | os.PathLike[str]) -> Bag:
             raise BagFormatError(
                 f"{p} is a file but not an .mcap file; pass a bag directory or a .mcap file"
             )
-        summary = _load_summary(p, None)
-        return Bag(p, [p], _info_from_summary(p, summary), [summary])
+        summary = load_summary(p, None)
+        return Bag(p, [p], info_from_summary(p, summary), [summary])
 
     if not (p / METADATA_FILE).is_file():
         mcaps = sorted(x.name for x in p.glob("*.mcap"))
@@ -362,32 +288,9 @@ def open_bag(path: str | os.PathLike[str]) -> Bag:
     missing = [str(f) for f in files if not f.is_file()]
     if missing:
         raise BagNotFoundError(f"{p / METADATA_FILE} lists files that do not exist: {missing}")
-    summaries = [_load_summary(f, p) for f in files]
-    _check_against_record(p, info, files)
+    summaries = [load_summary(f, p) for f in files]
+    check_against_record(p, info, files)
     return Bag(p, files, info, summaries)
-
-
-def _check_against_record(bag: Path, info: dict[str, Any], files: list[Path]) -> None:
-    """metadata.yaml has no checksum: its custom_data must equal the last file's record's.
-
-    The closing ``rosbag2`` record (covered by the data-section CRC) is written from the
-    same values as metadata.yaml, so a difference means one of them was altered.
-    """
-    if not files:
-        return
-    try:
-        record = _rosbag2_record(files[-1])
-    except BagFormatError:
-        return  # an unreadable record is reported when the file is scanned
-    if record is None or "custom_data" not in record:
-        return
-    ours, theirs = info.get("custom_data") or {}, record.get("custom_data") or {}
-    if ours != theirs:
-        keys = sorted(k for k in set(ours) | set(theirs) if ours.get(k) != theirs.get(k))
-        raise BagDamagedError(
-            f"{bag / METADATA_FILE}: custom_data differs from the '{METADATA_RECORD_NAME}' "
-            f"record in {files[-1]} (keys {keys}); one of them was altered, so neither is trusted"
-        )
 
 
 @functools.cache

@@ -305,7 +305,7 @@ class BagWriter:
     def __exit__(self, *exc: object) -> None:  # noqa: D105
         self.close()
 
-    def __repr__(self) -> str:
+    def __repr__(self) -> str:  # noqa: D105
         state = "closed" if self._closed else "open"
         return f"BagWriter({str(self.path)!r}, {state}, {self._message_count} messages)"
 
