@@ -131,3 +131,20 @@ def test_malformed_bytes_give_named_errors():
     with pytest.raises(CdrError, match=r"header\.frame_id"):
         parse_diagnostic_array(diag[:12] + b"\xff\xff\0\0")
     assert header_stamp_ns(b"\0\1\0\0") is None
+
+
+def test_uniform_messages_are_read_at_once_and_irregular_ones_one_by_one(caplog):
+    import logging
+
+    same = [odom(1, k, float(k), 0.0, 0.0) for k in range(5)]
+    with caplog.at_level(logging.DEBUG, logger="braitenberg_ros.bags.cdr"):
+        parse_odometry(same)
+    assert "5 odometry messages of" in caplog.text and "at once" in caplog.text
+    caplog.clear()
+    # same length, other frame-id lengths: the strided layout would be wrong
+    a, b = odom(1, 0, 1.0, 2.0, 0.0, "ab", "cdefgh"), odom(1, 0, 3.0, 4.0, 0.0, "abcdef", "gh")
+    assert len(a) == len(b)
+    with caplog.at_level(logging.DEBUG, logger="braitenberg_ros.bags.cdr"):
+        _stamps, poses = parse_odometry([a, b])
+    assert "one by one" in caplog.text
+    assert poses[:, :2].tolist() == [[1.0, 2.0], [3.0, 4.0]]

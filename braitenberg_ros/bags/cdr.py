@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import copy
 import functools
+import logging
 import struct
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -41,6 +42,9 @@ __all__ = [
     "parse_diagnostic_array",
     "parse_odometry",
 ]
+
+
+_log = logging.getLogger(__name__)
 
 
 class CdrError(BagFormatError):
@@ -224,7 +228,7 @@ def _odometry_group(datas: Sequence[bytes]) -> tuple[NDArray[np.int64], NDArray[
     c.unpack("iI", "header.stamp")
     f1 = c.pos
     c.string("header.frame_id")
-    f2 = c.pos
+    f2 = c.pos + (-(c.pos - 4)) % 4  # child_frame_id's length, aligned to 4
     c.string("child_frame_id")
     at_pose = c._take(56, 8, "pose.pose")
     raw = b"".join(datas)
@@ -237,9 +241,11 @@ def _odometry_group(datas: Sequence[bytes]) -> tuple[NDArray[np.int64], NDArray[
         (col("u4", f1) == col("u4", f1)[0]).all() and (col("u4", f2) == col("u4", f2)[0]).all()
     )
     if not same:  # frame-id lengths vary: read one by one
+        _log.debug("reading %d odometry messages of %d bytes one by one", n, length)
         got = [_odometry_one(d, f"odometry message of {length} bytes") for d in datas]
         return (np.array([g[0] for g in got], np.int64),
                 np.array([g[1] for g in got], np.float64).reshape(n, 6))
+    _log.debug("reading %d odometry messages of %d bytes at once", n, length)
     stamps = col("i4", 4).astype(np.int64) * S_TO_NS + col("u4", 8).astype(np.int64)
     vals = np.empty((n, 6))
     for j, k in enumerate((0, 1, 3, 4, 5, 6)):  # x, y, (z skipped), qx, qy, qz, qw
