@@ -2,9 +2,14 @@
 """Layer 4: rosbag2-compatible MCAP bags (writing, reading, recovery).
 
 Bags written here read like those of ``ros2 bag record -s mcap`` (Jazzy) in rosbags,
-mcap + mcap-ros2-support, Foxglove and PlotJuggler.  Imports: numpy-free core, ``mcap``,
-``yaml``, ``ament_index_python`` (message definitions); rclpy only lazily, in the
-helpers that (de)serialise message objects.
+mcap + mcap-ros2-support, Foxglove and PlotJuggler.  Shaped like rosbag2 and rosbags:
+:mod:`.metadata` (the BagMetadata schema, read and write), :mod:`.storage_mcap` (one MCAP
+file being written), :mod:`.writer` (topics, splitting, flushing, custom_data),
+:mod:`.scan` (a CRC-checking record walk that steps over damage), :mod:`.summary`,
+:mod:`.reader`, :mod:`.recover`, and :mod:`.cdr` (every CDR byte layout).  Imports:
+``mcap``, ``yaml``, numpy, ``ament_index_python`` (message definitions), the model's
+untrusted-YAML reader; rclpy only lazily, in the helpers that (de)serialise message
+objects (and the nodes' :class:`.cdr.CdrTemplate`).
 
 Typical use::
 
