@@ -160,7 +160,7 @@ def recover_bag(
     # writer can be created with it; messages are then streamed without holding them.
     custom: dict[str, str] = {}
     for path in files:
-        for record in scan_mcap(path, FileScan(path)):
+        for record in scan_mcap(path, FileScan(path), skip_chunks=True):
             if isinstance(record, Metadata) and record.name == METADATA_RECORD_NAME:
                 found = _custom_data_from(record, path)
                 if found is not None:

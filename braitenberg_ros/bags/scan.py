@@ -185,7 +185,8 @@ def _check_summary(buf: mmap.mmap, footer_at: int, path: Path) -> Damage | None:
 
 
 def scan_mcap(
-    path: Path, scan: FileScan, known_channels: Mapping[int, Channel] | None = None
+    path: Path, scan: FileScan, known_channels: Mapping[int, Channel] | None = None,
+    *, skip_chunks: bool = False,
 ) -> Iterator[Schema | Channel | Message | Metadata | Damage]:
     """Yield the trusted records of one MCAP file in file order, and :class:`Damage` items.
 
@@ -197,6 +198,8 @@ def scan_mcap(
         Filled in as the iteration proceeds (channels, schemas, damage, completeness).
     known_channels : mapping, optional
         Channels from the file's summary, to name the topics of a damaged chunk.
+    skip_chunks : bool
+        Step over the chunks without decompressing them (to read the metadata records).
 
     Yields
     ------
@@ -243,6 +246,10 @@ def scan_mcap(
                 scan.damage.append(Damage(path, at, what, f"record framing broken: {reason}"))
                 yield scan.damage[-1]
                 at = nxt
+                continue
+            if skip_chunks and opcode == _CHUNK:
+                scan.chunks += 1
+                at = end
                 continue
             if opcode != _MESSAGE_INDEX and pending is not None:
                 yield pending
