@@ -43,6 +43,8 @@ SEED_MAX = 2**63 - 1
 
 _SCALE = "keeps S, F(S), their derivatives and the moment equations well inside float64"
 _SPEED = "a wheel speed beyond 1 km/s is no vehicle; a0 = 1e300 hung the moment equations"
+_STIFF = ("a1 = 1e6 with sigma0 = 1e3 stalled the moment equations for minutes; at these "
+          "bounds they end (or report failure) within seconds")
 _TIMEOUT = ("round(value * 1e9) must fit int64 ns (1e308 overflowed) and timers below 1 ms "
             "spin a core (1e-300 did)")
 
@@ -180,8 +182,8 @@ TYPED_SECTIONS: dict[str, dict[str, tuple[Param, ...]]] = {
             _p(
                 "a1", "float", 1.0,
                 "F(s) = a0 - a1 s: slope; > 0 so that F is decreasing (vehicle 3a)",
-                "m/s per stimulus unit", low=0.0, low_open=True, high=1e6, read_only=False,
-                why="F must be decreasing for vehicle 3a; " + _SCALE,
+                "m/s per stimulus unit", low=0.0, low_open=True, high=1e3, read_only=False,
+                why="F must be decreasing for vehicle 3a; " + _STIFF,
             ),
         ),
         "exponential": (
@@ -192,20 +194,20 @@ TYPED_SECTIONS: dict[str, dict[str, tuple[Param, ...]]] = {
             ),
             _p(
                 "scale", "float", 1.0, "F(s) = a0 exp(-s/scale): stimulus scale; > 0",
-                low=1e-6, high=1e6, read_only=False,
-                why="F must be decreasing for vehicle 3a; F'' = F/scale^2 " + _SCALE,
+                low=1e-3, high=1e6, read_only=False,
+                why="F must be decreasing for vehicle 3a; F' = -F/scale: " + _STIFF,
             ),
         ),
     },
     "noise": {
         "additive": (
             _p("sigma0", "float", 0.1, "noise intensity sigma0", "stimulus*sqrt(s)", low=0.0,
-               high=1e3, why="a noise intensity cannot be negative; " + _SCALE),
+               high=1e2, why="a noise intensity cannot be negative; " + _STIFF),
         ),
         "vanishing": (
             _p("sigma0", "float", 0.1, "sigma(s) = sigma0 max(0, 1 - s/s_zero)",
-               "stimulus*sqrt(s)", low=0.0, high=1e3,
-               why="a noise intensity cannot be negative; " + _SCALE),
+               "stimulus*sqrt(s)", low=0.0, high=1e2,
+               why="a noise intensity cannot be negative; " + _STIFF),
             _p("s_zero", "float", 1.0, "stimulus level where the noise vanishes",
                low=0.0, low_open=True, high=1e6, why=_SCALE),
         ),
