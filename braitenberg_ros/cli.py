@@ -96,15 +96,26 @@ def _int_option(low: int, high: int | None = None) -> Callable[[str], int]:
     return parse
 
 
-def _seed_option() -> Callable[[str], int]:
-    """Build the ``--seed`` type of every subcommand: the schema's range (int64, >= 0)."""
+def _schema_option(key: str, low: int | None = None) -> Callable[[str], int]:
+    """Build the argparse ``type`` of an integer option that sets scenario key ``key``.
+
+    Its range is the schema's (``seed``: 0 to 2**63 - 1, ``episodes``: up to 1e6), with
+    ``low`` raising the lower bound, so every subcommand refuses the same values (exit 2).
+    """
 
     def parse(text: str) -> int:
-        from .model.schema import SEED_MAX  # imported on use: --help stays fast
+        from .model.schema import RUNTIME_PARAMS, SCENARIO_PARAMS  # on use: --help stays fast
 
-        return _int_option(0, SEED_MAX)(text)
+        p = next(p for p in SCENARIO_PARAMS + RUNTIME_PARAMS if p.key == key)
+        lo = int(p.low if low is None else max(low, p.low))  # type: ignore[arg-type]
+        return _int_option(lo, int(p.high))(text)  # type: ignore[arg-type]
 
     return parse
+
+
+def _seed_option() -> Callable[[str], int]:
+    """Build the ``--seed`` type of every subcommand: the schema's range (int64, >= 0)."""
+    return _schema_option("seed")
 
 
 def _load(path: str, overrides: dict | None = None):
@@ -292,7 +303,8 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
         "finishes the bag.",
     )
     s.add_argument("scenario", help="scenario file (a ROS 2 parameters YAML file, see config/)")
-    s.add_argument("--episodes", type=int, required=True, help="number of episodes (>= 1)")
+    s.add_argument("--episodes", type=_schema_option("episodes", low=1), required=True,
+                   help="number of episodes (1 to 1e6)")
     s.add_argument("--seed", type=_seed_option(),
                    help="root seed, 0 to 2**63 - 1 (default: the scenario's seed)")
     s.add_argument("--out", required=True, help="bag directory to create (must not exist)")

@@ -58,6 +58,14 @@ def test_a_seed_beyond_int64_is_refused_by_every_subcommand(tmp_path, capsys, ca
     assert not (tmp_path / "o").exists()
 
 
+def test_run_episodes_are_bounded_as_the_schema_bounds_them(tmp_path, capsys, caplog):
+    for episodes in ("0", str(10**6 + 1), "1e3"):
+        code, said = run_cli(["run", str(tiny(tmp_path)), "--episodes", episodes, "--out",
+                              str(tmp_path / "o")], capsys, caplog)
+        assert code == 2 and "--episodes" in said and "Traceback" not in said, said
+    assert not (tmp_path / "o").exists()
+
+
 def test_a_job_that_cannot_fit_says_so_before_it_starts(tmp_path, capsys, caplog):
     code, said = run_cli(["simulate", str(tiny(tmp_path)), "--paths", str(10**12), "--out",
                           str(tmp_path / "o")], capsys, caplog)
