@@ -23,14 +23,15 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 from . import __version__
+from .cli_checks import CLIError
+from .cli_checks import check_out_dir as _check_out_dir
+from .cli_checks import int_option as _int_option
+from .cli_checks import schema_option as _schema_option
+from .cli_checks import seed_option as _seed_option
 
 log = logging.getLogger("braitenberg")
 
 EXIT_USAGE = 2
-
-
-class CLIError(Exception):
-    """A user-facing error: printed without a traceback, exit status 2."""
 
 
 def _progress(total: int, desc: str, unit: str) -> tuple[Callable[[int], None], Callable[[], None]]:
@@ -39,83 +40,6 @@ def _progress(total: int, desc: str, unit: str) -> tuple[Callable[[int], None], 
 
     bar = tqdm(total=total, desc=desc, unit=unit, disable=None, dynamic_ncols=True, leave=False)
     return bar.update, bar.close
-
-
-def _check_out_dir(out: Path, force: bool, *, new: bool = False) -> None:
-    """Refuse an ``--out`` that cannot be written, before any work (exit 2, named).
-
-    ``new``: the path must not exist (a bag is never overwritten); else it may be an empty
-    directory, or a non-empty one with ``force``.  The nearest existing ancestor must be a
-    directory in which a file can be created (probed with a temporary file, so read-only
-    file systems and permissions count, also for root).
-    """
-    import errno
-    import tempfile
-
-    if "\0" in str(out):
-        raise CLIError(f"--out {str(out)!r}: not a valid path")
-    try:
-        exists = out.exists() or out.is_symlink()
-        if new and exists:
-            raise CLIError(f"--out {out}: already exists; a bag is never overwritten "
-                           "(choose a new name)")
-        if exists and not out.is_dir():
-            raise CLIError(f"--out {out}: exists and is not a directory")
-        if exists and any(out.iterdir()) and not force:
-            raise CLIError(
-                f"--out {out}: directory exists and is not empty; choose another or pass "
-                "--force to replace the report files in it"
-            )
-        base = out.absolute()
-        while not base.exists():
-            base = base.parent
-        if not base.is_dir():
-            raise CLIError(f"--out {out}: {base} is not a directory")
-        with tempfile.TemporaryFile(dir=base, prefix=".braitenberg-probe-"):
-            pass
-    except OSError as exc:
-        why = os.strerror(exc.errno) if exc.errno else str(exc)
-        if exc.errno == errno.ENAMETOOLONG:
-            why = "file name too long"
-        raise CLIError(f"--out {out}: cannot write there ({why})") from None
-
-
-def _int_option(low: int, high: int | None = None) -> Callable[[str], int]:
-    """Build an argparse ``type``: an integer in [low, high] (else exit 2 naming the range)."""
-
-    def parse(text: str) -> int:
-        try:
-            value = int(text, 10)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-        if value < low or (high is not None and value > high):
-            bound = f"between {low} and {high}" if high is not None else f">= {low}"
-            raise argparse.ArgumentTypeError(f"{value} is out of range: must be {bound}")
-        return value
-
-    return parse
-
-
-def _schema_option(key: str, low: int | None = None) -> Callable[[str], int]:
-    """Build the argparse ``type`` of an integer option that sets scenario key ``key``.
-
-    Its range is the schema's (``seed``: 0 to 2**63 - 1, ``episodes``: up to 1e6), with
-    ``low`` raising the lower bound, so every subcommand refuses the same values (exit 2).
-    """
-
-    def parse(text: str) -> int:
-        from .model.schema import RUNTIME_PARAMS, SCENARIO_PARAMS  # on use: --help stays fast
-
-        p = next(p for p in SCENARIO_PARAMS + RUNTIME_PARAMS if p.key == key)
-        lo = int(p.low if low is None else max(low, p.low))  # type: ignore[arg-type]
-        return _int_option(lo, int(p.high))(text)  # type: ignore[arg-type]
-
-    return parse
-
-
-def _seed_option() -> Callable[[str], int]:
-    """Build the ``--seed`` type of every subcommand: the schema's range (int64, >= 0)."""
-    return _schema_option("seed")
 
 
 def _load(path: str, overrides: dict | None = None):
