@@ -23,14 +23,15 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 from . import __version__
+from .cli_checks import CLIError
+from .cli_checks import check_out_dir as _check_out_dir
+from .cli_checks import int_option as _int_option
+from .cli_checks import schema_option as _schema_option
+from .cli_checks import seed_option as _seed_option
 
 log = logging.getLogger("braitenberg")
 
 EXIT_USAGE = 2
-
-
-class CLIError(Exception):
-    """A user-facing error: printed without a traceback, exit status 2."""
 
 
 def _progress(total: int, desc: str, unit: str) -> tuple[Callable[[int], None], Callable[[], None]]:
@@ -39,72 +40,6 @@ def _progress(total: int, desc: str, unit: str) -> tuple[Callable[[int], None], 
 
     bar = tqdm(total=total, desc=desc, unit=unit, disable=None, dynamic_ncols=True, leave=False)
     return bar.update, bar.close
-
-
-def _check_out_dir(out: Path, force: bool, *, new: bool = False) -> None:
-    """Refuse an ``--out`` that cannot be written, before any work (exit 2, named).
-
-    ``new``: the path must not exist (a bag is never overwritten); else it may be an empty
-    directory, or a non-empty one with ``force``.  The nearest existing ancestor must be a
-    directory in which a file can be created (probed with a temporary file, so read-only
-    file systems and permissions count, also for root).
-    """
-    import errno
-    import tempfile
-
-    if "\0" in str(out):
-        raise CLIError(f"--out {str(out)!r}: not a valid path")
-    try:
-        exists = out.exists() or out.is_symlink()
-        if new and exists:
-            raise CLIError(f"--out {out}: already exists; a bag is never overwritten "
-                           "(choose a new name)")
-        if exists and not out.is_dir():
-            raise CLIError(f"--out {out}: exists and is not a directory")
-        if exists and any(out.iterdir()) and not force:
-            raise CLIError(
-                f"--out {out}: directory exists and is not empty; choose another or pass "
-                "--force to replace the report files in it"
-            )
-        base = out.absolute()
-        while not base.exists():
-            base = base.parent
-        if not base.is_dir():
-            raise CLIError(f"--out {out}: {base} is not a directory")
-        with tempfile.TemporaryFile(dir=base, prefix=".braitenberg-probe-"):
-            pass
-    except OSError as exc:
-        why = os.strerror(exc.errno) if exc.errno else str(exc)
-        if exc.errno == errno.ENAMETOOLONG:
-            why = "file name too long"
-        raise CLIError(f"--out {out}: cannot write there ({why})") from None
-
-
-def _int_option(low: int, high: int | None = None) -> Callable[[str], int]:
-    """Build an argparse ``type``: an integer in [low, high] (else exit 2 naming the range)."""
-
-    def parse(text: str) -> int:
-        try:
-            value = int(text, 10)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-        if value < low or (high is not None and value > high):
-            bound = f"between {low} and {high}" if high is not None else f">= {low}"
-            raise argparse.ArgumentTypeError(f"{value} is out of range: must be {bound}")
-        return value
-
-    return parse
-
-
-def _seed_option() -> Callable[[str], int]:
-    """Build the ``--seed`` type of every subcommand: the schema's range (int64, >= 0)."""
-
-    def parse(text: str) -> int:
-        from .model.schema import SEED_MAX  # imported on use: --help stays fast
-
-        return _int_option(0, SEED_MAX)(text)
-
-    return parse
 
 
 def _load(path: str, overrides: dict | None = None):
@@ -292,7 +227,8 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
         "finishes the bag.",
     )
     s.add_argument("scenario", help="scenario file (a ROS 2 parameters YAML file, see config/)")
-    s.add_argument("--episodes", type=int, required=True, help="number of episodes (>= 1)")
+    s.add_argument("--episodes", type=_schema_option("episodes", low=1), required=True,
+                   help="number of episodes (1 to 1e6)")
     s.add_argument("--seed", type=_seed_option(),
                    help="root seed, 0 to 2**63 - 1 (default: the scenario's seed)")
     s.add_argument("--out", required=True, help="bag directory to create (must not exist)")

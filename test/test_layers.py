@@ -19,7 +19,8 @@ ALLOWED = {
     "bags": {"model"},  # bags: model.yaml_io, the one untrusted-YAML reader
     "nodes": {"model", "bags", "engines"},
     "analysis": {"model", "engines", "theory", "bags"},
-    "cli": {"model", "engines", "theory", "bags", "nodes", "analysis"},
+    "cli": {"model", "engines", "theory", "bags", "nodes", "analysis", "cli_checks"},
+    "cli_checks": {"model"},
 }
 NO_RCLPY = {"model", "engines", "theory", "analysis"}
 
