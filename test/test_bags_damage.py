@@ -17,11 +17,13 @@ from test_analysis_bag import _odom
 
 from braitenberg_ros.analysis.bag import load_bag_ensemble, read_bag_episodes
 from braitenberg_ros.bags import BagDamagedError, open_bag, recover_bag
+from braitenberg_ros.bags.reader import _chunks_in_time_order
 from braitenberg_ros.cli import main as cli_main
 from braitenberg_ros.engines import simulate_ensemble
 from braitenberg_ros.model import load_scenario
 
 N_EP = 6
+SCN_SMALL = load_scenario(CONFIG / "fig3_moments.yaml", {"duration": 0.1})
 
 
 @pytest.fixture(scope="module")
@@ -196,3 +198,24 @@ def test_reader_checks_crcs_it_can_see(run, tmp_path):
     # every chunk has a CRC and the data section has one (the writer enables both)
     assert b"\x0f" in raw  # DataEnd present
     assert len(list(open_bag(bag).messages())) == len(run[2])
+
+
+def test_log_time_order_streamed_by_chunk_or_sorted_whole(tmp_path):
+    """messages() equals a stable sort by log time, whether chunks overlap in time or not."""
+    rng = np.random.default_rng(5)
+    good = contract_messages(SCN_SMALL, np.zeros((3, 11, 3)))
+    # jitter log times by +-8 ns: an episode message and the odom after it (1 ns apart,
+    # x10) swap inside chunks; chunks stay ordered ...
+    jittered = [(t, d, lt * 10 + int(rng.integers(-8, 9)), p) for t, d, lt, p in good]
+    # ... and a version whose chunks overlap (the last message goes back in time)
+    overlapping = [*jittered, (jittered[0][0], jittered[0][1], 0, 0)]
+    for name, msgs in (("ordered", jittered), ("overlap", overlapping)):
+        bag = write_messages(tmp_path / name, msgs, chunk_size=2048)
+        with open(bag / f"{name}_0.mcap", "rb") as f:
+            summary = make_reader(f).get_summary()
+        assert _chunks_in_time_order(summary) == (name == "ordered")  # streamed vs sorted
+        assert len(summary.chunk_indexes) > 3
+        want = sorted(((t, lt, d) for t, d, lt, _p in msgs), key=lambda m: m[1])
+        got = [(t, lt, d) for t, lt, _p, d in open_bag(bag).messages()]
+        assert got == want, name
+        assert got != [(t, lt, d) for t, d, lt, _p in msgs]  # the order did change

@@ -12,6 +12,7 @@ are checked, and damaged data is never handed out.  By default damage raises
 from __future__ import annotations
 
 import functools
+import heapq
 import importlib
 import logging
 import os
@@ -36,7 +37,7 @@ from .metadata import (
     read_metadata_yaml,
 )
 from .msgdefs import normalize_type_name
-from .scan import Damage, FileScan, scan_mcap
+from .scan import CHUNK_END, Damage, FileScan, scan_mcap
 from .summary import check_against_record, info_from_summary, load_summary
 
 __all__ = ["Bag", "Message", "deserialize", "open_bag"]
@@ -46,6 +47,17 @@ _log = logging.getLogger(__name__)
 #: What :meth:`Bag.messages` yields: ``(topic, log_time_ns, publish_time_ns, cdr_bytes)``.
 Message = tuple[str, int, int, bytes]
 _ON_DAMAGE = ("raise", "skip")
+_CHUNK_END = CHUNK_END
+
+
+def _chunks_in_time_order(summary: Any) -> bool:
+    """Whether a file's chunks cover ascending, non-overlapping log-time ranges."""
+    last = -1
+    for c in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+        if c.message_start_time < last:
+            return False
+        last = c.message_end_time
+    return True
 
 
 class Bag:
@@ -177,10 +189,27 @@ class Bag:
             for i in range(len(self.files)):
                 yield from self._file_messages(i, wanted, on_damage)
             return
+        if all(_chunks_in_time_order(s) for s in self._summaries):
+            # Streamed: each chunk sorted on its own, chunks and files merged by log time.
+            yield from heapq.merge(*(self._sorted_by_chunk(i, wanted, on_damage)
+                                     for i in range(len(self.files))), key=lambda m: m[1])
+            return
         got = [m for i in range(len(self.files)) for m in self._file_messages(i, wanted, on_damage)]
-        if any(got[k][1] > got[k + 1][1] for k in range(len(got) - 1)):
-            got.sort(key=lambda m: m[1])
+        got.sort(key=lambda m: m[1])
         yield from got
+
+    def _sorted_by_chunk(self, i: int, wanted: set[str] | None, on_damage: str
+                         ) -> Iterator[Message]:
+        buf: list[Message] = []
+        for m in self._file_messages(i, wanted, on_damage, chunk_ends=True):
+            if m is _CHUNK_END:
+                buf.sort(key=lambda x: x[1])
+                yield from buf
+                buf = []
+            else:
+                buf.append(m)
+        buf.sort(key=lambda x: x[1])
+        yield from buf
 
     def __iter__(self) -> Iterator[Message]:  # noqa: D105
         return self.messages()
@@ -197,7 +226,8 @@ class Bag:
     def __repr__(self) -> str:  # noqa: D105
         return f"Bag({str(self.path)!r}, {self.message_count} messages, {len(self.files)} file(s))"
 
-    def _file_messages(self, i: int, wanted: set[str] | None, on_damage: str) -> Iterator[Message]:
+    def _file_messages(self, i: int, wanted: set[str] | None, on_damage: str,
+                       chunk_ends: bool = False) -> Iterator[Any]:
         path = self.files[i]
         summary = self._summaries[i]
         scan = FileScan(path)
@@ -226,6 +256,8 @@ class Bag:
                 self.damage.append(item)
             elif isinstance(item, Metadata):
                 continue
+            elif item is CHUNK_END and chunk_ends:
+                yield _CHUNK_END
         if orphans:
             _log.warning("%s: %d message(s) on channels whose definition was lost to damage are "
                          "left out", path, orphans)

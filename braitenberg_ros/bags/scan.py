@@ -34,13 +34,15 @@ from mcap.data_stream import ReadDataStream
 from mcap.records import Channel, Chunk, DataEnd, Footer, Message, MessageIndex, Metadata, Schema
 from mcap.stream_reader import breakup_chunk
 
-__all__ = ["MCAP_MAGIC", "Damage", "FileScan", "scan_mcap"]
+__all__ = ["CHUNK_END", "MCAP_MAGIC", "Damage", "FileScan", "scan_mcap"]
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 _HEADER, _FOOTER, _SCHEMA, _CHANNEL, _MESSAGE, _CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
 _MESSAGE_INDEX, _METADATA, _DATA_END = 0x07, 0x0C, 0x0F
 _LARGEST_CHUNK = 1 << 30  # uncompressed bytes believed in a chunk header
 _COMPRESSIONS = ("", "zstd", "lz4")
+#: Yielded after the records of each intact chunk (for readers that sort chunk by chunk).
+CHUNK_END = object()
 
 
 @dataclass
@@ -203,8 +205,9 @@ def scan_mcap(
 
     Yields
     ------
-    Schema, Channel, Message, Metadata or Damage
-        Records from intact chunks and the top level; Damage where data was not trusted.
+    Schema, Channel, Message, Metadata, Damage or CHUNK_END
+        Records from intact chunks and the top level; Damage where data was not trusted;
+        :data:`CHUNK_END` after each intact chunk's records.
     """
     names = dict(known_channels or {})
     with open(path, "rb") as f:
@@ -281,6 +284,7 @@ def scan_mcap(
                         elif isinstance(r, Channel):
                             scan.channels[r.id] = names[r.id] = r
                         yield r  # type: ignore[misc]
+                    yield CHUNK_END  # type: ignore[misc]
             elif isinstance(record, MessageIndex) and pending is not None:
                 ch = names.get(record.channel_id)
                 topic = ch.topic if ch is not None else f"channel {record.channel_id}"
