@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from geometry_msgs.msg import Twist
+from geometry_msgs.msg import Twist, TwistStamped
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Illuminance
@@ -44,20 +44,27 @@ def _twist(v: float, w: float) -> Twist:
     return msg
 
 
+def _stamped(v: float, w: float, stamp) -> TwistStamped:
+    msg = TwistStamped()
+    msg.header.stamp = stamp
+    msg.twist = _twist(v, w)
+    return msg
+
+
 class FakeController(Node):
-    """Answers every sensor pair with the next Twist from a script (lockstep tests)."""
+    """Answers every sensor pair with the next command from a script (lockstep tests)."""
 
     def __init__(self, context, script):
         super().__init__("fake_controller", context=context)
         self.script = list(script)
-        self.pub = self.create_publisher(Twist, "cmd_vel", CMD_VEL_QOS)
+        self.pub = self.create_publisher(TwistStamped, "cmd_vel_stamped", CMD_VEL_QOS)
         self.create_subscription(Illuminance, "sensors/left", self._on_left, SENSOR_QOS)
         self.create_subscription(Illuminance, "sensors/right", lambda m: None, SENSOR_QOS)
         self.answered = 0
 
     def _on_left(self, msg):
         if self.script:
-            self.pub.publish(_twist(*self.script.pop(0)))
+            self.pub.publish(_stamped(*self.script.pop(0), msg.header.stamp))
             self.answered += 1
 
 
@@ -90,7 +97,7 @@ def test_lockstep_refuses_bad_twists_and_holds_last_good(config_dir, ros_context
         for _ in range(n):
             x, y, th = (x + good[0] * math.cos(th) * scn.step,
                         y + good[0] * math.sin(th) * scn.step, th + good[1] * scn.step)
-        got = sim._path[n] if sim._path is not None else None
+        got = sim.loop._path[n] if sim.loop._path is not None else None
         assert got is not None
         np.testing.assert_allclose(got, [x, y, th], atol=1e-12)
         assert all(np.isfinite(sim.pose))

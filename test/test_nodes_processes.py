@@ -72,7 +72,7 @@ def test_two_processes_episode_then_controller_loss(ros_context, ros_env, spin_u
         assert sim.poll() is None, "simulator died after losing its controller"
         rc_sim, err_sim = _stop(sim)
         assert rc_sim == 0, err_sim
-        assert "no cmd_vel within lockstep_timeout" in err_sim, err_sim
+        assert "no answer within lockstep_timeout" in err_sim, err_sim
         assert "Traceback" not in err_sim
         assert n >= 2
     finally:

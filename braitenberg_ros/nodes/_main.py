@@ -18,7 +18,7 @@ elsewhere.
 from __future__ import annotations
 
 import time
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
 
 import rclpy
 from rclpy.context import Context
@@ -30,10 +30,35 @@ from rclpy.task import Future
 
 from .executors import executor_from_env
 
-__all__ = ["spin_node", "spin_forever", "spin_until", "SPIN_SLICE"]
+__all__ = ["Guard", "spin_node", "spin_forever", "spin_until", "SPIN_SLICE"]
 
 #: Longest single executor call while spinning without an end [s].
 SPIN_SLICE = 0.5
+
+
+class Guard:
+    """One guard for a node's callbacks: after :meth:`close` they become no-ops.
+
+    rclpy's EventsExecutor may still deliver a queued callback after ``destroy_node``;
+    wrapping every callback once at registration replaces per-callback ``_alive`` checks.
+    """
+
+    def __init__(self) -> None:
+        self.open = True
+
+    def close(self) -> None:
+        """Make every wrapped callback a no-op from now on."""
+        self.open = False
+
+    def __call__(self, fn: Callable[..., Any]) -> Callable[..., Any]:
+        """``fn`` wrapped: called only while the guard is open."""
+
+        def guarded(*args: Any) -> Any:
+            if self.open:
+                return fn(*args)
+            return None
+
+        return guarded
 
 
 def spin_until(
@@ -101,6 +126,7 @@ def spin_node(
     *,
     name: str,
     errors: tuple[type[BaseException], ...],
+    until: Callable[[Node], Future | None] | None = None,
 ) -> int:
     """Run the node built by ``factory()`` until SIGINT/SIGTERM; return the exit status.
 
@@ -110,6 +136,9 @@ def spin_node(
         Builds the node on the default context (after ``rclpy.init``).
     args : sequence of str or None
         Command-line arguments for ``rclpy.init`` (``--ros-args ...``); None: ``sys.argv``.
+    until : callable, optional
+        ``until(node)`` -> a future whose completion ends the spin with status 0 (the
+        simulator's ``finished`` with ``exit_when_done``), or None to spin until stopped.
     name : str
         Logger name for the FATAL line of a bad input.
     errors : tuple of exception types
@@ -130,7 +159,11 @@ def spin_node(
         node = factory()
         executor = executor_from_env(context)
         executor.add_node(node)
-        spin_forever(executor, context)
+        fut = until(node) if until is not None else None
+        if fut is None:
+            spin_forever(executor, context)
+        else:
+            spin_until(executor, fut, context=context)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except errors as exc:

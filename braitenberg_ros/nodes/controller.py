@@ -1,7 +1,11 @@
+# SPDX-License-Identifier: Apache-2.0
 """The controller node: vehicle 3a's ipsilateral, decreasing connections.
 
 Subscribes ``sensors/left`` and ``sensors/right`` (sensor_msgs/msg/Illuminance), pairs the
-readings by ``header.stamp`` and publishes on ``cmd_vel`` (geometry_msgs/msg/Twist)::
+readings by ``header.stamp`` and answers each pair twice: on ``cmd_vel_stamped``
+(geometry_msgs/msg/TwistStamped, header.stamp = the pair's stamp, frame ``base_link``),
+which the lockstep simulator pairs exactly, and on ``cmd_vel`` (geometry_msgs/msg/Twist,
+the contract topic for realtime, recorders and outside drivers)::
 
     v_r = F(s_r),  v_l = F(s_l),
     v = (v_r + v_l) / 2  [m/s],   omega = (v_r - v_l) / d  [rad/s]
@@ -15,7 +19,9 @@ Robustness: a pair with a non-finite reading produces no command (throttled warn
 counter ``non_finite``).  A reading whose partner has not arrived within ``pair_timeout``
 [s] (checked by a steady-clock timer) is dropped, counted in ``unpaired_dropped`` and
 reported in the log.  The controller needs no clock of its own; it answers every complete
-pair, whatever its stamp.
+pair, whatever its stamp; a reading whose stamp is already waiting on its side is a
+duplicate (counted, dropped).  It declares only the ``connection.*`` and ``vehicle.*`` keys
+(and ``pair_timeout``), but checks the whole scenario file.
 """
 
 from __future__ import annotations
@@ -26,21 +32,22 @@ import time
 from typing import Any, Mapping
 
 import numpy as np
-from geometry_msgs.msg import Twist
+from geometry_msgs.msg import Twist, TwistStamped
 from rclpy.clock import Clock, ClockType
+from rclpy.constants import S_TO_NS
 from rclpy.node import Node
 from sensor_msgs.msg import Illuminance
 
 from ..model.dynamics import wheel_twist
 from ..model.scenario import Scenario, ScenarioError
 from ._cdr import CdrTemplate
-from ._main import spin_node
+from ._main import Guard, spin_node
 from .params import ScenarioParameters
 from .qos import CMD_VEL_QOS, SENSOR_QOS
+from .watch import timer_period
 
 __all__ = ["ControllerNode", "check_decreasing", "main"]
 
-_NS = 1_000_000_000
 #: Stimulus levels at which F' < 0 is checked (the schema's ranges already imply it for
 #: the built-in connections; this guards any connection type added later).
 _PROBE = np.linspace(-10.0, 10.0, 81)
@@ -83,26 +90,36 @@ class ControllerNode(Node):
 
     def __init__(self, node_name: str = "controller", **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
-        self._alive = True
+        self._guard = Guard()
         self._p = ScenarioParameters(
-            self, ("pair_timeout",), check=check_decreasing, on_change=self._on_params
+            self, ("pair_timeout",), check=check_decreasing, on_change=self._on_params,
+            sections=("connection.", "vehicle."),
         )
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.commands = 0
         self.unpaired_dropped = 0
         self.non_finite = 0
+        self.duplicates = 0
         # stamp [ns] -> (reading, steady arrival time [ns]) of readings awaiting a partner
         self._left: dict[int, tuple[float, int]] = {}
         self._right: dict[int, tuple[float, int]] = {}
         # serialised once; only v and omega are rewritten per command (see _cdr)
         self._cdr = CdrTemplate(Twist(), {"v": ("linear.x", "d"), "w": ("angular.z", "d")})
         self._set_v, self._set_w = self._cdr.setter("v"), self._cdr.setter("w")
+        stamped = TwistStamped()
+        stamped.header.frame_id = "base_link"
+        self._cdr_st = CdrTemplate(stamped, {
+            "sec": ("header.stamp.sec", "i"), "nsec": ("header.stamp.nanosec", "I"),
+            "v": ("twist.linear.x", "d"), "w": ("twist.angular.z", "d")})
+        self._set_st = [self._cdr_st.setter(f) for f in ("sec", "nsec", "v", "w")]
         self._pub = self.create_publisher(Twist, "cmd_vel", CMD_VEL_QOS)
+        self._pub_st = self.create_publisher(TwistStamped, "cmd_vel_stamped", CMD_VEL_QOS)
+        g = self._guard
         self._sub_l = self.create_subscription(
-            Illuminance, "sensors/left", self._on_left, SENSOR_QOS
+            Illuminance, "sensors/left", g(self._on_left), SENSOR_QOS
         )
         self._sub_r = self.create_subscription(
-            Illuminance, "sensors/right", self._on_right, SENSOR_QOS
+            Illuminance, "sensors/right", g(self._on_right), SENSOR_QOS
         )
         self._sweeper = None
         self._load(self._p.scenario, self._p.runtime)
@@ -113,11 +130,13 @@ class ControllerNode(Node):
     def _load(self, scenario: Scenario, runtime: Mapping[str, Any]) -> None:
         self._connection = scenario.connection
         self._vehicle = scenario.vehicle
-        self._pair_timeout_ns = round(float(runtime["pair_timeout"]) * _NS)
+        # seconds as a float: a pair_timeout of 1e308 must not overflow an integer conversion
+        self._pair_timeout = float(runtime["pair_timeout"])
         if self._sweeper is not None:
             self.destroy_timer(self._sweeper)
         self._sweeper = self.create_timer(
-            min(0.1, 0.5 * float(runtime["pair_timeout"])), self._sweep, clock=self._steady
+            timer_period(min(0.1, 0.5 * self._pair_timeout)), self._guard(self._sweep),
+            clock=self._steady,
         )
 
     def _on_params(self, scenario: Scenario, runtime: Mapping[str, Any], changed: set[str]) -> None:
@@ -127,7 +146,7 @@ class ControllerNode(Node):
 
     def destroy_node(self) -> None:
         """Destroy the node; callbacks still queued by an executor become no-ops."""
-        self._alive = False
+        self._guard.close()
         super().destroy_node()
 
     @property
@@ -137,7 +156,7 @@ class ControllerNode(Node):
 
     @property
     def published(self) -> dict[str, int]:
-        """Messages published so far, per fully qualified topic name."""
+        """Messages published so far on ``cmd_vel`` (``cmd_vel_stamped`` carries as many)."""
         return {self._pub.topic_name: self.commands}
 
     # ---- pairing -------------------------------------------------------------------
@@ -149,12 +168,17 @@ class ControllerNode(Node):
 
     def _on_reading(self, msg: Illuminance, mine: dict, others: dict, *, right: bool) -> None:
         """Keep a reading until its partner (same stamp) arrives, then command."""
-        if not self._alive:  # EventsExecutor may still deliver after destroy
-            return
-        stamp = msg.header.stamp.sec * _NS + msg.header.stamp.nanosec
+        stamp = msg.header.stamp.sec * S_TO_NS + msg.header.stamp.nanosec
         other = others.pop(stamp, None)
         if other is None:
-            mine[stamp] = (msg.illuminance, time.monotonic_ns())
+            if stamp in mine:
+                self.duplicates += 1
+                self.get_logger().warning(
+                    f"duplicate {'right' if right else 'left'} reading at t = "
+                    f"{stamp / S_TO_NS:.9f} s dropped ({self.duplicates} so far): is another "
+                    "node publishing sensors?", throttle_duration_sec=1.0)
+                return
+            mine[stamp] = (msg.illuminance, time.monotonic())
         elif right:
             self._command(msg.illuminance, other[0], stamp)
         else:
@@ -164,7 +188,7 @@ class ControllerNode(Node):
         if not (math.isfinite(s_r) and math.isfinite(s_l)):
             self.non_finite += 1
             self.get_logger().warning(
-                f"non-finite reading at t = {stamp / _NS:.9f} s (right {s_r!r}, left {s_l!r}):"
+                f"non-finite reading at t = {stamp / S_TO_NS:.9f} s (right {s_r!r}, left {s_l!r}):"
                 f" no command ({self.non_finite} so far)",
                 throttle_duration_sec=1.0,
             )
@@ -174,26 +198,31 @@ class ControllerNode(Node):
         )
         self._set_v(v)
         self._set_w(omega)
+        set_sec, set_nsec, set_sv, set_sw = self._set_st
+        sec, nsec = divmod(stamp, S_TO_NS)
+        set_sec(sec)
+        set_nsec(nsec)
+        set_sv(v)
+        set_sw(omega)
         self.commands += 1
+        self._pub_st.publish(self._cdr_st.data())
         self._pub.publish(self._cdr.data())
 
     def _sweep(self) -> None:
         """Drop readings that waited longer than pair_timeout for their partner."""
-        if not self._alive:  # EventsExecutor may still deliver after destroy
-            return
         if not (self._left or self._right):
             return
-        limit = time.monotonic_ns() - self._pair_timeout_ns
+        limit = time.monotonic() - self._pair_timeout
         dropped = []
         for side, pending in (("left", self._left), ("right", self._right)):
             for stamp in [s for s, (_, t) in pending.items() if t < limit]:
                 del pending[stamp]
-                dropped.append(f"{side}@{stamp / _NS:.9f}s")
+                dropped.append(f"{side}@{stamp / S_TO_NS:.9f}s")
         if dropped:
             self.unpaired_dropped += len(dropped)
             self.get_logger().warning(
                 f"dropped {len(dropped)} unpaired reading(s) after pair_timeout = "
-                f"{self._pair_timeout_ns / _NS:g} s: {', '.join(dropped[:5])}"
+                f"{self._pair_timeout:g} s: {', '.join(dropped[:5])}"
                 f"{' ...' if len(dropped) > 5 else ''} ({self.unpaired_dropped} so far)",
                 throttle_duration_sec=1.0,
             )

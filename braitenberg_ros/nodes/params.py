@@ -1,7 +1,8 @@
+# SPDX-License-Identifier: Apache-2.0
 """ROS parameters of the nodes, declared from the one scenario schema.
 
-Every node takes the same scenario file (``--ros-args --params-file FILE``, design.md), so
-every node declares every scenario key of the file's section types
+Every node takes the same scenario file (``--ros-args --params-file FILE``, design.md) and
+declares the scenario keys it uses of the file's section types
 (:func:`braitenberg_ros.model.scenario.params_for_types`) plus the runtime keys it uses
 (:data:`~braitenberg_ros.model.scenario.RUNTIME_PARAMS`), each with a
 :class:`~rcl_interfaces.msg.ParameterDescriptor` built from the schema: description with
@@ -21,10 +22,16 @@ and what is allowed:
   ``SetParametersResult(successful=False, reason=...)``.  Accepted changes are applied in
   ``add_post_set_parameters_callback``.
 
-Floating-point keys are declared with ``dynamic_typing=True``: YAML reads ``length: 2`` as an
-*integer*, and a statically DOUBLE parameter would reject it, so every file in ``config/``
-could not be used with ``--params-file``.  The schema check converts the value (``2`` ->
-``2.0``) and rejects anything that is not a number.
+Types never change.  YAML reads ``length: 2`` as an *integer*; the start-up check converts
+it (``2`` -> ``2.0``) and the key is declared with the converted value, and a pre-set
+callback converts an integer set at run time (``ros2 param set /controller connection.a1
+2``) to a double, so the stored parameter stays a double.  Floating-point keys are declared
+with ``dynamic_typing=True`` only so that anything that is not a number reaches the
+schema check, whose message names the key, instead of rclpy's anonymous type error.
+
+Each node declares only the keys it uses (``sections``), but validates the whole file;
+node-only keys (:data:`NODE_PARAMS`, e.g. the simulator's ``wait_for``) are accepted by
+every node and declared by the one that uses them.
 """
 
 from __future__ import annotations
@@ -52,6 +59,7 @@ from ..model.scenario import (
 )
 
 __all__ = [
+    "NODE_PARAMS",
     "ScenarioParameters",
     "descriptor_for",
     "scenario_overrides",
@@ -75,6 +83,18 @@ _ROS_TYPE = {
 }
 
 _INT64_MAX = 2**63 - 1
+
+#: Node-only keys (not part of the scenario): accepted by every node in a scenario file,
+#: declared only by the node that uses them.  key -> (type, default, description).
+NODE_PARAMS: dict[str, tuple[int, Any, str]] = {
+    "wait_for": (ParameterType.PARAMETER_STRING_ARRAY, [],
+                 "simulator: node names (relative to its namespace unless absolute) whose "
+                 "<name>/ready must say ready=true before the first episode starts"),
+    "exit_when_done": (ParameterType.PARAMETER_BOOL, False,
+                       "simulator: exit (status 0) after the last episode instead of idling"),
+    "publish_clock": (ParameterType.PARAMETER_BOOL, True,
+                      "simulator: publish /clock (exactly one simulator per domain should)"),
+}
 
 
 def _plain(value: Any) -> Any:
@@ -111,6 +131,8 @@ def descriptor_for(p: Param) -> ParameterDescriptor:
         description=f"{p.description}{unit}",
         additional_constraints=f"must be {p.allowed()}",
         read_only=p.read_only,
+        # rclpy's own type check would reject a string with a message that does not name
+        # the key; the schema check does, and _as_declared keeps doubles doubles.
         dynamic_typing=p.kind in ("float", "float_list"),
     )
     if p.kind == "float" and (p.low is not None or p.high is not None):
@@ -153,6 +175,11 @@ def scenario_overrides(scenario: Scenario, **runtime: Any) -> list[Parameter]:
     return out
 
 
+def _ros_value(value: Any) -> Any:
+    """A schema value as rclpy declares it (tuples as lists)."""
+    return list(value) if isinstance(value, tuple) else value
+
+
 class ScenarioParameters:
     """The scenario and runtime parameters of one node.
 
@@ -169,6 +196,12 @@ class ScenarioParameters:
         a string is the reason to reject the change.
     on_change : callable, optional
         ``on_change(scenario, runtime, changed_keys)`` after an accepted change.
+    sections : iterable of str, optional
+        Declare only the scenario keys under these prefixes (e.g. ``("connection.",
+        "vehicle.")``); the whole file is still validated.  Default: every key.
+    node_keys : iterable of str
+        Node-only keys (:data:`NODE_PARAMS`) to declare (read-only, read with
+        :meth:`node_value`).
 
     Raises
     ------
@@ -191,6 +224,8 @@ class ScenarioParameters:
         *,
         check: Callable[[Scenario, Mapping[str, Any]], str | None] | None = None,
         on_change: Callable[[Scenario, Mapping[str, Any], set[str]], None] | None = None,
+        sections: Iterable[str] | None = None,
+        node_keys: Iterable[str] = (),
     ) -> None:
         self._node = node
         self._check = check
@@ -204,34 +239,65 @@ class ScenarioParameters:
         given = _given_overrides(node)
         flat = {
             k: v for k, v in given.items()
-            if not (k in _NODE_BUILTINS - {"use_sim_time"} or k.startswith(_FOREIGN_PREFIXES))
+            if not (k in _NODE_BUILTINS - {"use_sim_time"} or k.startswith(_FOREIGN_PREFIXES)
+                    or k in NODE_PARAMS)
         }
         # Validates everything at once, exactly as load_scenario does for the CLI (so a file
         # is valid for the nodes iff it is for `braitenberg simulate`): section types
         # present, unknown keys, types, ranges, duration = n h.
         self.scenario: Scenario = Scenario.from_flat(flat, self._where)
-        self._schema: dict[str, Param] = {p.key: p for p in params_for_types(self.scenario.types)}
+        prefixes = None if sections is None else tuple(sections)
+        self._schema: dict[str, Param] = {
+            p.key: p for p in params_for_types(self.scenario.types)
+            if prefixes is None or p.key.startswith(prefixes)
+        }
         self.runtime: dict[str, Any] = {
             p.key: self.scenario.runtime.get(p.key, p.default) for p in RUNTIME_PARAMS
         }
 
+        # Declared with the schema-converted values (an integer 2 given for a double is 2.0
+        # already), so the ROS type is the schema's and never changes (see _as_declared).
         for p in self._schema.values():
-            node.declare_parameter(p.key, self.scenario.params[p.key], descriptor_for(p))
+            node.declare_parameter(p.key, _ros_value(self.scenario.params[p.key]),
+                                   descriptor_for(p), ignore_override=True)
         self._runtime_declared: set[str] = set()
         for key in runtime_keys:
             if key == "use_sim_time":  # rclpy declares it on every node already
                 continue
             p = RUNTIME_SCHEMA[key]
-            node.declare_parameter(key, self.runtime[key], descriptor_for(p))
+            node.declare_parameter(key, _ros_value(self.runtime[key]), descriptor_for(p),
+                                   ignore_override=True)
             self._runtime_declared.add(key)
+        self.node_values: dict[str, Any] = {}
+        for key in node_keys:
+            kind, default, text = NODE_PARAMS[key]
+            desc = ParameterDescriptor(name=key, type=kind, description=text, read_only=True)
+            value = node.declare_parameter(key, Parameter.Type(kind), desc).value
+            self.node_values[key] = _plain(value) if value is not None else default
         if self._check is not None:
             reason = self._check(self.scenario, self.runtime)
             if reason:
                 raise ScenarioError(f"{self._where}: {reason}")
+        node.add_pre_set_parameters_callback(self._as_declared)
         node.add_on_set_parameters_callback(self._validate)
         node.add_post_set_parameters_callback(self._apply)
 
     # ---- callbacks ------------------------------------------------------------------
+    def _as_declared(self, parameters: list[Parameter]) -> list[Parameter]:
+        """Integers given for doubles become doubles (``ros2 param set ... a1 2`` -> 2.0)."""
+        out = []
+        for param in parameters:
+            p = self._schema.get(param.name) or (
+                RUNTIME_SCHEMA.get(param.name) if param.name in self._runtime_declared else None)
+            value = _plain(param.value)
+            if p is not None and p.kind == "float" and type(value) is int:
+                param = Parameter(param.name, value=float(value))
+            elif p is not None and p.kind == "float_list" and isinstance(value, list) and all(
+                    type(v) in (int, float) for v in value):
+                param = Parameter(param.name, value=[float(v) for v in value])
+            out.append(param)
+        return out
+
     def _candidate(
         self, parameters: Iterable[Parameter]
     ) -> tuple[Scenario, dict[str, Any], set[str]]:

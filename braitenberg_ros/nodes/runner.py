@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Run N lockstep episodes with simulator + controller (+ extra nodes) in one process.
 
 No launch system is needed: the nodes are composed on ONE executor in this process::
@@ -11,8 +12,10 @@ No launch system is needed: the nodes are composed on ONE executor in this proce
 
 Episode ``i`` of the run uses the noise stream ``stream(seed, i)`` and therefore equals
 path ``i`` of ``simulate_ensemble(scenario, n, model="sensor", seed=seed)`` to round-off
-(randomness contract, design.md), provided no lockstep timeout happened
-(``RunResult.lockstep_timeouts == 0``).
+(randomness contract, design.md), provided the run is reproducible
+(``RunResult.reproducible``: no lockstep timeout and no refused command).  Stray,
+duplicated, stale, late or foreign answers never reach the state; they are counted in
+``RunResult.counts`` and foreign publishers are named in ``RunResult.intruders``.
 
 End of a run: once the simulator has published the last odom, ``run`` keeps spinning
 until every extra node that offers ``received_all(published) -> bool`` (the recorder
@@ -23,8 +26,8 @@ does) says it has taken everything published (``RunResult.published``), bounded 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
-from typing import Callable, Iterable, Union
+from dataclasses import dataclass, field, fields
+from typing import Callable, Iterable, Sequence, Union
 
 import numpy as np
 import rclpy
@@ -32,15 +35,17 @@ from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 
 from ..model.scenario import Scenario
 from ._main import spin_until
 from .controller import ControllerNode
+from .episodes import AnswerCounts, EpisodeRecord
 from .executors import make_executor
 from .params import scenario_overrides
-from .simulator import EpisodeEnd, SimulatorNode
+from .simulator import SimulatorNode
 
-__all__ = ["run", "RunResult", "EpisodeResult", "ProgressCallback", "NodeFactory",
+__all__ = ["run", "RunResult", "EpisodeRecord", "ProgressCallback", "NodeFactory",
            "DEFAULT_EXECUTOR"]
 
 #: Executor used by :func:`run` unless told otherwise (see benchmarks/bench_lockstep.py).
@@ -55,41 +60,6 @@ NodeFactory = Union[Node, Callable[[Context], Node]]
 
 
 @dataclass(frozen=True)
-class EpisodeResult:
-    """One completed episode of a run.
-
-    Attributes
-    ----------
-    index : int
-        Episode index (noise stream ``stream(seed, index)``).
-    steps : int
-        Steps integrated (= scenario.n_steps).
-    final_pose : tuple of float
-        (x [m], y [m], theta [rad], unwrapped) at the end.
-    t_start : float
-        Sim time of the episode start [s] (monotonic across episodes).
-    wall_time : float
-        Wall-clock duration [s].
-    steps_per_second : float
-        steps / wall_time.
-    lockstep_timeouts, refused_commands : int
-        Non-zero means the episode is not reproducible.
-    path : ndarray or None
-        (steps + 1, 3) poses (x, y, theta) at t_start + k h, if ``keep_paths``.
-    """
-
-    index: int
-    steps: int
-    final_pose: tuple[float, float, float]
-    t_start: float
-    wall_time: float
-    steps_per_second: float
-    lockstep_timeouts: int
-    refused_commands: int
-    path: np.ndarray | None = None
-
-
-@dataclass(frozen=True)
 class RunResult:
     """Result of :func:`run`.
 
@@ -101,8 +71,8 @@ class RunResult:
         Root seed.
     executor : str
         ``"events"`` or ``"single"``.
-    episodes : tuple of EpisodeResult
-        Completed episodes in order.
+    episodes : tuple of EpisodeRecord
+        Completed episodes in order (of every robot, robot by robot).
     requested : int
         Episodes asked for.
     wall_time : float
@@ -116,19 +86,37 @@ class RunResult:
     drained : bool
         Whether every extra node with ``received_all`` reported it had taken everything
         published before the nodes were torn down (True if there is none).
+    counts : AnswerCounts
+        Lockstep answers over the whole run (aborted episodes and start-up included).
+    intruders : tuple of str
+        Foreign publishers seen on the run's topics (``"topic <- node"``).
+    namespaces : tuple of str
+        Namespace of each robot (``""`` for one robot without a namespace).
     """
 
     scenario: Scenario
     seed: int
     executor: str
-    episodes: tuple[EpisodeResult, ...]
+    episodes: tuple[EpisodeRecord, ...]
     requested: int
     wall_time: float
     interrupted: bool = False
     timed_out: bool = False
-    extra: dict = field(default_factory=dict)
     published: dict = field(default_factory=dict)
     drained: bool = True
+    counts: AnswerCounts = field(default_factory=AnswerCounts)
+    intruders: tuple[str, ...] = ()
+    namespaces: tuple[str, ...] = ("",)
+
+    @property
+    def refused_commands(self) -> int:
+        """Total refused commands (0 for a reproducible run)."""
+        return self.counts.refused
+
+    @property
+    def reproducible(self) -> bool:
+        """No lockstep timeout and no refused command: every episode equals the batch model."""
+        return self.counts.timeouts == 0 and self.counts.refused == 0
 
     @property
     def steps(self) -> int:
@@ -156,7 +144,7 @@ class RunResult:
     @property
     def lockstep_timeouts(self) -> int:
         """Total lockstep timeouts (0 for a reproducible run)."""
-        return sum(e.lockstep_timeouts for e in self.episodes)
+        return self.counts.timeouts
 
 
 def run(
@@ -170,6 +158,8 @@ def run(
     context: Context | None = None,
     keep_paths: bool = False,
     namespace: str = "",
+    robots: int = 1,
+    wait_for: Sequence[str] = (),
     domain_id: int | None = None,
     timeout: float | None = None,
     drain_timeout: float = 10.0,
@@ -182,7 +172,7 @@ def run(
         What to simulate; its runtime keys (e.g. ``lockstep_timeout``) apply, except that
         ``mode`` is forced to ``lockstep`` and ``episodes`` to the argument.
     episodes : int
-        Number of episodes (>= 1); episode i uses ``stream(seed, i)``.
+        Number of episodes (>= 1) per robot; episode i uses ``stream(seed, i)``.
     seed : int, optional
         Root seed; default the scenario's.
     executor : {"events", "single"}
@@ -199,7 +189,7 @@ def run(
         ``context``, or a factory ``f(context) -> Node``.  Nodes built by factories are
         destroyed by ``run``; nodes passed in are left to the caller.  They are added before
         the simulator starts, so a recorder sees the first episode message.  A node with a
-        ``received_all(published)`` method is spun until it returns True at the end.
+        ``received_all(published) -> bool`` method is spun until it returns True at the end.
     context : rclpy.context.Context, optional
         An initialised context to run on; default a private one, initialised here (with
         ``domain_id``) and shut down at the end.
@@ -208,6 +198,12 @@ def run(
     namespace : str
         ROS namespace of the simulator and controller (keeps concurrent runs on one
         domain apart).
+    robots : int
+        Number of vehicles (>= 1).  With more than one, robot r runs in namespace
+        ``<namespace>/robot<r>`` with the same scenario and seed (so each robot equals the
+        batch model path for path), and only robot 0 publishes ``/clock``.
+    wait_for : sequence of str
+        The simulators' ``wait_for`` parameter (e.g. a recorder's name).
     domain_id : int, optional
         ROS domain of the private context (default: ``$ROS_DOMAIN_ID`` / 0).
     timeout : float, optional
@@ -230,15 +226,19 @@ def run(
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes!r}")
+    if robots < 1:
+        raise ValueError(f"robots must be >= 1, got {robots!r}")
     if seed is not None:
         scenario = scenario.replace(seed=int(seed))
+    base = "/" + namespace.strip("/") if namespace.strip("/") else ""
+    namespaces = (base,) if robots == 1 else tuple(f"{base}/robot{r}" for r in range(robots))
     own_context = context is None
     if own_context:
         context = Context()
         rclpy.init(context=context, domain_id=domain_id)
     wall0 = time.perf_counter()
-    done: list[EpisodeResult] = []
-    total = episodes * scenario.n_steps
+    done: list[list[EpisodeRecord]] = [[] for _ in namespaces]
+    total = robots * episodes * scenario.n_steps
     built: list[Node] = []
     extras: list[Node] = []
     drainers: list[Node] = []
@@ -247,7 +247,13 @@ def run(
     interrupted = timed_out = False
     drained = True
     deadline = None if timeout is None else time.monotonic() + timeout
-    sim = ctrl = None
+    sims: list[SimulatorNode] = []
+    ctrls: list[ControllerNode] = []
+
+    def steps_done() -> int:
+        return sum(len(d) for d in done) * scenario.n_steps + sum(
+            s.step_in_episode for s in sims if not s.finished.done())
+
     try:
         ex = make_executor(executor, context)
         for item in extra_nodes:
@@ -257,56 +263,51 @@ def run(
             extras.append(node)
             ex.add_node(node)
         drainers = [n for n in extras if callable(getattr(n, "received_all", None))]
-        overrides = scenario_overrides(scenario, mode="lockstep", episodes=int(episodes))
-        ns = namespace or None
-        ctrl = ControllerNode(context=context, namespace=ns, parameter_overrides=overrides)
-        built.append(ctrl)
-        sim = SimulatorNode(
-            context=context, namespace=ns, parameter_overrides=overrides,
-            record_paths=keep_paths,
-        )
-        built.append(sim)
+        for r, ns in enumerate(namespaces):
+            overrides = scenario_overrides(scenario, mode="lockstep", episodes=int(episodes))
+            ctrl = ControllerNode(context=context, namespace=ns or None,
+                                  parameter_overrides=overrides)
+            built.append(ctrl)
+            ctrls.append(ctrl)
+            overrides += [Parameter("publish_clock", value=r == 0),
+                          Parameter("exit_when_done", value=True)]
+            if wait_for:
+                overrides.append(Parameter("wait_for", value=list(wait_for)))
+            sim = SimulatorNode(context=context, namespace=ns or None,
+                                parameter_overrides=overrides, record_paths=keep_paths)
+            built.append(sim)
+            sims.append(sim)
 
-        def on_end(end: EpisodeEnd) -> None:
-            if end.aborted:
-                return
-            done.append(
-                EpisodeResult(
-                    index=end.index, steps=end.steps, final_pose=end.final_pose,
-                    t_start=end.t_start, wall_time=end.wall_time,
-                    steps_per_second=end.steps / end.wall_time if end.wall_time > 0 else 0.0,
-                    lockstep_timeouts=end.lockstep_timeouts,
-                    refused_commands=end.refused_commands, path=end.path,
-                )
-            )
-            if progress is not None:
-                progress(len(done) * scenario.n_steps, total)
+            def on_end(end: EpisodeRecord, mine: list[EpisodeRecord] = done[r]) -> None:
+                if end.aborted:
+                    return
+                mine.append(end)
+                if progress is not None:
+                    progress(steps_done(), total)
 
-        sim.add_episode_callback(on_end)
+            sim.add_episode_callback(on_end)
         if progress is not None:
-            sim.create_timer(
-                0.1, lambda: progress(len(done) * scenario.n_steps + sim.step_in_episode, total),
-                clock=sim._steady,
-            )
-        ex.add_node(ctrl)
-        ex.add_node(sim)
+            sims[0].create_timer(0.1, lambda: progress(steps_done(), total),
+                                 clock=sims[0]._steady)
+        for node in (*ctrls, *sims):
+            ex.add_node(node)
         # Bounded slices, never timeout_sec=None: see _main (EventsExecutor, rclpy 7.1).
-        spin_until(ex, sim.finished, deadline, context=context)
+        spin_until(ex, lambda: all(s.finished.done() for s in sims), deadline, context=context)
         if not context.ok():
             interrupted = True
-        elif not sim.finished.done():
+        elif not all(s.finished.done() for s in sims):
             timed_out = True
-            sim.get_logger().error(
-                f"run timed out after {timeout} s with {len(done)}/{episodes} episodes"
-            )
-        published = {**sim.published, **ctrl.published}
+            sims[0].get_logger().error(
+                f"run timed out after {timeout} s with {sum(map(len, done))}/"
+                f"{robots * episodes} episodes")
+        published = _published(sims, ctrls)
         if drainers and not interrupted:
             drained = spin_until(
                 ex, lambda: all(n.received_all(published) for n in drainers),
                 time.monotonic() + drain_timeout, context=context,
             )
             if not drained:
-                sim.get_logger().warning(
+                sims[0].get_logger().warning(
                     f"extra nodes did not receive everything published within "
                     f"{drain_timeout:g} s"
                 )
@@ -318,8 +319,8 @@ def run(
             raise
         interrupted = True
     finally:
-        if sim is not None and ctrl is not None:
-            published = {**sim.published, **ctrl.published}
+        if sims:
+            published = _published(sims, ctrls)
         if ex is not None:
             for node in built:
                 ex.remove_node(node)
@@ -328,9 +329,23 @@ def run(
             node.destroy_node()
         if own_context:
             rclpy.try_shutdown(context=context)
+    counts = AnswerCounts()
+    for sim in sims:
+        for f in fields(counts):
+            setattr(counts, f.name, getattr(counts, f.name) + getattr(sim.loop.counts, f.name))
     return RunResult(
-        scenario=scenario, seed=scenario.seed, executor=executor, episodes=tuple(done),
-        requested=episodes, wall_time=time.perf_counter() - wall0,
+        scenario=scenario, seed=scenario.seed, executor=executor,
+        episodes=tuple(e for d in done for e in d), requested=robots * episodes,
+        wall_time=time.perf_counter() - wall0,
         interrupted=interrupted, timed_out=timed_out and not interrupted,
         published=published, drained=drained and not (interrupted and drainers),
+        counts=counts, intruders=tuple(sorted(set().union(*(s.intruders for s in sims)))),
+        namespaces=namespaces,
     )
+
+
+def _published(sims: Sequence[SimulatorNode], ctrls: Sequence[ControllerNode]) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for node in (*sims, *ctrls):
+        out.update(node.published)
+    return out

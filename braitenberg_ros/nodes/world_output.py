@@ -1,0 +1,125 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The simulator's publishers: sensors, odom, /clock and episode messages, serialised fast.
+
+Per-step messages are serialised once (:mod:`._cdr`) and only their changing fields
+rewritten (publishing bytes skips rclpy's per-call conversion of the whole message).
+"""
+
+from __future__ import annotations
+
+import math
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from nav_msgs.msg import Odometry
+from rclpy.constants import S_TO_NS
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import Illuminance
+from std_msgs.msg import Header
+
+from ..model.scenario import Scenario
+from ._cdr import CdrTemplate
+from .qos import CLOCK_QOS, EPISODE_QOS, ODOM_QOS, SENSOR_QOS
+from .watch import odom_covariance
+
+__all__ = ["WorldOutput"]
+
+
+class WorldOutput:
+    """Publishers of one simulated vehicle on ``node`` (relative names; ``/clock`` optional).
+
+    Parameters
+    ----------
+    node : Node
+        The simulator node.
+    scenario : Scenario
+        For the episode message and the odometry covariance.
+    publish_clock : bool
+        Create the ``/clock`` publisher (exactly one per domain should).
+    """
+
+    def __init__(self, node: Node, scenario: Scenario, *, publish_clock: bool) -> None:
+        self._node = node
+        self._scenario = scenario
+        self.counts = {"pairs": 0, "poses": 0, "clock": 0, "episodes": 0}
+        self.pub_r = node.create_publisher(Illuminance, "sensors/right", SENSOR_QOS)
+        self.pub_l = node.create_publisher(Illuminance, "sensors/left", SENSOR_QOS)
+        self.pub_odom = node.create_publisher(Odometry, "odom", ODOM_QOS)
+        self.pub_clock = (node.create_publisher(ClockMsg, "/clock", CLOCK_QOS)
+                          if publish_clock else None)
+        self.pub_episode = node.create_publisher(DiagnosticArray, "episode", EPISODE_QOS)
+        stamp = {"sec": ("header.stamp.sec", "i"), "nsec": ("header.stamp.nanosec", "I")}
+        sensor = {**stamp, "s": ("illuminance", "d"), "var": ("variance", "d")}
+        odom = Odometry()
+        odom.header.frame_id = "odom"
+        odom.child_frame_id = "base_link"
+        odom.pose.covariance, odom.twist.covariance = odom_covariance(scenario)
+        self._cdr_r = CdrTemplate(Illuminance(header=Header(frame_id="right_sensor")), sensor)
+        self._cdr_l = CdrTemplate(Illuminance(header=Header(frame_id="left_sensor")), sensor)
+        self._cdr_odom = CdrTemplate(odom, {
+            **stamp, "x": ("pose.pose.position.x", "d"), "y": ("pose.pose.position.y", "d"),
+            "qz": ("pose.pose.orientation.z", "d"), "qw": ("pose.pose.orientation.w", "d"),
+            "v": ("twist.twist.linear.x", "d"), "w": ("twist.twist.angular.z", "d")})
+        self._cdr_clock = CdrTemplate(
+            ClockMsg(), {"sec": ("clock.sec", "i"), "nsec": ("clock.nanosec", "I")})
+        self._set_clock = [self._cdr_clock.setter(f) for f in ("sec", "nsec")]
+        self._set_odom = [self._cdr_odom.setter(f)
+                          for f in ("sec", "nsec", "x", "y", "qz", "qw", "v", "w")]
+        self._set_r = [self._cdr_r.setter(f) for f in ("sec", "nsec", "s", "var")]
+        self._set_l = [self._cdr_l.setter(f) for f in ("sec", "nsec", "s", "var")]
+
+    @property
+    def published(self) -> dict[str, int]:
+        """Messages published so far, per fully qualified topic name."""
+        n = self.counts
+        out = {self.pub_r.topic_name: n["pairs"], self.pub_l.topic_name: n["pairs"],
+               self.pub_odom.topic_name: n["poses"], self.pub_episode.topic_name: n["episodes"]}
+        if self.pub_clock is not None:
+            out[self.pub_clock.topic_name] = n["clock"]
+        return out
+
+    def episode(self, index: int, t_ns: int, mode: str) -> None:
+        """The latched start message of episode ``index`` at sim time ``t_ns``."""
+        scn = self._scenario
+        msg = DiagnosticArray()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(t_ns, S_TO_NS)
+        x0, y0, th0 = scn.initial_pose
+        values = {"episode": index, "seed": scn.seed, "x0": repr(x0), "y0": repr(y0),
+                  "theta0": repr(th0), "step": repr(scn.step), "n_steps": scn.n_steps,
+                  "t_start": repr(t_ns / S_TO_NS), "mode": mode}
+        fq = self._node.get_fully_qualified_name()
+        msg.status = [DiagnosticStatus(
+            level=DiagnosticStatus.OK, name=f"{fq}: episode", message=f"episode {index} start",
+            hardware_id=fq, values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])]
+        self.pub_episode.publish(msg)
+        self.counts["episodes"] += 1
+
+    def pose(self, t_ns: int, pose: tuple[float, float, float], twist: tuple[float, float]) -> None:
+        """/clock (if published) and odom at ``t_ns``: pose (x, y, theta), twist (v, omega)."""
+        sec, nsec = divmod(t_ns, S_TO_NS)
+        if self.pub_clock is not None:
+            self._set_clock[0](sec)
+            self._set_clock[1](nsec)
+            self.pub_clock.publish(self._cdr_clock.data())
+            self.counts["clock"] += 1
+        x, y, th = pose
+        half = 0.5 * th
+        for setter, value in zip(self._set_odom, (sec, nsec, x, y, math.sin(half),
+                                                  math.cos(half), *twist), strict=True):
+            setter(value)
+        self.pub_odom.publish(self._cdr_odom.data())
+        self.counts["poses"] += 1
+
+    def sensors(self, t_ns: int, s_r: float, s_l: float, var_r: float, var_l: float) -> None:
+        """The sensor pair stamped ``t_ns`` (right first)."""
+        sec, nsec = divmod(t_ns, S_TO_NS)
+        for setters, s, var in ((self._set_r, s_r, var_r), (self._set_l, s_l, var_l)):
+            for setter, value in zip(setters, (sec, nsec, s, var), strict=True):
+                setter(value)
+        self.resend()
+
+    def resend(self) -> None:
+        """Publish the last sensor pair (again)."""
+        self.pub_r.publish(self._cdr_r.data())
+        self.pub_l.publish(self._cdr_l.data())
+        self.counts["pairs"] += 1
