@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from geometry_msgs.msg import Twist, TwistStamped
 from rclpy.node import Node
+from rclpy.exceptions import ParameterNotDeclaredException
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Illuminance
 
@@ -165,7 +166,15 @@ def test_bad_parameters_are_rejected_with_reasons(config_dir, ros_context):
         (res,) = ctrl.set_parameters([Parameter("connection.a1", value=2)])
         assert res.successful, res.reason
         assert ctrl.scenario.connection.a1 == 2.0
-        assert ctrl._connection.a1 == 2.0
+        assert ctrl._model.connection.a1 == 2.0
+        # the type never changes: an integer given for a double is stored as a double
+        assert ctrl.get_parameter("connection.a1").type_ == Parameter.Type.DOUBLE
+        assert ctrl.get_parameter("connection.a1").value == 2.0
+        # the simulator never uses F: it does not declare (so never accepts) connection keys
+        assert not sim.has_parameter("connection.a1")
+        with pytest.raises(ParameterNotDeclaredException):
+            sim.set_parameters([Parameter("connection.a1", value=3.0)])
+        # but it still checks the whole scenario file (see test_unknown_key_* below)
         d = ctrl.describe_parameter("connection.a1")
         assert "m/s" in d.description and not d.read_only
         assert ctrl.describe_parameter("connection.type").read_only
