@@ -19,13 +19,16 @@ Robustness: a pair with a non-finite reading produces no command (throttled warn
 counter ``non_finite``).  A reading whose partner has not arrived within ``pair_timeout``
 [s] (checked by a steady-clock timer) is dropped, counted in ``unpaired_dropped`` and
 reported in the log.  The controller needs no clock of its own; it answers every complete
-pair, whatever its stamp; a reading whose stamp is already waiting on its side is a
-duplicate (counted, dropped).  It declares only the ``connection.*`` and ``vehicle.*`` keys
+pair, whatever its stamp.  Two readings for one side with one stamp (a second sensor
+publisher reusing the stamps) leave that stamp unanswered; while the sensor topics have
+more than one publisher no reading is used at all.  A pair that forms again for a stamp
+already answered is answered again, so the simulator sees the disagreement (a conflict).  It declares only the ``connection.*`` and ``vehicle.*`` keys
 (and ``pair_timeout``), but checks the whole scenario file.
 """
 
 from __future__ import annotations
 
+import collections
 import math
 import sys
 import time
@@ -86,6 +89,9 @@ class ControllerNode(Node):
         Readings dropped because their partner did not arrive within ``pair_timeout``.
     non_finite : int
         Pairs with a non-finite reading (no command sent).
+    duplicates, withheld : int
+        Readings dropped as duplicates of a waiting stamp, or because several nodes
+        publish the sensor topics.
     """
 
     def __init__(self, node_name: str = "controller", **kwargs: Any) -> None:
@@ -100,6 +106,8 @@ class ControllerNode(Node):
         self.unpaired_dropped = 0
         self.non_finite = 0
         self.duplicates = 0
+        self.withheld = 0
+        self._poisoned: collections.deque[int] = collections.deque(maxlen=256)
         # stamp [ns] -> (reading, steady arrival time [ns]) of readings awaiting a partner
         self._left: dict[int, tuple[float, int]] = {}
         self._right: dict[int, tuple[float, int]] = {}
@@ -167,15 +175,34 @@ class ControllerNode(Node):
 
     def _on_reading(self, msg: Illuminance, mine: dict, others: dict, *, right: bool) -> None:
         """Keep a reading until its partner (same stamp) arrives, then command."""
+        n_r, n_l = self._sub_r.get_publisher_count(), self._sub_l.get_publisher_count()
+        if n_r > 1 or n_l > 1:
+            # A second sensor publisher (another simulator, a fake sensor) may reuse the
+            # simulator's stamps: a pair could mix its readings.  Answer nothing until one
+            # publisher is left (the lockstep simulator then sends its pending pair again).
+            self.withheld += 1
+            self.get_logger().error(
+                f"{n_r} publishers on {self._sub_r.topic_name}, {n_l} on "
+                f"{self._sub_l.topic_name}: readings dropped until one is left "
+                f"({self.withheld} so far)", throttle_duration_sec=2.0)
+            return
         stamp = msg.header.stamp.sec * S_TO_NS + msg.header.stamp.nanosec
+        if stamp in self._poisoned:
+            self.duplicates += 1
+            return
         other = others.pop(stamp, None)
         if other is None:
             if stamp in mine:
+                # Two readings for one side and stamp: which belongs to the pair is unknown,
+                # so the stamp gets no answer at all (the simulator times out and says so).
+                del mine[stamp]
+                self._poisoned.append(stamp)
                 self.duplicates += 1
-                self.get_logger().warning(
-                    f"duplicate {'right' if right else 'left'} reading at t = "
-                    f"{stamp / S_TO_NS:.9f} s dropped ({self.duplicates} so far): is another "
-                    "node publishing sensors?", throttle_duration_sec=1.0)
+                self.get_logger().error(
+                    f"two {'right' if right else 'left'} readings stamped "
+                    f"{stamp / S_TO_NS:.9f} s: no answer for that stamp ({self.duplicates} "
+                    "dropped so far); is another node publishing sensors?",
+                    throttle_duration_sec=1.0)
                 return
             mine[stamp] = (msg.illuminance, time.monotonic())
         elif right:

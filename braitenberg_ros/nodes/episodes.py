@@ -18,7 +18,10 @@ Exact pairing (lockstep): every answer carries the stamp t_k [ns] of the pair it
 anything else is classified (:class:`Outcome`) and counted, and never reaches the state:
 
 * ``late`` -- the stamp of a step that was already taken after a lockstep timeout;
-* ``duplicate`` -- the stamp of a step already answered;
+* ``duplicate`` -- the stamp of a step already answered, with the same command;
+* ``conflict`` -- the stamp of a step already answered, with a *different* command (two
+  answerers disagree: the step taken may be the wrong one, so the episode is marked
+  irreproducible);
 * ``stale`` -- an older stamp (e.g. of a pair made obsolete by a reset);
 * ``unexpected`` -- any other stamp (a stray or forged answer).
 
@@ -56,6 +59,7 @@ class Outcome(str, Enum):
     REFUSED = "refused"
     LATE = "late"
     DUPLICATE = "duplicate"
+    CONFLICT = "conflict"
     STALE = "stale"
     UNEXPECTED = "unexpected"
 
@@ -64,7 +68,8 @@ class Outcome(str, Enum):
 class AnswerCounts:
     """Counters of the lockstep handshake (per episode in a record, or running totals).
 
-    ``timeouts`` and ``refused`` changed the state (irreproducible); the others never did.
+    ``timeouts`` and ``refused`` changed the state, and a ``conflict`` means the step taken
+    may have been the wrong one (all three: irreproducible); the others never did.
     ``held`` counts answers withheld because several publishers could have sent them.
     """
 
@@ -73,6 +78,7 @@ class AnswerCounts:
     timeouts: int = 0
     late: int = 0
     duplicate: int = 0
+    conflict: int = 0
     stale: int = 0
     unexpected: int = 0
     held: int = 0
@@ -131,8 +137,9 @@ class EpisodeRecord:
 
     @property
     def reproducible(self) -> bool:
-        """No timeout and no refused command: the episode equals the batch sensor model."""
-        return self.counts.timeouts == 0 and self.counts.refused == 0
+        """No timeout, refused command or conflict: the episode equals the batch model."""
+        c = self.counts
+        return c.timeouts == 0 and c.refused == 0 and c.conflict == 0
 
     @property
     def lockstep_timeouts(self) -> int:
@@ -216,7 +223,8 @@ class EpisodeLoop:
         self._state = (np.float64(0.0), np.float64(0.0), np.float64(0.0))
         self._rng: np.random.Generator | None = None
         self._cmd = (np.float64(0.0), np.float64(0.0))
-        self._answered: collections.deque[int] = collections.deque(maxlen=_MEMORY)
+        self._answered: collections.OrderedDict[int, tuple[float, float]] = (
+            collections.OrderedDict())
         self._timed_out: collections.deque[int] = collections.deque(maxlen=_MEMORY)
         self._counts0 = AnswerCounts()
         self._wall0 = 0.0
@@ -324,7 +332,9 @@ class EpisodeLoop:
     def answer(self, stamp_ns: int, v: float, omega: float) -> Outcome:
         """Take or classify the answer (v [m/s], omega [rad/s]) to the pair stamped ``stamp_ns``."""
         if self.pending_ns is not None and stamp_ns == self.pending_ns:
-            self._answered.append(stamp_ns)
+            self._answered[stamp_ns] = (v, omega)
+            if len(self._answered) > _MEMORY:
+                self._answered.popitem(last=False)
             if self.valid(v, omega):
                 self._cmd = (np.float64(v), np.float64(omega))
                 self.counts.taken += 1
@@ -338,8 +348,11 @@ class EpisodeLoop:
             self.counts.late += 1
             return Outcome.LATE
         if stamp_ns in self._answered:
-            self.counts.duplicate += 1
-            return Outcome.DUPLICATE
+            if self._answered[stamp_ns] == (v, omega):
+                self.counts.duplicate += 1
+                return Outcome.DUPLICATE
+            self.counts.conflict += 1
+            return Outcome.CONFLICT
         if self._last_sent_ns is not None and stamp_ns <= self._last_sent_ns:
             self.counts.stale += 1
             return Outcome.STALE

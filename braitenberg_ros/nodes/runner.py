@@ -115,8 +115,9 @@ class RunResult:
 
     @property
     def reproducible(self) -> bool:
-        """No lockstep timeout and no refused command: every episode equals the batch model."""
-        return self.counts.timeouts == 0 and self.counts.refused == 0
+        """No timeout, refused command or conflicting answer: episodes equal the batch model."""
+        c = self.counts
+        return c.timeouts == 0 and c.refused == 0 and c.conflict == 0
 
     @property
     def steps(self) -> int:

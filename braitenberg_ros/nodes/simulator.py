@@ -204,7 +204,9 @@ class SimulatorNode(Node):
     def _blockers(self) -> list[str]:
         """Why the first episode cannot start yet (empty: it can)."""
         why = [f"{n}/ready" for n, ok in self._ready.items() if not ok]
-        why += sorted(self._watch.conflicting())
+        rivals = self._watch.conflicting()
+        self.intruders |= rivals
+        why += sorted(rivals)
         if self.mode == "lockstep":
             n = self._sub_cmd.get_publisher_count()
             if n != 1 or self._out.pub_r.get_subscription_count() == 0 \
@@ -228,6 +230,10 @@ class SimulatorNode(Node):
     def _on_ready(self, name: str, msg: DiagnosticArray) -> None:
         values = {kv.key: kv.value for st in msg.status for kv in st.values}
         self._ready[name] = values.get("ready", "").lower() == "true"
+
+    def _intruder(self, what: str) -> None:
+        self.intruders.add(what)
+        self._intruders_ep.add(what)
 
     # ---- graph ------------------------------------------------------------------------
     def _check_graph(self) -> None:
@@ -258,6 +264,7 @@ class SimulatorNode(Node):
 
     def episode_ended(self, record: EpisodeRecord) -> None:
         """Attach the intruders seen, hand the record on, finish or go on."""
+        self._check_graph()
         if self._intruders_ep:
             record = replace(record, intruders=tuple(sorted(self._intruders_ep)))
         for cb in self._episode_callbacks:
@@ -266,7 +273,7 @@ class SimulatorNode(Node):
         if not record.reproducible or c.ignored:
             self.get_logger().warning(
                 f"episode {record.index}: {c.timeouts} lockstep timeouts, {c.refused} refused, "
-                f"{c.late} late, {c.duplicate} duplicate, {c.stale} stale, {c.unexpected} "
+                f"{c.late} late, {c.duplicate} duplicate, {c.conflict} conflicting, {c.stale} stale, {c.unexpected} "
                 f"unexpected, {c.held} withheld answers"
                 + ("" if record.reproducible else ": NOT REPRODUCIBLE"))
         if self.loop.done:
@@ -282,6 +289,8 @@ class SimulatorNode(Node):
             # Cannot tell who sent it: withhold; the pair is sent again once one is left.
             self.loop.hold()
             self._held = True
+            self._intruder(f"{self._sub_cmd.topic_name} <- "
+                           f"{self._sub_cmd.get_publisher_count()} publishers")
             self.get_logger().error(
                 f"{self._sub_cmd.get_publisher_count()} publishers on "
                 f"{self._sub_cmd.topic_name}: answers withheld until one is left "
@@ -332,8 +341,17 @@ class SimulatorNode(Node):
                 self._sent_at = now
                 loop.idle()
             return
+        rivals = loop.pending_ns is not None and self._sensor_rivals()
+        if rivals and not self._held:
+            self._held = True
+            loop.hold()
+            self._intruder(f"{self._out.pub_r.topic_name} <- another publisher")
+            self.get_logger().error(
+                "another node publishes this simulator's sensor topics: the controller cannot "
+                "tell the pairs apart; waiting (no timeout) until it is gone")
         if self._held:
-            if self._sub_cmd.get_publisher_count() == 1 and loop.pending_ns is not None:
+            if not rivals and self._sub_cmd.get_publisher_count() == 1 \
+                    and loop.pending_ns is not None:
                 self._held = False
                 self.get_logger().warning("one answerer left: sending the pending pair again")
                 self._sent_at = now
@@ -346,6 +364,11 @@ class SimulatorNode(Node):
                 f"for episode {loop.index} step {loop.k}: stepping with the last command "
                 f"({loop.counts.timeouts + 1} timeouts so far)", throttle_duration_sec=2.0)
             loop.timeout()
+
+    def _sensor_rivals(self) -> bool:
+        """Whether another node publishes sensors/* (a graph query; timer only)."""
+        return any(self.count_publishers(p.topic_name) > 1
+                   for p in (self._out.pub_r, self._out.pub_l))
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         if not self._gate.is_canceled():
