@@ -202,110 +202,11 @@ _EXTRA_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = []
 
 
 # ---- run ----------------------------------------------------------------------------
-def cmd_run(args: argparse.Namespace) -> int:
-    """Lockstep episodes with simulator, controller and recorder in one process -> a bag."""
-    import signal
-
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.signals import SignalHandlerOptions
-
-    from .bags import BagError
-    from .nodes.params import scenario_overrides
-    from .nodes.recorder import RecorderError, RecorderNode
-    from .nodes.runner import DEFAULT_EXECUTOR, run
-
-    overrides = {"seed": args.seed} if args.seed is not None else None
-    scenario = _load(args.scenario, overrides)
-    out = Path(args.out)
-    if out.exists() or out.is_symlink():
-        raise CLIError(f"--out {out}: already exists; a bag is never overwritten (choose a new name)")
-    if args.episodes < 1:
-        raise CLIError(f"--episodes {args.episodes}: must be >= 1")
-    ns = "/" + args.namespace.strip("/") if args.namespace.strip("/") else ""
-    ctx = Context()
-    # rclpy's SIGINT handler shuts the context down, which ends the run's spin at once.
-    rclpy.init(context=ctx, domain_id=args.domain_id,
-               signal_handler_options=SignalHandlerOptions.SIGINT)
-    total = args.episodes * scenario.n_steps
-    update, close_bar = _progress(total, "steps", "step")
-    shown = [0]
-
-    def progress(done: int, _total: int) -> None:
-        update(done - shown[0])
-        shown[0] = done
-
-    rec = None
-    try:
-        try:
-            rec = RecorderNode(
-                output=out, context=ctx, namespace=ns or None,
-                parameter_overrides=scenario_overrides(scenario),
-                compression=args.compression, flush_interval=args.flush_interval,
-                custom_data={"command": "braitenberg run", "episodes_requested": str(args.episodes),
-                             "scenario_file_path": str(args.scenario)},
-            )
-        except (RecorderError, BagError) as exc:
-            raise CLIError(str(exc)) from None
-        log.info("running %d lockstep episodes of %s (seed %d, %d steps of %g s) -> %s",
-                 args.episodes, args.scenario, scenario.seed, scenario.n_steps, scenario.step, out)
-        # run() returns once the recorder has taken everything published (res.drained).
-        res = run(scenario, args.episodes, context=ctx, extra_nodes=[rec],
-                  executor=args.executor or DEFAULT_EXECUTOR, progress=progress,
-                  namespace=args.namespace)
-        # Finish the bag even if Ctrl-C is pressed again now.
-        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
-        try:
-            counts = rec.close({
-                "episodes": str(len(res.episodes)), "interrupted": str(res.interrupted).lower(),
-                "lockstep_timeouts": str(res.lockstep_timeouts),
-                "steps_per_second": f"{res.steps_per_second:.1f}",
-            })
-        finally:
-            signal.signal(signal.SIGINT, previous)
-    finally:
-        close_bar()
-        if rec is not None:
-            rec.close()
-            rec.destroy_node()
-        rclpy.try_shutdown(context=ctx)
-    lost = {k: n - counts.get(k, 0) for k, n in res.published.items() if counts.get(k, 0) < n}
-    log.info("wrote %s: %d episode(s), %.0f steps/s; %s", out, len(res.episodes),
-             res.steps_per_second, ", ".join(f"{k} {v}" for k, v in counts.items()))
-    if lost and not res.interrupted:
-        log.warning("messages published but not recorded: %s", lost)
-    if res.lockstep_timeouts:
-        log.warning("%d lockstep timeouts: the run is not reproducible", res.lockstep_timeouts)
-    if res.interrupted:
-        log.warning("interrupted after %d of %d episodes; the bag is finished", len(res.episodes),
-                    args.episodes)
-        return 130
-    return 0
-
-
 def _add_run(sub: argparse._SubParsersAction) -> None:
-    s = sub.add_parser(
-        "run", help="simulator + controller + recorder in one process -> a bag",
-        description="Run N lockstep episodes of the ROS 2 nodes (simulator, controller) in one "
-        "process and record every topic into a rosbag2-compatible MCAP bag. Episode i equals "
-        "path i of 'simulate --model sensor' with the same seed. Ctrl-C stops the run and "
-        "finishes the bag.",
-    )
-    s.add_argument("scenario", help="scenario file (a ROS 2 parameters YAML file, see config/)")
-    s.add_argument("--episodes", type=int, required=True, help="number of episodes (>= 1)")
-    s.add_argument("--seed", type=_seed_option(),
-                   help="root seed, 0 to 2**63 - 1 (default: the scenario's seed)")
-    s.add_argument("--out", required=True, help="bag directory to create (must not exist)")
-    s.add_argument("--executor", choices=("events", "single"), default=None,
-                   help="rclpy executor (default: the runner's, EventsExecutor)")
-    s.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd",
-                   help="MCAP chunk compression (default zstd)")
-    s.add_argument("--flush-interval", type=float, default=1.0, metavar="S",
-                   help="finish a chunk once it is S seconds old (bounds a crash's loss; default 1)")
-    s.add_argument("--namespace", default="", help="ROS namespace of the nodes (default none)")
-    s.add_argument("--domain-id", type=int, default=None,
-                   help="ROS domain id (default $ROS_DOMAIN_ID or 0)")
-    s.set_defaults(func=cmd_run)
+    """The ``run`` subcommand (parser and handler in :mod:`braitenberg_ros.cli_run`)."""
+    from .cli_run import add_run
+
+    add_run(sub)
 
 
 # ---- analyze ----------------------------------------------------------------------

@@ -24,7 +24,11 @@ def _wait_for(pred, timeout: float) -> bool:
 
 
 @pytest.mark.timeout(120)
-def test_ctrl_c_finishes_the_bag_and_keeps_what_was_recorded(tmp_path: Path, ros_env) -> None:
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
+def test_a_signal_finishes_the_bag_and_keeps_what_was_recorded(
+    tmp_path: Path, ros_env, sig
+) -> None:
+    """SIGINT (Ctrl-C), SIGTERM (timeout, systemd, docker stop, CI) and SIGHUP alike."""
     from rosbags.highlevel import AnyReader
 
     bag = tmp_path / "run1"
@@ -37,13 +41,14 @@ def test_ctrl_c_finishes_the_bag_and_keeps_what_was_recorded(tmp_path: Path, ros
         mcap = bag / "run1_0.mcap"
         # interrupt once a few chunks are on disk (the run itself would take minutes)
         assert _wait_for(lambda: mcap.exists() and mcap.stat().st_size > 200_000, 60)
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(sig)
         out, _ = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    assert proc.returncode == 130, out
+    assert proc.returncode == 128 + sig, out
+    assert f"stopped by {signal.Signals(sig).name}" in out
     assert "Traceback" not in out
     assert (bag / "metadata.yaml").is_file(), out
     with AnyReader([bag]) as reader:
@@ -70,3 +75,42 @@ def test_run_refuses_an_existing_output_and_leaves_it_alone(tmp_path: Path, ros_
     assert "already exists" in proc.stderr and str(bag) in proc.stderr
     assert (bag / "metadata.yaml").read_text() == "precious\n"
     assert sorted(p.name for p in bag.iterdir()) == ["metadata.yaml"]
+
+
+def _fast_scenario(tmp_path: Path, **conn) -> Path:
+    """fig2a with its connection changed (a0 = 150: every command over the speed limit)."""
+    text = (ROOT / "config" / "fig2a_additive.yaml").read_text()
+    lines = [ln for ln in text.splitlines() if "connection:" not in ln]
+    i = next(k for k, ln in enumerate(lines) if "ros__parameters" in ln)
+    lines.insert(i + 1, "    connection: {type: linear, "
+                 + ", ".join(f"{k}: {v}" for k, v in conn.items()) + "}")
+    path = tmp_path / "fast.yaml"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_a_scenario_over_the_speed_limits_is_refused_before_running(tmp_path, ros_env):
+    scn = _fast_scenario(tmp_path, a0=150.0, a1=1.0)
+    bag = tmp_path / "never"
+    proc = subprocess.run([str(EXE), "run", str(scn), "--episodes", "1", "--out", str(bag)],
+                          env=ros_env, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    assert "max_linear_speed" in proc.stderr and "--allow-irreproducible" in proc.stderr
+    assert not bag.exists()
+
+
+@pytest.mark.timeout(120)
+def test_allow_irreproducible_runs_and_says_so(tmp_path, ros_env):
+    from braitenberg_ros.bags import open_bag
+
+    scn = _fast_scenario(tmp_path, a0=150.0, a1=1.0)
+    bag = tmp_path / "fast"
+    proc = subprocess.run(
+        [str(EXE), "run", str(scn), "--episodes", "1", "--out", str(bag),
+         "--allow-irreproducible", "--seed", "3"],
+        env=ros_env, capture_output=True, text=True, timeout=90)
+    assert proc.returncode == 0, proc.stderr
+    assert "NOT reproducible" in proc.stderr and "refused commands" in proc.stderr
+    custom = open_bag(bag).custom_data
+    assert custom["reproducible"] == "false"
+    assert int(custom["refused_commands"]) > 0

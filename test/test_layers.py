@@ -19,7 +19,8 @@ ALLOWED = {
     "bags": set(),
     "nodes": {"model", "bags", "engines"},
     "analysis": {"model", "engines", "theory", "bags"},
-    "cli": {"model", "engines", "theory", "bags", "nodes", "analysis"},
+    "cli": {"model", "engines", "theory", "bags", "nodes", "analysis", "cli_run"},
+    "cli_run": {"model", "engines", "theory", "bags", "nodes", "analysis", "cli"},
 }
 NO_RCLPY = {"model", "engines", "theory", "analysis"}
 

@@ -1,0 +1,217 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The ``braitenberg run`` subcommand: lockstep episodes of the ROS nodes in one process -> a bag.
+
+Isolation (a run never sees another's messages): unless ``--domain-id`` is given, the run
+takes a private ROS domain reserved with ``domain_coordinator`` (as ROS 2's own tests do,
+so concurrent runs and tests on one machine never share one), and discovery is limited to
+this host (``--discovery localhost``, the default).  The simulator refuses to start while
+another node publishes its sensor topics, /clock or stamped answers, and names every
+foreign publisher it sees (``RunResult.intruders``).
+
+Before anything runs, the scenario is checked against the speed limits
+(:func:`braitenberg_ros.model.limits.speed_check`): commands the simulator would refuse
+make the run differ from ``simulate``.
+
+Exit status: 0 -- every episode complete and reproducible; 2 -- bad input (a scenario whose
+commands would exceed the speed limits included, unless ``--allow-irreproducible``);
+3 -- the run completed but is NOT reproducible (lockstep timeouts, refused commands or
+conflicting answers), unless ``--allow-irreproducible``; 128 + N after signal N (SIGINT
+130, SIGHUP 129, SIGTERM 143): the bag is finished exactly as after Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import logging
+import os
+import signal
+from pathlib import Path
+from typing import Any
+
+from .cli import CLIError, _check_out_dir, _int_option, _load, _progress, _seed_option
+
+log = logging.getLogger("braitenberg")
+
+#: Exit status of a completed run that is not reproducible.
+EXIT_IRREPRODUCIBLE = 3
+#: Signals that stop a run and finish its bag.
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+DISCOVERY = ("localhost", "subnet", "system_default")
+
+
+@contextlib.contextmanager
+def _domain(requested: int | None) -> Any:
+    """The run's ROS domain: ``requested``, or one reserved for this run alone."""
+    if requested is not None:
+        yield requested
+        return
+    import domain_coordinator
+
+    start = os.getpid()
+
+    def selector() -> int:
+        nonlocal start
+        start += 1
+        return start % 100 + 1
+
+    with domain_coordinator.domain_id(selector) as domain:
+        yield domain
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """Lockstep episodes with simulator, controller and recorder in one process -> a bag."""
+    from .model.limits import speed_check
+
+    scenario = _load(args.scenario, {"seed": args.seed} if args.seed is not None else None)
+    out = Path(args.out)
+    _check_out_dir(out, False, new=True)
+    check = speed_check(scenario)
+    if check.problems:
+        if not args.allow_irreproducible:
+            raise CLIError("; ".join(check.problems) + " (pass --allow-irreproducible to run "
+                           "anyway; the run would not equal 'simulate')")
+        for problem in check.problems:
+            log.warning("%s", problem)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = args.discovery.upper()
+    with _domain(args.domain_id) as domain:
+        log.info("ROS domain %d (%s; discovery %s)", domain,
+                 "given" if args.domain_id is not None else "reserved for this run",
+                 args.discovery)
+        return _run(args, scenario, out, domain)
+
+
+def _run(args: argparse.Namespace, scenario: Any, out: Path, domain: int) -> int:
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.signals import SignalHandlerOptions
+
+    from .bags import BagError
+    from .nodes.params import scenario_overrides
+    from .nodes.recorder import RecorderError, RecorderNode
+    from .nodes.runner import DEFAULT_EXECUTOR, run
+
+    ns = "/" + args.namespace.strip("/") if args.namespace.strip("/") else ""
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
+    received: list[int] = []
+
+    def stop(signum: int, _frame: Any) -> None:
+        # SIGINT, SIGTERM and SIGHUP alike: shut the context down, which ends the spin;
+        # the bag is then finished below.
+        received.append(signum)
+        rclpy.try_shutdown(context=ctx)
+
+    previous = {s: signal.signal(s, stop) for s in STOP_SIGNALS}
+    total = args.episodes * scenario.n_steps
+    update, close_bar = _progress(total, "steps", "step")
+    shown = [0]
+
+    def progress(done: int, _total: int) -> None:
+        update(done - shown[0])
+        shown[0] = done
+
+    rec = None
+    try:
+        try:
+            rec = RecorderNode(
+                output=out, context=ctx, namespace=ns or None,
+                parameter_overrides=scenario_overrides(scenario),
+                compression=args.compression, flush_interval=args.flush_interval,
+                custom_data={"command": "braitenberg run", "episodes_requested": str(args.episodes),
+                             "scenario_file_path": str(args.scenario)},
+            )
+        except (RecorderError, BagError) as exc:
+            raise CLIError(str(exc)) from None
+        log.info("running %d lockstep episodes of %s (seed %d, %d steps of %g s) -> %s",
+                 args.episodes, args.scenario, scenario.seed, scenario.n_steps, scenario.step, out)
+        # run() returns once the recorder has taken everything published (res.drained).
+        res = run(scenario, args.episodes, context=ctx, extra_nodes=[rec],
+                  executor=args.executor or DEFAULT_EXECUTOR, progress=progress,
+                  namespace=args.namespace)
+        # Finish the bag even if a signal comes again now.
+        for s in STOP_SIGNALS:
+            signal.signal(s, signal.SIG_IGN)
+        c = res.counts
+        counts = rec.close({
+            "episodes": str(len(res.episodes)), "interrupted": str(res.interrupted).lower(),
+            "reproducible": str(res.reproducible).lower(),
+            "lockstep_timeouts": str(c.timeouts), "refused_commands": str(c.refused),
+            "conflicting_answers": str(c.conflict), "ignored_answers": str(c.ignored),
+            "intruders": "; ".join(res.intruders),
+            "steps_per_second": f"{res.steps_per_second:.1f}",
+        })
+    finally:
+        close_bar()
+        if rec is not None:
+            rec.close()
+            rec.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    return _summary(args, res, counts, out, received)
+
+
+def _summary(args: argparse.Namespace, res: Any, counts: dict, out: Path,
+             received: list[int]) -> int:
+    """Log what the run did and turn it into the exit status (module docstring)."""
+    lost = {k: n - counts[k] for k, n in res.published.items() if k in counts and counts[k] < n}
+    log.info("wrote %s: %d episode(s), %.0f steps/s; %s", out, len(res.episodes),
+             res.steps_per_second, ", ".join(f"{k} {v}" for k, v in counts.items()))
+    c = res.counts
+    if lost and not res.interrupted:
+        log.warning("messages published but not recorded: %s", lost)
+    if res.intruders:
+        log.warning("foreign publishers on the run's topics (their messages never reached the "
+                    "state): %s", "; ".join(res.intruders))
+    if c.ignored:
+        log.warning("answers ignored: %d late, %d duplicate, %d stale, %d unexpected, %d "
+                    "withheld", c.late, c.duplicate, c.stale, c.unexpected, c.held)
+    if received or res.interrupted:
+        signum = received[0] if received else signal.SIGINT
+        log.warning("stopped by %s after %d of %d episodes; the bag is finished",
+                    signal.Signals(signum).name, len(res.episodes), args.episodes)
+        return 128 + int(signum)
+    if not res.reproducible:
+        log.error("the run is NOT reproducible: %d lockstep timeouts, %d refused commands, %d "
+                  "conflicting answers; its episodes differ from 'simulate --model sensor'",
+                  c.timeouts, c.refused, c.conflict)
+        return 0 if args.allow_irreproducible else EXIT_IRREPRODUCIBLE
+    return 0
+
+
+def add_run(sub: argparse._SubParsersAction) -> None:
+    """Register the ``run`` subcommand."""
+    s = sub.add_parser(
+        "run", help="simulator + controller + recorder in one process -> a bag",
+        description="Run N lockstep episodes of the ROS 2 nodes (simulator, controller) in one "
+        "process and record every topic into a rosbag2-compatible MCAP bag. Episode i equals "
+        "path i of 'simulate --model sensor' with the same seed. The run is isolated: a "
+        "private ROS domain and localhost discovery unless told otherwise. SIGINT (Ctrl-C), "
+        "SIGTERM and SIGHUP stop the run and finish the bag. Exit status: 0 reproducible, "
+        "2 bad input, 3 completed but not reproducible, 128+N after signal N.",
+    )
+    s.add_argument("scenario", help="scenario file (a ROS 2 parameters YAML file, see config/)")
+    s.add_argument("--episodes", type=_int_option(1), required=True,
+                   help="number of episodes (>= 1)")
+    s.add_argument("--seed", type=_seed_option(),
+                   help="root seed, 0 to 2**63 - 1 (default: the scenario's seed)")
+    s.add_argument("--out", required=True, help="bag directory to create (must not exist)")
+    s.add_argument("--executor", choices=("events", "single"), default=None,
+                   help="rclpy executor (default: the runner's, EventsExecutor)")
+    s.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd",
+                   help="MCAP chunk compression (default zstd)")
+    s.add_argument("--flush-interval", type=float, default=1.0, metavar="S",
+                   help="finish a chunk once it is S seconds old (bounds a crash's loss; default 1)")
+    s.add_argument("--namespace", default="", help="ROS namespace of the nodes (default none)")
+    s.add_argument("--domain-id", type=_int_option(0, 232), default=None,
+                   help="ROS domain id, 0 to 232 (default: a free domain reserved for this run "
+                   "with domain_coordinator; it is logged)")
+    s.add_argument("--discovery", choices=DISCOVERY, default="localhost",
+                   help="ROS_AUTOMATIC_DISCOVERY_RANGE of the run (default localhost: nothing "
+                   "leaves this machine)")
+    s.add_argument("--allow-irreproducible", action="store_true",
+                   help="run a scenario whose commands would exceed the speed limits, and exit "
+                   "0 even if lockstep timeouts, refused commands or conflicting answers made "
+                   "the run differ from 'simulate' (it is still logged and stored in the bag)")
+    s.set_defaults(func=cmd_run)
