@@ -8,6 +8,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -114,3 +115,51 @@ def test_allow_irreproducible_runs_and_says_so(tmp_path, ros_env):
     custom = open_bag(bag).custom_data
     assert custom["reproducible"] == "false"
     assert int(custom["refused_commands"]) > 0
+
+
+def _start_run(bag: Path, env: dict, seed: int, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [str(EXE), "run", str(ROOT / "config" / "fig3_moments.yaml"), "--episodes", "3",
+         "--seed", str(seed), "--out", str(bag), "--flush-interval", "0.2", *extra],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def _assert_bag_equals_batch(bag: Path, seed: int, namespace: str = "") -> None:
+    from braitenberg_ros.analysis.bag import read_bag_episodes
+    from braitenberg_ros.engines import simulate_ensemble
+    from braitenberg_ros.model import load_scenario
+
+    eps = read_bag_episodes(bag, namespace=namespace)
+    scn = load_scenario(ROOT / "config" / "fig3_moments.yaml", {"seed": seed})
+    batch = simulate_ensemble(scn, 3, model="sensor", keep_paths=3, workers=1).paths
+    assert list(eps.indices) == [0, 1, 2], (bag, eps.indices)
+    np.testing.assert_allclose(eps.paths[:, :, :2], batch[:, :, :2], rtol=0, atol=1e-9)
+
+
+@pytest.mark.timeout(240)
+def test_three_concurrent_runs_never_cross_talk(tmp_path: Path, ros_env) -> None:
+    """Each run takes a private domain (domain_coordinator): three at once, each exact."""
+    env = {k: v for k, v in ros_env.items() if k != "ROS_DOMAIN_ID"}
+    procs = {seed: _start_run(tmp_path / f"r{seed}", env, seed) for seed in (1, 2, 3)}
+    outs = {seed: p.communicate(timeout=200)[0] for seed, p in procs.items()}
+    for seed, p in procs.items():
+        assert p.returncode == 0, outs[seed]
+        assert "reserved for this run" in outs[seed]
+    domains = {int(o.split("ROS domain ")[1].split()[0]) for o in outs.values()}
+    assert len(domains) == 3, outs
+    for seed in procs:
+        _assert_bag_equals_batch(tmp_path / f"r{seed}", seed)
+
+
+@pytest.mark.timeout(240)
+def test_two_runs_on_one_domain_with_namespaces_never_cross_talk(tmp_path: Path, ros_env) -> None:
+    """Same domain on purpose: the second simulator sees the first's /clock and waits
+    (one time source per domain), so neither bag mixes the other's messages."""
+    dom = ros_env["ROS_DOMAIN_ID"]
+    procs = {seed: _start_run(tmp_path / f"ns{seed}", ros_env, seed, "--domain-id", dom,
+                              "--namespace", f"robot{seed}") for seed in (4, 5)}
+    outs = {seed: p.communicate(timeout=200)[0] for seed, p in procs.items()}
+    for seed, p in procs.items():
+        assert p.returncode == 0, outs[seed]
+    for seed in procs:
+        _assert_bag_equals_batch(tmp_path / f"ns{seed}", seed, namespace=f"/robot{seed}")

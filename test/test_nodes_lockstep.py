@@ -177,3 +177,19 @@ def test_reset_service_starts_next_episode(config_dir, ros_context, spin_until):
             ex.remove_node(n)
             n.destroy_node()
         ex.shutdown()
+
+
+def test_two_robots_one_clock_each_equal_to_batch(config_dir, ros_domain):
+    """run(robots=2): namespaces /robot0 and /robot1, one /clock (robot 0), no cross-talk."""
+    scn = load_scenario(config_dir / "fig3_moments.yaml", {"duration": 1.0})
+    n = 3
+    res = run(scn, n, robots=2, keep_paths=True, domain_id=ros_domain, timeout=60.0)
+    assert res.namespaces == ("/robot0", "/robot1")
+    assert not res.timed_out and res.reproducible and not res.intruders, res.intruders
+    assert len(res.episodes) == 2 * n
+    batch = _batch_paths(scn, n)
+    for r in range(2):
+        np.testing.assert_allclose(res.paths[r * n:(r + 1) * n], batch, rtol=0, atol=1e-9)
+    assert "/clock" in res.published and res.published["/clock"] == n * (scn.n_steps + 1)
+    assert res.published["/robot1/odom"] == res.published["/robot0/odom"] == n * (scn.n_steps + 1)
+    assert res.counts.ignored == 0

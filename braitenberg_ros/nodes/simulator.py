@@ -204,7 +204,7 @@ class SimulatorNode(Node):
     def _blockers(self) -> list[str]:
         """Why the first episode cannot start yet (empty: it can)."""
         why = [f"{n}/ready" for n, ok in self._ready.items() if not ok]
-        rivals = self._watch.conflicting()
+        rivals = self._watch.conflicting(blocking=True)
         self.intruders |= rivals
         why += sorted(rivals)
         if self.mode == "lockstep":

@@ -64,10 +64,17 @@ class GraphWatch:
         node, ns = name
         return f"{ns.rstrip('/')}/{node}"
 
-    def conflicting(self) -> set[str]:
-        """Publishers whose messages could be mistaken for the simulator's or controller's."""
-        out = {f"{t} <- {self._fq(p)}" for t in self._own
-               for p in self._publishers(t) if p != self._me}
+    def conflicting(self, *, blocking: bool = False) -> set[str]:
+        """Publishers whose messages could be mistaken for the simulator's or controller's.
+
+        ``blocking``: only those this simulator must wait for before it starts.  Two
+        simulators that see each other (e.g. each one's ``/clock``) would wait for ever, so
+        only a rival whose fully qualified name sorts before (or equals) this one's blocks:
+        one of them starts, the other waits until it is gone.
+        """
+        me = self._fq(self._me)
+        out = {f"{t} <- {self._fq(p)}" for t in self._own for p in self._publishers(t)
+               if p != self._me and not (blocking and self._fq(p) > me)}
         if self._lockstep:
             answerers = self._publishers(self._stamped)
             if len(answerers) > 1:
