@@ -289,3 +289,33 @@ def test_controller_drops_unpaired_and_non_finite(config_dir, ros_context, spin_
         assert not ctrl._left and not ctrl._right
     finally:
         _nodes_teardown(ex, [ctrl, src])
+
+
+# ---- extreme in-range values ---------------------------------------------------------
+
+def test_timer_periods_are_bounded():
+    from braitenberg_ros.nodes.watch import MIN_PERIOD, timer_period
+
+    assert timer_period(1e-300) == MIN_PERIOD
+    assert timer_period(1e308) == 1.0
+    assert timer_period(math.inf) == timer_period(math.nan) == 1.0
+    assert timer_period(0.05) == 0.05
+
+
+@pytest.mark.parametrize("extreme", [
+    {"pair_timeout": 1e6, "lockstep_timeout": 1e6, "command_timeout": 1e6},
+    {"pair_timeout": 1e-3, "lockstep_timeout": 1e-3, "command_timeout": 1e-3},
+])
+def test_extreme_timeouts_neither_crash_nor_spin(config_dir, ros_domain, extreme):
+    from braitenberg_ros.nodes.runner import run
+
+    scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 0.5, **extreme})
+    res = run(scn, 2, domain_id=ros_domain, timeout=60.0)
+    assert not res.timed_out and len(res.episodes) == 2
+    c = res.counts
+    # every step was taken exactly once: by its answer or (1 ms timeout) by the timeout,
+    # and each answer that came after its step's timeout was recognised as late
+    assert c.taken + c.timeouts == 2 * scn.n_steps
+    assert c.late <= c.timeouts
+    if extreme["lockstep_timeout"] > 1.0:
+        assert res.reproducible

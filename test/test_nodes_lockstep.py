@@ -193,3 +193,64 @@ def test_two_robots_one_clock_each_equal_to_batch(config_dir, ros_domain):
     assert "/clock" in res.published and res.published["/clock"] == n * (scn.n_steps + 1)
     assert res.published["/robot1/odom"] == res.published["/robot0/odom"] == n * (scn.n_steps + 1)
     assert res.counts.ignored == 0
+
+
+def test_wait_for_holds_the_first_episode_until_ready(config_dir, ros_context, spin_until):
+    from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+    from rclpy.parameter import Parameter
+
+    from braitenberg_ros.nodes.qos import STATUS_QOS
+
+    scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 0.2})
+    ov = scenario_overrides(scn, mode="lockstep", episodes=1)
+    ex = make_executor("single", ros_context)
+    ctrl = ControllerNode(context=ros_context, parameter_overrides=ov)
+    sim = SimulatorNode(context=ros_context, parameter_overrides=[
+        *ov, Parameter("wait_for", value=["rec"]), Parameter("exit_when_done", value=True)])
+    rec = rclpy_node(ros_context, "rec")
+    ready = rec.create_publisher(DiagnosticArray, "~/ready", STATUS_QOS)
+
+    def say(flag: str) -> None:
+        ready.publish(DiagnosticArray(status=[DiagnosticStatus(
+            name="rec", values=[KeyValue(key="ready", value=flag)])]))
+
+    nodes = [ctrl, sim, rec]
+    try:
+        for n in nodes:
+            ex.add_node(n)
+        say("false")
+        # the controller is matched, but rec is not ready: nothing starts
+        assert not spin_until(ex, lambda: sim.episode_index >= 0, 1.5)
+        say("true")
+        assert spin_until(ex, sim.finished.done, 20.0)
+        assert sim.episodes_done == 1
+    finally:
+        for n in nodes:
+            ex.remove_node(n)
+            n.destroy_node()
+        ex.shutdown()
+
+
+@pytest.mark.parametrize("config", ["fig2a_additive.yaml", "fig4a_gradient_up.yaml"])
+def test_odom_twist_covariance_matches_monte_carlo(config_dir, config):
+    """The odom twist covariance against the sampled twist at the initial pose (linear F,
+    so the linearisation is exact): var(v), var(omega), cov(v, omega) within 5 SE."""
+    from braitenberg_ros.model.dynamics import sensor_readings, wheel_twist
+    from braitenberg_ros.nodes.watch import odom_covariance
+
+    scn = load_scenario(config_dir / config)
+    pose_cov, twist_cov = odom_covariance(scn)
+    n = 200_000
+    xi = np.random.default_rng(5).standard_normal((2, n))
+    state = np.repeat(np.asarray(scn.initial_pose, dtype=float)[:, None], n, axis=1)
+    readings, _ = sensor_readings(scn.model, scn.step, state, xi)
+    v, w = wheel_twist(scn.model, readings)
+    c = np.cov(np.stack([v, w]))
+    for got, want, sd in ((twist_cov[0], c[0, 0], c[0, 0]), (twist_cov[35], c[1, 1], c[1, 1]),
+                          (twist_cov[5], c[0, 1], math.sqrt(c[0, 0] * c[1, 1]))):
+        assert abs(got - want) <= 5 * sd * math.sqrt(2.0 / (n - 1)) + 1e-12, (got, want)
+    assert twist_cov[5] == twist_cov[30]
+    h = scn.step
+    assert pose_cov[0] == pose_cov[7] == pytest.approx(twist_cov[0] * h * h)
+    assert pose_cov[35] == pytest.approx(twist_cov[35] * h * h)
+    assert pose_cov[0] > 0 and twist_cov[0] > 0

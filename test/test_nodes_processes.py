@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
+import time
 from pathlib import Path
 
 import pytest
@@ -82,3 +83,36 @@ def test_two_processes_episode_then_controller_loss(ros_context, ros_env, spin_u
         ex.remove_node(probe)
         probe.destroy_node()
         ex.shutdown()
+
+
+@pytest.mark.parametrize("name", ["simulator", "controller"])
+def test_a_node_starts_without_a_params_file_on_the_default_scenario(name, ros_env):
+    proc = subprocess.Popen([str(EXE / name)], env=ros_env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 30
+        line = ""
+        while time.monotonic() < deadline and "no scenario given" not in line:
+            line = proc.stderr.readline()
+            if not line and proc.poll() is not None:
+                break
+        assert "no scenario given" in line and "fig2a_additive.yaml" in line, line
+        assert "--params-file" in line
+        assert proc.poll() is None, "the node stopped"
+    finally:
+        rc, err = _stop(proc)
+    assert rc == 0, err
+
+
+def test_exit_when_done_ends_the_simulator_with_status_0(ros_env):
+    args = ("-p", "duration:=0.5", "-p", "episodes:=2", "-p", "exit_when_done:=true")
+    sim = _start("simulator", ros_env, *args)
+    ctrl = _start("controller", ros_env)
+    try:
+        _, err = sim.communicate(timeout=60)
+        assert sim.returncode == 0, err
+        assert "done: 2 episode(s)" in err
+    finally:
+        for p in (sim, ctrl):
+            if p.poll() is None:
+                _stop(p)

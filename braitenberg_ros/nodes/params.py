@@ -38,6 +38,8 @@ from __future__ import annotations
 
 import array
 import math
+import sys
+from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping
 
 from rcl_interfaces.msg import (
@@ -55,11 +57,14 @@ from ..model.scenario import (
     Param,
     Scenario,
     ScenarioError,
+    load_scenario,
     params_for_types,
 )
 
 __all__ = [
+    "DEFAULT_SCENARIO",
     "NODE_PARAMS",
+    "default_scenario_path",
     "ScenarioParameters",
     "descriptor_for",
     "scenario_overrides",
@@ -95,6 +100,30 @@ NODE_PARAMS: dict[str, tuple[int, Any, str]] = {
     "publish_clock": (ParameterType.PARAMETER_BOOL, True,
                       "simulator: publish /clock (exactly one simulator per domain should)"),
 }
+
+
+#: The shipped scenario a node runs when it is given none (installed under
+#: share/braitenberg_ros/config).
+DEFAULT_SCENARIO = "fig2a_additive.yaml"
+
+
+def default_scenario_path() -> Path:
+    """Where the shipped default scenario is: the ament share dir, the install prefix, or
+    the source tree (in that order)."""
+    candidates = []
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        candidates.append(Path(get_package_share_directory("braitenberg_ros")) / "config")
+    except (ImportError, LookupError, OSError, ValueError):
+        pass
+    candidates += [Path(sys.prefix) / "share" / "braitenberg_ros" / "config",
+                   Path(__file__).resolve().parents[2] / "config"]
+    for folder in candidates:
+        if (folder / DEFAULT_SCENARIO).is_file():
+            return folder / DEFAULT_SCENARIO
+    raise ScenarioError(f"no scenario given and the default {DEFAULT_SCENARIO} is not "
+                        f"installed (looked in {', '.join(map(str, candidates))})")
 
 
 def _plain(value: Any) -> Any:
@@ -242,6 +271,13 @@ class ScenarioParameters:
             if not (k in _NODE_BUILTINS - {"use_sim_time"} or k.startswith(_FOREIGN_PREFIXES)
                     or k in NODE_PARAMS)
         }
+        if not any(k.endswith(".type") for k in flat):
+            # No scenario file: start on the shipped default (turtlesim starts with none).
+            path = default_scenario_path()
+            flat = {**load_scenario(path).params, **flat}
+            node.get_logger().info(
+                f"no scenario given: running the default {path} (choose another with "
+                "--ros-args --params-file SCENARIO.yaml; see share/braitenberg_ros/config)")
         # Validates everything at once, exactly as load_scenario does for the CLI (so a file
         # is valid for the nodes iff it is for `braitenberg simulate`): section types
         # present, unknown keys, types, ranges, duration = n h.
