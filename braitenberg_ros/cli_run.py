@@ -42,7 +42,7 @@ DISCOVERY = ("localhost", "subnet", "system_default")
 
 @contextlib.contextmanager
 def _domain(requested: int | None) -> Any:
-    """The run's ROS domain: ``requested``, or one reserved for this run alone."""
+    """Yield the run's ROS domain: ``requested``, or one reserved for this run alone."""
     if requested is not None:
         yield requested
         return
@@ -202,7 +202,8 @@ def add_run(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd",
                    help="MCAP chunk compression (default zstd)")
     s.add_argument("--flush-interval", type=float, default=1.0, metavar="S",
-                   help="finish a chunk once it is S seconds old (bounds a crash's loss; default 1)")
+                   help="finish a chunk once it is S seconds old (bounds a crash's loss; "
+                   "default 1)")
     s.add_argument("--namespace", default="", help="ROS namespace of the nodes (default none)")
     s.add_argument("--domain-id", type=_int_option(0, 232), default=None,
                    help="ROS domain id, 0 to 232 (default: a free domain reserved for this run "

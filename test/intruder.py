@@ -36,7 +36,6 @@ from braitenberg_ros.nodes.controller import ControllerNode
 from braitenberg_ros.nodes.params import scenario_overrides
 from braitenberg_ros.nodes.qos import CMD_VEL_QOS, SENSOR_QOS, STATUS_QOS
 
-
 FAKE = 5.0  # the fake sensors' reading
 
 

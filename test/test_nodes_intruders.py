@@ -85,7 +85,8 @@ def test_a_second_sensor_publisher_with_the_same_stamps_is_never_silent(ros_doma
     """Readings that reuse the simulator's stamps cannot be attributed (rclpy exposes no
     publisher id): the controller and simulator hold while they see two publishers, and
     an answer that slipped through in the discovery race shows as a conflict.  Whatever
-    happens, an episode that calls itself reproducible equals the batch model."""
+    happens, an episode that calls itself reproducible equals the batch model.
+    """
     kind = "fake_sensors_same_stamps"
     scn = load_scenario(CONFIG, {"duration": 10.0})
     n = 8

@@ -18,7 +18,8 @@ elsewhere.
 from __future__ import annotations
 
 import time
-from typing import Any, Callable, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import rclpy
 from rclpy.context import Context
@@ -30,7 +31,7 @@ from rclpy.task import Future
 
 from .executors import executor_from_env
 
-__all__ = ["Guard", "spin_node", "spin_forever", "spin_until", "SPIN_SLICE"]
+__all__ = ["SPIN_SLICE", "Guard", "spin_forever", "spin_node", "spin_until"]
 
 #: Longest single executor call while spinning without an end [s].
 SPIN_SLICE = 0.5

@@ -22,7 +22,8 @@ reported in the log.  The controller needs no clock of its own; it answers every
 pair, whatever its stamp.  Two readings for one side with one stamp (a second sensor
 publisher reusing the stamps) leave that stamp unanswered; while the sensor topics have
 more than one publisher no reading is used at all.  A pair that forms again for a stamp
-already answered is answered again, so the simulator sees the disagreement (a conflict).  It declares only the ``connection.*`` and ``vehicle.*`` keys
+already answered is answered again, so the simulator sees the disagreement (a conflict).
+It declares only the ``connection.*`` and ``vehicle.*`` keys
 (and ``pair_timeout``), but checks the whole scenario file.
 """
 
@@ -32,7 +33,8 @@ import collections
 import math
 import sys
 import time
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import Twist, TwistStamped
@@ -132,7 +134,8 @@ class ControllerNode(Node):
         self._sweeper = None
         self._load(self._p.scenario, self._p.runtime)
         self.get_logger().info(
-            f"controller: F = {self._model.connection!r}, wheelbase {self._model.vehicle.wheelbase:g} m"
+            f"controller: F = {self._model.connection!r}, "
+            f"wheelbase {self._model.vehicle.wheelbase:g} m"
         )
 
     def _load(self, scenario: Scenario, runtime: Mapping[str, Any]) -> None:
@@ -175,15 +178,15 @@ class ControllerNode(Node):
 
     def _on_reading(self, msg: Illuminance, mine: dict, others: dict, *, right: bool) -> None:
         """Keep a reading until its partner (same stamp) arrives, then command."""
-        n_r, n_l = self._sub_r.get_publisher_count(), self._sub_l.get_publisher_count()
-        if n_r > 1 or n_l > 1:
+        sub = self._sub_r if right else self._sub_l
+        n = sub.get_publisher_count()  # ~3 us; the reading's own topic is enough per pair
+        if n > 1:
             # A second sensor publisher (another simulator, a fake sensor) may reuse the
             # simulator's stamps: a pair could mix its readings.  Answer nothing until one
             # publisher is left (the lockstep simulator then sends its pending pair again).
             self.withheld += 1
             self.get_logger().error(
-                f"{n_r} publishers on {self._sub_r.topic_name}, {n_l} on "
-                f"{self._sub_l.topic_name}: readings dropped until one is left "
+                f"{n} publishers on {sub.topic_name}: readings dropped until one is left "
                 f"({self.withheld} so far)", throttle_duration_sec=2.0)
             return
         stamp = msg.header.stamp.sec * S_TO_NS + msg.header.stamp.nanosec

@@ -36,9 +36,10 @@ from __future__ import annotations
 import collections
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields, replace
-from enum import Enum
-from typing import Callable, Protocol
+from enum import StrEnum
+from typing import Protocol
 
 import numpy as np
 
@@ -52,7 +53,7 @@ __all__ = ["AnswerCounts", "EpisodeLoop", "EpisodeRecord", "Outcome", "Sink"]
 _MEMORY = 256
 
 
-class Outcome(str, Enum):
+class Outcome(StrEnum):
     """What :meth:`EpisodeLoop.answer` did with an answer."""
 
     TAKEN = "taken"
@@ -89,7 +90,7 @@ class AnswerCounts:
                                for f in fields(self)})
 
     def copy(self) -> AnswerCounts:
-        """A snapshot."""
+        """Return a snapshot."""
         return replace(self)
 
     @property
@@ -153,7 +154,7 @@ class EpisodeRecord:
 
     @property
     def steps_per_second(self) -> float:
-        """steps / wall_time [steps/s]."""
+        """Steps / wall_time [steps/s]."""
         return self.steps / self.wall_time if self.wall_time > 0 else 0.0
 
 
@@ -166,13 +167,13 @@ class Sink(Protocol):
     def odometry(
         self, t_ns: int, pose: tuple[float, float, float], twist: tuple[float, float]
     ) -> None:
-        """The pose at ``t_ns`` and the twist (v, omega) held over the step that led there."""
+        """Take the pose at ``t_ns`` and the twist (v, omega) held over the step to it."""
 
     def sensors(self, t_ns: int, s_r: float, s_l: float, var_r: float, var_l: float) -> None:
-        """The sensor pair of the step starting at ``t_ns`` (readings and variances)."""
+        """Take the sensor pair of the step starting at ``t_ns`` (readings, variances)."""
 
     def episode_ended(self, record: EpisodeRecord) -> None:
-        """An episode ended (completed or aborted)."""
+        """Take the record of an episode that ended (completed or aborted)."""
 
 
 class EpisodeLoop:

@@ -39,8 +39,9 @@ from __future__ import annotations
 import array
 import math
 import sys
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
-from typing import Any, Callable, Iterable, Mapping
+from typing import Any
 
 from rcl_interfaces.msg import (
     FloatingPointRange,
@@ -64,11 +65,11 @@ from ..model.scenario import (
 __all__ = [
     "DEFAULT_SCENARIO",
     "NODE_PARAMS",
-    "default_scenario_path",
+    "RUNTIME_SCHEMA",
     "ScenarioParameters",
+    "default_scenario_path",
     "descriptor_for",
     "scenario_overrides",
-    "RUNTIME_SCHEMA",
 ]
 
 #: Runtime keys by name.
@@ -108,8 +109,10 @@ DEFAULT_SCENARIO = "fig2a_additive.yaml"
 
 
 def default_scenario_path() -> Path:
-    """Where the shipped default scenario is: the ament share dir, the install prefix, or
-    the source tree (in that order)."""
+    """Find the shipped default scenario.
+
+    Looked for in the ament share directory, the install prefix, then the source tree.
+    """
     candidates = []
     try:
         from ament_index_python.packages import get_package_share_directory
@@ -127,14 +130,14 @@ def default_scenario_path() -> Path:
 
 
 def _plain(value: Any) -> Any:
-    """rclpy returns array parameters as :class:`array.array`; the schema wants lists."""
+    """Rclpy returns array parameters as :class:`array.array`; the schema wants lists."""
     if isinstance(value, array.array):
         return value.tolist()
     return value
 
 
 def _given_overrides(node: Node) -> dict[str, Any]:
-    """The parameter values handed to ``node`` at construction, by name.
+    """Return the parameter values handed to ``node`` at construction, by name.
 
     rclpy merges the context's ``--params-file`` / ``-p`` arguments and the node's
     ``parameter_overrides=`` into the private ``Node._parameter_overrides`` and offers no
@@ -147,7 +150,7 @@ def _given_overrides(node: Node) -> dict[str, Any]:
 
 
 def descriptor_for(p: Param) -> ParameterDescriptor:
-    """A ParameterDescriptor for one schema key (description with unit, range, read-only).
+    """Build the ParameterDescriptor of one schema key (description with unit, range).
 
     Open bounds (``a1 > 0``) cannot be expressed by rclpy's closed ranges; the descriptor
     carries the closed range and ``additional_constraints`` states the exact rule, which the
@@ -205,7 +208,7 @@ def scenario_overrides(scenario: Scenario, **runtime: Any) -> list[Parameter]:
 
 
 def _ros_value(value: Any) -> Any:
-    """A schema value as rclpy declares it (tuples as lists)."""
+    """Convert a schema value to what rclpy declares (tuples as lists)."""
     return list(value) if isinstance(value, tuple) else value
 
 

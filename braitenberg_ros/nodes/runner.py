@@ -26,8 +26,8 @@ does) says it has taken everything published (``RunResult.published``), bounded 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field, fields
-from typing import Callable, Iterable, Sequence, Union
 
 import numpy as np
 import rclpy
@@ -45,8 +45,14 @@ from .executors import make_executor
 from .params import scenario_overrides
 from .simulator import SimulatorNode
 
-__all__ = ["run", "RunResult", "EpisodeRecord", "ProgressCallback", "NodeFactory",
-           "DEFAULT_EXECUTOR"]
+__all__ = [
+    "DEFAULT_EXECUTOR",
+    "EpisodeRecord",
+    "NodeFactory",
+    "ProgressCallback",
+    "RunResult",
+    "run",
+]
 
 #: Executor used by :func:`run` unless told otherwise (see benchmarks/bench_lockstep.py).
 DEFAULT_EXECUTOR = "events"
@@ -56,7 +62,7 @@ DEFAULT_EXECUTOR = "events"
 ProgressCallback = Callable[[int, int], None]
 
 #: An extra node, or a factory ``factory(context) -> Node`` building one on the run's context.
-NodeFactory = Union[Node, Callable[[Context], Node]]
+NodeFactory = Node | Callable[[Context], Node]
 
 
 @dataclass(frozen=True)

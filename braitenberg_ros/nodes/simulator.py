@@ -41,8 +41,9 @@ import collections
 import math
 import sys
 import time
+from collections.abc import Callable, Mapping
 from dataclasses import replace
-from typing import Any, Callable, Mapping
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist, TwistStamped
@@ -273,7 +274,8 @@ class SimulatorNode(Node):
         if not record.reproducible or c.ignored:
             self.get_logger().warning(
                 f"episode {record.index}: {c.timeouts} lockstep timeouts, {c.refused} refused, "
-                f"{c.late} late, {c.duplicate} duplicate, {c.conflict} conflicting, {c.stale} stale, {c.unexpected} "
+                f"{c.late} late, {c.duplicate} duplicate, {c.conflict} conflicting, "
+                f"{c.stale} stale, {c.unexpected} "
                 f"unexpected, {c.held} withheld answers"
                 + ("" if record.reproducible else ": NOT REPRODUCIBLE"))
         if self.loop.done:
@@ -299,11 +301,12 @@ class SimulatorNode(Node):
         stamp = msg.header.stamp.sec * S_TO_NS + msg.header.stamp.nanosec
         outcome = self.loop.answer(stamp, msg.twist.linear.x, msg.twist.angular.z)
         if outcome is not Outcome.TAKEN:
+            what = ("refused, the step uses the last good command"
+                    if outcome is Outcome.REFUSED else "ignored")
             self.get_logger().warning(
                 f"{outcome.value} answer on {self._sub_cmd.topic_name} (stamp "
                 f"{stamp / S_TO_NS:.9f} s, v = {msg.twist.linear.x!r}, omega = "
-                f"{msg.twist.angular.z!r}): {'refused, the step uses the last good command' if outcome is Outcome.REFUSED else 'ignored'}",
-                throttle_duration_sec=1.0)
+                f"{msg.twist.angular.z!r}): {what}", throttle_duration_sec=1.0)
 
     def _on_cmd(self, msg: Twist) -> None:
         """Realtime: keep the latest good command."""

@@ -19,7 +19,7 @@ from rclpy.node import Node
 
 from ..model.scenario import Scenario
 
-__all__ = ["GraphWatch", "odom_covariance", "timer_period", "MIN_PERIOD"]
+__all__ = ["MIN_PERIOD", "GraphWatch", "odom_covariance", "timer_period"]
 
 #: Shortest timer period used by the nodes [s].
 MIN_PERIOD = 1e-3
@@ -65,7 +65,7 @@ class GraphWatch:
         return f"{ns.rstrip('/')}/{node}"
 
     def conflicting(self, *, blocking: bool = False) -> set[str]:
-        """Publishers whose messages could be mistaken for the simulator's or controller's.
+        """Name publishers whose messages could be mistaken for the simulator's or controller's.
 
         ``blocking``: only those this simulator must wait for before it starts.  Two
         simulators that see each other (e.g. each one's ``/clock``) would wait for ever, so

@@ -79,7 +79,7 @@ class WorldOutput:
         return out
 
     def episode(self, index: int, t_ns: int, mode: str) -> None:
-        """The latched start message of episode ``index`` at sim time ``t_ns``."""
+        """Publish the latched start message of episode ``index`` at sim time ``t_ns``."""
         scn = self._scenario
         msg = DiagnosticArray()
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(t_ns, S_TO_NS)
@@ -111,7 +111,7 @@ class WorldOutput:
         self.counts["poses"] += 1
 
     def sensors(self, t_ns: int, s_r: float, s_l: float, var_r: float, var_l: float) -> None:
-        """The sensor pair stamped ``t_ns`` (right first)."""
+        """Publish the sensor pair stamped ``t_ns`` (right first)."""
         sec, nsec = divmod(t_ns, S_TO_NS)
         for setters, s, var in ((self._set_r, s_r, var_r), (self._set_l, s_l, var_l)):
             for setter, value in zip(setters, (sec, nsec, s, var), strict=True):
