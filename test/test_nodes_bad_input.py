@@ -197,8 +197,16 @@ def test_unknown_or_missing_key_fails_in_process(config_dir, ros_context):
     with pytest.raises(ScenarioError, match="'mode' = 'fast'"):
         SimulatorNode(context=ros_context,
                       parameter_overrides=base + [Parameter("mode", value="fast")])
+    # a scenario given in part is incomplete (no section type is guessed) ...
     with pytest.raises(ScenarioError, match="stimulus.type"):
-        SimulatorNode(context=ros_context, parameter_overrides=[])
+        SimulatorNode(context=ros_context,
+                      parameter_overrides=[Parameter("connection.type", value="linear")])
+    # ... while no scenario at all means the shipped default (issue 8: nodes start bare)
+    sim = SimulatorNode(context=ros_context, parameter_overrides=[])
+    try:
+        assert sim.scenario.params == load_scenario(config_dir / "fig2a_additive.yaml").params
+    finally:
+        sim.destroy_node()
 
 
 @pytest.mark.parametrize("exe", ["simulator", "controller"])
