@@ -1,4 +1,5 @@
-"""YAML helpers shared by the writer, reader and recovery.
+# SPDX-License-Identifier: Apache-2.0
+"""YAML in and out for the bags layer: alias-free dumping, guarded loading of untrusted text.
 
 rosbag2 never writes YAML anchors/aliases; PyYAML emits ``&id001``/``*id001`` for repeated
 objects (e.g. the same infinite-duration dict in several QoS fields).  Every document
@@ -11,13 +12,21 @@ from typing import Any
 
 import yaml
 
-__all__ = ["NoAliasSafeDumper", "dump", "load"]
+from ..model.yaml_io import load_untrusted as _model_load_untrusted
+
+__all__ = ["MAX_DEPTH", "MAX_YAML_BYTES", "NoAliasSafeDumper", "UntrustedYamlError", "dump",
+           "load_untrusted"]
+
+#: Largest YAML text read from a bag (metadata.yaml, a record, custom_data) [bytes].
+MAX_YAML_BYTES = 4 * 1024 * 1024
+#: Deepest nesting of collections accepted in such text.
+MAX_DEPTH = 32
 
 
 class NoAliasSafeDumper(yaml.SafeDumper):
     """A ``SafeDumper`` that writes repeated objects out in full instead of aliasing them."""
 
-    def ignore_aliases(self, data: Any) -> bool:  # noqa: D102 - see class docstring
+    def ignore_aliases(self, data: Any) -> bool:
         return True
 
 
@@ -44,18 +53,21 @@ def dump(data: Any) -> str:
     )
 
 
-def load(text: str) -> Any:
-    """Parse YAML with ``yaml.safe_load`` (libyaml's C loader when available).
+class UntrustedYamlError(ValueError):
+    """YAML from a bag that is refused: too large, too deep, with aliases, or not YAML."""
 
-    Parameters
-    ----------
-    text : str
-        A YAML document.
 
-    Returns
-    -------
-    Any
-        The parsed data.
+def load_untrusted(text: str, where: str) -> Any:
+    """Parse YAML that came with a bag: size-bounded, alias-free, depth-bounded, safe types only.
+
+    The package's one untrusted-YAML reader (:func:`braitenberg_ros.model.load_untrusted`)
+    with PyYAML's scalar typing (metadata.yaml and the ``rosbag2`` record are not rcl
+    parameter files) and a bound of :data:`MAX_YAML_BYTES`.
+
+    Raises
+    ------
+    UntrustedYamlError
+        Naming ``where`` and the reason (size, alias, depth, tag, syntax).
     """
-    loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
-    return yaml.load(text, Loader=loader)  # noqa: S506 - a safe loader
+    return _model_load_untrusted(text, where, scalars="yaml", max_bytes=MAX_YAML_BYTES,
+                                 max_depth=MAX_DEPTH, error=UntrustedYamlError)

@@ -1,22 +1,23 @@
-"""Write rosbag2-compatible MCAP bags (what ``ros2 bag record -s mcap`` writes on Jazzy).
+# SPDX-License-Identifier: Apache-2.0
+"""Write a rosbag2-compatible MCAP bag: its topics, file splitting, flush policy and custom_data.
 
 A bag is a directory ``<name>/`` holding ``<name>_0.mcap`` (``_1``, ... when split) and
-``metadata.yaml`` (written last, atomically, on :meth:`BagWriter.close`).  See
-``rosbag2-mcap.md`` for the recipe followed here; the points that matter most:
+``metadata.yaml`` (written last, atomically, on :meth:`BagWriter.close`), as
+``ros2 bag record -s mcap`` writes it on Jazzy.  One file's MCAP records are written by
+:mod:`.storage_mcap`; the metadata (``metadata.yaml`` and the bare ``rosbag2`` record) is
+built by :mod:`.metadata`.  See ``rosbag2-mcap.md`` for the recipe followed.
 
-* MCAP profile ``ros2``; one ``ros2msg`` schema per type (:mod:`.msgdefs`); channels with
-  ``cdr`` encoding and metadata ``offered_qos_profiles`` (a YAML *string*) and
-  ``topic_type_hash``; messages with ``sequence`` 0.
-* A metadata record ``rosbag2`` / ``serialized_metadata`` holding the bag metadata YAML,
-  written when each file is opened and again when it is closed.
-* ``metadata.yaml`` (version 9) and the channel metadata are generated from the same
-  values: rosbags silently yields zero messages for a channel that does not match.
+Which clock stamps ``log_time`` is stated in custom_data (key ``log_time_clock``:
+``sim`` = the ``/clock`` time at receipt, as ``ros2 bag record --use-sim-time`` does, or
+``system`` = the receive wall-clock time).
 
 Crash safety: the writer finishes the open chunk (and flushes the file) whenever it is
-older than ``flush_interval_s`` at a write, when it reaches ``chunk_size``, and on
-:meth:`BagWriter.flush`.  A writer killed with SIGKILL therefore leaves a file whose
-complete chunks hold every message written up to about ``flush_interval_s`` before its
-last write; :func:`braitenberg_ros.bags.recover_bag` turns such a file into a clean bag.
+older than ``flush_interval_s`` at a write or at :meth:`BagWriter.flush_if_due`, when it
+reaches ``chunk_size``, before a message of a ``flush_before`` topic, and on
+:meth:`BagWriter.flush`.  A writer killed with SIGKILL
+therefore loses at most the messages of the last ``flush_interval_s`` (plus the interval
+between two ``flush_if_due`` calls while idle); :func:`braitenberg_ros.bags.recover_bag`
+turns the file into a clean bag.
 """
 
 from __future__ import annotations
@@ -25,143 +26,31 @@ import logging
 import os
 import time
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any
-
-from mcap.writer import CompressionType, IndexType, Writer
+from typing import Any
 
 from .. import __version__ as _package_version
-from . import _yaml
 from .errors import BagError, BagExistsError
-from .msgdefs import get_message_definition, get_type_hash, normalize_type_name
-from .qos import INT64_MAX, qos_profiles_to_list
+from .metadata import (
+    COMPRESSIONS,
+    CUSTOM_KEY_CLOCK,
+    LOG_TIME_CLOCKS,
+    FileEntry,
+    build_info,
+    check_custom_data,
+    write_metadata_yaml,
+)
+from .storage_mcap import McapStorage
+from .topics import TopicInfo, make_topic
 
-__all__ = [
-    "BagWriter",
-    "TopicInfo",
-    "ROSBAG2_VERSION",
-    "ROS_DISTRO",
-    "METADATA_RECORD_NAME",
-    "METADATA_RECORD_KEY",
-    "bag_file_name",
-]
+__all__ = ["BagWriter", "TopicInfo", "bag_file_name"]
 
 _log = logging.getLogger(__name__)
 
-#: rosbag2 metadata version written (Jazzy).
-ROSBAG2_VERSION = 9
-#: Value of ``ros_distro`` in metadata.yaml.
-ROS_DISTRO = "jazzy"
-#: Name and key of the MCAP metadata record holding the serialized bag metadata.
-METADATA_RECORD_NAME = "rosbag2"
-METADATA_RECORD_KEY = "serialized_metadata"
-
-_COMPRESSION = {
-    "zstd": CompressionType.ZSTD,
-    "lz4": CompressionType.LZ4,
-    "none": CompressionType.NONE,
-}
-# Size of an MCAP Message record besides its data: opcode 1 + length 8 + channel 2 +
-# sequence 4 + log_time 8 + publish_time 8.
-_MESSAGE_OVERHEAD = 31
-# The mcap Writer's own size trigger is disabled: this module finalizes chunks itself so
-# that it always knows how much is pending (for the size bound and the split check).
-_NEVER = 2**62
-
 
 def bag_file_name(bag_name: str, index: int) -> str:
-    """Return the name of the ``index``-th storage file of bag ``bag_name``.
-
-    Parameters
-    ----------
-    bag_name : str
-        The bag directory's name.
-    index : int
-        0 for the first file.
-
-    Returns
-    -------
-    str
-        ``<bag_name>_<index>.mcap`` (the only pattern ``ros2 bag reindex`` recognises).
-    """
+    """``<bag_name>_<index>.mcap``: the only pattern ``ros2 bag reindex`` recognises."""
     return f"{bag_name}_{index}.mcap"
-
-
-def finish_chunk(writer: Writer, stream: IO[bytes]) -> None:
-    """Write the chunk in progress of an mcap ``Writer`` as a complete chunk and flush.
-
-    ``mcap.writer.Writer.flush()`` (public in mcap 1.6) does exactly this.  Older
-    releases only have the private, name-mangled ``Writer.__finalize_chunk``; it is used
-    as a fallback here and nowhere else.  ``test_bags_flush.py`` fails if neither works
-    (the file on disk must then hold every message written so far in complete chunks).
-
-    Parameters
-    ----------
-    writer : mcap.writer.Writer
-        A started writer.
-    stream : file object
-        The binary stream the writer writes to (flushed as well).
-    """
-    flush = getattr(writer, "flush", None)
-    if flush is not None:
-        flush()
-    else:  # mcap < 1.6 (exercised by test_bags_flush with a flush-less stand-in)
-        writer._Writer__finalize_chunk()  # type: ignore[attr-defined]  # private API
-        stream.flush()
-
-
-@dataclass(slots=True)
-class TopicInfo:
-    """A topic of a bag being written, with its running statistics.
-
-    Attributes
-    ----------
-    name : str
-        Fully qualified topic name (``/odom``).
-    type : str
-        ``pkg/msg/Type``.
-    offered_qos_profiles : list of dict
-        rosbag2 form (see :mod:`.qos`); written identically to channel and metadata.yaml.
-    type_hash : str
-        ``RIHS01_...`` (may be empty when unknown, e.g. in a recovered bag).
-    definition : str
-        The ``ros2msg`` schema text.
-    handle : int
-        The id returned by :meth:`BagWriter.add_topic` (also the MCAP channel id).
-    message_count : int
-        Messages written so far.
-    first_log_time_ns, last_log_time_ns : int
-        Smallest and largest log time written (``INT64_MAX`` and ``-1`` before any).
-    """
-
-    name: str
-    type: str
-    offered_qos_profiles: list[dict[str, Any]]
-    type_hash: str
-    definition: str
-    handle: int
-    qos_yaml: str = ""
-    message_count: int = 0
-    first_log_time_ns: int = INT64_MAX
-    last_log_time_ns: int = -1
-
-
-@dataclass(slots=True)
-class _FileStats:
-    path: str
-    message_count: int = 0
-    start_ns: int = INT64_MAX
-    end_ns: int = -1
-    size_bytes: int = 0
-
-
-@dataclass(slots=True)
-class _OpenFile:
-    stats: _FileStats
-    stream: IO[bytes]
-    writer: Writer
-    schema_ids: dict[str, int] = field(default_factory=dict)
 
 
 class BagWriter:
@@ -190,6 +79,13 @@ class BagWriter:
         after the first message of the current file.
     custom_data : mapping of str to str, optional
         ``custom_data`` of metadata.yaml (seed, scenario, parameters ...).
+    clock : {"system", "sim"}, optional
+        Which clock the caller's ``log_time_ns`` values come from; stored in custom_data
+        under ``log_time_clock`` (``sim``: the ``/clock`` time at receipt).
+    flush_before : iterable of str, optional
+        Topics whose messages start a new chunk: the open one is finished (and flushed)
+        first.  A recorder passes its episode topic, so that a crash loses data of the
+        episode in progress only.
     fsync : bool, optional
         Also ``os.fsync`` the file after each finished chunk (survives power loss, slower).
 
@@ -203,78 +99,38 @@ class BagWriter:
     Notes
     -----
     Not thread-safe: call it from one thread (e.g. the executor thread of a recorder).
+    Writing errors (full disk ...) raise :class:`BagWriteError` naming the file.
     """
 
-    def __init__(
-        self,
-        path: str | os.PathLike[str],
-        *,
-        compression: str = "zstd",
-        chunk_size: int = 1024 * 1024,
-        flush_interval_s: float | None = 1.0,
-        max_bag_size: int | None = None,
-        max_bag_duration: float | None = None,
-        custom_data: Mapping[str, str] | None = None,
-        fsync: bool = False,
-    ) -> None:
-        if compression not in _COMPRESSION:
-            raise ValueError(
-                f"compression must be one of {sorted(_COMPRESSION)}, got {compression!r}"
-            )
-        if not isinstance(chunk_size, int) or chunk_size <= 0:
-            raise ValueError(f"chunk_size must be a positive integer, got {chunk_size!r}")
-        if flush_interval_s is not None and not flush_interval_s >= 0:
-            raise ValueError(f"flush_interval_s must be >= 0 or None, got {flush_interval_s!r}")
-        if max_bag_size is not None and (not isinstance(max_bag_size, int) or max_bag_size <= 0):
-            raise ValueError(f"max_bag_size must be a positive integer, got {max_bag_size!r}")
-        if max_bag_duration is not None and not max_bag_duration > 0:
-            raise ValueError(f"max_bag_duration must be > 0 seconds, got {max_bag_duration!r}")
-        self._custom_data = _check_custom_data(custom_data)
+    def __init__(self, path: str | os.PathLike[str], *, compression: str = "zstd",
+                 chunk_size: int = 1024 * 1024, flush_interval_s: float | None = 1.0,
+                 max_bag_size: int | None = None, max_bag_duration: float | None = None,
+                 custom_data: Mapping[str, str] | None = None, fsync: bool = False,
+                 clock: str = "system", flush_before: Iterable[str] = ()) -> None:
+        _check_options(compression, clock, chunk_size, flush_interval_s, max_bag_size,
+                       max_bag_duration)
+        self._flush_before = set(flush_before)
+        self._custom_data = check_custom_data(custom_data)
+        self._custom_data.setdefault(CUSTOM_KEY_CLOCK, clock)
 
-        self.path = Path(path)
+        self.path = _create_bag_dir(Path(path))
         self.name = self.path.name
-        if not self.name:
-            raise ValueError(f"bag path {str(path)!r} has no final component to name the bag")
-        if self.path.suffix == ".bag":
-            _log.warning(
-                "bag directory %s ends in '.bag', the ROS 1 bag-file suffix: rosbags' AnyReader "
-                "then tries to read it as a ROS 1 bag and fails; prefer a name without it",
-                self.path,
-            )
-        if self.path.exists() or self.path.is_symlink():
-            raise BagExistsError(
-                f"bag output {self.path} already exists; refusing to overwrite it "
-                "(choose a new directory name)"
-            )
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        try:
-            self.path.mkdir()
-        except FileExistsError:
-            raise BagExistsError(
-                f"bag output {self.path} already exists; refusing to overwrite it"
-            ) from None
-
         self.compression = compression
-        self._compression_type = _COMPRESSION[compression]
+        self.clock = self._custom_data[CUSTOM_KEY_CLOCK]
         self._chunk_size = min(chunk_size, max_bag_size) if max_bag_size else chunk_size
-        self._flush_interval_ns = (
-            None if flush_interval_s is None else int(flush_interval_s * 1e9)
-        )
+        self._flush_interval_ns = None if flush_interval_s is None else int(flush_interval_s * 1e9)
         self._max_bag_size = max_bag_size
-        self._max_duration_ns = (
-            None if max_bag_duration is None else int(max_bag_duration * 1e9)
-        )
+        self._max_duration_ns = None if max_bag_duration is None else int(max_bag_duration * 1e9)
         self._fsync = fsync
         self._library = f"braitenberg_ros/{_package_version}"
 
         self._topics: list[TopicInfo] = []
         self._lookup: dict[str | int, TopicInfo] = {}
-        self._files: list[_FileStats] = []
-        self._file: _OpenFile | None = None
+        self._done: list[FileEntry] = []  # closed files
+        self._file: McapStorage | None = None
         self._closed = False
         self._message_count = 0
         # Hot-path state.
-        self._pending_bytes = 0
         self._chunk_deadline: int | None = None
         self._roll_pending = False
         self._open_next_file()
@@ -300,7 +156,8 @@ class BagWriter:
     @property
     def file_paths(self) -> list[Path]:
         """Storage files created so far, in order."""
-        return [self.path / f.path for f in self._files]
+        paths = [self.path / f.path for f in self._done]
+        return [*paths, self._file.path] if self._file is not None else paths
 
     @property
     def custom_data(self) -> dict[str, str]:
@@ -308,56 +165,31 @@ class BagWriter:
         return dict(self._custom_data)
 
     def update_custom_data(self, values: Mapping[str, str]) -> None:
-        """Add or replace ``custom_data`` entries (e.g. an episode count known at the end).
+        """Add or replace ``custom_data`` entries (str -> str; else ``ValueError``).
 
-        The new values go into metadata.yaml and into the ``rosbag2`` record written when
-        the current file closes; a file already opened keeps the values of its opening
-        record, which is what :func:`recover_bag` sees if the writer dies.
-
-        Parameters
-        ----------
-        values : mapping of str to str
-            Entries to merge.
-
-        Raises
-        ------
-        ValueError
-            If a key or value is not a ``str``.
+        They reach metadata.yaml and the ``rosbag2`` record written when the current file
+        closes; an opened file's opening record (what recovery sees) keeps the old values.
         """
         self._check_open()
-        self._custom_data.update(_check_custom_data(values))
+        self._custom_data.update(check_custom_data(values))
 
-    def add_topic(
-        self,
-        name: str,
-        type_name: str,
-        offered_qos_profiles: Iterable[Any] | None = None,
-        type_hash: str | None = None,
-        *,
-        message_definition: str | None = None,
-    ) -> int:
-        """Declare a topic; returns the handle to pass to :meth:`write`.
+    def add_topic(self, name: str, type_name: str,
+                  offered_qos_profiles: Iterable[Any] | None = None,
+                  type_hash: str | None = None, *, message_definition: str | None = None) -> int:
+        """Declare a topic; returns the handle (the MCAP channel id) for :meth:`write`.
 
         Parameters
         ----------
         name : str
-            Fully qualified topic name, e.g. ``/odom`` (as rosbag2 records it).
+            Fully qualified topic name, e.g. ``/odom``.
         type_name : str
             ``pkg/msg/Type`` (``pkg/Type`` is accepted and normalised).
         offered_qos_profiles : iterable, optional
-            The publishers' QoS: rclpy ``QoSProfile``/``TopicEndpointInfo`` objects or
-            rosbag2-style dicts (see :func:`.qos.qos_profiles_to_list`).  Default: none.
+            rclpy ``QoSProfile``/``TopicEndpointInfo`` objects or rosbag2-style dicts.
         type_hash : str, optional
             ``RIHS01_...``; looked up from the installed ``<Type>.json`` when ``None``.
-            Pass ``""`` to record none.
         message_definition : str, optional
-            The ``ros2msg`` schema text; built from the installed ``.msg`` files when
-            ``None`` (recovery passes the one found in the broken bag).
-
-        Returns
-        -------
-        int
-            The topic handle (the MCAP channel id).
+            The ``ros2msg`` schema text; built from the installed ``.msg`` files when ``None``.
 
         Raises
         ------
@@ -367,28 +199,10 @@ class BagWriter:
             If the type's definition or hash cannot be found.
         """
         self._check_open()
-        if not isinstance(name, str) or not name.startswith("/") or len(name) < 2:
-            raise BagError(
-                f"topic name must be fully qualified (start with '/', e.g. '/odom'), got {name!r}"
-            )
         if name in self._lookup:
             raise BagError(f"topic {name!r} was already added to bag {self.path}")
-        package, type_ = normalize_type_name(type_name)
-        canonical = f"{package}/msg/{type_}"
-        if message_definition is None:
-            message_definition = get_message_definition(canonical)
-        if type_hash is None:
-            type_hash = get_type_hash(canonical)
-        qos_list = qos_profiles_to_list(offered_qos_profiles)
-        topic = TopicInfo(
-            name=name,
-            type=canonical,
-            offered_qos_profiles=qos_list,
-            type_hash=type_hash,
-            definition=message_definition,
-            handle=len(self._topics) + 1,
-            qos_yaml=_qos_yaml(qos_list),
-        )
+        topic = make_topic(name, type_name, offered_qos_profiles, type_hash, message_definition,
+                           len(self._topics) + 1)
         assert self._file is not None
         channel_id = self._register(self._file, topic)
         if channel_id != topic.handle:  # pragma: no cover - mcap numbers channels 1, 2, ...
@@ -396,33 +210,16 @@ class BagWriter:
         self._topics.append(topic)
         self._lookup[name] = topic
         self._lookup[topic.handle] = topic
-        _log.debug("bag %s: topic %s [%s]", self.path, name, canonical)
+        topic.flush_before = name in self._flush_before
+        _log.debug("bag %s: topic %s [%s]", self.path, name, topic.type)
         return topic.handle
 
-    def write(
-        self,
-        topic: str | int,
-        data: bytes,
-        log_time_ns: int,
-        publish_time_ns: int | None = None,
-    ) -> None:
-        """Append one serialized (CDR) message.
+    def write(self, topic: str | int, data: bytes, log_time_ns: int,
+              publish_time_ns: int | None = None) -> None:
+        """Append one serialized (CDR) message, exactly as received.
 
-        Parameters
-        ----------
-        topic : str or int
-            Topic name or the handle returned by :meth:`add_topic`.
-        data : bytes
-            The CDR bytes exactly as received (e.g. from a ``raw=True`` subscription).
-        log_time_ns : int
-            Receive time [ns].
-        publish_time_ns : int, optional
-            Source (publish) time [ns]; defaults to ``log_time_ns``.
-
-        Raises
-        ------
-        BagError
-            For an unknown topic or a closed writer.
+        ``topic`` is a name or a handle; times in ns (``publish_time_ns`` defaults to
+        ``log_time_ns``).  Raises :class:`BagError` for an unknown topic or a closed writer.
         """
         try:
             t = self._lookup[topic]
@@ -431,38 +228,22 @@ class BagWriter:
         f = self._file
         if f is None:
             raise BagError(f"bag {self.path} is closed; cannot write to {t.name!r}")
-        stats = f.stats
+        if t.flush_before and f.pending_bytes:
+            self._finish_chunk()
         if self._roll_pending or (
             self._max_duration_ns is not None
-            and stats.message_count
-            and log_time_ns - stats.start_ns >= self._max_duration_ns
+            and f.message_count
+            and log_time_ns - f.start_ns >= self._max_duration_ns
         ):
             self._roll()
             f = self._file
             assert f is not None
-            stats = f.stats
-        f.writer.add_message(
-            t.handle,
-            log_time_ns,
-            data,
-            log_time_ns if publish_time_ns is None else publish_time_ns,
-            0,
-        )
-        # Statistics.
+        f.write(t.handle, data, log_time_ns,
+                log_time_ns if publish_time_ns is None else publish_time_ns)
         t.message_count += 1
-        if log_time_ns < t.first_log_time_ns:
-            t.first_log_time_ns = log_time_ns
-        if log_time_ns > t.last_log_time_ns:
-            t.last_log_time_ns = log_time_ns
-        stats.message_count += 1
-        if log_time_ns < stats.start_ns:
-            stats.start_ns = log_time_ns
-        if log_time_ns > stats.end_ns:
-            stats.end_ns = log_time_ns
         self._message_count += 1
         # Chunk bounds: size, then age.
-        self._pending_bytes += len(data) + _MESSAGE_OVERHEAD
-        if self._pending_bytes >= self._chunk_size:
+        if f.pending_bytes >= self._chunk_size:
             self._finish_chunk()
         elif self._flush_interval_ns is not None:
             now = time.monotonic_ns()
@@ -472,26 +253,9 @@ class BagWriter:
             if now >= deadline:
                 self._finish_chunk()
 
-    def write_message(
-        self,
-        topic: str | int,
-        msg: Any,
-        log_time_ns: int | None = None,
-        publish_time_ns: int | None = None,
-    ) -> None:
-        """Serialize an rclpy message with ``rclpy.serialization`` and write it.
-
-        Parameters
-        ----------
-        topic : str or int
-            Topic name or handle.
-        msg : rclpy message instance
-            Must be of the topic's type.
-        log_time_ns : int, optional
-            Defaults to the wall clock now (``time.time_ns()``).
-        publish_time_ns : int, optional
-            Defaults to ``log_time_ns``.
-        """
+    def write_message(self, topic: str | int, msg: Any, log_time_ns: int | None = None,
+                      publish_time_ns: int | None = None) -> None:
+        """Serialise an rclpy message and write it (``log_time_ns`` defaults to now)."""
         from rclpy.serialization import serialize_message  # lazy: keep rclpy optional
 
         if log_time_ns is None:
@@ -499,24 +263,14 @@ class BagWriter:
         self.write(topic, serialize_message(msg), log_time_ns, publish_time_ns)
 
     def flush(self) -> None:
-        """Finish the open chunk (if it holds messages) and flush the file to the OS.
-
-        After this returns, every message written so far survives a SIGKILL of the
-        process (and, with ``fsync=True``, a power loss).
-        """
+        """Finish the open chunk and flush the file: all written so far survives a SIGKILL."""
         self._check_open()
         self._finish_chunk()
 
     def flush_if_due(self) -> bool:
-        """Finish the open chunk if it is older than ``flush_interval_s``.
+        """Finish the open chunk if older than ``flush_interval_s`` (call it from a timer).
 
-        Call it from a timer when the input may stall, so that idle time does not
-        keep written messages in memory.
-
-        Returns
-        -------
-        bool
-            Whether a chunk was finished.
+        Returns whether a chunk was finished.
         """
         if self._file is None or self._chunk_deadline is None:
             return False
@@ -526,11 +280,7 @@ class BagWriter:
         return False
 
     def close(self) -> None:
-        """Finish the current file (summary, footer) and write ``metadata.yaml`` last.
-
-        Idempotent.  ``metadata.yaml`` is written to a temporary file and renamed, so a
-        reader never sees a partial one.
-        """
+        """Finish the file (summary, footer), then write metadata.yaml atomically; idempotent."""
         if self._closed:
             return
         self._closed = True
@@ -538,148 +288,56 @@ class BagWriter:
             self._close_file()
         finally:
             self._write_metadata_yaml()
-        _log.info(
-            "closed bag %s: %d messages in %d file(s)",
-            self.path,
-            self._message_count,
-            len(self._files),
-        )
+        _log.info("closed bag %s: %d messages in %d file(s)", self.path, self._message_count,
+                  len(self._done))
 
     def metadata(self) -> dict[str, Any]:
-        """Return the bag metadata (the content of metadata.yaml) for the current state.
+        """Return the bare BagMetadata map (every version-9 field) for the current state."""
+        files = list(self._done)
+        if self._file is not None:
+            f = self._file
+            files.append(FileEntry(f.path.name, f.start_ns, f.end_ns, f.message_count))
+        return build_info([t.entry() for t in self._topics], files, self._custom_data)
 
-        Returns
-        -------
-        dict
-            ``{"rosbag2_bagfile_information": {...}}`` with every rosbag2 v9 field.
-        """
-        topics = [
-            {
-                "topic_metadata": {
-                    "name": t.name,
-                    "type": t.type,
-                    "serialization_format": "cdr",
-                    "offered_qos_profiles": [dict(q) for q in t.offered_qos_profiles],
-                    "type_description_hash": t.type_hash,
-                },
-                "message_count": t.message_count,
-            }
-            for t in self._topics
-        ]
-        files = [
-            {
-                "path": f.path,
-                "starting_time": {"nanoseconds_since_epoch": f.start_ns},
-                "duration": {"nanoseconds": _duration(f.start_ns, f.end_ns)},
-                "message_count": f.message_count,
-            }
-            for f in self._files
-        ]
-        start_ns = min((f.start_ns for f in self._files), default=INT64_MAX)
-        end_ns = max((f.end_ns for f in self._files), default=-1)
-        info = {
-            "version": ROSBAG2_VERSION,
-            "storage_identifier": "mcap",
-            "duration": {"nanoseconds": _duration(start_ns, end_ns)},
-            "starting_time": {"nanoseconds_since_epoch": start_ns},
-            "message_count": self._message_count,
-            "topics_with_message_count": topics,
-            "compression_format": "",
-            "compression_mode": "",
-            "relative_file_paths": [f.path for f in self._files],
-            "files": files,
-            "custom_data": dict(self._custom_data),
-            "ros_distro": ROS_DISTRO,
-        }
-        return {"rosbag2_bagfile_information": info}
-
-    def __enter__(self) -> BagWriter:
+    def __enter__(self) -> BagWriter:  # noqa: D105
         return self
 
-    def __exit__(self, *exc: object) -> None:
+    def __exit__(self, *exc: object) -> None:  # noqa: D105
         self.close()
 
-    def __repr__(self) -> str:
+    def __repr__(self) -> str:  # noqa: D105
         state = "closed" if self._closed else "open"
         return f"BagWriter({str(self.path)!r}, {state}, {self._message_count} messages)"
 
-    # ------------------------------------------------------------------ internals
-
+    # internals
     def _check_open(self) -> None:
         if self._file is None:
             raise BagError(f"bag {self.path} is closed")
 
     def _unknown_topic(self, topic: object) -> BagError:
-        known = [t.name for t in self._topics]
-        return BagError(
-            f"topic {topic!r} was not added to bag {self.path} (call add_topic first); "
-            f"known topics: {known}"
-        )
+        return BagError(f"topic {topic!r} was not added to bag {self.path} (call add_topic "
+                        f"first); known topics: {[t.name for t in self._topics]}")
 
     def _finish_chunk(self) -> None:
         f = self._file
         if f is None:
             return
-        finish_chunk(f.writer, f.stream)
-        if self._fsync:
-            os.fsync(f.stream.fileno())
-        self._pending_bytes = 0
+        f.finish_chunk()
         self._chunk_deadline = None
-        if self._max_bag_size is not None:
-            f.stats.size_bytes = f.stream.tell()
-            if f.stats.size_bytes >= self._max_bag_size and f.stats.message_count:
-                self._roll_pending = True
+        if self._max_bag_size is not None and f.size() >= self._max_bag_size and f.message_count:
+            self._roll_pending = True
 
-    def _register(self, f: _OpenFile, topic: TopicInfo) -> int:
-        schema_id = f.schema_ids.get(topic.type)
-        if schema_id is None:
-            schema_id = f.writer.register_schema(
-                name=topic.type, encoding="ros2msg", data=topic.definition.encode("utf-8")
-            )
-            f.schema_ids[topic.type] = schema_id
-        return f.writer.register_channel(
-            topic=topic.name,
-            message_encoding="cdr",
-            schema_id=schema_id,
-            metadata={
-                "offered_qos_profiles": topic.qos_yaml,
-                "topic_type_hash": topic.type_hash,
-            },
-        )
-
-    def _add_metadata_record(self, f: _OpenFile) -> None:
-        f.writer.add_metadata(
-            METADATA_RECORD_NAME, {METADATA_RECORD_KEY: _yaml.dump(self.metadata())}
-        )
+    def _register(self, f: McapStorage, topic: TopicInfo) -> int:
+        return f.register(topic.name, topic.type, topic.definition, topic.channel_metadata())
 
     def _open_next_file(self) -> None:
-        index = len(self._files)
-        rel = bag_file_name(self.name, index)
-        full = self.path / rel
-        try:
-            stream: IO[bytes] = open(full, "xb")  # noqa: SIM115 - closed in _close_file
-        except FileExistsError:
-            raise BagExistsError(f"bag file {full} already exists; refusing to overwrite it")
-        writer = Writer(
-            stream,
-            chunk_size=_NEVER,
-            compression=self._compression_type,
-            index_types=IndexType.ALL,
-            repeat_channels=True,
-            repeat_schemas=True,
-            use_chunking=True,
-            use_statistics=True,
-            use_summary_offsets=True,
-        )
-        writer.start(profile="ros2", library=self._library)
-        f = _OpenFile(stats=_FileStats(path=rel), stream=stream, writer=writer)
-        self._files.append(f.stats)
+        full = self.path / bag_file_name(self.name, len(self._done))
+        self._file = None
+        info = self.metadata()
+        f = McapStorage.open(full, self.compression, self._library, info, self._fsync)
         self._file = f
-        self._add_metadata_record(f)
         for topic in self._topics:
             self._register(f, topic)
-        stream.flush()
-        self._pending_bytes = 0
         self._chunk_deadline = None
         self._roll_pending = False
 
@@ -687,61 +345,53 @@ class BagWriter:
         f = self._file
         if f is None:
             return
+        info = self.metadata()
         self._file = None
-        try:
-            self._add_metadata_record(f)
-            f.writer.finish()
-            f.stream.flush()
-            if self._fsync:
-                os.fsync(f.stream.fileno())
-            f.stats.size_bytes = f.stream.tell()
-        finally:
-            f.stream.close()
+        self._done.append(FileEntry(f.path.name, f.start_ns, f.end_ns, f.message_count))
+        f.close(info)
 
     def _roll(self) -> None:
         old = self._file
         self._close_file()
         self._open_next_file()
-        _log.info(
-            "bag %s: split after %s, now writing %s",
-            self.path,
-            old.stats.path if old else "?",
-            self._files[-1].path,
-        )
+        _log.info("bag %s: split after %s, now writing %s", self.path,
+                  old.path.name if old else "?", self.file_paths[-1].name)
 
     def _write_metadata_yaml(self) -> None:
-        text = _yaml.dump(self.metadata())
-        final = self.path / "metadata.yaml"
-        tmp = self.path / ".metadata.yaml.tmp"
-        with open(tmp, "w", encoding="utf-8") as out:
-            out.write(text)
-            out.flush()
-            os.fsync(out.fileno())
-        os.replace(tmp, final)
+        write_metadata_yaml(self.path, self.metadata())
 
 
-def _duration(start_ns: int, end_ns: int) -> int:
-    return end_ns - start_ns if end_ns >= start_ns else 0
+def _check_options(compression: str, clock: str, chunk_size: int, flush_interval_s: float | None,
+                   max_bag_size: int | None, max_bag_duration: float | None) -> None:
+    if compression not in COMPRESSIONS:
+        raise ValueError(f"compression must be one of {list(COMPRESSIONS)}, got {compression!r}")
+    if clock not in LOG_TIME_CLOCKS:
+        raise ValueError(f"clock must be one of {list(LOG_TIME_CLOCKS)}, got {clock!r}")
+    if not isinstance(chunk_size, int) or chunk_size <= 0:
+        raise ValueError(f"chunk_size must be a positive integer, got {chunk_size!r}")
+    if flush_interval_s is not None and not flush_interval_s >= 0:
+        raise ValueError(f"flush_interval_s must be >= 0 or None, got {flush_interval_s!r}")
+    if max_bag_size is not None and (not isinstance(max_bag_size, int) or max_bag_size <= 0):
+        raise ValueError(f"max_bag_size must be a positive integer, got {max_bag_size!r}")
+    if max_bag_duration is not None and not max_bag_duration > 0:
+        raise ValueError(f"max_bag_duration must be > 0 seconds, got {max_bag_duration!r}")
 
 
-def _qos_yaml(qos_list: list[dict[str, Any]]) -> str:
-    # The channel's copy of the list; metadata.yaml holds the same list as YAML data.
-    return _yaml.dump(qos_list)
-
-
-def _check_custom_data(custom_data: Mapping[str, str] | None) -> dict[str, str]:
-    if custom_data is None:
-        return {}
-    if not isinstance(custom_data, Mapping):
-        raise ValueError(
-            f"custom_data must be a mapping of str to str, got {type(custom_data).__name__}"
-        )
-    out: dict[str, str] = {}
-    for key, value in custom_data.items():
-        if not isinstance(key, str) or not isinstance(value, str):
-            raise ValueError(
-                f"custom_data must map str to str; key {key!r} has value {value!r} "
-                f"({type(value).__name__}); convert it with str() or json.dumps()"
-            )
-        out[key] = value
-    return out
+def _create_bag_dir(path: Path) -> Path:
+    """Create the bag directory (and missing parents); never reuse an existing one."""
+    if not path.name:
+        raise ValueError(f"bag path {str(path)!r} has no final component to name the bag")
+    if path.suffix == ".bag":
+        _log.warning("bag directory %s ends in '.bag', the ROS 1 bag-file suffix: rosbags' "
+                     "AnyReader then tries to read it as a ROS 1 bag and fails; prefer a name "
+                     "without it", path)
+    if path.exists() or path.is_symlink():
+        raise BagExistsError(f"bag output {path} already exists; refusing to overwrite it "
+                             "(choose a new directory name)")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        path.mkdir()
+    except FileExistsError:
+        raise BagExistsError(
+            f"bag output {path} already exists; refusing to overwrite it") from None
+    return path

@@ -45,7 +45,7 @@ from sensor_msgs.msg import Illuminance
 
 from ..model.dynamics import wheel_twist
 from ..model.scenario import Scenario, ScenarioError
-from ._cdr import CdrTemplate
+from ..bags.cdr import CdrTemplate
 from ._main import Guard, spin_node
 from .params import ScenarioParameters
 from .qos import CMD_VEL_QOS, SENSOR_QOS
@@ -113,7 +113,7 @@ class ControllerNode(Node):
         # stamp [ns] -> (reading, steady arrival time [ns]) of readings awaiting a partner
         self._left: dict[int, tuple[float, int]] = {}
         self._right: dict[int, tuple[float, int]] = {}
-        # serialised once; only v and omega are rewritten per command (see _cdr)
+        # serialised once; only v and omega are rewritten per command (see bags.cdr)
         self._cdr = CdrTemplate(Twist(), {"v": ("linear.x", "d"), "w": ("angular.z", "d")})
         self._set_v, self._set_w = self._cdr.setter("v"), self._cdr.setter("w")
         stamped = TwistStamped()
