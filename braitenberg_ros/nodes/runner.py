@@ -13,9 +13,11 @@ No launch system is needed: the nodes are composed on ONE executor in this proce
 Episode ``i`` of the run uses the noise stream ``stream(seed, i)`` and therefore equals
 path ``i`` of ``simulate_ensemble(scenario, n, model="sensor", seed=seed)`` to round-off
 (randomness contract, design.md), provided the run is reproducible
-(``RunResult.reproducible``: no lockstep timeout and no refused command).  Stray,
-duplicated, stale, late or foreign answers never reach the state; they are counted in
-``RunResult.counts`` and foreign publishers are named in ``RunResult.intruders``.
+(``RunResult.reproducible``: no lockstep timeout, refused command or conflicting answer).
+Stray, duplicated, stale, late or foreign answers never reach the state; they are counted
+in ``RunResult.counts`` and foreign publishers are named in ``RunResult.intruders``.
+``robots=N`` runs N vehicles in ``<namespace>/robot<r>`` (same scenario and seed, so each
+equals the batch model path for path), robot 0 being the one ``/clock`` publisher.
 
 End of a run: once the simulator has published the last odom, ``run`` keeps spinning
 until every extra node that offers ``received_all(published) -> bool`` (the recorder
