@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from geometry_msgs.msg import Twist, TwistStamped
-from rclpy.node import Node
 from rclpy.exceptions import ParameterNotDeclaredException
+from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Illuminance
 
