@@ -58,7 +58,7 @@ from ._main import Guard, spin_node
 from .episodes import EpisodeLoop, EpisodeRecord, Outcome
 from .params import ScenarioParameters
 from .qos import CMD_VEL_QOS, STATUS_QOS
-from .watch import GraphWatch, timer_period
+from .watch import GraphWatch, period_stats, timer_period
 from .world_output import WorldOutput
 
 __all__ = ["EpisodeRecord", "SimulatorNode", "main"]
@@ -126,6 +126,7 @@ class SimulatorNode(Node):
         self._held = False
         self._intruders_ep: set[str] = set()
         self._ready: dict[str, bool] = {}
+        self._idle = None
         self._out = WorldOutput(self, self.scenario, publish_clock=bool(nv["publish_clock"]))
         g = self._guard
         if self.mode == "lockstep":
@@ -184,12 +185,7 @@ class SimulatorNode(Node):
 
     def realtime_stats(self) -> dict[str, float]:
         """Realtime timer statistics: ``rate`` [Hz], ``mean``, ``std``, ``max`` period [s]."""
-        p = list(self.tick_periods)
-        if not p:
-            return {"rate": 0.0, "mean": math.nan, "std": math.nan, "max": math.nan, "n": 0}
-        mean = sum(p) / len(p)
-        std = math.sqrt(sum((x - mean) ** 2 for x in p) / len(p))
-        return {"rate": 1.0 / mean, "mean": mean, "std": std, "max": max(p), "n": len(p)}
+        return period_stats(self.tick_periods)
 
     # Counters and state, read by tests and the runner (all kept by the loop).
     steps = property(lambda self: self.loop.steps, doc="Steps integrated (all episodes).")
@@ -250,6 +246,9 @@ class SimulatorNode(Node):
     def episode_started(self, index: int, t_ns: int) -> None:
         """Publish the latched episode message."""
         self._intruders_ep = set()
+        if self._idle is not None:  # a reset after the last episode: stepping again
+            self.destroy_timer(self._idle)
+            self._idle = None
         self._out.episode(index, t_ns, self.mode)
 
     def odometry(
@@ -281,6 +280,10 @@ class SimulatorNode(Node):
         if self.loop.done:
             self.get_logger().info(f"done: {self.loop.episodes_done} episode(s), "
                                    f"{self.loop.steps} steps")
+            if self.mode == "lockstep" and not self.exit_when_done and self._idle is None:
+                # stay alive: odom and /clock at 1/h wall-clock rate until stopped or reset
+                self._idle = self.create_timer(timer_period(self.scenario.step),
+                                               self._guard(self.loop.idle), clock=self._steady)
             if not self.finished.done():
                 self.finished.set_result(self.loop.episodes_done)
 
@@ -340,9 +343,6 @@ class SimulatorNode(Node):
                 loop.idle()
             return
         if loop.done:
-            if not self.exit_when_done and now - self._sent_at >= self.scenario.step:
-                self._sent_at = now
-                loop.idle()
             return
         rivals = loop.pending_ns is not None and self._sensor_rivals()
         if rivals and not self._held:

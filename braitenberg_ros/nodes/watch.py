@@ -8,12 +8,14 @@
   Twists are ignored in lockstep, but it is reported).
 * :func:`timer_period` -- a timer period the executor can honour (a parameter such as
   ``lockstep_timeout = 1e-300`` must not make a timer spin).
-* :func:`odom_covariance` -- the covariances the odometry carries (REP-105 frames).
+* :func:`odom_covariance` -- the covariances the odometry carries (REP-105 frames);
+* :func:`period_stats` -- statistics of the realtime timer's periods.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 
 from rclpy.node import Node
 
@@ -30,6 +32,16 @@ def timer_period(seconds: float) -> float:
     if not math.isfinite(seconds):
         return 1.0
     return min(1.0, max(MIN_PERIOD, float(seconds)))
+
+
+def period_stats(periods: Iterable[float]) -> dict[str, float]:
+    """Return ``rate`` [Hz], ``mean``, ``std``, ``max`` [s] and ``n`` of timer periods."""
+    p = list(periods)
+    if not p:
+        return {"rate": 0.0, "mean": math.nan, "std": math.nan, "max": math.nan, "n": 0}
+    mean = sum(p) / len(p)
+    std = math.sqrt(sum((x - mean) ** 2 for x in p) / len(p))
+    return {"rate": 1.0 / mean, "mean": mean, "std": std, "max": max(p), "n": len(p)}
 
 
 class GraphWatch:
