@@ -55,6 +55,21 @@ def _loop(scn, sink, episodes):
                        max_angular_speed=1000.0, episodes=episodes, record_paths=True)
 
 
+def _started(config_dir, episodes):
+    """A scenario, a collecting sink and a started loop."""
+    scn = _scenario(config_dir)
+    sink = Collect()
+    loop = _loop(scn, sink, episodes)
+    loop.start()
+    return scn, sink, loop
+
+
+def _finish(scn, loop, sink):
+    """Answer every pair correctly until the requested episodes are done."""
+    while not loop.done:
+        loop.answer(*_answer(scn, loop, sink))
+
+
 def _answer(scn, loop, sink):
     t, s_r, s_l = sink.pairs[-1]
     v, w = wheel_twist(scn.model, (np.float64(s_r), np.float64(s_l)))
@@ -72,10 +87,7 @@ def test_the_loop_imports_no_rclpy():
 
 
 def test_clean_loop_equals_batch_sensor_model(config_dir):
-    scn = _scenario(config_dir)
-    sink = Collect()
-    loop = _loop(scn, sink, 3)
-    loop.start()
+    scn, sink, loop = _started(config_dir, 3)
     while not loop.done:
         assert loop.answer(*_answer(scn, loop, sink)) is Outcome.TAKEN
     paths = np.stack([r.path for r in sink.records])
@@ -88,10 +100,7 @@ def test_clean_loop_equals_batch_sensor_model(config_dir):
 
 
 def test_intruding_answers_never_reach_the_state(config_dir):
-    scn = _scenario(config_dir)
-    sink = Collect()
-    loop = _loop(scn, sink, 3)
-    loop.start()
+    scn, sink, loop = _started(config_dir, 3)
     rng = np.random.default_rng(1)
     expected = {o: 0 for o in Outcome}
     while not loop.done:
@@ -127,25 +136,18 @@ def test_intruding_answers_never_reach_the_state(config_dir):
 
 
 def test_a_conflicting_answer_marks_the_episode(config_dir):
-    scn = _scenario(config_dir)
-    sink = Collect()
-    loop = _loop(scn, sink, 1)
-    loop.start()
+    scn, sink, loop = _started(config_dir, 1)
     t, v, w = _answer(scn, loop, sink)
     loop.answer(t, v, w)
     assert loop.answer(t, v + 0.1, w) is Outcome.CONFLICT  # a second answerer disagrees
-    while not loop.done:
-        loop.answer(*_answer(scn, loop, sink))
+    _finish(scn, loop, sink)
     (rec,) = sink.records
     assert rec.counts.conflict == 1 and not rec.reproducible
     np.testing.assert_allclose(rec.path, _batch(scn, 1)[0], rtol=0, atol=1e-12)  # first won
 
 
 def test_a_late_answer_is_recognised_as_late(config_dir):
-    scn = _scenario(config_dir)
-    sink = Collect()
-    loop = _loop(scn, sink, 1)
-    loop.start()
+    scn, sink, loop = _started(config_dir, 1)
     t0, v0, w0 = _answer(scn, loop, sink)
     assert loop.answer(t0, v0, w0) is Outcome.TAKEN
     t1, _, _ = _answer(scn, loop, sink)
@@ -159,10 +161,7 @@ def test_a_late_answer_is_recognised_as_late(config_dir):
 
 
 def test_refused_answer_steps_with_last_good_and_marks_irreproducible(config_dir):
-    scn = _scenario(config_dir)
-    sink = Collect()
-    loop = _loop(scn, sink, 1)
-    loop.start()
+    scn, sink, loop = _started(config_dir, 1)
     t, v, w = _answer(scn, loop, sink)
     loop.answer(t, v, w)
     t, _, _ = _answer(scn, loop, sink)
@@ -170,17 +169,13 @@ def test_refused_answer_steps_with_last_good_and_marks_irreproducible(config_dir
     assert loop.answer(t, 1e9, 0.0) is Outcome.REFUSED
     assert loop.pose != before  # moved with the last good command, not 1e9 m/s
     assert abs(loop.pose[0] - before[0]) <= abs(v) * scn.step + 1e-15
-    while not loop.done:
-        loop.answer(*_answer(scn, loop, sink))
+    _finish(scn, loop, sink)
     (rec,) = sink.records
     assert rec.counts.refused == 1 and not rec.reproducible
 
 
 def test_reset_with_a_pending_pair_makes_its_answer_stale(config_dir):
-    scn = _scenario(config_dir)
-    sink = Collect()
-    loop = _loop(scn, sink, 0)
-    loop.start()
+    scn, sink, loop = _started(config_dir, 0)
     for _ in range(5):
         loop.answer(*_answer(scn, loop, sink))
     t_pending, v, w = _answer(scn, loop, sink)
@@ -195,12 +190,8 @@ def test_reset_with_a_pending_pair_makes_its_answer_stale(config_dir):
 
 @pytest.mark.parametrize("episodes", [1, 2])
 def test_idle_after_the_last_episode_keeps_time_moving(config_dir, episodes):
-    scn = _scenario(config_dir)
-    sink = Collect()
-    loop = _loop(scn, sink, episodes)
-    loop.start()
-    while not loop.done:
-        loop.answer(*_answer(scn, loop, sink))
+    scn, sink, loop = _started(config_dir, episodes)
+    _finish(scn, loop, sink)
     end = sink.poses[-1]
     t1 = loop.idle()
     t2 = loop.idle()

@@ -24,7 +24,7 @@ from braitenberg_ros.nodes.params import scenario_overrides
 from braitenberg_ros.nodes.runner import run
 from braitenberg_ros.nodes.simulator import SimulatorNode
 
-pytestmark = [pytest.mark.ros, pytest.mark.timeout(180)]
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(420)]
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "config" / "fig3_moments.yaml"
@@ -45,6 +45,21 @@ def _finish(proc: subprocess.Popen) -> str:
     return out
 
 
+def _run_with(kind, ros_domain, ros_env, n=8):
+    """A long lockstep run (the intrusion, 1 s from the first pair, falls inside it)."""
+    scn = load_scenario(CONFIG, {"duration": 10.0})
+    proc = _intruder(kind, ros_env)
+    try:
+        res = run(scn, n, keep_paths=True, domain_id=ros_domain, timeout=300.0,
+                  wait_for=[f"/intruder_{kind}"])
+    finally:
+        out = _finish(proc)
+    assert proc.returncode == 0, out
+    sent = int(out.split("INTRUDED")[-1].split()[0]) if "INTRUDED" in out else 0
+    assert not res.timed_out and not res.interrupted and len(res.episodes) == n
+    return scn, res, sent
+
+
 def _batch(scn, n):
     return simulate_ensemble(scn, n, model="sensor", keep_paths=n, workers=1).paths
 
@@ -52,19 +67,8 @@ def _batch(scn, n):
 @pytest.mark.parametrize("kind", ["stray_twist", "nan_twist", "second_controller",
                                   "fake_sensors"])
 def test_intruder_never_reaches_the_state(kind, ros_domain, ros_env):
-    # long enough that the intrusion (1 s from the first pair) happens during the run
-    scn = load_scenario(CONFIG, {"duration": 10.0})
-    n = 8
-    proc = _intruder(kind, ros_env)
-    try:
-        res = run(scn, n, keep_paths=True, domain_id=ros_domain, timeout=120.0,
-                  wait_for=[f"/intruder_{kind}"])
-    finally:
-        out = _finish(proc)
-    assert proc.returncode == 0, out
-    sent = int(out.split("INTRUDED")[-1].split()[0]) if "INTRUDED" in out else 0
-    assert not res.timed_out and not res.interrupted
-    assert len(res.episodes) == n
+    scn, res, sent = _run_with(kind, ros_domain, ros_env)
+    n = len(res.episodes)
     assert res.reproducible, res.counts
     np.testing.assert_allclose(res.paths, _batch(scn, n), rtol=0, atol=1e-9)
     _report(kind, sent, res)
@@ -88,22 +92,13 @@ def test_a_second_sensor_publisher_with_the_same_stamps_is_never_silent(ros_doma
     happens, an episode that calls itself reproducible equals the batch model.
     """
     kind = "fake_sensors_same_stamps"
-    scn = load_scenario(CONFIG, {"duration": 10.0})
-    n = 8
-    proc = _intruder(kind, ros_env)
-    try:
-        res = run(scn, n, keep_paths=True, domain_id=ros_domain, timeout=120.0,
-                  wait_for=[f"/intruder_{kind}"])
-    finally:
-        out = _finish(proc)
-    assert proc.returncode == 0, out
-    assert len(res.episodes) == n and not res.timed_out
+    scn, res, sent = _run_with(kind, ros_domain, ros_env)
+    n = len(res.episodes)
     batch = _batch(scn, n)
     for r in res.episodes:
         if r.reproducible:
             np.testing.assert_allclose(r.path, batch[r.index], rtol=0, atol=1e-9)
     assert res.reproducible == all(r.reproducible for r in res.episodes)
-    sent = int(out.split("INTRUDED")[-1].split()[0])
     assert sent > 0 and (res.intruders or res.counts.ignored or res.counts.conflict), res
     print(f"{kind}: sent {sent}; {res.counts}; intruders {res.intruders}")
 

@@ -43,9 +43,9 @@ from rclpy.constants import S_TO_NS
 from rclpy.node import Node
 from sensor_msgs.msg import Illuminance
 
+from ..bags.cdr import CdrTemplate
 from ..model.dynamics import wheel_twist
 from ..model.scenario import Scenario, ScenarioError
-from ..bags.cdr import CdrTemplate
 from ._main import Guard, spin_node
 from .params import ScenarioParameters
 from .qos import CMD_VEL_QOS, SENSOR_QOS
@@ -110,6 +110,7 @@ class ControllerNode(Node):
         self.duplicates = 0
         self.withheld = 0
         self._poisoned: collections.deque[int] = collections.deque(maxlen=256)
+        self._answered: collections.deque[int] = collections.deque(maxlen=16)
         # stamp [ns] -> (reading, steady arrival time [ns]) of readings awaiting a partner
         self._left: dict[int, tuple[float, int]] = {}
         self._right: dict[int, tuple[float, int]] = {}
@@ -178,18 +179,26 @@ class ControllerNode(Node):
 
     def _on_reading(self, msg: Illuminance, mine: dict, others: dict, *, right: bool) -> None:
         """Keep a reading until its partner (same stamp) arrives, then command."""
+        stamp = msg.header.stamp.sec * S_TO_NS + msg.header.stamp.nanosec
         sub = self._sub_r if right else self._sub_l
         n = sub.get_publisher_count()  # ~3 us; the reading's own topic is enough per pair
         if n > 1:
             # A second sensor publisher (another simulator, a fake sensor) may reuse the
             # simulator's stamps: a pair could mix its readings.  Answer nothing until one
-            # publisher is left (the lockstep simulator then sends its pending pair again).
+            # publisher is left (the lockstep simulator then sends its pending pair again;
+            # a reading waiting with this stamp may be a fake, so it goes too).  If the stamp
+            # was answered already (from readings that came first, in the discovery race),
+            # retract that answer with a NaN one, which the simulator reports as a conflict
+            # (the episode is then irreproducible).
             self.withheld += 1
+            self._left.pop(stamp, None)
+            self._right.pop(stamp, None)
+            if stamp in self._answered:
+                self._poison(stamp)
             self.get_logger().error(
                 f"{n} publishers on {sub.topic_name}: readings dropped until one is left "
                 f"({self.withheld} so far)", throttle_duration_sec=2.0)
             return
-        stamp = msg.header.stamp.sec * S_TO_NS + msg.header.stamp.nanosec
         if stamp in self._poisoned:
             self.duplicates += 1
             return
@@ -198,8 +207,7 @@ class ControllerNode(Node):
             if stamp in mine:
                 # Two readings for one side and stamp: which belongs to the pair is unknown,
                 # so the stamp gets no answer at all (the simulator times out and says so).
-                del mine[stamp]
-                self._poisoned.append(stamp)
+                self._poison(stamp)
                 self.duplicates += 1
                 self.get_logger().error(
                     f"two {'right' if right else 'left'} readings stamped "
@@ -213,6 +221,16 @@ class ControllerNode(Node):
         else:
             self._command(other[0], msg.illuminance, stamp)
 
+    def _poison(self, stamp: int) -> None:
+        """Never answer ``stamp`` again; retract an answer already sent for it."""
+        if stamp in self._poisoned:
+            return
+        self._poisoned.append(stamp)
+        self._left.pop(stamp, None)
+        self._right.pop(stamp, None)
+        if stamp in self._answered:
+            self._publish(stamp, math.nan, math.nan)
+
     def _command(self, s_r: float, s_l: float, stamp: int) -> None:
         if not (math.isfinite(s_r) and math.isfinite(s_l)):
             self.non_finite += 1
@@ -223,6 +241,12 @@ class ControllerNode(Node):
             )
             return
         v, omega = wheel_twist(self._model, (np.float64(s_r), np.float64(s_l)))
+        self._answered.append(stamp)
+        self.commands += 1
+        self._publish(stamp, v, omega)
+
+    def _publish(self, stamp: int, v: float, omega: float) -> None:
+        """Publish the answer to the pair stamped ``stamp``: TwistStamped, then Twist."""
         self._set_v(v)
         self._set_w(omega)
         set_sec, set_nsec, set_sv, set_sw = self._set_st
@@ -231,7 +255,6 @@ class ControllerNode(Node):
         set_nsec(nsec)
         set_sv(v)
         set_sw(omega)
-        self.commands += 1
         self._pub_st.publish(self._cdr_st.data())
         self._pub.publish(self._cdr.data())
 
