@@ -40,6 +40,8 @@ setup(
         "ros": [
             "ros-jazzy-rclpy[fastrtps]",
             "ros-jazzy-common-interfaces",
+            # braitenberg run reserves a private domain with it (isolated runs)
+            "ros-jazzy-domain-coordinator",
         ],
         "test": [
             "pytest>=7",

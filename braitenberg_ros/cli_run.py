@@ -46,7 +46,12 @@ def _domain(requested: int | None) -> Any:
     if requested is not None:
         yield requested
         return
-    import domain_coordinator
+    try:
+        import domain_coordinator
+    except ImportError:
+        raise CLIError("a private ROS domain needs domain_coordinator (pip install "
+                       "ros-jazzy-domain-coordinator, or apt ros-jazzy-domain-coordinator); "
+                       "or choose one with --domain-id") from None
 
     start = os.getpid()
 
