@@ -97,17 +97,24 @@ def _run(args: argparse.Namespace, scenario: Any, out: Path, domain: int) -> int
     from .nodes.runner import DEFAULT_EXECUTOR, run
 
     ns = "/" + args.namespace.strip("/") if args.namespace.strip("/") else ""
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
     received: list[int] = []
 
-    def stop(signum: int, _frame: Any) -> None:
-        # SIGINT, SIGTERM and SIGHUP alike: shut the context down, which ends the spin;
-        # the bag is then finished below.
+    def note(signum: int, _frame: Any) -> None:
+        # rclpy's own handlers (installed by init below, for SIGINT and SIGTERM) shut the
+        # context down from their thread, which ends the spin (the bag is then finished
+        # below), and then call the handler that was there before: this one, which only
+        # notes the signal.  Shutting rclpy down from a Python handler instead could
+        # deadlock on a lock the interrupted code holds.
         received.append(signum)
-        rclpy.try_shutdown(context=ctx)
 
-    previous = {s: signal.signal(s, stop) for s in STOP_SIGNALS}
+    def hangup(signum: int, frame: Any) -> None:
+        note(signum, frame)
+        os.kill(os.getpid(), signal.SIGTERM)  # then exactly what SIGTERM does
+
+    previous = {s: signal.signal(s, hangup if s == signal.SIGHUP else note)
+                for s in STOP_SIGNALS}
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain, signal_handler_options=SignalHandlerOptions.ALL)
     total = args.episodes * scenario.n_steps
     update, close_bar = _progress(total, "steps", "step")
     shown = [0]
