@@ -13,7 +13,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from geometry_msgs.msg import Twist
+from geometry_msgs.msg import Twist, TwistStamped
+from rclpy.exceptions import ParameterNotDeclaredException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Illuminance
@@ -44,20 +45,27 @@ def _twist(v: float, w: float) -> Twist:
     return msg
 
 
+def _stamped(v: float, w: float, stamp) -> TwistStamped:
+    msg = TwistStamped()
+    msg.header.stamp = stamp
+    msg.twist = _twist(v, w)
+    return msg
+
+
 class FakeController(Node):
-    """Answers every sensor pair with the next Twist from a script (lockstep tests)."""
+    """Answers every sensor pair with the next command from a script (lockstep tests)."""
 
     def __init__(self, context, script):
         super().__init__("fake_controller", context=context)
         self.script = list(script)
-        self.pub = self.create_publisher(Twist, "cmd_vel", CMD_VEL_QOS)
+        self.pub = self.create_publisher(TwistStamped, "cmd_vel_stamped", CMD_VEL_QOS)
         self.create_subscription(Illuminance, "sensors/left", self._on_left, SENSOR_QOS)
         self.create_subscription(Illuminance, "sensors/right", lambda m: None, SENSOR_QOS)
         self.answered = 0
 
     def _on_left(self, msg):
         if self.script:
-            self.pub.publish(_twist(*self.script.pop(0)))
+            self.pub.publish(_stamped(*self.script.pop(0), msg.header.stamp))
             self.answered += 1
 
 
@@ -90,7 +98,7 @@ def test_lockstep_refuses_bad_twists_and_holds_last_good(config_dir, ros_context
         for _ in range(n):
             x, y, th = (x + good[0] * math.cos(th) * scn.step,
                         y + good[0] * math.sin(th) * scn.step, th + good[1] * scn.step)
-        got = sim._path[n] if sim._path is not None else None
+        got = sim.loop._path[n] if sim.loop._path is not None else None
         assert got is not None
         np.testing.assert_allclose(got, [x, y, th], atol=1e-12)
         assert all(np.isfinite(sim.pose))
@@ -158,7 +166,15 @@ def test_bad_parameters_are_rejected_with_reasons(config_dir, ros_context):
         (res,) = ctrl.set_parameters([Parameter("connection.a1", value=2)])
         assert res.successful, res.reason
         assert ctrl.scenario.connection.a1 == 2.0
-        assert ctrl._connection.a1 == 2.0
+        assert ctrl._model.connection.a1 == 2.0
+        # the type never changes: an integer given for a double is stored as a double
+        assert ctrl.get_parameter("connection.a1").type_ == Parameter.Type.DOUBLE
+        assert ctrl.get_parameter("connection.a1").value == 2.0
+        # the simulator never uses F: it does not declare (so never accepts) connection keys
+        assert not sim.has_parameter("connection.a1")
+        with pytest.raises(ParameterNotDeclaredException):
+            sim.set_parameters([Parameter("connection.a1", value=3.0)])
+        # but it still checks the whole scenario file (see test_unknown_key_* below)
         d = ctrl.describe_parameter("connection.a1")
         assert "m/s" in d.description and not d.read_only
         assert ctrl.describe_parameter("connection.type").read_only
@@ -181,8 +197,16 @@ def test_unknown_or_missing_key_fails_in_process(config_dir, ros_context):
     with pytest.raises(ScenarioError, match="'mode' = 'fast'"):
         SimulatorNode(context=ros_context,
                       parameter_overrides=base + [Parameter("mode", value="fast")])
+    # a scenario given in part is incomplete (no section type is guessed) ...
     with pytest.raises(ScenarioError, match="stimulus.type"):
-        SimulatorNode(context=ros_context, parameter_overrides=[])
+        SimulatorNode(context=ros_context,
+                      parameter_overrides=[Parameter("connection.type", value="linear")])
+    # ... while no scenario at all means the shipped default (issue 8: nodes start bare)
+    sim = SimulatorNode(context=ros_context, parameter_overrides=[])
+    try:
+        assert sim.scenario.params == load_scenario(config_dir / "fig2a_additive.yaml").params
+    finally:
+        sim.destroy_node()
 
 
 @pytest.mark.parametrize("exe", ["simulator", "controller"])
@@ -273,3 +297,33 @@ def test_controller_drops_unpaired_and_non_finite(config_dir, ros_context, spin_
         assert not ctrl._left and not ctrl._right
     finally:
         _nodes_teardown(ex, [ctrl, src])
+
+
+# ---- extreme in-range values ---------------------------------------------------------
+
+def test_timer_periods_are_bounded():
+    from braitenberg_ros.nodes.watch import MIN_PERIOD, timer_period
+
+    assert timer_period(1e-300) == MIN_PERIOD
+    assert timer_period(1e308) == 1.0
+    assert timer_period(math.inf) == timer_period(math.nan) == 1.0
+    assert timer_period(0.05) == 0.05
+
+
+@pytest.mark.parametrize("extreme", [
+    {"pair_timeout": 1e6, "lockstep_timeout": 1e6, "command_timeout": 1e6},
+    {"pair_timeout": 1e-3, "lockstep_timeout": 1e-3, "command_timeout": 1e-3},
+])
+def test_extreme_timeouts_neither_crash_nor_spin(config_dir, ros_domain, extreme):
+    from braitenberg_ros.nodes.runner import run
+
+    scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 0.5, **extreme})
+    res = run(scn, 2, domain_id=ros_domain, timeout=60.0)
+    assert not res.timed_out and len(res.episodes) == 2
+    c = res.counts
+    # every step was taken exactly once: by its answer or (1 ms timeout) by the timeout,
+    # and each answer that came after its step's timeout was recognised as late
+    assert c.taken + c.timeouts == 2 * scn.n_steps
+    assert c.late <= c.timeouts
+    if extreme["lockstep_timeout"] > 1.0:
+        assert res.reproducible

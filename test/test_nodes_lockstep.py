@@ -103,6 +103,16 @@ def test_odom_and_episode_messages(config_dir, ros_context, spin_until):
         late.create_subscription(DiagnosticArray, "episode", episodes.append, EPISODE_QOS)
         ex.add_node(late)
         assert spin_until(ex, lambda: len(episodes) >= n_ep, 10.0)
+        # after the last episode the simulator stays alive: odom (and /clock) go on at 1/h
+        # wall-clock rate with the vehicle stopped, sim time still increasing
+        m_all = n_ep * (scn.n_steps + 1)
+        assert spin_until(ex, lambda: len(odom) >= m_all + 5, 10.0)
+        idle = odom[m_all - 1:]
+        assert all(o.pose.pose.position.x == idle[0].pose.pose.position.x for o in idle)
+        assert all(o.twist.twist.linear.x == 0.0 for o in idle[1:])
+        t_idle = [o.header.stamp.sec + 1e-9 * o.header.stamp.nanosec for o in idle]
+        assert np.all(np.diff(t_idle) > 0)
+        odom = odom[:m_all]
     finally:
         for n in nodes:
             ex.remove_node(n)
@@ -167,3 +177,80 @@ def test_reset_service_starts_next_episode(config_dir, ros_context, spin_until):
             ex.remove_node(n)
             n.destroy_node()
         ex.shutdown()
+
+
+def test_two_robots_one_clock_each_equal_to_batch(config_dir, ros_domain):
+    """run(robots=2): namespaces /robot0 and /robot1, one /clock (robot 0), no cross-talk."""
+    scn = load_scenario(config_dir / "fig3_moments.yaml", {"duration": 1.0})
+    n = 3
+    res = run(scn, n, robots=2, keep_paths=True, domain_id=ros_domain, timeout=60.0)
+    assert res.namespaces == ("/robot0", "/robot1")
+    assert not res.timed_out and res.reproducible and not res.intruders, res.intruders
+    assert len(res.episodes) == 2 * n
+    batch = _batch_paths(scn, n)
+    for r in range(2):
+        np.testing.assert_allclose(res.paths[r * n:(r + 1) * n], batch, rtol=0, atol=1e-9)
+    assert "/clock" in res.published and res.published["/clock"] == n * (scn.n_steps + 1)
+    assert res.published["/robot1/odom"] == res.published["/robot0/odom"] == n * (scn.n_steps + 1)
+    assert res.counts.ignored == 0
+
+
+def test_wait_for_holds_the_first_episode_until_ready(config_dir, ros_context, spin_until):
+    from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+    from rclpy.parameter import Parameter
+
+    from braitenberg_ros.nodes.qos import STATUS_QOS
+
+    scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 0.2})
+    ov = scenario_overrides(scn, mode="lockstep", episodes=1)
+    ex = make_executor("single", ros_context)
+    ctrl = ControllerNode(context=ros_context, parameter_overrides=ov)
+    sim = SimulatorNode(context=ros_context, parameter_overrides=[
+        *ov, Parameter("wait_for", value=["rec"]), Parameter("exit_when_done", value=True)])
+    rec = rclpy_node(ros_context, "rec")
+    ready = rec.create_publisher(DiagnosticArray, "~/ready", STATUS_QOS)
+
+    def say(flag: str) -> None:
+        ready.publish(DiagnosticArray(status=[DiagnosticStatus(
+            name="rec", values=[KeyValue(key="ready", value=flag)])]))
+
+    nodes = [ctrl, sim, rec]
+    try:
+        for n in nodes:
+            ex.add_node(n)
+        say("false")
+        # the controller is matched, but rec is not ready: nothing starts
+        assert not spin_until(ex, lambda: sim.episode_index >= 0, 1.5)
+        say("true")
+        assert spin_until(ex, sim.finished.done, 20.0)
+        assert sim.episodes_done == 1
+    finally:
+        for n in nodes:
+            ex.remove_node(n)
+            n.destroy_node()
+        ex.shutdown()
+
+
+@pytest.mark.parametrize("config", ["fig2a_additive.yaml", "fig4a_gradient_up.yaml"])
+def test_odom_twist_covariance_matches_monte_carlo(config_dir, config):
+    """The odom twist covariance against the sampled twist at the initial pose (linear F,
+    so the linearisation is exact): var(v), var(omega), cov(v, omega) within 5 SE."""
+    from braitenberg_ros.model.dynamics import sensor_readings, wheel_twist
+    from braitenberg_ros.nodes.watch import odom_covariance
+
+    scn = load_scenario(config_dir / config)
+    pose_cov, twist_cov = odom_covariance(scn)
+    n = 200_000
+    xi = np.random.default_rng(5).standard_normal((2, n))
+    state = np.repeat(np.asarray(scn.initial_pose, dtype=float)[:, None], n, axis=1)
+    readings, _ = sensor_readings(scn.model, scn.step, state, xi)
+    v, w = wheel_twist(scn.model, readings)
+    c = np.cov(np.stack([v, w]))
+    for got, want, sd in ((twist_cov[0], c[0, 0], c[0, 0]), (twist_cov[35], c[1, 1], c[1, 1]),
+                          (twist_cov[5], c[0, 1], math.sqrt(c[0, 0] * c[1, 1]))):
+        assert abs(got - want) <= 5 * sd * math.sqrt(2.0 / (n - 1)) + 1e-12, (got, want)
+    assert twist_cov[5] == twist_cov[30]
+    h = scn.step
+    assert pose_cov[0] == pose_cov[7] == pytest.approx(twist_cov[0] * h * h)
+    assert pose_cov[35] == pytest.approx(twist_cov[35] * h * h)
+    assert pose_cov[0] > 0 and twist_cov[0] > 0
