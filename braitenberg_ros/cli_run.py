@@ -29,7 +29,15 @@ import signal
 from pathlib import Path
 from typing import Any
 
-from .cli import CLIError, _check_out_dir, _int_option, _load, _progress, _seed_option
+from .cli import (
+    CLIError,
+    _check_out_dir,
+    _int_option,
+    _load,
+    _progress,
+    _schema_option,
+    _seed_option,
+)
 
 log = logging.getLogger("braitenberg")
 
@@ -204,8 +212,8 @@ def add_run(sub: argparse._SubParsersAction) -> None:
         "2 bad input, 3 completed but not reproducible, 128+N after signal N.",
     )
     s.add_argument("scenario", help="scenario file (a ROS 2 parameters YAML file, see config/)")
-    s.add_argument("--episodes", type=_int_option(1), required=True,
-                   help="number of episodes (>= 1)")
+    s.add_argument("--episodes", type=_schema_option("episodes", low=1), required=True,
+                   help="number of episodes (1 to 1e6)")
     s.add_argument("--seed", type=_seed_option(),
                    help="root seed, 0 to 2**63 - 1 (default: the scenario's seed)")
     s.add_argument("--out", required=True, help="bag directory to create (must not exist)")
@@ -213,9 +221,9 @@ def add_run(sub: argparse._SubParsersAction) -> None:
                    help="rclpy executor (default: the runner's, EventsExecutor)")
     s.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd",
                    help="MCAP chunk compression (default zstd)")
-    s.add_argument("--flush-interval", type=float, default=1.0, metavar="S",
+    s.add_argument("--flush-interval", type=float, default=0.25, metavar="S",
                    help="finish a chunk once it is S seconds old (bounds a crash's loss; "
-                   "default 1)")
+                   "default 0.25)")
     s.add_argument("--namespace", default="", help="ROS namespace of the nodes (default none)")
     s.add_argument("--domain-id", type=_int_option(0, 232), default=None,
                    help="ROS domain id, 0 to 232 (default: a free domain reserved for this run "
