@@ -26,7 +26,6 @@ from . import __version__
 from .cli_checks import CLIError
 from .cli_checks import check_out_dir as _check_out_dir
 from .cli_checks import int_option as _int_option
-from .cli_checks import schema_option as _schema_option
 from .cli_checks import seed_option as _seed_option
 
 log = logging.getLogger("braitenberg")

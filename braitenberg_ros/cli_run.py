@@ -35,9 +35,9 @@ from .cli import (
     _int_option,
     _load,
     _progress,
-    _schema_option,
     _seed_option,
 )
+from .cli_checks import schema_option as _schema_option
 
 log = logging.getLogger("braitenberg")
 
