@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from braitenberg_ros.engines import simulate_ensemble
-from braitenberg_ros.engines import kernels
+from braitenberg_ros.engines import fastmath, kernels
 from braitenberg_ros.engines.stats import EnsembleStats
 from braitenberg_ros.model import load_scenario, sde_step, sensor_step
 from braitenberg_ros.model.stimulus import Gaussian, LinearGradient, Constant, Sum
@@ -83,7 +83,7 @@ def test_kernel_step_matches_the_reference_for_a_sum_of_stimuli(model, step) -> 
     xi = rng.standard_normal((n, kk, 2))
     state = np.stack([x, y, th]).T.copy()
     T = kk + 1
-    ref, acc, kept = np.zeros((T, 3)), np.zeros((T, 13)), np.empty((n, T, 3))
+    ref, acc, kept = np.zeros((T, 3)), np.zeros((T, kernels.ACC_WIDTH)), np.empty((n, T, 3))
     kernels.run_block(model, p, h, state, xi, kk, np.arange(T), 0, ref, acc, kept)
     traj = [np.stack([x, y, th])]
     for k in range(kk):
@@ -92,12 +92,17 @@ def test_kernel_step_matches_the_reference_for_a_sum_of_stimuli(model, step) -> 
     traj = np.array(traj)  # (T, 3, n)
     np.testing.assert_allclose(kept, traj.transpose(2, 0, 1), rtol=0, atol=1e-12)
     np.testing.assert_allclose(state.T, traj[-1], rtol=0, atol=1e-12)
-    mean, m2, c1, c2 = kernels.block_stats(n, ref, acc)
+    kst = kernels.block_stats(n, ref, acc)
     st = EnsembleStats.from_paths(traj)
-    np.testing.assert_allclose(mean, st.mean, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(m2, st.m2, rtol=0, atol=1e-11)
-    np.testing.assert_allclose(c1, st.c1, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(c2, st.c2, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(kst.mean, st.mean, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(kst.m2, st.m2, rtol=0, atol=1e-11)
+    np.testing.assert_allclose(kst.c1, st.c1, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(kst.c2, st.c2, rtol=0, atol=1e-12)
+    # the third and fourth central sums accumulated in the kernel
+    scale3 = np.max(np.abs(st.m3)) + 1e-300
+    scale4 = np.max(np.abs(st.m4)) + 1e-300
+    np.testing.assert_allclose(kst.m3, st.m3, rtol=0, atol=1e-12 * scale3)
+    np.testing.assert_allclose(kst.m4, st.m4, rtol=0, atol=1e-12 * scale4)
 
 
 def test_kernel_statistics_equal_numpy_statistics_on_kept_paths() -> None:
@@ -206,14 +211,15 @@ def test_bulk_stream_states_equal_stream(seed: int) -> None:
         np.testing.assert_array_equal(out[j], stream(seed, 5 + j).standard_normal((13, 2)))
 
 
-def test_polynomial_exp_and_sincos_are_within_an_ulp_or_two_of_libm() -> None:
+def test_polynomial_exp_and_sincos_accuracy() -> None:
+    """The accuracy fastmath's docstring states: exp within 1 ulp, sin/cos within 2 ulp."""
     import numba
 
     @numba.njit
     def ev(a, e, s, c):  # pragma: no cover - compiled
         for i in range(a.shape[0]):
-            e[i] = kernels._vexp(a[i])
-            s[i], c[i] = kernels._vsincos(a[i])
+            e[i] = fastmath.vexp(a[i])
+            s[i], c[i] = fastmath.vsincos(a[i])
 
     rng = np.random.default_rng(2)
     a = np.concatenate([rng.uniform(-40, 40, 200000), rng.uniform(-745, 709, 20000),
@@ -224,8 +230,10 @@ def test_polynomial_exp_and_sincos_are_within_an_ulp_or_two_of_libm() -> None:
     with np.errstate(over="ignore"):
         ref = np.exp(a)
     normal = (ref > 1e-300) & np.isfinite(ref)
-    assert np.all(np.abs(e[normal] - ref[normal]) <= 2 * np.spacing(ref[normal]))
+    assert np.all(np.abs(e[normal] - ref[normal]) <= np.spacing(ref[normal]))
     np.testing.assert_array_equal(e[~normal & (ref > 1e-300)], ref[~normal & (ref > 1e-300)])
     np.testing.assert_allclose(e[ref <= 1e-300], ref[ref <= 1e-300], rtol=1e-12, atol=0)
-    np.testing.assert_allclose(s, np.sin(a), rtol=0, atol=3e-16)
-    np.testing.assert_allclose(c, np.cos(a), rtol=0, atol=3e-16)
+    for got, want in ((s, np.sin(a)), (c, np.cos(a))):
+        assert np.max(np.abs(got - want)) <= 2.3e-16
+        big = np.abs(want) > 1e-3  # relative (ulp) accuracy away from the zeros
+        assert np.all(np.abs(got - want)[big] <= 2 * np.spacing(np.abs(want[big])))

@@ -171,4 +171,4 @@ def write_report(ens: Ensemble, out_dir: Path, *, plots: bool = True) -> dict[st
 def _trim(stats: EnsembleStats, n_rows: int) -> EnsembleStats:
     if n_rows == len(stats.mean):
         return stats
-    return EnsembleStats(stats.n, stats.mean[:n_rows], stats.m2[:n_rows], stats.c1[:n_rows], stats.c2[:n_rows])
+    return stats.rows(n_rows)

@@ -249,7 +249,7 @@ def _run_batch_numba(
     state[:] = scenario.initial_pose
     T = len(grid)
     ref = np.zeros((T, 3))
-    acc = np.zeros((T, 13))
+    acc = np.zeros((T, kernels.ACC_WIDTH))
     n_keep = max(0, min(keep, stop) - start)
     kept = np.empty((n_keep, T, 3))
     for k0 in range(0, max(n_steps, 1), K):
@@ -265,8 +265,7 @@ def _run_batch_numba(
                     gens.fill(j, raw[j - a, :kk], last)
             kernels.run_block(model, p, h, state[a:b], raw[: b - a], kk, rec_at, g0, ref, acc,
                               kept[a : min(b, n_keep)], a == 0)
-    mean, m2, c1, c2 = kernels.block_stats(n, ref, acc)
-    return EnsembleStats(n, mean, m2, c1, c2), (kept if n_keep else None)
+    return kernels.block_stats(n, ref, acc), (kept if n_keep else None)
 
 
 def _warm_up(model: str) -> None:
@@ -276,7 +275,7 @@ def _warm_up(model: str) -> None:
     p = kernels.KernelParams(np.zeros(1, np.int64), np.zeros((1, 4)), 0, np.ones(2), 0,
                              np.zeros(2), 1.0, 1.0)
     kernels.run_block(model, p, 0.1, s, np.zeros((1, 1, 2)), 1, np.arange(2), 0,
-                      np.zeros((2, 3)), np.zeros((2, 13)), np.empty((0, 2, 3)))
+                      np.zeros((2, 3)), np.zeros((2, kernels.ACC_WIDTH)), np.empty((0, 2, 3)))
 
 
 def _resolve_backend(backend: str | None, scenario: Scenario) -> str:
