@@ -10,15 +10,23 @@
   exact mean (and covariance) of the pose.
 * :func:`scalar_results` -- the scalar exact results of a scenario (for summary.json).
 
-Everything here describes the *SDE model* (eq. 6 corrected); for linear F, additive
-noise and a linear stimulus it coincides with the sensor model.  Imports only numpy,
-scipy and :mod:`braitenberg_ros.model`.
+* :func:`closure_moments` -- the moments of either model (``sde``, ``sensor``; the sensor
+  model's drift and diffusion in :mod:`.coefficients`) propagated on the Euler--Maruyama
+  moment map by a closure: ``taylor`` (the corrected (13)-(14) on the map),
+  ``unscented`` (6-point cubature), ``mixture`` (a Gaussian sum with an adaptive split
+  trigger, :mod:`.mixture`).
+
+:func:`moment_equations`, :class:`GradientTheory` and :class:`ConstantTheory` describe the
+*SDE model* (eq. 6 corrected); for linear F, additive noise and a linear stimulus it
+coincides with the sensor model.  Imports only numpy, scipy and
+:mod:`braitenberg_ros.model`.
 """
 
 from __future__ import annotations
 
 from braitenberg_ros.model import Additive, Constant, Linear, LinearGradient, Scenario
 
+from .coefficients import MODELS, ClosureError, coefficients
 from .constant import ConstantTheory
 from .gradient import GradientTheory, wrap_angle
 from .moments import (
@@ -29,11 +37,19 @@ from .moments import (
     moment_rhs,
     noise_matrix,
 )
+from .propagate import CLOSURES, ClosureSolution, check_step, closure_moments
 
 __all__ = [
+    "CLOSURES",
+    "MODELS",
+    "ClosureError",
+    "ClosureSolution",
     "ConstantTheory",
     "GradientTheory",
     "MomentSolution",
+    "check_step",
+    "closure_moments",
+    "coefficients",
     "drift_hessian",
     "drift_jacobian",
     "moment_equations",

@@ -1,0 +1,167 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Drift f and noise matrix G of the Euler--Maruyama map of either model, at many points.
+
+Both models step as X' = X + h f(X) + sqrt(h) G(X) xi' with E xi' = 0, Cov xi' = I
+(closures.md sections 2-3), so a closure only needs f and G at its quadrature points:
+
+* **SDE model** (eq. 6 corrected): f = (F cos th, F sin th, -(delta/d) F'(S) q) and the
+  columns of G are D- (cos th/2, sin th/2, 1/d) and D+ (cos th/2, sin th/2, -1/d), all at
+  the midpoint (``sde_coefficients`` of the model layer).
+* **sensor model** (what the ROS loop computes): one step from X reads
+  s_k = S_k + sigma_k xi_k / sqrt(h) at the true sensor positions and drives with
+  v = (F(s_r) + F(s_l))/2, omega = (F(s_r) - F(s_l))/d.  Its conditional moments give::
+
+      f_sen = (vbar cos th, vbar sin th, omegabar),  vbar = (Fbar_r + Fbar_l)/2,
+      omegabar = (Fbar_r - Fbar_l)/d,   Fbar_k = E_xi F(S_k + sigma_k xi / sqrt(h)),
+      G_sen columns g_r (cos th/2, sin th/2, 1/d) and g_l (cos th/2, sin th/2, -1/d),
+      g_k^2 = h Var_xi F(S_k + sigma_k xi / sqrt(h)).
+
+  Linear F = a0 - a1 s: Fbar_k = F(S_k), g_k^2 = a1^2 sigma_k^2, and the sensor model *is*
+  the EM discretisation of dX = f_sen dt + G_sen dW, exactly.  Exponential
+  F = a0 exp(-s/c): with u^2 = sigma_k^2 / (c^2 h) (lognormal, exact),
+  Fbar_k = F(S_k) exp(u^2/2) and g_k^2 = h Fbar_k^2 (exp(u^2) - 1).  Any other F: 40-point
+  Gauss--Hermite in xi.  The per-step noise xi' is then not Gaussian; the moment map
+  uses only its first two moments, which it has exactly.
+
+For linear F, additive noise and a linear stimulus the two models' coefficients are
+equal (the SDE model is the sensor model's expansion about the midpoint, which is exact
+there); elsewhere they differ at O(delta^2).  Units: f in (m/s, m/s, rad/s), G in
+(m, m, rad) / sqrt(s); h in s.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.polynomial.hermite_e import hermegauss
+from numpy.typing import NDArray
+
+from braitenberg_ros.model import Exponential, Linear, Scenario, sde_coefficients
+from braitenberg_ros.model.connection import Connection
+
+__all__ = ["MODELS", "ClosureError", "Coefficients", "coefficients", "sensor_wheel_moments"]
+
+FloatArray = NDArray[np.float64]
+
+#: The models a theory can describe.
+MODELS = ("sde", "sensor")
+
+#: u^2 = sigma^2 / (c^2 h) above which E F^2 = F^2 exp(2 u^2) of the exponential
+#: connection overflows a float (exp(709) is the largest).
+_MAX_U2 = 350.0
+_GH_X, _GH_W = hermegauss(40)
+_GH_W = _GH_W / _GH_W.sum()
+
+
+class ClosureError(ValueError):
+    """A scenario, model or closure the theory cannot handle (the message says why)."""
+
+
+#: f, G at points (P, 3) -> ((P, 3), (P, 3, 2)).
+DriftDiffusion = Callable[[FloatArray], tuple[FloatArray, FloatArray]]
+
+
+@dataclass(frozen=True)
+class Coefficients:
+    """The EM map's coefficients of one model of one scenario at one step h.
+
+    Attributes
+    ----------
+    model : {"sde", "sensor"}
+        Which model.
+    h : float
+        The step in s (the sensor model's coefficients depend on it).
+    evaluate : callable
+        ``evaluate(X)`` with X of shape (P, 3) (x [m], y [m], theta [rad]) returns
+        f (P, 3) and G (P, 3, 2) (columns for the right and left sensor's noise).
+    """
+
+    model: str
+    h: float
+    evaluate: DriftDiffusion
+
+    def drift(self, X: FloatArray) -> FloatArray:
+        """F(X) only, (P, 3)."""
+        return self.evaluate(X)[0]
+
+
+def _columns(c: FloatArray, s: FloatArray, gr: FloatArray, gl: FloatArray, d: float) -> FloatArray:
+    """G with columns gr (c/2, s/2, 1/d) and gl (c/2, s/2, -1/d), (P, 3, 2)."""
+    G = np.empty((len(c), 3, 2))
+    G[:, 0, 0] = 0.5 * gr * c
+    G[:, 1, 0] = 0.5 * gr * s
+    G[:, 2, 0] = gr / d
+    G[:, 0, 1] = 0.5 * gl * c
+    G[:, 1, 1] = 0.5 * gl * s
+    G[:, 2, 1] = -gl / d
+    return G
+
+
+def sensor_wheel_moments(
+    connection: Connection, S: FloatArray, sigma: FloatArray, h: float
+) -> tuple[FloatArray, FloatArray]:
+    """Fbar = E F(S + sigma xi / sqrt(h)) and g^2 = h Var F(S + sigma xi / sqrt(h)).
+
+    Exact for :class:`~braitenberg_ros.model.Linear` (Fbar = F(S), g^2 = a1^2 sigma^2) and
+    :class:`~braitenberg_ros.model.Exponential` (lognormal, module docstring); 40-point
+    Gauss--Hermite otherwise.  Units: m/s and m^2/s.
+    """
+    if isinstance(connection, Linear):
+        return np.asarray(connection.F(S), dtype=float), (connection.a1 * sigma) ** 2
+    if isinstance(connection, Exponential):
+        u2 = sigma * sigma / (connection.scale**2 * h)
+        if np.any(u2 > _MAX_U2):
+            raise ClosureError(
+                "sensor model with an exponential connection: sigma^2 / (scale^2 h) = "
+                f"{float(np.max(u2)):.4g} > {_MAX_U2:g}, so E F^2 = F^2 exp(2 sigma^2 / "
+                "(scale^2 h)) overflows; use a larger step, a larger connection.scale or "
+                "the sde model"
+            )
+        fbar = connection.F(S) * np.exp(0.5 * u2)
+        return fbar, h * fbar * fbar * np.expm1(u2)
+    readings = S[..., None] + (sigma / math.sqrt(h))[..., None] * _GH_X
+    vals = connection.F(readings)
+    fbar = vals @ _GH_W
+    return fbar, h * np.maximum(((vals - fbar[..., None]) ** 2) @ _GH_W, 0.0)
+
+
+def coefficients(scenario: Scenario, model: str, h: float | None = None) -> Coefficients:
+    """Return the drift and noise of ``model`` for ``scenario`` at step ``h`` (default its own).
+
+    Raises
+    ------
+    ClosureError
+        An unknown model, or coefficients that cannot be computed (the message says why).
+    """
+    if model not in MODELS:
+        raise ClosureError(f"model {model!r}: must be one of {', '.join(MODELS)}")
+    h = scenario.step if h is None else float(h)
+    stim, conn, noise, veh = (scenario.stimulus, scenario.connection, scenario.noise,
+                              scenario.vehicle)
+    d = veh.wheelbase
+
+    if model == "sde":
+        def evaluate(X: FloatArray) -> tuple[FloatArray, FloatArray]:
+            x, y, th = X[:, 0], X[:, 1], X[:, 2]
+            F, w, c, s, Dm, Dp = sde_coefficients(stim, conn, noise, veh, x, y, th)
+            f = np.stack([F * c, F * s, w], axis=-1)
+            return f, _columns(c, s, Dm, Dp, d)
+    else:
+        def evaluate(X: FloatArray) -> tuple[FloatArray, FloatArray]:
+            x, y, th = X[:, 0], X[:, 1], X[:, 2]
+            c, s = np.cos(th), np.sin(th)
+            xr, yr, xl, yl = veh.sensor_positions(x, y, th)
+            S = stim.value(np.concatenate([xr, xl]), np.concatenate([yr, yl]))
+            fbar, g2 = sensor_wheel_moments(conn, S, noise.sigma(S), h)
+            n = len(x)
+            fr, fl = fbar[:n], fbar[n:]
+            v = 0.5 * (fr + fl)
+            f = np.stack([v * c, v * s, (fr - fl) / d], axis=-1)
+            return f, _columns(c, s, np.sqrt(g2[:n]), np.sqrt(g2[n:]), d)
+
+    # fail early on coefficients that cannot be computed at the start
+    evaluate(np.asarray([scenario.initial_pose], dtype=float))
+    return Coefficients(model, h, evaluate)
