@@ -127,9 +127,10 @@ class EnsembleStats:
         dev = traj - mean[:, :, None]
         sq = dev * dev
         self.mean[rows] = mean
-        self.m2[rows] = np.einsum("tip,tjp->tij", dev, dev)
-        self.m3[rows] = np.einsum("tip,tjp->tij", sq, dev)
-        self.m4[rows] = np.einsum("tip,tjp->tij", sq, sq)
+        devT = np.swapaxes(dev, 1, 2)
+        self.m2[rows] = dev @ devT
+        self.m3[rows] = sq @ devT
+        self.m4[rows] = sq @ np.swapaxes(sq, 1, 2)
         c = np.cos(traj[:, 2, :])
         s = np.sin(traj[:, 2, :])
         self.c1[rows] = c.sum(axis=1) + 1j * s.sum(axis=1)
