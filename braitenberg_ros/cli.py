@@ -1,4 +1,4 @@
-"""The ``braitenberg`` command (layer 7): simulate, run, analyze, recover.
+"""The ``braitenberg`` command (layer 7): simulate, run, analyze, recover, theory.
 
 Examples
 --------
@@ -8,6 +8,7 @@ Examples
     braitenberg run config/fig2a_additive.yaml --episodes 50 --out out/run1
     braitenberg analyze out/run1 --out out/analysis
     braitenberg recover out/broken --out out/recovered
+    braitenberg theory config/fig3_moments.yaml --model sensor --closure mixture --out out/th
 
 Errors in the input (a bad scenario, an existing output, a damaged bag) end the command
 with exit status 2 and a message naming the problem; nothing already written is touched.
@@ -83,9 +84,26 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         )
     finally:
         close()
-    summary = write_report(res, out, plots=not args.no_plots)
+    summary = write_report(res, out, plots=not args.no_plots, closure=args.closure)
+    _log_bands(summary)
     log.info("wrote %s: %s", out, ", ".join(summary["files"]))
     return 0
+
+
+def _log_bands(summary: dict) -> None:
+    """State how long each closure stays in the Monte Carlo band (the report's headline)."""
+    from .analysis import band_lines
+
+    for line in band_lines(summary):
+        log.info("%s", line)
+
+
+def _add_closure_option(s: argparse.ArgumentParser) -> None:
+    from .theory import CLOSURES
+
+    s.add_argument("--closure", choices=CLOSURES, default="mixture",
+                   help="closure written to theory.csv (default mixture); summary.json and "
+                   "moments.png compare every closure with the data")
 
 
 # ---- parser -----------------------------------------------------------------------
@@ -123,6 +141,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-plots", action="store_true", help="write the tables only")
     s.add_argument("--force", action="store_true",
                    help="write into a non-empty output directory, replacing report files")
+    _add_closure_option(s)
     s.set_defaults(func=cmd_simulate)
     for extra in _EXTRA_COMMANDS:
         extra(sub)
@@ -256,7 +275,8 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         raise CLIError(str(exc)) from None
     log.info("%s: %d episode(s) of %d steps of %g s", args.bag, ens.stats.n,
              ens.scenario.n_steps, ens.scenario.step)
-    summary = write_report(ens, out, plots=not args.no_plots)
+    summary = write_report(ens, out, plots=not args.no_plots, closure=args.closure)
+    _log_bands(summary)
     log.info("wrote %s: %s", out, ", ".join(summary["files"]))
     return 0
 
@@ -276,6 +296,7 @@ def _add_analyze(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--no-plots", action="store_true", help="write the tables only")
     s.add_argument("--force", action="store_true",
                    help="write into a non-empty output directory, replacing report files")
+    _add_closure_option(s)
     s.set_defaults(func=cmd_analyze)
 
 
@@ -303,7 +324,60 @@ def _add_recover(sub: argparse._SubParsersAction) -> None:
     s.set_defaults(func=cmd_recover)
 
 
-_EXTRA_COMMANDS.extend([_add_run, _add_analyze, _add_recover])
+# ---- theory -------------------------------------------------------------------------
+def cmd_theory(args: argparse.Namespace) -> int:
+    """Write a closure's moments on the EM moment map to theory.csv (no Monte Carlo)."""
+    import time
+
+    from .analysis import write_moments_csv
+    from .theory import ClosureError, closure_moments
+
+    scenario = _load(args.scenario)
+    out = Path(args.out)
+    _check_out_dir(out, args.force)
+    t0 = time.perf_counter()
+    try:
+        sol = closure_moments(scenario, args.model, args.closure, args.step)
+    except ClosureError as exc:
+        raise CLIError(f"{args.scenario}: {exc}") from None
+    wall = time.perf_counter() - t0
+    out.mkdir(parents=True, exist_ok=True)
+    write_moments_csv(out / "theory.csv", sol.t, sol.mean, sol.cov, None)
+    log.info("%s closure of the %s model, %d steps of %g s in %.2f s (%d component(s) at the "
+             "end) -> %s", args.closure, args.model, len(sol.t) - 1, sol.h, wall,
+             sol.components[-1], out / "theory.csv")
+    if sol.saturated:
+        log.warning("the mixture reached its maximum number of components; splits were "
+                    "refused from then on, so its later moments are less accurate")
+    return 0
+
+
+def _add_theory(sub: argparse._SubParsersAction) -> None:
+    from .theory import CLOSURES, MODELS
+
+    s = sub.add_parser(
+        "theory", help="moment closure of a scenario -> theory.csv (no Monte Carlo)",
+        description="Propagate the mean and covariance of the sde or sensor model with a "
+        "moment closure on the Euler-Maruyama moment map, from the scenario's deterministic "
+        "start, and write theory.csv (the moments.csv columns, n empty, a row at every step "
+        "from t = 0 to the duration).",
+    )
+    s.add_argument("scenario", help="scenario file (a ROS 2 parameters YAML file, see config/)")
+    s.add_argument("--model", choices=MODELS, required=True,
+                   help="sde: eq. (6) corrected; sensor: raw noisy readings at the true sensor "
+                   "positions through F, as the ROS loop computes")
+    s.add_argument("--closure", choices=CLOSURES, required=True,
+                   help="taylor: the corrected (13)-(14); unscented: 6-point cubature; "
+                   "mixture: Gaussian sum with adaptive splitting")
+    s.add_argument("--step", type=float, default=None, metavar="H",
+                   help="step h in s (default the scenario's; must divide the duration)")
+    s.add_argument("--out", required=True, help="output directory")
+    s.add_argument("--force", action="store_true",
+                   help="write into a non-empty output directory, replacing theory.csv")
+    s.set_defaults(func=cmd_theory)
+
+
+_EXTRA_COMMANDS.extend([_add_run, _add_analyze, _add_recover, _add_theory])
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -45,11 +45,15 @@ def test_simulate_writes_the_contract_outputs(tmp_path: Path) -> None:
     assert s["theory"]["eq17_heading_variance"] == pytest.approx(0.08)
     assert s["theory"]["von_mises_kappa"] == pytest.approx(12.5)
     assert s["theory"]["heading_variance_time_constant"] == pytest.approx(1.0)
-    # linear S, linear F, additive noise: the sensor model is the SDE; with 300 paths the
-    # mean stays inside the 5 SE band (and t = 0, all paths equal, is no departure)
-    assert s["theory_model"] == "sde"
+    # sensor data get the sensor-model theory (here equal to the SDE's: linear S, linear F,
+    # additive noise); Fig. 4a is in band throughout for every closure
+    assert s["theory_model"] == "sensor" and s["closure"] == "mixture"
+    for name in ("taylor", "unscented", "mixture"):
+        r = s["closures"][name]
+        assert r["first_exit_time"] is None and r["time_in_band"] == pytest.approx(10.0), name
+        assert (r["z"], r["relative"], r["t0"], r["paths"]) == (3.5, 0.1, 0.1, 300)
+    assert s["cross_model"]["theory_model"] == "sde"
     assert s["moment_closure"]["departure_time"] is None
-    assert s["moment_closure"]["max_mean_z"] < 5
 
 
 def test_simulate_refuses_a_non_empty_output_directory(tmp_path: Path, caplog) -> None:

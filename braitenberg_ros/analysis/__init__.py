@@ -4,9 +4,16 @@ Never imports the ROS nodes.
 """
 
 from .bag import load_bag_ensemble, read_bag_episodes
-from .report import MOMENT_COLUMNS, Ensemble, read_moments_csv, write_moments_csv, write_report
+from .report import (
+    MOMENT_COLUMNS,
+    Ensemble,
+    band_lines,
+    read_moments_csv,
+    write_moments_csv,
+    write_report,
+)
 
 __all__ = [
-    "MOMENT_COLUMNS", "Ensemble", "load_bag_ensemble", "read_bag_episodes", "read_moments_csv",
-    "write_moments_csv", "write_report",
+    "MOMENT_COLUMNS", "Ensemble", "band_lines", "load_bag_ensemble", "read_bag_episodes",
+    "read_moments_csv", "write_moments_csv", "write_report",
 ]

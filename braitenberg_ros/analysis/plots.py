@@ -1,11 +1,13 @@
+# SPDX-License-Identifier: Apache-2.0
 """PNG figures in the spirit of the paper's Figs. 2-4, readable without the paper.
 
 * ``trajectories.png`` (Fig. 2): individual paths over the stimulus, their mean and
   the noiseless path.
-* ``moments.png`` (Fig. 3): each mean and covariance entry over time, Monte Carlo
-  (with a +-2 SE band for the means) against the moment equations (13)-(14), corrected.
-* ``heading.png`` (Fig. 4): heading over time with 3-sigma bands (Monte Carlo, moment
-  equations; for a constant gradient also eq. 17 and the exact von Mises law) and, for a
+* ``moments.png`` (Fig. 3): all nine entries (3 means, 6 covariances) over time: the
+  Monte Carlo estimate with the band of the in-band test (z SE; covariances
+  z SE + 10 %), and every closure's curve with the time it leaves the band.
+* ``heading.png`` (Fig. 4): heading over time with 3-sigma bands (Monte Carlo, the chosen
+  closure; for a constant gradient also eq. 17 and the exact von Mises law) and, for a
   constant gradient, the histogram of the stationary wrapped heading against the von
   Mises density.
 """
@@ -13,12 +15,12 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ..theory import GradientTheory, MomentSolution, wrap_angle
+from ..theory import ClosureSolution, GradientTheory, wrap_angle
 
 if TYPE_CHECKING:
     from .report import Ensemble
@@ -37,14 +39,23 @@ def _pyplot():
     return plt
 
 
+_COLOURS = {"taylor": "tab:orange", "unscented": "tab:green", "mixture": "tab:red"}
+
+
 def write_plots(
-    ens: "Ensemble", sol: MomentSolution, noiseless: NDArray[np.float64], out_dir: Path
+    ens: Ensemble, sols: dict[str, ClosureSolution], closure: str,
+    bands: dict[str, dict[str, Any]], noiseless: NDArray[np.float64], out_dir: Path,
 ) -> list[str]:
-    """Write the figures; return their file names."""
+    """Write the figures; return their file names.
+
+    ``sols`` holds every closure's solution on the data's grid, ``closure`` names the one of
+    theory.csv, ``bands`` the in-band results (summary.json's ``closures``).
+    """
     plt = _pyplot()
+    sol = sols[closure]
     files = [
         _trajectories(plt, ens, sol, noiseless, out_dir),
-        _moments(plt, ens, sol, out_dir),
+        _moments(plt, ens, sols, bands, out_dir),
         _heading(plt, ens, sol, out_dir),
     ]
     return [f for f in files if f]
@@ -71,7 +82,7 @@ def _trajectories(plt, ens, sol, noiseless, out_dir: Path) -> str:
     ax.plot(ens.stats.mean[:, 0], ens.stats.mean[:, 1], color="tab:red", lw=2.2,
             label=f"mean of {ens.stats.n} noisy paths")
     ax.plot(sol.mean[:, 0], sol.mean[:, 1], color="tab:green", lw=1.6, ls="-.",
-            label="moment equations (mean)")
+            label=f"{sol.closure} closure (mean)")
     ax.plot(noiseless[:, 0], noiseless[:, 1], color="k", lw=1.6, ls="--", label="noiseless")
     x0, y0, _ = ens.scenario.initial_pose
     ax.plot([x0], [y0], "o", color="k", label="start")
@@ -89,31 +100,40 @@ def _trajectories(plt, ens, sol, noiseless, out_dir: Path) -> str:
     return name
 
 
-def _moments(plt, ens, sol, out_dir: Path) -> str:
+def _moments(plt, ens, sols, bands, out_dir: Path) -> str:
     t, st = ens.t, ens.stats
-    labels = ["x [m]", "y [m]", "θ [rad]"]
-    fig, axes = plt.subplots(3, 3, figsize=(12, 9), sharex=True)
-    se = np.sqrt(np.maximum(np.diagonal(st.cov, axis1=1, axis2=2), 0) / max(st.n, 1))
-    for i in range(3):
-        ax = axes[0, i]
-        ax.fill_between(t, st.mean[:, i] - 2 * se[:, i], st.mean[:, i] + 2 * se[:, i],
-                        color="tab:blue", alpha=0.3, label="Monte Carlo ± 2 SE")
-        ax.plot(t, st.mean[:, i], color="tab:blue", lw=1)
-        ax.plot(sol.t, sol.mean[:, i], color="tab:red", ls="--", label="moment equations")
-        ax.set_title(f"mean {labels[i]}")
-    pairs = [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)]
-    for k, (a, b) in enumerate(pairs):
-        ax = axes[1 + k // 3, k % 3]
-        ax.plot(t, st.cov[:, a, b], color="tab:blue", label="Monte Carlo")
-        ax.plot(sol.t, sol.cov[:, a, b], color="tab:red", ls="--", label="moment equations")
-        n = "xyθ"
-        ax.set_title(f"cov({n[a]}, {n[b]})")
+    n = "xyθ"
+    unit = ["m", "m", "rad"]
+    entries = [(f"mean {n[i]} [{unit[i]}]", st.mean[:, i], st.mean_se[:, i], 0.0,
+                lambda s, i=i: s.mean[:, i]) for i in range(3)]
+    for a, b in ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)):
+        entries.append((f"cov({n[a]}, {n[b]}) [{unit[a]} {unit[b]}]", st.cov[:, a, b],
+                        st.cov_se[:, a, b], 0.1, lambda s, a=a, b=b: s.cov[:, a, b]))
+    any_band = next(iter(bands.values()))
+    z, t0 = any_band["z"], any_band["t0"]
+    fig, axes = plt.subplots(3, 3, figsize=(13, 10), sharex=True)
+    for ax, (title, mc, se, rel, pick) in zip(axes.ravel(), entries):
+        half = z * se + rel * np.abs(mc)
+        ax.fill_between(t, mc - half, mc + half, color="tab:blue", alpha=0.25, lw=0,
+                        label=f"Monte Carlo ± (z SE{' + 10 %' if rel else ''}), z = {z:g}")
+        ax.plot(t, mc, color="tab:blue", lw=1, label=f"Monte Carlo, {st.n} paths")
+        for name, sol in sols.items():
+            r = bands[name]
+            left = (f"leaves {r['first_exit_time']:.2f} s" if r["first_exit_time"] is not None
+                    else "in band")
+            ax.plot(sol.t, pick(sol), color=_COLOURS.get(name, "k"), lw=1.1, ls="--",
+                    label=f"{name} ({left})")
+            if r["first_exit_time"] is not None:
+                ax.axvline(r["first_exit_time"], color=_COLOURS.get(name, "k"), lw=0.6, ls=":")
+        ax.axvspan(0, t0, color="0.85", lw=0)
+        ax.set_title(title, fontsize=9)
     for ax in axes[-1]:
         ax.set_xlabel("t since episode start [s]")
-    axes[0, 0].legend(fontsize=8)
-    axes[1, 0].legend(fontsize=8)
-    fig.suptitle(f"Ensemble moments: {st.n} paths ({ens.model} model) vs the corrected "
-                 "moment equations (13)-(14)")
+    axes[0, 0].legend(fontsize=7, loc="best")
+    axes[1, 0].legend(fontsize=7, loc="best")
+    model = next(iter(sols.values())).model
+    fig.suptitle(f"Ensemble moments ({ens.model} data) vs the {model}-model closures on the "
+                 f"Euler-Maruyama moment map; grey: t < {t0:g} s, not tested", fontsize=10)
     fig.tight_layout()
     name = "moments.png"
     fig.savefig(out_dir / name, dpi=100)
@@ -141,7 +161,7 @@ def _heading(plt, ens, sol, out_dir: Path) -> str:
     ax.plot(t, m - 3 * sd, color="tab:blue", lw=1, ls=":")
     sdm = np.sqrt(np.maximum(sol.cov[:, 2, 2], 0))
     ax.plot(sol.t, sol.mean[:, 2] - psi + 3 * sdm, color="tab:red", ls="--",
-            label="moment equations ± 3σ")
+            label=f"{sol.closure} closure ± 3σ")
     ax.plot(sol.t, sol.mean[:, 2] - psi - 3 * sdm, color="tab:red", ls="--")
     if gt is not None:
         s17 = 3 * np.sqrt(gt.eq17_variance)

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Tables and summary of an ensemble against the theory: the output of ``simulate`` and ``analyze``.
 
 Both commands reduce an ensemble (batch-engine paths or recorded episodes) to
@@ -6,11 +7,15 @@ Both commands reduce an ensemble (batch-engine paths or recorded episodes) to
 
 * ``moments.csv`` -- ``t,n,mean_x,mean_y,mean_theta,cov_xx,cov_xy,cov_xtheta,cov_yy,
   cov_ytheta,cov_thetatheta`` (theta unwrapped along each path; t since the episode start);
-* ``theory.csv`` -- the same columns from the moment equations (13)-(14), corrected
-  (``n`` empty);
+* ``theory.csv`` -- the same columns (``n`` empty) from the chosen closure (``--closure``,
+  default ``mixture``) of the theory of the model that produced the data (``sde`` for
+  ``sde`` paths; ``sensor`` for ``sensor`` paths and recorded ROS episodes), propagated on
+  the Euler--Maruyama moment map with the data's step h (:mod:`braitenberg_ros.theory`);
 * ``summary.json`` -- scenario, model, seed, paths, the scalar exact results of the
-  scenario, Monte Carlo counterparts and where the moment closure leaves the Monte
-  Carlo band;
+  scenario and their Monte Carlo counterparts, and for *every* closure the in-band test of
+  closures.md section 4 (:mod:`.band`: first exit time, the entry that left, the
+  measure's parameters); for sensor or recorded data also the SDE-model theory's figure,
+  labelled ``cross_model``;
 * PNG plots (:mod:`braitenberg_ros.analysis.plots`).
 """
 
@@ -20,6 +25,7 @@ import csv
 import json
 import logging
 import math
+import time
 from pathlib import Path
 from typing import Any
 
@@ -27,10 +33,21 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .. import __version__
-from ..engines import EnsembleResult, EnsembleStats, noiseless_trajectory
-from ..theory import GradientTheory, moment_equations, scalar_results, wrap_angle
+from ..engines import EnsembleResult, noiseless_trajectory
+from ..theory import (
+    CLOSURES,
+    ClosureSolution,
+    GradientTheory,
+    closure_moments,
+    scalar_results,
+    wrap_angle,
+)
+from .band import in_band
 
-__all__ = ["MOMENT_COLUMNS", "Ensemble", "write_report", "write_moments_csv", "read_moments_csv"]
+__all__ = [
+    "MOMENT_COLUMNS", "Ensemble", "band_lines", "closure_comparison", "read_moments_csv",
+    "theory_model_of", "write_moments_csv", "write_report",
+]
 
 log = logging.getLogger(__name__)
 
@@ -69,31 +86,80 @@ def read_moments_csv(path: Path) -> dict[str, NDArray[np.float64]]:
     return {c: np.array([float(r[c]) if r[c] != "" else math.nan for r in rows]) for c in MOMENT_COLUMNS}
 
 
-def _closure_departure(
-    t: NDArray[np.float64], stats: EnsembleStats, th_mean: NDArray[np.float64],
-    th_cov: NDArray[np.float64], z: float = 5.0,
-) -> dict[str, Any]:
-    """First time the moment equations leave the Monte Carlo band of the mean (|dev| > z SE).
+def theory_model_of(data_model: str) -> str:
+    """Return the model whose theory describes ``data_model`` data (``ros``: sensor paths)."""
+    return "sde" if data_model == "sde" else "sensor"
 
-    The standard error of the mean is sqrt(diag(cov)/n).  A departure that persists is the
-    closure's error, not sampling noise; the report shows it rather than hiding it.
-    """
-    n = stats.n
-    if n < 2:
-        return {}
-    var_mc = np.maximum(np.diagonal(stats.cov, axis1=1, axis2=2), 0.0)
-    # Round-off scale of the data: at t = 0 every path is at the same pose and the
-    # "spread" is rounding noise (~1e-16), which must not count as a departure.
-    tiny = 1e-9 * (1.0 + np.abs(stats.mean))
-    se = np.maximum(np.sqrt(var_mc / n), tiny)
-    zs = np.abs(stats.mean - th_mean) / se
-    out: dict[str, Any] = {"threshold_standard_errors": z, "max_mean_z": float(np.max(zs))}
-    bad = np.nonzero((zs > z).any(axis=1))[0]
-    out["departure_time"] = float(t[bad[0]]) if len(bad) else None
-    var_th = np.diagonal(th_cov, axis1=1, axis2=2)
-    rel = np.abs(var_th - var_mc) / np.maximum(var_mc, tiny)
-    out["max_relative_variance_error"] = [float(v) for v in np.max(rel, axis=0)]
+
+def _on_grid(sol: ClosureSolution, t: NDArray[np.float64]) -> ClosureSolution:
+    """Return the solution at the data's times (exact where they are on the step grid)."""
+    if len(sol.t) == len(t) and np.allclose(sol.t, t, rtol=0, atol=1e-9):
+        return sol
+    mean = np.column_stack([np.interp(t, sol.t, sol.mean[:, i]) for i in range(3)])
+    cov = np.stack([np.interp(t, sol.t, sol.cov[:, i, j]) for i in range(3) for j in range(3)],
+                   axis=1).reshape(-1, 3, 3)
+    comps = np.interp(t, sol.t, sol.components).round().astype(int)
+    return ClosureSolution(sol.closure, sol.model, sol.h, t, mean, cov, comps, sol.saturated)
+
+
+def _band_summary(ens: Ensemble, sol: ClosureSolution, wall: float) -> dict[str, Any]:
+    st = ens.stats
+    res = in_band(ens.t, ens.scenario.step, st.n, st.mean, st.cov, st.mean_se, st.cov_se,
+                  sol.mean, sol.cov)
+    out = res.as_dict()
+    out.update(theory_model=sol.model, step=sol.h, components_final=int(sol.components[-1]),
+               saturated=sol.saturated, wall_time_s=round(wall, 3))
     return out
+
+
+def closure_comparison(
+    ens: Ensemble, closure: str = "mixture"
+) -> tuple[dict[str, ClosureSolution], dict[str, Any]]:
+    """Every closure of the data's model on the data's grid, and their in-band results.
+
+    Returns the solutions by closure name and the ``closures`` block of summary.json
+    (plus ``cross_model``: the SDE-model theory with ``closure``, for sensor or recorded
+    data).
+    """
+    model = theory_model_of(ens.model)
+    sols: dict[str, ClosureSolution] = {}
+    block: dict[str, Any] = {}
+    for name in CLOSURES:
+        t0 = time.perf_counter()
+        sol = closure_moments(ens.scenario, model, name)
+        wall = time.perf_counter() - t0
+        sols[name] = _on_grid(sol, ens.t)
+        block[name] = _band_summary(ens, sols[name], wall)
+        if sol.saturated:
+            log.info("closure %s: the mixture reached its maximum number of components; "
+                     "splits were refused from then on (summary.json: saturated)", name)
+    out: dict[str, Any] = {"closures": block}
+    if model != "sde":
+        t0 = time.perf_counter()
+        cross = _on_grid(closure_moments(ens.scenario, "sde", closure), ens.t)
+        out["cross_model"] = {
+            "note": f"SDE-model theory against {ens.model} data: a different model, for "
+                    "comparison only",
+            "closure": closure,
+            **_band_summary(ens, cross, time.perf_counter() - t0),
+        }
+    return sols, out
+
+
+def band_lines(summary: dict[str, Any]) -> list[str]:
+    """One line per closure: how long it stays in the Monte Carlo band (for the log)."""
+    lines = []
+    dur = summary.get("duration")
+    for name, r in summary.get("closures", {}).items():
+        left = (f"leaves at {r['first_exit_time']:g} s ({r['entry']})"
+                if r["first_exit_time"] is not None else "in band for the whole run")
+        lines.append(f"{name:9s} ({r['theory_model']} theory): in band {r['time_in_band']:g} s"
+                     f" of {dur:g} s, {left}; z = {r['z']:g}, n = {r['paths']}")
+    cm = summary.get("cross_model")
+    if cm:
+        lines.append(f"cross-model ({cm['closure']}, sde theory vs {summary['model']} data): "
+                     f"in band {cm['time_in_band']:g} s")
+    return lines
 
 
 def _monte_carlo_scalars(ens: Ensemble) -> dict[str, Any]:
@@ -119,25 +185,32 @@ def _monte_carlo_scalars(ens: Ensemble) -> dict[str, Any]:
     return out
 
 
-def write_report(ens: Ensemble, out_dir: Path, *, plots: bool = True) -> dict[str, Any]:
+def write_report(
+    ens: Ensemble, out_dir: Path, *, plots: bool = True, closure: str = "mixture"
+) -> dict[str, Any]:
     """Write moments.csv, theory.csv, summary.json and the plots; return the summary.
 
     Parameters
     ----------
     ens : Ensemble
+        The data.
     out_dir : Path
         Created if missing; existing report files in it are replaced.
     plots : bool
         Also write the PNG figures.
+    closure : {"taylor", "unscented", "mixture"}
+        The closure written to theory.csv (summary.json and moments.png have all three).
     """
+    if closure not in CLOSURES:
+        raise ValueError(f"closure {closure!r}: must be one of {', '.join(CLOSURES)}")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     scn = ens.scenario
     write_moments_csv(out_dir / "moments.csv", ens.t, ens.stats.mean, ens.stats.cov, ens.stats.n)
-    sol = moment_equations(scn, ens.t)
-    if not sol.success:
-        log.warning("moment equations stopped early: %s", sol.message)
+    sols, block = closure_comparison(ens, closure)
+    sol = sols[closure]
     write_moments_csv(out_dir / "theory.csv", sol.t, sol.mean, sol.cov, None)
+    chosen = block["closures"][closure]
     summary: dict[str, Any] = {
         "package_version": __version__,
         "source": ens.source,
@@ -147,28 +220,24 @@ def write_report(ens: Ensemble, out_dir: Path, *, plots: bool = True) -> dict[st
         "step": scn.step,
         "duration": float(ens.t[-1]),
         "scenario": scn.to_params(runtime=False),
-        # the moment equations and exact results describe the SDE model (eq. 6 corrected);
-        # sensor-model and recorded ("ros") paths differ from it at O(delta^2) unless F is
-        # linear, the noise additive and the stimulus linear
-        "theory_model": "sde",
+        # the theory of the model that produced the data: recorded ("ros") episodes are
+        # sensor-model paths
+        "theory_model": theory_model_of(ens.model),
+        "closure": closure,
         "theory": scalar_results(scn),
         "monte_carlo": _monte_carlo_scalars(ens),
-        "moment_closure": (
-            _closure_departure(sol.t, _trim(ens.stats, len(sol.t)), sol.mean, sol.cov)
-            if sol.success or len(sol.t) else {}
-        ),
+        **block,
+        # the closure of theory.csv, under the key earlier versions used
+        "moment_closure": {"closure": closure, "departure_time": chosen["first_exit_time"],
+                           "entry": chosen["entry"], "time_in_band": chosen["time_in_band"],
+                           "max_abs_z": chosen["max_abs_z"]},
         "files": ["moments.csv", "theory.csv", "summary.json"],
     }
     if plots:
         from .plots import write_plots
 
-        _, noiseless = noiseless_trajectory(scn, "sensor" if ens.model in ("sensor", "ros") else "sde", ens.t)
-        summary["files"] += write_plots(ens, sol, noiseless, out_dir)
+        _, noiseless = noiseless_trajectory(scn, theory_model_of(ens.model), ens.t)
+        summary["files"] += write_plots(ens, sols, closure, block["closures"], noiseless,
+                                        out_dir)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=True) + "\n")
     return summary
-
-
-def _trim(stats: EnsembleStats, n_rows: int) -> EnsembleStats:
-    if n_rows == len(stats.mean):
-        return stats
-    return stats.rows(n_rows)
