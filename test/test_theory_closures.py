@@ -36,9 +36,8 @@ STEPS = {"sde": sde_step, "sensor": sensor_step}
 
 
 def _one_step(scn, model, xi_r, xi_l):
-    x0, y0, th0 = (np.full(np.shape(xi_r), v) for v in scn.initial_pose)
-    return np.stack(STEPS[model](scn.stimulus, scn.connection, scn.noise, scn.vehicle,
-                                 scn.step, x0, y0, th0, xi_r, xi_l), axis=-1)
+    state = np.stack([np.full(np.shape(xi_r), v) for v in scn.initial_pose])
+    return STEPS[model](scn.model, scn.step, state, np.stack([xi_r, xi_l])).T
 
 
 @pytest.mark.parametrize("closure", CLOSURES)
@@ -92,8 +91,8 @@ def test_sensor_theory_equals_sde_theory_for_linear_f_additive_noise_linear_stim
     rng = np.random.default_rng(3)
     X = np.column_stack([rng.uniform(-3, 3, 50), rng.uniform(-3, 3, 50),
                          rng.uniform(-7, 7, 50)])
-    f_sde, G_sde = coefficients(FIG4A, "sde").evaluate(X)
-    f_sen, G_sen = coefficients(FIG4A, "sensor").evaluate(X)
+    f_sde, G_sde = coefficients(FIG4A.model, "sde", FIG4A.step).evaluate(X)
+    f_sen, G_sen = coefficients(FIG4A.model, "sensor", FIG4A.step).evaluate(X)
     np.testing.assert_allclose(f_sen, f_sde, rtol=0, atol=1e-14)
     gg = np.einsum("pik,pjk->pij", G_sde, G_sde)
     np.testing.assert_allclose(np.einsum("pik,pjk->pij", G_sen, G_sen), gg, rtol=0,

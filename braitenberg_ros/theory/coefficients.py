@@ -39,7 +39,7 @@ import numpy as np
 from numpy.polynomial.hermite_e import hermegauss
 from numpy.typing import NDArray
 
-from braitenberg_ros.model import Exponential, Linear, Scenario, sde_coefficients
+from braitenberg_ros.model import Exponential, Linear, Model, ModelKind, sde_coefficients
 from braitenberg_ros.model.connection import Connection
 
 __all__ = ["MODELS", "ClosureError", "Coefficients", "coefficients", "sensor_wheel_moments"]
@@ -47,7 +47,7 @@ __all__ = ["MODELS", "ClosureError", "Coefficients", "coefficients", "sensor_whe
 FloatArray = NDArray[np.float64]
 
 #: The models a theory can describe.
-MODELS = ("sde", "sensor")
+MODELS = tuple(str(k) for k in ModelKind)
 
 #: u^2 = sigma^2 / (c^2 h) above which E F^2 = F^2 exp(2 u^2) of the exponential
 #: connection overflows a float (exp(709) is the largest).
@@ -128,25 +128,28 @@ def sensor_wheel_moments(
     return fbar, h * np.maximum(((vals - fbar[..., None]) ** 2) @ _GH_W, 0.0)
 
 
-def coefficients(scenario: Scenario, model: str, h: float | None = None) -> Coefficients:
-    """Return the drift and noise of ``model`` for ``scenario`` at step ``h`` (default its own).
+def coefficients(
+    model: Model, kind: ModelKind | str, h: float, start: FloatArray | None = None
+) -> Coefficients:
+    """Return the drift and noise of the ``kind`` model (sde or sensor) of ``model`` at step h.
+
+    ``start`` (3,), if given, is evaluated once so that coefficients that cannot be
+    computed fail here, with a message, rather than inside a closure.
 
     Raises
     ------
     ClosureError
-        An unknown model, or coefficients that cannot be computed (the message says why).
+        An unknown model kind, or coefficients that cannot be computed (the message says why).
     """
-    if model not in MODELS:
-        raise ClosureError(f"model {model!r}: must be one of {', '.join(MODELS)}")
-    h = scenario.step if h is None else float(h)
-    stim, conn, noise, veh = (scenario.stimulus, scenario.connection, scenario.noise,
-                              scenario.vehicle)
+    if kind not in MODELS:
+        raise ClosureError(f"model {kind!r}: must be one of {', '.join(MODELS)}")
+    h = float(h)
+    stim, conn, noise, veh = model.stimulus, model.connection, model.noise, model.vehicle
     d = veh.wheelbase
 
-    if model == "sde":
+    if kind == ModelKind.SDE:
         def evaluate(X: FloatArray) -> tuple[FloatArray, FloatArray]:
-            x, y, th = X[:, 0], X[:, 1], X[:, 2]
-            F, w, c, s, Dm, Dp = sde_coefficients(stim, conn, noise, veh, x, y, th)
+            F, w, c, s, Dm, Dp = sde_coefficients(model, X.T)
             f = np.stack([F * c, F * s, w], axis=-1)
             return f, _columns(c, s, Dm, Dp, d)
     else:
@@ -162,6 +165,6 @@ def coefficients(scenario: Scenario, model: str, h: float | None = None) -> Coef
             f = np.stack([v * c, v * s, (fr - fl) / d], axis=-1)
             return f, _columns(c, s, np.sqrt(g2[:n]), np.sqrt(g2[n:]), d)
 
-    # fail early on coefficients that cannot be computed at the start
-    evaluate(np.asarray([scenario.initial_pose], dtype=float))
-    return Coefficients(model, h, evaluate)
+    if start is not None:
+        evaluate(np.asarray(start, dtype=float).reshape(1, 3))
+    return Coefficients(str(kind), h, evaluate)

@@ -115,7 +115,7 @@ def closure_moments(
     if closure not in CLOSURES:
         raise ClosureError(f"closure {closure!r}: must be one of {', '.join(CLOSURES)}")
     h, n = check_step(scenario, step)
-    coef = coefficients(scenario, model, h)
+    coef = coefficients(scenario.model, model, h, start=np.asarray(scenario.initial_pose))
     mean = np.empty((n + 1, 3))
     cov = np.empty((n + 1, 3, 3))
     comps = np.ones(n + 1, dtype=int)
