@@ -152,17 +152,22 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         summary = write_report(res, out, plots=not args.no_plots, closure=args.closure)
     except OSError as exc:
         raise CLIError(f"--out {out}: cannot write the report: {exc}") from None
-    _log_bands(summary)
+    status = _log_bands(summary)
     log.info("wrote %s: %s", out, ", ".join(summary["files"]))
-    return 0
+    return status
 
 
-def _log_bands(summary: dict) -> None:
-    """State how long each closure stays in the Monte Carlo band (the report's headline)."""
+def _log_bands(summary: dict) -> int:
+    """State how long each closure stays in the band; 1 if theory.csv's closure diverged."""
     from .analysis import band_lines
 
     for line in band_lines(summary):
         log.info("%s", line)
+    if summary["closures"][summary["closure"]]["diverged_at"] is not None:
+        log.error("the %s closure of theory.csv diverges: its rows are NaN from then on "
+                  "(exit status 1)", summary["closure"])
+        return 1
+    return 0
 
 
 def _add_closure_option(s: argparse.ArgumentParser) -> None:
@@ -345,9 +350,9 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     log.info("%s: %d episode(s) of %d steps of %g s", args.bag, ens.stats.n,
              ens.scenario.n_steps, ens.scenario.step)
     summary = write_report(ens, out, plots=not args.no_plots, closure=args.closure)
-    _log_bands(summary)
+    status = _log_bands(summary)
     log.info("wrote %s: %s", out, ", ".join(summary["files"]))
-    return 0
+    return status
 
 
 def _add_analyze(sub: argparse._SubParsersAction) -> None:
@@ -418,6 +423,10 @@ def cmd_theory(args: argparse.Namespace) -> int:
     if sol.saturated:
         log.warning("the mixture reached its maximum number of components; splits were "
                     "refused from then on, so its later moments are less accurate")
+    if sol.diverged_at is not None:
+        log.error("the %s closure's moments overflow at t = %g s: theory.csv is NaN from "
+                  "then on (exit status 1)", args.closure, sol.diverged_at)
+        return 1
     return 0
 
 

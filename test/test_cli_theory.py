@@ -88,3 +88,12 @@ def test_simulate_closure_option_chooses_theory_csv(tmp_path: Path) -> None:
     th = read_moments_csv(out / "theory.csv")
     sol = closure_moments(load_scenario(FIG4A), "sde", "taylor")
     np.testing.assert_array_equal(th["cov_thetatheta"], sol.cov[:, 2, 2])
+
+
+def test_theory_of_a_diverging_closure_exits_1_with_nan_rows(tmp_path: Path, caplog) -> None:
+    out = tmp_path / "th"
+    rc = main(["theory", str(ROOT / "config" / "fig4b_gradient_down.yaml"), "--model", "sde",
+               "--closure", "taylor", "--out", str(out)])
+    assert rc == 1 and "overflow" in caplog.text
+    th = read_moments_csv(out / "theory.csv")
+    assert len(th["t"]) == 2001 and np.isnan(th["cov_xx"][-1]) and np.isfinite(th["cov_xx"][1])

@@ -169,3 +169,19 @@ def test_fig3_mixture_outlasts_the_unscented_closure():
     mix = _band(scn, ens, closure_moments(scn, "sensor", "mixture"))
     assert 2.0 < uns.time_in_band < 4.5, uns  # closures.md: 2.9-3.2 s
     assert mix.first_exit_time is None, mix
+
+
+def test_an_unstable_closure_is_reported_as_diverged_not_raised():
+    scn = load_scenario(CONFIG / "fig4b_gradient_down.yaml")
+    sol = closure_moments(scn, "sde", "taylor")  # Sigma grows without bound at the unstable heading
+    assert sol.diverged_at is not None and 5.0 < sol.diverged_at < scn.duration
+    k = int(round(sol.diverged_at / scn.step))
+    assert np.all(np.isfinite(sol.cov[:k])) and np.all(np.isnan(sol.cov[k:]))
+    assert closure_moments(scn, "sde", "unscented").diverged_at is None
+    # a non-finite theory counts as out of band: the data themselves, NaN from step k on
+    st = simulate_ensemble(scn, 200, "sde", seed=1).stats
+    mean, cov = st.mean.copy(), st.cov.copy()
+    mean[k:], cov[k:] = np.nan, np.nan
+    res = in_band(sol.t, scn.step, st.n, st.mean, st.cov, st.mean_se, st.cov_se, mean, cov)
+    assert res.first_exit_time == pytest.approx(sol.diverged_at)
+    assert res.as_dict()["max_abs_z"] is None

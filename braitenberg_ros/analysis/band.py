@@ -52,7 +52,8 @@ class BandResult:
         first_exit_time, or the last time tested if the theory never leaves.
     max_abs_z : float
         Largest |deviation| / SE over the tested times and entries (the means and
-        covariances alike, before the relative allowance).
+        covariances alike, before the relative allowance); inf where the theory is not
+        finite (a diverged closure), which counts as leaving the band.
     z, relative, t0, paths : float, float, float, int
         The measure's parameters: band half-width in SEs, the covariances' relative
         allowance, the first time tested (s), the number of paths.
@@ -68,8 +69,11 @@ class BandResult:
     paths: int
 
     def as_dict(self) -> dict[str, Any]:
-        """JSON-ready fields."""
-        return asdict(self)
+        """JSON-ready fields (a non-finite max_abs_z becomes None)."""
+        out = asdict(self)
+        if not np.isfinite(out["max_abs_z"]):
+            out["max_abs_z"] = None
+        return out
 
 
 def _entries(mean: FloatArray, cov: FloatArray) -> FloatArray:
@@ -117,7 +121,7 @@ def in_band(
     se = np.sqrt(se2) + 1e-9 * (1.0 + np.abs(d))
     allow = np.zeros_like(d)
     allow[:, 3:] = relative * np.abs(d[:, 3:])
-    dev = np.abs(th - d)
+    dev = np.where(np.isfinite(th), np.abs(th - d), np.inf)  # a diverged theory has left
     tested = t >= t0 - 1e-12
     excess = np.where(tested[:, None], (dev - allow) / se - z, -np.inf)
     zs = np.where(tested[:, None], dev / se, 0.0)

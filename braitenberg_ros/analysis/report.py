@@ -99,7 +99,8 @@ def _on_grid(sol: ClosureSolution, t: NDArray[np.float64]) -> ClosureSolution:
     cov = np.stack([np.interp(t, sol.t, sol.cov[:, i, j]) for i in range(3) for j in range(3)],
                    axis=1).reshape(-1, 3, 3)
     comps = np.interp(t, sol.t, sol.components).round().astype(int)
-    return ClosureSolution(sol.closure, sol.model, sol.h, t, mean, cov, comps, sol.saturated)
+    return ClosureSolution(sol.closure, sol.model, sol.h, t, mean, cov, comps, sol.saturated,
+                           sol.diverged_at)
 
 
 def _band_summary(ens: Ensemble, sol: ClosureSolution, wall: float) -> dict[str, Any]:
@@ -108,7 +109,8 @@ def _band_summary(ens: Ensemble, sol: ClosureSolution, wall: float) -> dict[str,
                   sol.mean, sol.cov)
     out = res.as_dict()
     out.update(theory_model=sol.model, step=sol.h, components_final=int(sol.components[-1]),
-               saturated=sol.saturated, wall_time_s=round(wall, 3))
+               saturated=sol.saturated, diverged_at=sol.diverged_at,
+               wall_time_s=round(wall, 3))
     return out
 
 
@@ -130,6 +132,10 @@ def closure_comparison(
         wall = time.perf_counter() - t0
         sols[name] = _on_grid(sol, ens.t)
         block[name] = _band_summary(ens, sols[name], wall)
+        if sol.diverged_at is not None:
+            log.warning("closure %s (%s model): its moments overflow at t = %g s; they are "
+                        "NaN from then on (the closure is unstable here)", name, model,
+                        sol.diverged_at)
         if sol.saturated:
             log.info("closure %s: the mixture reached its maximum number of components; "
                      "splits were refused from then on (summary.json: saturated)", name)
@@ -153,6 +159,8 @@ def band_lines(summary: dict[str, Any]) -> list[str]:
     for name, r in summary.get("closures", {}).items():
         left = (f"leaves at {r['first_exit_time']:g} s ({r['entry']})"
                 if r["first_exit_time"] is not None else "in band for the whole run")
+        if r.get("diverged_at") is not None:
+            left += f"; diverges at {r['diverged_at']:g} s"
         lines.append(f"{name:9s} ({r['theory_model']} theory): in band {r['time_in_band']:g} s"
                      f" of {dur:g} s, {left}; z = {r['z']:g}, n = {r['paths']}")
     cm = summary.get("cross_model")

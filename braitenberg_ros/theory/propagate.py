@@ -53,6 +53,9 @@ class ClosureSolution:
         Mixture components at each time (1 for the other closures).
     saturated : bool
         The mixture wanted more than its maximum number of components.
+    diverged_at : float or None
+        The time (s) at which the closure's moments overflowed a float (an unstable
+        closure, e.g. ``taylor`` on Fig. 4b); the rows from then on are NaN.
     """
 
     closure: str
@@ -63,6 +66,7 @@ class ClosureSolution:
     cov: FloatArray
     components: NDArray[np.int_]
     saturated: bool = False
+    diverged_at: float | None = None
 
 
 def check_step(scenario: Scenario, step: float | None) -> tuple[float, int]:
@@ -106,6 +110,12 @@ def closure_moments(
         The mixture's split trigger (accumulated bending, :mod:`.mixture`), maximum
         components and (for comparison only) closures.md's fixed threshold instead.
 
+    Returns
+    -------
+    ClosureSolution
+        If the moments overflow (the closure itself is unstable), the rows from that step
+        on are NaN and ``diverged_at`` says when: a finding about the closure, not an error.
+
     Raises
     ------
     ClosureError
@@ -123,6 +133,7 @@ def closure_moments(
     S = np.zeros((3, 3))
     mean[0], cov[0] = mu, S
     mix = None
+    diverged = None
     if closure == "mixture":
         metric = mixture_metric(scenario) if tau is not None else np.ones(3)
         mix = Mixture.start(mu, S, metric, bend, k_max)
@@ -139,10 +150,13 @@ def closure_moments(
                 else:
                     m, c = gaussian_step(coef, mu[None], S[None])
                     mu, S = m[0], c[0]
+                if not (np.all(np.isfinite(mu)) and np.all(np.isfinite(S))):
+                    raise FloatingPointError("non-finite moments")
                 mean[k + 1], cov[k + 1] = mu, S
-        except FloatingPointError as exc:
-            raise ClosureError(f"closure {closure!r} ({model} model) on {scenario.source!r}: "
-                               f"the moments overflow at t = {(k + 1) * h:g} s ({exc})") from None
+        except (FloatingPointError, np.linalg.LinAlgError):
+            diverged = (k + 1) * h
+            mean[k + 1 :], cov[k + 1 :] = np.nan, np.nan
+            comps[k + 1 :] = comps[k]
     t = np.arange(n + 1) * h
     return ClosureSolution(closure, model, h, t, mean, cov, comps,
-                           bool(mix is not None and mix.saturated))
+                           bool(mix is not None and mix.saturated), diverged)

@@ -1,0 +1,114 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Validate the moment closures against Monte Carlo on every shipped scenario (run on demand).
+
+For each scenario in config/ and both models, simulates 15 000 paths (numba engine) per
+seed, propagates every closure of that model's theory on the EM moment map, and applies
+the in-band test of closures.md section 4 (z = 3.5, covariances + 10 %, from
+t >= max(10 h, 0.1 s)).  Prints a table of the time each closure stays in band, the
+theory's wall time on this process's one core, and checks the targets of issue 7:
+
+* Fig. 3 (three seeds, both models): mixture >= 7 s of 10;
+* Fig. 2a >= 7 s, Fig. 2b >= 5 s, Fig. 4a the whole run, Fig. 4b >= 5 s of 20 (mixture);
+* a 10 s mixture theory of Fig. 3 in <= 2 s of wall time (one core; on a loaded machine
+  this figure is not meaningful, and the script says so when the load average is high).
+
+Exit status 0 if every target is met, 1 otherwise.  ``--json FILE`` writes the results.
+
+    .venv/bin/python benchmarks/validate_closures.py [--paths 15000] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # the theory's cost on one core
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # the checkout, not an installed copy
+
+from braitenberg_ros.analysis.band import in_band  # noqa: E402
+from braitenberg_ros.engines import simulate_ensemble  # noqa: E402
+from braitenberg_ros.model import load_scenario  # noqa: E402
+from braitenberg_ros.theory import CLOSURES, closure_moments  # noqa: E402
+
+log = logging.getLogger("validate_closures")
+
+#: scenario -> (seeds, mixture target in s; None = the whole run)
+TARGETS = {
+    "fig3_moments": ((3, 101, 202), 7.0),
+    "fig2a_additive": ((7,), 7.0),
+    "fig2b_vanishing": ((7,), 5.0),
+    "fig4a_gradient_up": ((11,), None),
+    "fig4b_gradient_down": ((12, 13, 14), 5.0),
+}
+COST_TARGET_S = 2.0
+
+
+def main() -> int:
+    """Run the validation; return the exit status."""
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--paths", type=int, default=15000, help="Monte Carlo paths per seed")
+    ap.add_argument("--workers", type=int, default=None, help="engine worker processes")
+    ap.add_argument("--scenarios", nargs="*", default=list(TARGETS), help="subset to run")
+    ap.add_argument("--json", type=Path, default=None, help="write the results here")
+    args = ap.parse_args()
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else 0.0
+    ncpu = os.cpu_count() or 1
+    rows, failures = [], []
+    for name in args.scenarios:
+        seeds, target = TARGETS[name]
+        scn = load_scenario(ROOT / "config" / f"{name}.yaml")
+        for model in ("sde", "sensor"):
+            sols, walls = {}, {}
+            for closure in CLOSURES:
+                t0 = time.process_time()
+                sols[closure] = closure_moments(scn, model, closure)
+                walls[closure] = time.process_time() - t0
+            for seed in seeds:
+                ens = simulate_ensemble(scn, args.paths, model, seed=seed, workers=args.workers)
+                st = ens.stats
+                row = {"scenario": name, "model": model, "seed": seed, "paths": st.n}
+                for closure, sol in sols.items():
+                    r = in_band(ens.t, scn.step, st.n, st.mean, st.cov, st.mean_se, st.cov_se,
+                                sol.mean, sol.cov)
+                    row[closure] = {"time_in_band": r.time_in_band, "entry": r.entry,
+                                    "cpu_s": round(walls[closure], 3),
+                                    "components": int(sol.components[-1]),
+                                    "saturated": sol.saturated}
+                rows.append(row)
+                got = row["mixture"]["time_in_band"]
+                need = scn.duration if target is None else target
+                ok = (row["mixture"]["entry"] is None) if target is None else got >= need
+                if not ok:
+                    failures.append(f"{name} {model} seed {seed}: mixture in band {got:g} s, "
+                                    f"target {need:g} s")
+                log.info("%-20s %-6s seed %3d: %s", name, model, seed, "  ".join(
+                    f"{c} {row[c]['time_in_band']:5.2f} s ({row[c]['entry'] or 'in band'}, "
+                    f"{row[c]['cpu_s']:.2f} s cpu)" for c in CLOSURES))
+            if name == "fig3_moments":
+                cost = walls["mixture"]
+                if cost > COST_TARGET_S:
+                    failures.append(f"fig3 {model}: mixture theory {cost:.2f} s cpu > "
+                                    f"{COST_TARGET_S:g} s")
+    if load > 0.75 * ncpu:
+        log.warning("load average %.1f on %d cores: the cpu times above are inflated by the "
+                    "other processes; measure cost on a quiet machine", load, ncpu)
+    if args.json:
+        args.json.write_text(json.dumps({"load_average": load, "rows": rows,
+                                         "failures": failures}, indent=2) + "\n")
+    for f in failures:
+        log.error("target missed: %s", f)
+    if not failures:
+        log.info("every target met")
+    return 1 if failures else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
