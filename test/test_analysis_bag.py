@@ -50,6 +50,10 @@ def test_recorded_run_equals_batch_sensor_model(config_dir, ros_context, tmp_pat
     assert cli_main(["analyze", str(tmp_path / "bag"), "--out", str(out), "--no-plots"]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["model"] == "ros" and summary["paths"] == n
+    # recorded episodes are sensor-model paths: their theory is the sensor model's
+    assert summary["theory_model"] == "sensor" and set(summary["closures"]) == {
+        "taylor", "unscented", "mixture"} and summary["cross_model"]["theory_model"] == "sde"
+    assert all(r["paths"] == n for r in summary["closures"].values())
     header = (out / "moments.csv").read_text().splitlines()[0]
     assert header == ("t,n,mean_x,mean_y,mean_theta,cov_xx,cov_xy,cov_xtheta,cov_yy,"
                       "cov_ytheta,cov_thetatheta")

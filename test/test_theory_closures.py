@@ -175,7 +175,7 @@ def test_an_unstable_closure_is_reported_as_diverged_not_raised():
     scn = load_scenario(CONFIG / "fig4b_gradient_down.yaml")
     sol = closure_moments(scn, "sde", "taylor")  # Sigma grows without bound at the unstable heading
     assert sol.diverged_at is not None and 5.0 < sol.diverged_at < scn.duration
-    k = int(round(sol.diverged_at / scn.step))
+    k = round(sol.diverged_at / scn.step)
     assert np.all(np.isfinite(sol.cov[:k])) and np.all(np.isnan(sol.cov[k:]))
     assert closure_moments(scn, "sde", "unscented").diverged_at is None
     # a non-finite theory counts as out of band: the data themselves, NaN from step k on
