@@ -19,8 +19,10 @@ ALLOWED = {
     "bags": set(),
     "nodes": {"model", "bags", "engines"},
     "analysis": {"model", "engines", "theory", "bags"},
-    "cli": {"model", "engines", "theory", "bags", "nodes", "analysis", "cli_checks"},
+    "cli": {"model", "engines", "theory", "bags", "nodes", "analysis", "cli_checks",
+            "cli_theory"},
     "cli_checks": {"model"},
+    "cli_theory": {"model", "theory", "analysis", "cli_checks"},
 }
 NO_RCLPY = {"model", "engines", "theory", "analysis"}
 

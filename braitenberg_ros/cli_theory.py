@@ -1,0 +1,107 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The ``theory`` subcommand and the ``--closure`` option of ``simulate`` and ``analyze``.
+
+``braitenberg theory SCENARIO --model sde|sensor --closure taylor|unscented|mixture
+[--step H] --out DIR`` writes ``DIR/theory.csv`` (the moments.csv columns, ``n`` empty, a
+row at every step from t = 0 to the duration) from :func:`~braitenberg_ros.theory.
+closure_moments`, with no Monte Carlo.  Bad input (an unknown closure or model, a step that
+does not divide the duration, a scenario the closure cannot handle) is exit status 2 with
+a message naming it; a closure whose moments overflow writes NaN rows from then on and
+exits 1.  :func:`log_bands` states, after ``simulate`` or ``analyze``, how long each
+closure stays in the Monte Carlo band.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+from pathlib import Path
+from typing import Any
+
+from .cli_checks import CLIError, check_out_dir
+
+__all__ = ["add_closure_option", "add_theory", "cmd_theory", "log_bands"]
+
+log = logging.getLogger("braitenberg")
+
+
+def add_closure_option(s: argparse.ArgumentParser) -> None:
+    """Add ``--closure`` (default mixture) to a report-writing subcommand."""
+    from .theory import CLOSURES
+
+    s.add_argument("--closure", choices=CLOSURES, default="mixture",
+                   help="closure written to theory.csv (default mixture); summary.json and "
+                   "moments.png compare every closure with the data")
+
+
+def log_bands(summary: dict[str, Any]) -> int:
+    """State how long each closure stays in the band; 1 if theory.csv's closure diverged."""
+    from .analysis import band_lines
+
+    for line in band_lines(summary):
+        log.info("%s", line)
+    if summary["closures"][summary["closure"]]["diverged_at"] is not None:
+        log.error("the %s closure of theory.csv diverges: its rows are NaN from then on "
+                  "(exit status 1)", summary["closure"])
+        return 1
+    return 0
+
+
+def cmd_theory(args: argparse.Namespace) -> int:
+    """Write a closure's moments on the EM moment map to theory.csv (no Monte Carlo)."""
+    from .analysis import write_moments_csv
+    from .model import ScenarioError, load_scenario
+    from .theory import ClosureError, closure_moments
+
+    try:
+        scenario = load_scenario(args.scenario)
+    except ScenarioError as exc:
+        raise CLIError(str(exc)) from None
+    out = Path(args.out)
+    check_out_dir(out, args.force)
+    t0 = time.perf_counter()
+    try:
+        sol = closure_moments(scenario, args.model, args.closure, args.step)
+    except ClosureError as exc:
+        raise CLIError(f"{args.scenario}: {exc}") from None
+    wall = time.perf_counter() - t0
+    out.mkdir(parents=True, exist_ok=True)
+    write_moments_csv(out / "theory.csv", sol.t, sol.mean, sol.cov, None)
+    log.info("%s closure of the %s model, %d steps of %g s in %.2f s (%d component(s) at the "
+             "end) -> %s", args.closure, args.model, len(sol.t) - 1, sol.h, wall,
+             sol.components[-1], out / "theory.csv")
+    if sol.saturated:
+        log.warning("the mixture reached its maximum number of components; splits were "
+                    "refused from then on, so its later moments are less accurate")
+    if sol.diverged_at is not None:
+        log.error("the %s closure's moments overflow at t = %g s: theory.csv is NaN from "
+                  "then on (exit status 1)", args.closure, sol.diverged_at)
+        return 1
+    return 0
+
+
+def add_theory(sub: argparse._SubParsersAction) -> None:
+    """Register the ``theory`` subcommand."""
+    from .theory import CLOSURES, MODELS
+
+    s = sub.add_parser(
+        "theory", help="moment closure of a scenario -> theory.csv (no Monte Carlo)",
+        description="Propagate the mean and covariance of the sde or sensor model with a "
+        "moment closure on the Euler-Maruyama moment map, from the scenario's deterministic "
+        "start, and write theory.csv (the moments.csv columns, n empty, a row at every step "
+        "from t = 0 to the duration).",
+    )
+    s.add_argument("scenario", help="scenario file (a ROS 2 parameters YAML file, see config/)")
+    s.add_argument("--model", choices=MODELS, required=True,
+                   help="sde: eq. (6) corrected; sensor: raw noisy readings at the true sensor "
+                   "positions through F, as the ROS loop computes")
+    s.add_argument("--closure", choices=CLOSURES, required=True,
+                   help="taylor: the corrected (13)-(14); unscented: 6-point cubature; "
+                   "mixture: Gaussian sum with adaptive splitting")
+    s.add_argument("--step", type=float, default=None, metavar="H",
+                   help="step h in s (default the scenario's; must divide the duration)")
+    s.add_argument("--out", required=True, help="output directory")
+    s.add_argument("--force", action="store_true",
+                   help="write into a non-empty output directory, replacing theory.csv")
+    s.set_defaults(func=cmd_theory)
