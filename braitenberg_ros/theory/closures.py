@@ -25,8 +25,6 @@ the continuous equations "leave the band" at t = h.
   evaluated.  The choice of L matters beyond degree 3: on Fig. 3 the symmetric root
   L V^T stays in band 3.07 / 2.16 / 1.60 s (seeds 3 / 101 / 202), the principal axes
   3.04 / 2.91 / 3.13 s, as Gauss--Hermite 7^3 (3.03 / 2.90 / 3.12 s).
-* :data:`DEGREE5` -- Stroud's degree-5 rule in 3-d (19 points: the centre, +-sqrt(5) e_j
-  and +-sqrt(5/2)(e_i +- e_j)), used by the mixture's split trigger.
 
 Units: x, y in m, theta in rad, h in s.
 """
@@ -40,7 +38,7 @@ from numpy.typing import NDArray
 
 from .coefficients import Coefficients
 
-__all__ = ["DEGREE5", "UNSCENTED", "Rule", "gaussian_step", "moment_map", "moment_map_values",
+__all__ = ["UNSCENTED", "Rule", "gaussian_step", "moment_map", "moment_map_values",
            "sqrtm_psd", "taylor_step"]
 
 FloatArray = NDArray[np.float64]
@@ -59,31 +57,8 @@ def _unscented() -> Rule:
     return Rule(np.concatenate([e, -e]), np.full(6, 1.0 / 6.0))
 
 
-def _degree5() -> Rule:
-    a, b = np.sqrt(5.0), np.sqrt(2.5)
-    nodes = [np.zeros(3)]
-    weights = [0.4]
-    for j in range(3):
-        for sgn in (1.0, -1.0):
-            z = np.zeros(3)
-            z[j] = sgn * a
-            nodes.append(z)
-            weights.append(1.0 / 50.0)
-    for i in range(3):
-        for j in range(i + 1, 3):
-            for si in (1.0, -1.0):
-                for sj in (1.0, -1.0):
-                    z = np.zeros(3)
-                    z[i], z[j] = si * b, sj * b
-                    nodes.append(z)
-                    weights.append(1.0 / 25.0)
-    return Rule(np.array(nodes), np.array(weights))
-
-
 #: The unscented (cubature) rule: +-sqrt(3) e_j, weight 1/6 (exact to degree 3).
 UNSCENTED = _unscented()
-#: Stroud's 19-point rule, exact to degree 5.
-DEGREE5 = _degree5()
 
 
 def sqrtm_psd(cov: FloatArray, symmetric: bool = False) -> FloatArray:
