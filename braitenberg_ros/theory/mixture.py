@@ -44,7 +44,7 @@ mixture has at most :data:`K_MAX` components; a split refused at the bound is re
 The fixed threshold of closures.md (split where lambda_max(N^(1/2) Sigma_k N^(1/2)) > tau
 in the metric N = diag(1/L^2, 1/L^2, 1 rad^-2), L the Gaussian source's length; a linear
 or constant stimulus N = diag(1e-6, 1e-6, 1)) is kept for comparison (``tau``): tau = 0.1
-stays in band 10 / 9.4 / 10 s on Fig. 3 but 0.87 s on Fig. 4b.
+stays in band 10 / 9.4 / 10 s on Fig. 3 but 0.88 s on Fig. 4b.
 
 Units: x, y in m, theta in rad, h in s.
 """
