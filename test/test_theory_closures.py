@@ -26,7 +26,7 @@ from braitenberg_ros.engines import simulate_ensemble
 from braitenberg_ros.model import load_scenario, sde_step, sensor_step
 from braitenberg_ros.theory import ConstantTheory, moment_equations
 from braitenberg_ros.theory.coefficients import ClosureError, coefficients
-from braitenberg_ros.theory.mixture import Mixture, split_along, split_component
+from braitenberg_ros.theory.mixture import Mixture, merge_pairs, split_along, split_component
 from braitenberg_ros.theory.propagate import CLOSURES, closure_moments
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
@@ -138,6 +138,33 @@ def test_a_split_keeps_the_mixture_mean_and_covariance():
         np.testing.assert_allclose(got[0], want[0], rtol=0, atol=1e-14)
         np.testing.assert_allclose(got[1], want[1], rtol=0, atol=1e-13)
         assert np.all(np.linalg.eigvalsh(c[0]) > -1e-12)  # children stay valid
+
+
+def test_a_merge_keeps_the_mixture_mean_and_covariance():
+    rng = np.random.default_rng(4)
+    A = rng.standard_normal((4, 3, 3))
+    cov = A @ A.transpose(0, 2, 1)
+    mu = rng.standard_normal((4, 3)) * 3
+    w = np.array([0.1, 0.2, 0.3, 0.4])
+    ref = Mixture(w, mu, cov, np.ones(3)).moments()
+    wm, mm, cm = merge_pairs(w[[0, 2]], mu[[0, 2]], cov[[0, 2]], w[[1, 3]], mu[[1, 3]],
+                             cov[[1, 3]])
+    got = Mixture(wm, mm, cm, np.ones(3)).moments()
+    np.testing.assert_allclose(got[0], ref[0], rtol=0, atol=1e-14)
+    np.testing.assert_allclose(got[1], ref[1], rtol=0, atol=1e-13)
+
+
+def test_the_saturated_mixture_keeps_its_bound_and_its_weights():
+    scn = FIG3.replace(duration=4.0)
+    for k_max in (9, 27):
+        sol = closure_moments(scn, "sde", "mixture", k_max=k_max)
+        assert sol.saturated and sol.components.max() <= k_max
+    mix = Mixture.start(np.array(scn.initial_pose), np.zeros((3, 3)), np.ones(3), k_max=27)
+    coef = coefficients(scn.model, "sde", scn.step)
+    for _ in range(scn.n_steps):
+        mix.step(coef)
+    assert len(mix.w) <= 27 and mix.w.sum() == pytest.approx(1.0, abs=1e-13)
+    assert np.all(np.linalg.eigvalsh(mix.cov) > -1e-12)
 
 
 def test_exponential_sensor_noise_beyond_floating_point_is_refused():

@@ -38,8 +38,19 @@ at once (Fig. 3 seeds 3 / 101 / 202, SDE model, 15 000 paths, z = 3.5: BEND = 0.
 band 9.2 / 7.8 / 9.6 s and Fig. 4b 4.8 s of 20; 0.3: 10 / 9.0 / 10 s and 5.3 s; 0.5:
 10 / 8.2 / 10 s but Fig. 4b only 1.0 s, because its central component, held at the
 unstable heading, is then split too late).  Splits are taken largest B first while the
-mixture has at most :data:`K_MAX` components; a split refused at the bound is reported
-(``saturated``).
+mixture has at most :data:`K_MAX` components.
+
+At the bound (``saturated``), up to :data:`MAX_SPLITS` splits per step are paid for by
+merging pairs of other components, each pair into one with the pair's weight, mean and
+covariance (so the mixture's mean and covariance are kept exactly).  The pairs merged are
+those with the smallest Runnalls (2007) cost, the upper bound
+B_ij = 1/2 [(w_i + w_j) log det Sigma_ij - w_i log det Sigma_i - w_j log det Sigma_j] on the
+Kullback--Leibler divergence the merge causes, among each component's :data:`NEIGHBOURS`
+nearest neighbours: components that have come to overlap (paths that have converged,
+e.g. to the stable heading of Fig. 4b) are merged nearly for free, and the freed slots
+go where the drift still bends.  Measured (15 000 paths, z = 3.5): Fig. 3 goes from
+10 / 9.0 / 10 s to the whole run for all three seeds, Fig. 4b from 5.3 s to the whole
+20 s.
 
 The fixed threshold of closures.md (split where lambda_max(N^(1/2) Sigma_k N^(1/2)) > tau
 in the metric N = diag(1/L^2, 1/L^2, 1 rad^-2), L the Gaussian source's length; a linear
@@ -61,7 +72,8 @@ from braitenberg_ros.model import Constant, Gaussian, LinearGradient, Scenario
 from .closures import UNSCENTED, moment_map_values
 from .coefficients import ClosureError, Coefficients
 
-__all__ = ["BEND", "K_MAX", "Mixture", "mixture_metric", "split_along", "split_component"]
+__all__ = ["BEND", "K_MAX", "MAX_SPLITS", "NEIGHBOURS", "Mixture", "merge_pairs",
+           "mixture_metric", "split_along", "split_component"]
 
 FloatArray = NDArray[np.float64]
 
@@ -69,6 +81,10 @@ FloatArray = NDArray[np.float64]
 BEND = 0.3
 #: Most components the mixture may hold.
 K_MAX = 243
+#: At the bound, at most this many splits per step, each paid for by merges.
+MAX_SPLITS = 4
+#: Merge candidates: each component with this many nearest neighbours.
+NEIGHBOURS = 6
 _S2 = 0.25
 _R = float(np.sqrt(3.0 * (1.0 - _S2)))
 _SPLIT_W = np.array([1.0 / 6.0, 2.0 / 3.0, 1.0 / 6.0])
@@ -151,7 +167,10 @@ class Mixture:
     k_max : int
         Most components (:data:`K_MAX`).
     saturated : bool
-        A split was wanted but refused because the mixture had ``k_max`` components.
+        The mixture reached ``k_max`` components (splits from then on are paid for by
+        merges, or refused with ``merge`` off).
+    merge : bool
+        Merge the cheapest pairs at the bound (default); off: refuse the splits.
     """
 
     w: FloatArray
@@ -162,6 +181,7 @@ class Mixture:
     k_max: int = K_MAX
     saturated: bool = False
     tau: float | None = None
+    merge: bool = True
     bent: FloatArray = field(default_factory=lambda: np.zeros(1))
 
     @classmethod
@@ -208,6 +228,9 @@ class Mixture:
         room = (self.k_max - len(self.w)) // 2
         if room < len(order):
             self.saturated = True
+            if self.merge and axis is not None:
+                order, axis = self._make_room(order, axis)
+                room = (self.k_max - len(self.w)) // 2
         order = order[: max(room, 0)]
         if not order.size:
             return
@@ -226,3 +249,92 @@ class Mixture:
         self.mu = np.concatenate(mus)
         self.cov = np.concatenate(covs)
         self.bent = np.concatenate([self.bent[keep], np.zeros(3 * len(order))])
+
+    def _make_room(
+        self, order: NDArray[np.int_], axis: NDArray[np.int_]
+    ) -> tuple[NDArray[np.int_], NDArray[np.int_]]:
+        """Merge the cheapest pairs of other components so that up to MAX_SPLITS can split.
+
+        Returns the new indices of the components to split (first in the arrays) and
+        their axes.
+        """
+        top = order[:MAX_SPLITS]
+        need = 2 * len(top) - (self.k_max - len(self.w))
+        rest = np.setdiff1d(np.arange(len(self.w)), top)
+        if need <= 0 or len(rest) < 2:
+            return order, axis
+        _, tot = self.moments()
+        pi, pj = _cheapest_pairs(self.w[rest], self.mu[rest], self.cov[rest],
+                                 np.sqrt(np.maximum(np.diag(tot), 1e-300)), need)
+        i, j = rest[pi], rest[pj]
+        w, m, c = merge_pairs(self.w[i], self.mu[i], self.cov[i], self.w[j], self.mu[j],
+                              self.cov[j])
+        alone = np.setdiff1d(rest, np.concatenate([i, j]))
+        self.w = np.concatenate([self.w[top], self.w[alone], w])
+        self.mu = np.concatenate([self.mu[top], self.mu[alone], m])
+        self.cov = np.concatenate([self.cov[top], self.cov[alone], c])
+        self.bent = np.concatenate([self.bent[top], self.bent[alone], np.zeros(len(w))])
+        new_axis = np.zeros(len(self.w), dtype=int)
+        new_axis[: len(top)] = axis[top]
+        return np.arange(len(top)), new_axis
+
+
+def _det3(c: FloatArray) -> FloatArray:
+    """Return the determinants of (..., 3, 3) matrices (the explicit formula, fast for many)."""
+    return (c[..., 0, 0] * (c[..., 1, 1] * c[..., 2, 2] - c[..., 1, 2] * c[..., 2, 1])
+            - c[..., 0, 1] * (c[..., 1, 0] * c[..., 2, 2] - c[..., 1, 2] * c[..., 2, 0])
+            + c[..., 0, 2] * (c[..., 1, 0] * c[..., 2, 1] - c[..., 1, 1] * c[..., 2, 0]))
+
+
+def merge_pairs(
+    wi: FloatArray, mi: FloatArray, ci: FloatArray, wj: FloatArray, mj: FloatArray,
+    cj: FloatArray,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Moment-preserving merges of component pairs: the weight, mean and covariance of each."""
+    w = wi + wj
+    a, b = (wi / w)[:, None], (wj / w)[:, None]
+    m = a * mi + b * mj
+    d = mi - mj
+    c = a[..., None] * ci + b[..., None] * cj + (a * b)[..., None] * d[:, :, None] * d[:, None, :]
+    return w, m, c
+
+
+def _cheapest_pairs(
+    w: FloatArray, mu: FloatArray, cov: FloatArray, sd: FloatArray, need: int
+) -> tuple[NDArray[np.int_], NDArray[np.int_]]:
+    """``need`` disjoint pairs (i, j) with the smallest merging cost, among near neighbours.
+
+    The cost is Runnalls' (2007) upper bound on the Kullback-Leibler divergence that
+    merging i and j (keeping their joint mean and covariance) causes,
+    B = 1/2 [(w_i + w_j) log det Sigma_ij - w_i log det Sigma_i - w_j log det Sigma_j];
+    candidates are each component's NEIGHBOURS nearest means (in units of the mixture's
+    standard deviations).
+    """
+    K = len(w)
+    z = mu / sd
+    zz = np.einsum("ki,ki->k", z, z)
+    dist = zz[:, None] + zz[None, :] - 2.0 * (z @ z.T)  # squared distances
+    np.fill_diagonal(dist, np.inf)
+    k = min(NEIGHBOURS, K - 1)
+    nb = np.argpartition(dist, k - 1, axis=1)[:, :k]
+    i = np.repeat(np.arange(K), k)
+    j = nb.ravel()
+    i, j = np.minimum(i, j), np.maximum(i, j)
+    ij = np.unique(i * K + j)
+    i, j = ij // K, ij % K
+    tiny = 1e-300
+    ld = np.log(np.maximum(_det3(cov), tiny))
+    wm, _, cm = merge_pairs(w[i], mu[i], cov[i], w[j], mu[j], cov[j])
+    cost = 0.5 * (wm * np.log(np.maximum(_det3(cm), tiny)) - w[i] * ld[i] - w[j] * ld[j])
+    used = np.zeros(K, bool)
+    out_i, out_j = [], []
+    for q in np.argsort(cost):
+        a, b = int(i[q]), int(j[q])
+        if used[a] or used[b]:
+            continue
+        used[a] = used[b] = True
+        out_i.append(a)
+        out_j.append(b)
+        if len(out_i) == need:
+            break
+    return np.array(out_i, dtype=int), np.array(out_j, dtype=int)
