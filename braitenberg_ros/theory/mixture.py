@@ -49,8 +49,8 @@ Kullback--Leibler divergence the merge causes, among each component's :data:`NEI
 nearest neighbours: components that have come to overlap (paths that have converged,
 e.g. to the stable heading of Fig. 4b) are merged nearly for free, and the freed slots
 go where the drift still bends.  Measured (15 000 paths, z = 3.5): Fig. 3 goes from
-10 / 9.0 / 10 s to the whole run for all three seeds, Fig. 4b from 5.3 s to the whole
-20 s.
+10 / 9.0 / 10 s to the whole run for all three seeds, Fig. 4b (seeds 12 / 13 / 14) from
+5.3 / 5.4 / 5.5 s to 20 / 20 / 6.4 s of 20.
 
 The fixed threshold of closures.md (split where lambda_max(N^(1/2) Sigma_k N^(1/2)) > tau
 in the metric N = diag(1/L^2, 1/L^2, 1 rad^-2), L the Gaussian source's length; a linear
