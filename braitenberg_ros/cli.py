@@ -1,4 +1,4 @@
-"""The ``braitenberg`` command (layer 7): simulate, run, analyze, recover.
+"""The ``braitenberg`` command (layer 7): simulate, run, analyze, recover, theory.
 
 Examples
 --------
@@ -8,6 +8,7 @@ Examples
     braitenberg run config/fig2a_additive.yaml --episodes 50 --out out/run1
     braitenberg analyze out/run1 --out out/analysis
     braitenberg recover out/broken --out out/recovered
+    braitenberg theory config/fig3_moments.yaml --model sensor --closure mixture --out out/th
 
 Errors in the input (a bad scenario, an existing output, a damaged bag) end the command
 with exit status 2 and a message naming the problem; nothing already written is touched.
@@ -27,6 +28,9 @@ from .cli_checks import CLIError
 from .cli_checks import check_out_dir as _check_out_dir
 from .cli_checks import int_option as _int_option
 from .cli_checks import seed_option as _seed_option
+from .cli_theory import add_closure_option as _add_closure_option
+from .cli_theory import add_theory as _add_theory
+from .cli_theory import log_bands as _log_bands
 
 log = logging.getLogger("braitenberg")
 
@@ -82,11 +86,12 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     finally:
         close()
     try:
-        summary = write_report(res, out, plots=not args.no_plots)
+        summary = write_report(res, out, plots=not args.no_plots, closure=args.closure)
     except OSError as exc:
         raise CLIError(f"--out {out}: cannot write the report: {exc}") from None
+    status = _log_bands(summary)
     log.info("wrote %s: %s", out, ", ".join(summary["files"]))
-    return 0
+    return status
 
 
 # ---- parser -----------------------------------------------------------------------
@@ -125,6 +130,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-plots", action="store_true", help="write the tables only")
     s.add_argument("--force", action="store_true",
                    help="write into a non-empty output directory, replacing report files")
+    _add_closure_option(s)
     s.set_defaults(func=cmd_simulate)
     for extra in _EXTRA_COMMANDS:
         extra(sub)
@@ -162,11 +168,12 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     log.info("%s: %d episode(s) of %d steps of %g s", args.bag, ens.stats.n,
              ens.scenario.n_steps, ens.scenario.step)
     try:
-        summary = write_report(ens, out, plots=not args.no_plots)
+        summary = write_report(ens, out, plots=not args.no_plots, closure=args.closure)
     except OSError as exc:
         raise CLIError(f"cannot write the report into {out}: {exc.strerror or exc}") from None
+    status = _log_bands(summary)
     log.info("wrote %s: %s", out, ", ".join(summary["files"]))
-    return 0
+    return status
 
 
 def _add_analyze(sub: argparse._SubParsersAction) -> None:
@@ -187,6 +194,7 @@ def _add_analyze(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--skip-damaged", action="store_true",
                    help="analyse a bag with damaged chunks (CRC failed) without them and the "
                    "episodes they held, with a warning (default: refuse it, exit 2)")
+    _add_closure_option(s)
     s.set_defaults(func=cmd_analyze)
 
 
@@ -217,7 +225,7 @@ def _add_recover(sub: argparse._SubParsersAction) -> None:
     s.set_defaults(func=cmd_recover)
 
 
-_EXTRA_COMMANDS.extend([_add_run, _add_analyze, _add_recover])
+_EXTRA_COMMANDS.extend([_add_run, _add_analyze, _add_recover, _add_theory])
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -19,9 +19,11 @@ ALLOWED = {
     "bags": {"model"},  # bags: model.yaml_io, the one untrusted-YAML reader
     "nodes": {"model", "bags", "engines"},
     "analysis": {"model", "engines", "theory", "bags"},
-    "cli": {"model", "engines", "theory", "bags", "nodes", "analysis", "cli_checks", "cli_run"},
+    "cli": {"model", "engines", "theory", "bags", "nodes", "analysis", "cli_checks", "cli_run",
+            "cli_theory"},
     "cli_checks": {"model"},
     "cli_run": {"model", "engines", "theory", "bags", "nodes", "analysis", "cli", "cli_checks"},
+    "cli_theory": {"model", "theory", "analysis", "cli_checks"},
 }
 NO_RCLPY = {"model", "engines", "theory", "analysis"}
 
