@@ -1,4 +1,4 @@
-"""The ``braitenberg`` command (layer 7): simulate, run, analyze, recover.
+"""The ``braitenberg`` command (layer 7): simulate, run, analyze, recover, sweep.
 
 Examples
 --------
@@ -8,6 +8,7 @@ Examples
     braitenberg run config/fig2a_additive.yaml --episodes 50 --out out/run1
     braitenberg analyze out/run1 --out out/analysis
     braitenberg recover out/broken --out out/recovered
+    braitenberg sweep config/sweeps/gradient_kappa.yaml --out out/kappa
 
 Errors in the input (a bad scenario, an existing output, a damaged bag) end the command
 with exit status 2 and a message naming the problem; nothing already written is touched.
@@ -303,7 +304,73 @@ def _add_recover(sub: argparse._SubParsersAction) -> None:
     s.set_defaults(func=cmd_recover)
 
 
-_EXTRA_COMMANDS.extend([_add_run, _add_analyze, _add_recover])
+# ---- sweep --------------------------------------------------------------------------
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """A parameter sweep on Dask distributed -> points.csv, points.parquet, moments.nc."""
+    from tqdm import tqdm
+
+    from .sweeps import SweepError, load_sweep, run_sweep
+
+    if not args.verbose:  # Dask logs every worker's start and stop at INFO
+        import distributed  # noqa: F401 - configures its loggers on import; quieten them after
+
+        logging.getLogger("distributed").setLevel(logging.WARNING)
+    if args.workers is not None and args.workers < 1:
+        raise CLIError(f"--workers {args.workers}: must be >= 1")
+    try:
+        spec = load_sweep(args.sweep)
+    except SweepError as exc:
+        raise CLIError(str(exc)) from None
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise CLIError(f"--out {out}: exists and is not a directory")
+    bars: list = []
+
+    def start(points: int, paths: int) -> None:
+        bars.append(tqdm(total=points, desc="points", unit="point", disable=None, position=0))
+        bars.append(tqdm(total=paths, desc="paths", unit="path", disable=None, position=1,
+                         unit_scale=True))
+
+    log.info("sweep %s: %d point(s) x %d paths (%s model) -> %s", args.sweep, len(spec.points),
+             spec.paths, spec.model, out)
+    try:
+        res = run_sweep(spec, out, scheduler=args.scheduler, workers=args.workers,
+                        connect_timeout=args.connect_timeout, plots=not args.no_plots,
+                        on_start=start, on_paths=lambda n: bars[1].update(n),
+                        on_point=lambda i, row: bars[0].update(1))
+    except SweepError as exc:
+        raise CLIError(str(exc)) from None
+    finally:
+        for bar in bars:
+            bar.close()
+    log.info("%d point(s) computed, %d already in %s; wrote %s", len(res.computed),
+             len(res.skipped), out, ", ".join(res.files))
+    return 0
+
+
+def _add_sweep(sub: argparse._SubParsersAction) -> None:
+    s = sub.add_parser(
+        "sweep", help="parameter sweep on Dask distributed -> points.csv, moments.nc, sweep.png",
+        description="Run every point of a sweep file (a scenario, a grid or list of points of "
+        "flat scenario keys, paths per point, seed) as blocks of paths on Dask distributed: a "
+        "LocalCluster here by default, or the scheduler at --scheduler. Finished points are "
+        "stored under DIR/points as they complete; rerunning skips them. The tables do not "
+        "depend on the number of workers or the block size. See config/sweeps/.",
+    )
+    s.add_argument("sweep", help="sweep file (YAML, see config/sweeps/)")
+    s.add_argument("--out", required=True, help="output directory (created; resumed if it exists)")
+    s.add_argument("--scheduler", metavar="ADDRESS",
+                   help="address of a running Dask scheduler (tcp://host:8786); default: start "
+                   "a LocalCluster on this machine")
+    s.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="LocalCluster worker processes (default: the CPUs available)")
+    s.add_argument("--connect-timeout", type=float, default=5.0, metavar="S",
+                   help="give up on an unreachable scheduler after S seconds (default 5)")
+    s.add_argument("--no-plots", action="store_true", help="write the tables only")
+    s.set_defaults(func=cmd_sweep)
+
+
+_EXTRA_COMMANDS.extend([_add_run, _add_analyze, _add_recover, _add_sweep])
 
 
 def main(argv: Sequence[str] | None = None) -> int:

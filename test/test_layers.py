@@ -19,9 +19,10 @@ ALLOWED = {
     "bags": set(),
     "nodes": {"model", "bags", "engines"},
     "analysis": {"model", "engines", "theory", "bags"},
-    "cli": {"model", "engines", "theory", "bags", "nodes", "analysis"},
+    "sweeps": {"model", "engines", "theory", "analysis"},
+    "cli": {"model", "engines", "theory", "bags", "nodes", "analysis", "sweeps"},
 }
-NO_RCLPY = {"model", "engines", "theory", "analysis"}
+NO_RCLPY = {"model", "engines", "theory", "analysis", "sweeps"}
 
 
 def _imports(path: Path) -> set[str]:

@@ -46,7 +46,10 @@ from ..model.scenario import Scenario
 from .stats import EnsembleStats
 from .streams import BatchStreams
 
-__all__ = ["MODELS", "BACKENDS", "EnsembleResult", "simulate_ensemble", "time_grid", "draw_noise"]
+__all__ = [
+    "MODELS", "BACKENDS", "EnsembleResult", "simulate_ensemble", "time_grid", "draw_noise",
+    "resolve_backend", "run_batch",
+]
 
 MODELS = ("sde", "sensor")
 BACKENDS = ("numba", "numpy")
@@ -300,6 +303,25 @@ def _resolve_backend(backend: str | None, scenario: Scenario) -> str:
         _log.debug("numba kernels do not support this scenario (%s): numpy backend", exc)
         return "numpy"
     return "numba"
+
+
+def resolve_backend(backend: str | None, scenario: Scenario) -> str:
+    """The backend :func:`simulate_ensemble` would use (``None``: numba where supported)."""
+    return _resolve_backend(backend, scenario)
+
+
+def run_batch(
+    scenario: Scenario, model: str, seed: int, start: int, stop: int,
+    grid: NDArray[np.int64], keep: int, backend: str,
+) -> tuple[EnsembleStats, NDArray[np.float64] | None]:
+    """Paths ``start..stop-1`` in this thread: their statistics and the kept trajectories.
+
+    One batch of :func:`simulate_ensemble` (path i from ``stream(seed, i)``); paths with
+    index < ``keep`` are returned, shape (k, T, 3).  ``backend`` as resolved by
+    :func:`resolve_backend`.
+    """
+    run = _run_batch_numba if backend == "numba" else _run_batch
+    return run(scenario, model, seed, start, stop, grid, keep)
 
 
 def _batch_bounds(n_paths: int, batch_size: int | None) -> list[tuple[int, int]]:

@@ -1,0 +1,244 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Run a sweep on Dask distributed: blocks of paths as tasks, a fixed merge tree per point.
+
+For every point not yet stored (:mod:`.store`), the paths are cut into blocks of
+``block_paths`` (``LEAF 2^j``, aligned), one task each
+(:func:`~braitenberg_ros.engines.blocks.simulate_block`, in the worker's thread: no
+process pool of its own); the block results are merged by tasks pairing neighbours
+level by level, the same tree whatever the block size, the number of workers or which
+of them died (Dask recomputes a lost task from its inputs, and the inputs determine the
+bits).  The root's result comes back to this process, which writes the point
+atomically.  Earlier points have priority, so an interruption loses at most the points
+in flight.
+
+Without a scheduler address a ``LocalCluster`` of ``workers`` single-threaded worker
+processes is started on this machine; with one, the client connects to it (and fails
+within ``connect_timeout`` seconds if it cannot).
+"""
+
+from __future__ import annotations
+
+import fcntl
+import logging
+import os
+from collections.abc import Callable, Sequence
+from contextlib import ExitStack
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .. import __version__
+from ..engines.blocks import LEAF, BlockResult, simulate_block
+from ..engines.ensemble import resolve_backend
+from .spec import SweepError, SweepSpec
+from .store import PointPlan, plan_point, write_point
+from .tables import write_tables
+
+__all__ = ["SweepRun", "block_bounds", "default_block_paths", "run_sweep"]
+
+log = logging.getLogger(__name__)
+
+#: Largest automatic block (paths per task): keeps tasks short and progress granular.
+MAX_AUTO_BLOCK = 16 * LEAF * 4
+
+
+@dataclass
+class SweepRun:
+    """What a call of :func:`run_sweep` did."""
+
+    plans: list[PointPlan]
+    computed: list[int] = field(default_factory=list)  # point indices computed now
+    skipped: list[int] = field(default_factory=list)  # already stored
+    files: list[str] = field(default_factory=list)
+    dashboard: str | None = None
+    block_paths: int = 0
+
+
+def default_block_paths(paths: int, threads: int) -> int:
+    """Return the largest ``LEAF 2^j`` <= paths / (4 threads), within [LEAF, MAX_AUTO_BLOCK]."""
+    target = max(LEAF, min(MAX_AUTO_BLOCK, paths // max(4 * threads, 1)))
+    b = LEAF
+    while 2 * b <= target:
+        b *= 2
+    return b
+
+
+def block_bounds(paths: int, block_paths: int) -> list[tuple[int, int]]:
+    """Path ranges [a, b) of the blocks: aligned on ``block_paths``, the last one partial."""
+    return [(a, min(a + block_paths, paths)) for a in range(0, paths, block_paths)]
+
+
+def _merge(a: BlockResult, b: BlockResult) -> BlockResult:
+    return a.merge(b)
+
+
+def _worker_state() -> tuple[str, str]:
+    """(package version, module file) in a worker: it must run this package's code."""
+    import braitenberg_ros
+
+    return braitenberg_ros.__version__, os.path.dirname(braitenberg_ros.__file__)
+
+
+def _connect(stack: ExitStack, scheduler: str | None, workers: int | None,
+             connect_timeout: float, dashboard: bool) -> Any:
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout=f"{connect_timeout}s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise SweepError(f"--scheduler {scheduler}: cannot connect within {connect_timeout:g} "
+                             f"s ({type(exc).__name__}: {exc})") from None
+        stack.callback(client.close)
+    else:
+        n = workers or len(os.sched_getaffinity(0))
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=":0" if dashboard else None,
+                               silence_logs=logging.ERROR)
+        stack.callback(cluster.close)
+        client = Client(cluster)
+        stack.callback(client.close)
+    mismatched = {w: v for w, v in client.run(_worker_state).items() if v[0] != __version__}
+    if mismatched:
+        raise SweepError(f"workers run another braitenberg_ros than this client ({__version__}): "
+                         + ", ".join(f"{w}: {v[0]} at {v[1]}" for w, v in mismatched.items()))
+    return client
+
+
+def _lock(stack: ExitStack, out_dir: Path) -> None:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fh = open(out_dir / ".sweep.lock", "w")  # held until the run ends
+    stack.callback(fh.close)
+    try:
+        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        raise SweepError(f"--out {out_dir}: another sweep is writing into it") from None
+    for stale in (out_dir / "points").glob(".tmp-*"):  # left by a crash: never complete
+        import shutil
+
+        shutil.rmtree(stale, ignore_errors=True)
+
+
+def run_sweep(
+    spec: SweepSpec,
+    out_dir: str | Path,
+    *,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    block_paths: int | None = None,
+    connect_timeout: float = 5.0,
+    dashboard: bool = True,
+    plots: bool = True,
+    backend: str | None = None,
+    on_paths: Callable[[int], None] | None = None,
+    on_point: Callable[[int, dict[str, Any]], None] | None = None,
+    on_start: Callable[[int, int], None] | None = None,
+    client: Any = None,
+) -> SweepRun:
+    """Compute every point of ``spec`` not yet stored in ``out_dir``; write the tables.
+
+    Parameters
+    ----------
+    spec : SweepSpec
+        A validated sweep (:func:`~braitenberg_ros.sweeps.load_sweep`).
+    out_dir : path
+        Output directory; points already stored there are skipped.
+    scheduler : str, optional
+        Address of a running Dask scheduler; default: a LocalCluster here.
+    workers : int, optional
+        LocalCluster worker processes (default: the CPUs available to this process).
+    block_paths : int, optional
+        Paths per task (``LEAF 2^j``); default the sweep file's, else
+        :func:`default_block_paths`.  The results do not depend on it.
+    connect_timeout : float
+        Seconds to wait for the scheduler before failing.
+    dashboard : bool
+        Serve the LocalCluster's dashboard (its address is in the result and logged).
+    plots : bool
+        Write the sweep plot.
+    backend : {"numba", "numpy"}, optional
+        Engine backend in the workers.
+    on_paths, on_point, on_start : callable, optional
+        Progress: ``on_paths(n)`` when a block of n paths finishes, ``on_point(index, row)``
+        when a point is stored, ``on_start(points, paths)`` once the work is known.
+    client : distributed.Client, optional
+        Use this client (e.g. a test's cluster) instead of connecting.
+
+    Returns
+    -------
+    SweepRun
+    """
+    out = Path(out_dir)
+    plans = [plan_point(spec, p) for p in spec.points]
+    run = SweepRun(plans)
+    backend = resolve_backend(backend, spec.base)
+    with ExitStack() as stack:
+        _lock(stack, out)
+        todo = [pl for pl in plans if not (out / "points" / pl.key / "point.json").is_file()]
+        run.skipped = [pl.point.index for pl in plans if pl not in todo]
+        if run.skipped:
+            log.info("%d of %d points already in %s: skipped", len(run.skipped), len(plans), out)
+        try:
+            if todo:
+                if client is None:
+                    client = _connect(stack, scheduler, workers, connect_timeout, dashboard)
+                run.dashboard = client.dashboard_link if dashboard else None
+                if run.dashboard:
+                    log.info("Dask dashboard: %s", run.dashboard)
+                threads = sum(client.nthreads().values()) or 1
+                run.block_paths = block_paths or spec.block_paths or default_block_paths(
+                    spec.paths, threads)
+                if on_start is not None:
+                    on_start(len(todo), len(todo) * spec.paths)
+                _compute(client, spec, todo, out, run, backend, on_paths, on_point)
+        finally:  # also after Ctrl-C or a failure: the tables of what is finished
+            run.files = write_tables(out, spec, plans, plots=plots)
+    return run
+
+
+def _compute(client: Any, spec: SweepSpec, todo: Sequence[PointPlan], out: Path, run: SweepRun,
+             backend: str, on_paths: Callable[[int], None] | None,
+             on_point: Callable[[int, dict[str, Any]], None] | None) -> None:
+    from distributed import as_completed
+
+    keep = min(spec.keep_paths, spec.paths)
+    roles: dict[str, tuple[str, Any]] = {}
+    futures = []
+    for rank, plan in enumerate(todo):
+        prio = -rank  # earlier points first: an interruption loses only those in flight
+        level = []
+        for a, b in block_bounds(spec.paths, run.block_paths):
+            fut = client.submit(simulate_block, plan.scenario, spec.model, plan.seed, a, b,
+                                plan.grid, plan.outcomes, keep, backend, priority=prio,
+                                key=f"block-{plan.key}-{a}-{b}")
+            roles[fut.key] = ("block", b - a)
+            futures.append(fut)
+            level.append(fut)
+        depth = 0
+        while len(level) > 1:
+            depth += 1
+            nxt = [client.submit(_merge, level[i], level[i + 1], priority=prio + 0.5,
+                                 key=f"merge-{plan.key}-{depth}-{i}")
+                   for i in range(0, len(level) - 1, 2)]
+            level = nxt + ([level[-1]] if len(level) % 2 else [])
+        roles[level[0].key] = ("root", plan)
+        if level[0].key.startswith("merge-"):
+            futures.append(level[0])
+        else:  # a single block: the block is the root
+            roles[level[0].key] = ("both", (plan, spec.paths))
+    del level
+    pending = as_completed(futures)
+    for fut in pending:
+        role, info = roles[fut.key]
+        if role in ("block", "both") and on_paths is not None:
+            on_paths(info if role == "block" else info[1])
+        if role in ("root", "both"):
+            plan = info if role == "root" else info[0]
+            res = fut.result()
+            row = write_point(out, plan, spec, res, backend)
+            run.computed.append(plan.point.index)
+            if on_point is not None:
+                on_point(plan.point.index, row)
+        elif fut.status == "error":
+            fut.result()  # raises the task's exception here
+        fut.release()

@@ -1,0 +1,223 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Sweep files: parse and validate a sweep, every point, before anything runs.
+
+A sweep file (YAML, read with ``safe_load``)::
+
+    scenario: ../fig4a_gradient_up.yaml   # relative to this file, or the scenario inline
+    model: sensor                         # sde | sensor (default sde)
+    paths: 20000                          # per point
+    seed: 1                               # default: the scenario's seed
+    grid:                                 # flat scenario keys: their Cartesian product
+      noise.sigma0: [0.05, 0.1, 0.2]
+      connection.a1: [0.5, 1.0]
+    # or  points: [{noise.sigma0: 0.05}, {noise.sigma0: 0.1, connection.a1: 2.0}]
+    radius: 1.0          # success radius around a Gaussian source [m]; default its length L
+    record_every: 1      # record the moments every R steps
+    keep_paths: 500      # paths kept for summary.json's path-based scalars (as simulate)
+    block_paths: 1024    # paths per task, LEAF * 2**j; default from paths and workers
+
+Every problem is a :class:`SweepError` naming the file, the point (index and values) and
+the key, with what is allowed.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from ..engines.blocks import LEAF, valid_block_paths
+from ..engines.ensemble import MODELS
+from ..model import ScenarioError, load_scenario
+from ..model.scenario import RUNTIME_PARAMS, Scenario
+
+__all__ = ["KEYS", "SweepError", "SweepPoint", "SweepSpec", "load_sweep", "parse_sweep"]
+
+#: Allowed top-level keys of a sweep file and what they mean.
+KEYS = {
+    "scenario": "scenario file relative to the sweep file, or the scenario inline (a mapping)",
+    "model": "sde | sensor",
+    "paths": "paths per point, an integer >= 1",
+    "seed": "root seed, an integer >= 0 (default: the scenario's)",
+    "grid": "mapping of flat scenario keys to non-empty lists (Cartesian product)",
+    "points": "list of mappings of flat scenario keys (explicit points)",
+    "radius": "success radius around a Gaussian source, m, > 0 (default: its length L)",
+    "record_every": "record every R-th step, an integer >= 1 (default 1)",
+    "keep_paths": "paths kept for the summary's path-based scalars, >= 0 (default 500)",
+    "block_paths": f"paths per task, {LEAF} * 2**j (default: from paths and workers)",
+    "description": "free text",
+}
+
+#: Keys of the scenario that a sweep may not vary (the sweep's own seed; node settings).
+_NOT_SWEPT = {"seed"} | {p.key for p in RUNTIME_PARAMS}
+
+
+class SweepError(ValueError):
+    """A sweep that cannot run; the message names file, point, key, value and what is allowed."""
+
+
+@dataclass(frozen=True)
+class SweepPoint:
+    """One point: its index, the flat keys it sets and the validated scenario."""
+
+    index: int
+    values: Mapping[str, Any]
+    scenario: Scenario
+
+    def label(self) -> str:
+        """``point 3 (noise.sigma0=0.1, connection.a1=2.0)``."""
+        inner = ", ".join(f"{k}={v!r}" for k, v in self.values.items())
+        return f"point {self.index} ({inner})"
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """A validated sweep: the base scenario, the run settings and every point."""
+
+    source: str
+    base: Scenario
+    model: str
+    paths: int
+    seed: int
+    keys: tuple[str, ...]
+    points: tuple[SweepPoint, ...]
+    radius: float | None
+    record_every: int
+    keep_paths: int
+    block_paths: int | None
+    description: str = ""
+
+
+def _int(doc: Mapping[str, Any], key: str, where: str, default: int | None, low: int) -> int | None:
+    value = doc.get(key, default)
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise SweepError(f"{where}: key '{key}' = {value!r}: must be an integer >= {low}")
+    return int(value)
+
+
+def _scenario(doc: Mapping[str, Any], where: str, base_dir: Path) -> Scenario:
+    spec = doc.get("scenario")
+    try:
+        if isinstance(spec, str):
+            return load_scenario(base_dir / spec)
+        if isinstance(spec, Mapping):
+            body = spec.get("/**", spec)
+            if isinstance(body, Mapping) and "ros__parameters" in body:
+                body = body["ros__parameters"]
+            return Scenario.from_params(body, f"{where}: scenario")
+    except ScenarioError as exc:
+        raise SweepError(f"{where}: key 'scenario': {exc}") from None
+    raise SweepError(f"{where}: key 'scenario' = {spec!r}: must be a scenario file name "
+                     "(relative to the sweep file) or the scenario's parameters inline")
+
+
+def _point_values(doc: Mapping[str, Any], where: str) -> list[dict[str, Any]]:
+    if ("grid" in doc) == ("points" in doc):
+        raise SweepError(f"{where}: give exactly one of 'grid' (Cartesian product of flat keys) "
+                         "and 'points' (a list of mappings of flat keys)")
+    if "grid" in doc:
+        grid = doc["grid"]
+        if not isinstance(grid, Mapping) or not grid:
+            raise SweepError(f"{where}: key 'grid' = {grid!r}: must be a non-empty mapping of "
+                             "flat scenario keys to non-empty lists of values")
+        for key, values in grid.items():
+            if not isinstance(values, list) or not values:
+                raise SweepError(f"{where}: key 'grid.{key}' = {values!r}: must be a non-empty "
+                                 "list of values")
+        keys = list(grid)
+        return [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*grid.values())]
+    points = doc["points"]
+    if not isinstance(points, list) or not points:
+        raise SweepError(f"{where}: key 'points' = {points!r}: must be a non-empty list of "
+                         "mappings of flat scenario keys")
+    out = []
+    for i, p in enumerate(points):
+        if not isinstance(p, Mapping) or not p:
+            raise SweepError(f"{where}: point {i} = {p!r}: must be a non-empty mapping of flat "
+                             "scenario keys to values")
+        out.append(dict(p))
+    return out
+
+
+def parse_sweep(doc: Any, where: str, base_dir: Path) -> SweepSpec:
+    """Validate a loaded sweep document (see the module docstring) and all its points.
+
+    Raises
+    ------
+    SweepError
+        Naming ``where``, the point and the key at fault.
+    """
+    if not isinstance(doc, Mapping):
+        raise SweepError(f"{where}: a sweep file is a mapping with keys {', '.join(KEYS)}")
+    for key in doc:
+        if key not in KEYS:
+            raise SweepError(f"{where}: unknown key '{key}'; allowed: "
+                             + "; ".join(f"{k} ({v})" for k, v in KEYS.items()))
+    base = _scenario(doc, where, base_dir)
+    model = doc.get("model", "sde")
+    if model not in MODELS:
+        raise SweepError(f"{where}: key 'model' = {model!r}: must be one of {', '.join(MODELS)}")
+    if "paths" not in doc:
+        raise SweepError(f"{where}: key 'paths' is missing: {KEYS['paths']}")
+    paths = _int(doc, "paths", where, None, 1)
+    seed = _int(doc, "seed", where, base.seed, 0)
+    record_every = _int(doc, "record_every", where, 1, 1)
+    keep_paths = _int(doc, "keep_paths", where, 500, 0)
+    block_paths = _int(doc, "block_paths", where, None, 1)
+    if block_paths is not None and not valid_block_paths(block_paths):
+        raise SweepError(f"{where}: key 'block_paths' = {block_paths!r}: must be {LEAF} * 2**j "
+                         f"({LEAF}, {2 * LEAF}, {4 * LEAF}, ...): a node of the reduction tree")
+    radius = doc.get("radius")
+    if radius is not None and (isinstance(radius, bool) or not isinstance(radius, (int, float))
+                               or not math.isfinite(radius) or radius <= 0):
+        raise SweepError(f"{where}: key 'radius' = {radius!r}: must be a number > 0 (m)")
+    description = doc.get("description", "")
+    if not isinstance(description, str):
+        raise SweepError(f"{where}: key 'description' = {description!r}: must be a string")
+
+    raw = _point_values(doc, where)
+    points: list[SweepPoint] = []
+    seen: dict[str, int] = {}
+    keys: list[str] = []
+    for i, values in enumerate(raw):
+        label = SweepPoint(i, values, base).label()
+        for key in values:
+            if not isinstance(key, str) or key in _NOT_SWEPT:
+                raise SweepError(f"{where}: {label}: key '{key}' cannot be swept (the sweep's "
+                                 "'seed' and the nodes' runtime keys are fixed per sweep)")
+            if key not in keys:
+                keys.append(key)
+        try:
+            scn = base.replace(**values)
+        except ScenarioError as exc:
+            msg = str(exc).removeprefix(f"{base.source}: ")
+            raise SweepError(f"{where}: {label}: {msg}") from None
+        canon = {k: scn.params[k] for k in values}  # values as validated (0.1, not "1e-1")
+        ident = json.dumps(canon, sort_keys=True)
+        if ident in seen:
+            raise SweepError(f"{where}: {label}: the same values as point {seen[ident]}")
+        seen[ident] = i
+        points.append(SweepPoint(i, canon, scn))
+    return SweepSpec(where, base, model, int(paths or 0), int(seed or 0), tuple(keys),
+                     tuple(points), None if radius is None else float(radius),
+                     int(record_every or 1), int(keep_paths or 0), block_paths, description)
+
+
+def load_sweep(path: str | Path) -> SweepSpec:
+    """Read and validate a sweep file (:func:`parse_sweep`)."""
+    path = Path(path)
+    try:
+        doc = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise SweepError(f"{path}: cannot read sweep file: {exc.strerror or exc}") from None
+    except yaml.YAMLError as exc:
+        raise SweepError(f"{path}: not valid YAML: {exc}") from None
+    return parse_sweep(doc, str(path), path.parent)
