@@ -93,7 +93,7 @@ def _connect(stack: ExitStack, scheduler: str | None, workers: int | None,
     else:
         n = workers or len(os.sched_getaffinity(0))
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               dashboard_address=":0" if dashboard else None,
+                               dashboard_address=":0",  # a free port: never a clash
                                silence_logs=logging.ERROR)
         stack.callback(cluster.close)
         client = Client(cluster)
@@ -103,6 +103,10 @@ def _connect(stack: ExitStack, scheduler: str | None, workers: int | None,
         raise SweepError(f"workers run another braitenberg_ros than this client ({__version__}): "
                          + ", ".join(f"{w}: {v[0]} at {v[1]}" for w, v in mismatched.items()))
     return client
+
+
+def _stored(out: Path, plan: PointPlan) -> bool:
+    return (out / "points" / plan.key / "point.json").is_file()
 
 
 def _lock(stack: ExitStack, out_dir: Path) -> None:
@@ -173,19 +177,21 @@ def run_sweep(
     run = SweepRun(plans)
     backend = resolve_backend(backend, spec.base)
     with ExitStack() as stack:
-        _lock(stack, out)
-        todo = [pl for pl in plans if not (out / "points" / pl.key / "point.json").is_file()]
+        if client is None and any(not _stored(out, pl) for pl in plans):
+            client = _connect(stack, scheduler, workers, connect_timeout, dashboard)
+        _lock(stack, out)  # nothing is created in out_dir before the input is known good
+        todo = [pl for pl in plans if not _stored(out, pl)]
         run.skipped = [pl.point.index for pl in plans if pl not in todo]
         if run.skipped:
             log.info("%d of %d points already in %s: skipped", len(run.skipped), len(plans), out)
         try:
             if todo:
-                if client is None:
-                    client = _connect(stack, scheduler, workers, connect_timeout, dashboard)
                 run.dashboard = client.dashboard_link if dashboard else None
                 if run.dashboard:
                     log.info("Dask dashboard: %s", run.dashboard)
-                threads = sum(client.nthreads().values()) or 1
+                threads = sum(client.nthreads().values())
+                if not threads:
+                    log.warning("the scheduler has no workers yet: the tasks wait for some")
                 run.block_paths = block_paths or spec.block_paths or default_block_paths(
                     spec.paths, threads)
                 if on_start is not None:
@@ -228,6 +234,7 @@ def _compute(client: Any, spec: SweepSpec, todo: Sequence[PointPlan], out: Path,
             roles[level[0].key] = ("both", (plan, spec.paths))
     del level
     pending = as_completed(futures)
+    del futures  # only the iterator holds them now: finished results are released
     for fut in pending:
         role, info = roles[fut.key]
         if role in ("block", "both") and on_paths is not None:

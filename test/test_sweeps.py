@@ -1,0 +1,172 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Sweep building blocks without Dask: the fixed merge tree, the outcomes, the sweep file."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from braitenberg_ros.cli import main
+from braitenberg_ros.engines import simulate_ensemble, time_grid
+from braitenberg_ros.engines.blocks import (
+    LEAF,
+    Outcomes,
+    Welford,
+    _outcomes,
+    _outcomes_numpy,
+    merge_tree,
+    simulate_block,
+    valid_block_paths,
+)
+from braitenberg_ros.model import load_scenario
+from braitenberg_ros.sweeps import SweepError, parse_sweep
+from braitenberg_ros.sweeps.store import plan_point, point_seed
+
+ROOT = Path(__file__).resolve().parents[1]
+FIG3 = ROOT / "config" / "fig3_moments.yaml"
+FIG4A = ROOT / "config" / "fig4a_gradient_up.yaml"
+
+
+def _short(path: Path, duration: float = 2.0):
+    return load_scenario(path, {"duration": duration})
+
+
+def _tree(scn, n, block, spec, keep=0, seed=5):
+    grid = time_grid(scn)
+    return merge_tree([simulate_block(scn, "sde", seed, a, min(a + block, n), grid, spec, keep)
+                       for a in range(0, n, block)])
+
+
+def _assert_identical(a, b) -> None:
+    for name in ("mean", "m2", "c1", "c2"):
+        assert np.array_equal(getattr(a.stats, name), getattr(b.stats, name)), name
+    assert a.stats.n == b.stats.n
+    assert (a.within_end, a.heading) == (b.within_end, b.heading)
+    assert (a.passage is None and b.passage is None) or np.array_equal(a.passage, b.passage)
+
+
+def test_block_size_does_not_change_a_bit() -> None:
+    scn = _short(FIG3)
+    spec = Outcomes(center=(0.0, 0.0), radius=2.5)
+    n = 3 * LEAF + 37  # a partial last leaf and a partial last block
+    ref = _tree(scn, n, LEAF, spec, keep=40)
+    for block in (2 * LEAF, 4 * LEAF, 8 * LEAF):
+        _assert_identical(ref, _tree(scn, n, block, spec, keep=40))
+    assert ref.stats.n == n and ref.kept.shape[0] == 40
+
+
+def test_blocks_are_the_ensemble_and_the_outcomes_are_its_paths() -> None:
+    """First principles: the same paths as simulate_ensemble; outcomes recomputed from them."""
+    scn = _short(FIG3, 4.0)
+    n, r = 2 * LEAF + 10, 2.6
+    res = _tree(scn, n, 2 * LEAF, Outcomes(center=(0.0, 0.0), radius=r), keep=n)
+    ens = simulate_ensemble(scn, n, "sde", 5, keep_paths=n, workers=1)
+    np.testing.assert_allclose(res.stats.mean, ens.mean, rtol=1e-13, atol=1e-14)
+    np.testing.assert_allclose(res.stats.cov, ens.cov, rtol=1e-11, atol=1e-15)
+    assert np.array_equal(res.kept, ens.paths)  # path i depends on (seed, i) alone
+    d2 = ens.paths[:, :, 0] ** 2 + ens.paths[:, :, 1] ** 2
+    inside = d2 <= r * r
+    assert res.within_end == int(inside[:, -1].sum())
+    first = [int(np.argmax(row)) for row in inside if row.any()]
+    assert np.array_equal(res.passage, np.bincount(first, minlength=len(ens.t)))
+    assert 0 < res.within_end < n and 0 < res.passage.sum() <= n  # the test can fail
+
+
+def test_heading_outcome_is_the_per_path_late_mean() -> None:
+    scn = _short(FIG4A, 3.0)
+    grid = time_grid(scn)
+    late = grid * scn.step >= 2.0
+    n = LEAF + 3
+    res = _tree(scn, n, LEAF, Outcomes(psi=0.0, late=late), keep=n)
+    phi = np.angle(np.exp(1j * res.kept[:, late, 2]))
+    per_path = np.mean(phi**2, axis=1)
+    assert res.heading.n == n
+    assert res.heading.mean == pytest.approx(per_path.mean(), rel=1e-12)
+    assert res.heading.std_error == pytest.approx(per_path.std(ddof=1) / math.sqrt(n), rel=1e-9)
+
+
+def test_compiled_passage_scan_equals_numpy() -> None:
+    rng = np.random.default_rng(0)
+    traj = rng.normal(size=(50, 30, 3))
+    spec = Outcomes(center=(0.2, -0.1), radius=0.9)
+    a, b = _outcomes(traj, spec), _outcomes_numpy(traj, spec)
+    assert np.array_equal(a[0], b[0]) and a[1] == b[1]
+
+
+def test_welford_merge_is_the_pooled_statistics() -> None:
+    x = np.random.default_rng(1).normal(3.0, 2.0, 101)
+    w = Welford.of(x[:40]).merge(Welford.of(x[40:]))
+    assert w.n == 101 and w.mean == pytest.approx(x.mean(), rel=1e-14)
+    assert w.m2 == pytest.approx(((x - x.mean()) ** 2).sum(), rel=1e-12)
+
+
+def test_block_paths_are_leaf_powers_of_two() -> None:
+    assert [valid_block_paths(b) for b in (LEAF, 2 * LEAF, 8 * LEAF)] == [True] * 3
+    assert not any(valid_block_paths(b) for b in (0, LEAF // 2, 3 * LEAF, LEAF + 1))
+
+
+# ---- the sweep file -----------------------------------------------------------------
+def _doc(**kw):
+    doc = {"scenario": str(FIG4A), "paths": 10, "seed": 1,
+           "grid": {"noise.sigma0": [0.1, 0.2], "connection.a1": [0.5, 1.0]}}
+    doc.update(kw)
+    return {k: v for k, v in doc.items() if v is not None}
+
+
+def test_grid_is_the_cartesian_product_and_seeds_follow_the_values() -> None:
+    spec = parse_sweep(_doc(), "s.yaml", ROOT)
+    assert [dict(p.values) for p in spec.points] == [
+        {"noise.sigma0": 0.1, "connection.a1": 0.5}, {"noise.sigma0": 0.1, "connection.a1": 1.0},
+        {"noise.sigma0": 0.2, "connection.a1": 0.5}, {"noise.sigma0": 0.2, "connection.a1": 1.0}]
+    assert spec.points[3].scenario.noise.sigma0 == 0.2
+    plans = [plan_point(spec, p) for p in spec.points]
+    assert len({p.key for p in plans}) == 4 and len({p.seed for p in plans}) == 4
+    # a point's seed depends on its values, not its position: a grown grid keeps it
+    grown = parse_sweep(_doc(grid={"noise.sigma0": [0.05, 0.1, 0.2],
+                                   "connection.a1": [0.5, 1.0]}), "s.yaml", ROOT)
+    assert plan_point(grown, grown.points[2]).key == plans[0].key
+    assert plans[0].seed == point_seed(1, {"noise.sigma0": 0.1, "connection.a1": 0.5})
+    assert plans[0].scenario.seed == plans[0].seed
+
+
+def test_inline_scenario_and_explicit_points() -> None:
+    inline = yaml.safe_load(FIG4A.read_text())
+    spec = parse_sweep(_doc(scenario=inline, grid=None, points=[{"noise.sigma0": 0.3}]),
+                       "s.yaml", ROOT)
+    assert spec.keys == ("noise.sigma0",) and spec.points[0].scenario.noise.sigma0 == 0.3
+
+
+@pytest.mark.parametrize("change, words", [
+    ({"grid": {"noise.sigma0": [0.1], "noise.sigmo": [0.2]}}, ["point 0", "'noise.sigmo'"]),
+    ({"grid": {}}, ["'grid'", "non-empty"]),
+    ({"grid": {"noise.sigma0": []}}, ["grid.noise.sigma0", "non-empty"]),
+    ({"grid": {"noise.sigma0": [0.1, -0.5]}}, ["point 1", "noise.sigma0=-0.5",
+                                              "'noise.sigma0'", ">= 0"]),
+    ({"grid": {"seed": [1, 2]}}, ["point 0", "'seed'", "cannot be swept"]),
+    ({"points": [{"noise.sigma0": 0.1}, {"noise.sigma0": 0.1}], "grid": None},
+     ["point 1", "same values as point 0"]),
+    ({"paths": 0}, ["'paths'", ">= 1"]),
+    ({"block_paths": 300}, ["'block_paths'", f"{LEAF} * 2**j"]),
+    ({"radius": -1}, ["'radius'", "> 0"]),
+    ({"model": "ros"}, ["'model'", "sde, sensor"]),
+    ({"colour": "red"}, ["unknown key 'colour'"]),
+    ({"scenario": "nope.yaml"}, ["'scenario'", "nope.yaml"]),
+])
+def test_bad_sweeps_exit_2_naming_point_and_key(tmp_path: Path, caplog, change, words) -> None:
+    doc = _doc(**change)
+    doc = {k: v for k, v in doc.items() if v is not None}
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    out = tmp_path / "out"
+    assert main(["sweep", str(path), "--out", str(out)]) == 2
+    msg = " ".join(r.getMessage() for r in caplog.records if r.levelname == "ERROR")
+    assert str(path) in msg
+    for w in words:
+        assert w in msg, (w, msg)
+    assert not out.exists()  # nothing computed, nothing written
+    with pytest.raises(SweepError):
+        parse_sweep(doc, str(path), tmp_path)

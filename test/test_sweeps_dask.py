@@ -1,0 +1,202 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Sweeps on real Dask clusters: worker count, block size, a killed worker, resume, the CLI."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import xarray as xr
+import yaml
+
+from braitenberg_ros.analysis import read_moments_csv
+from braitenberg_ros.cli import main
+from braitenberg_ros.engines.blocks import LEAF
+from braitenberg_ros.sweeps import load_sweep, parse_sweep, run_sweep
+from braitenberg_ros.sweeps.store import flatten
+
+distributed = pytest.importorskip("distributed")
+
+ROOT = Path(__file__).resolve().parents[1]
+FIG3 = ROOT / "config" / "fig3_moments.yaml"
+SWEEPS = ROOT / "config" / "sweeps"
+
+
+def _cluster(n: int):
+    cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                       dashboard_address=":0")
+    return cluster, distributed.Client(cluster)
+
+
+@pytest.fixture(scope="module")
+def two_workers():
+    cluster, client = _cluster(2)
+    yield client
+    client.close()
+    cluster.close()
+
+
+@pytest.fixture(scope="module")
+def one_worker():
+    cluster, client = _cluster(1)
+    yield client
+    client.close()
+    cluster.close()
+
+
+def _source_sweep(paths: int = 3 * LEAF + 20, duration: float = 3.0):
+    doc = {"scenario": str(FIG3), "paths": paths, "seed": 4, "radius": 2.5,
+           "grid": {"noise.sigma0": [0.1, 0.3], "connection.a1": [1.0, 1.2]}}
+    spec = parse_sweep(doc, "test-sweep.yaml", ROOT)
+    # shorter runs: every point on the same 3 s
+    pts = [p.__class__(p.index, p.values, p.scenario.replace(duration=duration))
+           for p in spec.points]
+    return spec.__class__(**{**spec.__dict__, "base": spec.base.replace(duration=duration),
+                             "points": tuple(pts)})
+
+
+def _arrays(out: Path) -> dict[str, dict[str, np.ndarray]]:
+    res = {}
+    for d in sorted((out / "points").iterdir()):
+        with np.load(d / "stats.npz") as z:
+            res[d.name] = {k: z[k] for k in z.files}
+    return res
+
+
+def _assert_same_results(a: Path, b: Path) -> None:
+    assert (a / "points.csv").read_text() == (b / "points.csv").read_text()
+    xa, xb = _arrays(a), _arrays(b)
+    assert xa.keys() == xb.keys()
+    for key in xa:
+        for name in xa[key]:
+            assert np.array_equal(xa[key][name], xb[key][name]), (key, name)
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory, two_workers) -> Path:
+    out = tmp_path_factory.mktemp("ref") / "sweep"
+    run = run_sweep(_source_sweep(), out, client=two_workers, block_paths=2 * LEAF, plots=False)
+    assert sorted(run.computed) == [0, 1, 2, 3]
+    return out
+
+
+def test_one_or_two_workers_and_any_block_size_give_identical_tables(
+        tmp_path: Path, reference: Path, one_worker) -> None:
+    for block in (LEAF, 4 * LEAF):
+        out = tmp_path / f"b{block}"
+        run = run_sweep(_source_sweep(), out, client=one_worker, block_paths=block, plots=False)
+        assert sorted(run.computed) == [0, 1, 2, 3]
+        _assert_same_results(out, reference)
+    df = pd.read_parquet(reference / "points.parquet")
+    assert list(df["noise.sigma0"]) == [0.1, 0.1, 0.3, 0.3]
+    assert (df["paths"] == 3 * LEAF + 20).all()
+    frac = df["outcomes.fraction_within_radius_at_end"]
+    assert ((frac > 0) & (frac < 1)).all()  # the outcome is informative, not 0 or 1
+    ds = xr.open_dataset(reference / "moments.nc")
+    assert ds["mean_x"].dims == ("point", "t") and ds.sizes["point"] == 4
+    assert np.array_equal(ds["first_passage"].sum("t").values / ds["n"].values,
+                          df["outcomes.fraction_reached"].values)
+
+
+def test_a_killed_worker_leaves_the_result_unchanged(tmp_path: Path, reference: Path) -> None:
+    cluster, client = _cluster(2)
+    try:
+        pids = client.run(os.getpid)
+        victim = max(pids.values())
+        killed: list[int] = []
+
+        def kill_once(n: int) -> None:  # after the first finished block: the sweep is busy
+            if not killed:
+                os.kill(victim, signal.SIGKILL)
+                killed.append(n)
+
+        out = tmp_path / "killed"
+        run = run_sweep(_source_sweep(), out, client=client, block_paths=LEAF, plots=False,
+                        on_paths=kill_once)
+        assert killed and sorted(run.computed) == [0, 1, 2, 3]
+        assert victim not in client.run(os.getpid).values()  # it died; the nanny replaced it
+        _assert_same_results(out, reference)
+    finally:
+        client.close()
+        cluster.close()
+
+
+def test_resume_after_an_interruption_computes_only_the_missing_points(
+        tmp_path: Path, reference: Path, two_workers) -> None:
+    out = tmp_path / "resumed"
+
+    def interrupt(index: int, row: dict) -> None:
+        raise KeyboardInterrupt  # Ctrl-C as the first point is stored
+
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(_source_sweep(), out, client=two_workers, plots=False, on_point=interrupt)
+    done = pd.read_csv(out / "points.csv")
+    assert len(done) == 1  # the finished point is in the table; the others were in flight
+    first = int(done["point"][0])
+    assert not list((out / "points").glob(".tmp-*"))
+    run = run_sweep(_source_sweep(), out, client=two_workers, plots=False)
+    assert run.skipped == [first]
+    assert sorted(run.computed) == sorted({0, 1, 2, 3} - {first})
+    _assert_same_results(out, reference)
+    again = run_sweep(_source_sweep(), out, client=two_workers, plots=False)
+    assert again.computed == [] and again.skipped == [0, 1, 2, 3]
+
+
+def test_unreachable_scheduler_fails_within_seconds(tmp_path: Path, caplog) -> None:
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = tmp_path / "o"
+    t0 = time.monotonic()
+    rc = main(["sweep", str(SWEEPS / "gradient_kappa.yaml"), "--out", str(out),
+               "--scheduler", f"tcp://127.0.0.1:{port}", "--connect-timeout", "2"])
+    assert rc == 2
+    assert time.monotonic() - t0 < 30  # generous on a busy machine; the point is: no hang
+    msg = " ".join(r.getMessage() for r in caplog.records if r.levelname == "ERROR")
+    assert f"tcp://127.0.0.1:{port}" in msg and "cannot connect" in msg
+    assert not out.exists()
+
+
+def test_shipped_sweep_agrees_with_separate_simulate_runs(tmp_path: Path) -> None:
+    """The CLI on a LocalCluster; each point's summary equals 'simulate' of that point."""
+    doc = yaml.safe_load((SWEEPS / "gradient_kappa.yaml").read_text())
+    doc["paths"] = 300
+    doc["grid"] = {"noise.sigma0": doc["grid"]["noise.sigma0"][:2]}
+    sweep = tmp_path / "kappa.yaml"
+    sweep.write_text(yaml.safe_dump(doc).replace("../fig4a", str(ROOT / "config" / "fig4a")))
+    out = tmp_path / "out"
+    assert main(["sweep", str(sweep), "--out", str(out), "--workers", "2"]) == 0
+    table = pd.read_csv(out / "points.csv")
+    assert (out / "sweep.png").is_file()
+    spec = load_sweep(sweep)
+    for point, row in zip(spec.points, table.to_dict("records"), strict=True):
+        scn = point.scenario.replace(seed=int(row["seed"]))
+        (tmp_path / f"p{point.index}.yaml").write_text(scn.to_yaml())
+        sim = tmp_path / f"sim{point.index}"
+        assert main(["simulate", str(tmp_path / f"p{point.index}.yaml"), "--paths", "300",
+                     "--seed", str(row["seed"]), "--out", str(sim), "--no-plots"]) == 0
+        summary = flatten(json.loads((sim / "summary.json").read_text()))
+        compared = 0
+        for k, v in summary.items():
+            if k.startswith(("files.", "scenario.")) or not isinstance(v, (int, float)):
+                continue
+            if v is None or (isinstance(v, float) and np.isnan(v)):
+                continue
+            assert row[k] == pytest.approx(v, rel=1e-10, abs=1e-14), k
+            compared += 1
+        assert compared > 20 and row["theory.von_mises_kappa"] > 1
+        # all paths kept: the per-path outcome is the summary's statistic over all samples
+        assert row["outcomes.stationary_wrapped_heading_variance"] == pytest.approx(
+            row["monte_carlo.stationary_wrapped_heading_variance"], rel=1e-12)
+        key = row["key"]
+        a = read_moments_csv(out / "points" / key / "moments.csv")
+        b = read_moments_csv(sim / "moments.csv")
+        for col in ("mean_x", "mean_theta", "cov_thetatheta"):
+            np.testing.assert_allclose(a[col], b[col], rtol=1e-11, atol=1e-15)
