@@ -1,24 +1,40 @@
+# SPDX-License-Identifier: Apache-2.0
 """Many per-path noise streams at once: the states of ``stream(seed, i)`` without its cost.
 
-:func:`braitenberg_ros.model.rng.stream` builds ``default_rng(SeedSequence(seed,
-spawn_key=(i,)))``: ~15-20 us of Python per path (SeedSequence, PCG64 seeding and the
-Generator object), i.e. ~15 ns per path-step of a 10 s Fig. 3 run.  This module
-computes the *same* initial PCG64 states for a whole batch of indices with vectorised
-uint32 arithmetic (numpy's SeedSequence hash, ``mix_entropy`` + ``generate_state``)
-and the PCG64 seeding step (``pcg_setseq_128_srandom_r``), and draws each path's
-normals through one shared generator whose state is swapped per path
-(~1 us).  The numbers are bit-identical to ``stream(seed, i)`` (tested against it);
-the contract of :mod:`braitenberg_ros.model.rng` is unchanged.
+Why not the library
+    :func:`braitenberg_ros.model.rng.stream` builds ``default_rng(SeedSequence(seed,
+    spawn_key=(i,)))``: 10-16 us of Python per path on a quiet machine (SeedSequence, PCG64
+    seeding and the Generator object; 32 us measured under load), i.e. ~15 ns per
+    path-step of a 10 s Fig. 3 run, as much as the kernel's own step.  numpy offers no
+    vectorised seeding of many SeedSequences.  This module computes the *same* initial
+    PCG64 states for a whole batch of indices with vectorised uint32 arithmetic (numpy's
+    SeedSequence hash, ``mix_entropy`` + ``generate_state``) and the PCG64 seeding step
+    (``pcg_setseq_128_srandom_r``): ~2 us per path (0.7 us for the states, 1.7 us with the
+    state dictionaries), and draws each path's normals through one shared generator whose
+    state is swapped per path (~1 us).
+
+Checked where it runs
+    The numbers must be bit-identical to ``stream(seed, i)`` (the contract of
+    :mod:`braitenberg_ros.model.rng` is unchanged).  At import the fast path is compared
+    with ``stream()`` on a few seeds and indices (small and 63-bit seeds, index 2**32 - 1);
+    on any mismatch (a numpy whose SeedSequence or PCG64 seeding changed) a warning is
+    logged and :class:`BatchStreams` falls back to ``stream()`` for every path
+    (:data:`FAST_SEEDING` is then False).
 """
 
 from __future__ import annotations
 
+import logging
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["pcg64_states", "BatchStreams"]
+from ..model.rng import stream
+
+__all__ = ["FAST_SEEDING", "BatchStreams", "pcg64_states"]
+
+_log = logging.getLogger(__name__)
 
 _M32 = 0xFFFFFFFF
 _M128 = (1 << 128) - 1
@@ -31,7 +47,7 @@ _PCG_MULT = (2549297995355413924 << 64) + 4865540595714422341
 
 
 def _words(v: int) -> list[int]:
-    """numpy's ``_coerce_to_uint32_array`` for one non-negative int: 32-bit words, LSW first."""
+    """Split an int >= 0 into 32-bit words, LSW first (numpy's ``_coerce_to_uint32_array``)."""
     if v < 0:
         raise ValueError("seeds and indices must be >= 0")
     out = [v & _M32]
@@ -121,15 +137,19 @@ class BatchStreams:
     """
 
     def __init__(self, seed: int, start: int, stop: int) -> None:
-        self._states: list[Any] = [
-            {"bit_generator": "PCG64", "state": {"state": s, "inc": i},
-             "has_uint32": 0, "uinteger": 0}
-            for s, i in pcg64_states(seed, range(start, stop))
-        ]
+        if FAST_SEEDING:
+            self._states: list[Any] = [
+                {"bit_generator": "PCG64", "state": {"state": s, "inc": i},
+                 "has_uint32": 0, "uinteger": 0}
+                for s, i in pcg64_states(seed, range(start, stop))
+            ]
+        else:  # the library, path by path (see the module docstring)
+            self._states = [stream(seed, i).bit_generator.state for i in range(start, stop)]
         self._bg = np.random.PCG64()
         self._gen = np.random.Generator(self._bg)
 
     def __len__(self) -> int:
+        """Return the number of paths."""
         return len(self._states)
 
     def fill(self, j: int, out: NDArray[np.float64], last: bool = False) -> None:
@@ -142,3 +162,24 @@ class BatchStreams:
         self._gen.standard_normal(out=out)
         if not last:
             self._states[j] = bg.state
+
+
+def _self_check() -> bool:
+    """Whether :func:`pcg64_states` equals ``stream(seed, i)`` on a few seeds and indices."""
+    cases = [(0, 0), (7, 1), (3, 12345), (2**32 + 5, 2**32 - 1), (2**63 - 25, 9)]
+    try:
+        for seed, i in cases:
+            ref = stream(seed, i).bit_generator.state
+            want = (ref["state"]["state"], ref["state"]["inc"])
+            if pcg64_states(seed, [i])[0] != want or ref["bit_generator"] != "PCG64":
+                return False
+    except Exception:  # any failure means: do not trust the fast path
+        return False
+    return True
+
+
+#: True when the bulk seeding matched ``stream()`` at import (else the library is used).
+FAST_SEEDING = _self_check()
+if not FAST_SEEDING:  # pragma: no cover - only with a numpy whose seeding changed
+    _log.warning("bulk PCG64 seeding does not match numpy's stream(seed, i) with numpy %s: "
+                 "falling back to SeedSequence per path (slower, same numbers)", np.__version__)

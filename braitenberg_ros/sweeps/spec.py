@@ -35,6 +35,7 @@ import yaml
 from ..engines.blocks import LEAF, valid_block_paths
 from ..engines.ensemble import MODELS
 from ..model import ScenarioError, load_scenario
+from ..model.enums import ModelKind
 from ..model.scenario import RUNTIME_PARAMS, Scenario
 
 __all__ = ["KEYS", "SweepError", "SweepPoint", "SweepSpec", "load_sweep", "parse_sweep"]
@@ -82,7 +83,7 @@ class SweepSpec:
 
     source: str
     base: Scenario
-    model: str
+    model: ModelKind
     paths: int
     seed: int
     keys: tuple[str, ...]
@@ -206,7 +207,7 @@ def parse_sweep(doc: Any, where: str, base_dir: Path) -> SweepSpec:
             raise SweepError(f"{where}: {label}: the same values as point {seen[ident]}")
         seen[ident] = i
         points.append(SweepPoint(i, canon, scn))
-    return SweepSpec(where, base, model, int(paths or 0), int(seed or 0), tuple(keys),
+    return SweepSpec(where, base, ModelKind(model), int(paths or 0), int(seed or 0), tuple(keys),
                      tuple(points), None if radius is None else float(radius),
                      int(record_every or 1), int(keep_paths or 0), block_paths, description)
 
