@@ -31,7 +31,7 @@ from .. import __version__
 from ..engines.blocks import LEAF, BlockResult, simulate_block
 from ..engines.ensemble import resolve_backend
 from .spec import SweepError, SweepSpec
-from .store import PointPlan, plan_point, write_point
+from .store import PointPlan, plan_point, render_point, write_point
 from .tables import write_tables
 
 __all__ = ["SweepRun", "block_bounds", "default_block_paths", "run_sweep"]
@@ -208,7 +208,8 @@ def _compute(client: Any, spec: SweepSpec, todo: Sequence[PointPlan], out: Path,
     from distributed import as_completed
 
     keep = min(spec.keep_paths, spec.paths)
-    roles: dict[str, tuple[str, Any]] = {}
+    blocks: dict[str, int] = {}  # block task -> its paths
+    finals: dict[str, PointPlan] = {}  # report task -> its point
     futures = []
     for rank, plan in enumerate(todo):
         prio = -rank  # earlier points first: an interruption loses only those in flight
@@ -217,35 +218,32 @@ def _compute(client: Any, spec: SweepSpec, todo: Sequence[PointPlan], out: Path,
             fut = client.submit(simulate_block, plan.scenario, spec.model, plan.seed, a, b,
                                 plan.grid, plan.outcomes, keep, backend, priority=prio,
                                 key=f"block-{plan.key}-{a}-{b}")
-            roles[fut.key] = ("block", b - a)
+            blocks[fut.key] = b - a
             futures.append(fut)
             level.append(fut)
         depth = 0
-        while len(level) > 1:
+        while len(level) > 1:  # the fixed tree: neighbours paired level by level
             depth += 1
-            nxt = [client.submit(_merge, level[i], level[i + 1], priority=prio + 0.5,
+            nxt = [client.submit(_merge, level[i], level[i + 1], priority=prio,
                                  key=f"merge-{plan.key}-{depth}-{i}")
                    for i in range(0, len(level) - 1, 2)]
             level = nxt + ([level[-1]] if len(level) % 2 else [])
-        roles[level[0].key] = ("root", plan)
-        if level[0].key.startswith("merge-"):
-            futures.append(level[0])
-        else:  # a single block: the block is the root
-            roles[level[0].key] = ("both", (plan, spec.paths))
-    del level
+        fin = client.submit(render_point, level[0], plan, spec.model, backend, priority=prio,
+                            key=f"report-{plan.key}")
+        finals[fin.key] = plan
+        futures.append(fin)
     pending = as_completed(futures)
-    del futures  # only the iterator holds them now: finished results are released
+    del futures, level  # only the iterator holds them now: finished results are released
     for fut in pending:
-        role, info = roles[fut.key]
-        if role in ("block", "both") and on_paths is not None:
-            on_paths(info if role == "block" else info[1])
-        if role in ("root", "both"):
-            plan = info if role == "root" else info[0]
-            res = fut.result()
-            row = write_point(out, plan, spec, res, backend)
+        if fut.key in blocks:
+            if fut.status == "error":
+                fut.result()  # raises the task's exception here
+            if on_paths is not None:
+                on_paths(blocks[fut.key])
+        else:
+            plan = finals[fut.key]
+            row = write_point(out, plan, fut.result())
             run.computed.append(plan.point.index)
             if on_point is not None:
                 on_point(plan.point.index, row)
-        elif fut.status == "error":
-            fut.result()  # raises the task's exception here
         fut.release()

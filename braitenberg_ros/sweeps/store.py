@@ -43,7 +43,8 @@ from ..model.stimulus import Gaussian
 from ..theory import GradientTheory
 from .spec import SweepPoint, SweepSpec
 
-__all__ = ["PointPlan", "flatten", "plan_point", "read_point", "write_point"]
+__all__ = ["PointPlan", "RenderedPoint", "flatten", "plan_point", "read_point", "render_point",
+           "write_point"]
 
 #: Bumped when the layout or the meaning of a stored point changes.
 STORE_FORMAT = 1
@@ -167,9 +168,34 @@ def outcome_scalars(res: BlockResult, plan: PointPlan) -> dict[str, Any]:
     return out
 
 
-def write_point(out_dir: Path, plan: PointPlan, spec: SweepSpec, res: BlockResult,
-                backend: str) -> dict[str, Any]:
+@dataclasses.dataclass
+class RenderedPoint:
+    """A finished point's report, built where it was reduced: files, summary, statistics."""
+
+    result: BlockResult  # without the kept trajectories
+    files: dict[str, bytes]
+    summary: dict[str, Any]
+
+
+def render_point(res: BlockResult, plan: PointPlan, model: str, backend: str) -> RenderedPoint:
+    """Run the report of ``simulate`` on a merged point (summary.json, moments.csv, ...).
+
+    Runs in a worker (the theory and the closures cost as much as the paths), writing into
+    a private temporary directory and returning the files' bytes.
+    """
+    import tempfile
+
+    t = plan.grid * plan.scenario.step
+    ens = EnsembleResult(plan.scenario, model, plan.seed, t, res.stats, res.kept, backend)
+    with tempfile.TemporaryDirectory() as tmp:
+        summary = write_report(ens, Path(tmp), plots=False)
+        files = {f.name: f.read_bytes() for f in Path(tmp).iterdir() if f.is_file()}
+    return RenderedPoint(dataclasses.replace(res, kept=None), files, summary)
+
+
+def write_point(out_dir: Path, plan: PointPlan, rendered: RenderedPoint) -> dict[str, Any]:
     """Write a finished point atomically under ``out_dir/points/<key>``; return its row."""
+    res, summary = rendered.result, rendered.summary
     root = Path(out_dir) / "points"
     root.mkdir(parents=True, exist_ok=True)
     final = root / plan.key
@@ -177,9 +203,9 @@ def write_point(out_dir: Path, plan: PointPlan, spec: SweepSpec, res: BlockResul
     if tmp.exists():
         shutil.rmtree(tmp)
     tmp.mkdir()
+    for name, data in rendered.files.items():
+        (tmp / name).write_bytes(data)
     t = plan.grid * plan.scenario.step
-    ens = EnsembleResult(plan.scenario, spec.model, plan.seed, t, res.stats, res.kept, backend)
-    summary = write_report(ens, tmp, plots=False)
     row: dict[str, Any] = {"point": plan.point.index, "key": plan.key, **plan.point.values,
                            "seed": plan.seed, "paths": res.stats.n}
     row |= {k: v for k, v in flatten(summary).items()

@@ -1,0 +1,139 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Benchmark of ``braitenberg sweep`` on Dask against plain sequential runs (on demand).
+
+Measured in one run on this machine, in path-steps per second:
+
+* **sequential**: the 16 points (Fig. 3, noise.sigma0 from 0.05 to 0.2) x ``--paths``
+  one after another with ``simulate_ensemble(workers=2)`` (a process pool on both
+  cores), also with ``write_report(plots=False)`` per point (what ``simulate
+  --no-plots`` does), the sweep's own per-point work;
+* **sweep**: the same points through :func:`~braitenberg_ros.sweeps.run_sweep` on a
+  LocalCluster of 2 workers (started and warmed up before the clock starts), and on 1
+  worker, with the throughput per worker; the ratio sweep / sequential is Dask's
+  overhead (target >= 85 %);
+* **memory** (``--big N``): one point of N paths (default 10**7; record_every=10) on 2
+  workers, the peak RSS of each worker (target < 2 GB, independent of N).
+
+    .venv/bin/python benchmarks/bench_sweep.py [--paths 15000] [--big 10000000] [--quick]
+
+``--quick`` runs a small version only to check that the script works.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # the checkout, not an installed copy
+
+import numpy as np  # noqa: E402
+
+from braitenberg_ros.analysis import write_report  # noqa: E402
+from braitenberg_ros.engines import simulate_ensemble  # noqa: E402
+from braitenberg_ros.sweeps import parse_sweep, run_sweep  # noqa: E402
+from braitenberg_ros.sweeps.store import plan_point  # noqa: E402
+
+SCENARIO = ROOT / "config" / "fig3_moments.yaml"
+
+
+def _spec(paths: int, points: int, record_every: int = 1):
+    doc = {"scenario": str(SCENARIO), "paths": paths, "seed": 1, "record_every": record_every,
+           "grid": {"noise.sigma0": [float(v) for v in np.linspace(0.05, 0.2, points)]}}
+    return parse_sweep(doc, "bench-sweep", ROOT)
+
+
+def _peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def sequential(spec, report: bool) -> float:
+    """Seconds for the points one after another on both cores (same seeds as the sweep)."""
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        for i, point in enumerate(spec.points):
+            plan = plan_point(spec, point)
+            res = simulate_ensemble(plan.scenario, spec.paths, spec.model, plan.seed, workers=2,
+                                    keep_paths=min(spec.keep_paths, spec.paths))
+            if report:
+                write_report(res, Path(tmp) / str(i), plots=False)
+    return time.perf_counter() - t0
+
+
+def swept(spec, client) -> float:
+    """Seconds for the sweep on ``client``'s cluster (into a fresh directory)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        run_sweep(spec, Path(tmp) / "out", client=client, plots=False)
+        return time.perf_counter() - t0
+
+
+def main() -> None:
+    """Run the measurements and print them (and ``--json``)."""
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--paths", type=int, default=15000)
+    ap.add_argument("--points", type=int, default=16)
+    ap.add_argument("--big", type=int, default=10_000_000, help="paths of the memory point")
+    ap.add_argument("--quick", action="store_true", help="small sizes: check the script works")
+    ap.add_argument("--json", type=Path, help="also write the figures here")
+    args = ap.parse_args()
+    if args.quick:
+        args.paths, args.points, args.big = 1024, 4, 20_000
+    spec = _spec(args.paths, args.points)
+    steps = spec.paths * len(spec.points) * spec.base.n_steps
+    out: dict[str, float] = {"path_steps": steps}
+    warm = _spec(256, 1)
+    # first, while this process has no other threads: simulate_ensemble forks its pool
+    sequential(warm, False)
+    t_seq = sequential(spec, False)
+    t_seq_rep = sequential(spec, True)
+    from distributed import Client, LocalCluster
+
+    clusters = {n: LocalCluster(n_workers=n, threads_per_worker=1, dashboard_address=":0")
+                for n in (1, 2)}
+    clients = {n: Client(c) for n, c in clusters.items()}
+    try:
+        for c in clients.values():
+            swept(warm, c)  # numba kernels loaded in every worker
+        t2 = swept(spec, clients[2])
+        t1 = swept(spec, clients[1])
+        out |= {
+            "sequential_path_steps_per_s": steps / t_seq,
+            "sequential_with_report_path_steps_per_s": steps / t_seq_rep,
+            "sweep_2_workers_path_steps_per_s": steps / t2,
+            "sweep_1_worker_path_steps_per_s": steps / t1,
+            "ratio_sweep2_to_sequential": t_seq / t2,
+            "ratio_sweep2_to_sequential_with_report": t_seq_rep / t2,
+            "throughput_per_worker_1": steps / t1,
+            "throughput_per_worker_2": steps / t2 / 2,
+            "scaling_2_over_1": t1 / t2,
+        }
+        big = _spec(args.big, 1, record_every=10)
+        clients[2].restart()  # fresh workers: their peak RSS is the big point's
+        swept(warm, clients[2])
+        t0 = time.perf_counter()
+        swept(big, clients[2])
+        out["big_point_paths"] = args.big
+        out["big_point_seconds"] = time.perf_counter() - t0
+        rss = clients[2].run(_peak_rss_mb)
+        for i, v in enumerate(sorted(rss.values())):
+            out[f"big_point_worker{i}_peak_rss_mb"] = v
+        out["client_peak_rss_mb"] = _peak_rss_mb()
+    finally:
+        for c in clients.values():
+            c.close()
+        for c in clusters.values():
+            c.close()
+    for k, v in out.items():
+        print(f"{k:45s} {v:,.3f}" if isinstance(v, float) else f"{k:45s} {v:,}")
+    if args.json:
+        args.json.write_text(json.dumps(out, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
