@@ -133,6 +133,12 @@ def test_grid_is_the_cartesian_product_and_seeds_follow_the_values() -> None:
     assert plans[0].scenario.seed == plans[0].seed
 
 
+def test_fixed_keys_apply_to_every_point() -> None:
+    spec = parse_sweep(_doc(fixed={"duration": 3.0, "step": 0.02}), "s.yaml", ROOT)
+    assert {(p.scenario.duration, p.scenario.step) for p in spec.points} == {(3.0, 0.02)}
+    assert spec.keys == ("noise.sigma0", "connection.a1")
+
+
 def test_inline_scenario_and_explicit_points() -> None:
     inline = yaml.safe_load(FIG4A.read_text())
     spec = parse_sweep(_doc(scenario=inline, grid=None, points=[{"noise.sigma0": 0.3}]),
@@ -154,6 +160,8 @@ def test_inline_scenario_and_explicit_points() -> None:
     ({"radius": -1}, ["'radius'", "> 0"]),
     ({"model": "ros"}, ["'model'", "sde, sensor"]),
     ({"colour": "red"}, ["unknown key 'colour'"]),
+    ({"fixed": {"duration": -1.0}}, ["'fixed'", "'duration'"]),
+    ({"fixed": {"mode": "realtime"}}, ["'fixed.mode'", "runtime"]),
     ({"scenario": "nope.yaml"}, ["'scenario'", "nope.yaml"]),
 ])
 def test_bad_sweeps_exit_2_naming_point_and_key(tmp_path: Path, caplog, change, words) -> None:

@@ -35,20 +35,23 @@ def _cluster(n: int):
     return cluster, distributed.Client(cluster)
 
 
+def _serve(n: int):
+    cluster, client = _cluster(n)
+    try:
+        yield client
+    finally:
+        client.close()
+        cluster.close()
+
+
 @pytest.fixture(scope="module")
 def two_workers():
-    cluster, client = _cluster(2)
-    yield client
-    client.close()
-    cluster.close()
+    yield from _serve(2)
 
 
 @pytest.fixture(scope="module")
 def one_worker():
-    cluster, client = _cluster(1)
-    yield client
-    client.close()
-    cluster.close()
+    yield from _serve(1)
 
 
 def _source_sweep(paths: int = 3 * LEAF + 20, duration: float = 3.0):

@@ -57,7 +57,7 @@ def _panels(df: Any) -> list[tuple[str, str | None, tuple[str, ...], str]]:
 
 def _theory_curve(spec: SweepSpec, key: str, lo: float, hi: float, name: str,
                   ) -> tuple[np.ndarray, np.ndarray]:
-    log = lo > 0 and hi / lo > 10
+    log = lo > 0 and hi / lo >= 5
     xs = np.geomspace(lo, hi, 80) if log else np.linspace(lo, hi, 80)
     ys, field = [], name.removeprefix("theory.")
     for x in xs:
@@ -72,7 +72,7 @@ def _one_key(plt: Any, spec: SweepSpec, df: Any, key: str, path: Path) -> None:
     panels = _panels(df)
     x = df[key].to_numpy(float)
     fig, axes = plt.subplots(len(panels), 1, figsize=(6.4, 2.6 * len(panels)), squeeze=False)
-    log = bool(np.all(x > 0) and x.max() / x.min() > 10)
+    log = bool(np.all(x > 0) and x.max() / x.min() >= 5)
     for ax, (col, se, theory, label) in zip(axes[:, 0], panels, strict=True):
         y = df[col].to_numpy(float)
         err = 2 * df[se].to_numpy(float) if se and se in df else None

@@ -7,6 +7,7 @@ A sweep file (YAML, read with ``safe_load``)::
     model: sensor                         # sde | sensor (default sde)
     paths: 20000                          # per point
     seed: 1                               # default: the scenario's seed
+    fixed: {duration: 30.0}               # flat keys set for every point (optional)
     grid:                                 # flat scenario keys: their Cartesian product
       noise.sigma0: [0.05, 0.1, 0.2]
       connection.a1: [0.5, 1.0]
@@ -46,6 +47,7 @@ KEYS = {
     "model": "sde | sensor",
     "paths": "paths per point, an integer >= 1",
     "seed": "root seed, an integer >= 0 (default: the scenario's)",
+    "fixed": "mapping of flat scenario keys set for every point (e.g. duration), not swept",
     "grid": "mapping of flat scenario keys to non-empty lists (Cartesian product)",
     "points": "list of mappings of flat scenario keys (explicit points)",
     "radius": "success radius around a Gaussian source, m, > 0 (default: its length L)",
@@ -163,6 +165,17 @@ def parse_sweep(doc: Any, where: str, base_dir: Path) -> SweepSpec:
             raise SweepError(f"{where}: unknown key '{key}'; allowed: "
                              + "; ".join(f"{k} ({v})" for k, v in KEYS.items()))
     base = _scenario(doc, where, base_dir)
+    fixed = doc.get("fixed", {})
+    if not isinstance(fixed, Mapping):
+        raise SweepError(f"{where}: key 'fixed' = {fixed!r}: {KEYS['fixed']}")
+    bad = [k for k in fixed if k in _NOT_SWEPT - {"seed"}]
+    if bad:
+        raise SweepError(f"{where}: key 'fixed.{bad[0]}': a node runtime key; the engines ignore it")
+    try:
+        base = base.replace(**fixed)
+    except ScenarioError as exc:
+        raise SweepError(f"{where}: key 'fixed': {str(exc).removeprefix(base.source + ': ')}"
+                         ) from None
     model = doc.get("model", "sde")
     if model not in MODELS:
         raise SweepError(f"{where}: key 'model' = {model!r}: must be one of {', '.join(MODELS)}")
