@@ -170,7 +170,7 @@ def parse_sweep(doc: Any, where: str, base_dir: Path) -> SweepSpec:
         raise SweepError(f"{where}: key 'fixed' = {fixed!r}: {KEYS['fixed']}")
     bad = [k for k in fixed if k in _NOT_SWEPT - {"seed"}]
     if bad:
-        raise SweepError(f"{where}: key 'fixed.{bad[0]}': a node runtime key; the engines ignore it")
+        raise SweepError(f"{where}: key 'fixed.{bad[0]}': a node runtime key (engines ignore it)")
     try:
         base = base.replace(**fixed)
     except ScenarioError as exc:
