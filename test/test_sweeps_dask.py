@@ -54,15 +54,13 @@ def one_worker():
     yield from _serve(1)
 
 
-def _source_sweep(paths: int = 3 * LEAF + 20, duration: float = 3.0):
-    doc = {"scenario": str(FIG3), "paths": paths, "seed": 4, "radius": 2.5,
-           "grid": {"noise.sigma0": [0.1, 0.3], "connection.a1": [1.0, 1.2]}}
-    spec = parse_sweep(doc, "test-sweep.yaml", ROOT)
-    # shorter runs: every point on the same 3 s
-    pts = [p.__class__(p.index, p.values, p.scenario.replace(duration=duration))
-           for p in spec.points]
-    return spec.__class__(**{**spec.__dict__, "base": spec.base.replace(duration=duration),
-                             "points": tuple(pts)})
+SOURCE = {"scenario": str(FIG3), "paths": 3 * LEAF + 20, "seed": 4, "radius": 2.5,
+          "fixed": {"duration": 3.0},
+          "grid": {"noise.sigma0": [0.1, 0.3], "connection.a1": [1.0, 1.2]}}
+
+
+def _source_sweep():
+    return parse_sweep(SOURCE, "test-sweep.yaml", ROOT)
 
 
 def _arrays(out: Path) -> dict[str, dict[str, np.ndarray]]:
@@ -150,6 +148,17 @@ def test_resume_after_an_interruption_computes_only_the_missing_points(
     _assert_same_results(out, reference)
     again = run_sweep(_source_sweep(), out, client=two_workers, plots=False)
     assert again.computed == [] and again.skipped == [0, 1, 2, 3]
+
+
+def test_the_cli_ships_the_sweep_to_a_running_scheduler(
+        tmp_path: Path, reference: Path, two_workers) -> None:
+    sweep = tmp_path / "s.yaml"
+    sweep.write_text(yaml.safe_dump(SOURCE, sort_keys=False))  # the grid order is the rows'
+    out = tmp_path / "o"
+    assert main(["sweep", str(sweep), "--out", str(out), "--scheduler",
+                 two_workers.scheduler.address]) == 0
+    _assert_same_results(out, reference)
+    assert (out / "sweep.png").is_file()  # a 2-D grid: heat maps
 
 
 def test_unreachable_scheduler_fails_within_seconds(tmp_path: Path, caplog) -> None:

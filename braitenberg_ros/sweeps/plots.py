@@ -87,6 +87,8 @@ def _one_key(plt: Any, spec: SweepSpec, df: Any, key: str, path: Path) -> None:
             ax.set_xscale("log")
             if np.all(y[np.isfinite(y)] > 0):
                 ax.set_yscale("log")
+            ax.set_xticks(x, [f"{v:g}" for v in x])  # the swept values, not powers of ten
+            ax.xaxis.set_minor_formatter(plt.NullFormatter())
     axes[-1, 0].set_xlabel(key)
     fig.suptitle(f"{Path(spec.source).name}: {spec.paths} paths per point, {spec.model} model",
                  fontsize=9)
@@ -108,8 +110,10 @@ def _two_keys(plt: Any, spec: SweepSpec, df: Any, keys: tuple[str, str], path: P
             z[yv.index(r[keys[1]]), xv.index(r[keys[0]])] = r[col]
         im = ax.imshow(z, origin="lower", aspect="auto")
         for (i, j), v in np.ndenumerate(z):
-            if np.isfinite(v):
-                ax.text(j, i, f"{v:.3g}", ha="center", va="center", fontsize=7, color="w")
+            if np.isfinite(v):  # dark text on the bright end of the colour map
+                bright = im.norm(v) > 0.6
+                ax.text(j, i, f"{v:.3g}", ha="center", va="center", fontsize=7,
+                        color="k" if bright else "w")
         ax.set_xticks(range(len(xv)), [f"{v:g}" for v in xv])
         ax.set_yticks(range(len(yv)), [f"{v:g}" for v in yv])
         ax.set_xlabel(keys[0])
