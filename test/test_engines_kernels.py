@@ -153,10 +153,10 @@ def test_numba_result_is_independent_of_worker_count() -> None:
 
 def test_long_runs_cross_several_noise_blocks(monkeypatch: pytest.MonkeyPatch) -> None:
     """Blocks of 50 steps, chunks of 4 paths, record_every = 7 (rows straddle block ends)."""
-    from braitenberg_ros.engines import ensemble
+    from braitenberg_ros.engines import batches
 
-    monkeypatch.setattr(ensemble, "KERNEL_MAX_BLOCK", 50)
-    monkeypatch.setattr(ensemble, "KERNEL_CHUNK_BYTES", 16 * 50 * 4)  # chunks of 4 paths
+    monkeypatch.setattr(batches, "KERNEL_MAX_BLOCK", 50)
+    monkeypatch.setattr(batches, "KERNEL_CHUNK_BYTES", 16 * 50 * 4)  # chunks of 4 paths
     s = FIG3.replace(duration=2.0)
     kw = dict(keep_paths=9, workers=1, record_every=7)
     a = simulate_ensemble(s, 9, "sde", backend="numpy", **kw)

@@ -3,7 +3,7 @@
 
 A point's paths are cut into *leaves* of :data:`LEAF` paths (path indices
 ``[k LEAF, (k+1) LEAF)``).  Each leaf is simulated by the batch engine
-(:func:`~braitenberg_ros.engines.ensemble.run_batch`, path i drawing from
+(:func:`~braitenberg_ros.engines.batches.run_batch`, path i drawing from
 ``stream(seed, i)``) and reduced to a :class:`BlockResult`: the per-time
 :class:`~braitenberg_ros.engines.stats.EnsembleStats` and, where the scenario has them,
 per-path outcomes (:class:`Outcomes`).  Results are combined by :func:`merge_level`,
@@ -29,7 +29,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..model.scenario import Scenario
-from .ensemble import resolve_backend, run_batch
+from .batches import run_batch
+from .ensemble import resolve_backend
 from .stats import EnsembleStats
 
 __all__ = ["LEAF", "BlockResult", "Outcomes", "Welford", "merge_level", "merge_tree",

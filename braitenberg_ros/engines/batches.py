@@ -1,0 +1,198 @@
+# SPDX-License-Identifier: Apache-2.0
+"""One batch of paths in the calling thread: the numpy reference and the fused numba runner.
+
+:func:`run_batch` simulates paths ``start..stop-1`` of a scenario, path i drawing its
+normals from ``stream(seed, i)`` (right, left per step), and reduces them to
+:class:`~braitenberg_ros.engines.stats.EnsembleStats` as it goes; the paths with index
+< ``keep`` are returned too.  :func:`simulate_ensemble
+<braitenberg_ros.engines.ensemble.simulate_ensemble>` runs batches on a process pool,
+the sweeps (:mod:`braitenberg_ros.engines.blocks`) in Dask workers' threads.
+
+* ``numpy`` backend (:func:`_run_batch`): the model's vectorised step functions,
+  the reference;
+* ``numba`` backend (:func:`_run_batch_numba`): fused kernels (:mod:`.kernels`) stepping
+  chunks of paths with the per-path generator states computed in bulk (:mod:`.streams`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..model.dynamics import sde_step, sensor_step
+from ..model.enums import ModelKind
+from ..model.rng import stream
+from ..model.scenario import Scenario
+from .stats import EnsembleStats
+from .streams import BatchStreams
+
+__all__ = ["KERNEL_CHUNK_BYTES", "KERNEL_MAX_BLOCK", "NOISE_BLOCK", "run_batch"]
+
+_STEPS = {ModelKind.SDE: sde_step, ModelKind.SENSOR: sensor_step}
+
+
+def _kernels():  # type: ignore[no-untyped-def]
+    """Import :mod:`.kernels` on first use (importing numba costs ~0.2 s)."""
+    from . import kernels
+
+    return kernels
+
+
+
+#: Steps per noise block: the block's normals (2 * B * K doubles) stay in cache.
+NOISE_BLOCK = 50
+
+
+def _run_batch(
+    scenario: Scenario,
+    model: str,
+    seed: int,
+    start: int,
+    stop: int,
+    grid: NDArray[np.int64],
+    keep: int,
+    noise: NDArray[np.float64] | None = None,
+) -> tuple[EnsembleStats, NDArray[np.float64] | None]:
+    """Simulate paths start..stop-1; return their statistics and the kept trajectories.
+
+    ``noise`` (n_steps, 2, n_paths), when given, replaces the streams (columns start..stop-1).
+
+    Each path's generator draws its normals block by block (K steps at a time, in the
+    order right, left per step -- the same numbers as one draw per step), and the
+    states at the grid times of a block are reduced to statistics right away, so the
+    working set is O(B K) whatever the duration.
+    """
+    step = _STEPS[ModelKind(model)]
+    mdl, h = scenario.model, scenario.step
+    n = stop - start
+    n_steps = scenario.n_steps
+    gens = [stream(seed, i) for i in range(start, stop)] if noise is None else []
+    K = NOISE_BLOCK
+    raw = np.empty((n, K, 2))
+    xi = np.empty((K, 2, n))
+    rec = np.empty((K + 1, 3, n))
+    stats = EnsembleStats.empty(len(grid))
+    stats.n = n
+    n_keep = max(0, min(keep, stop) - start)
+    kept = np.empty((n_keep, len(grid), 3)) if n_keep else None
+    state = np.empty((3, n))
+    state[:] = np.asarray(scenario.initial_pose)[:, None]
+    g = 0  # next grid row to record
+    for k0 in range(0, n_steps + 1, K):
+        kk = min(K, n_steps - k0)  # steps taken in this block
+        if noise is None:
+            for j, gen in enumerate(gens):
+                gen.standard_normal(out=raw[j, :kk])
+            xi[:kk] = raw[:, :kk].transpose(1, 2, 0)
+        else:
+            xi[:kk] = noise[k0 : k0 + kk, :, start:stop]
+        g0 = g
+        for k in range(k0, k0 + kk + 1):
+            if g < len(grid) and k == grid[g]:
+                rec[g - g0] = state
+                g += 1
+            if k < k0 + kk:
+                state = step(mdl, h, state, xi[k - k0])
+        if g > g0:
+            stats.fill_rows(slice(g0, g), rec[: g - g0])
+            if kept is not None:
+                kept[:, g0:g] = rec[: g - g0, :, :n_keep].transpose(2, 0, 1)
+        # the state after the block is re-recorded as the first row of the next block
+        # only if it is on the grid; it was stepped past otherwise.
+        if k0 + kk >= n_steps:
+            break
+    return stats, kept
+
+
+#: Noise buffer of one chunk of paths (2 normals per path and step), bytes: it stays in
+#: the L2 cache between the generator writing it and the kernel reading it.
+KERNEL_CHUNK_BYTES = 2**20
+#: At most this many steps per noise block (bounds the chunk for long runs).
+KERNEL_MAX_BLOCK = 8192
+
+
+def _chunking(n_paths: int, n_steps: int) -> tuple[int, int]:
+    """Return (steps per block K, paths per chunk C) of the numba backend.
+
+    Each path's generator is called once per block (~4 us of Python each: long blocks),
+    and a chunk's normals (16 C K bytes) should fit in :data:`KERNEL_CHUNK_BYTES`.
+    """
+    K = max(1, min(n_steps, KERNEL_MAX_BLOCK))
+    C = max(1, min(n_paths, KERNEL_CHUNK_BYTES // (16 * K)))
+    return K, C
+
+
+def _run_batch_numba(
+    scenario: Scenario,
+    model: str,
+    seed: int,
+    start: int,
+    stop: int,
+    grid: NDArray[np.int64],
+    keep: int,
+) -> tuple[EnsembleStats, NDArray[np.float64] | None]:
+    """:func:`_run_batch` with the fused kernels of :mod:`.kernels` (same noise, same result).
+
+    Each path's normals are those of ``stream(seed, i)``, as in the numpy backend
+    (block by block, right then left per step; the generator states are computed in bulk
+    by :class:`.streams.BatchStreams`, bit-identical), so path i depends on (seed, i) alone.
+    Per time block, chunks of C paths draw their normals into a cache-sized buffer and
+    the kernel steps them through the block, adding each grid state into the batch's
+    shifted sums (:func:`.kernels.block_stats`); nothing of size (paths x times) is
+    stored except the kept paths.
+    """
+    kernels = _kernels()
+    p = kernels.kernel_params(scenario.model)
+    h = scenario.step
+    n = stop - start
+    n_steps = scenario.n_steps
+    K, C = _chunking(n, n_steps)
+    gens = BatchStreams(seed, start, stop)  # = stream(seed, i), i in start..stop-1
+    raw = np.empty((C, K, 2))
+    state = np.empty((n, 3))
+    state[:] = scenario.initial_pose
+    T = len(grid)
+    ref = np.zeros((T, 3))
+    acc = np.zeros((T, 13))
+    n_keep = max(0, min(keep, stop) - start)
+    kept = np.empty((n_keep, T, 3))
+    for k0 in range(0, max(n_steps, 1), K):
+        kk = min(K, n_steps - k0)
+        hi = k0 + kk + 1 if k0 + kk >= n_steps else k0 + kk  # the last block records its end
+        g0, g1 = (int(v) for v in np.searchsorted(grid, [k0, hi]))
+        rec_at = grid[g0:g1] - k0
+        last = k0 + kk >= n_steps
+        for a in range(0, n, C):
+            b = min(a + C, n)
+            if kk:
+                for j in range(a, b):
+                    gens.fill(j, raw[j - a, :kk], last)
+            kernels.run_block(model, p, h, state[a:b], raw[: b - a], kk, rec_at, g0, ref, acc,
+                              kept[a : min(b, n_keep)], a == 0)
+    mean, m2, c1, c2 = kernels.block_stats(n, ref, acc)
+    return EnsembleStats(n, mean, m2, c1, c2), (kept if n_keep else None)
+
+
+def _warm_up(model: str) -> None:
+    """Compile (or load from the cache) the kernels in this process, before forking workers."""
+    kernels = _kernels()
+    s = np.zeros((1, 3))
+    p = kernels.KernelParams(np.zeros(1, np.int64), np.zeros((1, 4)), 0, np.ones(2), 0,
+                             np.zeros(2), 1.0, 1.0)
+    kernels.run_block(model, p, 0.1, s, np.zeros((1, 1, 2)), 1, np.arange(2), 0,
+                      np.zeros((2, 3)), np.zeros((2, 13)), np.empty((0, 2, 3)))
+
+
+
+def run_batch(
+    scenario: Scenario, model: str, seed: int, start: int, stop: int,
+    grid: NDArray[np.int64], keep: int, backend: str,
+) -> tuple[EnsembleStats, NDArray[np.float64] | None]:
+    """Paths ``start..stop-1`` in this thread: their statistics and the kept trajectories.
+
+    One batch of :func:`simulate_ensemble` (path i from ``stream(seed, i)``); paths with
+    index < ``keep`` are returned, shape (k, T, 3).  ``backend`` as resolved by
+    :func:`resolve_backend`.
+    """
+    run = _run_batch_numba if backend == "numba" else _run_batch
+    return run(scenario, model, seed, start, stop, grid, keep)
