@@ -23,6 +23,7 @@ from braitenberg_ros.sweeps import load_sweep, parse_sweep, run_sweep
 from braitenberg_ros.sweeps.store import flatten
 
 distributed = pytest.importorskip("distributed")
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(240)]
 
 ROOT = Path(__file__).resolve().parents[1]
 FIG3 = ROOT / "config" / "fig3_moments.yaml"
@@ -106,27 +107,24 @@ def test_one_or_two_workers_and_any_block_size_give_identical_tables(
                           df["outcomes.fraction_reached"].values)
 
 
-def test_a_killed_worker_leaves_the_result_unchanged(tmp_path: Path, reference: Path) -> None:
-    cluster, client = _cluster(2)
-    try:
-        pids = client.run(os.getpid)
-        victim = max(pids.values())
-        killed: list[int] = []
+def test_a_killed_worker_leaves_the_result_unchanged(
+        tmp_path: Path, reference: Path, two_workers) -> None:
+    client = two_workers
+    pids = client.run(os.getpid)
+    victim = max(pids.values())
+    killed: list[int] = []
 
-        def kill_once(n: int) -> None:  # after the first finished block: the sweep is busy
-            if not killed:
-                os.kill(victim, signal.SIGKILL)
-                killed.append(n)
+    def kill_once(n: int) -> None:  # after the first finished block: the sweep is busy
+        if not killed:
+            os.kill(victim, signal.SIGKILL)
+            killed.append(n)
 
-        out = tmp_path / "killed"
-        run = run_sweep(_source_sweep(), out, client=client, block_paths=LEAF, plots=False,
-                        on_paths=kill_once)
-        assert killed and sorted(run.computed) == [0, 1, 2, 3]
-        assert victim not in client.run(os.getpid).values()  # it died; the nanny replaced it
-        _assert_same_results(out, reference)
-    finally:
-        client.close()
-        cluster.close()
+    out = tmp_path / "killed"
+    run = run_sweep(_source_sweep(), out, client=client, block_paths=LEAF, plots=False,
+                    on_paths=kill_once)
+    assert killed and sorted(run.computed) == [0, 1, 2, 3]
+    assert victim not in client.run(os.getpid).values()  # it died; the nanny replaced it
+    _assert_same_results(out, reference)
 
 
 def test_resume_after_an_interruption_computes_only_the_missing_points(
@@ -180,6 +178,7 @@ def test_shipped_sweep_agrees_with_separate_simulate_runs(tmp_path: Path) -> Non
     """The CLI on a LocalCluster; each point's summary equals 'simulate' of that point."""
     doc = yaml.safe_load((SWEEPS / "gradient_kappa.yaml").read_text())
     doc["paths"] = 300
+    doc["fixed"] = {"duration": 12.0}  # shorter, still past the stationary window's start
     doc["grid"] = {"noise.sigma0": doc["grid"]["noise.sigma0"][:2]}
     sweep = tmp_path / "kappa.yaml"
     sweep.write_text(yaml.safe_dump(doc).replace("../fig4a", str(ROOT / "config" / "fig4a")))
@@ -193,7 +192,8 @@ def test_shipped_sweep_agrees_with_separate_simulate_runs(tmp_path: Path) -> Non
         (tmp_path / f"p{point.index}.yaml").write_text(scn.to_yaml())
         sim = tmp_path / f"sim{point.index}"
         assert main(["simulate", str(tmp_path / f"p{point.index}.yaml"), "--paths", "300",
-                     "--seed", str(row["seed"]), "--out", str(sim), "--no-plots"]) == 0
+                     "--seed", str(row["seed"]), "--record-every", str(spec.record_every),
+                     "--out", str(sim), "--no-plots"]) == 0
         summary = flatten(json.loads((sim / "summary.json").read_text()))
         compared = 0
         for k, v in summary.items():
