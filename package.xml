@@ -34,6 +34,7 @@
   <exec_depend>python3-mcap</exec_depend>
   <exec_depend>python3-dask</exec_depend>
   <exec_depend>python3-distributed</exec_depend>
+  <exec_depend>python3-bokeh</exec_depend>
   <exec_depend>python3-pandas</exec_depend>
   <exec_depend>python3-pyarrow</exec_depend>
   <exec_depend>python3-xarray</exec_depend>

@@ -36,6 +36,7 @@ setup(
         "tqdm>=4.66",
         # parameter sweeps (braitenberg sweep): Dask distributed, the tables and the dataset
         "dask[distributed]>=2024.8",
+        "bokeh>=3.1",  # the Dask dashboard
         "pandas>=2.1",
         "pyarrow>=15",
         "xarray>=2024.6",

@@ -306,7 +306,7 @@ def _add_recover(sub: argparse._SubParsersAction) -> None:
 
 # ---- sweep --------------------------------------------------------------------------
 def cmd_sweep(args: argparse.Namespace) -> int:
-    """A parameter sweep on Dask distributed -> points.csv, points.parquet, moments.nc."""
+    """Run a parameter sweep on Dask distributed -> points.csv, points.parquet, moments.nc."""
     from tqdm import tqdm
 
     from .sweeps import SweepError, load_sweep, run_sweep
@@ -317,6 +317,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         logging.getLogger("distributed").setLevel(logging.WARNING)
     if args.workers is not None and args.workers < 1:
         raise CLIError(f"--workers {args.workers}: must be >= 1")
+    if args.workers is not None and args.scheduler:
+        raise CLIError("--workers starts a LocalCluster of that size; with --scheduler the "
+                       "running cluster's workers are used: give one of the two")
     try:
         spec = load_sweep(args.sweep)
     except SweepError as exc:

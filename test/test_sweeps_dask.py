@@ -146,6 +146,8 @@ def test_resume_after_an_interruption_computes_only_the_missing_points(
     _assert_same_results(out, reference)
     again = run_sweep(_source_sweep(), out, client=two_workers, plots=False)
     assert again.computed == [] and again.skipped == [0, 1, 2, 3]
+    recorded = json.loads((out / "sweep.json").read_text())
+    assert [p["key"] for p in recorded["points"]] == pd.read_csv(out / "points.csv")["key"].tolist()
 
 
 def test_the_cli_ships_the_sweep_to_a_running_scheduler(

@@ -19,6 +19,7 @@ within ``connect_timeout`` seconds if it cannot).
 from __future__ import annotations
 
 import fcntl
+import json
 import logging
 import os
 from collections.abc import Callable, Sequence
@@ -105,6 +106,28 @@ def _connect(stack: ExitStack, scheduler: str | None, workers: int | None,
     return client
 
 
+def _record_sweep(out: Path, spec: SweepSpec, plans: Sequence[PointPlan]) -> None:
+    """Write DIR/sweep.json (what the tables describe); warn if DIR held another sweep."""
+    doc = {"source": spec.source, "description": spec.description, "model": str(spec.model),
+           "paths": spec.paths, "seed": spec.seed, "keys": list(spec.keys),
+           "package_version": __version__,
+           "points": [{"key": p.key, "seed": p.seed, **p.point.values} for p in plans]}
+    path = out / "sweep.json"
+    if path.is_file():
+        try:
+            old = {p["key"] for p in json.loads(path.read_text())["points"]}
+        except (ValueError, KeyError, TypeError):
+            old = set()
+        new = {p.key for p in plans}
+        if old != new:
+            log.warning("%s held another sweep (%d points, %d of them in this one): its stored "
+                        "points are kept under points/; the tables now describe %s", out,
+                        len(old), len(old & new), spec.source)
+    tmp = out / f".sweep.json.tmp-{os.getpid()}"
+    tmp.write_text(json.dumps(doc, indent=2) + "\n")
+    os.replace(tmp, path)
+
+
 def _stored(out: Path, plan: PointPlan) -> bool:
     return (out / "points" / plan.key / "point.json").is_file()
 
@@ -180,6 +203,7 @@ def run_sweep(
         if client is None and any(not _stored(out, pl) for pl in plans):
             client = _connect(stack, scheduler, workers, connect_timeout, dashboard)
         _lock(stack, out)  # nothing is created in out_dir before the input is known good
+        _record_sweep(out, spec, plans)
         todo = [pl for pl in plans if not _stored(out, pl)]
         run.skipped = [pl.point.index for pl in plans if pl not in todo]
         if run.skipped:
