@@ -1,4 +1,4 @@
-"""The ``braitenberg`` command (layer 7): simulate, run, analyze, recover, sweep.
+"""The ``braitenberg`` command (layer 7): simulate, run, analyze, recover, theory, sweep.
 
 Examples
 --------
@@ -8,6 +8,7 @@ Examples
     braitenberg run config/fig2a_additive.yaml --episodes 50 --out out/run1
     braitenberg analyze out/run1 --out out/analysis
     braitenberg recover out/broken --out out/recovered
+    braitenberg theory config/fig3_moments.yaml --model sensor --closure mixture --out out/th
     braitenberg sweep config/sweeps/gradient_kappa.yaml --out out/kappa
 
 Errors in the input (a bad scenario, an existing output, a damaged bag) end the command
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 from pathlib import Path
 from typing import Callable, Sequence
@@ -41,14 +43,70 @@ def _progress(total: int, desc: str, unit: str) -> tuple[Callable[[int], None], 
     return bar.update, bar.close
 
 
-def _check_out_dir(out: Path, force: bool) -> None:
-    if out.exists() and not out.is_dir():
-        raise CLIError(f"--out {out}: exists and is not a directory")
-    if out.is_dir() and any(out.iterdir()) and not force:
-        raise CLIError(
-            f"--out {out}: directory exists and is not empty; choose another or pass --force "
-            "to replace the report files in it"
-        )
+def _check_out_dir(out: Path, force: bool, *, new: bool = False) -> None:
+    """Refuse an ``--out`` that cannot be written, before any work (exit 2, named).
+
+    ``new``: the path must not exist (a bag is never overwritten); else it may be an empty
+    directory, or a non-empty one with ``force``.  The nearest existing ancestor must be a
+    directory in which a file can be created (probed with a temporary file, so read-only
+    file systems and permissions count, also for root).
+    """
+    import errno
+    import tempfile
+
+    if "\0" in str(out):
+        raise CLIError(f"--out {str(out)!r}: not a valid path")
+    try:
+        exists = out.exists() or out.is_symlink()
+        if new and exists:
+            raise CLIError(f"--out {out}: already exists; a bag is never overwritten "
+                           "(choose a new name)")
+        if exists and not out.is_dir():
+            raise CLIError(f"--out {out}: exists and is not a directory")
+        if exists and any(out.iterdir()) and not force:
+            raise CLIError(
+                f"--out {out}: directory exists and is not empty; choose another or pass "
+                "--force to replace the report files in it"
+            )
+        base = out.absolute()
+        while not base.exists():
+            base = base.parent
+        if not base.is_dir():
+            raise CLIError(f"--out {out}: {base} is not a directory")
+        with tempfile.TemporaryFile(dir=base, prefix=".braitenberg-probe-"):
+            pass
+    except OSError as exc:
+        why = os.strerror(exc.errno) if exc.errno else str(exc)
+        if exc.errno == errno.ENAMETOOLONG:
+            why = "file name too long"
+        raise CLIError(f"--out {out}: cannot write there ({why})") from None
+
+
+def _int_option(low: int, high: int | None = None) -> Callable[[str], int]:
+    """Build an argparse ``type``: an integer in [low, high] (else exit 2 naming the range)."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text, 10)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if value < low or (high is not None and value > high):
+            bound = f"between {low} and {high}" if high is not None else f">= {low}"
+            raise argparse.ArgumentTypeError(f"{value} is out of range: must be {bound}")
+        return value
+
+    return parse
+
+
+def _seed_option() -> Callable[[str], int]:
+    """Build the ``--seed`` type of every subcommand: the schema's range (int64, >= 0)."""
+
+    def parse(text: str) -> int:
+        from .model.schema import SEED_MAX  # imported on use: --help stays fast
+
+        return _int_option(0, SEED_MAX)(text)
+
+    return parse
 
 
 def _load(path: str, overrides: dict | None = None):
@@ -65,15 +123,22 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     """Batch ensemble without ROS, then the report."""
     from .analysis import write_report
     from .engines import simulate_ensemble
+    from .engines.budget import check_memory, ensemble_bytes
 
     overrides = {"seed": args.seed} if args.seed is not None else None
     scenario = _load(args.scenario, overrides)
     out = Path(args.out)
     _check_out_dir(out, args.force)
-    if args.paths < 1:
-        raise CLIError(f"--paths {args.paths}: must be >= 1")
-    if args.record_every < 1:
-        raise CLIError(f"--record-every {args.record_every}: must be >= 1")
+    workers = args.workers or (os.cpu_count() or 1)
+    try:
+        check_memory(
+            ensemble_bytes(scenario.n_steps, args.paths, args.record_every,
+                           min(args.keep_paths, args.paths), workers),
+            f"--paths {args.paths} --record-every {args.record_every} --keep-paths "
+            f"{args.keep_paths} with {scenario.n_steps} steps",
+        )
+    except MemoryError as exc:
+        raise CLIError(str(exc)) from None
     log.info("simulating %d paths of %s (%s model, seed %d, %d steps of %g s)", args.paths,
              args.scenario, args.model, scenario.seed, scenario.n_steps, scenario.step)
     update, close = _progress(args.paths, "paths", "path")
@@ -84,9 +149,29 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         )
     finally:
         close()
-    summary = write_report(res, out, plots=not args.no_plots)
+    try:
+        summary = write_report(res, out, plots=not args.no_plots, closure=args.closure)
+    except OSError as exc:
+        raise CLIError(f"--out {out}: cannot write the report: {exc}") from None
+    _log_bands(summary)
     log.info("wrote %s: %s", out, ", ".join(summary["files"]))
     return 0
+
+
+def _log_bands(summary: dict) -> None:
+    """State how long each closure stays in the Monte Carlo band (the report's headline)."""
+    from .analysis import band_lines
+
+    for line in band_lines(summary):
+        log.info("%s", line)
+
+
+def _add_closure_option(s: argparse.ArgumentParser) -> None:
+    from .theory import CLOSURES
+
+    s.add_argument("--closure", choices=CLOSURES, default="mixture",
+                   help="closure written to theory.csv (default mixture); summary.json and "
+                   "moments.png compare every closure with the data")
 
 
 # ---- parser -----------------------------------------------------------------------
@@ -109,21 +194,23 @@ def build_parser() -> argparse.ArgumentParser:
         "results. Path i depends only on (seed, i).",
     )
     s.add_argument("scenario", help="scenario file (a ROS 2 parameters YAML file, see config/)")
-    s.add_argument("--paths", type=int, required=True, help="number of paths (>= 1)")
+    s.add_argument("--paths", type=_int_option(1), required=True, help="number of paths (>= 1)")
     s.add_argument("--model", choices=("sde", "sensor"), default="sde",
                    help="sde: eq. (6) corrected (default); sensor: raw noisy readings at the "
                    "true sensor positions through F, as the ROS loop computes")
-    s.add_argument("--seed", type=int, help="root seed (default: the scenario's seed)")
+    s.add_argument("--seed", type=_seed_option(),
+                   help="root seed, 0 to 2**63 - 1 (default: the scenario's seed)")
     s.add_argument("--out", required=True, help="output directory")
-    s.add_argument("--record-every", type=int, default=1, metavar="R",
+    s.add_argument("--record-every", type=_int_option(1), default=1, metavar="R",
                    help="record the moments every R steps (default 1)")
-    s.add_argument("--keep-paths", type=int, default=500, metavar="K",
+    s.add_argument("--keep-paths", type=_int_option(0), default=500, metavar="K",
                    help="keep K individual paths for the plots and histogram (default 500)")
-    s.add_argument("--workers", type=int, default=None,
+    s.add_argument("--workers", type=_int_option(1, 1024), default=None,
                    help="worker processes (default: all CPUs); results do not depend on it")
     s.add_argument("--no-plots", action="store_true", help="write the tables only")
     s.add_argument("--force", action="store_true",
                    help="write into a non-empty output directory, replacing report files")
+    _add_closure_option(s)
     s.set_defaults(func=cmd_simulate)
     for extra in _EXTRA_COMMANDS:
         extra(sub)
@@ -226,7 +313,8 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
     )
     s.add_argument("scenario", help="scenario file (a ROS 2 parameters YAML file, see config/)")
     s.add_argument("--episodes", type=int, required=True, help="number of episodes (>= 1)")
-    s.add_argument("--seed", type=int, help="root seed (default: the scenario's seed)")
+    s.add_argument("--seed", type=_seed_option(),
+                   help="root seed, 0 to 2**63 - 1 (default: the scenario's seed)")
     s.add_argument("--out", required=True, help="bag directory to create (must not exist)")
     s.add_argument("--executor", choices=("events", "single"), default=None,
                    help="rclpy executor (default: the runner's, EventsExecutor)")
@@ -257,7 +345,8 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         raise CLIError(str(exc)) from None
     log.info("%s: %d episode(s) of %d steps of %g s", args.bag, ens.stats.n,
              ens.scenario.n_steps, ens.scenario.step)
-    summary = write_report(ens, out, plots=not args.no_plots)
+    summary = write_report(ens, out, plots=not args.no_plots, closure=args.closure)
+    _log_bands(summary)
     log.info("wrote %s: %s", out, ", ".join(summary["files"]))
     return 0
 
@@ -277,6 +366,7 @@ def _add_analyze(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--no-plots", action="store_true", help="write the tables only")
     s.add_argument("--force", action="store_true",
                    help="write into a non-empty output directory, replacing report files")
+    _add_closure_option(s)
     s.set_defaults(func=cmd_analyze)
 
 
@@ -302,6 +392,59 @@ def _add_recover(sub: argparse._SubParsersAction) -> None:
     s.add_argument("broken", help="the damaged bag directory or .mcap file")
     s.add_argument("--out", required=True, help="new bag directory (must not exist)")
     s.set_defaults(func=cmd_recover)
+
+
+# ---- theory -------------------------------------------------------------------------
+def cmd_theory(args: argparse.Namespace) -> int:
+    """Write a closure's moments on the EM moment map to theory.csv (no Monte Carlo)."""
+    import time
+
+    from .analysis import write_moments_csv
+    from .theory import ClosureError, closure_moments
+
+    scenario = _load(args.scenario)
+    out = Path(args.out)
+    _check_out_dir(out, args.force)
+    t0 = time.perf_counter()
+    try:
+        sol = closure_moments(scenario, args.model, args.closure, args.step)
+    except ClosureError as exc:
+        raise CLIError(f"{args.scenario}: {exc}") from None
+    wall = time.perf_counter() - t0
+    out.mkdir(parents=True, exist_ok=True)
+    write_moments_csv(out / "theory.csv", sol.t, sol.mean, sol.cov, None)
+    log.info("%s closure of the %s model, %d steps of %g s in %.2f s (%d component(s) at the "
+             "end) -> %s", args.closure, args.model, len(sol.t) - 1, sol.h, wall,
+             sol.components[-1], out / "theory.csv")
+    if sol.saturated:
+        log.warning("the mixture reached its maximum number of components; splits were "
+                    "refused from then on, so its later moments are less accurate")
+    return 0
+
+
+def _add_theory(sub: argparse._SubParsersAction) -> None:
+    from .theory import CLOSURES, MODELS
+
+    s = sub.add_parser(
+        "theory", help="moment closure of a scenario -> theory.csv (no Monte Carlo)",
+        description="Propagate the mean and covariance of the sde or sensor model with a "
+        "moment closure on the Euler-Maruyama moment map, from the scenario's deterministic "
+        "start, and write theory.csv (the moments.csv columns, n empty, a row at every step "
+        "from t = 0 to the duration).",
+    )
+    s.add_argument("scenario", help="scenario file (a ROS 2 parameters YAML file, see config/)")
+    s.add_argument("--model", choices=MODELS, required=True,
+                   help="sde: eq. (6) corrected; sensor: raw noisy readings at the true sensor "
+                   "positions through F, as the ROS loop computes")
+    s.add_argument("--closure", choices=CLOSURES, required=True,
+                   help="taylor: the corrected (13)-(14); unscented: 6-point cubature; "
+                   "mixture: Gaussian sum with adaptive splitting")
+    s.add_argument("--step", type=float, default=None, metavar="H",
+                   help="step h in s (default the scenario's; must divide the duration)")
+    s.add_argument("--out", required=True, help="output directory")
+    s.add_argument("--force", action="store_true",
+                   help="write into a non-empty output directory, replacing theory.csv")
+    s.set_defaults(func=cmd_theory)
 
 
 # ---- sweep --------------------------------------------------------------------------
@@ -373,7 +516,7 @@ def _add_sweep(sub: argparse._SubParsersAction) -> None:
     s.set_defaults(func=cmd_sweep)
 
 
-_EXTRA_COMMANDS.extend([_add_run, _add_analyze, _add_recover, _add_sweep])
+_EXTRA_COMMANDS.extend([_add_run, _add_analyze, _add_recover, _add_theory, _add_sweep])
 
 
 def main(argv: Sequence[str] | None = None) -> int:

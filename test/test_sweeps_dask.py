@@ -72,8 +72,16 @@ def _arrays(out: Path) -> dict[str, dict[str, np.ndarray]]:
     return res
 
 
+def _table(out: Path) -> pd.DataFrame:
+    """points.csv without the closures' wall-clock timings (the only non-reproducible cells)."""
+    df = pd.read_csv(out / "points.csv")
+    return df[[c for c in df.columns if not c.endswith("wall_time_s")]]
+
+
 def _assert_same_results(a: Path, b: Path) -> None:
-    assert (a / "points.csv").read_text() == (b / "points.csv").read_text()
+    ta, tb = _table(a), _table(b)
+    assert list(ta.columns) == list(tb.columns)
+    pd.testing.assert_frame_equal(ta, tb, check_exact=True)
     xa, xb = _arrays(a), _arrays(b)
     assert xa.keys() == xb.keys()
     for key in xa:
@@ -199,7 +207,8 @@ def test_shipped_sweep_agrees_with_separate_simulate_runs(tmp_path: Path) -> Non
         summary = flatten(json.loads((sim / "summary.json").read_text()))
         compared = 0
         for k, v in summary.items():
-            if k.startswith(("files.", "scenario.")) or not isinstance(v, (int, float)):
+            if (k.startswith(("files.", "scenario.")) or k.endswith("wall_time_s")
+                    or isinstance(v, bool) or not isinstance(v, (int, float))):
                 continue
             if v is None or (isinstance(v, float) and np.isnan(v)):
                 continue

@@ -50,7 +50,8 @@ def _pyplot() -> Any:
 
 def _panels(df: Any) -> list[tuple[str, str | None, tuple[str, ...], str]]:
     out = [p for p in PANELS if p[0] in df and df[p[0]].notna().any()]
-    band = [c for c in df.columns if "time_in_band" in c and df[c].notna().any()]
+    band = [c for c in df.columns
+            if c.startswith("closures.") and c.endswith(".time_in_band") and df[c].notna().any()]
     out += [(c, None, (), c) for c in band]  # each closure's time in band, once reported
     return out
 

@@ -252,8 +252,8 @@ def _compute(client: Any, spec: SweepSpec, todo: Sequence[PointPlan], out: Path,
                                  key=f"merge-{plan.key}-{depth}-{i}")
                    for i in range(0, len(level) - 1, 2)]
             level = nxt + ([level[-1]] if len(level) % 2 else [])
-        fin = client.submit(render_point, level[0], plan, spec.model, backend, priority=prio,
-                            key=f"report-{plan.key}")
+        fin = client.submit(render_point, level[0], plan, spec.model, backend, spec.closure,
+                            priority=prio, key=f"report-{plan.key}")
         finals[fin.key] = plan
         futures.append(fin)
     pending = as_completed(futures)

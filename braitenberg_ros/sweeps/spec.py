@@ -16,6 +16,7 @@ A sweep file (YAML, read with ``safe_load``)::
     record_every: 1      # record the moments every R steps
     keep_paths: 500      # paths kept for summary.json's path-based scalars (as simulate)
     block_paths: 1024    # paths per task, LEAF * 2**j; default from paths and workers
+    closure: mixture     # the closure in each point's theory.csv (as simulate --closure)
 
 Every problem is a :class:`SweepError` naming the file, the point (index and values) and
 the key, with what is allowed.
@@ -38,6 +39,7 @@ from ..engines.ensemble import MODELS
 from ..model import ScenarioError, load_scenario
 from ..model.enums import ModelKind
 from ..model.scenario import RUNTIME_PARAMS, Scenario
+from ..theory import CLOSURES
 
 __all__ = ["KEYS", "SweepError", "SweepPoint", "SweepSpec", "load_sweep", "parse_sweep"]
 
@@ -54,6 +56,8 @@ KEYS = {
     "record_every": "record every R-th step, an integer >= 1 (default 1)",
     "keep_paths": "paths kept for the summary's path-based scalars, >= 0 (default 500)",
     "block_paths": f"paths per task, {LEAF} * 2**j (default: from paths and workers)",
+    "closure": "the moment closure written to each point's theory.csv: "
+               + " | ".join(CLOSURES) + " (default mixture; summary.json has all of them)",
     "description": "free text",
 }
 
@@ -94,6 +98,7 @@ class SweepSpec:
     record_every: int
     keep_paths: int
     block_paths: int | None
+    closure: str = "mixture"
     description: str = ""
 
 
@@ -193,6 +198,10 @@ def parse_sweep(doc: Any, where: str, base_dir: Path) -> SweepSpec:
     if radius is not None and (isinstance(radius, bool) or not isinstance(radius, (int, float))
                                or not math.isfinite(radius) or radius <= 0):
         raise SweepError(f"{where}: key 'radius' = {radius!r}: must be a number > 0 (m)")
+    closure = doc.get("closure", "mixture")
+    if closure not in CLOSURES:
+        raise SweepError(f"{where}: key 'closure' = {closure!r}: must be one of "
+                         + ", ".join(CLOSURES))
     description = doc.get("description", "")
     if not isinstance(description, str):
         raise SweepError(f"{where}: key 'description' = {description!r}: must be a string")
@@ -222,7 +231,8 @@ def parse_sweep(doc: Any, where: str, base_dir: Path) -> SweepSpec:
         points.append(SweepPoint(i, canon, scn))
     return SweepSpec(where, base, ModelKind(model), int(paths or 0), int(seed or 0), tuple(keys),
                      tuple(points), None if radius is None else float(radius),
-                     int(record_every or 1), int(keep_paths or 0), block_paths, description)
+                     int(record_every or 1), int(keep_paths or 0), block_paths, closure,
+                     description)
 
 
 def load_sweep(path: str | Path) -> SweepSpec:

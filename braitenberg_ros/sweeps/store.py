@@ -99,7 +99,7 @@ def key_material(spec: SweepSpec, scn: Scenario, seed: int, outcomes: Outcomes) 
         "record_every": spec.record_every,
         "keep_paths": min(spec.keep_paths, spec.paths),
         "radius": outcomes.radius if outcomes.center is not None else None,
-        "closure": None,  # the report's closures (summary.json) at this package version
+        "closure": spec.closure,  # theory.csv's; summary.json compares every closure
         "leaf": LEAF,
     }
 
@@ -177,7 +177,8 @@ class RenderedPoint:
     summary: dict[str, Any]
 
 
-def render_point(res: BlockResult, plan: PointPlan, model: str, backend: str) -> RenderedPoint:
+def render_point(res: BlockResult, plan: PointPlan, model: str, backend: str,
+                 closure: str = "mixture") -> RenderedPoint:
     """Run the report of ``simulate`` on a merged point (summary.json, moments.csv, ...).
 
     Runs in a worker (the theory and the closures cost as much as the paths), writing into
@@ -188,7 +189,7 @@ def render_point(res: BlockResult, plan: PointPlan, model: str, backend: str) ->
     t = plan.grid * plan.scenario.step
     ens = EnsembleResult(plan.scenario, model, plan.seed, t, res.stats, res.kept, backend)
     with tempfile.TemporaryDirectory() as tmp:
-        summary = write_report(ens, Path(tmp), plots=False)
+        summary = write_report(ens, Path(tmp), plots=False, closure=closure)
         files = {f.name: f.read_bytes() for f in Path(tmp).iterdir() if f.is_file()}
     return RenderedPoint(dataclasses.replace(res, kept=None), files, summary)
 
