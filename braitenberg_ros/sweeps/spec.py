@@ -1,7 +1,8 @@
 # SPDX-License-Identifier: Apache-2.0
 """Sweep files: parse and validate a sweep, every point, before anything runs.
 
-A sweep file (YAML, read with ``safe_load``)::
+A sweep file (YAML, read with the bounds of scenario files -- no aliases or tags, at most
+1 MiB -- and PyYAML's safe typing: write ``1.0e-1``, as ``1e-1`` is a string)::
 
     scenario: ../fig4a_gradient_up.yaml   # relative to this file, or the scenario inline
     model: sensor                         # sde | sensor (default sde)
@@ -32,11 +33,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from ..engines.blocks import LEAF, valid_block_paths
 from ..engines.ensemble import MODELS
-from ..model import ScenarioError, load_scenario
+from ..model import ScenarioError, load_scenario, load_untrusted
 from ..model.enums import ModelKind
 from ..model.scenario import RUNTIME_PARAMS, Scenario
 from ..theory import CLOSURES
@@ -239,9 +238,12 @@ def load_sweep(path: str | Path) -> SweepSpec:
     """Read and validate a sweep file (:func:`parse_sweep`)."""
     path = Path(path)
     try:
-        doc = yaml.safe_load(path.read_text(encoding="utf-8"))
+        text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise SweepError(f"{path}: cannot read sweep file: {exc.strerror or exc}") from None
-    except yaml.YAMLError as exc:
-        raise SweepError(f"{path}: not valid YAML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise SweepError(f"{path}: not UTF-8 text: {exc}") from None
+    # the loader of untrusted YAML: bounded, no aliases or tags; PyYAML's safe typing, since
+    # rcl's refuses lists of mappings (points:), and rcl never reads a sweep file
+    doc = load_untrusted(text, str(path), scalars="yaml", error=SweepError)
     return parse_sweep(doc, str(path), path.parent)
