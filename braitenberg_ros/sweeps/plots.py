@@ -50,9 +50,8 @@ def _pyplot() -> Any:
 
 def _panels(df: Any) -> list[tuple[str, str | None, tuple[str, ...], str]]:
     out = [p for p in PANELS if p[0] in df and df[p[0]].notna().any()]
-    band = [c for c in df.columns
-            if c.startswith("closures.") and c.endswith(".time_in_band") and df[c].notna().any()]
-    out += [(c, None, (), c) for c in band]  # each closure's time in band, once reported
+    # each closure's time in band [s], once summary.json reports it
+    out += [(c, None, (), f"{c.split('.')[1]} closure: time in band [s]") for c in _bands(df)]
     return out
 
 
@@ -69,12 +68,20 @@ def _theory_curve(spec: SweepSpec, key: str, lo: float, hi: float, name: str,
     return xs, np.array(ys, float)
 
 
+def _bands(df: Any) -> list[str]:
+    """Return the closures' time-in-band columns (summary.json's ``closures.<name>.time_in_band``)."""
+    return [c for c in df.columns
+            if c.startswith("closures.") and c.endswith(".time_in_band") and df[c].notna().any()]
+
+
 def _one_key(plt: Any, spec: SweepSpec, df: Any, key: str, path: Path) -> None:
-    panels = _panels(df)
+    panels = [p for p in PANELS if p[0] in df and df[p[0]].notna().any()]
+    bands = _bands(df)
     x = df[key].to_numpy(float)
-    fig, axes = plt.subplots(len(panels), 1, figsize=(6.4, 2.6 * len(panels)), squeeze=False)
+    n = len(panels) + bool(bands)
+    fig, axes = plt.subplots(n, 1, figsize=(6.4, 2.6 * n), squeeze=False)
     log = bool(np.all(x > 0) and x.max() / x.min() >= 5)
-    for ax, (col, se, theory, label) in zip(axes[:, 0], panels, strict=True):
+    for ax, (col, se, theory, label) in zip(axes[:, 0], panels, strict=False):
         y = df[col].to_numpy(float)
         err = 2 * df[se].to_numpy(float) if se and se in df else None
         ax.errorbar(x, y, yerr=err, fmt="o", ms=4, capsize=2, label=f"Monte Carlo ({col})")
@@ -83,11 +90,18 @@ def _one_key(plt: Any, spec: SweepSpec, df: Any, key: str, path: Path) -> None:
                 xs, ys = _theory_curve(spec, key, float(x.min()), float(x.max()), name)
                 ax.plot(xs, ys, "-", lw=1.2, label=name)
         ax.set_ylabel(label)
+        if log and np.all(y[np.isfinite(y)] > 0):
+            ax.set_yscale("log")
+    if bands:  # one panel: every closure's time in the Monte Carlo band
+        ax = axes[-1, 0]
+        for col in bands:
+            ax.plot(x, df[col].to_numpy(float), "o-", ms=4, label=col.split(".")[1])
+        ax.axhline(float(df["duration"].max()), color="0.6", lw=0.8, ls=":", label="duration")
+        ax.set_ylabel("closure time in band [s]")
+    for ax in axes[:, 0]:
         ax.legend(fontsize=7)
         if log:
             ax.set_xscale("log")
-            if np.all(y[np.isfinite(y)] > 0):
-                ax.set_yscale("log")
             ax.set_xticks(x, [f"{v:g}" for v in x])  # the swept values, not powers of ten
             ax.xaxis.set_minor_formatter(plt.NullFormatter())
     axes[-1, 0].set_xlabel(key)
