@@ -32,12 +32,9 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-mcap</exec_depend>
-  <exec_depend>python3-dask</exec_depend>
-  <exec_depend>python3-distributed</exec_depend>
-  <exec_depend>python3-bokeh</exec_depend>
+  <!-- braitenberg sweep: dask[distributed], pyarrow and xarray have no rosdep key (pip) -->
   <exec_depend>python3-pandas</exec_depend>
-  <exec_depend>python3-pyarrow</exec_depend>
-  <exec_depend>python3-xarray</exec_depend>
+  <exec_depend>python3-bokeh-pip</exec_depend>
 
   <test_depend>ament_copyright</test_depend>
   <test_depend>ament_flake8</test_depend>
