@@ -20,7 +20,7 @@ from braitenberg_ros.analysis import read_moments_csv
 from braitenberg_ros.cli import main
 from braitenberg_ros.engines.blocks import LEAF
 from braitenberg_ros.sweeps import load_sweep, parse_sweep, run_sweep
-from braitenberg_ros.sweeps.store import flatten
+from braitenberg_ros.sweeps.store import flatten, read_point
 
 distributed = pytest.importorskip("distributed")
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(240)]
@@ -111,6 +111,11 @@ def test_one_or_two_workers_and_any_block_size_give_identical_tables(
     assert ((frac > 0) & (frac < 1)).all()  # the outcome is informative, not 0 or 1
     ds = xr.open_dataset(reference / "moments.nc")
     assert ds["mean_x"].dims == ("point", "t") and ds.sizes["point"] == 4
+    # the standard errors of the dataset are those of the merged statistics (4th moments)
+    i = int(np.argmax(ds["t"].values >= 2.0))
+    ref = pd.read_csv(reference / "points.csv")
+    st = read_point(reference, ref["key"][0])["stats"]
+    assert ds["cov_thetatheta_se"].values[0, i] == st.cov_se[i, 2, 2] > 0
     assert np.array_equal(ds["first_passage"].sum("t").values / ds["n"].values,
                           df["outcomes.fraction_reached"].values)
 

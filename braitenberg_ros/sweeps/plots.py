@@ -69,7 +69,7 @@ def _theory_curve(spec: SweepSpec, key: str, lo: float, hi: float, name: str,
 
 
 def _bands(df: Any) -> list[str]:
-    """Return the closures' time-in-band columns (summary.json's ``closures.<name>.time_in_band``)."""
+    """Return the time-in-band columns of the closures (``closures.<name>.time_in_band``)."""
     return [c for c in df.columns
             if c.startswith("closures.") and c.endswith(".time_in_band") and df[c].notna().any()]
 

@@ -9,8 +9,10 @@
   ``pandas.read_parquet`` load it.
 * ``moments.nc`` -- netCDF (scipy engine) that ``xarray.open_dataset`` opens, dims
   (point, t): ``n``, the moments.csv columns ``mean_x`` ... ``cov_thetatheta`` (theta
-  unwrapped), ``circ_m1_re/im`` = E e^{i theta}, and ``first_passage`` (paths first within
-  the radius at t) where the scenario has a source.  Points on other time grids are
+  unwrapped) and their standard errors ``mean_x_se`` ... (the covariances' from the fourth
+  moments, SE(Sigma_ij)^2 = (M4_ij / n - (M2_ij / n)^2) / n), ``circ_m1_re/im`` =
+  E e^{i theta}, and ``first_passage`` (paths first within the radius at t) where the
+  scenario has a source.  Points on other time grids are
   NaN outside their own times.
 """
 
@@ -54,6 +56,8 @@ def _dataset(docs: list[dict[str, Any]], spec: SweepSpec) -> Any:
     t = np.unique(np.concatenate([d["arrays"]["t"] for d in docs]))
     n_p, n_t = len(docs), len(t)
     data: dict[str, np.ndarray] = {c: np.full((n_p, n_t), np.nan) for c in MOMENT_COLUMNS[2:]}
+    for c in MOMENT_COLUMNS[2:]:  # standard errors (the cov ones from the fourth moments)
+        data[f"{c}_se"] = np.full((n_p, n_t), np.nan)
     data["circ_m1_re"] = np.full((n_p, n_t), np.nan)
     data["circ_m1_im"] = np.full((n_p, n_t), np.nan)
     has_passage = any("passage" in d["arrays"] for d in docs)
@@ -61,10 +65,13 @@ def _dataset(docs: list[dict[str, Any]], spec: SweepSpec) -> Any:
         data["first_passage"] = np.full((n_p, n_t), np.nan)
     for i, d in enumerate(docs):
         st, rows = d["stats"], np.searchsorted(t, d["arrays"]["t"])
+        mean_se, cov_se = st.mean_se, st.cov_se
         for c in range(3):
             data[MOMENT_COLUMNS[2 + c]][i, rows] = st.mean[:, c]
+            data[f"{MOMENT_COLUMNS[2 + c]}_se"][i, rows] = mean_se[:, c]
         for name, (a, b) in zip(MOMENT_COLUMNS[5:], _PAIRS, strict=True):
             data[name][i, rows] = st.cov[:, a, b]
+            data[f"{name}_se"][i, rows] = cov_se[:, a, b]
         data["circ_m1_re"][i, rows] = st.circ_m1.real
         data["circ_m1_im"][i, rows] = st.circ_m1.imag
         if "passage" in d["arrays"]:
