@@ -25,14 +25,19 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 from . import __version__
+from .cli_checks import CLIError
+from .cli_checks import check_out_dir as _check_out_dir
+from .cli_checks import int_option as _int_option
+from .cli_checks import schema_option as _schema_option
+from .cli_checks import seed_option as _seed_option
+from .cli_theory import add_closure_option as _add_closure_option
+from .cli_theory import add_theory as _add_theory
+from .cli_theory import log_bands as _log_bands
+from .cli_sweep import add_sweep as _add_sweep
 
 log = logging.getLogger("braitenberg")
 
 EXIT_USAGE = 2
-
-
-class CLIError(Exception):
-    """A user-facing error: printed without a traceback, exit status 2."""
 
 
 def _progress(total: int, desc: str, unit: str) -> tuple[Callable[[int], None], Callable[[], None]]:
@@ -41,72 +46,6 @@ def _progress(total: int, desc: str, unit: str) -> tuple[Callable[[int], None], 
 
     bar = tqdm(total=total, desc=desc, unit=unit, disable=None, dynamic_ncols=True, leave=False)
     return bar.update, bar.close
-
-
-def _check_out_dir(out: Path, force: bool, *, new: bool = False) -> None:
-    """Refuse an ``--out`` that cannot be written, before any work (exit 2, named).
-
-    ``new``: the path must not exist (a bag is never overwritten); else it may be an empty
-    directory, or a non-empty one with ``force``.  The nearest existing ancestor must be a
-    directory in which a file can be created (probed with a temporary file, so read-only
-    file systems and permissions count, also for root).
-    """
-    import errno
-    import tempfile
-
-    if "\0" in str(out):
-        raise CLIError(f"--out {str(out)!r}: not a valid path")
-    try:
-        exists = out.exists() or out.is_symlink()
-        if new and exists:
-            raise CLIError(f"--out {out}: already exists; a bag is never overwritten "
-                           "(choose a new name)")
-        if exists and not out.is_dir():
-            raise CLIError(f"--out {out}: exists and is not a directory")
-        if exists and any(out.iterdir()) and not force:
-            raise CLIError(
-                f"--out {out}: directory exists and is not empty; choose another or pass "
-                "--force to replace the report files in it"
-            )
-        base = out.absolute()
-        while not base.exists():
-            base = base.parent
-        if not base.is_dir():
-            raise CLIError(f"--out {out}: {base} is not a directory")
-        with tempfile.TemporaryFile(dir=base, prefix=".braitenberg-probe-"):
-            pass
-    except OSError as exc:
-        why = os.strerror(exc.errno) if exc.errno else str(exc)
-        if exc.errno == errno.ENAMETOOLONG:
-            why = "file name too long"
-        raise CLIError(f"--out {out}: cannot write there ({why})") from None
-
-
-def _int_option(low: int, high: int | None = None) -> Callable[[str], int]:
-    """Build an argparse ``type``: an integer in [low, high] (else exit 2 naming the range)."""
-
-    def parse(text: str) -> int:
-        try:
-            value = int(text, 10)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-        if value < low or (high is not None and value > high):
-            bound = f"between {low} and {high}" if high is not None else f">= {low}"
-            raise argparse.ArgumentTypeError(f"{value} is out of range: must be {bound}")
-        return value
-
-    return parse
-
-
-def _seed_option() -> Callable[[str], int]:
-    """Build the ``--seed`` type of every subcommand: the schema's range (int64, >= 0)."""
-
-    def parse(text: str) -> int:
-        from .model.schema import SEED_MAX  # imported on use: --help stays fast
-
-        return _int_option(0, SEED_MAX)(text)
-
-    return parse
 
 
 def _load(path: str, overrides: dict | None = None):
@@ -153,25 +92,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         summary = write_report(res, out, plots=not args.no_plots, closure=args.closure)
     except OSError as exc:
         raise CLIError(f"--out {out}: cannot write the report: {exc}") from None
-    _log_bands(summary)
+    status = _log_bands(summary)
     log.info("wrote %s: %s", out, ", ".join(summary["files"]))
-    return 0
-
-
-def _log_bands(summary: dict) -> None:
-    """State how long each closure stays in the Monte Carlo band (the report's headline)."""
-    from .analysis import band_lines
-
-    for line in band_lines(summary):
-        log.info("%s", line)
-
-
-def _add_closure_option(s: argparse.ArgumentParser) -> None:
-    from .theory import CLOSURES
-
-    s.add_argument("--closure", choices=CLOSURES, default="mixture",
-                   help="closure written to theory.csv (default mixture); summary.json and "
-                   "moments.png compare every closure with the data")
+    return status
 
 
 # ---- parser -----------------------------------------------------------------------
@@ -312,7 +235,8 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
         "finishes the bag.",
     )
     s.add_argument("scenario", help="scenario file (a ROS 2 parameters YAML file, see config/)")
-    s.add_argument("--episodes", type=int, required=True, help="number of episodes (>= 1)")
+    s.add_argument("--episodes", type=_schema_option("episodes", low=1), required=True,
+                   help="number of episodes (1 to 1e6)")
     s.add_argument("--seed", type=_seed_option(),
                    help="root seed, 0 to 2**63 - 1 (default: the scenario's seed)")
     s.add_argument("--out", required=True, help="bag directory to create (must not exist)")
@@ -346,9 +270,9 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     log.info("%s: %d episode(s) of %d steps of %g s", args.bag, ens.stats.n,
              ens.scenario.n_steps, ens.scenario.step)
     summary = write_report(ens, out, plots=not args.no_plots, closure=args.closure)
-    _log_bands(summary)
+    status = _log_bands(summary)
     log.info("wrote %s: %s", out, ", ".join(summary["files"]))
-    return 0
+    return status
 
 
 def _add_analyze(sub: argparse._SubParsersAction) -> None:
@@ -392,128 +316,6 @@ def _add_recover(sub: argparse._SubParsersAction) -> None:
     s.add_argument("broken", help="the damaged bag directory or .mcap file")
     s.add_argument("--out", required=True, help="new bag directory (must not exist)")
     s.set_defaults(func=cmd_recover)
-
-
-# ---- theory -------------------------------------------------------------------------
-def cmd_theory(args: argparse.Namespace) -> int:
-    """Write a closure's moments on the EM moment map to theory.csv (no Monte Carlo)."""
-    import time
-
-    from .analysis import write_moments_csv
-    from .theory import ClosureError, closure_moments
-
-    scenario = _load(args.scenario)
-    out = Path(args.out)
-    _check_out_dir(out, args.force)
-    t0 = time.perf_counter()
-    try:
-        sol = closure_moments(scenario, args.model, args.closure, args.step)
-    except ClosureError as exc:
-        raise CLIError(f"{args.scenario}: {exc}") from None
-    wall = time.perf_counter() - t0
-    out.mkdir(parents=True, exist_ok=True)
-    write_moments_csv(out / "theory.csv", sol.t, sol.mean, sol.cov, None)
-    log.info("%s closure of the %s model, %d steps of %g s in %.2f s (%d component(s) at the "
-             "end) -> %s", args.closure, args.model, len(sol.t) - 1, sol.h, wall,
-             sol.components[-1], out / "theory.csv")
-    if sol.saturated:
-        log.warning("the mixture reached its maximum number of components; splits were "
-                    "refused from then on, so its later moments are less accurate")
-    return 0
-
-
-def _add_theory(sub: argparse._SubParsersAction) -> None:
-    from .theory import CLOSURES, MODELS
-
-    s = sub.add_parser(
-        "theory", help="moment closure of a scenario -> theory.csv (no Monte Carlo)",
-        description="Propagate the mean and covariance of the sde or sensor model with a "
-        "moment closure on the Euler-Maruyama moment map, from the scenario's deterministic "
-        "start, and write theory.csv (the moments.csv columns, n empty, a row at every step "
-        "from t = 0 to the duration).",
-    )
-    s.add_argument("scenario", help="scenario file (a ROS 2 parameters YAML file, see config/)")
-    s.add_argument("--model", choices=MODELS, required=True,
-                   help="sde: eq. (6) corrected; sensor: raw noisy readings at the true sensor "
-                   "positions through F, as the ROS loop computes")
-    s.add_argument("--closure", choices=CLOSURES, required=True,
-                   help="taylor: the corrected (13)-(14); unscented: 6-point cubature; "
-                   "mixture: Gaussian sum with adaptive splitting")
-    s.add_argument("--step", type=float, default=None, metavar="H",
-                   help="step h in s (default the scenario's; must divide the duration)")
-    s.add_argument("--out", required=True, help="output directory")
-    s.add_argument("--force", action="store_true",
-                   help="write into a non-empty output directory, replacing theory.csv")
-    s.set_defaults(func=cmd_theory)
-
-
-# ---- sweep --------------------------------------------------------------------------
-def cmd_sweep(args: argparse.Namespace) -> int:
-    """Run a parameter sweep on Dask distributed -> points.csv, points.parquet, moments.nc."""
-    from tqdm import tqdm
-
-    from .sweeps import SweepError, load_sweep, run_sweep
-
-    if not args.verbose:  # Dask logs every worker's start and stop at INFO
-        import distributed  # noqa: F401 - configures its loggers on import; quieten them after
-
-        logging.getLogger("distributed").setLevel(logging.WARNING)
-    if args.workers is not None and args.workers < 1:
-        raise CLIError(f"--workers {args.workers}: must be >= 1")
-    if args.workers is not None and args.scheduler:
-        raise CLIError("--workers starts a LocalCluster of that size; with --scheduler the "
-                       "running cluster's workers are used: give one of the two")
-    try:
-        spec = load_sweep(args.sweep)
-    except SweepError as exc:
-        raise CLIError(str(exc)) from None
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise CLIError(f"--out {out}: exists and is not a directory")
-    bars: list = []
-
-    def start(points: int, paths: int) -> None:
-        bars.append(tqdm(total=points, desc="points", unit="point", disable=None, position=0))
-        bars.append(tqdm(total=paths, desc="paths", unit="path", disable=None, position=1,
-                         unit_scale=True))
-
-    log.info("sweep %s: %d point(s) x %d paths (%s model) -> %s", args.sweep, len(spec.points),
-             spec.paths, spec.model, out)
-    try:
-        res = run_sweep(spec, out, scheduler=args.scheduler, workers=args.workers,
-                        connect_timeout=args.connect_timeout, plots=not args.no_plots,
-                        on_start=start, on_paths=lambda n: bars[1].update(n),
-                        on_point=lambda i, row: bars[0].update(1))
-    except SweepError as exc:
-        raise CLIError(str(exc)) from None
-    finally:
-        for bar in bars:
-            bar.close()
-    log.info("%d point(s) computed, %d already in %s; wrote %s", len(res.computed),
-             len(res.skipped), out, ", ".join(res.files))
-    return 0
-
-
-def _add_sweep(sub: argparse._SubParsersAction) -> None:
-    s = sub.add_parser(
-        "sweep", help="parameter sweep on Dask distributed -> points.csv, moments.nc, sweep.png",
-        description="Run every point of a sweep file (a scenario, a grid or list of points of "
-        "flat scenario keys, paths per point, seed) as blocks of paths on Dask distributed: a "
-        "LocalCluster here by default, or the scheduler at --scheduler. Finished points are "
-        "stored under DIR/points as they complete; rerunning skips them. The tables do not "
-        "depend on the number of workers or the block size. See config/sweeps/.",
-    )
-    s.add_argument("sweep", help="sweep file (YAML, see config/sweeps/)")
-    s.add_argument("--out", required=True, help="output directory (created; resumed if it exists)")
-    s.add_argument("--scheduler", metavar="ADDRESS",
-                   help="address of a running Dask scheduler (tcp://host:8786); default: start "
-                   "a LocalCluster on this machine")
-    s.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="LocalCluster worker processes (default: the CPUs available)")
-    s.add_argument("--connect-timeout", type=float, default=5.0, metavar="S",
-                   help="give up on an unreachable scheduler after S seconds (default 5)")
-    s.add_argument("--no-plots", action="store_true", help="write the tables only")
-    s.set_defaults(func=cmd_sweep)
 
 
 _EXTRA_COMMANDS.extend([_add_run, _add_analyze, _add_recover, _add_theory, _add_sweep])

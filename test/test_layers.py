@@ -20,7 +20,11 @@ ALLOWED = {
     "nodes": {"model", "bags", "engines"},
     "analysis": {"model", "engines", "theory", "bags"},
     "sweeps": {"model", "engines", "theory", "analysis"},
-    "cli": {"model", "engines", "theory", "bags", "nodes", "analysis", "sweeps"},
+    "cli": {"model", "engines", "theory", "bags", "nodes", "analysis", "cli_checks",
+            "cli_theory", "cli_sweep"},
+    "cli_checks": {"model"},
+    "cli_theory": {"model", "theory", "analysis", "cli_checks"},
+    "cli_sweep": {"sweeps", "cli_checks"},
 }
 NO_RCLPY = {"model", "engines", "theory", "analysis", "sweeps"}
 
