@@ -7,10 +7,13 @@ Measured in one run on this machine, in path-steps per second:
   one after another with ``simulate_ensemble(workers=2)`` (a process pool on both
   cores), also with ``write_report(plots=False)`` per point (what ``simulate
   --no-plots`` does), the sweep's own per-point work;
-* **sweep**: the same points through :func:`~braitenberg_ros.sweeps.run_sweep` on a
-  LocalCluster of 2 workers (started and warmed up before the clock starts), and on 1
-  worker, with the throughput per worker; the ratio sweep / sequential is Dask's
-  overhead (target >= 85 %);
+* **Dask, paths only**: the sweep's tasks (blocks of paths with their outcomes, the fixed
+  merge tree) on a LocalCluster of 2 workers (started and warmed up before the clock
+  starts) and of 1; the ratio to the plain sequential run is Dask's overhead (target
+  >= 85 %), and 2 vs 1 workers the scaling;
+* **sweep**: the whole :func:`~braitenberg_ros.sweeps.run_sweep`, which also builds each
+  point's report (theory and three closures: at 15 000 paths this costs more than the
+  paths), against the sequential run with the same report;
 * **memory** (``--big N``): one point of N paths (default 10**7; record_every=10) on 2
   workers, the peak RSS of each worker (target < 2 GB, independent of N).
 
@@ -49,6 +52,18 @@ def _spec(paths: int, points: int, record_every: int = 1):
 
 
 def _peak_rss_mb() -> float:
+    """Peak resident set of this process, MB: VmHWM of /proc/self/status.
+
+    Not ``getrusage().ru_maxrss``: Linux carries it across fork + exec, so a spawned
+    worker would report its parent's peak.
+    """
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        pass
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
@@ -71,6 +86,36 @@ def swept(spec, client) -> float:
         t0 = time.perf_counter()
         run_sweep(spec, Path(tmp) / "out", client=client, plots=False)
         return time.perf_counter() - t0
+
+
+def swept_paths_only(spec, client) -> float:
+    """Seconds for the sweep's Dask part alone: the block tasks and merge trees, no report.
+
+    The same tasks as :func:`run_sweep` submits (blocks with the outcomes, the fixed merge
+    tree), gathered at the roots; the per-point report (theory, three closures) that
+    ``run_sweep`` adds is left out, so this is Dask's overhead on the paths.
+    """
+    from braitenberg_ros.engines.blocks import simulate_block
+    from braitenberg_ros.engines.ensemble import resolve_backend
+    from braitenberg_ros.sweeps.run import _merge, block_bounds, default_block_paths
+
+    backend = resolve_backend(None, spec.base)
+    block = default_block_paths(spec.paths, sum(client.nthreads().values()))
+    keep = min(spec.keep_paths, spec.paths)
+    t0 = time.perf_counter()
+    roots = []
+    for rank, point in enumerate(spec.points):
+        plan = plan_point(spec, point)
+        level = [client.submit(simulate_block, plan.scenario, spec.model, plan.seed, a, b,
+                               plan.grid, plan.outcomes, keep, backend, priority=-rank,
+                               pure=False) for a, b in block_bounds(spec.paths, block)]
+        while len(level) > 1:
+            nxt = [client.submit(_merge, level[i], level[i + 1], priority=-rank, pure=False)
+                   for i in range(0, len(level) - 1, 2)]
+            level = nxt + ([level[-1]] if len(level) % 2 else [])
+        roots.append(level[0])
+    client.gather(roots)
+    return time.perf_counter() - t0
 
 
 def main() -> None:
@@ -102,7 +147,13 @@ def main() -> None:
             swept(warm, c)  # numba kernels loaded in every worker
         t2 = swept(spec, clients[2])
         t1 = swept(spec, clients[1])
+        p2 = swept_paths_only(spec, clients[2])
+        p1 = swept_paths_only(spec, clients[1])
         out |= {
+            "dask_paths_only_2_workers_path_steps_per_s": steps / p2,
+            "dask_paths_only_1_worker_path_steps_per_s": steps / p1,
+            "ratio_dask_paths_only_2_to_sequential (target >= 0.85)": t_seq / p2,
+            "scaling_paths_only_2_over_1": p1 / p2,
             "sequential_path_steps_per_s": steps / t_seq,
             "sequential_with_report_path_steps_per_s": steps / t_seq_rep,
             "sweep_2_workers_path_steps_per_s": steps / t2,
