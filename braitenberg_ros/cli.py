@@ -1,4 +1,4 @@
-"""The ``braitenberg`` command (layer 7): simulate, run, analyze, recover, theory.
+"""The ``braitenberg`` command (layer 7): simulate, run, analyze, recover, theory, sweep.
 
 Examples
 --------
@@ -9,6 +9,7 @@ Examples
     braitenberg analyze out/run1 --out out/analysis
     braitenberg recover out/broken --out out/recovered
     braitenberg theory config/fig3_moments.yaml --model sensor --closure mixture --out out/th
+    braitenberg sweep config/sweeps/gradient_kappa.yaml --out out/kappa
 
 Errors in the input (a bad scenario, an existing output, a damaged bag) end the command
 with exit status 2 and a message naming the problem; nothing already written is touched.
@@ -31,6 +32,7 @@ from .cli_checks import seed_option as _seed_option
 from .cli_theory import add_closure_option as _add_closure_option
 from .cli_theory import add_theory as _add_theory
 from .cli_theory import log_bands as _log_bands
+from .cli_sweep import add_sweep as _add_sweep
 
 log = logging.getLogger("braitenberg")
 
@@ -225,7 +227,7 @@ def _add_recover(sub: argparse._SubParsersAction) -> None:
     s.set_defaults(func=cmd_recover)
 
 
-_EXTRA_COMMANDS.extend([_add_run, _add_analyze, _add_recover, _add_theory])
+_EXTRA_COMMANDS.extend([_add_run, _add_analyze, _add_recover, _add_theory, _add_sweep])
 
 
 def main(argv: Sequence[str] | None = None) -> int:

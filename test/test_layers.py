@@ -19,13 +19,15 @@ ALLOWED = {
     "bags": {"model"},  # bags: model.yaml_io, the one untrusted-YAML reader
     "nodes": {"model", "bags", "engines"},
     "analysis": {"model", "engines", "theory", "bags"},
+    "sweeps": {"model", "engines", "theory", "analysis"},
     "cli": {"model", "engines", "theory", "bags", "nodes", "analysis", "cli_checks", "cli_run",
-            "cli_theory"},
+            "cli_theory", "cli_sweep"},
     "cli_checks": {"model"},
     "cli_run": {"model", "engines", "theory", "bags", "nodes", "analysis", "cli", "cli_checks"},
     "cli_theory": {"model", "theory", "analysis", "cli_checks"},
+    "cli_sweep": {"sweeps", "cli_checks"},
 }
-NO_RCLPY = {"model", "engines", "theory", "analysis"}
+NO_RCLPY = {"model", "engines", "theory", "analysis", "sweeps"}
 
 
 def _imports(path: Path) -> set[str]:
