@@ -25,6 +25,7 @@ from braitenberg_ros.nodes.controller import ControllerNode
 from braitenberg_ros.nodes.executors import make_executor
 from braitenberg_ros.nodes.params import scenario_overrides
 from braitenberg_ros.nodes.qos import STATUS_QOS
+from braitenberg_ros.nodes.readiness import says_ready
 from braitenberg_ros.nodes.recorder import RecorderNode
 from braitenberg_ros.nodes.runner import run
 from braitenberg_ros.nodes.simulator import SimulatorNode
@@ -135,22 +136,36 @@ def test_missing_output_and_bad_compression_are_clear(ros_context, tmp_path):
     assert not (tmp_path / "b").exists()
 
 
-def test_unknown_keys_in_params_do_not_crash(ros_context, tmp_path, config_dir):
-    scn = load_scenario(config_dir / "fig2a_additive.yaml")
+def test_scenario_is_validated_once_as_a_whole(ros_context, tmp_path, config_dir):
+    """A bad scenario key is refused naming it (nothing written); own keys are checked."""
     from rclpy.parameter import Parameter
 
-    overrides = scenario_overrides(scn) + [Parameter("stimulus.bogus", value=1.0),
-                                           Parameter("something_else", value="x")]
-    rec = RecorderNode(output=tmp_path / "b", context=ros_context, parameter_overrides=overrides,
+    from braitenberg_ros.model.scenario import ScenarioError
+
+    scn = load_scenario(config_dir / "fig2a_additive.yaml")
+    bad = scenario_overrides(scn) + [Parameter("stimulus.bogus", value=1.0)]
+    with pytest.raises(ScenarioError, match="'stimulus.bogus'"):
+        RecorderNode(output=tmp_path / "b", context=ros_context, parameter_overrides=bad)
+    with pytest.raises(ScenarioError, match="'flush_interval' = -1.0"):
+        RecorderNode(output=tmp_path / "b", context=ros_context, flush_interval=-1.0)
+    assert not (tmp_path / "b").exists()
+    # an integer for a float key is taken as a float; the scenario goes to custom_data
+    rec = RecorderNode(output=tmp_path / "b", context=ros_context, flush_interval=2,
+                       parameter_overrides=scenario_overrides(scn),
                        scenario_file=config_dir / "fig2a_additive.yaml")
     try:
+        assert rec.get_parameter("flush_interval").value == 2.0
+        assert isinstance(rec.get_parameter("flush_interval").value, float)
+        assert rec.get_parameter("use_sim_time").value is True  # default for the recorder
+        assert rec.scenario.params == scn.params
         counts = rec.close()
     finally:
         rec.destroy_node()
     assert set(counts) == set(TOPICS)
     custom = open_bag(tmp_path / "b").custom_data
-    assert "scenario_file" in custom and "gaussian" in custom["scenario_file"]
-    assert custom["scenario"]  # from the file, since the parameters were not a valid scenario
+    assert "gaussian" in custom["scenario_file"]
+    assert load_scenario(config_dir / "fig2a_additive.yaml").to_yaml() == custom["scenario"]
+    assert custom["log_time_clock"] == "sim"
 
 
 # ---- the recorder as a process ------------------------------------------------------
@@ -179,6 +194,7 @@ class _Lockstep:
         self.ex = make_executor("single", ctx)
         self.probe = Node("probe", context=ctx)
         self.recorder_matched: dict[str, int] = {}
+        self.recorder_ready = False
         self.probe.create_subscription(DiagnosticArray, "/recorder/ready", self._on_ready,
                                        STATUS_QOS)
         self.sim = SimulatorNode(context=ctx, parameter_overrides=overrides)
@@ -188,10 +204,13 @@ class _Lockstep:
             self.ex.add_node(n)
 
     def _on_ready(self, msg: DiagnosticArray) -> None:
-        self.recorder_matched = {kv.key: int(kv.value) for kv in msg.status[0].values}
+        self.recorder_matched = {kv.key: int(kv.value) for kv in msg.status[0].values
+                                 if kv.key != "ready"}
+        self.recorder_ready = says_ready(msg)
 
     def _matched(self) -> bool:
-        if not all(self.recorder_matched.get(t, 0) >= 1 for t in TOPICS):
+        if not (self.recorder_ready
+                and all(self.recorder_matched.get(t, 0) >= 1 for t in TOPICS)):
             return False
         ours = [p for n in (self.sim, self.ctrl) for p in n.publishers if p.topic_name in TOPICS]
         assert {p.topic_name for p in ours} == set(TOPICS)

@@ -56,6 +56,10 @@ __all__ = [
     "descriptor_for",
     "scenario_overrides",
     "RUNTIME_SCHEMA",
+    "RECORDER_PARAMS",
+    "declare_node_params",
+    "given_scenario",
+    "declare_string_list",
 ]
 
 #: Runtime keys by name.
@@ -75,6 +79,23 @@ _ROS_TYPE = {
 }
 
 _INT64_MAX = 2**63 - 1
+
+#: The recorder's own keys (besides the scenario file's ``episodes`` and ``use_sim_time``);
+#: its ``topics`` and ``namespaces`` string arrays are declared by the recorder itself.
+RECORDER_PARAMS: tuple[Param, ...] = (
+    Param("output", "str", "", "bag directory to create (required; an existing path is "
+          "refused)"),
+    Param("compression", "str", "zstd", "MCAP chunk compression",
+          choices=("zstd", "lz4", "none")),
+    Param("flush_interval", "float", 1.0, "finish and flush a chunk once it is this old: "
+          "bounds the loss on a crash", "s", low=0.0, high=3600.0),
+    Param("max_bag_size", "int", 0, "split to a new file at this size, 0 = never", "bytes",
+          low=0.0),
+    Param("max_bag_duration", "float", 0.0, "split to a new file after this much log time, "
+          "0 = never", "s", low=0.0, high=1e9),
+    Param("scenario_file", "str", "", "scenario file whose text is stored in the bag's "
+          "custom_data (optional)"),
+)
 
 
 def _plain(value: Any) -> Any:
@@ -130,6 +151,59 @@ def descriptor_for(p: Param) -> ParameterDescriptor:
             )
         ]
     return d
+
+
+def declare_node_params(node: Node, params: Iterable[Param]) -> dict[str, Any]:
+    """Declare a node's own keys (not scenario keys); return their checked values.
+
+    Each given value (params file, ``-p``, ``parameter_overrides=``) is converted and
+    checked by :meth:`Param.check` (an integer for a float key becomes a float), so a bad
+    value raises :class:`ScenarioError` naming the key, value and what is allowed, and the
+    declared value keeps the key's type.
+    """
+    given = _given_overrides(node)
+    where = f"node '{node.get_fully_qualified_name()}' parameters"
+    values: dict[str, Any] = {}
+    for p in params:
+        value = p.check(given[p.key], where) if p.key in given else p.default
+        node.declare_parameter(p.key, value, descriptor_for(p), ignore_override=True)
+        values[p.key] = value
+    return values
+
+
+def declare_string_list(node: Node, name: str, default: list[str], description: str) -> list[str]:
+    """Declare a read-only string-array key; return its value (empty strings dropped).
+
+    Raises :class:`ScenarioError` naming the key if the given value is not a list of
+    strings.  An empty list falls back to ``default``.
+    """
+    value = _given_overrides(node).get(name, default)
+    if not isinstance(value, list | tuple) or not all(isinstance(v, str) for v in value):
+        raise ScenarioError(f"node '{node.get_fully_qualified_name()}' parameters: key "
+                            f"'{name}' = {value!r}: must be a list of strings")
+    node.declare_parameter(name, list(value) or default or [""], ParameterDescriptor(
+        name=name, type=ParameterType.PARAMETER_STRING_ARRAY, description=description,
+        read_only=True), ignore_override=True)
+    return [v for v in value if v] or list(default)
+
+
+def given_scenario(node: Node, own_keys: Iterable[str]) -> Scenario | None:
+    """Validate the whole scenario among ``node``'s overrides once; None if there is none.
+
+    Every override that is not one of ``own_keys``, a parameter rclpy declares or a
+    runtime key is a scenario key, and together they must form a valid scenario
+    (:meth:`Scenario.from_flat`: unknown keys, types, ranges).  A node given only its own
+    and runtime keys has no scenario.
+    """
+    own = set(own_keys) | _NODE_BUILTINS
+    flat = {k: v for k, v in _given_overrides(node).items()
+            if k not in own and not k.startswith(_FOREIGN_PREFIXES)}
+    where = f"node '{node.get_fully_qualified_name()}' parameters"
+    if all(k in RUNTIME_SCHEMA for k in flat):
+        for k, v in flat.items():
+            RUNTIME_SCHEMA[k].check(v, where)
+        return None
+    return Scenario.from_flat(flat, where)
 
 
 def scenario_overrides(scenario: Scenario, **runtime: Any) -> list[Parameter]:

@@ -12,9 +12,15 @@
 * ``ODOM_QOS`` -- reliable, keep last 100 (a recorder must not miss poses).
 * ``STATUS_QOS`` -- reliable + transient local, keep last 1: a node's latest status (the
   recorder's ``~/ready``), delivered to whoever subscribes, however late.
+
+A recorder subscribes with :func:`adapt_qos` (rosbag2's rule, ``rosbag2_transport``
+``Recorder`` / ``qos.cpp``): reliable only if every publisher offers reliable, transient
+local only if every publisher offers it, so it matches every publisher it records.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 from rclpy.qos import (
     DurabilityPolicy,
@@ -23,7 +29,13 @@ from rclpy.qos import (
     ReliabilityPolicy,
 )
 
-__all__ = ["SENSOR_QOS", "CMD_VEL_QOS", "ODOM_QOS", "CLOCK_QOS", "EPISODE_QOS", "STATUS_QOS"]
+__all__ = ["SENSOR_QOS", "CMD_VEL_QOS", "ODOM_QOS", "CLOCK_QOS", "EPISODE_QOS", "STATUS_QOS",
+           "RECORD_DEPTH", "adapt_qos", "qos_compatible"]
+
+#: A recorder's queue depth: deep enough that a busy executor never drops a reliable
+#: message, and that a late subscriber gets every latched episode start.
+RECORD_DEPTH = 1000
+
 
 def _reliable(depth: int = 100) -> QoSProfile:
     """Reliable, volatile, keep-last ``depth``: lossless for the lockstep ping-pong."""
@@ -67,3 +79,36 @@ STATUS_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
+
+
+def adapt_qos(offered: Sequence[QoSProfile], depth: int = RECORD_DEPTH) -> QoSProfile:
+    """Return a subscription profile that matches every offered publisher profile.
+
+    Reliable only if every publisher is reliable; transient local only if every publisher
+    is (rosbag2's rule); keep last ``depth``.  With no publisher known yet: best effort,
+    volatile (matches anything).
+    """
+    reliable = bool(offered) and all(
+        q.reliability == ReliabilityPolicy.RELIABLE for q in offered
+    )
+    latched = bool(offered) and all(
+        q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered
+    )
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
+
+
+def qos_compatible(sub: QoSProfile, offered: Sequence[QoSProfile]) -> bool:
+    """Whether a subscription with profile ``sub`` matches every offered profile."""
+    for q in offered:
+        if (sub.reliability == ReliabilityPolicy.RELIABLE
+                and q.reliability != ReliabilityPolicy.RELIABLE):
+            return False
+        if (sub.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                and q.durability != DurabilityPolicy.TRANSIENT_LOCAL):
+            return False
+    return True

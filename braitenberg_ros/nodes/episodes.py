@@ -1,0 +1,214 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Which episodes of one robot a recorder holds whole, from the stamps it has taken.
+
+The simulator's contract (design.md): episode i starts at sim time t0 (the stamp of its
+latched ``episode`` message) and lasts n steps of h; it publishes n + 1 odometry messages
+stamped t0 + k h (k = 0..n) and n sensor pairs stamped t0 + k h (k = 0..n - 1).  Sim time
+is monotonic across episodes, so the last odom of episode i and the first of episode
+i + 1 share a stamp.
+
+An episode counts as *complete* once every one of its n + 1 odom stamps and (for each
+recorded sensor topic) its n sensor stamps has been taken.  Messages of different
+topics may be taken in any order (the episode message after the first odom of its
+episode, say), so stamps are kept and the counts computed whenever an episode is
+declared or a stamp arrives.  An episode whose start the recorder missed (it started
+late) never completes: it is *partial*, listed as such in the bag's custom_data, and the
+analysis leaves it out (``analysis/bag.py`` checks the n + 1 odom stamps itself).
+
+No rclpy here: plain bookkeeping, tested on its own.
+"""
+
+from __future__ import annotations
+
+import bisect
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+
+__all__ = ["EpisodeFollower", "EpisodeTracker", "EpisodeWindow"]
+
+_ODOM, _EPISODE = -1, -2
+
+
+@dataclass
+class EpisodeWindow:
+    """One declared episode: index, start t0 [ns], n steps of h [ns]."""
+
+    index: int
+    t0_ns: int
+    n_steps: int
+    step_ns: int
+    complete: bool = False
+
+    def odom_window(self) -> tuple[int, int]:
+        """[first, last] stamp [ns] of its n + 1 odom messages (half a step of slack)."""
+        half = self.step_ns // 2
+        return self.t0_ns - half, self.t0_ns + self.n_steps * self.step_ns + half
+
+    def sensor_window(self) -> tuple[int, int]:
+        """[first, last] stamp [ns] of its n sensor readings (half a step of slack)."""
+        half = self.step_ns // 2
+        return self.t0_ns - half, self.t0_ns + (self.n_steps - 1) * self.step_ns + half
+
+
+@dataclass
+class _Stamps:
+    """Stamps [ns] of one topic, sorted; duplicates kept once."""
+
+    values: list[int] = field(default_factory=list)
+
+    def add(self, stamp: int) -> None:
+        i = bisect.bisect_left(self.values, stamp)
+        if i == len(self.values) or self.values[i] != stamp:
+            self.values.insert(i, stamp)
+
+    def count(self, lo: int, hi: int) -> int:
+        return bisect.bisect_right(self.values, hi) - bisect.bisect_left(self.values, lo)
+
+    def drop_before(self, stamp: int) -> None:
+        del self.values[: bisect.bisect_left(self.values, stamp)]
+
+
+class EpisodeTracker:
+    """Episode completeness of one robot (one namespace).
+
+    Parameters
+    ----------
+    sensor_topics : int
+        How many sensor topics are recorded for this robot (0, 1 or 2); each must hold
+        its n readings for an episode to be complete.
+    """
+
+    def __init__(self, sensor_topics: int = 2) -> None:
+        self._episodes: dict[int, EpisodeWindow] = {}
+        self._open: list[EpisodeWindow] = []  # declared, not complete
+        self._odom = _Stamps()
+        self._sensors = [_Stamps() for _ in range(sensor_topics)]
+
+    def declare(self, index: int, t0_ns: int, n_steps: int, step_s: float) -> list[int]:
+        """Take an ``episode`` message: episode ``index`` starts at ``t0_ns`` [ns].
+
+        Returns the episodes this completed (its stamps may all have come first).
+        """
+        if n_steps < 1 or not step_s > 0:
+            raise ValueError(f"episode {index}: n_steps = {n_steps}, step = {step_s} s: "
+                             "must be >= 1 and > 0")
+        if index in self._episodes:  # a latched message delivered again
+            return []
+        ep = EpisodeWindow(index, int(t0_ns), int(n_steps), round(step_s * 1e9))
+        self._episodes[index] = ep
+        self._open.append(ep)
+        return self._update([ep])
+
+    def odom(self, stamp_ns: int) -> list[int]:
+        """Take an odometry stamp [ns]; return the episodes this completed."""
+        self._odom.add(stamp_ns)
+        return self._update(self._containing(stamp_ns))
+
+    def sensor(self, which: int, stamp_ns: int) -> list[int]:
+        """Take a stamp [ns] on sensor topic ``which`` (0 .. sensor_topics - 1)."""
+        self._sensors[which].add(stamp_ns)
+        return self._update(self._containing(stamp_ns))
+
+    def _containing(self, stamp_ns: int) -> list[EpisodeWindow]:
+        out = []
+        for ep in self._open:
+            lo, hi = ep.odom_window()
+            if lo <= stamp_ns <= hi:
+                out.append(ep)
+        return out
+
+    def _update(self, candidates: list[EpisodeWindow]) -> list[int]:
+        done = []
+        for ep in candidates:
+            lo, hi = ep.odom_window()
+            if self._odom.count(lo, hi) < ep.n_steps + 1:
+                continue
+            lo, hi = ep.sensor_window()
+            if all(s.count(lo, hi) >= ep.n_steps for s in self._sensors):
+                ep.complete = True
+                done.append(ep.index)
+        if done:
+            self._open = [ep for ep in self._open if not ep.complete]
+            self._forget()
+        return done
+
+    def _forget(self) -> None:
+        """Drop stamps that no incomplete episode can need (bounded memory)."""
+        pending = [ep.odom_window()[0] for ep in self._open]
+        last_done = max((ep.odom_window()[1] for ep in self._episodes.values() if ep.complete),
+                        default=None)
+        if last_done is None:
+            return
+        cut = min([last_done - self._max_step(), *pending])
+        self._odom.drop_before(cut)
+        for s in self._sensors:
+            s.drop_before(cut)
+
+    def _max_step(self) -> int:
+        return max(ep.step_ns for ep in self._episodes.values())
+
+    @property
+    def complete(self) -> list[int]:
+        """Indices of the complete episodes, ascending."""
+        return sorted(i for i, ep in self._episodes.items() if ep.complete)
+
+    @property
+    def partial(self) -> list[int]:
+        """Indices of the declared episodes not (yet) held whole, ascending."""
+        return sorted(i for i, ep in self._episodes.items() if not ep.complete)
+
+
+class EpisodeFollower:
+    """Episode trackers for every recorded robot: a namespace with ``odom`` and ``episode``.
+
+    Parameters
+    ----------
+    topics : iterable of str
+        Fully qualified recorded topics; ``<ns>/sensors/left`` and ``right`` are followed
+        where recorded.
+    """
+
+    def __init__(self, topics: Iterable[str]) -> None:
+        names = set(topics)
+        self.trackers: dict[str, EpisodeTracker] = {}
+        self._roles: dict[str, tuple[EpisodeTracker, int]] = {}
+        for name in sorted(names):
+            if not name.endswith("/odom") or name[: -len("odom")] + "episode" not in names:
+                continue
+            ns = name[: -len("odom")]
+            sides = [s for s in ("sensors/left", "sensors/right") if ns + s in names]
+            tracker = EpisodeTracker(len(sides))
+            self.trackers[ns] = tracker
+            self._roles[ns + "odom"] = (tracker, _ODOM)
+            self._roles[ns + "episode"] = (tracker, _EPISODE)
+            for i, side in enumerate(sides):
+                self._roles[ns + side] = (tracker, i)
+
+    def follows(self, topic: str) -> bool:
+        """Whether messages on ``topic`` matter to some tracker."""
+        return topic in self._roles
+
+    def is_episode_topic(self, topic: str) -> bool:
+        """Whether ``topic`` is a followed robot's ``episode`` topic."""
+        role = self._roles.get(topic)
+        return role is not None and role[1] == _EPISODE
+
+    def episode(self, topic: str, index: int, t0_ns: int, n_steps: int, step_s: float) -> bool:
+        """Take an episode start on ``topic``; return whether an episode was completed."""
+        return bool(self._roles[topic][0].declare(index, t0_ns, n_steps, step_s))
+
+    def stamp(self, topic: str, stamp_ns: int) -> bool:
+        """Take a stamp on an odom or sensor topic; return whether an episode completed."""
+        tracker, role = self._roles[topic]
+        if role == _ODOM:
+            return bool(tracker.odom(stamp_ns))
+        return bool(tracker.sensor(role, stamp_ns))
+
+    def all_have(self, n: int) -> bool:
+        """Whether every followed robot has at least ``n`` complete episodes."""
+        return bool(self.trackers) and all(len(t.complete) >= n for t in self.trackers.values())
+
+    def summary(self) -> dict[str, dict[str, list[int]]]:
+        """Per namespace (``/`` or ``/robot1/``): ``complete`` and ``partial`` indices."""
+        return {ns: {"complete": t.complete, "partial": t.partial}
+                for ns, t in self.trackers.items()}

@@ -1,0 +1,144 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The start handshake's readiness report: a latched ``<node>/ready`` DiagnosticArray.
+
+A publisher seeing a subscriber as matched does not mean that the subscriber has matched
+that publisher yet: DDS discovery completes each side on its own, and a reliable,
+volatile reader ignores samples from a writer it does not know yet.  So a node that must
+not miss anything (the recorder) reports its *own* side on ``~/ready``
+(diagnostic_msgs/msg/DiagnosticArray, latched with :data:`~.qos.STATUS_QOS`): one
+status whose key/values are ``ready`` (``true``/``false``) followed by every topic it
+takes and the number of publishers its subscription is matched with.  It is re-published
+whenever that changes.
+
+Whoever starts publishing (the simulator's ``wait_for`` parameter) waits until every node
+it names says ``ready = true``; :class:`ReadinessWatcher` is that side.
+
+Sequence of a recorded run (any start order)::
+
+    recorder:   subscribe contract topics ---- matched all publishers --> ~/ready: true
+    controller: subscribe sensors, publish cmd_vel (answers whatever arrives)
+    simulator:  publishers up; wait for the controller (lockstep) and for every node in
+                wait_for to say ready = true; only then publish episode 0
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.node import Node
+
+from .qos import STATUS_QOS
+
+__all__ = [
+    "READY_KEY",
+    "READY_TOPIC",
+    "ReadinessWatcher",
+    "ready_report",
+    "ready_topic",
+    "says_ready",
+]
+
+#: The readiness report's topic (private name: ``/<namespace>/<node name>/ready``).
+READY_TOPIC = "~/ready"
+#: The key/value saying whether the node is ready (``true`` / ``false``).
+READY_KEY = "ready"
+
+
+def ready_report(
+    node_name: str, ready: bool, matched: Mapping[str, int], stamp: object | None = None
+) -> DiagnosticArray:
+    """Build the report of ``node_name`` (fully qualified): ``ready``, per-topic counts."""
+    msg = DiagnosticArray()
+    if stamp is not None:
+        msg.header.stamp = stamp
+    values = [KeyValue(key=READY_KEY, value="true" if ready else "false")]
+    values += [KeyValue(key=k, value=str(v)) for k, v in matched.items()]
+    waiting = [k for k, v in matched.items() if v == 0]
+    msg.status = [DiagnosticStatus(
+        level=DiagnosticStatus.OK if ready else DiagnosticStatus.WARN,
+        name=f"{node_name}: ready", hardware_id=node_name,
+        message="every topic matched" if ready
+        else "waiting for publishers of " + (", ".join(waiting) or "every topic"),
+        values=values,
+    )]
+    return msg
+
+
+def says_ready(msg: DiagnosticArray) -> bool:
+    """Whether a readiness report says ``ready = true`` (a report without the key: no)."""
+    for status in msg.status:
+        for kv in status.values:
+            if kv.key == READY_KEY:
+                return kv.value.strip().lower() == "true"
+    return False
+
+
+def ready_topic(name: str, namespace: str = "/") -> str:
+    """``<name>/ready`` with ``name`` relative to ``namespace`` unless absolute."""
+    name = name.strip()
+    if not name:
+        raise ValueError("an empty node name cannot be waited for")
+    if not name.startswith("/"):
+        name = namespace.rstrip("/") + "/" + name
+    return name.rstrip("/") + "/ready"
+
+
+class ReadinessWatcher:
+    """Subscribe to the readiness reports of the named nodes; tell who is not ready yet.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The waiting node (its namespace resolves relative names).
+    names : iterable of str
+        Node names, relative to ``node``'s namespace unless absolute.
+    """
+
+    def __init__(self, node: Node, names: Iterable[str]) -> None:
+        self._state: dict[str, bool] = {}
+        self._subs = []
+        for name in names:
+            topic = ready_topic(name, node.get_namespace())
+            if topic in self._state:
+                continue
+            self._state[topic] = False
+            self._subs.append(node.create_subscription(
+                DiagnosticArray, topic, self._callback(topic), STATUS_QOS))
+
+    def _callback(self, topic: str):
+        def on_report(msg: DiagnosticArray) -> None:
+            self._state[topic] = says_ready(msg)
+        return on_report
+
+    def waiting(self) -> list[str]:
+        """Readiness topics whose latest report is missing or says ``ready = false``."""
+        return [t for t, ok in self._state.items() if not ok]
+
+    def ready(self) -> bool:
+        """Whether every named node says it is ready."""
+        return not self.waiting()
+
+
+class ReadinessReporter:
+    """Publish a node's latched ``~/ready`` whenever its state changes.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The reporting node.
+    """
+
+    def __init__(self, node: Node) -> None:
+        self._node = node
+        self._pub = node.create_publisher(DiagnosticArray, READY_TOPIC, STATUS_QOS)
+        self._last: tuple[bool, dict[str, int]] | None = None
+
+    def update(self, ready: bool, matched: Mapping[str, int]) -> None:
+        """Publish ``ready`` and the matched counts unless they are what was last sent."""
+        state = (bool(ready), dict(matched))
+        if state == self._last:
+            return
+        self._last = state
+        self._pub.publish(ready_report(self._node.get_fully_qualified_name(), state[0],
+                                       state[1], self._node.get_clock().now().to_msg()))
