@@ -34,9 +34,8 @@ Readiness (``~/ready``, :mod:`.readiness`)
     and every topic with every publisher in the graph; the simulator's ``wait_for`` waits
     for it, so nothing of the first episode is missed whatever the start order.
 
-Durability
-    Chunks are finished every ``flush_interval``, so a SIGKILL loses at most about that
-    much (``braitenberg recover``); SIGINT and SIGTERM finish the bag.
+Durability: chunks are finished every ``flush_interval``, so a SIGKILL loses at most
+about that much (``braitenberg recover``); SIGINT and SIGTERM finish the bag.
 """
 
 from __future__ import annotations
@@ -77,10 +76,8 @@ __all__ = ["CONTRACT_TOPICS", "DEFAULT_TOPICS", "READY_TOPIC", "RecorderError",
 
 #: Topics recorded by default (relative names resolve in each recorded namespace).
 DEFAULT_TOPICS: tuple[str, ...] = tuple(CONTRACT_TOPICS)
-#: Period of the graph check for topics that appear (or change QoS) later [s].
-DISCOVERY_PERIOD = 0.1
-#: Period of the check of the subscriptions' matched-publisher counts [s].
-READY_PERIOD = 0.02
+#: Periods of the graph check and of the matched-publisher check [s].
+DISCOVERY_PERIOD, READY_PERIOD = 0.1, 0.02
 #: Wall time the recorder keeps taking messages after its last episode completed [s]
 #: (the controller's answer to the last sensors may be taken after the last odom).
 FINISH_GRACE = 0.25
