@@ -297,3 +297,42 @@ def test_sigkill_then_recover_loses_at_most_the_flush_interval(
     with AnyReader([tmp_path / "recovered"]) as reader:
         odom = sum(1 for c, _t, _r in reader.messages() if c.topic == "/odom")
     assert odom == got
+
+
+def test_process_finishes_after_n_complete_episodes_in_sim_time(
+    config_dir, ros_context, ros_env, tmp_path, spin_until
+):
+    """``episodes:=2``: the recorder exits 0 by itself once it holds 2 whole episodes."""
+    import json
+
+    scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 0.5})
+    out = tmp_path / "two"
+    proc = _start_recorder(out, ros_env, "-p", "episodes:=2")
+    ls = _Lockstep(ros_context, scn, 3)
+    try:
+        ls.start(spin_until)
+        assert spin_until(ls.ex, lambda: ls.sim.finished.done(), 60.0)
+        output, _ = proc.communicate(timeout=30)
+    finally:
+        ls.close()
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, output
+    assert "error" not in output.lower(), output
+    bag = open_bag(out)
+    custom = bag.custom_data
+    episodes = json.loads(custom["episodes"])
+    assert episodes["/"]["complete"][:2] == [0, 1], episodes
+    assert custom["log_time_clock"] == "sim"
+    n = scn.n_steps
+    odom = list(bag.messages(["/odom"]))
+    assert len(odom) >= 2 * (n + 1)
+    # log_time follows /clock: it is the sim time of receipt (the last /clock taken), never
+    # the wall clock.  A message is taken after it was published, and /clock t_k goes out
+    # next to the odom stamped t_k, so log_time >= stamp - h; and no log time exceeds the
+    # last sim time published.  (How far the recorder lags in between is scheduling.)
+    h_ns = round(scn.step * 1e9)
+    t_end = 3 * n * h_ns
+    for _topic, log_ns, stamp_ns, _data in odom:
+        assert stamp_ns - h_ns <= log_ns <= t_end, (log_ns, stamp_ns)
+    assert odom[2 * (n + 1) - 1][2] == 2 * n * h_ns

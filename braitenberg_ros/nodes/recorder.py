@@ -3,10 +3,9 @@
 
 ``ros2 run braitenberg_ros recorder --ros-args -p output:=runs/bag1 [--params-file SCENARIO]``
 
-Records the contract topics (default: ``sensors/left``, ``sensors/right``, ``cmd_vel``,
-``odom``, ``episode`` resolved in the node's namespace, or in each of ``namespaces``,
-plus ``/clock``) through raw subscriptions (:mod:`.recorder_topics`): the CDR bytes go
-to disk unchanged (:class:`braitenberg_ros.bags.BagWriter`).
+Records ``sensors/left``, ``sensors/right``, ``cmd_vel``, ``odom``, ``episode`` (in the
+node's namespace, or in each of ``namespaces``) and ``/clock`` through raw subscriptions
+(:mod:`.recorder_topics`): the CDR bytes go to disk unchanged (:class:`~..bags.BagWriter`).
 
 Parameters (declared through :mod:`.params`, each value checked; an integer for a float
 key is taken as a float): ``output`` (required, must not exist), ``topics``,
@@ -15,27 +14,20 @@ key is taken as a float): ``output`` (required, must not exist), ``topics``,
 ``use_sim_time``.  A shared scenario file's keys are not declared (unused here) but
 validated as a whole, once; the scenario is stored in custom_data.
 
-Times
-    ``use_sim_time`` defaults to **true** here, as ``ros2 bag record --use-sim-time``:
-    ``log_time`` is the ``/clock`` time when the message is taken, so a lockstep run
-    plays back on its sim-time axis.  ``publish_time`` is the message's ``header.stamp``
-    for types with a header, else the log time.  custom_data ``log_time_clock`` says
-    which clock stamped the bag (``sim`` or ``system``).
+Times: ``use_sim_time`` defaults to **true**, as ``ros2 bag record --use-sim-time``.
+``log_time`` is then the sim time of the last ``/clock`` message taken (in queue order
+with the other topics, so a backlog does not skew it); ``publish_time`` is
+``header.stamp`` where there is one.  custom_data ``log_time_clock`` is ``sim`` or
+``system``.
 
-Whole episodes
-    The recorder follows each robot's episodes (:mod:`.episodes`) and lists in custom_data
-    ``episodes`` (JSON: namespace -> complete and partial indices) which ones it holds
-    whole.  One it joined late is *partial* and left out by the analysis.  With
-    ``episodes`` N > 0 it finishes the bag once every robot has N complete episodes and
-    (run as a process) exits 0.
-
-Readiness (``~/ready``, :mod:`.readiness`)
-    ``ready = true`` once every contract topic's subscription is matched with a publisher
-    and every topic with every publisher in the graph; the simulator's ``wait_for`` waits
-    for it, so nothing of the first episode is missed whatever the start order.
-
-Durability: chunks are finished every ``flush_interval``, so a SIGKILL loses at most
-about that much (``braitenberg recover``); SIGINT and SIGTERM finish the bag.
+Whole episodes (:mod:`.episodes`): custom_data ``episodes`` (JSON, namespace -> complete
+and partial indices) says which episodes the bag holds whole; one joined late is partial
+and left out by the analysis.  With ``episodes`` N > 0 the bag is finished once every
+robot has N complete episodes, and the executable exits 0.  Readiness (:mod:`.readiness`):
+``~/ready`` says ``ready = true`` once every contract topic is matched with a publisher
+and every topic with every publisher in the graph; the simulator's ``wait_for`` waits
+for it.  Chunks are finished every ``flush_interval``, so a SIGKILL loses at most about
+that much (``braitenberg recover``); SIGINT and SIGTERM finish the bag.
 """
 
 from __future__ import annotations
@@ -69,7 +61,13 @@ from .params import (
     given_scenario,
 )
 from .readiness import READY_TOPIC, ReadinessReporter
-from .recorder_topics import CONTRACT_TOPICS, RecordedTopic, RecordedTopics, expand_names
+from .recorder_topics import (
+    CONTRACT_TOPICS,
+    RecordedTopic,
+    RecordedTopics,
+    expand_names,
+    header_stamp_ns,
+)
 
 __all__ = ["CONTRACT_TOPICS", "DEFAULT_TOPICS", "READY_TOPIC", "RecorderError",
            "RecorderNode", "main"]
@@ -111,12 +109,9 @@ max_bag_duration, scenario_file, episodes : optional
 
     Raises
     ------
-    RecorderError
-        For a missing ``output``.
-    ScenarioError
-        For a bad parameter value or an invalid scenario (naming the key).
-    BagExistsError
-        If ``output`` exists (nothing is touched).
+    RecorderError, ScenarioError, BagExistsError
+        A missing ``output``; a bad value or scenario (naming the key); an existing
+        ``output`` (nothing is touched).
 
     Attributes
     ----------
@@ -145,17 +140,12 @@ max_bag_duration, scenario_file, episodes : optional
         shutdown_when_done: bool = False,
         **kwargs: Any,
     ) -> None:
-        explicit = {
-            "output": None if output is None else str(output),
-            "topics": None if topics is None else [str(t) for t in topics],
-            "namespaces": None if namespaces is None else [str(n) for n in namespaces],
-            "compression": compression, "flush_interval": flush_interval,
-            "max_bag_size": max_bag_size, "max_bag_duration": max_bag_duration,
-            "scenario_file": None if scenario_file is None else str(scenario_file),
-            "episodes": episodes,
-        }
+        explicit = {"output": output, "topics": topics, "namespaces": namespaces,
+                    "compression": compression, "flush_interval": flush_interval,
+                    "max_bag_size": max_bag_size, "max_bag_duration": max_bag_duration,
+                    "scenario_file": scenario_file, "episodes": episodes}
         overrides = list(kwargs.pop("parameter_overrides", None) or [])
-        overrides += [Parameter(k, value=v) for k, v in explicit.items() if v is not None]
+        overrides += [Parameter(k, value=_plain(v)) for k, v in explicit.items() if v is not None]
         super().__init__(node_name, parameter_overrides=overrides, **kwargs)
         self._writer: BagWriter | None = None
         self._timers: list[Any] = []
@@ -204,6 +194,7 @@ max_bag_duration, scenario_file, episodes : optional
             max_bag_size=int(p["max_bag_size"]) or None,
             max_bag_duration=float(p["max_bag_duration"]) or None, custom_data=data)
         self._clock = self.get_clock()
+        self._clock_ns: int | None = None  # sim time of the last /clock taken
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._ready = ReadinessReporter(self)
         self._graph_ok = False
@@ -244,7 +235,11 @@ max_bag_duration, scenario_file, episodes : optional
         writer = self._writer
         if writer is None or writer.closed:
             return
-        log_ns = self._clock.now().nanoseconds
+        if t.name == "/clock" and self._sim_time:
+            # the /clock taken in queue order with the other topics: the time source's own
+            # subscription keeps only the newest tick, which runs ahead of a backlog
+            self._clock_ns = header_stamp_ns(data)
+        log_ns = self._clock.now().nanoseconds if self._clock_ns is None else self._clock_ns
         handle = self._handles.get(t.name)
         if handle is None:
             handle = self._add_to_bag(t)
@@ -371,17 +366,22 @@ max_bag_duration, scenario_file, episodes : optional
             self._ready.update(False, dict.fromkeys(self._counts, 0))
         # after a signal the context is shut down: log without the /rosout publisher
         logger = self.get_logger() if ok else rclpy.logging.get_logger(self.get_name())
-        summary = "; ".join(f"{ns or '/'} complete {len(e['complete'])}, partial "
-                            f"{len(e['partial'])}" for ns, e in episodes.items())
-        logger.info(f"closed {self.output}: " + ", ".join(
-            f"{k} {v}" for k, v in self._counts.items()) + (f" (episodes: {summary})"
-                                                           if summary else ""))
+        logger.info(f"closed {self.output}: {self._counts}; episodes {episodes}")
         return self.counts
 
     def destroy_node(self) -> None:
         """Finish the bag, then destroy the node."""
         self.close()
         super().destroy_node()
+
+
+def _plain(value: Any) -> Any:
+    """A keyword argument as a parameter value: paths as str, iterables as lists of str."""
+    if isinstance(value, Path):
+        return str(value)
+    if isinstance(value, list | tuple | set) or hasattr(value, "__next__"):
+        return [str(v) for v in value]
+    return value
 
 
 def main(args: list[str] | None = None) -> int:

@@ -1,0 +1,111 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Episode completeness as the recorder sees it: stamps in any cross-topic order, late joins.
+
+Pure bookkeeping (no ROS): the message streams are built from the simulator's contract
+(n + 1 odoms stamped t0 + k h, n sensor pairs stamped t0 + k h, back-to-back episodes
+sharing the boundary stamp), then interleaved at random across topics, as an executor may
+take them.
+"""
+
+from __future__ import annotations
+
+import random
+
+import pytest
+
+from braitenberg_ros.nodes.episodes import EpisodeFollower, EpisodeTracker
+
+H_NS = 10_000_000  # h = 0.01 s
+
+
+def stream(n_episodes: int, n_steps: int, ns: str = "/") -> list[tuple]:
+    """Per-topic ordered messages of back-to-back episodes: (topic, kind, payload)."""
+    per_topic: dict[str, list[tuple]] = {ns + t: [] for t in
+                                         ("episode", "odom", "sensors/left", "sensors/right")}
+    t0 = 0
+    for i in range(n_episodes):
+        per_topic[ns + "episode"].append((ns + "episode", "episode", (i, t0)))
+        for k in range(n_steps + 1):
+            per_topic[ns + "odom"].append((ns + "odom", "stamp", t0 + k * H_NS))
+        for k in range(n_steps):
+            for side in ("sensors/left", "sensors/right"):
+                per_topic[ns + side].append((ns + side, "stamp", t0 + k * H_NS))
+        t0 += n_steps * H_NS
+    return list(per_topic.values())
+
+
+def interleave(queues: list[list[tuple]], rng: random.Random) -> list[tuple]:
+    """Merge per-topic queues keeping each topic's order, choosing the topic at random."""
+    queues = [list(q) for q in queues if q]
+    out = []
+    while queues:
+        q = rng.choice(queues)
+        out.append(q.pop(0))
+        if not q:
+            queues.remove(q)
+    return out
+
+
+def feed(follower: EpisodeFollower, messages: list[tuple], n_steps: int) -> None:
+    for topic, kind, payload in messages:
+        if kind == "episode":
+            follower.episode(topic, payload[0], payload[1], n_steps, H_NS / 1e9)
+        else:
+            follower.stamp(topic, payload)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_whole_episodes_complete_in_any_cross_topic_order(seed):
+    n_steps = 20
+    topics = ["/episode", "/odom", "/sensors/left", "/sensors/right", "/cmd_vel", "/clock"]
+    follower = EpisodeFollower(topics)
+    assert set(follower.trackers) == {"/"}
+    assert not follower.follows("/cmd_vel") and not follower.follows("/clock")
+    feed(follower, interleave(stream(3, n_steps), random.Random(seed)), n_steps)
+    assert follower.summary() == {"/": {"complete": [0, 1, 2], "partial": []}}
+    assert follower.all_have(3) and not follower.all_have(4)
+
+
+def test_a_late_start_leaves_that_episode_partial():
+    n_steps = 10
+    follower = EpisodeFollower(["/episode", "/odom", "/sensors/left", "/sensors/right"])
+    msgs = interleave(stream(3, n_steps), random.Random(1))
+    # the recorder joins after the first odoms and sensors of episode 0; the latched
+    # episode messages still arrive (transient local)
+    first_odom = [i for i, m in enumerate(msgs) if m[0] == "/odom"][3]
+    late = [m for i, m in enumerate(msgs) if i >= first_odom or m[1] == "episode"]
+    feed(follower, late, n_steps)
+    assert follower.summary() == {"/": {"complete": [1, 2], "partial": [0]}}
+
+
+def test_a_missing_sensor_reading_keeps_the_episode_partial():
+    n_steps = 10
+    tr = EpisodeTracker(sensor_topics=2)
+    tr.declare(0, 0, n_steps, H_NS / 1e9)
+    for k in range(n_steps + 1):
+        tr.odom(k * H_NS)
+    for k in range(n_steps):
+        tr.sensor(0, k * H_NS)
+        if k != 4:
+            tr.sensor(1, k * H_NS)
+    assert tr.complete == [] and tr.partial == [0]
+    assert tr.sensor(1, 4 * H_NS) == [0]
+    assert tr.complete == [0]
+
+
+def test_robots_in_namespaces_are_followed_apart():
+    n_steps = 5
+    topics = [f"/r{i}/{t}" for i in (1, 2) for t in ("episode", "odom", "sensors/left",
+                                                     "sensors/right")] + ["/clock"]
+    follower = EpisodeFollower(topics)
+    assert set(follower.trackers) == {"/r1/", "/r2/"}
+    feed(follower, interleave(stream(2, n_steps, "/r1/") + stream(1, n_steps, "/r2/"),
+                              random.Random(3)), n_steps)
+    assert follower.summary() == {"/r1/": {"complete": [0, 1], "partial": []},
+                                  "/r2/": {"complete": [0], "partial": []}}
+    assert follower.all_have(1) and not follower.all_have(2)
+
+
+def test_bad_episode_declaration_is_refused():
+    with pytest.raises(ValueError, match="n_steps = 0"):
+        EpisodeTracker().declare(0, 0, 0, 0.01)
