@@ -259,7 +259,7 @@ def test_signal_finishes_the_bag(sig, config_dir, ros_context, ros_env, tmp_path
     assert 0 < n["/odom"] <= pub["/odom"]
     # matched both ways before the first publish: the run is recorded from its first message
     for topic in ("/odom", "/sensors/left", "/sensors/right"):
-        assert next(bag.messages([topic]))[2] == 0, topic
+        assert min(m[2] for m in bag.messages([topic])) == 0, topic
     assert n["/cmd_vel"] >= n["/sensors/left"] - 1 > 0
     # no sync with the other process: the last messages may still be in flight at the signal
     assert 1 <= n["/episode"] <= 2

@@ -195,6 +195,7 @@ max_bag_duration, scenario_file, episodes : optional
             max_bag_duration=float(p["max_bag_duration"]) or None, custom_data=data)
         self._clock = self.get_clock()
         self._clock_ns: int | None = None  # sim time of the last /clock taken
+        self._log_ns = 0
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._ready = ReadinessReporter(self)
         self._graph_ok = False
@@ -235,11 +236,10 @@ max_bag_duration, scenario_file, episodes : optional
         writer = self._writer
         if writer is None or writer.closed:
             return
-        if t.name == "/clock" and self._sim_time:
-            # the /clock taken in queue order with the other topics: the time source's own
-            # subscription keeps only the newest tick, which runs ahead of a backlog
+        if t.name == "/clock" and self._sim_time:  # in queue order with the other topics
             self._clock_ns = header_stamp_ns(data)
         log_ns = self._clock.now().nanoseconds if self._clock_ns is None else self._clock_ns
+        log_ns = self._log_ns = max(log_ns, self._log_ns)  # the node clock may run ahead
         handle = self._handles.get(t.name)
         if handle is None:
             handle = self._add_to_bag(t)
@@ -376,7 +376,7 @@ max_bag_duration, scenario_file, episodes : optional
 
 
 def _plain(value: Any) -> Any:
-    """A keyword argument as a parameter value: paths as str, iterables as lists of str."""
+    """Convert a keyword argument to a parameter value (paths: str, iterables: lists)."""
     if isinstance(value, Path):
         return str(value)
     if isinstance(value, list | tuple | set) or hasattr(value, "__next__"):
