@@ -11,7 +11,7 @@ from glob import glob
 from setuptools import find_packages, setup
 
 PACKAGE = "braitenberg_ros"
-EXECUTABLES = ["simulator", "controller", "recorder"]
+EXECUTABLES = ["simulator", "controller", "recorder", "visualizer"]
 
 setup(
     name=PACKAGE,
@@ -22,6 +22,8 @@ setup(
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", sorted(glob("config/*.yaml"))),
         (f"lib/{PACKAGE}", [f"scripts/{name}" for name in EXECUTABLES]),
+        (f"share/{PACKAGE}/launch", sorted(glob("launch/*.launch.*"))),
+        (f"share/{PACKAGE}/foxglove", sorted(glob("foxglove/*.json"))),
     ],
     python_requires=">=3.11",
     install_requires=[
@@ -65,6 +67,7 @@ setup(
             "braitenberg-simulator = braitenberg_ros.nodes.simulator:main",
             "braitenberg-controller = braitenberg_ros.nodes.controller:main",
             "braitenberg-recorder = braitenberg_ros.nodes.recorder:main",
+            "braitenberg-visualizer = braitenberg_ros.nodes.visualizer:main",
         ],
     },
 )

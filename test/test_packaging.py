@@ -18,7 +18,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PKG = "braitenberg_ros"
-EXECUTABLES = ("simulator", "controller", "recorder")
+EXECUTABLES = ("simulator", "controller", "recorder", "visualizer")
 
 
 def resolve(prefix_path: str, name: str) -> Path:
