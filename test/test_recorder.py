@@ -143,10 +143,10 @@ def test_scenario_is_validated_once_as_a_whole(ros_context, tmp_path, config_dir
     from braitenberg_ros.model.scenario import ScenarioError
 
     scn = load_scenario(config_dir / "fig2a_additive.yaml")
-    bad = scenario_overrides(scn) + [Parameter("stimulus.bogus", value=1.0)]
-    with pytest.raises(ScenarioError, match="'stimulus.bogus'"):
+    bad = [*scenario_overrides(scn), Parameter("stimulus.bogus", value=1.0)]
+    with pytest.raises(ScenarioError, match=r"'stimulus\.bogus'"):
         RecorderNode(output=tmp_path / "b", context=ros_context, parameter_overrides=bad)
-    with pytest.raises(ScenarioError, match="'flush_interval' = -1.0"):
+    with pytest.raises(ScenarioError, match=r"'flush_interval' = -1\.0"):
         RecorderNode(output=tmp_path / "b", context=ros_context, flush_interval=-1.0)
     assert not (tmp_path / "b").exists()
     # an integer for a float key is taken as a float; the scenario goes to custom_data
