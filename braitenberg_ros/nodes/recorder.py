@@ -20,7 +20,7 @@ with the other topics, so a backlog does not skew it); ``publish_time`` is
 ``header.stamp`` where there is one.  custom_data ``log_time_clock`` is ``sim`` or
 ``system``.
 
-Whole episodes (:mod:`.episodes`): custom_data ``episodes`` (JSON, namespace -> complete
+Whole episodes (:mod:`.recorded_episodes`): custom_data ``episodes`` (JSON, namespace -> complete
 and partial indices) says which episodes the bag holds whole; one joined late is partial
 and left out by the analysis.  With ``episodes`` N > 0 the bag is finished once every
 robot has N complete episodes, and the executable exits 0.  Readiness (:mod:`.readiness`):
@@ -51,7 +51,7 @@ from ..bags import BagError, BagExistsError, BagWriter
 from ..model.scenario import ScenarioError, load_scenario
 from ._main import spin_node
 from .end_of_run import drain, received_all
-from .episodes import EpisodeFollower
+from .recorded_episodes import EpisodeFollower
 from .params import (
     RECORDER_PARAMS,
     RUNTIME_SCHEMA,
