@@ -51,7 +51,6 @@ from ..bags import BagError, BagExistsError, BagWriter
 from ..model.scenario import ScenarioError, load_scenario
 from ._main import spin_node
 from .end_of_run import drain, received_all
-from .recorded_episodes import EpisodeFollower
 from .params import (
     RECORDER_PARAMS,
     RUNTIME_SCHEMA,
@@ -61,6 +60,7 @@ from .params import (
     given_scenario,
 )
 from .readiness import READY_TOPIC, ReadinessReporter
+from .recorded_episodes import EpisodeFollower
 from .recorder_topics import (
     CONTRACT_TOPICS,
     RecordedTopic,
@@ -100,9 +100,6 @@ max_bag_duration, scenario_file, episodes : optional
         ``parameter_overrides``.
     custom_data : mapping of str to str, optional
         Extra custom_data entries (e.g. from the runner).
-    shutdown_when_done : bool
-        Shut the node's context down once ``episodes`` complete episodes are recorded
-        (what the executable does, so that it exits 0).
     **kwargs
         Passed to :class:`rclpy.node.Node` (``context``, ``namespace``,
         ``parameter_overrides``, ...).
@@ -137,7 +134,6 @@ max_bag_duration, scenario_file, episodes : optional
         scenario_file: str | Path | None = None,
         episodes: int | None = None,
         custom_data: Mapping[str, str] | None = None,
-        shutdown_when_done: bool = False,
         **kwargs: Any,
     ) -> None:
         explicit = {"output": output, "topics": topics, "namespaces": namespaces,
@@ -150,7 +146,6 @@ max_bag_duration, scenario_file, episodes : optional
         self._writer: BagWriter | None = None
         self._timers: list[Any] = []
         self.finished: Future = Future()
-        self._shutdown_when_done = shutdown_when_done
         try:
             self._configure(custom_data)
         except BaseException:
@@ -272,13 +267,11 @@ max_bag_duration, scenario_file, episodes : optional
                                                    clock=self._steady)
 
     def _finish(self) -> None:
-        """``episodes`` complete episodes recorded: finish the bag, maybe shut down."""
+        """Finish the bag: ``episodes`` complete episodes are recorded."""
         self._finish_timer.cancel()
         self.close()
         if not self.finished.done():
             self.finished.set_result(self.episodes_recorded())
-        if self._shutdown_when_done:
-            rclpy.try_shutdown(context=self.context)
 
     def _add_to_bag(self, t: RecordedTopic) -> int | None:
         """Declare ``t`` in the bag with the publishers' offered QoS."""
@@ -311,6 +304,11 @@ max_bag_duration, scenario_file, episodes : optional
             self._writer.flush_if_due()
 
     # ---- public API ------------------------------------------------------------------
+    @property
+    def quota(self) -> int:
+        """Complete episodes after which the bag is finished (0 = until stopped)."""
+        return self._quota
+
     @property
     def topics(self) -> list[str]:
         """Fully qualified names of the topics being recorded."""
@@ -390,8 +388,9 @@ def main(args: list[str] | None = None) -> int:
     Returns 0 after a clean stop (SIGINT or SIGTERM, or ``episodes`` complete episodes
     recorded), 1 for bad parameters or an existing output (logged, nothing touched).
     """
-    return spin_node(lambda: RecorderNode(shutdown_when_done=True), args, name="recorder",
-                     errors=(RecorderError, BagError, ScenarioError))
+    return spin_node(RecorderNode, args, name="recorder",
+                     errors=(RecorderError, BagError, ScenarioError),
+                     until=lambda node: node.finished if node.quota else None)
 
 
 if __name__ == "__main__":
