@@ -103,6 +103,16 @@ def test_odom_and_episode_messages(config_dir, ros_context, spin_until):
         late.create_subscription(DiagnosticArray, "episode", episodes.append, EPISODE_QOS)
         ex.add_node(late)
         assert spin_until(ex, lambda: len(episodes) >= n_ep, 10.0)
+        # after the last episode the simulator stays alive: odom (and /clock) go on at 1/h
+        # wall-clock rate with the vehicle stopped, sim time still increasing
+        m_all = n_ep * (scn.n_steps + 1)
+        assert spin_until(ex, lambda: len(odom) >= m_all + 5, 10.0)
+        idle = odom[m_all - 1:]
+        assert all(o.pose.pose.position.x == idle[0].pose.pose.position.x for o in idle)
+        assert all(o.twist.twist.linear.x == 0.0 for o in idle[1:])
+        t_idle = [o.header.stamp.sec + 1e-9 * o.header.stamp.nanosec for o in idle]
+        assert np.all(np.diff(t_idle) > 0)
+        odom = odom[:m_all]
     finally:
         for n in nodes:
             ex.remove_node(n)

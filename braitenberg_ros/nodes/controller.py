@@ -124,12 +124,11 @@ class ControllerNode(Node):
         self._sweeper = None
         self._load(self._p.scenario, self._p.runtime)
         self.get_logger().info(
-            f"controller: F = {self._connection!r}, wheelbase {self._vehicle.wheelbase:g} m"
+            f"controller: F = {self._model.connection!r}, wheelbase {self._model.vehicle.wheelbase:g} m"
         )
 
     def _load(self, scenario: Scenario, runtime: Mapping[str, Any]) -> None:
-        self._connection = scenario.connection
-        self._vehicle = scenario.vehicle
+        self._model = scenario.model
         # seconds as a float: a pair_timeout of 1e308 must not overflow an integer conversion
         self._pair_timeout = float(runtime["pair_timeout"])
         if self._sweeper is not None:
@@ -142,7 +141,7 @@ class ControllerNode(Node):
     def _on_params(self, scenario: Scenario, runtime: Mapping[str, Any], changed: set[str]) -> None:
         self._load(scenario, runtime)
         if any(k.startswith("connection.") for k in changed):
-            self.get_logger().info(f"F is now {self._connection!r}")
+            self.get_logger().info(f"F is now {self._model.connection!r}")
 
     def destroy_node(self) -> None:
         """Destroy the node; callbacks still queued by an executor become no-ops."""
@@ -193,9 +192,7 @@ class ControllerNode(Node):
                 throttle_duration_sec=1.0,
             )
             return
-        v, omega = wheel_twist(
-            self._connection, self._vehicle, np.float64(s_r), np.float64(s_l)
-        )
+        v, omega = wheel_twist(self._model, (np.float64(s_r), np.float64(s_l)))
         self._set_v(v)
         self._set_w(omega)
         set_sec, set_nsec, set_sv, set_sw = self._set_st

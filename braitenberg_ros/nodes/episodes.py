@@ -195,6 +195,7 @@ class EpisodeLoop:
         wall: Callable[[], float] = time.perf_counter,
     ) -> None:
         self.scenario = scenario
+        self._model = scenario.model
         self.sink = sink
         self.step_ns = int(step_ns)
         self.max_linear_speed = float(max_linear_speed)
@@ -270,9 +271,8 @@ class EpisodeLoop:
         self.sink.odometry(t_ns, self.pose, twist)
         if self.k < self.scenario.n_steps:
             scn = self.scenario
-            xi_r, xi_l = self._rng.standard_normal(2)  # (right, left): randomness contract
-            s_r, s_l, var_r, var_l = sensor_readings(
-                scn.stimulus, scn.noise, scn.vehicle, scn.step, *self._state, xi_r, xi_l)
+            xi = self._rng.standard_normal(2)  # (right, left): randomness contract
+            (s_r, s_l), (var_r, var_l) = sensor_readings(self._model, scn.step, self._state, xi)
             self.pending_ns = self._last_sent_ns = t_ns
             self.sink.sensors(t_ns, float(s_r), float(s_l), float(var_r), float(var_l))
         else:
@@ -282,7 +282,7 @@ class EpisodeLoop:
         """Integrate step k with the held command, then emit t_{k+1}."""
         v, omega = self._cmd
         self.pending_ns = None
-        self._state = integrate_pose(*self._state, v, omega, self.scenario.step)
+        self._state = tuple(integrate_pose(self.scenario.step, self._state, v, omega))
         self.k += 1
         self.steps += 1
         if self._path is not None:
