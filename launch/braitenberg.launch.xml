@@ -1,0 +1,60 @@
+<!-- SPDX-License-Identifier: Apache-2.0 -->
+<!--
+  Simulator, controller and (with output) recorder of braitenberg_ros, as braitenberg.launch.py:
+  ros2 launch braitenberg_ros braitenberg.launch.xml [scenario:=FILE] [mode:=lockstep|realtime]
+    [episodes:=N] [namespace:=NS] [output:=BAG|none] [use_sim_time:=true|false]
+  With a recorder the simulator waits for recorder/ready (wait_for) and the launch ends when
+  the recorder has written `episodes` complete episodes; without one, when the simulator exits
+  after its last episode (exit_when_done).
+-->
+<launch>
+  <arg name="scenario" default="$(find-pkg-share braitenberg_ros)/config/fig2a_additive.yaml"
+       description="scenario file (a ROS 2 parameters file for every node)"/>
+  <arg name="mode" default="lockstep" description="lockstep or realtime"/>
+  <arg name="episodes" default="1" description="episodes to run (0 = until stopped)"/>
+  <arg name="namespace" default="" description="namespace of the robot"/>
+  <arg name="output" default="none"
+       description="bag directory to record into (must not exist); none = no recorder"/>
+  <arg name="use_sim_time" default="true"
+       description="controller and recorder take time from /clock"/>
+
+  <group if="$(eval '&quot;$(var output)&quot;.strip().lower() not in (&quot;&quot;, &quot;none&quot;)')">
+    <push-ros-namespace namespace="$(var namespace)"/>
+    <node pkg="braitenberg_ros" exec="simulator" name="simulator" output="screen">
+      <param from="$(var scenario)"/>
+      <param name="mode" value="$(var mode)"/>
+      <param name="episodes" value="$(var episodes)"/>
+      <param name="wait_for" value="[recorder]"/>
+    </node>
+    <node pkg="braitenberg_ros" exec="controller" name="controller" output="screen">
+      <param from="$(var scenario)"/>
+      <param name="mode" value="$(var mode)"/>
+      <param name="episodes" value="$(var episodes)"/>
+      <param name="use_sim_time" value="$(var use_sim_time)"/>
+    </node>
+    <node pkg="braitenberg_ros" exec="recorder" name="recorder" output="screen" on_exit="shutdown">
+      <param from="$(var scenario)"/>
+      <param name="mode" value="$(var mode)"/>
+      <param name="episodes" value="$(var episodes)"/>
+      <param name="use_sim_time" value="$(var use_sim_time)"/>
+      <param name="output" value="$(var output)"/>
+      <param name="scenario_file" value="$(var scenario)"/>
+    </node>
+  </group>
+
+  <group unless="$(eval '&quot;$(var output)&quot;.strip().lower() not in (&quot;&quot;, &quot;none&quot;)')">
+    <push-ros-namespace namespace="$(var namespace)"/>
+    <node pkg="braitenberg_ros" exec="simulator" name="simulator" output="screen" on_exit="shutdown">
+      <param from="$(var scenario)"/>
+      <param name="mode" value="$(var mode)"/>
+      <param name="episodes" value="$(var episodes)"/>
+      <param name="exit_when_done" value="$(eval '$(var episodes) > 0')"/>
+    </node>
+    <node pkg="braitenberg_ros" exec="controller" name="controller" output="screen">
+      <param from="$(var scenario)"/>
+      <param name="mode" value="$(var mode)"/>
+      <param name="episodes" value="$(var episodes)"/>
+      <param name="use_sim_time" value="$(var use_sim_time)"/>
+    </node>
+  </group>
+</launch>
