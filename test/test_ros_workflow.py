@@ -188,7 +188,8 @@ def test_late_recorder_in_realtime_marks_the_partial_episode(procs, scenario_fil
     procs.start("simulator", *run_node("simulator", scenario_file, "mode:=realtime",
                                        "episodes:=0"))
     procs.start("controller", *run_node("controller", scenario_file, "mode:=realtime"))
-    echo = subprocess.run([str(ROS2), "topic", "echo", "/episode", "--once"], env=procs.env,
+    echo = subprocess.run([str(ROS2), "topic", "echo", "/episode",
+                           "diagnostic_msgs/msg/DiagnosticArray", "--once"], env=procs.env,
                           capture_output=True, text=True, timeout=60)
     assert echo.returncode == 0 and "episode" in echo.stdout, echo.stderr
     procs.start("recorder", *run_node("recorder", scenario_file, f"output:={bag}",
@@ -214,7 +215,7 @@ def test_ros2_cli_tools_on_a_live_robot(procs, scenario_file):
                               timeout=timeout)
 
     # after its episode the simulator keeps publishing (vehicle stopped), like turtlesim
-    echo = ros2("topic", "echo", "/odom", "--once")
+    echo = ros2("topic", "echo", "/odom", "nav_msgs/msg/Odometry", "--once")
     assert echo.returncode == 0 and "child_frame_id: base_link" in echo.stdout, echo.stderr
     hz = procs.start("hz", ROS2, "topic", "hz", "/odom")
     deadline = time.monotonic() + 60
