@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Layer 4: rosbag2-compatible MCAP bags (writing, reading, recovery).
 
 Bags written here read like those of ``ros2 bag record -s mcap`` (Jazzy) in rosbags,
@@ -18,15 +19,20 @@ Typical use::
         ...
 """
 
+from ._yaml import UntrustedYamlError, load_untrusted
+from .cdr import CdrError
 from .errors import (
+    BagDamagedError,
     BagError,
     BagExistsError,
     BagFormatError,
     BagMetadataMissingError,
     BagNotFoundError,
     BagTruncatedError,
+    BagWriteError,
     MessageTypeNotFoundError,
 )
+from .metadata import S_TO_NS
 from .msgdefs import (
     ensure_ament_prefix_path,
     get_message_definition,
@@ -36,25 +42,34 @@ from .msgdefs import (
 from .qos import qos_profiles_to_list, qos_to_dict
 from .reader import Bag, deserialize, open_bag
 from .recover import RecoveryReport, recover_bag
-from .writer import BagWriter, TopicInfo
+from .scan import Damage
+from .topics import TopicInfo
+from .writer import BagWriter
 
 __all__ = [
+    "S_TO_NS",
     "Bag",
+    "BagDamagedError",
     "BagError",
     "BagExistsError",
     "BagFormatError",
     "BagMetadataMissingError",
     "BagNotFoundError",
     "BagTruncatedError",
+    "BagWriteError",
     "BagWriter",
+    "CdrError",
+    "Damage",
     "MessageTypeNotFoundError",
     "RecoveryReport",
     "TopicInfo",
+    "UntrustedYamlError",
     "deserialize",
     "ensure_ament_prefix_path",
     "get_message_definition",
     "get_msg_text",
     "get_type_hash",
+    "load_untrusted",
     "open_bag",
     "qos_profiles_to_list",
     "qos_to_dict",

@@ -48,6 +48,7 @@ from rclpy.task import Future
 
 from .. import __version__
 from ..bags import BagError, BagExistsError, BagWriter
+from ..bags.cdr import header_stamp_ns
 from ..model.scenario import ScenarioError, load_scenario
 from ._main import spin_node
 from .end_of_run import drain, received_all
@@ -66,7 +67,6 @@ from .recorder_topics import (
     RecordedTopic,
     RecordedTopics,
     expand_names,
-    header_stamp_ns,
 )
 
 __all__ = ["CONTRACT_TOPICS", "DEFAULT_TOPICS", "READY_TOPIC", "RecorderError",
@@ -175,7 +175,6 @@ max_bag_duration, scenario_file, episodes : optional
         data.update(custom_data or {})
         self._quota = int(p["episodes"])
         self._sim_time = bool(self.get_parameter("use_sim_time").value)
-        data["log_time_clock"] = "sim" if self._sim_time else "system"
 
         self._counts: dict[str, int] = {}
         self._handles: dict[str, int] = {}
@@ -187,7 +186,8 @@ max_bag_duration, scenario_file, episodes : optional
             self.output, compression=p["compression"],
             flush_interval_s=float(p["flush_interval"]),
             max_bag_size=int(p["max_bag_size"]) or None,
-            max_bag_duration=float(p["max_bag_duration"]) or None, custom_data=data)
+            max_bag_duration=float(p["max_bag_duration"]) or None, custom_data=data,
+            clock="sim" if self._sim_time else "system")
         self._clock = self.get_clock()
         self._clock_ns: int | None = None  # sim time of the last /clock taken
         self._log_ns = 0

@@ -18,7 +18,6 @@ field is a std_msgs/Header (else None); nothing is deserialised on the way.
 from __future__ import annotations
 
 import importlib
-import struct
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
@@ -26,6 +25,7 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile
 from rclpy.subscription import Subscription
 
+from ..bags.cdr import header_stamp_ns
 from .qos import (
     CLOCK_QOS,
     CMD_VEL_QOS,
@@ -37,8 +37,7 @@ from .qos import (
     qos_compatible,
 )
 
-__all__ = ["CONTRACT_TOPICS", "RecordedTopic", "RecordedTopics", "expand_names",
-           "header_stamp_ns"]
+__all__ = ["CONTRACT_TOPICS", "RecordedTopic", "RecordedTopics", "expand_names"]
 
 #: Contract topics (relative names): type and the QoS their publishers offer.
 CONTRACT_TOPICS: dict[str, tuple[str, QoSProfile]] = {
@@ -49,8 +48,6 @@ CONTRACT_TOPICS: dict[str, tuple[str, QoSProfile]] = {
     "episode": ("diagnostic_msgs/msg/DiagnosticArray", EPISODE_QOS),
     "/clock": ("rosgraph_msgs/msg/Clock", CLOCK_QOS),
 }
-
-_NS = 1_000_000_000
 
 #: ``on_message(topic, cdr_bytes, header_stamp_ns_or_None)``.
 MessageHook = Callable[["RecordedTopic", bytes, "int | None"], None]
@@ -77,15 +74,6 @@ def _has_header(msg_class: type) -> bool:
     fields = msg_class.get_fields_and_field_types()
     first = next(iter(fields.items()), (None, None))
     return first[1] == "std_msgs/Header"
-
-
-def header_stamp_ns(data: bytes) -> int | None:
-    """``header.stamp`` [ns] of a CDR message whose first field is a std_msgs/Header."""
-    if len(data) < 12:
-        return None
-    fmt = "<iI" if data[1] & 1 else ">iI"  # encapsulation 0x0001 = CDR little endian
-    sec, nsec = struct.unpack_from(fmt, data, 4)
-    return sec * _NS + nsec
 
 
 def expand_names(names: Iterable[str], namespaces: Iterable[str]) -> list[str]:

@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: Apache-2.0
 """The simulator's publishers: sensors, odom, /clock and episode messages, serialised fast.
 
-Per-step messages are serialised once (:mod:`._cdr`) and only their changing fields
+Per-step messages are serialised once (:mod:`..bags.cdr`) and only their changing fields
 rewritten (publishing bytes skips rclpy's per-call conversion of the whole message).
 """
 
@@ -18,7 +18,7 @@ from sensor_msgs.msg import Illuminance
 from std_msgs.msg import Header
 
 from ..model.scenario import Scenario
-from ._cdr import CdrTemplate
+from ..bags.cdr import CdrTemplate
 from .qos import CLOCK_QOS, EPISODE_QOS, ODOM_QOS, SENSOR_QOS
 from .watch import odom_covariance
 
