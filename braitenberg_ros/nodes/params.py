@@ -103,6 +103,10 @@ RECORDER_PARAMS: tuple[Param, ...] = (
           "0 = never", "s", low=0.0, high=1e9),
     Param("scenario_file", "str", "", "scenario file whose text is stored in the bag's "
           "custom_data (optional)"),
+    # the scenario file's key, read by the recorder too, but recording until stopped
+    # unless given (an in-process recorder is closed by its owner)
+    Param("episodes", "int", 0, "finish the bag after this many complete episodes of every "
+          "robot (0 = until stopped)", low=0.0),
 )
 #: Node-only keys (not part of the scenario): accepted by every node in a scenario file,
 #: declared only by the node that uses them.  key -> (type, default, description).

@@ -54,7 +54,6 @@ from ._main import spin_node
 from .end_of_run import drain, received_all
 from .params import (
     RECORDER_PARAMS,
-    RUNTIME_SCHEMA,
     _given_overrides,
     declare_node_params,
     declare_string_list,
@@ -80,7 +79,7 @@ DISCOVERY_PERIOD, READY_PERIOD = 0.1, 0.02
 #: (the controller's answer to the last sensors may be taken after the last odom).
 FINISH_GRACE = 0.25
 
-_OWN_KEYS = frozenset(p.key for p in RECORDER_PARAMS) | {"topics", "namespaces", "episodes"}
+_OWN_KEYS = frozenset(p.key for p in RECORDER_PARAMS) | {"topics", "namespaces"}
 
 
 class RecorderError(ValueError):
@@ -156,7 +155,7 @@ max_bag_duration, scenario_file, episodes : optional
         given = _given_overrides(self)
         if "use_sim_time" not in given:  # the package's runs are stamped in sim time
             self.set_parameters([Parameter("use_sim_time", value=True)])
-        p = declare_node_params(self, [*RECORDER_PARAMS, RUNTIME_SCHEMA["episodes"]])
+        p = declare_node_params(self, RECORDER_PARAMS)
         names = declare_string_list(self, "topics", list(DEFAULT_TOPICS),
                                     "topics to record; relative names resolve in each of "
                                     "'namespaces'")
