@@ -12,6 +12,7 @@ import subprocess
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from mcap.reader import make_reader
@@ -336,3 +337,45 @@ def test_process_finishes_after_n_complete_episodes_in_sim_time(
     for _topic, log_ns, stamp_ns, _data in odom:
         assert stamp_ns - h_ns <= log_ns <= t_end, (log_ns, stamp_ns)
     assert odom[2 * (n + 1) - 1][2] == 2 * n * h_ns
+
+
+def test_two_robots_in_namespaces_one_clock_one_bag(config_dir, ros_context, tmp_path,
+                                                    spin_until):
+    """Two lockstep robots, one /clock, one recorder: each equals its batch paths."""
+    from rclpy.parameter import Parameter
+
+    from braitenberg_ros.analysis.bag import read_bag_episodes
+    from braitenberg_ros.engines.ensemble import simulate_ensemble
+
+    base = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 0.3})
+    robots = {"/r1": (base, True), "/r2": (base.replace(seed=12), False)}
+    out = tmp_path / "two_robots"
+    rec = RecorderNode(output=out, context=ros_context, namespaces=list(robots), episodes=2,
+                       parameter_overrides=scenario_overrides(base))
+    nodes: list[Node] = [rec]
+    for ns, (scn, clock) in robots.items():
+        ov = [*scenario_overrides(scn, mode="lockstep", episodes=2),
+              Parameter("publish_clock", value=clock)]
+        nodes.append(SimulatorNode(context=ros_context, namespace=ns, parameter_overrides=[
+            *ov, Parameter("wait_for", value=["/recorder"])]))
+        nodes.append(ControllerNode(context=ros_context, namespace=ns, parameter_overrides=ov))
+    ex = make_executor("single", ros_context)
+    for n in nodes:
+        ex.add_node(n)
+    try:
+        assert spin_until(ex, rec.finished.done, 60.0), rec.counts
+    finally:
+        for n in nodes:
+            ex.remove_node(n)
+            n.destroy_node()
+        ex.shutdown()
+    bag = open_bag(out)
+    assert set(bag.topics) == {f"{ns}/{t}" for ns in robots for t in (
+        "sensors/left", "sensors/right", "cmd_vel", "odom", "episode")} | {"/clock"}
+    assert rec.episodes_recorded() == {f"{ns}/": {"complete": [0, 1], "partial": []}
+                                       for ns in robots}
+    for ns, (scn, _clock) in robots.items():
+        got = read_bag_episodes(out, namespace=ns)
+        batch = simulate_ensemble(scn, 2, model="sensor", keep_paths=2, workers=1)
+        assert list(got.indices) == [0, 1] and got.seed == scn.seed
+        np.testing.assert_allclose(got.paths, batch.paths, rtol=0, atol=1e-9)
