@@ -249,6 +249,9 @@ def test_signal_finishes_the_bag(sig, config_dir, ros_context, ros_env, tmp_path
     proc.send_signal(sig)
     output, _ = proc.communicate(timeout=30)
     assert proc.returncode == 0, output
+    # a clean stop: nothing logged as an error (once, rosout publishing after shutdown)
+    assert "Failed to publish" not in output and "Traceback" not in output, output
+    assert "[ERROR]" not in output, output
     assert (out / "metadata.yaml").is_file()
     bag = open_bag(out)
     with AnyReader([out]) as reader:

@@ -29,8 +29,17 @@ from rclpy.qos import (
     ReliabilityPolicy,
 )
 
-__all__ = ["SENSOR_QOS", "CMD_VEL_QOS", "ODOM_QOS", "CLOCK_QOS", "EPISODE_QOS", "STATUS_QOS",
-           "RECORD_DEPTH", "adapt_qos", "qos_compatible"]
+__all__ = [
+    "CLOCK_QOS",
+    "CMD_VEL_QOS",
+    "EPISODE_QOS",
+    "ODOM_QOS",
+    "RECORD_DEPTH",
+    "SENSOR_QOS",
+    "STATUS_QOS",
+    "adapt_qos",
+    "qos_compatible",
+]
 
 #: A recorder's queue depth: deep enough that a busy executor never drops a reliable
 #: message, and that a late subscriber gets every latched episode start.

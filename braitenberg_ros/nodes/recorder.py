@@ -361,8 +361,9 @@ max_bag_duration, scenario_file, episodes : optional
         ok = self.context.ok()
         if ok:  # tell whoever waits for this recorder that it no longer records
             self._ready.update(False, dict.fromkeys(self._counts, 0))
-        # after a signal the context is shut down: log without the /rosout publisher
-        logger = self.get_logger() if ok else rclpy.logging.get_logger(self.get_name())
+        # after a signal the context is shut down: a logger the /rosout publisher of this
+        # node does not serve (the node's own name would fail to publish and say so)
+        logger = self.get_logger() if ok else rclpy.logging.get_logger(f"{self.get_name()}.bag")
         logger.info(f"closed {self.output}: {self._counts}; episodes {episodes}")
         return self.counts
 
