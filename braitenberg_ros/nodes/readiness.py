@@ -11,7 +11,7 @@ takes and the number of publishers its subscription is matched with.  It is re-p
 whenever that changes.
 
 Whoever starts publishing (the simulator's ``wait_for`` parameter) waits until every node
-it names says ``ready = true``; :class:`ReadinessWatcher` is that side.
+it names says ``ready = true`` (:func:`says_ready` reads a report).
 
 Sequence of a recorded run (any start order)::
 
@@ -23,21 +23,14 @@ Sequence of a recorded run (any start order)::
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Mapping
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 
 from .qos import STATUS_QOS
 
-__all__ = [
-    "READY_KEY",
-    "READY_TOPIC",
-    "ReadinessWatcher",
-    "ready_report",
-    "ready_topic",
-    "says_ready",
-]
+__all__ = ["READY_KEY", "READY_TOPIC", "ReadinessReporter", "ready_report", "says_ready"]
 
 #: The readiness report's topic (private name: ``/<namespace>/<node name>/ready``).
 READY_TOPIC = "~/ready"
@@ -72,52 +65,6 @@ def says_ready(msg: DiagnosticArray) -> bool:
             if kv.key == READY_KEY:
                 return kv.value.strip().lower() == "true"
     return False
-
-
-def ready_topic(name: str, namespace: str = "/") -> str:
-    """``<name>/ready`` with ``name`` relative to ``namespace`` unless absolute."""
-    name = name.strip()
-    if not name:
-        raise ValueError("an empty node name cannot be waited for")
-    if not name.startswith("/"):
-        name = namespace.rstrip("/") + "/" + name
-    return name.rstrip("/") + "/ready"
-
-
-class ReadinessWatcher:
-    """Subscribe to the readiness reports of the named nodes; tell who is not ready yet.
-
-    Parameters
-    ----------
-    node : rclpy.node.Node
-        The waiting node (its namespace resolves relative names).
-    names : iterable of str
-        Node names, relative to ``node``'s namespace unless absolute.
-    """
-
-    def __init__(self, node: Node, names: Iterable[str]) -> None:
-        self._state: dict[str, bool] = {}
-        self._subs = []
-        for name in names:
-            topic = ready_topic(name, node.get_namespace())
-            if topic in self._state:
-                continue
-            self._state[topic] = False
-            self._subs.append(node.create_subscription(
-                DiagnosticArray, topic, self._callback(topic), STATUS_QOS))
-
-    def _callback(self, topic: str):
-        def on_report(msg: DiagnosticArray) -> None:
-            self._state[topic] = says_ready(msg)
-        return on_report
-
-    def waiting(self) -> list[str]:
-        """Readiness topics whose latest report is missing or says ``ready = false``."""
-        return [t for t, ok in self._state.items() if not ok]
-
-    def ready(self) -> bool:
-        """Whether every named node says it is ready."""
-        return not self.waiting()
 
 
 class ReadinessReporter:
