@@ -39,14 +39,14 @@ TOPICS = ["/sensors/left", "/sensors/right", "/cmd_vel", "/odom", "/episode", "/
 
 
 def published(n_episodes: int, n_steps: int) -> dict[str, int]:
-    """What simulator + controller publish in a completed lockstep run."""
+    """Count what simulator + controller publish in a completed lockstep run."""
     steps = n_episodes * n_steps
     return {"/sensors/left": steps, "/sensors/right": steps, "/cmd_vel": steps,
             "/odom": steps + n_episodes, "/clock": steps + n_episodes, "/episode": n_episodes}
 
 
 def record_run(ctx, out: Path, scenario, episodes: int, **kw):
-    """A lockstep run with the recorder in-process; returns (RunResult, counts)."""
+    """Run lockstep with the recorder in-process; return (RunResult, counts)."""
     rec = RecorderNode(output=out, context=ctx, parameter_overrides=scenario_overrides(scenario),
                        **kw)
     try:
@@ -66,7 +66,7 @@ def record_run(ctx, out: Path, scenario, episodes: int, **kw):
 def test_lockstep_bag_zero_loss_and_third_party_readers(config_dir, ros_context, tmp_path):
     scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 1.0})
     bag_dir = tmp_path / "run"
-    res, counts = record_run(ros_context, bag_dir, scn, 3)
+    _res, counts = record_run(ros_context, bag_dir, scn, 3)
     want = published(3, scn.n_steps)
     assert counts == want
     bag = open_bag(bag_dir)

@@ -130,7 +130,7 @@ def run_node(exe: str, scenario: Path, *params: str) -> list[str]:
 
 def assert_whole_episodes(bag: Path, scenario_path: Path, *, equal_to_batch: bool,
                           complete: list[int] | None = None) -> None:
-    """The bag holds the episodes whole (and, in lockstep, equal to the batch model)."""
+    """Check that the bag holds the episodes whole (in lockstep: equal to the batch)."""
     scn = load_scenario(scenario_path)
     custom = open_bag(bag).custom_data
     episodes = json.loads(custom["episodes"])

@@ -38,9 +38,9 @@ from rclpy.constants import S_TO_NS
 from rclpy.node import Node
 from sensor_msgs.msg import Illuminance
 
+from ..bags.cdr import CdrTemplate
 from ..model.dynamics import wheel_twist
 from ..model.scenario import Scenario, ScenarioError
-from ..bags.cdr import CdrTemplate
 from ._main import Guard, spin_node
 from .params import ScenarioParameters
 from .qos import CMD_VEL_QOS, SENSOR_QOS
