@@ -8,6 +8,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -24,7 +25,11 @@ def _wait_for(pred, timeout: float) -> bool:
 
 
 @pytest.mark.timeout(120)
-def test_ctrl_c_finishes_the_bag_and_keeps_what_was_recorded(tmp_path: Path, ros_env) -> None:
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
+def test_a_signal_finishes_the_bag_and_keeps_what_was_recorded(
+    tmp_path: Path, ros_env, sig
+) -> None:
+    """SIGINT (Ctrl-C), SIGTERM (timeout, systemd, docker stop, CI) and SIGHUP alike."""
     from rosbags.highlevel import AnyReader
 
     bag = tmp_path / "run1"
@@ -37,13 +42,14 @@ def test_ctrl_c_finishes_the_bag_and_keeps_what_was_recorded(tmp_path: Path, ros
         mcap = bag / "run1_0.mcap"
         # interrupt once a few chunks are on disk (the run itself would take minutes)
         assert _wait_for(lambda: mcap.exists() and mcap.stat().st_size > 200_000, 60)
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(sig)
         out, _ = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    assert proc.returncode == 130, out
+    assert proc.returncode == 128 + sig, out
+    assert f"stopped by {signal.Signals(sig).name}" in out
     assert "Traceback" not in out
     assert (bag / "metadata.yaml").is_file(), out
     with AnyReader([bag]) as reader:
@@ -70,3 +76,90 @@ def test_run_refuses_an_existing_output_and_leaves_it_alone(tmp_path: Path, ros_
     assert "already exists" in proc.stderr and str(bag) in proc.stderr
     assert (bag / "metadata.yaml").read_text() == "precious\n"
     assert sorted(p.name for p in bag.iterdir()) == ["metadata.yaml"]
+
+
+def _fast_scenario(tmp_path: Path, **conn) -> Path:
+    """fig2a with its connection changed (a0 = 150: every command over the speed limit)."""
+    text = (ROOT / "config" / "fig2a_additive.yaml").read_text()
+    lines = [ln for ln in text.splitlines() if "connection:" not in ln]
+    i = next(k for k, ln in enumerate(lines) if "ros__parameters" in ln)
+    lines.insert(i + 1, "    connection: {type: linear, "
+                 + ", ".join(f"{k}: {v}" for k, v in conn.items()) + "}")
+    path = tmp_path / "fast.yaml"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_a_scenario_over_the_speed_limits_is_refused_before_running(tmp_path, ros_env):
+    scn = _fast_scenario(tmp_path, a0=150.0, a1=1.0)
+    bag = tmp_path / "never"
+    proc = subprocess.run([str(EXE), "run", str(scn), "--episodes", "1", "--out", str(bag)],
+                          env=ros_env, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    assert "max_linear_speed" in proc.stderr and "--allow-irreproducible" in proc.stderr
+    assert not bag.exists()
+
+
+@pytest.mark.timeout(120)
+def test_allow_irreproducible_runs_and_says_so(tmp_path, ros_env):
+    from braitenberg_ros.bags import open_bag
+
+    scn = _fast_scenario(tmp_path, a0=150.0, a1=1.0)
+    bag = tmp_path / "fast"
+    proc = subprocess.run(
+        [str(EXE), "run", str(scn), "--episodes", "1", "--out", str(bag),
+         "--allow-irreproducible", "--seed", "3"],
+        env=ros_env, capture_output=True, text=True, timeout=90)
+    assert proc.returncode == 0, proc.stderr
+    assert "NOT reproducible" in proc.stderr and "refused commands" in proc.stderr
+    custom = open_bag(bag).custom_data
+    assert custom["reproducible"] == "false"
+    assert int(custom["refused_commands"]) > 0
+
+
+def _start_run(bag: Path, env: dict, seed: int, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [str(EXE), "run", str(ROOT / "config" / "fig3_moments.yaml"), "--episodes", "3",
+         "--seed", str(seed), "--out", str(bag), "--flush-interval", "0.2", *extra],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def _assert_bag_equals_batch(bag: Path, seed: int, namespace: str = "") -> None:
+    from braitenberg_ros.analysis.bag import read_bag_episodes
+    from braitenberg_ros.engines import simulate_ensemble
+    from braitenberg_ros.model import load_scenario
+
+    eps = read_bag_episodes(bag, namespace=namespace)
+    scn = load_scenario(ROOT / "config" / "fig3_moments.yaml", {"seed": seed})
+    batch = simulate_ensemble(scn, 3, model="sensor", keep_paths=3, workers=1).paths
+    assert list(eps.indices) == [0, 1, 2], (bag, eps.indices)
+    np.testing.assert_allclose(eps.paths[:, :, :2], batch[:, :, :2], rtol=0, atol=1e-9)
+
+
+@pytest.mark.timeout(240)
+def test_three_concurrent_runs_never_cross_talk(tmp_path: Path, ros_env) -> None:
+    """Each run takes a private domain (domain_coordinator): three at once, each exact."""
+    env = {k: v for k, v in ros_env.items() if k != "ROS_DOMAIN_ID"}
+    procs = {seed: _start_run(tmp_path / f"r{seed}", env, seed) for seed in (1, 2, 3)}
+    outs = {seed: p.communicate(timeout=200)[0] for seed, p in procs.items()}
+    for seed, p in procs.items():
+        assert p.returncode == 0, outs[seed]
+        assert "reserved for this run" in outs[seed]
+    domains = {int(o.split("ROS domain ")[1].split()[0]) for o in outs.values()}
+    assert len(domains) == 3, outs
+    for seed in procs:
+        _assert_bag_equals_batch(tmp_path / f"r{seed}", seed)
+
+
+@pytest.mark.timeout(240)
+def test_two_runs_on_one_domain_with_namespaces_never_cross_talk(tmp_path: Path, ros_env) -> None:
+    """Same domain on purpose: the second simulator sees the first's /clock and waits
+    (one time source per domain), so neither bag mixes the other's messages."""
+    dom = ros_env["ROS_DOMAIN_ID"]
+    procs = {seed: _start_run(tmp_path / f"ns{seed}", ros_env, seed, "--domain-id", dom,
+                              "--namespace", f"robot{seed}") for seed in (4, 5)}
+    outs = {seed: p.communicate(timeout=200)[0] for seed, p in procs.items()}
+    for seed, p in procs.items():
+        assert p.returncode == 0, outs[seed]
+    for seed in procs:
+        _assert_bag_equals_batch(tmp_path / f"ns{seed}", seed, namespace=f"/robot{seed}")
