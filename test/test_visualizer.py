@@ -166,9 +166,15 @@ def test_vehicle_sensors_and_path_of_the_current_episode(setup, spin_until):
     assert (first.x, first.y) == (scn.initial_pose[0], scn.initial_pose[1])
 
 
-def test_no_scenario_and_bad_values_are_refused(ros_context, config_dir):
-    with pytest.raises(ScenarioError, match="no scenario given"):
-        VisualizerNode(context=ros_context)
+def test_default_scenario_and_bad_values(ros_context, config_dir):
+    """No scenario: the shipped default, as every node; a bad value is refused by name."""
+    from braitenberg_ros.nodes.params import DEFAULT_SCENARIO
+
+    vis = VisualizerNode(context=ros_context)
+    try:
+        assert vis.scenario.params == load_scenario(config_dir / DEFAULT_SCENARIO).params
+    finally:
+        vis.destroy_node()
     scn = load_scenario(config_dir / "fig2a_additive.yaml")
     with pytest.raises(ScenarioError, match=r"'resolution' = 0\.0"):
         VisualizerNode(context=ros_context, parameter_overrides=[

@@ -241,22 +241,37 @@ def declare_string_list(node: Node, name: str, default: list[str], description: 
     return [v for v in value if v] or list(default)
 
 
-def given_scenario(node: Node, own_keys: Iterable[str]) -> Scenario | None:
+def _on_default(node: Node, flat: Mapping[str, Any]) -> dict[str, Any]:
+    """Complete ``flat`` (no section types given) with the shipped default scenario; log it."""
+    path = default_scenario_path()
+    node.get_logger().info(
+        f"no scenario given: running the default {path} (choose another with "
+        "--ros-args --params-file SCENARIO.yaml; see share/braitenberg_ros/config)")
+    return {**load_scenario(path).params, **flat}
+
+
+def given_scenario(node: Node, own_keys: Iterable[str], *, default: bool = False
+                   ) -> Scenario | None:
     """Validate the whole scenario among ``node``'s overrides once; None if there is none.
 
     Every override that is not one of ``own_keys``, a parameter rclpy declares, a
-    node-only key (:data:`NODE_PARAMS`) or a runtime key is a scenario key, and together they must form a valid scenario
-    (:meth:`Scenario.from_flat`: unknown keys, types, ranges).  A node given only its own
-    and runtime keys has no scenario.
+    node-only key (:data:`NODE_PARAMS`) or a runtime key is a scenario key, and together
+    they must form a valid scenario (:meth:`Scenario.from_flat`: unknown keys, types,
+    ranges).  Without any section type: with ``default``, the keys given complete the
+    shipped default scenario (as :class:`ScenarioParameters` does, logged); else a node
+    given only its own and runtime keys has no scenario.
     """
     own = set(own_keys) | _NODE_BUILTINS | set(NODE_PARAMS)
     flat = {k: v for k, v in _given_overrides(node).items()
             if k not in own and not k.startswith(_FOREIGN_PREFIXES)}
     where = f"node '{node.get_fully_qualified_name()}' parameters"
-    if all(k in RUNTIME_SCHEMA for k in flat):
-        for k, v in flat.items():
-            RUNTIME_SCHEMA[k].check(v, where)
-        return None
+    if not any(k.endswith(".type") for k in flat):
+        if default:
+            flat = _on_default(node, flat)
+        elif all(k in RUNTIME_SCHEMA for k in flat):
+            for k, v in flat.items():
+                RUNTIME_SCHEMA[k].check(v, where)
+            return None
     return Scenario.from_flat(flat, where)
 
 
@@ -350,11 +365,7 @@ class ScenarioParameters:
         }
         if not any(k.endswith(".type") for k in flat):
             # No scenario file: start on the shipped default (turtlesim starts with none).
-            path = default_scenario_path()
-            flat = {**load_scenario(path).params, **flat}
-            node.get_logger().info(
-                f"no scenario given: running the default {path} (choose another with "
-                "--ros-args --params-file SCENARIO.yaml; see share/braitenberg_ros/config)")
+            flat = _on_default(node, flat)
         # Validates everything at once, exactly as load_scenario does for the CLI (so a file
         # is valid for the nodes iff it is for `braitenberg simulate`): section types
         # present, unknown keys, types, ranges, duration = n h.

@@ -1,7 +1,8 @@
 # SPDX-License-Identifier: Apache-2.0
 """The visualizer node: the stimulus field, the vehicle, its sensors and its path for RViz.
 
-``ros2 run braitenberg_ros visualizer --ros-args --params-file SCENARIO``
+``ros2 run braitenberg_ros visualizer --ros-args --params-file SCENARIO`` (the simulator's
+scenario; without one, the shipped default, as the other nodes).
 
 Publishes, all in frame ``odom`` (the simulator's) and under relative names (so a
 namespace gives one view per robot):
@@ -108,7 +109,7 @@ class VisualizerNode(Node):
     Raises
     ------
     ScenarioError
-        For an invalid scenario or visualizer key, or no scenario at all.
+        For an invalid scenario or visualizer key.
     """
 
     def __init__(self, node_name: str = "visualizer", **kwargs: Any) -> None:
@@ -121,11 +122,8 @@ class VisualizerNode(Node):
 
     def _configure(self) -> None:
         p = declare_node_params(self, VISUALIZER_PARAMS)
-        scenario = given_scenario(self, {q.key for q in VISUALIZER_PARAMS})
-        if scenario is None:
-            raise ScenarioError(f"node '{self.get_fully_qualified_name()}' parameters: no "
-                                "scenario given: pass the simulator's scenario file "
-                                "(--ros-args --params-file SCENARIO)")
+        scenario = given_scenario(self, {q.key for q in VISUALIZER_PARAMS}, default=True)
+        assert scenario is not None  # with default=True there always is one
         self.scenario: Scenario = scenario
         self._frame = str(p["frame_id"])
         self._vehicle = scenario.vehicle
