@@ -19,6 +19,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PKG = "braitenberg_ros"
 EXECUTABLES = ("simulator", "controller", "recorder", "visualizer")
+SHARED_FILES = ("launch/braitenberg.launch.py", "launch/braitenberg.launch.xml",
+                "foxglove/braitenberg.json")
 
 
 def resolve(prefix_path: str, name: str) -> Path:
@@ -40,6 +42,11 @@ def test_pip_install_puts_executables_where_ros2_run_looks(name: str) -> None:
     assert exe.is_file() and os.access(exe, os.X_OK)
     target = Path(sys.prefix) / "bin" / f"braitenberg-{name}"
     assert target.is_file() and os.access(target, os.X_OK), "the wrapper's console script"
+
+
+@pytest.mark.parametrize("shared", SHARED_FILES)
+def test_pip_install_puts_launch_files_and_layout_in_share(shared: str) -> None:
+    assert (Path(sys.prefix) / "share" / PKG / shared).is_file()
 
 
 def test_installed_executable_runs_our_node_code(tmp_path: Path) -> None:
@@ -91,6 +98,8 @@ def test_colcon_build_installs_a_resolvable_package(tmp_path: Path) -> None:
     assert (prefix / "share" / "ament_index" / "resource_index" / "packages" / PKG).is_file()
     assert (prefix / "share" / PKG / "package.xml").is_file()
     assert sorted(p.name for p in (prefix / "share" / PKG / "config").glob("*.yaml"))
+    for shared in SHARED_FILES:  # what `ros2 launch braitenberg_ros ...` and Foxglove open
+        assert (prefix / "share" / PKG / shared).is_file(), shared
     for name in EXECUTABLES:
         exe = resolve(str(prefix), name)
         assert exe == prefix / "lib" / PKG / name
