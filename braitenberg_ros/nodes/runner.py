@@ -13,9 +13,11 @@ No launch system is needed: the nodes are composed on ONE executor in this proce
 Episode ``i`` of the run uses the noise stream ``stream(seed, i)`` and therefore equals
 path ``i`` of ``simulate_ensemble(scenario, n, model="sensor", seed=seed)`` to round-off
 (randomness contract, design.md), provided the run is reproducible
-(``RunResult.reproducible``: no lockstep timeout and no refused command).  Stray,
-duplicated, stale, late or foreign answers never reach the state; they are counted in
-``RunResult.counts`` and foreign publishers are named in ``RunResult.intruders``.
+(``RunResult.reproducible``: no lockstep timeout, refused command or conflicting answer).
+Stray, duplicated, stale, late or foreign answers never reach the state; they are counted
+in ``RunResult.counts`` and foreign publishers are named in ``RunResult.intruders``.
+``robots=N`` runs N vehicles in ``<namespace>/robot<r>`` (same scenario and seed, so each
+equals the batch model path for path), robot 0 being the one ``/clock`` publisher.
 
 End of a run: once the simulator has published the last odom, ``run`` keeps spinning
 until every extra node that offers ``received_all(published) -> bool`` (the recorder
@@ -26,8 +28,8 @@ does) says it has taken everything published (``RunResult.published``), bounded 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field, fields
-from typing import Callable, Iterable, Sequence, Union
 
 import numpy as np
 import rclpy
@@ -45,8 +47,14 @@ from .executors import make_executor
 from .params import scenario_overrides
 from .simulator import SimulatorNode
 
-__all__ = ["run", "RunResult", "EpisodeRecord", "ProgressCallback", "NodeFactory",
-           "DEFAULT_EXECUTOR"]
+__all__ = [
+    "DEFAULT_EXECUTOR",
+    "EpisodeRecord",
+    "NodeFactory",
+    "ProgressCallback",
+    "RunResult",
+    "run",
+]
 
 #: Executor used by :func:`run` unless told otherwise (see benchmarks/bench_lockstep.py).
 DEFAULT_EXECUTOR = "events"
@@ -56,7 +64,7 @@ DEFAULT_EXECUTOR = "events"
 ProgressCallback = Callable[[int, int], None]
 
 #: An extra node, or a factory ``factory(context) -> Node`` building one on the run's context.
-NodeFactory = Union[Node, Callable[[Context], Node]]
+NodeFactory = Node | Callable[[Context], Node]
 
 
 @dataclass(frozen=True)

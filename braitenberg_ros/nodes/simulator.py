@@ -41,8 +41,9 @@ import collections
 import math
 import sys
 import time
+from collections.abc import Callable, Mapping
 from dataclasses import replace
-from typing import Any, Callable, Mapping
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist, TwistStamped
@@ -57,7 +58,7 @@ from ._main import Guard, spin_node
 from .episodes import EpisodeLoop, EpisodeRecord, Outcome
 from .params import ScenarioParameters
 from .qos import CMD_VEL_QOS, STATUS_QOS
-from .watch import GraphWatch, timer_period
+from .watch import GraphWatch, period_stats, timer_period
 from .world_output import WorldOutput
 
 __all__ = ["EpisodeRecord", "SimulatorNode", "main"]
@@ -125,6 +126,7 @@ class SimulatorNode(Node):
         self._held = False
         self._intruders_ep: set[str] = set()
         self._ready: dict[str, bool] = {}
+        self._idle = None
         self._out = WorldOutput(self, self.scenario, publish_clock=bool(nv["publish_clock"]))
         g = self._guard
         if self.mode == "lockstep":
@@ -183,12 +185,7 @@ class SimulatorNode(Node):
 
     def realtime_stats(self) -> dict[str, float]:
         """Realtime timer statistics: ``rate`` [Hz], ``mean``, ``std``, ``max`` period [s]."""
-        p = list(self.tick_periods)
-        if not p:
-            return {"rate": 0.0, "mean": math.nan, "std": math.nan, "max": math.nan, "n": 0}
-        mean = sum(p) / len(p)
-        std = math.sqrt(sum((x - mean) ** 2 for x in p) / len(p))
-        return {"rate": 1.0 / mean, "mean": mean, "std": std, "max": max(p), "n": len(p)}
+        return period_stats(self.tick_periods)
 
     # Counters and state, read by tests and the runner (all kept by the loop).
     steps = property(lambda self: self.loop.steps, doc="Steps integrated (all episodes).")
@@ -249,6 +246,9 @@ class SimulatorNode(Node):
     def episode_started(self, index: int, t_ns: int) -> None:
         """Publish the latched episode message."""
         self._intruders_ep = set()
+        if self._idle is not None:  # a reset after the last episode: stepping again
+            self.destroy_timer(self._idle)
+            self._idle = None
         self._out.episode(index, t_ns, self.mode)
 
     def odometry(
@@ -273,12 +273,17 @@ class SimulatorNode(Node):
         if not record.reproducible or c.ignored:
             self.get_logger().warning(
                 f"episode {record.index}: {c.timeouts} lockstep timeouts, {c.refused} refused, "
-                f"{c.late} late, {c.duplicate} duplicate, {c.conflict} conflicting, {c.stale} stale, {c.unexpected} "
+                f"{c.late} late, {c.duplicate} duplicate, {c.conflict} conflicting, "
+                f"{c.stale} stale, {c.unexpected} "
                 f"unexpected, {c.held} withheld answers"
                 + ("" if record.reproducible else ": NOT REPRODUCIBLE"))
         if self.loop.done:
             self.get_logger().info(f"done: {self.loop.episodes_done} episode(s), "
                                    f"{self.loop.steps} steps")
+            if self.mode == "lockstep" and not self.exit_when_done and self._idle is None:
+                # stay alive: odom and /clock at 1/h wall-clock rate until stopped or reset
+                self._idle = self.create_timer(timer_period(self.scenario.step),
+                                               self._guard(self.loop.idle), clock=self._steady)
             if not self.finished.done():
                 self.finished.set_result(self.loop.episodes_done)
 
@@ -299,11 +304,12 @@ class SimulatorNode(Node):
         stamp = msg.header.stamp.sec * S_TO_NS + msg.header.stamp.nanosec
         outcome = self.loop.answer(stamp, msg.twist.linear.x, msg.twist.angular.z)
         if outcome is not Outcome.TAKEN:
+            what = ("refused, the step uses the last good command"
+                    if outcome is Outcome.REFUSED else "ignored")
             self.get_logger().warning(
                 f"{outcome.value} answer on {self._sub_cmd.topic_name} (stamp "
                 f"{stamp / S_TO_NS:.9f} s, v = {msg.twist.linear.x!r}, omega = "
-                f"{msg.twist.angular.z!r}): {'refused, the step uses the last good command' if outcome is Outcome.REFUSED else 'ignored'}",
-                throttle_duration_sec=1.0)
+                f"{msg.twist.angular.z!r}): {what}", throttle_duration_sec=1.0)
 
     def _on_cmd(self, msg: Twist) -> None:
         """Realtime: keep the latest good command."""
@@ -337,9 +343,6 @@ class SimulatorNode(Node):
                 loop.idle()
             return
         if loop.done:
-            if not self.exit_when_done and now - self._sent_at >= self.scenario.step:
-                self._sent_at = now
-                loop.idle()
             return
         rivals = loop.pending_ns is not None and self._sensor_rivals()
         if rivals and not self._held:
