@@ -17,6 +17,7 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rosbags.highlevel import AnyReader
 
@@ -244,6 +245,11 @@ def test_signal_finishes_the_bag(sig, config_dir, ros_context, ros_env, tmp_path
         ls.start(spin_until)
         assert spin_until(ls.ex, lambda: ls.sim.finished.done(), 60.0)
         pub = published(2, scn.n_steps)
+        # every reliable message has reached the recorder's reader (acknowledged): the stop
+        # must take them all before it finishes the bag
+        for p in [*ls.sim.publishers, *ls.ctrl.publishers]:
+            if p.topic_name in TOPICS and p.topic_name != "/clock":
+                assert p.wait_for_all_acked(Duration(seconds=30)), p.topic_name
     finally:
         ls.close()
     proc.send_signal(sig)
@@ -260,13 +266,13 @@ def test_signal_finishes_the_bag(sig, config_dir, ros_context, ros_env, tmp_path
             reader.deserialize(raw, conn.msgtype)
             n[conn.topic] += 1
     assert n == {k: v for k, v in bag.message_counts.items()}
-    assert 0 < n["/odom"] <= pub["/odom"]
     # matched both ways before the first publish: the run is recorded from its first message
     for topic in ("/odom", "/sensors/left", "/sensors/right"):
         assert min(m[2] for m in bag.messages([topic])) == 0, topic
-    assert n["/cmd_vel"] >= n["/sensors/left"] - 1 > 0
-    # no sync with the other process: the last messages may still be in flight at the signal
-    assert 1 <= n["/episode"] <= 2
+    # the simulator keeps publishing odom (and /clock, best effort) after its episodes
+    assert {k: v for k, v in n.items() if k not in ("/odom", "/clock")} == {
+        k: v for k, v in pub.items() if k not in ("/odom", "/clock")}
+    assert n["/odom"] >= pub["/odom"] and 0 < n["/clock"]
 
 
 def test_sigkill_then_recover_loses_at_most_the_flush_interval(

@@ -3,36 +3,22 @@
 
 ``ros2 run braitenberg_ros recorder --ros-args -p output:=runs/bag1 [--params-file SCENARIO]``
 
-Records ``sensors/left``, ``sensors/right``, ``cmd_vel``, ``odom``, ``episode`` (in the
-node's namespace, or in each of ``namespaces``) and ``/clock`` through raw subscriptions
-(:mod:`.recorder_topics`): the CDR bytes go to disk unchanged (:class:`~..bags.BagWriter`).
-
-Parameters (declared through :mod:`.params`, each value checked; an integer for a float
-key is taken as a float): ``output`` (required, must not exist), ``topics``,
-``namespaces``, ``compression``, ``flush_interval`` [s], ``max_bag_size`` [bytes],
-``max_bag_duration`` [s], ``scenario_file``, ``episodes`` (0 = until stopped),
-``use_sim_time``.  A shared scenario file's keys are not declared (unused here) but
-validated as a whole, once; the scenario is stored in custom_data.
-
-Times: ``use_sim_time`` defaults to **true**, as ``ros2 bag record --use-sim-time``.
-``log_time`` is then the sim time of the last ``/clock`` message taken (in queue order
-with the other topics, so a backlog does not skew it); ``publish_time`` is
-``header.stamp`` where there is one.  custom_data ``log_time_clock`` is ``sim`` or
-``system``.
-
-Whole episodes (:mod:`.recorded_episodes`): custom_data ``episodes`` (JSON, namespace -> complete
-and partial indices) says which episodes the bag holds whole; one joined late is partial
-and left out by the analysis.  With ``episodes`` N > 0 the bag is finished once every
-robot has N complete episodes, and the executable exits 0.  Readiness (:mod:`.readiness`):
-``~/ready`` says ``ready = true`` once every contract topic is matched with a publisher
-and every topic with every publisher in the graph; the simulator's ``wait_for`` waits
-for it.  Chunks are finished every ``flush_interval``, so a SIGKILL loses at most about
-that much (``braitenberg recover``); SIGINT and SIGTERM finish the bag.
+Raw subscriptions (:mod:`.recorder_topics`) hand the CDR bytes of the contract topics (in
+the node's namespace or each of ``namespaces``) and ``/clock`` to the bag unchanged.
+Parameters are declared through :mod:`.params` (README, "Recorder parameters"); a shared
+scenario file is validated once, as a whole, and stored in custom_data.  ``use_sim_time``
+defaults to true: ``log_time`` is the last ``/clock`` taken, in queue order with the
+other topics (custom_data ``log_time_clock``).  custom_data ``episodes`` lists the
+complete and partial episodes (:mod:`.recorded_episodes`); with ``episodes`` N > 0 the
+bag is finished after N complete ones.  ``~/ready`` (:mod:`.readiness`) says when every
+contract topic is matched.  SIGINT/SIGTERM finish the bag with what was delivered;
+SIGKILL loses at most about ``flush_interval`` (``braitenberg recover``).
 """
 
 from __future__ import annotations
 
 import json
+import signal
 import sys
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -78,6 +64,8 @@ DISCOVERY_PERIOD, READY_PERIOD = 0.1, 0.02
 #: Wall time the recorder keeps taking messages after its last episode completed [s]
 #: (the controller's answer to the last sensors may be taken after the last odom).
 FINISH_GRACE = 0.25
+#: Longest wait on a stop for messages already delivered to this process [s].
+STOP_GRACE = 0.5
 
 _OWN_KEYS = frozenset(p.key for p in RECORDER_PARAMS) | {"topics", "namespaces"}
 
@@ -145,6 +133,7 @@ max_bag_duration, scenario_file, episodes : optional
         self._writer: BagWriter | None = None
         self._timers: list[Any] = []
         self.finished: Future = Future()
+        self._stop_requested = False
         try:
             self._configure(custom_data)
         except BaseException:
@@ -175,10 +164,9 @@ max_bag_duration, scenario_file, episodes : optional
         self._quota = int(p["episodes"])
         self._sim_time = bool(self.get_parameter("use_sim_time").value)
 
-        self._counts: dict[str, int] = {}
         self._handles: dict[str, int] = {}
         self._topics = RecordedTopics(self, expand_names(names, spaces), self._on_message)
-        self._counts = dict.fromkeys(self._topics.topics, 0)
+        self._counts: dict[str, int] = dict.fromkeys(self._topics.topics, 0)
         self._episodes = EpisodeFollower(self._topics.topics)
         data["recorded_topics"] = ",".join(self._topics.topics)
         self._writer = BagWriter(
@@ -202,10 +190,9 @@ max_bag_duration, scenario_file, episodes : optional
                                  (min(max(fi / 2.0, 0.01), 1.0), self._flush)):
             self._timers.append(self.create_timer(period, callback, clock=self._steady))
         self.get_logger().info(
-            f"recording {', '.join(self._topics.topics)} into {self.output} "
-            f"({p['compression']}, flush every {fi:g} s, log time from "
-            f"{'/clock' if self._sim_time else 'the system clock'}, episodes "
-            f"{self._quota or 'until stopped'})")
+            f"recording {', '.join(self._topics.topics)} into {self.output} ({p['compression']}"
+            f", flush every {fi:g} s, log time from {'/clock' if self._sim_time else 'system'}"
+            f", episodes {self._quota or 'until stopped'})")
 
     # ---- parameters ------------------------------------------------------------------
     def _custom_data(self, scenario_file: str) -> dict[str, str]:
@@ -227,9 +214,9 @@ max_bag_duration, scenario_file, episodes : optional
 
     # ---- messages ----------------------------------------------------------------------
     def _on_message(self, t: RecordedTopic, data: bytes, stamp: int | None) -> None:
-        writer = self._writer
-        if writer is None or writer.closed:
+        if not self._recording():
             return
+        writer = self._writer
         if t.name == "/clock" and self._sim_time:  # in queue order with the other topics
             self._clock_ns = header_stamp_ns(data)
         log_ns = self._clock.now().nanoseconds if self._clock_ns is None else self._clock_ns
@@ -274,7 +261,7 @@ max_bag_duration, scenario_file, episodes : optional
 
     def _add_to_bag(self, t: RecordedTopic) -> int | None:
         """Declare ``t`` in the bag with the publishers' offered QoS."""
-        if self._writer is None or self._writer.closed or t.type_name is None:
+        if not self._recording() or t.type_name is None:
             return None
         handle = self._writer.add_topic(t.name, t.type_name, self._topics.publishers(t))
         self._handles[t.name] = handle
@@ -292,14 +279,14 @@ max_bag_duration, scenario_file, episodes : optional
 
     def _report(self) -> None:
         """Publish ``~/ready``: ready once every contract topic and publisher is matched."""
-        if self._writer is not None and not self._writer.closed:
+        if self._recording():
             matched = self.matched_publishers()
             contract = [t.name for t in self._topics.topics.values() if t.contract]
             self._ready.update(self._graph_ok and all(matched[n] > 0 for n in contract),
                                matched)
 
     def _flush(self) -> None:
-        if self._writer is not None and not self._writer.closed:
+        if self._recording():
             self._writer.flush_if_due()
 
     # ---- public API ------------------------------------------------------------------
@@ -340,11 +327,7 @@ max_bag_duration, scenario_file, episodes : optional
         return drain(self, lambda: self._counts, expected, timeout=timeout, idle=idle)
 
     def close(self, custom_data: Mapping[str, str] | None = None) -> dict[str, int]:
-        """Finish the bag (summary, footer, metadata.yaml); return the counts per topic.
-
-        ``custom_data`` entries are added to the bag's (e.g. run statistics).  Idempotent;
-        messages arriving afterwards are ignored.
-        """
+        """Finish the bag, adding ``custom_data``; return the counts per topic (idempotent)."""
         writer = self._writer
         if writer is None or writer.closed:
             return self.counts
@@ -367,10 +350,21 @@ max_bag_duration, scenario_file, episodes : optional
         logger.info(f"closed {self.output}: {self._counts}; episodes {episodes}")
         return self.counts
 
+    def request_stop(self) -> None:
+        """End the recording (the executable's SIGINT/SIGTERM): see :meth:`destroy_node`."""
+        self._stop_requested = True
+        if not self.finished.done():
+            self.finished.set_result(self.episodes_recorded())
+
     def destroy_node(self) -> None:
-        """Finish the bag, then destroy the node."""
+        """Finish the bag (after a stop request, with what was delivered: ``STOP_GRACE``)."""
+        if self._stop_requested and self.context.ok() and self._recording():
+            self.drain(timeout=STOP_GRACE, idle=0.1)
         self.close()
         super().destroy_node()
+
+    def _recording(self) -> bool:
+        return self._writer is not None and not self._writer.closed
 
 
 def _plain(value: Any) -> Any:
@@ -388,9 +382,16 @@ def main(args: list[str] | None = None) -> int:
     Returns 0 after a clean stop (SIGINT or SIGTERM, or ``episodes`` complete episodes
     recorded), 1 for bad parameters or an existing output (logged, nothing touched).
     """
-    return spin_node(RecorderNode, args, name="recorder",
+    def factory() -> RecorderNode:
+        node = RecorderNode()
+        # not rclpy's handlers (they shut the context down): destroy_node can still drain
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda _sig, _frame: node.request_stop())
+        return node
+
+    return spin_node(factory, args, name="recorder",
                      errors=(RecorderError, BagError, ScenarioError),
-                     until=lambda node: node.finished if node.quota else None)
+                     until=lambda node: node.finished)
 
 
 if __name__ == "__main__":
