@@ -180,6 +180,22 @@ def _start_recorder(out: Path, env: dict, *extra: str) -> subprocess.Popen:
     )
 
 
+@pytest.fixture
+def start_recorder():
+    """``_start_recorder`` whose processes are killed at teardown if a test left them."""
+    procs: list[subprocess.Popen] = []
+
+    def start(out: Path, env: dict, *extra: str) -> subprocess.Popen:
+        procs.append(_start_recorder(out, env, *extra))
+        return procs[-1]
+
+    yield start
+    for proc in procs:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.communicate()
+
+
 class _Lockstep:
     """Simulator + controller in this process, recorded by the recorder process.
 
@@ -236,10 +252,11 @@ class _Lockstep:
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_signal_finishes_the_bag(sig, config_dir, ros_context, ros_env, tmp_path, spin_until):
+def test_signal_finishes_the_bag(sig, config_dir, ros_context, ros_env, tmp_path, spin_until,
+                                 start_recorder):
     scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 0.5})
     out = tmp_path / "sig"
-    proc = _start_recorder(out, ros_env)
+    proc = start_recorder(out, ros_env)
     ls = _Lockstep(ros_context, scn, 2)
     try:
         ls.start(spin_until)
@@ -276,12 +293,12 @@ def test_signal_finishes_the_bag(sig, config_dir, ros_context, ros_env, tmp_path
 
 
 def test_sigkill_then_recover_loses_at_most_the_flush_interval(
-    config_dir, ros_context, ros_env, tmp_path, spin_until
+    config_dir, ros_context, ros_env, tmp_path, spin_until, start_recorder
 ):
     flush = 0.2
     scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 100.0})
     out = tmp_path / "killed"
-    proc = _start_recorder(out, ros_env, "-p", f"flush_interval:={flush}")
+    proc = start_recorder(out, ros_env, "-p", f"flush_interval:={flush}")
     ls = _Lockstep(ros_context, scn, 1)
     samples: list[tuple[float, int]] = []
     try:
@@ -310,14 +327,14 @@ def test_sigkill_then_recover_loses_at_most_the_flush_interval(
 
 
 def test_process_finishes_after_n_complete_episodes_in_sim_time(
-    config_dir, ros_context, ros_env, tmp_path, spin_until
+    config_dir, ros_context, ros_env, tmp_path, spin_until, start_recorder
 ):
     """``episodes:=2``: the recorder exits 0 by itself once it holds 2 whole episodes."""
     import json
 
     scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 0.5})
     out = tmp_path / "two"
-    proc = _start_recorder(out, ros_env, "-p", "episodes:=2")
+    proc = start_recorder(out, ros_env, "-p", "episodes:=2")
     ls = _Lockstep(ros_context, scn, 3)
     try:
         ls.start(spin_until)
