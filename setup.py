@@ -11,7 +11,7 @@ from glob import glob
 from setuptools import find_packages, setup
 
 PACKAGE = "braitenberg_ros"
-EXECUTABLES = ["simulator", "controller", "recorder"]
+EXECUTABLES = ["simulator", "controller", "recorder", "visualizer"]
 
 setup(
     name=PACKAGE,
@@ -23,6 +23,8 @@ setup(
         (f"share/{PACKAGE}/config", sorted(glob("config/*.yaml"))),
         (f"share/{PACKAGE}/config/sweeps", sorted(glob("config/sweeps/*.yaml"))),
         (f"lib/{PACKAGE}", [f"scripts/{name}" for name in EXECUTABLES]),
+        (f"share/{PACKAGE}/launch", sorted(glob("launch/*.launch.*"))),
+        (f"share/{PACKAGE}/foxglove", sorted(glob("foxglove/*.json"))),
     ],
     python_requires=">=3.11",
     install_requires=[
@@ -75,6 +77,7 @@ setup(
             "braitenberg-simulator = braitenberg_ros.nodes.simulator:main",
             "braitenberg-controller = braitenberg_ros.nodes.controller:main",
             "braitenberg-recorder = braitenberg_ros.nodes.recorder:main",
+            "braitenberg-visualizer = braitenberg_ros.nodes.visualizer:main",
         ],
     },
 )

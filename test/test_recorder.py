@@ -12,10 +12,12 @@ import subprocess
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rosbags.highlevel import AnyReader
 
@@ -25,6 +27,7 @@ from braitenberg_ros.nodes.controller import ControllerNode
 from braitenberg_ros.nodes.executors import make_executor
 from braitenberg_ros.nodes.params import scenario_overrides
 from braitenberg_ros.nodes.qos import STATUS_QOS
+from braitenberg_ros.nodes.readiness import says_ready
 from braitenberg_ros.nodes.recorder import RecorderNode
 from braitenberg_ros.nodes.runner import run
 from braitenberg_ros.nodes.simulator import SimulatorNode
@@ -37,14 +40,14 @@ TOPICS = ["/sensors/left", "/sensors/right", "/cmd_vel", "/odom", "/episode", "/
 
 
 def published(n_episodes: int, n_steps: int) -> dict[str, int]:
-    """What simulator + controller publish in a completed lockstep run."""
+    """Count what simulator + controller publish in a completed lockstep run."""
     steps = n_episodes * n_steps
     return {"/sensors/left": steps, "/sensors/right": steps, "/cmd_vel": steps,
             "/odom": steps + n_episodes, "/clock": steps + n_episodes, "/episode": n_episodes}
 
 
 def record_run(ctx, out: Path, scenario, episodes: int, **kw):
-    """A lockstep run with the recorder in-process; returns (RunResult, counts)."""
+    """Run lockstep with the recorder in-process; return (RunResult, counts)."""
     rec = RecorderNode(output=out, context=ctx, parameter_overrides=scenario_overrides(scenario),
                        **kw)
     try:
@@ -64,7 +67,7 @@ def record_run(ctx, out: Path, scenario, episodes: int, **kw):
 def test_lockstep_bag_zero_loss_and_third_party_readers(config_dir, ros_context, tmp_path):
     scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 1.0})
     bag_dir = tmp_path / "run"
-    res, counts = record_run(ros_context, bag_dir, scn, 3)
+    _res, counts = record_run(ros_context, bag_dir, scn, 3)
     want = published(3, scn.n_steps)
     assert counts == want
     bag = open_bag(bag_dir)
@@ -135,22 +138,36 @@ def test_missing_output_and_bad_compression_are_clear(ros_context, tmp_path):
     assert not (tmp_path / "b").exists()
 
 
-def test_unknown_keys_in_params_do_not_crash(ros_context, tmp_path, config_dir):
-    scn = load_scenario(config_dir / "fig2a_additive.yaml")
+def test_scenario_is_validated_once_as_a_whole(ros_context, tmp_path, config_dir):
+    """A bad scenario key is refused naming it (nothing written); own keys are checked."""
     from rclpy.parameter import Parameter
 
-    overrides = scenario_overrides(scn) + [Parameter("stimulus.bogus", value=1.0),
-                                           Parameter("something_else", value="x")]
-    rec = RecorderNode(output=tmp_path / "b", context=ros_context, parameter_overrides=overrides,
+    from braitenberg_ros.model.scenario import ScenarioError
+
+    scn = load_scenario(config_dir / "fig2a_additive.yaml")
+    bad = [*scenario_overrides(scn), Parameter("stimulus.bogus", value=1.0)]
+    with pytest.raises(ScenarioError, match=r"'stimulus\.bogus'"):
+        RecorderNode(output=tmp_path / "b", context=ros_context, parameter_overrides=bad)
+    with pytest.raises(ScenarioError, match=r"'flush_interval' = -1\.0"):
+        RecorderNode(output=tmp_path / "b", context=ros_context, flush_interval=-1.0)
+    assert not (tmp_path / "b").exists()
+    # an integer for a float key is taken as a float; the scenario goes to custom_data
+    rec = RecorderNode(output=tmp_path / "b", context=ros_context, flush_interval=2,
+                       parameter_overrides=scenario_overrides(scn),
                        scenario_file=config_dir / "fig2a_additive.yaml")
     try:
+        assert rec.get_parameter("flush_interval").value == 2.0
+        assert isinstance(rec.get_parameter("flush_interval").value, float)
+        assert rec.get_parameter("use_sim_time").value is True  # default for the recorder
+        assert rec.scenario.params == scn.params
         counts = rec.close()
     finally:
         rec.destroy_node()
     assert set(counts) == set(TOPICS)
     custom = open_bag(tmp_path / "b").custom_data
-    assert "scenario_file" in custom and "gaussian" in custom["scenario_file"]
-    assert custom["scenario"]  # from the file, since the parameters were not a valid scenario
+    assert "gaussian" in custom["scenario_file"]
+    assert load_scenario(config_dir / "fig2a_additive.yaml").to_yaml() == custom["scenario"]
+    assert custom["log_time_clock"] == "sim"
 
 
 # ---- the recorder as a process ------------------------------------------------------
@@ -161,6 +178,22 @@ def _start_recorder(out: Path, env: dict, *extra: str) -> subprocess.Popen:
         start_new_session=True,
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
+
+
+@pytest.fixture
+def start_recorder():
+    """``_start_recorder`` whose processes are killed at teardown if a test left them."""
+    procs: list[subprocess.Popen] = []
+
+    def start(out: Path, env: dict, *extra: str) -> subprocess.Popen:
+        procs.append(_start_recorder(out, env, *extra))
+        return procs[-1]
+
+    yield start
+    for proc in procs:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.communicate()
 
 
 class _Lockstep:
@@ -179,6 +212,7 @@ class _Lockstep:
         self.ex = make_executor("single", ctx)
         self.probe = Node("probe", context=ctx)
         self.recorder_matched: dict[str, int] = {}
+        self.recorder_ready = False
         self.probe.create_subscription(DiagnosticArray, "/recorder/ready", self._on_ready,
                                        STATUS_QOS)
         self.sim = SimulatorNode(context=ctx, parameter_overrides=overrides)
@@ -188,10 +222,13 @@ class _Lockstep:
             self.ex.add_node(n)
 
     def _on_ready(self, msg: DiagnosticArray) -> None:
-        self.recorder_matched = {kv.key: int(kv.value) for kv in msg.status[0].values}
+        self.recorder_matched = {kv.key: int(kv.value) for kv in msg.status[0].values
+                                 if kv.key != "ready"}
+        self.recorder_ready = says_ready(msg)
 
     def _matched(self) -> bool:
-        if not all(self.recorder_matched.get(t, 0) >= 1 for t in TOPICS):
+        if not (self.recorder_ready
+                and all(self.recorder_matched.get(t, 0) >= 1 for t in TOPICS)):
             return False
         ours = [p for n in (self.sim, self.ctrl) for p in n.publishers if p.topic_name in TOPICS]
         assert {p.topic_name for p in ours} == set(TOPICS)
@@ -215,20 +252,29 @@ class _Lockstep:
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_signal_finishes_the_bag(sig, config_dir, ros_context, ros_env, tmp_path, spin_until):
+def test_signal_finishes_the_bag(sig, config_dir, ros_context, ros_env, tmp_path, spin_until,
+                                 start_recorder):
     scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 0.5})
     out = tmp_path / "sig"
-    proc = _start_recorder(out, ros_env)
+    proc = start_recorder(out, ros_env)
     ls = _Lockstep(ros_context, scn, 2)
     try:
         ls.start(spin_until)
         assert spin_until(ls.ex, lambda: ls.sim.finished.done(), 60.0)
         pub = published(2, scn.n_steps)
+        # every reliable message has reached the recorder's reader (acknowledged): the stop
+        # must take them all before it finishes the bag
+        for p in [*ls.sim.publishers, *ls.ctrl.publishers]:
+            if p.topic_name in TOPICS and p.topic_name != "/clock":
+                assert p.wait_for_all_acked(Duration(seconds=30)), p.topic_name
     finally:
         ls.close()
     proc.send_signal(sig)
     output, _ = proc.communicate(timeout=30)
     assert proc.returncode == 0, output
+    # a clean stop: nothing logged as an error (once, rosout publishing after shutdown)
+    assert "Failed to publish" not in output and "Traceback" not in output, output
+    assert "[ERROR]" not in output, output
     assert (out / "metadata.yaml").is_file()
     bag = open_bag(out)
     with AnyReader([out]) as reader:
@@ -237,22 +283,22 @@ def test_signal_finishes_the_bag(sig, config_dir, ros_context, ros_env, tmp_path
             reader.deserialize(raw, conn.msgtype)
             n[conn.topic] += 1
     assert n == {k: v for k, v in bag.message_counts.items()}
-    assert 0 < n["/odom"] <= pub["/odom"]
     # matched both ways before the first publish: the run is recorded from its first message
     for topic in ("/odom", "/sensors/left", "/sensors/right"):
-        assert next(bag.messages([topic]))[2] == 0, topic
-    assert n["/cmd_vel"] >= n["/sensors/left"] - 1 > 0
-    # no sync with the other process: the last messages may still be in flight at the signal
-    assert 1 <= n["/episode"] <= 2
+        assert min(m[2] for m in bag.messages([topic])) == 0, topic
+    # the simulator keeps publishing odom (and /clock, best effort) after its episodes
+    assert {k: v for k, v in n.items() if k not in ("/odom", "/clock")} == {
+        k: v for k, v in pub.items() if k not in ("/odom", "/clock")}
+    assert n["/odom"] >= pub["/odom"] and 0 < n["/clock"]
 
 
 def test_sigkill_then_recover_loses_at_most_the_flush_interval(
-    config_dir, ros_context, ros_env, tmp_path, spin_until
+    config_dir, ros_context, ros_env, tmp_path, spin_until, start_recorder
 ):
     flush = 0.2
     scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 100.0})
     out = tmp_path / "killed"
-    proc = _start_recorder(out, ros_env, "-p", f"flush_interval:={flush}")
+    proc = start_recorder(out, ros_env, "-p", f"flush_interval:={flush}")
     ls = _Lockstep(ros_context, scn, 1)
     samples: list[tuple[float, int]] = []
     try:
@@ -278,3 +324,84 @@ def test_sigkill_then_recover_loses_at_most_the_flush_interval(
     with AnyReader([tmp_path / "recovered"]) as reader:
         odom = sum(1 for c, _t, _r in reader.messages() if c.topic == "/odom")
     assert odom == got
+
+
+def test_process_finishes_after_n_complete_episodes_in_sim_time(
+    config_dir, ros_context, ros_env, tmp_path, spin_until, start_recorder
+):
+    """``episodes:=2``: the recorder exits 0 by itself once it holds 2 whole episodes."""
+    import json
+
+    scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 0.5})
+    out = tmp_path / "two"
+    proc = start_recorder(out, ros_env, "-p", "episodes:=2")
+    ls = _Lockstep(ros_context, scn, 3)
+    try:
+        ls.start(spin_until)
+        assert spin_until(ls.ex, lambda: ls.sim.finished.done(), 60.0)
+        output, _ = proc.communicate(timeout=30)
+    finally:
+        ls.close()
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, output
+    assert "error" not in output.lower(), output
+    bag = open_bag(out)
+    custom = bag.custom_data
+    episodes = json.loads(custom["episodes"])
+    assert episodes["/"]["complete"][:2] == [0, 1], episodes
+    assert custom["log_time_clock"] == "sim"
+    n = scn.n_steps
+    odom = list(bag.messages(["/odom"]))
+    assert len(odom) >= 2 * (n + 1)
+    # log_time follows /clock: it is the sim time of receipt (the last /clock taken), never
+    # the wall clock.  A message is taken after it was published, and /clock t_k goes out
+    # next to the odom stamped t_k, so log_time >= stamp - h; and no log time exceeds the
+    # last sim time published.  (How far the recorder lags in between is scheduling.)
+    h_ns = round(scn.step * 1e9)
+    t_end = 3 * n * h_ns
+    for _topic, log_ns, stamp_ns, _data in odom:
+        assert stamp_ns - h_ns <= log_ns <= t_end, (log_ns, stamp_ns)
+    assert odom[2 * (n + 1) - 1][2] == 2 * n * h_ns
+
+
+def test_two_robots_in_namespaces_one_clock_one_bag(config_dir, ros_context, tmp_path,
+                                                    spin_until):
+    """Two lockstep robots, one /clock, one recorder: each equals its batch paths."""
+    from rclpy.parameter import Parameter
+
+    from braitenberg_ros.analysis.bag import read_bag_episodes
+    from braitenberg_ros.engines.ensemble import simulate_ensemble
+
+    base = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 0.3})
+    robots = {"/r1": (base, True), "/r2": (base.replace(seed=12), False)}
+    out = tmp_path / "two_robots"
+    rec = RecorderNode(output=out, context=ros_context, namespaces=list(robots), episodes=2,
+                       parameter_overrides=scenario_overrides(base))
+    nodes: list[Node] = [rec]
+    for ns, (scn, clock) in robots.items():
+        ov = [*scenario_overrides(scn, mode="lockstep", episodes=2),
+              Parameter("publish_clock", value=clock)]
+        nodes.append(SimulatorNode(context=ros_context, namespace=ns, parameter_overrides=[
+            *ov, Parameter("wait_for", value=["/recorder"])]))
+        nodes.append(ControllerNode(context=ros_context, namespace=ns, parameter_overrides=ov))
+    ex = make_executor("single", ros_context)
+    for n in nodes:
+        ex.add_node(n)
+    try:
+        assert spin_until(ex, rec.finished.done, 60.0), rec.counts
+    finally:
+        for n in nodes:
+            ex.remove_node(n)
+            n.destroy_node()
+        ex.shutdown()
+    bag = open_bag(out)
+    assert set(bag.topics) == {f"{ns}/{t}" for ns in robots for t in (
+        "sensors/left", "sensors/right", "cmd_vel", "odom", "episode")} | {"/clock"}
+    assert rec.episodes_recorded() == {f"{ns}/": {"complete": [0, 1], "partial": []}
+                                       for ns in robots}
+    for ns, (scn, _clock) in robots.items():
+        got = read_bag_episodes(out, namespace=ns)
+        batch = simulate_ensemble(scn, 2, model="sensor", keep_paths=2, workers=1)
+        assert list(got.indices) == [0, 1] and got.seed == scn.seed
+        np.testing.assert_allclose(got.paths, batch.paths, rtol=0, atol=1e-9)
