@@ -134,13 +134,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write into a non-empty output directory, replacing report files")
     _add_closure_option(s)
     s.set_defaults(func=cmd_simulate)
-    for extra in _EXTRA_COMMANDS:
-        extra(sub)
+    for add in (_add_run, _add_analyze, _add_recover, _add_theory, _add_sweep):
+        add(sub)
     return p
-
-
-#: Subcommands registered by later layers of the CLI (run, analyze, recover).
-_EXTRA_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = []
 
 
 # ---- run ----------------------------------------------------------------------------
@@ -227,7 +223,6 @@ def _add_recover(sub: argparse._SubParsersAction) -> None:
     s.set_defaults(func=cmd_recover)
 
 
-_EXTRA_COMMANDS.extend([_add_run, _add_analyze, _add_recover, _add_theory, _add_sweep])
 
 
 def main(argv: Sequence[str] | None = None) -> int:

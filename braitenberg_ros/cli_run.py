@@ -148,7 +148,7 @@ def _run(args: argparse.Namespace, scenario: Any, out: Path, domain: int) -> int
         # run() returns once the recorder has taken everything published (res.drained).
         res = run(scenario, args.episodes, context=ctx, extra_nodes=[rec],
                   executor=args.executor or DEFAULT_EXECUTOR, progress=progress,
-                  namespace=args.namespace)
+                  namespace=args.namespace, wait_for=[rec.get_fully_qualified_name()])
         # Finish the bag even if a signal comes again now.
         for s in STOP_SIGNALS:
             signal.signal(s, signal.SIG_IGN)

@@ -101,7 +101,7 @@ RECORDER_PARAMS: tuple[Param, ...] = (
           "refused)"),
     Param("compression", "str", "zstd", "MCAP chunk compression",
           choices=("zstd", "lz4", "none")),
-    Param("flush_interval", "float", 1.0, "finish and flush a chunk once it is this old: "
+    Param("flush_interval", "float", 0.25, "finish and flush a chunk once it is this old: "
           "bounds the loss on a crash", "s", low=0.0, high=3600.0),
     Param("max_bag_size", "int", 0, "split to a new file at this size, 0 = never", "bytes",
           low=0.0),

@@ -174,7 +174,10 @@ max_bag_duration, scenario_file, episodes : optional
             flush_interval_s=float(p["flush_interval"]),
             max_bag_size=int(p["max_bag_size"]) or None,
             max_bag_duration=float(p["max_bag_duration"]) or None, custom_data=data,
-            clock="sim" if self._sim_time else "system")
+            clock="sim" if self._sim_time else "system",
+            # an episode message starts a new chunk, so a crash loses only the episode in
+            # progress (bags/writer.py; test_bags_sigkill.py measures the bound)
+            flush_before=[t for t in self._topics.topics if t.rsplit("/", 1)[-1] == "episode"])
         self._clock = self.get_clock()
         self._clock_ns: int | None = None  # sim time of the last /clock taken
         self._log_ns = 0
