@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """ament_python build of braitenberg_ros, installable by pip and by colcon.
 
 ROS executables live in ``<prefix>/lib/braitenberg_ros/<name>`` (where ``ros2 run``

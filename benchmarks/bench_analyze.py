@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """analyze of a synthetic 500-episode x 1000-step bag vs merely iterating it with mcap.
 
 Writes odom + episode + sensors (real serialized messages) with BagWriter, then times, in
@@ -25,12 +26,13 @@ from sensor_msgs.msg import Illuminance
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "test"))
 
+from test_analysis_bag import _episode  # noqa: E402
+
 from braitenberg_ros.analysis import write_report  # noqa: E402
 from braitenberg_ros.analysis.bag import load_bag_ensemble  # noqa: E402
 from braitenberg_ros.bags import BagWriter  # noqa: E402
 from braitenberg_ros.engines import simulate_ensemble  # noqa: E402
 from braitenberg_ros.model import load_scenario  # noqa: E402
-from test_analysis_bag import _episode  # noqa: E402
 
 _NS = 1_000_000_000
 

@@ -1,4 +1,5 @@
 #!/usr/bin/env python3
+# SPDX-License-Identifier: Apache-2.0
 """Benchmark: BagWriter versus the raw ``mcap`` Writer on pre-serialized Odometry.
 
 Run on demand (not part of the test suite)::

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Benchmark of the batch engines on the Fig. 3 scenario (run on demand, not a test).
 
 Compares, in one run on this machine, in path-steps per second:

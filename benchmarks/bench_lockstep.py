@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Lockstep throughput: simulator + controller vs a raw rclpy ping-pong of the same messages.
 
 The raw ping-pong is the ceiling the middleware allows: node A publishes an Illuminance pair

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Realtime mode at 100 Hz (h = 10 ms): achieved rate and jitter of the step period.
 
 Simulator (realtime) + controller in one process on one executor; the periods between the

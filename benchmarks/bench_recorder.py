@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The in-process recorder keeps up with the fastest lockstep run, with zero loss.
 
 For each executor: a run without recorder, then one with it; counts per topic are

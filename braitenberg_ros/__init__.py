@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """braitenberg_ros: Braitenberg vehicle 3a with noisy sensors on ROS 2 Jazzy.
 
 Layers (imports point down only):

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The ``braitenberg`` command (layer 7): simulate, run, analyze, recover.
 
 Examples
@@ -18,8 +19,8 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Callable, Sequence
 
 from . import __version__
 

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Shared ROS isolation fixtures (rclpy test style: fresh context per test, no sleeps).
 
 * ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` for the whole session, set before any
@@ -18,8 +19,8 @@ from __future__ import annotations
 import itertools
 import os
 import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Callable, Iterator
 
 import pytest
 
@@ -67,7 +68,7 @@ def ros_domain() -> Iterator[int]:
 
 
 @pytest.fixture
-def ros_context(ros_domain: int) -> Iterator["Context"]:
+def ros_context(ros_domain: int) -> Iterator[Context]:
     """A fresh, initialised rclpy context on the test's domain; shut down afterwards."""
     import rclpy
     from rclpy.context import Context
@@ -92,7 +93,7 @@ def ros_env(ros_domain: int) -> dict[str, str]:
 
 
 def _spin_until(
-    executor: "Executor", predicate: Callable[[], bool], timeout: float, step: float = 0.05
+    executor: Executor, predicate: Callable[[], bool], timeout: float, step: float = 0.05
 ) -> bool:
     """Spin ``executor`` until ``predicate()`` is true or ``timeout`` seconds passed."""
     deadline = time.monotonic() + timeout

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """analyze: recorded lockstep bags equal the batch sensor model; contract-only bags; bad input."""
 
 from __future__ import annotations

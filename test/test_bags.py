@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Bags layer: rosbag2-compatible MCAP bags read back by rosbags and mcap-ros2-support.
 
 Real rclpy message classes and ``rclpy.serialization`` throughout (no mocks).

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Chunk flushing: what a reader sees on disk while the writer is still open.
 
 ``BagWriter`` relies on ``mcap.writer.Writer.flush()`` (or, for old mcap releases, the

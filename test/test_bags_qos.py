@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """QoS profiles → rosbag2 YAML form, from real rclpy profiles and real endpoint infos."""
 
 from __future__ import annotations

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Crash safety: a writer killed with SIGKILL, then recovery into a clean bag; reader errors."""
 
 from __future__ import annotations
@@ -203,8 +204,8 @@ def test_open_bag_errors(tmp_path: Path) -> None:
     with pytest.raises(BagMetadataMissingError, match=needs):
         open_bag(empty)
 
-    from std_msgs.msg import String
     from rclpy.serialization import serialize_message
+    from std_msgs.msg import String
 
     with BagWriter(tmp_path / "b") as bag:
         bag.add_topic("/s", "std_msgs/msg/String")

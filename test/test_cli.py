@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The ``braitenberg`` command: simulate's outputs (contract columns) and its errors."""
 
 from __future__ import annotations

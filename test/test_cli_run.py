@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """``braitenberg run`` end to end as a user runs it: a bag, and a clean stop on Ctrl-C."""
 
 from __future__ import annotations

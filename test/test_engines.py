@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Batch engines against first principles, exact solutions and seeded Monte Carlo.
 
 Tolerances come from standard errors (4 SE) plus the known step bias; every test is
@@ -16,8 +17,15 @@ import pytest
 from braitenberg_ros.engines import draw_noise, noiseless_trajectory, simulate_ensemble
 from braitenberg_ros.engines.stats import EnsembleStats
 from braitenberg_ros.model import (
-    Exponential, Linear, LinearGradient, load_scenario, sde_step, sensor_readings, sensor_step,
-    stream, wheel_twist,
+    Exponential,
+    Linear,
+    LinearGradient,
+    load_scenario,
+    sde_step,
+    sensor_readings,
+    sensor_step,
+    stream,
+    wheel_twist,
 )
 
 ROOT = Path(__file__).resolve().parents[1]

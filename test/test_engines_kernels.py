@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The numba backend of the batch engine against the numpy reference.
 
 Both backends draw the same normals per path (``stream(seed, i)``), so they must agree
@@ -16,11 +17,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from braitenberg_ros.engines import simulate_ensemble
-from braitenberg_ros.engines import kernels
+from braitenberg_ros.engines import kernels, simulate_ensemble
 from braitenberg_ros.engines.stats import EnsembleStats
 from braitenberg_ros.model import load_scenario, sde_step, sensor_step
-from braitenberg_ros.model.stimulus import Gaussian, LinearGradient, Constant, Sum
+from braitenberg_ros.model.stimulus import Constant, Gaussian, LinearGradient, Sum
 
 pytestmark = pytest.mark.skipif(not kernels.HAVE_NUMBA, reason="numba not importable")
 

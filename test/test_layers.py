@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Layers import only downward (design.md): checked on the source, module by module."""
 
 from __future__ import annotations

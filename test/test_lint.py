@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Static checks: no undefined names, unused imports or syntax errors (ruff's F and E9 rules)."""
 
 from __future__ import annotations

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Bad input never crashes a node and never enters the state.
 
 Twists with NaN/inf/absurd values, parameters of the wrong type / out of range /

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """CdrTemplate: patched serialised messages deserialise to the message set field by field.
 
 The simulator and controller publish these bytes instead of message objects, so every

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Lockstep simulator + controller: the randomness contract, odom, episodes, reset.
 
 Episode i of a lockstep ROS run must equal path i of the batch sensor model
@@ -58,7 +59,8 @@ def test_lockstep_run_equals_batch_sensor_model(config_dir, ros_domain, config, 
 @pytest.mark.parametrize("executor", ["events", "single"])
 def test_run_without_timeout_returns(config_dir, ros_domain, executor):
     """timeout=None means no limit, not 'never return' (rclpy 7.1's EventsExecutor
-    dispatches no timers when spun without a timeout)."""
+    dispatches no timers when spun without a timeout).
+    """
     scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 0.5})
     res = run(scn, 2, executor=executor, domain_id=ros_domain, timeout=None)
     assert not res.timed_out and not res.interrupted
@@ -76,7 +78,8 @@ def test_seed_argument_overrides_scenario_seed(config_dir, ros_domain):
 
 def test_odom_and_episode_messages(config_dir, ros_context, spin_until):
     """Observed from a separate node: odom poses match the batch paths, stamps are monotonic,
-    and a late subscriber still gets every (latched) episode start."""
+    and a late subscriber still gets every (latched) episode start.
+    """
     scn = load_scenario(config_dir / "fig3_moments.yaml", {"duration": 0.5})
     n_ep = 3
     overrides = scenario_overrides(scn, mode="lockstep", episodes=n_ep)

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Simulator and controller as two processes, started the way ``ros2 run`` resolves them.
 
 ``<prefix>/lib/braitenberg_ros/{simulator,controller}`` with ``--ros-args --params-file``;

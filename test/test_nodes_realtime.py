@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Realtime mode: the steady timer holds its rate and the watchdog stops the vehicle."""
 
 from __future__ import annotations

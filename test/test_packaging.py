@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The package installs the ROS way: ros2run resolution after pip install and after colcon build.
 
 ros2cli is not on PyPI, so resolution is checked the way ``ros2 run`` does it:

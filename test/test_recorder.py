@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The recorder: zero-loss lockstep bags read by rosbags and mcap-ros2, signals, SIGKILL.
 
 Real rclpy, real files, third-party readers; the recorder runs in-process (on the runner's

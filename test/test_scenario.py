@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Scenario files: loading, round trip, and every validation error with its message."""
 
 from __future__ import annotations
@@ -10,8 +11,15 @@ import pytest
 import yaml
 
 from braitenberg_ros.model import (
-    Additive, Exponential, Gaussian, Linear, LinearGradient, Scenario, ScenarioError,
-    Vanishing, load_scenario,
+    Additive,
+    Exponential,
+    Gaussian,
+    Linear,
+    LinearGradient,
+    Scenario,
+    ScenarioError,
+    Vanishing,
+    load_scenario,
 )
 
 ROOT = Path(__file__).resolve().parents[1]

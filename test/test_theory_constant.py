@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Constant stimulus: exact heading variance, mean and covariance vs seeded Monte Carlo.
 
 The Monte Carlo runs the real SDE model step (``sde_step``) in a seeded numpy loop.  In a

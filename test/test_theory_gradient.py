@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Constant-gradient heading theory (Section III-B) against first principles and Monte Carlo.
 
 Nothing here is tested against a printed formula alone: the von Mises law is checked as

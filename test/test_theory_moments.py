@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Moment equations (9), (13), (14), corrected, against independent computations and MC.
 
 * Jacobian and Hessians of the drift against Richardson-extrapolated finite differences
@@ -236,7 +237,8 @@ def fig3_mc():
 
 def _z_scores(X, Y, mean, cov):
     """(mean z, cov z) with SE from the samples and the coupled-2h step bias subtracted out
-    of the budget: |est - theory| / (SE + 2 |bias| / 4)."""
+    of the budget: |est - theory| / (SE + 2 |bias| / 4).
+    """
     n = X.shape[1]
     m = X.mean(axis=1)
     se = X.std(axis=1) / np.sqrt(n)

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Constant-gradient theory against Monte Carlo of the *full* SDE model (Fig. 4a, 4b).
 
 The heading theory (von Mises, circular-moment hierarchy) is derived from the decoupled

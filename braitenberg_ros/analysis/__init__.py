@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Layer 6, analysis: ensembles (batch or recorded) -> moments, theory, tables and plots.
 
 Never imports the ROS nodes.

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Recorded bags -> episodes on a common time grid -> an :class:`~.report.Ensemble`.
 
 The contract of a bag (design.md) is two topics:
@@ -53,13 +54,13 @@ from ..model.scenario import ScenarioError
 from .report import Ensemble
 
 __all__ = [
-    "load_bag_ensemble",
-    "BagEpisodes",
-    "read_bag_episodes",
-    "parse_odometry",
-    "scenario_from_custom_data",
-    "ODOM_TYPE",
     "EPISODE_TYPE",
+    "ODOM_TYPE",
+    "BagEpisodes",
+    "load_bag_ensemble",
+    "parse_odometry",
+    "read_bag_episodes",
+    "scenario_from_custom_data",
 ]
 
 log = logging.getLogger(__name__)

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """PNG figures in the spirit of the paper's Figs. 2-4, readable without the paper.
 
 * ``trajectories.png`` (Fig. 2): individual paths over the stimulus, their mean and
@@ -38,7 +39,7 @@ def _pyplot():
 
 
 def write_plots(
-    ens: "Ensemble", sol: MomentSolution, noiseless: NDArray[np.float64], out_dir: Path
+    ens: Ensemble, sol: MomentSolution, noiseless: NDArray[np.float64], out_dir: Path
 ) -> list[str]:
     """Write the figures; return their file names."""
     plt = _pyplot()

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Tables and summary of an ensemble against the theory: the output of ``simulate`` and ``analyze``.
 
 Both commands reduce an ensemble (batch-engine paths or recorded episodes) to
@@ -30,7 +31,7 @@ from .. import __version__
 from ..engines import EnsembleResult, EnsembleStats, noiseless_trajectory
 from ..theory import GradientTheory, moment_equations, scalar_results, wrap_angle
 
-__all__ = ["MOMENT_COLUMNS", "Ensemble", "write_report", "write_moments_csv", "read_moments_csv"]
+__all__ = ["MOMENT_COLUMNS", "Ensemble", "read_moments_csv", "write_moments_csv", "write_report"]
 
 log = logging.getLogger(__name__)
 

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Layer 4: rosbag2-compatible MCAP bags (writing, reading, recovery).
 
 Bags written here read like those of ``ros2 bag record -s mcap`` (Jazzy) in rosbags,

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """YAML helpers shared by the writer, reader and recovery.
 
 rosbag2 never writes YAML anchors/aliases; PyYAML emits ``&id001``/``*id001`` for repeated
@@ -17,7 +18,7 @@ __all__ = ["NoAliasSafeDumper", "dump", "load"]
 class NoAliasSafeDumper(yaml.SafeDumper):
     """A ``SafeDumper`` that writes repeated objects out in full instead of aliasing them."""
 
-    def ignore_aliases(self, data: Any) -> bool:  # noqa: D102 - see class docstring
+    def ignore_aliases(self, data: Any) -> bool:
         return True
 
 

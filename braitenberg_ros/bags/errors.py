@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Exceptions raised by the bags layer.
 
 Every error derives from :class:`BagError` so callers can catch the whole family at
@@ -10,10 +11,10 @@ from __future__ import annotations
 __all__ = [
     "BagError",
     "BagExistsError",
-    "BagNotFoundError",
-    "BagMetadataMissingError",
-    "BagTruncatedError",
     "BagFormatError",
+    "BagMetadataMissingError",
+    "BagNotFoundError",
+    "BagTruncatedError",
     "MessageTypeNotFoundError",
 ]
 

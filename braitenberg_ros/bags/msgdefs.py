@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Message definitions and type hashes of installed ROS 2 message types.
 
 rosbag2 stores, for every message type, a *schema* in the ``ros2msg`` format: the type's
@@ -26,15 +27,15 @@ from pathlib import Path
 from .errors import BagFormatError, MessageTypeNotFoundError
 
 __all__ = [
-    "ensure_ament_prefix_path",
-    "normalize_type_name",
-    "find_msg_file",
-    "get_msg_text",
-    "get_type_hash",
-    "get_message_definition",
-    "msg_dependencies",
     "BUILTIN_TYPES",
     "SCHEMA_SEPARATOR",
+    "ensure_ament_prefix_path",
+    "find_msg_file",
+    "get_message_definition",
+    "get_msg_text",
+    "get_type_hash",
+    "msg_dependencies",
+    "normalize_type_name",
 ]
 
 _log = logging.getLogger(__name__)

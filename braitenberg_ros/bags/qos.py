@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """QoS profiles in rosbag2's YAML form (metadata version 9, Jazzy).
 
 rosbag2 stores the QoS profiles offered by a topic's publishers as a list of mappings::
@@ -26,10 +27,10 @@ __all__ = [
     "INFINITE_DURATION",
     "INT64_MAX",
     "QOS_KEYS",
-    "duration_to_dict",
-    "qos_to_dict",
-    "qos_profiles_to_list",
     "default_qos_dict",
+    "duration_to_dict",
+    "qos_profiles_to_list",
+    "qos_to_dict",
 ]
 
 #: Largest signed 64-bit integer: RMW_DURATION_INFINITE in nanoseconds.

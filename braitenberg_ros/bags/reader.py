@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Read rosbag2 MCAP bags: a bag directory (with ``metadata.yaml``) or one ``.mcap`` file.
 
 The fast path hands out the CDR bytes without deserialising them; :func:`deserialize`
@@ -31,7 +32,7 @@ from .msgdefs import normalize_type_name
 from .qos import INT64_MAX
 from .writer import METADATA_RECORD_KEY, METADATA_RECORD_NAME, ROS_DISTRO, ROSBAG2_VERSION
 
-__all__ = ["Bag", "open_bag", "deserialize", "Message"]
+__all__ = ["Bag", "Message", "deserialize", "open_bag"]
 
 _log = logging.getLogger(__name__)
 

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Recover the readable part of a bag whose writer died (SIGKILL, power loss, full disk).
 
 Such a bag has MCAP files without summary or footer, and usually no ``metadata.yaml``.

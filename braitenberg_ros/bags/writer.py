@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Write rosbag2-compatible MCAP bags (what ``ros2 bag record -s mcap`` writes on Jazzy).
 
 A bag is a directory ``<name>/`` holding ``<name>_0.mcap`` (``_1``, ... when split) and
@@ -38,12 +39,12 @@ from .msgdefs import get_message_definition, get_type_hash, normalize_type_name
 from .qos import INT64_MAX, qos_profiles_to_list
 
 __all__ = [
-    "BagWriter",
-    "TopicInfo",
+    "METADATA_RECORD_KEY",
+    "METADATA_RECORD_NAME",
     "ROSBAG2_VERSION",
     "ROS_DISTRO",
-    "METADATA_RECORD_NAME",
-    "METADATA_RECORD_KEY",
+    "BagWriter",
+    "TopicInfo",
     "bag_file_name",
 ]
 

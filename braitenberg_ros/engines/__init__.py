@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Layer 2, the engines: vectorised Euler--Maruyama ensembles and the noiseless path."""
 
 from .deterministic import noiseless_trajectory

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The noiseless trajectory, integrated with ``scipy.integrate.solve_ivp`` (RK45, adaptive)."""
 
 from __future__ import annotations

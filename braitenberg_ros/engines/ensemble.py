@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Vectorised Euler--Maruyama ensembles of vehicle 3a (SDE model and sensor model).
 
 Paths are simulated in batches (a batch axis, as in diffrax); each batch draws the
@@ -34,8 +35,8 @@ import multiprocessing as mp
 import os
 import sys
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -46,7 +47,7 @@ from ..model.scenario import Scenario
 from .stats import EnsembleStats
 from .streams import BatchStreams
 
-__all__ = ["MODELS", "BACKENDS", "EnsembleResult", "simulate_ensemble", "time_grid", "draw_noise"]
+__all__ = ["BACKENDS", "MODELS", "EnsembleResult", "draw_noise", "simulate_ensemble", "time_grid"]
 
 MODELS = ("sde", "sensor")
 BACKENDS = ("numba", "numpy")

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Fused numba kernels for the batch engine: K Euler--Maruyama steps of B paths at once.
 
 The numpy step functions of :mod:`braitenberg_ros.model.dynamics` are the reference
@@ -54,7 +55,7 @@ except ImportError:  # pragma: no cover - exercised only without numba
     _nb = None
     HAVE_NUMBA = False
 
-__all__ = ["HAVE_NUMBA", "KernelParams", "kernel_params", "run_block", "block_stats"]
+__all__ = ["HAVE_NUMBA", "KernelParams", "block_stats", "kernel_params", "run_block"]
 
 # type codes
 STIM_CONSTANT, STIM_LINEAR, STIM_GAUSSIAN = 0, 1, 2

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Online ensemble statistics on a time grid, mergeable across batches of paths.
 
 Memory is O(T) whatever the number of paths: each batch contributes its count,
@@ -45,7 +46,7 @@ class EnsembleStats:
     c2: NDArray[np.complex128]
 
     @classmethod
-    def empty(cls, n_times: int) -> "EnsembleStats":
+    def empty(cls, n_times: int) -> EnsembleStats:
         """No paths yet."""
         return cls(
             0,
@@ -56,7 +57,7 @@ class EnsembleStats:
         )
 
     @classmethod
-    def from_paths(cls, traj: NDArray[np.float64], block: int = 64) -> "EnsembleStats":
+    def from_paths(cls, traj: NDArray[np.float64], block: int = 64) -> EnsembleStats:
         """Statistics of one batch; ``traj`` has shape (T, 3, B) (time, component, path).
 
         Works through ``block`` time rows at a time so that the temporaries stay small.
@@ -79,7 +80,7 @@ class EnsembleStats:
         self.c1[rows] = c.sum(axis=1) + 1j * s.sum(axis=1)
         self.c2[rows] = (c * c - s * s).sum(axis=1) + 2j * (c * s).sum(axis=1)
 
-    def merge(self, other: "EnsembleStats") -> "EnsembleStats":
+    def merge(self, other: EnsembleStats) -> EnsembleStats:
         """Combine with another batch (Chan et al. pairwise update)."""
         if other.n == 0:
             return self

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Many per-path noise streams at once: the states of ``stream(seed, i)`` without its cost.
 
 :func:`braitenberg_ros.model.rng.stream` builds ``default_rng(SeedSequence(seed,
@@ -18,7 +19,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["pcg64_states", "BatchStreams"]
+__all__ = ["BatchStreams", "pcg64_states"]
 
 _M32 = 0xFFFFFFFF
 _M128 = (1 << 128) - 1

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Layer 1, the model: stimuli, connections, noise laws, geometry, scenarios, one step.
 
 numpy/scipy only; nothing here imports rclpy.
@@ -21,9 +22,30 @@ from .stimulus import Constant, Gaussian, LinearGradient, Stimulus, Sum
 from .vehicle import Vehicle
 
 __all__ = [
-    "Additive", "Connection", "Constant", "Exponential", "Gaussian", "Linear",
-    "LinearGradient", "NoiseLaw", "Param", "Scenario", "ScenarioError", "Stimulus", "Sum",
-    "Vanishing", "Vehicle", "integrate_pose", "load_scenario", "sde_coefficients",
-    "sde_drift", "sde_step", "sensor_drift", "sensor_readings", "sensor_step", "seed_sequence",
-    "stream", "wheel_twist",
+    "Additive",
+    "Connection",
+    "Constant",
+    "Exponential",
+    "Gaussian",
+    "Linear",
+    "LinearGradient",
+    "NoiseLaw",
+    "Param",
+    "Scenario",
+    "ScenarioError",
+    "Stimulus",
+    "Sum",
+    "Vanishing",
+    "Vehicle",
+    "integrate_pose",
+    "load_scenario",
+    "sde_coefficients",
+    "sde_drift",
+    "sde_step",
+    "seed_sequence",
+    "sensor_drift",
+    "sensor_readings",
+    "sensor_step",
+    "stream",
+    "wheel_twist",
 ]

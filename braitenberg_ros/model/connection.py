@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Connection functions F(s): sensor reading -> wheel speed (m/s).
 
 Vehicle 3a has ipsilateral, *decreasing* connections (F' < 0): each wheel slows
@@ -13,7 +14,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["Connection", "Linear", "Exponential"]
+__all__ = ["Connection", "Exponential", "Linear"]
 
 FloatArray = NDArray[np.float64]
 

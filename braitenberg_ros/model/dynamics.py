@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """One Euler--Maruyama step of the two models of vehicle 3a (vectorised over paths).
 
 Two different models (model-notes, "Discretisation"):
@@ -35,14 +36,14 @@ from .stimulus import Stimulus
 from .vehicle import Vehicle
 
 __all__ = [
-    "sensor_readings",
-    "wheel_twist",
     "integrate_pose",
-    "sensor_step",
     "sde_coefficients",
-    "sde_step",
     "sde_drift",
+    "sde_step",
     "sensor_drift",
+    "sensor_readings",
+    "sensor_step",
+    "wheel_twist",
 ]
 
 FloatArray = NDArray[np.float64]

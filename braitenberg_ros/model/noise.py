@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Sensor noise laws sigma(s): intensity of the white noise on each sensor.
 
 A sensor reading is S + sigma(S) * (white noise); sampled and held for a step h,
@@ -13,7 +14,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["NoiseLaw", "Additive", "Vanishing"]
+__all__ = ["Additive", "NoiseLaw", "Vanishing"]
 
 FloatArray = NDArray[np.float64]
 

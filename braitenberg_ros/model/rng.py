@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Randomness contract: (seed, index) alone determines a path's / an episode's noise.
 
 Path (or episode) ``i`` of root ``seed`` draws from
@@ -14,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["stream", "seed_sequence"]
+__all__ = ["seed_sequence", "stream"]
 
 
 def seed_sequence(seed: int, index: int) -> np.random.SeedSequence:

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Scenario files: one schema shared by the CLI, the engines and the ROS nodes.
 
 A scenario is a ROS 2 parameters file that applies to every node (design.md)::
@@ -26,9 +27,10 @@ and what is allowed.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any
 
 import yaml
 
@@ -38,12 +40,12 @@ from .stimulus import Constant, Gaussian, LinearGradient, Stimulus
 from .vehicle import Vehicle
 
 __all__ = [
+    "RUNTIME_PARAMS",
+    "SCENARIO_PARAMS",
+    "TYPED_SECTIONS",
     "Param",
     "Scenario",
     "ScenarioError",
-    "SCENARIO_PARAMS",
-    "RUNTIME_PARAMS",
-    "TYPED_SECTIONS",
     "load_scenario",
     "params_for_types",
 ]
@@ -298,7 +300,7 @@ class Scenario:
 
     # ---- construction -------------------------------------------------------------
     @classmethod
-    def from_flat(cls, flat: Mapping[str, Any], source: str = "<scenario>") -> "Scenario":
+    def from_flat(cls, flat: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
         """Validate dotted parameters (``{"stimulus.type": "gaussian", ...}``)."""
         flat = dict(flat)
         types: dict[str, str] = {}
@@ -329,13 +331,13 @@ class Scenario:
         return scn
 
     @classmethod
-    def from_params(cls, tree: Mapping[str, Any], source: str = "<scenario>") -> "Scenario":
+    def from_params(cls, tree: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
         """Validate a nested mapping, e.g. a file's ``ros__parameters`` block."""
         if not isinstance(tree, Mapping):
             raise ScenarioError(f"{source}: ros__parameters must be a mapping, got {tree!r}")
         return cls.from_flat(_flatten(tree), source)
 
-    def replace(self, **flat: Any) -> "Scenario":
+    def replace(self, **flat: Any) -> Scenario:
         """A copy with some dotted keys changed (``replace(**{"noise.sigma0": 0.0})``)."""
         merged = {**self.params, **self.runtime, **flat}
         for section in _SECTION_ORDER:  # drop keys of a replaced section type

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Stimulus fields S(x, y) with analytic gradient and Hessian.
 
 All methods are vectorised: ``x`` and ``y`` are arrays of the same shape (or
@@ -7,13 +8,14 @@ dimensionless intensity (think illuminance in arbitrary units).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Protocol, Sequence, runtime_checkable
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["Stimulus", "Constant", "LinearGradient", "Gaussian", "Sum"]
+__all__ = ["Constant", "Gaussian", "LinearGradient", "Stimulus", "Sum"]
 
 FloatArray = NDArray[np.float64]
 

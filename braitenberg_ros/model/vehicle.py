@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Differential-drive geometry of Braitenberg vehicle 3a (REP-103: x forward, y left).
 
 Conventions (model-notes): heading e = (cos th, sin th), left normal

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Publish a message serialised once, with its few changing numeric fields patched in place.
 
 rclpy's ``Publisher.publish(msg)`` converts the whole Python message to its C struct on
@@ -15,7 +16,8 @@ from __future__ import annotations
 import copy
 import functools
 import struct
-from typing import Any, Callable, Mapping
+from collections.abc import Callable, Mapping
+from typing import Any
 
 from rclpy.serialization import serialize_message
 

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The ``main()`` shared by the node executables (demo_nodes_py style) and bounded spinning.
 
 ``spin_node(factory, args, name=..., errors=...)`` does ``rclpy.init`` -> build the node ->
@@ -18,7 +19,7 @@ elsewhere.
 from __future__ import annotations
 
 import time
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import rclpy
 from rclpy.context import Context
@@ -30,7 +31,7 @@ from rclpy.task import Future
 
 from .executors import executor_from_env
 
-__all__ = ["spin_node", "spin_forever", "spin_until", "SPIN_SLICE"]
+__all__ = ["SPIN_SLICE", "spin_forever", "spin_node", "spin_until"]
 
 #: Longest single executor call while spinning without an end [s].
 SPIN_SLICE = 0.5

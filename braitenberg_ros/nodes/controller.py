@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The controller node: vehicle 3a's ipsilateral, decreasing connections.
 
 Subscribes ``sensors/left`` and ``sensors/right`` (sensor_msgs/msg/Illuminance), pairs the
@@ -23,7 +24,8 @@ from __future__ import annotations
 import math
 import sys
 import time
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import Twist
@@ -205,7 +207,6 @@ def main(args: list[str] | None = None) -> int:
     Returns 0 on a clean stop (SIGINT / SIGTERM), 1 if the parameters are invalid.
     """
     return spin_node(ControllerNode, args, name="controller", errors=(ScenarioError,))
-
 
 
 if __name__ == "__main__":

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Executor choice for the nodes: rclpy's EventsExecutor or SingleThreadedExecutor.
 
 ``rclpy.experimental.EventsExecutor`` runs the wait/dispatch loop in C++ and is several
@@ -15,7 +16,7 @@ from typing import Literal
 from rclpy.context import Context
 from rclpy.executors import Executor, SingleThreadedExecutor
 
-__all__ = ["ExecutorKind", "EXECUTOR_KINDS", "make_executor", "executor_from_env"]
+__all__ = ["EXECUTOR_KINDS", "ExecutorKind", "executor_from_env", "make_executor"]
 
 ExecutorKind = Literal["events", "single"]
 EXECUTOR_KINDS: tuple[str, ...] = ("events", "single")

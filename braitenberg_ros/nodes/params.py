@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """ROS parameters of the nodes, declared from the one scenario schema.
 
 Every node takes the same scenario file (``--ros-args --params-file FILE``, design.md), so
@@ -31,7 +32,8 @@ from __future__ import annotations
 
 import array
 import math
-from typing import Any, Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
+from typing import Any
 
 from rcl_interfaces.msg import (
     FloatingPointRange,
@@ -52,10 +54,10 @@ from ..model.scenario import (
 )
 
 __all__ = [
+    "RUNTIME_SCHEMA",
     "ScenarioParameters",
     "descriptor_for",
     "scenario_overrides",
-    "RUNTIME_SCHEMA",
 ]
 
 #: Runtime keys by name.

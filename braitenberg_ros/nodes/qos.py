@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Every QoS profile of the braitenberg_ros nodes, in one place (turtlesim style).
 
 * ``SENSOR_QOS`` and ``CMD_VEL_QOS`` -- reliable, keep-last with a deep queue.  In
@@ -23,7 +24,8 @@ from rclpy.qos import (
     ReliabilityPolicy,
 )
 
-__all__ = ["SENSOR_QOS", "CMD_VEL_QOS", "ODOM_QOS", "CLOCK_QOS", "EPISODE_QOS", "STATUS_QOS"]
+__all__ = ["CLOCK_QOS", "CMD_VEL_QOS", "EPISODE_QOS", "ODOM_QOS", "SENSOR_QOS", "STATUS_QOS"]
+
 
 def _reliable(depth: int = 100) -> QoSProfile:
     """Reliable, volatile, keep-last ``depth``: lossless for the lockstep ping-pong."""

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The recorder node: raw subscriptions -> a rosbag2-compatible MCAP bag.
 
 ``ros2 run braitenberg_ros recorder --ros-args -p output:=runs/bag1 [--params-file SCENARIO]``
@@ -57,9 +58,10 @@ import importlib
 import struct
 import sys
 import time
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -90,8 +92,14 @@ from ._main import spin_node
 from .params import _given_overrides
 from .qos import CLOCK_QOS, CMD_VEL_QOS, EPISODE_QOS, ODOM_QOS, SENSOR_QOS, STATUS_QOS
 
-__all__ = ["RecorderNode", "RecorderError", "DEFAULT_TOPICS", "CONTRACT_TOPICS", "READY_TOPIC",
-           "main"]
+__all__ = [
+    "CONTRACT_TOPICS",
+    "DEFAULT_TOPICS",
+    "READY_TOPIC",
+    "RecorderError",
+    "RecorderNode",
+    "main",
+]
 
 #: Topics recorded by default (relative names resolve in the recorder's namespace).
 DEFAULT_TOPICS: tuple[str, ...] = (
@@ -629,7 +637,6 @@ def main(args: list[str] | None = None) -> int:
     """
     return spin_node(RecorderNode, args, name="recorder",
                      errors=(RecorderError, BagError, ScenarioError))
-
 
 
 if __name__ == "__main__":

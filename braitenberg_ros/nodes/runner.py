@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Run N lockstep episodes with simulator + controller (+ extra nodes) in one process.
 
 No launch system is needed: the nodes are composed on ONE executor in this process::
@@ -23,8 +24,9 @@ does) says it has taken everything published (``RunResult.published``), bounded 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from typing import Callable, Iterable, Union
+from typing import Union
 
 import numpy as np
 import rclpy
@@ -40,8 +42,14 @@ from .executors import make_executor
 from .params import scenario_overrides
 from .simulator import EpisodeEnd, SimulatorNode
 
-__all__ = ["run", "RunResult", "EpisodeResult", "ProgressCallback", "NodeFactory",
-           "DEFAULT_EXECUTOR"]
+__all__ = [
+    "DEFAULT_EXECUTOR",
+    "EpisodeResult",
+    "NodeFactory",
+    "ProgressCallback",
+    "RunResult",
+    "run",
+]
 
 #: Executor used by :func:`run` unless told otherwise (see benchmarks/bench_lockstep.py).
 DEFAULT_EXECUTOR = "events"

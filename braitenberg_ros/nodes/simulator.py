@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The simulator node: pose, noisy light sensors, sim time, episodes.
 
 Publishes (relative names, so a namespace gives several robots; QoS in :mod:`.qos`):
@@ -55,8 +56,9 @@ import collections
 import math
 import sys
 import time
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -78,7 +80,7 @@ from ._main import spin_node
 from .params import ScenarioParameters
 from .qos import CLOCK_QOS, CMD_VEL_QOS, EPISODE_QOS, ODOM_QOS, SENSOR_QOS
 
-__all__ = ["SimulatorNode", "EpisodeEnd", "main"]
+__all__ = ["EpisodeEnd", "SimulatorNode", "main"]
 
 _NS = 1_000_000_000
 
@@ -560,7 +562,6 @@ def main(args: list[str] | None = None) -> int:
     naming the key, is logged on stderr).
     """
     return spin_node(SimulatorNode, args, name="simulator", errors=(ScenarioError,))
-
 
 
 if __name__ == "__main__":

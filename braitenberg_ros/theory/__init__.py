@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Layer 3, theory: moment equations (corrected) and exact results for the SDE model.
 
 * :func:`moment_equations` -- eqs. (9), (13), (14) corrected (the 1/2 in the trace term),

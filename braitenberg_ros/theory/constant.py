@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Constant stimulus (grad S = 0): exact mean and covariance of the SDE model.
 
 With S = s0 everywhere, q = 0, so D2 = 0 and D- = D+ = D1 = F'(s0) sigma(s0) (eq. 6
@@ -108,7 +109,7 @@ class ConstantTheory:
     initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     @classmethod
-    def from_scenario(cls, scenario: Scenario) -> "ConstantTheory":
+    def from_scenario(cls, scenario: Scenario) -> ConstantTheory:
         """Build from a scenario with a constant stimulus (any connection and noise law).
 
         Raises

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Constant gradient, linear connection, additive noise: exact heading results (Section III-B).
 
 For S = offset + g . x (g = |grad S|, psi = atan2(g_y, g_x)), F(s) = a0 - a1 s and
@@ -82,7 +83,7 @@ class GradientTheory:
                 raise ValueError(f"GradientTheory: {name} must be > 0, got {getattr(self, name)!r}")
 
     @classmethod
-    def from_scenario(cls, scenario: Scenario) -> "GradientTheory":
+    def from_scenario(cls, scenario: Scenario) -> GradientTheory:
         """Build from a scenario with linear stimulus, linear connection and additive noise.
 
         Raises
