@@ -53,7 +53,7 @@ class Ping(Node):
         super().__init__("ping", context=context)
         self.n, self.i = n, 0
         self.done = Future()
-        self.r, self.l = Illuminance(), Illuminance()
+        self.right, self.left = Illuminance(), Illuminance()
         self.pub_r = self.create_publisher(Illuminance, "bench/right", SENSOR_QOS)
         self.pub_l = self.create_publisher(Illuminance, "bench/left", SENSOR_QOS)
         self.create_subscription(Twist, "bench/cmd", self.on_cmd, CMD_VEL_QOS)
@@ -64,10 +64,10 @@ class Ping(Node):
         return self.pub_l.get_subscription_count() > 0 and self.count_publishers("bench/cmd") > 0
 
     def send(self) -> None:
-        self.r.header.stamp.nanosec = self.l.header.stamp.nanosec = self.i % 1_000_000_000
-        self.r.illuminance = self.l.illuminance = float(self.i)
-        self.pub_r.publish(self.r)
-        self.pub_l.publish(self.l)
+        self.right.header.stamp.nanosec = self.left.header.stamp.nanosec = self.i % 1_000_000_000
+        self.right.illuminance = self.left.illuminance = float(self.i)
+        self.pub_r.publish(self.right)
+        self.pub_l.publish(self.left)
 
     def start(self) -> None:
         self.t0 = time.perf_counter()

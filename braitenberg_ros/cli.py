@@ -34,7 +34,7 @@ class CLIError(Exception):
 
 
 def _progress(total: int, desc: str, unit: str) -> tuple[Callable[[int], None], Callable[[], None]]:
-    """A tqdm bar (to stderr, only on a terminal or when long) as (update, close)."""
+    """Make a tqdm bar (to stderr, only on a terminal or when long) as (update, close)."""
     from tqdm import tqdm
 
     bar = tqdm(total=total, desc=desc, unit=unit, disable=None, dynamic_ncols=True, leave=False)
@@ -91,7 +91,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 # ---- parser -----------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser (every option documented in --help)."""
+    """Build the argument parser (every option documented in --help)."""
     p = argparse.ArgumentParser(
         prog="braitenberg",
         description="Braitenberg vehicle 3a with noisy sensors: batch ensembles, the ROS 2 "
@@ -103,7 +103,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     s = sub.add_parser(
-        "simulate", help="batch ensemble without ROS -> moments.csv, theory.csv, summary.json, plots",
+        "simulate",
+        help="batch ensemble without ROS -> moments.csv, theory.csv, summary.json, plots",
         description="Simulate an ensemble of paths with the vectorised Euler-Maruyama engine "
         "(no ROS) and compare its moments with the corrected moment equations and exact "
         "results. Path i depends only on (seed, i).",
@@ -152,7 +153,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     scenario = _load(args.scenario, overrides)
     out = Path(args.out)
     if out.exists() or out.is_symlink():
-        raise CLIError(f"--out {out}: already exists; a bag is never overwritten (choose a new name)")
+        raise CLIError(
+            f"--out {out}: already exists; a bag is never overwritten (choose a new name)"
+        )
     if args.episodes < 1:
         raise CLIError(f"--episodes {args.episodes}: must be >= 1")
     ns = "/" + args.namespace.strip("/") if args.namespace.strip("/") else ""
@@ -233,7 +236,8 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd",
                    help="MCAP chunk compression (default zstd)")
     s.add_argument("--flush-interval", type=float, default=1.0, metavar="S",
-                   help="finish a chunk once it is S seconds old (bounds a crash's loss; default 1)")
+                   help="finish a chunk once it is S seconds old "
+                   "(bounds a crash's loss; default 1)")
     s.add_argument("--namespace", default="", help="ROS namespace of the nodes (default none)")
     s.add_argument("--domain-id", type=int, default=None,
                    help="ROS domain id (default $ROS_DOMAIN_ID or 0)")
@@ -242,7 +246,7 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
 
 # ---- analyze ----------------------------------------------------------------------
 def cmd_analyze(args: argparse.Namespace) -> int:
-    """A recorded bag -> moments.csv, theory.csv, summary.json, plots."""
+    """Analyse a recorded bag -> moments.csv, theory.csv, summary.json, plots."""
     from .analysis import write_report
     from .analysis.bag import load_bag_ensemble
     from .bags import BagError
@@ -312,7 +316,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     level = logging.DEBUG if args.verbose else logging.WARNING if args.quiet else logging.INFO
-    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    logging.basicConfig(
+        level=level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr
+    )
     try:
         return int(args.func(args) or 0)
     except CLIError as exc:

@@ -60,7 +60,7 @@ _counter = itertools.count()
 
 @pytest.fixture
 def ros_domain() -> Iterator[int]:
-    """A ROS domain id reserved for this test only (held until the test ends)."""
+    """Reserve a ROS domain id for this test only (held until the test ends)."""
     import domain_coordinator
 
     with domain_coordinator.domain_id(_Selector()) as domain:
@@ -69,7 +69,7 @@ def ros_domain() -> Iterator[int]:
 
 @pytest.fixture
 def ros_context(ros_domain: int) -> Iterator[Context]:
-    """A fresh, initialised rclpy context on the test's domain; shut down afterwards."""
+    """Yield a fresh, initialised rclpy context on the test's domain; shut down afterwards."""
     import rclpy
     from rclpy.context import Context
 
@@ -107,11 +107,11 @@ def _spin_until(
 
 @pytest.fixture
 def spin_until() -> Callable[..., bool]:
-    """The ``spin_until(executor, predicate, timeout)`` helper."""
+    """Provide the ``spin_until(executor, predicate, timeout)`` helper."""
     return _spin_until
 
 
 @pytest.fixture
 def config_dir() -> Path:
-    """The repository's config/ directory."""
+    """Return the repository's config/ directory."""
     return CONFIG

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import shutil
 from pathlib import Path
 
@@ -77,7 +78,7 @@ def _episode(i: int, t_ns: int, scn) -> bytes:
 
 def write_contract_bag(path: Path, scn, paths: np.ndarray, *, topics=("/odom", "/episode"),
                        custom_data=None, close: bool = True) -> BagWriter:
-    """A bag holding only the contract topics, like a foreign `ros2 bag record`."""
+    """Write a bag holding only the contract topics, like a foreign `ros2 bag record`."""
     w = BagWriter(path, custom_data=custom_data)
     h = {t: w.add_topic(t, {"/odom": "nav_msgs/msg/Odometry",
                             "/episode": "diagnostic_msgs/msg/DiagnosticArray"}[t]) for t in topics}
@@ -151,9 +152,10 @@ def test_bad_bags_give_clear_errors(good_bag, tmp_path, caplog):
     nometa = tmp_path / "nometa"
     shutil.copytree(bag, nometa)
     (nometa / "metadata.yaml").unlink()
-    with pytest.raises(BagError, match="metadata.yaml"):
+    with pytest.raises(BagError, match=re.escape("metadata.yaml")):
         load_bag_ensemble(nometa)
-    assert "metadata.yaml" in _cli_error(caplog, "analyze", str(nometa), "--out", str(tmp_path / "o1"))
+    message = _cli_error(caplog, "analyze", str(nometa), "--out", str(tmp_path / "o1"))
+    assert "metadata.yaml" in message
     # truncated file (writer died): says `braitenberg recover`
     trunc = tmp_path / "trunc"
     shutil.copytree(bag, trunc)

@@ -508,7 +508,7 @@ def test_existing_output_dir_is_refused_and_untouched(tmp_path: Path) -> None:
 def test_writer_argument_errors(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="compression"):
         BagWriter(tmp_path / "a", compression="bz2")
-    with pytest.raises(ValueError, match="custom_data.*'seed'"):
+    with pytest.raises(ValueError, match=r"custom_data.*'seed'"):
         BagWriter(tmp_path / "b", custom_data={"seed": 7})  # type: ignore[dict-item]
     with BagWriter(tmp_path / "c") as bag:
         with pytest.raises(BagError, match="fully qualified"):
@@ -516,7 +516,7 @@ def test_writer_argument_errors(tmp_path: Path) -> None:
         bag.add_topic("/odom", "nav_msgs/msg/Odometry")
         with pytest.raises(BagError, match="already"):
             bag.add_topic("/odom", "nav_msgs/msg/Odometry")
-        with pytest.raises(BagError, match="/cmd_vel.*add_topic"):
+        with pytest.raises(BagError, match=r"/cmd_vel.*add_topic"):
             bag.write("/cmd_vel", b"\x00\x01\x00\x00", T0)
     with pytest.raises(BagError, match="closed"):
         bag.write("/odom", serialize_message(Odometry()), T0)

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -110,18 +111,18 @@ def test_sigkilled_writer_is_recovered(tmp_path: Path) -> None:
     mcap_file = broken / "crashed_0.mcap"
     assert mcap_file.is_file()
 
-    # The indexed readers cannot read it.
-    with pytest.raises(Exception):
+    # The indexed readers cannot read it (how each one fails is its own business).
+    with pytest.raises(Exception):  # noqa: B017
         with open(mcap_file, "rb") as f:
             reader = make_reader(f)
             reader.get_summary()
             list(reader.iter_messages())
-    with pytest.raises(Exception):
+    with pytest.raises(Exception):  # noqa: B017
         with AnyReader([broken]) as reader:
             list(reader.messages())
     with pytest.raises(BagTruncatedError, match="braitenberg recover"):
         open_bag(mcap_file)
-    with pytest.raises(BagMetadataMissingError, match="metadata.yaml"):
+    with pytest.raises(BagMetadataMissingError, match=re.escape("metadata.yaml")):
         open_bag(broken)
 
     out = tmp_path / "recovered"
@@ -221,7 +222,7 @@ def test_open_bag_errors(tmp_path: Path) -> None:
     (tmp_path / "b" / "b_0.mcap").write_bytes(data[:-40])
     with pytest.raises(BagTruncatedError, match=r"damaged or truncated.*braitenberg recover"):
         open_bag(tmp_path / "b")
-    with pytest.raises(BagError, match="not an .mcap"):
+    with pytest.raises(BagError, match=re.escape("not an .mcap")):
         open_bag(tmp_path / "b" / "metadata.yaml")
     with pytest.raises(BagNotFoundError):
         recover_bag(tmp_path / "nothing", tmp_path / "out")

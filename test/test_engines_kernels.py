@@ -55,7 +55,7 @@ def scenario(stim: str, conn: str, noise: str, duration: float = 1.5):
                          list(itertools.product(STIMULI, CONNECTIONS, NOISES)))
 def test_numba_equals_numpy_for_every_type(model: str, stim: str, conn: str, noise: str) -> None:
     s = scenario(stim, conn, noise)
-    kw = dict(keep_paths=37, workers=1, batch_size=23, record_every=3)
+    kw = {"keep_paths": 37, "workers": 1, "batch_size": 23, "record_every": 3}
     a = simulate_ensemble(s, 37, model, backend="numpy", **kw)
     b = simulate_ensemble(s, 37, model, backend="numba", **kw)
     assert (a.backend, b.backend) == ("numpy", "numba")
@@ -157,7 +157,7 @@ def test_long_runs_cross_several_noise_blocks(monkeypatch: pytest.MonkeyPatch) -
     monkeypatch.setattr(ensemble, "KERNEL_MAX_BLOCK", 50)
     monkeypatch.setattr(ensemble, "KERNEL_CHUNK_BYTES", 16 * 50 * 4)  # chunks of 4 paths
     s = FIG3.replace(duration=2.0)
-    kw = dict(keep_paths=9, workers=1, record_every=7)
+    kw = {"keep_paths": 9, "workers": 1, "record_every": 7}
     a = simulate_ensemble(s, 9, "sde", backend="numpy", **kw)
     b = simulate_ensemble(s, 9, "sde", backend="numba", **kw)
     assert b.t[-1] == pytest.approx(2.0) and len(b.t) == len(a.t)
@@ -195,7 +195,7 @@ def test_bulk_stream_states_equal_stream(seed: int) -> None:
     from braitenberg_ros.model import stream
 
     idx = [0, 1, 2, 17, 65535, 2**31, 2**32 - 1]
-    for i, (st, inc) in zip(idx, pcg64_states(seed, idx)):
+    for i, (st, inc) in zip(idx, pcg64_states(seed, idx), strict=True):
         ref = stream(seed, i).bit_generator.state["state"]
         assert (st, inc) == (ref["state"], ref["inc"]), (seed, i)
     b = BatchStreams(seed, 5, 9)

@@ -58,8 +58,9 @@ def test_lockstep_run_equals_batch_sensor_model(config_dir, ros_domain, config, 
 @pytest.mark.timeout(30, method="thread")
 @pytest.mark.parametrize("executor", ["events", "single"])
 def test_run_without_timeout_returns(config_dir, ros_domain, executor):
-    """timeout=None means no limit, not 'never return' (rclpy 7.1's EventsExecutor
-    dispatches no timers when spun without a timeout).
+    """Run with timeout=None: no limit, not 'never return'.
+
+    rclpy 7.1's EventsExecutor dispatches no timers when spun without a timeout.
     """
     scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 0.5})
     res = run(scn, 2, executor=executor, domain_id=ros_domain, timeout=None)
@@ -77,8 +78,9 @@ def test_seed_argument_overrides_scenario_seed(config_dir, ros_domain):
 
 
 def test_odom_and_episode_messages(config_dir, ros_context, spin_until):
-    """Observed from a separate node: odom poses match the batch paths, stamps are monotonic,
-    and a late subscriber still gets every (latched) episode start.
+    """Observe from a separate node: odom poses match the batch paths.
+
+    Stamps are monotonic, and a late subscriber still gets every (latched) episode start.
     """
     scn = load_scenario(config_dir / "fig3_moments.yaml", {"duration": 0.5})
     n_ep = 3
@@ -129,7 +131,8 @@ def test_odom_and_episode_messages(config_dir, ros_context, spin_until):
     kv = [{v.key: v.value for v in e.status[0].values} for e in episodes]
     assert [int(k["episode"]) for k in kv] == list(range(n_ep))
     assert all(int(k["seed"]) == scn.seed and int(k["n_steps"]) == scn.n_steps for k in kv)
-    assert [float(k["t_start"]) for k in kv] == pytest.approx([i * scn.duration for i in range(n_ep)])
+    starts = [float(k["t_start"]) for k in kv]
+    assert starts == pytest.approx([i * scn.duration for i in range(n_ep)])
     assert float(kv[0]["x0"]) == scn.initial_pose[0]
     assert episodes[1].header.stamp.sec + 1e-9 * episodes[1].header.stamp.nanosec == \
         pytest.approx(scn.duration)

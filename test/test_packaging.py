@@ -23,7 +23,7 @@ EXECUTABLES = ("simulator", "controller", "recorder")
 
 
 def resolve(prefix_path: str, name: str) -> Path:
-    """What ros2run does: package prefix from the ament index, then lib/<pkg>/<name>."""
+    """Resolve an executable as ros2run does: the ament index's package prefix, then lib/<pkg>/."""
     code = (
         "import os, sys; from ament_index_python import get_package_prefix; "
         f"print(os.path.join(get_package_prefix('{PKG}'), 'lib', '{PKG}', '{name}'))"

@@ -38,14 +38,14 @@ TOPICS = ["/sensors/left", "/sensors/right", "/cmd_vel", "/odom", "/episode", "/
 
 
 def published(n_episodes: int, n_steps: int) -> dict[str, int]:
-    """What simulator + controller publish in a completed lockstep run."""
+    """Count what simulator + controller publish in a completed lockstep run."""
     steps = n_episodes * n_steps
     return {"/sensors/left": steps, "/sensors/right": steps, "/cmd_vel": steps,
             "/odom": steps + n_episodes, "/clock": steps + n_episodes, "/episode": n_episodes}
 
 
 def record_run(ctx, out: Path, scenario, episodes: int, **kw):
-    """A lockstep run with the recorder in-process; returns (RunResult, counts)."""
+    """Run lockstep with the recorder in-process; returns (RunResult, counts)."""
     rec = RecorderNode(output=out, context=ctx, parameter_overrides=scenario_overrides(scenario),
                        **kw)
     try:
@@ -65,7 +65,7 @@ def record_run(ctx, out: Path, scenario, episodes: int, **kw):
 def test_lockstep_bag_zero_loss_and_third_party_readers(config_dir, ros_context, tmp_path):
     scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 1.0})
     bag_dir = tmp_path / "run"
-    res, counts = record_run(ros_context, bag_dir, scn, 3)
+    _res, counts = record_run(ros_context, bag_dir, scn, 3)
     want = published(3, scn.n_steps)
     assert counts == want
     bag = open_bag(bag_dir)
@@ -140,8 +140,8 @@ def test_unknown_keys_in_params_do_not_crash(ros_context, tmp_path, config_dir):
     scn = load_scenario(config_dir / "fig2a_additive.yaml")
     from rclpy.parameter import Parameter
 
-    overrides = scenario_overrides(scn) + [Parameter("stimulus.bogus", value=1.0),
-                                           Parameter("something_else", value="x")]
+    overrides = [*scenario_overrides(scn), Parameter("stimulus.bogus", value=1.0),
+                 Parameter("something_else", value="x")]
     rec = RecorderNode(output=tmp_path / "b", context=ros_context, parameter_overrides=overrides,
                        scenario_file=config_dir / "fig2a_additive.yaml")
     try:
@@ -237,7 +237,7 @@ def test_signal_finishes_the_bag(sig, config_dir, ros_context, ros_env, tmp_path
         for conn, _t, raw in reader.messages():
             reader.deserialize(raw, conn.msgtype)
             n[conn.topic] += 1
-    assert n == {k: v for k, v in bag.message_counts.items()}
+    assert n == dict(bag.message_counts.items())
     assert 0 < n["/odom"] <= pub["/odom"]
     # matched both ways before the first publish: the run is recorded from its first message
     for topic in ("/odom", "/sensors/left", "/sensors/right"):

@@ -109,7 +109,11 @@ ERRORS = [
     (with_("stimulus", "length", -2.0), "stimulus.length", "> 0"),
     (with_("stimulus", "length", 0.0), "stimulus.length", "> 0"),
     (with_("stimulus", "center", [0.0]), "stimulus.center", "a list of 2 numbers"),
-    (with_("stimulus", "type", "laser"), "stimulus.type", "one of 'constant', 'linear', 'gaussian'"),
+    (
+        with_("stimulus", "type", "laser"),
+        "stimulus.type",
+        "one of 'constant', 'linear', 'gaussian'",
+    ),
     (with_("connection", "a1", -1.0), "connection.a1", "> 0"),
     (with_("connection", "a1", 0.0), "connection.a1", "F must be decreasing"),
     (with_("noise", "sigma0", -0.1), "noise.sigma0", ">= 0"),

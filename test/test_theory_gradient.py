@@ -33,7 +33,7 @@ def theory(fig4a) -> GradientTheory:
 
 
 def _theory(kappa: float, k: float = 0.5) -> GradientTheory:
-    """A theory with the given kappa and k (d = delta = 0.5, a1 = 1, g = k)."""
+    """Build a theory with the given kappa and k (d = delta = 0.5, a1 = 1, g = k)."""
     sigma0 = np.sqrt(0.25 * k / kappa)
     return GradientTheory(g=k, psi=0.0, a1=1.0, sigma0=sigma0, wheelbase=0.5,
                           sensor_separation=0.5)

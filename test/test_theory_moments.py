@@ -236,8 +236,9 @@ def fig3_mc():
 
 
 def _z_scores(X, Y, mean, cov):
-    """(mean z, cov z) with SE from the samples and the coupled-2h step bias subtracted out
-    of the budget: |est - theory| / (SE + 2 |bias| / 4).
+    """Return (mean z, cov z): |est - theory| / (SE + 2 |bias| / 4).
+
+    SE comes from the samples; the coupled-2h step bias is taken out of the budget.
     """
     n = X.shape[1]
     m = X.mean(axis=1)
@@ -270,7 +271,7 @@ def test_fig3_closure_divergence_is_real(fig3_mc):
     # With 4000 paths: ~15 SE in cov_yy, ~13 SE in cov_xy, ~10 SE in cov_ytheta.
     sc, A, B = fig3_mc
     ms = moment_equations(sc, [3.0])
-    zm, zc = _z_scores(A[3.0], B[3.0], ms.mean[0], ms.cov[0])
+    _zm, zc = _z_scores(A[3.0], B[3.0], ms.mean[0], ms.cov[0])
     assert zc.max() > 6, zc
     assert np.sum(zc > 6) >= 2, zc
 

@@ -62,7 +62,7 @@ def test_fig4a_heading_transient(fig4a_mc):
 
 
 def test_fig4a_stationary_wrapped_variance_is_von_mises_not_eq17(fig4a_mc):
-    sc, th, A, B = fig4a_mc
+    _sc, th, A, B = fig4a_mc
     times = (6.0, 7.0, 8.0, 9.0, 10.0)  # >= 6 time constants tau = 1 s
     exact = th.wrapped_variance(np.array(times))
     vm = th.von_mises_wrapped_variance

@@ -176,7 +176,7 @@ def parse_odometry(datas: list[bytes]) -> tuple[NDArray[np.int64], NDArray[np.fl
 
 
 def scenario_from_custom_data(custom: dict[str, str], where: str) -> Scenario | None:
-    """The scenario stored by the recorder in custom_data (``scenario`` or ``scenario_file``)."""
+    """Return the scenario the recorder stored in custom_data (``scenario``, ``scenario_file``)."""
     for key in ("scenario", "scenario_file"):
         text = custom.get(key)
         if not text:
@@ -339,7 +339,7 @@ def read_bag_episodes(
     offsets = np.arange(n + 1, dtype=np.int64)
     keep: list[int] = []
     used: dict[int, int] = {}
-    for j, (e, p) in enumerate(zip(starts, first)):
+    for j, (e, p) in enumerate(zip(starts, first, strict=True)):
         if p < 0 or p + n + 1 > len(stamps) or stamps[p] != e.t0_ns:
             continue
         if not np.array_equal(stamps[p : p + n + 1] - e.t0_ns, offsets * h_ns):
@@ -375,7 +375,7 @@ def load_bag_ensemble(
     namespace: str = "",
     keep_paths: int | None = None,
 ) -> Ensemble:
-    """A recorded lockstep run as an :class:`Ensemble` (model ``"ros"``) for the report.
+    """Load a recorded lockstep run as an :class:`Ensemble` (model ``"ros"``) for the report.
 
     Parameters
     ----------
@@ -403,7 +403,8 @@ def load_bag_ensemble(
     traj = eps.paths.transpose(1, 2, 0)  # (T, 3, B)
     stats = EnsembleStats.empty(len(eps.t))
     for a in range(0, traj.shape[2], _BATCH):
-        stats = stats.merge(EnsembleStats.from_paths(np.ascontiguousarray(traj[:, :, a:a + _BATCH])))
+        block = np.ascontiguousarray(traj[:, :, a:a + _BATCH])
+        stats = stats.merge(EnsembleStats.from_paths(block))
     kept = eps.paths if keep_paths is None else eps.paths[:keep_paths]
     return Ensemble(eps.scenario, "ros", eps.seed, eps.t, stats, kept, source=str(Path(bag_path)))
 

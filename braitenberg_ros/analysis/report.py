@@ -67,7 +67,10 @@ def read_moments_csv(path: Path) -> dict[str, NDArray[np.float64]]:
     """Read a moments table back into arrays keyed by column (``n`` as float, NaN if empty)."""
     with open(path, newline="", encoding="utf-8") as fh:
         rows = list(csv.DictReader(fh))
-    return {c: np.array([float(r[c]) if r[c] != "" else math.nan for r in rows]) for c in MOMENT_COLUMNS}
+    return {
+        c: np.array([float(r[c]) if r[c] != "" else math.nan for r in rows])
+        for c in MOMENT_COLUMNS
+    }
 
 
 def _closure_departure(
@@ -163,7 +166,8 @@ def write_report(ens: Ensemble, out_dir: Path, *, plots: bool = True) -> dict[st
     if plots:
         from .plots import write_plots
 
-        _, noiseless = noiseless_trajectory(scn, "sensor" if ens.model in ("sensor", "ros") else "sde", ens.t)
+        model = "sensor" if ens.model in ("sensor", "ros") else "sde"
+        _, noiseless = noiseless_trajectory(scn, model, ens.t)
         summary["files"] += write_plots(ens, sol, noiseless, out_dir)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=True) + "\n")
     return summary
@@ -172,4 +176,6 @@ def write_report(ens: Ensemble, out_dir: Path, *, plots: bool = True) -> dict[st
 def _trim(stats: EnsembleStats, n_rows: int) -> EnsembleStats:
     if n_rows == len(stats.mean):
         return stats
-    return EnsembleStats(stats.n, stats.mean[:n_rows], stats.m2[:n_rows], stats.c1[:n_rows], stats.c2[:n_rows])
+    return EnsembleStats(
+        stats.n, stats.mean[:n_rows], stats.m2[:n_rows], stats.c1[:n_rows], stats.c2[:n_rows]
+    )

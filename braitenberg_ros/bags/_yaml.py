@@ -19,6 +19,7 @@ class NoAliasSafeDumper(yaml.SafeDumper):
     """A ``SafeDumper`` that writes repeated objects out in full instead of aliasing them."""
 
     def ignore_aliases(self, data: Any) -> bool:
+        """Never alias: every object is written where it occurs."""
         return True
 
 

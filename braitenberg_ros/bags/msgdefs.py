@@ -280,7 +280,7 @@ def msg_dependencies(text: str, package: str) -> list[str]:
 
 @functools.cache
 def get_message_definition(type_name: str) -> str:
-    """Build the ``ros2msg`` schema text of a message type exactly as rosbag2 does.
+    r"""Build the ``ros2msg`` schema text of a message type exactly as rosbag2 does.
 
     Parameters
     ----------
@@ -291,7 +291,7 @@ def get_message_definition(type_name: str) -> str:
     -------
     str
         The type's ``.msg`` text, then for each dependency (depth first, sorted, each
-        once) ``"\\n" + "=" * 80 + "\\n" + "MSG: " + dep + "\\n" + dep_text``.
+        once) ``"\n" + "=" * 80 + "\n" + "MSG: " + dep + "\n" + dep_text``.
 
     Raises
     ------

@@ -660,7 +660,9 @@ class BagWriter:
         try:
             stream: IO[bytes] = open(full, "xb")  # noqa: SIM115 - closed in _close_file
         except FileExistsError:
-            raise BagExistsError(f"bag file {full} already exists; refusing to overwrite it")
+            raise BagExistsError(
+                f"bag file {full} already exists; refusing to overwrite it"
+            ) from None
         writer = Writer(
             stream,
             chunk_size=_NEVER,

@@ -56,7 +56,7 @@ _log = logging.getLogger(__name__)
 
 
 def _kernels():  # type: ignore[no-untyped-def]
-    """The :mod:`.kernels` module, imported on first use (importing numba costs ~0.2 s)."""
+    """Return the :mod:`.kernels` module, imported on first use (importing numba costs ~0.2 s)."""
     from . import kernels
 
     return kernels
@@ -131,7 +131,10 @@ def time_grid(scenario: Scenario, record_every: int = 1) -> NDArray[np.int64]:
 
 
 def draw_noise(seed: int, start: int, stop: int, n_steps: int) -> NDArray[np.float64]:
-    """Standard normals of paths ``start..stop-1``, shape (n_steps, 2, B); [:, 0] right, [:, 1] left."""
+    """Draw the standard normals of paths ``start..stop-1``, shape (n_steps, 2, B).
+
+    ``[:, 0]`` is the right sensor's, ``[:, 1]`` the left's (the randomness contract).
+    """
     xi = np.empty((n_steps, 2, stop - start))
     for j, i in enumerate(range(start, stop)):
         xi[:, :, j] = stream(seed, i).standard_normal((n_steps, 2))
@@ -208,7 +211,7 @@ KERNEL_MAX_BLOCK = 8192
 
 
 def _chunking(n_paths: int, n_steps: int) -> tuple[int, int]:
-    """(steps per block K, paths per chunk C) of the numba backend.
+    """Return (steps per block K, paths per chunk C) of the numba backend.
 
     Each path's generator is called once per block (~4 us of Python each: long blocks),
     and a chunk's normals (16 C K bytes) should fit in :data:`KERNEL_CHUNK_BYTES`.
@@ -393,7 +396,10 @@ def simulate_ensemble(
     backend = _resolve_backend(backend, scenario)
     run = _run_batch_numba if backend == "numba" else _run_batch
     if workers is None:
-        workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+        if hasattr(os, "sched_getaffinity"):
+            workers = len(os.sched_getaffinity(0))
+        else:
+            workers = os.cpu_count() or 1
     workers = max(1, min(int(workers), len(bounds)))
 
     total = EnsembleStats.empty(len(grid))
@@ -417,7 +423,7 @@ def simulate_ensemble(
         ctx = _pool_context()
         with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
             futures = [pool.submit(run, *a_) for a_ in args]
-            for a_, fut in zip(args, futures):  # merge in batch order: deterministic
+            for a_, fut in zip(args, futures, strict=True):  # merge in batch order: deterministic
                 absorb(fut.result(), a_[4] - a_[3])
 
     paths = np.concatenate(kept) if kept else None

@@ -16,7 +16,8 @@ path-step and do not vectorise).  The numpy backend is the reference it is teste
 
       a = D- xi_r sqrt(h),  b = D+ xi_l sqrt(h),  u = F(S) h + (a + b)/2
       x' = x + u cos th,  y' = y + u sin th,  th' = th + w h + (a - b)/d
-      w = -(delta/d) F'(S) q,  q = grad S . e_p,  D-+ = F' sigma -+ (delta/2) q (F'' sigma + F' sigma')
+      w = -(delta/d) F'(S) q,  q = grad S . e_p,
+      D-+ = F' sigma -+ (delta/2) q (F'' sigma + F' sigma')
 
   all at the midpoint x (m), th (rad); h in s.
 * sensor model: readings s_k = S(x_k) + sigma(S(x_k)) xi_k / sqrt(h) at the sensors
@@ -131,7 +132,9 @@ def kernel_params(
     elif isinstance(connection, Exponential):
         ck, cp = CONN_EXPONENTIAL, (connection.a0, connection.scale)
     else:
-        raise TypeError(f"connection {connection!r}: the numba kernels support Linear and Exponential")
+        raise TypeError(
+            f"connection {connection!r}: the numba kernels support Linear and Exponential"
+        )
     if isinstance(noise, Additive):
         nk, npar = NOISE_ADDITIVE, (noise.sigma0, 0.0)
     elif isinstance(noise, Vanishing):
@@ -198,13 +201,15 @@ def run_block(
         passed in chunks of paths with the same ``ref`` and ``acc``.
     """
     _run_block_vec_jit(MODEL_CODES[model], p.stim_kind, p.stim_par, p.conn_kind, p.conn_par,
-                   p.noise_kind, p.noise_par, p.wheelbase, p.sensor_separation, float(h),
-                   state, xi, int(kk), rec_at, int(row0), ref, acc, kept, bool(first))
+                       p.noise_kind, p.noise_par, p.wheelbase, p.sensor_separation, float(h),
+                       state, xi, int(kk), rec_at, int(row0), ref, acc, kept, bool(first))
 
 
 def block_stats(
     n: int, ref: NDArray[np.float64], acc: NDArray[np.float64]
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.complex128], NDArray[np.complex128]]:
+) -> tuple[
+    NDArray[np.float64], NDArray[np.float64], NDArray[np.complex128], NDArray[np.complex128]
+]:
     """Statistics of a batch of ``n`` paths from the kernel's shifted sums.
 
     With r the state of the batch's first path at that time (a shift close to the
@@ -410,8 +415,10 @@ def _v_record(row, x, y, th, c, s, ref, acc, kept, first):  # type: ignore[no-un
         kept[j, row, 2] = th[j]
 
 
-def _run_block_vec(model, stim_kind, stim_par, conn_kind, conn_par, noise_kind, noise_par,
-                   d, delta, h, state, xi, kk, rec_at, row0, ref, acc, kept, first):  # type: ignore[no-untyped-def]
+def _run_block_vec(  # type: ignore[no-untyped-def]
+    model, stim_kind, stim_par, conn_kind, conn_par, noise_kind, noise_par,
+    d, delta, h, state, xi, kk, rec_at, row0, ref, acc, kept, first,
+):
     n = state.shape[0]
     n_rec = rec_at.shape[0]
     rh = math.sqrt(h)
@@ -537,7 +544,7 @@ if HAVE_NUMBA:
 
         return sig, codegen
 
-    _i2f = _i2f_intr
+    _i2f = _i2f_intr  # noqa: F811 - the numba intrinsic replaces the numpy bitcast
     _vexp = _inl(_vexp)
     _vsincos = _inl(_vsincos)
     _v_stim = _inl(_v_stim)

@@ -52,12 +52,15 @@ class Linear:
     a1: float
 
     def F(self, s: ArrayLike) -> FloatArray:
+        """F(s) = a0 - a1 s in m/s."""
         return self.a0 - self.a1 * np.asarray(s, dtype=float)
 
     def dF(self, s: ArrayLike) -> FloatArray:
+        """F'(s) = -a1."""
         return np.full(np.shape(s), -float(self.a1))
 
     def d2F(self, s: ArrayLike) -> FloatArray:
+        """F''(s) = 0."""
         return np.zeros(np.shape(s))
 
 
@@ -84,10 +87,13 @@ class Exponential:
     scale: float = 1.0
 
     def F(self, s: ArrayLike) -> FloatArray:
+        """F(s) = a0 exp(-s / scale) in m/s."""
         return self.a0 * np.exp(-np.asarray(s, dtype=float) / self.scale)
 
     def dF(self, s: ArrayLike) -> FloatArray:
+        """F'(s) = -F(s) / scale."""
         return -self.F(s) / self.scale
 
     def d2F(self, s: ArrayLike) -> FloatArray:
+        """F''(s) = F(s) / scale^2."""
         return self.F(s) / self.scale**2

@@ -45,9 +45,11 @@ class Additive:
     sigma0: float
 
     def sigma(self, s: ArrayLike) -> FloatArray:
+        """sigma(s) = sigma0."""
         return np.full(np.shape(s), float(self.sigma0))
 
     def dsigma(self, s: ArrayLike) -> FloatArray:
+        """d sigma / ds = 0."""
         return np.zeros(np.shape(s))
 
 
@@ -70,9 +72,11 @@ class Vanishing:
     s_zero: float
 
     def sigma(self, s: ArrayLike) -> FloatArray:
+        """sigma(s) = sigma0 max(0, 1 - s / s_zero)."""
         s = np.asarray(s, dtype=float)
         return self.sigma0 * np.maximum(0.0, 1.0 - s / self.s_zero)
 
     def dsigma(self, s: ArrayLike) -> FloatArray:
+        """d sigma / ds = -sigma0 / s_zero below s_zero, 0 at and beyond it."""
         s = np.asarray(s, dtype=float)
         return np.where(s < self.s_zero, -self.sigma0 / self.s_zero, 0.0)

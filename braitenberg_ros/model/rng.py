@@ -19,10 +19,10 @@ __all__ = ["seed_sequence", "stream"]
 
 
 def seed_sequence(seed: int, index: int) -> np.random.SeedSequence:
-    """The SeedSequence of path/episode ``index`` under root ``seed``."""
+    """Return the SeedSequence of path/episode ``index`` under root ``seed``."""
     return np.random.SeedSequence(int(seed), spawn_key=(int(index),))
 
 
 def stream(seed: int, index: int) -> np.random.Generator:
-    """The noise generator of path/episode ``index`` (PCG64 via ``default_rng``)."""
+    """Return the noise generator of path/episode ``index`` (PCG64 via ``default_rng``)."""
     return np.random.default_rng(seed_sequence(seed, index))

@@ -338,7 +338,7 @@ class Scenario:
         return cls.from_flat(_flatten(tree), source)
 
     def replace(self, **flat: Any) -> Scenario:
-        """A copy with some dotted keys changed (``replace(**{"noise.sigma0": 0.0})``)."""
+        """Return a copy with some dotted keys changed (``replace(**{"noise.sigma0": 0.0})``)."""
         merged = {**self.params, **self.runtime, **flat}
         for section in _SECTION_ORDER:  # drop keys of a replaced section type
             t = merged[f"{section}.type"]
@@ -431,7 +431,7 @@ class Scenario:
         return _nest({k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in flat.items()})
 
     def to_yaml(self, runtime: bool = True) -> str:
-        """A scenario file that loads back to an equal scenario."""
+        """Render a scenario file that loads back to an equal scenario."""
         return yaml.safe_dump(
             {"/**": {"ros__parameters": self.to_params(runtime)}}, sort_keys=False,
             default_flow_style=None,

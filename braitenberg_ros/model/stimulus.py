@@ -58,14 +58,17 @@ class Constant:
     level: float
 
     def value(self, x: ArrayLike, y: ArrayLike) -> FloatArray:
+        """S(x, y) = s0."""
         return np.full(np.broadcast(np.asarray(x), np.asarray(y)).shape, float(self.level))
 
     def gradient(self, x: ArrayLike, y: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """(0, 0): grad S vanishes."""
         return _zeros(x, y, 2)  # type: ignore[return-value]
 
     def hessian(
         self, x: ArrayLike, y: ArrayLike
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(0, 0, 0): Hess S vanishes."""
         return _zeros(x, y, 3)  # type: ignore[return-value]
 
 
@@ -96,16 +99,19 @@ class LinearGradient:
         return float(np.arctan2(self.slope[1], self.slope[0]))
 
     def value(self, x: ArrayLike, y: ArrayLike) -> FloatArray:
+        """S(x, y) = offset + g . (x, y)."""
         gx, gy = self.slope
         return self.offset + gx * np.asarray(x, dtype=float) + gy * np.asarray(y, dtype=float)
 
     def gradient(self, x: ArrayLike, y: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """(g_x, g_y) in 1/m, the same everywhere."""
         shape = np.broadcast(np.asarray(x), np.asarray(y)).shape
         return np.full(shape, float(self.slope[0])), np.full(shape, float(self.slope[1]))
 
     def hessian(
         self, x: ArrayLike, y: ArrayLike
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(0, 0, 0): Hess S vanishes."""
         return _zeros(x, y, 3)  # type: ignore[return-value]
 
 
@@ -138,9 +144,11 @@ class Gaussian:
         return dx, dy, s
 
     def value(self, x: ArrayLike, y: ArrayLike) -> FloatArray:
+        """S(x, y) = A exp(-|x - c|^2 / (2 L^2))."""
         return self._parts(x, y)[2]
 
     def gradient(self, x: ArrayLike, y: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """grad S = -S (x - c) / L^2 in 1/m."""
         dx, dy, s = self._parts(x, y)
         k = -s / self.length**2
         return k * dx, k * dy
@@ -148,6 +156,7 @@ class Gaussian:
     def hessian(
         self, x: ArrayLike, y: ArrayLike
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(S_xx, S_xy, S_yy) = S [(x - c)(x - c)^T / L^4 - I / L^2] in 1/m^2."""
         dx, dy, s = self._parts(x, y)
         l2 = self.length**2
         l4 = l2 * l2
@@ -161,15 +170,19 @@ class Sum:
     parts: Sequence[Stimulus] = field(default_factory=tuple)
 
     def value(self, x: ArrayLike, y: ArrayLike) -> FloatArray:
+        """S = sum_k S_k."""
         zero = np.zeros(np.broadcast(np.asarray(x), np.asarray(y)).shape)
         return sum((p.value(x, y) for p in self.parts), zero)
 
     def gradient(self, x: ArrayLike, y: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """grad S = sum_k grad S_k."""
         gs = [p.gradient(x, y) for p in self.parts]
         return sum(g[0] for g in gs), sum(g[1] for g in gs)  # type: ignore[return-value]
 
     def hessian(
         self, x: ArrayLike, y: ArrayLike
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Hess S = sum_k Hess S_k."""
         hs = [p.hessian(x, y) for p in self.parts]
-        return (sum(h[0] for h in hs), sum(h[1] for h in hs), sum(h[2] for h in hs))  # type: ignore[return-value]
+        sums = (sum(h[0] for h in hs), sum(h[1] for h in hs), sum(h[2] for h in hs))
+        return sums  # type: ignore[return-value]

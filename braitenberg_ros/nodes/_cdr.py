@@ -80,9 +80,9 @@ class CdrTemplate:
         self._struct[name].pack_into(self._buf, self.offsets[name], value)
 
     def setter(self, name: str) -> Callable[[float | int], None]:
-        """A one-argument function writing field ``name`` (for hot loops)."""
+        """Return a one-argument function writing field ``name`` (for hot loops)."""
         return functools.partial(self._struct[name].pack_into, self._buf, self.offsets[name])
 
     def data(self) -> bytes:
-        """The serialised message as it stands (for ``Publisher.publish``)."""
+        """Return the serialised message as it stands (for ``Publisher.publish``)."""
         return bytes(self._buf)

@@ -49,5 +49,5 @@ def make_executor(kind: str, context: Context | None = None) -> Executor:
 
 
 def executor_from_env(context: Context | None = None, default: str = "single") -> Executor:
-    """The executor named by ``$BRAITENBERG_EXECUTOR`` (default ``single``) on ``context``."""
+    """Make the executor named by ``$BRAITENBERG_EXECUTOR`` (default ``single``) on ``context``."""
     return make_executor(os.environ.get(ENV_VAR, default) or default, context)

@@ -87,7 +87,7 @@ def _plain(value: Any) -> Any:
 
 
 def _given_overrides(node: Node) -> dict[str, Any]:
-    """The parameter values handed to ``node`` at construction, by name.
+    """Return the parameter values handed to ``node`` at construction, by name.
 
     rclpy merges the context's ``--params-file`` / ``-p`` arguments and the node's
     ``parameter_overrides=`` into the private ``Node._parameter_overrides`` and offers no
@@ -100,7 +100,7 @@ def _given_overrides(node: Node) -> dict[str, Any]:
 
 
 def descriptor_for(p: Param) -> ParameterDescriptor:
-    """A ParameterDescriptor for one schema key (description with unit, range, read-only).
+    """Build a ParameterDescriptor for one schema key (description with unit, range, read-only).
 
     Open bounds (``a1 > 0``) cannot be expressed by rclpy's closed ranges; the descriptor
     carries the closed range and ``additional_constraints`` states the exact rule, which the

@@ -174,7 +174,7 @@ def _header_stamp_ns(data: bytes) -> int | None:
 
 
 def adapt_qos(offered: Sequence[QoSProfile], depth: int = SUBSCRIPTION_DEPTH) -> QoSProfile:
-    """A subscription profile compatible with every offered publisher profile.
+    """Return a subscription profile compatible with every offered publisher profile.
 
     Reliable only if every publisher is reliable; transient local only if every publisher
     is (rosbag2's rule), keep last ``depth``.
@@ -196,7 +196,8 @@ def adapt_qos(offered: Sequence[QoSProfile], depth: int = SUBSCRIPTION_DEPTH) ->
 def _compatible(sub: QoSProfile, offered: Sequence[QoSProfile]) -> bool:
     """Whether a subscription with ``sub`` matches every offered profile."""
     for q in offered:
-        if sub.reliability == ReliabilityPolicy.RELIABLE and q.reliability != ReliabilityPolicy.RELIABLE:
+        if (sub.reliability == ReliabilityPolicy.RELIABLE
+                and q.reliability != ReliabilityPolicy.RELIABLE):
             return False
         if (sub.durability == DurabilityPolicy.TRANSIENT_LOCAL
                 and q.durability != DurabilityPolicy.TRANSIENT_LOCAL):
@@ -379,7 +380,7 @@ class RecorderNode(Node):
             "scenario file whose text is stored in the bag's custom_data (optional)"))
 
     def _scenario_custom_data(self, scenario_file: str) -> tuple[Scenario | None, dict[str, str]]:
-        """The scenario (from this node's parameters or ``scenario_file``) and custom_data."""
+        """Return the scenario (this node's parameters or ``scenario_file``) and custom_data."""
         data = {"package_version": __version__, "recorder": self.get_fully_qualified_name()}
         given = _given_overrides(self)
         flat = {k: v for k, v in given.items()
@@ -396,7 +397,9 @@ class RecorderNode(Node):
             try:
                 data["scenario_file"] = path.read_text(encoding="utf-8")
             except OSError as exc:
-                raise RecorderError(f"parameter 'scenario_file': cannot read {path}: {exc}") from None
+                raise RecorderError(
+                    f"parameter 'scenario_file': cannot read {path}: {exc}"
+                ) from None
             data["scenario_file_path"] = str(path)
             if scenario is None:
                 scenario = load_scenario(path)

@@ -26,7 +26,6 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from typing import Union
 
 import numpy as np
 import rclpy
@@ -59,7 +58,7 @@ DEFAULT_EXECUTOR = "events"
 ProgressCallback = Callable[[int, int], None]
 
 #: An extra node, or a factory ``factory(context) -> Node`` building one on the run's context.
-NodeFactory = Union[Node, Callable[[Context], Node]]
+NodeFactory = Node | Callable[[Context], Node]
 
 
 @dataclass(frozen=True)

@@ -46,7 +46,7 @@ __all__ = [
 
 
 def scalar_results(scenario: Scenario) -> dict[str, float]:
-    """The scalar exact results that exist for a scenario (SDE model), for summary.json.
+    """Return the scalar exact results that exist for a scenario (SDE model), for summary.json.
 
     Constant gradient (stimulus 'linear' with g > 0), linear connection, additive noise
     with sigma0 > 0:

@@ -5,7 +5,8 @@ For S = offset + g . x (g = |grad S|, psi = atan2(g_y, g_x)), F(s) = a0 - a1 s a
 sigma(s) = sigma0, the heading of the SDE model (eq. 6 corrected) decouples exactly from
 the position.  With phi = theta - psi::
 
-    dphi = -k sin(phi) dt + sqrt(2 D) dB,   k = delta a1 g / d  [1/s],  D = a1^2 sigma0^2 / d^2  [1/s]
+    dphi = -k sin(phi) dt + sqrt(2 D) dB,
+    k = delta a1 g / d  [1/s],  D = a1^2 sigma0^2 / d^2  [1/s]
 
 (dB = (dW_l - dW_r)/sqrt(2) is a standard Wiener process).  Results implemented here:
 
@@ -187,7 +188,7 @@ class GradientTheory:
         return float(np.pi**2 / 3.0 + np.sum(4.0 * (-1.0) ** n * ratio / n**2))
 
     def von_mises_wrapped_variance_quad(self) -> float:
-        """The same E[phi^2] by adaptive quadrature of phi^2 times the von Mises density."""
+        """Compute the same E[phi^2] by adaptive quadrature of phi^2 times the von Mises density."""
         kap = self.kappa
         w = lambda p: np.exp(kap * (np.cos(p) - 1.0))  # noqa: E731
         pts = [0.0] if kap > 1 else None
@@ -207,7 +208,9 @@ class GradientTheory:
 
     # ---- exact transient -------------------------------------------------------------
     def hierarchy_matrix(self, n_max: int) -> FloatArray:
-        """The (n_max+1)^2 matrix A of m_dot = A m for m = (m_0, ..., m_{n_max}), m_{n_max+1} = 0.
+        """Build the (n_max+1)^2 matrix A of m_dot = A m, m = (m_0, ..., m_{n_max}).
+
+        The hierarchy is closed with m_{n_max+1} = 0.
 
         Row 0 is zero (m_0 = 1); row n: A[n, n-1] = k n/2, A[n, n] = -D n^2,
         A[n, n+1] = -k n/2.

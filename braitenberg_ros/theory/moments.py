@@ -67,7 +67,7 @@ FloatArray = NDArray[np.float64]
 def drift(
     stimulus: Stimulus, connection: Connection, vehicle: Vehicle, mu: ArrayLike
 ) -> FloatArray:
-    """The drift f(mu) of the SDE model, shape (3,) (a thin wrapper of ``sde_drift``)."""
+    """Return the drift f(mu) of the SDE model, shape (3,) (a thin wrapper of ``sde_drift``)."""
     return np.asarray(sde_drift(stimulus, connection, vehicle, np.asarray(mu, dtype=float)),
                       dtype=float)
 
@@ -144,7 +144,7 @@ def drift_hessian(
 def noise_matrix(
     stimulus: Stimulus, connection: Connection, noise: NoiseLaw, vehicle: Vehicle, mu: ArrayLike
 ) -> FloatArray:
-    """The 3x2 noise matrix G(mu) of the corrected eq. (6): columns for dW_r and dW_l.
+    """Return the 3x2 noise matrix G(mu) of the corrected eq. (6): columns for dW_r and dW_l.
 
     ``G[:, 0] = (D-/2 cos th, D-/2 sin th, D-/d)``, ``G[:, 1] = (D+/2 cos th, D+/2 sin th,
     -D+/d)`` with D-/+ = D1 -/+ D2 from :func:`~braitenberg_ros.model.sde_coefficients`
