@@ -327,7 +327,8 @@ def read_bag_episodes(
                     f"scenario has {key} = {want!r}; analyse it with its own scenario"
                 )
     seeds = {e.values.get("seed") for e in starts}
-    seed = int(seeds.pop()) if len(seeds) == 1 and None not in seeds else scenario.seed
+    only = seeds.pop() if len(seeds) == 1 else None
+    seed = int(only) if only is not None else scenario.seed
 
     stamps, poses = parse_odometry([d for _p, d in msgs[odom_topic]])
     order = None
@@ -363,7 +364,7 @@ def read_bag_episodes(
     th0 = np.array([float(starts[j].values.get("theta0", scenario.initial_pose[2]))
                     for j in keep])
     paths[:, :, 2] += 2.0 * np.pi * np.round((th0 - paths[:, 0, 2]) / (2.0 * np.pi))[:, None]
-    t = np.arange(n + 1) * h
+    t = np.arange(n + 1, dtype=np.float64) * h
     indices = np.array([starts[j].index for j in keep], np.int64)
     return BagEpisodes(scenario, seed, indices, t, paths, skipped)
 

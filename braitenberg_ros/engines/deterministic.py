@@ -48,8 +48,8 @@ def noiseless_trajectory(
         raise ValueError(f"model = {model!r}: must be 'sde' or 'sensor'")
     stim, conn, veh = scenario.stimulus, scenario.connection, scenario.vehicle
     if t_eval is None:
-        t_eval = np.arange(scenario.n_steps + 1) * scenario.step
-    t_eval = np.asarray(t_eval, dtype=float)
+        t_eval = np.arange(scenario.n_steps + 1, dtype=np.float64) * scenario.step
+    t_eval = np.asarray(t_eval, dtype=np.float64)
     sol = solve_ivp(
         lambda _t, s: drift(stim, conn, veh, s),
         (0.0, float(t_eval[-1])),

@@ -427,5 +427,5 @@ def simulate_ensemble(
                 absorb(fut.result(), a_[4] - a_[3])
 
     paths = np.concatenate(kept) if kept else None
-    t = grid * scenario.step
+    t = np.asarray(grid * scenario.step, dtype=np.float64)
     return EnsembleResult(scenario, model, seed, t, total, paths, backend)

@@ -53,7 +53,7 @@ try:  # numba is optional at import time: the engine falls back to numpy without
 
     HAVE_NUMBA = True
 except ImportError:  # pragma: no cover - exercised only without numba
-    _nb = None
+    _nb = None  # type: ignore[assignment]
     HAVE_NUMBA = False
 
 __all__ = ["HAVE_NUMBA", "KernelParams", "block_stats", "kernel_params", "run_block"]
@@ -544,11 +544,11 @@ if HAVE_NUMBA:
 
         return sig, codegen
 
-    _i2f = _i2f_intr  # noqa: F811 - the numba intrinsic replaces the numpy bitcast
+    _i2f = _i2f_intr  # type: ignore[assignment]  # noqa: F811 - intrinsic replaces bitcast
     _vexp = _inl(_vexp)
     _vsincos = _inl(_vsincos)
     _v_stim = _inl(_v_stim)
     _v_record = _jit(_v_record)  # once per recorded step: a call is cheap
     _run_block_vec_jit = _jit(_run_block_vec)
 else:  # pragma: no cover
-    _run_block_vec_jit = _run_block_vec
+    _run_block_vec_jit = _run_block_vec  # type: ignore[assignment]

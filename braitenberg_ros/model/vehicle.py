@@ -35,7 +35,8 @@ class Vehicle:
         half = 0.5 * self.sensor_separation
         ox = -half * np.sin(theta)  # (delta/2) e_p, x component
         oy = half * np.cos(theta)
-        return x - ox, y - oy, x + ox, y + oy
+        xa, ya = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+        return xa - ox, ya - oy, xa + ox, ya + oy
 
     def twist(self, v_r: ArrayLike, v_l: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """Body twist from wheel speeds: v = (v_r + v_l)/2 [m/s], omega = (v_r - v_l)/d [rad/s]."""

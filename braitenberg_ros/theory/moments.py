@@ -151,8 +151,10 @@ def noise_matrix(
     (the same signs as :func:`~braitenberg_ros.model.sde_step`).
     """
     x, y, th = (float(v) for v in np.asarray(mu, dtype=float))
-    _, _, c, s, Dm, Dp = sde_coefficients(stimulus, connection, noise, vehicle, x, y, th)
-    c, s, Dm, Dp = float(c), float(s), float(Dm), float(Dp)
+    coef = sde_coefficients(  # the model functions are vectorised: floats are 0-d inputs
+        stimulus, connection, noise, vehicle, x, y, th  # type: ignore[arg-type]
+    )
+    c, s, Dm, Dp = (float(v) for v in coef[2:])
     d = vehicle.wheelbase
     return np.array([[0.5 * Dm * c, 0.5 * Dp * c], [0.5 * Dm * s, 0.5 * Dp * s], [Dm / d, -Dp / d]])
 
