@@ -115,3 +115,64 @@ def spin_until() -> Callable[..., bool]:
 def config_dir() -> Path:
     """Return the repository's config/ directory."""
     return CONFIG
+
+
+# ---- the ``ros`` marker: ``-m "not ros"`` runs the pure layers without importing rclpy ----
+# A module whose ``pytestmark`` carries ``pytest.mark.ros`` is not even imported when the
+# mark expression deselects ``ros`` (its top-level ``import rclpy`` never runs), and the
+# session fails if rclpy was imported anyway.  test/test_markers.py checks the marks.
+
+ROS_MARK = "ros"
+
+
+def _deselects_ros(config: pytest.Config) -> bool:
+    """Whether ``-m`` rejects every test marked ``ros``, whatever its other marks."""
+    expr = config.option.markexpr
+    if not expr:
+        return False
+    from _pytest.mark.expression import Expression  # pytest's own -m parser
+
+    compiled = Expression.compile(expr)
+    only_ros = compiled.evaluate(lambda name, **_: name == ROS_MARK)
+    every_mark = compiled.evaluate(lambda name, **_: True)
+    return not (only_ros or every_mark)
+
+
+def module_is_marked_ros(path: Path) -> bool:
+    """Whether the module assigns a ``pytestmark`` that contains ``pytest.mark.ros``."""
+    import ast
+
+    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and any(
+            isinstance(t, ast.Name) and t.id == "pytestmark" for t in node.targets
+        ):
+            for sub in ast.walk(node.value):
+                if (isinstance(sub, ast.Attribute) and sub.attr == ROS_MARK
+                        and isinstance(sub.value, ast.Attribute) and sub.value.attr == "mark"):
+                    return True
+    return False
+
+
+def pytest_ignore_collect(collection_path: Path, config: pytest.Config) -> bool | None:
+    """Skip importing ROS-only test modules when ``ros`` is deselected."""
+    if (collection_path.suffix == ".py" and collection_path.name.startswith("test_")
+            and _deselects_ros(config) and module_is_marked_ros(collection_path)):
+        return True
+    return None
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    """Fail a ``-m "not ros"`` session that imported rclpy all the same."""
+    import sys
+
+    if _deselects_ros(session.config) and "rclpy" in sys.modules:
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
+        reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+        message = ("rclpy was imported although -m deselects 'ros': mark the test that "
+                   "needs it with pytest.mark.ros (module-level pytestmark if it imports "
+                   "rclpy or message packages at the top)")
+        if reporter is not None:
+            reporter.write_line(f"ERROR: {message}", red=True)
+        else:
+            sys.stderr.write(f"ERROR: {message}\n")

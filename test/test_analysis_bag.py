@@ -24,7 +24,7 @@ from braitenberg_ros.nodes.params import scenario_overrides
 from braitenberg_ros.nodes.recorder import RecorderNode
 from braitenberg_ros.nodes.runner import run
 
-pytestmark = pytest.mark.timeout(120)
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
 _NS = 1_000_000_000
 
 

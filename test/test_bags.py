@@ -43,6 +43,8 @@ from rclpy.serialization import serialize_message  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import Illuminance  # noqa: E402
 
+pytestmark = pytest.mark.ros  # needs rclpy and the ROS message packages
+
 T0 = 1_700_000_000_000_000_000  # a plausible epoch time [ns]
 DT = 10_000_000  # 10 ms
 

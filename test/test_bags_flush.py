@@ -26,6 +26,8 @@ pytest.importorskip("rclpy")
 from rclpy.serialization import serialize_message  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
+pytestmark = pytest.mark.ros  # needs rclpy and the ROS message packages
+
 
 def _messages_on_disk(path: Path) -> int:
     """Messages readable so far by the non-seeking reader (stops at the damage)."""

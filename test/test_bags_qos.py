@@ -26,6 +26,8 @@ from rclpy.qos import (  # noqa: E402
 )
 from std_msgs.msg import String  # noqa: E402
 
+pytestmark = pytest.mark.ros  # needs rclpy and the ROS message packages
+
 
 def test_rclpy_profile_to_rosbag2_dict() -> None:
     profile = QoSProfile(

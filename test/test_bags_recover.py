@@ -28,6 +28,8 @@ from braitenberg_ros.bags import (
     recover_bag,
 )
 
+pytestmark = pytest.mark.ros  # needs rclpy and the ROS message packages
+
 pytest.importorskip("rclpy")
 
 REPO = Path(__file__).resolve().parents[1]

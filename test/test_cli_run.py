@@ -11,6 +11,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.ros  # needs rclpy and the ROS message packages
+
 ROOT = Path(__file__).resolve().parents[1]
 EXE = Path(sys.prefix) / "bin" / "braitenberg"
 

@@ -28,7 +28,7 @@ from braitenberg_ros.nodes.params import scenario_overrides
 from braitenberg_ros.nodes.qos import CMD_VEL_QOS, SENSOR_QOS
 from braitenberg_ros.nodes.simulator import SimulatorNode
 
-pytestmark = pytest.mark.timeout(60)
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(60)]
 
 REPO = Path(__file__).resolve().parents[1]
 EXE = REPO / ".venv" / "lib" / "braitenberg_ros"

@@ -20,6 +20,8 @@ from std_msgs.msg import Header
 
 from braitenberg_ros.nodes._cdr import CdrTemplate
 
+pytestmark = pytest.mark.ros  # needs rclpy and the ROS message packages
+
 STAMP = {"sec": ("header.stamp.sec", "i"), "nsec": ("header.stamp.nanosec", "I")}
 
 

@@ -24,7 +24,7 @@ from braitenberg_ros.nodes.qos import EPISODE_QOS, ODOM_QOS
 from braitenberg_ros.nodes.runner import run
 from braitenberg_ros.nodes.simulator import SimulatorNode
 
-pytestmark = pytest.mark.timeout(120)
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
 
 N_EPISODES = 5
 

@@ -13,7 +13,7 @@ from braitenberg_ros.nodes.executors import make_executor
 from braitenberg_ros.nodes.params import scenario_overrides
 from braitenberg_ros.nodes.simulator import SimulatorNode
 
-pytestmark = pytest.mark.timeout(60)
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(60)]
 
 
 @pytest.mark.parametrize("executor", ["single", "events"])

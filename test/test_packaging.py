@@ -34,6 +34,7 @@ def resolve(prefix_path: str, name: str) -> Path:
     return Path(out.stdout.strip())
 
 
+@pytest.mark.ros  # ament_index_python comes with the ROS wheels
 @pytest.mark.parametrize("name", EXECUTABLES)
 def test_pip_install_puts_executables_where_ros2_run_looks(name: str) -> None:
     exe = resolve(sys.prefix, name)
@@ -43,6 +44,7 @@ def test_pip_install_puts_executables_where_ros2_run_looks(name: str) -> None:
     assert target.is_file() and os.access(target, os.X_OK), "the wrapper's console script"
 
 
+@pytest.mark.ros
 def test_installed_executable_runs_our_node_code(tmp_path: Path) -> None:
     """The resolved wrapper reaches the node's main: a bad params file fails naming the key."""
     bad = tmp_path / "bad.yaml"
@@ -70,6 +72,7 @@ def test_package_xml_is_format_3_ament_python_with_dependencies() -> None:
     assert {"ament_copyright", "ament_flake8", "ament_pep257", "python3-pytest"} <= tests
 
 
+@pytest.mark.ros  # resolves through ament_index_python
 @pytest.mark.timeout(240)
 def test_colcon_build_installs_a_resolvable_package(tmp_path: Path) -> None:
     colcon = shutil.which("colcon", path=str(Path(sys.prefix) / "bin")) or shutil.which("colcon")
