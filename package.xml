@@ -12,6 +12,11 @@
   <maintainer email="braitenberg-ros@example.org">braitenberg_ros developers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- Placeholders, like the README's "<this repository>": set them where the repository is published. -->
+  <url type="website">https://example.org/braitenberg_ros</url>
+  <url type="repository">https://example.org/braitenberg_ros.git</url>
+  <url type="bugtracker">https://example.org/braitenberg_ros/issues</url>
+
   <buildtool_depend>ament_python</buildtool_depend>
 
   <exec_depend>rclpy</exec_depend>
@@ -31,15 +36,21 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
-  <exec_depend>python3-mcap</exec_depend>
+  <!-- mcap (>= 1.6) has no rosdep key: pip install mcap (README, "Using it from a ROS 2 Jazzy
+       installation"). -->
 
-  <test_depend>ament_copyright</test_depend>
+  <!-- Each test_depend has a test behind it (test/test_package_xml.py checks the list). -->
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>
+  <test_depend>python3-catkin-pkg</test_depend>
   <test_depend>domain_coordinator</test_depend>
+  <test_depend>mcap-ros2-support</test_depend>
+  <test_depend>python3-colcon-common-extensions</test_depend>
+  <test_depend>python3-mypy</test_depend>
   <test_depend>python3-pytest</test_depend>
-  <test_depend>python3-rosbags</test_depend>
-  <test_depend>python3-mcap-ros2-support</test_depend>
+  <test_depend>python3-pytest-timeout</test_depend>
+  <test_depend>python3-types-pyyaml</test_depend>
+  <!-- No rosdep key for rosbags or ruff: pip install rosbags ruff for the tests. -->
 
   <export>
     <build_type>ament_python</build_type>

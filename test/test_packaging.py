@@ -66,10 +66,10 @@ def test_package_xml_is_format_3_ament_python_with_dependencies() -> None:
     deps = {e.text for e in root.findall("exec_depend")}
     for needed in ("rclpy", "sensor_msgs", "geometry_msgs", "nav_msgs", "std_srvs",
                    "rosgraph_msgs", "diagnostic_msgs", "python3-numpy", "python3-scipy",
-                   "python3-yaml", "python3-matplotlib", "python3-mcap"):
+                   "python3-yaml", "python3-matplotlib"):
         assert needed in deps, needed
     tests = {e.text for e in root.findall("test_depend")}
-    assert {"ament_copyright", "ament_flake8", "ament_pep257", "python3-pytest"} <= tests
+    assert {"ament_flake8", "ament_pep257", "python3-pytest"} <= tests
 
 
 @pytest.mark.ros  # resolves through ament_index_python
