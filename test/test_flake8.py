@@ -14,7 +14,7 @@ import pytest
 from ament_flake8.main import main_with_errors
 
 ROOT = Path(__file__).resolve().parents[1]
-PATHS = [p for p in ("braitenberg_ros", "test", "benchmarks", "launch", "setup.py")
+PATHS = [p for p in ("braitenberg_ros", "test", "benchmarks", "launch", "scripts", "setup.py")
          if (ROOT / p).exists()]
 
 

@@ -10,7 +10,7 @@ one in its body, or uses a ROS fixture, needs the mark on itself or on its modul
 
 from __future__ import annotations
 
-import ast
+import importlib.util
 import shutil
 import subprocess
 import sys
@@ -18,80 +18,20 @@ from pathlib import Path
 
 import pytest
 
-HERE = Path(__file__).resolve().parent
-ROS_FIXTURES = {"ros_domain", "ros_context", "ros_env"}
-ROS_PACKAGES = {"rclpy", "rosidl_runtime_py", "ament_index_python", "domain_coordinator",
-                "builtin_interfaces", "std_srvs", "launch", "launch_ros"}
+ROOT = Path(__file__).resolve().parents[1]
+HERE = ROOT / "test"
 
 
-def _is_ros_module(name: str) -> bool:
-    top = name.split(".")[0]
-    return (top in ROS_PACKAGES or top.endswith(("_msgs", "_srvs", "_interfaces"))
-            or name == "braitenberg_ros.nodes" or name.startswith("braitenberg_ros.nodes."))
+def _ros_marks():  # scripts/ros_marks.py: the check, and the fixer scripts/lint --fix runs
+    spec = importlib.util.spec_from_file_location("ros_marks", ROOT / "scripts/ros_marks.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
-def _imports_ros(nodes: list[ast.stmt] | ast.AST) -> bool:
-    """Whether the statements import a ROS module, or importorskip rclpy."""
-    for node in ast.walk(ast.Module(body=nodes, type_ignores=[]) if isinstance(nodes, list)
-                         else nodes):
-        if isinstance(node, ast.Import) and any(_is_ros_module(a.name) for a in node.names):
-            return True
-        if isinstance(node, ast.ImportFrom) and node.module and _is_ros_module(node.module):
-            return True
-        if (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
-                and node.func.attr == "importorskip" and node.args
-                and isinstance(node.args[0], ast.Constant)
-                and _is_ros_module(str(node.args[0].value))):
-            return True
-    return False
-
-
-def _has_ros_mark(decorators: list[ast.expr]) -> bool:
-    return any(isinstance(sub, ast.Attribute) and sub.attr == "ros"
-               and isinstance(sub.value, ast.Attribute) and sub.value.attr == "mark"
-               for d in decorators for sub in ast.walk(d))
-
-
-def _top_level_statements(tree: ast.Module) -> list[ast.stmt]:
-    """Return the module statements outside functions and classes (what runs at import)."""
-    return [n for n in tree.body
-            if not isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef))]
-
-
-def unmarked_ros_tests(path: Path) -> list[str]:
-    """Names of the ROS-needing tests in ``path`` that lack the ``ros`` mark."""
-    sys.path.insert(0, str(HERE))
-    try:
-        from conftest import module_is_marked_ros
-    finally:
-        sys.path.pop(0)
-    if module_is_marked_ros(path):
-        return []
-    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
-    if _imports_ros(_top_level_statements(tree)):
-        return [f"{path.name}: imports a ROS package at the top (needs pytestmark)"]
-    functions = [n for n in ast.walk(tree)
-                 if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef))]
-    ros_fixtures = set(ROS_FIXTURES)
-    changed = True
-    while changed:  # module fixtures built on ROS fixtures (or importing ROS) are ROS fixtures
-        changed = False
-        for f in functions:
-            if f.name in ros_fixtures or f.name.startswith("test_"):
-                continue
-            params = {a.arg for a in f.args.args}
-            if params & ros_fixtures or _imports_ros(f):
-                if any("fixture" in ast.unparse(d) for d in f.decorator_list):
-                    ros_fixtures.add(f.name)
-                    changed = True
-    bad = []
-    for f in functions:
-        if not f.name.startswith("test_"):
-            continue
-        needs = bool({a.arg for a in f.args.args} & ros_fixtures) or _imports_ros(f)
-        if needs and not _has_ros_mark(f.decorator_list):
-            bad.append(f"{path.name}::{f.name}")
-    return bad
+ros_marks = _ros_marks()
+unmarked_ros_tests = ros_marks.unmarked_ros_tests
 
 
 def test_every_ros_test_is_marked() -> None:
@@ -119,6 +59,32 @@ def test_the_marker_check_flags_what_it_should(tmp_path: Path, source: str, flag
     path = tmp_path / "test_sample.py"
     path.write_text(source, encoding="utf-8")
     assert bool(unmarked_ros_tests(path)) == flagged
+
+
+@pytest.mark.parametrize(
+    ("before", "after"),
+    [
+        ("import pytest\nimport rclpy\n\nX = 1\n",
+         "import pytest\nimport rclpy\n\n" + ros_marks.MARK_LINE + "\nX = 1\n"),
+        ("import rclpy\n", "import pytest\nimport rclpy\n\n" + ros_marks.MARK_LINE),
+        ("import pytest\nimport rclpy\n\npytestmark = pytest.mark.timeout(60)\n",
+         "import pytest\nimport rclpy\n\n"
+         "pytestmark = [pytest.mark.ros, pytest.mark.timeout(60)]\n"),
+        ("import pytest\nimport rclpy\n\npytestmark = [pytest.mark.slow, pytest.mark.timeout(6)]\n",
+         "import pytest\nimport rclpy\n\n"
+         "pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(6)]\n"),
+        ("import numpy\n\ndef test_a():\n    pass\n", "import numpy\n\ndef test_a():\n    pass\n"),
+    ],
+    ids=["insert", "import-pytest", "single-mark", "mark-list", "pure"],
+)
+def test_fixer_marks_modules_that_import_ros_at_the_top(
+    tmp_path: Path, before: str, after: str
+) -> None:
+    path = tmp_path / "test_sample.py"
+    path.write_text(before, encoding="utf-8")
+    assert ros_marks.add_module_mark(path) == (before != after)
+    assert path.read_text(encoding="utf-8") == after
+    assert unmarked_ros_tests(path) == []
 
 
 @pytest.mark.slow

@@ -26,7 +26,7 @@ TESTS_IGNORE = ["D101", "D102", "D103", "D104", "D105", "D106", "D107", "D401", 
 @pytest.mark.parametrize(
     ("paths", "ignore"),
     [
-        (["braitenberg_ros", "setup.py"], PACKAGE_IGNORE),
+        (["braitenberg_ros", "scripts", "setup.py"], PACKAGE_IGNORE),
         (["test", "benchmarks", "launch"], TESTS_IGNORE),
     ],
     ids=["package", "tests"],

@@ -1,0 +1,146 @@
+#!/usr/bin/env python3
+# SPDX-License-Identifier: Apache-2.0
+"""Find the tests that need ROS but lack the ``ros`` marker; mark whole modules (lint --fix).
+
+A module that imports rclpy, a message package or another ROS package at its top needs
+``pytestmark`` with ``pytest.mark.ros`` (test/conftest.py then skips importing it under
+``-m "not ros"``); a test that imports one in its body, or takes a ROS fixture, needs the
+mark on itself or on its module.  ``main`` adds the module mark where a module's top
+imports ROS and prints what is left for a hand; test/test_markers.py runs the check.
+"""
+
+from __future__ import annotations
+
+import ast
+import sys
+from pathlib import Path
+
+TESTS = Path(__file__).resolve().parents[1] / "test"
+ROS_FIXTURES = {"ros_domain", "ros_context", "ros_env"}
+ROS_PACKAGES = {"rclpy", "rosidl_runtime_py", "ament_index_python", "domain_coordinator",
+                "builtin_interfaces", "std_srvs", "launch", "launch_ros"}
+
+
+def _is_ros_module(name: str) -> bool:
+    top = name.split(".")[0]
+    return (top in ROS_PACKAGES or top.endswith(("_msgs", "_srvs", "_interfaces"))
+            or name == "braitenberg_ros.nodes" or name.startswith("braitenberg_ros.nodes."))
+
+
+def _imports_ros(nodes: list[ast.stmt] | ast.AST) -> bool:
+    """Whether the statements import a ROS module, or importorskip rclpy."""
+    for node in ast.walk(ast.Module(body=nodes, type_ignores=[]) if isinstance(nodes, list)
+                         else nodes):
+        if isinstance(node, ast.Import) and any(_is_ros_module(a.name) for a in node.names):
+            return True
+        if isinstance(node, ast.ImportFrom) and node.module and _is_ros_module(node.module):
+            return True
+        if (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
+                and node.func.attr == "importorskip" and node.args
+                and isinstance(node.args[0], ast.Constant)
+                and _is_ros_module(str(node.args[0].value))):
+            return True
+    return False
+
+
+def _has_ros_mark(decorators: list[ast.expr]) -> bool:
+    return any(isinstance(sub, ast.Attribute) and sub.attr == "ros"
+               and isinstance(sub.value, ast.Attribute) and sub.value.attr == "mark"
+               for d in decorators for sub in ast.walk(d))
+
+
+def _top_level_statements(tree: ast.Module) -> list[ast.stmt]:
+    """Return the module statements outside functions and classes (what runs at import)."""
+    return [n for n in tree.body
+            if not isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef))]
+
+
+def unmarked_ros_tests(path: Path) -> list[str]:
+    """Names of the ROS-needing tests in ``path`` that lack the ``ros`` mark."""
+    if module_is_marked_ros(path):
+        return []
+    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    if _imports_ros(_top_level_statements(tree)):
+        return [f"{path.name}: imports a ROS package at the top (needs pytestmark)"]
+    functions = [n for n in ast.walk(tree)
+                 if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef))]
+    ros_fixtures = set(ROS_FIXTURES)
+    changed = True
+    while changed:  # module fixtures built on ROS fixtures (or importing ROS) are ROS fixtures
+        changed = False
+        for f in functions:
+            if f.name in ros_fixtures or f.name.startswith("test_"):
+                continue
+            params = {a.arg for a in f.args.args}
+            if params & ros_fixtures or _imports_ros(f):
+                if any("fixture" in ast.unparse(d) for d in f.decorator_list):
+                    ros_fixtures.add(f.name)
+                    changed = True
+    bad = []
+    for f in functions:
+        if not f.name.startswith("test_"):
+            continue
+        needs = bool({a.arg for a in f.args.args} & ros_fixtures) or _imports_ros(f)
+        if needs and not _has_ros_mark(f.decorator_list):
+            bad.append(f"{path.name}::{f.name}")
+    return bad
+
+
+def _import_conftest_marker_check():  # one definition of the module mark: conftest's
+    sys.path.insert(0, str(TESTS))
+    try:
+        from conftest import module_is_marked_ros
+    finally:
+        sys.path.pop(0)
+    return module_is_marked_ros
+
+
+module_is_marked_ros = _import_conftest_marker_check()
+
+MARK_LINE = "pytestmark = pytest.mark.ros  # needs rclpy and the ROS message packages\n"
+
+
+def add_module_mark(path: Path) -> bool:
+    """Mark ``path`` ros at module level if its top imports ROS; return whether it changed."""
+    if module_is_marked_ros(path):
+        return False
+    text = path.read_text(encoding="utf-8")
+    tree = ast.parse(text, filename=str(path))
+    if not _imports_ros(_top_level_statements(tree)):
+        return False
+    lines = text.splitlines(keepends=True)
+    for node in tree.body:  # an existing ``pytestmark = X`` becomes ``[pytest.mark.ros, X]``
+        if (isinstance(node, ast.Assign) and len(node.targets) == 1
+                and isinstance(node.targets[0], ast.Name) and node.targets[0].id == "pytestmark"):
+            value = ast.get_source_segment(text, node.value)
+            inner = value[1:-1] if isinstance(node.value, ast.List) else value
+            new = f"pytestmark = [pytest.mark.ros, {inner}]\n"
+            lines[node.lineno - 1 : node.end_lineno] = [new]
+            path.write_text("".join(lines), encoding="utf-8")
+            return True
+    imports = [n for n in tree.body if isinstance(n, (ast.Import, ast.ImportFrom))]
+    if not any(isinstance(n, ast.Import) and any(a.name == "pytest" for a in n.names)
+               for n in imports):
+        lines.insert(imports[0].lineno - 1 if imports else 0, "import pytest\n")
+        tree = ast.parse("".join(lines))
+        imports = [n for n in tree.body if isinstance(n, (ast.Import, ast.ImportFrom))]
+    last = max(n.end_lineno or n.lineno for n in imports)
+    lines.insert(last, "\n" + MARK_LINE)
+    path.write_text("".join(lines), encoding="utf-8")
+    return True
+
+
+def main() -> int:
+    """Mark modules, then report what still needs a hand; exit status 1 if anything does."""
+    left = []
+    for path in sorted(TESTS.glob("test_*.py")):
+        if add_module_mark(path):
+            sys.stdout.write(f"ros_marks: marked {path.name} (pytestmark)\n")
+        left += unmarked_ros_tests(path)
+    for name in left:
+        sys.stdout.write(f"ros_marks: needs @pytest.mark.ros by hand: {name}\n")
+    return 1 if left else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
