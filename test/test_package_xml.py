@@ -70,3 +70,9 @@ def test_versions_agree_with_setup_py_and_the_changelog() -> None:
     releases = re.findall(r"^(\d+\.\d+\.\d+) \(\d{4}-\d{2}-\d{2}\)\n-+$", changelog, flags=re.M)
     assert releases and releases[0] == PACKAGE.version
     assert changelog.index("Forthcoming\n-----------") < changelog.index(releases[0])
+
+
+def test_the_installed_distribution_ships_py_typed_and_the_licence() -> None:
+    files = {str(f).replace("\\", "/") for f in importlib.metadata.files("braitenberg_ros") or []}
+    assert "braitenberg_ros/py.typed" in files  # PEP 561: type checkers use the hints
+    assert any(f.endswith("LICENSE") for f in files)
