@@ -17,7 +17,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 HEADER = "# SPDX-License-Identifier: Apache-2.0"
-DIRS = ("braitenberg_ros", "test", "benchmarks", "launch")
+DIRS = ("braitenberg_ros", "test", "benchmarks", "launch", "scripts", "setup.py")
 
 
 def _tracked_python_files() -> list[str]:
