@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Shared ROS isolation fixtures (rclpy test style: fresh context per test, no sleeps).
 
 * ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` for the whole session, set before any
@@ -18,8 +19,8 @@ from __future__ import annotations
 import itertools
 import os
 import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Callable, Iterator
 
 import pytest
 
@@ -59,7 +60,7 @@ _counter = itertools.count()
 
 @pytest.fixture
 def ros_domain() -> Iterator[int]:
-    """A ROS domain id reserved for this test only (held until the test ends)."""
+    """Reserve a ROS domain id for this test only (held until the test ends)."""
     import domain_coordinator
 
     with domain_coordinator.domain_id(_Selector()) as domain:
@@ -67,8 +68,8 @@ def ros_domain() -> Iterator[int]:
 
 
 @pytest.fixture
-def ros_context(ros_domain: int) -> Iterator["Context"]:
-    """A fresh, initialised rclpy context on the test's domain; shut down afterwards."""
+def ros_context(ros_domain: int) -> Iterator[Context]:
+    """Yield a fresh, initialised rclpy context on the test's domain; shut down afterwards."""
     import rclpy
     from rclpy.context import Context
 
@@ -92,7 +93,7 @@ def ros_env(ros_domain: int) -> dict[str, str]:
 
 
 def _spin_until(
-    executor: "Executor", predicate: Callable[[], bool], timeout: float, step: float = 0.05
+    executor: Executor, predicate: Callable[[], bool], timeout: float, step: float = 0.05
 ) -> bool:
     """Spin ``executor`` until ``predicate()`` is true or ``timeout`` seconds passed."""
     deadline = time.monotonic() + timeout
@@ -106,11 +107,72 @@ def _spin_until(
 
 @pytest.fixture
 def spin_until() -> Callable[..., bool]:
-    """The ``spin_until(executor, predicate, timeout)`` helper."""
+    """Provide the ``spin_until(executor, predicate, timeout)`` helper."""
     return _spin_until
 
 
 @pytest.fixture
 def config_dir() -> Path:
-    """The repository's config/ directory."""
+    """Return the repository's config/ directory."""
     return CONFIG
+
+
+# ---- the ``ros`` marker: ``-m "not ros"`` runs the pure layers without importing rclpy ----
+# A module whose ``pytestmark`` carries ``pytest.mark.ros`` is not even imported when the
+# mark expression deselects ``ros`` (its top-level ``import rclpy`` never runs), and the
+# session fails if rclpy was imported anyway.  test/test_markers.py checks the marks.
+
+ROS_MARK = "ros"
+
+
+def _deselects_ros(config: pytest.Config) -> bool:
+    """Whether ``-m`` rejects every test marked ``ros``, whatever its other marks."""
+    expr = config.option.markexpr
+    if not expr:
+        return False
+    from _pytest.mark.expression import Expression  # pytest's own -m parser
+
+    compiled = Expression.compile(expr)
+    only_ros = compiled.evaluate(lambda name, **_: name == ROS_MARK)
+    every_mark = compiled.evaluate(lambda name, **_: True)
+    return not (only_ros or every_mark)
+
+
+def module_is_marked_ros(path: Path) -> bool:
+    """Whether the module assigns a ``pytestmark`` that contains ``pytest.mark.ros``."""
+    import ast
+
+    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and any(
+            isinstance(t, ast.Name) and t.id == "pytestmark" for t in node.targets
+        ):
+            for sub in ast.walk(node.value):
+                if (isinstance(sub, ast.Attribute) and sub.attr == ROS_MARK
+                        and isinstance(sub.value, ast.Attribute) and sub.value.attr == "mark"):
+                    return True
+    return False
+
+
+def pytest_ignore_collect(collection_path: Path, config: pytest.Config) -> bool | None:
+    """Skip importing ROS-only test modules when ``ros`` is deselected."""
+    if (collection_path.suffix == ".py" and collection_path.name.startswith("test_")
+            and _deselects_ros(config) and module_is_marked_ros(collection_path)):
+        return True
+    return None
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    """Fail a ``-m "not ros"`` session that imported rclpy all the same."""
+    import sys
+
+    if _deselects_ros(session.config) and "rclpy" in sys.modules:
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
+        reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+        message = ("rclpy was imported although -m deselects 'ros': mark the test that "
+                   "needs it with pytest.mark.ros (module-level pytestmark if it imports "
+                   "rclpy or message packages at the top)")
+        if reporter is not None:
+            reporter.write_line(f"ERROR: {message}", red=True)
+        else:
+            sys.stderr.write(f"ERROR: {message}\n")

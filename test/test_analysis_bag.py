@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import shutil
 from pathlib import Path
 
@@ -23,7 +24,7 @@ from braitenberg_ros.nodes.params import scenario_overrides
 from braitenberg_ros.nodes.recorder import RecorderNode
 from braitenberg_ros.nodes.runner import run
 
-pytestmark = pytest.mark.timeout(120)
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
 _NS = 1_000_000_000
 
 
@@ -81,7 +82,7 @@ def _episode(i: int, t_ns: int, scn) -> bytes:
 
 def write_contract_bag(path: Path, scn, paths: np.ndarray, *, topics=("/odom", "/episode"),
                        custom_data=None, close: bool = True) -> BagWriter:
-    """A bag holding only the contract topics, like a foreign `ros2 bag record`."""
+    """Write a bag holding only the contract topics, like a foreign `ros2 bag record`."""
     w = BagWriter(path, custom_data=custom_data)
     h = {t: w.add_topic(t, {"/odom": "nav_msgs/msg/Odometry",
                             "/episode": "diagnostic_msgs/msg/DiagnosticArray"}[t]) for t in topics}
@@ -155,9 +156,10 @@ def test_bad_bags_give_clear_errors(good_bag, tmp_path, caplog):
     nometa = tmp_path / "nometa"
     shutil.copytree(bag, nometa)
     (nometa / "metadata.yaml").unlink()
-    with pytest.raises(BagError, match="metadata.yaml"):
+    with pytest.raises(BagError, match=re.escape("metadata.yaml")):
         load_bag_ensemble(nometa)
-    assert "metadata.yaml" in _cli_error(caplog, "analyze", str(nometa), "--out", str(tmp_path / "o1"))
+    message = _cli_error(caplog, "analyze", str(nometa), "--out", str(tmp_path / "o1"))
+    assert "metadata.yaml" in message
     # truncated file (writer died): says `braitenberg recover`
     trunc = tmp_path / "trunc"
     shutil.copytree(bag, trunc)

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """``braitenberg run`` end to end as a user runs it: a bag, and a clean stop on Ctrl-C."""
 
 from __future__ import annotations
@@ -10,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+pytestmark = pytest.mark.ros  # needs rclpy and the ROS message packages
 
 ROOT = Path(__file__).resolve().parents[1]
 EXE = Path(sys.prefix) / "bin" / "braitenberg"

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """CdrTemplate: patched serialised messages deserialise to the message set field by field.
 
 The simulator and controller publish these bytes instead of message objects, so every
@@ -18,6 +19,8 @@ from sensor_msgs.msg import Illuminance
 from std_msgs.msg import Header
 
 from braitenberg_ros.bags.cdr import CdrTemplate
+
+pytestmark = pytest.mark.ros  # needs rclpy and the ROS message packages
 
 STAMP = {"sec": ("header.stamp.sec", "i"), "nsec": ("header.stamp.nanosec", "I")}
 

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Simulator and controller as two processes, started the way ``ros2 run`` resolves them.
 
 ``<prefix>/lib/braitenberg_ros/{simulator,controller}`` with ``--ros-args --params-file``;
@@ -20,7 +21,7 @@ from rclpy.node import Node
 from braitenberg_ros.nodes.executors import make_executor
 from braitenberg_ros.nodes.qos import EPISODE_QOS
 
-pytestmark = pytest.mark.timeout(90)
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(90)]
 
 REPO = Path(__file__).resolve().parents[1]
 EXE = REPO / ".venv" / "lib" / "braitenberg_ros"

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Realtime mode: the steady timer holds its rate and the watchdog stops the vehicle."""
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from braitenberg_ros.nodes.executors import make_executor
 from braitenberg_ros.nodes.params import scenario_overrides
 from braitenberg_ros.nodes.simulator import SimulatorNode
 
-pytestmark = pytest.mark.timeout(60)
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(60)]
 
 
 @pytest.mark.parametrize("executor", ["single", "events"])

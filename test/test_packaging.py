@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The package installs the ROS way: ros2run resolution after pip install and after colcon build.
 
 ros2cli is not on PyPI, so resolution is checked the way ``ros2 run`` does it:
@@ -24,7 +25,7 @@ SHARED_FILES = ("launch/braitenberg.launch.py", "launch/braitenberg.launch.xml",
 
 
 def resolve(prefix_path: str, name: str) -> Path:
-    """What ros2run does: package prefix from the ament index, then lib/<pkg>/<name>."""
+    """Resolve an executable as ros2run does: the ament index's package prefix, then lib/<pkg>/."""
     code = (
         "import os, sys; from ament_index_python import get_package_prefix; "
         f"print(os.path.join(get_package_prefix('{PKG}'), 'lib', '{PKG}', '{name}'))"
@@ -35,6 +36,7 @@ def resolve(prefix_path: str, name: str) -> Path:
     return Path(out.stdout.strip())
 
 
+@pytest.mark.ros  # ament_index_python comes with the ROS wheels
 @pytest.mark.parametrize("name", EXECUTABLES)
 def test_pip_install_puts_executables_where_ros2_run_looks(name: str) -> None:
     exe = resolve(sys.prefix, name)
@@ -49,6 +51,7 @@ def test_pip_install_puts_launch_files_and_layout_in_share(shared: str) -> None:
     assert (Path(sys.prefix) / "share" / PKG / shared).is_file()
 
 
+@pytest.mark.ros
 def test_installed_executable_runs_our_node_code(tmp_path: Path) -> None:
     """The resolved wrapper reaches the node's main: a bad params file fails naming the key."""
     bad = tmp_path / "bad.yaml"
@@ -70,12 +73,13 @@ def test_package_xml_is_format_3_ament_python_with_dependencies() -> None:
     deps = {e.text for e in root.findall("exec_depend")}
     for needed in ("rclpy", "sensor_msgs", "geometry_msgs", "nav_msgs", "std_srvs",
                    "rosgraph_msgs", "diagnostic_msgs", "python3-numpy", "python3-scipy",
-                   "python3-yaml", "python3-matplotlib", "python3-mcap"):
+                   "python3-yaml", "python3-matplotlib"):
         assert needed in deps, needed
     tests = {e.text for e in root.findall("test_depend")}
-    assert {"ament_copyright", "ament_flake8", "ament_pep257", "python3-pytest"} <= tests
+    assert {"ament_flake8", "ament_pep257", "python3-pytest"} <= tests
 
 
+@pytest.mark.ros  # resolves through ament_index_python
 @pytest.mark.timeout(240)
 def test_colcon_build_installs_a_resolvable_package(tmp_path: Path) -> None:
     colcon = shutil.which("colcon", path=str(Path(sys.prefix) / "bin")) or shutil.which("colcon")

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Scenario files: loading, round trip, and every validation error with its message."""
 
 from __future__ import annotations
@@ -10,8 +11,15 @@ import pytest
 import yaml
 
 from braitenberg_ros.model import (
-    Additive, Exponential, Gaussian, Linear, LinearGradient, Scenario, ScenarioError,
-    Vanishing, load_scenario,
+    Additive,
+    Exponential,
+    Gaussian,
+    Linear,
+    LinearGradient,
+    Scenario,
+    ScenarioError,
+    Vanishing,
+    load_scenario,
 )
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -101,7 +109,11 @@ ERRORS = [
     (with_("stimulus", "length", -2.0), "stimulus.length", ">= 1e-06"),
     (with_("stimulus", "length", 0.0), "stimulus.length", ">= 1e-06"),
     (with_("stimulus", "center", [0.0]), "stimulus.center", "a list of 2 numbers"),
-    (with_("stimulus", "type", "laser"), "stimulus.type", "one of 'constant', 'linear', 'gaussian'"),
+    (
+        with_("stimulus", "type", "laser"),
+        "stimulus.type",
+        "one of 'constant', 'linear', 'gaussian'",
+    ),
     (with_("connection", "a1", -1.0), "connection.a1", "> 0"),
     (with_("connection", "a1", 0.0), "connection.a1", "F must be decreasing"),
     (with_("noise", "sigma0", -0.1), "noise.sigma0", ">= 0"),

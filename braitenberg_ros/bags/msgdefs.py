@@ -291,7 +291,7 @@ def get_message_definition(type_name: str) -> str:
     -------
     str
         The type's ``.msg`` text, then for each dependency (depth first, sorted, each
-        once) ``"\\n" + "=" * 80 + "\\n" + "MSG: " + dep + "\\n" + dep_text``.
+        once) ``"\n" + "=" * 80 + "\n" + "MSG: " + dep + "\n" + dep_text``.
 
     Raises
     ------

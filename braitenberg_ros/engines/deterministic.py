@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The noiseless trajectory, integrated with ``scipy.integrate.solve_ivp`` (RK45, adaptive)."""
 
 from __future__ import annotations
@@ -48,8 +49,8 @@ def noiseless_trajectory(
         raise ValueError(f"model = {model!r}: must be 'sde' or 'sensor'")
     mdl = scenario.model
     if t_eval is None:
-        t_eval = np.arange(scenario.n_steps + 1) * scenario.step
-    t_eval = np.asarray(t_eval, dtype=float)
+        t_eval = np.arange(scenario.n_steps + 1, dtype=np.float64) * scenario.step
+    t_eval = np.asarray(t_eval, dtype=np.float64)
     sol = solve_ivp(
         lambda _t, s: drift(mdl, s),
         (0.0, float(t_eval[-1])),

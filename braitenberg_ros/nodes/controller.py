@@ -286,6 +286,5 @@ def main(args: list[str] | None = None) -> int:
     return spin_node(ControllerNode, args, name="controller", errors=(ScenarioError,))
 
 
-
 if __name__ == "__main__":
     sys.exit(main())

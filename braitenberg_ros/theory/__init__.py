@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Layer 3, theory: moment equations (corrected) and exact results for the SDE model.
 
 * :func:`moment_equations` -- eqs. (9), (13), (14) corrected (the 1/2 in the trace term),
@@ -61,7 +62,7 @@ __all__ = [
 
 
 def scalar_results(scenario: Scenario) -> dict[str, float]:
-    """The scalar exact results that exist for a scenario (SDE model), for summary.json.
+    """Return the scalar exact results that exist for a scenario (SDE model), for summary.json.
 
     Constant gradient (stimulus 'linear' with g > 0), linear connection, additive noise
     with sigma0 > 0:

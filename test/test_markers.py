@@ -1,0 +1,113 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The ``ros`` marker: every test that needs rclpy or ROS packages carries it.
+
+``./scripts/test -m "not ros"`` then runs the pure layers alone: conftest.py does not even
+import a module whose ``pytestmark`` has ``pytest.mark.ros``, and fails the session if
+rclpy is imported all the same.  The static check reads each test module's syntax tree:
+a module that imports a ROS package at its top needs the module mark; a test that imports
+one in its body, or uses a ROS fixture, needs the mark on itself or on its module.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+HERE = ROOT / "test"
+
+
+def _ros_marks():  # scripts/ros_marks.py: the check, and the fixer scripts/lint --fix runs
+    spec = importlib.util.spec_from_file_location("ros_marks", ROOT / "scripts/ros_marks.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+ros_marks = _ros_marks()
+unmarked_ros_tests = ros_marks.unmarked_ros_tests
+
+
+def test_every_ros_test_is_marked() -> None:
+    modules = sorted(HERE.glob("test_*.py"))
+    assert len(modules) > 10
+    bad = [name for path in modules for name in unmarked_ros_tests(path)]
+    assert not bad, "mark these with pytest.mark.ros:\n" + "\n".join(bad)
+
+
+@pytest.mark.parametrize(
+    ("source", "flagged"),
+    [
+        ("import pytest\nimport rclpy\n\ndef test_a():\n    pass\n", True),
+        ("import pytest\nfrom nav_msgs.msg import Odometry\n", True),
+        ("import pytest\n\npytestmark = [pytest.mark.ros]\nimport rclpy\n", False),
+        ("def test_a(ros_context):\n    pass\n", True),
+        ("import pytest\n\n@pytest.mark.ros\ndef test_a(ros_context):\n    pass\n", False),
+        ("def test_a():\n    from rclpy.qos import QoSProfile\n", True),
+        ("import pytest\n\n@pytest.fixture\ndef node(ros_context):\n    pass\n\n"
+         "def test_a(node):\n    pass\n", True),
+        ("import numpy\n\ndef test_a(tmp_path):\n    pass\n", False),
+    ],
+)
+def test_the_marker_check_flags_what_it_should(tmp_path: Path, source: str, flagged: bool) -> None:
+    path = tmp_path / "test_sample.py"
+    path.write_text(source, encoding="utf-8")
+    assert bool(unmarked_ros_tests(path)) == flagged
+
+
+@pytest.mark.parametrize(
+    ("before", "after"),
+    [
+        ("import pytest\nimport rclpy\n\nX = 1\n",
+         "import pytest\nimport rclpy\n\n" + ros_marks.MARK_LINE + "\nX = 1\n"),
+        ("import rclpy\n", "import pytest\nimport rclpy\n\n" + ros_marks.MARK_LINE),
+        ("import pytest\nimport rclpy\n\npytestmark = pytest.mark.timeout(60)\n",
+         "import pytest\nimport rclpy\n\n"
+         "pytestmark = [pytest.mark.ros, pytest.mark.timeout(60)]\n"),
+        ("import pytest\nimport rclpy\n\npytestmark = [pytest.mark.slow, pytest.mark.timeout(6)]\n",
+         "import pytest\nimport rclpy\n\n"
+         "pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(6)]\n"),
+        ("import numpy\n\ndef test_a():\n    pass\n", "import numpy\n\ndef test_a():\n    pass\n"),
+    ],
+    ids=["insert", "import-pytest", "single-mark", "mark-list", "pure"],
+)
+def test_fixer_marks_modules_that_import_ros_at_the_top(
+    tmp_path: Path, before: str, after: str
+) -> None:
+    path = tmp_path / "test_sample.py"
+    path.write_text(before, encoding="utf-8")
+    assert ros_marks.add_module_mark(path) == (before != after)
+    assert path.read_text(encoding="utf-8") == after
+    assert unmarked_ros_tests(path) == []
+
+
+@pytest.mark.slow
+def test_not_ros_skips_marked_modules_and_fails_on_a_stray_rclpy_import(tmp_path: Path) -> None:
+    shutil.copy(HERE / "conftest.py", tmp_path / "conftest.py")
+    (tmp_path / "test_ros_only.py").write_text(
+        "import pytest\nimport rclpy\n\npytestmark = pytest.mark.ros\n\n"
+        "def test_x():\n    assert False\n", encoding="utf-8")
+    (tmp_path / "test_pure.py").write_text("def test_y():\n    pass\n", encoding="utf-8")
+
+    def run(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run(
+            [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "--rootdir",
+             str(tmp_path), "-c", "/dev/null", *args, str(tmp_path)],
+            capture_output=True, text=True, timeout=120,
+        )
+
+    clean = run("-m", "not ros")
+    assert clean.returncode == 0, clean.stdout + clean.stderr
+    assert "1 passed" in clean.stdout
+    everything = run()  # the ROS module is imported and its test runs (and fails)
+    assert everything.returncode == 1 and "test_x" in everything.stdout
+    (tmp_path / "test_stray.py").write_text("def test_z():\n    import rclpy\n", encoding="utf-8")
+    stray = run("-m", "not ros")
+    assert stray.returncode == 1, stray.stdout + stray.stderr
+    assert "rclpy was imported" in stray.stdout
