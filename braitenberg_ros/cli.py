@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The ``braitenberg`` command (layer 7): simulate, run, analyze, recover, theory, sweep.
 
 Examples
@@ -21,18 +22,18 @@ import argparse
 import logging
 import os
 import sys
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Callable, Sequence
 
 from . import __version__
 from .cli_checks import CLIError
 from .cli_checks import check_out_dir as _check_out_dir
 from .cli_checks import int_option as _int_option
 from .cli_checks import seed_option as _seed_option
+from .cli_sweep import add_sweep as _add_sweep
 from .cli_theory import add_closure_option as _add_closure_option
 from .cli_theory import add_theory as _add_theory
 from .cli_theory import log_bands as _log_bands
-from .cli_sweep import add_sweep as _add_sweep
 
 log = logging.getLogger("braitenberg")
 
@@ -221,8 +222,6 @@ def _add_recover(sub: argparse._SubParsersAction) -> None:
     s.add_argument("broken", help="the damaged bag directory or .mcap file")
     s.add_argument("--out", required=True, help="new bag directory (must not exist)")
     s.set_defaults(func=cmd_recover)
-
-
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Batch engines against first principles, exact solutions and seeded Monte Carlo.
 
 Tolerances come from standard errors (4 SE) plus the known step bias; every test is

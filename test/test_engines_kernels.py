@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The numba backend of the batch engine against the numpy reference.
 
 Both backends draw the same normals per path (``stream(seed, i)``), so they must agree
@@ -16,11 +17,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from braitenberg_ros.engines import simulate_ensemble
-from braitenberg_ros.engines import fastmath, kernels
+from braitenberg_ros.engines import fastmath, kernels, simulate_ensemble
 from braitenberg_ros.engines.stats import EnsembleStats
 from braitenberg_ros.model import Model, load_scenario, sde_step, sensor_step
-from braitenberg_ros.model.stimulus import Gaussian, LinearGradient, Constant, Sum
+from braitenberg_ros.model.stimulus import Constant, Gaussian, LinearGradient, Sum
 
 pytestmark = pytest.mark.skipif(not kernels.HAVE_NUMBA, reason="numba not importable")
 
@@ -55,7 +55,7 @@ def scenario(stim: str, conn: str, noise: str, duration: float = 1.5):
                          list(itertools.product(STIMULI, CONNECTIONS, NOISES)))
 def test_numba_equals_numpy_for_every_type(model: str, stim: str, conn: str, noise: str) -> None:
     s = scenario(stim, conn, noise)
-    kw = dict(keep_paths=37, workers=1, batch_size=23, record_every=3)
+    kw = {"keep_paths": 37, "workers": 1, "batch_size": 23, "record_every": 3}
     a = simulate_ensemble(s, 37, model, backend="numpy", **kw)
     b = simulate_ensemble(s, 37, model, backend="numba", **kw)
     assert (a.backend, b.backend) == ("numpy", "numba")
@@ -163,7 +163,7 @@ def test_long_runs_cross_several_noise_blocks(monkeypatch: pytest.MonkeyPatch) -
     monkeypatch.setattr(batches, "KERNEL_MAX_BLOCK", 50)
     monkeypatch.setattr(batches, "KERNEL_CHUNK_BYTES", 16 * 50 * 4)  # chunks of 4 paths
     s = FIG3.replace(duration=2.0)
-    kw = dict(keep_paths=9, workers=1, record_every=7)
+    kw = {"keep_paths": 9, "workers": 1, "record_every": 7}
     a = simulate_ensemble(s, 9, "sde", backend="numpy", **kw)
     b = simulate_ensemble(s, 9, "sde", backend="numba", **kw)
     assert b.t[-1] == pytest.approx(2.0) and len(b.t) == len(a.t)

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Bad input never crashes a node and never enters the state.
 
 Twists with NaN/inf/absurd values, parameters of the wrong type / out of range /
@@ -27,7 +28,7 @@ from braitenberg_ros.nodes.params import scenario_overrides
 from braitenberg_ros.nodes.qos import CMD_VEL_QOS, SENSOR_QOS
 from braitenberg_ros.nodes.simulator import SimulatorNode
 
-pytestmark = pytest.mark.timeout(60)
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(60)]
 
 REPO = Path(__file__).resolve().parents[1]
 EXE = REPO / ".venv" / "lib" / "braitenberg_ros"

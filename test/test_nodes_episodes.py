@@ -21,6 +21,8 @@ from braitenberg_ros.model import load_scenario
 from braitenberg_ros.model.dynamics import wheel_twist
 from braitenberg_ros.nodes.episodes import EpisodeLoop, EpisodeRecord, Outcome
 
+pytestmark = pytest.mark.ros  # needs rclpy and the ROS message packages
+
 H_NS = 10_000_000  # h = 0.01 s in ns
 
 
@@ -102,7 +104,7 @@ def test_clean_loop_equals_batch_sensor_model(config_dir):
 def test_intruding_answers_never_reach_the_state(config_dir):
     scn, sink, loop = _started(config_dir, 3)
     rng = np.random.default_rng(1)
-    expected = {o: 0 for o in Outcome}
+    expected = dict.fromkeys(Outcome, 0)
     while not loop.done:
         t, v, w = _answer(scn, loop, sink)
         k = loop.k

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The recorder: zero-loss lockstep bags read by rosbags and mcap-ros2, signals, SIGKILL.
 
 Real rclpy, real files, third-party readers; the recorder runs in-process (on the runner's
@@ -32,7 +33,7 @@ from braitenberg_ros.nodes.recorder import RecorderNode
 from braitenberg_ros.nodes.runner import run
 from braitenberg_ros.nodes.simulator import SimulatorNode
 
-pytestmark = pytest.mark.timeout(120)
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
 
 REPO = Path(__file__).resolve().parents[1]
 EXE = REPO / ".venv" / "lib" / "braitenberg_ros" / "recorder"

@@ -211,19 +211,19 @@ class Bag:
         buf.sort(key=lambda x: x[1])
         yield from buf
 
-    def __iter__(self) -> Iterator[Message]:  # noqa: D105
+    def __iter__(self) -> Iterator[Message]:
         return self.messages()
 
-    def __len__(self) -> int:  # noqa: D105
+    def __len__(self) -> int:
         return self.message_count
 
-    def __enter__(self) -> Bag:  # noqa: D105
+    def __enter__(self) -> Bag:
         return self
 
-    def __exit__(self, *exc: object) -> None:  # noqa: D105
+    def __exit__(self, *exc: object) -> None:
         return None
 
-    def __repr__(self) -> str:  # noqa: D105
+    def __repr__(self) -> str:
         return f"Bag({str(self.path)!r}, {self.message_count} messages, {len(self.files)} file(s))"
 
     def _file_messages(self, i: int, wanted: set[str] | None, on_damage: str,

@@ -299,13 +299,13 @@ class BagWriter:
             files.append(FileEntry(f.path.name, f.start_ns, f.end_ns, f.message_count))
         return build_info([t.entry() for t in self._topics], files, self._custom_data)
 
-    def __enter__(self) -> BagWriter:  # noqa: D105
+    def __enter__(self) -> BagWriter:
         return self
 
-    def __exit__(self, *exc: object) -> None:  # noqa: D105
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def __repr__(self) -> str:  # noqa: D105
+    def __repr__(self) -> str:
         state = "closed" if self._closed else "open"
         return f"BagWriter({str(self.path)!r}, {state}, {self._message_count} messages)"
 

@@ -38,7 +38,6 @@ def _kernels():  # type: ignore[no-untyped-def]
     return kernels
 
 
-
 #: Steps per noise block: the block's normals (2 * B * K doubles) stay in cache.
 NOISE_BLOCK = 50
 
@@ -180,7 +179,6 @@ def _warm_up(model: str) -> None:
                              np.zeros(2), 1.0, 1.0)
     kernels.run_block(model, p, 0.1, s, np.zeros((1, 1, 2)), 1, np.arange(2), 0,
                       np.zeros((2, 3)), np.zeros((2, kernels.ACC_WIDTH)), np.empty((0, 2, 3)))
-
 
 
 def run_batch(

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Ensembles of vehicle 3a (SDE model and sensor model): batches of paths on a process pool.
 
 Paths are simulated in batches (:mod:`.batches`) (a batch axis, as in diffrax); each batch draws the

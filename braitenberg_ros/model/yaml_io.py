@@ -56,9 +56,9 @@ _STR_TAGS = ("tag:yaml.org,2002:str", "!!str")
 _TRUE = frozenset("Y y yes Yes YES true True TRUE on On ON".split())
 _FALSE = frozenset("N n no No NO false False FALSE off Off OFF".split())
 _YAML_SPECIAL = {
-    **{v: math.inf for v in (".inf", ".Inf", ".INF", "+.inf", "+.Inf", "+.INF")},
-    **{v: -math.inf for v in ("-.inf", "-.Inf", "-.INF")},
-    **{v: math.nan for v in (".nan", ".NaN", ".NAN")},
+    **dict.fromkeys((".inf", ".Inf", ".INF", "+.inf", "+.Inf", "+.INF"), math.inf),
+    **dict.fromkeys(("-.inf", "-.Inf", "-.INF"), -math.inf),
+    **dict.fromkeys((".nan", ".NaN", ".NAN"), math.nan),
 }
 _WS = r"[ \t\n\v\f\r]*"
 _INT = re.compile(_WS + r"([+-]?)(0[xX][0-9a-fA-F]+|0[0-7]*|[1-9][0-9]*)")
@@ -313,4 +313,4 @@ def _load(text: str, where: str, scalars: str, max_bytes: int, max_depth: int) -
         raise ScenarioError(f"{where}: not valid YAML: {exc}") from None
     if builder is not None:
         return builder.root
-    return yaml.load(text, Loader=_LOADER) # a safe loader; input checked above
+    return yaml.load(text, Loader=_LOADER)  # a safe loader; input checked above

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The ``main()`` shared by the node executables (demo_nodes_py style) and bounded spinning.
 
 ``spin_node(factory, args, name=..., errors=...)`` does ``rclpy.init`` -> build the node ->

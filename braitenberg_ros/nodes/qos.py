@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Every QoS profile of the braitenberg_ros nodes, in one place (turtlesim style).
 
 * ``SENSOR_QOS`` and ``CMD_VEL_QOS`` -- reliable, keep-last with a deep queue.  In

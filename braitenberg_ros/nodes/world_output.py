@@ -17,8 +17,8 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Illuminance
 from std_msgs.msg import Header
 
-from ..model.scenario import Scenario
 from ..bags.cdr import CdrTemplate
+from ..model.scenario import Scenario
 from .qos import CLOCK_QOS, EPISODE_QOS, ODOM_QOS, SENSOR_QOS
 from .watch import odom_covariance
 

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Moment equations (9), (13), (14) of the SDE model, *corrected*, for any scenario.
 
 The SDE model (eq. 6 corrected, Ito; see :mod:`braitenberg_ros.model.dynamics`) is
@@ -48,12 +49,12 @@ from braitenberg_ros.model import Model, Scenario, sde_coefficients, sde_drift
 
 __all__ = [
     "MomentSolution",
-    "moment_equations",
     "drift",
-    "drift_jacobian",
     "drift_hessian",
-    "noise_matrix",
+    "drift_jacobian",
+    "moment_equations",
     "moment_rhs",
+    "noise_matrix",
 ]
 
 FloatArray = NDArray[np.float64]
