@@ -45,17 +45,15 @@ SCENARIO = ROOT / "config" / "fig3_moments.yaml"
 def baseline(scenario, n_paths: int, model: str) -> float:
     """Plain numpy: one generator, all paths' normals drawn each step; returns seconds."""
     step = _STEPS[model]
-    stim, conn, noise, veh, h = (scenario.stimulus, scenario.connection, scenario.noise,
-                                 scenario.vehicle, scenario.step)
+    m, h = scenario.model, scenario.step
     rng = np.random.default_rng(0)
-    x0, y0, th0 = scenario.initial_pose
-    x, y, th = np.full(n_paths, x0), np.full(n_paths, y0), np.full(n_paths, th0)
+    state = np.repeat(np.asarray(scenario.initial_pose, dtype=float)[:, None], n_paths, axis=1)
     s1 = np.zeros(n_paths)
     t0 = time.perf_counter()
     for _ in range(scenario.n_steps):
         xi = rng.standard_normal((2, n_paths))
-        x, y, th = step(stim, conn, noise, veh, h, x, y, th, xi[0], xi[1])
-        s1 += th  # the baseline also accumulates a statistic per step
+        state = step(m, h, state, xi)
+        s1 += state[2]  # the baseline also accumulates a statistic per step
     return time.perf_counter() - t0
 
 
