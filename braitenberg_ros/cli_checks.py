@@ -11,12 +11,17 @@ from __future__ import annotations
 
 import argparse
 import errno
+import math
 import os
+import re
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
-__all__ = ["CLIError", "check_out_dir", "int_option", "schema_option", "seed_option"]
+__all__ = [
+    "CLIError", "check_out_dir", "float_option", "int_option", "namespace_option", "schema_option",
+    "seed_option",
+]
 
 
 class CLIError(Exception):
@@ -71,6 +76,39 @@ def int_option(low: int, high: int | None = None) -> Callable[[str], int]:
             bound = f"between {low} and {high}" if high is not None else f">= {low}"
             raise argparse.ArgumentTypeError(f"{value} is out of range: must be {bound}")
         return value
+
+    return parse
+
+
+def float_option(low: float, high: float, *, low_open: bool = False) -> Callable[[str], float]:
+    """Build an argparse ``type``: a finite number in [low, high] ((low, high] if ``low_open``)."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not math.isfinite(value) or value < low or value > high or (low_open and value == low):
+            bound = f"{'>' if low_open else '>='} {low:g} and <= {high:g}"
+            raise argparse.ArgumentTypeError(f"{text} is out of range: must be a number {bound}")
+        return value
+
+    return parse
+
+
+#: A ROS namespace: "" or "/"-separated tokens of [A-Za-z_][A-Za-z0-9_]* (rcl's rules).
+_NAMESPACE = re.compile(r"(/?[A-Za-z_][A-Za-z0-9_]*)(/[A-Za-z_][A-Za-z0-9_]*)*/?")
+
+
+def namespace_option() -> Callable[[str], str]:
+    """Build the argparse ``type`` of ``--namespace``: empty, or a valid ROS namespace."""
+
+    def parse(text: str) -> str:
+        if text.strip("/") == "" or _NAMESPACE.fullmatch(text):
+            return text
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not a ROS namespace: tokens of letters, digits and '_' (not starting "
+            "with a digit) separated by single '/'")
 
     return parse
 

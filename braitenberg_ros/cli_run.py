@@ -37,6 +37,7 @@ from .cli import (
     _progress,
     _seed_option,
 )
+from .cli_checks import float_option, namespace_option
 from .cli_checks import schema_option as _schema_option
 
 log = logging.getLogger("braitenberg")
@@ -100,6 +101,7 @@ def _run(args: argparse.Namespace, scenario: Any, out: Path, domain: int) -> int
     from rclpy.signals import SignalHandlerOptions
 
     from .bags import BagError
+    from .model import ScenarioError
     from .nodes.params import scenario_overrides
     from .nodes.recorder import RecorderError, RecorderNode
     from .nodes.runner import DEFAULT_EXECUTOR, run
@@ -141,7 +143,7 @@ def _run(args: argparse.Namespace, scenario: Any, out: Path, domain: int) -> int
                 custom_data={"command": "braitenberg run", "episodes_requested": str(args.episodes),
                              "scenario_file_path": str(args.scenario)},
             )
-        except (RecorderError, BagError) as exc:
+        except (RecorderError, BagError, ScenarioError) as exc:
             raise CLIError(str(exc)) from None
         log.info("running %d lockstep episodes of %s (seed %d, %d steps of %g s) -> %s",
                  args.episodes, args.scenario, scenario.seed, scenario.n_steps, scenario.step, out)
@@ -221,10 +223,12 @@ def add_run(sub: argparse._SubParsersAction) -> None:
                    help="rclpy executor (default: the runner's, EventsExecutor)")
     s.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd",
                    help="MCAP chunk compression (default zstd)")
-    s.add_argument("--flush-interval", type=float, default=0.25, metavar="S",
+    s.add_argument("--flush-interval", type=float_option(0.0, 3600.0, low_open=True),
+                   default=0.25, metavar="S",
                    help="finish a chunk once it is S seconds old (bounds a crash's loss; "
                    "default 0.25)")
-    s.add_argument("--namespace", default="", help="ROS namespace of the nodes (default none)")
+    s.add_argument("--namespace", type=namespace_option(), default="",
+                   help="ROS namespace of the nodes (default none)")
     s.add_argument("--domain-id", type=_int_option(0, 232), default=None,
                    help="ROS domain id, 0 to 232 (default: a free domain reserved for this run "
                    "with domain_coordinator; it is logged)")

@@ -66,6 +66,20 @@ def test_run_episodes_are_bounded_as_the_schema_bounds_them(tmp_path, capsys, ca
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize(("option", "value"), [
+    ("--flush-interval", "-1"), ("--flush-interval", "0"), ("--flush-interval", "nan"),
+    ("--flush-interval", "1e308"), ("--flush-interval", "soon"),
+    ("--namespace", "bad//ns"), ("--namespace", "9robot"), ("--namespace", "a b"),
+    ("--domain-id", "233"), ("--domain-id", "-1"),
+])
+def test_bad_run_options_are_refused_before_anything_starts(tmp_path, capsys, caplog, option,
+                                                            value):
+    code, said = run_cli(["run", str(tiny(tmp_path)), "--episodes", "1", option, value,
+                          "--out", str(tmp_path / "o")], capsys, caplog)
+    assert code == 2 and option in said and "Traceback" not in said, said
+    assert not (tmp_path / "o").exists()
+
+
 def test_a_job_that_cannot_fit_says_so_before_it_starts(tmp_path, capsys, caplog):
     code, said = run_cli(["simulate", str(tiny(tmp_path)), "--paths", str(10**12), "--out",
                           str(tmp_path / "o")], capsys, caplog)
