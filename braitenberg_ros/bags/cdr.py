@@ -11,6 +11,7 @@ What is here, and who uses it:
 
 * :class:`CdrTemplate`: the nodes' publish fast path (simulator, controller);
 * :func:`header_stamp_ns`: the recorder's read of ``header.stamp`` (sim-time log times);
+* :func:`stamped_doubles`: the nodes' read of raw stamped messages (readings, answers);
 * :func:`parse_odometry` and :func:`parse_diagnostic_array`: the analysis reads
   ``nav_msgs/msg/Odometry`` and ``diagnostic_msgs/msg/DiagnosticArray`` without rclpy.
 
@@ -41,6 +42,7 @@ __all__ = [
     "header_stamp_ns",
     "parse_diagnostic_array",
     "parse_odometry",
+    "stamped_doubles",
 ]
 
 
@@ -158,6 +160,34 @@ def header_stamp_ns(data: bytes) -> int | None:
     fmt = "<iI" if data[1] & 1 else ">iI"
     sec, nsec = struct.unpack_from(fmt, data, 4)
     return int(sec) * S_TO_NS + int(nsec)
+
+
+_HEAD = {"<": struct.Struct("<iII"), ">": struct.Struct(">iII")}
+_DOUBLES: dict[tuple[str, int], struct.Struct] = {}
+
+
+def stamped_doubles(data: bytes, n: int) -> tuple[int, tuple[float, ...]]:
+    """``header.stamp`` [ns] and the first ``n`` float64 after a std_msgs/Header.
+
+    For messages that start with a Header followed by doubles (sensor_msgs/Illuminance:
+    illuminance, variance; geometry_msgs/TwistStamped: linear x, y, z, angular x, y, z);
+    the frame id may have any length.  Raises :class:`CdrError` for bytes too short or of
+    an unsupported encapsulation.
+    """
+    kind = data[1] if len(data) > 1 else -1
+    if len(data) < 16 or data[0] != 0 or kind not in (0x00, 0x01, 0x06, 0x07):
+        raise CdrError(f"stamped message: {len(data)} bytes, encapsulation {data[:2].hex()}")
+    end = "<" if kind & 1 else ">"
+    sec, nsec, length = _HEAD[end].unpack_from(data, 4)
+    body = 12 + length  # stamp, frame id length, frame id (relative to byte 4)
+    body += -body % (4 if kind >= 0x06 else 8)
+    s = _DOUBLES.get((end, n))
+    if s is None:
+        s = _DOUBLES[(end, n)] = struct.Struct(f"{end}{n}d")
+    if 4 + body + s.size > len(data):
+        raise CdrError(f"stamped message: {n} doubles at byte {4 + body} run past the end "
+                       f"({len(data)} bytes)")
+    return sec * S_TO_NS + nsec, s.unpack_from(data, 4 + body)
 
 
 class _Cursor:

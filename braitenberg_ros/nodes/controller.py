@@ -43,7 +43,7 @@ from rclpy.constants import S_TO_NS
 from rclpy.node import Node
 from sensor_msgs.msg import Illuminance
 
-from ..bags.cdr import CdrTemplate
+from ..bags.cdr import CdrError, CdrTemplate, stamped_doubles
 from ..model.dynamics import wheel_twist
 from ..model.scenario import Scenario, ScenarioError
 from ._main import Guard, spin_node
@@ -126,11 +126,12 @@ class ControllerNode(Node):
         self._pub = self.create_publisher(Twist, "cmd_vel", CMD_VEL_QOS)
         self._pub_st = self.create_publisher(TwistStamped, "cmd_vel_stamped", CMD_VEL_QOS)
         g = self._guard
+        # raw: the stamp and the reading are read from the CDR bytes (no message objects)
         self._sub_l = self.create_subscription(
-            Illuminance, "sensors/left", g(self._on_left), SENSOR_QOS
+            Illuminance, "sensors/left", g(self._on_left), SENSOR_QOS, raw=True
         )
         self._sub_r = self.create_subscription(
-            Illuminance, "sensors/right", g(self._on_right), SENSOR_QOS
+            Illuminance, "sensors/right", g(self._on_right), SENSOR_QOS, raw=True
         )
         self._sweeper = None
         self._load(self._p.scenario, self._p.runtime)
@@ -171,16 +172,21 @@ class ControllerNode(Node):
         return {self._pub.topic_name: self.commands}
 
     # ---- pairing -------------------------------------------------------------------
-    def _on_left(self, msg: Illuminance) -> None:
-        self._on_reading(msg, self._left, self._right, right=False)
+    def _on_left(self, data: bytes) -> None:
+        self._on_reading(data, self._left, self._right, right=False)
 
-    def _on_right(self, msg: Illuminance) -> None:
-        self._on_reading(msg, self._right, self._left, right=True)
+    def _on_right(self, data: bytes) -> None:
+        self._on_reading(data, self._right, self._left, right=True)
 
-    def _on_reading(self, msg: Illuminance, mine: dict, others: dict, *, right: bool) -> None:
+    def _on_reading(self, data: bytes, mine: dict, others: dict, *, right: bool) -> None:
         """Keep a reading until its partner (same stamp) arrives, then command."""
-        stamp = msg.header.stamp.sec * S_TO_NS + msg.header.stamp.nanosec
         sub = self._sub_r if right else self._sub_l
+        try:
+            stamp, (reading,) = stamped_doubles(data, 1)  # header.stamp, illuminance
+        except CdrError as exc:
+            self.get_logger().error(f"unreadable message on {sub.topic_name}: {exc}",
+                                    throttle_duration_sec=1.0)
+            return
         n = sub.get_publisher_count()  # ~3 us; the reading's own topic is enough per pair
         if n > 1:
             # A second sensor publisher (another simulator, a fake sensor) may reuse the
@@ -215,11 +221,11 @@ class ControllerNode(Node):
                     "dropped so far); is another node publishing sensors?",
                     throttle_duration_sec=1.0)
                 return
-            mine[stamp] = (msg.illuminance, time.monotonic())
+            mine[stamp] = (reading, time.monotonic())
         elif right:
-            self._command(msg.illuminance, other[0], stamp)
+            self._command(reading, other[0], stamp)
         else:
-            self._command(other[0], msg.illuminance, stamp)
+            self._command(other[0], reading, stamp)
 
     def _poison(self, stamp: int) -> None:
         """Never answer ``stamp`` again; retract an answer already sent for it."""

@@ -38,6 +38,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.task import Future
 
 from ..model.scenario import Scenario
 from ._main import spin_until
@@ -300,8 +301,18 @@ def run(
                                  clock=sims[0]._steady)
         for node in (*ctrls, *sims):
             ex.add_node(node)
+        # One future for all simulators: the executor then spins in its own loop (a
+        # predicate would return to Python after every callback).
+        finished = Future()
+
+        def on_finished(_: Future) -> None:
+            if not finished.done() and all(s.finished.done() for s in sims):
+                finished.set_result(True)
+
+        for sim in sims:
+            sim.finished.add_done_callback(on_finished)
         # Bounded slices, never timeout_sec=None: see _main (EventsExecutor, rclpy 7.1).
-        spin_until(ex, lambda: all(s.finished.done() for s in sims), deadline, context=context)
+        spin_until(ex, finished, deadline, context=context)
         if not context.ok():
             interrupted = True
         elif not all(s.finished.done() for s in sims):

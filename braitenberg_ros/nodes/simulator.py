@@ -53,6 +53,7 @@ from rclpy.node import Node
 from rclpy.task import Future
 from std_srvs.srv import Trigger
 
+from ..bags.cdr import CdrError, stamped_doubles
 from ..model.scenario import Scenario, ScenarioError
 from ._main import Guard, spin_node
 from .episodes import EpisodeLoop, EpisodeRecord, Outcome
@@ -130,8 +131,9 @@ class SimulatorNode(Node):
         self._out = WorldOutput(self, self.scenario, publish_clock=bool(nv["publish_clock"]))
         g = self._guard
         if self.mode == "lockstep":
+            # raw: stamp and twist are read from the CDR bytes (no message objects)
             self._sub_cmd = self.create_subscription(
-                TwistStamped, "cmd_vel_stamped", g(self._on_answer), CMD_VEL_QOS)
+                TwistStamped, "cmd_vel_stamped", g(self._on_answer), CMD_VEL_QOS, raw=True)
         else:
             self._sub_cmd = self.create_subscription(Twist, "cmd_vel", g(self._on_cmd),
                                                      CMD_VEL_QOS)
@@ -288,7 +290,7 @@ class SimulatorNode(Node):
                 self.finished.set_result(self.loop.episodes_done)
 
     # ---- commands -------------------------------------------------------------------
-    def _on_answer(self, msg: TwistStamped) -> None:
+    def _on_answer(self, data: bytes) -> None:
         """Lockstep: take or classify an answer (exact pairing by stamp)."""
         if self._sub_cmd.get_publisher_count() > 1:
             # Cannot tell who sent it: withhold; the pair is sent again once one is left.
@@ -301,15 +303,22 @@ class SimulatorNode(Node):
                 f"{self._sub_cmd.topic_name}: answers withheld until one is left "
                 f"({self.loop.counts.held} so far)", throttle_duration_sec=_WARN_EVERY)
             return
-        stamp = msg.header.stamp.sec * S_TO_NS + msg.header.stamp.nanosec
-        outcome = self.loop.answer(stamp, msg.twist.linear.x, msg.twist.angular.z)
+        try:
+            stamp, (v, _, _, _, _, omega) = stamped_doubles(data, 6)  # linear, angular
+        except CdrError as exc:
+            self.loop.counts.unexpected += 1  # cannot say which step it answers
+            self.get_logger().warning(
+                f"unreadable answer on {self._sub_cmd.topic_name}: {exc}: ignored",
+                throttle_duration_sec=1.0)
+            return
+        outcome = self.loop.answer(stamp, v, omega)
         if outcome is not Outcome.TAKEN:
             what = ("refused, the step uses the last good command"
                     if outcome is Outcome.REFUSED else "ignored")
             self.get_logger().warning(
                 f"{outcome.value} answer on {self._sub_cmd.topic_name} (stamp "
-                f"{stamp / S_TO_NS:.9f} s, v = {msg.twist.linear.x!r}, omega = "
-                f"{msg.twist.angular.z!r}): {what}", throttle_duration_sec=1.0)
+                f"{stamp / S_TO_NS:.9f} s, v = {v!r}, omega = "
+                f"{omega!r}): {what}", throttle_duration_sec=1.0)
 
     def _on_cmd(self, msg: Twist) -> None:
         """Realtime: keep the latest good command."""
