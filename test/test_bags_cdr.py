@@ -16,6 +16,7 @@ from braitenberg_ros.bags.cdr import (
     header_stamp_ns,
     parse_diagnostic_array,
     parse_odometry,
+    stamped_doubles,
 )
 
 TS = get_typestore(Stores.ROS2_JAZZY)
@@ -148,3 +149,22 @@ def test_uniform_messages_are_read_at_once_and_irregular_ones_one_by_one(caplog)
         _stamps, poses = parse_odometry([a, b])
     assert "one by one" in caplog.text
     assert poses[:, :2].tolist() == [[1.0, 2.0], [3.0, 4.0]]
+
+
+@pytest.mark.parametrize("frame", ["", "a", "abc", "left_sensor", "right_sensor", "x" * 37])
+def test_stamped_doubles_equal_rosbags(frame):
+    header = Header(stamp=Time(sec=12, nanosec=999_999_999), frame_id=frame)
+    ill = TS.types["sensor_msgs/msg/Illuminance"](header=header, illuminance=1.25,
+                                                   variance=math.inf)
+    data = bytes(TS.serialize_cdr(ill, "sensor_msgs/msg/Illuminance"))
+    assert stamped_doubles(data, 2) == (12_999_999_999, (1.25, math.inf))
+    tw = TS.types["geometry_msgs/msg/TwistStamped"](
+        header=header, twist=Twist(linear=Vector3(x=0.5, y=2.0, z=3.0),
+                                   angular=Vector3(x=4.0, y=5.0, z=-2.0)))
+    data = bytes(TS.serialize_cdr(tw, "geometry_msgs/msg/TwistStamped"))
+    assert stamped_doubles(data, 6) == (12_999_999_999, (0.5, 2.0, 3.0, 4.0, 5.0, -2.0))
+    with pytest.raises(CdrError, match="run past the end"):
+        stamped_doubles(data[:-1], 6)
+    for bad in (b"", b"\0\1", b"\x07\x01\0\0" + data[4:]):
+        with pytest.raises(CdrError):
+            stamped_doubles(bad, 1)

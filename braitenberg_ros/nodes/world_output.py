@@ -104,18 +104,31 @@ class WorldOutput:
             self.counts["clock"] += 1
         x, y, th = pose
         half = 0.5 * th
-        for setter, value in zip(self._set_odom, (sec, nsec, x, y, math.sin(half),
-                                                  math.cos(half), *twist), strict=True):
-            setter(value)
+        set_sec, set_nsec, set_x, set_y, set_qz, set_qw, set_v, set_w = self._set_odom
+        set_sec(sec)
+        set_nsec(nsec)
+        set_x(x)
+        set_y(y)
+        set_qz(math.sin(half))
+        set_qw(math.cos(half))
+        set_v(twist[0])
+        set_w(twist[1])
         self.pub_odom.publish(self._cdr_odom.data())
         self.counts["poses"] += 1
 
     def sensors(self, t_ns: int, s_r: float, s_l: float, var_r: float, var_l: float) -> None:
         """Publish the sensor pair stamped ``t_ns`` (right first)."""
         sec, nsec = divmod(t_ns, S_TO_NS)
-        for setters, s, var in ((self._set_r, s_r, var_r), (self._set_l, s_l, var_l)):
-            for setter, value in zip(setters, (sec, nsec, s, var), strict=True):
-                setter(value)
+        set_sec, set_nsec, set_s, set_var = self._set_r
+        set_sec(sec)
+        set_nsec(nsec)
+        set_s(s_r)
+        set_var(var_r)
+        set_sec, set_nsec, set_s, set_var = self._set_l
+        set_sec(sec)
+        set_nsec(nsec)
+        set_s(s_l)
+        set_var(var_l)
         self.resend()
 
     def resend(self) -> None:
