@@ -88,14 +88,17 @@ def swept(spec, client) -> float:
         return time.perf_counter() - t0
 
 
-def swept_paths_only(spec, client) -> float:
+def swept_paths_only(spec, client, outcomes: bool = True) -> float:
     """Seconds for the sweep's Dask part alone: the block tasks and merge trees, no report.
 
     The same tasks as :func:`run_sweep` submits (blocks with the outcomes, the fixed merge
     tree), gathered at the roots; the per-point report (theory, three closures) that
-    ``run_sweep`` adds is left out, so this is Dask's overhead on the paths.
+    ``run_sweep`` adds is left out, so this is Dask's overhead on the paths.  With
+    ``outcomes=False`` the blocks skip the per-path outcomes (which keep every trajectory of a
+    leaf and scan it): exactly the work ``simulate_ensemble`` does, so the ratio to the
+    sequential run is Dask's overhead alone.
     """
-    from braitenberg_ros.engines.blocks import simulate_block
+    from braitenberg_ros.engines.blocks import Outcomes, simulate_block
     from braitenberg_ros.engines.ensemble import resolve_backend
     from braitenberg_ros.sweeps.run import _merge, block_bounds, default_block_paths
 
@@ -107,7 +110,8 @@ def swept_paths_only(spec, client) -> float:
     for rank, point in enumerate(spec.points):
         plan = plan_point(spec, point)
         level = [client.submit(simulate_block, plan.scenario, spec.model, plan.seed, a, b,
-                               plan.grid, plan.outcomes, keep, backend, priority=-rank,
+                               plan.grid, plan.outcomes if outcomes else Outcomes(), keep,
+                               backend, priority=-rank,
                                pure=False) for a, b in block_bounds(spec.paths, block)]
         while len(level) > 1:
             nxt = [client.submit(_merge, level[i], level[i + 1], priority=-rank, pure=False)
@@ -123,7 +127,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--paths", type=int, default=15000)
     ap.add_argument("--points", type=int, default=16)
-    ap.add_argument("--big", type=int, default=10_000_000, help="paths of the memory point")
+    ap.add_argument("--big", type=int, default=10_000_000,
+                    help="paths of the memory point (0: skip it)")
     ap.add_argument("--quick", action="store_true", help="small sizes: check the script works")
     ap.add_argument("--json", type=Path, help="also write the figures here")
     args = ap.parse_args()
@@ -149,10 +154,15 @@ def main() -> None:
         t1 = swept(spec, clients[1])
         p2 = swept_paths_only(spec, clients[2])
         p1 = swept_paths_only(spec, clients[1])
+        q2 = swept_paths_only(spec, clients[2], outcomes=False)
+        q1 = swept_paths_only(spec, clients[1], outcomes=False)
         out |= {
+            "dask_same_work_2_workers_path_steps_per_s": steps / q2,
+            "ratio_dask_same_work_2_to_sequential (target >= 0.85)": t_seq / q2,
+            "scaling_same_work_2_over_1": q1 / q2,
             "dask_paths_only_2_workers_path_steps_per_s": steps / p2,
             "dask_paths_only_1_worker_path_steps_per_s": steps / p1,
-            "ratio_dask_paths_only_2_to_sequential (target >= 0.85)": t_seq / p2,
+            "ratio_dask_paths_with_outcomes_2_to_sequential": t_seq / p2,
             "scaling_paths_only_2_over_1": p1 / p2,
             "sequential_path_steps_per_s": steps / t_seq,
             "sequential_with_report_path_steps_per_s": steps / t_seq_rep,
@@ -164,17 +174,18 @@ def main() -> None:
             "throughput_per_worker_2": steps / t2 / 2,
             "scaling_2_over_1": t1 / t2,
         }
-        big = _spec(args.big, 1, record_every=10)
-        clients[2].restart()  # fresh workers: their peak RSS is the big point's
-        swept(warm, clients[2])
-        t0 = time.perf_counter()
-        swept(big, clients[2])
-        out["big_point_paths"] = args.big
-        out["big_point_seconds"] = time.perf_counter() - t0
-        rss = clients[2].run(_peak_rss_mb)
-        for i, v in enumerate(sorted(rss.values())):
-            out[f"big_point_worker{i}_peak_rss_mb"] = v
-        out["client_peak_rss_mb"] = _peak_rss_mb()
+        if args.big:
+            big = _spec(args.big, 1, record_every=10)
+            clients[2].restart()  # fresh workers: their peak RSS is the big point's
+            swept(warm, clients[2])
+            t0 = time.perf_counter()
+            swept(big, clients[2])
+            out["big_point_paths"] = args.big
+            out["big_point_seconds"] = time.perf_counter() - t0
+            rss = clients[2].run(_peak_rss_mb)
+            for i, v in enumerate(sorted(rss.values())):
+                out[f"big_point_worker{i}_peak_rss_mb"] = v
+            out["client_peak_rss_mb"] = _peak_rss_mb()
     finally:
         for c in clients.values():
             c.close()
