@@ -41,7 +41,7 @@ EXIT_USAGE = 2
 
 
 def _progress(total: int, desc: str, unit: str) -> tuple[Callable[[int], None], Callable[[], None]]:
-    """A tqdm bar (to stderr, only on a terminal or when long) as (update, close)."""
+    """Open a tqdm bar (to stderr, only on a terminal or when long); return (update, close)."""
     from tqdm import tqdm
 
     bar = tqdm(total=total, desc=desc, unit=unit, disable=None, dynamic_ncols=True, leave=False)
@@ -99,7 +99,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 # ---- parser -----------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser (every option documented in --help)."""
+    """Build the argument parser (every option documented in --help)."""
     p = argparse.ArgumentParser(
         prog="braitenberg",
         description="Braitenberg vehicle 3a with noisy sensors: batch ensembles, the ROS 2 "
@@ -111,7 +111,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     s = sub.add_parser(
-        "simulate", help="batch ensemble without ROS -> moments.csv, theory.csv, summary.json, plots",
+        "simulate",
+        help="batch ensemble without ROS -> moments.csv, theory.csv, summary.json, plots",
         description="Simulate an ensemble of paths with the vectorised Euler-Maruyama engine "
         "(no ROS) and compare its moments with the corrected moment equations and exact "
         "results. Path i depends only on (seed, i).",
@@ -142,7 +143,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 # ---- run ----------------------------------------------------------------------------
 def _add_run(sub: argparse._SubParsersAction) -> None:
-    """The ``run`` subcommand (parser and handler in :mod:`braitenberg_ros.cli_run`)."""
+    """Add the ``run`` subcommand (parser and handler in :mod:`braitenberg_ros.cli_run`)."""
     from .cli_run import add_run
 
     add_run(sub)
@@ -150,7 +151,7 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
 
 # ---- analyze ----------------------------------------------------------------------
 def cmd_analyze(args: argparse.Namespace) -> int:
-    """A recorded bag -> moments.csv, theory.csv, summary.json, plots."""
+    """Analyse a recorded bag: write moments.csv, theory.csv, summary.json, plots."""
     from .analysis import write_report
     from .analysis.bag import load_bag_ensemble
     from .bags import BagError
@@ -229,7 +230,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     level = logging.DEBUG if args.verbose else logging.WARNING if args.quiet else logging.INFO
-    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s",
+                        stream=sys.stderr)
     try:
         return int(args.func(args) or 0)
     except CLIError as exc:

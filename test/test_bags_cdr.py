@@ -122,8 +122,8 @@ def test_malformed_bytes_give_named_errors():
     for bad in (b"", b"\0\1", good[:30], b"\x07\x01\0\0" + good[4:]):
         with pytest.raises(CdrError, match="odometry message 1"):
             parse_odometry([good, bad])
-    diag = bytes(TS.serialize_cdr(DiagArray(header=Header(stamp=Time(sec=0, nanosec=0),
-                                                           frame_id=""), status=[]),
+    header = Header(stamp=Time(sec=0, nanosec=0), frame_id="")
+    diag = bytes(TS.serialize_cdr(DiagArray(header=header, status=[]),
                                   "diagnostic_msgs/msg/DiagnosticArray"))
     huge = diag[:-4] + b"\xff\xff\xff\x7f"  # a status count no message can hold
     with pytest.raises(CdrError, match="status"):

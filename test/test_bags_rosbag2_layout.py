@@ -61,7 +61,7 @@ def test_bare_record_has_every_bag_metadata_field(tmp_path):
     docs = _layout(tmp_path / "b" / "b_0.mcap")["record_keys"]
     assert docs == [list(BAG_METADATA_FIELDS)] * 2
     with open(tmp_path / "b" / "b_0.mcap", "rb") as f:
-        last = [m for m in make_reader(f).iter_metadata()][-1]
+        last = list(make_reader(f).iter_metadata())[-1]
     doc = yaml.safe_load(last.metadata["serialized_metadata"])
     assert doc["version"] == 9 and doc["storage_identifier"] == "mcap"
     assert doc["custom_data"] == {"k": "v", "log_time_clock": "system"}

@@ -45,7 +45,7 @@ CHILD = textwrap.dedent(
     msgs = pickle.loads(open(msgs_path, "rb").read())
     log = open(log_path, "r+b")
     mm = mmap.mmap(log.fileno(), 0)
-    w = BagWriter(bag, flush_interval_s=%r, flush_before=["/episode"],
+    w = BagWriter(bag, flush_interval_s=FLUSH_S, flush_before=["/episode"],
                   custom_data={"scenario": msgs[0]})
     h = {"/odom": w.add_topic("/odom", "nav_msgs/msg/Odometry"),
          "/episode": w.add_topic("/episode", "diagnostic_msgs/msg/DiagnosticArray")}
@@ -56,7 +56,7 @@ CHILD = textwrap.dedent(
         time.sleep(0.0002)  # a recorder is paced by the simulator
     print("DONE", flush=True)
     time.sleep(60)
-    """ % FLUSH_S
+    """.replace("FLUSH_S", repr(FLUSH_S))
 )
 
 

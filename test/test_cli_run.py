@@ -156,8 +156,9 @@ def test_three_concurrent_runs_never_cross_talk(tmp_path: Path, ros_env) -> None
 
 @pytest.mark.timeout(240)
 def test_two_runs_on_one_domain_with_namespaces_never_cross_talk(tmp_path: Path, ros_env) -> None:
-    """Same domain on purpose: the second simulator sees the first's /clock and waits
-    (one time source per domain), so neither bag mixes the other's messages.
+    """Share one domain on purpose: neither bag mixes the other's messages.
+
+    The second simulator sees the first's /clock and waits (one time source per domain).
     """
     dom = ros_env["ROS_DOMAIN_ID"]
     procs = {seed: _start_run(tmp_path / f"ns{seed}", ros_env, seed, "--domain-id", dom,

@@ -201,7 +201,7 @@ def test_bulk_stream_states_equal_stream(seed: int) -> None:
     from braitenberg_ros.model import stream
 
     idx = [0, 1, 2, 17, 65535, 2**31, 2**32 - 1]
-    for i, (st, inc) in zip(idx, pcg64_states(seed, idx)):
+    for i, (st, inc) in zip(idx, pcg64_states(seed, idx), strict=True):
         ref = stream(seed, i).bit_generator.state["state"]
         assert (st, inc) == (ref["state"], ref["inc"]), (seed, i)
     b = BatchStreams(seed, 5, 9)

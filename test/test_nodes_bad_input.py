@@ -80,7 +80,7 @@ def _nodes_teardown(ex, nodes):
 def test_lockstep_refuses_bad_twists_and_holds_last_good(config_dir, ros_context, spin_until):
     scn = load_scenario(config_dir / "fig4a_gradient_up.yaml", {"duration": 1.0})
     good = (0.5, 0.2)
-    script = [good] + BAD_TWISTS
+    script = [good, *BAD_TWISTS]
     fake = FakeController(ros_context, script)
     sim = SimulatorNode(
         context=ros_context, record_paths=True,
@@ -186,20 +186,20 @@ def test_bad_parameters_are_rejected_with_reasons(config_dir, ros_context):
 
 def test_unknown_or_missing_key_fails_in_process(config_dir, ros_context):
     base = scenario_overrides(load_scenario(config_dir / "fig2a_additive.yaml"))
-    with pytest.raises(ScenarioError, match="stimulus.lenght"):
+    with pytest.raises(ScenarioError, match=r"stimulus\.lenght"):
         SimulatorNode(context=ros_context,
-                      parameter_overrides=base + [Parameter("stimulus.lenght", value=2.0)])
-    with pytest.raises(ScenarioError, match="connection.a2"):
+                      parameter_overrides=[*base, Parameter("stimulus.lenght", value=2.0)])
+    with pytest.raises(ScenarioError, match=r"connection\.a2"):
         ControllerNode(context=ros_context,
-                       parameter_overrides=base + [Parameter("connection.a2", value=1.0)])
-    with pytest.raises(ScenarioError, match="'step' = -1.0"):
+                       parameter_overrides=[*base, Parameter("connection.a2", value=1.0)])
+    with pytest.raises(ScenarioError, match=r"'step' = -1\.0"):
         SimulatorNode(context=ros_context,
-                      parameter_overrides=base + [Parameter("step", value=-1.0)])
+                      parameter_overrides=[*base, Parameter("step", value=-1.0)])
     with pytest.raises(ScenarioError, match="'mode' = 'fast'"):
         SimulatorNode(context=ros_context,
-                      parameter_overrides=base + [Parameter("mode", value="fast")])
+                      parameter_overrides=[*base, Parameter("mode", value="fast")])
     # a scenario given in part is incomplete (no section type is guessed) ...
-    with pytest.raises(ScenarioError, match="stimulus.type"):
+    with pytest.raises(ScenarioError, match=r"stimulus\.type"):
         SimulatorNode(context=ros_context,
                       parameter_overrides=[Parameter("connection.type", value="linear")])
     # ... while no scenario at all means the shipped default (issue 8: nodes start bare)

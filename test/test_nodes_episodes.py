@@ -58,7 +58,7 @@ def _loop(scn, sink, episodes):
 
 
 def _started(config_dir, episodes):
-    """A scenario, a collecting sink and a started loop."""
+    """Return a scenario, a collecting sink and a started loop."""
     scn = _scenario(config_dir)
     sink = Collect()
     loop = _loop(scn, sink, episodes)

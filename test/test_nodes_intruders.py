@@ -46,7 +46,7 @@ def _finish(proc: subprocess.Popen) -> str:
 
 
 def _run_with(kind, ros_domain, ros_env, n=8):
-    """A long lockstep run (the intrusion, 1 s from the first pair, falls inside it)."""
+    """Make a long lockstep run (the intrusion, 1 s from the first pair, falls inside it)."""
     scn = load_scenario(CONFIG, {"duration": 10.0})
     proc = _intruder(kind, ros_env)
     try:
@@ -86,7 +86,9 @@ def _report(kind, sent, res):
 
 
 def test_a_second_sensor_publisher_with_the_same_stamps_is_never_silent(ros_domain, ros_env):
-    """Readings that reuse the simulator's stamps cannot be attributed (rclpy exposes no
+    """Hold, or show a conflict, while a second publisher reuses the simulator's stamps.
+
+    Readings that reuse the simulator's stamps cannot be attributed (rclpy exposes no
     publisher id): the controller and simulator hold while they see two publishers, and
     an answer that slipped through in the discovery race shows as a conflict.  Whatever
     happens, an episode that calls itself reproducible equals the batch model.

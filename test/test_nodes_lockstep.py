@@ -239,8 +239,9 @@ def test_wait_for_holds_the_first_episode_until_ready(config_dir, ros_context, s
 
 @pytest.mark.parametrize("config", ["fig2a_additive.yaml", "fig4a_gradient_up.yaml"])
 def test_odom_twist_covariance_matches_monte_carlo(config_dir, config):
-    """The odom twist covariance against the sampled twist at the initial pose (linear F,
-    so the linearisation is exact): var(v), var(omega), cov(v, omega) within 5 SE.
+    """Match the odom twist covariance with the sampled twist at the initial pose.
+
+    Linear F, so the linearisation is exact: var(v), var(omega), cov(v, omega) within 5 SE.
     """
     from braitenberg_ros.model.dynamics import sensor_readings, wheel_twist
     from braitenberg_ros.nodes.watch import odom_covariance

@@ -283,7 +283,7 @@ def test_signal_finishes_the_bag(sig, config_dir, ros_context, ros_env, tmp_path
         for conn, _t, raw in reader.messages():
             reader.deserialize(raw, conn.msgtype)
             n[conn.topic] += 1
-    assert n == {k: v for k, v in bag.message_counts.items()}
+    assert n == dict(bag.message_counts)
     # matched both ways before the first publish: the run is recorded from its first message
     for topic in ("/odom", "/sensors/left", "/sensors/right"):
         assert min(m[2] for m in bag.messages([topic])) == 0, topic

@@ -58,7 +58,7 @@ def _states(n=6, seed=0):
 
 
 def _m(stim, conn):
-    """The model of (stim, conn) on VEH; the drift does not depend on the noise law."""
+    """Return the model of (stim, conn) on VEH; the drift does not depend on the noise law."""
     return Model(stim, conn, Additive(0.0), VEH)
 
 

@@ -112,7 +112,7 @@ def _moments(plt, ens, sols, bands, out_dir: Path) -> str:
     any_band = next(iter(bands.values()))
     z, t0 = any_band["z"], any_band["t0"]
     fig, axes = plt.subplots(3, 3, figsize=(13, 10), sharex=True)
-    for ax, (title, mc, se, rel, pick) in zip(axes.ravel(), entries):
+    for ax, (title, mc, se, rel, pick) in zip(axes.ravel(), entries, strict=True):
         half = z * se + rel * np.abs(mc)
         ax.fill_between(t, mc - half, mc + half, color="tab:blue", alpha=0.25, lw=0,
                         label=f"Monte Carlo ± (z SE{' + 10 %' if rel else ''}), z = {z:g}")

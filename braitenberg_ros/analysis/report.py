@@ -83,7 +83,8 @@ def read_moments_csv(path: Path) -> dict[str, NDArray[np.float64]]:
     """Read a moments table back into arrays keyed by column (``n`` as float, NaN if empty)."""
     with open(path, newline="", encoding="utf-8") as fh:
         rows = list(csv.DictReader(fh))
-    return {c: np.array([float(r[c]) if r[c] != "" else math.nan for r in rows]) for c in MOMENT_COLUMNS}
+    return {c: np.array([float(r[c]) if r[c] != "" else math.nan for r in rows])
+            for c in MOMENT_COLUMNS}
 
 
 def theory_model_of(data_model: str) -> str:

@@ -44,7 +44,8 @@ def noiseless_trajectory(
     states : ndarray (T, 3)
         (x [m], y [m], theta [rad]).
     """
-    drift = {ModelKind.SDE: sde_drift, ModelKind.SENSOR: sensor_drift}.get(model)  # type: ignore[call-overload]
+    drifts = {ModelKind.SDE: sde_drift, ModelKind.SENSOR: sensor_drift}
+    drift = drifts.get(model)  # type: ignore[call-overload]
     if drift is None:
         raise ValueError(f"model = {model!r}: must be 'sde' or 'sensor'")
     mdl = scenario.model

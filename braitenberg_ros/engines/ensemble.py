@@ -44,7 +44,14 @@ from numpy.typing import NDArray
 from ..model.enums import Backend, ModelKind
 from ..model.rng import stream
 from ..model.scenario import Scenario
-from .batches import _STEPS, _kernels, _run_batch, _run_batch_numba, _warm_up, run_batch  # noqa: F401
+from .batches import (  # noqa: F401
+    _STEPS,
+    _kernels,
+    _run_batch,
+    _run_batch_numba,
+    _warm_up,
+    run_batch,
+)
 from .stats import EnsembleStats
 
 __all__ = [

@@ -36,7 +36,7 @@ try:
 
     HAVE_NUMBA = True
 except ImportError:  # pragma: no cover - exercised only without numba
-    _nb = None
+    _nb = None  # type: ignore[assignment]
     HAVE_NUMBA = False
 
 __all__ = ["HAVE_NUMBA", "vexp", "vsincos"]
@@ -54,8 +54,11 @@ _INV_FACT = [1.0 / math.factorial(k) for k in range(20)]
  _F17) = _INV_FACT[2:18]
 
 
-def _i2f(i):  # type: ignore[no-untyped-def]  # replaced by a bitcast intrinsic under numba
+def _i2f_py(i):  # type: ignore[no-untyped-def]
     return float(np.array([i], dtype=np.int64).view(np.float64)[0])
+
+
+_i2f = _i2f_py  # replaced by a bitcast intrinsic under numba
 
 
 def vexp(x):  # type: ignore[no-untyped-def]
@@ -130,7 +133,7 @@ if HAVE_NUMBA:
 
         return sig, codegen
 
-    _i2f = _i2f_intr
+    _i2f = _i2f_intr  # type: ignore[assignment]  # a numba intrinsic, callable when jitted
     _inl = _nb.njit(cache=True, nogil=True, fastmath=False, error_model="numpy",
                     inline="always")
     vexp = _inl(vexp)

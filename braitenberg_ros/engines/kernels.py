@@ -275,7 +275,7 @@ def _v_record(row, x, y, th, c, s, ref, acc, kept, first):  # type: ignore[no-un
 
 
 def _run_block(model, stim_kind, stim_par, conn_kind, conn_par, noise_kind, noise_par,
-               d, delta, h, state, xi, kk, rec_at, row0, ref, acc, kept, first):  # type: ignore[no-untyped-def]
+               d, delta, h, state, xi, kk, rec_at, row0, ref, acc, kept, first):
     n = state.shape[0]
     n_rec = rec_at.shape[0]
     rh = math.sqrt(h)

@@ -184,4 +184,5 @@ class Sum:
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Hess S = sum_k Hess S_k."""
         hs = [p.hessian(x, y) for p in self.parts]
-        return (sum(h[0] for h in hs), sum(h[1] for h in hs), sum(h[2] for h in hs))  # type: ignore[return-value]
+        return (sum(h[0] for h in hs), sum(h[1] for h in hs),  # type: ignore[return-value]
+                sum(h[2] for h in hs))

@@ -1,8 +1,9 @@
 # SPDX-License-Identifier: Apache-2.0
 """The simulator's publishers: sensors, odom, /clock and episode messages, serialised fast.
 
-Per-step messages are serialised once (:mod:`braitenberg_ros.bags.cdr`) and only their changing fields
-rewritten (publishing bytes skips rclpy's per-call conversion of the whole message).
+Per-step messages are serialised once (:mod:`braitenberg_ros.bags.cdr`) and only their
+changing fields rewritten (publishing bytes skips rclpy's per-call conversion of the whole
+message).
 """
 
 from __future__ import annotations

@@ -61,7 +61,7 @@ FloatArray = NDArray[np.float64]
 
 
 def drift(model: Model, mu: ArrayLike) -> FloatArray:
-    """The drift f(mu) of the SDE model, shape (3,) (a thin wrapper of ``sde_drift``)."""
+    """Return the drift f(mu) of the SDE model, shape (3,) (a thin wrapper of ``sde_drift``)."""
     return np.asarray(sde_drift(model, np.asarray(mu, dtype=float)), dtype=float)
 
 
@@ -132,15 +132,14 @@ def drift_hessian(model: Model, mu: ArrayLike) -> FloatArray:
 
 
 def noise_matrix(model: Model, mu: ArrayLike) -> FloatArray:
-    """The 3x2 noise matrix G(mu) of the corrected eq. (6): columns for dW_r and dW_l.
+    """Return the 3x2 noise matrix G(mu) of corrected eq. (6): columns for dW_r and dW_l.
 
     ``G[:, 0] = (D-/2 cos th, D-/2 sin th, D-/d)``, ``G[:, 1] = (D+/2 cos th, D+/2 sin th,
     -D+/d)`` with D-/+ = D1 -/+ D2 from :func:`~braitenberg_ros.model.sde_coefficients`
     (the same signs as :func:`~braitenberg_ros.model.sde_step`).
     """
     x, y, th = (float(v) for v in np.asarray(mu, dtype=float))
-    _, _, c, s, Dm, Dp = sde_coefficients(model, (x, y, th))
-    c, s, Dm, Dp = float(c), float(s), float(Dm), float(Dp)
+    c, s, Dm, Dp = (float(v) for v in sde_coefficients(model, (x, y, th))[2:])
     d = model.vehicle.wheelbase
     return np.array([[0.5 * Dm * c, 0.5 * Dp * c], [0.5 * Dm * s, 0.5 * Dp * s], [Dm / d, -Dp / d]])
 
