@@ -79,8 +79,8 @@ def sensor_readings(
     variances : array (2, ...)
         Their per-sample noise variances sigma(S_k)^2 / h.
     """
-    x, y, theta = state
-    xi_r, xi_l = noise
+    x, y, theta = np.asarray(state, dtype=np.float64)
+    xi_r, xi_l = np.asarray(noise, dtype=np.float64)
     xr, yr, xl, yl = model.vehicle.sensor_positions(x, y, theta)
     sr = model.stimulus.value(xr, yr)
     sl = model.stimulus.value(xl, yl)
@@ -98,12 +98,12 @@ def wheel_twist(model: Model, readings: ArrayLike) -> tuple[FloatArray, FloatArr
 
     ``readings`` is (s_r, s_l), shape (2, ...); v = (v_r + v_l)/2, omega = (v_r - v_l)/d.
     """
-    s_r, s_l = readings
+    s_r, s_l = np.asarray(readings, dtype=np.float64)
     return model.vehicle.twist(model.connection.F(s_r), model.connection.F(s_l))
 
 
 def integrate_pose(
-    h: float, state: ArrayLike, v: ArrayLike, omega: ArrayLike
+    h: float, state: ArrayLike, v: FloatArray | float, omega: FloatArray | float
 ) -> FloatArray:
     """Euler step of the unicycle with the twist held: x += v cos th h, ..., th += omega h.
 
@@ -111,7 +111,7 @@ def integrate_pose(
     Returns the new state (3, ...).  theta is *not* wrapped, so it stays continuous
     (unwrapped) along a path.
     """
-    x, y, theta = state
+    x, y, theta = np.asarray(state, dtype=np.float64)
     return np.stack([x + v * np.cos(theta) * h, y + v * np.sin(theta) * h, theta + omega * h])
 
 
@@ -156,7 +156,7 @@ def sde_coefficients(
     Dm, Dp : arrays
         D- = D1 - D2 and D+ = D1 + D2 (D1 = F' sigma, D2 = (delta/2) q (F'' sigma + F' sigma')).
     """
-    x, y, theta = state
+    x, y, theta = np.asarray(state, dtype=np.float64)
     c, s, S, q, Fp = _midpoint_terms(model, x, y, theta)
     sig = model.noise.sigma(S)
     D1 = Fp * sig
@@ -172,8 +172,8 @@ def sde_step(model: Model, h: float, state: ArrayLike, noise: ArrayLike) -> Floa
     ``state`` (3, ...), ``noise`` (2, ...) standard normals (right, left); returns the new
     state (3, ...).
     """
-    x, y, theta = state
-    xi_r, xi_l = noise
+    x, y, theta = np.asarray(state, dtype=np.float64)
+    xi_r, xi_l = np.asarray(noise, dtype=np.float64)
     F, w, c, s, Dm, Dp = sde_coefficients(model, state)
     rh = math.sqrt(h)
     a = Dm * xi_r * rh
@@ -185,7 +185,7 @@ def sde_step(model: Model, h: float, state: ArrayLike, noise: ArrayLike) -> Floa
 
 def sde_drift(model: Model, state: ArrayLike) -> FloatArray:
     """Drift f(x, y, th) = (F cos th, F sin th, -(delta/d) F' q) of eq. (6); ``state`` (3, ...)."""
-    x, y, th = state
+    x, y, th = np.asarray(state, dtype=np.float64)
     c, s, S, q, Fp = _midpoint_terms(model, x, y, th)
     F = model.connection.F(S)
     w = _turn_rate(model, Fp, q)
@@ -194,7 +194,7 @@ def sde_drift(model: Model, state: ArrayLike) -> FloatArray:
 
 def sensor_drift(model: Model, state: ArrayLike) -> FloatArray:
     """Noiseless sensor-model velocity: v = (F(S_r) + F(S_l))/2, omega = (F(S_r) - F(S_l))/d."""
-    x, y, th = state
+    x, y, th = np.asarray(state, dtype=np.float64)
     xr, yr, xl, yl = model.vehicle.sensor_positions(x, y, th)
     F = model.connection.F
     v, w = model.vehicle.twist(F(model.stimulus.value(xr, yr)), F(model.stimulus.value(xl, yl)))
