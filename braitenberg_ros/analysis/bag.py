@@ -248,7 +248,7 @@ def read_bag_episodes(
     paths[:, :, 2] = np.unwrap(paths[:, :, 2], axis=1)
     th0 = np.array([initial[e.index][2] for e, _r in split.kept])
     paths[:, :, 2] += 2.0 * np.pi * np.round((th0 - paths[:, 0, 2]) / (2.0 * np.pi))[:, None]
-    t = np.arange(n + 1) * h
+    t = np.arange(n + 1, dtype=np.float64) * h
     indices = np.array([e.index for e, _r in split.kept], np.int64)
     return BagEpisodes(scenario, seed, indices, t, paths, dict(split.dropped), len(bag.damage))
 

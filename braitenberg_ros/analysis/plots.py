@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -100,15 +101,20 @@ def _trajectories(plt, ens, sol, noiseless, out_dir: Path) -> str:
     return name
 
 
+def _pick(attr: str, *index: int) -> Callable[[ClosureSolution], NDArray[np.float64]]:
+    """Return the reader of one moment of a closure, ``sol.<attr>[:, *index]``."""
+    return lambda sol: getattr(sol, attr)[(slice(None), *index)]
+
+
 def _moments(plt, ens, sols, bands, out_dir: Path) -> str:
     t, st = ens.t, ens.stats
     n = "xyθ"
     unit = ["m", "m", "rad"]
     entries = [(f"mean {n[i]} [{unit[i]}]", st.mean[:, i], st.mean_se[:, i], 0.0,
-                lambda s, i=i: s.mean[:, i]) for i in range(3)]
+                _pick("mean", i)) for i in range(3)]
     for a, b in ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)):
         entries.append((f"cov({n[a]}, {n[b]}) [{unit[a]} {unit[b]}]", st.cov[:, a, b],
-                        st.cov_se[:, a, b], 0.1, lambda s, a=a, b=b: s.cov[:, a, b]))
+                        st.cov_se[:, a, b], 0.1, _pick("cov", a, b)))
     any_band = next(iter(bands.values()))
     z, t0 = any_band["z"], any_band["t0"]
     fig, axes = plt.subplots(3, 3, figsize=(13, 10), sharex=True)

@@ -287,11 +287,11 @@ def parse_odometry(datas: Sequence[bytes]) -> tuple[NDArray[np.int64], NDArray[n
                            np.int64, m)
         for key in np.unique(keys):
             idx = np.nonzero(keys == key)[0]
-            group = [datas[i] for i in idx] if len(idx) < m else list(datas)
+            group = [datas[i] for i in idx.tolist()] if len(idx) < m else list(datas)
             try:
                 stamps[idx], vals[idx] = _odometry_group(group)
             except CdrError as exc:
-                bad = next(i for i in idx if _fails(datas[i]))
+                bad = next(i for i in idx.tolist() if _fails(datas[i]))
                 raise CdrError(f"odometry message {bad}: {exc}") from None
     x, y, qx, qy, qz, qw = vals.T
     yaw = np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))

@@ -141,7 +141,10 @@ class BlockResult:
             return self
         if self.stats.n == 0:
             return other
-        passage = None if self.passage is None else self.passage + other.passage
+        passage = None
+        if self.passage is not None:  # blocks of one run share its Outcomes: both count
+            assert other.passage is not None
+            passage = self.passage + other.passage
         if self.kept is None or other.kept is None:
             kept = self.kept if other.kept is None else other.kept
         else:
@@ -215,7 +218,7 @@ try:  # the loops above compiled: ~20x faster than the numpy expressions (no tem
 
     _passage = _nb.njit(cache=True, nogil=True)(_passage_loops)
 except ImportError:  # pragma: no cover - exercised only without numba
-    _passage = None
+    _passage = None  # type: ignore[assignment]
 
 
 def _outcomes(traj: NDArray[np.float64], spec: Outcomes,

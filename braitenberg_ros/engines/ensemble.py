@@ -37,6 +37,7 @@ import sys
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -290,7 +291,7 @@ def simulate_ensemble(
         if progress is not None:
             progress(count)
 
-    args = [(scenario, model, seed, a, b, grid, keep) for a, b in bounds]
+    args: list[tuple[Any, ...]] = [(scenario, model, seed, a, b, grid, keep) for a, b in bounds]
     if noise is not None:
         args = [(*a_, noise) for a_ in args]
     if backend == "numba":
@@ -306,5 +307,5 @@ def simulate_ensemble(
                 absorb(fut.result(), a_[4] - a_[3])
 
     paths = np.concatenate(kept) if kept else None
-    t = grid * scenario.step
+    t = np.asarray(grid * scenario.step, dtype=np.float64)
     return EnsembleResult(scenario, model, seed, t, total, paths, backend)

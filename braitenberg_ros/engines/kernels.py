@@ -397,4 +397,4 @@ if HAVE_NUMBA:
     _v_record = _jit(_v_record)  # once per recorded step: a call is cheap
     _run_block_jit = _jit(_run_block)
 else:  # pragma: no cover
-    _run_block_jit = _run_block
+    _run_block_jit = _run_block  # type: ignore[assignment]

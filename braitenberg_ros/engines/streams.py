@@ -25,6 +25,7 @@ Checked where it runs
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -78,7 +79,7 @@ def _mix(x: NDArray[np.uint32], y: NDArray[np.uint32]) -> NDArray[np.uint32]:
     return r ^ (r >> np.uint32(_XSHIFT))
 
 
-def pcg64_states(seed: int, indices: NDArray[np.int64] | range) -> list[tuple[int, int]]:
+def pcg64_states(seed: int, indices: NDArray[np.int64] | Sequence[int]) -> list[tuple[int, int]]:
     """(state, inc) of the PCG64 of ``stream(seed, i)`` for each index i.
 
     Parameters

@@ -207,7 +207,7 @@ class Mixture:
         mu6, cov6 = moment_map_values(coef.h, X[:, 1:], UNSCENTED.weights, self.mu, self.cov,
                                       f[:, 1:], G.reshape(K, 7, 3, 2)[:, 1:])
         want = np.zeros(0, dtype=int)
-        axis = np.full(K, 2)
+        axis: NDArray[np.int_] | None = np.full(K, 2)
         if self.tau is not None:  # closures.md's fixed threshold, for comparison
             rn = np.sqrt(self.metric)
             lamn = np.linalg.eigvalsh(rn[:, None] * cov6 * rn[None, :])[:, -1]

@@ -157,6 +157,6 @@ def closure_moments(
             diverged = (k + 1) * h
             mean[k + 1 :], cov[k + 1 :] = np.nan, np.nan
             comps[k + 1 :] = comps[k]
-    t = np.arange(n + 1) * h
+    t = np.arange(n + 1, dtype=np.float64) * h
     return ClosureSolution(closure, model, h, t, mean, cov, comps,
                            bool(mix is not None and mix.saturated), diverged)
