@@ -2,7 +2,8 @@
 # SPDX-License-Identifier: Apache-2.0
 """Find the tests that need ROS but lack the ``ros`` marker; mark whole modules (lint --fix).
 
-A module that imports rclpy, a message package or another ROS package at its top needs
+A module that imports rclpy, a message package or another ROS package at its top (itself,
+or through a helper module beside the tests such as bagkit.py) needs
 ``pytestmark`` with ``pytest.mark.ros`` (test/conftest.py then skips importing it under
 ``-m "not ros"``); a test that imports one in its body, or takes a ROS fixture, needs the
 mark on itself or on its module.  ``main`` adds the module mark where a module's top
@@ -27,13 +28,37 @@ def _is_ros_module(name: str) -> bool:
             or name == "braitenberg_ros.nodes" or name.startswith("braitenberg_ros.nodes."))
 
 
-def _imports_ros(nodes: list[ast.stmt] | ast.AST) -> bool:
-    """Whether the statements import a ROS module, or importorskip rclpy."""
+def _helper_imports_ros(here: Path | None, name: str, seen: frozenset[Path]) -> bool:
+    """Whether ``name`` is a module in ``here`` that is marked ros or imports ROS at its top.
+
+    Such a module is a test helper (bagkit.py) or another test module; its own helpers count.
+    """
+    if here is None:
+        return False
+    path = here / f"{name.split('.')[0]}.py"
+    if path in seen or not path.is_file():
+        return False
+    if module_is_marked_ros(path):
+        return True
+    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    return _imports_ros(_top_level_statements(tree), here, seen | {path})
+
+
+def _imports_ros(nodes: list[ast.stmt] | ast.AST, here: Path | None = None,
+                 seen: frozenset[Path] = frozenset()) -> bool:
+    """Whether the statements import a ROS module (or a helper beside ``here`` that does).
+
+    ``importorskip`` of a ROS module counts as an import.
+    """
+    def ros(name: str) -> bool:
+        return _is_ros_module(name) or _helper_imports_ros(here, name, seen)
+
     for node in ast.walk(ast.Module(body=nodes, type_ignores=[]) if isinstance(nodes, list)
                          else nodes):
-        if isinstance(node, ast.Import) and any(_is_ros_module(a.name) for a in node.names):
+        if isinstance(node, ast.Import) and any(ros(a.name) for a in node.names):
             return True
-        if isinstance(node, ast.ImportFrom) and node.module and _is_ros_module(node.module):
+        if (isinstance(node, ast.ImportFrom) and node.module and not node.level
+                and ros(node.module)):
             return True
         if (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
                 and node.func.attr == "importorskip" and node.args
@@ -49,10 +74,24 @@ def _has_ros_mark(decorators: list[ast.expr]) -> bool:
                for d in decorators for sub in ast.walk(d))
 
 
+def _is_type_checking(node: ast.stmt) -> bool:
+    test = node.test if isinstance(node, ast.If) else None
+    return ((isinstance(test, ast.Name) and test.id == "TYPE_CHECKING")
+            or (isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"))
+
+
 def _top_level_statements(tree: ast.Module) -> list[ast.stmt]:
-    """Return the module statements outside functions and classes (what runs at import)."""
-    return [n for n in tree.body
-            if not isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef))]
+    """Return the module statements outside functions and classes (what runs at import).
+
+    The body of ``if TYPE_CHECKING:`` does not run; its ``else`` does.
+    """
+    out: list[ast.stmt] = []
+    for n in tree.body:
+        if isinstance(n, ast.If) and _is_type_checking(n):
+            out += n.orelse
+        elif not isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            out.append(n)
+    return out
 
 
 def unmarked_ros_tests(path: Path) -> list[str]:
@@ -60,7 +99,8 @@ def unmarked_ros_tests(path: Path) -> list[str]:
     if module_is_marked_ros(path):
         return []
     tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
-    if _imports_ros(_top_level_statements(tree)):
+    here, seen = path.parent, frozenset({path})
+    if _imports_ros(_top_level_statements(tree), here, seen):
         return [f"{path.name}: imports a ROS package at the top (needs pytestmark)"]
     functions = [n for n in ast.walk(tree)
                  if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef))]
@@ -72,7 +112,7 @@ def unmarked_ros_tests(path: Path) -> list[str]:
             if f.name in ros_fixtures or f.name.startswith("test_"):
                 continue
             params = {a.arg for a in f.args.args}
-            if params & ros_fixtures or _imports_ros(f):
+            if params & ros_fixtures or _imports_ros(f, here, seen):
                 if any("fixture" in ast.unparse(d) for d in f.decorator_list):
                     ros_fixtures.add(f.name)
                     changed = True
@@ -80,7 +120,7 @@ def unmarked_ros_tests(path: Path) -> list[str]:
     for f in functions:
         if not f.name.startswith("test_"):
             continue
-        needs = bool({a.arg for a in f.args.args} & ros_fixtures) or _imports_ros(f)
+        needs = bool({a.arg for a in f.args.args} & ros_fixtures) or _imports_ros(f, here, seen)
         if needs and not _has_ros_mark(f.decorator_list):
             bad.append(f"{path.name}::{f.name}")
     return bad
@@ -106,7 +146,7 @@ def add_module_mark(path: Path) -> bool:
         return False
     text = path.read_text(encoding="utf-8")
     tree = ast.parse(text, filename=str(path))
-    if not _imports_ros(_top_level_statements(tree)):
+    if not _imports_ros(_top_level_statements(tree), path.parent, frozenset({path})):
         return False
     lines = text.splitlines(keepends=True)
     for node in tree.body:  # an existing ``pytestmark = X`` becomes ``[pytest.mark.ros, X]``
@@ -120,8 +160,12 @@ def add_module_mark(path: Path) -> bool:
             return True
     imports = [n for n in tree.body if isinstance(n, (ast.Import, ast.ImportFrom))]
     if not any(isinstance(n, ast.Import) and any(a.name == "pytest" for a in n.names)
-               for n in imports):
-        lines.insert(imports[0].lineno - 1 if imports else 0, "import pytest\n")
+               for n in imports):  # before the first import after ``from __future__``
+        later = [n for n in imports if not (isinstance(n, ast.ImportFrom)
+                                            and n.module == "__future__")]
+        at = (later[0].lineno - 1 if later else imports[-1].end_lineno or imports[-1].lineno
+              ) if imports else 0
+        lines.insert(at, "import pytest\n")
         tree = ast.parse("".join(lines))
         imports = [n for n in tree.body if isinstance(n, (ast.Import, ast.ImportFrom))]
     last = max(n.end_lineno or n.lineno for n in imports)

@@ -8,10 +8,13 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 from test_analysis_bag import write_contract_bag
 
 from braitenberg_ros.engines import simulate_ensemble
 from braitenberg_ros.model import load_scenario
+
+pytestmark = pytest.mark.ros  # test_analysis_bag (its message builders) imports rclpy
 
 BLOCKER = r"""
 import importlib.abc, sys

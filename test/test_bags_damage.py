@@ -22,6 +22,8 @@ from braitenberg_ros.cli import main as cli_main
 from braitenberg_ros.engines import simulate_ensemble
 from braitenberg_ros.model import load_scenario
 
+pytestmark = pytest.mark.ros  # bagkit builds its messages with rclpy (test_analysis_bag)
+
 N_EP = 6
 SCN_SMALL = load_scenario(CONFIG / "fig3_moments.yaml", {"duration": 0.1})
 

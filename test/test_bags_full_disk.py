@@ -7,11 +7,14 @@ import resource
 import subprocess
 import sys
 
+import pytest
 from bagkit import contract_messages, write_messages
 from conftest import CONFIG
 
 from braitenberg_ros.engines import simulate_ensemble
 from braitenberg_ros.model import load_scenario
+
+pytestmark = pytest.mark.ros  # bagkit builds its messages with rclpy (test_analysis_bag)
 
 WRITE = r"""
 import resource, sys

@@ -29,7 +29,7 @@ from braitenberg_ros.cli import main as cli_main
 from braitenberg_ros.engines import simulate_ensemble
 from braitenberg_ros.model import ScenarioError, load_scenario
 
-pytestmark = pytest.mark.timeout(600)
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(600)]
 N_EP = 4
 #: Examples per test: 12 in the suite (about 30 s); BRAITENBERG_FUZZ_EXAMPLES for a longer run.
 EXAMPLES = int(os.environ.get("BRAITENBERG_FUZZ_EXAMPLES", "12"))

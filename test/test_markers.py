@@ -62,6 +62,32 @@ def test_the_marker_check_flags_what_it_should(tmp_path: Path, source: str, flag
 
 
 @pytest.mark.parametrize(
+    ("helper", "flagged"),
+    [
+        ("import rclpy\n", True),
+        ("from nav_msgs.msg import Odometry\n", True),
+        ("import pytest\n\npytestmark = pytest.mark.ros\n", True),
+        ("from typing import TYPE_CHECKING\n\nif TYPE_CHECKING:\n    import rclpy\n", False),
+        ("import numpy\n", False),
+    ],
+    ids=["rclpy", "msgs", "marked", "type-checking", "pure"],
+)
+def test_the_marker_check_follows_helper_modules(tmp_path: Path, helper: str,
+                                                 flagged: bool) -> None:
+    (tmp_path / "kit.py").write_text("from helper2 import x\n", encoding="utf-8")
+    (tmp_path / "helper2.py").write_text(helper, encoding="utf-8")
+    path = tmp_path / "test_sample.py"
+    path.write_text("from __future__ import annotations\n\nimport json\nfrom kit import x\n\n"
+                    "def test_a():\n    pass\n", encoding="utf-8")
+    assert bool(unmarked_ros_tests(path)) == flagged
+    assert ros_marks.add_module_mark(path) == flagged
+    assert unmarked_ros_tests(path) == []
+    if flagged:  # pytest is imported after ``from __future__``, the mark after the imports
+        assert path.read_text(encoding="utf-8").startswith(
+            "from __future__ import annotations\n\nimport pytest\nimport json\n")
+
+
+@pytest.mark.parametrize(
     ("before", "after"),
     [
         ("import pytest\nimport rclpy\n\nX = 1\n",
