@@ -94,6 +94,11 @@ class AnswerCounts:
         return replace(self)
 
     @property
+    def reproducible(self) -> bool:
+        """No timeout, refused command or conflict: the steps equal the batch model's."""
+        return self.timeouts == 0 and self.refused == 0 and self.conflict == 0
+
+    @property
     def ignored(self) -> int:
         """Answers that never reached the state (late, duplicate, stale, unexpected, held)."""
         return self.late + self.duplicate + self.stale + self.unexpected + self.held
@@ -139,8 +144,7 @@ class EpisodeRecord:
     @property
     def reproducible(self) -> bool:
         """No timeout, refused command or conflict: the episode equals the batch model."""
-        c = self.counts
-        return c.timeouts == 0 and c.refused == 0 and c.conflict == 0
+        return self.counts.reproducible
 
     @property
     def lockstep_timeouts(self) -> int:

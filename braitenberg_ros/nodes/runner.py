@@ -124,8 +124,7 @@ class RunResult:
     @property
     def reproducible(self) -> bool:
         """No timeout, refused command or conflicting answer: episodes equal the batch model."""
-        c = self.counts
-        return c.timeouts == 0 and c.refused == 0 and c.conflict == 0
+        return self.counts.reproducible
 
     @property
     def steps(self) -> int:
