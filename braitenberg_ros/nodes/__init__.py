@@ -1,2 +1,2 @@
 # SPDX-License-Identifier: Apache-2.0
-"""nodes layer."""
+"""Layer 5, the ROS 2 nodes: simulator, controller, recorder, visualizer, lockstep runner."""

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Layer 5, parameter sweeps on Dask distributed: sweep files, tasks, stored points, tables.
+"""Parameter sweeps on Dask distributed: sweep files, tasks, stored points, tables.
 
 Above the engines, the theory and the analysis, below the CLI (``braitenberg sweep``).
 
