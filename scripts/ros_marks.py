@@ -3,7 +3,8 @@
 """Find the tests that need ROS but lack the ``ros`` marker; mark whole modules (lint --fix).
 
 A module that imports rclpy, a message package or another ROS package at its top (itself,
-or through a helper module beside the tests such as bagkit.py) needs
+through a helper module beside the tests such as bagkit.py, or through a braitenberg_ros
+module that imports one: most of nodes/, but not the plain-Python nodes.episodes) needs
 ``pytestmark`` with ``pytest.mark.ros`` (test/conftest.py then skips importing it under
 ``-m "not ros"``); a test that imports one in its body, or takes a ROS fixture, needs the
 mark on itself or on its module.  ``main`` adds the module mark where a module's top
@@ -13,10 +14,12 @@ imports ROS and prints what is left for a hand; test/test_markers.py runs the ch
 from __future__ import annotations
 
 import ast
+import functools
 import sys
 from pathlib import Path
 
 TESTS = Path(__file__).resolve().parents[1] / "test"
+PKG = TESTS.parent / "braitenberg_ros"
 ROS_FIXTURES = {"ros_domain", "ros_context", "ros_env"}
 ROS_PACKAGES = {"rclpy", "rosidl_runtime_py", "ament_index_python", "domain_coordinator",
                 "builtin_interfaces", "std_srvs", "launch", "launch_ros"}
@@ -24,8 +27,57 @@ ROS_PACKAGES = {"rclpy", "rosidl_runtime_py", "ament_index_python", "domain_coor
 
 def _is_ros_module(name: str) -> bool:
     top = name.split(".")[0]
-    return (top in ROS_PACKAGES or top.endswith(("_msgs", "_srvs", "_interfaces"))
-            or name == "braitenberg_ros.nodes" or name.startswith("braitenberg_ros.nodes."))
+    if top == PKG.name:  # ours: ROS if it (or a package above it) imports ROS when imported
+        return _package_imports_ros(name)
+    return top in ROS_PACKAGES or top.endswith(("_msgs", "_srvs", "_interfaces"))
+
+
+def _package_source(name: str) -> Path | None:
+    base = PKG.parent.joinpath(*name.split("."))
+    for path in (base.with_suffix(".py"), base / "__init__.py"):
+        if path.is_file():
+            return path
+    return None
+
+
+_IN_PROGRESS: set[str] = set()
+
+
+@functools.cache
+def _package_imports_ros(name: str) -> bool:
+    """Whether importing ``name``, a module of braitenberg_ros, imports ROS.
+
+    Follows the module's import-time imports (and those of the packages above it) through
+    the package; braitenberg_ros.nodes.episodes, for one, is plain Python.
+    """
+    parent = name.rpartition(".")[0]
+    if parent and _package_imports_ros(parent):
+        return True
+    path = _package_source(name)
+    if path is None or name in _IN_PROGRESS:
+        return False
+    _IN_PROGRESS.add(name)
+    try:
+        package = name if path.name == "__init__.py" else parent
+        for node in _top_level_statements(ast.parse(path.read_text(encoding="utf-8"))):
+            for sub in ast.walk(node):
+                if isinstance(sub, ast.Import):
+                    names = [a.name for a in sub.names]
+                elif isinstance(sub, ast.ImportFrom):
+                    base = sub.module or ""
+                    if sub.level:
+                        up = package.split(".")[: len(package.split(".")) - (sub.level - 1)]
+                        base = ".".join([*up, *([base] if base else [])])
+                    # ``from pkg import mod`` imports the submodule mod
+                    names = [base] + [f"{base}.{a.name}" for a in sub.names
+                                      if _package_source(f"{base}.{a.name}")]
+                else:
+                    continue
+                if any(_is_ros_module(n) for n in names if n):
+                    return True
+        return False
+    finally:
+        _IN_PROGRESS.discard(name)
 
 
 def _helper_imports_ros(here: Path | None, name: str, seen: frozenset[Path]) -> bool:
@@ -58,7 +110,8 @@ def _imports_ros(nodes: list[ast.stmt] | ast.AST, here: Path | None = None,
         if isinstance(node, ast.Import) and any(ros(a.name) for a in node.names):
             return True
         if (isinstance(node, ast.ImportFrom) and node.module and not node.level
-                and ros(node.module)):
+                and any(ros(m) for m in [node.module,  # ``from pkg import mod`` imports mod
+                                         *(f"{node.module}.{a.name}" for a in node.names)])):
             return True
         if (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
                 and node.func.attr == "importorskip" and node.args

@@ -53,6 +53,10 @@ def test_every_ros_test_is_marked() -> None:
         ("import pytest\n\n@pytest.fixture\ndef node(ros_context):\n    pass\n\n"
          "def test_a(node):\n    pass\n", True),
         ("import numpy\n\ndef test_a(tmp_path):\n    pass\n", False),
+        ("from braitenberg_ros.nodes.simulator import SimulatorNode\n", True),
+        ("from braitenberg_ros.nodes import qos\n", True),
+        ("from braitenberg_ros.nodes.episodes import EpisodeLoop\n", False),  # plain Python
+        ("from braitenberg_ros.analysis import write_report\n", False),
     ],
 )
 def test_the_marker_check_flags_what_it_should(tmp_path: Path, source: str, flagged: bool) -> None:

@@ -21,8 +21,6 @@ from braitenberg_ros.model import load_scenario
 from braitenberg_ros.model.dynamics import wheel_twist
 from braitenberg_ros.nodes.episodes import EpisodeLoop, EpisodeRecord, Outcome
 
-pytestmark = pytest.mark.ros  # needs rclpy and the ROS message packages
-
 H_NS = 10_000_000  # h = 0.01 s in ns
 
 

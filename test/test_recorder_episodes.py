@@ -15,8 +15,6 @@ import pytest
 
 from braitenberg_ros.nodes.recorded_episodes import EpisodeFollower, EpisodeTracker
 
-pytestmark = pytest.mark.ros  # needs rclpy and the ROS message packages
-
 H_NS = 10_000_000  # h = 0.01 s
 
 
