@@ -105,6 +105,11 @@ def _one_key(plt: Any, spec: SweepSpec, df: Any, key: str, path: Path) -> None:
             ax.set_xticks(x, [f"{v:g}" for v in x])  # the swept values, not powers of ten
             ax.xaxis.set_minor_formatter(plt.NullFormatter())
     axes[-1, 0].set_xlabel(key)
+    _save(plt, fig, spec, path)
+
+
+def _save(plt: Any, fig: Any, spec: SweepSpec, path: Path) -> None:
+    """Title the figure with the sweep (file, paths per point, model), save it and close it."""
     fig.suptitle(f"{Path(spec.source).name}: {spec.paths} paths per point, {spec.model} model",
                  fontsize=9)
     fig.tight_layout()
@@ -137,11 +142,7 @@ def _two_keys(plt: Any, spec: SweepSpec, df: Any, keys: tuple[str, str], path: P
         fig.colorbar(im, ax=ax)
     for ax in list(axes.flat)[len(panels):]:
         ax.set_visible(False)
-    fig.suptitle(f"{Path(spec.source).name}: {spec.paths} paths per point, {spec.model} model",
-                 fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
+    _save(plt, fig, spec, path)
 
 
 def write_sweep_plot(out_dir: Path, spec: SweepSpec, df: Any) -> list[str]:
