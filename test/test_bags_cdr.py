@@ -154,8 +154,8 @@ def test_uniform_messages_are_read_at_once_and_irregular_ones_one_by_one(caplog)
 @pytest.mark.parametrize("frame", ["", "a", "abc", "left_sensor", "right_sensor", "x" * 37])
 def test_stamped_doubles_equal_rosbags(frame):
     header = Header(stamp=Time(sec=12, nanosec=999_999_999), frame_id=frame)
-    ill = TS.types["sensor_msgs/msg/Illuminance"](header=header, illuminance=1.25,
-                                                   variance=math.inf)
+    illuminance = TS.types["sensor_msgs/msg/Illuminance"]
+    ill = illuminance(header=header, illuminance=1.25, variance=math.inf)
     data = bytes(TS.serialize_cdr(ill, "sensor_msgs/msg/Illuminance"))
     assert stamped_doubles(data, 2) == (12_999_999_999, (1.25, math.inf))
     tw = TS.types["geometry_msgs/msg/TwistStamped"](
