@@ -47,8 +47,8 @@ from ..bags.cdr import CdrError, CdrTemplate, stamped_doubles
 from ..model.dynamics import wheel_twist
 from ..model.scenario import Scenario, ScenarioError
 from ._main import Guard, spin_node
-from .params import ScenarioParameters
 from .qos import CMD_VEL_QOS, SENSOR_QOS
+from .scenario_params import ScenarioParameters
 from .watch import timer_period
 
 __all__ = ["ControllerNode", "check_decreasing", "main"]

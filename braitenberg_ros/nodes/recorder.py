@@ -175,8 +175,7 @@ max_bag_duration, scenario_file, episodes : optional
             max_bag_size=int(p["max_bag_size"]) or None,
             max_bag_duration=float(p["max_bag_duration"]) or None, custom_data=data,
             clock="sim" if self._sim_time else "system",
-            # an episode message starts a new chunk, so a crash loses only the episode in
-            # progress (bags/writer.py; test_bags_sigkill.py measures the bound)
+            # a new chunk at every episode: a crash loses only the episode in progress
             flush_before=[t for t in self._topics.topics if t.rsplit("/", 1)[-1] == "episode"])
         self._clock = self.get_clock()
         self._clock_ns: int | None = None  # sim time of the last /clock taken

@@ -57,8 +57,8 @@ from ..bags.cdr import CdrError, stamped_doubles
 from ..model.scenario import Scenario, ScenarioError
 from ._main import Guard, spin_node
 from .episodes import EpisodeLoop, EpisodeRecord, Outcome
-from .params import ScenarioParameters
 from .qos import CMD_VEL_QOS, STATUS_QOS
+from .scenario_params import ScenarioParameters
 from .watch import GraphWatch, period_stats, timer_period
 from .world_output import WorldOutput
 
