@@ -99,5 +99,10 @@ def test_sigkill_loses_at_most_the_last_flush_interval(seed, tmp_path):
     eps = read_bag_episodes(tmp_path / "rec", scenario=scn)
     assert len(eps.dropped) <= 1
     assert len(eps.indices) + len(eps.dropped) >= sum(m[0] == "/episode" for m in got)
-    last_ep = max(i for i in range(len(written)) if msgs[i][0] == "/episode")
-    assert len(got) >= last_ep  # everything before the last episode start was kept
+    # Each log entry precedes its write, so the last logged write may have been cut short,
+    # and with it the flush that an episode message triggers.  Writes 0 .. len(written) - 2
+    # completed: everything before the last episode start among them was kept.
+    completed = len(written) - 1
+    last_ep = max(i for i in range(completed) if msgs[i][0] == "/episode")
+    assert len(got) >= last_ep, (
+        f"{len(got)} kept, but the flush before episode message {last_ep} had completed")
