@@ -93,6 +93,10 @@ class AnswerCounts:
         """Return a snapshot."""
         return replace(self)
 
+    def describe(self) -> str:
+        """Every counter but ``taken``, for a log line: ``"0 refused, 2 timeouts, ..."``."""
+        return ", ".join(f"{getattr(self, f.name)} {f.name}" for f in fields(self)[1:])
+
     @property
     def reproducible(self) -> bool:
         """No timeout, refused command or conflict: the steps equal the batch model's."""

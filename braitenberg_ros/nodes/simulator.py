@@ -58,6 +58,7 @@ from ..model.scenario import Scenario, ScenarioError
 from ._main import Guard, spin_node
 from .episodes import EpisodeLoop, EpisodeRecord, Outcome
 from .qos import CMD_VEL_QOS, STATUS_QOS
+from .readiness import says_ready
 from .scenario_params import ScenarioParameters
 from .watch import GraphWatch, period_stats, timer_period
 from .world_output import WorldOutput
@@ -110,7 +111,6 @@ class SimulatorNode(Node):
         self.mode: str = rt["mode"]
         self.exit_when_done = bool(nv["exit_when_done"])
         self.finished: Future = Future()
-        self.intruders: set[str] = set()
         self._episode_callbacks: list[Callable[[EpisodeRecord], None]] = []
         self._step_ns = round(self.scenario.step * S_TO_NS)
         self.loop = EpisodeLoop(
@@ -125,7 +125,6 @@ class SimulatorNode(Node):
         self._moving = False
         self._sent_at = 0.0  # steady time the pending pair was sent [s]
         self._held = False
-        self._intruders_ep: set[str] = set()
         self._ready: dict[str, bool] = {}
         self._idle = None
         self._out = WorldOutput(self, self.scenario, publish_clock=bool(nv["publish_clock"]))
@@ -147,7 +146,6 @@ class SimulatorNode(Node):
         self._gate = self.create_timer(0.01, g(self._try_start), clock=self._steady)
         self._graph_timer = self.create_timer(0.5, g(self._check_graph), clock=self._steady)
         self._timer = self.create_timer(self._period(), g(self._on_timer), clock=self._steady)
-        self._last_wait_log = -math.inf
         self.get_logger().info(
             f"{self.mode} simulator: {self.scenario.types}, h = {self.scenario.step:g} s, "
             f"{self.scenario.n_steps} steps per episode, seed {self.scenario.seed}, episodes "
@@ -181,6 +179,11 @@ class SimulatorNode(Node):
         return self._p.scenario
 
     @property
+    def intruders(self) -> set[str]:
+        """Foreign publishers seen on the simulator's topics (``"topic <- node"``)."""
+        return self._watch.seen
+
+    @property
     def published(self) -> dict[str, int]:
         """Messages published so far, per fully qualified topic name."""
         return self._out.published
@@ -204,7 +207,7 @@ class SimulatorNode(Node):
         """Why the first episode cannot start yet (empty: it can)."""
         why = [f"{n}/ready" for n, ok in self._ready.items() if not ok]
         rivals = self._watch.conflicting(blocking=True)
-        self.intruders |= rivals
+        self._watch.note(rivals)
         why += sorted(rivals)
         if self.mode == "lockstep":
             n = self._sub_cmd.get_publisher_count()
@@ -216,10 +219,8 @@ class SimulatorNode(Node):
     def _try_start(self) -> None:
         why = self._blockers()
         if why:
-            now = time.monotonic()
-            if now - self._last_wait_log >= _WARN_EVERY:
-                self._last_wait_log = now
-                self.get_logger().info(f"waiting before the first episode for: {'; '.join(why)}")
+            self.get_logger().info(f"waiting before the first episode for: {'; '.join(why)}",
+                                   throttle_duration_sec=_WARN_EVERY)
             return
         self._gate.cancel()
         self.get_logger().info(f"starting {self.mode} episodes")
@@ -227,27 +228,20 @@ class SimulatorNode(Node):
             self.loop.start()
 
     def _on_ready(self, name: str, msg: DiagnosticArray) -> None:
-        values = {kv.key: kv.value for st in msg.status for kv in st.values}
-        self._ready[name] = values.get("ready", "").lower() == "true"
-
-    def _intruder(self, what: str) -> None:
-        self.intruders.add(what)
-        self._intruders_ep.add(what)
+        self._ready[name] = says_ready(msg)
 
     # ---- graph ------------------------------------------------------------------------
     def _check_graph(self) -> None:
-        new = self._watch.foreign() - self.intruders
+        new = self._watch.note(self._watch.foreign())
         if new:
             self.get_logger().error(
                 f"FOREIGN PUBLISHERS on this simulator's topics: {'; '.join(sorted(new))}; "
                 "their messages never reach the state, but check your set-up")
-        self.intruders |= new
-        self._intruders_ep |= new
 
     # ---- Sink (called by the loop; publishing is the output's) -------------------------
     def episode_started(self, index: int, t_ns: int) -> None:
         """Publish the latched episode message."""
-        self._intruders_ep = set()
+        self._watch.new_episode()
         if self._idle is not None:  # a reset after the last episode: stepping again
             self.destroy_timer(self._idle)
             self._idle = None
@@ -267,17 +261,13 @@ class SimulatorNode(Node):
     def episode_ended(self, record: EpisodeRecord) -> None:
         """Attach the intruders seen, hand the record on, finish or go on."""
         self._check_graph()
-        if self._intruders_ep:
-            record = replace(record, intruders=tuple(sorted(self._intruders_ep)))
+        if self._watch.episode:
+            record = replace(record, intruders=tuple(sorted(self._watch.episode)))
         for cb in self._episode_callbacks:
             cb(record)
-        c = record.counts
-        if not record.reproducible or c.ignored:
+        if not record.reproducible or record.counts.ignored:
             self.get_logger().warning(
-                f"episode {record.index}: {c.timeouts} lockstep timeouts, {c.refused} refused, "
-                f"{c.late} late, {c.duplicate} duplicate, {c.conflict} conflicting, "
-                f"{c.stale} stale, {c.unexpected} "
-                f"unexpected, {c.held} withheld answers"
+                f"episode {record.index}: {record.counts.describe()}"
                 + ("" if record.reproducible else ": NOT REPRODUCIBLE"))
         if self.loop.done:
             self.get_logger().info(f"done: {self.loop.episodes_done} episode(s), "
@@ -292,16 +282,11 @@ class SimulatorNode(Node):
     # ---- commands -------------------------------------------------------------------
     def _on_answer(self, data: bytes) -> None:
         """Lockstep: take or classify an answer (exact pairing by stamp)."""
-        if self._sub_cmd.get_publisher_count() > 1:
-            # Cannot tell who sent it: withhold; the pair is sent again once one is left.
-            self.loop.hold()
-            self._held = True
-            self._intruder(f"{self._sub_cmd.topic_name} <- "
-                           f"{self._sub_cmd.get_publisher_count()} publishers")
-            self.get_logger().error(
-                f"{self._sub_cmd.get_publisher_count()} publishers on "
-                f"{self._sub_cmd.topic_name}: answers withheld until one is left "
-                f"({self.loop.counts.held} so far)", throttle_duration_sec=_WARN_EVERY)
+        n = self._sub_cmd.get_publisher_count()
+        if n > 1:  # cannot tell who sent it: the pair is sent again once one is left
+            self._withhold(f"{self._sub_cmd.topic_name} <- {n} publishers",
+                           f"{n} publishers on {self._sub_cmd.topic_name}: answers withheld "
+                           f"until one is left ({self.loop.counts.held + 1} so far)")
             return
         try:
             stamp, (v, _, _, _, _, omega) = stamped_doubles(data, 6)  # linear, angular
@@ -355,12 +340,10 @@ class SimulatorNode(Node):
             return
         rivals = loop.pending_ns is not None and self._sensor_rivals()
         if rivals and not self._held:
-            self._held = True
-            loop.hold()
-            self._intruder(f"{self._out.pub_r.topic_name} <- another publisher")
-            self.get_logger().error(
-                "another node publishes this simulator's sensor topics: the controller cannot "
-                "tell the pairs apart; waiting (no timeout) until it is gone")
+            self._withhold(f"{self._out.pub_r.topic_name} <- another publisher",
+                           "another node publishes this simulator's sensor topics: the "
+                           "controller cannot tell the pairs apart; waiting (no timeout) "
+                           "until it is gone")
         if self._held:
             if not rivals and self._sub_cmd.get_publisher_count() == 1 \
                     and loop.pending_ns is not None:
@@ -376,6 +359,13 @@ class SimulatorNode(Node):
                 f"for episode {loop.index} step {loop.k}: stepping with the last command "
                 f"({loop.counts.timeouts + 1} timeouts so far)", throttle_duration_sec=2.0)
             loop.timeout()
+
+    def _withhold(self, what: str, why: str) -> None:
+        """Hold the pending pair (no timeout) until one answerer and one publisher are left."""
+        self._held = True
+        self.loop.hold()
+        self._watch.note({what})
+        self.get_logger().error(why, throttle_duration_sec=_WARN_EVERY)
 
     def _sensor_rivals(self) -> bool:
         """Whether another node publishes sensors/* (a graph query; timer only)."""

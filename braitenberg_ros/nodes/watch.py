@@ -47,6 +47,8 @@ def period_stats(periods: Iterable[float]) -> dict[str, float]:
 class GraphWatch:
     """Foreign publishers on a simulator's topics (``"topic <- /ns/node"`` strings).
 
+    ``seen`` keeps every one ever noted, ``episode`` those noted since :meth:`new_episode`.
+
     Parameters
     ----------
     node : Node
@@ -66,6 +68,19 @@ class GraphWatch:
         self._lockstep = mode == "lockstep"
         self._stamped = node.resolve_topic_name("cmd_vel_stamped")
         self._twist = node.resolve_topic_name("cmd_vel")
+        self.seen: set[str] = set()
+        self.episode: set[str] = set()
+
+    def note(self, found: set[str]) -> set[str]:
+        """Remember ``found`` (in ``seen`` and ``episode``); return those not seen before."""
+        new = found - self.seen
+        self.seen |= found
+        self.episode |= found
+        return new
+
+    def new_episode(self) -> None:
+        """Start a new episode's set."""
+        self.episode = set()
 
     def _publishers(self, topic: str) -> list[tuple[str, str]]:
         return [(i.node_name, i.node_namespace)
