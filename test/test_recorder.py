@@ -296,35 +296,51 @@ def test_signal_finishes_the_bag(sig, config_dir, ros_context, ros_env, tmp_path
 def test_sigkill_then_recover_loses_at_most_the_flush_interval(
     config_dir, ros_context, ros_env, tmp_path, spin_until, start_recorder
 ):
+    """SIGKILL mid-run: what the recorder took more than a flush interval before is kept.
+
+    The bound is on what the recorder has *received*; on a loaded machine delivery lags
+    publication, so a publication time says nothing about it.  So the run pauses (nothing
+    is spun, nothing published), every reliable sample is acknowledged by the recorder's
+    readers, and 2 flush intervals + 1 s pass (its flush timer runs every half interval):
+    from then on those samples must survive anything.  The run resumes and the kill lands
+    mid-traffic, a seeded 0.2-1 s later.  Recovery keeps every message up to the pause, and
+    what it keeps of the rest is a prefix of what was published.
+    """
+    import random
+
     flush = 0.2
     scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 100.0})
     out = tmp_path / "killed"
     proc = start_recorder(out, ros_env, "-p", f"flush_interval:={flush}")
     ls = _Lockstep(ros_context, scn, 1)
-    samples: list[tuple[float, int]] = []
     try:
         ls.start(spin_until)
-
-        def sample() -> bool:
-            samples.append((time.monotonic(), ls.odom_published))
-            return samples[-1][0] - samples[0][0] > 2.0 and ls.sim.steps > 500
-        assert spin_until(ls.ex, sample, 60.0, step=0.01)
-        t_kill = time.monotonic()
+        assert spin_until(ls.ex, lambda: ls.sim.steps > 300, 60.0)
+        paused = ls.odom_published  # from here until the resume nothing is published
+        for p in [*ls.sim.publishers, *ls.ctrl.publishers]:
+            if p.topic_name in TOPICS and p.topic_name != "/clock":  # /clock: best effort
+                assert p.wait_for_all_acked(Duration(seconds=30)), p.topic_name
+        time.sleep(2 * flush + 1.0)
+        assert ls.odom_published == paused
+        resume_for = random.Random(7).uniform(0.2, 1.0)
+        spin_until(ls.ex, lambda: False, resume_for)
         os.killpg(proc.pid, signal.SIGKILL)
         proc.communicate(timeout=30)
+        final = ls.odom_published
     finally:
         ls.close()
+    assert final > paused, "the kill must land mid-traffic"
     assert not (out / "metadata.yaml").exists()
     report = recover_bag(out, tmp_path / "recovered")
     assert report.truncated
-    # published up to (kill - 2 flush intervals) must all be in complete chunks
-    safe = max(n for t, n in samples if t <= t_kill - 2 * flush)
     got = report.messages_per_topic.get("/odom", 0)
-    assert got >= safe, (got, safe, samples[-1])
-    assert got <= samples[-1][1]
+    assert paused <= got <= final, (paused, got, final)
     with AnyReader([tmp_path / "recovered"]) as reader:
-        odom = sum(1 for c, _t, _r in reader.messages() if c.topic == "/odom")
-    assert odom == got
+        stamps = [reader.deserialize(r, c.msgtype).header.stamp
+                  for c, _t, r in reader.messages() if c.topic == "/odom"]
+    h_ns = round(scn.step * 1e9)  # one episode: odom k is stamped k h, in order
+    assert [s.sec * 1_000_000_000 + s.nanosec for s in stamps] == [
+        k * h_ns for k in range(got)]
 
 
 def test_process_finishes_after_n_complete_episodes_in_sim_time(
