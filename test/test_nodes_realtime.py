@@ -19,7 +19,9 @@ pytestmark = [pytest.mark.ros, pytest.mark.timeout(60)]
 @pytest.mark.parametrize("executor", ["single", "events"])
 def test_realtime_rate_and_watchdog(config_dir, ros_context, spin_until, executor, record_property):
     scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 100.0, "step": 0.01})
-    ov = scenario_overrides(scn, mode="realtime", command_timeout=0.2)
+    # the default watchdog (0.5 s): a 0.2 s one fired once on a loaded machine, with the
+    # controller in this very executor
+    ov = scenario_overrides(scn, mode="realtime", command_timeout=0.5)
     sim = SimulatorNode(context=ros_context, parameter_overrides=ov)
     ctrl = ControllerNode(context=ros_context, parameter_overrides=ov)
     ex = make_executor(executor, ros_context)
@@ -32,9 +34,8 @@ def test_realtime_rate_and_watchdog(config_dir, ros_context, spin_until, executo
         wall = time.monotonic() - t0
         stats = sim.realtime_stats()
         record_property("realtime_rate_hz", stats["rate"])
-        if True:
-            print(f"\nrealtime [{executor}] at 1/h = 100 Hz: achieved {stats['rate']:.1f} Hz, "
-                  f"period std {1e3 * stats['std']:.2f} ms, max {1e3 * stats['max']:.2f} ms")
+        print(f"\nrealtime [{executor}] at 1/h = 100 Hz: achieved {stats['rate']:.1f} Hz, "
+              f"period std {1e3 * stats['std']:.2f} ms, max {1e3 * stats['max']:.2f} ms")
         assert 50.0 < stats["rate"] < 150.0
         assert 100 / wall > 50.0
         moved = sim.pose

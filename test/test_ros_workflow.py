@@ -256,8 +256,12 @@ def test_ros2_launch_runs_through_to_a_complete_bag(launch_file, procs, scenario
     bag = tmp_path / "launched"
     proc = procs.start("launch", ROS2, "launch", "braitenberg_ros", launch_file,
                        f"scenario:={scenario_file}", f"episodes:={EPISODES}", f"output:={bag}")
-    assert proc.wait(timeout=150) == 0, procs.log("launch")
+    try:
+        status = proc.wait(timeout=150)
+    except subprocess.TimeoutExpired:
+        pytest.fail("ros2 launch did not end within 150 s:\n" + procs.log("launch"))
     log = procs.log("launch")
+    assert status == 0, log
     assert clean(log), log
     assert log.count("process has finished cleanly") == 3, log
     assert_whole_episodes(bag, scenario_file, equal_to_batch=True)
