@@ -25,6 +25,11 @@ more than one publisher no reading is used at all.  A pair that forms again for 
 already answered is answered again, so the simulator sees the disagreement (a conflict).
 It declares only the ``connection.*`` and ``vehicle.*`` keys
 (and ``pair_timeout``), but checks the whole scenario file.
+
+Readiness: ``~/ready`` (diagnostic_msgs/msg/DiagnosticArray, latched,
+:mod:`.readiness`) says ``ready = true`` once both sensor subscriptions are matched with a
+publisher and a command publisher with a subscription: its own side of DDS discovery,
+which the lockstep simulator waits for before the first pair (:mod:`.start_gate`).
 """
 
 from __future__ import annotations
@@ -48,6 +53,7 @@ from ..model.dynamics import wheel_twist
 from ..model.scenario import Scenario, ScenarioError
 from ._main import Guard, spin_node
 from .qos import CMD_VEL_QOS, SENSOR_QOS
+from .readiness import ReadinessReporter
 from .scenario_params import ScenarioParameters
 from .watch import timer_period
 
@@ -135,6 +141,9 @@ class ControllerNode(Node):
         )
         self._sweeper = None
         self._load(self._p.scenario, self._p.runtime)
+        self._ready = ReadinessReporter(self)
+        self._report_ready()
+        self.create_timer(0.05, g(self._report_ready), clock=self._steady)
         self.get_logger().info(
             f"controller: F = {self._model.connection!r}, "
             f"wheelbase {self._model.vehicle.wheelbase:g} m"
@@ -170,6 +179,14 @@ class ControllerNode(Node):
     def published(self) -> dict[str, int]:
         """Messages published so far on ``cmd_vel`` (``cmd_vel_stamped`` carries as many)."""
         return {self._pub.topic_name: self.commands}
+
+    def _report_ready(self) -> None:
+        """Publish ``~/ready``: both sensor readers and a command writer are matched."""
+        subs, pubs = (self._sub_r, self._sub_l), (self._pub_st, self._pub)
+        matched = {s.topic_name: s.get_publisher_count() for s in subs}
+        matched |= {p.topic_name: p.get_subscription_count() for p in pubs}
+        self._ready.update(all(matched[s.topic_name] for s in subs)
+                           and any(matched[p.topic_name] for p in pubs), matched)
 
     # ---- pairing -------------------------------------------------------------------
     def _on_left(self, data: bytes) -> None:

@@ -30,7 +30,8 @@ from rclpy.node import Node
 
 from .qos import STATUS_QOS
 
-__all__ = ["READY_KEY", "READY_TOPIC", "ReadinessReporter", "ready_report", "says_ready"]
+__all__ = ["READY_KEY", "READY_TOPIC", "ReadinessReporter", "ready_report", "report_values",
+           "says_ready"]
 
 #: The readiness report's topic (private name: ``/<namespace>/<node name>/ready``).
 READY_TOPIC = "~/ready"
@@ -60,11 +61,12 @@ def ready_report(
 
 def says_ready(msg: DiagnosticArray) -> bool:
     """Whether a readiness report says ``ready = true`` (a report without the key: no)."""
-    for status in msg.status:
-        for kv in status.values:
-            if kv.key == READY_KEY:
-                return kv.value.strip().lower() == "true"
-    return False
+    return report_values(msg).get(READY_KEY, "").strip().lower() == "true"
+
+
+def report_values(msg: DiagnosticArray) -> dict[str, str]:
+    """Return the key/values of a readiness report: ``ready``, the matched count per topic."""
+    return {kv.key: kv.value for status in msg.status for kv in status.values}
 
 
 class ReadinessReporter:

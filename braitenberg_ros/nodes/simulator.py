@@ -45,7 +45,6 @@ from collections.abc import Callable, Mapping
 from dataclasses import replace
 from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist, TwistStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.constants import S_TO_NS
@@ -57,9 +56,9 @@ from ..bags.cdr import CdrError, stamped_doubles
 from ..model.scenario import Scenario, ScenarioError
 from ._main import Guard, spin_node
 from .episodes import EpisodeLoop, EpisodeRecord, Outcome
-from .qos import CMD_VEL_QOS, STATUS_QOS
-from .readiness import says_ready
+from .qos import CMD_VEL_QOS
 from .scenario_params import ScenarioParameters
+from .start_gate import StartGate
 from .watch import GraphWatch, period_stats, timer_period
 from .world_output import WorldOutput
 
@@ -125,7 +124,6 @@ class SimulatorNode(Node):
         self._moving = False
         self._sent_at = 0.0  # steady time the pending pair was sent [s]
         self._held = False
-        self._ready: dict[str, bool] = {}
         self._idle = None
         self._out = WorldOutput(self, self.scenario, publish_clock=bool(nv["publish_clock"]))
         g = self._guard
@@ -137,12 +135,13 @@ class SimulatorNode(Node):
             self._sub_cmd = self.create_subscription(Twist, "cmd_vel", g(self._on_cmd),
                                                      CMD_VEL_QOS)
         self.create_service(Trigger, "simulator/reset", g(self._on_reset))
-        for name in nv["wait_for"]:
-            self._ready[name] = False
-            self.create_subscription(DiagnosticArray, f"{name.rstrip('/')}/ready",
-                                     g(lambda msg, n=name: self._on_ready(n, msg)), STATUS_QOS)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._watch = GraphWatch(self, self.mode, clock=self._out.pub_clock is not None)
+        o = self._out
+        self._start = StartGate(
+            self, self._watch, nv["wait_for"],
+            [p for p in (o.pub_r, o.pub_l, o.pub_odom, o.pub_clock, o.pub_episode) if p],
+            (self._sub_cmd, o.pub_r, o.pub_l) if self.mode == "lockstep" else None, g)
         self._gate = self.create_timer(0.01, g(self._try_start), clock=self._steady)
         self._graph_timer = self.create_timer(0.5, g(self._check_graph), clock=self._steady)
         self._timer = self.create_timer(self._period(), g(self._on_timer), clock=self._steady)
@@ -150,7 +149,7 @@ class SimulatorNode(Node):
             f"{self.mode} simulator: {self.scenario.types}, h = {self.scenario.step:g} s, "
             f"{self.scenario.n_steps} steps per episode, seed {self.scenario.seed}, episodes "
             f"{rt['episodes'] or 'until stopped'}"
-            + (f", waiting for {', '.join(self._ready)}" if self._ready else ""))
+            + (f", waiting for {', '.join(self._start.named)}" if self._start.named else ""))
 
     # ---- configuration ---------------------------------------------------------------
     def _period(self) -> float:
@@ -203,32 +202,20 @@ class SimulatorNode(Node):
                                  doc="Steps taken after a lockstep timeout.")
 
     # ---- start gate ------------------------------------------------------------------
-    def _blockers(self) -> list[str]:
-        """Why the first episode cannot start yet (empty: it can)."""
-        why = [f"{n}/ready" for n, ok in self._ready.items() if not ok]
-        rivals = self._watch.conflicting(blocking=True)
-        self._watch.note(rivals)
-        why += sorted(rivals)
-        if self.mode == "lockstep":
-            n = self._sub_cmd.get_publisher_count()
-            if n != 1 or self._out.pub_r.get_subscription_count() == 0 \
-                    or self._out.pub_l.get_subscription_count() == 0:
-                why.append(f"one controller on sensors/* and cmd_vel_stamped ({n} answering)")
-        return why
-
     def _try_start(self) -> None:
-        why = self._blockers()
+        why = self._start.blockers()
         if why:
             self.get_logger().info(f"waiting before the first episode for: {'; '.join(why)}",
                                    throttle_duration_sec=_WARN_EVERY)
             return
         self._gate.cancel()
+        if self._start.unconfirmed:
+            self.get_logger().warning(
+                f"{self._start.unconfirmed} reports no ~/ready: starting without knowing that "
+                "its readers see this simulator (its first answer may miss lockstep_timeout)")
         self.get_logger().info(f"starting {self.mode} episodes")
         if self.mode == "lockstep":
             self.loop.start()
-
-    def _on_ready(self, name: str, msg: DiagnosticArray) -> None:
-        self._ready[name] = says_ready(msg)
 
     # ---- graph ------------------------------------------------------------------------
     def _check_graph(self) -> None:

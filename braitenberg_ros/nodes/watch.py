@@ -86,6 +86,12 @@ class GraphWatch:
         return [(i.node_name, i.node_namespace)
                 for i in self._node.get_publishers_info_by_topic(topic)]
 
+    def nodes(self, topic: str, *, subscribers: bool = False) -> list[str]:
+        """Fully qualified names of the nodes publishing (or subscribing to) ``topic``."""
+        get = (self._node.get_subscriptions_info_by_topic if subscribers
+               else self._node.get_publishers_info_by_topic)
+        return [self._fq((i.node_name, i.node_namespace)) for i in get(topic)]
+
     @staticmethod
     def _fq(name: tuple[str, str]) -> str:
         node, ns = name

@@ -1,0 +1,135 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The simulator's start gate: whom it waits for before the first episode.
+
+DDS matches each side of a topic on its own discovery: a reader that counts a writer does
+not mean the writer counts the reader, and a node whose command publisher is in the graph
+may not have created its sensor subscriptions yet (a recorder's subscriptions then make
+the sensor writers' counts look right).  A sample written before both sides are matched
+is never delivered (volatile durability): a lost lockstep pair times out, a lost odometry
+message leaves an episode incomplete in the bag.  So the gate holds the first episode until
+
+* every node named in ``wait_for`` says ``ready = true`` on its latched ``<name>/ready``
+  (the recorder's side: each of its readers matched with the publishers it sees);
+* each of the simulator's writers is matched with every QoS-compatible subscription the
+  graph shows on its topic (the simulator's side);
+* no rival publishes the simulator's topics (:meth:`.watch.GraphWatch.conflicting`);
+* lockstep: exactly one node publishes ``cmd_vel_stamped``, the simulator's reader is
+  matched with it, the graph shows it subscribed to both sensor topics, and its own
+  latched ``~/ready`` (:class:`~.controller.ControllerNode` reports it) says ``true`` with
+  its ``cmd_vel_stamped`` writer matched: the controller's side.  A controller that
+  publishes no ``~/ready`` (not this package's) is waited for :data:`READY_GRACE` seconds
+  and then taken as it is, with a warning: its first answer may miss the lockstep timeout.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+from rclpy.publisher import Publisher
+
+from .qos import STATUS_QOS, qos_compatible
+from .readiness import READY_KEY, report_values
+from .watch import GraphWatch
+
+__all__ = ["READY_GRACE", "StartGate"]
+
+#: How long [s] a controller without a ``~/ready`` report is waited for.
+READY_GRACE = 2.0
+
+
+class StartGate:
+    """Why the simulator's first episode cannot start yet (see the module docstring).
+
+    Parameters
+    ----------
+    node : Node
+        The simulator.
+    watch : GraphWatch
+        Its graph watch (rivals are noted there as intruders).
+    wait_for : iterable of str
+        Nodes whose ``<name>/ready`` must say ``true``.
+    writers : sequence of Publisher
+        The simulator's publishers.
+    lockstep : tuple or None
+        ``(sub_cmd, pub_r, pub_l)``: the ``cmd_vel_stamped`` subscription and the sensor
+        publishers, in lockstep mode; None in realtime.
+    guard : callable
+        Wraps the report callbacks (the node's :class:`~._main.Guard`).
+
+    Attributes
+    ----------
+    named : tuple of str
+        The ``wait_for`` nodes.
+    unconfirmed : str or None
+        A controller taken without a report (after :data:`READY_GRACE`).
+    """
+
+    def __init__(self, node: Node, watch: GraphWatch, wait_for: Iterable[str],
+                 writers: Sequence[Publisher], lockstep: tuple[Any, Any, Any] | None,
+                 guard: Callable[[Callable[..., Any]], Callable[..., Any]]) -> None:
+        self._node, self._watch, self._lockstep, self._guard = node, watch, lockstep, guard
+        self._writers = writers
+        self._reports: dict[str, dict[str, str]] = {}
+        self.named = tuple(wait_for)
+        for name in self.named:
+            self._listen(name, f"{name.rstrip('/')}/ready")
+        self._seen: dict[str, float] = {}  # answering node -> first seen [steady s]
+        self.unconfirmed: str | None = None
+
+    def _listen(self, key: str, topic: str) -> None:
+        self._reports[key] = {}
+        self._node.create_subscription(
+            DiagnosticArray, topic,
+            self._guard(lambda msg, k=key: self._reports.__setitem__(k, report_values(msg))),
+            STATUS_QOS)
+
+    def _ready(self, key: str) -> bool:
+        return self._reports[key].get(READY_KEY, "").strip().lower() == "true"
+
+    def blockers(self) -> list[str]:
+        """Return what the first episode waits for (empty: it can start)."""
+        why = [f"{n}/ready" for n in self.named if not self._ready(n)]
+        why += self._unmatched_writers()
+        rivals = self._watch.conflicting(blocking=True)
+        self._watch.note(rivals)
+        why += sorted(rivals)
+        if self._lockstep is not None:
+            why += self._controller()
+        return why
+
+    def _unmatched_writers(self) -> list[str]:
+        out = []
+        for p in self._writers:
+            seen = sum(qos_compatible(i.qos_profile, [p.qos_profile])
+                       for i in self._node.get_subscriptions_info_by_topic(p.topic_name))
+            matched = p.get_subscription_count()
+            if matched < seen:
+                out.append(f"{p.topic_name} matched with {matched} of {seen} subscriptions")
+        return out
+
+    def _controller(self) -> list[str]:
+        sub_cmd, pub_r, pub_l = self._lockstep  # type: ignore[misc]
+        answerers = self._watch.nodes(sub_cmd.topic_name)
+        n = sub_cmd.get_publisher_count()
+        if n != 1 or len(answerers) != 1:
+            return [f"one controller on sensors/* and cmd_vel_stamped ({n} answering)"]
+        fq = answerers[0]
+        missing = [p.topic_name for p in (pub_r, pub_l)
+                   if fq not in self._watch.nodes(p.topic_name, subscribers=True)]
+        if missing:
+            return [f"{fq} subscribed to {' and '.join(missing)}"]
+        if fq not in self._seen:
+            self._seen[fq] = time.monotonic()
+            self._listen(fq, f"{fq}/ready")
+        if self._ready(fq) and int(self._reports[fq].get(sub_cmd.topic_name, "0")) > 0:
+            return []
+        if self._watch.nodes(f"{fq}/ready"):
+            return [f"{fq}/ready"]  # it reports: wait for its side of discovery
+        if time.monotonic() - self._seen[fq] < READY_GRACE:
+            return [f"{fq}/ready (or {READY_GRACE:g} s)"]
+        self.unconfirmed = fq
+        return []
