@@ -11,7 +11,8 @@ the sweeps (:mod:`braitenberg_ros.engines.blocks`) in Dask workers' threads.
 * ``numpy`` backend (:func:`_run_batch`): the model's vectorised step functions,
   the reference;
 * ``numba`` backend (:func:`_run_batch_numba`): fused kernels (:mod:`.kernels`) stepping
-  chunks of paths with the per-path generator states computed in bulk (:mod:`.streams`).
+  chunks of paths with the per-path generator states computed in bulk (:mod:`.streams`)
+  and their normals drawn by compiled PCG64 and ziggurat code (:mod:`.pcg64_normals`).
 """
 
 from __future__ import annotations
@@ -113,8 +114,9 @@ KERNEL_MAX_BLOCK = 8192
 def _chunking(n_paths: int, n_steps: int) -> tuple[int, int]:
     """Return (steps per block K, paths per chunk C) of the numba backend.
 
-    Each path's generator is called once per block (~4 us of Python each: long blocks),
-    and a chunk's normals (16 C K bytes) should fit in :data:`KERNEL_CHUNK_BYTES`.
+    A chunk's normals (16 C K bytes) should fit in :data:`KERNEL_CHUNK_BYTES`; long
+    blocks, as the draws cost ~4 us of Python per path and block where they fall back to
+    numpy (:mod:`.pcg64_normals`), and one compiled call per chunk otherwise.
     """
     K = max(1, min(n_steps, KERNEL_MAX_BLOCK))
     C = max(1, min(n_paths, KERNEL_CHUNK_BYTES // (16 * K)))
@@ -134,7 +136,8 @@ def _run_batch_numba(
 
     Each path's normals are those of ``stream(seed, i)``, as in the numpy backend
     (block by block, right then left per step; the generator states are computed in bulk
-    by :class:`.streams.BatchStreams`, bit-identical), so path i depends on (seed, i) alone.
+    by :class:`.streams.BatchStreams`, the normals drawn for a whole chunk per call, both
+    bit-identical), so path i depends on (seed, i) alone.
     Per time block, chunks of C paths draw their normals into a cache-sized buffer and
     the kernel steps them through the block, adding each grid state into the batch's
     shifted sums (:func:`.kernels.block_stats`); nothing of size (paths x times) is
@@ -164,16 +167,19 @@ def _run_batch_numba(
         for a in range(0, n, C):
             b = min(a + C, n)
             if kk:
-                for j in range(a, b):
-                    gens.fill(j, raw[j - a, :kk], last)
+                gens.fill_chunk(a, b, raw, kk, last)
             kernels.run_block(model, p, h, state[a:b], raw[: b - a], kk, rec_at, g0, ref, acc,
                               kept[a : min(b, n_keep)], a == 0)
     return kernels.block_stats(n, ref, acc), (kept if n_keep else None)
 
 
 def _warm_up(model: str) -> None:
-    """Compile (or load from the cache) the kernels in this process, before forking workers."""
+    """Compile (or load from the cache) the kernels in this process, before forking workers.
+
+    Also imports :mod:`.pcg64_normals`, whose import compiles and checks the draws.
+    """
     kernels = _kernels()
+    from . import pcg64_normals  # noqa: F401
     s = np.zeros((1, 3))
     p = kernels.KernelParams(np.zeros(1, np.int64), np.zeros((1, 4)), 0, np.ones(2), 0,
                              np.zeros(2), 1.0, 1.0)

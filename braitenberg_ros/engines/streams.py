@@ -10,8 +10,9 @@ Why not the library
     PCG64 states for a whole batch of indices with vectorised uint32 arithmetic (numpy's
     SeedSequence hash, ``mix_entropy`` + ``generate_state``) and the PCG64 seeding step
     (``pcg_setseq_128_srandom_r``): ~2 us per path (0.7 us for the states, 1.7 us with the
-    state dictionaries), and draws each path's normals through one shared generator whose
-    state is swapped per path (~1 us).
+    state dictionaries).  The normals are drawn by :mod:`.pcg64_normals` (numpy's PCG64
+    and ziggurat compiled, a chunk of paths per call) or, where its own import check
+    failed, through one shared numpy generator whose state is swapped per path (~1 us).
 
 Checked where it runs
     The numbers must be bit-identical to ``stream(seed, i)`` (the contract of
@@ -129,40 +130,75 @@ def pcg64_states(seed: int, indices: NDArray[np.int64] | Sequence[int]) -> list[
     return out
 
 
+def _normals():  # type: ignore[no-untyped-def]
+    """Import :mod:`.pcg64_normals` on first use (numba, and its check of the draws)."""
+    from . import pcg64_normals
+
+    return pcg64_normals
+
+
 class BatchStreams:
     """The noise streams of paths ``start..stop-1`` of root ``seed``, drawn block by block.
 
     ``fill(j, out)`` fills ``out`` (shape (k, 2), C-contiguous) with the next k steps'
     normals (right, left) of the batch's j-th path: the same numbers as successive
-    ``stream(seed, start + j).standard_normal((k, 2))`` calls.
+    ``stream(seed, start + j).standard_normal((k, 2))`` calls.  ``fill_chunk(a, b, raw,
+    kk)`` does so for paths a..b-1 at once.  The draws are compiled
+    (:mod:`.pcg64_normals`) when its import check passed (``FAST_NORMALS``), else each
+    path's state is swapped into one shared numpy generator.
     """
 
     def __init__(self, seed: int, start: int, stop: int) -> None:
         if FAST_SEEDING:
+            pairs = pcg64_states(seed, range(start, stop))
+        else:  # the library, path by path (see the module docstring)
+            pcg = [stream(seed, i).bit_generator.state["state"] for i in range(start, stop)]
+            pairs = [(d["state"], d["inc"]) for d in pcg]
+        self._n = len(pairs)
+        self._fast = bool(_normals().FAST_NORMALS)
+        if self._fast:
+            self._words = _normals().state_array(pairs)
+        else:
             self._states: list[Any] = [
                 {"bit_generator": "PCG64", "state": {"state": s, "inc": i},
                  "has_uint32": 0, "uinteger": 0}
-                for s, i in pcg64_states(seed, range(start, stop))
+                for s, i in pairs
             ]
-        else:  # the library, path by path (see the module docstring)
-            self._states = [stream(seed, i).bit_generator.state for i in range(start, stop)]
-        self._bg = np.random.PCG64()
-        self._gen = np.random.Generator(self._bg)
+            self._bg = np.random.PCG64()
+            self._gen = np.random.Generator(self._bg)
 
     def __len__(self) -> int:
         """Return the number of paths."""
-        return len(self._states)
+        return self._n
 
     def fill(self, j: int, out: NDArray[np.float64], last: bool = False) -> None:
         """Draw the next ``out.shape[0]`` steps of path j into ``out`` (standard normals).
 
         ``last=True`` promises no further draws for path j (saves reading the state back).
         """
+        if self._fast:
+            if not 0 <= j < self._n:
+                raise IndexError(f"path {j} of {self._n}")
+            _normals().fill_chunk(self._words[j : j + 1], out[None], out.shape[0], 0, 1)
+            return
         bg = self._bg
         bg.state = self._states[j]
         self._gen.standard_normal(out=out)
         if not last:
             self._states[j] = bg.state
+
+    def fill_chunk(self, a: int, b: int, raw: NDArray[np.float64], kk: int,
+                   last: bool = False) -> None:
+        """Draw the next ``kk`` steps of paths ``a..b-1`` into ``raw[j - a, :kk]``.
+
+        The same as ``fill(j, raw[j - a, :kk], last)`` for each j; ``raw`` has shape
+        (>= b - a, >= kk, 2) and is C-contiguous.
+        """
+        if self._fast:
+            _normals().fill_chunk(self._words, raw, kk, a, b)
+            return
+        for j in range(a, b):
+            self.fill(j, raw[j - a, :kk], last)
 
 
 def _self_check() -> bool:
