@@ -11,18 +11,22 @@ numbers as ``Generator(PCG64).standard_normal`` on that state, bit for bit.
   the legacy polar method; 256 layers): ``idx = u & 0xff``, ``r = u >> 8``, sign bit
   ``r & 1``, ``rabs = (r >> 1) & (2**52 - 1)``, ``x = +-rabs * wi[idx]``, accepted if
   ``rabs < ki[idx]`` (99.3 %); else for ``idx == 0`` the tail beyond ``R = 3.654...`` by
-  Marsaglia's exponential method (``xx = -log1p(-U1) / R``, ``yy = -log1p(-U2)`` until
-  ``2 yy > xx**2``, sign from ``(rabs >> 8) & 1``), for ``idx > 0`` the wedge test
-  ``(fi[idx-1] - fi[idx]) U + fi[idx] < exp(-x**2/2)``; on rejection a new ``u``.
+  Marsaglia's exponential method (``xx = -(1/R) log1p(-U1)``, ``yy = -log1p(-U2)`` until
+  ``2 yy > xx**2``, then ``+-(R + xx)``, sign from ``(rabs >> 8) & 1``), for ``idx > 0``
+  the wedge test ``(fi[idx-1] - fi[idx]) U + fi[idx] < exp(-x**2/2)``; on rejection a
+  new ``u``.  As checked against numpy's source (``numpy/random/src``, 2.x).
 
 Why not the library
     Per path and block, the numpy way (:mod:`.streams`' fallback) swaps the state dict
     of a shared PCG64 (~1 us of Python) and calls ``standard_normal``, whose ziggurat
-    reaches PCG64 through a function pointer per draw.  Measured in one run on the 2-core
-    development machine (interleaved, medians; chunks of 64 paths x 2 000 normals):
-    numpy 14.8 ns per normal, :func:`fill_chunk` 5.5 ns (2.7x fewer), the Python
-    overhead per path gone besides.  The 128-bit multiply is LLVM's i128 (one
-    ``mulx``, 20 % faster than 32-bit halves); interleaving two paths did not help.
+    reaches PCG64 through a function pointer per draw; numpy has no call that continues
+    many streams at once.  ``benchmarks/bench_normals.py`` (one run on the 2-core
+    development machine under load, 61 interleaved rounds, medians; chunks of 64 paths x
+    1 000 steps x 2 normals): numpy's bare ``standard_normal`` 16.2 ns per normal, with
+    the state swaps 19.4 ns, :func:`fill_chunk` 6.0 ns (3.3x faster).  The 128-bit
+    multiply is LLVM's i128 (one ``mulx``; 32-bit halves were 20 % slower); interleaving
+    two paths did not help, and a loop over 8 paths in lock step meant for SIMD was not
+    vectorised by LLVM and ran at 8.7 ns.
 
 Checked where it runs
     The tables ``wi``, ``ki``, ``fi`` and ``R`` come from numba's private copy of numpy's
@@ -249,10 +253,15 @@ def _self_check() -> bool:
         return False
 
 
+def _check_or_warn() -> bool:
+    """Run :func:`_self_check`; log a warning when the compiled draws cannot be used."""
+    ok = _self_check()
+    if not ok:
+        _log.warning("compiled PCG64 normals unavailable or not equal to numpy's with numpy "
+                     "%s (numba importable: %s): drawing through numpy (slower, same numbers)",
+                     np.__version__, HAVE_NUMBA)
+    return ok
+
+
 #: True when the compiled draws matched ``stream()`` at import (else numpy draws).
-FAST_NORMALS = False
-FAST_NORMALS = _self_check()
-if not FAST_NORMALS:
-    _log.warning("compiled PCG64 normals unavailable or not equal to numpy's with numpy %s "
-                 "(numba importable: %s): drawing through numpy (slower, same numbers)",
-                 np.__version__, HAVE_NUMBA)
+FAST_NORMALS = _check_or_warn()
