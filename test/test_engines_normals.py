@@ -90,6 +90,10 @@ def test_bad_chunks_are_rejected() -> None:
         pcg64_normals.fill_chunk(st, np.empty((2, 4, 2)), 5, 0, 2)  # 5 steps, room for 4
     with pytest.raises(ValueError, match="do not fit"):
         pcg64_normals.fill_chunk(st, np.empty((3, 4, 2)), 4, 1, 3)  # path 2 of 2
+    with pytest.raises(ValueError, match="do not fit"):
+        pcg64_normals.fill_chunk(st, np.empty((2, 8)), 4, 0, 2)  # not (paths, steps, 2)
+    with pytest.raises(ValueError, match="do not fit"):
+        streams.BatchStreams(0, 0, 1).fill(0, np.empty(8))  # fill takes (k, 2)
 
 
 def test_state_words_hold_the_128_bit_state_and_increment() -> None:

@@ -128,7 +128,8 @@ def fill_chunk(states: NDArray[np.uint64], raw: NDArray[np.float64], kk: int, a:
     """
     if not FAST_NORMALS:
         raise RuntimeError("fast normals unavailable (see pcg64_normals.FAST_NORMALS)")
-    if not (0 <= a <= b <= states.shape[0] and b - a <= raw.shape[0]
+    if not (states.ndim == 2 and states.shape[1] == 4 and raw.ndim == 3
+            and 0 <= a <= b <= states.shape[0] and b - a <= raw.shape[0]
             and 0 <= kk <= raw.shape[1] and raw.shape[2] == 2):
         raise ValueError(f"paths {a}..{b}, {kk} steps do not fit states {states.shape}, "
                          f"raw {raw.shape}")
