@@ -9,10 +9,13 @@ Why not the library
     vectorised seeding of many SeedSequences.  This module computes the *same* initial
     PCG64 states for a whole batch of indices with vectorised uint32 arithmetic (numpy's
     SeedSequence hash, ``mix_entropy`` + ``generate_state``) and the PCG64 seeding step
-    (``pcg_setseq_128_srandom_r``): ~2 us per path (0.7 us for the states, 1.7 us with the
-    state dictionaries).  The normals are drawn by :mod:`.pcg64_normals` (numpy's PCG64
-    and ziggurat compiled, a chunk of paths per call) or, where its own import check
-    failed, through one shared numpy generator whose state is swapped per path (~1 us).
+    (``pcg_setseq_128_srandom_r``, 128-bit arithmetic in uint64 words): 0.2-0.3 us per
+    path as the words :func:`pcg64_words` (measured for 15 000 paths; 1 us as the Python
+    ints of :func:`pcg64_states`, 1.7 us more with numpy's state dictionaries, which only
+    the fallback of the draws builds).  The normals are drawn by :mod:`.pcg64_normals`
+    (numpy's PCG64 and ziggurat compiled, a chunk of paths per call) or, where its own
+    import check failed, through one shared numpy generator whose state is swapped per
+    path (~1 us).
 
 Checked where it runs
     The numbers must be bit-identical to ``stream(seed, i)`` (the contract of
@@ -34,12 +37,11 @@ from numpy.typing import NDArray
 
 from ..model.rng import stream
 
-__all__ = ["FAST_SEEDING", "BatchStreams", "pcg64_states"]
+__all__ = ["FAST_SEEDING", "BatchStreams", "pcg64_states", "pcg64_words"]
 
 _log = logging.getLogger(__name__)
 
 _M32 = 0xFFFFFFFF
-_M128 = (1 << 128) - 1
 _POOL = 4
 _INIT_A, _MULT_A = 0x43B0D7E5, 0x931E8875
 _INIT_B, _MULT_B = 0x8B51F9DD, 0x58F38DED
@@ -80,8 +82,23 @@ def _mix(x: NDArray[np.uint32], y: NDArray[np.uint32]) -> NDArray[np.uint32]:
     return r ^ (r >> np.uint32(_XSHIFT))
 
 
-def pcg64_states(seed: int, indices: NDArray[np.int64] | Sequence[int]) -> list[tuple[int, int]]:
-    """(state, inc) of the PCG64 of ``stream(seed, i)`` for each index i.
+def _mul_hi(a: NDArray[np.uint64], b: int) -> NDArray[np.uint64]:
+    """High 64 bits of the 128-bit products a * b (uint64 a, 64-bit constant b), in halves."""
+    a0, a1 = a & np.uint64(_M32), a >> np.uint64(32)
+    b0, b1 = np.uint64(b & _M32), np.uint64(b >> 32)
+    t = a1 * b0 + ((a0 * b0) >> np.uint64(32))
+    w = (t & np.uint64(_M32)) + a0 * b1
+    return a1 * b1 + (t >> np.uint64(32)) + (w >> np.uint64(32))
+
+
+def _add128(ah: NDArray[np.uint64], al: NDArray[np.uint64], bh: NDArray[np.uint64],
+            bl: NDArray[np.uint64]) -> tuple[NDArray[np.uint64], NDArray[np.uint64]]:
+    lo = al + bl
+    return ah + bh + (lo < al).astype(np.uint64), lo
+
+
+def pcg64_words(seed: int, indices: NDArray[np.int64] | Sequence[int]) -> NDArray[np.uint64]:
+    """(state, inc) of the PCG64 of ``stream(seed, i)`` for each index i, as 64-bit words.
 
     Parameters
     ----------
@@ -92,8 +109,9 @@ def pcg64_states(seed: int, indices: NDArray[np.int64] | Sequence[int]) -> list[
 
     Returns
     -------
-    list of (state, inc)
-        128-bit integers as in ``PCG64.state["state"]``.
+    uint64 array (n, 4)
+        Per index: the high and low words of ``PCG64.state["state"]``'s ``state``, then
+        those of its ``inc`` (the layout of :func:`.pcg64_normals.state_array`).
     """
     idx = np.asarray(indices, dtype=np.int64)
     if idx.size and (idx.min() < 0 or idx.max() > _M32):
@@ -118,16 +136,37 @@ def pcg64_states(seed: int, indices: NDArray[np.int64] | Sequence[int]) -> list[
         st = np.empty((n, 8), dtype=np.uint32)
         for i_dst in range(8):  # generate_state(4, uint64): 8 words, little-endian pairs
             st[:, i_dst] = g.mix(pool[i_dst % _POOL])
-    w64 = st[:, 0::2].astype(np.uint64) | (st[:, 1::2].astype(np.uint64) << np.uint64(32))
-    out = []
-    for a, b, c, d in w64.tolist():
-        init_state = (a << 64) | b
-        inc = ((((c << 64) | d) << 1) | 1) & _M128
-        s = inc  # state = 0; step: state = state * M + inc
-        s = (s + init_state) & _M128
-        s = (s * _PCG_MULT + inc) & _M128
-        out.append((s, inc))
+        w64 = st[:, 0::2].astype(np.uint64) | (st[:, 1::2].astype(np.uint64) << np.uint64(32))
+        # pcg_setseq_128_srandom_r(initstate = (w0, w1), initseq = (w2, w3)), mod 2**128:
+        # inc = initseq << 1 | 1; state = 0 stepped (= inc), + initstate, stepped again.
+        one = np.uint64(1)
+        out = np.empty((n, 4), dtype=np.uint64)
+        ih = (w64[:, 2] << one) | (w64[:, 3] >> np.uint64(63))
+        il = (w64[:, 3] << one) | one
+        sh, sl = _add128(ih, il, w64[:, 0], w64[:, 1])
+        m_hi, m_lo = _PCG_MULT >> 64, _PCG_MULT & ((1 << 64) - 1)
+        ph = _mul_hi(sl, m_lo) + sl * np.uint64(m_hi) + sh * np.uint64(m_lo)
+        out[:, 0], out[:, 1] = _add128(ph, sl * np.uint64(m_lo), ih, il)
+        out[:, 2], out[:, 3] = ih, il
     return out
+
+
+def pcg64_states(seed: int, indices: NDArray[np.int64] | Sequence[int]) -> list[tuple[int, int]]:
+    """(state, inc) of the PCG64 of ``stream(seed, i)`` for each index i.
+
+    Parameters
+    ----------
+    seed : int
+        Root seed (>= 0).
+    indices : sequence of int
+        Path indices (0 <= i < 2**32).
+
+    Returns
+    -------
+    list of (state, inc)
+        128-bit integers as in ``PCG64.state["state"]``.
+    """
+    return [((a << 64) | b, (c << 64) | d) for a, b, c, d in pcg64_words(seed, indices).tolist()]
 
 
 def _normals():  # type: ignore[no-untyped-def]
@@ -150,19 +189,20 @@ class BatchStreams:
 
     def __init__(self, seed: int, start: int, stop: int) -> None:
         if FAST_SEEDING:
-            pairs = pcg64_states(seed, range(start, stop))
+            words = pcg64_words(seed, range(start, stop))
         else:  # the library, path by path (see the module docstring)
             pcg = [stream(seed, i).bit_generator.state["state"] for i in range(start, stop)]
-            pairs = [(d["state"], d["inc"]) for d in pcg]
-        self._n = len(pairs)
+            words = _normals().state_array([(d["state"], d["inc"]) for d in pcg])
+        self._n = len(words)
         self._fast = bool(_normals().FAST_NORMALS)
         if self._fast:
-            self._words = _normals().state_array(pairs)
+            self._words = words
         else:
             self._states: list[Any] = [
-                {"bit_generator": "PCG64", "state": {"state": s, "inc": i},
+                {"bit_generator": "PCG64",
+                 "state": {"state": (a << 64) | b, "inc": (c << 64) | d},
                  "has_uint32": 0, "uinteger": 0}
-                for s, i in pairs
+                for a, b, c, d in words.tolist()
             ]
             self._bg = np.random.PCG64()
             self._gen = np.random.Generator(self._bg)
