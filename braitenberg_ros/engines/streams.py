@@ -152,19 +152,9 @@ def pcg64_words(seed: int, indices: NDArray[np.int64] | Sequence[int]) -> NDArra
 
 
 def pcg64_states(seed: int, indices: NDArray[np.int64] | Sequence[int]) -> list[tuple[int, int]]:
-    """(state, inc) of the PCG64 of ``stream(seed, i)`` for each index i.
+    """:func:`pcg64_words` (same parameters) as (state, inc) 128-bit ints per index.
 
-    Parameters
-    ----------
-    seed : int
-        Root seed (>= 0).
-    indices : sequence of int
-        Path indices (0 <= i < 2**32).
-
-    Returns
-    -------
-    list of (state, inc)
-        128-bit integers as in ``PCG64.state["state"]``.
+    The integers of ``PCG64.state["state"]`` of ``stream(seed, i)``.
     """
     return [((a << 64) | b, (c << 64) | d) for a, b, c, d in pcg64_words(seed, indices).tolist()]
 
