@@ -156,6 +156,28 @@ def test_numba_result_is_independent_of_worker_count() -> None:
     np.testing.assert_array_equal(a.circ_m2, b.circ_m2)
 
 
+@pytest.mark.parametrize("n", [1, 7, 8, 9, 65, 257])
+def test_recorded_sums_do_not_depend_on_memory_alignment(n: int) -> None:
+    """The record's sums are reassociated (vectorised): only n and the data may fix them.
+
+    The kernel's own arrays come from the allocator at whatever alignment; LLVM must not
+    split a vectorised reduction by alignment (peeling), or worker counts and runs would
+    differ in the last bit.
+    """
+    data = np.random.default_rng(n).normal(size=(5, n))
+    results = set()
+    for off in range(8):
+        views = []
+        for row in data:
+            buf = np.empty(n + 8)
+            views.append(buf[off : off + n])
+            views[-1][:] = row
+        acc, ref = np.zeros((1, kernels.ACC_WIDTH)), np.zeros((1, 3))
+        kernels._v_record(0, *views, ref, acc, np.empty((0, 1, 3)), True)
+        results.add(acc.tobytes())
+    assert len(results) == 1
+
+
 def test_long_runs_cross_several_noise_blocks(monkeypatch: pytest.MonkeyPatch) -> None:
     """Blocks of 50 steps, chunks of 4 paths, record_every = 7 (rows straddle block ends)."""
     from braitenberg_ros.engines import batches

@@ -240,34 +240,10 @@ def _v_record(row, x, y, th, c, s, ref, acc, kept, first):  # type: ignore[no-un
         f11 += bb * bb
         f12 += bb * tt
         f22 += tt * tt
-    acc[row, 0] += s0
-    acc[row, 1] += s1
-    acc[row, 2] += s2
-    acc[row, 3] += s3
-    acc[row, 4] += s4
-    acc[row, 5] += s5
-    acc[row, 6] += s6
-    acc[row, 7] += s7
-    acc[row, 8] += s8
-    acc[row, 9] += s9
-    acc[row, 10] += s10
-    acc[row, 11] += s11
-    acc[row, 12] += s12
-    acc[row, 13] += q00
-    acc[row, 14] += q01
-    acc[row, 15] += q02
-    acc[row, 16] += q10
-    acc[row, 17] += q11
-    acc[row, 18] += q12
-    acc[row, 19] += q20
-    acc[row, 20] += q21
-    acc[row, 21] += q22
-    acc[row, 22] += f00
-    acc[row, 23] += f01
-    acc[row, 24] += f02
-    acc[row, 25] += f11
-    acc[row, 26] += f12
-    acc[row, 27] += f22
+    sums = (s0, s1, s2, s3, s4, s5, s6, s7, s8, s9, s10, s11, s12,  # the column order
+            q00, q01, q02, q10, q11, q12, q20, q21, q22, f00, f01, f02, f11, f12, f22)
+    for m in range(ACC_WIDTH):
+        acc[row, m] += sums[m]
     for j in range(kept.shape[0]):
         kept[j, row, 0] = x[j]
         kept[j, row, 1] = y[j]
@@ -394,7 +370,10 @@ def _run_block(model, stim_kind, stim_par, conn_kind, conn_par, noise_kind, nois
 if HAVE_NUMBA:
     _v_stim = _inl(_v_stim)
     _v_sigma = _inl(_v_sigma)
-    _v_record = _jit(_v_record)  # once per recorded step: a call is cheap
+    # once per recorded step (a call is cheap); reassociation lets LLVM vectorise the 28
+    # sums over the paths: ~12 -> ~4 ns per path and record (benchmarks/bench_record.py)
+    _v_record = _nb.njit(cache=True, nogil=True, fastmath={"reassoc"},
+                         error_model="numpy")(_v_record)
     _run_block_jit = _jit(_run_block)
 else:  # pragma: no cover
     _run_block_jit = _run_block  # type: ignore[assignment]
