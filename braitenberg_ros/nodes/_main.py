@@ -111,11 +111,14 @@ def _stopped_by_shutdown(context: Context | None) -> bool:
 
 
 def spin_forever(executor: Executor, context: Context) -> None:
-    """Spin until ``context`` is shut down (a signal, or another thread)."""
-    forever = Future()
+    """Spin until ``context`` is shut down (a signal, or another thread).
+
+    A fresh never-done future per slice: ``spin_until_future_complete`` adds a done
+    callback to its future on every call, which one long-lived future would collect.
+    """
     while context.ok():
         try:
-            executor.spin_until_future_complete(forever, timeout_sec=SPIN_SLICE)
+            executor.spin_until_future_complete(Future(), timeout_sec=SPIN_SLICE)
         except RuntimeError:
             if not _stopped_by_shutdown(context):
                 raise
