@@ -125,7 +125,9 @@ def _run(args: argparse.Namespace, scenario: Any, out: Path, domain: int) -> int
                 for s in STOP_SIGNALS}
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain, signal_handler_options=SignalHandlerOptions.ALL)
-    total = args.episodes * scenario.n_steps
+    total = args.robots * args.episodes * scenario.n_steps
+    # the runner's namespaces: <namespace>/robot<r> for several robots
+    robots = [ns] if args.robots == 1 else [f"{ns}/robot{r}" for r in range(args.robots)]
     update, close_bar = _progress(total, "steps", "step")
     shown = [0]
 
@@ -138,19 +140,22 @@ def _run(args: argparse.Namespace, scenario: Any, out: Path, domain: int) -> int
         try:
             rec = RecorderNode(
                 output=out, context=ctx, namespace=ns or None,
+                namespaces=robots if args.robots > 1 else None,
                 parameter_overrides=scenario_overrides(scenario),
                 compression=args.compression, flush_interval=args.flush_interval,
                 custom_data={"command": "braitenberg run", "episodes_requested": str(args.episodes),
-                             "scenario_file_path": str(args.scenario)},
+                             "scenario_file_path": str(args.scenario), "robots": str(args.robots)},
             )
         except (RecorderError, BagError, ScenarioError) as exc:
             raise CLIError(str(exc)) from None
-        log.info("running %d lockstep episodes of %s (seed %d, %d steps of %g s) -> %s",
-                 args.episodes, args.scenario, scenario.seed, scenario.n_steps, scenario.step, out)
+        log.info("running %d lockstep episodes of %s (seed %d, %d steps of %g s)%s -> %s",
+                 args.episodes, args.scenario, scenario.seed, scenario.n_steps, scenario.step,
+                 f" on each of {', '.join(robots)}" if args.robots > 1 else "", out)
         # run() returns once the recorder has taken everything published (res.drained).
         res = run(scenario, args.episodes, context=ctx, extra_nodes=[rec],
                   executor=args.executor or DEFAULT_EXECUTOR, progress=progress,
-                  namespace=args.namespace, wait_for=[rec.get_fully_qualified_name()])
+                  namespace=args.namespace, robots=args.robots,
+                  wait_for=[rec.get_fully_qualified_name()])
         # Finish the bag even if a signal comes again now.
         for s in STOP_SIGNALS:
             signal.signal(s, signal.SIG_IGN)
@@ -192,7 +197,7 @@ def _summary(args: argparse.Namespace, res: Any, counts: dict, out: Path,
     if received or res.interrupted:
         signum = received[0] if received else signal.SIGINT
         log.warning("stopped by %s after %d of %d episodes; the bag is finished",
-                    signal.Signals(signum).name, len(res.episodes), args.episodes)
+                    signal.Signals(signum).name, len(res.episodes), args.episodes * args.robots)
         return 128 + int(signum)
     if not res.reproducible:
         log.error("the run is NOT reproducible: %d lockstep timeouts, %d refused commands, %d "
@@ -229,6 +234,10 @@ def add_run(sub: argparse._SubParsersAction) -> None:
                    "default 0.25)")
     s.add_argument("--namespace", type=namespace_option(), default="",
                    help="ROS namespace of the nodes (default none)")
+    s.add_argument("--robots", type=_int_option(1, 100), default=1,
+                   help="vehicles, each in <namespace>/robot<r> with the same scenario and "
+                   "seed, robot0 the time source, all in one bag (analyze --namespace "
+                   "/robot<r>); default 1, in <namespace> itself")
     s.add_argument("--domain-id", type=_int_option(0, 232), default=None,
                    help="ROS domain id, 0 to 232 (default: a free domain reserved for this run "
                    "with domain_coordinator; it is logged)")

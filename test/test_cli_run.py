@@ -168,3 +168,31 @@ def test_two_runs_on_one_domain_with_namespaces_never_cross_talk(tmp_path: Path,
         assert p.returncode == 0, outs[seed]
     for seed in procs:
         _assert_bag_equals_batch(tmp_path / f"ns{seed}", seed, namespace=f"/robot{seed}")
+
+
+@pytest.mark.timeout(240)
+def test_robots_in_one_run_each_equal_the_batch_and_analyze_by_namespace(tmp_path: Path,
+                                                                         ros_env) -> None:
+    """``--robots 2``: /robot0 and /robot1 in one bag, one /clock, each robot exact."""
+    import json
+
+    from braitenberg_ros.bags import open_bag
+
+    bag = tmp_path / "two"
+    proc = _start_run(bag, ros_env, 6, "--robots", "2")
+    out = proc.communicate(timeout=200)[0]
+    assert proc.returncode == 0, out
+    for r in range(2):
+        _assert_bag_equals_batch(bag, 6, namespace=f"/robot{r}")
+    meta = open_bag(bag)
+    assert meta.custom_data["robots"] == "2"
+    counts = dict(meta.message_counts)
+    assert counts["/clock"] == counts["/robot0/odom"] == counts["/robot1/odom"]
+    assert "/robot1/clock" not in counts  # one time source
+    report = tmp_path / "report1"
+    done = subprocess.run([str(EXE), "analyze", str(bag), "--namespace", "/robot1",
+                           "--out", str(report)], env=ros_env, capture_output=True, text=True,
+                          timeout=180)
+    assert done.returncode == 0, done.stderr
+    summary = json.loads((report / "summary.json").read_text())
+    assert summary["paths"] == 3, summary
