@@ -262,3 +262,93 @@ def test_odom_twist_covariance_matches_monte_carlo(config_dir, config):
     assert pose_cov[0] == pose_cov[7] == pytest.approx(twist_cov[0] * h * h)
     assert pose_cov[35] == pytest.approx(twist_cov[35] * h * h)
     assert pose_cov[0] > 0 and twist_cov[0] > 0
+
+
+def test_lockstep_waits_for_the_controllers_side_of_discovery(config_dir, ros_context,
+                                                              spin_until):
+    """The first pair waits for the answering node's subscriptions and its ``~/ready``.
+
+    A node with the answer topic but no sensor subscriptions yet, then with them but a
+    ``~/ready`` that says false: no episode starts (a pair sent then would never arrive).
+    Once it says true with ``cmd_vel_stamped`` matched, the episode starts; and a node that
+    reports nothing at all is taken after READY_GRACE, flagged as unconfirmed.
+    """
+    from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+    from geometry_msgs.msg import TwistStamped
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import Illuminance
+
+    from braitenberg_ros.nodes.qos import CMD_VEL_QOS, SENSOR_QOS, STATUS_QOS
+    from braitenberg_ros.nodes.start_gate import READY_GRACE
+
+    scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 0.2})
+    ov = [*scenario_overrides(scn, mode="lockstep", episodes=1),
+          Parameter("exit_when_done", value=True)]
+    ex = make_executor("single", ros_context)
+    fake = rclpy_node(ros_context, "answerer")
+    pub = fake.create_publisher(TwistStamped, "cmd_vel_stamped", CMD_VEL_QOS)
+    sim = SimulatorNode(context=ros_context, parameter_overrides=ov)
+    nodes = [fake, sim]
+    try:
+        for n in nodes:
+            ex.add_node(n)
+        assert spin_until(ex, lambda: pub.get_subscription_count() == 1, 10.0)
+        assert not spin_until(ex, lambda: sim.episode_index >= 0, 1.0)
+        assert "/answerer subscribed to /sensors/right and /sensors/left" in sim._start.blockers()
+        subs = [fake.create_subscription(Illuminance, t, lambda m: None, SENSOR_QOS)
+                for t in ("sensors/right", "sensors/left")]
+        ready = fake.create_publisher(DiagnosticArray, "~/ready", STATUS_QOS)
+
+        def say(flag: str, stamped: int) -> None:
+            ready.publish(DiagnosticArray(status=[DiagnosticStatus(
+                name="answerer", values=[KeyValue(key="ready", value=flag),
+                                         KeyValue(key="/cmd_vel_stamped", value=str(stamped))])]))
+
+        say("false", 1)
+        # however long: a node that reports is waited for (no grace)
+        assert not spin_until(ex, lambda: sim.episode_index >= 0, READY_GRACE + 1.0)
+        assert sim._start.blockers() == ["/answerer/ready"]
+        say("true", 0)  # ready, but its answer writer not matched: still waiting
+        assert not spin_until(ex, lambda: sim.episode_index >= 0, 0.5)
+        say("true", 1)
+        assert spin_until(ex, lambda: sim.episode_index >= 0, 10.0)
+        assert sim._start.unconfirmed is None and all(s.get_publisher_count() for s in subs)
+    finally:
+        for n in nodes:
+            ex.remove_node(n)
+            n.destroy_node()
+        ex.shutdown()
+
+
+def test_a_controller_without_a_ready_report_is_taken_after_the_grace(config_dir, ros_context,
+                                                                     spin_until):
+    """A third-party answerer (no ``~/ready``): the episode starts after READY_GRACE."""
+    import time
+
+    from geometry_msgs.msg import TwistStamped
+    from sensor_msgs.msg import Illuminance
+
+    from braitenberg_ros.nodes.qos import CMD_VEL_QOS, SENSOR_QOS
+    from braitenberg_ros.nodes.start_gate import READY_GRACE
+
+    scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 0.2})
+    ex = make_executor("single", ros_context)
+    fake = rclpy_node(ros_context, "answerer")
+    fake.create_publisher(TwistStamped, "cmd_vel_stamped", CMD_VEL_QOS)
+    for t in ("sensors/right", "sensors/left"):
+        fake.create_subscription(Illuminance, t, lambda m: None, SENSOR_QOS)
+    sim = SimulatorNode(context=ros_context,
+                        parameter_overrides=scenario_overrides(scn, mode="lockstep"))
+    nodes = [fake, sim]
+    try:
+        t0 = time.monotonic()
+        for n in nodes:
+            ex.add_node(n)
+        assert spin_until(ex, lambda: sim.episode_index >= 0, READY_GRACE + 10.0)
+        assert time.monotonic() - t0 >= READY_GRACE
+        assert sim._start.unconfirmed == "/answerer"
+    finally:
+        for n in nodes:
+            ex.remove_node(n)
+            n.destroy_node()
+        ex.shutdown()

@@ -10,8 +10,8 @@ message leaves an episode incomplete in the bag.  So the gate holds the first ep
 
 * every node named in ``wait_for`` says ``ready = true`` on its latched ``<name>/ready``
   (the recorder's side: each of its readers matched with the publishers it sees);
-* each of the simulator's writers is matched with every QoS-compatible subscription the
-  graph shows on its topic (the simulator's side);
+* each of the simulator's writers is matched with every subscription of its type and a
+  compatible QoS that the graph shows on its topic (the simulator's side);
 * no rival publishes the simulator's topics (:meth:`.watch.GraphWatch.conflicting`);
 * lockstep: exactly one node publishes ``cmd_vel_stamped``, the simulator's reader is
   matched with it, the graph shows it subscribed to both sensor topics, and its own
@@ -104,7 +104,8 @@ class StartGate:
     def _unmatched_writers(self) -> list[str]:
         out = []
         for p in self._writers:
-            seen = sum(qos_compatible(i.qos_profile, [p.qos_profile])
+            kind = f"{p.msg_type.__module__.split('.')[0]}/msg/{p.msg_type.__name__}"
+            seen = sum(i.topic_type == kind and qos_compatible(i.qos_profile, [p.qos_profile])
                        for i in self._node.get_subscriptions_info_by_topic(p.topic_name))
             matched = p.get_subscription_count()
             if matched < seen:
