@@ -2,9 +2,9 @@
 """The ``main()`` shared by the node executables (demo_nodes_py style) and bounded spinning.
 
 ``spin_node(factory, args, name=..., errors=...)`` does ``rclpy.init`` -> build the node ->
-spin until shutdown -> ``destroy_node`` + ``rclpy.try_shutdown``, and turns the outcome into
-an exit status: 0 after SIGINT/SIGTERM (rclpy's handlers for both are installed and shut the
-context down), 1 if building the node raised one of ``errors`` (logged as a FATAL line
+spin until SIGINT/SIGTERM -> ``destroy_node`` + ``rclpy.try_shutdown``, and turns the outcome
+into an exit status: 0 after SIGINT/SIGTERM (handled here, not by rclpy's signal thread: see
+:func:`spin_node`), 1 if building the node raised one of ``errors`` (logged as a FATAL line
 naming the problem).
 
 :func:`spin_forever` and :func:`spin_until` never hand ``timeout_sec=None`` to an executor:
@@ -18,6 +18,7 @@ elsewhere.
 
 from __future__ import annotations
 
+import signal
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -132,8 +133,20 @@ def spin_node(
     name: str,
     errors: tuple[type[BaseException], ...],
     until: Callable[[Node], Future | None] | None = None,
+    on_stop: Callable[[Node], None] | None = None,
 ) -> int:
     """Run the node built by ``factory()`` until SIGINT/SIGTERM; return the exit status.
+
+    SIGINT and SIGTERM are handled here, not by rclpy (``SignalHandlerOptions.NO``).
+    rclpy's handlers hand the signal to a thread of theirs that triggers every executor's
+    guard condition and shuts the context down while the main thread, woken, destroys the
+    node and the executor and uninstalls the handlers (joining that thread).  Under
+    ``ros2 launch`` a simulator or a controller sometimes never came back from that
+    teardown: it ignored SIGINT and then SIGTERM until SIGKILL (3 times in ~60 test
+    runs; never the recorder, which had its own handlers).  Here a Python handler only
+    notes the signal (and calls ``on_stop(node)``); the spin, in slices of at most
+    :data:`SPIN_SLICE`, sees it and returns, and the teardown runs in the main thread
+    alone.  The previous handlers are restored before returning.
 
     Parameters
     ----------
@@ -141,13 +154,16 @@ def spin_node(
         Builds the node on the default context (after ``rclpy.init``).
     args : sequence of str or None
         Command-line arguments for ``rclpy.init`` (``--ros-args ...``); None: ``sys.argv``.
-    until : callable, optional
-        ``until(node)`` -> a future whose completion ends the spin with status 0 (the
-        simulator's ``finished`` with ``exit_when_done``), or None to spin until stopped.
     name : str
         Logger name for the FATAL line of a bad input.
     errors : tuple of exception types
         What ``factory`` raises for bad input (exit status 1).
+    until : callable, optional
+        ``until(node)`` -> a future whose completion ends the spin with status 0 (the
+        simulator's ``finished`` with ``exit_when_done``), or None to spin until stopped.
+    on_stop : callable, optional
+        Called with the node on the first SIGINT/SIGTERM instead of ending the spin: it
+        must complete ``until(node)`` (the recorder drains what was delivered first).
 
     Returns
     -------
@@ -155,32 +171,43 @@ def spin_node(
         0 after a clean stop (SIGINT, SIGTERM, context shut down), 1 after bad input.
         ``destroy_node`` runs in every case, so the recorder finishes its bag.
     """
-    # SIGINT and SIGTERM both shut the context down (rclpy's handlers), ending the spin.
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.ALL)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     context = rclpy.get_default_context()
-    node = None
+    node: Node | None = None
+    stopped: list[int] = []
+
+    def note(signum: int, _frame: Any) -> None:
+        stopped.append(signum)
+        if len(stopped) == 1 and on_stop is not None and node is not None:
+            on_stop(node)
+
+    previous = {s: signal.signal(s, note) for s in (signal.SIGINT, signal.SIGTERM)}
     status = 0
     try:
         node = factory()
+        if stopped and on_stop is not None:
+            on_stop(node)  # a signal while it was being built
         executor = executor_from_env(context)
         executor.add_node(node)
         fut = until(node) if until is not None else None
-        if fut is None:
-            spin_forever(executor, context)
-        else:
-            spin_until(executor, fut, context=context)
+        if on_stop is not None and fut is None:
+            raise ValueError("on_stop needs until: the future it completes")
+        ends = (lambda: fut.done()) if on_stop is not None else (
+            lambda: bool(stopped) or (fut is not None and fut.done()))
+        spin_until(executor, ends, context=context)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except errors as exc:
         rclpy.logging.get_logger(name).fatal(str(exc))
         status = 1
     except _rclpy.RCLError:
-        # A signal that shuts the context down while the executor builds its wait set
-        # surfaces as "context is not valid": that is a clean stop, anything else is not.
+        # the context shut down while the executor builds its wait set: a clean stop
         if context.ok():
             raise
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
     return status

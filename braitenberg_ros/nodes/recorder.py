@@ -18,7 +18,6 @@ SIGKILL loses at most about ``flush_interval`` (``braitenberg recover``).
 from __future__ import annotations
 
 import json
-import signal
 import sys
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -384,16 +383,11 @@ def main(args: list[str] | None = None) -> int:
     Returns 0 after a clean stop (SIGINT or SIGTERM, or ``episodes`` complete episodes
     recorded), 1 for bad parameters or an existing output (logged, nothing touched).
     """
-    def factory() -> RecorderNode:
-        node = RecorderNode()
-        # not rclpy's handlers (they shut the context down): destroy_node can still drain
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, lambda _sig, _frame: node.request_stop())
-        return node
-
-    return spin_node(factory, args, name="recorder",
+    # a stop request completes ``finished``; destroy_node then drains what was delivered
+    return spin_node(RecorderNode, args, name="recorder",
                      errors=(RecorderError, BagError, ScenarioError),
-                     until=lambda node: node.finished)
+                     until=lambda node: node.finished,
+                     on_stop=lambda node: node.request_stop())
 
 
 if __name__ == "__main__":
