@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from braitenberg_ros.engines.stats import EnsembleStats
 
@@ -50,3 +51,33 @@ def test_covariance_standard_error_predicts_the_spread_of_covariances() -> None:
     np.testing.assert_allclose(predicted, spread, rtol=0.2)
     se_mean = EnsembleStats.from_paths((A @ rng.standard_normal((3, n)))[None]).mean_se[0]
     np.testing.assert_allclose(se_mean, np.sqrt(np.diag(A @ A.T) / n), rtol=0.2)
+
+
+def test_compiled_shift_sums_equal_numpy_bit_for_bit() -> None:
+    """The compiled twin (used by merges where numba loads) gives numpy's very bits."""
+    pytest.importorskip("numba")
+    from braitenberg_ros.engines import stats, stats_compiled
+
+    assert stats_compiled.COMPILED_SHIFT and stats._SHIFT[0] is not stats.shift_sums
+    compiled = stats._SHIFT[0]
+    rng = np.random.default_rng(7)
+    for t_len, n, scale in ((1, 1, 1.0), (33, 256, 1e-6), (1001, 15000, 1e4)):
+        args = (n, rng.normal(size=(t_len, 3)) * scale, rng.normal(size=(t_len, 3, 3)),
+                rng.normal(size=(t_len, 3, 3)) * scale, rng.normal(size=(t_len, 3, 3)),
+                rng.normal(size=(t_len, 3)) * scale)
+        for want, got in zip(stats.shift_sums(*args), compiled(*args), strict=True):
+            np.testing.assert_array_equal(got, want)
+    # a merge is the same whichever implementation a process has
+    a = EnsembleStats.from_paths(rng.normal(size=(50, 3, 40)))
+    b = EnsembleStats.from_paths(rng.normal(size=(50, 3, 70)) + 3.0)
+    fast = a.merge(b)
+    try:
+        stats._SHIFT[0] = stats.shift_sums
+        slow = a.merge(b)
+    finally:
+        stats._SHIFT[0] = compiled
+    for f in ("mean", "m2", "m3", "m4"):
+        np.testing.assert_array_equal(getattr(fast, f), getattr(slow, f))
+    # and the check refuses a twin that is off by one ulp anywhere
+    assert not stats_compiled._self_check(
+        lambda *x: tuple(np.nextafter(o, np.inf) for o in stats.shift_sums(*x)))

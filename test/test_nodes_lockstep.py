@@ -321,7 +321,7 @@ def test_lockstep_waits_for_the_controllers_side_of_discovery(config_dir, ros_co
 
 
 def test_a_controller_without_a_ready_report_is_taken_after_the_grace(config_dir, ros_context,
-                                                                     spin_until):
+                                                                      spin_until):
     """A third-party answerer (no ``~/ready``): the episode starts after READY_GRACE."""
     import time
 

@@ -41,9 +41,10 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from . import stats_compiled  # noqa: F401  (registers the compiled shift_sums)
 from .fastmath import HAVE_NUMBA, vexp, vsincos
 from .kernel_params import MODEL_CODES, KernelParams, kernel_params
-from .stats import EnsembleStats, shift_sums
+from .stats import EnsembleStats, fast_shift_sums
 
 __all__ = ["ACC_WIDTH", "HAVE_NUMBA", "KernelParams", "block_stats", "kernel_params",
            "run_block"]
@@ -137,7 +138,7 @@ def block_stats(n: int, ref: NDArray[np.float64], acc: NDArray[np.float64]) -> E
     s4[:, _IU[0], _IU[1]] = acc[:, 22:28]
     s4[:, _IU[1], _IU[0]] = acc[:, 22:28]
     c = -s1 / n
-    m2, m3, m4 = shift_sums(n, s1, s2, s3, s4, c)
+    m2, m3, m4 = fast_shift_sums(n, s1, s2, s3, s4, c)
     return EnsembleStats(n, ref - c, m2, acc[:, 9] + 1j * acc[:, 10],
                          acc[:, 11] + 2j * acc[:, 12], m3, m4)
 

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["EnsembleStats", "shift_sums"]
+__all__ = ["EnsembleStats", "fast_shift_sums", "shift_sums"]
 
 FloatArray = NDArray[np.float64]
 
@@ -71,6 +71,19 @@ def shift_sums(
             + cj * cj * d2[:, :, None] + ci * ci * d2[:, None, :] + 4.0 * ci * cj * s2
             + 2.0 * ci * cj * cj * s1i + 2.0 * ci * ci * cj * s1j + n * ci * ci * cj * cj)
     return out2, out3, 0.5 * (out4 + out4.transpose(0, 2, 1))
+
+
+#: The implementation :meth:`EnsembleStats.merge` and the kernel's statistics call: this
+#: module's, or its compiled twin (:mod:`.stats_compiled`, bit-identical, checked there).
+_SHIFT = [shift_sums]
+
+
+def fast_shift_sums(
+    n: int | float, s1: FloatArray, s2: FloatArray, s3: FloatArray, s4: FloatArray,
+    c: FloatArray,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """:func:`shift_sums`, compiled where :mod:`.stats_compiled` is loaded (same bits)."""
+    return _SHIFT[0](n, s1, s2, s3, s4, c)
 
 
 @dataclass
@@ -146,8 +159,8 @@ class EnsembleStats:
         delta = other.mean - self.mean
         mean = self.mean + delta * (other.n / n)
         zero = np.zeros_like(mean)
-        a = shift_sums(self.n, zero, self.m2, self.m3, self.m4, self.mean - mean)
-        b = shift_sums(other.n, zero, other.m2, other.m3, other.m4, other.mean - mean)
+        a = fast_shift_sums(self.n, zero, self.m2, self.m3, self.m4, self.mean - mean)
+        b = fast_shift_sums(other.n, zero, other.m2, other.m3, other.m4, other.mean - mean)
         return EnsembleStats(n, mean, a[0] + b[0], self.c1 + other.c1, self.c2 + other.c2,
                              a[1] + b[1], a[2] + b[2])
 
