@@ -56,8 +56,14 @@ class SweepRun:
 
 
 def default_block_paths(paths: int, threads: int) -> int:
-    """Return the largest ``LEAF 2^j`` <= paths / (4 threads), within [LEAF, MAX_AUTO_BLOCK]."""
-    target = max(LEAF, min(MAX_AUTO_BLOCK, paths // max(4 * threads, 1)))
+    """Return the largest ``LEAF 2^j`` <= paths / threads, within [LEAF, MAX_AUTO_BLOCK].
+
+    Few, long tasks: a 1 024-path block of Fig. 3 takes ~30 ms with the compiled kernels,
+    short enough for Dask's per-task costs to show (the same-work benchmark reached 0.47 of
+    the sequential rate with 1 024-path blocks and 0.6 with 4 096, one run); the points of
+    a sweep keep both workers busy.
+    """
+    target = max(LEAF, min(MAX_AUTO_BLOCK, paths // max(threads, 1)))
     b = LEAF
     while 2 * b <= target:
         b *= 2
