@@ -117,3 +117,49 @@ def test_exit_when_done_ends_the_simulator_with_status_0(ros_env):
         for p in (sim, ctrl):
             if p.poll() is None:
                 _stop(p)
+
+
+STUCK_TEARDOWN = """
+import sys, time
+from rclpy.node import Node
+from braitenberg_ros.nodes._main import spin_node
+
+class Stuck(Node):
+    def __init__(self):
+        super().__init__("stuck")
+        self.create_timer(0.01, lambda: None)
+        print("UP", flush=True)
+
+    def destroy_node(self):
+        time.sleep(60)  # a teardown that never returns in time
+        super().destroy_node()
+
+def finish(node):
+    print("FINISHED", flush=True)
+
+sys.exit(spin_node(Stuck, None, name="stuck", errors=(), finish=finish))
+"""
+
+
+def test_a_stuck_teardown_is_cut_short_loudly(ros_env):
+    """SIGINT, then a teardown that hangs: ``finish`` ran, tracebacks dumped, exit 1 in ~3 s."""
+    import sys
+
+    from braitenberg_ros.nodes._main import TEARDOWN_TIMEOUT
+
+    proc = subprocess.Popen([sys.executable, "-c", STUCK_TEARDOWN], env=ros_env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout is not None and proc.stdout.readline().strip() == "UP"
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=30)
+        took = time.monotonic() - t0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 1, (proc.returncode, err)
+    assert "FINISHED" in out  # what must not be cut short ran before the watchdog
+    assert "Timeout" in err and "destroy_node" in err, err
+    assert TEARDOWN_TIMEOUT <= took < TEARDOWN_TIMEOUT + 10.0, took

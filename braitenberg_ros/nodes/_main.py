@@ -18,6 +18,7 @@ elsewhere.
 
 from __future__ import annotations
 
+import faulthandler
 import signal
 import time
 from collections.abc import Callable, Sequence
@@ -33,10 +34,14 @@ from rclpy.task import Future
 
 from .executors import executor_from_env
 
-__all__ = ["SPIN_SLICE", "Guard", "spin_forever", "spin_node", "spin_until"]
+__all__ = ["SPIN_SLICE", "TEARDOWN_TIMEOUT", "Guard", "spin_forever", "spin_node", "spin_until"]
 
 #: Longest single executor call while spinning without an end [s].
 SPIN_SLICE = 0.5
+#: Longest the ROS teardown (``destroy_node``, ``rclpy.try_shutdown``) may take [s] before
+#: the process dumps every thread's traceback and exits 1 (see :func:`spin_node`); below
+#: ``ros2 launch``'s 5 s before SIGTERM.
+TEARDOWN_TIMEOUT = 3.0
 
 
 class Guard:
@@ -134,6 +139,7 @@ def spin_node(
     errors: tuple[type[BaseException], ...],
     until: Callable[[Node], Future | None] | None = None,
     on_stop: Callable[[Node], None] | None = None,
+    finish: Callable[[Node], None] | None = None,
 ) -> int:
     """Run the node built by ``factory()`` until SIGINT/SIGTERM; return the exit status.
 
@@ -164,6 +170,17 @@ def spin_node(
     on_stop : callable, optional
         Called with the node on the first SIGINT/SIGTERM instead of ending the spin: it
         must complete ``until(node)`` (the recorder drains what was delivered first).
+    finish : callable, optional
+        Called with the node after the spin and before the bounded teardown: work that
+        must not be cut short (the recorder finishes its bag).
+
+    Teardown is bounded: rclpy's node destruction (``rcl_node_fini`` and Fast DDS's
+    participant deletion) holds the GIL, and once under ``ros2 launch`` (1 run in ~110)
+    a controller spun in it for more than 15 s after the other nodes had gone, deaf to
+    SIGTERM.  So ``faulthandler``'s watchdog thread, which needs no GIL, dumps every
+    thread's traceback to stderr and exits with status 1 if ``destroy_node`` and
+    ``rclpy.try_shutdown`` take longer than :data:`TEARDOWN_TIMEOUT`: a loud stop, after
+    ``finish`` has saved what matters.
 
     Returns
     -------
@@ -205,9 +222,15 @@ def spin_node(
         if context.ok():
             raise
     finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        if node is not None and finish is not None:
+            finish(node)
+        faulthandler.dump_traceback_later(TEARDOWN_TIMEOUT, exit=True)
+        try:
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
+        finally:
+            faulthandler.cancel_dump_traceback_later()
         for s, handler in previous.items():
             signal.signal(s, handler)
     return status

@@ -130,7 +130,7 @@ max_bag_duration, scenario_file, episodes : optional
         overrides += [Parameter(k, value=_plain(v)) for k, v in explicit.items() if v is not None]
         super().__init__(node_name, parameter_overrides=overrides, **kwargs)
         self._writer: BagWriter | None = None
-        self._timers: list[Any] = []
+        self._own_timers: list[Any] = []  # not Node._timers, which rclpy keeps itself
         self.finished: Future = Future()
         self._stop_requested = False
         try:
@@ -189,7 +189,7 @@ max_bag_duration, scenario_file, episodes : optional
         for period, callback in ((DISCOVERY_PERIOD, self._discover),
                                  (READY_PERIOD, self._report),
                                  (min(max(fi / 2.0, 0.01), 1.0), self._flush)):
-            self._timers.append(self.create_timer(period, callback, clock=self._steady))
+            self._own_timers.append(self.create_timer(period, callback, clock=self._steady))
         self.get_logger().info(
             f"recording {', '.join(self._topics.topics)} into {self.output} ({p['compression']}"
             f", flush every {fi:g} s, log time from {'/clock' if self._sim_time else 'system'}"
@@ -332,7 +332,7 @@ max_bag_duration, scenario_file, episodes : optional
         writer = self._writer
         if writer is None or writer.closed:
             return self.counts
-        for timer in self._timers:
+        for timer in self._own_timers:
             timer.cancel()
         episodes = self.episodes_recorded()
         try:
@@ -357,11 +357,15 @@ max_bag_duration, scenario_file, episodes : optional
         if not self.finished.done():
             self.finished.set_result(self.episodes_recorded())
 
-    def destroy_node(self) -> None:
+    def finish(self) -> None:
         """Finish the bag (after a stop request, with what was delivered: ``STOP_GRACE``)."""
         if self._stop_requested and self.context.ok() and self._recording():
             self.drain(timeout=STOP_GRACE, idle=0.1)
         self.close()
+
+    def destroy_node(self) -> None:
+        """Finish the bag (:meth:`finish`), then destroy the node."""
+        self.finish()
         super().destroy_node()
 
     def _recording(self) -> bool:
@@ -387,7 +391,7 @@ def main(args: list[str] | None = None) -> int:
     return spin_node(RecorderNode, args, name="recorder",
                      errors=(RecorderError, BagError, ScenarioError),
                      until=lambda node: node.finished,
-                     on_stop=lambda node: node.request_stop())
+                     on_stop=lambda node: node.request_stop(), finish=lambda node: node.finish())
 
 
 if __name__ == "__main__":
