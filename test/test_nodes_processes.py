@@ -163,3 +163,29 @@ def test_a_stuck_teardown_is_cut_short_loudly(ros_env):
     assert "FINISHED" in out  # what must not be cut short ran before the watchdog
     assert "Timeout" in err and "destroy_node" in err, err
     assert TEARDOWN_TIMEOUT <= took < TEARDOWN_TIMEOUT + 10.0, took
+
+
+def test_teardown_timeout_from_the_environment(ros_env):
+    """``BRAITENBERG_TEARDOWN_TIMEOUT`` sets the bound; a bad value is refused, named."""
+    import sys
+
+    env = dict(ros_env, BRAITENBERG_TEARDOWN_TIMEOUT="1.5")
+    proc = subprocess.Popen([sys.executable, "-c", STUCK_TEARDOWN], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout is not None and proc.stdout.readline().strip() == "UP"
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        _out, err = proc.communicate(timeout=30)
+        took = time.monotonic() - t0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 1 and "Timeout (0:00:01" in err, err
+    assert 1.5 <= took < 2.9, took  # below the default 3 s
+    bad = subprocess.run([sys.executable, "-c", STUCK_TEARDOWN], capture_output=True, text=True,
+                         env=dict(ros_env, BRAITENBERG_TEARDOWN_TIMEOUT="soon"), timeout=60)
+    assert bad.returncode == 1
+    assert "BRAITENBERG_TEARDOWN_TIMEOUT = 'soon': must be a number of seconds > 0" in bad.stderr
+    assert "UP" not in bad.stdout  # refused before the node is built

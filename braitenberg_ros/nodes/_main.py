@@ -19,6 +19,8 @@ elsewhere.
 from __future__ import annotations
 
 import faulthandler
+import math
+import os
 import signal
 import time
 from collections.abc import Callable, Sequence
@@ -34,14 +36,36 @@ from rclpy.task import Future
 
 from .executors import executor_from_env
 
-__all__ = ["SPIN_SLICE", "TEARDOWN_TIMEOUT", "Guard", "spin_forever", "spin_node", "spin_until"]
+__all__ = ["SPIN_SLICE", "TEARDOWN_ENV", "TEARDOWN_TIMEOUT", "Guard", "spin_forever", "spin_node",
+           "spin_until", "teardown_timeout"]
 
 #: Longest single executor call while spinning without an end [s].
 SPIN_SLICE = 0.5
 #: Longest the ROS teardown (``destroy_node``, ``rclpy.try_shutdown``) may take [s] before
 #: the process dumps every thread's traceback and exits 1 (see :func:`spin_node`); below
-#: ``ros2 launch``'s 5 s before SIGTERM.
+#: ``ros2 launch``'s 5 s before SIGTERM.  ``$BRAITENBERG_TEARDOWN_TIMEOUT`` overrides it.
 TEARDOWN_TIMEOUT = 3.0
+TEARDOWN_ENV = "BRAITENBERG_TEARDOWN_TIMEOUT"
+
+
+def teardown_timeout() -> float:
+    """:data:`TEARDOWN_TIMEOUT`, or ``$BRAITENBERG_TEARDOWN_TIMEOUT`` [s] if set.
+
+    Raises
+    ------
+    ValueError
+        If the variable is set but not a finite number of seconds > 0.
+    """
+    raw = os.environ.get(TEARDOWN_ENV, "").strip()
+    if not raw:
+        return TEARDOWN_TIMEOUT
+    try:
+        value = float(raw)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"{TEARDOWN_ENV} = {raw!r}: must be a number of seconds > 0")
+    return value
 
 
 class Guard:
@@ -179,7 +203,7 @@ def spin_node(
     a controller spun in it for more than 15 s after the other nodes had gone, deaf to
     SIGTERM.  So ``faulthandler``'s watchdog thread, which needs no GIL, dumps every
     thread's traceback to stderr and exits with status 1 if ``destroy_node`` and
-    ``rclpy.try_shutdown`` take longer than :data:`TEARDOWN_TIMEOUT`: a loud stop, after
+    ``rclpy.try_shutdown`` take longer than :func:`teardown_timeout`: a loud stop, after
     ``finish`` has saved what matters.
 
     Returns
@@ -188,6 +212,11 @@ def spin_node(
         0 after a clean stop (SIGINT, SIGTERM, context shut down), 1 after bad input.
         ``destroy_node`` runs in every case, so the recorder finishes its bag.
     """
+    try:
+        timeout = teardown_timeout()
+    except ValueError as exc:
+        rclpy.logging.get_logger(name).fatal(str(exc))
+        return 1
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     context = rclpy.get_default_context()
     node: Node | None = None
@@ -224,7 +253,7 @@ def spin_node(
     finally:
         if node is not None and finish is not None:
             finish(node)
-        faulthandler.dump_traceback_later(TEARDOWN_TIMEOUT, exit=True)
+        faulthandler.dump_traceback_later(timeout, exit=True)
         try:
             if node is not None:
                 node.destroy_node()
