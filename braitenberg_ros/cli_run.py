@@ -104,9 +104,9 @@ def _run(args: argparse.Namespace, scenario: Any, out: Path, domain: int) -> int
     from .model import ScenarioError
     from .nodes.params import scenario_overrides
     from .nodes.recorder import RecorderError, RecorderNode
-    from .nodes.runner import DEFAULT_EXECUTOR, run
+    from .nodes.runner import DEFAULT_EXECUTOR, robot_namespaces, run
 
-    ns = "/" + args.namespace.strip("/") if args.namespace.strip("/") else ""
+    ns = robot_namespaces(args.namespace, 1)[0]
     received: list[int] = []
 
     def note(signum: int, _frame: Any) -> None:
@@ -126,8 +126,7 @@ def _run(args: argparse.Namespace, scenario: Any, out: Path, domain: int) -> int
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain, signal_handler_options=SignalHandlerOptions.ALL)
     total = args.robots * args.episodes * scenario.n_steps
-    # the runner's namespaces: <namespace>/robot<r> for several robots
-    robots = [ns] if args.robots == 1 else [f"{ns}/robot{r}" for r in range(args.robots)]
+    robots = list(robot_namespaces(args.namespace, args.robots))  # the runner's
     update, close_bar = _progress(total, "steps", "step")
     shown = [0]
 

@@ -141,25 +141,30 @@ sys.exit(spin_node(Stuck, None, name="stuck", errors=(), finish=finish))
 """
 
 
-def test_a_stuck_teardown_is_cut_short_loudly(ros_env):
-    """SIGINT, then a teardown that hangs: ``finish`` ran, tracebacks dumped, exit 1 in ~3 s."""
+def _interrupt_stuck(env: dict[str, str]) -> tuple[int, str, str, float]:
+    """Start STUCK_TEARDOWN, SIGINT it once up: (status, stdout, stderr, seconds to exit)."""
     import sys
 
-    from braitenberg_ros.nodes._main import TEARDOWN_TIMEOUT
-
-    proc = subprocess.Popen([sys.executable, "-c", STUCK_TEARDOWN], env=ros_env,
+    proc = subprocess.Popen([sys.executable, "-c", STUCK_TEARDOWN], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert proc.stdout is not None and proc.stdout.readline().strip() == "UP"
         t0 = time.monotonic()
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=30)
-        took = time.monotonic() - t0
+        return proc.returncode, out, err, time.monotonic() - t0
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    assert proc.returncode == 1, (proc.returncode, err)
+
+
+def test_a_stuck_teardown_is_cut_short_loudly(ros_env):
+    """SIGINT, then a teardown that hangs: ``finish`` ran, tracebacks dumped, exit 1 in ~3 s."""
+    from braitenberg_ros.nodes._main import TEARDOWN_TIMEOUT
+
+    status, out, err, took = _interrupt_stuck(ros_env)
+    assert status == 1, (status, err)
     assert "FINISHED" in out  # what must not be cut short ran before the watchdog
     assert "Timeout" in err and "destroy_node" in err, err
     assert TEARDOWN_TIMEOUT <= took < TEARDOWN_TIMEOUT + 10.0, took
@@ -169,20 +174,8 @@ def test_teardown_timeout_from_the_environment(ros_env):
     """``BRAITENBERG_TEARDOWN_TIMEOUT`` sets the bound; a bad value is refused, named."""
     import sys
 
-    env = dict(ros_env, BRAITENBERG_TEARDOWN_TIMEOUT="1.5")
-    proc = subprocess.Popen([sys.executable, "-c", STUCK_TEARDOWN], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        assert proc.stdout is not None and proc.stdout.readline().strip() == "UP"
-        t0 = time.monotonic()
-        proc.send_signal(signal.SIGINT)
-        _out, err = proc.communicate(timeout=30)
-        took = time.monotonic() - t0
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode == 1 and "Timeout (0:00:01" in err, err
+    status, _out, err, took = _interrupt_stuck(dict(ros_env, BRAITENBERG_TEARDOWN_TIMEOUT="1.5"))
+    assert status == 1 and "Timeout (0:00:01" in err, err
     assert 1.5 <= took < 2.9, took  # below the default 3 s
     bad = subprocess.run([sys.executable, "-c", STUCK_TEARDOWN], capture_output=True, text=True,
                          env=dict(ros_env, BRAITENBERG_TEARDOWN_TIMEOUT="soon"), timeout=60)

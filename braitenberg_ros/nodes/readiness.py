@@ -31,7 +31,7 @@ from rclpy.node import Node
 from .qos import STATUS_QOS
 
 __all__ = ["READY_KEY", "READY_TOPIC", "ReadinessReporter", "ready_report", "report_values",
-           "says_ready"]
+           "says_ready", "values_say_ready"]
 
 #: The readiness report's topic (private name: ``/<namespace>/<node name>/ready``).
 READY_TOPIC = "~/ready"
@@ -61,7 +61,12 @@ def ready_report(
 
 def says_ready(msg: DiagnosticArray) -> bool:
     """Whether a readiness report says ``ready = true`` (a report without the key: no)."""
-    return report_values(msg).get(READY_KEY, "").strip().lower() == "true"
+    return values_say_ready(report_values(msg))
+
+
+def values_say_ready(values: Mapping[str, str]) -> bool:
+    """:func:`says_ready` of a report already read with :func:`report_values`."""
+    return values.get(READY_KEY, "").strip().lower() == "true"
 
 
 def report_values(msg: DiagnosticArray) -> dict[str, str]:

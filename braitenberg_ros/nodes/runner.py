@@ -54,6 +54,7 @@ __all__ = [
     "NodeFactory",
     "ProgressCallback",
     "RunResult",
+    "robot_namespaces",
     "run",
 ]
 
@@ -66,6 +67,15 @@ ProgressCallback = Callable[[int, int], None]
 
 #: An extra node, or a factory ``factory(context) -> Node`` building one on the run's context.
 NodeFactory = Node | Callable[[Context], Node]
+
+
+def robot_namespaces(namespace: str, robots: int) -> tuple[str, ...]:
+    """Return each robot's namespace: ``("/ns",)`` for one, ``/ns/robot<r>`` for several.
+
+    ``namespace`` is made absolute (``""`` stays the root: ``("",)``, ``/robot<r>``).
+    """
+    base = "/" + namespace.strip("/") if namespace.strip("/") else ""
+    return (base,) if robots == 1 else tuple(f"{base}/robot{r}" for r in range(robots))
 
 
 @dataclass(frozen=True)
@@ -239,8 +249,7 @@ def run(
         raise ValueError(f"robots must be >= 1, got {robots!r}")
     if seed is not None:
         scenario = scenario.replace(seed=int(seed))
-    base = "/" + namespace.strip("/") if namespace.strip("/") else ""
-    namespaces = (base,) if robots == 1 else tuple(f"{base}/robot{r}" for r in range(robots))
+    namespaces = robot_namespaces(namespace, robots)
     own_context = context is None
     if own_context:
         context = Context()

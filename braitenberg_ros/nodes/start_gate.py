@@ -32,7 +32,7 @@ from rclpy.node import Node
 from rclpy.publisher import Publisher
 
 from .qos import STATUS_QOS, qos_compatible
-from .readiness import READY_KEY, report_values
+from .readiness import report_values, values_say_ready
 from .watch import GraphWatch
 
 __all__ = ["READY_GRACE", "StartGate"]
@@ -72,7 +72,9 @@ class StartGate:
                  writers: Sequence[Publisher], lockstep: tuple[Any, Any, Any] | None,
                  guard: Callable[[Callable[..., Any]], Callable[..., Any]]) -> None:
         self._node, self._watch, self._lockstep, self._guard = node, watch, lockstep, guard
-        self._writers = writers
+        # each writer with its type's graph name (``pkg/msg/Type``)
+        self._writers = [(p, f"{p.msg_type.__module__.split('.')[0]}/msg/{p.msg_type.__name__}")
+                         for p in writers]
         self._reports: dict[str, dict[str, str]] = {}
         self.named = tuple(wait_for)
         for name in self.named:
@@ -88,7 +90,7 @@ class StartGate:
             STATUS_QOS)
 
     def _ready(self, key: str) -> bool:
-        return self._reports[key].get(READY_KEY, "").strip().lower() == "true"
+        return values_say_ready(self._reports[key])
 
     def blockers(self) -> list[str]:
         """Return what the first episode waits for (empty: it can start)."""
@@ -103,8 +105,7 @@ class StartGate:
 
     def _unmatched_writers(self) -> list[str]:
         out = []
-        for p in self._writers:
-            kind = f"{p.msg_type.__module__.split('.')[0]}/msg/{p.msg_type.__name__}"
+        for p, kind in self._writers:
             seen = sum(i.topic_type == kind and qos_compatible(i.qos_profile, [p.qos_profile])
                        for i in self._node.get_subscriptions_info_by_topic(p.topic_name))
             matched = p.get_subscription_count()
