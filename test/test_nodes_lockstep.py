@@ -352,3 +352,40 @@ def test_a_controller_without_a_ready_report_is_taken_after_the_grace(config_dir
             ex.remove_node(n)
             n.destroy_node()
         ex.shutdown()
+
+
+def test_wait_for_also_waits_until_this_graph_shows_the_readers(config_dir, ros_context,
+                                                                spin_until):
+    """A ``ready`` node listing /odom in its report, not yet seen subscribing here: wait.
+
+    Its readers may see the simulator before the simulator sees them; only once this
+    graph shows them can the simulator's writers be checked against them.
+    """
+    from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+    from rclpy.parameter import Parameter
+
+    from braitenberg_ros.nodes.qos import STATUS_QOS
+
+    scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 0.2})
+    ov = [*scenario_overrides(scn, mode="realtime", episodes=1),
+          Parameter("wait_for", value=["rec"])]
+    ex = make_executor("single", ros_context)
+    sim = SimulatorNode(context=ros_context, parameter_overrides=ov)
+    rec = rclpy_node(ros_context, "rec")
+    ready = rec.create_publisher(DiagnosticArray, "~/ready", STATUS_QOS)
+    ready.publish(DiagnosticArray(status=[DiagnosticStatus(
+        name="/rec: ready", hardware_id="/rec",
+        values=[KeyValue(key="ready", value="true"), KeyValue(key="/odom", value="1")])]))
+    nodes = [sim, rec]
+    try:
+        for n in nodes:
+            ex.add_node(n)
+        assert not spin_until(ex, lambda: sim.episode_index >= 0, 1.5)
+        assert "/rec subscribed to /odom" in sim._start.blockers()
+        rec.create_subscription(Odometry, "odom", lambda m: None, ODOM_QOS)
+        assert spin_until(ex, lambda: sim.episode_index >= 0, 10.0)
+    finally:
+        for n in nodes:
+            ex.remove_node(n)
+            n.destroy_node()
+        ex.shutdown()

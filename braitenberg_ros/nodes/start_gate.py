@@ -9,7 +9,9 @@ is never delivered (volatile durability): a lost lockstep pair times out, a lost
 message leaves an episode incomplete in the bag.  So the gate holds the first episode until
 
 * every node named in ``wait_for`` says ``ready = true`` on its latched ``<name>/ready``
-  (the recorder's side: each of its readers matched with the publishers it sees);
+  (the recorder's side: each of its readers matched with the publishers it sees), and the
+  simulator's graph shows that node subscribed to each of the simulator's topics its
+  report lists (so that the check below counts its readers);
 * each of the simulator's writers is matched with every subscription of its type and a
   compatible QoS that the graph shows on its topic (the simulator's side);
 * no rival publishes the simulator's topics (:meth:`.watch.GraphWatch.conflicting`);
@@ -76,6 +78,7 @@ class StartGate:
         self._writers = [(p, f"{p.msg_type.__module__.split('.')[0]}/msg/{p.msg_type.__name__}")
                          for p in writers]
         self._reports: dict[str, dict[str, str]] = {}
+        self._reporters: dict[str, str] = {}  # key -> the reporting node (fully qualified)
         self.named = tuple(wait_for)
         for name in self.named:
             self._listen(name, f"{name.rstrip('/')}/ready")
@@ -86,8 +89,11 @@ class StartGate:
         self._reports[key] = {}
         self._node.create_subscription(
             DiagnosticArray, topic,
-            self._guard(lambda msg, k=key: self._reports.__setitem__(k, report_values(msg))),
-            STATUS_QOS)
+            self._guard(lambda msg, k=key: self._on_report(k, msg)), STATUS_QOS)
+
+    def _on_report(self, key: str, msg: DiagnosticArray) -> None:
+        self._reports[key] = report_values(msg)
+        self._reporters[key] = msg.status[0].hardware_id if msg.status else ""
 
     def _ready(self, key: str) -> bool:
         return values_say_ready(self._reports[key])
@@ -95,6 +101,7 @@ class StartGate:
     def blockers(self) -> list[str]:
         """Return what the first episode waits for (empty: it can start)."""
         why = [f"{n}/ready" for n in self.named if not self._ready(n)]
+        why += [w for n in self.named if self._ready(n) for w in self._unseen_readers(n)]
         why += self._unmatched_writers()
         rivals = self._watch.conflicting(blocking=True)
         self._watch.note(rivals)
@@ -102,6 +109,18 @@ class StartGate:
         if self._lockstep is not None:
             why += self._controller()
         return why
+
+    def _unseen_readers(self, key: str) -> list[str]:
+        """List the reporter's subscriptions to our topics (report keys) not in our graph.
+
+        Its readers may see our writers before our participant has their announcement;
+        until it has, ``_unmatched_writers`` could not count them.
+        """
+        fq = self._reporters.get(key, "")
+        ours = {p.topic_name for p, _ in self._writers}
+        missing = [t for t in self._reports[key] if t in ours
+                   and fq not in self._watch.nodes(t, subscribers=True)]
+        return [f"{fq} subscribed to {' and '.join(missing)}"] if missing else []
 
     def _unmatched_writers(self) -> list[str]:
         out = []
