@@ -11,7 +11,8 @@ import pytest
 import yaml
 
 from braitenberg_ros.cli import main
-from braitenberg_ros.engines import simulate_ensemble, time_grid
+from braitenberg_ros.engines import blocks, simulate_ensemble, time_grid
+from braitenberg_ros.engines.batches import run_batch, run_leaves
 from braitenberg_ros.engines.blocks import (
     LEAF,
     Outcomes,
@@ -57,6 +58,39 @@ def test_block_size_does_not_change_a_bit() -> None:
     for block in (2 * LEAF, 4 * LEAF, 8 * LEAF):
         _assert_identical(ref, _tree(scn, n, block, spec, keep=40))
     assert ref.stats.n == n and ref.kept.shape[0] == 40
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_leaves_in_one_pass_are_the_leaves_one_by_one(backend: str) -> None:
+    """run_leaves: every leaf's statistics and kept paths as run_batch over it alone."""
+    scn = _short(FIG4A, 1.0)
+    grid = time_grid(scn)
+    start, stop, keep = 2 * LEAF, 5 * LEAF + 17, 3 * LEAF + 9  # kept paths end mid-leaf
+    done = run_leaves(scn, "sensor", 7, start, stop, grid, keep, backend, LEAF)
+    firsts = list(range(start, stop, LEAF))
+    assert len(done) == len(firsts) == 4
+    for a, (stats, kept) in zip(firsts, done, strict=True):
+        ref_stats, ref_kept = run_batch(scn, "sensor", 7, a, min(a + LEAF, stop), grid, keep,
+                                        backend)
+        assert stats.n == ref_stats.n
+        for name in ("mean", "m2", "c1", "c2", "m3", "m4"):
+            assert getattr(stats, name).tobytes() == getattr(ref_stats, name).tobytes(), name
+        assert (kept is None) == (ref_kept is None)
+        if kept is not None:
+            assert kept.tobytes() == ref_kept.tobytes()
+    assert [0 if k is None else len(k) for _, k in done] == [LEAF, LEAF - 247, 0, 0]
+
+
+def test_leaf_groups_bounded_for_outcomes_do_not_change_a_bit(monkeypatch) -> None:
+    """The outcomes' trajectories held one leaf at a time give the same bits as all at once."""
+    scn = _short(FIG3)
+    grid = time_grid(scn)
+    spec = Outcomes(center=(0.0, 0.0), radius=2.5)
+    whole = simulate_block(scn, "sde", 5, 0, 4 * LEAF + 3, grid, spec, keep=LEAF + 5)
+    monkeypatch.setattr(blocks, "RUN_TRAJ_BYTES", 1)  # groups of one leaf
+    _assert_identical(whole, simulate_block(scn, "sde", 5, 0, 4 * LEAF + 3, grid, spec,
+                                            keep=LEAF + 5))
+    assert whole.passage.sum() > 0 and whole.kept.shape[0] == LEAF + 5
 
 
 def test_blocks_are_the_ensemble_and_the_outcomes_are_its_paths() -> None:

@@ -2,9 +2,11 @@
 """One block of a point's paths reduced to mergeable statistics, merged in one fixed tree.
 
 A point's paths are cut into *leaves* of :data:`LEAF` paths (path indices
-``[k LEAF, (k+1) LEAF)``).  Each leaf is simulated by the batch engine
-(:func:`~braitenberg_ros.engines.batches.run_batch`, path i drawing from
-``stream(seed, i)``) and reduced to a :class:`BlockResult`: the per-time
+``[k LEAF, (k+1) LEAF)``).  Each leaf is simulated by the batch engine, path i drawing
+from ``stream(seed, i)``, the leaves of a block in one pass
+(:func:`~braitenberg_ros.engines.batches.run_leaves`, each leaf's result that of
+:func:`~braitenberg_ros.engines.batches.run_batch` over it alone, to the last bit), and
+reduced to a :class:`BlockResult`: the per-time
 :class:`~braitenberg_ros.engines.stats.EnsembleStats` and, where the scenario has them,
 per-path outcomes (:class:`Outcomes`).  Results are combined by :func:`merge_level`,
 pairing neighbours level by level (a complete binary tree over the leaves, missing
@@ -16,8 +18,9 @@ identical to the last bit (tested).
 
 The statistics merge with Chan et al.'s pairwise update (:meth:`EnsembleStats.merge`);
 per-path scalars with the same update (:class:`Welford`); counts are integers.
-Memory per block: the leaf's trajectories while its outcomes are computed,
-``LEAF x T x 3`` doubles (T grid times), plus O(T) per result.
+Memory per block: while the outcomes are computed, the trajectories of a group of leaves,
+at most :data:`RUN_TRAJ_BYTES` (at least one leaf, ``LEAF x T x 3`` doubles for T grid
+times), plus O(T) per result.
 """
 
 from __future__ import annotations
@@ -29,16 +32,20 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..model.scenario import Scenario
-from .batches import run_batch
+from .batches import run_leaves
 from .ensemble import resolve_backend
 from .stats import EnsembleStats
 
-__all__ = ["LEAF", "BlockResult", "Outcomes", "Welford", "merge_level", "merge_tree",
-           "simulate_block", "valid_block_paths"]
+__all__ = ["LEAF", "RUN_TRAJ_BYTES", "BlockResult", "Outcomes", "Welford", "merge_level",
+           "merge_tree", "simulate_block", "valid_block_paths"]
 
 #: Paths per leaf of the reduction tree.  Part of what determines a result's last bits
 #: (a different leaf size changes the round-off, not the statistics).
 LEAF = 256
+
+#: Trajectories held at once per block when the outcomes need every path (bytes): the
+#: leaves of a block are simulated in groups of this size.
+RUN_TRAJ_BYTES = 64 * 2**20
 
 
 def valid_block_paths(block_paths: int) -> bool:
@@ -276,16 +283,22 @@ def simulate_block(
     backend = resolve_backend(backend, scenario)
     spec = outcomes or Outcomes()
     need_paths = spec.center is not None or spec.psi is not None
+    # leaves run in groups, one pass each: all of them at once unless their trajectories
+    # are needed for the outcomes, then as many as fit in RUN_TRAJ_BYTES
+    group = stop - start
+    if need_paths:
+        group = LEAF * max(1, RUN_TRAJ_BYTES // (LEAF * len(grid) * 3 * 8))
     leaves = []
-    for a in range(start, stop, LEAF):
-        b = min(a + LEAF, stop)
-        stats, traj = run_batch(scenario, model, seed, a, b, grid, b if need_paths else keep,
-                                backend)
-        passage, within, heading = (_outcomes(traj, spec) if need_paths and traj is not None
-                                    else (None, 0, Welford()))
-        kept = None
-        if traj is not None and a < keep:
-            kept = traj[: min(keep, b) - a].copy()
-        leaves.append(BlockResult(a, stats, passage, within, heading, kept))
-        del traj
+    for r0 in range(start, stop, group):
+        r1 = min(r0 + group, stop)
+        done = run_leaves(scenario, model, seed, r0, r1, grid, r1 if need_paths else keep,
+                          backend, LEAF)
+        for a, (stats, traj) in zip(range(r0, r1, LEAF), done, strict=True):
+            passage, within, heading = (_outcomes(traj, spec) if need_paths and traj is not None
+                                        else (None, 0, Welford()))
+            kept = None
+            if traj is not None and a < keep:
+                kept = traj[: min(keep, a + LEAF) - a].copy()
+            leaves.append(BlockResult(a, stats, passage, within, heading, kept))
+        del done, traj
     return merge_tree(leaves)
