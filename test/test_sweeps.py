@@ -110,6 +110,25 @@ def test_blocks_are_the_ensemble_and_the_outcomes_are_its_paths() -> None:
     assert 0 < res.within_end < n and 0 < res.passage.sum() <= n  # the test can fail
 
 
+@pytest.mark.parametrize("model", ["sde", "sensor"])
+def test_outcomes_measured_in_the_kernel_are_those_of_the_trajectories(model: str) -> None:
+    """Kernel scan (numba) against the trajectory scan of the same paths (numpy backend)."""
+    scn = _short(FIG4A, 3.0)
+    grid = time_grid(scn)
+    late = grid * scn.step >= 1.0
+    n = 2 * LEAF + 11
+    for spec in (Outcomes(center=(1.2, 0.1), radius=0.12),
+                 Outcomes(center=(1.2, 0.1), radius=0.12, psi=0.4, late=late)):
+        fast = simulate_block(scn, model, 9, 0, n, grid, spec, keep=n, backend="numba")
+        traj = _outcomes_numpy(fast.kept, spec)  # the kept paths are exactly these paths
+        assert np.array_equal(fast.passage, traj[0]) and fast.within_end == traj[1]
+        assert 0 < fast.passage.sum() < n  # some paths reach the disc, some never
+        if spec.psi is not None:
+            assert fast.heading.n == traj[2].n == n
+            assert fast.heading.mean == pytest.approx(traj[2].mean, rel=1e-13)
+            assert fast.heading.m2 == pytest.approx(traj[2].m2, rel=1e-10)
+
+
 def test_heading_outcome_is_the_per_path_late_mean() -> None:
     scn = _short(FIG4A, 3.0)
     grid = time_grid(scn)

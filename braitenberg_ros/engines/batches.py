@@ -17,6 +17,8 @@ the sweeps (:mod:`braitenberg_ros.engines.blocks`) in Dask workers' threads.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -27,7 +29,8 @@ from ..model.scenario import Scenario
 from .stats import EnsembleStats
 from .streams import BatchStreams
 
-__all__ = ["KERNEL_CHUNK_BYTES", "KERNEL_MAX_BLOCK", "NOISE_BLOCK", "run_batch", "run_leaves"]
+__all__ = ["KERNEL_CHUNK_BYTES", "KERNEL_MAX_BLOCK", "NOISE_BLOCK", "Goal", "Leaf", "run_batch",
+           "run_leaves", "run_leaves_goal"]
 
 _STEPS = {ModelKind.SDE: sde_step, ModelKind.SENSOR: sensor_step}
 
@@ -143,7 +146,28 @@ def _run_batch_numba(
     shifted sums (:func:`.kernels.block_stats`); nothing of size (paths x times) is
     stored except the kept paths.
     """
-    return _run_leaves_numba(scenario, model, seed, start, stop, grid, keep, stop - start)[0]
+    leaf = _run_leaves_numba(scenario, model, seed, start, stop, grid, keep, stop - start)[0]
+    return leaf.stats, leaf.kept
+
+
+class Leaf(NamedTuple):
+    """One leaf of :func:`run_leaves`: statistics, kept paths and the per-path outcomes.
+
+    ``first_row`` (int64, -1: never) and ``late_phi2`` (sums over the late rows of
+    phi^2 [rad^2]) are per path of the leaf, measured when a goal was given (else None);
+    ``end`` (paths, 3) is the state at the last grid time.
+    """
+
+    stats: EnsembleStats
+    kept: NDArray[np.float64] | None
+    end: NDArray[np.float64]
+    first_row: NDArray[np.int64] | None = None
+    late_phi2: NDArray[np.float64] | None = None
+
+
+#: What the kernel measures per path besides the statistics: ``goal_vector(...)`` and
+#: the late rows (:mod:`.goal_scan`); passage when the centre is set, phi^2 when psi is.
+Goal = tuple[NDArray[np.float64], NDArray[np.bool_]]
 
 
 def _run_leaves_numba(
@@ -155,7 +179,8 @@ def _run_leaves_numba(
     grid: NDArray[np.int64],
     keep: int,
     leaf: int,
-) -> list[tuple[EnsembleStats, NDArray[np.float64] | None]]:
+    goal: Goal | None = None,
+) -> list[Leaf]:
     """Paths ``start..stop-1`` in one pass, reduced leaf by leaf (``leaf`` paths each).
 
     Leaf m holds paths ``start + m leaf .. min(start + (m + 1) leaf, stop) - 1``; its
@@ -183,6 +208,9 @@ def _run_leaves_numba(
     acc = np.zeros((len(bounds), T, kernels.ACC_WIDTH))
     n_keep = [max(0, min(keep - start, b) - a) for a, b in bounds]
     kept = [np.empty((k, T, 3)) for k in n_keep]
+    gvec, late = goal if goal is not None else (np.full(4, np.nan), np.zeros(T, np.bool_))
+    hit = np.full(n if not np.isnan(gvec[0]) else 0, -1, np.int64)
+    phi2 = np.zeros(n if not np.isnan(gvec[3]) else 0)
     for k0 in range(0, max(n_steps, 1), K):
         kk = min(K, n_steps - k0)
         hi = k0 + kk + 1 if k0 + kk >= n_steps else k0 + kk  # the last block records its end
@@ -197,8 +225,9 @@ def _run_leaves_numba(
                     gens.fill_chunk(a, b, raw, kk, last)
                 kernels.run_block(model, p, h, state[a:b], raw[: b - a], kk, rec_at, g0,
                                   ref[m], acc[m], kept[m][a - lo : min(b - lo, n_keep[m])],
-                                  a == lo)
-    return [(kernels.block_stats(b - a, ref[m], acc[m]), kept[m] if n_keep[m] else None)
+                                  a == lo, (gvec, hit[a:b], late, phi2[a:b]))
+    return [Leaf(kernels.block_stats(b - a, ref[m], acc[m]), kept[m] if n_keep[m] else None,
+                 state[a:b], hit[a:b] if hit.size else None, phi2[a:b] if phi2.size else None)
             for m, (a, b) in enumerate(bounds)]
 
 
@@ -245,6 +274,23 @@ def run_leaves(
         raise ValueError(f"leaves of {leaf} paths over [{start}, {stop}): need leaf >= 1, "
                          "stop > start")
     if backend == "numba":
-        return _run_leaves_numba(scenario, model, seed, start, stop, grid, keep, leaf)
+        return [(lf.stats, lf.kept)
+                for lf in _run_leaves_numba(scenario, model, seed, start, stop, grid, keep, leaf)]
     return [_run_batch(scenario, model, seed, a, min(a + leaf, stop), grid, keep)
             for a in range(start, stop, leaf)]
+
+
+def run_leaves_goal(
+    scenario: Scenario, model: str, seed: int, start: int, stop: int,
+    grid: NDArray[np.int64], keep: int, leaf: int, goal: Goal,
+) -> list[Leaf]:
+    """:func:`run_leaves` on the numba backend, with per-path outcomes measured in the kernel.
+
+    The statistics and kept paths are those of :func:`run_leaves`; each :class:`Leaf` also
+    has its paths' first-passage rows and late phi^2 sums (:mod:`.goal_scan`) and end
+    states, in O(paths) memory: no trajectory is stored for them.
+    """
+    if leaf < 1 or stop <= start:
+        raise ValueError(f"leaves of {leaf} paths over [{start}, {stop}): need leaf >= 1, "
+                         "stop > start")
+    return _run_leaves_numba(scenario, model, seed, start, stop, grid, keep, leaf, goal)

@@ -18,9 +18,11 @@ identical to the last bit (tested).
 
 The statistics merge with Chan et al.'s pairwise update (:meth:`EnsembleStats.merge`);
 per-path scalars with the same update (:class:`Welford`); counts are integers.
-Memory per block: while the outcomes are computed, the trajectories of a group of leaves,
-at most :data:`RUN_TRAJ_BYTES` (at least one leaf, ``LEAF x T x 3`` doubles for T grid
-times), plus O(T) per result.
+The outcomes are measured per path by the kernel as the paths are stepped
+(:mod:`.goal_scan`, numba backend), or from the trajectories (numpy backend).
+Memory per block: O(paths) for the kernel's outcomes, or, on the numpy backend, the
+trajectories of a group of leaves, at most :data:`RUN_TRAJ_BYTES` (at least one leaf,
+``LEAF x T x 3`` doubles for T grid times); plus O(T) per result.
 """
 
 from __future__ import annotations
@@ -32,8 +34,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..model.scenario import Scenario
-from .batches import run_leaves
+from .batches import run_leaves, run_leaves_goal
 from .ensemble import resolve_backend
+from .goal_scan import goal_vector
 from .stats import EnsembleStats
 
 __all__ = ["LEAF", "RUN_TRAJ_BYTES", "BlockResult", "Outcomes", "Welford", "merge_level",
@@ -43,8 +46,8 @@ __all__ = ["LEAF", "RUN_TRAJ_BYTES", "BlockResult", "Outcomes", "Welford", "merg
 #: (a different leaf size changes the round-off, not the statistics).
 LEAF = 256
 
-#: Trajectories held at once per block when the outcomes need every path (bytes): the
-#: leaves of a block are simulated in groups of this size.
+#: Trajectories held at once per block when the outcomes are computed from every path
+#: (numpy backend; bytes): the leaves of a block are simulated in groups of this size.
 RUN_TRAJ_BYTES = 64 * 2**20
 
 
@@ -242,6 +245,36 @@ def _outcomes(traj: NDArray[np.float64], spec: Outcomes,
     return passage, within, heading
 
 
+def _measured_leaves(scenario: Scenario, model: str, seed: int, start: int, stop: int,
+                     grid: NDArray[np.int64], spec: Outcomes, keep: int) -> list[BlockResult]:
+    """Simulate the leaves of paths ``start..stop-1``, their outcomes measured by the kernel.
+
+    The same counts as :func:`_outcomes` on the trajectories (first passage and the end
+    test are the same comparisons); the late mean of phi^2 per path is the kernel's sum
+    over the late rows divided by their number.
+    """
+    t_len = len(grid)
+    late = spec.late if spec.psi is not None and spec.late is not None and spec.late.any() \
+        else None
+    gvec = goal_vector(spec.center, spec.radius, None if late is None else spec.psi)
+    goal = (gvec, np.zeros(t_len, np.bool_) if late is None else np.asarray(late, np.bool_))
+    out = []
+    leaves = run_leaves_goal(scenario, model, seed, start, stop, grid, keep, LEAF, goal)
+    for a, leaf in zip(range(start, stop, LEAF), leaves, strict=True):
+        passage, within = None, 0
+        if spec.center is not None and leaf.first_row is not None:
+            rows = leaf.first_row
+            passage = np.bincount(rows[rows >= 0], minlength=t_len).astype(np.int64)
+            dx = leaf.end[:, 0] - spec.center[0]
+            dy = leaf.end[:, 1] - spec.center[1]
+            within = int(np.count_nonzero(dx * dx + dy * dy <= gvec[2]))
+        heading = Welford()
+        if late is not None and leaf.late_phi2 is not None:
+            heading = Welford.of(leaf.late_phi2 / int(np.count_nonzero(late)))
+        out.append(BlockResult(a, leaf.stats, passage, within, heading, leaf.kept))
+    return out
+
+
 def simulate_block(
     scenario: Scenario,
     model: str,
@@ -266,7 +299,8 @@ def simulate_block(
     grid : ndarray of int
         Step indices recorded (:func:`~braitenberg_ros.engines.ensemble.time_grid`).
     outcomes : Outcomes, optional
-        Per-path outcomes to measure (computed from each leaf's trajectories).
+        Per-path outcomes to measure: by the kernel on the numba backend
+        (:mod:`.goal_scan`), from each leaf's trajectories on the numpy one.
     keep : int
         Keep the trajectories of paths with index < ``keep``.
     backend : {"numba", "numpy"}, optional
@@ -283,6 +317,9 @@ def simulate_block(
     backend = resolve_backend(backend, scenario)
     spec = outcomes or Outcomes()
     need_paths = spec.center is not None or spec.psi is not None
+    if need_paths and backend == "numba":  # measured in the kernel: no trajectories
+        return merge_tree(_measured_leaves(scenario, model, seed, start, stop, grid, spec,
+                                           keep))
     # leaves run in groups, one pass each: all of them at once unless their trajectories
     # are needed for the outcomes, then as many as fit in RUN_TRAJ_BYTES
     group = stop - start

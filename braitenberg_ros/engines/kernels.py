@@ -43,6 +43,7 @@ from numpy.typing import NDArray
 
 from . import stats_compiled  # noqa: F401  (registers the compiled shift_sums)
 from .fastmath import HAVE_NUMBA, vexp, vsincos
+from .goal_scan import scan_goal
 from .kernel_params import MODEL_CODES, KernelParams, kernel_params
 from .stats import EnsembleStats, fast_shift_sums
 
@@ -75,6 +76,8 @@ def run_block(
     acc: NDArray[np.float64],
     kept: NDArray[np.float64],
     first: bool = True,
+    goal: tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.bool_],
+                NDArray[np.float64]] | None = None,
 ) -> None:
     """Advance B paths by ``kk`` steps in place and accumulate their grid states.
 
@@ -105,10 +108,17 @@ def run_block(
     first : bool
         These B paths begin the batch (their path 0 sets ``ref``).  A batch may be
         passed in chunks of paths with the same ``ref`` and ``acc``.
+    goal : (goal, hit, late, phi2), optional
+        Per-path outcomes updated at every grid row (:func:`.goal_scan.scan_goal`):
+        ``goal_vector(...)``, first-passage rows (B,), late rows (T,), late phi^2 sums (B,).
     """
+    g = goal if goal is not None else _NO_GOAL
     _run_block_jit(MODEL_CODES[model], p.stim_kind, p.stim_par, p.conn_kind, p.conn_par,
                    p.noise_kind, p.noise_par, p.wheelbase, p.sensor_separation, float(h),
-                   state, xi, int(kk), rec_at, int(row0), ref, acc, kept, bool(first))
+                   state, xi, int(kk), rec_at, int(row0), ref, acc, kept, bool(first), *g)
+
+
+_NO_GOAL = (np.zeros(4), np.empty(0, np.int64), np.zeros(1, np.bool_), np.empty(0))
 
 
 def block_stats(n: int, ref: NDArray[np.float64], acc: NDArray[np.float64]) -> EnsembleStats:
@@ -252,7 +262,8 @@ def _v_record(row, x, y, th, c, s, ref, acc, kept, first):  # type: ignore[no-un
 
 
 def _run_block(model, stim_kind, stim_par, conn_kind, conn_par, noise_kind, noise_par,
-               d, delta, h, state, xi, kk, rec_at, row0, ref, acc, kept, first):
+               d, delta, h, state, xi, kk, rec_at, row0, ref, acc, kept, first, goal, hit,
+               late, phi2):
     n = state.shape[0]
     n_rec = rec_at.shape[0]
     rh = math.sqrt(h)
@@ -295,6 +306,8 @@ def _run_block(model, stim_kind, stim_par, conn_kind, conn_par, noise_kind, nois
             c[j] = cs
         if g < n_rec and rec_at[g] == k:
             _v_record(row0 + g, x, y, th, c, s, ref, acc, kept, first)
+            if hit.shape[0] or phi2.shape[0]:
+                scan_goal(row0 + g, x, y, th, goal, hit, late, phi2)
             g += 1
         if k == kk:
             break
