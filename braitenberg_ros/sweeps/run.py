@@ -58,10 +58,10 @@ class SweepRun:
 def default_block_paths(paths: int, threads: int) -> int:
     """Return the largest ``LEAF 2^j`` <= paths / threads, within [LEAF, MAX_AUTO_BLOCK].
 
-    Few, long tasks: a 1 024-path block of Fig. 3 takes ~30 ms with the compiled kernels,
-    short enough for Dask's per-task costs to show (the same-work benchmark reached 0.47 of
-    the sequential rate with 1 024-path blocks and 0.6 with 4 096, one run); the points of
-    a sweep keep both workers busy.
+    Few, long tasks: a 1 024-path block of Fig. 3 takes ~25 ms with the compiled kernels,
+    short enough for Dask's per-task costs to show, so blocks are as large as the paths
+    and threads allow (at most :data:`MAX_AUTO_BLOCK`, for granular progress); the points
+    of a sweep keep the workers busy.
     """
     target = max(LEAF, min(MAX_AUTO_BLOCK, paths // max(threads, 1)))
     b = LEAF
