@@ -35,6 +35,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 from .executors import executor_from_env
+from .teardown_order import wait_for_earlier
 
 __all__ = ["SPIN_SLICE", "TEARDOWN_ENV", "TEARDOWN_TIMEOUT", "Guard", "spin_forever", "spin_node",
            "spin_until", "teardown_timeout"]
@@ -185,7 +186,8 @@ def spin_node(
     args : sequence of str or None
         Command-line arguments for ``rclpy.init`` (``--ros-args ...``); None: ``sys.argv``.
     name : str
-        Logger name for the FATAL line of a bad input.
+        Logger name for the FATAL line of a bad input, and the node kind that fixes its
+        place in the stop order (:data:`.teardown_order.RANK`).
     errors : tuple of exception types
         What ``factory`` raises for bad input (exit status 1).
     until : callable, optional
@@ -204,7 +206,9 @@ def spin_node(
     SIGTERM.  So ``faulthandler``'s watchdog thread, which needs no GIL, dumps every
     thread's traceback to stderr and exits with status 1 if ``destroy_node`` and
     ``rclpy.try_shutdown`` take longer than :func:`teardown_timeout`: a loud stop, after
-    ``finish`` has saved what matters.
+    ``finish`` has saved what matters.  Before that, the node waits (at most 1 s) for the
+    nodes that stop before it to leave the graph (:mod:`.teardown_order`): the stall
+    needs a discovery callback in flight as the participant is deleted.
 
     Returns
     -------
@@ -253,6 +257,10 @@ def spin_node(
     finally:
         if node is not None and finish is not None:
             finish(node)
+        if node is not None and context.ok():  # one after another (teardown_order)
+            still = wait_for_earlier(node, name)
+            if still:
+                node.get_logger().debug(f"stopping before {', '.join(still)}")
         faulthandler.dump_traceback_later(timeout, exit=True)
         try:
             if node is not None:
