@@ -23,6 +23,7 @@ from braitenberg_ros.engines.blocks import (
     simulate_block,
     valid_block_paths,
 )
+from braitenberg_ros.engines.goal_scan import goal_vector
 from braitenberg_ros.model import load_scenario
 from braitenberg_ros.sweeps import SweepError, parse_sweep
 from braitenberg_ros.sweeps.store import plan_point, point_seed
@@ -69,7 +70,7 @@ def test_leaves_in_one_pass_are_the_leaves_one_by_one(backend: str) -> None:
     done = run_leaves(scn, "sensor", 7, start, stop, grid, keep, backend, LEAF)
     firsts = list(range(start, stop, LEAF))
     assert len(done) == len(firsts) == 4
-    for a, (stats, kept) in zip(firsts, done, strict=True):
+    for a, (stats, kept, *_) in zip(firsts, done, strict=True):
         ref_stats, ref_kept = run_batch(scn, "sensor", 7, a, min(a + LEAF, stop), grid, keep,
                                         backend)
         assert stats.n == ref_stats.n
@@ -78,7 +79,18 @@ def test_leaves_in_one_pass_are_the_leaves_one_by_one(backend: str) -> None:
         assert (kept is None) == (ref_kept is None)
         if kept is not None:
             assert kept.tobytes() == ref_kept.tobytes()
-    assert [0 if k is None else len(k) for _, k in done] == [LEAF, LEAF - 247, 0, 0]
+    assert [0 if lf.kept is None else len(lf.kept) for lf in done] == [LEAF, LEAF - 247, 0, 0]
+
+
+def test_a_goal_needs_the_kernels_and_one_late_flag_per_grid_time() -> None:
+    scn = _short(FIG4A, 1.0)
+    grid = time_grid(scn)
+    goal = (goal_vector((1.0, 0.0), 0.2, 0.0), np.ones(len(grid), np.bool_))
+    with pytest.raises(ValueError, match="only the numba kernels"):
+        run_leaves(scn, "sde", 1, 0, LEAF, grid, 0, "numpy", LEAF, goal)
+    short = (goal[0], np.ones(len(grid) - 1, np.bool_))  # would be read past its end
+    with pytest.raises(ValueError, match=rf"must be \({len(grid)},\), one per grid time"):
+        run_leaves(scn, "sde", 1, 0, LEAF, grid, 0, "numba", LEAF, short)
 
 
 def test_leaf_groups_bounded_for_outcomes_do_not_change_a_bit(monkeypatch) -> None:

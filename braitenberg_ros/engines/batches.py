@@ -30,7 +30,7 @@ from .stats import EnsembleStats
 from .streams import BatchStreams
 
 __all__ = ["KERNEL_CHUNK_BYTES", "KERNEL_MAX_BLOCK", "NOISE_BLOCK", "Goal", "Leaf", "run_batch",
-           "run_leaves", "run_leaves_goal"]
+           "run_leaves"]
 
 _STEPS = {ModelKind.SDE: sde_step, ModelKind.SENSOR: sensor_step}
 
@@ -155,12 +155,12 @@ class Leaf(NamedTuple):
 
     ``first_row`` (int64, -1: never) and ``late_phi2`` (sums over the late rows of
     phi^2 [rad^2]) are per path of the leaf, measured when a goal was given (else None);
-    ``end`` (paths, 3) is the state at the last grid time.
+    ``end`` (paths, 3) is the state at the last grid time (numba backend; else None).
     """
 
     stats: EnsembleStats
     kept: NDArray[np.float64] | None
-    end: NDArray[np.float64]
+    end: NDArray[np.float64] | None = None
     first_row: NDArray[np.int64] | None = None
     late_phi2: NDArray[np.float64] | None = None
 
@@ -261,36 +261,33 @@ def run_batch(
 
 def run_leaves(
     scenario: Scenario, model: str, seed: int, start: int, stop: int,
-    grid: NDArray[np.int64], keep: int, backend: str, leaf: int,
-) -> list[tuple[EnsembleStats, NDArray[np.float64] | None]]:
+    grid: NDArray[np.int64], keep: int, backend: str, leaf: int, goal: Goal | None = None,
+) -> list[Leaf]:
     """Paths ``start..stop-1`` cut into leaves of ``leaf`` paths: each leaf's :func:`run_batch`.
 
-    Entry m is, to the last bit, ``run_batch(..., start + m leaf, min(start + (m + 1)
-    leaf, stop), grid, keep, backend)``.  The numba backend computes all of them in one
-    pass (:func:`_run_leaves_numba`: ~15 % less time than leaf by leaf at 256-path
-    leaves); the numpy backend runs them one after another.
+    Entry m's statistics and kept paths are, to the last bit, those of ``run_batch(...,
+    start + m leaf, min(start + (m + 1) leaf, stop), grid, keep, backend)``.  The numba
+    backend computes all of them in one pass (:func:`_run_leaves_numba`: ~15 % less time
+    than leaf by leaf at 256-path leaves) and, given a ``goal``, also each path's
+    first-passage row, late phi^2 sum (:mod:`.goal_scan`) and end state, in O(paths)
+    memory; the numpy backend runs the leaves one after another and measures no goal.
+
+    Raises
+    ------
+    ValueError
+        For an empty range or leaf, a goal on the numpy backend, or late rows that are not
+        one per grid time.
     """
     if leaf < 1 or stop <= start:
         raise ValueError(f"leaves of {leaf} paths over [{start}, {stop}): need leaf >= 1, "
                          "stop > start")
+    if goal is not None:
+        if backend != "numba":
+            raise ValueError(f"backend = {backend!r}: only the numba kernels measure a goal")
+        if np.shape(goal[1]) != (len(grid),):
+            raise ValueError(f"late rows of shape {np.shape(goal[1])}: must be "
+                             f"({len(grid)},), one per grid time")
     if backend == "numba":
-        return [(lf.stats, lf.kept)
-                for lf in _run_leaves_numba(scenario, model, seed, start, stop, grid, keep, leaf)]
-    return [_run_batch(scenario, model, seed, a, min(a + leaf, stop), grid, keep)
+        return _run_leaves_numba(scenario, model, seed, start, stop, grid, keep, leaf, goal)
+    return [Leaf(*_run_batch(scenario, model, seed, a, min(a + leaf, stop), grid, keep))
             for a in range(start, stop, leaf)]
-
-
-def run_leaves_goal(
-    scenario: Scenario, model: str, seed: int, start: int, stop: int,
-    grid: NDArray[np.int64], keep: int, leaf: int, goal: Goal,
-) -> list[Leaf]:
-    """:func:`run_leaves` on the numba backend, with per-path outcomes measured in the kernel.
-
-    The statistics and kept paths are those of :func:`run_leaves`; each :class:`Leaf` also
-    has its paths' first-passage rows and late phi^2 sums (:mod:`.goal_scan`) and end
-    states, in O(paths) memory: no trajectory is stored for them.
-    """
-    if leaf < 1 or stop <= start:
-        raise ValueError(f"leaves of {leaf} paths over [{start}, {stop}): need leaf >= 1, "
-                         "stop > start")
-    return _run_leaves_numba(scenario, model, seed, start, stop, grid, keep, leaf, goal)

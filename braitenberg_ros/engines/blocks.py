@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..model.scenario import Scenario
-from .batches import run_leaves, run_leaves_goal
+from .batches import run_leaves
 from .ensemble import resolve_backend
 from .goal_scan import goal_vector
 from .stats import EnsembleStats
@@ -259,10 +259,10 @@ def _measured_leaves(scenario: Scenario, model: str, seed: int, start: int, stop
     gvec = goal_vector(spec.center, spec.radius, None if late is None else spec.psi)
     goal = (gvec, np.zeros(t_len, np.bool_) if late is None else np.asarray(late, np.bool_))
     out = []
-    leaves = run_leaves_goal(scenario, model, seed, start, stop, grid, keep, LEAF, goal)
+    leaves = run_leaves(scenario, model, seed, start, stop, grid, keep, "numba", LEAF, goal)
     for a, leaf in zip(range(start, stop, LEAF), leaves, strict=True):
         passage, within = None, 0
-        if spec.center is not None and leaf.first_row is not None:
+        if spec.center is not None and leaf.first_row is not None and leaf.end is not None:
             rows = leaf.first_row
             passage = np.bincount(rows[rows >= 0], minlength=t_len).astype(np.int64)
             dx = leaf.end[:, 0] - spec.center[0]
@@ -330,12 +330,13 @@ def simulate_block(
         r1 = min(r0 + group, stop)
         done = run_leaves(scenario, model, seed, r0, r1, grid, r1 if need_paths else keep,
                           backend, LEAF)
-        for a, (stats, traj) in zip(range(r0, r1, LEAF), done, strict=True):
+        for a, leaf in zip(range(r0, r1, LEAF), done, strict=True):
+            traj = leaf.kept
             passage, within, heading = (_outcomes(traj, spec) if need_paths and traj is not None
                                         else (None, 0, Welford()))
             kept = None
             if traj is not None and a < keep:
                 kept = traj[: min(keep, a + LEAF) - a].copy()
-            leaves.append(BlockResult(a, stats, passage, within, heading, kept))
+            leaves.append(BlockResult(a, leaf.stats, passage, within, heading, kept))
         del done, traj
     return merge_tree(leaves)
