@@ -8,7 +8,7 @@
   tests use) holds a lock port for it until the test ends, so concurrent test runs never
   share a domain.
 * ``ros_context`` -- ``rclpy.context.Context()`` initialised on that domain, shut down in
-  teardown whatever happens.
+  teardown whatever happens; ``other_ros_context`` a second one (another participant).
 * ``spin_until`` -- ``spin_until(executor, predicate, timeout) -> bool``: spin until the
   predicate holds or a monotonic deadline passes.
 * ``ros_env`` -- environment for child processes (same domain, localhost discovery).
@@ -67,18 +67,28 @@ def ros_domain() -> Iterator[int]:
         yield domain
 
 
-@pytest.fixture
-def ros_context(ros_domain: int) -> Iterator[Context]:
-    """Yield a fresh, initialised rclpy context on the test's domain; shut down afterwards."""
+def _fresh_context(domain: int) -> Iterator[Context]:
     import rclpy
     from rclpy.context import Context
 
     ctx = Context()
-    rclpy.init(context=ctx, domain_id=ros_domain)
+    rclpy.init(context=ctx, domain_id=domain)
     try:
         yield ctx
     finally:
         rclpy.try_shutdown(context=ctx)
+
+
+@pytest.fixture
+def ros_context(ros_domain: int) -> Iterator[Context]:
+    """Yield a fresh, initialised rclpy context on the test's domain; shut down afterwards."""
+    yield from _fresh_context(ros_domain)
+
+
+@pytest.fixture
+def other_ros_context(ros_domain: int) -> Iterator[Context]:
+    """Yield a second such context: another DDS participant, as another process would be."""
+    yield from _fresh_context(ros_domain)
 
 
 @pytest.fixture

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Iterator
 
 import pytest
 import rclpy
@@ -15,17 +14,6 @@ from rclpy.node import Node
 from braitenberg_ros.nodes.teardown_order import RANK, wait_for_earlier
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(60)]
-
-
-@pytest.fixture
-def other_context(ros_domain: int) -> Iterator[Context]:
-    """Yield a second participant on the test's domain (another process, as DDS sees it)."""
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=ros_domain)
-    try:
-        yield ctx
-    finally:
-        rclpy.try_shutdown(context=ctx)
 
 
 def _seen(observer: Node, name: str, ns: str, timeout: float = 10.0) -> bool:
@@ -42,8 +30,8 @@ def test_the_simulator_goes_first_and_the_others_follow() -> None:
 
 
 def test_a_controller_waits_until_its_simulator_has_left(ros_context: Context,
-                                                         other_context: Context) -> None:
-    sim = rclpy.create_node("simulator", namespace="/robot1", context=other_context)
+                                                         other_ros_context: Context) -> None:
+    sim = rclpy.create_node("simulator", namespace="/robot1", context=other_ros_context)
     ctl = rclpy.create_node("controller", namespace="/robot1", context=ros_context)
     try:
         assert _seen(ctl, "simulator", "/robot1")
@@ -60,9 +48,9 @@ def test_a_controller_waits_until_its_simulator_has_left(ros_context: Context,
 
 
 def test_the_wait_is_bounded_and_reports_who_stayed(ros_context: Context,
-                                                    other_context: Context) -> None:
-    sim = rclpy.create_node("simulator", namespace="/robot1", context=other_context)
-    rec = rclpy.create_node("recorder", namespace="/robot1", context=other_context)
+                                                    other_ros_context: Context) -> None:
+    sim = rclpy.create_node("simulator", namespace="/robot1", context=other_ros_context)
+    rec = rclpy.create_node("recorder", namespace="/robot1", context=other_ros_context)
     ctl = rclpy.create_node("controller", namespace="/robot1", context=ros_context)
     try:
         assert _seen(ctl, "simulator", "/robot1") and _seen(ctl, "recorder", "/robot1")
@@ -77,8 +65,8 @@ def test_the_wait_is_bounded_and_reports_who_stayed(ros_context: Context,
 
 
 def test_no_wait_for_other_namespaces_or_for_the_first_to_stop(ros_context: Context,
-                                                               other_context: Context) -> None:
-    sim = rclpy.create_node("simulator", namespace="/robot2", context=other_context)
+                                                               other_ros_context: Context) -> None:
+    sim = rclpy.create_node("simulator", namespace="/robot2", context=other_ros_context)
     ctl = rclpy.create_node("controller", namespace="/robot1", context=ros_context)
     own_sim = rclpy.create_node("simulator", namespace="/robot1", context=ros_context)
     try:
