@@ -21,12 +21,7 @@ ALLOWED = {
     "nodes": {"model", "bags", "engines"},
     "analysis": {"model", "engines", "theory", "bags"},
     "sweeps": {"model", "engines", "theory", "analysis"},
-    "cli": {"model", "engines", "theory", "bags", "nodes", "analysis", "cli_checks", "cli_run",
-            "cli_theory", "cli_sweep"},
-    "cli_checks": {"model"},
-    "cli_run": {"model", "engines", "theory", "bags", "nodes", "analysis", "cli", "cli_checks"},
-    "cli_theory": {"model", "theory", "analysis", "cli_checks"},
-    "cli_sweep": {"sweeps", "cli_checks"},
+    "cli": {"model", "engines", "theory", "bags", "nodes", "analysis", "sweeps"},
 }
 NO_RCLPY = {"model", "engines", "theory", "analysis", "sweeps"}
 

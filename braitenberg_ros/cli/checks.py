@@ -17,11 +17,15 @@ import re
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 __all__ = [
-    "CLIError", "check_out_dir", "float_option", "int_option", "namespace_option", "schema_option",
-    "seed_option",
+    "EXIT_USAGE", "CLIError", "check_out_dir", "float_option", "int_option", "load_scenario_arg",
+    "namespace_option", "progress_bar", "schema_option", "seed_option",
 ]
+
+#: Exit status of bad input (a bad option, scenario, output directory or bag).
+EXIT_USAGE = 2
 
 
 class CLIError(Exception):
@@ -121,7 +125,7 @@ def schema_option(key: str, low: int | None = None) -> Callable[[str], int]:
     """
 
     def parse(text: str) -> int:
-        from .model.schema import RUNTIME_PARAMS, SCENARIO_PARAMS  # on use: --help stays fast
+        from ..model.schema import RUNTIME_PARAMS, SCENARIO_PARAMS  # on use: --help stays fast
 
         p = next(p for p in SCENARIO_PARAMS + RUNTIME_PARAMS if p.key == key)
         lo = int(p.low if low is None else max(low, p.low))  # type: ignore[arg-type]
@@ -133,3 +137,23 @@ def schema_option(key: str, low: int | None = None) -> Callable[[str], int]:
 def seed_option() -> Callable[[str], int]:
     """Build the ``--seed`` type of every subcommand: the schema's range (int64, >= 0)."""
     return schema_option("seed")
+
+
+def load_scenario_arg(path: str, overrides: dict | None = None) -> Any:
+    """Load the scenario file of a subcommand; a bad one is a :class:`CLIError` (exit 2)."""
+    from ..model import ScenarioError, load_scenario
+
+    try:
+        return load_scenario(path, overrides)
+    except ScenarioError as exc:
+        raise CLIError(str(exc)) from None
+
+
+def progress_bar(
+    total: int, desc: str, unit: str
+) -> tuple[Callable[[int], None], Callable[[], None]]:
+    """Open a tqdm bar (to stderr, only on a terminal or when long); return (update, close)."""
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, desc=desc, unit=unit, disable=None, dynamic_ncols=True, leave=False)
+    return bar.update, bar.close

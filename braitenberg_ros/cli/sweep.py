@@ -6,7 +6,7 @@ every point of the sweep file, runs the points not yet stored in DIR on a LocalC
 the scheduler at ADDRESS) with progress bars over points and paths, and writes
 points.csv, points.parquet, moments.nc and sweep.png.  Bad input -- a sweep file error
 naming the point and key, an unreachable scheduler, ``--workers`` < 1 -- is exit status 2
-(:class:`~braitenberg_ros.cli_checks.CLIError`) before anything is computed.
+(:class:`~braitenberg_ros.cli.checks.CLIError`) before anything is computed.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import logging
 from pathlib import Path
 from typing import Any
 
-from .cli_checks import CLIError
+from .checks import CLIError
 
 __all__ = ["add_sweep", "cmd_sweep"]
 
@@ -27,7 +27,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     """Run a parameter sweep on Dask distributed -> points.csv, points.parquet, moments.nc."""
     from tqdm import tqdm
 
-    from .sweeps import SweepError, load_sweep, run_sweep
+    from ..sweeps import SweepError, load_sweep, run_sweep
 
     if not args.verbose:  # Dask logs every worker's start and stop at INFO
         import distributed  # noqa: F401 - configures its loggers on import; quieten them after

@@ -29,16 +29,17 @@ import signal
 from pathlib import Path
 from typing import Any
 
-from .cli import (
+from .checks import (
     CLIError,
-    _check_out_dir,
-    _int_option,
-    _load,
-    _progress,
-    _seed_option,
+    check_out_dir,
+    float_option,
+    int_option,
+    load_scenario_arg,
+    namespace_option,
+    progress_bar,
+    schema_option,
+    seed_option,
 )
-from .cli_checks import float_option, namespace_option
-from .cli_checks import schema_option as _schema_option
 
 log = logging.getLogger("braitenberg")
 
@@ -75,11 +76,12 @@ def _domain(requested: int | None) -> Any:
 
 def cmd_run(args: argparse.Namespace) -> int:
     """Lockstep episodes with simulator, controller and recorder in one process -> a bag."""
-    from .model.limits import speed_check
+    from ..model.limits import speed_check
 
-    scenario = _load(args.scenario, {"seed": args.seed} if args.seed is not None else None)
+    overrides = {"seed": args.seed} if args.seed is not None else None
+    scenario = load_scenario_arg(args.scenario, overrides)
     out = Path(args.out)
-    _check_out_dir(out, False, new=True)
+    check_out_dir(out, False, new=True)
     check = speed_check(scenario)
     if check.problems:
         if not args.allow_irreproducible:
@@ -100,11 +102,11 @@ def _run(args: argparse.Namespace, scenario: Any, out: Path, domain: int) -> int
     from rclpy.context import Context
     from rclpy.signals import SignalHandlerOptions
 
-    from .bags import BagError
-    from .model import ScenarioError
-    from .nodes.params import scenario_overrides
-    from .nodes.recorder import RecorderError, RecorderNode
-    from .nodes.runner import DEFAULT_EXECUTOR, robot_namespaces, run
+    from ..bags import BagError
+    from ..model import ScenarioError
+    from ..nodes.params import scenario_overrides
+    from ..nodes.recorder import RecorderError, RecorderNode
+    from ..nodes.runner import DEFAULT_EXECUTOR, robot_namespaces, run
 
     ns = robot_namespaces(args.namespace, 1)[0]
     received: list[int] = []
@@ -127,7 +129,7 @@ def _run(args: argparse.Namespace, scenario: Any, out: Path, domain: int) -> int
     rclpy.init(context=ctx, domain_id=domain, signal_handler_options=SignalHandlerOptions.ALL)
     total = args.robots * args.episodes * scenario.n_steps
     robots = list(robot_namespaces(args.namespace, args.robots))  # the runner's
-    update, close_bar = _progress(total, "steps", "step")
+    update, close_bar = progress_bar(total, "steps", "step")
     shown = [0]
 
     def progress(done: int, _total: int) -> None:
@@ -218,9 +220,9 @@ def add_run(sub: argparse._SubParsersAction) -> None:
         "2 bad input, 3 completed but not reproducible, 128+N after signal N.",
     )
     s.add_argument("scenario", help="scenario file (a ROS 2 parameters YAML file, see config/)")
-    s.add_argument("--episodes", type=_schema_option("episodes", low=1), required=True,
+    s.add_argument("--episodes", type=schema_option("episodes", low=1), required=True,
                    help="number of episodes (1 to 1e6)")
-    s.add_argument("--seed", type=_seed_option(),
+    s.add_argument("--seed", type=seed_option(),
                    help="root seed, 0 to 2**63 - 1 (default: the scenario's seed)")
     s.add_argument("--out", required=True, help="bag directory to create (must not exist)")
     s.add_argument("--executor", choices=("events", "single"), default=None,
@@ -233,11 +235,11 @@ def add_run(sub: argparse._SubParsersAction) -> None:
                    "default 0.25)")
     s.add_argument("--namespace", type=namespace_option(), default="",
                    help="ROS namespace of the nodes (default none)")
-    s.add_argument("--robots", type=_int_option(1, 100), default=1,
+    s.add_argument("--robots", type=int_option(1, 100), default=1,
                    help="vehicles, each in <namespace>/robot<r> with the same scenario and "
                    "seed, robot0 the time source, all in one bag (analyze --namespace "
                    "/robot<r>); default 1, in <namespace> itself")
-    s.add_argument("--domain-id", type=_int_option(0, 232), default=None,
+    s.add_argument("--domain-id", type=int_option(0, 232), default=None,
                    help="ROS domain id, 0 to 232 (default: a free domain reserved for this run "
                    "with domain_coordinator; it is logged)")
     s.add_argument("--discovery", choices=DISCOVERY, default="localhost",

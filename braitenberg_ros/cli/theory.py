@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from .cli_checks import CLIError, check_out_dir
+from .checks import CLIError, check_out_dir
 
 __all__ = ["add_closure_option", "add_theory", "cmd_theory", "log_bands"]
 
@@ -28,7 +28,7 @@ log = logging.getLogger("braitenberg")
 
 def add_closure_option(s: argparse.ArgumentParser) -> None:
     """Add ``--closure`` (default mixture) to a report-writing subcommand."""
-    from .theory import CLOSURES
+    from ..theory import CLOSURES
 
     s.add_argument("--closure", choices=CLOSURES, default="mixture",
                    help="closure written to theory.csv (default mixture); summary.json and "
@@ -37,7 +37,7 @@ def add_closure_option(s: argparse.ArgumentParser) -> None:
 
 def log_bands(summary: dict[str, Any]) -> int:
     """State how long each closure stays in the band; 1 if theory.csv's closure diverged."""
-    from .analysis import band_lines
+    from ..analysis import band_lines
 
     for line in band_lines(summary):
         log.info("%s", line)
@@ -50,9 +50,9 @@ def log_bands(summary: dict[str, Any]) -> int:
 
 def cmd_theory(args: argparse.Namespace) -> int:
     """Write a closure's moments on the EM moment map to theory.csv (no Monte Carlo)."""
-    from .analysis import write_moments_csv
-    from .model import ScenarioError, load_scenario
-    from .theory import ClosureError, closure_moments
+    from ..analysis import write_moments_csv
+    from ..model import ScenarioError, load_scenario
+    from ..theory import ClosureError, closure_moments
 
     try:
         scenario = load_scenario(args.scenario)
@@ -83,7 +83,7 @@ def cmd_theory(args: argparse.Namespace) -> int:
 
 def add_theory(sub: argparse._SubParsersAction) -> None:
     """Register the ``theory`` subcommand."""
-    from .theory import CLOSURES, MODELS
+    from ..theory import CLOSURES, MODELS
 
     s = sub.add_parser(
         "theory", help="moment closure of a scenario -> theory.csv (no Monte Carlo)",
