@@ -200,8 +200,8 @@ def nodes_two_processes(executor: str, steps: int, domain: int) -> float:
 
 
 def _pong_main() -> None:
-    from braitenberg_ros.nodes._main import spin_forever
     from braitenberg_ros.nodes.executors import executor_from_env
+    from braitenberg_ros.nodes.spin import spin_forever
 
     rclpy.init()
     ctx = rclpy.get_default_context()

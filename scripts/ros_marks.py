@@ -4,8 +4,9 @@
 
 A module that imports rclpy, a message package or another ROS package at its top (itself,
 through a helper module beside the tests such as bagkit.py, or through a braitenberg_ros
-module that imports one: most of nodes/, but not the plain-Python nodes.episodes) needs
-``pytestmark`` with ``pytest.mark.ros`` (test/conftest.py then skips importing it under
+module that imports one: most of nodes/, but not the plain-Python
+nodes.simulator.episode_loop) needs ``pytestmark`` with ``pytest.mark.ros`` (test/conftest.py
+then skips importing it under
 ``-m "not ros"``); a test that imports one in its body, or takes a ROS fixture, needs the
 mark on itself or on its module.  ``main`` adds the module mark where a module's top
 imports ROS and prints what is left for a hand; test/test_markers.py runs the check.
@@ -44,11 +45,30 @@ _IN_PROGRESS: set[str] = set()
 
 
 @functools.cache
+def lazy_submodules(package: str) -> list[str]:
+    """Submodules a package's PEP 562 ``__getattr__`` imports (``import_module(".node", ...)``).
+
+    ``from braitenberg_ros.nodes.simulator import SimulatorNode`` imports rclpy through it,
+    while ``braitenberg_ros.nodes.simulator.episode_loop`` stays plain Python.
+    """
+    path = _package_source(package)
+    if path is None or path.name != "__init__.py":
+        return []
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    getattrs = [f for f in tree.body if isinstance(f, ast.FunctionDef) and f.name == "__getattr__"]
+    return [f"{package}{c.value}" if c.value.startswith(".") else c.value
+            for f in getattrs for c in ast.walk(f)
+            if isinstance(c, ast.Constant) and isinstance(c.value, str)
+            and (c.value.startswith(".") or c.value.startswith(PKG.name))
+            and _package_source(f"{package}{c.value}" if c.value.startswith(".") else c.value)]
+
+
+@functools.cache
 def _package_imports_ros(name: str) -> bool:
     """Whether importing ``name``, a module of braitenberg_ros, imports ROS.
 
     Follows the module's import-time imports (and those of the packages above it) through
-    the package; braitenberg_ros.nodes.episodes, for one, is plain Python.
+    the package; braitenberg_ros.nodes.simulator.episode_loop, for one, is plain Python.
     """
     parent = name.rpartition(".")[0]
     if parent and _package_imports_ros(parent):
@@ -68,9 +88,12 @@ def _package_imports_ros(name: str) -> bool:
                     if sub.level:
                         up = package.split(".")[: len(package.split(".")) - (sub.level - 1)]
                         base = ".".join([*up, *([base] if base else [])])
-                    # ``from pkg import mod`` imports the submodule mod
+                    # ``from pkg import mod`` imports the submodule mod; ``from pkg import
+                    # Name`` of a package with a lazy __getattr__ imports its lazy modules
                     names = [base] + [f"{base}.{a.name}" for a in sub.names
                                       if _package_source(f"{base}.{a.name}")]
+                    if any(not _package_source(f"{base}.{a.name}") for a in sub.names):
+                        names += lazy_submodules(base)
                 else:
                     continue
                 if any(_is_ros_module(n) for n in names if n):
@@ -111,7 +134,8 @@ def _imports_ros(nodes: list[ast.stmt] | ast.AST, here: Path | None = None,
             return True
         if (isinstance(node, ast.ImportFrom) and node.module and not node.level
                 and any(ros(m) for m in [node.module,  # ``from pkg import mod`` imports mod
-                                         *(f"{node.module}.{a.name}" for a in node.names)])):
+                                         *(f"{node.module}.{a.name}" for a in node.names),
+                                         *lazy_submodules(node.module)])):
             return True
         if (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
                 and node.func.attr == "importorskip" and node.args

@@ -76,3 +76,38 @@ def test_model_engines_theory_analysis_import_without_rclpy() -> None:
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
+
+
+#: nodes/ subpackage (or shared module) -> the nodes/ rooms it may import (besides itself).
+#: The shared modules (topics, qos, params, spin, ...) are open to every room and import only
+#: protocol/; a room never imports another room's helpers, and protocol/ imports no node.
+NODE_ROOMS = {
+    "protocol": set(),
+    "simulator": {"protocol"},
+    "recorder": {"protocol"},
+    "controller": {"protocol"},
+    "visualizer": {"protocol"},
+    "runner": {"protocol", "simulator", "recorder", "controller"},
+    "testing": {"protocol", "simulator", "recorder", "controller", "runner"},
+}
+NODE_FILES = [p for p in sorted((PKG / "nodes").rglob("*.py"))]
+
+
+def _room(parts: list[str]) -> str:
+    return parts[0] if parts else ""
+
+
+@pytest.mark.parametrize("path", NODE_FILES, ids=[str(p.relative_to(PKG)) for p in NODE_FILES])
+def test_node_rooms_import_only_what_they_may(path: Path) -> None:
+    rel = path.relative_to(PKG / "nodes")
+    room = rel.parts[0] if len(rel.parts) > 1 else rel.stem
+    for name in _imports(path):
+        parts = name.split(".")
+        if parts[:2] != ["braitenberg_ros", "nodes"] or len(parts) < 3:
+            continue
+        target = parts[2]
+        if target not in NODE_ROOMS or target == room:
+            continue  # a shared module, or the room itself
+        assert target in NODE_ROOMS.get(room, {"protocol"}), (
+            f"nodes/{rel} ({room}) imports {name}: the {target} room is not open to it"
+        )

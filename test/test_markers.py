@@ -55,7 +55,8 @@ def test_every_ros_test_is_marked() -> None:
         ("import numpy\n\ndef test_a(tmp_path):\n    pass\n", False),
         ("from braitenberg_ros.nodes.simulator import SimulatorNode\n", True),
         ("from braitenberg_ros.nodes import qos\n", True),
-        ("from braitenberg_ros.nodes.episodes import EpisodeLoop\n", False),  # plain Python
+        # plain Python, although the package's lazy __getattr__ imports the node:
+        ("from braitenberg_ros.nodes.simulator.episode_loop import EpisodeLoop\n", False),
         ("from braitenberg_ros.analysis import write_report\n", False),
     ],
 )

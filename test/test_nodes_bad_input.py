@@ -303,7 +303,7 @@ def test_controller_drops_unpaired_and_non_finite(config_dir, ros_context, spin_
 # ---- extreme in-range values ---------------------------------------------------------
 
 def test_timer_periods_are_bounded():
-    from braitenberg_ros.nodes.watch import MIN_PERIOD, timer_period
+    from braitenberg_ros.nodes.timing import MIN_PERIOD, timer_period
 
     assert timer_period(1e-300) == MIN_PERIOD
     assert timer_period(1e308) == 1.0

@@ -19,7 +19,7 @@ import pytest
 from braitenberg_ros.engines import simulate_ensemble
 from braitenberg_ros.model import load_scenario
 from braitenberg_ros.model.dynamics import wheel_twist
-from braitenberg_ros.nodes.episodes import EpisodeLoop, EpisodeRecord, Outcome
+from braitenberg_ros.nodes.simulator.episode_loop import EpisodeLoop, EpisodeRecord, Outcome
 
 H_NS = 10_000_000  # h = 0.01 s in ns
 
@@ -81,7 +81,7 @@ def _batch(scn, n):
 
 
 def test_the_loop_imports_no_rclpy():
-    code = ("import sys, braitenberg_ros.nodes.episodes; "
+    code = ("import sys, braitenberg_ros.nodes.simulator.episode_loop; "
             "assert not any(m.split('.')[0] == 'rclpy' for m in sys.modules), 'rclpy imported'")
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
 

@@ -244,7 +244,7 @@ def test_odom_twist_covariance_matches_monte_carlo(config_dir, config):
     Linear F, so the linearisation is exact: var(v), var(omega), cov(v, omega) within 5 SE.
     """
     from braitenberg_ros.model.dynamics import sensor_readings, wheel_twist
-    from braitenberg_ros.nodes.watch import odom_covariance
+    from braitenberg_ros.nodes.simulator.world_output import odom_covariance
 
     scn = load_scenario(config_dir / config)
     pose_cov, twist_cov = odom_covariance(scn)
@@ -279,7 +279,7 @@ def test_lockstep_waits_for_the_controllers_side_of_discovery(config_dir, ros_co
     from sensor_msgs.msg import Illuminance
 
     from braitenberg_ros.nodes.qos import CMD_VEL_QOS, SENSOR_QOS, STATUS_QOS
-    from braitenberg_ros.nodes.start_gate import READY_GRACE
+    from braitenberg_ros.nodes.simulator.start_gate import READY_GRACE
 
     scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 0.2})
     ov = [*scenario_overrides(scn, mode="lockstep", episodes=1),
@@ -329,7 +329,7 @@ def test_a_controller_without_a_ready_report_is_taken_after_the_grace(config_dir
     from sensor_msgs.msg import Illuminance
 
     from braitenberg_ros.nodes.qos import CMD_VEL_QOS, SENSOR_QOS
-    from braitenberg_ros.nodes.start_gate import READY_GRACE
+    from braitenberg_ros.nodes.simulator.start_gate import READY_GRACE
 
     scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 0.2})
     ex = make_executor("single", ros_context)

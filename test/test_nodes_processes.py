@@ -122,7 +122,7 @@ def test_exit_when_done_ends_the_simulator_with_status_0(ros_env):
 STUCK_TEARDOWN = """
 import sys, time
 from rclpy.node import Node
-from braitenberg_ros.nodes._main import spin_node
+from braitenberg_ros.nodes.spin import spin_node
 
 class Stuck(Node):
     def __init__(self):
@@ -161,7 +161,7 @@ def _interrupt_stuck(env: dict[str, str]) -> tuple[int, str, str, float]:
 
 def test_a_stuck_teardown_is_cut_short_loudly(ros_env):
     """SIGINT, then a teardown that hangs: ``finish`` ran, tracebacks dumped, exit 1 in ~3 s."""
-    from braitenberg_ros.nodes._main import TEARDOWN_TIMEOUT
+    from braitenberg_ros.nodes.spin import TEARDOWN_TIMEOUT
 
     status, out, err, took = _interrupt_stuck(ros_env)
     assert status == 1, (status, err)

@@ -11,7 +11,7 @@ import rclpy
 from rclpy.context import Context
 from rclpy.node import Node
 
-from braitenberg_ros.nodes.teardown_order import RANK, wait_for_earlier
+from braitenberg_ros.nodes.protocol.teardown_order import RANK, wait_for_earlier
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(60)]
 

@@ -27,8 +27,8 @@ from braitenberg_ros.model import load_scenario
 from braitenberg_ros.nodes.controller import ControllerNode
 from braitenberg_ros.nodes.executors import make_executor
 from braitenberg_ros.nodes.params import scenario_overrides
+from braitenberg_ros.nodes.protocol.readiness import says_ready
 from braitenberg_ros.nodes.qos import STATUS_QOS
-from braitenberg_ros.nodes.readiness import says_ready
 from braitenberg_ros.nodes.recorder import RecorderNode
 from braitenberg_ros.nodes.runner import run
 from braitenberg_ros.nodes.simulator import SimulatorNode

@@ -13,7 +13,7 @@ import random
 
 import pytest
 
-from braitenberg_ros.nodes.recorded_episodes import EpisodeFollower, EpisodeTracker
+from braitenberg_ros.nodes.recorder.completeness import EpisodeFollower, EpisodeTracker
 
 H_NS = 10_000_000  # h = 0.01 s
 

@@ -51,11 +51,11 @@ from sensor_msgs.msg import Illuminance
 from ..bags.cdr import CdrError, CdrTemplate, stamped_doubles
 from ..model.dynamics import wheel_twist
 from ..model.scenario import Scenario, ScenarioError
-from ._main import Guard, spin_node
+from .protocol.readiness import ReadinessReporter
 from .qos import CMD_VEL_QOS, SENSOR_QOS
-from .readiness import ReadinessReporter
 from .scenario_params import ScenarioParameters
-from .watch import timer_period
+from .spin import Guard, spin_node
+from .timing import timer_period
 
 __all__ = ["ControllerNode", "check_decreasing", "main"]
 

@@ -41,12 +41,12 @@ from rclpy.parameter import Parameter
 from rclpy.task import Future
 
 from ..model.scenario import Scenario
-from ._main import spin_until
 from .controller import ControllerNode
-from .episodes import AnswerCounts, EpisodeRecord
 from .executors import make_executor
 from .params import scenario_overrides
-from .simulator import SimulatorNode
+from .simulator.episode_loop import AnswerCounts, EpisodeRecord
+from .simulator.node import SimulatorNode
+from .spin import spin_until
 
 __all__ = [
     "DEFAULT_EXECUTOR",

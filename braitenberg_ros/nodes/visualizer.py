@@ -44,9 +44,9 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from ..model.scenario import Param, Scenario, ScenarioError
 from ..model.stimulus import Gaussian, LinearGradient, Stimulus
-from ._main import spin_node
 from .params import declare_node_params, given_scenario
 from .qos import EPISODE_QOS, ODOM_QOS, SENSOR_QOS
+from .spin import spin_node
 
 __all__ = ["VISUALIZER_PARAMS", "VisualizerNode", "main", "stimulus_grid"]
 

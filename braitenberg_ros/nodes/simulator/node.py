@@ -52,14 +52,15 @@ from rclpy.node import Node
 from rclpy.task import Future
 from std_srvs.srv import Trigger
 
-from ..bags.cdr import CdrError, stamped_doubles
-from ..model.scenario import Scenario, ScenarioError
-from ._main import Guard, spin_node
-from .episodes import EpisodeLoop, EpisodeRecord, Outcome
-from .qos import CMD_VEL_QOS
-from .scenario_params import ScenarioParameters
+from ...bags.cdr import CdrError, stamped_doubles
+from ...model.scenario import Scenario, ScenarioError
+from ..qos import CMD_VEL_QOS
+from ..scenario_params import ScenarioParameters
+from ..spin import Guard, spin_node
+from ..timing import period_stats, timer_period
+from .episode_loop import EpisodeLoop, EpisodeRecord, Outcome
+from .graph_watch import GraphWatch
 from .start_gate import StartGate
-from .watch import GraphWatch, period_stats, timer_period
 from .world_output import WorldOutput
 
 __all__ = ["EpisodeRecord", "SimulatorNode", "main"]

@@ -33,9 +33,9 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 
-from .qos import STATUS_QOS, qos_compatible
-from .readiness import report_values, values_say_ready
-from .watch import GraphWatch
+from ..protocol.readiness import report_values, values_say_ready
+from ..qos import STATUS_QOS, qos_compatible
+from .graph_watch import GraphWatch
 
 __all__ = ["READY_GRACE", "StartGate"]
 

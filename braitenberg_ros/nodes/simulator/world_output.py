@@ -18,12 +18,11 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Illuminance
 from std_msgs.msg import Header
 
-from ..bags.cdr import CdrTemplate
-from ..model.scenario import Scenario
-from .qos import CLOCK_QOS, EPISODE_QOS, ODOM_QOS, SENSOR_QOS
-from .watch import odom_covariance
+from ...bags.cdr import CdrTemplate
+from ...model.scenario import Scenario
+from ..qos import CLOCK_QOS, EPISODE_QOS, ODOM_QOS, SENSOR_QOS
 
-__all__ = ["WorldOutput"]
+__all__ = ["WorldOutput", "odom_covariance"]
 
 
 class WorldOutput:
@@ -137,3 +136,38 @@ class WorldOutput:
         self.pub_r.publish(self._cdr_r.data())
         self.pub_l.publish(self._cdr_l.data())
         self.counts["pairs"] += 1
+
+
+def odom_covariance(scenario: Scenario) -> tuple[list[float], list[float]]:
+    """Row-major 6x6 (x, y, z, roll, pitch, yaw) pose and twist covariances of ``odom``.
+
+    The pose is the simulation's own state, but the twist that moves it is driven by the
+    sensor noise.  With F' = dF/ds and sigma = sigma(S) evaluated at the initial pose,
+    and the readings s_k = S_k + sigma_k xi_k / sqrt(h) (model-notes, sensor model), the
+    linearised twist v = (F(s_r) + F(s_l)) / 2, omega = (F(s_r) - F(s_l)) / d has::
+
+        var(v) = F'^2 (sigma_r^2 + sigma_l^2) / (4 h)        [m^2/s^2]
+        var(omega) = F'^2 (sigma_r^2 + sigma_l^2) / (d^2 h)  [rad^2/s^2]
+        cov(v, omega) = F'^2 (sigma_r^2 - sigma_l^2) / (2 d h)
+
+    (twist covariance, base frame), and the pose covariance is the per-step increment
+    h^2 var(.) of one Euler step (isotropic in x, y, i.e. an upper bound over headings).
+    z, roll and pitch are exact (planar motion): 0.
+    """
+    h = scenario.step
+    d = scenario.vehicle.wheelbase
+    xr, yr, xl, yl = scenario.vehicle.sensor_positions(*(float(c) for c in scenario.initial_pose))
+    s_r = float(scenario.stimulus.value(xr, yr))
+    s_l = float(scenario.stimulus.value(xl, yl))
+    sig_r2 = float(scenario.noise.sigma(s_r)) ** 2
+    sig_l2 = float(scenario.noise.sigma(s_l)) ** 2
+    fp2 = float(scenario.connection.dF(0.5 * (s_r + s_l))) ** 2
+    var_v = fp2 * (sig_r2 + sig_l2) / (4.0 * h)
+    var_w = fp2 * (sig_r2 + sig_l2) / (d * d * h)
+    cov_vw = fp2 * (sig_r2 - sig_l2) / (2.0 * d * h)
+    twist = [0.0] * 36
+    twist[0], twist[35], twist[5], twist[30] = var_v, var_w, cov_vw, cov_vw
+    pose = [0.0] * 36
+    pose[0] = pose[7] = var_v * h * h
+    pose[35] = var_w * h * h
+    return pose, twist

@@ -35,7 +35,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 from .executors import executor_from_env
-from .teardown_order import wait_for_earlier
+from .protocol.teardown_order import wait_for_earlier
 
 __all__ = ["SPIN_SLICE", "TEARDOWN_ENV", "TEARDOWN_TIMEOUT", "Guard", "spin_forever", "spin_node",
            "spin_until", "teardown_timeout"]

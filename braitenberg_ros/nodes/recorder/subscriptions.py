@@ -25,8 +25,8 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile
 from rclpy.subscription import Subscription
 
-from ..bags.cdr import header_stamp_ns
-from .qos import (
+from ...bags.cdr import header_stamp_ns
+from ..qos import (
     CLOCK_QOS,
     CMD_VEL_QOS,
     EPISODE_QOS,

@@ -43,9 +43,9 @@ from typing import Protocol
 
 import numpy as np
 
-from ..model.dynamics import integrate_pose, sensor_readings
-from ..model.rng import stream
-from ..model.scenario import Scenario
+from ...model.dynamics import integrate_pose, sensor_readings
+from ...model.rng import stream
+from ...model.scenario import Scenario
 
 __all__ = ["AnswerCounts", "EpisodeLoop", "EpisodeRecord", "Outcome", "Sink"]
 

@@ -28,7 +28,7 @@ from collections.abc import Mapping
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 
-from .qos import STATUS_QOS
+from ..qos import STATUS_QOS
 
 __all__ = ["READY_KEY", "READY_TOPIC", "ReadinessReporter", "ready_report", "report_values",
            "says_ready", "values_say_ready"]

@@ -1,47 +1,18 @@
 # SPDX-License-Identifier: Apache-2.0
-"""What the simulator checks around itself: foreign publishers, timer periods, odom covariance.
+"""Foreign publishers on the simulator's topics: :class:`GraphWatch`.
 
-* :class:`GraphWatch` -- a graph check (``get_publishers_info_by_topic``) for publishers
-  that should not be there: another node publishing ``sensors/*`` or ``/clock`` (a second
-  simulator, a fake sensor), more than one publisher of ``cmd_vel_stamped`` (a second
-  controller), and in lockstep a ``cmd_vel`` publisher that is not the controller (its
-  Twists are ignored in lockstep, but it is reported).
-* :func:`timer_period` -- a timer period the executor can honour (a parameter such as
-  ``lockstep_timeout = 1e-300`` must not make a timer spin).
-* :func:`odom_covariance` -- the covariances the odometry carries (REP-105 frames);
-* :func:`period_stats` -- statistics of the realtime timer's periods.
+A graph check (``get_publishers_info_by_topic``) for publishers that should not be there:
+another node publishing ``sensors/*`` or ``/clock`` (a second simulator, a fake sensor),
+more than one publisher of ``cmd_vel_stamped`` (a second controller), and in lockstep a
+``cmd_vel`` publisher that is not the controller (its Twists are ignored in lockstep, but
+it is reported).
 """
 
 from __future__ import annotations
 
-import math
-from collections.abc import Iterable
-
 from rclpy.node import Node
 
-from ..model.scenario import Scenario
-
-__all__ = ["MIN_PERIOD", "GraphWatch", "odom_covariance", "timer_period"]
-
-#: Shortest timer period used by the nodes [s].
-MIN_PERIOD = 1e-3
-
-
-def timer_period(seconds: float) -> float:
-    """``seconds`` clamped to [MIN_PERIOD, 1] s: finite, and never a busy loop."""
-    if not math.isfinite(seconds):
-        return 1.0
-    return min(1.0, max(MIN_PERIOD, float(seconds)))
-
-
-def period_stats(periods: Iterable[float]) -> dict[str, float]:
-    """Return ``rate`` [Hz], ``mean``, ``std``, ``max`` [s] and ``n`` of timer periods."""
-    p = list(periods)
-    if not p:
-        return {"rate": 0.0, "mean": math.nan, "std": math.nan, "max": math.nan, "n": 0}
-    mean = sum(p) / len(p)
-    std = math.sqrt(sum((x - mean) ** 2 for x in p) / len(p))
-    return {"rate": 1.0 / mean, "mean": mean, "std": std, "max": max(p), "n": len(p)}
+__all__ = ["GraphWatch"]
 
 
 class GraphWatch:
@@ -122,38 +93,3 @@ class GraphWatch:
             out |= {f"{self._twist} <- {self._fq(p)}" for p in self._publishers(self._twist)
                     if p not in answerers}
         return out
-
-
-def odom_covariance(scenario: Scenario) -> tuple[list[float], list[float]]:
-    """Row-major 6x6 (x, y, z, roll, pitch, yaw) pose and twist covariances of ``odom``.
-
-    The pose is the simulation's own state, but the twist that moves it is driven by the
-    sensor noise.  With F' = dF/ds and sigma = sigma(S) evaluated at the initial pose,
-    and the readings s_k = S_k + sigma_k xi_k / sqrt(h) (model-notes, sensor model), the
-    linearised twist v = (F(s_r) + F(s_l)) / 2, omega = (F(s_r) - F(s_l)) / d has::
-
-        var(v) = F'^2 (sigma_r^2 + sigma_l^2) / (4 h)        [m^2/s^2]
-        var(omega) = F'^2 (sigma_r^2 + sigma_l^2) / (d^2 h)  [rad^2/s^2]
-        cov(v, omega) = F'^2 (sigma_r^2 - sigma_l^2) / (2 d h)
-
-    (twist covariance, base frame), and the pose covariance is the per-step increment
-    h^2 var(.) of one Euler step (isotropic in x, y, i.e. an upper bound over headings).
-    z, roll and pitch are exact (planar motion): 0.
-    """
-    h = scenario.step
-    d = scenario.vehicle.wheelbase
-    xr, yr, xl, yl = scenario.vehicle.sensor_positions(*(float(c) for c in scenario.initial_pose))
-    s_r = float(scenario.stimulus.value(xr, yr))
-    s_l = float(scenario.stimulus.value(xl, yl))
-    sig_r2 = float(scenario.noise.sigma(s_r)) ** 2
-    sig_l2 = float(scenario.noise.sigma(s_l)) ** 2
-    fp2 = float(scenario.connection.dF(0.5 * (s_r + s_l))) ** 2
-    var_v = fp2 * (sig_r2 + sig_l2) / (4.0 * h)
-    var_w = fp2 * (sig_r2 + sig_l2) / (d * d * h)
-    cov_vw = fp2 * (sig_r2 - sig_l2) / (2.0 * d * h)
-    twist = [0.0] * 36
-    twist[0], twist[35], twist[5], twist[30] = var_v, var_w, cov_vw, cov_vw
-    pose = [0.0] * 36
-    pose[0] = pose[7] = var_v * h * h
-    pose[35] = var_w * h * h
-    return pose, twist

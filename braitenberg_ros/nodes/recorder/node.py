@@ -31,22 +31,22 @@ from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 
-from .. import __version__
-from ..bags import BagError, BagExistsError, BagWriter
-from ..bags.cdr import header_stamp_ns
-from ..model.scenario import ScenarioError, load_scenario
-from ._main import spin_node
-from .end_of_run import drain, received_all
-from .params import (
+from ... import __version__
+from ...bags import BagError, BagExistsError, BagWriter
+from ...bags.cdr import header_stamp_ns
+from ...model.scenario import ScenarioError, load_scenario
+from ..params import (
     RECORDER_PARAMS,
     _given_overrides,
     declare_node_params,
     declare_string_list,
     given_scenario,
 )
-from .readiness import READY_TOPIC, ReadinessReporter
-from .recorded_episodes import EpisodeFollower
-from .recorder_topics import (
+from ..protocol.readiness import READY_TOPIC, ReadinessReporter
+from ..spin import spin_node
+from .completeness import EpisodeFollower
+from .end_of_run import drain, received_all
+from .subscriptions import (
     CONTRACT_TOPICS,
     RecordedTopic,
     RecordedTopics,
