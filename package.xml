@@ -40,7 +40,7 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
-  <!-- mcap (>= 1.6) has no rosdep key: pip install mcap (README, "Using it from a ROS 2 Jazzy
+  <!-- mcap (>= 1.6) has no rosdep key: pip install mcap (docs/ros.md, "Install into a ROS 2 Jazzy
        installation"). -->
   <exec_depend>domain_coordinator</exec_depend>
   <!-- braitenberg sweep: dask[distributed], pyarrow and xarray have no rosdep key (pip) -->

@@ -8,7 +8,7 @@ libm's scalar routines: about 32 ns per path-step for the exp and sincos of one 
 (measured on the Fig. 3 kernel), and the call keeps LLVM from vectorising the loop over
 the paths.  The polynomials below are plain arithmetic that LLVM vectorises; with them
 the numba backend runs the Fig. 3 ensemble 2.5x (SDE) to 3.4x (sensor) faster than the
-numpy baseline (README, benchmarks/bench_engine.py).
+numpy baseline (docs/performance.md, benchmarks/bench_engine.py).
 
 Accuracy (measured by ``test_engines_kernels.py::test_polynomial_exp_and_sincos_accuracy``
 against numpy's exp, sin and cos on 240 000 arguments, and asserted there)

@@ -7,7 +7,7 @@ Why
     ``steady_clock::now()`` holding the participant's mutex while a receive thread, in a
     discovery callback for another participant's departing reader
     (``MyRTPSParticipantListener::onReaderDiscovery``), waits for that mutex
-    (eProsima/Fast-DDS#6513; gdb backtrace of a stalled controller, README).  It needs a
+    (eProsima/Fast-DDS#6513; gdb backtrace of a stalled controller, docs/ros.md).  It needs a
     discovery callback in flight at the moment the participant is deleted, which is what
     ``ros2 launch`` produces when it stops the simulator, controller and visualizer with
     one SIGINT: each one's departure reaches the others while they delete theirs (about 1

@@ -5,7 +5,7 @@
 
 Raw subscriptions (:mod:`.recorder_topics`) hand the CDR bytes of the contract topics (in
 the node's namespace or each of ``namespaces``) and ``/clock`` to the bag unchanged.
-Parameters are declared through :mod:`.params` (README, "Recorder parameters"); a shared
+Parameters are declared through :mod:`..params` (docs/ros.md, "Recorder parameters"); a shared
 scenario file is validated once, as a whole, and stored in custom_data.  ``use_sim_time``
 defaults to true: ``log_time`` is the last ``/clock`` taken, in queue order with the
 other topics (custom_data ``log_time_clock``).  custom_data ``episodes`` lists the
