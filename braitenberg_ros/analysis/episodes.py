@@ -55,12 +55,16 @@ class Split:
         Odom messages that belong to no episode start message.
     missing_indices : list of int
         Indices absent between the first and the last episode message.
+    idle : int
+        Odom messages after the last episode with the vehicle stopped at its final pose
+        (the simulator idles until stopped): not an episode, not counted as unclaimed.
     """
 
     kept: list[tuple[EpisodeStart, NDArray[np.int64]]] = field(default_factory=list)
     dropped: dict[int, str] = field(default_factory=dict)
     unclaimed: int = 0
     missing_indices: list[int] = field(default_factory=list)
+    idle: int = 0
 
     def describe(self) -> str:
         """Say what was left out, in one sentence ("" if nothing)."""
@@ -90,8 +94,28 @@ _PLACEHOLDER = "__placeholder__"
 _NOWHERE = (math.nan, math.nan, math.nan)
 
 
+def _idle_after(last_end_ns: int, stamps: NDArray[np.int64], poses: NDArray[np.float64]
+                ) -> NDArray[np.bool_]:
+    """Odoms after ``last_end_ns`` that stand still at the pose of the last one up to it.
+
+    After its last episode the simulator keeps publishing odometry with the vehicle
+    stopped (one pose, twist zero) until it is stopped or reset; a next episode without
+    its start message would start at its initial position instead and move.
+    """
+    after = stamps > last_end_ns
+    if not after.any():
+        return after
+    before = np.nonzero(~after)[0]
+    if before.size == 0:
+        return np.zeros_like(after)
+    final = poses[before[-1]]
+    still = np.all(poses[after] == final, axis=1)
+    return after if bool(still.all()) else np.zeros_like(after)
+
+
 def _with_placeholders(
-    valid: list[EpisodeStart], stamps: NDArray[np.int64], h_ns: int, n: int, out: Split
+    valid: list[EpisodeStart], stamps: NDArray[np.int64], h_ns: int, n: int, out: Split,
+    idle: NDArray[np.bool_] | None = None,
 ) -> list[EpisodeStart]:
     """Stand-ins for start messages that are missing where the sim-time grid says where.
 
@@ -110,7 +134,8 @@ def _with_placeholders(
                     out_list.append(EpisodeStart(m, a.t0_ns + (m - a.index) * span,
                                                  {_PLACEHOLDER: "1"}))
                     out.dropped[m] = "no start message; its odometry is not used"
-    if valid and stamps.size and int(stamps.max()) > valid[-1].t0_ns + span:
+    beyond = stamps if idle is None else stamps[~idle]
+    if valid and beyond.size and int(beyond.max()) > valid[-1].t0_ns + span:
         last = valid[-1]
         out_list.append(EpisodeStart(last.index + 1, last.t0_ns + span, {_PLACEHOLDER: "1"}))
         out.dropped[last.index + 1] = "no start message; its odometry is not used"
@@ -172,7 +197,10 @@ def split_episodes(
     if eps:
         present = {e.index for e in eps} | set(out.dropped)
         out.missing_indices = [i for i in range(eps[0].index, eps[-1].index) if i not in present]
-    valid = _with_placeholders(valid, stamps, h_ns, n, out)
+    idle = (_idle_after(valid[-1].t0_ns + n * h_ns, stamps, poses) if valid
+            else np.zeros(stamps.shape, bool))
+    out.idle = int(idle.sum())
+    valid = _with_placeholders(valid, stamps, h_ns, n, out, idle)
     # Claims: stamp -> episodes (in index order) whose grid holds it.
     claims: dict[int, list[int]] = {}
     steps: dict[int, int] = {}
@@ -190,7 +218,9 @@ def split_episodes(
     positions: dict[int, list[int]] = {}
     for p, s in enumerate(stamps.tolist()):
         positions.setdefault(s, []).append(p)
-    out.unclaimed = sum(len(v) for s, v in positions.items() if s not in claims)
+    idle_stamps = set(stamps[idle].tolist())
+    out.unclaimed = sum(len(v) for s, v in positions.items()
+                        if s not in claims and s not in idle_stamps)
     rows = {j: np.full(n + 1, -1, np.int64) for j in range(len(valid))}
     bad: dict[int, str] = {}
     for s, cl in claims.items():

@@ -242,6 +242,8 @@ def write_report(
                            "max_abs_z": chosen["max_abs_z"]},
         "files": ["moments.csv", "theory.csv", "summary.json"],
     }
+    if ens.episodes is not None:
+        summary["episodes"] = ens.episodes
     if plots:
         from .plots import write_plots
 

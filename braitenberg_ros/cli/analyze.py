@@ -25,7 +25,8 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     scenario = load_scenario_arg(args.scenario) if args.scenario else None
     try:
         ens = load_bag_ensemble(args.bag, scenario=scenario, namespace=args.namespace,
-                                skip_damaged=args.skip_damaged)
+                                skip_damaged=args.skip_damaged,
+                                include_irreproducible=args.include_irreproducible)
     except (BagError, ScenarioError) as exc:
         raise CLIError(str(exc)) from None
     log.info("%s: %d episode(s) of %d steps of %g s", args.bag, ens.stats.n,
@@ -58,5 +59,10 @@ def add_analyze(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--skip-damaged", action="store_true",
                    help="analyse a bag with damaged chunks (CRC failed) without them and the "
                    "episodes they held, with a warning (default: refuse it, exit 2)")
+    s.add_argument("--include-irreproducible", action="store_true",
+                   help="keep the episodes the simulator did not call reproducible (lockstep "
+                   "timeouts, refused, conflicting, stray or withheld answers, intruders), "
+                   "labelled in summary.json 'episodes' (default: leave them out, named in a "
+                   "warning)")
     add_closure_option(s)
     s.set_defaults(func=cmd_analyze)

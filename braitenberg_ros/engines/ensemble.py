@@ -86,6 +86,9 @@ class EnsembleResult:
         Which implementation computed it (the numbers agree to round-off).
     source : str
         Where it came from: ``"simulate"``, or the path of the bag it was read from.
+    episodes : dict or None
+        For an ensemble read from a bag: the episodes kept and left out (with why), and
+        where the simulator's verdicts came from (summary.json ``episodes``).
     """
 
     scenario: Scenario
@@ -96,6 +99,7 @@ class EnsembleResult:
     paths: NDArray[np.float64] | None = None
     backend: str = "numpy"
     source: str = "simulate"
+    episodes: dict[str, Any] | None = None
 
     @property
     def n(self) -> int:

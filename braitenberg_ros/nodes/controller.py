@@ -177,8 +177,8 @@ class ControllerNode(Node):
 
     @property
     def published(self) -> dict[str, int]:
-        """Messages published so far on ``cmd_vel`` (``cmd_vel_stamped`` carries as many)."""
-        return {self._pub.topic_name: self.commands}
+        """Messages published so far on ``cmd_vel`` and ``cmd_vel_stamped`` (as many)."""
+        return {self._pub.topic_name: self.commands, self._pub_st.topic_name: self.commands}
 
     def _report_ready(self) -> None:
         """Publish ``~/ready``: both sensor readers and a command writer are matched."""

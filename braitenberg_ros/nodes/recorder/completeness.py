@@ -15,6 +15,10 @@ declared or a stamp arrives.  An episode whose start the recorder missed (it sta
 late) never completes: it is *partial*, listed as such in the bag's custom_data, and the
 analysis leaves it out (``analysis/bag.py`` checks the n + 1 odom stamps itself).
 
+Where the robot's ``episode_end`` topic is recorded too, an episode is complete only once
+its verdict (:class:`~braitenberg_ros.model.contract.EpisodeVerdict`) has been taken as
+well, so a bag finished after N complete episodes holds the N verdicts.
+
 No rclpy here: plain bookkeeping, tested on its own.
 """
 
@@ -24,9 +28,11 @@ import bisect
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
+from ...model.contract import EPISODE, EPISODE_END, ODOM, SENSOR_LEFT, SENSOR_RIGHT, EpisodeVerdict
+
 __all__ = ["EpisodeFollower", "EpisodeTracker", "EpisodeWindow"]
 
-_ODOM, _EPISODE = -1, -2
+_ODOM, _EPISODE, _VERDICT = -1, -2, -3
 
 
 @dataclass
@@ -76,9 +82,14 @@ class EpisodeTracker:
     sensor_topics : int
         How many sensor topics are recorded for this robot (0, 1 or 2); each must hold
         its n readings for an episode to be complete.
+    verdicts : bool
+        Whether the robot's ``episode_end`` is recorded: an episode is then complete only
+        with its verdict.
     """
 
-    def __init__(self, sensor_topics: int = 2) -> None:
+    def __init__(self, sensor_topics: int = 2, *, verdicts: bool = False) -> None:
+        self.needs_verdict = verdicts
+        self.verdicts: dict[int, EpisodeVerdict] = {}
         self._episodes: dict[int, EpisodeWindow] = {}
         self._open: list[EpisodeWindow] = []  # declared, not complete
         self._odom = _Stamps()
@@ -98,6 +109,12 @@ class EpisodeTracker:
         self._episodes[index] = ep
         self._open.append(ep)
         return self._update([ep])
+
+    def verdict(self, verdict: EpisodeVerdict) -> list[int]:
+        """Take an ``episode_end`` message; return the episodes this completed."""
+        self.verdicts.setdefault(verdict.index, verdict)  # latched duplicates are equal
+        ep = self._episodes.get(verdict.index)
+        return self._update([ep]) if ep is not None and not ep.complete else []
 
     def odom(self, stamp_ns: int) -> list[int]:
         """Take an odometry stamp [ns]; return the episodes this completed."""
@@ -124,6 +141,8 @@ class EpisodeTracker:
             if self._odom.count(lo, hi) < ep.n_steps + 1:
                 continue
             lo, hi = ep.sensor_window()
+            if self.needs_verdict and ep.index not in self.verdicts:
+                continue
             if all(s.count(lo, hi) >= ep.n_steps for s in self._sensors):
                 ep.complete = True
                 done.append(ep.index)
@@ -173,14 +192,16 @@ class EpisodeFollower:
         self.trackers: dict[str, EpisodeTracker] = {}
         self._roles: dict[str, tuple[EpisodeTracker, int]] = {}
         for name in sorted(names):
-            if not name.endswith("/odom") or name[: -len("odom")] + "episode" not in names:
+            ns = name[: -len(ODOM)]
+            if not name.endswith("/" + ODOM) or ns + EPISODE not in names:
                 continue
-            ns = name[: -len("odom")]
-            sides = [s for s in ("sensors/left", "sensors/right") if ns + s in names]
-            tracker = EpisodeTracker(len(sides))
+            sides = [s for s in (SENSOR_LEFT, SENSOR_RIGHT) if ns + s in names]
+            tracker = EpisodeTracker(len(sides), verdicts=ns + EPISODE_END in names)
             self.trackers[ns] = tracker
-            self._roles[ns + "odom"] = (tracker, _ODOM)
-            self._roles[ns + "episode"] = (tracker, _EPISODE)
+            self._roles[ns + ODOM] = (tracker, _ODOM)
+            self._roles[ns + EPISODE] = (tracker, _EPISODE)
+            if tracker.needs_verdict:
+                self._roles[ns + EPISODE_END] = (tracker, _VERDICT)
             for i, side in enumerate(sides):
                 self._roles[ns + side] = (tracker, i)
 
@@ -192,6 +213,21 @@ class EpisodeFollower:
         """Whether ``topic`` is a followed robot's ``episode`` topic."""
         role = self._roles.get(topic)
         return role is not None and role[1] == _EPISODE
+
+    def is_verdict_topic(self, topic: str) -> bool:
+        """Whether ``topic`` is a followed robot's ``episode_end`` topic."""
+        role = self._roles.get(topic)
+        return role is not None and role[1] == _VERDICT
+
+    def verdict(self, topic: str, verdict: EpisodeVerdict) -> bool:
+        """Take a verdict on ``topic``; return whether an episode was completed."""
+        return bool(self._roles[topic][0].verdict(verdict))
+
+    def verdicts(self) -> dict[str, dict[str, dict[str, object]]]:
+        """Per namespace: episode index -> ``reproducible`` and ``verdict`` (one line)."""
+        return {ns: {str(i): {"reproducible": v.reproducible, "verdict": v.describe()}
+                     for i, v in sorted(t.verdicts.items())}
+                for ns, t in self.trackers.items() if t.needs_verdict}
 
     def episode(self, topic: str, index: int, t0_ns: int, n_steps: int, step_s: float) -> bool:
         """Take an episode start on ``topic``; return whether an episode was completed."""

@@ -30,11 +30,19 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
 from rclpy.task import Future
+from std_msgs.msg import String
 
 from ... import __version__
 from ...bags import BagError, BagExistsError, BagWriter
 from ...bags.cdr import header_stamp_ns
-from ...model.scenario import ScenarioError, load_scenario
+from ...model.contract import (
+    SCENARIO,
+    TOPIC_TYPES,
+    EpisodeStart,
+    EpisodeVerdict,
+    MessageError,
+)
+from ...model.scenario import Scenario, ScenarioError, load_scenario
 from ..params import (
     RECORDER_PARAMS,
     _given_overrides,
@@ -161,6 +169,7 @@ max_bag_duration, scenario_file, episodes : optional
         data = self._custom_data(p["scenario_file"])
         data.update(custom_data or {})
         self._quota = int(p["episodes"])
+        self._ran: dict[str, Scenario] = {}  # namespace -> scenario its simulator runs
         self._sim_time = bool(self.get_parameter("use_sim_time").value)
 
         self._handles: dict[str, int] = {}
@@ -231,19 +240,12 @@ max_bag_duration, scenario_file, episodes : optional
         self._counts[t.name] += 1
         if self._episodes.follows(t.name):
             self._track(t.name, data, stamp)
+        elif t.name.endswith("/" + SCENARIO) and t.type_name == TOPIC_TYPES[SCENARIO]:
+            self._take_scenario(t.name, data)
 
     def _track(self, topic: str, data: bytes, stamp: int | None) -> None:
-        if self._episodes.is_episode_topic(topic):
-            msg = deserialize_message(data, DiagnosticArray)
-            try:
-                values = {kv.key: kv.value for s in msg.status for kv in s.values}
-                t0 = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-                done = self._episodes.episode(topic, int(values["episode"]), t0,
-                                              int(values["n_steps"]), float(values["step"]))
-            except (KeyError, ValueError) as exc:
-                self.get_logger().warning(f"{topic}: episode message not understood ({exc}): "
-                                          "its episode is not followed")
-                return
+        if self._episodes.is_episode_topic(topic) or self._episodes.is_verdict_topic(topic):
+            done = self._track_episode_message(topic, data)
         elif stamp is None:
             return
         else:
@@ -252,6 +254,62 @@ max_bag_duration, scenario_file, episodes : optional
                 and self._episodes.all_have(self._quota)):
             self._finish_timer = self.create_timer(FINISH_GRACE, self._finish,
                                                    clock=self._steady)
+
+    def _track_episode_message(self, topic: str, data: bytes) -> bool:
+        """Follow an episode start or verdict; return whether it completed an episode."""
+        msg = deserialize_message(data, DiagnosticArray)
+        values = {kv.key: kv.value for s in msg.status for kv in s.values}
+        try:
+            if self._episodes.is_verdict_topic(topic):
+                verdict = EpisodeVerdict.from_values(values, f"{topic} message")
+                if not verdict.reproducible:
+                    self.get_logger().warning(f"{topic}: episode {verdict.index} "
+                                              f"{verdict.describe()}: recorded as such")
+                return self._episodes.verdict(topic, verdict)
+            t0 = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            start = EpisodeStart.from_values(values, f"{topic} message")
+            return self._episodes.episode(topic, start.index, t0, start.n_steps, start.step)
+        except (MessageError, ValueError) as exc:
+            self.get_logger().warning(f"{topic}: message not understood ({exc}): its "
+                                      "episode is not followed")
+            return False
+
+    def _take_scenario(self, topic: str, data: bytes) -> None:
+        """Store the scenario a simulator says it runs (``scenario``, latched)."""
+        text = deserialize_message(data, String).data
+        ns = topic[: -len(SCENARIO)]
+        try:
+            ran = Scenario.from_yaml_text(text, f"{topic} message")
+        except ScenarioError as exc:
+            self.get_logger().error(f"{topic}: not a scenario ({exc}); not stored")
+            return
+        if ns in self._ran and self._ran[ns].params == ran.params:
+            return
+        self._ran[ns] = ran
+        if self.scenario is not None and ran.params != self.scenario.params:
+            self.get_logger().warning(
+                f"the simulator in {ns} runs another scenario than this recorder was given "
+                f"({self._scenario_diff(ran)}): the bag stores the simulator's")
+        elif self.scenario is None:
+            self.get_logger().info(f"scenario of {ns} taken from {topic}")
+
+    def _scenario_diff(self, ran: Scenario) -> str:
+        mine, theirs = self.scenario.params, ran.params
+        keys = [k for k in sorted(set(mine) | set(theirs)) if mine.get(k) != theirs.get(k)]
+        return ", ".join(f"{k}: {mine.get(k)!r} given, {theirs.get(k)!r} run" for k in keys[:4])
+
+    def _ran_custom_data(self) -> dict[str, str]:
+        """custom_data entries for the scenarios the simulators said they run."""
+        if not self._ran:
+            return {}
+        scenarios = list(self._ran.values())
+        first = scenarios[0]
+        data = {"scenario": first.to_yaml(), "seed": str(first.seed),
+                "scenario_source": "published by the simulator"}
+        for ns, scn in self._ran.items():
+            if scn.params != first.params:
+                data[f"scenario {ns}"] = scn.to_yaml()
+        return data
 
     def _finish(self) -> None:
         """Finish the bag: ``episodes`` complete episodes are recorded."""
@@ -337,9 +395,11 @@ max_bag_duration, scenario_file, episodes : optional
         episodes = self.episodes_recorded()
         try:
             writer.update_custom_data({
+                **self._ran_custom_data(),
                 **(custom_data or {}),
                 "message_counts": ",".join(f"{k}={v}" for k, v in self._counts.items()),
-                "episodes": json.dumps(episodes, sort_keys=True)})
+                "episodes": json.dumps(episodes, sort_keys=True),
+                "episode_verdicts": json.dumps(self._episodes.verdicts(), sort_keys=True)})
         finally:
             writer.close()
         ok = self.context.ok()

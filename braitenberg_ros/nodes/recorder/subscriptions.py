@@ -26,6 +26,8 @@ from rclpy.qos import HistoryPolicy, QoSProfile
 from rclpy.subscription import Subscription
 
 from ...bags.cdr import header_stamp_ns
+from ...model import contract as topic
+from ...model.contract import TOPIC_TYPES
 from ..qos import (
     CLOCK_QOS,
     CMD_VEL_QOS,
@@ -33,20 +35,23 @@ from ..qos import (
     ODOM_QOS,
     RECORD_DEPTH,
     SENSOR_QOS,
+    STATUS_QOS,
     adapt_qos,
     qos_compatible,
 )
 
 __all__ = ["CONTRACT_TOPICS", "RecordedTopic", "RecordedTopics", "expand_names"]
 
-#: Contract topics (relative names): type and the QoS their publishers offer.
+#: Contract topics (relative names, :mod:`braitenberg_ros.model.contract`): type and the
+#: QoS their publishers offer.  ``cmd_vel_stamped`` holds the answers that drove each
+#: lockstep step; ``episode_end`` and ``scenario`` what the simulator knows of the run.
 CONTRACT_TOPICS: dict[str, tuple[str, QoSProfile]] = {
-    "sensors/left": ("sensor_msgs/msg/Illuminance", SENSOR_QOS),
-    "sensors/right": ("sensor_msgs/msg/Illuminance", SENSOR_QOS),
-    "cmd_vel": ("geometry_msgs/msg/Twist", CMD_VEL_QOS),
-    "odom": ("nav_msgs/msg/Odometry", ODOM_QOS),
-    "episode": ("diagnostic_msgs/msg/DiagnosticArray", EPISODE_QOS),
-    "/clock": ("rosgraph_msgs/msg/Clock", CLOCK_QOS),
+    name: (TOPIC_TYPES[name], qos) for name, qos in (
+        (topic.SENSOR_LEFT, SENSOR_QOS), (topic.SENSOR_RIGHT, SENSOR_QOS),
+        (topic.CMD_VEL, CMD_VEL_QOS), (topic.CMD_VEL_STAMPED, CMD_VEL_QOS),
+        (topic.ODOM, ODOM_QOS), (topic.EPISODE, EPISODE_QOS),
+        (topic.EPISODE_END, EPISODE_QOS), (topic.SCENARIO, STATUS_QOS),
+        (topic.CLOCK, CLOCK_QOS))
 }
 
 #: ``on_message(topic, cdr_bytes, header_stamp_ns_or_None)``.

@@ -37,12 +37,13 @@ import collections
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from enum import StrEnum
 from typing import Protocol
 
 import numpy as np
 
+from ...model.contract import EpisodeVerdict
 from ...model.dynamics import integrate_pose, sensor_readings
 from ...model.rng import stream
 from ...model.scenario import Scenario
@@ -149,6 +150,12 @@ class EpisodeRecord:
     def reproducible(self) -> bool:
         """No timeout, refused command or conflict: the episode equals the batch model."""
         return self.counts.reproducible
+
+    def verdict(self, n_steps: int) -> EpisodeVerdict:
+        """Return the verdict the end message carries (``n_steps``: the scenario's)."""
+        return EpisodeVerdict(index=self.index, steps=self.steps, n_steps=n_steps,
+                              aborted=self.aborted, counts=asdict(self.counts),
+                              intruders=self.intruders, t_end=self.t_end)
 
     @property
     def lockstep_timeouts(self) -> int:

@@ -14,7 +14,12 @@ Publishes (relative names, so a namespace gives several robots; QoS in :mod:`.qo
   per domain is the time source); the simulator steps from steady-clock timers;
 * ``episode`` (diagnostic_msgs/msg/DiagnosticArray, latched) -- one message per episode
   start: ``episode``, ``seed``, ``x0``, ``y0``, ``theta0``, ``step``, ``n_steps``,
-  ``t_start``, ``mode``.
+  ``t_start``, ``mode`` (:class:`~braitenberg_ros.model.contract.EpisodeStart`);
+* ``episode_end`` (the same type, latched) -- one message per episode end, stamped with its
+  last step: its verdict, ``reproducible`` and why not (lockstep timeouts, refused,
+  conflicting, stray or withheld answers, intruders; :class:`~braitenberg_ros.model.
+  contract.EpisodeVerdict`), so that the bag and ``analyze`` know what the simulator knew;
+* ``scenario`` (std_msgs/msg/String, latched) -- the scenario being run, as a scenario file.
 
 Subscribes, by mode (parameter ``mode``):
 
@@ -251,12 +256,13 @@ class SimulatorNode(Node):
         self._check_graph()
         if self._watch.episode:
             record = replace(record, intruders=tuple(sorted(self._watch.episode)))
+        verdict = record.verdict(self.scenario.n_steps)
+        self._out.verdict(round(record.t_end * S_TO_NS), verdict)
         for cb in self._episode_callbacks:
             cb(record)
-        if not record.reproducible or record.counts.ignored:
+        if not verdict.reproducible or record.counts.ignored:
             self.get_logger().warning(
-                f"episode {record.index}: {record.counts.describe()}"
-                + ("" if record.reproducible else ": NOT REPRODUCIBLE"))
+                f"episode {record.index}: {record.counts.describe()}: {verdict.describe()}")
         if self.loop.done:
             self.get_logger().info(f"done: {self.loop.episodes_done} episode(s), "
                                    f"{self.loop.steps} steps")

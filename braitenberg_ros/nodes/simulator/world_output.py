@@ -1,5 +1,8 @@
 # SPDX-License-Identifier: Apache-2.0
-"""The simulator's publishers: sensors, odom, /clock and episode messages, serialised fast.
+"""The simulator's publishers: sensors, odom, /clock, episode messages, the scenario.
+
+The episode start and end (verdict) messages and the latched scenario say what ran, so a
+recorder started on its own, with no or another params file, stores what really happened.
 
 Per-step messages are serialised once (:mod:`braitenberg_ros.bags.cdr`) and only their
 changing fields rewritten (publishing bytes skips rclpy's per-call conversion of the whole
@@ -16,11 +19,13 @@ from rclpy.constants import S_TO_NS
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Illuminance
-from std_msgs.msg import Header
+from std_msgs.msg import Header, String
 
 from ...bags.cdr import CdrTemplate
+from ...model import contract as topic
+from ...model.contract import EpisodeStart, EpisodeVerdict
 from ...model.scenario import Scenario
-from ..qos import CLOCK_QOS, EPISODE_QOS, ODOM_QOS, SENSOR_QOS
+from ..qos import CLOCK_QOS, EPISODE_QOS, ODOM_QOS, SENSOR_QOS, STATUS_QOS
 
 __all__ = ["WorldOutput", "odom_covariance"]
 
@@ -41,13 +46,16 @@ class WorldOutput:
     def __init__(self, node: Node, scenario: Scenario, *, publish_clock: bool) -> None:
         self._node = node
         self._scenario = scenario
-        self.counts = {"pairs": 0, "poses": 0, "clock": 0, "episodes": 0}
-        self.pub_r = node.create_publisher(Illuminance, "sensors/right", SENSOR_QOS)
-        self.pub_l = node.create_publisher(Illuminance, "sensors/left", SENSOR_QOS)
-        self.pub_odom = node.create_publisher(Odometry, "odom", ODOM_QOS)
-        self.pub_clock = (node.create_publisher(ClockMsg, "/clock", CLOCK_QOS)
+        self.counts = {"pairs": 0, "poses": 0, "clock": 0, "episodes": 0, "verdicts": 0}
+        self.pub_r = node.create_publisher(Illuminance, topic.SENSOR_RIGHT, SENSOR_QOS)
+        self.pub_l = node.create_publisher(Illuminance, topic.SENSOR_LEFT, SENSOR_QOS)
+        self.pub_odom = node.create_publisher(Odometry, topic.ODOM, ODOM_QOS)
+        self.pub_clock = (node.create_publisher(ClockMsg, topic.CLOCK, CLOCK_QOS)
                           if publish_clock else None)
-        self.pub_episode = node.create_publisher(DiagnosticArray, "episode", EPISODE_QOS)
+        self.pub_episode = node.create_publisher(DiagnosticArray, topic.EPISODE, EPISODE_QOS)
+        self.pub_verdict = node.create_publisher(DiagnosticArray, topic.EPISODE_END, EPISODE_QOS)
+        self.pub_scenario = node.create_publisher(String, topic.SCENARIO, STATUS_QOS)
+        self.pub_scenario.publish(String(data=scenario.to_yaml()))
         stamp = {"sec": ("header.stamp.sec", "i"), "nsec": ("header.stamp.nanosec", "I")}
         sensor = {**stamp, "s": ("illuminance", "d"), "var": ("variance", "d")}
         odom = Odometry()
@@ -73,7 +81,8 @@ class WorldOutput:
         """Messages published so far, per fully qualified topic name."""
         n = self.counts
         out = {self.pub_r.topic_name: n["pairs"], self.pub_l.topic_name: n["pairs"],
-               self.pub_odom.topic_name: n["poses"], self.pub_episode.topic_name: n["episodes"]}
+               self.pub_odom.topic_name: n["poses"], self.pub_episode.topic_name: n["episodes"],
+               self.pub_verdict.topic_name: n["verdicts"], self.pub_scenario.topic_name: 1}
         if self.pub_clock is not None:
             out[self.pub_clock.topic_name] = n["clock"]
         return out
@@ -81,18 +90,31 @@ class WorldOutput:
     def episode(self, index: int, t_ns: int, mode: str) -> None:
         """Publish the latched start message of episode ``index`` at sim time ``t_ns``."""
         scn = self._scenario
+        x0, y0, th0 = (float(c) for c in scn.initial_pose)
+        start = EpisodeStart(index=index, seed=scn.seed, initial_pose=(x0, y0, th0),
+                             step=scn.step, n_steps=scn.n_steps, t_start=t_ns / S_TO_NS,
+                             mode=str(mode))
+        self.pub_episode.publish(self._diagnostic(
+            t_ns, DiagnosticStatus.OK, "episode", f"episode {index} start", start.to_values()))
+        self.counts["episodes"] += 1
+
+    def verdict(self, t_ns: int, verdict: EpisodeVerdict) -> None:
+        """Publish the latched end message of an episode: its verdict, at sim time ``t_ns``."""
+        level = DiagnosticStatus.OK if verdict.reproducible else DiagnosticStatus.ERROR
+        self.pub_verdict.publish(self._diagnostic(
+            t_ns, level, "episode_end", f"episode {verdict.index} end: {verdict.describe()}",
+            verdict.to_values()))
+        self.counts["verdicts"] += 1
+
+    def _diagnostic(self, t_ns: int, level: bytes, what: str, text: str,
+                    values: dict[str, str]) -> DiagnosticArray:
         msg = DiagnosticArray()
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(t_ns, S_TO_NS)
-        x0, y0, th0 = scn.initial_pose
-        values = {"episode": index, "seed": scn.seed, "x0": repr(x0), "y0": repr(y0),
-                  "theta0": repr(th0), "step": repr(scn.step), "n_steps": scn.n_steps,
-                  "t_start": repr(t_ns / S_TO_NS), "mode": mode}
         fq = self._node.get_fully_qualified_name()
         msg.status = [DiagnosticStatus(
-            level=DiagnosticStatus.OK, name=f"{fq}: episode", message=f"episode {index} start",
-            hardware_id=fq, values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])]
-        self.pub_episode.publish(msg)
-        self.counts["episodes"] += 1
+            level=level, name=f"{fq}: {what}", message=text, hardware_id=fq,
+            values=[KeyValue(key=k, value=v) for k, v in values.items()])]
+        return msg
 
     def pose(self, t_ns: int, pose: tuple[float, float, float], twist: tuple[float, float]) -> None:
         """/clock (if published) and odom at ``t_ns``: pose (x, y, theta), twist (v, omega)."""
