@@ -96,5 +96,7 @@ setup(
             "braitenberg-recorder = braitenberg_ros.nodes.recorder:main",
             "braitenberg-visualizer = braitenberg_ros.nodes.visualizer:main",
         ],
+        # fixtures for launch-free tests of a user's controller (braitenberg_ros.testing)
+        "pytest11": ["braitenberg_ros = braitenberg_ros.testing.plugin"],
     },
 )

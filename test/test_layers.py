@@ -21,7 +21,8 @@ ALLOWED = {
     "nodes": {"model", "bags", "engines"},
     "analysis": {"model", "engines", "theory", "bags"},
     "sweeps": {"model", "engines", "theory", "analysis"},
-    "cli": {"model", "engines", "theory", "bags", "nodes", "analysis", "sweeps"},
+    "cli": {"model", "engines", "theory", "bags", "nodes", "analysis", "sweeps", "testing"},
+    "testing": {"model", "engines", "bags", "nodes", "analysis"},
 }
 NO_RCLPY = {"model", "engines", "theory", "analysis", "sweeps"}
 
@@ -88,7 +89,6 @@ NODE_ROOMS = {
     "controller": {"protocol"},
     "visualizer": {"protocol"},
     "runner": {"protocol", "simulator", "recorder", "controller"},
-    "testing": {"protocol", "simulator", "recorder", "controller", "runner"},
 }
 NODE_FILES = [p for p in sorted((PKG / "nodes").rglob("*.py"))]
 

@@ -82,6 +82,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     scenario = load_scenario_arg(args.scenario, overrides)
     out = Path(args.out)
     check_out_dir(out, False, new=True)
+    controller = _controller(args.controller)
     check = speed_check(scenario)
     if check.problems:
         if not args.allow_irreproducible:
@@ -94,10 +95,23 @@ def cmd_run(args: argparse.Namespace) -> int:
         log.info("ROS domain %d (%s; discovery %s)", domain,
                  "given" if args.domain_id is not None else "reserved for this run",
                  args.discovery)
-        return _run(args, scenario, out, domain)
+        return _run(args, scenario, out, domain, controller)
 
 
-def _run(args: argparse.Namespace, scenario: Any, out: Path, domain: int) -> int:
+def _controller(spec: str | None) -> Any:
+    """Resolve the ``--controller MODULE:FACTORY`` factory (None: the package's own)."""
+    if spec is None:
+        return None
+    from ..testing import load_factory
+
+    try:
+        return load_factory(spec)
+    except ValueError as exc:
+        raise CLIError(str(exc)) from None
+
+
+def _run(args: argparse.Namespace, scenario: Any, out: Path, domain: int,
+         controller: Any) -> int:
     import rclpy
     from rclpy.context import Context
     from rclpy.signals import SignalHandlerOptions
@@ -145,7 +159,8 @@ def _run(args: argparse.Namespace, scenario: Any, out: Path, domain: int) -> int
                 parameter_overrides=scenario_overrides(scenario),
                 compression=args.compression, flush_interval=args.flush_interval,
                 custom_data={"command": "braitenberg run", "episodes_requested": str(args.episodes),
-                             "scenario_file_path": str(args.scenario), "robots": str(args.robots)},
+                             "scenario_file_path": str(args.scenario), "robots": str(args.robots),
+                "controller": args.controller or "braitenberg_ros.nodes.controller:ControllerNode"},
             )
         except (RecorderError, BagError, ScenarioError) as exc:
             raise CLIError(str(exc)) from None
@@ -156,7 +171,7 @@ def _run(args: argparse.Namespace, scenario: Any, out: Path, domain: int) -> int
         res = run(scenario, args.episodes, context=ctx, extra_nodes=[rec],
                   executor=args.executor or DEFAULT_EXECUTOR, progress=progress,
                   namespace=args.namespace, robots=args.robots,
-                  wait_for=[rec.get_fully_qualified_name()])
+                  wait_for=[rec.get_fully_qualified_name()], controller=controller)
         # Finish the bag even if a signal comes again now.
         for s in STOP_SIGNALS:
             signal.signal(s, signal.SIG_IGN)
@@ -239,6 +254,11 @@ def add_run(sub: argparse._SubParsersAction) -> None:
                    help="vehicles, each in <namespace>/robot<r> with the same scenario and "
                    "seed, robot0 the time source, all in one bag (analyze --namespace "
                    "/robot<r>); default 1, in <namespace> itself")
+    s.add_argument("--controller", metavar="MODULE:FACTORY", default=None,
+                   help="your own controller: FACTORY(context=, namespace=, "
+                   "parameter_overrides=) -> rclpy Node, importable from MODULE, answering "
+                   "each sensor pair on cmd_vel_stamped with its stamp (default: the package's "
+                   "vehicle 3a controller); recorded in the bag's custom_data")
     s.add_argument("--domain-id", type=int_option(0, 232), default=None,
                    help="ROS domain id, 0 to 232 (default: a free domain reserved for this run "
                    "with domain_coordinator; it is logged)")

@@ -33,8 +33,9 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 import rclpy
+from rclpy.clock import Clock, ClockType
 from rclpy.context import Context
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -50,6 +51,7 @@ from .spin import spin_until
 
 __all__ = [
     "DEFAULT_EXECUTOR",
+    "ControllerFactory",
     "EpisodeRecord",
     "NodeFactory",
     "ProgressCallback",
@@ -67,6 +69,10 @@ ProgressCallback = Callable[[int, int], None]
 
 #: An extra node, or a factory ``factory(context) -> Node`` building one on the run's context.
 NodeFactory = Node | Callable[[Context], Node]
+
+#: Builds a robot's controller: ``factory(context=, namespace=, parameter_overrides=) -> Node``
+#: (:class:`~braitenberg_ros.nodes.controller.ControllerNode` itself is one).
+ControllerFactory = Callable[..., Node]
 
 
 def robot_namespaces(namespace: str, robots: int) -> tuple[str, ...]:
@@ -182,6 +188,7 @@ def run(
     domain_id: int | None = None,
     timeout: float | None = None,
     drain_timeout: float = 10.0,
+    controller: ControllerFactory | None = None,
 ) -> RunResult:
     """Run ``episodes`` lockstep episodes of ``scenario`` in this process.
 
@@ -231,6 +238,12 @@ def run(
     drain_timeout : float
         At most this long [s] for the extra nodes to take the last messages (see
         ``RunResult.drained``).
+    controller : callable, optional
+        Builds each robot's controller in place of :class:`ControllerNode`:
+        ``controller(context=..., namespace=..., parameter_overrides=...) -> Node`` (the
+        class itself, or any factory with those keywords).  It must answer each sensor pair
+        on ``cmd_vel_stamped`` with the pair's stamp (lockstep); the run is then judged like
+        any other (``RunResult.reproducible``, the episodes' verdicts).
 
     Returns
     -------
@@ -249,131 +262,175 @@ def run(
         raise ValueError(f"robots must be >= 1, got {robots!r}")
     if seed is not None:
         scenario = scenario.replace(seed=int(seed))
-    namespaces = robot_namespaces(namespace, robots)
     own_context = context is None
-    if own_context:
+    if context is None:
         context = Context()
         rclpy.init(context=context, domain_id=domain_id)
-    wall0 = time.perf_counter()
-    done: list[list[EpisodeRecord]] = [[] for _ in namespaces]
-    total = robots * episodes * scenario.n_steps
-    built: list[Node] = []
-    extras: list[Node] = []
-    drainers: list[Node] = []
-    published: dict[str, int] = {}
-    ex = None
-    interrupted = timed_out = False
-    drained = True
-    deadline = None if timeout is None else time.monotonic() + timeout
-    sims: list[SimulatorNode] = []
-    ctrls: list[ControllerNode] = []
-
-    def steps_done() -> int:
-        return sum(len(d) for d in done) * scenario.n_steps + sum(
-            s.step_in_episode for s in sims if not s.finished.done())
-
+    lockstep = _Lockstep(scenario, episodes, robot_namespaces(namespace, robots), context,
+                         progress=progress, controller=controller or ControllerNode)
     try:
-        ex = make_executor(executor, context)
+        lockstep.spin(executor, extra_nodes, keep_paths=keep_paths, wait_for=wait_for,
+                      deadline=None if timeout is None else time.monotonic() + timeout,
+                      drain_timeout=drain_timeout)
+    finally:
+        lockstep.tear_down()
+        if own_context:
+            rclpy.try_shutdown(context=context)
+    return lockstep.result(executor, timeout)
+
+
+class _Lockstep:
+    """One run of :func:`run`: build the nodes, spin until done, collect the result."""
+
+    def __init__(self, scenario: Scenario, episodes: int, namespaces: tuple[str, ...],
+                 context: Context, *, progress: ProgressCallback | None,
+                 controller: ControllerFactory) -> None:
+        self.scenario, self.episodes, self.namespaces = scenario, episodes, namespaces
+        self.context, self.progress, self.controller = context, progress, controller
+        self.wall0 = time.perf_counter()
+        self.done: list[list[EpisodeRecord]] = [[] for _ in namespaces]
+        self.total = len(namespaces) * episodes * scenario.n_steps
+        self.built: list[Node] = []
+        self.sims: list[SimulatorNode] = []
+        self.ctrls: list[Node] = []
+        self.published: dict[str, int] = {}
+        self.ex: Executor | None = None
+        self.interrupted = self.timed_out = False
+        self.drained = True
+        self.drainers: list[Node] = []
+
+    # ---- build -------------------------------------------------------------------------
+    def _steps_done(self) -> int:
+        return sum(len(d) for d in self.done) * self.scenario.n_steps + sum(
+            s.step_in_episode for s in self.sims if not s.finished.done())
+
+    def _add_extras(self, extra_nodes: Iterable[NodeFactory]) -> None:
+        extras = []
         for item in extra_nodes:
-            node = item if isinstance(item, Node) else item(context)
+            node = item if isinstance(item, Node) else item(self.context)
             if not isinstance(item, Node):
-                built.append(node)
+                self.built.append(node)
             extras.append(node)
-            ex.add_node(node)
-        drainers = [n for n in extras if callable(getattr(n, "received_all", None))]
-        for r, ns in enumerate(namespaces):
-            overrides = scenario_overrides(scenario, mode="lockstep", episodes=int(episodes))
-            ctrl = ControllerNode(context=context, namespace=ns or None,
-                                  parameter_overrides=overrides)
-            built.append(ctrl)
-            ctrls.append(ctrl)
-            overrides += [Parameter("publish_clock", value=r == 0),
-                          Parameter("exit_when_done", value=True)]
-            if wait_for:
-                overrides.append(Parameter("wait_for", value=list(wait_for)))
-            sim = SimulatorNode(context=context, namespace=ns or None,
-                                parameter_overrides=overrides, record_paths=keep_paths)
-            built.append(sim)
-            sims.append(sim)
+            self.ex.add_node(node)
+        self.drainers = [n for n in extras if callable(getattr(n, "received_all", None))]
 
-            def on_end(end: EpisodeRecord, mine: list[EpisodeRecord] = done[r]) -> None:
-                if end.aborted:
-                    return
-                mine.append(end)
-                if progress is not None:
-                    progress(steps_done(), total)
+    def _add_robot(self, r: int, ns: str, *, keep_paths: bool, wait_for: Sequence[str]) -> None:
+        overrides = scenario_overrides(self.scenario, mode="lockstep", episodes=self.episodes)
+        ctrl = self.controller(context=self.context, namespace=ns or None,
+                               parameter_overrides=list(overrides))
+        self.built.append(ctrl)
+        self.ctrls.append(ctrl)
+        overrides += [Parameter("publish_clock", value=r == 0),
+                      Parameter("exit_when_done", value=True)]
+        if wait_for:
+            overrides.append(Parameter("wait_for", value=list(wait_for)))
+        sim = SimulatorNode(context=self.context, namespace=ns or None,
+                            parameter_overrides=overrides, record_paths=keep_paths)
+        self.built.append(sim)
+        self.sims.append(sim)
 
-            sim.add_episode_callback(on_end)
-        if progress is not None:
-            sims[0].create_timer(0.1, lambda: progress(steps_done(), total),
-                                 clock=sims[0]._steady)
-        for node in (*ctrls, *sims):
-            ex.add_node(node)
-        # One future for all simulators: the executor then spins in its own loop (a
-        # predicate would return to Python after every callback).
+        def on_end(end: EpisodeRecord, mine: list[EpisodeRecord] = self.done[r]) -> None:
+            if end.aborted:
+                return
+            mine.append(end)
+            if self.progress is not None:
+                self.progress(self._steps_done(), self.total)
+
+        sim.add_episode_callback(on_end)
+
+    def _all_finished(self) -> Future:
+        """One future for all simulators: the executor then spins in its own loop."""
         finished = Future()
 
         def on_finished(_: Future) -> None:
-            if not finished.done() and all(s.finished.done() for s in sims):
+            if not finished.done() and all(s.finished.done() for s in self.sims):
                 finished.set_result(True)
 
-        for sim in sims:
+        for sim in self.sims:
             sim.finished.add_done_callback(on_finished)
-        # Bounded slices, never timeout_sec=None: see _main (EventsExecutor, rclpy 7.1).
-        spin_until(ex, finished, deadline, context=context)
-        if not context.ok():
-            interrupted = True
-        elif not all(s.finished.done() for s in sims):
-            timed_out = True
-            sims[0].get_logger().error(
-                f"run timed out after {timeout} s with {sum(map(len, done))}/"
-                f"{robots * episodes} episodes")
-        published = _published(sims, ctrls)
-        if drainers and not interrupted:
-            drained = spin_until(
-                ex, lambda: all(n.received_all(published) for n in drainers),
-                time.monotonic() + drain_timeout, context=context,
-            )
-            if not drained:
-                sims[0].get_logger().warning(
-                    f"extra nodes did not receive everything published within "
-                    f"{drain_timeout:g} s"
-                )
-    except (KeyboardInterrupt, ExternalShutdownException):
-        interrupted = True
-    except _rclpy.RCLError:
-        # a shutdown racing the executor's wait-set construction: an interruption
-        if context.ok():
-            raise
-        interrupted = True
-    finally:
-        if sims:
-            published = _published(sims, ctrls)
-        if ex is not None:
-            for node in built:
-                ex.remove_node(node)
-            ex.shutdown()
-        for node in built:
+        return finished
+
+    # ---- spin --------------------------------------------------------------------------
+    def spin(self, executor: str, extra_nodes: Iterable[NodeFactory], *, keep_paths: bool,
+             wait_for: Sequence[str], deadline: float | None, drain_timeout: float) -> None:
+        """Build every node, spin until the simulators finish, then drain the extra nodes."""
+        try:
+            self.ex = make_executor(executor, self.context)
+            self._add_extras(extra_nodes)
+            for r, ns in enumerate(self.namespaces):
+                self._add_robot(r, ns, keep_paths=keep_paths, wait_for=wait_for)
+            if self.progress is not None:
+                progress, total = self.progress, self.total
+                self.sims[0].create_timer(0.1, lambda: progress(self._steps_done(), total),
+                                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+            for node in (*self.ctrls, *self.sims):
+                self.ex.add_node(node)
+            # Bounded slices, never timeout_sec=None: see spin (EventsExecutor, rclpy 7.1).
+            spin_until(self.ex, self._all_finished(), deadline, context=self.context)
+            self._after_spin()
+            if self.drainers and not self.interrupted:
+                self._drain(drain_timeout)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            self.interrupted = True
+        except _rclpy.RCLError:
+            # a shutdown racing the executor's wait-set construction: an interruption
+            if self.context.ok():
+                raise
+            self.interrupted = True
+
+    def _after_spin(self) -> None:
+        if not self.context.ok():
+            self.interrupted = True
+        elif not all(s.finished.done() for s in self.sims):
+            self.timed_out = True
+            self.sims[0].get_logger().error(
+                f"run timed out with {sum(map(len, self.done))}/"
+                f"{len(self.namespaces) * self.episodes} episodes")
+        self.published = _published(self.sims, self.ctrls)
+
+    def _drain(self, drain_timeout: float) -> None:
+        published = self.published
+        self.drained = spin_until(
+            self.ex, lambda: all(n.received_all(published) for n in self.drainers),
+            time.monotonic() + drain_timeout, context=self.context,
+        )
+        if not self.drained:
+            self.sims[0].get_logger().warning(
+                f"extra nodes did not receive everything published within {drain_timeout:g} s")
+
+    # ---- collect -----------------------------------------------------------------------
+    def tear_down(self) -> None:
+        """Destroy the nodes this run built (and the executor)."""
+        if self.sims:
+            self.published = _published(self.sims, self.ctrls)
+        if self.ex is not None:
+            for node in self.built:
+                self.ex.remove_node(node)
+            self.ex.shutdown()
+        for node in self.built:
             node.destroy_node()
-        if own_context:
-            rclpy.try_shutdown(context=context)
-    counts = AnswerCounts()
-    for sim in sims:
-        for f in fields(counts):
-            setattr(counts, f.name, getattr(counts, f.name) + getattr(sim.loop.counts, f.name))
-    return RunResult(
-        scenario=scenario, seed=scenario.seed, executor=executor,
-        episodes=tuple(e for d in done for e in d), requested=robots * episodes,
-        wall_time=time.perf_counter() - wall0,
-        interrupted=interrupted, timed_out=timed_out and not interrupted,
-        published=published, drained=drained and not (interrupted and drainers),
-        counts=counts, intruders=tuple(sorted(set().union(*(s.intruders for s in sims)))),
-        namespaces=namespaces,
-    )
+
+    def result(self, executor: str, timeout: float | None) -> RunResult:
+        """Return the :class:`RunResult` of the run."""
+        counts = AnswerCounts()
+        for sim in self.sims:
+            for f in fields(counts):
+                setattr(counts, f.name,
+                        getattr(counts, f.name) + getattr(sim.loop.counts, f.name))
+        return RunResult(
+            scenario=self.scenario, seed=self.scenario.seed, executor=executor,
+            episodes=tuple(e for d in self.done for e in d),
+            requested=len(self.namespaces) * self.episodes,
+            wall_time=time.perf_counter() - self.wall0, interrupted=self.interrupted,
+            timed_out=self.timed_out and not self.interrupted, published=self.published,
+            drained=self.drained and not (self.interrupted and self.drainers), counts=counts,
+            intruders=tuple(sorted(set().union(*(s.intruders for s in self.sims)))),
+            namespaces=self.namespaces,
+        )
 
 
-def _published(sims: Sequence[SimulatorNode], ctrls: Sequence[ControllerNode]) -> dict[str, int]:
+def _published(sims: Sequence[SimulatorNode], ctrls: Sequence[Node]) -> dict[str, int]:
     out: dict[str, int] = {}
     for node in (*sims, *ctrls):
-        out.update(node.published)
+        out.update(getattr(node, "published", {}))  # a user's controller may count nothing
     return out
