@@ -62,6 +62,8 @@ from ..model.scenario import (
 
 __all__ = [
     "DEFAULT_SCENARIO",
+    "FOREIGN_PREFIXES",
+    "NODE_BUILTINS",
     "NODE_PARAMS",
     "RECORDER_PARAMS",
     "RUNTIME_SCHEMA",
@@ -69,7 +71,10 @@ __all__ = [
     "declare_string_list",
     "default_scenario_path",
     "descriptor_for",
+    "given_overrides",
     "given_scenario",
+    "on_default",
+    "plain_value",
     "scenario_overrides",
 ]
 
@@ -77,9 +82,9 @@ __all__ = [
 RUNTIME_SCHEMA: dict[str, Param] = {p.key: p for p in RUNTIME_PARAMS}
 
 #: Parameters rclpy itself declares on every node (never scenario keys).
-_NODE_BUILTINS = frozenset({"use_sim_time", "start_type_description_service"})
+NODE_BUILTINS = frozenset({"use_sim_time", "start_type_description_service"})
 #: Prefixes of parameters rclpy or the middleware may legitimately receive.
-_FOREIGN_PREFIXES = ("qos_overrides.",)
+FOREIGN_PREFIXES = ("qos_overrides.",)
 
 _ROS_TYPE = {
     "float": ParameterType.PARAMETER_DOUBLE,
@@ -150,14 +155,14 @@ def default_scenario_path() -> Path:
                         f"installed (looked in {', '.join(map(str, candidates))})")
 
 
-def _plain(value: Any) -> Any:
+def plain_value(value: Any) -> Any:
     """Rclpy returns array parameters as :class:`array.array`; the schema wants lists."""
     if isinstance(value, array.array):
         return value.tolist()
     return value
 
 
-def _given_overrides(node: Node) -> dict[str, Any]:
+def given_overrides(node: Node) -> dict[str, Any]:
     """Return the parameter values handed to ``node`` at construction, by name.
 
     rclpy merges the context's ``--params-file`` / ``-p`` arguments and the node's
@@ -167,7 +172,7 @@ def _given_overrides(node: Node) -> dict[str, Any]:
     ignore it), so this is the one place that touches the private attribute.
     """
     overrides: Mapping[str, Parameter] = getattr(node, "_parameter_overrides", {})
-    return {name: _plain(p.value) for name, p in overrides.items()}
+    return {name: plain_value(p.value) for name, p in overrides.items()}
 
 
 def descriptor_for(p: Param) -> ParameterDescriptor:
@@ -215,7 +220,7 @@ def declare_node_params(node: Node, params: Iterable[Param]) -> dict[str, Any]:
     value raises :class:`ScenarioError` naming the key, value and what is allowed, and the
     declared value keeps the key's type.
     """
-    given = _given_overrides(node)
+    given = given_overrides(node)
     where = f"node '{node.get_fully_qualified_name()}' parameters"
     values: dict[str, Any] = {}
     for p in params:
@@ -231,7 +236,7 @@ def declare_string_list(node: Node, name: str, default: list[str], description: 
     Raises :class:`ScenarioError` naming the key if the given value is not a list of
     strings.  An empty list falls back to ``default``.
     """
-    value = _given_overrides(node).get(name, default)
+    value = given_overrides(node).get(name, default)
     if not isinstance(value, list | tuple) or not all(isinstance(v, str) for v in value):
         raise ScenarioError(f"node '{node.get_fully_qualified_name()}' parameters: key "
                             f"'{name}' = {value!r}: must be a list of strings")
@@ -241,7 +246,7 @@ def declare_string_list(node: Node, name: str, default: list[str], description: 
     return [v for v in value if v] or list(default)
 
 
-def _on_default(node: Node, flat: Mapping[str, Any]) -> dict[str, Any]:
+def on_default(node: Node, flat: Mapping[str, Any]) -> dict[str, Any]:
     """Complete ``flat`` (no section types given) with the shipped default scenario; log it."""
     path = default_scenario_path()
     node.get_logger().info(
@@ -261,13 +266,13 @@ def given_scenario(node: Node, own_keys: Iterable[str], *, default: bool = False
     shipped default scenario (as :class:`ScenarioParameters` does, logged); else a node
     given only its own and runtime keys has no scenario.
     """
-    own = set(own_keys) | _NODE_BUILTINS | set(NODE_PARAMS)
-    flat = {k: v for k, v in _given_overrides(node).items()
-            if k not in own and not k.startswith(_FOREIGN_PREFIXES)}
+    own = set(own_keys) | NODE_BUILTINS | set(NODE_PARAMS)
+    flat = {k: v for k, v in given_overrides(node).items()
+            if k not in own and not k.startswith(FOREIGN_PREFIXES)}
     where = f"node '{node.get_fully_qualified_name()}' parameters"
     if not any(k.endswith(".type") for k in flat):
         if default:
-            flat = _on_default(node, flat)
+            flat = on_default(node, flat)
         elif all(k in RUNTIME_SCHEMA for k in flat):
             for k, v in flat.items():
                 RUNTIME_SCHEMA[k].check(v, where)

@@ -26,14 +26,14 @@ from ..model.scenario import (
     params_for_types,
 )
 from .params import (
-    _FOREIGN_PREFIXES,
-    _NODE_BUILTINS,
+    FOREIGN_PREFIXES,
+    NODE_BUILTINS,
     NODE_PARAMS,
     RUNTIME_SCHEMA,
-    _given_overrides,
-    _on_default,
-    _plain,
     descriptor_for,
+    given_overrides,
+    on_default,
+    plain_value,
 )
 
 __all__ = ["ScenarioParameters"]
@@ -100,15 +100,15 @@ class ScenarioParameters:
             if key not in RUNTIME_SCHEMA:
                 raise KeyError(f"'{key}' is not a runtime key; known: {sorted(RUNTIME_SCHEMA)}")
 
-        given = _given_overrides(node)
+        given = given_overrides(node)
         flat = {
             k: v for k, v in given.items()
-            if not (k in _NODE_BUILTINS - {"use_sim_time"} or k.startswith(_FOREIGN_PREFIXES)
+            if not (k in NODE_BUILTINS - {"use_sim_time"} or k.startswith(FOREIGN_PREFIXES)
                     or k in NODE_PARAMS)
         }
         if not any(k.endswith(".type") for k in flat):
             # No scenario file: start on the shipped default (turtlesim starts with none).
-            flat = _on_default(node, flat)
+            flat = on_default(node, flat)
         # Validates everything at once, exactly as load_scenario does for the CLI (so a file
         # is valid for the nodes iff it is for `braitenberg simulate`): section types
         # present, unknown keys, types, ranges, duration = n h.
@@ -140,7 +140,7 @@ class ScenarioParameters:
             kind, default, text = NODE_PARAMS[key]
             desc = ParameterDescriptor(name=key, type=kind, description=text, read_only=True)
             value = node.declare_parameter(key, Parameter.Type(kind), desc).value
-            self.node_values[key] = _plain(value) if value is not None else default
+            self.node_values[key] = plain_value(value) if value is not None else default
         if self._check is not None:
             reason = self._check(self.scenario, self.runtime)
             if reason:
@@ -156,7 +156,7 @@ class ScenarioParameters:
         for param in parameters:
             p = self._schema.get(param.name) or (
                 RUNTIME_SCHEMA.get(param.name) if param.name in self._runtime_declared else None)
-            value = _plain(param.value)
+            value = plain_value(param.value)
             if p is not None and p.kind == "float" and type(value) is int:
                 param = Parameter(param.name, value=float(value))
             elif p is not None and p.kind == "float_list" and isinstance(value, list) and all(
@@ -174,12 +174,12 @@ class ScenarioParameters:
         for param in parameters:
             if param.name in self._schema:
                 changes[param.name] = self._schema[param.name].check(
-                    _plain(param.value), self._where
+                    plain_value(param.value), self._where
                 )
                 changed.add(param.name)
             elif param.name in self._runtime_declared:
                 runtime[param.name] = RUNTIME_SCHEMA[param.name].check(
-                    _plain(param.value), self._where
+                    plain_value(param.value), self._where
                 )
                 changed.add(param.name)
         scenario = self.scenario.replace(**changes) if changes else self.scenario

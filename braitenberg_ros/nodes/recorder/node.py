@@ -45,9 +45,9 @@ from ...model.contract import (
 from ...model.scenario import Scenario, ScenarioError, load_scenario
 from ..params import (
     RECORDER_PARAMS,
-    _given_overrides,
     declare_node_params,
     declare_string_list,
+    given_overrides,
     given_scenario,
 )
 from ..protocol.readiness import READY_TOPIC, ReadinessReporter
@@ -148,7 +148,7 @@ max_bag_duration, scenario_file, episodes : optional
             raise
 
     def _configure(self, custom_data: Mapping[str, str] | None) -> None:
-        given = _given_overrides(self)
+        given = given_overrides(self)
         if "use_sim_time" not in given:  # the package's runs are stamped in sim time
             self.set_parameters([Parameter("use_sim_time", value=True)])
         p = declare_node_params(self, RECORDER_PARAMS)
