@@ -123,3 +123,15 @@ def test_braitenberg_run_takes_a_controller_factory(tmp_path, ros_env):
 def test_a_bad_controller_spec_is_named(spec, match):
     with pytest.raises(ValueError, match=match):
         load_factory(spec)
+
+
+def test_the_readmes_controller_test_passes_as_a_user_would_copy_it(tmp_path, ros_env):
+    readme = (REPO / "README.md").read_text(encoding="utf-8")
+    section = readme.split("## Test your own controller", 1)[1]
+    code = section.split("```python\n", 1)[1].split("```", 1)[0]
+    (tmp_path / "test_mine.py").write_text(code, encoding="utf-8")
+    proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                           str(tmp_path / "test_mine.py")], cwd=REPO, env=ros_env,
+                          capture_output=True, text=True, timeout=180)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-2000:]
+    assert "1 passed" in proc.stdout

@@ -337,10 +337,10 @@ max_bag_duration, scenario_file, episodes : optional
         self._graph_ok = self._topics.all_matched()
 
     def _report(self) -> None:
-        """Publish ``~/ready``: ready once every contract topic and publisher is matched."""
+        """Publish ``~/ready``: every required contract topic and every publisher matched."""
         if self._recording():
             matched = self.matched_publishers()
-            contract = [t.name for t in self._topics.topics.values() if t.contract]
+            contract = [t.name for t in self._topics.topics.values() if t.required]
             self._ready.update(self._graph_ok and all(matched[n] > 0 for n in contract),
                                matched)
 

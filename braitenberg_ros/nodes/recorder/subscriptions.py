@@ -40,7 +40,8 @@ from ..qos import (
     qos_compatible,
 )
 
-__all__ = ["CONTRACT_TOPICS", "RecordedTopic", "RecordedTopics", "expand_names"]
+__all__ = ["CONTRACT_TOPICS", "OPTIONAL_FOR_READY", "RecordedTopic", "RecordedTopics",
+           "expand_names"]
 
 #: Contract topics (relative names, :mod:`braitenberg_ros.model.contract`): type and the
 #: QoS their publishers offer.  ``cmd_vel_stamped`` holds the answers that drove each
@@ -53,6 +54,11 @@ CONTRACT_TOPICS: dict[str, tuple[str, QoSProfile]] = {
         (topic.EPISODE_END, EPISODE_QOS), (topic.SCENARIO, STATUS_QOS),
         (topic.CLOCK, CLOCK_QOS))
 }
+
+#: Contract topics a recorder need not see a publisher of before it says ready: the
+#: controller's (any controller may answer, and only on ``cmd_vel_stamped``); whichever of
+#: them appears in the graph is still matched before ``~/ready`` (``all_matched``).
+OPTIONAL_FOR_READY = frozenset({topic.CMD_VEL, topic.CMD_VEL_STAMPED})
 
 #: ``on_message(topic, cdr_bytes, header_stamp_ns_or_None)``.
 MessageHook = Callable[["RecordedTopic", bytes, "int | None"], None]
@@ -68,6 +74,7 @@ class RecordedTopic:
     sub: Subscription | None = None
     stamped: bool = False
     contract: bool = False
+    required: bool = False  # a contract topic whose publisher must be matched for ~/ready
 
 
 def _message_class(type_name: str) -> type:
@@ -118,11 +125,12 @@ class RecordedTopics:
         for raw in names:
             name = node.resolve_topic_name(raw)
             self.topics.setdefault(name, RecordedTopic(name))
-        known = {node.resolve_topic_name(k): v for k, v in CONTRACT_TOPICS.items()}
+        known = {node.resolve_topic_name(k): (k, *v) for k, v in CONTRACT_TOPICS.items()}
         for t in self.topics.values():
             if t.name in known:
-                type_name, qos = known[t.name]
+                relative, type_name, qos = known[t.name]
                 t.contract = True
+                t.required = relative not in OPTIONAL_FOR_READY
                 self._subscribe(t, type_name, _contract_qos(qos))
 
     def _subscribe(self, t: RecordedTopic, type_name: str, qos: QoSProfile) -> None:
