@@ -59,7 +59,7 @@ def test_a_signal_finishes_the_bag_and_keeps_what_was_recorded(
         counts: dict[str, int] = {}
         for conn, _, _ in reader.messages():
             counts[conn.topic] = counts.get(conn.topic, 0) + 1
-        total = {c.topic: c.msgcount for c in reader.connections}
+        total = {c.topic: c.msgcount for c in reader.connections if c.msgcount}
     assert counts == total
     assert counts["/odom"] > 1000 and counts["/episode"] >= 1
     assert counts["/episode"] < 1000  # it really was interrupted

@@ -33,7 +33,9 @@ def test_a_start_message_reads_back_exactly():
     ({"unexpected": 1}, (), False, False, "1 unexpected"),
     ({"held": 2}, (), False, False, "2 held"),
     ({}, ("/cmd_vel_stamped <- /stray",), False, False, "intruder /cmd_vel_stamped <- /stray"),
+    ({}, ("/robot1/sensors/left <- /fake",), False, False, "intruder /robot1/sensors/left"),
     ({"late": 1}, ("/cmd_vel <- /teleop",), False, True, "foreign /cmd_vel <- /teleop"),
+    ({}, ("/clock <- /robot5/simulator",), False, True, "foreign /clock <- /robot5/simulator"),
     ({}, (), True, False, "aborted after 40 of 100 steps"),
 ])
 def test_a_verdict_says_why_and_reads_back(counts, intruders, aborted, reproducible, said):

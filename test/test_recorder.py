@@ -37,14 +37,16 @@ pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
 
 REPO = Path(__file__).resolve().parents[1]
 EXE = REPO / ".venv" / "lib" / "braitenberg_ros" / "recorder"
-TOPICS = ["/sensors/left", "/sensors/right", "/cmd_vel", "/odom", "/episode", "/clock"]
+TOPICS = ["/sensors/left", "/sensors/right", "/cmd_vel", "/cmd_vel_stamped", "/odom",
+          "/episode", "/episode_end", "/scenario", "/clock"]
 
 
 def published(n_episodes: int, n_steps: int) -> dict[str, int]:
     """Count what simulator + controller publish in a completed lockstep run."""
     steps = n_episodes * n_steps
     return {"/sensors/left": steps, "/sensors/right": steps, "/cmd_vel": steps,
-            "/odom": steps + n_episodes, "/clock": steps + n_episodes, "/episode": n_episodes}
+            "/cmd_vel_stamped": steps, "/odom": steps + n_episodes, "/clock": steps + n_episodes,
+            "/episode": n_episodes, "/episode_end": n_episodes, "/scenario": 1}
 
 
 def record_run(ctx, out: Path, scenario, episodes: int, **kw):

@@ -244,8 +244,11 @@ class EpisodeVerdict:
 def _breaks(intruder: str) -> bool:
     """Whether a foreign publisher could have reached the state.
 
-    A ``cmd_vel`` (Twist) publisher never does in lockstep (only stamped answers are
-    taken); one on the sensors, ``/clock`` or ``cmd_vel_stamped`` could confuse the pairing.
+    One on the sensor topics or ``cmd_vel_stamped`` could confuse the pairing of readings
+    and answers.  A ``cmd_vel`` (Twist) publisher never does in lockstep (only stamped
+    answers are taken), nor does another ``/clock`` (the simulator steps on its own time;
+    only the bag's log time is at stake, and the recorder names it).
     """
     topic = intruder.split(" <- ", 1)[0]
-    return not topic.endswith("/" + CMD_VEL) and topic != CMD_VEL
+    return topic.endswith(("/" + SENSOR_LEFT, "/" + SENSOR_RIGHT, "/" + CMD_VEL_STAMPED)) or (
+        topic in (SENSOR_LEFT, SENSOR_RIGHT, CMD_VEL_STAMPED))
