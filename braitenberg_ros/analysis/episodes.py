@@ -187,6 +187,25 @@ def split_episodes(
     out = Split()
     for i in sorted(conflicting or ()):
         out.dropped[i] = "duplicated: start messages that disagree"
+    valid = _ordered_starts(starts, out)
+    idle = (_idle_after(valid[-1].t0_ns + n * h_ns, stamps, poses) if valid
+            else np.zeros(stamps.shape, bool))
+    out.idle = int(idle.sum())
+    valid = _with_placeholders(valid, stamps, h_ns, n, out, idle)
+    claims = _claims(valid, h_ns, n, out)
+    positions: dict[int, list[int]] = {}
+    for p, s in enumerate(stamps.tolist()):
+        positions.setdefault(s, []).append(p)
+    idle_stamps = set(stamps[idle].tolist())
+    out.unclaimed = sum(len(v) for s, v in positions.items()
+                        if s not in claims and s not in idle_stamps)
+    rows, bad = _assign(valid, claims, positions, poses, initial, h_ns, n)
+    _judge(valid, rows, bad, poses, initial, out)
+    return out
+
+
+def _ordered_starts(starts: list[EpisodeStart], out: Split) -> list[EpisodeStart]:
+    """Return the starts in index order; one starting before an earlier index is left out."""
     eps = sorted(starts, key=lambda e: e.index)
     valid: list[EpisodeStart] = []
     for e in eps:
@@ -197,13 +216,12 @@ def split_episodes(
     if eps:
         present = {e.index for e in eps} | set(out.dropped)
         out.missing_indices = [i for i in range(eps[0].index, eps[-1].index) if i not in present]
-    idle = (_idle_after(valid[-1].t0_ns + n * h_ns, stamps, poses) if valid
-            else np.zeros(stamps.shape, bool))
-    out.idle = int(idle.sum())
-    valid = _with_placeholders(valid, stamps, h_ns, n, out, idle)
-    # Claims: stamp -> episodes (in index order) whose grid holds it.
+    return valid
+
+
+def _claims(valid: list[EpisodeStart], h_ns: int, n: int, out: Split) -> dict[int, list[int]]:
+    """Map each stamp to the episodes (positions in ``valid``) whose grid holds it."""
     claims: dict[int, list[int]] = {}
-    steps: dict[int, int] = {}
     for j, e in enumerate(valid):
         end = e.t0_ns + n * h_ns
         if j + 1 < len(valid) and valid[j + 1].t0_ns < end:
@@ -212,42 +230,55 @@ def split_episodes(
                                    "new episode started)")
         else:
             k = n
-        steps[e.index] = k
         for s in range(k + 1):
             claims.setdefault(e.t0_ns + s * h_ns, []).append(j)
-    positions: dict[int, list[int]] = {}
-    for p, s in enumerate(stamps.tolist()):
-        positions.setdefault(s, []).append(p)
-    idle_stamps = set(stamps[idle].tolist())
-    out.unclaimed = sum(len(v) for s, v in positions.items()
-                        if s not in claims and s not in idle_stamps)
+    return claims
+
+
+def _pairs_at(s: int, cl: list[int], got: list[int], valid: list[EpisodeStart],
+              poses: NDArray[np.float64], initial: dict[int, tuple[float, float, float]],
+              h_ns: int, bad: dict[int, str]) -> list[tuple[int, int]]:
+    """Hand the odoms ``got`` at stamp ``s`` to the episodes ``cl`` claiming it (module doc)."""
+    def start_of(j: int) -> tuple[float, float, float]:
+        return initial.get(valid[j].index, _NOWHERE)
+
+    if len(got) == len(cl) == 2 and not _is_start_pose(poses[got[1]], start_of(cl[1])) \
+            and _is_start_pose(poses[got[0]], start_of(cl[1])):
+        return [(cl[0], got[1]), (cl[1], got[0])]  # received in the other order
+    if len(got) == len(cl):
+        return list(zip(cl, got, strict=True))
+    if len(cl) == 2 and len(got) == 1:
+        a, b = cl
+        if _is_start_pose(poses[got[0]], start_of(b)):
+            bad.setdefault(a, f"no odom for step {(s - valid[a].t0_ns) // h_ns} (its last)")
+            return [(b, got[0])]
+        bad.setdefault(b, "no odom for step 0 (its start)")
+        return [(a, got[0])]
+    what = "no" if len(got) < len(cl) else f"{len(got)} (duplicated)"
+    for j in cl:
+        bad.setdefault(j, f"{what} odom for step {(s - valid[j].t0_ns) // h_ns}"
+                       if len(cl) == 1 else
+                       f"{len(got)} odom(s) where {len(cl)} are due at t = {s} ns")
+    return []
+
+
+def _assign(valid: list[EpisodeStart], claims: dict[int, list[int]],
+            positions: dict[int, list[int]], poses: NDArray[np.float64],
+            initial: dict[int, tuple[float, float, float]], h_ns: int, n: int
+            ) -> tuple[dict[int, NDArray[np.int64]], dict[int, str]]:
+    """Return the rows of each episode's n + 1 odoms (-1: none) and why one is incomplete."""
     rows = {j: np.full(n + 1, -1, np.int64) for j in range(len(valid))}
     bad: dict[int, str] = {}
     for s, cl in claims.items():
-        got = positions.get(s, [])
-        if len(got) == len(cl) == 2 and not _is_start_pose(
-            poses[got[1]], initial.get(valid[cl[1]].index, _NOWHERE)
-        ) and _is_start_pose(poses[got[0]], initial.get(valid[cl[1]].index, _NOWHERE)):
-            pairs = [(cl[0], got[1]), (cl[1], got[0])]  # received in the other order
-        elif len(got) == len(cl):
-            pairs = list(zip(cl, got, strict=True))
-        elif len(cl) == 2 and len(got) == 1:
-            a, b = cl
-            if _is_start_pose(poses[got[0]], initial.get(valid[b].index, _NOWHERE)):
-                pairs = [(b, got[0])]
-                bad.setdefault(a, f"no odom for step {(s - valid[a].t0_ns) // h_ns} (its last)")
-            else:
-                pairs = [(a, got[0])]
-                bad.setdefault(b, "no odom for step 0 (its start)")
-        else:
-            what = "no" if len(got) < len(cl) else f"{len(got)} (duplicated)"
-            for j in cl:
-                bad.setdefault(j, f"{what} odom for step {(s - valid[j].t0_ns) // h_ns}"
-                               if len(cl) == 1 else
-                               f"{len(got)} odom(s) where {len(cl)} are due at t = {s} ns")
-            continue
-        for j, p in pairs:
+        for j, p in _pairs_at(s, cl, positions.get(s, []), valid, poses, initial, h_ns, bad):
             rows[j][(s - valid[j].t0_ns) // h_ns] = p
+    return rows, bad
+
+
+def _judge(valid: list[EpisodeStart], rows: dict[int, NDArray[np.int64]], bad: dict[int, str],
+           poses: NDArray[np.float64], initial: dict[int, tuple[float, float, float]],
+           out: Split) -> None:
+    """Keep the complete, finite episodes that start at their initial pose; name the rest."""
     for j, e in enumerate(valid):
         if e.index in out.dropped or e.values.get(_PLACEHOLDER):
             continue
@@ -264,4 +295,3 @@ def split_episodes(
             out.dropped[e.index] = "its first odom is not the initial pose"
         else:
             out.kept.append((e, r))
-    return out
