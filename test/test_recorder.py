@@ -416,7 +416,8 @@ def test_two_robots_in_namespaces_one_clock_one_bag(config_dir, ros_context, tmp
         ex.shutdown()
     bag = open_bag(out)
     assert set(bag.topics) == {f"{ns}/{t}" for ns in robots for t in (
-        "sensors/left", "sensors/right", "cmd_vel", "odom", "episode")} | {"/clock"}
+        "sensors/left", "sensors/right", "cmd_vel", "cmd_vel_stamped", "odom", "episode",
+        "episode_end", "scenario")} | {"/clock"}
     assert rec.episodes_recorded() == {f"{ns}/": {"complete": [0, 1], "partial": []}
                                        for ns in robots}
     for ns, (scn, _clock) in robots.items():

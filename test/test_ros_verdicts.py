@@ -12,11 +12,13 @@ without a single warning.
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import logging
 import os
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -207,3 +209,53 @@ def test_three_terminals_without_a_recorder_params_file_analyse_without_a_warnin
     assert summary["paths"] == EPISODES and summary["episodes"]["left_out"] == {}
     eps = read_bag_episodes(bag)
     np.testing.assert_allclose(eps.paths, _batch(EPISODES), rtol=0, atol=1e-9)
+
+
+LAUNCH_SCENARIO = CONFIG.read_text(encoding="utf-8").replace(
+    "ros__parameters:\n", "ros__parameters:\n    lockstep_timeout: 0.3\n", 1)
+
+
+@pytest.mark.skipif(importlib.util.find_spec("launch_ros") is None,
+                    reason="launch_ros is not installed (scripts/setup-venv installs it from "
+                    "../shared/wheels when present)")
+@pytest.mark.parametrize("launch_file", ["braitenberg.launch.py", "braitenberg.launch.xml"])
+def test_the_same_through_ros2_launch(launch_file, ros_env, ros_context, spin_until, tmp_path,
+                                      caplog):
+    import psutil
+
+    scenario = tmp_path / "scenario.yaml"
+    scenario.write_text(LAUNCH_SCENARIO.replace("duration: 10.0", "duration: 2.0"))
+    assert "lockstep_timeout: 0.3" in scenario.read_text()
+    bag = tmp_path / "bag"
+    env = dict(ros_env, AMENT_PREFIX_PATH=sys.prefix, ROS_LOG_DIR=str(tmp_path / "roslog"))
+    launch = subprocess.Popen(
+        [str(Path(sys.prefix) / "bin" / "ros2"), "launch", "braitenberg_ros", launch_file,
+         f"scenario:={scenario}", f"episodes:={EPISODES}", f"output:={bag}"],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        start_new_session=True)
+    probe = Probe(ros_context, spin_until)
+    try:
+        probe.wait_for_episode(1)
+        ctrl = next(p for p in psutil.Process(launch.pid).children(recursive=True)
+                    if any("controller" in a for a in p.cmdline()))
+        ctrl.suspend()
+        time.sleep(1.0)
+        ctrl.resume()
+        probe.wait_for_episode(3)
+        probe.stray_answer()
+        out, _ = launch.communicate(timeout=150)
+    finally:
+        probe.close()
+        if launch.poll() is None:
+            out = _stop(launch)
+    assert launch.returncode == 0, out[-4000:]
+    verdicts = json.loads(open_bag(bag).custom_data["episode_verdicts"])["/"]
+    bad = {int(i) for i, v in verdicts.items() if not v["reproducible"]}
+    assert bad and len(verdicts) == EPISODES, verdicts
+    code, summary, warnings = _analyze(bag, tmp_path / "a", caplog)
+    assert code == 0 and {int(i) for i in summary["episodes"]["left_out"]} == bad, warnings
+    scn = load_scenario(scenario)
+    eps = read_bag_episodes(bag)
+    batch = simulate_ensemble(scn, EPISODES, model="sensor", keep_paths=EPISODES,
+                              workers=1).paths
+    np.testing.assert_allclose(eps.paths, batch[eps.indices], rtol=0, atol=1e-9)
