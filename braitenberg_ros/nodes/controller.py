@@ -49,6 +49,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import Illuminance
 
 from ..bags.cdr import CdrError, CdrTemplate, stamped_doubles
+from ..model import contract as topic
 from ..model.dynamics import wheel_twist
 from ..model.scenario import Scenario, ScenarioError
 from .protocol.readiness import ReadinessReporter
@@ -129,15 +130,15 @@ class ControllerNode(Node):
             "sec": ("header.stamp.sec", "i"), "nsec": ("header.stamp.nanosec", "I"),
             "v": ("twist.linear.x", "d"), "w": ("twist.angular.z", "d")})
         self._set_st = [self._cdr_st.setter(f) for f in ("sec", "nsec", "v", "w")]
-        self._pub = self.create_publisher(Twist, "cmd_vel", CMD_VEL_QOS)
-        self._pub_st = self.create_publisher(TwistStamped, "cmd_vel_stamped", CMD_VEL_QOS)
+        self._pub = self.create_publisher(Twist, topic.CMD_VEL, CMD_VEL_QOS)
+        self._pub_st = self.create_publisher(TwistStamped, topic.CMD_VEL_STAMPED, CMD_VEL_QOS)
         g = self._guard
         # raw: the stamp and the reading are read from the CDR bytes (no message objects)
         self._sub_l = self.create_subscription(
-            Illuminance, "sensors/left", g(self._on_left), SENSOR_QOS, raw=True
+            Illuminance, topic.SENSOR_LEFT, g(self._on_left), SENSOR_QOS, raw=True
         )
         self._sub_r = self.create_subscription(
-            Illuminance, "sensors/right", g(self._on_right), SENSOR_QOS, raw=True
+            Illuminance, topic.SENSOR_RIGHT, g(self._on_right), SENSOR_QOS, raw=True
         )
         self._sweeper = None
         self._load(self._p.scenario, self._p.runtime)

@@ -42,6 +42,7 @@ from sensor_msgs.msg import Illuminance
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
+from ..model import contract as topic
 from ..model.scenario import Param, Scenario, ScenarioError
 from ..model.stimulus import Gaussian, LinearGradient, Stimulus
 from .params import declare_node_params, given_scenario
@@ -140,8 +141,9 @@ class VisualizerNode(Node):
         self._dirty = False
         self._t0 = 0  # start [ns] of the current episode
         self._publish_field(float(p["extent"]), float(p["resolution"]))
-        self.create_subscription(Odometry, "odom", self._on_odom, ODOM_QOS)
-        self.create_subscription(DiagnosticArray, "episode", self._on_episode, EPISODE_QOS)
+        self.create_subscription(Odometry, topic.ODOM, self._on_odom, ODOM_QOS)
+        self.create_subscription(DiagnosticArray, topic.EPISODE, self._on_episode,
+                                 EPISODE_QOS)
         for side in ("left", "right"):
             self.create_subscription(Illuminance, f"sensors/{side}",
                                      lambda m, s=side: self._on_sensor(s, m), SENSOR_QOS)

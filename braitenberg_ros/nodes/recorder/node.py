@@ -36,6 +36,8 @@ from ... import __version__
 from ...bags import BagError, BagExistsError, BagWriter
 from ...bags.cdr import header_stamp_ns
 from ...model.contract import (
+    CLOCK,
+    EPISODE,
     SCENARIO,
     TOPIC_TYPES,
     EpisodeStart,
@@ -184,7 +186,7 @@ max_bag_duration, scenario_file, episodes : optional
             max_bag_duration=float(p["max_bag_duration"]) or None, custom_data=data,
             clock="sim" if self._sim_time else "system",
             # a new chunk at every episode: a crash loses only the episode in progress
-            flush_before=[t for t in self._topics.topics if t.rsplit("/", 1)[-1] == "episode"])
+            flush_before=[t for t in self._topics.topics if t.rsplit("/", 1)[-1] == EPISODE])
         self._clock = self.get_clock()
         self._clock_ns: int | None = None  # sim time of the last /clock taken
         self._log_ns = 0
@@ -227,7 +229,7 @@ max_bag_duration, scenario_file, episodes : optional
         if not self._recording():
             return
         writer = self._writer
-        if t.name == "/clock" and self._sim_time:  # in queue order with the other topics
+        if t.name == CLOCK and self._sim_time:  # in queue order with the other topics
             self._clock_ns = header_stamp_ns(data)
         log_ns = self._clock.now().nanoseconds if self._clock_ns is None else self._clock_ns
         log_ns = self._log_ns = max(log_ns, self._log_ns)  # the node clock may run ahead

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 from rclpy.node import Node
 
+from ...model import contract as topic
+
 __all__ = ["GraphWatch"]
 
 
@@ -33,12 +35,12 @@ class GraphWatch:
     def __init__(self, node: Node, mode: str, *, clock: bool) -> None:
         self._node = node
         self._me = (node.get_name(), node.get_namespace())
-        self._own = [node.resolve_topic_name(t) for t in ("sensors/right", "sensors/left")]
+        self._own = [node.resolve_topic_name(t) for t in (topic.SENSOR_RIGHT, topic.SENSOR_LEFT)]
         if clock:
-            self._own.append("/clock")
+            self._own.append(topic.CLOCK)
         self._lockstep = mode == "lockstep"
-        self._stamped = node.resolve_topic_name("cmd_vel_stamped")
-        self._twist = node.resolve_topic_name("cmd_vel")
+        self._stamped = node.resolve_topic_name(topic.CMD_VEL_STAMPED)
+        self._twist = node.resolve_topic_name(topic.CMD_VEL)
         self.seen: set[str] = set()
         self.episode: set[str] = set()
 

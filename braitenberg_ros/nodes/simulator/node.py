@@ -58,6 +58,7 @@ from rclpy.task import Future
 from std_srvs.srv import Trigger
 
 from ...bags.cdr import CdrError, stamped_doubles
+from ...model import contract as topic
 from ...model.scenario import Scenario, ScenarioError
 from ..qos import CMD_VEL_QOS
 from ..scenario_params import ScenarioParameters
@@ -136,9 +137,9 @@ class SimulatorNode(Node):
         if self.mode == "lockstep":
             # raw: stamp and twist are read from the CDR bytes (no message objects)
             self._sub_cmd = self.create_subscription(
-                TwistStamped, "cmd_vel_stamped", g(self._on_answer), CMD_VEL_QOS, raw=True)
+                TwistStamped, topic.CMD_VEL_STAMPED, g(self._on_answer), CMD_VEL_QOS, raw=True)
         else:
-            self._sub_cmd = self.create_subscription(Twist, "cmd_vel", g(self._on_cmd),
+            self._sub_cmd = self.create_subscription(Twist, topic.CMD_VEL, g(self._on_cmd),
                                                      CMD_VEL_QOS)
         self.create_service(Trigger, "simulator/reset", g(self._on_reset))
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
