@@ -19,7 +19,12 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ..model.enums import Closure, ModelKind
 from .checks import CLIError, check_out_dir
+
+#: Choices of --closure and --model (from the enums: ``--help`` imports no scipy).
+CLOSURES = tuple(str(c) for c in Closure)
+MODELS = tuple(str(k) for k in ModelKind)
 
 __all__ = ["add_closure_option", "add_theory", "cmd_theory", "log_bands"]
 
@@ -28,8 +33,6 @@ log = logging.getLogger("braitenberg")
 
 def add_closure_option(s: argparse.ArgumentParser) -> None:
     """Add ``--closure`` (default mixture) to a report-writing subcommand."""
-    from ..theory import CLOSURES
-
     s.add_argument("--closure", choices=CLOSURES, default="mixture",
                    help="closure written to theory.csv (default mixture); summary.json and "
                    "moments.png compare every closure with the data")
@@ -83,8 +86,6 @@ def cmd_theory(args: argparse.Namespace) -> int:
 
 def add_theory(sub: argparse._SubParsersAction) -> None:
     """Register the ``theory`` subcommand."""
-    from ..theory import CLOSURES, MODELS
-
     s = sub.add_parser(
         "theory", help="moment closure of a scenario -> theory.csv (no Monte Carlo)",
         description="Propagate the mean and covariance of the sde or sensor model with a "

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Names of the choices the package offers: model kind, engine backend, simulator mode.
+"""Names of the choices the package offers: model kind, engine backend, simulator mode, closure.
 
 They are :class:`enum.StrEnum`, so a member equals its string (``ModelKind.SDE == "sde"``),
 formats as it (CLI choices, JSON output, log lines) and can be built from it
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from enum import StrEnum
 
-__all__ = ["Backend", "Mode", "ModelKind"]
+__all__ = ["Backend", "Closure", "Mode", "ModelKind"]
 
 
 class ModelKind(StrEnum):
@@ -36,3 +36,15 @@ class Mode(StrEnum):
 
     LOCKSTEP = "lockstep"
     REALTIME = "realtime"
+
+
+class Closure(StrEnum):
+    """Moment closure of the theory (closures.md), in the order reports list them.
+
+    ``TAYLOR``: the corrected (13)--(14); ``UNSCENTED``: 6-point cubature; ``MIXTURE``: a
+    Gaussian sum with adaptive splitting.
+    """
+
+    TAYLOR = "taylor"
+    UNSCENTED = "unscented"
+    MIXTURE = "mixture"

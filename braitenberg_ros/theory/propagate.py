@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from braitenberg_ros.model import Scenario
+from braitenberg_ros.model.enums import Closure
 
 from .closures import gaussian_step, taylor_step
 from .coefficients import ClosureError, coefficients
@@ -27,8 +28,8 @@ __all__ = ["CLOSURES", "ClosureSolution", "check_step", "closure_moments"]
 
 FloatArray = NDArray[np.float64]
 
-#: The closures, in the order reports list them.
-CLOSURES = ("taylor", "unscented", "mixture")
+#: The closures, in the order reports list them (:class:`~braitenberg_ros.model.enums.Closure`).
+CLOSURES = tuple(str(c) for c in Closure)
 
 
 @dataclass(frozen=True)
