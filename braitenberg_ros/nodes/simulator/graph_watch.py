@@ -13,6 +13,7 @@ from __future__ import annotations
 from rclpy.node import Node
 
 from ...model import contract as topic
+from ...model.enums import Mode
 
 __all__ = ["GraphWatch"]
 
@@ -38,7 +39,7 @@ class GraphWatch:
         self._own = [node.resolve_topic_name(t) for t in (topic.SENSOR_RIGHT, topic.SENSOR_LEFT)]
         if clock:
             self._own.append(topic.CLOCK)
-        self._lockstep = mode == "lockstep"
+        self._lockstep = mode == Mode.LOCKSTEP
         self._stamped = node.resolve_topic_name(topic.CMD_VEL_STAMPED)
         self._twist = node.resolve_topic_name(topic.CMD_VEL)
         self.seen: set[str] = set()

@@ -59,6 +59,7 @@ from std_srvs.srv import Trigger
 
 from ...bags.cdr import CdrError, stamped_doubles
 from ...model import contract as topic
+from ...model.enums import Mode
 from ...model.scenario import Scenario, ScenarioError
 from ..qos import CMD_VEL_QOS
 from ..scenario_params import ScenarioParameters
@@ -114,7 +115,7 @@ class SimulatorNode(Node):
             node_keys=("wait_for", "exit_when_done", "publish_clock"),
             on_change=self._on_params)
         rt, nv = self._p.runtime, self._p.node_values
-        self.mode: str = rt["mode"]
+        self.mode = Mode(rt["mode"])
         self.exit_when_done = bool(nv["exit_when_done"])
         self.finished: Future = Future()
         self._episode_callbacks: list[Callable[[EpisodeRecord], None]] = []
@@ -134,7 +135,7 @@ class SimulatorNode(Node):
         self._idle = None
         self._out = WorldOutput(self, self.scenario, publish_clock=bool(nv["publish_clock"]))
         g = self._guard
-        if self.mode == "lockstep":
+        if self.mode == Mode.LOCKSTEP:
             # raw: stamp and twist are read from the CDR bytes (no message objects)
             self._sub_cmd = self.create_subscription(
                 TwistStamped, topic.CMD_VEL_STAMPED, g(self._on_answer), CMD_VEL_QOS, raw=True)
@@ -148,7 +149,7 @@ class SimulatorNode(Node):
         self._start = StartGate(
             self, self._watch, nv["wait_for"],
             [p for p in (o.pub_r, o.pub_l, o.pub_odom, o.pub_clock, o.pub_episode) if p],
-            (self._sub_cmd, o.pub_r, o.pub_l) if self.mode == "lockstep" else None, g)
+            (self._sub_cmd, o.pub_r, o.pub_l) if self.mode == Mode.LOCKSTEP else None, g)
         self._gate = self.create_timer(0.01, g(self._try_start), clock=self._steady)
         self._graph_timer = self.create_timer(0.5, g(self._check_graph), clock=self._steady)
         self._timer = self.create_timer(self._period(), g(self._on_timer), clock=self._steady)
@@ -161,7 +162,7 @@ class SimulatorNode(Node):
     # ---- configuration ---------------------------------------------------------------
     def _period(self) -> float:
         rt = self._p.runtime
-        if self.mode == "realtime":
+        if self.mode == Mode.REALTIME:
             return timer_period(self.scenario.step)
         return timer_period(min(0.05, 0.25 * float(rt["lockstep_timeout"])))
 
@@ -221,7 +222,7 @@ class SimulatorNode(Node):
                 f"{self._start.unconfirmed} reports no ~/ready: starting without knowing that "
                 "its readers see this simulator (its first answer may miss lockstep_timeout)")
         self.get_logger().info(f"starting {self.mode} episodes")
-        if self.mode == "lockstep":
+        if self.mode == Mode.LOCKSTEP:
             self.loop.start()
 
     # ---- graph ------------------------------------------------------------------------
@@ -267,7 +268,7 @@ class SimulatorNode(Node):
         if self.loop.done:
             self.get_logger().info(f"done: {self.loop.episodes_done} episode(s), "
                                    f"{self.loop.steps} steps")
-            if self.mode == "lockstep" and not self.exit_when_done and self._idle is None:
+            if self.mode == Mode.LOCKSTEP and not self.exit_when_done and self._idle is None:
                 # stay alive: odom and /clock at 1/h wall-clock rate until stopped or reset
                 self._idle = self.create_timer(timer_period(self.scenario.step),
                                                self._guard(self.loop.idle), clock=self._steady)
@@ -314,7 +315,7 @@ class SimulatorNode(Node):
 
     def _on_timer(self) -> None:
         loop, now = self.loop, time.monotonic()
-        if self.mode == "realtime":
+        if self.mode == Mode.REALTIME:
             if self._last_tick is not None:
                 self.tick_periods.append(now - self._last_tick)
             self._last_tick = now
