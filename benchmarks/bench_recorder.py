@@ -29,8 +29,9 @@ from braitenberg_ros.nodes.runner import run  # noqa: E402
 
 def published(n_ep: int, n: int) -> dict[str, int]:
     s = n_ep * n
-    return {"/sensors/left": s, "/sensors/right": s, "/cmd_vel": s, "/odom": s + n_ep,
-            "/clock": s + n_ep, "/episode": n_ep}
+    return {"/sensors/left": s, "/sensors/right": s, "/cmd_vel": s, "/cmd_vel_stamped": s,
+            "/odom": s + n_ep, "/clock": s + n_ep, "/episode": n_ep, "/episode_end": n_ep,
+            "/scenario": 1}
 
 
 def once(scn, episodes: int, executor: str, bag: Path | None, domain: int):

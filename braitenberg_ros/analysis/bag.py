@@ -47,7 +47,16 @@ from ..bags import S_TO_NS, Bag, BagFormatError, open_bag
 from ..bags.cdr import CdrError, parse_diagnostic_array, parse_odometry
 from ..engines import EnsembleStats
 from ..model import Scenario
-from ..model.contract import EPISODE_END, EpisodeVerdict, MessageError
+from ..model.contract import (
+    EPISODE_END,
+    KEY_INDEX,
+    KEY_N_STEPS,
+    KEY_SEED,
+    KEY_STEP,
+    KEY_THETA0,
+    EpisodeVerdict,
+    MessageError,
+)
 from ..model.scenario import ScenarioError
 from .episodes import EpisodeStart, Split, split_episodes
 from .report import Ensemble
@@ -98,14 +107,14 @@ def _episode_starts(
         except CdrError as exc:
             raise BagFormatError(f"malformed episode message: {exc}") from None
         for st in statuses:
-            if "episode" not in st.values:
+            if KEY_INDEX not in st.values:
                 continue
             try:
-                index = int(st.values["episode"])
+                index = int(st.values[KEY_INDEX])
             except ValueError:
                 raise BagFormatError(
-                    f"{topic} message {k}: non-integer 'episode' value {st.values['episode']!r}"
-                ) from None
+                    f"{topic} message {k}: non-integer '{KEY_INDEX}' value "
+                    f"{st.values[KEY_INDEX]!r}") from None
             e = EpisodeStart(index, t0, dict(st.values))
             if index in out and out[index] != e:
                 conflicting.add(index)
@@ -232,7 +241,7 @@ def read_bag_episodes(
     except CdrError as exc:
         raise BagFormatError(f"bag {bag.path}, topic '{odom_topic}': {exc}") from None
     x0, y0, th0_default = scenario.initial_pose
-    initial = {e.index: (x0, y0, _float(e, "theta0", th0_default, str(bag.path))) for e in starts}
+    initial = {e.index: (x0, y0, _float(e, KEY_THETA0, th0_default, str(bag.path))) for e in starts}
     h, n = scenario.step, scenario.n_steps
     split = split_episodes(starts, stamps, poses, round(h * S_TO_NS), n, initial, conflicting)
     source, verdicts = _verdicts(bag, msgs.get(end_topic), end_topic, ns)
@@ -278,7 +287,7 @@ def _read_messages(bag: Bag, topics: list[str], skip_damaged: bool) -> dict[str,
 def _check_starts(starts: list[EpisodeStart], scenario: Scenario, where: str) -> None:
     """Every start message must have the scenario's step and step count."""
     for e in starts:
-        for key, want in (("step", scenario.step), ("n_steps", float(scenario.n_steps))):
+        for key, want in ((KEY_STEP, scenario.step), (KEY_N_STEPS, float(scenario.n_steps))):
             got = _float(e, key, want, where)
             if not math.isclose(got, want, rel_tol=1e-12):
                 raise ScenarioError(
@@ -289,7 +298,7 @@ def _check_starts(starts: list[EpisodeStart], scenario: Scenario, where: str) ->
 
 def _seed(starts: list[EpisodeStart], scenario: Scenario, where: str) -> int:
     """Return the root seed the start messages agree on, else the scenario's."""
-    seeds = {e.values.get("seed") for e in starts}
+    seeds = {e.values.get(KEY_SEED) for e in starts}
     if len(seeds) != 1 or None in seeds:
         return scenario.seed
     try:

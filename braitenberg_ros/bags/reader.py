@@ -40,7 +40,7 @@ from .msgdefs import normalize_type_name
 from .scan import CHUNK_END, Damage, FileScan, scan_mcap
 from .summary import check_against_record, info_from_summary, load_summary
 
-__all__ = ["Bag", "Message", "deserialize", "open_bag"]
+__all__ = ["Bag", "Message", "deserialize", "message_class", "open_bag"]
 
 _log = logging.getLogger(__name__)
 
@@ -326,7 +326,8 @@ def open_bag(path: str | os.PathLike[str]) -> Bag:
 
 
 @functools.cache
-def _message_class(type_name: str) -> type:
+def message_class(type_name: str) -> type:
+    """Return the rclpy message class of ``pkg/msg/Type`` (:class:`BagError` if not importable)."""
     package, type_ = normalize_type_name(type_name)
     try:
         module = importlib.import_module(f"{package}.msg")
@@ -354,4 +355,4 @@ def deserialize(type_name: str, cdr: bytes) -> Any:
     """
     from rclpy.serialization import deserialize_message  # lazy: keep rclpy optional
 
-    return deserialize_message(cdr, _message_class(type_name))
+    return deserialize_message(cdr, message_class(type_name))

@@ -36,6 +36,11 @@ __all__ = [
     "CMD_VEL_STAMPED",
     "EPISODE",
     "EPISODE_END",
+    "KEY_INDEX",
+    "KEY_N_STEPS",
+    "KEY_SEED",
+    "KEY_STEP",
+    "KEY_THETA0",
     "ODOM",
     "SCENARIO",
     "SENSOR_LEFT",
@@ -68,6 +73,10 @@ TOPIC_TYPES: dict[str, str] = {
     EPISODE_END: "diagnostic_msgs/msg/DiagnosticArray",
     SCENARIO: "std_msgs/msg/String",
 }
+
+#: Keys of the start message (:class:`EpisodeStart`) that readers look up one by one.
+KEY_INDEX, KEY_SEED, KEY_THETA0, KEY_STEP, KEY_N_STEPS = (
+    "episode", "seed", "theta0", "step", "n_steps")
 
 #: Answer counters that mean the steps taken may differ from the batch model's: a timeout
 #: or a refused command changed the state; a conflict, an unexpected (stray) or withheld
@@ -140,19 +149,19 @@ class EpisodeStart:
     def to_values(self) -> dict[str, str]:
         """Key/values of the message (floats as ``repr``, so they read back exactly)."""
         x0, y0, th0 = self.initial_pose
-        return {"episode": str(self.index), "seed": str(self.seed), "x0": repr(x0),
-                "y0": repr(y0), "theta0": repr(th0), "step": repr(self.step),
-                "n_steps": str(self.n_steps), "t_start": repr(self.t_start), "mode": self.mode}
+        return {KEY_INDEX: str(self.index), KEY_SEED: str(self.seed), "x0": repr(x0),
+                "y0": repr(y0), KEY_THETA0: repr(th0), KEY_STEP: repr(self.step),
+                KEY_N_STEPS: str(self.n_steps), "t_start": repr(self.t_start), "mode": self.mode}
 
     @classmethod
     def from_values(cls, values: Mapping[str, str], where: str = "episode message"
                     ) -> EpisodeStart:
         """Read a start message's key/values (:class:`MessageError` naming a bad key)."""
         return cls(
-            index=_int(values, "episode", where), seed=_int(values, "seed", where),
+            index=_int(values, KEY_INDEX, where), seed=_int(values, KEY_SEED, where),
             initial_pose=(_float(values, "x0", where), _float(values, "y0", where),
-                          _float(values, "theta0", where)),
-            step=_float(values, "step", where), n_steps=_int(values, "n_steps", where),
+                          _float(values, KEY_THETA0, where)),
+            step=_float(values, KEY_STEP, where), n_steps=_int(values, KEY_N_STEPS, where),
             t_start=_float(values, "t_start", where), mode=_get(values, "mode", where))
 
 
@@ -210,7 +219,7 @@ class EpisodeVerdict:
 
     def to_values(self) -> dict[str, str]:
         """Key/values of the message."""
-        values = {"episode": str(self.index), "reproducible": str(self.reproducible).lower(),
+        values = {KEY_INDEX: str(self.index), "reproducible": str(self.reproducible).lower(),
                   "reasons": "; ".join(self.reasons), "steps": str(self.steps),
                   "n_steps": str(self.n_steps), "aborted": str(self.aborted).lower(),
                   "t_end": repr(self.t_end), "intruders": "; ".join(self.intruders)}
@@ -231,7 +240,7 @@ class EpisodeVerdict:
         aborted = _get(values, "aborted", where)
         if aborted not in ("true", "false"):
             raise MessageError(f"{where}: 'aborted' = {aborted!r} is not true or false")
-        verdict = cls(index=_int(values, "episode", where), steps=_int(values, "steps", where),
+        verdict = cls(index=_int(values, KEY_INDEX, where), steps=_int(values, "steps", where),
                       n_steps=_int(values, "n_steps", where), aborted=aborted == "true",
                       counts=counts, intruders=intruders, t_end=_float(values, "t_end", where))
         stated = _get(values, "reproducible", where)

@@ -17,7 +17,6 @@ field is a std_msgs/Header (else None); nothing is deserialised on the way.
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
@@ -25,7 +24,9 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile
 from rclpy.subscription import Subscription
 
+from ...bags import BagError
 from ...bags.cdr import header_stamp_ns
+from ...bags.reader import message_class
 from ...model import contract as topic
 from ...model.contract import TOPIC_TYPES
 from ..qos import (
@@ -75,11 +76,6 @@ class RecordedTopic:
     stamped: bool = False
     contract: bool = False
     required: bool = False  # a contract topic whose publisher must be matched for ~/ready
-
-
-def _message_class(type_name: str) -> type:
-    pkg, kind, name = type_name.split("/")
-    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
 
 
 def _has_header(msg_class: type) -> bool:
@@ -138,8 +134,8 @@ class RecordedTopics:
             self._node.destroy_subscription(t.sub)
             t.sub = None
         try:
-            cls = _message_class(type_name)
-        except (ImportError, AttributeError, ValueError) as exc:
+            cls = message_class(type_name)
+        except BagError as exc:
             self._node.get_logger().error(
                 f"cannot record {t.name}: message type {type_name!r} not importable ({exc})",
                 throttle_duration_sec=10.0,
