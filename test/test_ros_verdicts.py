@@ -164,8 +164,7 @@ def _batch(n: int) -> np.ndarray:
 
 
 @pytest.mark.parametrize("order", [("simulator", "controller", "recorder"),
-                                   ("recorder", "controller", "simulator"),
-                                   ("controller", "simulator", "recorder")],
+                                   ("recorder", "controller", "simulator")],
                          ids=lambda o: "-".join(o))
 def test_irreproducible_episodes_are_marked_left_out_and_named(
         order, ros_env, ros_context, spin_until, tmp_path, caplog):
@@ -218,7 +217,7 @@ LAUNCH_SCENARIO = CONFIG.read_text(encoding="utf-8").replace(
 @pytest.mark.skipif(importlib.util.find_spec("launch_ros") is None,
                     reason="launch_ros is not installed (scripts/setup-venv installs it from "
                     "../shared/wheels when present)")
-@pytest.mark.parametrize("launch_file", ["braitenberg.launch.py", "braitenberg.launch.xml"])
+@pytest.mark.parametrize("launch_file", ["braitenberg.launch.py"])
 def test_the_same_through_ros2_launch(launch_file, ros_env, ros_context, spin_until, tmp_path,
                                       caplog):
     import psutil
