@@ -127,7 +127,9 @@ def test_the_values_that_crashed_or_hung_are_refused(key, value):
 def test_in_range_timeouts_fit_int64_nanoseconds_and_a_millisecond_timer():
     for p in RUNTIME_PARAMS:
         if p.key.endswith("timeout"):
-            assert round(p.high * 1e9) < 2**63 and p.low >= 1e-3
+            # a bound of 0 is allowed only where it means "no bound" (no timer of that period)
+            assert round(p.high * 1e9) < 2**63
+            assert p.low >= 1e-3 or (p.low == 0 and "0 = no bound" in p.description), p.key
     assert load_scenario(FIG3, {"seed": SEED_MAX}).seed == SEED_MAX
 
 

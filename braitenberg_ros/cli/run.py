@@ -15,8 +15,11 @@ make the run differ from ``simulate``.
 Exit status: 0 -- every episode complete and reproducible; 2 -- bad input (a scenario whose
 commands would exceed the speed limits included, unless ``--allow-irreproducible``);
 3 -- the run completed but is NOT reproducible (lockstep timeouts, refused commands or
-conflicting answers), unless ``--allow-irreproducible``; 128 + N after signal N (SIGINT
-130, SIGHUP 129, SIGTERM 143): the bag is finished exactly as after Ctrl-C.
+conflicting answers), unless ``--allow-irreproducible``; 4 -- no episode could start within
+``--start-timeout`` (default :data:`DEFAULT_START_TIMEOUT` s; e.g. another run on the same
+``--domain-id`` and namespace, or a foreign ``cmd_vel_stamped`` publisher): the error names
+what the simulator waited for and who held it, and the bag is finished empty; 128 + N
+after signal N (SIGINT 130, SIGHUP 129, SIGTERM 143): the bag is finished exactly as after Ctrl-C.
 """
 
 from __future__ import annotations
@@ -45,6 +48,10 @@ log = logging.getLogger("braitenberg")
 
 #: Exit status of a completed run that is not reproducible.
 EXIT_IRREPRODUCIBLE = 3
+#: Exit status of a run whose first episode could not start within ``--start-timeout``.
+EXIT_NOT_STARTED = 4
+#: ``--start-timeout`` [s] unless the option or the scenario file's ``start_timeout`` says.
+DEFAULT_START_TIMEOUT = 60.0
 #: Signals that stop a run and finish its bag.
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 DISCOVERY = ("localhost", "subnet", "system_default")
@@ -80,6 +87,9 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     overrides = {"seed": args.seed} if args.seed is not None else None
     scenario = load_scenario_arg(args.scenario, overrides)
+    if args.start_timeout is not None or "start_timeout" not in scenario.runtime:
+        limit = DEFAULT_START_TIMEOUT if args.start_timeout is None else args.start_timeout
+        scenario = scenario.replace(start_timeout=limit)
     out = Path(args.out)
     check_out_dir(out, False, new=True)
     check = speed_check(scenario)
@@ -106,7 +116,7 @@ def _run(args: argparse.Namespace, scenario: Any, out: Path, domain: int) -> int
     from ..model import ScenarioError
     from ..nodes.params import scenario_overrides
     from ..nodes.recorder import RecorderError, RecorderNode
-    from ..nodes.runner import DEFAULT_EXECUTOR, robot_namespaces, run
+    from ..nodes.runner import DEFAULT_EXECUTOR, StartTimeout, robot_namespaces, run
 
     ns = robot_namespaces(args.namespace, 1)[0]
     received: list[int] = []
@@ -153,10 +163,15 @@ def _run(args: argparse.Namespace, scenario: Any, out: Path, domain: int) -> int
                  args.episodes, args.scenario, scenario.seed, scenario.n_steps, scenario.step,
                  f" on each of {', '.join(robots)}" if args.robots > 1 else "", out)
         # run() returns once the recorder has taken everything published (res.drained).
-        res = run(scenario, args.episodes, context=ctx, extra_nodes=[rec],
-                  executor=args.executor or DEFAULT_EXECUTOR, progress=progress,
-                  namespace=args.namespace, robots=args.robots,
-                  wait_for=[rec.get_fully_qualified_name()])
+        try:
+            res = run(scenario, args.episodes, context=ctx, extra_nodes=[rec],
+                      executor=args.executor or DEFAULT_EXECUTOR, progress=progress,
+                      namespace=args.namespace, robots=args.robots,
+                      wait_for=[rec.get_fully_qualified_name()])
+        except StartTimeout as exc:
+            log.error("%s", exc)
+            rec.close({"episodes": "0", "not_started": str(exc)})
+            return EXIT_NOT_STARTED
         # Finish the bag even if a signal comes again now.
         for s in STOP_SIGNALS:
             signal.signal(s, signal.SIG_IGN)
@@ -217,7 +232,8 @@ def add_run(sub: argparse._SubParsersAction) -> None:
         "path i of 'simulate --model sensor' with the same seed. The run is isolated: a "
         "private ROS domain and localhost discovery unless told otherwise. SIGINT (Ctrl-C), "
         "SIGTERM and SIGHUP stop the run and finish the bag. Exit status: 0 reproducible, "
-        "2 bad input, 3 completed but not reproducible, 128+N after signal N.",
+        "2 bad input, 3 completed but not reproducible, 4 not started within "
+        "--start-timeout, 128+N after signal N.",
     )
     s.add_argument("scenario", help="scenario file (a ROS 2 parameters YAML file, see config/)")
     s.add_argument("--episodes", type=schema_option("episodes", low=1), required=True,
@@ -245,6 +261,11 @@ def add_run(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--discovery", choices=DISCOVERY, default="localhost",
                    help="ROS_AUTOMATIC_DISCOVERY_RANGE of the run (default localhost: nothing "
                    "leaves this machine)")
+    s.add_argument("--start-timeout", type=float_option(0.0, 1e6), default=None, metavar="S",
+                   help="give up (exit 4, naming what the simulator waited for and who held "
+                   "it) if the first episode cannot start within S seconds, e.g. while another "
+                   "run shares the domain and namespace; 0 = no bound (default: the scenario's "
+                   f"start_timeout, else {DEFAULT_START_TIMEOUT:g})")
     s.add_argument("--allow-irreproducible", action="store_true",
                    help="run a scenario whose commands would exceed the speed limits, and exit "
                    "0 even if lockstep timeouts, refused commands or conflicting answers made "

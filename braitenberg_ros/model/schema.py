@@ -248,6 +248,11 @@ RUNTIME_PARAMS: tuple[Param, ...] = (
        why="a finite limit that the speed check of the scenario can use"),
     _p("pair_timeout", "float", 0.5, "controller: a reading without its partner is "
        "dropped after this long", "s", low=1e-3, high=1e6, read_only=False, why=_TIMEOUT),
+    _p("start_timeout", "float", 0.0, "simulator: give up (exit non-zero, naming what it "
+       "waited for and who held it) if the first episode could not start within this long; "
+       "0 = no bound (wait, logging who holds it)", "s", low=0.0, high=1e6,
+       why="0 = no bound; above 1e6 s (11 days) a bound is none, and round(value * 1e9) "
+       "must fit int64 ns"),
     _p("episodes", "int", 1, "episodes to run (0 = until stopped)", low=0.0, high=1e6,
        why="episodes x n_steps stays an exact count (<= 1e13 steps per run)"),
     _p("use_sim_time", "bool", False, "ROS: take time from /clock"),

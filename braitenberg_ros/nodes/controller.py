@@ -107,7 +107,7 @@ class ControllerNode(Node):
         self._guard = Guard()
         self._p = ScenarioParameters(
             self, ("pair_timeout",), check=check_decreasing, on_change=self._on_params,
-            sections=("connection.", "vehicle."),
+            sections=("connection.", "vehicle."), node_keys=("scenario_file",),
         )
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.commands = 0

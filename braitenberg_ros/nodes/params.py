@@ -69,6 +69,7 @@ __all__ = [
     "declare_string_list",
     "default_scenario_path",
     "descriptor_for",
+    "from_scenario_file",
     "given_scenario",
     "scenario_overrides",
 ]
@@ -121,6 +122,9 @@ NODE_PARAMS: dict[str, tuple[int, Any, str]] = {
                        "simulator: exit (status 0) after the last episode instead of idling"),
     "publish_clock": (ParameterType.PARAMETER_BOOL, True,
                       "simulator: publish /clock (exactly one simulator per domain should)"),
+    "scenario_file": (ParameterType.PARAMETER_STRING, "",
+                      "every node: scenario file to load (the other parameters given apply "
+                      "on top); a path that does not exist or does not parse is an error"),
 }
 
 
@@ -241,6 +245,34 @@ def declare_string_list(node: Node, name: str, default: list[str], description: 
     return [v for v in value if v] or list(default)
 
 
+def from_scenario_file(node: Node) -> dict[str, Any]:
+    """Return the keys of the file named by ``node``'s ``scenario_file`` ({} without one).
+
+    The file is read as rcl reads a params file for this node (its sections for the node's
+    fully qualified name) and validated whole by :func:`load_scenario`.  This is how a
+    launch file makes a missing scenario loud: ``launch_ros`` drops a ``--params-file``
+    that does not exist with a mere warning, and the node would then run the shipped
+    default.
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``scenario_file`` and the path, if the file does not exist, cannot be read
+        or is not a valid scenario.
+    """
+    path = _given_overrides(node).get("scenario_file", "")
+    if path == "":
+        return {}
+    where = f"node '{node.get_fully_qualified_name()}' parameter 'scenario_file'"
+    if not isinstance(path, str):
+        raise ScenarioError(f"{where} = {path!r}: must be a path (a string)")
+    try:
+        scn = load_scenario(path, node=node.get_fully_qualified_name())
+    except ScenarioError as exc:
+        raise ScenarioError(f"{where}: {exc}") from None
+    return {**scn.params, **scn.runtime}
+
+
 def _on_default(node: Node, flat: Mapping[str, Any]) -> dict[str, Any]:
     """Complete ``flat`` (no section types given) with the shipped default scenario; log it."""
     path = default_scenario_path()
@@ -257,14 +289,16 @@ def given_scenario(node: Node, own_keys: Iterable[str], *, default: bool = False
     Every override that is not one of ``own_keys``, a parameter rclpy declares, a
     node-only key (:data:`NODE_PARAMS`) or a runtime key is a scenario key, and together
     they must form a valid scenario (:meth:`Scenario.from_flat`: unknown keys, types,
-    ranges).  Without any section type: with ``default``, the keys given complete the
-    shipped default scenario (as :class:`ScenarioParameters` does, logged); else a node
-    given only its own and runtime keys has no scenario.
+    ranges), on top of the file named by ``scenario_file`` if there is one
+    (:func:`from_scenario_file`).  Without any section type: with ``default``, the keys
+    given complete the shipped default scenario (as :class:`ScenarioParameters` does,
+    logged); else a node given only its own and runtime keys has no scenario.
     """
     own = set(own_keys) | _NODE_BUILTINS | set(NODE_PARAMS)
     flat = {k: v for k, v in _given_overrides(node).items()
             if k not in own and not k.startswith(_FOREIGN_PREFIXES)}
     where = f"node '{node.get_fully_qualified_name()}' parameters"
+    flat = {**from_scenario_file(node), **flat}
     if not any(k.endswith(".type") for k in flat):
         if default:
             flat = _on_default(node, flat)

@@ -46,6 +46,7 @@ from .executors import make_executor
 from .params import scenario_overrides
 from .simulator.episode_loop import AnswerCounts, EpisodeRecord
 from .simulator.node import SimulatorNode
+from .simulator.start_gate import StartTimeout
 from .spin import spin_until
 
 __all__ = [
@@ -54,6 +55,7 @@ __all__ = [
     "NodeFactory",
     "ProgressCallback",
     "RunResult",
+    "StartTimeout",
     "robot_namespaces",
     "run",
 ]
@@ -237,6 +239,14 @@ def run(
     RunResult
         Completed episodes (all of them unless interrupted or timed out).
 
+    Raises
+    ------
+    StartTimeout
+        If the scenario's ``start_timeout`` is > 0 and a simulator could not start its
+        first episode within it (another run on the domain and namespace, a foreign
+        ``cmd_vel_stamped`` publisher, a ``wait_for`` node never ready); the message names
+        each blocker.  The nodes are torn down first.
+
     Notes
     -----
     Ctrl-C (KeyboardInterrupt, or rclpy's shutdown of the context on SIGINT) stops the
@@ -314,13 +324,18 @@ def run(
         finished = Future()
 
         def on_finished(_: Future) -> None:
-            if not finished.done() and all(s.finished.done() for s in sims):
+            if not finished.done() and (all(s.finished.done() for s in sims)
+                                        or any(s.gave_up.done() for s in sims)):
                 finished.set_result(True)
 
         for sim in sims:
             sim.finished.add_done_callback(on_finished)
+            sim.gave_up.add_done_callback(on_finished)  # start_timeout: no episode ran
         # Bounded slices, never timeout_sec=None: see _main (EventsExecutor, rclpy 7.1).
         spin_until(ex, finished, deadline, context=context)
+        failure = next((s.start_failure for s in sims if s.start_failure), None)
+        if failure is not None:
+            raise failure  # after the teardown below; nothing ran
         if not context.ok():
             interrupted = True
         elif not all(s.finished.done() for s in sims):

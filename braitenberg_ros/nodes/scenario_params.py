@@ -34,6 +34,7 @@ from .params import (
     _on_default,
     _plain,
     descriptor_for,
+    from_scenario_file,
 )
 
 __all__ = ["ScenarioParameters"]
@@ -106,6 +107,8 @@ class ScenarioParameters:
             if not (k in _NODE_BUILTINS - {"use_sim_time"} or k.startswith(_FOREIGN_PREFIXES)
                     or k in NODE_PARAMS)
         }
+        # ``scenario_file``: that file first (a missing one is an error, never the default)
+        flat = {**from_scenario_file(node), **flat}
         if not any(k.endswith(".type") for k in flat):
             # No scenario file: start on the shipped default (turtlesim starts with none).
             flat = _on_default(node, flat)

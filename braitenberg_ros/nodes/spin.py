@@ -165,6 +165,7 @@ def spin_node(
     until: Callable[[Node], Future | None] | None = None,
     on_stop: Callable[[Node], None] | None = None,
     finish: Callable[[Node], None] | None = None,
+    failure: Callable[[Node], BaseException | None] | None = None,
 ) -> int:
     """Run the node built by ``factory()`` until SIGINT/SIGTERM; return the exit status.
 
@@ -199,6 +200,9 @@ def spin_node(
     finish : callable, optional
         Called with the node after the spin and before the bounded teardown: work that
         must not be cut short (the recorder finishes its bag).
+    failure : callable, optional
+        ``failure(node)`` -> an exception once the node has given up (the simulator's
+        ``start_timeout``; the node has logged it), else None: ends the spin, status 1.
 
     Teardown is bounded: rclpy's node destruction (``rcl_node_fini`` and Fast DDS's
     participant deletion) holds the GIL, and once under ``ros2 launch`` (1 run in ~110)
@@ -213,7 +217,8 @@ def spin_node(
     Returns
     -------
     int
-        0 after a clean stop (SIGINT, SIGTERM, context shut down), 1 after bad input.
+        0 after a clean stop (SIGINT, SIGTERM, context shut down), 1 after bad input
+        (including a params file rcl cannot read) or a ``failure``.
         ``destroy_node`` runs in every case, so the recorder finishes its bag.
     """
     try:
@@ -221,7 +226,11 @@ def spin_node(
     except ValueError as exc:
         rclpy.logging.get_logger(name).fatal(str(exc))
         return 1
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except _rclpy.RCLError as exc:  # e.g. a --params-file that does not exist or parse
+        rclpy.logging.get_logger(name).fatal(f"cannot start: {exc}")
+        return 1
     context = rclpy.get_default_context()
     node: Node | None = None
     stopped: list[int] = []
@@ -242,9 +251,11 @@ def spin_node(
         fut = until(node) if until is not None else None
         if on_stop is not None and fut is None:
             raise ValueError("on_stop needs until: the future it completes")
-        ends = (lambda: fut.done()) if on_stop is not None else (
-            lambda: bool(stopped) or (fut is not None and fut.done()))
+        failed = (lambda: failure(node) is not None) if failure is not None else (lambda: False)
+        ends = (lambda: fut.done() or failed()) if on_stop is not None else (
+            lambda: bool(stopped) or (fut is not None and fut.done()) or failed())
         spin_until(executor, ends, context=context)
+        status = 1 if failed() else 0
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except errors as exc:

@@ -26,6 +26,9 @@ Subscribes, by mode (parameter ``mode``):
   pending pair is sent again once one answerer is left.  No answer within
   ``lockstep_timeout`` -> the step uses the last good command (counted: irreproducible);
   a late answer is recognised as late.
+  With ``start_timeout`` > 0, a first episode that cannot start within that many seconds
+  (a rival, a second controller, a ``wait_for`` node that never says ready) makes the
+  simulator give up: an error naming each blocker, ``gave_up`` done, and ``main`` exits 1.
 * **realtime** -- ``cmd_vel`` (geometry_msgs/msg/Twist, linear.x = v [m/s], angular.z =
   omega [rad/s]) for the controller and outside drivers; a steady timer at 1/h holds the
   latest good command; one older than ``command_timeout`` stops the vehicle.
@@ -60,7 +63,7 @@ from ..spin import Guard, spin_node
 from ..timing import period_stats, timer_period
 from .episode_loop import EpisodeLoop, EpisodeRecord, Outcome
 from .graph_watch import GraphWatch
-from .start_gate import StartGate
+from .start_gate import StartGate, StartTimeout
 from .world_output import WorldOutput
 
 __all__ = ["EpisodeRecord", "SimulatorNode", "main"]
@@ -102,15 +105,16 @@ class SimulatorNode(Node):
         self._guard = Guard()
         self._p = ScenarioParameters(
             self, ("mode", "lockstep_timeout", "command_timeout", "max_linear_speed",
-                   "max_angular_speed", "episodes"),
+                   "max_angular_speed", "episodes", "start_timeout"),
             sections=("stimulus.", "noise.", "vehicle.", "initial_pose", "step", "duration",
                       "seed"),
-            node_keys=("wait_for", "exit_when_done", "publish_clock"),
+            node_keys=("wait_for", "exit_when_done", "publish_clock", "scenario_file"),
             on_change=self._on_params)
         rt, nv = self._p.runtime, self._p.node_values
         self.mode: str = rt["mode"]
         self.exit_when_done = bool(nv["exit_when_done"])
         self.finished: Future = Future()
+        self.gave_up: Future = Future()  # its result: the StartTimeout (start_timeout)
         self._episode_callbacks: list[Callable[[EpisodeRecord], None]] = []
         self._step_ns = round(self.scenario.step * S_TO_NS)
         self.loop = EpisodeLoop(
@@ -143,6 +147,7 @@ class SimulatorNode(Node):
             self, self._watch, nv["wait_for"],
             [p for p in (o.pub_r, o.pub_l, o.pub_odom, o.pub_clock, o.pub_episode) if p],
             (self._sub_cmd, o.pub_r, o.pub_l) if self.mode == "lockstep" else None, g)
+        self._gate_since = time.monotonic()
         self._gate = self.create_timer(0.01, g(self._try_start), clock=self._steady)
         self._graph_timer = self.create_timer(0.5, g(self._check_graph), clock=self._steady)
         self._timer = self.create_timer(self._period(), g(self._on_timer), clock=self._steady)
@@ -203,8 +208,21 @@ class SimulatorNode(Node):
                                  doc="Steps taken after a lockstep timeout.")
 
     # ---- start gate ------------------------------------------------------------------
+    @property
+    def start_failure(self) -> StartTimeout | None:
+        """Why the first episode never started (``start_timeout`` expired), else None."""
+        return self.gave_up.result() if self.gave_up.done() else None
+
     def _try_start(self) -> None:
+        if self.gave_up.done():
+            return  # the gate stays (a cancelled gate means "started"); the owner stops us
         why = self._start.blockers()
+        limit = float(self._p.runtime["start_timeout"])
+        if why and limit > 0 and time.monotonic() - self._gate_since >= limit:
+            failure = StartTimeout(self.get_fully_qualified_name(), limit, why)
+            self.get_logger().error(str(failure))
+            self.gave_up.set_result(failure)
+            return
         if why:
             self.get_logger().info(f"waiting before the first episode for: {'; '.join(why)}",
                                    throttle_duration_sec=_WARN_EVERY)
@@ -375,10 +393,12 @@ def main(args: list[str] | None = None) -> int:
     """``ros2 run braitenberg_ros simulator [--ros-args --params-file SCENARIO]``.
 
     Returns 0 on a clean stop (SIGINT / SIGTERM) or after the last episode with
-    ``exit_when_done``, 1 if the scenario is invalid (the error, naming the key, is logged).
+    ``exit_when_done``, 1 if the scenario is invalid (the error, naming the key, is logged)
+    or if no episode could start within ``start_timeout`` (the error names each blocker).
     """
     return spin_node(SimulatorNode, args, name="simulator", errors=(ScenarioError,),
-                     until=lambda n: n.finished if n.exit_when_done else None)
+                     until=lambda n: n.finished if n.exit_when_done else None,
+                     failure=lambda n: n.start_failure)
 
 
 if __name__ == "__main__":

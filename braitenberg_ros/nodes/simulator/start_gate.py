@@ -37,10 +37,24 @@ from ..protocol.readiness import report_values, values_say_ready
 from ..qos import STATUS_QOS, qos_compatible
 from .graph_watch import GraphWatch
 
-__all__ = ["READY_GRACE", "StartGate"]
+__all__ = ["READY_GRACE", "StartGate", "StartTimeout"]
 
 #: How long [s] a controller without a ``~/ready`` report is waited for.
 READY_GRACE = 2.0
+
+
+class StartTimeout(RuntimeError):
+    """The first episode could not start within ``start_timeout``.
+
+    The message names each blocker still there (what the simulator waited for and, where
+    the graph tells, the node holding it); ``blockers`` lists them.
+    """
+
+    def __init__(self, node: str, timeout: float, blockers: Sequence[str]) -> None:
+        self.blockers = tuple(blockers)
+        super().__init__(
+            f"{node}: no episode started within start_timeout = {timeout:g} s; still waiting "
+            f"for: {'; '.join(self.blockers)} (docs/ros.md, 'When a node fails')")
 
 
 class StartGate:
@@ -137,7 +151,8 @@ class StartGate:
         answerers = self._watch.nodes(sub_cmd.topic_name)
         n = sub_cmd.get_publisher_count()
         if n != 1 or len(answerers) != 1:
-            return [f"one controller on sensors/* and cmd_vel_stamped ({n} answering)"]
+            who = f": {', '.join(answerers)}" if answerers else ""
+            return [f"one controller on sensors/* and {sub_cmd.topic_name} ({n} answering{who})"]
         fq = answerers[0]
         missing = [p.topic_name for p in (pub_r, pub_l)
                    if fq not in self._watch.nodes(p.topic_name, subscribers=True)]
