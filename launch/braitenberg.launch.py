@@ -3,7 +3,7 @@
 
 ``ros2 launch braitenberg_ros braitenberg.launch.py [scenario:=FILE] [mode:=lockstep|realtime]
 [episodes:=N] [namespace:=NS] [output:=BAG|none] [use_sim_time:=true|false]
-[visualizer:=true|false]``
+[visualizer:=true|false] [publish_clock:=true|false] [start_timeout:=S]``
 
 Who waits for whom: the simulator starts its first episode only once the controller
 answers (lockstep) and, with a recorder, once the recorder says ``ready = true`` on
@@ -11,16 +11,30 @@ answers (lockstep) and, with a recorder, once the recorder says ``ready = true``
 The launch ends when the last episode is done: with a recorder, when the recorder has
 written ``episodes`` complete episodes and exits; without one, when the simulator exits
 after its last episode (``exit_when_done``).  ``episodes:=0`` runs until Ctrl-C.
+
+Failures are loud (``braitenberg_checks.launch.py``, included first): a bad argument ends
+the launch before any node starts, and a node that exits non-zero ends it, both with
+status 1 and a message naming the argument or the node.  A simulator that cannot start
+its first episode within ``start_timeout`` seconds (default 60; 0 = no bound) exits 1
+naming what it waited for and who held it.
 """
 
 from __future__ import annotations
 
-from launch.actions import DeclareLaunchArgument, OpaqueFunction, Shutdown
+from launch.actions import (
+    DeclareLaunchArgument,
+    IncludeLaunchDescription,
+    OpaqueFunction,
+    Shutdown,
+)
 from launch.launch_context import LaunchContext
 from launch.launch_description import LaunchDescription
-from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
+from launch.launch_description_sources import PythonLaunchDescriptionSource
+from launch.substitutions import LaunchConfiguration, PathJoinSubstitution, ThisLaunchFileDir
 from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
+
+from braitenberg_ros.nodes.launch_args import check_launch_arguments
 
 PACKAGE = "braitenberg_ros"
 
@@ -34,25 +48,24 @@ ARGUMENTS = {
     "output": ("none", "bag directory to record into (must not exist); none = no recorder"),
     "use_sim_time": ("true", "controller, recorder and visualizer take time from /clock"),
     "visualizer": ("false", "also start the visualizer (stimulus grid, markers, path)"),
+    "publish_clock": ("true", "the simulator publishes /clock (one simulator per domain)"),
+    "start_timeout": ("60", "the simulator exits 1, naming what it waited for and who held "
+                      "it, if its first episode cannot start within this many seconds "
+                      "(0 = no bound)"),
 }
 
 
-def _true(text: str) -> bool:
-    value = text.strip().lower()
-    if value not in ("true", "false"):
-        raise ValueError(f"launch argument = {text!r}: must be true or false")
-    return value == "true"
-
-
 def _nodes(context: LaunchContext) -> list[Node]:
-    arg = {name: LaunchConfiguration(name).perform(context) for name in ARGUMENTS}
+    arg = check_launch_arguments(
+        {name: LaunchConfiguration(name).perform(context) for name in ARGUMENTS})
     scenario = arg["scenario"]
-    shared = {"mode": arg["mode"], "episodes": int(arg["episodes"])}
-    sim_time = {"use_sim_time": _true(arg["use_sim_time"])}
-    output = arg["output"].strip()
-    record = output.lower() not in ("", "none")
+    shared = {"mode": arg["mode"], "episodes": arg["episodes"], "scenario_file": scenario}
+    sim_time = {"use_sim_time": arg["use_sim_time"]}
+    output = arg["output"]
+    record = output is not None
     ns = arg["namespace"]
-    simulator = {**shared, "exit_when_done": not record and shared["episodes"] > 0}
+    simulator = {**shared, "exit_when_done": not record and arg["episodes"] > 0,
+                 "publish_clock": arg["publish_clock"], "start_timeout": arg["start_timeout"]}
     if record:
         simulator["wait_for"] = ["recorder"]
     nodes = [
@@ -65,19 +78,22 @@ def _nodes(context: LaunchContext) -> list[Node]:
     if record:
         nodes.append(Node(
             package=PACKAGE, executable="recorder", name="recorder", namespace=ns,
-            parameters=[scenario, shared, sim_time, {"output": output,
-                                                     "scenario_file": scenario}],
+            parameters=[scenario, shared, sim_time, {"output": output}],
             output="screen", on_exit=[Shutdown(reason="recorder done")]))
-    if _true(arg["visualizer"]):
+    if arg["visualizer"]:
         nodes.append(Node(package=PACKAGE, executable="visualizer", name="visualizer",
-                          namespace=ns, parameters=[scenario, sim_time], output="screen"))
+                          namespace=ns, parameters=[scenario, sim_time,
+                                                    {"scenario_file": scenario}],
+                          output="screen"))
     return nodes
 
 
 def generate_launch_description() -> LaunchDescription:
-    """Declare the arguments; the nodes are built once they are known."""
+    """Declare the arguments; check them and watch the nodes' exits; build the nodes."""
     return LaunchDescription([
         *(DeclareLaunchArgument(name, default_value=default, description=text)
           for name, (default, text) in ARGUMENTS.items()),
+        IncludeLaunchDescription(PythonLaunchDescriptionSource(
+            PathJoinSubstitution([ThisLaunchFileDir(), "braitenberg_checks.launch.py"]))),
         OpaqueFunction(function=_nodes),
     ])

@@ -26,12 +26,15 @@ Subscribes, by mode (parameter ``mode``):
   pending pair is sent again once one answerer is left.  No answer within
   ``lockstep_timeout`` -> the step uses the last good command (counted: irreproducible);
   a late answer is recognised as late.
-  With ``start_timeout`` > 0, a first episode that cannot start within that many seconds
-  (a rival, a second controller, a ``wait_for`` node that never says ready) makes the
-  simulator give up: an error naming each blocker, ``gave_up`` done, and ``main`` exits 1.
 * **realtime** -- ``cmd_vel`` (geometry_msgs/msg/Twist, linear.x = v [m/s], angular.z =
   omega [rad/s]) for the controller and outside drivers; a steady timer at 1/h holds the
   latest good command; one older than ``command_timeout`` stops the vehicle.
+
+Every wait for the graph is bounded by ``start_timeout`` if it is > 0: a first episode
+that cannot start within that many seconds (a rival, a second controller, a ``wait_for``
+node that never says ready), or answers withheld that long mid-episode, make the simulator
+give up: an error naming each blocker and who holds it, ``gave_up`` done, ``main`` exits 1
+and :func:`~braitenberg_ros.nodes.runner.run` raises :class:`.start_gate.StartTimeout`.
 
 Service ``simulator/reset`` (std_srvs/srv/Trigger) starts a new episode at any time.
 After the last of ``episodes`` the node keeps publishing odom and /clock at 1/h wall-clock
@@ -129,6 +132,7 @@ class SimulatorNode(Node):
         self._moving = False
         self._sent_at = 0.0  # steady time the pending pair was sent [s]
         self._held = False
+        self._held_since = 0.0  # steady time the current hold began [s]
         self._idle = None
         self._out = WorldOutput(self, self.scenario, publish_clock=bool(nv["publish_clock"]))
         g = self._guard
@@ -219,9 +223,7 @@ class SimulatorNode(Node):
         why = self._start.blockers()
         limit = float(self._p.runtime["start_timeout"])
         if why and limit > 0 and time.monotonic() - self._gate_since >= limit:
-            failure = StartTimeout(self.get_fully_qualified_name(), limit, why)
-            self.get_logger().error(str(failure))
-            self.gave_up.set_result(failure)
+            self._give_up(StartTimeout(self.get_fully_qualified_name(), limit, why))
             return
         if why:
             self.get_logger().info(f"waiting before the first episode for: {'; '.join(why)}",
@@ -348,8 +350,8 @@ class SimulatorNode(Node):
         if rivals and not self._held:
             self._withhold(f"{self._out.pub_r.topic_name} <- another publisher",
                            "another node publishes this simulator's sensor topics: the "
-                           "controller cannot tell the pairs apart; waiting (no timeout) "
-                           "until it is gone")
+                           "controller cannot tell the pairs apart; waiting until it is gone "
+                           "(at most start_timeout, if > 0)")
         if self._held:
             if not rivals and self._sub_cmd.get_publisher_count() == 1 \
                     and loop.pending_ns is not None:
@@ -357,6 +359,8 @@ class SimulatorNode(Node):
                 self.get_logger().warning("one answerer left: sending the pending pair again")
                 self._sent_at = now
                 self._out.resend()
+            else:
+                self._bound_hold(now)
             return
         if loop.pending_ns is not None and now - self._sent_at > float(
                 self._p.runtime["lockstep_timeout"]):
@@ -368,10 +372,28 @@ class SimulatorNode(Node):
 
     def _withhold(self, what: str, why: str) -> None:
         """Hold the pending pair (no timeout) until one answerer and one publisher are left."""
+        if not self._held:
+            self._held_since = time.monotonic()
         self._held = True
         self.loop.hold()
         self._watch.note({what})
         self.get_logger().error(why, throttle_duration_sec=_WARN_EVERY)
+
+    def _bound_hold(self, now: float) -> None:
+        """Give up once a hold has lasted ``start_timeout`` (> 0), naming the rivals."""
+        limit = float(self._p.runtime["start_timeout"])
+        if limit <= 0 or now - self._held_since < limit or self.gave_up.done():
+            return
+        topic = self._sub_cmd.topic_name
+        rivals = sorted(self._watch.conflicting()) or [
+            f"{topic} <- {', '.join(self._watch.nodes(topic))}"]
+        self._give_up(StartTimeout(self.get_fully_qualified_name(), limit, rivals,
+                                   during=f"episode {self.loop.index} step {self.loop.k}"))
+
+    def _give_up(self, failure: StartTimeout) -> None:
+        """Log ``failure`` and complete ``gave_up``: ``main`` exits 1, ``run`` raises it."""
+        self.get_logger().error(str(failure))
+        self.gave_up.set_result(failure)
 
     def _sensor_rivals(self) -> bool:
         """Whether another node publishes sensors/* (a graph query; timer only)."""

@@ -44,17 +44,22 @@ READY_GRACE = 2.0
 
 
 class StartTimeout(RuntimeError):
-    """The first episode could not start within ``start_timeout``.
+    """The simulator waited ``start_timeout`` for the graph and gave up.
 
-    The message names each blocker still there (what the simulator waited for and, where
-    the graph tells, the node holding it); ``blockers`` lists them.
+    Either the first episode could not start (the gate's blockers), or, ``during`` an
+    episode, answers were withheld that long because several nodes answered or published
+    its sensor topics.  The message names each blocker still there (what the simulator
+    waited for and, where the graph tells, the node holding it); ``blockers`` lists them.
     """
 
-    def __init__(self, node: str, timeout: float, blockers: Sequence[str]) -> None:
+    def __init__(self, node: str, timeout: float, blockers: Sequence[str], *,
+                 during: str | None = None) -> None:
         self.blockers = tuple(blockers)
+        what = (f"{during}: answers withheld for" if during
+                else "no episode started within")
         super().__init__(
-            f"{node}: no episode started within start_timeout = {timeout:g} s; still waiting "
-            f"for: {'; '.join(self.blockers)} (docs/ros.md, 'When a node fails')")
+            f"{node}: {what} start_timeout = {timeout:g} s; still waiting for: "
+            f"{'; '.join(self.blockers)} (docs/ros.md, 'When a node fails')")
 
 
 class StartGate:
