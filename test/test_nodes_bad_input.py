@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import subprocess
+import time
 from pathlib import Path
 
 import numpy as np
@@ -328,3 +329,146 @@ def test_extreme_timeouts_neither_crash_nor_spin(config_dir, ros_domain, extreme
     assert c.late <= c.timeouts
     if extreme["lockstep_timeout"] > 1.0:
         assert res.reproducible
+
+
+# ---- scenario files and launch arguments ----------------------------------------------
+
+def test_a_scenario_file_that_does_not_exist_or_parse_is_an_error_naming_it(
+    config_dir, ros_context, tmp_path
+):
+    """``scenario_file`` never falls back to the shipped default (issue 15)."""
+    missing = tmp_path / "nonexistent.yaml"
+    broken = tmp_path / "broken.yaml"
+    broken.write_text("/**:\n  ros__parameters:\n    stimulus: [unclosed\n")
+    for node in (SimulatorNode, ControllerNode):
+        for path, why in ((missing, "cannot read"), (broken, "not valid YAML")):
+            with pytest.raises(ScenarioError, match=rf"scenario_file.*{path}.*{why}"):
+                node(context=ros_context,
+                     parameter_overrides=[Parameter("scenario_file", value=str(path))])
+    # a good file is the scenario, and the other parameters given apply on top of it
+    good = config_dir / "fig4a_gradient_up.yaml"
+    sim = SimulatorNode(context=ros_context, parameter_overrides=[
+        Parameter("scenario_file", value=str(good)), Parameter("duration", value=0.5)])
+    try:
+        assert sim.scenario.params == load_scenario(good, {"duration": 0.5}).params
+        assert sim.get_parameter("scenario_file").value == str(good)
+    finally:
+        sim.destroy_node()
+
+
+def test_a_params_file_that_does_not_exist_is_a_fatal_line_not_a_traceback(tmp_path, ros_env):
+    missing = tmp_path / "nonexistent.yaml"
+    proc = subprocess.run([str(EXE / "simulator"), "--ros-args", "--params-file", str(missing)],
+                          env=ros_env, capture_output=True, text=True, timeout=30)
+    assert proc.returncode == 1, proc.stderr
+    assert "[FATAL]" in proc.stderr and str(missing) in proc.stderr, proc.stderr
+    assert "Traceback" not in proc.stderr, proc.stderr
+
+
+BAD_LAUNCH_ARGUMENTS = [
+    ("scenario", "/nonexistent.yaml", "no such file"),
+    ("scenario", "README.md", "not valid YAML"),
+    ("mode", "fast", "'lockstep', 'realtime'"),
+    ("episodes", "abc", "an integer >= 0"),
+    ("episodes", "-1", "an integer >= 0"),
+    ("episodes", "2.5", "an integer >= 0"),
+    ("start_timeout", "-1", "a number >= 0"),
+    ("start_timeout", "soon", "a number >= 0"),
+    ("namespace", "1robot", "not a ROS namespace"),
+    ("output", "config", "already exists"),
+    ("output", "no/such/dir/bag", "not a directory"),
+    ("use_sim_time", "yes", "true or false"),
+    ("visualizer", "1", "true or false"),
+    ("publish_clock", "", "true or false"),
+]
+
+
+@pytest.mark.parametrize("name,value,why", BAD_LAUNCH_ARGUMENTS,
+                         ids=[f"{n}={v}" for n, v, _ in BAD_LAUNCH_ARGUMENTS])
+def test_bad_launch_arguments_are_named(name, value, why, monkeypatch):
+    from braitenberg_ros.nodes.launch_args import LaunchArgumentError, check_launch_arguments
+
+    monkeypatch.chdir(REPO)
+    with pytest.raises(LaunchArgumentError, match=rf"launch argument {name}:=") as err:
+        check_launch_arguments({name: value})
+    assert repr(value) in str(err.value) and why in str(err.value), str(err.value)
+
+
+def test_good_launch_arguments_come_back_typed(config_dir):
+    from braitenberg_ros.nodes.launch_args import check_launch_arguments
+
+    got = check_launch_arguments({
+        "scenario": str(config_dir / "fig2a_additive.yaml"), "mode": "realtime",
+        "episodes": "3", "start_timeout": "60", "namespace": "robot1", "output": "none",
+        "use_sim_time": "True", "visualizer": "false", "publish_clock": "false",
+        "other": "kept"})
+    assert got == {"scenario": str(config_dir / "fig2a_additive.yaml"), "mode": "realtime",
+                   "episodes": 3, "start_timeout": 60.0, "namespace": "robot1", "output": None,
+                   "use_sim_time": True, "visualizer": False, "publish_clock": False,
+                   "other": "kept"}
+
+
+# ---- start_timeout -----------------------------------------------------------------------
+
+@pytest.mark.slow
+def test_start_timeout_names_a_foreign_cmd_vel_stamped_publisher(config_dir, ros_context,
+                                                                  spin_until):
+    """A foreign stamped answerer beside the controller: the simulator gives up, naming it."""
+    scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 0.5})
+    ov = scenario_overrides(scn, start_timeout=1.0)
+    ctrl = ControllerNode(context=ros_context, parameter_overrides=ov)
+    foreign = Node("foreign_answerer", context=ros_context)
+    foreign.create_publisher(TwistStamped, "cmd_vel_stamped", CMD_VEL_QOS)
+    sim = SimulatorNode(context=ros_context, parameter_overrides=ov)
+    ex = make_executor("single", ros_context)
+    try:
+        for n in (ctrl, foreign, sim):
+            ex.add_node(n)
+        t0 = time.monotonic()
+        assert spin_until(ex, lambda: sim.gave_up.done(), 10.0)
+        waited = time.monotonic() - t0
+        failure = sim.start_failure
+        text = str(failure)
+        assert "no episode started within start_timeout = 1 s" in text, text
+        assert "/cmd_vel_stamped <- /foreign_answerer" in text, text
+        assert "/controller" in text, text
+        assert any("2 answering" in b for b in failure.blockers), failure.blockers
+        assert sim.episodes_done == 0 and sim.steps == 0
+        assert waited >= 0.9  # not before the bound (the bound itself is the benchmark's)
+    finally:
+        _nodes_teardown(ex, [ctrl, foreign, sim])
+
+
+def test_start_timeout_zero_keeps_waiting(config_dir, ros_context, spin_until):
+    """The bare node's default: no bound, the wait goes on (and is logged)."""
+    scn = load_scenario(config_dir / "fig2a_additive.yaml")
+    sim = SimulatorNode(context=ros_context, parameter_overrides=scenario_overrides(scn))
+    ex = make_executor("single", ros_context)
+    try:
+        ex.add_node(sim)
+        assert sim.get_parameter("start_timeout").value == 0.0
+        assert not spin_until(ex, lambda: sim.gave_up.done(), 0.5)
+    finally:
+        _nodes_teardown(ex, [sim])
+
+
+@pytest.mark.slow
+def test_run_raises_start_timeout_naming_the_rival(config_dir, ros_domain, ros_context):
+    """In process: run() gives up after start_timeout and tears its nodes down.
+
+    The run's participant may discover the foreign node only after its first episode has
+    started: the answers are then withheld, and that hold is bounded the same way.
+    """
+    from braitenberg_ros.nodes.runner import StartTimeout, run
+
+    foreign = Node("foreign_answerer", context=ros_context)
+    foreign.create_publisher(TwistStamped, "cmd_vel_stamped", CMD_VEL_QOS)
+    ex = make_executor("single", ros_context)
+    ex.add_node(foreign)
+    scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 100.0,
+                                                            "start_timeout": 1.0})
+    try:
+        with pytest.raises(StartTimeout, match="/cmd_vel_stamped <- /foreign_answerer"):
+            run(scn, 1, domain_id=ros_domain, timeout=30.0)
+    finally:
+        _nodes_teardown(ex, [foreign])

@@ -182,3 +182,53 @@ def test_teardown_timeout_from_the_environment(ros_env):
     assert bad.returncode == 1
     assert "BRAITENBERG_TEARDOWN_TIMEOUT = 'soon': must be a number of seconds > 0" in bad.stderr
     assert "UP" not in bad.stdout  # refused before the node is built
+
+
+# ---- start_timeout: waits that would otherwise never end (issue 15) -----------------------
+
+def _all_stopped(procs: list[subprocess.Popen]) -> None:
+    for p in procs:
+        if p.poll() is None:
+            _stop(p)
+
+
+@pytest.mark.slow
+def test_two_robots_on_one_domain_and_namespace_give_up_naming_what_held_them(ros_env):
+    """Two simulator + controller pairs on one domain and namespace.
+
+    Without a bound both simulators wait for ever (two answerers on ``cmd_vel_stamped``:
+    whoever started first is held mid-episode, the other never starts).  With
+    ``start_timeout`` each exits 1 and names what it waited for and who held it.
+    """
+    args = ("-p", "episodes:=0", "-p", "start_timeout:=3.0")
+    procs = [_start(n, ros_env, *args) for n in ("simulator", "controller") * 2]
+    try:
+        for sim in (procs[0], procs[2]):
+            _, err = sim.communicate(timeout=45)  # 3 s and the start-up of four processes
+            assert sim.returncode == 1, err
+            assert "start_timeout = 3 s; still waiting for:" in err, err
+            assert "/cmd_vel_stamped <- /controller" in err, err
+            assert "Traceback" not in err, err
+    finally:
+        _all_stopped(procs)
+
+
+@pytest.mark.slow
+def test_a_foreign_cmd_vel_stamped_publisher_is_named_when_the_wait_ends(ros_context, ros_env):
+    """A node publishing ``cmd_vel_stamped`` beside the controller: exit 1 naming it."""
+    from geometry_msgs.msg import TwistStamped
+
+    from braitenberg_ros.nodes.qos import CMD_VEL_QOS
+
+    foreign = Node("foreign_answerer", context=ros_context)
+    foreign.create_publisher(TwistStamped, "cmd_vel_stamped", CMD_VEL_QOS)
+    args = ("-p", "episodes:=0", "-p", "start_timeout:=2.0")
+    procs = [_start(n, ros_env, *args) for n in ("simulator", "controller")]
+    try:
+        _, err = procs[0].communicate(timeout=45)
+        assert procs[0].returncode == 1, err
+        assert "start_timeout = 2 s; still waiting for:" in err, err
+        assert "/cmd_vel_stamped <- /foreign_answerer" in err, err
+    finally:
+        _all_stopped(procs)
+        foreign.destroy_node()

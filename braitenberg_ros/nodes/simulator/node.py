@@ -384,9 +384,11 @@ class SimulatorNode(Node):
         limit = float(self._p.runtime["start_timeout"])
         if limit <= 0 or now - self._held_since < limit or self.gave_up.done():
             return
-        topic = self._sub_cmd.topic_name
-        rivals = sorted(self._watch.conflicting()) or [
-            f"{topic} <- {', '.join(self._watch.nodes(topic))}"]
+        topics = (self._sub_cmd.topic_name, self._out.pub_r.topic_name,
+                  self._out.pub_l.topic_name)
+        found = {t: self._watch.nodes(t) for t in topics}  # one each when nothing holds
+        rivals = [f"{t} <- {', '.join(nodes)}" for t, nodes in found.items()
+                  if len(nodes) > 1] or [f"one publisher on each of {', '.join(topics)}"]
         self._give_up(StartTimeout(self.get_fully_qualified_name(), limit, rivals,
                                    during=f"episode {self.loop.index} step {self.loop.k}"))
 
