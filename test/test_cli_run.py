@@ -196,3 +196,29 @@ def test_robots_in_one_run_each_equal_the_batch_and_analyze_by_namespace(tmp_pat
     assert done.returncode == 0, done.stderr
     summary = json.loads((report / "summary.json").read_text())
     assert summary["paths"] == 3, summary
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(240)
+def test_two_runs_on_one_domain_and_namespace_end_within_start_timeout(tmp_path: Path,
+                                                                       ros_env) -> None:
+    """Two runs on one ``--domain-id`` and one namespace used to wait for each other for ever.
+
+    Each controller answers both simulators: a simulator that has not started waits for
+    one answerer, one that has started withholds the answers.  With ``--start-timeout``
+    each run either completes (once the other has given up and gone) or exits 4 naming
+    what it waited for and who held it; at least one gives up, and none hangs.
+    """
+    dom = ros_env["ROS_DOMAIN_ID"]
+    # 30 episodes (the later --episodes wins): long enough for the runs to overlap
+    procs = {seed: _start_run(tmp_path / f"same{seed}", ros_env, seed, "--domain-id", dom,
+                              "--start-timeout", "3", "--episodes", "30") for seed in (6, 7)}
+    outs = {seed: p.communicate(timeout=200)[0] for seed, p in procs.items()}
+    codes = {seed: p.returncode for seed, p in procs.items()}
+    assert set(codes.values()) <= {0, 4} and 4 in codes.values(), (codes, outs)
+    for seed, code in codes.items():
+        if code == 4:
+            out = outs[seed]
+            assert "start_timeout = 3 s" in out and "still waiting for:" in out, out
+            assert "/cmd_vel_stamped" in out and "/controller" in out, out
+        assert (tmp_path / f"same{seed}").is_dir(), outs[seed]  # the bag is finished either way

@@ -266,3 +266,52 @@ def test_ros2_launch_runs_through_to_a_complete_bag(launch_file, procs, scenario
     assert log.count("process has finished cleanly") == 3, log
     assert_whole_episodes(bag, scenario_file, equal_to_batch=True)
     assert open_bag(bag).custom_data["scenario_file_path"] == str(scenario_file)
+
+
+LAUNCH_FILES = ["braitenberg.launch.py", "braitenberg.launch.xml"]
+BAD_ARGUMENTS = [("scenario", "/nonexistent.yaml"), ("mode", "fast"), ("episodes", "abc")]
+
+
+@pytest.mark.skipif(not HAVE_LAUNCH, reason="launch_ros is not installed")
+@pytest.mark.parametrize("argument,value", BAD_ARGUMENTS, ids=[a for a, _ in BAD_ARGUMENTS])
+@pytest.mark.parametrize("launch_file", LAUNCH_FILES)
+def test_ros2_launch_refuses_a_bad_argument_before_any_node_starts(
+    launch_file, argument, value, cli_env
+):
+    """Non-zero exit and a message naming the argument; no node is started (issue 15).
+
+    A missing scenario file used to run the shipped default silently (launch_ros drops a
+    ``--params-file`` that does not exist with a warning).
+    """
+    proc = subprocess.run([str(ROS2), "launch", "braitenberg_ros", launch_file,
+                           f"{argument}:={value}"], env=cli_env, capture_output=True,
+                          text=True, timeout=60)
+    said = proc.stdout + proc.stderr
+    assert proc.returncode != 0, said
+    assert f"launch argument {argument}:={value!r}" in said, said
+    assert "process started" not in said, said
+
+
+@pytest.mark.skipif(not HAVE_LAUNCH, reason="launch_ros is not installed")
+@pytest.mark.parametrize("launch_file", LAUNCH_FILES)
+def test_ros2_launch_ends_non_zero_naming_a_node_that_fails(launch_file, procs, scenario_file):
+    """A foreign controller on the launch's topics: the launch ends non-zero, naming the node.
+
+    The simulator gives up after ``start_timeout`` and exits 1, naming who held it.
+
+    ``episodes:=0``: without the bound the launch would run (held) for ever.
+    """
+    procs.start("foreign", *run_node("controller", scenario_file), "-r",
+                "__node:=foreign_controller")
+    proc = procs.start("launch", ROS2, "launch", "braitenberg_ros", launch_file,
+                       f"scenario:={scenario_file}", "episodes:=0", "start_timeout:=3")
+    try:
+        status = proc.wait(timeout=120)
+    except subprocess.TimeoutExpired:
+        pytest.fail("ros2 launch did not end:\n" + procs.log("launch"))
+    log = procs.log("launch")
+    assert status != 0, log
+    assert "node /simulator (simulator-1) exited with code 1" in log, log
+    assert "start_timeout = 3 s; still waiting for:" in log, log
+    assert "/cmd_vel_stamped <- " in log and "/foreign_controller" in log, log
+    assert "Traceback" not in log, log
