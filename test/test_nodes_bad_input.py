@@ -411,8 +411,9 @@ def test_good_launch_arguments_come_back_typed(config_dir):
 # ---- start_timeout -----------------------------------------------------------------------
 
 @pytest.mark.slow
-def test_start_timeout_names_a_foreign_cmd_vel_stamped_publisher(config_dir, ros_context,
-                                                                  spin_until):
+def test_start_timeout_names_a_foreign_cmd_vel_stamped_publisher(
+    config_dir, ros_context, spin_until
+):
     """A foreign stamped answerer beside the controller: the simulator gives up, naming it."""
     scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 0.5})
     ov = scenario_overrides(scn, start_timeout=1.0)
@@ -465,8 +466,8 @@ def test_run_raises_start_timeout_naming_the_rival(config_dir, ros_domain, ros_c
     foreign.create_publisher(TwistStamped, "cmd_vel_stamped", CMD_VEL_QOS)
     ex = make_executor("single", ros_context)
     ex.add_node(foreign)
-    scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 100.0,
-                                                            "start_timeout": 1.0})
+    scn = load_scenario(config_dir / "fig2a_additive.yaml",
+                        {"duration": 100.0, "start_timeout": 1.0})
     try:
         with pytest.raises(StartTimeout, match="/cmd_vel_stamped <- /foreign_answerer"):
             run(scn, 1, domain_id=ros_domain, timeout=30.0)
