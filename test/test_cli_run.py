@@ -209,6 +209,8 @@ def test_two_runs_on_one_domain_and_namespace_end_within_start_timeout(tmp_path:
     each run either completes (once the other has given up and gone) or exits 4 naming
     what it waited for and who held it; at least one gives up, and none hangs.
     """
+    from braitenberg_ros.bags import open_bag
+
     dom = ros_env["ROS_DOMAIN_ID"]
     # 30 episodes (the later --episodes wins): long enough for the runs to overlap
     procs = {seed: _start_run(tmp_path / f"same{seed}", ros_env, seed, "--domain-id", dom,
@@ -221,4 +223,7 @@ def test_two_runs_on_one_domain_and_namespace_end_within_start_timeout(tmp_path:
             out = outs[seed]
             assert "start_timeout = 3 s" in out and "still waiting for:" in out, out
             assert "/cmd_vel_stamped" in out and "/controller" in out, out
-        assert (tmp_path / f"same{seed}").is_dir(), outs[seed]  # the bag is finished either way
+            # the bag is finished and says why the run ended
+            assert "start_timeout" in open_bag(tmp_path / f"same{seed}").custom_data["gave_up"]
+        else:
+            assert "gave_up" not in open_bag(tmp_path / f"same{seed}").custom_data

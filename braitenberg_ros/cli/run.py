@@ -18,7 +18,8 @@ commands would exceed the speed limits included, unless ``--allow-irreproducible
 conflicting answers), unless ``--allow-irreproducible``; 4 -- no episode could start within
 ``--start-timeout`` (default :data:`DEFAULT_START_TIMEOUT` s; e.g. another run on the same
 ``--domain-id`` and namespace, or a foreign ``cmd_vel_stamped`` publisher): the error names
-what the simulator waited for and who held it, and the bag is finished empty; 128 + N
+what the simulator waited for and who held it, and the bag is finished with what it
+recorded (custom_data ``gave_up``; answers withheld as long mid-run end it the same way); 128 + N
 after signal N (SIGINT 130, SIGHUP 129, SIGTERM 143): the bag is finished exactly as after Ctrl-C.
 """
 
@@ -170,7 +171,7 @@ def _run(args: argparse.Namespace, scenario: Any, out: Path, domain: int) -> int
                       wait_for=[rec.get_fully_qualified_name()])
         except StartTimeout as exc:
             log.error("%s", exc)
-            rec.close({"episodes": "0", "not_started": str(exc)})
+            rec.close({"gave_up": str(exc), "reproducible": "false"})
             return EXIT_NOT_STARTED
         # Finish the bag even if a signal comes again now.
         for s in STOP_SIGNALS:
