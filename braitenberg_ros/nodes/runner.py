@@ -333,9 +333,7 @@ def run(
             sim.gave_up.add_done_callback(on_finished)  # start_timeout: no episode ran
         # Bounded slices, never timeout_sec=None: see _main (EventsExecutor, rclpy 7.1).
         spin_until(ex, finished, deadline, context=context)
-        failure = next((s.start_failure for s in sims if s.start_failure), None)
-        if failure is not None:
-            raise failure  # after the teardown below; nothing ran
+        _raise_start_failure(sims)  # after the teardown below
         if not context.ok():
             interrupted = True
         elif not all(s.finished.done() for s in sims):
@@ -385,6 +383,13 @@ def run(
         counts=counts, intruders=tuple(sorted(set().union(*(s.intruders for s in sims)))),
         namespaces=namespaces,
     )
+
+
+def _raise_start_failure(sims: Sequence[SimulatorNode]) -> None:
+    """Raise the first simulator's :class:`StartTimeout`, if one gave up."""
+    for sim in sims:
+        if sim.start_failure is not None:
+            raise sim.start_failure
 
 
 def _published(sims: Sequence[SimulatorNode], ctrls: Sequence[ControllerNode]) -> dict[str, int]:

@@ -156,6 +156,45 @@ def spin_forever(executor: Executor, context: Context) -> None:
             return
 
 
+def _init(args: Sequence[str] | None, name: str) -> float | None:
+    """Return :func:`teardown_timeout` after ``rclpy.init`` without rclpy's signal handlers.
+
+    None (a FATAL line logged) for a bad ``$BRAITENBERG_TEARDOWN_TIMEOUT`` or ``args`` that
+    rcl refuses, e.g. a ``--params-file`` that does not exist or does not parse: one line
+    naming it, not a traceback.
+    """
+    try:
+        timeout = teardown_timeout()
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except ValueError as exc:
+        rclpy.logging.get_logger(name).fatal(str(exc))
+        return None
+    except _rclpy.RCLError as exc:
+        rclpy.logging.get_logger(name).fatal(f"cannot start: {exc}")
+        return None
+    return timeout
+
+
+def _gave_up(node: Node, failure: Callable[[Node], BaseException | None] | None
+             ) -> Callable[[], bool]:
+    """Build the predicate: whether ``failure(node)`` says that the node gave up."""
+    if failure is None:
+        return lambda: False
+    return lambda: failure(node) is not None
+
+
+def _spin_ends(stopped: list[int], fut: Future | None, drains: bool,
+               failed: Callable[[], bool]) -> Callable[[], bool]:
+    """Build the predicate that ends :func:`spin_node`'s spin.
+
+    ``drains`` (an ``on_stop``): only ``fut`` (which the stop completes) or a give-up; else
+    also a signal.
+    """
+    if drains:
+        return lambda: fut.done() or failed()  # type: ignore[union-attr]
+    return lambda: bool(stopped) or (fut is not None and fut.done()) or failed()
+
+
 def spin_node(
     factory: Callable[[], Node],
     args: Sequence[str] | None,
@@ -221,15 +260,8 @@ def spin_node(
         (including a params file rcl cannot read) or a ``failure``.
         ``destroy_node`` runs in every case, so the recorder finishes its bag.
     """
-    try:
-        timeout = teardown_timeout()
-    except ValueError as exc:
-        rclpy.logging.get_logger(name).fatal(str(exc))
-        return 1
-    try:
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    except _rclpy.RCLError as exc:  # e.g. a --params-file that does not exist or parse
-        rclpy.logging.get_logger(name).fatal(f"cannot start: {exc}")
+    timeout = _init(args, name)
+    if timeout is None:
         return 1
     context = rclpy.get_default_context()
     node: Node | None = None
@@ -251,11 +283,10 @@ def spin_node(
         fut = until(node) if until is not None else None
         if on_stop is not None and fut is None:
             raise ValueError("on_stop needs until: the future it completes")
-        failed = (lambda: failure(node) is not None) if failure is not None else (lambda: False)
-        ends = (lambda: fut.done() or failed()) if on_stop is not None else (
-            lambda: bool(stopped) or (fut is not None and fut.done()) or failed())
-        spin_until(executor, ends, context=context)
-        status = 1 if failed() else 0
+        failed = _gave_up(node, failure)
+        spin_until(executor, _spin_ends(stopped, fut, on_stop is not None, failed),
+                   context=context)
+        status = int(failed())  # 1: the node gave up (it logged why)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except errors as exc:
