@@ -47,6 +47,7 @@ from .executors import make_executor
 from .params import scenario_overrides
 from .simulator.episode_loop import AnswerCounts, EpisodeRecord
 from .simulator.node import SimulatorNode
+from .simulator.start_gate import StartTimeout
 from .spin import spin_until
 
 __all__ = [
@@ -56,6 +57,7 @@ __all__ = [
     "NodeFactory",
     "ProgressCallback",
     "RunResult",
+    "StartTimeout",
     "robot_namespaces",
     "run",
 ]
@@ -250,6 +252,14 @@ def run(
     RunResult
         Completed episodes (all of them unless interrupted or timed out).
 
+    Raises
+    ------
+    StartTimeout
+        If the scenario's ``start_timeout`` is > 0 and a simulator could not start its
+        first episode within it (another run on the domain and namespace, a foreign
+        ``cmd_vel_stamped`` publisher, a ``wait_for`` node never ready); the message names
+        each blocker.  The nodes are torn down first.
+
     Notes
     -----
     Ctrl-C (KeyboardInterrupt, or rclpy's shutdown of the context on SIGINT) stops the
@@ -343,11 +353,13 @@ class _Lockstep:
         finished = Future()
 
         def on_finished(_: Future) -> None:
-            if not finished.done() and all(s.finished.done() for s in self.sims):
+            if not finished.done() and (all(s.finished.done() for s in self.sims)
+                                        or any(s.gave_up.done() for s in self.sims)):
                 finished.set_result(True)
 
         for sim in self.sims:
             sim.finished.add_done_callback(on_finished)
+            sim.gave_up.add_done_callback(on_finished)  # start_timeout: no episode ran
         return finished
 
     # ---- spin --------------------------------------------------------------------------
@@ -367,6 +379,7 @@ class _Lockstep:
                 self.ex.add_node(node)
             # Bounded slices, never timeout_sec=None: see spin (EventsExecutor, rclpy 7.1).
             spin_until(self.ex, self._all_finished(), deadline, context=self.context)
+            _raise_start_failure(self.sims)  # run() tears the nodes down first
             self._after_spin()
             if self.drainers and not self.interrupted:
                 self._drain(drain_timeout)
@@ -427,6 +440,13 @@ class _Lockstep:
             intruders=tuple(sorted(set().union(*(s.intruders for s in self.sims)))),
             namespaces=self.namespaces,
         )
+
+
+def _raise_start_failure(sims: Sequence[SimulatorNode]) -> None:
+    """Raise the first simulator's :class:`StartTimeout`, if one gave up."""
+    for sim in sims:
+        if sim.start_failure is not None:
+            raise sim.start_failure
 
 
 def _published(sims: Sequence[SimulatorNode], ctrls: Sequence[Node]) -> dict[str, int]:

@@ -31,6 +31,7 @@ from .params import (
     NODE_PARAMS,
     RUNTIME_SCHEMA,
     descriptor_for,
+    from_scenario_file,
     given_overrides,
     on_default,
     plain_value,
@@ -106,6 +107,8 @@ class ScenarioParameters:
             if not (k in NODE_BUILTINS - {"use_sim_time"} or k.startswith(FOREIGN_PREFIXES)
                     or k in NODE_PARAMS)
         }
+        # ``scenario_file``: that file first (a missing one is an error, never the default)
+        flat = {**from_scenario_file(node), **flat}
         if not any(k.endswith(".type") for k in flat):
             # No scenario file: start on the shipped default (turtlesim starts with none).
             flat = on_default(node, flat)

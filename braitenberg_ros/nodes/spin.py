@@ -156,6 +156,45 @@ def spin_forever(executor: Executor, context: Context) -> None:
             return
 
 
+def _init(args: Sequence[str] | None, name: str) -> float | None:
+    """Return :func:`teardown_timeout` after ``rclpy.init`` without rclpy's signal handlers.
+
+    None (a FATAL line logged) for a bad ``$BRAITENBERG_TEARDOWN_TIMEOUT`` or ``args`` that
+    rcl refuses, e.g. a ``--params-file`` that does not exist or does not parse: one line
+    naming it, not a traceback.
+    """
+    try:
+        timeout = teardown_timeout()
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except ValueError as exc:
+        rclpy.logging.get_logger(name).fatal(str(exc))
+        return None
+    except _rclpy.RCLError as exc:
+        rclpy.logging.get_logger(name).fatal(f"cannot start: {exc}")
+        return None
+    return timeout
+
+
+def _gave_up(node: Node, failure: Callable[[Node], BaseException | None] | None
+             ) -> Callable[[], bool]:
+    """Build the predicate: whether ``failure(node)`` says that the node gave up."""
+    if failure is None:
+        return lambda: False
+    return lambda: failure(node) is not None
+
+
+def _spin_ends(stopped: list[int], fut: Future | None, drains: bool,
+               failed: Callable[[], bool]) -> Callable[[], bool]:
+    """Build the predicate that ends :func:`spin_node`'s spin.
+
+    ``drains`` (an ``on_stop``): only ``fut`` (which the stop completes) or a give-up; else
+    also a signal.
+    """
+    if drains:
+        return lambda: fut.done() or failed()  # type: ignore[union-attr]
+    return lambda: bool(stopped) or (fut is not None and fut.done()) or failed()
+
+
 def spin_node(
     factory: Callable[[], Node],
     args: Sequence[str] | None,
@@ -165,6 +204,7 @@ def spin_node(
     until: Callable[[Node], Future | None] | None = None,
     on_stop: Callable[[Node], None] | None = None,
     finish: Callable[[Node], None] | None = None,
+    failure: Callable[[Node], BaseException | None] | None = None,
 ) -> int:
     """Run the node built by ``factory()`` until SIGINT/SIGTERM; return the exit status.
 
@@ -199,6 +239,9 @@ def spin_node(
     finish : callable, optional
         Called with the node after the spin and before the bounded teardown: work that
         must not be cut short (the recorder finishes its bag).
+    failure : callable, optional
+        ``failure(node)`` -> an exception once the node has given up (the simulator's
+        ``start_timeout``; the node has logged it), else None: ends the spin, status 1.
 
     Teardown is bounded: rclpy's node destruction (``rcl_node_fini`` and Fast DDS's
     participant deletion) holds the GIL, and once under ``ros2 launch`` (1 run in ~110)
@@ -213,15 +256,13 @@ def spin_node(
     Returns
     -------
     int
-        0 after a clean stop (SIGINT, SIGTERM, context shut down), 1 after bad input.
+        0 after a clean stop (SIGINT, SIGTERM, context shut down), 1 after bad input
+        (including a params file rcl cannot read) or a ``failure``.
         ``destroy_node`` runs in every case, so the recorder finishes its bag.
     """
-    try:
-        timeout = teardown_timeout()
-    except ValueError as exc:
-        rclpy.logging.get_logger(name).fatal(str(exc))
+    timeout = _init(args, name)
+    if timeout is None:
         return 1
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     context = rclpy.get_default_context()
     node: Node | None = None
     stopped: list[int] = []
@@ -242,9 +283,10 @@ def spin_node(
         fut = until(node) if until is not None else None
         if on_stop is not None and fut is None:
             raise ValueError("on_stop needs until: the future it completes")
-        ends = (lambda: fut.done()) if on_stop is not None else (
-            lambda: bool(stopped) or (fut is not None and fut.done()))
-        spin_until(executor, ends, context=context)
+        failed = _gave_up(node, failure)
+        spin_until(executor, _spin_ends(stopped, fut, on_stop is not None, failed),
+                   context=context)
+        status = int(failed())  # 1: the node gave up (it logged why)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except errors as exc:

@@ -35,6 +35,12 @@ Subscribes, by mode (parameter ``mode``):
   omega [rad/s]) for the controller and outside drivers; a steady timer at 1/h holds the
   latest good command; one older than ``command_timeout`` stops the vehicle.
 
+Every wait for the graph is bounded by ``start_timeout`` if it is > 0: a first episode
+that cannot start within that many seconds (a rival, a second controller, a ``wait_for``
+node that never says ready), or answers withheld that long mid-episode, make the simulator
+give up: an error naming each blocker and who holds it, ``gave_up`` done, ``main`` exits 1
+and :func:`~braitenberg_ros.nodes.runner.run` raises :class:`.start_gate.StartTimeout`.
+
 Service ``simulator/reset`` (std_srvs/srv/Trigger) starts a new episode at any time.
 After the last of ``episodes`` the node keeps publishing odom and /clock at 1/h wall-clock
 rate with the vehicle stopped, unless ``exit_when_done`` (``finished`` completes).
@@ -67,7 +73,7 @@ from ..spin import Guard, spin_node
 from ..timing import period_stats, timer_period
 from .episode_loop import EpisodeLoop, EpisodeRecord, Outcome
 from .graph_watch import GraphWatch
-from .start_gate import StartGate
+from .start_gate import StartGate, StartTimeout
 from .world_output import WorldOutput
 
 __all__ = ["EpisodeRecord", "SimulatorNode", "main"]
@@ -109,15 +115,16 @@ class SimulatorNode(Node):
         self._guard = Guard()
         self._p = ScenarioParameters(
             self, ("mode", "lockstep_timeout", "command_timeout", "max_linear_speed",
-                   "max_angular_speed", "episodes"),
+                   "max_angular_speed", "episodes", "start_timeout"),
             sections=("stimulus.", "noise.", "vehicle.", "initial_pose", "step", "duration",
                       "seed"),
-            node_keys=("wait_for", "exit_when_done", "publish_clock"),
+            node_keys=("wait_for", "exit_when_done", "publish_clock", "scenario_file"),
             on_change=self._on_params)
         rt, nv = self._p.runtime, self._p.node_values
         self.mode = Mode(rt["mode"])
         self.exit_when_done = bool(nv["exit_when_done"])
         self.finished: Future = Future()
+        self.gave_up: Future = Future()  # its result: the StartTimeout (start_timeout)
         self._episode_callbacks: list[Callable[[EpisodeRecord], None]] = []
         self._step_ns = round(self.scenario.step * S_TO_NS)
         self.loop = EpisodeLoop(
@@ -132,6 +139,7 @@ class SimulatorNode(Node):
         self._moving = False
         self._sent_at = 0.0  # steady time the pending pair was sent [s]
         self._held = False
+        self._held_since = 0.0  # steady time the current hold began [s]
         self._idle = None
         self._out = WorldOutput(self, self.scenario, publish_clock=bool(nv["publish_clock"]))
         g = self._guard
@@ -150,6 +158,7 @@ class SimulatorNode(Node):
             self, self._watch, nv["wait_for"],
             [p for p in (o.pub_r, o.pub_l, o.pub_odom, o.pub_clock, o.pub_episode) if p],
             (self._sub_cmd, o.pub_r, o.pub_l) if self.mode == Mode.LOCKSTEP else None, g)
+        self._gate_since = time.monotonic()
         self._gate = self.create_timer(0.01, g(self._try_start), clock=self._steady)
         self._graph_timer = self.create_timer(0.5, g(self._check_graph), clock=self._steady)
         self._timer = self.create_timer(self._period(), g(self._on_timer), clock=self._steady)
@@ -210,8 +219,19 @@ class SimulatorNode(Node):
                                  doc="Steps taken after a lockstep timeout.")
 
     # ---- start gate ------------------------------------------------------------------
+    @property
+    def start_failure(self) -> StartTimeout | None:
+        """Why the first episode never started (``start_timeout`` expired), else None."""
+        return self.gave_up.result() if self.gave_up.done() else None
+
     def _try_start(self) -> None:
+        if self.gave_up.done():
+            return  # the gate stays (a cancelled gate means "started"); the owner stops us
         why = self._start.blockers()
+        limit = float(self._p.runtime["start_timeout"])
+        if why and limit > 0 and time.monotonic() - self._gate_since >= limit:
+            self._give_up(StartTimeout(self.get_fully_qualified_name(), limit, why))
+            return
         if why:
             self.get_logger().info(f"waiting before the first episode for: {'; '.join(why)}",
                                    throttle_duration_sec=_WARN_EVERY)
@@ -338,8 +358,8 @@ class SimulatorNode(Node):
         if rivals and not self._held:
             self._withhold(f"{self._out.pub_r.topic_name} <- another publisher",
                            "another node publishes this simulator's sensor topics: the "
-                           "controller cannot tell the pairs apart; waiting (no timeout) "
-                           "until it is gone")
+                           "controller cannot tell the pairs apart; waiting until it is gone "
+                           "(at most start_timeout, if > 0)")
         if self._held:
             if not rivals and self._sub_cmd.get_publisher_count() == 1 \
                     and loop.pending_ns is not None:
@@ -347,6 +367,8 @@ class SimulatorNode(Node):
                 self.get_logger().warning("one answerer left: sending the pending pair again")
                 self._sent_at = now
                 self._out.resend()
+            else:
+                self._bound_hold(now)
             return
         if loop.pending_ns is not None and now - self._sent_at > float(
                 self._p.runtime["lockstep_timeout"]):
@@ -358,10 +380,30 @@ class SimulatorNode(Node):
 
     def _withhold(self, what: str, why: str) -> None:
         """Hold the pending pair (no timeout) until one answerer and one publisher are left."""
+        if not self._held:
+            self._held_since = time.monotonic()
         self._held = True
         self.loop.hold()
         self._watch.note({what})
         self.get_logger().error(why, throttle_duration_sec=_WARN_EVERY)
+
+    def _bound_hold(self, now: float) -> None:
+        """Give up once a hold has lasted ``start_timeout`` (> 0), naming the rivals."""
+        limit = float(self._p.runtime["start_timeout"])
+        if limit <= 0 or now - self._held_since < limit or self.gave_up.done():
+            return
+        topics = (self._sub_cmd.topic_name, self._out.pub_r.topic_name,
+                  self._out.pub_l.topic_name)
+        found = {t: self._watch.nodes(t) for t in topics}  # one each when nothing holds
+        rivals = [f"{t} <- {', '.join(nodes)}" for t, nodes in found.items()
+                  if len(nodes) > 1] or [f"one publisher on each of {', '.join(topics)}"]
+        self._give_up(StartTimeout(self.get_fully_qualified_name(), limit, rivals,
+                                   during=f"episode {self.loop.index} step {self.loop.k}"))
+
+    def _give_up(self, failure: StartTimeout) -> None:
+        """Log ``failure`` and complete ``gave_up``: ``main`` exits 1, ``run`` raises it."""
+        self.get_logger().error(str(failure))
+        self.gave_up.set_result(failure)
 
     def _sensor_rivals(self) -> bool:
         """Whether another node publishes sensors/* (a graph query; timer only)."""
@@ -383,10 +425,12 @@ def main(args: list[str] | None = None) -> int:
     """``ros2 run braitenberg_ros simulator [--ros-args --params-file SCENARIO]``.
 
     Returns 0 on a clean stop (SIGINT / SIGTERM) or after the last episode with
-    ``exit_when_done``, 1 if the scenario is invalid (the error, naming the key, is logged).
+    ``exit_when_done``, 1 if the scenario is invalid (the error, naming the key, is logged)
+    or if no episode could start within ``start_timeout`` (the error names each blocker).
     """
     return spin_node(SimulatorNode, args, name="simulator", errors=(ScenarioError,),
-                     until=lambda n: n.finished if n.exit_when_done else None)
+                     until=lambda n: n.finished if n.exit_when_done else None,
+                     failure=lambda n: n.start_failure)
 
 
 if __name__ == "__main__":
