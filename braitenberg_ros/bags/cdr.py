@@ -64,9 +64,10 @@ _MARKERS = {
 
 
 def _set_path(msg: Any, path: str, value: Any) -> None:
+    """Set ``msg.<path>``; a number in the path is a sequence index (``transforms.0.x``)."""
     *parents, leaf = path.split(".")
     for name in parents:
-        msg = getattr(msg, name)
+        msg = msg[int(name)] if name.isdigit() else getattr(msg, name)
     setattr(msg, leaf, value)
 
 
@@ -92,8 +93,9 @@ class CdrTemplate:
     template : rosidl message
         Everything that does not change per publish (frame ids, covariances, ...).
     fields : mapping of str to (str, str)
-        Name -> (attribute path such as ``"header.stamp.sec"``, struct code ``"d"``,
-        ``"i"`` (int32) or ``"I"`` (uint32)).
+        Name -> (attribute path such as ``"header.stamp.sec"``, or with a sequence index
+        ``"transforms.0.header.stamp.sec"``, struct code ``"d"``, ``"i"`` (int32) or
+        ``"I"`` (uint32)).
 
     Examples
     --------

@@ -121,6 +121,13 @@ NODE_PARAMS: dict[str, tuple[int, Any, str]] = {
                        "simulator: exit (status 0) after the last episode instead of idling"),
     "publish_clock": (ParameterType.PARAMETER_BOOL, True,
                       "simulator: publish /clock (exactly one simulator per domain should)"),
+    # None: derived when the node starts (see braitenberg_ros.nodes.frames)
+    "frame_prefix": (ParameterType.PARAMETER_STRING, None,
+                     "simulator, visualizer: prefix of every frame id, tf2 style (default: "
+                     "the namespace without its leading '/' plus '/', '' without one)"),
+    "publish_tf": (ParameterType.PARAMETER_BOOL, None,
+                   "simulator: publish odom -> base_link on /tf and the sensor and wheel "
+                   "frames on /tf_static (default: true where tf2_msgs is importable)"),
 }
 
 

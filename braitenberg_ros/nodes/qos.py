@@ -13,6 +13,11 @@
 * ``ODOM_QOS`` -- reliable, keep last 100 (a recorder must not miss poses).
 * ``STATUS_QOS`` -- reliable + transient local, keep last 1: a node's latest status (the
   recorder's ``~/ready``), delivered to whoever subscribes, however late.
+* ``TF_QOS`` and ``TF_STATIC_QOS`` -- tf2_ros's broadcasters (jazzy): ``/tf`` reliable,
+  keep last 100; ``/tf_static`` reliable + transient local, keep last 1, so a tf2 listener
+  (RViz, ``tf2_echo``) that starts later still gets the static transforms.
+  ``DESCRIPTION_QOS`` -- ``robot_description`` as robot_state_publisher offers it
+  (transient local, keep last 1).
 
 A recorder subscribes with :func:`adapt_qos` (rosbag2's rule, ``rosbag2_transport``
 ``Recorder`` / ``qos.cpp``): reliable only if every publisher offers reliable, transient
@@ -33,11 +38,14 @@ from rclpy.qos import (
 __all__ = [
     "CLOCK_QOS",
     "CMD_VEL_QOS",
+    "DESCRIPTION_QOS",
     "EPISODE_QOS",
     "ODOM_QOS",
     "RECORD_DEPTH",
     "SENSOR_QOS",
     "STATUS_QOS",
+    "TF_QOS",
+    "TF_STATIC_QOS",
     "adapt_qos",
     "qos_compatible",
 ]
@@ -89,6 +97,15 @@ STATUS_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
+
+#: /tf (tf2_msgs/msg/TFMessage): tf2_ros.TransformBroadcaster's QoSProfile(depth=100).
+TF_QOS = _reliable()
+
+#: /tf_static: tf2_ros.StaticTransformBroadcaster's profile (latched, latest only).
+TF_STATIC_QOS = STATUS_QOS
+
+#: robot_description (std_msgs/msg/String): latched, latest only (robot_state_publisher).
+DESCRIPTION_QOS = STATUS_QOS
 
 
 def adapt_qos(offered: Sequence[QoSProfile], depth: int = RECORD_DEPTH) -> QoSProfile:

@@ -6,7 +6,8 @@ Publishes (relative names, so a namespace gives several robots; QoS in :mod:`.qo
 * ``sensors/right``, ``sensors/left`` (sensor_msgs/msg/Illuminance) -- the noisy readings
   of step k, both stamped with the sim time t_k of the sample; ``illuminance`` is
   s = S(x_s) + sigma(S(x_s)) xi / sqrt(h) and ``variance`` is sigma(S(x_s))^2 / h;
-* ``odom`` (nav_msgs/msg/Odometry) -- frame ``odom``, child ``base_link``, the pose at t_k
+* ``odom`` (nav_msgs/msg/Odometry) -- frame ``odom``, child ``base_link`` (with the
+  ``frame_prefix``, derived from the namespace: ``robot1/odom``), the pose at t_k
   with a yaw quaternion and the twist held over the step that led to it (base frame);
   one message at the start of an episode and one after every step, n_steps + 1 in all.
   The covariances state what is known (see :func:`odom_covariance`);
@@ -29,6 +30,9 @@ Subscribes, by mode (parameter ``mode``):
 * **realtime** -- ``cmd_vel`` (geometry_msgs/msg/Twist, linear.x = v [m/s], angular.z =
   omega [rad/s]) for the controller and outside drivers; a steady timer at 1/h holds the
   latest good command; one older than ``command_timeout`` stops the vehicle.
+
+* ``/tf`` (``odom -> base_link`` with every odom), ``/tf_static`` (the sensor and wheel
+  frames) and ``robot_description`` (URDF): :mod:`.tf_output` (``publish_tf``).
 
 Service ``simulator/reset`` (std_srvs/srv/Trigger) starts a new episode at any time.
 After the last of ``episodes`` the node keeps publishing odom and /clock at 1/h wall-clock
@@ -54,6 +58,7 @@ from std_srvs.srv import Trigger
 
 from ...bags.cdr import CdrError, stamped_doubles
 from ...model.scenario import Scenario, ScenarioError
+from ..frames import declare_frames
 from ..qos import CMD_VEL_QOS
 from ..scenario_params import ScenarioParameters
 from ..spin import Guard, spin_node
@@ -105,7 +110,7 @@ class SimulatorNode(Node):
                    "max_angular_speed", "episodes"),
             sections=("stimulus.", "noise.", "vehicle.", "initial_pose", "step", "duration",
                       "seed"),
-            node_keys=("wait_for", "exit_when_done", "publish_clock"),
+            node_keys=("wait_for", "exit_when_done", "publish_clock", "publish_tf"),
             on_change=self._on_params)
         rt, nv = self._p.runtime, self._p.node_values
         self.mode: str = rt["mode"]
@@ -126,7 +131,8 @@ class SimulatorNode(Node):
         self._sent_at = 0.0  # steady time the pending pair was sent [s]
         self._held = False
         self._idle = None
-        self._out = WorldOutput(self, self.scenario, publish_clock=bool(nv["publish_clock"]))
+        self._out = WorldOutput(self, self.scenario, publish_clock=bool(nv["publish_clock"]),
+                                frames=declare_frames(self), publish_tf=nv["publish_tf"])
         g = self._guard
         if self.mode == "lockstep":
             # raw: stamp and twist are read from the CDR bytes (no message objects)
@@ -141,7 +147,8 @@ class SimulatorNode(Node):
         o = self._out
         self._start = StartGate(
             self, self._watch, nv["wait_for"],
-            [p for p in (o.pub_r, o.pub_l, o.pub_odom, o.pub_clock, o.pub_episode) if p],
+            [p for p in (o.pub_r, o.pub_l, o.pub_odom, o.pub_clock, o.pub_episode,
+                         o.tf.pub_tf) if p],
             (self._sub_cmd, o.pub_r, o.pub_l) if self.mode == "lockstep" else None, g)
         self._gate = self.create_timer(0.01, g(self._try_start), clock=self._steady)
         self._graph_timer = self.create_timer(0.5, g(self._check_graph), clock=self._steady)

@@ -1,6 +1,9 @@
 # SPDX-License-Identifier: Apache-2.0
 """The simulator's publishers: sensors, odom, /clock and episode messages, serialised fast.
 
+Frame ids carry the robot's frame prefix (:class:`~braitenberg_ros.model.urdf.Frames`);
+/tf, /tf_static and robot_description are :mod:`.tf_output`'s.
+
 Per-step messages are serialised once (:mod:`braitenberg_ros.bags.cdr`) and only their
 changing fields rewritten (publishing bytes skips rclpy's per-call conversion of the whole
 message).
@@ -20,7 +23,9 @@ from std_msgs.msg import Header
 
 from ...bags.cdr import CdrTemplate
 from ...model.scenario import Scenario
+from ...model.urdf import Frames
 from ..qos import CLOCK_QOS, EPISODE_QOS, ODOM_QOS, SENSOR_QOS
+from .tf_output import TfOutput
 
 __all__ = ["WorldOutput", "odom_covariance"]
 
@@ -36,9 +41,15 @@ class WorldOutput:
         For the episode message and the odometry covariance.
     publish_clock : bool
         Create the ``/clock`` publisher (exactly one per domain should).
+    frames : Frames
+        The robot's frame names (default: no prefix, ``odom``, ``base_link``, ...).
+    publish_tf : bool or None
+        Publish /tf and /tf_static (:class:`.tf_output.TfOutput`); None: if importable.
     """
 
-    def __init__(self, node: Node, scenario: Scenario, *, publish_clock: bool) -> None:
+    def __init__(self, node: Node, scenario: Scenario, *, publish_clock: bool,
+                 frames: Frames | None = None, publish_tf: bool | None = None) -> None:
+        frames = Frames() if frames is None else frames
         self._node = node
         self._scenario = scenario
         self.counts = {"pairs": 0, "poses": 0, "clock": 0, "episodes": 0}
@@ -51,11 +62,11 @@ class WorldOutput:
         stamp = {"sec": ("header.stamp.sec", "i"), "nsec": ("header.stamp.nanosec", "I")}
         sensor = {**stamp, "s": ("illuminance", "d"), "var": ("variance", "d")}
         odom = Odometry()
-        odom.header.frame_id = "odom"
-        odom.child_frame_id = "base_link"
+        odom.header.frame_id = frames.odom
+        odom.child_frame_id = frames.base_link
         odom.pose.covariance, odom.twist.covariance = odom_covariance(scenario)
-        self._cdr_r = CdrTemplate(Illuminance(header=Header(frame_id="right_sensor")), sensor)
-        self._cdr_l = CdrTemplate(Illuminance(header=Header(frame_id="left_sensor")), sensor)
+        self._cdr_r = CdrTemplate(Illuminance(header=Header(frame_id=frames.right_sensor)), sensor)
+        self._cdr_l = CdrTemplate(Illuminance(header=Header(frame_id=frames.left_sensor)), sensor)
         self._cdr_odom = CdrTemplate(odom, {
             **stamp, "x": ("pose.pose.position.x", "d"), "y": ("pose.pose.position.y", "d"),
             "qz": ("pose.pose.orientation.z", "d"), "qw": ("pose.pose.orientation.w", "d"),
@@ -67,6 +78,7 @@ class WorldOutput:
                           for f in ("sec", "nsec", "x", "y", "qz", "qw", "v", "w")]
         self._set_r = [self._cdr_r.setter(f) for f in ("sec", "nsec", "s", "var")]
         self._set_l = [self._cdr_l.setter(f) for f in ("sec", "nsec", "s", "var")]
+        self.tf = TfOutput(node, scenario.vehicle, frames, publish_tf)
 
     @property
     def published(self) -> dict[str, int]:
@@ -76,6 +88,7 @@ class WorldOutput:
                self.pub_odom.topic_name: n["poses"], self.pub_episode.topic_name: n["episodes"]}
         if self.pub_clock is not None:
             out[self.pub_clock.topic_name] = n["clock"]
+        out.update(self.tf.published)
         return out
 
     def episode(self, index: int, t_ns: int, mode: str) -> None:
@@ -104,17 +117,19 @@ class WorldOutput:
             self.counts["clock"] += 1
         x, y, th = pose
         half = 0.5 * th
+        qz, qw = math.sin(half), math.cos(half)
         set_sec, set_nsec, set_x, set_y, set_qz, set_qw, set_v, set_w = self._set_odom
         set_sec(sec)
         set_nsec(nsec)
         set_x(x)
         set_y(y)
-        set_qz(math.sin(half))
-        set_qw(math.cos(half))
+        set_qz(qz)
+        set_qw(qw)
         set_v(twist[0])
         set_w(twist[1])
         self.pub_odom.publish(self._cdr_odom.data())
         self.counts["poses"] += 1
+        self.tf.pose(sec, nsec, x, y, qz, qw)
 
     def sensors(self, t_ns: int, s_r: float, s_l: float, var_r: float, var_l: float) -> None:
         """Publish the sensor pair stamped ``t_ns`` (right first)."""
