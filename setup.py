@@ -26,7 +26,8 @@ setup(
         (f"share/{PACKAGE}/config/sweeps", sorted(glob("config/sweeps/*.yaml"))),
         (f"lib/{PACKAGE}", [f"scripts/{name}" for name in EXECUTABLES]),
         (f"share/{PACKAGE}/launch", sorted(glob("launch/*.launch.*"))),
-        (f"share/{PACKAGE}/foxglove", sorted(glob("foxglove/*.json"))),
+        (f"share/{PACKAGE}/foxglove", sorted(glob("foxglove/*.json") + glob("foxglove/*.py"))),
+        (f"share/{PACKAGE}/rviz", sorted(glob("rviz/*.rviz"))),
     ],
     python_requires=">=3.11",
     install_requires=[
@@ -53,6 +54,9 @@ setup(
             "ros-jazzy-common-interfaces",
             # braitenberg run reserves a private domain with it (isolated runs)
             "ros-jazzy-domain-coordinator",
+            # tf2_msgs (/tf, /tf_static) is not on PyPI: a ROS installation has it, and
+            # scripts/setup-venv installs the ros_tf2_msgs wheel; without it no TF is
+            # published (the simulator says so at start-up)
         ],
         "test": [
             "pytest>=7",

@@ -11,6 +11,10 @@ answers (lockstep) and, with a recorder, once the recorder says ``ready = true``
 The launch ends when the last episode is done: with a recorder, when the recorder has
 written ``episodes`` complete episodes and exits; without one, when the simulator exits
 after its last episode (``exit_when_done``).  ``episodes:=0`` runs until Ctrl-C.
+
+The recorder records the contract topics, /tf, /tf_static and robot_description (its
+defaults) and, with ``visualizer:=true``, the visualizer's topics too, so the bag shows the
+robot in Foxglove (``share/braitenberg_ros/foxglove``) and RViz.
 """
 
 from __future__ import annotations
@@ -63,10 +67,15 @@ def _nodes(context: LaunchContext) -> list[Node]:
              parameters=[scenario, shared, sim_time], output="screen"),
     ]
     if record:
+        recorder = {"output": output, "scenario_file": scenario}
+        if _true(arg["visualizer"]):  # what the layout shows: the visualizer's topics too
+            from braitenberg_ros.nodes.recorder.node import DEFAULT_TOPICS
+            from braitenberg_ros.nodes.visualizer import VISUALIZER_TOPICS
+
+            recorder["topics"] = [*DEFAULT_TOPICS, *VISUALIZER_TOPICS]
         nodes.append(Node(
             package=PACKAGE, executable="recorder", name="recorder", namespace=ns,
-            parameters=[scenario, shared, sim_time, {"output": output,
-                                                     "scenario_file": scenario}],
+            parameters=[scenario, shared, sim_time, recorder],
             output="screen", on_exit=[Shutdown(reason="recorder done")]))
     if _true(arg["visualizer"]):
         nodes.append(Node(package=PACKAGE, executable="visualizer", name="visualizer",

@@ -21,7 +21,8 @@ ROOT = Path(__file__).resolve().parents[1]
 PKG = "braitenberg_ros"
 EXECUTABLES = ("simulator", "controller", "recorder", "visualizer")
 SHARED_FILES = ("launch/braitenberg.launch.py", "launch/braitenberg.launch.xml",
-                "foxglove/braitenberg.json")
+                "foxglove/braitenberg.json", "foxglove/namespace_layout.py",
+                "rviz/braitenberg.rviz")
 
 
 def resolve(prefix_path: str, name: str) -> Path:

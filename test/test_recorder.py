@@ -30,6 +30,7 @@ from braitenberg_ros.nodes.params import scenario_overrides
 from braitenberg_ros.nodes.protocol.readiness import says_ready
 from braitenberg_ros.nodes.qos import STATUS_QOS
 from braitenberg_ros.nodes.recorder import RecorderNode
+from braitenberg_ros.nodes.recorder.node import DEFAULT_TOPICS
 from braitenberg_ros.nodes.runner import run
 from braitenberg_ros.nodes.simulator import SimulatorNode
 
@@ -43,8 +44,12 @@ TOPICS = ["/sensors/left", "/sensors/right", "/cmd_vel", "/odom", "/episode", "/
 def published(n_episodes: int, n_steps: int) -> dict[str, int]:
     """Count what simulator + controller publish in a completed lockstep run."""
     steps = n_episodes * n_steps
-    return {"/sensors/left": steps, "/sensors/right": steps, "/cmd_vel": steps,
-            "/odom": steps + n_episodes, "/clock": steps + n_episodes, "/episode": n_episodes}
+    out = {"/sensors/left": steps, "/sensors/right": steps, "/cmd_vel": steps,
+           "/odom": steps + n_episodes, "/clock": steps + n_episodes, "/episode": n_episodes,
+           "/robot_description": 1}
+    if "/tf" in DEFAULT_TOPICS:  # where tf2_msgs is importable: the robot for viewers
+        out.update({"/tf": steps + n_episodes, "/tf_static": 1})
+    return out
 
 
 def record_run(ctx, out: Path, scenario, episodes: int, **kw):
@@ -164,7 +169,7 @@ def test_scenario_is_validated_once_as_a_whole(ros_context, tmp_path, config_dir
         counts = rec.close()
     finally:
         rec.destroy_node()
-    assert set(counts) == set(TOPICS)
+    assert set(counts) == {t if t.startswith("/") else "/" + t for t in DEFAULT_TOPICS}
     custom = open_bag(tmp_path / "b").custom_data
     assert "gaussian" in custom["scenario_file"]
     assert load_scenario(config_dir / "fig2a_additive.yaml").to_yaml() == custom["scenario"]
@@ -414,7 +419,8 @@ def test_two_robots_in_namespaces_one_clock_one_bag(config_dir, ros_context, tmp
         ex.shutdown()
     bag = open_bag(out)
     assert set(bag.topics) == {f"{ns}/{t}" for ns in robots for t in (
-        "sensors/left", "sensors/right", "cmd_vel", "odom", "episode")} | {"/clock"}
+        "sensors/left", "sensors/right", "cmd_vel", "odom", "episode", "robot_description")
+    } | {t for t in DEFAULT_TOPICS if t.startswith("/")}
     assert rec.episodes_recorded() == {f"{ns}/": {"complete": [0, 1], "partial": []}
                                        for ns in robots}
     for ns, (scn, _clock) in robots.items():

@@ -107,7 +107,7 @@ class _Probe:
         self.ns = ns
 
     def received_all(self, published: dict[str, int]) -> bool:
-        """Run's end-of-run hook: odom and /tf as many as published, the latched ones."""
+        """Say whether odom and /tf are all taken, and the latched ones (run()'s hook)."""
         odom = published[f"{self.ns}/odom"]
         return (len(self.got["odom"]) >= odom and len(self.got["tf"]) >= published["/tf"]
                 and bool(self.got["static"]) and bool(self.got["urdf"]))
@@ -154,6 +154,15 @@ def test_tf_and_robot_description_of_a_lockstep_run(ros_context, config_dir, ns)
     (static,) = probe.got["static"]
     urdf = probe.got["urdf"][-1].data
     joints = _joints(urdf)
+    world = [t for t in static.transforms if t.header.frame_id == "map"]
+    if p:  # several robots hang under one world frame, identity (one simulated world)
+        (t,) = world
+        assert t.child_frame_id == p + "odom" and t.transform.rotation.w == 1.0
+        v = t.transform.translation
+        assert (v.x, v.y, v.z) == (0.0, 0.0, 0.0)
+    else:
+        assert not world
+    static.transforms = [t for t in static.transforms if t not in world]
     assert {t.child_frame_id for t in static.transforms} == set(joints)
     for t in static.transforms:
         assert t.header.frame_id == p + "base_link"

@@ -29,11 +29,13 @@ from braitenberg_ros.model.scenario import ScenarioError
 from braitenberg_ros.nodes.executors import make_executor
 from braitenberg_ros.nodes.params import scenario_overrides
 from braitenberg_ros.nodes.qos import EPISODE_QOS, ODOM_QOS, SENSOR_QOS
-from braitenberg_ros.nodes.visualizer import LATCHED_QOS, VisualizerNode
+from braitenberg_ros.nodes.visualizer import LATCHED_QOS, VISUALIZER_TOPICS, VisualizerNode
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(60)]
 
-LAYOUT = Path(__file__).resolve().parents[1] / "foxglove" / "braitenberg.json"
+ROOT = Path(__file__).resolve().parents[1]
+LAYOUT = ROOT / "foxglove" / "braitenberg.json"
+RVIZ = ROOT / "rviz" / "braitenberg.rviz"
 
 
 class Probe:
@@ -191,8 +193,9 @@ def test_foxglove_layout_shows_what_the_nodes_publish(setup):
                for p in v["paths"]}
     published = {p.topic_name for p in vis.publishers} - {"/rosout", "/parameter_events"}
     assert published == {"/stimulus/grid", "/stimulus/markers", "/vehicle/markers", "/path"}
-    simulator = {"/odom", "/sensors/left", "/sensors/right", "/episode"}
-    assert published <= shown <= published | simulator
+    assert published == {"/" + t for t in VISUALIZER_TOPICS}
+    simulator = {"/odom", "/sensors/left", "/sensors/right", "/episode", "/robot_description"}
+    assert published | {"/robot_description"} <= shown <= published | simulator
     assert plotted == {"/sensors/left", "/sensors/right", "/odom"}
 
     def leaves(node):
@@ -200,3 +203,98 @@ def test_foxglove_layout_shows_what_the_nodes_publish(setup):
             return {node}
         return leaves(node["first"]) | leaves(node["second"])
     assert leaves(layout["layout"]) == set(panels)
+
+
+def _layout_topics(layout: dict) -> tuple[set[str], set[str]]:
+    """(3D panel topics and URDF layer topics, plotted and raw-message topics)."""
+    panels = layout["configById"]
+    view = panels["3D!braitenberg"]
+    shown = set(view["topics"]) | {
+        v["topic"] for v in view["layers"].values() if v.get("sourceType") == "topic"}
+    other = {p["value"].split(".")[0] for k, v in panels.items() if k.startswith("Plot!")
+             for p in v["paths"]}
+    other |= {v["topicPath"] for k, v in panels.items() if k.startswith("RawMessages!")}
+    return shown, other
+
+
+def _namespace_layout():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("namespace_layout",
+                                                  ROOT / "foxglove" / "namespace_layout.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _node_topics(ctx, scn, ns: str | None) -> set[str]:
+    """Everything a simulator and a visualizer in ``ns`` publish."""
+    from braitenberg_ros.nodes.simulator import SimulatorNode
+
+    nodes = [SimulatorNode(context=ctx, namespace=ns, parameter_overrides=scenario_overrides(
+        scn)), VisualizerNode(context=ctx, namespace=ns,
+                              parameter_overrides=scenario_overrides(scn))]
+    try:
+        return {p.topic_name for n in nodes for p in n.publishers}
+    finally:
+        for n in nodes:
+            n.destroy_node()
+
+
+def test_namespaced_layout_and_frames(ros_context, config_dir, spin_until):
+    """A namespaced robot: its layout names its topics, its visualizer its frames."""
+    scn = load_scenario(config_dir / "fig2a_additive.yaml")
+    make = _namespace_layout()
+    layout = make.namespaced_layout(["/robot1"])
+    shown, other = _layout_topics(layout)
+    published = _node_topics(ros_context, scn, "/robot1")
+    assert shown | other <= published and all(t.startswith("/robot1/") for t in shown | other)
+    assert "/robot1/robot_description" in shown and "/robot1/stimulus/grid" in shown
+    assert layout["configById"]["3D!braitenberg"]["followTf"] == "robot1/odom"
+    base_shown, base_other = _layout_topics(json.loads(LAYOUT.read_text()))
+    assert {t.removeprefix("/robot1") for t in shown | other} == base_shown | base_other
+    two = make.namespaced_layout(["/robot0", "/robot1"])
+    assert two["configById"]["3D!braitenberg"]["followTf"] == "map"
+    assert {t for t in _layout_topics(two)[0] if t.endswith("robot_description")} == {
+        "/robot0/robot_description", "/robot1/robot_description"}
+    with pytest.raises(ValueError, match="namespace"):
+        make.namespaced_layout(["/"])
+    # the visualizer's frame follows the namespace as the simulator's does
+    vis = VisualizerNode(context=ros_context, namespace="/robot1", parameter_overrides=[
+        *scenario_overrides(scn), Parameter("resolution", value=0.5)])
+    probe = Node("grid_probe", context=ros_context, namespace="/robot1")
+    got: list[OccupancyGrid] = []
+    probe.create_subscription(OccupancyGrid, "stimulus/grid", got.append, LATCHED_QOS)
+    ex = make_executor("single", ros_context)
+    ex.add_node(vis)
+    ex.add_node(probe)
+    try:
+        assert spin_until(ex, lambda: bool(got), 20)
+    finally:
+        for n in (vis, probe):
+            ex.remove_node(n)
+            n.destroy_node()
+        ex.shutdown()
+    assert got[0].header.frame_id == "robot1/odom"
+
+
+def test_rviz_config_names_what_the_nodes_publish(ros_context, config_dir):
+    """The RViz config parses as YAML; each topic it names is published; fixed frame odom."""
+    import yaml
+
+    config = yaml.safe_load(RVIZ.read_text())
+    manager = config["Visualization Manager"]
+    assert manager["Global Options"]["Fixed Frame"] == "odom"
+    displays = {d["Class"].split("/")[-1]: d for d in manager["Displays"]}
+    assert {"RobotModel", "TF", "Odometry", "Map", "MarkerArray", "Path", "Grid"} <= set(
+        displays)
+    model = displays["RobotModel"]
+    assert model["Description Source"] == "Topic"
+    assert model["Description Topic"]["Durability Policy"] == "Transient Local"
+    named = {d[key]["Value"] for d in manager["Displays"]
+             for key in ("Topic", "Description Topic") if key in d}
+    scn = load_scenario(config_dir / "fig2a_additive.yaml")
+    published = _node_topics(ros_context, scn, None)
+    assert "/robot_description" in named and "/stimulus/grid" in named
+    assert named <= published, named - published
+    assert named == {"/robot_description", "/odom"} | {"/" + t for t in VISUALIZER_TOPICS}

@@ -4,8 +4,9 @@
 ``ros2 run braitenberg_ros visualizer --ros-args --params-file SCENARIO`` (the simulator's
 scenario; without one, the shipped default, as the other nodes).
 
-Publishes, all in frame ``odom`` (the simulator's) and under relative names (so a
-namespace gives one view per robot):
+Publishes, all in frame ``odom`` (the simulator's: with its ``frame_prefix``, derived from
+the namespace as the simulator's, ``robot1/odom``) and under relative names (so a
+namespace gives one view per robot; :data:`VISUALIZER_TOPICS`):
 
 * ``stimulus/grid`` (nav_msgs/msg/OccupancyGrid, latched): S(x, y) sampled at the cell
   centres of a square of half-width ``extent`` [m] with cells of ``resolution`` [m],
@@ -44,11 +45,13 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from ..model.scenario import Param, Scenario, ScenarioError
 from ..model.stimulus import Gaussian, LinearGradient, Stimulus
+from .frames import declare_frames
 from .params import declare_node_params, given_scenario
 from .qos import EPISODE_QOS, ODOM_QOS, SENSOR_QOS
 from .spin import spin_node
 
-__all__ = ["VISUALIZER_PARAMS", "VisualizerNode", "main", "stimulus_grid"]
+__all__ = ["VISUALIZER_PARAMS", "VISUALIZER_TOPICS", "VisualizerNode", "main",
+           "stimulus_grid"]
 
 #: The visualizer's own keys.
 VISUALIZER_PARAMS: tuple[Param, ...] = (
@@ -58,8 +61,12 @@ VISUALIZER_PARAMS: tuple[Param, ...] = (
           low_open=True, high=100.0),
     Param("rate", "float", 20.0, "most vehicle-marker and path updates per second of wall "
           "time", "Hz", low=0.0, low_open=True, high=1000.0),
-    Param("frame_id", "str", "odom", "frame of every published message"),
+    Param("frame_id", "str", "", "frame of every published message ('' = the simulator's "
+          "odom frame, frame_prefix + 'odom')"),
 )
+#: What the visualizer publishes (relative names), for a recorder to record.
+VISUALIZER_TOPICS: tuple[str, ...] = ("stimulus/grid", "stimulus/markers", "vehicle/markers",
+                                      "path")
 #: Latched, latest only (the static field).
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.RELIABLE,
@@ -122,10 +129,11 @@ class VisualizerNode(Node):
 
     def _configure(self) -> None:
         p = declare_node_params(self, VISUALIZER_PARAMS)
+        frames = declare_frames(self)
         scenario = given_scenario(self, {q.key for q in VISUALIZER_PARAMS}, default=True)
         assert scenario is not None  # with default=True there always is one
         self.scenario: Scenario = scenario
-        self._frame = str(p["frame_id"])
+        self._frame = str(p["frame_id"]) or frames.odom
         self._vehicle = scenario.vehicle
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._pub_grid = self.create_publisher(OccupancyGrid, "stimulus/grid", LATCHED_QOS)

@@ -48,6 +48,7 @@ from .completeness import EpisodeFollower
 from .end_of_run import drain, received_all
 from .subscriptions import (
     CONTRACT_TOPICS,
+    VIEW_TOPICS,
     RecordedTopic,
     RecordedTopics,
     expand_names,
@@ -56,8 +57,9 @@ from .subscriptions import (
 __all__ = ["CONTRACT_TOPICS", "DEFAULT_TOPICS", "READY_TOPIC", "RecorderError",
            "RecorderNode", "main"]
 
-#: Topics recorded by default (relative names resolve in each recorded namespace).
-DEFAULT_TOPICS: tuple[str, ...] = tuple(CONTRACT_TOPICS)
+#: Topics recorded by default (relative names resolve in each recorded namespace): the
+#: contract and the robot for viewers (/tf, /tf_static where tf2_msgs imports).
+DEFAULT_TOPICS: tuple[str, ...] = (*CONTRACT_TOPICS, *VIEW_TOPICS)
 #: Periods of the graph check and of the matched-publisher check [s].
 DISCOVERY_PERIOD, READY_PERIOD = 0.1, 0.02
 #: Wall time the recorder keeps taking messages after its last episode completed [s]

@@ -26,18 +26,24 @@ from rclpy.qos import HistoryPolicy, QoSProfile
 from rclpy.subscription import Subscription
 
 from ...bags.cdr import header_stamp_ns
+from ..frames import tf_message_type
 from ..qos import (
     CLOCK_QOS,
     CMD_VEL_QOS,
+    DESCRIPTION_QOS,
     EPISODE_QOS,
     ODOM_QOS,
     RECORD_DEPTH,
     SENSOR_QOS,
+    STATUS_QOS,
+    TF_QOS,
+    TF_STATIC_QOS,
     adapt_qos,
     qos_compatible,
 )
 
-__all__ = ["CONTRACT_TOPICS", "RecordedTopic", "RecordedTopics", "expand_names"]
+__all__ = ["CONTRACT_TOPICS", "KNOWN_TOPICS", "VIEW_TOPICS", "RecordedTopic",
+           "RecordedTopics", "expand_names"]
 
 #: Contract topics (relative names): type and the QoS their publishers offer.
 CONTRACT_TOPICS: dict[str, tuple[str, QoSProfile]] = {
@@ -47,6 +53,24 @@ CONTRACT_TOPICS: dict[str, tuple[str, QoSProfile]] = {
     "odom": ("nav_msgs/msg/Odometry", ODOM_QOS),
     "episode": ("diagnostic_msgs/msg/DiagnosticArray", EPISODE_QOS),
     "/clock": ("rosgraph_msgs/msg/Clock", CLOCK_QOS),
+}
+
+#: The robot for viewers (:mod:`..simulator.tf_output`): recorded by default, but no
+#: publisher is waited for (``publish_tf`` may be off); /tf only where tf2_msgs imports.
+VIEW_TOPICS: dict[str, tuple[str, QoSProfile]] = {
+    **({"/tf": ("tf2_msgs/msg/TFMessage", TF_QOS),
+        "/tf_static": ("tf2_msgs/msg/TFMessage", TF_STATIC_QOS)}
+       if tf_message_type()[0] is not None else {}),
+    "robot_description": ("std_msgs/msg/String", DESCRIPTION_QOS),
+}
+#: Other topics whose type and QoS are known (the visualizer's, :mod:`..visualizer`):
+#: subscribed at construction when asked for, never waited for.
+KNOWN_TOPICS: dict[str, tuple[str, QoSProfile]] = {
+    **VIEW_TOPICS,
+    "stimulus/grid": ("nav_msgs/msg/OccupancyGrid", STATUS_QOS),
+    "stimulus/markers": ("visualization_msgs/msg/MarkerArray", STATUS_QOS),
+    "vehicle/markers": ("visualization_msgs/msg/MarkerArray", ODOM_QOS),
+    "path": ("nav_msgs/msg/Path", ODOM_QOS),
 }
 
 #: ``on_message(topic, cdr_bytes, header_stamp_ns_or_None)``.
@@ -113,11 +137,13 @@ class RecordedTopics:
         for raw in names:
             name = node.resolve_topic_name(raw)
             self.topics.setdefault(name, RecordedTopic(name))
-        known = {node.resolve_topic_name(k): v for k, v in CONTRACT_TOPICS.items()}
+        contract = {node.resolve_topic_name(k) for k in CONTRACT_TOPICS}
+        known = {node.resolve_topic_name(k): v
+                 for k, v in {**KNOWN_TOPICS, **CONTRACT_TOPICS}.items()}
         for t in self.topics.values():
             if t.name in known:
                 type_name, qos = known[t.name]
-                t.contract = True
+                t.contract = t.name in contract
                 self._subscribe(t, type_name, _contract_qos(qos))
 
     def _subscribe(self, t: RecordedTopic, type_name: str, qos: QoSProfile) -> None:

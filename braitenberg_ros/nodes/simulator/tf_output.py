@@ -7,6 +7,9 @@
 * ``/tf_static`` (tf2_msgs/msg/TFMessage, latched): ``base_link`` -> ``right_sensor``,
   ``left_sensor``, ``right_wheel``, ``left_wheel`` at :func:`~braitenberg_ros.model.urdf.
   mount_points` (the wheels at joint angle 0: the model has no wheel angle), stamped 0;
+  with a frame prefix also ``map`` -> ``<prefix>odom`` (identity: every robot's odom is
+  the one simulated world, REP-105's ``map``), so that a viewer shows several robots in
+  one fixed frame ``map``;
 * ``/tf``: ``odom`` -> ``base_link`` with every odom message, same stamp t_k, translation
   (x, y, 0) and the yaw quaternion (0, 0, sin(theta/2), cos(theta/2)).  Serialised once
   (:class:`~braitenberg_ros.bags.cdr.CdrTemplate`) and patched per step, as odom is.
@@ -74,9 +77,11 @@ class TfOutput:
             return
         self.pub_tf = node.create_publisher(tf_type, "/tf", TF_QOS)
         self.pub_static = node.create_publisher(tf_type, "/tf_static", TF_STATIC_QOS)
-        self.pub_static.publish(tf_type(transforms=[
-            _transform(frames.base_link, frames.prefix + child, xyz)
-            for child, xyz in mount_points(vehicle).items()]))
+        static = [_transform(frames.base_link, frames.prefix + child, xyz)
+                  for child, xyz in mount_points(vehicle).items()]
+        if frames.prefix:
+            static.append(_transform("map", frames.odom, (0.0, 0.0, 0.0)))
+        self.pub_static.publish(tf_type(transforms=static))
         self.counts["tf_static"] += 1
         odom = _transform(frames.odom, frames.base_link, (0.0, 0.0, 0.0))
         at = "transforms.0."
