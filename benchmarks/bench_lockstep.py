@@ -9,7 +9,11 @@ in the same run on the same executor (target >= 35 %).
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_lockstep.py [--steps 5000] [--no-processes]
+    .venv/bin/python benchmarks/bench_lockstep.py [--steps 5000] [--no-processes] [--tf on|off|both]
+
+``--tf`` runs the simulator with ``publish_tf`` true, false or both (default ``on``, the
+nodes' default where tf2_msgs imports); with ``both`` each trial is run with and without
+/tf, one after the other.
 
 One process: both executors.  Two processes: the simulator and controller executables
 (``BRAITENBERG_EXECUTOR`` selects their executor) against this script's own two-process
@@ -154,20 +158,22 @@ def raw_pingpong(executor: str, n: int, domain: int, two_processes: bool = False
         rclpy.try_shutdown(context=ctx)
 
 
-def nodes_one_process(executor: str, steps: int, domain: int) -> float:
+def nodes_one_process(executor: str, steps: int, domain: int, tf: bool = True) -> float:
     scn = load_scenario(SCENARIO, {"duration": 10.0})
     episodes = max(1, steps // scn.n_steps)
-    res = run(scn, episodes, executor=executor, domain_id=domain, timeout=120)
+    res = run(scn, episodes, executor=executor, domain_id=domain, timeout=120,
+              simulator_params={"publish_tf": tf})
     return res.steps_per_second
 
 
-def nodes_two_processes(executor: str, steps: int, domain: int) -> float:
+def nodes_two_processes(executor: str, steps: int, domain: int, tf: bool = True) -> float:
     """Steps/s of the simulator and controller executables, timed from episode starts."""
     scn = load_scenario(SCENARIO, {"duration": 10.0})
     episodes = max(2, steps // scn.n_steps + 1)
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), BRAITENBERG_EXECUTOR=executor)
     args = ["--ros-args", "--params-file", str(SCENARIO), "-p", "duration:=10.0",
-            "-p", f"episodes:={episodes}", "--log-level", "warn"]
+            "-p", f"episodes:={episodes}", "-p", f"publish_tf:={str(tf).lower()}",
+            "--log-level", "warn"]
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain)
     ex = make_executor("single", ctx)
@@ -224,27 +230,33 @@ def main() -> None:
     ap.add_argument("--process-executors", default="single,events",
                     help="executors for the two-process trials")
     ap.add_argument("--one-process-executors", default="events,single")
+    ap.add_argument("--tf", choices=("on", "off", "both"), default="on",
+                    help="simulator publish_tf (both: each trial with and without /tf)")
     ap.add_argument("--pong", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.pong:
         _pong_main()
         return
+    tfs = {"on": [True], "off": [False], "both": [True, False]}[a.tf]
     domain = 215 + os.getpid() % 18
     print(f"lockstep benchmark, {a.steps} steps per trial, domain {domain}")
-    print(f"{'setup':<28}{'raw rt/s':>10}{'nodes st/s':>12}{'ratio':>8}")
+    print(f"{'setup':<34}{'raw rt/s':>10}{'nodes st/s':>12}{'ratio':>8}")
     for executor in filter(None, a.one_process_executors.split(",")):
         raw = raw_pingpong(executor, a.steps, domain)
-        ours = nodes_one_process(executor, a.steps, domain)
-        print(f"{'1 process, ' + executor:<28}{raw:>10.0f}{ours:>12.0f}{ours / raw:>8.0%}")
+        for tf in tfs:
+            ours = nodes_one_process(executor, a.steps, domain, tf)
+            name = f"1 process, {executor}, tf {'on' if tf else 'off'}"
+            print(f"{name:<34}{raw:>10.0f}{ours:>12.0f}{ours / raw:>8.0%}")
     if not a.no_processes:
         for executor in a.process_executors.split(","):
             try:
                 raw = raw_pingpong(executor, a.steps, domain, two_processes=True)
-                ours = nodes_two_processes(executor, a.steps, domain)
-                print(f"{'2 processes, ' + executor:<28}{raw:>10.0f}{ours:>12.0f}"
-                      f"{ours / raw:>8.0%}")
+                for tf in tfs:
+                    ours = nodes_two_processes(executor, a.steps, domain, tf)
+                    name = f"2 processes, {executor}, tf {'on' if tf else 'off'}"
+                    print(f"{name:<34}{raw:>10.0f}{ours:>12.0f}{ours / raw:>8.0%}")
             except RuntimeError as exc:
-                print(f"{'2 processes, ' + executor:<28} failed: {exc}")
+                print(f"{'2 processes, ' + executor:<34} failed: {exc}")
 
 
 if __name__ == "__main__":

@@ -59,6 +59,8 @@ def _nodes(context: LaunchContext) -> list[Node]:
     simulator = {**shared, "exit_when_done": not record and shared["episodes"] > 0}
     if record:
         simulator["wait_for"] = ["recorder"]
+    if _true(arg["visualizer"]):  # its ~/ready: its readers see the run from the start
+        simulator["wait_for"] = [*simulator.get("wait_for", []), "visualizer"]
     nodes = [
         Node(package=PACKAGE, executable="simulator", name="simulator", namespace=ns,
              parameters=[scenario, simulator], output="screen",

@@ -191,7 +191,8 @@ def test_foxglove_layout_shows_what_the_nodes_publish(setup):
     shown = set(panels["3D!braitenberg"]["topics"])
     plotted = {p["value"].split(".")[0] for k, v in panels.items() if k.startswith("Plot!")
                for p in v["paths"]}
-    published = {p.topic_name for p in vis.publishers} - {"/rosout", "/parameter_events"}
+    published = {p.topic_name for p in vis.publishers} - {"/rosout", "/parameter_events",
+                                                          "/visualizer/ready"}
     assert published == {"/stimulus/grid", "/stimulus/markers", "/vehicle/markers", "/path"}
     assert published == {"/" + t for t in VISUALIZER_TOPICS}
     simulator = {"/odom", "/sensors/left", "/sensors/right", "/episode", "/robot_description"}
@@ -298,3 +299,39 @@ def test_rviz_config_names_what_the_nodes_publish(ros_context, config_dir):
     assert "/robot_description" in named and "/stimulus/grid" in named
     assert named <= published, named - published
     assert named == {"/robot_description", "/odom"} | {"/" + t for t in VISUALIZER_TOPICS}
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(240)
+def test_launched_namespaced_bag_holds_every_layout_topic(ros_env, tmp_path):
+    """The documented launch (visualizer, namespace, output) records every layout topic.
+
+    ``ros2 launch braitenberg_ros braitenberg.launch.py visualizer:=true
+    namespace:=robot1 output:=BAG``: the bag holds every topic of the robot's layout
+    (namespace_layout.py) and the robot (/tf, /tf_static, robot_description).
+    """
+    import importlib.util
+    import subprocess
+    import sys
+
+    from braitenberg_ros.bags import open_bag
+
+    ros2 = Path(sys.prefix) / "bin" / "ros2"
+    if not ros2.exists() or importlib.util.find_spec("launch_ros") is None:
+        pytest.skip("ros2 launch is not installed")
+    pytest.importorskip("tf2_msgs.msg")
+    bag = tmp_path / "viewed"
+    env = dict(ros_env, AMENT_PREFIX_PATH=sys.prefix, ROS_LOG_DIR=str(tmp_path / "log"))
+    proc = subprocess.run(
+        [str(ros2), "launch", "braitenberg_ros", "braitenberg.launch.py", "visualizer:=true",
+         "namespace:=robot1", f"output:={bag}", "episodes:=1"],
+        env=env, capture_output=True, text=True, timeout=200, stdin=subprocess.DEVNULL)
+    log = proc.stdout + proc.stderr
+    assert proc.returncode == 0, log
+    assert "Traceback" not in log and "[ERROR]" not in log, log
+    topics = set(open_bag(bag).topics)
+    shown, other = _layout_topics(_namespace_layout().namespaced_layout(["/robot1"]))
+    assert shown | other <= topics, (shown | other) - topics
+    assert {"/tf", "/tf_static", "/robot1/robot_description"} <= topics
+    counts = open_bag(bag).message_counts
+    assert counts["/robot1/vehicle/markers"] > 0 and counts["/robot1/path"] > 0

@@ -28,7 +28,7 @@ does) says it has taken everything published (``RunResult.published``), bounded 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
 
 import numpy as np
@@ -182,6 +182,7 @@ def run(
     domain_id: int | None = None,
     timeout: float | None = None,
     drain_timeout: float = 10.0,
+    simulator_params: Mapping[str, object] | None = None,
 ) -> RunResult:
     """Run ``episodes`` lockstep episodes of ``scenario`` in this process.
 
@@ -231,6 +232,8 @@ def run(
     drain_timeout : float
         At most this long [s] for the extra nodes to take the last messages (see
         ``RunResult.drained``).
+    simulator_params : mapping, optional
+        Node-only keys for every simulator (e.g. ``{"publish_tf": False}``).
 
     Returns
     -------
@@ -291,6 +294,7 @@ def run(
                           Parameter("exit_when_done", value=True)]
             if wait_for:
                 overrides.append(Parameter("wait_for", value=list(wait_for)))
+            overrides += [Parameter(k, value=v) for k, v in (simulator_params or {}).items()]
             sim = SimulatorNode(context=context, namespace=ns or None,
                                 parameter_overrides=overrides, record_paths=keep_paths)
             built.append(sim)

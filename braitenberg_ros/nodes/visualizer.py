@@ -20,7 +20,10 @@ namespace gives one view per robot; :data:`VISUALIZER_TOPICS`):
 * ``path`` (nav_msgs/msg/Path): the poses of the current episode (stamps from the
   ``episode`` message's start t0 on; the pose stamped t0 is the episode's first).
 
-from ``odom``, ``episode`` and ``sensors/left|right``.  Vehicle markers and the path are
+from ``odom``, ``episode`` and ``sensors/left|right``.  ``~/ready`` (:mod:`.protocol.readiness`)
+says ``ready = true`` once its odom and episode readers are matched with a publisher, so
+a simulator that names it in ``wait_for`` (the launch does, with ``visualizer:=true``)
+starts only when the visualizer sees the whole run.  Vehicle markers and the path are
 re-published at most ``rate`` times a second of wall time (lockstep runs produce poses
 much faster than a display can take them), and whenever an episode starts.
 """
@@ -47,6 +50,7 @@ from ..model.scenario import Param, Scenario, ScenarioError
 from ..model.stimulus import Gaussian, LinearGradient, Stimulus
 from .frames import declare_frames
 from .params import declare_node_params, given_scenario
+from .protocol.readiness import ReadinessReporter
 from .qos import EPISODE_QOS, ODOM_QOS, SENSOR_QOS
 from .spin import spin_node
 
@@ -148,15 +152,24 @@ class VisualizerNode(Node):
         self._dirty = False
         self._t0 = 0  # start [ns] of the current episode
         self._publish_field(float(p["extent"]), float(p["resolution"]))
-        self.create_subscription(Odometry, "odom", self._on_odom, ODOM_QOS)
-        self.create_subscription(DiagnosticArray, "episode", self._on_episode, EPISODE_QOS)
-        for side in ("left", "right"):
-            self.create_subscription(Illuminance, f"sensors/{side}",
-                                     lambda m, s=side: self._on_sensor(s, m), SENSOR_QOS)
+        self._subs = [
+            self.create_subscription(Odometry, "odom", self._on_odom, ODOM_QOS),
+            self.create_subscription(DiagnosticArray, "episode", self._on_episode, EPISODE_QOS),
+            *(self.create_subscription(Illuminance, f"sensors/{side}",
+                                       lambda m, s=side: self._on_sensor(s, m), SENSOR_QOS)
+              for side in ("left", "right"))]
+        self._ready = ReadinessReporter(self)
+        self._report_ready()
+        self.create_timer(0.05, self._report_ready, clock=self._steady)
         self.create_timer(1.0 / float(p["rate"]), self._publish_state, clock=self._steady)
         self.get_logger().info(f"visualizing {scenario.types['stimulus']} stimulus in frame "
                                f"'{self._frame}': stimulus/grid, stimulus/markers, "
                                "vehicle/markers, path")
+
+    def _report_ready(self) -> None:
+        """Publish ``~/ready``: the odom and episode readers are matched with a publisher."""
+        matched = {s.topic_name: s.get_publisher_count() for s in self._subs}
+        self._ready.update(all(matched[s.topic_name] for s in self._subs[:2]), matched)
 
     # ---- the static field ----------------------------------------------------------
     def _publish_field(self, extent: float, resolution: float) -> None:
