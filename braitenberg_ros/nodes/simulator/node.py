@@ -16,6 +16,8 @@ Publishes (relative names, so a namespace gives several robots; QoS in :mod:`.qo
 * ``episode`` (diagnostic_msgs/msg/DiagnosticArray, latched) -- one message per episode
   start: ``episode``, ``seed``, ``x0``, ``y0``, ``theta0``, ``step``, ``n_steps``,
   ``t_start``, ``mode``.
+* ``/tf`` (``odom -> base_link`` with every odom), ``/tf_static`` (the sensor and wheel
+  frames) and ``robot_description`` (URDF): :mod:`.tf_output` (``publish_tf``).
 
 Subscribes, by mode (parameter ``mode``):
 
@@ -30,9 +32,6 @@ Subscribes, by mode (parameter ``mode``):
 * **realtime** -- ``cmd_vel`` (geometry_msgs/msg/Twist, linear.x = v [m/s], angular.z =
   omega [rad/s]) for the controller and outside drivers; a steady timer at 1/h holds the
   latest good command; one older than ``command_timeout`` stops the vehicle.
-
-* ``/tf`` (``odom -> base_link`` with every odom), ``/tf_static`` (the sensor and wheel
-  frames) and ``robot_description`` (URDF): :mod:`.tf_output` (``publish_tf``).
 
 Service ``simulator/reset`` (std_srvs/srv/Trigger) starts a new episode at any time.
 After the last of ``episodes`` the node keeps publishing odom and /clock at 1/h wall-clock
