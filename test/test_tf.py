@@ -42,8 +42,10 @@ def _joints(urdf: str) -> dict[str, dict[str, object]]:
     return out
 
 
-@pytest.mark.parametrize(("d", "delta", "prefix"), [(0.5, 0.5, ""), (0.3, 0.8, "robot1/"),
-                                                     (1.7, 0.05, "a/b/")])
+GEOMETRIES = [(0.5, 0.5, ""), (0.3, 0.8, "robot1/"), (1.7, 0.05, "a/b/")]
+
+
+@pytest.mark.parametrize(("d", "delta", "prefix"), GEOMETRIES)
 def test_urdf_is_valid_and_its_sensors_are_the_models(d, delta, prefix):
     vehicle = Vehicle(d, delta)
     urdf = vehicle_urdf(vehicle, prefix)
