@@ -83,12 +83,14 @@ class _Probe:
     """Takes odom, sensors, /tf, /tf_static and robot_description of one robot."""
 
     def __init__(self, ctx, ns: str) -> None:
+        from geometry_msgs.msg import TwistStamped
         from nav_msgs.msg import Odometry
         from rclpy.node import Node
         from sensor_msgs.msg import Illuminance
         from std_msgs.msg import String
 
         from braitenberg_ros.nodes.qos import (
+            CMD_VEL_QOS,
             DESCRIPTION_QOS,
             ODOM_QOS,
             SENSOR_QOS,
@@ -99,10 +101,12 @@ class _Probe:
         tf2 = _tf_or_skip()
         self.node = Node("tf_probe", context=ctx, namespace=ns or None)
         self.node.received_all = self.received_all  # run() spins until it says so
-        self.got: dict[str, list] = {k: [] for k in ("odom", "tf", "static", "urdf", "right")}
+        self.got: dict[str, list] = {k: [] for k in ("odom", "tf", "static", "urdf", "right",
+                                                    "cmd")}
         sub = self.node.create_subscription
         sub(Odometry, "odom", self.got["odom"].append, ODOM_QOS)
         sub(Illuminance, "sensors/right", self.got["right"].append, SENSOR_QOS)
+        sub(TwistStamped, "cmd_vel_stamped", self.got["cmd"].append, CMD_VEL_QOS)
         sub(tf2.TFMessage, "/tf", self.got["tf"].append, TF_QOS)
         sub(tf2.TFMessage, "/tf_static", self.got["static"].append, TF_STATIC_QOS)
         sub(String, "robot_description", self.got["urdf"].append, DESCRIPTION_QOS)
@@ -152,6 +156,8 @@ def test_tf_and_robot_description_of_a_lockstep_run(ros_context, config_dir, ns)
         q = t.transform.rotation
         assert (q.x, q.y, q.z, q.w) == (0.0, 0.0, pose.orientation.z, pose.orientation.w)
     assert all(r.header.frame_id == p + "right_sensor" for r in probe.got["right"])
+    assert probe.got["cmd"] and all(c.header.frame_id == p + "base_link"
+                                    for c in probe.got["cmd"])
     # /tf_static: base_link -> the sensor and wheel frames at the URDF's joint origins
     (static,) = probe.got["static"]
     urdf = probe.got["urdf"][-1].data

@@ -3,7 +3,8 @@
 
 Subscribes ``sensors/left`` and ``sensors/right`` (sensor_msgs/msg/Illuminance), pairs the
 readings by ``header.stamp`` and answers each pair twice: on ``cmd_vel_stamped``
-(geometry_msgs/msg/TwistStamped, header.stamp = the pair's stamp, frame ``base_link``),
+(geometry_msgs/msg/TwistStamped, header.stamp = the pair's stamp, frame ``base_link`` with
+the ``frame_prefix``, :mod:`.frames`),
 which the lockstep simulator pairs exactly, and on ``cmd_vel`` (geometry_msgs/msg/Twist,
 the contract topic for realtime, recorders and outside drivers)::
 
@@ -51,6 +52,7 @@ from sensor_msgs.msg import Illuminance
 from ..bags.cdr import CdrError, CdrTemplate, stamped_doubles
 from ..model.dynamics import wheel_twist
 from ..model.scenario import Scenario, ScenarioError
+from .frames import declare_frames
 from .protocol.readiness import ReadinessReporter
 from .qos import CMD_VEL_QOS, SENSOR_QOS
 from .scenario_params import ScenarioParameters
@@ -124,7 +126,7 @@ class ControllerNode(Node):
         self._cdr = CdrTemplate(Twist(), {"v": ("linear.x", "d"), "w": ("angular.z", "d")})
         self._set_v, self._set_w = self._cdr.setter("v"), self._cdr.setter("w")
         stamped = TwistStamped()
-        stamped.header.frame_id = "base_link"
+        stamped.header.frame_id = declare_frames(self).base_link
         self._cdr_st = CdrTemplate(stamped, {
             "sec": ("header.stamp.sec", "i"), "nsec": ("header.stamp.nanosec", "I"),
             "v": ("twist.linear.x", "d"), "w": ("twist.angular.z", "d")})
