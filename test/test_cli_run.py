@@ -43,8 +43,9 @@ def test_a_signal_finishes_the_bag_and_keeps_what_was_recorded(
     )
     try:
         mcap = bag / "run1_0.mcap"
-        # interrupt once a few chunks are on disk (the run itself would take minutes)
-        assert _wait_for(lambda: mcap.exists() and mcap.stat().st_size > 200_000, 60)
+        # interrupt once a few chunks are on disk (the run itself would take minutes); with
+        # /tf recorded too, 300 kB hold well over 1000 odom messages
+        assert _wait_for(lambda: mcap.exists() and mcap.stat().st_size > 300_000, 60)
         proc.send_signal(sig)
         out, _ = proc.communicate(timeout=60)
     finally:
