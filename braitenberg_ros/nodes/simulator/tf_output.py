@@ -5,8 +5,9 @@
   offers it): the URDF of :func:`braitenberg_ros.model.urdf.vehicle_urdf`, link names with
   the robot's frame prefix;
 * ``/tf_static`` (tf2_msgs/msg/TFMessage, latched): ``base_link`` -> ``right_sensor``,
-  ``left_sensor``, ``right_wheel``, ``left_wheel`` at :func:`~braitenberg_ros.model.urdf.
-  mount_points` (the wheels at joint angle 0: the model has no wheel angle), stamped 0;
+  ``left_sensor``, ``right_wheel``, ``left_wheel`` at
+  :func:`~braitenberg_ros.model.urdf.mount_points` (the wheels at joint angle 0: the model
+  has no wheel angle), stamped 0;
   with a frame prefix also ``map`` -> ``<prefix>odom`` (identity: every robot's odom is
   the one simulated world, REP-105's ``map``), so that a viewer shows several robots in
   one fixed frame ``map``;
