@@ -17,6 +17,10 @@ the launch before any node starts, and a node that exits non-zero ends it, both 
 status 1 and a message naming the argument or the node.  A simulator that cannot start
 its first episode within ``start_timeout`` seconds (default 60; 0 = no bound) exits 1
 naming what it waited for and who held it.
+
+The recorder records the contract topics, /tf, /tf_static and robot_description (its
+defaults) and, with ``visualizer:=true``, the visualizer's topics too, so the bag shows the
+robot in Foxglove (``share/braitenberg_ros/foxglove``) and RViz.
 """
 
 from __future__ import annotations
@@ -68,6 +72,8 @@ def _nodes(context: LaunchContext) -> list[Node]:
                  "publish_clock": arg["publish_clock"], "start_timeout": arg["start_timeout"]}
     if record:
         simulator["wait_for"] = ["recorder"]
+    if arg["visualizer"]:  # its ~/ready: its readers see the run from the start
+        simulator["wait_for"] = [*simulator.get("wait_for", []), "visualizer"]
     nodes = [
         Node(package=PACKAGE, executable="simulator", name="simulator", namespace=ns,
              parameters=[scenario, simulator], output="screen",
@@ -76,9 +82,15 @@ def _nodes(context: LaunchContext) -> list[Node]:
              parameters=[scenario, shared, sim_time], output="screen"),
     ]
     if record:
+        recorder = {"output": output}
+        if arg["visualizer"]:  # what the layout shows: the visualizer's topics too
+            from braitenberg_ros.nodes.recorder.node import DEFAULT_TOPICS
+            from braitenberg_ros.nodes.visualizer import VISUALIZER_TOPICS
+
+            recorder["topics"] = [*DEFAULT_TOPICS, *VISUALIZER_TOPICS]
         nodes.append(Node(
             package=PACKAGE, executable="recorder", name="recorder", namespace=ns,
-            parameters=[scenario, shared, sim_time, {"output": output}],
+            parameters=[scenario, shared, sim_time, recorder],
             output="screen", on_exit=[Shutdown(reason="recorder done")]))
     if arg["visualizer"]:
         nodes.append(Node(package=PACKAGE, executable="visualizer", name="visualizer",

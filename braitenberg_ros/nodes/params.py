@@ -130,6 +130,13 @@ NODE_PARAMS: dict[str, tuple[int, Any, str]] = {
     "scenario_file": (ParameterType.PARAMETER_STRING, "",
                       "every node: scenario file to load (the other parameters given apply "
                       "on top); a path that does not exist or does not parse is an error"),
+    # None: derived when the node starts (see braitenberg_ros.nodes.frames)
+    "frame_prefix": (ParameterType.PARAMETER_STRING, None,
+                     "simulator, visualizer: prefix of every frame id, tf2 style (default: "
+                     "the namespace without its leading '/' plus '/', '' without one)"),
+    "publish_tf": (ParameterType.PARAMETER_BOOL, None,
+                   "simulator: publish odom -> base_link on /tf and the sensor and wheel "
+                   "frames on /tf_static (default: true where tf2_msgs is importable)"),
 }
 
 

@@ -28,7 +28,7 @@ does) says it has taken everything published (``RunResult.published``), bounded 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
 
 import numpy as np
@@ -191,6 +191,7 @@ def run(
     timeout: float | None = None,
     drain_timeout: float = 10.0,
     controller: ControllerFactory | None = None,
+    simulator_params: Mapping[str, object] | None = None,
 ) -> RunResult:
     """Run ``episodes`` lockstep episodes of ``scenario`` in this process.
 
@@ -246,6 +247,8 @@ def run(
         class itself, or any factory with those keywords).  It must answer each sensor pair
         on ``cmd_vel_stamped`` with the pair's stamp (lockstep); the run is then judged like
         any other (``RunResult.reproducible``, the episodes' verdicts).
+    simulator_params : mapping, optional
+        Node-only keys for every simulator (e.g. ``{"publish_tf": False}``).
 
     Returns
     -------
@@ -277,7 +280,8 @@ def run(
         context = Context()
         rclpy.init(context=context, domain_id=domain_id)
     lockstep = _Lockstep(scenario, episodes, robot_namespaces(namespace, robots), context,
-                         progress=progress, controller=controller or ControllerNode)
+                         progress=progress, controller=controller or ControllerNode,
+                         simulator_params=simulator_params or {})
     try:
         lockstep.spin(executor, extra_nodes, keep_paths=keep_paths, wait_for=wait_for,
                       deadline=None if timeout is None else time.monotonic() + timeout,
@@ -294,9 +298,10 @@ class _Lockstep:
 
     def __init__(self, scenario: Scenario, episodes: int, namespaces: tuple[str, ...],
                  context: Context, *, progress: ProgressCallback | None,
-                 controller: ControllerFactory) -> None:
+                 controller: ControllerFactory, simulator_params: Mapping[str, object]) -> None:
         self.scenario, self.episodes, self.namespaces = scenario, episodes, namespaces
         self.context, self.progress, self.controller = context, progress, controller
+        self.simulator_params = simulator_params
         self.wall0 = time.perf_counter()
         self.done: list[list[EpisodeRecord]] = [[] for _ in namespaces]
         self.total = len(namespaces) * episodes * scenario.n_steps
@@ -334,6 +339,7 @@ class _Lockstep:
                       Parameter("exit_when_done", value=True)]
         if wait_for:
             overrides.append(Parameter("wait_for", value=list(wait_for)))
+        overrides += [Parameter(k, value=v) for k, v in self.simulator_params.items()]
         sim = SimulatorNode(context=self.context, namespace=ns or None,
                             parameter_overrides=overrides, record_paths=keep_paths)
         self.built.append(sim)

@@ -4,8 +4,9 @@
 ``ros2 run braitenberg_ros visualizer --ros-args --params-file SCENARIO`` (the simulator's
 scenario; without one, the shipped default, as the other nodes).
 
-Publishes, all in frame ``odom`` (the simulator's) and under relative names (so a
-namespace gives one view per robot):
+Publishes, all in frame ``odom`` (the simulator's: with its ``frame_prefix``, derived from
+the namespace as the simulator's, ``robot1/odom``) and under relative names (so a
+namespace gives one view per robot; :data:`VISUALIZER_TOPICS`):
 
 * ``stimulus/grid`` (nav_msgs/msg/OccupancyGrid, latched): S(x, y) sampled at the cell
   centres of a square of half-width ``extent`` [m] with cells of ``resolution`` [m],
@@ -19,7 +20,10 @@ namespace gives one view per robot):
 * ``path`` (nav_msgs/msg/Path): the poses of the current episode (stamps from the
   ``episode`` message's start t0 on; the pose stamped t0 is the episode's first).
 
-from ``odom``, ``episode`` and ``sensors/left|right``.  Vehicle markers and the path are
+from ``odom``, ``episode`` and ``sensors/left|right``.  ``~/ready`` (:mod:`.protocol.readiness`)
+says ``ready = true`` once its odom and episode readers are matched with a publisher, so
+a simulator that names it in ``wait_for`` (the launch does, with ``visualizer:=true``)
+starts only when the visualizer sees the whole run.  Vehicle markers and the path are
 re-published at most ``rate`` times a second of wall time (lockstep runs produce poses
 much faster than a display can take them), and whenever an episode starts.
 """
@@ -45,11 +49,14 @@ from visualization_msgs.msg import Marker, MarkerArray
 from ..model import contract as topic
 from ..model.scenario import Param, Scenario, ScenarioError
 from ..model.stimulus import Gaussian, LinearGradient, Stimulus
+from .frames import declare_frames
 from .params import declare_node_params, given_scenario
+from .protocol.readiness import ReadinessReporter
 from .qos import EPISODE_QOS, ODOM_QOS, SENSOR_QOS
 from .spin import spin_node
 
-__all__ = ["VISUALIZER_PARAMS", "VisualizerNode", "main", "stimulus_grid"]
+__all__ = ["VISUALIZER_PARAMS", "VISUALIZER_TOPICS", "VisualizerNode", "main",
+           "stimulus_grid"]
 
 #: The visualizer's own keys.
 VISUALIZER_PARAMS: tuple[Param, ...] = (
@@ -59,8 +66,12 @@ VISUALIZER_PARAMS: tuple[Param, ...] = (
           low_open=True, high=100.0),
     Param("rate", "float", 20.0, "most vehicle-marker and path updates per second of wall "
           "time", "Hz", low=0.0, low_open=True, high=1000.0),
-    Param("frame_id", "str", "odom", "frame of every published message"),
+    Param("frame_id", "str", "", "frame of every published message ('' = the simulator's "
+          "odom frame, frame_prefix + 'odom')"),
 )
+#: What the visualizer publishes (relative names), for a recorder to record.
+VISUALIZER_TOPICS: tuple[str, ...] = ("stimulus/grid", "stimulus/markers", "vehicle/markers",
+                                      "path")
 #: Latched, latest only (the static field).
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.RELIABLE,
@@ -123,10 +134,11 @@ class VisualizerNode(Node):
 
     def _configure(self) -> None:
         p = declare_node_params(self, VISUALIZER_PARAMS)
+        frames = declare_frames(self)
         scenario = given_scenario(self, {q.key for q in VISUALIZER_PARAMS}, default=True)
         assert scenario is not None  # with default=True there always is one
         self.scenario: Scenario = scenario
-        self._frame = str(p["frame_id"])
+        self._frame = str(p["frame_id"]) or frames.odom
         self._vehicle = scenario.vehicle
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._pub_grid = self.create_publisher(OccupancyGrid, "stimulus/grid", LATCHED_QOS)
@@ -141,16 +153,25 @@ class VisualizerNode(Node):
         self._dirty = False
         self._t0 = 0  # start [ns] of the current episode
         self._publish_field(float(p["extent"]), float(p["resolution"]))
-        self.create_subscription(Odometry, topic.ODOM, self._on_odom, ODOM_QOS)
-        self.create_subscription(DiagnosticArray, topic.EPISODE, self._on_episode,
-                                 EPISODE_QOS)
-        for side in ("left", "right"):
-            self.create_subscription(Illuminance, f"sensors/{side}",
-                                     lambda m, s=side: self._on_sensor(s, m), SENSOR_QOS)
+        self._subs = [
+            self.create_subscription(Odometry, topic.ODOM, self._on_odom, ODOM_QOS),
+            self.create_subscription(DiagnosticArray, topic.EPISODE, self._on_episode,
+                                     EPISODE_QOS),
+            *(self.create_subscription(Illuminance, f"sensors/{side}",
+                                       lambda m, s=side: self._on_sensor(s, m), SENSOR_QOS)
+              for side in ("left", "right"))]
+        self._ready = ReadinessReporter(self)
+        self._report_ready()
+        self.create_timer(0.05, self._report_ready, clock=self._steady)
         self.create_timer(1.0 / float(p["rate"]), self._publish_state, clock=self._steady)
         self.get_logger().info(f"visualizing {scenario.types['stimulus']} stimulus in frame "
                                f"'{self._frame}': stimulus/grid, stimulus/markers, "
                                "vehicle/markers, path")
+
+    def _report_ready(self) -> None:
+        """Publish ``~/ready``: the odom and episode readers are matched with a publisher."""
+        matched = {s.topic_name: s.get_publisher_count() for s in self._subs}
+        self._ready.update(all(matched[s.topic_name] for s in self._subs[:2]), matched)
 
     # ---- the static field ----------------------------------------------------------
     def _publish_field(self, extent: float, resolution: float) -> None:

@@ -29,20 +29,24 @@ from ...bags.cdr import header_stamp_ns
 from ...bags.reader import message_class
 from ...model import contract as topic
 from ...model.contract import TOPIC_TYPES
+from ..frames import tf_message_type
 from ..qos import (
     CLOCK_QOS,
     CMD_VEL_QOS,
+    DESCRIPTION_QOS,
     EPISODE_QOS,
     ODOM_QOS,
     RECORD_DEPTH,
     SENSOR_QOS,
     STATUS_QOS,
+    TF_QOS,
+    TF_STATIC_QOS,
     adapt_qos,
     qos_compatible,
 )
 
-__all__ = ["CONTRACT_TOPICS", "OPTIONAL_FOR_READY", "RecordedTopic", "RecordedTopics",
-           "expand_names"]
+__all__ = ["CONTRACT_TOPICS", "KNOWN_TOPICS", "OPTIONAL_FOR_READY", "VIEW_TOPICS",
+           "RecordedTopic", "RecordedTopics", "expand_names"]
 
 #: Contract topics (relative names, :mod:`braitenberg_ros.model.contract`): type and the
 #: QoS their publishers offer.  ``cmd_vel_stamped`` holds the answers that drove each
@@ -60,6 +64,24 @@ CONTRACT_TOPICS: dict[str, tuple[str, QoSProfile]] = {
 #: controller's (any controller may answer, and only on ``cmd_vel_stamped``); whichever of
 #: them appears in the graph is still matched before ``~/ready`` (``all_matched``).
 OPTIONAL_FOR_READY = frozenset({topic.CMD_VEL, topic.CMD_VEL_STAMPED})
+
+#: The robot for viewers (:mod:`..simulator.tf_output`): recorded by default, but no
+#: publisher is waited for (``publish_tf`` may be off); /tf only where tf2_msgs imports.
+VIEW_TOPICS: dict[str, tuple[str, QoSProfile]] = {
+    **({"/tf": ("tf2_msgs/msg/TFMessage", TF_QOS),
+        "/tf_static": ("tf2_msgs/msg/TFMessage", TF_STATIC_QOS)}
+       if tf_message_type()[0] is not None else {}),
+    "robot_description": ("std_msgs/msg/String", DESCRIPTION_QOS),
+}
+#: Other topics whose type and QoS are known (the visualizer's, :mod:`..visualizer`):
+#: subscribed at construction when asked for, never waited for.
+KNOWN_TOPICS: dict[str, tuple[str, QoSProfile]] = {
+    **VIEW_TOPICS,
+    "stimulus/grid": ("nav_msgs/msg/OccupancyGrid", STATUS_QOS),
+    "stimulus/markers": ("visualization_msgs/msg/MarkerArray", STATUS_QOS),
+    "vehicle/markers": ("visualization_msgs/msg/MarkerArray", ODOM_QOS),
+    "path": ("nav_msgs/msg/Path", ODOM_QOS),
+}
 
 #: ``on_message(topic, cdr_bytes, header_stamp_ns_or_None)``.
 MessageHook = Callable[["RecordedTopic", bytes, "int | None"], None]
@@ -121,12 +143,14 @@ class RecordedTopics:
         for raw in names:
             name = node.resolve_topic_name(raw)
             self.topics.setdefault(name, RecordedTopic(name))
-        known = {node.resolve_topic_name(k): (k, *v) for k, v in CONTRACT_TOPICS.items()}
+        contract = {node.resolve_topic_name(k): k for k in CONTRACT_TOPICS}
+        known = {node.resolve_topic_name(k): v
+                 for k, v in {**KNOWN_TOPICS, **CONTRACT_TOPICS}.items()}
         for t in self.topics.values():
             if t.name in known:
-                relative, type_name, qos = known[t.name]
-                t.contract = True
-                t.required = relative not in OPTIONAL_FOR_READY
+                type_name, qos = known[t.name]
+                t.contract = t.name in contract
+                t.required = t.contract and contract[t.name] not in OPTIONAL_FOR_READY
                 self._subscribe(t, type_name, _contract_qos(qos))
 
     def _subscribe(self, t: RecordedTopic, type_name: str, qos: QoSProfile) -> None:

@@ -6,7 +6,8 @@ Publishes (relative names, so a namespace gives several robots; QoS in :mod:`.qo
 * ``sensors/right``, ``sensors/left`` (sensor_msgs/msg/Illuminance) -- the noisy readings
   of step k, both stamped with the sim time t_k of the sample; ``illuminance`` is
   s = S(x_s) + sigma(S(x_s)) xi / sqrt(h) and ``variance`` is sigma(S(x_s))^2 / h;
-* ``odom`` (nav_msgs/msg/Odometry) -- frame ``odom``, child ``base_link``, the pose at t_k
+* ``odom`` (nav_msgs/msg/Odometry) -- frame ``odom``, child ``base_link`` (with the
+  ``frame_prefix``, derived from the namespace: ``robot1/odom``), the pose at t_k
   with a yaw quaternion and the twist held over the step that led to it (base frame);
   one message at the start of an episode and one after every step, n_steps + 1 in all.
   The covariances state what is known (see :func:`odom_covariance`);
@@ -20,6 +21,8 @@ Publishes (relative names, so a namespace gives several robots; QoS in :mod:`.qo
   conflicting, stray or withheld answers, intruders; :class:`~braitenberg_ros.model.
   contract.EpisodeVerdict`), so that the bag and ``analyze`` know what the simulator knew;
 * ``scenario`` (std_msgs/msg/String, latched) -- the scenario being run, as a scenario file.
+* ``/tf`` (``odom -> base_link`` with every odom), ``/tf_static`` (the sensor and wheel
+  frames) and ``robot_description`` (URDF): :mod:`.tf_output` (``publish_tf``).
 
 Subscribes, by mode (parameter ``mode``):
 
@@ -67,6 +70,7 @@ from ...bags.cdr import CdrError, stamped_doubles
 from ...model import contract as topic
 from ...model.enums import Mode
 from ...model.scenario import Scenario, ScenarioError
+from ..frames import declare_frames
 from ..qos import CMD_VEL_QOS
 from ..scenario_params import ScenarioParameters
 from ..spin import Guard, spin_node
@@ -118,7 +122,8 @@ class SimulatorNode(Node):
                    "max_angular_speed", "episodes", "start_timeout"),
             sections=("stimulus.", "noise.", "vehicle.", "initial_pose", "step", "duration",
                       "seed"),
-            node_keys=("wait_for", "exit_when_done", "publish_clock", "scenario_file"),
+            node_keys=("wait_for", "exit_when_done", "publish_clock", "scenario_file",
+                       "publish_tf"),
             on_change=self._on_params)
         rt, nv = self._p.runtime, self._p.node_values
         self.mode = Mode(rt["mode"])
@@ -141,7 +146,8 @@ class SimulatorNode(Node):
         self._held = False
         self._held_since = 0.0  # steady time the current hold began [s]
         self._idle = None
-        self._out = WorldOutput(self, self.scenario, publish_clock=bool(nv["publish_clock"]))
+        self._out = WorldOutput(self, self.scenario, publish_clock=bool(nv["publish_clock"]),
+                                frames=declare_frames(self), publish_tf=nv["publish_tf"])
         g = self._guard
         if self.mode == Mode.LOCKSTEP:
             # raw: stamp and twist are read from the CDR bytes (no message objects)
@@ -156,7 +162,8 @@ class SimulatorNode(Node):
         o = self._out
         self._start = StartGate(
             self, self._watch, nv["wait_for"],
-            [p for p in (o.pub_r, o.pub_l, o.pub_odom, o.pub_clock, o.pub_episode) if p],
+            [p for p in (o.pub_r, o.pub_l, o.pub_odom, o.pub_clock, o.pub_episode,
+                         o.tf.pub_tf) if p],
             (self._sub_cmd, o.pub_r, o.pub_l) if self.mode == Mode.LOCKSTEP else None, g)
         self._gate_since = time.monotonic()
         self._gate = self.create_timer(0.01, g(self._try_start), clock=self._steady)

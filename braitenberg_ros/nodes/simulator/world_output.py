@@ -4,6 +4,9 @@
 The episode start and end (verdict) messages and the latched scenario say what ran, so a
 recorder started on its own, with no or another params file, stores what really happened.
 
+Frame ids carry the robot's frame prefix (:class:`~braitenberg_ros.model.urdf.Frames`);
+/tf, /tf_static and robot_description are :mod:`.tf_output`'s.
+
 Per-step messages are serialised once (:mod:`braitenberg_ros.bags.cdr`) and only their
 changing fields rewritten (publishing bytes skips rclpy's per-call conversion of the whole
 message).
@@ -25,7 +28,9 @@ from ...bags.cdr import CdrTemplate
 from ...model import contract as topic
 from ...model.contract import EpisodeStart, EpisodeVerdict
 from ...model.scenario import Scenario
+from ...model.urdf import Frames
 from ..qos import CLOCK_QOS, EPISODE_QOS, ODOM_QOS, SENSOR_QOS, STATUS_QOS
+from .tf_output import TfOutput
 
 __all__ = ["WorldOutput", "odom_covariance"]
 
@@ -41,9 +46,15 @@ class WorldOutput:
         For the episode message and the odometry covariance.
     publish_clock : bool
         Create the ``/clock`` publisher (exactly one per domain should).
+    frames : Frames
+        The robot's frame names (default: no prefix, ``odom``, ``base_link``, ...).
+    publish_tf : bool or None
+        Publish /tf and /tf_static (:class:`.tf_output.TfOutput`); None: if importable.
     """
 
-    def __init__(self, node: Node, scenario: Scenario, *, publish_clock: bool) -> None:
+    def __init__(self, node: Node, scenario: Scenario, *, publish_clock: bool,
+                 frames: Frames | None = None, publish_tf: bool | None = None) -> None:
+        frames = Frames() if frames is None else frames
         self._node = node
         self._scenario = scenario
         self.counts = {"pairs": 0, "poses": 0, "clock": 0, "episodes": 0, "verdicts": 0}
@@ -59,11 +70,11 @@ class WorldOutput:
         stamp = {"sec": ("header.stamp.sec", "i"), "nsec": ("header.stamp.nanosec", "I")}
         sensor = {**stamp, "s": ("illuminance", "d"), "var": ("variance", "d")}
         odom = Odometry()
-        odom.header.frame_id = "odom"
-        odom.child_frame_id = "base_link"
+        odom.header.frame_id = frames.odom
+        odom.child_frame_id = frames.base_link
         odom.pose.covariance, odom.twist.covariance = odom_covariance(scenario)
-        self._cdr_r = CdrTemplate(Illuminance(header=Header(frame_id="right_sensor")), sensor)
-        self._cdr_l = CdrTemplate(Illuminance(header=Header(frame_id="left_sensor")), sensor)
+        self._cdr_r = CdrTemplate(Illuminance(header=Header(frame_id=frames.right_sensor)), sensor)
+        self._cdr_l = CdrTemplate(Illuminance(header=Header(frame_id=frames.left_sensor)), sensor)
         self._cdr_odom = CdrTemplate(odom, {
             **stamp, "x": ("pose.pose.position.x", "d"), "y": ("pose.pose.position.y", "d"),
             "qz": ("pose.pose.orientation.z", "d"), "qw": ("pose.pose.orientation.w", "d"),
@@ -75,6 +86,7 @@ class WorldOutput:
                           for f in ("sec", "nsec", "x", "y", "qz", "qw", "v", "w")]
         self._set_r = [self._cdr_r.setter(f) for f in ("sec", "nsec", "s", "var")]
         self._set_l = [self._cdr_l.setter(f) for f in ("sec", "nsec", "s", "var")]
+        self.tf = TfOutput(node, scenario.vehicle, frames, publish_tf)
 
     @property
     def published(self) -> dict[str, int]:
@@ -85,6 +97,7 @@ class WorldOutput:
                self.pub_verdict.topic_name: n["verdicts"], self.pub_scenario.topic_name: 1}
         if self.pub_clock is not None:
             out[self.pub_clock.topic_name] = n["clock"]
+        out.update(self.tf.published)
         return out
 
     def episode(self, index: int, t_ns: int, mode: str) -> None:
@@ -126,17 +139,19 @@ class WorldOutput:
             self.counts["clock"] += 1
         x, y, th = pose
         half = 0.5 * th
+        qz, qw = math.sin(half), math.cos(half)
         set_sec, set_nsec, set_x, set_y, set_qz, set_qw, set_v, set_w = self._set_odom
         set_sec(sec)
         set_nsec(nsec)
         set_x(x)
         set_y(y)
-        set_qz(math.sin(half))
-        set_qw(math.cos(half))
+        set_qz(qz)
+        set_qw(qw)
         set_v(twist[0])
         set_w(twist[1])
         self.pub_odom.publish(self._cdr_odom.data())
         self.counts["poses"] += 1
+        self.tf.pose(sec, nsec, x, y, qz, qw)
 
     def sensors(self, t_ns: int, s_r: float, s_l: float, var_r: float, var_l: float) -> None:
         """Publish the sensor pair stamped ``t_ns`` (right first)."""
