@@ -73,7 +73,6 @@ __all__ = [
     "descriptor_for",
     "from_scenario_file",
     "given_overrides",
-    "given_scenario",
     "on_default",
     "plain_value",
     "scenario_overrides",
@@ -292,33 +291,6 @@ def on_default(node: Node, flat: Mapping[str, Any]) -> dict[str, Any]:
         f"no scenario given: running the default {path} (choose another with "
         "--ros-args --params-file SCENARIO.yaml; see share/braitenberg_ros/config)")
     return {**load_scenario(path).params, **flat}
-
-
-def given_scenario(node: Node, own_keys: Iterable[str], *, default: bool = False
-                   ) -> Scenario | None:
-    """Validate the whole scenario among ``node``'s overrides once; None if there is none.
-
-    Every override that is not one of ``own_keys``, a parameter rclpy declares, a
-    node-only key (:data:`NODE_PARAMS`) or a runtime key is a scenario key, and together
-    they must form a valid scenario (:meth:`Scenario.from_flat`: unknown keys, types,
-    ranges), on top of the file named by ``scenario_file`` if there is one
-    (:func:`from_scenario_file`).  Without any section type: with ``default``, the keys
-    given complete the shipped default scenario (as :class:`ScenarioParameters` does,
-    logged); else a node given only its own and runtime keys has no scenario.
-    """
-    own = set(own_keys) | NODE_BUILTINS | set(NODE_PARAMS)
-    flat = {k: v for k, v in given_overrides(node).items()
-            if k not in own and not k.startswith(FOREIGN_PREFIXES)}
-    where = f"node '{node.get_fully_qualified_name()}' parameters"
-    flat = {**from_scenario_file(node), **flat}
-    if not any(k.endswith(".type") for k in flat):
-        if default:
-            flat = on_default(node, flat)
-        elif all(k in RUNTIME_SCHEMA for k in flat):
-            for k, v in flat.items():
-                RUNTIME_SCHEMA[k].check(v, where)
-            return None
-    return Scenario.from_flat(flat, where)
 
 
 def scenario_overrides(scenario: Scenario, **runtime: Any) -> list[Parameter]:

@@ -30,6 +30,8 @@ from .params import (
     NODE_BUILTINS,
     NODE_PARAMS,
     RUNTIME_SCHEMA,
+    declare_node_params,
+    declare_string_list,
     descriptor_for,
     from_scenario_file,
     given_overrides,
@@ -65,8 +67,21 @@ class ScenarioParameters:
         Declare only the scenario keys under these prefixes (e.g. ``("connection.",
         "vehicle.")``); the whole file is still validated.  Default: every key.
     node_keys : iterable of str
-        Node-only keys (:data:`NODE_PARAMS`) to declare (read-only, read with
-        :meth:`node_value`).
+        Node-only keys (:data:`NODE_PARAMS`) to declare (read-only, in ``node_values``).
+    own : iterable of Param
+        The node's own keys (e.g. the recorder's ``output``), declared with their schema
+        descriptor and checked by :meth:`Param.check`; values in ``own_values``.
+    string_lists : mapping of str to (list of str, str), optional
+        Read-only string-array keys: name -> (default, description); values in
+        ``string_lists``.
+    scenario : {"default", "optional"}
+        Without any section type among the overrides: ``default`` runs the shipped
+        default scenario (logged), ``optional`` leaves ``scenario`` None (the recorder,
+        which can take the scenario from the simulator).
+
+    This is the one way every node (simulator, controller, recorder, visualizer) declares
+    its parameters: one filter of what is a scenario key, one validation of the whole
+    scenario (as ``load_scenario`` does for the CLI), one descriptor per schema key.
 
     Raises
     ------
@@ -76,8 +91,9 @@ class ScenarioParameters:
 
     Attributes
     ----------
-    scenario : Scenario
-        The current scenario (updated on accepted changes).
+    scenario : Scenario or None
+        The current scenario (updated on accepted changes); None only with
+        ``scenario="optional"`` and no scenario given.
     runtime : dict
         Current values of every runtime key (defaults filled in).
     """
@@ -91,6 +107,9 @@ class ScenarioParameters:
         on_change: Callable[[Scenario, Mapping[str, Any], set[str]], None] | None = None,
         sections: Iterable[str] | None = None,
         node_keys: Iterable[str] = (),
+        own: Iterable[Param] = (),
+        string_lists: Mapping[str, tuple[list[str], str]] | None = None,
+        scenario: str = "default",
     ) -> None:
         self._node = node
         self._check = check
@@ -100,15 +119,15 @@ class ScenarioParameters:
         for key in runtime_keys:
             if key not in RUNTIME_SCHEMA:
                 raise KeyError(f"'{key}' is not a runtime key; known: {sorted(RUNTIME_SCHEMA)}")
-
-        given = given_overrides(node)
-        flat = {
-            k: v for k, v in given.items()
-            if not (k in NODE_BUILTINS - {"use_sim_time"} or k.startswith(FOREIGN_PREFIXES)
-                    or k in NODE_PARAMS)
-        }
-        # ``scenario_file``: that file first (a missing one is an error, never the default)
-        flat = {**from_scenario_file(node), **flat}
+        own = tuple(own)
+        self.own_values: dict[str, Any] = declare_node_params(node, own)
+        self.string_lists: dict[str, list[str]] = {
+            name: declare_string_list(node, name, default, text)
+            for name, (default, text) in (string_lists or {}).items()}
+        flat = self._scenario_keys(node, {p.key for p in own} | set(self.string_lists))
+        if scenario == "optional" and not any(k.endswith(".type") for k in flat):
+            self._without_scenario(node, flat, runtime_keys, node_keys)
+            return
         if not any(k.endswith(".type") for k in flat):
             # No scenario file: start on the shipped default (turtlesim starts with none).
             flat = on_default(node, flat)
@@ -130,6 +149,43 @@ class ScenarioParameters:
         for p in self._schema.values():
             node.declare_parameter(p.key, _ros_value(self.scenario.params[p.key]),
                                    descriptor_for(p), ignore_override=True)
+        self._declare_runtime(node, runtime_keys)
+        self._declare_node_keys(node, node_keys)
+        if self._check is not None:
+            reason = self._check(self.scenario, self.runtime)
+            if reason:
+                raise ScenarioError(f"{self._where}: {reason}")
+        node.add_pre_set_parameters_callback(self._as_declared)
+        node.add_on_set_parameters_callback(self._validate)
+        node.add_post_set_parameters_callback(self._apply)
+
+    def _scenario_keys(self, node: Node, own: set[str]) -> dict[str, Any]:
+        """Return the overrides that are scenario or runtime keys, on top of ``scenario_file``."""
+        flat = {
+            k: v for k, v in given_overrides(node).items()
+            if not (k in NODE_BUILTINS - {"use_sim_time"} or k.startswith(FOREIGN_PREFIXES)
+                    or k in NODE_PARAMS or k in own)
+        }
+        # ``scenario_file``: that file first (a missing one is an error, never the default)
+        return {**from_scenario_file(node), **flat}
+
+    def _without_scenario(self, node: Node, flat: Mapping[str, Any],
+                          runtime_keys: Iterable[str], node_keys: Iterable[str]) -> None:
+        """``scenario="optional"`` and none given: check what was given, declare no scenario."""
+        unknown = sorted(k for k in flat if k not in RUNTIME_SCHEMA)
+        if unknown:  # scenario keys without their sections' types: not a scenario
+            Scenario.from_flat(dict(flat), self._where)  # raises, naming what is missing
+            raise ScenarioError(f"{self._where}: {', '.join(unknown)} given without a "
+                                "scenario (no section type)")
+        for k, v in flat.items():
+            RUNTIME_SCHEMA[k].check(v, self._where)
+        self.scenario = None  # type: ignore[assignment]
+        self._schema = {}
+        self.runtime = {p.key: flat.get(p.key, p.default) for p in RUNTIME_PARAMS}
+        self._declare_runtime(node, runtime_keys)
+        self._declare_node_keys(node, node_keys)
+
+    def _declare_runtime(self, node: Node, runtime_keys: Iterable[str]) -> None:
         self._runtime_declared: set[str] = set()
         for key in runtime_keys:
             if key == "use_sim_time":  # rclpy declares it on every node already
@@ -138,19 +194,14 @@ class ScenarioParameters:
             node.declare_parameter(key, _ros_value(self.runtime[key]), descriptor_for(p),
                                    ignore_override=True)
             self._runtime_declared.add(key)
+
+    def _declare_node_keys(self, node: Node, node_keys: Iterable[str]) -> None:
         self.node_values: dict[str, Any] = {}
         for key in node_keys:
             kind, default, text = NODE_PARAMS[key]
             desc = ParameterDescriptor(name=key, type=kind, description=text, read_only=True)
             value = node.declare_parameter(key, Parameter.Type(kind), desc).value
             self.node_values[key] = plain_value(value) if value is not None else default
-        if self._check is not None:
-            reason = self._check(self.scenario, self.runtime)
-            if reason:
-                raise ScenarioError(f"{self._where}: {reason}")
-        node.add_pre_set_parameters_callback(self._as_declared)
-        node.add_on_set_parameters_callback(self._validate)
-        node.add_post_set_parameters_callback(self._apply)
 
     # ---- callbacks ------------------------------------------------------------------
     def _as_declared(self, parameters: list[Parameter]) -> list[Parameter]:

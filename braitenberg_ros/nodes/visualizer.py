@@ -50,9 +50,9 @@ from ..model import contract as topic
 from ..model.scenario import Param, Scenario, ScenarioError
 from ..model.stimulus import Gaussian, LinearGradient, Stimulus
 from .frames import declare_frames
-from .params import declare_node_params, given_scenario
 from .protocol.readiness import ReadinessReporter
 from .qos import EPISODE_QOS, ODOM_QOS, SENSOR_QOS
+from .scenario_params import ScenarioParameters
 from .spin import spin_node
 
 __all__ = ["VISUALIZER_PARAMS", "VISUALIZER_TOPICS", "VisualizerNode", "main",
@@ -133,11 +133,11 @@ class VisualizerNode(Node):
             raise
 
     def _configure(self) -> None:
-        p = declare_node_params(self, VISUALIZER_PARAMS)
+        params = ScenarioParameters(self, (), own=VISUALIZER_PARAMS, sections=())
+        p = params.own_values
         frames = declare_frames(self)
-        scenario = given_scenario(self, {q.key for q in VISUALIZER_PARAMS}, default=True)
-        assert scenario is not None  # with default=True there always is one
-        self.scenario: Scenario = scenario
+        self.scenario: Scenario = params.scenario
+        scenario = self.scenario
         self._frame = str(p["frame_id"]) or frames.odom
         self._vehicle = scenario.vehicle
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)

@@ -47,12 +47,10 @@ from ...model.contract import (
 from ...model.scenario import Scenario, ScenarioError, load_scenario
 from ..params import (
     RECORDER_PARAMS,
-    declare_node_params,
-    declare_string_list,
     given_overrides,
-    given_scenario,
 )
 from ..protocol.readiness import READY_TOPIC, ReadinessReporter
+from ..scenario_params import ScenarioParameters
 from ..spin import spin_node
 from .completeness import EpisodeFollower
 from .end_of_run import drain, received_all
@@ -77,8 +75,6 @@ DISCOVERY_PERIOD, READY_PERIOD = 0.1, 0.02
 FINISH_GRACE = 0.25
 #: Longest wait on a stop for messages already delivered to this process [s].
 STOP_GRACE = 0.5
-
-_OWN_KEYS = frozenset(p.key for p in RECORDER_PARAMS) | {"topics", "namespaces"}
 
 
 class RecorderError(ValueError):
@@ -155,12 +151,14 @@ max_bag_duration, scenario_file, episodes : optional
         given = given_overrides(self)
         if "use_sim_time" not in given:  # the package's runs are stamped in sim time
             self.set_parameters([Parameter("use_sim_time", value=True)])
-        p = declare_node_params(self, RECORDER_PARAMS)
-        names = declare_string_list(self, "topics", list(DEFAULT_TOPICS),
-                                    "topics to record; relative names resolve in each of "
-                                    "'namespaces'")
-        spaces = declare_string_list(self, "namespaces", [], "namespaces of the robots to "
-                                     "record (default: the recorder's own)")
+        params = ScenarioParameters(
+            self, (), own=RECORDER_PARAMS, sections=(), scenario="optional", string_lists={
+                "topics": (list(DEFAULT_TOPICS), "topics to record; relative names resolve "
+                           "in each of 'namespaces'"),
+                "namespaces": ([], "namespaces of the robots to record (default: the "
+                               "recorder's own)")})
+        p, names, spaces = (params.own_values, params.string_lists["topics"],
+                            params.string_lists["namespaces"])
         if not p["output"]:
             raise RecorderError("parameter 'output' is required: the bag directory to create "
                                 "(e.g. --ros-args -p output:=runs/bag1)")
@@ -169,7 +167,7 @@ max_bag_duration, scenario_file, episodes : optional
             raise BagExistsError(
                 f"parameter 'output': {self.output} already exists; the recorder never "
                 "overwrites a bag (choose a new directory name)")
-        self.scenario = given_scenario(self, _OWN_KEYS)
+        self.scenario = params.scenario
         data = self._custom_data(p["scenario_file"])
         data.update(custom_data or {})
         self._quota = int(p["episodes"])
