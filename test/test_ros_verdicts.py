@@ -138,8 +138,10 @@ def _run(order, ros_env, ros_context, spin_until, tmp_path, *, disturb: bool,
         try:
             logs["recorder"] = rec.communicate(timeout=150)[0]
         except subprocess.TimeoutExpired:
-            logs["recorder"] = _stop(rec)
-            pytest.fail(f"the recorder did not finish: {logs['recorder'][-3000:]}")
+            for name, p in procs.items():
+                logs[name] = _stop(p)
+            pytest.fail("the recorder did not finish:\n" + "\n".join(
+                f"--- {name}\n{text[-2500:]}" for name, text in logs.items()))
         assert rec.returncode == 0, logs["recorder"][-3000:]
     finally:
         probe.close()
