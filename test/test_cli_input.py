@@ -221,3 +221,39 @@ def test_fuzzed_simulate_exits_0_with_the_result_or_2_naming_the_problem(
         assert code == 2, said
         assert any(s in said for s in (str(path), "--", "argument")), said
         assert not (out / "summary.json").exists()
+
+
+STIMULI = {
+    "gaussian": "{type: gaussian, amplitude: 1.0, center: [0.0, 0.0], length: 2.0}",
+    "linear": "{type: linear, gradient: [0.5, 0.0], offset: 0.0}",
+    "constant": "{type: constant, value: 1.0}",
+}
+REPORT_FILES = ("moments.csv", "theory.csv", "summary.json", "trajectories.png", "moments.png",
+                "heading.png")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("duration", [0.02, 0.05, 0.3, 3.0, 60.0])
+@pytest.mark.parametrize("stimulus", sorted(STIMULI))
+def test_simulate_of_short_and_long_runs_writes_every_output(
+        tmp_path: Path, capsys, caplog, stimulus: str, duration: float) -> None:
+    """Two steps to 6 000 steps, every stimulus: all files, summary.json whole, exit 0.
+
+    A 3 s linear gradient (no stationary window: 3 time constants are 3 s) used to end in
+    ``IndexError`` while drawing heading.png, with summary.json never written.
+    """
+    text = FIG2A.read_text()
+    line = next(ln for ln in text.splitlines() if "stimulus:" in ln)
+    scn = tmp_path / "s.yaml"
+    text = text.replace(line, f"    stimulus: {STIMULI[stimulus]}")
+    scn.write_text(text.replace("duration: 10.0", f"duration: {duration!r}"))
+    out = tmp_path / "o"
+    code, said = run_cli(["simulate", str(scn), "--paths", "6", "--keep-paths", "4",
+                          "--workers", "1", "--out", str(out), "--seed", "1"], capsys, caplog)
+    assert code in (0, 1), said  # 1: a closure diverged (said so), never a traceback
+    assert "Traceback" not in said and "not drawn" not in said, said
+    for name in REPORT_FILES:
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, (name, said)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["duration"] == pytest.approx(duration)
+    assert set(REPORT_FILES) <= set(summary["files"])

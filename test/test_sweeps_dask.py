@@ -67,6 +67,8 @@ def _source_sweep():
 def _arrays(out: Path) -> dict[str, dict[str, np.ndarray]]:
     res = {}
     for d in sorted((out / "points").iterdir()):
+        if d.name.startswith("."):  # damaged copies set aside, temporary directories
+            continue
         with np.load(d / "stats.npz") as z:
             res[d.name] = {k: z[k] for k in z.files}
     return res
@@ -161,6 +163,59 @@ def test_resume_after_an_interruption_computes_only_the_missing_points(
     assert again.computed == [] and again.skipped == [0, 1, 2, 3]
     recorded = json.loads((out / "sweep.json").read_text())
     assert [p["key"] for p in recorded["points"]] == pd.read_csv(out / "points.csv")["key"].tolist()
+
+
+def _flip_byte(f: Path) -> None:
+    data = bytearray(f.read_bytes())
+    data[len(data) // 2] ^= 0x01
+    f.write_bytes(bytes(data))
+
+
+def _truncate(f: Path) -> None:
+    f.write_bytes(f.read_bytes()[: f.stat().st_size // 2])
+
+
+def _alter_value(f: Path) -> None:  # one digit of one number changed, the size kept
+    data = bytearray(f.read_bytes())
+    i = data.index(b"0.", len(data) // 2)
+    data[i] = ord("1")
+    f.write_bytes(bytes(data))
+
+
+DAMAGE = {
+    "stats.npz flipped": ("stats.npz", _flip_byte, "stats.npz does not match its sha256"),
+    "summary.json truncated": ("summary.json", _truncate, "summary.json has"),
+    "moments.csv deleted": ("moments.csv", Path.unlink, "moments.csv is missing"),
+    "theory.csv altered": ("theory.csv", _alter_value, "theory.csv does not match"),
+    "point.json truncated": ("point.json", _truncate, "point.json has"),
+    "checksums.json deleted": ("checksums.json", Path.unlink, "checksums.json is missing"),
+    "stats.npz truncated": ("stats.npz", _truncate, "stats.npz has"),
+    "moments.csv altered": ("moments.csv", _alter_value, "moments.csv does not match"),
+}
+
+
+@pytest.mark.parametrize("kinds", [list(DAMAGE)[:4], list(DAMAGE)[4:]], ids=["a", "b"])
+def test_a_damaged_stored_point_is_recomputed_with_a_warning(
+        tmp_path: Path, reference: Path, two_workers, caplog, kinds) -> None:
+    import shutil
+
+    out = tmp_path / "damaged"
+    shutil.copytree(reference, out)
+    keys = pd.read_csv(reference / "points.csv")["key"].tolist()
+    for key, kind in zip(keys, kinds, strict=True):  # one kind of damage per point
+        name, damage, _ = DAMAGE[kind]
+        damage(out / "points" / key / name)
+    caplog.set_level("WARNING")
+    run = run_sweep(_source_sweep(), out, client=two_workers, plots=False)
+    assert sorted(run.computed) == [0, 1, 2, 3] and run.skipped == []
+    warned = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+    for key, kind in zip(keys, kinds, strict=True):
+        assert any(key in m and DAMAGE[kind][2] in m and "recomputing" in m for m in warned), (
+            kind, key, "\n".join(warned))
+        assert (out / "points" / f".damaged-{key}").is_dir()  # kept aside, not deleted
+    _assert_same_results(out, reference)
+    again = run_sweep(_source_sweep(), out, client=two_workers, plots=False)
+    assert again.computed == [] and again.skipped == [0, 1, 2, 3]
 
 
 def test_the_cli_ships_the_sweep_to_a_running_scheduler(

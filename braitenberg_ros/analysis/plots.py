@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -29,6 +30,8 @@ if TYPE_CHECKING:
 __all__ = ["write_plots"]
 
 _MAX_PATHS_DRAWN = 60
+
+log = logging.getLogger(__name__)
 
 
 def _pyplot():
@@ -54,11 +57,19 @@ def write_plots(
     """
     plt = _pyplot()
     sol = sols[closure]
-    files = [
-        _trajectories(plt, ens, sol, noiseless, out_dir),
-        _moments(plt, ens, sols, bands, out_dir),
-        _heading(plt, ens, sol, out_dir),
+    figures: list[tuple[str, Callable[[], str]]] = [
+        ("trajectories.png", lambda: _trajectories(plt, ens, sol, noiseless, out_dir)),
+        ("moments.png", lambda: _moments(plt, ens, sols, bands, out_dir)),
+        ("heading.png", lambda: _heading(plt, ens, sol, out_dir)),
     ]
+    files = []
+    for name, draw in figures:
+        try:  # a figure is never worth the report: the tables are written already
+            files.append(draw())
+        except Exception as exc:  # noqa: BLE001 - any plotting failure, named and skipped
+            plt.close("all")
+            log.warning("%s: not drawn (%s: %s); the tables and summary.json are complete",
+                        out_dir / name, type(exc).__name__, exc)
     return [f for f in files if f]
 
 
@@ -185,9 +196,15 @@ def _heading(plt, ens, sol, out_dir: Path) -> str:
     if ncols == 2 and gt is not None:
         ax2 = axes[0, 1]
         late = t >= max(3 * gt.time_constant, 2 * t[-1] / 3)
-        phi = wrap_angle(ens.paths[:, late, 2] - psi).ravel()
-        ax2.hist(phi, bins=60, range=(-np.pi, np.pi), density=True, color="tab:blue",
-                 alpha=0.6, label=f"wrapped heading, t ≥ {t[late][0]:.1f} s")
+        if late.any():
+            phi = wrap_angle(ens.paths[:, late, 2] - psi).ravel()
+            ax2.hist(phi, bins=60, range=(-np.pi, np.pi), density=True, color="tab:blue",
+                     alpha=0.6, label=f"wrapped heading, t ≥ {t[late][0]:.1f} s")
+        else:  # a caption, not a crash: the run ends before the stationary window
+            ax2.text(0.5, 0.5, f"no stationary window: the run ends at {t[-1]:g} s, before "
+                     f"3 time constants\n(3τ = {3 * gt.time_constant:.3g} s); "
+                     "the von Mises law is drawn alone", transform=ax2.transAxes,
+                     ha="center", va="center", fontsize=8, wrap=True)
         grid = np.linspace(-np.pi, np.pi, 400)
         ax2.plot(grid, gt.von_mises_pdf(grid), color="tab:green", lw=2,
                  label=f"von Mises, κ = {gt.kappa:.3g}")

@@ -242,11 +242,20 @@ def write_report(
                            "max_abs_z": chosen["max_abs_z"]},
         "files": ["moments.csv", "theory.csv", "summary.json"],
     }
+    _write_summary(out_dir, summary)  # before any figure: a figure never costs the summary
     if plots:
         from .plots import write_plots
 
         _, noiseless = noiseless_trajectory(scn, theory_model_of(ens.model), ens.t)
-        summary["files"] += write_plots(ens, sols, closure, block["closures"], noiseless,
-                                        out_dir)
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=True) + "\n")
+        figures = write_plots(ens, sols, closure, block["closures"], noiseless, out_dir)
+        if figures:
+            summary["files"] += figures
+            _write_summary(out_dir, summary)
     return summary
+
+
+def _write_summary(out_dir: Path, summary: dict[str, Any]) -> None:
+    """Write summary.json atomically (a reader sees the old or the new one, whole)."""
+    tmp = out_dir / ".summary.json.tmp"
+    tmp.write_text(json.dumps(summary, indent=2, allow_nan=True) + "\n")
+    tmp.replace(out_dir / "summary.json")

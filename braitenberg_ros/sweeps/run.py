@@ -22,6 +22,7 @@ import fcntl
 import json
 import logging
 import os
+import shutil
 from collections.abc import Callable, Sequence
 from contextlib import ExitStack
 from dataclasses import dataclass, field
@@ -32,7 +33,7 @@ from .. import __version__
 from ..engines.blocks import LEAF, BlockResult, simulate_block
 from ..engines.ensemble import resolve_backend
 from .spec import SweepError, SweepSpec
-from .store import PointPlan, plan_point, render_point, write_point
+from .store import PointPlan, check_point, plan_point, render_point, write_point
 from .tables import write_tables
 
 __all__ = ["SweepRun", "block_bounds", "default_block_paths", "run_sweep"]
@@ -135,7 +136,33 @@ def _record_sweep(out: Path, spec: SweepSpec, plans: Sequence[PointPlan]) -> Non
 
 
 def _stored(out: Path, plan: PointPlan) -> bool:
-    return (out / "points" / plan.key / "point.json").is_file()
+    """Whether the point is stored intact (its files match its checksums)."""
+    return check_point(out, plan.key) is None
+
+
+def _set_aside_damaged(out: Path, plans: Sequence[PointPlan]) -> list[PointPlan]:
+    """Return the points to compute; move damaged ones to ``points/.damaged-<key>``, warned.
+
+    A stored point is trusted only if it passes :func:`~.store.check_point`; one that does
+    not (a flipped byte, a truncated, altered or deleted file, no checksums) is kept aside,
+    not deleted, and recomputed.
+    """
+    todo = []
+    for plan in plans:
+        problem = check_point(out, plan.key)
+        if problem is None:
+            continue
+        todo.append(plan)
+        if problem == "absent":
+            continue
+        d = out / "points" / plan.key
+        aside = d.with_name(f".damaged-{plan.key}")
+        if aside.exists():
+            shutil.rmtree(aside, ignore_errors=True)
+        os.rename(d, aside)
+        log.warning("%s: %s stored in %s is damaged: %s; recomputing it (the damaged copy is "
+                    "kept in %s)", out, plan.point.label(), d, problem, aside)
+    return todo
 
 
 def _lock(stack: ExitStack, out_dir: Path) -> None:
@@ -147,8 +174,6 @@ def _lock(stack: ExitStack, out_dir: Path) -> None:
     except BlockingIOError:
         raise SweepError(f"--out {out_dir}: another sweep is writing into it") from None
     for stale in (out_dir / "points").glob(".tmp-*"):  # left by a crash: never complete
-        import shutil
-
         shutil.rmtree(stale, ignore_errors=True)
 
 
@@ -210,7 +235,7 @@ def run_sweep(
             client = _connect(stack, scheduler, workers, connect_timeout, dashboard)
         _lock(stack, out)  # nothing is created in out_dir before the input is known good
         _record_sweep(out, spec, plans)
-        todo = [pl for pl in plans if not _stored(out, pl)]
+        todo = _set_aside_damaged(out, plans)
         run.skipped = [pl.point.index for pl in plans if pl not in todo]
         if run.skipped:
             log.info("%d of %d points already in %s: skipped", len(run.skipped), len(plans), out)

@@ -17,8 +17,12 @@ Identity of a point
 
 On disk, ``DIR/points/<key>/``: ``summary.json``, ``moments.csv``, ``theory.csv`` (as
 ``simulate`` writes them), ``stats.npz`` (the merged statistics and outcomes) and
-``point.json`` (the table row and the key material).  A point is built in a temporary
-directory and renamed into place, so a point directory is complete or absent.
+``point.json`` (the table row and the key material), and ``checksums.json``, written
+last: the size and sha256 of every other file.  A point is built in a temporary
+directory and renamed into place, so a point directory is complete or absent; and
+:func:`check_point` verifies it against its checksums before it is trusted, so a flipped
+byte, a truncated or deleted file is found (and the point recomputed by a resume) rather
+than read.
 """
 
 from __future__ import annotations
@@ -43,11 +47,15 @@ from ..model.stimulus import Gaussian
 from ..theory import GradientTheory
 from .spec import SweepPoint, SweepSpec
 
-__all__ = ["PointPlan", "RenderedPoint", "flatten", "plan_point", "read_point", "render_point",
-           "write_point"]
+__all__ = ["CHECKSUMS", "POINT_FILES", "PointPlan", "RenderedPoint", "check_point", "flatten",
+           "plan_point", "read_point", "render_point", "write_point"]
 
 #: Bumped when the layout or the meaning of a stored point changes.
 STORE_FORMAT = 1
+#: The file of a point written last: size and sha256 of each of its other files.
+CHECKSUMS = "checksums.json"
+#: Files every stored point has (besides :data:`CHECKSUMS`).
+POINT_FILES = ("summary.json", "moments.csv", "theory.csv", "stats.npz", "point.json")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -221,6 +229,7 @@ def write_point(out_dir: Path, plan: PointPlan, rendered: RenderedPoint) -> dict
     np.savez(tmp / "stats.npz", **arrays)
     doc = {"row": row, "material": plan.material, "values": dict(plan.point.values)}
     (tmp / "point.json").write_text(json.dumps(doc, indent=2, allow_nan=True) + "\n")
+    _write_checksums(tmp)
     for f in tmp.iterdir():  # the data are on disk before the rename makes them visible
         with open(f, "rb") as fh:
             os.fsync(fh.fileno())
@@ -228,8 +237,81 @@ def write_point(out_dir: Path, plan: PointPlan, rendered: RenderedPoint) -> dict
     return row
 
 
+def _digest(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _write_checksums(d: Path) -> None:
+    """Write ``checksums.json`` (size, sha256 of every other file), last and atomically."""
+    files = {f.name: {"bytes": f.stat().st_size, "sha256": _digest(f)}
+             for f in sorted(d.iterdir()) if f.is_file() and f.name != CHECKSUMS}
+    tmp = d / f".{CHECKSUMS}.tmp"
+    tmp.write_text(json.dumps({"format": STORE_FORMAT, "files": files}, indent=2) + "\n")
+    os.replace(tmp, d / CHECKSUMS)
+
+
+def _listed(d: Path) -> dict[str, Any] | str:
+    """Return the checksums of a point directory, or what is wrong with checksums.json."""
+    try:
+        doc = json.loads((d / CHECKSUMS).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        return (f"{CHECKSUMS} is missing (the point was interrupted, damaged or written by an "
+                "older version)")
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        return f"{CHECKSUMS} is unreadable ({type(exc).__name__}: {exc})"
+    files = doc.get("files") if isinstance(doc, dict) else None
+    if not isinstance(files, dict) or not all(
+            isinstance(v, dict) and isinstance(v.get("bytes"), int)
+            and isinstance(v.get("sha256"), str) for v in files.values()):
+        return f"{CHECKSUMS} does not list files with their sizes and sha256"
+    missing = [n for n in POINT_FILES if n not in files]
+    if missing:
+        return f"{CHECKSUMS} does not list {', '.join(missing)}"
+    return files
+
+
+def check_point(out_dir: Path, key: str) -> str | None:
+    """Verify the stored point ``key`` against its checksums.
+
+    Returns
+    -------
+    str or None
+        None if the point directory exists and every file listed in ``checksums.json``
+        has its recorded size and sha256; ``"absent"`` if there is no point directory;
+        otherwise what is wrong (a missing, truncated or altered file, or a missing or
+        unreadable ``checksums.json``), for the message.
+    """
+    d = Path(out_dir) / "points" / key
+    if not d.is_dir():
+        return "absent" if not d.exists() else f"{d} is not a directory"
+    files = _listed(d)
+    if isinstance(files, str):
+        return files
+    for name, want in files.items():
+        f = d / name
+        try:
+            size = f.stat().st_size
+            if size != want["bytes"]:
+                return (f"{name} has {size} bytes, {want['bytes']} recorded "
+                        f"({'truncated' if size < want['bytes'] else 'altered'})")
+            if _digest(f) != want["sha256"]:
+                return f"{name} does not match its sha256 (altered)"
+        except FileNotFoundError:
+            return f"{name} is missing"
+        except OSError as exc:
+            return f"{name} is unreadable ({exc.strerror or exc})"
+    return None
+
+
 def read_point(out_dir: Path, key: str) -> dict[str, Any] | None:
-    """Read the stored point ``key`` (row, material, arrays), or None if absent."""
+    """Read the stored point ``key`` (row, material, arrays), or None if absent.
+
+    Call :func:`check_point` first: this reads the files as they are.
+    """
     d = Path(out_dir) / "points" / key
     if not (d / "point.json").is_file():
         return None

@@ -18,7 +18,9 @@
 
 from __future__ import annotations
 
+import logging
 import os
+import zipfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -27,20 +29,38 @@ import numpy as np
 
 from ..analysis.report import MOMENT_COLUMNS
 from .spec import SweepSpec
-from .store import PointPlan, read_point
+from .store import PointPlan, check_point, read_point
 
 __all__ = ["collect", "write_tables"]
+
+log = logging.getLogger(__name__)
 
 _PAIRS = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
 
 
 def collect(out_dir: Path, plans: Sequence[PointPlan]) -> list[dict[str, Any]]:
-    """Read the stored points of ``plans`` (finished ones only), in sweep order."""
+    """Read the stored points of ``plans`` (finished, intact ones only), in sweep order.
+
+    A point that fails :func:`~.store.check_point` (or cannot be read after all) is left
+    out of the tables with a warning naming it; a resume recomputes it.
+    """
     docs = []
     for plan in plans:
-        doc = read_point(out_dir, plan.key)
-        if doc is not None:
-            docs.append(doc)
+        problem = check_point(out_dir, plan.key)
+        if problem == "absent":
+            continue
+        if problem is None:
+            try:
+                doc = read_point(out_dir, plan.key)
+            except (OSError, ValueError, KeyError, TypeError, zipfile.BadZipFile) as exc:
+                problem = f"unreadable ({type(exc).__name__}: {exc})"
+            else:
+                if doc is not None:
+                    docs.append(doc)
+                    continue
+                problem = "point.json is missing"
+        log.warning("%s: %s in %s: %s; left out of the tables (a resume recomputes it)",
+                    out_dir, plan.point.label(), Path(out_dir) / "points" / plan.key, problem)
     return docs
 
 
