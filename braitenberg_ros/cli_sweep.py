@@ -16,7 +16,7 @@ import logging
 from pathlib import Path
 from typing import Any
 
-from .cli_checks import CLIError
+from .cli_checks import CLIError, float_option
 
 __all__ = ["add_sweep", "cmd_sweep"]
 
@@ -86,7 +86,9 @@ def add_sweep(sub: argparse._SubParsersAction) -> None:
                    "a LocalCluster on this machine")
     s.add_argument("--workers", type=int, default=None, metavar="N",
                    help="LocalCluster worker processes (default: the CPUs available)")
-    s.add_argument("--connect-timeout", type=float, default=5.0, metavar="S",
-                   help="give up on an unreachable scheduler after S seconds (default 5)")
+    s.add_argument("--connect-timeout", type=float_option(0.0, 86400.0, low_open=True),
+                   default=5.0, metavar="S",
+                   help="give up on a scheduler that does not answer as one within S seconds, "
+                   "handshake included (default 5)")
     s.add_argument("--no-plots", action="store_true", help="write the tables only")
     s.set_defaults(func=cmd_sweep)

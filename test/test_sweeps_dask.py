@@ -244,6 +244,81 @@ def test_unreachable_scheduler_fails_within_seconds(tmp_path: Path, caplog) -> N
     assert not out.exists()
 
 
+class _Peers:
+    """Servers on 127.0.0.1 that are not Dask schedulers, each in a daemon thread."""
+
+    @staticmethod
+    def http():
+        import http.server
+        import threading
+
+        srv = http.server.ThreadingHTTPServer(("127.0.0.1", 0),
+                                              http.server.SimpleHTTPRequestHandler)
+        threading.Thread(target=srv.serve_forever, daemon=True).start()
+        return srv, srv.server_address[1]
+
+    @staticmethod
+    def greeter(payload: bytes):
+        """Accept connections and send ``payload`` first (as a scheduler sends its handshake)."""
+        import socketserver
+        import threading
+
+        class Greet(socketserver.BaseRequestHandler):
+            def handle(self) -> None:
+                self.request.sendall(payload)
+                time.sleep(5)
+
+        srv = socketserver.ThreadingTCPServer(("127.0.0.1", 0), Greet)
+        srv.daemon_threads = True
+        threading.Thread(target=srv.serve_forever, daemon=True).start()
+        return srv, srv.server_address[1]
+
+
+@pytest.mark.parametrize("peer", ["http", "huge-frame", "garbage"])
+def test_a_peer_that_is_not_a_scheduler_is_exit_2_within_the_timeout(
+        tmp_path: Path, caplog, peer: str) -> None:
+    """Exit 2 naming the address, within the timeout, for any peer but a scheduler.
+
+    An HTTP server used to run past the timeout; a peer sending 8 0xff bytes made
+    distributed allocate 3 EiB (MemoryError traceback).
+    """
+    if peer == "http":
+        srv, port = _Peers.http()
+    else:
+        srv, port = _Peers.greeter(b"\xff" * 8 if peer == "huge-frame"
+                                   else b"\x10" + b"\x00" * 7 + b"not dask, sixteen")
+    try:
+        out = tmp_path / "o"
+        t0 = time.monotonic()
+        rc = main(["sweep", str(SWEEPS / "gradient_kappa.yaml"), "--out", str(out),
+                   "--scheduler", f"tcp://127.0.0.1:{port}", "--connect-timeout", "1.5"])
+        took = time.monotonic() - t0
+    finally:
+        srv.shutdown()
+    assert rc == 2
+    assert took < 15  # 1.5 s plus the sweep file's validation on a loaded machine
+    msg = " ".join(r.getMessage() for r in caplog.records if r.levelname == "ERROR")
+    assert f"tcp://127.0.0.1:{port}" in msg
+    assert ("not a Dask scheduler" in msg) if peer != "http" else ("HTTP server" in msg), msg
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("value", ["nan", "-1", "0", "inf", "abc"])
+def test_connect_timeout_must_be_finite_and_positive(tmp_path: Path, capsys, value) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["sweep", str(SWEEPS / "gradient_kappa.yaml"), "--out", str(tmp_path / "o"),
+              "--scheduler", "tcp://127.0.0.1:1", "--connect-timeout", value])
+    assert exc.value.code == 2
+    assert "--connect-timeout" in capsys.readouterr().err
+    from braitenberg_ros.sweeps import SweepError
+
+    if value != "abc":
+        with pytest.raises(SweepError, match="finite number of seconds > 0"):
+            run_sweep(_source_sweep(), tmp_path / "o", scheduler="tcp://127.0.0.1:1",
+                      connect_timeout=float(value))
+    assert not (tmp_path / "o").exists()
+
+
 def test_shipped_sweep_agrees_with_separate_simulate_runs(tmp_path: Path) -> None:
     """The CLI on a LocalCluster; each point's summary equals 'simulate' of that point."""
     doc = yaml.safe_load((SWEEPS / "gradient_kappa.yaml").read_text())

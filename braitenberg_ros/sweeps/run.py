@@ -13,7 +13,8 @@ in flight.
 
 Without a scheduler address a ``LocalCluster`` of ``workers`` single-threaded worker
 processes is started on this machine; with one, the client connects to it (and fails
-within ``connect_timeout`` seconds if it cannot).
+within ``connect_timeout`` seconds if it cannot, handshake included, whatever answers on
+the port: :mod:`.connect`).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from typing import Any
 from .. import __version__
 from ..engines.blocks import LEAF, BlockResult, simulate_block
 from ..engines.ensemble import resolve_backend
+from .connect import check_timeout, connect_scheduler
 from .spec import SweepError, SweepSpec
 from .store import PointPlan, check_point, plan_point, render_point, write_point
 from .tables import write_tables
@@ -92,11 +94,7 @@ def _connect(stack: ExitStack, scheduler: str | None, workers: int | None,
     from distributed import Client, LocalCluster
 
     if scheduler:
-        try:
-            client = Client(scheduler, timeout=f"{connect_timeout}s")
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise SweepError(f"--scheduler {scheduler}: cannot connect within {connect_timeout:g} "
-                             f"s ({type(exc).__name__}: {exc})") from None
+        client = connect_scheduler(scheduler, connect_timeout)  # bounded, whoever answers
         stack.callback(client.close)
     else:
         n = workers or len(os.sched_getaffinity(0))
@@ -226,6 +224,7 @@ def run_sweep(
     -------
     SweepRun
     """
+    connect_timeout = check_timeout(connect_timeout)
     out = Path(out_dir)
     plans = [plan_point(spec, p) for p in spec.points]
     run = SweepRun(plans)
