@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import time
 from pathlib import Path
 from typing import Any
@@ -60,6 +61,7 @@ def cmd_theory(args: argparse.Namespace) -> int:
         raise CLIError(str(exc)) from None
     out = Path(args.out)
     check_out_dir(out, args.force)
+    _check_theory_size(scenario, args.step)
     t0 = time.perf_counter()
     try:
         sol = closure_moments(scenario, args.model, args.closure, args.step)
@@ -79,6 +81,28 @@ def cmd_theory(args: argparse.Namespace) -> int:
                   "then on (exit status 1)", args.closure, sol.diverged_at)
         return 1
     return 0
+
+
+def _check_theory_size(scenario: Any, step: float | None) -> None:
+    """Refuse (exit 2) a ``--step`` whose number of steps or memory cannot fit; say the need."""
+    from .engines.budget import check_memory, theory_bytes
+    from .model.schema import MAX_STEPS
+
+    if step is None:
+        return
+    if not (math.isfinite(step) and step > 0):
+        raise CLIError(f"--step {step!r}: must be a positive number of seconds")
+    n = scenario.duration / step
+    what = f"--step {step:g} with the duration {scenario.duration:g} s of {scenario.source}"
+    if n > MAX_STEPS:
+        raise CLIError(f"{what}: {n:.3g} steps; at most {MAX_STEPS} (as for a scenario's "
+                       "duration / step): use a larger --step")
+    need = theory_bytes(round(n))
+    log.info("theory: %d steps of %g s, about %.3g GB of memory", round(n), step, need / 1e9)
+    try:
+        check_memory(need, what, "use a larger --step")
+    except MemoryError as exc:
+        raise CLIError(str(exc)) from None
 
 
 def add_theory(sub: argparse._SubParsersAction) -> None:

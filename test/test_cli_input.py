@@ -91,6 +91,22 @@ def test_a_job_that_cannot_fit_says_so_before_it_starts(tmp_path, capsys, caplog
     assert code == 2 and "--paths" in said
 
 
+@pytest.mark.parametrize("step, words", [
+    ("1e-9", ["--step 1e-09", "1e+10 steps", "at most 10000000"]),
+    ("nan", ["--step nan", "positive number of seconds"]),
+    ("-0.01", ["--step", "positive"]),
+])
+def test_theory_with_a_step_that_cannot_fit_is_refused_at_once(tmp_path, capsys, caplog, step,
+                                                               words):
+    """``theory --step 1e-9`` used to end in a 224 GiB allocation traceback."""
+    code, said = run_cli(["theory", str(FIG2A), "--model", "sde", "--closure", "taylor",
+                          "--step", step, "--out", str(tmp_path / "o")], capsys, caplog)
+    assert code == 2 and "Traceback" not in said, said
+    for w in words:
+        assert w in said, (w, said)
+    assert not (tmp_path / "o").exists()
+
+
 @pytest.mark.parametrize("out,phrase", [
     ("/proc/braitenberg-test/o", "cannot write there"),
     ("{tmp}/file/o", "is not a directory"),

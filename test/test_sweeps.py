@@ -228,6 +228,12 @@ def test_inline_scenario_and_explicit_points() -> None:
     ({"fixed": {"duration": -1.0}}, ["'fixed'", "'duration'"]),
     ({"fixed": {"mode": "realtime"}}, ["'fixed.mode'", "runtime"]),
     ({"scenario": "nope.yaml"}, ["'scenario'", "nope.yaml"]),
+    ({"fixed": {"noise.sigma0": 0.1}}, ["point 0", "'noise.sigma0'", "both in 'fixed'",
+                                        "'grid'"]),
+    ({"grid": {"noise.sigma0": [0.1 + i / 1e3 for i in range(100)],
+               "connection.a1": [1.0 + i / 1e3 for i in range(100)],
+               "connection.a0": [1.0 + i / 1e3 for i in range(100)]}},
+     ["'grid'", "= 1000000 points", "at most 100000"]),
 ])
 def test_bad_sweeps_exit_2_naming_point_and_key(tmp_path: Path, caplog, change, words) -> None:
     doc = _doc(**change)
@@ -243,3 +249,24 @@ def test_bad_sweeps_exit_2_naming_point_and_key(tmp_path: Path, caplog, change, 
     assert not out.exists()  # nothing computed, nothing written
     with pytest.raises(SweepError):
         parse_sweep(doc, str(path), tmp_path)
+
+
+@pytest.mark.parametrize("change, words", [
+    ({"paths": 10**12}, ["paths 1000000000000", "Dask tasks", "GB of memory", "available"]),
+    ({"paths": 10**9, "fixed": {"duration": 1000.0, "step": 0.001}, "keep_paths": 10**6},
+     ["GB of memory", "available"]),
+])
+def test_sweeps_that_cannot_fit_are_refused_before_anything_starts(
+        tmp_path: Path, caplog, change, words) -> None:
+    """``paths: 1e12`` used to start computing (simulate --paths 1e12 refused at once)."""
+    path = tmp_path / "big.yaml"
+    path.write_text(yaml.safe_dump(_doc(**change)))
+    out = tmp_path / "out"
+    caplog.set_level("INFO")
+    assert main(["sweep", str(path), "--out", str(out), "--workers", "1"]) == 2
+    msg = " ".join(r.getMessage() for r in caplog.records if r.levelname == "ERROR")
+    for w in words:
+        assert w in msg, (w, msg)
+    said = " ".join(r.getMessage() for r in caplog.records)
+    assert "path-steps" in said  # what the job needs, said before refusing it
+    assert not out.exists()

@@ -32,6 +32,7 @@ from typing import Any
 
 from .. import __version__
 from ..engines.blocks import LEAF, BlockResult, simulate_block
+from ..engines.budget import check_memory, gigabytes, sweep_needs
 from ..engines.ensemble import resolve_backend
 from .connect import check_timeout, connect_scheduler
 from .spec import SweepError, SweepSpec
@@ -138,6 +139,41 @@ def _stored(out: Path, plan: PointPlan) -> bool:
     return check_point(out, plan.key) is None
 
 
+def _check_size(spec: SweepSpec, todo: Sequence[PointPlan], out: Path, block_paths: int | None,
+                local_workers: int | None) -> None:
+    """Say what the points still to compute need; refuse (SweepError) what cannot fit here.
+
+    Memory: this process and the scheduler hold every task and every point's time grid
+    (plus, with a LocalCluster, each worker its block and report); disk: the stored points.
+    """
+    if not todo:
+        return
+    steps = max(pl.scenario.n_steps for pl in todo)
+    block = block_paths or spec.block_paths or default_block_paths(spec.paths, 1)
+    needs = sweep_needs(len(todo), spec.paths, steps, spec.record_every,
+                        min(spec.keep_paths, spec.paths), block)
+    log.info("sweep %s: %s", spec.source, needs.describe())
+    here = needs.client_bytes + (local_workers or 0) * needs.worker_bytes
+    what = (f"{spec.source}: {len(todo)} point(s) x paths {spec.paths} x {steps} steps "
+            f"({needs.tasks} Dask tasks)")
+    try:
+        check_memory(here, what, "use fewer points or paths per point, a larger block_paths "
+                     "or record_every, or fewer keep_paths")
+    except MemoryError as exc:
+        raise SweepError(str(exc)) from None
+    probe = out
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    try:
+        free = shutil.disk_usage(probe).free
+    except OSError:
+        return
+    if needs.disk_bytes > free:
+        raise SweepError(f"{what}: the stored points need about {gigabytes(needs.disk_bytes)} "
+                         f"GB on disk and {gigabytes(free)} GB are free under {probe}; use fewer "
+                         "points or a larger record_every")
+
+
 def _set_aside_damaged(out: Path, plans: Sequence[PointPlan]) -> list[PointPlan]:
     """Return the points to compute; move damaged ones to ``points/.damaged-<key>``, warned.
 
@@ -230,7 +266,11 @@ def run_sweep(
     run = SweepRun(plans)
     backend = resolve_backend(backend, spec.base)
     with ExitStack() as stack:
-        if client is None and any(not _stored(out, pl) for pl in plans):
+        pending = [pl for pl in plans if not _stored(out, pl)]
+        local = None if scheduler or client is not None else (
+            workers or len(os.sched_getaffinity(0)))
+        _check_size(spec, pending, out, block_paths, local)  # before any cluster starts
+        if client is None and pending:
             client = _connect(stack, scheduler, workers, connect_timeout, dashboard)
         _lock(stack, out)  # nothing is created in out_dir before the input is known good
         _record_sweep(out, spec, plans)

@@ -60,6 +60,9 @@ KEYS = {
     "description": "free text",
 }
 
+#: Most points a sweep file may describe (each is validated, planned and stored).
+MAX_POINTS = 100_000
+
 #: Keys of the scenario that a sweep may not vary (the sweep's own seed; node settings).
 _NOT_SWEPT = {"seed"} | {p.key for p in RUNTIME_PARAMS}
 
@@ -139,12 +142,20 @@ def _point_values(doc: Mapping[str, Any], where: str) -> list[dict[str, Any]]:
             if not isinstance(values, list) or not values:
                 raise SweepError(f"{where}: key 'grid.{key}' = {values!r}: must be a non-empty "
                                  "list of values")
+        count = math.prod(len(v) for v in grid.values())
+        if count > MAX_POINTS:
+            raise SweepError(f"{where}: key 'grid': " + " x ".join(
+                f"{len(v)} ({k})" for k, v in grid.items()) + f" = {count} points: at most "
+                f"{MAX_POINTS} per sweep (split it into several sweeps)")
         keys = list(grid)
         return [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*grid.values())]
     points = doc["points"]
     if not isinstance(points, list) or not points:
         raise SweepError(f"{where}: key 'points' = {points!r}: must be a non-empty list of "
                          "mappings of flat scenario keys")
+    if len(points) > MAX_POINTS:
+        raise SweepError(f"{where}: key 'points': {len(points)} points: at most {MAX_POINTS} "
+                         "per sweep (split it into several sweeps)")
     out = []
     for i, p in enumerate(points):
         if not isinstance(p, Mapping) or not p:
@@ -215,6 +226,10 @@ def parse_sweep(doc: Any, where: str, base_dir: Path) -> SweepSpec:
             if not isinstance(key, str) or key in _NOT_SWEPT:
                 raise SweepError(f"{where}: {label}: key '{key}' cannot be swept (the sweep's "
                                  "'seed' and the nodes' runtime keys are fixed per sweep)")
+            if key in fixed:
+                where_set = "'grid'" if "grid" in doc else "'points'"
+                raise SweepError(f"{where}: {label}: key '{key}' is both in 'fixed' "
+                                 f"({fixed[key]!r}) and in {where_set}: give it in one of them")
             if key not in keys:
                 keys.append(key)
         try:
