@@ -147,9 +147,9 @@ SECTIONS = textwrap.dedent("""\
           ros__parameters: {nested: 1}
     /controller:
       ros__parameters: {controller_only: 1}
-    /**:
+    /**/*:
       ros__parameters: {all_again: 1}
-    """)
+    """)  # a later section matching every node (a repeated '/**' key is refused: issue 19)
 
 
 @pytest.mark.ros
@@ -237,7 +237,23 @@ def test_a_step_written_1e_2_is_a_number(tmp_path):
     assert load_scenario(path).step == 0.01
 
 
-def test_repeated_sections_merge_and_later_keys_win():
+def test_sections_matching_one_node_merge_and_later_keys_win():
     doc = load_untrusted("/**:\n  ros__parameters: {a: 1, b: 1}\n"
-                         "/**:\n  ros__parameters: {b: 2, c: 2}\n", "x")
+                         "/simulator:\n  ros__parameters: {b: 2, c: 2}\n", "x")
     assert node_parameters(doc, "/simulator", "x") == {"a": 1, "b": 2, "c": 2}
+
+
+@pytest.mark.parametrize("scalars", ["rcl", "yaml"])
+@pytest.mark.parametrize("text, line, first, key", [
+    ("/**:\n  ros__parameters: {a: 1}\n/**:\n  ros__parameters: {b: 2}\n", 3, 1, "/**"),
+    ("/**:\n  ros__parameters:\n    seed: 1\n    step: 0.01\n    seed: 2\n", 5, 3, "seed"),
+    ("/**:\n  ros__parameters:\n    noise: {type: additive, sigma0: 0.1, sigma0: 0.2}\n",
+     3, 3, "sigma0"),
+])
+def test_a_key_given_twice_is_an_error_naming_both_lines(scalars, text, line, first, key):
+    """Issue 19: a duplicate key used to take the last value silently."""
+    with pytest.raises(ScenarioError) as exc:
+        load_untrusted(text, "dup.yaml", scalars=scalars)
+    msg = str(exc.value)
+    assert f"dup.yaml: line {line}: key {key!r} is given twice" in msg
+    assert f"first at line {first}" in msg

@@ -190,3 +190,113 @@ def test_replace_switches_section_type() -> None:
     with pytest.raises(ScenarioError):
         s.replace(**{"noise.sigma0": -1.0})
     assert isinstance(Scenario.from_params(BASE), Scenario)
+
+
+# ---- one meaning per file (issue 19) ---------------------------------------------------
+
+SIM_ONLY = textwrap.dedent("""\
+    /simulator:
+      ros__parameters:
+        stimulus: {type: linear, gradient: [0.5, 0.0], offset: 0.0}
+        connection: {type: linear, a0: 1.0, a1: 2.5}
+        noise: {type: additive, sigma0: 0.1}
+        step: 0.01
+        duration: 1.0
+        seed: 3
+    """)
+
+
+def test_a_section_for_one_node_is_warned_about_by_node_and_key(tmp_path: Path, caplog) -> None:
+    """Only ``/simulator:``: simulate uses a1 = 2.5, the controller ran the shipped default."""
+    path = tmp_path / "sim_only.yaml"
+    path.write_text(SIM_ONLY)
+    with caplog.at_level("WARNING"):
+        assert load_scenario(path).connection.a1 == 2.5
+    warned = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+    ctrl = [m for m in warned if "node '/controller'" in m]
+    assert len(ctrl) == 1 and "connection.a1 (2.5 vs unset)" in ctrl[0], warned
+    assert "shipped default" in ctrl[0] and str(path) in ctrl[0]
+    assert any("node '/recorder'" in m for m in warned)
+
+
+def test_a_node_section_that_changes_only_keys_the_node_ignores_is_not_warned(
+        tmp_path: Path, caplog) -> None:
+    text = (ROOT / "config" / "fig4a_gradient_up.yaml").read_text() + textwrap.dedent("""\
+        /controller:
+          ros__parameters: {connection: {a1: 1.0 }, seed: 99}
+        """)  # the same a1 written again, and a seed the controller never draws from
+    path = tmp_path / "same.yaml"
+    path.write_text(text)
+    with caplog.at_level("WARNING"):
+        load_scenario(path)
+    assert not [r for r in caplog.records if r.levelname == "WARNING"], caplog.text
+    path.write_text(text.replace("a1: 1.0 }", "a1: 2.0 }"))
+    with caplog.at_level("WARNING"):
+        load_scenario(path)
+    assert "node '/controller'" in caplog.text and "connection.a1 (1.0 vs 2.0)" in caplog.text
+
+
+def test_a_scenario_without_seed_says_which_seed_it_used(tmp_path: Path, caplog) -> None:
+    path = tmp_path / "noseed.yaml"
+    path.write_text(SIM_ONLY.replace("/simulator:", "/**:").replace("    seed: 3\n", ""))
+    with caplog.at_level("WARNING"):
+        assert load_scenario(path).seed == 0
+    assert "no 'seed' key: seed 0 is used" in caplog.text and str(path) in caplog.text
+    caplog.clear()
+    with caplog.at_level("WARNING"):
+        assert load_scenario(path, {"seed": 4}).seed == 4  # --seed given: nothing to say
+    assert "seed" not in caplog.text
+
+
+@pytest.mark.parametrize("kind", ["fifo", "directory", "device"])
+def test_a_fifo_or_device_is_refused_without_blocking(tmp_path: Path, kind: str) -> None:
+    """A FIFO as a scenario or sweep file used to block forever (nobody writes to it)."""
+    import os
+
+    from braitenberg_ros.sweeps import SweepError, load_sweep
+
+    path = tmp_path / "pipe.yaml"
+    if kind == "fifo":
+        os.mkfifo(path)
+    elif kind == "directory":
+        path.mkdir()
+    else:
+        path = Path("/dev/zero")
+    with pytest.raises(ScenarioError, match=r"cannot read scenario file: it is .*not a regular"):
+        load_scenario(path)
+    with pytest.raises(SweepError, match=r"cannot read sweep file: it is .*not a regular"):
+        load_sweep(path)
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_the_controller_node_warns_that_it_reads_another_scenario(tmp_path: Path,
+                                                                   ros_env) -> None:
+    import signal
+    import subprocess
+    import time
+
+    path = tmp_path / "sim_only.yaml"
+    path.write_text(SIM_ONLY)
+    exe = ROOT / ".venv" / "lib" / "braitenberg_ros" / "controller"
+    proc = subprocess.Popen([str(exe), "--ros-args", "--params-file", str(path)], env=ros_env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    said = []
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            said.append(line)
+            if "reads another scenario" in line or "no scenario given" in line:
+                break
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+    text = "".join(said)
+    assert "WARN" in text and "node '/controller' reads another scenario" in text, text
+    assert "connection.a1 (2.5 vs unset)" in text

@@ -30,6 +30,7 @@ __all__ = [
     "nest",
     "node_matches",
     "node_parameters",
+    "params_files",
     "split_fqn",
 ]
 
@@ -115,7 +116,7 @@ def _sections(doc: Mapping[str, Any], where: str) -> list[tuple[str, Mapping[str
     return out
 
 
-def node_parameters(doc: Any, node: str, where: str) -> dict[str, Any]:
+def node_parameters(doc: Any, node: str, where: str, *, warn: bool = True) -> dict[str, Any]:
     """Return the dotted parameters that node ``node`` (fully qualified) takes from a file.
 
     Parameters
@@ -132,7 +133,7 @@ def node_parameters(doc: Any, node: str, where: str) -> dict[str, Any]:
     dict
         Dotted name -> value, from the matching sections merged in file order.  Sections
         that match none of :data:`KNOWN_NODES` in the node's namespace are logged as a
-        warning (their parameters reach no node of the package).
+        warning (their parameters reach no node of the package), unless ``warn`` is False.
 
     Raises
     ------
@@ -148,9 +149,30 @@ def node_parameters(doc: Any, node: str, where: str) -> dict[str, Any]:
     known = [f"{ns.rstrip('/')}/{n}" for n in KNOWN_NODES]
     flat: dict[str, Any] = {}
     for name, params in _sections(doc, where):
-        if not any(node_matches(name, k) for k in known):
+        if warn and not any(node_matches(name, k) for k in known):
             _log.warning("%s: section '%s' applies to none of the nodes %s; its parameters "
                          "are ignored", where, name, ", ".join(known))
         if node_matches(name, node):
             flat.update(flatten(params))
     return flat
+
+
+def params_files(argv: list[str]) -> list[str]:
+    """Return the ``--params-file FILE`` arguments of a ROS command line, in order.
+
+    Only inside ``--ros-args`` sections (up to ``--`` or the next ``--ros-args``), as rcl
+    reads them.
+    """
+    out: list[str] = []
+    ros = False
+    it = iter(argv)
+    for arg in it:
+        if arg == "--ros-args":
+            ros = True
+        elif arg == "--":
+            ros = False
+        elif ros and arg == "--params-file":
+            path = next(it, None)
+            if path is not None:
+                out.append(path)
+    return out

@@ -26,6 +26,8 @@ is allowed.
 
 from __future__ import annotations
 
+import logging
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,7 +38,7 @@ import yaml
 from .connection import Connection, Exponential, Linear
 from .errors import ScenarioError
 from .noise import Additive, NoiseLaw, Vanishing
-from .params_file import flatten, nest, node_parameters
+from .params_file import KNOWN_NODES, flatten, nest, node_parameters, split_fqn
 from .schema import (
     MAX_STEPS,
     RUNTIME_PARAMS,
@@ -50,7 +52,7 @@ from .schema import (
 from .stimulus import Constant, Gaussian, LinearGradient, Stimulus
 from .value import Model
 from .vehicle import Vehicle
-from .yaml_io import MAX_BYTES, decode_utf8, load_untrusted
+from .yaml_io import MAX_BYTES, decode_utf8, load_untrusted, read_regular_file
 
 __all__ = [
     "DEFAULT_NODE",
@@ -61,8 +63,26 @@ __all__ = [
     "Scenario",
     "ScenarioError",
     "load_scenario",
+    "node_view_differences",
     "params_for_types",
+    "read_scenario_doc",
+    "scenario_file_warnings",
 ]
+
+log = logging.getLogger(__name__)
+
+#: The scenario keys each node of the package uses (prefixes; None: all of them -- the
+#: recorder stores the whole scenario in the bag, the visualizer draws the simulator's).
+NODE_SCENARIO_KEYS: dict[str, tuple[str, ...] | None] = {
+    "simulator": None,
+    "controller": ("connection.", "vehicle."),
+    "recorder": None,
+    "visualizer": None,
+}
+
+#: Top-level scenario keys outside the typed sections (the sections' keys are
+#: ``stimulus.*``, ``connection.*``, ``noise.*``).
+_SCENARIO_KEYS = frozenset(p.key for p in SCENARIO_PARAMS)
 
 #: The node whose view of a parameters file the batch engines take: the simulator's.
 DEFAULT_NODE = "/simulator"
@@ -143,7 +163,10 @@ class Scenario:
         flat = node_parameters(doc, node, source)
         if overrides:
             flat.update(overrides)
-        return cls.from_flat(flat, source)
+        scn = cls.from_flat(flat, source)
+        for message in scenario_file_warnings(doc, source, flat, node):
+            log.warning("%s", message)
+        return scn
 
     def replace(self, **flat: Any) -> Scenario:
         """Return a copy with some dotted keys changed (``replace(**{"noise.sigma0": 0.0})``)."""
@@ -284,14 +307,91 @@ def load_scenario(
     """
     path = Path(path)
     where = str(path)
-    try:
-        with path.open("rb") as f:
-            data = f.read(MAX_BYTES + 1)
-    except OSError as exc:
-        raise ScenarioError(f"{where}: cannot read scenario file: {exc.strerror or exc}") from exc
-    except ValueError as exc:  # e.g. an embedded NUL in the path
-        raise ScenarioError(f"{where!r}: cannot read scenario file: {exc}") from exc
+    data = read_regular_file(path, "scenario file")  # a FIFO or device: refused, not read
     if len(data) > MAX_BYTES:
         raise ScenarioError(f"{where}: over {MAX_BYTES} bytes: not a scenario file")
     return Scenario.from_yaml_text(decode_utf8(data, where), where, node=node,
                                    overrides=overrides)
+
+
+def _scenario_view(flat: Mapping[str, Any]) -> dict[str, Any]:
+    """Return the scenario keys of a node's dotted parameters (not runtime or node keys)."""
+    return {k: v for k, v in flat.items()
+            if k.split(".")[0] in SECTION_ORDER or k in _SCENARIO_KEYS}
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, (int, float)) and isinstance(b, (int, float)) and not isinstance(
+            a, bool) and not isinstance(b, bool):
+        return float(a) == float(b) or (math.isnan(a) and math.isnan(b))
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    return bool(a == b) and type(a) is type(b)
+
+
+def node_view_differences(doc: Any, where: str, node: str,
+                          reference: str = DEFAULT_NODE) -> str | None:
+    """Say how node ``node`` would read the scenario of a file differently from ``reference``.
+
+    ``simulate``, ``run`` and the batch engines take the simulator's view of a parameters
+    file (:data:`DEFAULT_NODE`); a section matching one node only (``/controller:``,
+    ``/simulator:``) gives that node other values, or no scenario at all (a node given no
+    section types runs the shipped default scenario).  One file, two scenarios: this
+    returns a message naming the node and every scenario key it uses
+    (:data:`NODE_SCENARIO_KEYS`) that differs, with both values (``unset`` where a view
+    does not set it), or None when the views agree.
+    """
+    ref = _scenario_view(node_parameters(doc, reference, where, warn=False))
+    mine = _scenario_view(node_parameters(doc, node, where, warn=False))
+    if not any(k.endswith(".type") for k in ref):
+        return None  # the CLI cannot read this file at all: its error says so
+    uses = NODE_SCENARIO_KEYS.get(split_fqn(node)[1])
+    keys = [k for k in dict.fromkeys([*ref, *mine])
+            if not (k in ref and k in mine and _same(ref[k], mine[k]))
+            and (uses is None or k.startswith(uses))]
+    if not keys:
+        return None
+    def val(view: Mapping[str, Any], k: str) -> str:
+        return repr(view[k]) if k in view else "unset"
+
+    shown = ", ".join(f"{k} ({val(ref, k)} vs {val(mine, k)})" for k in keys[:8])
+    more = f" and {len(keys) - 8} more" if len(keys) > 8 else ""
+    fallback = ("" if any(k.endswith(".type") for k in mine) else
+                "; it gets no section types from the file, so it runs the shipped default "
+                "scenario (the recorder: none)")
+    return (f"{where}: node '{node}' reads another scenario from this file than simulate and "
+            f"run ({reference}'s view){fallback}; keys ({reference} vs {node}): {shown}{more}; "
+            "give them under '/**' so that every node and the CLI run one scenario")
+
+
+def scenario_file_warnings(doc: Any, where: str, flat: Mapping[str, Any],
+                           node: str = DEFAULT_NODE) -> list[str]:
+    """Warnings about a scenario file read as ``node`` (``flat``: what it took from it).
+
+    * no ``seed``: which seed is used (the schema's default, 0);
+    * read as :data:`DEFAULT_NODE` (the CLI): every other node of :data:`KNOWN_NODES` (in
+      the same namespace) whose view differs (:func:`node_view_differences`).
+    """
+    out = []
+    if "seed" not in flat:
+        seed = next(p.default for p in SCENARIO_PARAMS if p.key == "seed")
+        out.append(f"{where}: no 'seed' key: seed {seed} is used (set 'seed' in the file or "
+                   "pass --seed for another ensemble)")
+    if node == DEFAULT_NODE:
+        ns, _ = split_fqn(node)
+        for other in KNOWN_NODES:
+            fqn = f"{ns.rstrip('/')}/{other}"
+            if fqn != node:
+                diff = node_view_differences(doc, where, fqn, node)
+                if diff:
+                    out.append(diff)
+    return out
+
+
+def read_scenario_doc(path: str | Path) -> Any:
+    """Read a scenario file's YAML (bounded, regular file only), as :func:`load_scenario`."""
+    where = str(path)
+    data = read_regular_file(path, "scenario file")
+    if len(data) > MAX_BYTES:
+        raise ScenarioError(f"{where}: over {MAX_BYTES} bytes: not a scenario file")
+    return load_untrusted(decode_utf8(data, where), where)

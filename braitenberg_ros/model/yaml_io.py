@@ -9,7 +9,8 @@ scenario file, and a bag's stored scenario (custom_data).  It refuses, with a na
   is recursive; rcl refuses them too: "Will not support aliasing");
 * nesting deeper than ``max_depth`` (default 32);
 * tags other than ``!!str`` (a parameters file needs none; ``!!python/...`` never loads);
-* more than one document.
+* more than one document;
+* a key repeated in one mapping (naming both lines).
 
 Each event is checked as it is read, before it is built into the result, so none of these
 costs more than one pass over the text.  With ``scalars="rcl"`` (the default) the values
@@ -26,8 +27,8 @@ resolver, so that a file means the same to the CLI as to the nodes:
   error (``1e999`` and ``1e-400`` stay strings);
 * anything else (``~``, ``null``, ``1_000``, ``0o17``) is a string;
 * a sequence must hold one type (``[1, 2.5]`` is an error, as in rcl); ``[]`` is None;
-* a repeated key: a later value wins, and repeated mappings merge (as rcl does for a node
-  section given twice).
+* a key repeated in one mapping is an error naming both lines (rcl would take the later
+  value, or merge a node section given twice: one file, two readings).
 
 ``scalars="yaml"`` keeps PyYAML's safe typing (for YAML that rcl never reads, such as
 metadata.yaml) with the same checks.
@@ -36,7 +37,9 @@ metadata.yaml) with the same checks.
 from __future__ import annotations
 
 import math
+import os
 import re
+import stat
 from fractions import Fraction
 from typing import Any, Literal
 
@@ -44,7 +47,8 @@ import yaml
 
 from .errors import ScenarioError
 
-__all__ = ["MAX_BYTES", "MAX_DEPTH", "decode_utf8", "load_untrusted", "rcl_scalar"]
+__all__ = ["MAX_BYTES", "MAX_DEPTH", "decode_utf8", "load_untrusted", "rcl_scalar",
+           "read_regular_file"]
 
 #: Default size bound of an untrusted YAML text, bytes.
 MAX_BYTES = 1 << 20
@@ -80,6 +84,39 @@ def decode_utf8(data: bytes, where: str) -> str:
         raise ScenarioError(
             f"{where}: not UTF-8 text (byte {exc.start}: {data[exc.start:exc.start + 1]!r})"
         ) from None
+
+
+_KINDS = ((stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISDIR, "a directory"),
+          (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+          (stat.S_ISSOCK, "a socket"))
+
+
+def read_regular_file(path: str | os.PathLike[str], what: str, max_bytes: int = MAX_BYTES,
+                      error: type[Exception] = ScenarioError) -> bytes:
+    """Read at most ``max_bytes`` + 1 bytes of a *regular* file, or raise ``error``.
+
+    The file is opened without blocking (``O_NONBLOCK``) and checked with ``fstat`` on the
+    open descriptor: a FIFO, a device, a socket or a directory is refused at once, naming
+    it, instead of blocking forever on a pipe nobody writes or reading a device without end.
+    ``what`` names the file's role for the messages (``"scenario file"``).
+    """
+    where = str(path)
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+    except OSError as exc:
+        raise error(f"{where}: cannot read {what}: {exc.strerror or exc}") from None
+    except ValueError as exc:  # e.g. an embedded NUL in the path
+        raise error(f"{where!r}: cannot read {what}: {exc}") from None
+    mode = os.fstat(fd).st_mode
+    if not stat.S_ISREG(mode):
+        os.close(fd)
+        kind = next((name for test, name in _KINDS if test(mode)), "not a regular file")
+        raise error(f"{where}: cannot read {what}: it is {kind}, not a regular file")
+    with os.fdopen(fd, "rb") as f:
+        try:
+            return f.read(max_bytes + 1)
+        except OSError as exc:
+            raise error(f"{where}: cannot read {what}: {exc.strerror or exc}") from None
 
 
 def _underflows(value: float, exact: Fraction | None) -> bool:
@@ -192,11 +229,7 @@ class _Builder:
                                     "plain scalar")
             self.keys[-1] = value
             return
-        old = top.get(key)
-        if isinstance(old, dict) and isinstance(value, dict):
-            _merge(old, value)
-        else:
-            top[key] = value
+        top[key] = value  # never a repeated key: _DuplicateKeys refuses those first
         self.keys[-1] = _NO_KEY
 
     def feed(self, event: Any) -> None:
@@ -229,12 +262,42 @@ class _Builder:
 _NO_KEY = object()
 
 
-def _merge(into: dict[str, Any], other: dict[str, Any]) -> None:
-    for k, v in other.items():
-        if isinstance(into.get(k), dict) and isinstance(v, dict):
-            _merge(into[k], v)
-        else:
-            into[k] = v
+class _DuplicateKeys:
+    """Refuse a key given twice in one mapping, naming both lines (both scalar typings)."""
+
+    def __init__(self, where: str) -> None:
+        self.where = where
+        self.frames: list[dict[str, int] | None] = []  # per open mapping: key -> line
+        self.expect_key: list[bool] = []
+
+    def _value_done(self) -> None:
+        if self.frames and self.frames[-1] is not None:
+            self.expect_key[-1] = True
+
+    def _scalar(self, event: Any) -> None:
+        if not (self.frames and self.frames[-1] is not None and self.expect_key[-1]):
+            self._value_done()
+            return
+        seen, line = self.frames[-1], event.start_mark.line + 1
+        if event.value in seen:
+            raise ScenarioError(f"{self.where}: line {line}: key {event.value!r} is given twice "
+                                f"in one mapping (first at line {seen[event.value]}); give it "
+                                "once")
+        seen[event.value] = line
+        self.expect_key[-1] = False
+
+    def feed(self, event: Any) -> None:
+        if isinstance(event, yaml.ScalarEvent):
+            self._scalar(event)
+        elif isinstance(event, (yaml.MappingStartEvent, yaml.SequenceStartEvent)):
+            if self.frames and self.frames[-1] is not None and self.expect_key[-1]:
+                self.expect_key[-1] = False  # a complex key (PyYAML typing only)
+            self.frames.append({} if isinstance(event, yaml.MappingStartEvent) else None)
+            self.expect_key.append(True)
+        elif isinstance(event, (yaml.MappingEndEvent, yaml.SequenceEndEvent)):
+            self.frames.pop()
+            self.expect_key.pop()
+            self._value_done()
 
 
 def load_untrusted(
@@ -284,6 +347,7 @@ def _load(text: str, where: str, scalars: str, max_bytes: int, max_depth: int) -
     if size > max_bytes:
         raise ScenarioError(f"{where}: {size} bytes of YAML: at most {max_bytes} are read")
     builder = _Builder(where) if scalars == "rcl" else None
+    duplicates = _DuplicateKeys(where)
     depth = docs = 0
     try:
         for event in yaml.parse(text, Loader=_LOADER):
@@ -307,6 +371,7 @@ def _load(text: str, where: str, scalars: str, max_bytes: int, max_depth: int) -
                 docs += 1
                 if docs > 1:
                     raise ScenarioError(f"{_where(where, event)}: more than one YAML document")
+            duplicates.feed(event)
             if builder is not None:
                 builder.feed(event)
     except yaml.YAMLError as exc:

@@ -52,12 +52,15 @@ from rcl_interfaces.msg import (
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from ..model.params_file import params_files, split_fqn
 from ..model.scenario import (
     RUNTIME_PARAMS,
     Param,
     Scenario,
     ScenarioError,
     load_scenario,
+    node_view_differences,
+    read_scenario_doc,
 )
 
 __all__ = [
@@ -71,6 +74,7 @@ __all__ = [
     "descriptor_for",
     "given_scenario",
     "scenario_overrides",
+    "warn_other_view",
 ]
 
 #: Runtime keys by name.
@@ -241,6 +245,26 @@ def declare_string_list(node: Node, name: str, default: list[str], description: 
     return [v for v in value if v] or list(default)
 
 
+def warn_other_view(node: Node) -> None:
+    """Warn (node logger) if this node reads its ``--params-file`` unlike simulate and run.
+
+    The CLI takes the simulator's view of a scenario file; a section for one node only
+    gives this node another scenario (issue 19: a file with only ``/simulator:`` ran the
+    controller on the shipped default).  Nothing is said for a file that cannot be read
+    here (rcl reports it).
+    """
+    fqn = node.get_fully_qualified_name()
+    ns, _ = split_fqn(fqn)
+    for path in params_files(sys.argv):
+        try:
+            message = node_view_differences(read_scenario_doc(path), path, fqn,
+                                            f"{ns.rstrip('/')}/simulator")
+        except (ScenarioError, ValueError):
+            continue
+        if message:
+            node.get_logger().warning(message)
+
+
 def _on_default(node: Node, flat: Mapping[str, Any]) -> dict[str, Any]:
     """Complete ``flat`` (no section types given) with the shipped default scenario; log it."""
     path = default_scenario_path()
@@ -261,6 +285,7 @@ def given_scenario(node: Node, own_keys: Iterable[str], *, default: bool = False
     shipped default scenario (as :class:`ScenarioParameters` does, logged); else a node
     given only its own and runtime keys has no scenario.
     """
+    warn_other_view(node)
     own = set(own_keys) | _NODE_BUILTINS | set(NODE_PARAMS)
     flat = {k: v for k, v in _given_overrides(node).items()
             if k not in own and not k.startswith(_FOREIGN_PREFIXES)}

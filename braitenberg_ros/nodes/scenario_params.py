@@ -34,6 +34,7 @@ from .params import (
     _on_default,
     _plain,
     descriptor_for,
+    warn_other_view,
 )
 
 __all__ = ["ScenarioParameters"]
@@ -100,6 +101,7 @@ class ScenarioParameters:
             if key not in RUNTIME_SCHEMA:
                 raise KeyError(f"'{key}' is not a runtime key; known: {sorted(RUNTIME_SCHEMA)}")
 
+        warn_other_view(node)  # a section for this node only: another scenario than the CLI's
         given = _given_overrides(node)
         flat = {
             k: v for k, v in given.items()

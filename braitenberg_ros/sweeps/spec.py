@@ -38,6 +38,7 @@ from ..engines.ensemble import MODELS
 from ..model import ScenarioError, load_scenario, load_untrusted
 from ..model.enums import ModelKind
 from ..model.scenario import RUNTIME_PARAMS, Scenario
+from ..model.yaml_io import read_regular_file
 from ..theory import CLOSURES
 
 __all__ = ["KEYS", "SweepError", "SweepPoint", "SweepSpec", "load_sweep", "parse_sweep"]
@@ -252,10 +253,9 @@ def parse_sweep(doc: Any, where: str, base_dir: Path) -> SweepSpec:
 def load_sweep(path: str | Path) -> SweepSpec:
     """Read and validate a sweep file (:func:`parse_sweep`)."""
     path = Path(path)
+    data = read_regular_file(path, "sweep file", error=SweepError)  # a FIFO: refused at once
     try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise SweepError(f"{path}: cannot read sweep file: {exc.strerror or exc}") from None
+        text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise SweepError(f"{path}: not UTF-8 text: {exc}") from None
     # the loader of untrusted YAML: bounded, no aliases or tags; PyYAML's safe typing, since
