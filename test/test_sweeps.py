@@ -270,3 +270,41 @@ def test_sweeps_that_cannot_fit_are_refused_before_anything_starts(
     said = " ".join(r.getMessage() for r in caplog.records)
     assert "path-steps" in said  # what the job needs, said before refusing it
     assert not out.exists()
+
+
+@pytest.mark.slow
+def test_a_points_stationary_heading_is_over_all_paths_not_the_kept_ones() -> None:
+    """Issue 19: points.csv had monte_carlo.* from the 500 kept paths, outcomes.* from all."""
+    from braitenberg_ros.sweeps.store import outcome_scalars, render_point
+
+    n, keep = 3 * LEAF, 40
+    spec = parse_sweep(_doc(paths=n, keep_paths=keep, fixed={"duration": 6.0},
+                            grid={"noise.sigma0": [0.3]}), "s.yaml", ROOT)
+    plan = plan_point(spec, spec.points[0])
+    res = merge_tree([simulate_block(plan.scenario, "sde", plan.seed, a, min(a + LEAF, n),
+                                     plan.grid, plan.outcomes, keep) for a in range(0, n, LEAF)])
+    assert res.kept.shape[0] == keep and res.heading.n == n
+    mc = render_point(res, plan, "sde", "numpy").summary["monte_carlo"]
+    out = outcome_scalars(res, plan)
+    assert mc["stationary_wrapped_heading_variance"] == out[
+        "outcomes.stationary_wrapped_heading_variance"]
+    assert mc["stationary_wrapped_heading_variance_se"] == out[
+        "outcomes.stationary_wrapped_heading_variance_se"]
+    assert mc["stationary_paths"] == n
+    assert not any(k.endswith("_kept_paths") for k in mc)
+
+
+@pytest.mark.slow
+def test_simulate_names_a_statistic_of_the_kept_paths_only(tmp_path: Path) -> None:
+    import json
+
+    for paths, keep, name in ((60, 60, "stationary_wrapped_heading_variance"),
+                              (60, 20, "stationary_wrapped_heading_variance_kept_paths")):
+        out = tmp_path / f"o{keep}"
+        assert main(["simulate", str(FIG4A), "--paths", str(paths), "--keep-paths", str(keep),
+                     "--workers", "1", "--no-plots", "--out", str(out)]) == 0
+        mc = json.loads((out / "summary.json").read_text())["monte_carlo"]
+        assert name in mc and f"{name}_se" in mc and mc["stationary_paths"] == keep, mc
+        other = {"stationary_wrapped_heading_variance",
+                 "stationary_wrapped_heading_variance_kept_paths"} - {name}
+        assert not other & set(mc)

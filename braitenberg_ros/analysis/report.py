@@ -34,6 +34,7 @@ from numpy.typing import NDArray
 
 from .. import __version__
 from ..engines import EnsembleResult, noiseless_trajectory
+from ..engines.blocks import Welford
 from ..theory import (
     CLOSURES,
     ClosureSolution,
@@ -171,8 +172,29 @@ def band_lines(summary: dict[str, Any]) -> list[str]:
     return lines
 
 
-def _monte_carlo_scalars(ens: Ensemble) -> dict[str, Any]:
-    """Monte Carlo counterparts of the scalar exact results."""
+def _stationary_heading(ens: Ensemble, late: NDArray[np.bool_], psi: float,
+                        heading: Welford | None) -> dict[str, Any]:
+    """E[phi^2] over the stationary window, its SE over paths, and the paths it used.
+
+    From ``heading`` (every path's mean of phi^2 over the window, e.g. a sweep's) when
+    given; else from the kept paths, under a name saying so when they are not all paths.
+    """
+    n_late = int(np.count_nonzero(late))
+    if heading is not None and heading.n:
+        w, name = heading, "stationary_wrapped_heading_variance"
+    elif ens.paths is not None and len(ens.paths) > 1:
+        per_path = np.mean(wrap_angle(ens.paths[:, late, 2] - psi) ** 2, axis=1)
+        w = Welford.of(per_path)
+        name = "stationary_wrapped_heading_variance" + (
+            "" if w.n == ens.stats.n else "_kept_paths")
+    else:
+        return {}
+    return {name: float(w.mean), f"{name}_se": float(w.std_error), "stationary_paths": w.n,
+            "stationary_samples": w.n * n_late}
+
+
+def _monte_carlo_scalars(ens: Ensemble, heading: Welford | None = None) -> dict[str, Any]:
+    """Monte Carlo counterparts of the scalar exact results (over all paths, or named)."""
     st = ens.stats
     out: dict[str, Any] = {
         "final_mean": [float(v) for v in st.mean[-1]],
@@ -185,17 +207,15 @@ def _monte_carlo_scalars(ens: Ensemble) -> dict[str, Any]:
         return out
     # stationary part: the last third of the run if it is past 3 time constants
     late = ens.t >= max(3.0 * gt.time_constant, 2.0 * ens.t[-1] / 3.0)
-    if late.any() and ens.paths is not None and len(ens.paths) > 1:
-        phi = wrap_angle(ens.paths[:, late, 2] - gt.psi)
-        out["stationary_wrapped_heading_variance"] = float(np.mean(phi**2))
-        out["stationary_samples"] = int(phi.size)
     if late.any():
+        out |= _stationary_heading(ens, late, float(gt.psi), heading)
         out["stationary_circular_variance"] = float(1.0 - np.mean(np.abs(st.circ_m1[late])))
     return out
 
 
 def write_report(
-    ens: Ensemble, out_dir: Path, *, plots: bool = True, closure: str = "mixture"
+    ens: Ensemble, out_dir: Path, *, plots: bool = True, closure: str = "mixture",
+    heading: Welford | None = None,
 ) -> dict[str, Any]:
     """Write moments.csv, theory.csv, summary.json and the plots; return the summary.
 
@@ -209,6 +229,11 @@ def write_report(
         Also write the PNG figures.
     closure : {"taylor", "unscented", "mixture"}
         The closure written to theory.csv (summary.json and moments.png have all three).
+    heading : Welford, optional
+        Every path's mean of phi^2 = wrap(theta - psi)^2 over the stationary window
+        (:class:`~braitenberg_ros.engines.blocks.Outcomes`), for
+        ``monte_carlo.stationary_wrapped_heading_variance`` over all paths; without it
+        the kept paths are used, and the key ends in ``_kept_paths`` unless they are all.
     """
     if closure not in CLOSURES:
         raise ValueError(f"closure {closure!r}: must be one of {', '.join(CLOSURES)}")
@@ -234,7 +259,7 @@ def write_report(
         "theory_model": theory_model_of(ens.model),
         "closure": closure,
         "theory": scalar_results(scn),
-        "monte_carlo": _monte_carlo_scalars(ens),
+        "monte_carlo": _monte_carlo_scalars(ens, heading),
         **block,
         # the closure of theory.csv, under the key earlier versions used
         "moment_closure": {"closure": closure, "departure_time": chosen["first_exit_time"],
