@@ -267,6 +267,8 @@ def write_report(
                            "max_abs_z": chosen["max_abs_z"]},
         "files": ["moments.csv", "theory.csv", "summary.json"],
     }
+    if ens.episodes is not None:
+        summary["episodes"] = ens.episodes
     _write_summary(out_dir, summary)  # before any figure: a figure never costs the summary
     if plots:
         from .plots import write_plots
