@@ -270,8 +270,8 @@ def test_a_fifo_or_device_is_refused_without_blocking(tmp_path: Path, kind: str)
 
 @pytest.mark.ros
 @pytest.mark.slow
-def test_the_controller_node_warns_that_it_reads_another_scenario(tmp_path: Path,
-                                                                   ros_env) -> None:
+def test_the_controller_node_warns_that_it_reads_another_scenario(
+        tmp_path: Path, ros_env) -> None:
     import signal
     import subprocess
     import time

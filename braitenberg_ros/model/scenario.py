@@ -351,6 +351,7 @@ def node_view_differences(doc: Any, where: str, node: str,
             and (uses is None or k.startswith(uses))]
     if not keys:
         return None
+
     def val(view: Mapping[str, Any], k: str) -> str:
         return repr(view[k]) if k in view else "unset"
 
