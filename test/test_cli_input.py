@@ -91,6 +91,20 @@ def test_a_job_that_cannot_fit_says_so_before_it_starts(tmp_path, capsys, caplog
     assert code == 2 and "--paths" in said
 
 
+def test_a_run_whose_bag_cannot_fit_on_the_disk_is_refused(tmp_path, capsys, caplog):
+    import shutil
+
+    from braitenberg_ros.engines.budget import run_bag_bytes
+
+    steps = load_scenario(FIG2A).n_steps
+    assert run_bag_bytes(10**6, steps) > shutil.disk_usage(tmp_path).free  # 1 TB
+    code, said = run_cli(["run", str(FIG2A), "--episodes", str(10**6), "--out",
+                          str(tmp_path / "o")], capsys, caplog)
+    assert code == 2 and "Traceback" not in said, said
+    assert "--episodes 1000000" in said and "GB are free" in said, said
+    assert not (tmp_path / "o").exists()
+
+
 @pytest.mark.parametrize("step, words", [
     ("1e-9", ["--step 1e-09", "1e+10 steps", "at most 10000000"]),
     ("nan", ["--step nan", "positive number of seconds"]),

@@ -90,12 +90,33 @@ def cmd_run(args: argparse.Namespace) -> int:
                            "anyway; the run would not equal 'simulate')")
         for problem in check.problems:
             log.warning("%s", problem)
+    _check_disk(args.episodes, scenario, out)
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = args.discovery.upper()
     with _domain(args.domain_id) as domain:
         log.info("ROS domain %d (%s; discovery %s)", domain,
                  "given" if args.domain_id is not None else "reserved for this run",
                  args.discovery)
         return _run(args, scenario, out, domain, controller)
+
+
+def _check_disk(episodes: int, scenario: Any, out: Path) -> None:
+    """Say how large the bag gets; refuse (exit 2) one that cannot fit on the disk."""
+    import shutil
+
+    from ..engines.budget import gigabytes, run_bag_bytes
+
+    need = run_bag_bytes(episodes, scenario.n_steps)
+    log.info("%d episode(s) x %d steps: a bag of at most about %s GB", episodes,
+             scenario.n_steps, gigabytes(need))
+    probe = out.parent if out.parent.exists() else Path(".")
+    try:
+        free = shutil.disk_usage(probe).free
+    except OSError:
+        return
+    if need > free:
+        raise CLIError(f"--episodes {episodes} with {scenario.n_steps} steps each: the bag may "
+                       f"need up to {gigabytes(need)} GB and {gigabytes(free)} GB are free "
+                       f"under {probe.resolve()}; record fewer episodes or a shorter duration")
 
 
 def _controller(spec: str | None) -> Any:

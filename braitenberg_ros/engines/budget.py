@@ -15,8 +15,9 @@ from __future__ import annotations
 import math
 import os
 
-__all__ = ["TASK_BYTES", "SweepNeeds", "available_bytes", "check_memory", "ensemble_bytes",
-           "gigabytes", "point_disk_bytes", "sweep_needs", "theory_bytes"]
+__all__ = ["RUN_STEP_BYTES", "TASK_BYTES", "SweepNeeds", "available_bytes", "check_memory",
+           "ensemble_bytes", "gigabytes", "point_disk_bytes", "run_bag_bytes", "sweep_needs",
+           "theory_bytes"]
 
 #: Bytes of statistics per recorded time row: mean (3), m2 (3x3), two complex circular
 #: moments (EnsembleStats) plus the numba kernel's shift and sums (3 + 13), float64.
@@ -30,6 +31,10 @@ _PATHS_PER_BATCH = 2048
 #: Per Dask task of a sweep, in the client and the scheduler together (its key, spec,
 #: future, dependencies and state; distributed's docs: about 1 kB each side, rounded up).
 TASK_BYTES = 4096
+#: Per simulated step of a ROS run, in its bag: two sensor readings, a command, an
+#: odometry message and a clock tick (measured: ~200 B with the default zstd chunks;
+#: bounded here for any compression).
+RUN_STEP_BYTES = 1024
 #: Per recorded time row of a closure's solution: mean (3), covariance (9), components (1),
 #: float64 / int64, held once while theory.csv is written from it.
 _THEORY_ROW_BYTES = 8 * (3 + 9 + 1)
@@ -167,3 +172,8 @@ def sweep_needs(points: int, paths: int, steps: int, record_every: int, keep_pat
                 block_paths: int) -> SweepNeeds:
     """Return the :class:`SweepNeeds` of a sweep (see there)."""
     return SweepNeeds(points, paths, steps, record_every, keep_paths, block_paths)
+
+
+def run_bag_bytes(episodes: int, n_steps: int) -> int:
+    """Estimate (an upper bound) of the bag of ``run --episodes``: bytes on disk."""
+    return int(episodes) * (int(n_steps) + 1) * RUN_STEP_BYTES + 65_536
