@@ -32,17 +32,19 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     out = Path(args.out)
     check_out_dir(out, args.force)
     workers = args.workers or (os.cpu_count() or 1)
+    need = ensemble_bytes(scenario.n_steps, args.paths, args.record_every,
+                          min(args.keep_paths, args.paths), workers)
     try:
         check_memory(
-            ensemble_bytes(scenario.n_steps, args.paths, args.record_every,
-                           min(args.keep_paths, args.paths), workers),
+            need,
             f"--paths {args.paths} --record-every {args.record_every} --keep-paths "
             f"{args.keep_paths} with {scenario.n_steps} steps",
         )
     except MemoryError as exc:
         raise CLIError(str(exc)) from None
-    log.info("simulating %d paths of %s (%s model, seed %d, %d steps of %g s)", args.paths,
-             args.scenario, args.model, scenario.seed, scenario.n_steps, scenario.step)
+    log.info("simulating %d paths of %s (%s model, seed %d, %d steps of %g s; about %.3g GB "
+             "of memory)", args.paths, args.scenario, args.model, scenario.seed,
+             scenario.n_steps, scenario.step, need / 1e9)
     update, close = progress_bar(args.paths, "paths", "path")
     try:
         res = simulate_ensemble(

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import logging
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -42,6 +43,8 @@ from ..model.yaml_io import read_regular_file
 from ..theory import CLOSURES
 
 __all__ = ["KEYS", "SweepError", "SweepPoint", "SweepSpec", "load_sweep", "parse_sweep"]
+
+log = logging.getLogger(__name__)
 
 #: Allowed top-level keys of a sweep file and what they mean.
 KEYS = {
@@ -218,6 +221,8 @@ def parse_sweep(doc: Any, where: str, base_dir: Path) -> SweepSpec:
         raise SweepError(f"{where}: key 'description' = {description!r}: must be a string")
 
     raw = _point_values(doc, where)
+    if len(raw) > 1000:  # about 0.1 ms each: say so rather than sit silent
+        log.info("%s: validating %d points", where, len(raw))
     points: list[SweepPoint] = []
     seen: dict[str, int] = {}
     keys: list[str] = []
