@@ -287,3 +287,60 @@ def test_simulate_of_short_and_long_runs_writes_every_output(
     summary = json.loads((out / "summary.json").read_text())
     assert summary["duration"] == pytest.approx(duration)
     assert set(REPORT_FILES) <= set(summary["files"])
+
+
+def _dup_scenario(tmp_path: Path) -> Path:
+    path = tmp_path / "dup.yaml"
+    path.write_text(FIG2A.read_text().replace("    seed:", "    step: 0.02\n    seed:"))
+    return path
+
+
+def _sweep_file(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "sweep.yaml"
+    path.write_text(f"scenario: {FIG2A}\npaths: 10\n" + text)
+    return path
+
+
+@pytest.mark.parametrize("case", ["scenario-dup", "sweep-dup", "scenario-fifo", "sweep-fifo",
+                                  "fixed-and-grid"])
+def test_ambiguous_or_blocking_input_is_exit_2_naming_it(tmp_path, capsys, caplog, case):
+    """Exit 2 naming the problem, at once.
+
+    Issue 19: a duplicate key took the last value, a FIFO blocked forever, a key both in
+    fixed and grid was accepted.
+    """
+    import os
+
+    out = str(tmp_path / "o")
+    if case == "scenario-dup":
+        argv, words = ["simulate", str(_dup_scenario(tmp_path)), "--paths", "2", "--out", out], [
+            "key 'step' is given twice", "first at line"]
+    elif case == "sweep-dup":
+        argv, words = ["sweep", str(_sweep_file(tmp_path, "paths: 20\ngrid: {seed: [1]}\n")),
+                       "--out", out], ["line 3: key 'paths' is given twice", "first at line 2"]
+    elif case == "fixed-and-grid":
+        argv, words = ["sweep", str(_sweep_file(
+            tmp_path, "fixed: {noise.sigma0: 0.2}\ngrid: {noise.sigma0: [0.1, 0.3]}\n")),
+            "--out", out], ["'noise.sigma0' is both in 'fixed'", "'grid'"]
+    else:
+        fifo = tmp_path / "fifo.yaml"
+        os.mkfifo(fifo)
+        argv = (["simulate", str(fifo), "--paths", "2", "--out", out] if case == "scenario-fifo"
+                else ["sweep", str(fifo), "--out", out])
+        words = [str(fifo), "FIFO", "not a regular file"]
+    code, said = run_cli(argv, capsys, caplog)
+    assert code == 2 and "Traceback" not in said, said
+    for w in words:
+        assert w in said, (w, said)
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_scenario_without_seed_says_which_seed_simulate_used(tmp_path, capsys, caplog):
+    path = tmp_path / "noseed.yaml"
+    text = FIG2A.read_text()
+    path.write_text("\n".join(ln for ln in text.splitlines() if "seed:" not in ln) + "\n")
+    code, said = run_cli(["simulate", str(path), "--paths", "2", "--no-plots", "--workers", "1",
+                          "--out", str(tmp_path / "o")], capsys, caplog)
+    assert code == 0, said
+    assert "no 'seed' key: seed 0 is used" in said and str(path) in said
+    assert json.loads((tmp_path / "o" / "summary.json").read_text())["seed"] == 0
