@@ -43,8 +43,9 @@ def test_a_signal_finishes_the_bag_and_keeps_what_was_recorded(
     )
     try:
         mcap = bag / "run1_0.mcap"
-        # interrupt once a few chunks are on disk (the run itself would take minutes)
-        assert _wait_for(lambda: mcap.exists() and mcap.stat().st_size > 200_000, 60)
+        # interrupt once a few chunks are on disk (the run itself would take minutes); with
+        # /tf and cmd_vel_stamped recorded too, 400 kB hold well over 1000 odom messages
+        assert _wait_for(lambda: mcap.exists() and mcap.stat().st_size > 400_000, 60)
         proc.send_signal(sig)
         out, _ = proc.communicate(timeout=60)
     finally:
@@ -59,7 +60,7 @@ def test_a_signal_finishes_the_bag_and_keeps_what_was_recorded(
         counts: dict[str, int] = {}
         for conn, _, _ in reader.messages():
             counts[conn.topic] = counts.get(conn.topic, 0) + 1
-        total = {c.topic: c.msgcount for c in reader.connections}
+        total = {c.topic: c.msgcount for c in reader.connections if c.msgcount}
     assert counts == total
     assert counts["/odom"] > 1000 and counts["/episode"] >= 1
     assert counts["/episode"] < 1000  # it really was interrupted
@@ -196,3 +197,34 @@ def test_robots_in_one_run_each_equal_the_batch_and_analyze_by_namespace(tmp_pat
     assert done.returncode == 0, done.stderr
     summary = json.loads((report / "summary.json").read_text())
     assert summary["paths"] == 3, summary
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(240)
+def test_two_runs_on_one_domain_and_namespace_end_within_start_timeout(tmp_path: Path,
+                                                                       ros_env) -> None:
+    """Two runs on one ``--domain-id`` and one namespace used to wait for each other for ever.
+
+    Each controller answers both simulators: a simulator that has not started waits for
+    one answerer, one that has started withholds the answers.  With ``--start-timeout``
+    each run either completes (once the other has given up and gone) or exits 4 naming
+    what it waited for and who held it; at least one gives up, and none hangs.
+    """
+    from braitenberg_ros.bags import open_bag
+
+    dom = ros_env["ROS_DOMAIN_ID"]
+    # 30 episodes (the later --episodes wins): long enough for the runs to overlap
+    procs = {seed: _start_run(tmp_path / f"same{seed}", ros_env, seed, "--domain-id", dom,
+                              "--start-timeout", "3", "--episodes", "30") for seed in (6, 7)}
+    outs = {seed: p.communicate(timeout=200)[0] for seed, p in procs.items()}
+    codes = {seed: p.returncode for seed, p in procs.items()}
+    assert set(codes.values()) <= {0, 4} and 4 in codes.values(), (codes, outs)
+    for seed, code in codes.items():
+        if code == 4:
+            out = outs[seed]
+            assert "start_timeout = 3 s" in out and "still waiting for:" in out, out
+            assert "/cmd_vel_stamped" in out and "/controller" in out, out
+            # the bag is finished and says why the run ended
+            assert "start_timeout" in open_bag(tmp_path / f"same{seed}").custom_data["gave_up"]
+        else:
+            assert "gave_up" not in open_bag(tmp_path / f"same{seed}").custom_data

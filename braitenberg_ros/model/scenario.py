@@ -369,23 +369,26 @@ def scenario_file_warnings(doc: Any, where: str, flat: Mapping[str, Any],
                            node: str = DEFAULT_NODE) -> list[str]:
     """Warnings about a scenario file read as ``node`` (``flat``: what it took from it).
 
-    * no ``seed``: which seed is used (the schema's default, 0);
+    * no ``seed`` (for a node that uses it): which seed is used (the schema's default, 0);
     * read as :data:`DEFAULT_NODE` (the CLI): every other node of :data:`KNOWN_NODES` (in
-      the same namespace) whose view differs (:func:`node_view_differences`).
+      the same namespace) whose view differs from it (:func:`node_view_differences`);
+      read as another node (a node's ``scenario_file``): that node's, against its
+      namespace's simulator.
     """
     out = []
-    if "seed" not in flat:
+    ns, name = split_fqn(node)
+    uses = NODE_SCENARIO_KEYS.get(name)
+    if "seed" not in flat and (uses is None or "seed" in uses):
         seed = next(p.default for p in SCENARIO_PARAMS if p.key == "seed")
         out.append(f"{where}: no 'seed' key: seed {seed} is used (set 'seed' in the file or "
                    "pass --seed for another ensemble)")
-    if node == DEFAULT_NODE:
-        ns, _ = split_fqn(node)
-        for other in KNOWN_NODES:
-            fqn = f"{ns.rstrip('/')}/{other}"
-            if fqn != node:
-                diff = node_view_differences(doc, where, fqn, node)
-                if diff:
-                    out.append(diff)
+    simulator = f"{ns.rstrip('/')}/simulator"
+    others = ([f"{ns.rstrip('/')}/{n}" for n in KNOWN_NODES if n != "simulator"]
+              if node == DEFAULT_NODE else [] if node == simulator else [node])
+    for other in others:  # the CLI: every other node; a node: itself
+        diff = node_view_differences(doc, where, other, simulator)
+        if diff:
+            out.append(diff)
     return out
 
 

@@ -3,7 +3,8 @@
 
 Subscribes ``sensors/left`` and ``sensors/right`` (sensor_msgs/msg/Illuminance), pairs the
 readings by ``header.stamp`` and answers each pair twice: on ``cmd_vel_stamped``
-(geometry_msgs/msg/TwistStamped, header.stamp = the pair's stamp, frame ``base_link``),
+(geometry_msgs/msg/TwistStamped, header.stamp = the pair's stamp, frame ``base_link`` with
+the ``frame_prefix``, :mod:`.frames`),
 which the lockstep simulator pairs exactly, and on ``cmd_vel`` (geometry_msgs/msg/Twist,
 the contract topic for realtime, recorders and outside drivers)::
 
@@ -49,8 +50,10 @@ from rclpy.node import Node
 from sensor_msgs.msg import Illuminance
 
 from ..bags.cdr import CdrError, CdrTemplate, stamped_doubles
+from ..model import contract as topic
 from ..model.dynamics import wheel_twist
 from ..model.scenario import Scenario, ScenarioError
+from .frames import declare_frames
 from .protocol.readiness import ReadinessReporter
 from .qos import CMD_VEL_QOS, SENSOR_QOS
 from .scenario_params import ScenarioParameters
@@ -107,7 +110,7 @@ class ControllerNode(Node):
         self._guard = Guard()
         self._p = ScenarioParameters(
             self, ("pair_timeout",), check=check_decreasing, on_change=self._on_params,
-            sections=("connection.", "vehicle."),
+            sections=("connection.", "vehicle."), node_keys=("scenario_file",),
         )
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.commands = 0
@@ -124,20 +127,20 @@ class ControllerNode(Node):
         self._cdr = CdrTemplate(Twist(), {"v": ("linear.x", "d"), "w": ("angular.z", "d")})
         self._set_v, self._set_w = self._cdr.setter("v"), self._cdr.setter("w")
         stamped = TwistStamped()
-        stamped.header.frame_id = "base_link"
+        stamped.header.frame_id = declare_frames(self).base_link
         self._cdr_st = CdrTemplate(stamped, {
             "sec": ("header.stamp.sec", "i"), "nsec": ("header.stamp.nanosec", "I"),
             "v": ("twist.linear.x", "d"), "w": ("twist.angular.z", "d")})
         self._set_st = [self._cdr_st.setter(f) for f in ("sec", "nsec", "v", "w")]
-        self._pub = self.create_publisher(Twist, "cmd_vel", CMD_VEL_QOS)
-        self._pub_st = self.create_publisher(TwistStamped, "cmd_vel_stamped", CMD_VEL_QOS)
+        self._pub = self.create_publisher(Twist, topic.CMD_VEL, CMD_VEL_QOS)
+        self._pub_st = self.create_publisher(TwistStamped, topic.CMD_VEL_STAMPED, CMD_VEL_QOS)
         g = self._guard
         # raw: the stamp and the reading are read from the CDR bytes (no message objects)
         self._sub_l = self.create_subscription(
-            Illuminance, "sensors/left", g(self._on_left), SENSOR_QOS, raw=True
+            Illuminance, topic.SENSOR_LEFT, g(self._on_left), SENSOR_QOS, raw=True
         )
         self._sub_r = self.create_subscription(
-            Illuminance, "sensors/right", g(self._on_right), SENSOR_QOS, raw=True
+            Illuminance, topic.SENSOR_RIGHT, g(self._on_right), SENSOR_QOS, raw=True
         )
         self._sweeper = None
         self._load(self._p.scenario, self._p.runtime)

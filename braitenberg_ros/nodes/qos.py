@@ -1,18 +1,25 @@
 # SPDX-License-Identifier: Apache-2.0
 """Every QoS profile of the braitenberg_ros nodes, in one place (turtlesim style).
 
-* ``SENSOR_QOS`` and ``CMD_VEL_QOS`` -- reliable, keep-last with a deep queue.  In
-  lockstep at most one sensor pair and one command are in flight, so depth 100 can never
-  overflow and no sample is lost; in real time the depth only bounds the backlog of a slow
-  subscriber.
+* ``SENSOR_QOS`` and ``CMD_VEL_QOS`` -- reliable, keep-last :data:`STEP_DEPTH` (1000).
+  In lockstep one sensor pair and one command are in flight between simulator and
+  controller, but a recorder is not part of the ping-pong: the depth is its room to fall
+  behind without a sample being overwritten; in real time it bounds a slow subscriber's
+  backlog.
 * ``CLOCK_QOS`` -- what rclpy's time source (``rclpy/time_source.py``) subscribes
   ``/clock`` with: best effort, keep last 1 (rclcpp's ``ClockQoS``), so every node with
   ``use_sim_time`` matches the simulator's publisher and a stale tick is never queued.
 * ``EPISODE_QOS`` -- reliable + transient local ("latched") with depth 100, so a recorder
   that joins late still receives the start message of every recent episode.
-* ``ODOM_QOS`` -- reliable, keep last 100 (a recorder must not miss poses).
+* ``ODOM_QOS`` -- reliable, keep last :data:`STEP_DEPTH` (a recorder must not miss poses).
 * ``STATUS_QOS`` -- reliable + transient local, keep last 1: a node's latest status (the
   recorder's ``~/ready``), delivered to whoever subscribes, however late.
+* ``TF_QOS`` and ``TF_STATIC_QOS`` -- as tf2_ros's broadcasters (jazzy): ``/tf``
+  reliable, keep last :data:`STEP_DEPTH` (deeper than tf2_ros's 100, as every per-step
+  topic); ``/tf_static`` reliable + transient local, keep last 1, so a tf2 listener (RViz,
+  ``tf2_echo``) that starts later still gets the static transforms.
+  ``DESCRIPTION_QOS`` -- ``robot_description`` as robot_state_publisher offers it
+  (transient local, keep last 1).
 
 A recorder subscribes with :func:`adapt_qos` (rosbag2's rule, ``rosbag2_transport``
 ``Recorder`` / ``qos.cpp``): reliable only if every publisher offers reliable, transient
@@ -33,11 +40,15 @@ from rclpy.qos import (
 __all__ = [
     "CLOCK_QOS",
     "CMD_VEL_QOS",
+    "DESCRIPTION_QOS",
     "EPISODE_QOS",
     "ODOM_QOS",
     "RECORD_DEPTH",
     "SENSOR_QOS",
     "STATUS_QOS",
+    "STEP_DEPTH",
+    "TF_QOS",
+    "TF_STATIC_QOS",
     "adapt_qos",
     "qos_compatible",
 ]
@@ -45,9 +56,14 @@ __all__ = [
 #: A recorder's queue depth: deep enough that a busy executor never drops a reliable
 #: message, and that a late subscriber gets every latched episode start.
 RECORD_DEPTH = 1000
+#: History of the per-step writers (sensors, commands, odom, /tf).  Reliable keep-last
+#: overwrites a sample a slow reader has not acknowledged once the history is full: in
+#: lockstep the controller paces the run, so a recorder that falls behind (a loaded
+#: machine) must have room; 1000 steps is 10 s of a 0.01 s run, a few hundred kB.
+STEP_DEPTH = 1000
 
 
-def _reliable(depth: int = 100) -> QoSProfile:
+def _reliable(depth: int = STEP_DEPTH) -> QoSProfile:
     """Reliable, volatile, keep-last ``depth``: lossless for the lockstep ping-pong."""
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
@@ -89,6 +105,15 @@ STATUS_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
+
+#: /tf (tf2_msgs/msg/TFMessage): tf2_ros.TransformBroadcaster's profile, deeper history.
+TF_QOS = _reliable()
+
+#: /tf_static: tf2_ros.StaticTransformBroadcaster's profile (latched, latest only).
+TF_STATIC_QOS = STATUS_QOS
+
+#: robot_description (std_msgs/msg/String): latched, latest only (robot_state_publisher).
+DESCRIPTION_QOS = STATUS_QOS
 
 
 def adapt_qos(offered: Sequence[QoSProfile], depth: int = RECORD_DEPTH) -> QoSProfile:

@@ -28,7 +28,7 @@ does) says it has taken everything published (``RunResult.published``), bounded 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
 
 import numpy as np
@@ -47,6 +47,7 @@ from .executors import make_executor
 from .params import scenario_overrides
 from .simulator.episode_loop import AnswerCounts, EpisodeRecord
 from .simulator.node import SimulatorNode
+from .simulator.start_gate import StartTimeout
 from .spin import spin_until
 
 __all__ = [
@@ -56,6 +57,7 @@ __all__ = [
     "NodeFactory",
     "ProgressCallback",
     "RunResult",
+    "StartTimeout",
     "robot_namespaces",
     "run",
 ]
@@ -189,6 +191,7 @@ def run(
     timeout: float | None = None,
     drain_timeout: float = 10.0,
     controller: ControllerFactory | None = None,
+    simulator_params: Mapping[str, object] | None = None,
 ) -> RunResult:
     """Run ``episodes`` lockstep episodes of ``scenario`` in this process.
 
@@ -244,11 +247,21 @@ def run(
         class itself, or any factory with those keywords).  It must answer each sensor pair
         on ``cmd_vel_stamped`` with the pair's stamp (lockstep); the run is then judged like
         any other (``RunResult.reproducible``, the episodes' verdicts).
+    simulator_params : mapping, optional
+        Node-only keys for every simulator (e.g. ``{"publish_tf": False}``).
 
     Returns
     -------
     RunResult
         Completed episodes (all of them unless interrupted or timed out).
+
+    Raises
+    ------
+    StartTimeout
+        If the scenario's ``start_timeout`` is > 0 and a simulator could not start its
+        first episode within it (another run on the domain and namespace, a foreign
+        ``cmd_vel_stamped`` publisher, a ``wait_for`` node never ready); the message names
+        each blocker.  The nodes are torn down first.
 
     Notes
     -----
@@ -267,7 +280,8 @@ def run(
         context = Context()
         rclpy.init(context=context, domain_id=domain_id)
     lockstep = _Lockstep(scenario, episodes, robot_namespaces(namespace, robots), context,
-                         progress=progress, controller=controller or ControllerNode)
+                         progress=progress, controller=controller or ControllerNode,
+                         simulator_params=simulator_params or {})
     try:
         lockstep.spin(executor, extra_nodes, keep_paths=keep_paths, wait_for=wait_for,
                       deadline=None if timeout is None else time.monotonic() + timeout,
@@ -284,9 +298,10 @@ class _Lockstep:
 
     def __init__(self, scenario: Scenario, episodes: int, namespaces: tuple[str, ...],
                  context: Context, *, progress: ProgressCallback | None,
-                 controller: ControllerFactory) -> None:
+                 controller: ControllerFactory, simulator_params: Mapping[str, object]) -> None:
         self.scenario, self.episodes, self.namespaces = scenario, episodes, namespaces
         self.context, self.progress, self.controller = context, progress, controller
+        self.simulator_params = simulator_params
         self.wall0 = time.perf_counter()
         self.done: list[list[EpisodeRecord]] = [[] for _ in namespaces]
         self.total = len(namespaces) * episodes * scenario.n_steps
@@ -324,6 +339,7 @@ class _Lockstep:
                       Parameter("exit_when_done", value=True)]
         if wait_for:
             overrides.append(Parameter("wait_for", value=list(wait_for)))
+        overrides += [Parameter(k, value=v) for k, v in self.simulator_params.items()]
         sim = SimulatorNode(context=self.context, namespace=ns or None,
                             parameter_overrides=overrides, record_paths=keep_paths)
         self.built.append(sim)
@@ -343,11 +359,13 @@ class _Lockstep:
         finished = Future()
 
         def on_finished(_: Future) -> None:
-            if not finished.done() and all(s.finished.done() for s in self.sims):
+            if not finished.done() and (all(s.finished.done() for s in self.sims)
+                                        or any(s.gave_up.done() for s in self.sims)):
                 finished.set_result(True)
 
         for sim in self.sims:
             sim.finished.add_done_callback(on_finished)
+            sim.gave_up.add_done_callback(on_finished)  # start_timeout: no episode ran
         return finished
 
     # ---- spin --------------------------------------------------------------------------
@@ -367,6 +385,7 @@ class _Lockstep:
                 self.ex.add_node(node)
             # Bounded slices, never timeout_sec=None: see spin (EventsExecutor, rclpy 7.1).
             spin_until(self.ex, self._all_finished(), deadline, context=self.context)
+            _raise_start_failure(self.sims)  # run() tears the nodes down first
             self._after_spin()
             if self.drainers and not self.interrupted:
                 self._drain(drain_timeout)
@@ -427,6 +446,13 @@ class _Lockstep:
             intruders=tuple(sorted(set().union(*(s.intruders for s in self.sims)))),
             namespaces=self.namespaces,
         )
+
+
+def _raise_start_failure(sims: Sequence[SimulatorNode]) -> None:
+    """Raise the first simulator's :class:`StartTimeout`, if one gave up."""
+    for sim in sims:
+        if sim.start_failure is not None:
+            raise sim.start_failure
 
 
 def _published(sims: Sequence[SimulatorNode], ctrls: Sequence[Node]) -> dict[str, int]:

@@ -36,6 +36,8 @@ from ... import __version__
 from ...bags import BagError, BagExistsError, BagWriter
 from ...bags.cdr import header_stamp_ns
 from ...model.contract import (
+    CLOCK,
+    EPISODE,
     SCENARIO,
     TOPIC_TYPES,
     EpisodeStart,
@@ -56,6 +58,7 @@ from .completeness import EpisodeFollower
 from .end_of_run import drain, received_all
 from .subscriptions import (
     CONTRACT_TOPICS,
+    VIEW_TOPICS,
     RecordedTopic,
     RecordedTopics,
     expand_names,
@@ -64,8 +67,9 @@ from .subscriptions import (
 __all__ = ["CONTRACT_TOPICS", "DEFAULT_TOPICS", "READY_TOPIC", "RecorderError",
            "RecorderNode", "main"]
 
-#: Topics recorded by default (relative names resolve in each recorded namespace).
-DEFAULT_TOPICS: tuple[str, ...] = tuple(CONTRACT_TOPICS)
+#: Topics recorded by default (relative names resolve in each recorded namespace): the
+#: contract and the robot for viewers (/tf, /tf_static where tf2_msgs imports).
+DEFAULT_TOPICS: tuple[str, ...] = (*CONTRACT_TOPICS, *VIEW_TOPICS)
 #: Periods of the graph check and of the matched-publisher check [s].
 DISCOVERY_PERIOD, READY_PERIOD = 0.1, 0.02
 #: Wall time the recorder keeps taking messages after its last episode completed [s]
@@ -184,7 +188,7 @@ max_bag_duration, scenario_file, episodes : optional
             max_bag_duration=float(p["max_bag_duration"]) or None, custom_data=data,
             clock="sim" if self._sim_time else "system",
             # a new chunk at every episode: a crash loses only the episode in progress
-            flush_before=[t for t in self._topics.topics if t.rsplit("/", 1)[-1] == "episode"])
+            flush_before=[t for t in self._topics.topics if t.rsplit("/", 1)[-1] == EPISODE])
         self._clock = self.get_clock()
         self._clock_ns: int | None = None  # sim time of the last /clock taken
         self._log_ns = 0
@@ -227,7 +231,7 @@ max_bag_duration, scenario_file, episodes : optional
         if not self._recording():
             return
         writer = self._writer
-        if t.name == "/clock" and self._sim_time:  # in queue order with the other topics
+        if t.name == CLOCK and self._sim_time:  # in queue order with the other topics
             self._clock_ns = header_stamp_ns(data)
         log_ns = self._clock.now().nanoseconds if self._clock_ns is None else self._clock_ns
         log_ns = self._log_ns = max(log_ns, self._log_ns)  # the node clock may run ahead
@@ -337,10 +341,10 @@ max_bag_duration, scenario_file, episodes : optional
         self._graph_ok = self._topics.all_matched()
 
     def _report(self) -> None:
-        """Publish ``~/ready``: ready once every contract topic and publisher is matched."""
+        """Publish ``~/ready``: every required contract topic and every publisher matched."""
         if self._recording():
             matched = self.matched_publishers()
-            contract = [t.name for t in self._topics.topics.values() if t.contract]
+            contract = [t.name for t in self._topics.topics.values() if t.required]
             self._ready.update(self._graph_ok and all(matched[n] > 0 for n in contract),
                                matched)
 

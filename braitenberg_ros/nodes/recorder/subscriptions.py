@@ -17,7 +17,6 @@ field is a std_msgs/Header (else None); nothing is deserialised on the way.
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
@@ -25,22 +24,29 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile
 from rclpy.subscription import Subscription
 
+from ...bags import BagError
 from ...bags.cdr import header_stamp_ns
+from ...bags.reader import message_class
 from ...model import contract as topic
 from ...model.contract import TOPIC_TYPES
+from ..frames import tf_message_type
 from ..qos import (
     CLOCK_QOS,
     CMD_VEL_QOS,
+    DESCRIPTION_QOS,
     EPISODE_QOS,
     ODOM_QOS,
     RECORD_DEPTH,
     SENSOR_QOS,
     STATUS_QOS,
+    TF_QOS,
+    TF_STATIC_QOS,
     adapt_qos,
     qos_compatible,
 )
 
-__all__ = ["CONTRACT_TOPICS", "RecordedTopic", "RecordedTopics", "expand_names"]
+__all__ = ["CONTRACT_TOPICS", "KNOWN_TOPICS", "OPTIONAL_FOR_READY", "VIEW_TOPICS",
+           "RecordedTopic", "RecordedTopics", "expand_names"]
 
 #: Contract topics (relative names, :mod:`braitenberg_ros.model.contract`): type and the
 #: QoS their publishers offer.  ``cmd_vel_stamped`` holds the answers that drove each
@@ -52,6 +58,29 @@ CONTRACT_TOPICS: dict[str, tuple[str, QoSProfile]] = {
         (topic.ODOM, ODOM_QOS), (topic.EPISODE, EPISODE_QOS),
         (topic.EPISODE_END, EPISODE_QOS), (topic.SCENARIO, STATUS_QOS),
         (topic.CLOCK, CLOCK_QOS))
+}
+
+#: Contract topics a recorder need not see a publisher of before it says ready: the
+#: controller's (any controller may answer, and only on ``cmd_vel_stamped``); whichever of
+#: them appears in the graph is still matched before ``~/ready`` (``all_matched``).
+OPTIONAL_FOR_READY = frozenset({topic.CMD_VEL, topic.CMD_VEL_STAMPED})
+
+#: The robot for viewers (:mod:`..simulator.tf_output`): recorded by default, but no
+#: publisher is waited for (``publish_tf`` may be off); /tf only where tf2_msgs imports.
+VIEW_TOPICS: dict[str, tuple[str, QoSProfile]] = {
+    **({"/tf": ("tf2_msgs/msg/TFMessage", TF_QOS),
+        "/tf_static": ("tf2_msgs/msg/TFMessage", TF_STATIC_QOS)}
+       if tf_message_type()[0] is not None else {}),
+    "robot_description": ("std_msgs/msg/String", DESCRIPTION_QOS),
+}
+#: Other topics whose type and QoS are known (the visualizer's, :mod:`..visualizer`):
+#: subscribed at construction when asked for, never waited for.
+KNOWN_TOPICS: dict[str, tuple[str, QoSProfile]] = {
+    **VIEW_TOPICS,
+    "stimulus/grid": ("nav_msgs/msg/OccupancyGrid", STATUS_QOS),
+    "stimulus/markers": ("visualization_msgs/msg/MarkerArray", STATUS_QOS),
+    "vehicle/markers": ("visualization_msgs/msg/MarkerArray", ODOM_QOS),
+    "path": ("nav_msgs/msg/Path", ODOM_QOS),
 }
 
 #: ``on_message(topic, cdr_bytes, header_stamp_ns_or_None)``.
@@ -68,11 +97,7 @@ class RecordedTopic:
     sub: Subscription | None = None
     stamped: bool = False
     contract: bool = False
-
-
-def _message_class(type_name: str) -> type:
-    pkg, kind, name = type_name.split("/")
-    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+    required: bool = False  # a contract topic whose publisher must be matched for ~/ready
 
 
 def _has_header(msg_class: type) -> bool:
@@ -118,11 +143,14 @@ class RecordedTopics:
         for raw in names:
             name = node.resolve_topic_name(raw)
             self.topics.setdefault(name, RecordedTopic(name))
-        known = {node.resolve_topic_name(k): v for k, v in CONTRACT_TOPICS.items()}
+        contract = {node.resolve_topic_name(k): k for k in CONTRACT_TOPICS}
+        known = {node.resolve_topic_name(k): v
+                 for k, v in {**KNOWN_TOPICS, **CONTRACT_TOPICS}.items()}
         for t in self.topics.values():
             if t.name in known:
                 type_name, qos = known[t.name]
-                t.contract = True
+                t.contract = t.name in contract
+                t.required = t.contract and contract[t.name] not in OPTIONAL_FOR_READY
                 self._subscribe(t, type_name, _contract_qos(qos))
 
     def _subscribe(self, t: RecordedTopic, type_name: str, qos: QoSProfile) -> None:
@@ -130,8 +158,8 @@ class RecordedTopics:
             self._node.destroy_subscription(t.sub)
             t.sub = None
         try:
-            cls = _message_class(type_name)
-        except (ImportError, AttributeError, ValueError) as exc:
+            cls = message_class(type_name)
+        except BagError as exc:
             self._node.get_logger().error(
                 f"cannot record {t.name}: message type {type_name!r} not importable ({exc})",
                 throttle_duration_sec=10.0,

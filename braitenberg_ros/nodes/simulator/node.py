@@ -6,7 +6,8 @@ Publishes (relative names, so a namespace gives several robots; QoS in :mod:`.qo
 * ``sensors/right``, ``sensors/left`` (sensor_msgs/msg/Illuminance) -- the noisy readings
   of step k, both stamped with the sim time t_k of the sample; ``illuminance`` is
   s = S(x_s) + sigma(S(x_s)) xi / sqrt(h) and ``variance`` is sigma(S(x_s))^2 / h;
-* ``odom`` (nav_msgs/msg/Odometry) -- frame ``odom``, child ``base_link``, the pose at t_k
+* ``odom`` (nav_msgs/msg/Odometry) -- frame ``odom``, child ``base_link`` (with the
+  ``frame_prefix``, derived from the namespace: ``robot1/odom``), the pose at t_k
   with a yaw quaternion and the twist held over the step that led to it (base frame);
   one message at the start of an episode and one after every step, n_steps + 1 in all.
   The covariances state what is known (see :func:`odom_covariance`);
@@ -20,6 +21,8 @@ Publishes (relative names, so a namespace gives several robots; QoS in :mod:`.qo
   conflicting, stray or withheld answers, intruders; :class:`~braitenberg_ros.model.
   contract.EpisodeVerdict`), so that the bag and ``analyze`` know what the simulator knew;
 * ``scenario`` (std_msgs/msg/String, latched) -- the scenario being run, as a scenario file.
+* ``/tf`` (``odom -> base_link`` with every odom), ``/tf_static`` (the sensor and wheel
+  frames) and ``robot_description`` (URDF): :mod:`.tf_output` (``publish_tf``).
 
 Subscribes, by mode (parameter ``mode``):
 
@@ -34,6 +37,12 @@ Subscribes, by mode (parameter ``mode``):
 * **realtime** -- ``cmd_vel`` (geometry_msgs/msg/Twist, linear.x = v [m/s], angular.z =
   omega [rad/s]) for the controller and outside drivers; a steady timer at 1/h holds the
   latest good command; one older than ``command_timeout`` stops the vehicle.
+
+Every wait for the graph is bounded by ``start_timeout`` if it is > 0: a first episode
+that cannot start within that many seconds (a rival, a second controller, a ``wait_for``
+node that never says ready), or answers withheld that long mid-episode, make the simulator
+give up: an error naming each blocker and who holds it, ``gave_up`` done, ``main`` exits 1
+and :func:`~braitenberg_ros.nodes.runner.run` raises :class:`.start_gate.StartTimeout`.
 
 Service ``simulator/reset`` (std_srvs/srv/Trigger) starts a new episode at any time.
 After the last of ``episodes`` the node keeps publishing odom and /clock at 1/h wall-clock
@@ -58,14 +67,17 @@ from rclpy.task import Future
 from std_srvs.srv import Trigger
 
 from ...bags.cdr import CdrError, stamped_doubles
+from ...model import contract as topic
+from ...model.enums import Mode
 from ...model.scenario import Scenario, ScenarioError
+from ..frames import declare_frames
 from ..qos import CMD_VEL_QOS
 from ..scenario_params import ScenarioParameters
 from ..spin import Guard, spin_node
 from ..timing import period_stats, timer_period
 from .episode_loop import EpisodeLoop, EpisodeRecord, Outcome
 from .graph_watch import GraphWatch
-from .start_gate import StartGate
+from .start_gate import StartGate, StartTimeout
 from .world_output import WorldOutput
 
 __all__ = ["EpisodeRecord", "SimulatorNode", "main"]
@@ -107,15 +119,17 @@ class SimulatorNode(Node):
         self._guard = Guard()
         self._p = ScenarioParameters(
             self, ("mode", "lockstep_timeout", "command_timeout", "max_linear_speed",
-                   "max_angular_speed", "episodes"),
+                   "max_angular_speed", "episodes", "start_timeout"),
             sections=("stimulus.", "noise.", "vehicle.", "initial_pose", "step", "duration",
                       "seed"),
-            node_keys=("wait_for", "exit_when_done", "publish_clock"),
+            node_keys=("wait_for", "exit_when_done", "publish_clock", "scenario_file",
+                       "publish_tf"),
             on_change=self._on_params)
         rt, nv = self._p.runtime, self._p.node_values
-        self.mode: str = rt["mode"]
+        self.mode = Mode(rt["mode"])
         self.exit_when_done = bool(nv["exit_when_done"])
         self.finished: Future = Future()
+        self.gave_up: Future = Future()  # its result: the StartTimeout (start_timeout)
         self._episode_callbacks: list[Callable[[EpisodeRecord], None]] = []
         self._step_ns = round(self.scenario.step * S_TO_NS)
         self.loop = EpisodeLoop(
@@ -130,15 +144,17 @@ class SimulatorNode(Node):
         self._moving = False
         self._sent_at = 0.0  # steady time the pending pair was sent [s]
         self._held = False
+        self._held_since = 0.0  # steady time the current hold began [s]
         self._idle = None
-        self._out = WorldOutput(self, self.scenario, publish_clock=bool(nv["publish_clock"]))
+        self._out = WorldOutput(self, self.scenario, publish_clock=bool(nv["publish_clock"]),
+                                frames=declare_frames(self), publish_tf=nv["publish_tf"])
         g = self._guard
-        if self.mode == "lockstep":
+        if self.mode == Mode.LOCKSTEP:
             # raw: stamp and twist are read from the CDR bytes (no message objects)
             self._sub_cmd = self.create_subscription(
-                TwistStamped, "cmd_vel_stamped", g(self._on_answer), CMD_VEL_QOS, raw=True)
+                TwistStamped, topic.CMD_VEL_STAMPED, g(self._on_answer), CMD_VEL_QOS, raw=True)
         else:
-            self._sub_cmd = self.create_subscription(Twist, "cmd_vel", g(self._on_cmd),
+            self._sub_cmd = self.create_subscription(Twist, topic.CMD_VEL, g(self._on_cmd),
                                                      CMD_VEL_QOS)
         self.create_service(Trigger, "simulator/reset", g(self._on_reset))
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -146,8 +162,10 @@ class SimulatorNode(Node):
         o = self._out
         self._start = StartGate(
             self, self._watch, nv["wait_for"],
-            [p for p in (o.pub_r, o.pub_l, o.pub_odom, o.pub_clock, o.pub_episode) if p],
-            (self._sub_cmd, o.pub_r, o.pub_l) if self.mode == "lockstep" else None, g)
+            [p for p in (o.pub_r, o.pub_l, o.pub_odom, o.pub_clock, o.pub_episode,
+                         o.tf.pub_tf) if p],
+            (self._sub_cmd, o.pub_r, o.pub_l) if self.mode == Mode.LOCKSTEP else None, g)
+        self._gate_since = time.monotonic()
         self._gate = self.create_timer(0.01, g(self._try_start), clock=self._steady)
         self._graph_timer = self.create_timer(0.5, g(self._check_graph), clock=self._steady)
         self._timer = self.create_timer(self._period(), g(self._on_timer), clock=self._steady)
@@ -160,7 +178,7 @@ class SimulatorNode(Node):
     # ---- configuration ---------------------------------------------------------------
     def _period(self) -> float:
         rt = self._p.runtime
-        if self.mode == "realtime":
+        if self.mode == Mode.REALTIME:
             return timer_period(self.scenario.step)
         return timer_period(min(0.05, 0.25 * float(rt["lockstep_timeout"])))
 
@@ -208,8 +226,19 @@ class SimulatorNode(Node):
                                  doc="Steps taken after a lockstep timeout.")
 
     # ---- start gate ------------------------------------------------------------------
+    @property
+    def start_failure(self) -> StartTimeout | None:
+        """Why the first episode never started (``start_timeout`` expired), else None."""
+        return self.gave_up.result() if self.gave_up.done() else None
+
     def _try_start(self) -> None:
+        if self.gave_up.done():
+            return  # the gate stays (a cancelled gate means "started"); the owner stops us
         why = self._start.blockers()
+        limit = float(self._p.runtime["start_timeout"])
+        if why and limit > 0 and time.monotonic() - self._gate_since >= limit:
+            self._give_up(StartTimeout(self.get_fully_qualified_name(), limit, why))
+            return
         if why:
             self.get_logger().info(f"waiting before the first episode for: {'; '.join(why)}",
                                    throttle_duration_sec=_WARN_EVERY)
@@ -220,7 +249,7 @@ class SimulatorNode(Node):
                 f"{self._start.unconfirmed} reports no ~/ready: starting without knowing that "
                 "its readers see this simulator (its first answer may miss lockstep_timeout)")
         self.get_logger().info(f"starting {self.mode} episodes")
-        if self.mode == "lockstep":
+        if self.mode == Mode.LOCKSTEP:
             self.loop.start()
 
     # ---- graph ------------------------------------------------------------------------
@@ -266,7 +295,7 @@ class SimulatorNode(Node):
         if self.loop.done:
             self.get_logger().info(f"done: {self.loop.episodes_done} episode(s), "
                                    f"{self.loop.steps} steps")
-            if self.mode == "lockstep" and not self.exit_when_done and self._idle is None:
+            if self.mode == Mode.LOCKSTEP and not self.exit_when_done and self._idle is None:
                 # stay alive: odom and /clock at 1/h wall-clock rate until stopped or reset
                 self._idle = self.create_timer(timer_period(self.scenario.step),
                                                self._guard(self.loop.idle), clock=self._steady)
@@ -313,7 +342,7 @@ class SimulatorNode(Node):
 
     def _on_timer(self) -> None:
         loop, now = self.loop, time.monotonic()
-        if self.mode == "realtime":
+        if self.mode == Mode.REALTIME:
             if self._last_tick is not None:
                 self.tick_periods.append(now - self._last_tick)
             self._last_tick = now
@@ -336,8 +365,8 @@ class SimulatorNode(Node):
         if rivals and not self._held:
             self._withhold(f"{self._out.pub_r.topic_name} <- another publisher",
                            "another node publishes this simulator's sensor topics: the "
-                           "controller cannot tell the pairs apart; waiting (no timeout) "
-                           "until it is gone")
+                           "controller cannot tell the pairs apart; waiting until it is gone "
+                           "(at most start_timeout, if > 0)")
         if self._held:
             if not rivals and self._sub_cmd.get_publisher_count() == 1 \
                     and loop.pending_ns is not None:
@@ -345,6 +374,8 @@ class SimulatorNode(Node):
                 self.get_logger().warning("one answerer left: sending the pending pair again")
                 self._sent_at = now
                 self._out.resend()
+            else:
+                self._bound_hold(now)
             return
         if loop.pending_ns is not None and now - self._sent_at > float(
                 self._p.runtime["lockstep_timeout"]):
@@ -356,10 +387,30 @@ class SimulatorNode(Node):
 
     def _withhold(self, what: str, why: str) -> None:
         """Hold the pending pair (no timeout) until one answerer and one publisher are left."""
+        if not self._held:
+            self._held_since = time.monotonic()
         self._held = True
         self.loop.hold()
         self._watch.note({what})
         self.get_logger().error(why, throttle_duration_sec=_WARN_EVERY)
+
+    def _bound_hold(self, now: float) -> None:
+        """Give up once a hold has lasted ``start_timeout`` (> 0), naming the rivals."""
+        limit = float(self._p.runtime["start_timeout"])
+        if limit <= 0 or now - self._held_since < limit or self.gave_up.done():
+            return
+        topics = (self._sub_cmd.topic_name, self._out.pub_r.topic_name,
+                  self._out.pub_l.topic_name)
+        found = {t: self._watch.nodes(t) for t in topics}  # one each when nothing holds
+        rivals = [f"{t} <- {', '.join(nodes)}" for t, nodes in found.items()
+                  if len(nodes) > 1] or [f"one publisher on each of {', '.join(topics)}"]
+        self._give_up(StartTimeout(self.get_fully_qualified_name(), limit, rivals,
+                                   during=f"episode {self.loop.index} step {self.loop.k}"))
+
+    def _give_up(self, failure: StartTimeout) -> None:
+        """Log ``failure`` and complete ``gave_up``: ``main`` exits 1, ``run`` raises it."""
+        self.get_logger().error(str(failure))
+        self.gave_up.set_result(failure)
 
     def _sensor_rivals(self) -> bool:
         """Whether another node publishes sensors/* (a graph query; timer only)."""
@@ -381,10 +432,12 @@ def main(args: list[str] | None = None) -> int:
     """``ros2 run braitenberg_ros simulator [--ros-args --params-file SCENARIO]``.
 
     Returns 0 on a clean stop (SIGINT / SIGTERM) or after the last episode with
-    ``exit_when_done``, 1 if the scenario is invalid (the error, naming the key, is logged).
+    ``exit_when_done``, 1 if the scenario is invalid (the error, naming the key, is logged)
+    or if no episode could start within ``start_timeout`` (the error names each blocker).
     """
     return spin_node(SimulatorNode, args, name="simulator", errors=(ScenarioError,),
-                     until=lambda n: n.finished if n.exit_when_done else None)
+                     until=lambda n: n.finished if n.exit_when_done else None,
+                     failure=lambda n: n.start_failure)
 
 
 if __name__ == "__main__":

@@ -37,10 +37,29 @@ from ..protocol.readiness import report_values, values_say_ready
 from ..qos import STATUS_QOS, qos_compatible
 from .graph_watch import GraphWatch
 
-__all__ = ["READY_GRACE", "StartGate"]
+__all__ = ["READY_GRACE", "StartGate", "StartTimeout"]
 
 #: How long [s] a controller without a ``~/ready`` report is waited for.
 READY_GRACE = 2.0
+
+
+class StartTimeout(RuntimeError):
+    """The simulator waited ``start_timeout`` for the graph and gave up.
+
+    Either the first episode could not start (the gate's blockers), or, ``during`` an
+    episode, answers were withheld that long because several nodes answered or published
+    its sensor topics.  The message names each blocker still there (what the simulator
+    waited for and, where the graph tells, the node holding it); ``blockers`` lists them.
+    """
+
+    def __init__(self, node: str, timeout: float, blockers: Sequence[str], *,
+                 during: str | None = None) -> None:
+        self.blockers = tuple(blockers)
+        what = (f"{during}: answers withheld for" if during
+                else "no episode started within")
+        super().__init__(
+            f"{node}: {what} start_timeout = {timeout:g} s; still waiting for: "
+            f"{'; '.join(self.blockers)} (docs/ros.md, 'When a node fails')")
 
 
 class StartGate:
@@ -137,7 +156,8 @@ class StartGate:
         answerers = self._watch.nodes(sub_cmd.topic_name)
         n = sub_cmd.get_publisher_count()
         if n != 1 or len(answerers) != 1:
-            return [f"one controller on sensors/* and cmd_vel_stamped ({n} answering)"]
+            who = f": {', '.join(answerers)}" if answerers else ""
+            return [f"one controller on sensors/* and {sub_cmd.topic_name} ({n} answering{who})"]
         fq = answerers[0]
         missing = [p.topic_name for p in (pub_r, pub_l)
                    if fq not in self._watch.nodes(p.topic_name, subscribers=True)]
