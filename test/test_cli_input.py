@@ -91,6 +91,36 @@ def test_a_job_that_cannot_fit_says_so_before_it_starts(tmp_path, capsys, caplog
     assert code == 2 and "--paths" in said
 
 
+def test_a_run_whose_bag_cannot_fit_on_the_disk_is_refused(tmp_path, capsys, caplog):
+    import shutil
+
+    from braitenberg_ros.engines.budget import run_bag_bytes
+
+    steps = load_scenario(FIG2A).n_steps
+    assert run_bag_bytes(10**6, steps) > shutil.disk_usage(tmp_path).free  # 1 TB
+    code, said = run_cli(["run", str(FIG2A), "--episodes", str(10**6), "--out",
+                          str(tmp_path / "o")], capsys, caplog)
+    assert code == 2 and "Traceback" not in said, said
+    assert "--episodes 1000000" in said and "GB are free" in said, said
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("step, words", [
+    ("1e-9", ["--step 1e-09", "1e+10 steps", "at most 10000000"]),
+    ("nan", ["--step nan", "positive number of seconds"]),
+    ("-0.01", ["--step", "positive"]),
+])
+def test_theory_with_a_step_that_cannot_fit_is_refused_at_once(tmp_path, capsys, caplog, step,
+                                                               words):
+    """``theory --step 1e-9`` used to end in a 224 GiB allocation traceback."""
+    code, said = run_cli(["theory", str(FIG2A), "--model", "sde", "--closure", "taylor",
+                          "--step", step, "--out", str(tmp_path / "o")], capsys, caplog)
+    assert code == 2 and "Traceback" not in said, said
+    for w in words:
+        assert w in said, (w, said)
+    assert not (tmp_path / "o").exists()
+
+
 @pytest.mark.parametrize("out,phrase", [
     ("/proc/braitenberg-test/o", "cannot write there"),
     ("{tmp}/file/o", "is not a directory"),
@@ -221,3 +251,96 @@ def test_fuzzed_simulate_exits_0_with_the_result_or_2_naming_the_problem(
         assert code == 2, said
         assert any(s in said for s in (str(path), "--", "argument")), said
         assert not (out / "summary.json").exists()
+
+
+STIMULI = {
+    "gaussian": "{type: gaussian, amplitude: 1.0, center: [0.0, 0.0], length: 2.0}",
+    "linear": "{type: linear, gradient: [0.5, 0.0], offset: 0.0}",
+    "constant": "{type: constant, value: 1.0}",
+}
+REPORT_FILES = ("moments.csv", "theory.csv", "summary.json", "trajectories.png", "moments.png",
+                "heading.png")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("duration", [0.02, 0.05, 0.3, 3.0, 60.0])
+@pytest.mark.parametrize("stimulus", sorted(STIMULI))
+def test_simulate_of_short_and_long_runs_writes_every_output(
+        tmp_path: Path, capsys, caplog, stimulus: str, duration: float) -> None:
+    """Two steps to 6 000 steps, every stimulus: all files, summary.json whole, exit 0.
+
+    A 3 s linear gradient (no stationary window: 3 time constants are 3 s) used to end in
+    ``IndexError`` while drawing heading.png, with summary.json never written.
+    """
+    text = FIG2A.read_text()
+    line = next(ln for ln in text.splitlines() if "stimulus:" in ln)
+    scn = tmp_path / "s.yaml"
+    text = text.replace(line, f"    stimulus: {STIMULI[stimulus]}")
+    scn.write_text(text.replace("duration: 10.0", f"duration: {duration!r}"))
+    out = tmp_path / "o"
+    code, said = run_cli(["simulate", str(scn), "--paths", "6", "--keep-paths", "4",
+                          "--workers", "1", "--out", str(out), "--seed", "1"], capsys, caplog)
+    assert code in (0, 1), said  # 1: a closure diverged (said so), never a traceback
+    assert "Traceback" not in said and "not drawn" not in said, said
+    for name in REPORT_FILES:
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, (name, said)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["duration"] == pytest.approx(duration)
+    assert set(REPORT_FILES) <= set(summary["files"])
+
+
+def _dup_scenario(tmp_path: Path) -> Path:
+    path = tmp_path / "dup.yaml"
+    path.write_text(FIG2A.read_text().replace("    seed:", "    step: 0.02\n    seed:"))
+    return path
+
+
+def _sweep_file(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "sweep.yaml"
+    path.write_text(f"scenario: {FIG2A}\npaths: 10\n" + text)
+    return path
+
+
+@pytest.mark.parametrize("case", ["scenario-dup", "sweep-dup", "scenario-fifo", "sweep-fifo",
+                                  "fixed-and-grid"])
+def test_ambiguous_or_blocking_input_is_exit_2_naming_it(tmp_path, capsys, caplog, case):
+    """Exit 2 naming the problem, at once.
+
+    Issue 19: a duplicate key took the last value, a FIFO blocked forever, a key both in
+    fixed and grid was accepted.
+    """
+    import os
+
+    out = str(tmp_path / "o")
+    if case == "scenario-dup":
+        argv, words = ["simulate", str(_dup_scenario(tmp_path)), "--paths", "2", "--out", out], [
+            "key 'step' is given twice", "first at line"]
+    elif case == "sweep-dup":
+        argv, words = ["sweep", str(_sweep_file(tmp_path, "paths: 20\ngrid: {seed: [1]}\n")),
+                       "--out", out], ["line 3: key 'paths' is given twice", "first at line 2"]
+    elif case == "fixed-and-grid":
+        argv, words = ["sweep", str(_sweep_file(
+            tmp_path, "fixed: {noise.sigma0: 0.2}\ngrid: {noise.sigma0: [0.1, 0.3]}\n")),
+            "--out", out], ["'noise.sigma0' is both in 'fixed'", "'grid'"]
+    else:
+        fifo = tmp_path / "fifo.yaml"
+        os.mkfifo(fifo)
+        argv = (["simulate", str(fifo), "--paths", "2", "--out", out] if case == "scenario-fifo"
+                else ["sweep", str(fifo), "--out", out])
+        words = [str(fifo), "FIFO", "not a regular file"]
+    code, said = run_cli(argv, capsys, caplog)
+    assert code == 2 and "Traceback" not in said, said
+    for w in words:
+        assert w in said, (w, said)
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_scenario_without_seed_says_which_seed_simulate_used(tmp_path, capsys, caplog):
+    path = tmp_path / "noseed.yaml"
+    text = FIG2A.read_text()
+    path.write_text("\n".join(ln for ln in text.splitlines() if "seed:" not in ln) + "\n")
+    code, said = run_cli(["simulate", str(path), "--paths", "2", "--no-plots", "--workers", "1",
+                          "--out", str(tmp_path / "o")], capsys, caplog)
+    assert code == 0, said
+    assert "no 'seed' key: seed 0 is used" in said and str(path) in said
+    assert json.loads((tmp_path / "o" / "summary.json").read_text())["seed"] == 0

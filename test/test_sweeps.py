@@ -228,6 +228,12 @@ def test_inline_scenario_and_explicit_points() -> None:
     ({"fixed": {"duration": -1.0}}, ["'fixed'", "'duration'"]),
     ({"fixed": {"mode": "realtime"}}, ["'fixed.mode'", "runtime"]),
     ({"scenario": "nope.yaml"}, ["'scenario'", "nope.yaml"]),
+    ({"fixed": {"noise.sigma0": 0.1}}, ["point 0", "'noise.sigma0'", "both in 'fixed'",
+                                        "'grid'"]),
+    ({"grid": {"noise.sigma0": [0.1 + i / 1e3 for i in range(100)],
+               "connection.a1": [1.0 + i / 1e3 for i in range(100)],
+               "connection.a0": [1.0 + i / 1e3 for i in range(100)]}},
+     ["'grid'", "= 1000000 points", "at most 100000"]),
 ])
 def test_bad_sweeps_exit_2_naming_point_and_key(tmp_path: Path, caplog, change, words) -> None:
     doc = _doc(**change)
@@ -243,3 +249,62 @@ def test_bad_sweeps_exit_2_naming_point_and_key(tmp_path: Path, caplog, change, 
     assert not out.exists()  # nothing computed, nothing written
     with pytest.raises(SweepError):
         parse_sweep(doc, str(path), tmp_path)
+
+
+@pytest.mark.parametrize("change, words", [
+    ({"paths": 10**12}, ["paths 1000000000000", "Dask tasks", "GB of memory", "available"]),
+    ({"paths": 10**9, "fixed": {"duration": 1000.0, "step": 0.001}, "keep_paths": 10**6},
+     ["GB of memory", "available"]),
+])
+def test_sweeps_that_cannot_fit_are_refused_before_anything_starts(
+        tmp_path: Path, caplog, change, words) -> None:
+    """``paths: 1e12`` used to start computing (simulate --paths 1e12 refused at once)."""
+    path = tmp_path / "big.yaml"
+    path.write_text(yaml.safe_dump(_doc(**change)))
+    out = tmp_path / "out"
+    caplog.set_level("INFO")
+    assert main(["sweep", str(path), "--out", str(out), "--workers", "1"]) == 2
+    msg = " ".join(r.getMessage() for r in caplog.records if r.levelname == "ERROR")
+    for w in words:
+        assert w in msg, (w, msg)
+    said = " ".join(r.getMessage() for r in caplog.records)
+    assert "path-steps" in said  # what the job needs, said before refusing it
+    assert not out.exists()
+
+
+@pytest.mark.slow
+def test_a_points_stationary_heading_is_over_all_paths_not_the_kept_ones() -> None:
+    """Issue 19: points.csv had monte_carlo.* from the 500 kept paths, outcomes.* from all."""
+    from braitenberg_ros.sweeps.store import outcome_scalars, render_point
+
+    n, keep = 3 * LEAF, 40
+    spec = parse_sweep(_doc(paths=n, keep_paths=keep, fixed={"duration": 6.0},
+                            grid={"noise.sigma0": [0.3]}), "s.yaml", ROOT)
+    plan = plan_point(spec, spec.points[0])
+    res = merge_tree([simulate_block(plan.scenario, "sde", plan.seed, a, min(a + LEAF, n),
+                                     plan.grid, plan.outcomes, keep) for a in range(0, n, LEAF)])
+    assert res.kept.shape[0] == keep and res.heading.n == n
+    mc = render_point(res, plan, "sde", "numpy").summary["monte_carlo"]
+    out = outcome_scalars(res, plan)
+    assert mc["stationary_wrapped_heading_variance"] == out[
+        "outcomes.stationary_wrapped_heading_variance"]
+    assert mc["stationary_wrapped_heading_variance_se"] == out[
+        "outcomes.stationary_wrapped_heading_variance_se"]
+    assert mc["stationary_paths"] == n
+    assert not any(k.endswith("_kept_paths") for k in mc)
+
+
+@pytest.mark.slow
+def test_simulate_names_a_statistic_of_the_kept_paths_only(tmp_path: Path) -> None:
+    import json
+
+    for paths, keep, name in ((60, 60, "stationary_wrapped_heading_variance"),
+                              (60, 20, "stationary_wrapped_heading_variance_kept_paths")):
+        out = tmp_path / f"o{keep}"
+        assert main(["simulate", str(FIG4A), "--paths", str(paths), "--keep-paths", str(keep),
+                     "--workers", "1", "--no-plots", "--out", str(out)]) == 0
+        mc = json.loads((out / "summary.json").read_text())["monte_carlo"]
+        assert name in mc and f"{name}_se" in mc and mc["stationary_paths"] == keep, mc
+        other = {"stationary_wrapped_heading_variance",
+                 "stationary_wrapped_heading_variance_kept_paths"} - {name}
+        assert not other & set(mc)

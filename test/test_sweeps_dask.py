@@ -67,6 +67,8 @@ def _source_sweep():
 def _arrays(out: Path) -> dict[str, dict[str, np.ndarray]]:
     res = {}
     for d in sorted((out / "points").iterdir()):
+        if d.name.startswith("."):  # damaged copies set aside, temporary directories
+            continue
         with np.load(d / "stats.npz") as z:
             res[d.name] = {k: z[k] for k in z.files}
     return res
@@ -163,6 +165,59 @@ def test_resume_after_an_interruption_computes_only_the_missing_points(
     assert [p["key"] for p in recorded["points"]] == pd.read_csv(out / "points.csv")["key"].tolist()
 
 
+def _flip_byte(f: Path) -> None:
+    data = bytearray(f.read_bytes())
+    data[len(data) // 2] ^= 0x01
+    f.write_bytes(bytes(data))
+
+
+def _truncate(f: Path) -> None:
+    f.write_bytes(f.read_bytes()[: f.stat().st_size // 2])
+
+
+def _alter_value(f: Path) -> None:  # one digit of one number changed, the size kept
+    data = bytearray(f.read_bytes())
+    i = data.index(b"0.", len(data) // 2)
+    data[i] = ord("1")
+    f.write_bytes(bytes(data))
+
+
+DAMAGE = {
+    "stats.npz flipped": ("stats.npz", _flip_byte, "stats.npz does not match its sha256"),
+    "summary.json truncated": ("summary.json", _truncate, "summary.json has"),
+    "moments.csv deleted": ("moments.csv", Path.unlink, "moments.csv is missing"),
+    "theory.csv altered": ("theory.csv", _alter_value, "theory.csv does not match"),
+    "point.json truncated": ("point.json", _truncate, "point.json has"),
+    "checksums.json deleted": ("checksums.json", Path.unlink, "checksums.json is missing"),
+    "stats.npz truncated": ("stats.npz", _truncate, "stats.npz has"),
+    "moments.csv altered": ("moments.csv", _alter_value, "moments.csv does not match"),
+}
+
+
+@pytest.mark.parametrize("kinds", [list(DAMAGE)[:4], list(DAMAGE)[4:]], ids=["a", "b"])
+def test_a_damaged_stored_point_is_recomputed_with_a_warning(
+        tmp_path: Path, reference: Path, two_workers, caplog, kinds) -> None:
+    import shutil
+
+    out = tmp_path / "damaged"
+    shutil.copytree(reference, out)
+    keys = pd.read_csv(reference / "points.csv")["key"].tolist()
+    for key, kind in zip(keys, kinds, strict=True):  # one kind of damage per point
+        name, damage, _ = DAMAGE[kind]
+        damage(out / "points" / key / name)
+    caplog.set_level("WARNING")
+    run = run_sweep(_source_sweep(), out, client=two_workers, plots=False)
+    assert sorted(run.computed) == [0, 1, 2, 3] and run.skipped == []
+    warned = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+    for key, kind in zip(keys, kinds, strict=True):
+        assert any(key in m and DAMAGE[kind][2] in m and "recomputing" in m for m in warned), (
+            kind, key, "\n".join(warned))
+        assert (out / "points" / f".damaged-{key}").is_dir()  # kept aside, not deleted
+    _assert_same_results(out, reference)
+    again = run_sweep(_source_sweep(), out, client=two_workers, plots=False)
+    assert again.computed == [] and again.skipped == [0, 1, 2, 3]
+
+
 def test_the_cli_ships_the_sweep_to_a_running_scheduler(
         tmp_path: Path, reference: Path, two_workers) -> None:
     sweep = tmp_path / "s.yaml"
@@ -187,6 +242,81 @@ def test_unreachable_scheduler_fails_within_seconds(tmp_path: Path, caplog) -> N
     msg = " ".join(r.getMessage() for r in caplog.records if r.levelname == "ERROR")
     assert f"tcp://127.0.0.1:{port}" in msg and "cannot connect" in msg
     assert not out.exists()
+
+
+class _Peers:
+    """Servers on 127.0.0.1 that are not Dask schedulers, each in a daemon thread."""
+
+    @staticmethod
+    def http():
+        import http.server
+        import threading
+
+        srv = http.server.ThreadingHTTPServer(("127.0.0.1", 0),
+                                              http.server.SimpleHTTPRequestHandler)
+        threading.Thread(target=srv.serve_forever, daemon=True).start()
+        return srv, srv.server_address[1]
+
+    @staticmethod
+    def greeter(payload: bytes):
+        """Accept connections and send ``payload`` first (as a scheduler sends its handshake)."""
+        import socketserver
+        import threading
+
+        class Greet(socketserver.BaseRequestHandler):
+            def handle(self) -> None:
+                self.request.sendall(payload)
+                time.sleep(5)
+
+        srv = socketserver.ThreadingTCPServer(("127.0.0.1", 0), Greet)
+        srv.daemon_threads = True
+        threading.Thread(target=srv.serve_forever, daemon=True).start()
+        return srv, srv.server_address[1]
+
+
+@pytest.mark.parametrize("peer", ["http", "huge-frame", "garbage"])
+def test_a_peer_that_is_not_a_scheduler_is_exit_2_within_the_timeout(
+        tmp_path: Path, caplog, peer: str) -> None:
+    """Exit 2 naming the address, within the timeout, for any peer but a scheduler.
+
+    An HTTP server used to run past the timeout; a peer sending 8 0xff bytes made
+    distributed allocate 3 EiB (MemoryError traceback).
+    """
+    if peer == "http":
+        srv, port = _Peers.http()
+    else:
+        srv, port = _Peers.greeter(b"\xff" * 8 if peer == "huge-frame"
+                                   else b"\x10" + b"\x00" * 7 + b"not dask, sixteen")
+    try:
+        out = tmp_path / "o"
+        t0 = time.monotonic()
+        rc = main(["sweep", str(SWEEPS / "gradient_kappa.yaml"), "--out", str(out),
+                   "--scheduler", f"tcp://127.0.0.1:{port}", "--connect-timeout", "1.5"])
+        took = time.monotonic() - t0
+    finally:
+        srv.shutdown()
+    assert rc == 2
+    assert took < 15  # 1.5 s plus the sweep file's validation on a loaded machine
+    msg = " ".join(r.getMessage() for r in caplog.records if r.levelname == "ERROR")
+    assert f"tcp://127.0.0.1:{port}" in msg
+    assert ("not a Dask scheduler" in msg) if peer != "http" else ("HTTP server" in msg), msg
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("value", ["nan", "-1", "0", "inf", "abc"])
+def test_connect_timeout_must_be_finite_and_positive(tmp_path: Path, capsys, value) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["sweep", str(SWEEPS / "gradient_kappa.yaml"), "--out", str(tmp_path / "o"),
+              "--scheduler", "tcp://127.0.0.1:1", "--connect-timeout", value])
+    assert exc.value.code == 2
+    assert "--connect-timeout" in capsys.readouterr().err
+    from braitenberg_ros.sweeps import SweepError
+
+    if value != "abc":
+        with pytest.raises(SweepError, match="finite number of seconds > 0"):
+            run_sweep(_source_sweep(), tmp_path / "o", scheduler="tcp://127.0.0.1:1",
+                      connect_timeout=float(value))
+    assert not (tmp_path / "o").exists()
 
 
 def test_shipped_sweep_agrees_with_separate_simulate_runs(tmp_path: Path) -> None:

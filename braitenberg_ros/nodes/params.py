@@ -52,12 +52,15 @@ from rcl_interfaces.msg import (
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from ..model.params_file import params_files, split_fqn
 from ..model.scenario import (
     RUNTIME_PARAMS,
     Param,
     Scenario,
     ScenarioError,
     load_scenario,
+    node_view_differences,
+    read_scenario_doc,
 )
 
 __all__ = [
@@ -76,6 +79,7 @@ __all__ = [
     "on_default",
     "plain_value",
     "scenario_overrides",
+    "warn_other_view",
 ]
 
 #: Runtime keys by name.
@@ -254,6 +258,26 @@ def declare_string_list(node: Node, name: str, default: list[str], description: 
         name=name, type=ParameterType.PARAMETER_STRING_ARRAY, description=description,
         read_only=True), ignore_override=True)
     return [v for v in value if v] or list(default)
+
+
+def warn_other_view(node: Node) -> None:
+    """Warn (node logger) if this node reads its ``--params-file`` unlike simulate and run.
+
+    The CLI takes the simulator's view of a scenario file; a section for one node only
+    gives this node another scenario (issue 19: a file with only ``/simulator:`` ran the
+    controller on the shipped default).  Nothing is said for a file that cannot be read
+    here (rcl reports it).
+    """
+    fqn = node.get_fully_qualified_name()
+    ns, _ = split_fqn(fqn)
+    for path in params_files(sys.argv):
+        try:
+            message = node_view_differences(read_scenario_doc(path), path, fqn,
+                                            f"{ns.rstrip('/')}/simulator")
+        except (ScenarioError, ValueError):
+            continue
+        if message:
+            node.get_logger().warning(message)
 
 
 def from_scenario_file(node: Node) -> dict[str, Any]:

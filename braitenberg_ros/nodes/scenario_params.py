@@ -37,6 +37,7 @@ from .params import (
     given_overrides,
     on_default,
     plain_value,
+    warn_other_view,
 )
 
 __all__ = ["ScenarioParameters"]
@@ -119,6 +120,7 @@ class ScenarioParameters:
         for key in runtime_keys:
             if key not in RUNTIME_SCHEMA:
                 raise KeyError(f"'{key}' is not a runtime key; known: {sorted(RUNTIME_SCHEMA)}")
+        warn_other_view(node)  # a section for this node only: another scenario than the CLI's
         own = tuple(own)
         self.own_values: dict[str, Any] = declare_node_params(node, own)
         self.string_lists: dict[str, list[str]] = {

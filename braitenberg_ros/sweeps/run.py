@@ -13,7 +13,8 @@ in flight.
 
 Without a scheduler address a ``LocalCluster`` of ``workers`` single-threaded worker
 processes is started on this machine; with one, the client connects to it (and fails
-within ``connect_timeout`` seconds if it cannot).
+within ``connect_timeout`` seconds if it cannot, handshake included, whatever answers on
+the port: :mod:`.connect`).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import fcntl
 import json
 import logging
 import os
+import shutil
 from collections.abc import Callable, Sequence
 from contextlib import ExitStack
 from dataclasses import dataclass, field
@@ -30,9 +32,11 @@ from typing import Any
 
 from .. import __version__
 from ..engines.blocks import LEAF, BlockResult, simulate_block
+from ..engines.budget import check_memory, gigabytes, sweep_needs
 from ..engines.ensemble import resolve_backend
+from .connect import check_timeout, connect_scheduler
 from .spec import SweepError, SweepSpec
-from .store import PointPlan, plan_point, render_point, write_point
+from .store import PointPlan, check_point, plan_point, render_point, write_point
 from .tables import write_tables
 
 __all__ = ["SweepRun", "block_bounds", "default_block_paths", "run_sweep"]
@@ -91,11 +95,7 @@ def _connect(stack: ExitStack, scheduler: str | None, workers: int | None,
     from distributed import Client, LocalCluster
 
     if scheduler:
-        try:
-            client = Client(scheduler, timeout=f"{connect_timeout}s")
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise SweepError(f"--scheduler {scheduler}: cannot connect within {connect_timeout:g} "
-                             f"s ({type(exc).__name__}: {exc})") from None
+        client = connect_scheduler(scheduler, connect_timeout)  # bounded, whoever answers
         stack.callback(client.close)
     else:
         n = workers or len(os.sched_getaffinity(0))
@@ -135,7 +135,68 @@ def _record_sweep(out: Path, spec: SweepSpec, plans: Sequence[PointPlan]) -> Non
 
 
 def _stored(out: Path, plan: PointPlan) -> bool:
-    return (out / "points" / plan.key / "point.json").is_file()
+    """Whether the point is stored intact (its files match its checksums)."""
+    return check_point(out, plan.key) is None
+
+
+def _check_size(spec: SweepSpec, todo: Sequence[PointPlan], out: Path, block_paths: int | None,
+                local_workers: int | None) -> None:
+    """Say what the points still to compute need; refuse (SweepError) what cannot fit here.
+
+    Memory: this process and the scheduler hold every task and every point's time grid
+    (plus, with a LocalCluster, each worker its block and report); disk: the stored points.
+    """
+    if not todo:
+        return
+    steps = max(pl.scenario.n_steps for pl in todo)
+    block = block_paths or spec.block_paths or default_block_paths(spec.paths, 1)
+    needs = sweep_needs(len(todo), spec.paths, steps, spec.record_every,
+                        min(spec.keep_paths, spec.paths), block)
+    log.info("sweep %s: %s", spec.source, needs.describe())
+    here = needs.client_bytes + (local_workers or 0) * needs.worker_bytes
+    what = (f"{spec.source}: {len(todo)} point(s) x paths {spec.paths} x {steps} steps "
+            f"({needs.tasks} Dask tasks)")
+    try:
+        check_memory(here, what, "use fewer points or paths per point, a larger block_paths "
+                     "or record_every, or fewer keep_paths")
+    except MemoryError as exc:
+        raise SweepError(str(exc)) from None
+    probe = out
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    try:
+        free = shutil.disk_usage(probe).free
+    except OSError:
+        return
+    if needs.disk_bytes > free:
+        raise SweepError(f"{what}: the stored points need about {gigabytes(needs.disk_bytes)} "
+                         f"GB on disk and {gigabytes(free)} GB are free under {probe}; use fewer "
+                         "points or a larger record_every")
+
+
+def _set_aside_damaged(out: Path, plans: Sequence[PointPlan]) -> list[PointPlan]:
+    """Return the points to compute; move damaged ones to ``points/.damaged-<key>``, warned.
+
+    A stored point is trusted only if it passes :func:`~.store.check_point`; one that does
+    not (a flipped byte, a truncated, altered or deleted file, no checksums) is kept aside,
+    not deleted, and recomputed.
+    """
+    todo = []
+    for plan in plans:
+        problem = check_point(out, plan.key)
+        if problem is None:
+            continue
+        todo.append(plan)
+        if problem == "absent":
+            continue
+        d = out / "points" / plan.key
+        aside = d.with_name(f".damaged-{plan.key}")
+        if aside.exists():
+            shutil.rmtree(aside, ignore_errors=True)
+        os.rename(d, aside)
+        log.warning("%s: %s stored in %s is damaged: %s; recomputing it (the damaged copy is "
+                    "kept in %s)", out, plan.point.label(), d, problem, aside)
+    return todo
 
 
 def _lock(stack: ExitStack, out_dir: Path) -> None:
@@ -147,8 +208,6 @@ def _lock(stack: ExitStack, out_dir: Path) -> None:
     except BlockingIOError:
         raise SweepError(f"--out {out_dir}: another sweep is writing into it") from None
     for stale in (out_dir / "points").glob(".tmp-*"):  # left by a crash: never complete
-        import shutil
-
         shutil.rmtree(stale, ignore_errors=True)
 
 
@@ -201,16 +260,21 @@ def run_sweep(
     -------
     SweepRun
     """
+    connect_timeout = check_timeout(connect_timeout)
     out = Path(out_dir)
     plans = [plan_point(spec, p) for p in spec.points]
     run = SweepRun(plans)
     backend = resolve_backend(backend, spec.base)
     with ExitStack() as stack:
-        if client is None and any(not _stored(out, pl) for pl in plans):
+        pending = [pl for pl in plans if not _stored(out, pl)]
+        local = None if scheduler or client is not None else (
+            workers or len(os.sched_getaffinity(0)))
+        _check_size(spec, pending, out, block_paths, local)  # before any cluster starts
+        if client is None and pending:
             client = _connect(stack, scheduler, workers, connect_timeout, dashboard)
         _lock(stack, out)  # nothing is created in out_dir before the input is known good
         _record_sweep(out, spec, plans)
-        todo = [pl for pl in plans if not _stored(out, pl)]
+        todo = _set_aside_damaged(out, plans)
         run.skipped = [pl.point.index for pl in plans if pl not in todo]
         if run.skipped:
             log.info("%d of %d points already in %s: skipped", len(run.skipped), len(plans), out)

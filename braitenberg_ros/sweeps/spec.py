@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import logging
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -38,9 +39,12 @@ from ..engines.ensemble import MODELS
 from ..model import ScenarioError, load_scenario, load_untrusted
 from ..model.enums import ModelKind
 from ..model.scenario import RUNTIME_PARAMS, Scenario
+from ..model.yaml_io import read_regular_file
 from ..theory import CLOSURES
 
 __all__ = ["KEYS", "SweepError", "SweepPoint", "SweepSpec", "load_sweep", "parse_sweep"]
+
+log = logging.getLogger(__name__)
 
 #: Allowed top-level keys of a sweep file and what they mean.
 KEYS = {
@@ -59,6 +63,9 @@ KEYS = {
                + " | ".join(CLOSURES) + " (default mixture; summary.json has all of them)",
     "description": "free text",
 }
+
+#: Most points a sweep file may describe (each is validated, planned and stored).
+MAX_POINTS = 100_000
 
 #: Keys of the scenario that a sweep may not vary (the sweep's own seed; node settings).
 _NOT_SWEPT = {"seed"} | {p.key for p in RUNTIME_PARAMS}
@@ -139,12 +146,20 @@ def _point_values(doc: Mapping[str, Any], where: str) -> list[dict[str, Any]]:
             if not isinstance(values, list) or not values:
                 raise SweepError(f"{where}: key 'grid.{key}' = {values!r}: must be a non-empty "
                                  "list of values")
+        count = math.prod(len(v) for v in grid.values())
+        if count > MAX_POINTS:
+            raise SweepError(f"{where}: key 'grid': " + " x ".join(
+                f"{len(v)} ({k})" for k, v in grid.items()) + f" = {count} points: at most "
+                f"{MAX_POINTS} per sweep (split it into several sweeps)")
         keys = list(grid)
         return [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*grid.values())]
     points = doc["points"]
     if not isinstance(points, list) or not points:
         raise SweepError(f"{where}: key 'points' = {points!r}: must be a non-empty list of "
                          "mappings of flat scenario keys")
+    if len(points) > MAX_POINTS:
+        raise SweepError(f"{where}: key 'points': {len(points)} points: at most {MAX_POINTS} "
+                         "per sweep (split it into several sweeps)")
     out = []
     for i, p in enumerate(points):
         if not isinstance(p, Mapping) or not p:
@@ -206,6 +221,8 @@ def parse_sweep(doc: Any, where: str, base_dir: Path) -> SweepSpec:
         raise SweepError(f"{where}: key 'description' = {description!r}: must be a string")
 
     raw = _point_values(doc, where)
+    if len(raw) > 1000:  # about 0.1 ms each: say so rather than sit silent
+        log.info("%s: validating %d points", where, len(raw))
     points: list[SweepPoint] = []
     seen: dict[str, int] = {}
     keys: list[str] = []
@@ -215,6 +232,10 @@ def parse_sweep(doc: Any, where: str, base_dir: Path) -> SweepSpec:
             if not isinstance(key, str) or key in _NOT_SWEPT:
                 raise SweepError(f"{where}: {label}: key '{key}' cannot be swept (the sweep's "
                                  "'seed' and the nodes' runtime keys are fixed per sweep)")
+            if key in fixed:
+                where_set = "'grid'" if "grid" in doc else "'points'"
+                raise SweepError(f"{where}: {label}: key '{key}' is both in 'fixed' "
+                                 f"({fixed[key]!r}) and in {where_set}: give it in one of them")
             if key not in keys:
                 keys.append(key)
         try:
@@ -237,10 +258,9 @@ def parse_sweep(doc: Any, where: str, base_dir: Path) -> SweepSpec:
 def load_sweep(path: str | Path) -> SweepSpec:
     """Read and validate a sweep file (:func:`parse_sweep`)."""
     path = Path(path)
+    data = read_regular_file(path, "sweep file", error=SweepError)  # a FIFO: refused at once
     try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise SweepError(f"{path}: cannot read sweep file: {exc.strerror or exc}") from None
+        text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise SweepError(f"{path}: not UTF-8 text: {exc}") from None
     # the loader of untrusted YAML: bounded, no aliases or tags; PyYAML's safe typing, since
