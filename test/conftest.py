@@ -127,47 +127,107 @@ def config_dir() -> Path:
     return CONFIG
 
 
+# ---- tiers: ``--quick`` is the loop to run between edits (CONTRIBUTING.md "Test") ----
+# ``slow``: more than about 1 s (Monte Carlo at scale, Dask clusters, ROS process stacks,
+# colcon); ``linter``: the static checks (ament_flake8, ament_pep257, mypy, ruff format).
+# The quick tier leaves out ``ros`` too, so it never imports rclpy (test_markers.py checks it).
+
+QUICK = "not slow and not linter and not ros"
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    """Add ``--quick``: only the fast tier (``-m`` is combined with it when given too)."""
+    parser.addoption(
+        "--quick", action="store_true",
+        help=f'run the fast tier only: -m "{QUICK}" (and any -m given)',
+    )
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Turn ``--quick`` into its mark expression, before collection reads ``-m``."""
+    if config.getoption("quick"):
+        given = config.option.markexpr
+        config.option.markexpr = f"({given}) and ({QUICK})" if given else QUICK
+
+
+# Dask leaves a thread behind (``Dask-Offload``) once a cluster has run; from then on the
+# engine's process pools start with ``spawn`` instead of ``fork`` (engines.ensemble,
+# _pool_context), seconds per pool instead of milliseconds.  So the modules that start Dask
+# clusters run last.
+RUN_LAST = ("test_sweeps_dask.py",)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Move the tests that leave threads behind (Dask clusters) to the end of the run."""
+    items.sort(key=lambda item: item.path.name in RUN_LAST)  # stable: order kept otherwise
+
+
 # ---- the ``ros`` marker: ``-m "not ros"`` runs the pure layers without importing rclpy ----
-# A module whose ``pytestmark`` carries ``pytest.mark.ros`` is not even imported when the
-# mark expression deselects ``ros`` (its top-level ``import rclpy`` never runs), and the
-# session fails if rclpy was imported anyway.  test/test_markers.py checks the marks.
+# A module whose ``pytestmark`` carries marks that the ``-m`` expression rejects whatever
+# its tests' other marks (``ros`` under ``-m "not ros"``, ``slow`` under ``--quick``) is not
+# even imported: its top-level ``import rclpy`` (or dask, or a module-level ensemble) never
+# runs.  The session fails if rclpy was imported anyway while ``ros`` is deselected.
+# test/test_markers.py checks the marks.
 
 ROS_MARK = "ros"
 
 
-def _deselects_ros(config: pytest.Config) -> bool:
-    """Whether ``-m`` rejects every test marked ``ros``, whatever its other marks."""
+def _rejects(config: pytest.Config, marks: set[str]) -> bool:
+    """Whether ``-m`` rejects every test that carries ``marks``, whatever its other marks.
+
+    Exact for the mark names the expression mentions: every combination of them is tried.
+    """
     expr = config.option.markexpr
-    if not expr:
+    if not expr or not marks:
         return False
+    import itertools
+    import re
+
     from _pytest.mark.expression import Expression  # pytest's own -m parser
 
     compiled = Expression.compile(expr)
-    only_ros = compiled.evaluate(lambda name, **_: name == ROS_MARK)
-    every_mark = compiled.evaluate(lambda name, **_: True)
-    return not (only_ros or every_mark)
+    names = set(re.findall(r"[\w.:+-]+", expr)) - {"and", "or", "not", "True", "False"}
+    free = sorted(names - marks)
+    for k in range(len(free) + 1):
+        for extra in itertools.combinations(free, k):
+            present = marks | set(extra)
+            if compiled.evaluate(lambda name, present=present, **_: name in present):
+                return False
+    return True
 
 
-def module_is_marked_ros(path: Path) -> bool:
-    """Whether the module assigns a ``pytestmark`` that contains ``pytest.mark.ros``."""
+def _deselects_ros(config: pytest.Config) -> bool:
+    """Whether ``-m`` rejects every test marked ``ros``, whatever its other marks."""
+    return _rejects(config, {ROS_MARK})
+
+
+def module_marks(path: Path) -> set[str]:
+    """Return the ``pytest.mark.NAME`` names in the module's ``pytestmark`` assignment."""
     import ast
 
     tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    found: set[str] = set()
     for node in tree.body:
         if isinstance(node, ast.Assign) and any(
             isinstance(t, ast.Name) and t.id == "pytestmark" for t in node.targets
         ):
             for sub in ast.walk(node.value):
-                if (isinstance(sub, ast.Attribute) and sub.attr == ROS_MARK
-                        and isinstance(sub.value, ast.Attribute) and sub.value.attr == "mark"):
-                    return True
-    return False
+                if (isinstance(sub, ast.Attribute) and isinstance(sub.value, ast.Attribute)
+                        and sub.value.attr == "mark"):
+                    found.add(sub.attr)
+    return found
+
+
+def module_is_marked_ros(path: Path) -> bool:
+    """Whether the module assigns a ``pytestmark`` that contains ``pytest.mark.ros``."""
+    return ROS_MARK in module_marks(path)
 
 
 def pytest_ignore_collect(collection_path: Path, config: pytest.Config) -> bool | None:
-    """Skip importing ROS-only test modules when ``ros`` is deselected."""
+    """Skip importing test modules whose module marks ``-m`` rejects (``ros``, ``slow``)."""
     if (collection_path.suffix == ".py" and collection_path.name.startswith("test_")
-            and _deselects_ros(config) and module_is_marked_ros(collection_path)):
+            and config.option.markexpr
+            and _rejects(config, module_marks(collection_path))):
         return True
     return None
 

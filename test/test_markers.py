@@ -11,6 +11,7 @@ one in its body, or uses a ROS fixture, needs the mark on itself or on its modul
 from __future__ import annotations
 
 import importlib.util
+import json
 import shutil
 import subprocess
 import sys
@@ -141,3 +142,39 @@ def test_not_ros_skips_marked_modules_and_fails_on_a_stray_rclpy_import(tmp_path
     stray = run("-m", "not ros")
     assert stray.returncode == 1, stray.stdout + stray.stderr
     assert "rclpy was imported" in stray.stdout
+
+
+QUICK_CHILD = """
+import json, sys
+import pytest
+
+class Seen:
+    items = []
+
+    def pytest_collection_finish(self, session):
+        Seen.items = [[i.nodeid, sorted({m.name for m in i.iter_markers()})]
+                      for i in session.items]
+
+rc = pytest.main(["--quick", "--collect-only", "-q", "-p", "no:cacheprovider", sys.argv[1]],
+                 plugins=[Seen()])
+print("RESULT " + json.dumps({"rc": int(rc), "rclpy": "rclpy" in sys.modules,
+                              "items": Seen.items}))
+"""
+
+
+@pytest.mark.slow  # a fresh interpreter imports every quick-tier test module
+def test_the_quick_tier_imports_no_rclpy_and_holds_no_slow_linter_or_ros_test() -> None:
+    # Collecting imports each quick-tier module (conftest skips the modules whose marks
+    # --quick rejects); a test body that imports rclpy fails the --quick session itself
+    # (conftest.pytest_sessionfinish), as under -m "not ros".
+    proc = subprocess.run([sys.executable, "-c", QUICK_CHILD, str(HERE)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=600)
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
+    assert lines, proc.stdout[-3000:] + proc.stderr[-3000:]
+    result = json.loads(lines[-1].removeprefix("RESULT "))
+    assert result["rc"] == 0, proc.stdout[-3000:]
+    assert not result["rclpy"], "a quick-tier test module imports rclpy at its top"
+    assert len(result["items"]) > 200
+    wrong = [nodeid for nodeid, marks in result["items"]
+             if {"slow", "linter", "ros"} & set(marks)]
+    assert not wrong, wrong
