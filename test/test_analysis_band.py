@@ -34,6 +34,7 @@ def _test(t, a, b, z, relative=0.0):
                    theory_mean_se=a.mean_se, theory_cov_se=a.cov_se, z=z, relative=relative)
 
 
+@pytest.mark.slow
 def test_exact_theory_leaves_the_band_at_the_nominal_family_wise_rate(fig3_paths):
     t, traj = fig3_paths
     n = traj.shape[2]

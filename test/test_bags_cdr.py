@@ -52,6 +52,7 @@ def odom(sec: int, nsec: int, x: float, y: float, th: float, frame="odom",
     return bytes(TS.serialize_cdr(msg, ODOM))
 
 
+@pytest.mark.slow
 @settings(max_examples=60, deadline=None, derandomize=True)
 @given(
     frames=st.lists(st.tuples(st.text(max_size=9), st.text(max_size=9)), min_size=1, max_size=4),

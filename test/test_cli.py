@@ -21,6 +21,7 @@ ROOT = Path(__file__).resolve().parents[1]
 FIG4A = ROOT / "config" / "fig4a_gradient_up.yaml"
 
 
+@pytest.mark.slow
 def test_simulate_writes_the_contract_outputs(tmp_path: Path) -> None:
     out = tmp_path / "o"
     rc = main(["simulate", str(FIG4A), "--paths", "300", "--model", "sensor", "--seed", "5",

@@ -19,7 +19,9 @@ FIG3 = ROOT / "config" / "fig3_moments.yaml"
 FIG4A = ROOT / "config" / "fig4a_gradient_up.yaml"
 
 
-@pytest.mark.parametrize("closure", ["taylor", "unscented", "mixture"])
+@pytest.mark.parametrize(
+    "closure", ["taylor", "unscented", pytest.param("mixture", marks=pytest.mark.slow)]
+)
 def test_theory_writes_a_row_at_every_step(tmp_path: Path, closure: str) -> None:
     out = tmp_path / "th"
     assert main(["theory", str(FIG3), "--model", "sensor", "--closure", closure,

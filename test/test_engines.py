@@ -51,6 +51,7 @@ def test_path_depends_only_on_seed_and_index() -> None:
     assert np.abs(c.paths[:, -1] - b.paths[:, -1]).min() > 0  # another seed, other noise
 
 
+@pytest.mark.slow
 def test_result_is_independent_of_worker_count() -> None:
     s = FIG3.replace(duration=0.5)
     a = simulate_ensemble(s, 300, "sde", workers=1, batch_size=64)
@@ -136,6 +137,7 @@ def test_sensor_and_sde_models_differ_for_a_gaussian_source() -> None:
     assert np.abs(a.paths[:, -1] - b.paths[:, -1]).max() > 1e-6
 
 
+@pytest.mark.slow
 def test_constant_stimulus_heading_variance_and_mean_position_are_exact() -> None:
     """Var th(t) = 2 F'^2 sigma^2 t / d^2 and E(x + iy) = F e^{i th0} h sum_k e^{-D t_k}."""
     s = constant(duration=2.0, step=0.02)
@@ -158,6 +160,7 @@ def test_constant_stimulus_heading_variance_and_mean_position_are_exact() -> Non
     assert k[-1] == s.n_steps
 
 
+@pytest.mark.slow
 def test_weak_order_one_on_the_exact_constant_stimulus_mean() -> None:
     """|E x_h(T) - E x(T)| = C h + o(h): the exact E x + i E y = F e^{i th0}(1 - e^{-DT})/D."""
     sig, T = 1.0, 2.0
@@ -177,6 +180,7 @@ def test_weak_order_one_on_the_exact_constant_stimulus_mean() -> None:
     assert errs[-1] > 4 * ses[-1]  # the bias is resolved, not noise
 
 
+@pytest.mark.slow
 def test_strong_order_one_half() -> None:
     """E|X_h(T) - X_ref(T)| ~ h^{1/2}: coarse EM against fine EM on the same Brownian paths."""
     s = FIG3.replace(**{"noise.sigma0": 0.8, "duration": 1.0})
@@ -224,6 +228,7 @@ def test_noiseless_models_differ_only_at_order_delta_squared() -> None:
     assert 3.5 < errs[0] / errs[1] < 4.6, errs  # -> 4 as delta -> 0
 
 
+@pytest.mark.slow
 def test_sensor_model_per_sample_noise_scales_as_sigma_over_sqrt_h() -> None:
     """Nonlinear F: E F(S + sigma xi / sqrt h) = F(S) exp(sigma^2 / (2 h scale^2)) exactly.
 

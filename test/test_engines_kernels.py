@@ -147,6 +147,7 @@ def test_numba_paths_depend_only_on_seed_and_index() -> None:
     np.testing.assert_array_equal(a.paths, c.paths)
 
 
+@pytest.mark.slow
 def test_numba_result_is_independent_of_worker_count() -> None:
     s = FIG3.replace(duration=0.5)
     a = simulate_ensemble(s, 3000, "sde", workers=1, backend="numba")  # default batches

@@ -72,6 +72,7 @@ def test_imports_point_down(path: Path) -> None:
             )
 
 
+@pytest.mark.slow
 def test_model_engines_theory_analysis_import_without_rclpy() -> None:
     code = (
         "import sys, braitenberg_ros.model, braitenberg_ros.engines, braitenberg_ros.theory, "

@@ -80,6 +80,7 @@ def _batch(scn, n):
     return simulate_ensemble(scn, n, model="sensor", keep_paths=n, workers=1).paths
 
 
+@pytest.mark.slow
 def test_the_loop_imports_no_rclpy():
     code = ("import sys, braitenberg_ros.nodes.episodes; "
             "assert not any(m.split('.')[0] == 'rclpy' for m in sys.modules), 'rclpy imported'")

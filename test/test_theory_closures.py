@@ -181,6 +181,7 @@ def _band(scn, ens, sol):
                    sol.mean, sol.cov)
 
 
+@pytest.mark.slow
 def test_fig4a_every_closure_stays_in_band_for_the_whole_run():
     ens = simulate_ensemble(FIG4A, 15000, "sde", seed=5)
     for closure in CLOSURES:
@@ -189,6 +190,7 @@ def test_fig4a_every_closure_stays_in_band_for_the_whole_run():
         assert res.time_in_band == pytest.approx(FIG4A.duration)
 
 
+@pytest.mark.slow
 def test_fig3_mixture_outlasts_the_unscented_closure():
     scn = FIG3.replace(duration=6.0)
     ens = simulate_ensemble(scn, 15000, "sensor", seed=3)

@@ -78,6 +78,7 @@ def test_noiseless_limit_is_the_straight_line():
     np.testing.assert_allclose(ct.covariance(t), 0.0, atol=1e-14)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["linear_additive", "exponential_vanishing"])
 def test_against_monte_carlo(kind):
     if kind == "linear_additive":

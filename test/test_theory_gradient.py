@@ -192,6 +192,7 @@ def test_effective_diffusion_against_monte_carlo():
 # ---- exact transient: the circular-moment hierarchy ----------------------------------
 
 
+@pytest.mark.slow
 def test_hierarchy_reaches_von_mises(theory):
     for phi0 in (0.0, 2.0, np.pi):
         m = theory.circular_moments([0.0, 60.0], phi0=phi0, n_max=6)
@@ -202,6 +203,7 @@ def test_hierarchy_reaches_von_mises(theory):
         assert w[0] == pytest.approx(theory.von_mises_wrapped_variance, abs=1e-9)
 
 
+@pytest.mark.slow
 def test_hierarchy_truncation_converged(theory):
     t = np.array([0.05, 0.5, 3.0])
     a = theory.circular_moments(t, 1.0, n_max=10)
@@ -209,6 +211,7 @@ def test_hierarchy_truncation_converged(theory):
     np.testing.assert_allclose(a, b, atol=1e-10)
 
 
+@pytest.mark.slow
 def test_hierarchy_small_t_is_linearised_growth(theory):
     t = np.array([0.01, 0.02, 0.05])
     w = theory.wrapped_variance(t, phi0=0.0)
@@ -217,6 +220,7 @@ def test_hierarchy_small_t_is_linearised_growth(theory):
     np.testing.assert_allclose(w, theory.linearised_variance(t), rtol=2 * theory.D * t.max())
 
 
+@pytest.mark.slow
 def test_small_noise_transient_is_the_sign_corrected_linearisation():
     # sigma_thth_dot = 2 D - 2 k sigma_thth (corrected (15)-(16)): from the up-gradient
     # heading the variance saturates at D/k with time constant 1/(2k).  kappa = 300.
@@ -236,6 +240,7 @@ def test_small_noise_transient_is_the_sign_corrected_linearisation():
     np.testing.assert_allclose(var_about_pi, printed[:2], rtol=0.05)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("phi0", [0.0, 2.0])
 def test_hierarchy_against_monte_carlo(theory, phi0):
     t_rec = [0.5, 1.0, 2.0, 4.0]
@@ -257,6 +262,7 @@ def test_hierarchy_against_monte_carlo(theory, phi0):
             assert abs(est - exact) < 4 * se + 2 * bias + 1e-12, (name, t, est, exact, se, bias)
 
 
+@pytest.mark.slow
 def test_circular_moments_input_checks(theory):
     with pytest.raises(ValueError):
         theory.circular_moments([-1.0])

@@ -240,6 +240,7 @@ def _z_scores(X, Y, mean, cov):
     return zm, np.array(zc)
 
 
+@pytest.mark.slow
 def test_fig3_agrees_with_monte_carlo_early(fig3_mc):
     sc, A, B = fig3_mc
     ms = moment_equations(sc, np.array(T_REC))
@@ -251,6 +252,7 @@ def test_fig3_agrees_with_monte_carlo_early(fig3_mc):
             assert np.all(zc < 4), (t, zc)  # and > 6 SE (cov_xy) by 1.5-2 s
 
 
+@pytest.mark.slow
 def test_fig3_closure_divergence_is_real(fig3_mc):
     # by 3 s the closure (not the sampling) error dominates: > 6 SE in some component.
     # With 4000 paths: ~15 SE in cov_yy, ~13 SE in cov_xy, ~10 SE in cov_ytheta.
@@ -261,6 +263,7 @@ def test_fig3_closure_divergence_is_real(fig3_mc):
     assert np.sum(zc > 6) >= 2, zc
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("factor", [0.0, 1.0])
 def test_trace_factor_one_half_is_required(fig3_mc, factor):
     # The paper's printed mean equation has no 1/2 before tr(H Sigma); dropping the term
@@ -283,6 +286,7 @@ def test_trace_factor_one_half_is_required(fig3_mc, factor):
     assert zm.max() > 6, zm
 
 
+@pytest.mark.slow
 def test_closure_error_shrinks_with_the_noise():
     # the closure neglects O(Sigma^2) terms: its *relative* error in the covariance grows
     # like sigma0^2 (measured ratio ~3.5 per doubling of sigma0).  Compare sigma0 = 0.05

@@ -33,6 +33,7 @@ def fig4a_mc():
     return sc, th, out_a, out_b
 
 
+@pytest.mark.slow
 def test_fig4a_heading_transient(fig4a_mc):
     sc, th, A, B = fig4a_mc
     t = np.array([1.0, 2.0, 10.0])
@@ -49,6 +50,7 @@ def test_fig4a_heading_transient(fig4a_mc):
             assert abs(est - exact) < 4 * se + 2 * abs(est - estb), (tj, est, exact, se)
 
 
+@pytest.mark.slow
 def test_fig4a_stationary_wrapped_variance_is_von_mises_not_eq17(fig4a_mc):
     _sc, th, A, B = fig4a_mc
     times = (6.0, 7.0, 8.0, 9.0, 10.0)  # >= 6 time constants tau = 1 s
@@ -69,6 +71,7 @@ def test_fig4a_stationary_wrapped_variance_is_von_mises_not_eq17(fig4a_mc):
     assert abs(est - th.eq17_variance) > 6 * se + 2 * bias
 
 
+@pytest.mark.slow
 def test_fig4b_turns_round():
     engines = pytest.importorskip("braitenberg_ros.engines")
     sc = load_scenario(CONFIG / "fig4b_gradient_down.yaml").replace(duration=20.0)
