@@ -1,21 +1,30 @@
 # Checks to run before every commit (CONTRIBUTING.md "Lint"): `pre-commit install` once,
 # or `pre-commit run --all-files` by hand.  The same rules as scripts/lint and the linter
 # tests, on the staged files only; scripts/lint and ./scripts/test stay the reference.
-# Keep the ruff rev at the version scripts/setup-venv installs (`.venv/bin/ruff --version`).
+# Every hook runs the venv's tools (scripts/setup-venv installs them, the same versions
+# the tests use), so nothing is downloaded at commit time and no rev drifts from the venv.
 repos:
-  - repo: https://github.com/astral-sh/ruff-pre-commit
-    rev: v0.17.8
-    hooks:
-      - id: ruff-check  # the rules in pyproject.toml [tool.ruff.lint]
-        args: [--fix]
-      - id: ruff-check
-        name: ruff C901 (no function of the package over complexity 15)
-        alias: complexity
-        args: [--select, C901]
-        files: ^braitenberg_ros/
-      - id: ruff-format  # 100 columns, double quotes: pyproject.toml [tool.ruff.format]
   - repo: local
     hooks:
+      - id: ruff-check
+        name: ruff check --fix (pyproject.toml [tool.ruff.lint])
+        entry: .venv/bin/ruff check --fix --force-exclude
+        language: system
+        types_or: [python, pyi]
+        require_serial: true
+      - id: ruff-complexity
+        name: ruff C901 (no function of the package over complexity 15)
+        entry: .venv/bin/ruff check --select C901 --force-exclude
+        language: system
+        files: ^braitenberg_ros/
+        types_or: [python, pyi]
+        require_serial: true
+      - id: ruff-format
+        name: ruff format (100 columns, double quotes; pyproject.toml [tool.ruff.format])
+        entry: .venv/bin/ruff format --force-exclude
+        language: system
+        types_or: [python, pyi]
+        require_serial: true
       - id: spdx-header
         name: SPDX licence line on every Python file
         entry: .venv/bin/python scripts/spdx_headers.py
