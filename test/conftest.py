@@ -150,10 +150,19 @@ def pytest_configure(config: pytest.Config) -> None:
         config.option.markexpr = f"({given}) and ({QUICK})" if given else QUICK
 
 
-# Dask leaves a thread behind (``Dask-Offload``) once a cluster has run; from then on the
-# engine's process pools start with ``spawn`` instead of ``fork`` (engines.ensemble,
-# _pool_context), seconds per pool instead of milliseconds.  So the modules that start Dask
-# clusters run last.
+# The engine's process pools fork only while the process has no other thread
+# (engines.ensemble._pool_context), else they spawn: seconds per pool instead of
+# milliseconds, for every later test.  Two things leave a thread behind: tqdm's monitor
+# (the CLI's progress bars) -- switched off here, it only fixes bars that hang -- and
+# Dask's offload thread once a cluster has run: the modules that start Dask clusters run
+# last.
+try:
+    import tqdm as _tqdm
+except ImportError:  # pragma: no cover - tqdm comes with the package's dependencies
+    pass
+else:
+    _tqdm.tqdm.monitor_interval = 0
+
 RUN_LAST = ("test_sweeps_dask.py",)
 
 
