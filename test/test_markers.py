@@ -118,6 +118,32 @@ def test_fixer_marks_modules_that_import_ros_at_the_top(
     assert unmarked_ros_tests(path) == []
 
 
+@pytest.mark.parametrize(
+    ("expr", "marks", "rejected"),
+    [
+        ("not ros", {"ros"}, True),
+        ("not ros", {"ros", "timeout"}, True),
+        ("not ros", {"slow"}, False),
+        ("not slow and not linter and not ros", {"slow", "timeout"}, True),
+        ("not slow and not linter and not ros", {"skipif"}, False),
+        ("slow", {"ros"}, False),  # a test of the module may be marked slow itself
+        ("ros and not slow", {"ros"}, False),
+        ("ros and not slow", {"slow"}, True),
+        ("(not ros) or slow", {"ros"}, False),
+        ("", {"ros"}, False),
+    ],
+)
+def test_a_module_is_skipped_only_if_every_test_in_it_is_deselected(
+    expr: str, marks: set[str], rejected: bool
+) -> None:
+    import types
+
+    from conftest import _rejects
+
+    config = types.SimpleNamespace(option=types.SimpleNamespace(markexpr=expr))
+    assert _rejects(config, marks) == rejected
+
+
 @pytest.mark.slow
 def test_not_ros_skips_marked_modules_and_fails_on_a_stray_rclpy_import(tmp_path: Path) -> None:
     shutil.copy(HERE / "conftest.py", tmp_path / "conftest.py")
