@@ -101,7 +101,8 @@ def test_the_marker_check_follows_helper_modules(tmp_path: Path, helper: str,
         ("import pytest\nimport rclpy\n\npytestmark = pytest.mark.timeout(60)\n",
          "import pytest\nimport rclpy\n\n"
          "pytestmark = [pytest.mark.ros, pytest.mark.timeout(60)]\n"),
-        ("import pytest\nimport rclpy\n\npytestmark = [pytest.mark.slow, pytest.mark.timeout(6)]\n",
+        ("import pytest\nimport rclpy\n\n"
+         "pytestmark = [pytest.mark.slow, pytest.mark.timeout(6)]\n",
          "import pytest\nimport rclpy\n\n"
          "pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(6)]\n"),
         ("import numpy\n\ndef test_a():\n    pass\n", "import numpy\n\ndef test_a():\n    pass\n"),
