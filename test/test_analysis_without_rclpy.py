@@ -14,7 +14,7 @@ from test_analysis_bag import write_contract_bag
 from braitenberg_ros.engines import simulate_ensemble
 from braitenberg_ros.model import load_scenario
 
-pytestmark = pytest.mark.ros  # test_analysis_bag (its message builders) imports rclpy
+pytestmark = [pytest.mark.ros, pytest.mark.slow]  # test_analysis_bag (message builders): rclpy
 
 BLOCKER = r"""
 import importlib.abc, sys

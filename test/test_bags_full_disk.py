@@ -14,7 +14,7 @@ from conftest import CONFIG
 from braitenberg_ros.engines import simulate_ensemble
 from braitenberg_ros.model import load_scenario
 
-pytestmark = pytest.mark.ros  # bagkit builds its messages with rclpy (test_analysis_bag)
+pytestmark = [pytest.mark.ros, pytest.mark.slow]  # bagkit builds its messages with rclpy
 
 WRITE = r"""
 import resource, sys

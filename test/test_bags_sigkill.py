@@ -30,7 +30,7 @@ from braitenberg_ros.bags import open_bag, recover_bag
 from braitenberg_ros.engines import simulate_ensemble
 from braitenberg_ros.model import load_scenario
 
-pytestmark = [pytest.mark.ros, pytest.mark.timeout(300)]
+pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(300)]
 FLUSH_S = 0.25
 #: Slack for the scheduler on a loaded 2-core machine: the child writes every ~0.2 ms.
 SLACK_S = 0.05

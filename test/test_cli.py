@@ -68,6 +68,7 @@ def test_simulate_refuses_a_non_empty_output_directory(tmp_path: Path, caplog) -
     assert (out / "keep.txt").read_text() == "precious"
 
 
+@pytest.mark.slow
 def test_bad_scenario_exits_2_naming_the_key(tmp_path: Path) -> None:
     bad = tmp_path / "bad.yaml"
     bad.write_text(FIG4A.read_text().replace("sigma0: 0.1", "sigma0: -0.1"))
@@ -80,6 +81,7 @@ def test_bad_scenario_exits_2_naming_the_key(tmp_path: Path) -> None:
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.slow
 def test_console_script_help_explains_every_option() -> None:
     exe = Path(sys.prefix) / "bin" / "braitenberg"
     proc = subprocess.run([str(exe), "simulate", "--help"], capture_output=True, text=True,

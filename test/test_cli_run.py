@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-pytestmark = pytest.mark.ros  # needs rclpy and the ROS message packages
+pytestmark = [pytest.mark.ros, pytest.mark.slow]  # rclpy, message packages; processes
 
 ROOT = Path(__file__).resolve().parents[1]
 EXE = Path(sys.prefix) / "bin" / "braitenberg"

@@ -210,6 +210,7 @@ def test_unknown_or_missing_key_fails_in_process(config_dir, ros_context):
         sim.destroy_node()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("exe", ["simulator", "controller"])
 def test_bad_scenario_file_fails_at_startup(tmp_path, ros_env, exe):
     bad = tmp_path / "bad.yaml"

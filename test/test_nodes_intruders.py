@@ -24,7 +24,7 @@ from braitenberg_ros.nodes.params import scenario_overrides
 from braitenberg_ros.nodes.runner import run
 from braitenberg_ros.nodes.simulator import SimulatorNode
 
-pytestmark = [pytest.mark.ros, pytest.mark.timeout(420)]
+pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(420)]
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "config" / "fig3_moments.yaml"

@@ -33,6 +33,7 @@ def _batch_paths(scenario, n):
     return simulate_ensemble(scenario, n, model="sensor", keep_paths=n, workers=1).paths
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "config, executor",
     [("fig3_moments.yaml", "events"), ("fig3_moments.yaml", "single"),
@@ -264,6 +265,7 @@ def test_odom_twist_covariance_matches_monte_carlo(config_dir, config):
     assert pose_cov[0] > 0 and twist_cov[0] > 0
 
 
+@pytest.mark.slow
 def test_lockstep_waits_for_the_controllers_side_of_discovery(config_dir, ros_context,
                                                               spin_until):
     """The first pair waits for the answering node's subscriptions and its ``~/ready``.

@@ -21,7 +21,7 @@ from rclpy.node import Node
 from braitenberg_ros.nodes.executors import make_executor
 from braitenberg_ros.nodes.qos import EPISODE_QOS
 
-pytestmark = [pytest.mark.ros, pytest.mark.timeout(90)]
+pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(90)]
 
 REPO = Path(__file__).resolve().parents[1]
 EXE = REPO / ".venv" / "lib" / "braitenberg_ros"

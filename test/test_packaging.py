@@ -51,6 +51,7 @@ def test_pip_install_puts_launch_files_and_layout_in_share(shared: str) -> None:
     assert (Path(sys.prefix) / "share" / PKG / shared).is_file()
 
 
+@pytest.mark.slow
 @pytest.mark.ros
 def test_installed_executable_runs_our_node_code(tmp_path: Path) -> None:
     """The resolved wrapper reaches the node's main: a bad params file fails naming the key."""
@@ -79,6 +80,7 @@ def test_package_xml_is_format_3_ament_python_with_dependencies() -> None:
     assert {"ament_flake8", "ament_pep257", "python3-pytest"} <= tests
 
 
+@pytest.mark.slow
 @pytest.mark.ros  # resolves through ament_index_python
 @pytest.mark.timeout(240)
 def test_colcon_build_installs_a_resolvable_package(tmp_path: Path) -> None:

@@ -252,6 +252,7 @@ class _Lockstep:
         self.ex.shutdown()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_signal_finishes_the_bag(sig, config_dir, ros_context, ros_env, tmp_path, spin_until,
                                  start_recorder):
@@ -293,6 +294,7 @@ def test_signal_finishes_the_bag(sig, config_dir, ros_context, ros_env, tmp_path
     assert n["/odom"] >= pub["/odom"] and 0 < n["/clock"]
 
 
+@pytest.mark.slow
 def test_sigkill_then_recover_loses_at_most_the_flush_interval(
     config_dir, ros_context, ros_env, tmp_path, spin_until, start_recorder
 ):
@@ -343,6 +345,7 @@ def test_sigkill_then_recover_loses_at_most_the_flush_interval(
         k * h_ns for k in range(got)]
 
 
+@pytest.mark.slow
 def test_process_finishes_after_n_complete_episodes_in_sim_time(
     config_dir, ros_context, ros_env, tmp_path, spin_until, start_recorder
 ):

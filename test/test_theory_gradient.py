@@ -168,6 +168,7 @@ def test_eq17_is_the_small_noise_limit_not_a_bound():
     assert th.eq17_variance > np.pi**2 / 3 > th.von_mises_wrapped_variance
 
 
+@pytest.mark.slow
 def test_effective_diffusion_against_monte_carlo():
     # Lifson-Jackson D / I0(kappa)^2: long-run growth of the *unwrapped* heading variance.
     th = _theory(kappa=1.0, k=1.0)
