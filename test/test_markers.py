@@ -11,6 +11,7 @@ one in its body, or uses a ROS fixture, needs the mark on itself or on its modul
 from __future__ import annotations
 
 import importlib.util
+import json
 import shutil
 import subprocess
 import sys
@@ -101,7 +102,8 @@ def test_the_marker_check_follows_helper_modules(tmp_path: Path, helper: str,
         ("import pytest\nimport rclpy\n\npytestmark = pytest.mark.timeout(60)\n",
          "import pytest\nimport rclpy\n\n"
          "pytestmark = [pytest.mark.ros, pytest.mark.timeout(60)]\n"),
-        ("import pytest\nimport rclpy\n\npytestmark = [pytest.mark.slow, pytest.mark.timeout(6)]\n",
+        ("import pytest\nimport rclpy\n\n"
+         "pytestmark = [pytest.mark.slow, pytest.mark.timeout(6)]\n",
          "import pytest\nimport rclpy\n\n"
          "pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(6)]\n"),
         ("import numpy\n\ndef test_a():\n    pass\n", "import numpy\n\ndef test_a():\n    pass\n"),
@@ -116,6 +118,32 @@ def test_fixer_marks_modules_that_import_ros_at_the_top(
     assert ros_marks.add_module_mark(path) == (before != after)
     assert path.read_text(encoding="utf-8") == after
     assert unmarked_ros_tests(path) == []
+
+
+@pytest.mark.parametrize(
+    ("expr", "marks", "rejected"),
+    [
+        ("not ros", {"ros"}, True),
+        ("not ros", {"ros", "timeout"}, True),
+        ("not ros", {"slow"}, False),
+        ("not slow and not linter and not ros", {"slow", "timeout"}, True),
+        ("not slow and not linter and not ros", {"skipif"}, False),
+        ("slow", {"ros"}, False),  # a test of the module may be marked slow itself
+        ("ros and not slow", {"ros"}, False),
+        ("ros and not slow", {"slow"}, True),
+        ("(not ros) or slow", {"ros"}, False),
+        ("", {"ros"}, False),
+    ],
+)
+def test_a_module_is_skipped_only_if_every_test_in_it_is_deselected(
+    expr: str, marks: set[str], rejected: bool
+) -> None:
+    import types
+
+    from conftest import _rejects
+
+    config = types.SimpleNamespace(option=types.SimpleNamespace(markexpr=expr))
+    assert _rejects(config, marks) == rejected
 
 
 @pytest.mark.slow
@@ -142,3 +170,39 @@ def test_not_ros_skips_marked_modules_and_fails_on_a_stray_rclpy_import(tmp_path
     stray = run("-m", "not ros")
     assert stray.returncode == 1, stray.stdout + stray.stderr
     assert "rclpy was imported" in stray.stdout
+
+
+QUICK_CHILD = """
+import json, sys
+import pytest
+
+class Seen:
+    items = []
+
+    def pytest_collection_finish(self, session):
+        Seen.items = [[i.nodeid, sorted({m.name for m in i.iter_markers()})]
+                      for i in session.items]
+
+rc = pytest.main(["--quick", "--collect-only", "-q", "-p", "no:cacheprovider", sys.argv[1]],
+                 plugins=[Seen()])
+print("RESULT " + json.dumps({"rc": int(rc), "rclpy": "rclpy" in sys.modules,
+                              "items": Seen.items}))
+"""
+
+
+@pytest.mark.slow  # a fresh interpreter imports every quick-tier test module
+def test_the_quick_tier_imports_no_rclpy_and_holds_no_slow_linter_or_ros_test() -> None:
+    # Collecting imports each quick-tier module (conftest skips the modules whose marks
+    # --quick rejects); a test body that imports rclpy fails the --quick session itself
+    # (conftest.pytest_sessionfinish), as under -m "not ros".
+    proc = subprocess.run([sys.executable, "-c", QUICK_CHILD, str(HERE)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=600)
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
+    assert lines, proc.stdout[-3000:] + proc.stderr[-3000:]
+    result = json.loads(lines[-1].removeprefix("RESULT "))
+    assert result["rc"] == 0, proc.stdout[-3000:]
+    assert not result["rclpy"], "a quick-tier test module imports rclpy at its top"
+    assert len(result["items"]) > 200
+    wrong = [nodeid for nodeid, marks in result["items"]
+             if {"slow", "linter", "ros"} & set(marks)]
+    assert not wrong, wrong
