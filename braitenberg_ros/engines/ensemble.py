@@ -1,11 +1,12 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Ensembles of vehicle 3a (SDE model and sensor model): batches of paths on a process pool.
+"""Ensembles of vehicle 3a (SDE model and sensor model): batches of paths on a pool of workers.
 
 Paths are simulated in batches (:mod:`.batches`) (a batch axis, as in diffrax); each batch draws the
 noise of its paths from their own streams (:func:`braitenberg_ros.model.rng.stream`,
 ``(seed, i)`` alone determines path ``i``), steps all of them together and reduces its
 trajectory to :class:`EnsembleStats` as it goes, so memory does not grow with the
-number of paths.  Batches run on a process pool (``workers``); they are merged in
+number of paths.  Batches run on a pool of ``workers`` threads (numba backend) or
+processes (numpy backend); they are merged in
 batch order (Chan's update), so the result does not depend on the number of workers.
 
 Two backends compute the same thing (``backend``): ``"numba"`` (default when
@@ -195,6 +196,21 @@ def _pool_context() -> mp.context.BaseContext:
     return mp.get_context("spawn")
 
 
+def _pool(backend: str, workers: int) -> cf.Executor:
+    """Threads for the numba backend, processes for the numpy one.
+
+    The numba kernels and draws release the GIL (``nogil``) for the whole of a chunk of
+    paths (~1 ms), so ``workers`` threads of one process run the batches in parallel
+    without the ~80-170 ms a process pool takes to fork its workers and shut them down
+    (measured on the 2-core development machine under load; the Fig. 3 run of 15 000
+    paths takes ~0.2 s on two cores).  The numpy backend steps batches in small numpy
+    operations that hold the GIL between them, so it keeps a process pool.
+    """
+    if backend == Backend.NUMBA:
+        return cf.ThreadPoolExecutor(max_workers=workers)
+    return cf.ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context())
+
+
 def simulate_ensemble(
     scenario: Scenario,
     n_paths: int,
@@ -226,8 +242,9 @@ def simulate_ensemble(
     keep_paths : int
         Return the first ``keep_paths`` trajectories too (for plots and tests).
     workers : int, optional
-        Processes; default: the CPUs available, at most the number of batches.
-        ``1`` runs in this process.  The result does not depend on it.
+        Threads of this process (numba backend, whose kernels release the GIL) or
+        processes (numpy backend); default: the CPUs available, at most the number of
+        batches.  ``1`` runs in the calling thread.  The result does not depend on it.
     batch_size : int, optional
         Paths per batch.  Default: ceil(n_paths / 2048) nearly equal batches, a multiple
         of 4 of them when more than one (so that the workers finish together).  Memory per
@@ -295,13 +312,12 @@ def simulate_ensemble(
     if noise is not None:
         args = [(*a_, noise) for a_ in args]
     if backend == "numba":
-        _warm_up(model)  # compiled once here; forked workers inherit it
+        _warm_up(model)  # compiled (or loaded) once, before the worker threads call it
     if workers == 1:
         for a_ in args:
             absorb(run(*a_), a_[4] - a_[3])
     else:
-        ctx = _pool_context()
-        with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        with _pool(backend, workers) as pool:
             futures = [pool.submit(run, *a_) for a_ in args]
             for a_, fut in zip(args, futures, strict=True):  # merge in batch order: deterministic
                 absorb(fut.result(), a_[4] - a_[3])
