@@ -183,7 +183,7 @@ def test_long_runs_cross_several_noise_blocks(monkeypatch: pytest.MonkeyPatch) -
     from braitenberg_ros.engines import batches
 
     monkeypatch.setattr(batches, "KERNEL_MAX_BLOCK", 50)
-    monkeypatch.setattr(batches, "KERNEL_CHUNK_BYTES", 16 * 50 * 4)  # chunks of 4 paths
+    monkeypatch.setattr(batches, "KERNEL_CHUNK_PATHS", 4)
     s = FIG3.replace(duration=2.0)
     kw = {"keep_paths": 9, "workers": 1, "record_every": 7}
     a = simulate_ensemble(s, 9, "sde", backend="numpy", **kw)

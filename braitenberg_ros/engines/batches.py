@@ -29,7 +29,7 @@ from ..model.scenario import Scenario
 from .stats import EnsembleStats
 from .streams import BatchStreams
 
-__all__ = ["KERNEL_CHUNK_BYTES", "KERNEL_MAX_BLOCK", "NOISE_BLOCK", "Goal", "Leaf", "run_batch",
+__all__ = ["KERNEL_CHUNK_PATHS", "KERNEL_MAX_BLOCK", "NOISE_BLOCK", "Goal", "Leaf", "run_batch",
            "run_leaves"]
 
 _STEPS = {ModelKind.SDE: sde_step, ModelKind.SENSOR: sensor_step}
@@ -107,22 +107,25 @@ def _run_batch(
     return stats, kept
 
 
-#: Noise buffer of one chunk of paths (2 normals per path and step), bytes: it stays in
-#: the L2 cache between the generator writing it and the kernel reading it.
-KERNEL_CHUNK_BYTES = 2**20
-#: At most this many steps per noise block (bounds the chunk for long runs).
-KERNEL_MAX_BLOCK = 8192
+#: Paths per chunk the kernel steps together: its per-path columns (state, sines, the
+#: PCG64 states, the step's normals and intermediates, ~30 doubles a path) stay in the
+#: L1 cache, and the record's sums over the paths are long enough to vectorise.
+KERNEL_CHUNK_PATHS = 128
+#: At most this many steps per kernel call (bounds the buffer of normals where they are
+#: drawn through numpy: 16 C K bytes).
+KERNEL_MAX_BLOCK = 4096
 
 
 def _chunking(n_paths: int, n_steps: int) -> tuple[int, int]:
     """Return (steps per block K, paths per chunk C) of the numba backend.
 
-    A chunk's normals (16 C K bytes) should fit in :data:`KERNEL_CHUNK_BYTES`; long
-    blocks, as the draws cost ~4 us of Python per path and block where they fall back to
-    numpy (:mod:`.pcg64_normals`), and one compiled call per chunk otherwise.
+    The kernel draws each chunk's normals as it steps (:func:`.pcg64_normals.draw_step`),
+    so the blocks are long: one compiled call per chunk and block.  Where the draws fall
+    back to numpy (~4 us of Python per path and block) the block's normals are drawn
+    into a buffer first.
     """
     K = max(1, min(n_steps, KERNEL_MAX_BLOCK))
-    C = max(1, min(n_paths, KERNEL_CHUNK_BYTES // (16 * K)))
+    C = max(1, min(n_paths, KERNEL_CHUNK_PATHS))
     return K, C
 
 
@@ -139,10 +142,10 @@ def _run_batch_numba(
 
     Each path's normals are those of ``stream(seed, i)``, as in the numpy backend
     (block by block, right then left per step; the generator states are computed in bulk
-    by :class:`.streams.BatchStreams`, the normals drawn for a whole chunk per call, both
-    bit-identical), so path i depends on (seed, i) alone.
-    Per time block, chunks of C paths draw their normals into a cache-sized buffer and
-    the kernel steps them through the block, adding each grid state into the batch's
+    by :class:`.streams.BatchStreams` and the normals drawn by the kernel from them step
+    by step, both bit-identical), so path i depends on (seed, i) alone.
+    Per time block, the kernel steps chunks of C paths through the block, drawing their
+    normals as it goes and adding each grid state into the batch's
     shifted sums (:func:`.kernels.block_stats`); nothing of size (paths x times) is
     stored except the kept paths.
     """
@@ -200,7 +203,8 @@ def _run_leaves_numba(
     K = _chunking(1, n_steps)[0]  # the steps per block do not depend on the paths
     sizes = [_chunking(b - a, n_steps)[1] for a, b in bounds]
     gens = BatchStreams(seed, start, stop)  # = stream(seed, i), i in start..stop-1
-    raw = np.empty((max(sizes), K, 2))
+    fast = gens.states(0, 0) is not None  # the kernel draws the normals itself
+    raw = np.empty((max(sizes), K, 2) if not fast else (0, 0, 2))
     state = np.empty((n, 3))
     state[:] = scenario.initial_pose
     T = len(grid)
@@ -221,9 +225,12 @@ def _run_leaves_numba(
             C = sizes[m]
             for a in range(lo, hi_, C):
                 b = min(a + C, hi_)
-                if kk:
-                    gens.fill_chunk(a, b, raw, kk, last)
-                kernels.run_block(model, p, h, state[a:b], raw[: b - a], kk, rec_at, g0,
+                noise = gens.states(a, b)
+                if noise is None:
+                    if kk:
+                        gens.fill_chunk(a, b, raw, kk, last)
+                    noise = raw[: b - a]
+                kernels.run_block(model, p, h, state[a:b], noise, kk, rec_at, g0,
                                   ref[m], acc[m], kept[m][a - lo : min(b - lo, n_keep[m])],
                                   a == lo, (gvec, hit[a:b], late, phi2[a:b]))
     return [Leaf(kernels.block_stats(b - a, ref[m], acc[m]), kept[m] if n_keep[m] else None,

@@ -21,10 +21,12 @@ branch-free loops over the paths (SIMD), using the polynomial exp and sincos of
   x -/+ (delta/2) e_p, wheel speeds v_k = F(s_k) (m/s), twist v = (v_r + v_l)/2,
   omega = (v_r - v_l)/d held for the step: x' = x + v cos th h, ..., th' = th + omega h.
 
-The model objects arrive as :class:`.kernel_params.KernelParams`.  The noise is *not*
-drawn here: the engine draws each path's normals from its own stream (the
-reproducibility contract) and passes them in, shape (B, K, 2), [..., 0] right and
-[..., 1] left.
+The model objects arrive as :class:`.kernel_params.KernelParams`.  Each path's normals
+come from its own stream (the reproducibility contract): the kernel draws them step by
+step from the paths' PCG64 states (:func:`.pcg64_normals.draw_step`, numpy's PCG64 and
+ziggurat compiled), so no buffer of normals is written and read back; or, where those
+compiled draws failed their import check, the engine passes numpy's normals in, shape
+(B, K, 2), [..., 0] right and [..., 1] left.
 
 The accumulator row of a grid time (``acc``, :data:`ACC_WIDTH` columns) holds, with
 d = state - ref (ref: the batch's first path at that time, a shift close to the data):
@@ -45,6 +47,7 @@ from . import stats_compiled  # noqa: F401  (registers the compiled shift_sums)
 from .fastmath import HAVE_NUMBA, vexp, vsincos
 from .goal_scan import scan_goal
 from .kernel_params import MODEL_CODES, KernelParams, kernel_params
+from .pcg64_normals import draw_step
 from .stats import EnsembleStats, fast_shift_sums
 
 __all__ = ["ACC_WIDTH", "HAVE_NUMBA", "KernelParams", "block_stats", "kernel_params",
@@ -68,7 +71,7 @@ def run_block(
     p: KernelParams,
     h: float,
     state: NDArray[np.float64],
-    xi: NDArray[np.float64],
+    noise: NDArray[np.float64] | NDArray[np.uint64],
     kk: int,
     rec_at: NDArray[np.int64],
     row0: int,
@@ -92,8 +95,12 @@ def run_block(
     state : float64 array (B, 3)
         (x [m], y [m], theta [rad]) at the start of the block; overwritten with the state
         after ``kk`` steps.
-    xi : float64 array (B, >= kk, 2)
-        Standard normals, [j, k, 0] right and [j, k, 1] left sensor of path j at step k.
+    noise : float64 array (B, >= kk, 2), or uint64 array (B, 4)
+        Either the standard normals, [j, k, 0] right and [j, k, 1] left sensor of path j
+        at step k; or the paths' PCG64 states (:func:`.pcg64_normals.state_array`), from
+        which the kernel draws each step's two normals as it steps the paths
+        (:func:`.pcg64_normals.draw_step`: the same numbers as
+        :func:`.pcg64_normals.fill_chunk`), advancing them in place.
     kk : int
         Steps to take.
     rec_at : int64 array (R,)
@@ -113,12 +120,21 @@ def run_block(
         ``goal_vector(...)``, first-passage rows (B,), late rows (T,), late phi^2 sums (B,).
     """
     g = goal if goal is not None else _NO_GOAL
+    n = state.shape[0]
+    if noise.dtype == np.uint64:
+        if noise.shape != (n, 4) or not noise.flags.c_contiguous:
+            raise ValueError(f"PCG64 states of shape {noise.shape}: need ({n}, 4), C order")
+        words, xi = noise, np.empty((0, 2, n))
+    else:  # (B, K, 2) -> (K, 2, B): each step's normals contiguous over the paths
+        words, xi = _NO_WORDS, np.ascontiguousarray(noise[:n, :kk].transpose(1, 2, 0))
     _run_block_jit(MODEL_CODES[model], p.stim_kind, p.stim_par, p.conn_kind, p.conn_par,
                    p.noise_kind, p.noise_par, p.wheelbase, p.sensor_separation, float(h),
-                   state, xi, int(kk), rec_at, int(row0), ref, acc, kept, bool(first), *g)
+                   state, words, xi, int(kk), rec_at, int(row0), ref, acc, kept, bool(first),
+                   *g)
 
 
 _NO_GOAL = (np.zeros(4), np.empty(0, np.int64), np.zeros(1, np.bool_), np.empty(0))
+_NO_WORDS = np.empty((0, 4), np.uint64)
 
 
 def block_stats(n: int, ref: NDArray[np.float64], acc: NDArray[np.float64]) -> EnsembleStats:
@@ -262,10 +278,18 @@ def _v_record(row, x, y, th, c, s, ref, acc, kept, first):  # type: ignore[no-un
 
 
 def _run_block(model, stim_kind, stim_par, conn_kind, conn_par, noise_kind, noise_par,
-               d, delta, h, state, xi, kk, rec_at, row0, ref, acc, kept, first, goal, hit,
-               late, phi2):
+               d, delta, h, state, words, xi, kk, rec_at, row0, ref, acc, kept, first, goal,
+               hit, late, phi2):
     n = state.shape[0]
     n_rec = rec_at.shape[0]
+    draw = words.shape[0] > 0  # draw the normals here (else read them from xi)
+    sh = words[:, 0].copy()
+    sl = words[:, 1].copy()
+    ih = words[:, 2].copy()
+    il = words[:, 3].copy()
+    hits = np.zeros(2, np.int64)
+    xi_r = np.empty(n)  # this step's normals, right and left
+    xi_l = np.empty(n)
     rh = math.sqrt(h)
     inv = 1.0 / math.sqrt(h)
     half = 0.5 * delta
@@ -300,17 +324,26 @@ def _run_block(model, stim_kind, stim_par, conn_kind, conn_par, noise_kind, nois
     v_l = np.empty(n)
     g = 0
     for k in range(kk + 1):
+        rec = g < n_rec and rec_at[g] == k
+        if k == kk and not rec:
+            break
         for j in range(n):
             sn, cs = vsincos(th[j])
             s[j] = sn
             c[j] = cs
-        if g < n_rec and rec_at[g] == k:
+        if rec:
             _v_record(row0 + g, x, y, th, c, s, ref, acc, kept, first)
             if hit.shape[0] or phi2.shape[0]:
                 scan_goal(row0 + g, x, y, th, goal, hit, late, phi2)
             g += 1
         if k == kk:
             break
+        if draw:
+            draw_step(sh, sl, ih, il, xi_r, xi_l, hits)
+        else:
+            for j in range(n):
+                xi_r[j] = xi[k, 0, j]
+                xi_l[j] = xi[k, 1, j]
         if model == 0:
             _v_stim(stim_kind, stim_par, x, y, S, gx, gy, True)
             if conn_kind == 0:
@@ -338,8 +371,8 @@ def _run_block(model, stim_kind, stim_par, conn_kind, conn_par, noise_kind, nois
                 D1 = dF[j] * sig[j]
                 D2 = half * q * (d2F[j] * sig[j] + dF[j] * dsig[j])
                 w = w_fac * dF[j] * q
-                a = (D1 - D2) * xi[j, k, 0] * rh
-                b = (D1 + D2) * xi[j, k, 1] * rh
+                a = (D1 - D2) * xi_r[j] * rh
+                b = (D1 + D2) * xi_l[j] * rh
                 along = F[j] * h + 0.5 * (a + b)
                 x[j] = x[j] + along * c[j]
                 y[j] = y[j] + along * s[j]
@@ -357,8 +390,8 @@ def _run_block(model, stim_kind, stim_par, conn_kind, conn_par, noise_kind, nois
             _v_sigma(noise_kind, sg0, s_zero, s_r, sig_r)
             _v_sigma(noise_kind, sg0, s_zero, s_l, sig_l)
             for j in range(n):  # readings: S(x_k) + sigma_k xi_k / sqrt(h)
-                s_r[j] = s_r[j] + sig_r[j] * inv * xi[j, k, 0]
-                s_l[j] = s_l[j] + sig_l[j] * inv * xi[j, k, 1]
+                s_r[j] = s_r[j] + sig_r[j] * inv * xi_r[j]
+                s_l[j] = s_l[j] + sig_l[j] * inv * xi_l[j]
             if conn_kind == 0:
                 a1 = p1
                 for j in range(n):
@@ -379,6 +412,10 @@ def _run_block(model, stim_kind, stim_par, conn_kind, conn_par, noise_kind, nois
         state[j, 0] = x[j]
         state[j, 1] = y[j]
         state[j, 2] = th[j]
+    if draw:
+        for j in range(n):
+            words[j, 0] = sh[j]
+            words[j, 1] = sl[j]
 
 
 if HAVE_NUMBA:

@@ -51,7 +51,7 @@ from numpy.typing import NDArray
 from ..model.rng import stream
 from .fastmath import HAVE_NUMBA
 
-__all__ = ["FAST_NORMALS", "fill_chunk", "state_array"]
+__all__ = ["FAST_NORMALS", "draw_step", "fill_chunk", "state_array"]
 
 _log = logging.getLogger(__name__)
 
@@ -137,6 +137,20 @@ def fill_chunk(states: NDArray[np.uint64], raw: NDArray[np.float64], kk: int, a:
     return int(wedge), int(tail)
 
 
+def draw_step(sh, sl, ih, il, xr, xl, hits):  # type: ignore[no-untyped-def]
+    """One step's two normals of each path of a chunk, from states held as columns.
+
+    For each path j: ``xr[j]``, then ``xl[j]``, the next two normals of the PCG64 stream
+    whose 128-bit state is (``sh[j]``, ``sl[j]``) and increment (``ih[j]``, ``il[j]``)
+    (uint64 arrays; the state is advanced in place): the numbers of
+    :func:`fill_chunk` for one step, so the kernels draw each path's stream as they step
+    it (:mod:`.kernels`) instead of reading a buffer of normals.  ``hits`` (int64, 2)
+    counts the wedge and tail branches.  Compiled and inlined into its caller; without
+    the tables it raises (the engine then draws through numpy, :data:`FAST_NORMALS`).
+    """
+    raise RuntimeError("fast normals unavailable (see pcg64_normals.FAST_NORMALS)")
+
+
 _TABLES = _tables() if HAVE_NUMBA else None
 
 if HAVE_NUMBA and _TABLES is not None:
@@ -204,6 +218,17 @@ if HAVE_NUMBA and _TABLES is not None:
                 if f < math.exp(-0.5 * x * x):
                     return sh, sl, x
 
+    @_inl
+    def draw_step(sh, sl, ih, il, xr, xl, hits):  # type: ignore[no-untyped-def]  # noqa: F811
+        """Draw one step of each path (compiled; the stub above documents it)."""
+        for j in range(sh.shape[0]):  # paths are independent chains: they overlap in the core
+            h, lo, v = _normal(sh[j], sl[j], ih[j], il[j], hits)
+            xr[j] = v
+            h, lo, v = _normal(h, lo, ih[j], il[j], hits)
+            xl[j] = v
+            sh[j] = h
+            sl[j] = lo
+
     @_jit
     def _fill_chunk_jit(states, raw, kk, a, b):  # type: ignore[no-untyped-def]
         hits = np.zeros(2, dtype=np.int64)
@@ -220,6 +245,22 @@ if HAVE_NUMBA and _TABLES is not None:
         return hits[0], hits[1]
 
 
+    @_jit
+    def _steps_jit(states, out, hits):  # type: ignore[no-untyped-def]
+        """``out[j, k]`` = step k's pair of path j through :func:`draw_step` (the check)."""
+        sh, sl = states[:, 0].copy(), states[:, 1].copy()
+        ih, il = states[:, 2].copy(), states[:, 3].copy()
+        xr, xl = np.empty(sh.shape[0]), np.empty(sh.shape[0])
+        for k in range(out.shape[1]):
+            draw_step(sh, sl, ih, il, xr, xl, hits)
+            out[:, k, 0] = xr
+            out[:, k, 1] = xl
+elif HAVE_NUMBA:  # pragma: no cover - numba without numpy's ziggurat tables
+    import numba as _nb
+
+    draw_step = _nb.njit(inline="always")(draw_step)
+
+
 #: Draws and tables of the import check: (seed, index, steps) and the steps per block.
 _CHECK_CASES = ((0, 0, 25_000), (7, 1, 25_000), (2**63 - 25, 2**32 - 1, 25_000),
                 (3, 12345, 25_000))
@@ -227,15 +268,18 @@ _CHECK_SPLITS = (6, 7)
 
 
 def _self_check() -> bool:
-    """Whether :func:`fill_chunk` equals ``stream(seed, i).standard_normal`` (see above).
+    """Whether :func:`fill_chunk` and :func:`draw_step` equal ``stream(seed, i).standard_normal``.
 
-    200 000 normals of 4 streams, each drawn in blocks of 6, 7 and the remaining steps;
-    the wedge and the tail branch must both have been taken.
+    200 000 normals of 4 streams, each drawn in blocks of 6, 7 and the remaining steps,
+    and again with the 4 streams stepped together by :func:`draw_step`; the wedge and
+    the tail branch must both have been taken (as often by both).
     """
     if _TABLES is None or not HAVE_NUMBA:
         return False
     try:
         hits = [0, 0]
+        refs: list[NDArray[np.float64]] = []
+        starts = []
         for seed, i, n in _CHECK_CASES:
             gen = stream(seed, i)
             pcg = gen.bit_generator.state["state"]
@@ -249,7 +293,14 @@ def _self_check() -> bool:
                 hits[1] += t
             if not np.array_equal(np.concatenate(got, axis=1)[0], ref):
                 return False
-        return hits[0] > 0 and hits[1] > 0
+            refs.append(ref)
+            starts.append(state_array([(pcg["state"], pcg["inc"])])[0])
+        steps = np.empty((len(refs), _CHECK_CASES[0][2], 2))  # all streams in lock step
+        h2 = np.zeros(2, np.int64)
+        _steps_jit(np.array(starts), steps, h2)
+        if not all(np.array_equal(steps[m], r) for m, r in enumerate(refs)):
+            return False
+        return hits[0] > 0 and hits[1] > 0 and h2[0] == hits[0] and h2[1] == hits[1]
     except Exception:  # noqa: BLE001 - any failure means: do not trust the fast path
         return False
 

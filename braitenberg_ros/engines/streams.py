@@ -201,6 +201,15 @@ class BatchStreams:
         """Return the number of paths."""
         return self._n
 
+    def states(self, a: int, b: int) -> NDArray[np.uint64] | None:
+        """Return the PCG64 states of paths a..b-1 (a view, (b - a, 4), C order), or None.
+
+        The layout of :func:`.pcg64_normals.state_array`, for a kernel that draws the
+        normals itself (:func:`.pcg64_normals.draw_step`) and advances the states in
+        place; None where the compiled draws are off (then use :meth:`fill_chunk`).
+        """
+        return self._words[a:b] if self._fast else None
+
     def fill(self, j: int, out: NDArray[np.float64], last: bool = False) -> None:
         """Draw the next ``out.shape[0]`` steps of path j into ``out`` (standard normals).
 
