@@ -147,3 +147,15 @@ def test_numba_backend_is_unchanged_by_the_fallback(monkeypatch) -> None:
     b, kb = batches._run_batch_numba(sc, "sde", 11, 3, 40, grid, 10)
     np.testing.assert_array_equal(ka, kb)
     np.testing.assert_array_equal(a.mean, b.mean)
+
+
+def test_draw_step_of_many_paths_in_lock_step_equals_stream() -> None:
+    """The kernels' SIMD draws (a pass over the paths, rejections path by path) = stream()."""
+    seed, start, n, k = 2**63 - 25, 2**32 - 40, 37, 400
+    states = streams.BatchStreams(seed, start, start + n).states(0, n)
+    assert states is not None
+    out, hits = np.empty((n, k, 2)), np.zeros(2, np.int64)
+    pcg64_normals._steps_jit(states.copy(), out, hits)
+    for j in range(n):
+        np.testing.assert_array_equal(out[j], stream(seed, start + j).standard_normal((k, 2)))
+    assert hits[0] > 0 and hits[1] > 0  # the wedge and the tail, in some lanes

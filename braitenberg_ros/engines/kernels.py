@@ -290,6 +290,8 @@ def _run_block(model, stim_kind, stim_par, conn_kind, conn_par, noise_kind, nois
     hits = np.zeros(2, np.int64)
     xi_r = np.empty(n)  # this step's normals, right and left
     xi_l = np.empty(n)
+    rr = np.empty(n, np.uint64)  # scratch of the draws
+    bad = np.empty(n, np.bool_)
     rh = math.sqrt(h)
     inv = 1.0 / math.sqrt(h)
     half = 0.5 * delta
@@ -339,7 +341,7 @@ def _run_block(model, stim_kind, stim_par, conn_kind, conn_par, noise_kind, nois
         if k == kk:
             break
         if draw:
-            draw_step(sh, sl, ih, il, xi_r, xi_l, hits)
+            draw_step(sh, sl, ih, il, xi_r, xi_l, hits, rr, bad)
         else:
             for j in range(n):
                 xi_r[j] = xi[k, 0, j]

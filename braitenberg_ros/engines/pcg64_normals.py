@@ -137,7 +137,7 @@ def fill_chunk(states: NDArray[np.uint64], raw: NDArray[np.float64], kk: int, a:
     return int(wedge), int(tail)
 
 
-def draw_step(sh, sl, ih, il, xr, xl, hits):  # type: ignore[no-untyped-def]
+def draw_step(sh, sl, ih, il, xr, xl, hits, rr, bad):  # type: ignore[no-untyped-def]
     """One step's two normals of each path of a chunk, from states held as columns.
 
     For each path j: ``xr[j]``, then ``xl[j]``, the next two normals of the PCG64 stream
@@ -145,8 +145,12 @@ def draw_step(sh, sl, ih, il, xr, xl, hits):  # type: ignore[no-untyped-def]
     (uint64 arrays; the state is advanced in place): the numbers of
     :func:`fill_chunk` for one step, so the kernels draw each path's stream as they step
     it (:mod:`.kernels`) instead of reading a buffer of normals.  ``hits`` (int64, 2)
-    counts the wedge and tail branches.  Compiled and inlined into its caller; without
-    the tables it raises (the engine then draws through numpy, :data:`FAST_NORMALS`).
+    counts the wedge and tail branches; ``rr`` (uint64) and ``bad`` (bool) are scratch
+    of the paths' size.  The right normals of all paths are drawn in one pass that LLVM
+    vectorises over the paths (the PCG64 step and the ziggurat's fast test, ~99 % of
+    the draws), the rest path by path (:func:`_finish`), then the left ones.  Compiled
+    and inlined into its caller; without the tables it raises (the engine then draws
+    through numpy, :data:`FAST_NORMALS`).
     """
     raise RuntimeError("fast normals unavailable (see pcg64_normals.FAST_NORMALS)")
 
@@ -160,6 +164,8 @@ if HAVE_NUMBA and _TABLES is not None:
     from numba.extending import intrinsic as _intrinsic
 
     _WI, _KI, _FI, _R, _INV_R = _TABLES
+    _M32, _S32 = _U(0xFFFFFFFF), _U(32)
+    _MLO0, _MLO1 = _MULT_LO & _M32, _MULT_LO >> _S32
     _jit = _nb.njit(cache=True, nogil=True, fastmath=False, error_model="numpy")
     _inl = _nb.njit(cache=True, nogil=True, fastmath=False, error_model="numpy",
                     inline="always")
@@ -188,10 +194,31 @@ if HAVE_NUMBA and _TABLES is not None:
         return nh, nl, (x >> rot) | (x << ((_U(64) - rot) & _U(63)))
 
     @_inl
-    def _normal(sh, sl, ih, il, hits):  # type: ignore[no-untyped-def]
-        """numpy's random_standard_normal: (new state hi, lo, the normal)."""
+    def _next64v(sh, sl, ih, il):  # type: ignore[no-untyped-def]
+        """:func:`_next64` with the high product from 32-bit halves: SIMD over paths.
+
+        The same integers (exact arithmetic mod 2**64); AVX-512 has no 64 x 64 -> 128
+        multiply, but LLVM vectorises the 32 x 32 -> 64 products (vpmuludq).
+        """
+        a0 = sl & _M32
+        a1 = sl >> _S32
+        t = a1 * _MLO0 + ((a0 * _MLO0) >> _S32)
+        w = (t & _M32) + a0 * _MLO1
+        lo = sl * _MULT_LO
+        hi = (a1 * _MLO1 + (t >> _S32) + (w >> _S32)) + sl * _MULT_HI + sh * _MULT_LO
+        nl = lo + il
+        nh = hi + ih + _U(nl < lo)
+        x = nh ^ nl
+        rot = nh >> _S58
+        return nh, nl, (x >> rot) | (x << ((_U(64) - rot) & _U(63)))
+
+    @_inl
+    def _finish(sh, sl, ih, il, r, hits):  # type: ignore[no-untyped-def]
+        """numpy's random_standard_normal from its first 64-bit draw ``r`` on.
+
+        Returns (new state hi, lo, the normal); the state is the one after ``r``.
+        """
         while True:
-            sh, sl, r = _next64(sh, sl, ih, il)
             idx = r & _BYTE
             r = r >> _S8
             rabs = (r >> _ONE) & _MANT
@@ -217,17 +244,43 @@ if HAVE_NUMBA and _TABLES is not None:
                 f = (_FI[idx - 1] - _FI[idx]) * (np.int64(u >> _S11) * _TO_DOUBLE) + _FI[idx]
                 if f < math.exp(-0.5 * x * x):
                     return sh, sl, x
+            sh, sl, r = _next64(sh, sl, ih, il)
 
     @_inl
-    def draw_step(sh, sl, ih, il, xr, xl, hits):  # type: ignore[no-untyped-def]  # noqa: F811
-        """Draw one step of each path (compiled; the stub above documents it)."""
-        for j in range(sh.shape[0]):  # paths are independent chains: they overlap in the core
-            h, lo, v = _normal(sh[j], sl[j], ih[j], il[j], hits)
-            xr[j] = v
-            h, lo, v = _normal(h, lo, ih[j], il[j], hits)
-            xl[j] = v
+    def _normal(sh, sl, ih, il, hits):  # type: ignore[no-untyped-def]
+        """numpy's random_standard_normal: (new state hi, lo, the normal)."""
+        sh, sl, r = _next64(sh, sl, ih, il)
+        return _finish(sh, sl, ih, il, r, hits)
+
+    @_inl
+    def _draw_lanes(sh, sl, ih, il, out, rr, bad, hits):  # type: ignore[no-untyped-def]
+        """Draw the next normal of every path: a SIMD pass over the paths, then the rest.
+
+        The pass takes each path's first 64-bit draw and the ziggurat's fast test
+        (accepted ~99 % of the time); the paths it rejects continue, one by one, with
+        :func:`_finish` from that draw: the same numbers as :func:`_normal` per path.
+        """
+        n = sh.shape[0]
+        for j in range(n):
+            h, lo, r = _next64v(sh[j], sl[j], ih[j], il[j])
+            idx = r & _BYTE
+            q = r >> _S8
+            rabs = (q >> _ONE) & _MANT
+            x = np.int64(rabs) * _WI[idx]
+            out[j] = -x if q & _ONE else x
             sh[j] = h
             sl[j] = lo
+            rr[j] = r
+            bad[j] = rabs >= _KI[idx]
+        for j in range(n):
+            if bad[j]:
+                sh[j], sl[j], out[j] = _finish(sh[j], sl[j], ih[j], il[j], rr[j], hits)
+
+    @_inl
+    def draw_step(sh, sl, ih, il, xr, xl, hits, rr, bad):  # type: ignore[no-untyped-def]  # noqa: F811
+        """Draw one step of each path (compiled; the stub above documents it)."""
+        _draw_lanes(sh, sl, ih, il, xr, rr, bad, hits)  # every path's right normal,
+        _draw_lanes(sh, sl, ih, il, xl, rr, bad, hits)  # then its left one
 
     @_jit
     def _fill_chunk_jit(states, raw, kk, a, b):  # type: ignore[no-untyped-def]
@@ -251,8 +304,9 @@ if HAVE_NUMBA and _TABLES is not None:
         sh, sl = states[:, 0].copy(), states[:, 1].copy()
         ih, il = states[:, 2].copy(), states[:, 3].copy()
         xr, xl = np.empty(sh.shape[0]), np.empty(sh.shape[0])
+        rr, bad = np.empty(sh.shape[0], np.uint64), np.empty(sh.shape[0], np.bool_)
         for k in range(out.shape[1]):
-            draw_step(sh, sl, ih, il, xr, xl, hits)
+            draw_step(sh, sl, ih, il, xr, xl, hits, rr, bad)
             out[:, k, 0] = xr
             out[:, k, 1] = xl
 elif HAVE_NUMBA:  # pragma: no cover - numba without numpy's ziggurat tables
