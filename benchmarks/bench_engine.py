@@ -1,19 +1,32 @@
 # SPDX-License-Identifier: Apache-2.0
 """Benchmark of the batch engines on the Fig. 3 scenario (run on demand, not a test).
 
-Compares, in one run on this machine, in path-steps per second:
+Measures, in one run on this machine, in path-steps per second (rounds interleaved:
+every figure in each round, medians over ``--repeat`` rounds, so a change of load
+affects all of them alike):
 
-* the raw rate of drawing standard normals (2 per path-step, PCG64, one core): the limit
-  for anything that draws its own noise;
+* the limit: drawing the same normals (2 per path-step, each path's own PCG64 stream)
+  the fastest way the package knows -- the kernels' own draws
+  (:func:`~braitenberg_ros.engines.pcg64_normals.draw_step`, chunks of
+  ``KERNEL_CHUNK_PATHS`` paths in lock step, SIMD over the paths), with nothing
+  else done per step; on 1 core and on all cores (one thread per core, each drawing
+  its share of the chunks), both measured;
+* the compiled per-path draws (:func:`~braitenberg_ros.engines.pcg64_normals.fill_chunk`,
+  one path's whole block at a time) and numpy's own ``standard_normal`` (one generator,
+  warm buffer), for comparison;
 * a plain numpy baseline: one loop over steps, ``standard_normal`` for all paths each
   step from one generator (no per-path streams), the model's vectorised step function;
 * ``simulate_ensemble`` (per-path streams, the reproducibility contract kept) with the
-  ``numpy`` and the ``numba`` backend, 1 worker and all cores,
+  ``numba`` backend (and, unless ``--skip-numpy-engine``, the ``numpy`` one) on 1 worker
+  and on all cores,
 
-for both models, each the median of ``--repeat`` runs, with ratios to the baseline of
-the same run; and (``--million``) the wall time and peak RSS of a 1 000 000-path run of
-Fig. 3 (SDE model, numba backend, record_every=10) in a child process: main process and
-largest worker.
+for both models, and prints for the engine: the fraction of the limit on 1 and on all
+cores, the scaling from 1 worker to all cores (with the limit's own scaling beside it)
+and the ratio to the baseline, all from the same run, with the CPU time per path-step
+of each (all threads and processes; on a loaded machine the CPU time still measures the
+cost, when the wall time no longer does).  ``--million`` adds the wall time
+and peak RSS of a 1 000 000-path run of Fig. 3 (SDE model, numba backend,
+record_every=10) in a child process.
 
     .venv/bin/python benchmarks/bench_engine.py [--paths 15000] [--repeat 3] [--million]
 """
@@ -21,6 +34,7 @@ largest worker.
 from __future__ import annotations
 
 import argparse
+import concurrent.futures as cf
 import json
 import os
 import resource
@@ -28,15 +42,18 @@ import statistics
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # the checkout, not an installed copy
 
+import numba  # noqa: E402
 import numpy as np  # noqa: E402
 
-from braitenberg_ros.engines import simulate_ensemble  # noqa: E402
+from braitenberg_ros.engines import batches, pcg64_normals, simulate_ensemble  # noqa: E402
 from braitenberg_ros.engines.ensemble import _STEPS  # noqa: E402
+from braitenberg_ros.engines.streams import BatchStreams  # noqa: E402
 from braitenberg_ros.model import load_scenario  # noqa: E402
 
 SCENARIO = ROOT / "config" / "fig3_moments.yaml"
@@ -57,11 +74,55 @@ def baseline(scenario, n_paths: int, model: str) -> float:
     return time.perf_counter() - t0
 
 
-def normals_seconds(n: int, chunk: int = 2**16) -> float:
-    """Seconds to draw n standard normals (PCG64, one core) into a reused, warm buffer.
+@numba.njit(nogil=True)
+def _draw_only(words, kk):  # type: ignore[no-untyped-def]
+    """Draw ``kk`` steps of a chunk of paths as the kernels do, and nothing else."""
+    n = words.shape[0]
+    sh, sl = words[:, 0].copy(), words[:, 1].copy()
+    ih, il = words[:, 2].copy(), words[:, 3].copy()
+    xr, xl = np.empty(n), np.empty(n)
+    rr, bad = np.empty(n, np.uint64), np.empty(n, np.bool_)
+    hits = np.zeros(2, np.int64)
+    total = 0.0
+    for _ in range(kk):
+        pcg64_normals.draw_step(sh, sl, ih, il, xr, xl, hits, rr, bad)
+        total += xr[0] + xl[n - 1]  # keeps the draws alive
+    return total
 
-    (One call into a fresh n-sized array would mostly time page faults.)
-    """
+
+def limit_seconds(seed: int, n_paths: int, n_steps: int, threads: int) -> float:
+    """Wall seconds to draw all paths' normals by :func:`_draw_only`, chunk by chunk."""
+    words = BatchStreams(seed, 0, n_paths).states(0, n_paths)
+    C = batches.KERNEL_CHUNK_PATHS
+    chunks = [words[a : a + C].copy() for a in range(0, n_paths, C)]
+
+    def share(i: int) -> None:
+        for w in chunks[i::threads]:
+            _draw_only(w, n_steps)
+
+    t0 = time.perf_counter()
+    if threads == 1:
+        share(0)
+    else:
+        with cf.ThreadPoolExecutor(threads) as pool:
+            list(pool.map(share, range(threads)))
+    return time.perf_counter() - t0
+
+
+def fill_seconds(seed: int, n_paths: int, n_steps: int) -> float:
+    """Wall seconds of the per-path compiled draws (fill_chunk) into a reused buffer."""
+    streams = BatchStreams(seed, 0, n_paths)
+    K, C = 1000, 64
+    raw = np.empty((C, K, 2))
+    t0 = time.perf_counter()
+    for k0 in range(0, n_steps, K):
+        for a in range(0, n_paths, C):
+            streams.fill_chunk(a, min(a + C, n_paths), raw, min(K, n_steps - k0))
+    return time.perf_counter() - t0
+
+
+def numpy_seconds(n: int, chunk: int = 2**16) -> float:
+    """Seconds to draw n standard normals with numpy (one PCG64) into a warm buffer."""
     rng = np.random.default_rng(0)
     out = np.empty(chunk)
     rng.standard_normal(out=out)
@@ -71,24 +132,78 @@ def normals_seconds(n: int, chunk: int = 2**16) -> float:
     return (time.perf_counter() - t0) * n / (n // chunk * chunk)
 
 
+def engine_seconds(scenario, n: int, model: str, workers: int, backend: str) -> float:
+    """Wall seconds of one ``simulate_ensemble`` call (default batches and record step)."""
+    t0 = time.perf_counter()
+    simulate_ensemble(scenario, n, model, workers=workers, backend=backend)
+    return time.perf_counter() - t0
+
+
 def _cpu() -> float:
-    """CPU seconds of this process and its reaped children (the pool's workers)."""
+    """CPU seconds of this process (all its threads) and its reaped children."""
     c = resource.getrusage(resource.RUSAGE_CHILDREN)
     return time.process_time() + c.ru_utime + c.ru_stime
 
 
-def timed(fn, *a, **kw) -> tuple[float, float]:
-    """(wall, cpu) seconds of one call; for :func:`baseline` wall is its own loop time."""
-    c0, t0 = _cpu(), time.perf_counter()
-    out = fn(*a, **kw)
-    wall, cpu = time.perf_counter() - t0, _cpu() - c0
-    return (out, cpu) if fn is baseline else (wall, cpu)
+def rounds(runs: dict[str, Callable[[], float]], repeat: int,
+           ) -> tuple[dict[str, float], dict[str, float]]:
+    """Median wall and CPU seconds of each run over ``repeat`` interleaved rounds.
+
+    A B C A B C ...; wall is what each run reports (the baseline times its loop only),
+    CPU is that of the whole call, all threads and processes.
+    """
+    wall: dict[str, list[float]] = {k: [] for k in runs}
+    cpu: dict[str, list[float]] = {k: [] for k in runs}
+    for _ in range(repeat):
+        for k, f in runs.items():
+            c0 = _cpu()
+            wall[k].append(f())
+            cpu[k].append(_cpu() - c0)
+            print(".", end="", flush=True, file=sys.stderr)
+    print(file=sys.stderr)
+    return ({k: statistics.median(v) for k, v in wall.items()},
+            {k: statistics.median(v) for k, v in cpu.items()})
 
 
-def median_of(repeat: int, fn, *a, **kw) -> tuple[float, float]:
-    """Median wall and median CPU seconds of ``repeat`` calls."""
-    runs = [timed(fn, *a, **kw) for _ in range(repeat)]
-    return statistics.median(r[0] for r in runs), statistics.median(r[1] for r in runs)
+def million() -> None:
+    """Run the 1e6-path child; print its wall time and peak RSS as JSON."""
+    scenario = load_scenario(SCENARIO)
+    t0 = time.perf_counter()
+    simulate_ensemble(scenario, 1_000_000, "sde", record_every=10, backend="numba")
+    dt = time.perf_counter() - t0
+    self_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    print(json.dumps({"seconds": dt, "peak_rss_mb": self_kb / 1024}))
+
+
+def report(t: dict[str, float], c: dict[str, float], ps: int, cores: int,
+           models: list[str]) -> None:
+    """Print the rates and the ratios of one run (wall; CPU-ns per path-step beside)."""
+    rate = {k: ps / v / 1e6 for k, v in t.items()}  # M path-steps/s, wall
+    cns = {k: 1e9 * v / ps for k, v in c.items()}  # CPU-ns per path-step, all threads
+    l1, lc = rate["limit 1"], rate[f"limit {cores}"]
+    print(f"limit (the kernels' draws only): {l1:7.1f} M path-steps/s on 1 core "
+          f"({1e3 / l1:5.2f} ns per path-step, {cns['limit 1']:5.2f} CPU-ns), {lc:7.1f} on "
+          f"{cores} cores ({lc / l1:4.2f}x 1 core, {cns[f'limit {cores}']:5.2f} CPU-ns)")
+    print(f"compiled per-path draws (fill_chunk): {rate['fill_chunk']:7.1f} M path-steps/s "
+          f"({cns['fill_chunk']:5.2f} CPU-ns); numpy standard_normal: "
+          f"{rate['numpy normals']:7.1f} ({cns['numpy normals']:5.2f} CPU-ns), on 1 core")
+    for model in models:
+        b = rate[f"{model} baseline"]
+        print(f"{model:6s} plain numpy baseline   {b:7.1f} M path-steps/s "
+              f"({cns[f'{model} baseline']:5.2f} CPU-ns)")
+        for backend in ("numpy", "numba"):
+            if f"{model} {backend} 1" not in rate:
+                continue
+            k1, kc = f"{model} {backend} 1", f"{model} {backend} {cores}"
+            r1, rc = rate[k1], rate[kc]
+            print(f"{model:6s} engine {backend:5s} 1 worker  {r1:7.1f} M path-steps/s "
+                  f"({1e3 / r1:5.2f} ns per path-step, {r1 / l1:4.0%} of the limit, "
+                  f"{r1 / b:5.2f}x baseline); {cns[k1]:5.2f} CPU-ns "
+                  f"({cns['limit 1'] / cns[k1]:4.0%} of the limit's)")
+            print(f"{model:6s} engine {backend:5s} {cores} workers {rc:7.1f} M path-steps/s "
+                  f"({rc / lc:4.0%} of the limit on {cores} cores, {rc / b:5.2f}x baseline); "
+                  f"1 -> {cores} workers {rc / r1:4.2f}x (the limit: {lc / l1:4.2f}x); "
+                  f"{cns[kc]:5.2f} CPU-ns")
 
 
 def main() -> None:
@@ -96,57 +211,52 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     ap.add_argument("--paths", type=int, default=15000)
-    ap.add_argument("--repeat", type=int, default=3, help="runs per figure (median)")
+    ap.add_argument("--repeat", type=int, default=3, help="interleaved rounds (median)")
     ap.add_argument("--million", action="store_true", help="also measure peak RSS of 1e6 paths")
     ap.add_argument("--skip-numpy-engine", action="store_true",
                     help="do not time the (slow) numpy backend of the engine")
+    ap.add_argument("--models", default="sde,sensor", help="comma-separated")
     ap.add_argument("--child-million", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
-    scenario = load_scenario(SCENARIO)
     if args.child_million:
-        t0 = time.perf_counter()
-        simulate_ensemble(scenario, 1_000_000, "sde", record_every=10, backend="numba")
-        dt = time.perf_counter() - t0
-        self_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-        child_kb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-        print(json.dumps({"seconds": dt, "peak_rss_main_mb": self_kb / 1024,
-                          "peak_rss_worker_mb": child_kb / 1024}))
+        million()
         return
+    assert pcg64_normals.FAST_NORMALS, "the compiled draws failed their import check"
+    scenario = load_scenario(SCENARIO)
     n, steps = args.paths, scenario.n_steps
     ps = n * steps
+    models = args.models.split(",")
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    cores = cores or 1
     print(f"scenario {SCENARIO.name}: {n} paths x {steps} steps = {ps:.3g} path-steps; "
-          f"{cores} cores; median of {args.repeat}; load average {os.getloadavg()[0]:.2f}")
+          f"{cores} cores; median of {args.repeat} interleaved rounds; load average "
+          f"{os.getloadavg()[0]:.2f}")
     simulate_ensemble(scenario, 4, "sde", workers=1, backend="numba")  # compile / load cache
-    tn = statistics.median(normals_seconds(2 * ps) for _ in range(args.repeat))
-    print(f"raw normal draws (2 per path-step): {ps / tn / 1e6:7.2f} M path-steps/s per core, "
-          f"{cores * ps / tn / 1e6:7.2f} on {cores} cores  (the limit)")
-    rows = []
-    for model in ("sde", "sensor"):
-        tb = median_of(args.repeat, baseline, scenario, n, model)
-        res = {"baseline": tb}
+    _draw_only(BatchStreams(0, 0, 8).states(0, 8).copy(), 2)
+    runs: dict[str, Callable[[], float]] = {
+        "limit 1": lambda: limit_seconds(scenario.seed, n, steps, 1),
+        f"limit {cores}": lambda: limit_seconds(scenario.seed, n, steps, cores),
+        "fill_chunk": lambda: fill_seconds(scenario.seed, n, steps),
+        "numpy normals": lambda: numpy_seconds(2 * ps),
+    }
+    for model in models:
+        runs[f"{model} baseline"] = lambda m=model: baseline(scenario, n, m)
         for backend in ("numpy", "numba"):
             if backend == "numpy" and args.skip_numpy_engine:
                 continue
-            for w in (1, cores):
-                res[f"{backend} {w}w"] = median_of(args.repeat, simulate_ensemble, scenario, n,
-                                                   model, workers=w, backend=backend)
-        rows.append((model, res))
-        tb_w, tb_c = tb
-        print(f"{model:6s} baseline          {ps / tb_w / 1e6:6.2f} M path-steps/s wall, "
-              f"{1e9 * tb_c / ps:6.1f} CPU-ns/path-step", flush=True)
-        for k, (tw, tc) in res.items():
-            if k != "baseline":
-                print(f"{model:6s} engine {k:10s} {ps / tw / 1e6:6.2f} M path-steps/s wall "
-                      f"({tb_w / tw:4.2f}x baseline), {1e9 * tc / ps:6.1f} CPU-ns/path-step "
-                      f"({tb_c / tc:4.2f}x less CPU)", flush=True)
+            for w in sorted({1, cores}):
+                runs[f"{model} {backend} {w}"] = (
+                    lambda m=model, b=backend, w=w: engine_seconds(scenario, n, m, w, b))
+    t, c = rounds(runs, args.repeat)
+    report(t, c, ps, cores, models)
+    print(f"load average at the end {os.getloadavg()[0]:.2f}")
     if args.million:
         out = subprocess.run([sys.executable, __file__, "--child-million"], capture_output=True,
                              text=True, check=True)
         r = json.loads(out.stdout)
         print(f"1e6 paths (sde, numba, record_every=10, all cores): {r['seconds']:.1f} s "
-              f"({1e6 * steps / r['seconds'] / 1e6:.1f} M path-steps/s), peak RSS main "
-              f"{r['peak_rss_main_mb']:.0f} MB, largest worker {r['peak_rss_worker_mb']:.0f} MB")
+              f"({1e6 * steps / r['seconds'] / 1e6:.1f} M path-steps/s), peak RSS "
+              f"{r['peak_rss_mb']:.0f} MB (one process; the workers are threads)")
 
 
 if __name__ == "__main__":
