@@ -23,10 +23,17 @@ Why not the library
     many streams at once.  ``benchmarks/bench_normals.py`` (one run on the 2-core
     development machine under load, 61 interleaved rounds, medians; chunks of 64 paths x
     1 000 steps x 2 normals): numpy's bare ``standard_normal`` 16.2 ns per normal, with
-    the state swaps 19.4 ns, :func:`fill_chunk` 6.0 ns (3.3x faster).  The 128-bit
-    multiply is LLVM's i128 (one ``mulx``; 32-bit halves were 20 % slower); interleaving
-    two paths did not help, and a loop over 8 paths in lock step meant for SIMD was not
-    vectorised by LLVM and ran at 8.7 ns.
+    the state swaps 19.4 ns, :func:`fill_chunk` 6.0 ns (3.3x faster).  Path after
+    path, the 128-bit multiply is LLVM's i128 (one ``mulx``; 32-bit halves were 20 %
+    slower).  The kernels draw differently (:func:`draw_step`): all paths of a chunk in
+    lock step, one step at a time, the PCG64 step written with 32-bit halves and the
+    ziggurat's fast test branch-free, so that LLVM vectorises the pass over the paths
+    (AVX-512: ``vpmuludq``, ``vpmullq``, ``vprorvq``, gathers for the tables); the rare
+    rejections are finished path by path.  An i128 multiply in that loop was not
+    vectorised (8.7 ns per normal, measured before).  ``bench_normals.py`` (128 paths
+    x 1 000 steps, 11 interleaved rounds, load average 18-20 on 2 cores): 2.97 ns per
+    normal against :func:`fill_chunk`'s 3.42 (thread CPU time, 128 x 1 000 x 15 rounds,
+    load 20: 3.95 against 5.00 ns per path-step).
 
 Checked where it runs
     The tables ``wi``, ``ki``, ``fi`` and ``R`` come from numba's private copy of numpy's
