@@ -21,8 +21,16 @@ against numpy's exp, sin and cos on 240 000 arguments, and asserted there)
   three-part Cody-Waite reduction loses accuracy beyond |t| ~ 1e9 (headings never get
   there: theta grows by at most |omega| h per step).
 
+The polynomials are evaluated by Horner's rule with fused multiply-adds (``llvm.fma``,
+one rounding per term; vectorised as ``vfmadd``): about a third fewer operations than a
+multiply and an add, with the accuracy above unchanged (re-measured with the fused
+form: exp 1.0 ulp, sin and cos 2.0 ulp and 2.2e-16 absolute).  Same process, 128
+arguments x 20 000 rounds, thread CPU time, medians of 9, load average 21-25 on 2
+cores: exp 1.04 -> 0.65 ns, sincos 1.14 -> 0.78-0.91 ns per argument.  fma is exact
+IEEE arithmetic, so the vectorised and the scalar remainder of a loop agree bit for bit.
+
 The kernels call these only through numba (``inline="always"``); the plain-Python bodies
-are the same arithmetic and run without numba.
+are the same arithmetic and run without numba (there ``_fma`` rounds twice).
 """
 
 from __future__ import annotations
@@ -61,6 +69,13 @@ def _i2f_py(i):  # type: ignore[no-untyped-def]
 _i2f = _i2f_py  # replaced by a bitcast intrinsic under numba
 
 
+def _fma_py(a, b, c):  # type: ignore[no-untyped-def]
+    return a * b + c  # (rounded twice; compiled, it is one fused multiply-add)
+
+
+_fma = _fma_py  # replaced by llvm.fma under numba
+
+
 def vexp(x):  # type: ignore[no-untyped-def]
     """exp(x): x = n ln2 + r, |r| <= ln2/2, Taylor to r^13 (truncation < 1e-17), times 2^n."""
     x = min(max(x, -1400.0), 1400.0)
@@ -68,19 +83,19 @@ def vexp(x):  # type: ignore[no-untyped-def]
     fn = float(n)
     r = (x - fn * _LN2_HI) - fn * _LN2_LO
     p = _F13
-    p = p * r + _F12
-    p = p * r + _F11
-    p = p * r + _F10
-    p = p * r + _F9
-    p = p * r + _F8
-    p = p * r + _F7
-    p = p * r + _F6
-    p = p * r + _F5
-    p = p * r + _F4
-    p = p * r + _F3
-    p = p * r + _F2
-    p = p * r + 1.0
-    p = p * r + 1.0
+    p = _fma(p, r, _F12)
+    p = _fma(p, r, _F11)
+    p = _fma(p, r, _F10)
+    p = _fma(p, r, _F9)
+    p = _fma(p, r, _F8)
+    p = _fma(p, r, _F7)
+    p = _fma(p, r, _F6)
+    p = _fma(p, r, _F5)
+    p = _fma(p, r, _F4)
+    p = _fma(p, r, _F3)
+    p = _fma(p, r, _F2)
+    p = _fma(p, r, 1.0)
+    p = _fma(p, r, 1.0)
     h1 = n >> 1
     h2 = n - h1
     return p * _i2f((h1 + 1023) << 52) * _i2f((h2 + 1023) << 52)
@@ -93,22 +108,22 @@ def vsincos(t):  # type: ignore[no-untyped-def]
     r = ((t - fn * _PIO2_1) - fn * _PIO2_2) - fn * (_PIO2_3 + _PIO2_3T)
     z = r * r
     ps = _F17
-    ps = ps * z - _F15
-    ps = ps * z + _F13
-    ps = ps * z - _F11
-    ps = ps * z + _F9
-    ps = ps * z - _F7
-    ps = ps * z + _F5
-    ps = ps * z - _F3
-    sn = r + r * z * ps
+    ps = _fma(ps, z, -_F15)
+    ps = _fma(ps, z, _F13)
+    ps = _fma(ps, z, -_F11)
+    ps = _fma(ps, z, _F9)
+    ps = _fma(ps, z, -_F7)
+    ps = _fma(ps, z, _F5)
+    ps = _fma(ps, z, -_F3)
+    sn = _fma(r * z, ps, r)
     pc = _F16
-    pc = pc * z - _F14
-    pc = pc * z + _F12
-    pc = pc * z - _F10
-    pc = pc * z + _F8
-    pc = pc * z - _F6
-    pc = pc * z + _F4
-    cs = 1.0 - 0.5 * z + z * z * pc
+    pc = _fma(pc, z, -_F14)
+    pc = _fma(pc, z, _F12)
+    pc = _fma(pc, z, -_F10)
+    pc = _fma(pc, z, _F8)
+    pc = _fma(pc, z, -_F6)
+    pc = _fma(pc, z, _F4)
+    cs = _fma(z * z, pc, 1.0 - 0.5 * z)
     q = n & 3
     swap = (q & 1) == 1
     ss = 1.0 - 2.0 * float((q >> 1) & 1)
@@ -133,7 +148,21 @@ if HAVE_NUMBA:
 
         return sig, codegen
 
+    @_intrinsic
+    def _fma_intr(typingctx, a, b, c):  # type: ignore[no-untyped-def]
+        """Return a * b + c rounded once (llvm.fma: vfmadd, vectorised over the paths)."""
+        f64 = _types.float64
+        sig = f64(f64, f64, f64)
+
+        def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+            d = _ir.DoubleType()
+            fn = builder.module.declare_intrinsic("llvm.fma", [d], _ir.FunctionType(d, [d] * 3))
+            return builder.call(fn, args)
+
+        return sig, codegen
+
     _i2f = _i2f_intr  # type: ignore[assignment]  # a numba intrinsic, callable when jitted
+    _fma = _fma_intr  # type: ignore[assignment]
     _inl = _nb.njit(cache=True, nogil=True, fastmath=False, error_model="numpy",
                     inline="always")
     vexp = _inl(vexp)
