@@ -229,7 +229,26 @@ def _v_record(row, x, y, th, c, s, ref, acc, kept, first):  # type: ignore[no-un
         ref[row, 1] = y[0]
         ref[row, 2] = th[0]
     r0, r1, r2 = ref[row, 0], ref[row, 1], ref[row, 2]
+    # two passes over the paths (13 and 15 sums): each pass's accumulators fit in the
+    # vector registers, where 28 at once spilled to the stack every iteration
     s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = s8 = s9 = s10 = s11 = s12 = 0.0
+    for j in range(n):
+        a = x[j] - r0
+        b = y[j] - r1
+        t = th[j] - r2
+        s0 += a
+        s1 += b
+        s2 += t
+        s3 += a * a
+        s4 += a * b
+        s5 += a * t
+        s6 += b * b
+        s7 += b * t
+        s8 += t * t
+        s9 += c[j]
+        s10 += s[j]
+        s11 += c[j] * c[j] - s[j] * s[j]
+        s12 += c[j] * s[j]
     q00 = q01 = q02 = q10 = q11 = q12 = q20 = q21 = q22 = 0.0  # sum d_i^2 d_j
     f00 = f01 = f02 = f11 = f12 = f22 = 0.0  # sum d_i^2 d_j^2
     for j in range(n):
@@ -239,19 +258,6 @@ def _v_record(row, x, y, th, c, s, ref, acc, kept, first):  # type: ignore[no-un
         aa = a * a
         bb = b * b
         tt = t * t
-        s0 += a
-        s1 += b
-        s2 += t
-        s3 += aa
-        s4 += a * b
-        s5 += a * t
-        s6 += bb
-        s7 += b * t
-        s8 += tt
-        s9 += c[j]
-        s10 += s[j]
-        s11 += c[j] * c[j] - s[j] * s[j]
-        s12 += c[j] * s[j]
         q00 += aa * a
         q01 += aa * b
         q02 += aa * t
@@ -424,8 +430,11 @@ if HAVE_NUMBA:
     _v_stim = _inl(_v_stim)
     _v_sigma = _inl(_v_sigma)
     # once per recorded step (a call is cheap); reassociation lets LLVM vectorise the 28
-    # sums over the paths: ~12 -> ~4 ns per path and record (benchmarks/bench_record.py)
-    _v_record = _nb.njit(cache=True, nogil=True, fastmath={"reassoc"},
+    # sums over the paths: ~12 -> ~4 ns per path and record (benchmarks/bench_record.py);
+    # contraction makes the products' sums fused multiply-adds, and the two passes keep
+    # the accumulators in registers: 128 paths, thread CPU time, medians of 9, load
+    # average 17-20 on 2 cores: 1.41 (one pass, no fma) -> 0.94 ns per path and record
+    _v_record = _nb.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"},
                          error_model="numpy")(_v_record)
     _run_block_jit = _jit(_run_block)
 else:  # pragma: no cover
