@@ -284,7 +284,7 @@ if HAVE_NUMBA and _TABLES is not None:
                 sh[j], sl[j], out[j] = _finish(sh[j], sl[j], ih[j], il[j], rr[j], hits)
 
     @_inl
-    def draw_step(sh, sl, ih, il, xr, xl, hits, rr, bad):  # type: ignore[no-untyped-def]  # noqa: F811
+    def draw_step(sh, sl, ih, il, xr, xl, hits, rr, bad):  # type: ignore  # noqa: F811
         """Draw one step of each path (compiled; the stub above documents it)."""
         _draw_lanes(sh, sl, ih, il, xr, rr, bad, hits)  # every path's right normal,
         _draw_lanes(sh, sl, ih, il, xl, rr, bad, hits)  # then its left one
@@ -303,7 +303,6 @@ if HAVE_NUMBA and _TABLES is not None:
             states[j, 0] = sh
             states[j, 1] = sl
         return hits[0], hits[1]
-
 
     @_jit
     def _steps_jit(states, out, hits):  # type: ignore[no-untyped-def]
