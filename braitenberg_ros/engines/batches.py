@@ -173,6 +173,21 @@ class Leaf(NamedTuple):
 Goal = tuple[NDArray[np.float64], NDArray[np.bool_]]
 
 
+def _chunk_noise(gens: BatchStreams, a: int, b: int, raw: NDArray[np.float64], kk: int,
+                 last: bool) -> NDArray[np.float64] | NDArray[np.uint64]:
+    """Return what the kernel draws the next ``kk`` steps of paths a..b-1 from.
+
+    Their PCG64 states (the kernel draws the normals itself), or, where the compiled
+    draws are off, the normals drawn through numpy into ``raw``.
+    """
+    states = gens.states(a, b)
+    if states is not None:
+        return states
+    if kk:
+        gens.fill_chunk(a, b, raw, kk, last)
+    return raw[: b - a]
+
+
 def _run_leaves_numba(
     scenario: Scenario,
     model: str,
@@ -225,11 +240,7 @@ def _run_leaves_numba(
             C = sizes[m]
             for a in range(lo, hi_, C):
                 b = min(a + C, hi_)
-                noise = gens.states(a, b)
-                if noise is None:
-                    if kk:
-                        gens.fill_chunk(a, b, raw, kk, last)
-                    noise = raw[: b - a]
+                noise = _chunk_noise(gens, a, b, raw, kk, last)
                 kernels.run_block(model, p, h, state[a:b], noise, kk, rec_at, g0,
                                   ref[m], acc[m], kept[m][a - lo : min(b - lo, n_keep[m])],
                                   a == lo, (gvec, hit[a:b], late, phi2[a:b]))
