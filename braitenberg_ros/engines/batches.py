@@ -107,24 +107,30 @@ def _run_batch(
     return stats, kept
 
 
-#: Paths per chunk the kernel steps together: its per-path columns (state, sines, the
-#: PCG64 states, the step's normals and intermediates, ~30 doubles a path) stay in the
-#: L1 cache, and the record's sums over the paths are long enough to vectorise.
-KERNEL_CHUNK_PATHS = 128
-#: At most this many steps per kernel call (bounds the buffer of normals where they are
-#: drawn through numpy: 16 C K bytes).
+#: Paths per chunk the kernel steps together (at most; a default batch is one chunk):
+#: the per-step costs that do not grow with the paths (a dozen loops over them, the
+#: record's reductions, the draws' pass for rejections) are shared by more paths, and
+#: the chunk's columns (~35 doubles a path, 0.6 MB) stay in the core's L2 cache.
+#: Batch of 1 875 Fig. 3 paths, thread CPU time, medians of 7 interleaved rounds (load
+#: average 10-13 on 2 cores), chunks of 128 / 512 / 1 024 / 2 048 paths: SDE 13.1 /
+#: 12.1 / 11.9 / 11.6 ns, sensor 14.7 / 13.2 / 13.1 / 12.6 ns per path-step.
+KERNEL_CHUNK_PATHS = 2048
+#: At most this many steps per kernel call.
 KERNEL_MAX_BLOCK = 4096
+#: Steps per block where the normals are drawn through numpy into a buffer first (the
+#: compiled draws off): its 16 C K bytes stay at 8 MB.
+FALLBACK_BLOCK = 256
 
 
-def _chunking(n_paths: int, n_steps: int) -> tuple[int, int]:
+def _chunking(n_paths: int, n_steps: int, fast: bool = True) -> tuple[int, int]:
     """Return (steps per block K, paths per chunk C) of the numba backend.
 
     The kernel draws each chunk's normals as it steps (:func:`.pcg64_normals.draw_step`),
-    so the blocks are long: one compiled call per chunk and block.  Where the draws fall
-    back to numpy (~4 us of Python per path and block) the block's normals are drawn
-    into a buffer first.
+    so the blocks are long (``fast``): one compiled call per chunk and block.  Where the
+    draws fall back to numpy (~4 us of Python per path and block) the block's normals
+    are drawn into a buffer first, in shorter blocks.  K does not change the numbers.
     """
-    K = max(1, min(n_steps, KERNEL_MAX_BLOCK))
+    K = max(1, min(n_steps, KERNEL_MAX_BLOCK if fast else FALLBACK_BLOCK))
     C = max(1, min(n_paths, KERNEL_CHUNK_PATHS))
     return K, C
 
@@ -215,10 +221,10 @@ def _run_leaves_numba(
     n = stop - start
     n_steps = scenario.n_steps
     bounds = [(a, min(a + leaf, n)) for a in range(0, n, leaf)]  # relative to start
-    K = _chunking(1, n_steps)[0]  # the steps per block do not depend on the paths
-    sizes = [_chunking(b - a, n_steps)[1] for a, b in bounds]
     gens = BatchStreams(seed, start, stop)  # = stream(seed, i), i in start..stop-1
     fast = gens.states(0, 0) is not None  # the kernel draws the normals itself
+    K = _chunking(1, n_steps, fast)[0]  # the steps per block do not depend on the paths
+    sizes = [_chunking(b - a, n_steps)[1] for a, b in bounds]
     raw = np.empty((max(sizes), K, 2) if not fast else (0, 0, 2))
     state = np.empty((n, 3))
     state[:] = scenario.initial_pose
