@@ -9,7 +9,7 @@ data, not on memory alignment: ``test_recorded_sums_do_not_depend_on_memory_alig
 This compiles the same Python function both ways and times them interleaved, in ns per
 path and record (the engine records every step at ``record_every`` 1).
 
-    .venv/bin/python benchmarks/bench_record.py [--paths 65] [--repeat 7]
+    .venv/bin/python benchmarks/bench_record.py [--paths 1875] [--repeat 7]
 """
 
 from __future__ import annotations
@@ -40,7 +40,8 @@ def _looped(record):  # type: ignore[no-untyped-def]
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--paths", type=int, default=65, help="paths per chunk (Fig. 3: 65)")
+    ap.add_argument("--paths", type=int, default=1875,
+                    help="paths per chunk (Fig. 3: 1 875, a batch in one chunk)")
     ap.add_argument("--repeat", type=int, default=7)
     args = ap.parse_args()
     py = kernels._v_record.py_func
