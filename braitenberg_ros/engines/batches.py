@@ -29,7 +29,7 @@ from ..model.scenario import Scenario
 from .stats import EnsembleStats
 from .streams import BatchStreams
 
-__all__ = ["KERNEL_CHUNK_BYTES", "KERNEL_MAX_BLOCK", "NOISE_BLOCK", "Goal", "Leaf", "run_batch",
+__all__ = ["KERNEL_CHUNK_PATHS", "KERNEL_MAX_BLOCK", "NOISE_BLOCK", "Goal", "Leaf", "run_batch",
            "run_leaves"]
 
 _STEPS = {ModelKind.SDE: sde_step, ModelKind.SENSOR: sensor_step}
@@ -107,22 +107,31 @@ def _run_batch(
     return stats, kept
 
 
-#: Noise buffer of one chunk of paths (2 normals per path and step), bytes: it stays in
-#: the L2 cache between the generator writing it and the kernel reading it.
-KERNEL_CHUNK_BYTES = 2**20
-#: At most this many steps per noise block (bounds the chunk for long runs).
-KERNEL_MAX_BLOCK = 8192
+#: Paths per chunk the kernel steps together (at most; a default batch is one chunk):
+#: the per-step costs that do not grow with the paths (a dozen loops over them, the
+#: record's reductions, the draws' pass for rejections) are shared by more paths, and
+#: the chunk's columns (~35 doubles a path, 0.6 MB) stay in the core's L2 cache.
+#: Batch of 1 875 Fig. 3 paths, thread CPU time, medians of 7 interleaved rounds (load
+#: average 10-13 on 2 cores), chunks of 128 / 512 / 1 024 / 2 048 paths: SDE 13.1 /
+#: 12.1 / 11.9 / 11.6 ns, sensor 14.7 / 13.2 / 13.1 / 12.6 ns per path-step.
+KERNEL_CHUNK_PATHS = 2048
+#: At most this many steps per kernel call.
+KERNEL_MAX_BLOCK = 4096
+#: Steps per block where the normals are drawn through numpy into a buffer first (the
+#: compiled draws off): its 16 C K bytes stay at 8 MB.
+FALLBACK_BLOCK = 256
 
 
-def _chunking(n_paths: int, n_steps: int) -> tuple[int, int]:
+def _chunking(n_paths: int, n_steps: int, fast: bool = True) -> tuple[int, int]:
     """Return (steps per block K, paths per chunk C) of the numba backend.
 
-    A chunk's normals (16 C K bytes) should fit in :data:`KERNEL_CHUNK_BYTES`; long
-    blocks, as the draws cost ~4 us of Python per path and block where they fall back to
-    numpy (:mod:`.pcg64_normals`), and one compiled call per chunk otherwise.
+    The kernel draws each chunk's normals as it steps (:func:`.pcg64_normals.draw_step`),
+    so the blocks are long (``fast``): one compiled call per chunk and block.  Where the
+    draws fall back to numpy (~4 us of Python per path and block) the block's normals
+    are drawn into a buffer first, in shorter blocks.  K does not change the numbers.
     """
-    K = max(1, min(n_steps, KERNEL_MAX_BLOCK))
-    C = max(1, min(n_paths, KERNEL_CHUNK_BYTES // (16 * K)))
+    K = max(1, min(n_steps, KERNEL_MAX_BLOCK if fast else FALLBACK_BLOCK))
+    C = max(1, min(n_paths, KERNEL_CHUNK_PATHS))
     return K, C
 
 
@@ -139,10 +148,10 @@ def _run_batch_numba(
 
     Each path's normals are those of ``stream(seed, i)``, as in the numpy backend
     (block by block, right then left per step; the generator states are computed in bulk
-    by :class:`.streams.BatchStreams`, the normals drawn for a whole chunk per call, both
-    bit-identical), so path i depends on (seed, i) alone.
-    Per time block, chunks of C paths draw their normals into a cache-sized buffer and
-    the kernel steps them through the block, adding each grid state into the batch's
+    by :class:`.streams.BatchStreams` and the normals drawn by the kernel from them step
+    by step, both bit-identical), so path i depends on (seed, i) alone.
+    Per time block, the kernel steps chunks of C paths through the block, drawing their
+    normals as it goes and adding each grid state into the batch's
     shifted sums (:func:`.kernels.block_stats`); nothing of size (paths x times) is
     stored except the kept paths.
     """
@@ -168,6 +177,21 @@ class Leaf(NamedTuple):
 #: What the kernel measures per path besides the statistics: ``goal_vector(...)`` and
 #: the late rows (:mod:`.goal_scan`); passage when the centre is set, phi^2 when psi is.
 Goal = tuple[NDArray[np.float64], NDArray[np.bool_]]
+
+
+def _chunk_noise(gens: BatchStreams, a: int, b: int, raw: NDArray[np.float64], kk: int,
+                 last: bool) -> NDArray[np.float64] | NDArray[np.uint64]:
+    """Return what the kernel draws the next ``kk`` steps of paths a..b-1 from.
+
+    Their PCG64 states (the kernel draws the normals itself), or, where the compiled
+    draws are off, the normals drawn through numpy into ``raw``.
+    """
+    states = gens.states(a, b)
+    if states is not None:
+        return states
+    if kk:
+        gens.fill_chunk(a, b, raw, kk, last)
+    return raw[: b - a]
 
 
 def _run_leaves_numba(
@@ -197,10 +221,11 @@ def _run_leaves_numba(
     n = stop - start
     n_steps = scenario.n_steps
     bounds = [(a, min(a + leaf, n)) for a in range(0, n, leaf)]  # relative to start
-    K = _chunking(1, n_steps)[0]  # the steps per block do not depend on the paths
-    sizes = [_chunking(b - a, n_steps)[1] for a, b in bounds]
     gens = BatchStreams(seed, start, stop)  # = stream(seed, i), i in start..stop-1
-    raw = np.empty((max(sizes), K, 2))
+    fast = gens.states(0, 0) is not None  # the kernel draws the normals itself
+    K = _chunking(1, n_steps, fast)[0]  # the steps per block do not depend on the paths
+    sizes = [_chunking(b - a, n_steps)[1] for a, b in bounds]
+    raw = np.empty((max(sizes), K, 2) if not fast else (0, 0, 2))
     state = np.empty((n, 3))
     state[:] = scenario.initial_pose
     T = len(grid)
@@ -221,9 +246,8 @@ def _run_leaves_numba(
             C = sizes[m]
             for a in range(lo, hi_, C):
                 b = min(a + C, hi_)
-                if kk:
-                    gens.fill_chunk(a, b, raw, kk, last)
-                kernels.run_block(model, p, h, state[a:b], raw[: b - a], kk, rec_at, g0,
+                noise = _chunk_noise(gens, a, b, raw, kk, last)
+                kernels.run_block(model, p, h, state[a:b], noise, kk, rec_at, g0,
                                   ref[m], acc[m], kept[m][a - lo : min(b - lo, n_keep[m])],
                                   a == lo, (gvec, hit[a:b], late, phi2[a:b]))
     return [Leaf(kernels.block_stats(b - a, ref[m], acc[m]), kept[m] if n_keep[m] else None,

@@ -23,10 +23,17 @@ Why not the library
     many streams at once.  ``benchmarks/bench_normals.py`` (one run on the 2-core
     development machine under load, 61 interleaved rounds, medians; chunks of 64 paths x
     1 000 steps x 2 normals): numpy's bare ``standard_normal`` 16.2 ns per normal, with
-    the state swaps 19.4 ns, :func:`fill_chunk` 6.0 ns (3.3x faster).  The 128-bit
-    multiply is LLVM's i128 (one ``mulx``; 32-bit halves were 20 % slower); interleaving
-    two paths did not help, and a loop over 8 paths in lock step meant for SIMD was not
-    vectorised by LLVM and ran at 8.7 ns.
+    the state swaps 19.4 ns, :func:`fill_chunk` 6.0 ns (3.3x faster).  Path after
+    path, the 128-bit multiply is LLVM's i128 (one ``mulx``; 32-bit halves were 20 %
+    slower).  The kernels draw differently (:func:`draw_step`): all paths of a chunk in
+    lock step, one step at a time, the PCG64 step written with 32-bit halves and the
+    ziggurat's fast test branch-free, so that LLVM vectorises the pass over the paths
+    (AVX-512: ``vpmuludq``, ``vpmullq``, ``vprorvq``, gathers for the tables); the rare
+    rejections are finished path by path.  An i128 multiply in that loop was not
+    vectorised (8.7 ns per normal, measured before).  ``bench_normals.py`` (128 paths
+    x 1 000 steps, 11 interleaved rounds, load average 18-20 on 2 cores): 2.97 ns per
+    normal against :func:`fill_chunk`'s 3.42 (thread CPU time, 128 x 1 000 x 15 rounds,
+    load 20: 3.95 against 5.00 ns per path-step).
 
 Checked where it runs
     The tables ``wi``, ``ki``, ``fi`` and ``R`` come from numba's private copy of numpy's
@@ -51,7 +58,7 @@ from numpy.typing import NDArray
 from ..model.rng import stream
 from .fastmath import HAVE_NUMBA
 
-__all__ = ["FAST_NORMALS", "fill_chunk", "state_array"]
+__all__ = ["FAST_NORMALS", "draw_step", "fill_chunk", "state_array"]
 
 _log = logging.getLogger(__name__)
 
@@ -137,6 +144,24 @@ def fill_chunk(states: NDArray[np.uint64], raw: NDArray[np.float64], kk: int, a:
     return int(wedge), int(tail)
 
 
+def draw_step(sh, sl, ih, il, xr, xl, hits, rr, bad):  # type: ignore[no-untyped-def]
+    """One step's two normals of each path of a chunk, from states held as columns.
+
+    For each path j: ``xr[j]``, then ``xl[j]``, the next two normals of the PCG64 stream
+    whose 128-bit state is (``sh[j]``, ``sl[j]``) and increment (``ih[j]``, ``il[j]``)
+    (uint64 arrays; the state is advanced in place): the numbers of
+    :func:`fill_chunk` for one step, so the kernels draw each path's stream as they step
+    it (:mod:`.kernels`) instead of reading a buffer of normals.  ``hits`` (int64, 2)
+    counts the wedge and tail branches; ``rr`` (uint64) and ``bad`` (bool) are scratch
+    of the paths' size.  The right normals of all paths are drawn in one pass that LLVM
+    vectorises over the paths (the PCG64 step and the ziggurat's fast test, ~99 % of
+    the draws), the rest path by path (:func:`_finish`), then the left ones.  Compiled
+    and inlined into its caller; without the tables it raises (the engine then draws
+    through numpy, :data:`FAST_NORMALS`).
+    """
+    raise RuntimeError("fast normals unavailable (see pcg64_normals.FAST_NORMALS)")
+
+
 _TABLES = _tables() if HAVE_NUMBA else None
 
 if HAVE_NUMBA and _TABLES is not None:
@@ -146,6 +171,8 @@ if HAVE_NUMBA and _TABLES is not None:
     from numba.extending import intrinsic as _intrinsic
 
     _WI, _KI, _FI, _R, _INV_R = _TABLES
+    _M32, _S32 = _U(0xFFFFFFFF), _U(32)
+    _MLO0, _MLO1 = _MULT_LO & _M32, _MULT_LO >> _S32
     _jit = _nb.njit(cache=True, nogil=True, fastmath=False, error_model="numpy")
     _inl = _nb.njit(cache=True, nogil=True, fastmath=False, error_model="numpy",
                     inline="always")
@@ -174,10 +201,31 @@ if HAVE_NUMBA and _TABLES is not None:
         return nh, nl, (x >> rot) | (x << ((_U(64) - rot) & _U(63)))
 
     @_inl
-    def _normal(sh, sl, ih, il, hits):  # type: ignore[no-untyped-def]
-        """numpy's random_standard_normal: (new state hi, lo, the normal)."""
+    def _next64v(sh, sl, ih, il):  # type: ignore[no-untyped-def]
+        """:func:`_next64` with the high product from 32-bit halves: SIMD over paths.
+
+        The same integers (exact arithmetic mod 2**64); AVX-512 has no 64 x 64 -> 128
+        multiply, but LLVM vectorises the 32 x 32 -> 64 products (vpmuludq).
+        """
+        a0 = sl & _M32
+        a1 = sl >> _S32
+        t = a1 * _MLO0 + ((a0 * _MLO0) >> _S32)
+        w = (t & _M32) + a0 * _MLO1
+        lo = sl * _MULT_LO
+        hi = (a1 * _MLO1 + (t >> _S32) + (w >> _S32)) + sl * _MULT_HI + sh * _MULT_LO
+        nl = lo + il
+        nh = hi + ih + _U(nl < lo)
+        x = nh ^ nl
+        rot = nh >> _S58
+        return nh, nl, (x >> rot) | (x << ((_U(64) - rot) & _U(63)))
+
+    @_inl
+    def _finish(sh, sl, ih, il, r, hits):  # type: ignore[no-untyped-def]
+        """numpy's random_standard_normal from its first 64-bit draw ``r`` on.
+
+        Returns (new state hi, lo, the normal); the state is the one after ``r``.
+        """
         while True:
-            sh, sl, r = _next64(sh, sl, ih, il)
             idx = r & _BYTE
             r = r >> _S8
             rabs = (r >> _ONE) & _MANT
@@ -203,6 +251,43 @@ if HAVE_NUMBA and _TABLES is not None:
                 f = (_FI[idx - 1] - _FI[idx]) * (np.int64(u >> _S11) * _TO_DOUBLE) + _FI[idx]
                 if f < math.exp(-0.5 * x * x):
                     return sh, sl, x
+            sh, sl, r = _next64(sh, sl, ih, il)
+
+    @_inl
+    def _normal(sh, sl, ih, il, hits):  # type: ignore[no-untyped-def]
+        """numpy's random_standard_normal: (new state hi, lo, the normal)."""
+        sh, sl, r = _next64(sh, sl, ih, il)
+        return _finish(sh, sl, ih, il, r, hits)
+
+    @_inl
+    def _draw_lanes(sh, sl, ih, il, out, rr, bad, hits):  # type: ignore[no-untyped-def]
+        """Draw the next normal of every path: a SIMD pass over the paths, then the rest.
+
+        The pass takes each path's first 64-bit draw and the ziggurat's fast test
+        (accepted ~99 % of the time); the paths it rejects continue, one by one, with
+        :func:`_finish` from that draw: the same numbers as :func:`_normal` per path.
+        """
+        n = sh.shape[0]
+        for j in range(n):
+            h, lo, r = _next64v(sh[j], sl[j], ih[j], il[j])
+            idx = r & _BYTE
+            q = r >> _S8
+            rabs = (q >> _ONE) & _MANT
+            x = np.int64(rabs) * _WI[idx]
+            out[j] = -x if q & _ONE else x
+            sh[j] = h
+            sl[j] = lo
+            rr[j] = r
+            bad[j] = rabs >= _KI[idx]
+        for j in range(n):
+            if bad[j]:
+                sh[j], sl[j], out[j] = _finish(sh[j], sl[j], ih[j], il[j], rr[j], hits)
+
+    @_inl
+    def draw_step(sh, sl, ih, il, xr, xl, hits, rr, bad):  # type: ignore  # noqa: F811
+        """Draw one step of each path (compiled; the stub above documents it)."""
+        _draw_lanes(sh, sl, ih, il, xr, rr, bad, hits)  # every path's right normal,
+        _draw_lanes(sh, sl, ih, il, xl, rr, bad, hits)  # then its left one
 
     @_jit
     def _fill_chunk_jit(states, raw, kk, a, b):  # type: ignore[no-untyped-def]
@@ -219,6 +304,22 @@ if HAVE_NUMBA and _TABLES is not None:
             states[j, 1] = sl
         return hits[0], hits[1]
 
+    @_jit
+    def _steps_jit(states, out, hits):  # type: ignore[no-untyped-def]
+        """``out[j, k]`` = step k's pair of path j through :func:`draw_step` (the check)."""
+        sh, sl = states[:, 0].copy(), states[:, 1].copy()
+        ih, il = states[:, 2].copy(), states[:, 3].copy()
+        xr, xl = np.empty(sh.shape[0]), np.empty(sh.shape[0])
+        rr, bad = np.empty(sh.shape[0], np.uint64), np.empty(sh.shape[0], np.bool_)
+        for k in range(out.shape[1]):
+            draw_step(sh, sl, ih, il, xr, xl, hits, rr, bad)
+            out[:, k, 0] = xr
+            out[:, k, 1] = xl
+elif HAVE_NUMBA:  # pragma: no cover - numba without numpy's ziggurat tables
+    import numba as _nb
+
+    draw_step = _nb.njit(inline="always")(draw_step)
+
 
 #: Draws and tables of the import check: (seed, index, steps) and the steps per block.
 _CHECK_CASES = ((0, 0, 25_000), (7, 1, 25_000), (2**63 - 25, 2**32 - 1, 25_000),
@@ -227,15 +328,18 @@ _CHECK_SPLITS = (6, 7)
 
 
 def _self_check() -> bool:
-    """Whether :func:`fill_chunk` equals ``stream(seed, i).standard_normal`` (see above).
+    """Whether :func:`fill_chunk` and :func:`draw_step` equal ``stream(seed, i).standard_normal``.
 
-    200 000 normals of 4 streams, each drawn in blocks of 6, 7 and the remaining steps;
-    the wedge and the tail branch must both have been taken.
+    200 000 normals of 4 streams, each drawn in blocks of 6, 7 and the remaining steps,
+    and again with the 4 streams stepped together by :func:`draw_step`; the wedge and
+    the tail branch must both have been taken (as often by both).
     """
     if _TABLES is None or not HAVE_NUMBA:
         return False
     try:
         hits = [0, 0]
+        refs: list[NDArray[np.float64]] = []
+        starts = []
         for seed, i, n in _CHECK_CASES:
             gen = stream(seed, i)
             pcg = gen.bit_generator.state["state"]
@@ -249,7 +353,14 @@ def _self_check() -> bool:
                 hits[1] += t
             if not np.array_equal(np.concatenate(got, axis=1)[0], ref):
                 return False
-        return hits[0] > 0 and hits[1] > 0
+            refs.append(ref)
+            starts.append(state_array([(pcg["state"], pcg["inc"])])[0])
+        steps = np.empty((len(refs), _CHECK_CASES[0][2], 2))  # all streams in lock step
+        h2 = np.zeros(2, np.int64)
+        _steps_jit(np.array(starts), steps, h2)
+        if not all(np.array_equal(steps[m], r) for m, r in enumerate(refs)):
+            return False
+        return hits[0] > 0 and hits[1] > 0 and h2[0] == hits[0] and h2[1] == hits[1]
     except Exception:  # noqa: BLE001 - any failure means: do not trust the fast path
         return False
 

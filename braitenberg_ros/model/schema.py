@@ -103,51 +103,59 @@ class Param:
 
     def check(self, value: Any, where: str) -> Any:
         """Return ``value`` converted to this key's kind, or raise :class:`ScenarioError`."""
-
-        def fail(why: str = "") -> ScenarioError:
-            reason = "; ".join(r for r in (why, self.why) if r)
+        checker = {"float_list": self._check_list, "str": self._check_str,
+                   "bool": self._check_bool}.get(self.kind, self._check_number)
+        why = checker(value)
+        if isinstance(why, _Refused):
+            reason = "; ".join(r for r in (why.why, self.why) if r)
             extra = f" ({reason})" if reason else ""
-            return ScenarioError(
-                f"{where}: key '{self.key}' = {value!r}: must be {self.allowed()}{extra}"
-            )
+            raise ScenarioError(
+                f"{where}: key '{self.key}' = {value!r}: must be {self.allowed()}{extra}")
+        return why
 
-        if self.kind == "float_list":
-            if not isinstance(value, (list, tuple)) or len(value) != self.length:
-                raise fail()
-            out = []
-            for item in value:
-                if isinstance(item, bool) or not isinstance(item, (int, float)):
-                    raise fail()
-                if not math.isfinite(float(item)):
-                    raise fail("not finite")
-                if not self._in_range(float(item)):
-                    raise fail()
-                out.append(float(item))
-            return out
-        if self.kind == "str":
-            if not isinstance(value, str):
-                raise fail()
-            if self.choices is not None and value not in self.choices:
-                raise fail()
-            return value
-        if self.kind == "bool":
-            if not isinstance(value, bool):
-                raise fail()
-            return value
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise fail()
-        if self.kind == "int":
-            if isinstance(value, float):
-                if not value.is_integer():
-                    raise fail()
-                value = int(value)
-        else:
-            value = float(value)
-            if not math.isfinite(value):
-                raise fail("not finite")
-        if not self._in_range(value):
-            raise fail()
+    def _check_list(self, value: Any) -> Any:
+        if not isinstance(value, (list, tuple)) or len(value) != self.length:
+            return _Refused()
+        out = []
+        for item in value:
+            number = self._number(item)
+            if isinstance(number, _Refused):
+                return number
+            out.append(number)
+        return out
+
+    def _number(self, item: Any) -> Any:
+        """Return ``item`` as a finite float within range, or why not."""
+        if isinstance(item, bool) or not isinstance(item, (int, float)):
+            return _Refused()
+        if not math.isfinite(float(item)):
+            return _Refused("not finite")
+        return float(item) if self._in_range(float(item)) else _Refused()
+
+    def _check_str(self, value: Any) -> Any:
+        if not isinstance(value, str) or (self.choices is not None and value not in self.choices):
+            return _Refused()
         return value
+
+    def _check_bool(self, value: Any) -> Any:
+        return value if isinstance(value, bool) else _Refused()
+
+    def _check_number(self, value: Any) -> Any:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            return _Refused()
+        if self.kind == "int":
+            if isinstance(value, float) and not value.is_integer():
+                return _Refused()
+            value = int(value)
+            return value if self._in_range(value) else _Refused()
+        return self._number(value)
+
+
+@dataclass(frozen=True)
+class _Refused:
+    """Why :meth:`Param.check` refuses a value (empty: the allowed range says it)."""
+
+    why: str = ""
 
 
 def _p(key: str, kind: str, default: Any, description: str, unit: str = "", **kw: Any) -> Param:
