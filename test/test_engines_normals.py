@@ -142,9 +142,9 @@ def test_numba_backend_is_unchanged_by_the_fallback(monkeypatch) -> None:
     sc = load_scenario(Path(__file__).resolve().parents[1] / "config" / "fig3_moments.yaml")
     sc = sc.replace(duration=0.3)
     grid = np.arange(0, sc.n_steps + 1, 4)
-    a, ka = batches._run_batch_numba(sc, "sde", 11, 3, 40, grid, 10)
+    a, ka = batches.run_batch_numba(sc, "sde", 11, 3, 40, grid, 10)
     monkeypatch.setattr(pcg64_normals, "FAST_NORMALS", False)
-    b, kb = batches._run_batch_numba(sc, "sde", 11, 3, 40, grid, 10)
+    b, kb = batches.run_batch_numba(sc, "sde", 11, 3, 40, grid, 10)
     np.testing.assert_array_equal(ka, kb)
     np.testing.assert_array_equal(a.mean, b.mean)
 

@@ -8,9 +8,9 @@ normals from ``stream(seed, i)`` (right, left per step), and reduces them to
 <braitenberg_ros.engines.ensemble.simulate_ensemble>` runs batches on a process pool,
 the sweeps (:mod:`braitenberg_ros.engines.blocks`) in Dask workers' threads.
 
-* ``numpy`` backend (:func:`_run_batch`): the model's vectorised step functions,
+* ``numpy`` backend (:func:`run_batch_numpy`): the model's vectorised step functions,
   the reference;
-* ``numba`` backend (:func:`_run_batch_numba`): fused kernels (:mod:`.kernels`) stepping
+* ``numba`` backend (:func:`run_batch_numba`): fused kernels (:mod:`.kernels`) stepping
   chunks of paths with the per-path generator states computed in bulk (:mod:`.streams`)
   and their normals drawn by compiled PCG64 and ziggurat code (:mod:`.pcg64_normals`).
 """
@@ -29,13 +29,14 @@ from ..model.scenario import Scenario
 from .stats import EnsembleStats
 from .streams import BatchStreams
 
-__all__ = ["KERNEL_CHUNK_PATHS", "KERNEL_MAX_BLOCK", "NOISE_BLOCK", "Goal", "Leaf", "run_batch",
-           "run_leaves"]
+__all__ = ["KERNEL_CHUNK_PATHS", "KERNEL_MAX_BLOCK", "NOISE_BLOCK", "STEP_FUNCTIONS", "Goal",
+           "Leaf", "load_kernels", "run_batch", "run_batch_numba", "run_batch_numpy",
+           "run_leaves", "warm_up"]
 
-_STEPS = {ModelKind.SDE: sde_step, ModelKind.SENSOR: sensor_step}
+STEP_FUNCTIONS = {ModelKind.SDE: sde_step, ModelKind.SENSOR: sensor_step}
 
 
-def _kernels():  # type: ignore[no-untyped-def]
+def load_kernels():  # type: ignore[no-untyped-def]
     """Import :mod:`.kernels` on first use (importing numba costs ~0.2 s)."""
     from . import kernels
 
@@ -46,7 +47,7 @@ def _kernels():  # type: ignore[no-untyped-def]
 NOISE_BLOCK = 50
 
 
-def _run_batch(
+def run_batch_numpy(
     scenario: Scenario,
     model: str,
     seed: int,
@@ -65,7 +66,7 @@ def _run_batch(
     states at the grid times of a block are reduced to statistics right away, so the
     working set is O(B K) whatever the duration.
     """
-    step = _STEPS[ModelKind(model)]
+    step = STEP_FUNCTIONS[ModelKind(model)]
     mdl, h = scenario.model, scenario.step
     n = stop - start
     n_steps = scenario.n_steps
@@ -135,7 +136,7 @@ def _chunking(n_paths: int, n_steps: int, fast: bool = True) -> tuple[int, int]:
     return K, C
 
 
-def _run_batch_numba(
+def run_batch_numba(
     scenario: Scenario,
     model: str,
     seed: int,
@@ -144,7 +145,7 @@ def _run_batch_numba(
     grid: NDArray[np.int64],
     keep: int,
 ) -> tuple[EnsembleStats, NDArray[np.float64] | None]:
-    """:func:`_run_batch` with the fused kernels of :mod:`.kernels` (same noise, same result).
+    """:func:`run_batch_numpy` with the fused kernels of :mod:`.kernels` (same noise, same result).
 
     Each path's normals are those of ``stream(seed, i)``, as in the numpy backend
     (block by block, right then left per step; the generator states are computed in bulk
@@ -208,14 +209,14 @@ def _run_leaves_numba(
     """Paths ``start..stop-1`` in one pass, reduced leaf by leaf (``leaf`` paths each).
 
     Leaf m holds paths ``start + m leaf .. min(start + (m + 1) leaf, stop) - 1``; its
-    result is identical, to the last bit, to ``_run_batch_numba`` over those paths alone:
+    result is identical, to the last bit, to ``run_batch_numba`` over those paths alone:
     its chunks of paths are the same (cut from the leaf's own start, of the size
     :func:`_chunking` gives the leaf), its shift is set by its own first path and its sums
     are separate.  What the pass shares is the per-call work: the generator states of
     all the paths are computed at once and the kernels are entered once per chunk,
     not per leaf and time block.  Paths with index < ``keep`` are returned per leaf.
     """
-    kernels = _kernels()
+    kernels = load_kernels()
     p = kernels.kernel_params(scenario.model)
     h = scenario.step
     n = stop - start
@@ -255,12 +256,12 @@ def _run_leaves_numba(
             for m, (a, b) in enumerate(bounds)]
 
 
-def _warm_up(model: str) -> None:
+def warm_up(model: str) -> None:
     """Compile (or load from the cache) the kernels in this process, before forking workers.
 
     Also imports :mod:`.pcg64_normals`, whose import compiles and checks the draws.
     """
-    kernels = _kernels()
+    kernels = load_kernels()
     from . import pcg64_normals  # noqa: F401
     s = np.zeros((1, 3))
     p = kernels.KernelParams(np.zeros(1, np.int64), np.zeros((1, 4)), 0, np.ones(2), 0,
@@ -279,7 +280,7 @@ def run_batch(
     index < ``keep`` are returned, shape (k, T, 3).  ``backend`` as resolved by
     :func:`resolve_backend`.
     """
-    run = _run_batch_numba if backend == "numba" else _run_batch
+    run = run_batch_numba if backend == "numba" else run_batch_numpy
     return run(scenario, model, seed, start, stop, grid, keep)
 
 
@@ -313,5 +314,5 @@ def run_leaves(
                              f"({len(grid)},), one per grid time")
     if backend == "numba":
         return _run_leaves_numba(scenario, model, seed, start, stop, grid, keep, leaf, goal)
-    return [Leaf(*_run_batch(scenario, model, seed, a, min(a + leaf, stop), grid, keep))
+    return [Leaf(*run_batch_numpy(scenario, model, seed, a, min(a + leaf, stop), grid, keep))
             for a in range(start, stop, leaf)]

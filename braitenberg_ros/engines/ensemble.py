@@ -47,12 +47,12 @@ from ..model.enums import Backend, ModelKind
 from ..model.rng import stream
 from ..model.scenario import Scenario
 from .batches import (  # noqa: F401
-    _STEPS,
-    _kernels,
-    _run_batch,
-    _run_batch_numba,
-    _warm_up,
+    STEP_FUNCTIONS,
+    load_kernels,
     run_batch,
+    run_batch_numba,
+    run_batch_numpy,
+    warm_up,
 )
 from .stats import EnsembleStats
 
@@ -152,7 +152,7 @@ def _resolve_backend(backend: str | None, scenario: Scenario) -> str:
         raise ValueError(f"backend = {backend!r}: must be one of {', '.join(BACKENDS)}")
     if backend == "numpy":
         return "numpy"
-    kernels = _kernels()
+    kernels = load_kernels()
     if not kernels.HAVE_NUMBA:
         if backend == "numba":
             raise ImportError("backend = 'numba' but numba is not importable")
@@ -295,7 +295,7 @@ def simulate_ensemble(
             raise ValueError(f"backend = {backend!r}: injected noise runs the numpy backend")
         backend, workers = Backend.NUMPY, 1
     backend = Backend(_resolve_backend(backend, scenario))
-    run = _run_batch_numba if backend == "numba" else _run_batch
+    run = run_batch_numba if backend == "numba" else run_batch_numpy
     if workers is None:
         workers = (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
                    else os.cpu_count() or 1)
@@ -316,7 +316,7 @@ def simulate_ensemble(
     if noise is not None:
         args = [(*a_, noise) for a_ in args]
     if backend == "numba":
-        _warm_up(model)  # compiled (or loaded) once, before the worker threads call it
+        warm_up(model)  # compiled (or loaded) once, before the worker threads call it
     if workers == 1:
         for a_ in args:
             absorb(run(*a_), a_[4] - a_[3])

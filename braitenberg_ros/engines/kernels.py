@@ -283,6 +283,95 @@ def _v_record(row, x, y, th, c, s, ref, acc, kept, first):  # type: ignore[no-un
         kept[j, row, 2] = th[j]
 
 
+def _v_given_normals(xi, k, xi_r, xi_l):  # type: ignore[no-untyped-def]
+    """Copy step ``k``'s injected normals (right, left) into the step's buffers."""
+    for j in range(xi_r.shape[0]):
+        xi_r[j] = xi[k, 0, j]
+        xi_l[j] = xi[k, 1, j]
+
+
+def _v_connection(conn_kind, a0, p1, S, F, dF, d2F):  # type: ignore[no-untyped-def]
+    """F(S), F'(S), F''(S): linear a0 - a1 S (p1 = a1) or a0 exp(-S / scale) (p1 = scale)."""
+    n = S.shape[0]
+    if conn_kind == 0:
+        a1 = p1
+        for j in range(n):
+            F[j] = a0 - a1 * S[j]
+            dF[j] = -a1
+            d2F[j] = 0.0
+    else:
+        scale = p1
+        for j in range(n):
+            f = a0 * vexp(-S[j] / scale)
+            F[j] = f
+            dF[j] = -f / scale
+            d2F[j] = f / scale ** 2
+
+
+def _v_sde_step(stim_kind, stim_par, conn_kind, a0, p1, noise_kind, sg0, s_zero, d, half,
+                w_fac, h, rh, x, y, th, c, s, xi_r, xi_l, S, gx, gy, F, dF, d2F, sig,
+                dsig):  # type: ignore[no-untyped-def]
+    """One Euler--Maruyama step of eq. (6), corrected, at the midpoint (model-notes)."""
+    n = x.shape[0]
+    _v_stim(stim_kind, stim_par, x, y, S, gx, gy, True)
+    _v_connection(conn_kind, a0, p1, S, F, dF, d2F)
+    _v_sigma(noise_kind, sg0, s_zero, S, sig)
+    if noise_kind == 0:
+        for j in range(n):
+            dsig[j] = 0.0
+    else:
+        for j in range(n):
+            dsig[j] = (-sg0 / s_zero) if S[j] < s_zero else 0.0
+    for j in range(n):
+        q = -gx[j] * s[j] + gy[j] * c[j]
+        D1 = dF[j] * sig[j]
+        D2 = half * q * (d2F[j] * sig[j] + dF[j] * dsig[j])
+        w = w_fac * dF[j] * q
+        a = (D1 - D2) * xi_r[j] * rh
+        b = (D1 + D2) * xi_l[j] * rh
+        along = F[j] * h + 0.5 * (a + b)
+        x[j] = x[j] + along * c[j]
+        y[j] = y[j] + along * s[j]
+        th[j] = th[j] + w * h + (a - b) / d
+
+
+def _v_sensor_step(stim_kind, stim_par, conn_kind, a0, p1, noise_kind, sg0, s_zero, d, half,
+                   h, inv, x, y, th, c, s, xi_r, xi_l, gx, gy, xr, yr, xl, yl, s_r, s_l,
+                   sig_r, sig_l, v_r, v_l):  # type: ignore[no-untyped-def]
+    """One step of the sensor model: readings at the sensors, F, the twist held (Euler)."""
+    n = x.shape[0]
+    for j in range(n):
+        ox = -half * s[j]
+        oy = half * c[j]
+        xr[j] = x[j] - ox
+        yr[j] = y[j] - oy
+        xl[j] = x[j] + ox
+        yl[j] = y[j] + oy
+    _v_stim(stim_kind, stim_par, xr, yr, s_r, gx, gy, False)
+    _v_stim(stim_kind, stim_par, xl, yl, s_l, gx, gy, False)
+    _v_sigma(noise_kind, sg0, s_zero, s_r, sig_r)
+    _v_sigma(noise_kind, sg0, s_zero, s_l, sig_l)
+    for j in range(n):  # readings: S(x_k) + sigma_k xi_k / sqrt(h)
+        s_r[j] = s_r[j] + sig_r[j] * inv * xi_r[j]
+        s_l[j] = s_l[j] + sig_l[j] * inv * xi_l[j]
+    if conn_kind == 0:
+        a1 = p1
+        for j in range(n):
+            v_r[j] = a0 - a1 * s_r[j]
+            v_l[j] = a0 - a1 * s_l[j]
+    else:
+        scale = p1
+        for j in range(n):
+            v_r[j] = a0 * vexp(-s_r[j] / scale)
+            v_l[j] = a0 * vexp(-s_l[j] / scale)
+    for j in range(n):
+        v = 0.5 * (v_r[j] + v_l[j])
+        om = (v_r[j] - v_l[j]) / d
+        x[j] = x[j] + v * c[j] * h
+        y[j] = y[j] + v * s[j] * h
+        th[j] = th[j] + om * h
+
+
 def _run_block(model, stim_kind, stim_par, conn_kind, conn_par, noise_kind, noise_par,
                d, delta, h, state, words, xi, kk, rec_at, row0, ref, acc, kept, first, goal,
                hit, late, phi2):
@@ -349,73 +438,15 @@ def _run_block(model, stim_kind, stim_par, conn_kind, conn_par, noise_kind, nois
         if draw:
             draw_step(sh, sl, ih, il, xi_r, xi_l, hits, rr, bad)
         else:
-            for j in range(n):
-                xi_r[j] = xi[k, 0, j]
-                xi_l[j] = xi[k, 1, j]
+            _v_given_normals(xi, k, xi_r, xi_l)
         if model == 0:
-            _v_stim(stim_kind, stim_par, x, y, S, gx, gy, True)
-            if conn_kind == 0:
-                a1 = p1
-                for j in range(n):
-                    F[j] = a0 - a1 * S[j]
-                    dF[j] = -a1
-                    d2F[j] = 0.0
-            else:
-                scale = p1
-                for j in range(n):
-                    f = a0 * vexp(-S[j] / scale)
-                    F[j] = f
-                    dF[j] = -f / scale
-                    d2F[j] = f / scale ** 2
-            _v_sigma(noise_kind, sg0, s_zero, S, sig)
-            if noise_kind == 0:
-                for j in range(n):
-                    dsig[j] = 0.0
-            else:
-                for j in range(n):
-                    dsig[j] = (-sg0 / s_zero) if S[j] < s_zero else 0.0
-            for j in range(n):
-                q = -gx[j] * s[j] + gy[j] * c[j]
-                D1 = dF[j] * sig[j]
-                D2 = half * q * (d2F[j] * sig[j] + dF[j] * dsig[j])
-                w = w_fac * dF[j] * q
-                a = (D1 - D2) * xi_r[j] * rh
-                b = (D1 + D2) * xi_l[j] * rh
-                along = F[j] * h + 0.5 * (a + b)
-                x[j] = x[j] + along * c[j]
-                y[j] = y[j] + along * s[j]
-                th[j] = th[j] + w * h + (a - b) / d
+            _v_sde_step(stim_kind, stim_par, conn_kind, a0, p1, noise_kind, sg0, s_zero, d,
+                        half, w_fac, h, rh, x, y, th, c, s, xi_r, xi_l, S, gx, gy, F, dF,
+                        d2F, sig, dsig)
         else:
-            for j in range(n):
-                ox = -half * s[j]
-                oy = half * c[j]
-                xr[j] = x[j] - ox
-                yr[j] = y[j] - oy
-                xl[j] = x[j] + ox
-                yl[j] = y[j] + oy
-            _v_stim(stim_kind, stim_par, xr, yr, s_r, gx, gy, False)
-            _v_stim(stim_kind, stim_par, xl, yl, s_l, gx, gy, False)
-            _v_sigma(noise_kind, sg0, s_zero, s_r, sig_r)
-            _v_sigma(noise_kind, sg0, s_zero, s_l, sig_l)
-            for j in range(n):  # readings: S(x_k) + sigma_k xi_k / sqrt(h)
-                s_r[j] = s_r[j] + sig_r[j] * inv * xi_r[j]
-                s_l[j] = s_l[j] + sig_l[j] * inv * xi_l[j]
-            if conn_kind == 0:
-                a1 = p1
-                for j in range(n):
-                    v_r[j] = a0 - a1 * s_r[j]
-                    v_l[j] = a0 - a1 * s_l[j]
-            else:
-                scale = p1
-                for j in range(n):
-                    v_r[j] = a0 * vexp(-s_r[j] / scale)
-                    v_l[j] = a0 * vexp(-s_l[j] / scale)
-            for j in range(n):
-                v = 0.5 * (v_r[j] + v_l[j])
-                om = (v_r[j] - v_l[j]) / d
-                x[j] = x[j] + v * c[j] * h
-                y[j] = y[j] + v * s[j] * h
-                th[j] = th[j] + om * h
+            _v_sensor_step(stim_kind, stim_par, conn_kind, a0, p1, noise_kind, sg0, s_zero,
+                           d, half, h, inv, x, y, th, c, s, xi_r, xi_l, gx, gy, xr, yr, xl,
+                           yl, s_r, s_l, sig_r, sig_l, v_r, v_l)
     for j in range(n):
         state[j, 0] = x[j]
         state[j, 1] = y[j]
@@ -429,6 +460,11 @@ def _run_block(model, stim_kind, stim_par, conn_kind, conn_par, noise_kind, nois
 if HAVE_NUMBA:
     _v_stim = _inl(_v_stim)
     _v_sigma = _inl(_v_sigma)
+    _v_given_normals = _inl(_v_given_normals)
+    _v_connection = _inl(_v_connection)
+    # one call per step for a chunk of paths (too many arguments for numba's inliner)
+    _v_sde_step = _jit(_v_sde_step)
+    _v_sensor_step = _jit(_v_sensor_step)
     # once per recorded step (a call is cheap); reassociation lets LLVM vectorise the 28
     # sums over the paths: ~12 -> ~4 ns per path and record (benchmarks/bench_record.py);
     # contraction makes the products' sums fused multiply-adds, and the two passes keep

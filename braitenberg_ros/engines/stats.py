@@ -29,12 +29,14 @@ The circular moments E e^{i theta} and E e^{2 i theta} are plain sums.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["EnsembleStats", "fast_shift_sums", "shift_sums"]
+__all__ = ["EnsembleStats", "fast_shift_sums", "shift_sums", "use_shift_sums"]
 
 FloatArray = NDArray[np.float64]
 
@@ -76,6 +78,14 @@ def shift_sums(
 #: The implementation :meth:`EnsembleStats.merge` and the kernel's statistics call: this
 #: module's, or its compiled twin (:mod:`.stats_compiled`, bit-identical, checked there).
 _SHIFT = [shift_sums]
+
+
+def use_shift_sums(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """Make ``fn`` (a compiled twin of :func:`shift_sums`) the one used; return the previous."""
+    previous = _SHIFT[0]
+    _SHIFT[0] = fn
+    return previous
+
 
 
 def fast_shift_sums(

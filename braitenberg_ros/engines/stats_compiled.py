@@ -15,7 +15,7 @@ Checked where it runs
     results are the same bits, and whichever implementation a process uses, a merge
     tree gives the same result.  At import :func:`_self_check` compares both on random
     sums; only if all three outputs are equal bit for bit is this one registered
-    (:data:`.stats._SHIFT`), otherwise a warning is logged and numpy's stays.
+    (:func:`.stats.use_shift_sums`), otherwise a warning is logged and numpy's stays.
 """
 
 from __future__ import annotations
@@ -87,7 +87,7 @@ def _register() -> bool:
         _log.warning("the compiled shift_sums differs from numpy's: keeping numpy's (slower, "
                      "same numbers)")
         return False
-    stats._SHIFT[0] = fn
+    stats.use_shift_sums(fn)
     return True
 
 
