@@ -215,6 +215,35 @@ def _pool(backend: str, workers: int) -> cf.Executor:
     return cf.ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context())
 
 
+def _checked(model: str, n_paths: int, batch_size: int | None) -> tuple[ModelKind, int]:
+    """Return the model kind and path count of :func:`simulate_ensemble` (else ValueError)."""
+    if model not in MODELS:
+        raise ValueError(f"model = {model!r}: must be one of {', '.join(MODELS)}")
+    if int(n_paths) < 1:
+        raise ValueError(f"n_paths = {n_paths!r}: must be >= 1")
+    if batch_size is not None and batch_size < 1:
+        raise ValueError(f"batch_size = {batch_size!r}: must be >= 1")
+    return ModelKind(model), int(n_paths)
+
+
+def _injected(noise: Any, want: tuple[int, int, int], backend: str | None
+              ) -> tuple[NDArray[np.float64], Backend, int]:
+    """Check injected normals; they run the numpy backend on one worker."""
+    noise = np.asarray(noise, dtype=float)
+    if noise.shape != want:
+        raise ValueError(f"noise has shape {noise.shape}: must be (n_steps, 2, n_paths) = {want}")
+    if backend not in (None, Backend.NUMPY):
+        raise ValueError(f"backend = {backend!r}: injected noise runs the numpy backend")
+    return noise, Backend.NUMPY, 1
+
+
+def _cpus() -> int:
+    """Return the number of CPUs this process may run on."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
+
+
 def simulate_ensemble(
     scenario: Scenario,
     n_paths: int,
@@ -272,34 +301,16 @@ def simulate_ensemble(
     -------
     EnsembleResult
     """
-    if model not in MODELS:
-        raise ValueError(f"model = {model!r}: must be one of {', '.join(MODELS)}")
-    model = ModelKind(model)
-    if int(n_paths) < 1:
-        raise ValueError(f"n_paths = {n_paths!r}: must be >= 1")
-    if batch_size is not None and batch_size < 1:
-        raise ValueError(f"batch_size = {batch_size!r}: must be >= 1")
-    n_paths = int(n_paths)
+    model, n_paths = _checked(model, n_paths, batch_size)
     seed = scenario.seed if seed is None else int(seed)
     grid = time_grid(scenario, record_every)
     keep = max(0, min(int(keep_paths), n_paths))
     bounds = _batch_bounds(n_paths, batch_size)
     if noise is not None:
-        noise = np.asarray(noise, dtype=float)
-        want = (scenario.n_steps, 2, n_paths)
-        if noise.shape != want:
-            raise ValueError(
-                f"noise has shape {noise.shape}: must be (n_steps, 2, n_paths) = {want}"
-            )
-        if backend not in (None, Backend.NUMPY):
-            raise ValueError(f"backend = {backend!r}: injected noise runs the numpy backend")
-        backend, workers = Backend.NUMPY, 1
+        noise, backend, workers = _injected(noise, (scenario.n_steps, 2, n_paths), backend)
     backend = Backend(_resolve_backend(backend, scenario))
     run = run_batch_numba if backend == "numba" else run_batch_numpy
-    if workers is None:
-        workers = (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
-                   else os.cpu_count() or 1)
-    workers = max(1, min(int(workers), len(bounds)))
+    workers = max(1, min(int(_cpus() if workers is None else workers), len(bounds)))
 
     total = EnsembleStats.empty(len(grid))
     kept: list[NDArray[np.float64]] = []

@@ -183,27 +183,36 @@ def parse_sweep(doc: Any, where: str, base_dir: Path) -> SweepSpec:
         if key not in KEYS:
             raise SweepError(f"{where}: unknown key '{key}'; allowed: "
                              + "; ".join(f"{k} ({v})" for k, v in KEYS.items()))
-    base = _scenario(doc, where, base_dir)
     fixed = doc.get("fixed", {})
+    base = _fixed_base(_scenario(doc, where, base_dir), fixed, where)
+    opts = _options(doc, where, base)
+    keys, points = _points(doc, where, base, fixed)
+    return SweepSpec(where, base, ModelKind(opts["model"]), opts["paths"], opts["seed"],
+                     keys, points, opts["radius"], opts["record_every"], opts["keep_paths"],
+                     opts["block_paths"], opts["closure"], opts["description"])
+
+
+def _fixed_base(base: Scenario, fixed: Any, where: str) -> Scenario:
+    """Return the base scenario with the sweep's ``fixed`` keys set."""
     if not isinstance(fixed, Mapping):
         raise SweepError(f"{where}: key 'fixed' = {fixed!r}: {KEYS['fixed']}")
     bad = [k for k in fixed if k in _NOT_SWEPT - {"seed"}]
     if bad:
         raise SweepError(f"{where}: key 'fixed.{bad[0]}': a node runtime key (engines ignore it)")
     try:
-        base = base.replace(**fixed)
+        return base.replace(**fixed)
     except ScenarioError as exc:
         raise SweepError(f"{where}: key 'fixed': {str(exc).removeprefix(base.source + ': ')}"
                          ) from None
+
+
+def _options(doc: Mapping[str, Any], where: str, base: Scenario) -> dict[str, Any]:
+    """Return the sweep-wide options (model, paths, seed, ...), checked one by one."""
     model = doc.get("model", "sde")
     if model not in MODELS:
         raise SweepError(f"{where}: key 'model' = {model!r}: must be one of {', '.join(MODELS)}")
     if "paths" not in doc:
         raise SweepError(f"{where}: key 'paths' is missing: {KEYS['paths']}")
-    paths = _int(doc, "paths", where, None, 1)
-    seed = _int(doc, "seed", where, base.seed, 0)
-    record_every = _int(doc, "record_every", where, 1, 1)
-    keep_paths = _int(doc, "keep_paths", where, 500, 0)
     block_paths = _int(doc, "block_paths", where, None, 1)
     if block_paths is not None and not valid_block_paths(block_paths):
         raise SweepError(f"{where}: key 'block_paths' = {block_paths!r}: must be {LEAF} * 2**j "
@@ -219,7 +228,17 @@ def parse_sweep(doc: Any, where: str, base_dir: Path) -> SweepSpec:
     description = doc.get("description", "")
     if not isinstance(description, str):
         raise SweepError(f"{where}: key 'description' = {description!r}: must be a string")
+    return {"model": model, "paths": int(_int(doc, "paths", where, None, 1) or 0),
+            "seed": int(_int(doc, "seed", where, base.seed, 0) or 0),
+            "record_every": int(_int(doc, "record_every", where, 1, 1) or 1),
+            "keep_paths": int(_int(doc, "keep_paths", where, 500, 0) or 0),
+            "block_paths": block_paths, "radius": None if radius is None else float(radius),
+            "closure": closure, "description": description}
 
+
+def _points(doc: Mapping[str, Any], where: str, base: Scenario, fixed: Mapping[str, Any]
+            ) -> tuple[tuple[str, ...], tuple[SweepPoint, ...]]:
+    """Return the swept keys and every point of the grid (or list), each a valid scenario."""
     raw = _point_values(doc, where)
     if len(raw) > 1000:  # about 0.1 ms each: say so rather than sit silent
         log.info("%s: validating %d points", where, len(raw))
@@ -228,16 +247,8 @@ def parse_sweep(doc: Any, where: str, base_dir: Path) -> SweepSpec:
     keys: list[str] = []
     for i, values in enumerate(raw):
         label = SweepPoint(i, values, base).label()
-        for key in values:
-            if not isinstance(key, str) or key in _NOT_SWEPT:
-                raise SweepError(f"{where}: {label}: key '{key}' cannot be swept (the sweep's "
-                                 "'seed' and the nodes' runtime keys are fixed per sweep)")
-            if key in fixed:
-                where_set = "'grid'" if "grid" in doc else "'points'"
-                raise SweepError(f"{where}: {label}: key '{key}' is both in 'fixed' "
-                                 f"({fixed[key]!r}) and in {where_set}: give it in one of them")
-            if key not in keys:
-                keys.append(key)
+        _check_swept(values, label, where, fixed, "'grid'" if "grid" in doc else "'points'")
+        keys += [k for k in values if k not in keys]
         try:
             scn = base.replace(**values)
         except ScenarioError as exc:
@@ -249,10 +260,18 @@ def parse_sweep(doc: Any, where: str, base_dir: Path) -> SweepSpec:
             raise SweepError(f"{where}: {label}: the same values as point {seen[ident]}")
         seen[ident] = i
         points.append(SweepPoint(i, canon, scn))
-    return SweepSpec(where, base, ModelKind(model), int(paths or 0), int(seed or 0), tuple(keys),
-                     tuple(points), None if radius is None else float(radius),
-                     int(record_every or 1), int(keep_paths or 0), block_paths, closure,
-                     description)
+    return tuple(keys), tuple(points)
+
+
+def _check_swept(values: Mapping[str, Any], label: str, where: str, fixed: Mapping[str, Any],
+                 where_set: str) -> None:
+    for key in values:
+        if not isinstance(key, str) or key in _NOT_SWEPT:
+            raise SweepError(f"{where}: {label}: key '{key}' cannot be swept (the sweep's "
+                             "'seed' and the nodes' runtime keys are fixed per sweep)")
+        if key in fixed:
+            raise SweepError(f"{where}: {label}: key '{key}' is both in 'fixed' "
+                             f"({fixed[key]!r}) and in {where_set}: give it in one of them")
 
 
 def load_sweep(path: str | Path) -> SweepSpec:
