@@ -27,8 +27,9 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.special import ndtri
 
-__all__ = ["ENTRIES", "BandResult", "in_band"]
+__all__ = ["ALPHA", "CORRELATED_TIMES", "ENTRIES", "BandResult", "family_z", "in_band"]
 
 FloatArray = NDArray[np.float64]
 
@@ -36,6 +37,25 @@ FloatArray = NDArray[np.float64]
 ENTRIES = ("mean_x", "mean_y", "mean_theta", "cov_xx", "cov_xy", "cov_xtheta", "cov_yy",
            "cov_ytheta", "cov_thetatheta")
 _PAIRS = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+
+#: Nominal family-wise false-exit rate of the band for an exact theory.
+ALPHA = 0.05
+#: c of the effective number of independent tests per entry, 1 + c ln(tested times).
+CORRELATED_TIMES = 2.45
+
+
+def family_z(times: int, entries: int = 9, alpha: float = ALPHA) -> float:
+    """Return the band half-width z (in SE) with a family-wise false-exit rate ``alpha``.
+
+    The moments at neighbouring times are strongly correlated (each is the last one plus
+    a small increment), so the ``times`` x ``entries`` tests are far fewer independent
+    ones.  Their effective number is m = entries (1 + c ln times), c =
+    :data:`CORRELATED_TIMES` (calibrated by random half-splits of 15 000 seeded paths,
+    docs/theory.md), and z is the two-sided Bonferroni value over m:
+    z = Phi^-1(1 - alpha / (2 m)).  ``times`` < 1 counts as 1.
+    """
+    m = entries * (1.0 + CORRELATED_TIMES * np.log(max(int(times), 1)))
+    return float(ndtri(1.0 - alpha / (2.0 * m)))
 
 
 @dataclass(frozen=True)
