@@ -4,8 +4,12 @@
 ``braitenberg theory SCENARIO --model sde|sensor --closure taylor|unscented|mixture
 [--step H] --out DIR`` writes ``DIR/theory.csv`` (the moments.csv columns, ``n`` empty, a
 row at every step from t = 0 to the duration) from :func:`~braitenberg_ros.theory.
-closure_moments`, with no Monte Carlo.  Bad input (an unknown closure or model, a step that
-does not divide the duration, a scenario the closure cannot handle) is exit status 2 with
+closure_moments`, with no Monte Carlo, and for a scenario with a Gaussian source
+``DIR/first_passage.csv`` (``t,reached``: P(tau_R <= t), the probability of having been
+within R = ``--radius`` (default the source's length) of it, :func:`~braitenberg_ros.
+theory.first_passage`).  Bad input (an unknown closure or model, a step that
+does not divide the duration, a scenario the closure cannot handle, a radius <= 0 or
+``--radius`` for a scenario without a source) is exit status 2 with
 a message naming it; a closure whose moments overflow writes NaN rows from then on and
 exits 1.  :func:`log_bands` states, after ``simulate`` or ``analyze``, how long each
 closure stays in the Monte Carlo band.
@@ -50,7 +54,7 @@ def log_bands(summary: dict[str, Any]) -> int:
 
 def cmd_theory(args: argparse.Namespace) -> int:
     """Write a closure's moments on the EM moment map to theory.csv (no Monte Carlo)."""
-    from .analysis import write_moments_csv
+    from .analysis import write_first_passage_csv, write_moments_csv
     from .model import ScenarioError, load_scenario
     from .theory import ClosureError, closure_moments
 
@@ -60,14 +64,22 @@ def cmd_theory(args: argparse.Namespace) -> int:
         raise CLIError(str(exc)) from None
     out = Path(args.out)
     check_out_dir(out, args.force)
+    want_fp = _check_radius(scenario, args)
     t0 = time.perf_counter()
     try:
         sol = closure_moments(scenario, args.model, args.closure, args.step)
     except ClosureError as exc:
         raise CLIError(f"{args.scenario}: {exc}") from None
     wall = time.perf_counter() - t0
+    fp = _first_passage(scenario, args) if want_fp else None
     out.mkdir(parents=True, exist_ok=True)
     write_moments_csv(out / "theory.csv", sol.t, sol.mean, sol.cov, None)
+    if fp is not None:
+        write_first_passage_csv(out / "first_passage.csv", fp.t, fp.reached)
+        med = fp.median()
+        log.info("first passage to |p - c| < %g m: P(tau <= %g s) = %.4f, median %s -> %s",
+                 fp.radius, fp.t[-1], fp.reached[-1],
+                 "not reached" if med is None else f"{med:g} s", out / "first_passage.csv")
     log.info("%s closure of the %s model, %d steps of %g s in %.2f s (%d component(s) at the "
              "end) -> %s", args.closure, args.model, len(sol.t) - 1, sol.h, wall,
              sol.components[-1], out / "theory.csv")
@@ -79,6 +91,30 @@ def cmd_theory(args: argparse.Namespace) -> int:
                   "then on (exit status 1)", args.closure, sol.diverged_at)
         return 1
     return 0
+
+
+def _check_radius(scenario: Any, args: argparse.Namespace) -> bool:
+    """Whether to write first_passage.csv; a bad --radius or one without a source: CLIError."""
+    from .model import Gaussian
+    from .theory import ClosureError, goal_disc
+
+    if args.radius is None and not isinstance(scenario.stimulus, Gaussian):
+        return False
+    try:
+        goal_disc(scenario, args.radius)
+    except ClosureError as exc:
+        raise CLIError(f"{args.scenario}: --radius: {exc}") from None
+    return True
+
+
+def _first_passage(scenario: Any, args: argparse.Namespace) -> Any:
+    """Return the first-passage theory of the source (--radius checked already)."""
+    from .theory import ClosureError, first_passage
+
+    try:
+        return first_passage(scenario, args.model, args.radius, args.step)
+    except ClosureError as exc:
+        raise CLIError(f"{args.scenario}: --radius: {exc}") from None
 
 
 def add_theory(sub: argparse._SubParsersAction) -> None:
@@ -101,6 +137,9 @@ def add_theory(sub: argparse._SubParsersAction) -> None:
                    "mixture: Gaussian sum with adaptive splitting")
     s.add_argument("--step", type=float, default=None, metavar="H",
                    help="step h in s (default the scenario's; must divide the duration)")
+    s.add_argument("--radius", type=float, default=None, metavar="R",
+                   help="goal disc |p - c| < R around the Gaussian source for first_passage.csv "
+                   "(m, > 0; default the source's length)")
     s.add_argument("--out", required=True, help="output directory")
     s.add_argument("--force", action="store_true",
                    help="write into a non-empty output directory, replacing theory.csv")

@@ -52,7 +52,8 @@ def test_simulate_writes_the_contract_outputs(tmp_path: Path) -> None:
     for name in ("taylor", "unscented", "mixture"):
         r = s["closures"][name]
         assert r["first_exit_time"] is None and r["time_in_band"] == pytest.approx(10.0), name
-        assert (r["z"], r["relative"], r["t0"], r["paths"]) == (3.5, 0.1, 0.1, 300)
+        assert (r["relative"], r["t0"], r["paths"], r["alpha"]) == (0.1, 0.1, 300, 0.05)
+        assert r["tested_times"] == 991 and 3.0 < r["z"] < 4.5 and 3 <= r["entries"] <= 9
     assert s["cross_model"]["theory_model"] == "sde"
     assert s["moment_closure"]["departure_time"] is None
 

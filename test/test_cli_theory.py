@@ -12,7 +12,7 @@ import pytest
 from braitenberg_ros.analysis import MOMENT_COLUMNS, read_moments_csv
 from braitenberg_ros.cli import main
 from braitenberg_ros.model import load_scenario
-from braitenberg_ros.theory import closure_moments
+from braitenberg_ros.theory import closure_moments, first_passage
 
 ROOT = Path(__file__).resolve().parents[1]
 FIG3 = ROOT / "config" / "fig3_moments.yaml"
@@ -24,7 +24,7 @@ def test_theory_writes_a_row_at_every_step(tmp_path: Path, closure: str) -> None
     out = tmp_path / "th"
     assert main(["theory", str(FIG3), "--model", "sensor", "--closure", closure,
                  "--out", str(out)]) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["theory.csv"]
+    assert sorted(p.name for p in out.iterdir()) == ["first_passage.csv", "theory.csv"]
     assert (out / "theory.csv").read_text().splitlines()[0] == ",".join(MOMENT_COLUMNS)
     th = read_moments_csv(out / "theory.csv")
     np.testing.assert_allclose(th["t"], np.arange(1001) * 0.01, rtol=1e-15, atol=1e-15)
@@ -32,6 +32,25 @@ def test_theory_writes_a_row_at_every_step(tmp_path: Path, closure: str) -> None
     sol = closure_moments(load_scenario(FIG3), "sensor", closure)
     np.testing.assert_array_equal(th["mean_y"], sol.mean[:, 1])
     np.testing.assert_array_equal(th["cov_xtheta"], sol.cov[:, 0, 2])
+
+
+def test_theory_writes_the_first_passage_curve(tmp_path: Path) -> None:
+    out = tmp_path / "th"
+    assert main(["theory", str(FIG3), "--model", "sde", "--closure", "unscented",
+                 "--radius", "1.5", "--out", str(out)]) == 0
+    lines = (out / "first_passage.csv").read_text().splitlines()
+    assert lines[0] == "t,reached" and len(lines) == 1002
+    got = np.array([[float(v) for v in ln.split(",")] for ln in lines[1:]])
+    fp = first_passage(load_scenario(FIG3), "sde", 1.5)
+    np.testing.assert_array_equal(got[:, 1], fp.reached)
+    assert 0.0 == got[0, 1] <= got[-1, 1] <= 1.0
+
+
+def test_theory_without_a_source_writes_no_first_passage(tmp_path: Path) -> None:
+    out = tmp_path / "th"
+    assert main(["theory", str(FIG4A), "--model", "sde", "--closure", "unscented",
+                 "--out", str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["theory.csv"]
 
 
 def test_theory_step_option(tmp_path: Path) -> None:

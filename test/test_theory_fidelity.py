@@ -16,7 +16,9 @@ and on Fig. 4a (heading up a constant gradient) to 1 s, 2.6; the mixture on Fig.
 mean, so it misses the noise-driven variance across the heading (E cos^2 theta =
 Var theta where cos mu = 0: cov_xx on Fig. 3, cov_yy on Fig. 4a, 6-11 SE); its other
 entries stay within 2.2 SE to 0.5 s on Fig. 3 and 2.1 to 1 s on Fig. 4a, and its means
-within 2.1 SE to 1 s.
+within 2.1 SE to 1 s.  With an exponential F and the sensor model at a mild
+sigma^2 / (c^2 h) = 0.36 (scale 0.5, sigma0 = 0.03) every closure stays within
+2.1 SE to 1 s; at sigma^2 / (c^2 h) = 1 (issue 16) they are 13-18 SE off by 0.5 s.
 """
 
 from __future__ import annotations
@@ -34,6 +36,9 @@ from braitenberg_ros.theory import closure_moments
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 FIG3 = load_scenario(CONFIG / "fig3_moments.yaml").replace(duration=2.0)
 FIG4A = load_scenario(CONFIG / "fig4a_gradient_up.yaml").replace(duration=1.0)
+#: Fig. 3 with an exponential F and a mild lognormal speed noise, sigma^2 / (c^2 h) = 0.36
+EXP = FIG3.replace(**{"connection.type": "exponential", "connection.a0": 1.0,
+                      "connection.scale": 0.5, "noise.sigma0": 0.03, "duration": 1.0})
 PATHS = 20000
 _PAIRS = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
 
@@ -46,11 +51,12 @@ def _entries(mean, cov):
 def ensembles():
     return {("fig3", "sde"): simulate_ensemble(FIG3, PATHS, "sde", seed=5),
             ("fig3", "sensor"): simulate_ensemble(FIG3, PATHS, "sensor", seed=5),
-            ("fig4a", "sde"): simulate_ensemble(FIG4A, PATHS, "sde", seed=5)}
+            ("fig4a", "sde"): simulate_ensemble(FIG4A, PATHS, "sde", seed=5),
+            ("exp", "sensor"): simulate_ensemble(EXP, PATHS, "sensor", seed=5)}
 
 
 def _worst(ens, scn, model, closure, t_max, entries=ENTRIES):
-    """The largest |theory - MC| / SE over t in [0.1, t_max] and ``entries``, and the z limit."""
+    """Return max |theory - MC| / SE over t in [0.1, t_max] and ``entries``, and z."""
     sol = closure_moments(scn, model, closure)
     st = ens.stats
     data = _entries(st.mean, st.cov)
@@ -102,6 +108,13 @@ def test_taylor_matches_fig3_where_its_expansion_holds(ensembles, model):
 def test_taylor_matches_fig4a_where_its_expansion_holds(ensembles):
     others = tuple(e for e in ENTRIES if e != "cov_yy")
     worst, z, where = _worst(ensembles[("fig4a", "sde")], FIG4A, "sde", "taylor", 1.0, others)
+    assert worst < z, where
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("closure", ["taylor", "unscented", "mixture"])
+def test_every_closure_matches_a_mild_lognormal_speed_noise(ensembles, closure):
+    worst, z, where = _worst(ensembles[("exp", "sensor")], EXP, "sensor", closure, 1.0)
     assert worst < z, where
 
 

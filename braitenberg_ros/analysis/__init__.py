@@ -10,11 +10,12 @@ from .report import (
     Ensemble,
     band_lines,
     read_moments_csv,
+    write_first_passage_csv,
     write_moments_csv,
     write_report,
 )
 
 __all__ = [
     "MOMENT_COLUMNS", "Ensemble", "band_lines", "load_bag_ensemble", "read_bag_episodes",
-    "read_moments_csv", "write_moments_csv", "write_report",
+    "read_moments_csv", "write_first_passage_csv", "write_moments_csv", "write_report",
 ]

@@ -9,10 +9,16 @@ n paths, mean m_i, covariance S_ij and their standard errors::
                   SE(S_ij)^2 = (mean[a_i^2 a_j^2] - S_ij^2) / n  (a = X - m)
 
 (9 entries: 3 means, 6 covariances; SE from the fourth-moment sums of
-:class:`~braitenberg_ros.engines.EnsembleStats`).  z = 3.5 by default: for an exact
-theory (one random half of 15 000 paths against the other) the largest |z| over the 9
-entries and 10 s has a 95 % quantile of 3.44-3.49, so z = 3.5 is a family-wise test at
-about 5 %; use z ~ 4 for much longer runs.  Earlier than t0 the per-step wheel-speed
+:class:`~braitenberg_ros.engines.EnsembleStats`).
+
+z is chosen for the test as it is used, so that an exact theory leaves the band with a
+family-wise probability of 5 % (:data:`ALPHA`): :func:`family_z` for the number of
+tested times and entries (calibrated by random half-splits, :func:`half_split_scores`,
+``benchmarks/calibrate_band.py``), with the entries counted by :func:`band_z` where the
+relative allowance makes a covariance unable to leave by sampling noise alone.  The
+fixed z = 3.5 used before was calibrated on a 0.2 s grid without the allowance: on the
+reports' 0.01 s grid it gave 8.5 +- 1.4 % without the allowance and 2.8 +- 0.8 % with
+it (Fig. 3, 15 000 paths, 400 half-splits).  Earlier than t0 the per-step wheel-speed
 noise makes the increments heavy-tailed and the small-spread SEs unreliable.  When the
 "theory" is itself an estimate (a second ensemble) its standard errors add in quadrature.
 
@@ -27,9 +33,10 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.special import ndtri
+from scipy.special import ndtr, ndtri
 
-__all__ = ["ALPHA", "CORRELATED_TIMES", "ENTRIES", "BandResult", "family_z", "in_band"]
+__all__ = ["ALPHA", "ENTRIES", "TIMES_A", "TIMES_B", "BandResult", "band_z", "family_z",
+           "half_split_scores", "in_band"]
 
 FloatArray = NDArray[np.float64]
 
@@ -40,22 +47,60 @@ _PAIRS = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
 
 #: Nominal family-wise false-exit rate of the band for an exact theory.
 ALPHA = 0.05
-#: c of the effective number of independent tests per entry, 1 + c ln(tested times).
-CORRELATED_TIMES = 2.45
+#: The effective number of independent tests per entry, A times^B (:func:`family_z`).
+TIMES_A = 7.49
+TIMES_B = 0.281
 
 
 def family_z(times: int, entries: int = 9, alpha: float = ALPHA) -> float:
     """Return the band half-width z (in SE) with a family-wise false-exit rate ``alpha``.
 
     The moments at neighbouring times are strongly correlated (each is the last one plus
-    a small increment), so the ``times`` x ``entries`` tests are far fewer independent
-    ones.  Their effective number is m = entries (1 + c ln times), c =
-    :data:`CORRELATED_TIMES` (calibrated by random half-splits of 15 000 seeded paths,
-    docs/theory.md), and z is the two-sided Bonferroni value over m:
-    z = Phi^-1(1 - alpha / (2 m)).  ``times`` < 1 counts as 1.
+    a small increment), so ``times`` x ``entries`` tests are far fewer independent ones.
+    Their effective number is taken as m = entries A times^B and z as the two-sided
+    Bonferroni value over m, z = Phi^-1(1 - alpha / (2 m)).  A = :data:`TIMES_A`,
+    B = :data:`TIMES_B` are a least-squares fit of ln m to ln times from random
+    half-splits of 15 000 seeded paths on grids of 0.01, 0.05 and 0.2 s (991, 199 and
+    50 tested times over 10 s; ``benchmarks/calibrate_band.py``, docs/theory.md) of the
+    scenario whose moments decorrelate fastest: Fig. 4a (the heading relaxes in 1 s),
+    95 % quantiles of max |z| 3.87, 3.78 and 3.66.  Fig. 3, whose moments accumulate
+    slowly, has fewer independent tests (3.64, 3.52, 3.34), so there the test is
+    conservative (about 2 % instead of 5 %): how many of the tests are independent
+    depends on the scenario's own correlation time, which the moments alone do not
+    give.  ``times`` < 1 counts as 1.  For 991 times and 9 entries (10 s on the
+    0.01 s grid) z = 3.87; for 91 times z = 3.66.
     """
-    m = entries * (1.0 + CORRELATED_TIMES * np.log(max(int(times), 1)))
+    m = entries * TIMES_A * float(max(int(times), 1)) ** TIMES_B
     return float(ndtri(1.0 - alpha / (2.0 * m)))
+
+
+def band_z(ratio: FloatArray, alpha: float = ALPHA) -> tuple[float, float]:
+    """Return z of the band with the relative allowance, and the entries it counts.
+
+    An entry whose allowance is r SEs can falsely leave only beyond (z + r) SE, so at the
+    per-test level it counts as the fraction w = P(|N| > z + r) / P(|N| > z) of an entry
+    (1 for the means, r = 0; ~0 for a covariance at r >~ 2).  The effective number of
+    entries is 3 + the mean over tested times of w for the six covariances, and z solves
+    z = :func:`family_z` (tested times, entries(z)) (a fixed point, 6 iterations).
+
+    Parameters
+    ----------
+    ratio : (T, 6)
+        relative |S_ij| / SE(S_ij) of each covariance entry at each tested time.
+
+    Returns
+    -------
+    z, entries : float, float
+    """
+    times = len(ratio)
+    z = family_z(times, 9, alpha)
+    entries = 9.0
+    for _ in range(6):
+        tail = ndtr(-z)
+        w = ndtr(-(z + np.asarray(ratio))) / tail if tail > 0 else np.zeros_like(ratio)
+        entries = 3.0 + float(np.sum(np.mean(w, axis=0))) if times else 9.0
+        z = family_z(times, 1, alpha / entries) if entries > 0 else z
+    return z, entries
 
 
 @dataclass(frozen=True)
@@ -77,6 +122,9 @@ class BandResult:
     z, relative, t0, paths : float, float, float, int
         The measure's parameters: band half-width in SEs, the covariances' relative
         allowance, the first time tested (s), the number of paths.
+    tested_times, entries, alpha : int, float, float
+        What z was chosen for: the number of tested times, the effective number of
+        entries (:func:`band_z`) and the nominal family-wise false-exit rate.
     """
 
     first_exit_time: float | None
@@ -87,6 +135,9 @@ class BandResult:
     relative: float
     t0: float
     paths: int
+    tested_times: int = 0
+    entries: float = 9.0
+    alpha: float = ALPHA
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready fields (a non-finite max_abs_z becomes None)."""
@@ -105,7 +156,7 @@ def in_band(
     data_mean: FloatArray, data_cov: FloatArray, data_mean_se: FloatArray,
     data_cov_se: FloatArray, theory_mean: FloatArray, theory_cov: FloatArray, *,
     theory_mean_se: FloatArray | None = None, theory_cov_se: FloatArray | None = None,
-    z: float = 3.5, relative: float = 0.1, t0: float | None = None,
+    z: float | None = None, relative: float = 0.1, t0: float | None = None,
 ) -> BandResult:
     """Test a theory against an ensemble with the measure of closures.md section 4.
 
@@ -123,9 +174,12 @@ def in_band(
         The theory's moments at the same times.
     theory_mean_se, theory_cov_se : optional
         The theory's own standard errors, if it is an estimate (added in quadrature).
-    z, relative : float
-        Band half-width in standard errors (3.5) and the covariances' relative
-        allowance (0.1).
+    z : float, optional
+        Band half-width in standard errors; default the family-wise value for the
+        tested times and entries (:func:`band_z` with the allowance, :func:`family_z`
+        without): a 5 % false-exit rate for an exact theory.
+    relative : float
+        The covariances' relative allowance (0.1).
     """
     t = np.asarray(t, dtype=float)
     if not (len(t) == len(data_mean) == len(theory_mean)):
@@ -143,6 +197,12 @@ def in_band(
     allow[:, 3:] = relative * np.abs(d[:, 3:])
     dev = np.where(np.isfinite(th), np.abs(th - d), np.inf)  # a diverged theory has left
     tested = t >= t0 - 1e-12
+    entries = 9.0
+    if z is None:
+        if relative > 0:
+            z, entries = band_z((allow / se)[tested, 3:])
+        else:
+            z = family_z(int(tested.sum()), 9)
     excess = np.where(tested[:, None], (dev - allow) / se - z, -np.inf)
     zs = np.where(tested[:, None], dev / se, 0.0)
     bad = np.nonzero((excess > 0).any(axis=1))[0]
@@ -154,4 +214,85 @@ def in_band(
         exit_t, entry = None, None
     return BandResult(exit_t, entry, exit_t if exit_t is not None else last,
                       float(zs.max()) if tested.any() else 0.0, float(z), float(relative),
-                      t0, int(n))
+                      t0, int(n), int(tested.sum()), round(entries, 3), ALPHA)
+
+
+def _split_sums(dev: FloatArray, split: FloatArray) -> FloatArray:
+    """Sum d_i, d_i d_j and d_i^2 d_j^2 over the paths of each split half: (R, T, 15)."""
+    mono = [dev[:, i] for i in range(3)]
+    mono += [dev[:, a] * dev[:, b] for a, b in _PAIRS]
+    mono += [(dev[:, a] * dev[:, b]) ** 2 for a, b in _PAIRS]
+    P = np.stack(mono, axis=1)  # (T, 15, n)
+    return np.einsum("tmn,nr->rtm", P, split, optimize=True)
+
+
+def _half_entries(sums: FloatArray, n: float) -> tuple[FloatArray, FloatArray]:
+    """Entries (..., 9) relative to the centring mean, and their SEs, from one half's sums."""
+    s1, s2, s4 = sums[..., :3], sums[..., 3:9], sums[..., 9:]
+    ia = [a for a, _ in _PAIRS]
+    ib = [b for _, b in _PAIRS]
+    m = s1 / n
+    cov = (s2 - n * m[..., ia] * m[..., ib]) / (n - 1)
+    var = np.maximum(cov[..., [0, 3, 5]], 0.0)
+    cov_se = np.sqrt(np.maximum(s4 / n - (s2 / n) ** 2, 0.0) / n)
+    return np.concatenate([m, cov], axis=-1), np.concatenate([np.sqrt(var / n), cov_se], -1)
+
+
+def half_split_scores(
+    traj: FloatArray, splits: int, rng: np.random.Generator, *,
+    relative: tuple[float, ...] = (0.0,), rows: NDArray[np.bool_] | None = None,
+    chunk: int = 50,
+) -> FloatArray:
+    """Calibrate the band: the largest band score of one random half against the other.
+
+    Parameters
+    ----------
+    traj : (T, 3, n)
+        Paths of one seeded ensemble.
+    splits : int
+        Random halvings R; half A is the "theory" of half B, an exact one.
+    rng : Generator
+        Draws the halvings.
+    relative : tuple of float
+        The covariances' relative allowances (of |B|), as :func:`in_band` applies them;
+        one row of the result for each.
+    rows : (T,) bool, optional
+        The tested times (default all).
+    chunk : int
+        Time rows reduced at once (memory 15 chunk n doubles).
+
+    Returns
+    -------
+    (len(relative), R) array
+        max over tested rows and the 9 entries of (|A - B| - allowance) / sqrt(SE_A^2 +
+        SE_B^2): the theory A leaves a band of half-width z iff its score exceeds z, so
+        the family-wise false-exit rate at z is mean(score > z).  The SEs are those of
+        the report to O(1/n): the fourth moments are taken about the whole ensemble's
+        mean rather than each half's.
+    """
+    T, _, n = traj.shape
+    rows = np.ones(T, bool) if rows is None else np.asarray(rows, bool)
+    idx = np.nonzero(rows)[0]
+    na = n // 2
+    split = np.zeros((n, splits))
+    for r in range(splits):
+        split[rng.permutation(n)[:na], r] = 1.0
+    best = np.full((len(relative), splits), -np.inf)
+    for a in range(0, len(idx), chunk):
+        sel = idx[a : a + chunk]
+        x = traj[sel]
+        dev = x - x.mean(axis=2, keepdims=True)
+        tot = _split_sums(dev, np.ones((n, 1)))[0]
+        sa = _split_sums(dev, split)
+        ea, sea = _half_entries(sa, na)
+        eb, seb = _half_entries(tot[None] - sa, n - na)
+        centre = np.concatenate([x.mean(axis=2), np.zeros((len(sel), 6))], axis=1)
+        b_abs = np.abs(eb + centre[None])
+        se = np.sqrt(sea**2 + seb**2) + 1e-9 * (1.0 + b_abs)
+        dev = np.abs(ea - eb)
+        for k, rel in enumerate(relative):
+            allow = np.zeros_like(eb)
+            allow[..., 3:] = rel * b_abs[..., 3:]
+            score = (dev - allow) / se
+            best[k] = np.maximum(best[k], score.reshape(splits, -1).max(axis=1))
+    return best

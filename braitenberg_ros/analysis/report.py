@@ -16,6 +16,10 @@ Both commands reduce an ensemble (batch-engine paths or recorded episodes) to
   closures.md section 4 (:mod:`.band`: first exit time, the entry that left, the
   measure's parameters); for sensor or recorded data also the SDE-model theory's figure,
   labelled ``cross_model``;
+* ``first_passage.csv`` (a Gaussian source) -- ``t,reached,monte_carlo,monte_carlo_se``:
+  the theory's P(tau_R <= t) of having been within R (default the source's length) of
+  the source (:func:`~braitenberg_ros.theory.first_passage`) beside the ensemble's, and
+  in summary.json the largest gap and the median tau_R of both;
 * PNG plots (:mod:`braitenberg_ros.analysis.plots`).
 """
 
@@ -34,19 +38,23 @@ from numpy.typing import NDArray
 
 from .. import __version__
 from ..engines import EnsembleResult, noiseless_trajectory
+from ..model import Gaussian
 from ..theory import (
     CLOSURES,
     ClosureSolution,
     GradientTheory,
     closure_moments,
+    first_passage,
     scalar_results,
     wrap_angle,
 )
+from ..theory.first_passage import quantile_time
 from .band import in_band
 
 __all__ = [
-    "MOMENT_COLUMNS", "Ensemble", "band_lines", "closure_comparison", "read_moments_csv",
-    "theory_model_of", "write_moments_csv", "write_report",
+    "MOMENT_COLUMNS", "Ensemble", "band_lines", "closure_comparison", "first_passage_block",
+    "monte_carlo_first_passage", "read_moments_csv", "theory_model_of",
+    "write_first_passage_csv", "write_moments_csv", "write_report",
 ]
 
 log = logging.getLogger(__name__)
@@ -77,6 +85,83 @@ def write_moments_csv(
             row += [repr(float(v)) for v in mean[i]]
             row += [repr(float(cov[i, a, b])) for a, b in _PAIRS]
             w.writerow(row)
+
+
+def write_first_passage_csv(
+    path: Path, t: NDArray[np.float64], reached: NDArray[np.float64],
+    mc: NDArray[np.float64] | None = None, mc_se: NDArray[np.float64] | None = None,
+) -> None:
+    """Write ``t,reached`` (the theory's P(tau_R <= t)), and the Monte Carlo's if given."""
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(["t", "reached"] + ([] if mc is None else ["monte_carlo", "monte_carlo_se"]))
+        for i in range(len(t)):
+            row = [repr(float(t[i])), repr(float(reached[i]))]
+            if mc is not None and mc_se is not None:
+                row += [repr(float(mc[i])), repr(float(mc_se[i]))]
+            w.writerow(row)
+
+
+def monte_carlo_first_passage(
+    ens: Ensemble, center: tuple[float, float], radius: float
+) -> NDArray[np.float64] | None:
+    """Return the ensemble's P(tau_R <= t) on its grid (first row with |(x, y) - c| <= R).
+
+    From the paths when every path is kept (recorded episodes); for batch-engine data
+    otherwise by simulating the same paths again (same seed and streams, so the same
+    paths) with the kernel's first-passage scan: that doubles the Monte Carlo's cost.
+    None if neither is possible.
+    """
+    if ens.paths is not None and len(ens.paths) == ens.n:
+        d2 = (ens.paths[:, :, 0] - center[0]) ** 2 + (ens.paths[:, :, 1] - center[1]) ** 2
+        hit = np.maximum.accumulate(d2 <= radius * radius, axis=1)
+        return np.asarray(hit.mean(axis=0), dtype=float)
+    if ens.source != "simulate" or ens.model == "ros":
+        return None
+    from ..engines.blocks import Outcomes, simulate_block
+
+    scn = ens.scenario
+    grid = np.round(np.asarray(ens.t) / scn.step).astype(np.int64)
+    res = simulate_block(scn, ens.model, ens.seed, 0, ens.n, grid, Outcomes(center, radius))
+    if res.passage is None:
+        return None
+    return np.cumsum(res.passage) / ens.n
+
+
+def first_passage_block(
+    ens: Ensemble, out_dir: Path, radius: float | None = None
+) -> dict[str, Any] | None:
+    """Theory against Monte Carlo first passage to the source; writes first_passage.csv.
+
+    Returns the ``first_passage`` block of summary.json (None without a Gaussian source):
+    radius, the largest gap sup_t |P_theory - P_MC| with the time and the MC's SE there,
+    the median tau_R of both, and the theory's wall time.
+    """
+    stim = ens.scenario.stimulus
+    if not isinstance(stim, Gaussian):
+        return None
+    t0 = time.perf_counter()
+    fp = first_passage(ens.scenario, theory_model_of(ens.model), radius)
+    wall = time.perf_counter() - t0
+    reached = np.interp(ens.t, fp.t, fp.reached)
+    mc = monte_carlo_first_passage(ens, fp.center, fp.radius)
+    block: dict[str, Any] = {
+        "center": list(fp.center), "radius": fp.radius, "theory_model": fp.model,
+        "theory_median_s": quantile_time(ens.t, reached, 0.5),
+        "theory_final": float(reached[-1]), "theory_wall_time_s": round(wall, 3),
+    }
+    if mc is None:
+        write_first_passage_csv(out_dir / "first_passage.csv", ens.t, reached)
+        block["monte_carlo"] = None
+        return block
+    se = np.sqrt(mc * (1.0 - mc) / ens.n)
+    write_first_passage_csv(out_dir / "first_passage.csv", ens.t, reached, mc, se)
+    gap = np.abs(reached - mc)
+    i = int(np.argmax(gap))
+    block.update(monte_carlo_median_s=quantile_time(ens.t, mc, 0.5),
+                 monte_carlo_final=float(mc[-1]), largest_gap=float(gap[i]),
+                 largest_gap_at_s=float(ens.t[i]), monte_carlo_se_at_gap=float(se[i]))
+    return block
 
 
 def read_moments_csv(path: Path) -> dict[str, NDArray[np.float64]]:
@@ -164,6 +249,12 @@ def band_lines(summary: dict[str, Any]) -> list[str]:
             left += f"; diverges at {r['diverged_at']:g} s"
         lines.append(f"{name:9s} ({r['theory_model']} theory): in band {r['time_in_band']:g} s"
                      f" of {dur:g} s, {left}; z = {r['z']:g}, n = {r['paths']}")
+    fp = summary.get("first_passage")
+    if fp and fp.get("largest_gap") is not None:
+        lines.append(f"first passage to R = {fp['radius']:g} m: largest gap |P_theory - P_MC| "
+                     f"= {fp['largest_gap']:.4f} at {fp['largest_gap_at_s']:g} s (MC SE "
+                     f"{fp['monte_carlo_se_at_gap']:.4f}); median tau_R theory "
+                     f"{fp['theory_median_s']} s, Monte Carlo {fp['monte_carlo_median_s']} s")
     cm = summary.get("cross_model")
     if cm:
         lines.append(f"cross-model ({cm['closure']}, sde theory vs {summary['model']} data): "
@@ -195,7 +286,8 @@ def _monte_carlo_scalars(ens: Ensemble) -> dict[str, Any]:
 
 
 def write_report(
-    ens: Ensemble, out_dir: Path, *, plots: bool = True, closure: str = "mixture"
+    ens: Ensemble, out_dir: Path, *, plots: bool = True, closure: str = "mixture",
+    radius: float | None = None,
 ) -> dict[str, Any]:
     """Write moments.csv, theory.csv, summary.json and the plots; return the summary.
 
@@ -209,6 +301,8 @@ def write_report(
         Also write the PNG figures.
     closure : {"taylor", "unscented", "mixture"}
         The closure written to theory.csv (summary.json and moments.png have all three).
+    radius : float, optional
+        Goal disc for first_passage.csv (a Gaussian source only; default its length).
     """
     if closure not in CLOSURES:
         raise ValueError(f"closure {closure!r}: must be one of {', '.join(CLOSURES)}")
@@ -242,6 +336,10 @@ def write_report(
                            "max_abs_z": chosen["max_abs_z"]},
         "files": ["moments.csv", "theory.csv", "summary.json"],
     }
+    fp = first_passage_block(ens, out_dir, radius)
+    if fp is not None:
+        summary["first_passage"] = fp
+        summary["files"].append("first_passage.csv")
     if plots:
         from .plots import write_plots
 

@@ -16,6 +16,8 @@
   moment map by a closure: ``taylor`` (the corrected (13)-(14) on the map),
   ``unscented`` (6-point cubature), ``mixture`` (a Gaussian sum with an adaptive split
   trigger, :mod:`.mixture`).
+* :func:`first_passage` -- P(tau_R <= t) of reaching the goal disc |p - c| < R, from the
+  Gaussian sum with the disc absorbing (:mod:`.first_passage`).
 
 :func:`moment_equations`, :class:`GradientTheory` and :class:`ConstantTheory` describe the
 *SDE model* (eq. 6 corrected); for linear F, additive noise and a linear stimulus it
@@ -29,6 +31,7 @@ from braitenberg_ros.model import Additive, Constant, Linear, LinearGradient, Sc
 
 from .coefficients import MODELS, ClosureError, coefficients
 from .constant import ConstantTheory
+from .first_passage import FirstPassage, first_passage, goal_disc
 from .gradient import GradientTheory, wrap_angle
 from .moments import (
     MomentSolution,
@@ -46,6 +49,7 @@ __all__ = [
     "ClosureError",
     "ClosureSolution",
     "ConstantTheory",
+    "FirstPassage",
     "GradientTheory",
     "MomentSolution",
     "check_step",
@@ -53,6 +57,8 @@ __all__ = [
     "coefficients",
     "drift_hessian",
     "drift_jacobian",
+    "first_passage",
+    "goal_disc",
     "moment_equations",
     "moment_rhs",
     "noise_matrix",

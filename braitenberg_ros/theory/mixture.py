@@ -162,8 +162,10 @@ class Mixture:
         Weights (summing to 1), means and covariances of the components.
     metric : (3,) array
         Diagonal of closures.md's metric N (used only with ``tau``).
-    bend : float
-        Accumulated bending that triggers a split (:data:`BEND`); 0 never splits.
+    bend : float or (K,) array
+        Accumulated bending that triggers a split (:data:`BEND`); 0 never splits.  An
+        array gives each component its own threshold (the first-passage theory splits
+        finer near the goal disc, :mod:`.first_passage`).
     k_max : int
         Most components (:data:`K_MAX`).
     saturated : bool
@@ -177,7 +179,7 @@ class Mixture:
     mu: FloatArray
     cov: FloatArray
     metric: FloatArray
-    bend: float = BEND
+    bend: float | FloatArray = BEND
     k_max: int = K_MAX
     saturated: bool = False
     tau: float | None = None
@@ -214,7 +216,7 @@ class Mixture:
             want = np.nonzero(lamn > self.tau)[0]
             want = want[np.argsort(-lamn[want])]
             axis = None
-        elif self.bend > 0:
+        elif np.any(np.asarray(self.bend) > 0):
             b = _bending(f, lam, V)  # (K, 3) per unit time
             axis = np.argmax(b, axis=1)
             self.bent = self.bent + coef.h * b[np.arange(K), axis]

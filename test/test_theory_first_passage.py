@@ -1,0 +1,150 @@
+# SPDX-License-Identifier: Apache-2.0
+"""First passage to the goal disc: closed forms, a seeded Monte Carlo, and bad input.
+
+* No noise, a straight drive at the source: P(tau_R <= t) is the step at the first grid
+  time with |p - c| <= R, which the drive's constant speed gives in closed form.
+* Pure diffusion: an isotropic Gaussian N(m, s^2 I) has in-disc mass
+  P(|p - c| < R) = F_ncx2(R^2 / s^2; 2, |m - c|^2 / s^2) (non-central chi-square with
+  two degrees of freedom), and the part outside has the moments a 4 000 000-sample
+  draw gives (to its SE).
+* Fig. 3, both models, to 6 s: at every grid time |P_theory - P_MC| within the
+  family-wise z SE of the binomial count of 6 144 seeded paths plus the theory's
+  measured error (0.012), and the median within 0.1 s plus 3 SE.
+* Bad input: no source, radius <= 0 (the library and the CLI, exit status 2).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.stats import ncx2
+
+from braitenberg_ros.analysis.band import family_z
+from braitenberg_ros.cli import main
+from braitenberg_ros.engines import time_grid
+from braitenberg_ros.engines.blocks import Outcomes, simulate_block
+from braitenberg_ros.model import load_scenario
+from braitenberg_ros.theory import ClosureError, first_passage
+from braitenberg_ros.theory.first_passage import disc_split, quantile_time
+
+ROOT = Path(__file__).resolve().parents[1]
+FIG3 = load_scenario(ROOT / "config" / "fig3_moments.yaml")
+FIG4A = ROOT / "config" / "fig4a_gradient_up.yaml"
+#: The first-passage theory's own error on Fig. 3: sup |P_theory - P_MC| = 0.011-0.012
+#: against 16 384 paths (SE 0.004).
+BIAS = 0.012
+
+
+def test_a_noiseless_straight_drive_reaches_the_disc_at_the_closed_form_time():
+    # a source of negligible amplitude: F = a0 everywhere, no turning, no noise
+    scn = FIG3.replace(**{"stimulus.amplitude": 1e-12, "noise.sigma0": 0.0,
+                          "initial_pose": [-3.0, -4.0, float(np.arctan2(4.0, 3.0))],
+                          "duration": 4.0})
+    R, speed, d0 = 1.995, 1.0, 5.0  # |p0 - c| = 5 m at a0 = 1 m/s
+    k = int(np.ceil((d0 - R) / speed / scn.step - 1e-9))  # first step within R
+    assert abs(k * scn.step * speed - (d0 - R)) > 1e-3  # not on the edge to round-off
+    for model in ("sde", "sensor"):
+        fp = first_passage(scn, model, R)
+        np.testing.assert_allclose(fp.reached, (np.arange(len(fp.t)) >= k).astype(float),
+                                   rtol=0, atol=1e-12)
+        assert fp.median() == pytest.approx(k * scn.step)
+
+
+@pytest.mark.parametrize(("m", "s", "R"), [((1.5, 0.0), 0.5, 1.0), ((0.3, -0.4), 2.0, 1.0),
+                                          ((4.0, 3.0), 1.0, 2.0)])
+def test_the_in_disc_mass_of_a_pure_diffusion_is_the_noncentral_chi_square(m, s, R):
+    mu = np.array([[m[0], m[1], 0.3]])
+    cov = np.diag([s * s, s * s, 0.2])[None]
+    cov[0, 0, 2] = cov[0, 2, 0] = 0.5 * s * np.sqrt(0.2)  # heading correlated with x
+    p, mo, co = disc_split(mu, cov, (0.0, 0.0), R)
+    exact = ncx2.cdf(R * R / (s * s), 2, (m[0] ** 2 + m[1] ** 2) / (s * s))
+    assert p[0] == pytest.approx(exact, abs=2e-5)
+    rng = np.random.default_rng(7)
+    X = rng.multivariate_normal(mu[0], cov[0], 4_000_000)
+    out = X[np.hypot(X[:, 0], X[:, 1]) >= R]
+    se_m = out.std(axis=0) / np.sqrt(len(out))
+    assert np.all(np.abs(mo[0] - out.mean(axis=0)) < 4 * se_m + 1e-6)
+    c_mc = np.cov(out.T)
+    d = out - out.mean(axis=0)
+    se_c = np.sqrt(np.einsum("pi,pj->ij", d * d, d * d) / len(out) - c_mc**2) / np.sqrt(len(out))
+    assert np.all(np.abs(co[0] - c_mc) < 4 * se_c + 1e-6)
+
+
+def test_a_point_mass_is_inside_or_outside():
+    mu = np.array([[0.5, 0.0, 0.0], [3.0, 0.0, 0.0]])
+    p, mo, co = disc_split(mu, np.zeros((2, 3, 3)), (0.0, 0.0), 1.0)
+    np.testing.assert_allclose(p, [1.0, 0.0], rtol=0, atol=1e-14)
+    np.testing.assert_array_equal(mo[1], mu[1])
+    np.testing.assert_array_equal(co, np.zeros((2, 3, 3)))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("model", ["sde", "sensor"])
+def test_fig3_first_passage_matches_a_seeded_monte_carlo(model):
+    scn = FIG3.replace(duration=6.0)
+    grid = time_grid(scn)
+    n = 6144
+    res = simulate_block(scn, model, 17, 0, n, grid, Outcomes((0.0, 0.0), 2.0))
+    mc = np.cumsum(res.passage) / n
+    fp = first_passage(scn, model)
+    gap = np.abs(fp.reached - mc)
+    p = fp.reached
+    se = np.sqrt(np.maximum(p * (1 - p), 1.0 / n) / n)  # of the count under the theory's p
+    # z SE of the Monte Carlo plus the theory's own error, BIAS (docs/theory.md)
+    worst = np.max((gap - BIAS) / se)
+    assert worst < family_z(int(np.count_nonzero(mc > 0)), 1), (worst, gap.max())
+    med_mc = quantile_time(fp.t, mc, 0.5)
+    slope = (quantile_time(fp.t, mc, 0.55) - quantile_time(fp.t, mc, 0.45)) / 0.1  # s per unit P
+    assert abs(fp.median() - med_mc) <= 0.1 + 3 * slope * se.max(), (fp.median(), med_mc)
+    assert np.all(np.diff(fp.reached) >= -1e-15)  # a probability that only grows
+
+
+def test_no_source_and_a_bad_radius_are_refused():
+    with pytest.raises(ClosureError, match="no source"):
+        first_passage(load_scenario(FIG4A), "sde")
+    for r in (0.0, -1.0, float("nan")):
+        with pytest.raises(ClosureError, match="radius"):
+            first_passage(FIG3, "sde", r)
+
+
+@pytest.mark.parametrize(("scenario", "radius", "words"), [
+    (FIG4A, "1.0", ["--radius", "no source", "linear"]),
+    (ROOT / "config" / "fig3_moments.yaml", "0", ["--radius", "0", "> 0"]),
+    (ROOT / "config" / "fig3_moments.yaml", "-2", ["--radius", "-2", "> 0"]),
+])
+def test_theory_cli_refuses_a_bad_radius_with_exit_status_2(tmp_path, caplog, scenario,
+                                                            radius, words):
+    out = tmp_path / "th"
+    rc = main(["theory", str(scenario), "--model", "sde", "--closure", "unscented",
+               "--radius", radius, "--out", str(out)])
+    assert rc == 2
+    assert all(w in caplog.text for w in words), caplog.text
+    assert not out.exists() or not any(out.iterdir())
+
+
+@pytest.mark.slow
+def test_simulate_reports_the_monte_carlo_first_passage_beside_the_theory(tmp_path):
+    scn_file = tmp_path / "fig3_6s.yaml"
+    scn_file.write_text((ROOT / "config" / "fig3_moments.yaml").read_text()
+                        .replace("duration: 10.0", "duration: 6.0"))
+    out = tmp_path / "o"
+    assert main(["simulate", str(scn_file), "--paths", "512", "--model", "sde", "--seed", "9",
+                 "--out", str(out), "--workers", "1", "--no-plots"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    fp = s["first_passage"]
+    assert "first_passage.csv" in s["files"] and fp["radius"] == 2.0
+    lines = (out / "first_passage.csv").read_text().splitlines()
+    assert lines[0] == "t,reached,monte_carlo,monte_carlo_se" and len(lines) == 602
+    got = np.array([[float(v) for v in ln.split(",")] for ln in lines[1:]])
+    scn = load_scenario(scn_file, {"seed": 9})
+    # the same paths (same seed and streams) scanned by the kernel
+    res = simulate_block(scn, "sde", 9, 0, 512, time_grid(scn), Outcomes((0.0, 0.0), 2.0))
+    np.testing.assert_array_equal(got[:, 2], np.cumsum(res.passage) / 512)
+    np.testing.assert_array_equal(got[:, 1], first_passage(scn, "sde").reached)
+    gap = np.abs(got[:, 1] - got[:, 2])
+    assert fp["largest_gap"] == pytest.approx(gap.max())
+    assert fp["monte_carlo_median_s"] == quantile_time(got[:, 0], got[:, 2], 0.5)
+    assert fp["theory_median_s"] == quantile_time(got[:, 0], got[:, 1], 0.5)
