@@ -32,6 +32,8 @@ from braitenberg_ros.analysis.band import ENTRIES, family_z
 from braitenberg_ros.engines import simulate_ensemble
 from braitenberg_ros.model import load_scenario
 from braitenberg_ros.theory import closure_moments
+from braitenberg_ros.theory.closures import gaussian_step, taylor_step
+from braitenberg_ros.theory.coefficients import Coefficients
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 FIG3 = load_scenario(CONFIG / "fig3_moments.yaml").replace(duration=2.0)
@@ -123,3 +125,32 @@ def test_taylor_misses_the_variance_across_the_heading(ensembles):
     # the known limit of G(mu) G(mu)^T: a test that passed it would be too weak to trust
     worst, z, _ = _worst(ensembles[("fig3", "sde")], FIG3, "sde", "taylor", 0.5, ("cov_xx",))
     assert worst > 2 * z
+
+
+def _smooth_coefficients(h):
+    """A smooth nonlinear drift with constant noise, for the small-Sigma limit."""
+    G0 = np.array([[0.3, 0.1], [0.0, 0.2], [0.5, -0.4]])
+
+    def evaluate(X):
+        x, y, t = X.T
+        f = np.stack([np.sin(y) + x * x, np.cos(x) * t + y, x * y * t + np.sin(t)], axis=-1)
+        return f, np.repeat(G0[None], len(X), axis=0)
+
+    return Coefficients("smooth", h, evaluate)
+
+
+def test_taylor_and_unscented_maps_agree_to_second_order_in_sigma():
+    # both are exact to first order in Sigma (E f, C = E[(X - mu)(f - E f)^T], Cov f and
+    # E G G^T for constant G): their one-step maps differ by O(Sigma^2), a factor 100 per
+    # decade of Sigma; a term of order h^2 Sigma or Sigma missing in either would not
+    coef = _smooth_coefficients(0.01)
+    mu = np.array([0.3, -0.7, 1.1])
+    A = np.array([[1.0, 0.2, 0.1], [0.2, 0.8, -0.3], [0.1, -0.3, 0.6]])
+    diffs = []
+    for eps in (1e-4, 1e-5):
+        m1, c1 = taylor_step(coef, mu, eps * A @ A.T)
+        m2, c2 = gaussian_step(coef, mu[None], eps * (A @ A.T)[None])
+        diffs.append((np.abs(m1 - m2[0]).max(), np.abs(c1 - c2[0]).max()))
+    for k in range(2):
+        assert 60.0 < diffs[0][k] / diffs[1][k] < 160.0, diffs
+    assert diffs[0][1] < 1e-9, diffs  # 7e-11 measured: O(Sigma^2), not O(h^2 Sigma) = 1e-8
