@@ -128,7 +128,7 @@ def test_taylor_misses_the_variance_across_the_heading(ensembles):
 
 
 def _smooth_coefficients(h):
-    """A smooth nonlinear drift with constant noise, for the small-Sigma limit."""
+    """Return a smooth nonlinear drift with constant noise, for the small-Sigma limit."""
     G0 = np.array([[0.3, 0.1], [0.0, 0.2], [0.5, -0.4]])
 
     def evaluate(X):

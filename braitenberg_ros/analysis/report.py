@@ -129,22 +129,27 @@ def monte_carlo_first_passage(
 
 
 def first_passage_block(
-    ens: Ensemble, out_dir: Path, radius: float | None = None
+    ens: Ensemble, out_dir: Path, radius: float | None = None,
+    passage: NDArray[np.int64] | None = None,
 ) -> dict[str, Any] | None:
     """Theory against Monte Carlo first passage to the source; writes first_passage.csv.
 
     Returns the ``first_passage`` block of summary.json (None without a Gaussian source):
-    radius, the largest gap sup_t |P_theory - P_MC| with the time and the MC's SE there,
-    the median tau_R of both, and the theory's wall time.
+    radius, the largest gap sup_t |P_theory - P_MC| (both checking the disc at the data's
+    grid times only) with the time and the MC's SE there,
+    the median tau_R of both, and the theory's wall time.  ``passage`` (paths first within
+    the radius at each grid row, as the sweeps measure it) is used when given.
     """
     stim = ens.scenario.stimulus
     if not isinstance(stim, Gaussian):
         return None
     t0 = time.perf_counter()
-    fp = first_passage(ens.scenario, theory_model_of(ens.model), radius)
+    grid = np.round(np.asarray(ens.t) / ens.scenario.step).astype(np.int64)
+    fp = first_passage(ens.scenario, theory_model_of(ens.model), radius, monitored=grid)
     wall = time.perf_counter() - t0
     reached = np.interp(ens.t, fp.t, fp.reached)
-    mc = monte_carlo_first_passage(ens, fp.center, fp.radius)
+    mc = (np.cumsum(passage) / ens.n if passage is not None
+          else monte_carlo_first_passage(ens, fp.center, fp.radius))
     block: dict[str, Any] = {
         "center": list(fp.center), "radius": fp.radius, "theory_model": fp.model,
         "theory_median_s": quantile_time(ens.t, reached, 0.5),
@@ -287,7 +292,7 @@ def _monte_carlo_scalars(ens: Ensemble) -> dict[str, Any]:
 
 def write_report(
     ens: Ensemble, out_dir: Path, *, plots: bool = True, closure: str = "mixture",
-    radius: float | None = None,
+    radius: float | None = None, passage: NDArray[np.int64] | None = None,
 ) -> dict[str, Any]:
     """Write moments.csv, theory.csv, summary.json and the plots; return the summary.
 
@@ -303,6 +308,9 @@ def write_report(
         The closure written to theory.csv (summary.json and moments.png have all three).
     radius : float, optional
         Goal disc for first_passage.csv (a Gaussian source only; default its length).
+    passage : (T,) int array, optional
+        The Monte Carlo's first-passage counts at ``radius`` if already measured (sweeps);
+        otherwise :func:`monte_carlo_first_passage` measures them.
     """
     if closure not in CLOSURES:
         raise ValueError(f"closure {closure!r}: must be one of {', '.join(CLOSURES)}")
@@ -336,7 +344,7 @@ def write_report(
                            "max_abs_z": chosen["max_abs_z"]},
         "files": ["moments.csv", "theory.csv", "summary.json"],
     }
-    fp = first_passage_block(ens, out_dir, radius)
+    fp = first_passage_block(ens, out_dir, radius, passage)
     if fp is not None:
         summary["first_passage"] = fp
         summary["files"].append("first_passage.csv")

@@ -189,7 +189,9 @@ def render_point(res: BlockResult, plan: PointPlan, model: str, backend: str,
     t = plan.grid * plan.scenario.step
     ens = EnsembleResult(plan.scenario, model, plan.seed, t, res.stats, res.kept, backend)
     with tempfile.TemporaryDirectory() as tmp:
-        summary = write_report(ens, Path(tmp), plots=False, closure=closure)
+        radius = plan.outcomes.radius if plan.outcomes.center is not None else None
+        summary = write_report(ens, Path(tmp), plots=False, closure=closure, radius=radius,
+                               passage=res.passage)
         files = {f.name: f.read_bytes() for f in Path(tmp).iterdir() if f.is_file()}
     return RenderedPoint(dataclasses.replace(res, kept=None), files, summary)
 

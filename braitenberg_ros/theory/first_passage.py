@@ -246,6 +246,7 @@ def _absorb(mix: Mixture, center: tuple[float, float], radius: float) -> float:
 def first_passage(
     scenario: Scenario, model: str, radius: float | None = None, step: float | None = None, *,
     bend: float = BEND_FP, near: float = BEND_NEAR, k_max: int = K_MAX,
+    monitored: NDArray[np.int64] | None = None,
 ) -> FirstPassage:
     """P(tau_R <= t) of ``model`` for ``scenario`` from the Gaussian sum with the disc absorbing.
 
@@ -261,6 +262,9 @@ def first_passage(
     bend, near, k_max :
         The split thresholds far from and near the disc's edge, and the maximum number of
         components (:mod:`.mixture`).
+    monitored : int array, optional
+        The step indices at which the disc is checked (default every step): a Monte Carlo
+        recorded every r-th step sees only those, and so reaches the disc later.
 
     Raises
     ------
@@ -273,8 +277,13 @@ def first_passage(
     coef = coefficients(scenario.model, model, h, start=mu0)
     reached = np.zeros(n + 1)
     comps = np.zeros(n + 1, dtype=int)
+    check = np.ones(n + 1, bool)
+    if monitored is not None:
+        idx = np.asarray(monitored, dtype=np.int64)
+        check[:] = False
+        check[idx[(idx >= 0) & (idx <= n)]] = True
     mix = Mixture.start(mu0, np.zeros((3, 3)), np.ones(3), bend, k_max)
-    alive = 1.0 - _absorb(mix, center, r)
+    alive = 1.0 - (_absorb(mix, center, r) if check[0] else 0.0)
     reached[0], comps[0] = 1.0 - alive, len(mix.w)
     for k in range(n):
         if alive <= 0.0:
@@ -282,7 +291,8 @@ def first_passage(
             break
         mix.bend = _thresholds(mix, center, r, bend, near)
         mix.step(coef)
-        alive *= 1.0 - _absorb(mix, center, r)
+        if check[k + 1]:
+            alive *= 1.0 - _absorb(mix, center, r)
         reached[k + 1], comps[k + 1] = 1.0 - alive, len(mix.w)
     t = np.arange(n + 1, dtype=np.float64) * h
     return FirstPassage(t, reached, center, r, str(model), comps)
