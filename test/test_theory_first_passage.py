@@ -15,6 +15,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -23,8 +24,9 @@ import pytest
 from scipy.stats import ncx2
 
 from braitenberg_ros.analysis.band import family_z
+from braitenberg_ros.analysis.report import monte_carlo_first_passage
 from braitenberg_ros.cli import main
-from braitenberg_ros.engines import time_grid
+from braitenberg_ros.engines import simulate_ensemble, time_grid
 from braitenberg_ros.engines.blocks import Outcomes, simulate_block
 from braitenberg_ros.model import load_scenario
 from braitenberg_ros.theory import ClosureError, first_passage
@@ -148,3 +150,13 @@ def test_simulate_reports_the_monte_carlo_first_passage_beside_the_theory(tmp_pa
     assert fp["largest_gap"] == pytest.approx(gap.max())
     assert fp["monte_carlo_median_s"] == quantile_time(got[:, 0], got[:, 2], 0.5)
     assert fp["theory_median_s"] == quantile_time(got[:, 0], got[:, 1], 0.5)
+
+
+def test_the_monte_carlo_curve_from_kept_paths_is_the_kernels_scan():
+    # recorded episodes keep every path: the curve is read off them, as the kernel counts
+    scn = FIG3.replace(duration=6.0)
+    ens = simulate_ensemble(scn, 512, "sde", seed=9, keep_paths=512)
+    ens = dataclasses.replace(ens, source="recorded.mcap", model="ros")
+    res = simulate_block(scn, "sde", 9, 0, 512, time_grid(scn), Outcomes((0.0, 0.0), 2.0))
+    np.testing.assert_array_equal(monte_carlo_first_passage(ens, (0.0, 0.0), 2.0),
+                                  np.cumsum(res.passage) / 512)
