@@ -232,7 +232,14 @@ def _thresholds(mix: Mixture, center: tuple[float, float], radius: float, bend: 
 
 def _absorb(mix: Mixture, center: tuple[float, float], radius: float) -> float:
     """Absorb the in-disc mass of every component; return the fraction of survivors absorbed."""
-    p, mu, cov = disc_split(mix.mu, mix.cov, center, radius)
+    p = np.zeros(len(mix.w))
+    mu, cov = mix.mu.copy(), mix.cov.copy()
+    # only components within 9 positional sds of the disc can hold mass in it (> 1e-18)
+    d = np.hypot(mix.mu[:, 0] - center[0], mix.mu[:, 1] - center[1]) - radius
+    sd = np.sqrt(np.maximum(mix.cov[:, 0, 0] + mix.cov[:, 1, 1], 0.0))  # >= the largest sd
+    near = np.nonzero(d < 9.0 * sd + 1e-12)[0]
+    if near.size:
+        p[near], mu[near], cov[near] = disc_split(mix.mu[near], mix.cov[near], center, radius)
     gone = float(mix.w @ p)
     keep = (1.0 - p) >= _GONE
     if gone >= 1.0 - _GONE or not keep.any():
