@@ -3,12 +3,14 @@
 
 For each scenario in config/ and both models, simulates 15 000 paths (numba engine) per
 seed, propagates every closure of that model's theory on the EM moment map, and applies
-the in-band test of closures.md section 4 (z = 3.5, covariances + 10 %, from
-t >= max(10 h, 0.1 s)).  Prints a table of the time each closure stays in band, the
+the in-band test of closures.md section 4 (covariances + 10 %, from t >= max(10 h,
+0.1 s), z chosen for the tested times and entries: analysis/band.py, docs/theory.md).
+Prints a table of the time each closure stays in band, the
 theory's wall time on this process's one core, and checks the targets of issue 7:
 
 * Fig. 3 (three seeds, both models): mixture >= 7 s of 10;
 * Fig. 2a >= 7 s, Fig. 2b >= 5 s, Fig. 4a the whole run, Fig. 4b >= 5 s of 20 (mixture);
+* no drift of the mixture's mean heading: |z| of mean_theta at the end below 2.5 (issue 16);
 * a 10 s mixture theory of Fig. 3 in <= 2 s of wall time (one core; on a loaded machine
   this figure is not meaningful, and the script says so when the load average is high).
 
@@ -31,6 +33,8 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # the theory's cost on one c
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # the checkout, not an installed copy
+
+import numpy as np  # noqa: E402
 
 from braitenberg_ros.analysis.band import in_band  # noqa: E402
 from braitenberg_ros.engines import simulate_ensemble  # noqa: E402
@@ -82,6 +86,12 @@ def main() -> int:
                                     "cpu_s": round(walls[closure], 3),
                                     "components": int(sol.components[-1]),
                                     "saturated": sol.saturated}
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    zt = float((sols["mixture"].mean[-1, 2] - st.mean[-1, 2]) / st.mean_se[-1, 2])
+                row["mixture"]["z_mean_theta_end"] = round(zt, 3)
+                if not abs(zt) < 2.5:
+                    failures.append(f"{name} {model} seed {seed}: mixture mean_theta at the end "
+                                    f"{zt:+.2f} SE from the Monte Carlo")
                 rows.append(row)
                 got = row["mixture"]["time_in_band"]
                 need = scn.duration if target is None else target
