@@ -176,8 +176,8 @@ def pytest_configure(config: object) -> None:
         apply_mutant(_by_name(name))
 
 
-def run_tests(files: list[str], mutant: str | None) -> tuple[bool, float]:
-    """Run pytest on ``files`` (with ``mutant`` planted); return (passed, wall seconds)."""
+def run_tests(files: list[str], mutant: str | None) -> tuple[bool, float, str]:
+    """Run pytest on ``files`` (with ``mutant`` planted); return (passed, wall s, output)."""
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "benchmarks")]),
                ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", AMENT_PREFIX_PATH=str(ROOT / ".venv"))
     env.pop(ENV_VAR, None)
@@ -190,7 +190,7 @@ def run_tests(files: list[str], mutant: str | None) -> tuple[bool, float]:
     if r.returncode not in (0, 1):
         raise RuntimeError(f"pytest exit status {r.returncode} for mutant {mutant}:\n"
                            f"{r.stdout[-3000:]}{r.stderr[-3000:]}")
-    return r.returncode == 0, time.perf_counter() - t0
+    return r.returncode == 0, time.perf_counter() - t0, r.stdout[-3000:]
 
 
 def main() -> int:
@@ -204,16 +204,16 @@ def main() -> int:
     chosen = [m for m in MUTANTS if args.only is None or m.name in args.only]
     sets = {k: SETS[k] for k in args.sets}
     for label, files in sets.items():
-        ok, wall = run_tests(files, None)
+        ok, wall, output = run_tests(files, None)
         print(f"unmutated, {label} tests: {'pass' if ok else 'FAIL'} ({wall:.0f} s)", flush=True)
         if not ok:
-            print("the unmutated tests must pass first", file=sys.stderr)
+            print(f"the unmutated tests must pass first:\n{output}", file=sys.stderr)
             return 1
     rows = []
     for m in chosen:
         row = {**asdict(m)}
         for label, files in sets.items():
-            passed, wall = run_tests(files, m.name)
+            passed, _, _ = run_tests(files, m.name)
             row[label] = "survived" if passed else "killed"
         rows.append(row)
         print(f"{m.name:30s} " + " ".join(f"{k} {row[k]:8s}" for k in sets) + f"  {m.why}",
