@@ -12,7 +12,8 @@ entries (a 5 % false-exit rate for an exact theory).
 Where each closure is that accurate was measured (seed 5, 20 000 paths, largest |z| over
 the entries): ``unscented`` and ``mixture`` on Fig. 3 (both models) to 1 s, max |z| 2.2,
 and on Fig. 4a (heading up a constant gradient) to 1 s, 2.6; the mixture on Fig. 3 to
-2 s, 2.0 (the unscented closure is at 5.1 by then).  ``taylor`` evaluates G G^T at the
+2 s, 2.0 (the unscented closure is at 5.1 by then), and held at 7 components (merging
+from 1.6 s on) 2.2.  ``taylor`` evaluates G G^T at the
 mean, so it misses the noise-driven variance across the heading (E cos^2 theta =
 Var theta where cos mu = 0: cov_xx on Fig. 3, cov_yy on Fig. 4a, 6-11 SE); its other
 entries stay within 2.2 SE to 0.5 s on Fig. 3 and 2.1 to 1 s on Fig. 4a, and its means
@@ -57,9 +58,9 @@ def ensembles():
             ("exp", "sensor"): simulate_ensemble(EXP, PATHS, "sensor", seed=5)}
 
 
-def _worst(ens, scn, model, closure, t_max, entries=ENTRIES):
+def _worst(ens, scn, model, closure, t_max, entries=ENTRIES, **kw):
     """Return max |theory - MC| / SE over t in [0.1, t_max] and ``entries``, and z."""
-    sol = closure_moments(scn, model, closure)
+    sol = closure_moments(scn, model, closure, **kw)
     st = ens.stats
     data = _entries(st.mean, st.cov)
     se = _entries(st.mean_se, st.cov_se)
@@ -85,6 +86,16 @@ def test_gaussian_closures_match_fig3_to_1s_within_z_se(ensembles, model, closur
 @pytest.mark.parametrize("model", ["sde", "sensor"])
 def test_mixture_matches_fig3_to_2s_within_z_se(ensembles, model):
     worst, z, where = _worst(ensembles[("fig3", model)], FIG3, model, "mixture", 2.0)
+    assert worst < z, where
+
+
+@pytest.mark.slow
+def test_a_mixture_that_merges_every_step_matches_fig3_to_2s(ensembles):
+    # held at 7 components it is saturated from 1.6 s on, so every split is paid for by
+    # a merge: a merge that did not keep the pair's covariance would show (15 SE)
+    sol = closure_moments(FIG3, "sde", "mixture", k_max=7)
+    assert sol.saturated and sol.components.max() <= 7
+    worst, z, where = _worst(ensembles[("fig3", "sde")], FIG3, "sde", "mixture", 2.0, k_max=7)
     assert worst < z, where
 
 
