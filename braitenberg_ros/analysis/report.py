@@ -40,6 +40,7 @@ from .. import __version__
 from ..engines import EnsembleResult, noiseless_trajectory
 from ..engines.blocks import Welford
 from ..model import Gaussian
+from ..model.enums import ModelKind
 from ..theory import (
     CLOSURES,
     ClosureSolution,
@@ -180,7 +181,7 @@ def read_moments_csv(path: Path) -> dict[str, NDArray[np.float64]]:
 
 def theory_model_of(data_model: str) -> str:
     """Return the model whose theory describes ``data_model`` data (``ros``: sensor paths)."""
-    return "sde" if data_model == "sde" else "sensor"
+    return str(ModelKind.SDE if data_model == ModelKind.SDE else ModelKind.SENSOR)
 
 
 def _on_grid(sol: ClosureSolution, t: NDArray[np.float64]) -> ClosureSolution:
@@ -232,7 +233,7 @@ def closure_comparison(
             log.info("closure %s: the mixture reached its maximum number of components; "
                      "splits were refused from then on (summary.json: saturated)", name)
     out: dict[str, Any] = {"closures": block}
-    if model != "sde":
+    if model != ModelKind.SDE:
         t0 = time.perf_counter()
         cross = _on_grid(closure_moments(ens.scenario, "sde", closure), ens.t)
         out["cross_model"] = {

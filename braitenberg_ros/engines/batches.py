@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..model.dynamics import sde_step, sensor_step
-from ..model.enums import ModelKind
+from ..model.enums import Backend, ModelKind
 from ..model.rng import stream
 from ..model.scenario import Scenario
 from .stats import EnsembleStats
@@ -280,7 +280,7 @@ def run_batch(
     index < ``keep`` are returned, shape (k, T, 3).  ``backend`` as resolved by
     :func:`resolve_backend`.
     """
-    run = run_batch_numba if backend == "numba" else run_batch_numpy
+    run = run_batch_numba if backend == Backend.NUMBA else run_batch_numpy
     return run(scenario, model, seed, start, stop, grid, keep)
 
 
@@ -307,12 +307,12 @@ def run_leaves(
         raise ValueError(f"leaves of {leaf} paths over [{start}, {stop}): need leaf >= 1, "
                          "stop > start")
     if goal is not None:
-        if backend != "numba":
+        if backend != Backend.NUMBA:
             raise ValueError(f"backend = {backend!r}: only the numba kernels measure a goal")
         if np.shape(goal[1]) != (len(grid),):
             raise ValueError(f"late rows of shape {np.shape(goal[1])}: must be "
                              f"({len(grid)},), one per grid time")
-    if backend == "numba":
+    if backend == Backend.NUMBA:
         return _run_leaves_numba(scenario, model, seed, start, stop, grid, keep, leaf, goal)
     return [Leaf(*run_batch_numpy(scenario, model, seed, a, min(a + leaf, stop), grid, keep))
             for a in range(start, stop, leaf)]

@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from ..model.enums import Backend
 from ..model.scenario import Scenario
 from .batches import run_leaves
 from .ensemble import resolve_backend
@@ -317,7 +318,7 @@ def simulate_block(
     backend = resolve_backend(backend, scenario)
     spec = outcomes or Outcomes()
     need_paths = spec.center is not None or spec.psi is not None
-    if need_paths and backend == "numba":  # measured in the kernel: no trajectories
+    if need_paths and backend == Backend.NUMBA:  # measured in the kernel: no trajectories
         return merge_tree(_measured_leaves(scenario, model, seed, start, stop, grid, spec,
                                            keep))
     # leaves run in groups, one pass each: all of them at once unless their trajectories

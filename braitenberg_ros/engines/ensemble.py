@@ -150,18 +150,18 @@ def _resolve_backend(backend: str | None, scenario: Scenario) -> str:
     """``None``: numba when importable and the scenario's types are supported, else numpy."""
     if backend is not None and backend not in BACKENDS:
         raise ValueError(f"backend = {backend!r}: must be one of {', '.join(BACKENDS)}")
-    if backend == "numpy":
+    if backend == Backend.NUMPY:
         return "numpy"
     kernels = load_kernels()
     if not kernels.HAVE_NUMBA:
-        if backend == "numba":
+        if backend == Backend.NUMBA:
             raise ImportError("backend = 'numba' but numba is not importable")
         _log.debug("numba not importable: simulate_ensemble uses the numpy backend")
         return "numpy"
     try:
         kernels.kernel_params(scenario.model)
     except TypeError as exc:
-        if backend == "numba":
+        if backend == Backend.NUMBA:
             raise
         _log.debug("numba kernels do not support this scenario (%s): numpy backend", exc)
         return "numpy"
@@ -309,7 +309,7 @@ def simulate_ensemble(
     if noise is not None:
         noise, backend, workers = _injected(noise, (scenario.n_steps, 2, n_paths), backend)
     backend = Backend(_resolve_backend(backend, scenario))
-    run = run_batch_numba if backend == "numba" else run_batch_numpy
+    run = run_batch_numba if backend == Backend.NUMBA else run_batch_numpy
     workers = max(1, min(int(_cpus() if workers is None else workers), len(bounds)))
 
     total = EnsembleStats.empty(len(grid))
@@ -326,7 +326,7 @@ def simulate_ensemble(
     args: list[tuple[Any, ...]] = [(scenario, model, seed, a, b, grid, keep) for a, b in bounds]
     if noise is not None:
         args = [(*a_, noise) for a_ in args]
-    if backend == "numba":
+    if backend == Backend.NUMBA:
         warm_up(model)  # compiled (or loaded) once, before the worker threads call it
     if workers == 1:
         for a_ in args:

@@ -135,7 +135,7 @@ def closure_moments(
     mean[0], cov[0] = mu, S
     mix = None
     diverged = None
-    if closure == "mixture":
+    if closure == Closure.MIXTURE:
         metric = mixture_metric(scenario) if tau is not None else np.ones(3)
         mix = Mixture.start(mu, S, metric, bend, k_max)
         mix.tau = tau
@@ -146,7 +146,7 @@ def closure_moments(
                     mix.step(coef)
                     mu, S = mix.moments()
                     comps[k + 1] = len(mix.w)
-                elif closure == "taylor":
+                elif closure == Closure.TAYLOR:
                     mu, S = taylor_step(coef, mu, S)
                 else:
                     m, c = gaussian_step(coef, mu[None], S[None])
