@@ -185,8 +185,15 @@ def test_reset_service_starts_next_episode(config_dir, ros_context, spin_until):
         ex.shutdown()
 
 
+@pytest.mark.slow
 def test_two_robots_one_clock_each_equal_to_batch(config_dir, ros_domain):
-    """run(robots=2): namespaces /robot0 and /robot1, one /clock (robot 0), no cross-talk."""
+    """run(robots=2): /robot0 and /robot1 on one time axis, one /clock (robot 0), exact.
+
+    Robot 1 follows robot 0's ticks: its episodes start on robot 0's grid (t_0 a multiple
+    of h, robot 0 starting at 0) and, both stepping together, at one constant offset from
+    robot 0's (a drifting offset would mean two time lines).  Robot 0 steps on, vehicle
+    stopped, until robot 1 has finished: its odom and /clock counts are equal and larger.
+    """
     scn = load_scenario(config_dir / "fig3_moments.yaml", {"duration": 1.0})
     n = 3
     res = run(scn, n, robots=2, keep_paths=True, domain_id=ros_domain, timeout=60.0)
@@ -196,8 +203,16 @@ def test_two_robots_one_clock_each_equal_to_batch(config_dir, ros_domain):
     batch = _batch_paths(scn, n)
     for r in range(2):
         np.testing.assert_allclose(res.paths[r * n:(r + 1) * n], batch, rtol=0, atol=1e-9)
-    assert "/clock" in res.published and res.published["/clock"] == n * (scn.n_steps + 1)
-    assert res.published["/robot1/odom"] == res.published["/robot0/odom"] == n * (scn.n_steps + 1)
+    h_ns = round(scn.step * 1e9)
+    t0 = np.array([[round(e.t_start * 1e9) for e in res.episodes[r * n:(r + 1) * n]]
+                   for r in range(2)])
+    assert t0[0, 0] == 0 and np.all(t0 % h_ns == 0), t0
+    offsets = t0[1] - t0[0]
+    assert np.all(offsets == offsets[0]) and offsets[0] >= 0, t0
+    per_robot = n * (scn.n_steps + 1)
+    assert res.published["/robot1/odom"] == per_robot
+    assert res.published["/clock"] == res.published["/robot0/odom"] == per_robot + (
+        offsets[0] // h_ns), res.published
     assert res.counts.ignored == 0
 
 

@@ -81,6 +81,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     overrides = {"seed": args.seed} if args.seed is not None else None
     scenario = load_scenario_arg(args.scenario, overrides)
     out = Path(args.out)
+    if args.follow_clock and args.domain_id is None:
+        raise CLIError("--follow-clock needs --domain-id: the time source to follow is on a "
+                       "domain you choose (a run's own reserved domain has none)")
     check_out_dir(out, False, new=True)
     controller = _controller(args.controller)
     check = speed_check(scenario)
@@ -171,7 +174,8 @@ def _run(args: argparse.Namespace, scenario: Any, out: Path, domain: int,
         res = run(scenario, args.episodes, context=ctx, extra_nodes=[rec],
                   executor=args.executor or DEFAULT_EXECUTOR, progress=progress,
                   namespace=args.namespace, robots=args.robots,
-                  wait_for=[rec.get_fully_qualified_name()], controller=controller)
+                  wait_for=[rec.get_fully_qualified_name()], controller=controller,
+                  publish_clock=not args.follow_clock)
         # Finish the bag even if a signal comes again now.
         for s in STOP_SIGNALS:
             signal.signal(s, signal.SIG_IGN)
@@ -254,6 +258,10 @@ def add_run(sub: argparse._SubParsersAction) -> None:
                    help="vehicles, each in <namespace>/robot<r> with the same scenario and "
                    "seed, robot0 the time source, all in one bag (analyze --namespace "
                    "/robot<r>); default 1, in <namespace> itself")
+    s.add_argument("--follow-clock", action="store_true",
+                   help="publish no /clock: step at the ticks of the lockstep time source "
+                   "already on the domain (e.g. another run with the same --domain-id and "
+                   "another --namespace), so both run at once on one time axis")
     s.add_argument("--controller", metavar="MODULE:FACTORY", default=None,
                    help="your own controller: FACTORY(context=, namespace=, "
                    "parameter_overrides=) -> rclpy Node, importable from MODULE, answering "

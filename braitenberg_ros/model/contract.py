@@ -40,6 +40,9 @@ __all__ = [
     "SCENARIO",
     "SENSOR_LEFT",
     "SENSOR_RIGHT",
+    "STEPPED",
+    "STEPPED_FOREVER_NS",
+    "TICK",
     "TOPIC_TYPES",
     "EpisodeStart",
     "EpisodeVerdict",
@@ -68,6 +71,16 @@ TOPIC_TYPES: dict[str, str] = {
     EPISODE_END: "diagnostic_msgs/msg/DiagnosticArray",
     SCENARIO: "std_msgs/msg/String",
 }
+
+#: The lockstep time source's tick (rosgraph_msgs/msg/Clock, reliable): sim time t of the
+#: step every robot on the domain takes now (one clock for several robots; not recorded).
+TICK = "/braitenberg/tick"
+#: A follower's report (std_msgs/msg/Header): ``frame_id`` its fully qualified node name,
+#: ``stamp`` s = nothing of it is due at any tick <= s (its step s is done; the next tick
+#: may come).  :data:`STEPPED_FOREVER_NS` = it waits for no tick any more (finished).
+STEPPED = "/braitenberg/stepped"
+#: The largest stamp a Header holds (int32 seconds): "done for ever".
+STEPPED_FOREVER_NS = (2**31 - 1) * 1_000_000_000 + 999_999_999
 
 #: Answer counters that mean the steps taken may differ from the batch model's: a timeout
 #: or a refused command changed the state; a conflict, an unexpected (stray) or withheld

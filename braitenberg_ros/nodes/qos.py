@@ -11,6 +11,9 @@
 * ``EPISODE_QOS`` -- reliable + transient local ("latched") with depth 100, so a recorder
   that joins late still receives the start message of every recent episode.
 * ``ODOM_QOS`` -- reliable, keep last 100 (a recorder must not miss poses).
+* ``TICK_QOS`` -- reliable, volatile, keep last 100: the time source's ticks and the
+  followers' reports (:mod:`.simulator.time_source`); at most a few are in flight, none
+  may be lost (``/clock`` itself stays best effort, depth 1, for every other node).
 * ``STATUS_QOS`` -- reliable + transient local, keep last 1: a node's latest status (the
   recorder's ``~/ready``), delivered to whoever subscribes, however late.
 
@@ -38,6 +41,7 @@ __all__ = [
     "RECORD_DEPTH",
     "SENSOR_QOS",
     "STATUS_QOS",
+    "TICK_QOS",
     "adapt_qos",
     "qos_compatible",
 ]
@@ -73,6 +77,9 @@ CLOCK_QOS = QoSProfile(
     reliability=ReliabilityPolicy.BEST_EFFORT,
     durability=DurabilityPolicy.VOLATILE,
 )
+
+#: /braitenberg/tick and /braitenberg/stepped: lossless, like the lockstep ping-pong.
+TICK_QOS = _reliable()
 
 #: episode (diagnostic_msgs/msg/DiagnosticArray): latched.
 EPISODE_QOS = QoSProfile(

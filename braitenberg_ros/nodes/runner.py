@@ -17,7 +17,11 @@ path ``i`` of ``simulate_ensemble(scenario, n, model="sensor", seed=seed)`` to r
 Stray, duplicated, stale, late or foreign answers never reach the state; they are counted
 in ``RunResult.counts`` and foreign publishers are named in ``RunResult.intruders``.
 ``robots=N`` runs N vehicles in ``<namespace>/robot<r>`` (same scenario and seed, so each
-equals the batch model path for path), robot 0 being the one ``/clock`` publisher.
+equals the batch model path for path) on ONE time axis: robot 0 is the time source
+(``/clock``), the others follow its ticks (:mod:`.simulator.time_source`), so every robot's
+step is stamped on the common grid and a bag's ``log_time`` equals every odom stamp.
+``publish_clock=False`` makes every robot of the run a follower of a time source elsewhere
+on the domain (another run, or a launched simulator): two runs then step together.
 
 End of a run: once the simulator has published the last odom, ``run`` keeps spinning
 until every extra node that offers ``received_all(published) -> bool`` (the recorder
@@ -189,6 +193,7 @@ def run(
     timeout: float | None = None,
     drain_timeout: float = 10.0,
     controller: ControllerFactory | None = None,
+    publish_clock: bool = True,
 ) -> RunResult:
     """Run ``episodes`` lockstep episodes of ``scenario`` in this process.
 
@@ -227,7 +232,8 @@ def run(
     robots : int
         Number of vehicles (>= 1).  With more than one, robot r runs in namespace
         ``<namespace>/robot<r>`` with the same scenario and seed (so each robot equals the
-        batch model path for path), and only robot 0 publishes ``/clock``.
+        batch model path for path), only robot 0 publishes ``/clock`` and the others step at
+        its ticks (one time axis).
     wait_for : sequence of str
         The simulators' ``wait_for`` parameter (e.g. a recorder's name).
     domain_id : int, optional
@@ -244,6 +250,9 @@ def run(
         class itself, or any factory with those keywords).  It must answer each sensor pair
         on ``cmd_vel_stamped`` with the pair's stamp (lockstep); the run is then judged like
         any other (``RunResult.reproducible``, the episodes' verdicts).
+    publish_clock : bool
+        False: no robot of this run publishes ``/clock``; all follow the ticks of the one
+        lockstep time source already on the domain (see :mod:`.simulator.time_source`).
 
     Returns
     -------
@@ -267,7 +276,8 @@ def run(
         context = Context()
         rclpy.init(context=context, domain_id=domain_id)
     lockstep = _Lockstep(scenario, episodes, robot_namespaces(namespace, robots), context,
-                         progress=progress, controller=controller or ControllerNode)
+                         progress=progress, controller=controller or ControllerNode,
+                         publish_clock=publish_clock)
     try:
         lockstep.spin(executor, extra_nodes, keep_paths=keep_paths, wait_for=wait_for,
                       deadline=None if timeout is None else time.monotonic() + timeout,
@@ -284,7 +294,8 @@ class _Lockstep:
 
     def __init__(self, scenario: Scenario, episodes: int, namespaces: tuple[str, ...],
                  context: Context, *, progress: ProgressCallback | None,
-                 controller: ControllerFactory) -> None:
+                 controller: ControllerFactory, publish_clock: bool = True) -> None:
+        self.publish_clock = publish_clock
         self.scenario, self.episodes, self.namespaces = scenario, episodes, namespaces
         self.context, self.progress, self.controller = context, progress, controller
         self.wall0 = time.perf_counter()
@@ -320,7 +331,7 @@ class _Lockstep:
                                parameter_overrides=list(overrides))
         self.built.append(ctrl)
         self.ctrls.append(ctrl)
-        overrides += [Parameter("publish_clock", value=r == 0),
+        overrides += [Parameter("publish_clock", value=r == 0 and self.publish_clock),
                       Parameter("exit_when_done", value=True)]
         if wait_for:
             overrides.append(Parameter("wait_for", value=list(wait_for)))

@@ -245,6 +245,11 @@ class EpisodeLoop:
         self._counts0 = AnswerCounts()
         self._wall0 = 0.0
         self._path: np.ndarray | None = None
+        #: Barrier hook (one clock for several robots, :mod:`.time_source`): if set, a step
+        #: whose answer (or timeout) is in waits, ``barrier(t_k)`` is called, and
+        #: :meth:`proceed` takes it.  None: the step is taken at once.
+        self.barrier: Callable[[int], None] | None = None
+        self.due_ns: int | None = None
 
     # ---- queries -------------------------------------------------------------------
     @property
@@ -269,14 +274,24 @@ class EpisodeLoop:
                 and abs(v) <= self.max_linear_speed and abs(omega) <= self.max_angular_speed)
 
     # ---- episodes ------------------------------------------------------------------
-    def start(self) -> None:
-        """Start the next episode at the current sim time (after any stamp already sent)."""
+    def start(self, at_ns: int | None = None) -> None:
+        """Start the next episode at the current sim time (after any stamp already sent).
+
+        ``at_ns``: start at this sim time [ns] instead (a tick of the common clock; it must
+        be later than any stamp already sent).
+        """
         index = self.index + 1
         self.running = True
         self.index = index
         self.k = 0
+        self.due_ns = None
         last = self._last_sent_ns
         self._t0_ns = self._end_ns if last is None or last < self._end_ns else last + self.step_ns
+        if at_ns is not None:
+            if last is not None and at_ns <= last:
+                raise ValueError(f"episode start at {at_ns} ns: not after the last stamp sent "
+                                 f"({last} ns)")
+            self._t0_ns = int(at_ns)
         scn = self.scenario
         self._state = tuple(np.float64(c) for c in scn.initial_pose)  # type: ignore[assignment]
         self._rng = stream(scn.seed, index)
@@ -313,7 +328,7 @@ class EpisodeLoop:
             self._path[self.k] = self._state
         self._emit((float(v), float(omega)))
 
-    def _end(self, aborted: bool) -> None:
+    def _end(self, aborted: bool, next_at: int | None = None) -> None:
         path = self._path
         if path is not None and aborted:
             path = path[: self.k + 1].copy()
@@ -325,7 +340,7 @@ class EpisodeLoop:
             counts=self.counts.minus(self._counts0), aborted=aborted, path=path,
         )
         self.running = False
-        self.pending_ns = None
+        self.pending_ns = self.due_ns = None
         self._end_ns = end_ns
         if not aborted:
             self.episodes_done += 1
@@ -333,15 +348,15 @@ class EpisodeLoop:
                 self.quota -= 1
         self.sink.episode_ended(record)
         if aborted or self.quota is None or self.quota > 0:
-            self.start()
+            self.start(next_at)
 
-    def reset(self) -> str:
-        """Start a new episode now (the current one, if any, ends as aborted)."""
+    def reset(self, at_ns: int | None = None) -> str:
+        """Start a new episode now, or at ``at_ns`` (the current one ends as aborted)."""
         if self.running:
-            self._end(aborted=True)  # starts the next episode
+            self._end(aborted=True, next_at=at_ns)  # starts the next episode
         else:
             self.quota = 1 if self.quota is not None else None
-            self.start()
+            self.start(at_ns)
         return f"episode {self.index} started"
 
     # ---- lockstep --------------------------------------------------------------------
@@ -358,7 +373,7 @@ class EpisodeLoop:
             else:
                 self.counts.refused += 1
                 outcome = Outcome.REFUSED
-            self._advance()
+            self._step()
             return outcome
         if stamp_ns in self._timed_out:
             self.counts.late += 1
@@ -385,6 +400,22 @@ class EpisodeLoop:
             return False
         self._timed_out.append(self.pending_ns)
         self.counts.timeouts += 1
+        self._step()
+        return True
+
+    def _step(self) -> None:
+        """Take the pending step (its command is known) now, or wait at the barrier."""
+        if self.barrier is None:
+            self._advance()
+            return
+        self.due_ns, self.pending_ns = self.pending_ns, None
+        self.barrier(self.due_ns)
+
+    def proceed(self) -> bool:
+        """Barrier: take the step that is due (emits t_{k+1}); False if none is due."""
+        if self.due_ns is None:
+            return False
+        self.due_ns = None
         self._advance()
         return True
 
@@ -399,8 +430,8 @@ class EpisodeLoop:
         self._cmd = (np.float64(v), np.float64(omega))
         self._advance()
 
-    def idle(self) -> int:
-        """After the last episode: advance sim time by h with the vehicle stopped; re-emit."""
-        self._end_ns += self.step_ns
+    def idle(self, at_ns: int | None = None) -> int:
+        """After the last episode: advance sim time by h (or to ``at_ns``), vehicle stopped."""
+        self._end_ns = self._end_ns + self.step_ns if at_ns is None else int(at_ns)
         self.sink.odometry(self._end_ns, self.pose, (0.0, 0.0))
         return self._end_ns

@@ -66,6 +66,7 @@ from ..timing import period_stats, timer_period
 from .episode_loop import EpisodeLoop, EpisodeRecord, Outcome
 from .graph_watch import GraphWatch
 from .start_gate import StartGate
+from .time_source import Follower, TimeSource
 from .world_output import WorldOutput
 
 __all__ = ["EpisodeRecord", "SimulatorNode", "main"]
@@ -133,6 +134,14 @@ class SimulatorNode(Node):
         self._idle = None
         self._out = WorldOutput(self, self.scenario, publish_clock=bool(nv["publish_clock"]))
         g = self._guard
+        # lockstep: one clock for every robot on the domain (time_source.py)
+        self._source = self._follower = None
+        if self.mode == "lockstep" and nv["publish_clock"]:
+            self._source = TimeSource(
+                self, self.loop, g, on_free=self._set_finished,
+                lockstep_timeout=lambda: self._p.runtime["lockstep_timeout"])
+        elif self.mode == "lockstep":
+            self._follower = Follower(self, self.loop, g, idle_when_done=not self.exit_when_done)
         if self.mode == "lockstep":
             # raw: stamp and twist are read from the CDR bytes (no message objects)
             self._sub_cmd = self.create_subscription(
@@ -209,7 +218,7 @@ class SimulatorNode(Node):
 
     # ---- start gate ------------------------------------------------------------------
     def _try_start(self) -> None:
-        why = self._start.blockers()
+        why = self._start.blockers() + (self._follower.blockers() if self._follower else [])
         if why:
             self.get_logger().info(f"waiting before the first episode for: {'; '.join(why)}",
                                    throttle_duration_sec=_WARN_EVERY)
@@ -219,8 +228,11 @@ class SimulatorNode(Node):
             self.get_logger().warning(
                 f"{self._start.unconfirmed} reports no ~/ready: starting without knowing that "
                 "its readers see this simulator (its first answer may miss lockstep_timeout)")
-        self.get_logger().info(f"starting {self.mode} episodes")
-        if self.mode == "lockstep":
+        self.get_logger().info(f"starting {self.mode} episodes"
+                               + (" at the time source's next tick" if self._follower else ""))
+        if self._follower is not None:
+            self._follower.begin()
+        elif self.mode == "lockstep":
             self.loop.start()
 
     # ---- graph ------------------------------------------------------------------------
@@ -243,8 +255,10 @@ class SimulatorNode(Node):
     def odometry(
         self, t_ns: int, pose: tuple[float, float, float], twist: tuple[float, float]
     ) -> None:
-        """Publish /clock and odom at ``t_ns``."""
+        """Publish /clock and odom at ``t_ns`` (and the tick, if this is the time source)."""
         self._out.pose(t_ns, pose, twist)
+        if self._source is not None:
+            self._source.tick(t_ns)
 
     def sensors(self, t_ns: int, s_r: float, s_l: float, var_r: float, var_l: float) -> None:
         """Publish the sensor pair (right first, same stamp)."""
@@ -266,12 +280,25 @@ class SimulatorNode(Node):
         if self.loop.done:
             self.get_logger().info(f"done: {self.loop.episodes_done} episode(s), "
                                    f"{self.loop.steps} steps")
-            if self.mode == "lockstep" and not self.exit_when_done and self._idle is None:
+            if (self.mode == "lockstep" and not self.exit_when_done and self._idle is None
+                    and self._follower is None):  # a follower idles at the ticks
                 # stay alive: odom and /clock at 1/h wall-clock rate until stopped or reset
                 self._idle = self.create_timer(timer_period(self.scenario.step),
-                                               self._guard(self.loop.idle), clock=self._steady)
-            if not self.finished.done():
-                self.finished.set_result(self.loop.episodes_done)
+                                               self._guard(self._idle_step), clock=self._steady)
+            if self._follower is not None:
+                self._follower.finish()
+            if self._source is not None:
+                self._source.done()  # finished once no follower needs its ticks
+            else:
+                self._set_finished()
+
+    def _set_finished(self) -> None:
+        if not self.finished.done():
+            self.finished.set_result(self.loop.episodes_done)
+
+    def _idle_step(self) -> None:
+        if self._source is None or not self._source.busy:  # else it steps with the followers
+            self.loop.idle()
 
     # ---- commands -------------------------------------------------------------------
     def _on_answer(self, data: bytes) -> None:
@@ -371,7 +398,8 @@ class SimulatorNode(Node):
             response.success = False
             response.message = "not started yet: the first episode starts when nothing blocks it"
             return response
-        response.message = self.loop.reset()
+        response.message = (self._follower.request_reset() if self._follower is not None
+                            else self.loop.reset())
         response.success = True
         self.get_logger().info(f"reset: {response.message}")
         return response
