@@ -187,7 +187,8 @@ def test_robots_in_one_run_each_equal_the_batch_and_analyze_by_namespace(tmp_pat
     meta = open_bag(bag)
     assert meta.custom_data["robots"] == "2"
     counts = dict(meta.message_counts)
-    assert counts["/clock"] == counts["/robot0/odom"] == counts["/robot1/odom"]
+    # robot 1 follows robot 0's ticks; robot 0 steps on (stopped) until robot 1 is done
+    assert counts["/clock"] == counts["/robot0/odom"] >= counts["/robot1/odom"] == 3 * 1001
     assert "/robot1/clock" not in counts  # one time source
     report = tmp_path / "report1"
     done = subprocess.run([str(EXE), "analyze", str(bag), "--namespace", "/robot1",

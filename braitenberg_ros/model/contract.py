@@ -72,8 +72,9 @@ TOPIC_TYPES: dict[str, str] = {
     SCENARIO: "std_msgs/msg/String",
 }
 
-#: The lockstep time source's tick (rosgraph_msgs/msg/Clock, reliable): sim time t of the
-#: step every robot on the domain takes now (one clock for several robots; not recorded).
+#: The lockstep time source's tick (std_msgs/msg/Header, reliable): ``stamp`` the sim time
+#: t every robot on the domain steps to now, ``frame_id`` the comma-separated followers it
+#: waits for (one clock for several robots; not recorded).
 TICK = "/braitenberg/tick"
 #: A follower's report (std_msgs/msg/Header): ``frame_id`` its fully qualified node name,
 #: ``stamp`` s = nothing of it is due at any tick <= s (its step s is done; the next tick

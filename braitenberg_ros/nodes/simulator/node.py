@@ -198,6 +198,11 @@ class SimulatorNode(Node):
         return self._watch.seen
 
     @property
+    def clock_refusal(self) -> str | None:
+        """Why this follower refuses the domain's time source (another step h), if it does."""
+        return self._follower.error if self._follower is not None else None
+
+    @property
     def published(self) -> dict[str, int]:
         """Messages published so far, per fully qualified topic name."""
         return self._out.published

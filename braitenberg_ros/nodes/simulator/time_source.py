@@ -3,8 +3,9 @@
 
 Every lockstep simulator on a domain steps on ONE time axis, whatever process it runs in.
 One of them is the **time source** (``publish_clock`` true, the default): it publishes
-``/clock`` and, on the reliable topic :data:`~braitenberg_ros.model.contract.TICK`, each
-new sim time t it moves to.  The others are **followers** (``publish_clock`` false): they
+``/clock`` and, on the reliable topic :data:`~braitenberg_ros.model.contract.TICK`
+(std_msgs/msg/Header), each new sim time t it moves to, with the followers it waits for
+named in ``frame_id``.  The others are **followers** (``publish_clock`` false): they
 never advance time on their own.  The protocol, for the step from t to t + h::
 
     time source                               follower f
@@ -21,8 +22,10 @@ of step t are published before ``/clock`` moves past t (a recorder's ``log_time`
 ``/clock``, equals their stamps), and the robots' controllers work in parallel.
 
 *Joining.*  A follower whose start gate has passed (its controller and ``wait_for`` nodes
-ready) reports the last tick L it saw; the time source then waits for it at every step
-after L, and the follower starts its first episode at the next tick (its t_0 is a tick: its
+ready) reports the last tick L it saw, at every tick until a tick names it; the time
+source waits for it at every step after L, and the follower starts its first episode at
+the first tick that names it (its t_0 is a tick, which the time source will not pass
+before the follower's step is done: its
 odometry is t_0 + k h on the common grid).  It must have seen two consecutive ticks h
 apart first: a time source with another step h is refused, by name.  A follower that has
 finished its episodes reports :data:`~braitenberg_ros.model.contract.STEPPED_FOREVER_NS`;
@@ -48,7 +51,6 @@ from typing import Any
 from rclpy.clock import Clock, ClockType
 from rclpy.constants import S_TO_NS
 from rclpy.node import Node
-from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Header
 
 from ...model.contract import STEPPED, STEPPED_FOREVER_NS, TICK
@@ -98,9 +100,9 @@ class TimeSource:
     def __init__(self, node: Node, loop: EpisodeLoop, guard: Guard, *,
                  lockstep_timeout: Callable[[], float], on_free: Callable[[], None]) -> None:
         self._node, self._loop, self._timeout, self._on_free = node, loop, lockstep_timeout, on_free
-        self.pub_tick = node.create_publisher(ClockMsg, TICK, TICK_QOS)
+        self.pub_tick = node.create_publisher(Header, TICK, TICK_QOS)
         self._sub = node.create_subscription(Header, STEPPED, guard(self._on_report), TICK_QOS)
-        self._msg = ClockMsg()
+        self._msg = Header()
         self.followers: dict[str, int] = {}
         self._behind: dict[str, int] = {}  # follower -> the tick it was left behind at
         self.left_behind = 0
@@ -124,8 +126,13 @@ class TimeSource:
         self.last_tick = t_ns
         self._since = time.monotonic()
         if self.pub_tick.get_subscription_count():
-            self._msg.clock.sec, self._msg.clock.nanosec = divmod(t_ns, S_TO_NS)
+            self._msg.stamp.sec, self._msg.stamp.nanosec = divmod(t_ns, S_TO_NS)
             self.pub_tick.publish(self._msg)
+
+    def _listed(self) -> None:
+        """Name the joined, unfinished followers in the ticks (a follower starts at one)."""
+        self._msg.frame_id = ",".join(sorted(
+            f for f, d in self.followers.items() if d < STEPPED_FOREVER_NS))
 
     def _waiting_for(self, t_ns: int) -> list[str]:
         return [f for f, done in self.followers.items() if done < t_ns and f not in self._behind]
@@ -159,6 +166,7 @@ class TimeSource:
         elif done >= STEPPED_FOREVER_NS > self.followers[who]:
             log.info(f"follower {who} has finished")
         self.followers[who] = max(done, self.followers.get(who, done))
+        self._listed()
         if who in self._behind and (self.last_tick is None or done >= self.last_tick):
             del self._behind[who]
             log.warning(f"follower {who} has caught up: waiting for it again")
@@ -190,6 +198,7 @@ class TimeSource:
                 self._node.get_logger().warning(f"follower {who} left the graph unfinished")
             del self.followers[who]
             self._behind.pop(who, None)
+        self._listed()
 
 
 class Follower:
@@ -217,7 +226,7 @@ class Follower:
         self._node, self._loop, self._idle = node, loop, idle_when_done
         self._name = node.get_fully_qualified_name()
         self._pub = node.create_publisher(Header, STEPPED, TICK_QOS)
-        self._sub = node.create_subscription(ClockMsg, TICK, guard(self._on_tick), TICK_QOS)
+        self._sub = node.create_subscription(Header, TICK, guard(self._on_tick), TICK_QOS)
         self._msg = Header(frame_id=self._name)
         self.last_tick: int | None = None
         self._checked = False  # two consecutive ticks h apart seen
@@ -274,9 +283,11 @@ class Follower:
         self._send(STEPPED_FOREVER_NS)
 
     # ---- ticks ---------------------------------------------------------------------------
-    def _on_tick(self, msg: ClockMsg) -> None:
-        t = _ns(msg.clock.sec, msg.clock.nanosec)
+    def _on_tick(self, msg: Header) -> None:
+        t = _ns(msg.stamp.sec, msg.stamp.nanosec)
         prev, self._tick_at = self.last_tick, time.monotonic()
+        if self.error is not None:  # refused (said once, and in the start gate's wait)
+            return
         if prev is not None and t <= prev:
             return
         self.last_tick = t
@@ -289,8 +300,11 @@ class Follower:
                 self._node.get_logger().error(f"REFUSED: {self.error}")
                 return
             self._checked = True
-        if self.armed and self.error is None:
-            self._step_to(t)
+        if self.armed and self.error is None and (
+                self._loop.running or self._loop.done or self._name in msg.frame_id.split(",")):
+            self._step_to(t)  # (the first episode at the first tick that waits for this one)
+        elif self.armed and self.error is None:
+            self._send(t)  # joining: again, in case the first report was not yet matched
 
     def _step_to(self, t: int) -> None:
         loop, log = self._loop, self._node.get_logger()

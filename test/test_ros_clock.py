@@ -1,0 +1,210 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Several robots, one clock, any number of processes (braitenberg_ros.nodes.simulator.time_source).
+
+* Two robots in separate processes (simulator + controller in ``/robot1``, the time source,
+  and in ``/robot2``, ``publish_clock:=false``), one recorder of both namespaces, one bag:
+  each robot equals its batch counterpart path for path, and every odom message of both
+  robots is stamped with the bag's clock (``log_time``, the last ``/clock``).
+* Two ``braitenberg run`` on one domain in two namespaces, started together, the second
+  with ``--follow-clock``: both finish, on one time axis, the follower while the time
+  source runs (not one after the other), each exact.
+* A follower refuses a time source with another step h, naming both steps.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rclpy.parameter import Parameter
+
+from braitenberg_ros.analysis.bag import read_bag_episodes
+from braitenberg_ros.bags import open_bag
+from braitenberg_ros.bags.cdr import header_stamp_ns
+from braitenberg_ros.engines import simulate_ensemble
+from braitenberg_ros.model import load_scenario
+from braitenberg_ros.nodes.controller import ControllerNode
+from braitenberg_ros.nodes.executors import make_executor
+from braitenberg_ros.nodes.params import scenario_overrides
+from braitenberg_ros.nodes.simulator import SimulatorNode
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(240)]
+
+REPO = Path(__file__).resolve().parents[1]
+EXE = REPO / ".venv" / "lib" / "braitenberg_ros"
+CLI = Path(sys.prefix) / "bin" / "braitenberg"
+CONFIG = REPO / "config" / "fig2a_additive.yaml"
+EPISODES = 4
+OVERRIDES = {"duration": 2.0}  # 200 steps of 0.01 s per episode
+H_NS = 10_000_000  # h of the scenario [ns]
+
+
+def _start(exe: Path, env: dict[str, str], *args: str) -> subprocess.Popen:
+    return subprocess.Popen([str(exe), *args], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+
+
+def _stop(proc: subprocess.Popen, timeout: float = 15.0) -> str:
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGINT)
+    try:
+        out, _ = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        out, _ = proc.communicate()
+    return out
+
+
+def _batch(n: int, **overrides) -> np.ndarray:
+    scn = load_scenario(CONFIG, {**OVERRIDES, **overrides})
+    return simulate_ensemble(scn, n, model="sensor", keep_paths=n, workers=1).paths
+
+
+def _odom_against_the_clock(bag: Path, topics: set[str], h_ns: int) -> tuple[dict, list]:
+    """Count each odom topic's messages on the bag's clock; list those off it.
+
+    On the clock: stamp == log_time (the last /clock the recorder took), or one step
+    behind it (log_time - h: the recorder took the next /clock first, as its executor
+    may; the barrier publishes every message of step t before /clock moves past t).
+    Anything else is off (before the barrier, robot 2 ran up to 2.07 s off).
+    """
+    counts = {t: {"equal": 0, "one step behind": 0} for t in topics}
+    off = []
+    for topic, log_ns, _, data in open_bag(bag).messages(topics=sorted(topics)):
+        stamp = header_stamp_ns(data)
+        if stamp == log_ns:
+            counts[topic]["equal"] += 1
+        elif stamp == log_ns - h_ns:
+            counts[topic]["one step behind"] += 1
+        else:
+            off.append((topic, stamp, log_ns))
+    return counts, off
+
+
+def test_two_robots_in_separate_processes_share_one_clock_and_equal_the_batch(
+        ros_env, tmp_path):
+    bag = tmp_path / "bag"
+    common = ["--params-file", str(CONFIG),
+              *(a for k, v in OVERRIDES.items() for a in ("-p", f"{k}:={v}"))]
+    procs: dict[str, subprocess.Popen] = {}
+    logs: dict[str, str] = {}
+    try:
+        procs["recorder"] = _start(
+            EXE / "recorder", ros_env, "--ros-args", *common, "-p", f"output:={bag}",
+            "-p", f"episodes:={EPISODES}", "-p", "namespaces:=['/robot1', '/robot2']")
+        for r, clock in ((1, "true"), (2, "false")):
+            ns = ["-r", f"__ns:=/robot{r}"]
+            procs[f"simulator{r}"] = _start(
+                EXE / "simulator", ros_env, "--ros-args", *common, *ns,
+                "-p", f"episodes:={EPISODES}", "-p", f"publish_clock:={clock}",
+                "-p", "wait_for:=['/recorder']")
+            procs[f"controller{r}"] = _start(EXE / "controller", ros_env, "--ros-args",
+                                             *common, *ns)
+        rec = procs["recorder"]
+        try:
+            logs["recorder"] = rec.communicate(timeout=180)[0]
+        except subprocess.TimeoutExpired:
+            logs["recorder"] = _stop(rec)
+            pytest.fail(f"the recorder did not finish: {logs['recorder'][-3000:]}")
+        assert rec.returncode == 0, logs["recorder"][-3000:]
+    finally:
+        for name, p in procs.items():
+            if name != "recorder" or p.poll() is None:
+                logs[name] = _stop(p)
+    assert "follower /robot2/simulator joined" in logs["simulator1"], (
+        logs["simulator1"][-3000:] + logs["simulator2"][-3000:])
+    both = logs["simulator1"] + logs["simulator2"]
+    assert "going on without it" not in both and "NOT REPRODUCIBLE" not in both, both
+
+    batch = _batch(EPISODES)
+    for ns in ("/robot1", "/robot2"):
+        eps = read_bag_episodes(bag, namespace=ns)
+        assert list(eps.indices) == list(range(EPISODES)), (ns, eps.indices)
+        np.testing.assert_allclose(eps.paths, batch, rtol=0, atol=1e-9)
+    counts, off = _odom_against_the_clock(bag, {"/robot1/odom", "/robot2/odom"}, H_NS)
+    print(f"odom stamps against the bag's clock: {counts}")
+    assert sum(counts["/robot2/odom"].values()) >= EPISODES * batch.shape[1], counts
+    assert not off, f"{len(off)} odom messages off the bag's clock, e.g. {off[:5]}"
+
+
+def _run(bag: Path, env: dict, seed: int, episodes: int, *extra: str) -> subprocess.Popen:
+    return _start(CLI, env, "run", str(CONFIG), "--episodes", str(episodes), "--seed",
+                  str(seed), "--out", str(bag), "--domain-id", env["ROS_DOMAIN_ID"],
+                  "--flush-interval", "0.2", *extra)
+
+
+def test_two_runs_on_one_domain_run_at_once_on_one_time_axis(ros_env, tmp_path):
+    """The second run follows the first's clock: both at once, neither waits for the other."""
+    lead, follow = tmp_path / "lead", tmp_path / "follow"
+    t0 = time.monotonic()
+    # the time source runs longer than the follower needs to start, so it is there to follow
+    procs = {"lead": _run(lead, ros_env, 4, 6, "--namespace", "robot4"),
+             "follow": _run(follow, ros_env, 5, 2, "--namespace", "robot5", "--follow-clock")}
+    outs, walls = {}, {}
+    try:
+        for name, p in procs.items():
+            outs[name] = p.communicate(timeout=200)[0]
+            walls[name] = time.monotonic() - t0
+    finally:
+        for name, p in procs.items():
+            if p.poll() is None:
+                outs[name] = _stop(p)
+    for name, p in procs.items():
+        assert p.returncode == 0, outs[name][-3000:]
+    print(f"wall time from the common start: {walls}")
+    scn = load_scenario(CONFIG, {"seed": 4})
+    h_ns = round(scn.step * 1e9)
+    spans = {}
+    for name, bag, ns, seed, n in (("lead", lead, "/robot4", 4, 6),
+                                   ("follow", follow, "/robot5", 5, 2)):
+        eps = read_bag_episodes(bag, namespace=ns)
+        assert list(eps.indices) == list(range(n)), (name, eps.indices)
+        scn = load_scenario(CONFIG, {"seed": seed})
+        batch = simulate_ensemble(scn, n, model="sensor", keep_paths=n, workers=1).paths
+        np.testing.assert_allclose(eps.paths, batch, rtol=0, atol=1e-9)
+        counts, off = _odom_against_the_clock(bag, {f"{ns}/odom"}, h_ns)
+        print(f"{name}: odom stamps against the bag's clock: {counts}")
+        assert not off, f"{name}: {len(off)} odom messages off the bag's clock: {off[:5]}"
+        starts = [header_stamp_ns(data) for *_, data in
+                  open_bag(bag).messages(topics=[f"{ns}/episode"])]
+        assert all(t % h_ns == 0 for t in starts), (name, starts)  # the lead's grid
+        spans[name] = (starts[0], starts[-1] + scn.n_steps * h_ns)
+    # one time axis, at once: the follower's episodes lie inside the lead's
+    assert spans["lead"][0] <= spans["follow"][0] and spans["follow"][1] <= spans["lead"][1], \
+        spans
+
+
+def test_a_follower_refuses_a_time_source_with_another_step(ros_context, spin_until,
+                                                             config_dir):
+    nodes = []
+    ex = make_executor("single", ros_context)
+    try:
+        for r, (step, clock) in enumerate(((0.01, True), (0.02, False))):
+            scn = load_scenario(config_dir / "fig2a_additive.yaml", {"step": step,
+                                                                     "duration": 1.0})
+            ov = scenario_overrides(scn, mode="lockstep", episodes=1)
+            ns = f"/robot{r}"
+            nodes.append(ControllerNode(context=ros_context, namespace=ns,
+                                        parameter_overrides=ov))
+            nodes.append(SimulatorNode(context=ros_context, namespace=ns, parameter_overrides=[
+                *ov, Parameter("publish_clock", value=clock)]))
+        for n in nodes:
+            ex.add_node(n)
+        follower = nodes[3]
+        assert spin_until(ex, lambda: follower.clock_refusal is not None, 30.0)
+        assert "0.01 s" in follower.clock_refusal and "h = 0.02 s" in follower.clock_refusal
+        assert "/robot0/simulator" in follower.clock_refusal
+        spin_until(ex, lambda: False, 0.5)
+        assert follower.steps == 0 and follower.episode_index == -1
+        assert nodes[1].steps > 0  # the time source itself runs
+    finally:
+        for n in nodes:
+            ex.remove_node(n)
+            n.destroy_node()
+        ex.shutdown()
