@@ -3,7 +3,15 @@
 
 ``ros2 launch braitenberg_ros braitenberg.launch.py [scenario:=FILE] [mode:=lockstep|realtime]
 [episodes:=N] [namespace:=NS] [output:=BAG|none] [use_sim_time:=true|false]
-[visualizer:=true|false]``
+[visualizer:=true|false] [robots:=N] [publish_clock:=true|false]``
+
+``robots:=N`` (N > 1) starts a simulator and a controller for each robot in
+``<namespace>/robot<r>`` (r = 0 .. N-1; separate processes on one time axis): robot 0's
+simulator publishes ``/clock`` (unless ``publish_clock:=false``) and the others follow its
+ticks; one recorder records every robot (its ``namespaces``).  ``publish_clock:=false``
+makes every simulator of this launch a follower of a lockstep time source already on the
+domain (e.g. another launch in another namespace): both launches then run at once.
+See docs/ros-robots.md.
 
 Who waits for whom: the simulator starts its first episode only once the controller
 answers (lockstep) and, with a recorder, once the recorder says ``ready = true`` on
@@ -14,6 +22,9 @@ after its last episode (``exit_when_done``).  ``episodes:=0`` runs until Ctrl-C.
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
 
 from launch.actions import DeclareLaunchArgument, OpaqueFunction, Shutdown
 from launch.launch_context import LaunchContext
@@ -34,6 +45,9 @@ ARGUMENTS = {
     "output": ("none", "bag directory to record into (must not exist); none = no recorder"),
     "use_sim_time": ("true", "controller, recorder and visualizer take time from /clock"),
     "visualizer": ("false", "also start the visualizer (stimulus grid, markers, path)"),
+    "robots": ("1", "robots, each in <namespace>/robot<r> when more than one, one time axis"),
+    "publish_clock": ("true", "robot 0 is the domain's time source (/clock); false = follow "
+                              "the lockstep time source already on the domain"),
 }
 
 
@@ -44,6 +58,33 @@ def _true(text: str) -> bool:
     return value == "true"
 
 
+def _robots(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if not 1 <= value <= 100:
+        raise ValueError(f"launch argument robots = {text!r}: must be an integer 1 to 100")
+    return value
+
+
+def _namespaces(namespace: str, robots: int) -> list[str]:
+    """``[<ns>]`` for one robot, ``<ns>/robot<r>`` for several (as the runner's)."""
+    base = "/" + namespace.strip("/") if namespace.strip("/") else ""
+    return [base] if robots == 1 else [f"{base}/robot{r}" for r in range(robots)]
+
+
+def _when_all_exited(count: int, reason: str) -> Callable[[Any, Any], list | None]:
+    """Return an ``on_exit`` for ``count`` processes: shut down when the last one ends."""
+    left = [count]
+
+    def on_exit(_event: Any, _context: Any) -> list | None:
+        left[0] -= 1
+        return [Shutdown(reason=reason)] if left[0] == 0 else None
+
+    return on_exit
+
+
 def _nodes(context: LaunchContext) -> list[Node]:
     arg = {name: LaunchConfiguration(name).perform(context) for name in ARGUMENTS}
     scenario = arg["scenario"]
@@ -52,25 +93,31 @@ def _nodes(context: LaunchContext) -> list[Node]:
     output = arg["output"].strip()
     record = output.lower() not in ("", "none")
     ns = arg["namespace"]
+    spaces = _namespaces(ns, _robots(arg["robots"]))
+    clock = _true(arg["publish_clock"])
     simulator = {**shared, "exit_when_done": not record and shared["episodes"] > 0}
     if record:
-        simulator["wait_for"] = ["recorder"]
-    nodes = [
-        Node(package=PACKAGE, executable="simulator", name="simulator", namespace=ns,
-             parameters=[scenario, simulator], output="screen",
-             on_exit=None if record else [Shutdown(reason="simulator done")]),
-        Node(package=PACKAGE, executable="controller", name="controller", namespace=ns,
-             parameters=[scenario, shared, sim_time], output="screen"),
-    ]
+        simulator["wait_for"] = [_namespaces(ns, 1)[0] + "/recorder"]
+    done = _when_all_exited(len(spaces), "simulators done")
+    nodes = []
+    for r, space in enumerate(spaces):  # robot 0: the time source (unless publish_clock false)
+        nodes += [
+            Node(package=PACKAGE, executable="simulator", name="simulator", namespace=space,
+                 parameters=[scenario, simulator, {"publish_clock": clock and r == 0}],
+                 output="screen", on_exit=None if record else done),
+            Node(package=PACKAGE, executable="controller", name="controller", namespace=space,
+                 parameters=[scenario, shared, sim_time], output="screen"),
+        ]
     if record:
+        several = {"namespaces": spaces} if len(spaces) > 1 else {}
         nodes.append(Node(
             package=PACKAGE, executable="recorder", name="recorder", namespace=ns,
             parameters=[scenario, shared, sim_time, {"output": output,
-                                                     "scenario_file": scenario}],
+                                                     "scenario_file": scenario, **several}],
             output="screen", on_exit=[Shutdown(reason="recorder done")]))
     if _true(arg["visualizer"]):
         nodes.append(Node(package=PACKAGE, executable="visualizer", name="visualizer",
-                          namespace=ns, parameters=[scenario, sim_time], output="screen"))
+                          namespace=spaces[0], parameters=[scenario, sim_time], output="screen"))
     return nodes
 
 

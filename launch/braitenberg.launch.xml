@@ -3,6 +3,10 @@
   Simulator, controller and (with output) recorder of braitenberg_ros, as braitenberg.launch.py:
   ros2 launch braitenberg_ros braitenberg.launch.xml [scenario:=FILE] [mode:=lockstep|realtime]
     [episodes:=N] [namespace:=NS] [output:=BAG|none] [use_sim_time:=true|false]
+    [robots:=N] [publish_clock:=true|false]
+  robots:=N > 1 includes braitenberg.launch.py with the same arguments (a simulator and a
+  controller per robot in <namespace>/robot<r>, one time axis; docs/ros-robots.md).
+  publish_clock:=false: the simulator follows the lockstep time source already on the domain.
   With a recorder the simulator waits for recorder/ready (wait_for) and the launch ends when
   the recorder has written `episodes` complete episodes; without one, when the simulator exits
   after its last episode (exit_when_done).
@@ -17,14 +21,32 @@
        description="bag directory to record into (must not exist); none = no recorder"/>
   <arg name="use_sim_time" default="true"
        description="controller and recorder take time from /clock"/>
+  <arg name="robots" default="1"
+       description="robots, each in namespace/robot(r) when more than one, one time axis"/>
+  <arg name="publish_clock" default="true"
+       description="the simulator is the time source (/clock); false = follow the one on the domain"/>
 
-  <group if="$(eval '&quot;$(var output)&quot;.strip().lower() not in (&quot;&quot;, &quot;none&quot;)')">
+  <group if="$(eval 'int(&quot;$(var robots)&quot;) &gt; 1')">
+    <include file="$(dirname)/braitenberg.launch.py">
+      <arg name="scenario" value="$(var scenario)"/>
+      <arg name="mode" value="$(var mode)"/>
+      <arg name="episodes" value="$(var episodes)"/>
+      <arg name="namespace" value="$(var namespace)"/>
+      <arg name="output" value="$(var output)"/>
+      <arg name="use_sim_time" value="$(var use_sim_time)"/>
+      <arg name="robots" value="$(var robots)"/>
+      <arg name="publish_clock" value="$(var publish_clock)"/>
+    </include>
+  </group>
+
+  <group if="$(eval '&quot;$(var output)&quot;.strip().lower() not in (&quot;&quot;, &quot;none&quot;) and int(&quot;$(var robots)&quot;) == 1')">
     <push-ros-namespace namespace="$(var namespace)"/>
     <node pkg="braitenberg_ros" exec="simulator" name="simulator" output="screen">
       <param from="$(var scenario)"/>
       <param name="mode" value="$(var mode)"/>
       <param name="episodes" value="$(var episodes)"/>
       <param name="wait_for" value="[recorder]"/>
+      <param name="publish_clock" value="$(var publish_clock)"/>
     </node>
     <node pkg="braitenberg_ros" exec="controller" name="controller" output="screen">
       <param from="$(var scenario)"/>
@@ -42,13 +64,14 @@
     </node>
   </group>
 
-  <group unless="$(eval '&quot;$(var output)&quot;.strip().lower() not in (&quot;&quot;, &quot;none&quot;)')">
+  <group if="$(eval 'not (&quot;$(var output)&quot;.strip().lower() not in (&quot;&quot;, &quot;none&quot;)) and int(&quot;$(var robots)&quot;) == 1')">
     <push-ros-namespace namespace="$(var namespace)"/>
     <node pkg="braitenberg_ros" exec="simulator" name="simulator" output="screen" on_exit="shutdown">
       <param from="$(var scenario)"/>
       <param name="mode" value="$(var mode)"/>
       <param name="episodes" value="$(var episodes)"/>
       <param name="exit_when_done" value="$(eval '$(var episodes) > 0')"/>
+      <param name="publish_clock" value="$(var publish_clock)"/>
     </node>
     <node pkg="braitenberg_ros" exec="controller" name="controller" output="screen">
       <param from="$(var scenario)"/>

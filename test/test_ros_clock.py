@@ -69,19 +69,20 @@ def _batch(n: int, **overrides) -> np.ndarray:
 def _odom_against_the_clock(bag: Path, topics: set[str], h_ns: int) -> tuple[dict, list]:
     """Count each odom topic's messages on the bag's clock; list those off it.
 
-    On the clock: stamp == log_time (the last /clock the recorder took), or one step
-    behind it (log_time - h: the recorder took the next /clock first, as its executor
-    may; the barrier publishes every message of step t before /clock moves past t).
-    Anything else is off (before the barrier, robot 2 ran up to 2.07 s off).
+    On the clock: stamp == log_time (the last /clock the recorder took), or one step h
+    either side: the recorder's executor took the next /clock before a message of step t
+    (the barrier publishes every message of step t before /clock moves past t), or a
+    best-effort /clock sample was lost or came after the odom of its step.  Anything else
+    is off (before the barrier, robot 2 ran up to 2.07 s off the bag's clock).
     """
-    counts = {t: {"equal": 0, "one step behind": 0} for t in topics}
+    counts = {t: {"equal": 0, "one step": 0} for t in topics}
     off = []
     for topic, log_ns, _, data in open_bag(bag).messages(topics=sorted(topics)):
         stamp = header_stamp_ns(data)
         if stamp == log_ns:
             counts[topic]["equal"] += 1
-        elif stamp == log_ns - h_ns:
-            counts[topic]["one step behind"] += 1
+        elif abs(stamp - log_ns) == h_ns:
+            counts[topic]["one step"] += 1
         else:
             off.append((topic, stamp, log_ns))
     return counts, off
@@ -208,3 +209,35 @@ def test_a_follower_refuses_a_time_source_with_another_step(ros_context, spin_un
             ex.remove_node(n)
             n.destroy_node()
         ex.shutdown()
+
+
+ROS2 = Path(sys.prefix) / "bin" / "ros2"
+
+
+@pytest.mark.skipif(not ROS2.exists(), reason="the ros2 CLI (and launch) is not installed")
+@pytest.mark.parametrize("launch_file", ["braitenberg.launch.py", "braitenberg.launch.xml"])
+def test_ros2_launch_robots_2_one_bag_one_clock(launch_file, ros_env, tmp_path):
+    """``robots:=2``: a simulator and a controller per robot, one recorder, one time axis."""
+    bag = tmp_path / "launched"
+    env = dict(ros_env, AMENT_PREFIX_PATH=sys.prefix, ROS_LOG_DIR=str(tmp_path / "roslog"),
+               PATH=f"{ROS2.parent}{os.pathsep}{os.environ.get('PATH', '')}")
+    scenario = tmp_path / "scenario.yaml"
+    scenario.write_text(CONFIG.read_text().replace("duration: 10.0", "duration: 0.5"))
+    proc = _start(ROS2, env, "launch", "braitenberg_ros", launch_file, f"scenario:={scenario}",
+                  "episodes:=2", f"output:={bag}", "robots:=2")
+    try:
+        log = proc.communicate(timeout=150)[0]
+    except subprocess.TimeoutExpired:
+        log = _stop(proc)
+        pytest.fail("ros2 launch did not end within 150 s:\n" + log[-4000:])
+    assert proc.returncode == 0, log[-4000:]
+    assert "follower /robot1/simulator joined" in log, log[-4000:]
+    scn = load_scenario(scenario)
+    batch = simulate_ensemble(scn, 2, model="sensor", keep_paths=2, workers=1).paths
+    for ns in ("/robot0", "/robot1"):
+        eps = read_bag_episodes(bag, namespace=ns)
+        assert list(eps.indices) == [0, 1], (ns, eps.indices)
+        np.testing.assert_allclose(eps.paths, batch, rtol=0, atol=1e-9)
+    counts, off = _odom_against_the_clock(bag, {"/robot0/odom", "/robot1/odom"}, H_NS)
+    print(f"{launch_file}: odom stamps against the bag's clock: {counts}")
+    assert not off, f"{len(off)} odom messages off the bag's clock: {off[:5]}"
