@@ -199,3 +199,33 @@ def test_idle_after_the_last_episode_keeps_time_moving(config_dir, episodes):
     assert sink.poses[-1][1] == end[1]  # the vehicle stands still
     loop.reset()  # a new episode starts where the idle time is
     assert sink.starts[-1] == (episodes, t2)
+
+
+def test_a_barrier_holds_each_step_until_proceed_and_starts_on_a_given_tick(config_dir):
+    """The barrier hook (one clock for several robots): an answered step waits for proceed().
+
+    Started at a tick t_0 = 7 h, every stamp is t_0 + k h, nothing is emitted between the
+    answer and proceed(), a duplicate answer while the step waits is a duplicate, and the
+    episodes equal the batch model.
+    """
+    scn = _scenario(config_dir)
+    sink = Collect()
+    loop = _loop(scn, sink, 2)
+    due: list[int] = []
+    loop.barrier = due.append
+    loop.start(at_ns=7 * H_NS)
+    while not loop.done:
+        t, v, w = _answer(scn, loop, sink)
+        n_poses = len(sink.poses)
+        assert loop.answer(t, v, w) is Outcome.TAKEN
+        assert due[-1] == t and loop.due_ns == t and loop.pending_ns is None
+        assert len(sink.poses) == n_poses  # held at the barrier
+        assert loop.answer(t, v, w) is Outcome.DUPLICATE
+        assert not loop.timeout()  # nothing pending: no timeout while waiting
+        assert loop.proceed() and not loop.proceed()
+    assert [t for _, t in sink.starts] == [7 * H_NS, (7 + scn.n_steps) * H_NS]
+    assert all(t % H_NS == 0 for t, _ in sink.poses)
+    np.testing.assert_allclose(np.stack([r.path for r in sink.records]), _batch(scn, 2),
+                               rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="not after the last stamp"):
+        loop.start(at_ns=0)

@@ -120,7 +120,8 @@ NODE_PARAMS: dict[str, tuple[int, Any, str]] = {
     "exit_when_done": (ParameterType.PARAMETER_BOOL, False,
                        "simulator: exit (status 0) after the last episode instead of idling"),
     "publish_clock": (ParameterType.PARAMETER_BOOL, True,
-                      "simulator: publish /clock (exactly one simulator per domain should)"),
+                      "simulator: publish /clock and be the lockstep time source (one per "
+                      "domain); false = step at the time source's ticks (docs/ros-robots.md)"),
 }
 
 

@@ -11,7 +11,9 @@ Publishes (relative names, so a namespace gives several robots; QoS in :mod:`.qo
   one message at the start of an episode and one after every step, n_steps + 1 in all.
   The covariances state what is known (see :func:`odom_covariance`);
 * ``/clock`` (rosgraph_msgs/msg/Clock), unless ``publish_clock`` is false (one simulator
-  per domain is the time source); the simulator steps from steady-clock timers;
+  per domain is the time source); the simulator steps from steady-clock timers; in
+  lockstep every simulator with ``publish_clock`` false steps at the time source's ticks
+  (one time axis for every robot: :mod:`.time_source`);
 * ``episode`` (diagnostic_msgs/msg/DiagnosticArray, latched) -- one message per episode
   start: ``episode``, ``seed``, ``x0``, ``y0``, ``theta0``, ``step``, ``n_steps``,
   ``t_start``, ``mode`` (:class:`~braitenberg_ros.model.contract.EpisodeStart`);

@@ -308,16 +308,16 @@ class Follower:
 
     def _step_to(self, t: int) -> None:
         loop, log = self._loop, self._node.get_logger()
-        if loop.done:
-            if self._idle:
-                loop.idle(at_ns=t)
-            return
-        if not loop.running or self._reset:
+        if self._reset or not (loop.running or loop.done):
             self._reset = False
-            if loop.running:
+            if loop.running or loop.done:
                 loop.reset(at_ns=t)
             else:
                 loop.start(at_ns=t)
+            return
+        if loop.done:
+            if self._idle:
+                loop.idle(at_ns=t)
             return
         gap = t - loop.now_ns
         if gap == loop.step_ns:
