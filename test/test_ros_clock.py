@@ -181,8 +181,8 @@ def test_two_runs_on_one_domain_run_at_once_on_one_time_axis(ros_env, tmp_path):
         spans
 
 
-def test_a_follower_refuses_a_time_source_with_another_step(ros_context, spin_until,
-                                                             config_dir):
+def test_a_follower_refuses_a_time_source_with_another_step(
+        ros_context, spin_until, config_dir):
     nodes = []
     ex = make_executor("single", ros_context)
     try:
