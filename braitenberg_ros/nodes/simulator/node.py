@@ -227,8 +227,12 @@ class SimulatorNode(Node):
     def _try_start(self) -> None:
         why = self._start.blockers() + (self._follower.blockers() if self._follower else [])
         if why:
-            self.get_logger().info(f"waiting before the first episode for: {'; '.join(why)}",
-                                   throttle_duration_sec=_WARN_EVERY)
+            rival = any(w.startswith("/clock <- ") for w in why)  # another time source
+            self.get_logger().info(
+                f"waiting before the first episode for: {'; '.join(why)}" + (
+                    " (one time source per domain: publish_clock:=false makes this simulator "
+                    "step at its ticks instead, at once)" if rival else ""),
+                throttle_duration_sec=_WARN_EVERY)
             return
         self._gate.cancel()
         if self._start.unconfirmed:
