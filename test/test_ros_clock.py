@@ -66,26 +66,36 @@ def _batch(n: int, **overrides) -> np.ndarray:
     return simulate_ensemble(scn, n, model="sensor", keep_paths=n, workers=1).paths
 
 
-def _odom_against_the_clock(bag: Path, topics: set[str], h_ns: int) -> tuple[dict, list]:
-    """Count each odom topic's messages on the bag's clock; list those off it.
+#: The most steps h an odom stamp may be off the bag's clock: the recorder's executor may
+#: serve /clock before a robot's queued odom messages (docs/ros-robots.md); without the
+#: barrier robot 2 ran up to 2.07 s (207 steps) off.
+MAX_LAG_STEPS = 10
 
-    On the clock: stamp == log_time (the last /clock the recorder took), or one step h
-    either side: the recorder's executor took the next /clock before a message of step t
-    (the barrier publishes every message of step t before /clock moves past t), or a
-    best-effort /clock sample was lost or came after the odom of its step.  Anything else
-    is off (before the barrier, robot 2 ran up to 2.07 s off the bag's clock).
+
+def _odom_against_the_clock(bag: Path, topics: set[str], h_ns: int) -> tuple[dict, list]:
+    """Count each odom topic's messages by ``(log_time - stamp) / h``; list those off.
+
+    log_time is the last /clock the recorder took.  The barrier publishes every message
+    of step t before /clock moves past t, so the stamp equals log_time unless the
+    recorder's executor took later /clock samples first (log_time ahead by whole steps)
+    or a best-effort /clock sample was lost or came after its step's odom (one step
+    behind).  Off: not a whole number of steps, or more than :data:`MAX_LAG_STEPS`.
     """
-    counts = {t: {"equal": 0, "one step": 0} for t in topics}
+    counts: dict[str, dict[int, int]] = {t: {} for t in topics}
     off = []
     for topic, log_ns, _, data in open_bag(bag).messages(topics=sorted(topics)):
-        stamp = header_stamp_ns(data)
-        if stamp == log_ns:
-            counts[topic]["equal"] += 1
-        elif abs(stamp - log_ns) == h_ns:
-            counts[topic]["one step"] += 1
+        steps, rest = divmod(log_ns - header_stamp_ns(data), h_ns)
+        if rest or abs(steps) > MAX_LAG_STEPS:
+            off.append((topic, header_stamp_ns(data), log_ns))
         else:
-            off.append((topic, stamp, log_ns))
+            counts[topic][steps] = counts[topic].get(steps, 0) + 1
     return counts, off
+
+
+def _mostly_equal(counts: dict[str, dict[int, int]]) -> None:
+    """Most odom messages of every robot are stamped exactly with the bag's clock."""
+    for topic, by_lag in counts.items():
+        assert by_lag.get(0, 0) > sum(by_lag.values()) / 2, (topic, by_lag)
 
 
 def test_two_robots_in_separate_processes_share_one_clock_and_equal_the_batch(
@@ -129,9 +139,10 @@ def test_two_robots_in_separate_processes_share_one_clock_and_equal_the_batch(
         assert list(eps.indices) == list(range(EPISODES)), (ns, eps.indices)
         np.testing.assert_allclose(eps.paths, batch, rtol=0, atol=1e-9)
     counts, off = _odom_against_the_clock(bag, {"/robot1/odom", "/robot2/odom"}, H_NS)
-    print(f"odom stamps against the bag's clock: {counts}")
+    print(f"odom messages by (log_time - stamp) / h: {counts}")
     assert sum(counts["/robot2/odom"].values()) >= EPISODES * batch.shape[1], counts
     assert not off, f"{len(off)} odom messages off the bag's clock, e.g. {off[:5]}"
+    _mostly_equal(counts)
 
 
 def _run(bag: Path, env: dict, seed: int, episodes: int, *extra: str) -> subprocess.Popen:
@@ -140,17 +151,25 @@ def _run(bag: Path, env: dict, seed: int, episodes: int, *extra: str) -> subproc
                   "--flush-interval", "0.2", *extra)
 
 
+LEAD = 12  # episodes of the time source's run (1000 steps each)
+
+
 def test_two_runs_on_one_domain_run_at_once_on_one_time_axis(ros_env, tmp_path):
     """The second run follows the first's clock: both at once, neither waits for the other."""
     lead, follow = tmp_path / "lead", tmp_path / "follow"
     t0 = time.monotonic()
-    # the time source runs longer than the follower needs to start, so it is there to follow
-    procs = {"lead": _run(lead, ros_env, 4, 6, "--namespace", "robot4"),
-             "follow": _run(follow, ros_env, 5, 2, "--namespace", "robot5", "--follow-clock")}
+    # Together; the time source runs longer than the follower needs to start (a time
+    # source that has finished before a follower joins leaves it waiting: docs/ros-robots.md)
+    procs = {"follow": _run(follow, ros_env, 5, 2, "--namespace", "robot5", "--follow-clock"),
+             "lead": _run(lead, ros_env, 4, LEAD, "--namespace", "robot4")}
     outs, walls = {}, {}
     try:
-        for name, p in procs.items():
-            outs[name] = p.communicate(timeout=200)[0]
+        for name in ("lead", "follow"):
+            try:
+                outs[name] = procs[name].communicate(timeout=200)[0]
+            except subprocess.TimeoutExpired:
+                outs[name] = _stop(procs[name])
+                pytest.fail(f"{name} did not finish:\n{outs[name][-3000:]}")
             walls[name] = time.monotonic() - t0
     finally:
         for name, p in procs.items():
@@ -162,7 +181,7 @@ def test_two_runs_on_one_domain_run_at_once_on_one_time_axis(ros_env, tmp_path):
     scn = load_scenario(CONFIG, {"seed": 4})
     h_ns = round(scn.step * 1e9)
     spans = {}
-    for name, bag, ns, seed, n in (("lead", lead, "/robot4", 4, 6),
+    for name, bag, ns, seed, n in (("lead", lead, "/robot4", 4, LEAD),
                                    ("follow", follow, "/robot5", 5, 2)):
         eps = read_bag_episodes(bag, namespace=ns)
         assert list(eps.indices) == list(range(n)), (name, eps.indices)
@@ -170,8 +189,9 @@ def test_two_runs_on_one_domain_run_at_once_on_one_time_axis(ros_env, tmp_path):
         batch = simulate_ensemble(scn, n, model="sensor", keep_paths=n, workers=1).paths
         np.testing.assert_allclose(eps.paths, batch, rtol=0, atol=1e-9)
         counts, off = _odom_against_the_clock(bag, {f"{ns}/odom"}, h_ns)
-        print(f"{name}: odom stamps against the bag's clock: {counts}")
+        print(f"{name}: odom messages by (log_time - stamp) / h: {counts}")
         assert not off, f"{name}: {len(off)} odom messages off the bag's clock: {off[:5]}"
+        _mostly_equal(counts)
         starts = [header_stamp_ns(data) for *_, data in
                   open_bag(bag).messages(topics=[f"{ns}/episode"])]
         assert all(t % h_ns == 0 for t in starts), (name, starts)  # the lead's grid
@@ -239,5 +259,6 @@ def test_ros2_launch_robots_2_one_bag_one_clock(launch_file, ros_env, tmp_path):
         assert list(eps.indices) == [0, 1], (ns, eps.indices)
         np.testing.assert_allclose(eps.paths, batch, rtol=0, atol=1e-9)
     counts, off = _odom_against_the_clock(bag, {"/robot0/odom", "/robot1/odom"}, H_NS)
-    print(f"{launch_file}: odom stamps against the bag's clock: {counts}")
+    print(f"{launch_file}: odom messages by (log_time - stamp) / h: {counts}")
     assert not off, f"{len(off)} odom messages off the bag's clock: {off[:5]}"
+    _mostly_equal(counts)
