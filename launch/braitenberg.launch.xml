@@ -3,7 +3,10 @@
   Simulator, controller and (with output) recorder of braitenberg_ros, as braitenberg.launch.py:
   ros2 launch braitenberg_ros braitenberg.launch.xml [scenario:=FILE] [mode:=lockstep|realtime]
     [episodes:=N] [namespace:=NS] [output:=BAG|none] [use_sim_time:=true|false]
-    [publish_clock:=true|false] [start_timeout:=S]
+    [robots:=N] [publish_clock:=true|false] [start_timeout:=S]
+  robots:=N > 1 includes braitenberg.launch.py with the same arguments (a simulator and a
+  controller per robot in <namespace>/robot<r>, one time axis; docs/ros-robots.md).
+  publish_clock:=false: the simulator follows the lockstep time source already on the domain.
   With a recorder the simulator waits for recorder/ready (wait_for) and the launch ends when
   the recorder has written `episodes` complete episodes; without one, when the simulator exits
   after its last episode (exit_when_done).
@@ -21,14 +24,30 @@
        description="bag directory to record into (must not exist); none = no recorder"/>
   <arg name="use_sim_time" default="true"
        description="controller and recorder take time from /clock"/>
+  <arg name="robots" default="1"
+       description="robots, each in namespace/robot(r) when more than one, one time axis"/>
   <arg name="publish_clock" default="true"
-       description="the simulator publishes /clock (one simulator per domain)"/>
+       description="the simulator is the time source (/clock); false = follow the one on the domain"/>
   <arg name="start_timeout" default="60"
        description="the simulator exits 1, naming what it waited for and who held it, if its first episode cannot start within this many seconds (0 = no bound)"/>
 
   <include file="$(dirname)/braitenberg_checks.launch.py"/>
 
-  <group if="$(eval '&quot;$(var output)&quot;.strip().lower() not in (&quot;&quot;, &quot;none&quot;)')">
+  <group if="$(eval 'int(&quot;$(var robots)&quot;) &gt; 1')">
+    <include file="$(dirname)/braitenberg.launch.py">
+      <arg name="scenario" value="$(var scenario)"/>
+      <arg name="mode" value="$(var mode)"/>
+      <arg name="episodes" value="$(var episodes)"/>
+      <arg name="namespace" value="$(var namespace)"/>
+      <arg name="output" value="$(var output)"/>
+      <arg name="use_sim_time" value="$(var use_sim_time)"/>
+      <arg name="robots" value="$(var robots)"/>
+      <arg name="publish_clock" value="$(var publish_clock)"/>
+      <arg name="start_timeout" value="$(var start_timeout)"/>
+    </include>
+  </group>
+
+  <group if="$(eval '&quot;$(var output)&quot;.strip().lower() not in (&quot;&quot;, &quot;none&quot;) and int(&quot;$(var robots)&quot;) == 1')">
     <push-ros-namespace namespace="$(var namespace)"/>
     <node pkg="braitenberg_ros" exec="simulator" name="simulator" output="screen">
       <param from="$(var scenario)"/>
@@ -56,7 +75,7 @@
     </node>
   </group>
 
-  <group unless="$(eval '&quot;$(var output)&quot;.strip().lower() not in (&quot;&quot;, &quot;none&quot;)')">
+  <group if="$(eval 'not (&quot;$(var output)&quot;.strip().lower() not in (&quot;&quot;, &quot;none&quot;)) and int(&quot;$(var robots)&quot;) == 1')">
     <push-ros-namespace namespace="$(var namespace)"/>
     <node pkg="braitenberg_ros" exec="simulator" name="simulator" output="screen" on_exit="shutdown">
       <param from="$(var scenario)"/>

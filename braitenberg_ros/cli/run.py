@@ -92,6 +92,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         limit = DEFAULT_START_TIMEOUT if args.start_timeout is None else args.start_timeout
         scenario = scenario.replace(start_timeout=limit)
     out = Path(args.out)
+    if args.follow_clock and args.domain_id is None:
+        raise CLIError("--follow-clock needs --domain-id: the time source to follow is on a "
+                       "domain you choose (a run's own reserved domain has none)")
     check_out_dir(out, False, new=True)
     controller = _controller(args.controller)
     check = speed_check(scenario)
@@ -204,7 +207,8 @@ def _run(args: argparse.Namespace, scenario: Any, out: Path, domain: int,
             res = run(scenario, args.episodes, context=ctx, extra_nodes=[rec],
                       executor=args.executor or DEFAULT_EXECUTOR, progress=progress,
                       namespace=args.namespace, robots=args.robots,
-                      wait_for=[rec.get_fully_qualified_name()], controller=controller)
+                      wait_for=[rec.get_fully_qualified_name()], controller=controller,
+                      publish_clock=not args.follow_clock)
         except StartTimeout as exc:
             log.error("%s", exc)
             rec.close({"gave_up": str(exc), "reproducible": "false"})
@@ -292,6 +296,10 @@ def add_run(sub: argparse._SubParsersAction) -> None:
                    help="vehicles, each in <namespace>/robot<r> with the same scenario and "
                    "seed, robot0 the time source, all in one bag (analyze --namespace "
                    "/robot<r>); default 1, in <namespace> itself")
+    s.add_argument("--follow-clock", action="store_true",
+                   help="publish no /clock: step at the ticks of the lockstep time source "
+                   "already on the domain (e.g. another run with the same --domain-id and "
+                   "another --namespace), so both run at once on one time axis")
     s.add_argument("--controller", metavar="MODULE:FACTORY", default=None,
                    help="your own controller: FACTORY(context=, namespace=, "
                    "parameter_overrides=) -> rclpy Node, importable from MODULE, answering "

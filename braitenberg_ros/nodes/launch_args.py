@@ -104,8 +104,19 @@ def _namespace(name: str, text: str) -> str:
     return value
 
 
+def _robots(name: str, text: str) -> int:
+    try:
+        value = int(text.strip(), 10)
+    except ValueError:
+        raise _fail(name, text, "must be an integer from 1 to 100") from None
+    if not 1 <= value <= 100:
+        raise _fail(name, text, "must be an integer from 1 to 100")
+    return value
+
+
 _CHECKS: dict[str, Callable[[str, str], Any]] = {
     "scenario": _scenario,
+    "robots": _robots,
     "mode": _schema_value,
     "episodes": _schema_value,
     "start_timeout": _schema_value,
@@ -129,8 +140,8 @@ def check_launch_arguments(given: Mapping[str, str]) -> dict[str, Any]:
     dict
         ``scenario`` (the path, as given), ``mode`` (str), ``episodes`` (int >= 0),
         ``start_timeout`` [s] (float >= 0, 0 = no bound), ``namespace`` (str),
-        ``output`` (str, or None for no recorder), the booleans of
-        :data:`BOOLEAN_ARGUMENTS`.
+        ``output`` (str, or None for no recorder), ``robots`` (int, 1 to 100), the
+        booleans of :data:`BOOLEAN_ARGUMENTS`.
 
     Raises
     ------

@@ -129,7 +129,8 @@ NODE_PARAMS: dict[str, tuple[int, Any, str]] = {
     "exit_when_done": (ParameterType.PARAMETER_BOOL, False,
                        "simulator: exit (status 0) after the last episode instead of idling"),
     "publish_clock": (ParameterType.PARAMETER_BOOL, True,
-                      "simulator: publish /clock (exactly one simulator per domain should)"),
+                      "simulator: publish /clock and be the lockstep time source (one per "
+                      "domain); false = step at the time source's ticks (docs/ros-robots.md)"),
     "scenario_file": (ParameterType.PARAMETER_STRING, "",
                       "every node: scenario file to load (the other parameters given apply "
                       "on top); a path that does not exist or does not parse is an error"),

@@ -12,6 +12,9 @@
 * ``EPISODE_QOS`` -- reliable + transient local ("latched") with depth 100, so a recorder
   that joins late still receives the start message of every recent episode.
 * ``ODOM_QOS`` -- reliable, keep last :data:`STEP_DEPTH` (a recorder must not miss poses).
+* ``TICK_QOS`` -- reliable, volatile, keep last :data:`STEP_DEPTH`: the time source's ticks and the
+  followers' reports (:mod:`.simulator.time_source`); at most a few are in flight, none
+  may be lost (``/clock`` itself stays best effort, depth 1, for every other node).
 * ``STATUS_QOS`` -- reliable + transient local, keep last 1: a node's latest status (the
   recorder's ``~/ready``), delivered to whoever subscribes, however late.
 * ``TF_QOS`` and ``TF_STATIC_QOS`` -- as tf2_ros's broadcasters (jazzy): ``/tf``
@@ -49,6 +52,7 @@ __all__ = [
     "STEP_DEPTH",
     "TF_QOS",
     "TF_STATIC_QOS",
+    "TICK_QOS",
     "adapt_qos",
     "qos_compatible",
 ]
@@ -89,6 +93,9 @@ CLOCK_QOS = QoSProfile(
     reliability=ReliabilityPolicy.BEST_EFFORT,
     durability=DurabilityPolicy.VOLATILE,
 )
+
+#: /braitenberg/tick and /braitenberg/stepped: lossless, like the lockstep ping-pong.
+TICK_QOS = _reliable()
 
 #: episode (diagnostic_msgs/msg/DiagnosticArray): latched.
 EPISODE_QOS = QoSProfile(
