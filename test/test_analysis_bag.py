@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import math
 import re
 import shutil
@@ -183,3 +184,21 @@ def test_bad_bags_give_clear_errors(good_bag, tmp_path, caplog):
     assert "exists" in _cli_error(caplog, "recover", str(trunc), "--out", str(tmp_path / "rec"))
     assert "no bag" in _cli_error(caplog, "recover", str(tmp_path / "nothing"), "--out",
                                   str(tmp_path / "rec2"))
+
+
+def test_analyze_says_what_a_bag_needs_and_refuses_one_that_cannot_fit(
+        config_dir, tmp_path, caplog, monkeypatch):
+    from braitenberg_ros.engines import budget
+
+    scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 0.2})
+    batch = simulate_ensemble(scn, 2, model="sensor", keep_paths=2, workers=1)
+    write_contract_bag(tmp_path / "b", scn, batch.paths, custom_data={"scenario": scn.to_yaml()})
+    caplog.set_level(logging.INFO)
+    assert cli_main(["analyze", str(tmp_path / "b"), "--out", str(tmp_path / "o"),
+                     "--no-plots"]) == 0
+    assert "42 odom messages, about" in caplog.text  # 2 episodes of 21 poses
+    # a machine too small for it: the same bag, a byte count per message no memory holds
+    monkeypatch.setattr(budget, "ANALYZE_ODOM_BYTES", 10**15)
+    said = _cli_error(caplog, "analyze", str(tmp_path / "b"), "--out", str(tmp_path / "o2"))
+    assert "GB of memory" in said and "analyse fewer episodes" in said
+    assert not (tmp_path / "o2").exists()

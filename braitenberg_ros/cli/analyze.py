@@ -23,6 +23,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     out = Path(args.out)
     check_out_dir(out, args.force)
     scenario = load_scenario_arg(args.scenario) if args.scenario else None
+    _check_size(args.bag, args.namespace)
     try:
         ens = load_bag_ensemble(args.bag, scenario=scenario, namespace=args.namespace,
                                 skip_damaged=args.skip_damaged,
@@ -66,3 +67,23 @@ def add_analyze(sub: argparse._SubParsersAction) -> None:
                    "warning)")
     add_closure_option(s)
     s.set_defaults(func=cmd_analyze)
+
+
+def _check_size(bag_path: str, namespace: str) -> None:
+    """Say what the bag needs in memory; refuse (exit 2) a bag that cannot fit this machine."""
+    from ..bags import BagError, open_bag
+    from ..engines.budget import analyze_bytes, check_memory, gigabytes
+
+    try:
+        counts = open_bag(bag_path).message_counts
+    except (BagError, OSError):
+        return  # the reader names the problem below
+    ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
+    need = analyze_bytes(counts.get(f"{ns}/odom", 0))
+    log.info("%s: %d odom messages, about %s GB of memory", bag_path,
+             counts.get(f"{ns}/odom", 0), gigabytes(need))
+    try:
+        check_memory(need, f"analyze {bag_path}", "analyse fewer episodes (split the bag, or "
+                     "record fewer per bag)")
+    except MemoryError as exc:
+        raise CLIError(str(exc)) from None

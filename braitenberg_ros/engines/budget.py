@@ -177,3 +177,14 @@ def sweep_needs(points: int, paths: int, steps: int, record_every: int, keep_pat
 def run_bag_bytes(episodes: int, n_steps: int) -> int:
     """Estimate (an upper bound) of the bag of ``run --episodes``: bytes on disk."""
     return int(episodes) * (int(n_steps) + 1) * RUN_STEP_BYTES + 65_536
+
+
+#: Bytes ``analyze`` holds per odometry message of a bag: its CDR bytes (an Odometry with
+#: both 6x6 covariances is 728 bytes), the stamp and decoded pose (32) and, for kept
+#: episodes, the path row and its statistics' share (~100).
+ANALYZE_ODOM_BYTES = 900
+
+
+def analyze_bytes(odom_messages: int) -> int:
+    """Estimate the memory ``analyze`` needs for a bag with ``odom_messages`` odometry [B]."""
+    return int(odom_messages) * ANALYZE_ODOM_BYTES + 64 * 1024 * 1024
