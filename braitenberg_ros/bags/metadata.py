@@ -38,6 +38,7 @@ __all__ = [
     "ROS_DISTRO",
     "STORAGE_IDENTIFIER",
     "S_TO_NS",
+    "TOPICS_RECORD_NAME",
     "WRAPPER_KEY",
     "FileEntry",
     "TopicEntry",
@@ -64,6 +65,11 @@ STORAGE_IDENTIFIER = "mcap"
 #: Name and key of the MCAP metadata record holding the serialized (bare) bag metadata.
 METADATA_RECORD_NAME = "rosbag2"
 METADATA_RECORD_KEY = "serialized_metadata"
+#: Name of the extra MCAP metadata record (same key, same bare map) that :class:`BagWriter`
+#: writes before the first chunk after a topic was added, so that a file whose writer died
+#: and whose first chunk is damaged still names its channels (ids 1, 2, ... in list order).
+#: rosbag2 reads only records named :data:`METADATA_RECORD_NAME`, so it ignores this one.
+TOPICS_RECORD_NAME = "braitenberg_ros.topics"
 #: The top key of metadata.yaml (never used in the MCAP record).
 WRAPPER_KEY = "rosbag2_bagfile_information"
 #: The bag directory's metadata file.

@@ -31,7 +31,17 @@ from io import BytesIO
 from pathlib import Path
 
 from mcap.data_stream import ReadDataStream
-from mcap.records import Channel, Chunk, DataEnd, Footer, Message, MessageIndex, Metadata, Schema
+from mcap.records import (
+    Channel,
+    Chunk,
+    DataEnd,
+    Footer,
+    Header,
+    Message,
+    MessageIndex,
+    Metadata,
+    Schema,
+)
 from mcap.stream_reader import breakup_chunk
 
 __all__ = ["CHUNK_END", "MCAP_MAGIC", "Damage", "FileScan", "scan_mcap"]
@@ -80,11 +90,22 @@ class Damage:
 
 @dataclass
 class FileScan:
-    """What :func:`scan_mcap` found in one file (filled in while it is iterated)."""
+    """What :func:`scan_mcap` found in one file (filled in while it is iterated).
+
+    ``channels`` and ``schemas`` hold every record seen; ``chunk_channels`` and
+    ``chunk_schemas`` only those read from CRC-checked chunks, ``top_channels`` and
+    ``top_schemas`` those outside any chunk (the summary section's copies, in a file by
+    this package's writer).  ``library`` is the Header's writer name ("" if unreadable).
+    """
 
     path: Path
     channels: dict[int, Channel] = field(default_factory=dict)
     schemas: dict[int, Schema] = field(default_factory=dict)
+    chunk_channels: dict[int, Channel] = field(default_factory=dict)
+    chunk_schemas: dict[int, Schema] = field(default_factory=dict)
+    top_channels: dict[int, Channel] = field(default_factory=dict)
+    top_schemas: dict[int, Schema] = field(default_factory=dict)
+    library: str = ""
     damage: list[Damage] = field(default_factory=list)
     chunks: int = 0
     unverified: int = 0
@@ -113,7 +134,9 @@ def _read(opcode: int, content: bytes) -> object:
         return DataEnd.read(stream)
     if opcode == _FOOTER:
         return Footer.read(stream)
-    return None  # header, indexes, statistics, summary offsets: not needed here
+    if opcode == _HEADER:
+        return Header.read(stream)
+    return None  # indexes, statistics, summary offsets: not needed here
 
 
 def _chunk_records(chunk: Chunk) -> list[object]:
@@ -280,9 +303,9 @@ def scan_mcap(
                 else:
                     for r in inner:
                         if isinstance(r, Schema):
-                            scan.schemas[r.id] = r
+                            scan.schemas[r.id] = scan.chunk_schemas[r.id] = r
                         elif isinstance(r, Channel):
-                            scan.channels[r.id] = names[r.id] = r
+                            scan.channels[r.id] = scan.chunk_channels[r.id] = names[r.id] = r
                         yield r  # type: ignore[misc]
                     yield CHUNK_END  # type: ignore[misc]
             elif isinstance(record, MessageIndex) and pending is not None:
@@ -292,10 +315,13 @@ def scan_mcap(
                     pending.topics.append(topic)
             elif isinstance(record, Schema | Channel):
                 if isinstance(record, Schema):
-                    scan.schemas[record.id] = record
+                    scan.schemas[record.id] = scan.top_schemas[record.id] = record
                 else:
-                    scan.channels[record.id] = names[record.id] = record
+                    scan.channels[record.id] = scan.top_channels[record.id] = record
+                    names[record.id] = record
                 yield record
+            elif isinstance(record, Header):
+                scan.library = record.library
             elif isinstance(record, Metadata | Message):
                 yield record
             elif isinstance(record, DataEnd) and record.data_section_crc and not scan.damage:

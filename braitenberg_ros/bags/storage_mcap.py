@@ -139,10 +139,11 @@ class McapStorage:
             self.end_ns = log_time_ns
         self.pending_bytes += len(data) + MESSAGE_OVERHEAD
 
-    def add_metadata_record(self, info: Mapping[str, Any]) -> None:
-        """Write the ``rosbag2`` metadata record holding the bare metadata map ``info``."""
+    def add_metadata_record(self, info: Mapping[str, Any], name: str = METADATA_RECORD_NAME
+                            ) -> None:
+        """Write a metadata record (default ``rosbag2``) holding the bare metadata map ``info``."""
         with self._io("metadata record"):
-            self.writer.add_metadata(METADATA_RECORD_NAME, {METADATA_RECORD_KEY: record_text(info)})
+            self.writer.add_metadata(name, {METADATA_RECORD_KEY: record_text(info)})
 
     def finish_chunk(self) -> None:
         """Write the open chunk (if any) as a complete chunk and flush it to the OS (fsync too)."""

@@ -35,6 +35,7 @@ from .metadata import (
     COMPRESSIONS,
     CUSTOM_KEY_CLOCK,
     LOG_TIME_CLOCKS,
+    TOPICS_RECORD_NAME,
     FileEntry,
     build_info,
     check_custom_data,
@@ -133,6 +134,7 @@ class BagWriter:
         # Hot-path state.
         self._chunk_deadline: int | None = None
         self._roll_pending = False
+        self._topics_recorded = True  # the open file's records list every topic added
         self._open_next_file()
         _log.info("recording bag %s (compression %s)", self.path, compression)
 
@@ -211,6 +213,7 @@ class BagWriter:
         self._lookup[name] = topic
         self._lookup[topic.handle] = topic
         topic.flush_before = name in self._flush_before
+        self._topics_recorded = False
         _log.debug("bag %s: topic %s [%s]", self.path, name, topic.type)
         return topic.handle
 
@@ -322,6 +325,11 @@ class BagWriter:
         f = self._file
         if f is None:
             return
+        if not self._topics_recorded and f.pending_bytes:
+            # Before the chunk holding the new topics' Channel records: recovery's copy
+            # of them should that chunk be damaged (see recover.py).
+            f.add_metadata_record(self.metadata(), TOPICS_RECORD_NAME)
+            self._topics_recorded = True
         f.finish_chunk()
         self._chunk_deadline = None
         if self._max_bag_size is not None and f.size() >= self._max_bag_size and f.message_count:
@@ -338,6 +346,7 @@ class BagWriter:
         self._file = f
         for topic in self._topics:
             self._register(f, topic)
+        self._topics_recorded = True  # the opening record listed them
         self._chunk_deadline = None
         self._roll_pending = False
 
