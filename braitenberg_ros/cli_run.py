@@ -79,6 +79,9 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     scenario = _load(args.scenario, {"seed": args.seed} if args.seed is not None else None)
     out = Path(args.out)
+    if out.suffix == ".bag":  # rosbags' AnyReader reads any '*.bag' path as a ROS 1 bag
+        raise CLIError(f"--out {out}: a bag directory ending in '.bag' is read as a ROS 1 bag "
+                       "file by rosbags (and fails); choose a name without the '.bag' suffix")
     _check_out_dir(out, False, new=True)
     check = speed_check(scenario)
     if check.problems:

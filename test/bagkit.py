@@ -7,11 +7,15 @@ from pathlib import Path
 
 import numpy as np
 from mcap.reader import make_reader
+from mcap.records import Channel, Chunk, Message
+from mcap.stream_reader import StreamReader, breakup_chunk
 from test_analysis_bag import _episode, _odom
 
 from braitenberg_ros.bags import BagWriter
 
 NS = 1_000_000_000
+#: (topic, log_time, publish_time, cdr) of one message, as the mcap library reads it.
+Msg = tuple[str, int, int, bytes]
 TYPES = {"/odom": "nav_msgs/msg/Odometry", "/episode": "diagnostic_msgs/msg/DiagnosticArray"}
 
 
@@ -53,3 +57,46 @@ def flip(path: Path, offset: int, mask: int = 0x10) -> None:
     data = bytearray(path.read_bytes())
     data[offset] ^= mask
     path.write_bytes(bytes(data))
+
+
+def chunk_table(mcap_file: Path) -> tuple[list[tuple[int, int, list[Msg]]], int]:
+    """Return ((offset, length, messages) of each chunk, offset of the last metadata record).
+
+    Read by the ``mcap`` library alone (its stream reader hands out each Chunk record,
+    ``breakup_chunk`` checks its CRC and yields its records), not by this package.
+    """
+    channels: dict[int, Channel] = {}
+    contents: list[list[Msg]] = []
+    with open(mcap_file, "rb") as f:
+        for record in StreamReader(f, emit_chunks=True).records:
+            if isinstance(record, Chunk):
+                msgs = []
+                for r in breakup_chunk(record, validate_crc=True):
+                    if isinstance(r, Channel):
+                        channels[r.id] = r
+                    elif isinstance(r, Message):
+                        msgs.append((channels[r.channel_id].topic, r.log_time, r.publish_time,
+                                     r.data))
+                contents.append(msgs)
+    # where they are: walk the top-level records (opcode, u64 length, content)
+    raw = mcap_file.read_bytes()
+    offsets, at, closing = [], 8, -1
+    while raw[at] != 0x0F:  # DataEnd
+        length = int.from_bytes(raw[at + 1:at + 9], "little")
+        if raw[at] == 0x06:
+            offsets.append((at, 9 + length))
+        elif raw[at] == 0x0C:
+            closing = at
+        at += 9 + length
+    assert len(offsets) == len(contents)
+    return [(o, n, m) for (o, n), m in zip(offsets, contents, strict=True)], closing
+
+
+def mcap_messages(bag: Path) -> list[Msg]:
+    """Every message of a bag directory's ``*.mcap`` files in file order, by the mcap library."""
+    out: list[Msg] = []
+    for f in sorted(bag.glob("*.mcap")):
+        with open(f, "rb") as stream:
+            for _schema, channel, m in make_reader(stream).iter_messages(log_time_order=False):
+                out.append((channel.topic, m.log_time, m.publish_time, bytes(m.data)))
+    return out

@@ -221,3 +221,14 @@ def test_log_time_order_streamed_by_chunk_or_sorted_whole(tmp_path):
         got = [(t, lt, d) for t, lt, _p, d in open_bag(bag).messages()]
         assert got == want, name
         assert got != [(t, lt, d) for t, d, lt, _p in msgs]  # the order did change
+
+
+def test_a_file_listed_twice_in_metadata_yaml_is_named(run, tmp_path, caplog):
+    bag = _bag(tmp_path, run)
+    meta = bag / "metadata.yaml"
+    text = meta.read_text()
+    assert text.count("- bag_0.mcap") == 1
+    meta.write_text(text.replace("- bag_0.mcap", "- bag_0.mcap\n  - bag_0.mcap"))
+    code, out = _analyze(caplog, bag, tmp_path / "r")
+    assert code == 2 and "relative_file_paths' lists bag_0.mcap more than once" in out, out
+    assert "duplicated" not in out

@@ -19,10 +19,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from bagkit import contract_messages, write_messages
+from bagkit import chunk_table, contract_messages, write_messages
 from conftest import CONFIG
-from mcap.records import Channel, Chunk, Message
-from mcap.stream_reader import StreamReader, breakup_chunk
 
 from braitenberg_ros.bags import BagDamagedError, open_bag, recover_bag
 from braitenberg_ros.bags.scan import MCAP_MAGIC
@@ -31,9 +29,6 @@ from braitenberg_ros.engines import simulate_ensemble
 from braitenberg_ros.model import load_scenario
 
 pytestmark = pytest.mark.ros  # bagkit builds its messages with rclpy
-
-Msg = tuple[str, int, int, bytes]
-
 
 @pytest.fixture(scope="module")
 def good(tmp_path_factory) -> Path:
@@ -44,36 +39,7 @@ def good(tmp_path_factory) -> Path:
                           custom_data={"scenario": scn.to_yaml()}, chunk_size=2048)
 
 
-def chunk_table(mcap_file: Path) -> tuple[list[tuple[int, int, list[Msg]]], int]:
-    """((offset, length, messages) of each chunk, offset of the closing metadata record)."""
-    channels: dict[int, Channel] = {}
-    contents: list[list[Msg]] = []
-    with open(mcap_file, "rb") as f:
-        for record in StreamReader(f, emit_chunks=True).records:
-            if isinstance(record, Chunk):
-                msgs = []
-                for r in breakup_chunk(record, validate_crc=True):
-                    if isinstance(r, Channel):
-                        channels[r.id] = r
-                    elif isinstance(r, Message):
-                        msgs.append((channels[r.channel_id].topic, r.log_time, r.publish_time,
-                                     r.data))
-                contents.append(msgs)
-    # where they are: walk the top-level records (opcode, u64 length, content)
-    raw = mcap_file.read_bytes()
-    offsets, at, closing = [], 8, -1
-    while raw[at] != 0x0F:  # DataEnd
-        length = int.from_bytes(raw[at + 1:at + 9], "little")
-        if raw[at] == 0x06:
-            offsets.append((at, 9 + length))
-        elif raw[at] == 0x0C:
-            closing = at
-        at += 9 + length
-    assert len(offsets) == len(contents)
-    return [(o, n, m) for (o, n), m in zip(offsets, contents, strict=True)], closing
-
-
-def _recovered(out: Path) -> list[Msg]:
+def _recovered(out: Path) -> list[tuple[str, int, int, bytes]]:
     return [(t, lt, pt, bytes(d)) for t, lt, pt, d in open_bag(out).messages(log_time_order=False)]
 
 

@@ -196,3 +196,18 @@ def test_robots_in_one_run_each_equal_the_batch_and_analyze_by_namespace(tmp_pat
     assert done.returncode == 0, done.stderr
     summary = json.loads((report / "summary.json").read_text())
     assert summary["paths"] == 3, summary
+
+
+def test_run_refuses_an_out_ending_in_dot_bag(tmp_path: Path, caplog) -> None:
+    """rosbags reads any ``*.bag`` path as a ROS 1 bag file: such a bag would be unreadable."""
+    import logging
+
+    from braitenberg_ros.cli import main as cli_main
+
+    bag = tmp_path / "x.bag"
+    with caplog.at_level(logging.ERROR):
+        code = cli_main(["run", str(ROOT / "config" / "fig2a_additive.yaml"), "--episodes", "1",
+                         "--out", str(bag)])
+    assert code == 2 and "'.bag'" in caplog.text and "ROS 1" in caplog.text
+    assert str(bag) in caplog.text
+    assert not bag.exists()

@@ -187,7 +187,7 @@ def read_bag_episodes(
     ScenarioError
         No scenario in the bag and none given, or one inconsistent with the episodes.
     """
-    bag = open_bag(bag_path)
+    bag = open_bag(bag_path, on_damage="skip" if skip_damaged else "raise")
     ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
     odom_topic = _contract_topic(bag, f"{ns}/odom", ODOM_TYPE)
     ep_topic = _contract_topic(bag, f"{ns}/episode", EPISODE_TYPE)

@@ -96,7 +96,8 @@ def _with_placeholders(
     """Stand-ins for start messages that are missing where the sim-time grid says where.
 
     Between episodes a and b with indices a < m < b and t0_b - t0_a = (b - a) n h, episode m
-    started at t0_a + (m - a) n h; likewise one episode after the last if odoms follow it.
+    started at t0_a + (m - a) n h; likewise one episode after the last if odoms follow it,
+    and one before the first (index > 0) if odoms precede it.
     A stand-in claims its odoms (so its neighbours stay complete) and is never kept.
     """
     span = n * h_ns
@@ -110,6 +111,15 @@ def _with_placeholders(
                     out_list.append(EpisodeStart(m, a.t0_ns + (m - a.index) * span,
                                                  {_PLACEHOLDER: "1"}))
                     out.dropped[m] = "no start message; its odometry is not used"
+    # odoms before the first start message: the episodes before it lost their starts (a
+    # damaged chunk); stand-ins keep those odoms off the first episode's step 0
+    m = valid[0].index - 1 if valid and stamps.size else -1
+    while m >= 0 and int(stamps.min()) < valid[0].t0_ns - (valid[0].index - m - 1) * span:
+        out_list.insert(0, EpisodeStart(m, valid[0].t0_ns - (valid[0].index - m) * span,
+                                        {_PLACEHOLDER: "1"}))
+        out.dropped[m] = "no start message; its odometry is not used"
+        out.missing_indices.insert(0, m)
+        m -= 1
     if valid and stamps.size and int(stamps.max()) > valid[-1].t0_ns + span:
         last = valid[-1]
         out_list.append(EpisodeStart(last.index + 1, last.t0_ns + span, {_PLACEHOLDER: "1"}))

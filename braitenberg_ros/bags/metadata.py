@@ -291,6 +291,13 @@ def read_metadata_yaml(bag_dir: Path) -> dict[str, Any]:
         isinstance(p, str) for p in info["relative_file_paths"]
     ):
         raise BagFormatError(f"{path}: '{WRAPPER_KEY}.relative_file_paths' is not a list of str")
+    names = [Path(p).name for p in info["relative_file_paths"]]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise BagFormatError(
+            f"{path}: '{WRAPPER_KEY}.relative_file_paths' lists {', '.join(twice)} more than "
+            f"once ({info['relative_file_paths']}); each storage file is read once"
+        )
     _check_shapes(info, f"{path}: '{WRAPPER_KEY}")
     return info
 

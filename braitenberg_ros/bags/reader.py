@@ -29,6 +29,7 @@ from .errors import (
     BagFormatError,
     BagMetadataMissingError,
     BagNotFoundError,
+    BagTruncatedError,
 )
 from .metadata import (
     METADATA_FILE,
@@ -189,7 +190,7 @@ class Bag:
             for i in range(len(self.files)):
                 yield from self._file_messages(i, wanted, on_damage)
             return
-        if all(_chunks_in_time_order(s) for s in self._summaries):
+        if all(s is not None and _chunks_in_time_order(s) for s in self._summaries):
             # Streamed: each chunk sorted on its own, chunks and files merged by log time.
             yield from heapq.merge(*(self._sorted_by_chunk(i, wanted, on_damage)
                                      for i in range(len(self.files))), key=lambda m: m[1])
@@ -267,13 +268,18 @@ class Bag:
                          scan.chunks)
 
 
-def open_bag(path: str | os.PathLike[str]) -> Bag:
+def open_bag(path: str | os.PathLike[str], *, on_damage: str = "raise") -> Bag:
     """Open a bag directory or a single ``.mcap`` file for reading.
 
     Parameters
     ----------
     path : str or os.PathLike
         A bag directory (holding ``metadata.yaml`` and ``*_N.mcap``) or one ``.mcap``.
+    on_damage : {"raise", "skip"}
+        What a file without a readable summary or footer (or MCAP magic) does: raise, or,
+        in a bag directory (whose metadata.yaml names the topics), open it without its
+        summary, with a warning and a :class:`Damage` in :attr:`Bag.damage`; its intact
+        chunks are then read by :meth:`Bag.messages` as those of any file.
 
     Returns
     -------
@@ -292,6 +298,8 @@ def open_bag(path: str | os.PathLike[str]) -> Bag:
     BagFormatError
         For unreadable or invalid metadata.
     """
+    if on_damage not in _ON_DAMAGE:
+        raise ValueError(f"on_damage must be one of {_ON_DAMAGE}, got {on_damage!r}")
     p = Path(path)
     if not p.exists():
         raise BagNotFoundError(f"no bag at {p}: no such file or directory")
@@ -320,9 +328,24 @@ def open_bag(path: str | os.PathLike[str]) -> Bag:
     missing = [str(f) for f in files if not f.is_file()]
     if missing:
         raise BagNotFoundError(f"{p / METADATA_FILE} lists files that do not exist: {missing}")
-    summaries = [load_summary(f, p) for f in files]
+    damage: list[Damage] = []
+    summaries = [_summary_or_damage(f, p, on_damage, damage) for f in files]
     check_against_record(p, info, files)
-    return Bag(p, files, info, summaries)
+    bag = Bag(p, files, info, summaries)
+    bag.damage.extend(damage)
+    return bag
+
+
+def _summary_or_damage(f: Path, bag: Path, on_damage: str, damage: list[Damage]) -> Any:
+    try:
+        return load_summary(f, bag)
+    except (BagTruncatedError, BagFormatError) as exc:
+        if on_damage == "raise":
+            raise
+        d = Damage(f, 0, "the summary (or footer, or magic)", str(exc).split(":", 1)[-1].strip())
+        _log.warning("%s; reading its chunks without it", d.describe())
+        damage.append(d)
+        return None
 
 
 @functools.cache

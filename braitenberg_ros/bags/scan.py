@@ -29,6 +29,7 @@ from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from io import BytesIO
 from pathlib import Path
+from typing import Any
 
 from mcap.data_stream import ReadDataStream
 from mcap.records import (
@@ -48,7 +49,10 @@ __all__ = ["CHUNK_END", "MCAP_MAGIC", "Damage", "FileScan", "scan_mcap"]
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 _HEADER, _FOOTER, _SCHEMA, _CHANNEL, _MESSAGE, _CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
-_MESSAGE_INDEX, _METADATA, _DATA_END = 0x07, 0x0C, 0x0F
+_MESSAGE_INDEX, _ATTACHMENT, _METADATA, _DATA_END = 0x07, 0x09, 0x0C, 0x0F
+#: Opcodes of the summary section (after DataEnd): schema, channel, chunk index,
+#: attachment index, statistics, metadata index, summary offset, and the Footer.
+_SUMMARY_OPS = frozenset((0x03, 0x04, 0x08, 0x0A, 0x0B, 0x0D, 0x0E, 0x02))
 _LARGEST_CHUNK = 1 << 30  # uncompressed bytes believed in a chunk header
 _COMPRESSIONS = ("", "zstd", "lz4")
 #: Yielded after the records of each intact chunk (for readers that sort chunk by chunk).
@@ -162,6 +166,9 @@ def _plausible_chunk(buf: mmap.mmap, at: int, size: int) -> bool:
     return _u64(buf, c + 32 + clen) == length - (40 + clen)
 
 
+_RESYNC_NAMES = (b"rosbag2", b"braitenberg_ros.topics")  # metadata records a resync trusts
+
+
 def _plausible_metadata(buf: mmap.mmap, at: int, size: int) -> bool:
     if at + 9 + 8 > size or buf[at] != _METADATA:
         return False
@@ -169,34 +176,72 @@ def _plausible_metadata(buf: mmap.mmap, at: int, size: int) -> bool:
     if at + 9 + length > size:
         return False
     (nlen,) = struct.unpack_from("<I", buf, at + 9)
-    return nlen == 7 and bytes(buf[at + 13:at + 20]) == b"rosbag2"
+    return bytes(buf[at + 13:at + 13 + nlen]) in _RESYNC_NAMES and nlen + 8 <= length
+
+
+def _plausible_data_end(buf: mmap.mmap, at: int, size: int) -> bool:
+    """Whether a DataEnd record (length 4) followed by a summary record or Footer is at ``at``."""
+    return (at + 22 <= size and buf[at] == _DATA_END and _u64(buf, at + 1) == 4
+            and buf[at + 13] in _SUMMARY_OPS)
+
+
+def _proves_valid(buf: mmap.mmap, at: int, size: int) -> bool:
+    """Whether the record at ``at`` proves itself: a CRC'd chunk, a named metadata record."""
+    try:
+        content = bytes(buf[at + 9:at + 9 + _u64(buf, at + 1)])
+        if _plausible_chunk(buf, at, size):  # a CRC'd chunk only: a CRC-less one proves nothing
+            _chunk_records(_read(_CHUNK, content))  # type: ignore[arg-type]
+            return True
+        if _plausible_metadata(buf, at, size):
+            rec = _read(_METADATA, content)
+            return isinstance(rec, Metadata) and rec.name.encode() in _RESYNC_NAMES
+    except Exception:
+        return False
+    return _plausible_data_end(buf, at, size)
 
 
 def _resync(buf: mmap.mmap, start: int, size: int) -> int:
     """Return the offset of the next record that proves valid after ``start``, or ``size``."""
     at = start
     while at < size:
-        nxt = [p for p in (buf.find(b"\x06", at, size), buf.find(b"\x0c", at, size)) if p >= 0]
+        nxt = [p for p in (buf.find(b"\x06", at, size), buf.find(b"\x0c", at, size),
+                           buf.find(b"\x0f", at, size)) if p >= 0]
         if not nxt:
             return size
         at = min(nxt)
-        if _plausible_chunk(buf, at, size):  # a CRC'd chunk only: a CRC-less one proves nothing
-            try:
-                content = bytes(buf[at + 9:at + 9 + _u64(buf, at + 1)])
-                _chunk_records(_read(_CHUNK, content))  # type: ignore[arg-type]
-                return at
-            except Exception:
-                pass
-        elif _plausible_metadata(buf, at, size):
-            try:
-                content = bytes(buf[at + 9:at + 9 + _u64(buf, at + 1)])
-                rec = _read(_METADATA, content)
-                if isinstance(rec, Metadata) and rec.name == "rosbag2":
-                    return at
-            except Exception:
-                pass
+        if _proves_valid(buf, at, size):
+            return at
         at += 1
     return size
+
+
+def _next_ok(buf: mmap.mmap, at: int, size: int) -> bool:
+    """Whether a record that follows a chunk can start at ``at`` (cheap checks), or EOF."""
+    if at == size:
+        return True
+    if at + 9 > size or at + 9 + _u64(buf, at + 1) > size:
+        return False
+    op, length = buf[at], _u64(buf, at + 1)
+    if op == _MESSAGE_INDEX:
+        return (length >= 6 and (length - 6) % 16 == 0
+                and struct.unpack_from("<I", buf, at + 11)[0] == length - 6)
+    if op == _CHUNK:
+        return _plausible_chunk(buf, at, size)
+    if op == _METADATA:
+        return length >= 8 and struct.unpack_from("<I", buf, at + 9)[0] + 8 <= length
+    return op == _ATTACHMENT or _plausible_data_end(buf, at, size)
+
+
+def _records_end(buf: mmap.mmap, at: int, size: int) -> int | None:
+    """End of the chunk at ``at`` as its own records_length field gives it (if in the file)."""
+    c = at + 9
+    if c + 40 > size:
+        return None
+    (clen,) = struct.unpack_from("<I", buf, c + 28)
+    if clen > 4 or c + 40 + clen > size:
+        return None
+    end = c + 40 + clen + _u64(buf, c + 32 + clen)
+    return end if end <= size else None
 
 
 def _check_summary(buf: mmap.mmap, footer_at: int, path: Path) -> Damage | None:
@@ -211,7 +256,6 @@ def _check_summary(buf: mmap.mmap, footer_at: int, path: Path) -> Damage | None:
 
 def scan_mcap(
     path: Path, scan: FileScan, known_channels: Mapping[int, Channel] | None = None,
-    *, skip_chunks: bool = False,
 ) -> Iterator[Schema | Channel | Message | Metadata | Damage]:
     """Yield the trusted records of one MCAP file in file order, and :class:`Damage` items.
 
@@ -223,8 +267,6 @@ def scan_mcap(
         Filled in as the iteration proceeds (channels, schemas, damage, completeness).
     known_channels : mapping, optional
         Channels from the file's summary, to name the topics of a damaged chunk.
-    skip_chunks : bool
-        Step over the chunks without decompressing them (to read the metadata records).
 
     Yields
     ------
@@ -232,7 +274,6 @@ def scan_mcap(
         Records from intact chunks and the top level; Damage where data was not trusted;
         :data:`CHUNK_END` after each intact chunk's records.
     """
-    names = dict(known_channels or {})
     with open(path, "rb") as f:
         size = f.seek(0, 2)
         if size == 0:
@@ -241,100 +282,170 @@ def scan_mcap(
             return
         buf = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
     try:
-        if bytes(buf[:8]) != MCAP_MAGIC:
-            scan.damage.append(Damage(path, 0, "the file", "no MCAP magic at its start"))
-            yield scan.damage[-1]
-            at = _resync(buf, 8, size)
-        else:
-            at = 8
-        pending: Damage | None = None
-        while at < size:
-            opcode = buf[at]
-            length = _u64(buf, at + 1) if at + 9 <= size else -1
-            end = at + 9 + length
-            if opcode == _FOOTER and bytes(buf[size - 8:]) == MCAP_MAGIC and end == size - 8:
-                scan.complete = True
-                if pending is not None:
-                    yield pending
-                    pending = None
-                damage = _check_summary(buf, at, path)
-                if damage is not None:
-                    scan.damage.append(damage)
-                    yield damage
-                break
-            if length < 0 or end > size or not 0x01 <= opcode <= 0x0F:
-                if pending is not None:
-                    yield pending
-                    pending = None
-                reason = "cut short" if length < 0 or end > size else f"bad opcode {opcode:#x}"
-                nxt = _resync(buf, at + 1, size)
-                what = f"bytes {at}-{nxt}" + (" (the end of the file)" if nxt == size else "")
-                scan.damage.append(Damage(path, at, what, f"record framing broken: {reason}"))
-                yield scan.damage[-1]
-                at = nxt
-                continue
-            if skip_chunks and opcode == _CHUNK:
-                scan.chunks += 1
-                at = end
-                continue
-            if opcode != _MESSAGE_INDEX and pending is not None:
-                yield pending
-                pending = None
-            try:
-                record = _read(opcode, bytes(buf[at + 9:end]))
-            except Exception as exc:
-                record = None
-                if opcode == _CHUNK:
-                    scan.chunks += 1
-                    pending = Damage(path, at, f"chunk {scan.chunks} (bytes {at}-{end})",
-                                     f"unreadable chunk header: {exc}")
-                    scan.damage.append(pending)
-            if isinstance(record, Chunk):
-                scan.chunks += 1
-                scan.unverified += record.uncompressed_crc == 0
-                try:
-                    inner = _chunk_records(record)
-                except Exception as exc:
-                    pending = Damage(path, at, f"chunk {scan.chunks} (bytes {at}-{end})",
-                                     f"{type(exc).__name__}: {exc}",
-                                     start_ns=record.message_start_time,
-                                     end_ns=record.message_end_time)
-                    scan.damage.append(pending)
-                else:
-                    for r in inner:
-                        if isinstance(r, Schema):
-                            scan.schemas[r.id] = scan.chunk_schemas[r.id] = r
-                        elif isinstance(r, Channel):
-                            scan.channels[r.id] = scan.chunk_channels[r.id] = names[r.id] = r
-                        yield r  # type: ignore[misc]
-                    yield CHUNK_END  # type: ignore[misc]
-            elif isinstance(record, MessageIndex) and pending is not None:
-                ch = names.get(record.channel_id)
-                topic = ch.topic if ch is not None else f"channel {record.channel_id}"
-                if topic not in pending.topics:
-                    pending.topics.append(topic)
-            elif isinstance(record, Schema | Channel):
-                if isinstance(record, Schema):
-                    scan.schemas[record.id] = scan.top_schemas[record.id] = record
-                else:
-                    scan.channels[record.id] = scan.top_channels[record.id] = record
-                    names[record.id] = record
-                yield record
-            elif isinstance(record, Header):
-                scan.library = record.library
-            elif isinstance(record, Metadata | Message):
-                yield record
-            elif isinstance(record, DataEnd) and record.data_section_crc and not scan.damage:
-                # (damage already found explains a mismatch: not reported twice)
-                if zlib.crc32(buf[:at]) != record.data_section_crc:
-                    scan.damage.append(Damage(
-                        path, at, "the data section (outside the chunks: metadata records, "
-                        "message indexes)", "data-section CRC mismatch"))
-                    yield scan.damage[-1]
-            elif isinstance(record, DataEnd):
-                pass
-            at = end
-        if pending is not None:
-            yield pending
+        yield from _walk(_Walk(path, scan, buf, size, dict(known_channels or {})))
     finally:
         buf.close()
+
+
+@dataclass
+class _Walk:
+    """State of one :func:`scan_mcap` walk."""
+
+    path: Path
+    scan: FileScan
+    buf: mmap.mmap
+    size: int
+    names: dict[int, Channel]  # channel id -> Channel, to name a damaged chunk's topics
+    pending: Damage | None = None  # a damaged chunk, named by the message indexes after it
+    in_summary: bool = False  # DataEnd was read
+
+    def damage(self, d: Damage) -> Damage:
+        self.scan.damage.append(d)
+        return d
+
+    def flush(self) -> Iterator[Damage]:
+        if self.pending is not None:
+            yield self.pending
+            self.pending = None
+
+    def expected(self, opcode: int, at: int) -> bool:
+        """Whether a record of ``opcode`` may stand here (else the framing is broken).
+
+        Messages, schemas and channels outside chunks come only from writers that do
+        not chunk: in a chunked file (or one of this package) they are a damaged opcode.
+        """
+        if self.in_summary:
+            return opcode in _SUMMARY_OPS
+        if opcode == _HEADER:
+            return at == 8
+        if opcode in (_MESSAGE, _SCHEMA, _CHANNEL):
+            return not (self.scan.chunks or self.scan.library.startswith("braitenberg_ros/"))
+        return opcode in (_CHUNK, _MESSAGE_INDEX, _ATTACHMENT, _METADATA, _DATA_END)
+
+
+def _walk(w: _Walk) -> Iterator[Any]:
+    buf, size = w.buf, w.size
+    at = 8
+    if bytes(buf[:8]) != MCAP_MAGIC:
+        yield w.damage(Damage(w.path, 0, "the file", "no MCAP magic at its start"))
+        at = _resync(buf, 8, size)
+    while at < size:
+        opcode = buf[at]
+        length = _u64(buf, at + 1) if at + 9 <= size else -1
+        end = at + 9 + length
+        if opcode == _FOOTER and bytes(buf[size - 8:]) == MCAP_MAGIC and end == size - 8:
+            yield from w.flush()
+            w.scan.complete = True
+            damage = _check_summary(buf, at, w.path)
+            if damage is not None:
+                yield w.damage(damage)
+            return
+        if length < 0 or end > size:
+            at = yield from _broken(w, at, "cut short")
+        elif not w.expected(opcode, at):
+            at = yield from _broken(w, at, f"bad opcode {opcode:#x}")
+        elif opcode == _CHUNK:
+            at = yield from _chunk(w, at, end)
+        else:
+            at = yield from _top_level(w, opcode, at, end)
+    yield from w.flush()
+
+
+def _broken(w: _Walk, at: int, reason: str) -> Iterator[Any]:
+    """Report broken framing at ``at``; return where the next valid record starts."""
+    yield from w.flush()
+    nxt = _resync(w.buf, at + 1, w.size)
+    what = f"bytes {at}-{nxt}" + (" (the end of the file)" if nxt == w.size else "")
+    yield w.damage(Damage(w.path, at, what, f"record framing broken: {reason}"))
+    return nxt
+
+
+def _chunk(w: _Walk, at: int, end: int) -> Iterator[Any]:
+    """Yield an intact chunk's records (or note its damage); return the next offset.
+
+    The chunk's own length field is trusted only if a plausible record follows it; else
+    the end its records_length gives, if a plausible record follows that; else the scan
+    resynchronises (a flipped length must not swallow or cut the chunks after it).
+    """
+    yield from w.flush()
+    buf, size = w.buf, w.size
+    w.scan.chunks += 1
+    alt = _records_end(buf, at, size)
+    ends = [e for e in (end, alt) if e is not None and _next_ok(buf, e, size)]
+    tries = list(dict.fromkeys([*ends, end]))  # a plausible end first, the declared one last
+    error: Exception | None = None
+    for e in tries:
+        try:
+            record = _read(_CHUNK, bytes(buf[at + 9:e]))
+            inner = _chunk_records(record)  # type: ignore[arg-type]
+        except Exception as exc:
+            error = error or exc
+            continue
+        w.scan.unverified += record.uncompressed_crc == 0  # type: ignore[attr-defined]
+        yield from _chunk_inner(w, inner)
+        return e if e in ends else (yield from _broken(w, e, "after a chunk"))
+    w.pending = w.damage(Damage(
+        w.path, at, f"chunk {w.scan.chunks} (bytes {at}-{end})",
+        f"{type(error).__name__}: {error}", start_ns=_u64(buf, at + 9) if at + 17 <= size
+        else None, end_ns=_u64(buf, at + 17) if at + 25 <= size else None))
+    if ends:
+        return ends[0]
+    nxt = _resync(buf, at + 1, size)
+    return nxt
+
+
+def _chunk_inner(w: _Walk, inner: list[object]) -> Iterator[Any]:
+    scan = w.scan
+    for r in inner:
+        if isinstance(r, Schema):
+            scan.schemas[r.id] = scan.chunk_schemas[r.id] = r
+        elif isinstance(r, Channel):
+            scan.channels[r.id] = scan.chunk_channels[r.id] = w.names[r.id] = r
+        yield r
+    yield CHUNK_END
+
+
+def _top_level(w: _Walk, opcode: int, at: int, end: int) -> Iterator[Any]:
+    """Handle one record outside the chunks; return the next offset."""
+    if opcode != _MESSAGE_INDEX:
+        yield from w.flush()
+    try:
+        record = _read(opcode, bytes(w.buf[at + 9:end]))
+    except Exception as exc:
+        return (yield from _broken(w, at, f"unreadable record (opcode {opcode:#x}): {exc}"))
+    scan = w.scan
+    if isinstance(record, MessageIndex):
+        if w.pending is not None:
+            ch = w.names.get(record.channel_id)
+            topic = ch.topic if ch is not None else f"channel {record.channel_id}"
+            if topic not in w.pending.topics:
+                w.pending.topics.append(topic)
+    elif isinstance(record, Schema):
+        scan.top_schemas[record.id] = record
+        scan.schemas.setdefault(record.id, record)
+        yield record
+    elif isinstance(record, Channel):
+        scan.top_channels[record.id] = record
+        scan.channels.setdefault(record.id, record)
+        w.names.setdefault(record.id, record)
+        yield record
+    elif isinstance(record, Metadata | Message):
+        yield record
+    elif isinstance(record, Header):
+        scan.library = record.library
+    elif isinstance(record, DataEnd):
+        w.in_summary = True
+        damage = _check_data_crc(w, record, at)
+        if damage is not None:
+            yield w.damage(damage)
+    return end
+
+
+def _check_data_crc(w: _Walk, record: DataEnd, at: int) -> Damage | None:
+    # (damage already found explains a mismatch: not reported twice)
+    if not record.data_section_crc or w.scan.damage:
+        return None
+    if zlib.crc32(w.buf[:at]) == record.data_section_crc:
+        return None
+    return Damage(w.path, at, "the data section (outside the chunks: metadata records, "
+                  "message indexes)", "data-section CRC mismatch")

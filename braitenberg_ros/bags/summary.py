@@ -49,6 +49,8 @@ def load_summary(path: Path, bag: Path | None) -> Any:
         size = path.stat().st_size
         with open(path, "rb") as f:
             head = f.read(8)
+            if head != MCAP_MAGIC and MCAP_MAGIC.startswith(head):
+                raise _truncated(path, bag, f"only {size} bytes")
             if head != MCAP_MAGIC:
                 raise BagFormatError(f"{path} is not an MCAP file (bad magic {head!r})")
             if size < 16:
