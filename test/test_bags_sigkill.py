@@ -106,3 +106,143 @@ def test_sigkill_loses_at_most_the_last_flush_interval(seed, tmp_path):
     last_ep = max(i for i in range(completed) if msgs[i][0] == "/episode")
     assert len(got) >= last_ep, (
         f"{len(got)} kept, but the flush before episode message {last_ep} had completed")
+
+
+# ---- the real recorder process, against an independent subscriber --------------------
+#: The recorder's flush policy (nodes/recorder.py, bags/writer.py): a chunk is finished
+#: once older than ``flush_interval`` (at a write, or at the flush timer, every
+#: flush_interval / 2), and before each episode message.  A message the recorder took at
+#: time t is therefore on disk by t + flush_interval + flush_interval / 2.
+REC_FLUSH_S = 0.2
+REC_BOUND_S = REC_FLUSH_S + REC_FLUSH_S / 2
+#: What the recorder process may lag behind the witness in taking a sample (both are
+#: reliable readers of the same writers; one process is loaded with the lockstep loop,
+#: the other only records; 2 cores shared by several test runs).
+DELIVERY_SLACK_S = 1.0
+RELIABLE = ["sensors/left", "sensors/right", "cmd_vel", "odom", "episode"]
+
+
+def _aligned(cdr: bytes) -> bytes:
+    """CDR bytes padded with zeros to a multiple of 4.
+
+    DDS hands a reader in another process the payload padded to 4-byte alignment and one
+    in the publisher's process without that padding (a DiagnosticArray of 285 bytes is
+    recorded as 288): the same message, compared here modulo that padding only.
+    """
+    return cdr + b"\0" * (-len(cdr) % 4)
+
+
+class _Witness:
+    """An independent raw subscriber of the recorded reliable topics (same QoS as the recorder)."""
+
+    def __init__(self, node) -> None:
+        from rclpy.qos import HistoryPolicy, QoSProfile
+
+        from braitenberg_ros.nodes.recorder_topics import CONTRACT_TOPICS
+
+        self.seen: dict[str, list[tuple[int, bytes]]] = {f"/{t}": [] for t in RELIABLE}
+        for t in RELIABLE:
+            type_name, offered = CONTRACT_TOPICS[t]
+            pkg, kind, name = type_name.split("/")
+            cls = getattr(__import__(f"{pkg}.{kind}", fromlist=[name]), name)
+            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000,
+                             reliability=offered.reliability, durability=offered.durability)
+            node.create_subscription(cls, f"/{t}", self._hook(f"/{t}"), qos, raw=True)
+
+    def _hook(self, topic: str):
+        def on_raw(data: bytes) -> None:
+            self.seen[topic].append((time.monotonic_ns(), bytes(data)))
+        return on_raw
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(240)
+@pytest.mark.parametrize("seed", [11, 12])
+def test_sigkill_of_the_recorder_keeps_what_an_independent_subscriber_saw(
+    seed, ros_context, ros_env, tmp_path, spin_until
+):
+    """SIGKILL the recorder process mid-run; recover; compare with a witness subscriber.
+
+    Per reliable topic, the recovered messages are a prefix of what the witness received
+    (bit for bit up to alignment padding, in order: nothing invented, nothing
+    reordered), and that prefix holds
+    every message the witness received more than ``REC_BOUND_S + DELIVERY_SLACK_S``
+    before the kill.
+    """
+    from bagkit import mcap_messages
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.node import Node
+
+    from braitenberg_ros.nodes.controller import ControllerNode
+    from braitenberg_ros.nodes.executors import make_executor
+    from braitenberg_ros.nodes.params import scenario_overrides
+    from braitenberg_ros.nodes.qos import STATUS_QOS
+    from braitenberg_ros.nodes.readiness import says_ready
+    from braitenberg_ros.nodes.simulator import SimulatorNode
+
+    exe = Path(sys.prefix) / "lib" / "braitenberg_ros" / "recorder"
+    out = tmp_path / "killed"
+    proc = subprocess.Popen(
+        [str(exe), "--ros-args", "-p", f"output:={out}", "-p", f"flush_interval:={REC_FLUSH_S}"],
+        env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        start_new_session=True)
+    scn = load_scenario(CONFIG / "fig2a_additive.yaml", {"duration": 0.5})
+    # real time (100 steps/s): the writers keep 100 samples for a reader that lags, so a
+    # recorder process slowed by a loaded machine still receives all (in lockstep, at
+    # thousands of steps/s, it may miss some that the witness gets, which says nothing
+    # about the bag)
+    overrides = scenario_overrides(scn, mode="realtime", episodes=1000)
+    ex = make_executor("single", ros_context)
+    probe = Node("witness", context=ros_context)
+    witness = _Witness(probe)
+    ready: dict[str, bool] = {"ready": False}
+    probe.create_subscription(DiagnosticArray, "/recorder/ready",
+                              lambda m: ready.update(ready=says_ready(m)), STATUS_QOS)
+    sim = SimulatorNode(context=ros_context, parameter_overrides=overrides)
+    ctrl = ControllerNode(context=ros_context, parameter_overrides=overrides)
+    nodes = [probe, ctrl, sim]
+    ex.add_node(probe)
+    ex.add_node(ctrl)
+
+    def matched() -> bool:  # the recorder and the witness both match every writer
+        ours = [p for n in (sim, ctrl) for p in n.publishers
+                if p.topic_name.lstrip("/") in RELIABLE]
+        return ready["ready"] and all(p.get_subscription_count() >= 2 for p in ours)
+
+    try:
+        assert spin_until(ex, matched, 30.0), "recorder and witness never matched"
+        ex.add_node(sim)
+        spin_until(ex, lambda: False, random.Random(seed).uniform(1.5, 3.0))
+        killed_ns = time.monotonic_ns()
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate(timeout=30)
+        # the publishers stop; the witness takes what was delivered to it before the kill
+        ex.remove_node(sim)
+        ex.remove_node(ctrl)
+        spin_until(ex, lambda: False, 1.0)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.communicate()
+        for n in nodes:
+            if n in ex.get_nodes():
+                ex.remove_node(n)
+            n.destroy_node()
+        ex.shutdown()
+    assert not (out / "metadata.yaml").exists()
+    recover_bag(out, tmp_path / "rec")
+    got: dict[str, list[bytes]] = {t: [] for t in witness.seen}
+    for topic, _lt, _pt, data in mcap_messages(tmp_path / "rec"):
+        if topic in got:
+            got[topic].append(_aligned(data))
+    bound_ns = (REC_BOUND_S + DELIVERY_SLACK_S) * 1e9
+    for topic, seen in witness.seen.items():
+        kept = got[topic]
+        assert kept == [_aligned(d) for _t, d in seen[:len(kept)]], (
+            f"{topic}: not a prefix of what the witness received")
+        due = sum(1 for t, _d in seen if killed_ns - t > bound_ns)
+        assert len(kept) >= due, (
+            f"{topic}: {len(kept)} recovered, but the witness took {due} more than "
+            f"{bound_ns / 1e9:.2f} s before the kill ({len(seen)} in all)")
+    assert len(got["/odom"]) > 100 and len(got["/episode"]) >= 2, {
+        t: len(v) for t, v in got.items()}

@@ -137,6 +137,29 @@ def _is_start_pose(pose: NDArray[np.float64], start: tuple[float, float, float])
     return bool(pose[0] == start[0] and pose[1] == start[1])
 
 
+def _boundary(cl: list[int], got: list[int], is_start: list[bool], bad: dict[int, str],
+              last: int) -> list[tuple[int, int]]:
+    """Odoms of a stamp claimed by episode ``a``'s last step and episode ``b``'s step 0.
+
+    The odoms at the next episode's initial position are ``b``'s, the others ``a``'s (in
+    either order of receipt); a side with none or several of them is incomplete (named
+    in ``bad``), and the other side keeps its own.
+    """
+    a, b = cl
+    starts = [p for p, ok in zip(got, is_start, strict=True) if ok]
+    ends = [p for p, ok in zip(got, is_start, strict=True) if not ok]
+    if len(got) == 2 and len(starts) != 1:  # not told apart by position: order of receipt
+        starts, ends = got[1:], got[:1]
+    pairs = []
+    for j, mine, what in ((a, ends, f"step {last} (its last)"), (b, starts, "step 0 (its start)")):
+        if len(mine) == 1:
+            pairs.append((j, mine[0]))
+        else:
+            bad.setdefault(j, f"{'no' if not mine else f'{len(mine)} (duplicated)'} odom "
+                           f"for {what}")
+    return pairs
+
+
 def split_episodes(
     starts: list[EpisodeStart],
     stamps: NDArray[np.int64],
@@ -183,20 +206,7 @@ def split_episodes(
         present = {e.index for e in eps} | set(out.dropped)
         out.missing_indices = [i for i in range(eps[0].index, eps[-1].index) if i not in present]
     valid = _with_placeholders(valid, stamps, h_ns, n, out)
-    # Claims: stamp -> episodes (in index order) whose grid holds it.
-    claims: dict[int, list[int]] = {}
-    steps: dict[int, int] = {}
-    for j, e in enumerate(valid):
-        end = e.t0_ns + n * h_ns
-        if j + 1 < len(valid) and valid[j + 1].t0_ns < end:
-            k = (valid[j + 1].t0_ns - e.t0_ns) // h_ns
-            out.dropped.setdefault(e.index, f"cut short after {k} of {n} steps (a reset or a "
-                                   "new episode started)")
-        else:
-            k = n
-        steps[e.index] = k
-        for s in range(k + 1):
-            claims.setdefault(e.t0_ns + s * h_ns, []).append(j)
+    claims = _claims(valid, h_ns, n, out)
     positions: dict[int, list[int]] = {}
     for p, s in enumerate(stamps.tolist()):
         positions.setdefault(s, []).append(p)
@@ -205,20 +215,12 @@ def split_episodes(
     bad: dict[int, str] = {}
     for s, cl in claims.items():
         got = positions.get(s, [])
-        if len(got) == len(cl) == 2 and not _is_start_pose(
-            poses[got[1]], initial.get(valid[cl[1]].index, _NOWHERE)
-        ) and _is_start_pose(poses[got[0]], initial.get(valid[cl[1]].index, _NOWHERE)):
-            pairs = [(cl[0], got[1]), (cl[1], got[0])]  # received in the other order
+        if len(cl) == 2:  # a boundary: the last step of one episode, step 0 of the next
+            start = initial.get(valid[cl[1]].index, _NOWHERE)
+            pairs = _boundary(cl, got, [_is_start_pose(poses[p], start) for p in got], bad,
+                              (s - valid[cl[0]].t0_ns) // h_ns)
         elif len(got) == len(cl):
             pairs = list(zip(cl, got, strict=True))
-        elif len(cl) == 2 and len(got) == 1:
-            a, b = cl
-            if _is_start_pose(poses[got[0]], initial.get(valid[b].index, _NOWHERE)):
-                pairs = [(b, got[0])]
-                bad.setdefault(a, f"no odom for step {(s - valid[a].t0_ns) // h_ns} (its last)")
-            else:
-                pairs = [(a, got[0])]
-                bad.setdefault(b, "no odom for step 0 (its start)")
         else:
             what = "no" if len(got) < len(cl) else f"{len(got)} (duplicated)"
             for j in cl:
@@ -231,17 +233,39 @@ def split_episodes(
     for j, e in enumerate(valid):
         if e.index in out.dropped or e.values.get(_PLACEHOLDER):
             continue
-        if j in bad:
-            out.dropped[e.index] = f"incomplete: {bad[j]}"
-            continue
-        r = rows[j]
-        if (r < 0).any():
-            out.dropped[e.index] = "incomplete odometry"
-        elif not np.isfinite(poses[r]).all():
-            k = int(np.nonzero(~np.isfinite(poses[r]).all(axis=1))[0][0])
-            out.dropped[e.index] = f"non-finite pose at step {k}"
-        elif not _is_start_pose(poses[r[0]], initial.get(e.index, _NOWHERE)):
-            out.dropped[e.index] = "its first odom is not the initial pose"
+        why = f"incomplete: {bad[j]}" if j in bad else _fault(rows[j], poses, initial.get(
+            e.index, _NOWHERE))
+        if why:
+            out.dropped[e.index] = why
         else:
-            out.kept.append((e, r))
+            out.kept.append((e, rows[j]))
     return out
+
+
+def _claims(valid: list[EpisodeStart], h_ns: int, n: int, out: Split) -> dict[int, list[int]]:
+    """Stamp -> positions in ``valid`` (in index order) of the episodes whose grid holds it."""
+    claims: dict[int, list[int]] = {}
+    for j, e in enumerate(valid):
+        end = e.t0_ns + n * h_ns
+        if j + 1 < len(valid) and valid[j + 1].t0_ns < end:
+            k = (valid[j + 1].t0_ns - e.t0_ns) // h_ns
+            out.dropped.setdefault(e.index, f"cut short after {k} of {n} steps (a reset or a "
+                                   "new episode started)")
+        else:
+            k = n
+        for s in range(k + 1):
+            claims.setdefault(e.t0_ns + s * h_ns, []).append(j)
+    return claims
+
+
+def _fault(r: NDArray[np.int64], poses: NDArray[np.float64],
+           start: tuple[float, float, float]) -> str:
+    """Why an episode whose odoms are rows ``r`` of ``poses`` is not kept ("" if it is)."""
+    if (r < 0).any():
+        return "incomplete odometry"
+    if not np.isfinite(poses[r]).all():
+        k = int(np.nonzero(~np.isfinite(poses[r]).all(axis=1))[0][0])
+        return f"non-finite pose at step {k}"
+    if not _is_start_pose(poses[r[0]], start):
+        return "its first odom is not the initial pose"
+    return ""

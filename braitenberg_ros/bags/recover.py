@@ -394,6 +394,8 @@ def _entry(entry: Any) -> tuple[str, str, list[dict[str, Any]], str] | None:
 def _fill_from_list(out: dict[int, _Topic | None], listed: list[Any], source: str,
                     definitions: dict[str, str], path: Path, report: RecoveryReport) -> None:
     """Fill the channel ids missing from ``out`` from a topic list (id = position + 1)."""
+    if not listed:
+        return
     entries = [_entry(e) for e in listed]
     for cid, topic in out.items():
         e = entries[cid - 1] if 0 < cid <= len(entries) else None
