@@ -30,6 +30,7 @@ from braitenberg_ros.model import load_scenario
 
 pytestmark = pytest.mark.ros  # bagkit builds its messages with rclpy
 
+
 @pytest.fixture(scope="module")
 def good(tmp_path_factory) -> Path:
     scn = load_scenario(CONFIG / "fig3_moments.yaml", {"duration": 0.2})

@@ -125,9 +125,9 @@ class RecoveryReport:
             text += (f"; left out {len(self.damage)} damaged part(s): "
                      + "; ".join(d.describe() for d in self.damage))
         if self.channel_sources:
+            rebuilt = "; ".join(f"{k} from the {v}" for k, v in self.channel_sources.items())
             text += (f"; {len(self.channel_sources)} channel(s) rebuilt from outside their "
-                     "file's chunks: " + "; ".join(f"{k} from the {v}"
-                                                    for k, v in self.channel_sources.items()))
+                     f"file's chunks: {rebuilt}")
         if self.skipped_messages:
             text += f"; skipped {self.skipped_messages} messages without a usable channel"
         return text
@@ -176,8 +176,8 @@ def _survey(path: Path) -> _Survey:
     scan = FileScan(path)
     s = _Survey(path, scan, [], [])
     for item in scan_mcap(path, scan):
-        if isinstance(item, Metadata) and item.name in (METADATA_RECORD_NAME,
-                                                         TOPICS_RECORD_NAME):
+        names = (METADATA_RECORD_NAME, TOPICS_RECORD_NAME)
+        if isinstance(item, Metadata) and item.name in names:
             found = _record_from(item, path)
             if found is not None:
                 s.topic_records.append((item.name, found))

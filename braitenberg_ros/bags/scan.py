@@ -25,7 +25,7 @@ from __future__ import annotations
 import mmap
 import struct
 import zlib
-from collections.abc import Iterator, Mapping
+from collections.abc import Generator, Iterator, Mapping
 from dataclasses import dataclass, field
 from io import BytesIO
 from pathlib import Path
@@ -351,7 +351,7 @@ def _walk(w: _Walk) -> Iterator[Any]:
     yield from w.flush()
 
 
-def _broken(w: _Walk, at: int, reason: str) -> Iterator[Any]:
+def _broken(w: _Walk, at: int, reason: str) -> Generator[Any, None, int]:
     """Report broken framing at ``at``; return where the next valid record starts."""
     yield from w.flush()
     nxt = _resync(w.buf, at + 1, w.size)
@@ -360,7 +360,7 @@ def _broken(w: _Walk, at: int, reason: str) -> Iterator[Any]:
     return nxt
 
 
-def _chunk(w: _Walk, at: int, end: int) -> Iterator[Any]:
+def _chunk(w: _Walk, at: int, end: int) -> Generator[Any, None, int]:
     """Yield an intact chunk's records (or note its damage); return the next offset.
 
     The chunk's own length field is trusted only if a plausible record follows it; else
@@ -405,7 +405,7 @@ def _chunk_inner(w: _Walk, inner: list[object]) -> Iterator[Any]:
     yield CHUNK_END
 
 
-def _top_level(w: _Walk, opcode: int, at: int, end: int) -> Iterator[Any]:
+def _top_level(w: _Walk, opcode: int, at: int, end: int) -> Generator[Any, None, int]:
     """Handle one record outside the chunks; return the next offset."""
     if opcode != _MESSAGE_INDEX:
         yield from w.flush()
