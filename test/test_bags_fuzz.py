@@ -48,6 +48,7 @@ from conftest import CONFIG
 from hypothesis import Phase, given, note, seed, settings
 from hypothesis import strategies as st
 
+from braitenberg_ros.bags import open_bag
 from braitenberg_ros.cli import main as cli_main
 from braitenberg_ros.engines import simulate_ensemble
 from braitenberg_ros.model import load_scenario
@@ -269,6 +270,10 @@ def check_recovery(code: int, text: str, out: Path, want: list[Msg],
     assert got == want or got == or_else, (
         f"recovered {len(got)} messages, want {len(want)}"
         f"{'' if or_else is None else f' or {len(or_else)}'}: {text}")
+    # ... and the bag's custom_data (its scenario) as recorded, or a warning says otherwise
+    custom = open_bag(out).custom_data
+    assert custom == {**CUSTOM, "log_time_clock": "system"} or "custom_data" in text, (
+        f"recovered custom_data differs silently: {custom}")
 
 
 def touched_by_flip(at: int) -> tuple[frozenset[int], int | None]:

@@ -92,7 +92,8 @@ class RecoveryReport:
     damage : list of Damage
         Damaged parts left out (chunks whose CRC failed, broken framing).
     custom_data : dict of str to str
-        ``custom_data`` carried over from the last readable ``rosbag2`` metadata record.
+        ``custom_data`` carried over: metadata.yaml's when a ``rosbag2`` record agrees
+        with it, else the last readable record's (see ``_custom_data``).
     channel_sources : dict of str to str
         For each ``"<file>: channel <id> (<topic>)"`` rebuilt from another source than a
         chunk of its file, which one (``"summary section"``, ``"rosbag2 record"``,
@@ -197,9 +198,9 @@ def _record_from(record: Metadata, path: Path) -> dict[str, Any] | None:
         return None
 
 
-def _custom_data(surveys: list[_Survey]) -> dict[str, str]:
-    """``custom_data`` of the last readable ``rosbag2`` record (of the last file holding one)."""
-    custom: dict[str, str] = {}
+def _record_custom_data(surveys: list[_Survey]) -> list[dict[str, str]]:
+    """``custom_data`` of every readable ``rosbag2`` record, in file order."""
+    found = []
     for s in surveys:
         for record in s.records:
             value = record.get("custom_data") or {}
@@ -207,8 +208,48 @@ def _custom_data(surveys: list[_Survey]) -> dict[str, str]:
                 _log.warning("%s: custom_data of a '%s' record is not a map; skipped", s.path,
                              METADATA_RECORD_NAME)
                 continue
-            custom = {str(k): str(v) for k, v in value.items()}
-    return custom
+            found.append({str(k): str(v) for k, v in value.items()})
+    return found
+
+
+def _custom_data(surveys: list[_Survey], yaml_info: dict[str, Any] | None) -> dict[str, str]:
+    """Choose the ``custom_data`` of the recovered bag among its copies.
+
+    The copies are the ``rosbag2`` records (at each file's open and close; none has a CRC
+    of its own) and metadata.yaml (no checksum).  metadata.yaml is taken when a record
+    agrees with it; else the last record, unless the data-section CRC failed (a record
+    may then be the damaged part), when metadata.yaml is taken.  Copies that disagree
+    are reported.
+    """
+    records = _record_custom_data(surveys)
+    custom = yaml_info.get("custom_data") if yaml_info is not None else None
+    ours = ({str(k): str(v) for k, v in custom.items()} if isinstance(custom, dict) else None)
+    if ours is not None and (ours in records or not records):
+        return ours
+    if not records:
+        return {}
+    data_crc_failed = any("data-section CRC" in d.reason for s in surveys for d in s.scan.damage)
+    if ours is not None:
+        chosen = ours if data_crc_failed else records[-1]
+        _log.warning("custom_data of metadata.yaml and of the last '%s' record differ (keys "
+                     "%s); the recovered bag takes %s", METADATA_RECORD_NAME,
+                     sorted(k for k in set(ours) | set(records[-1])
+                            if ours.get(k) != records[-1].get(k)),
+                     "metadata.yaml's (the data-section CRC failed)" if data_crc_failed
+                     else "the record's")
+        return chosen
+    return records[-1]
+
+
+def _metadata_yaml(src: Path) -> dict[str, Any] | None:
+    """Return the bag's metadata.yaml (bare map); None if there is none or it is unreadable."""
+    if not (src.is_dir() and (src / METADATA_FILE).is_file()):
+        return None
+    try:
+        return read_metadata_yaml(src)
+    except BagError as exc:
+        _log.warning("%s; not used by the recovery", exc)
+        return None
 
 
 def recover_bag(
@@ -254,8 +295,9 @@ def recover_bag(
 
     report = RecoveryReport(source=src, output=out, files=list(files))
     surveys = [_survey(path) for path in files]
-    report.custom_data = _custom_data(surveys)
-    listed = _metadata_yaml_topics(src)
+    yaml_info = _metadata_yaml(src)
+    report.custom_data = _custom_data(surveys, yaml_info)
+    listed = list(yaml_info["topics_with_message_count"]) if yaml_info is not None else []
     definitions = _known_definitions(surveys)
     channels = [_resolve(s, listed, definitions, report) for s in surveys]
 
@@ -295,17 +337,6 @@ def _nothing_recovered(src: Path, surveys: list[_Survey], report: RecoveryReport
         reasons.append("it holds no messages")
     return BagDamagedError(f"nothing recovered from {src}: " + "; ".join(reasons)
                            + "; no recovered bag was written")
-
-
-def _metadata_yaml_topics(src: Path) -> list[Any]:
-    """``topics_with_message_count`` of the bag's metadata.yaml ([] if none or unreadable)."""
-    if not (src.is_dir() and (src / METADATA_FILE).is_file()):
-        return []
-    try:
-        return list(read_metadata_yaml(src)["topics_with_message_count"])
-    except BagError as exc:
-        _log.warning("%s; not used to rebuild channels", exc)
-        return []
 
 
 def _known_definitions(surveys: list[_Survey]) -> dict[str, str]:

@@ -121,7 +121,17 @@ def _u64(buf: mmap.mmap | bytes, at: int) -> int:
 
 
 def _read(opcode: int, content: bytes) -> object:
+    return _read_counted(opcode, content)[0]
+
+
+def _read_counted(opcode: int, content: bytes) -> tuple[object, int]:
+    """Parse one record's content; return it and the bytes its fields took."""
     stream = ReadDataStream(BytesIO(content))
+    record = _parse(opcode, stream, len(content))
+    return record, stream.count if record is not None else len(content)
+
+
+def _parse(opcode: int, stream: ReadDataStream, length: int) -> object:
     if opcode == _CHUNK:
         return Chunk.read(stream)
     if opcode == _SCHEMA:
@@ -129,7 +139,7 @@ def _read(opcode: int, content: bytes) -> object:
     if opcode == _CHANNEL:
         return Channel.read(stream)
     if opcode == _MESSAGE:
-        return Message.read(stream, len(content))
+        return Message.read(stream, length)
     if opcode == _MESSAGE_INDEX:
         return MessageIndex.read(stream)
     if opcode == _METADATA:
@@ -216,7 +226,7 @@ def _resync(buf: mmap.mmap, start: int, size: int) -> int:
 
 
 def _next_ok(buf: mmap.mmap, at: int, size: int) -> bool:
-    """Whether a record that follows a chunk can start at ``at`` (cheap checks), or EOF."""
+    """Whether a data-section record can start at ``at`` (cheap checks), or the file ends."""
     if at == size:
         return True
     if at + 9 > size or at + 9 + _u64(buf, at + 1) > size:
@@ -229,7 +239,7 @@ def _next_ok(buf: mmap.mmap, at: int, size: int) -> bool:
         return _plausible_chunk(buf, at, size)
     if op == _METADATA:
         return length >= 8 and struct.unpack_from("<I", buf, at + 9)[0] + 8 <= length
-    return op == _ATTACHMENT or _plausible_data_end(buf, at, size)
+    return op in (_ATTACHMENT, _SCHEMA, _CHANNEL) or _plausible_data_end(buf, at, size)
 
 
 def _records_end(buf: mmap.mmap, at: int, size: int) -> int | None:
@@ -410,9 +420,14 @@ def _top_level(w: _Walk, opcode: int, at: int, end: int) -> Generator[Any, None,
     if opcode != _MESSAGE_INDEX:
         yield from w.flush()
     try:
-        record = _read(opcode, bytes(w.buf[at + 9:end]))
+        record, used = _read_counted(opcode, bytes(w.buf[at + 9:end]))
     except Exception as exc:
         return (yield from _broken(w, at, f"unreadable record (opcode {opcode:#x}): {exc}"))
+    if used != end - at - 9:  # its length field and its fields disagree
+        if not _next_ok(w.buf, at + 9 + used, w.size):
+            return (yield from _broken(w, at, f"record length {end - at - 9} does not match "
+                                       f"its fields (opcode {opcode:#x})"))
+        end = at + 9 + used  # the length field was damaged: the fields say where it ends
     scan = w.scan
     if isinstance(record, MessageIndex):
         if w.pending is not None:
