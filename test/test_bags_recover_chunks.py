@@ -143,3 +143,28 @@ def test_recovering_nothing_exits_2_naming_why(tmp_path, caplog, content, why, a
     assert str(bag / "in_0.mcap") in caplog.text
     assert not out.exists()
     assert (bag / "in_0.mcap").read_bytes() == content  # the input is untouched
+
+
+def test_channels_rebuilt_from_metadata_yaml_when_nothing_else_has_them(good, tmp_path):
+    """Chunk 1, the summary and every metadata record damaged: metadata.yaml names the topics.
+
+    The schema text then comes from the installed .msg files (their type hash checked
+    against the recorded one), and custom_data from metadata.yaml.
+    """
+    table, _closing = chunk_table(good / "bag_0.mcap")
+    broken = _flip_chunks(good, table, [0], tmp_path / "b", crashed=False, closing=0)
+    f = broken / "bag_0.mcap"
+    data = bytearray(f.read_bytes())
+    assert data.count(b"version: 9") >= 3  # the opening, topics and closing records
+    data[:] = data.replace(b"version: 9", b"version: [")  # YAML no more: records unreadable
+    summary_at = int.from_bytes(data[len(data) - 37 + 9:len(data) - 37 + 17], "little")
+    assert data[summary_at] == 0x03  # the summary's first record: a Schema
+    data[summary_at + 9 + 60] ^= 0x01  # a letter of its text: the summary CRC fails
+    f.write_bytes(bytes(data))
+    report = recover_bag(broken, tmp_path / "r")
+    want = [m for _o, _n, msgs in table[1:] for m in msgs]
+    assert _recovered(tmp_path / "r") == want
+    assert set(report.channel_sources.values()) == {"metadata.yaml"}, report.channel_sources
+    rec, orig = open_bag(tmp_path / "r"), open_bag(good)
+    assert rec.topics == orig.topics and rec.custom_data == orig.custom_data
+    assert rec.type_hash("/odom") == orig.type_hash("/odom")

@@ -344,12 +344,24 @@ def _known_definitions(surveys: list[_Survey]) -> dict[str, str]:
     out: dict[str, str] = {}
     for s in surveys:
         trusted = [*s.scan.chunk_schemas.values()]
-        if not any(d.what == _SUMMARY for d in s.scan.damage):
+        if _top_level_trusted(s.scan):
             trusted += s.scan.top_schemas.values()
         for schema in trusted:
             if schema.encoding == "ros2msg":
                 out.setdefault(schema.name, schema.data.decode("utf-8", errors="replace"))
     return out
+
+
+def _top_level_trusted(scan: FileScan) -> bool:
+    """Whether the Schema and Channel records outside the chunks may be used.
+
+    In a chunked file they are the summary section's copies: trusted if the Footer was
+    read and the summary CRC matched.  (A file without chunks has them in its data
+    section, as its writer left them.)
+    """
+    if not scan.chunks:
+        return True
+    return scan.complete and not any(d.what == _SUMMARY for d in scan.damage)
 
 
 def _topic_of(channel: Channel, schema: Schema | None, path: Path) -> _Topic | None:
@@ -374,7 +386,7 @@ def _resolve(s: _Survey, yaml_topics: list[Any], definitions: dict[str, str],
              report: RecoveryReport) -> dict[int, _Topic | None]:
     """Channel id -> topic for one file, from the sources in the module docstring's order."""
     scan = s.scan
-    summary_ok = not any(d.what == _SUMMARY for d in scan.damage)
+    summary_ok = _top_level_trusted(scan)
     schemas = {**(scan.top_schemas if summary_ok else {}), **scan.chunk_schemas}
     out = {cid: _topic_of(ch, schemas.get(ch.schema_id), s.path)
            for cid, ch in scan.chunk_channels.items()}
