@@ -13,7 +13,8 @@ damaged first chunk would otherwise orphan every later message.  A channel id is
 resolved from the first of these sources that has it:
 
 1. a CRC-checked chunk of the same file;
-2. the file's summary section (its copies of every channel and schema), unless its CRC failed;
+2. the file's summary section (its copies of every channel and schema), if the Footer was
+   read and the summary CRC matched;
 3. in a file of this package's writer (Header ``library`` ``braitenberg_ros/...``), which
    numbers channels 1, 2, ... in the order of ``topics_with_message_count``: the topic list
    of the file's last readable ``rosbag2`` record (the writer repeats it before the first

@@ -14,10 +14,17 @@ top-level records in order instead:
   counted in :attr:`FileScan.unverified`, since nothing can check them;
 * the data-section CRC of the DataEnd record is checked against the bytes before it, and
   the Footer's summary CRC against the summary section;
-* when a record's framing is broken (unknown opcode, a length running past the end),
-  the scan searches forward for the next record that proves itself valid: a Chunk whose
-  fields are consistent and whose CRC matches, or a ``rosbag2`` Metadata record that
-  parses to its exact length.  Every chunk after the damage is thus kept.
+* no length is trusted unchecked: a chunk's length field only if a plausible record
+  follows it (else the end its ``records_length`` gives, if one follows that), any other
+  record's only if its fields take exactly that many bytes (else the end the fields
+  give, if a plausible record follows it); an opcode that cannot stand where it is (a
+  summary record before DataEnd; a message, channel or schema outside the chunks of a
+  chunked file) is damage, not data;
+* when a record's framing is broken (such an opcode, a length running past the end or
+  not matching), the scan searches forward for the next record that proves itself
+  valid: a Chunk whose fields are consistent and whose CRC matches, a ``rosbag2`` or
+  ``braitenberg_ros.topics`` Metadata record, or a DataEnd followed by the summary.
+  Every chunk after the damage is thus kept: one flipped byte costs at most its chunk.
 """
 
 from __future__ import annotations
