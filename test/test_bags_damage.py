@@ -115,6 +115,19 @@ def test_damage_outside_the_chunks_is_caught_by_the_data_section_crc(run, tmp_pa
     flip(f, at + 200)
     code, text = _analyze(caplog, bag, tmp_path / "r")
     assert code == 2 and "data-section CRC" in text
+    # --skip-damaged: no episode is touched, so all are analysed (the damage is named)
+    code, text = _analyze(caplog, bag, tmp_path / "r2", "--skip-damaged")
+    assert code == 0 and "data-section CRC" in text, text
+    assert len(read_bag_episodes(bag, skip_damaged=True).indices) == N_EP
+    # the same flip in the record's custom_data key: metadata.yaml's copy is used
+    bag2 = _bag(tmp_path, run, name="key")
+    f2 = bag2 / "key_0.mcap"
+    raw2 = f2.read_bytes()
+    flip(f2, raw2.rfind(b"scenario:"), 0x01)  # 'scenario' -> 'rcenario' in the closing record
+    code, text = _analyze(caplog, bag2, tmp_path / "r3")
+    assert code == 2 and "custom_data differs" in text
+    code, text = _analyze(caplog, bag2, tmp_path / "r4", "--skip-damaged")
+    assert code == 0 and "metadata.yaml's custom_data is used" in text, text
 
 
 def _drop(msgs, pred):

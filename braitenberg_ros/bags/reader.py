@@ -38,7 +38,7 @@ from .metadata import (
     read_metadata_yaml,
 )
 from .msgdefs import normalize_type_name
-from .scan import CHUNK_END, Damage, FileScan, scan_mcap
+from .scan import CHUNK_END, Damage, FileScan, data_section_crc_ok, scan_mcap
 from .summary import check_against_record, info_from_summary, load_summary
 
 __all__ = ["Bag", "Message", "deserialize", "open_bag"]
@@ -330,7 +330,15 @@ def open_bag(path: str | os.PathLike[str], *, on_damage: str = "raise") -> Bag:
         raise BagNotFoundError(f"{p / METADATA_FILE} lists files that do not exist: {missing}")
     damage: list[Damage] = []
     summaries = [_summary_or_damage(f, p, on_damage, damage) for f in files]
-    check_against_record(p, info, files)
+    try:
+        check_against_record(p, info, files)
+    except BagDamagedError:
+        # the record is the damaged copy if the data-section CRC (which covers it) fails
+        if on_damage == "raise" or not files or data_section_crc_ok(files[-1]) is not False:
+            raise
+        damage.append(Damage(files[-1], 0, "its closing 'rosbag2' record",
+                             "it differs from metadata.yaml and the data-section CRC fails"))
+        _log.warning("%s; metadata.yaml's custom_data is used", damage[-1].describe())
     bag = Bag(p, files, info, summaries)
     bag.damage.extend(damage)
     return bag

@@ -52,7 +52,7 @@ from mcap.records import (
 )
 from mcap.stream_reader import breakup_chunk
 
-__all__ = ["CHUNK_END", "MCAP_MAGIC", "Damage", "FileScan", "scan_mcap"]
+__all__ = ["CHUNK_END", "MCAP_MAGIC", "Damage", "FileScan", "data_section_crc_ok", "scan_mcap"]
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 _HEADER, _FOOTER, _SCHEMA, _CHANNEL, _MESSAGE, _CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
@@ -471,3 +471,24 @@ def _check_data_crc(w: _Walk, record: DataEnd, at: int) -> Damage | None:
         return None
     return Damage(w.path, at, "the data section (outside the chunks: metadata records, "
                   "message indexes)", "data-section CRC mismatch")
+
+
+def data_section_crc_ok(path: Path) -> bool | None:
+    """Whether a complete file's data-section CRC matches (None: no CRC or no summary to find it).
+
+    The DataEnd record sits just before the summary section the Footer points to.
+    """
+    with open(path, "rb") as f:
+        size = f.seek(0, 2)
+        if size < 8 + 13 + 37:
+            return None
+        with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as buf:
+            footer = size - 8 - 29
+            if buf[footer] != _FOOTER or bytes(buf[size - 8:]) != MCAP_MAGIC:
+                return None
+            start = _u64(buf, footer + 9)
+            at = start - 13
+            if not 8 <= at < footer or buf[at] != _DATA_END or _u64(buf, at + 1) != 4:
+                return None
+            (crc,) = struct.unpack_from("<I", buf, at + 9)
+            return None if crc == 0 else zlib.crc32(buf[:at]) == crc
