@@ -16,7 +16,10 @@ part, or the edited messages).  The oracle:
   must not be answered with exit 2.
 * ``recover`` returns every message of every chunk the mutation did not touch, bit for bit
   (topic, log and publish time, CDR bytes, read back with the ``mcap`` library), and
-  nothing else; a recovery that would hold nothing exits 2 naming why.
+  nothing else (the touched chunk's messages too, all of them, when the flipped byte was
+  a length the scan can do without); the recovered custom_data is the recorded one
+  unless a warning says the copies differ; a recovery that would hold nothing exits 2
+  naming why.
 
 Profiles (``BRAITENBERG_FUZZ_PROFILE``): ``ci`` (default, a few hundred examples over the
 module, under a minute on an idle machine) and ``thorough`` (twenty times as many).
@@ -111,6 +114,12 @@ def base() -> Base:
     assert i == len(GOOD) and len(chunks) >= 20, "a bag of many chunks"
     return Base(bag, (bag / "bag_0.mcap").read_bytes(), (bag / "metadata.yaml").read_bytes(),
                 chunks)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def built() -> Base:
+    """Build the undamaged bag before any example (not while Hypothesis times a draw)."""
+    return base()
 
 
 @contextmanager
