@@ -154,6 +154,12 @@ def test_episodes_are_delimited_by_index_and_step_count(run, tmp_path, caplog):
                  ("/odom", _odom(m[3], math.nan, 0.0, 0.0), m[2], m[3])
                  for i, m in enumerate(good)], {5: "non-finite pose at step 7"}),
     }
+    # the last odom of episode 4 and the start message of 5 (the last) missing: 5's
+    # stand-in claims its odoms, so its step 0 is not taken for 4's last step
+    ep5 = next(i for i, m in enumerate(good) if m[0] == "/episode" and m[3] == 5 * span)
+    last_of_4 = odoms[5 * n1 - 1]
+    cases["last+start"] = ([m for i, m in enumerate(good) if i not in (last_of_4, ep5)],
+                           {4: "its last", 5: "no start message"})
     for name, (msgs, dropped) in cases.items():
         bag = _bag(tmp_path, run, msgs, name=name)
         eps = read_bag_episodes(bag)

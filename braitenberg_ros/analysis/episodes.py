@@ -212,11 +212,13 @@ def split_episodes(
         positions.setdefault(s, []).append(p)
     out.unclaimed = sum(len(v) for s, v in positions.items() if s not in claims)
     rows = {j: np.full(n + 1, -1, np.int64) for j in range(len(valid))}
+    anywhere = next(iter(initial.values()), _NOWHERE)
     bad: dict[int, str] = {}
     for s, cl in claims.items():
         got = positions.get(s, [])
         if len(cl) == 2:  # a boundary: the last step of one episode, step 0 of the next
-            start = initial.get(valid[cl[1]].index, _NOWHERE)
+            # (a stand-in has no initial pose of its own: every episode starts at x0, y0)
+            start = initial.get(valid[cl[1]].index, anywhere)
             pairs = _boundary(cl, got, [_is_start_pose(poses[p], start) for p in got], bad,
                               (s - valid[cl[0]].t0_ns) // h_ns)
         elif len(got) == len(cl):
