@@ -115,6 +115,19 @@ def test_damage_outside_the_chunks_is_caught_by_the_data_section_crc(run, tmp_pa
     flip(f, at + 200)
     code, text = _analyze(caplog, bag, tmp_path / "r")
     assert code == 2 and "data-section CRC" in text
+    # --skip-damaged: no episode is touched, so all are analysed (the damage is named)
+    code, text = _analyze(caplog, bag, tmp_path / "r2", "--skip-damaged")
+    assert code == 0 and "data-section CRC" in text, text
+    assert len(read_bag_episodes(bag, skip_damaged=True).indices) == N_EP
+    # the same flip in the record's custom_data key: metadata.yaml's copy is used
+    bag2 = _bag(tmp_path, run, name="key")
+    f2 = bag2 / "key_0.mcap"
+    raw2 = f2.read_bytes()
+    flip(f2, raw2.rfind(b"scenario:"), 0x01)  # 'scenario' -> 'rcenario' in the closing record
+    code, text = _analyze(caplog, bag2, tmp_path / "r3")
+    assert code == 2 and "custom_data differs" in text
+    code, text = _analyze(caplog, bag2, tmp_path / "r4", "--skip-damaged")
+    assert code == 0 and "metadata.yaml's custom_data is used" in text, text
 
 
 def _drop(msgs, pred):
@@ -141,6 +154,12 @@ def test_episodes_are_delimited_by_index_and_step_count(run, tmp_path, caplog):
                  ("/odom", _odom(m[3], math.nan, 0.0, 0.0), m[2], m[3])
                  for i, m in enumerate(good)], {5: "non-finite pose at step 7"}),
     }
+    # the last odom of episode 4 and the start message of 5 (the last) missing: 5's
+    # stand-in claims its odoms, so its step 0 is not taken for 4's last step
+    ep5 = next(i for i, m in enumerate(good) if m[0] == "/episode" and m[3] == 5 * span)
+    last_of_4 = odoms[5 * n1 - 1]
+    cases["last+start"] = ([m for i, m in enumerate(good) if i not in (last_of_4, ep5)],
+                           {4: "its last", 5: "no start message"})
     for name, (msgs, dropped) in cases.items():
         bag = _bag(tmp_path, run, msgs, name=name)
         eps = read_bag_episodes(bag)
@@ -221,3 +240,14 @@ def test_log_time_order_streamed_by_chunk_or_sorted_whole(tmp_path):
         got = [(t, lt, d) for t, lt, _p, d in open_bag(bag).messages()]
         assert got == want, name
         assert got != [(t, lt, d) for t, d, lt, _p in msgs]  # the order did change
+
+
+def test_a_file_listed_twice_in_metadata_yaml_is_named(run, tmp_path, caplog):
+    bag = _bag(tmp_path, run)
+    meta = bag / "metadata.yaml"
+    text = meta.read_text()
+    assert text.count("- bag_0.mcap") == 1
+    meta.write_text(text.replace("- bag_0.mcap", "- bag_0.mcap\n  - bag_0.mcap"))
+    code, out = _analyze(caplog, bag, tmp_path / "r")
+    assert code == 2 and "relative_file_paths' lists bag_0.mcap more than once" in out, out
+    assert "duplicated" not in out

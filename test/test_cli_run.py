@@ -240,3 +240,18 @@ def test_two_runs_on_one_domain_and_namespace_end_within_start_timeout(tmp_path:
             assert "start_timeout" in open_bag(tmp_path / f"same{seed}").custom_data["gave_up"]
         else:
             assert "gave_up" not in open_bag(tmp_path / f"same{seed}").custom_data
+
+
+def test_run_refuses_an_out_ending_in_dot_bag(tmp_path: Path, caplog) -> None:
+    """rosbags reads any ``*.bag`` path as a ROS 1 bag file: such a bag would be unreadable."""
+    import logging
+
+    from braitenberg_ros.cli import main as cli_main
+
+    bag = tmp_path / "x.bag"
+    with caplog.at_level(logging.ERROR):
+        code = cli_main(["run", str(ROOT / "config" / "fig2a_additive.yaml"), "--episodes", "1",
+                         "--out", str(bag)])
+    assert code == 2 and "'.bag'" in caplog.text and "ROS 1" in caplog.text
+    assert str(bag) in caplog.text
+    assert not bag.exists()

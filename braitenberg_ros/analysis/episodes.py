@@ -120,7 +120,8 @@ def _with_placeholders(
     """Stand-ins for start messages that are missing where the sim-time grid says where.
 
     Between episodes a and b with indices a < m < b and t0_b - t0_a = (b - a) n h, episode m
-    started at t0_a + (m - a) n h; likewise one episode after the last if odoms follow it.
+    started at t0_a + (m - a) n h; likewise one episode after the last if odoms follow it,
+    and one before the first (index > 0) if odoms precede it.
     A stand-in claims its odoms (so its neighbours stay complete) and is never kept.
     """
     span = n * h_ns
@@ -134,6 +135,15 @@ def _with_placeholders(
                     out_list.append(EpisodeStart(m, a.t0_ns + (m - a.index) * span,
                                                  {_PLACEHOLDER: "1"}))
                     out.dropped[m] = "no start message; its odometry is not used"
+    # odoms before the first start message: the episodes before it lost their starts (a
+    # damaged chunk); stand-ins keep those odoms off the first episode's step 0
+    m = valid[0].index - 1 if valid and stamps.size else -1
+    while m >= 0 and int(stamps.min()) < valid[0].t0_ns - (valid[0].index - m - 1) * span:
+        out_list.insert(0, EpisodeStart(m, valid[0].t0_ns - (valid[0].index - m) * span,
+                                        {_PLACEHOLDER: "1"}))
+        out.dropped[m] = "no start message; its odometry is not used"
+        out.missing_indices.insert(0, m)
+        m -= 1
     beyond = stamps if idle is None else stamps[~idle]
     if valid and beyond.size and int(beyond.max()) > valid[-1].t0_ns + span:
         last = valid[-1]
@@ -150,6 +160,29 @@ def _is_start_pose(pose: NDArray[np.float64], start: tuple[float, float, float])
     message states by turns, and the position alone tells a start from an end.
     """
     return bool(pose[0] == start[0] and pose[1] == start[1])
+
+
+def _boundary(cl: list[int], got: list[int], is_start: list[bool], bad: dict[int, str],
+              last: int) -> list[tuple[int, int]]:
+    """Odoms of a stamp claimed by episode ``a``'s last step and episode ``b``'s step 0.
+
+    The odoms at the next episode's initial position are ``b``'s, the others ``a``'s (in
+    either order of receipt); a side with none or several of them is incomplete (named
+    in ``bad``), and the other side keeps its own.
+    """
+    a, b = cl
+    starts = [p for p, ok in zip(got, is_start, strict=True) if ok]
+    ends = [p for p, ok in zip(got, is_start, strict=True) if not ok]
+    if len(got) == 2 and len(starts) != 1:  # not told apart by position: order of receipt
+        starts, ends = got[1:], got[:1]
+    pairs = []
+    for j, mine, what in ((a, ends, f"step {last} (its last)"), (b, starts, "step 0 (its start)")):
+        if len(mine) == 1:
+            pairs.append((j, mine[0]))
+        else:
+            bad.setdefault(j, f"{'no' if not mine else f'{len(mine)} (duplicated)'} odom "
+                           f"for {what}")
+    return pairs
 
 
 def split_episodes(
@@ -187,7 +220,16 @@ def split_episodes(
     out = Split()
     for i in sorted(conflicting or ()):
         out.dropped[i] = "duplicated: start messages that disagree"
-    valid = _ordered_starts(starts, out)
+    eps = sorted(starts, key=lambda e: e.index)
+    valid: list[EpisodeStart] = []
+    for e in eps:
+        if valid and e.t0_ns < valid[-1].t0_ns:
+            out.dropped[e.index] = f"starts before episode {valid[-1].index}"
+        else:
+            valid.append(e)
+    if eps:
+        present = {e.index for e in eps} | set(out.dropped)
+        out.missing_indices = [i for i in range(eps[0].index, eps[-1].index) if i not in present]
     idle = (_idle_after(valid[-1].t0_ns + n * h_ns, stamps, poses) if valid
             else np.zeros(stamps.shape, bool))
     out.idle = int(idle.sum())
@@ -199,28 +241,41 @@ def split_episodes(
     idle_stamps = set(stamps[idle].tolist())
     out.unclaimed = sum(len(v) for s, v in positions.items()
                         if s not in claims and s not in idle_stamps)
-    rows, bad = _assign(valid, claims, positions, poses, initial, h_ns, n)
-    _judge(valid, rows, bad, poses, initial, out)
+    rows = {j: np.full(n + 1, -1, np.int64) for j in range(len(valid))}
+    anywhere = next(iter(initial.values()), _NOWHERE)
+    bad: dict[int, str] = {}
+    for s, cl in claims.items():
+        got = positions.get(s, [])
+        if len(cl) == 2:  # a boundary: the last step of one episode, step 0 of the next
+            # (a stand-in has no initial pose of its own: every episode starts at x0, y0)
+            start = initial.get(valid[cl[1]].index, anywhere)
+            pairs = _boundary(cl, got, [_is_start_pose(poses[p], start) for p in got], bad,
+                              (s - valid[cl[0]].t0_ns) // h_ns)
+        elif len(got) == len(cl):
+            pairs = list(zip(cl, got, strict=True))
+        else:
+            what = "no" if len(got) < len(cl) else f"{len(got)} (duplicated)"
+            for j in cl:
+                bad.setdefault(j, f"{what} odom for step {(s - valid[j].t0_ns) // h_ns}"
+                               if len(cl) == 1 else
+                               f"{len(got)} odom(s) where {len(cl)} are due at t = {s} ns")
+            continue
+        for j, p in pairs:
+            rows[j][(s - valid[j].t0_ns) // h_ns] = p
+    for j, e in enumerate(valid):
+        if e.index in out.dropped or e.values.get(_PLACEHOLDER):
+            continue
+        why = f"incomplete: {bad[j]}" if j in bad else _fault(rows[j], poses, initial.get(
+            e.index, _NOWHERE))
+        if why:
+            out.dropped[e.index] = why
+        else:
+            out.kept.append((e, rows[j]))
     return out
 
 
-def _ordered_starts(starts: list[EpisodeStart], out: Split) -> list[EpisodeStart]:
-    """Return the starts in index order; one starting before an earlier index is left out."""
-    eps = sorted(starts, key=lambda e: e.index)
-    valid: list[EpisodeStart] = []
-    for e in eps:
-        if valid and e.t0_ns < valid[-1].t0_ns:
-            out.dropped[e.index] = f"starts before episode {valid[-1].index}"
-        else:
-            valid.append(e)
-    if eps:
-        present = {e.index for e in eps} | set(out.dropped)
-        out.missing_indices = [i for i in range(eps[0].index, eps[-1].index) if i not in present]
-    return valid
-
-
 def _claims(valid: list[EpisodeStart], h_ns: int, n: int, out: Split) -> dict[int, list[int]]:
-    """Map each stamp to the episodes (positions in ``valid``) whose grid holds it."""
+    """Stamp -> positions in ``valid`` (in index order) of the episodes whose grid holds it."""
     claims: dict[int, list[int]] = {}
     for j, e in enumerate(valid):
         end = e.t0_ns + n * h_ns
@@ -235,63 +290,14 @@ def _claims(valid: list[EpisodeStart], h_ns: int, n: int, out: Split) -> dict[in
     return claims
 
 
-def _pairs_at(s: int, cl: list[int], got: list[int], valid: list[EpisodeStart],
-              poses: NDArray[np.float64], initial: dict[int, tuple[float, float, float]],
-              h_ns: int, bad: dict[int, str]) -> list[tuple[int, int]]:
-    """Hand the odoms ``got`` at stamp ``s`` to the episodes ``cl`` claiming it (module doc)."""
-    def start_of(j: int) -> tuple[float, float, float]:
-        return initial.get(valid[j].index, _NOWHERE)
-
-    if len(got) == len(cl) == 2 and not _is_start_pose(poses[got[1]], start_of(cl[1])) \
-            and _is_start_pose(poses[got[0]], start_of(cl[1])):
-        return [(cl[0], got[1]), (cl[1], got[0])]  # received in the other order
-    if len(got) == len(cl):
-        return list(zip(cl, got, strict=True))
-    if len(cl) == 2 and len(got) == 1:
-        a, b = cl
-        if _is_start_pose(poses[got[0]], start_of(b)):
-            bad.setdefault(a, f"no odom for step {(s - valid[a].t0_ns) // h_ns} (its last)")
-            return [(b, got[0])]
-        bad.setdefault(b, "no odom for step 0 (its start)")
-        return [(a, got[0])]
-    what = "no" if len(got) < len(cl) else f"{len(got)} (duplicated)"
-    for j in cl:
-        bad.setdefault(j, f"{what} odom for step {(s - valid[j].t0_ns) // h_ns}"
-                       if len(cl) == 1 else
-                       f"{len(got)} odom(s) where {len(cl)} are due at t = {s} ns")
-    return []
-
-
-def _assign(valid: list[EpisodeStart], claims: dict[int, list[int]],
-            positions: dict[int, list[int]], poses: NDArray[np.float64],
-            initial: dict[int, tuple[float, float, float]], h_ns: int, n: int
-            ) -> tuple[dict[int, NDArray[np.int64]], dict[int, str]]:
-    """Return the rows of each episode's n + 1 odoms (-1: none) and why one is incomplete."""
-    rows = {j: np.full(n + 1, -1, np.int64) for j in range(len(valid))}
-    bad: dict[int, str] = {}
-    for s, cl in claims.items():
-        for j, p in _pairs_at(s, cl, positions.get(s, []), valid, poses, initial, h_ns, bad):
-            rows[j][(s - valid[j].t0_ns) // h_ns] = p
-    return rows, bad
-
-
-def _judge(valid: list[EpisodeStart], rows: dict[int, NDArray[np.int64]], bad: dict[int, str],
-           poses: NDArray[np.float64], initial: dict[int, tuple[float, float, float]],
-           out: Split) -> None:
-    """Keep the complete, finite episodes that start at their initial pose; name the rest."""
-    for j, e in enumerate(valid):
-        if e.index in out.dropped or e.values.get(_PLACEHOLDER):
-            continue
-        if j in bad:
-            out.dropped[e.index] = f"incomplete: {bad[j]}"
-            continue
-        r = rows[j]
-        if (r < 0).any():
-            out.dropped[e.index] = "incomplete odometry"
-        elif not np.isfinite(poses[r]).all():
-            k = int(np.nonzero(~np.isfinite(poses[r]).all(axis=1))[0][0])
-            out.dropped[e.index] = f"non-finite pose at step {k}"
-        elif not _is_start_pose(poses[r[0]], initial.get(e.index, _NOWHERE)):
-            out.dropped[e.index] = "its first odom is not the initial pose"
-        else:
-            out.kept.append((e, r))
+def _fault(r: NDArray[np.int64], poses: NDArray[np.float64],
+           start: tuple[float, float, float]) -> str:
+    """Why an episode whose odoms are rows ``r`` of ``poses`` is not kept ("" if it is)."""
+    if (r < 0).any():
+        return "incomplete odometry"
+    if not np.isfinite(poses[r]).all():
+        k = int(np.nonzero(~np.isfinite(poses[r]).all(axis=1))[0][0])
+        return f"non-finite pose at step {k}"
+    if not _is_start_pose(poses[r[0]], start):
+        return "its first odom is not the initial pose"
+    return ""

@@ -92,6 +92,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         limit = DEFAULT_START_TIMEOUT if args.start_timeout is None else args.start_timeout
         scenario = scenario.replace(start_timeout=limit)
     out = Path(args.out)
+    if out.suffix == ".bag":  # rosbags' AnyReader reads any '*.bag' path as a ROS 1 bag
+        raise CLIError(f"--out {out}: a bag directory ending in '.bag' is read as a ROS 1 bag "
+                       "file by rosbags (and fails); choose a name without the '.bag' suffix")
     if args.follow_clock and args.domain_id is None:
         raise CLIError("--follow-clock needs --domain-id: the time source to follow is on a "
                        "domain you choose (a run's own reserved domain has none)")
