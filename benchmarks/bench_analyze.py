@@ -43,8 +43,14 @@ def write_bag(path: Path, scn, paths: np.ndarray, sensors: bool) -> int:
     with BagWriter(path, custom_data={"scenario": scn.to_yaml()}) as w:
         ho = w.add_topic("/odom", "nav_msgs/msg/Odometry")
         he = w.add_topic("/episode", "diagnostic_msgs/msg/DiagnosticArray")
-        hs = [w.add_topic(t, "sensor_msgs/msg/Illuminance") for t in
-              ("/sensors/right", "/sensors/left")] if sensors else []
+        hs = (
+            [
+                w.add_topic(t, "sensor_msgs/msg/Illuminance")
+                for t in ("/sensors/right", "/sensors/left")
+            ]
+            if sensors
+            else []
+        )
         h_ns, t0 = round(scn.step * _NS), 0
         for i, p in enumerate(paths):
             w.write(he, _episode(i, t0, scn), t0, t0)
@@ -93,8 +99,10 @@ def main() -> int:
     print(f"mcap iterate all {count} raw messages: {t_iter:.2f} s ({count / t_iter:,.0f} msg/s)")
     print(f"load_bag_ensemble ({ens.stats.n} episodes): {t_load:.2f} s; max |path error| {err:.1e}")
     print(f"write_report (no plots): {t_report:.2f} s")
-    print(f"speed ratio load/iterate = {t_iter / t_load:.2f} (target >= 0.33); "
-          f"analyze incl. report = {t_iter / (t_load + t_report):.2f}")
+    print(
+        f"speed ratio load/iterate = {t_iter / t_load:.2f} (target >= 0.33); "
+        f"analyze incl. report = {t_iter / (t_load + t_report):.2f}"
+    )
     return 0 if t_iter / t_load >= 1 / 3 else 1
 
 

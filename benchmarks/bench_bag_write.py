@@ -96,16 +96,23 @@ def main(argv: list[str] | None = None) -> int:
 
     data = payloads(64)
     size = sum(map(len, data)) / len(data)
-    print(f"{args.n} Odometry messages of ~{size:.0f} B, compression={args.compression}, "
-          f"chunk_size={args.chunk_size}, best of {args.repeat}")
+    print(
+        f"{args.n} Odometry messages of ~{size:.0f} B, compression={args.compression}, "
+        f"chunk_size={args.chunk_size}, best of {args.repeat}"
+    )
     best = {"raw mcap Writer": float("inf"), "BagWriter": float("inf")}
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(args.repeat):
             for name, fn in (("raw mcap Writer", bench_raw), ("BagWriter", bench_bag)):
                 gc.collect()
                 target = Path(tmp) / f"{name.split()[0]}_{r}"
-                dt = fn(target if name == "BagWriter" else target.with_suffix(".mcap"),
-                        data, args.n, args.compression, args.chunk_size)
+                dt = fn(
+                    target if name == "BagWriter" else target.with_suffix(".mcap"),
+                    data,
+                    args.n,
+                    args.compression,
+                    args.chunk_size,
+                )
                 best[name] = min(best[name], dt)
     for name, dt in best.items():
         rate = args.n / dt

@@ -145,8 +145,10 @@ def _cpu() -> float:
     return time.process_time() + c.ru_utime + c.ru_stime
 
 
-def rounds(runs: dict[str, Callable[[], float]], repeat: int,
-           ) -> tuple[dict[str, float], dict[str, float]]:
+def rounds(
+    runs: dict[str, Callable[[], float]],
+    repeat: int,
+) -> tuple[dict[str, float], dict[str, float]]:
     """Median wall and CPU seconds of each run over ``repeat`` interleaved rounds.
 
     A B C A B C ...; wall is what each run reports (the baseline times its loop only),
@@ -161,8 +163,10 @@ def rounds(runs: dict[str, Callable[[], float]], repeat: int,
             cpu[k].append(_cpu() - c0)
             print(".", end="", flush=True, file=sys.stderr)
     print(file=sys.stderr)
-    return ({k: statistics.median(v) for k, v in wall.items()},
-            {k: statistics.median(v) for k, v in cpu.items()})
+    return (
+        {k: statistics.median(v) for k, v in wall.items()},
+        {k: statistics.median(v) for k, v in cpu.items()},
+    )
 
 
 def million() -> None:
@@ -175,35 +179,46 @@ def million() -> None:
     print(json.dumps({"seconds": dt, "peak_rss_mb": self_kb / 1024}))
 
 
-def report(t: dict[str, float], c: dict[str, float], ps: int, cores: int,
-           models: list[str]) -> None:
+def report(
+    t: dict[str, float], c: dict[str, float], ps: int, cores: int, models: list[str]
+) -> None:
     """Print the rates and the ratios of one run (wall; CPU-ns per path-step beside)."""
     rate = {k: ps / v / 1e6 for k, v in t.items()}  # M path-steps/s, wall
     cns = {k: 1e9 * v / ps for k, v in c.items()}  # CPU-ns per path-step, all threads
     l1, lc = rate["limit 1"], rate[f"limit {cores}"]
-    print(f"limit (the kernels' draws only): {l1:7.1f} M path-steps/s on 1 core "
-          f"({1e3 / l1:5.2f} ns per path-step, {cns['limit 1']:5.2f} CPU-ns), {lc:7.1f} on "
-          f"{cores} cores ({lc / l1:4.2f}x 1 core, {cns[f'limit {cores}']:5.2f} CPU-ns)")
-    print(f"compiled per-path draws (fill_chunk): {rate['fill_chunk']:7.1f} M path-steps/s "
-          f"({cns['fill_chunk']:5.2f} CPU-ns); numpy standard_normal: "
-          f"{rate['numpy normals']:7.1f} ({cns['numpy normals']:5.2f} CPU-ns), on 1 core")
+    print(
+        f"limit (the kernels' draws only): {l1:7.1f} M path-steps/s on 1 core "
+        f"({1e3 / l1:5.2f} ns per path-step, {cns['limit 1']:5.2f} CPU-ns), {lc:7.1f} on "
+        f"{cores} cores ({lc / l1:4.2f}x 1 core, {cns[f'limit {cores}']:5.2f} CPU-ns)"
+    )
+    print(
+        f"compiled per-path draws (fill_chunk): {rate['fill_chunk']:7.1f} M path-steps/s "
+        f"({cns['fill_chunk']:5.2f} CPU-ns); numpy standard_normal: "
+        f"{rate['numpy normals']:7.1f} ({cns['numpy normals']:5.2f} CPU-ns), on 1 core"
+    )
     for model in models:
         b = rate[f"{model} baseline"]
-        print(f"{model:6s} plain numpy baseline   {b:7.1f} M path-steps/s "
-              f"({cns[f'{model} baseline']:5.2f} CPU-ns)")
+        print(
+            f"{model:6s} plain numpy baseline   {b:7.1f} M path-steps/s "
+            f"({cns[f'{model} baseline']:5.2f} CPU-ns)"
+        )
         for backend in ("numpy", "numba"):
             if f"{model} {backend} 1" not in rate:
                 continue
             k1, kc = f"{model} {backend} 1", f"{model} {backend} {cores}"
             r1, rc = rate[k1], rate[kc]
-            print(f"{model:6s} engine {backend:5s} 1 worker  {r1:7.1f} M path-steps/s "
-                  f"({1e3 / r1:5.2f} ns per path-step, {r1 / l1:4.0%} of the limit, "
-                  f"{r1 / b:5.2f}x baseline); {cns[k1]:5.2f} CPU-ns "
-                  f"({cns['limit 1'] / cns[k1]:4.0%} of the limit's)")
-            print(f"{model:6s} engine {backend:5s} {cores} workers {rc:7.1f} M path-steps/s "
-                  f"({rc / lc:4.0%} of the limit on {cores} cores, {rc / b:5.2f}x baseline); "
-                  f"1 -> {cores} workers {rc / r1:4.2f}x (the limit: {lc / l1:4.2f}x); "
-                  f"{cns[kc]:5.2f} CPU-ns")
+            print(
+                f"{model:6s} engine {backend:5s} 1 worker  {r1:7.1f} M path-steps/s "
+                f"({1e3 / r1:5.2f} ns per path-step, {r1 / l1:4.0%} of the limit, "
+                f"{r1 / b:5.2f}x baseline); {cns[k1]:5.2f} CPU-ns "
+                f"({cns['limit 1'] / cns[k1]:4.0%} of the limit's)"
+            )
+            print(
+                f"{model:6s} engine {backend:5s} {cores} workers {rc:7.1f} M path-steps/s "
+                f"({rc / lc:4.0%} of the limit on {cores} cores, {rc / b:5.2f}x baseline); "
+                f"1 -> {cores} workers {rc / r1:4.2f}x (the limit: {lc / l1:4.2f}x); "
+                f"{cns[kc]:5.2f} CPU-ns"
+            )
 
 
 def main() -> None:
@@ -213,8 +228,11 @@ def main() -> None:
     ap.add_argument("--paths", type=int, default=15000)
     ap.add_argument("--repeat", type=int, default=3, help="interleaved rounds (median)")
     ap.add_argument("--million", action="store_true", help="also measure peak RSS of 1e6 paths")
-    ap.add_argument("--skip-numpy-engine", action="store_true",
-                    help="do not time the (slow) numpy backend of the engine")
+    ap.add_argument(
+        "--skip-numpy-engine",
+        action="store_true",
+        help="do not time the (slow) numpy backend of the engine",
+    )
     ap.add_argument("--models", default="sde,sensor", help="comma-separated")
     ap.add_argument("--child-million", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -228,9 +246,11 @@ def main() -> None:
     models = args.models.split(",")
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     cores = cores or 1
-    print(f"scenario {SCENARIO.name}: {n} paths x {steps} steps = {ps:.3g} path-steps; "
-          f"{cores} cores; median of {args.repeat} interleaved rounds; load average "
-          f"{os.getloadavg()[0]:.2f}")
+    print(
+        f"scenario {SCENARIO.name}: {n} paths x {steps} steps = {ps:.3g} path-steps; "
+        f"{cores} cores; median of {args.repeat} interleaved rounds; load average "
+        f"{os.getloadavg()[0]:.2f}"
+    )
     simulate_ensemble(scenario, 4, "sde", workers=1, backend="numba")  # compile / load cache
     _draw_only(BatchStreams(0, 0, 8).states(0, 8).copy(), 2)
     runs: dict[str, Callable[[], float]] = {
@@ -245,18 +265,25 @@ def main() -> None:
             if backend == "numpy" and args.skip_numpy_engine:
                 continue
             for w in sorted({1, cores}):
-                runs[f"{model} {backend} {w}"] = (
-                    lambda m=model, b=backend, w=w: engine_seconds(scenario, n, m, w, b))
+                runs[f"{model} {backend} {w}"] = lambda m=model, b=backend, w=w: engine_seconds(
+                    scenario, n, m, w, b
+                )
     t, c = rounds(runs, args.repeat)
     report(t, c, ps, cores, models)
     print(f"load average at the end {os.getloadavg()[0]:.2f}")
     if args.million:
-        out = subprocess.run([sys.executable, __file__, "--child-million"], capture_output=True,
-                             text=True, check=True)
+        out = subprocess.run(
+            [sys.executable, __file__, "--child-million"],
+            capture_output=True,
+            text=True,
+            check=True,
+        )
         r = json.loads(out.stdout)
-        print(f"1e6 paths (sde, numba, record_every=10, all cores): {r['seconds']:.1f} s "
-              f"({1e6 * steps / r['seconds'] / 1e6:.1f} M path-steps/s), peak RSS "
-              f"{r['peak_rss_mb']:.0f} MB (one process; the workers are threads)")
+        print(
+            f"1e6 paths (sde, numba, record_every=10, all cores): {r['seconds']:.1f} s "
+            f"({1e6 * steps / r['seconds'] / 1e6:.1f} M path-steps/s), peak RSS "
+            f"{r['peak_rss_mb']:.0f} MB (one process; the workers are threads)"
+        )
 
 
 if __name__ == "__main__":

@@ -124,8 +124,9 @@ def raw_pingpong(executor: str, n: int, domain: int, two_processes: bool = False
     try:
         if two_processes:
             env = dict(os.environ, ROS_DOMAIN_ID=str(domain), BRAITENBERG_EXECUTOR=executor)
-            proc = subprocess.Popen([sys.executable, __file__, "--pong"], env=env,
-                                    start_new_session=True)
+            proc = subprocess.Popen(
+                [sys.executable, __file__, "--pong"], env=env, start_new_session=True
+            )
         else:
             nodes.append(Pong(ctx))
         for node in nodes:
@@ -161,8 +162,14 @@ def raw_pingpong(executor: str, n: int, domain: int, two_processes: bool = False
 def nodes_one_process(executor: str, steps: int, domain: int, tf: bool = True) -> float:
     scn = load_scenario(SCENARIO, {"duration": 10.0})
     episodes = max(1, steps // scn.n_steps)
-    res = run(scn, episodes, executor=executor, domain_id=domain, timeout=120,
-              simulator_params={"publish_tf": tf})
+    res = run(
+        scn,
+        episodes,
+        executor=executor,
+        domain_id=domain,
+        timeout=120,
+        simulator_params={"publish_tf": tf},
+    )
     return res.steps_per_second
 
 
@@ -171,19 +178,32 @@ def nodes_two_processes(executor: str, steps: int, domain: int, tf: bool = True)
     scn = load_scenario(SCENARIO, {"duration": 10.0})
     episodes = max(2, steps // scn.n_steps + 1)
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), BRAITENBERG_EXECUTOR=executor)
-    args = ["--ros-args", "--params-file", str(SCENARIO), "-p", "duration:=10.0",
-            "-p", f"episodes:={episodes}", "-p", f"publish_tf:={str(tf).lower()}",
-            "--log-level", "warn"]
+    args = [
+        "--ros-args",
+        "--params-file",
+        str(SCENARIO),
+        "-p",
+        "duration:=10.0",
+        "-p",
+        f"episodes:={episodes}",
+        "-p",
+        f"publish_tf:={str(tf).lower()}",
+        "--log-level",
+        "warn",
+    ]
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain)
     ex = make_executor("single", ctx)
     probe = Node("probe", context=ctx)
     starts: list[float] = []
-    probe.create_subscription(DiagnosticArray, "episode",
-                              lambda m: starts.append(time.perf_counter()), EPISODE_QOS)
+    probe.create_subscription(
+        DiagnosticArray, "episode", lambda m: starts.append(time.perf_counter()), EPISODE_QOS
+    )
     ex.add_node(probe)
-    procs = [subprocess.Popen([str(EXE / name), *args], env=env, start_new_session=True)
-             for name in ("controller", "simulator")]
+    procs = [
+        subprocess.Popen([str(EXE / name), *args], env=env, start_new_session=True)
+        for name in ("controller", "simulator")
+    ]
     try:
         deadline = time.monotonic() + 60
         while len(starts) < episodes and time.monotonic() < deadline:
@@ -227,11 +247,16 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=5000, help="steps / round trips per trial")
     ap.add_argument("--no-processes", action="store_true", help="skip the two-process trials")
-    ap.add_argument("--process-executors", default="single,events",
-                    help="executors for the two-process trials")
+    ap.add_argument(
+        "--process-executors", default="single,events", help="executors for the two-process trials"
+    )
     ap.add_argument("--one-process-executors", default="events,single")
-    ap.add_argument("--tf", choices=("on", "off", "both"), default="on",
-                    help="simulator publish_tf (both: each trial with and without /tf)")
+    ap.add_argument(
+        "--tf",
+        choices=("on", "off", "both"),
+        default="on",
+        help="simulator publish_tf (both: each trial with and without /tf)",
+    )
     ap.add_argument("--pong", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.pong:

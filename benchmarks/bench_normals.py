@@ -78,10 +78,12 @@ def main() -> None:
             gen.standard_normal(out=buf)
 
     words = streams.BatchStreams(2**63 - 25, 0, n).states(0, n)
-    runs = {"numpy raw": numpy_raw,
-            "numpy streams": lambda: slow.fill_chunk(0, n, raw, k),
-            "compiled": lambda: fast.fill_chunk(0, n, raw, k),
-            "kernels' draws": lambda: _lock_step(words, k)}
+    runs = {
+        "numpy raw": numpy_raw,
+        "numpy streams": lambda: slow.fill_chunk(0, n, raw, k),
+        "compiled": lambda: fast.fill_chunk(0, n, raw, k),
+        "kernels' draws": lambda: _lock_step(words, k),
+    }
     times: dict[str, list[float]] = {name: [] for name in runs}
     load0 = os.getloadavg()[0]
     for f in runs.values():
@@ -91,13 +93,17 @@ def main() -> None:
             t0 = time.perf_counter()
             f()
             times[name].append((time.perf_counter() - t0) * 1e9 / (2 * n * k))
-    print(f"{n} paths x {k} steps x 2 normals per call; median of {args.repeat} interleaved "
-          f"rounds; load average at the start {load0:.2f}")
+    print(
+        f"{n} paths x {k} steps x 2 normals per call; median of {args.repeat} interleaved "
+        f"rounds; load average at the start {load0:.2f}"
+    )
     ref = statistics.median(times["kernels' draws"])
     for name, v in times.items():
         med = statistics.median(v)
-        print(f"{name:14s} {med:6.2f} ns/normal (min {min(v):5.2f}), "
-              f"{med / ref:4.2f}x the kernels' draws")
+        print(
+            f"{name:14s} {med:6.2f} ns/normal (min {min(v):5.2f}), "
+            f"{med / ref:4.2f}x the kernels' draws"
+        )
     print(f"load average at the end {os.getloadavg()[0]:.2f}")
 
 

@@ -34,8 +34,10 @@ REPO = Path(__file__).resolve().parents[1]
 
 def trial(executor: str, seconds: float, rate: float, domain: int) -> dict[str, float]:
     h = 1.0 / rate
-    scn = load_scenario(REPO / "config" / "fig2a_additive.yaml",
-                        {"step": h, "duration": round(10 * seconds / h) * h})
+    scn = load_scenario(
+        REPO / "config" / "fig2a_additive.yaml",
+        {"step": h, "duration": round(10 * seconds / h) * h},
+    )
     ov = scenario_overrides(scn, mode="realtime")
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain)
@@ -51,9 +53,15 @@ def trial(executor: str, seconds: float, rate: float, domain: int) -> dict[str, 
             ex.spin_once(timeout_sec=0.1)
         cpu = (time.process_time() - c0) / (time.perf_counter() - t0)
         p = np.asarray(sim.tick_periods)
-        return {"rate": 1.0 / p.mean(), "std_ms": 1e3 * p.std(), "max_ms": 1e3 * p.max(),
-                "p99_ms": 1e3 * np.percentile(p, 99), "n": p.size, "cpu": cpu,
-                "watchdog_stops": sim.watchdog_stops}
+        return {
+            "rate": 1.0 / p.mean(),
+            "std_ms": 1e3 * p.std(),
+            "max_ms": 1e3 * p.max(),
+            "p99_ms": 1e3 * np.percentile(p, 99),
+            "n": p.size,
+            "cpu": cpu,
+            "watchdog_stops": sim.watchdog_stops,
+        }
     finally:
         for n in (sim, ctrl):
             ex.remove_node(n)
@@ -69,12 +77,16 @@ def main() -> None:
     a = ap.parse_args()
     domain = 215 + os.getpid() % 18
     print(f"realtime benchmark: target {a.rate:g} Hz for {a.seconds:g} s")
-    print(f"{'executor':<10}{'rate Hz':>9}{'std ms':>8}{'p99 ms':>8}{'max ms':>8}"
-          f"{'ticks':>7}{'cpu':>6}{'stops':>6}")
+    print(
+        f"{'executor':<10}{'rate Hz':>9}{'std ms':>8}{'p99 ms':>8}{'max ms':>8}"
+        f"{'ticks':>7}{'cpu':>6}{'stops':>6}"
+    )
     for executor in ("events", "single"):
         r = trial(executor, a.seconds, a.rate, domain)
-        print(f"{executor:<10}{r['rate']:>9.2f}{r['std_ms']:>8.3f}{r['p99_ms']:>8.3f}"
-              f"{r['max_ms']:>8.3f}{r['n']:>7d}{r['cpu']:>6.0%}{r['watchdog_stops']:>6d}")
+        print(
+            f"{executor:<10}{r['rate']:>9.2f}{r['std_ms']:>8.3f}{r['p99_ms']:>8.3f}"
+            f"{r['max_ms']:>8.3f}{r['n']:>7d}{r['cpu']:>6.0%}{r['watchdog_stops']:>6d}"
+        )
 
 
 if __name__ == "__main__":

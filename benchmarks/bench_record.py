@@ -34,14 +34,20 @@ def _looped(record):  # type: ignore[no-untyped-def]
     def loop(reps, x, y, th, c, s, ref, acc, kept):  # type: ignore[no-untyped-def]
         for r in range(reps):
             record(r % ref.shape[0], x, y, th, c, s, ref, acc, kept, True)
+
     return loop
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--paths", type=int, default=1875,
-                    help="paths per chunk (Fig. 3: 1 875, a batch in one chunk)")
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument(
+        "--paths",
+        type=int,
+        default=1875,
+        help="paths per chunk (Fig. 3: 1 875, a batch in one chunk)",
+    )
     ap.add_argument("--repeat", type=int, default=7)
     args = ap.parse_args()
     py = kernels._v_record.py_func
@@ -56,8 +62,16 @@ def main() -> None:
     loops = {k: _looped(f) for k, f in variants.items()}
 
     def fresh():  # type: ignore[no-untyped-def]
-        return (x, y, th, c, s, np.zeros((rows, 3)), np.zeros((rows, kernels.ACC_WIDTH)),
-                np.empty((0, rows, 3)))
+        return (
+            x,
+            y,
+            th,
+            c,
+            s,
+            np.zeros((rows, 3)),
+            np.zeros((rows, kernels.ACC_WIDTH)),
+            np.empty((0, rows, 3)),
+        )
 
     for loop in loops.values():
         loop(10, *fresh())  # compile
@@ -71,8 +85,10 @@ def main() -> None:
     base = statistics.median(times["serial (fastmath=False)"])
     for k, v in times.items():
         m = statistics.median(v)
-        print(f"{k:28s} {1e9 * m / (reps * n):6.2f} ns per path and record  "
-              f"({base / m:.2f}x the serial one)")
+        print(
+            f"{k:28s} {1e9 * m / (reps * n):6.2f} ns per path and record  "
+            f"({base / m:.2f}x the serial one)"
+        )
 
 
 if __name__ == "__main__":

@@ -29,9 +29,17 @@ from braitenberg_ros.nodes.runner import run  # noqa: E402
 
 def published(n_ep: int, n: int) -> dict[str, int]:
     s = n_ep * n
-    return {"/sensors/left": s, "/sensors/right": s, "/cmd_vel": s, "/cmd_vel_stamped": s,
-            "/odom": s + n_ep, "/clock": s + n_ep, "/episode": n_ep, "/episode_end": n_ep,
-            "/scenario": 1}
+    return {
+        "/sensors/left": s,
+        "/sensors/right": s,
+        "/cmd_vel": s,
+        "/cmd_vel_stamped": s,
+        "/odom": s + n_ep,
+        "/clock": s + n_ep,
+        "/episode": n_ep,
+        "/episode_end": n_ep,
+        "/scenario": 1,
+    }
 
 
 def once(scn, episodes: int, executor: str, bag: Path | None, domain: int):
@@ -60,8 +68,10 @@ def main() -> int:
     ap.add_argument("--episodes", type=int, default=20)
     ap.add_argument("--duration", type=float, default=10.0)
     a = ap.parse_args()
-    scn = load_scenario(Path(__file__).resolve().parents[1] / "config" / "fig2a_additive.yaml",
-                        {"duration": a.duration})
+    scn = load_scenario(
+        Path(__file__).resolve().parents[1] / "config" / "fig2a_additive.yaml",
+        {"duration": a.duration},
+    )
     domain = 100 + os.getpid() % 2
     ok = True
     with tempfile.TemporaryDirectory() as tmp:
@@ -72,11 +82,13 @@ def main() -> int:
             meta = open_bag(Path(tmp) / f"bag_{ex}").message_counts
             lost = {k: want[k] - counts.get(k, 0) for k in want if counts.get(k, 0) != want[k]}
             ok &= not lost and meta == counts
-            print(f"{ex:6s}: {bare.steps_per_second:7.0f} steps/s bare, "
-                  f"{rec.steps_per_second:7.0f} with recorder "
-                  f"(ratio {rec.steps_per_second / bare.steps_per_second:.2f}); "
-                  f"{sum(counts.values())} messages, lost {lost or 0}, metadata agrees "
-                  f"{meta == counts}, timeouts {rec.lockstep_timeouts}")
+            print(
+                f"{ex:6s}: {bare.steps_per_second:7.0f} steps/s bare, "
+                f"{rec.steps_per_second:7.0f} with recorder "
+                f"(ratio {rec.steps_per_second / bare.steps_per_second:.2f}); "
+                f"{sum(counts.values())} messages, lost {lost or 0}, metadata agrees "
+                f"{meta == counts}, timeouts {rec.lockstep_timeouts}"
+            )
     return 0 if ok else 1
 
 

@@ -51,8 +51,13 @@ log = logging.getLogger("bench_sweep")
 
 
 def _spec(paths: int, points: int, record_every: int = 1):
-    doc = {"scenario": str(SCENARIO), "paths": paths, "seed": 1, "record_every": record_every,
-           "grid": {"noise.sigma0": [float(v) for v in np.linspace(0.05, 0.2, points)]}}
+    doc = {
+        "scenario": str(SCENARIO),
+        "paths": paths,
+        "seed": 1,
+        "record_every": record_every,
+        "grid": {"noise.sigma0": [float(v) for v in np.linspace(0.05, 0.2, points)]},
+    }
     return parse_sweep(doc, "bench-sweep", ROOT)
 
 
@@ -78,8 +83,14 @@ def sequential(spec, report: bool) -> float:
     with tempfile.TemporaryDirectory() as tmp:
         for i, point in enumerate(spec.points):
             plan = plan_point(spec, point)
-            res = simulate_ensemble(plan.scenario, spec.paths, spec.model, plan.seed, workers=2,
-                                    keep_paths=min(spec.keep_paths, spec.paths))
+            res = simulate_ensemble(
+                plan.scenario,
+                spec.paths,
+                spec.model,
+                plan.seed,
+                workers=2,
+                keep_paths=min(spec.keep_paths, spec.paths),
+            )
             if report:
                 write_report(res, Path(tmp) / str(i), plots=False)
     return time.perf_counter() - t0
@@ -116,13 +127,28 @@ def swept_paths_only(spec, client, outcomes: bool = True) -> float:
     roots = []
     for rank, point in enumerate(spec.points):
         plan = plan_point(spec, point)
-        level = [client.submit(simulate_block, plan.scenario, spec.model, plan.seed, a, b,
-                               plan.grid, plan.outcomes if outcomes else Outcomes(), keep,
-                               backend, priority=-rank,
-                               pure=False) for a, b in block_bounds(spec.paths, block)]
+        level = [
+            client.submit(
+                simulate_block,
+                plan.scenario,
+                spec.model,
+                plan.seed,
+                a,
+                b,
+                plan.grid,
+                plan.outcomes if outcomes else Outcomes(),
+                keep,
+                backend,
+                priority=-rank,
+                pure=False,
+            )
+            for a, b in block_bounds(spec.paths, block)
+        ]
         while len(level) > 1:
-            nxt = [client.submit(_merge, level[i], level[i + 1], priority=-rank, pure=False)
-                   for i in range(0, len(level) - 1, 2)]
+            nxt = [
+                client.submit(_merge, level[i], level[i + 1], priority=-rank, pure=False)
+                for i in range(0, len(level) - 1, 2)
+            ]
             level = nxt + ([level[-1]] if len(level) % 2 else [])
         roots.append(level[0])
     from distributed import as_completed
@@ -140,8 +166,15 @@ def _baseline(args: argparse.Namespace, report: bool) -> float:
     workers that compile their kernels per point), and the measurements alternate with the
     Dask ones; the child's start-up (imports, kernels) is not timed.
     """
-    cmd = [sys.executable, __file__, "--baseline", "--paths", str(args.paths),
-           "--points", str(args.points)] + (["--report"] if report else [])
+    cmd = [
+        sys.executable,
+        __file__,
+        "--baseline",
+        "--paths",
+        str(args.paths),
+        "--points",
+        str(args.points),
+    ] + (["--report"] if report else [])
     done = subprocess.run(cmd, check=True, capture_output=True, text=True)
     return float(json.loads(done.stdout.strip().splitlines()[-1])["seconds"])
 
@@ -155,10 +188,15 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--paths", type=int, default=15000)
     ap.add_argument("--points", type=int, default=16)
-    ap.add_argument("--rounds", type=int, default=3,
-                    help="alternations of the sequential run and the Dask run (medians)")
-    ap.add_argument("--big", type=int, default=10_000_000,
-                    help="paths of the memory point (0: skip it)")
+    ap.add_argument(
+        "--rounds",
+        type=int,
+        default=3,
+        help="alternations of the sequential run and the Dask run (medians)",
+    )
+    ap.add_argument(
+        "--big", type=int, default=10_000_000, help="paths of the memory point (0: skip it)"
+    )
     ap.add_argument("--quick", action="store_true", help="small sizes: check the script works")
     ap.add_argument("--json", type=Path, help="also write the figures here")
     ap.add_argument("--baseline", action="store_true", help=argparse.SUPPRESS)
@@ -177,8 +215,9 @@ def main() -> None:
     from distributed import Client, LocalCluster
 
     def cluster(n: int) -> tuple[LocalCluster, Client]:
-        c = LocalCluster(n_workers=n, threads_per_worker=1, dashboard_address=":0",
-                         silence_logs=logging.ERROR)
+        c = LocalCluster(
+            n_workers=n, threads_per_worker=1, dashboard_address=":0", silence_logs=logging.ERROR
+        )
         cl = Client(c)
         swept(warm, cl)  # numba kernels loaded in every worker
         return c, cl
@@ -191,8 +230,12 @@ def main() -> None:
             seq.append(_baseline(args, report=False))
             q2.append(swept_paths_only(spec, cl2, outcomes=False))
             p2.append(swept_paths_only(spec, cl2))
-            log.info("round: sequential %.2f s, Dask same work %.2f s, with outcomes %.2f s",
-                     seq[-1], q2[-1], p2[-1])
+            log.info(
+                "round: sequential %.2f s, Dask same work %.2f s, with outcomes %.2f s",
+                seq[-1],
+                q2[-1],
+                p2[-1],
+            )
         t_seq_rep = _baseline(args, report=True)
         t2 = swept(spec, cl2)
         if args.big:

@@ -63,8 +63,13 @@ def main() -> int:
     ap.add_argument("--splits", type=int, default=400)
     ap.add_argument("--seed", type=int, default=31)
     ap.add_argument("--duration", type=float, default=None)
-    ap.add_argument("--every", type=int, nargs="*", default=[1, 5, 20],
-                    help="test every k-th step (1: the report's grid)")
+    ap.add_argument(
+        "--every",
+        type=int,
+        nargs="*",
+        default=[1, 5, 20],
+        help="test every k-th step (1: the report's grid)",
+    )
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args()
     scn = load_scenario(ROOT / "config" / f"{args.scenario}.yaml")
@@ -73,9 +78,11 @@ def main() -> int:
     t0 = time.perf_counter()
     ens = simulate_ensemble(scn, args.paths, args.model, seed=args.seed, keep_paths=args.paths)
     traj = np.ascontiguousarray(ens.paths.transpose(1, 2, 0))  # (T, 3, n)
-    print(f"{args.scenario} {args.model}: {args.paths} paths, seed {args.seed}, "
-          f"{args.splits} half-splits, load average {os.getloadavg()[0]:.1f} "
-          f"(simulated in {time.perf_counter() - t0:.0f} s)")
+    print(
+        f"{args.scenario} {args.model}: {args.paths} paths, seed {args.seed}, "
+        f"{args.splits} half-splits, load average {os.getloadavg()[0]:.1f} "
+        f"(simulated in {time.perf_counter() - t0:.0f} s)"
+    )
     first = max(10 * scn.step, 0.1)
     out = []
     for every in args.every:
@@ -91,28 +98,43 @@ def main() -> int:
             zf = family_z(k, 9)
             if rel > 0:  # the reports' z: entries counted by band_z (halves: SE x 2)
                 st = ens.stats
-                ratio = np.stack([rel * np.abs(st.cov[rows, a, b]) / (2.0 * st.cov_se[rows, a, b])
-                                  for a, b in PAIRS], axis=1)
+                ratio = np.stack(
+                    [
+                        rel * np.abs(st.cov[rows, a, b]) / (2.0 * st.cov_se[rows, a, b])
+                        for a, b in PAIRS
+                    ],
+                    axis=1,
+                )
                 zf, res["entries"] = band_z(ratio)
-            res[f"rel{rel:g}"] = {"q95": q95, "z3.5": _rate(s, 3.5), "family_z": zf,
-                                  "at_family_z": _rate(s, zf), "scores": s.tolist()}
+            res[f"rel{rel:g}"] = {
+                "q95": q95,
+                "z3.5": _rate(s, 3.5),
+                "family_z": zf,
+                "at_family_z": _rate(s, zf),
+                "scores": s.tolist(),
+            }
             if rel == 0.0:
                 m_eff = ALPHA / (2.0 * (1.0 - float(ndtr(q95))))
                 res["m_eff_per_entry"] = m_eff / 9.0
         out.append(res)
         r0, r1 = res["rel0"], res["rel0.1"]
-        print(f"grid {res['grid_s']:.2f} s, {k} times: q95 max|z| {r0['q95']:.2f} "
-              f"(m_eff / 9 = {res['m_eff_per_entry']:.1f}); z = 3.5: {100 * r0['z3.5'][0]:.1f} "
-              f"+- {100 * r0['z3.5'][1]:.1f} % (+10 %: {100 * r1['z3.5'][0]:.1f} "
-              f"+- {100 * r1['z3.5'][1]:.1f} %); family z = {r0['family_z']:.3f}: "
-              f"{100 * r0['at_family_z'][0]:.1f} +- {100 * r0['at_family_z'][1]:.1f} %; +10 % at "
-              f"band z = {r1['family_z']:.3f} ({res['entries']:.2f} entries): "
-              f"{100 * r1['at_family_z'][0]:.1f} +- {100 * r1['at_family_z'][1]:.1f} %",
-              flush=True)
+        print(
+            f"grid {res['grid_s']:.2f} s, {k} times: q95 max|z| {r0['q95']:.2f} "
+            f"(m_eff / 9 = {res['m_eff_per_entry']:.1f}); z = 3.5: {100 * r0['z3.5'][0]:.1f} "
+            f"+- {100 * r0['z3.5'][1]:.1f} % (+10 %: {100 * r1['z3.5'][0]:.1f} "
+            f"+- {100 * r1['z3.5'][1]:.1f} %); family z = {r0['family_z']:.3f}: "
+            f"{100 * r0['at_family_z'][0]:.1f} +- {100 * r0['at_family_z'][1]:.1f} %; +10 % at "
+            f"band z = {r1['family_z']:.3f} ({res['entries']:.2f} entries): "
+            f"{100 * r1['at_family_z'][0]:.1f} +- {100 * r1['at_family_z'][1]:.1f} %",
+            flush=True,
+        )
     if args.json:
         args.json.write_text(json.dumps(out, indent=2) + "\n")
-    worst = max(abs(r[k]["at_family_z"][0] - ALPHA) / r[k]["at_family_z"][1]
-                for r in out for k in ("rel0", "rel0.1"))
+    worst = max(
+        abs(r[k]["at_family_z"][0] - ALPHA) / r[k]["at_family_z"][1]
+        for r in out
+        for k in ("rel0", "rel0.1")
+    )
     return 0 if worst <= 2.0 else 1
 
 

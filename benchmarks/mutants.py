@@ -46,87 +46,156 @@ class Mutant:
 
 _TH = "braitenberg_ros.theory."
 MUTANTS = (
-    Mutant("egg_outer_of_means", _TH + "closures",
-           "egg = Gw @ np.swapaxes(Gw, 1, 2)  # E[G G^T]",
-           "egg = np.einsum('q,kqia->kia', w, G) @ np.swapaxes(np.einsum('q,kqia->kia', w, G),"
-           " 1, 2)", "E[G] E[G]^T in place of E[G G^T] (issue 16)"),
-    Mutant("drop_cov_f", _TH + "closures",
-           "new = cov + h * (C + np.swapaxes(C, 1, 2)) + (h * h) * cf + h * egg",
-           "new = cov + h * (C + np.swapaxes(C, 1, 2)) + h * egg",
-           "the h^2 Cov f term of the map dropped (issue 16)"),
-    Mutant("cross_once", _TH + "closures",
-           "new = cov + h * (C + np.swapaxes(C, 1, 2)) + (h * h) * cf + h * egg",
-           "new = cov + h * C + (h * h) * cf + h * egg",
-           "C in place of C + C^T"),
-    Mutant("noise_without_h", _TH + "closures",
-           "new = cov + h * (C + np.swapaxes(C, 1, 2)) + (h * h) * cf + h * egg",
-           "new = cov + h * (C + np.swapaxes(C, 1, 2)) + (h * h) * cf + egg",
-           "E[G G^T] without its factor h"),
-    Mutant("g_at_mean", _TH + "closures",
-           "f, G = coef.evaluate(X.reshape(K * Q, 3))",
-           "f, G = coef.evaluate(X.reshape(K * Q, 3)); G = np.repeat(coef.evaluate(mu)[1], Q, "
-           "axis=0)", "unscented: G at the mean instead of E[G G^T] over the points"),
-    Mutant("nodes_sqrt2", _TH + "closures",
-           "e = np.sqrt(3.0) * np.eye(3)", "e = np.sqrt(2.0) * np.eye(3)",
-           "cubature nodes at sqrt(2) (the rule no longer has unit covariance)"),
-    Mutant("taylor_no_half", _TH + "closures",
-           'ef = f0 + 0.5 * np.einsum("ijk,jk->i", H, cov)',
-           'ef = f0 + np.einsum("ijk,jk->i", H, cov)',
-           "taylor: the 1/2 of the trace term missing (as printed in the paper)"),
-    Mutant("taylor_hessian_sign", _TH + "closures",
-           'ef = f0 + 0.5 * np.einsum("ijk,jk->i", H, cov)',
-           'ef = f0 - 0.5 * np.einsum("ijk,jk->i", H, cov)',
-           "taylor: wrong sign of the Hessian term"),
-    Mutant("taylor_jacobian_untransposed", _TH + "closures",
-           "C = cov @ J.T", "C = cov @ J", "taylor: Sigma J in place of Sigma J^T"),
-    Mutant("taylor_drop_cov_f", _TH + "closures",
-           "new = cov + h * (C + C.T) + (h * h) * (J @ cov @ J.T) + h * (G[0] @ G[0].T)",
-           "new = cov + h * (C + C.T) + h * (G[0] @ G[0].T)",
-           "taylor: the h^2 J Sigma J^T term dropped"),
-    Mutant("taylor_mixed_hessian", _TH + "closures",
-           "H[:, i, j] = H[:, j, i] = (fpp - fpm - fmp + fmm) / (4.0 * s[i] * s[j])",
-           "H[:, i, j] = H[:, j, i] = (fpp - fpm - fmp + fmm) / (2.0 * s[i] * s[j])",
-           "taylor: mixed second difference off by 2"),
-    Mutant("split_keeps_covariance", _TH + "mixture",
-           "c = cov - (1.0 - _S2) * np.outer(a, a)\n    return w * _SPLIT_W, means, np.repeat("
-           "c[None], 3, axis=0)\n\n\ndef split_component",
-           "c = cov.copy()\n    return w * _SPLIT_W, means, np.repeat("
-           "c[None], 3, axis=0)\n\n\ndef split_component",
-           "split keeps the mean, not the covariance (children keep the parent's)"),
-    Mutant("split_equal_weights", _TH + "mixture",
-           "_SPLIT_W = np.array([1.0 / 6.0, 2.0 / 3.0, 1.0 / 6.0])",
-           "_SPLIT_W = np.array([1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0])",
-           "split with equal weights (keeps the mean, not the covariance)"),
-    Mutant("split_offset", _TH + "mixture",
-           "_R = float(np.sqrt(3.0 * (1.0 - _S2)))", "_R = float(np.sqrt(1.0 - _S2))",
-           "split means too close (keeps the mean, not the covariance)"),
-    Mutant("moments_without_spread", _TH + "mixture",
-           'c = np.einsum("k,kij->ij", self.w, self.cov) + np.einsum("k,ki,kj->ij", self.w, d, d)',
-           'c = np.einsum("k,kij->ij", self.w, self.cov)',
-           "mixture covariance without the spread of the component means"),
-    Mutant("merge_without_spread", _TH + "mixture",
-           "c = a[..., None] * ci + b[..., None] * cj + (a * b)[..., None] * d[:, :, None] * "
-           "d[:, None, :]",
-           "c = a[..., None] * ci + b[..., None] * cj",
-           "a merge that drops the spread of the two means"),
-    Mutant("mixture_g_at_centre", _TH + "mixture",
-           "f[:, 1:], G.reshape(K, 7, 3, 2)[:, 1:])",
-           "f[:, 1:], np.repeat(G.reshape(K, 7, 3, 2)[:, :1], 6, axis=1))",
-           "mixture: G at each component's mean instead of E[G G^T]"),
-    Mutant("lognormal_mean_exponent", _TH + "coefficients",
-           "fbar = connection.F(S) * np.exp(0.5 * u2)", "fbar = connection.F(S) * np.exp(u2)",
-           "sensor model, exponential F: E F = F exp(u^2) instead of exp(u^2/2)"),
-    Mutant("lognormal_var_without_h", _TH + "coefficients",
-           "return fbar, h * fbar * fbar * np.expm1(u2)",
-           "return fbar, fbar * fbar * np.expm1(u2)",
-           "sensor model, exponential F: g^2 without its factor h"),
-    Mutant("turn_sign", _TH + "coefficients",
-           "f = np.stack([v * c, v * s, (fr - fl) / d], axis=-1)",
-           "f = np.stack([v * c, v * s, (fl - fr) / d], axis=-1)",
-           "sensor model: turn rate with the wrong sign"),
-    Mutant("left_column_sign", _TH + "coefficients",
-           "G[:, 2, 1] = -gl / d", "G[:, 2, 1] = gl / d",
-           "the left sensor's noise turns the wrong way"),
+    Mutant(
+        "egg_outer_of_means",
+        _TH + "closures",
+        "egg = Gw @ np.swapaxes(Gw, 1, 2)  # E[G G^T]",
+        "egg = np.einsum('q,kqia->kia', w, G) @ np.swapaxes(np.einsum('q,kqia->kia', w, G), 1, 2)",
+        "E[G] E[G]^T in place of E[G G^T] (issue 16)",
+    ),
+    Mutant(
+        "drop_cov_f",
+        _TH + "closures",
+        "new = cov + h * (C + np.swapaxes(C, 1, 2)) + (h * h) * cf + h * egg",
+        "new = cov + h * (C + np.swapaxes(C, 1, 2)) + h * egg",
+        "the h^2 Cov f term of the map dropped (issue 16)",
+    ),
+    Mutant(
+        "cross_once",
+        _TH + "closures",
+        "new = cov + h * (C + np.swapaxes(C, 1, 2)) + (h * h) * cf + h * egg",
+        "new = cov + h * C + (h * h) * cf + h * egg",
+        "C in place of C + C^T",
+    ),
+    Mutant(
+        "noise_without_h",
+        _TH + "closures",
+        "new = cov + h * (C + np.swapaxes(C, 1, 2)) + (h * h) * cf + h * egg",
+        "new = cov + h * (C + np.swapaxes(C, 1, 2)) + (h * h) * cf + egg",
+        "E[G G^T] without its factor h",
+    ),
+    Mutant(
+        "g_at_mean",
+        _TH + "closures",
+        "f, G = coef.evaluate(X.reshape(K * Q, 3))",
+        "f, G = coef.evaluate(X.reshape(K * Q, 3)); G = np.repeat(coef.evaluate(mu)[1], Q, axis=0)",
+        "unscented: G at the mean instead of E[G G^T] over the points",
+    ),
+    Mutant(
+        "nodes_sqrt2",
+        _TH + "closures",
+        "e = np.sqrt(3.0) * np.eye(3)",
+        "e = np.sqrt(2.0) * np.eye(3)",
+        "cubature nodes at sqrt(2) (the rule no longer has unit covariance)",
+    ),
+    Mutant(
+        "taylor_no_half",
+        _TH + "closures",
+        'ef = f0 + 0.5 * np.einsum("ijk,jk->i", H, cov)',
+        'ef = f0 + np.einsum("ijk,jk->i", H, cov)',
+        "taylor: the 1/2 of the trace term missing (as printed in the paper)",
+    ),
+    Mutant(
+        "taylor_hessian_sign",
+        _TH + "closures",
+        'ef = f0 + 0.5 * np.einsum("ijk,jk->i", H, cov)',
+        'ef = f0 - 0.5 * np.einsum("ijk,jk->i", H, cov)',
+        "taylor: wrong sign of the Hessian term",
+    ),
+    Mutant(
+        "taylor_jacobian_untransposed",
+        _TH + "closures",
+        "C = cov @ J.T",
+        "C = cov @ J",
+        "taylor: Sigma J in place of Sigma J^T",
+    ),
+    Mutant(
+        "taylor_drop_cov_f",
+        _TH + "closures",
+        "new = cov + h * (C + C.T) + (h * h) * (J @ cov @ J.T) + h * (G[0] @ G[0].T)",
+        "new = cov + h * (C + C.T) + h * (G[0] @ G[0].T)",
+        "taylor: the h^2 J Sigma J^T term dropped",
+    ),
+    Mutant(
+        "taylor_mixed_hessian",
+        _TH + "closures",
+        "H[:, i, j] = H[:, j, i] = (fpp - fpm - fmp + fmm) / (4.0 * s[i] * s[j])",
+        "H[:, i, j] = H[:, j, i] = (fpp - fpm - fmp + fmm) / (2.0 * s[i] * s[j])",
+        "taylor: mixed second difference off by 2",
+    ),
+    Mutant(
+        "split_keeps_covariance",
+        _TH + "mixture",
+        "c = cov - (1.0 - _S2) * np.outer(a, a)\n    return w * _SPLIT_W, means, np.repeat("
+        "c[None], 3, axis=0)\n\n\ndef split_component",
+        "c = cov.copy()\n    return w * _SPLIT_W, means, np.repeat("
+        "c[None], 3, axis=0)\n\n\ndef split_component",
+        "split keeps the mean, not the covariance (children keep the parent's)",
+    ),
+    Mutant(
+        "split_equal_weights",
+        _TH + "mixture",
+        "_SPLIT_W = np.array([1.0 / 6.0, 2.0 / 3.0, 1.0 / 6.0])",
+        "_SPLIT_W = np.array([1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0])",
+        "split with equal weights (keeps the mean, not the covariance)",
+    ),
+    Mutant(
+        "split_offset",
+        _TH + "mixture",
+        "_R = float(np.sqrt(3.0 * (1.0 - _S2)))",
+        "_R = float(np.sqrt(1.0 - _S2))",
+        "split means too close (keeps the mean, not the covariance)",
+    ),
+    Mutant(
+        "moments_without_spread",
+        _TH + "mixture",
+        'c = np.einsum("k,kij->ij", self.w, self.cov) + np.einsum("k,ki,kj->ij", self.w, d, d)',
+        'c = np.einsum("k,kij->ij", self.w, self.cov)',
+        "mixture covariance without the spread of the component means",
+    ),
+    Mutant(
+        "merge_without_spread",
+        _TH + "mixture",
+        "c = a[..., None] * ci + b[..., None] * cj + (a * b)[..., None] * d[:, :, None] * "
+        "d[:, None, :]",
+        "c = a[..., None] * ci + b[..., None] * cj",
+        "a merge that drops the spread of the two means",
+    ),
+    Mutant(
+        "mixture_g_at_centre",
+        _TH + "mixture",
+        "f[:, 1:], G.reshape(K, 7, 3, 2)[:, 1:])",
+        "f[:, 1:], np.repeat(G.reshape(K, 7, 3, 2)[:, :1], 6, axis=1))",
+        "mixture: G at each component's mean instead of E[G G^T]",
+    ),
+    Mutant(
+        "lognormal_mean_exponent",
+        _TH + "coefficients",
+        "fbar = connection.F(S) * np.exp(0.5 * u2)",
+        "fbar = connection.F(S) * np.exp(u2)",
+        "sensor model, exponential F: E F = F exp(u^2) instead of exp(u^2/2)",
+    ),
+    Mutant(
+        "lognormal_var_without_h",
+        _TH + "coefficients",
+        "return fbar, h * fbar * fbar * np.expm1(u2)",
+        "return fbar, fbar * fbar * np.expm1(u2)",
+        "sensor model, exponential F: g^2 without its factor h",
+    ),
+    Mutant(
+        "turn_sign",
+        _TH + "coefficients",
+        "f = np.stack([v * c, v * s, (fr - fl) / d], axis=-1)",
+        "f = np.stack([v * c, v * s, (fl - fr) / d], axis=-1)",
+        "sensor model: turn rate with the wrong sign",
+    ),
+    Mutant(
+        "left_column_sign",
+        _TH + "coefficients",
+        "G[:, 2, 1] = -gl / d",
+        "G[:, 2, 1] = gl / d",
+        "the left sensor's noise turns the wrong way",
+    ),
 )
 
 #: The test sets a kill rate is reported for: the fidelity tests alone, the closure tests
@@ -134,8 +203,12 @@ MUTANTS = (
 SETS = {
     "fidelity": ["test/test_theory_fidelity.py"],
     "closures": ["test/test_theory_closures.py"],
-    "theory": ["test/test_theory_fidelity.py", "test/test_theory_closures.py",
-               "test/test_theory_constant.py", "test/test_theory_sde.py"],
+    "theory": [
+        "test/test_theory_fidelity.py",
+        "test/test_theory_closures.py",
+        "test/test_theory_constant.py",
+        "test/test_theory_sde.py",
+    ],
 }
 
 
@@ -152,12 +225,16 @@ def apply_mutant(m: Mutant) -> None:
     path = Path(str(mod.__file__))
     src = path.read_text(encoding="utf-8")
     if src.count(m.old) != 1:
-        raise RuntimeError(f"mutant {m.name}: {m.old!r} occurs {src.count(m.old)} times in "
-                           f"{path}, must be once")
+        raise RuntimeError(
+            f"mutant {m.name}: {m.old!r} occurs {src.count(m.old)} times in {path}, must be once"
+        )
     before = dict(vars(mod))
     exec(compile(src.replace(m.old, m.new), str(path), "exec"), mod.__dict__)  # noqa: S102
-    swap = {id(v): mod.__dict__[k] for k, v in before.items()
-            if k in mod.__dict__ and mod.__dict__[k] is not v and not k.startswith("__")}
+    swap = {
+        id(v): mod.__dict__[k]
+        for k, v in before.items()
+        if k in mod.__dict__ and mod.__dict__[k] is not v and not k.startswith("__")
+    }
     for other in list(sys.modules.values()):
         name = getattr(other, "__name__", "")
         if other is mod or not name.startswith("braitenberg_ros"):
@@ -178,18 +255,40 @@ def pytest_configure(config: object) -> None:
 
 def run_tests(files: list[str], mutant: str | None) -> tuple[bool, float, str]:
     """Run pytest on ``files`` (with ``mutant`` planted); return (passed, wall s, output)."""
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "benchmarks")]),
-               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", AMENT_PREFIX_PATH=str(ROOT / ".venv"))
+    env = dict(
+        os.environ,
+        PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "benchmarks")]),
+        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+        AMENT_PREFIX_PATH=str(ROOT / ".venv"),
+    )
     env.pop(ENV_VAR, None)
     if mutant:
         env[ENV_VAR] = mutant
     t0 = time.perf_counter()
-    r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-x", "-p", "mutants",
-                        "-p", "no:cacheprovider", *files], cwd=ROOT, env=env,
-                       capture_output=True, text=True, check=False)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pytest",
+            "-q",
+            "-x",
+            "-p",
+            "mutants",
+            "-p",
+            "no:cacheprovider",
+            *files,
+        ],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     if r.returncode not in (0, 1):
-        raise RuntimeError(f"pytest exit status {r.returncode} for mutant {mutant}:\n"
-                           f"{r.stdout[-3000:]}{r.stderr[-3000:]}")
+        raise RuntimeError(
+            f"pytest exit status {r.returncode} for mutant {mutant}:\n"
+            f"{r.stdout[-3000:]}{r.stderr[-3000:]}"
+        )
     return r.returncode == 0, time.perf_counter() - t0, r.stdout[-3000:]
 
 
@@ -197,8 +296,13 @@ def main() -> int:
     """Run every mutant against the fidelity tests and the whole theory test set."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--only", nargs="*", default=None, help="these mutants only")
-    ap.add_argument("--sets", nargs="*", default=["fidelity", "closures", "theory"],
-                    choices=list(SETS), help="test sets to report a kill rate for")
+    ap.add_argument(
+        "--sets",
+        nargs="*",
+        default=["fidelity", "closures", "theory"],
+        choices=list(SETS),
+        help="test sets to report a kill rate for",
+    )
     ap.add_argument("--json", type=Path, default=None, help="write the results here")
     args = ap.parse_args()
     chosen = [m for m in MUTANTS if args.only is None or m.name in args.only]
@@ -216,8 +320,9 @@ def main() -> int:
             passed, _, _ = run_tests(files, m.name)
             row[label] = "survived" if passed else "killed"
         rows.append(row)
-        print(f"{m.name:30s} " + " ".join(f"{k} {row[k]:8s}" for k in sets) + f"  {m.why}",
-              flush=True)
+        print(
+            f"{m.name:30s} " + " ".join(f"{k} {row[k]:8s}" for k in sets) + f"  {m.why}", flush=True
+        )
     for label in sets:
         k = sum(r[label] == "killed" for r in rows)
         print(f"kill rate, {label} tests: {k} / {len(rows)}")

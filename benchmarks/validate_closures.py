@@ -80,39 +80,68 @@ def main() -> int:
                 st = ens.stats
                 row = {"scenario": name, "model": model, "seed": seed, "paths": st.n}
                 for closure, sol in sols.items():
-                    r = in_band(ens.t, scn.step, st.n, st.mean, st.cov, st.mean_se, st.cov_se,
-                                sol.mean, sol.cov)
-                    row[closure] = {"time_in_band": r.time_in_band, "entry": r.entry,
-                                    "cpu_s": round(walls[closure], 3),
-                                    "components": int(sol.components[-1]),
-                                    "saturated": sol.saturated}
+                    r = in_band(
+                        ens.t,
+                        scn.step,
+                        st.n,
+                        st.mean,
+                        st.cov,
+                        st.mean_se,
+                        st.cov_se,
+                        sol.mean,
+                        sol.cov,
+                    )
+                    row[closure] = {
+                        "time_in_band": r.time_in_band,
+                        "entry": r.entry,
+                        "cpu_s": round(walls[closure], 3),
+                        "components": int(sol.components[-1]),
+                        "saturated": sol.saturated,
+                    }
                 with np.errstate(divide="ignore", invalid="ignore"):
                     zt = float((sols["mixture"].mean[-1, 2] - st.mean[-1, 2]) / st.mean_se[-1, 2])
                 row["mixture"]["z_mean_theta_end"] = round(zt, 3)
                 if not abs(zt) < 2.5:
-                    failures.append(f"{name} {model} seed {seed}: mixture mean_theta at the end "
-                                    f"{zt:+.2f} SE from the Monte Carlo")
+                    failures.append(
+                        f"{name} {model} seed {seed}: mixture mean_theta at the end "
+                        f"{zt:+.2f} SE from the Monte Carlo"
+                    )
                 rows.append(row)
                 got = row["mixture"]["time_in_band"]
                 need = scn.duration if target is None else target
                 ok = (row["mixture"]["entry"] is None) if target is None else got >= need
                 if not ok:
-                    failures.append(f"{name} {model} seed {seed}: mixture in band {got:g} s, "
-                                    f"target {need:g} s")
-                log.info("%-20s %-6s seed %3d: %s", name, model, seed, "  ".join(
-                    f"{c} {row[c]['time_in_band']:5.2f} s ({row[c]['entry'] or 'in band'}, "
-                    f"{row[c]['cpu_s']:.2f} s cpu)" for c in CLOSURES))
+                    failures.append(
+                        f"{name} {model} seed {seed}: mixture in band {got:g} s, target {need:g} s"
+                    )
+                log.info(
+                    "%-20s %-6s seed %3d: %s",
+                    name,
+                    model,
+                    seed,
+                    "  ".join(
+                        f"{c} {row[c]['time_in_band']:5.2f} s ({row[c]['entry'] or 'in band'}, "
+                        f"{row[c]['cpu_s']:.2f} s cpu)"
+                        for c in CLOSURES
+                    ),
+                )
             if name == "fig3_moments":
                 cost = walls["mixture"]
                 if cost > COST_TARGET_S:
-                    failures.append(f"fig3 {model}: mixture theory {cost:.2f} s cpu > "
-                                    f"{COST_TARGET_S:g} s")
+                    failures.append(
+                        f"fig3 {model}: mixture theory {cost:.2f} s cpu > {COST_TARGET_S:g} s"
+                    )
     if load > 0.75 * ncpu:
-        log.warning("load average %.1f on %d cores: the cpu times above are inflated by the "
-                    "other processes; measure cost on a quiet machine", load, ncpu)
+        log.warning(
+            "load average %.1f on %d cores: the cpu times above are inflated by the "
+            "other processes; measure cost on a quiet machine",
+            load,
+            ncpu,
+        )
     if args.json:
-        args.json.write_text(json.dumps({"load_average": load, "rows": rows,
-                                         "failures": failures}, indent=2) + "\n")
+        args.json.write_text(
+            json.dumps({"load_average": load, "rows": rows, "failures": failures}, indent=2) + "\n"
+        )
     for f in failures:
         log.error("target missed: %s", f)
     if not failures:

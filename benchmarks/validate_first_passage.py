@@ -33,8 +33,12 @@ from braitenberg_ros.theory import closure_moments, first_passage  # noqa: E402
 from braitenberg_ros.theory.first_passage import quantile_time  # noqa: E402
 
 EXP = {"connection.type": "exponential", "connection.a0": 1.0, "connection.scale": 1.0}
-CASES = [("fig3_moments", {}, ("sde", "sensor")), ("fig2a_additive", {}, ("sde", "sensor")),
-         ("fig2b_vanishing", {}, ("sde", "sensor")), ("fig3_moments", EXP, ("sensor",))]
+CASES = [
+    ("fig3_moments", {}, ("sde", "sensor")),
+    ("fig2a_additive", {}, ("sde", "sensor")),
+    ("fig2b_vanishing", {}, ("sde", "sensor")),
+    ("fig3_moments", EXP, ("sensor",)),
+]
 
 
 def main() -> int:
@@ -59,29 +63,41 @@ def main() -> int:
             t0 = time.process_time()
             fp = first_passage(scn, model)
             cost = time.process_time() - t0
-            res = simulate_block(scn, model, args.seed, 0, args.paths, grid,
-                                 Outcomes(fp.center, fp.radius))
+            res = simulate_block(
+                scn, model, args.seed, 0, args.paths, grid, Outcomes(fp.center, fp.radius)
+            )
             mc = np.cumsum(res.passage) / args.paths
             gap = np.abs(fp.reached - mc)
             i = int(np.argmax(gap))
             med_th, med_mc = fp.median(), quantile_time(fp.t, mc, 0.5)
-            row = {"scenario": label, "model": model, "paths": args.paths,
-                   "largest_gap": float(gap[i]), "at_s": float(fp.t[i]),
-                   "se_at_gap": float(np.sqrt(mc[i] * (1 - mc[i]) / args.paths)),
-                   "median_theory_s": med_th, "median_mc_s": med_mc,
-                   "final_theory": float(fp.reached[-1]), "final_mc": float(mc[-1]),
-                   "cpu_s": round(cost, 2), "mixture_cpu_s": round(mix, 2)}
+            row = {
+                "scenario": label,
+                "model": model,
+                "paths": args.paths,
+                "largest_gap": float(gap[i]),
+                "at_s": float(fp.t[i]),
+                "se_at_gap": float(np.sqrt(mc[i] * (1 - mc[i]) / args.paths)),
+                "median_theory_s": med_th,
+                "median_mc_s": med_mc,
+                "final_theory": float(fp.reached[-1]),
+                "final_mc": float(mc[-1]),
+                "cpu_s": round(cost, 2),
+                "mixture_cpu_s": round(mix, 2),
+            }
             rows.append(row)
-            print(f"{label:22s} {model:6s}: sup gap {row['largest_gap']:.4f} at "
-                  f"{row['at_s']:.2f} s "
-                  f"(SE {row['se_at_gap']:.4f}); median theory {med_th} s, MC {med_mc} s; "
-                  f"P(T) {row['final_theory']:.3f} / {row['final_mc']:.3f}; cost {cost:.1f} s cpu "
-                  f"({cost / max(mix, 1e-9):.1f}x the mixture)", flush=True)
+            print(
+                f"{label:22s} {model:6s}: sup gap {row['largest_gap']:.4f} at "
+                f"{row['at_s']:.2f} s "
+                f"(SE {row['se_at_gap']:.4f}); median theory {med_th} s, MC {med_mc} s; "
+                f"P(T) {row['final_theory']:.3f} / {row['final_mc']:.3f}; cost {cost:.1f} s cpu "
+                f"({cost / max(mix, 1e-9):.1f}x the mixture)",
+                flush=True,
+            )
             if row["largest_gap"] > 0.02:
                 fails.append(f"{label} {model}: sup gap {row['largest_gap']:.4f} > 0.02")
             both = med_th is not None and med_mc is not None
-            if (med_th is None) != (med_mc is None) or (
-                    both and abs(med_th - med_mc) > 0.1 + 1e-9):  # type: ignore[operator]
+            late = both and abs(med_th - med_mc) > 0.1 + 1e-9  # type: ignore[operator]
+            if (med_th is None) != (med_mc is None) or late:
                 fails.append(f"{label} {model}: medians {med_th} / {med_mc} s")
     if args.json:
         args.json.write_text(json.dumps({"rows": rows, "failures": fails}, indent=2) + "\n")

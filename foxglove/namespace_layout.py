@@ -32,13 +32,16 @@ VIEW = "3D!braitenberg"
 def _ns(namespace: str) -> str:
     name = namespace.strip("/")
     if not name or any(not part.replace("_", "").isalnum() for part in name.split("/")):
-        raise ValueError(f"namespace {namespace!r}: must be like /robot1 (letters, digits, "
-                         "'_', separated by '/')")
+        raise ValueError(
+            f"namespace {namespace!r}: must be like /robot1 (letters, digits, "
+            "'_', separated by '/')"
+        )
     return "/" + name
 
 
-def namespaced_layout(namespaces: list[str], layout: dict[str, Any] | None = None
-                      ) -> dict[str, Any]:
+def namespaced_layout(
+    namespaces: list[str], layout: dict[str, Any] | None = None
+) -> dict[str, Any]:
     """Return ``layout`` (default: the shipped one) with its topics in ``namespaces``."""
     base = copy.deepcopy(layout if layout is not None else json.loads(LAYOUT.read_text()))
     spaces = [_ns(n) for n in namespaces]
@@ -52,10 +55,16 @@ def namespaced_layout(namespaces: list[str], layout: dict[str, Any] | None = Non
             if topic != "/robot_description":
                 topics[ns + topic] = copy.deepcopy(settings)
         view["layers"][f"urdf{ns.replace('/', '_')}"] = {
-            "layerId": "foxglove.Urdf", "instanceId": f"urdf{ns.replace('/', '_')}",
-            "label": f"{ns} robot", "visible": True, "sourceType": "topic",
-            "topic": f"{ns}/robot_description", "framePrefix": "", "displayMode": "visual",
-            "order": 2}
+            "layerId": "foxglove.Urdf",
+            "instanceId": f"urdf{ns.replace('/', '_')}",
+            "label": f"{ns} robot",
+            "visible": True,
+            "sourceType": "topic",
+            "topic": f"{ns}/robot_description",
+            "framePrefix": "",
+            "displayMode": "visual",
+            "order": 2,
+        }
     view["topics"] = topics
     view["followTf"] = spaces[0].strip("/") + "/odom" if len(spaces) == 1 else "map"
     first = spaces[0]

@@ -54,9 +54,10 @@ from braitenberg_ros.nodes.launch_args import check_launch_arguments
 PACKAGE = "braitenberg_ros"
 
 ARGUMENTS = {
-    "scenario": (PathJoinSubstitution([FindPackageShare(PACKAGE), "config",
-                                       "fig2a_additive.yaml"]),
-                 "scenario file (a ROS 2 parameters file for every node)"),
+    "scenario": (
+        PathJoinSubstitution([FindPackageShare(PACKAGE), "config", "fig2a_additive.yaml"]),
+        "scenario file (a ROS 2 parameters file for every node)",
+    ),
     "mode": ("lockstep", "lockstep or realtime"),
     "episodes": ("1", "episodes to run (0 = until stopped)"),
     "namespace": ("", "namespace of the robot (its topics, nodes and bag topics)"),
@@ -64,11 +65,17 @@ ARGUMENTS = {
     "use_sim_time": ("true", "controller, recorder and visualizer take time from /clock"),
     "visualizer": ("false", "also start the visualizer (stimulus grid, markers, path)"),
     "robots": ("1", "robots, each in <namespace>/robot<r> when more than one, one time axis"),
-    "publish_clock": ("true", "robot 0 is the domain's time source (/clock); false = follow "
-                              "the lockstep time source already on the domain"),
-    "start_timeout": ("60", "the simulator exits 1, naming what it waited for and who held "
-                      "it, if its first episode cannot start within this many seconds "
-                      "(0 = no bound)"),
+    "publish_clock": (
+        "true",
+        "robot 0 is the domain's time source (/clock); false = follow "
+        "the lockstep time source already on the domain",
+    ),
+    "start_timeout": (
+        "60",
+        "the simulator exits 1, naming what it waited for and who held "
+        "it, if its first episode cannot start within this many seconds "
+        "(0 = no bound)",
+    ),
 }
 
 
@@ -91,7 +98,8 @@ def _when_all_exited(count: int, reason: str) -> Callable[[Any, Any], list | Non
 
 def _nodes(context: LaunchContext) -> list[Node]:
     arg = check_launch_arguments(
-        {name: LaunchConfiguration(name).perform(context) for name in ARGUMENTS})
+        {name: LaunchConfiguration(name).perform(context) for name in ARGUMENTS}
+    )
     scenario = arg["scenario"]
     shared = {"mode": arg["mode"], "episodes": arg["episodes"], "scenario_file": scenario}
     sim_time = {"use_sim_time": arg["use_sim_time"]}
@@ -99,23 +107,40 @@ def _nodes(context: LaunchContext) -> list[Node]:
     record = output is not None
     ns = arg["namespace"]
     spaces = _namespaces(ns, arg["robots"])
-    simulator = {**shared, "exit_when_done": not record and arg["episodes"] > 0,
-                 "start_timeout": arg["start_timeout"]}
+    simulator = {
+        **shared,
+        "exit_when_done": not record and arg["episodes"] > 0,
+        "start_timeout": arg["start_timeout"],
+    }
     if record:
         simulator["wait_for"] = [_namespaces(ns, 1)[0] + "/recorder"]
     if arg["visualizer"]:  # its ~/ready: its readers see the run from the start
-        simulator["wait_for"] = [*simulator.get("wait_for", []),
-                                 spaces[0] + "/visualizer"]
+        simulator["wait_for"] = [*simulator.get("wait_for", []), spaces[0] + "/visualizer"]
     done = _when_all_exited(len(spaces), "simulators done")
     nodes = []
     for r, space in enumerate(spaces):  # robot 0: the time source (unless publish_clock false)
         nodes += [
-            Node(package=PACKAGE, executable="simulator", name="simulator", namespace=space,
-                 parameters=[scenario, simulator,
-                             {"publish_clock": arg["publish_clock"] and r == 0}],
-                 output="screen", on_exit=None if record else done),
-            Node(package=PACKAGE, executable="controller", name="controller", namespace=space,
-                 parameters=[scenario, shared, sim_time], output="screen"),
+            Node(
+                package=PACKAGE,
+                executable="simulator",
+                name="simulator",
+                namespace=space,
+                parameters=[
+                    scenario,
+                    simulator,
+                    {"publish_clock": arg["publish_clock"] and r == 0},
+                ],
+                output="screen",
+                on_exit=None if record else done,
+            ),
+            Node(
+                package=PACKAGE,
+                executable="controller",
+                name="controller",
+                namespace=space,
+                parameters=[scenario, shared, sim_time],
+                output="screen",
+            ),
         ]
     if record:
         recorder = {"output": output, **({"namespaces": spaces} if len(spaces) > 1 else {})}
@@ -124,24 +149,44 @@ def _nodes(context: LaunchContext) -> list[Node]:
             from braitenberg_ros.nodes.visualizer import VISUALIZER_TOPICS
 
             recorder["topics"] = [*DEFAULT_TOPICS, *VISUALIZER_TOPICS]
-        nodes.append(Node(
-            package=PACKAGE, executable="recorder", name="recorder", namespace=ns,
-            parameters=[scenario, shared, sim_time, recorder],
-            output="screen", on_exit=[Shutdown(reason="recorder done")]))
+        nodes.append(
+            Node(
+                package=PACKAGE,
+                executable="recorder",
+                name="recorder",
+                namespace=ns,
+                parameters=[scenario, shared, sim_time, recorder],
+                output="screen",
+                on_exit=[Shutdown(reason="recorder done")],
+            )
+        )
     if arg["visualizer"]:
-        nodes.append(Node(package=PACKAGE, executable="visualizer", name="visualizer",
-                          namespace=spaces[0], parameters=[scenario, sim_time,
-                                                          {"scenario_file": scenario}],
-                          output="screen"))
+        nodes.append(
+            Node(
+                package=PACKAGE,
+                executable="visualizer",
+                name="visualizer",
+                namespace=spaces[0],
+                parameters=[scenario, sim_time, {"scenario_file": scenario}],
+                output="screen",
+            )
+        )
     return nodes
 
 
 def generate_launch_description() -> LaunchDescription:
     """Declare the arguments; check them and watch the nodes' exits; build the nodes."""
-    return LaunchDescription([
-        *(DeclareLaunchArgument(name, default_value=default, description=text)
-          for name, (default, text) in ARGUMENTS.items()),
-        IncludeLaunchDescription(PythonLaunchDescriptionSource(
-            PathJoinSubstitution([ThisLaunchFileDir(), "braitenberg_checks.launch.py"]))),
-        OpaqueFunction(function=_nodes),
-    ])
+    return LaunchDescription(
+        [
+            *(
+                DeclareLaunchArgument(name, default_value=default, description=text)
+                for name, (default, text) in ARGUMENTS.items()
+            ),
+            IncludeLaunchDescription(
+                PythonLaunchDescriptionSource(
+                    PathJoinSubstitution([ThisLaunchFileDir(), "braitenberg_checks.launch.py"])
+                )
+            ),
+            OpaqueFunction(function=_nodes),
+        ]
+    )

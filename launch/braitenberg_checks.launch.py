@@ -41,14 +41,19 @@ def _on_exit(event: ProcessExited, context: LaunchContext) -> None:
         who = f"node {event.action.node_name} ({event.process_name})"
     except (AttributeError, RuntimeError):  # not a launch_ros Node
         who = f"process {event.process_name}"
-    how = (f"was killed by signal {-event.returncode}" if event.returncode < 0
-           else f"exited with code {event.returncode}")
+    how = (
+        f"was killed by signal {-event.returncode}"
+        if event.returncode < 0
+        else f"exited with code {event.returncode}"
+    )
     raise NodeFailed(f"{who} {how} (its log above says why): the launch ends with status 1")
 
 
 def generate_launch_description() -> LaunchDescription:
     """Check the arguments, then watch every process's exit status."""
-    return LaunchDescription([
-        OpaqueFunction(function=_check),
-        RegisterEventHandler(OnProcessExit(on_exit=_on_exit)),
-    ])
+    return LaunchDescription(
+        [
+            OpaqueFunction(function=_check),
+            RegisterEventHandler(OnProcessExit(on_exit=_on_exit)),
+        ]
+    )

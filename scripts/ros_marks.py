@@ -22,8 +22,16 @@ from pathlib import Path
 TESTS = Path(__file__).resolve().parents[1] / "test"
 PKG = TESTS.parent / "braitenberg_ros"
 ROS_FIXTURES = {"ros_domain", "ros_context", "ros_env"}
-ROS_PACKAGES = {"rclpy", "rosidl_runtime_py", "ament_index_python", "domain_coordinator",
-                "builtin_interfaces", "std_srvs", "launch", "launch_ros"}
+ROS_PACKAGES = {
+    "rclpy",
+    "rosidl_runtime_py",
+    "ament_index_python",
+    "domain_coordinator",
+    "builtin_interfaces",
+    "std_srvs",
+    "launch",
+    "launch_ros",
+}
 
 
 def _is_ros_module(name: str) -> bool:
@@ -56,11 +64,15 @@ def lazy_submodules(package: str) -> list[str]:
         return []
     tree = ast.parse(path.read_text(encoding="utf-8"))
     getattrs = [f for f in tree.body if isinstance(f, ast.FunctionDef) and f.name == "__getattr__"]
-    return [f"{package}{c.value}" if c.value.startswith(".") else c.value
-            for f in getattrs for c in ast.walk(f)
-            if isinstance(c, ast.Constant) and isinstance(c.value, str)
-            and (c.value.startswith(".") or c.value.startswith(PKG.name))
-            and _package_source(f"{package}{c.value}" if c.value.startswith(".") else c.value)]
+    return [
+        f"{package}{c.value}" if c.value.startswith(".") else c.value
+        for f in getattrs
+        for c in ast.walk(f)
+        if isinstance(c, ast.Constant)
+        and isinstance(c.value, str)
+        and (c.value.startswith(".") or c.value.startswith(PKG.name))
+        and _package_source(f"{package}{c.value}" if c.value.startswith(".") else c.value)
+    ]
 
 
 @functools.cache
@@ -90,8 +102,9 @@ def _package_imports_ros(name: str) -> bool:
                         base = ".".join([*up, *([base] if base else [])])
                     # ``from pkg import mod`` imports the submodule mod; ``from pkg import
                     # Name`` of a package with a lazy __getattr__ imports its lazy modules
-                    names = [base] + [f"{base}.{a.name}" for a in sub.names
-                                      if _package_source(f"{base}.{a.name}")]
+                    names = [base] + [
+                        f"{base}.{a.name}" for a in sub.names if _package_source(f"{base}.{a.name}")
+                    ]
                     if any(not _package_source(f"{base}.{a.name}") for a in sub.names):
                         names += lazy_submodules(base)
                 else:
@@ -119,42 +132,64 @@ def _helper_imports_ros(here: Path | None, name: str, seen: frozenset[Path]) -> 
     return _imports_ros(_top_level_statements(tree), here, seen | {path})
 
 
-def _imports_ros(nodes: list[ast.stmt] | ast.AST, here: Path | None = None,
-                 seen: frozenset[Path] = frozenset()) -> bool:
+def _imports_ros(
+    nodes: list[ast.stmt] | ast.AST, here: Path | None = None, seen: frozenset[Path] = frozenset()
+) -> bool:
     """Whether the statements import a ROS module (or a helper beside ``here`` that does).
 
     ``importorskip`` of a ROS module counts as an import.
     """
+
     def ros(name: str) -> bool:
         return _is_ros_module(name) or _helper_imports_ros(here, name, seen)
 
-    for node in ast.walk(ast.Module(body=nodes, type_ignores=[]) if isinstance(nodes, list)
-                         else nodes):
+    for node in ast.walk(
+        ast.Module(body=nodes, type_ignores=[]) if isinstance(nodes, list) else nodes
+    ):
         if isinstance(node, ast.Import) and any(ros(a.name) for a in node.names):
             return True
-        if (isinstance(node, ast.ImportFrom) and node.module and not node.level
-                and any(ros(m) for m in [node.module,  # ``from pkg import mod`` imports mod
-                                         *(f"{node.module}.{a.name}" for a in node.names),
-                                         *lazy_submodules(node.module)])):
+        if (
+            isinstance(node, ast.ImportFrom)
+            and node.module
+            and not node.level
+            and any(
+                ros(m)
+                for m in [
+                    node.module,  # ``from pkg import mod`` imports mod
+                    *(f"{node.module}.{a.name}" for a in node.names),
+                    *lazy_submodules(node.module),
+                ]
+            )
+        ):
             return True
-        if (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
-                and node.func.attr == "importorskip" and node.args
-                and isinstance(node.args[0], ast.Constant)
-                and _is_ros_module(str(node.args[0].value))):
+        if (
+            isinstance(node, ast.Call)
+            and isinstance(node.func, ast.Attribute)
+            and node.func.attr == "importorskip"
+            and node.args
+            and isinstance(node.args[0], ast.Constant)
+            and _is_ros_module(str(node.args[0].value))
+        ):
             return True
     return False
 
 
 def _has_ros_mark(decorators: list[ast.expr]) -> bool:
-    return any(isinstance(sub, ast.Attribute) and sub.attr == "ros"
-               and isinstance(sub.value, ast.Attribute) and sub.value.attr == "mark"
-               for d in decorators for sub in ast.walk(d))
+    return any(
+        isinstance(sub, ast.Attribute)
+        and sub.attr == "ros"
+        and isinstance(sub.value, ast.Attribute)
+        and sub.value.attr == "mark"
+        for d in decorators
+        for sub in ast.walk(d)
+    )
 
 
 def _is_type_checking(node: ast.stmt) -> bool:
     test = node.test if isinstance(node, ast.If) else None
-    return ((isinstance(test, ast.Name) and test.id == "TYPE_CHECKING")
-            or (isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"))
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"
+    )
 
 
 def _top_level_statements(tree: ast.Module) -> list[ast.stmt]:
@@ -179,8 +214,9 @@ def unmarked_ros_tests(path: Path) -> list[str]:
     here, seen = path.parent, frozenset({path})
     if _imports_ros(_top_level_statements(tree), here, seen):
         return [f"{path.name}: imports a ROS package at the top (needs pytestmark)"]
-    functions = [n for n in ast.walk(tree)
-                 if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef))]
+    functions = [
+        n for n in ast.walk(tree) if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef))
+    ]
     ros_fixtures = set(ROS_FIXTURES)
     changed = True
     while changed:  # module fixtures built on ROS fixtures (or importing ROS) are ROS fixtures
@@ -227,8 +263,12 @@ def add_module_mark(path: Path) -> bool:
         return False
     lines = text.splitlines(keepends=True)
     for node in tree.body:  # an existing ``pytestmark = X`` becomes ``[pytest.mark.ros, X]``
-        if (isinstance(node, ast.Assign) and len(node.targets) == 1
-                and isinstance(node.targets[0], ast.Name) and node.targets[0].id == "pytestmark"):
+        if (
+            isinstance(node, ast.Assign)
+            and len(node.targets) == 1
+            and isinstance(node.targets[0], ast.Name)
+            and node.targets[0].id == "pytestmark"
+        ):
             value = ast.get_source_segment(text, node.value)
             inner = value[1:-1] if isinstance(node.value, ast.List) else value
             new = f"pytestmark = [pytest.mark.ros, {inner}]\n"
@@ -236,12 +276,17 @@ def add_module_mark(path: Path) -> bool:
             path.write_text("".join(lines), encoding="utf-8")
             return True
     imports = [n for n in tree.body if isinstance(n, (ast.Import, ast.ImportFrom))]
-    if not any(isinstance(n, ast.Import) and any(a.name == "pytest" for a in n.names)
-               for n in imports):  # before the first import after ``from __future__``
-        later = [n for n in imports if not (isinstance(n, ast.ImportFrom)
-                                            and n.module == "__future__")]
-        at = (later[0].lineno - 1 if later else imports[-1].end_lineno or imports[-1].lineno
-              ) if imports else 0
+    if not any(
+        isinstance(n, ast.Import) and any(a.name == "pytest" for a in n.names) for n in imports
+    ):  # before the first import after ``from __future__``
+        later = [
+            n for n in imports if not (isinstance(n, ast.ImportFrom) and n.module == "__future__")
+        ]
+        at = (
+            (later[0].lineno - 1 if later else imports[-1].end_lineno or imports[-1].lineno)
+            if imports
+            else 0
+        )
         lines.insert(at, "import pytest\n")
         tree = ast.parse("".join(lines))
         imports = [n for n in tree.body if isinstance(n, (ast.Import, ast.ImportFrom))]

@@ -19,10 +19,16 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def python_files(root: Path) -> list[Path]:
     """Tracked ``*.py`` files and Python-shebang scripts, in ``git ls-files`` order."""
-    tracked = subprocess.run(
-        ["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"],
-        cwd=root, capture_output=True, check=True,
-    ).stdout.decode().split("\0")
+    tracked = (
+        subprocess.run(
+            ["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"],
+            cwd=root,
+            capture_output=True,
+            check=True,
+        )
+        .stdout.decode()
+        .split("\0")
+    )
     out = []
     for name in filter(None, tracked):
         path = root / name

@@ -33,11 +33,13 @@ def contract_messages(scn, paths: np.ndarray) -> list[tuple[str, bytes, int, int
     return out
 
 
-def write_messages(path: Path, msgs, *, custom_data=None, chunk_size: int = 1 << 20,
-                   compression: str = "zstd") -> Path:
+def write_messages(
+    path: Path, msgs, *, custom_data=None, chunk_size: int = 1 << 20, compression: str = "zstd"
+) -> Path:
     """Write ``msgs`` into a new bag (both contract topics declared)."""
-    with BagWriter(path, custom_data=custom_data, chunk_size=chunk_size,
-                   compression=compression) as w:
+    with BagWriter(
+        path, custom_data=custom_data, chunk_size=chunk_size, compression=compression
+    ) as w:
         handles = {t: w.add_topic(t, TYPES[t]) for t in TYPES}
         for topic, data, log_ns, pub_ns in msgs:
             w.write(handles[topic], data, log_ns, pub_ns)
@@ -48,8 +50,10 @@ def chunks(mcap_file: Path) -> list[tuple[int, int, int, int]]:
     """(offset, length, start_ns, end_ns) of each chunk, from the file's own summary."""
     with open(mcap_file, "rb") as f:
         summary = make_reader(f).get_summary()
-    return [(c.chunk_start_offset, c.chunk_length, c.message_start_time, c.message_end_time)
-            for c in summary.chunk_indexes]
+    return [
+        (c.chunk_start_offset, c.chunk_length, c.message_start_time, c.message_end_time)
+        for c in summary.chunk_indexes
+    ]
 
 
 def flip(path: Path, offset: int, mask: int = 0x10) -> None:
@@ -75,14 +79,15 @@ def chunk_table(mcap_file: Path) -> tuple[list[tuple[int, int, list[Msg]]], int]
                     if isinstance(r, Channel):
                         channels[r.id] = r
                     elif isinstance(r, Message):
-                        msgs.append((channels[r.channel_id].topic, r.log_time, r.publish_time,
-                                     r.data))
+                        msgs.append(
+                            (channels[r.channel_id].topic, r.log_time, r.publish_time, r.data)
+                        )
                 contents.append(msgs)
     # where they are: walk the top-level records (opcode, u64 length, content)
     raw = mcap_file.read_bytes()
     offsets, at, closing = [], 8, -1
     while raw[at] != 0x0F:  # DataEnd
-        length = int.from_bytes(raw[at + 1:at + 9], "little")
+        length = int.from_bytes(raw[at + 1 : at + 9], "little")
         if raw[at] == 0x06:
             offsets.append((at, 9 + length))
         elif raw[at] == 0x0C:

@@ -138,7 +138,8 @@ QUICK = "not slow and not linter and not ros"
 def pytest_addoption(parser: pytest.Parser) -> None:
     """Add ``--quick``: only the fast tier (``-m`` is combined with it when given too)."""
     parser.addoption(
-        "--quick", action="store_true",
+        "--quick",
+        action="store_true",
         help=f'run the fast tier only: -m "{QUICK}" (and any -m given)',
     )
 
@@ -221,8 +222,11 @@ def module_marks(path: Path) -> set[str]:
             isinstance(t, ast.Name) and t.id == "pytestmark" for t in node.targets
         ):
             for sub in ast.walk(node.value):
-                if (isinstance(sub, ast.Attribute) and isinstance(sub.value, ast.Attribute)
-                        and sub.value.attr == "mark"):
+                if (
+                    isinstance(sub, ast.Attribute)
+                    and isinstance(sub.value, ast.Attribute)
+                    and sub.value.attr == "mark"
+                ):
                     found.add(sub.attr)
     return found
 
@@ -234,9 +238,12 @@ def module_is_marked_ros(path: Path) -> bool:
 
 def pytest_ignore_collect(collection_path: Path, config: pytest.Config) -> bool | None:
     """Skip importing test modules whose module marks ``-m`` rejects (``ros``, ``slow``)."""
-    if (collection_path.suffix == ".py" and collection_path.name.startswith("test_")
-            and config.option.markexpr
-            and _rejects(config, module_marks(collection_path))):
+    if (
+        collection_path.suffix == ".py"
+        and collection_path.name.startswith("test_")
+        and config.option.markexpr
+        and _rejects(config, module_marks(collection_path))
+    ):
         return True
     return None
 
@@ -248,9 +255,11 @@ def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
     if _deselects_ros(session.config) and "rclpy" in sys.modules:
         session.exitstatus = pytest.ExitCode.TESTS_FAILED
         reporter = session.config.pluginmanager.get_plugin("terminalreporter")
-        message = ("rclpy was imported although -m deselects 'ros': mark the test that "
-                   "needs it with pytest.mark.ros (module-level pytestmark if it imports "
-                   "rclpy or message packages at the top)")
+        message = (
+            "rclpy was imported although -m deselects 'ros': mark the test that "
+            "needs it with pytest.mark.ros (module-level pytestmark if it imports "
+            "rclpy or message packages at the top)"
+        )
         if reporter is not None:
             reporter.write_line(f"ERROR: {message}", red=True)
         else:

@@ -51,10 +51,12 @@ def coupled_samples(
         b = min(a + chunk, n)
         xi = draw_noise(seed, a, b, m)
         z = (xi[0::2] + xi[1::2]) / math.sqrt(2.0)
-        res_a = simulate_ensemble(sc_a, b - a, model, seed, noise=xi, keep_paths=b - a,
-                                  record_every=ra)
-        res_b = simulate_ensemble(sc_b, b - a, model, seed, noise=z, keep_paths=b - a,
-                                  record_every=rb)
+        res_a = simulate_ensemble(
+            sc_a, b - a, model, seed, noise=xi, keep_paths=b - a, record_every=ra
+        )
+        res_b = simulate_ensemble(
+            sc_b, b - a, model, seed, noise=z, keep_paths=b - a, record_every=rb
+        )
         for t, k in steps.items():
             out_a[t][:, a:b] = res_a.paths[:, k // ra].T
             out_b[t][:, a:b] = res_b.paths[:, k // 2 // rb].T

@@ -60,8 +60,9 @@ def main(kind: str, seconds: float, scenario: str) -> int:
     ex = SingleThreadedExecutor()
     ex.add_node(node)
     seen: list[Illuminance] = []  # the simulator's readings (not our own fakes)
-    node.create_subscription(Illuminance, "sensors/right",
-                             lambda m: m.illuminance != FAKE and seen.append(m), SENSOR_QOS)
+    node.create_subscription(
+        Illuminance, "sensors/right", lambda m: m.illuminance != FAKE and seen.append(m), SENSOR_QOS
+    )
     scn = load_scenario(scenario, {"duration": 0.5})
     extra: Node | None = None
     if kind == "slow_controller":
@@ -76,14 +77,20 @@ def main(kind: str, seconds: float, scenario: str) -> int:
         print(f"INTRUDED {len(seen)}", flush=True)
         return 0
     ready = node.create_publisher(DiagnosticArray, "~/ready", STATUS_QOS)
-    ready.publish(DiagnosticArray(status=[DiagnosticStatus(
-        name="intruder", values=[KeyValue(key="ready", value="true")])]))
+    ready.publish(
+        DiagnosticArray(
+            status=[DiagnosticStatus(name="intruder", values=[KeyValue(key="ready", value="true")])]
+        )
+    )
     while not seen:
         ex.spin_once(timeout_sec=0.05)
     sent = 0
     pub_t = node.create_publisher(Twist, "cmd_vel", CMD_VEL_QOS)
-    pub_s = (node.create_publisher(TwistStamped, "cmd_vel_stamped", CMD_VEL_QOS)
-             if kind == "nan_twist" else None)
+    pub_s = (
+        node.create_publisher(TwistStamped, "cmd_vel_stamped", CMD_VEL_QOS)
+        if kind == "nan_twist"
+        else None
+    )
     if kind == "second_controller":
         ov = scenario_overrides(scn.replace(**{"connection.a1": 3.0}))
         extra = ControllerNode("controller2", parameter_overrides=ov)
@@ -129,5 +136,10 @@ def main(kind: str, seconds: float, scenario: str) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1], float(sys.argv[2]) if len(sys.argv) > 2 else 1.5,
-                  sys.argv[3] if len(sys.argv) > 3 else "config/fig3_moments.yaml"))
+    sys.exit(
+        main(
+            sys.argv[1],
+            float(sys.argv[2]) if len(sys.argv) > 2 else 1.5,
+            sys.argv[3] if len(sys.argv) > 3 else "config/fig3_moments.yaml",
+        )
+    )

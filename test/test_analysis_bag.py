@@ -32,8 +32,9 @@ _NS = 1_000_000_000
 def test_recorded_run_equals_batch_sensor_model(config_dir, ros_context, tmp_path):
     scn = load_scenario(config_dir / "fig4a_gradient_up.yaml", {"duration": 1.0})
     n = 4
-    rec = RecorderNode(output=tmp_path / "bag", context=ros_context,
-                       parameter_overrides=scenario_overrides(scn))
+    rec = RecorderNode(
+        output=tmp_path / "bag", context=ros_context, parameter_overrides=scenario_overrides(scn)
+    )
     try:
         res = run(scn, n, context=ros_context, extra_nodes=[rec], timeout=60.0)
         assert res.lockstep_timeouts == 0 and len(res.episodes) == n
@@ -54,12 +55,16 @@ def test_recorded_run_equals_batch_sensor_model(config_dir, ros_context, tmp_pat
     summary = json.loads((out / "summary.json").read_text())
     assert summary["model"] == "ros" and summary["paths"] == n
     # recorded episodes are sensor-model paths: their theory is the sensor model's
-    assert summary["theory_model"] == "sensor" and set(summary["closures"]) == {
-        "taylor", "unscented", "mixture"} and summary["cross_model"]["theory_model"] == "sde"
+    assert (
+        summary["theory_model"] == "sensor"
+        and set(summary["closures"]) == {"taylor", "unscented", "mixture"}
+        and summary["cross_model"]["theory_model"] == "sde"
+    )
     assert all(r["paths"] == n for r in summary["closures"].values())
     header = (out / "moments.csv").read_text().splitlines()[0]
-    assert header == ("t,n,mean_x,mean_y,mean_theta,cov_xx,cov_xy,cov_xtheta,cov_yy,"
-                      "cov_ytheta,cov_thetatheta")
+    assert header == (
+        "t,n,mean_x,mean_y,mean_theta,cov_xx,cov_xy,cov_xtheta,cov_yy,cov_ytheta,cov_thetatheta"
+    )
 
 
 def _odom(t_ns: int, x: float, y: float, th: float) -> bytes:
@@ -74,19 +79,41 @@ def _odom(t_ns: int, x: float, y: float, th: float) -> bytes:
 def _episode(i: int, t_ns: int, scn) -> bytes:
     m = DiagnosticArray()
     m.header.stamp.sec, m.header.stamp.nanosec = divmod(t_ns, _NS)
-    vals = {"episode": i, "seed": scn.seed, "theta0": repr(scn.initial_pose[2]),
-            "step": repr(scn.step), "n_steps": scn.n_steps}
-    m.status = [DiagnosticStatus(name="sim: episode",
-                                 values=[KeyValue(key=k, value=str(v)) for k, v in vals.items()])]
+    vals = {
+        "episode": i,
+        "seed": scn.seed,
+        "theta0": repr(scn.initial_pose[2]),
+        "step": repr(scn.step),
+        "n_steps": scn.n_steps,
+    }
+    m.status = [
+        DiagnosticStatus(
+            name="sim: episode", values=[KeyValue(key=k, value=str(v)) for k, v in vals.items()]
+        )
+    ]
     return serialize_message(m)
 
 
-def write_contract_bag(path: Path, scn, paths: np.ndarray, *, topics=("/odom", "/episode"),
-                       custom_data=None, close: bool = True) -> BagWriter:
+def write_contract_bag(
+    path: Path,
+    scn,
+    paths: np.ndarray,
+    *,
+    topics=("/odom", "/episode"),
+    custom_data=None,
+    close: bool = True,
+) -> BagWriter:
     """Write a bag holding only the contract topics, like a foreign `ros2 bag record`."""
     w = BagWriter(path, custom_data=custom_data)
-    h = {t: w.add_topic(t, {"/odom": "nav_msgs/msg/Odometry",
-                            "/episode": "diagnostic_msgs/msg/DiagnosticArray"}[t]) for t in topics}
+    h = {
+        t: w.add_topic(
+            t,
+            {"/odom": "nav_msgs/msg/Odometry", "/episode": "diagnostic_msgs/msg/DiagnosticArray"}[
+                t
+            ],
+        )
+        for t in topics
+    }
     h_ns = round(scn.step * _NS)
     t0 = 0
     for i, p in enumerate(paths):
@@ -113,8 +140,20 @@ def test_contract_only_bag_from_another_writer(config_dir, tmp_path):
     np.testing.assert_allclose(ens.stats.cov, batch.stats.cov, rtol=0, atol=1e-12)
     scn_file = tmp_path / "scn.yaml"
     scn_file.write_text(scn.to_yaml())
-    assert cli_main(["analyze", str(tmp_path / "foreign"), "--scenario", str(scn_file),
-                     "--out", str(tmp_path / "r"), "--no-plots"]) == 0
+    assert (
+        cli_main(
+            [
+                "analyze",
+                str(tmp_path / "foreign"),
+                "--scenario",
+                str(scn_file),
+                "--out",
+                str(tmp_path / "r"),
+                "--no-plots",
+            ]
+        )
+        == 0
+    )
 
 
 def test_theta_unwrapped_and_incomplete_episode_dropped(config_dir, tmp_path):
@@ -168,34 +207,39 @@ def test_bad_bags_give_clear_errors(good_bag, tmp_path, caplog):
     f.write_bytes(f.read_bytes()[: f.stat().st_size // 2])
     with pytest.raises(BagError, match="braitenberg recover"):
         load_bag_ensemble(trunc)
-    assert "braitenberg recover" in _cli_error(caplog, "analyze", str(trunc), "--out",
-                                               str(tmp_path / "o2"))
+    assert "braitenberg recover" in _cli_error(
+        caplog, "analyze", str(trunc), "--out", str(tmp_path / "o2")
+    )
     # a missing contract topic is named
     for topic in ("/odom", "/episode"):
         keep = tuple(t for t in ("/odom", "/episode") if t != topic)
         p = tmp_path / f"no{topic[1:]}"
-        write_contract_bag(p, scn, batch.paths, topics=keep,
-                           custom_data={"scenario": scn.to_yaml()})
+        write_contract_bag(
+            p, scn, batch.paths, topics=keep, custom_data={"scenario": scn.to_yaml()}
+        )
         with pytest.raises(BagError, match=f"no topic '{topic}'"):
             load_bag_ensemble(p)
         assert f"'{topic}'" in _cli_error(caplog, "analyze", str(p), "--out", str(tmp_path / "o3"))
     # recover: exit 0 on the truncated bag, 2 on an existing output / missing input
     assert cli_main(["recover", str(trunc), "--out", str(tmp_path / "rec")]) == 0
     assert "exists" in _cli_error(caplog, "recover", str(trunc), "--out", str(tmp_path / "rec"))
-    assert "no bag" in _cli_error(caplog, "recover", str(tmp_path / "nothing"), "--out",
-                                  str(tmp_path / "rec2"))
+    assert "no bag" in _cli_error(
+        caplog, "recover", str(tmp_path / "nothing"), "--out", str(tmp_path / "rec2")
+    )
 
 
 def test_analyze_says_what_a_bag_needs_and_refuses_one_that_cannot_fit(
-        config_dir, tmp_path, caplog, monkeypatch):
+    config_dir, tmp_path, caplog, monkeypatch
+):
     from braitenberg_ros.engines import budget
 
     scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 0.2})
     batch = simulate_ensemble(scn, 2, model="sensor", keep_paths=2, workers=1)
     write_contract_bag(tmp_path / "b", scn, batch.paths, custom_data={"scenario": scn.to_yaml()})
     caplog.set_level(logging.INFO)
-    assert cli_main(["analyze", str(tmp_path / "b"), "--out", str(tmp_path / "o"),
-                     "--no-plots"]) == 0
+    assert (
+        cli_main(["analyze", str(tmp_path / "b"), "--out", str(tmp_path / "o"), "--no-plots"]) == 0
+    )
     assert "42 odom messages, about" in caplog.text  # 2 episodes of 21 poses
     # a machine too small for it: the same bag, a byte count per message no memory holds
     monkeypatch.setattr(budget, "ANALYZE_ODOM_BYTES", 10**15)

@@ -37,8 +37,21 @@ def fig3_report():
 
 
 def _test(t, a, b, z, relative=0.0):
-    return in_band(t, FIG3.step, b.n, b.mean, b.cov, b.mean_se, b.cov_se, a.mean, a.cov,
-                   theory_mean_se=a.mean_se, theory_cov_se=a.cov_se, z=z, relative=relative)
+    return in_band(
+        t,
+        FIG3.step,
+        b.n,
+        b.mean,
+        b.cov,
+        b.mean_se,
+        b.cov_se,
+        a.mean,
+        a.cov,
+        theory_mean_se=a.mean_se,
+        theory_cov_se=a.cov_se,
+        z=z,
+        relative=relative,
+    )
 
 
 def test_the_calibration_scores_are_the_band_test_itself(fig3_paths):
@@ -46,8 +59,9 @@ def test_the_calibration_scores_are_the_band_test_itself(fig3_paths):
     t, traj = fig3_paths
     n = traj.shape[2]
     for rel in (0.0, 0.1):
-        score = half_split_scores(traj, 1, np.random.default_rng(1), relative=(rel,),
-                                  rows=t >= 0.1 - 1e-12)[0, 0]
+        score = half_split_scores(
+            traj, 1, np.random.default_rng(1), relative=(rel,), rows=t >= 0.1 - 1e-12
+        )[0, 0]
         perm = np.random.default_rng(1).permutation(n)
         a = EnsembleStats.from_paths(traj[:, :, perm[: n // 2]])
         b = EnsembleStats.from_paths(traj[:, :, perm[n // 2 :]])
@@ -63,16 +77,22 @@ def test_exact_theory_leaves_the_band_at_most_at_the_nominal_family_wise_rate(fi
     t, traj, st = fig3_report
     rows = t >= 0.1 - 1e-12
     reps = 200
-    scores = half_split_scores(traj, reps, np.random.default_rng(0), relative=(0.0, 0.1),
-                               rows=rows)
+    scores = half_split_scores(traj, reps, np.random.default_rng(0), relative=(0.0, 0.1), rows=rows)
     z0 = family_z(int(rows.sum()), 9)
-    ratio = np.stack([0.1 * np.abs(st.cov[rows, i, j]) / (2 * st.cov_se[rows, i, j])
-                      for i, j in ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))], axis=1)
+    ratio = np.stack(
+        [
+            0.1 * np.abs(st.cov[rows, i, j]) / (2 * st.cov_se[rows, i, j])
+            for i, j in ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+        ],
+        axis=1,
+    )
     z1, entries = band_z(ratio)
     assert 3.0 < entries < 9.0 and z1 < z0
     rate0, rate1 = np.mean(scores[0] > z0), np.mean(scores[1] > z1)
-    print(f"family-wise false exits: {rate0:.3f} (z = {z0:.2f}), with the allowance "
-          f"{rate1:.3f} (z = {z1:.2f})")
+    print(
+        f"family-wise false exits: {rate0:.3f} (z = {z0:.2f}), with the allowance "
+        f"{rate1:.3f} (z = {z1:.2f})"
+    )
     # binomial SE of a 5 % rate from 200 trials: 1.5 %
     assert rate0 <= 0.10 and rate1 <= 0.10, (rate0, rate1)
     # and the fixed z = 3.5 on this grid, without the allowance, is above its level

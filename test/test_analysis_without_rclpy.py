@@ -40,12 +40,22 @@ sys.exit(code)
 def test_analyze_runs_without_rclpy(config_dir, tmp_path):
     scn = load_scenario(config_dir / "fig3_moments.yaml", {"duration": 0.3})
     batch = simulate_ensemble(scn, 3, model="sensor", keep_paths=3, workers=1)
-    write_contract_bag(tmp_path / "bag", scn, batch.paths,
-                       custom_data={"scenario": scn.to_yaml()})
+    write_contract_bag(tmp_path / "bag", scn, batch.paths, custom_data={"scenario": scn.to_yaml()})
     out = tmp_path / "report"
     proc = subprocess.run(
-        [sys.executable, "-c", BLOCKER, "analyze", str(tmp_path / "bag"), "--out", str(out),
-         "--no-plots"], capture_output=True, text=True, timeout=120,
+        [
+            sys.executable,
+            "-c",
+            BLOCKER,
+            "analyze",
+            str(tmp_path / "bag"),
+            "--out",
+            str(out),
+            "--no-plots",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert proc.returncode == 0, proc.stderr
     assert "LEAKED []" in proc.stdout

@@ -348,8 +348,11 @@ def test_metadata_yaml_has_every_field_and_no_anchors(bag_dir: Path) -> None:
     assert info["compression_format"] == "" and info["compression_mode"] == ""
     assert info["ros_distro"] == "jazzy"
     assert info["relative_file_paths"] == ["run1_0.mcap"]
-    assert info["custom_data"] == {"seed": "7", "scenario": "fig2a.yaml",
-                                   "log_time_clock": "system"}
+    assert info["custom_data"] == {
+        "seed": "7",
+        "scenario": "fig2a.yaml",
+        "log_time_clock": "system",
+    }
     (f,) = info["files"]
     assert set(f) == {"path", "starting_time", "duration", "message_count"}
     assert f["message_count"] == sum(COUNTS.values())
@@ -430,9 +433,7 @@ def test_empty_bag_is_valid(tmp_path: Path) -> None:
 def test_split_by_size(tmp_path: Path) -> None:
     path = tmp_path / "big"
     counts = {"/odom": 600, "/sensors/left": 600, "/cmd_vel": 600, "/clock": 600, "/episode": 3}
-    write_bag(
-        path, counts=counts, compression="none", max_bag_size=64 * 1024, chunk_size=16 * 1024
-    )
+    write_bag(path, counts=counts, compression="none", max_bag_size=64 * 1024, chunk_size=16 * 1024)
     info = load_metadata(path)
     names = info["relative_file_paths"]
     assert len(names) >= 3
@@ -534,8 +535,11 @@ def test_update_custom_data_reaches_metadata(tmp_path: Path) -> None:
         bag.update_custom_data({"episodes": "1"})
         with pytest.raises(ValueError, match="episodes"):
             bag.update_custom_data({"episodes": 1})  # type: ignore[dict-item]
-    assert open_bag(tmp_path / "cd").custom_data == {"seed": "7", "episodes": "1",
-                                                     "log_time_clock": "system"}
+    assert open_bag(tmp_path / "cd").custom_data == {
+        "seed": "7",
+        "episodes": "1",
+        "log_time_clock": "system",
+    }
     with AnyReader([tmp_path / "cd"]) as reader:
         assert len(list(reader.messages())) == 1
 

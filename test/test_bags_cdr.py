@@ -36,17 +36,21 @@ KeyValue = TS.types["diagnostic_msgs/msg/KeyValue"]
 ODOM = "nav_msgs/msg/Odometry"
 
 
-def odom(sec: int, nsec: int, x: float, y: float, th: float, frame="odom",
-         child="base_link") -> bytes:
+def odom(
+    sec: int, nsec: int, x: float, y: float, th: float, frame="odom", child="base_link"
+) -> bytes:
     """Serialise an Odometry with rosbags (not with the code under test)."""
     v0 = Vector3(x=0.0, y=0.0, z=0.0)
     msg = Odometry(
         header=Header(stamp=Time(sec=sec, nanosec=nsec), frame_id=frame),
         child_frame_id=child,
-        pose=PoseWC(pose=Pose(position=Point(x=x, y=y, z=0.5),
-                              orientation=Quat(x=0.0, y=0.0, z=math.sin(th / 2),
-                                               w=math.cos(th / 2))),
-                    covariance=np.arange(36, dtype=np.float64)),
+        pose=PoseWC(
+            pose=Pose(
+                position=Point(x=x, y=y, z=0.5),
+                orientation=Quat(x=0.0, y=0.0, z=math.sin(th / 2), w=math.cos(th / 2)),
+            ),
+            covariance=np.arange(36, dtype=np.float64),
+        ),
         twist=TwistWC(twist=Twist(linear=v0, angular=v0), covariance=np.zeros(36)),
     )
     return bytes(TS.serialize_cdr(msg, ODOM))
@@ -104,9 +108,13 @@ def test_diagnostic_array_equals_rosbags():
     msg = DiagArray(
         header=Header(stamp=Time(sec=7, nanosec=9), frame_id="f"),
         status=[
-            DiagStatus(level=b"\x01"[0], name="sim: episode", message="m", hardware_id="hw",
-                       values=[KeyValue(key="episode", value="3"),
-                               KeyValue(key="seed", value="7")]),
+            DiagStatus(
+                level=b"\x01"[0],
+                name="sim: episode",
+                message="m",
+                hardware_id="hw",
+                values=[KeyValue(key="episode", value="3"), KeyValue(key="seed", value="7")],
+            ),
             DiagStatus(level=0, name="x", message="", hardware_id="", values=[]),
         ],
     )
@@ -125,8 +133,9 @@ def test_malformed_bytes_give_named_errors():
         with pytest.raises(CdrError, match="odometry message 1"):
             parse_odometry([good, bad])
     header = Header(stamp=Time(sec=0, nanosec=0), frame_id="")
-    diag = bytes(TS.serialize_cdr(DiagArray(header=header, status=[]),
-                                  "diagnostic_msgs/msg/DiagnosticArray"))
+    diag = bytes(
+        TS.serialize_cdr(DiagArray(header=header, status=[]), "diagnostic_msgs/msg/DiagnosticArray")
+    )
     huge = diag[:-4] + b"\xff\xff\xff\x7f"  # a status count no message can hold
     with pytest.raises(CdrError, match="status"):
         parse_diagnostic_array(huge, "episode message 0")
@@ -160,8 +169,9 @@ def test_stamped_doubles_equal_rosbags(frame):
     data = bytes(TS.serialize_cdr(ill, "sensor_msgs/msg/Illuminance"))
     assert stamped_doubles(data, 2) == (12_999_999_999, (1.25, math.inf))
     tw = TS.types["geometry_msgs/msg/TwistStamped"](
-        header=header, twist=Twist(linear=Vector3(x=0.5, y=2.0, z=3.0),
-                                   angular=Vector3(x=4.0, y=5.0, z=-2.0)))
+        header=header,
+        twist=Twist(linear=Vector3(x=0.5, y=2.0, z=3.0), angular=Vector3(x=4.0, y=5.0, z=-2.0)),
+    )
     data = bytes(TS.serialize_cdr(tw, "geometry_msgs/msg/TwistStamped"))
     assert stamped_doubles(data, 6) == (12_999_999_999, (0.5, 2.0, 3.0, 4.0, 5.0, -2.0))
     with pytest.raises(CdrError, match="run past the end"):

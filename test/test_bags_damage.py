@@ -37,8 +37,12 @@ def run():
 
 def _bag(tmp_path, run, msgs=None, name="bag", **kw) -> Path:
     scn, _batch, good = run
-    return write_messages(tmp_path / name, good if msgs is None else msgs,
-                          custom_data={"scenario": scn.to_yaml()}, **kw)
+    return write_messages(
+        tmp_path / name,
+        good if msgs is None else msgs,
+        custom_data={"scenario": scn.to_yaml()},
+        **kw,
+    )
 
 
 def _same(got: np.ndarray, want: np.ndarray) -> None:
@@ -98,7 +102,7 @@ def test_recover_keeps_every_intact_chunk_after_a_damaged_one(run, tmp_path):
     bag2 = _bag(tmp_path, run, name="bag2", chunk_size=8192)
     f2 = bag2 / "bag2_0.mcap"
     data = bytearray(f2.read_bytes())
-    data[off + 1:off + 9] = (2**40).to_bytes(8, "little")  # chunk k's length: past the end
+    data[off + 1 : off + 9] = (2**40).to_bytes(8, "little")  # chunk k's length: past the end
     f2.write_bytes(bytes(data))
     (bag2 / "metadata.yaml").unlink()
     report = recover_bag(bag2, tmp_path / "rec2")
@@ -147,19 +151,29 @@ def test_episodes_are_delimited_by_index_and_step_count(run, tmp_path, caplog):
         # the first odom of episode 4 is missing
         "first": ([m for i, m in enumerate(good) if i != odoms[4 * n1]], {4: "step 0"}),
         # a duplicated odom inside episode 1
-        "dup": ([*good[:odoms[n1 + 5]], good[odoms[n1 + 5]], *good[odoms[n1 + 5]:]],
-                {1: "duplicated"}),
+        "dup": (
+            [*good[: odoms[n1 + 5]], good[odoms[n1 + 5]], *good[odoms[n1 + 5] :]],
+            {1: "duplicated"},
+        ),
         # a NaN pose in episode 5
-        "nan": ([m if i != odoms[5 * n1 + 7] else
-                 ("/odom", _odom(m[3], math.nan, 0.0, 0.0), m[2], m[3])
-                 for i, m in enumerate(good)], {5: "non-finite pose at step 7"}),
+        "nan": (
+            [
+                m
+                if i != odoms[5 * n1 + 7]
+                else ("/odom", _odom(m[3], math.nan, 0.0, 0.0), m[2], m[3])
+                for i, m in enumerate(good)
+            ],
+            {5: "non-finite pose at step 7"},
+        ),
     }
     # the last odom of episode 4 and the start message of 5 (the last) missing: 5's
     # stand-in claims its odoms, so its step 0 is not taken for 4's last step
     ep5 = next(i for i, m in enumerate(good) if m[0] == "/episode" and m[3] == 5 * span)
     last_of_4 = odoms[5 * n1 - 1]
-    cases["last+start"] = ([m for i, m in enumerate(good) if i not in (last_of_4, ep5)],
-                           {4: "its last", 5: "no start message"})
+    cases["last+start"] = (
+        [m for i, m in enumerate(good) if i not in (last_of_4, ep5)],
+        {4: "its last", 5: "no start message"},
+    )
     for name, (msgs, dropped) in cases.items():
         bag = _bag(tmp_path, run, msgs, name=name)
         eps = read_bag_episodes(bag)
@@ -184,15 +198,20 @@ def test_hostile_content_gives_exit_2_with_a_named_message(run, tmp_path, caplog
     scn, _batch, good = run
     bomb = "a: &a [x, x, x, x, x, x, x, x, x]\n" + "".join(
         f"{c}: &{c} [*{p}, *{p}, *{p}, *{p}, *{p}, *{p}, *{p}, *{p}, *{p}]\n"
-        for p, c in zip("abcdefgh", "bcdefghi", strict=True))
+        for p, c in zip("abcdefgh", "bcdefghi", strict=True)
+    )
     bag = write_messages(tmp_path / "bomb", good, custom_data={"scenario": bomb})
     t = time.monotonic()
     code, text = _analyze(caplog, bag, tmp_path / "r_bomb")
     assert code == 2 and "alias" in text and "custom_data" in text
     assert time.monotonic() - t < 60  # generous: a bomb would run for hours
     # malformed odometry CDR
-    bad = [m if m[0] != "/odom" or m[3] != 5 * round(scn.step * 1e9) else
-           ("/odom", m[1][:40], m[2], m[3]) for m in good]
+    bad = [
+        m
+        if m[0] != "/odom" or m[3] != 5 * round(scn.step * 1e9)
+        else ("/odom", m[1][:40], m[2], m[3])
+        for m in good
+    ]
     code, text = _analyze(caplog, _bag(tmp_path, run, bad, name="badodom"), tmp_path / "r2")
     assert code == 2 and "odometry message" in text
     # malformed episode CDR
@@ -204,7 +223,7 @@ def test_hostile_content_gives_exit_2_with_a_named_message(run, tmp_path, caplog
     off, _length, _s, _e = chunks(bag / "zstd_0.mcap")[1]
     data = bytearray((bag / "zstd_0.mcap").read_bytes())
     head = off + 9 + 8 * 3 + 4 + 4 + 4 + 8  # the compressed records begin here
-    data[head:head + 4] = b"\0\0\0\0"  # zstd magic destroyed
+    data[head : head + 4] = b"\0\0\0\0"  # zstd magic destroyed
     (bag / "zstd_0.mcap").write_bytes(bytes(data))
     code, text = _analyze(caplog, bag, tmp_path / "r4")
     assert code == 2 and "chunk 2" in text

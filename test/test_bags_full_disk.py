@@ -35,8 +35,12 @@ except BagWriteError as exc:
 def test_writer_on_a_full_disk(tmp_path):
     for limit in (1000, 60_000):  # at the first chunk, and in mid-recording
         bag = tmp_path / f"b{limit}"
-        proc = subprocess.run([sys.executable, "-c", WRITE, str(bag), str(limit)],
-                              capture_output=True, text=True, timeout=120)
+        proc = subprocess.run(
+            [sys.executable, "-c", WRITE, str(bag), str(limit)],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
         assert proc.returncode == 2, proc.stderr
         assert "ERROR cannot write" in proc.stdout and str(bag) in proc.stdout
         assert not (bag / ".metadata.yaml.tmp").exists()
@@ -46,20 +50,31 @@ def test_writer_on_a_full_disk(tmp_path):
 def _limited(limit: int):
     def pre() -> None:
         resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
     return pre
 
 
 def test_recover_and_analyze_on_a_full_disk(tmp_path):
     scn = load_scenario(CONFIG / "fig3_moments.yaml", {"duration": 0.5})
     batch = simulate_ensemble(scn, 4, model="sensor", keep_paths=4, workers=1)
-    bag = write_messages(tmp_path / "bag", contract_messages(scn, batch.paths),
-                         custom_data={"scenario": scn.to_yaml()}, chunk_size=8192)
+    bag = write_messages(
+        tmp_path / "bag",
+        contract_messages(scn, batch.paths),
+        custom_data={"scenario": scn.to_yaml()},
+        chunk_size=8192,
+    )
     size = (bag / "bag_0.mcap").stat().st_size
-    for argv in (["recover", str(bag), "--out", str(tmp_path / "rec")],
-                 ["analyze", str(bag), "--out", str(tmp_path / "rep"), "--no-plots"]):
-        proc = subprocess.run([sys.executable, "-m", "braitenberg_ros.cli", *argv],
-                              capture_output=True, text=True, timeout=120,
-                              preexec_fn=_limited(size // 3))
+    for argv in (
+        ["recover", str(bag), "--out", str(tmp_path / "rec")],
+        ["analyze", str(bag), "--out", str(tmp_path / "rep"), "--no-plots"],
+    ):
+        proc = subprocess.run(
+            [sys.executable, "-m", "braitenberg_ros.cli", *argv],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            preexec_fn=_limited(size // 3),
+        )
         assert proc.returncode == 2, (argv, proc.stderr)
         assert "Traceback" not in proc.stderr and "cannot write" in proc.stderr, proc.stderr
     assert not (tmp_path / "rec").exists()  # the failed recovery leaves nothing behind

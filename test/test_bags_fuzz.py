@@ -58,10 +58,10 @@ from braitenberg_ros.model import load_scenario
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(1800)]
 
-settings.register_profile("ci", max_examples=100, deadline=None, database=None,
-                          print_blob=True)
-settings.register_profile("thorough", max_examples=2000, deadline=None, database=None,
-                          print_blob=True)
+settings.register_profile("ci", max_examples=100, deadline=None, database=None, print_blob=True)
+settings.register_profile(
+    "thorough", max_examples=2000, deadline=None, database=None, print_blob=True
+)
 PROFILE = settings.get_profile(os.environ.get("BRAITENBERG_FUZZ_PROFILE", "ci"))
 SEED = int(os.environ.get("BRAITENBERG_FUZZ_SEED") or random.SystemRandom().randrange(2**32))
 
@@ -73,7 +73,7 @@ BATCH = simulate_ensemble(SCN, N_EP, model="sensor", keep_paths=N_EP, workers=1)
 GOOD = contract_messages(SCN, BATCH.paths)
 CUSTOM = {"scenario": SCN.to_yaml()}
 #: Episode of each message of GOOD (each episode message is followed by its odometry).
-EPISODE_OF = [sum(m[0] == "/episode" for m in GOOD[:i + 1]) - 1 for i in range(len(GOOD))]
+EPISODE_OF = [sum(m[0] == "/episode" for m in GOOD[: i + 1]) - 1 for i in range(len(GOOD))]
 
 
 def fuzz(share: float) -> Callable:
@@ -108,12 +108,13 @@ def base() -> Base:
     table, _closing = chunk_table(bag / "bag_0.mcap")
     chunks, i = [], 0
     for off, length, msgs in table:
-        assert msgs == [(t, lt, pt, d) for t, d, lt, pt in GOOD[i:i + len(msgs)]]
-        chunks.append(Chunk(off, length, msgs, frozenset(EPISODE_OF[i:i + len(msgs)])))
+        assert msgs == [(t, lt, pt, d) for t, d, lt, pt in GOOD[i : i + len(msgs)]]
+        chunks.append(Chunk(off, length, msgs, frozenset(EPISODE_OF[i : i + len(msgs)])))
         i += len(msgs)
     assert i == len(GOOD) and len(chunks) >= 20, "a bag of many chunks"
-    return Base(bag, (bag / "bag_0.mcap").read_bytes(), (bag / "metadata.yaml").read_bytes(),
-                chunks)
+    return Base(
+        bag, (bag / "bag_0.mcap").read_bytes(), (bag / "metadata.yaml").read_bytes(), chunks
+    )
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -195,8 +196,16 @@ def report_files(out: Path) -> tuple[tuple[str, str], ...]:
 
 
 def real_analyze(bag: Path, out: Path, skip: bool) -> Outcome:
-    code, text = _cli(["analyze", str(bag), "--out", str(out), "--no-plots",
-                       *(["--skip-damaged"] if skip else [])])
+    code, text = _cli(
+        [
+            "analyze",
+            str(bag),
+            "--out",
+            str(out),
+            "--no-plots",
+            *(["--skip-damaged"] if skip else []),
+        ]
+    )
     return Outcome(code, text, report_files(out) if code != 2 else ())
 
 
@@ -220,8 +229,9 @@ def reference(kept: frozenset[int]) -> Outcome:
 
 
 # ---------------------------------------------------------------- the oracle
-_LEFT_OUT = re.compile(r"left out \d+ of \d+ episode\(s\): (.*?)(?:$|; no start|; \d+ odom)",
-                       re.MULTILINE)
+_LEFT_OUT = re.compile(
+    r"left out \d+ of \d+ episode\(s\): (.*?)(?:$|; no start|; \d+ odom)", re.MULTILINE
+)
 _NO_START = re.compile(r"no start message for episode\(s\) ([\d, -]+)")
 
 
@@ -229,8 +239,11 @@ def named_left_out(text: str) -> set[int]:
     """Episodes a warning names as left out (or as having no start message)."""
     out: set[int] = set()
     for m in _LEFT_OUT.finditer(text):
-        out |= {int(part.split(" ", 1)[0]) for part in m.group(1).split("; ")
-                if part.split(" ", 1)[0].isdigit()}
+        out |= {
+            int(part.split(" ", 1)[0])
+            for part in m.group(1).split("; ")
+            if part.split(" ", 1)[0].isdigit()
+        }
     for m in _NO_START.finditer(text):
         for part in m.group(1).split(","):
             a, _, b = part.strip().partition("-")
@@ -238,8 +251,9 @@ def named_left_out(text: str) -> set[int]:
     return out
 
 
-def check_analysis(got: Outcome, touched: frozenset[int], *, must_accept: bool,
-                   present: frozenset[int] = ALL) -> None:
+def check_analysis(
+    got: Outcome, touched: frozenset[int], *, must_accept: bool, present: frozenset[int] = ALL
+) -> None:
     """Check an ``analyze`` outcome against the oracle (see the module docstring).
 
     ``present``: the episodes of which the input still holds a message (one with none
@@ -250,20 +264,24 @@ def check_analysis(got: Outcome, touched: frozenset[int], *, must_accept: bool,
         assert "ERROR" in got.log and len(got.log.strip()) > 20, got.log
         assert not (must_accept and ALL - touched), (
             f"exit 2 under --skip-damaged, but episodes {sorted(ALL - touched)} are intact:"
-            f" {got.log}")
+            f" {got.log}"
+        )
         return
     kept = present - named_left_out(got.log)
     assert ALL - touched <= kept, (
-        f"untouched episodes {sorted((ALL - touched) - kept)} were left out: {got.log}")
+        f"untouched episodes {sorted((ALL - touched) - kept)} were left out: {got.log}"
+    )
     want = reference(frozenset(kept))
     assert got.code == want.code, (got.code, want.code, got.log)
     assert got.files == want.files, (
         f"report differs from the undamaged bag's restricted to episodes {sorted(kept)}"
-        f"{' (no warning names a left-out episode)' if kept == ALL else ''}: {got.log}")
+        f"{' (no warning names a left-out episode)' if kept == ALL else ''}: {got.log}"
+    )
 
 
-def check_recovery(code: int, text: str, out: Path, want: list[Msg],
-                   or_else: list[Msg] | None = None) -> None:
+def check_recovery(
+    code: int, text: str, out: Path, want: list[Msg], or_else: list[Msg] | None = None
+) -> None:
     """Check a recovery: exactly ``want`` (file order, bit for bit), or exit 2 if empty.
 
     ``or_else``: also accepted (the undamaged messages, when the mutated bytes may not
@@ -278,11 +296,13 @@ def check_recovery(code: int, text: str, out: Path, want: list[Msg],
     got = mcap_messages(out)
     assert got == want or got == or_else, (
         f"recovered {len(got)} messages, want {len(want)}"
-        f"{'' if or_else is None else f' or {len(or_else)}'}: {text}")
+        f"{'' if or_else is None else f' or {len(or_else)}'}: {text}"
+    )
     # ... and the bag's custom_data (its scenario) as recorded, or a warning says otherwise
     custom = open_bag(out).custom_data
     assert custom == {**CUSTOM, "log_time_clock": "system"} or "custom_data" in text, (
-        f"recovered custom_data differs silently: {custom}")
+        f"recovered custom_data differs silently: {custom}"
+    )
 
 
 def touched_by_flip(at: int) -> tuple[frozenset[int], int | None]:
@@ -294,8 +314,9 @@ def touched_by_flip(at: int) -> tuple[frozenset[int], int | None]:
 
 
 # ---------------------------------------------------------------- the properties
-def prop_flip(at: int, mask: int, skip: bool, analyze: Analyze = real_analyze,
-              recover: Recover = real_recover) -> None:
+def prop_flip(
+    at: int, mask: int, skip: bool, analyze: Analyze = real_analyze, recover: Recover = real_recover
+) -> None:
     """Flip one byte of the MCAP file: only the chunk holding it (if any) is lost."""
     touched, k = touched_by_flip(at)
     note(f"BRAITENBERG_FUZZ_SEED={SEED}; flip {mask:#04x} at {at} (chunk {k}), skip {skip}")
@@ -303,17 +324,14 @@ def prop_flip(at: int, mask: int, skip: bool, analyze: Analyze = real_analyze,
     data[at] ^= mask
     with workdir() as d:
         bag = copy_with(d, mcap=bytes(data))
-        present = frozenset().union(*(c.episodes for j, c in enumerate(base().chunks)
-                                      if j != k))
-        check_analysis(analyze(bag, d / "out", skip), touched, must_accept=skip,
-                       present=present)
+        present = frozenset().union(*(c.episodes for j, c in enumerate(base().chunks) if j != k))
+        check_analysis(analyze(bag, d / "out", skip), touched, must_accept=skip, present=present)
         want = [m for j, c in enumerate(base().chunks) if j != k for m in c.messages]
         everything = [m for c in base().chunks for m in c.messages]
         check_recovery(*recover(bag, d / "rec"), d / "rec", want, everything)
 
 
-def prop_cut(keep: int, analyze: Analyze = real_analyze, recover: Recover = real_recover
-             ) -> None:
+def prop_cut(keep: int, analyze: Analyze = real_analyze, recover: Recover = real_recover) -> None:
     """Cut the MCAP file after ``keep`` bytes: every complete chunk before the cut is kept."""
     note(f"BRAITENBERG_FUZZ_SEED={SEED}; cut at {keep} of {len(base().mcap)} bytes")
     whole = [c for c in base().chunks if c.offset + c.length <= keep]
@@ -330,9 +348,12 @@ def prop_cut(keep: int, analyze: Analyze = real_analyze, recover: Recover = real
         code, text = recover(bag, d / "rec")
         check_recovery(code, text, d / "rec", kept_msgs)
         if code == 0:
-            check_analysis(analyze(d / "rec", d / "out2", False), ALL - intact,
-                           must_accept=False,
-                           present=frozenset(EPISODE_OF[:len(kept_msgs)]))
+            check_analysis(
+                analyze(d / "rec", d / "out2", False),
+                ALL - intact,
+                must_accept=False,
+                present=frozenset(EPISODE_OF[: len(kept_msgs)]),
+            )
 
 
 def prop_metadata(at: int, byte: int, analyze: Analyze = real_analyze) -> None:
@@ -368,8 +389,7 @@ def prop_messages(ops: list[tuple[str, int, int]], analyze: Analyze = real_analy
             b[(0, 1, 12, 13, 14, 15)[k % 6]] ^= 0x80
             msgs[i] = ((topic, bytes(b), lt, pt), ep)
     with workdir() as d:
-        bag = write_messages(d / "bag", [m for m, _e in msgs], custom_data=CUSTOM,
-                             chunk_size=CHUNK)
+        bag = write_messages(d / "bag", [m for m, _e in msgs], custom_data=CUSTOM, chunk_size=CHUNK)
         check_analysis(analyze(bag, d / "out", False), frozenset(touched), must_accept=False)
 
 
@@ -402,19 +422,39 @@ def test_byte_of_metadata_yaml_replaced(where, byte):
 
 
 @fuzz(0.4)
-@given(ops=st.lists(st.tuples(st.sampled_from(["drop", "dup", "swap", "cut", "garble"]),
-                              st.integers(0, len(GOOD) - 1), st.integers(1, 64)),
-                    min_size=1, max_size=4))
+@given(
+    ops=st.lists(
+        st.tuples(
+            st.sampled_from(["drop", "dup", "swap", "cut", "garble"]),
+            st.integers(0, len(GOOD) - 1),
+            st.integers(1, 64),
+        ),
+        min_size=1,
+        max_size=4,
+    )
+)
 def test_dropped_duplicated_reordered_and_bad_messages(ops):
     prop_messages(ops)
 
 
 @fuzz(0.3)
-@given(text=st.one_of(
-    st.text(max_size=200),
-    st.sampled_from(["[1, 2", "&a [*a]", "a: &a x\nb: *a", "- 1\n- 2", "/**: 3",
-                     "/**:\n  ros__parameters:\n    step: -1", "{" * 200, "\x00\xff"]),
-))
+@given(
+    text=st.one_of(
+        st.text(max_size=200),
+        st.sampled_from(
+            [
+                "[1, 2",
+                "&a [*a]",
+                "a: &a x\nb: *a",
+                "- 1\n- 2",
+                "/**: 3",
+                "/**:\n  ros__parameters:\n    step: -1",
+                "{" * 200,
+                "\x00\xff",
+            ]
+        ),
+    )
+)
 def test_bad_custom_data(text):
     note(f"BRAITENBERG_FUZZ_SEED={SEED}")
     with workdir() as d:
@@ -430,8 +470,9 @@ def test_the_undamaged_bag_passes_the_oracle():
             got = real_analyze(bag, d / f"out{skip}", skip)
             assert got.code == 0 and got.files == reference(ALL).files
             check_analysis(got, frozenset(), must_accept=True)
-        check_recovery(*real_recover(bag, d / "rec"), d / "rec",
-                       [m for c in base().chunks for m in c.messages])
+        check_recovery(
+            *real_recover(bag, d / "rec"), d / "rec", [m for c in base().chunks for m in c.messages]
+        )
         assert len(reference(ALL).files) == 3
 
 
@@ -453,6 +494,7 @@ def recover_nothing(bag: Path, out: Path) -> tuple[int, str]:
 
 def _caught(prop: Callable, strategy: dict, **faulty: Callable) -> bool:
     """Whether Hypothesis finds a failing example of ``prop`` with the faulty callables."""
+
     @seed(SEED)
     @settings(PROFILE, max_examples=30, phases=[Phase.generate])
     @given(**strategy)
@@ -473,7 +515,10 @@ def test_the_oracle_fails_planted_faults():
     assert _caught(prop_flip, flip, recover=recover_nothing)
     cut = {"keep": st.integers(len(base().mcap) // 2, len(base().mcap))}
     assert _caught(prop_cut, cut, recover=recover_nothing)
-    assert _caught(prop_metadata, {"at": st.integers(0, len(base().meta) - 1),
-                                   "byte": st.integers(0, 255)}, analyze=lose_last_episode)
+    assert _caught(
+        prop_metadata,
+        {"at": st.integers(0, len(base().meta) - 1), "byte": st.integers(0, 255)},
+        analyze=lose_last_episode,
+    )
     # ... and the real callables pass the same runs
     assert not _caught(prop_flip, flip)

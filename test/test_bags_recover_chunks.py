@@ -36,8 +36,12 @@ def good(tmp_path_factory) -> Path:
     scn = load_scenario(CONFIG / "fig3_moments.yaml", {"duration": 0.2})
     batch = simulate_ensemble(scn, 3, model="sensor", keep_paths=3, workers=1)
     base = tmp_path_factory.mktemp("good")
-    return write_messages(base / "bag", contract_messages(scn, batch.paths),
-                          custom_data={"scenario": scn.to_yaml()}, chunk_size=2048)
+    return write_messages(
+        base / "bag",
+        contract_messages(scn, batch.paths),
+        custom_data={"scenario": scn.to_yaml()},
+        chunk_size=2048,
+    )
 
 
 def _recovered(out: Path) -> list[tuple[str, int, int, bytes]]:
@@ -73,8 +77,9 @@ def test_a_flipped_byte_in_any_chunk_loses_that_chunk_only(good, tmp_path, crash
     assert _recovered(good) == everything  # the reader and the mcap library agree
     source = "'braitenberg_ros.topics' record" if crashed else "summary section"
     for k in range(len(table)):
-        broken = _flip_chunks(good, table, [k], tmp_path / f"b{k}", crashed=crashed,
-                              closing=closing)
+        broken = _flip_chunks(
+            good, table, [k], tmp_path / f"b{k}", crashed=crashed, closing=closing
+        )
         report = recover_bag(broken, tmp_path / f"r{k}")
         want = [m for j, (_o, _n, msgs) in enumerate(table) if j != k for m in msgs]
         assert _recovered(tmp_path / f"r{k}") == want, f"chunk {k + 1} of {len(table)}"
@@ -109,9 +114,12 @@ def test_a_flip_in_every_third_chunk_keeps_the_others(good, tmp_path, crashed):
 
 
 def test_a_bag_whose_only_chunk_is_damaged_is_refused(tmp_path, caplog):
-    table_bag = write_messages(tmp_path / "one", contract_messages(
-        load_scenario(CONFIG / "fig3_moments.yaml", {"duration": 0.02}),
-        np.zeros((1, 3, 3))))
+    table_bag = write_messages(
+        tmp_path / "one",
+        contract_messages(
+            load_scenario(CONFIG / "fig3_moments.yaml", {"duration": 0.02}), np.zeros((1, 3, 3))
+        ),
+    )
     f = table_bag / "one_0.mcap"
     table, _end = chunk_table(f)
     assert len(table) == 1
@@ -123,12 +131,16 @@ def test_a_bag_whose_only_chunk_is_damaged_is_refused(tmp_path, caplog):
     assert not (tmp_path / "out").exists()
 
 
-@pytest.mark.parametrize(("content", "why"), [
-    (b"", "it is empty"),
-    (MCAP_MAGIC[:4], "no MCAP magic"),
-    (MCAP_MAGIC, "holds no chunk of messages (8 bytes, and it ends before its footer)"),
-    (b"rosbag2_bagfile_information:\n  version: 9\n" * 20, "no MCAP magic"),
-], ids=["empty", "half-magic", "magic-only", "text"])
+@pytest.mark.parametrize(
+    ("content", "why"),
+    [
+        (b"", "it is empty"),
+        (MCAP_MAGIC[:4], "no MCAP magic"),
+        (MCAP_MAGIC, "holds no chunk of messages (8 bytes, and it ends before its footer)"),
+        (b"rosbag2_bagfile_information:\n  version: 9\n" * 20, "no MCAP magic"),
+    ],
+    ids=["empty", "half-magic", "magic-only", "text"],
+)
 @pytest.mark.parametrize("as_dir", [False, True], ids=["file", "dir"])
 def test_recovering_nothing_exits_2_naming_why(tmp_path, caplog, content, why, as_dir):
     bag = tmp_path / "in"
@@ -157,7 +169,7 @@ def test_channels_rebuilt_from_metadata_yaml_when_nothing_else_has_them(good, tm
     data = bytearray(f.read_bytes())
     assert data.count(b"version: 9") >= 3  # the opening, topics and closing records
     data[:] = data.replace(b"version: 9", b"version: [")  # YAML no more: records unreadable
-    summary_at = int.from_bytes(data[len(data) - 37 + 9:len(data) - 37 + 17], "little")
+    summary_at = int.from_bytes(data[len(data) - 37 + 9 : len(data) - 37 + 17], "little")
     assert data[summary_at] == 0x03  # the summary's first record: a Schema
     data[summary_at + 9 + 60] ^= 0x01  # a letter of its text: the summary CRC fails
     f.write_bytes(bytes(data))

@@ -20,8 +20,13 @@ from braitenberg_ros.bags.metadata import BAG_METADATA_FIELDS
 
 REFERENCE = REPO.parent / "shared" / "data" / "rosbag2-jazzy-reference" / "topics_and_services.mcap"
 if not REFERENCE.is_file():  # a worktree: the shared data sit next to the worktrees' parent
-    REFERENCE = REPO.parents[1] / "shared" / "data" / "rosbag2-jazzy-reference" / (
-        "topics_and_services.mcap")
+    REFERENCE = (
+        REPO.parents[1]
+        / "shared"
+        / "data"
+        / "rosbag2-jazzy-reference"
+        / ("topics_and_services.mcap")
+    )
 
 
 def _layout(path: Path) -> dict:
@@ -36,11 +41,13 @@ def _layout(path: Path) -> dict:
         "records": len(records),
         "record_keys": [list(d) for d in docs],
         "record_value_keys": [sorted(r.metadata) for r in records],
-        "channel": {(c.message_encoding, tuple(sorted(c.metadata)))
-                    for c in summary.channels.values()},
+        "channel": {
+            (c.message_encoding, tuple(sorted(c.metadata))) for c in summary.channels.values()
+        },
         "schema_encoding": {s.encoding for s in summary.schemas.values()},
-        "topic_keys": {tuple(t["topic_metadata"])
-                       for d in docs for t in d["topics_with_message_count"]},
+        "topic_keys": {
+            tuple(t["topic_metadata"]) for d in docs for t in d["topics_with_message_count"]
+        },
     }
 
 
@@ -65,8 +72,12 @@ def test_bare_record_has_every_bag_metadata_field(tmp_path):
     doc = yaml.safe_load(last.metadata["serialized_metadata"])
     assert doc["version"] == 9 and doc["storage_identifier"] == "mcap"
     assert doc["custom_data"] == {"k": "v", "log_time_clock": "system"}
-    assert doc == yaml.safe_load((tmp_path / "b" / "metadata.yaml").read_text())[
-        "rosbag2_bagfile_information"]
+    assert (
+        doc
+        == yaml.safe_load((tmp_path / "b" / "metadata.yaml").read_text())[
+            "rosbag2_bagfile_information"
+        ]
+    )
 
 
 def test_the_clock_stamping_log_time_is_stated(tmp_path):

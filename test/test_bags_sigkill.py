@@ -71,8 +71,11 @@ def test_sigkill_loses_at_most_the_last_flush_interval(seed, tmp_path):
     log_path = tmp_path / "log.bin"
     log_path.write_bytes(bytes(16 * len(msgs)))
     bag = tmp_path / "bag"
-    proc = subprocess.Popen([sys.executable, "-c", CHILD, str(bag), str(log_path),
-                             str(tmp_path / "msgs.pkl")], stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", CHILD, str(bag), str(log_path), str(tmp_path / "msgs.pkl")],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert proc.stdout is not None and proc.stdout.readline().strip() == "READY"
         time.sleep(random.Random(seed).uniform(0.5, 2.0))
@@ -90,11 +93,12 @@ def test_sigkill_loses_at_most_the_last_flush_interval(seed, tmp_path):
     report = recover_bag(bag, tmp_path / "rec")
     got = [(t, d) for t, _l, _p, d in open_bag(tmp_path / "rec").messages(log_time_order=False)]
     assert got == [(t, d) for t, d, _l, _p in msgs[: len(got)]]  # a prefix, nothing altered
-    lost = written[len(got):]
+    lost = written[len(got) :]
     assert report.total_messages == len(got) <= len(written)
     # every lost message was written within the last flush interval before the kill
     assert all(killed_ns - t <= (FLUSH_S + SLACK_S) * 1e9 for t in lost), (
-        f"{len(lost)} lost, oldest written {(killed_ns - min(lost)) / 1e9:.3f} s before the kill")
+        f"{len(lost)} lost, oldest written {(killed_ns - min(lost)) / 1e9:.3f} s before the kill"
+    )
     # ... and all belong to the episode in progress: at most one incomplete episode
     eps = read_bag_episodes(tmp_path / "rec", scenario=scn)
     assert len(eps.dropped) <= 1
@@ -105,7 +109,8 @@ def test_sigkill_loses_at_most_the_last_flush_interval(seed, tmp_path):
     completed = len(written) - 1
     last_ep = max(i for i in range(completed) if msgs[i][0] == "/episode")
     assert len(got) >= last_ep, (
-        f"{len(got)} kept, but the flush before episode message {last_ep} had completed")
+        f"{len(got)} kept, but the flush before episode message {last_ep} had completed"
+    )
 
 
 # ---- the real recorder process, against an independent subscriber --------------------
@@ -145,13 +150,18 @@ class _Witness:
             type_name, offered = CONTRACT_TOPICS[t]
             pkg, kind, name = type_name.split("/")
             cls = getattr(__import__(f"{pkg}.{kind}", fromlist=[name]), name)
-            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000,
-                             reliability=offered.reliability, durability=offered.durability)
+            qos = QoSProfile(
+                history=HistoryPolicy.KEEP_LAST,
+                depth=10000,
+                reliability=offered.reliability,
+                durability=offered.durability,
+            )
             node.create_subscription(cls, f"/{t}", self._hook(f"/{t}"), qos, raw=True)
 
     def _hook(self, topic: str):
         def on_raw(data: bytes) -> None:
             self.seen[topic].append((time.monotonic_ns(), bytes(data)))
+
         return on_raw
 
 
@@ -184,8 +194,12 @@ def test_sigkill_of_the_recorder_keeps_what_an_independent_subscriber_saw(
     out = tmp_path / "killed"
     proc = subprocess.Popen(
         [str(exe), "--ros-args", "-p", f"output:={out}", "-p", f"flush_interval:={REC_FLUSH_S}"],
-        env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        start_new_session=True)
+        env=ros_env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
     scn = load_scenario(CONFIG / "fig2a_additive.yaml", {"duration": 0.5})
     # real time (100 steps/s): the writers keep 100 samples for a reader that lags, so a
     # recorder process slowed by a loaded machine still receives all (in lockstep, at
@@ -196,8 +210,9 @@ def test_sigkill_of_the_recorder_keeps_what_an_independent_subscriber_saw(
     probe = Node("witness", context=ros_context)
     witness = _Witness(probe)
     ready: dict[str, bool] = {"ready": False}
-    probe.create_subscription(DiagnosticArray, "/recorder/ready",
-                              lambda m: ready.update(ready=says_ready(m)), STATUS_QOS)
+    probe.create_subscription(
+        DiagnosticArray, "/recorder/ready", lambda m: ready.update(ready=says_ready(m)), STATUS_QOS
+    )
     sim = SimulatorNode(context=ros_context, parameter_overrides=overrides)
     ctrl = ControllerNode(context=ros_context, parameter_overrides=overrides)
     nodes = [probe, ctrl, sim]
@@ -205,8 +220,9 @@ def test_sigkill_of_the_recorder_keeps_what_an_independent_subscriber_saw(
     ex.add_node(ctrl)
 
     def matched() -> bool:  # the recorder and the witness both match every writer
-        ours = [p for n in (sim, ctrl) for p in n.publishers
-                if p.topic_name.lstrip("/") in RELIABLE]
+        ours = [
+            p for n in (sim, ctrl) for p in n.publishers if p.topic_name.lstrip("/") in RELIABLE
+        ]
         return ready["ready"] and all(p.get_subscription_count() >= 2 for p in ours)
 
     try:
@@ -238,11 +254,14 @@ def test_sigkill_of_the_recorder_keeps_what_an_independent_subscriber_saw(
     bound_ns = (REC_BOUND_S + DELIVERY_SLACK_S) * 1e9
     for topic, seen in witness.seen.items():
         kept = got[topic]
-        assert kept == [_aligned(d) for _t, d in seen[:len(kept)]], (
-            f"{topic}: not a prefix of what the witness received")
+        assert kept == [_aligned(d) for _t, d in seen[: len(kept)]], (
+            f"{topic}: not a prefix of what the witness received"
+        )
         due = sum(1 for t, _d in seen if killed_ns - t > bound_ns)
         assert len(kept) >= due, (
             f"{topic}: {len(kept)} recovered, but the witness took {due} more than "
-            f"{bound_ns / 1e9:.2f} s before the kill ({len(seen)} in all)")
+            f"{bound_ns / 1e9:.2f} s before the kill ({len(seen)} in all)"
+        )
     assert len(got["/odom"]) > 100 and len(got["/episode"]) >= 2, {
-        t: len(v) for t, v in got.items()}
+        t: len(v) for t, v in got.items()
+    }

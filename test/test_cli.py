@@ -24,11 +24,31 @@ FIG4A = ROOT / "config" / "fig4a_gradient_up.yaml"
 @pytest.mark.slow
 def test_simulate_writes_the_contract_outputs(tmp_path: Path) -> None:
     out = tmp_path / "o"
-    rc = main(["simulate", str(FIG4A), "--paths", "300", "--model", "sensor", "--seed", "5",
-               "--out", str(out), "--workers", "1"])
+    rc = main(
+        [
+            "simulate",
+            str(FIG4A),
+            "--paths",
+            "300",
+            "--model",
+            "sensor",
+            "--seed",
+            "5",
+            "--out",
+            str(out),
+            "--workers",
+            "1",
+        ]
+    )
     assert rc == 0
-    for name in ("moments.csv", "theory.csv", "summary.json", "trajectories.png",
-                 "moments.png", "heading.png"):
+    for name in (
+        "moments.csv",
+        "theory.csv",
+        "summary.json",
+        "trajectories.png",
+        "moments.png",
+        "heading.png",
+    ):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     header = (out / "moments.csv").read_text().splitlines()[0]
     assert header == ",".join(MOMENT_COLUMNS)
@@ -73,9 +93,22 @@ def test_simulate_refuses_a_non_empty_output_directory(tmp_path: Path, caplog) -
 def test_bad_scenario_exits_2_naming_the_key(tmp_path: Path) -> None:
     bad = tmp_path / "bad.yaml"
     bad.write_text(FIG4A.read_text().replace("sigma0: 0.1", "sigma0: -0.1"))
-    proc = subprocess.run([sys.executable, "-m", "braitenberg_ros.cli", "simulate", str(bad),
-                           "--paths", "3", "--out", str(tmp_path / "o")],
-                          capture_output=True, text=True, cwd=ROOT)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "braitenberg_ros.cli",
+            "simulate",
+            str(bad),
+            "--paths",
+            "3",
+            "--out",
+            str(tmp_path / "o"),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert proc.returncode == 2
     assert "noise.sigma0" in proc.stderr and ">= 0" in proc.stderr and str(bad) in proc.stderr
     assert "Traceback" not in proc.stderr
@@ -85,9 +118,18 @@ def test_bad_scenario_exits_2_naming_the_key(tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_console_script_help_explains_every_option() -> None:
     exe = Path(sys.prefix) / "bin" / "braitenberg"
-    proc = subprocess.run([str(exe), "simulate", "--help"], capture_output=True, text=True,
-                          env=dict(os.environ))
+    proc = subprocess.run(
+        [str(exe), "simulate", "--help"], capture_output=True, text=True, env=dict(os.environ)
+    )
     assert proc.returncode == 0
-    for opt in ("--paths", "--model", "--seed", "--out", "--record-every", "--keep-paths",
-                "--workers", "--force"):
+    for opt in (
+        "--paths",
+        "--model",
+        "--seed",
+        "--out",
+        "--record-every",
+        "--keep-paths",
+        "--workers",
+        "--force",
+    ):
         assert opt in proc.stdout

@@ -37,9 +37,21 @@ def test_a_signal_finishes_the_bag_and_keeps_what_was_recorded(
 
     bag = tmp_path / "run1"
     proc = subprocess.Popen(
-        [str(EXE), "run", str(ROOT / "config" / "fig2a_additive.yaml"), "--episodes", "1000",
-         "--out", str(bag), "--flush-interval", "0.1"],
-        env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        [
+            str(EXE),
+            "run",
+            str(ROOT / "config" / "fig2a_additive.yaml"),
+            "--episodes",
+            "1000",
+            "--out",
+            str(bag),
+            "--flush-interval",
+            "0.1",
+        ],
+        env=ros_env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
     )
     try:
         mcap = bag / "run1_0.mcap"
@@ -73,8 +85,19 @@ def test_run_refuses_an_existing_output_and_leaves_it_alone(tmp_path: Path, ros_
     bag.mkdir()
     (bag / "metadata.yaml").write_text("precious\n")
     proc = subprocess.run(
-        [str(EXE), "run", str(ROOT / "config" / "fig2a_additive.yaml"), "--episodes", "1",
-         "--out", str(bag)], env=ros_env, capture_output=True, text=True, timeout=60,
+        [
+            str(EXE),
+            "run",
+            str(ROOT / "config" / "fig2a_additive.yaml"),
+            "--episodes",
+            "1",
+            "--out",
+            str(bag),
+        ],
+        env=ros_env,
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert proc.returncode == 2
     assert "already exists" in proc.stderr and str(bag) in proc.stderr
@@ -87,8 +110,10 @@ def _fast_scenario(tmp_path: Path, **conn) -> Path:
     text = (ROOT / "config" / "fig2a_additive.yaml").read_text()
     lines = [ln for ln in text.splitlines() if "connection:" not in ln]
     i = next(k for k, ln in enumerate(lines) if "ros__parameters" in ln)
-    lines.insert(i + 1, "    connection: {type: linear, "
-                 + ", ".join(f"{k}: {v}" for k, v in conn.items()) + "}")
+    lines.insert(
+        i + 1,
+        "    connection: {type: linear, " + ", ".join(f"{k}: {v}" for k, v in conn.items()) + "}",
+    )
     path = tmp_path / "fast.yaml"
     path.write_text("\n".join(lines) + "\n")
     return path
@@ -97,8 +122,13 @@ def _fast_scenario(tmp_path: Path, **conn) -> Path:
 def test_a_scenario_over_the_speed_limits_is_refused_before_running(tmp_path, ros_env):
     scn = _fast_scenario(tmp_path, a0=150.0, a1=1.0)
     bag = tmp_path / "never"
-    proc = subprocess.run([str(EXE), "run", str(scn), "--episodes", "1", "--out", str(bag)],
-                          env=ros_env, capture_output=True, text=True, timeout=60)
+    proc = subprocess.run(
+        [str(EXE), "run", str(scn), "--episodes", "1", "--out", str(bag)],
+        env=ros_env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert proc.returncode == 2, proc.stderr
     assert "max_linear_speed" in proc.stderr and "--allow-irreproducible" in proc.stderr
     assert not bag.exists()
@@ -111,9 +141,23 @@ def test_allow_irreproducible_runs_and_says_so(tmp_path, ros_env):
     scn = _fast_scenario(tmp_path, a0=150.0, a1=1.0)
     bag = tmp_path / "fast"
     proc = subprocess.run(
-        [str(EXE), "run", str(scn), "--episodes", "1", "--out", str(bag),
-         "--allow-irreproducible", "--seed", "3"],
-        env=ros_env, capture_output=True, text=True, timeout=90)
+        [
+            str(EXE),
+            "run",
+            str(scn),
+            "--episodes",
+            "1",
+            "--out",
+            str(bag),
+            "--allow-irreproducible",
+            "--seed",
+            "3",
+        ],
+        env=ros_env,
+        capture_output=True,
+        text=True,
+        timeout=90,
+    )
     assert proc.returncode == 0, proc.stderr
     assert "NOT reproducible" in proc.stderr and "refused commands" in proc.stderr
     custom = open_bag(bag).custom_data
@@ -123,9 +167,25 @@ def test_allow_irreproducible_runs_and_says_so(tmp_path, ros_env):
 
 def _start_run(bag: Path, env: dict, seed: int, *extra: str) -> subprocess.Popen:
     return subprocess.Popen(
-        [str(EXE), "run", str(ROOT / "config" / "fig3_moments.yaml"), "--episodes", "3",
-         "--seed", str(seed), "--out", str(bag), "--flush-interval", "0.2", *extra],
-        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        [
+            str(EXE),
+            "run",
+            str(ROOT / "config" / "fig3_moments.yaml"),
+            "--episodes",
+            "3",
+            "--seed",
+            str(seed),
+            "--out",
+            str(bag),
+            "--flush-interval",
+            "0.2",
+            *extra,
+        ],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
 
 
 def _assert_bag_equals_batch(bag: Path, seed: int, namespace: str = "") -> None:
@@ -162,8 +222,12 @@ def test_two_runs_on_one_domain_with_namespaces_never_cross_talk(tmp_path: Path,
     The second simulator sees the first's /clock and waits (one time source per domain).
     """
     dom = ros_env["ROS_DOMAIN_ID"]
-    procs = {seed: _start_run(tmp_path / f"ns{seed}", ros_env, seed, "--domain-id", dom,
-                              "--namespace", f"robot{seed}") for seed in (4, 5)}
+    procs = {
+        seed: _start_run(
+            tmp_path / f"ns{seed}", ros_env, seed, "--domain-id", dom, "--namespace", f"robot{seed}"
+        )
+        for seed in (4, 5)
+    }
     outs = {seed: p.communicate(timeout=200)[0] for seed, p in procs.items()}
     for seed, p in procs.items():
         assert p.returncode == 0, outs[seed]
@@ -172,8 +236,9 @@ def test_two_runs_on_one_domain_with_namespaces_never_cross_talk(tmp_path: Path,
 
 
 @pytest.mark.timeout(240)
-def test_robots_in_one_run_each_equal_the_batch_and_analyze_by_namespace(tmp_path: Path,
-                                                                         ros_env) -> None:
+def test_robots_in_one_run_each_equal_the_batch_and_analyze_by_namespace(
+    tmp_path: Path, ros_env
+) -> None:
     """``--robots 2``: /robot0 and /robot1 in one bag, one /clock, each robot exact."""
     import json
 
@@ -203,9 +268,13 @@ def test_robots_in_one_run_each_equal_the_batch_and_analyze_by_namespace(tmp_pat
     assert all(g % h_ns == 0 and abs(g) <= 10 * h_ns for g in gaps), sorted(set(gaps))
     assert gaps.count(0) > len(gaps) / 2, sorted(set(gaps))
     report = tmp_path / "report1"
-    done = subprocess.run([str(EXE), "analyze", str(bag), "--namespace", "/robot1",
-                           "--out", str(report)], env=ros_env, capture_output=True, text=True,
-                          timeout=180)
+    done = subprocess.run(
+        [str(EXE), "analyze", str(bag), "--namespace", "/robot1", "--out", str(report)],
+        env=ros_env,
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
     assert done.returncode == 0, done.stderr
     summary = json.loads((report / "summary.json").read_text())
     assert summary["paths"] == 3, summary
@@ -213,8 +282,9 @@ def test_robots_in_one_run_each_equal_the_batch_and_analyze_by_namespace(tmp_pat
 
 @pytest.mark.slow
 @pytest.mark.timeout(240)
-def test_two_runs_on_one_domain_and_namespace_end_within_start_timeout(tmp_path: Path,
-                                                                       ros_env) -> None:
+def test_two_runs_on_one_domain_and_namespace_end_within_start_timeout(
+    tmp_path: Path, ros_env
+) -> None:
     """Two runs on one ``--domain-id`` and one namespace used to wait for each other for ever.
 
     Each controller answers both simulators: a simulator that has not started waits for
@@ -226,8 +296,20 @@ def test_two_runs_on_one_domain_and_namespace_end_within_start_timeout(tmp_path:
 
     dom = ros_env["ROS_DOMAIN_ID"]
     # 30 episodes (the later --episodes wins): long enough for the runs to overlap
-    procs = {seed: _start_run(tmp_path / f"same{seed}", ros_env, seed, "--domain-id", dom,
-                              "--start-timeout", "3", "--episodes", "30") for seed in (6, 7)}
+    procs = {
+        seed: _start_run(
+            tmp_path / f"same{seed}",
+            ros_env,
+            seed,
+            "--domain-id",
+            dom,
+            "--start-timeout",
+            "3",
+            "--episodes",
+            "30",
+        )
+        for seed in (6, 7)
+    }
     outs = {seed: p.communicate(timeout=200)[0] for seed, p in procs.items()}
     codes = {seed: p.returncode for seed, p in procs.items()}
     assert set(codes.values()) <= {0, 4} and 4 in codes.values(), (codes, outs)
@@ -250,8 +332,16 @@ def test_run_refuses_an_out_ending_in_dot_bag(tmp_path: Path, caplog) -> None:
 
     bag = tmp_path / "x.bag"
     with caplog.at_level(logging.ERROR):
-        code = cli_main(["run", str(ROOT / "config" / "fig2a_additive.yaml"), "--episodes", "1",
-                         "--out", str(bag)])
+        code = cli_main(
+            [
+                "run",
+                str(ROOT / "config" / "fig2a_additive.yaml"),
+                "--episodes",
+                "1",
+                "--out",
+                str(bag),
+            ]
+        )
     assert code == 2 and "'.bag'" in caplog.text and "ROS 1" in caplog.text
     assert str(bag) in caplog.text
     assert not bag.exists()

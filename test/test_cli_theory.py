@@ -24,8 +24,10 @@ FIG4A = ROOT / "config" / "fig4a_gradient_up.yaml"
 )
 def test_theory_writes_a_row_at_every_step(tmp_path: Path, closure: str) -> None:
     out = tmp_path / "th"
-    assert main(["theory", str(FIG3), "--model", "sensor", "--closure", closure,
-                 "--out", str(out)]) == 0
+    assert (
+        main(["theory", str(FIG3), "--model", "sensor", "--closure", closure, "--out", str(out)])
+        == 0
+    )
     assert sorted(p.name for p in out.iterdir()) == ["first_passage.csv", "theory.csv"]
     assert (out / "theory.csv").read_text().splitlines()[0] == ",".join(MOMENT_COLUMNS)
     th = read_moments_csv(out / "theory.csv")
@@ -38,8 +40,23 @@ def test_theory_writes_a_row_at_every_step(tmp_path: Path, closure: str) -> None
 
 def test_theory_writes_the_first_passage_curve(tmp_path: Path) -> None:
     out = tmp_path / "th"
-    assert main(["theory", str(FIG3), "--model", "sde", "--closure", "unscented",
-                 "--radius", "1.5", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "theory",
+                str(FIG3),
+                "--model",
+                "sde",
+                "--closure",
+                "unscented",
+                "--radius",
+                "1.5",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     lines = (out / "first_passage.csv").read_text().splitlines()
     assert lines[0] == "t,reached" and len(lines) == 1002
     got = np.array([[float(v) for v in ln.split(",")] for ln in lines[1:]])
@@ -50,27 +67,48 @@ def test_theory_writes_the_first_passage_curve(tmp_path: Path) -> None:
 
 def test_theory_without_a_source_writes_no_first_passage(tmp_path: Path) -> None:
     out = tmp_path / "th"
-    assert main(["theory", str(FIG4A), "--model", "sde", "--closure", "unscented",
-                 "--out", str(out)]) == 0
+    assert (
+        main(["theory", str(FIG4A), "--model", "sde", "--closure", "unscented", "--out", str(out)])
+        == 0
+    )
     assert sorted(p.name for p in out.iterdir()) == ["theory.csv"]
 
 
 def test_theory_step_option(tmp_path: Path) -> None:
     out = tmp_path / "th"
-    assert main(["theory", str(FIG4A), "--model", "sde", "--closure", "unscented",
-                 "--step", "0.02", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "theory",
+                str(FIG4A),
+                "--model",
+                "sde",
+                "--closure",
+                "unscented",
+                "--step",
+                "0.02",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     th = read_moments_csv(out / "theory.csv")
     assert len(th["t"]) == 501 and th["t"][-1] == pytest.approx(10.0)
 
 
-@pytest.mark.parametrize(("argv", "words"), [
-    (["--closure", "kalman"], ["--closure", "kalman", "mixture"]),
-    (["--closure", "mixture", "--step", "0.03"], ["--step 0.03", "does not divide", "10 s"]),
-    (["--closure", "mixture", "--step", "-1"], ["--step", "positive"]),
-    (["--closure", "mixture", "--model", "ros"], ["--model", "ros"]),
-])
-def test_theory_bad_input_exits_2_and_names_the_problem(tmp_path, capsys, caplog, argv,
-                                                        words) -> None:
+@pytest.mark.parametrize(
+    ("argv", "words"),
+    [
+        (["--closure", "kalman"], ["--closure", "kalman", "mixture"]),
+        (["--closure", "mixture", "--step", "0.03"], ["--step 0.03", "does not divide", "10 s"]),
+        (["--closure", "mixture", "--step", "-1"], ["--step", "positive"]),
+        (["--closure", "mixture", "--model", "ros"], ["--model", "ros"]),
+    ],
+)
+def test_theory_bad_input_exits_2_and_names_the_problem(
+    tmp_path, capsys, caplog, argv, words
+) -> None:
     out = tmp_path / "th"
     args = ["theory", str(FIG3), "--model", "sde", *argv, "--out", str(out)]
     if "--model" in argv:
@@ -88,12 +126,14 @@ def test_theory_bad_input_exits_2_and_names_the_problem(tmp_path, capsys, caplog
 
 def test_theory_refuses_a_scenario_the_closure_cannot_handle(tmp_path, caplog) -> None:
     bad = tmp_path / "exp.yaml"
-    bad.write_text(FIG3.read_text().replace("connection: {type: linear, a0: 1.0, a1: 1.0}",
-                                            "connection: {type: exponential, a0: 1.0, "
-                                            "scale: 0.01}"))
+    bad.write_text(
+        FIG3.read_text().replace(
+            "connection: {type: linear, a0: 1.0, a1: 1.0}",
+            "connection: {type: exponential, a0: 1.0, scale: 0.01}",
+        )
+    )
     out = tmp_path / "th"
-    rc = main(["theory", str(bad), "--model", "sensor", "--closure", "taylor", "--out",
-               str(out)])
+    rc = main(["theory", str(bad), "--model", "sensor", "--closure", "taylor", "--out", str(out)])
     assert rc == 2
     assert str(bad) in caplog.text and "overflows" in caplog.text and "scale" in caplog.text
     assert not out.exists()
@@ -101,8 +141,26 @@ def test_theory_refuses_a_scenario_the_closure_cannot_handle(tmp_path, caplog) -
 
 def test_simulate_closure_option_chooses_theory_csv(tmp_path: Path) -> None:
     out = tmp_path / "o"
-    assert main(["simulate", str(FIG4A), "--paths", "200", "--model", "sde", "--out", str(out),
-                 "--workers", "1", "--closure", "taylor", "--no-plots"]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                str(FIG4A),
+                "--paths",
+                "200",
+                "--model",
+                "sde",
+                "--out",
+                str(out),
+                "--workers",
+                "1",
+                "--closure",
+                "taylor",
+                "--no-plots",
+            ]
+        )
+        == 0
+    )
     s = json.loads((out / "summary.json").read_text())
     assert s["closure"] == "taylor" and s["theory_model"] == "sde"
     assert set(s["closures"]) == {"taylor", "unscented", "mixture"} and "cross_model" not in s
@@ -113,8 +171,18 @@ def test_simulate_closure_option_chooses_theory_csv(tmp_path: Path) -> None:
 
 def test_theory_of_a_diverging_closure_exits_1_with_nan_rows(tmp_path: Path, caplog) -> None:
     out = tmp_path / "th"
-    rc = main(["theory", str(ROOT / "config" / "fig4b_gradient_down.yaml"), "--model", "sde",
-               "--closure", "taylor", "--out", str(out)])
+    rc = main(
+        [
+            "theory",
+            str(ROOT / "config" / "fig4b_gradient_down.yaml"),
+            "--model",
+            "sde",
+            "--closure",
+            "taylor",
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 1 and "overflow" in caplog.text
     th = read_moments_csv(out / "theory.csv")
     assert len(th["t"]) == 2001 and np.isnan(th["cov_xx"][-1]) and np.isfinite(th["cov_xx"][1])

@@ -23,7 +23,10 @@ DIRS = ("braitenberg_ros", "test", "benchmarks", "launch", "scripts", "setup.py"
 def _tracked_python_files() -> list[str]:
     out = subprocess.run(
         ["git", "ls-files", "--cached", "--others", "--exclude-standard", "--", *DIRS],
-        cwd=ROOT, capture_output=True, text=True, check=True,
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=True,
     ).stdout.split()
     return [name for name in out if name.endswith(".py") and (ROOT / name).is_file()]
 

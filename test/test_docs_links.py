@@ -71,8 +71,6 @@ def test_every_relative_link_resolves(page: Path) -> None:
 
 
 def test_every_docs_page_is_linked_from_the_readme() -> None:
-    linked = {
-        (ROOT / t.partition("#")[0]).resolve() for t in relative_links(ROOT / "README.md")
-    }
+    linked = {(ROOT / t.partition("#")[0]).resolve() for t in relative_links(ROOT / "README.md")}
     unlinked = [p.name for p in (ROOT / "docs").glob("*.md") if p.resolve() not in linked]
     assert not unlinked, f"docs pages the README does not link to: {unlinked}"

@@ -34,11 +34,18 @@ FIG3 = load_scenario(ROOT / "config" / "fig3_moments.yaml")
 FIG4A = load_scenario(ROOT / "config" / "fig4a_gradient_up.yaml")
 
 
-def constant(s0: float = 0.4, sigma0: float = 0.5, duration: float = 2.0, step: float = 0.01,
-             **kw):
-    return FIG3.replace(**{"stimulus.type": "constant", "stimulus.value": s0,
-                           "noise.sigma0": sigma0, "duration": duration, "step": step,
-                           "initial_pose": [0.0, 0.0, 0.3], **kw})
+def constant(s0: float = 0.4, sigma0: float = 0.5, duration: float = 2.0, step: float = 0.01, **kw):
+    return FIG3.replace(
+        **{
+            "stimulus.type": "constant",
+            "stimulus.value": s0,
+            "noise.sigma0": sigma0,
+            "duration": duration,
+            "step": step,
+            "initial_pose": [0.0, 0.0, 0.3],
+            **kw,
+        }
+    )
 
 
 # ---- reproducibility contract -------------------------------------------------------
@@ -69,8 +76,9 @@ def test_engine_equals_a_plain_per_step_loop_over_the_model() -> None:
         x, y, th = (np.array([v]) for v in s.initial_pose)
         for _ in range(s.n_steps):
             xi_r, xi_l = rng.standard_normal(2)
-            (sr, sl), _ = sensor_readings(s.model, s.step, (x, y, th),
-                                          (np.array([xi_r]), np.array([xi_l])))
+            (sr, sl), _ = sensor_readings(
+                s.model, s.step, (x, y, th), (np.array([xi_r]), np.array([xi_l]))
+            )
             v, w = wheel_twist(s.model, (sr, sl))
             x, y, th = x + v * np.cos(th) * s.step, y + v * np.sin(th) * s.step, th + w * s.step
         np.testing.assert_allclose(res.paths[i, -1], [x[0], y[0], th[0]], rtol=0, atol=1e-12)
@@ -101,7 +109,7 @@ def test_chan_merge_is_stable_far_from_the_origin() -> None:
     whole = EnsembleStats.from_paths(traj)
     parts = EnsembleStats.empty(5)
     for a in range(0, 1000, 137):
-        parts = parts.merge(EnsembleStats.from_paths(traj[:, :, a:a + 137]))
+        parts = parts.merge(EnsembleStats.from_paths(traj[:, :, a : a + 137]))
     # data are quantised at 1e8 * eps ~ 1.5e-8; a naive sum of squares would be off by O(1)
     np.testing.assert_allclose(parts.cov, whole.cov, rtol=0, atol=1e-6)
     np.testing.assert_allclose(parts.cov[:, 0, 0], traj[:, 0].var(axis=1, ddof=1), rtol=1e-6)
@@ -124,8 +132,9 @@ def test_memory_does_not_grow_with_the_number_of_paths() -> None:
 # ---- models against each other and against the exact results -------------------------
 def test_sensor_and_sde_models_agree_path_by_path_for_linear_case() -> None:
     """Linear S, linear F, additive noise: raw readings through F are exactly eq. (6)."""
-    s = FIG4A.replace(**{"stimulus.gradient": [0.3, -0.2], "initial_pose": [0.5, 0.2, 2.0],
-                         "duration": 3.0})
+    s = FIG4A.replace(
+        **{"stimulus.gradient": [0.3, -0.2], "initial_pose": [0.5, 0.2, 2.0], "duration": 3.0}
+    )
     a = simulate_ensemble(s, 50, "sensor", keep_paths=50, workers=1)
     b = simulate_ensemble(s, 50, "sde", keep_paths=50, workers=1)
     np.testing.assert_allclose(a.paths, b.paths, rtol=0, atol=1e-10)
@@ -170,8 +179,7 @@ def test_weak_order_one_on_the_exact_constant_stimulus_mean() -> None:
     errs, ses = [], []
     hs = (0.4, 0.2, 0.1)
     for h in hs:
-        res = simulate_ensemble(constant(sigma0=sig, duration=T, step=h), 100000, "sde",
-                                workers=2)
+        res = simulate_ensemble(constant(sigma0=sig, duration=T, step=h), 100000, "sde", workers=2)
         m = res.mean[-1, 0] + 1j * res.mean[-1, 1]
         errs.append(abs(m - exact))
         ses.append(math.sqrt((res.cov[-1, 0, 0] + res.cov[-1, 1, 1]) / res.n))
@@ -237,7 +245,8 @@ def test_sensor_model_per_sample_noise_scales_as_sigma_over_sqrt_h() -> None:
     """
     for h in (0.05, 0.02):
         s = constant(s0=0.5, sigma0=0.1, duration=h, step=h).replace(
-            **{"connection.type": "exponential", "connection.a0": 1.0, "connection.scale": 1.0})
+            **{"connection.type": "exponential", "connection.a0": 1.0, "connection.scale": 1.0}
+        )
         res = simulate_ensemble(s, 200000, "sensor", workers=2)
         conn = Exponential(1.0, 1.0)
         ev = float(conn.F(0.5)) * math.exp(0.1**2 / (2 * h))

@@ -29,15 +29,21 @@ FIG3 = load_scenario(ROOT / "config" / "fig3_moments.yaml")
 
 STIMULI = {
     "constant": {"stimulus.type": "constant", "stimulus.value": 0.4},
-    "linear": {"stimulus.type": "linear", "stimulus.gradient": [0.3, -0.2],
-               "stimulus.offset": 0.1},
-    "gaussian": {"stimulus.type": "gaussian", "stimulus.amplitude": 1.0,
-                 "stimulus.center": [0.0, 0.0], "stimulus.length": 2.0},
+    "linear": {"stimulus.type": "linear", "stimulus.gradient": [0.3, -0.2], "stimulus.offset": 0.1},
+    "gaussian": {
+        "stimulus.type": "gaussian",
+        "stimulus.amplitude": 1.0,
+        "stimulus.center": [0.0, 0.0],
+        "stimulus.length": 2.0,
+    },
 }
 CONNECTIONS = {
     "linear": {"connection.type": "linear", "connection.a0": 1.0, "connection.a1": 1.0},
-    "exponential": {"connection.type": "exponential", "connection.a0": 1.0,
-                    "connection.scale": 1.5},
+    "exponential": {
+        "connection.type": "exponential",
+        "connection.a0": 1.0,
+        "connection.scale": 1.5,
+    },
 }
 NOISES = {
     "additive": {"noise.type": "additive", "noise.sigma0": 0.05},
@@ -46,13 +52,17 @@ NOISES = {
 
 
 def scenario(stim: str, conn: str, noise: str, duration: float = 1.5):
-    return FIG3.replace(**STIMULI[stim], **CONNECTIONS[conn], **NOISES[noise],
-                        duration=duration, initial_pose=[-1.0, -0.5, 1.0])
+    return FIG3.replace(
+        **STIMULI[stim],
+        **CONNECTIONS[conn],
+        **NOISES[noise],
+        duration=duration,
+        initial_pose=[-1.0, -0.5, 1.0],
+    )
 
 
 @pytest.mark.parametrize("model", ["sde", "sensor"])
-@pytest.mark.parametrize("stim,conn,noise",
-                         list(itertools.product(STIMULI, CONNECTIONS, NOISES)))
+@pytest.mark.parametrize("stim,conn,noise", list(itertools.product(STIMULI, CONNECTIONS, NOISES)))
 def test_numba_equals_numpy_for_every_type(model: str, stim: str, conn: str, noise: str) -> None:
     s = scenario(stim, conn, noise)
     kw = {"keep_paths": 37, "workers": 1, "batch_size": 23, "record_every": 3}
@@ -72,8 +82,14 @@ def test_numba_equals_numpy_for_every_type(model: str, stim: str, conn: str, noi
 @pytest.mark.parametrize("model,step", [("sde", sde_step), ("sensor", sensor_step)])
 def test_kernel_step_matches_the_reference_for_a_sum_of_stimuli(model, step) -> None:
     """Sum is not a scenario type, so check the kernel against the step function directly."""
-    stim = Sum((Gaussian(1.0, (0.5, -0.3), 1.2), LinearGradient((0.1, 0.2), 0.05),
-                Constant(0.1), Gaussian(0.4, (-1.0, 1.0), 0.7)))
+    stim = Sum(
+        (
+            Gaussian(1.0, (0.5, -0.3), 1.2),
+            LinearGradient((0.1, 0.2), 0.05),
+            Constant(0.1),
+            Gaussian(0.4, (-1.0, 1.0), 0.7),
+        )
+    )
     s = FIG3.replace(**CONNECTIONS["exponential"], **NOISES["vanishing"])
     conn, noise, veh, h = s.connection, s.noise, s.vehicle, 0.01
     mdl = Model(stim, conn, noise, veh)
@@ -108,8 +124,9 @@ def test_kernel_step_matches_the_reference_for_a_sum_of_stimuli(model, step) -> 
 
 def test_kernel_statistics_equal_numpy_statistics_on_kept_paths() -> None:
     s = FIG3.replace(duration=1.0)
-    res = simulate_ensemble(s, 500, "sde", keep_paths=500, workers=1, batch_size=64,
-                            backend="numba")
+    res = simulate_ensemble(
+        s, 500, "sde", keep_paths=500, workers=1, batch_size=64, backend="numba"
+    )
     p = res.paths  # (n, T, 3)
     np.testing.assert_allclose(res.mean, p.mean(axis=0), rtol=0, atol=1e-12)
     cov = np.einsum("ptj,ptk->tjk", p - p.mean(0), p - p.mean(0)) / (len(p) - 1)
@@ -120,11 +137,18 @@ def test_kernel_statistics_equal_numpy_statistics_on_kept_paths() -> None:
 
 def test_kernel_statistics_are_stable_far_from_the_origin() -> None:
     """Shifted sums: no sum-of-squares cancellation at |x| = 1e6 with a spread of ~0.1 m."""
-    s = FIG3.replace(**{"stimulus.type": "constant", "stimulus.value": 0.4,
-                        "noise.sigma0": 0.5, "duration": 2.0,
-                        "initial_pose": [1e6, -1e6, 0.3]})
-    res = simulate_ensemble(s, 400, "sde", keep_paths=400, workers=1, batch_size=400,
-                            backend="numba")
+    s = FIG3.replace(
+        **{
+            "stimulus.type": "constant",
+            "stimulus.value": 0.4,
+            "noise.sigma0": 0.5,
+            "duration": 2.0,
+            "initial_pose": [1e6, -1e6, 0.3],
+        }
+    )
+    res = simulate_ensemble(
+        s, 400, "sde", keep_paths=400, workers=1, batch_size=400, backend="numba"
+    )
     p = res.paths
     ref = EnsembleStats.from_paths(p.transpose(1, 2, 0))
     assert res.cov[-1, 0, 0] > 1e-3
@@ -138,10 +162,8 @@ def test_kernel_statistics_are_stable_far_from_the_origin() -> None:
 
 def test_numba_paths_depend_only_on_seed_and_index() -> None:
     s = FIG3.replace(duration=0.5)
-    a = simulate_ensemble(s, 40, "sensor", keep_paths=40, workers=1, batch_size=7,
-                          backend="numba")
-    b = simulate_ensemble(s, 25, "sensor", keep_paths=25, workers=2, batch_size=25,
-                          backend="numba")
+    a = simulate_ensemble(s, 40, "sensor", keep_paths=40, workers=1, batch_size=7, backend="numba")
+    b = simulate_ensemble(s, 25, "sensor", keep_paths=25, workers=2, batch_size=25, backend="numba")
     c = simulate_ensemble(s, 40, "sensor", keep_paths=40, workers=2, backend="numba")
     np.testing.assert_array_equal(a.paths[:25], b.paths)
     np.testing.assert_array_equal(a.paths, c.paths)
@@ -200,6 +222,7 @@ def test_default_backend_and_bad_backend(caplog: pytest.LogCaptureFixture) -> No
         simulate_ensemble(s, 3, workers=1, backend="jax")
     with caplog.at_level(logging.DEBUG):
         from braitenberg_ros.engines import ensemble
+
         orig = kernels.HAVE_NUMBA
         try:
             kernels.HAVE_NUMBA = False
@@ -246,9 +269,14 @@ def test_polynomial_exp_and_sincos_accuracy() -> None:
             s[i], c[i] = fastmath.vsincos(a[i])
 
     rng = np.random.default_rng(2)
-    a = np.concatenate([rng.uniform(-40, 40, 200000), rng.uniform(-745, 709, 20000),
-                        rng.uniform(-1e4, 1e4, 20000), [0.0, -0.0, 1e-300, -750.0, 710.0,
-                                                        np.pi / 4, np.pi / 2, 3 * np.pi]])
+    a = np.concatenate(
+        [
+            rng.uniform(-40, 40, 200000),
+            rng.uniform(-745, 709, 20000),
+            rng.uniform(-1e4, 1e4, 20000),
+            [0.0, -0.0, 1e-300, -750.0, 710.0, np.pi / 4, np.pi / 2, 3 * np.pi],
+        ]
+    )
     e, s, c = np.empty_like(a), np.empty_like(a), np.empty_like(a)
     ev(a, e, s, c)
     with np.errstate(over="ignore"):

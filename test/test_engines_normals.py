@@ -60,8 +60,9 @@ def test_many_indices_and_one_draw_per_step_give_the_same_numbers() -> None:
         for k in range(40):
             b.fill(0, per_step[k : k + 1])  # one step per call, as the ROS simulator draws
         gen = stream(seed, i)
-        np.testing.assert_array_equal(per_step, np.array([gen.standard_normal(2)
-                                                          for _ in range(40)]))
+        np.testing.assert_array_equal(
+            per_step, np.array([gen.standard_normal(2) for _ in range(40)])
+        )
 
 
 def test_wedge_and_tail_branches_are_hit_and_equal_numpy() -> None:
@@ -106,8 +107,7 @@ def test_a_different_generator_fails_the_check_and_is_logged(monkeypatch, caplog
     # PCG64DXSM has the same state layout as PCG64 but another multiplier and output:
     # as if numpy's PCG64 had changed under the compiled copy.
     def dxsm(seed: int, index: int) -> np.random.Generator:
-        return np.random.Generator(np.random.PCG64DXSM(stream(seed, index).bit_generator
-                                                       .seed_seq))
+        return np.random.Generator(np.random.PCG64DXSM(stream(seed, index).bit_generator.seed_seq))
 
     monkeypatch.setattr(pcg64_normals, "stream", dxsm)
     with caplog.at_level(logging.WARNING, logger=pcg64_normals.__name__):
@@ -131,7 +131,8 @@ def test_without_the_compiled_draws_numpy_gives_the_same_numbers(monkeypatch) ->
         pcg64_normals.fill_chunk(np.zeros((1, 4), np.uint64), np.empty((1, 1, 2)), 1, 0, 1)
     np.testing.assert_array_equal(_chunked(b, n, [6, 7, 50]), fast)
     np.testing.assert_array_equal(
-        fast, np.stack([stream(seed, start + j).standard_normal((63, 2)) for j in range(n)]))
+        fast, np.stack([stream(seed, start + j).standard_normal((63, 2)) for j in range(n)])
+    )
 
 
 def test_numba_backend_is_unchanged_by_the_fallback(monkeypatch) -> None:

@@ -62,9 +62,14 @@ def test_compiled_shift_sums_equal_numpy_bit_for_bit() -> None:
     compiled = stats._SHIFT[0]
     rng = np.random.default_rng(7)
     for t_len, n, scale in ((1, 1, 1.0), (33, 256, 1e-6), (1001, 15000, 1e4)):
-        args = (n, rng.normal(size=(t_len, 3)) * scale, rng.normal(size=(t_len, 3, 3)),
-                rng.normal(size=(t_len, 3, 3)) * scale, rng.normal(size=(t_len, 3, 3)),
-                rng.normal(size=(t_len, 3)) * scale)
+        args = (
+            n,
+            rng.normal(size=(t_len, 3)) * scale,
+            rng.normal(size=(t_len, 3, 3)),
+            rng.normal(size=(t_len, 3, 3)) * scale,
+            rng.normal(size=(t_len, 3, 3)),
+            rng.normal(size=(t_len, 3)) * scale,
+        )
         for want, got in zip(stats.shift_sums(*args), compiled(*args), strict=True):
             np.testing.assert_array_equal(got, want)
     # a merge is the same whichever implementation a process has
@@ -80,4 +85,5 @@ def test_compiled_shift_sums_equal_numpy_bit_for_bit() -> None:
         np.testing.assert_array_equal(getattr(fast, f), getattr(slow, f))
     # and the check refuses a twin that is off by one ulp anywhere
     assert not stats_compiled._self_check(
-        lambda *x: tuple(np.nextafter(o, np.inf) for o in stats.shift_sums(*x)))
+        lambda *x: tuple(np.nextafter(o, np.inf) for o in stats.shift_sums(*x))
+    )

@@ -25,8 +25,9 @@ def test_fast_path_passed_its_import_check_and_matches_stream_for_63_bit_seeds()
 
 def test_a_wrong_fast_path_fails_the_check_and_the_library_takes_over(monkeypatch) -> None:
     real = streams.pcg64_states
-    monkeypatch.setattr(streams, "pcg64_states",
-                        lambda seed, idx: [(s ^ 1, i) for s, i in real(seed, idx)])
+    monkeypatch.setattr(
+        streams, "pcg64_states", lambda seed, idx: [(s ^ 1, i) for s, i in real(seed, idx)]
+    )
     assert not streams._self_check()
     monkeypatch.setattr(streams, "FAST_SEEDING", False)
     b = streams.BatchStreams(5, 0, 2)  # the broken states are not used

@@ -14,33 +14,58 @@ from braitenberg_ros.analysis.episodes import EpisodeStart as Start
 from braitenberg_ros.analysis.episodes import split_episodes
 from braitenberg_ros.model.contract import EpisodeStart, EpisodeVerdict, MessageError
 
-COUNTS = {"taken": 99, "refused": 0, "timeouts": 0, "late": 0, "duplicate": 0, "conflict": 0,
-          "stale": 0, "unexpected": 0, "held": 0}
+COUNTS = {
+    "taken": 99,
+    "refused": 0,
+    "timeouts": 0,
+    "late": 0,
+    "duplicate": 0,
+    "conflict": 0,
+    "stale": 0,
+    "unexpected": 0,
+    "held": 0,
+}
 
 
 def test_a_start_message_reads_back_exactly():
-    start = EpisodeStart(index=3, seed=2**62 + 1,
-                         initial_pose=(-3.0, 0.1 + 0.2, 1.5707963267948966), step=0.01,
-                         n_steps=1000, t_start=30.000000001, mode="lockstep")
+    start = EpisodeStart(
+        index=3,
+        seed=2**62 + 1,
+        initial_pose=(-3.0, 0.1 + 0.2, 1.5707963267948966),
+        step=0.01,
+        n_steps=1000,
+        t_start=30.000000001,
+        mode="lockstep",
+    )
     assert EpisodeStart.from_values(start.to_values()) == start
 
 
-@pytest.mark.parametrize(("counts", "intruders", "aborted", "reproducible", "said"), [
-    ({}, (), False, True, "reproducible"),
-    ({"timeouts": 3, "late": 3}, (), False, False, "3 timeouts"),
-    ({"refused": 1}, (), False, False, "1 refused"),
-    ({"conflict": 1}, (), False, False, "1 conflict"),
-    ({"unexpected": 1}, (), False, False, "1 unexpected"),
-    ({"held": 2}, (), False, False, "2 held"),
-    ({}, ("/cmd_vel_stamped <- /stray",), False, False, "intruder /cmd_vel_stamped <- /stray"),
-    ({}, ("/robot1/sensors/left <- /fake",), False, False, "intruder /robot1/sensors/left"),
-    ({"late": 1}, ("/cmd_vel <- /teleop",), False, True, "foreign /cmd_vel <- /teleop"),
-    ({}, ("/clock <- /robot5/simulator",), False, True, "foreign /clock <- /robot5/simulator"),
-    ({}, (), True, False, "aborted after 40 of 100 steps"),
-])
+@pytest.mark.parametrize(
+    ("counts", "intruders", "aborted", "reproducible", "said"),
+    [
+        ({}, (), False, True, "reproducible"),
+        ({"timeouts": 3, "late": 3}, (), False, False, "3 timeouts"),
+        ({"refused": 1}, (), False, False, "1 refused"),
+        ({"conflict": 1}, (), False, False, "1 conflict"),
+        ({"unexpected": 1}, (), False, False, "1 unexpected"),
+        ({"held": 2}, (), False, False, "2 held"),
+        ({}, ("/cmd_vel_stamped <- /stray",), False, False, "intruder /cmd_vel_stamped <- /stray"),
+        ({}, ("/robot1/sensors/left <- /fake",), False, False, "intruder /robot1/sensors/left"),
+        ({"late": 1}, ("/cmd_vel <- /teleop",), False, True, "foreign /cmd_vel <- /teleop"),
+        ({}, ("/clock <- /robot5/simulator",), False, True, "foreign /clock <- /robot5/simulator"),
+        ({}, (), True, False, "aborted after 40 of 100 steps"),
+    ],
+)
 def test_a_verdict_says_why_and_reads_back(counts, intruders, aborted, reproducible, said):
-    v = EpisodeVerdict(index=2, steps=40 if aborted else 100, n_steps=100, aborted=aborted,
-                       counts={**COUNTS, **counts}, intruders=intruders, t_end=12.5)
+    v = EpisodeVerdict(
+        index=2,
+        steps=40 if aborted else 100,
+        n_steps=100,
+        aborted=aborted,
+        counts={**COUNTS, **counts},
+        intruders=intruders,
+        t_end=12.5,
+    )
     assert v.reproducible is reproducible
     assert said in v.describe()
     assert ("NOT REPRODUCIBLE" in v.describe()) is not reproducible
@@ -49,18 +74,22 @@ def test_a_verdict_says_why_and_reads_back(counts, intruders, aborted, reproduci
 
 
 def test_a_verdict_that_contradicts_its_counters_is_refused():
-    values = EpisodeVerdict(index=1, steps=100, n_steps=100,
-                            counts={**COUNTS, "timeouts": 2}).to_values()
+    values = EpisodeVerdict(
+        index=1, steps=100, n_steps=100, counts={**COUNTS, "timeouts": 2}
+    ).to_values()
     values["reproducible"] = "true"
     with pytest.raises(MessageError, match="contradicts"):
         EpisodeVerdict.from_values(values)
 
 
-@pytest.mark.parametrize(("key", "value", "match"), [
-    ("episode", "x", "'episode' = 'x' is not an integer"),
-    ("t_end", "nan", "'t_end' = 'nan' is not finite"),
-    ("aborted", "maybe", "'aborted' = 'maybe'"),
-])
+@pytest.mark.parametrize(
+    ("key", "value", "match"),
+    [
+        ("episode", "x", "'episode' = 'x' is not an integer"),
+        ("t_end", "nan", "'t_end' = 'nan' is not finite"),
+        ("aborted", "maybe", "'aborted' = 'maybe'"),
+    ],
+)
 def test_a_bad_value_is_named(key, value, match):
     values = EpisodeVerdict(index=1, steps=100, n_steps=100, counts=COUNTS).to_values()
     values[key] = value

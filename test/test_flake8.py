@@ -14,8 +14,11 @@ import pytest
 from ament_flake8.main import main_with_errors
 
 ROOT = Path(__file__).resolve().parents[1]
-PATHS = [p for p in ("braitenberg_ros", "test", "benchmarks", "launch", "scripts", "setup.py")
-         if (ROOT / p).exists()]
+PATHS = [
+    p
+    for p in ("braitenberg_ros", "test", "benchmarks", "launch", "scripts", "setup.py")
+    if (ROOT / p).exists()
+]
 
 
 @pytest.mark.flake8

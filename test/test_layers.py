@@ -91,7 +91,7 @@ NODE_ROOMS = {
     "visualizer": {"protocol"},
     "runner": {"protocol", "simulator", "recorder", "controller"},
 }
-NODE_FILES = [p for p in sorted((PKG / "nodes").rglob("*.py"))]
+NODE_FILES = sorted((PKG / "nodes").rglob("*.py"))
 
 
 def _room(parts: list[str]) -> str:

@@ -36,8 +36,11 @@ def test_shipped_scenarios_are_within_the_default_limits(path):
 
 def test_a0_150_is_refused_with_the_default_limits():
     sc = load_scenario(CONFIG / "fig3_moments.yaml", {"connection.a0": 150.0})
-    with pytest.raises(ScenarioError, match=r"fig3_moments\.yaml: .*\|v\| .* up to 156 m/s > "
-                                            r"max_linear_speed = 100 m/s.*connection\.a0"):
+    with pytest.raises(
+        ScenarioError,
+        match=r"fig3_moments\.yaml: .*\|v\| .* up to 156 m/s > "
+        r"max_linear_speed = 100 m/s.*connection\.a0",
+    ):
         check_speed_limits(sc)
     # a limit given at run time replaces the scenario's
     assert speed_check(sc, {"max_linear_speed": 200.0}).ok
@@ -46,10 +49,17 @@ def test_a0_150_is_refused_with_the_default_limits():
 def test_turn_rate_limit_and_the_exact_bound_for_a_constant_stimulus():
     # constant S = s0, additive noise: readings in s0 +/- k sigma0/sqrt(h), F linear:
     # |v| <= |a0 - a1 (s0 - m)|, |omega| <= 2 a1 m / d with m = k sigma0 / sqrt(h)
-    sc = load_scenario(CONFIG / "fig2a_additive.yaml").replace(**{
-        "stimulus.type": "constant", "stimulus.value": 0.5, "noise.sigma0": 0.2,
-        "connection.a0": 1.0, "connection.a1": 2.0, "step": 0.01, "duration": 1.0,
-    })
+    sc = load_scenario(CONFIG / "fig2a_additive.yaml").replace(
+        **{
+            "stimulus.type": "constant",
+            "stimulus.value": 0.5,
+            "noise.sigma0": 0.2,
+            "connection.a0": 1.0,
+            "connection.a1": 2.0,
+            "step": 0.01,
+            "duration": 1.0,
+        }
+    )
     m = 6 * 0.2 / np.sqrt(0.01)
     check = speed_check(sc)
     assert check.readings == pytest.approx((0.5 - m, 0.5 + m))
@@ -59,8 +69,9 @@ def test_turn_rate_limit_and_the_exact_bound_for_a_constant_stimulus():
     assert not low.ok and "max_angular_speed" in low.problems[0]
 
 
-@pytest.mark.parametrize("name", ["fig2b_vanishing.yaml", "fig3_moments.yaml",
-                                  "fig4b_gradient_down.yaml"])
+@pytest.mark.parametrize(
+    "name", ["fig2b_vanishing.yaml", "fig3_moments.yaml", "fig4b_gradient_down.yaml"]
+)
 def test_every_command_along_real_paths_is_within_the_bound(name):
     """Check fresh readings at 300 sensor-model paths x 200 states against the bound.
 

@@ -20,8 +20,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _ruff(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "ruff", *args], cwd=ROOT,
-                          capture_output=True, text=True)
+    return subprocess.run(
+        [sys.executable, "-m", "ruff", *args], cwd=ROOT, capture_output=True, text=True
+    )
 
 
 def _config() -> dict:
@@ -34,8 +35,9 @@ def test_ruff_passes_with_the_project_rules() -> None:
 
 
 def test_no_function_of_the_package_is_over_complexity_15() -> None:
-    proc = _ruff("check", "--no-cache", "--output-format", "concise", "--select", "C901",
-                 "braitenberg_ros")
+    proc = _ruff(
+        "check", "--no-cache", "--output-format", "concise", "--select", "C901", "braitenberg_ros"
+    )
     assert proc.returncode == 0, "split these functions:\n" + proc.stdout + proc.stderr
 
 

@@ -51,8 +51,11 @@ def test_every_ros_test_is_marked() -> None:
         ("def test_a(ros_context):\n    pass\n", True),
         ("import pytest\n\n@pytest.mark.ros\ndef test_a(ros_context):\n    pass\n", False),
         ("def test_a():\n    from rclpy.qos import QoSProfile\n", True),
-        ("import pytest\n\n@pytest.fixture\ndef node(ros_context):\n    pass\n\n"
-         "def test_a(node):\n    pass\n", True),
+        (
+            "import pytest\n\n@pytest.fixture\ndef node(ros_context):\n    pass\n\n"
+            "def test_a(node):\n    pass\n",
+            True,
+        ),
         ("import numpy\n\ndef test_a(tmp_path):\n    pass\n", False),
         ("from braitenberg_ros.nodes.simulator import SimulatorNode\n", True),
         ("from braitenberg_ros.nodes import qos\n", True),
@@ -78,34 +81,45 @@ def test_the_marker_check_flags_what_it_should(tmp_path: Path, source: str, flag
     ],
     ids=["rclpy", "msgs", "marked", "type-checking", "pure"],
 )
-def test_the_marker_check_follows_helper_modules(tmp_path: Path, helper: str,
-                                                 flagged: bool) -> None:
+def test_the_marker_check_follows_helper_modules(
+    tmp_path: Path, helper: str, flagged: bool
+) -> None:
     (tmp_path / "kit.py").write_text("from helper2 import x\n", encoding="utf-8")
     (tmp_path / "helper2.py").write_text(helper, encoding="utf-8")
     path = tmp_path / "test_sample.py"
-    path.write_text("from __future__ import annotations\n\nimport json\nfrom kit import x\n\n"
-                    "def test_a():\n    pass\n", encoding="utf-8")
+    path.write_text(
+        "from __future__ import annotations\n\nimport json\nfrom kit import x\n\n"
+        "def test_a():\n    pass\n",
+        encoding="utf-8",
+    )
     assert bool(unmarked_ros_tests(path)) == flagged
     assert ros_marks.add_module_mark(path) == flagged
     assert unmarked_ros_tests(path) == []
     if flagged:  # pytest is imported after ``from __future__``, the mark after the imports
         assert path.read_text(encoding="utf-8").startswith(
-            "from __future__ import annotations\n\nimport pytest\nimport json\n")
+            "from __future__ import annotations\n\nimport pytest\nimport json\n"
+        )
 
 
 @pytest.mark.parametrize(
     ("before", "after"),
     [
-        ("import pytest\nimport rclpy\n\nX = 1\n",
-         "import pytest\nimport rclpy\n\n" + ros_marks.MARK_LINE + "\nX = 1\n"),
+        (
+            "import pytest\nimport rclpy\n\nX = 1\n",
+            "import pytest\nimport rclpy\n\n" + ros_marks.MARK_LINE + "\nX = 1\n",
+        ),
         ("import rclpy\n", "import pytest\nimport rclpy\n\n" + ros_marks.MARK_LINE),
-        ("import pytest\nimport rclpy\n\npytestmark = pytest.mark.timeout(60)\n",
-         "import pytest\nimport rclpy\n\n"
-         "pytestmark = [pytest.mark.ros, pytest.mark.timeout(60)]\n"),
-        ("import pytest\nimport rclpy\n\n"
-         "pytestmark = [pytest.mark.slow, pytest.mark.timeout(6)]\n",
-         "import pytest\nimport rclpy\n\n"
-         "pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(6)]\n"),
+        (
+            "import pytest\nimport rclpy\n\npytestmark = pytest.mark.timeout(60)\n",
+            "import pytest\nimport rclpy\n\n"
+            "pytestmark = [pytest.mark.ros, pytest.mark.timeout(60)]\n",
+        ),
+        (
+            "import pytest\nimport rclpy\n\n"
+            "pytestmark = [pytest.mark.slow, pytest.mark.timeout(6)]\n",
+            "import pytest\nimport rclpy\n\n"
+            "pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(6)]\n",
+        ),
         ("import numpy\n\ndef test_a():\n    pass\n", "import numpy\n\ndef test_a():\n    pass\n"),
     ],
     ids=["insert", "import-pytest", "single-mark", "mark-list", "pure"],
@@ -151,14 +165,30 @@ def test_not_ros_skips_marked_modules_and_fails_on_a_stray_rclpy_import(tmp_path
     shutil.copy(HERE / "conftest.py", tmp_path / "conftest.py")
     (tmp_path / "test_ros_only.py").write_text(
         "import pytest\nimport rclpy\n\npytestmark = pytest.mark.ros\n\n"
-        "def test_x():\n    assert False\n", encoding="utf-8")
+        "def test_x():\n    assert False\n",
+        encoding="utf-8",
+    )
     (tmp_path / "test_pure.py").write_text("def test_y():\n    pass\n", encoding="utf-8")
 
     def run(*args: str) -> subprocess.CompletedProcess[str]:
         return subprocess.run(
-            [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "--rootdir",
-             str(tmp_path), "-c", "/dev/null", *args, str(tmp_path)],
-            capture_output=True, text=True, timeout=120,
+            [
+                sys.executable,
+                "-m",
+                "pytest",
+                "-q",
+                "-p",
+                "no:cacheprovider",
+                "--rootdir",
+                str(tmp_path),
+                "-c",
+                "/dev/null",
+                *args,
+                str(tmp_path),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=120,
         )
 
     clean = run("-m", "not ros")
@@ -195,14 +225,18 @@ def test_the_quick_tier_imports_no_rclpy_and_holds_no_slow_linter_or_ros_test() 
     # Collecting imports each quick-tier module (conftest skips the modules whose marks
     # --quick rejects); a test body that imports rclpy fails the --quick session itself
     # (conftest.pytest_sessionfinish), as under -m "not ros".
-    proc = subprocess.run([sys.executable, "-c", QUICK_CHILD, str(HERE)], cwd=ROOT,
-                          capture_output=True, text=True, timeout=600)
+    proc = subprocess.run(
+        [sys.executable, "-c", QUICK_CHILD, str(HERE)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
     assert lines, proc.stdout[-3000:] + proc.stderr[-3000:]
     result = json.loads(lines[-1].removeprefix("RESULT "))
     assert result["rc"] == 0, proc.stdout[-3000:]
     assert not result["rclpy"], "a quick-tier test module imports rclpy at its top"
     assert len(result["items"]) > 200
-    wrong = [nodeid for nodeid, marks in result["items"]
-             if {"slow", "linter", "ros"} & set(marks)]
+    wrong = [nodeid for nodeid, marks in result["items"] if {"slow", "linter", "ros"} & set(marks)]
     assert not wrong, wrong

@@ -19,7 +19,9 @@ PURE_LAYERS = ["model", "engines", "theory", "bags", "analysis"]
 def test_mypy_passes_on_the_pure_layers() -> None:
     proc = subprocess.run(
         [sys.executable, "-m", "mypy", "--no-incremental", "--cache-dir", "/dev/null"],
-        cwd=ROOT, capture_output=True, text=True,
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
     )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "Success" in proc.stdout

@@ -35,8 +35,12 @@ REPO = Path(__file__).resolve().parents[1]
 EXE = REPO / ".venv" / "lib" / "braitenberg_ros"
 
 BAD_TWISTS = [
-    (math.nan, 0.0), (0.0, math.nan), (math.inf, 0.0), (0.0, -math.inf),
-    (1e6, 0.0), (0.0, 1e6),
+    (math.nan, 0.0),
+    (0.0, math.nan),
+    (math.inf, 0.0),
+    (0.0, -math.inf),
+    (1e6, 0.0),
+    (0.0, 1e6),
 ]
 
 
@@ -84,9 +88,15 @@ def test_lockstep_refuses_bad_twists_and_holds_last_good(config_dir, ros_context
     script = [good, *BAD_TWISTS]
     fake = FakeController(ros_context, script)
     sim = SimulatorNode(
-        context=ros_context, record_paths=True,
-        parameter_overrides=scenario_overrides(scn, mode="lockstep", lockstep_timeout=0.2,
-                                               max_linear_speed=10.0, max_angular_speed=10.0),
+        context=ros_context,
+        record_paths=True,
+        parameter_overrides=scenario_overrides(
+            scn,
+            mode="lockstep",
+            lockstep_timeout=0.2,
+            max_linear_speed=10.0,
+            max_angular_speed=10.0,
+        ),
     )
     ex = make_executor("single", ros_context)
     try:
@@ -98,8 +108,11 @@ def test_lockstep_refuses_bad_twists_and_holds_last_good(config_dir, ros_context
         # every step (the good one and the refused ones) used the last good command
         x, y, th = map(float, scn.initial_pose)
         for _ in range(n):
-            x, y, th = (x + good[0] * math.cos(th) * scn.step,
-                        y + good[0] * math.sin(th) * scn.step, th + good[1] * scn.step)
+            x, y, th = (
+                x + good[0] * math.cos(th) * scn.step,
+                y + good[0] * math.sin(th) * scn.step,
+                th + good[1] * scn.step,
+            )
         got = sim.loop._path[n] if sim.loop._path is not None else None
         assert got is not None
         np.testing.assert_allclose(got, [x, y, th], atol=1e-12)
@@ -135,12 +148,14 @@ def test_realtime_ignores_bad_twists(config_dir, ros_context, spin_until):
 
 # ---- parameters --------------------------------------------------------------------
 
+
 def test_bad_parameters_are_rejected_with_reasons(config_dir, ros_context):
     scn = load_scenario(config_dir / "fig2a_additive.yaml")
     ov = scenario_overrides(scn)
     ctrl = ControllerNode(context=ros_context, parameter_overrides=ov)
     sim = SimulatorNode(context=ros_context, parameter_overrides=ov)
     try:
+
         def reject(node, name, value, *words):
             (res,) = node.set_parameters([Parameter(name, value=value)])
             assert not res.successful, (name, value)
@@ -188,21 +203,27 @@ def test_bad_parameters_are_rejected_with_reasons(config_dir, ros_context):
 def test_unknown_or_missing_key_fails_in_process(config_dir, ros_context):
     base = scenario_overrides(load_scenario(config_dir / "fig2a_additive.yaml"))
     with pytest.raises(ScenarioError, match=r"stimulus\.lenght"):
-        SimulatorNode(context=ros_context,
-                      parameter_overrides=[*base, Parameter("stimulus.lenght", value=2.0)])
+        SimulatorNode(
+            context=ros_context,
+            parameter_overrides=[*base, Parameter("stimulus.lenght", value=2.0)],
+        )
     with pytest.raises(ScenarioError, match=r"connection\.a2"):
-        ControllerNode(context=ros_context,
-                       parameter_overrides=[*base, Parameter("connection.a2", value=1.0)])
+        ControllerNode(
+            context=ros_context, parameter_overrides=[*base, Parameter("connection.a2", value=1.0)]
+        )
     with pytest.raises(ScenarioError, match=r"'step' = -1\.0"):
-        SimulatorNode(context=ros_context,
-                      parameter_overrides=[*base, Parameter("step", value=-1.0)])
+        SimulatorNode(
+            context=ros_context, parameter_overrides=[*base, Parameter("step", value=-1.0)]
+        )
     with pytest.raises(ScenarioError, match="'mode' = 'fast'"):
-        SimulatorNode(context=ros_context,
-                      parameter_overrides=[*base, Parameter("mode", value="fast")])
+        SimulatorNode(
+            context=ros_context, parameter_overrides=[*base, Parameter("mode", value="fast")]
+        )
     # a scenario given in part is incomplete (no section type is guessed) ...
     with pytest.raises(ScenarioError, match=r"stimulus\.type"):
-        SimulatorNode(context=ros_context,
-                      parameter_overrides=[Parameter("connection.type", value="linear")])
+        SimulatorNode(
+            context=ros_context, parameter_overrides=[Parameter("connection.type", value="linear")]
+        )
     # ... while no scenario at all means the shipped default (issue 8: nodes start bare)
     sim = SimulatorNode(context=ros_context, parameter_overrides=[])
     try:
@@ -224,7 +245,10 @@ def test_bad_scenario_file_fails_at_startup(tmp_path, ros_env, exe):
     )
     proc = subprocess.run(
         [str(EXE / exe), "--ros-args", "--params-file", str(bad)],
-        env=ros_env, capture_output=True, text=True, timeout=30,
+        env=ros_env,
+        capture_output=True,
+        text=True,
+        timeout=30,
     )
     assert proc.returncode != 0
     assert "stimulus.colour" in proc.stderr, proc.stderr
@@ -247,8 +271,7 @@ def test_integer_yaml_values_and_every_config_work_with_params_file(
     )
     for f in [ints, *sorted(config_dir.glob("*.yaml"))]:
         ctx = Context()
-        rclpy.init(context=ctx, domain_id=ros_domain,
-                   args=["--ros-args", "--params-file", str(f)])
+        rclpy.init(context=ctx, domain_id=ros_domain, args=["--ros-args", "--params-file", str(f)])
         try:
             sim = SimulatorNode(context=ctx)
             ctrl = ControllerNode(context=ctx)
@@ -261,10 +284,12 @@ def test_integer_yaml_values_and_every_config_work_with_params_file(
 
 # ---- controller input ----------------------------------------------------------------
 
+
 def test_controller_drops_unpaired_and_non_finite(config_dir, ros_context, spin_until):
     scn = load_scenario(config_dir / "fig2a_additive.yaml")
-    ctrl = ControllerNode(context=ros_context,
-                          parameter_overrides=scenario_overrides(scn, pair_timeout=0.1))
+    ctrl = ControllerNode(
+        context=ros_context, parameter_overrides=scenario_overrides(scn, pair_timeout=0.1)
+    )
     src = Node("src", context=ros_context)
     pub_l = src.create_publisher(Illuminance, "sensors/left", SENSOR_QOS)
     pub_r = src.create_publisher(Illuminance, "sensors/right", SENSOR_QOS)
@@ -281,8 +306,11 @@ def test_controller_drops_unpaired_and_non_finite(config_dir, ros_context, spin_
     try:
         ex.add_node(ctrl)
         ex.add_node(src)
-        assert spin_until(ex, lambda: pub_l.get_subscription_count() > 0
-                          and pub_r.get_subscription_count() > 0, 5.0)
+        assert spin_until(
+            ex,
+            lambda: pub_l.get_subscription_count() > 0 and pub_r.get_subscription_count() > 0,
+            5.0,
+        )
         pub_l.publish(reading(1, 0.3))  # partner never comes
         pub_r.publish(reading(2, 0.2))  # different stamp: no pair either
         assert spin_until(ex, lambda: ctrl.unpaired_dropped == 2, 5.0)
@@ -304,6 +332,7 @@ def test_controller_drops_unpaired_and_non_finite(config_dir, ros_context, spin_
 
 # ---- extreme in-range values ---------------------------------------------------------
 
+
 def test_timer_periods_are_bounded():
     from braitenberg_ros.nodes.timing import MIN_PERIOD, timer_period
 
@@ -313,10 +342,13 @@ def test_timer_periods_are_bounded():
     assert timer_period(0.05) == 0.05
 
 
-@pytest.mark.parametrize("extreme", [
-    {"pair_timeout": 1e6, "lockstep_timeout": 1e6, "command_timeout": 1e6},
-    {"pair_timeout": 1e-3, "lockstep_timeout": 1e-3, "command_timeout": 1e-3},
-])
+@pytest.mark.parametrize(
+    "extreme",
+    [
+        {"pair_timeout": 1e6, "lockstep_timeout": 1e6, "command_timeout": 1e6},
+        {"pair_timeout": 1e-3, "lockstep_timeout": 1e-3, "command_timeout": 1e-3},
+    ],
+)
 def test_extreme_timeouts_neither_crash_nor_spin(config_dir, ros_domain, extreme):
     from braitenberg_ros.nodes.runner import run
 
@@ -334,6 +366,7 @@ def test_extreme_timeouts_neither_crash_nor_spin(config_dir, ros_domain, extreme
 
 # ---- scenario files and launch arguments ----------------------------------------------
 
+
 def test_a_scenario_file_that_does_not_exist_or_parse_is_an_error_naming_it(
     config_dir, ros_context, tmp_path
 ):
@@ -344,12 +377,19 @@ def test_a_scenario_file_that_does_not_exist_or_parse_is_an_error_naming_it(
     for node in (SimulatorNode, ControllerNode):
         for path, why in ((missing, "cannot read"), (broken, "not valid YAML")):
             with pytest.raises(ScenarioError, match=rf"scenario_file.*{path}.*{why}"):
-                node(context=ros_context,
-                     parameter_overrides=[Parameter("scenario_file", value=str(path))])
+                node(
+                    context=ros_context,
+                    parameter_overrides=[Parameter("scenario_file", value=str(path))],
+                )
     # a good file is the scenario, and the other parameters given apply on top of it
     good = config_dir / "fig4a_gradient_up.yaml"
-    sim = SimulatorNode(context=ros_context, parameter_overrides=[
-        Parameter("scenario_file", value=str(good)), Parameter("duration", value=0.5)])
+    sim = SimulatorNode(
+        context=ros_context,
+        parameter_overrides=[
+            Parameter("scenario_file", value=str(good)),
+            Parameter("duration", value=0.5),
+        ],
+    )
     try:
         assert sim.scenario.params == load_scenario(good, {"duration": 0.5}).params
         assert sim.get_parameter("scenario_file").value == str(good)
@@ -359,8 +399,13 @@ def test_a_scenario_file_that_does_not_exist_or_parse_is_an_error_naming_it(
 
 def test_a_params_file_that_does_not_exist_is_a_fatal_line_not_a_traceback(tmp_path, ros_env):
     missing = tmp_path / "nonexistent.yaml"
-    proc = subprocess.run([str(EXE / "simulator"), "--ros-args", "--params-file", str(missing)],
-                          env=ros_env, capture_output=True, text=True, timeout=30)
+    proc = subprocess.run(
+        [str(EXE / "simulator"), "--ros-args", "--params-file", str(missing)],
+        env=ros_env,
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
     assert proc.returncode == 1, proc.stderr
     assert "[FATAL]" in proc.stderr and str(missing) in proc.stderr, proc.stderr
     assert "Traceback" not in proc.stderr, proc.stderr
@@ -384,8 +429,9 @@ BAD_LAUNCH_ARGUMENTS = [
 ]
 
 
-@pytest.mark.parametrize("name,value,why", BAD_LAUNCH_ARGUMENTS,
-                         ids=[f"{n}={v}" for n, v, _ in BAD_LAUNCH_ARGUMENTS])
+@pytest.mark.parametrize(
+    "name,value,why", BAD_LAUNCH_ARGUMENTS, ids=[f"{n}={v}" for n, v, _ in BAD_LAUNCH_ARGUMENTS]
+)
 def test_bad_launch_arguments_are_named(name, value, why, monkeypatch):
     from braitenberg_ros.nodes.launch_args import LaunchArgumentError, check_launch_arguments
 
@@ -398,18 +444,36 @@ def test_bad_launch_arguments_are_named(name, value, why, monkeypatch):
 def test_good_launch_arguments_come_back_typed(config_dir):
     from braitenberg_ros.nodes.launch_args import check_launch_arguments
 
-    got = check_launch_arguments({
-        "scenario": str(config_dir / "fig2a_additive.yaml"), "mode": "realtime",
-        "episodes": "3", "start_timeout": "60", "namespace": "robot1", "output": "none",
-        "use_sim_time": "True", "visualizer": "false", "publish_clock": "false",
-        "other": "kept"})
-    assert got == {"scenario": str(config_dir / "fig2a_additive.yaml"), "mode": "realtime",
-                   "episodes": 3, "start_timeout": 60.0, "namespace": "robot1", "output": None,
-                   "use_sim_time": True, "visualizer": False, "publish_clock": False,
-                   "other": "kept"}
+    got = check_launch_arguments(
+        {
+            "scenario": str(config_dir / "fig2a_additive.yaml"),
+            "mode": "realtime",
+            "episodes": "3",
+            "start_timeout": "60",
+            "namespace": "robot1",
+            "output": "none",
+            "use_sim_time": "True",
+            "visualizer": "false",
+            "publish_clock": "false",
+            "other": "kept",
+        }
+    )
+    assert got == {
+        "scenario": str(config_dir / "fig2a_additive.yaml"),
+        "mode": "realtime",
+        "episodes": 3,
+        "start_timeout": 60.0,
+        "namespace": "robot1",
+        "output": None,
+        "use_sim_time": True,
+        "visualizer": False,
+        "publish_clock": False,
+        "other": "kept",
+    }
 
 
 # ---- start_timeout -----------------------------------------------------------------------
+
 
 @pytest.mark.slow
 def test_start_timeout_names_a_foreign_cmd_vel_stamped_publisher(
@@ -467,8 +531,9 @@ def test_run_raises_start_timeout_naming_the_rival(config_dir, ros_domain, ros_c
     foreign.create_publisher(TwistStamped, "cmd_vel_stamped", CMD_VEL_QOS)
     ex = make_executor("single", ros_context)
     ex.add_node(foreign)
-    scn = load_scenario(config_dir / "fig2a_additive.yaml",
-                        {"duration": 100.0, "start_timeout": 1.0})
+    scn = load_scenario(
+        config_dir / "fig2a_additive.yaml", {"duration": 100.0, "start_timeout": 1.0}
+    )
     try:
         with pytest.raises(StartTimeout, match="/cmd_vel_stamped <- /foreign_answerer"):
             run(scn, 1, domain_id=ros_domain, timeout=30.0)

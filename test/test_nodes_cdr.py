@@ -33,13 +33,26 @@ def _odom() -> Odometry:
 
 
 CASES = [
-    (_odom, {**STAMP, "x": ("pose.pose.position.x", "d"), "y": ("pose.pose.position.y", "d"),
-             "qz": ("pose.pose.orientation.z", "d"), "qw": ("pose.pose.orientation.w", "d"),
-             "v": ("twist.twist.linear.x", "d"), "w": ("twist.twist.angular.z", "d")}),
-    (lambda: Illuminance(header=Header(frame_id="right_sensor")),
-     {**STAMP, "s": ("illuminance", "d"), "var": ("variance", "d")}),
-    (lambda: Illuminance(header=Header(frame_id="left_sensor")),
-     {**STAMP, "s": ("illuminance", "d"), "var": ("variance", "d")}),
+    (
+        _odom,
+        {
+            **STAMP,
+            "x": ("pose.pose.position.x", "d"),
+            "y": ("pose.pose.position.y", "d"),
+            "qz": ("pose.pose.orientation.z", "d"),
+            "qw": ("pose.pose.orientation.w", "d"),
+            "v": ("twist.twist.linear.x", "d"),
+            "w": ("twist.twist.angular.z", "d"),
+        },
+    ),
+    (
+        lambda: Illuminance(header=Header(frame_id="right_sensor")),
+        {**STAMP, "s": ("illuminance", "d"), "var": ("variance", "d")},
+    ),
+    (
+        lambda: Illuminance(header=Header(frame_id="left_sensor")),
+        {**STAMP, "s": ("illuminance", "d"), "var": ("variance", "d")},
+    ),
     (Clock, {"sec": ("clock.sec", "i"), "nsec": ("clock.nanosec", "I")}),
     (Twist, {"v": ("linear.x", "d"), "w": ("angular.z", "d")}),
 ]

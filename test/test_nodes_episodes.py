@@ -51,8 +51,15 @@ def _scenario(config_dir, **kw):
 
 
 def _loop(scn, sink, episodes):
-    return EpisodeLoop(scn, sink, step_ns=H_NS, max_linear_speed=100.0,
-                       max_angular_speed=1000.0, episodes=episodes, record_paths=True)
+    return EpisodeLoop(
+        scn,
+        sink,
+        step_ns=H_NS,
+        max_linear_speed=100.0,
+        max_angular_speed=1000.0,
+        episodes=episodes,
+        record_paths=True,
+    )
 
 
 def _started(config_dir, episodes):
@@ -82,8 +89,10 @@ def _batch(scn, n):
 
 @pytest.mark.slow
 def test_the_loop_imports_no_rclpy():
-    code = ("import sys, braitenberg_ros.nodes.simulator.episode_loop; "
-            "assert not any(m.split('.')[0] == 'rclpy' for m in sys.modules), 'rclpy imported'")
+    code = (
+        "import sys, braitenberg_ros.nodes.simulator.episode_loop; "
+        "assert not any(m.split('.')[0] == 'rclpy' for m in sys.modules), 'rclpy imported'"
+    )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
 
 
@@ -116,7 +125,9 @@ def test_intruding_answers_never_reach_the_state(config_dir):
             expected[Outcome.CONFLICT] += 1
         if k % 5 == 2:
             assert loop.answer(int(rng.integers(0, 2**40)) * 3 + 1, np.nan, 0.0) in (
-                Outcome.STALE, Outcome.UNEXPECTED)
+                Outcome.STALE,
+                Outcome.UNEXPECTED,
+            )
         assert loop.answer(t, v, w) is Outcome.TAKEN
         expected[Outcome.TAKEN] += 1
         # a second controller with the same F answering the same pair after the first
@@ -226,7 +237,8 @@ def test_a_barrier_holds_each_step_until_proceed_and_starts_on_a_given_tick(conf
         assert loop.proceed() and not loop.proceed()
     assert [t for _, t in sink.starts] == [7 * H_NS, (7 + scn.n_steps) * H_NS]
     assert all(t % H_NS == 0 for t, _ in sink.poses)
-    np.testing.assert_allclose(np.stack([r.path for r in sink.records]), _batch(scn, 2),
-                               rtol=0, atol=1e-12)
+    np.testing.assert_allclose(
+        np.stack([r.path for r in sink.records]), _batch(scn, 2), rtol=0, atol=1e-12
+    )
     with pytest.raises(ValueError, match="not after the last stamp"):
         loop.start(at_ns=0)

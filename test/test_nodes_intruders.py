@@ -33,7 +33,12 @@ CONFIG = REPO / "config" / "fig3_moments.yaml"
 def _intruder(kind: str, env: dict, seconds: float = 1.0) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, str(REPO / "test" / "intruder.py"), kind, str(seconds), str(CONFIG)],
-        env=env, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        env=env,
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
 
 
 def _finish(proc: subprocess.Popen) -> str:
@@ -50,8 +55,14 @@ def _run_with(kind, ros_domain, ros_env, n=8):
     scn = load_scenario(CONFIG, {"duration": 10.0})
     proc = _intruder(kind, ros_env)
     try:
-        res = run(scn, n, keep_paths=True, domain_id=ros_domain, timeout=300.0,
-                  wait_for=[f"/intruder_{kind}"])
+        res = run(
+            scn,
+            n,
+            keep_paths=True,
+            domain_id=ros_domain,
+            timeout=300.0,
+            wait_for=[f"/intruder_{kind}"],
+        )
     finally:
         out = _finish(proc)
     assert proc.returncode == 0, out
@@ -64,8 +75,7 @@ def _batch(scn, n):
     return simulate_ensemble(scn, n, model="sensor", keep_paths=n, workers=1).paths
 
 
-@pytest.mark.parametrize("kind", ["stray_twist", "nan_twist", "second_controller",
-                                  "fake_sensors"])
+@pytest.mark.parametrize("kind", ["stray_twist", "nan_twist", "second_controller", "fake_sensors"])
 def test_intruder_never_reaches_the_state(kind, ros_domain, ros_env):
     scn, res, sent = _run_with(kind, ros_domain, ros_env)
     n = len(res.episodes)
@@ -110,8 +120,13 @@ def test_a_late_answer_is_late_not_the_next_steps(ros_context, ros_env, spin_unt
     n = 4
     proc = _intruder("slow_controller", ros_env)
     records = []
-    sim = SimulatorNode(context=ros_context, record_paths=True, parameter_overrides=[
-        *scenario_overrides(scn, mode="lockstep", episodes=n, lockstep_timeout=0.3)])
+    sim = SimulatorNode(
+        context=ros_context,
+        record_paths=True,
+        parameter_overrides=[
+            *scenario_overrides(scn, mode="lockstep", episodes=n, lockstep_timeout=0.3)
+        ],
+    )
     sim.add_episode_callback(records.append)
     ex = make_executor("single", ros_context)
     try:

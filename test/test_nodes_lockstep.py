@@ -36,13 +36,17 @@ def _batch_paths(scenario, n):
 @pytest.mark.slow
 @pytest.mark.parametrize(
     "config, executor",
-    [("fig3_moments.yaml", "events"), ("fig3_moments.yaml", "single"),
-     ("fig4a_gradient_up.yaml", "events")],
+    [
+        ("fig3_moments.yaml", "events"),
+        ("fig3_moments.yaml", "single"),
+        ("fig4a_gradient_up.yaml", "events"),
+    ],
 )
 def test_lockstep_run_equals_batch_sensor_model(config_dir, ros_domain, config, executor):
     scn = load_scenario(config_dir / config, {"duration": 2.0})
-    res = run(scn, N_EPISODES, executor=executor, keep_paths=True, domain_id=ros_domain,
-              timeout=60.0)
+    res = run(
+        scn, N_EPISODES, executor=executor, keep_paths=True, domain_id=ros_domain, timeout=60.0
+    )
     assert not res.timed_out and not res.interrupted
     assert [e.index for e in res.episodes] == list(range(N_EPISODES))
     assert res.lockstep_timeouts == 0
@@ -113,7 +117,7 @@ def test_odom_and_episode_messages(config_dir, ros_context, spin_until):
         # wall-clock rate with the vehicle stopped, sim time still increasing
         m_all = n_ep * (scn.n_steps + 1)
         assert spin_until(ex, lambda: len(odom) >= m_all + 5, 10.0)
-        idle = odom[m_all - 1:]
+        idle = odom[m_all - 1 :]
         assert all(o.pose.pose.position.x == idle[0].pose.pose.position.x for o in idle)
         assert all(o.twist.twist.linear.x == 0.0 for o in idle[1:])
         t_idle = [o.header.stamp.sec + 1e-9 * o.header.stamp.nanosec for o in idle]
@@ -128,10 +132,11 @@ def test_odom_and_episode_messages(config_dir, ros_context, spin_until):
     batch = _batch_paths(scn, n_ep)
     m = scn.n_steps + 1
     for i in range(n_ep):
-        got = odom[i * m:(i + 1) * m]
+        got = odom[i * m : (i + 1) * m]
         xy = np.array([[o.pose.pose.position.x, o.pose.pose.position.y] for o in got])
-        yaw = np.array([2.0 * math.atan2(o.pose.pose.orientation.z, o.pose.pose.orientation.w)
-                        for o in got])
+        yaw = np.array(
+            [2.0 * math.atan2(o.pose.pose.orientation.z, o.pose.pose.orientation.w) for o in got]
+        )
         np.testing.assert_allclose(xy, batch[i, :, :2], rtol=0, atol=1e-9)
         dyaw = np.angle(np.exp(1j * (yaw - batch[i, :, 2])))
         assert np.max(np.abs(dyaw)) < 1e-9
@@ -145,8 +150,9 @@ def test_odom_and_episode_messages(config_dir, ros_context, spin_until):
     starts = [float(k["t_start"]) for k in kv]
     assert starts == pytest.approx([i * scn.duration for i in range(n_ep)])
     assert float(kv[0]["x0"]) == scn.initial_pose[0]
-    assert episodes[1].header.stamp.sec + 1e-9 * episodes[1].header.stamp.nanosec == \
-        pytest.approx(scn.duration)
+    assert episodes[1].header.stamp.sec + 1e-9 * episodes[1].header.stamp.nanosec == pytest.approx(
+        scn.duration
+    )
 
 
 def rclpy_node(context, name):
@@ -203,17 +209,19 @@ def test_two_robots_one_clock_each_equal_to_batch(config_dir, ros_domain):
     assert len(res.episodes) == 2 * n
     batch = _batch_paths(scn, n)
     for r in range(2):
-        np.testing.assert_allclose(res.paths[r * n:(r + 1) * n], batch, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(res.paths[r * n : (r + 1) * n], batch, rtol=0, atol=1e-9)
     h_ns = round(scn.step * 1e9)
-    t0 = np.array([[round(e.t_start * 1e9) for e in res.episodes[r * n:(r + 1) * n]]
-                   for r in range(2)])
+    t0 = np.array(
+        [[round(e.t_start * 1e9) for e in res.episodes[r * n : (r + 1) * n]] for r in range(2)]
+    )
     assert t0[0, 0] == 0 and np.all(t0 % h_ns == 0), t0
     offsets = t0[1] - t0[0]
     assert np.all(offsets == offsets[0]) and offsets[0] >= 0, t0
     per_robot = n * (scn.n_steps + 1)
     assert res.published["/robot1/odom"] == per_robot
-    assert res.published["/clock"] == res.published["/robot0/odom"] == per_robot + (
-        offsets[0] // h_ns), res.published
+    assert (
+        res.published["/clock"] == res.published["/robot0/odom"] == per_robot + (offsets[0] // h_ns)
+    ), res.published
     assert res.counts.ignored == 0
 
 
@@ -227,14 +235,23 @@ def test_wait_for_holds_the_first_episode_until_ready(config_dir, ros_context, s
     ov = scenario_overrides(scn, mode="lockstep", episodes=1)
     ex = make_executor("single", ros_context)
     ctrl = ControllerNode(context=ros_context, parameter_overrides=ov)
-    sim = SimulatorNode(context=ros_context, parameter_overrides=[
-        *ov, Parameter("wait_for", value=["rec"]), Parameter("exit_when_done", value=True)])
+    sim = SimulatorNode(
+        context=ros_context,
+        parameter_overrides=[
+            *ov,
+            Parameter("wait_for", value=["rec"]),
+            Parameter("exit_when_done", value=True),
+        ],
+    )
     rec = rclpy_node(ros_context, "rec")
     ready = rec.create_publisher(DiagnosticArray, "~/ready", STATUS_QOS)
 
     def say(flag: str) -> None:
-        ready.publish(DiagnosticArray(status=[DiagnosticStatus(
-            name="rec", values=[KeyValue(key="ready", value=flag)])]))
+        ready.publish(
+            DiagnosticArray(
+                status=[DiagnosticStatus(name="rec", values=[KeyValue(key="ready", value=flag)])]
+            )
+        )
 
     nodes = [ctrl, sim, rec]
     try:
@@ -270,8 +287,11 @@ def test_odom_twist_covariance_matches_monte_carlo(config_dir, config):
     readings, _ = sensor_readings(scn.model, scn.step, state, xi)
     v, w = wheel_twist(scn.model, readings)
     c = np.cov(np.stack([v, w]))
-    for got, want, sd in ((twist_cov[0], c[0, 0], c[0, 0]), (twist_cov[35], c[1, 1], c[1, 1]),
-                          (twist_cov[5], c[0, 1], math.sqrt(c[0, 0] * c[1, 1]))):
+    for got, want, sd in (
+        (twist_cov[0], c[0, 0], c[0, 0]),
+        (twist_cov[35], c[1, 1], c[1, 1]),
+        (twist_cov[5], c[0, 1], math.sqrt(c[0, 0] * c[1, 1])),
+    ):
         assert abs(got - want) <= 5 * sd * math.sqrt(2.0 / (n - 1)) + 1e-12, (got, want)
     assert twist_cov[5] == twist_cov[30]
     h = scn.step
@@ -281,8 +301,7 @@ def test_odom_twist_covariance_matches_monte_carlo(config_dir, config):
 
 
 @pytest.mark.slow
-def test_lockstep_waits_for_the_controllers_side_of_discovery(config_dir, ros_context,
-                                                              spin_until):
+def test_lockstep_waits_for_the_controllers_side_of_discovery(config_dir, ros_context, spin_until):
     """The first pair waits for the answering node's subscriptions and its ``~/ready``.
 
     A node with the answer topic but no sensor subscriptions yet, then with them but a
@@ -299,8 +318,10 @@ def test_lockstep_waits_for_the_controllers_side_of_discovery(config_dir, ros_co
     from braitenberg_ros.nodes.simulator.start_gate import READY_GRACE
 
     scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 0.2})
-    ov = [*scenario_overrides(scn, mode="lockstep", episodes=1),
-          Parameter("exit_when_done", value=True)]
+    ov = [
+        *scenario_overrides(scn, mode="lockstep", episodes=1),
+        Parameter("exit_when_done", value=True),
+    ]
     ex = make_executor("single", ros_context)
     fake = rclpy_node(ros_context, "answerer")
     pub = fake.create_publisher(TwistStamped, "cmd_vel_stamped", CMD_VEL_QOS)
@@ -312,14 +333,26 @@ def test_lockstep_waits_for_the_controllers_side_of_discovery(config_dir, ros_co
         assert spin_until(ex, lambda: pub.get_subscription_count() == 1, 10.0)
         assert not spin_until(ex, lambda: sim.episode_index >= 0, 1.0)
         assert "/answerer subscribed to /sensors/right and /sensors/left" in sim._start.blockers()
-        subs = [fake.create_subscription(Illuminance, t, lambda m: None, SENSOR_QOS)
-                for t in ("sensors/right", "sensors/left")]
+        subs = [
+            fake.create_subscription(Illuminance, t, lambda m: None, SENSOR_QOS)
+            for t in ("sensors/right", "sensors/left")
+        ]
         ready = fake.create_publisher(DiagnosticArray, "~/ready", STATUS_QOS)
 
         def say(flag: str, stamped: int) -> None:
-            ready.publish(DiagnosticArray(status=[DiagnosticStatus(
-                name="answerer", values=[KeyValue(key="ready", value=flag),
-                                         KeyValue(key="/cmd_vel_stamped", value=str(stamped))])]))
+            ready.publish(
+                DiagnosticArray(
+                    status=[
+                        DiagnosticStatus(
+                            name="answerer",
+                            values=[
+                                KeyValue(key="ready", value=flag),
+                                KeyValue(key="/cmd_vel_stamped", value=str(stamped)),
+                            ],
+                        )
+                    ]
+                )
+            )
 
         say("false", 1)
         # however long: a node that reports is waited for (no grace)
@@ -337,8 +370,9 @@ def test_lockstep_waits_for_the_controllers_side_of_discovery(config_dir, ros_co
         ex.shutdown()
 
 
-def test_a_controller_without_a_ready_report_is_taken_after_the_grace(config_dir, ros_context,
-                                                                      spin_until):
+def test_a_controller_without_a_ready_report_is_taken_after_the_grace(
+    config_dir, ros_context, spin_until
+):
     """A third-party answerer (no ``~/ready``): the episode starts after READY_GRACE."""
     import time
 
@@ -354,8 +388,9 @@ def test_a_controller_without_a_ready_report_is_taken_after_the_grace(config_dir
     fake.create_publisher(TwistStamped, "cmd_vel_stamped", CMD_VEL_QOS)
     for t in ("sensors/right", "sensors/left"):
         fake.create_subscription(Illuminance, t, lambda m: None, SENSOR_QOS)
-    sim = SimulatorNode(context=ros_context,
-                        parameter_overrides=scenario_overrides(scn, mode="lockstep"))
+    sim = SimulatorNode(
+        context=ros_context, parameter_overrides=scenario_overrides(scn, mode="lockstep")
+    )
     nodes = [fake, sim]
     try:
         t0 = time.monotonic()
@@ -371,8 +406,9 @@ def test_a_controller_without_a_ready_report_is_taken_after_the_grace(config_dir
         ex.shutdown()
 
 
-def test_wait_for_also_waits_until_this_graph_shows_the_readers(config_dir, ros_context,
-                                                                spin_until):
+def test_wait_for_also_waits_until_this_graph_shows_the_readers(
+    config_dir, ros_context, spin_until
+):
     """A ``ready`` node listing /odom in its report, not yet seen subscribing here: wait.
 
     Its readers may see the simulator before the simulator sees them; only once this
@@ -384,15 +420,25 @@ def test_wait_for_also_waits_until_this_graph_shows_the_readers(config_dir, ros_
     from braitenberg_ros.nodes.qos import STATUS_QOS
 
     scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 0.2})
-    ov = [*scenario_overrides(scn, mode="realtime", episodes=1),
-          Parameter("wait_for", value=["rec"])]
+    ov = [
+        *scenario_overrides(scn, mode="realtime", episodes=1),
+        Parameter("wait_for", value=["rec"]),
+    ]
     ex = make_executor("single", ros_context)
     sim = SimulatorNode(context=ros_context, parameter_overrides=ov)
     rec = rclpy_node(ros_context, "rec")
     ready = rec.create_publisher(DiagnosticArray, "~/ready", STATUS_QOS)
-    ready.publish(DiagnosticArray(status=[DiagnosticStatus(
-        name="/rec: ready", hardware_id="/rec",
-        values=[KeyValue(key="ready", value="true"), KeyValue(key="/odom", value="1")])]))
+    ready.publish(
+        DiagnosticArray(
+            status=[
+                DiagnosticStatus(
+                    name="/rec: ready",
+                    hardware_id="/rec",
+                    values=[KeyValue(key="ready", value="true"), KeyValue(key="/odom", value="1")],
+                )
+            ]
+        )
+    )
     nodes = [sim, rec]
     try:
         for n in nodes:

@@ -29,9 +29,17 @@ EXE = REPO / ".venv" / "lib" / "braitenberg_ros"
 
 def _start(name: str, env: dict[str, str], *ros_args: str) -> subprocess.Popen:
     return subprocess.Popen(
-        [str(EXE / name), "--ros-args", "--params-file", str(REPO / "config/fig2a_additive.yaml"),
-         *ros_args],
-        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        [
+            str(EXE / name),
+            "--ros-args",
+            "--params-file",
+            str(REPO / "config/fig2a_additive.yaml"),
+            *ros_args,
+        ],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
         start_new_session=True,
     )
 
@@ -88,8 +96,14 @@ def test_two_processes_episode_then_controller_loss(ros_context, ros_env, spin_u
 
 @pytest.mark.parametrize("name", ["simulator", "controller"])
 def test_a_node_starts_without_a_params_file_on_the_default_scenario(name, ros_env):
-    proc = subprocess.Popen([str(EXE / name)], env=ros_env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    proc = subprocess.Popen(
+        [str(EXE / name)],
+        env=ros_env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
     try:
         deadline = time.monotonic() + 30
         line = ""
@@ -145,8 +159,13 @@ def _interrupt_stuck(env: dict[str, str]) -> tuple[int, str, str, float]:
     """Start STUCK_TEARDOWN, SIGINT it once up: (status, stdout, stderr, seconds to exit)."""
     import sys
 
-    proc = subprocess.Popen([sys.executable, "-c", STUCK_TEARDOWN], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", STUCK_TEARDOWN],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert proc.stdout is not None and proc.stdout.readline().strip() == "UP"
         t0 = time.monotonic()
@@ -177,14 +196,20 @@ def test_teardown_timeout_from_the_environment(ros_env):
     status, _out, err, took = _interrupt_stuck(dict(ros_env, BRAITENBERG_TEARDOWN_TIMEOUT="1.5"))
     assert status == 1 and "Timeout (0:00:01" in err, err
     assert 1.5 <= took < 2.9, took  # below the default 3 s
-    bad = subprocess.run([sys.executable, "-c", STUCK_TEARDOWN], capture_output=True, text=True,
-                         env=dict(ros_env, BRAITENBERG_TEARDOWN_TIMEOUT="soon"), timeout=60)
+    bad = subprocess.run(
+        [sys.executable, "-c", STUCK_TEARDOWN],
+        capture_output=True,
+        text=True,
+        env=dict(ros_env, BRAITENBERG_TEARDOWN_TIMEOUT="soon"),
+        timeout=60,
+    )
     assert bad.returncode == 1
     assert "BRAITENBERG_TEARDOWN_TIMEOUT = 'soon': must be a number of seconds > 0" in bad.stderr
     assert "UP" not in bad.stdout  # refused before the node is built
 
 
 # ---- start_timeout: waits that would otherwise never end (issue 15) -----------------------
+
 
 def _all_stopped(procs: list[subprocess.Popen]) -> None:
     for p in procs:

@@ -34,8 +34,10 @@ def test_realtime_rate_and_watchdog(config_dir, ros_context, spin_until, executo
         wall = time.monotonic() - t0
         stats = sim.realtime_stats()
         record_property("realtime_rate_hz", stats["rate"])
-        print(f"\nrealtime [{executor}] at 1/h = 100 Hz: achieved {stats['rate']:.1f} Hz, "
-              f"period std {1e3 * stats['std']:.2f} ms, max {1e3 * stats['max']:.2f} ms")
+        print(
+            f"\nrealtime [{executor}] at 1/h = 100 Hz: achieved {stats['rate']:.1f} Hz, "
+            f"period std {1e3 * stats['std']:.2f} ms, max {1e3 * stats['max']:.2f} ms"
+        )
         assert 50.0 < stats["rate"] < 150.0
         assert 100 / wall > 50.0
         moved = sim.pose

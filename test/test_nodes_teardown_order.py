@@ -29,8 +29,9 @@ def test_the_simulator_goes_first_and_the_others_follow() -> None:
     assert RANK["simulator"] < RANK["recorder"] < RANK["controller"] < RANK["visualizer"]
 
 
-def test_a_controller_waits_until_its_simulator_has_left(ros_context: Context,
-                                                         other_ros_context: Context) -> None:
+def test_a_controller_waits_until_its_simulator_has_left(
+    ros_context: Context, other_ros_context: Context
+) -> None:
     sim = rclpy.create_node("simulator", namespace="/robot1", context=other_ros_context)
     ctl = rclpy.create_node("controller", namespace="/robot1", context=ros_context)
     try:
@@ -47,8 +48,9 @@ def test_a_controller_waits_until_its_simulator_has_left(ros_context: Context,
         ctl.destroy_node()
 
 
-def test_the_wait_is_bounded_and_reports_who_stayed(ros_context: Context,
-                                                    other_ros_context: Context) -> None:
+def test_the_wait_is_bounded_and_reports_who_stayed(
+    ros_context: Context, other_ros_context: Context
+) -> None:
     sim = rclpy.create_node("simulator", namespace="/robot1", context=other_ros_context)
     rec = rclpy.create_node("recorder", namespace="/robot1", context=other_ros_context)
     ctl = rclpy.create_node("controller", namespace="/robot1", context=ros_context)
@@ -64,8 +66,9 @@ def test_the_wait_is_bounded_and_reports_who_stayed(ros_context: Context,
             n.destroy_node()
 
 
-def test_no_wait_for_other_namespaces_or_for_the_first_to_stop(ros_context: Context,
-                                                               other_ros_context: Context) -> None:
+def test_no_wait_for_other_namespaces_or_for_the_first_to_stop(
+    ros_context: Context, other_ros_context: Context
+) -> None:
     sim = rclpy.create_node("simulator", namespace="/robot2", context=other_ros_context)
     ctl = rclpy.create_node("controller", namespace="/robot1", context=ros_context)
     own_sim = rclpy.create_node("simulator", namespace="/robot1", context=ros_context)

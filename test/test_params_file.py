@@ -33,8 +33,9 @@ def rcl_view(path: Path, fqn: str, domain: int) -> dict:
 
     ns, _, name = fqn.rpartition("/")
     ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain,
-               args=["oracle", "--ros-args", "--params-file", str(path)])
+    rclpy.init(
+        context=ctx, domain_id=domain, args=["oracle", "--ros-args", "--params-file", str(path)]
+    )
     try:
         node = rclpy.create_node(name, namespace=ns or "/", context=ctx)
         try:
@@ -46,8 +47,10 @@ def rcl_view(path: Path, fqn: str, domain: int) -> dict:
             node.destroy_node()
     finally:
         rclpy.try_shutdown(context=ctx)
-    return {k: (list(v) if isinstance(v, (list, tuple)) or type(v).__name__ == "array"
-                else v) for k, v in out.items()}
+    return {
+        k: (list(v) if isinstance(v, (list, tuple)) or type(v).__name__ == "array" else v)
+        for k, v in out.items()
+    }
 
 
 def ours(path: Path, fqn: str) -> dict:
@@ -67,13 +70,64 @@ def same(a: object, b: object) -> bool:
 
 
 TRICKY = [
-    "1e-1", "017", "08", "0x1A", "-0x10", "yes", "Yes", "y", "Y", "on", "Off", "tRue", "~",
-    "null", "1e999", "-1e999", "1e-400", "1e-310", "4.9e-324", "0x1p-1074", "inf", "-inf",
-    "Infinity", ".inf", "-.Inf", "+.INF", ".nan", ".NaN", "nan", "9223372036854775807",
-    "9223372036854775808", "-9223372036854775808", "-9223372036854775809", "1_000", "0o17",
-    "0b11", "1:20", "+5", "-0", "00", "1.", ".5", "2.5e+3", "0x1p3", "0x.8", "1e", "0x",
-    "'7'", '"1.5"', "!!str 5", "[1, 2]", "[1.0, 2.5]", "[a, b]", "[true, false]", "[]",
-    "2001-12-14", "1,5", "abc",
+    "1e-1",
+    "017",
+    "08",
+    "0x1A",
+    "-0x10",
+    "yes",
+    "Yes",
+    "y",
+    "Y",
+    "on",
+    "Off",
+    "tRue",
+    "~",
+    "null",
+    "1e999",
+    "-1e999",
+    "1e-400",
+    "1e-310",
+    "4.9e-324",
+    "0x1p-1074",
+    "inf",
+    "-inf",
+    "Infinity",
+    ".inf",
+    "-.Inf",
+    "+.INF",
+    ".nan",
+    ".NaN",
+    "nan",
+    "9223372036854775807",
+    "9223372036854775808",
+    "-9223372036854775808",
+    "-9223372036854775809",
+    "1_000",
+    "0o17",
+    "0b11",
+    "1:20",
+    "+5",
+    "-0",
+    "00",
+    "1.",
+    ".5",
+    "2.5e+3",
+    "0x1p3",
+    "0x.8",
+    "1e",
+    "0x",
+    "'7'",
+    '"1.5"',
+    "!!str 5",
+    "[1, 2]",
+    "[1.0, 2.5]",
+    "[a, b]",
+    "[true, false]",
+    "[]",
+    "2001-12-14",
+    "1,5",
+    "abc",
 ]
 
 
@@ -103,24 +157,37 @@ def _plain_scalar(text: str) -> bool:
     except yaml.YAMLError:
         return False
     scalars = [e for e in events if isinstance(e, yaml.ScalarEvent)]
-    return (len(events) == 8 and len(scalars) == 2 and scalars[1].value == text
-            and not scalars[1].style and text != "")
+    return (
+        len(events) == 8
+        and len(scalars) == 2
+        and scalars[1].value == text
+        and not scalars[1].style
+        and text != ""
+    )
 
 
-SCALAR = st.text(alphabet="0123456789+-.eExXpPabcdfinINFtrueyson_:", min_size=1,
-                 max_size=10).filter(_plain_scalar)
+SCALAR = st.text(
+    alphabet="0123456789+-.eExXpPabcdfinINFtrueyson_:", min_size=1, max_size=10
+).filter(_plain_scalar)
 
 
 @pytest.mark.ros
-@settings(max_examples=4, deadline=None, derandomize=True,
-          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@settings(
+    max_examples=4,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
 @given(values=st.lists(SCALAR, min_size=40, max_size=80))
 def test_generated_scalars_are_typed_as_rcl_types_them(tmp_path, ros_domain, values):
     path = tmp_path / "gen.yaml"
     path.write_text(_doc(values))
     want, got = rcl_view(path, "/simulator", ros_domain), ours(path, "/simulator")
-    bad = {values[int(k[1:])]: (want.get(k), got.get(k)) for k in set(want) | set(got)
-           if not same(want.get(k), got.get(k))}
+    bad = {
+        values[int(k[1:])]: (want.get(k), got.get(k))
+        for k in set(want) | set(got)
+        if not same(want.get(k), got.get(k))
+    }
     assert not bad, bad
 
 
@@ -153,8 +220,9 @@ SECTIONS = textwrap.dedent("""\
 
 
 @pytest.mark.ros
-@pytest.mark.parametrize("fqn", ["/simulator", "/ns/simulator", "/a/b/simulator",
-                                 "/controller", "/ns/controller"])
+@pytest.mark.parametrize(
+    "fqn", ["/simulator", "/ns/simulator", "/a/b/simulator", "/controller", "/ns/controller"]
+)
 def test_sections_apply_as_rcl_applies_them(tmp_path, ros_domain, fqn):
     path = tmp_path / "sections.yaml"
     path.write_text(SECTIONS)
@@ -162,11 +230,14 @@ def test_sections_apply_as_rcl_applies_them(tmp_path, ros_domain, fqn):
 
 
 @pytest.mark.ros
-@pytest.mark.parametrize("body,phrase", [
-    ("    k: [1, 2.5]\n", "one type"),
-    ("    k: &a 1\n    j: *a\n", "aliases"),
-    ("    k:\n", "no value"),
-])
+@pytest.mark.parametrize(
+    "body,phrase",
+    [
+        ("    k: [1, 2.5]\n", "one type"),
+        ("    k: &a 1\n    j: *a\n", "aliases"),
+        ("    k:\n", "no value"),
+    ],
+)
 def test_what_rcl_refuses_is_refused(tmp_path, ros_domain, body, phrase):
     path = tmp_path / "bad.yaml"
     path.write_text("/**:\n  ros__parameters:\n" + body)
@@ -195,12 +266,24 @@ def test_bad_node_names_are_refused_as_rcl_does(tmp_path):
         ours(path, "/simulator")
 
 
-@pytest.mark.parametrize("section,fqn,match", [
-    ("/**", "/x", True), ("/**", "/a/b/x", True), ("/*", "/x", True), ("/*", "/a/x", False),
-    ("x", "/x", True), ("x", "/a/x", False), ("/a/*", "/a/x", True), ("/a/*", "/a/b/x", False),
-    ("/**/x", "/a/b/x", True), ("/**/x", "/x", True), ("/*/x", "/x", False),
-    ("/a/**", "/a/b/c/x", True), ("/a/**", "/b/x", False),
-])
+@pytest.mark.parametrize(
+    "section,fqn,match",
+    [
+        ("/**", "/x", True),
+        ("/**", "/a/b/x", True),
+        ("/*", "/x", True),
+        ("/*", "/a/x", False),
+        ("x", "/x", True),
+        ("x", "/a/x", False),
+        ("/a/*", "/a/x", True),
+        ("/a/*", "/a/b/x", False),
+        ("/**/x", "/a/b/x", True),
+        ("/**/x", "/x", True),
+        ("/*/x", "/x", False),
+        ("/a/**", "/a/b/c/x", True),
+        ("/a/**", "/b/x", False),
+    ],
+)
 def test_wildcards(section, fqn, match):
     assert node_matches(section, fqn) is match
 
@@ -225,8 +308,10 @@ def test_the_cli_view_is_the_simulators_and_typos_are_reported(tmp_path, caplog)
     assert not any("'/controller'" in m or "'/simulator'" in m for m in warned)
     assert load_scenario(path, node="/controller").seed == 6
     # in another namespace none of these sections applies (and each is reported)
-    assert load_scenario(path, node="/robot1/simulator").seed == load_scenario(
-        CONFIG / "fig3_moments.yaml").seed
+    assert (
+        load_scenario(path, node="/robot1/simulator").seed
+        == load_scenario(CONFIG / "fig3_moments.yaml").seed
+    )
 
 
 def test_a_step_written_1e_2_is_a_number(tmp_path):
@@ -238,18 +323,26 @@ def test_a_step_written_1e_2_is_a_number(tmp_path):
 
 
 def test_sections_matching_one_node_merge_and_later_keys_win():
-    doc = load_untrusted("/**:\n  ros__parameters: {a: 1, b: 1}\n"
-                         "/simulator:\n  ros__parameters: {b: 2, c: 2}\n", "x")
+    doc = load_untrusted(
+        "/**:\n  ros__parameters: {a: 1, b: 1}\n/simulator:\n  ros__parameters: {b: 2, c: 2}\n", "x"
+    )
     assert node_parameters(doc, "/simulator", "x") == {"a": 1, "b": 2, "c": 2}
 
 
 @pytest.mark.parametrize("scalars", ["rcl", "yaml"])
-@pytest.mark.parametrize("text, line, first, key", [
-    ("/**:\n  ros__parameters: {a: 1}\n/**:\n  ros__parameters: {b: 2}\n", 3, 1, "/**"),
-    ("/**:\n  ros__parameters:\n    seed: 1\n    step: 0.01\n    seed: 2\n", 5, 3, "seed"),
-    ("/**:\n  ros__parameters:\n    noise: {type: additive, sigma0: 0.1, sigma0: 0.2}\n",
-     3, 3, "sigma0"),
-])
+@pytest.mark.parametrize(
+    "text, line, first, key",
+    [
+        ("/**:\n  ros__parameters: {a: 1}\n/**:\n  ros__parameters: {b: 2}\n", 3, 1, "/**"),
+        ("/**:\n  ros__parameters:\n    seed: 1\n    step: 0.01\n    seed: 2\n", 5, 3, "seed"),
+        (
+            "/**:\n  ros__parameters:\n    noise: {type: additive, sigma0: 0.1, sigma0: 0.2}\n",
+            3,
+            3,
+            "sigma0",
+        ),
+    ],
+)
 def test_a_key_given_twice_is_an_error_naming_both_lines(scalars, text, line, first, key):
     """Issue 19: a duplicate key used to take the last value silently."""
     with pytest.raises(ScenarioError) as exc:

@@ -117,11 +117,14 @@ def offences(tree: Tree, path: Path) -> list[str]:
                     modules[alias.asname or alias.name] = full
                     sub_why = _private_module_offence(tree, importer, full)
                     if sub_why and not why:
-                        found.append(f"{where}:{node.lineno}: from {target} import "
-                                     f"{alias.name} ({sub_why})")
+                        found.append(
+                            f"{where}:{node.lineno}: from {target} import {alias.name} ({sub_why})"
+                        )
                 elif _private(alias.name):
-                    found.append(f"{where}:{node.lineno}: from {target} import {alias.name} "
-                                 f"(a private name of {target})")
+                    found.append(
+                        f"{where}:{node.lineno}: from {target} import {alias.name} "
+                        f"(a private name of {target})"
+                    )
 
     for node in ast.walk(src):
         if not isinstance(node, ast.Attribute) or not _private(node.attr):
@@ -141,8 +144,10 @@ def offences(tree: Tree, path: Path) -> list[str]:
                 if why:
                     found.append(f"{where}:{node.lineno}: {chain[0]}...{node.attr} ({why})")
             else:
-                found.append(f"{where}:{node.lineno}: {'.'.join([chain[0], *chain[1]])} "
-                             f"(a private name of {dotted})")
+                found.append(
+                    f"{where}:{node.lineno}: {'.'.join([chain[0], *chain[1]])} "
+                    f"(a private name of {dotted})"
+                )
     return found
 
 
@@ -175,9 +180,22 @@ SAMPLES = [
     ("from numpy import _NoValue\n", False),
     ("class A:\n    def f(self):\n        return self._x\n", False),
 ]
-SAMPLE_IDS = ["from-rel", "from-abs", "alias", "attr", "attr-abs", "attr-as", "public-attr",
-              "dunder", "sub-name", "private-module", "deep-private", "stdlib", "third-party",
-              "self"]
+SAMPLE_IDS = [
+    "from-rel",
+    "from-abs",
+    "alias",
+    "attr",
+    "attr-abs",
+    "attr-as",
+    "public-attr",
+    "dunder",
+    "sub-name",
+    "private-module",
+    "deep-private",
+    "stdlib",
+    "third-party",
+    "self",
+]
 
 
 def _sample_tree(tmp_path: Path) -> Tree:

@@ -38,17 +38,34 @@ pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
 
 REPO = Path(__file__).resolve().parents[1]
 EXE = REPO / ".venv" / "lib" / "braitenberg_ros" / "recorder"
-TOPICS = ["/sensors/left", "/sensors/right", "/cmd_vel", "/cmd_vel_stamped", "/odom",
-          "/episode", "/episode_end", "/scenario", "/clock"]
+TOPICS = [
+    "/sensors/left",
+    "/sensors/right",
+    "/cmd_vel",
+    "/cmd_vel_stamped",
+    "/odom",
+    "/episode",
+    "/episode_end",
+    "/scenario",
+    "/clock",
+]
 
 
 def published(n_episodes: int, n_steps: int) -> dict[str, int]:
     """Count what simulator + controller publish in a completed lockstep run."""
     steps = n_episodes * n_steps
-    out = {"/sensors/left": steps, "/sensors/right": steps, "/cmd_vel": steps,
-           "/cmd_vel_stamped": steps, "/odom": steps + n_episodes, "/clock": steps + n_episodes,
-           "/episode": n_episodes, "/episode_end": n_episodes, "/scenario": 1,
-           "/robot_description": 1}
+    out = {
+        "/sensors/left": steps,
+        "/sensors/right": steps,
+        "/cmd_vel": steps,
+        "/cmd_vel_stamped": steps,
+        "/odom": steps + n_episodes,
+        "/clock": steps + n_episodes,
+        "/episode": n_episodes,
+        "/episode_end": n_episodes,
+        "/scenario": 1,
+        "/robot_description": 1,
+    }
     if "/tf" in DEFAULT_TOPICS:  # where tf2_msgs is importable: the robot for viewers
         out.update({"/tf": steps + n_episodes, "/tf_static": 1})
     return out
@@ -56,12 +73,12 @@ def published(n_episodes: int, n_steps: int) -> dict[str, int]:
 
 def record_run(ctx, out: Path, scenario, episodes: int, **kw):
     """Run lockstep with the recorder in-process; return (RunResult, counts)."""
-    rec = RecorderNode(output=out, context=ctx, parameter_overrides=scenario_overrides(scenario),
-                       **kw)
+    rec = RecorderNode(
+        output=out, context=ctx, parameter_overrides=scenario_overrides(scenario), **kw
+    )
     try:
         assert rec.ready()
-        res = run(scenario, episodes, context=ctx, extra_nodes=[rec], keep_paths=True,
-                  timeout=60.0)
+        res = run(scenario, episodes, context=ctx, extra_nodes=[rec], keep_paths=True, timeout=60.0)
         assert not res.timed_out and res.lockstep_timeouts == 0
         # run() itself waits until the recorder has taken everything published
         assert res.published == published(episodes, scenario.n_steps)
@@ -114,8 +131,7 @@ def test_lockstep_bag_zero_loss_and_third_party_readers(config_dir, ros_context,
 def test_split_and_compression(config_dir, ros_context, tmp_path):
     scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 1.0})
     bag_dir = tmp_path / "split"
-    _res, counts = record_run(ros_context, bag_dir, scn, 2, compression="lz4",
-                              max_bag_size=20_000)
+    _res, counts = record_run(ros_context, bag_dir, scn, 2, compression="lz4", max_bag_size=20_000)
     bag = open_bag(bag_dir)
     assert len(bag.files) > 1
     assert bag.message_counts == counts == published(2, scn.n_steps)
@@ -130,8 +146,13 @@ def test_existing_output_is_refused_and_untouched(ros_context, tmp_path, ros_env
     with pytest.raises(BagExistsError, match="already exists"):
         RecorderNode(output=out, context=ros_context)
     assert sorted(p.name for p in out.iterdir()) == ["keep.txt"]
-    proc = subprocess.run([str(EXE), "--ros-args", "-p", f"output:={out}"], env=ros_env,
-                          capture_output=True, text=True, timeout=60)
+    proc = subprocess.run(
+        [str(EXE), "--ros-args", "-p", f"output:={out}"],
+        env=ros_env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert proc.returncode == 1
     assert "already exists" in proc.stderr
     assert sorted(p.name for p in out.iterdir()) == ["keep.txt"]
@@ -160,9 +181,13 @@ def test_scenario_is_validated_once_as_a_whole(ros_context, tmp_path, config_dir
         RecorderNode(output=tmp_path / "b", context=ros_context, flush_interval=-1.0)
     assert not (tmp_path / "b").exists()
     # an integer for a float key is taken as a float; the scenario goes to custom_data
-    rec = RecorderNode(output=tmp_path / "b", context=ros_context, flush_interval=2,
-                       parameter_overrides=scenario_overrides(scn),
-                       scenario_file=config_dir / "fig2a_additive.yaml")
+    rec = RecorderNode(
+        output=tmp_path / "b",
+        context=ros_context,
+        flush_interval=2,
+        parameter_overrides=scenario_overrides(scn),
+        scenario_file=config_dir / "fig2a_additive.yaml",
+    )
     try:
         assert rec.get_parameter("flush_interval").value == 2.0
         assert isinstance(rec.get_parameter("flush_interval").value, float)
@@ -182,7 +207,10 @@ def test_scenario_is_validated_once_as_a_whole(ros_context, tmp_path, config_dir
 def _start_recorder(out: Path, env: dict, *extra: str) -> subprocess.Popen:
     return subprocess.Popen(
         [str(EXE), "--ros-args", "-p", f"output:={out}", *extra],
-        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
         start_new_session=True,
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
@@ -221,8 +249,9 @@ class _Lockstep:
         self.probe = Node("probe", context=ctx)
         self.recorder_matched: dict[str, int] = {}
         self.recorder_ready = False
-        self.probe.create_subscription(DiagnosticArray, "/recorder/ready", self._on_ready,
-                                       STATUS_QOS)
+        self.probe.create_subscription(
+            DiagnosticArray, "/recorder/ready", self._on_ready, STATUS_QOS
+        )
         self.sim = SimulatorNode(context=ctx, parameter_overrides=overrides)
         self.ctrl = ControllerNode(context=ctx, parameter_overrides=overrides)
         self.nodes = [self.probe, self.ctrl, self.sim]
@@ -230,22 +259,23 @@ class _Lockstep:
             self.ex.add_node(n)
 
     def _on_ready(self, msg: DiagnosticArray) -> None:
-        self.recorder_matched = {kv.key: int(kv.value) for kv in msg.status[0].values
-                                 if kv.key != "ready"}
+        self.recorder_matched = {
+            kv.key: int(kv.value) for kv in msg.status[0].values if kv.key != "ready"
+        }
         self.recorder_ready = says_ready(msg)
 
     def _matched(self) -> bool:
-        if not (self.recorder_ready
-                and all(self.recorder_matched.get(t, 0) >= 1 for t in TOPICS)):
+        if not (self.recorder_ready and all(self.recorder_matched.get(t, 0) >= 1 for t in TOPICS)):
             return False
         ours = [p for n in (self.sim, self.ctrl) for p in n.publishers if p.topic_name in TOPICS]
         assert {p.topic_name for p in ours} == set(TOPICS)
-        return all(p.get_subscription_count() >= max(1, self.probe.count_subscribers(p.topic_name))
-                   for p in ours)
+        return all(
+            p.get_subscription_count() >= max(1, self.probe.count_subscribers(p.topic_name))
+            for p in ours
+        )
 
     def start(self, spin_until) -> None:
-        assert spin_until(self.ex, self._matched, 30.0), (
-            f"recorder reports {self.recorder_matched}")
+        assert spin_until(self.ex, self._matched, 30.0), f"recorder reports {self.recorder_matched}"
         self.ex.add_node(self.sim)
 
     @property
@@ -261,8 +291,9 @@ class _Lockstep:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_signal_finishes_the_bag(sig, config_dir, ros_context, ros_env, tmp_path, spin_until,
-                                 start_recorder):
+def test_signal_finishes_the_bag(
+    sig, config_dir, ros_context, ros_env, tmp_path, spin_until, start_recorder
+):
     scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 0.5})
     out = tmp_path / "sig"
     proc = start_recorder(out, ros_env)
@@ -297,7 +328,8 @@ def test_signal_finishes_the_bag(sig, config_dir, ros_context, ros_env, tmp_path
         assert min(m[2] for m in bag.messages([topic])) == 0, topic
     # the simulator keeps publishing odom (and /clock, best effort) after its episodes
     assert {k: v for k, v in n.items() if k not in ("/odom", "/clock")} == {
-        k: v for k, v in pub.items() if k not in ("/odom", "/clock")}
+        k: v for k, v in pub.items() if k not in ("/odom", "/clock")
+    }
     assert n["/odom"] >= pub["/odom"] and 0 < n["/clock"]
 
 
@@ -345,11 +377,13 @@ def test_sigkill_then_recover_loses_at_most_the_flush_interval(
     got = report.messages_per_topic.get("/odom", 0)
     assert paused <= got <= final, (paused, got, final)
     with AnyReader([tmp_path / "recovered"]) as reader:
-        stamps = [reader.deserialize(r, c.msgtype).header.stamp
-                  for c, _t, r in reader.messages() if c.topic == "/odom"]
+        stamps = [
+            reader.deserialize(r, c.msgtype).header.stamp
+            for c, _t, r in reader.messages()
+            if c.topic == "/odom"
+        ]
     h_ns = round(scn.step * 1e9)  # one episode: odom k is stamped k h, in order
-    assert [s.sec * 1_000_000_000 + s.nanosec for s in stamps] == [
-        k * h_ns for k in range(got)]
+    assert [s.sec * 1_000_000_000 + s.nanosec for s in stamps] == [k * h_ns for k in range(got)]
 
 
 @pytest.mark.slow
@@ -392,8 +426,7 @@ def test_process_finishes_after_n_complete_episodes_in_sim_time(
     assert odom[2 * (n + 1) - 1][2] == 2 * n * h_ns
 
 
-def test_two_robots_in_namespaces_one_clock_one_bag(config_dir, ros_context, tmp_path,
-                                                    spin_until):
+def test_two_robots_in_namespaces_one_clock_one_bag(config_dir, ros_context, tmp_path, spin_until):
     """Two lockstep robots, one /clock, one recorder: each equals its batch paths."""
     from rclpy.parameter import Parameter
 
@@ -403,14 +436,26 @@ def test_two_robots_in_namespaces_one_clock_one_bag(config_dir, ros_context, tmp
     base = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 0.3})
     robots = {"/r1": (base, True), "/r2": (base.replace(seed=12), False)}
     out = tmp_path / "two_robots"
-    rec = RecorderNode(output=out, context=ros_context, namespaces=list(robots), episodes=2,
-                       parameter_overrides=scenario_overrides(base))
+    rec = RecorderNode(
+        output=out,
+        context=ros_context,
+        namespaces=list(robots),
+        episodes=2,
+        parameter_overrides=scenario_overrides(base),
+    )
     nodes: list[Node] = [rec]
     for ns, (scn, clock) in robots.items():
-        ov = [*scenario_overrides(scn, mode="lockstep", episodes=2),
-              Parameter("publish_clock", value=clock)]
-        nodes.append(SimulatorNode(context=ros_context, namespace=ns, parameter_overrides=[
-            *ov, Parameter("wait_for", value=["/recorder"])]))
+        ov = [
+            *scenario_overrides(scn, mode="lockstep", episodes=2),
+            Parameter("publish_clock", value=clock),
+        ]
+        nodes.append(
+            SimulatorNode(
+                context=ros_context,
+                namespace=ns,
+                parameter_overrides=[*ov, Parameter("wait_for", value=["/recorder"])],
+            )
+        )
         nodes.append(ControllerNode(context=ros_context, namespace=ns, parameter_overrides=ov))
     ex = make_executor("single", ros_context)
     for n in nodes:
@@ -423,12 +468,24 @@ def test_two_robots_in_namespaces_one_clock_one_bag(config_dir, ros_context, tmp
             n.destroy_node()
         ex.shutdown()
     bag = open_bag(out)
-    assert set(bag.topics) == {f"{ns}/{t}" for ns in robots for t in (
-        "sensors/left", "sensors/right", "cmd_vel", "cmd_vel_stamped", "odom", "episode",
-        "episode_end", "scenario", "robot_description")
+    assert set(bag.topics) == {
+        f"{ns}/{t}"
+        for ns in robots
+        for t in (
+            "sensors/left",
+            "sensors/right",
+            "cmd_vel",
+            "cmd_vel_stamped",
+            "odom",
+            "episode",
+            "episode_end",
+            "scenario",
+            "robot_description",
+        )
     } | {t for t in DEFAULT_TOPICS if t.startswith("/")}
-    assert rec.episodes_recorded() == {f"{ns}/": {"complete": [0, 1], "partial": []}
-                                       for ns in robots}
+    assert rec.episodes_recorded() == {
+        f"{ns}/": {"complete": [0, 1], "partial": []} for ns in robots
+    }
     for ns, (scn, _clock) in robots.items():
         got = read_bag_episodes(out, namespace=ns)
         batch = simulate_ensemble(scn, 2, model="sensor", keep_paths=2, workers=1)

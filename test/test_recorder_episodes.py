@@ -20,8 +20,9 @@ H_NS = 10_000_000  # h = 0.01 s
 
 def stream(n_episodes: int, n_steps: int, ns: str = "/") -> list[tuple]:
     """Per-topic ordered messages of back-to-back episodes: (topic, kind, payload)."""
-    per_topic: dict[str, list[tuple]] = {ns + t: [] for t in
-                                         ("episode", "odom", "sensors/left", "sensors/right")}
+    per_topic: dict[str, list[tuple]] = {
+        ns + t: [] for t in ("episode", "odom", "sensors/left", "sensors/right")
+    }
     t0 = 0
     for i in range(n_episodes):
         per_topic[ns + "episode"].append((ns + "episode", "episode", (i, t0)))
@@ -95,14 +96,20 @@ def test_a_missing_sensor_reading_keeps_the_episode_partial():
 
 def test_robots_in_namespaces_are_followed_apart():
     n_steps = 5
-    topics = [f"/r{i}/{t}" for i in (1, 2) for t in ("episode", "odom", "sensors/left",
-                                                     "sensors/right")] + ["/clock"]
+    topics = [
+        f"/r{i}/{t}" for i in (1, 2) for t in ("episode", "odom", "sensors/left", "sensors/right")
+    ] + ["/clock"]
     follower = EpisodeFollower(topics)
     assert set(follower.trackers) == {"/r1/", "/r2/"}
-    feed(follower, interleave(stream(2, n_steps, "/r1/") + stream(1, n_steps, "/r2/"),
-                              random.Random(3)), n_steps)
-    assert follower.summary() == {"/r1/": {"complete": [0, 1], "partial": []},
-                                  "/r2/": {"complete": [0], "partial": []}}
+    feed(
+        follower,
+        interleave(stream(2, n_steps, "/r1/") + stream(1, n_steps, "/r2/"), random.Random(3)),
+        n_steps,
+    )
+    assert follower.summary() == {
+        "/r1/": {"complete": [0, 1], "partial": []},
+        "/r2/": {"complete": [0], "partial": []},
+    }
     assert follower.all_have(1) and not follower.all_have(2)
 
 

@@ -46,8 +46,14 @@ H_NS = 10_000_000  # h of the scenario [ns]
 
 
 def _start(exe: Path, env: dict[str, str], *args: str) -> subprocess.Popen:
-    return subprocess.Popen([str(exe), *args], env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    return subprocess.Popen(
+        [str(exe), *args],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
 
 
 def _stop(proc: subprocess.Popen, timeout: float = 15.0) -> str:
@@ -98,25 +104,46 @@ def _mostly_equal(counts: dict[str, dict[int, int]]) -> None:
         assert by_lag.get(0, 0) > sum(by_lag.values()) / 2, (topic, by_lag)
 
 
-def test_two_robots_in_separate_processes_share_one_clock_and_equal_the_batch(
-        ros_env, tmp_path):
+def test_two_robots_in_separate_processes_share_one_clock_and_equal_the_batch(ros_env, tmp_path):
     bag = tmp_path / "bag"
-    common = ["--params-file", str(CONFIG),
-              *(a for k, v in OVERRIDES.items() for a in ("-p", f"{k}:={v}"))]
+    common = [
+        "--params-file",
+        str(CONFIG),
+        *(a for k, v in OVERRIDES.items() for a in ("-p", f"{k}:={v}")),
+    ]
     procs: dict[str, subprocess.Popen] = {}
     logs: dict[str, str] = {}
     try:
         procs["recorder"] = _start(
-            EXE / "recorder", ros_env, "--ros-args", *common, "-p", f"output:={bag}",
-            "-p", f"episodes:={EPISODES}", "-p", "namespaces:=['/robot1', '/robot2']")
+            EXE / "recorder",
+            ros_env,
+            "--ros-args",
+            *common,
+            "-p",
+            f"output:={bag}",
+            "-p",
+            f"episodes:={EPISODES}",
+            "-p",
+            "namespaces:=['/robot1', '/robot2']",
+        )
         for r, clock in ((1, "true"), (2, "false")):
             ns = ["-r", f"__ns:=/robot{r}"]
             procs[f"simulator{r}"] = _start(
-                EXE / "simulator", ros_env, "--ros-args", *common, *ns,
-                "-p", f"episodes:={EPISODES}", "-p", f"publish_clock:={clock}",
-                "-p", "wait_for:=['/recorder']")
-            procs[f"controller{r}"] = _start(EXE / "controller", ros_env, "--ros-args",
-                                             *common, *ns)
+                EXE / "simulator",
+                ros_env,
+                "--ros-args",
+                *common,
+                *ns,
+                "-p",
+                f"episodes:={EPISODES}",
+                "-p",
+                f"publish_clock:={clock}",
+                "-p",
+                "wait_for:=['/recorder']",
+            )
+            procs[f"controller{r}"] = _start(
+                EXE / "controller", ros_env, "--ros-args", *common, *ns
+            )
         rec = procs["recorder"]
         try:
             logs["recorder"] = rec.communicate(timeout=180)[0]
@@ -129,7 +156,8 @@ def test_two_robots_in_separate_processes_share_one_clock_and_equal_the_batch(
             if name != "recorder" or p.poll() is None:
                 logs[name] = _stop(p)
     assert "follower /robot2/simulator joined" in logs["simulator1"], (
-        logs["simulator1"][-3000:] + logs["simulator2"][-3000:])
+        logs["simulator1"][-3000:] + logs["simulator2"][-3000:]
+    )
     both = logs["simulator1"] + logs["simulator2"]
     assert "going on without it" not in both and "NOT REPRODUCIBLE" not in both, both
 
@@ -146,9 +174,23 @@ def test_two_robots_in_separate_processes_share_one_clock_and_equal_the_batch(
 
 
 def _run(bag: Path, env: dict, seed: int, episodes: int, *extra: str) -> subprocess.Popen:
-    return _start(CLI, env, "run", str(CONFIG), "--episodes", str(episodes), "--seed",
-                  str(seed), "--out", str(bag), "--domain-id", env["ROS_DOMAIN_ID"],
-                  "--flush-interval", "0.2", *extra)
+    return _start(
+        CLI,
+        env,
+        "run",
+        str(CONFIG),
+        "--episodes",
+        str(episodes),
+        "--seed",
+        str(seed),
+        "--out",
+        str(bag),
+        "--domain-id",
+        env["ROS_DOMAIN_ID"],
+        "--flush-interval",
+        "0.2",
+        *extra,
+    )
 
 
 LEAD = 12  # episodes of the time source's run (1000 steps each)
@@ -160,8 +202,10 @@ def test_two_runs_on_one_domain_run_at_once_on_one_time_axis(ros_env, tmp_path):
     t0 = time.monotonic()
     # Together; the time source runs longer than the follower needs to start (a time
     # source that has finished before a follower joins leaves it waiting: docs/ros-robots.md)
-    procs = {"follow": _run(follow, ros_env, 5, 2, "--namespace", "robot5", "--follow-clock"),
-             "lead": _run(lead, ros_env, 4, LEAD, "--namespace", "robot4")}
+    procs = {
+        "follow": _run(follow, ros_env, 5, 2, "--namespace", "robot5", "--follow-clock"),
+        "lead": _run(lead, ros_env, 4, LEAD, "--namespace", "robot4"),
+    }
     outs, walls = {}, {}
     try:
         for name in ("lead", "follow"):
@@ -181,8 +225,10 @@ def test_two_runs_on_one_domain_run_at_once_on_one_time_axis(ros_env, tmp_path):
     scn = load_scenario(CONFIG, {"seed": 4})
     h_ns = round(scn.step * 1e9)
     spans = {}
-    for name, bag, ns, seed, n in (("lead", lead, "/robot4", 4, LEAD),
-                                   ("follow", follow, "/robot5", 5, 2)):
+    for name, bag, ns, seed, n in (
+        ("lead", lead, "/robot4", 4, LEAD),
+        ("follow", follow, "/robot5", 5, 2),
+    ):
         eps = read_bag_episodes(bag, namespace=ns)
         assert list(eps.indices) == list(range(n)), (name, eps.indices)
         scn = load_scenario(CONFIG, {"seed": seed})
@@ -192,29 +238,31 @@ def test_two_runs_on_one_domain_run_at_once_on_one_time_axis(ros_env, tmp_path):
         print(f"{name}: odom messages by (log_time - stamp) / h: {counts}")
         assert not off, f"{name}: {len(off)} odom messages off the bag's clock: {off[:5]}"
         _mostly_equal(counts)
-        starts = [header_stamp_ns(data) for *_, data in
-                  open_bag(bag).messages(topics=[f"{ns}/episode"])]
+        starts = [
+            header_stamp_ns(data) for *_, data in open_bag(bag).messages(topics=[f"{ns}/episode"])
+        ]
         assert all(t % h_ns == 0 for t in starts), (name, starts)  # the lead's grid
         spans[name] = (starts[0], starts[-1] + scn.n_steps * h_ns)
     # one time axis, at once: the follower's episodes lie inside the lead's
-    assert spans["lead"][0] <= spans["follow"][0] and spans["follow"][1] <= spans["lead"][1], \
-        spans
+    assert spans["lead"][0] <= spans["follow"][0] and spans["follow"][1] <= spans["lead"][1], spans
 
 
-def test_a_follower_refuses_a_time_source_with_another_step(
-        ros_context, spin_until, config_dir):
+def test_a_follower_refuses_a_time_source_with_another_step(ros_context, spin_until, config_dir):
     nodes = []
     ex = make_executor("single", ros_context)
     try:
         for r, (step, clock) in enumerate(((0.01, True), (0.02, False))):
-            scn = load_scenario(config_dir / "fig2a_additive.yaml", {"step": step,
-                                                                     "duration": 1.0})
+            scn = load_scenario(config_dir / "fig2a_additive.yaml", {"step": step, "duration": 1.0})
             ov = scenario_overrides(scn, mode="lockstep", episodes=1)
             ns = f"/robot{r}"
-            nodes.append(ControllerNode(context=ros_context, namespace=ns,
-                                        parameter_overrides=ov))
-            nodes.append(SimulatorNode(context=ros_context, namespace=ns, parameter_overrides=[
-                *ov, Parameter("publish_clock", value=clock)]))
+            nodes.append(ControllerNode(context=ros_context, namespace=ns, parameter_overrides=ov))
+            nodes.append(
+                SimulatorNode(
+                    context=ros_context,
+                    namespace=ns,
+                    parameter_overrides=[*ov, Parameter("publish_clock", value=clock)],
+                )
+            )
         for n in nodes:
             ex.add_node(n)
         follower = nodes[3]
@@ -239,12 +287,25 @@ ROS2 = Path(sys.prefix) / "bin" / "ros2"
 def test_ros2_launch_robots_2_one_bag_one_clock(launch_file, ros_env, tmp_path):
     """``robots:=2``: a simulator and a controller per robot, one recorder, one time axis."""
     bag = tmp_path / "launched"
-    env = dict(ros_env, AMENT_PREFIX_PATH=sys.prefix, ROS_LOG_DIR=str(tmp_path / "roslog"),
-               PATH=f"{ROS2.parent}{os.pathsep}{os.environ.get('PATH', '')}")
+    env = dict(
+        ros_env,
+        AMENT_PREFIX_PATH=sys.prefix,
+        ROS_LOG_DIR=str(tmp_path / "roslog"),
+        PATH=f"{ROS2.parent}{os.pathsep}{os.environ.get('PATH', '')}",
+    )
     scenario = tmp_path / "scenario.yaml"
     scenario.write_text(CONFIG.read_text().replace("duration: 10.0", "duration: 0.5"))
-    proc = _start(ROS2, env, "launch", "braitenberg_ros", launch_file, f"scenario:={scenario}",
-                  "episodes:=2", f"output:={bag}", "robots:=2")
+    proc = _start(
+        ROS2,
+        env,
+        "launch",
+        "braitenberg_ros",
+        launch_file,
+        f"scenario:={scenario}",
+        "episodes:=2",
+        f"output:={bag}",
+        "robots:=2",
+    )
     try:
         log = proc.communicate(timeout=150)[0]
     except subprocess.TimeoutExpired:

@@ -45,12 +45,16 @@ EPISODES = 6
 OVERRIDES = {"duration": 2.0}  # 200 steps of 0.01 s per episode
 
 
-def _start(name: str, env: dict[str, str], *ros_args: str, params: bool = True
-           ) -> subprocess.Popen:
+def _start(name: str, env: dict[str, str], *ros_args: str, params: bool = True) -> subprocess.Popen:
     files = ["--params-file", str(CONFIG)] if params else []
     return subprocess.Popen(
-        [str(EXE / name), "--ros-args", *files, *ros_args], env=env,
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+        [str(EXE / name), "--ros-args", *files, *ros_args],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
 
 
 def _stop(proc: subprocess.Popen, timeout: float = 15.0) -> str:
@@ -75,15 +79,17 @@ class Probe:
     def __init__(self, context, spin_until) -> None:
         self.node = Node("probe", context=context)
         self.starts: list[int] = []
-        self.node.create_subscription(DiagnosticArray, "episode",
-                                      lambda m: self.starts.append(_index(m)), EPISODE_QOS)
+        self.node.create_subscription(
+            DiagnosticArray, "episode", lambda m: self.starts.append(_index(m)), EPISODE_QOS
+        )
         self.ex = make_executor("single", context)
         self.ex.add_node(self.node)
         self._spin_until = spin_until
 
     def wait_for_episode(self, index: int, timeout: float = 90.0) -> None:
         assert self._spin_until(self.ex, lambda: index in self.starts, timeout), (
-            f"episode {index} never started; starts seen {self.starts}")
+            f"episode {index} never started; starts seen {self.starts}"
+        )
 
     def stray_answer(self) -> None:
         """Publish one TwistStamped with a stamp no pair has, then leave the graph."""
@@ -106,22 +112,41 @@ class Probe:
 def _launch(order, env, bag: Path, *, recorder_params: bool) -> dict[str, subprocess.Popen]:
     common = [a for k, v in OVERRIDES.items() for a in ("-p", f"{k}:={v}")]
     args = {
-        "simulator": [*common, "-p", f"episodes:={EPISODES}", "-p", "lockstep_timeout:=0.3",
-                      "-p", "wait_for:=['recorder']"],
+        "simulator": [
+            *common,
+            "-p",
+            f"episodes:={EPISODES}",
+            "-p",
+            "lockstep_timeout:=0.3",
+            "-p",
+            "wait_for:=['recorder']",
+        ],
         "controller": common,
-        "recorder": ["-p", f"output:={bag}", "-p", f"episodes:={EPISODES}",
-                     *(common if recorder_params else [])],
+        "recorder": [
+            "-p",
+            f"output:={bag}",
+            "-p",
+            f"episodes:={EPISODES}",
+            *(common if recorder_params else []),
+        ],
     }
     procs = {}
     for name in order:
-        procs[name] = _start(name, env, *args[name],
-                             params=recorder_params or name != "recorder")
+        procs[name] = _start(name, env, *args[name], params=recorder_params or name != "recorder")
         time.sleep(0.3)
     return procs
 
 
-def _run(order, ros_env, ros_context, spin_until, tmp_path, *, disturb: bool,
-         recorder_params: bool = True) -> tuple[Path, dict[str, str]]:
+def _run(
+    order,
+    ros_env,
+    ros_context,
+    spin_until,
+    tmp_path,
+    *,
+    disturb: bool,
+    recorder_params: bool = True,
+) -> tuple[Path, dict[str, str]]:
     bag = tmp_path / "bag"
     procs = _launch(order, ros_env, bag, recorder_params=recorder_params)
     probe = Probe(ros_context, spin_until)
@@ -140,8 +165,10 @@ def _run(order, ros_env, ros_context, spin_until, tmp_path, *, disturb: bool,
         except subprocess.TimeoutExpired:
             for name, p in procs.items():
                 logs[name] = _stop(p)
-            pytest.fail("the recorder did not finish:\n" + "\n".join(
-                f"--- {name}\n{text[-2500:]}" for name, text in logs.items()))
+            pytest.fail(
+                "the recorder did not finish:\n"
+                + "\n".join(f"--- {name}\n{text[-2500:]}" for name, text in logs.items())
+            )
         assert rec.returncode == 0, logs["recorder"][-3000:]
     finally:
         probe.close()
@@ -165,11 +192,14 @@ def _batch(n: int) -> np.ndarray:
     return simulate_ensemble(scn, n, model="sensor", keep_paths=n, workers=1).paths
 
 
-@pytest.mark.parametrize("order", [("simulator", "controller", "recorder"),
-                                   ("recorder", "controller", "simulator")],
-                         ids=lambda o: "-".join(o))
+@pytest.mark.parametrize(
+    "order",
+    [("simulator", "controller", "recorder"), ("recorder", "controller", "simulator")],
+    ids=lambda o: "-".join(o),
+)
 def test_irreproducible_episodes_are_marked_left_out_and_named(
-        order, ros_env, ros_context, spin_until, tmp_path, caplog):
+    order, ros_env, ros_context, spin_until, tmp_path, caplog
+):
     bag, logs = _run(order, ros_env, ros_context, spin_until, tmp_path, disturb=True)
     custom = open_bag(bag).custom_data
     verdicts = json.loads(custom["episode_verdicts"])["/"]
@@ -177,8 +207,10 @@ def test_irreproducible_episodes_are_marked_left_out_and_named(
     bad = {int(i) for i, v in verdicts.items() if not v["reproducible"]}
     # the SIGSTOP made at least one lockstep timeout, the stray answer another verdict
     assert any("timeouts" in v["verdict"] for v in verdicts.values()), verdicts
-    assert any("unexpected" in v["verdict"] or "held" in v["verdict"]
-               or "intruder" in v["verdict"] for v in verdicts.values()), verdicts
+    assert any(
+        "unexpected" in v["verdict"] or "held" in v["verdict"] or "intruder" in v["verdict"]
+        for v in verdicts.values()
+    ), verdicts
     assert "NOT REPRODUCIBLE" in logs["simulator"]
 
     code, summary, warnings = _analyze(bag, tmp_path / "a", caplog)
@@ -200,9 +232,17 @@ def test_irreproducible_episodes_are_marked_left_out_and_named(
 
 
 def test_three_terminals_without_a_recorder_params_file_analyse_without_a_warning(
-        ros_env, ros_context, spin_until, tmp_path, caplog):
-    bag, _ = _run(("simulator", "controller", "recorder"), ros_env, ros_context, spin_until,
-                  tmp_path, disturb=False, recorder_params=False)
+    ros_env, ros_context, spin_until, tmp_path, caplog
+):
+    bag, _ = _run(
+        ("simulator", "controller", "recorder"),
+        ros_env,
+        ros_context,
+        spin_until,
+        tmp_path,
+        disturb=False,
+        recorder_params=False,
+    )
     custom = open_bag(bag).custom_data
     assert custom["scenario_source"] == "published by the simulator"
     code, summary, warnings = _analyze(bag, tmp_path / "a", caplog)
@@ -213,15 +253,19 @@ def test_three_terminals_without_a_recorder_params_file_analyse_without_a_warnin
 
 
 LAUNCH_SCENARIO = CONFIG.read_text(encoding="utf-8").replace(
-    "ros__parameters:\n", "ros__parameters:\n    lockstep_timeout: 0.3\n", 1)
+    "ros__parameters:\n", "ros__parameters:\n    lockstep_timeout: 0.3\n", 1
+)
 
 
-@pytest.mark.skipif(importlib.util.find_spec("launch_ros") is None,
-                    reason="launch_ros is not installed (scripts/setup-venv installs it from "
-                    "../shared/wheels when present)")
+@pytest.mark.skipif(
+    importlib.util.find_spec("launch_ros") is None,
+    reason="launch_ros is not installed (scripts/setup-venv installs it from "
+    "../shared/wheels when present)",
+)
 @pytest.mark.parametrize("launch_file", ["braitenberg.launch.py"])
-def test_the_same_through_ros2_launch(launch_file, ros_env, ros_context, spin_until, tmp_path,
-                                      caplog):
+def test_the_same_through_ros2_launch(
+    launch_file, ros_env, ros_context, spin_until, tmp_path, caplog
+):
     import psutil
 
     scenario = tmp_path / "scenario.yaml"
@@ -230,15 +274,29 @@ def test_the_same_through_ros2_launch(launch_file, ros_env, ros_context, spin_un
     bag = tmp_path / "bag"
     env = dict(ros_env, AMENT_PREFIX_PATH=sys.prefix, ROS_LOG_DIR=str(tmp_path / "roslog"))
     launch = subprocess.Popen(
-        [str(Path(sys.prefix) / "bin" / "ros2"), "launch", "braitenberg_ros", launch_file,
-         f"scenario:={scenario}", f"episodes:={EPISODES}", f"output:={bag}"],
-        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        start_new_session=True)
+        [
+            str(Path(sys.prefix) / "bin" / "ros2"),
+            "launch",
+            "braitenberg_ros",
+            launch_file,
+            f"scenario:={scenario}",
+            f"episodes:={EPISODES}",
+            f"output:={bag}",
+        ],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
     probe = Probe(ros_context, spin_until)
     try:
         probe.wait_for_episode(1)
-        ctrl = next(p for p in psutil.Process(launch.pid).children(recursive=True)
-                    if any("controller" in a for a in p.cmdline()))
+        ctrl = next(
+            p
+            for p in psutil.Process(launch.pid).children(recursive=True)
+            if any("controller" in a for a in p.cmdline())
+        )
         ctrl.suspend()
         time.sleep(1.0)
         ctrl.resume()
@@ -257,6 +315,5 @@ def test_the_same_through_ros2_launch(launch_file, ros_env, ros_context, spin_un
     assert code == 0 and {int(i) for i in summary["episodes"]["left_out"]} == bad, warnings
     scn = load_scenario(scenario)
     eps = read_bag_episodes(bag)
-    batch = simulate_ensemble(scn, EPISODES, model="sensor", keep_paths=EPISODES,
-                              workers=1).paths
+    batch = simulate_ensemble(scn, EPISODES, model="sensor", keep_paths=EPISODES, workers=1).paths
     np.testing.assert_allclose(eps.paths, batch[eps.indices], rtol=0, atol=1e-9)

@@ -35,9 +35,14 @@ HAVE_CLI = ROS2.exists() and importlib.util.find_spec("ros2cli") is not None
 HAVE_LAUNCH = HAVE_CLI and importlib.util.find_spec("launch_ros") is not None
 
 pytestmark = [
-    pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(180),
-    pytest.mark.skipif(not HAVE_CLI, reason="the ros2 CLI is not installed "
-                       "(scripts/setup-venv installs it from ../shared/wheels when present)"),
+    pytest.mark.ros,
+    pytest.mark.slow,
+    pytest.mark.timeout(180),
+    pytest.mark.skipif(
+        not HAVE_CLI,
+        reason="the ros2 CLI is not installed "
+        "(scripts/setup-venv installs it from ../shared/wheels when present)",
+    ),
 ]
 
 SCENARIO = """\
@@ -58,13 +63,18 @@ EPISODES = 2
 @pytest.fixture
 def cli_env(ros_env: dict[str, str], tmp_path: Path):
     """Environment for ros2 commands on the test's domain; stops the daemon afterwards."""
-    env = dict(ros_env, AMENT_PREFIX_PATH=sys.prefix, ROS_LOG_DIR=str(tmp_path / "roslog"),
-               PATH=f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}")
+    env = dict(
+        ros_env,
+        AMENT_PREFIX_PATH=sys.prefix,
+        ROS_LOG_DIR=str(tmp_path / "roslog"),
+        PATH=f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}",
+    )
     try:
         yield env
     finally:
-        subprocess.run([str(ROS2), "daemon", "stop"], env=env, capture_output=True,
-                       timeout=60, check=False)
+        subprocess.run(
+            [str(ROS2), "daemon", "stop"], env=env, capture_output=True, timeout=60, check=False
+        )
 
 
 @pytest.fixture
@@ -84,9 +94,14 @@ class Processes:
 
     def start(self, name: str, *cmd: str) -> subprocess.Popen:
         out = open(self.logs / f"{name}.log", "w")
-        proc = subprocess.Popen([str(c) for c in cmd], env=self.env, stdout=out,
-                                stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                start_new_session=True)
+        proc = subprocess.Popen(
+            [str(c) for c in cmd],
+            env=self.env,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            start_new_session=True,
+        )
         out.close()
         self.procs[name] = proc
         return proc
@@ -128,8 +143,9 @@ def run_node(exe: str, scenario: Path, *params: str) -> list[str]:
     return cmd
 
 
-def assert_whole_episodes(bag: Path, scenario_path: Path, *, equal_to_batch: bool,
-                          complete: list[int] | None = None) -> None:
+def assert_whole_episodes(
+    bag: Path, scenario_path: Path, *, equal_to_batch: bool, complete: list[int] | None = None
+) -> None:
     """Check that the bag holds the episodes whole (in lockstep: equal to the batch)."""
     scn = load_scenario(scenario_path)
     custom = open_bag(bag).custom_data
@@ -141,8 +157,13 @@ def assert_whole_episodes(bag: Path, scenario_path: Path, *, equal_to_batch: boo
     assert got.paths.shape[1:] == (scn.n_steps + 1, 3)
     np.testing.assert_allclose(got.paths[:, 0], np.tile(scn.initial_pose, (len(got.indices), 1)))
     if equal_to_batch:
-        batch = simulate_ensemble(scn, int(got.indices.max()) + 1, model="sensor",
-                                  keep_paths=int(got.indices.max()) + 1, workers=1)
+        batch = simulate_ensemble(
+            scn,
+            int(got.indices.max()) + 1,
+            model="sensor",
+            keep_paths=int(got.indices.max()) + 1,
+            workers=1,
+        )
         np.testing.assert_allclose(got.paths, batch.paths[got.indices], rtol=0, atol=1e-9)
 
 
@@ -162,11 +183,15 @@ def test_three_terminals_in_any_order_record_whole_episodes(
     """The README's three-terminal flow: any start order, seconds apart, whole episodes."""
     bag = tmp_path / "run1"
     commands = {
-        "simulator": run_node("simulator", scenario_file, f"mode:={mode}",
-                              f"episodes:={EPISODES}", "wait_for:=[recorder]"),
+        "simulator": run_node(
+            "simulator",
+            scenario_file,
+            f"mode:={mode}",
+            f"episodes:={EPISODES}",
+            "wait_for:=[recorder]",
+        ),
         "controller": run_node("controller", scenario_file, f"mode:={mode}"),
-        "recorder": run_node("recorder", scenario_file, f"output:={bag}",
-                             f"episodes:={EPISODES}"),
+        "recorder": run_node("recorder", scenario_file, f"output:={bag}", f"episodes:={EPISODES}"),
     }
     for i, name in enumerate(order):
         if i:
@@ -185,15 +210,17 @@ def test_three_terminals_in_any_order_record_whole_episodes(
 def test_late_recorder_in_realtime_marks_the_partial_episode(procs, scenario_file, tmp_path):
     """A recorder joining a running realtime robot: the episode it joined is partial."""
     bag = tmp_path / "late"
-    procs.start("simulator", *run_node("simulator", scenario_file, "mode:=realtime",
-                                       "episodes:=0"))
+    procs.start("simulator", *run_node("simulator", scenario_file, "mode:=realtime", "episodes:=0"))
     procs.start("controller", *run_node("controller", scenario_file, "mode:=realtime"))
-    echo = subprocess.run([str(ROS2), "topic", "echo", "/episode",
-                           "diagnostic_msgs/msg/DiagnosticArray", "--once"], env=procs.env,
-                          capture_output=True, text=True, timeout=60)
+    echo = subprocess.run(
+        [str(ROS2), "topic", "echo", "/episode", "diagnostic_msgs/msg/DiagnosticArray", "--once"],
+        env=procs.env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert echo.returncode == 0 and "episode" in echo.stdout, echo.stderr
-    procs.start("recorder", *run_node("recorder", scenario_file, f"output:={bag}",
-                                      "episodes:=2"))
+    procs.start("recorder", *run_node("recorder", scenario_file, f"output:={bag}", "episodes:=2"))
     assert procs.procs["recorder"].wait(timeout=120) == 0, procs.log("recorder")
     episodes = json.loads(open_bag(bag).custom_data["episodes"])["/"]
     assert len(episodes["complete"]) >= 2
@@ -211,8 +238,9 @@ def test_ros2_cli_tools_on_a_live_robot(procs, scenario_file):
     procs.start("controller", *run_node("controller", scenario_file))
 
     def ros2(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
-        return subprocess.run([str(ROS2), *args], env=env, capture_output=True, text=True,
-                              timeout=timeout)
+        return subprocess.run(
+            [str(ROS2), *args], env=env, capture_output=True, text=True, timeout=timeout
+        )
 
     # after its episode the simulator keeps publishing (vehicle stopped), like turtlesim
     echo = ros2("topic", "echo", "/odom", "nav_msgs/msg/Odometry", "--once")
@@ -224,8 +252,11 @@ def test_ros2_cli_tools_on_a_live_robot(procs, scenario_file):
             break
         time.sleep(0.2)  # polling a log file, not a synchronisation of the nodes
     procs.stop("hz")
-    rates = [float(line.split(":")[1]) for line in procs.log("hz").splitlines()
-             if line.strip().startswith("average rate:")]
+    rates = [
+        float(line.split(":")[1])
+        for line in procs.log("hz").splitlines()
+        if line.strip().startswith("average rate:")
+    ]
     assert rates and all(r > 0 for r in rates), procs.log("hz")
 
     # an integer for a double stays a double; a bad value is refused naming the key
@@ -239,8 +270,7 @@ def test_ros2_cli_tools_on_a_live_robot(procs, scenario_file):
     text = ros2("param", "set", "/controller", "connection.a1", "bright")
     said = text.stdout + text.stderr
     assert "Setting parameter failed" in said and "connection.a1" in said, said
-    assert "Double value is: 2.0" in ros2("param", "get", "/controller",
-                                          "connection.a1").stdout
+    assert "Double value is: 2.0" in ros2("param", "get", "/controller", "connection.a1").stdout
 
     reset = ros2("service", "call", "/simulator/reset", "std_srvs/srv/Trigger")
     assert reset.returncode == 0 and "success=True" in reset.stdout, reset.stdout + reset.stderr
@@ -254,8 +284,16 @@ def test_ros2_cli_tools_on_a_live_robot(procs, scenario_file):
 def test_ros2_launch_runs_through_to_a_complete_bag(launch_file, procs, scenario_file, tmp_path):
     """``ros2 launch`` ends by itself once the bag holds every episode, exit status 0."""
     bag = tmp_path / "launched"
-    proc = procs.start("launch", ROS2, "launch", "braitenberg_ros", launch_file,
-                       f"scenario:={scenario_file}", f"episodes:={EPISODES}", f"output:={bag}")
+    proc = procs.start(
+        "launch",
+        ROS2,
+        "launch",
+        "braitenberg_ros",
+        launch_file,
+        f"scenario:={scenario_file}",
+        f"episodes:={EPISODES}",
+        f"output:={bag}",
+    )
     try:
         status = proc.wait(timeout=150)
     except subprocess.TimeoutExpired:
@@ -283,9 +321,13 @@ def test_ros2_launch_refuses_a_bad_argument_before_any_node_starts(
     A missing scenario file used to run the shipped default silently (launch_ros drops a
     ``--params-file`` that does not exist with a warning).
     """
-    proc = subprocess.run([str(ROS2), "launch", "braitenberg_ros", launch_file,
-                           f"{argument}:={value}"], env=cli_env, capture_output=True,
-                          text=True, timeout=60)
+    proc = subprocess.run(
+        [str(ROS2), "launch", "braitenberg_ros", launch_file, f"{argument}:={value}"],
+        env=cli_env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     said = proc.stdout + proc.stderr
     assert proc.returncode != 0, said
     assert f"launch argument {argument}:={value!r}" in said, said
@@ -301,10 +343,19 @@ def test_ros2_launch_ends_non_zero_naming_a_node_that_fails(launch_file, procs, 
 
     ``episodes:=0``: without the bound the launch would run (held) for ever.
     """
-    procs.start("foreign", *run_node("controller", scenario_file), "-r",
-                "__node:=foreign_controller")
-    proc = procs.start("launch", ROS2, "launch", "braitenberg_ros", launch_file,
-                       f"scenario:={scenario_file}", "episodes:=0", "start_timeout:=3")
+    procs.start(
+        "foreign", *run_node("controller", scenario_file), "-r", "__node:=foreign_controller"
+    )
+    proc = procs.start(
+        "launch",
+        ROS2,
+        "launch",
+        "braitenberg_ros",
+        launch_file,
+        f"scenario:={scenario_file}",
+        "episodes:=0",
+        "start_timeout:=3",
+    )
     try:
         status = proc.wait(timeout=120)
     except subprocess.TimeoutExpired:

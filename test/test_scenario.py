@@ -79,9 +79,12 @@ def test_round_trip_through_yaml(tmp_path: Path) -> None:
 
 
 def test_other_types_build_their_objects(tmp_path: Path) -> None:
-    d = dict(BASE, stimulus={"type": "linear", "gradient": [0.1, 0.2], "offset": 1},
-             connection={"type": "exponential", "a0": 2.0, "scale": 0.5},
-             noise={"type": "vanishing", "sigma0": 0.2, "s_zero": 1.0})
+    d = dict(
+        BASE,
+        stimulus={"type": "linear", "gradient": [0.1, 0.2], "offset": 1},
+        connection={"type": "exponential", "a0": 2.0, "scale": 0.5},
+        noise={"type": "vanishing", "sigma0": 0.2, "s_zero": 1.0},
+    )
     s = load_scenario(write(tmp_path, d))
     assert s.stimulus == LinearGradient((0.1, 0.2), 1.0)
     assert s.connection == Exponential(2.0, 0.5)
@@ -144,13 +147,20 @@ def test_decreasing_f_error_explains_why(tmp_path: Path) -> None:
     with pytest.raises(ScenarioError, match=r"connection\.a1.*-1\.0.*> 0.*decreasing|> 0"):
         load_scenario(write(tmp_path, with_("connection", "a1", -1.0)))
     with pytest.raises(ScenarioError, match=r"connection\.a0.*> 0"):
-        load_scenario(write(tmp_path, with_("connection", None,
-                                            {"type": "exponential", "a0": -1.0, "scale": 1.0})))
+        load_scenario(
+            write(
+                tmp_path,
+                with_("connection", None, {"type": "exponential", "a0": -1.0, "scale": 1.0}),
+            )
+        )
 
 
 def test_unknown_key_lists_the_allowed_keys_of_the_section(tmp_path: Path) -> None:
-    with pytest.raises(ScenarioError, match=r"takes: stimulus\.type, stimulus\.amplitude, "
-                                            r"stimulus\.center, stimulus\.length"):
+    with pytest.raises(
+        ScenarioError,
+        match=r"takes: stimulus\.type, stimulus\.amplitude, "
+        r"stimulus\.center, stimulus\.length",
+    ):
         load_scenario(write(tmp_path, with_("stimulus", "radius", 1.0)))
 
 
@@ -220,7 +230,8 @@ def test_a_section_for_one_node_is_warned_about_by_node_and_key(tmp_path: Path, 
 
 
 def test_a_node_section_that_changes_only_keys_the_node_ignores_is_not_warned(
-        tmp_path: Path, caplog) -> None:
+    tmp_path: Path, caplog
+) -> None:
     text = (ROOT / "config" / "fig4a_gradient_up.yaml").read_text() + textwrap.dedent("""\
         /controller:
           ros__parameters: {connection: {a1: 1.0 }, seed: 99}
@@ -270,8 +281,7 @@ def test_a_fifo_or_device_is_refused_without_blocking(tmp_path: Path, kind: str)
 
 @pytest.mark.ros
 @pytest.mark.slow
-def test_the_controller_node_warns_that_it_reads_another_scenario(
-        tmp_path: Path, ros_env) -> None:
+def test_the_controller_node_warns_that_it_reads_another_scenario(tmp_path: Path, ros_env) -> None:
     import signal
     import subprocess
     import time
@@ -279,8 +289,13 @@ def test_the_controller_node_warns_that_it_reads_another_scenario(
     path = tmp_path / "sim_only.yaml"
     path.write_text(SIM_ONLY)
     exe = ROOT / ".venv" / "lib" / "braitenberg_ros" / "controller"
-    proc = subprocess.Popen([str(exe), "--ros-args", "--params-file", str(path)], env=ros_env,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen(
+        [str(exe), "--ros-args", "--params-file", str(path)],
+        env=ros_env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     said = []
     try:
         deadline = time.monotonic() + 60

@@ -39,8 +39,12 @@ def _short(path: Path, duration: float = 2.0):
 
 def _tree(scn, n, block, spec, keep=0, seed=5):
     grid = time_grid(scn)
-    return merge_tree([simulate_block(scn, "sde", seed, a, min(a + block, n), grid, spec, keep)
-                       for a in range(0, n, block)])
+    return merge_tree(
+        [
+            simulate_block(scn, "sde", seed, a, min(a + block, n), grid, spec, keep)
+            for a in range(0, n, block)
+        ]
+    )
 
 
 def _assert_identical(a, b) -> None:
@@ -71,8 +75,9 @@ def test_leaves_in_one_pass_are_the_leaves_one_by_one(backend: str) -> None:
     firsts = list(range(start, stop, LEAF))
     assert len(done) == len(firsts) == 4
     for a, (stats, kept, *_) in zip(firsts, done, strict=True):
-        ref_stats, ref_kept = run_batch(scn, "sensor", 7, a, min(a + LEAF, stop), grid, keep,
-                                        backend)
+        ref_stats, ref_kept = run_batch(
+            scn, "sensor", 7, a, min(a + LEAF, stop), grid, keep, backend
+        )
         assert stats.n == ref_stats.n
         for name in ("mean", "m2", "c1", "c2", "m3", "m4"):
             assert getattr(stats, name).tobytes() == getattr(ref_stats, name).tobytes(), name
@@ -100,8 +105,9 @@ def test_leaf_groups_bounded_for_outcomes_do_not_change_a_bit(monkeypatch) -> No
     spec = Outcomes(center=(0.0, 0.0), radius=2.5)
     whole = simulate_block(scn, "sde", 5, 0, 4 * LEAF + 3, grid, spec, keep=LEAF + 5)
     monkeypatch.setattr(blocks, "RUN_TRAJ_BYTES", 1)  # groups of one leaf
-    _assert_identical(whole, simulate_block(scn, "sde", 5, 0, 4 * LEAF + 3, grid, spec,
-                                            keep=LEAF + 5))
+    _assert_identical(
+        whole, simulate_block(scn, "sde", 5, 0, 4 * LEAF + 3, grid, spec, keep=LEAF + 5)
+    )
     assert whole.passage.sum() > 0 and whole.kept.shape[0] == LEAF + 5
 
 
@@ -129,8 +135,10 @@ def test_outcomes_measured_in_the_kernel_are_those_of_the_trajectories(model: st
     grid = time_grid(scn)
     late = grid * scn.step >= 1.0
     n = 2 * LEAF + 11
-    for spec in (Outcomes(center=(1.2, 0.1), radius=0.12),
-                 Outcomes(center=(1.2, 0.1), radius=0.12, psi=0.4, late=late)):
+    for spec in (
+        Outcomes(center=(1.2, 0.1), radius=0.12),
+        Outcomes(center=(1.2, 0.1), radius=0.12, psi=0.4, late=late),
+    ):
         fast = simulate_block(scn, model, 9, 0, n, grid, spec, keep=n, backend="numba")
         traj = _outcomes_numpy(fast.kept, spec)  # the kept paths are exactly these paths
         assert np.array_equal(fast.passage, traj[0]) and fast.within_end == traj[1]
@@ -176,8 +184,12 @@ def test_block_paths_are_leaf_powers_of_two() -> None:
 
 # ---- the sweep file -----------------------------------------------------------------
 def _doc(**kw):
-    doc = {"scenario": str(FIG4A), "paths": 10, "seed": 1,
-           "grid": {"noise.sigma0": [0.1, 0.2], "connection.a1": [0.5, 1.0]}}
+    doc = {
+        "scenario": str(FIG4A),
+        "paths": 10,
+        "seed": 1,
+        "grid": {"noise.sigma0": [0.1, 0.2], "connection.a1": [0.5, 1.0]},
+    }
     doc.update(kw)
     return {k: v for k, v in doc.items() if v is not None}
 
@@ -185,14 +197,18 @@ def _doc(**kw):
 def test_grid_is_the_cartesian_product_and_seeds_follow_the_values() -> None:
     spec = parse_sweep(_doc(), "s.yaml", ROOT)
     assert [dict(p.values) for p in spec.points] == [
-        {"noise.sigma0": 0.1, "connection.a1": 0.5}, {"noise.sigma0": 0.1, "connection.a1": 1.0},
-        {"noise.sigma0": 0.2, "connection.a1": 0.5}, {"noise.sigma0": 0.2, "connection.a1": 1.0}]
+        {"noise.sigma0": 0.1, "connection.a1": 0.5},
+        {"noise.sigma0": 0.1, "connection.a1": 1.0},
+        {"noise.sigma0": 0.2, "connection.a1": 0.5},
+        {"noise.sigma0": 0.2, "connection.a1": 1.0},
+    ]
     assert spec.points[3].scenario.noise.sigma0 == 0.2
     plans = [plan_point(spec, p) for p in spec.points]
     assert len({p.key for p in plans}) == 4 and len({p.seed for p in plans}) == 4
     # a point's seed depends on its values, not its position: a grown grid keeps it
-    grown = parse_sweep(_doc(grid={"noise.sigma0": [0.05, 0.1, 0.2],
-                                   "connection.a1": [0.5, 1.0]}), "s.yaml", ROOT)
+    grown = parse_sweep(
+        _doc(grid={"noise.sigma0": [0.05, 0.1, 0.2], "connection.a1": [0.5, 1.0]}), "s.yaml", ROOT
+    )
     assert plan_point(grown, grown.points[2]).key == plans[0].key
     assert plans[0].seed == point_seed(1, {"noise.sigma0": 0.1, "connection.a1": 0.5})
     assert plans[0].scenario.seed == plans[0].seed
@@ -206,35 +222,51 @@ def test_fixed_keys_apply_to_every_point() -> None:
 
 def test_inline_scenario_and_explicit_points() -> None:
     inline = yaml.safe_load(FIG4A.read_text())
-    spec = parse_sweep(_doc(scenario=inline, grid=None, points=[{"noise.sigma0": 0.3}]),
-                       "s.yaml", ROOT)
+    spec = parse_sweep(
+        _doc(scenario=inline, grid=None, points=[{"noise.sigma0": 0.3}]), "s.yaml", ROOT
+    )
     assert spec.keys == ("noise.sigma0",) and spec.points[0].scenario.noise.sigma0 == 0.3
 
 
-@pytest.mark.parametrize("change, words", [
-    ({"grid": {"noise.sigma0": [0.1], "noise.sigmo": [0.2]}}, ["point 0", "'noise.sigmo'"]),
-    ({"grid": {}}, ["'grid'", "non-empty"]),
-    ({"grid": {"noise.sigma0": []}}, ["grid.noise.sigma0", "non-empty"]),
-    ({"grid": {"noise.sigma0": [0.1, -0.5]}},
-     ["point 1", "noise.sigma0=-0.5", "'noise.sigma0'", ">= 0"]),
-    ({"grid": {"seed": [1, 2]}}, ["point 0", "'seed'", "cannot be swept"]),
-    ({"points": [{"noise.sigma0": 0.1}, {"noise.sigma0": 0.1}], "grid": None},
-     ["point 1", "same values as point 0"]),
-    ({"paths": 0}, ["'paths'", ">= 1"]),
-    ({"block_paths": 300}, ["'block_paths'", f"{LEAF} * 2**j"]),
-    ({"radius": -1}, ["'radius'", "> 0"]),
-    ({"model": "ros"}, ["'model'", "sde, sensor"]),
-    ({"colour": "red"}, ["unknown key 'colour'"]),
-    ({"fixed": {"duration": -1.0}}, ["'fixed'", "'duration'"]),
-    ({"fixed": {"mode": "realtime"}}, ["'fixed.mode'", "runtime"]),
-    ({"scenario": "nope.yaml"}, ["'scenario'", "nope.yaml"]),
-    ({"fixed": {"noise.sigma0": 0.1}}, ["point 0", "'noise.sigma0'", "both in 'fixed'",
-                                        "'grid'"]),
-    ({"grid": {"noise.sigma0": [0.1 + i / 1e3 for i in range(100)],
-               "connection.a1": [1.0 + i / 1e3 for i in range(100)],
-               "connection.a0": [1.0 + i / 1e3 for i in range(100)]}},
-     ["'grid'", "= 1000000 points", "at most 100000"]),
-])
+@pytest.mark.parametrize(
+    "change, words",
+    [
+        ({"grid": {"noise.sigma0": [0.1], "noise.sigmo": [0.2]}}, ["point 0", "'noise.sigmo'"]),
+        ({"grid": {}}, ["'grid'", "non-empty"]),
+        ({"grid": {"noise.sigma0": []}}, ["grid.noise.sigma0", "non-empty"]),
+        (
+            {"grid": {"noise.sigma0": [0.1, -0.5]}},
+            ["point 1", "noise.sigma0=-0.5", "'noise.sigma0'", ">= 0"],
+        ),
+        ({"grid": {"seed": [1, 2]}}, ["point 0", "'seed'", "cannot be swept"]),
+        (
+            {"points": [{"noise.sigma0": 0.1}, {"noise.sigma0": 0.1}], "grid": None},
+            ["point 1", "same values as point 0"],
+        ),
+        ({"paths": 0}, ["'paths'", ">= 1"]),
+        ({"block_paths": 300}, ["'block_paths'", f"{LEAF} * 2**j"]),
+        ({"radius": -1}, ["'radius'", "> 0"]),
+        ({"model": "ros"}, ["'model'", "sde, sensor"]),
+        ({"colour": "red"}, ["unknown key 'colour'"]),
+        ({"fixed": {"duration": -1.0}}, ["'fixed'", "'duration'"]),
+        ({"fixed": {"mode": "realtime"}}, ["'fixed.mode'", "runtime"]),
+        ({"scenario": "nope.yaml"}, ["'scenario'", "nope.yaml"]),
+        (
+            {"fixed": {"noise.sigma0": 0.1}},
+            ["point 0", "'noise.sigma0'", "both in 'fixed'", "'grid'"],
+        ),
+        (
+            {
+                "grid": {
+                    "noise.sigma0": [0.1 + i / 1e3 for i in range(100)],
+                    "connection.a1": [1.0 + i / 1e3 for i in range(100)],
+                    "connection.a0": [1.0 + i / 1e3 for i in range(100)],
+                }
+            },
+            ["'grid'", "= 1000000 points", "at most 100000"],
+        ),
+    ],
+)
 def test_bad_sweeps_exit_2_naming_point_and_key(tmp_path: Path, caplog, change, words) -> None:
     doc = _doc(**change)
     doc = {k: v for k, v in doc.items() if v is not None}
@@ -251,13 +283,19 @@ def test_bad_sweeps_exit_2_naming_point_and_key(tmp_path: Path, caplog, change, 
         parse_sweep(doc, str(path), tmp_path)
 
 
-@pytest.mark.parametrize("change, words", [
-    ({"paths": 10**12}, ["paths 1000000000000", "Dask tasks", "GB of memory", "available"]),
-    ({"paths": 10**9, "fixed": {"duration": 1000.0, "step": 0.001}, "keep_paths": 10**6},
-     ["GB of memory", "available"]),
-])
+@pytest.mark.parametrize(
+    "change, words",
+    [
+        ({"paths": 10**12}, ["paths 1000000000000", "Dask tasks", "GB of memory", "available"]),
+        (
+            {"paths": 10**9, "fixed": {"duration": 1000.0, "step": 0.001}, "keep_paths": 10**6},
+            ["GB of memory", "available"],
+        ),
+    ],
+)
 def test_sweeps_that_cannot_fit_are_refused_before_anything_starts(
-        tmp_path: Path, caplog, change, words) -> None:
+    tmp_path: Path, caplog, change, words
+) -> None:
     """``paths: 1e12`` used to start computing (simulate --paths 1e12 refused at once)."""
     path = tmp_path / "big.yaml"
     path.write_text(yaml.safe_dump(_doc(**change)))
@@ -278,18 +316,31 @@ def test_a_points_stationary_heading_is_over_all_paths_not_the_kept_ones() -> No
     from braitenberg_ros.sweeps.store import outcome_scalars, render_point
 
     n, keep = 3 * LEAF, 40
-    spec = parse_sweep(_doc(paths=n, keep_paths=keep, fixed={"duration": 6.0},
-                            grid={"noise.sigma0": [0.3]}), "s.yaml", ROOT)
+    spec = parse_sweep(
+        _doc(paths=n, keep_paths=keep, fixed={"duration": 6.0}, grid={"noise.sigma0": [0.3]}),
+        "s.yaml",
+        ROOT,
+    )
     plan = plan_point(spec, spec.points[0])
-    res = merge_tree([simulate_block(plan.scenario, "sde", plan.seed, a, min(a + LEAF, n),
-                                     plan.grid, plan.outcomes, keep) for a in range(0, n, LEAF)])
+    res = merge_tree(
+        [
+            simulate_block(
+                plan.scenario, "sde", plan.seed, a, min(a + LEAF, n), plan.grid, plan.outcomes, keep
+            )
+            for a in range(0, n, LEAF)
+        ]
+    )
     assert res.kept.shape[0] == keep and res.heading.n == n
     mc = render_point(res, plan, "sde", "numpy").summary["monte_carlo"]
     out = outcome_scalars(res, plan)
-    assert mc["stationary_wrapped_heading_variance"] == out[
-        "outcomes.stationary_wrapped_heading_variance"]
-    assert mc["stationary_wrapped_heading_variance_se"] == out[
-        "outcomes.stationary_wrapped_heading_variance_se"]
+    assert (
+        mc["stationary_wrapped_heading_variance"]
+        == out["outcomes.stationary_wrapped_heading_variance"]
+    )
+    assert (
+        mc["stationary_wrapped_heading_variance_se"]
+        == out["outcomes.stationary_wrapped_heading_variance_se"]
+    )
     assert mc["stationary_paths"] == n
     assert not any(k.endswith("_kept_paths") for k in mc)
 
@@ -298,13 +349,33 @@ def test_a_points_stationary_heading_is_over_all_paths_not_the_kept_ones() -> No
 def test_simulate_names_a_statistic_of_the_kept_paths_only(tmp_path: Path) -> None:
     import json
 
-    for paths, keep, name in ((60, 60, "stationary_wrapped_heading_variance"),
-                              (60, 20, "stationary_wrapped_heading_variance_kept_paths")):
+    for paths, keep, name in (
+        (60, 60, "stationary_wrapped_heading_variance"),
+        (60, 20, "stationary_wrapped_heading_variance_kept_paths"),
+    ):
         out = tmp_path / f"o{keep}"
-        assert main(["simulate", str(FIG4A), "--paths", str(paths), "--keep-paths", str(keep),
-                     "--workers", "1", "--no-plots", "--out", str(out)]) == 0
+        assert (
+            main(
+                [
+                    "simulate",
+                    str(FIG4A),
+                    "--paths",
+                    str(paths),
+                    "--keep-paths",
+                    str(keep),
+                    "--workers",
+                    "1",
+                    "--no-plots",
+                    "--out",
+                    str(out),
+                ]
+            )
+            == 0
+        )
         mc = json.loads((out / "summary.json").read_text())["monte_carlo"]
         assert name in mc and f"{name}_se" in mc and mc["stationary_paths"] == keep, mc
-        other = {"stationary_wrapped_heading_variance",
-                 "stationary_wrapped_heading_variance_kept_paths"} - {name}
+        other = {
+            "stationary_wrapped_heading_variance",
+            "stationary_wrapped_heading_variance_kept_paths",
+        } - {name}
         assert not other & set(mc)

@@ -31,8 +31,9 @@ SWEEPS = ROOT / "config" / "sweeps"
 
 
 def _cluster(n: int):
-    cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                       dashboard_address=":0")
+    cluster = distributed.LocalCluster(
+        n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0"
+    )
     return cluster, distributed.Client(cluster)
 
 
@@ -55,9 +56,14 @@ def one_worker():
     yield from _serve(1)
 
 
-SOURCE = {"scenario": str(FIG3), "paths": 3 * LEAF + 20, "seed": 4, "radius": 2.5,
-          "fixed": {"duration": 3.0},
-          "grid": {"noise.sigma0": [0.1, 0.3], "connection.a1": [1.0, 1.2]}}
+SOURCE = {
+    "scenario": str(FIG3),
+    "paths": 3 * LEAF + 20,
+    "seed": 4,
+    "radius": 2.5,
+    "fixed": {"duration": 3.0},
+    "grid": {"noise.sigma0": [0.1, 0.3], "connection.a1": [1.0, 1.2]},
+}
 
 
 def _source_sweep():
@@ -100,7 +106,8 @@ def reference(tmp_path_factory, two_workers) -> Path:
 
 
 def test_one_or_two_workers_and_any_block_size_give_identical_tables(
-        tmp_path: Path, reference: Path, one_worker) -> None:
+    tmp_path: Path, reference: Path, one_worker
+) -> None:
     for block in (LEAF, 4 * LEAF):
         out = tmp_path / f"b{block}"
         run = run_sweep(_source_sweep(), out, client=one_worker, block_paths=block, plots=False)
@@ -118,12 +125,14 @@ def test_one_or_two_workers_and_any_block_size_give_identical_tables(
     ref = pd.read_csv(reference / "points.csv")
     st = read_point(reference, ref["key"][0])["stats"]
     assert ds["cov_thetatheta_se"].values[0, i] == st.cov_se[i, 2, 2] > 0
-    assert np.array_equal(ds["first_passage"].sum("t").values / ds["n"].values,
-                          df["outcomes.fraction_reached"].values)
+    assert np.array_equal(
+        ds["first_passage"].sum("t").values / ds["n"].values, df["outcomes.fraction_reached"].values
+    )
 
 
 def test_a_killed_worker_leaves_the_result_unchanged(
-        tmp_path: Path, reference: Path, two_workers) -> None:
+    tmp_path: Path, reference: Path, two_workers
+) -> None:
     client = two_workers
     pids = client.run(os.getpid)
     victim = max(pids.values())
@@ -135,15 +144,17 @@ def test_a_killed_worker_leaves_the_result_unchanged(
             killed.append(n)
 
     out = tmp_path / "killed"
-    run = run_sweep(_source_sweep(), out, client=client, block_paths=LEAF, plots=False,
-                    on_paths=kill_once)
+    run = run_sweep(
+        _source_sweep(), out, client=client, block_paths=LEAF, plots=False, on_paths=kill_once
+    )
     assert killed and sorted(run.computed) == [0, 1, 2, 3]
     assert victim not in client.run(os.getpid).values()  # it died; the nanny replaced it
     _assert_same_results(out, reference)
 
 
 def test_resume_after_an_interruption_computes_only_the_missing_points(
-        tmp_path: Path, reference: Path, two_workers) -> None:
+    tmp_path: Path, reference: Path, two_workers
+) -> None:
     out = tmp_path / "resumed"
 
     def interrupt(index: int, row: dict) -> None:
@@ -196,7 +207,8 @@ DAMAGE = {
 
 @pytest.mark.parametrize("kinds", [list(DAMAGE)[:4], list(DAMAGE)[4:]], ids=["a", "b"])
 def test_a_damaged_stored_point_is_recomputed_with_a_warning(
-        tmp_path: Path, reference: Path, two_workers, caplog, kinds) -> None:
+    tmp_path: Path, reference: Path, two_workers, caplog, kinds
+) -> None:
     import shutil
 
     out = tmp_path / "damaged"
@@ -211,7 +223,10 @@ def test_a_damaged_stored_point_is_recomputed_with_a_warning(
     warned = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
     for key, kind in zip(keys, kinds, strict=True):
         assert any(key in m and DAMAGE[kind][2] in m and "recomputing" in m for m in warned), (
-            kind, key, "\n".join(warned))
+            kind,
+            key,
+            "\n".join(warned),
+        )
         assert (out / "points" / f".damaged-{key}").is_dir()  # kept aside, not deleted
     _assert_same_results(out, reference)
     again = run_sweep(_source_sweep(), out, client=two_workers, plots=False)
@@ -219,12 +234,15 @@ def test_a_damaged_stored_point_is_recomputed_with_a_warning(
 
 
 def test_the_cli_ships_the_sweep_to_a_running_scheduler(
-        tmp_path: Path, reference: Path, two_workers) -> None:
+    tmp_path: Path, reference: Path, two_workers
+) -> None:
     sweep = tmp_path / "s.yaml"
     sweep.write_text(yaml.safe_dump(SOURCE, sort_keys=False))  # the grid order is the rows'
     out = tmp_path / "o"
-    assert main(["sweep", str(sweep), "--out", str(out), "--scheduler",
-                 two_workers.scheduler.address]) == 0
+    assert (
+        main(["sweep", str(sweep), "--out", str(out), "--scheduler", two_workers.scheduler.address])
+        == 0
+    )
     _assert_same_results(out, reference)
     assert (out / "sweep.png").is_file()  # a 2-D grid: heat maps
 
@@ -235,8 +253,18 @@ def test_unreachable_scheduler_fails_within_seconds(tmp_path: Path, caplog) -> N
         port = s.getsockname()[1]
     out = tmp_path / "o"
     t0 = time.monotonic()
-    rc = main(["sweep", str(SWEEPS / "gradient_kappa.yaml"), "--out", str(out),
-               "--scheduler", f"tcp://127.0.0.1:{port}", "--connect-timeout", "2"])
+    rc = main(
+        [
+            "sweep",
+            str(SWEEPS / "gradient_kappa.yaml"),
+            "--out",
+            str(out),
+            "--scheduler",
+            f"tcp://127.0.0.1:{port}",
+            "--connect-timeout",
+            "2",
+        ]
+    )
     assert rc == 2
     assert time.monotonic() - t0 < 30  # generous on a busy machine; the point is: no hang
     msg = " ".join(r.getMessage() for r in caplog.records if r.levelname == "ERROR")
@@ -252,8 +280,9 @@ class _Peers:
         import http.server
         import threading
 
-        srv = http.server.ThreadingHTTPServer(("127.0.0.1", 0),
-                                              http.server.SimpleHTTPRequestHandler)
+        srv = http.server.ThreadingHTTPServer(
+            ("127.0.0.1", 0), http.server.SimpleHTTPRequestHandler
+        )
         threading.Thread(target=srv.serve_forever, daemon=True).start()
         return srv, srv.server_address[1]
 
@@ -276,7 +305,8 @@ class _Peers:
 
 @pytest.mark.parametrize("peer", ["http", "huge-frame", "garbage"])
 def test_a_peer_that_is_not_a_scheduler_is_exit_2_within_the_timeout(
-        tmp_path: Path, caplog, peer: str) -> None:
+    tmp_path: Path, caplog, peer: str
+) -> None:
     """Exit 2 naming the address, within the timeout, for any peer but a scheduler.
 
     An HTTP server used to run past the timeout; a peer sending 8 0xff bytes made
@@ -285,13 +315,24 @@ def test_a_peer_that_is_not_a_scheduler_is_exit_2_within_the_timeout(
     if peer == "http":
         srv, port = _Peers.http()
     else:
-        srv, port = _Peers.greeter(b"\xff" * 8 if peer == "huge-frame"
-                                   else b"\x10" + b"\x00" * 7 + b"not dask, sixteen")
+        srv, port = _Peers.greeter(
+            b"\xff" * 8 if peer == "huge-frame" else b"\x10" + b"\x00" * 7 + b"not dask, sixteen"
+        )
     try:
         out = tmp_path / "o"
         t0 = time.monotonic()
-        rc = main(["sweep", str(SWEEPS / "gradient_kappa.yaml"), "--out", str(out),
-                   "--scheduler", f"tcp://127.0.0.1:{port}", "--connect-timeout", "1.5"])
+        rc = main(
+            [
+                "sweep",
+                str(SWEEPS / "gradient_kappa.yaml"),
+                "--out",
+                str(out),
+                "--scheduler",
+                f"tcp://127.0.0.1:{port}",
+                "--connect-timeout",
+                "1.5",
+            ]
+        )
         took = time.monotonic() - t0
     finally:
         srv.shutdown()
@@ -306,16 +347,30 @@ def test_a_peer_that_is_not_a_scheduler_is_exit_2_within_the_timeout(
 @pytest.mark.parametrize("value", ["nan", "-1", "0", "inf", "abc"])
 def test_connect_timeout_must_be_finite_and_positive(tmp_path: Path, capsys, value) -> None:
     with pytest.raises(SystemExit) as exc:
-        main(["sweep", str(SWEEPS / "gradient_kappa.yaml"), "--out", str(tmp_path / "o"),
-              "--scheduler", "tcp://127.0.0.1:1", "--connect-timeout", value])
+        main(
+            [
+                "sweep",
+                str(SWEEPS / "gradient_kappa.yaml"),
+                "--out",
+                str(tmp_path / "o"),
+                "--scheduler",
+                "tcp://127.0.0.1:1",
+                "--connect-timeout",
+                value,
+            ]
+        )
     assert exc.value.code == 2
     assert "--connect-timeout" in capsys.readouterr().err
     from braitenberg_ros.sweeps import SweepError
 
     if value != "abc":
         with pytest.raises(SweepError, match="finite number of seconds > 0"):
-            run_sweep(_source_sweep(), tmp_path / "o", scheduler="tcp://127.0.0.1:1",
-                      connect_timeout=float(value))
+            run_sweep(
+                _source_sweep(),
+                tmp_path / "o",
+                scheduler="tcp://127.0.0.1:1",
+                connect_timeout=float(value),
+            )
     assert not (tmp_path / "o").exists()
 
 
@@ -336,14 +391,33 @@ def test_shipped_sweep_agrees_with_separate_simulate_runs(tmp_path: Path) -> Non
         scn = point.scenario.replace(seed=int(row["seed"]))
         (tmp_path / f"p{point.index}.yaml").write_text(scn.to_yaml())
         sim = tmp_path / f"sim{point.index}"
-        assert main(["simulate", str(tmp_path / f"p{point.index}.yaml"), "--paths", "300",
-                     "--seed", str(row["seed"]), "--record-every", str(spec.record_every),
-                     "--out", str(sim), "--no-plots"]) == 0
+        assert (
+            main(
+                [
+                    "simulate",
+                    str(tmp_path / f"p{point.index}.yaml"),
+                    "--paths",
+                    "300",
+                    "--seed",
+                    str(row["seed"]),
+                    "--record-every",
+                    str(spec.record_every),
+                    "--out",
+                    str(sim),
+                    "--no-plots",
+                ]
+            )
+            == 0
+        )
         summary = flatten(json.loads((sim / "summary.json").read_text()))
         compared = 0
         for k, v in summary.items():
-            if (k.startswith(("files.", "scenario.")) or k.endswith("wall_time_s")
-                    or isinstance(v, bool) or not isinstance(v, (int, float))):
+            if (
+                k.startswith(("files.", "scenario."))
+                or k.endswith("wall_time_s")
+                or isinstance(v, bool)
+                or not isinstance(v, (int, float))
+            ):
                 continue
             if v is None or (isinstance(v, float) and np.isnan(v)):
                 continue
@@ -352,7 +426,8 @@ def test_shipped_sweep_agrees_with_separate_simulate_runs(tmp_path: Path) -> Non
         assert compared > 20 and row["theory.von_mises_kappa"] > 1
         # all paths kept: the per-path outcome is the summary's statistic over all samples
         assert row["outcomes.stationary_wrapped_heading_variance"] == pytest.approx(
-            row["monte_carlo.stationary_wrapped_heading_variance"], rel=1e-12)
+            row["monte_carlo.stationary_wrapped_heading_variance"], rel=1e-12
+        )
         key = row["key"]
         a = read_moments_csv(out / "points" / key / "moments.csv")
         b = read_moments_csv(sim / "moments.csv")

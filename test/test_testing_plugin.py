@@ -88,7 +88,8 @@ def test_a_users_vehicle_3a_equals_the_batch_model(braitenberg_lockstep):
 
 
 def test_a_users_vehicle_2b_is_the_sensor_model_with_its_wheels_and_its_bag_analyses(
-        braitenberg_lockstep, tmp_path):
+    braitenberg_lockstep, tmp_path
+):
     res = braitenberg_lockstep(SCENARIO, 3, controller=vehicle_2b, bag=tmp_path / "bag")
     assert res.reproducible and len(res.episodes) == 3
     np.testing.assert_allclose(res.paths, reference_2b(SCENARIO, 3), rtol=0, atol=1e-9)
@@ -101,25 +102,43 @@ def test_a_users_vehicle_2b_is_the_sensor_model_with_its_wheels_and_its_bag_anal
 
 def test_braitenberg_run_takes_a_controller_factory(tmp_path, ros_env):
     (tmp_path / "mine.py").write_text(
-        "from test_testing_plugin import vehicle_3a as factory\n", encoding="utf-8")
+        "from test_testing_plugin import vehicle_3a as factory\n", encoding="utf-8"
+    )
     env = {**ros_env, "PYTHONPATH": f"{tmp_path}:{REPO / 'test'}"}
     proc = subprocess.run(
-        [sys.executable, "-m", "braitenberg_ros.cli", "run",
-         str(REPO / "config" / "fig2a_additive.yaml"), "--episodes", "2", "--out",
-         str(tmp_path / "bag"), "--controller", "mine:factory"],
-        env=env, capture_output=True, text=True, timeout=180)
+        [
+            sys.executable,
+            "-m",
+            "braitenberg_ros.cli",
+            "run",
+            str(REPO / "config" / "fig2a_additive.yaml"),
+            "--episodes",
+            "2",
+            "--out",
+            str(tmp_path / "bag"),
+            "--controller",
+            "mine:factory",
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     from braitenberg_ros.bags import open_bag
 
     assert open_bag(tmp_path / "bag").custom_data["controller"] == "mine:factory"
 
 
-@pytest.mark.parametrize(("spec", "match"), [
-    ("nocolon", "must be MODULE:FACTORY"),
-    ("no_such_module_xyz:f", "cannot import"),
-    ("braitenberg_ros.testing:nothing_here", "has no 'nothing_here'"),
-    ("braitenberg_ros.testing:__doc__", "is not callable"),
-])
+@pytest.mark.parametrize(
+    ("spec", "match"),
+    [
+        ("nocolon", "must be MODULE:FACTORY"),
+        ("no_such_module_xyz:f", "cannot import"),
+        ("braitenberg_ros.testing:nothing_here", "has no 'nothing_here'"),
+        ("braitenberg_ros.testing:__doc__", "is not callable"),
+    ],
+)
 def test_a_bad_controller_spec_is_named(spec, match):
     with pytest.raises(ValueError, match=match):
         load_factory(spec)
@@ -130,8 +149,21 @@ def test_the_readmes_controller_test_passes_as_a_user_would_copy_it(tmp_path, ro
     section = readme.split("## Test your own controller", 1)[1]
     code = section.split("```python\n", 1)[1].split("```", 1)[0]
     (tmp_path / "test_mine.py").write_text(code, encoding="utf-8")
-    proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
-                           str(tmp_path / "test_mine.py")], cwd=REPO, env=ros_env,
-                          capture_output=True, text=True, timeout=180)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pytest",
+            "-q",
+            "-p",
+            "no:cacheprovider",
+            str(tmp_path / "test_mine.py"),
+        ],
+        cwd=REPO,
+        env=ros_env,
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-2000:]
     assert "1 passed" in proc.stdout

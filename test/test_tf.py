@@ -25,8 +25,10 @@ from braitenberg_ros.model.vehicle import Vehicle
 
 
 # ---------------------------------------------------------------- the model layer (no ROS)
-@pytest.mark.parametrize(("ns", "prefix"), [("", ""), ("/", ""), ("/robot1", "robot1/"),
-                                            ("/a/b/", "a/b/"), ("robot2", "robot2/")])
+@pytest.mark.parametrize(
+    ("ns", "prefix"),
+    [("", ""), ("/", ""), ("/robot1", "robot1/"), ("/a/b/", "a/b/"), ("robot2", "robot2/")],
+)
 def test_frame_prefix_follows_the_namespace(ns, prefix):
     assert frame_prefix(ns) == prefix
 
@@ -37,8 +39,11 @@ def _joints(urdf: str) -> dict[str, dict[str, object]]:
     for j in root.iter("joint"):
         xyz = tuple(float(v) for v in j.find("origin").get("xyz").split())
         out[j.find("child").get("link")] = {
-            "type": j.get("type"), "parent": j.find("parent").get("link"), "xyz": xyz,
-            "axis": j.find("axis").get("xyz") if j.find("axis") is not None else None}
+            "type": j.get("type"),
+            "parent": j.find("parent").get("link"),
+            "xyz": xyz,
+            "axis": j.find("axis").get("xyz") if j.find("axis") is not None else None,
+        }
     return out
 
 
@@ -67,8 +72,10 @@ def test_urdf_is_valid_and_its_sensors_are_the_models(d, delta, prefix):
         xr, yr, xl, yl = vehicle.sensor_positions(x, y, th)
         for (sx, sy), side in (((xr, yr), "right"), ((xl, yl), "left")):
             bx, by, _ = joints[f"{prefix}{side}_sensor"]["xyz"]
-            got = (x + math.cos(th) * bx - math.sin(th) * by,
-                   y + math.sin(th) * bx + math.cos(th) * by)
+            got = (
+                x + math.cos(th) * bx - math.sin(th) * by,
+                y + math.sin(th) * bx + math.cos(th) * by,
+            )
             np.testing.assert_allclose(got, (sx, sy), rtol=0, atol=1e-12)
     assert mount_points(vehicle)["left_sensor"] == joints[f"{prefix}left_sensor"]["xyz"]
 
@@ -101,8 +108,9 @@ class _Probe:
         tf2 = _tf_or_skip()
         self.node = Node("tf_probe", context=ctx, namespace=ns or None)
         self.node.received_all = self.received_all  # run() spins until it says so
-        self.got: dict[str, list] = {k: [] for k in ("odom", "tf", "static", "urdf", "right",
-                                                    "cmd")}
+        self.got: dict[str, list] = {
+            k: [] for k in ("odom", "tf", "static", "urdf", "right", "cmd")
+        }
         sub = self.node.create_subscription
         sub(Odometry, "odom", self.got["odom"].append, ODOM_QOS)
         sub(Illuminance, "sensors/right", self.got["right"].append, SENSOR_QOS)
@@ -115,8 +123,12 @@ class _Probe:
     def received_all(self, published: dict[str, int]) -> bool:
         """Say whether odom and /tf are all taken, and the latched ones (run()'s hook)."""
         odom = published[f"{self.ns}/odom"]
-        return (len(self.got["odom"]) >= odom and len(self.got["tf"]) >= published["/tf"]
-                and bool(self.got["static"]) and bool(self.got["urdf"]))
+        return (
+            len(self.got["odom"]) >= odom
+            and len(self.got["tf"]) >= published["/tf"]
+            and bool(self.got["static"])
+            and bool(self.got["urdf"])
+        )
 
 
 def _stamp(h) -> int:
@@ -134,8 +146,7 @@ def test_tf_and_robot_description_of_a_lockstep_run(ros_context, config_dir, ns)
     scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 0.5})
     probe = _Probe(ros_context, ns)
     try:
-        res = run(scn, 2, context=ros_context, extra_nodes=[probe.node], namespace=ns,
-                  timeout=60.0)
+        res = run(scn, 2, context=ros_context, extra_nodes=[probe.node], namespace=ns, timeout=60.0)
         drained = probe.received_all(res.published)
     finally:
         probe.node.destroy_node()
@@ -151,13 +162,15 @@ def test_tf_and_robot_description_of_a_lockstep_run(ros_context, config_dir, ns)
         assert (o.header.frame_id, o.child_frame_id) == (p + "odom", p + "base_link")
         assert _stamp(t.header) == _stamp(o.header)
         pose = o.pose.pose
-        assert (t.transform.translation.x, t.transform.translation.y,
-                t.transform.translation.z) == (pose.position.x, pose.position.y, 0.0)
+        assert (
+            t.transform.translation.x,
+            t.transform.translation.y,
+            t.transform.translation.z,
+        ) == (pose.position.x, pose.position.y, 0.0)
         q = t.transform.rotation
         assert (q.x, q.y, q.z, q.w) == (0.0, 0.0, pose.orientation.z, pose.orientation.w)
     assert all(r.header.frame_id == p + "right_sensor" for r in probe.got["right"])
-    assert probe.got["cmd"] and all(c.header.frame_id == p + "base_link"
-                                    for c in probe.got["cmd"])
+    assert probe.got["cmd"] and all(c.header.frame_id == p + "base_link" for c in probe.got["cmd"])
     # /tf_static: base_link -> the sensor and wheel frames at the URDF's joint origins
     (static,) = probe.got["static"]
     urdf = probe.got["urdf"][-1].data
@@ -187,13 +200,17 @@ def _simulator(ctx, config_dir, **params):
     from braitenberg_ros.nodes.simulator import SimulatorNode
 
     scn = load_scenario(config_dir / "fig2a_additive.yaml")
-    return SimulatorNode(context=ctx, parameter_overrides=[
-        *scenario_overrides(scn), *(Parameter(k, value=v) for k, v in params.items())])
+    return SimulatorNode(
+        context=ctx,
+        parameter_overrides=[
+            *scenario_overrides(scn),
+            *(Parameter(k, value=v) for k, v in params.items()),
+        ],
+    )
 
 
 @pytest.mark.ros
-def test_without_tf2_msgs_one_clear_start_up_note(ros_context, config_dir, monkeypatch,
-                                                  capfd):
+def test_without_tf2_msgs_one_clear_start_up_note(ros_context, config_dir, monkeypatch, capfd):
     """No tf2_msgs: one warning naming it, robot_description only, the rest unchanged."""
     pytest.importorskip("rclpy")
     for name in [m for m in sys.modules if m == "tf2_msgs" or m.startswith("tf2_msgs.")]:
@@ -247,8 +264,7 @@ def test_recorded_tf_reads_back_with_rosbags_and_mcap(ros_context, config_dir, t
     _tf_or_skip()
     scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 0.5})
     out = tmp_path / "tf_bag"
-    rec = RecorderNode(output=out, context=ros_context,
-                       parameter_overrides=scenario_overrides(scn))
+    rec = RecorderNode(output=out, context=ros_context, parameter_overrides=scenario_overrides(scn))
     try:
         res = run(scn, 1, context=ros_context, extra_nodes=[rec], timeout=60.0)
         counts = rec.close()
@@ -258,19 +274,33 @@ def test_recorded_tf_reads_back_with_rosbags_and_mcap(ros_context, config_dir, t
     assert res.drained and counts["/tf"] == n and counts["/tf_static"] == 1
     assert counts["/robot_description"] == 1
     with AnyReader([out]) as reader:
-        tf = [reader.deserialize(raw, c.msgtype) for c, _t, raw in reader.messages()
-              if c.topic in ("/tf", "/tf_static", "/robot_description")]
-    assert sum(getattr(m, "transforms", [None])[0] is not None and
-               m.transforms[0].child_frame_id == "base_link" for m in tf) == n
+        tf = [
+            reader.deserialize(raw, c.msgtype)
+            for c, _t, raw in reader.messages()
+            if c.topic in ("/tf", "/tf_static", "/robot_description")
+        ]
+    assert (
+        sum(
+            getattr(m, "transforms", [None])[0] is not None
+            and m.transforms[0].child_frame_id == "base_link"
+            for m in tf
+        )
+        == n
+    )
     assert any(hasattr(m, "data") and m.data.startswith("<?xml") for m in tf)
     got: dict[str, int] = {}
     with open(out / "tf_bag_0.mcap", "rb") as f:
         for _s, channel, _m, decoded in make_reader(
-                f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            f, decoder_factories=[DecoderFactory()]
+        ).iter_decoded_messages():
             got[channel.topic] = got.get(channel.topic, 0) + 1
             if channel.topic == "/tf_static":
                 assert {t.child_frame_id for t in decoded.transforms} == {
-                    "right_sensor", "left_sensor", "right_wheel", "left_wheel"}
+                    "right_sensor",
+                    "left_sensor",
+                    "right_wheel",
+                    "left_wheel",
+                }
     assert got["/tf"] == n and got["/tf_static"] == 1
     # the analysis ignores the topics it does not use
     assert list(read_bag_episodes(out).indices) == [0]

@@ -46,18 +46,30 @@ def test_one_step_from_a_point_mass_is_exact(model, closure):
     scn = FIG3.replace(duration=0.01)
     # X' is affine in the noise for these models: X' = X(0) + sqrt(h) G xi
     x0 = _one_step(scn, model, np.zeros(1), np.zeros(1))[0]
-    G = np.stack([_one_step(scn, model, np.ones(1), np.zeros(1))[0] - x0,
-                  _one_step(scn, model, np.zeros(1), np.ones(1))[0] - x0], axis=1)
+    G = np.stack(
+        [
+            _one_step(scn, model, np.ones(1), np.zeros(1))[0] - x0,
+            _one_step(scn, model, np.zeros(1), np.ones(1))[0] - x0,
+        ],
+        axis=1,
+    )
     sol = closure_moments(scn, model, closure)
     np.testing.assert_allclose(sol.mean[1], x0, rtol=0, atol=1e-14)
     # the reference differences X(e) - X(0) carry round-off eps |X| ~ 7e-16 m
-    np.testing.assert_allclose(sol.cov[1], G @ G.T, rtol=1e-12, atol=1e-12 * np.abs(G).max()**2)
+    np.testing.assert_allclose(sol.cov[1], G @ G.T, rtol=1e-12, atol=1e-12 * np.abs(G).max() ** 2)
 
 
 def test_one_step_of_the_sensor_model_with_exponential_f_is_exact():
     # the lognormal Fbar and g^2 against a 2-d Gauss-Hermite integral of sensor_step itself
-    scn = FIG3.replace(**{"connection.type": "exponential", "connection.a0": 1.0,
-                          "connection.scale": 0.5, "noise.sigma0": 0.03, "duration": 0.01})
+    scn = FIG3.replace(
+        **{
+            "connection.type": "exponential",
+            "connection.a0": 1.0,
+            "connection.scale": 0.5,
+            "noise.sigma0": 0.03,
+            "duration": 0.01,
+        }
+    )
     z, w = hermegauss(60)
     w = w / w.sum()
     xr, xl = np.meshgrid(z, z, indexing="ij")
@@ -73,30 +85,29 @@ def test_one_step_of_the_sensor_model_with_exponential_f_is_exact():
     # the bias of E F is real: the mean speed is F(S) exp(sigma^2 / (2 c^2 h)) > F(S)
     noiseless = _one_step(scn, "sensor", np.zeros(1), np.zeros(1))[0]
     assert np.linalg.norm(mean[:2] - scn.initial_pose[:2]) > 1.1 * np.linalg.norm(
-        noiseless[:2] - scn.initial_pose[:2])
+        noiseless[:2] - scn.initial_pose[:2]
+    )
 
 
 @pytest.mark.parametrize("closure", CLOSURES)
 def test_constant_stimulus_heading_variance_is_exact(closure):
-    scn = FIG3.replace(**{"stimulus.type": "constant", "stimulus.value": 0.4,
-                          "duration": 3.0})
+    scn = FIG3.replace(**{"stimulus.type": "constant", "stimulus.value": 0.4, "duration": 3.0})
     exact = ConstantTheory.from_scenario(scn)
     sol = closure_moments(scn, "sde", closure)
-    np.testing.assert_allclose(sol.cov[:, 2, 2], exact.heading_variance(sol.t), rtol=1e-12,
-                               atol=1e-15)
+    np.testing.assert_allclose(
+        sol.cov[:, 2, 2], exact.heading_variance(sol.t), rtol=1e-12, atol=1e-15
+    )
     np.testing.assert_allclose(sol.mean[:, 2], scn.initial_pose[2], rtol=0, atol=1e-13)
 
 
 def test_sensor_theory_equals_sde_theory_for_linear_f_additive_noise_linear_stimulus():
     rng = np.random.default_rng(3)
-    X = np.column_stack([rng.uniform(-3, 3, 50), rng.uniform(-3, 3, 50),
-                         rng.uniform(-7, 7, 50)])
+    X = np.column_stack([rng.uniform(-3, 3, 50), rng.uniform(-3, 3, 50), rng.uniform(-7, 7, 50)])
     f_sde, G_sde = coefficients(FIG4A.model, "sde", FIG4A.step).evaluate(X)
     f_sen, G_sen = coefficients(FIG4A.model, "sensor", FIG4A.step).evaluate(X)
     np.testing.assert_allclose(f_sen, f_sde, rtol=0, atol=1e-14)
     gg = np.einsum("pik,pjk->pij", G_sde, G_sde)
-    np.testing.assert_allclose(np.einsum("pik,pjk->pij", G_sen, G_sen), gg, rtol=0,
-                               atol=1e-15)
+    np.testing.assert_allclose(np.einsum("pik,pjk->pij", G_sen, G_sen), gg, rtol=0, atol=1e-15)
     scn = FIG4A.replace(duration=3.0)
     for closure in CLOSURES:
         a = closure_moments(scn, "sde", closure)
@@ -114,8 +125,12 @@ def test_taylor_on_the_map_tends_to_the_continuous_equations_at_order_one():
     errs = []
     for h in (0.01, 0.005, 0.0025):
         sol = closure_moments(scn, "sde", "taylor", step=h)
-        errs.append(max(np.max(np.abs(sol.mean[-1] - cont.mean[-1])),
-                        np.max(np.abs(sol.cov[-1] - cont.cov[-1]))))
+        errs.append(
+            max(
+                np.max(np.abs(sol.mean[-1] - cont.mean[-1])),
+                np.max(np.abs(sol.cov[-1] - cont.cov[-1])),
+            )
+        )
     ratios = [errs[0] / errs[1], errs[1] / errs[2]]
     assert errs[0] < 1e-2
     assert all(1.8 < r < 2.2 for r in ratios), (errs, ratios)
@@ -130,10 +145,15 @@ def test_a_split_keeps_the_mixture_mean_and_covariance():
     parts = [split_component(0.7, mu, cov, np.array([0.25, 0.25, 1.0]))]
     parts += [split_along(0.7, mu, cov, j) for j in range(3)]
     for w, m, c in parts:
-        mix = Mixture(np.concatenate([[0.3], w]), np.concatenate([[mu + 1.0], m]),
-                      np.concatenate([[cov], c]), np.ones(3))
-        ref = Mixture(np.array([0.3, 0.7]), np.stack([mu + 1.0, mu]), np.stack([cov, cov]),
-                      np.ones(3))
+        mix = Mixture(
+            np.concatenate([[0.3], w]),
+            np.concatenate([[mu + 1.0], m]),
+            np.concatenate([[cov], c]),
+            np.ones(3),
+        )
+        ref = Mixture(
+            np.array([0.3, 0.7]), np.stack([mu + 1.0, mu]), np.stack([cov, cov]), np.ones(3)
+        )
         got, want = mix.moments(), ref.moments()
         np.testing.assert_allclose(got[0], want[0], rtol=0, atol=1e-14)
         np.testing.assert_allclose(got[1], want[1], rtol=0, atol=1e-13)
@@ -147,8 +167,7 @@ def test_a_merge_keeps_the_mixture_mean_and_covariance():
     mu = rng.standard_normal((4, 3)) * 3
     w = np.array([0.1, 0.2, 0.3, 0.4])
     ref = Mixture(w, mu, cov, np.ones(3)).moments()
-    wm, mm, cm = merge_pairs(w[[0, 2]], mu[[0, 2]], cov[[0, 2]], w[[1, 3]], mu[[1, 3]],
-                             cov[[1, 3]])
+    wm, mm, cm = merge_pairs(w[[0, 2]], mu[[0, 2]], cov[[0, 2]], w[[1, 3]], mu[[1, 3]], cov[[1, 3]])
     got = Mixture(wm, mm, cm, np.ones(3)).moments()
     np.testing.assert_allclose(got[0], ref[0], rtol=0, atol=1e-14)
     np.testing.assert_allclose(got[1], ref[1], rtol=0, atol=1e-13)
@@ -168,8 +187,14 @@ def test_the_saturated_mixture_keeps_its_bound_and_its_weights():
 
 
 def test_exponential_sensor_noise_beyond_floating_point_is_refused():
-    scn = FIG3.replace(**{"connection.type": "exponential", "connection.a0": 1.0,
-                          "connection.scale": 0.01, "noise.sigma0": 0.5})
+    scn = FIG3.replace(
+        **{
+            "connection.type": "exponential",
+            "connection.a0": 1.0,
+            "connection.scale": 0.01,
+            "noise.sigma0": 0.5,
+        }
+    )
     with pytest.raises(ClosureError, match="overflows"):
         closure_moments(scn, "sensor", "mixture")
     closure_moments(scn.replace(duration=0.1), "sde", "mixture")  # the SDE model is fine
@@ -177,8 +202,7 @@ def test_exponential_sensor_noise_beyond_floating_point_is_refused():
 
 def _band(scn, ens, sol):
     st = ens.stats
-    return in_band(ens.t, scn.step, st.n, st.mean, st.cov, st.mean_se, st.cov_se,
-                   sol.mean, sol.cov)
+    return in_band(ens.t, scn.step, st.n, st.mean, st.cov, st.mean_se, st.cov_se, sol.mean, sol.cov)
 
 
 @pytest.mark.slow

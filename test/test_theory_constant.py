@@ -25,8 +25,12 @@ CONFIG = Path(__file__).resolve().parents[1] / "config"
 
 def _constant(**kw):
     base = load_scenario(CONFIG / "fig2a_additive.yaml")
-    flat = {"stimulus.type": "constant", "stimulus.value": 0.5, "noise.sigma0": 0.2,
-            "duration": 5.0}
+    flat = {
+        "stimulus.type": "constant",
+        "stimulus.value": 0.5,
+        "noise.sigma0": 0.2,
+        "duration": 5.0,
+    }
     flat.update(kw)
     return base.replace(**flat)
 
@@ -45,9 +49,15 @@ def test_coefficients():
     np.testing.assert_allclose(ct.heading_variance([0.0, 2.0]), [0.0, 2 * 0.16 * 2.0])
     assert scalar_results(sc) == {"heading_diffusion_coefficient": pytest.approx(0.16)}
     # nonlinear connection and state-dependent noise: D1 = F'(s0) sigma(s0)
-    sc2 = _constant(**{"connection.type": "exponential", "connection.a0": 1.0,
-                       "connection.scale": 2.0, "noise.type": "vanishing",
-                       "noise.s_zero": 1.0})
+    sc2 = _constant(
+        **{
+            "connection.type": "exponential",
+            "connection.a0": 1.0,
+            "connection.scale": 2.0,
+            "noise.type": "vanishing",
+            "noise.s_zero": 1.0,
+        }
+    )
     ct2 = ConstantTheory.from_scenario(sc2)
     fp = -np.exp(-0.25) / 2.0
     assert ct2.diffusion == pytest.approx((fp * 0.2 * 0.5 / 0.5) ** 2)
@@ -61,10 +71,12 @@ def test_series_branches_match_closed_forms():
     np.testing.assert_allclose(_e2(xs), (xs - 1 + np.exp(-xs)) / xs**2, rtol=1e-10)
     np.testing.assert_allclose(_e3(xs), (1 - np.exp(-xs) * (1 + xs)) / xs**2, rtol=1e-10)
     np.testing.assert_allclose(
-        _e4(xs), ((1 - np.exp(-xs)) - (1 - np.exp(-4 * xs)) / 4) / xs**2, rtol=1e-10)
+        _e4(xs), ((1 - np.exp(-xs)) - (1 - np.exp(-4 * xs)) / 4) / xs**2, rtol=1e-10
+    )
     # limits at x -> 0: 1, 1/2, 1/2, 3/2
-    np.testing.assert_allclose([f(np.array([1e-12]))[0] for f in (_e1, _e2, _e3, _e4)],
-                               [1.0, 0.5, 0.5, 1.5], rtol=1e-10)
+    np.testing.assert_allclose(
+        [f(np.array([1e-12]))[0] for f in (_e1, _e2, _e3, _e4)], [1.0, 0.5, 0.5, 1.5], rtol=1e-10
+    )
 
 
 def test_noiseless_limit_is_the_straight_line():
@@ -72,9 +84,11 @@ def test_noiseless_limit_is_the_straight_line():
     ct = ConstantTheory.from_scenario(sc)
     t = np.linspace(0, 5, 6)
     x0, y0, th0 = sc.initial_pose
-    np.testing.assert_allclose(ct.mean_position(t),
-                               np.column_stack([x0 + 0.5 * t * np.cos(th0),
-                                                y0 + 0.5 * t * np.sin(th0)]), atol=1e-14)
+    np.testing.assert_allclose(
+        ct.mean_position(t),
+        np.column_stack([x0 + 0.5 * t * np.cos(th0), y0 + 0.5 * t * np.sin(th0)]),
+        atol=1e-14,
+    )
     np.testing.assert_allclose(ct.covariance(t), 0.0, atol=1e-14)
 
 
@@ -84,9 +98,16 @@ def test_against_monte_carlo(kind):
     if kind == "linear_additive":
         sc = _constant()
     else:
-        sc = _constant(**{"connection.type": "exponential", "connection.a0": 1.0,
-                          "connection.scale": 0.5, "noise.type": "vanishing",
-                          "noise.sigma0": 0.6, "noise.s_zero": 1.0})
+        sc = _constant(
+            **{
+                "connection.type": "exponential",
+                "connection.a0": 1.0,
+                "connection.scale": 0.5,
+                "noise.type": "vanishing",
+                "noise.sigma0": 0.6,
+                "noise.s_zero": 1.0,
+            }
+        )
     ct = ConstantTheory.from_scenario(sc)
     t_rec = [0.5, 2.0, 5.0]
     n = 20000
@@ -113,8 +134,14 @@ def test_against_monte_carlo(kind):
                 prod = d[p] * d[q]
                 est, se_c = prod.mean(), prod.std() / np.sqrt(n)
                 bias_c = abs(est - (dY[p] * dY[q]).mean())
-                assert abs(est - cov[j, p, q]) < 4 * se_c + 2 * bias_c, (t, p, q, est,
-                                                                         cov[j, p, q], se_c)
+                assert abs(est - cov[j, p, q]) < 4 * se_c + 2 * bias_c, (
+                    t,
+                    p,
+                    q,
+                    est,
+                    cov[j, p, q],
+                    se_c,
+                )
 
 
 def test_moment_closure_is_exact_for_theta_only():

@@ -40,8 +40,15 @@ CONFIG = Path(__file__).resolve().parents[1] / "config"
 FIG3 = load_scenario(CONFIG / "fig3_moments.yaml").replace(duration=2.0)
 FIG4A = load_scenario(CONFIG / "fig4a_gradient_up.yaml").replace(duration=1.0)
 #: Fig. 3 with an exponential F and a mild lognormal speed noise, sigma^2 / (c^2 h) = 0.36
-EXP = FIG3.replace(**{"connection.type": "exponential", "connection.a0": 1.0,
-                      "connection.scale": 0.5, "noise.sigma0": 0.03, "duration": 1.0})
+EXP = FIG3.replace(
+    **{
+        "connection.type": "exponential",
+        "connection.a0": 1.0,
+        "connection.scale": 0.5,
+        "noise.sigma0": 0.03,
+        "duration": 1.0,
+    }
+)
 PATHS = 20000
 _PAIRS = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
 
@@ -52,10 +59,12 @@ def _entries(mean, cov):
 
 @pytest.fixture(scope="module")
 def ensembles():
-    return {("fig3", "sde"): simulate_ensemble(FIG3, PATHS, "sde", seed=5),
-            ("fig3", "sensor"): simulate_ensemble(FIG3, PATHS, "sensor", seed=5),
-            ("fig4a", "sde"): simulate_ensemble(FIG4A, PATHS, "sde", seed=5),
-            ("exp", "sensor"): simulate_ensemble(EXP, PATHS, "sensor", seed=5)}
+    return {
+        ("fig3", "sde"): simulate_ensemble(FIG3, PATHS, "sde", seed=5),
+        ("fig3", "sensor"): simulate_ensemble(FIG3, PATHS, "sensor", seed=5),
+        ("fig4a", "sde"): simulate_ensemble(FIG4A, PATHS, "sde", seed=5),
+        ("exp", "sensor"): simulate_ensemble(EXP, PATHS, "sensor", seed=5),
+    }
 
 
 def _worst(ens, scn, model, closure, t_max, entries=ENTRIES, **kw):

@@ -42,21 +42,28 @@ BIAS = 0.012
 
 def test_a_noiseless_straight_drive_reaches_the_disc_at_the_closed_form_time():
     # a source of negligible amplitude: F = a0 everywhere, no turning, no noise
-    scn = FIG3.replace(**{"stimulus.amplitude": 1e-12, "noise.sigma0": 0.0,
-                          "initial_pose": [-3.0, -4.0, float(np.arctan2(4.0, 3.0))],
-                          "duration": 4.0})
+    scn = FIG3.replace(
+        **{
+            "stimulus.amplitude": 1e-12,
+            "noise.sigma0": 0.0,
+            "initial_pose": [-3.0, -4.0, float(np.arctan2(4.0, 3.0))],
+            "duration": 4.0,
+        }
+    )
     R, speed, d0 = 1.995, 1.0, 5.0  # |p0 - c| = 5 m at a0 = 1 m/s
     k = int(np.ceil((d0 - R) / speed / scn.step - 1e-9))  # first step within R
     assert abs(k * scn.step * speed - (d0 - R)) > 1e-3  # not on the edge to round-off
     for model in ("sde", "sensor"):
         fp = first_passage(scn, model, R)
-        np.testing.assert_allclose(fp.reached, (np.arange(len(fp.t)) >= k).astype(float),
-                                   rtol=0, atol=1e-12)
+        np.testing.assert_allclose(
+            fp.reached, (np.arange(len(fp.t)) >= k).astype(float), rtol=0, atol=1e-12
+        )
         assert fp.median() == pytest.approx(k * scn.step)
 
 
-@pytest.mark.parametrize(("m", "s", "R"), [((1.5, 0.0), 0.5, 1.0), ((0.3, -0.4), 2.0, 1.0),
-                                          ((4.0, 3.0), 1.0, 2.0)])
+@pytest.mark.parametrize(
+    ("m", "s", "R"), [((1.5, 0.0), 0.5, 1.0), ((0.3, -0.4), 2.0, 1.0), ((4.0, 3.0), 1.0, 2.0)]
+)
 def test_the_in_disc_mass_of_a_pure_diffusion_is_the_noncentral_chi_square(m, s, R):
     mu = np.array([[m[0], m[1], 0.3]])
     cov = np.diag([s * s, s * s, 0.2])[None]
@@ -112,16 +119,32 @@ def test_no_source_and_a_bad_radius_are_refused():
             first_passage(FIG3, "sde", r)
 
 
-@pytest.mark.parametrize(("scenario", "radius", "words"), [
-    (FIG4A, "1.0", ["--radius", "no source", "linear"]),
-    (ROOT / "config" / "fig3_moments.yaml", "0", ["--radius", "0", "> 0"]),
-    (ROOT / "config" / "fig3_moments.yaml", "-2", ["--radius", "-2", "> 0"]),
-])
-def test_theory_cli_refuses_a_bad_radius_with_exit_status_2(tmp_path, caplog, scenario,
-                                                            radius, words):
+@pytest.mark.parametrize(
+    ("scenario", "radius", "words"),
+    [
+        (FIG4A, "1.0", ["--radius", "no source", "linear"]),
+        (ROOT / "config" / "fig3_moments.yaml", "0", ["--radius", "0", "> 0"]),
+        (ROOT / "config" / "fig3_moments.yaml", "-2", ["--radius", "-2", "> 0"]),
+    ],
+)
+def test_theory_cli_refuses_a_bad_radius_with_exit_status_2(
+    tmp_path, caplog, scenario, radius, words
+):
     out = tmp_path / "th"
-    rc = main(["theory", str(scenario), "--model", "sde", "--closure", "unscented",
-               "--radius", radius, "--out", str(out)])
+    rc = main(
+        [
+            "theory",
+            str(scenario),
+            "--model",
+            "sde",
+            "--closure",
+            "unscented",
+            "--radius",
+            radius,
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 2
     assert all(w in caplog.text for w in words), caplog.text
     assert not out.exists() or not any(out.iterdir())
@@ -130,11 +153,32 @@ def test_theory_cli_refuses_a_bad_radius_with_exit_status_2(tmp_path, caplog, sc
 @pytest.mark.slow
 def test_simulate_reports_the_monte_carlo_first_passage_beside_the_theory(tmp_path):
     scn_file = tmp_path / "fig3_6s.yaml"
-    scn_file.write_text((ROOT / "config" / "fig3_moments.yaml").read_text()
-                        .replace("duration: 10.0", "duration: 6.0"))
+    scn_file.write_text(
+        (ROOT / "config" / "fig3_moments.yaml")
+        .read_text()
+        .replace("duration: 10.0", "duration: 6.0")
+    )
     out = tmp_path / "o"
-    assert main(["simulate", str(scn_file), "--paths", "512", "--model", "sde", "--seed", "9",
-                 "--out", str(out), "--workers", "1", "--no-plots"]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                str(scn_file),
+                "--paths",
+                "512",
+                "--model",
+                "sde",
+                "--seed",
+                "9",
+                "--out",
+                str(out),
+                "--workers",
+                "1",
+                "--no-plots",
+            ]
+        )
+        == 0
+    )
     s = json.loads((out / "summary.json").read_text())
     fp = s["first_passage"]
     assert "first_passage.csv" in s["files"] and fp["radius"] == 2.0
@@ -158,5 +202,6 @@ def test_the_monte_carlo_curve_from_kept_paths_is_the_kernels_scan():
     ens = simulate_ensemble(scn, 512, "sde", seed=9, keep_paths=512)
     ens = dataclasses.replace(ens, source="recorded.mcap", model="ros")
     res = simulate_block(scn, "sde", 9, 0, 512, time_grid(scn), Outcomes((0.0, 0.0), 2.0))
-    np.testing.assert_array_equal(monte_carlo_first_passage(ens, (0.0, 0.0), 2.0),
-                                  np.cumsum(res.passage) / 512)
+    np.testing.assert_array_equal(
+        monte_carlo_first_passage(ens, (0.0, 0.0), 2.0), np.cumsum(res.passage) / 512
+    )

@@ -35,8 +35,7 @@ def theory(fig4a) -> GradientTheory:
 def _theory(kappa: float, k: float = 0.5) -> GradientTheory:
     """Build a theory with the given kappa and k (d = delta = 0.5, a1 = 1, g = k)."""
     sigma0 = np.sqrt(0.25 * k / kappa)
-    return GradientTheory(g=k, psi=0.0, a1=1.0, sigma0=sigma0, wheelbase=0.5,
-                          sensor_separation=0.5)
+    return GradientTheory(g=k, psi=0.0, a1=1.0, sigma0=sigma0, wheelbase=0.5, sensor_separation=0.5)
 
 
 def _coupled_phi(th: GradientTheory, phi0: float, n: int, h: float, t_rec, seed: int):
@@ -83,8 +82,7 @@ def test_coefficients_from_first_principles(fig4a, theory):
     from braitenberg_ros.model import sde_drift
 
     th = np.linspace(-3, 3, 13)
-    f = sde_drift(fig4a.model,
-                  np.stack([np.zeros_like(th), np.zeros_like(th), th]))
+    f = sde_drift(fig4a.model, np.stack([np.zeros_like(th), np.zeros_like(th), th]))
     np.testing.assert_allclose(f[2], -theory.k * np.sin(th - theory.psi), atol=1e-14)
 
 
@@ -101,17 +99,23 @@ def test_from_scenario_rejects_other_kinds():
             GradientTheory.from_scenario(load_scenario(CONFIG / name))
     sc = load_scenario(CONFIG / "fig4a_gradient_up.yaml")
     with pytest.raises(ValueError, match="additive"):
-        GradientTheory.from_scenario(sc.replace(**{"noise.type": "vanishing",
-                                                   "noise.sigma0": 0.1, "noise.s_zero": 1.0}))
+        GradientTheory.from_scenario(
+            sc.replace(**{"noise.type": "vanishing", "noise.sigma0": 0.1, "noise.s_zero": 1.0})
+        )
     with pytest.raises(ValueError, match="sigma0"):
         GradientTheory.from_scenario(sc.replace(**{"noise.sigma0": 0.0}))
 
 
 def test_scalar_results(fig4a, theory):
     r = scalar_results(fig4a)
-    assert set(r) == {"eq17_heading_variance", "von_mises_kappa", "von_mises_wrapped_variance",
-                      "von_mises_circular_variance", "heading_variance_time_constant",
-                      "effective_heading_diffusion"}
+    assert set(r) == {
+        "eq17_heading_variance",
+        "von_mises_kappa",
+        "von_mises_wrapped_variance",
+        "von_mises_circular_variance",
+        "heading_variance_time_constant",
+        "effective_heading_diffusion",
+    }
     assert r["eq17_heading_variance"] == pytest.approx(0.08)
     assert r["von_mises_kappa"] == pytest.approx(12.5)
     assert r["heading_variance_time_constant"] == pytest.approx(1.0)
@@ -127,7 +131,8 @@ def test_von_mises_solves_stationary_fokker_planck(kappa):
     th = _theory(kappa)
     # normalised on a period
     assert integrate.quad(th.von_mises_pdf, -np.pi, np.pi, points=[0.0])[0] == pytest.approx(
-        1.0, rel=1e-10)
+        1.0, rel=1e-10
+    )
     # zero probability flux: J = -k sin(phi) p - D p' = 0 everywhere (stationary FP with J = 0)
     phi = np.linspace(-np.pi, np.pi, 41)
     eps = 1e-5
@@ -142,20 +147,24 @@ def test_von_mises_moments_against_quadrature(kappa):
     th = _theory(kappa)
     pdf = th.von_mises_pdf
     pts = [0.0]
-    e_phi2 = integrate.quad(lambda p: p * p * pdf(p), -np.pi, np.pi, points=pts,
-                            epsabs=0, epsrel=1e-12, limit=200)[0]
-    e_cos = integrate.quad(lambda p: np.cos(p) * pdf(p), -np.pi, np.pi, points=pts,
-                           epsabs=0, epsrel=1e-12, limit=200)[0]
+    e_phi2 = integrate.quad(
+        lambda p: p * p * pdf(p), -np.pi, np.pi, points=pts, epsabs=0, epsrel=1e-12, limit=200
+    )[0]
+    e_cos = integrate.quad(
+        lambda p: np.cos(p) * pdf(p), -np.pi, np.pi, points=pts, epsabs=0, epsrel=1e-12, limit=200
+    )[0]
     assert th.von_mises_wrapped_variance == pytest.approx(e_phi2, rel=1e-8)
-    assert th.von_mises_wrapped_variance == pytest.approx(th.von_mises_wrapped_variance_quad(),
-                                                          rel=1e-8)
+    assert th.von_mises_wrapped_variance == pytest.approx(
+        th.von_mises_wrapped_variance_quad(), rel=1e-8
+    )
     assert th.von_mises_circular_variance == pytest.approx(1.0 - e_cos, rel=1e-8, abs=1e-14)
 
 
 def test_eq17_is_the_small_noise_limit_not_a_bound():
     kappas = [12.5, 100.0, 1e3, 1e4, 1e5]
-    ratios = [_theory(kap).von_mises_wrapped_variance / _theory(kap).eq17_variance
-              for kap in kappas]
+    ratios = [
+        _theory(kap).von_mises_wrapped_variance / _theory(kap).eq17_variance for kap in kappas
+    ]
     err = np.abs(np.array(ratios) - 1.0)
     assert np.all(np.diff(err) < 0)  # converges monotonically ...
     assert err[-1] < 1e-4  # ... to 1 as sigma0 -> 0 (kappa -> inf)
@@ -236,8 +245,7 @@ def test_small_noise_transient_is_the_sign_corrected_linearisation():
     # ... which is instead what the *down*-gradient heading does (unstable) at first:
     psi2 = th.circular_moments(t[:2], phi0=np.pi)  # variance of wrap(phi - pi)
     n = np.arange(1, psi2.shape[1])
-    var_about_pi = np.pi**2 / 3 + (psi2[:, 1:].real * (4.0 / n**2)
-                                   ).sum(axis=1)
+    var_about_pi = np.pi**2 / 3 + (psi2[:, 1:].real * (4.0 / n**2)).sum(axis=1)
     np.testing.assert_allclose(var_about_pi, printed[:2], rtol=0.05)
 
 

@@ -53,8 +53,9 @@ CASES = {
 
 def _states(n=6, seed=0):
     rng = np.random.default_rng(seed)
-    return np.column_stack([rng.uniform(-3, 3, n), rng.uniform(-3, 3, n),
-                            rng.uniform(-np.pi, np.pi, n)])
+    return np.column_stack(
+        [rng.uniform(-3, 3, n), rng.uniform(-3, 3, n), rng.uniform(-np.pi, np.pi, n)]
+    )
 
 
 def _m(stim, conn):
@@ -87,9 +88,12 @@ def _richardson_hessian(stim, conn, z, h=1e-2):
                 ek = np.zeros(3)
                 ej[j] = hh
                 ek[k] = hh
-                H[:, j, k] = (_f(stim, conn, z + ej + ek) - _f(stim, conn, z + ej - ek)
-                              - _f(stim, conn, z - ej + ek) + _f(stim, conn, z - ej - ek)
-                              ) / (4 * hh * hh)
+                H[:, j, k] = (
+                    _f(stim, conn, z + ej + ek)
+                    - _f(stim, conn, z + ej - ek)
+                    - _f(stim, conn, z - ej + ek)
+                    + _f(stim, conn, z - ej - ek)
+                ) / (4 * hh * hh)
         return H
 
     return (4 * second(h / 2) - second(h)) / 3
@@ -132,9 +136,13 @@ def test_hessian_linear_gradient_by_hand():
         H[1, 2, 2] = -F * sn
         H[2, 2, 2] = r * a1 * (gx * sn - gy * cs)
         np.testing.assert_allclose(drift_hessian(_m(stim, conn), (x, y, th)), H, atol=1e-9)
-        J = np.array([[-a1 * gx * cs, -a1 * gy * cs, -F * sn],
-                      [-a1 * gx * sn, -a1 * gy * sn, F * cs],
-                      [0.0, 0.0, r * a1 * (-gx * cs - gy * sn)]])
+        J = np.array(
+            [
+                [-a1 * gx * cs, -a1 * gy * cs, -F * sn],
+                [-a1 * gx * sn, -a1 * gy * sn, F * cs],
+                [0.0, 0.0, r * a1 * (-gx * cs - gy * sn)],
+            ]
+        )
         np.testing.assert_allclose(drift_jacobian(_m(stim, conn), (x, y, th)), J, atol=1e-14)
 
 
@@ -143,8 +151,9 @@ def test_noise_matrix_linear_additive():
     G = noise_matrix(sc.model, (0.3, -0.2, 0.7))
     D1 = -1.0 * 0.1
     c, s = np.cos(0.7), np.sin(0.7)
-    np.testing.assert_allclose(G, [[D1 / 2 * c, D1 / 2 * c], [D1 / 2 * s, D1 / 2 * s],
-                                   [D1 / 0.5, -D1 / 0.5]], atol=1e-15)
+    np.testing.assert_allclose(
+        G, [[D1 / 2 * c, D1 / 2 * c], [D1 / 2 * s, D1 / 2 * s], [D1 / 0.5, -D1 / 0.5]], atol=1e-15
+    )
     # G G^T of theta: 2 a1^2 sigma0^2 / d^2 = 2 D
     assert (G @ G.T)[2, 2] == pytest.approx(2 * GradientTheory.from_scenario(sc).D)
 
@@ -163,8 +172,9 @@ def test_noise_matrix_matches_sde_step():
             np.testing.assert_allclose(step, z + f * h + G @ xi * np.sqrt(h), atol=1e-14)
 
 
-@pytest.mark.parametrize("name", ["fig3_moments.yaml", "fig4b_gradient_down.yaml",
-                                  "fig2b_vanishing.yaml"])
+@pytest.mark.parametrize(
+    "name", ["fig3_moments.yaml", "fig4b_gradient_down.yaml", "fig2b_vanishing.yaml"]
+)
 def test_noiseless_limit_is_the_noiseless_trajectory(name):
     # fig4b starts on the unstable (down-gradient) heading: any solver's error grows like
     # e^{k t} (k = 0.5 1/s), so the comparison is well-conditioned only over its first 10 s
@@ -174,9 +184,15 @@ def test_noiseless_limit_is_the_noiseless_trajectory(name):
     ms = moment_equations(sc, t)
     assert ms.success and ms.t.shape == (51,) and ms.mean.shape == (51, 3)
     assert ms.cov.shape == (51, 3, 3)
-    ref = solve_ivp(lambda _t, z: sde_drift(sc.model, z),
-                    (0, sc.duration), np.array(sc.initial_pose), method="DOP853",
-                    t_eval=t, rtol=1e-11, atol=1e-12).y.T
+    ref = solve_ivp(
+        lambda _t, z: sde_drift(sc.model, z),
+        (0, sc.duration),
+        np.array(sc.initial_pose),
+        method="DOP853",
+        t_eval=t,
+        rtol=1e-11,
+        atol=1e-12,
+    ).y.T
     np.testing.assert_allclose(ms.mean, ref, atol=1e-7)
     np.testing.assert_allclose(ms.cov, 0.0, atol=1e-14)
 
@@ -280,8 +296,9 @@ def test_trace_factor_one_half_is_required(fig3_mc, factor):
         mu_dot = drift(mdl, mu) + factor * np.einsum("ijk,jk->i", H, S)
         return np.concatenate([mu_dot, (J @ S + S @ J.T + G @ G.T).ravel()])
 
-    sol = solve_ivp(rhs, (0, 1.0), np.r_[sc.initial_pose, np.zeros(9)], t_eval=[1.0],
-                    rtol=1e-9, atol=1e-12)
+    sol = solve_ivp(
+        rhs, (0, 1.0), np.r_[sc.initial_pose, np.zeros(9)], t_eval=[1.0], rtol=1e-9, atol=1e-12
+    )
     zm, _ = _z_scores(A[1.0], B[1.0], sol.y[:3, 0], sol.y[3:, 0].reshape(3, 3))
     assert zm.max() > 6, zm
 
@@ -294,7 +311,8 @@ def test_closure_error_shrinks_with_the_noise():
     rel = []
     for sigma0, seed in ((0.05, 5), (0.2, 6)):
         sc = load_scenario(CONFIG / "fig3_moments.yaml").replace(
-            step=0.0025, duration=2.0, **{"noise.sigma0": sigma0})
+            step=0.0025, duration=2.0, **{"noise.sigma0": sigma0}
+        )
         A, _ = coupled_samples(sc, N_PATHS, seed, (2.0,))
         ms = moment_equations(sc, [2.0])
         C = np.cov(A[2.0])

@@ -44,8 +44,7 @@ def test_fig4a_heading_transient(fig4a_mc):
         n = phi.size
         for est, estb, se, exact in (
             ((phi**2).mean(), (phib**2).mean(), (phi**2).std() / np.sqrt(n), w[j]),
-            (np.cos(phi).mean(), np.cos(phib).mean(), np.cos(phi).std() / np.sqrt(n),
-             m1[j].real),
+            (np.cos(phi).mean(), np.cos(phib).mean(), np.cos(phi).std() / np.sqrt(n), m1[j].real),
         ):
             assert abs(est - exact) < 4 * se + 2 * abs(est - estb), (tj, est, exact, se)
 
@@ -76,8 +75,7 @@ def test_fig4b_turns_round():
     engines = pytest.importorskip("braitenberg_ros.engines")
     sc = load_scenario(CONFIG / "fig4b_gradient_down.yaml").replace(duration=20.0)
     th = GradientTheory.from_scenario(sc)
-    res = engines.simulate_ensemble(sc, 20000, model="sde", seed=21, record_every=100,
-                                    workers=2)
+    res = engines.simulate_ensemble(sc, 20000, model="sde", seed=21, record_every=100, workers=2)
     phi0 = sc.initial_pose[2] - th.psi
     m = th.circular_moments(res.t, phi0, n_max=2)
     # E e^{i theta} = e^{i psi} m_1

@@ -45,15 +45,18 @@ def test_an_alias_bomb_is_refused_at_once(tmp_path):
     assert time.monotonic() - t0 < 5.0  # 9**9 nodes if expanded: it would not return
 
 
-@pytest.mark.parametrize("text,phrase", [
-    ("a: &x [*x]\n", "anchors and aliases"),  # recursive
-    ("a: " + "[" * 40 + "1" + "]" * 40 + "\n", "nested deeper than 32"),
-    ("a: {" * 40 + "b: 1" + "}" * 40 + "\n", "nested deeper than 32"),
-    ("a: !!binary aGVsbG8=\n", "tag"),
-    ("a: 1\n---\nb: 2\n", "more than one YAML document"),
-    ("a: [1, b]\n", "one type"),
-    ("a: {b: [1\n", "not valid YAML"),
-])
+@pytest.mark.parametrize(
+    "text,phrase",
+    [
+        ("a: &x [*x]\n", "anchors and aliases"),  # recursive
+        ("a: " + "[" * 40 + "1" + "]" * 40 + "\n", "nested deeper than 32"),
+        ("a: {" * 40 + "b: 1" + "}" * 40 + "\n", "nested deeper than 32"),
+        ("a: !!binary aGVsbG8=\n", "tag"),
+        ("a: 1\n---\nb: 2\n", "more than one YAML document"),
+        ("a: [1, b]\n", "one type"),
+        ("a: {b: [1\n", "not valid YAML"),
+    ],
+)
 def test_untrusted_yaml_is_refused_by_name(text, phrase):
     with pytest.raises(ScenarioError, match=r"^where: .*" + phrase):
         load_untrusted(text, "where")
@@ -100,8 +103,11 @@ def _all_params():
                 yield (section, kind), p
 
 
-@pytest.mark.parametrize("typed,p", list(_all_params()),
-                         ids=[f"{t[0] + '.' if t else ''}{p.key}" for t, p in _all_params()])
+@pytest.mark.parametrize(
+    "typed,p",
+    list(_all_params()),
+    ids=[f"{t[0] + '.' if t else ''}{p.key}" for t, p in _all_params()],
+)
 def test_every_numeric_key_is_bounded_with_a_reason(typed, p):
     if p.kind not in ("float", "int", "float_list"):
         return
@@ -114,11 +120,21 @@ def test_every_numeric_key_is_bounded_with_a_reason(typed, p):
             p.check(value, "f")
 
 
-@pytest.mark.parametrize("key,value", [
-    ("command_timeout", 1e308), ("pair_timeout", 1e308), ("lockstep_timeout", 1e308),
-    ("pair_timeout", 1e-300), ("command_timeout", 0.0), ("connection.a0", 1e300),
-    ("seed", SEED_MAX + 1), ("seed", 2**64), ("duration", 1e308), ("step", 1e-300),
-])
+@pytest.mark.parametrize(
+    "key,value",
+    [
+        ("command_timeout", 1e308),
+        ("pair_timeout", 1e308),
+        ("lockstep_timeout", 1e308),
+        ("pair_timeout", 1e-300),
+        ("command_timeout", 0.0),
+        ("connection.a0", 1e300),
+        ("seed", SEED_MAX + 1),
+        ("seed", 2**64),
+        ("duration", 1e308),
+        ("step", 1e-300),
+    ],
+)
 def test_the_values_that_crashed_or_hung_are_refused(key, value):
     with pytest.raises(ScenarioError, match=rf"'{key}' = "):
         load_scenario(FIG3, {key: value})
@@ -134,8 +150,11 @@ def test_in_range_timeouts_fit_int64_nanoseconds_and_a_millisecond_timer():
 
 
 def test_a_duration_that_does_not_fit_names_the_memory_it_needs():
-    with pytest.raises(ScenarioError, match=r"'duration' = 1000000\.0 and 'step' = 1e-05: "
-                       r"100000000000 steps; at most 10000000 .* 2\.4e\+03 GB"):
+    with pytest.raises(
+        ScenarioError,
+        match=r"'duration' = 1000000\.0 and 'step' = 1e-05: "
+        r"100000000000 steps; at most 10000000 .* 2\.4e\+03 GB",
+    ):
         load_scenario(FIG3, {"duration": 1e6, "step": 1e-5})
     sc = load_scenario(FIG3, {"duration": MAX_STEPS * 1e-6, "step": 1e-6})
     assert sc.n_steps == MAX_STEPS

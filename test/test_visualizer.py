@@ -44,16 +44,21 @@ class Probe:
     def __init__(self, ctx) -> None:
         self.node = Node("probe", context=ctx)
         self.got: dict[str, object] = {}
-        for topic, kind, qos in (("stimulus/grid", OccupancyGrid, LATCHED_QOS),
-                                 ("stimulus/markers", MarkerArray, LATCHED_QOS),
-                                 ("vehicle/markers", MarkerArray, ODOM_QOS),
-                                 ("path", PathMsg, ODOM_QOS)):
-            self.node.create_subscription(kind, topic,
-                                          lambda m, t=topic: self.got.__setitem__(t, m), qos)
+        for topic, kind, qos in (
+            ("stimulus/grid", OccupancyGrid, LATCHED_QOS),
+            ("stimulus/markers", MarkerArray, LATCHED_QOS),
+            ("vehicle/markers", MarkerArray, ODOM_QOS),
+            ("path", PathMsg, ODOM_QOS),
+        ):
+            self.node.create_subscription(
+                kind, topic, lambda m, t=topic: self.got.__setitem__(t, m), qos
+            )
         self.odom = self.node.create_publisher(Odometry, "odom", ODOM_QOS)
         self.episode = self.node.create_publisher(DiagnosticArray, "episode", EPISODE_QOS)
-        self.sensors = {s: self.node.create_publisher(Illuminance, f"sensors/{s}", SENSOR_QOS)
-                        for s in ("left", "right")}
+        self.sensors = {
+            s: self.node.create_publisher(Illuminance, f"sensors/{s}", SENSOR_QOS)
+            for s in ("left", "right")
+        }
 
     def send_episode(self, index: int, t0_ns: int) -> None:
         msg = DiagnosticArray()
@@ -73,9 +78,14 @@ class Probe:
 @pytest.fixture
 def setup(ros_context, config_dir):
     scn = load_scenario(config_dir / "fig2a_additive.yaml")
-    vis = VisualizerNode(context=ros_context, parameter_overrides=[
-        *scenario_overrides(scn), Parameter("resolution", value=0.25),
-        Parameter("rate", value=200)])
+    vis = VisualizerNode(
+        context=ros_context,
+        parameter_overrides=[
+            *scenario_overrides(scn),
+            Parameter("resolution", value=0.25),
+            Parameter("rate", value=200),
+        ],
+    )
     probe = Probe(ros_context)
     ex = make_executor("single", ros_context)
     ex.add_node(vis)
@@ -90,10 +100,12 @@ def setup(ros_context, config_dir):
 
 
 def _matched(probe: Probe, vis: VisualizerNode) -> bool:
-    return (probe.odom.get_subscription_count() >= 1
-            and probe.episode.get_subscription_count() >= 1
-            and all(p.get_subscription_count() >= 1 for p in probe.sensors.values())
-            and all(p.get_publisher_count() >= 1 for p in probe.node.subscriptions))
+    return (
+        probe.odom.get_subscription_count() >= 1
+        and probe.episode.get_subscription_count() >= 1
+        and all(p.get_subscription_count() >= 1 for p in probe.sensors.values())
+        and all(p.get_publisher_count() >= 1 for p in probe.node.subscriptions)
+    )
 
 
 def test_stimulus_grid_and_source_follow_the_gaussian(setup, spin_until):
@@ -137,10 +149,15 @@ def test_vehicle_sensors_and_path_of_the_current_episode(setup, spin_until):
 
     def caught_up() -> bool:
         path = probe.got.get("path")
-        return (path is not None and len(path.poses) == len(poses)
-                and vis.readings["right"] == 0.8 and vis.readings["left"] == 0.2
-                and "vehicle/markers" in probe.got
-                and probe.got["vehicle/markers"].markers[2].color.g == 1.0)
+        return (
+            path is not None
+            and len(path.poses) == len(poses)
+            and vis.readings["right"] == 0.8
+            and vis.readings["left"] == 0.2
+            and "vehicle/markers" in probe.got
+            and probe.got["vehicle/markers"].markers[2].color.g == 1.0
+        )
+
     assert spin_until(ex, caught_up, 20)
     path = probe.got["path"]
     assert path.header.frame_id == "odom"
@@ -179,8 +196,10 @@ def test_default_scenario_and_bad_values(ros_context, config_dir):
         vis.destroy_node()
     scn = load_scenario(config_dir / "fig2a_additive.yaml")
     with pytest.raises(ScenarioError, match=r"'resolution' = 0\.0"):
-        VisualizerNode(context=ros_context, parameter_overrides=[
-            *scenario_overrides(scn), Parameter("resolution", value=0.0)])
+        VisualizerNode(
+            context=ros_context,
+            parameter_overrides=[*scenario_overrides(scn), Parameter("resolution", value=0.0)],
+        )
 
 
 def test_foxglove_layout_shows_what_the_nodes_publish(setup):
@@ -189,10 +208,17 @@ def test_foxglove_layout_shows_what_the_nodes_publish(setup):
     layout = json.loads(LAYOUT.read_text())
     panels = layout["configById"]
     shown = set(panels["3D!braitenberg"]["topics"])
-    plotted = {p["value"].split(".")[0] for k, v in panels.items() if k.startswith("Plot!")
-               for p in v["paths"]}
-    published = {p.topic_name for p in vis.publishers} - {"/rosout", "/parameter_events",
-                                                          "/visualizer/ready"}
+    plotted = {
+        p["value"].split(".")[0]
+        for k, v in panels.items()
+        if k.startswith("Plot!")
+        for p in v["paths"]
+    }
+    published = {p.topic_name for p in vis.publishers} - {
+        "/rosout",
+        "/parameter_events",
+        "/visualizer/ready",
+    }
     assert published == {"/stimulus/grid", "/stimulus/markers", "/vehicle/markers", "/path"}
     assert published == {"/" + t for t in VISUALIZER_TOPICS}
     simulator = {"/odom", "/sensors/left", "/sensors/right", "/episode", "/robot_description"}
@@ -203,6 +229,7 @@ def test_foxglove_layout_shows_what_the_nodes_publish(setup):
         if isinstance(node, str):
             return {node}
         return leaves(node["first"]) | leaves(node["second"])
+
     assert leaves(layout["layout"]) == set(panels)
 
 
@@ -211,9 +238,14 @@ def _layout_topics(layout: dict) -> tuple[set[str], set[str]]:
     panels = layout["configById"]
     view = panels["3D!braitenberg"]
     shown = set(view["topics"]) | {
-        v["topic"] for v in view["layers"].values() if v.get("sourceType") == "topic"}
-    other = {p["value"].split(".")[0] for k, v in panels.items() if k.startswith("Plot!")
-             for p in v["paths"]}
+        v["topic"] for v in view["layers"].values() if v.get("sourceType") == "topic"
+    }
+    other = {
+        p["value"].split(".")[0]
+        for k, v in panels.items()
+        if k.startswith("Plot!")
+        for p in v["paths"]
+    }
     other |= {v["topicPath"] for k, v in panels.items() if k.startswith("RawMessages!")}
     return shown, other
 
@@ -221,8 +253,9 @@ def _layout_topics(layout: dict) -> tuple[set[str], set[str]]:
 def _namespace_layout():
     import importlib.util
 
-    spec = importlib.util.spec_from_file_location("namespace_layout",
-                                                  ROOT / "foxglove" / "namespace_layout.py")
+    spec = importlib.util.spec_from_file_location(
+        "namespace_layout", ROOT / "foxglove" / "namespace_layout.py"
+    )
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
@@ -232,9 +265,10 @@ def _node_topics(ctx, scn, ns: str | None) -> set[str]:
     """Everything a simulator and a visualizer in ``ns`` publish."""
     from braitenberg_ros.nodes.simulator import SimulatorNode
 
-    nodes = [SimulatorNode(context=ctx, namespace=ns, parameter_overrides=scenario_overrides(
-        scn)), VisualizerNode(context=ctx, namespace=ns,
-                              parameter_overrides=scenario_overrides(scn))]
+    nodes = [
+        SimulatorNode(context=ctx, namespace=ns, parameter_overrides=scenario_overrides(scn)),
+        VisualizerNode(context=ctx, namespace=ns, parameter_overrides=scenario_overrides(scn)),
+    ]
     try:
         return {p.topic_name for n in nodes for p in n.publishers}
     finally:
@@ -257,12 +291,17 @@ def test_namespaced_layout_and_frames(ros_context, config_dir, spin_until):
     two = make.namespaced_layout(["/robot0", "/robot1"])
     assert two["configById"]["3D!braitenberg"]["followTf"] == "map"
     assert {t for t in _layout_topics(two)[0] if t.endswith("robot_description")} == {
-        "/robot0/robot_description", "/robot1/robot_description"}
+        "/robot0/robot_description",
+        "/robot1/robot_description",
+    }
     with pytest.raises(ValueError, match="namespace"):
         make.namespaced_layout(["/"])
     # the visualizer's frame follows the namespace as the simulator's does
-    vis = VisualizerNode(context=ros_context, namespace="/robot1", parameter_overrides=[
-        *scenario_overrides(scn), Parameter("resolution", value=0.5)])
+    vis = VisualizerNode(
+        context=ros_context,
+        namespace="/robot1",
+        parameter_overrides=[*scenario_overrides(scn), Parameter("resolution", value=0.5)],
+    )
     probe = Node("grid_probe", context=ros_context, namespace="/robot1")
     got: list[OccupancyGrid] = []
     probe.create_subscription(OccupancyGrid, "stimulus/grid", got.append, LATCHED_QOS)
@@ -287,13 +326,16 @@ def test_rviz_config_names_what_the_nodes_publish(ros_context, config_dir):
     manager = config["Visualization Manager"]
     assert manager["Global Options"]["Fixed Frame"] == "odom"
     displays = {d["Class"].split("/")[-1]: d for d in manager["Displays"]}
-    assert {"RobotModel", "TF", "Odometry", "Map", "MarkerArray", "Path", "Grid"} <= set(
-        displays)
+    assert {"RobotModel", "TF", "Odometry", "Map", "MarkerArray", "Path", "Grid"} <= set(displays)
     model = displays["RobotModel"]
     assert model["Description Source"] == "Topic"
     assert model["Description Topic"]["Durability Policy"] == "Transient Local"
-    named = {d[key]["Value"] for d in manager["Displays"]
-             for key in ("Topic", "Description Topic") if key in d}
+    named = {
+        d[key]["Value"]
+        for d in manager["Displays"]
+        for key in ("Topic", "Description Topic")
+        if key in d
+    }
     scn = load_scenario(config_dir / "fig2a_additive.yaml")
     published = _node_topics(ros_context, scn, None)
     assert "/robot_description" in named and "/stimulus/grid" in named
@@ -323,9 +365,22 @@ def test_launched_namespaced_bag_holds_every_layout_topic(ros_env, tmp_path):
     bag = tmp_path / "viewed"
     env = dict(ros_env, AMENT_PREFIX_PATH=sys.prefix, ROS_LOG_DIR=str(tmp_path / "log"))
     proc = subprocess.run(
-        [str(ros2), "launch", "braitenberg_ros", "braitenberg.launch.py", "visualizer:=true",
-         "namespace:=robot1", f"output:={bag}", "episodes:=1"],
-        env=env, capture_output=True, text=True, timeout=200, stdin=subprocess.DEVNULL)
+        [
+            str(ros2),
+            "launch",
+            "braitenberg_ros",
+            "braitenberg.launch.py",
+            "visualizer:=true",
+            "namespace:=robot1",
+            f"output:={bag}",
+            "episodes:=1",
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=200,
+        stdin=subprocess.DEVNULL,
+    )
     log = proc.stdout + proc.stderr
     assert proc.returncode == 0, log
     assert "Traceback" not in log and "[ERROR]" not in log, log

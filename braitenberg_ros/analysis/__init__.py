@@ -16,6 +16,13 @@ from .report import (
 )
 
 __all__ = [
-    "MOMENT_COLUMNS", "Ensemble", "band_lines", "load_bag_ensemble", "read_bag_episodes",
-    "read_moments_csv", "write_first_passage_csv", "write_moments_csv", "write_report",
+    "MOMENT_COLUMNS",
+    "Ensemble",
+    "band_lines",
+    "load_bag_ensemble",
+    "read_bag_episodes",
+    "read_moments_csv",
+    "write_first_passage_csv",
+    "write_moments_csv",
+    "write_report",
 ]

@@ -78,8 +78,9 @@ EPISODE_TYPE = "diagnostic_msgs/msg/DiagnosticArray"
 _BATCH = 2048
 
 
-def scenario_from_custom_data(custom: dict[str, str], where: str,
-                              namespace: str = "") -> Scenario | None:
+def scenario_from_custom_data(
+    custom: dict[str, str], where: str, namespace: str = ""
+) -> Scenario | None:
     """Return the scenario the recorder stored in custom_data (``scenario``/``scenario_file``).
 
     A robot (``namespace``) whose simulator ran another scenario than the first one has its
@@ -95,9 +96,7 @@ def scenario_from_custom_data(custom: dict[str, str], where: str,
     return None
 
 
-def _episode_starts(
-    msgs: list[bytes], topic: str
-) -> tuple[list[EpisodeStart], set[int]]:
+def _episode_starts(msgs: list[bytes], topic: str) -> tuple[list[EpisodeStart], set[int]]:
     """One start per index, and the indices whose start messages disagree."""
     out: dict[int, EpisodeStart] = {}
     conflicting: set[int] = set()
@@ -113,8 +112,8 @@ def _episode_starts(
                 index = int(st.values[KEY_INDEX])
             except ValueError:
                 raise BagFormatError(
-                    f"{topic} message {k}: non-integer '{KEY_INDEX}' value "
-                    f"{st.values[KEY_INDEX]!r}") from None
+                    f"{topic} message {k}: non-integer '{KEY_INDEX}' value {st.values[KEY_INDEX]!r}"
+                ) from None
             e = EpisodeStart(index, t0, dict(st.values))
             if index in out and out[index] != e:
                 conflicting.add(index)
@@ -186,15 +185,20 @@ def _float(e: EpisodeStart, key: str, default: float, where: str) -> float:
         value = float(text)
     except ValueError:
         raise BagFormatError(
-            f"{where}: episode {e.index} has {key} = {text!r}, not a number") from None
+            f"{where}: episode {e.index} has {key} = {text!r}, not a number"
+        ) from None
     if not math.isfinite(value):
         raise BagFormatError(f"{where}: episode {e.index} has {key} = {text!r}, not finite")
     return value
 
 
 def read_bag_episodes(
-    bag_path: str | os.PathLike[str], *, scenario: Scenario | None = None, namespace: str = "",
-    skip_damaged: bool = False, include_irreproducible: bool = False,
+    bag_path: str | os.PathLike[str],
+    *,
+    scenario: Scenario | None = None,
+    namespace: str = "",
+    skip_damaged: bool = False,
+    include_irreproducible: bool = False,
 ) -> BagEpisodes:
     """Read the complete episodes of a bag onto the common time grid.
 
@@ -232,8 +236,9 @@ def read_bag_episodes(
     msgs = _read_messages(bag, [odom_topic, ep_topic, end_topic], skip_damaged)
     starts, conflicting = _episode_starts(msgs[ep_topic], ep_topic)
     if not starts:
-        raise BagFormatError(f"bag {bag.path}: topic '{ep_topic}' holds no usable episode "
-                             "start message")
+        raise BagFormatError(
+            f"bag {bag.path}: topic '{ep_topic}' holds no usable episode start message"
+        )
     _check_starts(starts, scenario, str(bag.path))
     seed = _seed(starts, scenario, str(bag.path))
     try:
@@ -256,8 +261,17 @@ def read_bag_episodes(
     paths = _paths(poses, split, initial)
     t = np.arange(n + 1, dtype=np.float64) * h
     indices = np.array([e.index for e, _r in split.kept], np.int64)
-    return BagEpisodes(scenario, seed, indices, t, paths, dict(split.dropped), len(bag.damage),
-                       source, irreproducible)
+    return BagEpisodes(
+        scenario,
+        seed,
+        indices,
+        t,
+        paths,
+        dict(split.dropped),
+        len(bag.damage),
+        source,
+        irreproducible,
+    )
 
 
 def _stored_scenario(bag: Bag, namespace: str) -> Scenario:
@@ -275,12 +289,18 @@ def _read_messages(bag: Bag, topics: list[str], skip_damaged: bool) -> dict[str,
     present = [t for t in topics if t in bag.topics]
     msgs: dict[str, list[bytes]] = {t: [] for t in present}
     for topic, _log_ns, _pub_ns, data in bag.messages(
-        present, on_damage="skip" if skip_damaged else "raise", log_time_order=False,
+        present,
+        on_damage="skip" if skip_damaged else "raise",
+        log_time_order=False,
     ):
         msgs[topic].append(data)
     if bag.damage:
-        log.warning("%s: %d damaged part(s) left out (--skip-damaged); the episodes they held "
-                    "are incomplete and left out below", bag.path, len(bag.damage))
+        log.warning(
+            "%s: %d damaged part(s) left out (--skip-damaged); the episodes they held "
+            "are incomplete and left out below",
+            bag.path,
+            len(bag.damage),
+        )
     return msgs
 
 
@@ -307,8 +327,9 @@ def _seed(starts: list[EpisodeStart], scenario: Scenario, where: str) -> int:
         raise BagFormatError(f"bag {where}: episode messages hold a non-integer seed") from None
 
 
-def _verdicts(bag: Bag, msgs: list[bytes] | None, topic: str, ns: str
-              ) -> tuple[str, dict[int, tuple[bool, str]]]:
+def _verdicts(
+    bag: Bag, msgs: list[bytes] | None, topic: str, ns: str
+) -> tuple[str, dict[int, tuple[bool, str]]]:
     """Episode index -> (reproducible, verdict line), and where they came from."""
     if msgs is not None:
         out: dict[int, tuple[bool, str]] = {}
@@ -325,20 +346,24 @@ def _verdicts(bag: Bag, msgs: list[bytes] | None, topic: str, ns: str
     if stored:
         try:
             per_ns = json.loads(stored).get((ns or "") + "/", {})
-            return "custom_data", {int(i): (bool(v["reproducible"]), str(v["verdict"]))
-                                   for i, v in per_ns.items()}
+            return "custom_data", {
+                int(i): (bool(v["reproducible"]), str(v["verdict"])) for i, v in per_ns.items()
+            }
         except (ValueError, TypeError, KeyError, AttributeError) as exc:
-            raise BagFormatError(f"bag {bag.path}: custom_data 'episode_verdicts' is not "
-                                 f"readable: {exc}") from None
+            raise BagFormatError(
+                f"bag {bag.path}: custom_data 'episode_verdicts' is not readable: {exc}"
+            ) from None
     return "none", {}
 
 
-def _apply_verdicts(split: Split, verdicts: dict[int, tuple[bool, str]], source: str,
-                    include: bool) -> dict[int, str]:
+def _apply_verdicts(
+    split: Split, verdicts: dict[int, tuple[bool, str]], source: str, include: bool
+) -> dict[int, str]:
     """Leave out (or, with ``include``, label) the episodes not known to be reproducible."""
     if source == "none":
-        log.info("no episode verdicts in the bag (no %s topic): reproducibility unknown",
-                 EPISODE_END)
+        log.info(
+            "no episode verdicts in the bag (no %s topic): reproducibility unknown", EPISODE_END
+        )
         return {}
     labelled: dict[int, str] = {}
     kept = []
@@ -353,13 +378,17 @@ def _apply_verdicts(split: Split, verdicts: dict[int, tuple[bool, str]], source:
             split.dropped[e.index] = why
     split.kept = kept
     if labelled:
-        log.warning("kept %d episode(s) that are NOT reproducible (--include-irreproducible): "
-                    "%s", len(labelled), "; ".join(f"{i} ({w})" for i, w in labelled.items()))
+        log.warning(
+            "kept %d episode(s) that are NOT reproducible (--include-irreproducible): %s",
+            len(labelled),
+            "; ".join(f"{i} ({w})" for i, w in labelled.items()),
+        )
     return labelled
 
 
-def _paths(poses: NDArray[np.float64], split: Split,
-           initial: dict[int, tuple[float, float, float]]) -> NDArray[np.float64]:
+def _paths(
+    poses: NDArray[np.float64], split: Split, initial: dict[int, tuple[float, float, float]]
+) -> NDArray[np.float64]:
     """(B, T, 3) poses of the kept episodes, theta unwrapped and starting at theta0."""
     rows = np.stack([r for _e, r in split.kept])
     paths = poses[rows]  # (B, T, 3)
@@ -406,18 +435,32 @@ def load_bag_ensemble(
     BagError, ScenarioError
         See :func:`read_bag_episodes`.
     """
-    eps = read_bag_episodes(bag_path, scenario=scenario, namespace=namespace,
-                            skip_damaged=skip_damaged,
-                            include_irreproducible=include_irreproducible)
+    eps = read_bag_episodes(
+        bag_path,
+        scenario=scenario,
+        namespace=namespace,
+        skip_damaged=skip_damaged,
+        include_irreproducible=include_irreproducible,
+    )
     traj = eps.paths.transpose(1, 2, 0)  # (T, 3, B)
     stats = EnsembleStats.empty(len(eps.t))
     for a in range(0, traj.shape[2], _BATCH):
-        batch = np.ascontiguousarray(traj[:, :, a:a + _BATCH])
+        batch = np.ascontiguousarray(traj[:, :, a : a + _BATCH])
         stats = stats.merge(EnsembleStats.from_paths(batch))
     kept = eps.paths if keep_paths is None else eps.paths[:keep_paths]
-    episodes = {"kept": [int(i) for i in eps.indices],
-                "left_out": {str(i): why for i, why in sorted(eps.dropped.items())},
-                "verdicts": eps.verdicts,
-                "irreproducible_kept": {str(i): w for i, w in sorted(eps.irreproducible.items())}}
-    return Ensemble(eps.scenario, "ros", eps.seed, eps.t, stats, kept, source=str(Path(bag_path)),
-                    episodes=episodes)
+    episodes = {
+        "kept": [int(i) for i in eps.indices],
+        "left_out": {str(i): why for i, why in sorted(eps.dropped.items())},
+        "verdicts": eps.verdicts,
+        "irreproducible_kept": {str(i): w for i, w in sorted(eps.irreproducible.items())},
+    }
+    return Ensemble(
+        eps.scenario,
+        "ros",
+        eps.seed,
+        eps.t,
+        stats,
+        kept,
+        source=str(Path(bag_path)),
+        episodes=episodes,
+    )

@@ -35,14 +35,32 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.special import ndtr, ndtri
 
-__all__ = ["ALPHA", "ENTRIES", "TIMES_A", "TIMES_B", "BandResult", "band_z", "family_z",
-           "half_split_scores", "in_band"]
+__all__ = [
+    "ALPHA",
+    "ENTRIES",
+    "TIMES_A",
+    "TIMES_B",
+    "BandResult",
+    "band_z",
+    "family_z",
+    "half_split_scores",
+    "in_band",
+]
 
 FloatArray = NDArray[np.float64]
 
 #: The nine entries, in moments.csv order.
-ENTRIES = ("mean_x", "mean_y", "mean_theta", "cov_xx", "cov_xy", "cov_xtheta", "cov_yy",
-           "cov_ytheta", "cov_thetatheta")
+ENTRIES = (
+    "mean_x",
+    "mean_y",
+    "mean_theta",
+    "cov_xx",
+    "cov_xy",
+    "cov_xtheta",
+    "cov_yy",
+    "cov_ytheta",
+    "cov_thetatheta",
+)
 _PAIRS = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
 
 #: Nominal family-wise false-exit rate of the band for an exact theory.
@@ -152,11 +170,21 @@ def _entries(mean: FloatArray, cov: FloatArray) -> FloatArray:
 
 
 def in_band(
-    t: FloatArray, h: float, n: int,
-    data_mean: FloatArray, data_cov: FloatArray, data_mean_se: FloatArray,
-    data_cov_se: FloatArray, theory_mean: FloatArray, theory_cov: FloatArray, *,
-    theory_mean_se: FloatArray | None = None, theory_cov_se: FloatArray | None = None,
-    z: float | None = None, relative: float = 0.1, t0: float | None = None,
+    t: FloatArray,
+    h: float,
+    n: int,
+    data_mean: FloatArray,
+    data_cov: FloatArray,
+    data_mean_se: FloatArray,
+    data_cov_se: FloatArray,
+    theory_mean: FloatArray,
+    theory_cov: FloatArray,
+    *,
+    theory_mean_se: FloatArray | None = None,
+    theory_cov_se: FloatArray | None = None,
+    z: float | None = None,
+    relative: float = 0.1,
+    t0: float | None = None,
 ) -> BandResult:
     """Test a theory against an ensemble with the measure of closures.md section 4.
 
@@ -183,8 +211,10 @@ def in_band(
     """
     t = np.asarray(t, dtype=float)
     if not (len(t) == len(data_mean) == len(theory_mean)):
-        raise ValueError(f"in_band: {len(t)} times, {len(data_mean)} data rows and "
-                         f"{len(theory_mean)} theory rows must be equal")
+        raise ValueError(
+            f"in_band: {len(t)} times, {len(data_mean)} data rows and "
+            f"{len(theory_mean)} theory rows must be equal"
+        )
     t0 = max(10.0 * h, 0.1) if t0 is None else float(t0)
     d = _entries(data_mean, data_cov)
     th = _entries(theory_mean, theory_cov)
@@ -212,9 +242,19 @@ def in_band(
         exit_t, entry = float(t[i]), ENTRIES[int(np.argmax(excess[i]))]
     else:
         exit_t, entry = None, None
-    return BandResult(exit_t, entry, exit_t if exit_t is not None else last,
-                      float(zs.max()) if tested.any() else 0.0, float(z), float(relative),
-                      t0, int(n), int(tested.sum()), round(entries, 3), ALPHA)
+    return BandResult(
+        exit_t,
+        entry,
+        exit_t if exit_t is not None else last,
+        float(zs.max()) if tested.any() else 0.0,
+        float(z),
+        float(relative),
+        t0,
+        int(n),
+        int(tested.sum()),
+        round(entries, 3),
+        ALPHA,
+    )
 
 
 def _split_sums(dev: FloatArray, split: FloatArray) -> FloatArray:
@@ -239,8 +279,12 @@ def _half_entries(sums: FloatArray, n: float) -> tuple[FloatArray, FloatArray]:
 
 
 def half_split_scores(
-    traj: FloatArray, splits: int, rng: np.random.Generator, *,
-    relative: tuple[float, ...] = (0.0,), rows: NDArray[np.bool_] | None = None,
+    traj: FloatArray,
+    splits: int,
+    rng: np.random.Generator,
+    *,
+    relative: tuple[float, ...] = (0.0,),
+    rows: NDArray[np.bool_] | None = None,
     chunk: int = 50,
 ) -> FloatArray:
     """Calibrate the band: the largest band score of one random half against the other.

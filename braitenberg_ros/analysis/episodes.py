@@ -76,8 +76,10 @@ class Split:
         if self.missing_indices:
             parts.append(f"no start message for episode(s) {_ranges(self.missing_indices)}")
         if self.unclaimed:
-            parts.append(f"{self.unclaimed} odom message(s) belong to no episode start "
-                         "message and are not used")
+            parts.append(
+                f"{self.unclaimed} odom message(s) belong to no episode start "
+                "message and are not used"
+            )
         return "; ".join(parts)
 
 
@@ -94,8 +96,9 @@ _PLACEHOLDER = "__placeholder__"
 _NOWHERE = (math.nan, math.nan, math.nan)
 
 
-def _idle_after(last_end_ns: int, stamps: NDArray[np.int64], poses: NDArray[np.float64]
-                ) -> NDArray[np.bool_]:
+def _idle_after(
+    last_end_ns: int, stamps: NDArray[np.int64], poses: NDArray[np.float64]
+) -> NDArray[np.bool_]:
     """Odoms after ``last_end_ns`` that stand still at the pose of the last one up to it.
 
     After its last episode the simulator keeps publishing odometry with the vehicle
@@ -114,7 +117,11 @@ def _idle_after(last_end_ns: int, stamps: NDArray[np.int64], poses: NDArray[np.f
 
 
 def _with_placeholders(
-    valid: list[EpisodeStart], stamps: NDArray[np.int64], h_ns: int, n: int, out: Split,
+    valid: list[EpisodeStart],
+    stamps: NDArray[np.int64],
+    h_ns: int,
+    n: int,
+    out: Split,
     idle: NDArray[np.bool_] | None = None,
 ) -> list[EpisodeStart]:
     """Stand-ins for start messages that are missing where the sim-time grid says where.
@@ -132,15 +139,17 @@ def _with_placeholders(
         if b is not None and gap > 1 and b.t0_ns - a.t0_ns == gap * span:
             for m in range(a.index + 1, b.index):
                 if m in out.missing_indices:
-                    out_list.append(EpisodeStart(m, a.t0_ns + (m - a.index) * span,
-                                                 {_PLACEHOLDER: "1"}))
+                    out_list.append(
+                        EpisodeStart(m, a.t0_ns + (m - a.index) * span, {_PLACEHOLDER: "1"})
+                    )
                     out.dropped[m] = "no start message; its odometry is not used"
     # odoms before the first start message: the episodes before it lost their starts (a
     # damaged chunk); stand-ins keep those odoms off the first episode's step 0
     m = valid[0].index - 1 if valid and stamps.size else -1
     while m >= 0 and int(stamps.min()) < valid[0].t0_ns - (valid[0].index - m - 1) * span:
-        out_list.insert(0, EpisodeStart(m, valid[0].t0_ns - (valid[0].index - m) * span,
-                                        {_PLACEHOLDER: "1"}))
+        out_list.insert(
+            0, EpisodeStart(m, valid[0].t0_ns - (valid[0].index - m) * span, {_PLACEHOLDER: "1"})
+        )
         out.dropped[m] = "no start message; its odometry is not used"
         out.missing_indices.insert(0, m)
         m -= 1
@@ -162,8 +171,9 @@ def _is_start_pose(pose: NDArray[np.float64], start: tuple[float, float, float])
     return bool(pose[0] == start[0] and pose[1] == start[1])
 
 
-def _boundary(cl: list[int], got: list[int], is_start: list[bool], bad: dict[int, str],
-              last: int) -> list[tuple[int, int]]:
+def _boundary(
+    cl: list[int], got: list[int], is_start: list[bool], bad: dict[int, str], last: int
+) -> list[tuple[int, int]]:
     """Odoms of a stamp claimed by episode ``a``'s last step and episode ``b``'s step 0.
 
     The odoms at the next episode's initial position are ``b``'s, the others ``a``'s (in
@@ -180,8 +190,9 @@ def _boundary(cl: list[int], got: list[int], is_start: list[bool], bad: dict[int
         if len(mine) == 1:
             pairs.append((j, mine[0]))
         else:
-            bad.setdefault(j, f"{'no' if not mine else f'{len(mine)} (duplicated)'} odom "
-                           f"for {what}")
+            bad.setdefault(
+                j, f"{'no' if not mine else f'{len(mine)} (duplicated)'} odom for {what}"
+            )
     return pairs
 
 
@@ -230,8 +241,11 @@ def split_episodes(
     if eps:
         present = {e.index for e in eps} | set(out.dropped)
         out.missing_indices = [i for i in range(eps[0].index, eps[-1].index) if i not in present]
-    idle = (_idle_after(valid[-1].t0_ns + n * h_ns, stamps, poses) if valid
-            else np.zeros(stamps.shape, bool))
+    idle = (
+        _idle_after(valid[-1].t0_ns + n * h_ns, stamps, poses)
+        if valid
+        else np.zeros(stamps.shape, bool)
+    )
     out.idle = int(idle.sum())
     valid = _with_placeholders(valid, stamps, h_ns, n, out, idle)
     claims = _claims(valid, h_ns, n, out)
@@ -239,8 +253,9 @@ def split_episodes(
     for p, s in enumerate(stamps.tolist()):
         positions.setdefault(s, []).append(p)
     idle_stamps = set(stamps[idle].tolist())
-    out.unclaimed = sum(len(v) for s, v in positions.items()
-                        if s not in claims and s not in idle_stamps)
+    out.unclaimed = sum(
+        len(v) for s, v in positions.items() if s not in claims and s not in idle_stamps
+    )
     rows = {j: np.full(n + 1, -1, np.int64) for j in range(len(valid))}
     anywhere = next(iter(initial.values()), _NOWHERE)
     bad: dict[int, str] = {}
@@ -249,24 +264,35 @@ def split_episodes(
         if len(cl) == 2:  # a boundary: the last step of one episode, step 0 of the next
             # (a stand-in has no initial pose of its own: every episode starts at x0, y0)
             start = initial.get(valid[cl[1]].index, anywhere)
-            pairs = _boundary(cl, got, [_is_start_pose(poses[p], start) for p in got], bad,
-                              (s - valid[cl[0]].t0_ns) // h_ns)
+            pairs = _boundary(
+                cl,
+                got,
+                [_is_start_pose(poses[p], start) for p in got],
+                bad,
+                (s - valid[cl[0]].t0_ns) // h_ns,
+            )
         elif len(got) == len(cl):
             pairs = list(zip(cl, got, strict=True))
         else:
             what = "no" if len(got) < len(cl) else f"{len(got)} (duplicated)"
             for j in cl:
-                bad.setdefault(j, f"{what} odom for step {(s - valid[j].t0_ns) // h_ns}"
-                               if len(cl) == 1 else
-                               f"{len(got)} odom(s) where {len(cl)} are due at t = {s} ns")
+                bad.setdefault(
+                    j,
+                    f"{what} odom for step {(s - valid[j].t0_ns) // h_ns}"
+                    if len(cl) == 1
+                    else f"{len(got)} odom(s) where {len(cl)} are due at t = {s} ns",
+                )
             continue
         for j, p in pairs:
             rows[j][(s - valid[j].t0_ns) // h_ns] = p
     for j, e in enumerate(valid):
         if e.index in out.dropped or e.values.get(_PLACEHOLDER):
             continue
-        why = f"incomplete: {bad[j]}" if j in bad else _fault(rows[j], poses, initial.get(
-            e.index, _NOWHERE))
+        why = (
+            f"incomplete: {bad[j]}"
+            if j in bad
+            else _fault(rows[j], poses, initial.get(e.index, _NOWHERE))
+        )
         if why:
             out.dropped[e.index] = why
         else:
@@ -281,8 +307,9 @@ def _claims(valid: list[EpisodeStart], h_ns: int, n: int, out: Split) -> dict[in
         end = e.t0_ns + n * h_ns
         if j + 1 < len(valid) and valid[j + 1].t0_ns < end:
             k = (valid[j + 1].t0_ns - e.t0_ns) // h_ns
-            out.dropped.setdefault(e.index, f"cut short after {k} of {n} steps (a reset or a "
-                                   "new episode started)")
+            out.dropped.setdefault(
+                e.index, f"cut short after {k} of {n} steps (a reset or a new episode started)"
+            )
         else:
             k = n
         for s in range(k + 1):
@@ -290,8 +317,9 @@ def _claims(valid: list[EpisodeStart], h_ns: int, n: int, out: Split) -> dict[in
     return claims
 
 
-def _fault(r: NDArray[np.int64], poses: NDArray[np.float64],
-           start: tuple[float, float, float]) -> str:
+def _fault(
+    r: NDArray[np.int64], poses: NDArray[np.float64], start: tuple[float, float, float]
+) -> str:
     """Why an episode whose odoms are rows ``r`` of ``poses`` is not kept ("" if it is)."""
     if (r < 0).any():
         return "incomplete odometry"

@@ -47,8 +47,12 @@ _COLOURS = {"taylor": "tab:orange", "unscented": "tab:green", "mixture": "tab:re
 
 
 def write_plots(
-    ens: Ensemble, sols: dict[str, ClosureSolution], closure: str,
-    bands: dict[str, dict[str, Any]], noiseless: NDArray[np.float64], out_dir: Path,
+    ens: Ensemble,
+    sols: dict[str, ClosureSolution],
+    closure: str,
+    bands: dict[str, dict[str, Any]],
+    noiseless: NDArray[np.float64],
+    out_dir: Path,
 ) -> list[str]:
     """Write the figures; return their file names.
 
@@ -68,8 +72,12 @@ def write_plots(
             files.append(draw())
         except Exception as exc:  # noqa: BLE001 - any plotting failure, named and skipped
             plt.close("all")
-            log.warning("%s: not drawn (%s: %s); the tables and summary.json are complete",
-                        out_dir / name, type(exc).__name__, exc)
+            log.warning(
+                "%s: not drawn (%s: %s); the tables and summary.json are complete",
+                out_dir / name,
+                type(exc).__name__,
+                exc,
+            )
     return [f for f in files if f]
 
 
@@ -91,10 +99,21 @@ def _trajectories(plt, ens, sol, noiseless, out_dir: Path) -> str:
     if ens.paths is not None:
         for p in ens.paths[:_MAX_PATHS_DRAWN]:
             ax.plot(p[:, 0], p[:, 1], lw=0.6, alpha=0.5, color="tab:blue")
-    ax.plot(ens.stats.mean[:, 0], ens.stats.mean[:, 1], color="tab:red", lw=2.2,
-            label=f"mean of {ens.stats.n} noisy paths")
-    ax.plot(sol.mean[:, 0], sol.mean[:, 1], color="tab:green", lw=1.6, ls="-.",
-            label=f"{sol.closure} closure (mean)")
+    ax.plot(
+        ens.stats.mean[:, 0],
+        ens.stats.mean[:, 1],
+        color="tab:red",
+        lw=2.2,
+        label=f"mean of {ens.stats.n} noisy paths",
+    )
+    ax.plot(
+        sol.mean[:, 0],
+        sol.mean[:, 1],
+        color="tab:green",
+        lw=1.6,
+        ls="-.",
+        label=f"{sol.closure} closure (mean)",
+    )
     ax.plot(noiseless[:, 0], noiseless[:, 1], color="k", lw=1.6, ls="--", label="noiseless")
     x0, y0, _ = ens.scenario.initial_pose
     ax.plot([x0], [y0], "o", color="k", label="start")
@@ -121,25 +140,50 @@ def _moments(plt, ens, sols, bands, out_dir: Path) -> str:
     t, st = ens.t, ens.stats
     n = "xyθ"
     unit = ["m", "m", "rad"]
-    entries = [(f"mean {n[i]} [{unit[i]}]", st.mean[:, i], st.mean_se[:, i], 0.0,
-                _pick("mean", i)) for i in range(3)]
+    entries = [
+        (f"mean {n[i]} [{unit[i]}]", st.mean[:, i], st.mean_se[:, i], 0.0, _pick("mean", i))
+        for i in range(3)
+    ]
     for a, b in ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)):
-        entries.append((f"cov({n[a]}, {n[b]}) [{unit[a]} {unit[b]}]", st.cov[:, a, b],
-                        st.cov_se[:, a, b], 0.1, _pick("cov", a, b)))
+        entries.append(
+            (
+                f"cov({n[a]}, {n[b]}) [{unit[a]} {unit[b]}]",
+                st.cov[:, a, b],
+                st.cov_se[:, a, b],
+                0.1,
+                _pick("cov", a, b),
+            )
+        )
     any_band = next(iter(bands.values()))
     z, t0 = any_band["z"], any_band["t0"]
     fig, axes = plt.subplots(3, 3, figsize=(13, 10), sharex=True)
     for ax, (title, mc, se, rel, pick) in zip(axes.ravel(), entries, strict=True):
         half = z * se + rel * np.abs(mc)
-        ax.fill_between(t, mc - half, mc + half, color="tab:blue", alpha=0.25, lw=0,
-                        label=f"Monte Carlo ± (z SE{' + 10 %' if rel else ''}), z = {z:g}")
+        ax.fill_between(
+            t,
+            mc - half,
+            mc + half,
+            color="tab:blue",
+            alpha=0.25,
+            lw=0,
+            label=f"Monte Carlo ± (z SE{' + 10 %' if rel else ''}), z = {z:g}",
+        )
         ax.plot(t, mc, color="tab:blue", lw=1, label=f"Monte Carlo, {st.n} paths")
         for name, sol in sols.items():
             r = bands[name]
-            left = (f"leaves {r['first_exit_time']:.2f} s" if r["first_exit_time"] is not None
-                    else "in band")
-            ax.plot(sol.t, pick(sol), color=_COLOURS.get(name, "k"), lw=1.1, ls="--",
-                    label=f"{name} ({left})")
+            left = (
+                f"leaves {r['first_exit_time']:.2f} s"
+                if r["first_exit_time"] is not None
+                else "in band"
+            )
+            ax.plot(
+                sol.t,
+                pick(sol),
+                color=_COLOURS.get(name, "k"),
+                lw=1.1,
+                ls="--",
+                label=f"{name} ({left})",
+            )
             if r["first_exit_time"] is not None:
                 ax.axvline(r["first_exit_time"], color=_COLOURS.get(name, "k"), lw=0.6, ls=":")
         ax.axvspan(0, t0, color="0.85", lw=0)
@@ -149,8 +193,11 @@ def _moments(plt, ens, sols, bands, out_dir: Path) -> str:
     axes[0, 0].legend(fontsize=7, loc="best")
     axes[1, 0].legend(fontsize=7, loc="best")
     model = next(iter(sols.values())).model
-    fig.suptitle(f"Ensemble moments ({ens.model} data) vs the {model}-model closures on the "
-                 f"Euler-Maruyama moment map; grey: t < {t0:g} s, not tested", fontsize=10)
+    fig.suptitle(
+        f"Ensemble moments ({ens.model} data) vs the {model}-model closures on the "
+        f"Euler-Maruyama moment map; grey: t < {t0:g} s, not tested",
+        fontsize=10,
+    )
     fig.tight_layout()
     name = "moments.png"
     fig.savefig(out_dir / name, dpi=100)
@@ -177,8 +224,13 @@ def _heading(plt, ens, sol, out_dir: Path) -> str:
     ax.plot(t, m + 3 * sd, color="tab:blue", lw=1, ls=":", label="Monte Carlo ± 3σ")
     ax.plot(t, m - 3 * sd, color="tab:blue", lw=1, ls=":")
     sdm = np.sqrt(np.maximum(sol.cov[:, 2, 2], 0))
-    ax.plot(sol.t, sol.mean[:, 2] - psi + 3 * sdm, color="tab:red", ls="--",
-            label=f"{sol.closure} closure ± 3σ")
+    ax.plot(
+        sol.t,
+        sol.mean[:, 2] - psi + 3 * sdm,
+        color="tab:red",
+        ls="--",
+        label=f"{sol.closure} closure ± 3σ",
+    )
     ax.plot(sol.t, sol.mean[:, 2] - psi - 3 * sdm, color="tab:red", ls="--")
     if gt is not None:
         s17 = 3 * np.sqrt(gt.eq17_variance)
@@ -198,19 +250,44 @@ def _heading(plt, ens, sol, out_dir: Path) -> str:
         late = t >= max(3 * gt.time_constant, 2 * t[-1] / 3)
         if late.any():
             phi = wrap_angle(ens.paths[:, late, 2] - psi).ravel()
-            ax2.hist(phi, bins=60, range=(-np.pi, np.pi), density=True, color="tab:blue",
-                     alpha=0.6, label=f"wrapped heading, t ≥ {t[late][0]:.1f} s")
+            ax2.hist(
+                phi,
+                bins=60,
+                range=(-np.pi, np.pi),
+                density=True,
+                color="tab:blue",
+                alpha=0.6,
+                label=f"wrapped heading, t ≥ {t[late][0]:.1f} s",
+            )
         else:  # a caption, not a crash: the run ends before the stationary window
-            ax2.text(0.5, 0.5, f"no stationary window: the run ends at {t[-1]:g} s, before "
-                     f"3 time constants\n(3τ = {3 * gt.time_constant:.3g} s); "
-                     "the von Mises law is drawn alone", transform=ax2.transAxes,
-                     ha="center", va="center", fontsize=8, wrap=True)
+            ax2.text(
+                0.5,
+                0.5,
+                f"no stationary window: the run ends at {t[-1]:g} s, before "
+                f"3 time constants\n(3τ = {3 * gt.time_constant:.3g} s); "
+                "the von Mises law is drawn alone",
+                transform=ax2.transAxes,
+                ha="center",
+                va="center",
+                fontsize=8,
+                wrap=True,
+            )
         grid = np.linspace(-np.pi, np.pi, 400)
-        ax2.plot(grid, gt.von_mises_pdf(grid), color="tab:green", lw=2,
-                 label=f"von Mises, κ = {gt.kappa:.3g}")
+        ax2.plot(
+            grid,
+            gt.von_mises_pdf(grid),
+            color="tab:green",
+            lw=2,
+            label=f"von Mises, κ = {gt.kappa:.3g}",
+        )
         var17 = gt.eq17_variance
-        ax2.plot(grid, np.exp(-grid**2 / (2 * var17)) / np.sqrt(2 * np.pi * var17),
-                 color="tab:orange", ls="-.", label="normal, variance eq. (17)")
+        ax2.plot(
+            grid,
+            np.exp(-(grid**2) / (2 * var17)) / np.sqrt(2 * np.pi * var17),
+            color="tab:orange",
+            ls="-.",
+            label="normal, variance eq. (17)",
+        )
         ax2.set_xlabel("φ = θ − ψ wrapped to (−π, π] [rad]")
         ax2.set_ylabel("density")
         ax2.set_title("Stationary heading")

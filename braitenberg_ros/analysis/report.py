@@ -54,17 +54,34 @@ from ..theory.first_passage import quantile_time
 from .band import in_band
 
 __all__ = [
-    "MOMENT_COLUMNS", "Ensemble", "band_lines", "closure_comparison", "first_passage_block",
-    "monte_carlo_first_passage", "read_moments_csv", "theory_model_of",
-    "write_first_passage_csv", "write_moments_csv", "write_report",
+    "MOMENT_COLUMNS",
+    "Ensemble",
+    "band_lines",
+    "closure_comparison",
+    "first_passage_block",
+    "monte_carlo_first_passage",
+    "read_moments_csv",
+    "theory_model_of",
+    "write_first_passage_csv",
+    "write_moments_csv",
+    "write_report",
 ]
 
 log = logging.getLogger(__name__)
 
 #: Column names of moments.csv and theory.csv (contract).
 MOMENT_COLUMNS = (
-    "t", "n", "mean_x", "mean_y", "mean_theta",
-    "cov_xx", "cov_xy", "cov_xtheta", "cov_yy", "cov_ytheta", "cov_thetatheta",
+    "t",
+    "n",
+    "mean_x",
+    "mean_y",
+    "mean_theta",
+    "cov_xx",
+    "cov_xy",
+    "cov_xtheta",
+    "cov_yy",
+    "cov_ytheta",
+    "cov_thetatheta",
 )
 _PAIRS = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
 
@@ -75,7 +92,10 @@ Ensemble = EnsembleResult
 
 
 def write_moments_csv(
-    path: Path, t: NDArray[np.float64], mean: NDArray[np.float64], cov: NDArray[np.float64],
+    path: Path,
+    t: NDArray[np.float64],
+    mean: NDArray[np.float64],
+    cov: NDArray[np.float64],
     n: int | None,
 ) -> None:
     """Write the moments table (one row per time; ``n`` empty for theory)."""
@@ -90,8 +110,11 @@ def write_moments_csv(
 
 
 def write_first_passage_csv(
-    path: Path, t: NDArray[np.float64], reached: NDArray[np.float64],
-    mc: NDArray[np.float64] | None = None, mc_se: NDArray[np.float64] | None = None,
+    path: Path,
+    t: NDArray[np.float64],
+    reached: NDArray[np.float64],
+    mc: NDArray[np.float64] | None = None,
+    mc_se: NDArray[np.float64] | None = None,
 ) -> None:
     """Write ``t,reached`` (the theory's P(tau_R <= t)), and the Monte Carlo's if given."""
     with open(path, "w", newline="", encoding="utf-8") as fh:
@@ -131,7 +154,9 @@ def monte_carlo_first_passage(
 
 
 def first_passage_block(
-    ens: Ensemble, out_dir: Path, radius: float | None = None,
+    ens: Ensemble,
+    out_dir: Path,
+    radius: float | None = None,
     passage: NDArray[np.int64] | None = None,
 ) -> dict[str, Any] | None:
     """Theory against Monte Carlo first passage to the source; writes first_passage.csv.
@@ -150,12 +175,18 @@ def first_passage_block(
     fp = first_passage(ens.scenario, theory_model_of(ens.model), radius, monitored=grid)
     wall = time.perf_counter() - t0
     reached = np.interp(ens.t, fp.t, fp.reached)
-    mc = (np.cumsum(passage) / ens.n if passage is not None
-          else monte_carlo_first_passage(ens, fp.center, fp.radius))
+    mc = (
+        np.cumsum(passage) / ens.n
+        if passage is not None
+        else monte_carlo_first_passage(ens, fp.center, fp.radius)
+    )
     block: dict[str, Any] = {
-        "center": list(fp.center), "radius": fp.radius, "theory_model": fp.model,
+        "center": list(fp.center),
+        "radius": fp.radius,
+        "theory_model": fp.model,
         "theory_median_s": quantile_time(ens.t, reached, 0.5),
-        "theory_final": float(reached[-1]), "theory_wall_time_s": round(wall, 3),
+        "theory_final": float(reached[-1]),
+        "theory_wall_time_s": round(wall, 3),
     }
     if mc is None:
         write_first_passage_csv(out_dir / "first_passage.csv", ens.t, reached)
@@ -165,9 +196,13 @@ def first_passage_block(
     write_first_passage_csv(out_dir / "first_passage.csv", ens.t, reached, mc, se)
     gap = np.abs(reached - mc)
     i = int(np.argmax(gap))
-    block.update(monte_carlo_median_s=quantile_time(ens.t, mc, 0.5),
-                 monte_carlo_final=float(mc[-1]), largest_gap=float(gap[i]),
-                 largest_gap_at_s=float(ens.t[i]), monte_carlo_se_at_gap=float(se[i]))
+    block.update(
+        monte_carlo_median_s=quantile_time(ens.t, mc, 0.5),
+        monte_carlo_final=float(mc[-1]),
+        largest_gap=float(gap[i]),
+        largest_gap_at_s=float(ens.t[i]),
+        monte_carlo_se_at_gap=float(se[i]),
+    )
     return block
 
 
@@ -175,8 +210,9 @@ def read_moments_csv(path: Path) -> dict[str, NDArray[np.float64]]:
     """Read a moments table back into arrays keyed by column (``n`` as float, NaN if empty)."""
     with open(path, newline="", encoding="utf-8") as fh:
         rows = list(csv.DictReader(fh))
-    return {c: np.array([float(r[c]) if r[c] != "" else math.nan for r in rows])
-            for c in MOMENT_COLUMNS}
+    return {
+        c: np.array([float(r[c]) if r[c] != "" else math.nan for r in rows]) for c in MOMENT_COLUMNS
+    }
 
 
 def theory_model_of(data_model: str) -> str:
@@ -189,21 +225,29 @@ def _on_grid(sol: ClosureSolution, t: NDArray[np.float64]) -> ClosureSolution:
     if len(sol.t) == len(t) and np.allclose(sol.t, t, rtol=0, atol=1e-9):
         return sol
     mean = np.column_stack([np.interp(t, sol.t, sol.mean[:, i]) for i in range(3)])
-    cov = np.stack([np.interp(t, sol.t, sol.cov[:, i, j]) for i in range(3) for j in range(3)],
-                   axis=1).reshape(-1, 3, 3)
+    cov = np.stack(
+        [np.interp(t, sol.t, sol.cov[:, i, j]) for i in range(3) for j in range(3)], axis=1
+    ).reshape(-1, 3, 3)
     comps = np.interp(t, sol.t, sol.components).round().astype(int)
-    return ClosureSolution(sol.closure, sol.model, sol.h, t, mean, cov, comps, sol.saturated,
-                           sol.diverged_at)
+    return ClosureSolution(
+        sol.closure, sol.model, sol.h, t, mean, cov, comps, sol.saturated, sol.diverged_at
+    )
 
 
 def _band_summary(ens: Ensemble, sol: ClosureSolution, wall: float) -> dict[str, Any]:
     st = ens.stats
-    res = in_band(ens.t, ens.scenario.step, st.n, st.mean, st.cov, st.mean_se, st.cov_se,
-                  sol.mean, sol.cov)
+    res = in_band(
+        ens.t, ens.scenario.step, st.n, st.mean, st.cov, st.mean_se, st.cov_se, sol.mean, sol.cov
+    )
     out = res.as_dict()
-    out.update(theory_model=sol.model, step=sol.h, components_final=int(sol.components[-1]),
-               saturated=sol.saturated, diverged_at=sol.diverged_at,
-               wall_time_s=round(wall, 3))
+    out.update(
+        theory_model=sol.model,
+        step=sol.h,
+        components_final=int(sol.components[-1]),
+        saturated=sol.saturated,
+        diverged_at=sol.diverged_at,
+        wall_time_s=round(wall, 3),
+    )
     return out
 
 
@@ -226,19 +270,26 @@ def closure_comparison(
         sols[name] = _on_grid(sol, ens.t)
         block[name] = _band_summary(ens, sols[name], wall)
         if sol.diverged_at is not None:
-            log.warning("closure %s (%s model): its moments overflow at t = %g s; they are "
-                        "NaN from then on (the closure is unstable here)", name, model,
-                        sol.diverged_at)
+            log.warning(
+                "closure %s (%s model): its moments overflow at t = %g s; they are "
+                "NaN from then on (the closure is unstable here)",
+                name,
+                model,
+                sol.diverged_at,
+            )
         if sol.saturated:
-            log.info("closure %s: the mixture reached its maximum number of components; "
-                     "splits were refused from then on (summary.json: saturated)", name)
+            log.info(
+                "closure %s: the mixture reached its maximum number of components; "
+                "splits were refused from then on (summary.json: saturated)",
+                name,
+            )
     out: dict[str, Any] = {"closures": block}
     if model != ModelKind.SDE:
         t0 = time.perf_counter()
         cross = _on_grid(closure_moments(ens.scenario, "sde", closure), ens.t)
         out["cross_model"] = {
             "note": f"SDE-model theory against {ens.model} data: a different model, for "
-                    "comparison only",
+            "comparison only",
             "closure": closure,
             **_band_summary(ens, cross, time.perf_counter() - t0),
         }
@@ -250,27 +301,37 @@ def band_lines(summary: dict[str, Any]) -> list[str]:
     lines = []
     dur = summary.get("duration")
     for name, r in summary.get("closures", {}).items():
-        left = (f"leaves at {r['first_exit_time']:g} s ({r['entry']})"
-                if r["first_exit_time"] is not None else "in band for the whole run")
+        left = (
+            f"leaves at {r['first_exit_time']:g} s ({r['entry']})"
+            if r["first_exit_time"] is not None
+            else "in band for the whole run"
+        )
         if r.get("diverged_at") is not None:
             left += f"; diverges at {r['diverged_at']:g} s"
-        lines.append(f"{name:9s} ({r['theory_model']} theory): in band {r['time_in_band']:g} s"
-                     f" of {dur:g} s, {left}; z = {r['z']:g}, n = {r['paths']}")
+        lines.append(
+            f"{name:9s} ({r['theory_model']} theory): in band {r['time_in_band']:g} s"
+            f" of {dur:g} s, {left}; z = {r['z']:g}, n = {r['paths']}"
+        )
     fp = summary.get("first_passage")
     if fp and fp.get("largest_gap") is not None:
-        lines.append(f"first passage to R = {fp['radius']:g} m: largest gap |P_theory - P_MC| "
-                     f"= {fp['largest_gap']:.4f} at {fp['largest_gap_at_s']:g} s (MC SE "
-                     f"{fp['monte_carlo_se_at_gap']:.4f}); median tau_R theory "
-                     f"{fp['theory_median_s']} s, Monte Carlo {fp['monte_carlo_median_s']} s")
+        lines.append(
+            f"first passage to R = {fp['radius']:g} m: largest gap |P_theory - P_MC| "
+            f"= {fp['largest_gap']:.4f} at {fp['largest_gap_at_s']:g} s (MC SE "
+            f"{fp['monte_carlo_se_at_gap']:.4f}); median tau_R theory "
+            f"{fp['theory_median_s']} s, Monte Carlo {fp['monte_carlo_median_s']} s"
+        )
     cm = summary.get("cross_model")
     if cm:
-        lines.append(f"cross-model ({cm['closure']}, sde theory vs {summary['model']} data): "
-                     f"in band {cm['time_in_band']:g} s")
+        lines.append(
+            f"cross-model ({cm['closure']}, sde theory vs {summary['model']} data): "
+            f"in band {cm['time_in_band']:g} s"
+        )
     return lines
 
 
-def _stationary_heading(ens: Ensemble, late: NDArray[np.bool_], psi: float,
-                        heading: Welford | None) -> dict[str, Any]:
+def _stationary_heading(
+    ens: Ensemble, late: NDArray[np.bool_], psi: float, heading: Welford | None
+) -> dict[str, Any]:
     """E[phi^2] over the stationary window, its SE over paths, and the paths it used.
 
     From ``heading`` (every path's mean of phi^2 over the window, e.g. a sweep's) when
@@ -282,12 +343,15 @@ def _stationary_heading(ens: Ensemble, late: NDArray[np.bool_], psi: float,
     elif ens.paths is not None and len(ens.paths) > 1:
         per_path = np.mean(wrap_angle(ens.paths[:, late, 2] - psi) ** 2, axis=1)
         w = Welford.of(per_path)
-        name = "stationary_wrapped_heading_variance" + (
-            "" if w.n == ens.stats.n else "_kept_paths")
+        name = "stationary_wrapped_heading_variance" + ("" if w.n == ens.stats.n else "_kept_paths")
     else:
         return {}
-    return {name: float(w.mean), f"{name}_se": float(w.std_error), "stationary_paths": w.n,
-            "stationary_samples": w.n * n_late}
+    return {
+        name: float(w.mean),
+        f"{name}_se": float(w.std_error),
+        "stationary_paths": w.n,
+        "stationary_samples": w.n * n_late,
+    }
 
 
 def _monte_carlo_scalars(ens: Ensemble, heading: Welford | None = None) -> dict[str, Any]:
@@ -311,9 +375,14 @@ def _monte_carlo_scalars(ens: Ensemble, heading: Welford | None = None) -> dict[
 
 
 def write_report(
-    ens: Ensemble, out_dir: Path, *, plots: bool = True, closure: str = "mixture",
+    ens: Ensemble,
+    out_dir: Path,
+    *,
+    plots: bool = True,
+    closure: str = "mixture",
     heading: Welford | None = None,
-    radius: float | None = None, passage: NDArray[np.int64] | None = None,
+    radius: float | None = None,
+    passage: NDArray[np.int64] | None = None,
 ) -> dict[str, Any]:
     """Write moments.csv, theory.csv, summary.json and the plots; return the summary.
 
@@ -365,9 +434,13 @@ def write_report(
         "monte_carlo": _monte_carlo_scalars(ens, heading),
         **block,
         # the closure of theory.csv, under the key earlier versions used
-        "moment_closure": {"closure": closure, "departure_time": chosen["first_exit_time"],
-                           "entry": chosen["entry"], "time_in_band": chosen["time_in_band"],
-                           "max_abs_z": chosen["max_abs_z"]},
+        "moment_closure": {
+            "closure": closure,
+            "departure_time": chosen["first_exit_time"],
+            "entry": chosen["entry"],
+            "time_in_band": chosen["time_in_band"],
+            "max_abs_z": chosen["max_abs_z"],
+        },
         "files": ["moments.csv", "theory.csv", "summary.json"],
     }
     fp = first_passage_block(ens, out_dir, radius, passage)

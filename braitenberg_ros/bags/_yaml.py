@@ -14,8 +14,14 @@ import yaml
 
 from ..model.yaml_io import load_untrusted as _model_load_untrusted
 
-__all__ = ["MAX_DEPTH", "MAX_YAML_BYTES", "NoAliasSafeDumper", "UntrustedYamlError", "dump",
-           "load_untrusted"]
+__all__ = [
+    "MAX_DEPTH",
+    "MAX_YAML_BYTES",
+    "NoAliasSafeDumper",
+    "UntrustedYamlError",
+    "dump",
+    "load_untrusted",
+]
 
 #: Largest YAML text read from a bag (metadata.yaml, a record, custom_data) [bytes].
 MAX_YAML_BYTES = 4 * 1024 * 1024
@@ -69,5 +75,11 @@ def load_untrusted(text: str, where: str) -> Any:
     UntrustedYamlError
         Naming ``where`` and the reason (size, alias, depth, tag, syntax).
     """
-    return _model_load_untrusted(text, where, scalars="yaml", max_bytes=MAX_YAML_BYTES,
-                                 max_depth=MAX_DEPTH, error=UntrustedYamlError)
+    return _model_load_untrusted(
+        text,
+        where,
+        scalars="yaml",
+        max_bytes=MAX_YAML_BYTES,
+        max_depth=MAX_DEPTH,
+        error=UntrustedYamlError,
+    )

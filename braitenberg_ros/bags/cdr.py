@@ -187,8 +187,9 @@ def stamped_doubles(data: bytes, n: int) -> tuple[int, tuple[float, ...]]:
     if s is None:
         s = _DOUBLES[(end, n)] = struct.Struct(f"{end}{n}d")
     if 4 + body + s.size > len(data):
-        raise CdrError(f"stamped message: {n} doubles at byte {4 + body} run past the end "
-                       f"({len(data)} bytes)")
+        raise CdrError(
+            f"stamped message: {n} doubles at byte {4 + body} run past the end ({len(data)} bytes)"
+        )
     return sec * S_TO_NS + nsec, s.unpack_from(data, 4 + body)
 
 
@@ -211,8 +212,10 @@ class _Cursor:
         body = self.pos - 4
         at = self.pos + (-body) % a
         if at + size > len(self.data):
-            raise CdrError(f"{self.what}: field {field} at byte {at} runs past the end "
-                           f"({len(self.data)} bytes)")
+            raise CdrError(
+                f"{self.what}: field {field} at byte {at} runs past the end "
+                f"({len(self.data)} bytes)"
+            )
         self.pos = at + size
         return at
 
@@ -226,7 +229,7 @@ class _Cursor:
         if n == 0:
             return ""
         at = self._take(n, 1, field)
-        raw = self.data[at:at + n]
+        raw = self.data[at : at + n]
         if raw[-1] != 0:
             raise CdrError(f"{self.what}: string {field} at byte {at} is not NUL-terminated")
         try:
@@ -237,8 +240,9 @@ class _Cursor:
     def count(self, field: str, min_size: int) -> int:
         (n,) = self.unpack("I", field)
         if n * min_size > len(self.data) - self.pos:
-            raise CdrError(f"{self.what}: sequence {field} claims {n} elements, more than "
-                           "the message can hold")
+            raise CdrError(
+                f"{self.what}: sequence {field} claims {n} elements, more than the message can hold"
+            )
         return int(n)
 
 
@@ -275,8 +279,10 @@ def _odometry_group(datas: Sequence[bytes]) -> tuple[NDArray[np.int64], NDArray[
     if not same:  # frame-id lengths vary: read one by one
         _log.debug("reading %d odometry messages of %d bytes one by one", n, length)
         got = [_odometry_one(d, f"odometry message of {length} bytes") for d in datas]
-        return (np.array([g[0] for g in got], np.int64),
-                np.array([g[1] for g in got], np.float64).reshape(n, 6))
+        return (
+            np.array([g[0] for g in got], np.int64),
+            np.array([g[1] for g in got], np.float64).reshape(n, 6),
+        )
     _log.debug("reading %d odometry messages of %d bytes at once", n, length)
     stamps = col("i4", 4).astype(np.int64) * S_TO_NS + col("u4", 8).astype(np.int64)
     vals = np.empty((n, 6))
@@ -315,8 +321,7 @@ def parse_odometry(datas: Sequence[bytes]) -> tuple[NDArray[np.int64], NDArray[n
     stamps = np.empty(m, np.int64)
     vals = np.empty((m, 6))
     if m:
-        keys = np.fromiter((len(d) * 256 + (d[1] if len(d) > 1 else 0) for d in datas),
-                           np.int64, m)
+        keys = np.fromiter((len(d) * 256 + (d[1] if len(d) > 1 else 0) for d in datas), np.int64, m)
         for key in np.unique(keys):
             idx = np.nonzero(keys == key)[0]
             group = [datas[i] for i in idx.tolist()] if len(idx) < m else list(datas)
@@ -349,9 +354,9 @@ class DiagnosticStatus:
     values: dict[str, str]
 
 
-def parse_diagnostic_array(data: bytes, what: str = "diagnostic array") -> tuple[
-    int, list[DiagnosticStatus]
-]:
+def parse_diagnostic_array(
+    data: bytes, what: str = "diagnostic array"
+) -> tuple[int, list[DiagnosticStatus]]:
     """Read a serialized diagnostic_msgs/msg/DiagnosticArray.
 
     Parameters

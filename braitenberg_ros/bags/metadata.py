@@ -313,8 +313,11 @@ def _check_shapes(info: dict[str, Any], where: str) -> None:
     need(isinstance(topics, list), "topics_with_message_count", "a list")
     for i, t in enumerate(topics):
         key = f"topics_with_message_count[{i}]"
-        need(isinstance(t, dict) and isinstance(t.get("topic_metadata"), dict), key,
-             "a mapping with a 'topic_metadata' mapping")
+        need(
+            isinstance(t, dict) and isinstance(t.get("topic_metadata"), dict),
+            key,
+            "a mapping with a 'topic_metadata' mapping",
+        )
         tm = t["topic_metadata"]
         for field in ("name", "type"):
             need(isinstance(tm.get(field), str), f"{key}.topic_metadata.{field}", "a string")
@@ -322,11 +325,13 @@ def _check_shapes(info: dict[str, Any], where: str) -> None:
     need(type(info["message_count"]) is int, "message_count", "an integer")
     for key, sub in (("starting_time", "nanoseconds_since_epoch"), ("duration", "nanoseconds")):
         value = info.get(key, {sub: 0})
-        need(isinstance(value, dict) and type(value.get(sub)) is int, f"{key}.{sub}",
-             "an integer")
+        need(isinstance(value, dict) and type(value.get(sub)) is int, f"{key}.{sub}", "an integer")
     custom = info.get("custom_data") or {}
-    need(isinstance(custom, dict) and all(isinstance(k, str) for k in custom), "custom_data",
-         "a mapping with string keys")
+    need(
+        isinstance(custom, dict) and all(isinstance(k, str) for k in custom),
+        "custom_data",
+        "a mapping with string keys",
+    )
 
 
 def write_metadata_yaml(bag_dir: Path, info: Mapping[str, Any]) -> None:

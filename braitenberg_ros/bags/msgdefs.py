@@ -248,9 +248,7 @@ def get_type_hash(type_name: str) -> str:
             value = entry.get("hash_string")
             if isinstance(value, str) and value:
                 return value
-    raise MessageTypeNotFoundError(
-        f"{path} holds no 'type_hashes' entry for {canonical!r}"
-    )
+    raise MessageTypeNotFoundError(f"{path} holds no 'type_hashes' entry for {canonical!r}")
 
 
 def msg_dependencies(text: str, package: str) -> list[str]:

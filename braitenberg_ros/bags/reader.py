@@ -77,8 +77,9 @@ class Bag:
         Damaged parts met by :meth:`messages` with ``on_damage="skip"``.
     """
 
-    def __init__(self, path: Path, files: list[Path], info: dict[str, Any],
-                 summaries: list[Any]) -> None:
+    def __init__(
+        self, path: Path, files: list[Path], info: dict[str, Any], summaries: list[Any]
+    ) -> None:
         self.path = path
         self.files = files
         self.info = info
@@ -192,15 +193,18 @@ class Bag:
             return
         if all(s is not None and _chunks_in_time_order(s) for s in self._summaries):
             # Streamed: each chunk sorted on its own, chunks and files merged by log time.
-            yield from heapq.merge(*(self._sorted_by_chunk(i, wanted, on_damage)
-                                     for i in range(len(self.files))), key=lambda m: m[1])
+            yield from heapq.merge(
+                *(self._sorted_by_chunk(i, wanted, on_damage) for i in range(len(self.files))),
+                key=lambda m: m[1],
+            )
             return
         got = [m for i in range(len(self.files)) for m in self._file_messages(i, wanted, on_damage)]
         got.sort(key=lambda m: m[1])
         yield from got
 
-    def _sorted_by_chunk(self, i: int, wanted: set[str] | None, on_damage: str
-                         ) -> Iterator[Message]:
+    def _sorted_by_chunk(
+        self, i: int, wanted: set[str] | None, on_damage: str
+    ) -> Iterator[Message]:
         buf: list[Message] = []
         for m in self._file_messages(i, wanted, on_damage, chunk_ends=True):
             if m is _CHUNK_END:
@@ -227,8 +231,9 @@ class Bag:
     def __repr__(self) -> str:
         return f"Bag({str(self.path)!r}, {self.message_count} messages, {len(self.files)} file(s))"
 
-    def _file_messages(self, i: int, wanted: set[str] | None, on_damage: str,
-                       chunk_ends: bool = False) -> Iterator[Any]:
+    def _file_messages(
+        self, i: int, wanted: set[str] | None, on_damage: str, chunk_ends: bool = False
+    ) -> Iterator[Any]:
         path = self.files[i]
         summary = self._summaries[i]
         scan = FileScan(path)
@@ -260,12 +265,19 @@ class Bag:
             elif item is CHUNK_END and chunk_ends:
                 yield _CHUNK_END
         if orphans:
-            _log.warning("%s: %d message(s) on channels whose definition was lost to damage are "
-                         "left out", path, orphans)
+            _log.warning(
+                "%s: %d message(s) on channels whose definition was lost to damage are left out",
+                path,
+                orphans,
+            )
         if scan.unverified:
-            _log.warning("%s: %d of %d chunk(s) carry no CRC (their writer computed none), so "
-                         "their data cannot be checked for damage", path, scan.unverified,
-                         scan.chunks)
+            _log.warning(
+                "%s: %d of %d chunk(s) carry no CRC (their writer computed none), so "
+                "their data cannot be checked for damage",
+                path,
+                scan.unverified,
+                scan.chunks,
+            )
 
 
 def open_bag(path: str | os.PathLike[str], *, on_damage: str = "raise") -> Bag:
@@ -336,8 +348,14 @@ def open_bag(path: str | os.PathLike[str], *, on_damage: str = "raise") -> Bag:
         # the record is the damaged copy if the data-section CRC (which covers it) fails
         if on_damage == "raise" or not files or data_section_crc_ok(files[-1]) is not False:
             raise
-        damage.append(Damage(files[-1], 0, "its closing 'rosbag2' record",
-                             "it differs from metadata.yaml and the data-section CRC fails"))
+        damage.append(
+            Damage(
+                files[-1],
+                0,
+                "its closing 'rosbag2' record",
+                "it differs from metadata.yaml and the data-section CRC fails",
+            )
+        )
         _log.warning("%s; metadata.yaml's custom_data is used", damage[-1].describe())
     bag = Bag(p, files, info, summaries)
     bag.damage.extend(damage)

@@ -124,12 +124,15 @@ class RecoveryReport:
             f" [{topics or 'no topics'}]"
         )
         if self.damage:
-            text += (f"; left out {len(self.damage)} damaged part(s): "
-                     + "; ".join(d.describe() for d in self.damage))
+            text += f"; left out {len(self.damage)} damaged part(s): " + "; ".join(
+                d.describe() for d in self.damage
+            )
         if self.channel_sources:
             rebuilt = "; ".join(f"{k} from the {v}" for k, v in self.channel_sources.items())
-            text += (f"; {len(self.channel_sources)} channel(s) rebuilt from outside their "
-                     f"file's chunks: {rebuilt}")
+            text += (
+                f"; {len(self.channel_sources)} channel(s) rebuilt from outside their "
+                f"file's chunks: {rebuilt}"
+            )
         if self.skipped_messages:
             text += f"; skipped {self.skipped_messages} messages without a usable channel"
         return text
@@ -206,8 +209,11 @@ def _record_custom_data(surveys: list[_Survey]) -> list[dict[str, str]]:
         for record in s.records:
             value = record.get("custom_data") or {}
             if not isinstance(value, dict):
-                _log.warning("%s: custom_data of a '%s' record is not a map; skipped", s.path,
-                             METADATA_RECORD_NAME)
+                _log.warning(
+                    "%s: custom_data of a '%s' record is not a map; skipped",
+                    s.path,
+                    METADATA_RECORD_NAME,
+                )
                 continue
             found.append({str(k): str(v) for k, v in value.items()})
     return found
@@ -224,7 +230,7 @@ def _custom_data(surveys: list[_Survey], yaml_info: dict[str, Any] | None) -> di
     """
     records = _record_custom_data(surveys)
     custom = yaml_info.get("custom_data") if yaml_info is not None else None
-    ours = ({str(k): str(v) for k, v in custom.items()} if isinstance(custom, dict) else None)
+    ours = {str(k): str(v) for k, v in custom.items()} if isinstance(custom, dict) else None
     if ours is not None and (ours in records or not records):
         return ours
     if not records:
@@ -232,12 +238,13 @@ def _custom_data(surveys: list[_Survey], yaml_info: dict[str, Any] | None) -> di
     data_crc_failed = any("data-section CRC" in d.reason for s in surveys for d in s.scan.damage)
     if ours is not None:
         chosen = ours if data_crc_failed else records[-1]
-        _log.warning("custom_data of metadata.yaml and of the last '%s' record differ (keys "
-                     "%s); the recovered bag takes %s", METADATA_RECORD_NAME,
-                     sorted(k for k in set(ours) | set(records[-1])
-                            if ours.get(k) != records[-1].get(k)),
-                     "metadata.yaml's (the data-section CRC failed)" if data_crc_failed
-                     else "the record's")
+        _log.warning(
+            "custom_data of metadata.yaml and of the last '%s' record differ (keys "
+            "%s); the recovered bag takes %s",
+            METADATA_RECORD_NAME,
+            sorted(k for k in set(ours) | set(records[-1]) if ours.get(k) != records[-1].get(k)),
+            "metadata.yaml's (the data-section CRC failed)" if data_crc_failed else "the record's",
+        )
         return chosen
     return records[-1]
 
@@ -320,8 +327,9 @@ def recover_bag(
     return report
 
 
-def _nothing_recovered(src: Path, surveys: list[_Survey], report: RecoveryReport
-                       ) -> BagDamagedError:
+def _nothing_recovered(
+    src: Path, surveys: list[_Survey], report: RecoveryReport
+) -> BagDamagedError:
     reasons: list[str] = []
     for s in surveys:
         scan = s.scan
@@ -329,15 +337,19 @@ def _nothing_recovered(src: Path, surveys: list[_Survey], report: RecoveryReport
             reasons += [d.describe() for d in scan.damage]
         elif scan.chunks == 0:
             state = "" if scan.complete else ", and it ends before its footer"
-            reasons.append(f"{s.path} holds no chunk of messages "
-                           f"({s.path.stat().st_size} bytes{state})")
+            reasons.append(
+                f"{s.path} holds no chunk of messages ({s.path.stat().st_size} bytes{state})"
+            )
     if report.skipped_messages:
-        reasons.append(f"{report.skipped_messages} message(s) are on channels that no intact "
-                       "chunk, summary section, rosbag2 record or metadata.yaml defines")
+        reasons.append(
+            f"{report.skipped_messages} message(s) are on channels that no intact "
+            "chunk, summary section, rosbag2 record or metadata.yaml defines"
+        )
     if not reasons:
         reasons.append("it holds no messages")
-    return BagDamagedError(f"nothing recovered from {src}: " + "; ".join(reasons)
-                           + "; no recovered bag was written")
+    return BagDamagedError(
+        f"nothing recovered from {src}: " + "; ".join(reasons) + "; no recovered bag was written"
+    )
 
 
 def _known_definitions(surveys: list[_Survey]) -> dict[str, str]:
@@ -369,7 +381,11 @@ def _topic_of(channel: Channel, schema: Schema | None, path: Path) -> _Topic | N
     if schema is None or channel.message_encoding != "cdr" or schema.encoding != "ros2msg":
         _log.warning(
             "%s: channel %r (encoding %r, schema id %d) has no ros2msg schema; its messages "
-            "are skipped", path, channel.topic, channel.message_encoding, channel.schema_id,
+            "are skipped",
+            path,
+            channel.topic,
+            channel.message_encoding,
+            channel.schema_id,
         )
         return None
     try:
@@ -379,18 +395,26 @@ def _topic_of(channel: Channel, schema: Schema | None, path: Path) -> _Topic | N
     except BagFormatError as exc:
         _log.warning("%s; recording no QoS for it", exc)
         qos = []
-    return _Topic(channel.topic, schema.name, qos, channel.metadata.get("topic_type_hash", ""),
-                  schema.data.decode("utf-8", errors="replace"))
+    return _Topic(
+        channel.topic,
+        schema.name,
+        qos,
+        channel.metadata.get("topic_type_hash", ""),
+        schema.data.decode("utf-8", errors="replace"),
+    )
 
 
-def _resolve(s: _Survey, yaml_topics: list[Any], definitions: dict[str, str],
-             report: RecoveryReport) -> dict[int, _Topic | None]:
+def _resolve(
+    s: _Survey, yaml_topics: list[Any], definitions: dict[str, str], report: RecoveryReport
+) -> dict[int, _Topic | None]:
     """Channel id -> topic for one file, from the sources in the module docstring's order."""
     scan = s.scan
     summary_ok = _top_level_trusted(scan)
     schemas = {**(scan.top_schemas if summary_ok else {}), **scan.chunk_schemas}
-    out = {cid: _topic_of(ch, schemas.get(ch.schema_id), s.path)
-           for cid, ch in scan.chunk_channels.items()}
+    out = {
+        cid: _topic_of(ch, schemas.get(ch.schema_id), s.path)
+        for cid, ch in scan.chunk_channels.items()
+    }
     if summary_ok:
         for cid, ch in scan.top_channels.items():
             if cid not in out:
@@ -402,8 +426,7 @@ def _resolve(s: _Survey, yaml_topics: list[Any], definitions: dict[str, str],
     return out
 
 
-def _note(report: RecoveryReport, path: Path, cid: int, topic: _Topic | None, source: str
-          ) -> None:
+def _note(report: RecoveryReport, path: Path, cid: int, topic: _Topic | None, source: str) -> None:
     if topic is not None:
         report.channel_sources[f"{path.name}: channel {cid} ({topic.name})"] = source
 
@@ -429,14 +452,24 @@ def _entry(entry: Any) -> tuple[str, str, list[dict[str, Any]], str] | None:
             qos = parse_qos_string(qos, f"topic {name!r}")
         except BagFormatError:
             qos = []
-    if not (isinstance(name, str) and isinstance(type_, str) and isinstance(hash_, str)
-            and isinstance(qos, list)):
+    if not (
+        isinstance(name, str)
+        and isinstance(type_, str)
+        and isinstance(hash_, str)
+        and isinstance(qos, list)
+    ):
         return None
     return name, type_, [q for q in qos if isinstance(q, dict)], hash_
 
 
-def _fill_from_list(out: dict[int, _Topic | None], listed: list[Any], source: str,
-                    definitions: dict[str, str], path: Path, report: RecoveryReport) -> None:
+def _fill_from_list(
+    out: dict[int, _Topic | None],
+    listed: list[Any],
+    source: str,
+    definitions: dict[str, str],
+    path: Path,
+    report: RecoveryReport,
+) -> None:
     """Fill the channel ids missing from ``out`` from a topic list (id = position + 1)."""
     if not listed:
         return
@@ -444,9 +477,14 @@ def _fill_from_list(out: dict[int, _Topic | None], listed: list[Any], source: st
     for cid, topic in out.items():
         e = entries[cid - 1] if 0 < cid <= len(entries) else None
         if topic is not None and (e is None or e[0] != topic.name):
-            _log.warning("%s: the topic list of the %s does not match channel %d (%s) of its "
-                         "intact chunks; not used to rebuild channels", path, source, cid,
-                         topic.name)
+            _log.warning(
+                "%s: the topic list of the %s does not match channel %d (%s) of its "
+                "intact chunks; not used to rebuild channels",
+                path,
+                source,
+                cid,
+                topic.name,
+            )
             return
     for cid, e in enumerate(entries, start=1):
         if cid in out or e is None:
@@ -462,9 +500,14 @@ def _installed_definition(type_name: str, type_hash: str, path: Path) -> str | N
     """Return the installed ``.msg`` definition of a type, if its hash is the recorded one."""
     try:
         if type_hash and get_type_hash(type_name) != type_hash:
-            _log.warning("%s: the installed %s has type hash %s, the bag recorded %s; its "
-                         "definition is not used", path, type_name, get_type_hash(type_name),
-                         type_hash)
+            _log.warning(
+                "%s: the installed %s has type hash %s, the bag recorded %s; its "
+                "definition is not used",
+                path,
+                type_name,
+                get_type_hash(type_name),
+                type_hash,
+            )
             return None
         return get_message_definition(type_name)
     except BagError as exc:
@@ -472,8 +515,12 @@ def _installed_definition(type_name: str, type_hash: str, path: Path) -> str | N
         return None
 
 
-def _copy_intact(surveys: list[_Survey], channels: list[dict[int, _Topic | None]],
-                 writer: BagWriter, report: RecoveryReport) -> None:
+def _copy_intact(
+    surveys: list[_Survey],
+    channels: list[dict[int, _Topic | None]],
+    writer: BagWriter,
+    report: RecoveryReport,
+) -> None:
     """Write the messages of every intact chunk of the surveyed files into ``writer``."""
     handles: dict[str, int] = {}
     for s, topics in zip(surveys, channels, strict=True):
@@ -486,12 +533,16 @@ def _copy_intact(surveys: list[_Survey], channels: list[dict[int, _Topic | None]
                     continue
                 if topic.name not in handles:
                     handles[topic.name] = writer.add_topic(
-                        topic.name, topic.type, topic.qos, type_hash=topic.type_hash,
-                        message_definition=topic.definition)
-                writer.write(handles[topic.name], record.data, record.log_time,
-                             record.publish_time)
+                        topic.name,
+                        topic.type,
+                        topic.qos,
+                        type_hash=topic.type_hash,
+                        message_definition=topic.definition,
+                    )
+                writer.write(handles[topic.name], record.data, record.log_time, record.publish_time)
                 report.messages_per_topic[topic.name] = (
-                    report.messages_per_topic.get(topic.name, 0) + 1)
+                    report.messages_per_topic.get(topic.name, 0) + 1
+                )
                 report.total_messages += 1
                 report.total_bytes += len(record.data)
             elif isinstance(record, Damage):
@@ -511,8 +562,9 @@ def _topic_name(held: str, topics: dict[int, _Topic | None]) -> str:
 def _note_state(scan: FileScan, path: Path, report: RecoveryReport) -> None:
     if not scan.complete:
         report.truncated = True
-        report.damaged_files[path] = (scan.damage[-1].reason if scan.damage
-                                      else "ended before its footer")
+        report.damaged_files[path] = (
+            scan.damage[-1].reason if scan.damage else "ended before its footer"
+        )
     elif scan.damage:
         report.truncated = True
         report.damaged_files[path] = scan.damage[0].reason

@@ -162,8 +162,10 @@ def _parse(opcode: int, stream: ReadDataStream, length: int) -> object:
 
 def _chunk_records(chunk: Chunk) -> list[object]:
     if chunk.compression not in _COMPRESSIONS or chunk.uncompressed_size > _LARGEST_CHUNK:
-        raise ValueError(f"implausible chunk header (compression {chunk.compression!r}, "
-                         f"{chunk.uncompressed_size} bytes)")
+        raise ValueError(
+            f"implausible chunk header (compression {chunk.compression!r}, "
+            f"{chunk.uncompressed_size} bytes)"
+        )
     return list(breakup_chunk(chunk, validate_crc=True))
 
 
@@ -178,7 +180,7 @@ def _plausible_chunk(buf: mmap.mmap, at: int, size: int) -> bool:
     usize, crc, clen = _u64(buf, c + 16), *struct.unpack_from("<II", buf, c + 24)
     if crc == 0 or usize > _LARGEST_CHUNK or clen > 4:
         return False
-    if bytes(buf[c + 32:c + 32 + clen]).decode("ascii", "replace") not in _COMPRESSIONS:
+    if bytes(buf[c + 32 : c + 32 + clen]).decode("ascii", "replace") not in _COMPRESSIONS:
         return False
     return _u64(buf, c + 32 + clen) == length - (40 + clen)
 
@@ -193,19 +195,23 @@ def _plausible_metadata(buf: mmap.mmap, at: int, size: int) -> bool:
     if at + 9 + length > size:
         return False
     (nlen,) = struct.unpack_from("<I", buf, at + 9)
-    return bytes(buf[at + 13:at + 13 + nlen]) in _RESYNC_NAMES and nlen + 8 <= length
+    return bytes(buf[at + 13 : at + 13 + nlen]) in _RESYNC_NAMES and nlen + 8 <= length
 
 
 def _plausible_data_end(buf: mmap.mmap, at: int, size: int) -> bool:
     """Whether a DataEnd record (length 4) followed by a summary record or Footer is at ``at``."""
-    return (at + 22 <= size and buf[at] == _DATA_END and _u64(buf, at + 1) == 4
-            and buf[at + 13] in _SUMMARY_OPS)
+    return (
+        at + 22 <= size
+        and buf[at] == _DATA_END
+        and _u64(buf, at + 1) == 4
+        and buf[at + 13] in _SUMMARY_OPS
+    )
 
 
 def _proves_valid(buf: mmap.mmap, at: int, size: int) -> bool:
     """Whether the record at ``at`` proves itself: a CRC'd chunk, a named metadata record."""
     try:
-        content = bytes(buf[at + 9:at + 9 + _u64(buf, at + 1)])
+        content = bytes(buf[at + 9 : at + 9 + _u64(buf, at + 1)])
         if _plausible_chunk(buf, at, size):  # a CRC'd chunk only: a CRC-less one proves nothing
             _chunk_records(_read(_CHUNK, content))  # type: ignore[arg-type]
             return True
@@ -221,8 +227,15 @@ def _resync(buf: mmap.mmap, start: int, size: int) -> int:
     """Return the offset of the next record that proves valid after ``start``, or ``size``."""
     at = start
     while at < size:
-        nxt = [p for p in (buf.find(b"\x06", at, size), buf.find(b"\x0c", at, size),
-                           buf.find(b"\x0f", at, size)) if p >= 0]
+        nxt = [
+            p
+            for p in (
+                buf.find(b"\x06", at, size),
+                buf.find(b"\x0c", at, size),
+                buf.find(b"\x0f", at, size),
+            )
+            if p >= 0
+        ]
         if not nxt:
             return size
         at = min(nxt)
@@ -240,8 +253,11 @@ def _next_ok(buf: mmap.mmap, at: int, size: int) -> bool:
         return False
     op, length = buf[at], _u64(buf, at + 1)
     if op == _MESSAGE_INDEX:
-        return (length >= 6 and (length - 6) % 16 == 0
-                and struct.unpack_from("<I", buf, at + 11)[0] == length - 6)
+        return (
+            length >= 6
+            and (length - 6) % 16 == 0
+            and struct.unpack_from("<I", buf, at + 11)[0] == length - 6
+        )
     if op == _CHUNK:
         return _plausible_chunk(buf, at, size)
     if op == _METADATA:
@@ -266,13 +282,15 @@ def _check_summary(buf: mmap.mmap, footer_at: int, path: Path) -> Damage | None:
     start, _offsets, crc = struct.unpack_from("<QQI", buf, footer_at + 9)
     if crc == 0 or start == 0:
         return None
-    if start > footer_at or zlib.crc32(buf[start:footer_at + 9 + 16]) != crc:
+    if start > footer_at or zlib.crc32(buf[start : footer_at + 9 + 16]) != crc:
         return Damage(path, start, "the summary section", "summary CRC mismatch")
     return None
 
 
 def scan_mcap(
-    path: Path, scan: FileScan, known_channels: Mapping[int, Channel] | None = None,
+    path: Path,
+    scan: FileScan,
+    known_channels: Mapping[int, Channel] | None = None,
 ) -> Iterator[Schema | Channel | Message | Metadata | Damage]:
     """Yield the trusted records of one MCAP file in file order, and :class:`Damage` items.
 
@@ -350,7 +368,7 @@ def _walk(w: _Walk) -> Iterator[Any]:
         opcode = buf[at]
         length = _u64(buf, at + 1) if at + 9 <= size else -1
         end = at + 9 + length
-        if opcode == _FOOTER and bytes(buf[size - 8:]) == MCAP_MAGIC and end == size - 8:
+        if opcode == _FOOTER and bytes(buf[size - 8 :]) == MCAP_MAGIC and end == size - 8:
             yield from w.flush()
             w.scan.complete = True
             damage = _check_summary(buf, at, w.path)
@@ -393,7 +411,7 @@ def _chunk(w: _Walk, at: int, end: int) -> Generator[Any, None, int]:
     error: Exception | None = None
     for e in tries:
         try:
-            record = _read(_CHUNK, bytes(buf[at + 9:e]))
+            record = _read(_CHUNK, bytes(buf[at + 9 : e]))
             inner = _chunk_records(record)  # type: ignore[arg-type]
         except Exception as exc:
             error = error or exc
@@ -401,10 +419,16 @@ def _chunk(w: _Walk, at: int, end: int) -> Generator[Any, None, int]:
         w.scan.unverified += record.uncompressed_crc == 0  # type: ignore[attr-defined]
         yield from _chunk_inner(w, inner)
         return e if e in ends else (yield from _broken(w, e, "after a chunk"))
-    w.pending = w.damage(Damage(
-        w.path, at, f"chunk {w.scan.chunks} (bytes {at}-{end})",
-        f"{type(error).__name__}: {error}", start_ns=_u64(buf, at + 9) if at + 17 <= size
-        else None, end_ns=_u64(buf, at + 17) if at + 25 <= size else None))
+    w.pending = w.damage(
+        Damage(
+            w.path,
+            at,
+            f"chunk {w.scan.chunks} (bytes {at}-{end})",
+            f"{type(error).__name__}: {error}",
+            start_ns=_u64(buf, at + 9) if at + 17 <= size else None,
+            end_ns=_u64(buf, at + 17) if at + 25 <= size else None,
+        )
+    )
     if ends:
         return ends[0]
     nxt = _resync(buf, at + 1, size)
@@ -427,13 +451,18 @@ def _top_level(w: _Walk, opcode: int, at: int, end: int) -> Generator[Any, None,
     if opcode != _MESSAGE_INDEX:
         yield from w.flush()
     try:
-        record, used = _read_counted(opcode, bytes(w.buf[at + 9:end]))
+        record, used = _read_counted(opcode, bytes(w.buf[at + 9 : end]))
     except Exception as exc:
         return (yield from _broken(w, at, f"unreadable record (opcode {opcode:#x}): {exc}"))
     if used != end - at - 9:  # its length field and its fields disagree
         if not _next_ok(w.buf, at + 9 + used, w.size):
-            return (yield from _broken(w, at, f"record length {end - at - 9} does not match "
-                                       f"its fields (opcode {opcode:#x})"))
+            return (
+                yield from _broken(
+                    w,
+                    at,
+                    f"record length {end - at - 9} does not match its fields (opcode {opcode:#x})",
+                )
+            )
         end = at + 9 + used  # the length field was damaged: the fields say where it ends
     scan = w.scan
     if isinstance(record, MessageIndex):
@@ -469,8 +498,12 @@ def _check_data_crc(w: _Walk, record: DataEnd, at: int) -> Damage | None:
         return None
     if zlib.crc32(w.buf[:at]) == record.data_section_crc:
         return None
-    return Damage(w.path, at, "the data section (outside the chunks: metadata records, "
-                  "message indexes)", "data-section CRC mismatch")
+    return Damage(
+        w.path,
+        at,
+        "the data section (outside the chunks: metadata records, message indexes)",
+        "data-section CRC mismatch",
+    )
 
 
 def data_section_crc_ok(path: Path) -> bool | None:
@@ -484,7 +517,7 @@ def data_section_crc_ok(path: Path) -> bool | None:
             return None
         with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as buf:
             footer = size - 8 - 29
-            if buf[footer] != _FOOTER or bytes(buf[size - 8:]) != MCAP_MAGIC:
+            if buf[footer] != _FOOTER or bytes(buf[size - 8 :]) != MCAP_MAGIC:
                 return None
             start = _u64(buf, footer + 9)
             at = start - 13

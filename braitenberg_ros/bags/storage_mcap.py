@@ -85,7 +85,8 @@ class McapStorage:
             stream: IO[bytes] = open(path, "xb")
         except FileExistsError:
             raise BagExistsError(
-                f"bag file {path} already exists; refusing to overwrite it") from None
+                f"bag file {path} already exists; refusing to overwrite it"
+            ) from None
         except OSError as exc:
             raise BagWriteError(f"cannot create {path}: {exc.strerror or exc}") from None
         writer = Writer(
@@ -114,7 +115,8 @@ class McapStorage:
             yield
         except OSError as exc:
             raise BagWriteError(
-                f"cannot write {self.path} ({what}): {exc.strerror or exc}") from None
+                f"cannot write {self.path} ({what}): {exc.strerror or exc}"
+            ) from None
 
     def register(self, name: str, type_name: str, definition: str, metadata: dict[str, str]) -> int:
         """Register topic ``name`` (and its type's schema once); return the channel id."""
@@ -139,8 +141,9 @@ class McapStorage:
             self.end_ns = log_time_ns
         self.pending_bytes += len(data) + MESSAGE_OVERHEAD
 
-    def add_metadata_record(self, info: Mapping[str, Any], name: str = METADATA_RECORD_NAME
-                            ) -> None:
+    def add_metadata_record(
+        self, info: Mapping[str, Any], name: str = METADATA_RECORD_NAME
+    ) -> None:
         """Write a metadata record (default ``rosbag2``) holding the bare metadata map ``info``."""
         with self._io("metadata record"):
             self.writer.add_metadata(name, {METADATA_RECORD_KEY: record_text(info)})

@@ -91,11 +91,18 @@ def info_from_summary(path: Path, summary: Any) -> dict[str, Any]:
     topics = []
     for cid, channel in sorted(summary.channels.items()):
         schema = summary.schemas.get(channel.schema_id)
-        topics.append(TopicEntry(
-            channel.topic, schema.name if schema is not None else "",
-            parse_qos_string(channel.metadata.get("offered_qos_profiles", ""),
-                             f"{path} channel {channel.topic!r}"),
-            channel.metadata.get("topic_type_hash", ""), counts.get(cid, 0)))
+        topics.append(
+            TopicEntry(
+                channel.topic,
+                schema.name if schema is not None else "",
+                parse_qos_string(
+                    channel.metadata.get("offered_qos_profiles", ""),
+                    f"{path} channel {channel.topic!r}",
+                ),
+                channel.metadata.get("topic_type_hash", ""),
+                counts.get(cid, 0),
+            )
+        )
     count = stats.message_count if stats is not None else sum(counts.values())
     start = stats.message_start_time if (stats is not None and count) else INT64_MAX
     end = stats.message_end_time if (stats is not None and count) else -1

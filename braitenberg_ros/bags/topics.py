@@ -53,8 +53,9 @@ class TopicInfo:
 
     def entry(self) -> TopicEntry:
         """Return the topic's ``topics_with_message_count`` entry."""
-        return TopicEntry(self.name, self.type, self.offered_qos_profiles, self.type_hash,
-                          self.message_count)
+        return TopicEntry(
+            self.name, self.type, self.offered_qos_profiles, self.type_hash, self.message_count
+        )
 
     def channel_metadata(self) -> dict[str, str]:
         """Return the MCAP channel metadata rosbag2 writes (and rosbags matches against)."""
@@ -90,8 +91,9 @@ def make_topic(
         type=canonical,
         offered_qos_profiles=qos_list,
         type_hash=get_type_hash(canonical) if type_hash is None else type_hash,
-        definition=(get_message_definition(canonical) if message_definition is None
-                    else message_definition),
+        definition=(
+            get_message_definition(canonical) if message_definition is None else message_definition
+        ),
         handle=handle,
         qos_yaml=qos_yaml(qos_list),
     )

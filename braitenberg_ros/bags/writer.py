@@ -103,13 +103,23 @@ class BagWriter:
     Writing errors (full disk ...) raise :class:`BagWriteError` naming the file.
     """
 
-    def __init__(self, path: str | os.PathLike[str], *, compression: str = "zstd",
-                 chunk_size: int = 1024 * 1024, flush_interval_s: float | None = 1.0,
-                 max_bag_size: int | None = None, max_bag_duration: float | None = None,
-                 custom_data: Mapping[str, str] | None = None, fsync: bool = False,
-                 clock: str = "system", flush_before: Iterable[str] = ()) -> None:
-        _check_options(compression, clock, chunk_size, flush_interval_s, max_bag_size,
-                       max_bag_duration)
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        *,
+        compression: str = "zstd",
+        chunk_size: int = 1024 * 1024,
+        flush_interval_s: float | None = 1.0,
+        max_bag_size: int | None = None,
+        max_bag_duration: float | None = None,
+        custom_data: Mapping[str, str] | None = None,
+        fsync: bool = False,
+        clock: str = "system",
+        flush_before: Iterable[str] = (),
+    ) -> None:
+        _check_options(
+            compression, clock, chunk_size, flush_interval_s, max_bag_size, max_bag_duration
+        )
         self._flush_before = set(flush_before)
         self._custom_data = check_custom_data(custom_data)
         self._custom_data.setdefault(CUSTOM_KEY_CLOCK, clock)
@@ -175,9 +185,15 @@ class BagWriter:
         self._check_open()
         self._custom_data.update(check_custom_data(values))
 
-    def add_topic(self, name: str, type_name: str,
-                  offered_qos_profiles: Iterable[Any] | None = None,
-                  type_hash: str | None = None, *, message_definition: str | None = None) -> int:
+    def add_topic(
+        self,
+        name: str,
+        type_name: str,
+        offered_qos_profiles: Iterable[Any] | None = None,
+        type_hash: str | None = None,
+        *,
+        message_definition: str | None = None,
+    ) -> int:
         """Declare a topic; returns the handle (the MCAP channel id) for :meth:`write`.
 
         Parameters
@@ -203,8 +219,14 @@ class BagWriter:
         self._check_open()
         if name in self._lookup:
             raise BagError(f"topic {name!r} was already added to bag {self.path}")
-        topic = make_topic(name, type_name, offered_qos_profiles, type_hash, message_definition,
-                           len(self._topics) + 1)
+        topic = make_topic(
+            name,
+            type_name,
+            offered_qos_profiles,
+            type_hash,
+            message_definition,
+            len(self._topics) + 1,
+        )
         assert self._file is not None
         channel_id = self._register(self._file, topic)
         if channel_id != topic.handle:  # pragma: no cover - mcap numbers channels 1, 2, ...
@@ -217,8 +239,9 @@ class BagWriter:
         _log.debug("bag %s: topic %s [%s]", self.path, name, topic.type)
         return topic.handle
 
-    def write(self, topic: str | int, data: bytes, log_time_ns: int,
-              publish_time_ns: int | None = None) -> None:
+    def write(
+        self, topic: str | int, data: bytes, log_time_ns: int, publish_time_ns: int | None = None
+    ) -> None:
         """Append one serialized (CDR) message, exactly as received.
 
         ``topic`` is a name or a handle; times in ns (``publish_time_ns`` defaults to
@@ -241,8 +264,9 @@ class BagWriter:
             self._roll()
             f = self._file
             assert f is not None
-        f.write(t.handle, data, log_time_ns,
-                log_time_ns if publish_time_ns is None else publish_time_ns)
+        f.write(
+            t.handle, data, log_time_ns, log_time_ns if publish_time_ns is None else publish_time_ns
+        )
         t.message_count += 1
         self._message_count += 1
         # Chunk bounds: size, then age.
@@ -256,8 +280,13 @@ class BagWriter:
             if now >= deadline:
                 self._finish_chunk()
 
-    def write_message(self, topic: str | int, msg: Any, log_time_ns: int | None = None,
-                      publish_time_ns: int | None = None) -> None:
+    def write_message(
+        self,
+        topic: str | int,
+        msg: Any,
+        log_time_ns: int | None = None,
+        publish_time_ns: int | None = None,
+    ) -> None:
         """Serialise an rclpy message and write it (``log_time_ns`` defaults to now)."""
         from rclpy.serialization import serialize_message  # lazy: keep rclpy optional
 
@@ -291,8 +320,12 @@ class BagWriter:
             self._close_file()
         finally:
             self._write_metadata_yaml()
-        _log.info("closed bag %s: %d messages in %d file(s)", self.path, self._message_count,
-                  len(self._done))
+        _log.info(
+            "closed bag %s: %d messages in %d file(s)",
+            self.path,
+            self._message_count,
+            len(self._done),
+        )
 
     def metadata(self) -> dict[str, Any]:
         """Return the bare BagMetadata map (every version-9 field) for the current state."""
@@ -318,8 +351,10 @@ class BagWriter:
             raise BagError(f"bag {self.path} is closed")
 
     def _unknown_topic(self, topic: object) -> BagError:
-        return BagError(f"topic {topic!r} was not added to bag {self.path} (call add_topic "
-                        f"first); known topics: {[t.name for t in self._topics]}")
+        return BagError(
+            f"topic {topic!r} was not added to bag {self.path} (call add_topic "
+            f"first); known topics: {[t.name for t in self._topics]}"
+        )
 
     def _finish_chunk(self) -> None:
         f = self._file
@@ -363,15 +398,25 @@ class BagWriter:
         old = self._file
         self._close_file()
         self._open_next_file()
-        _log.info("bag %s: split after %s, now writing %s", self.path,
-                  old.path.name if old else "?", self.file_paths[-1].name)
+        _log.info(
+            "bag %s: split after %s, now writing %s",
+            self.path,
+            old.path.name if old else "?",
+            self.file_paths[-1].name,
+        )
 
     def _write_metadata_yaml(self) -> None:
         write_metadata_yaml(self.path, self.metadata())
 
 
-def _check_options(compression: str, clock: str, chunk_size: int, flush_interval_s: float | None,
-                   max_bag_size: int | None, max_bag_duration: float | None) -> None:
+def _check_options(
+    compression: str,
+    clock: str,
+    chunk_size: int,
+    flush_interval_s: float | None,
+    max_bag_size: int | None,
+    max_bag_duration: float | None,
+) -> None:
     if compression not in COMPRESSIONS:
         raise ValueError(f"compression must be one of {list(COMPRESSIONS)}, got {compression!r}")
     if clock not in LOG_TIME_CLOCKS:
@@ -391,16 +436,22 @@ def _create_bag_dir(path: Path) -> Path:
     if not path.name:
         raise ValueError(f"bag path {str(path)!r} has no final component to name the bag")
     if path.suffix == ".bag":
-        _log.warning("bag directory %s ends in '.bag', the ROS 1 bag-file suffix: rosbags' "
-                     "AnyReader then tries to read it as a ROS 1 bag and fails; prefer a name "
-                     "without it", path)
+        _log.warning(
+            "bag directory %s ends in '.bag', the ROS 1 bag-file suffix: rosbags' "
+            "AnyReader then tries to read it as a ROS 1 bag and fails; prefer a name "
+            "without it",
+            path,
+        )
     if path.exists() or path.is_symlink():
-        raise BagExistsError(f"bag output {path} already exists; refusing to overwrite it "
-                             "(choose a new directory name)")
+        raise BagExistsError(
+            f"bag output {path} already exists; refusing to overwrite it "
+            "(choose a new directory name)"
+        )
     path.parent.mkdir(parents=True, exist_ok=True)
     try:
         path.mkdir()
     except FileExistsError:
         raise BagExistsError(
-            f"bag output {path} already exists; refusing to overwrite it") from None
+            f"bag output {path} already exists; refusing to overwrite it"
+        ) from None
     return path

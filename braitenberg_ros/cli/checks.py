@@ -20,8 +20,16 @@ from pathlib import Path
 from typing import Any
 
 __all__ = [
-    "EXIT_USAGE", "CLIError", "check_out_dir", "float_option", "int_option", "load_scenario_arg",
-    "namespace_option", "progress_bar", "schema_option", "seed_option",
+    "EXIT_USAGE",
+    "CLIError",
+    "check_out_dir",
+    "float_option",
+    "int_option",
+    "load_scenario_arg",
+    "namespace_option",
+    "progress_bar",
+    "schema_option",
+    "seed_option",
 ]
 
 #: Exit status of bad input (a bad option, scenario, output directory or bag).
@@ -45,8 +53,9 @@ def check_out_dir(out: Path, force: bool, *, new: bool = False) -> None:
     try:
         exists = out.exists() or out.is_symlink()
         if new and exists:
-            raise CLIError(f"--out {out}: already exists; a bag is never overwritten "
-                           "(choose a new name)")
+            raise CLIError(
+                f"--out {out}: already exists; a bag is never overwritten (choose a new name)"
+            )
         if exists and not out.is_dir():
             raise CLIError(f"--out {out}: exists and is not a directory")
         if exists and any(out.iterdir()) and not force:
@@ -112,7 +121,8 @@ def namespace_option() -> Callable[[str], str]:
             return text
         raise argparse.ArgumentTypeError(
             f"{text!r} is not a ROS namespace: tokens of letters, digits and '_' (not starting "
-            "with a digit) separated by single '/'")
+            "with a digit) separated by single '/'"
+        )
 
     return parse
 

@@ -20,8 +20,12 @@ def cmd_recover(args: argparse.Namespace) -> int:
     except (BagError, OSError) as exc:
         raise CLIError(str(exc)) from None
     if report.damage:
-        log.warning("left out %d damaged part(s) of %s (named above); the recovered bag holds "
-                    "only CRC-checked data", len(report.damage), args.broken)
+        log.warning(
+            "left out %d damaged part(s) of %s (named above); the recovered bag holds "
+            "only CRC-checked data",
+            len(report.damage),
+            args.broken,
+        )
     log.info("%s", report.summary())
     return 0
 
@@ -29,7 +33,8 @@ def cmd_recover(args: argparse.Namespace) -> int:
 def add_recover(sub: argparse._SubParsersAction) -> None:
     """Register the ``recover`` subcommand."""
     s = sub.add_parser(
-        "recover", help="rebuild a clean bag from one whose writer died",
+        "recover",
+        help="rebuild a clean bag from one whose writer died",
         description="Read every complete chunk of a bag left without summary, footer or "
         "metadata.yaml (e.g. after SIGKILL) and write it into a new, clean bag.",
     )

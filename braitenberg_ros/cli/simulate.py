@@ -32,8 +32,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     out = Path(args.out)
     check_out_dir(out, args.force)
     workers = args.workers or (os.cpu_count() or 1)
-    need = ensemble_bytes(scenario.n_steps, args.paths, args.record_every,
-                          min(args.keep_paths, args.paths), workers)
+    need = ensemble_bytes(
+        scenario.n_steps, args.paths, args.record_every, min(args.keep_paths, args.paths), workers
+    )
     try:
         check_memory(
             need,
@@ -42,14 +43,26 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         )
     except MemoryError as exc:
         raise CLIError(str(exc)) from None
-    log.info("simulating %d paths of %s (%s model, seed %d, %d steps of %g s; about %.3g GB "
-             "of memory)", args.paths, args.scenario, args.model, scenario.seed,
-             scenario.n_steps, scenario.step, need / 1e9)
+    log.info(
+        "simulating %d paths of %s (%s model, seed %d, %d steps of %g s; about %.3g GB of memory)",
+        args.paths,
+        args.scenario,
+        args.model,
+        scenario.seed,
+        scenario.n_steps,
+        scenario.step,
+        need / 1e9,
+    )
     update, close = progress_bar(args.paths, "paths", "path")
     try:
         res = simulate_ensemble(
-            scenario, args.paths, args.model, record_every=args.record_every,
-            keep_paths=min(args.keep_paths, args.paths), workers=args.workers, progress=update,
+            scenario,
+            args.paths,
+            args.model,
+            record_every=args.record_every,
+            keep_paths=min(args.keep_paths, args.paths),
+            workers=args.workers,
+            progress=update,
         )
     finally:
         close()
@@ -73,20 +86,44 @@ def add_simulate(sub: argparse._SubParsersAction) -> None:
     )
     s.add_argument("scenario", help="scenario file (a ROS 2 parameters YAML file, see config/)")
     s.add_argument("--paths", type=int_option(1), required=True, help="number of paths (>= 1)")
-    s.add_argument("--model", choices=("sde", "sensor"), default="sde",
-                   help="sde: eq. (6) corrected (default); sensor: raw noisy readings at the "
-                   "true sensor positions through F, as the ROS loop computes")
-    s.add_argument("--seed", type=seed_option(),
-                   help="root seed, 0 to 2**63 - 1 (default: the scenario's seed)")
+    s.add_argument(
+        "--model",
+        choices=("sde", "sensor"),
+        default="sde",
+        help="sde: eq. (6) corrected (default); sensor: raw noisy readings at the "
+        "true sensor positions through F, as the ROS loop computes",
+    )
+    s.add_argument(
+        "--seed",
+        type=seed_option(),
+        help="root seed, 0 to 2**63 - 1 (default: the scenario's seed)",
+    )
     s.add_argument("--out", required=True, help="output directory")
-    s.add_argument("--record-every", type=int_option(1), default=1, metavar="R",
-                   help="record the moments every R steps (default 1)")
-    s.add_argument("--keep-paths", type=int_option(0), default=500, metavar="K",
-                   help="keep K individual paths for the plots and histogram (default 500)")
-    s.add_argument("--workers", type=int_option(1, 1024), default=None,
-                   help="worker processes (default: all CPUs); results do not depend on it")
+    s.add_argument(
+        "--record-every",
+        type=int_option(1),
+        default=1,
+        metavar="R",
+        help="record the moments every R steps (default 1)",
+    )
+    s.add_argument(
+        "--keep-paths",
+        type=int_option(0),
+        default=500,
+        metavar="K",
+        help="keep K individual paths for the plots and histogram (default 500)",
+    )
+    s.add_argument(
+        "--workers",
+        type=int_option(1, 1024),
+        default=None,
+        help="worker processes (default: all CPUs); results do not depend on it",
+    )
     s.add_argument("--no-plots", action="store_true", help="write the tables only")
-    s.add_argument("--force", action="store_true",
-                   help="write into a non-empty output directory, replacing report files")
+    s.add_argument(
+        "--force",
+        action="store_true",
+        help="write into a non-empty output directory, replacing report files",
+    )
     add_closure_option(s)
     s.set_defaults(func=cmd_simulate)

@@ -36,8 +36,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if args.workers is not None and args.workers < 1:
         raise CLIError(f"--workers {args.workers}: must be >= 1")
     if args.workers is not None and args.scheduler:
-        raise CLIError("--workers starts a LocalCluster of that size; with --scheduler the "
-                       "running cluster's workers are used: give one of the two")
+        raise CLIError(
+            "--workers starts a LocalCluster of that size; with --scheduler the "
+            "running cluster's workers are used: give one of the two"
+        )
     try:
         spec = load_sweep(args.sweep)
     except SweepError as exc:
@@ -49,30 +51,50 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
     def start(points: int, paths: int) -> None:
         bars.append(tqdm(total=points, desc="points", unit="point", disable=None, position=0))
-        bars.append(tqdm(total=paths, desc="paths", unit="path", disable=None, position=1,
-                         unit_scale=True))
+        bars.append(
+            tqdm(total=paths, desc="paths", unit="path", disable=None, position=1, unit_scale=True)
+        )
 
-    log.info("sweep %s: %d point(s) x %d paths (%s model) -> %s", args.sweep, len(spec.points),
-             spec.paths, spec.model, out)
+    log.info(
+        "sweep %s: %d point(s) x %d paths (%s model) -> %s",
+        args.sweep,
+        len(spec.points),
+        spec.paths,
+        spec.model,
+        out,
+    )
     try:
-        res = run_sweep(spec, out, scheduler=args.scheduler, workers=args.workers,
-                        connect_timeout=args.connect_timeout, plots=not args.no_plots,
-                        on_start=start, on_paths=lambda n: bars[1].update(n),
-                        on_point=lambda i, row: bars[0].update(1))
+        res = run_sweep(
+            spec,
+            out,
+            scheduler=args.scheduler,
+            workers=args.workers,
+            connect_timeout=args.connect_timeout,
+            plots=not args.no_plots,
+            on_start=start,
+            on_paths=lambda n: bars[1].update(n),
+            on_point=lambda i, row: bars[0].update(1),
+        )
     except SweepError as exc:
         raise CLIError(str(exc)) from None
     finally:
         for bar in bars:
             bar.close()
-    log.info("%d point(s) computed, %d already in %s; wrote %s", len(res.computed),
-             len(res.skipped), out, ", ".join(res.files))
+    log.info(
+        "%d point(s) computed, %d already in %s; wrote %s",
+        len(res.computed),
+        len(res.skipped),
+        out,
+        ", ".join(res.files),
+    )
     return 0
 
 
 def add_sweep(sub: argparse._SubParsersAction) -> None:
     """Register the ``sweep`` subcommand."""
     s = sub.add_parser(
-        "sweep", help="parameter sweep on Dask distributed -> points.csv, moments.nc, sweep.png",
+        "sweep",
+        help="parameter sweep on Dask distributed -> points.csv, moments.nc, sweep.png",
         description="Run every point of a sweep file (a scenario, a grid or list of points of "
         "flat scenario keys, paths per point, seed) as blocks of paths on Dask distributed: a "
         "LocalCluster here by default, or the scheduler at --scheduler. Finished points are "
@@ -81,14 +103,26 @@ def add_sweep(sub: argparse._SubParsersAction) -> None:
     )
     s.add_argument("sweep", help="sweep file (YAML, see config/sweeps/)")
     s.add_argument("--out", required=True, help="output directory (created; resumed if it exists)")
-    s.add_argument("--scheduler", metavar="ADDRESS",
-                   help="address of a running Dask scheduler (tcp://host:8786); default: start "
-                   "a LocalCluster on this machine")
-    s.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="LocalCluster worker processes (default: the CPUs available)")
-    s.add_argument("--connect-timeout", type=float_option(0.0, 86400.0, low_open=True),
-                   default=5.0, metavar="S",
-                   help="give up on a scheduler that does not answer as one within S seconds, "
-                   "handshake included (default 5)")
+    s.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="address of a running Dask scheduler (tcp://host:8786); default: start "
+        "a LocalCluster on this machine",
+    )
+    s.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        metavar="N",
+        help="LocalCluster worker processes (default: the CPUs available)",
+    )
+    s.add_argument(
+        "--connect-timeout",
+        type=float_option(0.0, 86400.0, low_open=True),
+        default=5.0,
+        metavar="S",
+        help="give up on a scheduler that does not answer as one within S seconds, "
+        "handshake included (default 5)",
+    )
     s.add_argument("--no-plots", action="store_true", help="write the tables only")
     s.set_defaults(func=cmd_sweep)

@@ -38,9 +38,13 @@ log = logging.getLogger("braitenberg")
 
 def add_closure_option(s: argparse.ArgumentParser) -> None:
     """Add ``--closure`` (default mixture) to a report-writing subcommand."""
-    s.add_argument("--closure", choices=CLOSURES, default="mixture",
-                   help="closure written to theory.csv (default mixture); summary.json and "
-                   "moments.png compare every closure with the data")
+    s.add_argument(
+        "--closure",
+        choices=CLOSURES,
+        default="mixture",
+        help="closure written to theory.csv (default mixture); summary.json and "
+        "moments.png compare every closure with the data",
+    )
 
 
 def log_bands(summary: dict[str, Any]) -> int:
@@ -50,8 +54,10 @@ def log_bands(summary: dict[str, Any]) -> int:
     for line in band_lines(summary):
         log.info("%s", line)
     if summary["closures"][summary["closure"]]["diverged_at"] is not None:
-        log.error("the %s closure of theory.csv diverges: its rows are NaN from then on "
-                  "(exit status 1)", summary["closure"])
+        log.error(
+            "the %s closure of theory.csv diverges: its rows are NaN from then on (exit status 1)",
+            summary["closure"],
+        )
         return 1
     return 0
 
@@ -82,18 +88,36 @@ def cmd_theory(args: argparse.Namespace) -> int:
     if fp is not None:
         write_first_passage_csv(out / "first_passage.csv", fp.t, fp.reached)
         med = fp.median()
-        log.info("first passage to |p - c| < %g m: P(tau <= %g s) = %.4f, median %s -> %s",
-                 fp.radius, fp.t[-1], fp.reached[-1],
-                 "not reached" if med is None else f"{med:g} s", out / "first_passage.csv")
-    log.info("%s closure of the %s model, %d steps of %g s in %.2f s (%d component(s) at the "
-             "end) -> %s", args.closure, args.model, len(sol.t) - 1, sol.h, wall,
-             sol.components[-1], out / "theory.csv")
+        log.info(
+            "first passage to |p - c| < %g m: P(tau <= %g s) = %.4f, median %s -> %s",
+            fp.radius,
+            fp.t[-1],
+            fp.reached[-1],
+            "not reached" if med is None else f"{med:g} s",
+            out / "first_passage.csv",
+        )
+    log.info(
+        "%s closure of the %s model, %d steps of %g s in %.2f s (%d component(s) at the end) -> %s",
+        args.closure,
+        args.model,
+        len(sol.t) - 1,
+        sol.h,
+        wall,
+        sol.components[-1],
+        out / "theory.csv",
+    )
     if sol.saturated:
-        log.warning("the mixture reached its maximum number of components; splits were "
-                    "refused from then on, so its later moments are less accurate")
+        log.warning(
+            "the mixture reached its maximum number of components; splits were "
+            "refused from then on, so its later moments are less accurate"
+        )
     if sol.diverged_at is not None:
-        log.error("the %s closure's moments overflow at t = %g s: theory.csv is NaN from "
-                  "then on (exit status 1)", args.closure, sol.diverged_at)
+        log.error(
+            "the %s closure's moments overflow at t = %g s: theory.csv is NaN from "
+            "then on (exit status 1)",
+            args.closure,
+            sol.diverged_at,
+        )
         return 1
     return 0
 
@@ -110,8 +134,10 @@ def _check_theory_size(scenario: Any, step: float | None) -> None:
     n = scenario.duration / step
     what = f"--step {step:g} with the duration {scenario.duration:g} s of {scenario.source}"
     if n > MAX_STEPS:
-        raise CLIError(f"{what}: {n:.3g} steps; at most {MAX_STEPS} (as for a scenario's "
-                       "duration / step): use a larger --step")
+        raise CLIError(
+            f"{what}: {n:.3g} steps; at most {MAX_STEPS} (as for a scenario's "
+            "duration / step): use a larger --step"
+        )
     need = theory_bytes(round(n))
     log.info("theory: %d steps of %g s, about %.3g GB of memory", round(n), step, need / 1e9)
     try:
@@ -147,25 +173,47 @@ def _first_passage(scenario: Any, args: argparse.Namespace) -> Any:
 def add_theory(sub: argparse._SubParsersAction) -> None:
     """Register the ``theory`` subcommand."""
     s = sub.add_parser(
-        "theory", help="moment closure of a scenario -> theory.csv (no Monte Carlo)",
+        "theory",
+        help="moment closure of a scenario -> theory.csv (no Monte Carlo)",
         description="Propagate the mean and covariance of the sde or sensor model with a "
         "moment closure on the Euler-Maruyama moment map, from the scenario's deterministic "
         "start, and write theory.csv (the moments.csv columns, n empty, a row at every step "
         "from t = 0 to the duration).",
     )
     s.add_argument("scenario", help="scenario file (a ROS 2 parameters YAML file, see config/)")
-    s.add_argument("--model", choices=MODELS, required=True,
-                   help="sde: eq. (6) corrected; sensor: raw noisy readings at the true sensor "
-                   "positions through F, as the ROS loop computes")
-    s.add_argument("--closure", choices=CLOSURES, required=True,
-                   help="taylor: the corrected (13)-(14); unscented: 6-point cubature; "
-                   "mixture: Gaussian sum with adaptive splitting")
-    s.add_argument("--step", type=float, default=None, metavar="H",
-                   help="step h in s (default the scenario's; must divide the duration)")
-    s.add_argument("--radius", type=float, default=None, metavar="R",
-                   help="goal disc |p - c| < R around the Gaussian source for first_passage.csv "
-                   "(m, > 0; default the source's length)")
+    s.add_argument(
+        "--model",
+        choices=MODELS,
+        required=True,
+        help="sde: eq. (6) corrected; sensor: raw noisy readings at the true sensor "
+        "positions through F, as the ROS loop computes",
+    )
+    s.add_argument(
+        "--closure",
+        choices=CLOSURES,
+        required=True,
+        help="taylor: the corrected (13)-(14); unscented: 6-point cubature; "
+        "mixture: Gaussian sum with adaptive splitting",
+    )
+    s.add_argument(
+        "--step",
+        type=float,
+        default=None,
+        metavar="H",
+        help="step h in s (default the scenario's; must divide the duration)",
+    )
+    s.add_argument(
+        "--radius",
+        type=float,
+        default=None,
+        metavar="R",
+        help="goal disc |p - c| < R around the Gaussian source for first_passage.csv "
+        "(m, > 0; default the source's length)",
+    )
     s.add_argument("--out", required=True, help="output directory")
-    s.add_argument("--force", action="store_true",
-                   help="write into a non-empty output directory, replacing theory.csv")
+    s.add_argument(
+        "--force",
+        action="store_true",
+        help="write into a non-empty output directory, replacing theory.csv",
+    )
     s.set_defaults(func=cmd_theory)

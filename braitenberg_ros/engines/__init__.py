@@ -6,6 +6,12 @@ from .ensemble import BACKENDS, MODELS, EnsembleResult, draw_noise, simulate_ens
 from .stats import EnsembleStats
 
 __all__ = [
-    "BACKENDS", "MODELS", "EnsembleResult", "EnsembleStats", "draw_noise", "noiseless_trajectory",
-    "simulate_ensemble", "time_grid",
+    "BACKENDS",
+    "MODELS",
+    "EnsembleResult",
+    "EnsembleStats",
+    "draw_noise",
+    "noiseless_trajectory",
+    "simulate_ensemble",
+    "time_grid",
 ]

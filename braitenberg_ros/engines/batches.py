@@ -29,9 +29,20 @@ from ..model.scenario import Scenario
 from .stats import EnsembleStats
 from .streams import BatchStreams
 
-__all__ = ["KERNEL_CHUNK_PATHS", "KERNEL_MAX_BLOCK", "NOISE_BLOCK", "STEP_FUNCTIONS", "Goal",
-           "Leaf", "load_kernels", "run_batch", "run_batch_numba", "run_batch_numpy",
-           "run_leaves", "warm_up"]
+__all__ = [
+    "KERNEL_CHUNK_PATHS",
+    "KERNEL_MAX_BLOCK",
+    "NOISE_BLOCK",
+    "STEP_FUNCTIONS",
+    "Goal",
+    "Leaf",
+    "load_kernels",
+    "run_batch",
+    "run_batch_numba",
+    "run_batch_numpy",
+    "run_leaves",
+    "warm_up",
+]
 
 STEP_FUNCTIONS = {ModelKind.SDE: sde_step, ModelKind.SENSOR: sensor_step}
 
@@ -180,8 +191,9 @@ class Leaf(NamedTuple):
 Goal = tuple[NDArray[np.float64], NDArray[np.bool_]]
 
 
-def _chunk_noise(gens: BatchStreams, a: int, b: int, raw: NDArray[np.float64], kk: int,
-                 last: bool) -> NDArray[np.float64] | NDArray[np.uint64]:
+def _chunk_noise(
+    gens: BatchStreams, a: int, b: int, raw: NDArray[np.float64], kk: int, last: bool
+) -> NDArray[np.float64] | NDArray[np.uint64]:
     """Return what the kernel draws the next ``kk`` steps of paths a..b-1 from.
 
     Their PCG64 states (the kernel draws the normals itself), or, where the compiled
@@ -248,12 +260,31 @@ def _run_leaves_numba(
             for a in range(lo, hi_, C):
                 b = min(a + C, hi_)
                 noise = _chunk_noise(gens, a, b, raw, kk, last)
-                kernels.run_block(model, p, h, state[a:b], noise, kk, rec_at, g0,
-                                  ref[m], acc[m], kept[m][a - lo : min(b - lo, n_keep[m])],
-                                  a == lo, (gvec, hit[a:b], late, phi2[a:b]))
-    return [Leaf(kernels.block_stats(b - a, ref[m], acc[m]), kept[m] if n_keep[m] else None,
-                 state[a:b], hit[a:b] if hit.size else None, phi2[a:b] if phi2.size else None)
-            for m, (a, b) in enumerate(bounds)]
+                kernels.run_block(
+                    model,
+                    p,
+                    h,
+                    state[a:b],
+                    noise,
+                    kk,
+                    rec_at,
+                    g0,
+                    ref[m],
+                    acc[m],
+                    kept[m][a - lo : min(b - lo, n_keep[m])],
+                    a == lo,
+                    (gvec, hit[a:b], late, phi2[a:b]),
+                )
+    return [
+        Leaf(
+            kernels.block_stats(b - a, ref[m], acc[m]),
+            kept[m] if n_keep[m] else None,
+            state[a:b],
+            hit[a:b] if hit.size else None,
+            phi2[a:b] if phi2.size else None,
+        )
+        for m, (a, b) in enumerate(bounds)
+    ]
 
 
 def warm_up(model: str) -> None:
@@ -263,16 +294,35 @@ def warm_up(model: str) -> None:
     """
     kernels = load_kernels()
     from . import pcg64_normals  # noqa: F401
+
     s = np.zeros((1, 3))
-    p = kernels.KernelParams(np.zeros(1, np.int64), np.zeros((1, 4)), 0, np.ones(2), 0,
-                             np.zeros(2), 1.0, 1.0)
-    kernels.run_block(model, p, 0.1, s, np.zeros((1, 1, 2)), 1, np.arange(2), 0,
-                      np.zeros((2, 3)), np.zeros((2, kernels.ACC_WIDTH)), np.empty((0, 2, 3)))
+    p = kernels.KernelParams(
+        np.zeros(1, np.int64), np.zeros((1, 4)), 0, np.ones(2), 0, np.zeros(2), 1.0, 1.0
+    )
+    kernels.run_block(
+        model,
+        p,
+        0.1,
+        s,
+        np.zeros((1, 1, 2)),
+        1,
+        np.arange(2),
+        0,
+        np.zeros((2, 3)),
+        np.zeros((2, kernels.ACC_WIDTH)),
+        np.empty((0, 2, 3)),
+    )
 
 
 def run_batch(
-    scenario: Scenario, model: str, seed: int, start: int, stop: int,
-    grid: NDArray[np.int64], keep: int, backend: str,
+    scenario: Scenario,
+    model: str,
+    seed: int,
+    start: int,
+    stop: int,
+    grid: NDArray[np.int64],
+    keep: int,
+    backend: str,
 ) -> tuple[EnsembleStats, NDArray[np.float64] | None]:
     """Paths ``start..stop-1`` in this thread: their statistics and the kept trajectories.
 
@@ -285,8 +335,16 @@ def run_batch(
 
 
 def run_leaves(
-    scenario: Scenario, model: str, seed: int, start: int, stop: int,
-    grid: NDArray[np.int64], keep: int, backend: str, leaf: int, goal: Goal | None = None,
+    scenario: Scenario,
+    model: str,
+    seed: int,
+    start: int,
+    stop: int,
+    grid: NDArray[np.int64],
+    keep: int,
+    backend: str,
+    leaf: int,
+    goal: Goal | None = None,
 ) -> list[Leaf]:
     """Paths ``start..stop-1`` cut into leaves of ``leaf`` paths: each leaf's :func:`run_batch`.
 
@@ -304,15 +362,19 @@ def run_leaves(
         one per grid time.
     """
     if leaf < 1 or stop <= start:
-        raise ValueError(f"leaves of {leaf} paths over [{start}, {stop}): need leaf >= 1, "
-                         "stop > start")
+        raise ValueError(
+            f"leaves of {leaf} paths over [{start}, {stop}): need leaf >= 1, stop > start"
+        )
     if goal is not None:
         if backend != Backend.NUMBA:
             raise ValueError(f"backend = {backend!r}: only the numba kernels measure a goal")
         if np.shape(goal[1]) != (len(grid),):
-            raise ValueError(f"late rows of shape {np.shape(goal[1])}: must be "
-                             f"({len(grid)},), one per grid time")
+            raise ValueError(
+                f"late rows of shape {np.shape(goal[1])}: must be ({len(grid)},), one per grid time"
+            )
     if backend == Backend.NUMBA:
         return _run_leaves_numba(scenario, model, seed, start, stop, grid, keep, leaf, goal)
-    return [Leaf(*run_batch_numpy(scenario, model, seed, a, min(a + leaf, stop), grid, keep))
-            for a in range(start, stop, leaf)]
+    return [
+        Leaf(*run_batch_numpy(scenario, model, seed, a, min(a + leaf, stop), grid, keep))
+        for a in range(start, stop, leaf)
+    ]

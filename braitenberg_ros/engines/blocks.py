@@ -40,8 +40,17 @@ from .ensemble import resolve_backend
 from .goal_scan import goal_vector
 from .stats import EnsembleStats
 
-__all__ = ["LEAF", "RUN_TRAJ_BYTES", "BlockResult", "Outcomes", "Welford", "merge_level",
-           "merge_tree", "simulate_block", "valid_block_paths"]
+__all__ = [
+    "LEAF",
+    "RUN_TRAJ_BYTES",
+    "BlockResult",
+    "Outcomes",
+    "Welford",
+    "merge_level",
+    "merge_tree",
+    "simulate_block",
+    "valid_block_paths",
+]
 
 #: Paths per leaf of the reduction tree.  Part of what determines a result's last bits
 #: (a different leaf size changes the round-off, not the statistics).
@@ -110,8 +119,11 @@ class Welford:
             return other
         n = self.n + other.n
         delta = other.mean - self.mean
-        return Welford(n, self.mean + delta * (other.n / n),
-                       self.m2 + other.m2 + delta * delta * (self.n * other.n / n))
+        return Welford(
+            n,
+            self.mean + delta * (other.n / n),
+            self.m2 + other.m2 + delta * delta * (self.n * other.n / n),
+        )
 
     @property
     def std_error(self) -> float:
@@ -160,9 +172,14 @@ class BlockResult:
             kept = self.kept if other.kept is None else other.kept
         else:
             kept = np.concatenate([self.kept, other.kept])
-        return BlockResult(self.first, self.stats.merge(other.stats), passage,
-                           self.within_end + other.within_end, self.heading.merge(other.heading),
-                           kept)
+        return BlockResult(
+            self.first,
+            self.stats.merge(other.stats),
+            passage,
+            self.within_end + other.within_end,
+            self.heading.merge(other.heading),
+            kept,
+        )
 
 
 def merge_level(items: list[BlockResult]) -> list[BlockResult]:
@@ -182,8 +199,10 @@ def merge_tree(items: list[BlockResult]) -> BlockResult:
     return items[0]
 
 
-def _outcomes_numpy(traj: NDArray[np.float64], spec: Outcomes,
-                    ) -> tuple[NDArray[np.int64] | None, int, Welford]:
+def _outcomes_numpy(
+    traj: NDArray[np.float64],
+    spec: Outcomes,
+) -> tuple[NDArray[np.int64] | None, int, Welford]:
     """First passage counts, paths within the radius at the end, late heading statistics."""
     passage, within = None, 0
     if spec.center is not None:
@@ -199,8 +218,11 @@ def _outcomes_numpy(traj: NDArray[np.float64], spec: Outcomes,
     return passage, within, heading
 
 
-def _late_phi2_numpy(traj: NDArray[np.float64], psi: float, late: NDArray[np.bool_],
-                     ) -> NDArray[np.float64]:
+def _late_phi2_numpy(
+    traj: NDArray[np.float64],
+    psi: float,
+    late: NDArray[np.bool_],
+) -> NDArray[np.float64]:
     """Per path: mean over the late rows of phi^2, phi = theta - psi wrapped to [-pi, pi)."""
     phi = np.remainder(traj[:, late, 2] - psi + math.pi, 2 * math.pi) - math.pi
     return np.mean(phi * phi, axis=1)
@@ -232,22 +254,35 @@ except ImportError:  # pragma: no cover - exercised only without numba
     _passage = None  # type: ignore[assignment]
 
 
-def _outcomes(traj: NDArray[np.float64], spec: Outcomes,
-              ) -> tuple[NDArray[np.int64] | None, int, Welford]:
+def _outcomes(
+    traj: NDArray[np.float64],
+    spec: Outcomes,
+) -> tuple[NDArray[np.int64] | None, int, Welford]:
     """:func:`_outcomes_numpy`, with the first-passage scan compiled where numba exists."""
     if _passage is None or spec.center is None:
         return _outcomes_numpy(traj, spec)
     passage = np.zeros(traj.shape[1], np.int64)
-    within = int(_passage(traj, float(spec.center[0]), float(spec.center[1]),
-                          float(spec.radius) ** 2, passage))
+    within = int(
+        _passage(
+            traj, float(spec.center[0]), float(spec.center[1]), float(spec.radius) ** 2, passage
+        )
+    )
     heading = Welford()
     if spec.psi is not None and spec.late is not None and spec.late.any():
         heading = Welford.of(_late_phi2_numpy(traj, spec.psi, spec.late))
     return passage, within, heading
 
 
-def _measured_leaves(scenario: Scenario, model: str, seed: int, start: int, stop: int,
-                     grid: NDArray[np.int64], spec: Outcomes, keep: int) -> list[BlockResult]:
+def _measured_leaves(
+    scenario: Scenario,
+    model: str,
+    seed: int,
+    start: int,
+    stop: int,
+    grid: NDArray[np.int64],
+    spec: Outcomes,
+    keep: int,
+) -> list[BlockResult]:
     """Simulate the leaves of paths ``start..stop-1``, their outcomes measured by the kernel.
 
     The same counts as :func:`_outcomes` on the trajectories (first passage and the end
@@ -255,8 +290,7 @@ def _measured_leaves(scenario: Scenario, model: str, seed: int, start: int, stop
     over the late rows divided by their number.
     """
     t_len = len(grid)
-    late = spec.late if spec.psi is not None and spec.late is not None and spec.late.any() \
-        else None
+    late = spec.late if spec.psi is not None and spec.late is not None and spec.late.any() else None
     gvec = goal_vector(spec.center, spec.radius, None if late is None else spec.psi)
     goal = (gvec, np.zeros(t_len, np.bool_) if late is None else np.asarray(late, np.bool_))
     out = []
@@ -313,14 +347,14 @@ def simulate_block(
         Equal, to the last bit, to the tree node over these leaves.
     """
     if start % LEAF or stop <= start:
-        raise ValueError(f"block [{start}, {stop}): start must be a multiple of {LEAF}, "
-                         "stop > start")
+        raise ValueError(
+            f"block [{start}, {stop}): start must be a multiple of {LEAF}, stop > start"
+        )
     backend = resolve_backend(backend, scenario)
     spec = outcomes or Outcomes()
     need_paths = spec.center is not None or spec.psi is not None
     if need_paths and backend == Backend.NUMBA:  # measured in the kernel: no trajectories
-        return merge_tree(_measured_leaves(scenario, model, seed, start, stop, grid, spec,
-                                           keep))
+        return merge_tree(_measured_leaves(scenario, model, seed, start, stop, grid, spec, keep))
     # leaves run in groups, one pass each: all of them at once unless their trajectories
     # are needed for the outcomes, then as many as fit in RUN_TRAJ_BYTES
     group = stop - start
@@ -329,12 +363,14 @@ def simulate_block(
     leaves = []
     for r0 in range(start, stop, group):
         r1 = min(r0 + group, stop)
-        done = run_leaves(scenario, model, seed, r0, r1, grid, r1 if need_paths else keep,
-                          backend, LEAF)
+        done = run_leaves(
+            scenario, model, seed, r0, r1, grid, r1 if need_paths else keep, backend, LEAF
+        )
         for a, leaf in zip(range(r0, r1, LEAF), done, strict=True):
             traj = leaf.kept
-            passage, within, heading = (_outcomes(traj, spec) if need_paths and traj is not None
-                                        else (None, 0, Welford()))
+            passage, within, heading = (
+                _outcomes(traj, spec) if need_paths and traj is not None else (None, 0, Welford())
+            )
             kept = None
             if traj is not None and a < keep:
                 kept = traj[: min(keep, a + LEAF) - a].copy()

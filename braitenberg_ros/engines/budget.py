@@ -15,9 +15,19 @@ from __future__ import annotations
 import math
 import os
 
-__all__ = ["RUN_STEP_BYTES", "TASK_BYTES", "SweepNeeds", "available_bytes", "check_memory",
-           "ensemble_bytes", "gigabytes", "point_disk_bytes", "run_bag_bytes", "sweep_needs",
-           "theory_bytes"]
+__all__ = [
+    "RUN_STEP_BYTES",
+    "TASK_BYTES",
+    "SweepNeeds",
+    "available_bytes",
+    "check_memory",
+    "ensemble_bytes",
+    "gigabytes",
+    "point_disk_bytes",
+    "run_bag_bytes",
+    "sweep_needs",
+    "theory_bytes",
+]
 
 #: Bytes of statistics per recorded time row: mean (3), m2 (3x3), two complex circular
 #: moments (EnsembleStats) plus the numba kernel's shift and sums (3 + 13), float64.
@@ -71,8 +81,12 @@ def ensemble_bytes(
     rows = n_steps // max(1, record_every) + 2
     batches = math.ceil(n_paths / _PATHS_PER_BATCH)
     workers = max(1, min(workers, batches))
-    return (rows * _ROW_BYTES * (3 + 2 * workers) + 2 * 24 * min(keep_paths, n_paths) * rows
-            + _BATCH_BYTES * batches + _WORKER_BYTES * workers)
+    return (
+        rows * _ROW_BYTES * (3 + 2 * workers)
+        + 2 * 24 * min(keep_paths, n_paths) * rows
+        + _BATCH_BYTES * batches
+        + _WORKER_BYTES * workers
+    )
 
 
 def available_bytes() -> int | None:
@@ -96,8 +110,11 @@ def gigabytes(n: float) -> str:
     return f"{gb:.3g}" if gb < 1000 else f"{gb:,.0f}"
 
 
-def check_memory(need: int, what: str, hint: str = "use fewer paths, a larger "
-                 "--record-every or fewer --keep-paths") -> None:
+def check_memory(
+    need: int,
+    what: str,
+    hint: str = "use fewer paths, a larger --record-every or fewer --keep-paths",
+) -> None:
     """Raise ``MemoryError`` with a message if ``need`` bytes exceed what is available.
 
     ``what`` names the job's arguments for the message (e.g. ``"--paths 1000000000000"``),
@@ -147,29 +164,41 @@ class SweepNeeds:
         The stored points (:func:`point_disk_bytes`).
     """
 
-    def __init__(self, points: int, paths: int, steps: int, record_every: int,
-                 keep_paths: int, block_paths: int) -> None:
+    def __init__(
+        self,
+        points: int,
+        paths: int,
+        steps: int,
+        record_every: int,
+        keep_paths: int,
+        block_paths: int,
+    ) -> None:
         self.points, self.paths, self.steps = int(points), int(paths), int(steps)
         rows = self.steps // max(1, record_every) + 2
         blocks = -(-self.paths // max(1, block_paths))
         self.path_steps = self.points * self.paths * self.steps
         self.tasks = self.points * (2 * blocks)
         self.client_bytes = self.tasks * TASK_BYTES + self.points * rows * 9 + _WORKER_BYTES
-        self.worker_bytes = (ensemble_bytes(self.steps, min(self.paths, block_paths),
-                                            record_every, keep_paths, 1)
-                             + theory_bytes(self.steps) - _WORKER_BYTES)
+        self.worker_bytes = (
+            ensemble_bytes(self.steps, min(self.paths, block_paths), record_every, keep_paths, 1)
+            + theory_bytes(self.steps)
+            - _WORKER_BYTES
+        )
         self.disk_bytes = self.points * point_disk_bytes(self.steps, record_every)
 
     def describe(self) -> str:
         """One line for the log: the work and the memory and disk it needs."""
-        return (f"{self.points} point(s) x {self.paths} paths x {self.steps} steps = "
-                f"{self.path_steps:.3g} path-steps in {self.tasks} tasks; about "
-                f"{gigabytes(self.client_bytes)} GB here, {gigabytes(self.worker_bytes)} GB per "
-                f"worker, {gigabytes(self.disk_bytes)} GB on disk")
+        return (
+            f"{self.points} point(s) x {self.paths} paths x {self.steps} steps = "
+            f"{self.path_steps:.3g} path-steps in {self.tasks} tasks; about "
+            f"{gigabytes(self.client_bytes)} GB here, {gigabytes(self.worker_bytes)} GB per "
+            f"worker, {gigabytes(self.disk_bytes)} GB on disk"
+        )
 
 
-def sweep_needs(points: int, paths: int, steps: int, record_every: int, keep_paths: int,
-                block_paths: int) -> SweepNeeds:
+def sweep_needs(
+    points: int, paths: int, steps: int, record_every: int, keep_paths: int, block_paths: int
+) -> SweepNeeds:
     """Return the :class:`SweepNeeds` of a sweep (see there)."""
     return SweepNeeds(points, paths, steps, record_every, keep_paths, block_paths)
 

@@ -57,8 +57,14 @@ from .batches import (  # noqa: F401
 from .stats import EnsembleStats
 
 __all__ = [
-    "BACKENDS", "MODELS", "EnsembleResult", "draw_noise", "resolve_backend", "run_batch",
-    "simulate_ensemble", "time_grid",
+    "BACKENDS",
+    "MODELS",
+    "EnsembleResult",
+    "draw_noise",
+    "resolve_backend",
+    "run_batch",
+    "simulate_ensemble",
+    "time_grid",
 ]
 
 MODELS = tuple(ModelKind)
@@ -226,8 +232,9 @@ def _checked(model: str, n_paths: int, batch_size: int | None) -> tuple[ModelKin
     return ModelKind(model), int(n_paths)
 
 
-def _injected(noise: Any, want: tuple[int, int, int], backend: str | None
-              ) -> tuple[NDArray[np.float64], Backend, int]:
+def _injected(
+    noise: Any, want: tuple[int, int, int], backend: str | None
+) -> tuple[NDArray[np.float64], Backend, int]:
     """Check injected normals; they run the numpy backend on one worker."""
     noise = np.asarray(noise, dtype=float)
     if noise.shape != want:

@@ -58,8 +58,9 @@ _PIO2_3 = 2.02226624871116645580e-21
 _PIO2_3T = 8.47842766036889956997e-32
 _TWO_OVER_PI = 6.36619772367581382433e-01
 _INV_FACT = [1.0 / math.factorial(k) for k in range(20)]
-(_F2, _F3, _F4, _F5, _F6, _F7, _F8, _F9, _F10, _F11, _F12, _F13, _F14, _F15, _F16,
- _F17) = _INV_FACT[2:18]
+(_F2, _F3, _F4, _F5, _F6, _F7, _F8, _F9, _F10, _F11, _F12, _F13, _F14, _F15, _F16, _F17) = (
+    _INV_FACT[2:18]
+)
 
 
 def _i2f_py(i):  # type: ignore[no-untyped-def]
@@ -163,7 +164,6 @@ if HAVE_NUMBA:
 
     _i2f = _i2f_intr  # type: ignore[assignment]  # a numba intrinsic, callable when jitted
     _fma = _fma_intr  # type: ignore[assignment]
-    _inl = _nb.njit(cache=True, nogil=True, fastmath=False, error_model="numpy",
-                    inline="always")
+    _inl = _nb.njit(cache=True, nogil=True, fastmath=False, error_model="numpy", inline="always")
     vexp = _inl(vexp)
     vsincos = _inl(vsincos)

@@ -23,8 +23,11 @@ from .fastmath import HAVE_NUMBA
 __all__ = ["goal_vector", "scan_goal"]
 
 
-def goal_vector(center: tuple[float, float] | None, radius: float, psi: float | None,
-                ) -> NDArray[np.float64]:
+def goal_vector(
+    center: tuple[float, float] | None,
+    radius: float,
+    psi: float | None,
+) -> NDArray[np.float64]:
     """(c_x [m], c_y [m], r^2 [m^2], psi [rad]) as the kernel reads them (NaN: unused)."""
     cx, cy = center if center is not None else (math.nan, math.nan)
     return np.array([cx, cy, float(radius) ** 2, math.nan if psi is None else psi])
@@ -57,5 +60,9 @@ def scan_goal(row, x, y, th, goal, hit, late, phi2):  # type: ignore[no-untyped-
 if HAVE_NUMBA:
     import numba as _nb
 
-    scan_goal = _nb.njit(cache=True, nogil=True, fastmath=False,  # type: ignore[assignment]
-                         error_model="numpy")(scan_goal)
+    scan_goal = _nb.njit(
+        cache=True,
+        nogil=True,
+        fastmath=False,  # type: ignore[assignment]
+        error_model="numpy",
+    )(scan_goal)

@@ -75,8 +75,10 @@ def _stim_parts(stim: Stimulus) -> list[tuple[int, tuple[float, float, float, fl
     if isinstance(stim, Gaussian):
         cx, cy = stim.center
         return [(STIM_GAUSSIAN, (float(stim.amplitude), float(cx), float(cy), float(stim.length)))]
-    raise TypeError(f"stimulus {stim!r}: the numba kernels support Constant, LinearGradient, "
-                    "Gaussian and Sum of these")
+    raise TypeError(
+        f"stimulus {stim!r}: the numba kernels support Constant, LinearGradient, "
+        "Gaussian and Sum of these"
+    )
 
 
 def kernel_params(model: Model) -> KernelParams:
@@ -88,7 +90,10 @@ def kernel_params(model: Model) -> KernelParams:
     An empty ``Sum`` is S = 0, represented as one constant part of level 0.
     """
     stimulus, connection, noise, vehicle = (
-        model.stimulus, model.connection, model.noise, model.vehicle
+        model.stimulus,
+        model.connection,
+        model.noise,
+        model.vehicle,
     )
     parts = _stim_parts(stimulus) or [(STIM_CONSTANT, (0.0, 0.0, 0.0, 0.0))]
     kind = np.array([k for k, _ in parts], dtype=np.int64)
@@ -98,14 +103,22 @@ def kernel_params(model: Model) -> KernelParams:
     elif isinstance(connection, Exponential):
         ck, cp = CONN_EXPONENTIAL, (connection.a0, connection.scale)
     else:
-        raise TypeError(f"connection {connection!r}: the numba kernels support Linear and "
-                        "Exponential")
+        raise TypeError(
+            f"connection {connection!r}: the numba kernels support Linear and Exponential"
+        )
     if isinstance(noise, Additive):
         nk, npar = NOISE_ADDITIVE, (noise.sigma0, 0.0)
     elif isinstance(noise, Vanishing):
         nk, npar = NOISE_VANISHING, (noise.sigma0, noise.s_zero)
     else:
         raise TypeError(f"noise {noise!r}: the numba kernels support Additive and Vanishing")
-    return KernelParams(kind, par, ck, np.array(cp, dtype=np.float64), nk,
-                        np.array(npar, dtype=np.float64), float(vehicle.wheelbase),
-                        float(vehicle.sensor_separation))
+    return KernelParams(
+        kind,
+        par,
+        ck,
+        np.array(cp, dtype=np.float64),
+        nk,
+        np.array(npar, dtype=np.float64),
+        float(vehicle.wheelbase),
+        float(vehicle.sensor_separation),
+    )

@@ -50,8 +50,7 @@ from .kernel_params import MODEL_CODES, KernelParams, kernel_params
 from .pcg64_normals import draw_step
 from .stats import EnsembleStats, fast_shift_sums
 
-__all__ = ["ACC_WIDTH", "HAVE_NUMBA", "KernelParams", "block_stats", "kernel_params",
-           "run_block"]
+__all__ = ["ACC_WIDTH", "HAVE_NUMBA", "KernelParams", "block_stats", "kernel_params", "run_block"]
 
 #: Columns of the per-time accumulator (see the module docstring).
 ACC_WIDTH = 28
@@ -62,8 +61,7 @@ if HAVE_NUMBA:
 
     _jit = _nb.njit(cache=True, nogil=True, fastmath=False, error_model="numpy")
     # helpers inlined at the numba IR level: no calls and no array refcounting per step
-    _inl = _nb.njit(cache=True, nogil=True, fastmath=False, error_model="numpy",
-                    inline="always")
+    _inl = _nb.njit(cache=True, nogil=True, fastmath=False, error_model="numpy", inline="always")
 
 
 def run_block(
@@ -79,8 +77,8 @@ def run_block(
     acc: NDArray[np.float64],
     kept: NDArray[np.float64],
     first: bool = True,
-    goal: tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.bool_],
-                NDArray[np.float64]] | None = None,
+    goal: tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.bool_], NDArray[np.float64]]
+    | None = None,
 ) -> None:
     """Advance B paths by ``kk`` steps in place and accumulate their grid states.
 
@@ -127,10 +125,29 @@ def run_block(
         words, xi = noise, np.empty((0, 2, n))
     else:  # (B, K, 2) -> (K, 2, B): each step's normals contiguous over the paths
         words, xi = _NO_WORDS, np.ascontiguousarray(noise[:n, :kk].transpose(1, 2, 0))
-    _run_block_jit(MODEL_CODES[model], p.stim_kind, p.stim_par, p.conn_kind, p.conn_par,
-                   p.noise_kind, p.noise_par, p.wheelbase, p.sensor_separation, float(h),
-                   state, words, xi, int(kk), rec_at, int(row0), ref, acc, kept, bool(first),
-                   *g)
+    _run_block_jit(
+        MODEL_CODES[model],
+        p.stim_kind,
+        p.stim_par,
+        p.conn_kind,
+        p.conn_par,
+        p.noise_kind,
+        p.noise_par,
+        p.wheelbase,
+        p.sensor_separation,
+        float(h),
+        state,
+        words,
+        xi,
+        int(kk),
+        rec_at,
+        int(row0),
+        ref,
+        acc,
+        kept,
+        bool(first),
+        *g,
+    )
 
 
 _NO_GOAL = (np.zeros(4), np.empty(0, np.int64), np.zeros(1, np.bool_), np.empty(0))
@@ -165,8 +182,9 @@ def block_stats(n: int, ref: NDArray[np.float64], acc: NDArray[np.float64]) -> E
     s4[:, _IU[1], _IU[0]] = acc[:, 22:28]
     c = -s1 / n
     m2, m3, m4 = fast_shift_sums(n, s1, s2, s3, s4, c)
-    return EnsembleStats(n, ref - c, m2, acc[:, 9] + 1j * acc[:, 10],
-                         acc[:, 11] + 2j * acc[:, 12], m3, m4)
+    return EnsembleStats(
+        n, ref - c, m2, acc[:, 9] + 1j * acc[:, 10], acc[:, 11] + 2j * acc[:, 12], m3, m4
+    )
 
 
 def _v_stim(kind, par, x, y, S, gx, gy, grad):  # type: ignore[no-untyped-def]
@@ -273,8 +291,36 @@ def _v_record(row, x, y, th, c, s, ref, acc, kept, first):  # type: ignore[no-un
         f11 += bb * bb
         f12 += bb * tt
         f22 += tt * tt
-    sums = (s0, s1, s2, s3, s4, s5, s6, s7, s8, s9, s10, s11, s12,  # the column order
-            q00, q01, q02, q10, q11, q12, q20, q21, q22, f00, f01, f02, f11, f12, f22)
+    sums = (
+        s0,
+        s1,
+        s2,
+        s3,
+        s4,
+        s5,
+        s6,
+        s7,
+        s8,
+        s9,
+        s10,
+        s11,
+        s12,  # the column order
+        q00,
+        q01,
+        q02,
+        q10,
+        q11,
+        q12,
+        q20,
+        q21,
+        q22,
+        f00,
+        f01,
+        f02,
+        f11,
+        f12,
+        f22,
+    )
     for m in range(ACC_WIDTH):
         acc[row, m] += sums[m]
     for j in range(kept.shape[0]):
@@ -305,12 +351,39 @@ def _v_connection(conn_kind, a0, p1, S, F, dF, d2F):  # type: ignore[no-untyped-
             f = a0 * vexp(-S[j] / scale)
             F[j] = f
             dF[j] = -f / scale
-            d2F[j] = f / scale ** 2
+            d2F[j] = f / scale**2
 
 
-def _v_sde_step(stim_kind, stim_par, conn_kind, a0, p1, noise_kind, sg0, s_zero, d, half,
-                w_fac, h, rh, x, y, th, c, s, xi_r, xi_l, S, gx, gy, F, dF, d2F, sig,
-                dsig):  # type: ignore[no-untyped-def]
+def _v_sde_step(
+    stim_kind,
+    stim_par,
+    conn_kind,
+    a0,
+    p1,
+    noise_kind,
+    sg0,
+    s_zero,
+    d,
+    half,
+    w_fac,
+    h,
+    rh,
+    x,
+    y,
+    th,
+    c,
+    s,
+    xi_r,
+    xi_l,
+    S,
+    gx,
+    gy,
+    F,
+    dF,
+    d2F,
+    sig,
+    dsig,
+):  # type: ignore[no-untyped-def]
     """One Euler--Maruyama step of eq. (6), corrected, at the midpoint (model-notes)."""
     n = x.shape[0]
     _v_stim(stim_kind, stim_par, x, y, S, gx, gy, True)
@@ -335,9 +408,39 @@ def _v_sde_step(stim_kind, stim_par, conn_kind, a0, p1, noise_kind, sg0, s_zero,
         th[j] = th[j] + w * h + (a - b) / d
 
 
-def _v_sensor_step(stim_kind, stim_par, conn_kind, a0, p1, noise_kind, sg0, s_zero, d, half,
-                   h, inv, x, y, th, c, s, xi_r, xi_l, gx, gy, xr, yr, xl, yl, s_r, s_l,
-                   sig_r, sig_l, v_r, v_l):  # type: ignore[no-untyped-def]
+def _v_sensor_step(
+    stim_kind,
+    stim_par,
+    conn_kind,
+    a0,
+    p1,
+    noise_kind,
+    sg0,
+    s_zero,
+    d,
+    half,
+    h,
+    inv,
+    x,
+    y,
+    th,
+    c,
+    s,
+    xi_r,
+    xi_l,
+    gx,
+    gy,
+    xr,
+    yr,
+    xl,
+    yl,
+    s_r,
+    s_l,
+    sig_r,
+    sig_l,
+    v_r,
+    v_l,
+):  # type: ignore[no-untyped-def]
     """One step of the sensor model: readings at the sensors, F, the twist held (Euler)."""
     n = x.shape[0]
     for j in range(n):
@@ -372,9 +475,32 @@ def _v_sensor_step(stim_kind, stim_par, conn_kind, a0, p1, noise_kind, sg0, s_ze
         th[j] = th[j] + om * h
 
 
-def _run_block(model, stim_kind, stim_par, conn_kind, conn_par, noise_kind, noise_par,
-               d, delta, h, state, words, xi, kk, rec_at, row0, ref, acc, kept, first, goal,
-               hit, late, phi2):
+def _run_block(
+    model,
+    stim_kind,
+    stim_par,
+    conn_kind,
+    conn_par,
+    noise_kind,
+    noise_par,
+    d,
+    delta,
+    h,
+    state,
+    words,
+    xi,
+    kk,
+    rec_at,
+    row0,
+    ref,
+    acc,
+    kept,
+    first,
+    goal,
+    hit,
+    late,
+    phi2,
+):
     n = state.shape[0]
     n_rec = rec_at.shape[0]
     draw = words.shape[0] > 0  # draw the normals here (else read them from xi)
@@ -440,13 +566,70 @@ def _run_block(model, stim_kind, stim_par, conn_kind, conn_par, noise_kind, nois
         else:
             _v_given_normals(xi, k, xi_r, xi_l)
         if model == 0:
-            _v_sde_step(stim_kind, stim_par, conn_kind, a0, p1, noise_kind, sg0, s_zero, d,
-                        half, w_fac, h, rh, x, y, th, c, s, xi_r, xi_l, S, gx, gy, F, dF,
-                        d2F, sig, dsig)
+            _v_sde_step(
+                stim_kind,
+                stim_par,
+                conn_kind,
+                a0,
+                p1,
+                noise_kind,
+                sg0,
+                s_zero,
+                d,
+                half,
+                w_fac,
+                h,
+                rh,
+                x,
+                y,
+                th,
+                c,
+                s,
+                xi_r,
+                xi_l,
+                S,
+                gx,
+                gy,
+                F,
+                dF,
+                d2F,
+                sig,
+                dsig,
+            )
         else:
-            _v_sensor_step(stim_kind, stim_par, conn_kind, a0, p1, noise_kind, sg0, s_zero,
-                           d, half, h, inv, x, y, th, c, s, xi_r, xi_l, gx, gy, xr, yr, xl,
-                           yl, s_r, s_l, sig_r, sig_l, v_r, v_l)
+            _v_sensor_step(
+                stim_kind,
+                stim_par,
+                conn_kind,
+                a0,
+                p1,
+                noise_kind,
+                sg0,
+                s_zero,
+                d,
+                half,
+                h,
+                inv,
+                x,
+                y,
+                th,
+                c,
+                s,
+                xi_r,
+                xi_l,
+                gx,
+                gy,
+                xr,
+                yr,
+                xl,
+                yl,
+                s_r,
+                s_l,
+                sig_r,
+                sig_l,
+                v_r,
+                v_l,
+            )
     for j in range(n):
         state[j, 0] = x[j]
         state[j, 1] = y[j]
@@ -470,8 +653,9 @@ if HAVE_NUMBA:
     # contraction makes the products' sums fused multiply-adds, and the two passes keep
     # the accumulators in registers: 128 paths, thread CPU time, medians of 9, load
     # average 17-20 on 2 cores: 1.41 (one pass, no fma) -> 0.94 ns per path and record
-    _v_record = _nb.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"},
-                         error_model="numpy")(_v_record)
+    _v_record = _nb.njit(
+        cache=True, nogil=True, fastmath={"reassoc", "contract"}, error_model="numpy"
+    )(_v_record)
     _run_block_jit = _jit(_run_block)
 else:  # pragma: no cover
     _run_block_jit = _run_block  # type: ignore[assignment]

@@ -71,8 +71,9 @@ _ONE, _BYTE, _MANT = _U(1), _U(0xFF), _U(0x000FFFFFFFFFFFFF)
 _TO_DOUBLE = 1.0 / 9007199254740992.0  # 2**-53, numpy's uint64_to_double
 
 
-def _tables() -> tuple[NDArray[np.float64], NDArray[np.uint64], NDArray[np.float64],
-                       float, float] | None:
+def _tables() -> (
+    tuple[NDArray[np.float64], NDArray[np.uint64], NDArray[np.float64], float, float] | None
+):
     """numpy's ziggurat tables (wi, ki, fi, R, 1/R) as numba ships them, or None."""
     try:  # private module: trusted only because _self_check compares the draws
         from numba.np.random import _constants as zc
@@ -108,8 +109,9 @@ def state_array(pairs: Sequence[tuple[int, int]]) -> NDArray[np.uint64]:
     return out
 
 
-def fill_chunk(states: NDArray[np.uint64], raw: NDArray[np.float64], kk: int, a: int,
-               b: int) -> tuple[int, int]:
+def fill_chunk(
+    states: NDArray[np.uint64], raw: NDArray[np.float64], kk: int, a: int, b: int
+) -> tuple[int, int]:
     """Draw the next ``kk`` steps of paths ``a..b-1`` into ``raw[j - a, :kk]`` (in place).
 
     Path j's ``2 kk`` normals go in the order step 0 right, step 0 left, step 1 right, ...
@@ -135,11 +137,18 @@ def fill_chunk(states: NDArray[np.uint64], raw: NDArray[np.float64], kk: int, a:
     """
     if not FAST_NORMALS:
         raise RuntimeError("fast normals unavailable (see pcg64_normals.FAST_NORMALS)")
-    if not (states.ndim == 2 and states.shape[1] == 4 and raw.ndim == 3
-            and 0 <= a <= b <= states.shape[0] and b - a <= raw.shape[0]
-            and 0 <= kk <= raw.shape[1] and raw.shape[2] == 2):
-        raise ValueError(f"paths {a}..{b}, {kk} steps do not fit states {states.shape}, "
-                         f"raw {raw.shape}")
+    if not (
+        states.ndim == 2
+        and states.shape[1] == 4
+        and raw.ndim == 3
+        and 0 <= a <= b <= states.shape[0]
+        and b - a <= raw.shape[0]
+        and 0 <= kk <= raw.shape[1]
+        and raw.shape[2] == 2
+    ):
+        raise ValueError(
+            f"paths {a}..{b}, {kk} steps do not fit states {states.shape}, raw {raw.shape}"
+        )
     wedge, tail = _fill_chunk_jit(states, raw, int(kk), int(a), int(b))
     return int(wedge), int(tail)
 
@@ -174,8 +183,7 @@ if HAVE_NUMBA and _TABLES is not None:
     _M32, _S32 = _U(0xFFFFFFFF), _U(32)
     _MLO0, _MLO1 = _MULT_LO & _M32, _MULT_LO >> _S32
     _jit = _nb.njit(cache=True, nogil=True, fastmath=False, error_model="numpy")
-    _inl = _nb.njit(cache=True, nogil=True, fastmath=False, error_model="numpy",
-                    inline="always")
+    _inl = _nb.njit(cache=True, nogil=True, fastmath=False, error_model="numpy", inline="always")
 
     @_intrinsic
     def _mulhi(typingctx, a, b):  # type: ignore[no-untyped-def]
@@ -322,8 +330,7 @@ elif HAVE_NUMBA:  # pragma: no cover - numba without numpy's ziggurat tables
 
 
 #: Draws and tables of the import check: (seed, index, steps) and the steps per block.
-_CHECK_CASES = ((0, 0, 25_000), (7, 1, 25_000), (2**63 - 25, 2**32 - 1, 25_000),
-                (3, 12345, 25_000))
+_CHECK_CASES = ((0, 0, 25_000), (7, 1, 25_000), (2**63 - 25, 2**32 - 1, 25_000), (3, 12345, 25_000))
 _CHECK_SPLITS = (6, 7)
 
 
@@ -369,9 +376,12 @@ def _check_or_warn() -> bool:
     """Run :func:`_self_check`; log a warning when the compiled draws cannot be used."""
     ok = _self_check()
     if not ok:
-        _log.warning("compiled PCG64 normals unavailable or not equal to numpy's with numpy "
-                     "%s (numba importable: %s): drawing through numpy (slower, same numbers)",
-                     np.__version__, HAVE_NUMBA)
+        _log.warning(
+            "compiled PCG64 normals unavailable or not equal to numpy's with numpy "
+            "%s (numba importable: %s): drawing through numpy (slower, same numbers)",
+            np.__version__,
+            HAVE_NUMBA,
+        )
     return ok
 
 

@@ -42,7 +42,11 @@ FloatArray = NDArray[np.float64]
 
 
 def shift_sums(
-    n: int | float, s1: FloatArray, s2: FloatArray, s3: FloatArray, s4: FloatArray,
+    n: int | float,
+    s1: FloatArray,
+    s2: FloatArray,
+    s3: FloatArray,
+    s4: FloatArray,
     c: FloatArray,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Power sums of d + c from those of d (the formulas of the module docstring).
@@ -67,11 +71,25 @@ def shift_sums(
     ci, cj = c[:, :, None], c[:, None, :]
     s1i, s1j = s1[:, :, None], s1[:, None, :]
     out2 = s2 + ci * s1j + cj * s1i + n * ci * cj
-    out3 = (s3 + cj * d2[:, :, None] + 2.0 * ci * s2 + 2.0 * ci * cj * s1i
-            + ci * ci * s1j + n * ci * ci * cj)
-    out4 = (s4 + 2.0 * cj * s3 + 2.0 * ci * s3.transpose(0, 2, 1)
-            + cj * cj * d2[:, :, None] + ci * ci * d2[:, None, :] + 4.0 * ci * cj * s2
-            + 2.0 * ci * cj * cj * s1i + 2.0 * ci * ci * cj * s1j + n * ci * ci * cj * cj)
+    out3 = (
+        s3
+        + cj * d2[:, :, None]
+        + 2.0 * ci * s2
+        + 2.0 * ci * cj * s1i
+        + ci * ci * s1j
+        + n * ci * ci * cj
+    )
+    out4 = (
+        s4
+        + 2.0 * cj * s3
+        + 2.0 * ci * s3.transpose(0, 2, 1)
+        + cj * cj * d2[:, :, None]
+        + ci * ci * d2[:, None, :]
+        + 4.0 * ci * cj * s2
+        + 2.0 * ci * cj * cj * s1i
+        + 2.0 * ci * ci * cj * s1j
+        + n * ci * ci * cj * cj
+    )
     return out2, out3, 0.5 * (out4 + out4.transpose(0, 2, 1))
 
 
@@ -87,9 +105,12 @@ def use_shift_sums(fn: Callable[..., Any]) -> Callable[..., Any]:
     return previous
 
 
-
 def fast_shift_sums(
-    n: int | float, s1: FloatArray, s2: FloatArray, s3: FloatArray, s4: FloatArray,
+    n: int | float,
+    s1: FloatArray,
+    s2: FloatArray,
+    s3: FloatArray,
+    s4: FloatArray,
     c: FloatArray,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """:func:`shift_sums`, compiled where :mod:`.stats_compiled` is loaded (same bits)."""
@@ -128,8 +149,15 @@ class EnsembleStats:
     def empty(cls, n_times: int) -> EnsembleStats:
         """No paths yet."""
         z = np.zeros((n_times, 3, 3))
-        return cls(0, np.zeros((n_times, 3)), z, np.zeros(n_times, complex),
-                   np.zeros(n_times, complex), z.copy(), z.copy())
+        return cls(
+            0,
+            np.zeros((n_times, 3)),
+            z,
+            np.zeros(n_times, complex),
+            np.zeros(n_times, complex),
+            z.copy(),
+            z.copy(),
+        )
 
     @classmethod
     def from_paths(cls, traj: FloatArray, block: int = 64) -> EnsembleStats:
@@ -171,13 +199,21 @@ class EnsembleStats:
         zero = np.zeros_like(mean)
         a = fast_shift_sums(self.n, zero, self.m2, self.m3, self.m4, self.mean - mean)
         b = fast_shift_sums(other.n, zero, other.m2, other.m3, other.m4, other.mean - mean)
-        return EnsembleStats(n, mean, a[0] + b[0], self.c1 + other.c1, self.c2 + other.c2,
-                             a[1] + b[1], a[2] + b[2])
+        return EnsembleStats(
+            n, mean, a[0] + b[0], self.c1 + other.c1, self.c2 + other.c2, a[1] + b[1], a[2] + b[2]
+        )
 
     def rows(self, n_rows: int) -> EnsembleStats:
         """Keep the statistics of the first ``n_rows`` times only."""
-        return EnsembleStats(self.n, self.mean[:n_rows], self.m2[:n_rows], self.c1[:n_rows],
-                             self.c2[:n_rows], self.m3[:n_rows], self.m4[:n_rows])
+        return EnsembleStats(
+            self.n,
+            self.mean[:n_rows],
+            self.m2[:n_rows],
+            self.c1[:n_rows],
+            self.c2[:n_rows],
+            self.m3[:n_rows],
+            self.m4[:n_rows],
+        )
 
     @property
     def cov(self) -> FloatArray:

@@ -44,12 +44,25 @@ def _shift_sums(n, s1, s2, s3, s4, c):  # type: ignore[no-untyped-def]
             for j in range(3):
                 cj, s1j, d2j = c[t, j], s1[t, j], s2[t, j, j]
                 o2[t, i, j] = s2[t, i, j] + ci * s1j + cj * s1i + nf * ci * cj
-                o3[t, i, j] = (s3[t, i, j] + cj * d2i + 2.0 * ci * s2[t, i, j]
-                               + 2.0 * ci * cj * s1i + ci * ci * s1j + nf * ci * ci * cj)
-                o4[t, i, j] = (s4[t, i, j] + 2.0 * cj * s3[t, i, j] + 2.0 * ci * s3[t, j, i]
-                               + cj * cj * d2i + ci * ci * d2j + 4.0 * ci * cj * s2[t, i, j]
-                               + 2.0 * ci * cj * cj * s1i + 2.0 * ci * ci * cj * s1j
-                               + nf * ci * ci * cj * cj)
+                o3[t, i, j] = (
+                    s3[t, i, j]
+                    + cj * d2i
+                    + 2.0 * ci * s2[t, i, j]
+                    + 2.0 * ci * cj * s1i
+                    + ci * ci * s1j
+                    + nf * ci * ci * cj
+                )
+                o4[t, i, j] = (
+                    s4[t, i, j]
+                    + 2.0 * cj * s3[t, i, j]
+                    + 2.0 * ci * s3[t, j, i]
+                    + cj * cj * d2i
+                    + ci * ci * d2j
+                    + 4.0 * ci * cj * s2[t, i, j]
+                    + 2.0 * ci * cj * cj * s1i
+                    + 2.0 * ci * ci * cj * s1j
+                    + nf * ci * ci * cj * cj
+                )
         for i in range(3):
             for j in range(i + 1, 3):
                 v = 0.5 * (o4[t, i, j] + o4[t, j, i])  # a + b == b + a in IEEE arithmetic
@@ -64,9 +77,14 @@ def _self_check(fn) -> bool:  # type: ignore[no-untyped-def]
     """Whether ``fn`` equals :func:`.stats.shift_sums` bit for bit on random sums."""
     rng = np.random.default_rng(20261216)
     for t_len, n in ((1, 1), (7, 256), (1001, 1875)):
-        args = (n, rng.normal(size=(t_len, 3)), rng.normal(size=(t_len, 3, 3)) * 1e3,
-                rng.normal(size=(t_len, 3, 3)), rng.normal(size=(t_len, 3, 3)) * 1e-3,
-                rng.normal(size=(t_len, 3)) * 10.0)
+        args = (
+            n,
+            rng.normal(size=(t_len, 3)),
+            rng.normal(size=(t_len, 3, 3)) * 1e3,
+            rng.normal(size=(t_len, 3, 3)),
+            rng.normal(size=(t_len, 3, 3)) * 1e-3,
+            rng.normal(size=(t_len, 3)) * 10.0,
+        )
         want, got = stats.shift_sums(*args), fn(*args)
         if not all(np.array_equal(a, b) for a, b in zip(want, got, strict=True)):
             return False
@@ -84,8 +102,9 @@ def _register() -> bool:
     except Exception:  # any failure means: do not trust the compiled path
         ok = False
     if not ok:
-        _log.warning("the compiled shift_sums differs from numpy's: keeping numpy's (slower, "
-                     "same numbers)")
+        _log.warning(
+            "the compiled shift_sums differs from numpy's: keeping numpy's (slower, same numbers)"
+        )
         return False
     stats.use_shift_sums(fn)
     return True

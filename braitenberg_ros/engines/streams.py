@@ -91,8 +91,9 @@ def _mul_hi(a: NDArray[np.uint64], b: int) -> NDArray[np.uint64]:
     return a1 * b1 + (t >> np.uint64(32)) + (w >> np.uint64(32))
 
 
-def _add128(ah: NDArray[np.uint64], al: NDArray[np.uint64], bh: NDArray[np.uint64],
-            bl: NDArray[np.uint64]) -> tuple[NDArray[np.uint64], NDArray[np.uint64]]:
+def _add128(
+    ah: NDArray[np.uint64], al: NDArray[np.uint64], bh: NDArray[np.uint64], bl: NDArray[np.uint64]
+) -> tuple[NDArray[np.uint64], NDArray[np.uint64]]:
     lo = al + bl
     return ah + bh + (lo < al).astype(np.uint64), lo
 
@@ -189,9 +190,12 @@ class BatchStreams:
             self._words = words
         else:
             self._states: list[Any] = [
-                {"bit_generator": "PCG64",
-                 "state": {"state": (a << 64) | b, "inc": (c << 64) | d},
-                 "has_uint32": 0, "uinteger": 0}
+                {
+                    "bit_generator": "PCG64",
+                    "state": {"state": (a << 64) | b, "inc": (c << 64) | d},
+                    "has_uint32": 0,
+                    "uinteger": 0,
+                }
                 for a, b, c, d in words.tolist()
             ]
             self._bg = np.random.PCG64()
@@ -226,8 +230,9 @@ class BatchStreams:
         if not last:
             self._states[j] = bg.state
 
-    def fill_chunk(self, a: int, b: int, raw: NDArray[np.float64], kk: int,
-                   last: bool = False) -> None:
+    def fill_chunk(
+        self, a: int, b: int, raw: NDArray[np.float64], kk: int, last: bool = False
+    ) -> None:
         """Draw the next ``kk`` steps of paths ``a..b-1`` into ``raw[j - a, :kk]``.
 
         The same as ``fill(j, raw[j - a, :kk], last)`` for each j; ``raw`` has shape
@@ -257,5 +262,8 @@ def _self_check() -> bool:
 #: True when the bulk seeding matched ``stream()`` at import (else the library is used).
 FAST_SEEDING = _self_check()
 if not FAST_SEEDING:  # pragma: no cover - only with a numpy whose seeding changed
-    _log.warning("bulk PCG64 seeding does not match numpy's stream(seed, i) with numpy %s: "
-                 "falling back to SeedSequence per path (slower, same numbers)", np.__version__)
+    _log.warning(
+        "bulk PCG64 seeding does not match numpy's stream(seed, i) with numpy %s: "
+        "falling back to SeedSequence per path (slower, same numbers)",
+        np.__version__,
+    )

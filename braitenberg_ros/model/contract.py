@@ -79,7 +79,12 @@ TOPIC_TYPES: dict[str, str] = {
 
 #: Keys of the start message (:class:`EpisodeStart`) that readers look up one by one.
 KEY_INDEX, KEY_SEED, KEY_THETA0, KEY_STEP, KEY_N_STEPS = (
-    "episode", "seed", "theta0", "step", "n_steps")
+    "episode",
+    "seed",
+    "theta0",
+    "step",
+    "n_steps",
+)
 #: The lockstep time source's tick (std_msgs/msg/Header, reliable): ``stamp`` the sim time
 #: t every robot on the domain steps to now, ``frame_id`` the comma-separated followers it
 #: waits for (one clock for several robots; not recorded).
@@ -162,20 +167,34 @@ class EpisodeStart:
     def to_values(self) -> dict[str, str]:
         """Key/values of the message (floats as ``repr``, so they read back exactly)."""
         x0, y0, th0 = self.initial_pose
-        return {KEY_INDEX: str(self.index), KEY_SEED: str(self.seed), "x0": repr(x0),
-                "y0": repr(y0), KEY_THETA0: repr(th0), KEY_STEP: repr(self.step),
-                KEY_N_STEPS: str(self.n_steps), "t_start": repr(self.t_start), "mode": self.mode}
+        return {
+            KEY_INDEX: str(self.index),
+            KEY_SEED: str(self.seed),
+            "x0": repr(x0),
+            "y0": repr(y0),
+            KEY_THETA0: repr(th0),
+            KEY_STEP: repr(self.step),
+            KEY_N_STEPS: str(self.n_steps),
+            "t_start": repr(self.t_start),
+            "mode": self.mode,
+        }
 
     @classmethod
-    def from_values(cls, values: Mapping[str, str], where: str = "episode message"
-                    ) -> EpisodeStart:
+    def from_values(cls, values: Mapping[str, str], where: str = "episode message") -> EpisodeStart:
         """Read a start message's key/values (:class:`MessageError` naming a bad key)."""
         return cls(
-            index=_int(values, KEY_INDEX, where), seed=_int(values, KEY_SEED, where),
-            initial_pose=(_float(values, "x0", where), _float(values, "y0", where),
-                          _float(values, KEY_THETA0, where)),
-            step=_float(values, KEY_STEP, where), n_steps=_int(values, KEY_N_STEPS, where),
-            t_start=_float(values, "t_start", where), mode=_get(values, "mode", where))
+            index=_int(values, KEY_INDEX, where),
+            seed=_int(values, KEY_SEED, where),
+            initial_pose=(
+                _float(values, "x0", where),
+                _float(values, "y0", where),
+                _float(values, KEY_THETA0, where),
+            ),
+            step=_float(values, KEY_STEP, where),
+            n_steps=_int(values, KEY_N_STEPS, where),
+            t_start=_float(values, "t_start", where),
+            mode=_get(values, "mode", where),
+        )
 
 
 @dataclass(frozen=True)
@@ -226,40 +245,57 @@ class EpisodeVerdict:
         """One line: ``reproducible`` or ``NOT REPRODUCIBLE (2 timeouts; ...)``, with notes."""
         notes = [f"{self.counts[k]} {k}" for k in HARMLESS_COUNTS if self.counts.get(k, 0)]
         notes += [f"foreign {who}" for who in self.intruders if not _breaks(who)]
-        head = ("reproducible" if self.reproducible
-                else f"NOT REPRODUCIBLE ({'; '.join(self.reasons)})")
+        head = (
+            "reproducible" if self.reproducible else f"NOT REPRODUCIBLE ({'; '.join(self.reasons)})"
+        )
         return head + (f", also {', '.join(notes)}" if notes else "")
 
     def to_values(self) -> dict[str, str]:
         """Key/values of the message."""
-        values = {KEY_INDEX: str(self.index), "reproducible": str(self.reproducible).lower(),
-                  "reasons": "; ".join(self.reasons), "steps": str(self.steps),
-                  "n_steps": str(self.n_steps), "aborted": str(self.aborted).lower(),
-                  "t_end": repr(self.t_end), "intruders": "; ".join(self.intruders)}
+        values = {
+            KEY_INDEX: str(self.index),
+            "reproducible": str(self.reproducible).lower(),
+            "reasons": "; ".join(self.reasons),
+            "steps": str(self.steps),
+            "n_steps": str(self.n_steps),
+            "aborted": str(self.aborted).lower(),
+            "t_end": repr(self.t_end),
+            "intruders": "; ".join(self.intruders),
+        }
         values.update({f"count_{k}": str(int(v)) for k, v in self.counts.items()})
         return values
 
     @classmethod
-    def from_values(cls, values: Mapping[str, str], where: str = "episode_end message"
-                    ) -> EpisodeVerdict:
+    def from_values(
+        cls, values: Mapping[str, str], where: str = "episode_end message"
+    ) -> EpisodeVerdict:
         """Read a verdict's key/values (:class:`MessageError` naming a bad key).
 
         ``reproducible`` is recomputed from the counters and intruders, and must agree with
         the stated one (a message that contradicts itself is refused).
         """
-        counts = {k[len("count_"):]: _int(values, k, where) for k in values
-                  if k.startswith("count_")}
+        counts = {
+            k[len("count_") :]: _int(values, k, where) for k in values if k.startswith("count_")
+        }
         intruders = tuple(s for s in _get(values, "intruders", where).split("; ") if s)
         aborted = _get(values, "aborted", where)
         if aborted not in ("true", "false"):
             raise MessageError(f"{where}: 'aborted' = {aborted!r} is not true or false")
-        verdict = cls(index=_int(values, KEY_INDEX, where), steps=_int(values, "steps", where),
-                      n_steps=_int(values, "n_steps", where), aborted=aborted == "true",
-                      counts=counts, intruders=intruders, t_end=_float(values, "t_end", where))
+        verdict = cls(
+            index=_int(values, KEY_INDEX, where),
+            steps=_int(values, "steps", where),
+            n_steps=_int(values, "n_steps", where),
+            aborted=aborted == "true",
+            counts=counts,
+            intruders=intruders,
+            t_end=_float(values, "t_end", where),
+        )
         stated = _get(values, "reproducible", where)
         if stated != str(verdict.reproducible).lower():
-            raise MessageError(f"{where}: 'reproducible' = {stated!r} contradicts its "
-                               f"counters ({verdict.describe()})")
+            raise MessageError(
+                f"{where}: 'reproducible' = {stated!r} contradicts its "
+                f"counters ({verdict.describe()})"
+            )
         return verdict
 
 
@@ -273,4 +309,5 @@ def _breaks(intruder: str) -> bool:
     """
     topic = intruder.split(" <- ", 1)[0]
     return topic.endswith(("/" + SENSOR_LEFT, "/" + SENSOR_RIGHT, "/" + CMD_VEL_STAMPED)) or (
-        topic in (SENSOR_LEFT, SENSOR_RIGHT, CMD_VEL_STAMPED))
+        topic in (SENSOR_LEFT, SENSOR_RIGHT, CMD_VEL_STAMPED)
+    )

@@ -160,8 +160,10 @@ def sde_coefficients(
     c, s, S, q, Fp = _midpoint_terms(model, x, y, theta)
     sig = model.noise.sigma(S)
     D1 = Fp * sig
-    D2 = (0.5 * model.vehicle.sensor_separation) * q * (
-        model.connection.d2F(S) * sig + Fp * model.noise.dsigma(S)
+    D2 = (
+        (0.5 * model.vehicle.sensor_separation)
+        * q
+        * (model.connection.d2F(S) * sig + Fp * model.noise.dsigma(S))
     )
     return model.connection.F(S), _turn_rate(model, Fp, q), c, s, D1 - D2, D1 + D2
 

@@ -139,17 +139,23 @@ def speed_check(
     conn = scenario.types["connection"]
     keys = ", ".join(f"connection.{p.key}" for p in TYPED_SECTIONS["connection"][conn])
     keys += ", noise.sigma0"
-    where = (f"{scenario.source}: readings in [{lo:.6g}, {hi:.6g}] ({what}, +/- {noise_sds:g} "
-             f"noise sd {margin / noise_sds if noise_sds else 0.0:.3g})")
+    where = (
+        f"{scenario.source}: readings in [{lo:.6g}, {hi:.6g}] ({what}, +/- {noise_sds:g} "
+        f"noise sd {margin / noise_sds if noise_sds else 0.0:.3g})"
+    )
     problems = []
     if not speed <= v_lim:
-        problems.append(f"{where} give |v| = |F_r + F_l|/2 up to {speed:.6g} m/s > "
-                        f"max_linear_speed = {v_lim:g} m/s: commands would be refused "
-                        f"(change {keys} or the limit)")
+        problems.append(
+            f"{where} give |v| = |F_r + F_l|/2 up to {speed:.6g} m/s > "
+            f"max_linear_speed = {v_lim:g} m/s: commands would be refused "
+            f"(change {keys} or the limit)"
+        )
     if not turn <= w_lim:
-        problems.append(f"{where} give |omega| = |F_r - F_l|/d up to {turn:.6g} rad/s > "
-                        f"max_angular_speed = {w_lim:g} rad/s: commands would be refused "
-                        f"(change {keys}, vehicle.wheelbase or the limit)")
+        problems.append(
+            f"{where} give |omega| = |F_r - F_l|/d up to {turn:.6g} rad/s > "
+            f"max_angular_speed = {w_lim:g} rad/s: commands would be refused "
+            f"(change {keys}, vehicle.wheelbase or the limit)"
+        )
     return SpeedCheck((lo, hi), bounded, speed, turn, v_lim, w_lim, tuple(problems))
 
 

@@ -101,8 +101,9 @@ def _sections(doc: Mapping[str, Any], where: str) -> list[tuple[str, Mapping[str
                 )
             extra = sorted(set(body) - {_PARAMS})
             if extra:
-                raise ScenarioError(f"{where}: section '{name}': unknown key(s) {extra} next "
-                                    f"to '{_PARAMS}'")
+                raise ScenarioError(
+                    f"{where}: section '{name}': unknown key(s) {extra} next to '{_PARAMS}'"
+                )
             params = body[_PARAMS]
             if not isinstance(params, Mapping):
                 raise ScenarioError(f"{where}: '{name}.{_PARAMS}' must be a mapping")
@@ -150,8 +151,12 @@ def node_parameters(doc: Any, node: str, where: str, *, warn: bool = True) -> di
     flat: dict[str, Any] = {}
     for name, params in _sections(doc, where):
         if warn and not any(node_matches(name, k) for k in known):
-            _log.warning("%s: section '%s' applies to none of the nodes %s; its parameters "
-                         "are ignored", where, name, ", ".join(known))
+            _log.warning(
+                "%s: section '%s' applies to none of the nodes %s; its parameters are ignored",
+                where,
+                name,
+                ", ".join(known),
+            )
         if node_matches(name, node):
             flat.update(flatten(params))
     return flat

@@ -275,7 +275,8 @@ class Scenario:
     def to_yaml(self, runtime: bool = True) -> str:
         """Return a scenario file (``/**`` section) that loads back to an equal scenario."""
         return yaml.safe_dump(
-            {"/**": {"ros__parameters": self.to_params(runtime)}}, sort_keys=False,
+            {"/**": {"ros__parameters": self.to_params(runtime)}},
+            sort_keys=False,
             default_flow_style=None,
         )
 
@@ -310,27 +311,32 @@ def load_scenario(
     data = read_regular_file(path, "scenario file")  # a FIFO or device: refused, not read
     if len(data) > MAX_BYTES:
         raise ScenarioError(f"{where}: over {MAX_BYTES} bytes: not a scenario file")
-    return Scenario.from_yaml_text(decode_utf8(data, where), where, node=node,
-                                   overrides=overrides)
+    return Scenario.from_yaml_text(decode_utf8(data, where), where, node=node, overrides=overrides)
 
 
 def _scenario_view(flat: Mapping[str, Any]) -> dict[str, Any]:
     """Return the scenario keys of a node's dotted parameters (not runtime or node keys)."""
-    return {k: v for k, v in flat.items()
-            if k.split(".")[0] in SECTION_ORDER or k in _SCENARIO_KEYS}
+    return {
+        k: v for k, v in flat.items() if k.split(".")[0] in SECTION_ORDER or k in _SCENARIO_KEYS
+    }
 
 
 def _same(a: Any, b: Any) -> bool:
-    if isinstance(a, (int, float)) and isinstance(b, (int, float)) and not isinstance(
-            a, bool) and not isinstance(b, bool):
+    if (
+        isinstance(a, (int, float))
+        and isinstance(b, (int, float))
+        and not isinstance(a, bool)
+        and not isinstance(b, bool)
+    ):
         return float(a) == float(b) or (math.isnan(a) and math.isnan(b))
     if isinstance(a, list) and isinstance(b, list):
         return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
     return bool(a == b) and type(a) is type(b)
 
 
-def node_view_differences(doc: Any, where: str, node: str,
-                          reference: str = DEFAULT_NODE) -> str | None:
+def node_view_differences(
+    doc: Any, where: str, node: str, reference: str = DEFAULT_NODE
+) -> str | None:
     """Say how node ``node`` would read the scenario of a file differently from ``reference``.
 
     ``simulate``, ``run`` and the batch engines take the simulator's view of a parameters
@@ -346,9 +352,12 @@ def node_view_differences(doc: Any, where: str, node: str,
     if not any(k.endswith(".type") for k in ref):
         return None  # the CLI cannot read this file at all: its error says so
     uses = NODE_SCENARIO_KEYS.get(split_fqn(node)[1])
-    keys = [k for k in dict.fromkeys([*ref, *mine])
-            if not (k in ref and k in mine and _same(ref[k], mine[k]))
-            and (uses is None or k.startswith(uses))]
+    keys = [
+        k
+        for k in dict.fromkeys([*ref, *mine])
+        if not (k in ref and k in mine and _same(ref[k], mine[k]))
+        and (uses is None or k.startswith(uses))
+    ]
     if not keys:
         return None
 
@@ -357,16 +366,22 @@ def node_view_differences(doc: Any, where: str, node: str,
 
     shown = ", ".join(f"{k} ({val(ref, k)} vs {val(mine, k)})" for k in keys[:8])
     more = f" and {len(keys) - 8} more" if len(keys) > 8 else ""
-    fallback = ("" if any(k.endswith(".type") for k in mine) else
-                "; it gets no section types from the file, so it runs the shipped default "
-                "scenario (the recorder: none)")
-    return (f"{where}: node '{node}' reads another scenario from this file than simulate and "
-            f"run ({reference}'s view){fallback}; keys ({reference} vs {node}): {shown}{more}; "
-            "give them under '/**' so that every node and the CLI run one scenario")
+    fallback = (
+        ""
+        if any(k.endswith(".type") for k in mine)
+        else "; it gets no section types from the file, so it runs the shipped default "
+        "scenario (the recorder: none)"
+    )
+    return (
+        f"{where}: node '{node}' reads another scenario from this file than simulate and "
+        f"run ({reference}'s view){fallback}; keys ({reference} vs {node}): {shown}{more}; "
+        "give them under '/**' so that every node and the CLI run one scenario"
+    )
 
 
-def scenario_file_warnings(doc: Any, where: str, flat: Mapping[str, Any],
-                           node: str = DEFAULT_NODE) -> list[str]:
+def scenario_file_warnings(
+    doc: Any, where: str, flat: Mapping[str, Any], node: str = DEFAULT_NODE
+) -> list[str]:
     """Warnings about a scenario file read as ``node`` (``flat``: what it took from it).
 
     * no ``seed`` (for a node that uses it): which seed is used (the schema's default, 0);
@@ -380,11 +395,18 @@ def scenario_file_warnings(doc: Any, where: str, flat: Mapping[str, Any],
     uses = NODE_SCENARIO_KEYS.get(name)
     if "seed" not in flat and (uses is None or "seed" in uses):
         seed = next(p.default for p in SCENARIO_PARAMS if p.key == "seed")
-        out.append(f"{where}: no 'seed' key: seed {seed} is used (set 'seed' in the file or "
-                   "pass --seed for another ensemble)")
+        out.append(
+            f"{where}: no 'seed' key: seed {seed} is used (set 'seed' in the file or "
+            "pass --seed for another ensemble)"
+        )
     simulator = f"{ns.rstrip('/')}/simulator"
-    others = ([f"{ns.rstrip('/')}/{n}" for n in KNOWN_NODES if n != "simulator"]
-              if node == DEFAULT_NODE else [] if node == simulator else [node])
+    others = (
+        [f"{ns.rstrip('/')}/{n}" for n in KNOWN_NODES if n != "simulator"]
+        if node == DEFAULT_NODE
+        else []
+        if node == simulator
+        else [node]
+    )
     for other in others:  # the CLI: every other node; a node: itself
         diff = node_view_differences(doc, where, other, simulator)
         if diff:

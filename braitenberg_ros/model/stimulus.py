@@ -38,9 +38,7 @@ class Stimulus(Protocol):
         """(dS/dx, dS/dy) in 1/m."""
         ...
 
-    def hessian(
-        self, x: ArrayLike, y: ArrayLike
-    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    def hessian(self, x: ArrayLike, y: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
         """(S_xx, S_xy, S_yy) in 1/m^2."""
         ...
 
@@ -65,9 +63,7 @@ class Constant:
         """Gradient: grad S = 0."""
         return _zeros(x, y, 2)  # type: ignore[return-value]
 
-    def hessian(
-        self, x: ArrayLike, y: ArrayLike
-    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    def hessian(self, x: ArrayLike, y: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Hess S = 0."""
         return _zeros(x, y, 3)  # type: ignore[return-value]
 
@@ -108,9 +104,7 @@ class LinearGradient:
         shape = np.broadcast(np.asarray(x), np.asarray(y)).shape
         return np.full(shape, float(self.slope[0])), np.full(shape, float(self.slope[1]))
 
-    def hessian(
-        self, x: ArrayLike, y: ArrayLike
-    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    def hessian(self, x: ArrayLike, y: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Hess S = 0."""
         return _zeros(x, y, 3)  # type: ignore[return-value]
 
@@ -153,9 +147,7 @@ class Gaussian:
         k = -s / self.length**2
         return k * dx, k * dy
 
-    def hessian(
-        self, x: ArrayLike, y: ArrayLike
-    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    def hessian(self, x: ArrayLike, y: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
         """(S_xx, S_xy, S_yy) = S [(x - c)(x - c)^T / L^4 - I / L^2] [1/m^2]."""
         dx, dy, s = self._parts(x, y)
         l2 = self.length**2
@@ -179,10 +171,11 @@ class Sum:
         gs = [p.gradient(x, y) for p in self.parts]
         return sum(g[0] for g in gs), sum(g[1] for g in gs)  # type: ignore[return-value]
 
-    def hessian(
-        self, x: ArrayLike, y: ArrayLike
-    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    def hessian(self, x: ArrayLike, y: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Hess S = sum_k Hess S_k."""
         hs = [p.hessian(x, y) for p in self.parts]
-        return (sum(h[0] for h in hs), sum(h[1] for h in hs),  # type: ignore[return-value]
-                sum(h[2] for h in hs))
+        return (
+            sum(h[0] for h in hs),
+            sum(h[1] for h in hs),  # type: ignore[return-value]
+            sum(h[2] for h in hs),
+        )

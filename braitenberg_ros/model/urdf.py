@@ -69,17 +69,26 @@ def mount_points(vehicle: Vehicle) -> dict[str, tuple[float, float, float]]:
     """
     half_s = 0.5 * vehicle.sensor_separation
     half_d = 0.5 * vehicle.wheelbase
-    return {"right_sensor": (0.0, -half_s, 0.0), "left_sensor": (0.0, half_s, 0.0),
-            "right_wheel": (0.0, -half_d, 0.0), "left_wheel": (0.0, half_d, 0.0)}
+    return {
+        "right_sensor": (0.0, -half_s, 0.0),
+        "left_sensor": (0.0, half_s, 0.0),
+        "right_wheel": (0.0, -half_d, 0.0),
+        "left_wheel": (0.0, half_d, 0.0),
+    }
 
 
 def _xyz(values: tuple[float, float, float]) -> str:
     return " ".join(repr(float(v)) for v in values)
 
 
-def _visual(link: ET.Element, shape: str, size: dict[str, str],
-            xyz: tuple[float, float, float], rpy: tuple[float, float, float],
-            material: str) -> None:
+def _visual(
+    link: ET.Element,
+    shape: str,
+    size: dict[str, str],
+    xyz: tuple[float, float, float],
+    rpy: tuple[float, float, float],
+    material: str,
+) -> None:
     visual = ET.SubElement(link, "visual")
     ET.SubElement(visual, "origin", xyz=_xyz(xyz), rpy=_xyz(rpy))
     geometry = ET.SubElement(visual, "geometry")
@@ -110,28 +119,51 @@ def vehicle_urdf(vehicle: Vehicle, prefix: str = "", name: str = "braitenberg_ve
     """
     d = vehicle.wheelbase
     f = Frames(prefix)
-    robot = ET.Element("robot", name=name + ("_" + prefix.strip("/").replace("/", "_")
-                                             if prefix.strip("/") else ""))
-    for colour, rgba in (("body", "0.2 0.5 1.0 0.8"), ("wheel", "0.1 0.1 0.1 1.0"),
-                         ("sensor", "1.0 0.6 0.0 1.0")):
+    robot = ET.Element(
+        "robot",
+        name=name + ("_" + prefix.strip("/").replace("/", "_") if prefix.strip("/") else ""),
+    )
+    for colour, rgba in (
+        ("body", "0.2 0.5 1.0 0.8"),
+        ("wheel", "0.1 0.1 0.1 1.0"),
+        ("sensor", "1.0 0.6 0.0 1.0"),
+    ):
         ET.SubElement(ET.SubElement(robot, "material", name=colour), "color", rgba=rgba)
     base = ET.SubElement(robot, "link", name=f.base_link)
     r_wheel = 0.2 * d
-    _visual(base, "cylinder", {"radius": repr(0.5 * d), "length": repr(0.2 * d)},
-            (0.0, 0.0, r_wheel), (0.0, 0.0, 0.0), "body")
+    _visual(
+        base,
+        "cylinder",
+        {"radius": repr(0.5 * d), "length": repr(0.2 * d)},
+        (0.0, 0.0, r_wheel),
+        (0.0, 0.0, 0.0),
+        "body",
+    )
     for frame, (x, y, z) in mount_points(vehicle).items():
         link = ET.SubElement(robot, "link", name=f.prefix + frame)
         if frame.endswith("wheel"):
-            _visual(link, "cylinder", {"radius": repr(r_wheel), "length": repr(0.1 * d)},
-                    (0.0, 0.0, r_wheel), (0.5 * math.pi, 0.0, 0.0), "wheel")
-            joint = ET.SubElement(robot, "joint", name=f"{f.prefix}{frame}_joint",
-                                  type="continuous")
+            _visual(
+                link,
+                "cylinder",
+                {"radius": repr(r_wheel), "length": repr(0.1 * d)},
+                (0.0, 0.0, r_wheel),
+                (0.5 * math.pi, 0.0, 0.0),
+                "wheel",
+            )
+            joint = ET.SubElement(
+                robot, "joint", name=f"{f.prefix}{frame}_joint", type="continuous"
+            )
             ET.SubElement(joint, "axis", xyz="0 1 0")
         else:
-            _visual(link, "sphere", {"radius": repr(0.1 * d)}, (0.0, 0.0, 2.0 * r_wheel),
-                    (0.0, 0.0, 0.0), "sensor")
-            joint = ET.SubElement(robot, "joint", name=f"{f.prefix}{frame}_joint",
-                                  type="fixed")
+            _visual(
+                link,
+                "sphere",
+                {"radius": repr(0.1 * d)},
+                (0.0, 0.0, 2.0 * r_wheel),
+                (0.0, 0.0, 0.0),
+                "sensor",
+            )
+            joint = ET.SubElement(robot, "joint", name=f"{f.prefix}{frame}_joint", type="fixed")
         ET.SubElement(joint, "parent", link=f.base_link)
         ET.SubElement(joint, "child", link=f.prefix + frame)
         ET.SubElement(joint, "origin", xyz=_xyz((x, y, z)), rpy="0 0 0")

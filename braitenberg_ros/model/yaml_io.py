@@ -47,8 +47,14 @@ import yaml
 
 from .errors import ScenarioError
 
-__all__ = ["MAX_BYTES", "MAX_DEPTH", "decode_utf8", "load_untrusted", "rcl_scalar",
-           "read_regular_file"]
+__all__ = [
+    "MAX_BYTES",
+    "MAX_DEPTH",
+    "decode_utf8",
+    "load_untrusted",
+    "rcl_scalar",
+    "read_regular_file",
+]
 
 #: Default size bound of an untrusted YAML text, bytes.
 MAX_BYTES = 1 << 20
@@ -82,17 +88,25 @@ def decode_utf8(data: bytes, where: str) -> str:
         return data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise ScenarioError(
-            f"{where}: not UTF-8 text (byte {exc.start}: {data[exc.start:exc.start + 1]!r})"
+            f"{where}: not UTF-8 text (byte {exc.start}: {data[exc.start : exc.start + 1]!r})"
         ) from None
 
 
-_KINDS = ((stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISDIR, "a directory"),
-          (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
-          (stat.S_ISSOCK, "a socket"))
+_KINDS = (
+    (stat.S_ISFIFO, "a FIFO (named pipe)"),
+    (stat.S_ISDIR, "a directory"),
+    (stat.S_ISCHR, "a character device"),
+    (stat.S_ISBLK, "a block device"),
+    (stat.S_ISSOCK, "a socket"),
+)
 
 
-def read_regular_file(path: str | os.PathLike[str], what: str, max_bytes: int = MAX_BYTES,
-                      error: type[Exception] = ScenarioError) -> bytes:
+def read_regular_file(
+    path: str | os.PathLike[str],
+    what: str,
+    max_bytes: int = MAX_BYTES,
+    error: type[Exception] = ScenarioError,
+) -> bytes:
     """Read at most ``max_bytes`` + 1 bytes of a *regular* file, or raise ``error``.
 
     The file is opened without blocking (``O_NONBLOCK``) and checked with ``fstat`` on the
@@ -213,8 +227,10 @@ class _Builder:
         top = self.stack[-1]
         if isinstance(top, list):
             if isinstance(value, (dict, list)):
-                raise ScenarioError(f"{_where(self.where, event)}: a parameter list may hold "
-                                    "only scalars (rcl refuses nested lists and mappings)")
+                raise ScenarioError(
+                    f"{_where(self.where, event)}: a parameter list may hold "
+                    "only scalars (rcl refuses nested lists and mappings)"
+                )
             if top and type(top[0]) is not type(value):
                 raise ScenarioError(
                     f"{_where(self.where, event)}: list items must all be of one type "
@@ -225,8 +241,9 @@ class _Builder:
         key = self.keys[-1]
         if key is _NO_KEY:
             if not isinstance(value, str):
-                raise ScenarioError(f"{_where(self.where, event)}: a mapping key must be a "
-                                    "plain scalar")
+                raise ScenarioError(
+                    f"{_where(self.where, event)}: a mapping key must be a plain scalar"
+                )
             self.keys[-1] = value
             return
         top[key] = value  # never a repeated key: _DuplicateKeys refuses those first
@@ -241,8 +258,10 @@ class _Builder:
                 if not quoted and event.value == "" and not event.style:
                     key = self.keys[-1] if self.keys else None
                     name = f"key {key!r}" if isinstance(key, str) else "a list item"
-                    raise ScenarioError(f"{_where(self.where, event)}: {name} has no value "
-                                        "(rcl refuses an empty value)")
+                    raise ScenarioError(
+                        f"{_where(self.where, event)}: {name} has no value "
+                        "(rcl refuses an empty value)"
+                    )
                 self._add(rcl_scalar(event.value, quoted), event)
         elif isinstance(event, yaml.MappingStartEvent):
             self.stack.append({})
@@ -280,9 +299,11 @@ class _DuplicateKeys:
             return
         seen, line = self.frames[-1], event.start_mark.line + 1
         if event.value in seen:
-            raise ScenarioError(f"{self.where}: line {line}: key {event.value!r} is given twice "
-                                f"in one mapping (first at line {seen[event.value]}); give it "
-                                "once")
+            raise ScenarioError(
+                f"{self.where}: line {line}: key {event.value!r} is given twice "
+                f"in one mapping (first at line {seen[event.value]}); give it "
+                "once"
+            )
         seen[event.value] = line
         self.expect_key[-1] = False
 
@@ -352,19 +373,26 @@ def _load(text: str, where: str, scalars: str, max_bytes: int, max_depth: int) -
     try:
         for event in yaml.parse(text, Loader=_LOADER):
             if isinstance(event, yaml.AliasEvent) or getattr(event, "anchor", None):
-                raise ScenarioError(f"{_where(where, event)}: YAML anchors and aliases are "
-                                    "refused (a parameters file needs none; rcl refuses them)")
+                raise ScenarioError(
+                    f"{_where(where, event)}: YAML anchors and aliases are "
+                    "refused (a parameters file needs none; rcl refuses them)"
+                )
             tag = getattr(event, "tag", None)
-            if tag is not None and tag not in _STR_TAGS and not isinstance(
-                event, yaml.DocumentStartEvent
+            if (
+                tag is not None
+                and tag not in _STR_TAGS
+                and not isinstance(event, yaml.DocumentStartEvent)
             ):
-                raise ScenarioError(f"{_where(where, event)}: YAML tag {tag!r} is refused "
-                                    "(a parameters file needs no tags)")
+                raise ScenarioError(
+                    f"{_where(where, event)}: YAML tag {tag!r} is refused "
+                    "(a parameters file needs no tags)"
+                )
             if isinstance(event, (yaml.MappingStartEvent, yaml.SequenceStartEvent)):
                 depth += 1
                 if depth > max_depth:
-                    raise ScenarioError(f"{_where(where, event)}: YAML nested deeper than "
-                                        f"{max_depth} levels")
+                    raise ScenarioError(
+                        f"{_where(where, event)}: YAML nested deeper than {max_depth} levels"
+                    )
             elif isinstance(event, (yaml.MappingEndEvent, yaml.SequenceEndEvent)):
                 depth -= 1
             elif isinstance(event, yaml.DocumentStartEvent):

@@ -109,8 +109,12 @@ class ControllerNode(Node):
         super().__init__(node_name, **kwargs)
         self._guard = Guard()
         self._p = ScenarioParameters(
-            self, ("pair_timeout",), check=check_decreasing, on_change=self._on_params,
-            sections=("connection.", "vehicle."), node_keys=("scenario_file",),
+            self,
+            ("pair_timeout",),
+            check=check_decreasing,
+            on_change=self._on_params,
+            sections=("connection.", "vehicle."),
+            node_keys=("scenario_file",),
         )
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.commands = 0
@@ -128,9 +132,15 @@ class ControllerNode(Node):
         self._set_v, self._set_w = self._cdr.setter("v"), self._cdr.setter("w")
         stamped = TwistStamped()
         stamped.header.frame_id = declare_frames(self).base_link
-        self._cdr_st = CdrTemplate(stamped, {
-            "sec": ("header.stamp.sec", "i"), "nsec": ("header.stamp.nanosec", "I"),
-            "v": ("twist.linear.x", "d"), "w": ("twist.angular.z", "d")})
+        self._cdr_st = CdrTemplate(
+            stamped,
+            {
+                "sec": ("header.stamp.sec", "i"),
+                "nsec": ("header.stamp.nanosec", "I"),
+                "v": ("twist.linear.x", "d"),
+                "w": ("twist.angular.z", "d"),
+            },
+        )
         self._set_st = [self._cdr_st.setter(f) for f in ("sec", "nsec", "v", "w")]
         self._pub = self.create_publisher(Twist, topic.CMD_VEL, CMD_VEL_QOS)
         self._pub_st = self.create_publisher(TwistStamped, topic.CMD_VEL_STAMPED, CMD_VEL_QOS)
@@ -159,7 +169,8 @@ class ControllerNode(Node):
         if self._sweeper is not None:
             self.destroy_timer(self._sweeper)
         self._sweeper = self.create_timer(
-            timer_period(min(0.1, 0.5 * self._pair_timeout)), self._guard(self._sweep),
+            timer_period(min(0.1, 0.5 * self._pair_timeout)),
+            self._guard(self._sweep),
             clock=self._steady,
         )
 
@@ -188,8 +199,10 @@ class ControllerNode(Node):
         subs, pubs = (self._sub_r, self._sub_l), (self._pub_st, self._pub)
         matched = {s.topic_name: s.get_publisher_count() for s in subs}
         matched |= {p.topic_name: p.get_subscription_count() for p in pubs}
-        self._ready.update(all(matched[s.topic_name] for s in subs)
-                           and any(matched[p.topic_name] for p in pubs), matched)
+        self._ready.update(
+            all(matched[s.topic_name] for s in subs) and any(matched[p.topic_name] for p in pubs),
+            matched,
+        )
 
     # ---- pairing -------------------------------------------------------------------
     def _on_left(self, data: bytes) -> None:
@@ -204,8 +217,9 @@ class ControllerNode(Node):
         try:
             stamp, (reading,) = stamped_doubles(data, 1)  # header.stamp, illuminance
         except CdrError as exc:
-            self.get_logger().error(f"unreadable message on {sub.topic_name}: {exc}",
-                                    throttle_duration_sec=1.0)
+            self.get_logger().error(
+                f"unreadable message on {sub.topic_name}: {exc}", throttle_duration_sec=1.0
+            )
             return
         n = sub.get_publisher_count()  # ~3 us; the reading's own topic is enough per pair
         if n > 1:
@@ -223,7 +237,9 @@ class ControllerNode(Node):
                 self._poison(stamp)
             self.get_logger().error(
                 f"{n} publishers on {sub.topic_name}: readings dropped until one is left "
-                f"({self.withheld} so far)", throttle_duration_sec=2.0)
+                f"({self.withheld} so far)",
+                throttle_duration_sec=2.0,
+            )
             return
         if stamp in self._poisoned:
             self.duplicates += 1
@@ -239,7 +255,8 @@ class ControllerNode(Node):
                     f"two {'right' if right else 'left'} readings stamped "
                     f"{stamp / S_TO_NS:.9f} s: no answer for that stamp ({self.duplicates} "
                     "dropped so far); is another node publishing sensors?",
-                    throttle_duration_sec=1.0)
+                    throttle_duration_sec=1.0,
+                )
                 return
             mine[stamp] = (reading, time.monotonic())
         elif right:

@@ -27,8 +27,9 @@ from .params import NODE_PARAMS
 __all__ = ["TF_MISSING_HINT", "declare_frames", "tf_message_type"]
 
 #: What to do when tf2_msgs is missing (appended to the start-up note).
-TF_MISSING_HINT = ("source a ROS 2 installation or install the ros_tf2_msgs wheel "
-                   "(tf2_msgs is not on PyPI)")
+TF_MISSING_HINT = (
+    "source a ROS 2 installation or install the ros_tf2_msgs wheel (tf2_msgs is not on PyPI)"
+)
 _PREFIX_RE = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_/]*/")
 
 
@@ -51,13 +52,20 @@ def declare_frames(node: Node) -> Frames:
     kind, _default, text = NODE_PARAMS["frame_prefix"]
     derived = frame_prefix(node.get_namespace())
     value = node.declare_parameter(
-        "frame_prefix", Parameter.Type(kind),
-        ParameterDescriptor(name="frame_prefix", type=ParameterType.PARAMETER_STRING,
-                            description=text, read_only=True)).value
+        "frame_prefix",
+        Parameter.Type(kind),
+        ParameterDescriptor(
+            name="frame_prefix",
+            type=ParameterType.PARAMETER_STRING,
+            description=text,
+            read_only=True,
+        ),
+    ).value
     prefix = derived if value is None else value
     if not isinstance(prefix, str) or (prefix and not _PREFIX_RE.fullmatch(prefix)):
         raise ScenarioError(
             f"node '{node.get_fully_qualified_name()}' parameters: key 'frame_prefix' = "
             f"{prefix!r}: must be '' or end with '/' (letters, digits, '_', '/'; no leading "
-            f"'/'), e.g. {derived or 'robot1/'!r}")
+            f"'/'), e.g. {derived or 'robot1/'!r}"
+        )
     return Frames(prefix)

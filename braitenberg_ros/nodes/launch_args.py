@@ -52,8 +52,9 @@ def _schema_value(name: str, text: str) -> Any:
     try:
         return p.check(value, "launch arguments")
     except ScenarioError:
-        raise _fail(name, text, f"must be {p.allowed()}" + (f" ({p.why})" if p.why else "")) \
-            from None
+        raise _fail(
+            name, text, f"must be {p.allowed()}" + (f" ({p.why})" if p.why else "")
+        ) from None
 
 
 def _boolean(name: str, text: str) -> bool:
@@ -68,8 +69,11 @@ def _scenario(name: str, text: str) -> str:
         raise _fail(name, text, "must be a scenario file")
     path = Path(text)
     if not path.is_file():
-        raise _fail(name, text, f"no such file: {path} (the nodes would otherwise run the "
-                    "shipped default scenario)")
+        raise _fail(
+            name,
+            text,
+            f"no such file: {path} (the nodes would otherwise run the shipped default scenario)",
+        )
     try:
         load_scenario(path)
     except ScenarioError as exc:
@@ -83,8 +87,12 @@ def _output(name: str, text: str) -> str | None:
         return None
     path = Path(value)
     if path.exists() or path.is_symlink():
-        raise _fail(name, text, f"{path} already exists; the recorder never overwrites a "
-                    "bag (choose a new directory, or none for no recorder)")
+        raise _fail(
+            name,
+            text,
+            f"{path} already exists; the recorder never overwrites a "
+            "bag (choose a new directory, or none for no recorder)",
+        )
     if not path.absolute().parent.is_dir():
         raise _fail(name, text, f"its parent {path.absolute().parent} is not a directory")
     return value

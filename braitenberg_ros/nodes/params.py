@@ -103,44 +103,84 @@ _INT64_MAX = 2**63 - 1
 #: The recorder's own keys (besides the scenario file's ``episodes`` and ``use_sim_time``);
 #: its ``topics`` and ``namespaces`` string arrays are declared by the recorder itself.
 RECORDER_PARAMS: tuple[Param, ...] = (
-    Param("output", "str", "", "bag directory to create (required; an existing path is "
-          "refused)"),
-    Param("compression", "str", "zstd", "MCAP chunk compression",
-          choices=("zstd", "lz4", "none")),
-    Param("flush_interval", "float", 0.25, "finish and flush a chunk once it is this old: "
-          "bounds the loss on a crash", "s", low=0.0, high=3600.0),
-    Param("max_bag_size", "int", 0, "split to a new file at this size, 0 = never", "bytes",
-          low=0.0),
-    Param("max_bag_duration", "float", 0.0, "split to a new file after this much log time, "
-          "0 = never", "s", low=0.0, high=1e9),
-    Param("scenario_file", "str", "", "scenario file whose text is stored in the bag's "
-          "custom_data (optional)"),
+    Param("output", "str", "", "bag directory to create (required; an existing path is refused)"),
+    Param("compression", "str", "zstd", "MCAP chunk compression", choices=("zstd", "lz4", "none")),
+    Param(
+        "flush_interval",
+        "float",
+        0.25,
+        "finish and flush a chunk once it is this old: bounds the loss on a crash",
+        "s",
+        low=0.0,
+        high=3600.0,
+    ),
+    Param(
+        "max_bag_size", "int", 0, "split to a new file at this size, 0 = never", "bytes", low=0.0
+    ),
+    Param(
+        "max_bag_duration",
+        "float",
+        0.0,
+        "split to a new file after this much log time, 0 = never",
+        "s",
+        low=0.0,
+        high=1e9,
+    ),
+    Param(
+        "scenario_file",
+        "str",
+        "",
+        "scenario file whose text is stored in the bag's custom_data (optional)",
+    ),
     # the scenario file's key, read by the recorder too, but recording until stopped
     # unless given (an in-process recorder is closed by its owner)
-    Param("episodes", "int", 0, "finish the bag after this many complete episodes of every "
-          "robot (0 = until stopped)", low=0.0),
+    Param(
+        "episodes",
+        "int",
+        0,
+        "finish the bag after this many complete episodes of every robot (0 = until stopped)",
+        low=0.0,
+    ),
 )
 #: Node-only keys (not part of the scenario): accepted by every node in a scenario file,
 #: declared only by the node that uses them.  key -> (type, default, description).
 NODE_PARAMS: dict[str, tuple[int, Any, str]] = {
-    "wait_for": (ParameterType.PARAMETER_STRING_ARRAY, [],
-                 "simulator: node names (relative to its namespace unless absolute) whose "
-                 "<name>/ready must say ready=true before the first episode starts"),
-    "exit_when_done": (ParameterType.PARAMETER_BOOL, False,
-                       "simulator: exit (status 0) after the last episode instead of idling"),
-    "publish_clock": (ParameterType.PARAMETER_BOOL, True,
-                      "simulator: publish /clock and be the lockstep time source (one per "
-                      "domain); false = step at the time source's ticks (docs/ros-robots.md)"),
-    "scenario_file": (ParameterType.PARAMETER_STRING, "",
-                      "every node: scenario file to load (the other parameters given apply "
-                      "on top); a path that does not exist or does not parse is an error"),
+    "wait_for": (
+        ParameterType.PARAMETER_STRING_ARRAY,
+        [],
+        "simulator: node names (relative to its namespace unless absolute) whose "
+        "<name>/ready must say ready=true before the first episode starts",
+    ),
+    "exit_when_done": (
+        ParameterType.PARAMETER_BOOL,
+        False,
+        "simulator: exit (status 0) after the last episode instead of idling",
+    ),
+    "publish_clock": (
+        ParameterType.PARAMETER_BOOL,
+        True,
+        "simulator: publish /clock and be the lockstep time source (one per "
+        "domain); false = step at the time source's ticks (docs/ros-robots.md)",
+    ),
+    "scenario_file": (
+        ParameterType.PARAMETER_STRING,
+        "",
+        "every node: scenario file to load (the other parameters given apply "
+        "on top); a path that does not exist or does not parse is an error",
+    ),
     # None: derived when the node starts (see braitenberg_ros.nodes.frames)
-    "frame_prefix": (ParameterType.PARAMETER_STRING, None,
-                     "simulator, visualizer: prefix of every frame id, tf2 style (default: "
-                     "the namespace without its leading '/' plus '/', '' without one)"),
-    "publish_tf": (ParameterType.PARAMETER_BOOL, None,
-                   "simulator: publish odom -> base_link on /tf and the sensor and wheel "
-                   "frames on /tf_static (default: true where tf2_msgs is importable)"),
+    "frame_prefix": (
+        ParameterType.PARAMETER_STRING,
+        None,
+        "simulator, visualizer: prefix of every frame id, tf2 style (default: "
+        "the namespace without its leading '/' plus '/', '' without one)",
+    ),
+    "publish_tf": (
+        ParameterType.PARAMETER_BOOL,
+        None,
+        "simulator: publish odom -> base_link on /tf and the sensor and wheel "
+        "frames on /tf_static (default: true where tf2_msgs is importable)",
+    ),
 }
 
 
@@ -161,13 +201,17 @@ def default_scenario_path() -> Path:
         candidates.append(Path(get_package_share_directory("braitenberg_ros")) / "config")
     except (ImportError, LookupError, OSError, ValueError):
         pass
-    candidates += [Path(sys.prefix) / "share" / "braitenberg_ros" / "config",
-                   Path(__file__).resolve().parents[2] / "config"]
+    candidates += [
+        Path(sys.prefix) / "share" / "braitenberg_ros" / "config",
+        Path(__file__).resolve().parents[2] / "config",
+    ]
     for folder in candidates:
         if (folder / DEFAULT_SCENARIO).is_file():
             return folder / DEFAULT_SCENARIO
-    raise ScenarioError(f"no scenario given and the default {DEFAULT_SCENARIO} is not "
-                        f"installed (looked in {', '.join(map(str, candidates))})")
+    raise ScenarioError(
+        f"no scenario given and the default {DEFAULT_SCENARIO} is not "
+        f"installed (looked in {', '.join(map(str, candidates))})"
+    )
 
 
 def plain_value(value: Any) -> Any:
@@ -253,11 +297,21 @@ def declare_string_list(node: Node, name: str, default: list[str], description: 
     """
     value = given_overrides(node).get(name, default)
     if not isinstance(value, list | tuple) or not all(isinstance(v, str) for v in value):
-        raise ScenarioError(f"node '{node.get_fully_qualified_name()}' parameters: key "
-                            f"'{name}' = {value!r}: must be a list of strings")
-    node.declare_parameter(name, list(value) or default or [""], ParameterDescriptor(
-        name=name, type=ParameterType.PARAMETER_STRING_ARRAY, description=description,
-        read_only=True), ignore_override=True)
+        raise ScenarioError(
+            f"node '{node.get_fully_qualified_name()}' parameters: key "
+            f"'{name}' = {value!r}: must be a list of strings"
+        )
+    node.declare_parameter(
+        name,
+        list(value) or default or [""],
+        ParameterDescriptor(
+            name=name,
+            type=ParameterType.PARAMETER_STRING_ARRAY,
+            description=description,
+            read_only=True,
+        ),
+        ignore_override=True,
+    )
     return [v for v in value if v] or list(default)
 
 
@@ -273,8 +327,9 @@ def warn_other_view(node: Node) -> None:
     ns, _ = split_fqn(fqn)
     for path in params_files(sys.argv):
         try:
-            message = node_view_differences(read_scenario_doc(path), path, fqn,
-                                            f"{ns.rstrip('/')}/simulator")
+            message = node_view_differences(
+                read_scenario_doc(path), path, fqn, f"{ns.rstrip('/')}/simulator"
+            )
         except (ScenarioError, ValueError):
             continue
         if message:
@@ -314,7 +369,8 @@ def on_default(node: Node, flat: Mapping[str, Any]) -> dict[str, Any]:
     path = default_scenario_path()
     node.get_logger().info(
         f"no scenario given: running the default {path} (choose another with "
-        "--ros-args --params-file SCENARIO.yaml; see share/braitenberg_ros/config)")
+        "--ros-args --params-file SCENARIO.yaml; see share/braitenberg_ros/config)"
+    )
     return {**load_scenario(path).params, **flat}
 
 

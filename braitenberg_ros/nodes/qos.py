@@ -130,9 +130,7 @@ def adapt_qos(offered: Sequence[QoSProfile], depth: int = RECORD_DEPTH) -> QoSPr
     is (rosbag2's rule); keep last ``depth``.  With no publisher known yet: best effort,
     volatile (matches anything).
     """
-    reliable = bool(offered) and all(
-        q.reliability == ReliabilityPolicy.RELIABLE for q in offered
-    )
+    reliable = bool(offered) and all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
     latched = bool(offered) and all(
         q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered
     )
@@ -147,10 +145,14 @@ def adapt_qos(offered: Sequence[QoSProfile], depth: int = RECORD_DEPTH) -> QoSPr
 def qos_compatible(sub: QoSProfile, offered: Sequence[QoSProfile]) -> bool:
     """Whether a subscription with profile ``sub`` matches every offered profile."""
     for q in offered:
-        if (sub.reliability == ReliabilityPolicy.RELIABLE
-                and q.reliability != ReliabilityPolicy.RELIABLE):
+        if (
+            sub.reliability == ReliabilityPolicy.RELIABLE
+            and q.reliability != ReliabilityPolicy.RELIABLE
+        ):
             return False
-        if (sub.durability == DurabilityPolicy.TRANSIENT_LOCAL
-                and q.durability != DurabilityPolicy.TRANSIENT_LOCAL):
+        if (
+            sub.durability == DurabilityPolicy.TRANSIENT_LOCAL
+            and q.durability != DurabilityPolicy.TRANSIENT_LOCAL
+        ):
             return False
     return True

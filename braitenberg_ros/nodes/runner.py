@@ -288,14 +288,25 @@ def run(
     if context is None:
         context = Context()
         rclpy.init(context=context, domain_id=domain_id)
-    lockstep = _Lockstep(scenario, episodes, robot_namespaces(namespace, robots), context,
-                         progress=progress, controller=controller or ControllerNode,
-                         simulator_params=simulator_params or {},
-                         publish_clock=publish_clock)
+    lockstep = _Lockstep(
+        scenario,
+        episodes,
+        robot_namespaces(namespace, robots),
+        context,
+        progress=progress,
+        controller=controller or ControllerNode,
+        simulator_params=simulator_params or {},
+        publish_clock=publish_clock,
+    )
     try:
-        lockstep.spin(executor, extra_nodes, keep_paths=keep_paths, wait_for=wait_for,
-                      deadline=None if timeout is None else time.monotonic() + timeout,
-                      drain_timeout=drain_timeout)
+        lockstep.spin(
+            executor,
+            extra_nodes,
+            keep_paths=keep_paths,
+            wait_for=wait_for,
+            deadline=None if timeout is None else time.monotonic() + timeout,
+            drain_timeout=drain_timeout,
+        )
     finally:
         lockstep.tear_down()
         if own_context:
@@ -306,10 +317,18 @@ def run(
 class _Lockstep:
     """One run of :func:`run`: build the nodes, spin until done, collect the result."""
 
-    def __init__(self, scenario: Scenario, episodes: int, namespaces: tuple[str, ...],
-                 context: Context, *, progress: ProgressCallback | None,
-                 controller: ControllerFactory, simulator_params: Mapping[str, object],
-                 publish_clock: bool = True) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        episodes: int,
+        namespaces: tuple[str, ...],
+        context: Context,
+        *,
+        progress: ProgressCallback | None,
+        controller: ControllerFactory,
+        simulator_params: Mapping[str, object],
+        publish_clock: bool = True,
+    ) -> None:
         self.publish_clock = publish_clock
         self.scenario, self.episodes, self.namespaces = scenario, episodes, namespaces
         self.context, self.progress, self.controller = context, progress, controller
@@ -329,7 +348,8 @@ class _Lockstep:
     # ---- build -------------------------------------------------------------------------
     def _steps_done(self) -> int:
         return sum(len(d) for d in self.done) * self.scenario.n_steps + sum(
-            s.step_in_episode for s in self.sims if not s.finished.done())
+            s.step_in_episode for s in self.sims if not s.finished.done()
+        )
 
     def _add_extras(self, extra_nodes: Iterable[NodeFactory]) -> None:
         extras = []
@@ -343,17 +363,24 @@ class _Lockstep:
 
     def _add_robot(self, r: int, ns: str, *, keep_paths: bool, wait_for: Sequence[str]) -> None:
         overrides = scenario_overrides(self.scenario, mode="lockstep", episodes=self.episodes)
-        ctrl = self.controller(context=self.context, namespace=ns or None,
-                               parameter_overrides=list(overrides))
+        ctrl = self.controller(
+            context=self.context, namespace=ns or None, parameter_overrides=list(overrides)
+        )
         self.built.append(ctrl)
         self.ctrls.append(ctrl)
-        overrides += [Parameter("publish_clock", value=r == 0 and self.publish_clock),
-                      Parameter("exit_when_done", value=True)]
+        overrides += [
+            Parameter("publish_clock", value=r == 0 and self.publish_clock),
+            Parameter("exit_when_done", value=True),
+        ]
         if wait_for:
             overrides.append(Parameter("wait_for", value=list(wait_for)))
         overrides += [Parameter(k, value=v) for k, v in self.simulator_params.items()]
-        sim = SimulatorNode(context=self.context, namespace=ns or None,
-                            parameter_overrides=overrides, record_paths=keep_paths)
+        sim = SimulatorNode(
+            context=self.context,
+            namespace=ns or None,
+            parameter_overrides=overrides,
+            record_paths=keep_paths,
+        )
         self.built.append(sim)
         self.sims.append(sim)
 
@@ -371,8 +398,10 @@ class _Lockstep:
         finished = Future()
 
         def on_finished(_: Future) -> None:
-            if not finished.done() and (all(s.finished.done() for s in self.sims)
-                                        or any(s.gave_up.done() for s in self.sims)):
+            if not finished.done() and (
+                all(s.finished.done() for s in self.sims)
+                or any(s.gave_up.done() for s in self.sims)
+            ):
                 finished.set_result(True)
 
         for sim in self.sims:
@@ -381,8 +410,16 @@ class _Lockstep:
         return finished
 
     # ---- spin --------------------------------------------------------------------------
-    def spin(self, executor: str, extra_nodes: Iterable[NodeFactory], *, keep_paths: bool,
-             wait_for: Sequence[str], deadline: float | None, drain_timeout: float) -> None:
+    def spin(
+        self,
+        executor: str,
+        extra_nodes: Iterable[NodeFactory],
+        *,
+        keep_paths: bool,
+        wait_for: Sequence[str],
+        deadline: float | None,
+        drain_timeout: float,
+    ) -> None:
         """Build every node, spin until the simulators finish, then drain the extra nodes."""
         try:
             self.ex = make_executor(executor, self.context)
@@ -391,8 +428,11 @@ class _Lockstep:
                 self._add_robot(r, ns, keep_paths=keep_paths, wait_for=wait_for)
             if self.progress is not None:
                 progress, total = self.progress, self.total
-                self.sims[0].create_timer(0.1, lambda: progress(self._steps_done(), total),
-                                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+                self.sims[0].create_timer(
+                    0.1,
+                    lambda: progress(self._steps_done(), total),
+                    clock=Clock(clock_type=ClockType.STEADY_TIME),
+                )
             for node in (*self.ctrls, *self.sims):
                 self.ex.add_node(node)
             # Bounded slices, never timeout_sec=None: see spin (EventsExecutor, rclpy 7.1).
@@ -416,18 +456,22 @@ class _Lockstep:
             self.timed_out = True
             self.sims[0].get_logger().error(
                 f"run timed out with {sum(map(len, self.done))}/"
-                f"{len(self.namespaces) * self.episodes} episodes")
+                f"{len(self.namespaces) * self.episodes} episodes"
+            )
         self.published = _published(self.sims, self.ctrls)
 
     def _drain(self, drain_timeout: float) -> None:
         published = self.published
         self.drained = spin_until(
-            self.ex, lambda: all(n.received_all(published) for n in self.drainers),
-            time.monotonic() + drain_timeout, context=self.context,
+            self.ex,
+            lambda: all(n.received_all(published) for n in self.drainers),
+            time.monotonic() + drain_timeout,
+            context=self.context,
         )
         if not self.drained:
             self.sims[0].get_logger().warning(
-                f"extra nodes did not receive everything published within {drain_timeout:g} s")
+                f"extra nodes did not receive everything published within {drain_timeout:g} s"
+            )
 
     # ---- collect -----------------------------------------------------------------------
     def tear_down(self) -> None:
@@ -446,15 +490,19 @@ class _Lockstep:
         counts = AnswerCounts()
         for sim in self.sims:
             for f in fields(counts):
-                setattr(counts, f.name,
-                        getattr(counts, f.name) + getattr(sim.loop.counts, f.name))
+                setattr(counts, f.name, getattr(counts, f.name) + getattr(sim.loop.counts, f.name))
         return RunResult(
-            scenario=self.scenario, seed=self.scenario.seed, executor=executor,
+            scenario=self.scenario,
+            seed=self.scenario.seed,
+            executor=executor,
             episodes=tuple(e for d in self.done for e in d),
             requested=len(self.namespaces) * self.episodes,
-            wall_time=time.perf_counter() - self.wall0, interrupted=self.interrupted,
-            timed_out=self.timed_out and not self.interrupted, published=self.published,
-            drained=self.drained and not (self.interrupted and self.drainers), counts=counts,
+            wall_time=time.perf_counter() - self.wall0,
+            interrupted=self.interrupted,
+            timed_out=self.timed_out and not self.interrupted,
+            published=self.published,
+            drained=self.drained and not (self.interrupted and self.drainers),
+            counts=counts,
             intruders=tuple(sorted(set().union(*(s.intruders for s in self.sims)))),
             namespaces=self.namespaces,
         )

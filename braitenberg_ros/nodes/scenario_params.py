@@ -125,7 +125,8 @@ class ScenarioParameters:
         self.own_values: dict[str, Any] = declare_node_params(node, own)
         self.string_lists: dict[str, list[str]] = {
             name: declare_string_list(node, name, default, text)
-            for name, (default, text) in (string_lists or {}).items()}
+            for name, (default, text) in (string_lists or {}).items()
+        }
         flat = self._scenario_keys(node, {p.key for p in own} | set(self.string_lists))
         if scenario == "optional" and not any(k.endswith(".type") for k in flat):
             self._without_scenario(node, flat, runtime_keys, node_keys)
@@ -139,7 +140,8 @@ class ScenarioParameters:
         self.scenario: Scenario = Scenario.from_flat(flat, self._where)
         prefixes = None if sections is None else tuple(sections)
         self._schema: dict[str, Param] = {
-            p.key: p for p in params_for_types(self.scenario.types)
+            p.key: p
+            for p in params_for_types(self.scenario.types)
             if prefixes is None or p.key.startswith(prefixes)
         }
         self.runtime: dict[str, Any] = {
@@ -149,8 +151,12 @@ class ScenarioParameters:
         # Declared with the schema-converted values (an integer 2 given for a double is 2.0
         # already), so the ROS type is the schema's and never changes (see _as_declared).
         for p in self._schema.values():
-            node.declare_parameter(p.key, _ros_value(self.scenario.params[p.key]),
-                                   descriptor_for(p), ignore_override=True)
+            node.declare_parameter(
+                p.key,
+                _ros_value(self.scenario.params[p.key]),
+                descriptor_for(p),
+                ignore_override=True,
+            )
         self._declare_runtime(node, runtime_keys)
         self._declare_node_keys(node, node_keys)
         if self._check is not None:
@@ -164,21 +170,32 @@ class ScenarioParameters:
     def _scenario_keys(self, node: Node, own: set[str]) -> dict[str, Any]:
         """Return the overrides that are scenario or runtime keys, on top of ``scenario_file``."""
         flat = {
-            k: v for k, v in given_overrides(node).items()
-            if not (k in NODE_BUILTINS - {"use_sim_time"} or k.startswith(FOREIGN_PREFIXES)
-                    or k in NODE_PARAMS or k in own)
+            k: v
+            for k, v in given_overrides(node).items()
+            if not (
+                k in NODE_BUILTINS - {"use_sim_time"}
+                or k.startswith(FOREIGN_PREFIXES)
+                or k in NODE_PARAMS
+                or k in own
+            )
         }
         # ``scenario_file``: that file first (a missing one is an error, never the default)
         return {**from_scenario_file(node), **flat}
 
-    def _without_scenario(self, node: Node, flat: Mapping[str, Any],
-                          runtime_keys: Iterable[str], node_keys: Iterable[str]) -> None:
+    def _without_scenario(
+        self,
+        node: Node,
+        flat: Mapping[str, Any],
+        runtime_keys: Iterable[str],
+        node_keys: Iterable[str],
+    ) -> None:
         """``scenario="optional"`` and none given: check what was given, declare no scenario."""
         unknown = sorted(k for k in flat if k not in RUNTIME_SCHEMA)
         if unknown:  # scenario keys without their sections' types: not a scenario
             Scenario.from_flat(dict(flat), self._where)  # raises, naming what is missing
-            raise ScenarioError(f"{self._where}: {', '.join(unknown)} given without a "
-                                "scenario (no section type)")
+            raise ScenarioError(
+                f"{self._where}: {', '.join(unknown)} given without a scenario (no section type)"
+            )
         for k, v in flat.items():
             RUNTIME_SCHEMA[k].check(v, self._where)
         self.scenario = None  # type: ignore[assignment]
@@ -193,8 +210,9 @@ class ScenarioParameters:
             if key == "use_sim_time":  # rclpy declares it on every node already
                 continue
             p = RUNTIME_SCHEMA[key]
-            node.declare_parameter(key, _ros_value(self.runtime[key]), descriptor_for(p),
-                                   ignore_override=True)
+            node.declare_parameter(
+                key, _ros_value(self.runtime[key]), descriptor_for(p), ignore_override=True
+            )
             self._runtime_declared.add(key)
 
     def _declare_node_keys(self, node: Node, node_keys: Iterable[str]) -> None:
@@ -211,12 +229,17 @@ class ScenarioParameters:
         out = []
         for param in parameters:
             p = self._schema.get(param.name) or (
-                RUNTIME_SCHEMA.get(param.name) if param.name in self._runtime_declared else None)
+                RUNTIME_SCHEMA.get(param.name) if param.name in self._runtime_declared else None
+            )
             value = plain_value(param.value)
             if p is not None and p.kind == "float" and type(value) is int:
                 param = Parameter(param.name, value=float(value))
-            elif p is not None and p.kind == "float_list" and isinstance(value, list) and all(
-                    type(v) in (int, float) for v in value):
+            elif (
+                p is not None
+                and p.kind == "float_list"
+                and isinstance(value, list)
+                and all(type(v) in (int, float) for v in value)
+            ):
                 param = Parameter(param.name, value=[float(v) for v in value])
             out.append(param)
         return out

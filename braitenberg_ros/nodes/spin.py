@@ -37,8 +37,16 @@ from rclpy.task import Future
 from .executors import executor_from_env
 from .protocol.teardown_order import wait_for_earlier
 
-__all__ = ["SPIN_SLICE", "TEARDOWN_ENV", "TEARDOWN_TIMEOUT", "Guard", "spin_forever", "spin_node",
-           "spin_until", "teardown_timeout"]
+__all__ = [
+    "SPIN_SLICE",
+    "TEARDOWN_ENV",
+    "TEARDOWN_TIMEOUT",
+    "Guard",
+    "spin_forever",
+    "spin_node",
+    "spin_until",
+    "teardown_timeout",
+]
 
 #: Longest single executor call while spinning without an end [s].
 SPIN_SLICE = 0.5
@@ -175,16 +183,18 @@ def _init(args: Sequence[str] | None, name: str) -> float | None:
     return timeout
 
 
-def _gave_up(node: Node, failure: Callable[[Node], BaseException | None] | None
-             ) -> Callable[[], bool]:
+def _gave_up(
+    node: Node, failure: Callable[[Node], BaseException | None] | None
+) -> Callable[[], bool]:
     """Build the predicate: whether ``failure(node)`` says that the node gave up."""
     if failure is None:
         return lambda: False
     return lambda: failure(node) is not None
 
 
-def _spin_ends(stopped: list[int], fut: Future | None, drains: bool,
-               failed: Callable[[], bool]) -> Callable[[], bool]:
+def _spin_ends(
+    stopped: list[int], fut: Future | None, drains: bool, failed: Callable[[], bool]
+) -> Callable[[], bool]:
     """Build the predicate that ends :func:`spin_node`'s spin.
 
     ``drains`` (an ``on_stop``): only ``fut`` (which the stop completes) or a give-up; else
@@ -284,8 +294,7 @@ def spin_node(
         if on_stop is not None and fut is None:
             raise ValueError("on_stop needs until: the future it completes")
         failed = _gave_up(node, failure)
-        spin_until(executor, _spin_ends(stopped, fut, on_stop is not None, failed),
-                   context=context)
+        spin_until(executor, _spin_ends(stopped, fut, on_stop is not None, failed), context=context)
         status = int(failed())  # 1: the node gave up (it logged why)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -55,33 +55,67 @@ from .qos import EPISODE_QOS, ODOM_QOS, SENSOR_QOS
 from .scenario_params import ScenarioParameters
 from .spin import spin_node
 
-__all__ = ["VISUALIZER_PARAMS", "VISUALIZER_TOPICS", "VisualizerNode", "main",
-           "stimulus_grid"]
+__all__ = ["VISUALIZER_PARAMS", "VISUALIZER_TOPICS", "VisualizerNode", "main", "stimulus_grid"]
 
 #: The visualizer's own keys.
 VISUALIZER_PARAMS: tuple[Param, ...] = (
-    Param("extent", "float", 0.0, "half-width of the stimulus grid, 0 = enough to show the "
-          "source and the start", "m", low=0.0, high=1e4),
-    Param("resolution", "float", 0.05, "stimulus grid cell size", "m", low=0.0,
-          low_open=True, high=100.0),
-    Param("rate", "float", 20.0, "most vehicle-marker and path updates per second of wall "
-          "time", "Hz", low=0.0, low_open=True, high=1000.0),
-    Param("frame_id", "str", "", "frame of every published message ('' = the simulator's "
-          "odom frame, frame_prefix + 'odom')"),
+    Param(
+        "extent",
+        "float",
+        0.0,
+        "half-width of the stimulus grid, 0 = enough to show the source and the start",
+        "m",
+        low=0.0,
+        high=1e4,
+    ),
+    Param(
+        "resolution",
+        "float",
+        0.05,
+        "stimulus grid cell size",
+        "m",
+        low=0.0,
+        low_open=True,
+        high=100.0,
+    ),
+    Param(
+        "rate",
+        "float",
+        20.0,
+        "most vehicle-marker and path updates per second of wall time",
+        "Hz",
+        low=0.0,
+        low_open=True,
+        high=1000.0,
+    ),
+    Param(
+        "frame_id",
+        "str",
+        "",
+        "frame of every published message ('' = the simulator's odom frame, frame_prefix + 'odom')",
+    ),
 )
 #: What the visualizer publishes (relative names), for a recorder to record.
-VISUALIZER_TOPICS: tuple[str, ...] = ("stimulus/grid", "stimulus/markers", "vehicle/markers",
-                                      "path")
+VISUALIZER_TOPICS: tuple[str, ...] = (
+    "stimulus/grid",
+    "stimulus/markers",
+    "vehicle/markers",
+    "path",
+)
 #: Latched, latest only (the static field).
-LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+LATCHED_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
 #: Most cells of the grid (a larger one is refused: a display would choke on it).
 MAX_CELLS = 4_000_000
 
 
-def stimulus_grid(stimulus: Stimulus, center: tuple[float, float], half_width: float,
-                  resolution: float) -> tuple[float, float, int, np.ndarray]:
+def stimulus_grid(
+    stimulus: Stimulus, center: tuple[float, float], half_width: float, resolution: float
+) -> tuple[float, float, int, np.ndarray]:
     """Sample S on a square grid and scale it to OccupancyGrid values 0..100.
 
     Returns ``(origin_x, origin_y, n, data)``: the lower-left corner [m], the number of
@@ -155,18 +189,26 @@ class VisualizerNode(Node):
         self._publish_field(float(p["extent"]), float(p["resolution"]))
         self._subs = [
             self.create_subscription(Odometry, topic.ODOM, self._on_odom, ODOM_QOS),
-            self.create_subscription(DiagnosticArray, topic.EPISODE, self._on_episode,
-                                     EPISODE_QOS),
-            *(self.create_subscription(Illuminance, f"sensors/{side}",
-                                       lambda m, s=side: self._on_sensor(s, m), SENSOR_QOS)
-              for side in ("left", "right"))]
+            self.create_subscription(DiagnosticArray, topic.EPISODE, self._on_episode, EPISODE_QOS),
+            *(
+                self.create_subscription(
+                    Illuminance,
+                    f"sensors/{side}",
+                    lambda m, s=side: self._on_sensor(s, m),
+                    SENSOR_QOS,
+                )
+                for side in ("left", "right")
+            ),
+        ]
         self._ready = ReadinessReporter(self)
         self._report_ready()
         self.create_timer(0.05, self._report_ready, clock=self._steady)
         self.create_timer(1.0 / float(p["rate"]), self._publish_state, clock=self._steady)
-        self.get_logger().info(f"visualizing {scenario.types['stimulus']} stimulus in frame "
-                               f"'{self._frame}': stimulus/grid, stimulus/markers, "
-                               "vehicle/markers, path")
+        self.get_logger().info(
+            f"visualizing {scenario.types['stimulus']} stimulus in frame "
+            f"'{self._frame}': stimulus/grid, stimulus/markers, "
+            "vehicle/markers, path"
+        )
 
     def _report_ready(self) -> None:
         """Publish ``~/ready``: the odom and episode readers are matched with a publisher."""
@@ -181,9 +223,11 @@ class VisualizerNode(Node):
         if extent <= 0.0:
             extent = max(5.0, 1.5 * math.hypot(x0 - center[0], y0 - center[1]))
         if math.ceil(2.0 * extent / resolution) ** 2 > MAX_CELLS:
-            raise ScenarioError(f"node '{self.get_fully_qualified_name()}' parameters: a grid "
-                                f"of half-width {extent:g} m at {resolution:g} m has more "
-                                f"than {MAX_CELLS} cells: raise 'resolution'")
+            raise ScenarioError(
+                f"node '{self.get_fully_qualified_name()}' parameters: a grid "
+                f"of half-width {extent:g} m at {resolution:g} m has more "
+                f"than {MAX_CELLS} cells: raise 'resolution'"
+            )
         ox, oy, n, data = stimulus_grid(stim, center, extent, resolution)
         grid = OccupancyGrid()
         grid.header.frame_id = self._frame
@@ -217,8 +261,10 @@ class VisualizerNode(Node):
             arrow = self._marker("stimulus", 0, Marker.ARROW, _color(1.0, 0.85, 0.1))
             gx, gy = stim.slope
             u = 1.0 / stim.magnitude
-            arrow.points = [Point(x=center[0], y=center[1]),
-                            Point(x=center[0] + gx * u, y=center[1] + gy * u)]
+            arrow.points = [
+                Point(x=center[0], y=center[1]),
+                Point(x=center[0] + gx * u, y=center[1] + gy * u),
+            ]
             arrow.scale.x, arrow.scale.y, arrow.scale.z = 0.05, 0.12, 0.15
             label.text = f"gradient |g| = {stim.magnitude:g} 1/m, towards the source"
             return [arrow, label]
@@ -267,8 +313,10 @@ class VisualizerNode(Node):
         body.scale.x = body.scale.y = d
         body.scale.z = 0.1
         heading = self._marker("vehicle", 1, Marker.ARROW, _color(1, 1, 1))
-        heading.points = [Point(x=x, y=y, z=0.1),
-                          Point(x=x + d * math.cos(th), y=y + d * math.sin(th), z=0.1)]
+        heading.points = [
+            Point(x=x, y=y, z=0.1),
+            Point(x=x + d * math.cos(th), y=y + d * math.sin(th), z=0.1),
+        ]
         heading.scale.x, heading.scale.y, heading.scale.z = 0.03, 0.08, 0.1
         xr, yr, xl, yl = (float(v) for v in self._vehicle.sensor_positions(x, y, th))
         out = [body, heading]
@@ -277,8 +325,7 @@ class VisualizerNode(Node):
         for ident, side, sx, sy in ((2, "right", xr, yr), (3, "left", xl, yl)):
             r = self._readings[side]
             level = 0.5 if not math.isfinite(r) or hi <= lo else (r - lo) / (hi - lo)
-            m = self._marker(f"sensor_{side}", ident, Marker.SPHERE,
-                             _color(1.0, level, 0.0))
+            m = self._marker(f"sensor_{side}", ident, Marker.SPHERE, _color(1.0, level, 0.0))
             m.pose.position.x, m.pose.position.y, m.pose.position.z = sx, sy, 0.1
             m.scale.x = m.scale.y = m.scale.z = max(0.05, 0.2 * d)
             out.append(m)

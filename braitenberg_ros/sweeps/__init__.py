@@ -13,5 +13,12 @@ Above the engines, the theory and the analysis, below the CLI (``braitenberg swe
 from .run import SweepRun, run_sweep
 from .spec import SweepError, SweepPoint, SweepSpec, load_sweep, parse_sweep
 
-__all__ = ["SweepError", "SweepPoint", "SweepRun", "SweepSpec", "load_sweep", "parse_sweep",
-           "run_sweep"]
+__all__ = [
+    "SweepError",
+    "SweepPoint",
+    "SweepRun",
+    "SweepSpec",
+    "load_sweep",
+    "parse_sweep",
+    "run_sweep",
+]

@@ -108,23 +108,29 @@ def probe_scheduler(address: str, timeout: float) -> None:
                 raise SweepError(
                     f"--scheduler {address}: not a Dask scheduler (its first message "
                     f"announces {size} bytes; a Dask handshake is under "
-                    f"{MAX_HANDSHAKE_BYTES} bytes)")
+                    f"{MAX_HANDSHAKE_BYTES} bytes)"
+                )
             body = _recv_exactly(sock, size, deadline)
     except TimeoutError:
         raise SweepError(
             f"--scheduler {address}: cannot connect within {timeout:g} s: no Dask handshake "
             "arrived (nothing answers, or what listens there is not a Dask scheduler, e.g. "
-            "an HTTP server)") from None
+            "an HTTP server)"
+        ) from None
     except OSError as exc:
-        raise SweepError(f"--scheduler {address}: cannot connect within {timeout:g} s "
-                         f"({type(exc).__name__}: {exc})") from None
+        raise SweepError(
+            f"--scheduler {address}: cannot connect within {timeout:g} s "
+            f"({type(exc).__name__}: {exc})"
+        ) from None
     try:
         info = _decode_handshake(body)
     except Exception as exc:  # noqa: BLE001 - any decoding failure: not Dask
         info = exc
     if not isinstance(info, dict) or not {"compression", "python"} <= set(info):
-        raise SweepError(f"--scheduler {address}: not a Dask scheduler (its first message is "
-                         f"not a Dask handshake: {str(info)[:80]!r})")
+        raise SweepError(
+            f"--scheduler {address}: not a Dask scheduler (its first message is "
+            f"not a Dask handshake: {str(info)[:80]!r})"
+        )
 
 
 def connect_scheduler(address: str, timeout: float) -> Any:
@@ -157,10 +163,14 @@ def connect_scheduler(address: str, timeout: float) -> Any:
     worker.start()
     worker.join(left + 0.5)
     if worker.is_alive():
-        raise SweepError(f"--scheduler {address}: cannot connect within {timeout:g} s: the "
-                         "peer answered the Dask handshake but not as a scheduler (a worker?)")
+        raise SweepError(
+            f"--scheduler {address}: cannot connect within {timeout:g} s: the "
+            "peer answered the Dask handshake but not as a scheduler (a worker?)"
+        )
     if "error" in result:
         exc = result["error"]
-        raise SweepError(f"--scheduler {address}: cannot connect within {timeout:g} s "
-                         f"({type(exc).__name__}: {exc})") from None
+        raise SweepError(
+            f"--scheduler {address}: cannot connect within {timeout:g} s "
+            f"({type(exc).__name__}: {exc})"
+        ) from None
     return result["client"]

@@ -24,16 +24,30 @@ __all__ = ["write_sweep_plot"]
 
 #: (Monte Carlo column, its standard-error column or None, theory columns, label).
 PANELS: tuple[tuple[str, str | None, tuple[str, ...], str], ...] = (
-    ("outcomes.stationary_wrapped_heading_variance",
-     "outcomes.stationary_wrapped_heading_variance_se",
-     ("theory.von_mises_wrapped_variance", "theory.eq17_heading_variance"),
-     "stationary E[phi^2] [rad^2]"),
-    ("monte_carlo.stationary_circular_variance", None, ("theory.von_mises_circular_variance",),
-     "stationary circular variance"),
-    ("outcomes.fraction_within_radius_at_end", "outcomes.fraction_within_radius_at_end_se", (),
-     "fraction within the radius at the end"),
-    ("outcomes.fraction_reached", "outcomes.fraction_reached_se", (),
-     "fraction that reached the radius"),
+    (
+        "outcomes.stationary_wrapped_heading_variance",
+        "outcomes.stationary_wrapped_heading_variance_se",
+        ("theory.von_mises_wrapped_variance", "theory.eq17_heading_variance"),
+        "stationary E[phi^2] [rad^2]",
+    ),
+    (
+        "monte_carlo.stationary_circular_variance",
+        None,
+        ("theory.von_mises_circular_variance",),
+        "stationary circular variance",
+    ),
+    (
+        "outcomes.fraction_within_radius_at_end",
+        "outcomes.fraction_within_radius_at_end_se",
+        (),
+        "fraction within the radius at the end",
+    ),
+    (
+        "outcomes.fraction_reached",
+        "outcomes.fraction_reached_se",
+        (),
+        "fraction that reached the radius",
+    ),
     ("outcomes.first_passage_median", None, (), "median first-passage time [s]"),
     ("monte_carlo.final_circular_variance", None, (), "final circular variance"),
 )
@@ -55,8 +69,13 @@ def _panels(df: Any) -> list[tuple[str, str | None, tuple[str, ...], str]]:
     return out
 
 
-def _theory_curve(spec: SweepSpec, key: str, lo: float, hi: float, name: str,
-                  ) -> tuple[np.ndarray, np.ndarray]:
+def _theory_curve(
+    spec: SweepSpec,
+    key: str,
+    lo: float,
+    hi: float,
+    name: str,
+) -> tuple[np.ndarray, np.ndarray]:
     log = lo > 0 and hi / lo >= 5
     xs = np.geomspace(lo, hi, 80) if log else np.linspace(lo, hi, 80)
     ys, field = [], name.removeprefix("theory.")
@@ -70,8 +89,11 @@ def _theory_curve(spec: SweepSpec, key: str, lo: float, hi: float, name: str,
 
 def _bands(df: Any) -> list[str]:
     """Return the time-in-band columns of the closures (``closures.<name>.time_in_band``)."""
-    return [c for c in df.columns
-            if c.startswith("closures.") and c.endswith(".time_in_band") and df[c].notna().any()]
+    return [
+        c
+        for c in df.columns
+        if c.startswith("closures.") and c.endswith(".time_in_band") and df[c].notna().any()
+    ]
 
 
 def _one_key(plt: Any, spec: SweepSpec, df: Any, key: str, path: Path) -> None:
@@ -110,8 +132,9 @@ def _one_key(plt: Any, spec: SweepSpec, df: Any, key: str, path: Path) -> None:
 
 def _save(plt: Any, fig: Any, spec: SweepSpec, path: Path) -> None:
     """Title the figure with the sweep (file, paths per point, model), save it and close it."""
-    fig.suptitle(f"{Path(spec.source).name}: {spec.paths} paths per point, {spec.model} model",
-                 fontsize=9)
+    fig.suptitle(
+        f"{Path(spec.source).name}: {spec.paths} paths per point, {spec.model} model", fontsize=9
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=80)
     plt.close(fig)
@@ -132,23 +155,34 @@ def _two_keys(plt: Any, spec: SweepSpec, df: Any, keys: tuple[str, str], path: P
         for (i, j), v in np.ndenumerate(z):
             if np.isfinite(v):  # dark text on the bright end of the colour map
                 bright = im.norm(v) > 0.6
-                ax.text(j, i, f"{v:.3g}", ha="center", va="center", fontsize=7,
-                        color="k" if bright else "w")
+                ax.text(
+                    j,
+                    i,
+                    f"{v:.3g}",
+                    ha="center",
+                    va="center",
+                    fontsize=7,
+                    color="k" if bright else "w",
+                )
         ax.set_xticks(range(len(xv)), [f"{v:g}" for v in xv])
         ax.set_yticks(range(len(yv)), [f"{v:g}" for v in yv])
         ax.set_xlabel(keys[0])
         ax.set_ylabel(keys[1])
         ax.set_title(label, fontsize=9)
         fig.colorbar(im, ax=ax)
-    for ax in list(axes.flat)[len(panels):]:
+    for ax in list(axes.flat)[len(panels) :]:
         ax.set_visible(False)
     _save(plt, fig, spec, path)
 
 
 def write_sweep_plot(out_dir: Path, spec: SweepSpec, df: Any) -> list[str]:
     """Write ``sweep.png`` when the sweep has one or two numeric keys; return its name."""
-    numeric = [k for k in spec.keys if k in df and df[k].map(
-        lambda v: isinstance(v, (int, float)) and not isinstance(v, bool)).all()]
+    numeric = [
+        k
+        for k in spec.keys
+        if k in df
+        and df[k].map(lambda v: isinstance(v, (int, float)) and not isinstance(v, bool)).all()
+    ]
     if not _panels(df) or len(numeric) != len(spec.keys) or len(numeric) not in (1, 2):
         return []
     plt = _pyplot()

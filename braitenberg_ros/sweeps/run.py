@@ -90,8 +90,13 @@ def _worker_state() -> tuple[str, str]:
     return braitenberg_ros.__version__, os.path.dirname(braitenberg_ros.__file__)
 
 
-def _connect(stack: ExitStack, scheduler: str | None, workers: int | None,
-             connect_timeout: float, dashboard: bool) -> Any:
+def _connect(
+    stack: ExitStack,
+    scheduler: str | None,
+    workers: int | None,
+    connect_timeout: float,
+    dashboard: bool,
+) -> Any:
     from distributed import Client, LocalCluster
 
     if scheduler:
@@ -99,25 +104,37 @@ def _connect(stack: ExitStack, scheduler: str | None, workers: int | None,
         stack.callback(client.close)
     else:
         n = workers or len(os.sched_getaffinity(0))
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               dashboard_address=":0",  # a free port: never a clash
-                               silence_logs=logging.ERROR)
+        cluster = LocalCluster(
+            n_workers=n,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=":0",  # a free port: never a clash
+            silence_logs=logging.ERROR,
+        )
         stack.callback(cluster.close)
         client = Client(cluster)
         stack.callback(client.close)
     mismatched = {w: v for w, v in client.run(_worker_state).items() if v[0] != __version__}
     if mismatched:
-        raise SweepError(f"workers run another braitenberg_ros than this client ({__version__}): "
-                         + ", ".join(f"{w}: {v[0]} at {v[1]}" for w, v in mismatched.items()))
+        raise SweepError(
+            f"workers run another braitenberg_ros than this client ({__version__}): "
+            + ", ".join(f"{w}: {v[0]} at {v[1]}" for w, v in mismatched.items())
+        )
     return client
 
 
 def _record_sweep(out: Path, spec: SweepSpec, plans: Sequence[PointPlan]) -> None:
     """Write DIR/sweep.json (what the tables describe); warn if DIR held another sweep."""
-    doc = {"source": spec.source, "description": spec.description, "model": str(spec.model),
-           "paths": spec.paths, "seed": spec.seed, "keys": list(spec.keys),
-           "package_version": __version__,
-           "points": [{"key": p.key, "seed": p.seed, **p.point.values} for p in plans]}
+    doc = {
+        "source": spec.source,
+        "description": spec.description,
+        "model": str(spec.model),
+        "paths": spec.paths,
+        "seed": spec.seed,
+        "keys": list(spec.keys),
+        "package_version": __version__,
+        "points": [{"key": p.key, "seed": p.seed, **p.point.values} for p in plans],
+    }
     path = out / "sweep.json"
     if path.is_file():
         try:
@@ -126,9 +143,14 @@ def _record_sweep(out: Path, spec: SweepSpec, plans: Sequence[PointPlan]) -> Non
             old = set()
         new = {p.key for p in plans}
         if old != new:
-            log.warning("%s held another sweep (%d points, %d of them in this one): its stored "
-                        "points are kept under points/; the tables now describe %s", out,
-                        len(old), len(old & new), spec.source)
+            log.warning(
+                "%s held another sweep (%d points, %d of them in this one): its stored "
+                "points are kept under points/; the tables now describe %s",
+                out,
+                len(old),
+                len(old & new),
+                spec.source,
+            )
     tmp = out / f".sweep.json.tmp-{os.getpid()}"
     tmp.write_text(json.dumps(doc, indent=2) + "\n")
     os.replace(tmp, path)
@@ -139,8 +161,13 @@ def _stored(out: Path, plan: PointPlan) -> bool:
     return check_point(out, plan.key) is None
 
 
-def _check_size(spec: SweepSpec, todo: Sequence[PointPlan], out: Path, block_paths: int | None,
-                local_workers: int | None) -> None:
+def _check_size(
+    spec: SweepSpec,
+    todo: Sequence[PointPlan],
+    out: Path,
+    block_paths: int | None,
+    local_workers: int | None,
+) -> None:
     """Say what the points still to compute need; refuse (SweepError) what cannot fit here.
 
     Memory: this process and the scheduler hold every task and every point's time grid
@@ -150,15 +177,22 @@ def _check_size(spec: SweepSpec, todo: Sequence[PointPlan], out: Path, block_pat
         return
     steps = max(pl.scenario.n_steps for pl in todo)
     block = block_paths or spec.block_paths or default_block_paths(spec.paths, 1)
-    needs = sweep_needs(len(todo), spec.paths, steps, spec.record_every,
-                        min(spec.keep_paths, spec.paths), block)
+    needs = sweep_needs(
+        len(todo), spec.paths, steps, spec.record_every, min(spec.keep_paths, spec.paths), block
+    )
     log.info("sweep %s: %s", spec.source, needs.describe())
     here = needs.client_bytes + (local_workers or 0) * needs.worker_bytes
-    what = (f"{spec.source}: {len(todo)} point(s) x paths {spec.paths} x {steps} steps "
-            f"({needs.tasks} Dask tasks)")
+    what = (
+        f"{spec.source}: {len(todo)} point(s) x paths {spec.paths} x {steps} steps "
+        f"({needs.tasks} Dask tasks)"
+    )
     try:
-        check_memory(here, what, "use fewer points or paths per point, a larger block_paths "
-                     "or record_every, or fewer keep_paths")
+        check_memory(
+            here,
+            what,
+            "use fewer points or paths per point, a larger block_paths "
+            "or record_every, or fewer keep_paths",
+        )
     except MemoryError as exc:
         raise SweepError(str(exc)) from None
     probe = out
@@ -169,9 +203,11 @@ def _check_size(spec: SweepSpec, todo: Sequence[PointPlan], out: Path, block_pat
     except OSError:
         return
     if needs.disk_bytes > free:
-        raise SweepError(f"{what}: the stored points need about {gigabytes(needs.disk_bytes)} "
-                         f"GB on disk and {gigabytes(free)} GB are free under {probe}; use fewer "
-                         "points or a larger record_every")
+        raise SweepError(
+            f"{what}: the stored points need about {gigabytes(needs.disk_bytes)} "
+            f"GB on disk and {gigabytes(free)} GB are free under {probe}; use fewer "
+            "points or a larger record_every"
+        )
 
 
 def _set_aside_damaged(out: Path, plans: Sequence[PointPlan]) -> list[PointPlan]:
@@ -194,8 +230,14 @@ def _set_aside_damaged(out: Path, plans: Sequence[PointPlan]) -> list[PointPlan]
         if aside.exists():
             shutil.rmtree(aside, ignore_errors=True)
         os.rename(d, aside)
-        log.warning("%s: %s stored in %s is damaged: %s; recomputing it (the damaged copy is "
-                    "kept in %s)", out, plan.point.label(), d, problem, aside)
+        log.warning(
+            "%s: %s stored in %s is damaged: %s; recomputing it (the damaged copy is kept in %s)",
+            out,
+            plan.point.label(),
+            d,
+            problem,
+            aside,
+        )
     return todo
 
 
@@ -267,8 +309,9 @@ def run_sweep(
     backend = resolve_backend(backend, spec.base)
     with ExitStack() as stack:
         pending = [pl for pl in plans if not _stored(out, pl)]
-        local = None if scheduler or client is not None else (
-            workers or len(os.sched_getaffinity(0)))
+        local = (
+            None if scheduler or client is not None else (workers or len(os.sched_getaffinity(0)))
+        )
         _check_size(spec, pending, out, block_paths, local)  # before any cluster starts
         if client is None and pending:
             client = _connect(stack, scheduler, workers, connect_timeout, dashboard)
@@ -286,8 +329,9 @@ def run_sweep(
                 threads = sum(client.nthreads().values())
                 if not threads:
                     log.warning("the scheduler has no workers yet: the tasks wait for some")
-                run.block_paths = block_paths or spec.block_paths or default_block_paths(
-                    spec.paths, threads)
+                run.block_paths = (
+                    block_paths or spec.block_paths or default_block_paths(spec.paths, threads)
+                )
                 if on_start is not None:
                     on_start(len(todo), len(todo) * spec.paths)
                 _compute(client, spec, todo, out, run, backend, on_paths, on_point)
@@ -296,9 +340,16 @@ def run_sweep(
     return run
 
 
-def _compute(client: Any, spec: SweepSpec, todo: Sequence[PointPlan], out: Path, run: SweepRun,
-             backend: str, on_paths: Callable[[int], None] | None,
-             on_point: Callable[[int, dict[str, Any]], None] | None) -> None:
+def _compute(
+    client: Any,
+    spec: SweepSpec,
+    todo: Sequence[PointPlan],
+    out: Path,
+    run: SweepRun,
+    backend: str,
+    on_paths: Callable[[int], None] | None,
+    on_point: Callable[[int, dict[str, Any]], None] | None,
+) -> None:
     from distributed import as_completed
 
     keep = min(spec.keep_paths, spec.paths)
@@ -309,21 +360,47 @@ def _compute(client: Any, spec: SweepSpec, todo: Sequence[PointPlan], out: Path,
         prio = -rank  # earlier points first: an interruption loses only those in flight
         level = []
         for a, b in block_bounds(spec.paths, run.block_paths):
-            fut = client.submit(simulate_block, plan.scenario, spec.model, plan.seed, a, b,
-                                plan.grid, plan.outcomes, keep, backend, priority=prio,
-                                key=f"block-{plan.key}-{a}-{b}")
+            fut = client.submit(
+                simulate_block,
+                plan.scenario,
+                spec.model,
+                plan.seed,
+                a,
+                b,
+                plan.grid,
+                plan.outcomes,
+                keep,
+                backend,
+                priority=prio,
+                key=f"block-{plan.key}-{a}-{b}",
+            )
             blocks[fut.key] = b - a
             futures.append(fut)
             level.append(fut)
         depth = 0
         while len(level) > 1:  # the fixed tree: neighbours paired level by level
             depth += 1
-            nxt = [client.submit(_merge, level[i], level[i + 1], priority=prio,
-                                 key=f"merge-{plan.key}-{depth}-{i}")
-                   for i in range(0, len(level) - 1, 2)]
+            nxt = [
+                client.submit(
+                    _merge,
+                    level[i],
+                    level[i + 1],
+                    priority=prio,
+                    key=f"merge-{plan.key}-{depth}-{i}",
+                )
+                for i in range(0, len(level) - 1, 2)
+            ]
             level = nxt + ([level[-1]] if len(level) % 2 else [])
-        fin = client.submit(render_point, level[0], plan, spec.model, backend, spec.closure,
-                            priority=prio, key=f"report-{plan.key}")
+        fin = client.submit(
+            render_point,
+            level[0],
+            plan,
+            spec.model,
+            backend,
+            spec.closure,
+            priority=prio,
+            key=f"report-{plan.key}",
+        )
         finals[fin.key] = plan
         futures.append(fin)
     pending = as_completed(futures)

@@ -60,7 +60,8 @@ KEYS = {
     "keep_paths": "paths kept for the summary's path-based scalars, >= 0 (default 500)",
     "block_paths": f"paths per task, {LEAF} * 2**j (default: from paths and workers)",
     "closure": "the moment closure written to each point's theory.csv: "
-               + " | ".join(CLOSURES) + " (default mixture; summary.json has all of them)",
+    + " | ".join(CLOSURES)
+    + " (default mixture; summary.json has all of them)",
     "description": "free text",
 }
 
@@ -129,42 +130,58 @@ def _scenario(doc: Mapping[str, Any], where: str, base_dir: Path) -> Scenario:
             return Scenario.from_params(body, f"{where}: scenario")
     except ScenarioError as exc:
         raise SweepError(f"{where}: key 'scenario': {exc}") from None
-    raise SweepError(f"{where}: key 'scenario' = {spec!r}: must be a scenario file name "
-                     "(relative to the sweep file) or the scenario's parameters inline")
+    raise SweepError(
+        f"{where}: key 'scenario' = {spec!r}: must be a scenario file name "
+        "(relative to the sweep file) or the scenario's parameters inline"
+    )
 
 
 def _point_values(doc: Mapping[str, Any], where: str) -> list[dict[str, Any]]:
     if ("grid" in doc) == ("points" in doc):
-        raise SweepError(f"{where}: give exactly one of 'grid' (Cartesian product of flat keys) "
-                         "and 'points' (a list of mappings of flat keys)")
+        raise SweepError(
+            f"{where}: give exactly one of 'grid' (Cartesian product of flat keys) "
+            "and 'points' (a list of mappings of flat keys)"
+        )
     if "grid" in doc:
         grid = doc["grid"]
         if not isinstance(grid, Mapping) or not grid:
-            raise SweepError(f"{where}: key 'grid' = {grid!r}: must be a non-empty mapping of "
-                             "flat scenario keys to non-empty lists of values")
+            raise SweepError(
+                f"{where}: key 'grid' = {grid!r}: must be a non-empty mapping of "
+                "flat scenario keys to non-empty lists of values"
+            )
         for key, values in grid.items():
             if not isinstance(values, list) or not values:
-                raise SweepError(f"{where}: key 'grid.{key}' = {values!r}: must be a non-empty "
-                                 "list of values")
+                raise SweepError(
+                    f"{where}: key 'grid.{key}' = {values!r}: must be a non-empty list of values"
+                )
         count = math.prod(len(v) for v in grid.values())
         if count > MAX_POINTS:
-            raise SweepError(f"{where}: key 'grid': " + " x ".join(
-                f"{len(v)} ({k})" for k, v in grid.items()) + f" = {count} points: at most "
-                f"{MAX_POINTS} per sweep (split it into several sweeps)")
+            raise SweepError(
+                f"{where}: key 'grid': "
+                + " x ".join(f"{len(v)} ({k})" for k, v in grid.items())
+                + f" = {count} points: at most "
+                f"{MAX_POINTS} per sweep (split it into several sweeps)"
+            )
         keys = list(grid)
         return [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*grid.values())]
     points = doc["points"]
     if not isinstance(points, list) or not points:
-        raise SweepError(f"{where}: key 'points' = {points!r}: must be a non-empty list of "
-                         "mappings of flat scenario keys")
+        raise SweepError(
+            f"{where}: key 'points' = {points!r}: must be a non-empty list of "
+            "mappings of flat scenario keys"
+        )
     if len(points) > MAX_POINTS:
-        raise SweepError(f"{where}: key 'points': {len(points)} points: at most {MAX_POINTS} "
-                         "per sweep (split it into several sweeps)")
+        raise SweepError(
+            f"{where}: key 'points': {len(points)} points: at most {MAX_POINTS} "
+            "per sweep (split it into several sweeps)"
+        )
     out = []
     for i, p in enumerate(points):
         if not isinstance(p, Mapping) or not p:
-            raise SweepError(f"{where}: point {i} = {p!r}: must be a non-empty mapping of flat "
-                             "scenario keys to values")
+            raise SweepError(
+                f"{where}: point {i} = {p!r}: must be a non-empty mapping of flat "
+                "scenario keys to values"
+            )
         out.append(dict(p))
     return out
 
@@ -181,15 +198,29 @@ def parse_sweep(doc: Any, where: str, base_dir: Path) -> SweepSpec:
         raise SweepError(f"{where}: a sweep file is a mapping with keys {', '.join(KEYS)}")
     for key in doc:
         if key not in KEYS:
-            raise SweepError(f"{where}: unknown key '{key}'; allowed: "
-                             + "; ".join(f"{k} ({v})" for k, v in KEYS.items()))
+            raise SweepError(
+                f"{where}: unknown key '{key}'; allowed: "
+                + "; ".join(f"{k} ({v})" for k, v in KEYS.items())
+            )
     fixed = doc.get("fixed", {})
     base = _fixed_base(_scenario(doc, where, base_dir), fixed, where)
     opts = _options(doc, where, base)
     keys, points = _points(doc, where, base, fixed)
-    return SweepSpec(where, base, ModelKind(opts["model"]), opts["paths"], opts["seed"],
-                     keys, points, opts["radius"], opts["record_every"], opts["keep_paths"],
-                     opts["block_paths"], opts["closure"], opts["description"])
+    return SweepSpec(
+        where,
+        base,
+        ModelKind(opts["model"]),
+        opts["paths"],
+        opts["seed"],
+        keys,
+        points,
+        opts["radius"],
+        opts["record_every"],
+        opts["keep_paths"],
+        opts["block_paths"],
+        opts["closure"],
+        opts["description"],
+    )
 
 
 def _fixed_base(base: Scenario, fixed: Any, where: str) -> Scenario:
@@ -202,8 +233,9 @@ def _fixed_base(base: Scenario, fixed: Any, where: str) -> Scenario:
     try:
         return base.replace(**fixed)
     except ScenarioError as exc:
-        raise SweepError(f"{where}: key 'fixed': {str(exc).removeprefix(base.source + ': ')}"
-                         ) from None
+        raise SweepError(
+            f"{where}: key 'fixed': {str(exc).removeprefix(base.source + ': ')}"
+        ) from None
 
 
 def _options(doc: Mapping[str, Any], where: str, base: Scenario) -> dict[str, Any]:
@@ -215,29 +247,42 @@ def _options(doc: Mapping[str, Any], where: str, base: Scenario) -> dict[str, An
         raise SweepError(f"{where}: key 'paths' is missing: {KEYS['paths']}")
     block_paths = _int(doc, "block_paths", where, None, 1)
     if block_paths is not None and not valid_block_paths(block_paths):
-        raise SweepError(f"{where}: key 'block_paths' = {block_paths!r}: must be {LEAF} * 2**j "
-                         f"({LEAF}, {2 * LEAF}, {4 * LEAF}, ...): a node of the reduction tree")
+        raise SweepError(
+            f"{where}: key 'block_paths' = {block_paths!r}: must be {LEAF} * 2**j "
+            f"({LEAF}, {2 * LEAF}, {4 * LEAF}, ...): a node of the reduction tree"
+        )
     radius = doc.get("radius")
-    if radius is not None and (isinstance(radius, bool) or not isinstance(radius, (int, float))
-                               or not math.isfinite(radius) or radius <= 0):
+    if radius is not None and (
+        isinstance(radius, bool)
+        or not isinstance(radius, (int, float))
+        or not math.isfinite(radius)
+        or radius <= 0
+    ):
         raise SweepError(f"{where}: key 'radius' = {radius!r}: must be a number > 0 (m)")
     closure = doc.get("closure", "mixture")
     if closure not in CLOSURES:
-        raise SweepError(f"{where}: key 'closure' = {closure!r}: must be one of "
-                         + ", ".join(CLOSURES))
+        raise SweepError(
+            f"{where}: key 'closure' = {closure!r}: must be one of " + ", ".join(CLOSURES)
+        )
     description = doc.get("description", "")
     if not isinstance(description, str):
         raise SweepError(f"{where}: key 'description' = {description!r}: must be a string")
-    return {"model": model, "paths": int(_int(doc, "paths", where, None, 1) or 0),
-            "seed": int(_int(doc, "seed", where, base.seed, 0) or 0),
-            "record_every": int(_int(doc, "record_every", where, 1, 1) or 1),
-            "keep_paths": int(_int(doc, "keep_paths", where, 500, 0) or 0),
-            "block_paths": block_paths, "radius": None if radius is None else float(radius),
-            "closure": closure, "description": description}
+    return {
+        "model": model,
+        "paths": int(_int(doc, "paths", where, None, 1) or 0),
+        "seed": int(_int(doc, "seed", where, base.seed, 0) or 0),
+        "record_every": int(_int(doc, "record_every", where, 1, 1) or 1),
+        "keep_paths": int(_int(doc, "keep_paths", where, 500, 0) or 0),
+        "block_paths": block_paths,
+        "radius": None if radius is None else float(radius),
+        "closure": closure,
+        "description": description,
+    }
 
 
-def _points(doc: Mapping[str, Any], where: str, base: Scenario, fixed: Mapping[str, Any]
-            ) -> tuple[tuple[str, ...], tuple[SweepPoint, ...]]:
+def _points(
+    doc: Mapping[str, Any], where: str, base: Scenario, fixed: Mapping[str, Any]
+) -> tuple[tuple[str, ...], tuple[SweepPoint, ...]]:
     """Return the swept keys and every point of the grid (or list), each a valid scenario."""
     raw = _point_values(doc, where)
     if len(raw) > 1000:  # about 0.1 ms each: say so rather than sit silent
@@ -263,15 +308,20 @@ def _points(doc: Mapping[str, Any], where: str, base: Scenario, fixed: Mapping[s
     return tuple(keys), tuple(points)
 
 
-def _check_swept(values: Mapping[str, Any], label: str, where: str, fixed: Mapping[str, Any],
-                 where_set: str) -> None:
+def _check_swept(
+    values: Mapping[str, Any], label: str, where: str, fixed: Mapping[str, Any], where_set: str
+) -> None:
     for key in values:
         if not isinstance(key, str) or key in _NOT_SWEPT:
-            raise SweepError(f"{where}: {label}: key '{key}' cannot be swept (the sweep's "
-                             "'seed' and the nodes' runtime keys are fixed per sweep)")
+            raise SweepError(
+                f"{where}: {label}: key '{key}' cannot be swept (the sweep's "
+                "'seed' and the nodes' runtime keys are fixed per sweep)"
+            )
         if key in fixed:
-            raise SweepError(f"{where}: {label}: key '{key}' is both in 'fixed' "
-                             f"({fixed[key]!r}) and in {where_set}: give it in one of them")
+            raise SweepError(
+                f"{where}: {label}: key '{key}' is both in 'fixed' "
+                f"({fixed[key]!r}) and in {where_set}: give it in one of them"
+            )
 
 
 def load_sweep(path: str | Path) -> SweepSpec:

@@ -47,8 +47,18 @@ from ..model.stimulus import Gaussian
 from ..theory import GradientTheory
 from .spec import SweepPoint, SweepSpec
 
-__all__ = ["CHECKSUMS", "POINT_FILES", "PointPlan", "RenderedPoint", "check_point", "flatten",
-           "plan_point", "read_point", "render_point", "write_point"]
+__all__ = [
+    "CHECKSUMS",
+    "POINT_FILES",
+    "PointPlan",
+    "RenderedPoint",
+    "check_point",
+    "flatten",
+    "plan_point",
+    "read_point",
+    "render_point",
+    "write_point",
+]
 
 #: Bumped when the layout or the meaning of a stored point changes.
 STORE_FORMAT = 1
@@ -185,8 +195,9 @@ class RenderedPoint:
     summary: dict[str, Any]
 
 
-def render_point(res: BlockResult, plan: PointPlan, model: str, backend: str,
-                 closure: str = "mixture") -> RenderedPoint:
+def render_point(
+    res: BlockResult, plan: PointPlan, model: str, backend: str, closure: str = "mixture"
+) -> RenderedPoint:
     """Run the report of ``simulate`` on a merged point (summary.json, moments.csv, ...).
 
     Runs in a worker (the theory and the closures cost as much as the paths), writing into
@@ -199,8 +210,15 @@ def render_point(res: BlockResult, plan: PointPlan, model: str, backend: str,
     with tempfile.TemporaryDirectory() as tmp:
         # the stationary heading over all paths, as outcomes.* (not the kept paths only)
         radius = plan.outcomes.radius if plan.outcomes.center is not None else None
-        summary = write_report(ens, Path(tmp), plots=False, closure=closure,
-                               heading=res.heading, radius=radius, passage=res.passage)
+        summary = write_report(
+            ens,
+            Path(tmp),
+            plots=False,
+            closure=closure,
+            heading=res.heading,
+            radius=radius,
+            passage=res.passage,
+        )
         files = {f.name: f.read_bytes() for f in Path(tmp).iterdir() if f.is_file()}
     return RenderedPoint(dataclasses.replace(res, kept=None), files, summary)
 
@@ -218,15 +236,28 @@ def write_point(out_dir: Path, plan: PointPlan, rendered: RenderedPoint) -> dict
     for name, data in rendered.files.items():
         (tmp / name).write_bytes(data)
     t = plan.grid * plan.scenario.step
-    row: dict[str, Any] = {"point": plan.point.index, "key": plan.key, **plan.point.values,
-                           "seed": plan.seed, "paths": res.stats.n}
-    row |= {k: v for k, v in flatten(summary).items()
-            if not k.startswith(("files.", "scenario.")) and k not in row}
+    row: dict[str, Any] = {
+        "point": plan.point.index,
+        "key": plan.key,
+        **plan.point.values,
+        "seed": plan.seed,
+        "paths": res.stats.n,
+    }
+    row |= {
+        k: v
+        for k, v in flatten(summary).items()
+        if not k.startswith(("files.", "scenario.")) and k not in row
+    }
     row |= outcome_scalars(res, plan)
-    arrays = {f"stats_{f.name}": np.asarray(getattr(res.stats, f.name))
-              for f in dataclasses.fields(res.stats)}
-    arrays |= {"t": t, "within_end": np.asarray(res.within_end),
-               "heading": np.array([res.heading.n, res.heading.mean, res.heading.m2])}
+    arrays = {
+        f"stats_{f.name}": np.asarray(getattr(res.stats, f.name))
+        for f in dataclasses.fields(res.stats)
+    }
+    arrays |= {
+        "t": t,
+        "within_end": np.asarray(res.within_end),
+        "heading": np.array([res.heading.n, res.heading.mean, res.heading.m2]),
+    }
     if res.passage is not None:
         arrays["passage"] = res.passage
     np.savez(tmp / "stats.npz", **arrays)
@@ -250,8 +281,11 @@ def _digest(path: Path) -> str:
 
 def _write_checksums(d: Path) -> None:
     """Write ``checksums.json`` (size, sha256 of every other file), last and atomically."""
-    files = {f.name: {"bytes": f.stat().st_size, "sha256": _digest(f)}
-             for f in sorted(d.iterdir()) if f.is_file() and f.name != CHECKSUMS}
+    files = {
+        f.name: {"bytes": f.stat().st_size, "sha256": _digest(f)}
+        for f in sorted(d.iterdir())
+        if f.is_file() and f.name != CHECKSUMS
+    }
     tmp = d / f".{CHECKSUMS}.tmp"
     tmp.write_text(json.dumps({"format": STORE_FORMAT, "files": files}, indent=2) + "\n")
     os.replace(tmp, d / CHECKSUMS)
@@ -262,14 +296,17 @@ def _listed(d: Path) -> dict[str, Any] | str:
     try:
         doc = json.loads((d / CHECKSUMS).read_text(encoding="utf-8"))
     except FileNotFoundError:
-        return (f"{CHECKSUMS} is missing (the point was interrupted, damaged or written by an "
-                "older version)")
+        return (
+            f"{CHECKSUMS} is missing (the point was interrupted, damaged or written by an "
+            "older version)"
+        )
     except (OSError, UnicodeDecodeError, ValueError) as exc:
         return f"{CHECKSUMS} is unreadable ({type(exc).__name__}: {exc})"
     files = doc.get("files") if isinstance(doc, dict) else None
     if not isinstance(files, dict) or not all(
-            isinstance(v, dict) and isinstance(v.get("bytes"), int)
-            and isinstance(v.get("sha256"), str) for v in files.values()):
+        isinstance(v, dict) and isinstance(v.get("bytes"), int) and isinstance(v.get("sha256"), str)
+        for v in files.values()
+    ):
         return f"{CHECKSUMS} does not list files with their sizes and sha256"
     missing = [n for n in POINT_FILES if n not in files]
     if missing:
@@ -299,8 +336,10 @@ def check_point(out_dir: Path, key: str) -> str | None:
         try:
             size = f.stat().st_size
             if size != want["bytes"]:
-                return (f"{name} has {size} bytes, {want['bytes']} recorded "
-                        f"({'truncated' if size < want['bytes'] else 'altered'})")
+                return (
+                    f"{name} has {size} bytes, {want['bytes']} recorded "
+                    f"({'truncated' if size < want['bytes'] else 'altered'})"
+                )
             if _digest(f) != want["sha256"]:
                 return f"{name} does not match its sha256 (altered)"
         except FileNotFoundError:
@@ -323,6 +362,11 @@ def read_point(out_dir: Path, key: str) -> dict[str, Any] | None:
         doc["arrays"] = {k: z[k] for k in z.files}
     names = [f.name for f in dataclasses.fields(EnsembleStats)]
     a = doc["arrays"]
-    doc["stats"] = EnsembleStats(**{n: (int(a[f"stats_{n}"]) if n == "n" else a[f"stats_{n}"])
-                                    for n in names if f"stats_{n}" in a})
+    doc["stats"] = EnsembleStats(
+        **{
+            n: (int(a[f"stats_{n}"]) if n == "n" else a[f"stats_{n}"])
+            for n in names
+            if f"stats_{n}" in a
+        }
+    )
     return doc

@@ -59,8 +59,13 @@ def collect(out_dir: Path, plans: Sequence[PointPlan]) -> list[dict[str, Any]]:
                     docs.append(doc)
                     continue
                 problem = "point.json is missing"
-        log.warning("%s: %s in %s: %s; left out of the tables (a resume recomputes it)",
-                    out_dir, plan.point.label(), Path(out_dir) / "points" / plan.key, problem)
+        log.warning(
+            "%s: %s in %s: %s; left out of the tables (a resume recomputes it)",
+            out_dir,
+            plan.point.label(),
+            Path(out_dir) / "points" / plan.key,
+            problem,
+        )
     return docs
 
 
@@ -98,25 +103,38 @@ def _dataset(docs: list[dict[str, Any]], spec: SweepSpec) -> Any:
             data["first_passage"][i, rows] = d["arrays"]["passage"]
     variables = {k: (("point", "t"), v) for k, v in data.items()}
     variables["n"] = (("point",), np.array([d["stats"].n for d in docs], np.int32))
-    coords: dict[str, Any] = {"point": [d["row"]["point"] for d in docs], "t": t,
-                              "key": ("point", [d["row"]["key"] for d in docs])}
+    coords: dict[str, Any] = {
+        "point": [d["row"]["point"] for d in docs],
+        "t": t,
+        "key": ("point", [d["row"]["key"] for d in docs]),
+    }
     for k in spec.keys:
         vals = [d["values"].get(k) for d in docs]
         if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals):
             coords[k] = ("point", np.array(vals, float))
         else:
             coords[k] = ("point", [str(v) for v in vals])
-    ds = xr.Dataset(variables, coords=coords,
-                    attrs={"source": spec.source, "model": spec.model, "seed": spec.seed,
-                           "paths_per_point": spec.paths, "description": spec.description})
+    ds = xr.Dataset(
+        variables,
+        coords=coords,
+        attrs={
+            "source": spec.source,
+            "model": spec.model,
+            "seed": spec.seed,
+            "paths_per_point": spec.paths,
+            "description": spec.description,
+        },
+    )
     ds["t"].attrs["units"] = "s"
     ds["first_passage" if has_passage else "n"].attrs["note"] = (
-        "paths first within the success radius at t" if has_passage else "paths")
+        "paths first within the success radius at t" if has_passage else "paths"
+    )
     return ds
 
 
-def write_tables(out_dir: Path, spec: SweepSpec, plans: Sequence[PointPlan],
-                 *, plots: bool = True) -> list[str]:
+def write_tables(
+    out_dir: Path, spec: SweepSpec, plans: Sequence[PointPlan], *, plots: bool = True
+) -> list[str]:
     """(Re)write points.csv, points.parquet, moments.nc (and the plot) from the stored points.
 
     Returns the names of the files written (none when no point has finished).
@@ -135,8 +153,9 @@ def write_tables(out_dir: Path, spec: SweepSpec, plans: Sequence[PointPlan],
     _replace_atomically(out_dir / "points.csv", lambda p: df.to_csv(p, index=False))
     _replace_atomically(out_dir / "points.parquet", lambda p: df.to_parquet(p, index=False))
     ds = _dataset(docs, spec)
-    _replace_atomically(out_dir / "moments.nc",
-                        lambda p: ds.to_netcdf(p, engine="scipy", format="NETCDF3_64BIT"))
+    _replace_atomically(
+        out_dir / "moments.nc", lambda p: ds.to_netcdf(p, engine="scipy", format="NETCDF3_64BIT")
+    )
     files = ["points.csv", "points.parquet", "moments.nc"]
     if plots:
         from .plots import write_sweep_plot

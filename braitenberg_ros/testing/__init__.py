@@ -82,9 +82,16 @@ def isolated_context(domain_id: int | None = None) -> Iterator[Context]:
         yield ctx
 
 
-def lockstep(scenario: Scenario, episodes: int, *, controller: ControllerFactory | None = None,
-             context: Context | None = None, bag: str | Path | None = None,
-             timeout: float = 300.0, **run_kwargs: Any) -> RunResult:
+def lockstep(
+    scenario: Scenario,
+    episodes: int,
+    *,
+    controller: ControllerFactory | None = None,
+    context: Context | None = None,
+    bag: str | Path | None = None,
+    timeout: float = 300.0,
+    **run_kwargs: Any,
+) -> RunResult:
     """Run ``episodes`` lockstep episodes of ``scenario`` with ``controller`` in this process.
 
     Parameters
@@ -117,15 +124,32 @@ def lockstep(scenario: Scenario, episodes: int, *, controller: ControllerFactory
         if context is None:
             context = stack.enter_context(isolated_context())
         if bag is None:
-            return run(scenario, episodes, controller=controller, context=context,
-                       timeout=timeout, **run_kwargs)
+            return run(
+                scenario,
+                episodes,
+                controller=controller,
+                context=context,
+                timeout=timeout,
+                **run_kwargs,
+            )
         recorder = _recorder(scenario, Path(bag), context)
         stack.callback(recorder.destroy_node)
-        res = run(scenario, episodes, controller=controller, context=context, timeout=timeout,
-                  extra_nodes=[recorder], wait_for=[recorder.get_fully_qualified_name()],
-                  **run_kwargs)
-        recorder.close({"command": "braitenberg_ros.testing.lockstep",
-                        "reproducible": str(res.reproducible).lower()})
+        res = run(
+            scenario,
+            episodes,
+            controller=controller,
+            context=context,
+            timeout=timeout,
+            extra_nodes=[recorder],
+            wait_for=[recorder.get_fully_qualified_name()],
+            **run_kwargs,
+        )
+        recorder.close(
+            {
+                "command": "braitenberg_ros.testing.lockstep",
+                "reproducible": str(res.reproducible).lower(),
+            }
+        )
         return res
 
 
@@ -133,8 +157,9 @@ def _recorder(scenario: Scenario, bag: Path, context: Context) -> Any:
     from ..nodes.params import scenario_overrides
     from ..nodes.recorder import RecorderNode
 
-    return RecorderNode(output=bag, context=context,
-                        parameter_overrides=scenario_overrides(scenario))
+    return RecorderNode(
+        output=bag, context=context, parameter_overrides=scenario_overrides(scenario)
+    )
 
 
 def batch_paths(scenario: Scenario, n: int, first: int = 0) -> np.ndarray:
@@ -145,9 +170,10 @@ def batch_paths(scenario: Scenario, n: int, first: int = 0) -> np.ndarray:
     """
     from ..engines import simulate_ensemble
 
-    paths = simulate_ensemble(scenario, first + n, model="sensor", keep_paths=first + n,
-                              workers=1).paths
-    return np.asarray(paths)[first:first + n]
+    paths = simulate_ensemble(
+        scenario, first + n, model="sensor", keep_paths=first + n, workers=1
+    ).paths
+    return np.asarray(paths)[first : first + n]
 
 
 def load_factory(spec: str) -> ControllerFactory:
@@ -161,8 +187,9 @@ def load_factory(spec: str) -> ControllerFactory:
     """
     module_name, sep, attr = spec.partition(":")
     if not sep or not module_name or not attr:
-        raise ValueError(f"--controller {spec!r}: must be MODULE:FACTORY, e.g. "
-                         "mypkg.controllers:Vehicle2b")
+        raise ValueError(
+            f"--controller {spec!r}: must be MODULE:FACTORY, e.g. mypkg.controllers:Vehicle2b"
+        )
     try:
         obj: Any = importlib.import_module(module_name)
     except ImportError as exc:

@@ -38,8 +38,15 @@ from numpy.typing import NDArray
 
 from .coefficients import Coefficients
 
-__all__ = ["UNSCENTED", "Rule", "gaussian_step", "moment_map", "moment_map_values",
-           "sqrtm_psd", "taylor_step"]
+__all__ = [
+    "UNSCENTED",
+    "Rule",
+    "gaussian_step",
+    "moment_map",
+    "moment_map_values",
+    "sqrtm_psd",
+    "taylor_step",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -74,7 +81,11 @@ def sqrtm_psd(cov: FloatArray, symmetric: bool = False) -> FloatArray:
 
 
 def moment_map(
-    coef: Coefficients, X: FloatArray, w: FloatArray, mu: FloatArray, cov: FloatArray,
+    coef: Coefficients,
+    X: FloatArray,
+    w: FloatArray,
+    mu: FloatArray,
+    cov: FloatArray,
 ) -> tuple[FloatArray, FloatArray]:
     """One step of the exact EM moment map with expectations from weighted points.
 
@@ -99,7 +110,12 @@ def moment_map(
 
 
 def moment_map_values(
-    h: float, X: FloatArray, w: FloatArray, mu: FloatArray, cov: FloatArray, f: FloatArray,
+    h: float,
+    X: FloatArray,
+    w: FloatArray,
+    mu: FloatArray,
+    cov: FloatArray,
+    f: FloatArray,
     G: FloatArray,
 ) -> tuple[FloatArray, FloatArray]:
     """:func:`moment_map` from f (K, Q, 3) and G (K, Q, 3, 2) already evaluated at X."""

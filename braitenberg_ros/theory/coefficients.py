@@ -148,11 +148,13 @@ def coefficients(
     d = veh.wheelbase
 
     if kind == ModelKind.SDE:
+
         def evaluate(X: FloatArray) -> tuple[FloatArray, FloatArray]:
             F, w, c, s, Dm, Dp = sde_coefficients(model, X.T)
             f = np.stack([F * c, F * s, w], axis=-1)
             return f, _columns(c, s, Dm, Dp, d)
     else:
+
         def evaluate(X: FloatArray) -> tuple[FloatArray, FloatArray]:
             x, y, th = X[:, 0], X[:, 1], X[:, 2]
             c, s = np.cos(th), np.sin(th)

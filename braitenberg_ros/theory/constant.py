@@ -80,8 +80,9 @@ def _e3(x: FloatArray) -> FloatArray:
 
 def _e4(x: FloatArray) -> FloatArray:
     """((1 - e^{-x}) - (1 - e^{-4x})/4) / x^2."""
-    coef = [(-1.0) ** (n + 1) * (1.0 - 4.0 ** (n - 1)) / math.factorial(n)
-            for n in range(2, _TERMS + 2)]
+    coef = [
+        (-1.0) ** (n + 1) * (1.0 - 4.0 ** (n - 1)) / math.factorial(n) for n in range(2, _TERMS + 2)
+    ]
     xs = np.where(x < _SMALL, 1.0, x)  # safe argument for the closed form
     closed = (-np.expm1(-xs) + 0.25 * np.expm1(-4.0 * xs)) / xs**2
     return np.where(x < _SMALL, _series(x, coef), closed)

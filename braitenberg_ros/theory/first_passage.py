@@ -52,8 +52,16 @@ from .coefficients import ClosureError, coefficients
 from .mixture import K_MAX, Mixture
 from .propagate import check_step
 
-__all__ = ["BEND_FP", "BEND_NEAR", "NEAR_SD", "FirstPassage", "disc_split", "first_passage",
-           "goal_disc", "quantile_time"]
+__all__ = [
+    "BEND_FP",
+    "BEND_NEAR",
+    "NEAR_SD",
+    "FirstPassage",
+    "disc_split",
+    "first_passage",
+    "goal_disc",
+    "quantile_time",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -121,9 +129,11 @@ def goal_disc(scenario: Scenario, radius: float | None = None) -> tuple[tuple[fl
     """
     stim = scenario.stimulus
     if not isinstance(stim, Gaussian):
-        raise ClosureError(f"first passage: scenario {scenario.source!r} has no source "
-                           f"(stimulus {type(stim).__name__.lower()}; only a gaussian "
-                           "stimulus has a centre to reach)")
+        raise ClosureError(
+            f"first passage: scenario {scenario.source!r} has no source "
+            f"(stimulus {type(stim).__name__.lower()}; only a gaussian "
+            "stimulus has a centre to reach)"
+        )
     r = float(stim.length if radius is None else radius)
     if not (np.isfinite(r) and r > 0):
         raise ClosureError(f"first passage: radius {radius!r}: must be a number > 0 (m)")
@@ -222,8 +232,9 @@ def disc_split(
     return np.clip(p, 0.0, 1.0), mu_out, cov_out
 
 
-def _thresholds(mix: Mixture, center: tuple[float, float], radius: float, bend: float,
-                near: float) -> FloatArray:
+def _thresholds(
+    mix: Mixture, center: tuple[float, float], radius: float, bend: float, near: float
+) -> FloatArray:
     """Split threshold of each component: ``near`` within NEAR_SD sds of the disc's edge."""
     d = np.hypot(mix.mu[:, 0] - center[0], mix.mu[:, 1] - center[1]) - radius
     sd = np.sqrt(np.maximum(np.linalg.eigvalsh(mix.cov[:, :2, :2])[:, -1], 1e-300))
@@ -251,8 +262,14 @@ def _absorb(mix: Mixture, center: tuple[float, float], radius: float) -> float:
 
 
 def first_passage(
-    scenario: Scenario, model: str, radius: float | None = None, step: float | None = None, *,
-    bend: float = BEND_FP, near: float = BEND_NEAR, k_max: int = K_MAX,
+    scenario: Scenario,
+    model: str,
+    radius: float | None = None,
+    step: float | None = None,
+    *,
+    bend: float = BEND_FP,
+    near: float = BEND_NEAR,
+    k_max: int = K_MAX,
     monitored: NDArray[np.int64] | None = None,
 ) -> FirstPassage:
     """P(tau_R <= t) of ``model`` for ``scenario`` from the Gaussian sum with the disc absorbing.

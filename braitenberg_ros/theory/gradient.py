@@ -94,8 +94,11 @@ class GradientTheory:
             stationary law is then degenerate).
         """
         stim, conn, noise = scenario.stimulus, scenario.connection, scenario.noise
-        if not (isinstance(stim, LinearGradient) and isinstance(conn, Linear)
-                and isinstance(noise, Additive)):
+        if not (
+            isinstance(stim, LinearGradient)
+            and isinstance(conn, Linear)
+            and isinstance(noise, Additive)
+        ):
             raise ValueError(
                 "GradientTheory needs stimulus type 'linear', connection type 'linear' and "
                 f"noise type 'additive'; scenario {scenario.source!r} has {scenario.types}"
@@ -105,8 +108,14 @@ class GradientTheory:
         if noise.sigma0 == 0:
             raise ValueError("GradientTheory needs noise.sigma0 > 0")
         v = scenario.vehicle
-        return cls(stim.magnitude, stim.direction, float(conn.a1), float(noise.sigma0),
-                   v.wheelbase, v.sensor_separation)
+        return cls(
+            stim.magnitude,
+            stim.direction,
+            float(conn.a1),
+            float(noise.sigma0),
+            v.wheelbase,
+            v.sensor_separation,
+        )
 
     # ---- coefficients -----------------------------------------------------------------
     @property
@@ -192,8 +201,9 @@ class GradientTheory:
         kap = self.kappa
         w = lambda p: np.exp(kap * (np.cos(p) - 1.0))  # noqa: E731
         pts = [0.0] if kap > 1 else None
-        num = integrate.quad(lambda p: p * p * w(p), -np.pi, np.pi, points=pts,
-                             epsabs=0.0, epsrel=1e-12, limit=200)[0]
+        num = integrate.quad(
+            lambda p: p * p * w(p), -np.pi, np.pi, points=pts, epsabs=0.0, epsrel=1e-12, limit=200
+        )[0]
         return float(num / (2.0 * np.pi * special.i0e(kap)))
 
     @property

@@ -72,8 +72,17 @@ from braitenberg_ros.model import Constant, Gaussian, LinearGradient, Scenario
 from .closures import UNSCENTED, moment_map_values
 from .coefficients import ClosureError, Coefficients
 
-__all__ = ["BEND", "K_MAX", "MAX_SPLITS", "NEIGHBOURS", "Mixture", "merge_pairs",
-           "mixture_metric", "split_along", "split_component"]
+__all__ = [
+    "BEND",
+    "K_MAX",
+    "MAX_SPLITS",
+    "NEIGHBOURS",
+    "Mixture",
+    "merge_pairs",
+    "mixture_metric",
+    "split_along",
+    "split_component",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -103,8 +112,10 @@ def mixture_metric(scenario: Scenario) -> FloatArray:
         return np.array([stim.length**-2, stim.length**-2, 1.0])
     if isinstance(stim, (LinearGradient, Constant)):
         return np.array([1e-6, 1e-6, 1.0])
-    raise ClosureError(f"closure 'mixture': no split metric for stimulus {stim!r} of "
-                       f"scenario {scenario.source!r} (supported: gaussian, linear, constant)")
+    raise ClosureError(
+        f"closure 'mixture': no split metric for stimulus {stim!r} of "
+        f"scenario {scenario.source!r} (supported: gaussian, linear, constant)"
+    )
 
 
 def _points(mu: FloatArray, cov: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -187,11 +198,23 @@ class Mixture:
     bent: FloatArray = field(default_factory=lambda: np.zeros(1))
 
     @classmethod
-    def start(cls, mu0: FloatArray, cov0: FloatArray, metric: FloatArray, bend: float = BEND,
-              k_max: int = K_MAX) -> Mixture:
+    def start(
+        cls,
+        mu0: FloatArray,
+        cov0: FloatArray,
+        metric: FloatArray,
+        bend: float = BEND,
+        k_max: int = K_MAX,
+    ) -> Mixture:
         """One component N(mu0, cov0)."""
-        return cls(np.ones(1), np.asarray(mu0, float)[None].copy(),
-                   np.asarray(cov0, float)[None].copy(), metric, bend, k_max)
+        return cls(
+            np.ones(1),
+            np.asarray(mu0, float)[None].copy(),
+            np.asarray(cov0, float)[None].copy(),
+            metric,
+            bend,
+            k_max,
+        )
 
     def moments(self) -> tuple[FloatArray, FloatArray]:
         """Return the mixture's mean (3,) and covariance (3, 3)."""
@@ -206,8 +229,15 @@ class Mixture:
         f, G = coef.evaluate(X.reshape(-1, 3))
         K = len(self.w)
         f = f.reshape(K, 7, 3)
-        mu6, cov6 = moment_map_values(coef.h, X[:, 1:], UNSCENTED.weights, self.mu, self.cov,
-                                      f[:, 1:], G.reshape(K, 7, 3, 2)[:, 1:])
+        mu6, cov6 = moment_map_values(
+            coef.h,
+            X[:, 1:],
+            UNSCENTED.weights,
+            self.mu,
+            self.cov,
+            f[:, 1:],
+            G.reshape(K, 7, 3, 2)[:, 1:],
+        )
         want = np.zeros(0, dtype=int)
         axis: NDArray[np.int_] | None = np.full(K, 2)
         if self.tau is not None:  # closures.md's fixed threshold, for comparison
@@ -266,11 +296,17 @@ class Mixture:
         if need <= 0 or len(rest) < 2:
             return order, axis
         _, tot = self.moments()
-        pi, pj = _cheapest_pairs(self.w[rest], self.mu[rest], self.cov[rest],
-                                 np.sqrt(np.maximum(np.diag(tot), 1e-300)), need)
+        pi, pj = _cheapest_pairs(
+            self.w[rest],
+            self.mu[rest],
+            self.cov[rest],
+            np.sqrt(np.maximum(np.diag(tot), 1e-300)),
+            need,
+        )
         i, j = rest[pi], rest[pj]
-        w, m, c = merge_pairs(self.w[i], self.mu[i], self.cov[i], self.w[j], self.mu[j],
-                              self.cov[j])
+        w, m, c = merge_pairs(
+            self.w[i], self.mu[i], self.cov[i], self.w[j], self.mu[j], self.cov[j]
+        )
         alone = np.setdiff1d(rest, np.concatenate([i, j]))
         self.w = np.concatenate([self.w[top], self.w[alone], w])
         self.mu = np.concatenate([self.mu[top], self.mu[alone], m])
@@ -283,13 +319,19 @@ class Mixture:
 
 def _det3(c: FloatArray) -> FloatArray:
     """Return the determinants of (..., 3, 3) matrices (the explicit formula, fast for many)."""
-    return (c[..., 0, 0] * (c[..., 1, 1] * c[..., 2, 2] - c[..., 1, 2] * c[..., 2, 1])
-            - c[..., 0, 1] * (c[..., 1, 0] * c[..., 2, 2] - c[..., 1, 2] * c[..., 2, 0])
-            + c[..., 0, 2] * (c[..., 1, 0] * c[..., 2, 1] - c[..., 1, 1] * c[..., 2, 0]))
+    return (
+        c[..., 0, 0] * (c[..., 1, 1] * c[..., 2, 2] - c[..., 1, 2] * c[..., 2, 1])
+        - c[..., 0, 1] * (c[..., 1, 0] * c[..., 2, 2] - c[..., 1, 2] * c[..., 2, 0])
+        + c[..., 0, 2] * (c[..., 1, 0] * c[..., 2, 1] - c[..., 1, 1] * c[..., 2, 0])
+    )
 
 
 def merge_pairs(
-    wi: FloatArray, mi: FloatArray, ci: FloatArray, wj: FloatArray, mj: FloatArray,
+    wi: FloatArray,
+    mi: FloatArray,
+    ci: FloatArray,
+    wj: FloatArray,
+    mj: FloatArray,
     cj: FloatArray,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Moment-preserving merges of component pairs: the weight, mean and covariance of each."""

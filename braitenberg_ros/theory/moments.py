@@ -254,8 +254,9 @@ def moment_equations(
     t_end = float(t_eval[-1])
     if t_end == 0.0:
         n = t_eval.size
-        return MomentSolution(t_eval, np.tile(mu0, (n, 1)), np.tile(S0, (n, 1, 1)), True,
-                              "t_eval is all zero")
+        return MomentSolution(
+            t_eval, np.tile(mu0, (n, 1)), np.tile(S0, (n, 1, 1)), True, "t_eval is all zero"
+        )
     sol = solve_ivp(rhs, (0.0, t_end), z0, method=method, t_eval=t_eval, rtol=rtol, atol=atol)
     Y = sol.y.T
     mean = Y[:, :3]

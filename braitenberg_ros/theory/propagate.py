@@ -86,14 +86,22 @@ def check_step(scenario: Scenario, step: float | None) -> tuple[float, int]:
         raise ClosureError(f"--step {step!r}: must be a positive number of seconds")
     n = round(T / h)
     if n < 1 or abs(n * h - T) > 1e-9 * T:
-        raise ClosureError(f"--step {h:g}: does not divide the duration {T:g} s of scenario "
-                           f"{scenario.source!r} (T / h = {T / h:.6g}, not an integer)")
+        raise ClosureError(
+            f"--step {h:g}: does not divide the duration {T:g} s of scenario "
+            f"{scenario.source!r} (T / h = {T / h:.6g}, not an integer)"
+        )
     return T / n, int(n)
 
 
 def closure_moments(
-    scenario: Scenario, model: str, closure: str, step: float | None = None, *,
-    bend: float = BEND, k_max: int = K_MAX, tau: float | None = None,
+    scenario: Scenario,
+    model: str,
+    closure: str,
+    step: float | None = None,
+    *,
+    bend: float = BEND,
+    k_max: int = K_MAX,
+    tau: float | None = None,
 ) -> ClosureSolution:
     """Propagate the moments of ``model`` for ``scenario`` with ``closure``.
 
@@ -159,5 +167,6 @@ def closure_moments(
             mean[k + 1 :], cov[k + 1 :] = np.nan, np.nan
             comps[k + 1 :] = comps[k]
     t = np.arange(n + 1, dtype=np.float64) * h
-    return ClosureSolution(closure, model, h, t, mean, cov, comps,
-                           bool(mix is not None and mix.saturated), diverged)
+    return ClosureSolution(
+        closure, model, h, t, mean, cov, comps, bool(mix is not None and mix.saturated), diverged
+    )

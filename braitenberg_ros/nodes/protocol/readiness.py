@@ -30,8 +30,15 @@ from rclpy.node import Node
 
 from ..qos import STATUS_QOS
 
-__all__ = ["READY_KEY", "READY_TOPIC", "ReadinessReporter", "ready_report", "report_values",
-           "says_ready", "values_say_ready"]
+__all__ = [
+    "READY_KEY",
+    "READY_TOPIC",
+    "ReadinessReporter",
+    "ready_report",
+    "report_values",
+    "says_ready",
+    "values_say_ready",
+]
 
 #: The readiness report's topic (private name: ``/<namespace>/<node name>/ready``).
 READY_TOPIC = "~/ready"
@@ -49,13 +56,17 @@ def ready_report(
     values = [KeyValue(key=READY_KEY, value="true" if ready else "false")]
     values += [KeyValue(key=k, value=str(v)) for k, v in matched.items()]
     waiting = [k for k, v in matched.items() if v == 0]
-    msg.status = [DiagnosticStatus(
-        level=DiagnosticStatus.OK if ready else DiagnosticStatus.WARN,
-        name=f"{node_name}: ready", hardware_id=node_name,
-        message="every topic matched" if ready
-        else "waiting for publishers of " + (", ".join(waiting) or "every topic"),
-        values=values,
-    )]
+    msg.status = [
+        DiagnosticStatus(
+            level=DiagnosticStatus.OK if ready else DiagnosticStatus.WARN,
+            name=f"{node_name}: ready",
+            hardware_id=node_name,
+            message="every topic matched"
+            if ready
+            else "waiting for publishers of " + (", ".join(waiting) or "every topic"),
+            values=values,
+        )
+    ]
     return msg
 
 
@@ -94,5 +105,11 @@ class ReadinessReporter:
         if state == self._last:
             return
         self._last = state
-        self._pub.publish(ready_report(self._node.get_fully_qualified_name(), state[0],
-                                       state[1], self._node.get_clock().now().to_msg()))
+        self._pub.publish(
+            ready_report(
+                self._node.get_fully_qualified_name(),
+                state[0],
+                state[1],
+                self._node.get_clock().now().to_msg(),
+            )
+        )

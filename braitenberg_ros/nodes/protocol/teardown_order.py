@@ -49,12 +49,16 @@ def _earlier(node: Node, kind: str) -> list[str]:
         return []
     ns = node.get_namespace()
     earlier = {name for name, r in RANK.items() if r < rank}
-    return sorted(name for name, space in node.get_node_names_and_namespaces()
-                  if space == ns and name in earlier and name != node.get_name())
+    return sorted(
+        name
+        for name, space in node.get_node_names_and_namespaces()
+        if space == ns and name in earlier and name != node.get_name()
+    )
 
 
-def wait_for_earlier(node: Node, kind: str, *, timeout: float = LEAVE_WAIT,
-                     settle: float = SETTLE) -> list[str]:
+def wait_for_earlier(
+    node: Node, kind: str, *, timeout: float = LEAVE_WAIT, settle: float = SETTLE
+) -> list[str]:
     """Wait until the nodes that stop before ``kind`` have left the graph (bounded).
 
     Parameters

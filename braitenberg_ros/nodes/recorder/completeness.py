@@ -101,8 +101,9 @@ class EpisodeTracker:
         Returns the episodes this completed (its stamps may all have come first).
         """
         if n_steps < 1 or not step_s > 0:
-            raise ValueError(f"episode {index}: n_steps = {n_steps}, step = {step_s} s: "
-                             "must be >= 1 and > 0")
+            raise ValueError(
+                f"episode {index}: n_steps = {n_steps}, step = {step_s} s: must be >= 1 and > 0"
+            )
         if index in self._episodes:  # a latched message delivered again
             return []
         ep = EpisodeWindow(index, int(t0_ns), int(n_steps), round(step_s * 1e9))
@@ -154,8 +155,9 @@ class EpisodeTracker:
     def _forget(self) -> None:
         """Drop stamps that no incomplete episode can need (bounded memory)."""
         pending = [ep.odom_window()[0] for ep in self._open]
-        last_done = max((ep.odom_window()[1] for ep in self._episodes.values() if ep.complete),
-                        default=None)
+        last_done = max(
+            (ep.odom_window()[1] for ep in self._episodes.values() if ep.complete), default=None
+        )
         if last_done is None:
             return
         cut = min([last_done - self._max_step(), *pending])
@@ -225,9 +227,14 @@ class EpisodeFollower:
 
     def verdicts(self) -> dict[str, dict[str, dict[str, object]]]:
         """Per namespace: episode index -> ``reproducible`` and ``verdict`` (one line)."""
-        return {ns: {str(i): {"reproducible": v.reproducible, "verdict": v.describe()}
-                     for i, v in sorted(t.verdicts.items())}
-                for ns, t in self.trackers.items() if t.needs_verdict}
+        return {
+            ns: {
+                str(i): {"reproducible": v.reproducible, "verdict": v.describe()}
+                for i, v in sorted(t.verdicts.items())
+            }
+            for ns, t in self.trackers.items()
+            if t.needs_verdict
+        }
 
     def episode(self, topic: str, index: int, t0_ns: int, n_steps: int, step_s: float) -> bool:
         """Take an episode start on ``topic``; return whether an episode was completed."""
@@ -246,5 +253,6 @@ class EpisodeFollower:
 
     def summary(self) -> dict[str, dict[str, list[int]]]:
         """Per namespace (``/`` or ``/robot1/``): ``complete`` and ``partial`` indices."""
-        return {ns: {"complete": t.complete, "partial": t.partial}
-                for ns, t in self.trackers.items()}
+        return {
+            ns: {"complete": t.complete, "partial": t.partial} for ns, t in self.trackers.items()
+        }

@@ -24,8 +24,12 @@ def received_all(counts: Mapping[str, int], published: Mapping[str, int]) -> boo
 
 
 def drain(
-    node: Node, counts: Callable[[], Mapping[str, int]],
-    expected: Mapping[str, int] | None = None, *, timeout: float = 2.0, idle: float = 0.2,
+    node: Node,
+    counts: Callable[[], Mapping[str, int]],
+    expected: Mapping[str, int] | None = None,
+    *,
+    timeout: float = 2.0,
+    idle: float = 0.2,
 ) -> bool:
     """Spin ``node`` on its own executor to take the messages still queued for it.
 

@@ -62,8 +62,14 @@ from .subscriptions import (
     expand_names,
 )
 
-__all__ = ["CONTRACT_TOPICS", "DEFAULT_TOPICS", "READY_TOPIC", "RecorderError",
-           "RecorderNode", "main"]
+__all__ = [
+    "CONTRACT_TOPICS",
+    "DEFAULT_TOPICS",
+    "READY_TOPIC",
+    "RecorderError",
+    "RecorderNode",
+    "main",
+]
 
 #: Topics recorded by default (relative names resolve in each recorded namespace): the
 #: contract and the robot for viewers (/tf, /tf_static where tf2_msgs imports).
@@ -130,10 +136,17 @@ max_bag_duration, scenario_file, episodes : optional
         custom_data: Mapping[str, str] | None = None,
         **kwargs: Any,
     ) -> None:
-        explicit = {"output": output, "topics": topics, "namespaces": namespaces,
-                    "compression": compression, "flush_interval": flush_interval,
-                    "max_bag_size": max_bag_size, "max_bag_duration": max_bag_duration,
-                    "scenario_file": scenario_file, "episodes": episodes}
+        explicit = {
+            "output": output,
+            "topics": topics,
+            "namespaces": namespaces,
+            "compression": compression,
+            "flush_interval": flush_interval,
+            "max_bag_size": max_bag_size,
+            "max_bag_duration": max_bag_duration,
+            "scenario_file": scenario_file,
+            "episodes": episodes,
+        }
         overrides = list(kwargs.pop("parameter_overrides", None) or [])
         overrides += [Parameter(k, value=_plain(v)) for k, v in explicit.items() if v is not None]
         super().__init__(node_name, parameter_overrides=overrides, **kwargs)
@@ -152,21 +165,38 @@ max_bag_duration, scenario_file, episodes : optional
         if "use_sim_time" not in given:  # the package's runs are stamped in sim time
             self.set_parameters([Parameter("use_sim_time", value=True)])
         params = ScenarioParameters(
-            self, (), own=RECORDER_PARAMS, sections=(), scenario="optional", string_lists={
-                "topics": (list(DEFAULT_TOPICS), "topics to record; relative names resolve "
-                           "in each of 'namespaces'"),
-                "namespaces": ([], "namespaces of the robots to record (default: the "
-                               "recorder's own)")})
-        p, names, spaces = (params.own_values, params.string_lists["topics"],
-                            params.string_lists["namespaces"])
+            self,
+            (),
+            own=RECORDER_PARAMS,
+            sections=(),
+            scenario="optional",
+            string_lists={
+                "topics": (
+                    list(DEFAULT_TOPICS),
+                    "topics to record; relative names resolve in each of 'namespaces'",
+                ),
+                "namespaces": (
+                    [],
+                    "namespaces of the robots to record (default: the recorder's own)",
+                ),
+            },
+        )
+        p, names, spaces = (
+            params.own_values,
+            params.string_lists["topics"],
+            params.string_lists["namespaces"],
+        )
         if not p["output"]:
-            raise RecorderError("parameter 'output' is required: the bag directory to create "
-                                "(e.g. --ros-args -p output:=runs/bag1)")
+            raise RecorderError(
+                "parameter 'output' is required: the bag directory to create "
+                "(e.g. --ros-args -p output:=runs/bag1)"
+            )
         self.output = Path(p["output"])
         if self.output.exists() or self.output.is_symlink():
             raise BagExistsError(
                 f"parameter 'output': {self.output} already exists; the recorder never "
-                "overwrites a bag (choose a new directory name)")
+                "overwrites a bag (choose a new directory name)"
+            )
         self.scenario = params.scenario
         data = self._custom_data(p["scenario_file"])
         data.update(custom_data or {})
@@ -180,13 +210,16 @@ max_bag_duration, scenario_file, episodes : optional
         self._episodes = EpisodeFollower(self._topics.topics)
         data["recorded_topics"] = ",".join(self._topics.topics)
         self._writer = BagWriter(
-            self.output, compression=p["compression"],
+            self.output,
+            compression=p["compression"],
             flush_interval_s=float(p["flush_interval"]),
             max_bag_size=int(p["max_bag_size"]) or None,
-            max_bag_duration=float(p["max_bag_duration"]) or None, custom_data=data,
+            max_bag_duration=float(p["max_bag_duration"]) or None,
+            custom_data=data,
             clock="sim" if self._sim_time else "system",
             # a new chunk at every episode: a crash loses only the episode in progress
-            flush_before=[t for t in self._topics.topics if t.rsplit("/", 1)[-1] == EPISODE])
+            flush_before=[t for t in self._topics.topics if t.rsplit("/", 1)[-1] == EPISODE],
+        )
         self._clock = self.get_clock()
         self._clock_ns: int | None = None  # sim time of the last /clock taken
         self._log_ns = 0
@@ -197,14 +230,17 @@ max_bag_duration, scenario_file, episodes : optional
         self._discover()
         self._report()
         fi = float(p["flush_interval"])
-        for period, callback in ((DISCOVERY_PERIOD, self._discover),
-                                 (READY_PERIOD, self._report),
-                                 (min(max(fi / 2.0, 0.01), 1.0), self._flush)):
+        for period, callback in (
+            (DISCOVERY_PERIOD, self._discover),
+            (READY_PERIOD, self._report),
+            (min(max(fi / 2.0, 0.01), 1.0), self._flush),
+        ):
             self._own_timers.append(self.create_timer(period, callback, clock=self._steady))
         self.get_logger().info(
             f"recording {', '.join(self._topics.topics)} into {self.output} ({p['compression']}"
             f", flush every {fi:g} s, log time from {'/clock' if self._sim_time else 'system'}"
-            f", episodes {self._quota or 'until stopped'})")
+            f", episodes {self._quota or 'until stopped'})"
+        )
 
     # ---- parameters ------------------------------------------------------------------
     def _custom_data(self, scenario_file: str) -> dict[str, str]:
@@ -215,7 +251,8 @@ max_bag_duration, scenario_file, episodes : optional
                 data["scenario_file"] = path.read_text(encoding="utf-8")
             except OSError as exc:
                 raise RecorderError(
-                    f"parameter 'scenario_file': cannot read {path}: {exc}") from None
+                    f"parameter 'scenario_file': cannot read {path}: {exc}"
+                ) from None
             data["scenario_file_path"] = str(path)
             if self.scenario is None:
                 self.scenario = load_scenario(path)
@@ -252,10 +289,13 @@ max_bag_duration, scenario_file, episodes : optional
             return
         else:
             done = self._episodes.stamp(topic, stamp)
-        if (done and self._quota and self._finish_timer is None
-                and self._episodes.all_have(self._quota)):
-            self._finish_timer = self.create_timer(FINISH_GRACE, self._finish,
-                                                   clock=self._steady)
+        if (
+            done
+            and self._quota
+            and self._finish_timer is None
+            and self._episodes.all_have(self._quota)
+        ):
+            self._finish_timer = self.create_timer(FINISH_GRACE, self._finish, clock=self._steady)
 
     def _track_episode_message(self, topic: str, data: bytes) -> bool:
         """Follow an episode start or verdict; return whether it completed an episode."""
@@ -265,15 +305,17 @@ max_bag_duration, scenario_file, episodes : optional
             if self._episodes.is_verdict_topic(topic):
                 verdict = EpisodeVerdict.from_values(values, f"{topic} message")
                 if not verdict.reproducible:
-                    self.get_logger().warning(f"{topic}: episode {verdict.index} "
-                                              f"{verdict.describe()}: recorded as such")
+                    self.get_logger().warning(
+                        f"{topic}: episode {verdict.index} {verdict.describe()}: recorded as such"
+                    )
                 return self._episodes.verdict(topic, verdict)
             t0 = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
             start = EpisodeStart.from_values(values, f"{topic} message")
             return self._episodes.episode(topic, start.index, t0, start.n_steps, start.step)
         except (MessageError, ValueError) as exc:
-            self.get_logger().warning(f"{topic}: message not understood ({exc}): its "
-                                      "episode is not followed")
+            self.get_logger().warning(
+                f"{topic}: message not understood ({exc}): its episode is not followed"
+            )
             return False
 
     def _take_scenario(self, topic: str, data: bytes) -> None:
@@ -291,7 +333,8 @@ max_bag_duration, scenario_file, episodes : optional
         if self.scenario is not None and ran.params != self.scenario.params:
             self.get_logger().warning(
                 f"the simulator in {ns} runs another scenario than this recorder was given "
-                f"({self._scenario_diff(ran)}): the bag stores the simulator's")
+                f"({self._scenario_diff(ran)}): the bag stores the simulator's"
+            )
         elif self.scenario is None:
             self.get_logger().info(f"scenario of {ns} taken from {topic}")
 
@@ -306,8 +349,11 @@ max_bag_duration, scenario_file, episodes : optional
             return {}
         scenarios = list(self._ran.values())
         first = scenarios[0]
-        data = {"scenario": first.to_yaml(), "seed": str(first.seed),
-                "scenario_source": "published by the simulator"}
+        data = {
+            "scenario": first.to_yaml(),
+            "seed": str(first.seed),
+            "scenario_source": "published by the simulator",
+        }
         for ns, scn in self._ran.items():
             if scn.params != first.params:
                 data[f"scenario {ns}"] = scn.to_yaml()
@@ -343,8 +389,7 @@ max_bag_duration, scenario_file, episodes : optional
         if self._recording():
             matched = self.matched_publishers()
             contract = [t.name for t in self._topics.topics.values() if t.required]
-            self._ready.update(self._graph_ok and all(matched[n] > 0 for n in contract),
-                               matched)
+            self._ready.update(self._graph_ok and all(matched[n] > 0 for n in contract), matched)
 
     def _flush(self) -> None:
         if self._recording():
@@ -382,8 +427,9 @@ max_bag_duration, scenario_file, episodes : optional
         """Whether every recorded topic in ``published`` (name -> count) has been written."""
         return received_all(self._counts, published)
 
-    def drain(self, expected: Mapping[str, int] | None = None, *, timeout: float = 2.0,
-              idle: float = 0.2) -> bool:
+    def drain(
+        self, expected: Mapping[str, int] | None = None, *, timeout: float = 2.0, idle: float = 0.2
+    ) -> bool:
         """Take the messages still queued after the executor stopped (:func:`.drain`)."""
         return drain(self, lambda: self._counts, expected, timeout=timeout, idle=idle)
 
@@ -396,12 +442,15 @@ max_bag_duration, scenario_file, episodes : optional
             timer.cancel()
         episodes = self.episodes_recorded()
         try:
-            writer.update_custom_data({
-                **self._ran_custom_data(),
-                **(custom_data or {}),
-                "message_counts": ",".join(f"{k}={v}" for k, v in self._counts.items()),
-                "episodes": json.dumps(episodes, sort_keys=True),
-                "episode_verdicts": json.dumps(self._episodes.verdicts(), sort_keys=True)})
+            writer.update_custom_data(
+                {
+                    **self._ran_custom_data(),
+                    **(custom_data or {}),
+                    "message_counts": ",".join(f"{k}={v}" for k, v in self._counts.items()),
+                    "episodes": json.dumps(episodes, sort_keys=True),
+                    "episode_verdicts": json.dumps(self._episodes.verdicts(), sort_keys=True),
+                }
+            )
         finally:
             writer.close()
         ok = self.context.ok()
@@ -450,10 +499,15 @@ def main(args: list[str] | None = None) -> int:
     recorded), 1 for bad parameters or an existing output (logged, nothing touched).
     """
     # a stop request completes ``finished``; destroy_node then drains what was delivered
-    return spin_node(RecorderNode, args, name="recorder",
-                     errors=(RecorderError, BagError, ScenarioError),
-                     until=lambda node: node.finished,
-                     on_stop=lambda node: node.request_stop(), finish=lambda node: node.finish())
+    return spin_node(
+        RecorderNode,
+        args,
+        name="recorder",
+        errors=(RecorderError, BagError, ScenarioError),
+        until=lambda node: node.finished,
+        on_stop=lambda node: node.request_stop(),
+        finish=lambda node: node.finish(),
+    )
 
 
 if __name__ == "__main__":

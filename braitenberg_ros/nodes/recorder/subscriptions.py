@@ -45,19 +45,32 @@ from ..qos import (
     qos_compatible,
 )
 
-__all__ = ["CONTRACT_TOPICS", "KNOWN_TOPICS", "OPTIONAL_FOR_READY", "VIEW_TOPICS",
-           "RecordedTopic", "RecordedTopics", "expand_names"]
+__all__ = [
+    "CONTRACT_TOPICS",
+    "KNOWN_TOPICS",
+    "OPTIONAL_FOR_READY",
+    "VIEW_TOPICS",
+    "RecordedTopic",
+    "RecordedTopics",
+    "expand_names",
+]
 
 #: Contract topics (relative names, :mod:`braitenberg_ros.model.contract`): type and the
 #: QoS their publishers offer.  ``cmd_vel_stamped`` holds the answers that drove each
 #: lockstep step; ``episode_end`` and ``scenario`` what the simulator knows of the run.
 CONTRACT_TOPICS: dict[str, tuple[str, QoSProfile]] = {
-    name: (TOPIC_TYPES[name], qos) for name, qos in (
-        (topic.SENSOR_LEFT, SENSOR_QOS), (topic.SENSOR_RIGHT, SENSOR_QOS),
-        (topic.CMD_VEL, CMD_VEL_QOS), (topic.CMD_VEL_STAMPED, CMD_VEL_QOS),
-        (topic.ODOM, ODOM_QOS), (topic.EPISODE, EPISODE_QOS),
-        (topic.EPISODE_END, EPISODE_QOS), (topic.SCENARIO, STATUS_QOS),
-        (topic.CLOCK, CLOCK_QOS))
+    name: (TOPIC_TYPES[name], qos)
+    for name, qos in (
+        (topic.SENSOR_LEFT, SENSOR_QOS),
+        (topic.SENSOR_RIGHT, SENSOR_QOS),
+        (topic.CMD_VEL, CMD_VEL_QOS),
+        (topic.CMD_VEL_STAMPED, CMD_VEL_QOS),
+        (topic.ODOM, ODOM_QOS),
+        (topic.EPISODE, EPISODE_QOS),
+        (topic.EPISODE_END, EPISODE_QOS),
+        (topic.SCENARIO, STATUS_QOS),
+        (topic.CLOCK, CLOCK_QOS),
+    )
 }
 
 #: Contract topics a recorder need not see a publisher of before it says ready: the
@@ -68,9 +81,14 @@ OPTIONAL_FOR_READY = frozenset({topic.CMD_VEL, topic.CMD_VEL_STAMPED})
 #: The robot for viewers (:mod:`..simulator.tf_output`): recorded by default, but no
 #: publisher is waited for (``publish_tf`` may be off); /tf only where tf2_msgs imports.
 VIEW_TOPICS: dict[str, tuple[str, QoSProfile]] = {
-    **({"/tf": ("tf2_msgs/msg/TFMessage", TF_QOS),
-        "/tf_static": ("tf2_msgs/msg/TFMessage", TF_STATIC_QOS)}
-       if tf_message_type()[0] is not None else {}),
+    **(
+        {
+            "/tf": ("tf2_msgs/msg/TFMessage", TF_QOS),
+            "/tf_static": ("tf2_msgs/msg/TFMessage", TF_STATIC_QOS),
+        }
+        if tf_message_type()[0] is not None
+        else {}
+    ),
     "robot_description": ("std_msgs/msg/String", DESCRIPTION_QOS),
 }
 #: Other topics whose type and QoS are known (the visualizer's, :mod:`..visualizer`):
@@ -119,8 +137,12 @@ def expand_names(names: Iterable[str], namespaces: Iterable[str]) -> list[str]:
 
 
 def _contract_qos(profile: QoSProfile) -> QoSProfile:
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=RECORD_DEPTH,
-                      reliability=profile.reliability, durability=profile.durability)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=RECORD_DEPTH,
+        reliability=profile.reliability,
+        durability=profile.durability,
+    )
 
 
 class RecordedTopics:
@@ -144,8 +166,9 @@ class RecordedTopics:
             name = node.resolve_topic_name(raw)
             self.topics.setdefault(name, RecordedTopic(name))
         contract = {node.resolve_topic_name(k): k for k in CONTRACT_TOPICS}
-        known = {node.resolve_topic_name(k): v
-                 for k, v in {**KNOWN_TOPICS, **CONTRACT_TOPICS}.items()}
+        known = {
+            node.resolve_topic_name(k): v for k, v in {**KNOWN_TOPICS, **CONTRACT_TOPICS}.items()
+        }
         for t in self.topics.values():
             if t.name in known:
                 type_name, qos = known[t.name]
@@ -187,31 +210,41 @@ class RecordedTopics:
             types = sorted({i.topic_type for i in infos})
             type_name = t.type_name if t.type_name in types else types[0]
             if len(types) > 1:
-                log.warning(f"{t.name} has publishers of several types {types}: recording "
-                            f"{type_name}", throttle_duration_sec=10.0)
+                log.warning(
+                    f"{t.name} has publishers of several types {types}: recording {type_name}",
+                    throttle_duration_sec=10.0,
+                )
             stored = recorded_type(t.name)
             if stored is not None and type_name != stored:
-                log.warning(f"{t.name} is now published as {type_name}, but was recorded as "
-                            f"{stored}: its new messages are not recorded",
-                            throttle_duration_sec=10.0)
+                log.warning(
+                    f"{t.name} is now published as {type_name}, but was recorded as "
+                    f"{stored}: its new messages are not recorded",
+                    throttle_duration_sec=10.0,
+                )
                 continue
             offered = [i.qos_profile for i in infos if i.topic_type == type_name]
-            if (t.sub is None or t.type_name != type_name
-                    or not qos_compatible(t.qos, offered)):
+            if t.sub is None or t.type_name != type_name or not qos_compatible(t.qos, offered):
                 if t.sub is not None:
-                    log.warning(f"re-subscribing {t.name} [{type_name}] with a QoS compatible "
-                                "with its publishers")
+                    log.warning(
+                        f"re-subscribing {t.name} [{type_name}] with a QoS compatible "
+                        "with its publishers"
+                    )
                 self._subscribe(t, type_name, adapt_qos(offered))
 
     def publishers(self, t: RecordedTopic) -> list:
         """List the graph's publishers of ``t`` with the type it is subscribed as."""
-        return [i for i in self._node.get_publishers_info_by_topic(t.name)
-                if i.topic_type == t.type_name]
+        return [
+            i
+            for i in self._node.get_publishers_info_by_topic(t.name)
+            if i.topic_type == t.type_name
+        ]
 
     def matched(self) -> dict[str, int]:
         """Per topic, the publishers its subscription is matched with (our side)."""
-        return {name: t.sub.get_publisher_count() if t.sub is not None else 0
-                for name, t in self.topics.items()}
+        return {
+            name: t.sub.get_publisher_count() if t.sub is not None else 0
+            for name, t in self.topics.items()
+        }
 
     def all_matched(self) -> bool:
         """Every topic subscribed and matched with every publisher the graph shows."""

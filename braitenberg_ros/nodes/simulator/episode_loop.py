@@ -87,8 +87,9 @@ class AnswerCounts:
 
     def minus(self, other: AnswerCounts) -> AnswerCounts:
         """Field-wise difference (counts since ``other`` was copied)."""
-        return AnswerCounts(**{f.name: getattr(self, f.name) - getattr(other, f.name)
-                               for f in fields(self)})
+        return AnswerCounts(
+            **{f.name: getattr(self, f.name) - getattr(other, f.name) for f in fields(self)}
+        )
 
     def copy(self) -> AnswerCounts:
         """Return a snapshot."""
@@ -153,9 +154,15 @@ class EpisodeRecord:
 
     def verdict(self, n_steps: int) -> EpisodeVerdict:
         """Return the verdict the end message carries (``n_steps``: the scenario's)."""
-        return EpisodeVerdict(index=self.index, steps=self.steps, n_steps=n_steps,
-                              aborted=self.aborted, counts=asdict(self.counts),
-                              intruders=self.intruders, t_end=self.t_end)
+        return EpisodeVerdict(
+            index=self.index,
+            steps=self.steps,
+            n_steps=n_steps,
+            aborted=self.aborted,
+            counts=asdict(self.counts),
+            intruders=self.intruders,
+            t_end=self.t_end,
+        )
 
     @property
     def lockstep_timeouts(self) -> int:
@@ -213,8 +220,15 @@ class EpisodeLoop:
     """
 
     def __init__(
-        self, scenario: Scenario, sink: Sink, *, step_ns: int, max_linear_speed: float,
-        max_angular_speed: float, episodes: int = 1, record_paths: bool = False,
+        self,
+        scenario: Scenario,
+        sink: Sink,
+        *,
+        step_ns: int,
+        max_linear_speed: float,
+        max_angular_speed: float,
+        episodes: int = 1,
+        record_paths: bool = False,
         wall: Callable[[], float] = time.perf_counter,
     ) -> None:
         self.scenario = scenario
@@ -240,7 +254,8 @@ class EpisodeLoop:
         self._rng: np.random.Generator | None = None
         self._cmd = (np.float64(0.0), np.float64(0.0))
         self._answered: collections.OrderedDict[int, tuple[float, float]] = (
-            collections.OrderedDict())
+            collections.OrderedDict()
+        )
         self._timed_out: collections.deque[int] = collections.deque(maxlen=_MEMORY)
         self._counts0 = AnswerCounts()
         self._wall0 = 0.0
@@ -270,8 +285,12 @@ class EpisodeLoop:
 
     def valid(self, v: float, omega: float) -> bool:
         """Finite, |v| <= max_linear_speed and |omega| <= max_angular_speed."""
-        return (math.isfinite(v) and math.isfinite(omega)
-                and abs(v) <= self.max_linear_speed and abs(omega) <= self.max_angular_speed)
+        return (
+            math.isfinite(v)
+            and math.isfinite(omega)
+            and abs(v) <= self.max_linear_speed
+            and abs(omega) <= self.max_angular_speed
+        )
 
     # ---- episodes ------------------------------------------------------------------
     def start(self, at_ns: int | None = None) -> None:
@@ -289,8 +308,9 @@ class EpisodeLoop:
         self._t0_ns = self._end_ns if last is None or last < self._end_ns else last + self.step_ns
         if at_ns is not None:
             if last is not None and at_ns <= last:
-                raise ValueError(f"episode start at {at_ns} ns: not after the last stamp sent "
-                                 f"({last} ns)")
+                raise ValueError(
+                    f"episode start at {at_ns} ns: not after the last stamp sent ({last} ns)"
+                )
             self._t0_ns = int(at_ns)
         scn = self.scenario
         self._state = tuple(np.float64(c) for c in scn.initial_pose)  # type: ignore[assignment]
@@ -335,9 +355,15 @@ class EpisodeLoop:
         self._path = None
         end_ns = self._t0_ns + self.k * self.step_ns
         record = EpisodeRecord(
-            index=self.index, steps=self.k, final_pose=self.pose, t_start=self._t0_ns * 1e-9,
-            t_end=end_ns * 1e-9, wall_time=self._wall() - self._wall0,
-            counts=self.counts.minus(self._counts0), aborted=aborted, path=path,
+            index=self.index,
+            steps=self.k,
+            final_pose=self.pose,
+            t_start=self._t0_ns * 1e-9,
+            t_end=end_ns * 1e-9,
+            wall_time=self._wall() - self._wall0,
+            counts=self.counts.minus(self._counts0),
+            aborted=aborted,
+            path=path,
         )
         self.running = False
         self.pending_ns = self.due_ns = None

@@ -57,13 +57,17 @@ class GraphWatch:
         self.episode = set()
 
     def _publishers(self, topic: str) -> list[tuple[str, str]]:
-        return [(i.node_name, i.node_namespace)
-                for i in self._node.get_publishers_info_by_topic(topic)]
+        return [
+            (i.node_name, i.node_namespace) for i in self._node.get_publishers_info_by_topic(topic)
+        ]
 
     def nodes(self, topic: str, *, subscribers: bool = False) -> list[str]:
         """Fully qualified names of the nodes publishing (or subscribing to) ``topic``."""
-        get = (self._node.get_subscriptions_info_by_topic if subscribers
-               else self._node.get_publishers_info_by_topic)
+        get = (
+            self._node.get_subscriptions_info_by_topic
+            if subscribers
+            else self._node.get_publishers_info_by_topic
+        )
         return [self._fq((i.node_name, i.node_namespace)) for i in get(topic)]
 
     @staticmethod
@@ -80,8 +84,12 @@ class GraphWatch:
         one of them starts, the other waits until it is gone.
         """
         me = self._fq(self._me)
-        out = {f"{t} <- {self._fq(p)}" for t in self._own for p in self._publishers(t)
-               if p != self._me and not (blocking and self._fq(p) > me)}
+        out = {
+            f"{t} <- {self._fq(p)}"
+            for t in self._own
+            for p in self._publishers(t)
+            if p != self._me and not (blocking and self._fq(p) > me)
+        }
         if self._lockstep:
             answerers = self._publishers(self._stamped)
             if len(answerers) > 1:
@@ -93,6 +101,9 @@ class GraphWatch:
         out = self.conflicting()
         if self._lockstep:
             answerers = set(self._publishers(self._stamped))
-            out |= {f"{self._twist} <- {self._fq(p)}" for p in self._publishers(self._twist)
-                    if p not in answerers}
+            out |= {
+                f"{self._twist} <- {self._fq(p)}"
+                for p in self._publishers(self._twist)
+                if p not in answerers
+            }
         return out

@@ -116,18 +116,40 @@ class SimulatorNode(Node):
         Foreign publishers seen on the simulator's topics (``"topic <- node"``).
     """
 
-    def __init__(self, node_name: str = "simulator", *, record_paths: bool = False,
-                 **kwargs: Any) -> None:
+    def __init__(
+        self, node_name: str = "simulator", *, record_paths: bool = False, **kwargs: Any
+    ) -> None:
         super().__init__(node_name, **kwargs)
         self._guard = Guard()
         self._p = ScenarioParameters(
-            self, ("mode", "lockstep_timeout", "command_timeout", "max_linear_speed",
-                   "max_angular_speed", "episodes", "start_timeout"),
-            sections=("stimulus.", "noise.", "vehicle.", "initial_pose", "step", "duration",
-                      "seed"),
-            node_keys=("wait_for", "exit_when_done", "publish_clock", "scenario_file",
-                       "publish_tf"),
-            on_change=self._on_params)
+            self,
+            (
+                "mode",
+                "lockstep_timeout",
+                "command_timeout",
+                "max_linear_speed",
+                "max_angular_speed",
+                "episodes",
+                "start_timeout",
+            ),
+            sections=(
+                "stimulus.",
+                "noise.",
+                "vehicle.",
+                "initial_pose",
+                "step",
+                "duration",
+                "seed",
+            ),
+            node_keys=(
+                "wait_for",
+                "exit_when_done",
+                "publish_clock",
+                "scenario_file",
+                "publish_tf",
+            ),
+            on_change=self._on_params,
+        )
         rt, nv = self._p.runtime, self._p.node_values
         self.mode = Mode(rt["mode"])
         self.exit_when_done = bool(nv["exit_when_done"])
@@ -136,9 +158,14 @@ class SimulatorNode(Node):
         self._episode_callbacks: list[Callable[[EpisodeRecord], None]] = []
         self._step_ns = round(self.scenario.step * S_TO_NS)
         self.loop = EpisodeLoop(
-            self.scenario, self, step_ns=self._step_ns,
-            max_linear_speed=rt["max_linear_speed"], max_angular_speed=rt["max_angular_speed"],
-            episodes=rt["episodes"], record_paths=record_paths)
+            self.scenario,
+            self,
+            step_ns=self._step_ns,
+            max_linear_speed=rt["max_linear_speed"],
+            max_angular_speed=rt["max_angular_speed"],
+            episodes=rt["episodes"],
+            record_paths=record_paths,
+        )
         self.watchdog_stops = 0
         self.tick_periods: collections.deque[float] = collections.deque(maxlen=100_000)
         self._last_tick: float | None = None
@@ -149,33 +176,51 @@ class SimulatorNode(Node):
         self._held = False
         self._held_since = 0.0  # steady time the current hold began [s]
         self._idle = None
-        self._out = WorldOutput(self, self.scenario, publish_clock=bool(nv["publish_clock"]),
-                                frames=declare_frames(self), publish_tf=nv["publish_tf"])
+        self._out = WorldOutput(
+            self,
+            self.scenario,
+            publish_clock=bool(nv["publish_clock"]),
+            frames=declare_frames(self),
+            publish_tf=nv["publish_tf"],
+        )
         g = self._guard
         # lockstep: one clock for every robot on the domain (time_source.py)
         self._source = self._follower = None
         if self.mode == Mode.LOCKSTEP and nv["publish_clock"]:
             self._source = TimeSource(
-                self, self.loop, g, on_free=self._set_finished,
-                lockstep_timeout=lambda: self._p.runtime["lockstep_timeout"])
+                self,
+                self.loop,
+                g,
+                on_free=self._set_finished,
+                lockstep_timeout=lambda: self._p.runtime["lockstep_timeout"],
+            )
         elif self.mode == Mode.LOCKSTEP:
             self._follower = Follower(self, self.loop, g, idle_when_done=not self.exit_when_done)
         if self.mode == Mode.LOCKSTEP:
             # raw: stamp and twist are read from the CDR bytes (no message objects)
             self._sub_cmd = self.create_subscription(
-                TwistStamped, topic.CMD_VEL_STAMPED, g(self._on_answer), CMD_VEL_QOS, raw=True)
+                TwistStamped, topic.CMD_VEL_STAMPED, g(self._on_answer), CMD_VEL_QOS, raw=True
+            )
         else:
-            self._sub_cmd = self.create_subscription(Twist, topic.CMD_VEL, g(self._on_cmd),
-                                                     CMD_VEL_QOS)
+            self._sub_cmd = self.create_subscription(
+                Twist, topic.CMD_VEL, g(self._on_cmd), CMD_VEL_QOS
+            )
         self.create_service(Trigger, "simulator/reset", g(self._on_reset))
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._watch = GraphWatch(self, self.mode, clock=self._out.pub_clock is not None)
         o = self._out
         self._start = StartGate(
-            self, self._watch, nv["wait_for"],
-            [p for p in (o.pub_r, o.pub_l, o.pub_odom, o.pub_clock, o.pub_episode,
-                         o.tf.pub_tf) if p],
-            (self._sub_cmd, o.pub_r, o.pub_l) if self.mode == Mode.LOCKSTEP else None, g)
+            self,
+            self._watch,
+            nv["wait_for"],
+            [
+                p
+                for p in (o.pub_r, o.pub_l, o.pub_odom, o.pub_clock, o.pub_episode, o.tf.pub_tf)
+                if p
+            ],
+            (self._sub_cmd, o.pub_r, o.pub_l) if self.mode == Mode.LOCKSTEP else None,
+            g,
+        )
         self._gate_since = time.monotonic()
         self._gate = self.create_timer(0.01, g(self._try_start), clock=self._steady)
         self._graph_timer = self.create_timer(0.5, g(self._check_graph), clock=self._steady)
@@ -184,7 +229,8 @@ class SimulatorNode(Node):
             f"{self.mode} simulator: {self.scenario.types}, h = {self.scenario.step:g} s, "
             f"{self.scenario.n_steps} steps per episode, seed {self.scenario.seed}, episodes "
             f"{rt['episodes'] or 'until stopped'}"
-            + (f", waiting for {', '.join(self._start.named)}" if self._start.named else ""))
+            + (f", waiting for {', '.join(self._start.named)}" if self._start.named else "")
+        )
 
     # ---- configuration ---------------------------------------------------------------
     def _period(self) -> float:
@@ -238,8 +284,9 @@ class SimulatorNode(Node):
     step_in_episode = property(lambda self: self.loop.k, doc="Steps in the current episode.")
     pose = property(lambda self: self.loop.pose, doc="Current (x [m], y [m], theta [rad]).")
     refused_commands = property(lambda self: self.loop.counts.refused, doc="Refused commands.")
-    lockstep_timeouts = property(lambda self: self.loop.counts.timeouts,
-                                 doc="Steps taken after a lockstep timeout.")
+    lockstep_timeouts = property(
+        lambda self: self.loop.counts.timeouts, doc="Steps taken after a lockstep timeout."
+    )
 
     # ---- start gate ------------------------------------------------------------------
     @property
@@ -258,18 +305,26 @@ class SimulatorNode(Node):
         if why:
             rival = any(w.startswith("/clock <- ") for w in why)  # another time source
             self.get_logger().info(
-                f"waiting before the first episode for: {'; '.join(why)}" + (
+                f"waiting before the first episode for: {'; '.join(why)}"
+                + (
                     " (one time source per domain: publish_clock:=false makes this simulator "
-                    "step at its ticks instead, at once)" if rival else ""),
-                throttle_duration_sec=_WARN_EVERY)
+                    "step at its ticks instead, at once)"
+                    if rival
+                    else ""
+                ),
+                throttle_duration_sec=_WARN_EVERY,
+            )
             return
         self._gate.cancel()
         if self._start.unconfirmed:
             self.get_logger().warning(
                 f"{self._start.unconfirmed} reports no ~/ready: starting without knowing that "
-                "its readers see this simulator (its first answer may miss lockstep_timeout)")
-        self.get_logger().info(f"starting {self.mode} episodes"
-                               + (" at the time source's next tick" if self._follower else ""))
+                "its readers see this simulator (its first answer may miss lockstep_timeout)"
+            )
+        self.get_logger().info(
+            f"starting {self.mode} episodes"
+            + (" at the time source's next tick" if self._follower else "")
+        )
         if self._follower is not None:
             self._follower.begin()
         elif self.mode == Mode.LOCKSTEP:
@@ -281,7 +336,8 @@ class SimulatorNode(Node):
         if new:
             self.get_logger().error(
                 f"FOREIGN PUBLISHERS on this simulator's topics: {'; '.join(sorted(new))}; "
-                "their messages never reach the state, but check your set-up")
+                "their messages never reach the state, but check your set-up"
+            )
 
     # ---- Sink (called by the loop; publishing is the output's) -------------------------
     def episode_started(self, index: int, t_ns: int) -> None:
@@ -316,15 +372,24 @@ class SimulatorNode(Node):
             cb(record)
         if not verdict.reproducible or record.counts.ignored:
             self.get_logger().warning(
-                f"episode {record.index}: {record.counts.describe()}: {verdict.describe()}")
+                f"episode {record.index}: {record.counts.describe()}: {verdict.describe()}"
+            )
         if self.loop.done:
-            self.get_logger().info(f"done: {self.loop.episodes_done} episode(s), "
-                                   f"{self.loop.steps} steps")
-            if (self.mode == Mode.LOCKSTEP and not self.exit_when_done and self._idle is None
-                    and self._follower is None):  # a follower idles at the ticks
+            self.get_logger().info(
+                f"done: {self.loop.episodes_done} episode(s), {self.loop.steps} steps"
+            )
+            if (
+                self.mode == Mode.LOCKSTEP
+                and not self.exit_when_done
+                and self._idle is None
+                and self._follower is None
+            ):  # a follower idles at the ticks
                 # stay alive: odom and /clock at 1/h wall-clock rate until stopped or reset
-                self._idle = self.create_timer(timer_period(self.scenario.step),
-                                               self._guard(self._idle_step), clock=self._steady)
+                self._idle = self.create_timer(
+                    timer_period(self.scenario.step),
+                    self._guard(self._idle_step),
+                    clock=self._steady,
+                )
             if self._follower is not None:
                 self._follower.finish()
             if self._source is not None:
@@ -345,9 +410,11 @@ class SimulatorNode(Node):
         """Lockstep: take or classify an answer (exact pairing by stamp)."""
         n = self._sub_cmd.get_publisher_count()
         if n > 1:  # cannot tell who sent it: the pair is sent again once one is left
-            self._withhold(f"{self._sub_cmd.topic_name} <- {n} publishers",
-                           f"{n} publishers on {self._sub_cmd.topic_name}: answers withheld "
-                           f"until one is left ({self.loop.counts.held + 1} so far)")
+            self._withhold(
+                f"{self._sub_cmd.topic_name} <- {n} publishers",
+                f"{n} publishers on {self._sub_cmd.topic_name}: answers withheld "
+                f"until one is left ({self.loop.counts.held + 1} so far)",
+            )
             return
         try:
             stamp, (v, _, _, _, _, omega) = stamped_doubles(data, 6)  # linear, angular
@@ -355,16 +422,22 @@ class SimulatorNode(Node):
             self.loop.counts.unexpected += 1  # cannot say which step it answers
             self.get_logger().warning(
                 f"unreadable answer on {self._sub_cmd.topic_name}: {exc}: ignored",
-                throttle_duration_sec=1.0)
+                throttle_duration_sec=1.0,
+            )
             return
         outcome = self.loop.answer(stamp, v, omega)
         if outcome is not Outcome.TAKEN:
-            what = ("refused, the step uses the last good command"
-                    if outcome is Outcome.REFUSED else "ignored")
+            what = (
+                "refused, the step uses the last good command"
+                if outcome is Outcome.REFUSED
+                else "ignored"
+            )
             self.get_logger().warning(
                 f"{outcome.value} answer on {self._sub_cmd.topic_name} (stamp "
                 f"{stamp / S_TO_NS:.9f} s, v = {v!r}, omega = "
-                f"{omega!r}): {what}", throttle_duration_sec=1.0)
+                f"{omega!r}): {what}",
+                throttle_duration_sec=1.0,
+            )
 
     def _on_cmd(self, msg: Twist) -> None:
         """Realtime: keep the latest good command."""
@@ -374,7 +447,9 @@ class SimulatorNode(Node):
             self.get_logger().warning(
                 f"refused cmd_vel (v = {v!r} m/s, omega = {w!r} rad/s): must be finite with "
                 f"|v| <= {self.loop.max_linear_speed:g} m/s and |omega| <= "
-                f"{self.loop.max_angular_speed:g} rad/s", throttle_duration_sec=1.0)
+                f"{self.loop.max_angular_speed:g} rad/s",
+                throttle_duration_sec=1.0,
+            )
             return
         self._cmd, self._cmd_at = (v, w), time.monotonic()
 
@@ -391,7 +466,8 @@ class SimulatorNode(Node):
                     self.get_logger().warning(
                         "no fresh cmd_vel for command_timeout = "
                         f"{self._p.runtime['command_timeout']:g} s: stopping the vehicle",
-                        throttle_duration_sec=_WARN_EVERY)
+                        throttle_duration_sec=_WARN_EVERY,
+                    )
                 self._moving = fresh
                 loop.tick(self._cmd if fresh else None)
             elif loop.done and not self.exit_when_done:
@@ -401,13 +477,18 @@ class SimulatorNode(Node):
             return
         rivals = loop.pending_ns is not None and self._sensor_rivals()
         if rivals and not self._held:
-            self._withhold(f"{self._out.pub_r.topic_name} <- another publisher",
-                           "another node publishes this simulator's sensor topics: the "
-                           "controller cannot tell the pairs apart; waiting until it is gone "
-                           "(at most start_timeout, if > 0)")
+            self._withhold(
+                f"{self._out.pub_r.topic_name} <- another publisher",
+                "another node publishes this simulator's sensor topics: the "
+                "controller cannot tell the pairs apart; waiting until it is gone "
+                "(at most start_timeout, if > 0)",
+            )
         if self._held:
-            if not rivals and self._sub_cmd.get_publisher_count() == 1 \
-                    and loop.pending_ns is not None:
+            if (
+                not rivals
+                and self._sub_cmd.get_publisher_count() == 1
+                and loop.pending_ns is not None
+            ):
                 self._held = False
                 self.get_logger().warning("one answerer left: sending the pending pair again")
                 self._sent_at = now
@@ -416,11 +497,14 @@ class SimulatorNode(Node):
                 self._bound_hold(now)
             return
         if loop.pending_ns is not None and now - self._sent_at > float(
-                self._p.runtime["lockstep_timeout"]):
+            self._p.runtime["lockstep_timeout"]
+        ):
             self.get_logger().warning(
                 f"no answer within lockstep_timeout = {self._p.runtime['lockstep_timeout']:g} s "
                 f"for episode {loop.index} step {loop.k}: stepping with the last command "
-                f"({loop.counts.timeouts + 1} timeouts so far)", throttle_duration_sec=2.0)
+                f"({loop.counts.timeouts + 1} timeouts so far)",
+                throttle_duration_sec=2.0,
+            )
             loop.timeout()
 
     def _withhold(self, what: str, why: str) -> None:
@@ -437,13 +521,19 @@ class SimulatorNode(Node):
         limit = float(self._p.runtime["start_timeout"])
         if limit <= 0 or now - self._held_since < limit or self.gave_up.done():
             return
-        topics = (self._sub_cmd.topic_name, self._out.pub_r.topic_name,
-                  self._out.pub_l.topic_name)
+        topics = (self._sub_cmd.topic_name, self._out.pub_r.topic_name, self._out.pub_l.topic_name)
         found = {t: self._watch.nodes(t) for t in topics}  # one each when nothing holds
-        rivals = [f"{t} <- {', '.join(nodes)}" for t, nodes in found.items()
-                  if len(nodes) > 1] or [f"one publisher on each of {', '.join(topics)}"]
-        self._give_up(StartTimeout(self.get_fully_qualified_name(), limit, rivals,
-                                   during=f"episode {self.loop.index} step {self.loop.k}"))
+        rivals = [f"{t} <- {', '.join(nodes)}" for t, nodes in found.items() if len(nodes) > 1] or [
+            f"one publisher on each of {', '.join(topics)}"
+        ]
+        self._give_up(
+            StartTimeout(
+                self.get_fully_qualified_name(),
+                limit,
+                rivals,
+                during=f"episode {self.loop.index} step {self.loop.k}",
+            )
+        )
 
     def _give_up(self, failure: StartTimeout) -> None:
         """Log ``failure`` and complete ``gave_up``: ``main`` exits 1, ``run`` raises it."""
@@ -452,16 +542,18 @@ class SimulatorNode(Node):
 
     def _sensor_rivals(self) -> bool:
         """Whether another node publishes sensors/* (a graph query; timer only)."""
-        return any(self.count_publishers(p.topic_name) > 1
-                   for p in (self._out.pub_r, self._out.pub_l))
+        return any(
+            self.count_publishers(p.topic_name) > 1 for p in (self._out.pub_r, self._out.pub_l)
+        )
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         if not self._gate.is_canceled():
             response.success = False
             response.message = "not started yet: the first episode starts when nothing blocks it"
             return response
-        response.message = (self._follower.request_reset() if self._follower is not None
-                            else self.loop.reset())
+        response.message = (
+            self._follower.request_reset() if self._follower is not None else self.loop.reset()
+        )
         response.success = True
         self.get_logger().info(f"reset: {response.message}")
         return response
@@ -474,9 +566,14 @@ def main(args: list[str] | None = None) -> int:
     ``exit_when_done``, 1 if the scenario is invalid (the error, naming the key, is logged)
     or if no episode could start within ``start_timeout`` (the error names each blocker).
     """
-    return spin_node(SimulatorNode, args, name="simulator", errors=(ScenarioError,),
-                     until=lambda n: n.finished if n.exit_when_done else None,
-                     failure=lambda n: n.start_failure)
+    return spin_node(
+        SimulatorNode,
+        args,
+        name="simulator",
+        errors=(ScenarioError,),
+        until=lambda n: n.finished if n.exit_when_done else None,
+        failure=lambda n: n.start_failure,
+    )
 
 
 if __name__ == "__main__":

@@ -52,14 +52,15 @@ class StartTimeout(RuntimeError):
     waited for and, where the graph tells, the node holding it); ``blockers`` lists them.
     """
 
-    def __init__(self, node: str, timeout: float, blockers: Sequence[str], *,
-                 during: str | None = None) -> None:
+    def __init__(
+        self, node: str, timeout: float, blockers: Sequence[str], *, during: str | None = None
+    ) -> None:
         self.blockers = tuple(blockers)
-        what = (f"{during}: answers withheld for" if during
-                else "no episode started within")
+        what = f"{during}: answers withheld for" if during else "no episode started within"
         super().__init__(
             f"{node}: {what} start_timeout = {timeout:g} s; still waiting for: "
-            f"{'; '.join(self.blockers)} (docs/ros.md, 'When a node fails')")
+            f"{'; '.join(self.blockers)} (docs/ros.md, 'When a node fails')"
+        )
 
 
 class StartGate:
@@ -89,13 +90,20 @@ class StartGate:
         A controller taken without a report (after :data:`READY_GRACE`).
     """
 
-    def __init__(self, node: Node, watch: GraphWatch, wait_for: Iterable[str],
-                 writers: Sequence[Publisher], lockstep: tuple[Any, Any, Any] | None,
-                 guard: Callable[[Callable[..., Any]], Callable[..., Any]]) -> None:
+    def __init__(
+        self,
+        node: Node,
+        watch: GraphWatch,
+        wait_for: Iterable[str],
+        writers: Sequence[Publisher],
+        lockstep: tuple[Any, Any, Any] | None,
+        guard: Callable[[Callable[..., Any]], Callable[..., Any]],
+    ) -> None:
         self._node, self._watch, self._lockstep, self._guard = node, watch, lockstep, guard
         # each writer with its type's graph name (``pkg/msg/Type``)
-        self._writers = [(p, f"{p.msg_type.__module__.split('.')[0]}/msg/{p.msg_type.__name__}")
-                         for p in writers]
+        self._writers = [
+            (p, f"{p.msg_type.__module__.split('.')[0]}/msg/{p.msg_type.__name__}") for p in writers
+        ]
         self._reports: dict[str, dict[str, str]] = {}
         self._reporters: dict[str, str] = {}  # key -> the reporting node (fully qualified)
         self.named = tuple(wait_for)
@@ -107,8 +115,11 @@ class StartGate:
     def _listen(self, key: str, topic: str) -> None:
         self._reports[key] = {}
         self._node.create_subscription(
-            DiagnosticArray, topic,
-            self._guard(lambda msg, k=key: self._on_report(k, msg)), STATUS_QOS)
+            DiagnosticArray,
+            topic,
+            self._guard(lambda msg, k=key: self._on_report(k, msg)),
+            STATUS_QOS,
+        )
 
     def _on_report(self, key: str, msg: DiagnosticArray) -> None:
         self._reports[key] = report_values(msg)
@@ -137,15 +148,20 @@ class StartGate:
         """
         fq = self._reporters.get(key, "")
         ours = {p.topic_name for p, _ in self._writers}
-        missing = [t for t in self._reports[key] if t in ours
-                   and fq not in self._watch.nodes(t, subscribers=True)]
+        missing = [
+            t
+            for t in self._reports[key]
+            if t in ours and fq not in self._watch.nodes(t, subscribers=True)
+        ]
         return [f"{fq} subscribed to {' and '.join(missing)}"] if missing else []
 
     def _unmatched_writers(self) -> list[str]:
         out = []
         for p, kind in self._writers:
-            seen = sum(i.topic_type == kind and qos_compatible(i.qos_profile, [p.qos_profile])
-                       for i in self._node.get_subscriptions_info_by_topic(p.topic_name))
+            seen = sum(
+                i.topic_type == kind and qos_compatible(i.qos_profile, [p.qos_profile])
+                for i in self._node.get_subscriptions_info_by_topic(p.topic_name)
+            )
             matched = p.get_subscription_count()
             if matched < seen:
                 out.append(f"{p.topic_name} matched with {matched} of {seen} subscriptions")
@@ -159,8 +175,11 @@ class StartGate:
             who = f": {', '.join(answerers)}" if answerers else ""
             return [f"one controller on sensors/* and {sub_cmd.topic_name} ({n} answering{who})"]
         fq = answerers[0]
-        missing = [p.topic_name for p in (pub_r, pub_l)
-                   if fq not in self._watch.nodes(p.topic_name, subscribers=True)]
+        missing = [
+            p.topic_name
+            for p in (pub_r, pub_l)
+            if fq not in self._watch.nodes(p.topic_name, subscribers=True)
+        ]
         if missing:
             return [f"{fq} subscribed to {' and '.join(missing)}"]
         if fq not in self._seen:

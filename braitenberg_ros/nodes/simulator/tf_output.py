@@ -56,12 +56,12 @@ class TfOutput:
         The start-up note ('' when TF is published).
     """
 
-    def __init__(self, node: Node, vehicle: Vehicle, frames: Frames,
-                 publish_tf: bool | None) -> None:
+    def __init__(
+        self, node: Node, vehicle: Vehicle, frames: Frames, publish_tf: bool | None
+    ) -> None:
         self.frames = frames
         self.counts = {"tf": 0, "tf_static": 0, "description": 0}
-        self.pub_description = node.create_publisher(String, "robot_description",
-                                                     DESCRIPTION_QOS)
+        self.pub_description = node.create_publisher(String, "robot_description", DESCRIPTION_QOS)
         self.pub_description.publish(String(data=vehicle_urdf(vehicle, frames.prefix)))
         self.counts["description"] += 1
         self.pub_tf = self.pub_static = None
@@ -72,25 +72,35 @@ class TfOutput:
             node.get_logger().info(self.note)
             return
         if tf_type is None:
-            self.note = (f"no /tf, /tf_static: tf2_msgs/msg/TFMessage is not importable "
-                         f"({why}); {TF_MISSING_HINT} (robot_description is published)")
+            self.note = (
+                f"no /tf, /tf_static: tf2_msgs/msg/TFMessage is not importable "
+                f"({why}); {TF_MISSING_HINT} (robot_description is published)"
+            )
             node.get_logger().warning(self.note)
             return
         self.pub_tf = node.create_publisher(tf_type, "/tf", TF_QOS)
         self.pub_static = node.create_publisher(tf_type, "/tf_static", TF_STATIC_QOS)
-        static = [_transform(frames.base_link, frames.prefix + child, xyz)
-                  for child, xyz in mount_points(vehicle).items()]
+        static = [
+            _transform(frames.base_link, frames.prefix + child, xyz)
+            for child, xyz in mount_points(vehicle).items()
+        ]
         if frames.prefix:
             static.append(_transform("map", frames.odom, (0.0, 0.0, 0.0)))
         self.pub_static.publish(tf_type(transforms=static))
         self.counts["tf_static"] += 1
         odom = _transform(frames.odom, frames.base_link, (0.0, 0.0, 0.0))
         at = "transforms.0."
-        self._cdr = CdrTemplate(tf_type(transforms=[odom]), {
-            "sec": (at + "header.stamp.sec", "i"), "nsec": (at + "header.stamp.nanosec", "I"),
-            "x": (at + "transform.translation.x", "d"),
-            "y": (at + "transform.translation.y", "d"),
-            "qz": (at + "transform.rotation.z", "d"), "qw": (at + "transform.rotation.w", "d")})
+        self._cdr = CdrTemplate(
+            tf_type(transforms=[odom]),
+            {
+                "sec": (at + "header.stamp.sec", "i"),
+                "nsec": (at + "header.stamp.nanosec", "I"),
+                "x": (at + "transform.translation.x", "d"),
+                "y": (at + "transform.translation.y", "d"),
+                "qz": (at + "transform.rotation.z", "d"),
+                "qw": (at + "transform.rotation.w", "d"),
+            },
+        )
         self._set = [self._cdr.setter(f) for f in ("sec", "nsec", "x", "y", "qz", "qw")]
 
     @property

@@ -97,8 +97,15 @@ class TimeSource:
         Reports given up on after ``lockstep_timeout`` (summed over followers).
     """
 
-    def __init__(self, node: Node, loop: EpisodeLoop, guard: Guard, *,
-                 lockstep_timeout: Callable[[], float], on_free: Callable[[], None]) -> None:
+    def __init__(
+        self,
+        node: Node,
+        loop: EpisodeLoop,
+        guard: Guard,
+        *,
+        lockstep_timeout: Callable[[], float],
+        on_free: Callable[[], None],
+    ) -> None:
         self._node, self._loop, self._timeout, self._on_free = node, loop, lockstep_timeout, on_free
         self.pub_tick = node.create_publisher(Header, TICK, TICK_QOS)
         self._sub = node.create_subscription(Header, STEPPED, guard(self._on_report), TICK_QOS)
@@ -111,8 +118,7 @@ class TimeSource:
         self._graph_at = 0.0
         self._free_sent = False
         loop.barrier = self._due
-        node.create_timer(_CHECK, guard(self._check),
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        node.create_timer(_CHECK, guard(self._check), clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     @property
     def busy(self) -> bool:
@@ -131,8 +137,9 @@ class TimeSource:
 
     def _listed(self) -> None:
         """Name the joined, unfinished followers in the ticks (a follower starts at one)."""
-        self._msg.frame_id = ",".join(sorted(
-            f for f, d in self.followers.items() if d < STEPPED_FOREVER_NS))
+        self._msg.frame_id = ",".join(
+            sorted(f for f, d in self.followers.items() if d < STEPPED_FOREVER_NS)
+        )
 
     def _waiting_for(self, t_ns: int) -> list[str]:
         return [f for f, done in self.followers.items() if done < t_ns and f not in self._behind]
@@ -161,8 +168,10 @@ class TimeSource:
         who, done = msg.frame_id, _ns(msg.stamp.sec, msg.stamp.nanosec)
         log = self._node.get_logger()
         if who not in self.followers:
-            log.info(f"follower {who} joined: stepping with it from the tick after "
-                     f"{done / S_TO_NS:.9f} s")
+            log.info(
+                f"follower {who} joined: stepping with it from the tick after "
+                f"{done / S_TO_NS:.9f} s"
+            )
         elif done >= STEPPED_FOREVER_NS > self.followers[who]:
             log.info(f"follower {who} has finished")
         self.followers[who] = max(done, self.followers.get(who, done))
@@ -187,12 +196,16 @@ class TimeSource:
                 self._node.get_logger().warning(
                     f"follower {who} did not finish its step at {t / S_TO_NS:.9f} s within "
                     f"lockstep_timeout = {float(self._timeout()):g} s: going on without it "
-                    "(its step becomes a lockstep timeout)", throttle_duration_sec=2.0)
+                    "(its step becomes a lockstep timeout)",
+                    throttle_duration_sec=2.0,
+                )
         self._proceed()
 
     def _drop_gone(self) -> None:
-        here = {f"{i.node_namespace.rstrip('/')}/{i.node_name}"
-                for i in self._node.get_publishers_info_by_topic(STEPPED)}
+        here = {
+            f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+            for i in self._node.get_publishers_info_by_topic(STEPPED)
+        }
         for who in [f for f in self.followers if f not in here]:
             if self.followers[who] < STEPPED_FOREVER_NS:
                 self._node.get_logger().warning(f"follower {who} left the graph unfinished")
@@ -221,8 +234,9 @@ class Follower:
         Why this follower refuses the time source (another step h), if it does.
     """
 
-    def __init__(self, node: Node, loop: EpisodeLoop, guard: Guard, *,
-                 idle_when_done: bool) -> None:
+    def __init__(
+        self, node: Node, loop: EpisodeLoop, guard: Guard, *, idle_when_done: bool
+    ) -> None:
         self._node, self._loop, self._idle = node, loop, idle_when_done
         self._name = node.get_fully_qualified_name()
         self._pub = node.create_publisher(Header, STEPPED, TICK_QOS)
@@ -241,8 +255,10 @@ class Follower:
     # ---- start -------------------------------------------------------------------------
     def time_sources(self) -> list[str]:
         """Fully qualified names of the tick publishers in the graph."""
-        return [f"{i.node_namespace.rstrip('/')}/{i.node_name}"
-                for i in self._node.get_publishers_info_by_topic(TICK)]
+        return [
+            f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+            for i in self._node.get_publishers_info_by_topic(TICK)
+        ]
 
     def blockers(self) -> list[str]:
         """Return what the first episode waits for on the clock's side (empty: join)."""
@@ -250,8 +266,10 @@ class Follower:
             return [self.error]
         sources = self.time_sources()
         if len(sources) != 1:
-            return [f"one time source on {TICK} (a lockstep simulator with publish_clock "
-                    f"true; {len(sources)} now: {', '.join(sources) or 'none'})"]
+            return [
+                f"one time source on {TICK} (a lockstep simulator with publish_clock "
+                f"true; {len(sources)} now: {', '.join(sources) or 'none'})"
+            ]
         if not self._sub.get_publisher_count() or not self._pub.get_subscription_count():
             return [f"{TICK} and {STEPPED} matched with {sources[0]}"]
         if not self._checked:
@@ -270,8 +288,9 @@ class Follower:
 
     # ---- reports -------------------------------------------------------------------------
     def _send(self, t_ns: int) -> None:
-        self._msg.stamp.sec, self._msg.stamp.nanosec = divmod(min(t_ns, STEPPED_FOREVER_NS),
-                                                              S_TO_NS)
+        self._msg.stamp.sec, self._msg.stamp.nanosec = divmod(
+            min(t_ns, STEPPED_FOREVER_NS), S_TO_NS
+        )
         self._pub.publish(self._msg)
 
     def report(self, t_ns: int) -> None:
@@ -294,14 +313,19 @@ class Follower:
         h = self._loop.step_ns
         if prev is not None and not self._checked:
             if t - prev != h:
-                self.error = (f"the time source {', '.join(self.time_sources())} steps "
-                              f"{(t - prev) / S_TO_NS:g} s, this simulator h = {h / S_TO_NS:g} "
-                              "s: every robot on one clock needs the same step")
+                self.error = (
+                    f"the time source {', '.join(self.time_sources())} steps "
+                    f"{(t - prev) / S_TO_NS:g} s, this simulator h = {h / S_TO_NS:g} "
+                    "s: every robot on one clock needs the same step"
+                )
                 self._node.get_logger().error(f"REFUSED: {self.error}")
                 return
             self._checked = True
-        if self.armed and self.error is None and (
-                self._loop.running or self._loop.done or self._name in msg.frame_id.split(",")):
+        if (
+            self.armed
+            and self.error is None
+            and (self._loop.running or self._loop.done or self._name in msg.frame_id.split(","))
+        ):
             self._step_to(t)  # (the first episode at the first tick that waits for this one)
         elif self.armed and self.error is None:
             self._send(t)  # joining: again, in case the first report was not yet matched
@@ -322,14 +346,18 @@ class Follower:
         gap = t - loop.now_ns
         if gap == loop.step_ns:
             if loop.pending_ns is not None:  # the time source went on without this one
-                log.warning(f"tick {t / S_TO_NS:.9f} s came before the answer to step "
-                            f"{loop.k}: stepping with the last command (a lockstep timeout)",
-                            throttle_duration_sec=2.0)
+                log.warning(
+                    f"tick {t / S_TO_NS:.9f} s came before the answer to step "
+                    f"{loop.k}: stepping with the last command (a lockstep timeout)",
+                    throttle_duration_sec=2.0,
+                )
                 loop.timeout()
             loop.proceed()
         elif gap > loop.step_ns:
-            log.error(f"ticks missed ({gap / loop.step_ns:g} steps at once): episode "
-                      f"{loop.index} is aborted, the next starts at {t / S_TO_NS:.9f} s")
+            log.error(
+                f"ticks missed ({gap / loop.step_ns:g} steps at once): episode "
+                f"{loop.index} is aborted, the next starts at {t / S_TO_NS:.9f} s"
+            )
             loop.reset(at_ns=t)
 
     def _check(self) -> None:
@@ -344,4 +372,5 @@ class Follower:
         what = "no tick from the time source" if self.armed else f"waiting for {'; '.join(why)}"
         self._node.get_logger().error(
             f"{what} for {quiet:.0f} s: this simulator (publish_clock false) steps only at "
-            f"the ticks of a lockstep simulator with publish_clock true on {TICK}")
+            f"the ticks of a lockstep simulator with publish_clock true on {TICK}"
+        )

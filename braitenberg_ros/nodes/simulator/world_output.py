@@ -52,8 +52,15 @@ class WorldOutput:
         Publish /tf and /tf_static (:class:`.tf_output.TfOutput`); None: if importable.
     """
 
-    def __init__(self, node: Node, scenario: Scenario, *, publish_clock: bool,
-                 frames: Frames | None = None, publish_tf: bool | None = None) -> None:
+    def __init__(
+        self,
+        node: Node,
+        scenario: Scenario,
+        *,
+        publish_clock: bool,
+        frames: Frames | None = None,
+        publish_tf: bool | None = None,
+    ) -> None:
         frames = Frames() if frames is None else frames
         self._node = node
         self._scenario = scenario
@@ -61,8 +68,9 @@ class WorldOutput:
         self.pub_r = node.create_publisher(Illuminance, topic.SENSOR_RIGHT, SENSOR_QOS)
         self.pub_l = node.create_publisher(Illuminance, topic.SENSOR_LEFT, SENSOR_QOS)
         self.pub_odom = node.create_publisher(Odometry, topic.ODOM, ODOM_QOS)
-        self.pub_clock = (node.create_publisher(ClockMsg, topic.CLOCK, CLOCK_QOS)
-                          if publish_clock else None)
+        self.pub_clock = (
+            node.create_publisher(ClockMsg, topic.CLOCK, CLOCK_QOS) if publish_clock else None
+        )
         self.pub_episode = node.create_publisher(DiagnosticArray, topic.EPISODE, EPISODE_QOS)
         self.pub_verdict = node.create_publisher(DiagnosticArray, topic.EPISODE_END, EPISODE_QOS)
         self.pub_scenario = node.create_publisher(String, topic.SCENARIO, STATUS_QOS)
@@ -75,15 +83,25 @@ class WorldOutput:
         odom.pose.covariance, odom.twist.covariance = odom_covariance(scenario)
         self._cdr_r = CdrTemplate(Illuminance(header=Header(frame_id=frames.right_sensor)), sensor)
         self._cdr_l = CdrTemplate(Illuminance(header=Header(frame_id=frames.left_sensor)), sensor)
-        self._cdr_odom = CdrTemplate(odom, {
-            **stamp, "x": ("pose.pose.position.x", "d"), "y": ("pose.pose.position.y", "d"),
-            "qz": ("pose.pose.orientation.z", "d"), "qw": ("pose.pose.orientation.w", "d"),
-            "v": ("twist.twist.linear.x", "d"), "w": ("twist.twist.angular.z", "d")})
+        self._cdr_odom = CdrTemplate(
+            odom,
+            {
+                **stamp,
+                "x": ("pose.pose.position.x", "d"),
+                "y": ("pose.pose.position.y", "d"),
+                "qz": ("pose.pose.orientation.z", "d"),
+                "qw": ("pose.pose.orientation.w", "d"),
+                "v": ("twist.twist.linear.x", "d"),
+                "w": ("twist.twist.angular.z", "d"),
+            },
+        )
         self._cdr_clock = CdrTemplate(
-            ClockMsg(), {"sec": ("clock.sec", "i"), "nsec": ("clock.nanosec", "I")})
+            ClockMsg(), {"sec": ("clock.sec", "i"), "nsec": ("clock.nanosec", "I")}
+        )
         self._set_clock = [self._cdr_clock.setter(f) for f in ("sec", "nsec")]
-        self._set_odom = [self._cdr_odom.setter(f)
-                          for f in ("sec", "nsec", "x", "y", "qz", "qw", "v", "w")]
+        self._set_odom = [
+            self._cdr_odom.setter(f) for f in ("sec", "nsec", "x", "y", "qz", "qw", "v", "w")
+        ]
         self._set_r = [self._cdr_r.setter(f) for f in ("sec", "nsec", "s", "var")]
         self._set_l = [self._cdr_l.setter(f) for f in ("sec", "nsec", "s", "var")]
         self.tf = TfOutput(node, scenario.vehicle, frames, publish_tf)
@@ -92,9 +110,14 @@ class WorldOutput:
     def published(self) -> dict[str, int]:
         """Messages published so far, per fully qualified topic name."""
         n = self.counts
-        out = {self.pub_r.topic_name: n["pairs"], self.pub_l.topic_name: n["pairs"],
-               self.pub_odom.topic_name: n["poses"], self.pub_episode.topic_name: n["episodes"],
-               self.pub_verdict.topic_name: n["verdicts"], self.pub_scenario.topic_name: 1}
+        out = {
+            self.pub_r.topic_name: n["pairs"],
+            self.pub_l.topic_name: n["pairs"],
+            self.pub_odom.topic_name: n["poses"],
+            self.pub_episode.topic_name: n["episodes"],
+            self.pub_verdict.topic_name: n["verdicts"],
+            self.pub_scenario.topic_name: 1,
+        }
         if self.pub_clock is not None:
             out[self.pub_clock.topic_name] = n["clock"]
         out.update(self.tf.published)
@@ -104,29 +127,51 @@ class WorldOutput:
         """Publish the latched start message of episode ``index`` at sim time ``t_ns``."""
         scn = self._scenario
         x0, y0, th0 = (float(c) for c in scn.initial_pose)
-        start = EpisodeStart(index=index, seed=scn.seed, initial_pose=(x0, y0, th0),
-                             step=scn.step, n_steps=scn.n_steps, t_start=t_ns / S_TO_NS,
-                             mode=str(mode))
-        self.pub_episode.publish(self._diagnostic(
-            t_ns, DiagnosticStatus.OK, "episode", f"episode {index} start", start.to_values()))
+        start = EpisodeStart(
+            index=index,
+            seed=scn.seed,
+            initial_pose=(x0, y0, th0),
+            step=scn.step,
+            n_steps=scn.n_steps,
+            t_start=t_ns / S_TO_NS,
+            mode=str(mode),
+        )
+        self.pub_episode.publish(
+            self._diagnostic(
+                t_ns, DiagnosticStatus.OK, "episode", f"episode {index} start", start.to_values()
+            )
+        )
         self.counts["episodes"] += 1
 
     def verdict(self, t_ns: int, verdict: EpisodeVerdict) -> None:
         """Publish the latched end message of an episode: its verdict, at sim time ``t_ns``."""
         level = DiagnosticStatus.OK if verdict.reproducible else DiagnosticStatus.ERROR
-        self.pub_verdict.publish(self._diagnostic(
-            t_ns, level, "episode_end", f"episode {verdict.index} end: {verdict.describe()}",
-            verdict.to_values()))
+        self.pub_verdict.publish(
+            self._diagnostic(
+                t_ns,
+                level,
+                "episode_end",
+                f"episode {verdict.index} end: {verdict.describe()}",
+                verdict.to_values(),
+            )
+        )
         self.counts["verdicts"] += 1
 
-    def _diagnostic(self, t_ns: int, level: bytes, what: str, text: str,
-                    values: dict[str, str]) -> DiagnosticArray:
+    def _diagnostic(
+        self, t_ns: int, level: bytes, what: str, text: str, values: dict[str, str]
+    ) -> DiagnosticArray:
         msg = DiagnosticArray()
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(t_ns, S_TO_NS)
         fq = self._node.get_fully_qualified_name()
-        msg.status = [DiagnosticStatus(
-            level=level, name=f"{fq}: {what}", message=text, hardware_id=fq,
-            values=[KeyValue(key=k, value=v) for k, v in values.items()])]
+        msg.status = [
+            DiagnosticStatus(
+                level=level,
+                name=f"{fq}: {what}",
+                message=text,
+                hardware_id=fq,
+                values=[KeyValue(key=k, value=v) for k, v in values.items()],
+            )
+        ]
         return msg
 
     def pose(self, t_ns: int, pose: tuple[float, float, float], twist: tuple[float, float]) -> None:
