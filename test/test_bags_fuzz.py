@@ -176,9 +176,17 @@ def _cli(argv: list[str]) -> tuple[int, str]:
 
 
 def _steady(doc: object) -> object:
-    """summary.json without what differs between runs of equal input: paths, wall times."""
+    """summary.json without what differs between runs of equal input: paths, wall times.
+
+    ``episodes.left_out`` names what a damaged input lost (the warning says the same, and
+    the oracle checks it there); ``episodes.kept`` stays.
+    """
     if isinstance(doc, dict):
-        return {k: _steady(v) for k, v in doc.items() if k not in ("source", "wall_time_s")}
+        return {
+            k: _steady(v)
+            for k, v in doc.items()
+            if k not in ("source", "left_out") and not k.endswith("wall_time_s")
+        }
     if isinstance(doc, list):
         return [_steady(v) for v in doc]
     return doc

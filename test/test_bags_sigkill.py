@@ -143,7 +143,7 @@ class _Witness:
     def __init__(self, node) -> None:
         from rclpy.qos import HistoryPolicy, QoSProfile
 
-        from braitenberg_ros.nodes.recorder_topics import CONTRACT_TOPICS
+        from braitenberg_ros.nodes.recorder.subscriptions import CONTRACT_TOPICS
 
         self.seen: dict[str, list[tuple[int, bytes]]] = {f"/{t}": [] for t in RELIABLE}
         for t in RELIABLE:
@@ -186,8 +186,8 @@ def test_sigkill_of_the_recorder_keeps_what_an_independent_subscriber_saw(
     from braitenberg_ros.nodes.controller import ControllerNode
     from braitenberg_ros.nodes.executors import make_executor
     from braitenberg_ros.nodes.params import scenario_overrides
+    from braitenberg_ros.nodes.protocol.readiness import says_ready
     from braitenberg_ros.nodes.qos import STATUS_QOS
-    from braitenberg_ros.nodes.readiness import says_ready
     from braitenberg_ros.nodes.simulator import SimulatorNode
 
     exe = Path(sys.prefix) / "lib" / "braitenberg_ros" / "recorder"
