@@ -148,12 +148,13 @@ def _run(
     recorder_params: bool = True,
 ) -> tuple[Path, dict[str, str]]:
     bag = tmp_path / "bag"
+    probe = Probe(ros_context, spin_until)  # discovered while the nodes start
     procs = _launch(order, ros_env, bag, recorder_params=recorder_params)
-    probe = Probe(ros_context, spin_until)
     logs: dict[str, str] = {}
     try:
         if disturb:
             probe.wait_for_episode(1)
+            assert len(set(probe.starts)) < EPISODES, "the run ended before the probe saw it"
             os.killpg(procs["controller"].pid, signal.SIGSTOP)  # longer than the timeout
             time.sleep(1.0)
             os.killpg(procs["controller"].pid, signal.SIGCONT)
@@ -269,10 +270,12 @@ def test_the_same_through_ros2_launch(
     import psutil
 
     scenario = tmp_path / "scenario.yaml"
-    scenario.write_text(LAUNCH_SCENARIO.replace("duration: 10.0", "duration: 2.0"))
+    # 500 steps an episode: the run outlasts the probe's discovery on a quiet machine too
+    scenario.write_text(LAUNCH_SCENARIO.replace("duration: 10.0", "duration: 5.0"))
     assert "lockstep_timeout: 0.3" in scenario.read_text()
     bag = tmp_path / "bag"
     env = dict(ros_env, AMENT_PREFIX_PATH=sys.prefix, ROS_LOG_DIR=str(tmp_path / "roslog"))
+    probe = Probe(ros_context, spin_until)  # discovered while the nodes start
     launch = subprocess.Popen(
         [
             str(Path(sys.prefix) / "bin" / "ros2"),
@@ -289,7 +292,6 @@ def test_the_same_through_ros2_launch(
         text=True,
         start_new_session=True,
     )
-    probe = Probe(ros_context, spin_until)
     try:
         probe.wait_for_episode(1)
         ctrl = next(
@@ -297,6 +299,7 @@ def test_the_same_through_ros2_launch(
             for p in psutil.Process(launch.pid).children(recursive=True)
             if any("controller" in a for a in p.cmdline())
         )
+        assert len(set(probe.starts)) < EPISODES, "the run ended before the probe saw it"
         ctrl.suspend()
         time.sleep(1.0)
         ctrl.resume()
