@@ -8,14 +8,13 @@ import logging
 from pathlib import Path
 
 from .checks import CLIError, check_out_dir, load_scenario_arg
-from .theory import add_closure_option, log_bands
+from .theory import add_closure_option, write_and_judge
 
 log = logging.getLogger("braitenberg")
 
 
 def cmd_analyze(args: argparse.Namespace) -> int:
     """Analyse a recorded bag: write moments.csv, theory.csv, summary.json, plots."""
-    from ..analysis import write_report
     from ..analysis.bag import load_bag_ensemble
     from ..bags import BagError
     from ..model import ScenarioError
@@ -41,13 +40,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         ens.scenario.n_steps,
         ens.scenario.step,
     )
-    try:
-        summary = write_report(ens, out, plots=not args.no_plots, closure=args.closure)
-    except OSError as exc:
-        raise CLIError(f"cannot write the report into {out}: {exc.strerror or exc}") from None
-    status = log_bands(summary)
-    log.info("wrote %s: %s", out, ", ".join(summary["files"]))
-    return status
+    return write_and_judge(ens, out, args)
 
 
 def add_analyze(sub: argparse._SubParsersAction) -> None:

@@ -64,23 +64,17 @@ def _domain(requested: int | None) -> Any:
     if requested is not None:
         yield requested
         return
+    from ..nodes.domains import reserved_domain
+
     try:
-        import domain_coordinator
+        import domain_coordinator  # noqa: F401  (its absence is said here, by name)
     except ImportError:
         raise CLIError(
             "a private ROS domain needs domain_coordinator (pip install "
             "ros-jazzy-domain-coordinator, or apt ros-jazzy-domain-coordinator); "
             "or choose one with --domain-id"
         ) from None
-
-    start = os.getpid()
-
-    def selector() -> int:
-        nonlocal start
-        start += 1
-        return start % 100 + 1
-
-    with domain_coordinator.domain_id(selector) as domain:
+    with reserved_domain() as domain:
         yield domain
 
 

@@ -16,14 +16,13 @@ from .checks import (
     progress_bar,
     seed_option,
 )
-from .theory import add_closure_option, log_bands
+from .theory import add_closure_option, write_and_judge
 
 log = logging.getLogger("braitenberg")
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     """Batch ensemble without ROS, then the report."""
-    from ..analysis import write_report
     from ..engines import simulate_ensemble
     from ..engines.budget import check_memory, ensemble_bytes
 
@@ -66,13 +65,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         )
     finally:
         close()
-    try:
-        summary = write_report(res, out, plots=not args.no_plots, closure=args.closure)
-    except OSError as exc:
-        raise CLIError(f"--out {out}: cannot write the report: {exc}") from None
-    status = log_bands(summary)
-    log.info("wrote %s: %s", out, ", ".join(summary["files"]))
-    return status
+    return write_and_judge(res, out, args)
 
 
 def add_simulate(sub: argparse._SubParsersAction) -> None:

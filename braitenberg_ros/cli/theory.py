@@ -31,7 +31,7 @@ from .checks import CLIError, check_out_dir
 CLOSURES = tuple(str(c) for c in Closure)
 MODELS = tuple(str(k) for k in ModelKind)
 
-__all__ = ["add_closure_option", "add_theory", "cmd_theory", "log_bands"]
+__all__ = ["add_closure_option", "add_theory", "cmd_theory", "log_bands", "write_and_judge"]
 
 log = logging.getLogger("braitenberg")
 
@@ -60,6 +60,19 @@ def log_bands(summary: dict[str, Any]) -> int:
         )
         return 1
     return 0
+
+
+def write_and_judge(ens: Any, out: Path, args: argparse.Namespace, **report: Any) -> int:
+    """Write the report of ``ens`` (simulate, analyze), state the bands; the exit status."""
+    from ..analysis import write_report
+
+    try:
+        summary = write_report(ens, out, plots=not args.no_plots, closure=args.closure, **report)
+    except OSError as exc:
+        raise CLIError(f"--out {out}: cannot write the report: {exc.strerror or exc}") from None
+    status = log_bands(summary)
+    log.info("wrote %s: %s", out, ", ".join(summary["files"]))
+    return status
 
 
 def cmd_theory(args: argparse.Namespace) -> int:

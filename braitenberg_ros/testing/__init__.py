@@ -27,8 +27,6 @@ from __future__ import annotations
 
 import contextlib
 import importlib
-import itertools
-import os
 from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -36,6 +34,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..model import Scenario
+from ..nodes.domains import reserved_domain
 
 if TYPE_CHECKING:  # pragma: no cover
     from rclpy.context import Context
@@ -43,28 +42,6 @@ if TYPE_CHECKING:  # pragma: no cover
     from ..nodes.runner import ControllerFactory, RunResult
 
 __all__ = ["batch_paths", "isolated_context", "load_factory", "lockstep", "reserved_domain"]
-
-_counter = itertools.count()
-
-
-@contextlib.contextmanager
-def reserved_domain() -> Iterator[int]:
-    """Reserve a ROS domain id on this machine for as long as the block runs.
-
-    ``domain_coordinator`` (what ROS 2's own tests use) hands out ids 1..100 that no other
-    process holding one uses, so concurrent test runs never see each other's nodes.
-    """
-    import domain_coordinator
-
-    start = os.getpid() * 7 + next(_counter)
-
-    def select() -> int:
-        nonlocal start
-        start += 1
-        return start % 100 + 1
-
-    with domain_coordinator.domain_id(select) as domain:
-        yield domain
 
 
 @contextlib.contextmanager
