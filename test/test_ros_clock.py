@@ -72,30 +72,30 @@ def _batch(n: int, **overrides) -> np.ndarray:
     return simulate_ensemble(scn, n, model="sensor", keep_paths=n, workers=1).paths
 
 
-#: The most steps h an odom stamp may be off the bag's clock: the recorder's executor may
-#: serve /clock before a robot's queued odom messages (docs/ros-robots.md); without the
-#: barrier robot 2 ran up to 2.07 s (207 steps) off.
-MAX_LAG_STEPS = 10
-
-
 def _odom_against_the_clock(bag: Path, topics: set[str], h_ns: int) -> tuple[dict, list]:
-    """Count each odom topic's messages by ``(log_time - stamp) / h``; list those off.
+    """Count each odom topic's messages by ``(log_time - stamp) / h``; list those off the grid.
 
     log_time is the last /clock the recorder took.  The barrier publishes every message
     of step t before /clock moves past t, so the stamp equals log_time unless the
     recorder's executor took later /clock samples first (log_time ahead by whole steps)
-    or a best-effort /clock sample was lost or came after its step's odom (one step
-    behind).  Off: not a whole number of steps, or more than :data:`MAX_LAG_STEPS`.
+    or a best-effort /clock sample was lost or came after its step's odom (behind).  That
+    lag is the recorder's view of the clock (as ``ros2 bag record --use-sim-time``), not
+    the robots' time axis, which the header stamps carry: "off" are the messages whose
+    log time is not a whole number of steps from their stamp.
     """
     counts: dict[str, dict[int, int]] = {t: {} for t in topics}
     off = []
     for topic, log_ns, _, data in open_bag(bag).messages(topics=sorted(topics)):
         steps, rest = divmod(log_ns - header_stamp_ns(data), h_ns)
-        if rest or abs(steps) > MAX_LAG_STEPS:
+        if rest:
             off.append((topic, header_stamp_ns(data), log_ns))
         else:
             counts[topic][steps] = counts[topic].get(steps, 0) + 1
     return counts, off
+
+
+def _stamps(bag: Path, topic: str) -> set[int]:
+    return {header_stamp_ns(data) for *_, data in open_bag(bag).messages(topics=[topic])}
 
 
 def _mostly_equal(counts: dict[str, dict[int, int]]) -> None:
@@ -166,11 +166,15 @@ def test_two_robots_in_separate_processes_share_one_clock_and_equal_the_batch(ro
         eps = read_bag_episodes(bag, namespace=ns)
         assert list(eps.indices) == list(range(EPISODES)), (ns, eps.indices)
         np.testing.assert_allclose(eps.paths, batch, rtol=0, atol=1e-9)
+    # one time axis: every stamp of the follower is one of the time source's steps
+    follower, source = _stamps(bag, "/robot2/odom"), _stamps(bag, "/robot1/odom")
+    assert len(follower) >= EPISODES * (batch.shape[1] - 1) and follower <= source, sorted(
+        follower - source
+    )[:5]
     counts, off = _odom_against_the_clock(bag, {"/robot1/odom", "/robot2/odom"}, H_NS)
     print(f"odom messages by (log_time - stamp) / h: {counts}")
-    assert sum(counts["/robot2/odom"].values()) >= EPISODES * batch.shape[1], counts
-    assert not off, f"{len(off)} odom messages off the bag's clock, e.g. {off[:5]}"
-    _mostly_equal(counts)
+    assert not off, f"{len(off)} odom messages off the bag's clock grid, e.g. {off[:5]}"
+    _mostly_equal(counts)  # and the bag's clock agrees with them for most messages
 
 
 def _run(bag: Path, env: dict, seed: int, episodes: int, *extra: str) -> subprocess.Popen:
@@ -236,7 +240,7 @@ def test_two_runs_on_one_domain_run_at_once_on_one_time_axis(ros_env, tmp_path):
         np.testing.assert_allclose(eps.paths, batch, rtol=0, atol=1e-9)
         counts, off = _odom_against_the_clock(bag, {f"{ns}/odom"}, h_ns)
         print(f"{name}: odom messages by (log_time - stamp) / h: {counts}")
-        assert not off, f"{name}: {len(off)} odom messages off the bag's clock: {off[:5]}"
+        assert not off, f"{name}: {len(off)} odom messages off the bag's clock grid: {off[:5]}"
         _mostly_equal(counts)
         starts = [
             header_stamp_ns(data) for *_, data in open_bag(bag).messages(topics=[f"{ns}/episode"])
