@@ -38,6 +38,7 @@ from scipy.special import ndtr, ndtri
 __all__ = [
     "ALPHA",
     "ENTRIES",
+    "PAIRS",
     "TIMES_A",
     "TIMES_B",
     "BandResult",
@@ -61,7 +62,8 @@ ENTRIES = (
     "cov_ytheta",
     "cov_thetatheta",
 )
-_PAIRS = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+#: The covariance entries (i, j), i <= j, in moments.csv order.
+PAIRS = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
 
 #: Nominal family-wise false-exit rate of the band for an exact theory.
 ALPHA = 0.05
@@ -166,7 +168,7 @@ class BandResult:
 
 
 def _entries(mean: FloatArray, cov: FloatArray) -> FloatArray:
-    return np.concatenate([mean, np.stack([cov[:, a, b] for a, b in _PAIRS], axis=1)], axis=1)
+    return np.concatenate([mean, np.stack([cov[:, a, b] for a, b in PAIRS], axis=1)], axis=1)
 
 
 def in_band(
@@ -260,8 +262,8 @@ def in_band(
 def _split_sums(dev: FloatArray, split: FloatArray) -> FloatArray:
     """Sum d_i, d_i d_j and d_i^2 d_j^2 over the paths of each split half: (R, T, 15)."""
     mono = [dev[:, i] for i in range(3)]
-    mono += [dev[:, a] * dev[:, b] for a, b in _PAIRS]
-    mono += [(dev[:, a] * dev[:, b]) ** 2 for a, b in _PAIRS]
+    mono += [dev[:, a] * dev[:, b] for a, b in PAIRS]
+    mono += [(dev[:, a] * dev[:, b]) ** 2 for a, b in PAIRS]
     P = np.stack(mono, axis=1)  # (T, 15, n)
     return np.einsum("tmn,nr->rtm", P, split, optimize=True)
 
@@ -269,8 +271,8 @@ def _split_sums(dev: FloatArray, split: FloatArray) -> FloatArray:
 def _half_entries(sums: FloatArray, n: float) -> tuple[FloatArray, FloatArray]:
     """Entries (..., 9) relative to the centring mean, and their SEs, from one half's sums."""
     s1, s2, s4 = sums[..., :3], sums[..., 3:9], sums[..., 9:]
-    ia = [a for a, _ in _PAIRS]
-    ib = [b for _, b in _PAIRS]
+    ia = [a for a, _ in PAIRS]
+    ib = [b for _, b in PAIRS]
     m = s1 / n
     cov = (s2 - n * m[..., ia] * m[..., ib]) / (n - 1)
     var = np.maximum(cov[..., [0, 3, 5]], 0.0)

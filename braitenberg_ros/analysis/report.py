@@ -51,7 +51,7 @@ from ..theory import (
     wrap_angle,
 )
 from ..theory.first_passage import quantile_time
-from .band import in_band
+from .band import ENTRIES, PAIRS, in_band
 
 __all__ = [
     "MOMENT_COLUMNS",
@@ -70,20 +70,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 #: Column names of moments.csv and theory.csv (contract).
-MOMENT_COLUMNS = (
-    "t",
-    "n",
-    "mean_x",
-    "mean_y",
-    "mean_theta",
-    "cov_xx",
-    "cov_xy",
-    "cov_xtheta",
-    "cov_yy",
-    "cov_ytheta",
-    "cov_thetatheta",
-)
-_PAIRS = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+MOMENT_COLUMNS = ("t", "n", *ENTRIES)
 
 
 #: What the report takes: an ensemble reduced to statistics, plus some paths for the plots
@@ -105,7 +92,7 @@ def write_moments_csv(
         for i in range(len(t)):
             row = [repr(float(t[i])), "" if n is None else str(n)]
             row += [repr(float(v)) for v in mean[i]]
-            row += [repr(float(cov[i, a, b])) for a, b in _PAIRS]
+            row += [repr(float(cov[i, a, b])) for a, b in PAIRS]
             w.writerow(row)
 
 

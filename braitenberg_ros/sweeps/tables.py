@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from ..analysis.band import PAIRS
 from ..analysis.report import MOMENT_COLUMNS
 from .spec import SweepSpec
 from .store import PointPlan, check_point, read_point
@@ -34,8 +35,6 @@ from .store import PointPlan, check_point, read_point
 __all__ = ["collect", "write_tables"]
 
 log = logging.getLogger(__name__)
-
-_PAIRS = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
 
 
 def collect(out_dir: Path, plans: Sequence[PointPlan]) -> list[dict[str, Any]]:
@@ -94,7 +93,7 @@ def _dataset(docs: list[dict[str, Any]], spec: SweepSpec) -> Any:
         for c in range(3):
             data[MOMENT_COLUMNS[2 + c]][i, rows] = st.mean[:, c]
             data[f"{MOMENT_COLUMNS[2 + c]}_se"][i, rows] = mean_se[:, c]
-        for name, (a, b) in zip(MOMENT_COLUMNS[5:], _PAIRS, strict=True):
+        for name, (a, b) in zip(MOMENT_COLUMNS[5:], PAIRS, strict=True):
             data[name][i, rows] = st.cov[:, a, b]
             data[f"{name}_se"][i, rows] = cov_se[:, a, b]
         data["circ_m1_re"][i, rows] = st.circ_m1.real
