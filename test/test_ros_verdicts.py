@@ -42,7 +42,7 @@ REPO = Path(__file__).resolve().parents[1]
 EXE = REPO / ".venv" / "lib" / "braitenberg_ros"
 CONFIG = REPO / "config" / "fig2a_additive.yaml"
 EPISODES = 6
-OVERRIDES = {"duration": 2.0}  # 200 steps of 0.01 s per episode
+OVERRIDES = {"duration": 8.0}  # 800 steps of 0.01 s: the run outlasts the probe's discovery
 
 
 def _start(name: str, env: dict[str, str], *ros_args: str, params: bool = True) -> subprocess.Popen:
