@@ -166,6 +166,13 @@ def test_episodes_are_delimited_by_index_and_step_count(run, tmp_path, caplog):
             {5: "non-finite pose at step 7"},
         ),
     }
+    # the last odom of episode 2 missing and the first of 3 received twice: two odoms at
+    # 3's initial position, neither of them 2's last step (a fuzz example found this)
+    first_of_3 = odoms[3 * n1]
+    cases["last+dup first"] = (
+        [m for i, m in enumerate(good) if i != last_of_2 for m in [m] * (1 + (i == first_of_3))],
+        {2: "its last", 3: "duplicated"},
+    )
     # the last odom of episode 4 and the start message of 5 (the last) missing: 5's
     # stand-in claims its odoms, so its step 0 is not taken for 4's last step
     ep5 = next(i for i, m in enumerate(good) if m[0] == "/episode" and m[3] == 5 * span)

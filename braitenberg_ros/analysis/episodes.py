@@ -12,13 +12,15 @@ must carry exactly as many odoms as it has claims; they are handed out in topic 
 Where a boundary stamp carries one odom for two claims, the odom goes to the starting
 episode if it is at that episode's initial position (x0, y0) and to the ending one
 otherwise; the other episode is incomplete.  So a missing last odom of episode 7 never
-makes episode 7 end at episode 8's start pose; two odoms at a boundary received in the
-other order are recognised the same way.  An episode is kept only if each of its n + 1
-stamps gave it exactly one odom, its first is at its initial position and all its poses
-are finite.  Every episode left out is named with its reason.  A missing start message
-between two present ones (or after the last) is stood in for where the sim-time grid
-places it, so its odoms are claimed but never used; odoms that still belong to no
-episode are counted, never silently used or lost.
+makes episode 7 end at episode 8's start pose, not even when 8's start odom arrives
+twice (two odoms at the initial position go by order of receipt only after a step at
+rest there); two odoms at a boundary received in the other order are recognised the same
+way.  An episode is kept only if each of its n + 1 stamps gave it exactly one odom, its
+first is at its initial position and all its poses are finite.  Every episode left out
+is named with its reason.  A missing start message between two present ones (or after
+the last) is stood in for where the sim-time grid places it, so its odoms are claimed
+but never used; odoms that still belong to no episode are counted, never silently used
+or lost.
 """
 
 from __future__ import annotations
@@ -172,19 +174,30 @@ def _is_start_pose(pose: NDArray[np.float64], start: tuple[float, float, float])
 
 
 def _boundary(
-    cl: list[int], got: list[int], is_start: list[bool], bad: dict[int, str], last: int
+    cl: list[int],
+    got: list[int],
+    is_start: list[bool],
+    bad: dict[int, str],
+    last: int,
+    *,
+    still: bool,
 ) -> list[tuple[int, int]]:
     """Odoms of a stamp claimed by episode ``a``'s last step and episode ``b``'s step 0.
 
     The odoms at the next episode's initial position are ``b``'s, the others ``a``'s (in
     either order of receipt); a side with none or several of them is incomplete (named
-    in ``bad``), and the other side keeps its own.
+    in ``bad``), and the other side keeps its own.  Two odoms both at the initial
+    position are told apart by order of receipt only if ``a`` stood there one step
+    before (``still``: a vehicle that did not move ends where the next one starts);
+    otherwise ``a``'s last odom is missing and ``b``'s start is duplicated, so neither
+    is used.  Two odoms neither at the initial position go by order of receipt, and
+    ``b``'s first is then refused for not being at its initial pose.
     """
     a, b = cl
     starts = [p for p, ok in zip(got, is_start, strict=True) if ok]
     ends = [p for p, ok in zip(got, is_start, strict=True) if not ok]
-    if len(got) == 2 and len(starts) != 1:  # not told apart by position: order of receipt
-        starts, ends = got[1:], got[:1]
+    if len(got) == 2 and (not starts or (len(starts) == 2 and still)):
+        starts, ends = got[1:], got[:1]  # not told apart by position: order of receipt
     pairs = []
     for j, mine, what in ((a, ends, f"step {last} (its last)"), (b, starts, "step 0 (its start)")):
         if len(mine) == 1:
@@ -264,12 +277,14 @@ def split_episodes(
         if len(cl) == 2:  # a boundary: the last step of one episode, step 0 of the next
             # (a stand-in has no initial pose of its own: every episode starts at x0, y0)
             start = initial.get(valid[cl[1]].index, anywhere)
+            before = positions.get(s - h_ns, [])
             pairs = _boundary(
                 cl,
                 got,
                 [_is_start_pose(poses[p], start) for p in got],
                 bad,
                 (s - valid[cl[0]].t0_ns) // h_ns,
+                still=len(before) == 1 and _is_start_pose(poses[before[0]], start),
             )
         elif len(got) == len(cl):
             pairs = list(zip(cl, got, strict=True))
