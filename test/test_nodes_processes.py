@@ -8,14 +8,13 @@ group stops them with exit code 0; losing the controller only makes the simulato
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import time
-from pathlib import Path
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
+from procs import EXE, REPO, start, stop
 from rclpy.node import Node
 
 from braitenberg_ros.nodes.executors import make_executor
@@ -23,37 +22,18 @@ from braitenberg_ros.nodes.qos import EPISODE_QOS
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(90)]
 
-REPO = Path(__file__).resolve().parents[1]
-EXE = REPO / ".venv" / "lib" / "braitenberg_ros"
-
 
 def _start(name: str, env: dict[str, str], *ros_args: str) -> subprocess.Popen:
-    return subprocess.Popen(
-        [
-            str(EXE / name),
-            "--ros-args",
-            "--params-file",
-            str(REPO / "config/fig2a_additive.yaml"),
-            *ros_args,
-        ],
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
+    config = REPO / "config/fig2a_additive.yaml"
+    return start(
+        [EXE / name, "--ros-args", "--params-file", config, *ros_args], env, merge_stderr=False
     )
 
 
 def _stop(proc: subprocess.Popen, timeout: float = 10.0) -> tuple[int, str]:
-    """SIGINT to the process group, SIGKILL on timeout; (returncode, stderr)."""
-    if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGINT)
-    try:
-        _, err = proc.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)
-        _, err = proc.communicate()
-    return proc.returncode, err
+    """(returncode, stderr) of a process stopped by :func:`procs.stop`."""
+    rc, _out, err = stop(proc, timeout)
+    return rc, err
 
 
 def test_two_processes_episode_then_controller_loss(ros_context, ros_env, spin_until):

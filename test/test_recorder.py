@@ -415,14 +415,14 @@ def test_process_finishes_after_n_complete_episodes_in_sim_time(
     n = scn.n_steps
     odom = list(bag.messages(["/odom"]))
     assert len(odom) >= 2 * (n + 1)
-    # log_time follows /clock: it is the sim time of receipt (the last /clock taken), never
-    # the wall clock.  A message is taken after it was published, and /clock t_k goes out
-    # next to the odom stamped t_k, so log_time >= stamp - h; and no log time exceeds the
-    # last sim time published.  (How far the recorder lags in between is scheduling.)
+    # log_time follows /clock: it is the sim time of receipt (the last /clock taken, or
+    # the message's stamp if later), never the wall clock.  So log_time >= stamp, and no
+    # log time exceeds the last sim time published.  (How far the recorder's /clock runs
+    # ahead of the odom it takes is scheduling.)
     h_ns = round(scn.step * 1e9)
     t_end = 3 * n * h_ns
     for _topic, log_ns, stamp_ns, _data in odom:
-        assert stamp_ns - h_ns <= log_ns <= t_end, (log_ns, stamp_ns)
+        assert stamp_ns <= log_ns <= t_end, (log_ns, stamp_ns)
     assert odom[2 * (n + 1) - 1][2] == 2 * n * h_ns
 
 

@@ -14,7 +14,6 @@
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -22,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from procs import EXE, REPO, start, stop
 from rclpy.parameter import Parameter
 
 from braitenberg_ros.analysis.bag import read_bag_episodes
@@ -36,8 +36,6 @@ from braitenberg_ros.nodes.simulator import SimulatorNode
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(240)]
 
-REPO = Path(__file__).resolve().parents[1]
-EXE = REPO / ".venv" / "lib" / "braitenberg_ros"
 CLI = Path(sys.prefix) / "bin" / "braitenberg"
 CONFIG = REPO / "config" / "fig2a_additive.yaml"
 EPISODES = 4
@@ -46,25 +44,11 @@ H_NS = 10_000_000  # h of the scenario [ns]
 
 
 def _start(exe: Path, env: dict[str, str], *args: str) -> subprocess.Popen:
-    return subprocess.Popen(
-        [str(exe), *args],
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        start_new_session=True,
-    )
+    return start([exe, *args], env)
 
 
-def _stop(proc: subprocess.Popen, timeout: float = 15.0) -> str:
-    if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGINT)
-    try:
-        out, _ = proc.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)
-        out, _ = proc.communicate()
-    return out
+def _stop(proc: subprocess.Popen) -> str:
+    return stop(proc)[1]
 
 
 def _batch(n: int, **overrides) -> np.ndarray:
@@ -75,13 +59,14 @@ def _batch(n: int, **overrides) -> np.ndarray:
 def _odom_against_the_clock(bag: Path, topics: set[str], h_ns: int) -> tuple[dict, list]:
     """Count each odom topic's messages by ``(log_time - stamp) / h``; list those off the grid.
 
-    log_time is the last /clock the recorder took.  The barrier publishes every message
-    of step t before /clock moves past t, so the stamp equals log_time unless the
-    recorder's executor took later /clock samples first (log_time ahead by whole steps)
-    or a best-effort /clock sample was lost or came after its step's odom (behind).  That
-    lag is the recorder's view of the clock (as ``ros2 bag record --use-sim-time``), not
-    the robots' time axis, which the header stamps carry: "off" are the messages whose
-    log time is not a whole number of steps from their stamp.
+    log_time is the recorder's sim time: the last /clock it took, or the message's stamp
+    if that is later (a best-effort /clock sample lost, or taken after its step's odom).
+    The barrier publishes every message of step t before /clock moves past t, so the
+    stamp equals log_time unless the recorder's executor took later /clock samples first
+    (log_time ahead by whole steps).  That lead is the recorder's view of the clock (as
+    ``ros2 bag record --use-sim-time``), not the robots' time axis, which the header
+    stamps carry: "off" are the messages whose log time is not a whole number of steps
+    from their stamp.
     """
     counts: dict[str, dict[int, int]] = {t: {} for t in topics}
     off = []
@@ -99,8 +84,9 @@ def _stamps(bag: Path, topic: str) -> set[int]:
 
 
 def _mostly_equal(counts: dict[str, dict[int, int]]) -> None:
-    """Most odom messages of every robot are stamped exactly with the bag's clock."""
+    """No odom message is logged before its stamp, and most exactly at it."""
     for topic, by_lag in counts.items():
+        assert min(by_lag, default=0) >= 0, (topic, by_lag)
         assert by_lag.get(0, 0) > sum(by_lag.values()) / 2, (topic, by_lag)
 
 

@@ -26,6 +26,7 @@ import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import TwistStamped
+from procs import EXE, REPO, start, stop
 from rclpy.node import Node
 
 from braitenberg_ros.analysis.bag import read_bag_episodes
@@ -38,8 +39,6 @@ from braitenberg_ros.nodes.qos import CMD_VEL_QOS, EPISODE_QOS
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(240)]
 
-REPO = Path(__file__).resolve().parents[1]
-EXE = REPO / ".venv" / "lib" / "braitenberg_ros"
 CONFIG = REPO / "config" / "fig2a_additive.yaml"
 EPISODES = 6
 OVERRIDES = {"duration": 8.0}  # 800 steps of 0.01 s: the run outlasts the probe's discovery
@@ -47,26 +46,11 @@ OVERRIDES = {"duration": 8.0}  # 800 steps of 0.01 s: the run outlasts the probe
 
 def _start(name: str, env: dict[str, str], *ros_args: str, params: bool = True) -> subprocess.Popen:
     files = ["--params-file", str(CONFIG)] if params else []
-    return subprocess.Popen(
-        [str(EXE / name), "--ros-args", *files, *ros_args],
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        start_new_session=True,
-    )
+    return start([EXE / name, "--ros-args", *files, *ros_args], env)
 
 
-def _stop(proc: subprocess.Popen, timeout: float = 15.0) -> str:
-    if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGCONT)
-        os.killpg(proc.pid, signal.SIGINT)
-    try:
-        out, _ = proc.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)
-        out, _ = proc.communicate()
-    return out
+def _stop(proc: subprocess.Popen) -> str:
+    return stop(proc)[1]
 
 
 def _index(msg: DiagnosticArray) -> int:

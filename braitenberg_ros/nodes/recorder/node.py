@@ -7,8 +7,10 @@ Raw subscriptions (:mod:`.recorder_topics`) hand the CDR bytes of the contract t
 the node's namespace or each of ``namespaces``) and ``/clock`` to the bag unchanged.
 Parameters are declared through :mod:`..params` (docs/ros.md, "Recorder parameters"); a shared
 scenario file is validated once, as a whole, and stored in custom_data.  ``use_sim_time``
-defaults to true: ``log_time`` is the last ``/clock`` taken, in queue order with the
-other topics (custom_data ``log_time_clock``).  custom_data ``episodes`` lists the
+defaults to true: ``log_time`` is the recorder's sim time when it takes a message, the
+last ``/clock`` taken (in queue order with the other topics) or the newest header stamp
+taken if that is later, so that no message is logged before its stamp (custom_data
+``log_time_clock``).  custom_data ``episodes`` lists the
 complete and partial episodes (:mod:`.recorded_episodes`); with ``episodes`` N > 0 the
 bag is finished after N complete ones.  ``~/ready`` (:mod:`.readiness`) says when every
 contract topic is matched.  SIGINT/SIGTERM finish the bag with what was delivered;
@@ -269,6 +271,8 @@ max_bag_duration, scenario_file, episodes : optional
         if t.name == CLOCK and self._sim_time:  # in queue order with the other topics
             self._clock_ns = header_stamp_ns(data)
         log_ns = self._clock.now().nanoseconds if self._clock_ns is None else self._clock_ns
+        if self._sim_time and stamp is not None:  # a message stamped t: sim time is >= t
+            log_ns = max(log_ns, stamp)
         log_ns = self._log_ns = max(log_ns, self._log_ns)  # the node clock may run ahead
         handle = self._handles.get(t.name)
         if handle is None:
