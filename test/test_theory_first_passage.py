@@ -205,3 +205,30 @@ def test_the_monte_carlo_curve_from_kept_paths_is_the_kernels_scan():
     np.testing.assert_array_equal(
         monte_carlo_first_passage(ens, (0.0, 0.0), 2.0), np.cumsum(res.passage) / 512
     )
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_the_single_pass_curve_is_the_two_pass_one_and_changes_nothing_else(backend):
+    # simulate counts the first passages in its own pass; the old second pass over the
+    # same paths (the kernel's scan) must give the same counts, and the moments and kept
+    # paths must be those of a run without the count, to the last bit
+    scn = FIG3.replace(duration=6.0)
+    n, rec = 700, 3  # several batches, a partial leaf, a coarser grid
+    kw = dict(seed=9, record_every=rec, keep_paths=40, batch_size=256, workers=2, backend=backend)
+    plain = simulate_ensemble(scn, n, "sensor", **kw)
+    one = simulate_ensemble(scn, n, "sensor", goal=((0.0, 0.0), 2.0), **kw)
+    assert plain.passage is None and one.passage_goal == ((0.0, 0.0), 2.0)
+    for name in ("mean", "cov", "circ_m1", "circ_m2"):
+        np.testing.assert_array_equal(getattr(one, name), getattr(plain, name))
+    np.testing.assert_array_equal(one.paths, plain.paths)
+    grid = time_grid(scn, rec)
+    two = simulate_block(scn, "sensor", 9, 0, n, grid, Outcomes((0.0, 0.0), 2.0))
+    assert 0 < two.passage.sum() < n
+    np.testing.assert_array_equal(one.passage, two.passage)
+    np.testing.assert_array_equal(
+        monte_carlo_first_passage(one, (0.0, 0.0), 2.0), np.cumsum(two.passage) / n
+    )
+    # another disc than the counted one: measured again, not the counts of the run
+    other = monte_carlo_first_passage(one, (0.0, 0.0), 1.0)
+    res = simulate_block(scn, "sensor", 9, 0, n, grid, Outcomes((0.0, 0.0), 1.0))
+    np.testing.assert_array_equal(other, np.cumsum(res.passage) / n)

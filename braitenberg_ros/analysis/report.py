@@ -119,11 +119,16 @@ def monte_carlo_first_passage(
 ) -> NDArray[np.float64] | None:
     """Return the ensemble's P(tau_R <= t) on its grid (first row with |(x, y) - c| <= R).
 
-    From the paths when every path is kept (recorded episodes); for batch-engine data
-    otherwise by simulating the same paths again (same seed and streams, so the same
-    paths) with the kernel's first-passage scan: that doubles the Monte Carlo's cost.
-    None if neither is possible.
+    The counts the simulation made in its own pass when they are for this disc
+    (``simulate``: :func:`~braitenberg_ros.engines.simulate_ensemble` with ``goal``);
+    else from the paths when every path is kept (recorded episodes); else, for
+    batch-engine data, by simulating the same paths again (same seed and streams, so the
+    same paths) with the kernel's first-passage scan, which doubles the Monte Carlo's
+    cost.  None if none is possible.
     """
+    goal = ((float(center[0]), float(center[1])), float(radius))
+    if ens.passage is not None and ens.passage_goal == goal:
+        return np.cumsum(ens.passage) / ens.n
     if ens.paths is not None and len(ens.paths) == ens.n:
         d2 = (ens.paths[:, :, 0] - center[0]) ** 2 + (ens.paths[:, :, 1] - center[1]) ** 2
         hit = np.maximum.accumulate(d2 <= radius * radius, axis=1)

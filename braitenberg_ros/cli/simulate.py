@@ -7,6 +7,7 @@ import argparse
 import logging
 import os
 from pathlib import Path
+from typing import Any
 
 from .checks import (
     CLIError,
@@ -52,6 +53,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         scenario.step,
         need / 1e9,
     )
+    goal = _goal(scenario)
     update, close = progress_bar(args.paths, "paths", "path")
     try:
         res = simulate_ensemble(
@@ -62,10 +64,21 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             keep_paths=min(args.keep_paths, args.paths),
             workers=args.workers,
             progress=update,
+            goal=goal,
         )
     finally:
         close()
     return write_and_judge(res, out, args)
+
+
+def _goal(scenario: Any) -> tuple[tuple[float, float], float] | None:
+    """Return the disc of the report's first passage (a Gaussian source), counted in the run."""
+    from ..model import Gaussian
+    from ..theory import goal_disc
+
+    if not isinstance(scenario.stimulus, Gaussian):
+        return None
+    return goal_disc(scenario)
 
 
 def add_simulate(sub: argparse._SubParsersAction) -> None:

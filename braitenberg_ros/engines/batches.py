@@ -36,6 +36,7 @@ __all__ = [
     "STEP_FUNCTIONS",
     "Goal",
     "Leaf",
+    "Passage",
     "load_kernels",
     "run_batch",
     "run_batch_numba",
@@ -67,10 +68,15 @@ def run_batch_numpy(
     grid: NDArray[np.int64],
     keep: int,
     noise: NDArray[np.float64] | None = None,
+    passage: Passage | None = None,
 ) -> tuple[EnsembleStats, NDArray[np.float64] | None]:
     """Simulate paths start..stop-1; return their statistics and the kept trajectories.
 
     ``noise`` (n_steps, 2, n_paths), when given, replaces the streams (columns start..stop-1).
+    ``passage`` (c_x, c_y, r^2, counts): each path's first grid row with
+    (x - c_x)^2 + (y - c_y)^2 <= r^2 [m^2] is added into the int64 (T,) ``counts`` as the
+    rows are recorded (the kernel's comparison, :func:`.goal_scan.scan_goal`); the
+    statistics and kept paths do not depend on it.
 
     Each path's generator draws its normals block by block (K steps at a time, in the
     order right, left per step -- the same numbers as one draw per step), and the
@@ -93,6 +99,7 @@ def run_batch_numpy(
     state = np.empty((3, n))
     state[:] = np.asarray(scenario.initial_pose)[:, None]
     g = 0  # next grid row to record
+    hit = np.zeros(n if passage is not None else 0, np.bool_)
     for k0 in range(0, n_steps + 1, K):
         kk = min(K, n_steps - k0)  # steps taken in this block
         if noise is None:
@@ -110,6 +117,8 @@ def run_batch_numpy(
                 state = step(mdl, h, state, xi[k - k0])
         if g > g0:
             stats.fill_rows(slice(g0, g), rec[: g - g0])
+            if passage is not None:
+                _count_passage(rec[: g - g0], g0, passage, hit)
             if kept is not None:
                 kept[:, g0:g] = rec[: g - g0, :, :n_keep].transpose(2, 0, 1)
         # the state after the block is re-recorded as the first row of the next block
@@ -117,6 +126,24 @@ def run_batch_numpy(
         if k0 + kk >= n_steps:
             break
     return stats, kept
+
+
+#: A first-passage count of the engine's own pass: (c_x [m], c_y [m], r^2 [m^2], counts),
+#: ``counts`` an int64 (T,) array that the paths' first rows within the disc are added to.
+Passage = tuple[float, float, float, NDArray[np.int64]]
+
+
+def _count_passage(
+    rec: NDArray[np.float64], row0: int, passage: Passage, hit: NDArray[np.bool_]
+) -> None:
+    """Add the paths first within the disc at rows row0.. of ``rec`` (R, 3, B) into the counts."""
+    cx, cy, r2, counts = passage
+    for j in range(rec.shape[0]):
+        dx = rec[j, 0] - cx
+        dy = rec[j, 1] - cy
+        new = (dx * dx + dy * dy <= r2) & ~hit
+        counts[row0 + j] += int(np.count_nonzero(new))
+        hit |= new
 
 
 #: Paths per chunk the kernel steps together (at most; a default batch is one chunk):
@@ -155,6 +182,7 @@ def run_batch_numba(
     stop: int,
     grid: NDArray[np.int64],
     keep: int,
+    passage: Passage | None = None,
 ) -> tuple[EnsembleStats, NDArray[np.float64] | None]:
     """:func:`run_batch_numpy` with the fused kernels of :mod:`.kernels` (same noise, same result).
 
@@ -167,7 +195,14 @@ def run_batch_numba(
     shifted sums (:func:`.kernels.block_stats`); nothing of size (paths x times) is
     stored except the kept paths.
     """
-    leaf = _run_leaves_numba(scenario, model, seed, start, stop, grid, keep, stop - start)[0]
+    goal: Goal | None = None
+    if passage is not None:  # the kernel scans the disc at each grid row as it records
+        gvec = np.array([passage[0], passage[1], passage[2], np.nan])
+        goal = (gvec, np.zeros(len(grid), np.bool_))
+    leaf = _run_leaves_numba(scenario, model, seed, start, stop, grid, keep, stop - start, goal)[0]
+    if passage is not None and leaf.first_row is not None:
+        rows = leaf.first_row
+        passage[3][:] += np.bincount(rows[rows >= 0], minlength=len(grid))
     return leaf.stats, leaf.kept
 
 

@@ -96,6 +96,11 @@ class EnsembleResult:
     episodes : dict or None
         For an ensemble read from a bag: the episodes kept and left out (with why), and
         where the simulator's verdicts came from (summary.json ``episodes``).
+    passage : ndarray of int64 (T,) or None
+        ``passage[k]``: paths first within ``passage_goal``'s disc at grid row k, counted
+        in the simulation's own pass (``simulate_ensemble(..., goal=...)``).
+    passage_goal : ((float, float), float) or None
+        The disc of ``passage``: its centre c [m] and radius R [m].
     """
 
     scenario: Scenario
@@ -107,6 +112,8 @@ class EnsembleResult:
     backend: str = "numpy"
     source: str = "simulate"
     episodes: dict[str, Any] | None = None
+    passage: NDArray[np.int64] | None = None
+    passage_goal: tuple[tuple[float, float], float] | None = None
 
     @property
     def n(self) -> int:
@@ -244,6 +251,20 @@ def _injected(
     return noise, Backend.NUMPY, 1
 
 
+def _run_counted(
+    run: Callable[..., tuple[EnsembleStats, NDArray[np.float64] | None]],
+    goal: tuple[tuple[float, float], float] | None,
+    *args: Any,
+) -> tuple[EnsembleStats, NDArray[np.float64] | None, NDArray[np.int64] | None]:
+    """One batch, with its first-passage counts into ``goal``'s disc when one is given."""
+    if goal is None:
+        return (*run(*args), None)
+    (cx, cy), r = goal
+    counts = np.zeros(len(args[5]), np.int64)  # args: scenario, model, seed, a, b, grid, ...
+    stats, kept = run(*args, passage=(float(cx), float(cy), float(r) ** 2, counts))
+    return stats, kept, counts
+
+
 def _cpus() -> int:
     """Return the number of CPUs this process may run on."""
     if hasattr(os, "sched_getaffinity"):
@@ -264,6 +285,7 @@ def simulate_ensemble(
     progress: Callable[[int], None] | None = None,
     backend: str | None = None,
     noise: NDArray[np.float64] | None = None,
+    goal: tuple[tuple[float, float], float] | None = None,
 ) -> EnsembleResult:
     """Simulate ``n_paths`` paths of the scenario and return their statistics.
 
@@ -303,6 +325,10 @@ def simulate_ensemble(
         so ``noise=draw_noise(seed, 0, n_paths, n_steps)`` reproduces the default.  For
         coupled runs (e.g. the same Brownian increments at step 2h).  Runs the numpy
         backend in this process.
+    goal : ((c_x, c_y), R), optional
+        Also count, in the same pass, each path's first grid row with
+        |(x, y) - c| <= R (m): ``EnsembleResult.passage``.  The statistics and kept paths
+        are the same, to the last bit, with and without it.
 
     Returns
     -------
@@ -321,12 +347,18 @@ def simulate_ensemble(
 
     total = EnsembleStats.empty(len(grid))
     kept: list[NDArray[np.float64]] = []
+    passage = np.zeros(len(grid), np.int64) if goal is not None else None
 
-    def absorb(res: tuple[EnsembleStats, NDArray[np.float64] | None], count: int) -> None:
+    def absorb(
+        res: tuple[EnsembleStats, NDArray[np.float64] | None, NDArray[np.int64] | None],
+        count: int,
+    ) -> None:
         nonlocal total
         total = total.merge(res[0])
         if res[1] is not None:
             kept.append(res[1])
+        if passage is not None and res[2] is not None:
+            passage[:] += res[2]
         if progress is not None:
             progress(count)
 
@@ -337,13 +369,15 @@ def simulate_ensemble(
         warm_up(model)  # compiled (or loaded) once, before the worker threads call it
     if workers == 1:
         for a_ in args:
-            absorb(run(*a_), a_[4] - a_[3])
+            absorb(_run_counted(run, goal, *a_), a_[4] - a_[3])
     else:
         with _pool(backend, workers) as pool:
-            futures = [pool.submit(run, *a_) for a_ in args]
+            futures = [pool.submit(_run_counted, run, goal, *a_) for a_ in args]
             for a_, fut in zip(args, futures, strict=True):  # merge in batch order: deterministic
                 absorb(fut.result(), a_[4] - a_[3])
 
     paths = np.concatenate(kept) if kept else None
     t = np.asarray(grid * scenario.step, dtype=np.float64)
-    return EnsembleResult(scenario, model, seed, t, total, paths, backend)
+    return EnsembleResult(
+        scenario, model, seed, t, total, paths, backend, passage=passage, passage_goal=goal
+    )
