@@ -109,6 +109,7 @@ def test_fig3_first_passage_matches_a_seeded_monte_carlo(model):
     slope = (quantile_time(fp.t, mc, 0.55) - quantile_time(fp.t, mc, 0.45)) / 0.1  # s per unit P
     assert abs(fp.median() - med_mc) <= 0.1 + 3 * slope * se.max(), (fp.median(), med_mc)
     assert np.all(np.diff(fp.reached) >= -1e-15)  # a probability that only grows
+    assert np.all(fp.reached >= fp.inside) and fp.inside.max() > 0.3  # the exact bound
 
 
 def test_no_source_and_a_bad_radius_are_refused():
@@ -232,3 +233,33 @@ def test_the_single_pass_curve_is_the_two_pass_one_and_changes_nothing_else(back
     other = monte_carlo_first_passage(one, (0.0, 0.0), 1.0)
     res = simulate_block(scn, "sensor", 9, 0, n, grid, Outcomes((0.0, 0.0), 1.0))
     np.testing.assert_array_equal(other, np.cumsum(res.passage) / n)
+
+
+@pytest.mark.parametrize("rank_one", [False, True])
+def test_the_in_disc_split_of_an_elongated_tilted_component_matches_a_large_sample(rank_one):
+    # the closed-form 2x2 frame: an anisotropic, rotated component correlated with the
+    # heading (and its rank-one limit, a line of positions with the heading along it)
+    mu = np.array([[0.8, -0.6, 0.2]])
+    if rank_one:
+        v = np.array([1.2, 0.9, -0.4])
+        cov = np.outer(v, v)[None]
+    else:
+        A = np.array([[1.1, 0.0, 0.0], [0.7, 0.25, 0.0], [-0.3, 0.2, 0.35]])
+        cov = (A @ A.T)[None]
+    p, mo, co = disc_split(mu, cov, (0.2, 0.1), 1.0)
+    rng = np.random.default_rng(11)
+    n = 2_000_000
+    if rank_one:
+        X = mu[0] + rng.standard_normal((n, 1)) * v[None, :]
+    else:
+        X = mu[0] + rng.standard_normal((n, 3)) @ A.T
+    inside = np.hypot(X[:, 0] - 0.2, X[:, 1] - 0.1) < 1.0
+    q = inside.mean()
+    assert abs(p[0] - q) < 4 * np.sqrt(q * (1 - q) / n)
+    out = X[~inside]
+    se_m = out.std(axis=0) / np.sqrt(len(out))
+    assert np.all(np.abs(mo[0] - out.mean(axis=0)) < 4 * se_m + 1e-9)
+    c_mc = np.cov(out.T)
+    d = out - out.mean(axis=0)
+    se_c = np.sqrt(np.einsum("pi,pj->ij", d * d, d * d) / len(out) - c_mc**2) / np.sqrt(len(out))
+    assert np.all(np.abs(co[0] - c_mc) < 4 * se_c + 1e-9)

@@ -13,10 +13,28 @@ sum_k w_k N(mu_k, Sigma_k) of total mass 1 - P(tau_R <= t):
 2. Then the disc absorbs: the mass P_k of component k inside the disc moves to the
    "reached" counter, and the component is replaced by the Gaussian with the mean and
    covariance of its part outside the disc (moment matching; its weight w_k (1 - P_k)).
+3. Beside it the *free* law (nothing absorbed; the same mixture rule) gives
+   P(X_t in D), and the curve is
+
+       P(tau_R <= t) = max(1 - survivors' mass, max_{s <= t} P(X_s in D)),
+
+   the exact bound P(tau_R <= t) >= P(X_s in D) (a path in the disc at s has reached
+   it by s) imposed on the survivors' figure.
+
+Why the bound is needed (docs/theory.md, "First passage to the source"): re-fitting the
+truncated survivors by a Gaussian (assumed-density filtering) loses the density next to
+the edge, and the survivors' P(tau_R <= t) lags: on Fig. 3 (SDE model) it fell 0.008
+below the same closure's own P(X_t in D) at 4.5 s, which no law can do, while P(X_t in D)
+was within 0.005 of 15 000 paths.  The lag does not shrink with more components or
+checks of the disc every 20 steps instead of every step, and a one-dimensional drift
+towards a barrier with the exact density on a grid shows the same lag (median 4.27 s
+against 3.86 s).  Where paths stay in the disc once in (the Gaussian sources) the free
+law's term carries the curve; where they pass through and leave (an exponential F) the
+survivors' does.
 
 The in-disc mass and moments of a component are a quadrature over the component itself.
-With Sigma = L L^T and the SVD L[:2] V = U diag(s0, s1) (s0 >= s1), X = mu + L V u with
-u ~ N(0, I_3) and the position p = m + s0 u0 U_0 + s1 u1 U_1 depends on u0, u1 only.  For
+With the principal axes U_0, U_1 of the positional covariance (sds s0 >= s1), X = mu + B u
+with u ~ N(0, I_3) and the position p = m + s0 u0 U_0 + s1 u1 U_1 depends on u0, u1 only.  For
 each of 32 nodes u1_q across the disc's shadow on axis 1 (Gauss--Legendre in phi with
 Phi(u1) = mid + half sin phi, which makes the normal's mass uniform and removes the
 square-root edges of the shadow) the chord of the disc along u0 is an interval
@@ -29,9 +47,13 @@ so P = sum_q w_q M0, E[u0 1_in] = sum_q w_q M1, E[u1 1_in] = sum_q w_q u1_q M0, 
 the outside part's moments are the whole's minus the inside's.  Integrating the larger
 axis in closed form makes a rank-one component (and a point mass) exact.
 
-Cost: one more mixture propagation (the survivors' mixture is not the moments' mixture:
-the moments of ``theory.csv`` are those of all paths, absorbed or not) plus the
-quadrature, O(32 K) per step.
+The positional frame (U, s) of every component is the closed form of the 2x2
+eigenproblem (:func:`_frame`), so the quadrature is a few numpy operations over all
+components at once.
+
+Cost: two mixture propagations of at most :data:`K_FP` components (the survivors, and
+the free law for the bound) plus the quadrature, O(32 K) per step; about 1.1-1.7x the
+``mixture`` closure (243 components) on the shipped scenarios.
 
 Units: x, y, R in m; theta in rad; t in s.
 """
@@ -47,16 +69,17 @@ from scipy.special import ndtr, ndtri
 
 from braitenberg_ros.model import Gaussian, Scenario
 
-from .closures import sqrtm_psd
 from .coefficients import ClosureError, coefficients
-from .mixture import K_MAX, Mixture
+from .mixture import Mixture
 from .propagate import check_step
 
 __all__ = [
     "BEND_FP",
     "BEND_NEAR",
+    "K_FP",
     "NEAR_SD",
     "FirstPassage",
+    "disc_mass",
     "disc_split",
     "first_passage",
     "goal_disc",
@@ -74,6 +97,11 @@ _INV_SQRT_2PI = 1.0 / np.sqrt(2.0 * np.pi)
 #: paths: sup |gap| 0.040 with 0.3 everywhere, 0.014 with 0.1, 0.011 with these two).
 BEND_FP = 0.15
 BEND_NEAR = 0.05
+#: Most components of each of the two mixtures (survivors, free).  The figures do not
+#: improve with more (Fig. 3 / Fig. 2b, SDE model, 15 000 paths: sup |gap| 0.010 / 0.009
+#: with 27, 0.009 / 0.007 with 81, 0.009 / 0.006 with 243; the exponential-F case 0.013 at
+#: 27 and 81, 0.019 at 243), and 243 costs 3-5x the mixture closure, 81 about 1.1-1.7x.
+K_FP = 81
 #: "Near": the component's mean within this many of its largest positional sds of the edge.
 NEAR_SD = 4.0
 #: A component with less than this fraction outside the disc is absorbed whole.
@@ -99,6 +127,9 @@ class FirstPassage:
         ``sde`` or ``sensor``.
     components : (T,) int array
         Components of the survivors' mixture.
+    inside : (T,) array
+        P(|p - c| < R at t) of the free mixture (paths not absorbed), a lower bound of
+        ``reached`` (zeros when the bound is off).
     """
 
     t: FloatArray
@@ -107,6 +138,7 @@ class FirstPassage:
     radius: float
     model: str
     components: NDArray[np.int_]
+    inside: FloatArray
 
     def median(self) -> float | None:
         """Return the median first-passage time [s] (first grid time with P >= 1/2), or None."""
@@ -178,6 +210,71 @@ def _u1_nodes(c1: FloatArray, s1: FloatArray, radius: float) -> tuple[FloatArray
     return ndtri(np.clip(v, 1e-300, 1.0 - 1e-16)), w
 
 
+def _frame(mu: FloatArray, cov: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Positional principal frame of K components, in closed form (no LAPACK per component).
+
+    Returns U (K, 2, 2) (columns: the unit principal axes of the positional block
+    P = Sigma[:2, :2], the larger first), s (K, 2) (their standard deviations, s0 >= s1)
+    and B (K, 3, 3) with X = mu + B u, u ~ N(0, I_3), and the position depending on
+    u0, u1 only::
+
+        B = [[s0 U_0, s1 U_1, 0], [g0, g1, g2]],  g_j = Sigma_{theta p} U_j / s_j,
+        g2 = sqrt(Sigma_thth - g0^2 - g1^2),
+
+    so that B B^T = Sigma.  The axes are those of the 2x2 symmetric eigenproblem,
+    angle = atan2(2 P_xy, P_xx - P_yy) / 2, lambda_+- = (P_xx + P_yy)/2 +- sqrt(((P_xx -
+    P_yy)/2)^2 + P_xy^2) with lambda_- = det P / lambda_+ (no cancellation).  A positional
+    axis of spread below 1e-7 of the other's carries no heading correlation (g_j = 0; the
+    heading's variance stays in g2): a rank-one or point-mass component is then exact.
+    """
+    a, b, c = cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 1]
+    ang = 0.5 * np.arctan2(2.0 * b, a - c)
+    cs, sn = np.cos(ang), np.sin(ang)
+    lam0 = np.maximum(0.5 * (a + c) + np.hypot(0.5 * (a - c), b), 0.0)
+    det = np.maximum(a * c - b * b, 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lam1 = np.where(lam0 > 0, np.minimum(det / lam0, lam0), 0.0)
+    s = np.sqrt(np.stack([lam0, lam1], axis=1))
+    U = np.empty((len(mu), 2, 2))
+    U[:, 0, 0], U[:, 1, 0], U[:, 0, 1], U[:, 1, 1] = cs, sn, -sn, cs
+    ctp = cov[:, 2, :2]  # Cov(theta, p)
+    proj = np.einsum("ki,kij->kj", ctp, U)  # Sigma_{theta p} U_j
+    ok = s > 1e-7 * np.maximum(s[:, :1], 1e-300)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        g = np.where(ok & (s > 0), proj / np.where(s > 0, s, 1.0), 0.0)
+    B = np.zeros((len(mu), 3, 3))
+    B[:, :2, 0] = s[:, 0, None] * U[:, :, 0]
+    B[:, :2, 1] = s[:, 1, None] * U[:, :, 1]
+    B[:, 2, :2] = g
+    B[:, 2, 2] = np.sqrt(np.maximum(cov[:, 2, 2] - (g * g).sum(1), 0.0))
+    return U, s, B
+
+
+def _quadrature(
+    mu: FloatArray, U: FloatArray, s: FloatArray, center: tuple[float, float], radius: float
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Nodes u1 (K, Q), weights (K, Q) and the chord moments M0, M1, M2 (K, Q) of the disc."""
+    q0 = mu[:, :2] - np.asarray(center)[None, :]
+    u1, w = _u1_nodes(np.einsum("ki,ki->k", q0, U[:, :, 1]), s[:, 1], radius)  # (K, Q)
+    b0 = np.einsum("ki,ki->k", q0, U[:, :, 0])
+    c1 = np.einsum("ki,ki->k", q0, U[:, :, 1])
+    # q = q0 + s1 u1 U_1: b = q . U_0 = b0 (U orthonormal), |q|^2 = |q0|^2 + 2 s1 u1 c1 + s1^2 u1^2
+    su = s[:, 1, None] * u1
+    qq = np.einsum("ki,ki->k", q0, q0)[:, None] + su * (2.0 * c1[:, None] + su)
+    b = np.broadcast_to(b0[:, None], su.shape)
+    m0, m1, m2 = _chord_moments(s[:, 0, None], b, qq - radius * radius)
+    return u1, w, m0, np.stack([m1, m2])
+
+
+def disc_mass(
+    mu: FloatArray, cov: FloatArray, center: tuple[float, float], radius: float
+) -> FloatArray:
+    """P(|p - c| < R) under each of K Gaussians (x, y, theta): (K,) (as :func:`disc_split`)."""
+    U, s, _ = _frame(mu, cov)
+    _, w, m0, _ = _quadrature(mu, U, s, center, radius)
+    return np.clip((w * m0).sum(1), 0.0, 1.0)
+
+
 def disc_split(
     mu: FloatArray, cov: FloatArray, center: tuple[float, float], radius: float
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -198,15 +295,9 @@ def disc_split(
         Mean and covariance of each component conditioned on being outside (where
         1 - p_in < 1e-12 they are the component's own; such a component is absorbed whole).
     """
-    L = sqrtm_psd(cov)  # (K, 3, 3)
-    U, s, Vt = np.linalg.svd(L[:, :2, :], full_matrices=True)  # U (K,2,2), s (K,2), Vt (K,3,3)
-    B = L @ np.swapaxes(Vt, 1, 2)  # X = mu + B u, position from u0, u1 only
-    q0 = mu[:, :2] - np.asarray(center)[None, :]
-    u1, w = _u1_nodes(np.einsum("ki,ki->k", q0, U[:, :, 1]), s[:, 1], radius)  # (K, Q)
-    q = q0[:, None, :] + (s[:, 1, None] * u1)[..., None] * U[:, None, :, 1]  # (K, Q, 2)
-    b = np.einsum("kqi,ki->kq", q, U[:, :, 0])
-    cc = np.einsum("kqi,kqi->kq", q, q) - radius * radius
-    m0, m1, m2 = _chord_moments(s[:, 0, None], b, cc)
+    U, s, B = _frame(mu, cov)  # X = mu + B u, position from u0, u1 only
+    u1, w, m0, m12 = _quadrature(mu, U, s, center, radius)
+    m1, m2 = m12[0], m12[1]
     p = (w * m0).sum(1)
     e0 = (w * m1).sum(1)
     e1 = (w * u1 * m0).sum(1)
@@ -237,18 +328,31 @@ def _thresholds(
 ) -> FloatArray:
     """Split threshold of each component: ``near`` within NEAR_SD sds of the disc's edge."""
     d = np.hypot(mix.mu[:, 0] - center[0], mix.mu[:, 1] - center[1]) - radius
-    sd = np.sqrt(np.maximum(np.linalg.eigvalsh(mix.cov[:, :2, :2])[:, -1], 1e-300))
+    a, b, c = mix.cov[:, 0, 0], mix.cov[:, 0, 1], mix.cov[:, 1, 1]
+    sd = np.sqrt(np.maximum(0.5 * (a + c) + np.hypot(0.5 * (a - c), b), 1e-300))  # 2x2 lambda_max
     return np.where(np.abs(d) < NEAR_SD * sd, near, bend)
+
+
+def _near(mix: Mixture, center: tuple[float, float], radius: float) -> NDArray[np.int_]:
+    """Components within 9 positional sds of the disc: only they hold mass in it (> 1e-18)."""
+    d = np.hypot(mix.mu[:, 0] - center[0], mix.mu[:, 1] - center[1]) - radius
+    sd = np.sqrt(np.maximum(mix.cov[:, 0, 0] + mix.cov[:, 1, 1], 0.0))  # >= the largest sd
+    return np.nonzero(d < 9.0 * sd + 1e-12)[0]
+
+
+def _occupation(mix: Mixture, center: tuple[float, float], radius: float) -> float:
+    """P(|p - c| < R) under the whole (free) mixture."""
+    near = _near(mix, center, radius)
+    if not near.size:
+        return 0.0
+    return float(mix.w[near] @ disc_mass(mix.mu[near], mix.cov[near], center, radius))
 
 
 def _absorb(mix: Mixture, center: tuple[float, float], radius: float) -> float:
     """Absorb the in-disc mass of every component; return the fraction of survivors absorbed."""
     p = np.zeros(len(mix.w))
     mu, cov = mix.mu.copy(), mix.cov.copy()
-    # only components within 9 positional sds of the disc can hold mass in it (> 1e-18)
-    d = np.hypot(mix.mu[:, 0] - center[0], mix.mu[:, 1] - center[1]) - radius
-    sd = np.sqrt(np.maximum(mix.cov[:, 0, 0] + mix.cov[:, 1, 1], 0.0))  # >= the largest sd
-    near = np.nonzero(d < 9.0 * sd + 1e-12)[0]
+    near = _near(mix, center, radius)
     if near.size:
         p[near], mu[near], cov[near] = disc_split(mix.mu[near], mix.cov[near], center, radius)
     gone = float(mix.w @ p)
@@ -269,8 +373,9 @@ def first_passage(
     *,
     bend: float = BEND_FP,
     near: float = BEND_NEAR,
-    k_max: int = K_MAX,
+    k_max: int = K_FP,
     monitored: NDArray[np.int64] | None = None,
+    bound: bool = True,
 ) -> FirstPassage:
     """P(tau_R <= t) of ``model`` for ``scenario`` from the Gaussian sum with the disc absorbing.
 
@@ -289,6 +394,9 @@ def first_passage(
     monitored : int array, optional
         The step indices at which the disc is checked (default every step): a Monte Carlo
         recorded every r-th step sees only those, and so reaches the disc later.
+    bound : bool
+        Impose P(tau_R <= t) >= max_{s <= t} P(X_s in D) from the free mixture (module
+        docstring, step 3; default).  Off: the survivors' figure alone (half the cost).
 
     Raises
     ------
@@ -307,8 +415,12 @@ def first_passage(
         check[:] = False
         check[idx[(idx >= 0) & (idx <= n)]] = True
     mix = Mixture.start(mu0, np.zeros((3, 3)), np.ones(3), bend, k_max)
+    free = Mixture.start(mu0, np.zeros((3, 3)), np.ones(3), bend, k_max) if bound else None
+    inside = np.zeros(n + 1)
     alive = 1.0 - (_absorb(mix, center, r) if check[0] else 0.0)
-    reached[0], comps[0] = 1.0 - alive, len(mix.w)
+    if free is not None and check[0]:
+        inside[0] = _occupation(free, center, r)
+    reached[0], comps[0] = max(1.0 - alive, inside[0]), len(mix.w)
     for k in range(n):
         if alive <= 0.0:
             reached[k + 1 :] = 1.0
@@ -317,6 +429,12 @@ def first_passage(
         mix.step(coef)
         if check[k + 1]:
             alive *= 1.0 - _absorb(mix, center, r)
-        reached[k + 1], comps[k + 1] = 1.0 - alive, len(mix.w)
+        if free is not None:
+            free.bend = _thresholds(free, center, r, bend, near)
+            free.step(coef)
+            if check[k + 1]:
+                inside[k + 1] = _occupation(free, center, r)
+        reached[k + 1] = max(1.0 - alive, inside[k + 1], reached[k])
+        comps[k + 1] = len(mix.w)
     t = np.arange(n + 1, dtype=np.float64) * h
-    return FirstPassage(t, reached, center, r, str(model), comps)
+    return FirstPassage(t, reached, center, r, str(model), comps, inside)
