@@ -5,10 +5,12 @@ For every shipped scenario with a Gaussian source (and Fig. 3 with the exponenti
 issue 16, sensor model), both models: the Monte Carlo's P(tau_R <= t) from ``--paths``
 seeded paths (the kernel's first-passage scan, R = the source's length) against
 :func:`braitenberg_ros.theory.first_passage`; prints the largest gap, the medians and the
-theory's cost against the ``mixture`` closure's (process time, one core).  Targets
+theory's cost against the ``mixture`` closure's (process time, one core, the least of
+``--repeat`` interleaved runs of each).  Targets
 (issue 16): sup_t |P_theory - P_MC| <= 0.02, medians within 0.1 s, cost <= 2x the mixture.
 
-    .venv/bin/python benchmarks/validate_first_passage.py [--paths 15000] [--json out.json]
+    .venv/bin/python benchmarks/validate_first_passage.py [--paths 15000] [--repeat 3]
+        [--only fig2b] [--json out.json]
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import os
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 ROOT = Path(__file__).resolve().parents[1]
@@ -41,12 +44,31 @@ CASES = [
 ]
 
 
+def _costs(scn: Any, model: str, repeat: int) -> tuple[float, float, Any]:
+    """Return the process times of the mixture closure and the first passage, and the latter.
+
+    Each time is the least of ``repeat`` interleaved runs (other sessions on a shared
+    core inflate single runs).
+    """
+    mix, cost, fp = np.inf, np.inf, None
+    for _ in range(repeat):
+        t0 = time.process_time()
+        closure_moments(scn, model, "mixture")
+        mix = min(mix, time.process_time() - t0)
+        t0 = time.process_time()
+        fp = first_passage(scn, model)
+        cost = min(cost, time.process_time() - t0)
+    return mix, cost, fp
+
+
 def main() -> int:
     """Run the comparison; exit 1 if a target is missed."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--paths", type=int, default=15000)
     ap.add_argument("--seed", type=int, default=501)
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--repeat", type=int, default=3, help="cost: least of R runs each")
+    ap.add_argument("--only", default=None, help="run the cases whose label contains this")
     args = ap.parse_args()
     rows, fails = [], []
     print(f"load average {os.getloadavg()[0]:.1f}", flush=True)
@@ -55,14 +77,11 @@ def main() -> int:
         if over:
             scn = scn.replace(**over)
         label = name + (" exp-F" if over else "")
+        if args.only is not None and args.only not in label:
+            continue
         grid = time_grid(scn)
         for model in models:
-            t0 = time.process_time()
-            closure_moments(scn, model, "mixture")
-            mix = time.process_time() - t0
-            t0 = time.process_time()
-            fp = first_passage(scn, model)
-            cost = time.process_time() - t0
+            mix, cost, fp = _costs(scn, model, args.repeat)
             res = simulate_block(
                 scn, model, args.seed, 0, args.paths, grid, Outcomes(fp.center, fp.radius)
             )
@@ -83,6 +102,8 @@ def main() -> int:
                 "final_mc": float(mc[-1]),
                 "cpu_s": round(cost, 2),
                 "mixture_cpu_s": round(mix, 2),
+                "cost_ratio": round(cost / max(mix, 1e-9), 2),
+                "load_average": round(os.getloadavg()[0], 1),
             }
             rows.append(row)
             print(
@@ -93,6 +114,8 @@ def main() -> int:
                 f"({cost / max(mix, 1e-9):.1f}x the mixture)",
                 flush=True,
             )
+            if row["cost_ratio"] > 2.0:
+                fails.append(f"{label} {model}: cost {row['cost_ratio']}x the mixture > 2x")
             if row["largest_gap"] > 0.02:
                 fails.append(f"{label} {model}: sup gap {row['largest_gap']:.4f} > 0.02")
             both = med_th is not None and med_mc is not None
