@@ -52,8 +52,8 @@ eigenproblem (:func:`_frame`), so the quadrature is a few numpy operations over 
 components at once.
 
 Cost: two mixture propagations of at most :data:`K_FP` components (the survivors, and
-the free law for the bound) plus the quadrature, O(32 K) per step; about 1.1-1.7x the
-``mixture`` closure (243 components) on the shipped scenarios.
+the free law for the bound) and one quadrature over the near components of both, O(32 K)
+per step; about 1.2x the ``mixture`` closure (243 components) on the shipped scenarios.
 
 Units: x, y, R in m; theta in rad; t in s.
 """
@@ -79,7 +79,6 @@ __all__ = [
     "K_FP",
     "NEAR_SD",
     "FirstPassage",
-    "disc_mass",
     "disc_split",
     "first_passage",
     "goal_disc",
@@ -89,6 +88,9 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 
 _GL_X, _GL_W = leggauss(32)
+#: sin(phi) and the weights (pi/2) w cos(phi) of the rule in phi (:func:`_u1_nodes`).
+_SIN_PHI = np.sin(0.5 * np.pi * _GL_X)
+_W_PHI = 0.5 * np.pi * _GL_W * np.cos(0.5 * np.pi * _GL_X)
 _INV_SQRT_2PI = 1.0 / np.sqrt(2.0 * np.pi)
 #: Split threshold (accumulated bending) of the survivors' components, and of those near
 #: the disc's edge (finer than the moments' mixture, :data:`~.mixture.BEND` = 0.3: the
@@ -98,10 +100,12 @@ _INV_SQRT_2PI = 1.0 / np.sqrt(2.0 * np.pi)
 BEND_FP = 0.15
 BEND_NEAR = 0.05
 #: Most components of each of the two mixtures (survivors, free).  The figures do not
-#: improve with more (Fig. 3 / Fig. 2b, SDE model, 15 000 paths: sup |gap| 0.010 / 0.009
-#: with 27, 0.009 / 0.007 with 81, 0.009 / 0.006 with 243; the exponential-F case 0.013 at
-#: 27 and 81, 0.019 at 243), and 243 costs 3-5x the mixture closure, 81 about 1.1-1.7x.
-K_FP = 81
+#: improve with more (15 000 paths, sup |gap| on Fig. 3 SDE / Fig. 2b SDE / the
+#: exponential-F case: 0.010 / 0.009 / 0.013 with 27, 0.011 / 0.006 / 0.014 with 54,
+#: 0.009 / 0.007 / 0.013 with 81, 0.009 / 0.006 / 0.019 with 243), and the cost grows:
+#: about 0.9x / 1.2x / 1.7x / 3-5x the ``mixture`` closure, whose steps cost about as
+#: much as these at the smaller sizes (numpy's per-call overhead).
+K_FP = 54
 #: "Near": the component's mean within this many of its largest positional sds of the edge.
 NEAR_SD = 4.0
 #: A component with less than this fraction outside the disc is absorbed whole.
@@ -204,9 +208,8 @@ def _u1_nodes(c1: FloatArray, s1: FloatArray, radius: float) -> tuple[FloatArray
         lo = ndtr(np.clip((-radius - c1) / safe, -8.0, 8.0))
         hi = ndtr(np.clip((radius - c1) / safe, -8.0, 8.0))
     mid, half = 0.5 * (hi + lo), 0.5 * np.maximum(hi - lo, 0.0)
-    phi = 0.5 * np.pi * _GL_X[None, :]
-    v = mid[:, None] + half[:, None] * np.sin(phi)
-    w = (0.5 * np.pi * _GL_W)[None, :] * half[:, None] * np.cos(phi)
+    v = mid[:, None] + half[:, None] * _SIN_PHI[None, :]
+    w = _W_PHI[None, :] * half[:, None]
     return ndtri(np.clip(v, 1e-300, 1.0 - 1e-16)), w
 
 
@@ -264,15 +267,6 @@ def _quadrature(
     b = np.broadcast_to(b0[:, None], su.shape)
     m0, m1, m2 = _chord_moments(s[:, 0, None], b, qq - radius * radius)
     return u1, w, m0, np.stack([m1, m2])
-
-
-def disc_mass(
-    mu: FloatArray, cov: FloatArray, center: tuple[float, float], radius: float
-) -> FloatArray:
-    """P(|p - c| < R) under each of K Gaussians (x, y, theta): (K,) (as :func:`disc_split`)."""
-    U, s, _ = _frame(mu, cov)
-    _, w, m0, _ = _quadrature(mu, U, s, center, radius)
-    return np.clip((w * m0).sum(1), 0.0, 1.0)
 
 
 def disc_split(
@@ -340,29 +334,41 @@ def _near(mix: Mixture, center: tuple[float, float], radius: float) -> NDArray[n
     return np.nonzero(d < 9.0 * sd + 1e-12)[0]
 
 
-def _occupation(mix: Mixture, center: tuple[float, float], radius: float) -> float:
-    """P(|p - c| < R) under the whole (free) mixture."""
+def _check(
+    mix: Mixture, free: Mixture | None, center: tuple[float, float], radius: float
+) -> tuple[float, float]:
+    """Absorb the survivors' in-disc mass; return it and the free mixture's P(X in D).
+
+    The near components of both mixtures go through one quadrature (the cost of a
+    quadrature at this size is mostly per call, not per component).
+    """
     near = _near(mix, center, radius)
-    if not near.size:
-        return 0.0
-    return float(mix.w[near] @ disc_mass(mix.mu[near], mix.cov[near], center, radius))
-
-
-def _absorb(mix: Mixture, center: tuple[float, float], radius: float) -> float:
-    """Absorb the in-disc mass of every component; return the fraction of survivors absorbed."""
+    near_free = _near(free, center, radius) if free is not None else near[:0]
+    if near.size + near_free.size:
+        mu = np.concatenate([mix.mu[near]] + ([free.mu[near_free]] if free else []))
+        cov = np.concatenate([mix.cov[near]] + ([free.cov[near_free]] if free else []))
+        p_all, mu_all, cov_all = disc_split(mu, cov, center, radius)
+    else:
+        p_all = mu_all = cov_all = np.zeros((0,))
+    inside = 0.0
+    if free is not None and near_free.size:
+        inside = float(free.w[near_free] @ p_all[near.size :])
     p = np.zeros(len(mix.w))
-    mu, cov = mix.mu.copy(), mix.cov.copy()
-    near = _near(mix, center, radius)
+    mu_out, cov_out = mix.mu.copy(), mix.cov.copy()
     if near.size:
-        p[near], mu[near], cov[near] = disc_split(mix.mu[near], mix.cov[near], center, radius)
+        p[near], mu_out[near], cov_out[near] = (
+            p_all[: near.size],
+            mu_all[: near.size],
+            cov_all[: near.size],
+        )
     gone = float(mix.w @ p)
     keep = (1.0 - p) >= _GONE
     if gone >= 1.0 - _GONE or not keep.any():
-        return 1.0
+        return 1.0, inside
     w = mix.w * (1.0 - p)
     mix.w = w[keep] / w[keep].sum()
-    mix.mu, mix.cov, mix.bent = mu[keep], cov[keep], mix.bent[keep]
-    return gone
+    mix.mu, mix.cov, mix.bent = mu_out[keep], cov_out[keep], mix.bent[keep]
+    return gone, inside
 
 
 def first_passage(
@@ -417,23 +423,21 @@ def first_passage(
     mix = Mixture.start(mu0, np.zeros((3, 3)), np.ones(3), bend, k_max)
     free = Mixture.start(mu0, np.zeros((3, 3)), np.ones(3), bend, k_max) if bound else None
     inside = np.zeros(n + 1)
-    alive = 1.0 - (_absorb(mix, center, r) if check[0] else 0.0)
-    if free is not None and check[0]:
-        inside[0] = _occupation(free, center, r)
+    alive = 1.0
+    if check[0]:
+        gone, inside[0] = _check(mix, free, center, r)
+        alive = 1.0 - gone
     reached[0], comps[0] = max(1.0 - alive, inside[0]), len(mix.w)
     for k in range(n):
         if alive <= 0.0:
             reached[k + 1 :] = 1.0
             break
-        mix.bend = _thresholds(mix, center, r, bend, near)
-        mix.step(coef)
+        for m in (mix, free) if free is not None else (mix,):
+            m.bend = _thresholds(m, center, r, bend, near)
+            m.step(coef)
         if check[k + 1]:
-            alive *= 1.0 - _absorb(mix, center, r)
-        if free is not None:
-            free.bend = _thresholds(free, center, r, bend, near)
-            free.step(coef)
-            if check[k + 1]:
-                inside[k + 1] = _occupation(free, center, r)
+            gone, inside[k + 1] = _check(mix, free, center, r)
+            alive *= 1.0 - gone
         reached[k + 1] = max(1.0 - alive, inside[k + 1], reached[k])
         comps[k + 1] = len(mix.w)
     t = np.arange(n + 1, dtype=np.float64) * h
