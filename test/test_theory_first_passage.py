@@ -215,7 +215,14 @@ def test_the_single_pass_curve_is_the_two_pass_one_and_changes_nothing_else(back
     # paths must be those of a run without the count, to the last bit
     scn = FIG3.replace(duration=6.0)
     n, rec = 700, 3  # several batches, a partial leaf, a coarser grid
-    kw = dict(seed=9, record_every=rec, keep_paths=40, batch_size=256, workers=2, backend=backend)
+    kw = {
+        "seed": 9,
+        "record_every": rec,
+        "keep_paths": 40,
+        "batch_size": 256,
+        "workers": 2,
+        "backend": backend,
+    }
     plain = simulate_ensemble(scn, n, "sensor", **kw)
     one = simulate_ensemble(scn, n, "sensor", goal=((0.0, 0.0), 2.0), **kw)
     assert plain.passage is None and one.passage_goal == ((0.0, 0.0), 2.0)
