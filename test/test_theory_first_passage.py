@@ -11,6 +11,10 @@
   family-wise z SE of the binomial count of 6 144 seeded paths plus the theory's
   measured error (0.012), and the median within 0.1 s plus 3 SE.
 * Bad input: no source, radius <= 0 (the library and the CLI, exit status 2).
+* The in-disc split of an elongated, tilted component and of a rank-one one (the
+  closed-form positional frame) against a 2 000 000-sample draw.
+* simulate's single-pass Monte Carlo curve: the counts of the old second pass over the
+  same paths, exactly, and moments and kept paths bit-identical to a run without them.
 """
 
 from __future__ import annotations
@@ -35,8 +39,8 @@ from braitenberg_ros.theory.first_passage import disc_split, quantile_time
 ROOT = Path(__file__).resolve().parents[1]
 FIG3 = load_scenario(ROOT / "config" / "fig3_moments.yaml")
 FIG4A = ROOT / "config" / "fig4a_gradient_up.yaml"
-#: The first-passage theory's own error on Fig. 3: sup |P_theory - P_MC| = 0.011-0.012
-#: against 16 384 paths (SE 0.004).
+#: The first-passage theory's own error on Fig. 3: sup |P_theory - P_MC| = 0.009-0.011
+#: against 15 000 paths (SE 0.004; docs/theory.md), 0.011-0.012 before the bound.
 BIAS = 0.012
 
 
