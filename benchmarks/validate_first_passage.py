@@ -103,6 +103,9 @@ def main() -> int:
                 "cpu_s": round(cost, 2),
                 "mixture_cpu_s": round(mix, 2),
                 "cost_ratio": round(cost / max(mix, 1e-9), 2),
+                # the survivors' figure alone below the free law's P(X_t in D): the lag
+                # of the Gaussian re-fit that the bound corrects (docs/theory.md)
+                "survivors_below_inside": float(np.max(fp.inside - fp.survivors)),
                 "load_average": round(os.getloadavg()[0], 1),
             }
             rows.append(row)
@@ -111,7 +114,8 @@ def main() -> int:
                 f"{row['at_s']:.2f} s "
                 f"(SE {row['se_at_gap']:.4f}); median theory {med_th} s, MC {med_mc} s; "
                 f"P(T) {row['final_theory']:.3f} / {row['final_mc']:.3f}; cost {cost:.1f} s cpu "
-                f"({cost / max(mix, 1e-9):.1f}x the mixture)",
+                f"({cost / max(mix, 1e-9):.1f}x the mixture); survivors' figure up to "
+                f"{row['survivors_below_inside']:.4f} below P(X_t in D)",
                 flush=True,
             )
             if row["cost_ratio"] > 2.0:

@@ -134,6 +134,9 @@ class FirstPassage:
     inside : (T,) array
         P(|p - c| < R at t) of the free mixture (paths not absorbed), a lower bound of
         ``reached`` (zeros when the bound is off).
+    survivors : (T,) array
+        1 - the survivors' mass: the figure of the absorbing mixture alone, before the
+        bound (``reached`` = max(survivors, running max of ``inside``)).
     """
 
     t: FloatArray
@@ -143,6 +146,7 @@ class FirstPassage:
     model: str
     components: NDArray[np.int_]
     inside: FloatArray
+    survivors: FloatArray
 
     def median(self) -> float | None:
         """Return the median first-passage time [s] (first grid time with P >= 1/2), or None."""
@@ -423,14 +427,16 @@ def first_passage(
     mix = Mixture.start(mu0, np.zeros((3, 3)), np.ones(3), bend, k_max)
     free = Mixture.start(mu0, np.zeros((3, 3)), np.ones(3), bend, k_max) if bound else None
     inside = np.zeros(n + 1)
+    absorbed = np.zeros(n + 1)
     alive = 1.0
     if check[0]:
         gone, inside[0] = _check(mix, free, center, r)
         alive = 1.0 - gone
-    reached[0], comps[0] = max(1.0 - alive, inside[0]), len(mix.w)
+    absorbed[0] = 1.0 - alive
+    reached[0], comps[0] = max(absorbed[0], inside[0]), len(mix.w)
     for k in range(n):
         if alive <= 0.0:
-            reached[k + 1 :] = 1.0
+            reached[k + 1 :] = absorbed[k + 1 :] = 1.0
             break
         for m in (mix, free) if free is not None else (mix,):
             m.bend = _thresholds(m, center, r, bend, near)
@@ -438,7 +444,8 @@ def first_passage(
         if check[k + 1]:
             gone, inside[k + 1] = _check(mix, free, center, r)
             alive *= 1.0 - gone
-        reached[k + 1] = max(1.0 - alive, inside[k + 1], reached[k])
+        absorbed[k + 1] = 1.0 - alive
+        reached[k + 1] = max(absorbed[k + 1], inside[k + 1], reached[k])
         comps[k + 1] = len(mix.w)
     t = np.arange(n + 1, dtype=np.float64) * h
-    return FirstPassage(t, reached, center, r, str(model), comps, inside)
+    return FirstPassage(t, reached, center, r, str(model), comps, inside, absorbed)
