@@ -11,6 +11,10 @@
   family-wise z SE of the binomial count of 6 144 seeded paths plus the theory's
   measured error (0.012), and the median within 0.1 s plus 3 SE.
 * Bad input: no source, radius <= 0 (the library and the CLI, exit status 2).
+* The in-disc split of an elongated, tilted component and of a rank-one one (the
+  closed-form positional frame) against a 2 000 000-sample draw.
+* simulate's single-pass Monte Carlo curve: the counts of the old second pass over the
+  same paths, exactly, and moments and kept paths bit-identical to a run without them.
 """
 
 from __future__ import annotations
@@ -35,8 +39,8 @@ from braitenberg_ros.theory.first_passage import disc_split, quantile_time
 ROOT = Path(__file__).resolve().parents[1]
 FIG3 = load_scenario(ROOT / "config" / "fig3_moments.yaml")
 FIG4A = ROOT / "config" / "fig4a_gradient_up.yaml"
-#: The first-passage theory's own error on Fig. 3: sup |P_theory - P_MC| = 0.011-0.012
-#: against 16 384 paths (SE 0.004).
+#: The first-passage theory's own error on Fig. 3: sup |P_theory - P_MC| = 0.009-0.011
+#: against 15 000 paths (SE 0.004; docs/theory.md), 0.011-0.012 before the bound.
 BIAS = 0.012
 
 
@@ -109,6 +113,7 @@ def test_fig3_first_passage_matches_a_seeded_monte_carlo(model):
     slope = (quantile_time(fp.t, mc, 0.55) - quantile_time(fp.t, mc, 0.45)) / 0.1  # s per unit P
     assert abs(fp.median() - med_mc) <= 0.1 + 3 * slope * se.max(), (fp.median(), med_mc)
     assert np.all(np.diff(fp.reached) >= -1e-15)  # a probability that only grows
+    assert np.all(fp.reached >= fp.inside) and fp.inside.max() > 0.3  # the exact bound
 
 
 def test_no_source_and_a_bad_radius_are_refused():
@@ -205,3 +210,67 @@ def test_the_monte_carlo_curve_from_kept_paths_is_the_kernels_scan():
     np.testing.assert_array_equal(
         monte_carlo_first_passage(ens, (0.0, 0.0), 2.0), np.cumsum(res.passage) / 512
     )
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_the_single_pass_curve_is_the_two_pass_one_and_changes_nothing_else(backend):
+    # simulate counts the first passages in its own pass; the old second pass over the
+    # same paths (the kernel's scan) must give the same counts, and the moments and kept
+    # paths must be those of a run without the count, to the last bit
+    scn = FIG3.replace(duration=6.0)
+    n, rec = 700, 3  # several batches, a partial leaf, a coarser grid
+    kw = {
+        "seed": 9,
+        "record_every": rec,
+        "keep_paths": 40,
+        "batch_size": 256,
+        "workers": 2,
+        "backend": backend,
+    }
+    plain = simulate_ensemble(scn, n, "sensor", **kw)
+    one = simulate_ensemble(scn, n, "sensor", goal=((0.0, 0.0), 2.0), **kw)
+    assert plain.passage is None and one.passage_goal == ((0.0, 0.0), 2.0)
+    for name in ("mean", "cov", "circ_m1", "circ_m2"):
+        np.testing.assert_array_equal(getattr(one, name), getattr(plain, name))
+    np.testing.assert_array_equal(one.paths, plain.paths)
+    grid = time_grid(scn, rec)
+    two = simulate_block(scn, "sensor", 9, 0, n, grid, Outcomes((0.0, 0.0), 2.0))
+    assert 0 < two.passage.sum() < n
+    np.testing.assert_array_equal(one.passage, two.passage)
+    np.testing.assert_array_equal(
+        monte_carlo_first_passage(one, (0.0, 0.0), 2.0), np.cumsum(two.passage) / n
+    )
+    # another disc than the counted one: measured again, not the counts of the run
+    other = monte_carlo_first_passage(one, (0.0, 0.0), 1.0)
+    res = simulate_block(scn, "sensor", 9, 0, n, grid, Outcomes((0.0, 0.0), 1.0))
+    np.testing.assert_array_equal(other, np.cumsum(res.passage) / n)
+
+
+@pytest.mark.parametrize("rank_one", [False, True])
+def test_the_in_disc_split_of_an_elongated_tilted_component_matches_a_large_sample(rank_one):
+    # the closed-form 2x2 frame: an anisotropic, rotated component correlated with the
+    # heading (and its rank-one limit, a line of positions with the heading along it)
+    mu = np.array([[0.8, -0.6, 0.2]])
+    if rank_one:
+        v = np.array([1.2, 0.9, -0.4])
+        cov = np.outer(v, v)[None]
+    else:
+        A = np.array([[1.1, 0.0, 0.0], [0.7, 0.25, 0.0], [-0.3, 0.2, 0.35]])
+        cov = (A @ A.T)[None]
+    p, mo, co = disc_split(mu, cov, (0.2, 0.1), 1.0)
+    rng = np.random.default_rng(11)
+    n = 2_000_000
+    if rank_one:
+        X = mu[0] + rng.standard_normal((n, 1)) * v[None, :]
+    else:
+        X = mu[0] + rng.standard_normal((n, 3)) @ A.T
+    inside = np.hypot(X[:, 0] - 0.2, X[:, 1] - 0.1) < 1.0
+    q = inside.mean()
+    assert abs(p[0] - q) < 4 * np.sqrt(q * (1 - q) / n)
+    out = X[~inside]
+    se_m = out.std(axis=0) / np.sqrt(len(out))
+    assert np.all(np.abs(mo[0] - out.mean(axis=0)) < 4 * se_m + 1e-9)
+    c_mc = np.cov(out.T)
+    d = out - out.mean(axis=0)
+    se_c = np.sqrt(np.einsum("pi,pj->ij", d * d, d * d) / len(out) - c_mc**2) / np.sqrt(len(out))
+    assert np.all(np.abs(co[0] - c_mc) < 4 * se_c + 1e-9)
