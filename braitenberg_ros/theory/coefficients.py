@@ -42,7 +42,14 @@ from numpy.typing import NDArray
 from braitenberg_ros.model import Exponential, Linear, Model, ModelKind, sde_coefficients
 from braitenberg_ros.model.connection import Connection
 
-__all__ = ["MODELS", "ClosureError", "Coefficients", "coefficients", "sensor_wheel_moments"]
+__all__ = [
+    "MODELS",
+    "ClosureError",
+    "Coefficients",
+    "coefficients",
+    "sensor_wheel_moments",
+    "sensor_wheel_skewness",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -62,6 +69,8 @@ class ClosureError(ValueError):
 
 #: f, G at points (P, 3) -> ((P, 3), (P, 3, 2)).
 DriftDiffusion = Callable[[FloatArray], tuple[FloatArray, FloatArray]]
+#: The skewness of each noise column's xi' at points (P, 3) -> (P, 2).
+NoiseSkewness = Callable[[FloatArray], FloatArray]
 
 
 @dataclass(frozen=True)
@@ -77,11 +86,18 @@ class Coefficients:
     evaluate : callable
         ``evaluate(X)`` with X of shape (P, 3) (x [m], y [m], theta [rad]) returns
         f (P, 3) and G (P, 3, 2) (columns for the right and left sensor's noise).
+    skewness : callable or None
+        ``skewness(X)`` returns gamma (P, 2), the skewness E xi'^3 of each column's
+        standardised per-step noise (the two columns are independent), where it is not
+        Gaussian: the sensor model with a nonlinear F.  None where the per-step noise is
+        exactly Gaussian (the SDE model; the sensor model with a linear F), so that the
+        closures are then exactly those of the Gaussian case.
     """
 
     model: str
     h: float
     evaluate: DriftDiffusion
+    skewness: NoiseSkewness | None = None
 
     def drift(self, X: FloatArray) -> FloatArray:
         """F(X) only, (P, 3)."""
@@ -128,6 +144,32 @@ def sensor_wheel_moments(
     return fbar, h * np.maximum(((vals - fbar[..., None]) ** 2) @ _GH_W, 0.0)
 
 
+def sensor_wheel_skewness(
+    connection: Connection, S: FloatArray, sigma: FloatArray, h: float
+) -> FloatArray:
+    """Skewness of F(S + sigma xi / sqrt(h)), xi ~ N(0, 1): E (F - Fbar)^3 / Var F^(3/2).
+
+    Exponential F = a0 exp(-s/c): F = F(S) exp(-u xi), u^2 = sigma^2 / (c^2 h), is
+    lognormal, with skewness (exp(u^2) + 2) sqrt(exp(u^2) - 1) (> 0 whatever the sign
+    of u; 6.18 at u^2 = 1).  Linear F: 0.  Any other F: 40-point Gauss--Hermite in xi.
+    Where the variance is zero (sigma = 0) the skewness is 0.  Dimensionless.
+    """
+    if isinstance(connection, Linear):
+        return np.zeros(np.shape(S))
+    if isinstance(connection, Exponential):
+        u2 = np.minimum(sigma * sigma / (connection.scale**2 * h), _MAX_U2)
+        e = np.expm1(u2)
+        return (e + 3.0) * np.sqrt(e)
+    readings = S[..., None] + (sigma / math.sqrt(h))[..., None] * _GH_X
+    vals = connection.F(readings)
+    dev = vals - (vals @ _GH_W)[..., None]
+    var = (dev**2) @ _GH_W
+    m3 = (dev**3) @ _GH_W
+    with np.errstate(divide="ignore", invalid="ignore"):
+        g = m3 / var**1.5
+    return np.where(var > 0, g, 0.0)
+
+
 def coefficients(
     model: Model, kind: ModelKind | str, h: float, start: FloatArray | None = None
 ) -> Coefficients:
@@ -144,6 +186,7 @@ def coefficients(
     if kind not in MODELS:
         raise ClosureError(f"model {kind!r}: must be one of {', '.join(MODELS)}")
     h = float(h)
+    skew: NoiseSkewness | None = None
     stim, conn, noise, veh = model.stimulus, model.connection, model.noise, model.vehicle
     d = veh.wheelbase
 
@@ -167,6 +210,16 @@ def coefficients(
             f = np.stack([v * c, v * s, (fr - fl) / d], axis=-1)
             return f, _columns(c, s, np.sqrt(g2[:n]), np.sqrt(g2[n:]), d)
 
+        if not isinstance(conn, Linear):
+
+            def skewness(X: FloatArray) -> FloatArray:
+                xr, yr, xl, yl = veh.sensor_positions(X[:, 0], X[:, 1], X[:, 2])
+                S = stim.value(np.concatenate([xr, xl]), np.concatenate([yr, yl]))
+                g = sensor_wheel_skewness(conn, S, noise.sigma(S), h)
+                return np.stack([g[: len(X)], g[len(X) :]], axis=-1)
+
+            skew = skewness
+
     if start is not None:
         evaluate(np.asarray(start, dtype=float).reshape(1, 3))
-    return Coefficients(str(kind), h, evaluate)
+    return Coefficients(str(kind), h, evaluate, skew)

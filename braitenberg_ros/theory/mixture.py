@@ -136,6 +136,103 @@ def _bending(f: FloatArray, lam: FloatArray, V: FloatArray) -> FloatArray:
     return np.linalg.norm(w, axis=2) / (2.0 * np.sqrt(3.0))
 
 
+#: Offset of the mixed-difference points mu + S_MIX (+-L_p +- L_q), in standard deviations.
+S_MIX = 1.0
+_PAIRS = ((0, 1), (0, 2), (1, 2))
+_SIGNS = ((1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0))
+
+
+def _mixed_points(mu: FloatArray, lam: FloatArray, V: FloatArray) -> FloatArray:
+    """The 12 points mu + S_MIX (s_p L_p + s_q L_q), p < q, for the mixed differences (K, 12, 3)."""
+    L = V * np.sqrt(lam)[:, None, :]
+    off = []
+    for p, q in _PAIRS:
+        for sp, sq in _SIGNS:
+            off.append(S_MIX * (sp * L[:, :, p] + sq * L[:, :, q]))
+    return mu[:, None, :] + np.stack(off, axis=1)
+
+
+def _whitened_derivatives(
+    f: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
+    """First (K, m, p) and second (K, m, p, q) derivatives of f along the axes L_p of each component.
+
+    From f at the centre, the 6 unscented points (columns 1-6) and the 12 mixed points
+    (columns 7-18): d f / dz_p = (f(+p) - f(-p)) / (2 sqrt 3),
+    d^2 f / dz_p^2 = (f(+p) + f(-p) - 2 f(0)) / 3, and
+    d^2 f / dz_p dz_q = (f(++) - f(+-) - f(-+) + f(--)) / (4 S_MIX^2).
+    """
+    K = f.shape[0]
+    D1 = (f[:, 1:4] - f[:, 4:7]) / (2.0 * np.sqrt(3.0))  # (K, p, m)
+    H = np.empty((K, 3, 3, 3))  # (K, m, p, q)
+    for p in range(3):
+        H[:, :, p, p] = (f[:, 1 + p] + f[:, 4 + p] - 2.0 * f[:, 0]) / 3.0
+    for n, (p, q) in enumerate(_PAIRS):
+        c = f[:, 7 + 4 * n : 11 + 4 * n]
+        H[:, :, p, q] = H[:, :, q, p] = (c[:, 0] - c[:, 1] - c[:, 2] + c[:, 3]) / (4.0 * S_MIX**2)
+    return np.swapaxes(D1, 1, 2), H
+
+
+def _skew_step(
+    h: float,
+    f: FloatArray,
+    G: FloatArray,
+    gamma: FloatArray,
+    lam: FloatArray,
+    V: FloatArray,
+    cov: FloatArray,
+    kappa: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
+    """Add the third cumulant's term to the covariance map and step the third cumulant.
+
+    Parameters
+    ----------
+    h : float
+        Step in s.
+    f : (K, 19, 3)
+        Drift at the centre, the 6 unscented and the 12 mixed points of each component.
+    G, gamma : (K, 6, 3, 2), (K, 6, 2)
+        Noise matrix and the skewness of each column's per-step noise at the 6 points.
+    lam, V : (K, 3), (K, 3, 3)
+        Eigenvalues and vectors of each component's covariance.
+    cov : (K, 3, 3)
+        The covariance after the Gaussian (unscented) moment map.
+    kappa : (K, 3, 3, 3)
+        Each component's third cumulant before the step.
+
+    Returns
+    -------
+    cov', kappa' : the covariance with h (dC + dC^T) added, and the stepped kappa
+        (module docstring, "Non-Gaussian per-step noise").
+    """
+    K = len(lam)
+    floor = 1e-12 * np.maximum(lam[:, -1:], 1e-300)
+    inv = np.where(lam > floor, 1.0 / np.sqrt(np.maximum(lam, floor)), 0.0)
+    Lp = np.swapaxes(V, 1, 2) * inv[:, :, None]  # L^+ (K, p, a)
+    L = V * np.sqrt(lam)[:, None, :]  # (K, a, p)
+    D1, H = _whitened_derivatives(f)  # (K, m, p), (K, m, p, q)
+    # dC_im = 1/2 sum_pq kappa~_ipq H_mpq, kappa~ with its last two indices whitened
+    kw = Lp[:, None] @ kappa @ np.swapaxes(Lp, 1, 2)[:, None]
+    dC = 0.5 * kw.reshape(K, 3, 9) @ np.swapaxes(H.reshape(K, 3, 9), 1, 2)
+    cov = cov + h * (dC + np.swapaxes(dC, 1, 2))
+    # transport by the mean Jacobian: kappa x_1 M x_2 M x_3 M, M = I + h J, J = D1 L^+
+    M = np.eye(3)[None] + h * (D1 @ Lp)
+    t = M[:, None] @ kappa @ np.swapaxes(M, 1, 2)[:, None]
+    kappa = (M @ t.reshape(K, 3, 9)).reshape(K, 3, 3, 3)
+    # sources: E[a a (f - E f)] (Stein: L H~ L^T) and E[a (G G^T)], symmetrised
+    S = (L[:, None] @ H @ np.swapaxes(L, 1, 2)[:, None]).transpose(0, 2, 3, 1)
+    GG = G @ np.swapaxes(G, 2, 3)  # (K, 6, 3, 3)
+    dGG = (GG[:, :3] - GG[:, 3:]).reshape(K, 3, 9)
+    U = S + (L @ dGG).reshape(K, 3, 3, 3) * (np.sqrt(3.0) / 6.0)
+    kappa = kappa + h * (U + U.transpose(0, 2, 3, 1) + U.transpose(0, 3, 1, 2))
+    # the per-step noise's own third cumulant, h^(3/2) E[sum_j gamma_j G_j^(x)3]
+    Gc = np.swapaxes(G, 2, 3).reshape(K, 12, 3)
+    P = Gc * gamma.reshape(K, 12, 1)
+    outer = (Gc[:, :, :, None] * Gc[:, :, None, :]).reshape(K, 12, 9)
+    src = (np.swapaxes(P, 1, 2) @ outer).reshape(K, 3, 3, 3) / G.shape[1]
+    return cov, kappa + h**1.5 * src
+
+
 def split_along(
     w: float, mu: FloatArray, cov: FloatArray, axis: int
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -196,6 +293,7 @@ class Mixture:
     tau: float | None = None
     merge: bool = True
     bent: FloatArray = field(default_factory=lambda: np.zeros(1))
+    kappa: FloatArray | None = None
 
     @classmethod
     def start(
@@ -205,8 +303,9 @@ class Mixture:
         metric: FloatArray,
         bend: float = BEND,
         k_max: int = K_MAX,
+        skew: bool = False,
     ) -> Mixture:
-        """One component N(mu0, cov0)."""
+        """One component N(mu0, cov0); ``skew``: carry the noise's third cumulant (kappa)."""
         return cls(
             np.ones(1),
             np.asarray(mu0, float)[None].copy(),
@@ -214,6 +313,7 @@ class Mixture:
             metric,
             bend,
             k_max,
+            kappa=np.zeros((1, 3, 3, 3)) if skew else None,
         )
 
     def moments(self) -> tuple[FloatArray, FloatArray]:
@@ -226,18 +326,27 @@ class Mixture:
     def step(self, coef: Coefficients) -> None:
         """Propagate every component one step, then split where the trigger says so."""
         X, lam, V = _points(self.mu, self.cov)
-        f, G = coef.evaluate(X.reshape(-1, 3))
         K = len(self.w)
-        f = f.reshape(K, 7, 3)
+        skew = self.kappa is not None and coef.skewness is not None
+        if skew:
+            X = np.concatenate([X, _mixed_points(self.mu, lam, V)], axis=1)
+        f, G = coef.evaluate(X.reshape(-1, 3))
+        f = f.reshape(K, -1, 3)
+        G = G.reshape(K, -1, 3, 2)
         mu6, cov6 = moment_map_values(
             coef.h,
-            X[:, 1:],
+            X[:, 1:7],
             UNSCENTED.weights,
             self.mu,
             self.cov,
-            f[:, 1:],
-            G.reshape(K, 7, 3, 2)[:, 1:],
+            f[:, 1:7],
+            G[:, 1:7],
         )
+        if skew:
+            assert self.kappa is not None and coef.skewness is not None
+            gamma = coef.skewness(X[:, 1:7].reshape(-1, 3)).reshape(K, 6, 2)
+            cov6, self.kappa = _skew_step(coef.h, f, G[:, 1:7], gamma, lam, V, cov6, self.kappa)
+        f = f[:, :7]
         want = np.zeros(0, dtype=int)
         axis: NDArray[np.int_] | None = np.full(K, 2)
         if self.tau is not None:  # closures.md's fixed threshold, for comparison
@@ -269,6 +378,8 @@ class Mixture:
         keep = np.ones(len(self.w), bool)
         keep[order] = False
         ws, mus, covs = [self.w[keep]], [self.mu[keep]], [self.cov[keep]]
+        if self.kappa is not None:  # the children keep their parent's third cumulant
+            self.kappa = np.concatenate([self.kappa[keep], np.repeat(self.kappa[order], 3, 0)])
         for k in order:
             if axis is None:
                 a, b, c = split_component(self.w[k], self.mu[k], self.cov[k], self.metric)
@@ -308,6 +419,18 @@ class Mixture:
             self.w[i], self.mu[i], self.cov[i], self.w[j], self.mu[j], self.cov[j]
         )
         alone = np.setdiff1d(rest, np.concatenate([i, j]))
+        if self.kappa is not None:
+            km = merge_kappa(
+                self.w[i],
+                self.mu[i],
+                self.cov[i],
+                self.kappa[i],
+                self.w[j],
+                self.mu[j],
+                self.cov[j],
+                self.kappa[j],
+            )
+            self.kappa = np.concatenate([self.kappa[top], self.kappa[alone], km])
         self.w = np.concatenate([self.w[top], self.w[alone], w])
         self.mu = np.concatenate([self.mu[top], self.mu[alone], m])
         self.cov = np.concatenate([self.cov[top], self.cov[alone], c])
@@ -341,6 +464,35 @@ def merge_pairs(
     d = mi - mj
     c = a[..., None] * ci + b[..., None] * cj + (a * b)[..., None] * d[:, :, None] * d[:, None, :]
     return w, m, c
+
+
+def merge_kappa(
+    wi: FloatArray,
+    mi: FloatArray,
+    ci: FloatArray,
+    ki: FloatArray,
+    wj: FloatArray,
+    mj: FloatArray,
+    cj: FloatArray,
+    kj: FloatArray,
+) -> FloatArray:
+    """Third cumulant of each merged pair: that of the pair's two-component law (K, 3, 3, 3).
+
+    kappa = sum_c a_c [kappa_c + 3 sym(d_c (x) Sigma_c) + d_c (x) d_c (x) d_c], with
+    a_c = w_c / (w_i + w_j) and d_c = mu_c - mu the offsets from the merged mean, so that
+    the merge keeps the pair's moments to third order.
+    """
+    a = (wi / (wi + wj))[:, None]
+    b = 1.0 - a
+    m = a * mi + b * mj
+    out = np.zeros_like(ki)
+    for wc, mc, cc, kc in ((a, mi, ci, ki), (b, mj, cj, kj)):
+        d = mc - m
+        t = d[:, :, None, None] * cc[:, None, :, :]
+        t = t + t.transpose(0, 2, 1, 3) + t.transpose(0, 2, 3, 1)
+        t = t + d[:, :, None, None] * d[:, None, :, None] * d[:, None, None, :]
+        out += wc[:, :, None, None] * (kc + t)
+    return out
 
 
 def _cheapest_pairs(

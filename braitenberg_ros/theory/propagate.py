@@ -145,7 +145,7 @@ def closure_moments(
     diverged = None
     if closure == Closure.MIXTURE:
         metric = mixture_metric(scenario) if tau is not None else np.ones(3)
-        mix = Mixture.start(mu, S, metric, bend, k_max)
+        mix = Mixture.start(mu, S, metric, bend, k_max, skew=coef.skewness is not None)
         mix.tau = tau
     with np.errstate(over="raise", invalid="raise"):
         try:
