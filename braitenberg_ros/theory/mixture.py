@@ -244,6 +244,38 @@ def split_along(
     return w * _SPLIT_W, means, np.repeat(c[None], 3, axis=0)
 
 
+#: Largest standardised third cumulant a skewed split moves into the children's means.
+M3_MAX = 1.2
+
+
+def split_skewed(
+    w: float, mu: FloatArray, cov: FloatArray, kappa: FloatArray, axis: int
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Split along principal axis ``axis`` into three that carry the skewness along it.
+
+    With a = sqrt(lambda) v and m3 = kappa (v / sqrt(lambda))^3 (clipped to +-M3_MAX), the
+    children sit at mu + (-r_-, 0, r_+) a, r_+- = R +- m3 / (2 q), q = 1 - s^2,
+    R = sqrt(3 q), with weights w (p_-, 1 - p_- - p_+, p_+), p_+- = q / (2 R r_+-),
+    covariance Sigma - (1 - s^2) a a^T and third cumulant kappa - m3 a^(x)3:
+    their mixture keeps the mean, the covariance and the third cumulant of (w, mu, cov,
+    kappa) exactly.  m3 = 0 is the symmetric split of :func:`split_along`.
+    """
+    lam, V = np.linalg.eigh(0.5 * (cov + cov.T))
+    lv = max(lam[axis], 0.0)
+    v = V[:, axis]
+    u = v / np.sqrt(lv) if lv > 1e-12 * max(lam[-1], 1e-300) else np.zeros(3)
+    m3 = float(np.clip(np.einsum("abc,a,b,c->", kappa, u, u, u), -M3_MAX, M3_MAX))
+    a = v * np.sqrt(lv)
+    q = 1.0 - _S2
+    rp, rm = _R + m3 / (2.0 * q), _R - m3 / (2.0 * q)
+    pp, pm = q / (2.0 * _R * rp), q / (2.0 * _R * rm)
+    ww = np.array([pm, 1.0 - pp - pm, pp])
+    means = mu[None, :] + np.array([-rm, 0.0, rp])[:, None] * a[None, :]
+    c = cov - q * np.outer(a, a)
+    k = kappa - m3 * np.einsum("a,b,c->abc", a, a, a)
+    return w * ww, means, np.repeat(c[None], 3, axis=0), np.repeat(k[None], 3, axis=0)
+
+
 def split_component(
     w: float, mu: FloatArray, cov: FloatArray, metric: FloatArray
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -378,10 +410,14 @@ class Mixture:
         keep = np.ones(len(self.w), bool)
         keep[order] = False
         ws, mus, covs = [self.w[keep]], [self.mu[keep]], [self.cov[keep]]
-        if self.kappa is not None:  # the children keep their parent's third cumulant
-            self.kappa = np.concatenate([self.kappa[keep], np.repeat(self.kappa[order], 3, 0)])
+        kappas = [] if self.kappa is None else [self.kappa[keep]]
         for k in order:
-            if axis is None:
+            if self.kappa is not None and axis is not None:
+                a, b, c, kk = split_skewed(
+                    self.w[k], self.mu[k], self.cov[k], self.kappa[k], int(axis[k])
+                )
+                kappas.append(kk)
+            elif axis is None:
                 a, b, c = split_component(self.w[k], self.mu[k], self.cov[k], self.metric)
             else:
                 a, b, c = split_along(self.w[k], self.mu[k], self.cov[k], int(axis[k]))
@@ -391,6 +427,8 @@ class Mixture:
         self.w = np.concatenate(ws)
         self.mu = np.concatenate(mus)
         self.cov = np.concatenate(covs)
+        if self.kappa is not None:
+            self.kappa = np.concatenate(kappas)
         self.bent = np.concatenate([self.bent[keep], np.zeros(3 * len(order))])
 
     def _make_room(
