@@ -21,7 +21,8 @@ Both models step as X' = X + h f(X) + sqrt(h) G(X) xi' with E xi' = 0, Cov xi' =
   F = a0 exp(-s/c): with u^2 = sigma_k^2 / (c^2 h) (lognormal, exact),
   Fbar_k = F(S_k) exp(u^2/2) and g_k^2 = h Fbar_k^2 (exp(u^2) - 1).  Any other F: 40-point
   Gauss--Hermite in xi.  The per-step noise xi' is then not Gaussian; the moment map
-  uses only its first two moments, which it has exactly.
+  uses only its first two moments, which it has exactly, and the ``mixture`` closure
+  also its skewness (``Coefficients.skewness``, :func:`sensor_wheel_skewness`).
 
 For linear F, additive noise and a linear stimulus the two models' coefficients are
 equal (the SDE model is the sensor model's expansion about the midpoint, which is exact

@@ -57,6 +57,45 @@ in the metric N = diag(1/L^2, 1/L^2, 1 rad^-2), L the Gaussian source's length; 
 or constant stimulus N = diag(1e-6, 1e-6, 1)) is kept for comparison (``tau``): tau = 0.1
 stays in band 10 / 9.4 / 10 s on Fig. 3 but 0.88 s on Fig. 4b.
 
+Non-Gaussian per-step noise (the sensor model with a nonlinear F, e.g. exponential: the
+wheel speed F(S + sigma xi / sqrt(h)) is lognormal, skewness 6.18 at sigma^2/(c^2 h) = 1).
+A large speed makes v and |omega| large together, so the law gets a third cumulant
+(kappa_y,theta,theta > 0) that no Gaussian component has, and C = E[(X - mu)(f - E f)^T]
+misses its term 1/2 kappa : E[d^2 f] (C_yy 5x too small on Fig. 3 with F = e^(-s)).  Where
+the per-step noise is skewed (``Coefficients.skewness`` not None), each component carries
+its third cumulant kappa (3 x 3 x 3) beside (w, mu, Sigma):
+
+* covariance: Sigma' += h (dC + dC^T), dC_im = 1/2 kappa_iab E[d_a d_b f_m] (the Edgeworth
+  term, first order in kappa), the Hessian along the component's principal axes from the
+  centre, the 6 unscented points and 6 mixed points mu +- (L_p + L_q);
+* third cumulant, the exact map of X' = X + h f + sqrt(h) G xi' to first order in h:
+  kappa' = kappa + h 3 sym(U) + h^(3/2) sum_j gamma_j E[G_j^(x)3] with
+  U_abc = kappa_abd J_cd + (L H~_c L^T)_ab + E[(X - mu)_a (G G^T)_bc] (J = E df/dX; the
+  second term is E[(X - mu)(X - mu)(f - E f)] of the Gaussian part, by Stein's lemma;
+  gamma_j the skewness of column j's per-step noise at the component's centre);
+* a split (the bending trigger above, unchanged) moves the third cumulant along its axis,
+  m3 = kappa(u, u, u) with u = v / sqrt(lambda) (clipped to +-:data:`M3_MAX`), into the
+  children: means mu + (-r_-, 0, r_+) a and weights (p_-, 1 - p_- - p_+, p_+),
+  r_+- = R +- m3 / (2 q), p_+- = q / (2 R r_+-), q = 1 - s^2, and third cumulant
+  kappa - m3 a^(x)3 (:func:`split_skewed`): mean, covariance and third cumulant are kept
+  exactly, and the children's nonlinear propagation then carries the skewness the
+  truncated cumulant equations cannot (the lognormal's heavy tail);
+* a merge keeps the pair's third cumulant (:func:`merge_kappa`).
+
+One step from a point mass is exact in mean, covariance and third cumulant.  Where the
+per-step noise is Gaussian (the SDE model, the sensor model with a linear F) no kappa is
+carried and the closure is the one above, bit for bit: the drift's own third cumulant is
+left to the splitting, as before.  It is carried where the noise seeds a kappa, because
+drift and noise skewness cannot be told apart once they interact.  Measured on Fig. 3 with
+F = exp(-s), sensor model, 15 000 paths, seeds 3 / 101 / 202 (z of the report's band):
+without kappa 0.39 / 0.41 / 0.45 s; the noise's kappa alone (transport and noise source)
+0.81 / 0.67 / 0.72 s; all first-order sources 7.9 / 8.2 / 6.8 s; with the skewed split
+the whole run (10 s) on all three, for M3_MAX = 0.8, 1.2 or 1.6.  Tried and dropped: a
+fourth cumulant carried the same way (lognormal excess kurtosis 111; 3.8-3.9 s, the
+cumulant hierarchy does not converge for so heavy a tail), the third cumulant's share
+1/6 kappa : E[d^3 f] of E f (mean_x 8-11 SE off at 10 s), and a split triggered by the
+standardised skewness (2 s).
+
 Units: x, y in m, theta in rad, h in s.
 """
 
@@ -139,11 +178,11 @@ def _bending(f: FloatArray, lam: FloatArray, V: FloatArray) -> FloatArray:
 #: Offset of the mixed-difference points mu + S_MIX (+-L_p +- L_q), in standard deviations.
 S_MIX = 1.0
 _PAIRS = ((0, 1), (0, 2), (1, 2))
-_SIGNS = ((1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0))
+_SIGNS = ((1.0, 1.0), (-1.0, -1.0))
 
 
 def _mixed_points(mu: FloatArray, lam: FloatArray, V: FloatArray) -> FloatArray:
-    """The 12 points mu + S_MIX (s_p L_p + s_q L_q), p < q, for the mixed differences (K, 12, 3)."""
+    """Return the 6 points mu +- S_MIX (L_p + L_q), p < q, of each component (K, 6, 3)."""
     L = V * np.sqrt(lam)[:, None, :]
     off = []
     for p, q in _PAIRS:
@@ -155,12 +194,13 @@ def _mixed_points(mu: FloatArray, lam: FloatArray, V: FloatArray) -> FloatArray:
 def _whitened_derivatives(
     f: FloatArray,
 ) -> tuple[FloatArray, FloatArray]:
-    """First (K, m, p) and second (K, m, p, q) derivatives of f along the axes L_p of each component.
+    """Return the first (K, m, p) and second (K, m, p, q) derivatives of f along the axes L_p.
 
-    From f at the centre, the 6 unscented points (columns 1-6) and the 12 mixed points
-    (columns 7-18): d f / dz_p = (f(+p) - f(-p)) / (2 sqrt 3),
-    d^2 f / dz_p^2 = (f(+p) + f(-p) - 2 f(0)) / 3, and
-    d^2 f / dz_p dz_q = (f(++) - f(+-) - f(-+) + f(--)) / (4 S_MIX^2).
+    From f at the centre, the 6 unscented points (columns 1-6) and the 6 mixed points
+    (columns 7-12): d f / dz_p = (f(+p) - f(-p)) / (2 sqrt 3),
+    d^2 f / dz_p^2 = (f(+p) + f(-p) - 2 f(0)) / 3 and, for p != q,
+    d^2 f / dz_p dz_q = (f(++) + f(--) - 2 f(0)) / (2 S_MIX^2) - (f_pp + f_qq) / 2
+    (each exact for a quadratic f).
     """
     K = f.shape[0]
     D1 = (f[:, 1:4] - f[:, 4:7]) / (2.0 * np.sqrt(3.0))  # (K, p, m)
@@ -168,9 +208,17 @@ def _whitened_derivatives(
     for p in range(3):
         H[:, :, p, p] = (f[:, 1 + p] + f[:, 4 + p] - 2.0 * f[:, 0]) / 3.0
     for n, (p, q) in enumerate(_PAIRS):
-        c = f[:, 7 + 4 * n : 11 + 4 * n]
-        H[:, :, p, q] = H[:, :, q, p] = (c[:, 0] - c[:, 1] - c[:, 2] + c[:, 3]) / (4.0 * S_MIX**2)
+        e = (f[:, 7 + 2 * n] + f[:, 8 + 2 * n] - 2.0 * f[:, 0]) / (2.0 * S_MIX**2)
+        H[:, :, p, q] = H[:, :, q, p] = e - 0.5 * (H[:, :, p, p] + H[:, :, q, q])
     return np.swapaxes(D1, 1, 2), H
+
+
+def _sandwich(T: FloatArray, A: FloatArray) -> FloatArray:
+    """T_ipq = sum_ab A_pa T_iab A_qb for T (K, 3, 3, 3) and A (K, 3, 3), by two matmuls."""
+    K = len(T)
+    t = (T.reshape(K, 9, 3) @ np.swapaxes(A, 1, 2)).reshape(K, 3, 3, 3)  # (i, a, q)
+    t = A @ t.transpose(0, 2, 1, 3).reshape(K, 3, 9)  # (p, i q)
+    return t.reshape(K, 3, 3, 3).transpose(0, 2, 1, 3)
 
 
 def _skew_step(
@@ -189,10 +237,12 @@ def _skew_step(
     ----------
     h : float
         Step in s.
-    f : (K, 19, 3)
-        Drift at the centre, the 6 unscented and the 12 mixed points of each component.
-    G, gamma : (K, 6, 3, 2), (K, 6, 2)
-        Noise matrix and the skewness of each column's per-step noise at the 6 points.
+    f : (K, 13, 3)
+        Drift at the centre, the 6 unscented and the 6 mixed points of each component.
+    G : (K, 6, 3, 2)
+        The noise matrix at the 6 unscented points.
+    gamma : (K, 2)
+        The skewness of each column's per-step noise at each component's centre.
     lam, V : (K, 3), (K, 3, 3)
         Eigenvalues and vectors of each component's covariance.
     cov : (K, 3, 3)
@@ -212,22 +262,22 @@ def _skew_step(
     L = V * np.sqrt(lam)[:, None, :]  # (K, a, p)
     D1, H = _whitened_derivatives(f)  # (K, m, p), (K, m, p, q)
     # dC_im = 1/2 sum_pq kappa~_ipq H_mpq, kappa~ with its last two indices whitened
-    kw = Lp[:, None] @ kappa @ np.swapaxes(Lp, 1, 2)[:, None]
+    kw = _sandwich(kappa, Lp)
     dC = 0.5 * kw.reshape(K, 3, 9) @ np.swapaxes(H.reshape(K, 3, 9), 1, 2)
     cov = cov + h * (dC + np.swapaxes(dC, 1, 2))
-    # transport by the mean Jacobian: kappa x_1 M x_2 M x_3 M, M = I + h J, J = D1 L^+
-    M = np.eye(3)[None] + h * (D1 @ Lp)
-    t = M[:, None] @ kappa @ np.swapaxes(M, 1, 2)[:, None]
-    kappa = (M @ t.reshape(K, 3, 9)).reshape(K, 3, 3, 3)
-    # sources: E[a a (f - E f)] (Stein: L H~ L^T) and E[a (G G^T)], symmetrised
-    S = (L[:, None] @ H @ np.swapaxes(L, 1, 2)[:, None]).transpose(0, 2, 3, 1)
-    GG = G @ np.swapaxes(G, 2, 3)  # (K, 6, 3, 3)
+    # 3 sym of U_abc = E[a_a a_b (f_c - E f_c)] + E[a_a (G G^T)_bc]: the transport
+    # kappa_abd J_cd (J = D1 L^+ the mean Jacobian), Stein's L H~_c L^T for the Gaussian
+    # part, and E[a (G G^T)] by the 6 points
+    J = D1 @ Lp
+    U = (kappa.reshape(K, 9, 3) @ np.swapaxes(J, 1, 2)).reshape(K, 3, 3, 3)
+    U += _sandwich(H, L).transpose(0, 2, 3, 1)
+    GG = G[:, :, :, None, 0] * G[:, :, None, :, 0] + G[:, :, :, None, 1] * G[:, :, None, :, 1]
     dGG = (GG[:, :3] - GG[:, 3:]).reshape(K, 3, 9)
-    U = S + (L @ dGG).reshape(K, 3, 3, 3) * (np.sqrt(3.0) / 6.0)
+    U += (L @ dGG).reshape(K, 3, 3, 3) * (np.sqrt(3.0) / 6.0)
     kappa = kappa + h * (U + U.transpose(0, 2, 3, 1) + U.transpose(0, 3, 1, 2))
-    # the per-step noise's own third cumulant, h^(3/2) E[sum_j gamma_j G_j^(x)3]
-    Gc = np.swapaxes(G, 2, 3).reshape(K, 12, 3)
-    P = Gc * gamma.reshape(K, 12, 1)
+    # the per-step noise's own third cumulant, h^(3/2) sum_j gamma_j E[G_j^(x)3]
+    Gc = np.swapaxes(G, 2, 3).reshape(K, 12, 3)  # (point, column) pairs
+    P = Gc * np.tile(gamma, (1, 6)).reshape(K, 12, 1)
     outer = (Gc[:, :, :, None] * Gc[:, :, None, :]).reshape(K, 12, 9)
     src = (np.swapaxes(P, 1, 2) @ outer).reshape(K, 3, 3, 3) / G.shape[1]
     return cov, kappa + h**1.5 * src
@@ -313,6 +363,9 @@ class Mixture:
         merges, or refused with ``merge`` off).
     merge : bool
         Merge the cheapest pairs at the bound (default); off: refuse the splits.
+    kappa : (K, 3, 3, 3) array or None
+        Each component's third cumulant (m^3, m^2 rad, ...), carried where the per-step
+        noise is skewed (module docstring); None: Gaussian components, as before.
     """
 
     w: FloatArray
@@ -359,8 +412,8 @@ class Mixture:
         """Propagate every component one step, then split where the trigger says so."""
         X, lam, V = _points(self.mu, self.cov)
         K = len(self.w)
-        skew = self.kappa is not None and coef.skewness is not None
-        if skew:
+        kappa, skewness = self.kappa, coef.skewness
+        if kappa is not None and skewness is not None:
             X = np.concatenate([X, _mixed_points(self.mu, lam, V)], axis=1)
         f, G = coef.evaluate(X.reshape(-1, 3))
         f = f.reshape(K, -1, 3)
@@ -374,10 +427,10 @@ class Mixture:
             f[:, 1:7],
             G[:, 1:7],
         )
-        if skew:
-            assert self.kappa is not None and coef.skewness is not None
-            gamma = coef.skewness(X[:, 1:7].reshape(-1, 3)).reshape(K, 6, 2)
-            cov6, self.kappa = _skew_step(coef.h, f, G[:, 1:7], gamma, lam, V, cov6, self.kappa)
+        if kappa is not None and skewness is not None:
+            cov6, self.kappa = _skew_step(
+                coef.h, f, G[:, 1:7], skewness(self.mu), lam, V, cov6, kappa
+            )
         f = f[:, :7]
         want = np.zeros(0, dtype=int)
         axis: NDArray[np.int_] | None = np.full(K, 2)

@@ -6,7 +6,9 @@
 ``sensor``; :mod:`.coefficients`).  It steps the moment map with the step h (the
 scenario's, or one that divides the duration) from the deterministic start
 (mu = initial pose, Sigma = 0) and returns a row at every step, t = 0, h, ..., T.
-No Monte Carlo is involved.
+No Monte Carlo is involved.  Where the model's per-step noise is skewed (the sensor
+model with a nonlinear F) the mixture also carries each component's third cumulant
+(:mod:`.mixture`).
 """
 
 from __future__ import annotations
