@@ -164,9 +164,51 @@ MUTANTS = (
     Mutant(
         "mixture_g_at_centre",
         _TH + "mixture",
-        "f[:, 1:], G.reshape(K, 7, 3, 2)[:, 1:])",
-        "f[:, 1:], np.repeat(G.reshape(K, 7, 3, 2)[:, :1], 6, axis=1))",
+        "            f[:, 1:7],\n            G[:, 1:7],\n        )",
+        "            f[:, 1:7],\n            np.repeat(G[:, :1], 6, axis=1),\n        )",
         "mixture: G at each component's mean instead of E[G G^T]",
+    ),
+    Mutant(
+        "skew_without_dc",
+        _TH + "mixture",
+        "cov = cov + h * (dC + np.swapaxes(dC, 1, 2))",
+        "cov = cov + 0.0 * h * (dC + np.swapaxes(dC, 1, 2))",
+        "skewed mixture: the third cumulant's term of C dropped",
+    ),
+    Mutant(
+        "skew_dc_without_half",
+        _TH + "mixture",
+        "dC = 0.5 * kw.reshape(K, 3, 9) @ np.swapaxes(H.reshape(K, 3, 9), 1, 2)",
+        "dC = kw.reshape(K, 3, 9) @ np.swapaxes(H.reshape(K, 3, 9), 1, 2)",
+        "skewed mixture: the Edgeworth term of C without its 1/2",
+    ),
+    Mutant(
+        "skew_source_power",
+        _TH + "mixture",
+        "return cov, kappa + h**1.5 * src",
+        "return cov, kappa + h * src",
+        "skewed mixture: the noise's third cumulant with h in place of h^(3/2)",
+    ),
+    Mutant(
+        "skew_no_stein_source",
+        _TH + "mixture",
+        "U += _sandwich(H, L).transpose(0, 2, 3, 1)",
+        "U += 0.0 * _sandwich(H, L).transpose(0, 2, 3, 1)",
+        "skewed mixture: the drift's share of the third cumulant dropped",
+    ),
+    Mutant(
+        "skewed_split_symmetric",
+        _TH + "mixture",
+        "    rp, rm = _R + m3 / (2.0 * q), _R - m3 / (2.0 * q)",
+        "    m3 = 0.0\n    rp, rm = _R + m3 / (2.0 * q), _R - m3 / (2.0 * q)",
+        "skewed split: the skewness left in the children instead of their means",
+    ),
+    Mutant(
+        "lognormal_skewness",
+        _TH + "coefficients",
+        "return (e + 3.0) * np.sqrt(e)",
+        "return (e + 2.0) * np.sqrt(e)",
+        "exponential F: lognormal skewness (e^u2 + 1) sqrt(e^u2 - 1)",
     ),
     Mutant(
         "lognormal_mean_exponent",
@@ -208,6 +250,7 @@ SETS = {
         "test/test_theory_closures.py",
         "test/test_theory_constant.py",
         "test/test_theory_sde.py",
+        "test/test_theory_skew.py",
     ],
 }
 

@@ -10,7 +10,10 @@ theory's wall time on this process's one core, and checks the targets of issue 7
 
 * Fig. 3 (three seeds, both models): mixture >= 7 s of 10;
 * Fig. 2a >= 7 s, Fig. 2b >= 5 s, Fig. 4a the whole run, Fig. 4b >= 5 s of 20 (mixture);
+* Fig. 3 with F = exp(-s) (``fig3_exponential``: sigma^2 / (c^2 h) = 1, lognormal wheel
+  speeds in the sensor model; issue 16): mixture >= 8 s of 10, both models;
 * no drift of the mixture's mean heading: |z| of mean_theta at the end below 2.5 (issue 16);
+* the mixture on fig3_exponential within 1.5x the cpu time of the Gaussian sum there;
 * a 10 s mixture theory of Fig. 3 in <= 2 s of wall time (one core; on a loaded machine
   this figure is not meaningful, and the script says so when the load average is high).
 
@@ -50,8 +53,18 @@ TARGETS = {
     "fig2b_vanishing": ((7,), 5.0),
     "fig4a_gradient_up": ((11,), None),
     "fig4b_gradient_down": ((12, 13, 14), 5.0),
+    "fig3_exponential": ((3, 101, 202), 8.0),
+}
+#: scenarios that are a shipped one with some keys changed: name -> (config, keys)
+DERIVED = {
+    "fig3_exponential": (
+        "fig3_moments",
+        {"connection.type": "exponential", "connection.a0": 1.0, "connection.scale": 1.0},
+    ),
 }
 COST_TARGET_S = 2.0
+#: the skewed mixture's cost over the Gaussian sum's on fig3_exponential (issue 16)
+COST_RATIO_TARGET = 1.5
 
 
 def main() -> int:
@@ -68,7 +81,10 @@ def main() -> int:
     rows, failures = [], []
     for name in args.scenarios:
         seeds, target = TARGETS[name]
-        scn = load_scenario(ROOT / "config" / f"{name}.yaml")
+        base, keys = DERIVED.get(name, (name, {}))
+        scn = load_scenario(ROOT / "config" / f"{base}.yaml")
+        if keys:
+            scn = scn.replace(**keys)
         for model in ("sde", "sensor"):
             sols, walls = {}, {}
             for closure in CLOSURES:
@@ -125,6 +141,24 @@ def main() -> int:
                         for c in CLOSURES
                     ),
                 )
+            if name == "fig3_exponential":  # against the Gaussian sum on the same scenario
+                t0 = time.process_time()
+                closure_moments(scn, model, "mixture", skew=False)
+                plain = time.process_time() - t0
+                ratio = walls["mixture"] / plain
+                log.info(
+                    "%s %s: mixture %.2f s cpu, %.2f x the Gaussian sum's %.2f s",
+                    name,
+                    model,
+                    walls["mixture"],
+                    ratio,
+                    plain,
+                )
+                if ratio > COST_RATIO_TARGET:
+                    failures.append(
+                        f"{name} {model}: mixture {ratio:.2f} x the Gaussian sum's cost "
+                        f"> {COST_RATIO_TARGET:g}"
+                    )
             if name == "fig3_moments":
                 cost = walls["mixture"]
                 if cost > COST_TARGET_S:

@@ -294,6 +294,22 @@ def split_along(
     return w * _SPLIT_W, means, np.repeat(c[None], 3, axis=0)
 
 
+def split_component(
+    w: float, mu: FloatArray, cov: FloatArray, metric: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Split one component into three along its principal axis in the metric N.
+
+    Returns the weights (3,), means (3, 3) and covariances (3, 3, 3) of the module
+    docstring's rule; their mixture has the same mean and covariance as (w, mu, cov).
+    """
+    rn = np.sqrt(metric)
+    lam, V = np.linalg.eigh(rn[:, None] * cov * rn[None, :])
+    a = V[:, -1] * np.sqrt(max(lam[-1], 0.0)) / rn
+    means = mu[None, :] + np.array([-_R, 0.0, _R])[:, None] * a[None, :]
+    c = cov - (1.0 - _S2) * np.outer(a, a)
+    return w * _SPLIT_W, means, np.repeat(c[None], 3, axis=0)
+
+
 #: Largest standardised third cumulant a skewed split moves into the children's means.
 M3_MAX = 1.2
 
@@ -324,22 +340,6 @@ def split_skewed(
     c = cov - q * np.outer(a, a)
     k = kappa - m3 * np.einsum("a,b,c->abc", a, a, a)
     return w * ww, means, np.repeat(c[None], 3, axis=0), np.repeat(k[None], 3, axis=0)
-
-
-def split_component(
-    w: float, mu: FloatArray, cov: FloatArray, metric: FloatArray
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Split one component into three along its principal axis in the metric N.
-
-    Returns the weights (3,), means (3, 3) and covariances (3, 3, 3) of the module
-    docstring's rule; their mixture has the same mean and covariance as (w, mu, cov).
-    """
-    rn = np.sqrt(metric)
-    lam, V = np.linalg.eigh(rn[:, None] * cov * rn[None, :])
-    a = V[:, -1] * np.sqrt(max(lam[-1], 0.0)) / rn
-    means = mu[None, :] + np.array([-_R, 0.0, _R])[:, None] * a[None, :]
-    c = cov - (1.0 - _S2) * np.outer(a, a)
-    return w * _SPLIT_W, means, np.repeat(c[None], 3, axis=0)
 
 
 @dataclass

@@ -104,6 +104,7 @@ def closure_moments(
     bend: float = BEND,
     k_max: int = K_MAX,
     tau: float | None = None,
+    skew: bool = True,
 ) -> ClosureSolution:
     """Propagate the moments of ``model`` for ``scenario`` with ``closure``.
 
@@ -120,6 +121,10 @@ def closure_moments(
     bend, k_max, tau :
         The mixture's split trigger (accumulated bending, :mod:`.mixture`), maximum
         components and (for comparison only) closures.md's fixed threshold instead.
+    skew : bool
+        The mixture carries each component's third cumulant where the per-step noise is
+        skewed (default; :mod:`.mixture`); False: Gaussian components whatever the noise
+        (for comparison).
 
     Returns
     -------
@@ -147,7 +152,7 @@ def closure_moments(
     diverged = None
     if closure == Closure.MIXTURE:
         metric = mixture_metric(scenario) if tau is not None else np.ones(3)
-        mix = Mixture.start(mu, S, metric, bend, k_max, skew=coef.skewness is not None)
+        mix = Mixture.start(mu, S, metric, bend, k_max, skew=skew and coef.skewness is not None)
         mix.tau = tau
     with np.errstate(over="raise", invalid="raise"):
         try:
