@@ -41,7 +41,7 @@ import numpy as np  # noqa: E402
 
 from braitenberg_ros.analysis.band import in_band  # noqa: E402
 from braitenberg_ros.engines import simulate_ensemble  # noqa: E402
-from braitenberg_ros.model import load_scenario  # noqa: E402
+from braitenberg_ros.model import Scenario, load_scenario  # noqa: E402
 from braitenberg_ros.theory import CLOSURES, closure_moments  # noqa: E402
 
 log = logging.getLogger("validate_closures")
@@ -65,6 +65,17 @@ DERIVED = {
 COST_TARGET_S = 2.0
 #: the skewed mixture's cost over the Gaussian sum's on fig3_exponential (issue 16)
 COST_RATIO_TARGET = 1.5
+
+
+def _cost_pair(scn: Scenario, model: str, repeats: int = 3) -> tuple[float, float]:
+    """Median cpu times of the mixture with and without the third cumulant, alternating."""
+    times: dict[bool, list[float]] = {True: [], False: []}
+    for _ in range(repeats):
+        for skew in (False, True):
+            t0 = time.process_time()
+            closure_moments(scn, model, "mixture", skew=skew)
+            times[skew].append(time.process_time() - t0)
+    return float(np.median(times[True])), float(np.median(times[False]))
 
 
 def main() -> int:
@@ -142,15 +153,14 @@ def main() -> int:
                     ),
                 )
             if name == "fig3_exponential":  # against the Gaussian sum on the same scenario
-                t0 = time.process_time()
-                closure_moments(scn, model, "mixture", skew=False)
-                plain = time.process_time() - t0
-                ratio = walls["mixture"] / plain
+                skewed, plain = _cost_pair(scn, model)
+                ratio = skewed / plain
                 log.info(
-                    "%s %s: mixture %.2f s cpu, %.2f x the Gaussian sum's %.2f s",
+                    "%s %s: mixture %.2f s cpu, %.2f x the Gaussian sum's %.2f s "
+                    "(medians of 3, alternating)",
                     name,
                     model,
-                    walls["mixture"],
+                    skewed,
                     ratio,
                     plain,
                 )

@@ -330,7 +330,7 @@ def split_skewed(
     lv = max(lam[axis], 0.0)
     v = V[:, axis]
     u = v / np.sqrt(lv) if lv > 1e-12 * max(lam[-1], 1e-300) else np.zeros(3)
-    m3 = float(np.clip(np.einsum("abc,a,b,c->", kappa, u, u, u), -M3_MAX, M3_MAX))
+    m3 = float(np.clip(kappa @ u @ u @ u, -M3_MAX, M3_MAX))
     a = v * np.sqrt(lv)
     q = 1.0 - _S2
     rp, rm = _R + m3 / (2.0 * q), _R - m3 / (2.0 * q)
@@ -338,7 +338,7 @@ def split_skewed(
     ww = np.array([pm, 1.0 - pp - pm, pp])
     means = mu[None, :] + np.array([-rm, 0.0, rp])[:, None] * a[None, :]
     c = cov - q * np.outer(a, a)
-    k = kappa - m3 * np.einsum("a,b,c->abc", a, a, a)
+    k = kappa - m3 * (a[:, None, None] * a[None, :, None] * a[None, None, :])
     return w * ww, means, np.repeat(c[None], 3, axis=0), np.repeat(k[None], 3, axis=0)
 
 
