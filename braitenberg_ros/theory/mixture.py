@@ -114,13 +114,17 @@ from .coefficients import ClosureError, Coefficients
 __all__ = [
     "BEND",
     "K_MAX",
+    "M3_MAX",
     "MAX_SPLITS",
     "NEIGHBOURS",
+    "S_MIX",
     "Mixture",
+    "merge_kappa",
     "merge_pairs",
     "mixture_metric",
     "split_along",
     "split_component",
+    "split_skewed",
 ]
 
 FloatArray = NDArray[np.float64]
