@@ -19,7 +19,8 @@ Var theta where cos mu = 0: cov_xx on Fig. 3, cov_yy on Fig. 4a, 6-11 SE); its o
 entries stay within 2.2 SE to 0.5 s on Fig. 3 and 2.1 to 1 s on Fig. 4a, and its means
 within 2.1 SE to 1 s.  With an exponential F and the sensor model at a mild
 sigma^2 / (c^2 h) = 0.36 (scale 0.5, sigma0 = 0.03) every closure stays within
-2.1 SE to 1 s; at sigma^2 / (c^2 h) = 1 (issue 16) they are 13-18 SE off by 0.5 s.
+2.1 SE to 1 s; at sigma^2 / (c^2 h) = 1 (issue 16) the Gaussian closures are 13-18 SE
+off by 0.5 s (the mixture with the third cumulant: test_theory_skew.py).
 """
 
 from __future__ import annotations

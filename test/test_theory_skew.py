@@ -27,6 +27,7 @@ from braitenberg_ros.engines import simulate_ensemble
 from braitenberg_ros.model import Linear, load_scenario, sensor_step
 from braitenberg_ros.theory.coefficients import coefficients, sensor_wheel_skewness
 from braitenberg_ros.theory.mixture import (
+    M3_MAX,
     Mixture,
     merge_kappa,
     merge_pairs,
@@ -120,8 +121,16 @@ def _three_moments(w, mu, cov, kappa):
 @pytest.mark.parametrize("axis", [0, 1, 2])
 def test_a_skewed_split_keeps_three_moments_and_merges_back(axis):
     w, mu, cov, kappa = _random_component(axis)
+    lam, V = np.linalg.eigh(cov)
+    v = V[:, axis]
+    kappa = kappa + 0.6 * lam[axis] ** 1.5 * np.einsum("a,b,c->abc", v, v, v)
     ws, ms, cs, ks = split_skewed(w, mu, cov, kappa, axis)
     assert np.all(ws > 0)
+    # the skewness along the split axis moves into the children's means and weights
+    m3 = np.einsum("abc,a,b,c->", kappa, v, v, v) / lam[axis] ** 1.5
+    assert 0.05 < abs(m3) < M3_MAX
+    np.testing.assert_allclose(np.einsum("kabc,a,b,c->k", ks, v, v, v), 0.0, atol=1e-13)
+    assert (ws[2] - ws[0]) * m3 < 0  # the longer tail has the smaller weight
     got = _three_moments(ws, ms, cs, ks)
     for a, b in zip(got, (w, mu, cov, kappa), strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
