@@ -57,6 +57,45 @@ in the metric N = diag(1/L^2, 1/L^2, 1 rad^-2), L the Gaussian source's length; 
 or constant stimulus N = diag(1e-6, 1e-6, 1)) is kept for comparison (``tau``): tau = 0.1
 stays in band 10 / 9.4 / 10 s on Fig. 3 but 0.88 s on Fig. 4b.
 
+Non-Gaussian per-step noise (the sensor model with a nonlinear F, e.g. exponential: the
+wheel speed F(S + sigma xi / sqrt(h)) is lognormal, skewness 6.18 at sigma^2/(c^2 h) = 1).
+A large speed makes v and |omega| large together, so the law gets a third cumulant
+(kappa_y,theta,theta > 0) that no Gaussian component has, and C = E[(X - mu)(f - E f)^T]
+misses its term 1/2 kappa : E[d^2 f] (C_yy 5x too small on Fig. 3 with F = e^(-s)).  Where
+the per-step noise is skewed (``Coefficients.skewness`` not None), each component carries
+its third cumulant kappa (3 x 3 x 3) beside (w, mu, Sigma):
+
+* covariance: Sigma' += h (dC + dC^T), dC_im = 1/2 kappa_iab E[d_a d_b f_m] (the Edgeworth
+  term, first order in kappa), the Hessian along the component's principal axes from the
+  centre, the 6 unscented points and 6 mixed points mu +- (L_p + L_q);
+* third cumulant, the exact map of X' = X + h f + sqrt(h) G xi' to first order in h:
+  kappa' = kappa + h 3 sym(U) + h^(3/2) sum_j gamma_j E[G_j^(x)3] with
+  U_abc = kappa_abd J_cd + (L H~_c L^T)_ab + E[(X - mu)_a (G G^T)_bc] (J = E df/dX; the
+  second term is E[(X - mu)(X - mu)(f - E f)] of the Gaussian part, by Stein's lemma;
+  gamma_j the skewness of column j's per-step noise at the component's centre);
+* a split (the bending trigger above, unchanged) moves the third cumulant along its axis,
+  m3 = kappa(u, u, u) with u = v / sqrt(lambda) (clipped to +-:data:`M3_MAX`), into the
+  children: means mu + (-r_-, 0, r_+) a and weights (p_-, 1 - p_- - p_+, p_+),
+  r_+- = R +- m3 / (2 q), p_+- = q / (2 R r_+-), q = 1 - s^2, and third cumulant
+  kappa - m3 a^(x)3 (:func:`split_skewed`): mean, covariance and third cumulant are kept
+  exactly, and the children's nonlinear propagation then carries the skewness the
+  truncated cumulant equations cannot (the lognormal's heavy tail);
+* a merge keeps the pair's third cumulant (:func:`merge_kappa`).
+
+One step from a point mass is exact in mean, covariance and third cumulant.  Where the
+per-step noise is Gaussian (the SDE model, the sensor model with a linear F) no kappa is
+carried and the closure is the one above, bit for bit: the drift's own third cumulant is
+left to the splitting, as before.  It is carried where the noise seeds a kappa, because
+drift and noise skewness cannot be told apart once they interact.  Measured on Fig. 3 with
+F = exp(-s), sensor model, 15 000 paths, seeds 3 / 101 / 202 (z of the report's band):
+without kappa 0.39 / 0.41 / 0.45 s; the noise's kappa alone (transport and noise source)
+0.81 / 0.67 / 0.72 s; all first-order sources 7.9 / 8.2 / 6.8 s; with the skewed split
+the whole run (10 s) on all three, for M3_MAX = 0.8, 1.2 or 1.6.  Tried and dropped: a
+fourth cumulant carried the same way (lognormal excess kurtosis 111; 3.8-3.9 s, the
+cumulant hierarchy does not converge for so heavy a tail), the third cumulant's share
+1/6 kappa : E[d^3 f] of E f (mean_x 8-11 SE off at 10 s), and a split triggered by the
+standardised skewness (2 s).
+
 Units: x, y in m, theta in rad, h in s.
 """
 
@@ -75,13 +114,17 @@ from .coefficients import ClosureError, Coefficients
 __all__ = [
     "BEND",
     "K_MAX",
+    "M3_MAX",
     "MAX_SPLITS",
     "NEIGHBOURS",
+    "S_MIX",
     "Mixture",
+    "merge_kappa",
     "merge_pairs",
     "mixture_metric",
     "split_along",
     "split_component",
+    "split_skewed",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -136,6 +179,114 @@ def _bending(f: FloatArray, lam: FloatArray, V: FloatArray) -> FloatArray:
     return np.linalg.norm(w, axis=2) / (2.0 * np.sqrt(3.0))
 
 
+#: Offset of the mixed-difference points mu + S_MIX (+-L_p +- L_q), in standard deviations.
+S_MIX = 1.0
+_PAIRS = ((0, 1), (0, 2), (1, 2))
+_SIGNS = ((1.0, 1.0), (-1.0, -1.0))
+
+
+def _mixed_points(mu: FloatArray, lam: FloatArray, V: FloatArray) -> FloatArray:
+    """Return the 6 points mu +- S_MIX (L_p + L_q), p < q, of each component (K, 6, 3)."""
+    L = V * np.sqrt(lam)[:, None, :]
+    off = []
+    for p, q in _PAIRS:
+        for sp, sq in _SIGNS:
+            off.append(S_MIX * (sp * L[:, :, p] + sq * L[:, :, q]))
+    return mu[:, None, :] + np.stack(off, axis=1)
+
+
+def _whitened_derivatives(
+    f: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
+    """Return the first (K, m, p) and second (K, m, p, q) derivatives of f along the axes L_p.
+
+    From f at the centre, the 6 unscented points (columns 1-6) and the 6 mixed points
+    (columns 7-12): d f / dz_p = (f(+p) - f(-p)) / (2 sqrt 3),
+    d^2 f / dz_p^2 = (f(+p) + f(-p) - 2 f(0)) / 3 and, for p != q,
+    d^2 f / dz_p dz_q = (f(++) + f(--) - 2 f(0)) / (2 S_MIX^2) - (f_pp + f_qq) / 2
+    (each exact for a quadratic f).
+    """
+    K = f.shape[0]
+    D1 = (f[:, 1:4] - f[:, 4:7]) / (2.0 * np.sqrt(3.0))  # (K, p, m)
+    H = np.empty((K, 3, 3, 3))  # (K, m, p, q)
+    for p in range(3):
+        H[:, :, p, p] = (f[:, 1 + p] + f[:, 4 + p] - 2.0 * f[:, 0]) / 3.0
+    for n, (p, q) in enumerate(_PAIRS):
+        e = (f[:, 7 + 2 * n] + f[:, 8 + 2 * n] - 2.0 * f[:, 0]) / (2.0 * S_MIX**2)
+        H[:, :, p, q] = H[:, :, q, p] = e - 0.5 * (H[:, :, p, p] + H[:, :, q, q])
+    return np.swapaxes(D1, 1, 2), H
+
+
+def _sandwich(T: FloatArray, A: FloatArray) -> FloatArray:
+    """T_ipq = sum_ab A_pa T_iab A_qb for T (K, 3, 3, 3) and A (K, 3, 3), by two matmuls."""
+    K = len(T)
+    t = (T.reshape(K, 9, 3) @ np.swapaxes(A, 1, 2)).reshape(K, 3, 3, 3)  # (i, a, q)
+    t = A @ t.transpose(0, 2, 1, 3).reshape(K, 3, 9)  # (p, i q)
+    return t.reshape(K, 3, 3, 3).transpose(0, 2, 1, 3)
+
+
+def _skew_step(
+    h: float,
+    f: FloatArray,
+    G: FloatArray,
+    gamma: FloatArray,
+    lam: FloatArray,
+    V: FloatArray,
+    cov: FloatArray,
+    kappa: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
+    """Add the third cumulant's term to the covariance map and step the third cumulant.
+
+    Parameters
+    ----------
+    h : float
+        Step in s.
+    f : (K, 13, 3)
+        Drift at the centre, the 6 unscented and the 6 mixed points of each component.
+    G : (K, 6, 3, 2)
+        The noise matrix at the 6 unscented points.
+    gamma : (K, 2)
+        The skewness of each column's per-step noise at each component's centre.
+    lam, V : (K, 3), (K, 3, 3)
+        Eigenvalues and vectors of each component's covariance.
+    cov : (K, 3, 3)
+        The covariance after the Gaussian (unscented) moment map.
+    kappa : (K, 3, 3, 3)
+        Each component's third cumulant before the step.
+
+    Returns
+    -------
+    cov', kappa' : the covariance with h (dC + dC^T) added, and the stepped kappa
+        (module docstring, "Non-Gaussian per-step noise").
+    """
+    K = len(lam)
+    floor = 1e-12 * np.maximum(lam[:, -1:], 1e-300)
+    inv = np.where(lam > floor, 1.0 / np.sqrt(np.maximum(lam, floor)), 0.0)
+    Lp = np.swapaxes(V, 1, 2) * inv[:, :, None]  # L^+ (K, p, a)
+    L = V * np.sqrt(lam)[:, None, :]  # (K, a, p)
+    D1, H = _whitened_derivatives(f)  # (K, m, p), (K, m, p, q)
+    # dC_im = 1/2 sum_pq kappa~_ipq H_mpq, kappa~ with its last two indices whitened
+    kw = _sandwich(kappa, Lp)
+    dC = 0.5 * kw.reshape(K, 3, 9) @ np.swapaxes(H.reshape(K, 3, 9), 1, 2)
+    cov = cov + h * (dC + np.swapaxes(dC, 1, 2))
+    # 3 sym of U_abc = E[a_a a_b (f_c - E f_c)] + E[a_a (G G^T)_bc]: the transport
+    # kappa_abd J_cd (J = D1 L^+ the mean Jacobian), Stein's L H~_c L^T for the Gaussian
+    # part, and E[a (G G^T)] by the 6 points
+    J = D1 @ Lp
+    U = (kappa.reshape(K, 9, 3) @ np.swapaxes(J, 1, 2)).reshape(K, 3, 3, 3)
+    U += _sandwich(H, L).transpose(0, 2, 3, 1)
+    GG = G[:, :, :, None, 0] * G[:, :, None, :, 0] + G[:, :, :, None, 1] * G[:, :, None, :, 1]
+    dGG = (GG[:, :3] - GG[:, 3:]).reshape(K, 3, 9)
+    U += (L @ dGG).reshape(K, 3, 3, 3) * (np.sqrt(3.0) / 6.0)
+    kappa = kappa + h * (U + U.transpose(0, 2, 3, 1) + U.transpose(0, 3, 1, 2))
+    # the per-step noise's own third cumulant, h^(3/2) sum_j gamma_j E[G_j^(x)3]
+    Gc = np.swapaxes(G, 2, 3).reshape(K, 12, 3)  # (point, column) pairs
+    P = Gc * np.tile(gamma, (1, 6)).reshape(K, 12, 1)
+    outer = (Gc[:, :, :, None] * Gc[:, :, None, :]).reshape(K, 12, 9)
+    src = (np.swapaxes(P, 1, 2) @ outer).reshape(K, 3, 3, 3) / G.shape[1]
+    return cov, kappa + h**1.5 * src
+
+
 def split_along(
     w: float, mu: FloatArray, cov: FloatArray, axis: int
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -163,6 +314,38 @@ def split_component(
     return w * _SPLIT_W, means, np.repeat(c[None], 3, axis=0)
 
 
+#: Largest standardised third cumulant a skewed split moves into the children's means.
+M3_MAX = 1.2
+
+
+def split_skewed(
+    w: float, mu: FloatArray, cov: FloatArray, kappa: FloatArray, axis: int
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Split along principal axis ``axis`` into three that carry the skewness along it.
+
+    With a = sqrt(lambda) v and m3 = kappa (v / sqrt(lambda))^3 (clipped to +-M3_MAX), the
+    children sit at mu + (-r_-, 0, r_+) a, r_+- = R +- m3 / (2 q), q = 1 - s^2,
+    R = sqrt(3 q), with weights w (p_-, 1 - p_- - p_+, p_+), p_+- = q / (2 R r_+-),
+    covariance Sigma - (1 - s^2) a a^T and third cumulant kappa - m3 a^(x)3:
+    their mixture keeps the mean, the covariance and the third cumulant of (w, mu, cov,
+    kappa) exactly.  m3 = 0 is the symmetric split of :func:`split_along`.
+    """
+    lam, V = np.linalg.eigh(0.5 * (cov + cov.T))
+    lv = max(lam[axis], 0.0)
+    v = V[:, axis]
+    u = v / np.sqrt(lv) if lv > 1e-12 * max(lam[-1], 1e-300) else np.zeros(3)
+    m3 = float(np.clip(kappa @ u @ u @ u, -M3_MAX, M3_MAX))
+    a = v * np.sqrt(lv)
+    q = 1.0 - _S2
+    rp, rm = _R + m3 / (2.0 * q), _R - m3 / (2.0 * q)
+    pp, pm = q / (2.0 * _R * rp), q / (2.0 * _R * rm)
+    ww = np.array([pm, 1.0 - pp - pm, pp])
+    means = mu[None, :] + np.array([-rm, 0.0, rp])[:, None] * a[None, :]
+    c = cov - q * np.outer(a, a)
+    k = kappa - m3 * (a[:, None, None] * a[None, :, None] * a[None, None, :])
+    return w * ww, means, np.repeat(c[None], 3, axis=0), np.repeat(k[None], 3, axis=0)
+
+
 @dataclass
 class Mixture:
     """A Gaussian sum (w (K,), mu (K, 3), cov (K, 3, 3)) and its adaptive propagation.
@@ -184,6 +367,9 @@ class Mixture:
         merges, or refused with ``merge`` off).
     merge : bool
         Merge the cheapest pairs at the bound (default); off: refuse the splits.
+    kappa : (K, 3, 3, 3) array or None
+        Each component's third cumulant (m^3, m^2 rad, ...), carried where the per-step
+        noise is skewed (module docstring); None: Gaussian components, as before.
     """
 
     w: FloatArray
@@ -196,6 +382,7 @@ class Mixture:
     tau: float | None = None
     merge: bool = True
     bent: FloatArray = field(default_factory=lambda: np.zeros(1))
+    kappa: FloatArray | None = None
 
     @classmethod
     def start(
@@ -205,8 +392,9 @@ class Mixture:
         metric: FloatArray,
         bend: float = BEND,
         k_max: int = K_MAX,
+        skew: bool = False,
     ) -> Mixture:
-        """One component N(mu0, cov0)."""
+        """One component N(mu0, cov0); ``skew``: carry the noise's third cumulant (kappa)."""
         return cls(
             np.ones(1),
             np.asarray(mu0, float)[None].copy(),
@@ -214,6 +402,7 @@ class Mixture:
             metric,
             bend,
             k_max,
+            kappa=np.zeros((1, 3, 3, 3)) if skew else None,
         )
 
     def moments(self) -> tuple[FloatArray, FloatArray]:
@@ -226,18 +415,27 @@ class Mixture:
     def step(self, coef: Coefficients) -> None:
         """Propagate every component one step, then split where the trigger says so."""
         X, lam, V = _points(self.mu, self.cov)
-        f, G = coef.evaluate(X.reshape(-1, 3))
         K = len(self.w)
-        f = f.reshape(K, 7, 3)
+        kappa, skewness = self.kappa, coef.skewness
+        if kappa is not None and skewness is not None:
+            X = np.concatenate([X, _mixed_points(self.mu, lam, V)], axis=1)
+        f, G = coef.evaluate(X.reshape(-1, 3))
+        f = f.reshape(K, -1, 3)
+        G = G.reshape(K, -1, 3, 2)
         mu6, cov6 = moment_map_values(
             coef.h,
-            X[:, 1:],
+            X[:, 1:7],
             UNSCENTED.weights,
             self.mu,
             self.cov,
-            f[:, 1:],
-            G.reshape(K, 7, 3, 2)[:, 1:],
+            f[:, 1:7],
+            G[:, 1:7],
         )
+        if kappa is not None and skewness is not None:
+            cov6, self.kappa = _skew_step(
+                coef.h, f, G[:, 1:7], skewness(self.mu), lam, V, cov6, kappa
+            )
+        f = f[:, :7]
         want = np.zeros(0, dtype=int)
         axis: NDArray[np.int_] | None = np.full(K, 2)
         if self.tau is not None:  # closures.md's fixed threshold, for comparison
@@ -269,8 +467,14 @@ class Mixture:
         keep = np.ones(len(self.w), bool)
         keep[order] = False
         ws, mus, covs = [self.w[keep]], [self.mu[keep]], [self.cov[keep]]
+        kappas = [] if self.kappa is None else [self.kappa[keep]]
         for k in order:
-            if axis is None:
+            if self.kappa is not None and axis is not None:
+                a, b, c, kk = split_skewed(
+                    self.w[k], self.mu[k], self.cov[k], self.kappa[k], int(axis[k])
+                )
+                kappas.append(kk)
+            elif axis is None:
                 a, b, c = split_component(self.w[k], self.mu[k], self.cov[k], self.metric)
             else:
                 a, b, c = split_along(self.w[k], self.mu[k], self.cov[k], int(axis[k]))
@@ -280,6 +484,8 @@ class Mixture:
         self.w = np.concatenate(ws)
         self.mu = np.concatenate(mus)
         self.cov = np.concatenate(covs)
+        if self.kappa is not None:
+            self.kappa = np.concatenate(kappas)
         self.bent = np.concatenate([self.bent[keep], np.zeros(3 * len(order))])
 
     def _make_room(
@@ -308,6 +514,18 @@ class Mixture:
             self.w[i], self.mu[i], self.cov[i], self.w[j], self.mu[j], self.cov[j]
         )
         alone = np.setdiff1d(rest, np.concatenate([i, j]))
+        if self.kappa is not None:
+            km = merge_kappa(
+                self.w[i],
+                self.mu[i],
+                self.cov[i],
+                self.kappa[i],
+                self.w[j],
+                self.mu[j],
+                self.cov[j],
+                self.kappa[j],
+            )
+            self.kappa = np.concatenate([self.kappa[top], self.kappa[alone], km])
         self.w = np.concatenate([self.w[top], self.w[alone], w])
         self.mu = np.concatenate([self.mu[top], self.mu[alone], m])
         self.cov = np.concatenate([self.cov[top], self.cov[alone], c])
@@ -341,6 +559,35 @@ def merge_pairs(
     d = mi - mj
     c = a[..., None] * ci + b[..., None] * cj + (a * b)[..., None] * d[:, :, None] * d[:, None, :]
     return w, m, c
+
+
+def merge_kappa(
+    wi: FloatArray,
+    mi: FloatArray,
+    ci: FloatArray,
+    ki: FloatArray,
+    wj: FloatArray,
+    mj: FloatArray,
+    cj: FloatArray,
+    kj: FloatArray,
+) -> FloatArray:
+    """Third cumulant of each merged pair: that of the pair's two-component law (K, 3, 3, 3).
+
+    kappa = sum_c a_c [kappa_c + 3 sym(d_c (x) Sigma_c) + d_c (x) d_c (x) d_c], with
+    a_c = w_c / (w_i + w_j) and d_c = mu_c - mu the offsets from the merged mean, so that
+    the merge keeps the pair's moments to third order.
+    """
+    a = (wi / (wi + wj))[:, None]
+    b = 1.0 - a
+    m = a * mi + b * mj
+    out = np.zeros_like(ki)
+    for wc, mc, cc, kc in ((a, mi, ci, ki), (b, mj, cj, kj)):
+        d = mc - m
+        t = d[:, :, None, None] * cc[:, None, :, :]
+        t = t + t.transpose(0, 2, 1, 3) + t.transpose(0, 2, 3, 1)
+        t = t + d[:, :, None, None] * d[:, None, :, None] * d[:, None, None, :]
+        out += wc[:, :, None, None] * (kc + t)
+    return out
 
 
 def _cheapest_pairs(
