@@ -116,3 +116,56 @@ def test_robots_in_namespaces_are_followed_apart():
 def test_bad_episode_declaration_is_refused():
     with pytest.raises(ValueError, match="n_steps = 0"):
         EpisodeTracker().declare(0, 0, 0, 0.01)
+
+
+class _Oracle:
+    """Completeness by brute force: every stamp kept, every open episode recounted."""
+
+    def __init__(self, sensors: int) -> None:
+        self.odom: set[int] = set()
+        self.sensors: list[set[int]] = [set() for _ in range(sensors)]
+        self.episodes: dict[int, tuple[int, int]] = {}
+        self.done: set[int] = set()
+
+    def _check(self) -> list[int]:
+        new = []
+        for i, (t0, n) in self.episodes.items():
+            if i in self.done:
+                continue
+            lo, hi, shi = t0 - H_NS // 2, t0 + n * H_NS + H_NS // 2, t0 + (n - 1) * H_NS + H_NS // 2
+            if sum(lo <= s <= hi for s in self.odom) < n + 1:
+                continue
+            if all(sum(lo <= s <= shi for s in side) >= n for side in self.sensors):
+                self.done.add(i)
+                new.append(i)
+        return sorted(new)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_incremental_counts_equal_a_recount_of_every_stamp(seed):
+    """Drops, duplicates and any cross-topic order: the same completions, at the same message."""
+    rng = random.Random(seed)
+    n_steps = rng.randrange(1, 12)
+    queues = stream(rng.randrange(1, 5), n_steps)
+    for q in queues[1:]:  # drop some stamps, deliver some twice
+        for _ in range(rng.randrange(0, 3)):
+            if q:
+                q.pop(rng.randrange(len(q)))
+        for _ in range(rng.randrange(0, 4)):
+            if q:
+                i = rng.randrange(len(q))
+                q.insert(rng.randrange(i, len(q) + 1), q[i])
+    tracker, oracle = EpisodeTracker(sensor_topics=2), _Oracle(2)
+    for topic, kind, payload in interleave(queues, rng):
+        if kind == "episode":
+            got = tracker.declare(payload[0], payload[1], n_steps, H_NS / 1e9)
+            oracle.episodes[payload[0]] = (payload[1], n_steps)
+        elif topic == "/odom":
+            got = tracker.odom(payload)
+            oracle.odom.add(payload)
+        else:
+            which = 0 if topic == "/sensors/left" else 1
+            got = tracker.sensor(which, payload)
+            oracle.sensors[which].add(payload)
+        assert sorted(got) == oracle._check()
+    assert tracker.complete == sorted(oracle.done)

@@ -159,9 +159,11 @@ def header_stamp_ns(data: bytes) -> int | None:
     """
     if len(data) < 12:
         return None
-    fmt = "<iI" if data[1] & 1 else ">iI"
-    sec, nsec = struct.unpack_from(fmt, data, 4)
-    return int(sec) * S_TO_NS + int(nsec)
+    sec, nsec = (_STAMP_LE if data[1] & 1 else _STAMP_BE).unpack_from(data, 4)
+    return sec * S_TO_NS + nsec
+
+
+_STAMP_LE, _STAMP_BE = struct.Struct("<iI"), struct.Struct(">iI")
 
 
 _HEAD = {"<": struct.Struct("<iII"), ">": struct.Struct(">iII")}

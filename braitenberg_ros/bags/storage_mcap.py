@@ -70,6 +70,8 @@ assert _MESSAGE_HEAD.size == MESSAGE_OVERHEAD
 #: A Message Index record's head: opcode, record length, channel id, records length.
 _INDEX_HEAD = struct.Struct("<BQHI")
 _LITTLE = sys.byteorder == "little"
+#: Above every u64 log time: the start of a chunk without messages.
+_NO_START = 2**64
 
 
 def compressor(compression: str) -> tuple[str, Callable[[bytes], bytes]]:
@@ -131,8 +133,8 @@ class McapStorage:
     # (log_time, offset) pairs of its message index
     chunk: bytearray = field(default_factory=bytearray)
     chunk_messages: int = 0
-    chunk_start_ns: int = 0
-    chunk_end_ns: int = 0
+    chunk_start_ns: int = _NO_START
+    chunk_end_ns: int = -1  # (log times are u64: the mcap Writer's initial 0 is the same)
     index: dict[int, array] = field(default_factory=dict)
     # what the summary needs
     data_crc: int = 0
@@ -228,13 +230,10 @@ class McapStorage:
             5, 22 + len(data), channel_id, 0, log_time_ns, publish_time_ns
         )  # 5: Opcode.MESSAGE
         chunk += data
-        if self.chunk_messages:
-            if log_time_ns > self.chunk_end_ns:
-                self.chunk_end_ns = log_time_ns
-            elif log_time_ns < self.chunk_start_ns:
-                self.chunk_start_ns = log_time_ns
-        else:
-            self.chunk_start_ns = self.chunk_end_ns = log_time_ns
+        if log_time_ns > self.chunk_end_ns:
+            self.chunk_end_ns = log_time_ns
+        if log_time_ns < self.chunk_start_ns:
+            self.chunk_start_ns = log_time_ns
         self.chunk_messages += 1
         self.pending_bytes += len(data) + MESSAGE_OVERHEAD
 
@@ -302,6 +301,7 @@ class McapStorage:
         self.chunk = bytearray()
         self.index = {}
         self.chunk_messages = 0
+        self.chunk_start_ns, self.chunk_end_ns = _NO_START, -1
 
     def finish_chunk(self) -> None:
         """Write the open chunk (if any) as a complete chunk and flush it to the OS (fsync too)."""

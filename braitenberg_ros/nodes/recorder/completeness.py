@@ -35,25 +35,38 @@ __all__ = ["EpisodeFollower", "EpisodeTracker", "EpisodeWindow"]
 _ODOM, _EPISODE, _VERDICT = -1, -2, -3
 
 
-@dataclass
+@dataclass(slots=True)
 class EpisodeWindow:
-    """One declared episode: index, start t0 [ns], n steps of h [ns]."""
+    """One declared episode: index, start t0 [ns], n steps of h [ns].
+
+    ``odom_taken`` and ``sensors_taken`` count the distinct stamps taken so far in its
+    odom and sensor windows (kept by :class:`EpisodeTracker` while it is open).
+    """
 
     index: int
     t0_ns: int
     n_steps: int
     step_ns: int
     complete: bool = False
+    lo_ns: int = 0
+    odom_hi_ns: int = 0
+    sensor_hi_ns: int = 0
+    odom_taken: int = 0
+    sensors_taken: list[int] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        half = self.step_ns // 2
+        self.lo_ns = self.t0_ns - half
+        self.odom_hi_ns = self.t0_ns + self.n_steps * self.step_ns + half
+        self.sensor_hi_ns = self.t0_ns + (self.n_steps - 1) * self.step_ns + half
 
     def odom_window(self) -> tuple[int, int]:
         """[first, last] stamp [ns] of its n + 1 odom messages (half a step of slack)."""
-        half = self.step_ns // 2
-        return self.t0_ns - half, self.t0_ns + self.n_steps * self.step_ns + half
+        return self.lo_ns, self.odom_hi_ns
 
     def sensor_window(self) -> tuple[int, int]:
         """[first, last] stamp [ns] of its n sensor readings (half a step of slack)."""
-        half = self.step_ns // 2
-        return self.t0_ns - half, self.t0_ns + (self.n_steps - 1) * self.step_ns + half
+        return self.lo_ns, self.sensor_hi_ns
 
 
 @dataclass
@@ -62,10 +75,17 @@ class _Stamps:
 
     values: list[int] = field(default_factory=list)
 
-    def add(self, stamp: int) -> None:
-        i = bisect.bisect_left(self.values, stamp)
-        if i == len(self.values) or self.values[i] != stamp:
-            self.values.insert(i, stamp)
+    def add(self, stamp: int) -> bool:
+        """Add ``stamp``; return whether it was new.  In order, it is appended."""
+        values = self.values
+        if not values or stamp > values[-1]:
+            values.append(stamp)
+            return True
+        i = bisect.bisect_left(values, stamp)
+        if values[i] == stamp:
+            return False
+        values.insert(i, stamp)
+        return True
 
     def count(self, lo: int, hi: int) -> int:
         return bisect.bisect_right(self.values, hi) - bisect.bisect_left(self.values, lo)
@@ -76,6 +96,12 @@ class _Stamps:
 
 class EpisodeTracker:
     """Episode completeness of one robot (one namespace).
+
+    Each open episode counts the distinct odom and sensor stamps taken in its windows as
+    they come (a new stamp costs a comparison per open episode, usually one or two); a
+    declared episode starts from the stamps already taken.  Stamps are only dropped
+    before every open episode's window (:meth:`_forget`), so the counts equal a count
+    over all stamps taken.
 
     Parameters
     ----------
@@ -107,44 +133,52 @@ class EpisodeTracker:
         if index in self._episodes:  # a latched message delivered again
             return []
         ep = EpisodeWindow(index, int(t0_ns), int(n_steps), round(step_s * 1e9))
+        ep.odom_taken = self._odom.count(ep.lo_ns, ep.odom_hi_ns)
+        ep.sensors_taken = [s.count(ep.lo_ns, ep.sensor_hi_ns) for s in self._sensors]
         self._episodes[index] = ep
         self._open.append(ep)
-        return self._update([ep])
+        return self._finish([ep])
 
     def verdict(self, verdict: EpisodeVerdict) -> list[int]:
         """Take an ``episode_end`` message; return the episodes this completed."""
         self.verdicts.setdefault(verdict.index, verdict)  # latched duplicates are equal
         ep = self._episodes.get(verdict.index)
-        return self._update([ep]) if ep is not None and not ep.complete else []
+        return self._finish([ep]) if ep is not None and not ep.complete else []
 
     def odom(self, stamp_ns: int) -> list[int]:
         """Take an odometry stamp [ns]; return the episodes this completed."""
-        self._odom.add(stamp_ns)
-        return self._update(self._containing(stamp_ns))
+        if not self._odom.add(stamp_ns):
+            return []
+        full = []
+        for ep in self._open:
+            if ep.lo_ns <= stamp_ns <= ep.odom_hi_ns:
+                ep.odom_taken += 1
+                if ep.odom_taken > ep.n_steps:
+                    full.append(ep)
+        return self._finish(full) if full else full
 
     def sensor(self, which: int, stamp_ns: int) -> list[int]:
         """Take a stamp [ns] on sensor topic ``which`` (0 .. sensor_topics - 1)."""
-        self._sensors[which].add(stamp_ns)
-        return self._update(self._containing(stamp_ns))
-
-    def _containing(self, stamp_ns: int) -> list[EpisodeWindow]:
-        out = []
+        if not self._sensors[which].add(stamp_ns):
+            return []
+        full = []
         for ep in self._open:
-            lo, hi = ep.odom_window()
-            if lo <= stamp_ns <= hi:
-                out.append(ep)
-        return out
+            if ep.lo_ns <= stamp_ns <= ep.sensor_hi_ns:
+                taken = ep.sensors_taken
+                taken[which] += 1
+                if taken[which] >= ep.n_steps:
+                    full.append(ep)
+        return self._finish(full) if full else full
 
-    def _update(self, candidates: list[EpisodeWindow]) -> list[int]:
+    def _finish(self, candidates: list[EpisodeWindow]) -> list[int]:
+        """Mark the candidates that hold everything complete; return their indices."""
         done = []
         for ep in candidates:
-            lo, hi = ep.odom_window()
-            if self._odom.count(lo, hi) < ep.n_steps + 1:
+            if ep.odom_taken < ep.n_steps + 1:
                 continue
-            lo, hi = ep.sensor_window()
             if self.needs_verdict and ep.index not in self.verdicts:
                 continue
-            if all(s.count(lo, hi) >= ep.n_steps for s in self._sensors):
+            if all(n >= ep.n_steps for n in ep.sensors_taken):
                 ep.complete = True
                 done.append(ep.index)
         if done:
@@ -154,9 +188,9 @@ class EpisodeTracker:
 
     def _forget(self) -> None:
         """Drop stamps that no incomplete episode can need (bounded memory)."""
-        pending = [ep.odom_window()[0] for ep in self._open]
+        pending = [ep.lo_ns for ep in self._open]
         last_done = max(
-            (ep.odom_window()[1] for ep in self._episodes.values() if ep.complete), default=None
+            (ep.odom_hi_ns for ep in self._episodes.values() if ep.complete), default=None
         )
         if last_done is None:
             return

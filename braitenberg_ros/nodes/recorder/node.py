@@ -81,6 +81,10 @@ DISCOVERY_PERIOD, READY_PERIOD = 0.1, 0.02
 FINISH_GRACE = 0.25
 #: Longest wait on a stop for messages already delivered to this process [s].
 STOP_GRACE = 0.5
+#: What a message means to the recorder besides being written (``RecorderNode._kind``):
+#: nothing, the ``/clock`` of the log times, an odom or sensor stamp, an episode start
+#: or verdict, a simulator's scenario.
+_PLAIN, _CLOCK, _STAMP, _EPISODE_MESSAGE, _SCENARIO = range(5)
 
 
 class RecorderError(ValueError):
@@ -205,6 +209,8 @@ max_bag_duration, scenario_file, episodes : optional
         self._sim_time = bool(self.get_parameter("use_sim_time").value)
 
         self._handles: dict[str, int] = {}
+        # per topic in the bag: (handle, kind), what _on_message does with its messages
+        self._routes: dict[str, tuple[int, int]] = {}
         self._topics = RecordedTopics(self, expand_names(names, spaces), self._on_message)
         self._counts: dict[str, int] = dict.fromkeys(self._topics.topics, 0)
         self._episodes = EpisodeFollower(self._topics.topics)
@@ -263,38 +269,56 @@ max_bag_duration, scenario_file, episodes : optional
 
     # ---- messages ----------------------------------------------------------------------
     def _on_message(self, t: RecordedTopic, data: bytes, stamp: int | None) -> None:
-        if not self._recording():
-            return
-        writer = self._writer
-        if t.name == CLOCK and self._sim_time:  # in queue order with the other topics
-            self._clock_ns = header_stamp_ns(data)
-        log_ns = self._clock.now().nanoseconds if self._clock_ns is None else self._clock_ns
-        log_ns = self._log_ns = max(log_ns, self._log_ns)  # the node clock may run ahead
-        handle = self._handles.get(t.name)
-        if handle is None:
-            handle = self._add_to_bag(t)
-            if handle is None:
+        route = self._routes.get(t.name)
+        if route is None:
+            route = self._route(t)
+            if route is None:
                 return
-        writer.write(handle, data, log_ns, log_ns if stamp is None else stamp)
+        handle, kind = route
+        if kind == _CLOCK:  # in queue order with the other topics
+            self._clock_ns = header_stamp_ns(data)
+        log_ns = self._clock_ns
+        if log_ns is None:
+            log_ns = self._clock.now().nanoseconds
+        if log_ns < self._log_ns:  # the node clock may run ahead
+            log_ns = self._log_ns
+        else:
+            self._log_ns = log_ns
+        self._writer.write(handle, data, log_ns, log_ns if stamp is None else stamp)
         self._counts[t.name] += 1
-        if self._episodes.follows(t.name):
-            self._track(t.name, data, stamp)
-        elif t.name.endswith("/" + SCENARIO) and t.type_name == TOPIC_TYPES[SCENARIO]:
+        if kind == _STAMP:
+            if stamp is not None and self._episodes.stamp(t.name, stamp):
+                self._completed()
+        elif kind == _EPISODE_MESSAGE:
+            if self._track_episode_message(t.name, data):
+                self._completed()
+        elif kind == _SCENARIO:
             self._take_scenario(t.name, data)
 
-    def _track(self, topic: str, data: bytes, stamp: int | None) -> None:
-        if self._episodes.is_episode_topic(topic) or self._episodes.is_verdict_topic(topic):
-            done = self._track_episode_message(topic, data)
-        elif stamp is None:
-            return
-        else:
-            done = self._episodes.stamp(topic, stamp)
-        if (
-            done
-            and self._quota
-            and self._finish_timer is None
-            and self._episodes.all_have(self._quota)
-        ):
+    def _route(self, t: RecordedTopic) -> tuple[int, int] | None:
+        """Add ``t`` to the bag if it is not yet; return its (handle, kind) or None."""
+        if not self._recording():
+            return None
+        if t.name not in self._handles and self._add_to_bag(t) is None:
+            return None
+        return self._routes.get(t.name)
+
+    def _kind(self, t: RecordedTopic) -> int:
+        """Return what a message on ``t`` means to the recorder besides being written."""
+        if t.name == CLOCK and self._sim_time:
+            return _CLOCK
+        if self._episodes.follows(t.name):
+            episodes = self._episodes
+            if episodes.is_episode_topic(t.name) or episodes.is_verdict_topic(t.name):
+                return _EPISODE_MESSAGE
+            return _STAMP
+        if t.name.endswith("/" + SCENARIO) and t.type_name == TOPIC_TYPES[SCENARIO]:
+            return _SCENARIO
+        return _PLAIN
+
+    def _completed(self) -> None:
+        """Finish the bag soon if the quota of complete episodes is reached (one completed)."""
+        if self._quota and self._finish_timer is None and self._episodes.all_have(self._quota):
             self._finish_timer = self.create_timer(FINISH_GRACE, self._finish, clock=self._steady)
 
     def _track_episode_message(self, topic: str, data: bytes) -> bool:
@@ -372,6 +396,7 @@ max_bag_duration, scenario_file, episodes : optional
             return None
         handle = self._writer.add_topic(t.name, t.type_name, self._topics.publishers(t))
         self._handles[t.name] = handle
+        self._routes[t.name] = (handle, self._kind(t))
         return handle
 
     def _recorded_type(self, name: str) -> str | None:
@@ -440,6 +465,7 @@ max_bag_duration, scenario_file, episodes : optional
             return self.counts
         for timer in self._own_timers:
             timer.cancel()
+        self._routes = {}  # later messages find no route: _add_to_bag refuses them
         episodes = self.episodes_recorded()
         try:
             writer.update_custom_data(

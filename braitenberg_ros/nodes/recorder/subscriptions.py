@@ -190,9 +190,15 @@ class RecordedTopics:
             return
         t.type_name, t.qos, t.stamped = type_name, qos, _has_header(cls)
         hook = self._on_message
+        if t.stamped:
 
-        def on_raw(data: bytes) -> None:
-            hook(t, data, header_stamp_ns(data) if t.stamped else None)
+            def on_raw(data: bytes) -> None:
+                hook(t, data, header_stamp_ns(data))
+
+        else:
+
+            def on_raw(data: bytes) -> None:
+                hook(t, data, None)
 
         t.sub = self._node.create_subscription(cls, t.name, on_raw, qos, raw=True)
 
