@@ -1,9 +1,11 @@
 # SPDX-License-Identifier: Apache-2.0
 """Chunk flushing: what a reader sees on disk while the writer is still open.
 
-``BagWriter`` relies on ``mcap.writer.Writer.flush()`` (mcap >= 1.6) through
-``storage_mcap.McapStorage.finish_chunk``.  These tests fail if that stops producing
-complete chunks on disk.
+``BagWriter`` finishes chunks through ``storage_mcap.McapStorage.finish_chunk`` (the
+package's own chunk writer, byte-identical to ``mcap.writer.Writer``, whose ``flush()``
+(mcap >= 1.6) it replaced: ``test_bags_storage.py``).  These tests fail if a finished
+chunk stops being complete on disk; the first checks the mcap library's own ``flush()``,
+which the storage's equivalence with it assumes.
 """
 
 from __future__ import annotations

@@ -30,6 +30,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
 from rclpy.task import Future
+from rclpy.time import Time
 from std_msgs.msg import String
 
 from ... import __version__
@@ -228,6 +229,8 @@ max_bag_duration, scenario_file, episodes : optional
         )
         self._clock = self.get_clock()
         self._clock_ns: int | None = None  # sim time of the last /clock taken
+        if self._sim_time and CLOCK in self._topics.topics:
+            self._drop_time_source_subscription()
         self._log_ns = 0
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._ready = ReadinessReporter(self)
@@ -409,8 +412,29 @@ max_bag_duration, scenario_file, episodes : optional
                 self._add_to_bag(t)
         self._graph_ok = self._topics.all_matched()
 
+    def _drop_time_source_subscription(self) -> None:
+        """Destroy rclpy's own ``/clock`` subscription (its TimeSource's, for sim time).
+
+        The recorder takes ``/clock`` itself, raw and in queue order with the other topics
+        (``_on_message``); the TimeSource's second subscription deserialised every tick
+        into a Python callback (about a tenth of the recorder's cost per lockstep step)
+        only to set the node clock, which :meth:`_sync_clock` sets from the ticks taken.
+        """
+        ours = {t.sub for t in self._topics.topics.values()}
+        for sub in list(self.subscriptions):
+            if sub.topic_name == CLOCK and not sub.raw and sub not in ours:
+                self.destroy_subscription(sub)
+
+    def _sync_clock(self) -> None:
+        """Set the node clock (sim time) to the last ``/clock`` taken (timers, not per tick)."""
+        if self._sim_time and self._clock_ns is not None:
+            self._clock.set_ros_time_override(
+                Time(nanoseconds=self._clock_ns, clock_type=ClockType.ROS_TIME)
+            )
+
     def _report(self) -> None:
         """Publish ``~/ready``: every required contract topic and every publisher matched."""
+        self._sync_clock()
         if self._recording():
             matched = self.matched_publishers()
             contract = [t.name for t in self._topics.topics.values() if t.required]
