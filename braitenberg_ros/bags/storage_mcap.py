@@ -85,7 +85,7 @@ def compressor(compression: str) -> tuple[str, Callable[[bytes], bytes]]:
 
         return "zstd", zstandard.compress
     if compression == "lz4":
-        import lz4.frame
+        import lz4.frame  # type: ignore[import-untyped]
 
         return "lz4", lz4.frame.compress
     if compression == "none":
@@ -270,7 +270,7 @@ class McapStorage:
         start = self.stream.tell()
         self._out(record)
         offsets: dict[int, int] = {}
-        parts = []
+        parts: list[bytes] = []
         at = start + len(record)
         counts = self.channel_counts
         for channel_id, pairs in self.index.items():
