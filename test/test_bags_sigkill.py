@@ -51,7 +51,10 @@ CHILD = textwrap.dedent(
          "/episode": w.add_topic("/episode", "diagnostic_msgs/msg/DiagnosticArray")}
     print("READY", flush=True)
     for i, (topic, data, log_ns, pub_ns) in enumerate(msgs[1]):
-        struct.pack_into("<qq", mm, 16 * i, i + 1, time.monotonic_ns())
+        # the time first, then the index that marks the entry written: a kill between
+        # the two stores leaves the entry unmarked, never marked without its time
+        struct.pack_into("<q", mm, 16 * i + 8, time.monotonic_ns())
+        struct.pack_into("<q", mm, 16 * i, i + 1)
         w.write(h[topic], data, log_ns, pub_ns)
         time.sleep(0.0002)  # a recorder is paced by the simulator
     print("DONE", flush=True)
