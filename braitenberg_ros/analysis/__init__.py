@@ -1,19 +1,38 @@
 # SPDX-License-Identifier: Apache-2.0
 """Layer 6, analysis: ensembles (batch or recorded) -> moments, theory, tables and plots.
 
-Never imports the ROS nodes.
+Never imports the ROS nodes.  The names below are imported on first use (PEP 562), so
+that ``braitenberg theory``, which only writes CSV tables (:mod:`.csvfiles`), pays for
+neither the bag reader nor the engines.
 """
 
-from .bag import load_bag_ensemble, read_bag_episodes
-from .report import (
-    MOMENT_COLUMNS,
-    Ensemble,
-    band_lines,
-    read_moments_csv,
-    write_first_passage_csv,
-    write_moments_csv,
-    write_report,
-)
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .bag import load_bag_ensemble, read_bag_episodes
+    from .csvfiles import (
+        MOMENT_COLUMNS,
+        read_moments_csv,
+        write_first_passage_csv,
+        write_moments_csv,
+    )
+    from .report import Ensemble, band_lines, write_report
+
+#: Exported name -> the submodule defining it.
+_SOURCES = {
+    "MOMENT_COLUMNS": ".csvfiles",
+    "Ensemble": ".report",
+    "band_lines": ".report",
+    "load_bag_ensemble": ".bag",
+    "read_bag_episodes": ".bag",
+    "read_moments_csv": ".csvfiles",
+    "write_first_passage_csv": ".csvfiles",
+    "write_moments_csv": ".csvfiles",
+    "write_report": ".report",
+}
 
 __all__ = [
     "MOMENT_COLUMNS",
@@ -26,3 +45,16 @@ __all__ = [
     "write_moments_csv",
     "write_report",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    source = _SOURCES.get(name)
+    if source is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(source, __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

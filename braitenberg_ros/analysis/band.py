@@ -33,7 +33,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.special import ndtr, ndtri
 
 __all__ = [
     "ALPHA",
@@ -90,6 +89,8 @@ def family_z(times: int, entries: int = 9, alpha: float = ALPHA) -> float:
     give.  ``times`` < 1 counts as 1.  For 991 times and 9 entries (10 s on the
     0.01 s grid) z = 3.87; for 91 times z = 3.66.
     """
+    from scipy.special import ndtri  # on first use: writing theory.csv needs no scipy
+
     m = entries * TIMES_A * float(max(int(times), 1)) ** TIMES_B
     return float(ndtri(1.0 - alpha / (2.0 * m)))
 
@@ -112,6 +113,8 @@ def band_z(ratio: FloatArray, alpha: float = ALPHA) -> tuple[float, float]:
     -------
     z, entries : float, float
     """
+    from scipy.special import ndtr
+
     times = len(ratio)
     z = family_z(times, 9, alpha)
     entries = 9.0

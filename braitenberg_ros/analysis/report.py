@@ -25,10 +25,8 @@ Both commands reduce an ensemble (batch-engine paths or recorded episodes) to
 
 from __future__ import annotations
 
-import csv
 import json
 import logging
-import math
 import time
 from pathlib import Path
 from typing import Any
@@ -51,7 +49,13 @@ from ..theory import (
     wrap_angle,
 )
 from ..theory.first_passage import quantile_time
-from .band import ENTRIES, PAIRS, in_band
+from .band import in_band
+from .csvfiles import (
+    MOMENT_COLUMNS,
+    read_moments_csv,
+    write_first_passage_csv,
+    write_moments_csv,
+)
 
 __all__ = [
     "MOMENT_COLUMNS",
@@ -69,49 +73,9 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-#: Column names of moments.csv and theory.csv (contract).
-MOMENT_COLUMNS = ("t", "n", *ENTRIES)
-
-
 #: What the report takes: an ensemble reduced to statistics, plus some paths for the plots
 #: (from the batch engine, or read from a bag with ``source`` = the bag's path).
 Ensemble = EnsembleResult
-
-
-def write_moments_csv(
-    path: Path,
-    t: NDArray[np.float64],
-    mean: NDArray[np.float64],
-    cov: NDArray[np.float64],
-    n: int | None,
-) -> None:
-    """Write the moments table (one row per time; ``n`` empty for theory)."""
-    with open(path, "w", newline="", encoding="utf-8") as fh:
-        w = csv.writer(fh)
-        w.writerow(MOMENT_COLUMNS)
-        for i in range(len(t)):
-            row = [repr(float(t[i])), "" if n is None else str(n)]
-            row += [repr(float(v)) for v in mean[i]]
-            row += [repr(float(cov[i, a, b])) for a, b in PAIRS]
-            w.writerow(row)
-
-
-def write_first_passage_csv(
-    path: Path,
-    t: NDArray[np.float64],
-    reached: NDArray[np.float64],
-    mc: NDArray[np.float64] | None = None,
-    mc_se: NDArray[np.float64] | None = None,
-) -> None:
-    """Write ``t,reached`` (the theory's P(tau_R <= t)), and the Monte Carlo's if given."""
-    with open(path, "w", newline="", encoding="utf-8") as fh:
-        w = csv.writer(fh)
-        w.writerow(["t", "reached"] + ([] if mc is None else ["monte_carlo", "monte_carlo_se"]))
-        for i in range(len(t)):
-            row = [repr(float(t[i])), repr(float(reached[i]))]
-            if mc is not None and mc_se is not None:
-                row += [repr(float(mc[i])), repr(float(mc_se[i]))]
-            w.writerow(row)
 
 
 def monte_carlo_first_passage(
@@ -191,15 +155,6 @@ def first_passage_block(
         monte_carlo_se_at_gap=float(se[i]),
     )
     return block
-
-
-def read_moments_csv(path: Path) -> dict[str, NDArray[np.float64]]:
-    """Read a moments table back into arrays keyed by column (``n`` as float, NaN if empty)."""
-    with open(path, newline="", encoding="utf-8") as fh:
-        rows = list(csv.DictReader(fh))
-    return {
-        c: np.array([float(r[c]) if r[c] != "" else math.nan for r in rows]) for c in MOMENT_COLUMNS
-    }
 
 
 def theory_model_of(data_model: str) -> str:

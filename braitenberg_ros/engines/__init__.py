@@ -1,9 +1,39 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Layer 2, the engines: vectorised Euler--Maruyama ensembles and the noiseless path."""
+"""Layer 2, the engines: vectorised Euler--Maruyama ensembles and the noiseless path.
 
-from .deterministic import noiseless_trajectory
-from .ensemble import BACKENDS, MODELS, EnsembleResult, draw_noise, simulate_ensemble, time_grid
-from .stats import EnsembleStats
+The names below are imported on first use (PEP 562), so that a light submodule
+(``engines.budget``, which ``braitenberg theory --step`` uses) does not pay for numba
+and scipy.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .deterministic import noiseless_trajectory
+    from .ensemble import (
+        BACKENDS,
+        MODELS,
+        EnsembleResult,
+        draw_noise,
+        simulate_ensemble,
+        time_grid,
+    )
+    from .stats import EnsembleStats
+
+#: Exported name -> the submodule defining it.
+_SOURCES = {
+    "BACKENDS": ".ensemble",
+    "MODELS": ".ensemble",
+    "EnsembleResult": ".ensemble",
+    "EnsembleStats": ".stats",
+    "draw_noise": ".ensemble",
+    "noiseless_trajectory": ".deterministic",
+    "simulate_ensemble": ".ensemble",
+    "time_grid": ".ensemble",
+}
 
 __all__ = [
     "BACKENDS",
@@ -15,3 +45,16 @@ __all__ = [
     "simulate_ensemble",
     "time_grid",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    source = _SOURCES.get(name)
+    if source is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(source, __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

@@ -27,21 +27,42 @@ coincides with the sensor model.  Imports only numpy, scipy and
 
 from __future__ import annotations
 
-from braitenberg_ros.model import Additive, Constant, Linear, LinearGradient, Scenario
+import importlib
+from typing import TYPE_CHECKING, Any
 
+# Imported now: light (numpy), and two of their functions share their module's name, which
+# an import of the submodule would otherwise rebind here to the module.
 from .coefficients import MODELS, ClosureError, coefficients
-from .constant import ConstantTheory
 from .first_passage import FirstPassage, first_passage, goal_disc
-from .gradient import GradientTheory, wrap_angle
-from .moments import (
-    MomentSolution,
-    drift_hessian,
-    drift_jacobian,
-    moment_equations,
-    moment_rhs,
-    noise_matrix,
-)
 from .propagate import CLOSURES, ClosureSolution, check_step, closure_moments
+
+if TYPE_CHECKING:  # pragma: no cover
+    from braitenberg_ros.model import Scenario
+
+    from .constant import ConstantTheory
+    from .gradient import GradientTheory, wrap_angle
+    from .moments import (
+        MomentSolution,
+        drift_hessian,
+        drift_jacobian,
+        moment_equations,
+        moment_rhs,
+        noise_matrix,
+    )
+
+#: Exported name -> the submodule defining it: imported on first use (PEP 562), so that
+#: ``braitenberg theory`` pays for neither scipy's ODE solvers nor its Bessel functions.
+_SOURCES = {
+    "ConstantTheory": ".constant",
+    "GradientTheory": ".gradient",
+    "MomentSolution": ".moments",
+    "drift_hessian": ".moments",
+    "drift_jacobian": ".moments",
+    "moment_equations": ".moments",
+    "moment_rhs": ".moments",
+    "noise_matrix": ".moments",
+    "wrap_angle": ".gradient",
+}
 
 __all__ = [
     "CLOSURES",
@@ -84,6 +105,11 @@ def scalar_results(scenario: Scenario) -> dict[str, float]:
     Constant stimulus: ``heading_diffusion_coefficient`` F'(s0)^2 sigma(s0)^2 / d^2
     [rad^2/s] (Var theta = 2 x this x t).  Any other scenario: ``{}``.
     """
+    from braitenberg_ros.model import Additive, Constant, Linear, LinearGradient
+
+    from .constant import ConstantTheory
+    from .gradient import GradientTheory
+
     stim = scenario.stimulus
     if isinstance(stim, Constant):
         return {"heading_diffusion_coefficient": ConstantTheory.from_scenario(scenario).diffusion}
@@ -104,3 +130,16 @@ def scalar_results(scenario: Scenario) -> dict[str, float]:
             "effective_heading_diffusion": g.effective_diffusion,
         }
     return {}
+
+
+def __getattr__(name: str) -> Any:
+    source = _SOURCES.get(name)
+    if source is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(source, __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

@@ -43,7 +43,6 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.polynomial.legendre import leggauss
 from numpy.typing import NDArray
-from scipy.special import ndtr, ndtri
 
 from braitenberg_ros.model import Gaussian, Scenario
 
@@ -144,6 +143,8 @@ def _chord_moments(
     s0: FloatArray, b: FloatArray, cc: FloatArray
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """M0, M1, M2 of u0 ~ N(0, 1) over {s0^2 u0^2 + 2 s0 b u0 + cc < 0}, elementwise."""
+    from scipy.special import ndtr  # on first use: importing the theory needs no scipy
+
     disc = b * b - cc
     inside = disc > 0
     root = np.sqrt(np.where(inside, disc, 0.0))
@@ -167,6 +168,8 @@ def _u1_nodes(c1: FloatArray, s1: FloatArray, radius: float) -> tuple[FloatArray
     removes the edges, and g = 1 integrates to Phi(hi) - Phi(lo) to round-off.  The
     shadow is clipped to |u1| <= 8 (a tail mass of 1e-15).
     """
+    from scipy.special import ndtr, ndtri
+
     with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
         safe = np.maximum(s1, 1e-300)
         lo = ndtr(np.clip((-radius - c1) / safe, -8.0, 8.0))
