@@ -7,12 +7,12 @@ row at every step from t = 0 to the duration) from :func:`~braitenberg_ros.theor
 closure_moments`, with no Monte Carlo, and for a scenario with a Gaussian source
 ``DIR/first_passage.csv`` (``t,reached``: P(tau_R <= t), the probability of having been
 within R = ``--radius`` (default the source's length) of it, :func:`~braitenberg_ros.
-theory.first_passage`).  Bad input (an unknown closure or model, a step that
-does not divide the duration, a scenario the closure cannot handle, a radius <= 0 or
-``--radius`` for a scenario without a source) is exit status 2 with
-a message naming it; a closure whose moments overflow writes NaN rows from then on and
-exits 1.  :func:`log_bands` states, after ``simulate`` or ``analyze``, how long each
-closure stays in the Monte Carlo band.
+theory.first_passage`) unless ``--no-first-passage``.  Bad input (an unknown closure or
+model, a step that does not divide the duration, a scenario the closure cannot handle, a
+radius <= 0, ``--radius`` for a scenario without a source or with ``--no-first-passage``)
+is exit status 2 with a message naming it; a closure whose moments overflow writes NaN
+rows from then on and exits 1.  :func:`log_bands` states, after ``simulate`` or
+``analyze``, how long each closure stays in the Monte Carlo band.
 """
 
 from __future__ import annotations
@@ -88,7 +88,7 @@ def cmd_theory(args: argparse.Namespace) -> int:
     out = Path(args.out)
     check_out_dir(out, args.force)
     _check_theory_size(scenario, args.step)
-    want_fp = _check_radius(scenario, args)
+    want_fp = not args.no_first_passage and _check_radius(scenario, args)
     t0 = time.perf_counter()
     try:
         sol = closure_moments(scenario, args.model, args.closure, args.step)
@@ -215,13 +215,20 @@ def add_theory(sub: argparse._SubParsersAction) -> None:
         metavar="H",
         help="step h in s (default the scenario's; must divide the duration)",
     )
-    s.add_argument(
+    fp = s.add_mutually_exclusive_group()
+    fp.add_argument(
         "--radius",
         type=float,
         default=None,
         metavar="R",
         help="goal disc |p - c| < R around the Gaussian source for first_passage.csv "
         "(m, > 0; default the source's length)",
+    )
+    fp.add_argument(
+        "--no-first-passage",
+        action="store_true",
+        help="do not write first_passage.csv (for a Gaussian source its theory, a second "
+        "Gaussian sum propagated with the goal disc absorbing, is most of the command's time)",
     )
     s.add_argument("--out", required=True, help="output directory")
     s.add_argument(

@@ -182,7 +182,11 @@ def _u1_nodes(c1: FloatArray, s1: FloatArray, radius: float) -> tuple[FloatArray
 
 
 def disc_split(
-    mu: FloatArray, cov: FloatArray, center: tuple[float, float], radius: float
+    mu: FloatArray,
+    cov: FloatArray,
+    center: tuple[float, float],
+    radius: float,
+    root: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Mass inside the disc and moments of the part outside it, for K Gaussians.
 
@@ -192,6 +196,8 @@ def disc_split(
         The components (x, y, theta).
     center, radius :
         The disc |(x, y) - c| < R.
+    root : (K, 3, 3), optional
+        ``sqrtm_psd(cov)`` if already computed (the mixture's eigen pairs).
 
     Returns
     -------
@@ -201,7 +207,7 @@ def disc_split(
         Mean and covariance of each component conditioned on being outside (where
         1 - p_in < 1e-12 they are the component's own; such a component is absorbed whole).
     """
-    L = sqrtm_psd(cov)  # (K, 3, 3)
+    L = sqrtm_psd(cov) if root is None else root  # (K, 3, 3)
     U, s, Vt = np.linalg.svd(L[:, :2, :], full_matrices=True)  # U (K,2,2), s (K,2), Vt (K,3,3)
     B = L @ np.swapaxes(Vt, 1, 2)  # X = mu + B u, position from u0, u1 only
     q0 = mu[:, :2] - np.asarray(center)[None, :]
@@ -253,7 +259,9 @@ def _absorb(mix: Mixture, center: tuple[float, float], radius: float) -> float:
     sd = np.sqrt(np.maximum(mix.cov[:, 0, 0] + mix.cov[:, 1, 1], 0.0))  # >= the largest sd
     near = np.nonzero(d < 9.0 * sd + 1e-12)[0]
     if near.size:
-        p[near], mu[near], cov[near] = disc_split(mix.mu[near], mix.cov[near], center, radius)
+        lam, V = mix.eigen()  # the step's own decomposition: sqrtm_psd of each component
+        root = V[near] * np.sqrt(np.maximum(lam[near], 0.0))[:, None, :]
+        p[near], mu[near], cov[near] = disc_split(mix.mu[near], mix.cov[near], center, radius, root)
     gone = float(mix.w @ p)
     keep = (1.0 - p) >= _GONE
     if gone >= 1.0 - _GONE or not keep.any():

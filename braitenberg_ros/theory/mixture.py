@@ -118,13 +118,20 @@ def mixture_metric(scenario: Scenario) -> FloatArray:
     )
 
 
-def _points(mu: FloatArray, cov: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Return the centre and the 6 unscented points of each component (K, 7, 3), eigen pairs."""
-    lam, V = np.linalg.eigh(0.5 * (cov + np.swapaxes(cov, 1, 2)))
-    lam = np.maximum(lam, 0.0)
-    L = V * np.sqrt(lam)[:, None, :]
+def _points(mu: FloatArray, lam: FloatArray, V: FloatArray) -> FloatArray:
+    """Return the centre and the 6 unscented points of each component (K, 7, 3).
+
+    From the eigen pairs (lam, V) of each Sigma_k (:meth:`Mixture.eigen`).
+    """
+    L = V * np.sqrt(np.maximum(lam, 0.0))[:, None, :]
     nodes = np.concatenate([np.zeros((1, 3)), UNSCENTED.nodes])
-    return mu[:, None, :] + np.einsum("kij,qj->kqi", L, nodes), lam, V
+    return mu[:, None, :] + np.einsum("kij,qj->kqi", L, nodes)
+
+
+def _eigh_sym(cov: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Eigen pairs of the symmetric parts 1/2 (Sigma + Sigma^T) of (K, 3, 3) matrices."""
+    lam, V = np.linalg.eigh(0.5 * (cov + np.swapaxes(cov, 1, 2)))
+    return lam, V
 
 
 def _bending(f: FloatArray, lam: FloatArray, V: FloatArray) -> FloatArray:
@@ -137,10 +144,17 @@ def _bending(f: FloatArray, lam: FloatArray, V: FloatArray) -> FloatArray:
 
 
 def split_along(
-    w: float, mu: FloatArray, cov: FloatArray, axis: int
+    w: float,
+    mu: FloatArray,
+    cov: FloatArray,
+    axis: int,
+    eig: tuple[FloatArray, FloatArray] | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Split one component into three along its principal axis ``axis`` (0..2, by eigenvalue)."""
-    lam, V = np.linalg.eigh(0.5 * (cov + cov.T))
+    """Split one component into three along its principal axis ``axis`` (0..2, by eigenvalue).
+
+    ``eig``: the eigen pairs (lam (3,), V (3, 3)) of 1/2 (cov + cov^T), if already computed.
+    """
+    lam, V = np.linalg.eigh(0.5 * (cov + cov.T)) if eig is None else eig
     a = V[:, axis] * np.sqrt(max(lam[axis], 0.0))
     means = mu[None, :] + np.array([-_R, 0.0, _R])[:, None] * a[None, :]
     c = cov - (1.0 - _S2) * np.outer(a, a)
@@ -196,6 +210,10 @@ class Mixture:
     tau: float | None = None
     merge: bool = True
     bent: FloatArray = field(default_factory=lambda: np.zeros(1))
+    #: (cov, lam, V): the eigen pairs of each row of ``cov`` as it was; see :meth:`eigen`.
+    _eig: tuple[FloatArray, FloatArray, FloatArray] | None = field(
+        default=None, init=False, repr=False, compare=False
+    )
 
     @classmethod
     def start(
@@ -223,9 +241,44 @@ class Mixture:
         c = np.einsum("k,kij->ij", self.w, self.cov) + np.einsum("k,ki,kj->ij", self.w, d, d)
         return m, 0.5 * (c + c.T)
 
+    def eigen(self) -> tuple[FloatArray, FloatArray]:
+        """Return the eigen pairs lam (K, 3) (ascending), V (K, 3, 3) of every Sigma_k.
+
+        Of the symmetric part 1/2 (Sigma_k + Sigma_k^T).  Rows whose covariance is, bit for
+        bit, the one last decomposed are reused: a step decomposes its new covariances once
+        for its splits, the next step's points and the first-passage quadrature.
+        """
+        cov = self.cov
+        cache = self._eig
+        if cache is None or cache[0].shape != cov.shape:
+            lam, V = _eigh_sym(cov)
+        else:
+            old, lam, V = cache
+            stale = np.nonzero(np.any(old != cov, axis=(1, 2)))[0]
+            if stale.size == len(cov):
+                lam, V = _eigh_sym(cov)
+            elif stale.size:
+                lam, V = lam.copy(), V.copy()
+                lam[stale], V[stale] = _eigh_sym(cov[stale])
+        self._eig = (cov.copy(), lam, V)
+        return lam, V
+
+    def _keep_eig(self, rows: NDArray[np.int_], new: int) -> None:
+        """Reorder the cache as the components were (``rows``), ``new`` undecomposed after."""
+        if self._eig is None:
+            return
+        old, lam, V = self._eig
+        stale = np.full((new, 3, 3), np.nan)
+        self._eig = (
+            np.concatenate([old[rows], stale]),
+            np.concatenate([lam[rows], np.zeros((new, 3))]),
+            np.concatenate([V[rows], np.zeros((new, 3, 3))]),
+        )
+
     def step(self, coef: Coefficients) -> None:
         """Propagate every component one step, then split where the trigger says so."""
-        X, lam, V = _points(self.mu, self.cov)
+        lam, V = self.eigen()
+        X = _points(self.mu, lam, V)
         f, G = coef.evaluate(X.reshape(-1, 3))
         K = len(self.w)
         f = f.reshape(K, 7, 3)
@@ -269,14 +322,18 @@ class Mixture:
         keep = np.ones(len(self.w), bool)
         keep[order] = False
         ws, mus, covs = [self.w[keep]], [self.mu[keep]], [self.cov[keep]]
+        lam, V = self.eigen() if axis is not None else (None, None)
         for k in order:
-            if axis is None:
+            if axis is None or lam is None or V is None:
                 a, b, c = split_component(self.w[k], self.mu[k], self.cov[k], self.metric)
             else:
-                a, b, c = split_along(self.w[k], self.mu[k], self.cov[k], int(axis[k]))
+                a, b, c = split_along(
+                    self.w[k], self.mu[k], self.cov[k], int(axis[k]), (lam[k], V[k])
+                )
             ws.append(a)
             mus.append(b)
             covs.append(c)
+        self._keep_eig(np.nonzero(keep)[0], 3 * len(order))
         self.w = np.concatenate(ws)
         self.mu = np.concatenate(mus)
         self.cov = np.concatenate(covs)
@@ -292,7 +349,9 @@ class Mixture:
         """
         top = order[:MAX_SPLITS]
         need = 2 * len(top) - (self.k_max - len(self.w))
-        rest = np.setdiff1d(np.arange(len(self.w)), top)
+        free = np.ones(len(self.w), bool)
+        free[top] = False
+        rest = np.nonzero(free)[0]  # the others, ascending
         if need <= 0 or len(rest) < 2:
             return order, axis
         _, tot = self.moments()
@@ -307,11 +366,14 @@ class Mixture:
         w, m, c = merge_pairs(
             self.w[i], self.mu[i], self.cov[i], self.w[j], self.mu[j], self.cov[j]
         )
-        alone = np.setdiff1d(rest, np.concatenate([i, j]))
-        self.w = np.concatenate([self.w[top], self.w[alone], w])
-        self.mu = np.concatenate([self.mu[top], self.mu[alone], m])
-        self.cov = np.concatenate([self.cov[top], self.cov[alone], c])
-        self.bent = np.concatenate([self.bent[top], self.bent[alone], np.zeros(len(w))])
+        free[i] = free[j] = False
+        alone = np.nonzero(free)[0]  # neither split nor merged, ascending
+        rows = np.concatenate([top, alone])
+        self._keep_eig(rows, len(w))
+        self.w = np.concatenate([self.w[rows], w])
+        self.mu = np.concatenate([self.mu[rows], m])
+        self.cov = np.concatenate([self.cov[rows], c])
+        self.bent = np.concatenate([self.bent[rows], np.zeros(len(w))])
         new_axis = np.zeros(len(self.w), dtype=int)
         new_axis[: len(top)] = axis[top]
         return np.arange(len(top)), new_axis
@@ -357,18 +419,27 @@ def _cheapest_pairs(
     K = len(w)
     z = mu / sd
     zz = np.einsum("ki,ki->k", z, z)
-    dist = zz[:, None] + zz[None, :] - 2.0 * (z @ z.T)  # squared distances
+    gram = z @ z.T
+    gram *= 2.0
+    dist = zz[:, None] + zz[None, :]
+    dist -= gram  # squared distances
     np.fill_diagonal(dist, np.inf)
     k = min(NEIGHBOURS, K - 1)
-    nb = np.argpartition(dist, k - 1, axis=1)[:, :k]
-    i = np.repeat(np.arange(K), k)
-    j = nb.ravel()
-    i, j = np.minimum(i, j), np.maximum(i, j)
-    ij = np.unique(i * K + j)
-    i, j = ij // K, ij % K
+    # each row's k nearest: those within its k-th smallest distance (np.partition of the
+    # values is several times faster than np.argpartition's indices)
+    kth = np.partition(dist, k - 1, axis=1)[:, k - 1]
+    ij = np.flatnonzero(dist <= kth[:, None])
+    i, j = np.divmod(ij, K)
+    ij = np.sort(np.minimum(i, j) * K + np.maximum(i, j))
+    first = np.empty(len(ij), bool)
+    first[:1] = True
+    np.not_equal(ij[1:], ij[:-1], out=first[1:])
+    i, j = np.divmod(ij[first], K)  # the candidate pairs i < j, each once, ascending
     tiny = 1e-300
     ld = np.log(np.maximum(_det3(cov), tiny))
-    wm, _, cm = merge_pairs(w[i], mu[i], cov[i], w[j], mu[j], cov[j])
+    wm, _, cm = merge_pairs(
+        w[i], mu[i], np.take(cov, i, axis=0), w[j], mu[j], np.take(cov, j, axis=0)
+    )
     cost = 0.5 * (wm * np.log(np.maximum(_det3(cm), tiny)) - w[i] * ld[i] - w[j] * ld[j])
     used = np.zeros(K, bool)
     out_i, out_j = [], []
