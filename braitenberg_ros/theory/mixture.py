@@ -97,6 +97,7 @@ NEIGHBOURS = 6
 _S2 = 0.25
 _R = float(np.sqrt(3.0 * (1.0 - _S2)))
 _SPLIT_W = np.array([1.0 / 6.0, 2.0 / 3.0, 1.0 / 6.0])
+_BLOCK = 8192  # float64 values (64 kB) in a block of the merge candidates' distances
 
 
 def mixture_metric(scenario: Scenario) -> FloatArray:
@@ -419,16 +420,24 @@ def _cheapest_pairs(
     K = len(w)
     z = mu / sd
     zz = np.einsum("ki,ki->k", z, z)
-    gram = z @ z.T
-    gram *= 2.0
-    dist = zz[:, None] + zz[None, :]
-    dist -= gram  # squared distances
-    np.fill_diagonal(dist, np.inf)
     k = min(NEIGHBOURS, K - 1)
-    # each row's k nearest: those within its k-th smallest distance (np.partition of the
-    # values is several times faster than np.argpartition's indices)
-    kth = np.partition(dist, k - 1, axis=1)[:, k - 1]
-    ij = np.flatnonzero(dist <= kth[:, None])
+    # Each row's k nearest: those within its k-th smallest squared distance (np.partition
+    # of the values is several times faster than np.argpartition's indices), in blocks of
+    # rows of at most 64 kB: a K x K temporary (0.5 MB at K = 243) is above malloc's mmap
+    # threshold, so every step paid its page faults again (2-3x the time of the blocks).
+    rows = max(1, _BLOCK // K)
+    found = []
+    for a in range(0, K, rows):
+        b = min(a + rows, K)
+        gram = z[a:b] @ z.T
+        gram *= 2.0
+        dist = zz[a:b, None] + zz[None, :]
+        dist -= gram
+        r = np.arange(b - a)
+        dist[r, r + a] = np.inf  # not one's own neighbour
+        kth = np.partition(dist, k - 1, axis=1)[:, k - 1]
+        found.append(np.flatnonzero(dist <= kth[:, None]) + a * K)
+    ij = np.concatenate(found)
     i, j = np.divmod(ij, K)
     ij = np.sort(np.minimum(i, j) * K + np.maximum(i, j))
     first = np.empty(len(ij), bool)
