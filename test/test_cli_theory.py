@@ -104,6 +104,10 @@ def test_theory_step_option(tmp_path: Path) -> None:
         (["--closure", "mixture", "--step", "0.03"], ["--step 0.03", "does not divide", "10 s"]),
         (["--closure", "mixture", "--step", "-1"], ["--step", "positive"]),
         (["--closure", "mixture", "--model", "ros"], ["--model", "ros"]),
+        (
+            ["--closure", "taylor", "--radius", "1", "--no-first-passage"],
+            ["--radius", "not allowed with", "--no-first-passage"],
+        ),
     ],
 )
 def test_theory_bad_input_exits_2_and_names_the_problem(

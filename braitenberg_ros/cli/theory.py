@@ -137,11 +137,11 @@ def cmd_theory(args: argparse.Namespace) -> int:
 
 def _check_theory_size(scenario: Any, step: float | None) -> None:
     """Refuse (exit 2) a ``--step`` whose number of steps or memory cannot fit; say the need."""
+    if step is None:
+        return
     from ..engines.budget import check_memory, theory_bytes
     from ..model.schema import MAX_STEPS
 
-    if step is None:
-        return
     if not (math.isfinite(step) and step > 0):
         raise CLIError(f"--step {step!r}: must be a positive number of seconds")
     n = scenario.duration / step

@@ -1,0 +1,134 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Start-up and run time of short ``braitenberg`` commands against the issue-18 targets.
+
+Each command runs ``--runs`` times (default 5) as a fresh process
+(``python -m braitenberg_ros.cli``, the source tree first on ``PYTHONPATH``), on one
+core if the machine allows it (``taskset -c 0`` is used when present), the commands
+interleaved round by round.  For each it prints the minimum wall time, the minimum CPU
+time of the child (user + sys, from ``getrusage``: on a loaded machine the wall time
+is mostly other people's work), and the ratio of the target to the minimum wall time
+(>= 1: met).  The load average before and after is printed too.
+
+``--before TREE`` also runs the same commands with the package of another checkout
+(e.g. ``git worktree add /tmp/before <commit>``) first on ``PYTHONPATH``, interleaved
+with this tree's, and prints before / after ratios from the same run; commands the other
+tree does not know (``--no-first-passage``) are skipped for it.
+
+Targets (issue 18, item 3; wall time on one core, start-up included):
+
+* ``braitenberg --help`` <= 0.3 s;
+* ``braitenberg theory config/fig3_moments.yaml --model sde --closure taylor`` <= 0.5 s;
+* ``... --closure mixture`` <= 1.5 s.
+
+``theory`` writes ``first_passage.csv`` by default for a scenario with a Gaussian source
+(Fig. 3 has one): its theory, a second Gaussian sum propagated with the goal disc
+absorbing, is most of the command's time, so each ``theory`` command is measured with it
+(the default) and with ``--no-first-passage``; the targets are stated for the latter.
+
+    .venv/bin/python benchmarks/bench_startup.py [--runs 5] [--before /tmp/before]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+FIG3 = str(ROOT / "config" / "fig3_moments.yaml")
+
+
+@dataclass
+class Command:
+    """One command line, its target wall time [s] (None: reported only) and its results."""
+
+    name: str
+    argv: list[str]
+    target: float | None
+    new_option: bool = False  # uses an option the --before tree may not have
+    wall: dict[str, list[float]] = field(default_factory=dict)
+    cpu: dict[str, list[float]] = field(default_factory=dict)
+
+
+def _theory(closure: str, fp: bool) -> list[str]:
+    argv = ["-q", "theory", FIG3, "--model", "sde", "--closure", closure, "--force"]
+    return argv if fp else [*argv, "--no-first-passage"]
+
+
+COMMANDS = [
+    Command("--help", ["--help"], 0.3),
+    Command("theory taylor, no first passage", _theory("taylor", False), 0.5, True),
+    Command("theory taylor (first_passage.csv)", _theory("taylor", True), None),
+    Command("theory mixture, no first passage", _theory("mixture", False), 1.5, True),
+    Command("theory mixture (first_passage.csv)", _theory("mixture", True), None),
+]
+
+
+def run_once(argv: list[str], tree: Path, out: Path) -> tuple[float, float]:
+    """Run ``python -m braitenberg_ros.cli argv`` with ``tree`` first; (wall s, CPU s)."""
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    pin = ["taskset", "-c", "0"] if shutil.which("taskset") else []
+    cmd = [*pin, sys.executable, "-m", "braitenberg_ros.cli", *argv]
+    if "theory" in argv:
+        cmd += ["--out", str(out)]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if proc.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} -> {proc.returncode}\n{proc.stderr}")
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, cpu
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=5, help="runs of each command (default 5)")
+    ap.add_argument("--before", type=Path, help="another checkout to compare with")
+    ap.add_argument("--only", nargs="*", help="run only the commands whose name contains these")
+    args = ap.parse_args()
+    trees = {"after": ROOT}
+    if args.before is not None:
+        trees = {"before": args.before.resolve(), "after": ROOT}
+    cmds = [c for c in COMMANDS if not args.only or any(s in c.name for s in args.only)]
+    load0 = os.getloadavg()
+    print(f"load average {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}; {args.runs} runs each")
+    with tempfile.TemporaryDirectory() as tmp:
+        for _ in range(args.runs):
+            for c in cmds:
+                for label, tree in trees.items():
+                    if label == "before" and c.new_option:
+                        continue
+                    w, u = run_once(c.argv, tree, Path(tmp) / "out")
+                    c.wall.setdefault(label, []).append(w)
+                    c.cpu.setdefault(label, []).append(u)
+    load1 = os.getloadavg()
+    print(
+        f"{'command':38s} {'tree':7s} {'wall min':>9s} {'CPU min':>8s} {'target':>7s} {'ratio':>6s}"
+    )
+    for c in cmds:
+        for label in trees:
+            if label not in c.wall:
+                continue
+            w, u = min(c.wall[label]), min(c.cpu[label])
+            tgt = "" if c.target is None else f"{c.target:.2f}"
+            ratio = "" if c.target is None else f"{c.target / w:.2f}"
+            print(f"{c.name:38s} {label:7s} {w:8.3f}s {u:7.3f}s {tgt:>7s} {ratio:>6s}")
+        if "before" in c.wall and "after" in c.wall:
+            b, a = min(c.wall["before"]), min(c.wall["after"])
+            bu, au = min(c.cpu["before"]), min(c.cpu["after"])
+            print(f"{'':38s} before / after: wall {b / a:.2f}x, CPU {bu / au:.2f}x")
+    print(f"load average at the end {load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
