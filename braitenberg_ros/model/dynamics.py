@@ -132,8 +132,12 @@ def _midpoint_terms(
     """Return cos th, sin th, S, q = grad S . e_p and F'(S) at the midpoint."""
     c = np.cos(theta)
     s = np.sin(theta)
-    S = model.stimulus.value(x, y)
-    gx, gy = model.stimulus.gradient(x, y)
+    both = getattr(model.stimulus, "value_and_gradient", None)  # one exp for a Gaussian
+    if both is not None:
+        S, (gx, gy) = both(x, y)
+    else:
+        S = model.stimulus.value(x, y)
+        gx, gy = model.stimulus.gradient(x, y)
     return c, s, S, -gx * s + gy * c, model.connection.dF(S)
 
 

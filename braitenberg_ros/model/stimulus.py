@@ -143,9 +143,15 @@ class Gaussian:
 
     def gradient(self, x: ArrayLike, y: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """Gradient: grad S = -S (x - c) / L^2 [1/m]."""
+        return self.value_and_gradient(x, y)[1]
+
+    def value_and_gradient(
+        self, x: ArrayLike, y: ArrayLike
+    ) -> tuple[FloatArray, tuple[FloatArray, FloatArray]]:
+        """S and grad S = -S (x - c) / L^2 from one exponential (the drift needs both)."""
         dx, dy, s = self._parts(x, y)
         k = -s / self.length**2
-        return k * dx, k * dy
+        return s, (k * dx, k * dy)
 
     def hessian(self, x: ArrayLike, y: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
         """(S_xx, S_xy, S_yy) = S [(x - c)(x - c)^T / L^4 - I / L^2] [1/m^2]."""

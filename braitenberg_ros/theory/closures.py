@@ -144,28 +144,42 @@ def gaussian_step(
     return moment_map(coef, gaussian_points(rule, mu, cov), rule.weights, mu, cov)
 
 
-def _stencil(mu: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Central-difference points around mu (19, 3) and the steps (3,).
-
-    Steps eps^(1/4) max(1, |mu_j|) balance truncation O(s^2) and round-off O(eps/s^2) of
-    the second differences (~1e-8 relative).
-    """
-    s = np.finfo(float).eps ** 0.25 * np.maximum(1.0, np.abs(mu))
-    pts = [mu]
+def _stencil_pattern() -> tuple[NDArray[np.intp], NDArray[np.intp], FloatArray]:
+    """Rows, columns and signs of the offsets of :func:`_stencil`'s 19 points."""
+    rows, cols, signs = [], [], []
+    r = 1
     for j in range(3):
         for sg in (1.0, -1.0):
-            p = mu.copy()
-            p[j] += sg * s[j]
-            pts.append(p)
+            rows.append(r)
+            cols.append(j)
+            signs.append(sg)
+            r += 1
     for i in range(3):
         for j in range(i + 1, 3):
             for si in (1.0, -1.0):
                 for sj in (1.0, -1.0):
-                    p = mu.copy()
-                    p[i] += si * s[i]
-                    p[j] += sj * s[j]
-                    pts.append(p)
-    return np.array(pts), s
+                    rows += [r, r]
+                    cols += [i, j]
+                    signs += [si, sj]
+                    r += 1
+    return np.array(rows), np.array(cols), np.array(signs)
+
+
+_ST_ROWS, _ST_COLS, _ST_SIGNS = _stencil_pattern()
+_EPS_QUARTER = float(np.finfo(float).eps ** 0.25)
+
+
+def _stencil(mu: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Central-difference points around mu (19, 3) and the steps (3,).
+
+    Steps eps^(1/4) max(1, |mu_j|) balance truncation O(s^2) and round-off O(eps/s^2) of
+    the second differences (~1e-8 relative).  The points: mu, mu +- s_j e_j (j = 0, 1, 2),
+    then mu +- s_i e_i +- s_j e_j for i < j.
+    """
+    s = _EPS_QUARTER * np.maximum(1.0, np.abs(mu))
+    pts = np.repeat(mu[None, :], 19, axis=0)
+    pts[_ST_ROWS, _ST_COLS] += _ST_SIGNS * s[_ST_COLS]
+    return pts, s
 
 
 def taylor_step(
