@@ -167,6 +167,7 @@ def _stencil_pattern() -> tuple[NDArray[np.intp], NDArray[np.intp], FloatArray]:
 
 _ST_ROWS, _ST_COLS, _ST_SIGNS = _stencil_pattern()
 _EPS_QUARTER = float(np.finfo(float).eps ** 0.25)
+_DIAG = np.arange(3)
 
 
 def _stencil(mu: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -193,12 +194,10 @@ def taylor_step(
     pts, s = _stencil(mu)
     f, G = coef.evaluate(pts)
     f0 = f[0]
-    J = np.empty((3, 3))
+    fp, fm = f[1:7:2], f[2:7:2]  # f(mu +- s_j e_j), row j
+    J = np.ascontiguousarray(((fp - fm) / (2.0 * s)[:, None]).T)
     H = np.empty((3, 3, 3))
-    for j in range(3):
-        fp, fm = f[1 + 2 * j], f[2 + 2 * j]
-        J[:, j] = (fp - fm) / (2.0 * s[j])
-        H[:, j, j] = (fp - 2.0 * f0 + fm) / (s[j] * s[j])
+    H[:, _DIAG, _DIAG] = ((fp - 2.0 * f0 + fm) / (s * s)[:, None]).T
     k = 7
     for i in range(3):
         for j in range(i + 1, 3):
