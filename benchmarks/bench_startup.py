@@ -25,7 +25,10 @@ Targets (issue 18, item 3; wall time on one core, start-up included):
 absorbing, is most of the command's time, so each ``theory`` command is measured with it
 (the default) and with ``--no-first-passage``; the targets are stated for the latter.
 
-    .venv/bin/python benchmarks/bench_startup.py [--runs 5] [--before /tmp/before]
+``--work`` adds the CPU time of the closures and of the first-passage theory alone
+(Fig. 3, SDE model, a process each, after its imports).
+
+    .venv/bin/python benchmarks/bench_startup.py [--runs 5] [--before /tmp/before] [--work]
 """
 
 from __future__ import annotations
@@ -89,11 +92,43 @@ def run_once(argv: list[str], tree: Path, out: Path) -> tuple[float, float]:
     return wall, cpu
 
 
+#: The work alone, in a process of its own: CPU seconds of one call after the imports.
+_WORK = """
+import sys, time
+from braitenberg_ros.model import load_scenario
+from braitenberg_ros.theory import closure_moments, first_passage
+sc = load_scenario(sys.argv[1])
+t = time.process_time()
+if sys.argv[2] == "first_passage":
+    first_passage(sc, "sde")
+else:
+    closure_moments(sc, "sde", sys.argv[2])
+print(time.process_time() - t)
+"""
+WORK = ("taylor", "mixture", "first_passage")
+
+
+def work_once(what: str, tree: Path) -> float:
+    """CPU seconds of ``what`` (a closure or first_passage, Fig. 3, SDE) with ``tree`` first."""
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    proc = subprocess.run(
+        [sys.executable, "-c", _WORK, FIG3, what], env=env, capture_output=True, text=True
+    )
+    if proc.returncode != 0:
+        raise RuntimeError(f"{what} with {tree}: {proc.stderr}")
+    return float(proc.stdout.strip().splitlines()[-1])
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=5, help="runs of each command (default 5)")
     ap.add_argument("--before", type=Path, help="another checkout to compare with")
     ap.add_argument("--only", nargs="*", help="run only the commands whose name contains these")
+    ap.add_argument(
+        "--work",
+        action="store_true",
+        help="also the CPU time of the closures and of first_passage alone (after the imports)",
+    )
     args = ap.parse_args()
     trees = {"after": ROOT}
     if args.before is not None:
@@ -110,6 +145,11 @@ def main() -> int:
                     w, u = run_once(c.argv, tree, Path(tmp) / "out")
                     c.wall.setdefault(label, []).append(w)
                     c.cpu.setdefault(label, []).append(u)
+        work: dict[tuple[str, str], list[float]] = {}
+        for _ in range(args.runs if args.work else 0):
+            for what in WORK:
+                for label, tree in trees.items():
+                    work.setdefault((what, label), []).append(work_once(what, tree))
     load1 = os.getloadavg()
     print(
         f"{'command':38s} {'tree':7s} {'wall min':>9s} {'CPU min':>8s} {'target':>7s} {'ratio':>6s}"
@@ -126,6 +166,11 @@ def main() -> int:
             b, a = min(c.wall["before"]), min(c.wall["after"])
             bu, au = min(c.cpu["before"]), min(c.cpu["after"])
             print(f"{'':38s} before / after: wall {b / a:.2f}x, CPU {bu / au:.2f}x")
+    for what in WORK if args.work else ():
+        row = {label: min(work[(what, label)]) for label in trees}
+        text = ", ".join(f"{label} {v:.3f} s" for label, v in row.items())
+        ratio = f" (before / after {row['before'] / row['after']:.2f}x)" if len(row) > 1 else ""
+        print(f"{what:13s} alone, Fig. 3 SDE, CPU min: {text}{ratio}")
     print(f"load average at the end {load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f}")
     return 0
 
