@@ -83,7 +83,8 @@ def run_once(argv: list[str], tree: Path, out: Path) -> tuple[float, float]:
         cmd += ["--out", str(out)]
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
+    # cwd = the tree: ``python -m`` and ``-c`` put the working directory first on sys.path
+    proc = subprocess.run(cmd, cwd=tree, env=env, capture_output=True, text=True, check=False)
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if proc.returncode != 0:
@@ -112,7 +113,12 @@ def work_once(what: str, tree: Path) -> float:
     """CPU seconds of ``what`` (a closure or first_passage, Fig. 3, SDE) with ``tree`` first."""
     env = dict(os.environ, PYTHONPATH=str(tree))
     proc = subprocess.run(
-        [sys.executable, "-c", _WORK, FIG3, what], env=env, capture_output=True, text=True
+        [sys.executable, "-c", _WORK, FIG3, what],
+        cwd=tree,
+        env=env,
+        capture_output=True,
+        text=True,
+        check=False,
     )
     if proc.returncode != 0:
         raise RuntimeError(f"{what} with {tree}: {proc.stderr}")

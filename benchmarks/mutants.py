@@ -164,8 +164,8 @@ MUTANTS = (
     Mutant(
         "mixture_g_at_centre",
         _TH + "mixture",
-        "f[:, 1:], G.reshape(K, 7, 3, 2)[:, 1:])",
-        "f[:, 1:], np.repeat(G.reshape(K, 7, 3, 2)[:, :1], 6, axis=1))",
+        "            G.reshape(K, 7, 3, 2)[:, 1:],\n",
+        "            np.repeat(G.reshape(K, 7, 3, 2)[:, :1], 6, axis=1),\n",
         "mixture: G at each component's mean instead of E[G G^T]",
     ),
     Mutant(
