@@ -14,6 +14,9 @@ theory's wall time on this process's one core, and checks the targets of issue 7
   speeds in the sensor model; issue 16): mixture >= 8 s of 10, both models;
 * no drift of the mixture's mean heading: |z| of mean_theta at the end below 2.5 (issue 16);
 * the mixture on fig3_exponential within 1.5x the cpu time of the Gaussian sum there;
+* no drift of the mixture's mean on sharper stimuli (issue 16 item 2, :data:`DRIFT_CASES`,
+  SDE model, 20 s, three seeds): |z| of mean_x, mean_y and mean_theta below 2.5 at 10 s
+  and at 20 s (``--drift`` runs only these);
 * a 10 s mixture theory of Fig. 3 in <= 2 s of wall time (one core; on a loaded machine
   this figure is not meaningful, and the script says so when the load average is high).
 
@@ -78,6 +81,54 @@ def _cost_pair(scn: Scenario, model: str, repeats: int = 3) -> tuple[float, floa
     return float(np.median(times[True])), float(np.median(times[False]))
 
 
+#: Sharper-stimulus scenarios on which the mixture's mean drifted (issue 16 item 2):
+#: label -> (scenario, overrides); SDE model, :data:`DRIFT_SEEDS`, 20 s.
+DRIFT_CASES = {
+    "fig3 L=1 a1=3": ("fig3_moments", {"stimulus.length": 1.0, "connection.a1": 3.0}),
+    "fig3 L=1 sigma0=0.3": ("fig3_moments", {"stimulus.length": 1.0, "noise.sigma0": 0.3}),
+    "fig3 L=1.2 a1=2 sigma0=0.2": (
+        "fig3_moments",
+        {"stimulus.length": 1.2, "connection.a1": 2.0, "noise.sigma0": 0.2},
+    ),
+}
+DRIFT_SEEDS = (3, 101, 202)
+DRIFT_TIMES = (10.0, 20.0)
+DRIFT_Z = 2.5
+
+
+def drift_cases(paths: int, workers: int | None, rows: list, failures: list) -> None:
+    """Run :data:`DRIFT_CASES`: the mixture's mean against the Monte Carlo at 10 s and 20 s."""
+    for label, (name, over) in DRIFT_CASES.items():
+        scn = load_scenario(ROOT / "config" / f"{name}.yaml", {"duration": 20.0, **over})
+        t0 = time.process_time()
+        sol = closure_moments(scn, "sde", "mixture")
+        cpu = time.process_time() - t0
+        for seed in DRIFT_SEEDS:
+            st = simulate_ensemble(scn, paths, "sde", seed=seed, workers=workers).stats
+            zs = {}
+            for tt in DRIFT_TIMES:
+                k = int(round(tt / scn.step))
+                z = (sol.mean[k] - st.mean[k]) / st.mean_se[k]
+                zs[f"{tt:g}"] = [round(float(v), 2) for v in z]
+                for name_i, zi in zip(("mean_x", "mean_y", "mean_theta"), z, strict=True):
+                    if not abs(zi) < DRIFT_Z:
+                        failures.append(
+                            f"drift {label} seed {seed}: mixture {name_i} at {tt:g} s "
+                            f"{zi:+.2f} SE from the Monte Carlo"
+                        )
+            rows.append(
+                {"drift_case": label, "seed": seed, "z_mean": zs, "mixture_cpu_s": round(cpu, 2)}
+            )
+            log.info(
+                "drift %-28s seed %3d: z (x/y/theta) %s  (mixture %.1f s cpu, %d components)",
+                label,
+                seed,
+                "  ".join(f"{t} s: " + "/".join(f"{v:+.2f}" for v in z) for t, z in zs.items()),
+                cpu,
+                int(sol.components[-1]),
+            )
+
+
 def main() -> int:
     """Run the validation; return the exit status."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -85,11 +136,16 @@ def main() -> int:
     ap.add_argument("--workers", type=int, default=None, help="engine worker processes")
     ap.add_argument("--scenarios", nargs="*", default=list(TARGETS), help="subset to run")
     ap.add_argument("--json", type=Path, default=None, help="write the results here")
+    ap.add_argument("--drift", action="store_true", help="only the drift cases (issue 16)")
+    ap.add_argument("--no-drift", action="store_true", help="skip the drift cases")
     args = ap.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else 0.0
     ncpu = os.cpu_count() or 1
-    rows, failures = [], []
+    rows: list = []
+    failures: list = []
+    if args.drift:
+        args.scenarios = []
     for name in args.scenarios:
         seeds, target = TARGETS[name]
         base, keys = DERIVED.get(name, (name, {}))
@@ -175,6 +231,8 @@ def main() -> int:
                     failures.append(
                         f"fig3 {model}: mixture theory {cost:.2f} s cpu > {COST_TARGET_S:g} s"
                     )
+    if not args.no_drift:
+        drift_cases(args.paths, args.workers, rows, failures)
     if load > 0.75 * ncpu:
         log.warning(
             "load average %.1f on %d cores: the cpu times above are inflated by the "
