@@ -52,16 +52,16 @@ import numba  # noqa: E402
 import numpy as np  # noqa: E402
 
 from braitenberg_ros.engines import batches, pcg64_normals, simulate_ensemble  # noqa: E402
-from braitenberg_ros.engines.ensemble import _STEPS  # noqa: E402
 from braitenberg_ros.engines.streams import BatchStreams  # noqa: E402
 from braitenberg_ros.model import load_scenario  # noqa: E402
+from braitenberg_ros.model.enums import ModelKind  # noqa: E402
 
 SCENARIO = ROOT / "config" / "fig3_moments.yaml"
 
 
 def baseline(scenario, n_paths: int, model: str) -> float:
     """Plain numpy: one generator, all paths' normals drawn each step; returns seconds."""
-    step = _STEPS[model]
+    step = batches.STEP_FUNCTIONS[ModelKind(model)]
     m, h = scenario.model, scenario.step
     rng = np.random.default_rng(0)
     state = np.repeat(np.asarray(scenario.initial_pose, dtype=float)[:, None], n_paths, axis=1)
