@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: Apache-2.0
 """Benchmark of the kernel's record step: its 28 shifted sums with and without reassociation.
 
-``kernels._v_record`` adds, per recorded grid time, 28 sums over a chunk of paths (the
+``kernels.record_sums`` adds, per recorded grid time, 28 sums over a chunk of paths (the
 module docstring of :mod:`braitenberg_ros.engines.kernels` lists them).  Compiled with
 ``fastmath=False`` every sum is one serial chain of additions; with ``{"reassoc"}`` LLVM
 vectorises them over the paths (the result then depends on the number of paths and the
@@ -50,10 +50,10 @@ def main() -> None:
     )
     ap.add_argument("--repeat", type=int, default=7)
     args = ap.parse_args()
-    py = kernels._v_record.py_func
+    py = kernels.record_sums.py_func
     variants = {
         "serial (fastmath=False)": nb.njit(nogil=True, error_model="numpy")(py),
-        "reassociated (the kernel's)": kernels._v_record,
+        "reassociated (the kernel's)": kernels.record_sums,
     }
     n, reps, rows = args.paths, 20_000, 1001
     rng = np.random.default_rng(0)

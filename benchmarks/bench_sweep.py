@@ -118,7 +118,7 @@ def swept_paths_only(spec, client, outcomes: bool = True) -> float:
     """
     from braitenberg_ros.engines.blocks import Outcomes, simulate_block
     from braitenberg_ros.engines.ensemble import resolve_backend
-    from braitenberg_ros.sweeps.run import _merge, block_bounds, default_block_paths
+    from braitenberg_ros.sweeps.run import block_bounds, default_block_paths, merge_blocks
 
     backend = resolve_backend(None, spec.base)
     block = default_block_paths(spec.paths, sum(client.nthreads().values()))
@@ -146,7 +146,7 @@ def swept_paths_only(spec, client, outcomes: bool = True) -> float:
         ]
         while len(level) > 1:
             nxt = [
-                client.submit(_merge, level[i], level[i + 1], priority=-rank, pure=False)
+                client.submit(merge_blocks, level[i], level[i + 1], priority=-rank, pure=False)
                 for i in range(0, len(level) - 1, 2)
             ]
             level = nxt + ([level[-1]] if len(level) % 2 else [])

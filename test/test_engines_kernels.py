@@ -196,7 +196,7 @@ def test_recorded_sums_do_not_depend_on_memory_alignment(n: int) -> None:
             views.append(buf[off : off + n])
             views[-1][:] = row
         acc, ref = np.zeros((1, kernels.ACC_WIDTH)), np.zeros((1, 3))
-        kernels._v_record(0, *views, ref, acc, np.empty((0, 1, 3)), True)
+        kernels.record_sums(0, *views, ref, acc, np.empty((0, 1, 3)), True)
         results.add(acc.tobytes())
     assert len(results) == 1
 

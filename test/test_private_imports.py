@@ -235,3 +235,16 @@ def test_the_check_names_file_line_and_owner(tmp_path: Path) -> None:
     path = tmp_path / "pkg" / "a.py"
     path.write_text("import pkg.b\n\n\nx = pkg.b._helper\n", encoding="utf-8")
     assert offences(tree, path) == ["pkg/a.py:4: pkg.b._helper (a private name of pkg.b)"]
+
+
+def test_benchmarks_use_only_public_names() -> None:
+    """No benchmark takes a private name of the package.
+
+    The benchmarks are run on demand, not by the suite: a private name they take breaks
+    unseen when it is renamed (bench_engine.py did, once).
+    """
+    tree = Tree(ROOT, PACKAGE)
+    files = sorted((ROOT / "benchmarks").glob("*.py"))
+    assert files
+    bad = [line for path in files for line in offences(tree, path)]
+    assert not bad, "private names of the package in benchmarks/:\n" + "\n".join(bad)

@@ -50,7 +50,15 @@ from .kernel_params import MODEL_CODES, KernelParams, kernel_params
 from .pcg64_normals import draw_step
 from .stats import EnsembleStats, fast_shift_sums
 
-__all__ = ["ACC_WIDTH", "HAVE_NUMBA", "KernelParams", "block_stats", "kernel_params", "run_block"]
+__all__ = [
+    "ACC_WIDTH",
+    "HAVE_NUMBA",
+    "KernelParams",
+    "block_stats",
+    "kernel_params",
+    "record_sums",
+    "run_block",
+]
 
 #: Columns of the per-time accumulator (see the module docstring).
 ACC_WIDTH = 28
@@ -240,7 +248,12 @@ def _v_sigma(noise_kind, sg0, s_zero, S, out):  # type: ignore[no-untyped-def]
             out[j] = sg0 * max(0.0, 1.0 - S[j] / s_zero)
 
 
-def _v_record(row, x, y, th, c, s, ref, acc, kept, first):  # type: ignore[no-untyped-def]
+def record_sums(row, x, y, th, c, s, ref, acc, kept, first):  # type: ignore[no-untyped-def]
+    """Add the 28 shifted sums of one recorded grid time (row) over a chunk of paths.
+
+    Public for benchmarks/bench_record.py, which compiles it with and without
+    reassociation; the columns are listed in the module docstring.
+    """
     n = x.shape[0]
     if first:
         ref[row, 0] = x[0]
@@ -555,7 +568,7 @@ def _run_block(
             s[j] = sn
             c[j] = cs
         if rec:
-            _v_record(row0 + g, x, y, th, c, s, ref, acc, kept, first)
+            record_sums(row0 + g, x, y, th, c, s, ref, acc, kept, first)
             if hit.shape[0] or phi2.shape[0]:
                 scan_goal(row0 + g, x, y, th, goal, hit, late, phi2)
             g += 1
@@ -653,9 +666,9 @@ if HAVE_NUMBA:
     # contraction makes the products' sums fused multiply-adds, and the two passes keep
     # the accumulators in registers: 128 paths, thread CPU time, medians of 9, load
     # average 17-20 on 2 cores: 1.41 (one pass, no fma) -> 0.94 ns per path and record
-    _v_record = _nb.njit(
+    record_sums = _nb.njit(
         cache=True, nogil=True, fastmath={"reassoc", "contract"}, error_model="numpy"
-    )(_v_record)
+    )(record_sums)
     _run_block_jit = _jit(_run_block)
 else:  # pragma: no cover
     _run_block_jit = _run_block  # type: ignore[assignment]

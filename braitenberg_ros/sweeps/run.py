@@ -39,7 +39,7 @@ from .spec import SweepError, SweepSpec
 from .store import PointPlan, check_point, plan_point, render_point, write_point
 from .tables import write_tables
 
-__all__ = ["SweepRun", "block_bounds", "default_block_paths", "run_sweep"]
+__all__ = ["SweepRun", "block_bounds", "default_block_paths", "merge_blocks", "run_sweep"]
 
 log = logging.getLogger(__name__)
 
@@ -79,7 +79,8 @@ def block_bounds(paths: int, block_paths: int) -> list[tuple[int, int]]:
     return [(a, min(a + block_paths, paths)) for a in range(0, paths, block_paths)]
 
 
-def _merge(a: BlockResult, b: BlockResult) -> BlockResult:
+def merge_blocks(a: BlockResult, b: BlockResult) -> BlockResult:
+    """Return the result of two blocks of one point as one (a Dask task: a plain function)."""
     return a.merge(b)
 
 
@@ -382,7 +383,7 @@ def _compute(
             depth += 1
             nxt = [
                 client.submit(
-                    _merge,
+                    merge_blocks,
                     level[i],
                     level[i + 1],
                     priority=prio,
