@@ -27,8 +27,9 @@ coincides with the sensor model.  Imports only numpy, scipy and
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from ..model.lazy import lazy_names
 
 # Imported now: light (numpy), and two of their functions share their module's name, which
 # an import of the submodule would otherwise rebind here to the module.
@@ -132,14 +133,4 @@ def scalar_results(scenario: Scenario) -> dict[str, float]:
     return {}
 
 
-def __getattr__(name: str) -> Any:
-    source = _SOURCES.get(name)
-    if source is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(source, __name__), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_names(__name__, _SOURCES, __all__)
