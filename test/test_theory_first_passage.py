@@ -44,6 +44,16 @@ FIG4A = ROOT / "config" / "fig4a_gradient_up.yaml"
 BIAS = 0.012
 
 
+def _assert_outside_moments(mean, cov, out, slack: float) -> None:
+    """Assert the outside part's mean and covariance equal the samples' within 4 SE."""
+    se_m = out.std(axis=0) / np.sqrt(len(out))
+    assert np.all(np.abs(mean - out.mean(axis=0)) < 4 * se_m + slack)
+    c_mc = np.cov(out.T)
+    d = out - out.mean(axis=0)
+    se_c = np.sqrt(np.einsum("pi,pj->ij", d * d, d * d) / len(out) - c_mc**2) / np.sqrt(len(out))
+    assert np.all(np.abs(cov - c_mc) < 4 * se_c + slack)
+
+
 def test_a_noiseless_straight_drive_reaches_the_disc_at_the_closed_form_time():
     # a source of negligible amplitude: F = a0 everywhere, no turning, no noise
     scn = FIG3.replace(
@@ -77,13 +87,7 @@ def test_the_in_disc_mass_of_a_pure_diffusion_is_the_noncentral_chi_square(m, s,
     assert p[0] == pytest.approx(exact, abs=2e-5)
     rng = np.random.default_rng(7)
     X = rng.multivariate_normal(mu[0], cov[0], 4_000_000)
-    out = X[np.hypot(X[:, 0], X[:, 1]) >= R]
-    se_m = out.std(axis=0) / np.sqrt(len(out))
-    assert np.all(np.abs(mo[0] - out.mean(axis=0)) < 4 * se_m + 1e-6)
-    c_mc = np.cov(out.T)
-    d = out - out.mean(axis=0)
-    se_c = np.sqrt(np.einsum("pi,pj->ij", d * d, d * d) / len(out) - c_mc**2) / np.sqrt(len(out))
-    assert np.all(np.abs(co[0] - c_mc) < 4 * se_c + 1e-6)
+    _assert_outside_moments(mo[0], co[0], X[np.hypot(X[:, 0], X[:, 1]) >= R], 1e-6)
 
 
 def test_a_point_mass_is_inside_or_outside():
@@ -267,10 +271,4 @@ def test_the_in_disc_split_of_an_elongated_tilted_component_matches_a_large_samp
     inside = np.hypot(X[:, 0] - 0.2, X[:, 1] - 0.1) < 1.0
     q = inside.mean()
     assert abs(p[0] - q) < 4 * np.sqrt(q * (1 - q) / n)
-    out = X[~inside]
-    se_m = out.std(axis=0) / np.sqrt(len(out))
-    assert np.all(np.abs(mo[0] - out.mean(axis=0)) < 4 * se_m + 1e-9)
-    c_mc = np.cov(out.T)
-    d = out - out.mean(axis=0)
-    se_c = np.sqrt(np.einsum("pi,pj->ij", d * d, d * d) / len(out) - c_mc**2) / np.sqrt(len(out))
-    assert np.all(np.abs(co[0] - c_mc) < 4 * se_c + 1e-9)
+    _assert_outside_moments(mo[0], co[0], X[~inside], 1e-9)
