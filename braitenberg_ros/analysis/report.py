@@ -37,7 +37,6 @@ from numpy.typing import NDArray
 from .. import __version__
 from ..engines import EnsembleResult, noiseless_trajectory
 from ..engines.blocks import Welford
-from ..model import Gaussian
 from ..model.enums import ModelKind
 from ..theory import (
     CLOSURES,
@@ -48,7 +47,7 @@ from ..theory import (
     scalar_results,
     wrap_angle,
 )
-from ..theory.first_passage import quantile_time
+from ..theory.first_passage import has_source, quantile_time
 from .band import in_band
 from .csvfiles import (
     MOMENT_COLUMNS,
@@ -123,8 +122,7 @@ def first_passage_block(
     the median tau_R of both, and the theory's wall time.  ``passage`` (paths first within
     the radius at each grid row, as the sweeps measure it) is used when given.
     """
-    stim = ens.scenario.stimulus
-    if not isinstance(stim, Gaussian):
+    if not has_source(ens.scenario):
         return None
     t0 = time.perf_counter()
     grid = np.round(np.asarray(ens.t) / ens.scenario.step).astype(np.int64)

@@ -73,12 +73,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 def _goal(scenario: Any) -> tuple[tuple[float, float], float] | None:
     """Return the disc of the report's first passage (a Gaussian source), counted in the run."""
-    from ..model import Gaussian
-    from ..theory import goal_disc
+    from ..theory import goal_disc, has_source
 
-    if not isinstance(scenario.stimulus, Gaussian):
-        return None
-    return goal_disc(scenario)
+    return goal_disc(scenario) if has_source(scenario) else None
 
 
 def add_simulate(sub: argparse._SubParsersAction) -> None:

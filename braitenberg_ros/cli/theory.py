@@ -161,10 +161,9 @@ def _check_theory_size(scenario: Any, step: float | None) -> None:
 
 def _check_radius(scenario: Any, args: argparse.Namespace) -> bool:
     """Whether to write first_passage.csv; a bad --radius or one without a source: CLIError."""
-    from ..model import Gaussian
-    from ..theory import ClosureError, goal_disc
+    from ..theory import ClosureError, goal_disc, has_source
 
-    if args.radius is None and not isinstance(scenario.stimulus, Gaussian):
+    if args.radius is None and not has_source(scenario):
         return False
     try:
         goal_disc(scenario, args.radius)

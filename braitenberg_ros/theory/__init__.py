@@ -34,7 +34,7 @@ from ..model.lazy import lazy_names
 # Imported now: light (numpy), and two of their functions share their module's name, which
 # an import of the submodule would otherwise rebind here to the module.
 from .coefficients import MODELS, ClosureError, coefficients
-from .first_passage import FirstPassage, first_passage, goal_disc
+from .first_passage import FirstPassage, first_passage, goal_disc, has_source
 from .propagate import CLOSURES, ClosureSolution, check_step, closure_moments
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -81,6 +81,7 @@ __all__ = [
     "drift_jacobian",
     "first_passage",
     "goal_disc",
+    "has_source",
     "moment_equations",
     "moment_rhs",
     "noise_matrix",

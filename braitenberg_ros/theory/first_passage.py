@@ -81,6 +81,7 @@ __all__ = [
     "disc_split",
     "first_passage",
     "goal_disc",
+    "has_source",
     "quantile_time",
 ]
 
@@ -158,6 +159,11 @@ def quantile_time(t: FloatArray, reached: FloatArray, q: float) -> float | None:
     return float(t[i[0]]) if i.size else None
 
 
+def has_source(scenario: Scenario) -> bool:
+    """Whether the scenario's stimulus has a source to reach (a ``gaussian`` one)."""
+    return isinstance(scenario.stimulus, Gaussian)
+
+
 def goal_disc(scenario: Scenario, radius: float | None = None) -> tuple[tuple[float, float], float]:
     """Return the source c and the radius R (default the source's ``length``).
 
@@ -167,7 +173,7 @@ def goal_disc(scenario: Scenario, radius: float | None = None) -> tuple[tuple[fl
         For a stimulus without a source (not ``gaussian``) or a radius that is not > 0.
     """
     stim = scenario.stimulus
-    if not isinstance(stim, Gaussian):
+    if not isinstance(stim, Gaussian):  # has_source, spelled for the type checker
         raise ClosureError(
             f"first passage: scenario {scenario.source!r} has no source "
             f"(stimulus {type(stim).__name__.lower()}; only a gaussian "
