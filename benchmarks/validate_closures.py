@@ -4,7 +4,8 @@
 For each scenario in config/ and both models, simulates 15 000 paths (numba engine) per
 seed, propagates every closure of that model's theory on the EM moment map, and applies
 the in-band test of closures.md section 4 (covariances + 10 %, from t >= max(10 h,
-0.1 s), z chosen for the tested times and entries: analysis/band.py, docs/theory.md).
+0.1 s), z chosen as the reports choose it, from the scenario's own neighbour
+correlations: analysis/band.py, docs/theory.md).
 Prints a table of the time each closure stays in band, the
 theory's wall time on this process's one core, and checks the targets of issue 7:
 
@@ -43,6 +44,7 @@ sys.path.insert(0, str(ROOT))  # the checkout, not an installed copy
 import numpy as np  # noqa: E402
 
 from braitenberg_ros.analysis.band import in_band  # noqa: E402
+from braitenberg_ros.analysis.report import band_correlations  # noqa: E402
 from braitenberg_ros.engines import simulate_ensemble  # noqa: E402
 from braitenberg_ros.model import Scenario, load_scenario  # noqa: E402
 from braitenberg_ros.theory import CLOSURES, closure_moments  # noqa: E402
@@ -162,6 +164,7 @@ def main() -> int:
                 ens = simulate_ensemble(scn, args.paths, model, seed=seed, workers=args.workers)
                 st = ens.stats
                 row = {"scenario": name, "model": model, "seed": seed, "paths": st.n}
+                rho = band_correlations(ens)
                 for closure, sol in sols.items():
                     r = in_band(
                         ens.t,
@@ -173,6 +176,7 @@ def main() -> int:
                         st.cov_se,
                         sol.mean,
                         sol.cov,
+                        rho=rho,
                     )
                     row[closure] = {
                         "time_in_band": r.time_in_band,

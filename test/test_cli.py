@@ -75,6 +75,11 @@ def test_simulate_writes_the_contract_outputs(tmp_path: Path) -> None:
         assert r["first_exit_time"] is None and r["time_in_band"] == pytest.approx(10.0), name
         assert (r["relative"], r["t0"], r["paths"], r["alpha"]) == (0.1, 0.1, 300, 0.05)
         assert r["tested_times"] == 991 and 3.0 < r["z"] < 4.5 and 3 <= r["entries"] <= 9
+        # z from the scenario's own neighbour correlations (analysis.band.neighbour_z)
+        assert r["rule"] == "neighbour" and 1 < r["effective_tests"] < 991 * 9, r
+        assert 0.9 < r["min_neighbour_correlation"] < 1.0, r
+    # one z for every closure of a report: it depends on the data, not on the theory
+    assert len({s["closures"][c]["z"] for c in ("taylor", "unscented", "mixture")}) == 1
     assert s["cross_model"]["theory_model"] == "sde"
     assert s["moment_closure"]["departure_time"] is None
 

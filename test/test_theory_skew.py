@@ -23,6 +23,7 @@ import pytest
 from numpy.polynomial.hermite_e import hermegauss
 
 from braitenberg_ros.analysis.band import in_band
+from braitenberg_ros.analysis.report import band_correlations
 from braitenberg_ros.engines import simulate_ensemble
 from braitenberg_ros.model import Linear, load_scenario, sensor_step
 from braitenberg_ros.theory.coefficients import coefficients, sensor_wheel_skewness
@@ -177,9 +178,20 @@ def test_the_skewed_mixture_stays_in_the_band_where_gaussian_components_leave():
     ens = simulate_ensemble(scn, 20000, "sensor", seed=5)
     st = ens.stats
 
+    rho = band_correlations(ens)  # z as the reports choose it
+
     def band(sol):
         return in_band(
-            ens.t, scn.step, st.n, st.mean, st.cov, st.mean_se, st.cov_se, sol.mean, sol.cov
+            ens.t,
+            scn.step,
+            st.n,
+            st.mean,
+            st.cov,
+            st.mean_se,
+            st.cov_se,
+            sol.mean,
+            sol.cov,
+            rho=rho,
         )
 
     skewed = band(closure_moments(scn, "sensor", "mixture"))

@@ -28,11 +28,15 @@ The result is the first exit time (None: in band throughout), the entry that lef
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
+
+if TYPE_CHECKING:
+    from ..theory.coefficients import Coefficients
 
 __all__ = [
     "ALPHA",
@@ -42,9 +46,13 @@ __all__ = [
     "TIMES_B",
     "BandResult",
     "band_z",
+    "clump_fraction",
+    "family_level",
     "family_z",
     "half_split_scores",
     "in_band",
+    "neighbour_correlations",
+    "neighbour_z",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -126,6 +134,195 @@ def band_z(ratio: FloatArray, alpha: float = ALPHA) -> tuple[float, float]:
     return z, entries
 
 
+def clump_fraction(x: FloatArray) -> FloatArray:
+    """Return g(x), the chance that a test starts a new excursion, given it is failed.
+
+    For a Gauss--Markov sequence with neighbour correlation rho, sampled as a stationary
+    Ornstein--Uhlenbeck process U at gaps -ln rho, an excursion above a high level b that
+    starts at a test is counted once however many later tests it also fails.  With
+    x = b sqrt(2 (-ln rho)) the discretely sampled process (Siegmund's corrected
+    diffusion, nu(x) in the approximation of Siegmund and Yakir 2007, eq. 4.38)::
+
+        g(x) = x^2 nu(x) / 2 = x (Phi(x/2) - 1/2) / (x/2 Phi(x/2) + phi(x/2)),
+
+    so that P(a new excursion at the test) = 2 Phibar(b) g(x) (two-sided).  Limits, exact:
+    g(inf) = 1 (independent tests: each one counts fully) and g(0) = 0 (perfectly
+    correlated: the test repeats the last).  For small x, g = x^2 / 2 (1 - 0.58 x): the
+    continuous Ornstein--Uhlenbeck rate b^2 Phibar(b) per unit -ln rho (Pickands'
+    constant 1).
+    """
+    from scipy.special import ndtr
+
+    x = np.asarray(x, dtype=float)
+    a = 0.5 * np.where(np.isfinite(x), x, 0.0)
+    phi = np.exp(-0.5 * a * a) / math.sqrt(2.0 * math.pi)
+    g = 2.0 * a * (ndtr(a) - 0.5) / (a * ndtr(a) + phi)
+    return np.where(np.isfinite(x), g, 1.0)
+
+
+def family_level(z: float, rho: FloatArray, ratio: FloatArray | None = None) -> float:
+    """Return the family-wise false-exit probability of an exact theory at band half-width z.
+
+    Each entry e is tested at T times; its score Z_e(t_k) is taken as a Gauss--Markov
+    sequence with neighbour correlations rho[k, e] = Corr(Z_e(t_k), Z_e(t_k+1)) and the
+    entries as independent::
+
+        P(exit) = 1 - prod_e prod_k (1 - 2 Phibar(b_ek) g(b_ek sqrt(2 (-ln rho_e,k-1)))),
+
+    b_ek = z + r_ek (r: the relative allowance in SEs, 0 for the means), g the
+    :func:`clump_fraction` (g = 1 at the first tested time).  Limits: rho = 0 everywhere
+    gives Sidak over all T x entries tests, 1 - (1 - 2 Phibar(z))^(T E); rho = 1 gives
+    Sidak over the entries alone, 1 - (1 - 2 Phibar(z))^E.
+
+    Parameters
+    ----------
+    z : float
+        Band half-width in SE.
+    rho : (T - 1, E)
+        Neighbour correlations of each entry's score; NaN or <= 0 counts as independent.
+    ratio : (T, E), optional
+        The allowance of each entry at each time in SEs (default 0).
+    """
+    from scipy.special import ndtr
+
+    rho = np.asarray(rho, dtype=float)
+    times, entries = rho.shape[0] + 1, rho.shape[1]
+    b = z + (np.zeros((times, entries)) if ratio is None else np.asarray(ratio, dtype=float))
+    r = np.where(np.isfinite(rho) & (rho > 0.0), np.minimum(rho, 1.0), 0.0)
+    with np.errstate(divide="ignore"):
+        gap = -np.log(r)  # inf for independent neighbours
+    g = np.ones((times, entries))
+    with np.errstate(invalid="ignore"):
+        g[1:] = clump_fraction(b[1:] * np.sqrt(2.0 * gap))
+    g = np.where(np.isnan(g), 1.0, g)
+    p = 2.0 * ndtr(-b) * g
+    return float(-np.expm1(np.sum(np.log1p(-np.minimum(p, 1.0 - 1e-16)))))
+
+
+def neighbour_z(
+    rho: FloatArray, ratio: FloatArray | None = None, alpha: float = ALPHA
+) -> tuple[float, float]:
+    """Return z at which :func:`family_level` is ``alpha``, and the effective number of tests.
+
+    z solves family_level(z, rho, ratio) = alpha (Brent's method on [0.5, 9]); the effective
+    number of tests is the m of independent tests with the same level at that z,
+    m = ln(1 - alpha) / ln(1 - 2 Phibar(z)) (Sidak).  About 1 ms for 1000 times x 9
+    entries.
+    """
+    from scipy.optimize import brentq
+    from scipy.special import ndtr
+
+    rho = np.asarray(rho, dtype=float)
+    if rho.ndim != 2:
+        raise ValueError(f"neighbour_z: rho must be (times - 1, entries), not {rho.shape}")
+    z = float(brentq(lambda v: family_level(v, rho, ratio) - alpha, 0.5, 9.0, xtol=1e-6))
+    m = math.log1p(-alpha) / math.log1p(-2.0 * float(ndtr(-z)))
+    return z, m
+
+
+def neighbour_correlations(
+    coef: Coefficients,
+    t: FloatArray,
+    mean: FloatArray,
+    cov: FloatArray,
+    cov_se: FloatArray | None = None,
+    n: int | None = None,
+) -> FloatArray:
+    """Return Corr(Z_e(t_k), Z_e(t_k+1)) of the 9 entries' scores between neighbouring rows.
+
+    The scores share the correlation of the ensemble's own estimates (the theory is fixed,
+    or an independent ensemble).  The cross-time covariance C = Cov(X(t'), X(t)) of the
+    process over one step of the EM map X' = X + h f(X) + sqrt(h) G xi' is, exactly,
+    C = Sigma + h K with K = Cov(f(X), X), and Sigma' = Sigma + h (K + K^T) + h^2 Cov f +
+    h E[G G^T] (closures.md section 3); the expectations over N(mean, cov) by the
+    unscented rule (:mod:`braitenberg_ros.theory.closures`).  A gap of m > 1 steps uses
+    the statistical linearisation A = K Sigma^+ (Stein: exact for a Gaussian law),
+    C <- (I + h A) C and Sigma' <- (I + h A) Sigma' (I + h A)^T + Q with Q the one-step
+    covariance left over.  For n paths, with Gaussian fourth moments::
+
+        mean_i:   Corr = C_ii / sqrt(Sigma_ii Sigma'_ii)
+        cov_ij:   Corr = (C_ii C_jj + C_ij C_ji) / sqrt((Sigma_ii Sigma_jj + Sigma_ij^2)
+                                                     (Sigma'_ii Sigma'_jj + Sigma'_ij^2))
+
+    (Cov(S_ij(t'), S_kl(t)) = (C_ik C_jl + C_il C_jk) / n; n cancels.)  Everything is
+    taken from one model at (mean_k, cov_k), so that 1 - Corr, ~1e-5 on a 0.01 s grid, is
+    not lost to the difference of the data's Sigma' and the model's C.
+
+    With the data's ``cov_se`` and ``n``, 1 - Corr of a covariance is scaled by
+    V_gauss / V_data, V_gauss = Sigma_ii Sigma_jj + Sigma_ij^2 and V_data = n SE(S_ij)^2
+    (the measured per-path variance of a_i a_j; geometric mean of both times): the
+    noise's share of the increment of a_i a_j, h (Sigma_ii N_jj + Sigma_jj N_ii +
+    2 Sigma_ij N_ij), needs second moments only, while its variance is the law's own.
+    Where the heading's law is far from Gaussian (Fig. 4b, bimodal: V_data < V_gauss)
+    the Gaussian Corr of cov_thetatheta is too high (1 - Corr up to 40x too small) and the
+    test 8 % liberal; scaled, z is within 0.01 of the one from the paths' own
+    correlations (docs/theory.md).
+
+    Parameters
+    ----------
+    coef : Coefficients
+        f and G of the data's model at its step h (:func:`~braitenberg_ros.theory.coefficients`).
+    t : (T,)
+        Times of the rows in s (gaps are rounded to whole steps h, at least 1).
+    mean, cov : (T, 3), (T, 3, 3)
+        The ensemble's mean and covariance at those times.
+    cov_se : (T, 3, 3), optional
+        The standard errors of ``cov`` (fourth-moment, as in :func:`in_band`).
+    n : int, optional
+        The number of paths they are from (needed with ``cov_se``).
+
+    Returns
+    -------
+    (T - 1, 9)
+        In :data:`ENTRIES` order; NaN where a variance is zero (counted as independent).
+    """
+    from ..theory.closures import UNSCENTED, gaussian_points
+
+    h = coef.h
+    mu, S = np.asarray(mean, dtype=float)[:-1], np.asarray(cov, dtype=float)[:-1]
+    X = gaussian_points(UNSCENTED, mu, S)  # (K, 6, 3)
+    k, q, _ = X.shape
+    f, G = coef.evaluate(X.reshape(k * q, 3))
+    w = UNSCENTED.weights
+    df = f.reshape(k, q, 3) - np.einsum("q,kqa->ka", w, f.reshape(k, q, 3))[:, None, :]
+    dx = X - mu[:, None, :]
+    K = np.einsum("q,kqa,kqb->kab", w, df, dx)  # Cov(f_a, X_b)
+    cf = np.einsum("q,kqa,kqb->kab", w, df, df)
+    Gk = G.reshape(k, q, 3, -1)
+    N = np.einsum("q,kqac,kqbc->kab", w, Gk, Gk)  # E[G G^T]
+    C = S + h * K
+    S2 = S + h * (K + np.swapaxes(K, 1, 2)) + (h * h) * cf + h * N
+    steps = np.maximum(np.rint(np.diff(np.asarray(t, dtype=float)) / h).astype(int), 1)
+    if np.any(steps > 1):
+        A = K @ np.linalg.pinv(S, rcond=1e-12, hermitian=True)
+        P = np.eye(3) + h * A
+        Q = h * N + (h * h) * (cf - A @ S @ np.swapaxes(A, 1, 2))
+        for j in range(1, int(steps.max())):
+            on = steps > j
+            C[on] = P[on] @ C[on]
+            S2[on] = P[on] @ S2[on] @ np.swapaxes(P[on], 1, 2) + Q[on]
+    d1 = np.diagonal(S, axis1=1, axis2=2)
+    d2 = np.diagonal(S2, axis1=1, axis2=2)
+    dc = np.diagonal(C, axis1=1, axis2=2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cols = [dc[:, i] / np.sqrt(d1[:, i] * d2[:, i]) for i in range(3)]
+        for a, b in PAIRS:
+            num = C[:, a, a] * C[:, b, b] + C[:, a, b] * C[:, b, a]
+            v1 = S[:, a, a] * S[:, b, b] + S[:, a, b] ** 2
+            v2 = S2[:, a, a] * S2[:, b, b] + S2[:, a, b] ** 2
+            cols.append(num / np.sqrt(v1 * v2))
+        rho = np.stack(cols, axis=1)
+        if cov_se is not None and n is not None:
+            full = np.asarray(cov, dtype=float)
+            se = np.asarray(cov_se, dtype=float)
+            vg = np.stack([full[:, a, a] * full[:, b, b] + full[:, a, b] ** 2 for a, b in PAIRS], 1)
+            vd = np.stack([n * se[:, a, b] ** 2 for a, b in PAIRS], 1)
+            scale = np.sqrt(vg[:-1] * vg[1:] / (vd[:-1] * vd[1:]))
+            scale = np.where(np.isfinite(scale) & (scale > 0), scale, 1.0)
+            rho[:, 3:] = 1.0 - (1.0 - rho[:, 3:]) * scale
+    return rho
+
+
 @dataclass(frozen=True)
 class BandResult:
     """Outcome of :func:`in_band`.
@@ -147,7 +344,18 @@ class BandResult:
         allowance, the first time tested (s), the number of paths.
     tested_times, entries, alpha : int, float, float
         What z was chosen for: the number of tested times, the effective number of
-        entries (:func:`band_z`) and the nominal family-wise false-exit rate.
+        entries (those the allowance leaves able to fail, 3 + the time-mean over the six
+        covariances of P(|N| > z + r) / P(|N| > z)) and the nominal family-wise
+        false-exit rate.
+    rule : str
+        How z was chosen: ``"neighbour"`` (:func:`neighbour_z`, from the scenario's own
+        neighbour correlations), ``"times"`` (:func:`family_z` / :func:`band_z`, when no
+        correlations are given) or ``"given"``.
+    effective_tests : float or None
+        For ``"neighbour"``: the number of independent tests with the same family-wise
+        level at this z (:func:`neighbour_z`).
+    min_neighbour_correlation : float or None
+        For ``"neighbour"``: the smallest neighbour correlation of a tested entry.
     """
 
     first_exit_time: float | None
@@ -161,6 +369,9 @@ class BandResult:
     tested_times: int = 0
     entries: float = 9.0
     alpha: float = ALPHA
+    rule: str = "times"
+    effective_tests: float | None = None
+    min_neighbour_correlation: float | None = None
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready fields (a non-finite max_abs_z becomes None)."""
@@ -190,6 +401,7 @@ def in_band(
     z: float | None = None,
     relative: float = 0.1,
     t0: float | None = None,
+    rho: FloatArray | None = None,
 ) -> BandResult:
     """Test a theory against an ensemble with the measure of closures.md section 4.
 
@@ -208,11 +420,18 @@ def in_band(
     theory_mean_se, theory_cov_se : optional
         The theory's own standard errors, if it is an estimate (added in quadrature).
     z : float, optional
-        Band half-width in standard errors; default the family-wise value for the
-        tested times and entries (:func:`band_z` with the allowance, :func:`family_z`
-        without): a 5 % false-exit rate for an exact theory.
+        Band half-width in standard errors; default the value with a family-wise
+        false-exit rate of 5 % for an exact theory: :func:`neighbour_z` from ``rho`` (the
+        allowance counted per test), else :func:`band_z` with the allowance and
+        :func:`family_z` without (a rule in the tested times and entries alone,
+        conservative where the moments decorrelate slowly).
     relative : float
         The covariances' relative allowance (0.1).
+    t0 : float, optional
+        The first tested time in s.
+    rho : (T - 1, 9), optional
+        Neighbour correlations of the entries' scores between rows k and k + 1
+        (:func:`neighbour_correlations`); only those between tested rows are used.
     """
     t = np.asarray(t, dtype=float)
     if not (len(t) == len(data_mean) == len(theory_mean)):
@@ -232,12 +451,8 @@ def in_band(
     allow[:, 3:] = relative * np.abs(d[:, 3:])
     dev = np.where(np.isfinite(th), np.abs(th - d), np.inf)  # a diverged theory has left
     tested = t >= t0 - 1e-12
-    entries = 9.0
-    if z is None:
-        if relative > 0:
-            z, entries = band_z((allow / se)[tested, 3:])
-        else:
-            z = family_z(int(tested.sum()), 9)
+    z, rule, extra = _choose_z(z, tested, allow / se, relative, rho)
+    entries = _entries_able_to_fail(z, (allow / se)[tested, 3:]) if relative > 0 else 9.0
     excess = np.where(tested[:, None], (dev - allow) / se - z, -np.inf)
     zs = np.where(tested[:, None], dev / se, 0.0)
     bad = np.nonzero((excess > 0).any(axis=1))[0]
@@ -259,7 +474,41 @@ def in_band(
         int(tested.sum()),
         round(entries, 3),
         ALPHA,
+        rule,
+        *extra,
     )
+
+
+def _entries_able_to_fail(z: float, ratio: FloatArray) -> float:
+    """3 + the time-mean over the covariances of P(|N| > z + r) / P(|N| > z)."""
+    from scipy.special import ndtr
+
+    if not len(ratio):
+        return 9.0
+    tail = float(ndtr(-z))
+    w = ndtr(-(z + ratio)) / tail if tail > 0 else np.zeros_like(ratio)
+    return 3.0 + float(np.sum(np.mean(w, axis=0)))
+
+
+def _choose_z(
+    z: float | None,
+    tested: NDArray[np.bool_],
+    ratio: FloatArray,
+    relative: float,
+    rho: FloatArray | None,
+) -> tuple[float, str, tuple[float | None, float | None]]:
+    """z of :func:`in_band`, the rule that chose it and its (effective tests, min rho)."""
+    if z is not None:
+        return float(z), "given", (None, None)
+    if rho is not None and tested.sum() > 1:
+        pairs = tested[:-1] & tested[1:]
+        r = np.asarray(rho, dtype=float)[pairs]
+        zn, m = neighbour_z(r, ratio[tested] if relative > 0 else None)
+        lo = float(np.nanmin(r)) if np.isfinite(r).any() else None
+        return zn, "neighbour", (round(m, 2), None if lo is None else round(lo, 6))
+    if relative > 0:
+        return band_z(ratio[tested, 3:])[0], "times", (None, None)
+    return family_z(int(tested.sum()), 9), "times", (None, None)
 
 
 def _split_sums(dev: FloatArray, split: FloatArray) -> FloatArray:

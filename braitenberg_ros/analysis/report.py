@@ -43,12 +43,13 @@ from ..theory import (
     ClosureSolution,
     GradientTheory,
     closure_moments,
+    coefficients,
     first_passage,
     scalar_results,
     wrap_angle,
 )
 from ..theory.first_passage import has_source, quantile_time
-from .band import in_band
+from .band import in_band, neighbour_correlations
 from .csvfiles import (
     MOMENT_COLUMNS,
     read_moments_csv,
@@ -59,6 +60,7 @@ from .csvfiles import (
 __all__ = [
     "MOMENT_COLUMNS",
     "Ensemble",
+    "band_correlations",
     "band_lines",
     "closure_comparison",
     "first_passage_block",
@@ -179,10 +181,34 @@ def _on_grid(sol: ClosureSolution, t: NDArray[np.float64]) -> ClosureSolution:
     )
 
 
-def _band_summary(ens: Ensemble, sol: ClosureSolution, wall: float) -> dict[str, Any]:
+def band_correlations(ens: Ensemble) -> NDArray[np.float64]:
+    """Return the neighbour correlations of the in-band scores of ``ens`` (per entry).
+
+    From the data's own mean, covariance and fourth moments (the covariances' SEs) and
+    the drift and noise of the model that produced them (the sensor model's for sensor
+    paths and recorded episodes), so that every closure of one report is tested with the
+    same z.
+    """
+    st = ens.stats
+    coef = coefficients(ens.scenario.model, theory_model_of(ens.model), ens.scenario.step)
+    return neighbour_correlations(coef, ens.t, st.mean, st.cov, st.cov_se, st.n)
+
+
+def _band_summary(
+    ens: Ensemble, sol: ClosureSolution, wall: float, rho: NDArray[np.float64]
+) -> dict[str, Any]:
     st = ens.stats
     res = in_band(
-        ens.t, ens.scenario.step, st.n, st.mean, st.cov, st.mean_se, st.cov_se, sol.mean, sol.cov
+        ens.t,
+        ens.scenario.step,
+        st.n,
+        st.mean,
+        st.cov,
+        st.mean_se,
+        st.cov_se,
+        sol.mean,
+        sol.cov,
+        rho=rho,
     )
     out = res.as_dict()
     out.update(
@@ -208,12 +234,13 @@ def closure_comparison(
     model = theory_model_of(ens.model)
     sols: dict[str, ClosureSolution] = {}
     block: dict[str, Any] = {}
+    rho = band_correlations(ens)
     for name in CLOSURES:
         t0 = time.perf_counter()
         sol = closure_moments(ens.scenario, model, name)
         wall = time.perf_counter() - t0
         sols[name] = _on_grid(sol, ens.t)
-        block[name] = _band_summary(ens, sols[name], wall)
+        block[name] = _band_summary(ens, sols[name], wall, rho)
         if sol.diverged_at is not None:
             log.warning(
                 "closure %s (%s model): its moments overflow at t = %g s; they are "
@@ -236,7 +263,7 @@ def closure_comparison(
             "note": f"SDE-model theory against {ens.model} data: a different model, for "
             "comparison only",
             "closure": closure,
-            **_band_summary(ens, cross, time.perf_counter() - t0),
+            **_band_summary(ens, cross, time.perf_counter() - t0, rho),
         }
     return sols, out
 
