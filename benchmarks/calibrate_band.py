@@ -185,7 +185,7 @@ def main() -> int:
     if args.json:
         args.json.write_text(json.dumps(out, indent=2) + "\n")
     worst = max(abs(r[k]["rate"][0] - ALPHA) for r in out for k in ("rel0", "rel0.1"))
-    return 0 if worst <= 0.02 else 1
+    return 0 if worst <= 0.02 + 1e-9 else 1
 
 
 if __name__ == "__main__":

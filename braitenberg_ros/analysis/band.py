@@ -12,15 +12,21 @@ n paths, mean m_i, covariance S_ij and their standard errors::
 :class:`~braitenberg_ros.engines.EnsembleStats`).
 
 z is chosen for the test as it is used, so that an exact theory leaves the band with a
-family-wise probability of 5 % (:data:`ALPHA`): :func:`family_z` for the number of
-tested times and entries (calibrated by random half-splits, :func:`half_split_scores`,
-``benchmarks/calibrate_band.py``), with the entries counted by :func:`band_z` where the
-relative allowance makes a covariance unable to leave by sampling noise alone.  The
-fixed z = 3.5 used before was calibrated on a 0.2 s grid without the allowance: on the
-reports' 0.01 s grid it gave 8.5 +- 1.4 % without the allowance and 2.8 +- 0.8 % with
-it (Fig. 3, 15 000 paths, 400 half-splits).  Earlier than t0 the per-step wheel-speed
-noise makes the increments heavy-tailed and the small-spread SEs unreliable.  When the
-"theory" is itself an estimate (a second ensemble) its standard errors add in quadrature.
+family-wise probability of 5 % (:data:`ALPHA`): :func:`neighbour_z` from the scenario's
+own neighbour correlations of the scores (:func:`neighbour_correlations`, from the
+data's moments and the model's drift and noise; the report passes them as ``rho``),
+with the relative allowance counted test by test (:func:`family_level`).  Calibrated by
+random half-splits (:func:`half_split_scores`, ``benchmarks/calibrate_band.py``,
+docs/theory.md): 2.8-7.0 % on five scenarios, three grids, with and without the
+allowance (mean 4.8 %).  Without correlations :func:`in_band` falls back to
+:func:`family_z` / :func:`band_z`, a rule in the tested times and entries alone fitted
+on Fig. 4a, which is conservative where the moments decorrelate slowly (1.5-2.5 % on
+Fig. 2a and Fig. 3).  The fixed z = 3.5 used before them was calibrated on a 0.2 s grid
+without the allowance: on the reports' 0.01 s grid it gave 8.5 +- 1.4 % without the
+allowance and 2.8 +- 0.8 % with it (Fig. 3, 15 000 paths, 400 half-splits).  Earlier than
+t0 the per-step wheel-speed noise makes the increments heavy-tailed and the small-spread
+SEs unreliable.  When the "theory" is itself an estimate (a second ensemble) its
+standard errors add in quadrature (the scores' correlations are the same).
 
 The result is the first exit time (None: in band throughout), the entry that left first
 (the largest excess over its band at that time) and the parameters of the measure.
@@ -80,20 +86,22 @@ TIMES_B = 0.281
 
 
 def family_z(times: int, entries: int = 9, alpha: float = ALPHA) -> float:
-    """Return the band half-width z (in SE) with a family-wise false-exit rate ``alpha``.
+    """Return z from the tested times and entries alone (the fallback without correlations).
 
-    The moments at neighbouring times are strongly correlated (each is the last one plus
-    a small increment), so ``times`` x ``entries`` tests are far fewer independent ones.
-    Their effective number is taken as m = entries A times^B and z as the two-sided
-    Bonferroni value over m, z = Phi^-1(1 - alpha / (2 m)).  A = :data:`TIMES_A`,
-    B = :data:`TIMES_B` are a least-squares fit of ln m to ln times from random
-    half-splits of 15 000 seeded paths on grids of 0.01, 0.05 and 0.2 s (991, 199 and
-    50 tested times over 10 s; ``benchmarks/calibrate_band.py``, docs/theory.md) of the
+    :func:`in_band` uses it only when it is given no neighbour correlations (the reports
+    give them: :func:`neighbour_z`).  The moments at neighbouring times are strongly
+    correlated (each is the last one plus a small increment), so ``times`` x ``entries``
+    tests are far fewer independent ones.  Their effective number is taken as
+    m = entries A times^B and z as the two-sided Bonferroni value over m,
+    z = Phi^-1(1 - alpha / (2 m)).  A = :data:`TIMES_A`, B = :data:`TIMES_B` are a
+    least-squares fit of ln m to ln times from random half-splits of 15 000 seeded paths
+    on grids of 0.01, 0.05 and 0.2 s (991, 199 and 50 tested times over 10 s) of the
     scenario whose moments decorrelate fastest: Fig. 4a (the heading relaxes in 1 s),
     95 % quantiles of max |z| 3.87, 3.78 and 3.66.  Fig. 3, whose moments accumulate
     slowly, has fewer independent tests (3.64, 3.52, 3.34), so there the test is
-    conservative (about 2 % instead of 5 %): how many of the tests are independent
-    depends on the scenario's own correlation time, which the moments alone do not
+    conservative (about 2 % instead of 5 %; 0.5-1.5 % on Fig. 4b): how many of the tests
+    are independent depends on the scenario's own correlation time, which the number of
+    times and entries does not
     give.  ``times`` < 1 counts as 1.  For 991 times and 9 entries (10 s on the
     0.01 s grid) z = 3.87; for 91 times z = 3.66.
     """
@@ -135,13 +143,14 @@ def band_z(ratio: FloatArray, alpha: float = ALPHA) -> tuple[float, float]:
 
 
 def clump_fraction(x: FloatArray) -> FloatArray:
-    """Return g(x), the chance that a test starts a new excursion, given it is failed.
+    """Return g(x): the share of the failed tests that start a new excursion.
 
     For a Gauss--Markov sequence with neighbour correlation rho, sampled as a stationary
     Ornstein--Uhlenbeck process U at gaps -ln rho, an excursion above a high level b that
     starts at a test is counted once however many later tests it also fails.  With
     x = b sqrt(2 (-ln rho)) the discretely sampled process (Siegmund's corrected
-    diffusion, nu(x) in the approximation of Siegmund and Yakir 2007, eq. 4.38)::
+    diffusion; nu(x) in the approximation of Siegmund and Yakir 2007, The Statistics of
+    Gene Mapping)::
 
         g(x) = x^2 nu(x) / 2 = x (Phi(x/2) - 1/2) / (x/2 Phi(x/2) + phi(x/2)),
 
