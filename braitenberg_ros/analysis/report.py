@@ -40,6 +40,7 @@ from ..engines.blocks import Welford
 from ..model.enums import ModelKind
 from ..theory import (
     CLOSURES,
+    ClosureError,
     ClosureSolution,
     GradientTheory,
     closure_moments,
@@ -191,11 +192,12 @@ def band_correlations(ens: Ensemble) -> NDArray[np.float64]:
     """
     st = ens.stats
     coef = coefficients(ens.scenario.model, theory_model_of(ens.model), ens.scenario.step)
-    return neighbour_correlations(coef, ens.t, st.mean, st.cov, st.cov_se, st.n)
+    with np.errstate(all="ignore"):  # a non-finite correlation counts as independent
+        return neighbour_correlations(coef, ens.t, st.mean, st.cov, st.cov_se, st.n)
 
 
 def _band_summary(
-    ens: Ensemble, sol: ClosureSolution, wall: float, rho: NDArray[np.float64]
+    ens: Ensemble, sol: ClosureSolution, wall: float, rho: NDArray[np.float64] | None
 ) -> dict[str, Any]:
     st = ens.stats
     res = in_band(
@@ -234,7 +236,16 @@ def closure_comparison(
     model = theory_model_of(ens.model)
     sols: dict[str, ClosureSolution] = {}
     block: dict[str, Any] = {}
-    rho = band_correlations(ens)
+    rho: NDArray[np.float64] | None
+    try:
+        rho = band_correlations(ens)
+    except (ClosureError, np.linalg.LinAlgError) as err:
+        log.warning(
+            "in-band test: no neighbour correlations (%s); z from the tested times and "
+            "entries alone (summary.json: rule 'times', conservative)",
+            err,
+        )
+        rho = None
     for name in CLOSURES:
         t0 = time.perf_counter()
         sol = closure_moments(ens.scenario, model, name)
