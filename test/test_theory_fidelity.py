@@ -6,8 +6,9 @@ plausible single-line bugs and checks that each is caught).  Unlike the report's
 they carry **no relative allowance**: every entry (3 means, 6 covariances) must agree
 with 20 000 seeded paths within z SE alone, at every step from t0 = 0.1 s, where the
 closure's own error is below the Monte Carlo noise.  z is the family-wise value of
-:func:`~braitenberg_ros.analysis.band.family_z` for the number of tested times and
-entries (a 5 % false-exit rate for an exact theory).
+:func:`~braitenberg_ros.analysis.band.neighbour_z` for the tested times and entries and
+the scenario's own neighbour correlations (a 5 % false-exit rate for an exact theory,
+as the reports choose it).
 
 Where each closure is that accurate was measured (seed 5, 20 000 paths, largest |z| over
 the entries): ``unscented`` and ``mixture`` on Fig. 3 (both models) to 1 s, max |z| 2.2,
@@ -30,7 +31,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from braitenberg_ros.analysis.band import ENTRIES, family_z
+from braitenberg_ros.analysis.band import ENTRIES, neighbour_z
+from braitenberg_ros.analysis.report import band_correlations
 from braitenberg_ros.engines import simulate_ensemble
 from braitenberg_ros.model import load_scenario
 from braitenberg_ros.theory import closure_moments
@@ -81,7 +83,9 @@ def _worst(ens, scn, model, closure, t_max, entries=ENTRIES, **kw):
     zs = np.where(np.isfinite(dev), dev / se, np.inf)
     i, j = np.unravel_index(np.argmax(zs), zs.shape)
     where = f"{closure}: |z| = {zs[i, j]:.2f} at t = {ens.t[rows][i]:.2f} s ({entries[j]})"
-    return float(zs.max()), family_z(int(rows.sum()), len(cols)), where
+    pairs = rows[:-1] & rows[1:]
+    z, _ = neighbour_z(band_correlations(ens)[np.ix_(pairs, cols)])
+    return float(zs.max()), z, where
 
 
 @pytest.mark.slow
