@@ -213,18 +213,25 @@ def neighbour_z(
 ) -> tuple[float, float]:
     """Return z at which :func:`family_level` is ``alpha``, and the effective number of tests.
 
-    z solves family_level(z, rho, ratio) = alpha (Brent's method on [0.5, 9]); the effective
-    number of tests is the m of independent tests with the same level at that z,
-    m = ln(1 - alpha) / ln(1 - 2 Phibar(z)) (Sidak).  About 1 ms for 1000 times x 9
-    entries.
+    z solves family_level(z, rho, ratio) = alpha (bisection on [0.5, 9] to 1e-6: the level
+    falls monotonically in z; scipy.optimize would add half a second to every report's
+    start-up); the effective number of tests is the m of independent tests with the same
+    level at that z, m = ln(1 - alpha) / ln(1 - 2 Phibar(z)) (Sidak).  About 15 ms for
+    1000 times x 9 entries.
     """
-    from scipy.optimize import brentq
     from scipy.special import ndtr
 
     rho = np.asarray(rho, dtype=float)
     if rho.ndim != 2:
         raise ValueError(f"neighbour_z: rho must be (times - 1, entries), not {rho.shape}")
-    z = float(brentq(lambda v: family_level(v, rho, ratio) - alpha, 0.5, 9.0, xtol=1e-6))
+    lo, hi = 0.5, 9.0
+    while hi - lo > 1e-6:
+        mid = 0.5 * (lo + hi)
+        if family_level(mid, rho, ratio) > alpha:
+            lo = mid
+        else:
+            hi = mid
+    z = 0.5 * (lo + hi)
     m = math.log1p(-alpha) / math.log1p(-2.0 * float(ndtr(-z)))
     return z, m
 
