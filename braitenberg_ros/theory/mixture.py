@@ -140,6 +140,7 @@ NEIGHBOURS = 6
 _S2 = 0.25
 _R = float(np.sqrt(3.0 * (1.0 - _S2)))
 _SPLIT_W = np.array([1.0 / 6.0, 2.0 / 3.0, 1.0 / 6.0])
+_BLOCK = 8192  # float64 values (64 kB) in a block of the merge candidates' distances
 
 
 def mixture_metric(scenario: Scenario) -> FloatArray:
@@ -161,13 +162,20 @@ def mixture_metric(scenario: Scenario) -> FloatArray:
     )
 
 
-def _points(mu: FloatArray, cov: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Return the centre and the 6 unscented points of each component (K, 7, 3), eigen pairs."""
-    lam, V = np.linalg.eigh(0.5 * (cov + np.swapaxes(cov, 1, 2)))
-    lam = np.maximum(lam, 0.0)
+def _points(mu: FloatArray, lam: FloatArray, V: FloatArray) -> FloatArray:
+    """Return the centre and the 6 unscented points of each component (K, 7, 3).
+
+    From the eigen pairs (lam >= 0, V) of each Sigma_k (:meth:`Mixture.eigen`).
+    """
     L = V * np.sqrt(lam)[:, None, :]
     nodes = np.concatenate([np.zeros((1, 3)), UNSCENTED.nodes])
-    return mu[:, None, :] + np.einsum("kij,qj->kqi", L, nodes), lam, V
+    return mu[:, None, :] + np.einsum("kij,qj->kqi", L, nodes)
+
+
+def _eigh_sym(cov: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Eigen pairs of the symmetric parts 1/2 (Sigma + Sigma^T) of (K, 3, 3) matrices."""
+    lam, V = np.linalg.eigh(0.5 * (cov + np.swapaxes(cov, 1, 2)))
+    return lam, V
 
 
 def _bending(f: FloatArray, lam: FloatArray, V: FloatArray) -> FloatArray:
@@ -288,10 +296,17 @@ def _skew_step(
 
 
 def split_along(
-    w: float, mu: FloatArray, cov: FloatArray, axis: int
+    w: float,
+    mu: FloatArray,
+    cov: FloatArray,
+    axis: int,
+    eig: tuple[FloatArray, FloatArray] | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Split one component into three along its principal axis ``axis`` (0..2, by eigenvalue)."""
-    lam, V = np.linalg.eigh(0.5 * (cov + cov.T))
+    """Split one component into three along its principal axis ``axis`` (0..2, by eigenvalue).
+
+    ``eig``: the eigen pairs (lam (3,), V (3, 3)) of 1/2 (cov + cov^T), if already computed.
+    """
+    lam, V = np.linalg.eigh(0.5 * (cov + cov.T)) if eig is None else eig
     a = V[:, axis] * np.sqrt(max(lam[axis], 0.0))
     means = mu[None, :] + np.array([-_R, 0.0, _R])[:, None] * a[None, :]
     c = cov - (1.0 - _S2) * np.outer(a, a)
@@ -319,7 +334,12 @@ M3_MAX = 1.2
 
 
 def split_skewed(
-    w: float, mu: FloatArray, cov: FloatArray, kappa: FloatArray, axis: int
+    w: float,
+    mu: FloatArray,
+    cov: FloatArray,
+    kappa: FloatArray,
+    axis: int,
+    eig: tuple[FloatArray, FloatArray] | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """Split along principal axis ``axis`` into three that carry the skewness along it.
 
@@ -328,9 +348,10 @@ def split_skewed(
     R = sqrt(3 q), with weights w (p_-, 1 - p_- - p_+, p_+), p_+- = q / (2 R r_+-),
     covariance Sigma - (1 - s^2) a a^T and third cumulant kappa - m3 a^(x)3:
     their mixture keeps the mean, the covariance and the third cumulant of (w, mu, cov,
-    kappa) exactly.  m3 = 0 is the symmetric split of :func:`split_along`.
+    kappa) exactly.  m3 = 0 is the symmetric split of :func:`split_along`.  ``eig``: the
+    eigen pairs of 1/2 (cov + cov^T), if already computed (as for :func:`split_along`).
     """
-    lam, V = np.linalg.eigh(0.5 * (cov + cov.T))
+    lam, V = np.linalg.eigh(0.5 * (cov + cov.T)) if eig is None else eig
     lv = max(lam[axis], 0.0)
     v = V[:, axis]
     u = v / np.sqrt(lv) if lv > 1e-12 * max(lam[-1], 1e-300) else np.zeros(3)
@@ -383,6 +404,10 @@ class Mixture:
     merge: bool = True
     bent: FloatArray = field(default_factory=lambda: np.zeros(1))
     kappa: FloatArray | None = None
+    #: (cov, lam, V): the eigen pairs of each row of ``cov`` as it was; see :meth:`eigen`.
+    _eig: tuple[FloatArray, FloatArray, FloatArray] | None = field(
+        default=None, init=False, repr=False, compare=False
+    )
 
     @classmethod
     def start(
@@ -412,9 +437,44 @@ class Mixture:
         c = np.einsum("k,kij->ij", self.w, self.cov) + np.einsum("k,ki,kj->ij", self.w, d, d)
         return m, 0.5 * (c + c.T)
 
+    def eigen(self) -> tuple[FloatArray, FloatArray]:
+        """Return the eigen pairs lam (K, 3) (ascending), V (K, 3, 3) of every Sigma_k.
+
+        Of the symmetric part 1/2 (Sigma_k + Sigma_k^T).  Rows whose covariance is, bit for
+        bit, the one last decomposed are reused: a step decomposes its new covariances once,
+        for its splits and the next step's points.
+        """
+        cov = self.cov
+        cache = self._eig
+        if cache is None or cache[0].shape != cov.shape:
+            lam, V = _eigh_sym(cov)
+        else:
+            old, lam, V = cache
+            stale = np.nonzero(np.any(old != cov, axis=(1, 2)))[0]
+            if stale.size == len(cov):
+                lam, V = _eigh_sym(cov)
+            elif stale.size:
+                lam, V = lam.copy(), V.copy()
+                lam[stale], V[stale] = _eigh_sym(cov[stale])
+        self._eig = (cov.copy(), lam, V)
+        return lam, V
+
+    def _keep_eig(self, rows: NDArray[np.int_], new: int) -> None:
+        """Reorder the cache as the components were (``rows``), ``new`` undecomposed after."""
+        if self._eig is None:
+            return
+        old, lam, V = self._eig
+        self._eig = (
+            np.concatenate([old[rows], np.full((new, 3, 3), np.nan)]),
+            np.concatenate([lam[rows], np.zeros((new, 3))]),
+            np.concatenate([V[rows], np.zeros((new, 3, 3))]),
+        )
+
     def step(self, coef: Coefficients) -> None:
         """Propagate every component one step, then split where the trigger says so."""
-        X, lam, V = _points(self.mu, self.cov)
+        lam, V = self.eigen()
+        lam = np.maximum(lam, 0.0)
+        X = _points(self.mu, lam, V)
         K = len(self.w)
         kappa, skewness = self.kappa, coef.skewness
         if kappa is not None and skewness is not None:
@@ -468,19 +528,23 @@ class Mixture:
         keep[order] = False
         ws, mus, covs = [self.w[keep]], [self.mu[keep]], [self.cov[keep]]
         kappas = [] if self.kappa is None else [self.kappa[keep]]
+        lam, V = self.eigen() if axis is not None else (np.zeros((0, 3)), np.zeros((0, 3, 3)))
         for k in order:
             if self.kappa is not None and axis is not None:
                 a, b, c, kk = split_skewed(
-                    self.w[k], self.mu[k], self.cov[k], self.kappa[k], int(axis[k])
+                    self.w[k], self.mu[k], self.cov[k], self.kappa[k], int(axis[k]), (lam[k], V[k])
                 )
                 kappas.append(kk)
             elif axis is None:
                 a, b, c = split_component(self.w[k], self.mu[k], self.cov[k], self.metric)
             else:
-                a, b, c = split_along(self.w[k], self.mu[k], self.cov[k], int(axis[k]))
+                a, b, c = split_along(
+                    self.w[k], self.mu[k], self.cov[k], int(axis[k]), (lam[k], V[k])
+                )
             ws.append(a)
             mus.append(b)
             covs.append(c)
+        self._keep_eig(np.nonzero(keep)[0], 3 * len(order))
         self.w = np.concatenate(ws)
         self.mu = np.concatenate(mus)
         self.cov = np.concatenate(covs)
@@ -498,7 +562,9 @@ class Mixture:
         """
         top = order[:MAX_SPLITS]
         need = 2 * len(top) - (self.k_max - len(self.w))
-        rest = np.setdiff1d(np.arange(len(self.w)), top)
+        free = np.ones(len(self.w), bool)
+        free[top] = False
+        rest = np.nonzero(free)[0]  # the others, ascending
         if need <= 0 or len(rest) < 2:
             return order, axis
         _, tot = self.moments()
@@ -513,7 +579,10 @@ class Mixture:
         w, m, c = merge_pairs(
             self.w[i], self.mu[i], self.cov[i], self.w[j], self.mu[j], self.cov[j]
         )
-        alone = np.setdiff1d(rest, np.concatenate([i, j]))
+        free[i] = free[j] = False
+        alone = np.nonzero(free)[0]  # neither split nor merged, ascending
+        rows = np.concatenate([top, alone])
+        self._keep_eig(rows, len(w))
         if self.kappa is not None:
             km = merge_kappa(
                 self.w[i],
@@ -525,11 +594,11 @@ class Mixture:
                 self.cov[j],
                 self.kappa[j],
             )
-            self.kappa = np.concatenate([self.kappa[top], self.kappa[alone], km])
-        self.w = np.concatenate([self.w[top], self.w[alone], w])
-        self.mu = np.concatenate([self.mu[top], self.mu[alone], m])
-        self.cov = np.concatenate([self.cov[top], self.cov[alone], c])
-        self.bent = np.concatenate([self.bent[top], self.bent[alone], np.zeros(len(w))])
+            self.kappa = np.concatenate([self.kappa[rows], km])
+        self.w = np.concatenate([self.w[rows], w])
+        self.mu = np.concatenate([self.mu[rows], m])
+        self.cov = np.concatenate([self.cov[rows], c])
+        self.bent = np.concatenate([self.bent[rows], np.zeros(len(w))])
         new_axis = np.zeros(len(self.w), dtype=int)
         new_axis[: len(top)] = axis[top]
         return np.arange(len(top)), new_axis
@@ -604,15 +673,26 @@ def _cheapest_pairs(
     K = len(w)
     z = mu / sd
     zz = np.einsum("ki,ki->k", z, z)
-    dist = zz[:, None] + zz[None, :] - 2.0 * (z @ z.T)  # squared distances
-    np.fill_diagonal(dist, np.inf)
     k = min(NEIGHBOURS, K - 1)
-    nb = np.argpartition(dist, k - 1, axis=1)[:, :k]
-    i = np.repeat(np.arange(K), k)
-    j = nb.ravel()
-    i, j = np.minimum(i, j), np.maximum(i, j)
-    ij = np.unique(i * K + j)
-    i, j = ij // K, ij % K
+    # Each row's k nearest: those within its k-th smallest squared distance (np.partition
+    # of the values is several times faster than np.argpartition's indices), in blocks of
+    # rows of at most 64 kB: a K x K temporary (0.5 MB at K = 243) is above malloc's mmap
+    # threshold, so every step paid its page faults again.
+    rows = max(1, _BLOCK // K)
+    found = []
+    for a in range(0, K, rows):
+        b = min(a + rows, K)
+        dist = zz[a:b, None] + zz[None, :] - 2.0 * (z[a:b] @ z.T)  # squared distances
+        r = np.arange(b - a)
+        dist[r, r + a] = np.inf  # not one's own neighbour
+        kth = np.partition(dist, k - 1, axis=1)[:, k - 1]
+        found.append(np.flatnonzero(dist <= kth[:, None]) + a * K)
+    i, j = np.divmod(np.concatenate(found), K)
+    ij = np.sort(np.minimum(i, j) * K + np.maximum(i, j))
+    first = np.empty(len(ij), bool)
+    first[:1] = True
+    np.not_equal(ij[1:], ij[:-1], out=first[1:])
+    i, j = np.divmod(ij[first], K)  # the candidate pairs i < j, each once, ascending
     tiny = 1e-300
     ld = np.log(np.maximum(_det3(cov), tiny))
     wm, _, cm = merge_pairs(w[i], mu[i], cov[i], w[j], mu[j], cov[j])
