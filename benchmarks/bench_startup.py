@@ -4,10 +4,10 @@
 Each command runs ``--runs`` times (default 5) as a fresh process
 (``python -m braitenberg_ros.cli``, the source tree first on ``PYTHONPATH``), on one
 core if the machine allows it (``taskset -c 0`` is used when present), the commands
-interleaved round by round.  For each it prints the minimum wall time, the minimum CPU
-time of the child (user + sys, from ``getrusage``: on a loaded machine the wall time
-is mostly other people's work), and the ratio of the target to the minimum wall time
-(>= 1: met).  The load average before and after is printed too.
+interleaved round by round.  For each it prints the minimum and the median wall time,
+the minimum and the median CPU time of the child (user + sys, from ``getrusage``: on a
+loaded machine the wall time is mostly other people's work), and the ratio of the
+target to the minimum wall time (>= 1: met).  The load average before and after is printed too.
 
 ``--before TREE`` also runs the same commands with the package of another checkout
 (e.g. ``git worktree add /tmp/before <commit>``) first on ``PYTHONPATH``, interleaved
@@ -37,6 +37,7 @@ import argparse
 import os
 import resource
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -158,23 +159,33 @@ def main() -> int:
                     work.setdefault((what, label), []).append(work_once(what, tree))
     load1 = os.getloadavg()
     print(
-        f"{'command':38s} {'tree':7s} {'wall min':>9s} {'CPU min':>8s} {'target':>7s} {'ratio':>6s}"
+        f"{'command':38s} {'tree':7s} {'wall min':>9s} {'CPU min':>8s} {'wall med':>9s} "
+        f"{'CPU med':>8s} {'target':>7s} {'ratio':>6s}"
     )
     for c in cmds:
         for label in trees:
             if label not in c.wall:
                 continue
             w, u = min(c.wall[label]), min(c.cpu[label])
+            wm, um = statistics.median(c.wall[label]), statistics.median(c.cpu[label])
             tgt = "" if c.target is None else f"{c.target:.2f}"
             ratio = "" if c.target is None else f"{c.target / w:.2f}"
-            print(f"{c.name:38s} {label:7s} {w:8.3f}s {u:7.3f}s {tgt:>7s} {ratio:>6s}")
+            print(
+                f"{c.name:38s} {label:7s} {w:8.3f}s {u:7.3f}s {wm:8.3f}s {um:7.3f}s "
+                f"{tgt:>7s} {ratio:>6s}"
+            )
         if "before" in c.wall and "after" in c.wall:
             b, a = min(c.wall["before"]), min(c.wall["after"])
             bu, au = min(c.cpu["before"]), min(c.cpu["after"])
-            print(f"{'':38s} before / after: wall {b / a:.2f}x, CPU {bu / au:.2f}x")
+            bm, am = statistics.median(c.cpu["before"]), statistics.median(c.cpu["after"])
+            print(
+                f"{'':38s} before / after: wall {b / a:.2f}x, CPU {bu / au:.2f}x "
+                f"(medians: CPU {bm / am:.2f}x)"
+            )
     for what in WORK if args.work else ():
         row = {label: min(work[(what, label)]) for label in trees}
-        text = ", ".join(f"{label} {v:.3f} s" for label, v in row.items())
+        med = {label: statistics.median(work[(what, label)]) for label in trees}
+        text = ", ".join(f"{label} {v:.3f} s (median {med[label]:.3f})" for label, v in row.items())
         ratio = f" (before / after {row['before'] / row['after']:.2f}x)" if len(row) > 1 else ""
         print(f"{what:13s} alone, Fig. 3 SDE, CPU min: {text}{ratio}")
     print(f"load average at the end {load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f}")
