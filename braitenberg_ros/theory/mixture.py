@@ -165,11 +165,17 @@ def mixture_metric(scenario: Scenario) -> FloatArray:
 def _points(mu: FloatArray, lam: FloatArray, V: FloatArray) -> FloatArray:
     """Return the centre and the 6 unscented points of each component (K, 7, 3).
 
-    From the eigen pairs (lam >= 0, V) of each Sigma_k (:meth:`Mixture.eigen`).
+    From the eigen pairs (lam >= 0, V) of each Sigma_k (:meth:`Mixture.eigen`): the
+    centre, then mu_k + sqrt(3) L_j and mu_k - sqrt(3) L_j (the nodes of
+    :data:`~.closures.UNSCENTED`, in their order), L_j = sqrt(lambda_j) v_j.
     """
-    L = V * np.sqrt(lam)[:, None, :]
-    nodes = np.concatenate([np.zeros((1, 3)), UNSCENTED.nodes])
-    return mu[:, None, :] + np.einsum("kij,qj->kqi", L, nodes)
+    r3 = UNSCENTED.nodes[0, 0]  # the nodes are +-r3 e_j, r3 = sqrt(3)
+    step = np.swapaxes(V * np.sqrt(lam)[:, None, :], 1, 2) * r3  # row j: sqrt(3) L_j
+    X = np.empty((len(mu), 7, 3))
+    X[:, 0] = mu
+    np.add(mu[:, None, :], step, out=X[:, 1:4])
+    np.subtract(mu[:, None, :], step, out=X[:, 4:7])
+    return X
 
 
 def _eigh_sym(cov: FloatArray) -> tuple[FloatArray, FloatArray]:
