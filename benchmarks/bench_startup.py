@@ -12,7 +12,8 @@ target to the minimum wall time (>= 1: met).  The load average before and after 
 ``--before TREE`` also runs the same commands with the package of another checkout
 (e.g. ``git worktree add /tmp/before <commit>``) first on ``PYTHONPATH``, interleaved
 with this tree's, and prints before / after ratios from the same run; commands the other
-tree does not know (``--no-first-passage``) are skipped for it.
+tree does not know (``--no-first-passage``, looked up in its ``cli/theory.py``) are
+skipped for it.
 
 Targets (issue 18, item 3; wall time on one core, start-up included):
 
@@ -126,6 +127,12 @@ def work_once(what: str, tree: Path) -> float:
     return float(proc.stdout.strip().splitlines()[-1])
 
 
+def _knows_no_first_passage(tree: Path) -> bool:
+    """Whether the checkout ``tree``'s ``theory`` has ``--no-first-passage``."""
+    src = tree / "braitenberg_ros" / "cli" / "theory.py"
+    return src.is_file() and "--no-first-passage" in src.read_text(encoding="utf-8")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=5, help="runs of each command (default 5)")
@@ -141,13 +148,14 @@ def main() -> int:
     if args.before is not None:
         trees = {"before": args.before.resolve(), "after": ROOT}
     cmds = [c for c in COMMANDS if not args.only or any(s in c.name for s in args.only)]
+    knows_new = args.before is not None and _knows_no_first_passage(args.before)
     load0 = os.getloadavg()
     print(f"load average {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}; {args.runs} runs each")
     with tempfile.TemporaryDirectory() as tmp:
         for _ in range(args.runs):
             for c in cmds:
                 for label, tree in trees.items():
-                    if label == "before" and c.new_option:
+                    if label == "before" and c.new_option and not knows_new:
                         continue
                     w, u = run_once(c.argv, tree, Path(tmp) / "out")
                     c.wall.setdefault(label, []).append(w)

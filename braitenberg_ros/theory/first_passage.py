@@ -53,7 +53,9 @@ components at once.
 
 Cost: two mixture propagations of at most :data:`K_FP` components (the survivors, and
 the free law for the bound) and one quadrature over the near components of both, O(32 K)
-per step; about 1.2x the ``mixture`` closure (243 components) on the shipped scenarios.
+per step; about 1.9x the ``mixture`` closure (243 components) on Fig. 3 (SDE model: 2.7 s
+against 1.4 s of CPU, medians of 3 at load 4-5; 1.2x before the mixture's steps at the
+bound were made cheaper, docs/performance.md).
 
 Units: x, y, R in m; theta in rad; t in s.
 """
