@@ -8,15 +8,27 @@ increasing S and stops where F(S) = 0.  All methods are vectorised.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["Connection", "Exponential", "Linear"]
+__all__ = ["Connection", "Exponential", "Linear", "scalar_F"]
 
 FloatArray = NDArray[np.float64]
+
+
+def scalar_F(connection: Connection) -> Callable[[float], float]:
+    """F(s) [m/s] for one reading as a float: ``F_scalar`` if there is one, else ``F``.
+
+    ``F_scalar`` (the built-in connections) equals :meth:`Connection.F` to the bit.
+    """
+    fast = getattr(connection, "F_scalar", None)
+    if fast is not None:
+        return fast  # type: ignore[no-any-return]
+    return lambda s: float(connection.F(s))
 
 
 @runtime_checkable
@@ -55,6 +67,10 @@ class Linear:
         """F(s) = a0 - a1 s [m/s]."""
         return self.a0 - self.a1 * np.asarray(s, dtype=float)
 
+    def F_scalar(self, s: float) -> float:
+        """F(s) = a0 - a1 s [m/s] for one reading: :meth:`F`'s arithmetic on floats."""
+        return float(self.a0 - self.a1 * s)
+
     def dF(self, s: ArrayLike) -> FloatArray:
         """F'(s) = -a1."""
         return np.full(np.shape(s), -float(self.a1))
@@ -89,6 +105,10 @@ class Exponential:
     def F(self, s: ArrayLike) -> FloatArray:
         """F(s) = a0 exp(-s/scale) [m/s]."""
         return self.a0 * np.exp(-np.asarray(s, dtype=float) / self.scale)
+
+    def F_scalar(self, s: float) -> float:
+        """F(s) = a0 exp(-s/scale) [m/s] for one reading (numpy's exp: :meth:`F` to the bit)."""
+        return float(self.a0 * np.exp(-s / self.scale))
 
     def dF(self, s: ArrayLike) -> FloatArray:
         """F'(s) = -F(s)/scale."""

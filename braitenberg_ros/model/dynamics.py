@@ -38,9 +38,13 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .connection import scalar_F
+from .noise import scalar_sigma
+from .stimulus import scalar_value
 from .value import Model
 
 __all__ = [
+    "ScalarModel",
     "integrate_pose",
     "sde_coefficients",
     "sde_drift",
@@ -124,6 +128,76 @@ def sensor_step(model: Model, h: float, state: ArrayLike, noise: ArrayLike) -> F
     readings, _ = sensor_readings(model, h, state, noise)
     v, omega = wheel_twist(model, readings)
     return integrate_pose(h, state, v, omega)
+
+
+class ScalarModel:
+    """The sensor model's three stages for one vehicle, on floats (the ROS nodes' per step).
+
+    :func:`sensor_readings`, :func:`wheel_twist` and :func:`integrate_pose` for a single
+    pose, with the same operations in the same order on Python floats (numpy's
+    ``exp``, ``sin`` and ``cos``), so that every result equals the array functions' to the
+    bit; numpy's per-call cost on scalars (about 50 us a step in all) is what it saves.
+    The stimulus, noise law and connection are evaluated through their ``*_scalar``
+    methods where they have them (:func:`~.stimulus.scalar_value`, ...).
+
+    Parameters
+    ----------
+    model : Model
+    h : float
+        Step in s (> 0).
+    """
+
+    def __init__(self, model: Model, h: float) -> None:
+        self.model = model
+        self.h = float(h)
+        self._inv = 1.0 / math.sqrt(h)
+        self._half = 0.5 * model.vehicle.sensor_separation
+        self._d = model.vehicle.wheelbase
+        self._S = scalar_value(model.stimulus)
+        self._sigma = scalar_sigma(model.noise)
+        self._F = scalar_F(model.connection)
+
+    def readings(
+        self, x: float, y: float, theta: float, xi_r: float, xi_l: float
+    ) -> tuple[float, float, float, float]:
+        """(s_r, s_l, sigma(S_r)^2 / h, sigma(S_l)^2 / h) at the pose (x, y [m], theta [rad]).
+
+        s_k = S(x_k) + sigma(S(x_k)) xi_k / sqrt(h), the sensors at x -/+ (delta/2) e_p,
+        e_p = (-sin th, cos th): :func:`sensor_readings` for one pose and the normals
+        (xi_r, xi_l).
+        """
+        ox = -self._half * float(np.sin(theta))
+        oy = self._half * float(np.cos(theta))
+        sr = self._S(x - ox, y - oy)
+        sl = self._S(x + ox, y + oy)
+        sig_r = self._sigma(sr)
+        sig_l = self._sigma(sl)
+        inv, h = self._inv, self.h
+        return (
+            sr + sig_r * inv * xi_r,
+            sl + sig_l * inv * xi_l,
+            sig_r * sig_r / h,
+            sig_l * sig_l / h,
+        )
+
+    def twist(self, s_r: float, s_l: float) -> tuple[float, float]:
+        """v = (F(s_r) + F(s_l)) / 2 [m/s], omega = (F(s_r) - F(s_l)) / d [rad/s].
+
+        :func:`wheel_twist` for one pair of readings.
+        """
+        v_r, v_l = self._F(s_r), self._F(s_l)
+        return 0.5 * (v_r + v_l), (v_r - v_l) / self._d
+
+    def pose(
+        self, x: float, y: float, theta: float, v: float, omega: float
+    ) -> tuple[float, float, float]:
+        """Euler step: (x + v cos th h, y + v sin th h, th + omega h), :func:`integrate_pose`."""
+        h = self.h
+        return (
+            x + v * float(np.cos(theta)) * h,
+            y + v * float(np.sin(theta)) * h,
+            theta + omega * h,
+        )
 
 
 def _midpoint_terms(

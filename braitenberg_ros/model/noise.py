@@ -8,15 +8,27 @@ its per-sample standard deviation is sigma / sqrt(h) (model-notes,
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["Additive", "NoiseLaw", "Vanishing"]
+__all__ = ["Additive", "NoiseLaw", "Vanishing", "scalar_sigma"]
 
 FloatArray = NDArray[np.float64]
+
+
+def scalar_sigma(law: NoiseLaw) -> Callable[[float], float]:
+    """sigma(s) for one reading as a float: ``sigma_scalar`` if the law has one, else ``sigma``.
+
+    ``sigma_scalar`` (the built-in laws) equals :meth:`NoiseLaw.sigma` to the bit.
+    """
+    fast = getattr(law, "sigma_scalar", None)
+    if fast is not None:
+        return fast  # type: ignore[no-any-return]
+    return lambda s: float(law.sigma(s))
 
 
 @runtime_checkable
@@ -48,6 +60,10 @@ class Additive:
         """sigma(s) = sigma0."""
         return np.full(np.shape(s), float(self.sigma0))
 
+    def sigma_scalar(self, s: float) -> float:
+        """sigma(s) = sigma0 for one reading: :meth:`sigma` for floats."""
+        return float(self.sigma0)
+
     def dsigma(self, s: ArrayLike) -> FloatArray:
         """sigma'(s) = 0."""
         return np.zeros(np.shape(s))
@@ -75,6 +91,14 @@ class Vanishing:
         """sigma(s) = sigma0 max(0, 1 - s/s_zero)."""
         s = np.asarray(s, dtype=float)
         return self.sigma0 * np.maximum(0.0, 1.0 - s / self.s_zero)
+
+    def sigma_scalar(self, s: float) -> float:
+        """sigma(s) = sigma0 max(0, 1 - s/s_zero) for one reading, as :meth:`sigma` computes it.
+
+        ``np.maximum`` propagates a NaN, so this does too.
+        """
+        d = 1.0 - s / self.s_zero
+        return float(self.sigma0 * (0.0 if d <= 0.0 else d))
 
     def dsigma(self, s: ArrayLike) -> FloatArray:
         """sigma'(s) = -sigma0/s_zero below s_zero, else 0."""

@@ -8,14 +8,14 @@ dimensionless intensity (think illuminance in arbitrary units).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["Constant", "Gaussian", "LinearGradient", "Stimulus", "Sum"]
+__all__ = ["Constant", "Gaussian", "LinearGradient", "Stimulus", "Sum", "scalar_value"]
 
 FloatArray = NDArray[np.float64]
 
@@ -24,6 +24,18 @@ def _zeros(x: ArrayLike, y: ArrayLike, k: int) -> tuple[FloatArray, ...]:
     """``k`` independent zero arrays of the broadcast shape of x and y (vanishing derivatives)."""
     shape = np.broadcast(np.asarray(x), np.asarray(y)).shape
     return tuple(np.zeros(shape) for _ in range(k))
+
+
+def scalar_value(stimulus: Stimulus) -> Callable[[float, float], float]:
+    """S at one point (x, y) [m] as a float: ``value_scalar`` if it has one, else ``value``.
+
+    ``value_scalar`` (the built-in stimuli) is :meth:`Stimulus.value`'s arithmetic on floats,
+    equal to it to the bit; a stimulus without it is evaluated through ``value``.
+    """
+    fast = getattr(stimulus, "value_scalar", None)
+    if fast is not None:
+        return fast  # type: ignore[no-any-return]
+    return lambda x, y: float(stimulus.value(x, y))
 
 
 @runtime_checkable
@@ -58,6 +70,10 @@ class Constant:
     def value(self, x: ArrayLike, y: ArrayLike) -> FloatArray:
         """S = s0 everywhere."""
         return np.full(np.broadcast(np.asarray(x), np.asarray(y)).shape, float(self.level))
+
+    def value_scalar(self, x: float, y: float) -> float:
+        """S = s0 at one point (x, y) [m]: :meth:`value` for floats."""
+        return float(self.level)
 
     def gradient(self, x: ArrayLike, y: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """Gradient: grad S = 0."""
@@ -98,6 +114,11 @@ class LinearGradient:
         """S(x) = offset + g . x."""
         gx, gy = self.slope
         return self.offset + gx * np.asarray(x, dtype=float) + gy * np.asarray(y, dtype=float)
+
+    def value_scalar(self, x: float, y: float) -> float:
+        """S = offset + g . x at one point [m]: :meth:`value`'s arithmetic on floats."""
+        gx, gy = self.slope
+        return float(self.offset + gx * x + gy * y)
 
     def gradient(self, x: ArrayLike, y: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """Gradient: grad S = g [1/m]."""
@@ -141,6 +162,16 @@ class Gaussian:
         """S(x) = A exp(-|x - c|^2 / (2 L^2))."""
         return self._parts(x, y)[2]
 
+    def value_scalar(self, x: float, y: float) -> float:
+        """S(x) = A exp(-|x - c|^2 / (2 L^2)) at one point [m], as :meth:`value` computes it.
+
+        The same operations in the same order on floats (numpy's ``exp``, so the result
+        is the array path's to the bit), without numpy's per-call cost on 0-d arrays.
+        """
+        dx = x - self.center[0]
+        dy = y - self.center[1]
+        return float(self.amplitude * np.exp(-(dx * dx + dy * dy) / (2.0 * self.length**2)))
+
     def gradient(self, x: ArrayLike, y: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """Gradient: grad S = -S (x - c) / L^2 [1/m]."""
         return self.value_and_gradient(x, y)[1]
@@ -171,6 +202,10 @@ class Sum:
         """S = sum_k S_k."""
         zero = np.zeros(np.broadcast(np.asarray(x), np.asarray(y)).shape)
         return sum((p.value(x, y) for p in self.parts), zero)
+
+    def value_scalar(self, x: float, y: float) -> float:
+        """S = sum_k S_k at one point [m] (the parts' ``value_scalar``, summed from 0.0)."""
+        return float(sum((scalar_value(p)(x, y) for p in self.parts), 0.0))
 
     def gradient(self, x: ArrayLike, y: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """Gradient: grad S = sum_k grad S_k."""
