@@ -11,10 +11,12 @@ the contract topic for realtime, recorders and outside drivers)::
     v_r = F(s_r),  v_l = F(s_l),
     v = (v_r + v_l) / 2  [m/s],   omega = (v_r - v_l) / d  [rad/s]
 
-(:func:`braitenberg_ros.model.dynamics.wheel_twist`).  F is the scenario's connection:
-``connection.type`` is read-only; its coefficients (``connection.a0``, ``connection.a1``,
-``connection.scale``) may change at run time, and a change that would make F non-decreasing
-(F' >= 0, e.g. ``a1 <= 0``) is rejected with a reason.
+(:func:`braitenberg_ros.model.dynamics.wheel_twist`, evaluated on floats by
+:class:`~braitenberg_ros.model.dynamics.ScalarModel`, equal to it to the bit).  F is the
+scenario's connection: ``connection.type`` is read-only; its coefficients
+(``connection.a0``, ``connection.a1``, ``connection.scale``) may change at run time, and a
+change that would make F non-decreasing (F' >= 0, e.g. ``a1 <= 0``) is rejected with a
+reason.
 
 Robustness: a pair with a non-finite reading produces no command (throttled warning,
 counter ``non_finite``).  A reading whose partner has not arrived within ``pair_timeout``
@@ -51,7 +53,7 @@ from sensor_msgs.msg import Illuminance
 
 from ..bags.cdr import CdrError, CdrTemplate, stamped_doubles
 from ..model import contract as topic
-from ..model.dynamics import wheel_twist
+from ..model.dynamics import ScalarModel
 from ..model.scenario import Scenario, ScenarioError
 from .frames import declare_frames
 from .protocol.readiness import ReadinessReporter
@@ -164,6 +166,7 @@ class ControllerNode(Node):
 
     def _load(self, scenario: Scenario, runtime: Mapping[str, Any]) -> None:
         self._model = scenario.model
+        self._twist = ScalarModel(scenario.model, scenario.step).twist
         # seconds as a float: a pair_timeout of 1e308 must not overflow an integer conversion
         self._pair_timeout = float(runtime["pair_timeout"])
         if self._sweeper is not None:
@@ -283,23 +286,29 @@ class ControllerNode(Node):
                 throttle_duration_sec=1.0,
             )
             return
-        v, omega = wheel_twist(self._model, (np.float64(s_r), np.float64(s_l)))
+        v, omega = self._twist(s_r, s_l)
         self._answered.append(stamp)
         self.commands += 1
         self._publish(stamp, v, omega)
 
     def _publish(self, stamp: int, v: float, omega: float) -> None:
-        """Publish the answer to the pair stamped ``stamp``: TwistStamped, then Twist."""
-        self._set_v(v)
-        self._set_w(omega)
-        set_sec, set_nsec, set_sv, set_sw = self._set_st
-        sec, nsec = divmod(stamp, S_TO_NS)
-        set_sec(sec)
-        set_nsec(nsec)
-        set_sv(v)
-        set_sw(omega)
-        self._pub_st.publish(self._cdr_st.data())
-        self._pub.publish(self._cdr.data())
+        """Publish the answer to the pair stamped ``stamp``: TwistStamped, then Twist.
+
+        Each is written only while its publisher is matched with a subscription (both
+        topics are volatile: unmatched, a message reaches no one, now or later).
+        """
+        if self._pub_st.get_subscription_count():
+            set_sec, set_nsec, set_sv, set_sw = self._set_st
+            sec, nsec = divmod(stamp, S_TO_NS)
+            set_sec(sec)
+            set_nsec(nsec)
+            set_sv(v)
+            set_sw(omega)
+            self._pub_st.publish(self._cdr_st.data())
+        if self._pub.get_subscription_count():
+            self._set_v(v)
+            self._set_w(omega)
+            self._pub.publish(self._cdr.data())
 
     def _sweep(self) -> None:
         """Drop readings that waited longer than pair_timeout for their partner."""

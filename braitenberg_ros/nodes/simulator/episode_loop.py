@@ -44,7 +44,7 @@ from typing import Protocol
 import numpy as np
 
 from ...model.contract import EpisodeVerdict
-from ...model.dynamics import integrate_pose, sensor_readings
+from ...model.dynamics import ScalarModel
 from ...model.rng import stream
 from ...model.scenario import Scenario
 
@@ -232,7 +232,8 @@ class EpisodeLoop:
         wall: Callable[[], float] = time.perf_counter,
     ) -> None:
         self.scenario = scenario
-        self._model = scenario.model
+        self._model = ScalarModel(scenario.model, scenario.step)  # floats, bit-exact
+        self._n_steps = scenario.n_steps
         self.sink = sink
         self.step_ns = int(step_ns)
         self.max_linear_speed = float(max_linear_speed)
@@ -250,9 +251,9 @@ class EpisodeLoop:
         self._t0_ns = 0
         self._last_sent_ns: int | None = None
         self._end_ns = 0
-        self._state = (np.float64(0.0), np.float64(0.0), np.float64(0.0))
+        self._state = (0.0, 0.0, 0.0)
         self._rng: np.random.Generator | None = None
-        self._cmd = (np.float64(0.0), np.float64(0.0))
+        self._cmd = (0.0, 0.0)
         self._answered: collections.OrderedDict[int, tuple[float, float]] = (
             collections.OrderedDict()
         )
@@ -270,8 +271,7 @@ class EpisodeLoop:
     @property
     def pose(self) -> tuple[float, float, float]:
         """Current (x [m], y [m], theta [rad], unwrapped)."""
-        x, y, th = self._state
-        return float(x), float(y), float(th)
+        return self._state
 
     @property
     def now_ns(self) -> int:
@@ -313,7 +313,8 @@ class EpisodeLoop:
                 )
             self._t0_ns = int(at_ns)
         scn = self.scenario
-        self._state = tuple(np.float64(c) for c in scn.initial_pose)  # type: ignore[assignment]
+        x0, y0, th0 = (float(c) for c in scn.initial_pose)
+        self._state = (x0, y0, th0)
         self._rng = stream(scn.seed, index)
         self._counts0 = self.counts.copy()
         self._wall0 = self._wall()
@@ -327,13 +328,13 @@ class EpisodeLoop:
     def _emit(self, twist: tuple[float, float]) -> None:
         """Pose at t_k, then (unless the episode is over) the sensor pair of step k."""
         t_ns = self._t0_ns + self.k * self.step_ns
-        self.sink.odometry(t_ns, self.pose, twist)
-        if self.k < self.scenario.n_steps:
-            scn = self.scenario
-            xi = self._rng.standard_normal(2)  # (right, left): randomness contract
-            (s_r, s_l), (var_r, var_l) = sensor_readings(self._model, scn.step, self._state, xi)
+        self.sink.odometry(t_ns, self._state, twist)
+        if self.k < self._n_steps:
+            xi_r, xi_l = self._rng.standard_normal(2).tolist()  # (right, left): randomness contract
+            x, y, th = self._state
+            s_r, s_l, var_r, var_l = self._model.readings(x, y, th, xi_r, xi_l)
             self.pending_ns = self._last_sent_ns = t_ns
-            self.sink.sensors(t_ns, float(s_r), float(s_l), float(var_r), float(var_l))
+            self.sink.sensors(t_ns, s_r, s_l, var_r, var_l)
         else:
             self._end(aborted=False)
 
@@ -341,12 +342,13 @@ class EpisodeLoop:
         """Integrate step k with the held command, then emit t_{k+1}."""
         v, omega = self._cmd
         self.pending_ns = None
-        self._state = tuple(integrate_pose(self.scenario.step, self._state, v, omega))
+        x, y, th = self._state
+        self._state = self._model.pose(x, y, th, v, omega)
         self.k += 1
         self.steps += 1
         if self._path is not None:
             self._path[self.k] = self._state
-        self._emit((float(v), float(omega)))
+        self._emit(self._cmd)
 
     def _end(self, aborted: bool, next_at: int | None = None) -> None:
         path = self._path
@@ -393,7 +395,7 @@ class EpisodeLoop:
             if len(self._answered) > _MEMORY:
                 self._answered.popitem(last=False)
             if self.valid(v, omega):
-                self._cmd = (np.float64(v), np.float64(omega))
+                self._cmd = (float(v), float(omega))
                 self.counts.taken += 1
                 outcome = Outcome.TAKEN
             else:
@@ -453,7 +455,7 @@ class EpisodeLoop:
                 self.start()
             return
         v, omega = command if command is not None else (0.0, 0.0)
-        self._cmd = (np.float64(v), np.float64(omega))
+        self._cmd = (float(v), float(omega))
         self._advance()
 
     def idle(self, at_ns: int | None = None) -> int:

@@ -13,7 +13,9 @@
   one fixed frame ``map``;
 * ``/tf``: ``odom`` -> ``base_link`` with every odom message, same stamp t_k, translation
   (x, y, 0) and the yaw quaternion (0, 0, sin(theta/2), cos(theta/2)).  Serialised once
-  (:class:`~braitenberg_ros.bags.cdr.CdrTemplate`) and patched per step, as odom is.
+  (:class:`~braitenberg_ros.bags.cdr.CdrTemplate`) and patched per step, as odom is, and,
+  like odom, written only while a subscription is matched (volatile: unmatched, it would
+  reach no one; :mod:`.world_output`).
 
 Without ``tf2_msgs`` (not on PyPI) only ``robot_description`` is published, and one
 warning at start-up says what is missing.
@@ -113,8 +115,14 @@ class TfOutput:
         return out
 
     def pose(self, sec: int, nsec: int, x: float, y: float, qz: float, qw: float) -> None:
-        """Publish ``odom -> base_link`` stamped (sec, nsec): (x, y, 0), (0, 0, qz, qw)."""
+        """Publish ``odom -> base_link`` stamped (sec, nsec): (x, y, 0), (0, 0, qz, qw).
+
+        Counted always; written only while a subscription is matched.
+        """
         if self.pub_tf is None:
+            return
+        self.counts["tf"] += 1
+        if not self.pub_tf.get_subscription_count():
             return
         set_sec, set_nsec, set_x, set_y, set_qz, set_qw = self._set
         set_sec(sec)
@@ -124,7 +132,6 @@ class TfOutput:
         set_qz(qz)
         set_qw(qw)
         self.pub_tf.publish(self._cdr.data())
-        self.counts["tf"] += 1
 
 
 def _transform(parent: str, child: str, xyz: tuple[float, float, float]) -> TransformStamped:

@@ -9,7 +9,11 @@ Frame ids carry the robot's frame prefix (:class:`~braitenberg_ros.model.urdf.Fr
 
 Per-step messages are serialised once (:mod:`braitenberg_ros.bags.cdr`) and only their
 changing fields rewritten (publishing bytes skips rclpy's per-call conversion of the whole
-message).
+message).  A per-step message (sensors, odom, /clock, /tf) is written only while its
+publisher is matched with a subscription (``get_subscription_count()``, a local lookup):
+these topics are volatile, so a message sent with no reader matched reaches no one, now or
+later, and skipping it changes nothing any subscriber receives; it is counted in
+``published`` all the same.  The latched topics are always published.
 """
 
 from __future__ import annotations
@@ -177,25 +181,28 @@ class WorldOutput:
     def pose(self, t_ns: int, pose: tuple[float, float, float], twist: tuple[float, float]) -> None:
         """/clock (if published) and odom at ``t_ns``: pose (x, y, theta), twist (v, omega)."""
         sec, nsec = divmod(t_ns, S_TO_NS)
-        if self.pub_clock is not None:
-            self._set_clock[0](sec)
-            self._set_clock[1](nsec)
-            self.pub_clock.publish(self._cdr_clock.data())
+        clock = self.pub_clock
+        if clock is not None:
             self.counts["clock"] += 1
+            if clock.get_subscription_count():
+                self._set_clock[0](sec)
+                self._set_clock[1](nsec)
+                clock.publish(self._cdr_clock.data())
+        self.counts["poses"] += 1
         x, y, th = pose
         half = 0.5 * th
         qz, qw = math.sin(half), math.cos(half)
-        set_sec, set_nsec, set_x, set_y, set_qz, set_qw, set_v, set_w = self._set_odom
-        set_sec(sec)
-        set_nsec(nsec)
-        set_x(x)
-        set_y(y)
-        set_qz(qz)
-        set_qw(qw)
-        set_v(twist[0])
-        set_w(twist[1])
-        self.pub_odom.publish(self._cdr_odom.data())
-        self.counts["poses"] += 1
+        if self.pub_odom.get_subscription_count():
+            set_sec, set_nsec, set_x, set_y, set_qz, set_qw, set_v, set_w = self._set_odom
+            set_sec(sec)
+            set_nsec(nsec)
+            set_x(x)
+            set_y(y)
+            set_qz(qz)
+            set_qw(qw)
+            set_v(twist[0])
+            set_w(twist[1])
+            self.pub_odom.publish(self._cdr_odom.data())
         self.tf.pose(sec, nsec, x, y, qz, qw)
 
     def sensors(self, t_ns: int, s_r: float, s_l: float, var_r: float, var_l: float) -> None:
@@ -214,9 +221,11 @@ class WorldOutput:
         self.resend()
 
     def resend(self) -> None:
-        """Publish the last sensor pair (again)."""
-        self.pub_r.publish(self._cdr_r.data())
-        self.pub_l.publish(self._cdr_l.data())
+        """Publish the last sensor pair (again; each only if matched, see the module doc)."""
+        if self.pub_r.get_subscription_count():
+            self.pub_r.publish(self._cdr_r.data())
+        if self.pub_l.get_subscription_count():
+            self.pub_l.publish(self._cdr_l.data())
         self.counts["pairs"] += 1
 
 
