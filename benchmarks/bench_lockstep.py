@@ -5,11 +5,16 @@ The raw ping-pong is the ceiling the middleware allows: node A publishes an Illu
 (right, left), node B answers with a Twist once it has both, A publishes the next pair on the
 answer.  The project's lockstep loop does the same exchange plus the model (sensor readings,
 F, Euler step), odom and /clock, so its rate is quoted as a fraction of the raw rate measured
-in the same run on the same executor (target >= 35 %).
+in the same run on the same executor (issue #18: >= 85 %, one process).
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_lockstep.py [--steps 5000] [--no-processes] [--tf on|off|both]
+    .venv/bin/python benchmarks/bench_lockstep.py [--steps 5000] [--rounds 3] [--no-processes] \
+        [--tf on|off|both]
+
+One process: each round runs the raw ping-pong and then the nodes (with and without /tf
+for ``--tf both``); the ratio of each round is to that round's ping-pong, and the median
+over ``--rounds`` is printed at the end with the load average.
 
 ``--tf`` runs the simulator with ``publish_tf`` true, false or both (default ``on``, the
 nodes' default where tf2_msgs imports); with ``both`` each trial is run with and without
@@ -25,6 +30,7 @@ from __future__ import annotations
 import argparse
 import os
 import signal
+import statistics
 import subprocess
 import sys
 import time
@@ -246,6 +252,7 @@ def _pong_main() -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=5000, help="steps / round trips per trial")
+    ap.add_argument("--rounds", type=int, default=3, help="one-process rounds (median ratio)")
     ap.add_argument("--no-processes", action="store_true", help="skip the two-process trials")
     ap.add_argument(
         "--process-executors", default="single,events", help="executors for the two-process trials"
@@ -265,13 +272,20 @@ def main() -> None:
     tfs = {"on": [True], "off": [False], "both": [True, False]}[a.tf]
     domain = 215 + os.getpid() % 18
     print(f"lockstep benchmark, {a.steps} steps per trial, domain {domain}")
+    print(f"load average at start: {os.getloadavg()}")
     print(f"{'setup':<34}{'raw rt/s':>10}{'nodes st/s':>12}{'ratio':>8}")
+    ratios: dict[str, list[float]] = {}
     for executor in filter(None, a.one_process_executors.split(",")):
-        raw = raw_pingpong(executor, a.steps, domain)
-        for tf in tfs:
-            ours = nodes_one_process(executor, a.steps, domain, tf)
-            name = f"1 process, {executor}, tf {'on' if tf else 'off'}"
-            print(f"{name:<34}{raw:>10.0f}{ours:>12.0f}{ours / raw:>8.0%}")
+        for _ in range(a.rounds):
+            raw = raw_pingpong(executor, a.steps, domain)
+            for tf in tfs:
+                ours = nodes_one_process(executor, a.steps, domain, tf)
+                name = f"1 process, {executor}, tf {'on' if tf else 'off'}"
+                ratios.setdefault(name, []).append(ours / raw)
+                print(f"{name:<34}{raw:>10.0f}{ours:>12.0f}{ours / raw:>8.0%}", flush=True)
+    for name, rs in ratios.items():
+        print(f"{name:<34} median of {len(rs)}: {statistics.median(rs):.0%}")
+    print(f"load average after the one-process rounds: {os.getloadavg()}")
     if not a.no_processes:
         for executor in a.process_executors.split(","):
             try:
