@@ -9,7 +9,9 @@ bytes, as the simulator publishes them), in four ways, alternating in one run:
 * ``unread`` -- ``extra`` publishes on topics nobody subscribes to;
 * ``guarded`` -- the same, each behind ``get_subscription_count()`` (no publish);
 * ``read`` -- ``extra`` publishes, each taken by a raw subscription with a no-op callback
-  (what a recorder's subscriptions cost, without its own work).
+  (what a recorder's subscriptions cost, without its own work);
+* ``second`` -- no extra publish; a second reader (raw, no-op) on each of the ping-pong's
+  own three topics, as a recorder is on the sensors and ``cmd_vel_stamped``.
 
 Printed: round trips per second, the process CPU time per round trip, and ratios to the
 plain ping-pong of the same round; medians over ``--rounds``.
@@ -44,7 +46,7 @@ from braitenberg_ros.nodes.domains import reserved_domain  # noqa: E402
 from braitenberg_ros.nodes.executors import make_executor  # noqa: E402
 from braitenberg_ros.nodes.qos import CMD_VEL_QOS, ODOM_QOS, SENSOR_QOS  # noqa: E402
 
-MODES = ("none", "unread", "guarded", "read")
+MODES = ("none", "unread", "guarded", "read", "second")
 
 
 class Ping(Node):
@@ -59,7 +61,7 @@ class Ping(Node):
         self.pub_l = self.create_publisher(Illuminance, "floor/left", SENSOR_QOS)
         self.extra = [
             self.create_publisher(Odometry, f"floor/extra{j}", ODOM_QOS)
-            for j in range(extra if mode != "none" else 0)
+            for j in range(extra if mode not in ("none", "second") else 0)
         ]
         self.bytes = serialize_message(Odometry())
         self.create_subscription(Twist, "floor/cmd", self.on_cmd, CMD_VEL_QOS)
@@ -117,11 +119,18 @@ class Pong(Node):
 class Reader(Node):
     """Raw subscriptions with no-op callbacks on the extra topics."""
 
-    def __init__(self, context: Context, extra: int) -> None:
+    def __init__(self, context: Context, extra: int, second: bool = False) -> None:
         super().__init__("reader", context=context)
         self.taken = 0
-        for j in range(extra):
+        for j in range(0 if second else extra):
             self.create_subscription(Odometry, f"floor/extra{j}", self.on_raw, ODOM_QOS, raw=True)
+        if second:
+            for name, kind, qos in (
+                ("floor/right", Illuminance, SENSOR_QOS),
+                ("floor/left", Illuminance, SENSOR_QOS),
+                ("floor/cmd", Twist, CMD_VEL_QOS),
+            ):
+                self.create_subscription(kind, name, self.on_raw, qos, raw=True)
 
     def on_raw(self, data: bytes) -> None:
         self.taken += 1
@@ -134,14 +143,17 @@ def once(executor: str, n: int, extra: int, mode: str, domain: int) -> tuple[flo
     ex = make_executor(executor, ctx)
     ping = Ping(ctx, n, extra, mode)
     nodes: list[Node] = [ping, Pong(ctx)]
-    if mode == "read":
-        nodes.append(Reader(ctx, extra))
+    if mode in ("read", "second"):
+        nodes.append(Reader(ctx, extra, second=mode == "second"))
     try:
         for node in nodes:
             ex.add_node(node)
         deadline = time.monotonic() + 20
         readers = 1 if mode == "read" else 0
-        while not ping.ready(readers) and time.monotonic() < deadline:
+        want = 2 if mode == "second" else 1
+        while (
+            not ping.ready(readers) or ping.pub_r.get_subscription_count() < want
+        ) and time.monotonic() < deadline:
             ex.spin_once(timeout_sec=0.05)
         for _ in range(20):
             ex.spin_once(timeout_sec=0.01)
@@ -149,7 +161,7 @@ def once(executor: str, n: int, extra: int, mode: str, domain: int) -> tuple[flo
         ex.spin_until_future_complete(ping.done, timeout_sec=60)
         if not ping.done.done():
             raise RuntimeError(f"stalled at {ping.i}/{n}")
-        if mode == "read":
+        if mode in ("read", "second"):
             ex.spin_once(timeout_sec=0.05)
         return n / (ping.t1 - ping.t0), 1e6 * (ping.c1 - ping.c0) / n
     finally:
@@ -188,7 +200,7 @@ def main() -> None:
     for mode in MODES:
         ratios = [x / y for x, y in zip(rates[mode], rates["none"], strict=True)]
         rate, cpu = statistics.median(rates[mode]), statistics.median(cpus[mode])
-        per = (cpu - base_cpu) / a.extra if mode != "none" else 0.0
+        per = (cpu - base_cpu) / (3 if mode == "second" else a.extra) if mode != "none" else 0.0
         print(
             f"  {mode:8s} {rate:7.0f} rt/s ({base_rate:.0f} plain), paired ratio "
             f"{statistics.median(ratios):.2f}; {cpu:6.1f} CPU-us per round trip, "
