@@ -29,6 +29,20 @@ arguments x 20 000 rounds, thread CPU time, medians of 9, load average 21-25 on 
 cores: exp 1.04 -> 0.65 ns, sincos 1.14 -> 0.78-0.91 ns per argument.  fma is exact
 IEEE arithmetic, so the vectorised and the scalar remainder of a loop agree bit for bit.
 
+No conversions between float64 and int64
+----------------------------------------
+AVX2 (no AVX-512DQ) has no vector conversion between float64 and int64
+(``vcvttpd2qq``, ``vcvtqq2pd``): with ``math.floor`` and ``float(n)`` LLVM converted each
+lane with a scalar instruction.  So floor(y) is taken by the round-to-integer trick,
+``r = (y + M) - M`` with M = 1.5 * 2**52 (exact for |y| < 2**51; then r - 1 where r > y),
+and the integer's bits are read from those of ``fn + M`` (= bits(M) + n): the quadrant
+``n & 3`` of sincos and the exponent 2**n of exp (n + 2048 >= 0, split in two halves as
+before) are integer operations on those bits.  The same n, the same arithmetic: the
+results are bit-identical to the conversion form (compared on 1.4 million arguments
+including the rounding ties).  Same process, 2 048 arguments x 1 000 rounds, thread CPU
+time, best of 15, AMD EPYC (AVX2) at load average 3-4 on 2 cores: exp 4.6 -> 3.5 ns,
+sincos 5.2 -> 4.1 ns per argument (``benchmarks/bench_engine.py`` measures the engine).
+
 The kernels call these only through numba (``inline="always"``); the plain-Python bodies
 are the same arithmetic and run without numba (there ``_fma`` rounds twice).
 """
@@ -63,11 +77,28 @@ _INV_FACT = [1.0 / math.factorial(k) for k in range(20)]
 )
 
 
-def _i2f_py(i):  # type: ignore[no-untyped-def]
-    return float(np.array([i], dtype=np.int64).view(np.float64)[0])
+_MAGIC = 6755399441055744.0  # 1.5 * 2**52: y + _MAGIC rounds y to an integer (|y| < 2**51)
+_MAGIC_BITS = np.uint64(0x4338000000000000)  # its bits: bits(n + _MAGIC) = _MAGIC_BITS + n
+_EXP_BIAS = _MAGIC_BITS - np.uint64(2048)  # bits(n + _MAGIC) - _EXP_BIAS = n + 2048 >= 0
+_U1, _U2, _U3, _S52 = np.uint64(1), np.uint64(2), np.uint64(3), np.uint64(52)
 
 
-_i2f = _i2f_py  # replaced by a bitcast intrinsic under numba
+def _u2f_py(i):  # type: ignore[no-untyped-def]
+    return float(np.array([i], dtype=np.uint64).view(np.float64)[0])
+
+
+def _f2u_py(x):  # type: ignore[no-untyped-def]
+    return np.array([x], dtype=np.float64).view(np.uint64)[0]
+
+
+_u2f = _u2f_py  # replaced by bitcast intrinsics under numba
+_f2u = _f2u_py
+
+
+def _floor(y):  # type: ignore[no-untyped-def]
+    """floor(y) as a float, for |y| < 2**51, without a conversion to an integer."""
+    r = (y + _MAGIC) - _MAGIC  # y rounded to the nearest integer
+    return r - 1.0 if r > y else r
 
 
 def _fma_py(a, b, c):  # type: ignore[no-untyped-def]
@@ -80,8 +111,7 @@ _fma = _fma_py  # replaced by llvm.fma under numba
 def vexp(x):  # type: ignore[no-untyped-def]
     """exp(x): x = n ln2 + r, |r| <= ln2/2, Taylor to r^13 (truncation < 1e-17), times 2^n."""
     x = min(max(x, -1400.0), 1400.0)
-    n = math.floor(x * _INV_LN2 + 0.5)
-    fn = float(n)
+    fn = _floor(x * _INV_LN2 + 0.5)  # n, |n| <= 2020
     r = (x - fn * _LN2_HI) - fn * _LN2_LO
     p = _F13
     p = _fma(p, r, _F12)
@@ -97,15 +127,14 @@ def vexp(x):  # type: ignore[no-untyped-def]
     p = _fma(p, r, _F2)
     p = _fma(p, r, 1.0)
     p = _fma(p, r, 1.0)
-    h1 = n >> 1
-    h2 = n - h1
-    return p * _i2f((h1 + 1023) << 52) * _i2f((h2 + 1023) << 52)
+    u = _f2u(fn + _MAGIC) - _EXP_BIAS  # n + 2048
+    h1 = u >> _U1  # floor(n / 2) + 1024; the other half n - floor(n / 2) is u - h1 - 1024
+    return p * _u2f((h1 - _U1) << _S52) * _u2f((u - h1 - _U1) << _S52)  # p 2**h1 2**(n - h1)
 
 
 def vsincos(t):  # type: ignore[no-untyped-def]
     """(sin t, cos t): t = n pi/2 + r (Cody-Waite, 3 parts), |r| <= pi/4, Taylor polynomials."""
-    n = math.floor(t * _TWO_OVER_PI + 0.5)
-    fn = float(n)
+    fn = _floor(t * _TWO_OVER_PI + 0.5)  # n (|t| < 2**50)
     r = ((t - fn * _PIO2_1) - fn * _PIO2_2) - fn * (_PIO2_3 + _PIO2_3T)
     z = r * r
     ps = _F17
@@ -125,10 +154,10 @@ def vsincos(t):  # type: ignore[no-untyped-def]
     pc = _fma(pc, z, -_F6)
     pc = _fma(pc, z, _F4)
     cs = _fma(z * z, pc, 1.0 - 0.5 * z)
-    q = n & 3
-    swap = (q & 1) == 1
-    ss = 1.0 - 2.0 * float((q >> 1) & 1)
-    sc = 1.0 - 2.0 * float(((q + 1) >> 1) & 1)
+    q = _f2u(fn + _MAGIC) & _U3  # n mod 4 (two's complement: also for n < 0)
+    swap = (q & _U1) == _U1
+    ss = -1.0 if (q & _U2) == _U2 else 1.0  # q = 2, 3
+    sc = -1.0 if (q == _U1) | (q == _U2) else 1.0  # q = 1, 2
     s_out = ss * (cs if swap else sn)
     c_out = sc * (sn if swap else cs)
     return s_out, c_out
@@ -140,12 +169,22 @@ if HAVE_NUMBA:
     from numba.extending import intrinsic as _intrinsic
 
     @_intrinsic
-    def _i2f_intr(typingctx, i):  # type: ignore[no-untyped-def]
-        """Reinterpret the bits of an int64 as a float64."""
-        sig = _types.float64(_types.int64)
+    def _u2f_intr(typingctx, i):  # type: ignore[no-untyped-def]
+        """Reinterpret the bits of a uint64 as a float64."""
+        sig = _types.float64(_types.uint64)
 
         def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
             return builder.bitcast(args[0], _ir.DoubleType())
+
+        return sig, codegen
+
+    @_intrinsic
+    def _f2u_intr(typingctx, x):  # type: ignore[no-untyped-def]
+        """Reinterpret the bits of a float64 as a uint64."""
+        sig = _types.uint64(_types.float64)
+
+        def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+            return builder.bitcast(args[0], _ir.IntType(64))
 
         return sig, codegen
 
@@ -162,8 +201,10 @@ if HAVE_NUMBA:
 
         return sig, codegen
 
-    _i2f = _i2f_intr  # type: ignore[assignment]  # a numba intrinsic, callable when jitted
+    _u2f = _u2f_intr  # type: ignore[assignment]  # numba intrinsics, callable when jitted
+    _f2u = _f2u_intr  # type: ignore[assignment]
     _fma = _fma_intr  # type: ignore[assignment]
     _inl = _nb.njit(cache=True, nogil=True, fastmath=False, error_model="numpy", inline="always")
+    _floor = _inl(_floor)
     vexp = _inl(vexp)
     vsincos = _inl(vsincos)
