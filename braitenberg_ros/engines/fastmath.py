@@ -61,7 +61,7 @@ except ImportError:  # pragma: no cover - exercised only without numba
     _nb = None  # type: ignore[assignment]
     HAVE_NUMBA = False
 
-__all__ = ["HAVE_NUMBA", "vexp", "vsincos"]
+__all__ = ["HAVE_NUMBA", "vexp", "vexp_into", "vsincos", "vsincos_into"]
 
 _LN2_HI = 6.93147180369123816490e-01  # fdlibm: ln 2 split so that n * LN2_HI is exact
 _LN2_LO = 1.90821492927058770002e-10
@@ -108,11 +108,16 @@ def _fma_py(a, b, c):  # type: ignore[no-untyped-def]
 _fma = _fma_py  # replaced by llvm.fma under numba
 
 
-def vexp(x):  # type: ignore[no-untyped-def]
-    """exp(x): x = n ln2 + r, |r| <= ln2/2, Taylor to r^13 (truncation < 1e-17), times 2^n."""
+def _exp_reduce(x):  # type: ignore[no-untyped-def]
+    """Return (r, n + 2048): x = n ln2 + r, |r| <= ln2/2, for x clamped to [-1400, 1400]."""
     x = min(max(x, -1400.0), 1400.0)
     fn = _floor(x * _INV_LN2 + 0.5)  # n, |n| <= 2020
     r = (x - fn * _LN2_HI) - fn * _LN2_LO
+    return r, _f2u(fn + _MAGIC) - _EXP_BIAS
+
+
+def _exp_poly(r):  # type: ignore[no-untyped-def]
+    """exp(r), |r| <= ln2/2: Taylor to r^13 (truncation < 1e-17), Horner with fma."""
     p = _F13
     p = _fma(p, r, _F12)
     p = _fma(p, r, _F11)
@@ -126,16 +131,49 @@ def vexp(x):  # type: ignore[no-untyped-def]
     p = _fma(p, r, _F3)
     p = _fma(p, r, _F2)
     p = _fma(p, r, 1.0)
-    p = _fma(p, r, 1.0)
-    u = _f2u(fn + _MAGIC) - _EXP_BIAS  # n + 2048
-    h1 = u >> _U1  # floor(n / 2) + 1024; the other half n - floor(n / 2) is u - h1 - 1024
-    return p * _u2f((h1 - _U1) << _S52) * _u2f((u - h1 - _U1) << _S52)  # p 2**h1 2**(n - h1)
+    return _fma(p, r, 1.0)
 
 
-def vsincos(t):  # type: ignore[no-untyped-def]
-    """(sin t, cos t): t = n pi/2 + r (Cody-Waite, 3 parts), |r| <= pi/4, Taylor polynomials."""
-    fn = _floor(t * _TWO_OVER_PI + 0.5)  # n (|t| < 2**50)
+def _exp_scale(p, u):  # type: ignore[no-untyped-def]
+    """p 2**n for u = n + 2048, as p 2**h1 2**(n - h1), h1 = floor(n / 2) (no overflow)."""
+    h1 = u >> _U1  # h1 + 1024; the other half n - h1 is u - h1 - 1024
+    return p * _u2f((h1 - _U1) << _S52) * _u2f((u - h1 - _U1) << _S52)
+
+
+def vexp(x):  # type: ignore[no-untyped-def]
+    """exp(x): x = n ln2 + r, |r| <= ln2/2, Taylor to r^13 (truncation < 1e-17), times 2^n."""
+    r, u = _exp_reduce(x)
+    return _exp_scale(_exp_poly(r), u)
+
+
+def vexp_into(x, out, ubuf):  # type: ignore[no-untyped-def]
+    """out[j] = vexp(x[j]), bit for bit, in three loops over j (``out`` may be ``x``).
+
+    ``ubuf`` (uint64, >= len(x)) is scratch.  Why three: LLVM vectorises each loop but
+    interleaves (several vectors in flight per iteration) only small ones; in one loop the
+    polynomial's chain of 13 fma is then latency-bound.  2 048 arguments, thread CPU
+    time, best of 11, AVX2 host at load 4-7 on 2 cores: 2.52 -> 1.58 ns per argument.
+    """
+    n = x.shape[0]
+    for j in range(n):
+        r, u = _exp_reduce(x[j])
+        out[j] = r
+        ubuf[j] = u
+    for j in range(n):
+        out[j] = _exp_poly(out[j])
+    for j in range(n):
+        out[j] = _exp_scale(out[j], ubuf[j])
+
+
+def _sc_reduce(t):  # type: ignore[no-untyped-def]
+    """Return (r, n mod 4): t = n pi/2 + r (Cody-Waite, 3 parts), |r| <= pi/4, |t| < 2**50."""
+    fn = _floor(t * _TWO_OVER_PI + 0.5)  # n
     r = ((t - fn * _PIO2_1) - fn * _PIO2_2) - fn * (_PIO2_3 + _PIO2_3T)
+    return r, _f2u(fn + _MAGIC) & _U3  # n mod 4 (two's complement: also for n < 0)
+
+
+def _sin_poly(r):  # type: ignore[no-untyped-def]
+    """sin r, |r| <= pi/4: Taylor to r^17."""
     z = r * r
     ps = _F17
     ps = _fma(ps, z, -_F15)
@@ -145,7 +183,12 @@ def vsincos(t):  # type: ignore[no-untyped-def]
     ps = _fma(ps, z, -_F7)
     ps = _fma(ps, z, _F5)
     ps = _fma(ps, z, -_F3)
-    sn = _fma(r * z, ps, r)
+    return _fma(r * z, ps, r)
+
+
+def _cos_poly(r):  # type: ignore[no-untyped-def]
+    """cos r, |r| <= pi/4: Taylor to r^16."""
+    z = r * r
     pc = _F16
     pc = _fma(pc, z, -_F14)
     pc = _fma(pc, z, _F12)
@@ -153,14 +196,39 @@ def vsincos(t):  # type: ignore[no-untyped-def]
     pc = _fma(pc, z, _F8)
     pc = _fma(pc, z, -_F6)
     pc = _fma(pc, z, _F4)
-    cs = _fma(z * z, pc, 1.0 - 0.5 * z)
-    q = _f2u(fn + _MAGIC) & _U3  # n mod 4 (two's complement: also for n < 0)
+    return _fma(z * z, pc, 1.0 - 0.5 * z)
+
+
+def _sc_quadrant(sn, cs, q):  # type: ignore[no-untyped-def]
+    """(sin t, cos t) from sin r, cos r and the quadrant q = n mod 4 of t = n pi/2 + r."""
     swap = (q & _U1) == _U1
     ss = -1.0 if (q & _U2) == _U2 else 1.0  # q = 2, 3
     sc = -1.0 if (q == _U1) | (q == _U2) else 1.0  # q = 1, 2
-    s_out = ss * (cs if swap else sn)
-    c_out = sc * (sn if swap else cs)
-    return s_out, c_out
+    return ss * (cs if swap else sn), sc * (sn if swap else cs)
+
+
+def vsincos(t):  # type: ignore[no-untyped-def]
+    """(sin t, cos t): t = n pi/2 + r (Cody-Waite, 3 parts), |r| <= pi/4, Taylor polynomials."""
+    r, q = _sc_reduce(t)
+    return _sc_quadrant(_sin_poly(r), _cos_poly(r), q)
+
+
+def vsincos_into(t, s, c, qbuf):  # type: ignore[no-untyped-def]
+    """s[j], c[j] = vsincos(t[j]), bit for bit, in small loops over j (see :func:`vexp_into`).
+
+    ``qbuf`` (uint64, >= len(t)) is scratch; ``s`` and ``c`` must not be ``t``.
+    """
+    n = t.shape[0]
+    for j in range(n):
+        r, q = _sc_reduce(t[j])
+        c[j] = r
+        qbuf[j] = q
+    for j in range(n):
+        s[j] = _sin_poly(c[j])
+    for j in range(n):
+        c[j] = _cos_poly(c[j])
+    for j in range(n):
+        s[j], c[j] = _sc_quadrant(s[j], c[j], qbuf[j])
 
 
 if HAVE_NUMBA:
@@ -206,5 +274,14 @@ if HAVE_NUMBA:
     _fma = _fma_intr  # type: ignore[assignment]
     _inl = _nb.njit(cache=True, nogil=True, fastmath=False, error_model="numpy", inline="always")
     _floor = _inl(_floor)
+    _exp_reduce = _inl(_exp_reduce)
+    _exp_poly = _inl(_exp_poly)
+    _exp_scale = _inl(_exp_scale)
+    _sc_reduce = _inl(_sc_reduce)
+    _sin_poly = _inl(_sin_poly)
+    _cos_poly = _inl(_cos_poly)
+    _sc_quadrant = _inl(_sc_quadrant)
     vexp = _inl(vexp)
     vsincos = _inl(vsincos)
+    vexp_into = _inl(vexp_into)
+    vsincos_into = _inl(vsincos_into)

@@ -44,7 +44,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import stats_compiled  # noqa: F401  (registers the compiled shift_sums)
-from .fastmath import HAVE_NUMBA, vexp, vsincos
+from .fastmath import HAVE_NUMBA, vexp_into, vsincos_into
 from .goal_scan import scan_goal
 from .kernel_params import MODEL_CODES, KernelParams, kernel_params
 from .pcg64_normals import draw_step
@@ -195,8 +195,12 @@ def block_stats(n: int, ref: NDArray[np.float64], acc: NDArray[np.float64]) -> E
     )
 
 
-def _v_stim(kind, par, x, y, S, gx, gy, grad):  # type: ignore[no-untyped-def]
-    """S (and grad S if ``grad``) at the points (x, y); loops over paths inside each part."""
+def _v_stim(kind, par, x, y, S, gx, gy, grad, e, ub):  # type: ignore[no-untyped-def]
+    """S (and grad S if ``grad``) at the points (x, y); loops over paths inside each part.
+
+    A Gaussian's exp is taken over all paths at once (:func:`.fastmath.vexp_into`, into
+    the scratch ``e``, ``ub``), its argument before and its sums after.
+    """
     n = x.shape[0]
     for j in range(n):
         S[j] = 0.0
@@ -222,20 +226,23 @@ def _v_stim(kind, par, x, y, S, gx, gy, grad):  # type: ignore[no-untyped-def]
             A, cx, cy = par[p, 0], par[p, 1], par[p, 2]
             l2 = par[p, 3] ** 2
             den = 2.0 * l2
+            for j in range(n):
+                dx = x[j] - cx
+                dy = y[j] - cy
+                e[j] = -(dx * dx + dy * dy) / den
+            vexp_into(e, e, ub)
             if grad:
                 for j in range(n):
                     dx = x[j] - cx
                     dy = y[j] - cy
-                    v = A * vexp(-(dx * dx + dy * dy) / den)
+                    v = A * e[j]
                     S[j] += v
                     kk = -v / l2
                     gx[j] += kk * dx
                     gy[j] += kk * dy
             else:
                 for j in range(n):
-                    dx = x[j] - cx
-                    dy = y[j] - cy
-                    S[j] += A * vexp(-(dx * dx + dy * dy) / den)
+                    S[j] += A * e[j]
 
 
 def _v_sigma(noise_kind, sg0, s_zero, S, out):  # type: ignore[no-untyped-def]
@@ -349,7 +356,7 @@ def _v_given_normals(xi, k, xi_r, xi_l):  # type: ignore[no-untyped-def]
         xi_l[j] = xi[k, 1, j]
 
 
-def _v_connection(conn_kind, a0, p1, S, F, dF, d2F):  # type: ignore[no-untyped-def]
+def _v_connection(conn_kind, a0, p1, S, F, dF, d2F, ub):  # type: ignore[no-untyped-def]
     """F(S), F'(S), F''(S): linear a0 - a1 S (p1 = a1) or a0 exp(-S / scale) (p1 = scale)."""
     n = S.shape[0]
     if conn_kind == 0:
@@ -361,7 +368,10 @@ def _v_connection(conn_kind, a0, p1, S, F, dF, d2F):  # type: ignore[no-untyped-
     else:
         scale = p1
         for j in range(n):
-            f = a0 * vexp(-S[j] / scale)
+            F[j] = -S[j] / scale
+        vexp_into(F, F, ub)
+        for j in range(n):
+            f = a0 * F[j]
             F[j] = f
             dF[j] = -f / scale
             d2F[j] = f / scale**2
@@ -396,11 +406,13 @@ def _v_sde_step(
     d2F,
     sig,
     dsig,
+    e,
+    ub,
 ):  # type: ignore[no-untyped-def]
     """One Euler--Maruyama step of eq. (6), corrected, at the midpoint (model-notes)."""
     n = x.shape[0]
-    _v_stim(stim_kind, stim_par, x, y, S, gx, gy, True)
-    _v_connection(conn_kind, a0, p1, S, F, dF, d2F)
+    _v_stim(stim_kind, stim_par, x, y, S, gx, gy, True, e, ub)
+    _v_connection(conn_kind, a0, p1, S, F, dF, d2F, ub)
     _v_sigma(noise_kind, sg0, s_zero, S, sig)
     if noise_kind == 0:
         for j in range(n):
@@ -453,6 +465,8 @@ def _v_sensor_step(
     sig_l,
     v_r,
     v_l,
+    e,
+    ub,
 ):  # type: ignore[no-untyped-def]
     """One step of the sensor model: readings at the sensors, F, the twist held (Euler)."""
     n = x.shape[0]
@@ -463,8 +477,8 @@ def _v_sensor_step(
         yr[j] = y[j] - oy
         xl[j] = x[j] + ox
         yl[j] = y[j] + oy
-    _v_stim(stim_kind, stim_par, xr, yr, s_r, gx, gy, False)
-    _v_stim(stim_kind, stim_par, xl, yl, s_l, gx, gy, False)
+    _v_stim(stim_kind, stim_par, xr, yr, s_r, gx, gy, False, e, ub)
+    _v_stim(stim_kind, stim_par, xl, yl, s_l, gx, gy, False, e, ub)
     _v_sigma(noise_kind, sg0, s_zero, s_r, sig_r)
     _v_sigma(noise_kind, sg0, s_zero, s_l, sig_l)
     for j in range(n):  # readings: S(x_k) + sigma_k xi_k / sqrt(h)
@@ -478,8 +492,13 @@ def _v_sensor_step(
     else:
         scale = p1
         for j in range(n):
-            v_r[j] = a0 * vexp(-s_r[j] / scale)
-            v_l[j] = a0 * vexp(-s_l[j] / scale)
+            v_r[j] = -s_r[j] / scale
+            v_l[j] = -s_l[j] / scale
+        vexp_into(v_r, v_r, ub)
+        vexp_into(v_l, v_l, ub)
+        for j in range(n):
+            v_r[j] = a0 * v_r[j]
+            v_l[j] = a0 * v_l[j]
     for j in range(n):
         v = 0.5 * (v_r[j] + v_l[j])
         om = (v_r[j] - v_l[j]) / d
@@ -558,15 +577,14 @@ def _run_block(
     sig_l = np.empty(n)
     v_r = np.empty(n)
     v_l = np.empty(n)
+    e = np.empty(n)  # scratch of the exp and sincos over the paths
+    ub = np.empty(n, np.uint64)
     g = 0
     for k in range(kk + 1):
         rec = g < n_rec and rec_at[g] == k
         if k == kk and not rec:
             break
-        for j in range(n):
-            sn, cs = vsincos(th[j])
-            s[j] = sn
-            c[j] = cs
+        vsincos_into(th, s, c, ub)
         if rec:
             record_sums(row0 + g, x, y, th, c, s, ref, acc, kept, first)
             if hit.shape[0] or phi2.shape[0]:
@@ -608,6 +626,8 @@ def _run_block(
                 d2F,
                 sig,
                 dsig,
+                e,
+                ub,
             )
         else:
             _v_sensor_step(
@@ -642,6 +662,8 @@ def _run_block(
                 sig_l,
                 v_r,
                 v_l,
+                e,
+                ub,
             )
     for j in range(n):
         state[j, 0] = x[j]
