@@ -58,7 +58,7 @@ from numpy.typing import NDArray
 from ..model.rng import stream
 from .fastmath import HAVE_NUMBA
 
-__all__ = ["FAST_NORMALS", "draw_step", "fill_chunk", "state_array"]
+__all__ = ["FAST_NORMALS", "SIMD_DRAWS", "draw_step", "fill_chunk", "state_array"]
 
 _log = logging.getLogger(__name__)
 
@@ -173,6 +173,34 @@ def draw_step(sh, sl, ih, il, xr, xl, hits, rr, bad):  # type: ignore[no-untyped
 
 _TABLES = _tables() if HAVE_NUMBA else None
 
+
+def _simd_draws() -> bool:
+    """Whether numba's target has AVX-512 (F and DQ): then the draws are vectorised.
+
+    With AVX-512 LLVM vectorises :func:`_draw_lanes` (``vpmullq``, ``vprorvq``); with
+    AVX2 it does not (no 64-bit multiply, slow gathers) and compiles it as scalar code,
+    where the 32-bit halves of :func:`_next64v` cost more than one ``mulx``.
+    """
+    if not HAVE_NUMBA:
+        return False
+    from numba.core import config
+
+    feats = config.CPU_FEATURES
+    if feats is None:
+        import llvmlite.binding as llb
+
+        host = llb.get_host_cpu_features()
+        return bool(host.get("avx512f", False) and host.get("avx512dq", False))
+    return "+avx512f" in feats and "+avx512dq" in feats
+
+
+#: True where LLVM vectorises the draws over the paths (AVX-512): :func:`_draw_lanes`
+#: then steps the PCG64 states with :func:`_next64v`; else, compiled as scalar code, with
+#: :func:`_next64` (the 128-bit product one ``mulx``).  The same integers either way.
+#: 2 048 paths x 1 000 steps, thread CPU time, medians of 7, AMD EPYC (AVX2, znver3) at
+#: load average 3-6 on 2 cores: 12.3 -> 9.2 ns per path-step (2 normals).
+SIMD_DRAWS = _simd_draws()
+
 if HAVE_NUMBA and _TABLES is not None:
     import numba as _nb
     from llvmlite import ir as _ir
@@ -277,7 +305,10 @@ if HAVE_NUMBA and _TABLES is not None:
         """
         n = sh.shape[0]
         for j in range(n):
-            h, lo, r = _next64v(sh[j], sl[j], ih[j], il[j])
+            if SIMD_DRAWS:  # a constant when compiled: one of the two is the loop's
+                h, lo, r = _next64v(sh[j], sl[j], ih[j], il[j])
+            else:
+                h, lo, r = _next64(sh[j], sl[j], ih[j], il[j])
             idx = r & _BYTE
             q = r >> _S8
             rabs = (q >> _ONE) & _MANT
