@@ -246,11 +246,12 @@ def _v_stim(kind, par, x, y, S, gx, gy, grad, e, ub):  # type: ignore[no-untyped
 
 
 def _v_sigma(noise_kind, sg0, s_zero, S, out):  # type: ignore[no-untyped-def]
-    """sigma(S) of the noise law (additive sigma0, or sigma0 max(0, 1 - S/s_zero))."""
-    if noise_kind == 0:
-        for j in range(S.shape[0]):
-            out[j] = sg0
-    else:
+    """sigma(S) of the vanishing law, sigma0 max(0, 1 - S/s_zero).
+
+    The additive law's constant sigma0 is not rewritten each step: :func:`_run_block`
+    fills ``out`` with it once (:func:`_constant_coefficients`).
+    """
+    if noise_kind != 0:
         for j in range(S.shape[0]):
             out[j] = sg0 * max(0.0, 1.0 - S[j] / s_zero)
 
@@ -287,29 +288,36 @@ def record_sums(row, x, y, th, c, s, ref, acc, kept, first):  # type: ignore[no-
         s10 += s[j]
         s11 += c[j] * c[j] - s[j] * s[j]
         s12 += c[j] * s[j]
-    q00 = q01 = q02 = q10 = q11 = q12 = q20 = q21 = q22 = 0.0  # sum d_i^2 d_j
-    f00 = f01 = f02 = f11 = f12 = f22 = 0.0  # sum d_i^2 d_j^2
+    # the 15 higher sums in two passes of 9 and 6 (AVX2 has 16 vector registers: 15 at
+    # once spilled to the stack every iteration)
+    q00 = q01 = q02 = q10 = q11 = q12 = 0.0  # sum d_i^2 d_j
+    f00 = f01 = f11 = 0.0  # sum d_i^2 d_j^2
     for j in range(n):
         a = x[j] - r0
         b = y[j] - r1
         t = th[j] - r2
         aa = a * a
         bb = b * b
-        tt = t * t
         q00 += aa * a
         q01 += aa * b
         q02 += aa * t
         q10 += bb * a
         q11 += bb * b
         q12 += bb * t
+        f00 += aa * aa
+        f01 += aa * bb
+        f11 += bb * bb
+    q20 = q21 = q22 = f02 = f12 = f22 = 0.0
+    for j in range(n):
+        a = x[j] - r0
+        b = y[j] - r1
+        t = th[j] - r2
+        tt = t * t
         q20 += tt * a
         q21 += tt * b
         q22 += tt * t
-        f00 += aa * aa
-        f01 += aa * bb
-        f02 += aa * tt
-        f11 += bb * bb
-        f12 += bb * tt
+        f02 += (a * a) * tt
+        f12 += (b * b) * tt
         f22 += tt * tt
     sums = (
         s0,
@@ -357,14 +365,16 @@ def _v_given_normals(xi, k, xi_r, xi_l):  # type: ignore[no-untyped-def]
 
 
 def _v_connection(conn_kind, a0, p1, S, F, dF, d2F, ub):  # type: ignore[no-untyped-def]
-    """F(S), F'(S), F''(S): linear a0 - a1 S (p1 = a1) or a0 exp(-S / scale) (p1 = scale)."""
+    """F(S), F'(S), F''(S): linear a0 - a1 S (p1 = a1) or a0 exp(-S / scale) (p1 = scale).
+
+    The linear connection's constant F' = -a1 and F'' = 0 are filled once per block
+    (:func:`_constant_coefficients`); only F is computed each step.
+    """
     n = S.shape[0]
     if conn_kind == 0:
         a1 = p1
         for j in range(n):
             F[j] = a0 - a1 * S[j]
-            dF[j] = -a1
-            d2F[j] = 0.0
     else:
         scale = p1
         for j in range(n):
@@ -414,10 +424,7 @@ def _v_sde_step(
     _v_stim(stim_kind, stim_par, x, y, S, gx, gy, True, e, ub)
     _v_connection(conn_kind, a0, p1, S, F, dF, d2F, ub)
     _v_sigma(noise_kind, sg0, s_zero, S, sig)
-    if noise_kind == 0:
-        for j in range(n):
-            dsig[j] = 0.0
-    else:
+    if noise_kind != 0:  # additive: dsig = 0, filled once per block
         for j in range(n):
             dsig[j] = (-sg0 / s_zero) if S[j] < s_zero else 0.0
     for j in range(n):
@@ -507,6 +514,23 @@ def _v_sensor_step(
         th[j] = th[j] + om * h
 
 
+def _constant_coefficients(conn_kind, p1, noise_kind, sg0, dF, d2F, sig, dsig, sig_r, sig_l):  # type: ignore[no-untyped-def]
+    """Fill the coefficients that do not depend on the state, once per block.
+
+    Linear connection: F' = -a1, F'' = 0; additive noise: sigma = sigma0 (also at both
+    sensors), sigma' = 0.  The same values the steps wrote each step before.
+    """
+    for j in range(dF.shape[0]):
+        if conn_kind == 0:
+            dF[j] = -p1
+            d2F[j] = 0.0
+        if noise_kind == 0:
+            sig[j] = sg0
+            dsig[j] = 0.0
+            sig_r[j] = sg0
+            sig_l[j] = sg0
+
+
 def _run_block(
     model,
     stim_kind,
@@ -579,6 +603,7 @@ def _run_block(
     v_l = np.empty(n)
     e = np.empty(n)  # scratch of the exp and sincos over the paths
     ub = np.empty(n, np.uint64)
+    _constant_coefficients(conn_kind, p1, noise_kind, sg0, dF, d2F, sig, dsig, sig_r, sig_l)
     g = 0
     for k in range(kk + 1):
         rec = g < n_rec and rec_at[g] == k
@@ -678,6 +703,7 @@ def _run_block(
 if HAVE_NUMBA:
     _v_stim = _inl(_v_stim)
     _v_sigma = _inl(_v_sigma)
+    _constant_coefficients = _inl(_constant_coefficients)
     _v_given_normals = _inl(_v_given_normals)
     _v_connection = _inl(_v_connection)
     # one call per step for a chunk of paths (too many arguments for numba's inliner)
