@@ -14,6 +14,12 @@ affects all of them alike):
 * the compiled per-path draws (:func:`~braitenberg_ros.engines.pcg64_normals.fill_chunk`,
   one path's whole block at a time) and numpy's own ``standard_normal`` (one generator,
   warm buffer), for comparison;
+* what the cores deliver: a register-only integer chain and SIMD multiply-adds on an
+  L1-resident array, on 1 thread and on one thread per core (each thread the work of
+  one): the wall scaling is the share of the cores this process gets (the load of
+  other processes), the CPU time per unit of work whether the threads slow each other
+  (e.g. vCPUs that are SMT siblings on the host) -- what caps the engine's 1 -> all
+  cores scaling besides the engine itself;
 * a plain numpy baseline: one loop over steps, ``standard_normal`` for all paths each
   step from one generator (no per-path streams), the model's vectorised step function;
 * ``simulate_ensemble`` (per-path streams, the reproducibility contract kept) with the
@@ -88,6 +94,47 @@ def _draw_only(words, kk):  # type: ignore[no-untyped-def]
         pcg64_normals.draw_step(sh, sl, ih, il, xr, xl, hits, rr, bad)
         total += xr[0] + xl[n - 1]  # keeps the draws alive
     return total
+
+
+@numba.njit(nogil=True)
+def _chain(n):  # type: ignore[no-untyped-def]
+    """One dependent integer chain (xorshift): latency-bound, no memory, no SIMD."""
+    x = np.uint64(88172645463325252)
+    for _ in range(n):
+        x ^= x << np.uint64(13)
+        x ^= x >> np.uint64(7)
+        x ^= x << np.uint64(17)
+    return x
+
+
+@numba.njit(nogil=True)
+def _simd(a, reps):  # type: ignore[no-untyped-def]
+    """Independent multiply-adds over an L1-resident array: SIMD-throughput-bound."""
+    for _ in range(reps):
+        for j in range(a.shape[0]):
+            a[j] = a[j] * 0.999999 + 1e-7
+    return a[0]
+
+
+def cores_seconds(kind: str, threads: int) -> float:
+    """Wall seconds of ``threads`` threads each doing the same work (``chain`` or ``simd``).
+
+    On ``threads`` free cores the wall time equals one thread's: the wall scaling
+    threads x t(1) / t(threads) says how much of the cores this process gets, the CPU
+    time per unit of work whether the threads slow each other down (shared execution
+    units of SMT siblings, frequency) -- for register-only work, not memory.
+    """
+
+    def one(_: int) -> None:
+        if kind == "chain":
+            _chain(30_000_000)
+        else:
+            _simd(np.ones(2048), 60_000)
+
+    t0 = time.perf_counter()
+    with cf.ThreadPoolExecutor(threads) as pool:
+        list(pool.map(one, range(threads)))
+    return time.perf_counter() - t0
 
 
 def limit_seconds(seed: int, n_paths: int, n_steps: int, threads: int) -> float:
@@ -185,6 +232,13 @@ def report(
     """Print the rates and the ratios of one run (wall; CPU-ns per path-step beside)."""
     rate = {k: ps / v / 1e6 for k, v in t.items()}  # M path-steps/s, wall
     cns = {k: 1e9 * v / ps for k, v in c.items()}  # CPU-ns per path-step, all threads
+    for kind, what in (("chain", "integer chain"), ("simd", "SIMD multiply-adds")):
+        w1, wc = t[f"{kind} 1"], t[f"{kind} {cores}"]
+        print(
+            f"cores: {what} on {cores} threads (each the work of 1): wall scaling "
+            f"{cores * w1 / wc:4.2f}x, CPU time per unit of work "
+            f"{c[f'{kind} {cores}'] / cores / c[f'{kind} 1']:4.2f}x 1 thread's"
+        )
     l1, lc = rate["limit 1"], rate[f"limit {cores}"]
     print(
         f"limit (the kernels' draws only): {l1:7.1f} M path-steps/s on 1 core "
@@ -253,7 +307,13 @@ def main() -> None:
     )
     simulate_ensemble(scenario, 4, "sde", workers=1, backend="numba")  # compile / load cache
     _draw_only(BatchStreams(0, 0, 8).states(0, 8).copy(), 2)
+    _chain(2)
+    _simd(np.ones(8), 1)
     runs: dict[str, Callable[[], float]] = {
+        "chain 1": lambda: cores_seconds("chain", 1),
+        f"chain {cores}": lambda: cores_seconds("chain", cores),
+        "simd 1": lambda: cores_seconds("simd", 1),
+        f"simd {cores}": lambda: cores_seconds("simd", cores),
         "limit 1": lambda: limit_seconds(scenario.seed, n, steps, 1),
         f"limit {cores}": lambda: limit_seconds(scenario.seed, n, steps, cores),
         "fill_chunk": lambda: fill_seconds(scenario.seed, n, steps),
