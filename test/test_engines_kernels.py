@@ -289,3 +289,35 @@ def test_polynomial_exp_and_sincos_accuracy() -> None:
         assert np.max(np.abs(got - want)) <= 2.3e-16
         big = np.abs(want) > 1e-3  # relative (ulp) accuracy away from the zeros
         assert np.all(np.abs(got - want)[big] <= 2 * np.spacing(np.abs(want[big])))
+
+
+def test_exp_and_sincos_over_arrays_equal_the_scalar_forms() -> None:
+    """vexp_into, vsincos_into (the kernels' passes over the paths) = vexp, vsincos, bit for bit."""
+    import numba
+
+    @numba.njit
+    def scalar(a, e, s, c):  # pragma: no cover - compiled
+        for i in range(a.shape[0]):
+            e[i] = fastmath.vexp(a[i])
+            s[i], c[i] = fastmath.vsincos(a[i])
+
+    @numba.njit
+    def arrays(a, e, s, c, u):  # pragma: no cover - compiled
+        fastmath.vexp_into(a, e, u)
+        fastmath.vsincos_into(a, s, c, u)
+
+    rng = np.random.default_rng(5)
+    a = np.concatenate(
+        [
+            rng.uniform(-40, 40, 5000),
+            rng.uniform(-1e4, 1e4, 2000),
+            (np.arange(-50, 50) + 0.5) * np.log(2),
+        ]
+    )
+    a = np.concatenate([a, np.nextafter(a, np.inf), -a])
+    want = [np.empty_like(a) for _ in range(3)]
+    got = [np.empty_like(a) for _ in range(3)]
+    scalar(a, *want)
+    arrays(a, *got, np.empty(len(a), np.uint64))
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_array_equal(g.view(np.uint64), w.view(np.uint64))
