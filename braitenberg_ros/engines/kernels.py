@@ -514,7 +514,9 @@ def _v_sensor_step(
         th[j] = th[j] + om * h
 
 
-def _constant_coefficients(conn_kind, p1, noise_kind, sg0, dF, d2F, sig, dsig, sig_r, sig_l):  # type: ignore[no-untyped-def]
+def _constant_coefficients(  # type: ignore[no-untyped-def]
+    conn_kind, p1, noise_kind, sg0, dF, d2F, sig, dsig, sig_r, sig_l
+):
     """Fill the coefficients that do not depend on the state, once per block.
 
     Linear connection: F' = -a1, F'' = 0; additive noise: sigma = sigma0 (also at both

@@ -185,7 +185,7 @@ def _simd_draws() -> bool:
         return False
     from numba.core import config
 
-    feats = config.CPU_FEATURES
+    feats = getattr(config, "CPU_FEATURES", None)  # NUMBA_CPU_FEATURES, if set
     if feats is None:
         import llvmlite.binding as llb
 
