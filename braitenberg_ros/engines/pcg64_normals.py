@@ -30,7 +30,10 @@ Why not the library
     ziggurat's fast test branch-free, so that LLVM vectorises the pass over the paths
     (AVX-512: ``vpmuludq``, ``vpmullq``, ``vprorvq``, gathers for the tables); the rare
     rejections are finished path by path.  An i128 multiply in that loop was not
-    vectorised (8.7 ns per normal, measured before).  ``bench_normals.py`` (128 paths
+    vectorised (8.7 ns per normal, measured before).  Without AVX-512 (AVX2 has no
+    64-bit vector multiply and slow gathers) LLVM compiles that pass as scalar code,
+    where one ``mulx`` beats the 32-bit halves: :data:`SIMD_DRAWS` picks the form, the
+    same integers either way.  ``bench_normals.py`` (128 paths
     x 1 000 steps, 11 interleaved rounds, load average 18-20 on 2 cores): 2.97 ns per
     normal against :func:`fill_chunk`'s 3.42 (thread CPU time, 128 x 1 000 x 15 rounds,
     load 20: 3.95 against 5.00 ns per path-step).
