@@ -29,6 +29,20 @@ arguments x 20 000 rounds, thread CPU time, medians of 9, load average 21-25 on 
 cores: exp 1.04 -> 0.65 ns, sincos 1.14 -> 0.78-0.91 ns per argument.  fma is exact
 IEEE arithmetic, so the vectorised and the scalar remainder of a loop agree bit for bit.
 
+No conversions between float64 and int64
+----------------------------------------
+AVX2 (no AVX-512DQ) has no vector conversion between float64 and int64
+(``vcvttpd2qq``, ``vcvtqq2pd``): with ``math.floor`` and ``float(n)`` LLVM converted each
+lane with a scalar instruction.  So floor(y) is taken by the round-to-integer trick,
+``r = (y + M) - M`` with M = 1.5 * 2**52 (exact for |y| < 2**51; then r - 1 where r > y),
+and the integer's bits are read from those of ``fn + M`` (= bits(M) + n): the quadrant
+``n & 3`` of sincos and the exponent 2**n of exp (n + 2048 >= 0, split in two halves as
+before) are integer operations on those bits.  The same n, the same arithmetic: the
+results are bit-identical to the conversion form (compared on 1.4 million arguments
+including the rounding ties).  Same process, 2 048 arguments x 1 000 rounds, thread CPU
+time, best of 15, AMD EPYC (AVX2) at load average 3-4 on 2 cores: exp 4.6 -> 3.5 ns,
+sincos 5.2 -> 4.1 ns per argument (``benchmarks/bench_engine.py`` measures the engine).
+
 The kernels call these only through numba (``inline="always"``); the plain-Python bodies
 are the same arithmetic and run without numba (there ``_fma`` rounds twice).
 """
@@ -47,7 +61,7 @@ except ImportError:  # pragma: no cover - exercised only without numba
     _nb = None  # type: ignore[assignment]
     HAVE_NUMBA = False
 
-__all__ = ["HAVE_NUMBA", "vexp", "vsincos"]
+__all__ = ["HAVE_NUMBA", "vexp", "vexp_into", "vsincos", "vsincos_into"]
 
 _LN2_HI = 6.93147180369123816490e-01  # fdlibm: ln 2 split so that n * LN2_HI is exact
 _LN2_LO = 1.90821492927058770002e-10
@@ -63,11 +77,28 @@ _INV_FACT = [1.0 / math.factorial(k) for k in range(20)]
 )
 
 
-def _i2f_py(i):  # type: ignore[no-untyped-def]
-    return float(np.array([i], dtype=np.int64).view(np.float64)[0])
+_MAGIC = 6755399441055744.0  # 1.5 * 2**52: y + _MAGIC rounds y to an integer (|y| < 2**51)
+_MAGIC_BITS = np.uint64(0x4338000000000000)  # its bits: bits(n + _MAGIC) = _MAGIC_BITS + n
+_EXP_BIAS = _MAGIC_BITS - np.uint64(2048)  # bits(n + _MAGIC) - _EXP_BIAS = n + 2048 >= 0
+_U1, _U2, _U3, _S52 = np.uint64(1), np.uint64(2), np.uint64(3), np.uint64(52)
 
 
-_i2f = _i2f_py  # replaced by a bitcast intrinsic under numba
+def _u2f_py(i):  # type: ignore[no-untyped-def]
+    return float(np.array([i], dtype=np.uint64).view(np.float64)[0])
+
+
+def _f2u_py(x):  # type: ignore[no-untyped-def]
+    return np.array([x], dtype=np.float64).view(np.uint64)[0]
+
+
+_u2f = _u2f_py  # replaced by bitcast intrinsics under numba
+_f2u = _f2u_py
+
+
+def _floor(y):  # type: ignore[no-untyped-def]
+    """floor(y) as a float, for |y| < 2**51, without a conversion to an integer."""
+    r = (y + _MAGIC) - _MAGIC  # y rounded to the nearest integer
+    return r - 1.0 if r > y else r
 
 
 def _fma_py(a, b, c):  # type: ignore[no-untyped-def]
@@ -77,12 +108,16 @@ def _fma_py(a, b, c):  # type: ignore[no-untyped-def]
 _fma = _fma_py  # replaced by llvm.fma under numba
 
 
-def vexp(x):  # type: ignore[no-untyped-def]
-    """exp(x): x = n ln2 + r, |r| <= ln2/2, Taylor to r^13 (truncation < 1e-17), times 2^n."""
+def _exp_reduce(x):  # type: ignore[no-untyped-def]
+    """Return (r, n + 2048): x = n ln2 + r, |r| <= ln2/2, for x clamped to [-1400, 1400]."""
     x = min(max(x, -1400.0), 1400.0)
-    n = math.floor(x * _INV_LN2 + 0.5)
-    fn = float(n)
+    fn = _floor(x * _INV_LN2 + 0.5)  # n, |n| <= 2020
     r = (x - fn * _LN2_HI) - fn * _LN2_LO
+    return r, _f2u(fn + _MAGIC) - _EXP_BIAS
+
+
+def _exp_poly(r):  # type: ignore[no-untyped-def]
+    """exp(r), |r| <= ln2/2: Taylor to r^13 (truncation < 1e-17), Horner with fma."""
     p = _F13
     p = _fma(p, r, _F12)
     p = _fma(p, r, _F11)
@@ -96,17 +131,49 @@ def vexp(x):  # type: ignore[no-untyped-def]
     p = _fma(p, r, _F3)
     p = _fma(p, r, _F2)
     p = _fma(p, r, 1.0)
-    p = _fma(p, r, 1.0)
-    h1 = n >> 1
-    h2 = n - h1
-    return p * _i2f((h1 + 1023) << 52) * _i2f((h2 + 1023) << 52)
+    return _fma(p, r, 1.0)
 
 
-def vsincos(t):  # type: ignore[no-untyped-def]
-    """(sin t, cos t): t = n pi/2 + r (Cody-Waite, 3 parts), |r| <= pi/4, Taylor polynomials."""
-    n = math.floor(t * _TWO_OVER_PI + 0.5)
-    fn = float(n)
+def _exp_scale(p, u):  # type: ignore[no-untyped-def]
+    """p 2**n for u = n + 2048, as p 2**h1 2**(n - h1), h1 = floor(n / 2) (no overflow)."""
+    h1 = u >> _U1  # h1 + 1024; the other half n - h1 is u - h1 - 1024
+    return p * _u2f((h1 - _U1) << _S52) * _u2f((u - h1 - _U1) << _S52)
+
+
+def vexp(x):  # type: ignore[no-untyped-def]
+    """exp(x): x = n ln2 + r, |r| <= ln2/2, Taylor to r^13 (truncation < 1e-17), times 2^n."""
+    r, u = _exp_reduce(x)
+    return _exp_scale(_exp_poly(r), u)
+
+
+def vexp_into(x, out, ubuf):  # type: ignore[no-untyped-def]
+    """out[j] = vexp(x[j]), bit for bit, in three loops over j (``out`` may be ``x``).
+
+    ``ubuf`` (uint64, >= len(x)) is scratch.  Why three: LLVM vectorises each loop but
+    interleaves (several vectors in flight per iteration) only small ones; in one loop the
+    polynomial's chain of 13 fma is then latency-bound.  2 048 arguments, thread CPU
+    time, best of 11, AVX2 host at load 4-7 on 2 cores: 2.52 -> 1.58 ns per argument.
+    """
+    n = x.shape[0]
+    for j in range(n):
+        r, u = _exp_reduce(x[j])
+        out[j] = r
+        ubuf[j] = u
+    for j in range(n):
+        out[j] = _exp_poly(out[j])
+    for j in range(n):
+        out[j] = _exp_scale(out[j], ubuf[j])
+
+
+def _sc_reduce(t):  # type: ignore[no-untyped-def]
+    """Return (r, n mod 4): t = n pi/2 + r (Cody-Waite, 3 parts), |r| <= pi/4, |t| < 2**50."""
+    fn = _floor(t * _TWO_OVER_PI + 0.5)  # n
     r = ((t - fn * _PIO2_1) - fn * _PIO2_2) - fn * (_PIO2_3 + _PIO2_3T)
+    return r, _f2u(fn + _MAGIC) & _U3  # n mod 4 (two's complement: also for n < 0)
+
+
+def _sin_poly(r):  # type: ignore[no-untyped-def]
+    """sin r, |r| <= pi/4: Taylor to r^17."""
     z = r * r
     ps = _F17
     ps = _fma(ps, z, -_F15)
@@ -116,7 +183,12 @@ def vsincos(t):  # type: ignore[no-untyped-def]
     ps = _fma(ps, z, -_F7)
     ps = _fma(ps, z, _F5)
     ps = _fma(ps, z, -_F3)
-    sn = _fma(r * z, ps, r)
+    return _fma(r * z, ps, r)
+
+
+def _cos_poly(r):  # type: ignore[no-untyped-def]
+    """cos r, |r| <= pi/4: Taylor to r^16."""
+    z = r * r
     pc = _F16
     pc = _fma(pc, z, -_F14)
     pc = _fma(pc, z, _F12)
@@ -124,14 +196,39 @@ def vsincos(t):  # type: ignore[no-untyped-def]
     pc = _fma(pc, z, _F8)
     pc = _fma(pc, z, -_F6)
     pc = _fma(pc, z, _F4)
-    cs = _fma(z * z, pc, 1.0 - 0.5 * z)
-    q = n & 3
-    swap = (q & 1) == 1
-    ss = 1.0 - 2.0 * float((q >> 1) & 1)
-    sc = 1.0 - 2.0 * float(((q + 1) >> 1) & 1)
-    s_out = ss * (cs if swap else sn)
-    c_out = sc * (sn if swap else cs)
-    return s_out, c_out
+    return _fma(z * z, pc, 1.0 - 0.5 * z)
+
+
+def _sc_quadrant(sn, cs, q):  # type: ignore[no-untyped-def]
+    """(sin t, cos t) from sin r, cos r and the quadrant q = n mod 4 of t = n pi/2 + r."""
+    swap = (q & _U1) == _U1
+    ss = -1.0 if (q & _U2) == _U2 else 1.0  # q = 2, 3
+    sc = -1.0 if (q == _U1) | (q == _U2) else 1.0  # q = 1, 2
+    return ss * (cs if swap else sn), sc * (sn if swap else cs)
+
+
+def vsincos(t):  # type: ignore[no-untyped-def]
+    """(sin t, cos t): t = n pi/2 + r (Cody-Waite, 3 parts), |r| <= pi/4, Taylor polynomials."""
+    r, q = _sc_reduce(t)
+    return _sc_quadrant(_sin_poly(r), _cos_poly(r), q)
+
+
+def vsincos_into(t, s, c, qbuf):  # type: ignore[no-untyped-def]
+    """s[j], c[j] = vsincos(t[j]), bit for bit, in small loops over j (see :func:`vexp_into`).
+
+    ``qbuf`` (uint64, >= len(t)) is scratch; ``s`` and ``c`` must not be ``t``.
+    """
+    n = t.shape[0]
+    for j in range(n):
+        r, q = _sc_reduce(t[j])
+        c[j] = r
+        qbuf[j] = q
+    for j in range(n):
+        s[j] = _sin_poly(c[j])
+    for j in range(n):
+        c[j] = _cos_poly(c[j])
+    for j in range(n):
+        s[j], c[j] = _sc_quadrant(s[j], c[j], qbuf[j])
 
 
 if HAVE_NUMBA:
@@ -140,12 +237,22 @@ if HAVE_NUMBA:
     from numba.extending import intrinsic as _intrinsic
 
     @_intrinsic
-    def _i2f_intr(typingctx, i):  # type: ignore[no-untyped-def]
-        """Reinterpret the bits of an int64 as a float64."""
-        sig = _types.float64(_types.int64)
+    def _u2f_intr(typingctx, i):  # type: ignore[no-untyped-def]
+        """Reinterpret the bits of a uint64 as a float64."""
+        sig = _types.float64(_types.uint64)
 
         def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
             return builder.bitcast(args[0], _ir.DoubleType())
+
+        return sig, codegen
+
+    @_intrinsic
+    def _f2u_intr(typingctx, x):  # type: ignore[no-untyped-def]
+        """Reinterpret the bits of a float64 as a uint64."""
+        sig = _types.uint64(_types.float64)
+
+        def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+            return builder.bitcast(args[0], _ir.IntType(64))
 
         return sig, codegen
 
@@ -162,8 +269,19 @@ if HAVE_NUMBA:
 
         return sig, codegen
 
-    _i2f = _i2f_intr  # type: ignore[assignment]  # a numba intrinsic, callable when jitted
+    _u2f = _u2f_intr  # type: ignore[assignment]  # numba intrinsics, callable when jitted
+    _f2u = _f2u_intr  # type: ignore[assignment]
     _fma = _fma_intr  # type: ignore[assignment]
     _inl = _nb.njit(cache=True, nogil=True, fastmath=False, error_model="numpy", inline="always")
+    _floor = _inl(_floor)
+    _exp_reduce = _inl(_exp_reduce)
+    _exp_poly = _inl(_exp_poly)
+    _exp_scale = _inl(_exp_scale)
+    _sc_reduce = _inl(_sc_reduce)
+    _sin_poly = _inl(_sin_poly)
+    _cos_poly = _inl(_cos_poly)
+    _sc_quadrant = _inl(_sc_quadrant)
     vexp = _inl(vexp)
     vsincos = _inl(vsincos)
+    vexp_into = _inl(vexp_into)
+    vsincos_into = _inl(vsincos_into)

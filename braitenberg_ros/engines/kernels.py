@@ -44,7 +44,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import stats_compiled  # noqa: F401  (registers the compiled shift_sums)
-from .fastmath import HAVE_NUMBA, vexp, vsincos
+from .fastmath import HAVE_NUMBA, vexp_into, vsincos_into
 from .goal_scan import scan_goal
 from .kernel_params import MODEL_CODES, KernelParams, kernel_params
 from .pcg64_normals import draw_step
@@ -195,8 +195,12 @@ def block_stats(n: int, ref: NDArray[np.float64], acc: NDArray[np.float64]) -> E
     )
 
 
-def _v_stim(kind, par, x, y, S, gx, gy, grad):  # type: ignore[no-untyped-def]
-    """S (and grad S if ``grad``) at the points (x, y); loops over paths inside each part."""
+def _v_stim(kind, par, x, y, S, gx, gy, grad, e, ub):  # type: ignore[no-untyped-def]
+    """S (and grad S if ``grad``) at the points (x, y); loops over paths inside each part.
+
+    A Gaussian's exp is taken over all paths at once (:func:`.fastmath.vexp_into`, into
+    the scratch ``e``, ``ub``), its argument before and its sums after.
+    """
     n = x.shape[0]
     for j in range(n):
         S[j] = 0.0
@@ -222,28 +226,32 @@ def _v_stim(kind, par, x, y, S, gx, gy, grad):  # type: ignore[no-untyped-def]
             A, cx, cy = par[p, 0], par[p, 1], par[p, 2]
             l2 = par[p, 3] ** 2
             den = 2.0 * l2
+            for j in range(n):
+                dx = x[j] - cx
+                dy = y[j] - cy
+                e[j] = -(dx * dx + dy * dy) / den
+            vexp_into(e, e, ub)
             if grad:
                 for j in range(n):
                     dx = x[j] - cx
                     dy = y[j] - cy
-                    v = A * vexp(-(dx * dx + dy * dy) / den)
+                    v = A * e[j]
                     S[j] += v
                     kk = -v / l2
                     gx[j] += kk * dx
                     gy[j] += kk * dy
             else:
                 for j in range(n):
-                    dx = x[j] - cx
-                    dy = y[j] - cy
-                    S[j] += A * vexp(-(dx * dx + dy * dy) / den)
+                    S[j] += A * e[j]
 
 
 def _v_sigma(noise_kind, sg0, s_zero, S, out):  # type: ignore[no-untyped-def]
-    """sigma(S) of the noise law (additive sigma0, or sigma0 max(0, 1 - S/s_zero))."""
-    if noise_kind == 0:
-        for j in range(S.shape[0]):
-            out[j] = sg0
-    else:
+    """sigma(S) of the vanishing law, sigma0 max(0, 1 - S/s_zero).
+
+    The additive law's constant sigma0 is not rewritten each step: :func:`_run_block`
+    fills ``out`` with it once (:func:`_constant_coefficients`).
+    """
+    if noise_kind != 0:
         for j in range(S.shape[0]):
             out[j] = sg0 * max(0.0, 1.0 - S[j] / s_zero)
 
@@ -280,29 +288,36 @@ def record_sums(row, x, y, th, c, s, ref, acc, kept, first):  # type: ignore[no-
         s10 += s[j]
         s11 += c[j] * c[j] - s[j] * s[j]
         s12 += c[j] * s[j]
-    q00 = q01 = q02 = q10 = q11 = q12 = q20 = q21 = q22 = 0.0  # sum d_i^2 d_j
-    f00 = f01 = f02 = f11 = f12 = f22 = 0.0  # sum d_i^2 d_j^2
+    # the 15 higher sums in two passes of 9 and 6 (AVX2 has 16 vector registers: 15 at
+    # once spilled to the stack every iteration)
+    q00 = q01 = q02 = q10 = q11 = q12 = 0.0  # sum d_i^2 d_j
+    f00 = f01 = f11 = 0.0  # sum d_i^2 d_j^2
     for j in range(n):
         a = x[j] - r0
         b = y[j] - r1
         t = th[j] - r2
         aa = a * a
         bb = b * b
-        tt = t * t
         q00 += aa * a
         q01 += aa * b
         q02 += aa * t
         q10 += bb * a
         q11 += bb * b
         q12 += bb * t
+        f00 += aa * aa
+        f01 += aa * bb
+        f11 += bb * bb
+    q20 = q21 = q22 = f02 = f12 = f22 = 0.0
+    for j in range(n):
+        a = x[j] - r0
+        b = y[j] - r1
+        t = th[j] - r2
+        tt = t * t
         q20 += tt * a
         q21 += tt * b
         q22 += tt * t
-        f00 += aa * aa
-        f01 += aa * bb
-        f02 += aa * tt
-        f11 += bb * bb
-        f12 += bb * tt
+        f02 += (a * a) * tt
+        f12 += (b * b) * tt
         f22 += tt * tt
     sums = (
         s0,
@@ -349,19 +364,24 @@ def _v_given_normals(xi, k, xi_r, xi_l):  # type: ignore[no-untyped-def]
         xi_l[j] = xi[k, 1, j]
 
 
-def _v_connection(conn_kind, a0, p1, S, F, dF, d2F):  # type: ignore[no-untyped-def]
-    """F(S), F'(S), F''(S): linear a0 - a1 S (p1 = a1) or a0 exp(-S / scale) (p1 = scale)."""
+def _v_connection(conn_kind, a0, p1, S, F, dF, d2F, ub):  # type: ignore[no-untyped-def]
+    """F(S), F'(S), F''(S): linear a0 - a1 S (p1 = a1) or a0 exp(-S / scale) (p1 = scale).
+
+    The linear connection's constant F' = -a1 and F'' = 0 are filled once per block
+    (:func:`_constant_coefficients`); only F is computed each step.
+    """
     n = S.shape[0]
     if conn_kind == 0:
         a1 = p1
         for j in range(n):
             F[j] = a0 - a1 * S[j]
-            dF[j] = -a1
-            d2F[j] = 0.0
     else:
         scale = p1
         for j in range(n):
-            f = a0 * vexp(-S[j] / scale)
+            F[j] = -S[j] / scale
+        vexp_into(F, F, ub)
+        for j in range(n):
+            f = a0 * F[j]
             F[j] = f
             dF[j] = -f / scale
             d2F[j] = f / scale**2
@@ -396,16 +416,15 @@ def _v_sde_step(
     d2F,
     sig,
     dsig,
+    e,
+    ub,
 ):  # type: ignore[no-untyped-def]
     """One Euler--Maruyama step of eq. (6), corrected, at the midpoint (model-notes)."""
     n = x.shape[0]
-    _v_stim(stim_kind, stim_par, x, y, S, gx, gy, True)
-    _v_connection(conn_kind, a0, p1, S, F, dF, d2F)
+    _v_stim(stim_kind, stim_par, x, y, S, gx, gy, True, e, ub)
+    _v_connection(conn_kind, a0, p1, S, F, dF, d2F, ub)
     _v_sigma(noise_kind, sg0, s_zero, S, sig)
-    if noise_kind == 0:
-        for j in range(n):
-            dsig[j] = 0.0
-    else:
+    if noise_kind != 0:  # additive: dsig = 0, filled once per block
         for j in range(n):
             dsig[j] = (-sg0 / s_zero) if S[j] < s_zero else 0.0
     for j in range(n):
@@ -453,6 +472,8 @@ def _v_sensor_step(
     sig_l,
     v_r,
     v_l,
+    e,
+    ub,
 ):  # type: ignore[no-untyped-def]
     """One step of the sensor model: readings at the sensors, F, the twist held (Euler)."""
     n = x.shape[0]
@@ -463,8 +484,8 @@ def _v_sensor_step(
         yr[j] = y[j] - oy
         xl[j] = x[j] + ox
         yl[j] = y[j] + oy
-    _v_stim(stim_kind, stim_par, xr, yr, s_r, gx, gy, False)
-    _v_stim(stim_kind, stim_par, xl, yl, s_l, gx, gy, False)
+    _v_stim(stim_kind, stim_par, xr, yr, s_r, gx, gy, False, e, ub)
+    _v_stim(stim_kind, stim_par, xl, yl, s_l, gx, gy, False, e, ub)
     _v_sigma(noise_kind, sg0, s_zero, s_r, sig_r)
     _v_sigma(noise_kind, sg0, s_zero, s_l, sig_l)
     for j in range(n):  # readings: S(x_k) + sigma_k xi_k / sqrt(h)
@@ -478,14 +499,38 @@ def _v_sensor_step(
     else:
         scale = p1
         for j in range(n):
-            v_r[j] = a0 * vexp(-s_r[j] / scale)
-            v_l[j] = a0 * vexp(-s_l[j] / scale)
+            v_r[j] = -s_r[j] / scale
+            v_l[j] = -s_l[j] / scale
+        vexp_into(v_r, v_r, ub)
+        vexp_into(v_l, v_l, ub)
+        for j in range(n):
+            v_r[j] = a0 * v_r[j]
+            v_l[j] = a0 * v_l[j]
     for j in range(n):
         v = 0.5 * (v_r[j] + v_l[j])
         om = (v_r[j] - v_l[j]) / d
         x[j] = x[j] + v * c[j] * h
         y[j] = y[j] + v * s[j] * h
         th[j] = th[j] + om * h
+
+
+def _constant_coefficients(  # type: ignore[no-untyped-def]
+    conn_kind, p1, noise_kind, sg0, dF, d2F, sig, dsig, sig_r, sig_l
+):
+    """Fill the coefficients that do not depend on the state, once per block.
+
+    Linear connection: F' = -a1, F'' = 0; additive noise: sigma = sigma0 (also at both
+    sensors), sigma' = 0.  The same values the steps wrote each step before.
+    """
+    for j in range(dF.shape[0]):
+        if conn_kind == 0:
+            dF[j] = -p1
+            d2F[j] = 0.0
+        if noise_kind == 0:
+            sig[j] = sg0
+            dsig[j] = 0.0
+            sig_r[j] = sg0
+            sig_l[j] = sg0
 
 
 def _run_block(
@@ -558,15 +603,15 @@ def _run_block(
     sig_l = np.empty(n)
     v_r = np.empty(n)
     v_l = np.empty(n)
+    e = np.empty(n)  # scratch of the exp and sincos over the paths
+    ub = np.empty(n, np.uint64)
+    _constant_coefficients(conn_kind, p1, noise_kind, sg0, dF, d2F, sig, dsig, sig_r, sig_l)
     g = 0
     for k in range(kk + 1):
         rec = g < n_rec and rec_at[g] == k
         if k == kk and not rec:
             break
-        for j in range(n):
-            sn, cs = vsincos(th[j])
-            s[j] = sn
-            c[j] = cs
+        vsincos_into(th, s, c, ub)
         if rec:
             record_sums(row0 + g, x, y, th, c, s, ref, acc, kept, first)
             if hit.shape[0] or phi2.shape[0]:
@@ -608,6 +653,8 @@ def _run_block(
                 d2F,
                 sig,
                 dsig,
+                e,
+                ub,
             )
         else:
             _v_sensor_step(
@@ -642,6 +689,8 @@ def _run_block(
                 sig_l,
                 v_r,
                 v_l,
+                e,
+                ub,
             )
     for j in range(n):
         state[j, 0] = x[j]
@@ -656,6 +705,7 @@ def _run_block(
 if HAVE_NUMBA:
     _v_stim = _inl(_v_stim)
     _v_sigma = _inl(_v_sigma)
+    _constant_coefficients = _inl(_constant_coefficients)
     _v_given_normals = _inl(_v_given_normals)
     _v_connection = _inl(_v_connection)
     # one call per step for a chunk of paths (too many arguments for numba's inliner)

@@ -30,7 +30,10 @@ Why not the library
     ziggurat's fast test branch-free, so that LLVM vectorises the pass over the paths
     (AVX-512: ``vpmuludq``, ``vpmullq``, ``vprorvq``, gathers for the tables); the rare
     rejections are finished path by path.  An i128 multiply in that loop was not
-    vectorised (8.7 ns per normal, measured before).  ``bench_normals.py`` (128 paths
+    vectorised (8.7 ns per normal, measured before).  Without AVX-512 (AVX2 has no
+    64-bit vector multiply and slow gathers) LLVM compiles that pass as scalar code,
+    where one ``mulx`` beats the 32-bit halves: :data:`SIMD_DRAWS` picks the form, the
+    same integers either way.  ``bench_normals.py`` (128 paths
     x 1 000 steps, 11 interleaved rounds, load average 18-20 on 2 cores): 2.97 ns per
     normal against :func:`fill_chunk`'s 3.42 (thread CPU time, 128 x 1 000 x 15 rounds,
     load 20: 3.95 against 5.00 ns per path-step).
@@ -58,7 +61,7 @@ from numpy.typing import NDArray
 from ..model.rng import stream
 from .fastmath import HAVE_NUMBA
 
-__all__ = ["FAST_NORMALS", "draw_step", "fill_chunk", "state_array"]
+__all__ = ["FAST_NORMALS", "SIMD_DRAWS", "draw_step", "fill_chunk", "state_array"]
 
 _log = logging.getLogger(__name__)
 
@@ -173,6 +176,34 @@ def draw_step(sh, sl, ih, il, xr, xl, hits, rr, bad):  # type: ignore[no-untyped
 
 _TABLES = _tables() if HAVE_NUMBA else None
 
+
+def _simd_draws() -> bool:
+    """Whether numba's target has AVX-512 (F and DQ): then the draws are vectorised.
+
+    With AVX-512 LLVM vectorises :func:`_draw_lanes` (``vpmullq``, ``vprorvq``); with
+    AVX2 it does not (no 64-bit multiply, slow gathers) and compiles it as scalar code,
+    where the 32-bit halves of :func:`_next64v` cost more than one ``mulx``.
+    """
+    if not HAVE_NUMBA:
+        return False
+    from numba.core import config
+
+    feats = getattr(config, "CPU_FEATURES", None)  # NUMBA_CPU_FEATURES, if set
+    if feats is None:
+        import llvmlite.binding as llb
+
+        host = llb.get_host_cpu_features()
+        return bool(host.get("avx512f", False) and host.get("avx512dq", False))
+    return "+avx512f" in feats and "+avx512dq" in feats
+
+
+#: True where LLVM vectorises the draws over the paths (AVX-512): :func:`_draw_lanes`
+#: then steps the PCG64 states with :func:`_next64v`; else, compiled as scalar code, with
+#: :func:`_next64` (the 128-bit product one ``mulx``).  The same integers either way.
+#: 2 048 paths x 1 000 steps, thread CPU time, medians of 7, AMD EPYC (AVX2, znver3) at
+#: load average 3-6 on 2 cores: 12.3 -> 9.2 ns per path-step (2 normals).
+SIMD_DRAWS = _simd_draws()
+
 if HAVE_NUMBA and _TABLES is not None:
     import numba as _nb
     from llvmlite import ir as _ir
@@ -277,7 +308,10 @@ if HAVE_NUMBA and _TABLES is not None:
         """
         n = sh.shape[0]
         for j in range(n):
-            h, lo, r = _next64v(sh[j], sl[j], ih[j], il[j])
+            if SIMD_DRAWS:  # a constant when compiled: one of the two is the loop's
+                h, lo, r = _next64v(sh[j], sl[j], ih[j], il[j])
+            else:
+                h, lo, r = _next64(sh[j], sl[j], ih[j], il[j])
             idx = r & _BYTE
             q = r >> _S8
             rabs = (q >> _ONE) & _MANT
