@@ -43,8 +43,7 @@ sys.path.insert(0, str(ROOT))  # the checkout, not an installed copy
 
 import numpy as np  # noqa: E402
 
-from braitenberg_ros.analysis.band import in_band  # noqa: E402
-from braitenberg_ros.analysis.report import band_correlations  # noqa: E402
+from braitenberg_ros.analysis.report import band_correlations, ensemble_in_band  # noqa: E402
 from braitenberg_ros.engines import simulate_ensemble  # noqa: E402
 from braitenberg_ros.model import Scenario, load_scenario  # noqa: E402
 from braitenberg_ros.theory import CLOSURES, closure_moments  # noqa: E402
@@ -166,18 +165,7 @@ def main() -> int:
                 row = {"scenario": name, "model": model, "seed": seed, "paths": st.n}
                 rho = band_correlations(ens)
                 for closure, sol in sols.items():
-                    r = in_band(
-                        ens.t,
-                        scn.step,
-                        st.n,
-                        st.mean,
-                        st.cov,
-                        st.mean_se,
-                        st.cov_se,
-                        sol.mean,
-                        sol.cov,
-                        rho=rho,
-                    )
+                    r = ensemble_in_band(ens, sol, rho)
                     row[closure] = {
                         "time_in_band": r.time_in_band,
                         "entry": r.entry,

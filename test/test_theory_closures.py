@@ -22,7 +22,7 @@ import pytest
 from numpy.polynomial.hermite_e import hermegauss
 
 from braitenberg_ros.analysis.band import in_band
-from braitenberg_ros.analysis.report import band_correlations
+from braitenberg_ros.analysis.report import band_correlations, ensemble_in_band
 from braitenberg_ros.engines import simulate_ensemble
 from braitenberg_ros.model import load_scenario, sde_step, sensor_step
 from braitenberg_ros.theory import ConstantTheory, moment_equations
@@ -203,19 +203,8 @@ def test_exponential_sensor_noise_beyond_floating_point_is_refused():
 
 def _band(scn, ens, sol):
     # the test as the reports apply it: z from the scenario's own neighbour correlations
-    st = ens.stats
-    return in_band(
-        ens.t,
-        scn.step,
-        st.n,
-        st.mean,
-        st.cov,
-        st.mean_se,
-        st.cov_se,
-        sol.mean,
-        sol.cov,
-        rho=band_correlations(ens),
-    )
+    assert ens.scenario.step == scn.step
+    return ensemble_in_band(ens, sol, band_correlations(ens))
 
 
 @pytest.mark.slow

@@ -22,8 +22,7 @@ import numpy as np
 import pytest
 from numpy.polynomial.hermite_e import hermegauss
 
-from braitenberg_ros.analysis.band import in_band
-from braitenberg_ros.analysis.report import band_correlations
+from braitenberg_ros.analysis.report import band_correlations, ensemble_in_band
 from braitenberg_ros.engines import simulate_ensemble
 from braitenberg_ros.model import Linear, load_scenario, sensor_step
 from braitenberg_ros.theory.coefficients import coefficients, sensor_wheel_skewness
@@ -176,23 +175,10 @@ def test_gaussian_noise_leaves_the_mixture_unchanged(scn, model):
 def test_the_skewed_mixture_stays_in_the_band_where_gaussian_components_leave():
     scn = EXP.replace(duration=3.0)
     ens = simulate_ensemble(scn, 20000, "sensor", seed=5)
-    st = ens.stats
-
     rho = band_correlations(ens)  # z as the reports choose it
 
     def band(sol):
-        return in_band(
-            ens.t,
-            scn.step,
-            st.n,
-            st.mean,
-            st.cov,
-            st.mean_se,
-            st.cov_se,
-            sol.mean,
-            sol.cov,
-            rho=rho,
-        )
+        return ensemble_in_band(ens, sol, rho)
 
     skewed = band(closure_moments(scn, "sensor", "mixture"))
     assert skewed.first_exit_time is None, (skewed.entry, skewed.first_exit_time)

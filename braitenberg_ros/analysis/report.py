@@ -50,7 +50,7 @@ from ..theory import (
     wrap_angle,
 )
 from ..theory.first_passage import has_source, quantile_time
-from .band import in_band, neighbour_correlations
+from .band import BandResult, in_band, neighbour_correlations
 from .csvfiles import (
     MOMENT_COLUMNS,
     read_moments_csv,
@@ -64,6 +64,7 @@ __all__ = [
     "band_correlations",
     "band_lines",
     "closure_comparison",
+    "ensemble_in_band",
     "first_passage_block",
     "monte_carlo_first_passage",
     "read_moments_csv",
@@ -196,11 +197,17 @@ def band_correlations(ens: Ensemble) -> NDArray[np.float64]:
         return neighbour_correlations(coef, ens.t, st.mean, st.cov, st.cov_se, st.n)
 
 
-def _band_summary(
-    ens: Ensemble, sol: ClosureSolution, wall: float, rho: NDArray[np.float64] | None
-) -> dict[str, Any]:
+def ensemble_in_band(
+    ens: Ensemble, sol: ClosureSolution, rho: NDArray[np.float64] | None
+) -> BandResult:
+    """Apply the in-band test to ``sol`` (on ``ens``'s grid) against the ensemble ``ens``.
+
+    ``rho``: the neighbour correlations of :func:`band_correlations` (z from the
+    scenario's own correlations, as the reports choose it), or None for the rule in
+    tested times and entries alone.
+    """
     st = ens.stats
-    res = in_band(
+    return in_band(
         ens.t,
         ens.scenario.step,
         st.n,
@@ -212,6 +219,12 @@ def _band_summary(
         sol.cov,
         rho=rho,
     )
+
+
+def _band_summary(
+    ens: Ensemble, sol: ClosureSolution, wall: float, rho: NDArray[np.float64] | None
+) -> dict[str, Any]:
+    res = ensemble_in_band(ens, sol, rho)
     out = res.as_dict()
     out.update(
         theory_model=sol.model,
