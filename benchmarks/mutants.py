@@ -164,8 +164,8 @@ MUTANTS = (
     Mutant(
         "mixture_g_at_centre",
         _TH + "mixture",
-        "            f[:, 1:7],\n            G[:, 1:7],\n        )",
-        "            f[:, 1:7],\n            np.repeat(G[:, :1], 6, axis=1),\n        )",
+        "        f[:, 1:7],\n        G[:, 1:7],\n    )",
+        "        f[:, 1:7],\n        np.repeat(G[:, :1], 6, axis=1),\n    )",
         "mixture: G at each component's mean instead of E[G G^T]",
     ),
     Mutant(

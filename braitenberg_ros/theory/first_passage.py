@@ -71,7 +71,7 @@ from numpy.typing import NDArray
 from braitenberg_ros.model import Gaussian, Scenario
 
 from .coefficients import ClosureError, coefficients
-from .mixture import Mixture
+from .mixture import Mixture, step_together
 from .propagate import check_step
 
 __all__ = [
@@ -449,9 +449,10 @@ def first_passage(
         if alive <= 0.0:
             reached[k + 1 :] = absorbed[k + 1 :] = 1.0
             break
-        for m in (mix, free) if free is not None else (mix,):
+        both = (mix, free) if free is not None else (mix,)
+        for m in both:
             m.bend = _thresholds(m, center, r, bend, near)
-            m.step(coef)
+        step_together(both, coef)  # as m.step(coef) for each, bit for bit, at one's per-call cost
         if check[k + 1]:
             gone, inside[k + 1] = _check(mix, free, center, r)
             alive *= 1.0 - gone

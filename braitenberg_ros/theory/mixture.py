@@ -101,6 +101,7 @@ Units: x, y in m, theta in rad, h in s.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -125,6 +126,7 @@ __all__ = [
     "split_along",
     "split_component",
     "split_skewed",
+    "step_together",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -450,20 +452,7 @@ class Mixture:
         bit, the one last decomposed are reused: a step decomposes its new covariances once,
         for its splits and the next step's points.
         """
-        cov = self.cov
-        cache = self._eig
-        if cache is None or cache[0].shape != cov.shape:
-            lam, V = _eigh_sym(cov)
-        else:
-            old, lam, V = cache
-            stale = np.nonzero(np.any(old != cov, axis=(1, 2)))[0]
-            if stale.size == len(cov):
-                lam, V = _eigh_sym(cov)
-            elif stale.size:
-                lam, V = lam.copy(), V.copy()
-                lam[stale], V[stale] = _eigh_sym(cov[stale])
-        self._eig = (cov.copy(), lam, V)
-        return lam, V
+        return _eigen_all((self,))[0]
 
     def _keep_eig(self, rows: NDArray[np.int_], new: int) -> None:
         """Reorder the cache as the components were (``rows``), ``new`` undecomposed after."""
@@ -478,30 +467,28 @@ class Mixture:
 
     def step(self, coef: Coefficients) -> None:
         """Propagate every component one step, then split where the trigger says so."""
+        if self.kappa is None or coef.skewness is None:
+            step_together((self,), coef)
+            return
         lam, V = self.eigen()
         lam = np.maximum(lam, 0.0)
-        X = _points(self.mu, lam, V)
-        K = len(self.w)
-        kappa, skewness = self.kappa, coef.skewness
-        if kappa is not None and skewness is not None:
-            X = np.concatenate([X, _mixed_points(self.mu, lam, V)], axis=1)
-        f, G = coef.evaluate(X.reshape(-1, 3))
-        f = f.reshape(K, -1, 3)
-        G = G.reshape(K, -1, 3, 2)
-        mu6, cov6 = moment_map_values(
-            coef.h,
-            X[:, 1:7],
-            UNSCENTED.weights,
-            self.mu,
-            self.cov,
-            f[:, 1:7],
-            G[:, 1:7],
+        f, G, mu6, cov6 = _propagate(coef, self.mu, self.cov, lam, V, mixed=True)
+        cov6, self.kappa = _skew_step(
+            coef.h, f, G[:, 1:7], coef.skewness(self.mu), lam, V, cov6, self.kappa
         )
-        if kappa is not None and skewness is not None:
-            cov6, self.kappa = _skew_step(
-                coef.h, f, G[:, 1:7], skewness(self.mu), lam, V, cov6, kappa
-            )
-        f = f[:, :7]
+        self._advance(coef.h, f[:, :7], lam, V, mu6, cov6)
+
+    def _advance(
+        self,
+        h: float,
+        f: FloatArray,
+        lam: FloatArray,
+        V: FloatArray,
+        mu6: FloatArray,
+        cov6: FloatArray,
+    ) -> None:
+        """Take the stepped moments (mu6, cov6); split by the trigger (f at the 7 points)."""
+        K = len(self.w)
         want = np.zeros(0, dtype=int)
         axis: NDArray[np.int_] | None = np.full(K, 2)
         if self.tau is not None:  # closures.md's fixed threshold, for comparison
@@ -513,7 +500,7 @@ class Mixture:
         elif np.any(np.asarray(self.bend) > 0):
             b = _bending(f, lam, V)  # (K, 3) per unit time
             axis = np.argmax(b, axis=1)
-            self.bent = self.bent + coef.h * b[np.arange(K), axis]
+            self.bent = self.bent + h * b[np.arange(K), axis]
             want = np.nonzero(self.bent > self.bend)[0]
             want = want[np.argsort(-self.bent[want])]
         self.mu, self.cov = mu6, cov6
@@ -608,6 +595,104 @@ class Mixture:
         new_axis = np.zeros(len(self.w), dtype=int)
         new_axis[: len(top)] = axis[top]
         return np.arange(len(top)), new_axis
+
+
+def _propagate(
+    coef: Coefficients,
+    mu: FloatArray,
+    cov: FloatArray,
+    lam: FloatArray,
+    V: FloatArray,
+    mixed: bool,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Step K components by the unscented moment map, from their eigen pairs (lam >= 0, V).
+
+    Returns f (K, P, 3) and G (K, P, 3, 2) at the centre and the 6 unscented points (and
+    the 6 mixed points if ``mixed``; P = 7 or 13), and the stepped mu' (K, 3), Sigma'
+    (K, 3, 3) of the EM moment map (:func:`~.closures.moment_map_values`).
+    """
+    X = _points(mu, lam, V)
+    if mixed:
+        X = np.concatenate([X, _mixed_points(mu, lam, V)], axis=1)
+    K = len(mu)
+    f, G = coef.evaluate(X.reshape(-1, 3))
+    f = f.reshape(K, -1, 3)
+    G = G.reshape(K, -1, 3, 2)
+    mu6, cov6 = moment_map_values(
+        coef.h,
+        X[:, 1:7],
+        UNSCENTED.weights,
+        mu,
+        cov,
+        f[:, 1:7],
+        G[:, 1:7],
+    )
+    return f, G, mu6, cov6
+
+
+def _eigen_all(mixes: Sequence[Mixture]) -> list[tuple[FloatArray, FloatArray]]:
+    """:meth:`Mixture.eigen` of each mixture, the rows to decompose of all in one call.
+
+    numpy's eigh decomposes each matrix of a stack on its own, so the pairs are those of
+    one call per mixture, bit for bit, at the per-call cost of one.
+    """
+    stale, olds = [], []
+    for m in mixes:
+        cache = m._eig
+        if cache is None or cache[0].shape != m.cov.shape:
+            stale.append(np.arange(len(m.cov)))
+            olds.append(None)
+        else:
+            stale.append(np.nonzero(np.any(cache[0] != m.cov, axis=(1, 2)))[0])
+            olds.append(cache)
+    todo = [m.cov[r] for m, r in zip(mixes, stale, strict=True) if r.size]
+    if todo:
+        lam_new, V_new = _eigh_sym(todo[0] if len(todo) == 1 else np.concatenate(todo))
+    out = []
+    at = 0
+    for m, rows, cache in zip(mixes, stale, olds, strict=True):
+        n = rows.size
+        if cache is None or n == len(m.cov):
+            lam, V = lam_new[at : at + n], V_new[at : at + n]
+        else:
+            lam, V = cache[1], cache[2]
+            if n:
+                lam, V = lam.copy(), V.copy()
+                lam[rows], V[rows] = lam_new[at : at + n], V_new[at : at + n]
+        at += n
+        m._eig = (m.cov.copy(), lam, V)
+        out.append((lam, V))
+    return out
+
+
+def step_together(mixes: Sequence[Mixture], coef: Coefficients) -> None:
+    """Step Gaussian-sum mixtures (no third cumulant) as one batch of components.
+
+    The same, bit for bit, as :meth:`Mixture.step` of each in turn (every operation of a
+    step is row by row: the points, f and G, the moment map, the bending, eigh), with
+    numpy's per-call cost paid once for all: at a few dozen components a step costs mostly
+    that (the first-passage theory steps its survivors and its free law together).  Then
+    each mixture splits (and merges) on its own, and the new covariances of all are
+    decomposed in one call (:func:`_eigen_all`) for the splits and the next step.
+    """
+    eig = _eigen_all(mixes)
+    sizes = [len(m.w) for m in mixes]
+    if len(mixes) == 1:
+        mu, cov, lam, V = mixes[0].mu, mixes[0].cov, eig[0][0], eig[0][1]
+    else:
+        mu = np.concatenate([m.mu for m in mixes])
+        cov = np.concatenate([m.cov for m in mixes])
+        lam = np.concatenate([e[0] for e in eig])
+        V = np.concatenate([e[1] for e in eig])
+    lam = np.maximum(lam, 0.0)
+    f, _, mu6, cov6 = _propagate(coef, mu, cov, lam, V, mixed=False)
+    lam6, V6 = _eigh_sym(cov6)
+    at = 0
+    for m, n in zip(mixes, sizes, strict=True):
+        part = slice(at, at + n)
+        m._eig = (cov6[part].copy(), lam6[part], V6[part])
+        m._advance(coef.h, f[part], lam[part], V[part], mu6[part], cov6[part])
+        at += n
 
 
 def _det3(c: FloatArray) -> FloatArray:
