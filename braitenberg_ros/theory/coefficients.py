@@ -35,9 +35,9 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
-from numpy.polynomial.hermite_e import hermegauss
 from numpy.typing import NDArray
 
 from braitenberg_ros.model import Exponential, Linear, Model, ModelKind, sde_coefficients
@@ -60,8 +60,19 @@ MODELS = tuple(str(k) for k in ModelKind)
 #: u^2 = sigma^2 / (c^2 h) above which E F^2 = F^2 exp(2 u^2) of the exponential
 #: connection overflows a float (exp(709) is the largest).
 _MAX_U2 = 350.0
-_GH_X, _GH_W = hermegauss(40)
-_GH_W = _GH_W / _GH_W.sum()
+
+
+@cache
+def _gauss_hermite() -> tuple[FloatArray, FloatArray]:
+    """Return the 40-point Gauss--Hermite rule for E g(xi), xi ~ N(0, 1) (weights sum to 1).
+
+    Computed on first use: the linear and exponential connections (closed forms) and
+    the start-up of ``braitenberg theory`` need neither it nor numpy.polynomial.
+    """
+    from numpy.polynomial.hermite_e import hermegauss
+
+    x, w = hermegauss(40)
+    return x, w / w.sum()
 
 
 class ClosureError(ValueError):
@@ -139,10 +150,11 @@ def sensor_wheel_moments(
             )
         fbar = connection.F(S) * np.exp(0.5 * u2)
         return fbar, h * fbar * fbar * np.expm1(u2)
-    readings = S[..., None] + (sigma / math.sqrt(h))[..., None] * _GH_X
+    gh_x, gh_w = _gauss_hermite()
+    readings = S[..., None] + (sigma / math.sqrt(h))[..., None] * gh_x
     vals = connection.F(readings)
-    fbar = vals @ _GH_W
-    return fbar, h * np.maximum(((vals - fbar[..., None]) ** 2) @ _GH_W, 0.0)
+    fbar = vals @ gh_w
+    return fbar, h * np.maximum(((vals - fbar[..., None]) ** 2) @ gh_w, 0.0)
 
 
 def sensor_wheel_skewness(
@@ -161,11 +173,12 @@ def sensor_wheel_skewness(
         u2 = np.minimum(sigma * sigma / (connection.scale**2 * h), _MAX_U2)
         e = np.expm1(u2)
         return (e + 3.0) * np.sqrt(e)
-    readings = S[..., None] + (sigma / math.sqrt(h))[..., None] * _GH_X
+    gh_x, gh_w = _gauss_hermite()
+    readings = S[..., None] + (sigma / math.sqrt(h))[..., None] * gh_x
     vals = connection.F(readings)
-    dev = vals - (vals @ _GH_W)[..., None]
-    var = (dev**2) @ _GH_W
-    m3 = (dev**3) @ _GH_W
+    dev = vals - (vals @ gh_w)[..., None]
+    var = (dev**2) @ gh_w
+    m3 = (dev**3) @ gh_w
     with np.errstate(divide="ignore", invalid="ignore"):
         g = m3 / var**1.5
     return np.where(var > 0, g, 0.0)

@@ -63,9 +63,9 @@ Units: x, y, R in m; theta in rad; t in s.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
-from numpy.polynomial.legendre import leggauss
 from numpy.typing import NDArray
 
 from braitenberg_ros.model import Gaussian, Scenario
@@ -89,10 +89,6 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 
-_GL_X, _GL_W = leggauss(32)
-#: sin(phi) and the weights (pi/2) w cos(phi) of the rule in phi (:func:`_u1_nodes`).
-_SIN_PHI = np.sin(0.5 * np.pi * _GL_X)
-_W_PHI = 0.5 * np.pi * _GL_W * np.cos(0.5 * np.pi * _GL_X)
 _INV_SQRT_2PI = 1.0 / np.sqrt(2.0 * np.pi)
 #: Split threshold (accumulated bending) of the survivors' components, and of those near
 #: the disc's edge (finer than the moments' mixture, :data:`~.mixture.BEND` = 0.3: the
@@ -187,6 +183,19 @@ def goal_disc(scenario: Scenario, radius: float | None = None) -> tuple[tuple[fl
     return (float(stim.center[0]), float(stim.center[1])), r
 
 
+@cache
+def _phi_rule() -> tuple[FloatArray, FloatArray]:
+    """Return sin(phi) and the weights (pi/2) w cos(phi) of 32-point Gauss--Legendre in phi.
+
+    The rule of :func:`_u1_nodes`; computed on first use (``theory --no-first-passage``
+    needs neither it nor numpy.polynomial).
+    """
+    from numpy.polynomial.legendre import leggauss
+
+    x, w = leggauss(32)
+    return np.sin(0.5 * np.pi * x), 0.5 * np.pi * w * np.cos(0.5 * np.pi * x)
+
+
 def _chord_moments(
     s0: FloatArray, b: FloatArray, cc: FloatArray
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -222,9 +231,10 @@ def _u1_nodes(c1: FloatArray, s1: FloatArray, radius: float) -> tuple[FloatArray
         safe = np.maximum(s1, 1e-300)
         lo = ndtr(np.clip((-radius - c1) / safe, -8.0, 8.0))
         hi = ndtr(np.clip((radius - c1) / safe, -8.0, 8.0))
+    sin_phi, w_phi = _phi_rule()
     mid, half = 0.5 * (hi + lo), 0.5 * np.maximum(hi - lo, 0.0)
-    v = mid[:, None] + half[:, None] * _SIN_PHI[None, :]
-    w = _W_PHI[None, :] * half[:, None]
+    v = mid[:, None] + half[:, None] * sin_phi[None, :]
+    w = w_phi[None, :] * half[:, None]
     return ndtri(np.clip(v, 1e-300, 1.0 - 1e-16)), w
 
 
@@ -273,9 +283,9 @@ def _quadrature(
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """Nodes u1 (K, Q), weights (K, Q) and the chord moments M0, M1, M2 (K, Q) of the disc."""
     q0 = mu[:, :2] - np.asarray(center)[None, :]
-    u1, w = _u1_nodes(np.einsum("ki,ki->k", q0, U[:, :, 1]), s[:, 1], radius)  # (K, Q)
-    b0 = np.einsum("ki,ki->k", q0, U[:, :, 0])
     c1 = np.einsum("ki,ki->k", q0, U[:, :, 1])
+    u1, w = _u1_nodes(c1, s[:, 1], radius)  # (K, Q)
+    b0 = np.einsum("ki,ki->k", q0, U[:, :, 0])
     # q = q0 + s1 u1 U_1: b = q . U_0 = b0 (U orthonormal), |q|^2 = |q0|^2 + 2 s1 u1 c1 + s1^2 u1^2
     su = s[:, 1, None] * u1
     qq = np.einsum("ki,ki->k", q0, q0)[:, None] + su * (2.0 * c1[:, None] + su)
@@ -309,10 +319,11 @@ def disc_split(
     m1, m2 = m12[0], m12[1]
     p = (w * m0).sum(1)
     e0 = (w * m1).sum(1)
-    e1 = (w * u1 * m0).sum(1)
+    wu = w * u1
+    e1 = (wu * m0).sum(1)
     e00 = (w * m2).sum(1)
-    e11 = (w * u1 * u1 * m0).sum(1)
-    e01 = (w * u1 * m1).sum(1)
+    e11 = (wu * u1 * m0).sum(1)
+    e01 = (wu * m1).sum(1)
     out = np.maximum(1.0 - p, _GONE)
     K = len(mu)
     mean_u = np.zeros((K, 3))
