@@ -26,6 +26,12 @@ Targets (issue 18, item 3; wall time on one core, start-up included):
 absorbing, is most of the command's time, so each ``theory`` command is measured with it
 (the default) and with ``--no-first-passage``; the targets are stated for the latter.
 
+Before timing, each tree's ``braitenberg_ros`` is byte-compiled into its ``__pycache__``
+(``compileall``; gitignored), as an installed package is: with ``PYTHONDONTWRITEBYTECODE``
+set (as in the sessions' environment) a source tree is otherwise compiled again by every
+run, about 0.04 s of CPU that the installed ``braitenberg`` command does not pay.
+``--no-compile`` leaves the trees as they are.
+
 ``--work`` adds the CPU time of the closures and of the first-passage theory alone
 (Fig. 3, SDE model, a process each, after its imports).
 
@@ -35,6 +41,7 @@ absorbing, is most of the command's time, so each ``theory`` command is measured
 from __future__ import annotations
 
 import argparse
+import compileall
 import os
 import resource
 import shutil
@@ -143,11 +150,18 @@ def main() -> int:
         action="store_true",
         help="also the CPU time of the closures and of first_passage alone (after the imports)",
     )
+    ap.add_argument(
+        "--no-compile",
+        action="store_true",
+        help="do not byte-compile the trees first (each run then compiles their sources)",
+    )
     args = ap.parse_args()
     trees = {"after": ROOT}
     if args.before is not None:
         trees = {"before": args.before.resolve(), "after": ROOT}
     cmds = [c for c in COMMANDS if not args.only or any(s in c.name for s in args.only)]
+    for tree in trees.values() if not args.no_compile else ():
+        compileall.compile_dir(tree / "braitenberg_ros", quiet=1)
     knows_new = args.before is not None and _knows_no_first_passage(args.before)
     load0 = os.getloadavg()
     print(f"load average {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}; {args.runs} runs each")

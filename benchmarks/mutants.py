@@ -119,8 +119,8 @@ MUTANTS = (
     Mutant(
         "taylor_mixed_hessian",
         _TH + "closures",
-        "H[:, i, j] = H[:, j, i] = (fpp - fpm - fmp + fmm) / (4.0 * s[i] * s[j])",
-        "H[:, i, j] = H[:, j, i] = (fpp - fpm - fmp + fmm) / (2.0 * s[i] * s[j])",
+        "mixed = ((fpp - fpm - fmp + fmm) / (4.0 * s[_PAIR_I] * s[_PAIR_J])[:, None]).T",
+        "mixed = ((fpp - fpm - fmp + fmm) / (2.0 * s[_PAIR_I] * s[_PAIR_J])[:, None]).T",
         "taylor: mixed second difference off by 2",
     ),
     Mutant(

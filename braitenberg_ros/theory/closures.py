@@ -168,6 +168,7 @@ def _stencil_pattern() -> tuple[NDArray[np.intp], NDArray[np.intp], FloatArray]:
 _ST_ROWS, _ST_COLS, _ST_SIGNS = _stencil_pattern()
 _EPS_QUARTER = float(np.finfo(float).eps ** 0.25)
 _DIAG = np.arange(3)
+_PAIR_I, _PAIR_J = np.array([0, 0, 1]), np.array([1, 2, 2])
 
 
 def _stencil(mu: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -198,12 +199,10 @@ def taylor_step(
     J = np.ascontiguousarray(((fp - fm) / (2.0 * s)[:, None]).T)
     H = np.empty((3, 3, 3))
     H[:, _DIAG, _DIAG] = ((fp - 2.0 * f0 + fm) / (s * s)[:, None]).T
-    k = 7
-    for i in range(3):
-        for j in range(i + 1, 3):
-            fpp, fpm, fmp, fmm = f[k], f[k + 1], f[k + 2], f[k + 3]
-            H[:, i, j] = H[:, j, i] = (fpp - fpm - fmp + fmm) / (4.0 * s[i] * s[j])
-            k += 4
+    # the pairs (i, j) = (0, 1), (0, 2), (1, 2): rows 7 + 4 n + (0, 1, 2, 3) = ++, +-, -+, --
+    fpp, fpm, fmp, fmm = f[7::4], f[8::4], f[9::4], f[10::4]
+    mixed = ((fpp - fpm - fmp + fmm) / (4.0 * s[_PAIR_I] * s[_PAIR_J])[:, None]).T
+    H[:, _PAIR_I, _PAIR_J] = H[:, _PAIR_J, _PAIR_I] = mixed
     h = coef.h
     ef = f0 + 0.5 * np.einsum("ijk,jk->i", H, cov)
     C = cov @ J.T
