@@ -636,7 +636,8 @@ def _eigen_all(mixes: Sequence[Mixture]) -> list[tuple[FloatArray, FloatArray]]:
     numpy's eigh decomposes each matrix of a stack on its own, so the pairs are those of
     one call per mixture, bit for bit, at the per-call cost of one.
     """
-    stale, olds = [], []
+    stale: list[NDArray[np.intp]] = []
+    olds: list[tuple[FloatArray, FloatArray, FloatArray] | None] = []
     for m in mixes:
         cache = m._eig
         if cache is None or cache[0].shape != m.cov.shape:
@@ -646,6 +647,7 @@ def _eigen_all(mixes: Sequence[Mixture]) -> list[tuple[FloatArray, FloatArray]]:
             stale.append(np.nonzero(np.any(cache[0] != m.cov, axis=(1, 2)))[0])
             olds.append(cache)
     todo = [m.cov[r] for m, r in zip(mixes, stale, strict=True) if r.size]
+    lam_new, V_new = np.zeros((0, 3)), np.zeros((0, 3, 3))
     if todo:
         lam_new, V_new = _eigh_sym(todo[0] if len(todo) == 1 else np.concatenate(todo))
     out = []
