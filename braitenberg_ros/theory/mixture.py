@@ -476,7 +476,9 @@ class Mixture:
         cov6, self.kappa = _skew_step(
             coef.h, f, G[:, 1:7], coef.skewness(self.mu), lam, V, cov6, self.kappa
         )
-        self._advance(coef.h, f[:, :7], lam, V, mu6, cov6)
+        want, axis = self._advance(coef.h, f[:, :7], lam, V, mu6, cov6)
+        if want.size:
+            self._split(want, axis)
 
     def _advance(
         self,
@@ -486,8 +488,14 @@ class Mixture:
         V: FloatArray,
         mu6: FloatArray,
         cov6: FloatArray,
-    ) -> None:
-        """Take the stepped moments (mu6, cov6); split by the trigger (f at the 7 points)."""
+        b: FloatArray | None = None,
+    ) -> tuple[NDArray[np.int_], NDArray[np.int_] | None]:
+        """Take the stepped moments (mu6, cov6); return the components to split and the axes.
+
+        The components whose trigger fired, largest first, from f at the centre and the 6
+        unscented points (or ``b``, their bending rates if already computed); the caller
+        splits them (:meth:`_split`).
+        """
         K = len(self.w)
         want = np.zeros(0, dtype=int)
         axis: NDArray[np.int_] | None = np.full(K, 2)
@@ -498,14 +506,14 @@ class Mixture:
             want = want[np.argsort(-lamn[want])]
             axis = None
         elif np.any(np.asarray(self.bend) > 0):
-            b = _bending(f, lam, V)  # (K, 3) per unit time
+            if b is None:
+                b = _bending(f, lam, V)  # (K, 3) per unit time
             axis = np.argmax(b, axis=1)
             self.bent = self.bent + h * b[np.arange(K), axis]
             want = np.nonzero(self.bent > self.bend)[0]
             want = want[np.argsort(-self.bent[want])]
         self.mu, self.cov = mu6, cov6
-        if want.size:
-            self._split(want, axis)
+        return want, axis
 
     def _split(self, order: NDArray[np.int_], axis: NDArray[np.int_] | None) -> None:
         room = (self.k_max - len(self.w)) // 2
@@ -674,8 +682,8 @@ def step_together(mixes: Sequence[Mixture], coef: Coefficients) -> None:
     step is row by row: the points, f and G, the moment map, the bending, eigh), with
     numpy's per-call cost paid once for all: at a few dozen components a step costs mostly
     that (the first-passage theory steps its survivors and its free law together).  Then
-    each mixture splits (and merges) on its own, and the new covariances of all are
-    decomposed in one call (:func:`_eigen_all`) for the splits and the next step.
+    each mixture splits (and merges) on its own; the new covariances of those that split
+    are decomposed in one call (:func:`_eigen_all`), for the splits and the next step.
     """
     eig = _eigen_all(mixes)
     sizes = [len(m.w) for m in mixes]
@@ -688,13 +696,21 @@ def step_together(mixes: Sequence[Mixture], coef: Coefficients) -> None:
         V = np.concatenate([e[1] for e in eig])
     lam = np.maximum(lam, 0.0)
     f, _, mu6, cov6 = _propagate(coef, mu, cov, lam, V, mixed=False)
-    lam6, V6 = _eigh_sym(cov6)
+    bends = any(m.tau is None and np.any(np.asarray(m.bend) > 0) for m in mixes)
+    b = _bending(f, lam, V) if bends else None  # (K, 3), row by row
+    splits = []
     at = 0
     for m, n in zip(mixes, sizes, strict=True):
         part = slice(at, at + n)
-        m._eig = (cov6[part].copy(), lam6[part], V6[part])
-        m._advance(coef.h, f[part], lam[part], V[part], mu6[part], cov6[part])
+        bp = None if b is None else b[part]
+        want, axis = m._advance(coef.h, f[part], lam[part], V[part], mu6[part], cov6[part], bp)
+        if want.size:
+            splits.append((m, want, axis))
         at += n
+    if splits:  # the new covariances of the mixtures that split, decomposed in one call
+        _eigen_all([m for m, _, _ in splits])
+    for m, want, axis in splits:
+        m._split(want, axis)
 
 
 def _det3(c: FloatArray) -> FloatArray:
