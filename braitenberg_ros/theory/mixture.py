@@ -654,7 +654,11 @@ def _eigen_all(mixes: Sequence[Mixture]) -> list[tuple[FloatArray, FloatArray]]:
         else:
             stale.append(np.nonzero(np.any(cache[0] != m.cov, axis=(1, 2)))[0])
             olds.append(cache)
-    todo = [m.cov[r] for m, r in zip(mixes, stale, strict=True) if r.size]
+    todo = [
+        m.cov if r.size == len(m.cov) else m.cov[r]
+        for m, r in zip(mixes, stale, strict=True)
+        if r.size
+    ]
     lam_new, V_new = np.zeros((0, 3)), np.zeros((0, 3, 3))
     if todo:
         lam_new, V_new = _eigh_sym(todo[0] if len(todo) == 1 else np.concatenate(todo))
@@ -707,7 +711,7 @@ def step_together(mixes: Sequence[Mixture], coef: Coefficients) -> None:
         if want.size:
             splits.append((m, want, axis))
         at += n
-    if splits:  # the new covariances of the mixtures that split, decomposed in one call
+    if len(splits) > 1:  # the new covariances of those that split, in one call (else _split's)
         _eigen_all([m for m, _, _ in splits])
     for m, want, axis in splits:
         m._split(want, axis)
