@@ -452,7 +452,20 @@ class Mixture:
         bit, the one last decomposed are reused: a step decomposes its new covariances once,
         for its splits and the next step's points.
         """
-        return _eigen_all((self,))[0]
+        cov = self.cov
+        cache = self._eig
+        if cache is None or cache[0].shape != cov.shape:
+            lam, V = _eigh_sym(cov)
+        else:
+            old, lam, V = cache
+            stale = np.nonzero(np.any(old != cov, axis=(1, 2)))[0]
+            if stale.size == len(cov):
+                lam, V = _eigh_sym(cov)
+            elif stale.size:
+                lam, V = lam.copy(), V.copy()
+                lam[stale], V[stale] = _eigh_sym(cov[stale])
+        self._eig = (cov.copy(), lam, V)
+        return lam, V
 
     def _keep_eig(self, rows: NDArray[np.int_], new: int) -> None:
         """Reorder the cache as the components were (``rows``), ``new`` undecomposed after."""
@@ -644,6 +657,8 @@ def _eigen_all(mixes: Sequence[Mixture]) -> list[tuple[FloatArray, FloatArray]]:
     numpy's eigh decomposes each matrix of a stack on its own, so the pairs are those of
     one call per mixture, bit for bit, at the per-call cost of one.
     """
+    if len(mixes) == 1:
+        return [mixes[0].eigen()]
     stale: list[NDArray[np.intp]] = []
     olds: list[tuple[FloatArray, FloatArray, FloatArray] | None] = []
     for m in mixes:
@@ -702,6 +717,11 @@ def step_together(mixes: Sequence[Mixture], coef: Coefficients) -> None:
     f, _, mu6, cov6 = _propagate(coef, mu, cov, lam, V, mixed=False)
     bends = any(m.tau is None and np.any(np.asarray(m.bend) > 0) for m in mixes)
     b = _bending(f, lam, V) if bends else None  # (K, 3), row by row
+    if len(mixes) == 1:  # Mixture.step, without the bookkeeping of several
+        want, axis = mixes[0]._advance(coef.h, f, lam, V, mu6, cov6, b)
+        if want.size:
+            mixes[0]._split(want, axis)
+        return
     splits = []
     at = 0
     for m, n in zip(mixes, sizes, strict=True):
