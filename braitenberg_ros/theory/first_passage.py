@@ -51,11 +51,12 @@ The positional frame (U, s) of every component is the closed form of the 2x2
 eigenproblem (:func:`_frame`), so the quadrature is a few numpy operations over all
 components at once.
 
-Cost: two mixture propagations of at most :data:`K_FP` components (the survivors, and
-the free law for the bound) and one quadrature over the near components of both, O(32 K)
-per step; about 1.9x the ``mixture`` closure (243 components) on Fig. 3 (SDE model: 2.7 s
-against 1.4 s of CPU, medians of 3 at load 4-5; 1.2x before the mixture's steps at the
-bound were made cheaper, docs/performance.md).
+Cost: two mixtures of at most :data:`K_FP` components (the survivors, and the free law
+for the bound), stepped as one batch (:func:`~.mixture.step_together`: one drift
+evaluation, moment map and bending for both, the same bits as two), and one quadrature
+over the near components of both, O(32 K) per step; about 1.5x the ``mixture`` closure
+(243 components) on Fig. 3 (SDE model: 2.1 s against 1.4 s of CPU, minima of 5 at load
+1.2-1.5; 2.3 s with the two propagated one after the other, docs/performance.md).
 
 Units: x, y, R in m; theta in rad; t in s.
 """
