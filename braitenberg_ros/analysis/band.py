@@ -292,20 +292,17 @@ def neighbour_correlations(
     (T - 1, 9)
         In :data:`ENTRIES` order; NaN where a variance is zero (counted as independent).
     """
-    from ..theory.closures import UNSCENTED, gaussian_points
+    from ..theory.closures import UNSCENTED, gaussian_points, map_expectations
 
     h = coef.h
     mu, S = np.asarray(mean, dtype=float)[:-1], np.asarray(cov, dtype=float)[:-1]
     X = gaussian_points(UNSCENTED, mu, S)  # (K, 6, 3)
     k, q, _ = X.shape
     f, G = coef.evaluate(X.reshape(k * q, 3))
-    w = UNSCENTED.weights
-    df = f.reshape(k, q, 3) - np.einsum("q,kqa->ka", w, f.reshape(k, q, 3))[:, None, :]
-    dx = X - mu[:, None, :]
-    K = np.einsum("q,kqa,kqb->kab", w, df, dx)  # Cov(f_a, X_b)
-    cf = np.einsum("q,kqa,kqb->kab", w, df, df)
-    Gk = G.reshape(k, q, 3, -1)
-    N = np.einsum("q,kqac,kqbc->kab", w, Gk, Gk)  # E[G G^T]
+    _, cxf, cf, N = map_expectations(
+        X, UNSCENTED.weights, mu, f.reshape(k, q, 3), G.reshape(k, q, 3, 2)
+    )
+    K = np.swapaxes(cxf, 1, 2)  # Cov(f_a, X_b)
     C = S + h * K
     S2 = S + h * (K + np.swapaxes(K, 1, 2)) + (h * h) * cf + h * N
     steps = np.maximum(np.rint(np.diff(np.asarray(t, dtype=float)) / h).astype(int), 1)

@@ -42,6 +42,7 @@ __all__ = [
     "UNSCENTED",
     "Rule",
     "gaussian_step",
+    "map_expectations",
     "moment_map",
     "moment_map_values",
     "sqrtm_psd",
@@ -119,6 +120,29 @@ def moment_map_values(
     G: FloatArray,
 ) -> tuple[FloatArray, FloatArray]:
     """:func:`moment_map` from f (K, Q, 3) and G (K, Q, 3, 2) already evaluated at X."""
+    ef, C, cf, egg = map_expectations(X, w, mu, f, G)
+    new = cov + h * (C + np.swapaxes(C, 1, 2)) + (h * h) * cf + h * egg
+    return mu + h * ef, 0.5 * (new + np.swapaxes(new, 1, 2))
+
+
+def map_expectations(
+    X: FloatArray, w: FloatArray, mu: FloatArray, f: FloatArray, G: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Return the expectations of the EM moment map (closures.md section 3) over weighted points.
+
+    Parameters
+    ----------
+    X, w : (K, Q, 3), (Q,)
+        Points of K laws and their weights.
+    mu : (K, 3)
+        The means the points represent.
+    f, G : (K, Q, 3), (K, Q, 3, 2)
+        Drift [m/s, m/s, rad/s] and noise matrix evaluated at X.
+
+    Returns
+    -------
+    E f (K, 3), C = E[(X - mu)(f - E f)^T] (K, 3, 3), Cov f (K, 3, 3), E[G G^T] (K, 3, 3)
+    """
     K, Q, _ = X.shape
     ef = w @ f  # (K, 3)
     df = f - ef[:, None, :]
@@ -127,8 +151,7 @@ def moment_map_values(
     cf = np.swapaxes(df, 1, 2) @ wdf
     Gw = (G * np.sqrt(w)[None, :, None, None]).transpose(0, 2, 1, 3).reshape(K, 3, 2 * Q)
     egg = Gw @ np.swapaxes(Gw, 1, 2)  # E[G G^T]
-    new = cov + h * (C + np.swapaxes(C, 1, 2)) + (h * h) * cf + h * egg
-    return mu + h * ef, 0.5 * (new + np.swapaxes(new, 1, 2))
+    return ef, C, cf, egg
 
 
 def gaussian_points(rule: Rule, mu: FloatArray, cov: FloatArray) -> FloatArray:
