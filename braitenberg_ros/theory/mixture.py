@@ -717,11 +717,6 @@ def step_together(mixes: Sequence[Mixture], coef: Coefficients) -> None:
     f, _, mu6, cov6 = _propagate(coef, mu, cov, lam, V, mixed=False)
     bends = any(m.tau is None and np.any(np.asarray(m.bend) > 0) for m in mixes)
     b = _bending(f, lam, V) if bends else None  # (K, 3), row by row
-    if len(mixes) == 1:  # Mixture.step, without the bookkeeping of several
-        want, axis = mixes[0]._advance(coef.h, f, lam, V, mu6, cov6, b)
-        if want.size:
-            mixes[0]._split(want, axis)
-        return
     splits = []
     at = 0
     for m, n in zip(mixes, sizes, strict=True):
