@@ -382,15 +382,20 @@ REPORT_FILES = (
 def test_simulate_of_short_and_long_runs_writes_every_output(
     tmp_path: Path, capsys, caplog, stimulus: str, duration: float
 ) -> None:
-    """Two steps to 6 000 steps, every stimulus: all files, summary.json whole, exit 0.
+    """Two steps to 60 s, every stimulus: all files, summary.json whole, exit 0.
 
     A 3 s linear gradient (no stationary window: 3 time constants are 3 s) used to end in
-    ``IndexError`` while drawing heading.png, with summary.json never written.
+    ``IndexError`` while drawing heading.png, with summary.json never written.  The 60 s
+    run steps 0.05 s (1 200 steps: long in time, at a fifth of the theory's cost, which
+    at 0.01 s made this one case a minute of the suite).
     """
     text = FIG2A.read_text()
     line = next(ln for ln in text.splitlines() if "stimulus:" in ln)
     scn = tmp_path / "s.yaml"
     text = text.replace(line, f"    stimulus: {STIMULI[stimulus]}")
+    if duration > 10.0:
+        text = text.replace("step: 0.01 ", "step: 0.05 ")
+        assert "step: 0.05 " in text
     scn.write_text(text.replace("duration: 10.0", f"duration: {duration!r}"))
     out = tmp_path / "o"
     code, said = run_cli(
