@@ -71,6 +71,31 @@ def _set_path(msg: Any, path: str, value: Any) -> None:
     setattr(msg, leaf, value)
 
 
+def _zero_padding(data: bytes, msg: Any, deserialize: Callable[[bytes, Any], Any]) -> bytearray:
+    """Zero the bytes of serialised ``msg`` whose value does not matter (alignment padding).
+
+    A byte after the 4-byte encapsulation header is such a byte if inverting it (XOR 0xff)
+    leaves the deserialised message equal to ``msg``: a padding byte or a string's NUL
+    terminator (0 anyway).  Inverting any byte of a number changes its value (also for
+    -0.0 and 0.0, whose sign byte would become an exponent), so no field's byte is taken
+    for padding; a ``msg`` holding NaN (never equal) keeps all its bytes.
+    """
+    buf = bytearray(data)
+    cls = type(msg)
+    for k in range(4, len(buf)):
+        if not buf[k]:
+            continue
+        buf[k] ^= 0xFF
+        try:
+            same = deserialize(bytes(buf), cls) == msg
+        except Exception:  # a length made too long: the byte matters
+            same = False
+        buf[k] ^= 0xFF
+        if same:
+            buf[k] = 0
+    return buf
+
+
 class CdrTemplate:
     """A serialised ``template`` message whose ``fields`` can be rewritten in place.
 
@@ -83,10 +108,13 @@ class CdrTemplate:
     it, and new values are written straight into the buffer.
 
     It checks itself: at construction all fields are patched with their markers and the
-    bytes must deserialise to the template with the same values set, else ``ValueError``
-    (bytes are not compared: rclpy leaves alignment padding uninitialised).  Fields before
-    which a string could change length are not supported:
-    the template's strings (frame ids) are fixed when it is built.
+    bytes must deserialise to the template with the same values set, else ``ValueError``.
+    rclpy's serialiser leaves the alignment padding uninitialised (heap bytes that differ
+    from call to call); the template's padding is zeroed (:func:`_zero_padding`), so the
+    published bytes are the same in every run and equal ``serialize_message`` of the
+    message at every byte that is not padding (``test_nodes_cdr.py``, against an
+    independent encoder).  Fields before which a string could change length are not
+    supported: the template's strings (frame ids) are fixed when it is built.
 
     Parameters
     ----------
@@ -109,7 +137,7 @@ class CdrTemplate:
         # lazy: the readers need no rclpy
         from rclpy.serialization import deserialize_message, serialize_message
 
-        base = serialize_message(template)
+        base = bytes(_zero_padding(serialize_message(template), template, deserialize_message))
         order = "<" if base[1] & 1 else ">"  # encapsulation 0x0001: CDR little endian
         self._buf = bytearray(base)
         self._struct: dict[str, struct.Struct] = {}
