@@ -71,29 +71,64 @@ def _set_path(msg: Any, path: str, value: Any) -> None:
     setattr(msg, leaf, value)
 
 
-def _zero_padding(data: bytes, msg: Any, deserialize: Callable[[bytes, Any], Any]) -> bytearray:
-    """Zero the bytes of serialised ``msg`` whose value does not matter (alignment padding).
+#: Sizes [bytes] of the rosidl basic types (alignment = size in XCDR1).
+_BASIC_SIZES = {
+    **dict.fromkeys(("boolean", "octet", "char", "uint8", "int8"), 1),
+    **dict.fromkeys(("int16", "uint16", "wchar"), 2),
+    **dict.fromkeys(("float", "int32", "uint32"), 4),
+    **dict.fromkeys(("double", "int64", "uint64"), 8),
+}
 
-    A byte after the 4-byte encapsulation header is such a byte if inverting it (XOR 0xff)
-    leaves the deserialised message equal to ``msg``: a padding byte or a string's NUL
-    terminator (0 anyway).  Inverting any byte of a number changes its value (also for
-    -0.0 and 0.0, whose sign byte would become an exponent), so no field's byte is taken
-    for padding; a ``msg`` holding NaN (never equal) keeps all its bytes.
+
+def _padding(msg: Any, max_align: int = 8) -> list[int]:
+    """Byte offsets of the alignment padding in the CDR of rosidl message ``msg``.
+
+    Walks the message's type description (``SLOT_TYPES``) by the CDR rules: after the
+    4-byte encapsulation header every primitive is aligned to min(its size, ``max_align``)
+    relative to byte 4; a string is a uint32 length (counting the NUL), its bytes and the
+    NUL; a sequence a uint32 count, then its elements; an array its elements.
     """
-    buf = bytearray(data)
-    cls = type(msg)
-    for k in range(4, len(buf)):
-        if not buf[k]:
-            continue
-        buf[k] ^= 0xFF
-        try:
-            same = deserialize(bytes(buf), cls) == msg
-        except Exception:  # a length made too long: the byte matters
-            same = False
-        buf[k] ^= 0xFF
-        if same:
-            buf[k] = 0
-    return buf
+    from rosidl_parser.definition import (
+        AbstractNestedType,
+        AbstractSequence,
+        AbstractString,
+        BasicType,
+        NamespacedType,
+    )
+
+    pad: list[int] = []
+    pos = 4
+
+    def align(size: int) -> None:
+        nonlocal pos
+        skip = -(pos - 4) % min(size, max_align)
+        pad.extend(range(pos, pos + skip))
+        pos += skip
+
+    def walk(kind: Any, value: Any) -> None:
+        nonlocal pos
+        if isinstance(kind, BasicType):
+            size = _BASIC_SIZES[kind.typename]
+            align(size)
+            pos += size
+        elif isinstance(kind, AbstractString):
+            align(4)
+            pos += 4 + len(value.encode("utf-8")) + 1
+        elif isinstance(kind, AbstractNestedType):
+            if isinstance(kind, AbstractSequence):
+                align(4)
+                pos += 4
+            for item in value:
+                walk(kind.value_type, item)
+        elif isinstance(kind, NamespacedType):
+            cls = type(value)
+            for name, slot in zip(cls.get_fields_and_field_types(), cls.SLOT_TYPES, strict=True):
+                walk(slot, getattr(value, name))
+        else:
+            raise ValueError(f"CDR layout of {kind!r} is not supported")
+
+    walk(NamespacedType([], "msg"), msg)
+    return pad
 
 
 class CdrTemplate:
@@ -110,7 +145,7 @@ class CdrTemplate:
     It checks itself: at construction all fields are patched with their markers and the
     bytes must deserialise to the template with the same values set, else ``ValueError``.
     rclpy's serialiser leaves the alignment padding uninitialised (heap bytes that differ
-    from call to call); the template's padding is zeroed (:func:`_zero_padding`), so the
+    from call to call); the template's padding is zeroed (:func:`_padding`), so the
     published bytes are the same in every run and equal ``serialize_message`` of the
     message at every byte that is not padding (``test_nodes_cdr.py``, against an
     independent encoder).  Fields before which a string could change length are not
@@ -137,7 +172,12 @@ class CdrTemplate:
         # lazy: the readers need no rclpy
         from rclpy.serialization import deserialize_message, serialize_message
 
-        base = bytes(_zero_padding(serialize_message(template), template, deserialize_message))
+        base = serialize_message(template)
+        if base[:2] in (b"\x00\x00", b"\x00\x01"):  # XCDR1 (what rmw_fastrtps writes)
+            zeroed = bytearray(base)
+            for k in _padding(template):
+                zeroed[k] = 0
+            base = bytes(zeroed)
         order = "<" if base[1] & 1 else ">"  # encapsulation 0x0001: CDR little endian
         self._buf = bytearray(base)
         self._struct: dict[str, struct.Struct] = {}
