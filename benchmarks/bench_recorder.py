@@ -65,6 +65,11 @@ def published(n_ep: int, n: int) -> dict[str, int]:
     }
 
 
+#: CPU seconds of this process's main thread (the executor's) in the last run: the rest of
+#: the process's CPU time is Fast DDS's own threads (reception, flow control, events).
+MAIN_THREAD_CPU: list[float] = [0.0]
+
+
 def once(scn, episodes: int, executor: str, bag: Path | None, domain: int):
     """One run; returns (RunResult, counts or None, CPU seconds of the spin)."""
     ctx = Context()
@@ -75,9 +80,10 @@ def once(scn, episodes: int, executor: str, bag: Path | None, domain: int):
         if bag is not None:
             rec = RecorderNode(output=bag, context=ctx, parameter_overrides=scenario_overrides(scn))
             extra = [rec]
-        cpu0 = time.process_time()
+        cpu0, main0 = time.process_time(), time.thread_time()
         res = run(scn, episodes, context=ctx, executor=executor, extra_nodes=extra, timeout=600)
         cpu = time.process_time() - cpu0
+        MAIN_THREAD_CPU[:] = [time.thread_time() - main0]
         counts = None
         if rec is not None:
             rec.drain(published(episodes, scn.n_steps), timeout=10)
@@ -124,11 +130,12 @@ def once_process(scn, episodes: int, executor: str, bag: Path, domain: int):
         probe.destroy_node()
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         cpu_child0 = _proc_cpu(child.pid)
-        cpu0 = time.process_time()
+        cpu0, main0 = time.process_time(), time.thread_time()
         res = run(
             scn, episodes, context=ctx, executor=executor, wait_for=["/recorder"], timeout=600
         )
         cpu = time.process_time() - cpu0
+        MAIN_THREAD_CPU[:] = [time.thread_time() - main0]
         try:  # it finishes the bag after `episodes` complete ones ...
             rc = child.wait(timeout=15)
         except subprocess.TimeoutExpired:  # ... or, having lost some, on SIGINT
@@ -153,8 +160,10 @@ def rounds_process(scn, a, ex: str, domain: int, tmp: Path) -> bool:
     want = published(a.episodes, scn.n_steps)
     for r in range(a.rounds):
         bare, _, cpu_bare = once(scn, a.episodes, ex, None, domain)
+        main_bare = MAIN_THREAD_CPU[0]
         bag = tmp / f"bag_proc_{ex}_{r}"
         rec, meta, cpu_rec, cpu_child = once_process(scn, a.episodes, ex, bag, domain)
+        main_rec = MAIN_THREAD_CPU[0]
         lost = {k: want[k] - meta.get(k, 0) for k in want if meta.get(k, 0) != want[k]}
         ok &= not lost
         ratio = rec.steps_per_second / bare.steps_per_second
@@ -169,7 +178,9 @@ def rounds_process(scn, a, ex: str, domain: int, tmp: Path) -> bool:
             f"{ex:6s} round {r}: {bare.steps_per_second:7.0f} steps/s bare, "
             f"{rec.steps_per_second:7.0f} with the recorder in its own process (ratio "
             f"{ratio:.2f}); CPU per step: bare {us_bare:6.1f} us, lockstep process "
-            f"{us_rec:6.1f} us (ratio {us_bare / us_rec:.2f}), recorder process "
+            f"{us_rec:6.1f} us (ratio {us_bare / us_rec:.2f}; main thread "
+            f"{1e6 * main_bare / bare.steps:.1f} / {1e6 * main_rec / rec.steps:.1f}), "
+            "recorder process "
             f"{us_child:6.1f} us (bare / both {us_bare / (us_rec + us_child):.2f}); "
             f"{sum(meta.values())} messages in the bag, lost {lost or 0}, timeouts "
             f"{rec.lockstep_timeouts}; load {os.getloadavg()[0]:.1f}",
@@ -228,7 +239,9 @@ def main() -> int:
             for r in range(a.rounds):
                 bare, _, cpu_bare = once(scn, a.episodes, ex, None, domain)
                 bag = Path(tmp) / f"bag_{ex}_{r}"
+                main_bare = MAIN_THREAD_CPU[0]
                 rec, counts, cpu_rec = once(scn, a.episodes, ex, bag, domain)
+                main_rec = MAIN_THREAD_CPU[0]
                 want = published(a.episodes, scn.n_steps)
                 meta = open_bag(bag).message_counts
                 lost = {k: want[k] - counts.get(k, 0) for k in want if counts.get(k, 0) != want[k]}
@@ -241,7 +254,8 @@ def main() -> int:
                     f"{ex:6s} round {r}: {bare.steps_per_second:7.0f} steps/s bare, "
                     f"{rec.steps_per_second:7.0f} with recorder (ratio {ratio:.2f}); "
                     f"CPU {us_bare:6.1f} / {us_rec:6.1f} us per step (ratio "
-                    f"{us_bare / us_rec:.2f}); {sum(counts.values())} messages, lost "
+                    f"{us_bare / us_rec:.2f}; main thread {1e6 * main_bare / bare.steps:.1f} / "
+                    f"{1e6 * main_rec / rec.steps:.1f}); {sum(counts.values())} messages, lost "
                     f"{lost or 0}, metadata agrees {meta == counts}, timeouts "
                     f"{rec.lockstep_timeouts}; load {os.getloadavg()[0]:.1f}",
                     flush=True,
