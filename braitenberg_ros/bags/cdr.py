@@ -88,6 +88,7 @@ def _padding(msg: Any, max_align: int = 8) -> list[int]:
     relative to byte 4; a string is a uint32 length (counting the NUL), its bytes and the
     NUL; a sequence a uint32 count, then its elements; an array its elements.
     """
+    # the generated message modules import rosidl_parser themselves (their SLOT_TYPES)
     from rosidl_parser.definition import (
         AbstractNestedType,
         AbstractSequence,
