@@ -20,6 +20,8 @@
   <buildtool_depend>ament_python</buildtool_depend>
 
   <exec_depend>rclpy</exec_depend>
+  <!-- bags.cdr reads message layouts (rosidl_parser.definition), as the generated messages do -->
+  <exec_depend>rosidl_parser</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
