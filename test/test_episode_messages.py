@@ -36,8 +36,11 @@ def test_a_start_message_reads_back_exactly():
         n_steps=1000,
         t_start=30.000000001,
         mode="lockstep",
+        episodes=5,
     )
     assert EpisodeStart.from_values(start.to_values()) == start
+    older = {k: v for k, v in start.to_values().items() if k != "episodes"}
+    assert EpisodeStart.from_values(older).episodes == 0  # before the key: unknown
 
 
 @pytest.mark.parametrize(

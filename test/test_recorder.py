@@ -20,6 +20,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rclpy.duration import Duration
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from rosbags.highlevel import AnyReader
 
 from braitenberg_ros.bags import BagExistsError, open_bag, recover_bag
@@ -424,6 +425,54 @@ def test_process_finishes_after_n_complete_episodes_in_sim_time(
     for _topic, log_ns, stamp_ns, _data in odom:
         assert stamp_ns <= log_ns <= t_end, (log_ns, stamp_ns)
     assert odom[2 * (n + 1) - 1][2] == 2 * n * h_ns
+
+
+@pytest.mark.slow
+def test_a_recorder_that_fell_behind_names_the_loss_finishes_and_exits_1(
+    config_dir, ros_context, ros_env, tmp_path, spin_until, start_recorder
+):
+    """A recorder stopped (SIGSTOP) while the lockstep runs 1 500 steps loses the oldest.
+
+    The writers keep the last 1 000 samples (``STEP_DEPTH``), so episode 0 is gone before
+    the recorder runs again.  It must say so, episode by episode, finish the bag once the
+    simulator has ended its 3 episodes and nothing more comes (it can never hold 3 whole
+    ones), and exit 1: before, it waited for ever, and under ``ros2 launch`` (which ends
+    when the recorder does) the launch never ended.
+    """
+    import json
+
+    scn = load_scenario(config_dir / "fig2a_additive.yaml", {"duration": 5.0})
+    out = tmp_path / "behind"
+    proc = start_recorder(out, ros_env, "-p", "episodes:=3")
+    ls = _Lockstep(ros_context, scn, 3)
+    try:
+        ls.start(spin_until)
+        os.kill(proc.pid, signal.SIGSTOP)
+        try:
+            assert spin_until(ls.ex, lambda: ls.sim.finished.done(), 120.0)
+        finally:
+            os.kill(proc.pid, signal.SIGCONT)
+        output, _ = proc.communicate(timeout=60)
+    finally:
+        ls.close()
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1, output
+    assert "episode 0 of /: " in output and "it will not be in the bag whole" in output, output
+    assert "fewer are recorded whole" in output, output
+    bag = open_bag(out)  # finished: metadata and summary written, readable
+    episodes = json.loads(bag.custom_data["episodes"])["/"]
+    assert 0 in episodes["partial"] and len(episodes["complete"]) < 3, episodes
+    assert bag.message_counts["/odom"] < 3 * (scn.n_steps + 1)
+    starts = [  # each start says how many the simulator runs: how the recorder knew
+        {
+            kv.key: kv.value
+            for s in deserialize_message(d, DiagnosticArray).status
+            for kv in s.values
+        }
+        for _t, _l, _s, d in bag.messages(["/episode"])
+    ]
+    assert [(int(v["episode"]), v["episodes"]) for v in starts] == [(i, "3") for i in range(3)]
 
 
 def test_two_robots_in_namespaces_one_clock_one_bag(config_dir, ros_context, tmp_path, spin_until):

@@ -169,3 +169,82 @@ def test_incremental_counts_equal_a_recount_of_every_stamp(seed):
             oracle.sensors[which].add(payload)
         assert sorted(got) == oracle._check()
     assert tracker.complete == sorted(oracle.done)
+
+
+def _episode_with_gaps(n_steps: int, odom_gaps=(), left_gaps=()) -> EpisodeTracker:
+    tr = EpisodeTracker(sensor_topics=2, sensor_names=["sensors/left", "sensors/right"])
+    tr.declare(0, 0, n_steps, H_NS / 1e9)
+    for k in range(n_steps + 1):
+        if k not in odom_gaps:
+            tr.odom(k * H_NS)
+    for k in range(n_steps):
+        if k not in left_gaps:
+            tr.sensor(0, k * H_NS)
+        tr.sensor(1, k * H_NS)
+    return tr
+
+
+def test_lost_messages_are_named_once_a_later_stamp_shows_they_will_not_come():
+    """A gap is "lost" only once the writer has moved past the episode on that topic."""
+    n_steps = 10
+    tr = _episode_with_gaps(n_steps, odom_gaps={3, 4}, left_gaps={3})
+    assert tr.partial == [0] and tr.overtaken() == []  # the missing ones may still come
+    tr.odom((n_steps + 1) * H_NS)  # a stamp past the episode: odom 3 and 4 are gone
+    assert tr.overtaken() == [(0, "2 of 11 odom messages missing (within it)")]
+    tr.sensor(0, (n_steps + 1) * H_NS)
+    assert tr.overtaken() == [
+        (
+            0,
+            "2 of 11 odom messages missing (within it); "
+            "1 of 10 sensors/left messages missing (within it)",
+        )
+    ]
+    assert tr.partial == [0] and tr.complete == []
+
+
+def test_a_late_start_is_told_apart_from_a_gap():
+    tr = _episode_with_gaps(10, odom_gaps={0, 1, 2})
+    tr.odom(11 * H_NS)
+    assert tr.overtaken() == [
+        (0, "3 of 11 odom messages missing (all before its first recorded one)")
+    ]
+
+
+def test_complete_episodes_and_the_follower_report_each_loss_once():
+    n_steps = 5
+    topics = ["/episode", "/odom", "/sensors/left", "/sensors/right", "/episode_end"]
+    follower = EpisodeFollower(topics)
+    msgs = [m for q in stream(3, n_steps) for m in q]
+    lost_stamp = 2 * H_NS  # odom step 2 of episode 0
+    feed(follower, [m for m in msgs if not (m[0] == "/odom" and m[2] == lost_stamp)], n_steps)
+    assert follower.newly_overtaken() == [("/", 0, "1 of 6 odom messages missing (within it)")]
+    assert follower.newly_overtaken() == []  # named once
+    assert follower.short_of(3) == (False, False)  # no verdict taken yet
+
+
+def test_short_only_once_a_run_of_enough_episodes_is_over():
+    from braitenberg_ros.model.contract import EpisodeVerdict
+
+    n_steps = 4
+    topics = ["/episode", "/odom", "/sensors/left", "/sensors/right", "/episode_end"]
+    follower = EpisodeFollower(topics)
+    tr = follower.trackers["/"]
+    for i, planned in ((0, 2), (1, 2)):
+        follower.episode("/episode", i, i * n_steps * H_NS, n_steps, H_NS / 1e9, planned)
+    for k in range(2 * n_steps + 1):
+        if k != 2:  # odom 2 of episode 0 lost
+            follower.stamp("/odom", k * H_NS)
+    for k in range(2 * n_steps):
+        for side in ("/sensors/left", "/sensors/right"):
+            follower.stamp(side, k * H_NS)
+    assert follower.short_of(2) == (False, False)  # the run is not over: no verdicts
+    for i in (0, 1):
+        tr.verdict(EpisodeVerdict(index=i, steps=n_steps, n_steps=n_steps))
+    assert tr.complete == [1] and tr.run_over()
+    assert follower.short_of(2) == (True, True)  # odom 3.. came: 2 is not coming
+    assert follower.short_of(1) == (False, False)  # one whole episode is there
+    assert follower.short_of(3) == (False, False)  # it runs 2: wait (a reset may follow)
+    until_stopped = EpisodeFollower(topics)
+    until_stopped.episode("/episode", 0, 0, n_steps, H_NS / 1e9, 0)
+    until_stopped.trackers["/"].verdict(EpisodeVerdict(index=0, steps=n_steps, n_steps=n_steps))
+    assert until_stopped.short_of(1) == (False, False)

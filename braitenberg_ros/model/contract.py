@@ -154,6 +154,10 @@ class EpisodeStart:
         Sim time of its start [s].
     mode : str
         ``lockstep`` or ``realtime``.
+    episodes : int
+        Episodes the simulator runs (its ``episodes`` parameter; 0: until stopped, and
+        in messages written before the key existed).  A recorder that holds fewer whole
+        once they have all ended knows that the rest is not coming.
     """
 
     index: int
@@ -163,6 +167,7 @@ class EpisodeStart:
     n_steps: int
     t_start: float
     mode: str
+    episodes: int = 0
 
     def to_values(self) -> dict[str, str]:
         """Key/values of the message (floats as ``repr``, so they read back exactly)."""
@@ -177,6 +182,7 @@ class EpisodeStart:
             KEY_N_STEPS: str(self.n_steps),
             "t_start": repr(self.t_start),
             "mode": self.mode,
+            "episodes": str(self.episodes),
         }
 
     @classmethod
@@ -194,6 +200,7 @@ class EpisodeStart:
             n_steps=_int(values, KEY_N_STEPS, where),
             t_start=_float(values, "t_start", where),
             mode=_get(values, "mode", where),
+            episodes=_int(values, "episodes", where) if "episodes" in values else 0,
         )
 
 

@@ -25,7 +25,7 @@ No rclpy here: plain bookkeeping, tested on its own.
 from __future__ import annotations
 
 import bisect
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
 from ...model.contract import EPISODE, EPISODE_END, ODOM, SENSOR_LEFT, SENSOR_RIGHT, EpisodeVerdict
@@ -74,12 +74,15 @@ class _Stamps:
     """Stamps [ns] of one topic, sorted; duplicates kept once."""
 
     values: list[int] = field(default_factory=list)
+    newest: int | None = None  # the latest stamp ever taken (kept when older ones are dropped)
 
     def add(self, stamp: int) -> bool:
         """Add ``stamp``; return whether it was new.  In order, it is appended."""
         values = self.values
         if not values or stamp > values[-1]:
             values.append(stamp)
+            if self.newest is None or stamp > self.newest:
+                self.newest = stamp
             return True
         i = bisect.bisect_left(values, stamp)
         if values[i] == stamp:
@@ -113,19 +116,29 @@ class EpisodeTracker:
         with its verdict.
     """
 
-    def __init__(self, sensor_topics: int = 2, *, verdicts: bool = False) -> None:
+    def __init__(
+        self, sensor_topics: int = 2, *, verdicts: bool = False, sensor_names: Sequence[str] = ()
+    ) -> None:
         self.needs_verdict = verdicts
+        self._names = list(sensor_names) or [f"sensor {w}" for w in range(sensor_topics)]
+        self.planned = 0  # episodes the simulator runs (0: unknown or until stopped)
         self.verdicts: dict[int, EpisodeVerdict] = {}
         self._episodes: dict[int, EpisodeWindow] = {}
         self._open: list[EpisodeWindow] = []  # declared, not complete
         self._odom = _Stamps()
         self._sensors = [_Stamps() for _ in range(sensor_topics)]
 
-    def declare(self, index: int, t0_ns: int, n_steps: int, step_s: float) -> list[int]:
+    def declare(
+        self, index: int, t0_ns: int, n_steps: int, step_s: float, planned: int = 0
+    ) -> list[int]:
         """Take an ``episode`` message: episode ``index`` starts at ``t0_ns`` [ns].
 
-        Returns the episodes this completed (its stamps may all have come first).
+        ``planned``: the episodes the simulator runs, as its message says (0: unknown or
+        until stopped).  Returns the episodes this completed (its stamps may all have come
+        first).
         """
+        if planned > 0:
+            self.planned = int(planned)
         if n_steps < 1 or not step_s > 0:
             raise ValueError(
                 f"episode {index}: n_steps = {n_steps}, step = {step_s} s: must be >= 1 and > 0"
@@ -202,6 +215,59 @@ class EpisodeTracker:
     def _max_step(self) -> int:
         return max(ep.step_ns for ep in self._episodes.values())
 
+    def overtaken(self) -> list[tuple[int, str]]:
+        """Open episodes that can no longer complete, with what they miss.
+
+        The simulator is one writer per topic and a reliable reader takes one writer's
+        messages in the order written, so once a stamp later than an episode's window has
+        been taken on a topic, the stamps still missing from that window will never come:
+        they were lost (the writer's history overwrote them before this reader took them),
+        or written before the recorder was there.  Returns (index, what is missing) for
+        each such episode, ascending; the episode stays partial.
+        """
+        out = []
+        for ep in sorted(self._open, key=lambda e: e.index):
+            gaps = self._gaps(ep)
+            if gaps:
+                out.append((ep.index, "; ".join(gaps)))
+        return out
+
+    def run_over(self) -> bool:
+        """Whether the simulator has ended every episode it runs (their verdicts are in).
+
+        Known only where it says how many it runs (:attr:`planned`) and ``episode_end``
+        is recorded.
+        """
+        return self.planned > 0 and all(i in self.verdicts for i in range(self.planned))
+
+    def nothing_to_come(self) -> bool:
+        """Whether the run is over and each of its episodes is complete or overtaken."""
+        return self.run_over() and all(
+            ep.complete or self._gaps(ep) for i, ep in self._episodes.items() if i < self.planned
+        )
+
+    def _gaps(self, ep: EpisodeWindow) -> list[str]:
+        """Describe what ``ep`` misses on the topics whose writer has moved past it."""
+        gaps = []
+        newest = self._odom.newest
+        if newest is not None and newest > ep.odom_hi_ns and ep.odom_taken <= ep.n_steps:
+            gaps.append(self._describe(self._odom, ep, ep.n_steps + 1, ep.odom_taken, "odom"))
+        for w, stamps in enumerate(self._sensors):
+            taken = ep.sensors_taken[w]
+            if stamps.newest is not None and stamps.newest > ep.sensor_hi_ns:
+                if taken < ep.n_steps:
+                    gaps.append(self._describe(stamps, ep, ep.n_steps, taken, self._names[w]))
+        return gaps
+
+    @staticmethod
+    def _describe(stamps: _Stamps, ep: EpisodeWindow, want: int, taken: int, what: str) -> str:
+        """``k of n <what> messages missing``, and whether only its first ones are."""
+        missing = want - taken
+        head_end = ep.lo_ns + missing * ep.step_ns
+        only_head = stamps.count(ep.lo_ns, head_end - 1) == 0
+        where = "all before its first recorded one" if only_head else "within it"
+        return f"{missing} of {want} {what} messages missing ({where})"
+
     @property
     def complete(self) -> list[int]:
         """Indices of the complete episodes, ascending."""
@@ -227,12 +293,15 @@ class EpisodeFollower:
         names = set(topics)
         self.trackers: dict[str, EpisodeTracker] = {}
         self._roles: dict[str, tuple[EpisodeTracker, int]] = {}
+        self._overtaken: set[tuple[str, int]] = set()
         for name in sorted(names):
             ns = name[: -len(ODOM)]
             if not name.endswith("/" + ODOM) or ns + EPISODE not in names:
                 continue
             sides = [s for s in (SENSOR_LEFT, SENSOR_RIGHT) if ns + s in names]
-            tracker = EpisodeTracker(len(sides), verdicts=ns + EPISODE_END in names)
+            tracker = EpisodeTracker(
+                len(sides), verdicts=ns + EPISODE_END in names, sensor_names=sides
+            )
             self.trackers[ns] = tracker
             self._roles[ns + ODOM] = (tracker, _ODOM)
             self._roles[ns + EPISODE] = (tracker, _EPISODE)
@@ -270,9 +339,11 @@ class EpisodeFollower:
             if t.needs_verdict
         }
 
-    def episode(self, topic: str, index: int, t0_ns: int, n_steps: int, step_s: float) -> bool:
+    def episode(
+        self, topic: str, index: int, t0_ns: int, n_steps: int, step_s: float, planned: int = 0
+    ) -> bool:
         """Take an episode start on ``topic``; return whether an episode was completed."""
-        return bool(self._roles[topic][0].declare(index, t0_ns, n_steps, step_s))
+        return bool(self._roles[topic][0].declare(index, t0_ns, n_steps, step_s, planned))
 
     def stamp(self, topic: str, stamp_ns: int) -> bool:
         """Take a stamp on an odom or sensor topic; return whether an episode completed."""
@@ -280,6 +351,36 @@ class EpisodeFollower:
         if role == _ODOM:
             return bool(tracker.odom(stamp_ns))
         return bool(tracker.sensor(role, stamp_ns))
+
+    def newly_overtaken(self) -> list[tuple[str, int, str]]:
+        """(namespace, index, what is missing) of episodes newly found unable to complete.
+
+        See :meth:`EpisodeTracker.overtaken`; each episode is returned once.
+        """
+        out = []
+        for ns, tracker in self.trackers.items():
+            for index, why in tracker.overtaken():
+                if (ns, index) not in self._overtaken:
+                    self._overtaken.add((ns, index))
+                    out.append((ns, index, why))
+        return out
+
+    def short_of(self, n: int) -> tuple[bool, bool]:
+        """Whether ``n`` whole episodes per robot can no longer be had, and whether surely.
+
+        Returns (short, sure): ``short`` once every robot holds ``n`` complete episodes or
+        has ended its run (:meth:`EpisodeTracker.run_over`) with at least ``n`` episodes,
+        and one of the latter holds fewer than ``n``; ``sure`` if for each such robot later
+        stamps show that what is missing is not coming (else only silence would tell).
+        A simulator that runs fewer than ``n`` (or until stopped) is waited for.
+        """
+        trackers = list(self.trackers.values())
+        over = [t for t in trackers if len(t.complete) < n]
+        if not trackers or not over:
+            return False, False
+        if not all(t.run_over() and t.planned >= n for t in over):
+            return False, False
+        return True, all(t.nothing_to_come() for t in over)
 
     def all_have(self, n: int) -> bool:
         """Whether every followed robot has at least ``n`` complete episodes."""

@@ -53,6 +53,7 @@ from ..params import (
     given_overrides,
 )
 from ..protocol.readiness import READY_TOPIC, ReadinessReporter
+from ..qos import STEP_DEPTH
 from ..scenario_params import ScenarioParameters
 from ..spin import spin_node
 from .completeness import EpisodeFollower
@@ -84,6 +85,14 @@ DISCOVERY_PERIOD, READY_PERIOD = 0.1, 0.02
 FINISH_GRACE = 0.25
 #: Longest wait on a stop for messages already delivered to this process [s].
 STOP_GRACE = 0.5
+#: With ``episodes`` N: once a simulator that runs at least N episodes has ended all of
+#: them (their verdicts are taken) while fewer than N are whole, and either later stamps
+#: show that what is missing will not come or no message has come for this long [s], the
+#: bag is finished with what was delivered and the recorder exits with status 1
+#: (:attr:`RecorderNode.lost`).  A simulator running until stopped is waited for.
+LOSS_GRACE = 2.0
+#: Period of the check for episodes that can no longer complete [s].
+WATCH_PERIOD = 0.25
 #: What a message means to the recorder besides being written (``RecorderNode._kind``):
 #: nothing, the ``/clock`` of the log times, an odom or sensor stamp, an episode start
 #: or verdict, a simulator's scenario.
@@ -124,7 +133,12 @@ max_bag_duration, scenario_file, episodes : optional
     scenario : Scenario or None
         The scenario found in the node's parameters (or ``scenario_file``).
     finished : rclpy.task.Future
-        Done once the bag is closed after ``episodes`` complete episodes.
+        Done once the bag is closed after ``episodes`` complete episodes (or, with fewer
+        whole, once the simulators ended them and nothing more came: see :attr:`lost`).
+    lost : list of str
+        One line per episode that cannot be recorded whole ("<ns>episode i: what is
+        missing"), logged as a warning when found: its messages were lost (the recorder
+        fell more than the writers' history behind them) or sent before it was there.
     """
 
     def __init__(
@@ -160,6 +174,9 @@ max_bag_duration, scenario_file, episodes : optional
         self._writer: BagWriter | None = None
         self._own_timers: list[Any] = []  # not Node._timers, which rclpy keeps itself
         self.finished: Future = Future()
+        self.lost: list[str] = []
+        self._gave_up: RecorderError | None = None
+        self._idle = (-1, 0)  # (messages written, steady time [ns] since which no more came)
         self._stop_requested = False
         try:
             self._configure(custom_data)
@@ -245,6 +262,7 @@ max_bag_duration, scenario_file, episodes : optional
             (DISCOVERY_PERIOD, self._discover),
             (READY_PERIOD, self._report),
             (min(max(fi / 2.0, 0.01), 1.0), self._flush),
+            (WATCH_PERIOD, self._watch),
         ):
             self._own_timers.append(self.create_timer(period, callback, clock=self._steady))
         self.get_logger().info(
@@ -342,7 +360,9 @@ max_bag_duration, scenario_file, episodes : optional
                 return self._episodes.verdict(topic, verdict)
             t0 = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
             start = EpisodeStart.from_values(values, f"{topic} message")
-            return self._episodes.episode(topic, start.index, t0, start.n_steps, start.step)
+            return self._episodes.episode(
+                topic, start.index, t0, start.n_steps, start.step, start.episodes
+            )
         except (MessageError, ValueError) as exc:
             self.get_logger().warning(
                 f"{topic}: message not understood ({exc}): its episode is not followed"
@@ -448,6 +468,50 @@ max_bag_duration, scenario_file, episodes : optional
         if self._recording():
             self._writer.flush_if_due()
 
+    def _watch(self) -> None:
+        """Name episodes that can no longer complete; give up once nothing more can come."""
+        if not self._recording():
+            return
+        for ns, index, why in self._episodes.newly_overtaken():
+            line = f"episode {index} of {ns}: {why}"
+            self.lost.append(line)
+            self.get_logger().warning(
+                f"{line}: it will not be in the bag whole (the recorder fell more than "
+                f"the writers' history of {STEP_DEPTH} messages behind them, or started "
+                "after they were sent); the analysis leaves it out"
+            )
+        quota = self._quota
+        if not quota or self._finish_timer is not None:
+            return
+        short, sure = self._episodes.short_of(quota)
+        if not short:
+            return
+        if sure:  # later stamps show that what is missing will not come
+            self._give_up(quota)
+            return
+        total, now = sum(self._counts.values()), self._steady.now().nanoseconds
+        if total != self._idle[0]:
+            self._idle = (total, now)
+        elif now - self._idle[1] >= LOSS_GRACE * 1e9:  # the last episode: nothing comes
+            self._give_up(quota)
+
+    def _give_up(self, quota: int) -> None:
+        """Finish the bag: the simulators ended ``quota`` episodes, fewer are whole."""
+        summary = self._episodes.summary()
+        self._gave_up = RecorderError(
+            f"the simulator(s) ended the {quota} or more episode(s) they run but fewer "
+            "are recorded whole "
+            f"({summary}) and what is missing is not coming: {self.output} is finished "
+            "with what was delivered"
+            + (f"; the {len(self.lost)} with lost messages are named above" if self.lost else "")
+        )
+        self.get_logger().error(str(self._gave_up))
+        self._finish_timer = self.create_timer(0.0, self._finish, clock=self._steady)
+
+    def failure(self) -> RecorderError | None:
+        """Why the recorder gave up on its ``episodes`` (messages lost), else None."""
+        return self._gave_up if self.finished.done() else None
+
     # ---- public API ------------------------------------------------------------------
     @property
     def quota(self) -> int:
@@ -513,7 +577,10 @@ max_bag_duration, scenario_file, episodes : optional
         # after a signal the context is shut down: a logger the /rosout publisher of this
         # node does not serve (the node's own name would fail to publish and say so)
         logger = self.get_logger() if ok else rclpy.logging.get_logger(f"{self.get_name()}.bag")
-        logger.info(f"closed {self.output}: {self._counts}; episodes {episodes}")
+        partial = any(e["partial"] for e in episodes.values())
+        (logger.warning if partial else logger.info)(
+            f"closed {self.output}: {self._counts}; episodes {episodes}"
+        )
         return self.counts
 
     def request_stop(self) -> None:
@@ -550,7 +617,9 @@ def main(args: list[str] | None = None) -> int:
     """``ros2 run braitenberg_ros recorder --ros-args -p output:=BAG [...]``.
 
     Returns 0 after a clean stop (SIGINT or SIGTERM, or ``episodes`` complete episodes
-    recorded), 1 for bad parameters or an existing output (logged, nothing touched).
+    recorded), 1 for bad parameters or an existing output (logged, nothing touched), and 1
+    when the simulators ended ``episodes`` episodes of which fewer reached the bag whole
+    (messages lost; the bag holds what was delivered, :data:`LOSS_GRACE`).
     """
     # a stop request completes ``finished``; destroy_node then drains what was delivered
     return spin_node(
@@ -561,6 +630,7 @@ def main(args: list[str] | None = None) -> int:
         until=lambda node: node.finished,
         on_stop=lambda node: node.request_stop(),
         finish=lambda node: node.finish(),
+        failure=lambda node: node.failure(),
     )
 
 

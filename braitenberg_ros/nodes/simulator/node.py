@@ -346,7 +346,8 @@ class SimulatorNode(Node):
         if self._idle is not None:  # a reset after the last episode: stepping again
             self.destroy_timer(self._idle)
             self._idle = None
-        self._out.episode(index, t_ns, self.mode)
+        left = self.loop.quota  # episodes still to end, this one included (None: no end)
+        self._out.episode(index, t_ns, self.mode, index + left if left else 0)
 
     def odometry(
         self, t_ns: int, pose: tuple[float, float, float], twist: tuple[float, float]

@@ -127,8 +127,11 @@ class WorldOutput:
         out.update(self.tf.published)
         return out
 
-    def episode(self, index: int, t_ns: int, mode: str) -> None:
-        """Publish the latched start message of episode ``index`` at sim time ``t_ns``."""
+    def episode(self, index: int, t_ns: int, mode: str, episodes: int = 0) -> None:
+        """Publish the latched start message of episode ``index`` at sim time ``t_ns``.
+
+        ``episodes``: how many the simulator runs (0: until stopped).
+        """
         scn = self._scenario
         x0, y0, th0 = (float(c) for c in scn.initial_pose)
         start = EpisodeStart(
@@ -139,6 +142,7 @@ class WorldOutput:
             n_steps=scn.n_steps,
             t_start=t_ns / S_TO_NS,
             mode=str(mode),
+            episodes=int(episodes),
         )
         self.pub_episode.publish(
             self._diagnostic(
