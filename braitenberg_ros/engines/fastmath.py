@@ -43,6 +43,16 @@ including the rounding ties).  Same process, 2 048 arguments x 1 000 rounds, thr
 time, best of 15, AMD EPYC (AVX2) at load average 3-4 on 2 cores: exp 4.6 -> 3.5 ns,
 sincos 5.2 -> 4.1 ns per argument (``benchmarks/bench_engine.py`` measures the engine).
 
+Compiled, the floor itself is ``llvm.floor`` (one ``vroundpd`` per vector, where the
+trick took an add, a subtract, a compare, a subtract and a blend): floor is exact, so
+it equals the trick wherever the trick is exact, and y = x c + 0.5 is never -0 (where
+the two would differ in the sign of zero); the outputs of :func:`vexp_into` and
+:func:`vsincos_into` compared bit for bit on the same 1.4 million arguments (also
+|t| up to 1e300).  1 875 arguments x 2 000 rounds, thread CPU time, best of 7, the old
+and the new form in alternating processes, load average 3.5-4.5 on 2 cores: exp 1.61 ->
+1.41 and 1.71 -> 1.51 ns, sincos 2.18 -> 1.69 and 2.24 -> 1.90 ns per argument.  The
+plain-Python body keeps the trick.
+
 The kernels call these only through numba (``inline="always"``); the plain-Python bodies
 are the same arithmetic and run without numba (there ``_fma`` rounds twice).
 """
@@ -96,7 +106,10 @@ _f2u = _f2u_py
 
 
 def _floor(y):  # type: ignore[no-untyped-def]
-    """floor(y) as a float, for |y| < 2**51, without a conversion to an integer."""
+    """floor(y) as a float, for |y| < 2**51, without a conversion to an integer.
+
+    Compiled, it is ``llvm.floor`` (:func:`_floor_intr`): the same values.
+    """
     r = (y + _MAGIC) - _MAGIC  # y rounded to the nearest integer
     return r - 1.0 if r > y else r
 
@@ -269,11 +282,24 @@ if HAVE_NUMBA:
 
         return sig, codegen
 
+    @_intrinsic
+    def _floor_intr(typingctx, y):  # type: ignore[no-untyped-def]
+        """floor(y) as a float64 (llvm.floor: one vroundpd, vectorised over the paths)."""
+        f64 = _types.float64
+        sig = f64(f64)
+
+        def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+            d = _ir.DoubleType()
+            fn = builder.module.declare_intrinsic("llvm.floor", [d], _ir.FunctionType(d, [d]))
+            return builder.call(fn, args)
+
+        return sig, codegen
+
     _u2f = _u2f_intr  # type: ignore[assignment]  # numba intrinsics, callable when jitted
     _f2u = _f2u_intr  # type: ignore[assignment]
     _fma = _fma_intr  # type: ignore[assignment]
     _inl = _nb.njit(cache=True, nogil=True, fastmath=False, error_model="numpy", inline="always")
-    _floor = _inl(_floor)
+    _floor = _floor_intr  # type: ignore[assignment]
     _exp_reduce = _inl(_exp_reduce)
     _exp_poly = _inl(_exp_poly)
     _exp_scale = _inl(_exp_scale)
