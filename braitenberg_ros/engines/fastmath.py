@@ -51,7 +51,10 @@ the two would differ in the sign of zero); the outputs of :func:`vexp_into` and
 |t| up to 1e300).  1 875 arguments x 2 000 rounds, thread CPU time, best of 7, the old
 and the new form in alternating processes, load average 3.5-4.5 on 2 cores: exp 1.61 ->
 1.41 and 1.71 -> 1.51 ns, sincos 2.18 -> 1.69 and 2.24 -> 1.90 ns per argument.  The
-plain-Python body keeps the trick.
+plain-Python body keeps the trick.  In exp's reduction x - n ln2_hi is one fma: n ln2_hi
+is exact (|n| <= 2020, ln2_hi has 32 significant bits), so the fused form rounds the same
+difference once, as the subtraction did (1.48 -> 1.33 and 1.27 -> 1.24 ns, same runs'
+conditions); sincos' n pi/2_1 is exact only for |n| < 2**20, so it keeps its product.
 
 The kernels call these only through numba (``inline="always"``); the plain-Python bodies
 are the same arithmetic and run without numba (there ``_fma`` rounds twice).
@@ -125,7 +128,7 @@ def _exp_reduce(x):  # type: ignore[no-untyped-def]
     """Return (r, n + 2048): x = n ln2 + r, |r| <= ln2/2, for x clamped to [-1400, 1400]."""
     x = min(max(x, -1400.0), 1400.0)
     fn = _floor(x * _INV_LN2 + 0.5)  # n, |n| <= 2020
-    r = (x - fn * _LN2_HI) - fn * _LN2_LO
+    r = _fma(-fn, _LN2_HI, x) - fn * _LN2_LO  # fn ln2_hi is exact: x - fn ln2_hi, one op
     return r, _f2u(fn + _MAGIC) - _EXP_BIAS
 
 
