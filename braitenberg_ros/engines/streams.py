@@ -12,7 +12,11 @@ Why not the library
     (``pcg_setseq_128_srandom_r``, 128-bit arithmetic in uint64 words): 0.2-0.3 us per
     path as the words :func:`pcg64_words` (measured for 15 000 paths; 1 us as the Python
     ints of :func:`pcg64_states`, 1.7 us more with numpy's state dictionaries, which only
-    the fallback of the draws builds).  The normals are drawn by :mod:`.pcg64_normals`
+    the fallback of the draws builds).  From 64 paths on, where numba is there, the same
+    arithmetic runs compiled, path after path (:mod:`.streams_compiled`, checked against
+    the numpy form on first use): 1 875 paths 0.41 -> 0.15 ms, 15 000 paths 3.2-3.4 ->
+    1.2 ms (CPU time, best of 20, load average ~3 on 2 cores), i.e. ~0.2 ns less per
+    path-step of a 10 s Fig. 3 run.  The normals are drawn by :mod:`.pcg64_normals`
     (numpy's PCG64 and ziggurat compiled, a chunk of paths per call) or, where its own
     import check failed, through one shared numpy generator whose state is swapped per
     path (~1 us).
@@ -117,10 +121,60 @@ def pcg64_words(seed: int, indices: NDArray[np.int64] | Sequence[int]) -> NDArra
     idx = np.asarray(indices, dtype=np.int64)
     if idx.size and (idx.min() < 0 or idx.max() > _M32):
         raise ValueError("indices must be in [0, 2**32)")
-    n = idx.size
     run = _words(int(seed))
     if len(run) < _POOL:  # spawn_key present: the run entropy is padded to the pool size
         run = run + [0] * (_POOL - len(run))
+    loop = _compiled_words() if idx.size >= _COMPILED_FROM else None
+    if loop is None:
+        return _words_numpy(run, idx)
+    out = np.empty((idx.size, 4), dtype=np.uint64)
+    loop(np.array(run, np.uint64), idx.astype(np.uint64), _CONSTANTS, out)
+    return out
+
+
+#: The constants of :func:`.streams_compiled.words_loop` (numpy's SeedSequence, PCG64).
+_CONSTANTS = np.array(
+    [_INIT_A, _MULT_A, _INIT_B, _MULT_B, _MIX_L, _MIX_R, _PCG_MULT >> 64, _PCG_MULT & (2**64 - 1)],
+    dtype=np.uint64,
+)
+_COMPILED: list[Any] = []  # [the compiled loop or None], decided on first use
+#: Batches from this many paths on are seeded by the compiled loop (smaller ones, such
+#: as the import check's, by numpy, so importing this module does not import numba).
+_COMPILED_FROM = 64
+
+
+def _compiled_words() -> Any:
+    """Return the compiled twin of :func:`_words_numpy` once it matched it, else None.
+
+    Imported and checked on first use (so numba stays out of commands that do not
+    simulate): seeds of 1 to 5 words (63-bit, 2**128 + 3) and indices up to 2**32 - 1.
+    """
+    if not _COMPILED:
+        loop = None
+        try:
+            from . import streams_compiled as sc
+
+            if sc.HAVE_NUMBA:
+                idx = np.array([0, 1, 2, 12345, 2**31, 2**32 - 1], dtype=np.int64)
+                ok = True
+                for seed in (0, 3, 2**32 + 5, 2**63 - 25, 2**128 + 3):
+                    run = _words(seed)
+                    run = run + [0] * max(0, _POOL - len(run))
+                    got = np.empty((idx.size, 4), dtype=np.uint64)
+                    sc.words_loop(np.array(run, np.uint64), idx.astype(np.uint64), _CONSTANTS, got)
+                    ok = ok and bool(np.array_equal(got, _words_numpy(run, idx)))
+                loop = sc.words_loop if ok else None
+                if not ok:
+                    _log.warning("compiled seeding differs from numpy's: keeping numpy's")
+        except Exception:  # noqa: BLE001 - any failure means: keep the numpy form
+            loop = None
+        _COMPILED.append(loop)
+    return _COMPILED[0]
+
+
+def _words_numpy(run: list[int], idx: NDArray[np.int64]) -> NDArray[np.uint64]:
+    """:func:`pcg64_words` in numpy columns, from the padded run entropy ``run``."""
+    n = idx.size
     ent = [np.full(n, w, dtype=np.uint32) for w in run] + [idx.astype(np.uint32)]
     with np.errstate(over="ignore"):
         h = _Hash(_INIT_A, _MULT_A)
