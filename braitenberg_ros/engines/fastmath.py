@@ -108,13 +108,16 @@ _u2f = _u2f_py  # replaced by bitcast intrinsics under numba
 _f2u = _f2u_py
 
 
-def _floor(y):  # type: ignore[no-untyped-def]
+def _floor_py(y):  # type: ignore[no-untyped-def]
     """floor(y) as a float, for |y| < 2**51, without a conversion to an integer.
 
     Compiled, it is ``llvm.floor`` (:func:`_floor_intr`): the same values.
     """
     r = (y + _MAGIC) - _MAGIC  # y rounded to the nearest integer
     return r - 1.0 if r > y else r
+
+
+_floor = _floor_py  # replaced by llvm.floor under numba
 
 
 def _fma_py(a, b, c):  # type: ignore[no-untyped-def]
