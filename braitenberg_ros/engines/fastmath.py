@@ -43,6 +43,19 @@ including the rounding ties).  Same process, 2 048 arguments x 1 000 rounds, thr
 time, best of 15, AMD EPYC (AVX2) at load average 3-4 on 2 cores: exp 4.6 -> 3.5 ns,
 sincos 5.2 -> 4.1 ns per argument (``benchmarks/bench_engine.py`` measures the engine).
 
+Compiled, the floor itself is ``llvm.floor`` (one ``vroundpd`` per vector, where the
+trick took an add, a subtract, a compare, a subtract and a blend): floor is exact, so
+it equals the trick wherever the trick is exact, and y = x c + 0.5 is never -0 (where
+the two would differ in the sign of zero); the outputs of :func:`vexp_into` and
+:func:`vsincos_into` compared bit for bit on the same 1.4 million arguments (also
+|t| up to 1e300).  1 875 arguments x 2 000 rounds, thread CPU time, best of 7, the old
+and the new form in alternating processes, load average 3.5-4.5 on 2 cores: exp 1.61 ->
+1.41 and 1.71 -> 1.51 ns, sincos 2.18 -> 1.69 and 2.24 -> 1.90 ns per argument.  The
+plain-Python body keeps the trick.  In exp's reduction x - n ln2_hi is one fma: n ln2_hi
+is exact (|n| <= 2020, ln2_hi has 32 significant bits), so the fused form rounds the same
+difference once, as the subtraction did (1.48 -> 1.33 and 1.27 -> 1.24 ns, same runs'
+conditions); sincos' n pi/2_1 is exact only for |n| < 2**20, so it keeps its product.
+
 The kernels call these only through numba (``inline="always"``); the plain-Python bodies
 are the same arithmetic and run without numba (there ``_fma`` rounds twice).
 """
@@ -80,7 +93,7 @@ _INV_FACT = [1.0 / math.factorial(k) for k in range(20)]
 _MAGIC = 6755399441055744.0  # 1.5 * 2**52: y + _MAGIC rounds y to an integer (|y| < 2**51)
 _MAGIC_BITS = np.uint64(0x4338000000000000)  # its bits: bits(n + _MAGIC) = _MAGIC_BITS + n
 _EXP_BIAS = _MAGIC_BITS - np.uint64(2048)  # bits(n + _MAGIC) - _EXP_BIAS = n + 2048 >= 0
-_U1, _U2, _U3, _S52 = np.uint64(1), np.uint64(2), np.uint64(3), np.uint64(52)
+_U1, _U2, _U3, _S52, _S62 = np.uint64(1), np.uint64(2), np.uint64(3), np.uint64(52), np.uint64(62)
 
 
 def _u2f_py(i):  # type: ignore[no-untyped-def]
@@ -95,10 +108,16 @@ _u2f = _u2f_py  # replaced by bitcast intrinsics under numba
 _f2u = _f2u_py
 
 
-def _floor(y):  # type: ignore[no-untyped-def]
-    """floor(y) as a float, for |y| < 2**51, without a conversion to an integer."""
+def _floor_py(y):  # type: ignore[no-untyped-def]
+    """floor(y) as a float, for |y| < 2**51, without a conversion to an integer.
+
+    Compiled, it is ``llvm.floor`` (:func:`_floor_intr`): the same values.
+    """
     r = (y + _MAGIC) - _MAGIC  # y rounded to the nearest integer
     return r - 1.0 if r > y else r
+
+
+_floor = _floor_py  # replaced by llvm.floor under numba
 
 
 def _fma_py(a, b, c):  # type: ignore[no-untyped-def]
@@ -112,7 +131,7 @@ def _exp_reduce(x):  # type: ignore[no-untyped-def]
     """Return (r, n + 2048): x = n ln2 + r, |r| <= ln2/2, for x clamped to [-1400, 1400]."""
     x = min(max(x, -1400.0), 1400.0)
     fn = _floor(x * _INV_LN2 + 0.5)  # n, |n| <= 2020
-    r = (x - fn * _LN2_HI) - fn * _LN2_LO
+    r = _fma(-fn, _LN2_HI, x) - fn * _LN2_LO  # fn ln2_hi is exact: x - fn ln2_hi, one op
     return r, _f2u(fn + _MAGIC) - _EXP_BIAS
 
 
@@ -200,11 +219,17 @@ def _cos_poly(r):  # type: ignore[no-untyped-def]
 
 
 def _sc_quadrant(sn, cs, q):  # type: ignore[no-untyped-def]
-    """(sin t, cos t) from sin r, cos r and the quadrant q = n mod 4 of t = n pi/2 + r."""
+    """(sin t, cos t) from sin r, cos r and the quadrant q = n mod 4 of t = n pi/2 + r.
+
+    sin t is -(sin or cos r) for q = 2, 3 and cos t is -(...) for q = 1, 2: the sign bit
+    flipped by xor with bit 1 of q, resp. of q + 1, moved to bit 63 (the product with
+    -1.0 that this replaces compiled to the same flip, through compares and blends:
+    1.62-1.65 -> 1.56 ns per sincos argument, the same bits, NaN and inf included).
+    """
     swap = (q & _U1) == _U1
-    ss = -1.0 if (q & _U2) == _U2 else 1.0  # q = 2, 3
-    sc = -1.0 if (q == _U1) | (q == _U2) else 1.0  # q = 1, 2
-    return ss * (cs if swap else sn), sc * (sn if swap else cs)
+    a = cs if swap else sn
+    b = sn if swap else cs
+    return _u2f(_f2u(a) ^ ((q & _U2) << _S62)), _u2f(_f2u(b) ^ (((q + _U1) & _U2) << _S62))
 
 
 def vsincos(t):  # type: ignore[no-untyped-def]
@@ -269,11 +294,24 @@ if HAVE_NUMBA:
 
         return sig, codegen
 
+    @_intrinsic
+    def _floor_intr(typingctx, y):  # type: ignore[no-untyped-def]
+        """floor(y) as a float64 (llvm.floor: one vroundpd, vectorised over the paths)."""
+        f64 = _types.float64
+        sig = f64(f64)
+
+        def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+            d = _ir.DoubleType()
+            fn = builder.module.declare_intrinsic("llvm.floor", [d], _ir.FunctionType(d, [d]))
+            return builder.call(fn, args)
+
+        return sig, codegen
+
     _u2f = _u2f_intr  # type: ignore[assignment]  # numba intrinsics, callable when jitted
     _f2u = _f2u_intr  # type: ignore[assignment]
     _fma = _fma_intr  # type: ignore[assignment]
     _inl = _nb.njit(cache=True, nogil=True, fastmath=False, error_model="numpy", inline="always")
-    _floor = _inl(_floor)
+    _floor = _floor_intr  # type: ignore[assignment]
     _exp_reduce = _inl(_exp_reduce)
     _exp_poly = _inl(_exp_poly)
     _exp_scale = _inl(_exp_scale)
