@@ -27,7 +27,13 @@ from braitenberg_ros.engines import simulate_ensemble
 from braitenberg_ros.model import load_scenario, sde_step, sensor_step
 from braitenberg_ros.theory import ConstantTheory, moment_equations
 from braitenberg_ros.theory.coefficients import ClosureError, coefficients
-from braitenberg_ros.theory.mixture import Mixture, merge_pairs, split_along, split_component
+from braitenberg_ros.theory.mixture import (
+    K_MAX,
+    Mixture,
+    merge_pairs,
+    split_along,
+    split_component,
+)
 from braitenberg_ros.theory.propagate import CLOSURES, closure_moments
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
@@ -116,8 +122,15 @@ def test_sensor_theory_equals_sde_theory_for_linear_f_additive_noise_linear_stim
         # taylor's finite-difference Hessian turns the coefficients' 1e-16 differences into
         # eps / s^2 ~ 1.5e-8 relative ones (s = eps^(1/4)); over 300 steps that is ~1e-12
         tol = 1e-11 if closure == "taylor" else 1e-15
-        np.testing.assert_allclose(b.mean, a.mean, rtol=0, atol=tol)
-        np.testing.assert_allclose(b.cov, a.cov, rtol=0, atol=tol)
+        # at the bound (BEND = 0.02: from 0.69 s here) the mixture's capped splits and
+        # greedy merges choose among mirror-image components of equal bend or cost, and
+        # the coefficients' 1e-16 differences decide the ties: to 1e-15 up to the bound,
+        # within 1e-6 (m, rad; m^2 ...) after it (2.8e-7 / 4.9e-7 measured)
+        k = int(np.argmax(a.components >= K_MAX)) if a.saturated else len(a.t)
+        np.testing.assert_allclose(b.mean[:k], a.mean[:k], rtol=0, atol=tol)
+        np.testing.assert_allclose(b.cov[:k], a.cov[:k], rtol=0, atol=tol)
+        np.testing.assert_allclose(b.mean, a.mean, rtol=0, atol=1e-6 if a.saturated else tol)
+        np.testing.assert_allclose(b.cov, a.cov, rtol=0, atol=1e-6 if a.saturated else tol)
 
 
 def test_taylor_on_the_map_tends_to_the_continuous_equations_at_order_one():

@@ -79,6 +79,7 @@ __all__ = [
     "BEND_FP",
     "BEND_NEAR",
     "K_FP",
+    "MAX_SPLITS_FP",
     "NEAR_SD",
     "FirstPassage",
     "disc_split",
@@ -92,12 +93,18 @@ FloatArray = NDArray[np.float64]
 
 _INV_SQRT_2PI = 1.0 / np.sqrt(2.0 * np.pi)
 #: Split threshold (accumulated bending) of the survivors' components, and of those near
-#: the disc's edge (finer than the moments' mixture, :data:`~.mixture.BEND` = 0.3: the
+#: the disc's edge (chosen when the moments' mixture had :data:`~.mixture.BEND` = 0.3: the
 #: in-disc mass is a marginal, not a moment, and the absorbed edge of a component
 #: re-fitted by a Gaussian is the approximation; measured on Fig. 3, SDE model, 16 384
 #: paths: sup |gap| 0.040 with 0.3 everywhere, 0.014 with 0.1, 0.011 with these two).
+#: Kept with the old split cap :data:`MAX_SPLITS_FP` when the moments' mixture moved to
+#: BEND = 0.02 and a cap scaled with the bound (first passage did not drift; its
+#: figures are unchanged, bit for bit).
 BEND_FP = 0.15
 BEND_NEAR = 0.05
+#: At the bound, the most splits per step of each first-passage mixture (the rule the
+#: figures below were measured with; :func:`~.mixture.split_cap` would give 6 at K_FP).
+MAX_SPLITS_FP = 4
 #: Most components of each of the two mixtures (survivors, free).  The figures do not
 #: improve with more (15 000 paths, sup |gap| on Fig. 3 SDE / Fig. 2b SDE / the
 #: exponential-F case: 0.010 / 0.009 / 0.013 with 27, 0.011 / 0.006 / 0.014 with 54,
@@ -447,8 +454,13 @@ def first_passage(
         idx = np.asarray(monitored, dtype=np.int64)
         check[:] = False
         check[idx[(idx >= 0) & (idx <= n)]] = True
-    mix = Mixture.start(mu0, np.zeros((3, 3)), np.ones(3), bend, k_max)
-    free = Mixture.start(mu0, np.zeros((3, 3)), np.ones(3), bend, k_max) if bound else None
+    cap = MAX_SPLITS_FP
+    mix = Mixture.start(mu0, np.zeros((3, 3)), np.ones(3), bend, k_max, max_splits=cap)
+    free = (
+        Mixture.start(mu0, np.zeros((3, 3)), np.ones(3), bend, k_max, max_splits=cap)
+        if bound
+        else None
+    )
     inside = np.zeros(n + 1)
     absorbed = np.zeros(n + 1)
     alive = 1.0

@@ -33,24 +33,34 @@ Gaussian shape the closure keeps assuming; the closure's error grows with it.  C
 k is split when B_k > :data:`BEND`, along the axis j of largest b_kj, and its three
 children start with B = 0.  B is dimensionless and is measured in each component's own
 spread and time, so it needs no length, time or noise scale of the scenario, and no
-metric: one value serves every scenario.  BEND = 0.3 was chosen on all shipped scenarios
-at once (Fig. 3 seeds 3 / 101 / 202, SDE model, 15 000 paths, z = 3.5: BEND = 0.2 stays in
-band 9.2 / 7.8 / 9.6 s and Fig. 4b 4.8 s of 20; 0.3: 10 / 9.0 / 10 s and 5.3 s; 0.5:
-10 / 8.2 / 10 s but Fig. 4b only 1.0 s, because its central component, held at the
-unstable heading, is then split too late).  Splits are taken largest B first while the
+metric: one value serves every scenario.  Splits are taken largest B first while the
 mixture has at most :data:`K_MAX` components.
 
-At the bound (``saturated``), up to :data:`MAX_SPLITS` splits per step are paid for by
-merging pairs of other components, each pair into one with the pair's weight, mean and
-covariance (so the mixture's mean and covariance are kept exactly).  The pairs merged are
-those with the smallest Runnalls (2007) cost, the upper bound
-B_ij = 1/2 [(w_i + w_j) log det Sigma_ij - w_i log det Sigma_i - w_j log det Sigma_j] on the
-Kullback--Leibler divergence the merge causes, among each component's :data:`NEIGHBOURS`
-nearest neighbours: components that have come to overlap (paths that have converged,
-e.g. to the stable heading of Fig. 4b) are merged nearly for free, and the freed slots
-go where the drift still bends.  Measured (15 000 paths, z = 3.5): Fig. 3 goes from
-10 / 9.0 / 10 s to the whole run for all three seeds, Fig. 4b (seeds 12 / 13 / 14) from
-5.3 / 5.4 / 5.5 s to 20 / 20 / 6.4 s of 20.
+At the bound (``saturated``), up to :func:`split_cap` splits per step (k_max // 8 = 30 at
+:data:`K_MAX`) are paid for by merging pairs of other components, each pair into one with
+the pair's weight, mean and covariance (so the mixture's mean and covariance are kept
+exactly).  The pairs merged are those with the smallest Runnalls (2007) cost, the upper
+bound B_ij = 1/2 [(w_i + w_j) log det Sigma_ij - w_i log det Sigma_i - w_j log det
+Sigma_j] on the Kullback--Leibler divergence the merge causes, among each component's
+:data:`NEIGHBOURS` nearest neighbours: components that have come to overlap (paths that
+have converged, e.g. to the stable heading of Fig. 4b) are merged nearly for free, and
+the freed slots go where the drift still bends.
+
+BEND = 0.02 (docs/theory.md, "Slow drift of the mean").  The Gaussian closure's error of
+a component grows with its bend, and the heading noise regrows each component's heading
+spread within its life, so the error per component does not vanish as the components
+multiply unless they are split while still nearly Gaussian: with BEND = 0.3 and 4 splits
+per step the mean drifted on sharper stimuli with the same sign on every seed (mean_x
++3.7 .. +5.8 SE at 20 s on Fig. 3 with L = 1.2 m, a1 = 2, sigma0 = 0.2, 15 000 paths,
+seeds 3 / 101 / 202), and Fig. 2b (7.4 s of 10) and Fig. 4b seed 14 (5.6 s of 20) left the
+band.  Measured on the same cases (max |z| of the three means at 10 s and 20 s, three
+seeds, three drift cases): BEND 0.15 / 0.1 / 0.05 / 0.02 with the cap scaled give 4.4 /
+3.6 / 2.6 / 2.4, and every shipped scenario stays in band the whole run with 0.02.  The
+bound is then soon spent, and on Fig. 3 about 6 components split per step (each paid for
+by two merges; the cap of 30 seldom binds, 60 gives the same figures), at 1.7-2x the
+cost of BEND = 0.3.  Earlier choices: BEND = 0.2 / 0.3 / 0.5 on the
+shipped scenarios alone (0.5 lost Fig. 4b at 1.0 s: its central component, held at the
+unstable heading, is then split too late).
 
 The fixed threshold of closures.md (split where lambda_max(N^(1/2) Sigma_k N^(1/2)) > tau
 in the metric N = diag(1/L^2, 1/L^2, 1 rad^-2), L the Gaussian source's length; a linear
@@ -118,12 +128,14 @@ __all__ = [
     "M3_MAX",
     "MAX_SPLITS",
     "NEIGHBOURS",
+    "SPLIT_SHARE",
     "S_MIX",
     "Mixture",
     "merge_kappa",
     "merge_pairs",
     "mixture_metric",
     "split_along",
+    "split_cap",
     "split_component",
     "split_skewed",
     "step_together",
@@ -132,17 +144,30 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 
 #: Accumulated bending (in the component's own standard deviations) that triggers a split.
-BEND = 0.3
+BEND = 0.02
 #: Most components the mixture may hold.
 K_MAX = 243
-#: At the bound, at most this many splits per step, each paid for by merges.
-MAX_SPLITS = 4
+#: At the bound, at most k_max // SPLIT_SHARE splits per step (:func:`split_cap`), each
+#: paid for by merges.
+SPLIT_SHARE = 8
+#: The cap at the default bound, K_MAX // SPLIT_SHARE = 30.
+MAX_SPLITS = K_MAX // SPLIT_SHARE
 #: Merge candidates: each component with this many nearest neighbours.
 NEIGHBOURS = 6
 _S2 = 0.25
 _R = float(np.sqrt(3.0 * (1.0 - _S2)))
 _SPLIT_W = np.array([1.0 / 6.0, 2.0 / 3.0, 1.0 / 6.0])
 _BLOCK = 8192  # float64 values (64 kB) in a block of the merge candidates' distances
+
+
+def split_cap(k_max: int) -> int:
+    """Return the most splits per step at the bound ``k_max``: max(1, k_max // SPLIT_SHARE).
+
+    A share of the bound, not a fixed number: with the fine :data:`BEND` most components
+    want to split within a few steps of their birth, and a fixed cap (4, as before) left a
+    larger bound waiting to split (40-55 % of the weight at 729 components, docs/theory.md).
+    """
+    return max(1, int(k_max) // SPLIT_SHARE)
 
 
 def mixture_metric(scenario: Scenario) -> FloatArray:
@@ -396,6 +421,9 @@ class Mixture:
         merges, or refused with ``merge`` off).
     merge : bool
         Merge the cheapest pairs at the bound (default); off: refuse the splits.
+    max_splits : int
+        At the bound, the most splits per step (:func:`split_cap` of ``k_max``; the
+        first-passage theory keeps its own, :mod:`.first_passage`).
     kappa : (K, 3, 3, 3) array or None
         Each component's third cumulant (m^3, m^2 rad, ...), carried where the per-step
         noise is skewed (module docstring); None: Gaussian components, as before.
@@ -411,6 +439,7 @@ class Mixture:
     tau: float | None = None
     merge: bool = True
     bent: FloatArray = field(default_factory=lambda: np.zeros(1))
+    max_splits: int = MAX_SPLITS
     kappa: FloatArray | None = None
     #: (cov, lam, V): the eigen pairs of each row of ``cov`` as it was; see :meth:`eigen`.
     _eig: tuple[FloatArray, FloatArray, FloatArray] | None = field(
@@ -426,8 +455,13 @@ class Mixture:
         bend: float = BEND,
         k_max: int = K_MAX,
         skew: bool = False,
+        max_splits: int | None = None,
     ) -> Mixture:
-        """One component N(mu0, cov0); ``skew``: carry the noise's third cumulant (kappa)."""
+        """One component N(mu0, cov0); ``skew``: carry the noise's third cumulant (kappa).
+
+        ``max_splits``: the most splits per step at the bound (default
+        :func:`split_cap` of ``k_max``).
+        """
         return cls(
             np.ones(1),
             np.asarray(mu0, float)[None].copy(),
@@ -436,6 +470,7 @@ class Mixture:
             bend,
             k_max,
             kappa=np.zeros((1, 3, 3, 3)) if skew else None,
+            max_splits=split_cap(k_max) if max_splits is None else int(max_splits),
         )
 
     def moments(self) -> tuple[FloatArray, FloatArray]:
@@ -569,12 +604,12 @@ class Mixture:
     def _make_room(
         self, order: NDArray[np.int_], axis: NDArray[np.int_]
     ) -> tuple[NDArray[np.int_], NDArray[np.int_]]:
-        """Merge the cheapest pairs of other components so that up to MAX_SPLITS can split.
+        """Merge the cheapest pairs of other components so that up to ``max_splits`` can split.
 
         Returns the new indices of the components to split (first in the arrays) and
         their axes.
         """
-        top = order[:MAX_SPLITS]
+        top = order[: self.max_splits]
         need = 2 * len(top) - (self.k_max - len(self.w))
         free = np.ones(len(self.w), bool)
         free[top] = False
