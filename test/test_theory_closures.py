@@ -29,9 +29,11 @@ from braitenberg_ros.theory import ConstantTheory, moment_equations
 from braitenberg_ros.theory.coefficients import ClosureError, coefficients
 from braitenberg_ros.theory.mixture import (
     K_MAX,
+    MAX_SPLITS,
     Mixture,
     merge_pairs,
     split_along,
+    split_cap,
     split_component,
 )
 from braitenberg_ros.theory.propagate import CLOSURES, closure_moments
@@ -198,6 +200,27 @@ def test_the_saturated_mixture_keeps_its_bound_and_its_weights():
         mix.step(coef)
     assert len(mix.w) <= 27 and mix.w.sum() == pytest.approx(1.0, abs=1e-13)
     assert np.all(np.linalg.eigvalsh(mix.cov) > -1e-12)
+
+
+@pytest.mark.parametrize("cap", [1, None])
+def test_at_the_bound_no_more_than_the_cap_split_in_a_step(cap):
+    # the cap is a share of the bound (k_max // 8: 30 at 243, 3 at 27); each split makes
+    # three children and at most two merged components, all with B = 0 after the step
+    assert (split_cap(K_MAX), MAX_SPLITS, split_cap(27), split_cap(5)) == (30, 30, 3, 1)
+    scn = FIG3.replace(duration=3.0)
+    coef = coefficients(scn.model, "sde", scn.step)
+    mix = Mixture.start(
+        np.array(scn.initial_pose), np.zeros((3, 3)), np.ones(3), k_max=27, max_splits=cap
+    )
+    assert mix.max_splits == (3 if cap is None else cap)
+    fresh = []
+    for _ in range(scn.n_steps):
+        was = mix.saturated
+        mix.step(coef)
+        if was:
+            fresh.append(int(np.sum(mix.bent == 0.0)))
+    assert fresh and max(fresh) <= 5 * mix.max_splits and max(fresh) > 0
+    assert len(mix.w) <= 27 and mix.w.sum() == pytest.approx(1.0, abs=1e-13)
 
 
 def test_exponential_sensor_noise_beyond_floating_point_is_refused():
