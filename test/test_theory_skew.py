@@ -10,8 +10,8 @@
 * Gaussian per-step noise (SDE model, sensor model with a linear F): no third cumulant is
   carried and the mixture is the Gaussian-sum closure unchanged, bit for bit.
 * Fig. 3 with F = exp(-s) at sigma^2 / (c^2 h) = 1 against 20 000 seeded paths: the
-  mixture stays in the report's band to 3 s where the Gaussian components leave it by
-  0.6 s (slow).
+  mixture stays in the report's band to 3 s (with the shipped split and with the coarse
+  one of before) where the Gaussian components leave it by 0.6 s (slow).
 """
 
 from __future__ import annotations
@@ -182,6 +182,11 @@ def test_the_skewed_mixture_stays_in_the_band_where_gaussian_components_leave():
 
     skewed = band(closure_moments(scn, "sensor", "mixture"))
     assert skewed.first_exit_time is None, (skewed.entry, skewed.first_exit_time)
+    # the third cumulant, not the splitting, carries the skew: with the coarse split of
+    # before (bend 0.3, not 0.02), which leaves the components to bend 15x longer, too
+    # (the fine split alone hides a dropped drift share of kappa: benchmarks/mutants.py)
+    coarse = band(closure_moments(scn, "sensor", "mixture", bend=0.3))
+    assert coarse.first_exit_time is None, (coarse.entry, coarse.first_exit_time)
     # the same Gaussian sum without the third cumulant leaves on cov_yy
     gaussian = band(closure_moments(scn, "sensor", "mixture", skew=False))
     assert gaussian.first_exit_time is not None and gaussian.first_exit_time < 0.6
