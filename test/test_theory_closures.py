@@ -27,7 +27,15 @@ from braitenberg_ros.engines import simulate_ensemble
 from braitenberg_ros.model import load_scenario, sde_step, sensor_step
 from braitenberg_ros.theory import ConstantTheory, moment_equations
 from braitenberg_ros.theory.coefficients import ClosureError, coefficients
-from braitenberg_ros.theory.mixture import Mixture, merge_pairs, split_along, split_component
+from braitenberg_ros.theory.mixture import (
+    K_MAX,
+    MAX_SPLITS,
+    Mixture,
+    merge_pairs,
+    split_along,
+    split_cap,
+    split_component,
+)
 from braitenberg_ros.theory.propagate import CLOSURES, closure_moments
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
@@ -116,8 +124,15 @@ def test_sensor_theory_equals_sde_theory_for_linear_f_additive_noise_linear_stim
         # taylor's finite-difference Hessian turns the coefficients' 1e-16 differences into
         # eps / s^2 ~ 1.5e-8 relative ones (s = eps^(1/4)); over 300 steps that is ~1e-12
         tol = 1e-11 if closure == "taylor" else 1e-15
-        np.testing.assert_allclose(b.mean, a.mean, rtol=0, atol=tol)
-        np.testing.assert_allclose(b.cov, a.cov, rtol=0, atol=tol)
+        # at the bound (BEND = 0.02: from 0.69 s here) the mixture's capped splits and
+        # greedy merges choose among mirror-image components of equal bend or cost, and
+        # the coefficients' 1e-16 differences decide the ties: to 1e-15 up to the bound,
+        # within 1e-6 (m, rad; m^2 ...) after it (2.8e-7 / 4.9e-7 measured)
+        k = int(np.argmax(a.components >= K_MAX)) if a.saturated else len(a.t)
+        np.testing.assert_allclose(b.mean[:k], a.mean[:k], rtol=0, atol=tol)
+        np.testing.assert_allclose(b.cov[:k], a.cov[:k], rtol=0, atol=tol)
+        np.testing.assert_allclose(b.mean, a.mean, rtol=0, atol=1e-6 if a.saturated else tol)
+        np.testing.assert_allclose(b.cov, a.cov, rtol=0, atol=1e-6 if a.saturated else tol)
 
 
 def test_taylor_on_the_map_tends_to_the_continuous_equations_at_order_one():
@@ -185,6 +200,27 @@ def test_the_saturated_mixture_keeps_its_bound_and_its_weights():
         mix.step(coef)
     assert len(mix.w) <= 27 and mix.w.sum() == pytest.approx(1.0, abs=1e-13)
     assert np.all(np.linalg.eigvalsh(mix.cov) > -1e-12)
+
+
+@pytest.mark.parametrize("cap", [1, None])
+def test_at_the_bound_no_more_than_the_cap_split_in_a_step(cap):
+    # the cap is a share of the bound (k_max // 8: 30 at 243, 3 at 27); each split makes
+    # three children and at most two merged components, all with B = 0 after the step
+    assert (split_cap(K_MAX), MAX_SPLITS, split_cap(27), split_cap(5)) == (30, 30, 3, 1)
+    scn = FIG3.replace(duration=3.0)
+    coef = coefficients(scn.model, "sde", scn.step)
+    mix = Mixture.start(
+        np.array(scn.initial_pose), np.zeros((3, 3)), np.ones(3), k_max=27, max_splits=cap
+    )
+    assert mix.max_splits == (3 if cap is None else cap)
+    fresh = []
+    for _ in range(scn.n_steps):
+        was = mix.saturated
+        mix.step(coef)
+        if was:
+            fresh.append(int(np.sum(mix.bent == 0.0)))
+    assert fresh and max(fresh) <= 5 * mix.max_splits and max(fresh) > 0
+    assert len(mix.w) <= 27 and mix.w.sum() == pytest.approx(1.0, abs=1e-13)
 
 
 def test_exponential_sensor_noise_beyond_floating_point_is_refused():
