@@ -346,6 +346,31 @@ def split_along(
     return w * _SPLIT_W, means, np.repeat(c[None], 3, axis=0)
 
 
+def _split_rows(
+    w: FloatArray,
+    mu: FloatArray,
+    cov: FloatArray,
+    lam: FloatArray,
+    V: FloatArray,
+    rows: NDArray[np.int_],
+    axes: NDArray[np.int_],
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """:func:`split_along` of each component ``rows[n]`` along ``axes[n]``, in one go.
+
+    The same operations element by element (so the same bits), the children of each in
+    turn: weights (3 n,), means (3 n, 3), covariances (3 n, 3, 3).
+    """
+    lv = lam[rows, axes]
+    a = V[rows, :, axes] * np.sqrt(np.maximum(lv, 0.0))[:, None]  # (n, 3)
+    means = mu[rows][:, None, :] + np.array([-_R, 0.0, _R])[None, :, None] * a[:, None, :]
+    c = cov[rows] - (1.0 - _S2) * (a[:, :, None] * a[:, None, :])
+    return (
+        (w[rows][:, None] * _SPLIT_W).reshape(-1),
+        means.reshape(-1, 3),
+        np.repeat(c, 3, axis=0),
+    )
+
+
 def split_component(
     w: float, mu: FloatArray, cov: FloatArray, metric: FloatArray
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -578,28 +603,32 @@ class Mixture:
         ws, mus, covs = [self.w[keep]], [self.mu[keep]], [self.cov[keep]]
         kappas = [] if self.kappa is None else [self.kappa[keep]]
         lam, V = self.eigen() if axis is not None else (np.zeros((0, 3)), np.zeros((0, 3, 3)))
+        if self.kappa is None and axis is not None:  # split_along of each, in one go
+            sw, smu, scov = _split_rows(self.w, self.mu, self.cov, lam, V, order, axis[order])
+            ws.append(sw)
+            mus.append(smu)
+            covs.append(scov)
+            order = order[:0]
         for k in order:
-            if self.kappa is not None and axis is not None:
+            if axis is None:
+                a, b, c = split_component(self.w[k], self.mu[k], self.cov[k], self.metric)
+            elif self.kappa is not None:
                 a, b, c, kk = split_skewed(
                     self.w[k], self.mu[k], self.cov[k], self.kappa[k], int(axis[k]), (lam[k], V[k])
                 )
                 kappas.append(kk)
-            elif axis is None:
-                a, b, c = split_component(self.w[k], self.mu[k], self.cov[k], self.metric)
-            else:
-                a, b, c = split_along(
-                    self.w[k], self.mu[k], self.cov[k], int(axis[k]), (lam[k], V[k])
-                )
             ws.append(a)
             mus.append(b)
             covs.append(c)
-        self._keep_eig(np.nonzero(keep)[0], 3 * len(order))
+        kept = np.nonzero(keep)[0]
         self.w = np.concatenate(ws)
         self.mu = np.concatenate(mus)
         self.cov = np.concatenate(covs)
         if self.kappa is not None:
             self.kappa = np.concatenate(kappas)
-        self.bent = np.concatenate([self.bent[keep], np.zeros(3 * len(order))])
+        new = len(self.w) - len(kept)
+        self._keep_eig(kept, new)
+        self.bent = np.concatenate([self.bent[kept], np.zeros(new)])
 
     def _make_room(
         self, order: NDArray[np.int_], axis: NDArray[np.int_]
@@ -822,6 +851,37 @@ def merge_kappa(
     return out
 
 
+_P9 = np.repeat(np.arange(3), 3)  # row p of entry 3 p + q of a flattened 3 x 3 matrix
+_Q9 = np.tile(np.arange(3), 3)  # its column q
+
+
+def _merge_costs(
+    w: FloatArray, mu: FloatArray, cov: FloatArray, i: NDArray[np.int_], j: NDArray[np.int_]
+) -> FloatArray:
+    """Runnalls' cost B_ij of merging each pair (i, j) (:func:`_cheapest_pairs`), in nats.
+
+    The merged covariance is :func:`merge_pairs`' and the determinants :func:`_det3`'s,
+    operation for operation (so bit for bit), on the entries laid out as 9 rows of one
+    value per pair: numpy's loops then run along the pairs, not along 3 x 3 matrices.
+    """
+    tiny = 1e-300
+    ld = np.log(np.maximum(_det3(cov), tiny))
+    wi, wj = w[i], w[j]
+    wm = wi + wj
+    a, b = wi / wm, wj / wm
+    muT = mu.T
+    d = muT[:, i] - muT[:, j]  # (3, pairs)
+    covT = cov.reshape(-1, 9).T  # (9, K)
+    c = a * covT[:, i]
+    c += b * covT[:, j]
+    ad = (a * b) * d
+    c += ad[_P9] * d[_Q9]  # the merged covariances, entry 3 p + q in row 3 p + q
+    det = c[0] * (c[4] * c[8] - c[5] * c[7])
+    det -= c[1] * (c[3] * c[8] - c[5] * c[6])
+    det += c[2] * (c[3] * c[7] - c[4] * c[6])
+    return 0.5 * (wm * np.log(np.maximum(det, tiny)) - wi * ld[i] - wj * ld[j])
+
+
 def _cheapest_pairs(
     w: FloatArray, mu: FloatArray, cov: FloatArray, sd: FloatArray, need: int
 ) -> tuple[NDArray[np.int_], NDArray[np.int_]]:
@@ -840,30 +900,27 @@ def _cheapest_pairs(
     # Each row's k nearest: those within its k-th smallest squared distance (np.partition
     # of the values is several times faster than np.argpartition's indices), in blocks of
     # rows of at most 64 kB: a K x K temporary (0.5 MB at K = 243) is above malloc's mmap
-    # threshold, so every step paid its page faults again.
+    # threshold, so every step paid its page faults again.  (The blocks also fix the
+    # matmul's shapes, and so its bits: BLAS may round a block's products differently.)
     rows = max(1, _BLOCK // K)
-    found = []
+    near = np.empty((K, K), bool)  # j is among i's k nearest (bool: 57 kB at K = 243)
     for a in range(0, K, rows):
         b = min(a + rows, K)
         dist = zz[a:b, None] + zz[None, :] - 2.0 * (z[a:b] @ z.T)  # squared distances
         r = np.arange(b - a)
         dist[r, r + a] = np.inf  # not one's own neighbour
         kth = np.partition(dist, k - 1, axis=1)[:, k - 1]
-        found.append(np.flatnonzero(dist <= kth[:, None]) + a * K)
-    i, j = np.divmod(np.concatenate(found), K)
-    ij = np.sort(np.minimum(i, j) * K + np.maximum(i, j))
-    first = np.empty(len(ij), bool)
-    first[:1] = True
-    np.not_equal(ij[1:], ij[:-1], out=first[1:])
-    i, j = np.divmod(ij[first], K)  # the candidate pairs i < j, each once, ascending
-    tiny = 1e-300
-    ld = np.log(np.maximum(_det3(cov), tiny))
-    wm, _, cm = merge_pairs(w[i], mu[i], cov[i], w[j], mu[j], cov[j])
-    cost = 0.5 * (wm * np.log(np.maximum(_det3(cm), tiny)) - w[i] * ld[i] - w[j] * ld[j])
-    used = np.zeros(K, bool)
-    out_i, out_j = [], []
-    for q in np.argsort(cost):
-        a, b = int(i[q]), int(j[q])
+        np.less_equal(dist, kth[:, None], out=near[a:b])
+    # the pairs i < j with j among i's or i among j's nearest, each once, ascending (row
+    # order of the symmetrised relation: the sorted unique pairs, without a sort)
+    i, j = np.divmod(np.flatnonzero(near | near.T), K)
+    upper = i < j
+    i, j = i[upper], j[upper]
+    order = np.argsort(_merge_costs(w, mu, cov, i, j))
+    used = [False] * K
+    out_i: list[int] = []
+    out_j: list[int] = []
+    for a, b in zip(i[order].tolist(), j[order].tolist(), strict=True):
         if used[a] or used[b]:
             continue
         used[a] = used[b] = True
