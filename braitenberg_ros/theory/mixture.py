@@ -869,11 +869,11 @@ def _merge_costs(
     wi, wj = w[i], w[j]
     wm = wi + wj
     a, b = wi / wm, wj / wm
-    muT = mu.T
-    d = muT[:, i] - muT[:, j]  # (3, pairs)
-    covT = cov.reshape(-1, 9).T  # (9, K)
-    c = a * covT[:, i]
-    c += b * covT[:, j]
+    muT = np.ascontiguousarray(mu.T)
+    d = muT.take(i, axis=1) - muT.take(j, axis=1)  # (3, pairs)
+    covT = np.ascontiguousarray(cov.reshape(-1, 9).T)  # (9, K)
+    c = a * covT.take(i, axis=1)
+    c += b * covT.take(j, axis=1)
     ad = (a * b) * d
     c += ad[_P9] * d[_Q9]  # the merged covariances, entry 3 p + q in row 3 p + q
     det = c[0] * (c[4] * c[8] - c[5] * c[7])
