@@ -45,17 +45,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from braitenberg_ros.bags.cdr import CdrTemplate  # noqa: E402
 from braitenberg_ros.nodes.domains import reserved_domain  # noqa: E402
 from braitenberg_ros.nodes.qos import ODOM_QOS  # noqa: E402
+from braitenberg_ros.nodes.simulator.world_output import ODOM_FIELDS  # noqa: E402
 
-FIELDS = {
-    "sec": ("header.stamp.sec", "i"),
-    "nsec": ("header.stamp.nanosec", "I"),
-    "x": ("pose.pose.position.x", "d"),
-    "y": ("pose.pose.position.y", "d"),
-    "qz": ("pose.pose.orientation.z", "d"),
-    "qw": ("pose.pose.orientation.w", "d"),
-    "v": ("twist.twist.linear.x", "d"),
-    "w": ("twist.twist.angular.z", "d"),
-}
+FIELDS = ODOM_FIELDS  # what the simulator rewrites each step
 COV = [0.001 * k for k in range(36)]
 
 

@@ -36,7 +36,22 @@ from ...model.urdf import Frames
 from ..qos import CLOCK_QOS, EPISODE_QOS, ODOM_QOS, SENSOR_QOS, STATUS_QOS
 from .tf_output import TfOutput
 
-__all__ = ["WorldOutput", "odom_covariance"]
+__all__ = ["ODOM_FIELDS", "STAMP_FIELDS", "WorldOutput", "odom_covariance"]
+
+
+#: The fields of a header stamp that a per-step template rewrites (:class:`.CdrTemplate`).
+STAMP_FIELDS = {"sec": ("header.stamp.sec", "i"), "nsec": ("header.stamp.nanosec", "I")}
+#: The fields of nav_msgs/Odometry rewritten each step: stamp, pose (x, y, yaw as a
+#: quaternion's z and w) and twist (v, omega); frames and covariances are fixed.
+ODOM_FIELDS = {
+    **STAMP_FIELDS,
+    "x": ("pose.pose.position.x", "d"),
+    "y": ("pose.pose.position.y", "d"),
+    "qz": ("pose.pose.orientation.z", "d"),
+    "qw": ("pose.pose.orientation.w", "d"),
+    "v": ("twist.twist.linear.x", "d"),
+    "w": ("twist.twist.angular.z", "d"),
+}
 
 
 class WorldOutput:
@@ -79,26 +94,14 @@ class WorldOutput:
         self.pub_verdict = node.create_publisher(DiagnosticArray, topic.EPISODE_END, EPISODE_QOS)
         self.pub_scenario = node.create_publisher(String, topic.SCENARIO, STATUS_QOS)
         self.pub_scenario.publish(String(data=scenario.to_yaml()))
-        stamp = {"sec": ("header.stamp.sec", "i"), "nsec": ("header.stamp.nanosec", "I")}
-        sensor = {**stamp, "s": ("illuminance", "d"), "var": ("variance", "d")}
+        sensor = {**STAMP_FIELDS, "s": ("illuminance", "d"), "var": ("variance", "d")}
         odom = Odometry()
         odom.header.frame_id = frames.odom
         odom.child_frame_id = frames.base_link
         odom.pose.covariance, odom.twist.covariance = odom_covariance(scenario)
         self._cdr_r = CdrTemplate(Illuminance(header=Header(frame_id=frames.right_sensor)), sensor)
         self._cdr_l = CdrTemplate(Illuminance(header=Header(frame_id=frames.left_sensor)), sensor)
-        self._cdr_odom = CdrTemplate(
-            odom,
-            {
-                **stamp,
-                "x": ("pose.pose.position.x", "d"),
-                "y": ("pose.pose.position.y", "d"),
-                "qz": ("pose.pose.orientation.z", "d"),
-                "qw": ("pose.pose.orientation.w", "d"),
-                "v": ("twist.twist.linear.x", "d"),
-                "w": ("twist.twist.angular.z", "d"),
-            },
-        )
+        self._cdr_odom = CdrTemplate(odom, ODOM_FIELDS)
         self._cdr_clock = CdrTemplate(
             ClockMsg(), {"sec": ("clock.sec", "i"), "nsec": ("clock.nanosec", "I")}
         )
