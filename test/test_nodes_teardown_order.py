@@ -85,3 +85,21 @@ def test_no_wait_for_other_namespaces_or_for_the_first_to_stop(
     finally:
         ctl.destroy_node()
         sim.destroy_node()
+
+
+def test_robots_wait_for_the_recorder_above_them_and_it_for_their_simulators(
+    ros_context: Context, other_ros_context: Context
+) -> None:
+    """``robots:=2``: /robot<r>/simulator, /robot<r>/controller and one /recorder."""
+    rec = rclpy.create_node("recorder", namespace="/", context=other_ros_context)
+    sim = rclpy.create_node("simulator", namespace="/robot0", context=other_ros_context)
+    ctl = rclpy.create_node("controller", namespace="/robot0", context=ros_context)
+    own_rec = rclpy.create_node("recorder", namespace="/", context=ros_context)
+    try:
+        assert _seen(ctl, "recorder", "/") and _seen(ctl, "simulator", "/robot0")
+        assert _seen(own_rec, "simulator", "/robot0")
+        assert wait_for_earlier(ctl, "controller", timeout=0.2) == ["recorder", "simulator"]
+        assert wait_for_earlier(own_rec, "recorder", timeout=0.2) == ["simulator"]
+    finally:
+        for n in (own_rec, ctl, sim, rec):
+            n.destroy_node()

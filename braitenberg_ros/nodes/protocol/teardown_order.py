@@ -15,7 +15,9 @@ Why
 
 What
     After a node has stopped spinning and before it destroys anything, it waits until the
-    nodes of this package that stop before it (lower :data:`RANK`, same namespace) have
+    nodes of this package that stop before it (lower :data:`RANK`, in its namespace or one
+    above or below it: several robots' ``/robot<r>`` nodes and their one recorder in
+    ``/``, as ``robots:=N`` launches them) have
     left its graph, then :data:`SETTLE` more for their last discovery messages; at most
     :data:`LEAVE_WAIT`, so a node stopped alone while the others run (Ctrl-C in one
     terminal) waits that long and goes.  The simulator goes first, then the recorder (its
@@ -50,10 +52,23 @@ def _earlier(node: Node, kind: str) -> list[str]:
     ns = node.get_namespace()
     earlier = {name for name, r in RANK.items() if r < rank}
     return sorted(
-        name
-        for name, space in node.get_node_names_and_namespaces()
-        if space == ns and name in earlier and name != node.get_name()
+        {
+            name
+            for name, space in node.get_node_names_and_namespaces()
+            if name in earlier and _one_branch(space, ns) and (name, space) != (node.get_name(), ns)
+        }
     )
+
+
+def _one_branch(a: str, b: str) -> bool:
+    """Whether namespace ``a`` is ``b``, above it or below it (``/`` is above every one).
+
+    Robot r's simulator and controller live in ``/robot<r>`` and the one recorder of a
+    ``robots:=N`` launch in ``/``: the controllers must wait for it, and it for the
+    simulators, but no robot for another (``/robot1`` and ``/robot2`` are siblings).
+    """
+    pa, pb = a.rstrip("/") + "/", b.rstrip("/") + "/"
+    return pa.startswith(pb) or pb.startswith(pa)
 
 
 def wait_for_earlier(
